@@ -1,0 +1,1 @@
+"""ebca.model: spec, hybrid automaton, the method's rules, planner, channel, simulator."""

@@ -1,0 +1,198 @@
+"""The hybrid-automaton data model: locations, flows, invariants, edges, a network.
+
+Guards and invariants are sympy expressions over named symbols, so the prover can
+read them and the simulator can compile them (lambdify). Resets are explicit
+assignments (sympy expressions) plus named actions whose implementations live in
+model/rules.py; the automaton lists them by name, so what an edge does is data.
+Objects are frozen and reject unknown attributes, so a typo fails loudly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+
+import sympy as sp
+
+__all__ = ["Location", "Edge", "Automaton", "Network", "SYMBOLS", "sym"]
+
+# Every symbol a guard, invariant or reset may name. Units in the names' docs.
+_SYMBOL_DOCS: dict[str, str] = {
+    "t": "global time, s",
+    "f_k": "event function dist(w_F(t), P_L(t)) - (s_bar + e_bar), m (a continuous signal)",
+    "s_bar": "safety distance, m",
+    "e_bar": "event threshold, m",
+    "tau_max": "delay bound used by the follower, s",
+    "t_k": "next predicted event time, s",
+    "t_ck": "send time of the data for the next event, s",
+    "t_req": "time of the pending follower request (eqn 4), s",
+    "t_sample": "leader's send time of the newest data the follower holds, s",
+    "t_retry": "deadline after which an unanswered request is sent again, s",
+    "t_poll": "next data request while fleeing, s",
+    "t_rejoin": "time the evasive plan is back on the nominal path, s",
+    "t_send": "leader's next autonomous send time t_c,k, s",
+    "t_ack": "leader's deadline for the acknowledgement, s",
+    "awaiting": "1 while the follower waits for a reply to its request",
+    "pending": "1 while the leader waits for an acknowledgement",
+    "has_plan": "1 once the follower holds the leader's communicated plan",
+    "d_now": "dist(p_F(t), P_L(t)) right after new data, m (eqn 7)",
+    "d_plan": "min over the future of |w_F - w_L| right after new data, m (eqn 6)",
+    "changed": "1 if new data show a deviation or a new leader or follower plan",
+    "d_best": "min clearance of the best evasive plan against the new leader plan, m",
+    "t_free": "first crossing of the candidate return plan minus t, s",
+    "lead": "time the data need to arrive before an event (2 tau_max, or the spacing), s",
+    "t_deliver": "next delivery time of a message in the channel, s",
+    "t_e0": "time of the last e0 event, s",
+    "dt_min": "minimum spacing of events (no Zeno behaviour), s",
+}
+SYMBOLS: dict[str, sp.Symbol] = {name: sp.Symbol(name, real=True) for name in _SYMBOL_DOCS}
+
+
+def sym(name: str) -> sp.Symbol:
+    """The named symbol; unknown names are an error, not a fresh symbol."""
+    try:
+        return SYMBOLS[name]
+    except KeyError:
+        raise KeyError(f"unknown automaton symbol {name!r}; known: {sorted(SYMBOLS)}") from None
+
+
+def symbol_doc(name: str) -> str:
+    return _SYMBOL_DOCS[name]
+
+
+@dataclass(frozen=True, slots=True)
+class Location:
+    name: str
+    flow: str  # human-readable flow, e.g. "p_F' = w_F'(t) (track plan)"
+    invariant: sp.Basic = sp.true
+    description: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class Edge:
+    """source --[trigger; guard]--> target, with resets and named actions.
+
+    trigger: None for a time/state-triggered (urgent) edge, or "?kind" for the receipt
+    of a message of that kind. sends: message kinds this edge emits ("!kind").
+    priority: among edges enabled at the same instant, the lowest number fires first.
+    """
+
+    source: str
+    target: str
+    label: str
+    guard: sp.Basic = sp.true
+    trigger: str | None = None
+    resets: tuple[tuple[str, sp.Basic], ...] = ()
+    actions: tuple[str, ...] = ()
+    sends: tuple[str, ...] = ()
+    priority: int = 10
+    paper: str = ""  # which equation / section of the paper this edge implements
+
+    def free_symbols(self) -> set[str]:
+        names = {s.name for s in self.guard.free_symbols}
+        for var, expr in self.resets:
+            names.add(var)
+            names |= {s.name for s in expr.free_symbols}
+        return names
+
+
+@dataclass(frozen=True, slots=True)
+class Automaton:
+    name: str
+    locations: tuple[Location, ...]
+    edges: tuple[Edge, ...]
+    initial: str
+    variables: tuple[str, ...] = ()
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        names = {loc.name for loc in self.locations}
+        if self.initial not in names:
+            raise ValueError(f"{self.name}: initial location {self.initial!r} not in {sorted(names)}")
+        for e in self.edges:
+            for end in (e.source, e.target):
+                if end not in names:
+                    raise ValueError(f"{self.name}: edge {e.label!r} names unknown location {end!r}")
+            for s in e.free_symbols():
+                sym(s)  # raises on unknown symbols
+
+    def location(self, name: str) -> Location:
+        for loc in self.locations:
+            if loc.name == name:
+                return loc
+        raise KeyError(name)
+
+    def edges_from(self, location: str) -> tuple[Edge, ...]:
+        return tuple(e for e in self.edges if e.source == location)
+
+
+@dataclass(frozen=True, slots=True)
+class Network:
+    """A network of automata that synchronise through the channel's messages."""
+
+    method: str
+    automata: tuple[Automaton, ...]
+    parameters: dict[str, float] = field(default_factory=dict)
+
+    def automaton(self, name: str) -> Automaton:
+        for a in self.automata:
+            if a.name == name:
+                return a
+        raise KeyError(name)
+
+    def describe(self) -> str:
+        lines = [f"network ({self.method} method)"]
+        if self.parameters:
+            lines.append("  parameters: " + ", ".join(f"{k}={v:g}" for k, v in self.parameters.items()))
+        for a in self.automata:
+            lines.append(f"automaton {a.name}: {a.description}")
+            lines.append(f"  variables: {', '.join(a.variables) or '-'}")
+            for loc in a.locations:
+                init = " (initial)" if loc.name == a.initial else ""
+                lines.append(f"  location {loc.name}{init}: flow {loc.flow}; invariant {loc.invariant}")
+            for e in a.edges:
+                trig = f"{e.trigger} " if e.trigger else ""
+                lines.append(f"  edge {e.source} -> {e.target} [{e.label}] {trig}when {e.guard}")
+                if e.resets:
+                    lines.append("      reset " + "; ".join(f"{v} := {x}" for v, x in e.resets))
+                if e.actions:
+                    lines.append("      do " + ", ".join(e.actions))
+                if e.sends:
+                    lines.append("      send " + ", ".join("!" + s for s in e.sends))
+                if e.paper:
+                    lines.append(f"      ({e.paper})")
+        return "\n".join(lines)
+
+    def to_dot(self) -> str:
+        out = ["digraph ebca {", '  rankdir=LR; node [shape=box, style=rounded, fontname="Helvetica"];']
+        for a in self.automata:
+            out.append(f'  subgraph "cluster_{a.name}" {{ label="{a.name}";')
+            for loc in a.locations:
+                shape = ', peripheries=2' if loc.name == a.initial else ""
+                text = f"{loc.name}\\n{_esc(loc.flow)}"
+                if loc.invariant != sp.true:
+                    text += f"\\ninv: {_esc(str(loc.invariant))}"
+                out.append(f'    "{a.name}.{loc.name}" [label="{text}"{shape}];')
+            out.append("  }")
+            for e in a.edges:
+                parts = [e.label]
+                if e.trigger:
+                    parts.append(e.trigger)
+                if e.guard != sp.true:
+                    parts.append(str(e.guard))
+                if e.sends:
+                    parts.append(" ".join("!" + s for s in e.sends))
+                out.append(f'  "{a.name}.{e.source}" -> "{a.name}.{e.target}" '
+                           f'[label="{_esc(chr(10).join(parts))}"];')
+        out.append("}")
+        return "\n".join(out) + "\n"
+
+
+def _esc(text: str) -> str:
+    return text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
+
+
+def compile_guard(expr: sp.Basic, names: Iterable[str]) -> Callable[..., bool]:
+    """lambdify a guard over the given symbol names (order = argument order)."""
+    args = [sym(n) for n in names]
+    return sp.lambdify(args, expr, modules="numpy")

@@ -1,0 +1,218 @@
+"""The paper's event rules (3)-(7) as computable problems.
+
+The paper writes "=" in (3), (4), (5) and (7); the intended meaning is the first
+crossing, i.e. "<=" (method-notes section 2). Crossings are located by a certified
+search: for a function f with |f'| <= L, a cell [a, b] with f(a) + f(b) > L (b - a)
+cannot contain a zero, so only cells that fail this test are refined. No crossing
+deeper than the final resolution can be skipped, and an unresolvable dip is
+reported as a crossing (conservative: an event fires early, never late).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import brentq
+
+from .prediction import PredictionSet, SpeedBall
+from .trajectory import Trajectory
+
+__all__ = [
+    "first_crossing",
+    "event_function",
+    "next_event_time",
+    "Schedule",
+    "predict_schedule",
+    "min_separation",
+    "conflict_e1",
+    "imminent_e2",
+]
+
+VecFn = Callable[[np.ndarray], np.ndarray]
+
+
+def first_crossing(
+    f: VecFn,
+    lipschitz: float,
+    t0: float,
+    t1: float,
+    *,
+    grid: int = 64,
+    resolution_s: float = 1e-7,
+    xtol_s: float = 1e-12,
+) -> float | None:
+    """First t in [t0, t1] with f(t) <= 0, or None. f takes and returns 1-D arrays."""
+    if t1 < t0:
+        return None
+    v0 = float(f(np.array([t0]))[0])
+    if v0 <= 0.0:
+        return t0
+    L = max(lipschitz, 1e-12)
+    a = t0
+    fa = v0
+    span = max(min(fa / L * 4.0, t1 - t0), 1e-3)
+    while a < t1:
+        b = min(a + span, t1)
+        ts = np.linspace(a, b, grid + 1)
+        fs = np.asarray(f(ts), dtype=float)
+        fs[0] = fa
+        hit = _first_in_cells(f, L, ts, fs, resolution_s)
+        if hit is not None:
+            lo, flo, hi, fhi = hit
+            if fhi > 0.0:  # unresolvable dip: report its start (conservative)
+                return lo
+            if flo <= 0.0:
+                return lo
+            return float(brentq(lambda x: float(f(np.array([x]))[0]), lo, hi, xtol=xtol_s))
+        a, fa = b, float(fs[-1])
+        span = min(max(span * 2.0, fa / L * 4.0), 60.0)
+    return None
+
+
+def _first_in_cells(
+    f: VecFn, L: float, ts: np.ndarray, fs: np.ndarray, resolution: float
+) -> tuple[float, float, float, float] | None:
+    """Earliest cell that may hold a zero, refined until it brackets one or is tiny."""
+    cells = [(ts[i], fs[i], ts[i + 1], fs[i + 1]) for i in range(len(ts) - 1)]
+    stack = cells[::-1]
+    while stack:
+        lo, flo, hi, fhi = stack.pop()
+        if flo <= 0.0:
+            return lo, flo, lo, flo
+        if fhi <= 0.0:
+            return lo, flo, hi, fhi
+        if flo + fhi > L * (hi - lo):
+            continue  # certified free of zeros
+        if hi - lo <= resolution:
+            return lo, flo, hi, fhi
+        sub = np.linspace(lo, hi, 17)
+        fsub = np.asarray(f(sub[1:-1]), dtype=float)
+        fvals = np.concatenate([[flo], fsub, [fhi]])
+        for i in range(15, -1, -1):
+            stack.append((sub[i], fvals[i], sub[i + 1], fvals[i + 1]))
+    return None
+
+
+def event_function(
+    plan: Trajectory, pset: PredictionSet, threshold_m: float
+) -> VecFn:
+    """f_k(t) = dist(w_F(t), P_L(t)) - (s_bar + e_bar); the event (3) is f_k <= 0."""
+
+    def f(t: np.ndarray) -> np.ndarray:
+        return pset.distance(plan.position(t), t) - threshold_m
+
+    return f
+
+
+def next_event_time(
+    plan: Trajectory,
+    pset: PredictionSet,
+    threshold_m: float,
+    t_from_s: float,
+    t_until_s: float,
+    v_follower_max_mps: float,
+) -> float | None:
+    """Eqn (3): t_{k+1} = min{t > t_k : dist(w_F(t), P_L(t)) <= s_bar + e_bar}."""
+    lip = v_follower_max_mps + pset.growth_rate_bound(t_until_s)
+    return first_crossing(event_function(plan, pset, threshold_m), lip, t_from_s, t_until_s)
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """Predicted event times t_k and communication times t_c,k, eqns (2), (4), (5).
+
+    send_times_s[0] is the follower's request time (4); the others are the times at
+    which the leader sends on its own (5). sample_times_s[k] is the time the data for
+    event k describe (the leader samples when it sends).
+    """
+
+    event_times_s: tuple[float, ...]
+    send_times_s: tuple[float, ...]
+    infeasible: tuple[int, ...] = ()
+
+    def __len__(self) -> int:
+        return len(self.event_times_s)
+
+
+def predict_schedule(
+    plan: Trajectory,
+    leader_plan: Trajectory,
+    first_set: PredictionSet,
+    *,
+    threshold_m: float,
+    t_now_s: float,
+    t_until_s: float,
+    v_leader_max_mps: float,
+    v_follower_max_mps: float,
+    tau_max_s: float,
+    request_lead_factor: float = 2.0,
+    deviation_tolerance_m: float = 0.0,
+    min_spacing_s: float = 1e-3,
+    max_events: int = 200,
+) -> Schedule:
+    """All future event times from the communicated leader plan (Section 5.2).
+
+    t_1 comes from the current set; for k >= 2 the set is grown from w_L at the
+    planned sample time of event k-1, i.e. its send time t_c,k-1 (not t_{k-1}, which
+    would be optimistic by v_L,max * tau_max), inflated by the deviation tolerance
+    under which the follower accepts a sample as "on track".
+    """
+    events: list[float] = []
+    sends: list[float] = []
+    infeasible: list[int] = []
+    pset = first_set
+    t_from = t_now_s
+    for k in range(max_events):
+        tk = next_event_time(plan, pset, threshold_m, t_from, t_until_s, v_follower_max_mps)
+        if tk is None:
+            break
+        lead = (request_lead_factor if k == 0 else 1.0) * tau_max_s
+        tc = tk - lead
+        floor = max(t_now_s, sends[-1] + min_spacing_s) if sends else t_now_s
+        if tc < floor:
+            infeasible.append(k)
+            tc = floor
+        events.append(tk)
+        sends.append(tc)
+        pset = SpeedBall(
+            centre_m=leader_plan.position(tc),
+            sample_time_s=tc,
+            v_max_mps=v_leader_max_mps,
+            radius0_m=deviation_tolerance_m,
+        )
+        t_from = max(tk + min_spacing_s, tc)
+    return Schedule(tuple(events), tuple(sends), tuple(infeasible))
+
+
+def min_separation(
+    a: Trajectory, b: Trajectory, t0_s: float, t1_s: float, dt_s: float = 1e-3
+) -> tuple[float, float]:
+    """(min_t |a(t) - b(t)|, argmin) on a grid of step dt over [t0, t1]."""
+    n = max(int(np.ceil((t1_s - t0_s) / dt_s)) + 1, 2)
+    ts = np.linspace(t0_s, t1_s, n)
+    d = np.linalg.norm(a.position(ts) - b.position(ts), axis=1)
+    i = int(np.argmin(d))
+    return float(d[i]), float(ts[i])
+
+
+def conflict_e1(
+    follower_plan: Trajectory,
+    leader_plan: Trajectory,
+    s_bar_m: float,
+    e_bar_m: float,
+    t_now_s: float,
+    t_until_s: float,
+) -> tuple[bool, float]:
+    """Eqn (6): a future conflict exists if min_t |w_F(t) - w_L(t)| <= s_bar + 2 e_bar."""
+    d, _ = min_separation(follower_plan, leader_plan, t_now_s, t_until_s, dt_s=5e-3)
+    return d <= s_bar_m + 2.0 * e_bar_m, d
+
+
+def imminent_e2(
+    p_follower_m: np.ndarray, pset: PredictionSet, t_s: float, s_bar_m: float, e_bar_m: float
+) -> tuple[bool, float]:
+    """Eqn (7): a collision threatens now if dist(p_F, P_L) <= s_bar + e_bar."""
+    d = float(pset.distance(np.atleast_2d(p_follower_m), np.array([t_s]))[0])
+    return d <= s_bar_m + e_bar_m, d

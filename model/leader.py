@@ -1,0 +1,123 @@
+"""The leader's real motion and the plan it communicates (ENU, metres, seconds).
+
+ebca does not control the leader; it is the adversary. Three behaviours:
+* ``plan``: follows the communicated plan;
+* ``switch``: from switch_time_s on follows another path and communicates it
+  (the paper's Section 6: a new heading at t = 1.5 s);
+* ``pursuit``: from switch_time_s on heads for the follower's current position at
+  its speed (worst case of Assumption 1), communicating its current straight line.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from .spec import PathSpec, Spec
+from .trajectory import Polyline, Trajectory
+
+__all__ = ["LeaderMotion", "path_trajectory", "leader_from_spec"]
+
+_FAR_S = 1.0e4  # a heading path is a straight line this long (in seconds of travel)
+
+
+def path_trajectory(path: PathSpec, start_m: np.ndarray, t0_s: float) -> Polyline:
+    start = np.asarray(start_m, dtype=float)
+    if path.heading_deg is not None:
+        h = np.radians(path.heading_deg)
+        end = start + path.speed_mps * _FAR_S * np.array([np.cos(h), np.sin(h), 0.0])
+        pts = np.stack([start, end])
+    else:
+        pts = np.vstack([start, np.asarray(path.waypoints_m, dtype=float)])
+    return Polyline(pts, path.speed_mps, t0_s)
+
+
+class LeaderMotion:
+    """Position of the real leader and the plan (id, curve) it would send at time t."""
+
+    def __init__(self, plan: Trajectory, switch_time_s: float = np.inf,
+                 new_plan: Trajectory | None = None, pursuit_speed_mps: float | None = None,
+                 follower_position: Callable[[float], np.ndarray] | None = None,
+                 step_s: float = 1e-3) -> None:
+        self.plan = plan
+        self.switch_time_s = switch_time_s
+        self.new_plan = new_plan
+        self.pursuit_speed_mps = pursuit_speed_mps
+        self.follower_position = follower_position
+        self.step_s = step_s
+        self._grid_t: list[float] = []
+        self._grid_p: list[np.ndarray] = []
+        self._sends = 0
+
+    @property
+    def pursuing(self) -> bool:
+        return self.pursuit_speed_mps is not None
+
+    def _pursuit_to(self, t: float) -> None:
+        if not self._grid_t:
+            self._grid_t.append(self.switch_time_s)
+            self._grid_p.append(self.plan.position(self.switch_time_s))
+        while self._grid_t[-1] < t:
+            t0, p0 = self._grid_t[-1], self._grid_p[-1]
+            target = self.follower_position(t0)
+            d = target - p0
+            n = float(np.linalg.norm(d))
+            step = self.pursuit_speed_mps * self.step_s
+            p1 = p0 + (d / n) * min(step, n) if n > 1e-12 else p0
+            self._grid_t.append(t0 + self.step_s)
+            self._grid_p.append(p1)
+
+    def positions(self, ts: np.ndarray) -> np.ndarray:
+        ts = np.asarray(ts, dtype=float)
+        out = self.plan.position(ts)
+        after = ts > self.switch_time_s
+        if not after.any():
+            return out
+        if self.pursuing:
+            self._pursuit_to(float(ts.max()))
+            gt, gp = np.asarray(self._grid_t), np.asarray(self._grid_p)
+            for k in range(3):
+                out[after, k] = np.interp(ts[after], gt, gp[:, k])
+        else:
+            out[after] = self.new_plan.position(ts[after])
+        return out
+
+    def position(self, t: float) -> np.ndarray:
+        return self.positions(np.array([t]))[0]
+
+    def velocity(self, t: float) -> np.ndarray:
+        if t <= self.switch_time_s:
+            return self.plan.velocity(t)
+        if self.pursuing:
+            h = self.step_s
+            return (self.position(t) - self.position(max(t - h, self.switch_time_s))) / h
+        return self.new_plan.velocity(t)
+
+    def communicated(self, t: float) -> tuple[int, Trajectory]:
+        """(plan id, plan) the leader sends at time t."""
+        if t <= self.switch_time_s:
+            return 0, self.plan
+        if not self.pursuing:
+            return 1, self.new_plan
+        self._sends += 1
+        p, v = self.position(t), self.velocity(t)
+        speed = float(np.linalg.norm(v))
+        if speed < 1e-9:
+            return 1 + self._sends, Polyline(np.stack([p, p]), 1.0, t)
+        line = Polyline(np.stack([p, p + v / speed * speed * _FAR_S]), speed, t)
+        return 1 + self._sends, line
+
+
+def leader_from_spec(spec: Spec, follower_position: Callable[[float], np.ndarray] | None = None,
+                     ) -> LeaderMotion:
+    start = np.asarray(spec.leader_start_m, dtype=float)
+    plan = path_trajectory(spec.leader_plan, start, 0.0)
+    m = spec.leader_motion
+    if m.policy == "plan":
+        return LeaderMotion(plan)
+    if m.policy == "switch":
+        p_sw = plan.position(m.switch_time_s)
+        return LeaderMotion(plan, m.switch_time_s, path_trajectory(m.path, p_sw, m.switch_time_s))
+    return LeaderMotion(plan, m.switch_time_s, pursuit_speed_mps=m.path.speed_mps,
+                        follower_position=follower_position)

@@ -1,0 +1,290 @@
+"""Evasive (e1) and emergency (e2) trajectory planning for the follower.
+
+The paper cites Schwung & Lunze (2019a) for the planner; this is our own,
+documented in proofs/README.md ("Planner"):
+
+* Evasive (e1): the nominal path plus a smooth sideways bump,
+  w(t) = Blend(w_cur, w_nom + o * beta(t)), beta a C^4 rise / hold / fall around the
+  conflict window, blended from the current plan with the 9th-order smoothstep so
+  position to snap are continuous at the replanning instant. The offset o (direction
+  and size) and the blend time are chosen by a vectorised search: the candidate with
+  the best clearance (capped at s_bar + 2 e_bar + margin) against the communicated
+  leader plan, then the smallest offset, within v_F,max and the evasive acceleration
+  budget. The bump falls back to zero after the conflict, so the follower returns to
+  its path and reaches its destination.
+* Emergency (e2): flee straight away from the prediction set's centre, ramping the
+  velocity to v_F,max along that direction in the fixed time
+  T = 2 v_F,max S'_max / a_F,max. The fixed ramp is what makes the worst-case closing
+  distance a closed form (proofs: threshold lemma), whatever the initial velocity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.optimize import brentq
+
+from .prediction import PredictionSet
+from .trajectory import (
+    SMOOTHSTEP_MAX_D1,
+    Blend,
+    Flee,
+    OffsetBump,
+    Trajectory,
+    smooth_ramp,
+    smoothstep,
+    smoothstep_integral,
+)
+
+__all__ = [
+    "PlannerLimits", "Plan", "plan_evasive", "plan_emergency", "flee_ramp_time_s",
+    "escape_closure_m",
+]
+
+_DIRECTIONS = 16
+
+
+@dataclass(frozen=True)
+class PlannerLimits:
+    v_max_mps: float
+    a_max_mps2: float
+    a_evasive_mps2: float
+    clearance_required_m: float  # s_bar + 2 e_bar, the e1 criterion (6)
+    margin_m: float
+    grid_dt_s: float
+    max_offset_m: float
+    horizon_s: float
+
+
+@dataclass(frozen=True)
+class Plan:
+    trajectory: Trajectory
+    kind: str  # "nominal" | "evasive" | "emergency"
+    rejoin_time_s: float  # from this time on the plan equals the nominal path
+    min_clearance_m: float  # against the leader plan it was made for
+    offset_m: tuple[float, float, float]
+    blend_s: float
+    feasible: bool
+
+
+def flee_ramp_time_s(v_max_mps: float, a_max_mps2: float) -> float:
+    """Ramp time that turns any velocity of norm <= v_max into v_max * d within a_max."""
+    return 2.0 * v_max_mps * SMOOTHSTEP_MAX_D1 / a_max_mps2
+
+
+def escape_closure_m(v_leader_max_mps: float, v_follower_max_mps: float,
+                     a_follower_max_mps2: float) -> float:
+    """Worst-case loss of distance along the flee direction during the escape ramp.
+
+    Along a fixed unit direction d the follower's velocity is at worst
+    -V_F + 2 V_F S(s) (it starts heading straight at the leader), the leader's at
+    most V_L; the gap shrinks while that is below V_L, i.e. until S(s*) = (V_L+V_F)/(2V_F).
+    C = T [(V_L + V_F) s* - 2 V_F Int_0^s* S], T the ramp time. Derived symbolically
+    in proofs/threshold.py, which checks this number against the closed form.
+    """
+    vl, vf = v_leader_max_mps, v_follower_max_mps
+    T = flee_ramp_time_s(vf, a_follower_max_mps2)
+    k = min((vl + vf) / (2.0 * vf), 1.0)
+    s_star = 1.0 if k >= 1.0 else float(brentq(lambda x: float(smoothstep(np.array(x))) - k, 0, 1))
+    return T * ((vl + vf) * s_star - 2.0 * vf * float(smoothstep_integral(np.array(s_star))))
+
+
+def plan_emergency(
+    t_now_s: float,
+    current: Trajectory,
+    pset: PredictionSet,
+    limits: PlannerLimits,
+    *,
+    s_bar_m: float,
+    closure_m: float,
+    leader_plan: Trajectory | None = None,
+    nominal: Trajectory | None = None,
+) -> Plan:
+    """Flee at full speed inside the cone of directions that stay provably safe.
+
+    For a flee direction d, (p_F - p_L) . d >= (p_F - c) . d - r - C while escaping
+    (c, r the set's centre and radius now, C the escape closure), so any d with
+    (p_F - c) . d >= s_bar + r + C keeps s >= s_bar. Straight away from c is the
+    best of these; within the cone we pick the direction that keeps farthest from
+    the communicated leader plan over the next 4 s (e.g. sideways out of its path
+    instead of running ahead of it).
+    """
+    p0 = current.position(t_now_s)
+    v0 = current.velocity(t_now_s)
+    c = np.asarray(pset.centre_m, dtype=float)
+    radius = max(float(np.linalg.norm(p0 - c)) - float(pset.distance(p0[None], np.array([t_now_s]))[0]),
+                 0.0)
+    d = p0 - c
+    dist = float(np.linalg.norm(d))
+    if dist < 1e-9:  # on top of the centre: keep the current heading, else +x
+        d = v0 if np.linalg.norm(v0) > 1e-9 else np.array([1.0, 0.0, 0.0])
+        dist = float(np.linalg.norm(d))
+    radial = d / dist
+    cos_max = (s_bar_m + radius + closure_m) / max(dist, 1e-12)
+    theta_max = float(np.arccos(np.clip(cos_max, -1.0, 1.0))) if cos_max < 1.0 else 0.0
+    theta_max = min(theta_max, np.pi / 2)
+    best = radial
+    if theta_max > 0.0 and leader_plan is not None:
+        ts = t_now_s + np.linspace(0.0, 4.0, 41)
+        lead = leader_plan.position(ts)
+        best_score = -np.inf
+        for th in np.linspace(-theta_max, theta_max, 13):
+            cth, sth = np.cos(th), np.sin(th)
+            cand = np.array([cth * radial[0] - sth * radial[1], sth * radial[0] + cth * radial[1],
+                             radial[2]])
+            cand /= np.linalg.norm(cand)
+            traj = Flee(p0, v0, limits.v_max_mps * cand, t_now_s,
+                        flee_ramp_time_s(limits.v_max_mps, limits.a_max_mps2))
+            pos = traj.position(ts)
+            clear = float(np.min(np.linalg.norm(pos - lead, axis=1)))
+            score = min(clear, limits.clearance_required_m + limits.margin_m) - 1e-3 * abs(th)
+            if nominal is not None:
+                score -= 0.05 * float(np.linalg.norm(pos[-1] - nominal.position(ts[-1])))
+            if score > best_score:
+                best, best_score = cand, score
+    traj = Flee(p0_m=p0, v0_mps=v0, v1_mps=limits.v_max_mps * best, t0_s=t_now_s,
+                ramp_s=flee_ramp_time_s(limits.v_max_mps, limits.a_max_mps2))
+    return Plan(traj, "emergency", np.inf, np.nan, (0.0, 0.0, 0.0), 0.0, True)
+
+
+def _unit(angles: np.ndarray) -> np.ndarray:
+    """Unit offset directions in the horizontal plane (constant flight height)."""
+    return np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], axis=-1)
+
+
+class _Family:
+    """Vectorised evaluation of evasive candidates Blend(w_cur, w_nom + o * beta).
+
+    A candidate is (offset vector o, accel time, cruise time); beta rises before the
+    conflict window of the nominal path against the leader plan and falls after it.
+    """
+
+    def __init__(self, t_now: float, current: Trajectory, nominal: Trajectory,
+                 leader_plan: Trajectory, limits: PlannerLimits, dt_s: float) -> None:
+        t_end = max(limits.horizon_s, t_now + 1.0)
+        n = max(int(np.ceil((t_end - t_now) / dt_s)) + 1, 3)
+        self.ts = np.linspace(t_now, t_end, n)
+        self.t_now, self.limits = t_now, limits
+        self.cur = [current.derivative(self.ts, k) for k in range(3)]
+        nom = [nominal.derivative(self.ts, k) for k in range(3)]
+        self.delta = [nom[k] - self.cur[k] for k in range(3)]
+        self.lead = leader_plan.position(self.ts)
+        self.req = limits.clearance_required_m + limits.margin_m
+        conflict = np.nonzero(np.linalg.norm(nom[0] - self.lead, axis=1) < self.req)[0]
+        self.has_conflict = bool(conflict.size)
+        self.t_a = self.ts[conflict[0]] if conflict.size else t_now
+        self.t_b = self.ts[conflict[-1]] if conflict.size else t_now
+        a_cur = float(np.max(np.linalg.norm(self.cur[2], axis=1)))
+        self.a_allow = max(limits.a_evasive_mps2, a_cur)
+
+    def timing(self, accel: np.ndarray, cruise: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        move = accel + cruise
+        rise_start = np.maximum(self.t_now, self.t_a - move)
+        fall_start = np.maximum(self.t_b, rise_start + move)
+        return rise_start, fall_start
+
+    @staticmethod
+    def blend_time(accel: np.ndarray, cruise: np.ndarray) -> np.ndarray:
+        return np.clip(accel + cruise, 0.5, 2.0)
+
+    def evaluate(self, offsets: np.ndarray, accel: np.ndarray, cruise: np.ndarray,
+                 blends: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(min clearance, feasible, peak accel) for K candidates."""
+        ts = self.ts[None, :]
+        r0, f0 = self.timing(accel, cruise)
+        A, C = accel[:, None], cruise[:, None]
+        beta = [smooth_ramp(ts, r0[:, None], A, C, k) - smooth_ramp(ts, f0[:, None], A, C, k)
+                for k in range(3)]
+        B = (self.blend_time(accel, cruise) if blends is None else blends)[:, None]
+        sb = [(smoothstep((ts - self.t_now) / B, k) / B**k)[:, :, None] for k in range(3)]
+        o = offsets[:, None, :]
+        g = [self.delta[k][None] + beta[k][:, :, None] * o for k in range(3)]
+        pos = self.cur[0] + sb[0] * g[0]
+        clear = np.min(np.linalg.norm(pos - self.lead, axis=-1), axis=-1)
+        vel = self.cur[1] + sb[1] * g[0] + sb[0] * g[1]
+        acc = self.cur[2] + sb[2] * g[0] + 2.0 * sb[1] * g[1] + sb[0] * g[2]
+        vmax = np.max(np.linalg.norm(vel, axis=-1), axis=-1)
+        amax = np.max(np.linalg.norm(acc, axis=-1), axis=-1)
+        ok = (vmax <= self.limits.v_max_mps * (1 + 1e-9)) & (amax <= self.a_allow * (1 + 1e-9))
+        return clear, ok, amax
+
+
+_TIMINGS = np.array([(0.3, 0.5), (0.5, 1.0), (0.5, 2.0), (1.0, 1.0), (1.0, 3.0)])
+
+
+def _pick(clear: np.ndarray, ok: np.ndarray, effort: np.ndarray, req: float) -> int:
+    mask = ok if ok.any() else np.ones_like(ok)
+    primary = np.where(mask, np.minimum(clear, req), -np.inf)
+    choose = mask & (primary >= primary.max() - 1e-3)
+    return int(np.argmin(np.where(choose, effort, np.inf)))
+
+
+def plan_evasive(
+    t_now_s: float,
+    current: Trajectory,
+    nominal: Trajectory,
+    leader_plan: Trajectory,
+    limits: PlannerLimits,
+) -> Plan:
+    """Best smooth evasive plan from the current state (see module docstring).
+
+    Coarse-to-fine search: offsets on a polar grid (12 directions, 0.3 m steps) and
+    five (accel, cruise) timings on a 0.1 s grid, then a refinement around the best
+    (5 deg, 0.05 m, timings x0.8-1.25) on the planner grid. Among feasible candidates
+    the best capped clearance wins, then the least effort (offset and peak accel).
+    """
+    if isinstance(current, Flee):
+        # Leaving an escape is still part of the emergency: the full bound applies.
+        limits = replace(limits, a_evasive_mps2=limits.a_max_mps2)
+    coarse = _Family(t_now_s, current, nominal, leader_plan, limits, max(limits.grid_dt_s, 0.1))
+    # Far from the nominal path (e.g. escaping) the hand-over needs time, since the
+    # blend's speed grows with S'_max * gap / T: offer longer blends there.
+    near = coarse.ts <= t_now_s + 2.0
+    gap = float(np.max(np.linalg.norm(coarse.delta[0][near], axis=1)))
+    t_blend_min = 0.0 if gap < 0.05 else 2.0
+    blend_set = np.array([0.5, 1.0, 2.0]) if t_blend_min == 0.0 else np.array([2.0, 4.0, 7.0])
+    if not coarse.has_conflict:
+        acc, cru = np.full(len(blend_set), 0.5), np.full(len(blend_set), 0.5)
+        offs = np.zeros((len(blend_set), 3))
+        clear, ok, amax = coarse.evaluate(offs, acc, cru, blend_set)
+        i = _pick(clear, ok, blend_set + 0.02 * amax, coarse.req)
+        return _make_plan(t_now_s, current, nominal, coarse, offs[i], 0.5, 0.5, float(blend_set[i]),
+                          clear[i], ok[i])
+    mags = np.arange(0.3, limits.max_offset_m + 1e-9, 0.3)
+    angs = np.arange(12) * (np.pi / 6)
+    blends = blend_set
+    n_blends = len(blends) if t_blend_min > 0.0 else 1
+    M, Aa, T, Bi = (x.ravel() for x in np.meshgrid(mags, angs, np.arange(len(_TIMINGS)),
+                                                    np.arange(n_blends), indexing="ij"))
+    acc, cru = _TIMINGS[T, 0], _TIMINGS[T, 1]
+    bl = blends[Bi] if t_blend_min > 0.0 else coarse.blend_time(acc, cru)
+    clear, ok, amax = coarse.evaluate(M[:, None] * _unit(Aa), acc, cru, bl)
+    i = _pick(clear, ok, M + 0.02 * amax + 0.05 * bl, coarse.req)
+    fine = _Family(t_now_s, current, nominal, leader_plan, limits, limits.grid_dt_s)
+    m2 = np.clip(M[i] + np.arange(-0.3, 0.3001, 0.05), 0.05, limits.max_offset_m)
+    a2 = Aa[i] + np.radians(np.arange(-15, 16, 5))
+    s2 = np.array([0.8, 1.0, 1.25])
+    M2, A2, S2 = (x.ravel() for x in np.meshgrid(m2, a2, s2, indexing="ij"))
+    acc2, cru2 = acc[i] * S2, cru[i] * S2
+    bl2 = np.full(len(M2), bl[i])
+    offs2 = M2[:, None] * _unit(A2)
+    c2, ok2, am2 = fine.evaluate(offs2, acc2, cru2, bl2)
+    j = _pick(c2, ok2, M2 + 0.02 * am2, fine.req)
+    return _make_plan(t_now_s, current, nominal, fine, offs2[j], float(acc2[j]), float(cru2[j]),
+                      float(bl2[j]), c2[j], ok2[j])
+
+
+def _make_plan(t_now: float, current: Trajectory, nominal: Trajectory, fam: _Family,
+               offset: np.ndarray, accel: float, cruise: float, blend: float, clear: float,
+               ok: bool) -> Plan:
+    if np.linalg.norm(offset) > 0.0:
+        r0, f0 = (float(x[0]) for x in fam.timing(np.array([accel]), np.array([cruise])))
+        target: Trajectory = OffsetBump(nominal, offset, r0, f0, accel, cruise)
+        rejoin = max(f0 + accel + cruise, t_now + blend)
+    else:
+        target = nominal
+        rejoin = t_now + blend
+    traj = Blend(current, target, t_now, blend)
+    return Plan(traj, "evasive", rejoin, float(clear), tuple(float(x) for x in offset), blend,
+                bool(ok))

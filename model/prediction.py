@@ -1,0 +1,82 @@
+"""Prediction set P_L(t): every position the leader can occupy given its last sample.
+
+The paper cites Schwung & Lunze (2019b) for the set; that work is not available,
+so we use sets that are sound from the stated assumptions alone (proofs/README.md):
+
+* SpeedBall (default, Assumption 1 only): P_L(t) = B(p_s, v_L,max (t - t_s) + r_0).
+* AccelBall (option, needs a leader acceleration bound a_L): the speed ball intersected
+  with B(p_s + v_s (t - t_s), a_L (t - t_s)^2 / 2 + r_0).
+
+t_s is the leader's time of *sending* the sample (method-notes section 1): data sent
+at t_s cannot describe the leader at the later time of receipt. r_0 is the sample's
+own uncertainty (zero for an exact position fix).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["PredictionSet", "SpeedBall", "AccelBall"]
+
+
+class PredictionSet:
+    """Interface: distance from points to the set, and a Lipschitz bound in time."""
+
+    centre_m: np.ndarray
+    sample_time_s: float
+
+    def distance(self, points_m: np.ndarray, t_s: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def contains(self, point_m: np.ndarray, t_s: float, tol_m: float = 1e-9) -> bool:
+        return bool(self.distance(np.atleast_2d(point_m), np.atleast_1d(t_s))[0] <= tol_m)
+
+    def growth_rate_bound(self, t_end_s: float) -> float:
+        """Upper bound on |d/dt dist(p, P_L(t))| for a fixed point p, up to t_end."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class SpeedBall(PredictionSet):
+    centre_m: np.ndarray
+    sample_time_s: float
+    v_max_mps: float
+    radius0_m: float = 0.0
+
+    def radius(self, t_s: np.ndarray) -> np.ndarray:
+        return self.radius0_m + self.v_max_mps * np.maximum(np.asarray(t_s) - self.sample_time_s, 0.0)
+
+    def distance(self, points_m: np.ndarray, t_s: np.ndarray) -> np.ndarray:
+        d = np.linalg.norm(np.atleast_2d(points_m) - self.centre_m, axis=-1)
+        return np.maximum(d - self.radius(t_s), 0.0)
+
+    def growth_rate_bound(self, t_end_s: float) -> float:
+        return self.v_max_mps
+
+
+@dataclass(frozen=True)
+class AccelBall(PredictionSet):
+    centre_m: np.ndarray
+    sample_time_s: float
+    v_max_mps: float
+    velocity_mps: np.ndarray
+    a_max_mps2: float
+    radius0_m: float = 0.0
+
+    def distance(self, points_m: np.ndarray, t_s: np.ndarray) -> np.ndarray:
+        # dist(p, A ∩ B) >= max(dist(p, A), dist(p, B)): the max is a lower bound of
+        # the true distance, so events fire no later than they would with the exact set.
+        pts = np.atleast_2d(points_m)
+        tau = np.maximum(np.asarray(t_s, dtype=float) - self.sample_time_s, 0.0)
+        d_speed = np.linalg.norm(pts - self.centre_m, axis=-1) - (
+            self.radius0_m + self.v_max_mps * tau
+        )
+        centre = self.centre_m + np.outer(tau, self.velocity_mps)
+        d_acc = np.linalg.norm(pts - centre, axis=-1) - (self.radius0_m + 0.5 * self.a_max_mps2 * tau**2)
+        return np.maximum(np.maximum(d_speed, d_acc), 0.0)
+
+    def growth_rate_bound(self, t_end_s: float) -> float:
+        tau = max(t_end_s - self.sample_time_s, 0.0)
+        return max(self.v_max_mps, float(np.linalg.norm(self.velocity_mps)) + self.a_max_mps2 * tau)

@@ -1,0 +1,227 @@
+"""Build the automaton network of a method from a spec: the paper's rules as edges.
+
+Two methods, two edge sets (not if/else in a loop):
+
+* ``earlier`` (Schwung & Lunze 2019a, compared in Section 5.5): the follower asks
+  for data at each event time t_k (the crossing (3)) and assumes it is available
+  at once; received data are taken to describe the time of receipt; no
+  acknowledgements, no retransmissions, no e2 on missing data.
+* ``proposed`` (this paper): the follower predicts all future event times, asks
+  at t_c,1 = t_1 - 2 tau_max (4); the leader then sends on its own at
+  t_c,k = t_k - tau_max (5); data are stamped with the leader's send time; ACKs,
+  timeouts and retransmissions (5.3, 5.4); e2 when the data for t_k are missing at
+  t_k (7, 5.3) with the escape of eqn (8).
+"""
+
+from __future__ import annotations
+
+import sympy as sp
+
+from .automaton import Automaton, Edge, Location, Network, sym
+from .spec import Spec
+
+__all__ = ["build_network", "FOLLOWER", "LEADER", "CHANNEL"]
+
+FOLLOWER, LEADER, CHANNEL = "follower", "leader", "channel"
+
+t = sym("t")
+f_k, s_bar, e_bar = sym("f_k"), sym("s_bar"), sym("e_bar")
+tau_max, lead = sym("tau_max"), sym("lead")
+t_k, t_ck, t_req, t_sample = sym("t_k"), sym("t_ck"), sym("t_req"), sym("t_sample")
+t_retry, t_poll, t_rejoin = sym("t_retry"), sym("t_poll"), sym("t_rejoin")
+t_send, t_ack, t_deliver = sym("t_send"), sym("t_ack"), sym("t_deliver")
+awaiting, has_plan = sym("awaiting"), sym("has_plan")
+d_now, d_plan, changed, t_free = sym("d_now"), sym("d_plan"), sym("changed"), sym("t_free")
+t_e0, dt_min, d_best = sym("t_e0"), sym("dt_min"), sym("d_best")
+
+TRACKING = ("init", "nominal", "evasive")
+
+
+def _follower_locations() -> tuple[Location, ...]:
+    return (
+        Location("init", "p_F = w_F0(t) (nominal path, no leader plan yet)", sp.true,
+                 "waiting for the leader's initial data"),
+        Location("nominal", "p_F = w_F(t) (nominal path)", sp.true, "on the original path"),
+        Location("evasive", "p_F = w_F(t) (evasive plan, C^4)", t <= t_rejoin,
+                 "evasive plan from e1; back on the nominal path at t_rejoin"),
+        Location("emergency", "p_F = flee(t): full-speed escape from the set centre", sp.true,
+                 "e2: escape until fresh data allow a plan with a timely next event"),
+    )
+
+
+def _data_edges(sources: tuple[str, ...], proposed: bool) -> list[Edge]:
+    """Receipt of leader data in a tracking location: (7) before (6), else accept."""
+    extra = ("acknowledge",) if proposed else ()
+    sched = ("schedule",) if proposed else ()
+    sched_changed = ("schedule_if_changed",) if proposed else ()
+    edges = []
+    conflict = sp.And(changed > 0, d_plan <= s_bar + 2 * e_bar)
+    for src in sources:
+        edges += [
+            Edge(src, "emergency", "e2",
+                 sp.Or(d_now <= s_bar + e_bar, sp.And(conflict, d_best <= s_bar + e_bar)), "?data",
+                 actions=("take_data", "plan_emergency") + extra, priority=1,
+                 paper="eqn (7): collision threatens immediately (or no evasive plan keeps "
+                       "s_bar + e_bar)"),
+            Edge(src, "evasive", "e1", sp.And(d_now > s_bar + e_bar, conflict, d_best > s_bar + e_bar),
+                 "?data", actions=("take_data", "plan_evasive") + sched + extra, priority=2,
+                 paper="eqn (6): future conflict, plan an evasive trajectory"),
+            Edge(src, src if src != "init" else "nominal", "data",
+                 sp.And(d_now > s_bar + e_bar, sp.Or(changed <= 0, d_plan > s_bar + 2 * e_bar)),
+                 "?data", actions=("take_data",) + sched_changed + extra, priority=3,
+                 paper="Fig. 7: data received, no conflict"),
+        ]
+    return edges
+
+
+def _return_edges(proposed: bool) -> list[Edge]:
+    sched = ("schedule",) if proposed else ()
+    ack = ("acknowledge",) if proposed else ()
+    return [
+        Edge("emergency", "evasive", "e1",
+             sp.And(d_now > s_bar + e_bar, t_free >= lead, d_best > s_bar + e_bar), "?data",
+             actions=("take_data", "plan_return") + sched + ack, priority=1,
+             paper="5.3: data after the loss, an evasive plan with a timely next event"),
+        Edge("emergency", "emergency", "data",
+             sp.Or(d_now <= s_bar + e_bar, t_free < lead, d_best <= s_bar + e_bar), "?data",
+             actions=("take_data", "replan_emergency") + ack, priority=2,
+             paper="5.3: keep escaping (re-aimed with the new data where provably safe)"),
+        Edge("emergency", "emergency", "poll", t >= t_poll, None, actions=("poll",),
+             sends=("request",), priority=5, paper="5.3: ask again while no plan is accepted"),
+    ]
+
+
+def _follower_proposed() -> Automaton:
+    edges = [
+        Edge(src, src, "request", t >= t_req, None, actions=("send_request",), sends=("request",),
+             priority=4, paper="eqn (4): request at t_c,1 = t_1 - 2 tau_max, extended request (2)")
+        for src in TRACKING
+    ]
+    edges += [
+        Edge(src, src, "e0", sp.And(t >= t_k, t_sample >= t_ck), None, actions=("advance_event",),
+             priority=3, paper="5.2: event t_k with the data at hand")
+        for src in ("nominal", "evasive")
+    ]
+    edges += [
+        Edge(src, "emergency", "e2", sp.And(t >= t_k, t_sample < t_ck), None,
+             actions=("advance_event", "plan_emergency", "nack"), sends=("nack",), priority=1,
+             paper="5.3 / Alg. 1 (5): data for t_k missing at t_k")
+        for src in ("nominal", "evasive")
+    ]
+    edges += [
+        Edge(src, "emergency", "e2", f_k <= 0, None, actions=("plan_emergency", "nack"), sends=("nack",),
+             priority=2, paper="eqn (3) crossing with stale data (safety net)")
+        for src in TRACKING
+    ]
+    edges += [
+        Edge(src, src, "retransmit", sp.And(awaiting > 0, t >= t_retry), None,
+             actions=("resend_request",), sends=("request",), priority=6,
+             paper="5.3: unanswered request sent again after 2 tau_max")
+        for src in TRACKING + ("emergency",)
+    ]
+    edges += _data_edges(TRACKING, proposed=True)
+    edges += _return_edges(proposed=True)
+    edges.append(Edge("evasive", "nominal", "rejoin", t >= t_rejoin, None, priority=9,
+                      paper="back on the original path"))
+    return Automaton(
+        FOLLOWER, _follower_locations(), tuple(edges), "init",
+        variables=("t_k", "t_ck", "t_req", "t_sample", "t_retry", "t_poll", "t_rejoin", "awaiting",
+                   "has_plan"),
+        description="event-based collision avoidance unit A_F (proposed method)",
+    )
+
+
+def _follower_earlier() -> Automaton:
+    edges = [
+        Edge("init", "init", "request", t >= t_req, None, actions=("send_request",), sends=("request",),
+             priority=4, paper="t = 0: initial request")
+    ]
+    edges += [
+        Edge(src, src, "e0", sp.And(f_k <= 0, has_plan > 0, t >= t_e0 + dt_min), None,
+             actions=("send_request", "assume_on_track"), sends=("request",), resets=(("t_e0", t),),
+             priority=2,
+             paper="eqn (3): event, data assumed available at once (earlier method)")
+        for src in ("nominal", "evasive")
+    ]
+    edges += _data_edges(TRACKING, proposed=False)
+    edges += _return_edges(proposed=False)
+    edges.append(Edge("evasive", "nominal", "rejoin", t >= t_rejoin, None, priority=9,
+                      paper="back on the original path"))
+    return Automaton(
+        FOLLOWER, _follower_locations(), tuple(edges), "init",
+        variables=("t_req", "t_sample", "t_poll", "t_rejoin", "has_plan"),
+        description="collision avoidance unit of Schwung & Lunze (2019a), no network handling",
+    )
+
+
+def _leader_proposed() -> Automaton:
+    locs = (
+        Location("idle", "p_L = leader motion (not controlled by ebca)", sp.true, "no data unconfirmed"),
+        Location("await_ack", "p_L = leader motion", t <= t_ack, "data sent, waiting for the ACK"),
+    )
+    edges = (
+        Edge("idle", "idle", "reply", sp.true, "?request", actions=("store_schedule", "send_data"),
+             sends=("data",), priority=1, paper="Fig. 7: answer a request at once"),
+        Edge("await_ack", "await_ack", "reply", sp.true, "?request",
+             actions=("store_schedule", "send_data"), sends=("data",), priority=1,
+             paper="Fig. 7: answer a request at once"),
+        Edge("idle", "await_ack", "send", t >= t_send, None,
+             actions=("send_data", "advance_send"), sends=("data",),
+             resets=(("t_ack", t + 2 * tau_max),), priority=2,
+             paper="eqn (5): send on its own at t_c,k = t_k - tau_max"),
+        Edge("await_ack", "await_ack", "send", t >= t_send, None,
+             actions=("send_data", "advance_send"), sends=("data",),
+             resets=(("t_ack", t + 2 * tau_max),), priority=2, paper="eqn (5)"),
+        Edge("await_ack", "idle", "ack", sp.true, "?ack", actions=("take_ack",), priority=1,
+             paper="Fig. 7: acknowledgement received"),
+        Edge("await_ack", "await_ack", "retransmit", t >= t_ack, None,
+             actions=("resend_data",), sends=("data",), resets=(("t_ack", t + 2 * tau_max),),
+             priority=3, paper="5.3: no ACK within 2 tau_max, send again"),
+        Edge("await_ack", "await_ack", "retransmit", sp.true, "?nack", actions=("resend_data",),
+             sends=("data",), resets=(("t_ack", t + 2 * tau_max),), priority=1,
+             paper="Alg. 1 (5): the follower reports missing data"),
+        Edge("idle", "idle", "reply", sp.true, "?nack", actions=("send_data",), sends=("data",),
+             priority=1, paper="Alg. 1 (5)"),
+    )
+    return Automaton(LEADER, locs, edges, "idle", variables=("t_send", "t_ack"),
+                     description="trajectory planning unit T_L: answers and sends data (proposed)")
+
+
+def _leader_earlier() -> Automaton:
+    locs = (Location("idle", "p_L = leader motion (not controlled by ebca)"),)
+    edges = (
+        Edge("idle", "idle", "reply", sp.true, "?request", actions=("send_data",), sends=("data",),
+             priority=1, paper="answer each request"),
+    )
+    return Automaton(LEADER, locs, edges, "idle", description="leader unit T_L (earlier method)")
+
+
+def _channel() -> Automaton:
+    locs = (Location("carrying", "messages in flight wait for their delivery time", sp.true,
+                     "delays and losses from the channel model"),)
+    edges = (
+        Edge("carrying", "carrying", "accept", sp.true, "?send", actions=("draw_fate",), priority=0,
+             paper="Assumptions 2, 3: delay <= tau_max, at most delta_max consecutive losses"),
+        Edge("carrying", "carrying", "deliver", t >= t_deliver, None, actions=("deliver_next",),
+             sends=("data", "request", "ack", "nack"), priority=0, paper="Section 3"),
+    )
+    return Automaton(CHANNEL, locs, edges, "carrying", variables=("t_deliver",),
+                     description="communication network: carries each message or loses it")
+
+
+def build_network(spec: Spec) -> Network:
+    """The automaton network for the spec's method, with the spec's parameters."""
+    params = {
+        "s_bar": spec.s_bar_m,
+        "e_bar": spec.e_bar_m,
+        "tau_max": spec.network.tau_max_s,
+        "v_L_max": spec.leader_v_max_mps,
+        "v_F_max": spec.follower_v_max_mps,
+        "a_F_max": spec.follower_a_max_mps2,
+        "delta_max": float(spec.network.delta_max),
+    }
+    if spec.method == "proposed":
+        automata = (_follower_proposed(), _leader_proposed(), _channel())
+    else:
+        automata = (_follower_earlier(), _leader_earlier(), _channel())
+    return Network(spec.method, automata, params)

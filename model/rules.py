@@ -1,0 +1,414 @@
+"""What the automaton's named actions and signals do: the method's numeric side.
+
+The automaton (model/protocol.py) says *when* (guards) and *which* (action
+names); this module says *how*, on the simulation's state. Every action reads
+and writes only the `World`; nothing here decides which edge fires.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .channel import Channel, Message
+from .events import Schedule, min_separation, next_event_time, predict_schedule
+from .leader import LeaderMotion
+from .planner import Plan, PlannerLimits, escape_closure_m, plan_emergency, plan_evasive
+from .prediction import AccelBall, PredictionSet, SpeedBall
+from .spec import Spec
+from .trajectory import Piecewise, StraightWithStop, Trajectory
+
+__all__ = ["World", "ACTIONS", "PRE_GUARD_ACTIONS", "receipt_signals", "build_world"]
+
+INF = float("inf")
+
+
+@dataclass
+class FollowerState:
+    nominal: Trajectory
+    plan: Plan
+    executed: Piecewise
+    pset: PredictionSet
+    leader_plan: Trajectory | None = None
+    leader_plan_id: int | None = None
+    schedule: Schedule | None = None
+    schedule_index: int = 0
+    version: int = 0  # bumped whenever the plan or the set changes
+    candidate: Plan | None = None  # return plan evaluated at a receipt
+    last_changed: bool = False
+    mode_history: list[tuple[float, str]] = field(default_factory=list)
+
+
+@dataclass
+class LeaderState:
+    motion: LeaderMotion
+    send_times: list[float] = field(default_factory=list)
+    data_seq: int = 0
+
+
+@dataclass
+class World:
+    spec: Spec
+    limits: PlannerLimits
+    follower: FollowerState
+    leader: LeaderState
+    channel: Channel
+    vars: dict[str, float]
+    in_flight: list[tuple[float, int, Message]] = field(default_factory=list)
+    events: list[dict[str, Any]] = field(default_factory=list)
+    messages_sent: dict[str, int] = field(default_factory=dict)
+    fates: list[tuple[bool, float]] = field(default_factory=list)
+    loss_runs: dict[str, int] = field(default_factory=lambda: {"FL": 0, "LF": 0})
+    max_loss_run: int = 0
+    seq: int = 0
+    current_msg: Message | None = None
+    outbox: list[Message] = field(default_factory=list)
+
+    @property
+    def proposed(self) -> bool:
+        return self.spec.method == "proposed"
+
+    def log(self, t: float, kind: str, **details: Any) -> None:
+        self.events.append({"t": float(t), "kind": kind, **details})
+
+    def threshold_m(self) -> float:
+        return self.spec.s_bar_m + self.spec.e_bar_m
+
+    def retry_period_s(self) -> float:
+        return max(2.0 * self.spec.network.tau_max_s, self.spec.min_event_spacing_s)
+
+
+def _new_set(spec: Spec, centre: np.ndarray, t_s: float, velocity: np.ndarray) -> PredictionSet:
+    if spec.prediction_set == "accel_ball":
+        return AccelBall(centre, t_s, spec.leader_v_max_mps, np.asarray(velocity, float),
+                         float(spec.leader_a_max_mps2))
+    return SpeedBall(np.asarray(centre, float), float(t_s), spec.leader_v_max_mps)
+
+
+def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..., LeaderMotion]
+                ) -> World:
+    nominal = StraightWithStop(np.array(spec.follower_start_m), np.array(spec.follower_destination_m),
+                               spec.follower_cruise_mps, spec.follower_brake_mps2)
+    plan0 = Plan(nominal, "nominal", 0.0, np.nan, (0.0, 0.0, 0.0), 0.0, True)
+    executed = Piecewise(nominal, 0.0)
+    limits = PlannerLimits(
+        v_max_mps=spec.follower_v_max_mps, a_max_mps2=spec.follower_a_max_mps2,
+        a_evasive_mps2=spec.planner.evasive_accel_fraction * spec.follower_a_max_mps2,
+        clearance_required_m=spec.s_bar_m + 2 * spec.e_bar_m, margin_m=spec.planner.clearance_margin_m,
+        grid_dt_s=spec.planner.grid_dt_s, max_offset_m=spec.planner.max_offset_m,
+        horizon_s=spec.horizon_s,
+    )
+    motion = leader_motion_factory(lambda t: executed.position(t))
+    # The leader's start is known to the follower at t = 0 (pre-shared), so the set
+    # is defined from the outset and the first crossing is an ordinary event.
+    pset = _new_set(spec, motion.position(0.0), 0.0, motion.velocity(0.0))
+    fs = FollowerState(nominal, plan0, executed, pset, mode_history=[(0.0, "init")])
+    variables = {
+        "t_k": INF, "t_ck": -INF, "t_req": 0.0, "t_sample": 0.0, "t_retry": INF, "t_poll": INF,
+        "t_rejoin": INF, "awaiting": 0.0, "has_plan": 0.0, "t_send": INF, "t_ack": INF,
+        "t_deliver": INF, "t_e0": -INF, "dt_min": spec.min_event_spacing_s, "s_bar": spec.s_bar_m, "e_bar": spec.e_bar_m,
+        "tau_max": spec.network.tau_max_s,
+        "lead": (2 * spec.network.tau_max_s if spec.method == "proposed" else 0.0)
+        + spec.min_event_spacing_s,
+    }
+    return World(spec, limits, fs, LeaderState(motion), channel, variables)
+
+
+# --------------------------------------------------------------------------- messages
+
+def send(w: World, t: float, kind: str, *, retransmission: bool = False,
+         estimate: bool = True, **payload: Any) -> Message:
+    direction = "LF" if kind == "data" else "FL"
+    w.seq += 1
+    msg = Message(kind, direction, t, w.seq, estimate, retransmission, payload)
+    w.outbox.append(msg)
+    return msg
+
+
+def draw_fate(w: World, t: float) -> None:
+    """Channel 'accept': give each queued message its delay and fate."""
+    import heapq
+
+    while w.outbox:
+        msg = w.outbox.pop(0)
+        fate = w.channel.fate(msg)
+        w.fates.append((fate.delivered, fate.delay_s))
+        w.messages_sent[msg.kind] = w.messages_sent.get(msg.kind, 0) + 1
+        w.log(t, "send", message=msg.kind, seq=msg.seq, direction=msg.direction,
+              retransmission=msg.retransmission, delay_s=fate.delay_s)
+        if msg.retransmission:
+            w.log(t, "retransmit", message=msg.kind, seq=msg.seq)
+        if fate.delivered:
+            w.loss_runs[msg.direction] = 0
+            heapq.heappush(w.in_flight, (t + fate.delay_s, msg.seq, msg))
+        else:
+            w.loss_runs[msg.direction] += 1
+            w.max_loss_run = max(w.max_loss_run, w.loss_runs[msg.direction])
+            w.log(t, "loss", message=msg.kind, seq=msg.seq, direction=msg.direction)
+    w.vars["t_deliver"] = w.in_flight[0][0] if w.in_flight else INF
+
+
+def pop_delivery(w: World, t: float) -> Message:
+    import heapq
+
+    _, _, msg = heapq.heappop(w.in_flight)
+    w.vars["t_deliver"] = w.in_flight[0][0] if w.in_flight else INF
+    w.log(t, "receive", message=msg.kind, seq=msg.seq, direction=msg.direction,
+          sent_s=msg.sent_s)
+    return msg
+
+
+# --------------------------------------------------------------------------- follower
+
+def _install(w: World, t: float, plan: Plan) -> None:
+    f = w.follower
+    f.plan = plan
+    f.executed.append(t, plan.trajectory)
+    f.version += 1
+    w.vars["t_rejoin"] = plan.rejoin_time_s if plan.kind != "emergency" else INF
+
+
+def _current_schedule_payload(w: World) -> list[float]:
+    s = w.follower.schedule
+    if s is None or not w.proposed:
+        return []
+    return list(s.send_times_s[w.follower.schedule_index + 1:])
+
+
+def a_send_request(w: World, t: float) -> None:
+    send(w, t, "request", schedule=_current_schedule_payload(w))
+    w.vars["awaiting"] = 1.0
+    w.vars["t_req"] = INF
+    w.vars["t_retry"] = t + w.retry_period_s() if w.proposed else INF
+
+
+def a_resend_request(w: World, t: float) -> None:
+    send(w, t, "request", retransmission=True, schedule=_current_schedule_payload(w))
+    w.vars["t_retry"] = t + w.retry_period_s()
+
+
+def a_poll(w: World, t: float) -> None:
+    send(w, t, "request", schedule=[])
+    w.vars["awaiting"] = 1.0
+    w.vars["t_poll"] = t + max(w.spec.planner.emergency_poll_s, w.retry_period_s())
+    w.vars["t_retry"] = INF
+
+
+def a_take_data(w: World, t: float) -> None:
+    """Apply received leader data (runs before the guards are evaluated)."""
+    f, msg, spec = w.follower, w.current_msg, w.spec
+    assert msg is not None
+    p = msg.payload
+    stamp = msg.sent_s if w.proposed else t  # earlier method: data describe the receipt time
+    changed = False
+    if stamp >= w.vars["t_sample"] or f.leader_plan is None:
+        expected = f.leader_plan.position(stamp) if f.leader_plan is not None else None
+        changed = (
+            f.leader_plan is None
+            or p["plan_id"] != f.leader_plan_id
+            or float(np.linalg.norm(p["position"] - expected)) > spec.deviation_tolerance_m
+        )
+        f.pset = _new_set(spec, p["position"], stamp, p["velocity"])
+        f.leader_plan, f.leader_plan_id = p["plan"], p["plan_id"]
+        w.vars["t_sample"] = stamp
+        f.version += 1
+    f.last_changed = changed
+    w.vars["has_plan"] = 1.0
+    w.vars["awaiting"] = 0.0
+    w.vars["t_retry"] = INF
+
+
+def receipt_signals(w: World, t: float, location: str) -> dict[str, float]:
+    """d_now (7), d_plan (6), changed, and the candidate plan's d_best and t_free.
+
+    The candidate evasive plan is computed only where a guard needs it (a conflict
+    after a change, or any data while escaping) and kept for the edge that installs it.
+    """
+    f, spec = w.follower, w.spec
+    d_now = float(f.pset.distance(f.executed.position(np.array([t])), np.array([t]))[0])
+    d_plan, _ = min_separation(f.plan.trajectory, f.leader_plan, t, spec.horizon_s, dt_s=5e-3)
+    sig = {"d_now": d_now, "d_plan": d_plan, "changed": 1.0 if f.last_changed else 0.0,
+           "t_free": -INF, "d_best": -INF}
+    f.candidate = None
+    conflict = f.last_changed and d_plan <= spec.s_bar_m + 2 * spec.e_bar_m
+    if location == "emergency" or conflict:
+        cand = plan_evasive(t, f.plan.trajectory, f.nominal, f.leader_plan, w.limits)
+        f.candidate = cand
+        sig["d_best"] = cand.min_clearance_m if cand.feasible else -INF
+        tc = next_event_time(cand.trajectory, f.pset, w.threshold_m(), t, spec.horizon_s,
+                             spec.follower_v_max_mps)
+        sig["t_free"] = (tc - t) if tc is not None else INF
+    return sig
+
+
+def a_plan_evasive(w: World, t: float) -> None:
+    f = w.follower
+    plan = f.candidate or plan_evasive(t, f.plan.trajectory, f.nominal, f.leader_plan, w.limits)
+    f.candidate = None
+    _install(w, t, plan)
+    w.log(t, "plan", plan=plan.kind, offset_m=list(plan.offset_m), blend_s=plan.blend_s,
+          min_clearance_m=plan.min_clearance_m, feasible=plan.feasible,
+          rejoin_s=plan.rejoin_time_s)
+
+
+def a_plan_return(w: World, t: float) -> None:
+    f = w.follower
+    assert f.candidate is not None
+    _install(w, t, f.candidate)
+    w.log(t, "plan", plan=f.candidate.kind, offset_m=list(f.candidate.offset_m),
+          blend_s=f.candidate.blend_s, min_clearance_m=f.candidate.min_clearance_m,
+          feasible=f.candidate.feasible, rejoin_s=f.candidate.rejoin_time_s)
+    f.candidate = None
+
+
+def a_plan_emergency(w: World, t: float) -> None:
+    f = w.follower
+    spec = w.spec
+    closure = escape_closure_m(spec.leader_v_max_mps, spec.follower_v_max_mps,
+                               spec.follower_a_max_mps2) + spec.tracking_error_bound_m
+    plan = plan_emergency(t, f.plan.trajectory, f.pset, w.limits, s_bar_m=spec.s_bar_m,
+                          closure_m=closure, leader_plan=f.leader_plan, nominal=f.nominal)
+    _install(w, t, plan)
+    f.schedule = None
+    w.vars.update(t_k=INF, t_ck=-INF, t_req=INF)
+    w.vars["t_poll"] = t + max(w.spec.planner.emergency_poll_s, w.retry_period_s())
+    d = plan.trajectory.v1_mps / np.linalg.norm(plan.trajectory.v1_mps)  # type: ignore[attr-defined]
+    w.log(t, "plan", plan="emergency", direction=[float(x) for x in d],
+          d_L_m=w.spec.leader_v_max_mps * 2 * w.spec.network.tau_max_s * max(w.spec.network.delta_max, 1))
+
+
+def a_replan_emergency(w: World, t: float) -> None:
+    """Re-aim the escape with fresh data; plan_emergency keeps it inside the safe cone."""
+    if w.follower.last_changed:
+        poll = w.vars["t_poll"]
+        a_plan_emergency(w, t)
+        w.vars["t_poll"] = poll
+
+
+def a_nack(w: World, t: float) -> None:
+    send(w, t, "nack")
+
+
+def a_schedule(w: World, t: float) -> None:
+    """Predict all future event times (2), (4), (5) and arm the request timer."""
+    f, spec = w.follower, w.spec
+    sched = predict_schedule(
+        f.plan.trajectory, f.leader_plan, f.pset, threshold_m=w.threshold_m(), t_now_s=t,
+        t_until_s=spec.horizon_s, v_leader_max_mps=spec.leader_v_max_mps,
+        v_follower_max_mps=spec.follower_v_max_mps, tau_max_s=spec.network.tau_max_s,
+        deviation_tolerance_m=spec.deviation_tolerance_m, min_spacing_s=spec.min_event_spacing_s,
+    )
+    f.schedule, f.schedule_index = sched, 0
+    w.vars["t_poll"] = INF
+    if len(sched):
+        w.vars.update(t_k=sched.event_times_s[0], t_ck=sched.send_times_s[0],
+                      t_req=max(t, sched.send_times_s[0]))
+    else:
+        w.vars.update(t_k=INF, t_ck=-INF, t_req=INF)
+    w.log(t, "schedule", event_times_s=list(sched.event_times_s),
+          send_times_s=list(sched.send_times_s), infeasible=list(sched.infeasible))
+
+
+def a_schedule_if_changed(w: World, t: float) -> None:
+    if w.follower.last_changed or w.follower.schedule is None:
+        a_schedule(w, t)
+
+
+def a_acknowledge(w: World, t: float) -> None:
+    msg = w.current_msg
+    if msg is not None and not msg.payload.get("reply", False):
+        send(w, t, "ack", estimate=False, ack_seq=msg.seq)
+
+
+def a_advance_event(w: World, t: float) -> None:
+    f = w.follower
+    w.log(t, "e0", t_k=w.vars["t_k"], data_available=w.vars["t_sample"] >= w.vars["t_ck"],
+          sample_s=w.vars["t_sample"])
+    if f.schedule is None:
+        w.vars.update(t_k=INF, t_ck=-INF)
+        return
+    f.schedule_index += 1
+    i = f.schedule_index
+    if i < len(f.schedule):
+        w.vars.update(t_k=f.schedule.event_times_s[i], t_ck=f.schedule.send_times_s[i])
+    else:
+        w.vars.update(t_k=INF, t_ck=-INF)
+
+
+def a_assume_on_track(w: World, t: float) -> None:
+    """Earlier method: at an event the data are taken to be there and on the plan."""
+    f = w.follower
+    if f.leader_plan is not None:
+        f.pset = _new_set(w.spec, f.leader_plan.position(t), t, f.leader_plan.velocity(t))
+        f.version += 1
+    w.log(t, "e0", t_k=t, data_available=False, assumed=True)
+
+
+# --------------------------------------------------------------------------- leader
+
+def a_store_schedule(w: World, t: float) -> None:
+    msg = w.current_msg
+    times = [x for x in msg.payload.get("schedule", []) if x > t] if msg else []
+    if msg is not None and msg.payload.get("schedule"):
+        w.leader.send_times = sorted(times)
+        w.vars["t_send"] = w.leader.send_times[0] if w.leader.send_times else INF
+
+
+def _data(w: World, t: float, *, reply: bool, retransmission: bool) -> None:
+    m = w.leader.motion
+    plan_id, plan = m.communicated(t)
+    w.leader.data_seq += 1
+    send(w, t, "data", retransmission=retransmission, position=m.position(t),
+         velocity=m.velocity(t), plan=plan, plan_id=plan_id, reply=reply)
+
+
+def a_send_data(w: World, t: float) -> None:
+    reply = w.current_msg is not None and w.current_msg.kind in ("request", "nack")
+    _data(w, t, reply=reply, retransmission=False)
+
+
+def a_resend_data(w: World, t: float) -> None:
+    _data(w, t, reply=False, retransmission=True)
+
+
+def a_advance_send(w: World, t: float) -> None:
+    times = [x for x in w.leader.send_times if x > t + 1e-12]
+    w.leader.send_times = times
+    w.vars["t_send"] = times[0] if times else INF
+
+
+def a_take_ack(w: World, t: float) -> None:
+    w.vars["t_ack"] = INF
+
+
+def a_deliver_next(w: World, t: float) -> None:
+    """Handled by the simulator (it routes the message to its receiver)."""
+
+
+ACTIONS: dict[str, Callable[[World, float], None]] = {
+    "send_request": a_send_request,
+    "resend_request": a_resend_request,
+    "poll": a_poll,
+    "take_data": a_take_data,
+    "plan_evasive": a_plan_evasive,
+    "plan_return": a_plan_return,
+    "plan_emergency": a_plan_emergency,
+    "nack": a_nack,
+    "replan_emergency": a_replan_emergency,
+    "schedule": a_schedule,
+    "schedule_if_changed": a_schedule_if_changed,
+    "acknowledge": a_acknowledge,
+    "advance_event": a_advance_event,
+    "assume_on_track": a_assume_on_track,
+    "store_schedule": a_store_schedule,
+    "send_data": a_send_data,
+    "resend_data": a_resend_data,
+    "advance_send": a_advance_send,
+    "take_ack": a_take_ack,
+    "draw_fate": draw_fate,
+    "deliver_next": a_deliver_next,
+}
+PRE_GUARD_ACTIONS = frozenset({"take_data"})

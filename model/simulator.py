@@ -1,0 +1,281 @@
+"""Execute an automaton network: exact event times, flows in closed form.
+
+Between discrete transitions every flow is a closed-form curve, so the simulator
+jumps from one enabling instant to the next. For each time-triggered edge the
+guard (a conjunction of atoms) is split once into static atoms (no t), timer atoms
+(t >= X or t <= X, solved exactly) and at most one signal atom (f_k <= c, located
+by the certified crossing search of model/events.py). Message edges fire on
+delivery; among simultaneous edges the lowest priority number wins. Edges are
+urgent: an edge fires at the first instant its guard holds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import sympy as sp
+
+from .automaton import Automaton, Edge, Network, sym
+from .channel import Channel, SpecChannel
+from .events import first_crossing
+from .leader import LeaderMotion, leader_from_spec
+from .protocol import FOLLOWER, LEADER, build_network
+from .rules import (
+    ACTIONS,
+    PRE_GUARD_ACTIONS,
+    World,
+    build_world,
+    draw_fate,
+    pop_delivery,
+    receipt_signals,
+)
+from .spec import Spec
+
+__all__ = ["Simulator", "SimulationRun", "simulate", "SimulationError"]
+
+INF = float("inf")
+_T, _F = sym("t"), sym("f_k")
+_MAX_FIRINGS_AT_ONE_INSTANT = 500
+
+
+class SimulationError(RuntimeError):
+    pass
+
+
+def _fn(expr: sp.Basic) -> tuple[Callable[..., Any], tuple[str, ...]]:
+    names = tuple(sorted(s.name for s in expr.free_symbols))
+    f = sp.lambdify([sym(n) for n in names], expr, modules="math")
+    return f, names
+
+
+class _Guard:
+    """A guard split into static, timer and signal atoms (see module docstring)."""
+
+    def __init__(self, expr: sp.Basic) -> None:
+        self.expr = expr
+        self.full, self.full_names = _fn(expr)
+        self.static: list[tuple[Callable[..., Any], tuple[str, ...]]] = []
+        self.lower: list[tuple[Callable[..., Any], tuple[str, ...]]] = []
+        self.upper: list[tuple[Callable[..., Any], tuple[str, ...]]] = []
+        self.signal: tuple[Callable[..., Any], tuple[str, ...]] | None = None
+        self.timed_ok = True
+        for atom in sp.And.make_args(expr) if expr != sp.true else ():
+            free = atom.free_symbols
+            if _F in free:
+                if not isinstance(atom, sp.core.relational.LessThan) or (atom.lhs != _F) or \
+                        (_T in atom.rhs.free_symbols) or (_F in atom.rhs.free_symbols):
+                    self.timed_ok = False
+                    continue
+                self.signal = _fn(atom.rhs)
+            elif _T in free:
+                rel = atom
+                if not isinstance(rel, sp.core.relational.GreaterThan | sp.core.relational.LessThan):
+                    self.timed_ok = False
+                    continue
+                diff = sp.expand(rel.lhs - rel.rhs)  # atom is diff >= 0 or diff <= 0
+                a = diff.coeff(_T)
+                rest = sp.simplify(diff - a * _T)
+                if a not in (1, -1) or _T in rest.free_symbols:
+                    self.timed_ok = False
+                    continue
+                bound = _fn(-rest / a)
+                ge = isinstance(rel, sp.core.relational.GreaterThan)
+                (self.lower if (ge == (a > 0)) else self.upper).append(bound)
+            else:
+                self.static.append(_fn(atom))
+
+    @staticmethod
+    def _call(fn: tuple[Callable[..., Any], tuple[str, ...]], values: dict[str, float]) -> Any:
+        f, names = fn
+        return f(*(values[n] for n in names))
+
+    def holds(self, values: dict[str, float]) -> bool:
+        return bool(self._call((self.full, self.full_names), values))
+
+
+@dataclass
+class SimulationRun:
+    spec: Spec
+    network: Network
+    world: World
+    locations: dict[str, str]
+
+    @property
+    def events(self) -> list[dict[str, Any]]:
+        return self.world.events
+
+    @property
+    def follower_reference(self):
+        return self.world.follower.executed
+
+    @property
+    def leader(self) -> LeaderMotion:
+        return self.world.leader.motion
+
+    @property
+    def mode_history(self) -> list[tuple[float, str]]:
+        return self.world.follower.mode_history
+
+
+class Simulator:
+    """Runs one spec's automaton network with a channel (the spec's, unless given)."""
+
+    def __init__(self, spec: Spec, channel: Channel | None = None,
+                 leader_factory: Callable[[Callable[[float], np.ndarray]], LeaderMotion] | None = None,
+                 network: Network | None = None) -> None:
+        self.spec = spec
+        self.network = network or build_network(spec)
+        factory = leader_factory or (lambda fpos: leader_from_spec(spec, fpos))
+        self.world = build_world(spec, channel or SpecChannel(spec.network), factory)
+        self.loc = {a.name: a.initial for a in self.network.automata}
+        self._guards: dict[int, _Guard] = {}
+        self._crossing_cache: dict[tuple[int, int], tuple[float, float]] = {}
+        for a in self.network.automata:
+            for e in a.edges:
+                g = _Guard(e.guard)
+                if e.trigger is None and not g.timed_ok:
+                    raise SimulationError(f"{a.name}: edge {e.label!r} has a guard the simulator "
+                                          f"cannot time: {e.guard}")
+                self._guards[id(e)] = g
+
+    # ---------------------------------------------------------------- guards
+    def _values(self, t: float, extra: dict[str, float] | None = None) -> dict[str, float]:
+        v = dict(self.world.vars)
+        v["t"] = t
+        if extra:
+            v.update(extra)
+        return v
+
+    def _f_k(self, ts: np.ndarray) -> np.ndarray:
+        f = self.world.follower
+        return f.pset.distance(f.plan.trajectory.position(ts), ts) - self.world.threshold_m()
+
+    def _earliest(self, e: Edge, t: float) -> float:
+        g = self._guards[id(e)]
+        vals = self._values(t)
+        for atom in g.static:
+            if not g._call(atom, vals):
+                return INF
+        lo = t
+        for b in g.lower:
+            lo = max(lo, float(g._call(b, vals)))
+        if lo == INF:
+            return INF
+        for b in g.upper:
+            if lo > float(g._call(b, vals)):
+                return INF
+        if g.signal is not None:
+            c = float(g._call(g.signal, vals))
+            lo = self._crossing(e, lo, c)
+            for b in g.upper:
+                if lo > float(g._call(b, vals)):
+                    return INF
+        return lo
+
+    def _crossing(self, e: Edge, lo: float, c: float) -> float:
+        f = self.world.follower
+        key = (id(e), f.version)
+        hit = self._crossing_cache.get(key)
+        if hit is not None and hit[0] <= lo <= hit[1]:
+            return hit[1]
+        spec = self.spec
+        lip = spec.follower_v_max_mps + f.pset.growth_rate_bound(spec.horizon_s)
+        tc = first_crossing(lambda ts: self._f_k(ts) - c, lip, lo, spec.horizon_s)
+        res = INF if tc is None else tc
+        self._crossing_cache[key] = (lo, res)
+        return res
+
+    # ---------------------------------------------------------------- firing
+    def _set_location(self, a: Automaton, target: str, t: float) -> None:
+        if self.loc[a.name] != target:
+            self.loc[a.name] = target
+            if a.name == FOLLOWER:
+                self.world.follower.mode_history.append((t, target))
+
+    def _fire(self, a: Automaton, e: Edge, t: float, pre_done: bool = False) -> None:
+        w = self.world
+        src = self.loc[a.name]
+        vals = self._values(t)
+        new_vals = {var: float(expr.subs({sym(k): v for k, v in vals.items()
+                                          if sym(k) in expr.free_symbols}))
+                    for var, expr in e.resets}
+        for name in e.actions:
+            if pre_done and name in PRE_GUARD_ACTIONS:
+                continue
+            ACTIONS[name](w, t)
+        w.vars.update(new_vals)
+        if e.label in ("e1", "e2", "rejoin"):
+            w.log(t, e.label, automaton=a.name, source=src, target=e.target, rule=e.paper)
+        self._set_location(a, e.target, t)
+        if w.outbox:
+            draw_fate(w, t)
+
+    def _deliver(self, t: float) -> None:
+        w = self.world
+        msg = pop_delivery(w, t)
+        receiver = self.network.automaton(FOLLOWER if msg.direction == "LF" else LEADER)
+        loc = self.loc[receiver.name]
+        edges = sorted((e for e in receiver.edges_from(loc) if e.trigger == "?" + msg.kind),
+                       key=lambda e: e.priority)
+        if not edges:
+            w.log(t, "ignored", message=msg.kind, seq=msg.seq, location=loc)
+            return
+        w.current_msg = msg
+        pre = [n for n in edges[0].actions if n in PRE_GUARD_ACTIONS]
+        for name in pre:
+            ACTIONS[name](w, t)
+        extra: dict[str, float] = {}
+        if any(self._guards[id(e)].full_names and set(self._guards[id(e)].full_names)
+               & {"d_now", "d_plan", "changed", "t_free", "d_best"} for e in edges):
+            extra = receipt_signals(w, t, loc)
+        vals = self._values(t, extra)
+        if extra:
+            w.log(t, "check", location=loc, **{k: (None if abs(v) == INF else v)
+                                                for k, v in extra.items()})
+        for e in edges:
+            if self._guards[id(e)].holds(vals):
+                self._fire(receiver, e, t, pre_done=bool(pre))
+                break
+        else:
+            w.log(t, "ignored", message=msg.kind, seq=msg.seq, location=loc)
+        w.current_msg = None
+
+    def run(self) -> SimulationRun:
+        w, spec = self.world, self.spec
+        t = 0.0
+        same_instant, last_t = 0, -1.0
+        channel_name = self.network.automata[-1].name
+        while True:
+            best: tuple[float, int, int, Edge, Automaton] | None = None
+            for order, a in enumerate(self.network.automata):
+                for e in a.edges_from(self.loc[a.name]):
+                    if e.trigger is not None:
+                        continue
+                    te = self._earliest(e, t)
+                    if te == INF:
+                        continue
+                    key = (te, e.priority, order)
+                    if best is None or key < best[:3]:
+                        best = (te, e.priority, order, e, a)
+            if best is None or best[0] > spec.horizon_s:
+                break
+            t = best[0]
+            same_instant = same_instant + 1 if t == last_t else 0
+            last_t = t
+            if same_instant > _MAX_FIRINGS_AT_ONE_INSTANT:
+                raise SimulationError(f"more than {_MAX_FIRINGS_AT_ONE_INSTANT} transitions at "
+                                      f"t = {t:.9f} s (Zeno behaviour); last edge {best[3].label}")
+            e, a = best[3], best[4]
+            if a.name == channel_name and e.label == "deliver":
+                self._deliver(t)
+            else:
+                self._fire(a, e, t)
+        w.log(spec.horizon_s, "end")
+        return SimulationRun(spec, self.network, w, dict(self.loc))
+
+
+def simulate(spec: Spec, channel: Channel | None = None) -> SimulationRun:
+    return Simulator(spec, channel).run()

@@ -1,0 +1,334 @@
+"""Closed-form trajectories (ENU, metres, seconds) with exact derivatives.
+
+Every flow in the automaton is one of these objects, so the simulator never
+integrates a reference numerically and guards can be evaluated at any instant.
+All curves built by the planner are C^4 (the quadrotor is differentially flat
+with relative degree 4, so snap must be continuous); they are assembled from the
+9th-order smoothstep, whose first four derivatives vanish at both ends.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from math import comb
+
+import numpy as np
+from numpy.polynomial import Polynomial
+
+__all__ = [
+    "Trajectory",
+    "Hold",
+    "Polyline",
+    "StraightWithStop",
+    "OffsetBump",
+    "Blend",
+    "Flee",
+    "Piecewise",
+    "smoothstep",
+    "smooth_ramp",
+    "SMOOTHSTEP_MAX_D1",
+    "SMOOTHSTEP_MAX_D2",
+]
+
+# 9th-order smoothstep S(s) = 126 s^5 - 420 s^6 + 540 s^7 - 315 s^8 + 70 s^9:
+# S(0)=0, S(1)=1, S^(j)(0)=S^(j)(1)=0 for j=1..4.
+_S = Polynomial([0, 0, 0, 0, 0, 126, -420, 540, -315, 70])
+_S_DERIVS = [_S] + [_S.deriv(k) for k in range(1, 6)]
+_S_INT = _S.integ()  # antiderivative with value 0 at s=0; _S_INT(1) == 1/2
+
+SMOOTHSTEP_MAX_D1 = float(_S.deriv(1)(0.5))  # 315/128 ~ 2.4609
+_grid = np.linspace(0.0, 1.0, 20001)
+SMOOTHSTEP_MAX_D2 = float(np.max(np.abs(_S.deriv(2)(_grid))))  # ~ 7.61
+
+
+def smoothstep(s: np.ndarray, order: int = 0) -> np.ndarray:
+    """C^4 step from 0 to 1 on s in [0, 1] (clamped outside), or its derivative."""
+    s = np.asarray(s, dtype=float)
+    inside = (s > 0.0) & (s < 1.0)
+    if order == 0:
+        out = np.where(s >= 1.0, 1.0, 0.0)
+    else:
+        out = np.zeros_like(s)
+    if order < len(_S_DERIVS):
+        out = np.where(inside, _S_DERIVS[order](np.clip(s, 0.0, 1.0)), out)
+    return out
+
+
+def smoothstep_integral(s: np.ndarray) -> np.ndarray:
+    """Integral of the clamped smoothstep from 0 to s (s - 1/2 beyond 1)."""
+    s = np.asarray(s, dtype=float)
+    return np.where(s <= 0.0, 0.0, np.where(s >= 1.0, s - 0.5, _S_INT(np.clip(s, 0.0, 1.0))))
+
+
+class Trajectory(ABC):
+    """A reference curve p(t) in ENU metres; derivative(t, k) is d^k p / dt^k."""
+
+    @abstractmethod
+    def _derivative(self, t: np.ndarray, order: int) -> np.ndarray:
+        """t is a 1-D array; return shape (len(t), 3)."""
+
+    def derivative(self, t: float | np.ndarray, order: int = 0) -> np.ndarray:
+        arr = np.atleast_1d(np.asarray(t, dtype=float))
+        out = self._derivative(arr, order)
+        return out[0] if np.ndim(t) == 0 else out
+
+    def position(self, t: float | np.ndarray) -> np.ndarray:
+        return self.derivative(t, 0)
+
+    def velocity(self, t: float | np.ndarray) -> np.ndarray:
+        return self.derivative(t, 1)
+
+    def acceleration(self, t: float | np.ndarray) -> np.ndarray:
+        return self.derivative(t, 2)
+
+
+@dataclass(frozen=True, eq=False)
+class Hold(Trajectory):
+    """Stand still at a point (a destination reached)."""
+
+    point: np.ndarray
+
+    def _derivative(self, t: np.ndarray, order: int) -> np.ndarray:
+        base = np.asarray(self.point, dtype=float) if order == 0 else np.zeros(3)
+        return np.broadcast_to(base, (len(t), 3)).copy()
+
+
+@dataclass(frozen=True, eq=False)
+class Polyline(Trajectory):
+    """Constant speed along straight segments from t0, holding at the last point.
+
+    Used for the leader, whose only modelled property is its speed bound
+    (Assumption 1); corners are therefore allowed. Before t0 the first segment is
+    extrapolated backwards, which keeps the curve defined for the prediction set.
+    """
+
+    points: np.ndarray  # (m, 3)
+    speed_mps: float
+    t0_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        pts = np.asarray(self.points, dtype=float).reshape(-1, 3)
+        object.__setattr__(self, "points", pts)
+        seg = np.diff(pts, axis=0)
+        lengths = np.linalg.norm(seg, axis=1)
+        times = np.concatenate([[0.0], np.cumsum(lengths)]) / max(self.speed_mps, 1e-12)
+        object.__setattr__(self, "_times", self.t0_s + times)
+        dirs = np.divide(seg, lengths[:, None], out=np.zeros_like(seg), where=lengths[:, None] > 0)
+        object.__setattr__(self, "_dirs", dirs)
+
+    def _derivative(self, t: np.ndarray, order: int) -> np.ndarray:
+        times = self._times  # type: ignore[attr-defined]
+        dirs = self._dirs  # type: ignore[attr-defined]
+        if len(dirs) == 0:
+            return Hold(self.points[0])._derivative(t, order)
+        idx = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(dirs) - 1)
+        done = t >= times[-1]
+        if order == 0:
+            pos = self.points[idx] + dirs[idx] * (self.speed_mps * (t - times[idx]))[:, None]
+            pos[done] = self.points[-1]
+            return pos
+        if order == 1:
+            vel = dirs[idx] * self.speed_mps
+            vel[done] = 0.0
+            return vel
+        return np.zeros((len(t), 3))
+
+
+@dataclass(frozen=True, eq=False)
+class StraightWithStop(Trajectory):
+    """Cruise from start towards destination and stop there with a C^4 braking ramp.
+
+    The vehicle is moving at cruise speed at t0 (as in the paper's Section 6).
+    The braking ramp lasts T = v * S'_max / a_brake so that |accel| <= a_brake.
+    """
+
+    start_m: np.ndarray
+    destination_m: np.ndarray
+    speed_mps: float
+    brake_accel_mps2: float
+    t0_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        start = np.asarray(self.start_m, dtype=float)
+        dest = np.asarray(self.destination_m, dtype=float)
+        object.__setattr__(self, "start_m", start)
+        object.__setattr__(self, "destination_m", dest)
+        delta = dest - start
+        dist = float(np.linalg.norm(delta))
+        direction = delta / dist if dist > 0 else np.zeros(3)
+        brake = self.speed_mps * SMOOTHSTEP_MAX_D1 / self.brake_accel_mps2
+        # Distance covered while braking is v*T/2; start braking so we stop at dest.
+        t_brake = self.t0_s + max(dist / self.speed_mps - brake / 2.0, 0.0) if dist > 0 else self.t0_s
+        object.__setattr__(self, "_dir", direction)
+        object.__setattr__(self, "_brake_s", brake)
+        object.__setattr__(self, "_t_brake", t_brake)
+        object.__setattr__(self, "_dist", dist)
+
+    @property
+    def arrival_time_s(self) -> float:
+        return self._t_brake + self._brake_s  # type: ignore[attr-defined]
+
+    def _arc(self, t: np.ndarray, order: int) -> np.ndarray:
+        """Arc length along the line and its time derivatives."""
+        tb, T, v = self._t_brake, self._brake_s, self.speed_mps  # type: ignore[attr-defined]
+        s = (t - tb) / T
+        if order == 0:
+            before = v * (t - self.t0_s)
+            after = v * (tb - self.t0_s) + v * T * (s - smoothstep_integral(s))
+            arc = np.where(t < tb, before, after)
+            return np.minimum(arc, self._dist)  # type: ignore[attr-defined]
+        if order == 1:
+            return v * (1.0 - smoothstep(s, 0))
+        return -v * smoothstep(s, order - 1) / T ** (order - 1)
+
+    def _derivative(self, t: np.ndarray, order: int) -> np.ndarray:
+        arc = self._arc(t, order)
+        out = np.outer(arc, self._dir)  # type: ignore[attr-defined]
+        if order == 0:
+            out += self.start_m
+        return out
+
+
+def smooth_ramp(t: np.ndarray, start: np.ndarray, accel_s: np.ndarray, cruise_s: np.ndarray,
+                order: int = 0) -> np.ndarray:
+    """C^4 rise from 0 to 1 on [start, start + accel + cruise] with a speed plateau.
+
+    Its rate is (S(s1) - S(s2)) / cruise with s1 = (t - start)/accel and
+    s2 = s1 - cruise/accel: a smoothed trapezoid, so the average speed of the move is
+    close to its peak 1/cruise (a bare smoothstep averages only 41 % of its peak).
+    Peak rate 1/cruise; peak second derivative S'_max / (accel * cruise).
+    """
+    s1 = (t - start) / accel_s
+    s2 = s1 - cruise_s / accel_s
+    k = accel_s / cruise_s
+    if order == 0:
+        return k * (smoothstep_integral(s1) - smoothstep_integral(s2))
+    return k * (smoothstep(s1, order - 1) - smoothstep(s2, order - 1)) / accel_s**order
+
+
+@dataclass(frozen=True, eq=False)
+class OffsetBump(Trajectory):
+    """base(t) + offset * beta(t): beta rises 0->1 from rise_start, falls 1->0 from fall_start.
+
+    The evasive manoeuvre: a temporary, smooth sideways shift of the nominal path
+    that ends back on it, so the follower returns to its path when the conflict is over.
+    Both edges are smooth_ramp moves with the given acceleration and cruise times.
+    """
+
+    base: Trajectory
+    offset_m: np.ndarray
+    rise_start_s: float
+    fall_start_s: float
+    accel_s: float
+    cruise_s: float
+
+    @property
+    def move_s(self) -> float:
+        return self.accel_s + self.cruise_s
+
+    @property
+    def end_s(self) -> float:
+        return self.fall_start_s + self.move_s
+
+    def beta(self, t: np.ndarray, order: int = 0) -> np.ndarray:
+        up = smooth_ramp(t, self.rise_start_s, self.accel_s, self.cruise_s, order)
+        down = smooth_ramp(t, self.fall_start_s, self.accel_s, self.cruise_s, order)
+        return up - down
+
+    def _derivative(self, t: np.ndarray, order: int) -> np.ndarray:
+        return self.base._derivative(t, order) + np.outer(self.beta(t, order), self.offset_m)
+
+
+@dataclass(frozen=True, eq=False)
+class Blend(Trajectory):
+    """old(t) + S((t - t0)/T) * (new(t) - old(t)): a C^4 hand-over from the current plan.
+
+    Matching the old curve to fourth order at t0 is what lets a replanned
+    trajectory start from the vehicle's present state without a jump in snap.
+    """
+
+    old: Trajectory
+    new: Trajectory
+    t0_s: float
+    duration_s: float
+
+    def _derivative(self, t: np.ndarray, order: int) -> np.ndarray:
+        # Evaluate each side only where it matters, so chains of replans stay cheap.
+        s = (t - self.t0_s) / self.duration_s
+        out = np.empty((len(t), 3))
+        before, after = s <= 0.0, s >= 1.0
+        mid = ~(before | after)
+        if before.any():
+            out[before] = self.old._derivative(t[before], order)
+        if after.any():
+            out[after] = self.new._derivative(t[after], order)
+        if mid.any():
+            tm, sm = t[mid], s[mid]
+            acc = self.old._derivative(tm, order).copy()
+            for j in range(order + 1):
+                sig = smoothstep(sm, j) / self.duration_s**j
+                diff = self.new._derivative(tm, order - j) - self.old._derivative(tm, order - j)
+                acc += comb(order, j) * sig[:, None] * diff
+            out[mid] = acc
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class Flee(Trajectory):
+    """Emergency escape: velocity ramps C^4 from v0 to v1 over T, then stays v1.
+
+    With T = |v1 - v0| * S'_max / a the acceleration never exceeds a, and the
+    speed never exceeds max(|v0|, |v1|) because the velocity is a convex mix.
+    """
+
+    p0_m: np.ndarray
+    v0_mps: np.ndarray
+    v1_mps: np.ndarray
+    t0_s: float
+    ramp_s: float
+
+    def _derivative(self, t: np.ndarray, order: int) -> np.ndarray:
+        dt = t - self.t0_s
+        s = dt / self.ramp_s
+        dv = np.asarray(self.v1_mps) - np.asarray(self.v0_mps)
+        if order == 0:
+            return (
+                self.p0_m
+                + np.outer(dt, self.v0_mps)
+                + np.outer(self.ramp_s * smoothstep_integral(s), dv)
+            )
+        if order == 1:
+            return np.asarray(self.v0_mps) + np.outer(smoothstep(s, 0), dv)
+        return np.outer(smoothstep(s, order - 1) / self.ramp_s ** (order - 1), dv)
+
+    def braking(self, t_s: float, a_max_mps2: float) -> Flee:
+        """The same motion from t_s on, but brought to rest within a_max (C^4 once ramped)."""
+        p, v = self.position(t_s), self.velocity(t_s)
+        ramp = max(float(np.linalg.norm(v)) * SMOOTHSTEP_MAX_D1 / a_max_mps2, 1e-3)
+        return Flee(p, v, np.zeros(3), t_s, ramp)
+
+
+class Piecewise(Trajectory):
+    """The executed reference: a sequence of plans, each valid from its start time."""
+
+    def __init__(self, first: Trajectory, t0_s: float = 0.0) -> None:
+        self.starts: list[float] = [t0_s]
+        self.pieces: list[Trajectory] = [first]
+
+    def append(self, t_start_s: float, piece: Trajectory) -> None:
+        if t_start_s < self.starts[-1]:
+            raise ValueError("pieces must be appended in time order")
+        if t_start_s == self.starts[-1]:
+            self.pieces[-1] = piece
+        else:
+            self.starts.append(t_start_s)
+            self.pieces.append(piece)
+
+    def _derivative(self, t: np.ndarray, order: int) -> np.ndarray:
+        idx = np.clip(np.searchsorted(self.starts, t, side="right") - 1, 0, len(self.pieces) - 1)
+        out = np.empty((len(t), 3))
+        for i in np.unique(idx):
+            mask = idx == i
+            out[mask] = self.pieces[i]._derivative(t[mask], order)
+        return out

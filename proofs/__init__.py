@@ -1,0 +1,1 @@
+"""ebca.proofs: proof obligations from an automaton and a spec, and their solvers."""
