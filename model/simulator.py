@@ -33,6 +33,7 @@ from .rules import (
     receipt_signals,
 )
 from .spec import Spec
+from .vehicle import PointMass
 
 __all__ = ["Simulator", "SimulationRun", "simulate", "SimulationError"]
 
@@ -102,6 +103,7 @@ class SimulationRun:
     network: Network
     world: World
     locations: dict[str, str]
+    vehicle: PointMass
 
     @property
     def events(self) -> list[dict[str, Any]]:
@@ -110,6 +112,11 @@ class SimulationRun:
     @property
     def follower_reference(self):
         return self.world.follower.executed
+
+    @property
+    def follower_actual(self):
+        """What the vehicle really flies (the point mass tracks its reference exactly)."""
+        return self.vehicle.track(self.world.follower.executed)
 
     @property
     def leader(self) -> LeaderMotion:
@@ -274,7 +281,9 @@ class Simulator:
             else:
                 self._fire(a, e, t)
         w.log(spec.horizon_s, "end")
-        return SimulationRun(spec, self.network, w, dict(self.loc))
+        vehicle = PointMass(spec.follower_v_max_mps, spec.follower_a_max_mps2,
+                            spec.tracking_error_bound_m)
+        return SimulationRun(spec, self.network, w, dict(self.loc), vehicle)
 
 
 def simulate(spec: Spec, channel: Channel | None = None) -> SimulationRun:
