@@ -44,6 +44,8 @@ _SYMBOL_DOCS: dict[str, str] = {
     "t_deliver": "next delivery time of a message in the channel, s",
     "t_e0": "time of the last e0 event, s",
     "dt_min": "minimum spacing of events (no Zeno behaviour), s",
+    "t_e1": "time of the last replanning (e1), s",
+    "dt_replan": "minimum spacing of replannings, s",
 }
 SYMBOLS: dict[str, sp.Symbol] = {name: sp.Symbol(name, real=True) for name in _SYMBOL_DOCS}
 

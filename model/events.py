@@ -40,7 +40,7 @@ def first_crossing(
     t1: float,
     *,
     grid: int = 64,
-    resolution_s: float = 1e-7,
+    resolution_s: float = 1e-9,
     xtol_s: float = 1e-12,
 ) -> float | None:
     """First t in [t0, t1] with f(t) <= 0, or None. f takes and returns 1-D arrays."""
@@ -61,10 +61,19 @@ def first_crossing(
         hit = _first_in_cells(f, L, ts, fs, resolution_s)
         if hit is not None:
             lo, flo, hi, fhi = hit
-            if fhi > 0.0:  # unresolvable dip: report its start (conservative)
-                return lo
             if flo <= 0.0:
                 return lo
+            if fhi > 0.0:
+                # A cell too small to certify: just before a true crossing, or a dip no
+                # deeper than L * resolution / 2. Probe ahead for the crossing; else
+                # report the cell's start (conservative: early, never late).
+                probes = hi + resolution_s * np.arange(1, 9)
+                fp = np.asarray(f(probes), dtype=float)
+                neg = np.nonzero(fp <= 0.0)[0]
+                if not neg.size:
+                    return lo
+                j = int(neg[0])
+                lo, hi = (hi if j == 0 else float(probes[j - 1])), float(probes[j])
             return float(brentq(lambda x: float(f(np.array([x]))[0]), lo, hi, xtol=xtol_s))
         a, fa = b, float(fs[-1])
         span = min(max(span * 2.0, fa / L * 4.0), 60.0)

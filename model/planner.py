@@ -32,6 +32,7 @@ from .trajectory import (
     Flee,
     OffsetBump,
     Trajectory,
+    prune,
     smooth_ramp,
     smoothstep,
     smoothstep_integral,
@@ -220,7 +221,7 @@ def _pick(clear: np.ndarray, ok: np.ndarray, effort: np.ndarray, req: float) -> 
     return int(np.argmin(np.where(choose, effort, np.inf)))
 
 
-def plan_evasive(
+def _plan_evasive_from(
     t_now_s: float,
     current: Trajectory,
     nominal: Trajectory,
@@ -234,7 +235,7 @@ def plan_evasive(
     (5 deg, 0.05 m, timings x0.8-1.25) on the planner grid. Among feasible candidates
     the best capped clearance wins, then the least effort (offset and peak accel).
     """
-    if isinstance(current, Flee):
+    if isinstance(current, Flee) or (isinstance(current, Blend) and isinstance(current.old, Flee)):
         # Leaving an escape is still part of the emergency: the full bound applies.
         limits = replace(limits, a_evasive_mps2=limits.a_max_mps2)
     coarse = _Family(t_now_s, current, nominal, leader_plan, limits, max(limits.grid_dt_s, 0.1))
@@ -273,6 +274,31 @@ def plan_evasive(
     j = _pick(c2, ok2, M2 + 0.02 * am2, fine.req)
     return _make_plan(t_now_s, current, nominal, fine, offs2[j], float(acc2[j]), float(cru2[j]),
                       float(bl2[j]), c2[j], ok2[j])
+
+
+def plan_evasive(
+    t_now_s: float,
+    current: Trajectory,
+    nominal: Trajectory,
+    leader_plan: Trajectory,
+    limits: PlannerLimits,
+) -> Plan:
+    """Best smooth evasive plan from the current state (see module docstring).
+
+    From an escape, two hand-overs are tried: from the escape as it runs on, and
+    from the escape brought to rest (a long escape leaves the nominal path so far
+    behind that only the second can rejoin it within v_F,max); the better wins.
+    """
+    current = prune(current, t_now_s)
+    plan = _plan_evasive_from(t_now_s, current, nominal, leader_plan, limits)
+    if isinstance(current, Flee):
+        braked = Blend(current, current.braking(t_now_s, limits.a_max_mps2), t_now_s, 1e-6)
+        alt = _plan_evasive_from(t_now_s, braked, nominal, leader_plan, limits)
+        req = limits.clearance_required_m + limits.margin_m
+        key = lambda p: (p.feasible, min(p.min_clearance_m, req), -p.blend_s)  # noqa: E731
+        if key(alt) > key(plan):
+            plan = alt
+    return plan
 
 
 def _make_plan(t_now: float, current: Trajectory, nominal: Trajectory, fam: _Family,

@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .outputs import Summary, atomic_write  # noqa: E402
+from .outputs import Summary  # noqa: E402
 from .simulator import SimulationRun  # noqa: E402
 
 __all__ = ["write_plots"]

@@ -33,6 +33,7 @@ t_send, t_ack, t_deliver = sym("t_send"), sym("t_ack"), sym("t_deliver")
 awaiting, has_plan = sym("awaiting"), sym("has_plan")
 d_now, d_plan, changed, t_free = sym("d_now"), sym("d_plan"), sym("changed"), sym("t_free")
 t_e0, dt_min, d_best = sym("t_e0"), sym("dt_min"), sym("d_best")
+t_e1, dt_replan = sym("t_e1"), sym("dt_replan")
 
 TRACKING = ("init", "nominal", "evasive")
 
@@ -49,38 +50,43 @@ def _follower_locations() -> tuple[Location, ...]:
     )
 
 
-def _data_edges(sources: tuple[str, ...], proposed: bool) -> list[Edge]:
+def _data_edges(sources: tuple[str, ...], proposed: bool, acks: bool = True) -> list[Edge]:
     """Receipt of leader data in a tracking location: (7) before (6), else accept."""
-    extra = ("acknowledge",) if proposed else ()
+    extra = ("acknowledge",) if proposed and acks else ()
     sched = ("schedule",) if proposed else ()
     sched_changed = ("schedule_if_changed",) if proposed else ()
     edges = []
     conflict = sp.And(changed > 0, d_plan <= s_bar + 2 * e_bar)
+    may_replan = t >= t_e1 + dt_replan  # minimum spacing of replans: no chattering
     for src in sources:
         edges += [
             Edge(src, "emergency", "e2",
-                 sp.Or(d_now <= s_bar + e_bar, sp.And(conflict, d_best <= s_bar + e_bar)), "?data",
+                 sp.Or(d_now <= s_bar + e_bar, sp.And(conflict, d_best <= s_bar + e_bar, may_replan)),
+                 "?data",
                  actions=("take_data", "plan_emergency") + extra, priority=1,
                  paper="eqn (7): collision threatens immediately (or no evasive plan keeps "
                        "s_bar + e_bar)"),
-            Edge(src, "evasive", "e1", sp.And(d_now > s_bar + e_bar, conflict, d_best > s_bar + e_bar),
+            Edge(src, "evasive", "e1",
+                 sp.And(d_now > s_bar + e_bar, conflict, d_best > s_bar + e_bar, may_replan),
                  "?data", actions=("take_data", "plan_evasive") + sched + extra, priority=2,
+                 resets=(("t_e1", t),),
                  paper="eqn (6): future conflict, plan an evasive trajectory"),
             Edge(src, src if src != "init" else "nominal", "data",
-                 sp.And(d_now > s_bar + e_bar, sp.Or(changed <= 0, d_plan > s_bar + 2 * e_bar)),
+                 sp.And(d_now > s_bar + e_bar,
+                        sp.Or(changed <= 0, d_plan > s_bar + 2 * e_bar, sp.Not(may_replan))),
                  "?data", actions=("take_data",) + sched_changed + extra, priority=3,
                  paper="Fig. 7: data received, no conflict"),
         ]
     return edges
 
 
-def _return_edges(proposed: bool) -> list[Edge]:
+def _return_edges(proposed: bool, acks: bool = True) -> list[Edge]:
     sched = ("schedule",) if proposed else ()
-    ack = ("acknowledge",) if proposed else ()
+    ack = ("acknowledge",) if proposed and acks else ()
     return [
         Edge("emergency", "evasive", "e1",
              sp.And(d_now > s_bar + e_bar, t_free >= lead, d_best > s_bar + e_bar), "?data",
-             actions=("take_data", "plan_return") + sched + ack, priority=1,
+             actions=("take_data", "plan_return") + sched + ack, priority=1, resets=(("t_e1", t),),
              paper="5.3: data after the loss, an evasive plan with a timely next event"),
         Edge("emergency", "emergency", "data",
              sp.Or(d_now <= s_bar + e_bar, t_free < lead, d_best <= s_bar + e_bar), "?data",
@@ -91,10 +97,11 @@ def _return_edges(proposed: bool) -> list[Edge]:
     ]
 
 
-def _follower_proposed() -> Automaton:
+def _follower_proposed(acks: bool) -> Automaton:
     edges = [
-        Edge(src, src, "request", t >= t_req, None, actions=("send_request",), sends=("request",),
-             priority=4, paper="eqn (4): request at t_c,1 = t_1 - 2 tau_max, extended request (2)")
+        Edge(src, src, "request", sp.And(t >= t_req, awaiting <= 0), None,
+             actions=("send_request",), sends=("request",),
+             priority=0, paper="eqn (4): request at t_c,1 = t_1 - 2 tau_max, extended request (2)")
         for src in TRACKING
     ]
     edges += [
@@ -119,8 +126,8 @@ def _follower_proposed() -> Automaton:
              paper="5.3: unanswered request sent again after 2 tau_max")
         for src in TRACKING + ("emergency",)
     ]
-    edges += _data_edges(TRACKING, proposed=True)
-    edges += _return_edges(proposed=True)
+    edges += _data_edges(TRACKING, proposed=True, acks=acks)
+    edges += _return_edges(proposed=True, acks=acks)
     edges.append(Edge("evasive", "nominal", "rejoin", t >= t_rejoin, None, priority=9,
                       paper="back on the original path"))
     return Automaton(
@@ -154,36 +161,45 @@ def _follower_earlier() -> Automaton:
     )
 
 
-def _leader_proposed() -> Automaton:
+def _leader_proposed(acks: bool) -> Automaton:
+    """With ACKs (Fig. 7) the leader resends unacknowledged data after 2 tau_max; without
+    (network.recovery = "nack") it resends only when the follower reports missing data."""
+    target = "await_ack" if acks else "idle"
     locs = (
-        Location("idle", "p_L = leader motion (not controlled by ebca)", sp.true, "no data unconfirmed"),
-        Location("await_ack", "p_L = leader motion", t <= t_ack, "data sent, waiting for the ACK"),
+        Location("idle", "p_L = leader motion (not controlled by ebca)", sp.true,
+                 "no data unconfirmed"),
     )
-    edges = (
+    if acks:
+        locs += (Location("await_ack", "p_L = leader motion", t <= t_ack,
+                          "data sent, waiting for the ACK"),)
+    resets = (("t_ack", t + 2 * tau_max),) if acks else ()
+    edges = [
         Edge("idle", "idle", "reply", sp.true, "?request", actions=("store_schedule", "send_data"),
              sends=("data",), priority=1, paper="Fig. 7: answer a request at once"),
-        Edge("await_ack", "await_ack", "reply", sp.true, "?request",
-             actions=("store_schedule", "send_data"), sends=("data",), priority=1,
-             paper="Fig. 7: answer a request at once"),
-        Edge("idle", "await_ack", "send", t >= t_send, None,
-             actions=("send_data", "advance_send"), sends=("data",),
-             resets=(("t_ack", t + 2 * tau_max),), priority=2,
+        Edge("idle", target, "send", t >= t_send, None, actions=("send_data", "advance_send"),
+             sends=("data",), resets=resets, priority=0,
              paper="eqn (5): send on its own at t_c,k = t_k - tau_max"),
-        Edge("await_ack", "await_ack", "send", t >= t_send, None,
-             actions=("send_data", "advance_send"), sends=("data",),
-             resets=(("t_ack", t + 2 * tau_max),), priority=2, paper="eqn (5)"),
-        Edge("await_ack", "idle", "ack", sp.true, "?ack", actions=("take_ack",), priority=1,
-             paper="Fig. 7: acknowledgement received"),
-        Edge("await_ack", "await_ack", "retransmit", t >= t_ack, None,
-             actions=("resend_data",), sends=("data",), resets=(("t_ack", t + 2 * tau_max),),
-             priority=3, paper="5.3: no ACK within 2 tau_max, send again"),
-        Edge("await_ack", "await_ack", "retransmit", sp.true, "?nack", actions=("resend_data",),
-             sends=("data",), resets=(("t_ack", t + 2 * tau_max),), priority=1,
-             paper="Alg. 1 (5): the follower reports missing data"),
-        Edge("idle", "idle", "reply", sp.true, "?nack", actions=("send_data",), sends=("data",),
-             priority=1, paper="Alg. 1 (5)"),
-    )
-    return Automaton(LEADER, locs, edges, "idle", variables=("t_send", "t_ack"),
+        Edge("idle", "idle", "reply", sp.true, "?nack", actions=("resend_data",), sends=("data",),
+             priority=1, paper="Alg. 1 (5): the follower reports missing data"),
+    ]
+    if acks:
+        edges += [
+            Edge("await_ack", "await_ack", "reply", sp.true, "?request",
+                 actions=("store_schedule", "send_data"), sends=("data",), priority=1,
+                 paper="Fig. 7: answer a request at once"),
+            Edge("await_ack", "await_ack", "send", t >= t_send, None,
+                 actions=("send_data", "advance_send"), sends=("data",), resets=resets,
+                 priority=0, paper="eqn (5)"),
+            Edge("await_ack", "idle", "ack", sp.true, "?ack", actions=("take_ack",), priority=1,
+                 paper="Fig. 7: acknowledgement received"),
+            Edge("await_ack", "await_ack", "retransmit", t >= t_ack, None,
+                 actions=("resend_data",), sends=("data",), resets=resets, priority=3,
+                 paper="5.3: no ACK within 2 tau_max, send again"),
+            Edge("await_ack", "await_ack", "retransmit", sp.true, "?nack",
+                 actions=("resend_data",), sends=("data",), resets=resets, priority=1,
+                 paper="Alg. 1 (5): the follower reports missing data"),
+        ]
+    return Automaton(LEADER, locs, tuple(edges), "idle", variables=("t_send", "t_ack"),
                      description="trajectory planning unit T_L: answers and sends data (proposed)")
 
 
@@ -220,8 +236,10 @@ def build_network(spec: Spec) -> Network:
         "a_F_max": spec.follower_a_max_mps2,
         "delta_max": float(spec.network.delta_max),
     }
+    # (recovery mode is structural: it selects edges, it is not a guard parameter)
     if spec.method == "proposed":
-        automata = (_follower_proposed(), _leader_proposed(), _channel())
+        acks = spec.network.recovery == "ack"
+        automata = (_follower_proposed(acks), _leader_proposed(acks), _channel())
     else:
         automata = (_follower_earlier(), _leader_earlier(), _channel())
     return Network(spec.method, automata, params)

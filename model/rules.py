@@ -24,6 +24,8 @@ from .trajectory import Piecewise, StraightWithStop, Trajectory
 __all__ = ["World", "ACTIONS", "PRE_GUARD_ACTIONS", "receipt_signals", "build_world"]
 
 INF = float("inf")
+# A request carries at most this many future times; the schedule is extended when used up.
+SCHEDULE_MAX_EVENTS = 25
 
 
 @dataclass
@@ -40,6 +42,12 @@ class FollowerState:
     candidate: Plan | None = None  # return plan evaluated at a receipt
     last_changed: bool = False
     mode_history: list[tuple[float, str]] = field(default_factory=list)
+    pset_history: list[tuple[float, PredictionSet]] = field(default_factory=list)
+
+    def set_pset(self, t: float, pset: PredictionSet) -> None:
+        self.pset = pset
+        self.pset_history.append((t, pset))
+        self.version += 1
 
 
 @dataclass
@@ -65,6 +73,7 @@ class World:
     max_loss_run: int = 0
     seq: int = 0
     current_msg: Message | None = None
+    last_request_seq: int = -1
     outbox: list[Message] = field(default_factory=list)
 
     @property
@@ -105,11 +114,15 @@ def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..
     # The leader's start is known to the follower at t = 0 (pre-shared), so the set
     # is defined from the outset and the first crossing is an ordinary event.
     pset = _new_set(spec, motion.position(0.0), 0.0, motion.velocity(0.0))
-    fs = FollowerState(nominal, plan0, executed, pset, mode_history=[(0.0, "init")])
+    fs = FollowerState(nominal, plan0, executed, pset, mode_history=[(0.0, "init")],
+                       pset_history=[(0.0, pset)])
     variables = {
         "t_k": INF, "t_ck": -INF, "t_req": 0.0, "t_sample": 0.0, "t_retry": INF, "t_poll": INF,
         "t_rejoin": INF, "awaiting": 0.0, "has_plan": 0.0, "t_send": INF, "t_ack": INF,
-        "t_deliver": INF, "t_e0": -INF, "dt_min": spec.min_event_spacing_s, "s_bar": spec.s_bar_m, "e_bar": spec.e_bar_m,
+        "t_deliver": INF, "t_e0": -INF, "dt_min": spec.min_event_spacing_s,
+        "t_e1": -INF,
+        "dt_replan": max(2 * spec.network.tau_max_s, spec.planner.min_replan_interval_s),
+        "s_bar": spec.s_bar_m, "e_bar": spec.e_bar_m,
         "tau_max": spec.network.tau_max_s,
         "lead": (2 * spec.network.tau_max_s if spec.method == "proposed" else 0.0)
         + spec.min_event_spacing_s,
@@ -157,7 +170,7 @@ def pop_delivery(w: World, t: float) -> Message:
     _, _, msg = heapq.heappop(w.in_flight)
     w.vars["t_deliver"] = w.in_flight[0][0] if w.in_flight else INF
     w.log(t, "receive", message=msg.kind, seq=msg.seq, direction=msg.direction,
-          sent_s=msg.sent_s)
+          sent_s=msg.sent_s, reply_to=msg.payload.get("reply_to"))
     return msg
 
 
@@ -179,19 +192,20 @@ def _current_schedule_payload(w: World) -> list[float]:
 
 
 def a_send_request(w: World, t: float) -> None:
-    send(w, t, "request", schedule=_current_schedule_payload(w))
+    w.last_request_seq = send(w, t, "request", schedule=_current_schedule_payload(w)).seq
     w.vars["awaiting"] = 1.0
     w.vars["t_req"] = INF
     w.vars["t_retry"] = t + w.retry_period_s() if w.proposed else INF
 
 
 def a_resend_request(w: World, t: float) -> None:
-    send(w, t, "request", retransmission=True, schedule=_current_schedule_payload(w))
+    w.last_request_seq = send(w, t, "request", retransmission=True,
+                              schedule=_current_schedule_payload(w)).seq
     w.vars["t_retry"] = t + w.retry_period_s()
 
 
 def a_poll(w: World, t: float) -> None:
-    send(w, t, "request", schedule=[])
+    w.last_request_seq = send(w, t, "request", schedule=[]).seq
     w.vars["awaiting"] = 1.0
     w.vars["t_poll"] = t + max(w.spec.planner.emergency_poll_s, w.retry_period_s())
     w.vars["t_retry"] = INF
@@ -211,14 +225,14 @@ def a_take_data(w: World, t: float) -> None:
             or p["plan_id"] != f.leader_plan_id
             or float(np.linalg.norm(p["position"] - expected)) > spec.deviation_tolerance_m
         )
-        f.pset = _new_set(spec, p["position"], stamp, p["velocity"])
+        f.set_pset(t, _new_set(spec, p["position"], stamp, p["velocity"]))
         f.leader_plan, f.leader_plan_id = p["plan"], p["plan_id"]
         w.vars["t_sample"] = stamp
-        f.version += 1
     f.last_changed = changed
     w.vars["has_plan"] = 1.0
-    w.vars["awaiting"] = 0.0
-    w.vars["t_retry"] = INF
+    if p.get("reply_to") == w.last_request_seq:  # the outstanding request is answered
+        w.vars["awaiting"] = 0.0
+        w.vars["t_retry"] = INF
 
 
 def receipt_signals(w: World, t: float, location: str) -> dict[str, float]:
@@ -234,7 +248,8 @@ def receipt_signals(w: World, t: float, location: str) -> dict[str, float]:
            "t_free": -INF, "d_best": -INF}
     f.candidate = None
     conflict = f.last_changed and d_plan <= spec.s_bar_m + 2 * spec.e_bar_m
-    if location == "emergency" or conflict:
+    may_replan = t >= w.vars["t_e1"] + w.vars["dt_replan"]
+    if location == "emergency" or (conflict and may_replan):
         cand = plan_evasive(t, f.plan.trajectory, f.nominal, f.leader_plan, w.limits)
         f.candidate = cand
         sig["d_best"] = cand.min_clearance_m if cand.feasible else -INF
@@ -300,6 +315,7 @@ def a_schedule(w: World, t: float) -> None:
         t_until_s=spec.horizon_s, v_leader_max_mps=spec.leader_v_max_mps,
         v_follower_max_mps=spec.follower_v_max_mps, tau_max_s=spec.network.tau_max_s,
         deviation_tolerance_m=spec.deviation_tolerance_m, min_spacing_s=spec.min_event_spacing_s,
+        max_events=SCHEDULE_MAX_EVENTS,
     )
     f.schedule, f.schedule_index = sched, 0
     w.vars["t_poll"] = INF
@@ -334,6 +350,8 @@ def a_advance_event(w: World, t: float) -> None:
     i = f.schedule_index
     if i < len(f.schedule):
         w.vars.update(t_k=f.schedule.event_times_s[i], t_ck=f.schedule.send_times_s[i])
+    elif len(f.schedule) >= SCHEDULE_MAX_EVENTS:
+        a_schedule(w, t)  # the request ran out of times: predict further and ask again
     else:
         w.vars.update(t_k=INF, t_ck=-INF)
 
@@ -342,27 +360,29 @@ def a_assume_on_track(w: World, t: float) -> None:
     """Earlier method: at an event the data are taken to be there and on the plan."""
     f = w.follower
     if f.leader_plan is not None:
-        f.pset = _new_set(w.spec, f.leader_plan.position(t), t, f.leader_plan.velocity(t))
-        f.version += 1
+        f.set_pset(t, _new_set(w.spec, f.leader_plan.position(t), t, f.leader_plan.velocity(t)))
     w.log(t, "e0", t_k=t, data_available=False, assumed=True)
 
 
 # --------------------------------------------------------------------------- leader
 
 def a_store_schedule(w: World, t: float) -> None:
+    """A request replaces the leader's stored send times; one without times clears them
+    (the follower is escaping and asks on its own until it has a new plan)."""
     msg = w.current_msg
-    times = [x for x in msg.payload.get("schedule", []) if x > t] if msg else []
-    if msg is not None and msg.payload.get("schedule"):
-        w.leader.send_times = sorted(times)
-        w.vars["t_send"] = w.leader.send_times[0] if w.leader.send_times else INF
+    if msg is None:
+        return
+    w.leader.send_times = sorted(x for x in msg.payload.get("schedule", []) if x > t)
+    w.vars["t_send"] = w.leader.send_times[0] if w.leader.send_times else INF
 
 
 def _data(w: World, t: float, *, reply: bool, retransmission: bool) -> None:
     m = w.leader.motion
     plan_id, plan = m.communicated(t)
     w.leader.data_seq += 1
+    reply_to = w.current_msg.seq if reply and w.current_msg is not None else None
     send(w, t, "data", retransmission=retransmission, position=m.position(t),
-         velocity=m.velocity(t), plan=plan, plan_id=plan_id, reply=reply)
+         velocity=m.velocity(t), plan=plan, plan_id=plan_id, reply=reply, reply_to=reply_to)
 
 
 def a_send_data(w: World, t: float) -> None:

@@ -85,6 +85,7 @@ class NetworkSpec:
         default_factory=lambda: {"request": 64, "data": 2400, "ack": 64, "nack": 64}
     )
     losses: tuple[LossRule, ...] = ()
+    recovery: str = "ack"  # "ack": Fig. 7 with acknowledgements; "nack": resend on request
 
     def nominal_delay_s(self, kind: str, estimate: bool) -> float:
         return (self.tau_c_s if estimate else 0.0) + self.bits[kind] / self.rate_bps
@@ -107,6 +108,7 @@ class PlannerSpec:
     emergency_poll_s: float = 0.3
     grid_dt_s: float = 0.05
     max_offset_m: float = 4.0
+    min_replan_interval_s: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -331,6 +333,7 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
         seed=ne.get("seed", "int", 0),
         bits=bits,
         losses=tuple(rules),
+        recovery=ne.get("recovery", "str", "ack", choices=("ack", "nack")),
     )
     if network.loss_probability >= 1.0:
         raise SpecError(source, "network.loss_probability", "a probability in [0, 1)",
@@ -346,6 +349,7 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
             emergency_poll_s=pl.get("emergency_poll_s", "number", 0.3, positive=True),
             grid_dt_s=pl.get("grid_dt_s", "number", 0.05, positive=True),
             max_offset_m=pl.get("max_offset_m", "number", 4.0, positive=True),
+            min_replan_interval_s=pl.get("min_replan_interval_s", "number", 0.2, nonneg=True),
         )
         if planner.evasive_accel_fraction > 1.0:
             raise SpecError(source, "planner.evasive_accel_fraction", "a number in (0, 1]",
@@ -363,6 +367,16 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
         leader_plan=plan, leader_motion=motion, network=network, planner=planner,
         allow_assumption_violations=allow,
     )
+    import numpy as _np
+
+    from .trajectory import SMOOTHSTEP_MAX_D1
+
+    d = float(_np.linalg.norm(_np.subtract(f_dest, f_start)))
+    need = f_cruise**2 * SMOOTHSTEP_MAX_D1 / (2 * f_brake)
+    if d < need:
+        raise SpecError(source, "follower.destination_m",
+                        f"a point at least {need:.3f} m from follower.start_m (the braking "
+                        f"distance at cruise_speed_mps with brake_accel_mps2)", list(f_dest))
     if not allow:
         check_assumptions(spec)
     return spec

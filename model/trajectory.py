@@ -27,6 +27,7 @@ __all__ = [
     "Piecewise",
     "smoothstep",
     "smooth_ramp",
+    "prune",
     "SMOOTHSTEP_MAX_D1",
     "SMOOTHSTEP_MAX_D2",
 ]
@@ -34,8 +35,24 @@ __all__ = [
 # 9th-order smoothstep S(s) = 126 s^5 - 420 s^6 + 540 s^7 - 315 s^8 + 70 s^9:
 # S(0)=0, S(1)=1, S^(j)(0)=S^(j)(1)=0 for j=1..4.
 _S = Polynomial([0, 0, 0, 0, 0, 126, -420, 540, -315, 70])
-_S_DERIVS = [_S] + [_S.deriv(k) for k in range(1, 6)]
-_S_INT = _S.integ()  # antiderivative with value 0 at s=0; _S_INT(1) == 1/2
+
+
+class _Horner:
+    """Plain Horner evaluation: numpy's Polynomial.__call__ costs ~15 us of overhead a call."""
+
+    def __init__(self, poly: Polynomial) -> None:
+        self.coef = [float(c) for c in poly.coef[::-1]]
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        out = np.full_like(x, self.coef[0])
+        for c in self.coef[1:]:
+            out = out * x + c
+        return out
+
+
+_S_DERIVS = [_Horner(_S)] + [_Horner(_S.deriv(k)) for k in range(1, 6)]
+_S_INT = _Horner(_S.integ())  # antiderivative with value 0 at s=0; _S_INT(1) == 1/2
 
 SMOOTHSTEP_MAX_D1 = float(_S.deriv(1)(0.5))  # 315/128 ~ 2.4609
 _grid = np.linspace(0.0, 1.0, 20001)
@@ -45,14 +62,18 @@ SMOOTHSTEP_MAX_D2 = float(np.max(np.abs(_S.deriv(2)(_grid))))  # ~ 7.61
 def smoothstep(s: np.ndarray, order: int = 0) -> np.ndarray:
     """C^4 step from 0 to 1 on s in [0, 1] (clamped outside), or its derivative."""
     s = np.asarray(s, dtype=float)
-    inside = (s > 0.0) & (s < 1.0)
+    if order >= len(_S_DERIVS):
+        return np.zeros_like(s)
+    # S(s) = 1 - S(1 - s): the upper half is evaluated mirrored, so values near 1 are
+    # as accurate as values near 0 (no round-off wiggle at the end of a move).
+    x = np.clip(s, 0.0, 1.0)
+    upper = x > 0.5
+    val = _S_DERIVS[order](np.where(upper, 1.0 - x, x))
     if order == 0:
-        out = np.where(s >= 1.0, 1.0, 0.0)
-    else:
-        out = np.zeros_like(s)
-    if order < len(_S_DERIVS):
-        out = np.where(inside, _S_DERIVS[order](np.clip(s, 0.0, 1.0)), out)
-    return out
+        return np.where(upper, 1.0 - val, val)
+    if order % 2 == 0:  # even derivatives are odd about s = 1/2
+        val = np.where(upper, -val, val)
+    return np.where((s > 0.0) & (s < 1.0), val, 0.0)
 
 
 def smoothstep_integral(s: np.ndarray) -> np.ndarray:
@@ -159,7 +180,10 @@ class StraightWithStop(Trajectory):
         direction = delta / dist if dist > 0 else np.zeros(3)
         brake = self.speed_mps * SMOOTHSTEP_MAX_D1 / self.brake_accel_mps2
         # Distance covered while braking is v*T/2; start braking so we stop at dest.
-        t_brake = self.t0_s + max(dist / self.speed_mps - brake / 2.0, 0.0) if dist > 0 else self.t0_s
+        if dist < self.speed_mps * brake / 2.0 - 1e-12:
+            raise ValueError(f"destination {dist:.3f} m away is closer than the braking distance "
+                             f"{self.speed_mps * brake / 2.0:.3f} m at {self.speed_mps} m/s")
+        t_brake = self.t0_s + dist / self.speed_mps - brake / 2.0
         object.__setattr__(self, "_dir", direction)
         object.__setattr__(self, "_brake_s", brake)
         object.__setattr__(self, "_t_brake", t_brake)
@@ -256,22 +280,44 @@ class Blend(Trajectory):
     def _derivative(self, t: np.ndarray, order: int) -> np.ndarray:
         # Evaluate each side only where it matters, so chains of replans stay cheap.
         s = (t - self.t0_s) / self.duration_s
+        use_old, use_new = s < 1.0, s > 0.0
         out = np.empty((len(t), 3))
-        before, after = s <= 0.0, s >= 1.0
-        mid = ~(before | after)
-        if before.any():
-            out[before] = self.old._derivative(t[before], order)
-        if after.any():
-            out[after] = self.new._derivative(t[after], order)
+        if not use_new.any():
+            return self.old._derivative(t, order)
+        if not use_old.any():
+            return self.new._derivative(t, order)
+        mid = use_old & use_new
+        t_old, t_new = t[use_old], t[use_new]
+        olds = [self.old._derivative(t_old, k) for k in range(order + 1)]
+        news = [self.new._derivative(t_new, k) for k in range(order + 1)]
+        out[use_old] = olds[order]
+        out[~use_old] = news[order][~mid[use_new]]
         if mid.any():
-            tm, sm = t[mid], s[mid]
-            acc = self.old._derivative(tm, order).copy()
+            m_old, m_new = mid[use_old], mid[use_new]
+            sm = s[mid]
+            acc = olds[order][m_old].copy()
             for j in range(order + 1):
                 sig = smoothstep(sm, j) / self.duration_s**j
-                diff = self.new._derivative(tm, order - j) - self.old._derivative(tm, order - j)
+                diff = news[order - j][m_new] - olds[order - j][m_old]
                 acc += comb(order, j) * sig[:, None] * diff
             out[mid] = acc
         return out
+
+
+def prune(traj: Trajectory, t_s: float) -> Trajectory:
+    """The same curve from t_s on, without blends that finished before t_s.
+
+    Replanning wraps the current plan in a new Blend; pruning keeps the chain as
+    short as the blends still in progress, so evaluation cost does not grow with
+    the number of replans.
+    """
+    while isinstance(traj, Blend) and t_s >= traj.t0_s + traj.duration_s:
+        traj = traj.new
+    if isinstance(traj, Blend):
+        old = prune(traj.old, t_s)
+        if old is not traj.old:
+            traj = Blend(old, traj.new, traj.t0_s, traj.duration_s)
+    return traj
 
 
 @dataclass(frozen=True, eq=False)
