@@ -52,7 +52,7 @@ def first_crossing(
     L = max(lipschitz, 1e-12)
     a = t0
     fa = v0
-    span = max(min(fa / L * 4.0, t1 - t0), 1e-3)
+    span = min(max(fa / L * 4.0, 2.0), t1 - t0)
     while a < t1:
         b = min(a + span, t1)
         ts = np.linspace(a, b, grid + 1)
@@ -74,10 +74,35 @@ def first_crossing(
                     return lo
                 j = int(neg[0])
                 lo, hi = (hi if j == 0 else float(probes[j - 1])), float(probes[j])
-            return float(brentq(lambda x: float(f(np.array([x]))[0]), lo, hi, xtol=xtol_s))
+            return _refine_root(f, lo, hi, xtol_s)
         a, fa = b, float(fs[-1])
-        span = min(max(span * 2.0, fa / L * 4.0), 60.0)
+        span = min(max(span * 4.0, fa / L * 4.0), 60.0)
     return None
+
+
+def _refine_root(f: VecFn, lo: float, hi: float, xtol: float) -> float:
+    """First zero in [lo, hi] (f(lo) > 0 >= f(hi)) by vectorised 64-way subdivision.
+
+    Three or four vector evaluations replace a dozen scalar ones of a root finder; the
+    last bracket (< 1e-7 s wide) is closed by linear interpolation, whose error for a
+    smooth f is of order bracket^2 * |f''| / |f'|, far below xtol in practice; a
+    scalar Brent step finishes the job where the bracket is not yet that small.
+    """
+    for _ in range(6):
+        if hi - lo <= 1e-7:
+            break
+        ts = np.linspace(lo, hi, 65)
+        fs = np.asarray(f(ts), dtype=float)
+        i = int(np.argmax(fs <= 0.0))
+        if i == 0:
+            return lo
+        lo, hi = float(ts[i - 1]), float(ts[i])
+    if hi - lo > 1e-7:
+        return float(brentq(lambda x: float(f(np.array([x]))[0]), lo, hi, xtol=xtol))
+    flo, fhi = (float(v) for v in f(np.array([lo, hi])))
+    if flo <= 0.0:
+        return lo
+    return float(min(max(lo + (hi - lo) * flo / (flo - fhi), lo), hi))
 
 
 def _first_in_cells(

@@ -193,12 +193,19 @@ class _Family:
                  blends: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(min clearance, feasible, peak accel) for K candidates."""
         ts = self.ts[None, :]
-        r0, f0 = self.timing(accel, cruise)
-        A, C = accel[:, None], cruise[:, None]
-        beta = [smooth_ramp(ts, r0[:, None], A, C, k) - smooth_ramp(ts, f0[:, None], A, C, k)
+        # beta depends only on the timing and the blend only on its duration: evaluate
+        # them once per distinct value and index, not once per candidate.
+        timing, t_inv = np.unique(np.stack([accel, cruise], axis=1), axis=0, return_inverse=True)
+        t_inv = t_inv.ravel()
+        ua, uc = timing[:, 0], timing[:, 1]
+        r0, f0 = self.timing(ua, uc)
+        A, C = ua[:, None], uc[:, None]
+        beta = [(smooth_ramp(ts, r0[:, None], A, C, k) - smooth_ramp(ts, f0[:, None], A, C, k))[t_inv]
                 for k in range(3)]
-        B = (self.blend_time(accel, cruise) if blends is None else blends)[:, None]
-        sb = [(smoothstep((ts - self.t_now) / B, k) / B**k)[:, :, None] for k in range(3)]
+        bl = self.blend_time(accel, cruise) if blends is None else blends
+        ub, b_inv = np.unique(bl, return_inverse=True)
+        B = ub[:, None]
+        sb = [(smoothstep((ts - self.t_now) / B, k) / B**k)[b_inv.ravel()][:, :, None] for k in range(3)]
         o = offsets[:, None, :]
         g = [self.delta[k][None] + beta[k][:, :, None] * o for k in range(3)]
         pos = self.cur[0] + sb[0] * g[0]
