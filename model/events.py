@@ -182,6 +182,7 @@ def predict_schedule(
     v_follower_max_mps: float,
     tau_max_s: float,
     request_lead_factor: float = 2.0,
+    send_lead_factor: float = 1.0,
     deviation_tolerance_m: float = 0.0,
     min_spacing_s: float = 1e-3,
     max_events: int = 200,
@@ -202,7 +203,7 @@ def predict_schedule(
         tk = next_event_time(plan, pset, threshold_m, t_from, t_until_s, v_follower_max_mps)
         if tk is None:
             break
-        lead = (request_lead_factor if k == 0 else 1.0) * tau_max_s
+        lead = (request_lead_factor if k == 0 else send_lead_factor) * tau_max_s
         tc = tk - lead
         floor = max(t_now_s, sends[-1] + min_spacing_s) if sends else t_now_s
         if tc < floor:

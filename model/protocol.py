@@ -97,7 +97,7 @@ def _return_edges(proposed: bool, acks: bool = True) -> list[Edge]:
     ]
 
 
-def _follower_proposed(acks: bool) -> Automaton:
+def _follower_proposed(acks: bool, escape: bool = True) -> Automaton:
     edges = [
         Edge(src, src, "request", sp.And(t >= t_req, awaiting <= 0), None,
              actions=("send_request",), sends=("request",),
@@ -109,13 +109,13 @@ def _follower_proposed(acks: bool) -> Automaton:
              priority=3, paper="5.2: event t_k with the data at hand")
         for src in ("nominal", "evasive")
     ]
-    edges += [
+    edges += [] if not escape else [
         Edge(src, "emergency", "e2", sp.And(t >= t_k, t_sample < t_ck), None,
              actions=("advance_event", "plan_emergency", "nack"), sends=("nack",), priority=1,
              paper="5.3 / Alg. 1 (5): data for t_k missing at t_k")
         for src in ("nominal", "evasive")
     ]
-    edges += [
+    edges += [] if not escape else [
         Edge(src, "emergency", "e2", f_k <= 0, None, actions=("plan_emergency", "nack"), sends=("nack",),
              priority=2, paper="eqn (3) crossing with stale data (safety net)")
         for src in TRACKING
@@ -161,7 +161,7 @@ def _follower_earlier() -> Automaton:
     )
 
 
-def _leader_proposed(acks: bool) -> Automaton:
+def _leader_proposed(acks: bool, ack_timeout_tau: float = 2.0) -> Automaton:
     """With ACKs (Fig. 7) the leader resends unacknowledged data after 2 tau_max; without
     (network.recovery = "nack") it resends only when the follower reports missing data."""
     target = "await_ack" if acks else "idle"
@@ -172,7 +172,7 @@ def _leader_proposed(acks: bool) -> Automaton:
     if acks:
         locs += (Location("await_ack", "p_L = leader motion", t <= t_ack,
                           "data sent, waiting for the ACK"),)
-    resets = (("t_ack", t + 2 * tau_max),) if acks else ()
+    resets = (("t_ack", t + sp.nsimplify(ack_timeout_tau) * tau_max),) if acks else ()
     edges = [
         Edge("idle", "idle", "reply", sp.true, "?request", actions=("store_schedule", "send_data"),
              sends=("data",), priority=1, paper="Fig. 7: answer a request at once"),
@@ -225,7 +225,7 @@ def _channel() -> Automaton:
                      description="communication network: carries each message or loses it")
 
 
-def build_network(spec: Spec) -> Network:
+def build_network(spec: Spec, overrides: dict[str, float] | None = None) -> Network:
     """The automaton network for the spec's method, with the spec's parameters."""
     params = {
         "s_bar": spec.s_bar_m,
@@ -235,11 +235,19 @@ def build_network(spec: Spec) -> Network:
         "v_F_max": spec.follower_v_max_mps,
         "a_F_max": spec.follower_a_max_mps2,
         "delta_max": float(spec.network.delta_max),
+        # method parameters the rules read and the proofs check (mutations change them):
+        "request_lead_tau": 2.0,  # eqn (4): t_c,1 = t_1 - 2 tau_max
+        "send_lead_tau": 1.0,  # eqn (5): t_c,k = t_k - tau_max
+        "stamp_at_send": 1.0 if spec.method == "proposed" else 0.0,  # set grown from send time
+        "ack_timeout_tau": 2.0,  # 5.3: resend after 2 tau_max without ACK
+        "escape_on_missing_data": 1.0 if spec.method == "proposed" else 0.0,
     }
     # (recovery mode is structural: it selects edges, it is not a guard parameter)
+    params.update(overrides or {})
     if spec.method == "proposed":
         acks = spec.network.recovery == "ack"
-        automata = (_follower_proposed(acks), _leader_proposed(acks), _channel())
+        follower = _follower_proposed(acks, escape=params["escape_on_missing_data"] > 0)
+        automata = (follower, _leader_proposed(acks, params["ack_timeout_tau"]), _channel())
     else:
         automata = (_follower_earlier(), _leader_earlier(), _channel())
     return Network(spec.method, automata, params)

@@ -74,6 +74,10 @@ class World:
     seq: int = 0
     current_msg: Message | None = None
     last_request_seq: int = -1
+    params: dict[str, float] = field(default_factory=dict)  # the network's method parameters
+
+    def param(self, name: str, default: float) -> float:
+        return float(self.params.get(name, default))
     outbox: list[Message] = field(default_factory=list)
 
     @property
@@ -97,8 +101,8 @@ def _new_set(spec: Spec, centre: np.ndarray, t_s: float, velocity: np.ndarray) -
     return SpeedBall(np.asarray(centre, float), float(t_s), spec.leader_v_max_mps)
 
 
-def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..., LeaderMotion]
-                ) -> World:
+def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..., LeaderMotion],
+                params: dict[str, float] | None = None) -> World:
     nominal = StraightWithStop(np.array(spec.follower_start_m), np.array(spec.follower_destination_m),
                                spec.follower_cruise_mps, spec.follower_brake_mps2)
     plan0 = Plan(nominal, "nominal", 0.0, np.nan, (0.0, 0.0, 0.0), 0.0, True)
@@ -127,7 +131,7 @@ def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..
         "lead": (2 * spec.network.tau_max_s if spec.method == "proposed" else 0.0)
         + spec.min_event_spacing_s,
     }
-    return World(spec, limits, fs, LeaderState(motion), channel, variables)
+    return World(spec, limits, fs, LeaderState(motion), channel, variables, params=dict(params or {}))
 
 
 # --------------------------------------------------------------------------- messages
@@ -216,7 +220,8 @@ def a_take_data(w: World, t: float) -> None:
     f, msg, spec = w.follower, w.current_msg, w.spec
     assert msg is not None
     p = msg.payload
-    stamp = msg.sent_s if w.proposed else t  # earlier method: data describe the receipt time
+    # proposed: data describe the leader's send time; earlier: the time of receipt
+    stamp = msg.sent_s if w.param("stamp_at_send", 1.0 if w.proposed else 0.0) > 0 else t
     changed = False
     if stamp >= w.vars["t_sample"] or f.leader_plan is None:
         expected = f.leader_plan.position(stamp) if f.leader_plan is not None else None
@@ -314,6 +319,8 @@ def a_schedule(w: World, t: float) -> None:
         f.plan.trajectory, f.leader_plan, f.pset, threshold_m=w.threshold_m(), t_now_s=t,
         t_until_s=spec.horizon_s, v_leader_max_mps=spec.leader_v_max_mps,
         v_follower_max_mps=spec.follower_v_max_mps, tau_max_s=spec.network.tau_max_s,
+        request_lead_factor=w.param("request_lead_tau", 2.0),
+        send_lead_factor=w.param("send_lead_tau", 1.0),
         deviation_tolerance_m=spec.deviation_tolerance_m, min_spacing_s=spec.min_event_spacing_s,
         max_events=SCHEDULE_MAX_EVENTS,
     )

@@ -136,7 +136,8 @@ class Simulator:
         self.spec = spec
         self.network = network or build_network(spec)
         factory = leader_factory or (lambda fpos: leader_from_spec(spec, fpos))
-        self.world = build_world(spec, channel or SpecChannel(spec.network), factory)
+        self.world = build_world(spec, channel or SpecChannel(spec.network), factory,
+                                 self.network.parameters)
         self.loc = {a.name: a.initial for a in self.network.automata}
         self._guards: dict[int, _Guard] = {}
         self._crossing_cache: dict[tuple[int, int], tuple[float, float]] = {}
