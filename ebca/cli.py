@@ -1,7 +1,8 @@
-"""The `ebca` command line: simulate, automaton (check, replay, estimate come later).
+"""The `ebca` command line: simulate, automaton, check, replay.
 
-Exit codes: 0 done (for `simulate`, also with a violation unless --fail-on-violation),
-1 a safety violation where asked to fail on it, 2 bad input (nothing written).
+Exit codes: 0 done (for `simulate`, also with a violation unless --fail-on-violation;
+for `check`, everything holds), 1 a safety violation or a refuted obligation (or a
+replay that differs), 2 bad input (nothing written).
 """
 
 from __future__ import annotations
@@ -94,6 +95,113 @@ def cmd_automaton(args: argparse.Namespace) -> int:
     return 0
 
 
+def _certificate_rows(certs):
+    for c in certs:
+        margin = "" if c.margin is None else f"{c.margin:+.4g} {c.margin_unit}"
+        yield c.obligation, c.verdict, margin, f"{c.time_s * 1e3:.1f} ms", c.counterexample
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    import json
+
+    from rich.console import Console
+    from rich.progress import Progress
+    from rich.table import Table
+
+    from ebca.model.outputs import atomic_write, to_jsonable
+    from ebca.model.protocol import build_network
+    from ebca.proofs.exhaustive import Grid, adversaries, save_counterexample, sweep
+    from ebca.proofs.obligations import discharge_all
+
+    spec = _load(args.spec, args.method)
+    overrides = _parse_overrides(args.set)
+    console = Console()
+    net = build_network(spec, overrides)
+    certs = discharge_all(spec, net)
+    grid = Grid.quick() if args.grid == "quick" else Grid()
+    n_runs = len(adversaries(spec, grid))
+    result = None
+    if not args.no_sweep:
+        with Progress(console=console, transient=True) as prog:
+            task = prog.add_task(f"adversarial sweep ({n_runs} runs)", total=n_runs)
+            result = sweep(spec, grid, overrides=overrides, workers=args.workers,
+                           progress=lambda done, total: prog.update(task, completed=done))
+    table = Table(title=f"ebca check: {spec.name} ({spec.method} method)")
+    for col in ("obligation / property", "verdict", "margin", "time", "counterexample"):
+        table.add_column(col)
+    for name, verdict, margin, t, cex in _certificate_rows(certs):
+        colour = "green" if verdict == "proved" else "red"
+        table.add_row(name, f"[{colour}]{verdict}[/]", margin, t,
+                      "" if cex is None else ", ".join(f"{k}={v:.6g}" for k, v in cex.items()))
+    cex_paths = []
+    if result is not None:
+        verdict = "holds" if result.holds else "refuted"
+        colour = "green" if result.holds else "red"
+        out_dir = Path(args.out)
+        for i, (adv, res) in enumerate(result.violations[: args.keep]):
+            cex_paths.append(save_counterexample(out_dir / f"counterexample-{i + 1}.json", spec, adv,
+                                                 res, overrides))
+        table.add_row(
+            "exhaustive sweep: s(t) >= s_bar", f"[{colour}]{verdict}[/]",
+            f"min s = {result.min_separation_m:.3f} m", f"{result.elapsed_s:.1f} s",
+            f"{len(result.violations)} of {result.runs} runs violate"
+            + (f"; first: {cex_paths[0]}" if cex_paths else ""))
+    console.print(table)
+    if result is not None:
+        g = result.grid
+        console.print(f"sweep grid: leader none / switch at {list(g.deviation_times_s)} s to "
+                      f"{g.headings} headings at v_L,max / pursuit={g.pursuit}; delays {g.delays} "
+                      f"values in [0, tau_max]; up to {g.max_losses} lost data message(s) among the "
+                      f"first {g.loss_window} (<= delta_max in a row) or one lost request; "
+                      f"{result.runs} runs on {result.workers} workers, "
+                      f"{result.runs / max(result.elapsed_s, 1e-9):.1f} runs/s")
+    for p in cex_paths:
+        console.print(f"counterexample: {p}  (ebca replay {p} --out DIR)")
+    ok = all(c.holds for c in certs) and (result is None or result.holds)
+    if args.json:
+        report = {"spec": spec.source, "method": spec.method, "overrides": overrides,
+                  "holds": ok, "obligations": [c.to_json() for c in certs],
+                  "sweep": None if result is None else {
+                      "runs": result.runs, "violations": len(result.violations),
+                      "min_separation_m": result.min_separation_m,
+                      "elapsed_s": result.elapsed_s, "workers": result.workers,
+                      "grid": result.grid.__dict__, "counterexamples": [str(p) for p in cex_paths]}}
+        path = Path(args.json)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(path, json.dumps(to_jsonable(report), indent=2) + "\n")
+    return 0 if ok else 1
+
+
+def _parse_overrides(items: list[str] | None) -> dict[str, float]:
+    from ebca.model.spec import SpecError
+
+    out: dict[str, float] = {}
+    for item in items or []:
+        key, _, value = item.partition("=")
+        try:
+            out[key.strip()] = float(value)
+        except ValueError:
+            raise SpecError("--set", key.strip() or item, "NAME=NUMBER", item) from None
+    return out
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from ebca.model.outputs import write_outputs
+    from ebca.proofs.exhaustive import load_counterexample, replay_simulator
+
+    spec, adv, fates, overrides, doc = load_counterexample(Path(args.file))
+    run = replay_simulator(spec, adv, fates, overrides).run()
+    out = Path(args.out)
+    summary = write_outputs(run, out, plots=not args.no_plots)
+    _print_summary(summary, 0.0, out)
+    recorded, now = doc.get("first_violation_s"), summary["first_violation_s"]
+    same = (recorded is None and now is None) or (
+        recorded is not None and now is not None and abs(recorded - now) <= 1e-9)
+    print(f"recorded first violation {recorded}, replayed {now}: "
+          + ("identical" if same else "DIFFERENT"))
+    return 0 if same else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ebca", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -112,6 +220,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=("earlier", "proposed"))
     p.add_argument("--dot", help="write Graphviz DOT to this file")
     p.set_defaults(func=cmd_automaton)
+    p = sub.add_parser("check", help="discharge the proof obligations and run the adversarial sweep")
+    p.add_argument("spec", nargs="?", default="paper-3")
+    p.add_argument("--method", choices=("earlier", "proposed"))
+    p.add_argument("--grid", choices=("quick", "full"), default="quick",
+                   help="adversary grid (quick: ~100 runs; full: ~1,000)")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--no-sweep", action="store_true", help="obligations only")
+    p.add_argument("--json", help="write the full report here")
+    p.add_argument("--out", default="check-out", help="where counterexamples go")
+    p.add_argument("--keep", type=int, default=3, help="counterexamples to save")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="override a method parameter (e.g. request_lead_tau=0): a mutation")
+    p.set_defaults(func=cmd_check)
+    p = sub.add_parser("replay", help="re-run a saved counterexample with the simulate outputs")
+    p.add_argument("file")
+    p.add_argument("--out", required=True)
+    p.add_argument("--no-plots", action="store_true")
+    p.set_defaults(func=cmd_replay)
     return parser
 
 

@@ -15,7 +15,6 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import sympy as sp
-
 from ebca.model.automaton import Network
 from ebca.model.spec import Spec
 
@@ -112,9 +111,9 @@ def prediction_set_sound(spec: Spec, net: Network) -> Certificate:
     neg = (vx * vx + vy * vy) * dt * dt > radius * radius
     return _decide(
         "prediction set contains the leader", "set_soundness",
-        ["Assumption 1: |v_L| <= v_L,max = %g m/s" % vl,
+        [f"Assumption 1: |v_L| <= v_L,max = {vl:g} m/s",
          "set grown from the " + ("leader's send time" if at_send else "time of receipt"),
-         "delay in [0, %g] s" % d_max],
+         f"delay in [0, {d_max:g}] s"],
         "|p_L(t) - p_s| <= v_L,max (t - t_stamp) for all t >= t_stamp",
         s, [vx, vy, dt, delta], neg, t0,
         margin=-vl * d_max if d_max > 0 else 0.0, margin_unit="m (worst radius shortfall)",
@@ -162,9 +161,16 @@ def loss_recovery(spec: Spec, net: Network) -> Certificate:
     dm = spec.network.delta_max
     lossy = dm > 0 or spec.network.loss_probability > 0 or bool(spec.network.losses)
     escape = p["escape_on_missing_data"] > 0 and spec.method == "proposed"
+    # Assumption 3 for this channel: how many losses in a row can it produce?
+    net_spec = spec.network
+    run_bound = sum(1 if r.nth is not None else math.inf for r in net_spec.losses)
+    if net_spec.loss_probability > 0:
+        run_bound += dm if dm > 0 else math.inf
     j, d, tk = z3.Int("losses"), z3.Real("d_last"), z3.Real("t_k")
     s = z3.Solver()
-    s.add(j >= 0, j <= dm, d >= 0, d <= Q(tau))
+    s.add(j >= 0, d >= 0, d <= Q(tau))
+    if math.isfinite(run_bound):
+        s.add(j <= int(run_bound))
     # resend i leaves at t_c,k + i * ack_timeout * tau; the last copy is delivered
     arrival = (tk - Q(p["send_lead_tau"]) * Q(tau) + z3.ToReal(j) * Q(p["ack_timeout_tau"]) * Q(tau)
                + d)
@@ -175,16 +181,20 @@ def loss_recovery(spec: Spec, net: Network) -> Certificate:
         # without an escape on missing data the follower relies on data it may not have
         neg = j >= 1
     else:
-        neg = arrival > bound
+        # more losses in a row than delta_max (Assumption 3 broken), or data later than
+        # the bound the automaton assumes
+        neg = z3.Or(j > dm, arrival > bound)
     return _decide(
         "lost packets are recovered and handled", "loss_recovery",
-        [f"at most delta_max = {dm} consecutive losses (Assumption 3)",
+        [f"at most delta_max = {dm} consecutive losses (Assumption 3); this channel: "
+         f"{'unbounded' if math.isinf(run_bound) else int(run_bound)}",
          f"resend after {p['ack_timeout_tau']:g} tau_max or on NACK",
          "e2 escape when the data for t_k are missing at t_k" if escape else
          "no e2 on missing data (earlier method or mutation)"],
         "data within t_k + 2 tau_max delta_max, and the follower escapes meanwhile",
         s, [j, d, tk], neg, t0, margin=None,
-        details={"d_L_m": spec.leader_v_max_mps * 2 * tau * max(dm, 1), "lossy": lossy})
+        details={"d_L_m": spec.leader_v_max_mps * 2 * tau * max(dm, 1), "lossy": lossy,
+                 "channel_max_consecutive_losses": None if math.isinf(run_bound) else run_bound})
 
 
 # --------------------------------------------------------------------------- O3

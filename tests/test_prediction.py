@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+from ebca.model.prediction import AccelBall, SpeedBall
 from hypothesis import given
 from hypothesis import strategies as st
-
-from ebca.model.prediction import AccelBall, SpeedBall
 
 headings = st.lists(st.floats(0, 2 * np.pi), min_size=1, max_size=6)
 

@@ -1,0 +1,253 @@
+"""Exhaustive adversarial simulation: every leader deviation, delay and loss pattern of a grid.
+
+The adversary chooses
+* the leader: keep the plan; switch at t_dev to a heading (grid of times x headings,
+  at v_L,max); or pursue the follower at v_L,max from t_dev;
+* the delay of every message: one value of a grid over [0, tau_max] (both ends in);
+* the losses: none, or any set of up to `max_losses` leader data messages / follower
+  requests among the first `loss_window` of each, never more than delta_max in a row.
+Each run executes the same automaton as `ebca simulate`. Runs are spread over all
+cores (multiprocessing). A violating run is kept with every message's fate, so
+`ebca replay` reproduces it exactly.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+import tomllib
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from ebca.model.channel import Channel, Fate, Message, ScriptedChannel, SpecChannel
+from ebca.model.outputs import atomic_write, summarize
+from ebca.model.protocol import build_network
+from ebca.model.simulator import Simulator
+from ebca.model.spec import LeaderMotionSpec, PathSpec, Spec, parse_spec
+
+__all__ = ["Grid", "Adversary", "adversaries", "run_one", "sweep", "SweepResult",
+           "save_counterexample", "load_counterexample", "spec_with_adversary"]
+
+
+@dataclass(frozen=True)
+class Grid:
+    deviation_times_s: tuple[float, ...] = (0.5, 1.5, 2.5, 4.0)
+    headings: int = 8  # directions, evenly spaced
+    pursuit: bool = True
+    delays: int = 3  # points in [0, tau_max], ends included
+    max_losses: int = 1
+    loss_window: int = 6
+
+    @classmethod
+    def quick(cls) -> Grid:
+        return cls(deviation_times_s=(1.5,), headings=4, pursuit=True, delays=2, max_losses=1,
+                   loss_window=3)
+
+
+@dataclass(frozen=True)
+class Adversary:
+    deviation: str  # "none" | "switch" | "pursuit"
+    t_dev_s: float = math.inf
+    heading_deg: float = 0.0
+    delay_s: float = 0.0
+    lost_data: tuple[int, ...] = ()  # 1-based indices of leader data messages
+    lost_requests: tuple[int, ...] = ()
+
+    def to_json(self) -> dict[str, Any]:
+        return {"deviation": self.deviation, "t_dev_s": None if math.isinf(self.t_dev_s)
+                else self.t_dev_s, "heading_deg": self.heading_deg, "delay_s": self.delay_s,
+                "lost_data": list(self.lost_data), "lost_requests": list(self.lost_requests)}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> Adversary:
+        return cls(d["deviation"], math.inf if d["t_dev_s"] is None else d["t_dev_s"],
+                   d["heading_deg"], d["delay_s"], tuple(d["lost_data"]), tuple(d["lost_requests"]))
+
+
+class AdversaryChannel(Channel):
+    """Every message delayed by delay_s; the chosen data messages and requests lost."""
+
+    def __init__(self, adv: Adversary) -> None:
+        self.adv = adv
+        self.counts = {"data": 0, "request": 0}
+
+    def fate(self, msg: Message) -> Fate:
+        lost = False
+        if msg.kind in self.counts:
+            self.counts[msg.kind] += 1
+            n = self.counts[msg.kind]
+            lost = n in (self.adv.lost_data if msg.kind == "data" else self.adv.lost_requests)
+        return Fate(not lost, self.adv.delay_s)
+
+
+def _loss_sets(n: int, k_max: int, run_max: int) -> Iterator[tuple[int, ...]]:
+    for k in range(k_max + 1):
+        for combo in itertools.combinations(range(1, n + 1), k):
+            run, best, prev = 0, 0, None
+            for c in combo:
+                run = run + 1 if prev is not None and c == prev + 1 else 1
+                best, prev = max(best, run), c
+            if best <= max(run_max, 0) or k == 0:
+                yield combo
+
+
+def adversaries(spec: Spec, grid: Grid) -> list[Adversary]:
+    tau = spec.network.tau_max_s
+    delays = sorted({tau * i / max(grid.delays - 1, 1) for i in range(grid.delays)}) if tau > 0 \
+        else [0.0]
+    leaders: list[tuple[str, float, float]] = [("none", math.inf, 0.0)]
+    for t in grid.deviation_times_s:
+        if t < spec.horizon_s:
+            leaders += [("switch", t, 360.0 * i / grid.headings) for i in range(grid.headings)]
+            if grid.pursuit:
+                leaders.append(("pursuit", t, 0.0))
+    delta = spec.network.delta_max
+    net = spec.network
+    if delta == 0 and (net.loss_probability > 0 or net.losses):
+        delta = 1  # a lossy channel that states no bound: the adversary may lose one
+    losses = list(_loss_sets(grid.loss_window, grid.max_losses, delta)) if delta > 0 else [()]
+    out = []
+    for (dev, t, h), d, ld in itertools.product(leaders, delays, losses):
+        out.append(Adversary(dev, t, h, d, ld))
+    if delta > 0:  # lost requests too (single losses)
+        for (dev, t, h), d in itertools.product(leaders, delays):
+            for r in range(1, min(grid.loss_window, 3) + 1):
+                out.append(Adversary(dev, t, h, d, (), (r,)))
+    return out
+
+
+def spec_with_adversary(spec: Spec, adv: Adversary) -> Spec:
+    if adv.deviation == "switch":
+        motion = LeaderMotionSpec("switch", adv.t_dev_s,
+                                  PathSpec(speed_mps=spec.leader_v_max_mps,
+                                           heading_deg=adv.heading_deg))
+    elif adv.deviation == "pursuit":
+        motion = LeaderMotionSpec("pursuit", adv.t_dev_s,
+                                  PathSpec(speed_mps=spec.leader_v_max_mps, heading_deg=0.0))
+    else:
+        motion = LeaderMotionSpec()
+    return replace(spec, leader_motion=motion)
+
+
+@dataclass
+class RunResult:
+    index: int
+    collision_free: bool
+    first_violation_s: float | None
+    min_separation_m: float
+    fates: list[tuple[bool, float]] = field(default_factory=list)
+    error: str | None = None
+
+
+def run_one(args: tuple[int, Spec, Adversary, dict[str, float]]) -> RunResult:
+    index, spec, adv, overrides = args
+    s = spec_with_adversary(spec, adv)
+    try:
+        run = Simulator(s, AdversaryChannel(adv), network=build_network(s, overrides)).run()
+        summ = summarize(run)
+    except Exception as exc:  # a crash is a finding too, never a pass
+        return RunResult(index, False, None, float("nan"), [], f"{type(exc).__name__}: {exc}")
+    fates = list(run.world.fates) if not summ["collision_free"] else []
+    return RunResult(index, bool(summ["collision_free"]), summ["first_violation_s"],
+                     float(summ["min_separation_m"]), fates)
+
+
+@dataclass
+class SweepResult:
+    runs: int
+    violations: list[tuple[Adversary, RunResult]]
+    min_separation_m: float
+    elapsed_s: float
+    grid: Grid
+    workers: int
+
+    @property
+    def holds(self) -> bool:
+        return not self.violations
+
+
+def sweep(spec: Spec, grid: Grid, *, overrides: dict[str, float] | None = None,
+          workers: int | None = None, progress: Callable[[int, int], None] | None = None,
+          stop_after: int | None = None) -> SweepResult:
+    import time
+
+    advs = adversaries(spec, grid)
+    jobs = [(i, spec, a, dict(overrides or {})) for i, a in enumerate(advs)]
+    workers = workers or os.cpu_count() or 1
+    t0 = time.perf_counter()
+    results: list[RunResult] = []
+    if workers == 1:
+        for j in jobs:
+            results.append(run_one(j))
+            if progress:
+                progress(len(results), len(jobs))
+            if stop_after and sum(not r.collision_free for r in results) >= stop_after:
+                break
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for r in pool.map(run_one, jobs, chunksize=max(1, len(jobs) // (workers * 8))):
+                results.append(r)
+                if progress:
+                    progress(len(results), len(jobs))
+    bad = [(advs[r.index], r) for r in results if not r.collision_free]
+    bad.sort(key=lambda x: (x[1].first_violation_s is None, x[1].first_violation_s or 0.0))
+    mins = [r.min_separation_m for r in results if not math.isnan(r.min_separation_m)]
+    return SweepResult(len(results), bad, min(mins) if mins else float("nan"),
+                       time.perf_counter() - t0, grid, workers)
+
+
+def save_counterexample(path: Path, spec: Spec, adv: Adversary, result: RunResult,
+                        overrides: dict[str, float] | None = None) -> Path:
+    """Everything needed to replay the run: the spec text, the adversary, every fate."""
+    try:
+        spec_text = Path(spec.source).read_text(encoding="utf-8")
+    except OSError:
+        spec_text = None
+    doc = {
+        "format": "ebca-counterexample/1",
+        "spec_source": spec.source,
+        "spec_toml": spec_text,
+        "method": spec.method,
+        "method_overrides": dict(overrides or {}),
+        "adversary": adv.to_json(),
+        "fates": [[bool(d), float(x)] for d, x in result.fates],
+        "first_violation_s": result.first_violation_s,
+        "min_separation_m": result.min_separation_m,
+        "error": result.error,
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(path, json.dumps(doc, indent=1) + "\n")
+    return path
+
+
+def load_counterexample(path: Path) -> tuple[Spec, Adversary, list[Fate], dict[str, float], dict]:
+    from ebca.model.spec import SpecError
+
+    try:
+        doc = json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise SpecError(str(path), "(file)", "an existing counterexample JSON", "no such file") \
+            from None
+    except json.JSONDecodeError as exc:
+        raise SpecError(str(path), "(syntax)", "valid JSON", str(exc)) from None
+    if doc.get("format") != "ebca-counterexample/1":
+        raise SpecError(str(path), "format", "'ebca-counterexample/1'", doc.get("format"))
+    if not doc.get("spec_toml"):
+        raise SpecError(str(path), "spec_toml", "the embedded spec text", None)
+    spec = parse_spec(tomllib.loads(doc["spec_toml"]), doc.get("spec_source", str(path)))
+    spec = spec.with_method(doc["method"])
+    adv = Adversary.from_json(doc["adversary"])
+    fates = [Fate(bool(d), float(x)) for d, x in doc["fates"]]
+    return spec, adv, fates, dict(doc.get("method_overrides", {})), doc
+
+
+def replay_simulator(spec: Spec, adv: Adversary, fates: list[Fate],
+                     overrides: dict[str, float]) -> Simulator:
+    s = spec_with_adversary(spec, adv)
+    return Simulator(s, ScriptedChannel(fates, SpecChannel(s.network)),
+                     network=build_network(s, overrides))
