@@ -29,6 +29,7 @@ class Message:
     estimate: bool  # a channel estimate (tau_c) is part of this transmission
     retransmission: bool = False
     payload: dict[str, Any] = field(default_factory=dict)
+    distance_m: float = float("nan")  # between the vehicles when sent (radio channels use it)
 
 
 @dataclass(frozen=True)

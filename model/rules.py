@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from .channel import Channel, Message
+from .estimator import NetworkEstimator
 from .events import Schedule, min_separation, next_event_time, predict_schedule
 from .leader import LeaderMotion
 from .planner import Plan, PlannerLimits, escape_closure_m, plan_emergency, plan_evasive
@@ -75,6 +76,7 @@ class World:
     current_msg: Message | None = None
     last_request_seq: int = -1
     params: dict[str, float] = field(default_factory=dict)  # the network's method parameters
+    estimator: NetworkEstimator | None = None
 
     def param(self, name: str, default: float) -> float:
         return float(self.params.get(name, default))
@@ -91,7 +93,14 @@ class World:
         return self.spec.s_bar_m + self.spec.e_bar_m
 
     def retry_period_s(self) -> float:
-        return max(2.0 * self.spec.network.tau_max_s, self.spec.min_event_spacing_s)
+        return max(2.0 * self.tau_max_s(), self.spec.min_event_spacing_s)
+
+    def tau_max_s(self) -> float:
+        """The delay bound in force: the estimator's current one, or the spec's constant."""
+        return float(self.vars["tau_max"])
+
+    def delta_max(self) -> int:
+        return int(self.vars.get("delta_max", self.spec.network.delta_max))
 
 
 def _new_set(spec: Spec, centre: np.ndarray, t_s: float, velocity: np.ndarray) -> PredictionSet:
@@ -127,11 +136,35 @@ def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..
         "t_e1": -INF,
         "dt_replan": max(2 * spec.network.tau_max_s, spec.planner.min_replan_interval_s),
         "s_bar": spec.s_bar_m, "e_bar": spec.e_bar_m,
-        "tau_max": spec.network.tau_max_s,
+        "tau_max": spec.network.tau_max_s, "delta_max": float(spec.network.delta_max),
         "lead": (2 * spec.network.tau_max_s if spec.method == "proposed" else 0.0)
         + spec.min_event_spacing_s,
     }
-    return World(spec, limits, fs, LeaderState(motion), channel, variables, params=dict(params or {}))
+    world = World(spec, limits, fs, LeaderState(motion), channel, variables, params=dict(params or {}))
+    net = spec.network
+    if net.estimator is not None:
+        world.estimator = NetworkEstimator(net.radio, net.tau_c_s, max(net.bits.values()),
+                                           spec.leader_v_max_mps + spec.follower_v_max_mps,
+                                           net.estimator)
+        d0 = float(np.linalg.norm(np.subtract(spec.follower_start_m, spec.leader_start_m)))
+        world.estimator.distance_m = max(d0, 1.0)
+        refresh_bounds(world, 0.0)
+    return world
+
+
+def refresh_bounds(w: World, t: float) -> None:
+    """Put the estimator's tau_max(t), delta_max(t) in force (they drive (4), (5), timeouts)."""
+    est = w.estimator
+    if est is None:
+        return
+    b = est.bounds()
+    tau = b.tau_max_s
+    w.vars["tau_max"] = tau
+    w.vars["delta_max"] = float(b.delta_max)
+    w.vars["lead"] = 2 * tau + w.spec.min_event_spacing_s
+    w.vars["dt_replan"] = max(2 * tau, w.spec.planner.min_replan_interval_s)
+    w.log(t, "estimate", tau_max_s=tau, delta_max=b.delta_max, snr_low_db=b.snr_low_db,
+          **est.state())
 
 
 # --------------------------------------------------------------------------- messages
@@ -141,6 +174,7 @@ def send(w: World, t: float, kind: str, *, retransmission: bool = False,
     direction = "LF" if kind == "data" else "FL"
     w.seq += 1
     msg = Message(kind, direction, t, w.seq, estimate, retransmission, payload)
+    msg.distance_m = float(np.linalg.norm(w.follower.executed.position(t) - w.leader.motion.position(t)))
     w.outbox.append(msg)
     return msg
 
@@ -212,7 +246,7 @@ def a_poll(w: World, t: float) -> None:
     w.last_request_seq = send(w, t, "request", schedule=[]).seq
     w.vars["awaiting"] = 1.0
     w.vars["t_poll"] = t + max(w.spec.planner.emergency_poll_s, w.retry_period_s())
-    w.vars["t_retry"] = INF
+    w.vars["t_retry"] = t + w.retry_period_s()
 
 
 def a_take_data(w: World, t: float) -> None:
@@ -234,8 +268,12 @@ def a_take_data(w: World, t: float) -> None:
         f.leader_plan, f.leader_plan_id = p["plan"], p["plan_id"]
         w.vars["t_sample"] = stamp
     f.last_changed = changed
+    if w.estimator is not None:
+        w.estimator.delivered(t, msg.distance_m, p.get("snr_db"))
+        refresh_bounds(w, t)
     w.vars["has_plan"] = 1.0
-    if p.get("reply_to") == w.last_request_seq:  # the outstanding request is answered
+    if p.get("reply_to") is not None and p.get("reply") and w.vars["awaiting"] > 0:
+        # a reply to one of our requests: fresh data are here, the request is done
         w.vars["awaiting"] = 0.0
         w.vars["t_retry"] = INF
 
@@ -297,7 +335,7 @@ def a_plan_emergency(w: World, t: float) -> None:
     w.vars["t_poll"] = t + max(w.spec.planner.emergency_poll_s, w.retry_period_s())
     d = plan.trajectory.v1_mps / np.linalg.norm(plan.trajectory.v1_mps)  # type: ignore[attr-defined]
     w.log(t, "plan", plan="emergency", direction=[float(x) for x in d],
-          d_L_m=w.spec.leader_v_max_mps * 2 * w.spec.network.tau_max_s * max(w.spec.network.delta_max, 1))
+          d_L_m=w.spec.leader_v_max_mps * 2 * w.tau_max_s() * max(w.delta_max(), 1))
 
 
 def a_replan_emergency(w: World, t: float) -> None:
@@ -318,7 +356,7 @@ def a_schedule(w: World, t: float) -> None:
     sched = predict_schedule(
         f.plan.trajectory, f.leader_plan, f.pset, threshold_m=w.threshold_m(), t_now_s=t,
         t_until_s=spec.horizon_s, v_leader_max_mps=spec.leader_v_max_mps,
-        v_follower_max_mps=spec.follower_v_max_mps, tau_max_s=spec.network.tau_max_s,
+        v_follower_max_mps=spec.follower_v_max_mps, tau_max_s=w.tau_max_s(),
         request_lead_factor=w.param("request_lead_tau", 2.0),
         send_lead_factor=w.param("send_lead_tau", 1.0),
         deviation_tolerance_m=spec.deviation_tolerance_m, min_spacing_s=spec.min_event_spacing_s,
@@ -348,8 +386,11 @@ def a_acknowledge(w: World, t: float) -> None:
 
 def a_advance_event(w: World, t: float) -> None:
     f = w.follower
-    w.log(t, "e0", t_k=w.vars["t_k"], data_available=w.vars["t_sample"] >= w.vars["t_ck"],
-          sample_s=w.vars["t_sample"])
+    available = w.vars["t_sample"] >= w.vars["t_ck"]
+    w.log(t, "e0", t_k=w.vars["t_k"], data_available=available, sample_s=w.vars["t_sample"])
+    if not available and w.estimator is not None:
+        w.estimator.lost(t)  # the data for t_k did not come: a loss (Assumption 3's sense)
+        refresh_bounds(w, t)
     if f.schedule is None:
         w.vars.update(t_k=INF, t_ck=-INF)
         return

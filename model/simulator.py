@@ -127,6 +127,16 @@ class SimulationRun:
         return self.world.follower.mode_history
 
 
+def default_channel(spec: Spec) -> Channel:
+    """The spec's channel: the radio model where given, else fixed delays and loss rules."""
+    net = spec.network
+    if net.radio is not None:
+        from .radio import RadioChannel
+
+        return RadioChannel(net.radio, net.tau_c_s, net.bits)
+    return SpecChannel(net)
+
+
 class Simulator:
     """Runs one spec's automaton network with a channel (the spec's, unless given)."""
 
@@ -136,7 +146,7 @@ class Simulator:
         self.spec = spec
         self.network = network or build_network(spec)
         factory = leader_factory or (lambda fpos: leader_from_spec(spec, fpos))
-        self.world = build_world(spec, channel or SpecChannel(spec.network), factory,
+        self.world = build_world(spec, channel or default_channel(spec), factory,
                                  self.network.parameters)
         self.loc = {a.name: a.initial for a in self.network.automata}
         self._guards: dict[int, _Guard] = {}

@@ -86,6 +86,8 @@ class NetworkSpec:
     )
     losses: tuple[LossRule, ...] = ()
     recovery: str = "ack"  # "ack": Fig. 7 with acknowledgements; "nack": resend on request
+    radio: Any = None  # model.radio.RadioSpec: delays and losses from the distance
+    estimator: Any = None  # model.estimator.EstimatorSettings: tau_max(t), delta_max(t) online
 
     def nominal_delay_s(self, kind: str, estimate: bool) -> float:
         return (self.tau_c_s if estimate else 0.0) + self.bits[kind] / self.rate_bps
@@ -323,7 +325,50 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
             sent_before_s=lr.get("sent_before_s", "number", math.inf),
         ))
         lr.finish()
+    radio = estimator = None
+    ra = ne.table("radio", required=False)
+    if ra is not None:
+        from .radio import RadioSpec
+
+        radio = RadioSpec(
+            tx_power_dbm=ra.get("tx_power_dbm", "number", 0.0),
+            path_loss_1m_db=ra.get("path_loss_1m_db", "number", 40.0),
+            path_loss_exponent=ra.get("path_loss_exponent", "number", 2.5, positive=True),
+            noise_dbm=ra.get("noise_dbm", "number", -90.0),
+            bandwidth_hz=ra.get("bandwidth_hz", "number", 20e3, positive=True),
+            efficiency=ra.get("efficiency", "number", 0.5, positive=True),
+            rician_k=ra.get("rician_k", "number", 4.0, nonneg=True),
+            snr_min_db=ra.get("snr_min_db", "number", 3.0),
+            p_good_to_bad=ra.get("p_good_to_bad", "number", 0.02, nonneg=True),
+            p_bad_to_good=ra.get("p_bad_to_good", "number", 0.6, positive=True),
+            jitter_s=ra.get("jitter_s", "number", 0.0, nonneg=True),
+            seed=ra.get("seed", "int", 0),
+        )
+        for key in ("p_good_to_bad", "p_bad_to_good", "efficiency"):
+            if getattr(radio, key) > 1.0:
+                raise SpecError(source, f"network.radio.{key}", "a number in [0, 1]",
+                                getattr(radio, key))
+        ra.finish()
+    es = ne.table("estimator", required=False)
+    if es is not None:
+        from .estimator import EstimatorSettings
+
+        if radio is None:
+            raise SpecError(source, "network.estimator", "a [network.radio] table to measure",
+                            "no radio model")
+        conf = es.get("confidence", "number", 0.999, positive=True)
+        if not 0.5 < conf < 1.0:
+            raise SpecError(source, "network.estimator.confidence", "a number in (0.5, 1)", conf)
+        enabled = es.get("enabled", "bool", True)
+        estimator = EstimatorSettings(
+            confidence=conf,
+            lookahead_s=es.get("lookahead_s", "number", 1.0, nonneg=True),
+            delta_max_cap=es.get("delta_max_cap", "int", 10, positive=True),
+        ) if enabled else None
+        es.finish()
     network = NetworkSpec(
+        radio=radio,
+        estimator=estimator,
         tau_c_s=ne.get("tau_c_s", "number", 0.0, nonneg=True),
         rate_bps=ne.get("rate_bps", "number", math.inf, positive=True),
         tau_max_s=ne.get("tau_max_s", "number", 0.0, nonneg=True),
@@ -399,13 +444,22 @@ def assumption_violations(spec: Spec) -> list[tuple[str, str, str, Any]]:
         out.append(("follower.cruise_speed_mps", "Assumption 1 (follower speed <= v_F,max)",
                     f"<= follower.v_max_mps = {spec.follower_v_max_mps}", spec.follower_cruise_mps))
     net = spec.network
-    if spec.method == "proposed":
+    if spec.method == "proposed" and net.radio is None:
         for kind in MESSAGE_KINDS:
             worst = net.nominal_delay_s(kind, estimate=True) + net.jitter_s
             if worst > net.tau_max_s + 1e-12:
                 out.append(("network.tau_max_s", f"Assumption 2 (delay of '{kind}' <= tau_max)",
                             f">= {worst:.6g} s (tau_c + bits/rate + jitter)", net.tau_max_s))
                 break
+    if spec.method == "proposed" and net.radio is not None and net.estimator is None:
+        from .radio import rate_bps
+
+        worst = net.tau_c_s + max(net.bits.values()) / float(rate_bps(net.radio, net.radio.snr_min_db)) \
+            + net.radio.jitter_s
+        if worst > net.tau_max_s + 1e-12:
+            out.append(("network.tau_max_s", "Assumption 2 (the radio's slowest decodable delay "
+                        "<= tau_max; enable [network.estimator] for a bound from measurements)",
+                        f">= {worst:.6g} s", net.tau_max_s))
     if spec.prediction_set == "accel_ball" and spec.leader_a_max_mps2 is None:
         out.append(("leader.a_max_mps2", "the accel_ball prediction set needs a leader acceleration bound",
                     "a number > 0", None))
