@@ -1,4 +1,4 @@
-"""The `ebca` command line: simulate, automaton, check, replay.
+"""The `ebca` command line: simulate, automaton, check, replay, estimate.
 
 Exit codes: 0 done (for `simulate`, also with a violation unless --fail-on-violation;
 for `check`, everything holds), 1 a safety violation or a refuted obligation (or a
@@ -202,6 +202,36 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0 if same else 1
 
 
+def cmd_estimate(args: argparse.Namespace) -> int:
+    from ebca.model.estimate_offline import estimate_csv
+    from ebca.model.outputs import atomic_write
+    from ebca.model.radio import RadioSpec
+
+    radio, tau_c, bits, vrel = RadioSpec(), 0.09, {"request": 64, "data": 2400, "ack": 64,
+                                                  "nack": 64}, 2.0
+    confidence = args.confidence
+    if args.spec:
+        spec = _load(args.spec, None)
+        net = spec.network
+        radio = net.radio or radio
+        tau_c, bits = net.tau_c_s, dict(net.bits)
+        vrel = spec.leader_v_max_mps + spec.follower_v_max_mps
+        if confidence is None and net.estimator is not None:
+            confidence = net.estimator.confidence
+    confidence = 0.999 if confidence is None else confidence
+    if not 0.5 < confidence < 1.0:
+        from ebca.model.spec import SpecError
+
+        raise SpecError("--confidence", "confidence", "a number in (0.5, 1)", confidence)
+    text, counts = estimate_csv(Path(args.csv), radio, tau_c, bits, vrel, confidence)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(out, text)
+    print(f"{counts['rows']} rows, {counts['used']} used, {counts['rejected']} rejected; "
+          f"confidence {confidence}; wrote {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ebca", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -233,6 +263,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="override a method parameter (e.g. request_lead_tau=0): a mutation")
     p.set_defaults(func=cmd_check)
+    p = sub.add_parser("estimate", help="run the network estimator on recorded measurements")
+    p.add_argument("csv", help="columns t, distance_m, rtt_s, delivered[, snr_db]")
+    p.add_argument("--out", required=True, help="output CSV: t, tau_max_s, delta_max, filter state")
+    p.add_argument("--confidence", type=float, default=None, help="default: the spec's, or 0.999")
+    p.add_argument("--spec", help="spec whose [network.radio] describes the channel")
+    p.set_defaults(func=cmd_estimate)
     p = sub.add_parser("replay", help="re-run a saved counterexample with the simulate outputs")
     p.add_argument("file")
     p.add_argument("--out", required=True)

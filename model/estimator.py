@@ -15,8 +15,9 @@ F_{alpha/2} the lower fading quantile (noncentral chi-square, exact for Rician),
 tau_max = tau_c + bits / R(max(SNR_q, SNR_min)) + jitter, with R = eta B log2(1 + SNR)
 the sender's rate: tau is decreasing in SNR, so P(tau <= tau_max) >= c. The bound is
 evaluated at a look-ahead distance d + (v_L + v_F) T (the vehicles move until the next
-messages). With no data P is wide, so SNR_q falls to SNR_min and tau_max to the
-slowest decodable delay: conservative, never optimistic.
+messages). The prior is the radio's nominal link budget with wide uncertainty (6 dB, 0.5 in the
+exponent); with little data P stays wide, SNR_q falls towards SNR_min and tau_max
+towards the slowest decodable delay: conservative, never optimistic.
 
 Loss bound: losses come in Gilbert-Elliott bursts; with q = P(loss | previous loss)
 and a Beta(1, 1) prior updated on observed transitions, q_hi is its c-quantile and
@@ -44,10 +45,10 @@ class EstimatorSettings:
     confidence: float = 0.999
     lookahead_s: float = 1.0
     delta_max_cap: int = 10
-    prior_c0_db: float = 50.0
-    prior_c1: float = 2.5
-    prior_sd_c0_db: float = 30.0
-    prior_sd_c1: float = 1.5
+    prior_c0_db: float | None = None  # None: from the radio's nominal link budget
+    prior_c1: float | None = None  # None: the radio's nominal path-loss exponent
+    prior_sd_c0_db: float = 6.0
+    prior_sd_c1: float = 0.5
     drift_c0_db_per_sqrt_s: float = 0.3
     outlier_sigma: float = 6.0
 
@@ -85,7 +86,11 @@ class NetworkEstimator:
         self.v_rel = v_rel_max_mps
         self.s = settings
         self.kf = KalmanFilter(dim_x=2, dim_z=1)
-        self.kf.x = np.array([[settings.prior_c0_db], [settings.prior_c1]])
+        c0 = settings.prior_c0_db
+        if c0 is None:
+            c0 = radio.tx_power_dbm - radio.path_loss_1m_db - radio.noise_dbm
+        c1 = radio.path_loss_exponent if settings.prior_c1 is None else settings.prior_c1
+        self.kf.x = np.array([[c0], [c1]])
         self.kf.P = np.diag([settings.prior_sd_c0_db**2, settings.prior_sd_c1**2])
         self.kf.F = np.eye(2)
         self.fade_mean_db, self.fade_var_db2 = fading_db_stats(radio.rician_k)

@@ -104,11 +104,34 @@ def _separation(run: SimulationRun, summary: Summary, path: Path) -> None:
     _save(fig, path)
 
 
+def _channel(run: SimulationRun, path: Path) -> None:
+    est = [e for e in run.events if e["kind"] == "estimate"]
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 4), sharex=True)
+    t = [e["t"] for e in est]
+    a1.step(t, [e["tau_max_s"] for e in est], where="post", color="b", label="tau_max(t)")
+    sends = [e for e in run.events if e["kind"] == "send" and e["message"] == "data"]
+    a1.plot([e["t"] for e in sends], [e["delay_s"] for e in sends], "k.", ms=4,
+            label="data delays")
+    a1.set_ylabel("delay (s)")
+    a1.legend(fontsize=8)
+    a1.grid(alpha=0.3)
+    a2.step(t, [e["delta_max"] for e in est], where="post", color="m", label="delta_max(t)")
+    a2.set_ylabel("losses")
+    a2.set_xlabel("t (s)")
+    a2.legend(fontsize=8)
+    a2.grid(alpha=0.3)
+    a1.set_title("network estimator: bounds in force and the delays that occurred")
+    _save(fig, path)
+
+
 def write_plots(run: SimulationRun, summary: Summary, out_dir: Path) -> list[Path]:
     paths = [out_dir / "paths.png", out_dir / "events.png", out_dir / "separation.png"]
     _paths(run, summary, paths[0])
     _events(run, paths[1])
     _separation(run, summary, paths[2])
+    if any(e["kind"] == "estimate" for e in run.events):
+        paths.append(out_dir / "channel.png")
+        _channel(run, paths[-1])
     return paths
 
 
