@@ -62,7 +62,7 @@ def estimate_csv(src: Path, radio: RadioSpec, tau_c_s: float, bits: dict[str, in
                 "used"])
     rows = used = 0
     last_t = -math.inf
-    for line_no, row in enumerate(reader, start=2):
+    for row in reader:
         rows += 1
         t, d = _num(row.get("t")), _num(row.get("distance_m"))
         rtt, deliv = _num(row.get("rtt_s")), _num(row.get("delivered"))
