@@ -125,7 +125,8 @@ def cmd_check(args: argparse.Namespace) -> int:
         with Progress(console=console, transient=True) as prog:
             task = prog.add_task(f"adversarial sweep ({n_runs} runs)", total=n_runs)
             result = sweep(spec, grid, overrides=overrides, workers=args.workers,
-                           progress=lambda done, total: prog.update(task, completed=done))
+                           progress=lambda done, total: prog.update(task, completed=done),
+                           scheduler=args.scheduler)
     table = Table(title=f"ebca check: {spec.name} ({spec.method} method)")
     for col in ("obligation / property", "verdict", "margin", "time", "counterexample"):
         table.add_column(col)
@@ -153,7 +154,8 @@ def cmd_check(args: argparse.Namespace) -> int:
                       f"{g.headings} headings at v_L,max / pursuit={g.pursuit}; delays {g.delays} "
                       f"values in [0, tau_max]; up to {g.max_losses} lost data message(s) among the "
                       f"first {g.loss_window} (<= delta_max in a row) or one lost request; "
-                      f"{result.runs} runs on {result.workers} workers, "
+                      f"{result.runs} runs on "
+                      f"{'the dask cluster' if result.workers < 0 else str(result.workers) + ' workers'}, "
                       f"{result.runs / max(result.elapsed_s, 1e-9):.1f} runs/s")
     for p in cex_paths:
         console.print(f"counterexample: {p}  (ebca replay {p} --out DIR)")
@@ -257,6 +259,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="adversary grid (quick: ~100 runs; full: ~1,000)")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--no-sweep", action="store_true", help="obligations only")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run the sweep on a dask.distributed cluster (e.g. tcp://host:8786)")
     p.add_argument("--json", help="write the full report here")
     p.add_argument("--out", default="check-out", help="where counterexamples go")
     p.add_argument("--keep", type=int, default=3, help="counterexamples to save")

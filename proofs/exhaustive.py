@@ -173,7 +173,9 @@ class SweepResult:
 
 def sweep(spec: Spec, grid: Grid, *, overrides: dict[str, float] | None = None,
           workers: int | None = None, progress: Callable[[int, int], None] | None = None,
-          stop_after: int | None = None) -> SweepResult:
+          stop_after: int | None = None, scheduler: str | None = None) -> SweepResult:
+    """Run every adversary of the grid; on this machine's cores, or on a dask.distributed
+    cluster when `scheduler` is its address ("tcp://host:8786")."""
     import time
 
     advs = adversaries(spec, grid)
@@ -181,7 +183,10 @@ def sweep(spec: Spec, grid: Grid, *, overrides: dict[str, float] | None = None,
     workers = workers or os.cpu_count() or 1
     t0 = time.perf_counter()
     results: list[RunResult] = []
-    if workers == 1:
+    if scheduler is not None:
+        results = _sweep_dask(scheduler, jobs, progress)
+        workers = -1
+    elif workers == 1:
         for j in jobs:
             results.append(run_one(j))
             if progress:
@@ -199,6 +204,21 @@ def sweep(spec: Spec, grid: Grid, *, overrides: dict[str, float] | None = None,
     mins = [r.min_separation_m for r in results if not math.isnan(r.min_separation_m)]
     return SweepResult(len(results), bad, min(mins) if mins else float("nan"),
                        time.perf_counter() - t0, grid, workers)
+
+
+def _sweep_dask(address: str, jobs: list, progress: Callable[[int, int], None] | None
+                ) -> list[RunResult]:
+    """The same runs on a dask.distributed cluster (dask is needed only here)."""
+    from dask.distributed import Client, as_completed
+
+    results: list[RunResult] = []
+    with Client(address, timeout="30s") as client:
+        futures = client.map(run_one, jobs, pure=False)
+        for fut in as_completed(futures):
+            results.append(fut.result())
+            if progress:
+                progress(len(results), len(jobs))
+    return results
 
 
 def save_counterexample(path: Path, spec: Spec, adv: Adversary, result: RunResult,

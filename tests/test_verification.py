@@ -130,3 +130,18 @@ def test_replay_rejects_bad_files(tmp_path):
     p.write_text(json.dumps({"format": "something-else"}))
     assert main(["replay", str(p), "--out", str(tmp_path / "o")]) == 2
     assert not (tmp_path / "o").exists()
+
+
+def test_sweep_runs_on_a_dask_cluster_with_the_same_verdicts():
+    distributed = pytest.importorskip("dask.distributed")
+    spec = _spec("paper-2")
+    grid = Grid(deviation_times_s=(1.5,), headings=2, pursuit=False, delays=1, max_losses=1,
+                loss_window=2)
+    local = sweep(spec, grid, workers=1)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        remote = sweep(spec, grid, scheduler=cluster.scheduler_address)
+    assert remote.runs == local.runs
+    key = lambda res: sorted((a.to_json()["heading_deg"], a.lost_data, a.lost_requests,  # noqa: E731
+                              r.first_violation_s) for a, r in res.violations)
+    assert key(remote) == key(local)
