@@ -234,6 +234,18 @@ def _plan_evasive_from(
     nominal: Trajectory,
     leader_plan: Trajectory,
     limits: PlannerLimits,
+    long_blends: bool = False,
+) -> Plan:
+    return _plan_evasive_impl(t_now_s, current, nominal, leader_plan, limits, long_blends)
+
+
+def _plan_evasive_impl(
+    t_now_s: float,
+    current: Trajectory,
+    nominal: Trajectory,
+    leader_plan: Trajectory,
+    limits: PlannerLimits,
+    long_blends: bool = False,
 ) -> Plan:
     """Best smooth evasive plan from the current state (see module docstring).
 
@@ -252,6 +264,9 @@ def _plan_evasive_from(
     gap = float(np.max(np.linalg.norm(coarse.delta[0][near], axis=1)))
     t_blend_min = 0.0 if gap < 0.05 else 2.0
     blend_set = np.array([0.5, 1.0, 2.0]) if t_blend_min == 0.0 else np.array([2.0, 4.0, 7.0])
+    if long_blends and t_blend_min > 0.0:
+        # from rest far from the path: the hand-over speed S'_max * gap / T needs long T
+        blend_set = np.array([4.0, 7.0, 11.0, 16.0])
     if not coarse.has_conflict:
         acc, cru = np.full(len(blend_set), 0.5), np.full(len(blend_set), 0.5)
         offs = np.zeros((len(blend_set), 3))
@@ -300,7 +315,8 @@ def plan_evasive(
     plan = _plan_evasive_from(t_now_s, current, nominal, leader_plan, limits)
     if isinstance(current, Flee):
         braked = Blend(current, current.braking(t_now_s, limits.a_max_mps2), t_now_s, 1e-6)
-        alt = _plan_evasive_from(t_now_s, braked, nominal, leader_plan, limits)
+        alt = _plan_evasive_from(t_now_s, braked, nominal, leader_plan,
+                                 replace(limits, a_evasive_mps2=limits.a_max_mps2), long_blends=True)
         req = limits.clearance_required_m + limits.margin_m
         key = lambda p: (p.feasible, min(p.min_clearance_m, req), -p.blend_s)  # noqa: E731
         if key(alt) > key(plan):
