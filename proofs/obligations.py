@@ -307,6 +307,39 @@ def escape_outruns(spec: Spec, net: Network) -> Certificate:
         details={"d_L_m": d_l, "time_to_regain_d_L_s": t_gain})
 
 
+def universal_rules(spec: Spec, net: Network) -> Certificate:
+    """The method's timing rules hold for every parameter value, not only the spec's.
+
+    With the network's leads (request_lead_tau, send_lead_tau, ack_timeout_tau) and
+    symbolic v_L > 0, tau_max >= 0, delta_max >= 0: the set grown from the send time
+    contains the leader; (4)/(5) data arrive by t_k; after j <= delta_max losses by
+    t_k + 2 tau_max delta_max. z3 decides the negation with all of them free.
+    """
+    z3 = _z3()
+    t0 = time.perf_counter()
+    p = net.parameters
+    vl, tau, tk, dt = z3.Reals("v_L tau_max t_k dt")
+    vx, vy, d1, d2, d3 = z3.Reals("vx vy d1 d2 d3")
+    j, dm = z3.Ints("j delta_max")
+    s = z3.Solver()
+    s.add(vl > 0, tau >= 0, dt >= 0, vx * vx + vy * vy <= vl * vl,
+          d1 >= 0, d1 <= tau, d2 >= 0, d2 <= tau, d3 >= 0, d3 <= tau, dm >= 0, j >= 0, j <= dm)
+    stamp_ok = p["stamp_at_send"] > 0
+    set_bad = (vx * vx + vy * vy) * dt * dt > (vl * dt) ** 2 if stamp_ok else \
+        (vx * vx + vy * vy) * (dt + d1) ** 2 > (vl * dt) ** 2
+    late_request = tk - Q(p["request_lead_tau"]) * tau + d1 + d2 > tk
+    late_auto = tk - Q(p["send_lead_tau"]) * tau + d3 > tk
+    late_loss = (tk - Q(p["send_lead_tau"]) * tau + z3.ToReal(j) * Q(p["ack_timeout_tau"]) * tau
+                 + d3 > tk + 2 * tau * z3.ToReal(dm))
+    variables = [vl, tau, tk, dt, vx, vy, d1, d2, d3, j, dm]
+    neg = z3.Or(set_bad, late_request, late_auto, late_loss)
+    return _decide("timing rules hold for all parameters", "universal_rules",
+                   ["v_L > 0, tau_max >= 0, delta_max >= 0 free (not the spec's numbers)",
+                    "every delay in [0, tau_max]"],
+                   "set soundness, (4), (5) and loss recovery for all v_L, tau_max, delta_max",
+                   s, variables, neg, t0)
+
+
 OBLIGATIONS = (prediction_set_sound, timeliness, loss_recovery, threshold, feasibility,
                escape_outruns)
 
@@ -331,5 +364,9 @@ def separation(parts: list[Certificate]) -> Certificate:
 
 
 def discharge_all(spec: Spec, net: Network) -> list[Certificate]:
+    """Every obligation for the spec's numbers, and, for the proposed method (whose rules
+    are meant to hold on any network), its timing rules for all parameter values."""
     parts = [ob(spec, net) for ob in OBLIGATIONS]
+    if spec.method == "proposed":
+        parts.append(universal_rules(spec, net))
     return parts + [separation(parts)]

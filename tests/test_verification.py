@@ -145,3 +145,11 @@ def test_sweep_runs_on_a_dask_cluster_with_the_same_verdicts():
     key = lambda res: sorted((a.to_json()["heading_deg"], a.lost_data, a.lost_requests,  # noqa: E731
                               r.first_violation_s) for a, r in res.violations)
     assert key(remote) == key(local)
+
+
+def test_universal_timing_rules_are_proved_and_mutations_break_them():
+    spec = _spec("paper-3")
+    assert _verdicts(spec)["universal_rules"].verdict == "proved"
+    for ov in ({"request_lead_tau": 1.0}, {"stamp_at_send": 0.0}, {"ack_timeout_tau": 3.0}):
+        c = _verdicts(spec, ov)["universal_rules"]
+        assert c.verdict == "refuted" and c.counterexample, ov
