@@ -236,17 +236,6 @@ def _plan_evasive_from(
     limits: PlannerLimits,
     long_blends: bool = False,
 ) -> Plan:
-    return _plan_evasive_impl(t_now_s, current, nominal, leader_plan, limits, long_blends)
-
-
-def _plan_evasive_impl(
-    t_now_s: float,
-    current: Trajectory,
-    nominal: Trajectory,
-    leader_plan: Trajectory,
-    limits: PlannerLimits,
-    long_blends: bool = False,
-) -> Plan:
     """Best smooth evasive plan from the current state (see module docstring).
 
     Coarse-to-fine search: offsets on a polar grid (12 directions, 0.3 m steps) and

@@ -23,7 +23,7 @@ def _set_at(history, t):
     return history[idx][1]
 
 
-@settings(max_examples=int(__import__("os").environ.get("EBCA_INVARIANT_EXAMPLES", "20")))
+@settings(max_examples=int(__import__("os").environ.get("EBCA_INVARIANT_EXAMPLES", "30")))
 @given(spec=admissible_specs())
 def test_proposed_method_invariants(spec):
     run = simulate(spec)
