@@ -105,7 +105,7 @@ class LeaderMotion:
         speed = float(np.linalg.norm(v))
         if speed < 1e-9:
             return 1 + self._sends, Polyline(np.stack([p, p]), 1.0, t)
-        line = Polyline(np.stack([p, p + v / speed * speed * _FAR_S]), speed, t)
+        line = Polyline(np.stack([p, p + v * _FAR_S]), speed, t)
         return 1 + self._sends, line
 
 

@@ -80,3 +80,10 @@ def test_proposed_method_is_safe_on_scenario_2_network(scenario_runs):
     spec, _, _ = scenario_runs["paper-2"]
     s = summarize(simulate(spec.with_method("proposed")))
     assert s["collision_free"]
+
+
+def test_point_mass_flies_within_its_bounds_on_every_scenario(scenario_runs):
+    for spec, run, _ in scenario_runs.values():
+        rep = run.vehicle.check(run.follower_actual, 0.0, spec.horizon_s)
+        assert rep.within_bounds, (spec.name, rep)
+        assert rep.max_speed_mps <= spec.follower_v_max_mps * (1 + 1e-6)
