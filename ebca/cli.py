@@ -290,6 +290,9 @@ def main(argv: list[str] | None = None) -> int:
     except SpecError as exc:
         print(f"ebca: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # e.g. an output folder that cannot be written
+        print(f"ebca: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -86,3 +86,10 @@ def test_cli_bad_input_exit_2_and_nothing_written(tmp_path, capsys):
     assert "bad.toml" in err and "safety.s_bar_m" in err and "> 0" in err
     assert not out.exists()
     assert main(["simulate", str(tmp_path / "missing.toml")]) == 2
+
+
+def test_unwritable_output_is_a_clear_error(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["simulate", "paper-3", "--out", str(blocker / "out"), "--quiet"]) == 2
+    assert "ebca: error:" in capsys.readouterr().err
