@@ -9,7 +9,6 @@ Objects are frozen and reject unknown attributes, so a typo fails loudly.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import sympy as sp
@@ -60,6 +59,7 @@ def sym(name: str) -> sp.Symbol:
 
 
 def symbol_doc(name: str) -> str:
+    """What a symbol means, with its unit (printed by `ebca automaton`)."""
     return _SYMBOL_DOCS[name]
 
 
@@ -147,6 +147,10 @@ class Network:
         lines = [f"network ({self.method} method)"]
         if self.parameters:
             lines.append("  parameters: " + ", ".join(f"{k}={v:g}" for k, v in self.parameters.items()))
+        used = sorted({n for a in self.automata for e in a.edges for n in e.free_symbols()}
+                      | {s.name for a in self.automata for loc in a.locations
+                         for s in loc.invariant.free_symbols})
+        lines.append("  symbols: " + "; ".join(f"{n} = {symbol_doc(n)}" for n in used))
         for a in self.automata:
             lines.append(f"automaton {a.name}: {a.description}")
             lines.append(f"  variables: {', '.join(a.variables) or '-'}")
@@ -193,9 +197,3 @@ class Network:
 
 def _esc(text: str) -> str:
     return text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
-
-
-def compile_guard(expr: sp.Basic, names: Iterable[str]) -> Callable[..., bool]:
-    """lambdify a guard over the given symbol names (order = argument order)."""
-    args = [sym(n) for n in names]
-    return sp.lambdify(args, expr, modules="numpy")
