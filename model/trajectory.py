@@ -79,7 +79,8 @@ def smoothstep(s: np.ndarray, order: int = 0) -> np.ndarray:
 def smoothstep_integral(s: np.ndarray) -> np.ndarray:
     """Integral of the clamped smoothstep from 0 to s (s - 1/2 beyond 1)."""
     s = np.asarray(s, dtype=float)
-    return np.where(s <= 0.0, 0.0, np.where(s >= 1.0, s - 0.5, _S_INT(np.clip(s, 0.0, 1.0))))
+    # Int_0^1 S = 1/2 and S = 1 beyond 1, so the clamped integral plus the excess is exact.
+    return _S_INT(np.clip(s, 0.0, 1.0)) + np.maximum(s - 1.0, 0.0)
 
 
 class Trajectory(ABC):
