@@ -272,8 +272,10 @@ def a_take_data(w: World, t: float) -> None:
         w.estimator.delivered(t, msg.distance_m, p.get("snr_db"))
         refresh_bounds(w, t)
     w.vars["has_plan"] = 1.0
-    if p.get("reply_to") is not None and p.get("reply") and w.vars["awaiting"] > 0:
-        # a reply to one of our requests: fresh data are here, the request is done
+    if p.get("reply_to") == w.last_request_seq:
+        # the reply to the latest request (which carries the newest schedule): done. A
+        # reply to an older one brings fresh data but not the leader's copy of the
+        # schedule, so the latest request keeps being retried until it is answered.
         w.vars["awaiting"] = 0.0
         w.vars["t_retry"] = INF
 
