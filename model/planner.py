@@ -31,7 +31,9 @@ from .trajectory import (
     Blend,
     Flee,
     OffsetBump,
+    Rejoin,
     Trajectory,
+    hermite_basis,
     prune,
     smooth_ramp,
     smoothstep,
@@ -287,6 +289,72 @@ def _plan_evasive_from(
                       float(bl2[j]), c2[j], ok2[j])
 
 
+_REJOIN_TIMES_S = np.array([1.5, 2.5, 4.0, 6.0])
+
+
+def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
+                 leader_plan: Trajectory, limits: PlannerLimits) -> Plan:
+    """From an escape: a 9th-order Hermite hand-over from the present state (position to
+    snap) to the nominal path plus an evasive bump, searched like the evasive family."""
+    fam = _Family(t_now_s, current, nominal, leader_plan, limits, max(limits.grid_dt_s, 0.1))
+    ts = fam.ts
+    start = np.stack([current.derivative(t_now_s, k) for k in range(5)])
+    if fam.has_conflict:
+        mags = np.concatenate([[0.0], np.arange(0.3, limits.max_offset_m + 1e-9, 0.3)])
+    else:
+        mags = np.array([0.0])
+    angs = np.arange(12) * (np.pi / 6)
+    M, Aa, Ti = (x.ravel() for x in np.meshgrid(mags, angs, np.arange(len(_TIMINGS)), indexing="ij"))
+    keep = (M > 0) | ((Aa == 0) & (Ti == 0))  # one zero-offset candidate
+    M, Aa, Ti = M[keep], Aa[keep], Ti[keep]
+    acc_t, cru_t = _TIMINGS[Ti, 0], _TIMINGS[Ti, 1]
+    offs = M[:, None] * _unit(Aa)
+    r0, f0 = fam.timing(acc_t, cru_t)
+    nom_ts = [nominal.derivative(ts, k) for k in range(3)]
+
+    def beta(t: np.ndarray, k: int) -> np.ndarray:  # (K, len(t))
+        tt = t[None, :]
+        return (smooth_ramp(tt, r0[:, None], acc_t[:, None], cru_t[:, None], k)
+                - smooth_ramp(tt, f0[:, None], acc_t[:, None], cru_t[:, None], k))
+
+    beta_ts = [beta(ts, k) for k in range(3)]
+    best: tuple | None = None
+    for T in _REJOIN_TIMES_S:
+        tj = t_now_s + T
+        inside = ts < tj
+        tau = (ts[inside] - t_now_s) / T
+        scale = T ** np.arange(5)[:, None]
+        end = np.stack([nominal.derivative(tj, k)[None, :] + beta(np.array([tj]), k)[:, :1] * offs
+                        for k in range(5)], axis=1)  # (K, 5, 3)
+        coeff_end = end * scale[None]
+        out = []
+        for d in range(3):
+            b = hermite_basis(tau, d)
+            herm = (b[:, :5] @ (start * scale))[None] + np.einsum("nj,kjc->knc", b[:, 5:], coeff_end)
+            after = nom_ts[d][None, ~inside] + beta_ts[d][:, ~inside, None] * offs[:, None, :]
+            full = np.empty((len(M), len(ts), 3))
+            full[:, inside] = herm / T**d
+            full[:, ~inside] = after
+            out.append(full)
+        clear = np.min(np.linalg.norm(out[0] - fam.lead, axis=-1), axis=-1)
+        vmax = np.max(np.linalg.norm(out[1], axis=-1), axis=-1)
+        amax = np.max(np.linalg.norm(out[2], axis=-1), axis=-1)
+        ok = (vmax <= limits.v_max_mps * (1 + 1e-9)) & (amax <= limits.a_max_mps2 * (1 + 1e-9))
+        i = _pick(clear, ok, M + 0.02 * amax, fam.req)
+        cand = (bool(ok[i]), min(float(clear[i]), fam.req), -T, i, T, float(clear[i]))
+        if best is None or cand[:3] > best[:3]:
+            best = cand
+    ok_i, _, _, i, T, clear_i = best
+    if M[i] > 0:
+        target: Trajectory = OffsetBump(nominal, offs[i], float(r0[i]), float(f0[i]),
+                                        float(acc_t[i]), float(cru_t[i]))
+        rejoin = max(t_now_s + T, float(f0[i] + acc_t[i] + cru_t[i]))
+    else:
+        target, rejoin = nominal, t_now_s + T
+    traj = Rejoin(start, target, t_now_s, float(T))
+    return Plan(traj, "evasive", rejoin, clear_i, tuple(float(x) for x in offs[i]), float(T), ok_i)
+
+
 def plan_evasive(
     t_now_s: float,
     current: Trajectory,
@@ -306,10 +374,12 @@ def plan_evasive(
         braked = Blend(current, current.braking(t_now_s, limits.a_max_mps2), t_now_s, 1e-6)
         alt = _plan_evasive_from(t_now_s, braked, nominal, leader_plan,
                                  replace(limits, a_evasive_mps2=limits.a_max_mps2), long_blends=True)
+        hermite = _plan_rejoin(t_now_s, current, nominal, leader_plan, limits)
         req = limits.clearance_required_m + limits.margin_m
         key = lambda p: (p.feasible, min(p.min_clearance_m, req), -p.blend_s)  # noqa: E731
-        if key(alt) > key(plan):
-            plan = alt
+        for other in (alt, hermite):
+            if key(other) > key(plan):
+                plan = other
     return plan
 
 

@@ -28,6 +28,8 @@ __all__ = [
     "smoothstep",
     "smooth_ramp",
     "prune",
+    "Rejoin",
+    "hermite_basis",
     "SMOOTHSTEP_MAX_D1",
     "SMOOTHSTEP_MAX_D2",
 ]
@@ -302,6 +304,64 @@ class Blend(Trajectory):
                 diff = news[order - j][m_new] - olds[order - j][m_old]
                 acc += comb(order, j) * sig[:, None] * diff
             out[mid] = acc
+        return out
+
+
+def _hermite_basis() -> np.ndarray:
+    """Coefficients (monomials tau^0..tau^9) of the 10 two-point Hermite basis polynomials.
+
+    Row 5*e + k is the polynomial whose k-th derivative is 1 at end e (0: tau = 0,
+    1: tau = 1) and whose other derivatives up to order 4 vanish at both ends.
+    """
+    from math import factorial
+
+    A = np.zeros((10, 10))
+    for e, tau in enumerate((0.0, 1.0)):
+        for k in range(5):
+            for i in range(k, 10):
+                A[5 * e + k, i] = factorial(i) / factorial(i - k) * tau ** (i - k)
+    return np.linalg.inv(A).T  # basis b solves A b_j = e_j
+
+
+_HERMITE = _hermite_basis()
+
+
+def hermite_basis(tau: np.ndarray, order: int = 0) -> np.ndarray:
+    """The 10 basis polynomials (or their order-th derivatives in tau) at tau: (len, 10)."""
+    tau = np.asarray(tau, dtype=float)
+    out = np.zeros((len(tau), 10))
+    for j in range(10):
+        poly = Polynomial(_HERMITE[j]).deriv(order) if order else Polynomial(_HERMITE[j])
+        out[:, j] = poly(tau)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Rejoin(Trajectory):
+    """A 9th-order polynomial from a state (p..snap at t0) to the target at t0 + T, then
+    the target: C^4 at both joins. The journal's Bezier hand-over, in Hermite form."""
+
+    start: np.ndarray  # (5, 3): position .. snap at t0
+    target: Trajectory
+    t0_s: float
+    duration_s: float
+
+    def _coeff(self) -> np.ndarray:
+        T = self.duration_s
+        end = np.stack([self.target.derivative(self.t0_s + T, k) for k in range(5)])
+        scale = T ** np.arange(5)[:, None]
+        return np.concatenate([self.start * scale, end * scale])  # (10, 3)
+
+    def _derivative(self, t: np.ndarray, order: int) -> np.ndarray:
+        T = self.duration_s
+        tau = (t - self.t0_s) / T
+        out = np.empty((len(t), 3))
+        inside = tau < 1.0
+        if (~inside).any():
+            out[~inside] = self.target._derivative(t[~inside], order)
+        if inside.any():
+            basis = hermite_basis(np.maximum(tau[inside], 0.0), order)
+            out[inside] = basis @ self._coeff() / T**order
         return out
 
 

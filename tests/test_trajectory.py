@@ -94,3 +94,22 @@ def test_polyline_constant_speed_and_hold():
     np.testing.assert_allclose(pl.position(5.0), [3, 2, 0])
     np.testing.assert_allclose(pl.position(100.0), [3, 4, 0])
     assert np.linalg.norm(pl.velocity(1.0)) == 1.0 and np.linalg.norm(pl.velocity(8.0)) == 0.0
+
+
+@given(v0=st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.just(0.0)).map(np.array),
+       T=st.floats(0.5, 6.0), off=st.floats(-2, 2))
+def test_rejoin_is_c4_at_both_joins(v0, T, off):
+    """The Hermite hand-over matches the escape (to snap) at t0 and the target at t0 + T."""
+    from ebca.model.trajectory import Rejoin
+
+    nom = StraightWithStop(np.zeros(3), np.array([10.0, 0, 1]), 0.5, 1.0)
+    tgt = OffsetBump(nom, np.array([0.0, off, 0.0]), 2.0, 6.0, 0.5, 1.0)
+    fl = Flee(np.array([1.0, -1, 1]), v0, np.array([0.0, -1.2, 0]), 0.0, 0.4)
+    t0 = 0.2
+    start = np.stack([fl.derivative(t0, k) for k in range(5)])
+    r = Rejoin(start, tgt, t0, T)
+    for k in range(5):
+        np.testing.assert_allclose(r.derivative(t0, k), fl.derivative(t0, k), atol=1e-7)
+        np.testing.assert_allclose(r.derivative(t0 + T - 1e-10, k), tgt.derivative(t0 + T, k),
+                                   atol=1e-4 * max(1.0, T ** -k))
+    _fd_check(r, np.linspace(t0 + 0.01, t0 + T - 0.01, 200), 1, atol=1e-5)
