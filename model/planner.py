@@ -344,6 +344,8 @@ def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
         cand = (bool(ok[i]), min(float(clear[i]), fam.req), -T, i, T, float(clear[i]))
         if best is None or cand[:3] > best[:3]:
             best = cand
+        if best[0] and best[1] >= fam.req:
+            break  # the shortest hand-over that is feasible with full clearance
     ok_i, _, _, i, T, clear_i = best
     if M[i] > 0:
         target: Trajectory = OffsetBump(nominal, offs[i], float(r0[i]), float(f0[i]),
