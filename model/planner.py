@@ -348,9 +348,10 @@ def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
             break  # the shortest hand-over that is feasible with full clearance
     ok_i, _, _, i, T, clear_i = best
     if M[i] > 0:
-        target: Trajectory = OffsetBump(nominal, offs[i], float(r0[i]), float(f0[i]),
-                                        float(acc_t[i]), float(cru_t[i]))
-        rejoin = max(t_now_s + T, float(f0[i] + acc_t[i] + cru_t[i]))
+        bump = OffsetBump(nominal, offs[i], float(r0[i]), float(f0[i]),
+                          float(acc_t[i]), float(cru_t[i]))
+        target: Trajectory = bump
+        rejoin = max(t_now_s + T, bump.end_s)
     else:
         target, rejoin = nominal, t_now_s + T
     traj = Rejoin(start, target, t_now_s, float(T))
@@ -390,8 +391,9 @@ def _make_plan(t_now: float, current: Trajectory, nominal: Trajectory, fam: _Fam
                ok: bool) -> Plan:
     if np.linalg.norm(offset) > 0.0:
         r0, f0 = (float(x[0]) for x in fam.timing(np.array([accel]), np.array([cruise])))
-        target: Trajectory = OffsetBump(nominal, offset, r0, f0, accel, cruise)
-        rejoin = max(f0 + accel + cruise, t_now + blend)
+        bump = OffsetBump(nominal, offset, r0, f0, accel, cruise)
+        target: Trajectory = bump
+        rejoin = max(bump.end_s, t_now + blend)
     else:
         target = nominal
         rejoin = t_now + blend

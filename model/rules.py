@@ -15,7 +15,7 @@ import numpy as np
 
 from .channel import Channel, Message
 from .estimator import NetworkEstimator
-from .events import Schedule, min_separation, next_event_time, predict_schedule
+from .events import Schedule, conflict_e1, imminent_e2, next_event_time, predict_schedule
 from .leader import LeaderMotion
 from .planner import Plan, PlannerLimits, escape_closure_m, plan_emergency, plan_evasive
 from .prediction import AccelBall, PredictionSet, SpeedBall
@@ -287,8 +287,9 @@ def receipt_signals(w: World, t: float, location: str) -> dict[str, float]:
     after a change, or any data while escaping) and kept for the edge that installs it.
     """
     f, spec = w.follower, w.spec
-    d_now = float(f.pset.distance(f.executed.position(np.array([t])), np.array([t]))[0])
-    d_plan, _ = min_separation(f.plan.trajectory, f.leader_plan, t, spec.horizon_s, dt_s=5e-3)
+    _, d_now = imminent_e2(f.executed.position(t), f.pset, t, spec.s_bar_m, spec.e_bar_m)
+    _, d_plan = conflict_e1(f.plan.trajectory, f.leader_plan, spec.s_bar_m, spec.e_bar_m, t,
+                            spec.horizon_s)
     sig = {"d_now": d_now, "d_plan": d_plan, "changed": 1.0 if f.last_changed else 0.0,
            "t_free": -INF, "d_best": -INF}
     f.candidate = None

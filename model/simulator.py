@@ -110,10 +110,6 @@ class SimulationRun:
         return self.world.events
 
     @property
-    def follower_reference(self):
-        return self.world.follower.executed
-
-    @property
     def follower_actual(self):
         """What the vehicle really flies (the point mass tracks its reference exactly)."""
         return self.vehicle.track(self.world.follower.executed)

@@ -301,10 +301,9 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
             act.used.update(sub)
             path = _path_spec(_Reader(source, sub, act.prefix))
         elif policy == "pursuit":
-            act.get("speed_mps", "number", l_vmax, positive=True)
+            path = PathSpec(speed_mps=act.get("speed_mps", "number", l_vmax, positive=True),
+                            heading_deg=0.0)
         act.finish()
-        if policy == "pursuit":
-            path = PathSpec(speed_mps=float(act.data.get("speed_mps", l_vmax)), heading_deg=0.0)
         motion = LeaderMotionSpec(policy=policy, switch_time_s=t_switch, path=path)
     le.finish()
 
