@@ -69,9 +69,13 @@ def _model_dict(model, variables) -> dict[str, float]:
     return out
 
 
+SOLVER_TIMEOUT_MS = 20_000  # a claim z3 cannot settle in this time is "unknown", never "proved"
+
+
 def _decide(title: str, oid: str, premises: list[str], claim: str, solver, variables,
             negated_claim, t0: float, **kw) -> Certificate:
     z3 = _z3()
+    solver.set("timeout", SOLVER_TIMEOUT_MS)
     solver.add(negated_claim)
     res = solver.check()
     if res == z3.unsat:
@@ -86,8 +90,7 @@ def _decide(title: str, oid: str, premises: list[str], claim: str, solver, varia
 
 def _worst_delay_s(spec: Spec) -> float:
     """The largest delay the spec's channel can produce (what the network really does)."""
-    net = spec.network
-    return max(net.nominal_delay_s(k, True) for k in net.bits) + net.jitter_s
+    return spec.network.worst_delay_s()
 
 
 # --------------------------------------------------------------------------- O1
@@ -102,7 +105,22 @@ def prediction_set_sound(spec: Spec, net: Network) -> Certificate:
     t0 = time.perf_counter()
     vl = spec.leader_v_max_mps
     at_send = net.parameters["stamp_at_send"] > 0
-    d_max = 0.0 if at_send else _worst_delay_s(spec)
+    unsync = at_send and spec.network.clock == "unsynchronised"
+    estimated = spec.network.estimator is not None
+    if not at_send:
+        d_max, dating = _worst_delay_s(spec), "time of receipt"
+    elif not unsync:
+        d_max, dating = 0.0, "leader's send time"
+    elif estimated:
+        # dated t - tau_max(t): sound whenever the delay <= tau_max(t), which the estimator
+        # promises at its stated confidence per message (a statistical premise, not a proof)
+        d_max = 0.0
+        dating = (f"receipt - tau_max(t) (unsynchronised clocks; delay <= tau_max(t) with "
+                  f"probability >= {spec.network.estimator.confidence:g} per message)")
+    else:
+        d_max = max(_worst_delay_s(spec) - spec.network.tau_max_s, 0.0)
+        dating = (f"receipt - tau_max = receipt - {spec.network.tau_max_s:g} s (unsynchronised "
+                  f"clocks; the channel's delays reach {_worst_delay_s(spec):.4g} s)")
     vx, vy, dt, delta = z3.Reals("vx vy dt delta")
     s = z3.Solver()
     s.add(vx * vx + vy * vy <= Q(vl) * Q(vl), dt >= 0, delta >= 0, delta <= Q(d_max), delta <= dt)
@@ -112,12 +130,13 @@ def prediction_set_sound(spec: Spec, net: Network) -> Certificate:
     return _decide(
         "prediction set contains the leader", "set_soundness",
         [f"Assumption 1: |v_L| <= v_L,max = {vl:g} m/s",
-         "set grown from the " + ("leader's send time" if at_send else "time of receipt"),
-         f"delay in [0, {d_max:g}] s"],
+         "set grown from the " + dating,
+         f"age error (true age - assumed age) in [0, {d_max:.4g}] s"],
         "|p_L(t) - p_s| <= v_L,max (t - t_stamp) for all t >= t_stamp",
         s, [vx, vy, dt, delta], neg, t0,
         margin=-vl * d_max if d_max > 0 else 0.0, margin_unit="m (worst radius shortfall)",
-        derivation="|p_L(t)-p_L(t_send)| <= v_L (t - t_send); stamping at receipt loses v_L*delay")
+        derivation="|p_L(t)-p_L(t_send)| <= v_L (t - t_send); dating data later than their "
+                   "send time loses v_L * (the error) of radius")
 
 
 # --------------------------------------------------------------------------- O2
@@ -129,6 +148,11 @@ def timeliness(spec: Spec, net: Network) -> Certificate:
     proposed = spec.method == "proposed"
     tau = spec.network.tau_max_s
     real = _worst_delay_s(spec)
+    estimated = proposed and spec.network.estimator is not None
+    if estimated:
+        # the leads scale with the estimator's tau_max(t), which bounds each delay at its
+        # stated confidence: decide the rule with delays <= tau_max (a statistical premise)
+        real = tau
     d_req, d_rep, d_auto, tk = z3.Reals("d_request d_reply d_autonomous t_k")
     s = z3.Solver()
     s.add(d_req >= 0, d_rep >= 0, d_auto >= 0, d_req <= Q(real), d_rep <= Q(real),
@@ -139,6 +163,9 @@ def timeliness(spec: Spec, net: Network) -> Certificate:
         late = z3.Or(tk - lead1 + d_req + d_rep > tk, tk - leadk + d_auto > tk)
         premises = [f"request at t_c,1 = t_1 - {p['request_lead_tau']:g} tau_max (4)",
                     f"leader sends at t_c,k = t_k - {p['send_lead_tau']:g} tau_max (5)",
+                    (f"every delay <= tau_max(t) with probability >= "
+                     f"{spec.network.estimator.confidence:g} (the estimator's bound; the radio's "
+                     f"slowest packet takes {_worst_delay_s(spec):.4g} s)") if estimated else
                     f"every delay <= {real:.6g} s (channel), tau_max = {tau:g} s"]
     else:
         late = tk + d_req + d_rep > tk
@@ -310,34 +337,52 @@ def escape_outruns(spec: Spec, net: Network) -> Certificate:
 def universal_rules(spec: Spec, net: Network) -> Certificate:
     """The method's timing rules hold for every parameter value, not only the spec's.
 
-    With the network's leads (request_lead_tau, send_lead_tau, ack_timeout_tau) and
-    symbolic v_L > 0, tau_max >= 0, delta_max >= 0: the set grown from the send time
+    With the network's leads (request_lead_tau a1, send_lead_tau a, ack_timeout_tau b)
+    and v_L > 0, tau_max >= 0, delta_max >= 0 free: the set grown from the send time
     contains the leader; (4)/(5) data arrive by t_k; after j <= delta_max losses by
-    t_k + 2 tau_max delta_max. z3 decides the negation with all of them free.
+    t_k + 2 tau_max delta_max. The timing claims are homogeneous in tau_max (every delay
+    is a share u in [0, 1] of it, t_k cancels), so tau_max > 0 scales out and each claim
+    becomes linear over the integers and reals, which z3 decides outright; tau_max = 0
+    makes them trivial. The set claim scales v_L to 1. Each claim gets its own solver.
     """
     z3 = _z3()
     t0 = time.perf_counter()
     p = net.parameters
-    vl, tau, tk, dt = z3.Reals("v_L tau_max t_k dt")
-    vx, vy, d1, d2, d3 = z3.Reals("vx vy d1 d2 d3")
+    a1, a, b = Q(p["request_lead_tau"]), Q(p["send_lead_tau"]), Q(p["ack_timeout_tau"])
+    vx, vy, dt, w = z3.Reals("vx vy dt w")  # velocity / v_L, time since the stamp, delay / v_L
+    u1, u2, u3 = z3.Reals("u_request u_reply u_autonomous")
     j, dm = z3.Ints("j delta_max")
-    s = z3.Solver()
-    s.add(vl > 0, tau >= 0, dt >= 0, vx * vx + vy * vy <= vl * vl,
-          d1 >= 0, d1 <= tau, d2 >= 0, d2 <= tau, d3 >= 0, d3 <= tau, dm >= 0, j >= 0, j <= dm)
+    unit = [z3.And(u >= 0, u <= 1) for u in (u1, u2, u3)]
     stamp_ok = p["stamp_at_send"] > 0
-    set_bad = (vx * vx + vy * vy) * dt * dt > (vl * dt) ** 2 if stamp_ok else \
-        (vx * vx + vy * vy) * (dt + d1) ** 2 > (vl * dt) ** 2
-    late_request = tk - Q(p["request_lead_tau"]) * tau + d1 + d2 > tk
-    late_auto = tk - Q(p["send_lead_tau"]) * tau + d3 > tk
-    late_loss = (tk - Q(p["send_lead_tau"]) * tau + z3.ToReal(j) * Q(p["ack_timeout_tau"]) * tau
-                 + d3 > tk + 2 * tau * z3.ToReal(dm))
-    variables = [vl, tau, tk, dt, vx, vy, d1, d2, d3, j, dm]
-    neg = z3.Or(set_bad, late_request, late_auto, late_loss)
-    return _decide("timing rules hold for all parameters", "universal_rules",
-                   ["v_L > 0, tau_max >= 0, delta_max >= 0 free (not the spec's numbers)",
-                    "every delay in [0, tau_max]"],
-                   "set soundness, (4), (5) and loss recovery for all v_L, tau_max, delta_max",
-                   s, variables, neg, t0)
+    # receipt dating: the set starts a delay w later; |v| (dt + w) <= dt must hold
+    lag = 0 if stamp_ok else w
+    claims = [
+        ("set soundness", [vx * vx + vy * vy <= 1, dt >= 0, w >= 0],
+         (vx * vx + vy * vy) * (dt + lag) * (dt + lag) > dt * dt, [vx, vy, dt, w]),
+        ("(4) request and reply in time", unit, u1 + u2 > a1, [u1, u2]),
+        ("(5) autonomous data in time", unit, u3 > a, [u3]),
+        ("resends within 2 tau_max delta_max", unit + [dm >= 0, j >= 0, j <= dm],
+         -a + z3.ToReal(j) * b + u3 > 2 * z3.ToReal(dm), [j, dm, u3]),
+    ]
+    verdict, cex, failed = "proved", None, None
+    for name, premises, negated, variables in claims:
+        sol = z3.Solver()
+        sol.set("timeout", SOLVER_TIMEOUT_MS)
+        sol.add(*premises, negated)
+        res = sol.check()
+        if res == z3.sat:
+            verdict, cex, failed = "refuted", _model_dict(sol.model(), variables), name
+            break
+        if res != z3.unsat:
+            verdict, failed = "unknown", name
+    return Certificate(
+        "universal_rules", "timing rules hold for all parameters",
+        ["v_L > 0, tau_max >= 0, delta_max >= 0 free (not the spec's numbers)",
+         "every delay in [0, tau_max]"],
+        "set soundness, (4), (5) and loss recovery for all v_L, tau_max, delta_max",
+        verdict, "z3", time.perf_counter() - t0, counterexample=cex,
+        derivation="homogeneous in tau_max: delays u tau_max, u in [0, 1]; v_L scaled to 1",
+        details={"failing_claim": failed} if failed else {})
 
 
 OBLIGATIONS = (prediction_set_sound, timeliness, loss_recovery, threshold, feasibility,
