@@ -26,7 +26,8 @@ _SYMBOL_DOCS: dict[str, str] = {
     "t_k": "next predicted event time, s",
     "t_ck": "send time of the data for the next event, s",
     "t_req": "time of the pending follower request (eqn 4), s",
-    "t_sample": "leader's send time of the newest data the follower holds, s",
+    "t_sample": ("time the newest data held describe, s: the leader's send stamp (synchronised "
+                 "clocks); unsynchronised: a reply's request send time, else receipt - tau_max"),
     "t_retry": "deadline after which an unanswered request is sent again, s",
     "t_poll": "next data request while fleeing, s",
     "t_rejoin": "time the evasive plan is back on the nominal path, s",

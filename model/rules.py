@@ -77,6 +77,9 @@ class World:
     last_request_seq: int = -1
     params: dict[str, float] = field(default_factory=dict)  # the network's method parameters
     estimator: NetworkEstimator | None = None
+    asked_s: dict[int, float] = field(default_factory=dict)  # request/NACK seq -> send time
+    late_deliveries: int = 0  # delivered later than the tau_max in force when sent (Assumption 2)
+    max_delay_s: float = 0.0
 
     def param(self, name: str, default: float) -> float:
         return float(self.params.get(name, default))
@@ -175,6 +178,8 @@ def send(w: World, t: float, kind: str, *, retransmission: bool = False,
     w.seq += 1
     msg = Message(kind, direction, t, w.seq, estimate, retransmission, payload)
     msg.distance_m = float(np.linalg.norm(w.follower.executed.position(t) - w.leader.motion.position(t)))
+    if kind in ("request", "nack"):
+        w.asked_s[msg.seq] = t
     w.outbox.append(msg)
     return msg
 
@@ -193,6 +198,9 @@ def draw_fate(w: World, t: float) -> None:
         if msg.retransmission:
             w.log(t, "retransmit", message=msg.kind, seq=msg.seq)
         if fate.delivered:
+            w.max_delay_s = max(w.max_delay_s, fate.delay_s)
+            if fate.delay_s > w.tau_max_s() + 1e-12:
+                w.late_deliveries += 1
             w.loss_runs[msg.direction] = 0
             heapq.heappush(w.in_flight, (t + fate.delay_s, msg.seq, msg))
         else:
@@ -249,13 +257,29 @@ def a_poll(w: World, t: float) -> None:
     w.vars["t_retry"] = t + w.retry_period_s()
 
 
+def data_time_s(w: World, msg: Message, t: float) -> float:
+    """The earliest time the data can describe: the set is grown from here.
+
+    Proposed, synchronised clocks: the leader's send stamp (exact). Unsynchronised: a
+    reply was sent after its request left, so the request's send time bounds its age
+    for sure; data the leader sent on its own can only be dated by t - tau_max(t),
+    which is sound only while tau_max(t) really bounds the delay. Earlier method: the
+    time of receipt (the data are taken to be current, which is not sound).
+    """
+    if w.param("stamp_at_send", 1.0 if w.proposed else 0.0) <= 0:
+        return t
+    if w.spec.network.clock == "synchronised":
+        return msg.sent_s
+    asked = w.asked_s.get(msg.payload.get("reply_to"))
+    return asked if asked is not None else t - w.tau_max_s()
+
+
 def a_take_data(w: World, t: float) -> None:
     """Apply received leader data (runs before the guards are evaluated)."""
     f, msg, spec = w.follower, w.current_msg, w.spec
     assert msg is not None
     p = msg.payload
-    # proposed: data describe the leader's send time; earlier: the time of receipt
-    stamp = msg.sent_s if w.param("stamp_at_send", 1.0 if w.proposed else 0.0) > 0 else t
+    stamp = data_time_s(w, msg, t)
     changed = False
     if stamp >= w.vars["t_sample"] or f.leader_plan is None:
         expected = f.leader_plan.position(stamp) if f.leader_plan is not None else None

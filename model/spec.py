@@ -86,11 +86,26 @@ class NetworkSpec:
     )
     losses: tuple[LossRule, ...] = ()
     recovery: str = "ack"  # "ack": Fig. 7 with acknowledgements; "nack": resend on request
+    # "synchronised": the follower reads the leader's send stamp (age of data known);
+    # "unsynchronised": it cannot, and bounds the age by the round trip (a reply) or by
+    # tau_max(t) (data the leader sends on its own): then safety rests on tau_max.
+    clock: str = "synchronised"
     radio: Any = None  # model.radio.RadioSpec: delays and losses from the distance
     estimator: Any = None  # model.estimator.EstimatorSettings: tau_max(t), delta_max(t) online
 
     def nominal_delay_s(self, kind: str, estimate: bool) -> float:
         return (self.tau_c_s if estimate else 0.0) + self.bits[kind] / self.rate_bps
+
+    def worst_delay_s(self) -> float:
+        """The largest one-way delay this channel can produce (what it really does, not
+        what the follower believes): with a radio, the slowest decodable packet is sent at
+        the rate of the SNR threshold, so the delay is bounded by tau_c + bits/R(snr_min)."""
+        if self.radio is not None:
+            from .radio import rate_bps
+
+            return self.tau_c_s + max(self.bits.values()) / float(
+                rate_bps(self.radio, self.radio.snr_min_db)) + self.radio.jitter_s
+        return max(self.nominal_delay_s(k, True) for k in self.bits) + self.jitter_s
 
     @property
     def perfect(self) -> bool:
@@ -378,6 +393,7 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
         bits=bits,
         losses=tuple(rules),
         recovery=ne.get("recovery", "str", "ack", choices=("ack", "nack")),
+        clock=ne.get("clock", "str", "synchronised", choices=("synchronised", "unsynchronised")),
     )
     if network.loss_probability >= 1.0:
         raise SpecError(source, "network.loss_probability", "a probability in [0, 1)",
@@ -451,10 +467,7 @@ def assumption_violations(spec: Spec) -> list[tuple[str, str, str, Any]]:
                             f">= {worst:.6g} s (tau_c + bits/rate + jitter)", net.tau_max_s))
                 break
     if spec.method == "proposed" and net.radio is not None and net.estimator is None:
-        from .radio import rate_bps
-
-        worst = net.tau_c_s + max(net.bits.values()) / float(rate_bps(net.radio, net.radio.snr_min_db)) \
-            + net.radio.jitter_s
+        worst = net.worst_delay_s()
         if worst > net.tau_max_s + 1e-12:
             out.append(("network.tau_max_s", "Assumption 2 (the radio's slowest decodable delay "
                         "<= tau_max; enable [network.estimator] for a bound from measurements)",

@@ -52,6 +52,7 @@ def test_shipped_scenarios_load(name):
         ("safety.s_bar", 0.6, "safety.s_bar", "a known key"),
         ("leader.plan.waypoints_m", [[1, 2, 3]], "leader.plan", "exactly one of"),
         ("network.loss_probability", 1.0, "network.loss_probability", "[0, 1)"),
+        ("network.clock", "gps", "network.clock", "one of synchronised, unsynchronised"),
     ],
 )
 def test_bad_values_are_named(path, value, key, expected):
