@@ -49,6 +49,12 @@ def _print_summary(summary, elapsed_s: float, out_dir: Path | None) -> None:
         ("e2 at", ", ".join(f"{t:.3f}" for t in d["e2_times_s"]) or "-"),
         ("messages sent / lost", f"{d['messages_sent']} / {d['messages_lost']} "
                                  f"{d['messages_by_kind']}"),
+        ("safety argument", "[green]leader always inside the prediction set[/]"
+         if d["leader_outside_set_m"] <= 1e-9 else
+         f"[red]leader left the prediction set by {d['leader_outside_set_m']:.3f} m[/]"),
+        ("channel vs tau_max", f"max delay {d['max_delay_s']:.3f} s; "
+                               f"{d['deliveries_later_than_tau_max']} deliveries later than "
+                               f"tau_max; {d['events_without_data']} events without data"),
         ("back on path at", f"{d['returned_to_path_s']:.2f} s" if d["returned_to_path_s"]
          is not None else "never"),
         ("reached destination", "yes" if d["reached_destination"] else "no"),

@@ -48,6 +48,19 @@ def _mode_at(history: list[tuple[float, str]], ts: np.ndarray) -> list[str]:
     return [history[max(i, 0)][1] for i in idx]
 
 
+def _set_excess_m(run: SimulationRun, ts: np.ndarray) -> float:
+    """How far the true leader ever was outside the prediction set in force (0 if never)."""
+    hist = run.world.follower.pset_history
+    starts = np.array([h[0] for h in hist])
+    idx = np.searchsorted(starts, ts, side="right") - 1
+    lead = run.leader.positions(ts)
+    worst = 0.0
+    for i in np.unique(idx[idx >= 0]):
+        mask = idx == i
+        worst = max(worst, float(np.max(hist[i][1].distance(lead[mask], ts[mask]))))
+    return worst
+
+
 def summarize(run: SimulationRun) -> Summary:
     spec = run.spec
     H = spec.horizon_s
@@ -88,6 +101,7 @@ def summarize(run: SimulationRun) -> Summary:
     for ev in run.events:
         counts[ev["kind"]] = counts.get(ev["kind"], 0) + 1
     w = run.world
+    outside = _set_excess_m(run, ts)
     data = {
         "scenario": spec.name,
         "method": spec.method,
@@ -104,6 +118,12 @@ def summarize(run: SimulationRun) -> Summary:
         "max_consecutive_losses": w.max_loss_run,
         "delta_max": spec.network.delta_max,
         "tau_max_s": spec.network.tau_max_s,
+        "max_delay_s": w.max_delay_s,
+        "deliveries_later_than_tau_max": w.late_deliveries,
+        "events_without_data": sum(1 for ev in run.events if ev["kind"] == "e0"
+                                   and ev.get("data_available") is False),
+        # > 0: the true leader left the prediction set (the safety argument's premise broke)
+        "leader_outside_set_m": outside,
         "reached_destination": arrival is not None,
         "arrival_time_s": arrival,
         "returned_to_path_s": returned,
