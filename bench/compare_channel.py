@@ -1,7 +1,10 @@
 """Estimator versus a fixed optimistic tau_max on the degrading radio channel, over seeds.
 
-Prints, for each variant: runs collision-free, mean e2 escapes, mean messages, runs that
-reached the destination, smallest separation. Run: python bench/compare_channel.py [N]
+For each variant (estimator / fixed tau_max = 0.12 s; clocks unsynchronised as shipped,
+and synchronised), prints: runs collision-free, runs whose true leader left the
+prediction set (the safety argument's premise) and by how much, deliveries later than
+the tau_max in force, events without data, e2 escapes, messages, runs that reached the
+destination, the smallest separation. Run: python bench/compare_channel.py [N]
 """
 
 from __future__ import annotations
@@ -16,19 +19,28 @@ from ebca.model.spec import load_spec
 from ebca.spec import SCENARIOS
 
 
+def _row(spec) -> tuple[float, ...]:
+    s = summarize(simulate(spec))
+    return (s["collision_free"], s["leader_outside_set_m"], s["deliveries_later_than_tau_max"],
+            s["events_without_data"], s["event_counts"]["e2"], s["messages_sent"],
+            s["reached_destination"], s["min_separation_m"])
+
+
 def main(n: int = 12) -> None:
-    for name in ("channel-degrading", "channel-degrading-fixed"):
-        base = load_spec(SCENARIOS / f"{name}.toml")
-        rows = []
-        for seed in range(n):
-            radio = replace(base.network.radio, seed=seed)
-            s = summarize(simulate(replace(base, network=replace(base.network, radio=radio))))
-            rows.append((s["collision_free"], s["event_counts"]["e2"], s["messages_sent"],
-                         s["reached_destination"], s["min_separation_m"]))
-        a = np.array(rows, dtype=float)
-        print(f"{name}: collision-free {int(a[:, 0].sum())}/{n}; mean e2 {a[:, 1].mean():.2f}; "
-              f"mean messages {a[:, 2].mean():.1f}; reached destination {int(a[:, 3].sum())}/{n}; "
-              f"min separation {a[:, 4].min():.3f} m")
+    for clock in ("unsynchronised", "synchronised"):
+        for name in ("channel-degrading", "channel-degrading-fixed"):
+            base = load_spec(SCENARIOS / f"{name}.toml")
+            rows = []
+            for seed in range(n):
+                net = replace(base.network, clock=clock, radio=replace(base.network.radio, seed=seed))
+                rows.append(_row(replace(base, network=net)))
+            a = np.array(rows, dtype=float)
+            outside = a[:, 1] > 1e-9
+            print(f"{name:24s} clock {clock:15s}: collision-free {int(a[:, 0].sum())}/{n}; "
+                  f"leader outside the set in {int(outside.sum())}/{n} (max {a[:, 1].max():.3f} m); "
+                  f"late deliveries {a[:, 2].mean():.1f}; events without data {a[:, 3].mean():.1f}; "
+                  f"e2 {a[:, 4].mean():.1f}; messages {a[:, 5].mean():.1f}; "
+                  f"reached destination {int(a[:, 6].sum())}/{n}; min separation {a[:, 7].min():.3f} m")
 
 
 if __name__ == "__main__":

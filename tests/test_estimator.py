@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -124,3 +125,77 @@ def test_simulation_uses_the_estimators_bounds():
     taus = [e["tau_max_s"] for e in est]
     assert min(taus) < max(taus)  # the bound moves with the measurements
     assert summarize(run)["collision_free"]
+
+
+def _constant_delay_run(spec, delay_s, clock):
+    """paper-3's geometry, the leader pursuing at v_L,max from 1.5 s, every delay = delay_s."""
+    from ebca.model.outputs import summarize
+    from ebca.model.protocol import build_network
+    from ebca.model.simulator import Simulator
+    from ebca.proofs.exhaustive import Adversary, AdversaryChannel, spec_with_adversary
+
+    adv = Adversary("pursuit", 1.5, 0.0, delay_s)
+    s = spec_with_adversary(replace(spec, network=replace(spec.network, clock=clock)), adv)
+    return summarize(Simulator(s, AdversaryChannel(adv), network=build_network(s)).run())
+
+
+@settings(max_examples=6)
+@given(factor=st.floats(0.0, 3.0))
+def test_unsynchronised_clocks_make_the_set_rest_on_tau_max(factor):
+    """With stamps the set holds the leader whatever the delay; without a shared clock
+    data are dated receipt - tau_max, so the leader can leave the set, but never by more
+    than v_L,max * (delay - tau_max) (proofs/README section 7)."""
+    from ebca.model.spec import load_spec
+    from ebca.spec import SCENARIOS
+
+    spec = replace(load_spec(SCENARIOS / "paper-3.toml"), allow_assumption_violations=True,
+                   horizon_s=6.0)
+    tau, vl = spec.network.tau_max_s, spec.leader_v_max_mps
+    delay = factor * tau
+    synced = _constant_delay_run(spec, delay, "synchronised")
+    unsynced = _constant_delay_run(spec, delay, "unsynchronised")
+    assert synced["leader_outside_set_m"] <= 1e-9
+    assert unsynced["leader_outside_set_m"] <= vl * max(delay - tau, 0.0) + 1e-9
+    assert (unsynced["deliveries_later_than_tau_max"] > 0) == (delay > tau + 1e-12)
+
+
+def test_shipped_channel_pair_shows_why_the_estimate_matters():
+    """Fixed optimistic tau_max on the slow radio, unsynchronised clocks: Assumption 2 is
+    broken at run time, the leader leaves the prediction set, data are missing at many
+    events (each an e2) and the follower never gets home; with the estimator none of it."""
+    from ebca.model.outputs import summarize
+    from ebca.model.simulator import simulate
+    from ebca.model.spec import load_spec
+    from ebca.spec import SCENARIOS
+
+    est = summarize(simulate(load_spec(SCENARIOS / "channel-degrading.toml")))
+    fixed = summarize(simulate(load_spec(SCENARIOS / "channel-degrading-fixed.toml")))
+    assert est["leader_outside_set_m"] <= 1e-9 and est["reached_destination"]
+    assert fixed["leader_outside_set_m"] > 1e-3
+    assert fixed["deliveries_later_than_tau_max"] > 5 * max(est["deliveries_later_than_tau_max"], 1)
+    assert fixed["event_counts"]["e2"] > 2 * est["event_counts"]["e2"]
+    assert not fixed["reached_destination"]
+    assert est["collision_free"] and fixed["collision_free"]  # the e2 rule keeps eqn (1)
+
+
+def test_check_refutes_set_soundness_for_a_fixed_bound_without_clocks():
+    from ebca.model.protocol import build_network
+    from ebca.model.spec import load_spec
+    from ebca.proofs.obligations import discharge_all
+    from ebca.spec import SCENARIOS
+
+    def verdicts(spec):
+        return {c.obligation: c for c in discharge_all(spec, build_network(spec))}
+
+    fixed = load_spec(SCENARIOS / "channel-degrading-fixed.toml")
+    v = verdicts(fixed)
+    assert v["set_soundness"].verdict == "refuted" and v["separation"].verdict == "refuted"
+    worst = fixed.network.worst_delay_s()
+    shortfall = fixed.leader_v_max_mps * (worst - fixed.network.tau_max_s)
+    assert v["set_soundness"].margin == pytest.approx(-shortfall, rel=1e-9)
+    cex = v["set_soundness"].counterexample
+    assert cex["delta"] <= worst - fixed.network.tau_max_s + 1e-9 and cex["delta"] > 0
+    synced = replace(fixed, network=replace(fixed.network, clock="synchronised"))
+    assert verdicts(synced)["set_soundness"].holds
+    est = verdicts(load_spec(SCENARIOS / "channel-degrading.toml"))
+    assert est["set_soundness"].holds and est["timeliness"].holds and est["separation"].holds
