@@ -77,20 +77,24 @@ def flee_ramp_time_s(v_max_mps: float, a_max_mps2: float) -> float:
 
 
 def escape_closure_m(v_leader_max_mps: float, v_follower_max_mps: float,
-                     a_follower_max_mps2: float) -> float:
+                     a_follower_max_mps2: float, u0_mps: float | None = None) -> float:
     """Worst-case loss of distance along the flee direction during the escape ramp.
 
-    Along a fixed unit direction d the follower's velocity is at worst
-    -V_F + 2 V_F S(s) (it starts heading straight at the leader), the leader's at
-    most V_L; the gap shrinks while that is below V_L, i.e. until S(s*) = (V_L+V_F)/(2V_F).
-    C = T [(V_L + V_F) s* - 2 V_F Int_0^s* S], T the ramp time. Derived symbolically
-    in proofs/threshold.py, which checks this number against the closed form.
+    Along the flee direction d the follower's velocity is u0 + (V_F - u0) S(s) (u0 its
+    speed along d when the escape starts; at worst -V_F, heading straight at the
+    leader), the leader's at most V_L; the gap shrinks while that is below V_L, i.e.
+    until S(s*) = (V_L - u0)/(V_F - u0). C = T [(V_L - u0) s* - (V_F - u0) Int_0^s* S],
+    T the ramp time. For u0 = -V_F this is the number the threshold obligation
+    derives symbolically (proofs/README section 3); C falls as u0 grows.
     """
     vl, vf = v_leader_max_mps, v_follower_max_mps
+    u0 = -vf if u0_mps is None else float(np.clip(u0_mps, -vf, vf))
+    if u0 >= vl:
+        return 0.0
     T = flee_ramp_time_s(vf, a_follower_max_mps2)
-    k = min((vl + vf) / (2.0 * vf), 1.0)
+    k = min((vl - u0) / (vf - u0), 1.0) if vf > u0 else 1.0
     s_star = 1.0 if k >= 1.0 else float(brentq(lambda x: float(smoothstep(np.array(x))) - k, 0, 1))
-    return T * ((vl + vf) * s_star - 2.0 * vf * float(smoothstep_integral(np.array(s_star))))
+    return T * ((vl - u0) * s_star - (vf - u0) * float(smoothstep_integral(np.array(s_star))))
 
 
 def plan_emergency(
@@ -100,18 +104,21 @@ def plan_emergency(
     limits: PlannerLimits,
     *,
     s_bar_m: float,
-    closure_m: float,
+    v_leader_max_mps: float,
+    tracking_error_m: float = 0.0,
     leader_plan: Trajectory | None = None,
     nominal: Trajectory | None = None,
 ) -> Plan:
-    """Flee at full speed inside the cone of directions that stay provably safe.
+    """Flee at full speed in a direction that provably keeps s >= s_bar.
 
-    For a flee direction d, (p_F - p_L) . d >= (p_F - c) . d - r - C while escaping
-    (c, r the set's centre and radius now, C the escape closure), so any d with
-    (p_F - c) . d >= s_bar + r + C keeps s >= s_bar. Straight away from c is the
-    best of these; within the cone we pick the direction that keeps farthest from
-    the communicated leader plan over the next 4 s (e.g. sideways out of its path
-    instead of running ahead of it).
+    For a flee direction d, (p_F - p_L) . d >= (p_F - c) . d - r - C(u0) while
+    escaping (c, r the set's centre and radius now, C(u0) the closure of the ramp from
+    the present speed u0 along d), so any d with (p_F - c) . d >= s_bar + r + C(u0)
+    keeps s >= s_bar: such a plan is marked feasible (certified). Among certified
+    directions we keep farthest from the communicated leader plan over the next 4 s
+    (sideways out of its path rather than ahead of it). With none certified the plan is
+    straight away from c and not feasible: the caller decides (a first e2 from
+    dist >= s_bar + e_bar always has a certified direction, proofs/README section 3).
     """
     p0 = current.position(t_now_s)
     v0 = current.velocity(t_now_s)
@@ -124,31 +131,29 @@ def plan_emergency(
         d = v0 if np.linalg.norm(v0) > 1e-9 else np.array([1.0, 0.0, 0.0])
         dist = float(np.linalg.norm(d))
     radial = d / dist
-    cos_max = (s_bar_m + radius + closure_m) / max(dist, 1e-12)
-    theta_max = float(np.arccos(np.clip(cos_max, -1.0, 1.0))) if cos_max < 1.0 else 0.0
-    theta_max = min(theta_max, np.pi / 2)
-    best = radial
-    if theta_max > 0.0 and leader_plan is not None:
-        ts = t_now_s + np.linspace(0.0, 4.0, 41)
-        lead = leader_plan.position(ts)
-        best_score = -np.inf
-        for th in np.linspace(-theta_max, theta_max, 13):
-            cth, sth = np.cos(th), np.sin(th)
-            cand = np.array([cth * radial[0] - sth * radial[1], sth * radial[0] + cth * radial[1],
-                             radial[2]])
-            cand /= np.linalg.norm(cand)
-            traj = Flee(p0, v0, limits.v_max_mps * cand, t_now_s,
-                        flee_ramp_time_s(limits.v_max_mps, limits.a_max_mps2))
-            pos = traj.position(ts)
+    ramp = flee_ramp_time_s(limits.v_max_mps, limits.a_max_mps2)
+    ts = t_now_s + np.linspace(0.0, 4.0, 41)
+    lead = leader_plan.position(ts) if leader_plan is not None else None
+    best, best_score, certified = radial, -np.inf, False
+    for th in np.linspace(-np.pi / 2, np.pi / 2, 25):
+        cth, sth = np.cos(th), np.sin(th)
+        cand = np.array([cth * radial[0] - sth * radial[1], sth * radial[0] + cth * radial[1], radial[2]])
+        cand /= np.linalg.norm(cand)
+        closure = escape_closure_m(v_leader_max_mps, limits.v_max_mps, limits.a_max_mps2,
+                                   float(v0 @ cand)) + tracking_error_m
+        if float(d @ cand) < s_bar_m + radius + closure:
+            continue
+        score = -1e-3 * abs(th)
+        if lead is not None:
+            pos = Flee(p0, v0, limits.v_max_mps * cand, t_now_s, ramp).position(ts)
             clear = float(np.min(np.linalg.norm(pos - lead, axis=1)))
-            score = min(clear, limits.clearance_required_m + limits.margin_m) - 1e-3 * abs(th)
+            score += min(clear, limits.clearance_required_m + limits.margin_m)
             if nominal is not None:
                 score -= 0.05 * float(np.linalg.norm(pos[-1] - nominal.position(ts[-1])))
-            if score > best_score:
-                best, best_score = cand, score
-    traj = Flee(p0_m=p0, v0_mps=v0, v1_mps=limits.v_max_mps * best, t0_s=t_now_s,
-                ramp_s=flee_ramp_time_s(limits.v_max_mps, limits.a_max_mps2))
-    return Plan(traj, "emergency", np.inf, np.nan, (0.0, 0.0, 0.0), 0.0, True)
+        if score > best_score:
+            best, best_score, certified = cand, score, True
+    traj = Flee(p0_m=p0, v0_mps=v0, v1_mps=limits.v_max_mps * best, t0_s=t_now_s, ramp_s=ramp)
+    return Plan(traj, "emergency", np.inf, np.nan, (0.0, 0.0, 0.0), 0.0, certified)
 
 
 def _unit(angles: np.ndarray) -> np.ndarray:

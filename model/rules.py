@@ -17,7 +17,7 @@ from .channel import Channel, Message
 from .estimator import NetworkEstimator
 from .events import Schedule, conflict_e1, imminent_e2, next_event_time, predict_schedule
 from .leader import LeaderMotion
-from .planner import Plan, PlannerLimits, escape_closure_m, plan_emergency, plan_evasive
+from .planner import Plan, PlannerLimits, plan_emergency, plan_evasive
 from .prediction import AccelBall, PredictionSet, SpeedBall
 from .spec import Spec
 from .trajectory import Piecewise, StraightWithStop, Trajectory
@@ -349,28 +349,46 @@ def a_plan_return(w: World, t: float) -> None:
     f.candidate = None
 
 
-def a_plan_emergency(w: World, t: float) -> None:
+def _emergency_plan(w: World, t: float) -> Plan:
+    f, spec = w.follower, w.spec
+    return plan_emergency(t, f.plan.trajectory, f.pset, w.limits, s_bar_m=spec.s_bar_m,
+                          v_leader_max_mps=spec.leader_v_max_mps,
+                          tracking_error_m=spec.tracking_error_bound_m,
+                          leader_plan=f.leader_plan, nominal=f.nominal)
+
+
+def _install_emergency(w: World, t: float, plan: Plan) -> None:
     f = w.follower
-    spec = w.spec
-    closure = escape_closure_m(spec.leader_v_max_mps, spec.follower_v_max_mps,
-                               spec.follower_a_max_mps2) + spec.tracking_error_bound_m
-    plan = plan_emergency(t, f.plan.trajectory, f.pset, w.limits, s_bar_m=spec.s_bar_m,
-                          closure_m=closure, leader_plan=f.leader_plan, nominal=f.nominal)
     _install(w, t, plan)
     f.schedule = None
     w.vars.update(t_k=INF, t_ck=-INF, t_req=INF)
     w.vars["t_poll"] = t + max(w.spec.planner.emergency_poll_s, w.retry_period_s())
     d = plan.trajectory.v1_mps / np.linalg.norm(plan.trajectory.v1_mps)  # type: ignore[attr-defined]
-    w.log(t, "plan", plan="emergency", direction=[float(x) for x in d],
+    w.log(t, "plan", plan="emergency", direction=[float(x) for x in d], certified=plan.feasible,
           d_L_m=w.spec.leader_v_max_mps * 2 * w.tau_max_s() * max(w.delta_max(), 1))
 
 
+def a_plan_emergency(w: World, t: float) -> None:
+    _install_emergency(w, t, _emergency_plan(w, t))
+
+
 def a_replan_emergency(w: World, t: float) -> None:
-    """Re-aim the escape with fresh data; plan_emergency keeps it inside the safe cone."""
-    if w.follower.last_changed:
-        poll = w.vars["t_poll"]
-        a_plan_emergency(w, t)
-        w.vars["t_poll"] = poll
+    """Re-aim the escape with fresh data, but only to a direction the new set certifies.
+
+    The running escape stays safe (its certificate used a set that still contains the
+    leader); a new one restarts the velocity ramp, so it must earn its own certificate
+    from the present velocity, or the chain of restarts can lose more than one closure.
+    """
+    if not w.follower.last_changed:
+        return
+    plan = _emergency_plan(w, t)
+    if not plan.feasible:
+        w.log(t, "plan", plan="emergency", kept=True,
+              reason="no direction certified by the new set: the running escape goes on")
+        return
+    poll = w.vars["t_poll"]
+    _install_emergency(w, t, plan)
+    w.vars["t_poll"] = poll
 
 
 def a_nack(w: World, t: float) -> None:
