@@ -160,9 +160,9 @@ def test_unsynchronised_clocks_make_the_set_rest_on_tau_max(factor):
 
 
 def test_shipped_channel_pair_shows_why_the_estimate_matters():
-    """Fixed optimistic tau_max on the slow radio, unsynchronised clocks: Assumption 2 is
-    broken at run time, the leader leaves the prediction set, data are missing at many
-    events (each an e2) and the follower never gets home; with the estimator none of it."""
+    """A pursuing leader, a slow radio, no shared clock, e_bar just above the closure: with
+    a fixed optimistic tau_max Assumption 2 breaks at run time, the leader leaves the
+    prediction set and s(t) drops below s_bar; with the estimator none of it happens."""
     from ebca.model.outputs import summarize
     from ebca.model.simulator import simulate
     from ebca.model.spec import load_spec
@@ -170,12 +170,13 @@ def test_shipped_channel_pair_shows_why_the_estimate_matters():
 
     est = summarize(simulate(load_spec(SCENARIOS / "channel-degrading.toml")))
     fixed = summarize(simulate(load_spec(SCENARIOS / "channel-degrading-fixed.toml")))
-    assert est["leader_outside_set_m"] <= 1e-9 and est["reached_destination"]
+    assert est["collision_free"] and est["leader_outside_set_m"] <= 1e-9
+    assert est["deliveries_later_than_tau_max"] <= 2
+    assert not fixed["collision_free"]
     assert fixed["leader_outside_set_m"] > 1e-3
-    assert fixed["deliveries_later_than_tau_max"] > 5 * max(est["deliveries_later_than_tau_max"], 1)
-    assert fixed["event_counts"]["e2"] > 2 * est["event_counts"]["e2"]
-    assert not fixed["reached_destination"]
-    assert est["collision_free"] and fixed["collision_free"]  # the e2 rule keeps eqn (1)
+    assert fixed["deliveries_later_than_tau_max"] > 10
+    # the collision is the set's shortfall: s_bar minus the minimum is at most its size
+    assert fixed["s_bar_m"] - fixed["min_separation_m"] <= fixed["leader_outside_set_m"] + 1e-6
 
 
 def test_check_refutes_set_soundness_for_a_fixed_bound_without_clocks():
