@@ -14,6 +14,7 @@ import numpy as np
 from ebca.model.outputs import summarize
 from ebca.model.simulator import simulate
 from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from .strategies import admissible_specs
 
@@ -66,3 +67,26 @@ def test_proposed_method_invariants(spec):
     e0 = sorted(ev["t"] for ev in events if ev["kind"] == "e0")
     assert len(e0) <= spec.horizon_s / spec.min_event_spacing_s
     assert all(b - a >= -1e-12 for a, b in zip(e0, e0[1:], strict=False))
+
+
+@settings(max_examples=6)
+@given(seed=st.integers(0, 10_000), margin_m=st.floats(0.003, 0.05))
+def test_escape_keeps_s_bar_with_a_tight_threshold_and_re_aims(seed, margin_m):
+    """e_bar barely above the escape closure, a leader pursuing at v_L,max, a slow radio
+    whose data are late at most events (many escapes, re-aimed on every fresh message):
+    with a sound set eqn (1) must hold. Re-aims certified with the worst-case closure
+    instead of the present velocity's broke this (min 0.31 m)."""
+    from dataclasses import replace
+
+    from ebca.model.planner import escape_closure_m
+    from ebca.model.spec import load_spec
+    from ebca.spec import SCENARIOS
+
+    base = load_spec(SCENARIOS / "channel-degrading-fixed.toml")
+    c = escape_closure_m(base.leader_v_max_mps, base.follower_v_max_mps, base.follower_a_max_mps2)
+    net = replace(base.network, clock="synchronised", radio=replace(base.network.radio, seed=seed))
+    spec = replace(base, network=net, horizon_s=6.0, e_bar_m=c + base.tracking_error_bound_m + margin_m)
+    summary = summarize(simulate(spec))
+    assert summary["leader_outside_set_m"] <= 1e-9
+    assert summary["collision_free"], (
+        f"s < s_bar at {summary['first_violation_s']} s, min {summary['min_separation_m']:.4f} m")
