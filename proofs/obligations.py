@@ -402,7 +402,8 @@ def separation(parts: list[Certificate]) -> Certificate:
          "timeliness (or, if late, the e2 escape at t_k)"],
         "between events f_k > 0 keeps the leader >= s_bar + e_bar away; at events fresh data "
         "or the escape", verdict, "composition", sum(c.time_s for c in parts),
-        margin=min((c.margin for c in parts if c.obligation == "threshold"), default=None),
+        margin=None if failing else min((c.margin for c in parts if c.obligation == "threshold"),
+                                        default=None),
         margin_unit="m", counterexample=cex,
         details={"failing": [c.obligation for c in failing],
                  "late_data_handled_by_escape": bool(late) and not failing})
