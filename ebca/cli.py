@@ -116,7 +116,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 
     from ebca.model.outputs import atomic_write, to_jsonable
     from ebca.model.protocol import build_network
-    from ebca.proofs.exhaustive import Grid, adversaries, save_counterexample, sweep
+    from ebca.proofs.exhaustive import Grid, adversaries, max_adversary_delay_s, save_counterexample, sweep
     from ebca.proofs.obligations import discharge_all
 
     spec = _load(args.spec, args.method)
@@ -158,7 +158,8 @@ def cmd_check(args: argparse.Namespace) -> int:
         g = result.grid
         console.print(f"sweep grid: leader none / switch at {list(g.deviation_times_s)} s to "
                       f"{g.headings} headings at v_L,max / pursuit={g.pursuit}; delays {g.delays} "
-                      f"values in [0, tau_max]; up to {g.max_losses} lost data message(s) among the "
+                      f"values in [0, {max_adversary_delay_s(spec):.4g}] s; up to {g.max_losses} "
+                      "lost data message(s) among the "
                       f"first {g.loss_window} (<= delta_max in a row) or one lost request; "
                       f"{result.runs} runs on "
                       f"{'the dask cluster' if result.workers < 0 else str(result.workers) + ' workers'}, "

@@ -3,7 +3,8 @@
 The adversary chooses
 * the leader: keep the plan; switch at t_dev to a heading (grid of times x headings,
   at v_L,max); or pursue the follower at v_L,max from t_dev;
-* the delay of every message: one value of a grid over [0, tau_max] (both ends in);
+* the delay of every message: one value of a grid over [0, tau_max] (both ends in),
+  or up to the channel's worst delay where that exceeds a fixed tau_max;
 * the losses: none, or any set of up to `max_losses` leader data messages / follower
   requests among the first `loss_window` of each, never more than delta_max in a row.
 Each run executes the same automaton as `ebca simulate`. Runs are spread over all
@@ -30,7 +31,7 @@ from ebca.model.protocol import build_network
 from ebca.model.simulator import Simulator
 from ebca.model.spec import LeaderMotionSpec, PathSpec, Spec, parse_spec
 
-__all__ = ["Grid", "Adversary", "adversaries", "run_one", "sweep", "SweepResult",
+__all__ = ["Grid", "Adversary", "adversaries", "max_adversary_delay_s", "run_one", "sweep", "SweepResult",
            "save_counterexample", "load_counterexample", "spec_with_adversary"]
 
 
@@ -96,8 +97,17 @@ def _loss_sets(n: int, k_max: int, run_max: int) -> Iterator[tuple[int, ...]]:
                 yield combo
 
 
-def adversaries(spec: Spec, grid: Grid) -> list[Adversary]:
+def max_adversary_delay_s(spec: Spec) -> float:
+    """The adversary may do whatever the channel can: up to tau_max, or beyond a fixed
+    tau_max that the channel's worst delay exceeds (an optimistic bound is a finding)."""
     tau = spec.network.tau_max_s
+    if spec.network.estimator is None:
+        tau = max(tau, spec.network.worst_delay_s())
+    return tau
+
+
+def adversaries(spec: Spec, grid: Grid) -> list[Adversary]:
+    tau = max_adversary_delay_s(spec)
     delays = sorted({tau * i / max(grid.delays - 1, 1) for i in range(grid.delays)}) if tau > 0 \
         else [0.0]
     leaders: list[tuple[str, float, float]] = [("none", math.inf, 0.0)]

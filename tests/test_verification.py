@@ -153,3 +153,17 @@ def test_universal_timing_rules_are_proved_and_mutations_break_them():
     for ov in ({"request_lead_tau": 1.0}, {"stamp_at_send": 0.0}, {"ack_timeout_tau": 3.0}):
         c = _verdicts(spec, ov)["universal_rules"]
         assert c.verdict == "refuted" and c.counterexample, ov
+
+
+@pytest.mark.parametrize("name", ["paper-3", "channel-degrading", "channel-degrading-fixed"])
+def test_sweep_delays_cover_what_the_channel_can_do(name):
+    """An adversary limited to the follower's belief could never show that a fixed tau_max
+    is optimistic: its delays reach the channel's worst delay where that is larger."""
+    from ebca.proofs.exhaustive import adversaries
+
+    spec = _spec(name)
+    top = max(a.delay_s for a in adversaries(spec, Grid.quick()))
+    if spec.network.estimator is None and spec.network.worst_delay_s() > spec.network.tau_max_s:
+        assert top == pytest.approx(spec.network.worst_delay_s())
+    else:
+        assert top == pytest.approx(spec.network.tau_max_s)
