@@ -118,7 +118,7 @@ def summarize(run: SimulationRun) -> Summary:
         "max_consecutive_losses": w.max_loss_run,
         "delta_max": spec.network.delta_max,
         "tau_max_s": spec.network.tau_max_s,
-        "max_delay_s": w.max_delay_s,
+        "max_delay_s": max((d for ok, d in w.fates if ok), default=0.0),
         "deliveries_later_than_tau_max": w.late_deliveries,
         "events_without_data": sum(1 for ev in run.events if ev["kind"] == "e0"
                                    and ev.get("data_available") is False),

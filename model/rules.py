@@ -79,7 +79,6 @@ class World:
     estimator: NetworkEstimator | None = None
     asked_s: dict[int, float] = field(default_factory=dict)  # request/NACK seq -> send time
     late_deliveries: int = 0  # delivered later than the tau_max in force when sent (Assumption 2)
-    max_delay_s: float = 0.0
 
     def param(self, name: str, default: float) -> float:
         return float(self.params.get(name, default))
@@ -198,7 +197,6 @@ def draw_fate(w: World, t: float) -> None:
         if msg.retransmission:
             w.log(t, "retransmit", message=msg.kind, seq=msg.seq)
         if fate.delivered:
-            w.max_delay_s = max(w.max_delay_s, fate.delay_s)
             if fate.delay_s > w.tau_max_s() + 1e-12:
                 w.late_deliveries += 1
             w.loss_runs[msg.direction] = 0

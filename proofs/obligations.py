@@ -88,11 +88,6 @@ def _decide(title: str, oid: str, premises: list[str], claim: str, solver, varia
                        counterexample=cex, **kw)
 
 
-def _worst_delay_s(spec: Spec) -> float:
-    """The largest delay the spec's channel can produce (what the network really does)."""
-    return spec.network.worst_delay_s()
-
-
 # --------------------------------------------------------------------------- O1
 def prediction_set_sound(spec: Spec, net: Network) -> Certificate:
     """The leader is inside P_L(t) for every motion with speed <= v_L,max.
@@ -107,8 +102,9 @@ def prediction_set_sound(spec: Spec, net: Network) -> Certificate:
     at_send = net.parameters["stamp_at_send"] > 0
     unsync = at_send and spec.network.clock == "unsynchronised"
     estimated = spec.network.estimator is not None
+    worst = spec.network.worst_delay_s()  # what the channel really does
     if not at_send:
-        d_max, dating = _worst_delay_s(spec), "time of receipt"
+        d_max, dating = worst, "time of receipt"
     elif not unsync:
         d_max, dating = 0.0, "leader's send time"
     elif estimated:
@@ -118,9 +114,9 @@ def prediction_set_sound(spec: Spec, net: Network) -> Certificate:
         dating = (f"receipt - tau_max(t) (unsynchronised clocks; delay <= tau_max(t) with "
                   f"probability >= {spec.network.estimator.confidence:g} per message)")
     else:
-        d_max = max(_worst_delay_s(spec) - spec.network.tau_max_s, 0.0)
+        d_max = max(worst - spec.network.tau_max_s, 0.0)
         dating = (f"receipt - tau_max = receipt - {spec.network.tau_max_s:g} s (unsynchronised "
-                  f"clocks; the channel's delays reach {_worst_delay_s(spec):.4g} s)")
+                  f"clocks; the channel's delays reach {worst:.4g} s)")
     vx, vy, dt, delta = z3.Reals("vx vy dt delta")
     s = z3.Solver()
     s.add(vx * vx + vy * vy <= Q(vl) * Q(vl), dt >= 0, delta >= 0, delta <= Q(d_max), delta <= dt)
@@ -147,12 +143,11 @@ def timeliness(spec: Spec, net: Network) -> Certificate:
     p = net.parameters
     proposed = spec.method == "proposed"
     tau = spec.network.tau_max_s
-    real = _worst_delay_s(spec)
+    worst = spec.network.worst_delay_s()
     estimated = proposed and spec.network.estimator is not None
-    if estimated:
-        # the leads scale with the estimator's tau_max(t), which bounds each delay at its
-        # stated confidence: decide the rule with delays <= tau_max (a statistical premise)
-        real = tau
+    # with the estimator the leads scale with its tau_max(t), which bounds each delay at
+    # its stated confidence: decide the rule with delays <= tau_max (a statistical premise)
+    real = tau if estimated else worst
     d_req, d_rep, d_auto, tk = z3.Reals("d_request d_reply d_autonomous t_k")
     s = z3.Solver()
     s.add(d_req >= 0, d_rep >= 0, d_auto >= 0, d_req <= Q(real), d_rep <= Q(real),
@@ -165,7 +160,7 @@ def timeliness(spec: Spec, net: Network) -> Certificate:
                     f"leader sends at t_c,k = t_k - {p['send_lead_tau']:g} tau_max (5)",
                     (f"every delay <= tau_max(t) with probability >= "
                      f"{spec.network.estimator.confidence:g} (the estimator's bound; the radio's "
-                     f"slowest packet takes {_worst_delay_s(spec):.4g} s)") if estimated else
+                     f"slowest packet takes {worst:.4g} s)") if estimated else
                     f"every delay <= {real:.6g} s (channel), tau_max = {tau:g} s"]
     else:
         late = tk + d_req + d_rep > tk
