@@ -125,7 +125,8 @@ def plan_emergency(
     c = np.asarray(pset.centre_m, dtype=float)
     radius = max(float(np.linalg.norm(p0 - c)) - float(pset.distance(p0[None], np.array([t_now_s]))[0]),
                  0.0)
-    d = p0 - c
+    offset = p0 - c  # the certificate projects this, never the fallback heading below
+    d = offset
     dist = float(np.linalg.norm(d))
     if dist < 1e-9:  # on top of the centre: keep the current heading, else +x
         d = v0 if np.linalg.norm(v0) > 1e-9 else np.array([1.0, 0.0, 0.0])
@@ -141,7 +142,7 @@ def plan_emergency(
         cand /= np.linalg.norm(cand)
         closure = escape_closure_m(v_leader_max_mps, limits.v_max_mps, limits.a_max_mps2,
                                    float(v0 @ cand)) + tracking_error_m
-        if float(d @ cand) < s_bar_m + radius + closure:
+        if float(offset @ cand) < s_bar_m + radius + closure:
             continue
         score = -1e-3 * abs(th)
         if lead is not None:
