@@ -79,10 +79,20 @@ class World:
     estimator: NetworkEstimator | None = None
     asked_s: dict[int, float] = field(default_factory=dict)  # request/NACK seq -> send time
     late_deliveries: int = 0  # delivered later than the tau_max in force when sent (Assumption 2)
+    outbox: list[Message] = field(default_factory=list)
+    # Where the follower really is (ENU, m) at time t: a vehicle model or an autopilot's
+    # report. None: the vehicle tracks its reference exactly (point mass). Queried only at
+    # the current time or earlier, so a causal source (integrated or streamed) suffices.
+    follower_measured: Callable[[float], np.ndarray] | None = None
 
     def param(self, name: str, default: float) -> float:
         return float(self.params.get(name, default))
-    outbox: list[Message] = field(default_factory=list)
+
+    def follower_position(self, t: float) -> np.ndarray:
+        """The follower's true position (eqn 7, the leader's pursuit and the channel use it)."""
+        if self.follower_measured is not None:
+            return np.asarray(self.follower_measured(t), dtype=float)
+        return self.follower.executed.position(t)
 
     @property
     def proposed(self) -> bool:
@@ -125,7 +135,9 @@ def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..
         grid_dt_s=spec.planner.grid_dt_s, max_offset_m=spec.planner.max_offset_m,
         horizon_s=spec.horizon_s,
     )
-    motion = leader_motion_factory(lambda t: executed.position(t))
+    holder: list[World] = []  # the pursuit leader chases the follower's true position
+    motion = leader_motion_factory(
+        lambda t: holder[0].follower_position(t) if holder else executed.position(t))
     # The leader's start is known to the follower at t = 0 (pre-shared), so the set
     # is defined from the outset and the first crossing is an ordinary event.
     pset = _new_set(spec, motion.position(0.0), 0.0, motion.velocity(0.0))
@@ -143,6 +155,7 @@ def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..
         + spec.min_event_spacing_s,
     }
     world = World(spec, limits, fs, LeaderState(motion), channel, variables, params=dict(params or {}))
+    holder.append(world)
     net = spec.network
     if net.estimator is not None:
         world.estimator = NetworkEstimator(net.radio, net.tau_c_s, max(net.bits.values()),
@@ -176,7 +189,7 @@ def send(w: World, t: float, kind: str, *, retransmission: bool = False,
     direction = "LF" if kind == "data" else "FL"
     w.seq += 1
     msg = Message(kind, direction, t, w.seq, estimate, retransmission, payload)
-    msg.distance_m = float(np.linalg.norm(w.follower.executed.position(t) - w.leader.motion.position(t)))
+    msg.distance_m = float(np.linalg.norm(w.follower_position(t) - w.leader.motion.position(t)))
     if kind in ("request", "nack"):
         w.asked_s[msg.seq] = t
     w.outbox.append(msg)
@@ -309,7 +322,7 @@ def receipt_signals(w: World, t: float, location: str) -> dict[str, float]:
     after a change, or any data while escaping) and kept for the edge that installs it.
     """
     f, spec = w.follower, w.spec
-    _, d_now = imminent_e2(f.executed.position(t), f.pset, t, spec.s_bar_m, spec.e_bar_m)
+    _, d_now = imminent_e2(w.follower_position(t), f.pset, t, spec.s_bar_m, spec.e_bar_m)
     _, d_plan = conflict_e1(f.plan.trajectory, f.leader_plan, spec.s_bar_m, spec.e_bar_m, t,
                             spec.horizon_s)
     sig = {"d_now": d_now, "d_plan": d_plan, "changed": 1.0 if f.last_changed else 0.0,

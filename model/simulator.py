@@ -147,6 +147,7 @@ class Simulator:
         self.loc = {a.name: a.initial for a in self.network.automata}
         self._guards: dict[int, _Guard] = {}
         self._crossing_cache: dict[tuple[int, int], tuple[float, float]] = {}
+        self._t, self._last_t, self._same_instant = 0.0, -1.0, 0  # advance_to's clock
         for a in self.network.automata:
             for e in a.edges:
                 g = _Guard(e.guard)
@@ -257,10 +258,12 @@ class Simulator:
             w.log(t, "ignored", message=msg.kind, seq=msg.seq, location=loc)
         w.current_msg = None
 
-    def run(self) -> SimulationRun:
-        w, spec = self.world, self.spec
-        t = 0.0
-        same_instant, last_t = 0, -1.0
+    def advance_to(self, t_until_s: float) -> float:
+        """Fire every transition due at or before t_until_s (urgent semantics, in order).
+
+        The batch run is advance_to(horizon); a real-time driver (the MAVLink bridge) calls
+        it with the wall clock, after updating the follower's measured position. Returns
+        the time of the next transition due (inf if none)."""
         channel_name = self.network.automata[-1].name
         while True:
             best: tuple[float, int, int, Edge, Automaton] | None = None
@@ -268,25 +271,36 @@ class Simulator:
                 for e in a.edges_from(self.loc[a.name]):
                     if e.trigger is not None:
                         continue
-                    te = self._earliest(e, t)
+                    te = self._earliest(e, self._t)
                     if te == INF:
                         continue
                     key = (te, e.priority, order)
                     if best is None or key < best[:3]:
                         best = (te, e.priority, order, e, a)
-            if best is None or best[0] > spec.horizon_s:
-                break
+            if best is None or best[0] > t_until_s:
+                self._t = max(self._t, t_until_s)
+                return INF if best is None else best[0]
             t = best[0]
-            same_instant = same_instant + 1 if t == last_t else 0
-            last_t = t
-            if same_instant > _MAX_FIRINGS_AT_ONE_INSTANT:
+            self._same_instant = self._same_instant + 1 if t == self._last_t else 0
+            self._last_t = t
+            if self._same_instant > _MAX_FIRINGS_AT_ONE_INSTANT:
                 raise SimulationError(f"more than {_MAX_FIRINGS_AT_ONE_INSTANT} transitions at "
                                       f"t = {t:.9f} s (Zeno behaviour); last edge {best[3].label}")
+            self._t = t
             e, a = best[3], best[4]
             if a.name == channel_name and e.label == "deliver":
                 self._deliver(t)
             else:
                 self._fire(a, e, t)
+
+    def run(self) -> SimulationRun:
+        spec = self.spec
+        self.advance_to(spec.horizon_s)
+        return self.finish()
+
+    def finish(self) -> SimulationRun:
+        """Close the run at the horizon and hand over the results."""
+        spec, w = self.spec, self.world
         w.log(spec.horizon_s, "end")
         vehicle = PointMass(spec.follower_v_max_mps, spec.follower_a_max_mps2,
                             spec.tracking_error_bound_m)
