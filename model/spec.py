@@ -8,6 +8,7 @@ The format is documented in spec/README.md. Units are in the key names; ENU fram
 
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
 from dataclasses import dataclass, field, replace
@@ -38,7 +39,7 @@ class SpecError(ValueError):
 
     def __init__(self, source: str, key: str, expected: str, found: Any) -> None:
         self.source, self.key, self.expected, self.found = source, key, expected, found
-        super().__init__(f"{source}: {key}: expected {expected}, found {found!r}")
+        super().__init__(f"{source}: {key}: expected {expected}, found {_show(found)}")
 
 
 @dataclass(frozen=True)
@@ -162,12 +163,112 @@ class Spec:
         return replace(self, method=method)
 
 
-class _Reader:
-    """Typed access to a TOML table that records which keys were consumed."""
+# ----------------------------------------------------------------- ranges (spec/README.md)
+# Every number must be finite and inside a physical range that a drone engineer finds generous
+# but sane; the error names the range. The horizon, the planner's grid step and its largest
+# offset also bound memory and run time: the planner evaluates its candidate family on a
+# grid that reaches the horizon (measured: about 7 MB and 0.14 s per simulated second at the
+# default grid, so 120 s is about 1 GB), so the horizon has a maximum and the grid step a
+# minimum such that horizon / grid_dt_s stays below MAX_PLAN_GRID_POINTS.
 
-    def __init__(self, source: str, data: dict[str, Any], prefix: str = "") -> None:
+
+@dataclass(frozen=True)
+class Range:
+    """A closed or half-open interval with its unit, printed the way the error shows it."""
+
+    lo: float
+    hi: float
+    unit: str = ""
+    lo_open: bool = False
+    hi_open: bool = False
+
+    def __contains__(self, x: float) -> bool:
+        above = x > self.lo if self.lo_open else x >= self.lo
+        below = x < self.hi if self.hi_open else x <= self.hi
+        return above and below
+
+    def __str__(self) -> str:
+        text = f"{'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}{')' if self.hi_open else ']'}"
+        return f"{text} {self.unit}".rstrip()
+
+    def inside(self) -> float:
+        """A value inside the range (stands in for a missing key until its table is closed)."""
+        lo, hi = max(self.lo, -1e3), min(self.hi, 1e3)
+        return (lo + hi) / 2.0
+
+
+MAX_HORIZON_S = 120.0
+MAX_PLAN_GRID_POINTS = 6000  # horizon_s / grid_dt_s
+MAX_COORD_M = 10_000.0
+MAX_WAYPOINTS = 1000
+MAX_NAME_CHARS = 80
+MAX_DESCRIPTION_CHARS = 2000
+MAX_FILE_BYTES = 1_000_000
+SEED_RANGE = (0, 2**32 - 1)  # numpy's seed range
+
+HORIZON = Range(0.0, MAX_HORIZON_S, "s", lo_open=True)
+TIME_S = Range(0.0, MAX_HORIZON_S, "s")  # a time within the longest horizon
+COORD = Range(-MAX_COORD_M, MAX_COORD_M, "m")
+DISTANCE = Range(0.0, 100.0, "m", lo_open=True)  # s_bar, e_bar
+SMALL_DISTANCE = Range(0.0, 10.0, "m")  # tolerances and margins
+SPEED = Range(0.0, 50.0, "m/s", lo_open=True)  # a racing quadrotor reaches ~40 m/s
+ACCEL = Range(0.0, 100.0, "m/s^2", lo_open=True)  # ~10 g
+HEADING = Range(-360.0, 360.0, "deg")
+SPACING = Range(0.001, 10.0, "s")
+POLL = Range(0.01, 10.0, "s")
+REPLAN = Range(0.0, 10.0, "s")
+GRID_DT = Range(0.001, 1.0, "s")
+MAX_OFFSET = Range(0.3, 8.0, "m")  # the planner's offsets step by 0.3 m up to this
+FRACTION = Range(0.0, 1.0, "", lo_open=True)
+DELAY = Range(0.0, 10.0, "s")  # tau_c, tau_max, jitter
+RATE = Range(1.0, 1e12, "bit/s")  # or inf: no transmission delay
+PROBABILITY = Range(0.0, 1.0)
+LOSS_PROBABILITY = Range(0.0, 1.0, hi_open=True)
+DELTA_MAX = (0, 100)
+NTH = (1, 1_000_000)
+BITS = (1, 10_000_000)
+LOOKAHEAD = Range(0.0, 60.0, "s")
+CONFIDENCE = Range(0.5, 1.0, lo_open=True, hi_open=True)
+RADIO = {
+    "tx_power_dbm": Range(-60.0, 60.0, "dBm"),
+    "path_loss_1m_db": Range(0.0, 200.0, "dB"),
+    "path_loss_exponent": Range(0.5, 10.0),
+    "noise_dbm": Range(-200.0, 0.0, "dBm"),
+    "bandwidth_hz": Range(1.0, 1e10, "Hz"),
+    "efficiency": FRACTION,
+    "rician_k": Range(0.0, 1e4),
+    "snr_min_db": Range(-50.0, 100.0, "dB"),
+    "p_good_to_bad": PROBABILITY,
+    "p_bad_to_good": Range(0.0, 1.0, lo_open=True),
+    "jitter_s": DELAY,
+}
+
+
+def _show(value: Any) -> str:
+    """repr of a found value, cut so that a huge table or string cannot flood the terminal."""
+    text = repr(value)
+    return text if len(text) <= 120 else text[:117] + "..."
+
+
+def _close(word: str, known: set[str] | list[str]) -> str:
+    match = difflib.get_close_matches(word, sorted(known), n=1, cutoff=0.6)
+    return f"did you mean '{match[0]}'? " if match else ""
+
+
+class _Reader:
+    """Typed access to a TOML table that records which keys were consumed.
+
+    A missing required key is recorded, not raised at once: `finish()` reports the table's
+    unknown keys first (a typo such as `ebar_m` is named as unknown, with the close known
+    key suggested) and only then the first missing key.
+    """
+
+    def __init__(self, source: str, data: dict[str, Any], prefix: str = "",
+                 parent: _Reader | None = None, absent: SpecError | None = None) -> None:
         self.source, self.data, self.prefix = source, data, prefix
         self.used: set[str] = set()
+        self.missing: list[SpecError] = []
+        self.parent, self.absent = parent, absent
 
     def _path(self, key: str) -> str:
         return f"{self.prefix}{key}"
@@ -176,246 +277,341 @@ class _Reader:
         self.used.add(key)
         if key not in self.data:
             if required:
-                raise SpecError(self.source, self._path(key), "a table", "nothing")
+                return _Reader(self.source, {}, self._path(key) + ".", self,
+                               SpecError(self.source, self._path(key), "a table", "nothing"))
             return None
         value = self.data[key]
         if not isinstance(value, dict):
-            raise SpecError(self.source, self._path(key), "a table", value)
-        return _Reader(self.source, value, self._path(key) + ".")
+            raise SpecError(self.source, self._path(key), f"a table [{self._path(key)}]", value)
+        return _Reader(self.source, value, self._path(key) + ".", self)
 
-    def tables(self, key: str) -> list[_Reader]:
+    def tables(self, key: str, max_count: int = 1000) -> list[_Reader]:
         self.used.add(key)
         value = self.data.get(key, [])
         if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
-            raise SpecError(self.source, self._path(key), "an array of tables", value)
-        return [_Reader(self.source, v, f"{self._path(key)}[{i}].") for i, v in enumerate(value)]
+            raise SpecError(self.source, self._path(key), f"an array of tables [[{self._path(key)}]]",
+                            value)
+        if len(value) > max_count:
+            raise SpecError(self.source, self._path(key), f"at most {max_count} tables",
+                            f"{len(value)} tables")
+        return [_Reader(self.source, v, f"{self._path(key)}[{i}].", self) for i, v in enumerate(value)]
 
     def get(self, key: str, kind: str, default: Any = ..., *, positive: bool = False,
-            nonneg: bool = False, choices: tuple[str, ...] | None = None) -> Any:
+            nonneg: bool = False, choices: tuple[str, ...] | None = None,
+            rng: Range | tuple[int, int] | None = None, allow_inf: bool = False,
+            max_len: int = MAX_NAME_CHARS, multiline: bool = False) -> Any:
+        """The value of `key`, of `kind` ("number", "int", "str", "bool", "vec3", "vec3list"),
+        checked against `rng` (numbers, ints, vector entries) or `choices`; numbers are always
+        finite unless `allow_inf` (then +inf only, e.g. an infinite rate)."""
         self.used.add(key)
         path = self._path(key)
+        if rng is None and kind in ("number", "vec3", "vec3list"):
+            rng = (COORD if kind != "number" else
+                   Range(0.0, math.inf, lo_open=True) if positive else
+                   Range(0.0, math.inf) if nonneg else Range(-math.inf, math.inf))
+        if rng is None and kind == "int":
+            rng = (1, 2**63 - 1) if positive else (0, 2**63 - 1) if nonneg else (-(2**63), 2**63 - 1)
         if key not in self.data:
             if default is ...:
-                raise SpecError(self.source, path, _describe(kind, positive, nonneg, choices), "nothing")
+                self.missing.append(SpecError(self.source, path, _describe(kind, rng, choices), "nothing"))
+                return _placeholder(kind, rng, choices)
             return default
         value = self.data[key]
         if kind == "number":
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise SpecError(self.source, path, "a number", value)
-            value = float(value)
-            if math.isnan(value):
-                raise SpecError(self.source, path, "a number", value)
-            if positive and not value > 0:
-                raise SpecError(self.source, path, "a number > 0", value)
-            if nonneg and not value >= 0:
-                raise SpecError(self.source, path, "a number >= 0", value)
+            value = self._number(path, value, rng, allow_inf)  # type: ignore[arg-type]
         elif kind == "int":
+            lo, hi = rng  # type: ignore[misc]
             if isinstance(value, bool) or not isinstance(value, int):
-                raise SpecError(self.source, path, "an integer", value)
-            if nonneg and value < 0:
-                raise SpecError(self.source, path, "an integer >= 0", value)
-            if positive and value <= 0:
-                raise SpecError(self.source, path, "an integer > 0", value)
+                raise SpecError(self.source, path, f"an integer in [{lo}, {hi}]", value)
+            if not lo <= value <= hi:
+                raise SpecError(self.source, path, f"an integer in [{lo}, {hi}]", value)
         elif kind == "str":
             if not isinstance(value, str):
-                raise SpecError(self.source, path, "a string", value)
+                raise SpecError(self.source, path, _describe(kind, rng, choices), value)
             if choices and value not in choices:
-                raise SpecError(self.source, path, f"one of {', '.join(choices)}", value)
+                hint = _close(value, list(choices)).rstrip()
+                raise SpecError(self.source, path, f"one of {', '.join(choices)}"
+                                + (f" ({hint})" if hint else ""), value)
+            if not choices:
+                _check_text(self.source, path, value, max_len, multiline)
         elif kind == "bool":
             if not isinstance(value, bool):
-                raise SpecError(self.source, path, "true or false", value)
+                raise SpecError(self.source, path, "true or false (no quotes)", value)
         elif kind == "vec3":
-            if (not isinstance(value, list) or len(value) != 3 or
-                    not all(isinstance(x, int | float) and not isinstance(x, bool) for x in value)):
-                raise SpecError(self.source, path, "[x, y, z] in metres (3 numbers)", value)
-            value = tuple(float(x) for x in value)
+            value = self._vec3(path, value, rng)  # type: ignore[arg-type]
         elif kind == "vec3list":
             if not isinstance(value, list) or len(value) < 1:
-                raise SpecError(self.source, path, "a list of [x, y, z] points", value)
-            pts = []
-            for i, p in enumerate(value):
-                if (not isinstance(p, list) or len(p) != 3 or
-                        not all(isinstance(x, int | float) and not isinstance(x, bool) for x in p)):
-                    raise SpecError(self.source, f"{path}[{i}]", "[x, y, z] in metres", p)
-                pts.append(tuple(float(x) for x in p))
-            value = tuple(pts)
+                raise SpecError(self.source, path, "a non-empty list of [x, y, z] points", value)
+            if len(value) > MAX_WAYPOINTS:
+                raise SpecError(self.source, path, f"at most {MAX_WAYPOINTS} points", f"{len(value)} points")
+            value = tuple(self._vec3(f"{path}[{i}]", p, rng) for i, p in enumerate(value))  # type: ignore
         return value
 
+    def _number(self, path: str, value: Any, rng: Range, allow_inf: bool) -> float:
+        want = f"a number in {rng}" + (" or inf" if allow_inf else "")
+        if isinstance(value, str):
+            try:
+                float(value)
+                want += " (write it without quotes)"
+            except ValueError:
+                pass
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise SpecError(self.source, path, want, value)
+        try:
+            x = float(value)
+        except OverflowError:
+            raise SpecError(self.source, path, want, value) from None
+        if math.isnan(x) or (math.isinf(x) and not (allow_inf and x > 0)):
+            raise SpecError(self.source, path, want.replace("a number", "a finite number", 1), value)
+        if not math.isinf(x) and x not in rng:
+            raise SpecError(self.source, path, want, value)
+        return x
+
+    def _vec3(self, path: str, value: Any, rng: Range) -> tuple[float, float, float]:
+        if not isinstance(value, list) or len(value) != 3:
+            raise SpecError(self.source, path, "[x, y, z] in metres (3 numbers)", value)
+        return tuple(self._number(f"{path}[{i}]", x, rng, False) for i, x in enumerate(value))  # type: ignore
+
     def finish(self) -> None:
+        """Close the table: unknown keys first (with a suggestion), then a missing table, then
+        the first missing key."""
         unknown = sorted(set(self.data) - self.used)
         if unknown:
+            key = unknown[0]
+            known = sorted(self.used)
+            where = f"[{self.prefix.rstrip('.')}]" if self.prefix else "the top level"
             raise SpecError(
-                self.source, self._path(unknown[0]), f"a known key (known: {', '.join(sorted(self.used))})",
-                unknown[0],
-            )
+                self.source, self._path(key),
+                f"a known key of {where}; '{key}' is unknown: {_close(key, known)}"
+                f"(known: {', '.join(known)})", self.data[key] if not isinstance(self.data[key], dict)
+                else "a table")
+        if self.absent is not None:
+            parent = self.parent
+            name = self.prefix.rstrip(".").rsplit(".", 1)[-1]
+            if parent is not None:
+                spare = sorted(set(parent.data) - parent.used)
+                hint = difflib.get_close_matches(name, spare, n=1, cutoff=0.6)
+                if hint:
+                    raise SpecError(self.source, parent._path(hint[0]),
+                                    f"a known key; '{hint[0]}' is unknown: did you mean '{name}'?",
+                                    "a table" if isinstance(parent.data[hint[0]], dict)
+                                    else parent.data[hint[0]])
+            raise self.absent
+        if self.missing:
+            raise self.missing[0]
 
 
-def _describe(kind: str, positive: bool, nonneg: bool, choices: tuple[str, ...] | None) -> str:
+def _check_text(source: str, path: str, value: str, max_len: int, multiline: bool) -> None:
+    """Names and descriptions: printable (no control characters), bounded, names non-empty."""
+    want = (f"printable text of at most {max_len} characters" if multiline
+            else f"a non-empty printable name of at most {max_len} characters")
+    if not multiline and not value.strip():
+        raise SpecError(source, path, want, value)
+    if len(value) > max_len:
+        raise SpecError(source, path, want, f"{len(value)} characters")
+    allowed = "\n\t" if multiline else ""
+    bad = [c for c in value if not c.isprintable() and c not in allowed]
+    if bad:
+        raise SpecError(source, path, want + f" (found the control character {bad[0]!r})", value)
+
+
+def _describe(kind: str, rng: Range | tuple[int, int] | None, choices: tuple[str, ...] | None) -> str:
     if choices:
         return f"one of {', '.join(choices)}"
-    base = {"number": "a number", "int": "an integer", "str": "a string", "bool": "true or false",
-            "vec3": "[x, y, z] in metres", "vec3list": "a list of [x, y, z] points"}[kind]
-    return base + (" > 0" if positive else " >= 0" if nonneg else "")
+    if kind == "number":
+        return f"a number in {rng}"
+    if kind == "int":
+        return f"an integer in [{rng[0]}, {rng[1]}]"  # type: ignore[index]
+    return {"str": "a string", "bool": "true or false", "vec3": "[x, y, z] in metres",
+            "vec3list": "a list of [x, y, z] points"}[kind]
 
 
-def _path_spec(r: _Reader) -> PathSpec:
-    speed = r.get("speed_mps", "number", positive=True)
-    heading = r.get("heading_deg", "number", None)
+def _placeholder(kind: str, rng: Any, choices: tuple[str, ...] | None) -> Any:
+    """A well-typed stand-in for a missing key (never used: its table's finish() raises)."""
+    if kind == "number":
+        return rng.inside()
+    if kind == "int":
+        return max(rng[0], min(rng[1], 1))
+    if kind == "str":
+        return choices[0] if choices else "missing"
+    if kind == "vec3":
+        return (0.0, 0.0, 0.0)
+    if kind == "vec3list":
+        return ((1.0, 0.0, 0.0),)
+    return False
+
+
+_PATH_KEYS = ("speed_mps", "heading_deg", "waypoints_m")
+
+
+def _path_spec(r: _Reader, start_m: tuple[float, float, float] | None = None) -> PathSpec:
+    """A heading or a waypoint list at a speed. `start_m`: where the path begins, when known
+    at load time, so that a path of zero length (a leader that never moves) is refused."""
+    speed = r.get("speed_mps", "number", rng=SPEED)
+    heading = r.get("heading_deg", "number", None, rng=HEADING)
     waypoints = r.get("waypoints_m", "vec3list", ())
+    r.finish()
     if (heading is None) == (not waypoints):
         raise SpecError(r.source, r.prefix.rstrip("."), "exactly one of heading_deg or waypoints_m",
                         {k: r.data[k] for k in ("heading_deg", "waypoints_m") if k in r.data} or "neither")
-    r.finish()
+    if waypoints:
+        pts = ([start_m] if start_m is not None else []) + list(waypoints)
+        length = sum(math.dist(a, b) for a, b in zip(pts, pts[1:], strict=False))
+        if len(pts) > 1 and not length > 1e-3:
+            same = " as leader.start_m" if start_m is not None else ""
+            raise SpecError(r.source, r.prefix + "waypoints_m", "a path of non-zero length "
+                            f"(points that are not all the same{same})", [list(p) for p in pts])
     return PathSpec(speed_mps=speed, heading_deg=heading, waypoints_m=waypoints)
 
 
 def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
     """Validate a parsed TOML document and build the Spec."""
+    if not isinstance(data, dict):
+        raise SpecError(source, "(document)", "a TOML document (tables of keys)", type(data).__name__)
     root = _Reader(source, data)
     sc = root.table("scenario")
     name = sc.get("name", "str")
     method = sc.get("method", "str", choices=METHODS)
-    horizon = sc.get("horizon_s", "number", positive=True)
-    description = sc.get("description", "str", "")
+    horizon = sc.get("horizon_s", "number", rng=HORIZON)
+    description = sc.get("description", "str", "", max_len=MAX_DESCRIPTION_CHARS, multiline=True)
     allow = sc.get("allow_assumption_violations", "bool", False)
     pset = sc.get("prediction_set", "str", "speed_ball", choices=SETS)
     sc.finish()
 
     sa = root.table("safety")
-    s_bar = sa.get("s_bar_m", "number", positive=True)
-    e_bar = sa.get("e_bar_m", "number", positive=True)
-    tol = sa.get("deviation_tolerance_m", "number", 0.05, nonneg=True)
-    track = sa.get("tracking_error_bound_m", "number", 0.0, nonneg=True)
-    spacing = sa.get("min_event_spacing_s", "number", 0.01, positive=True)
+    s_bar = sa.get("s_bar_m", "number", rng=DISTANCE)
+    e_bar = sa.get("e_bar_m", "number", rng=DISTANCE)
+    tol = sa.get("deviation_tolerance_m", "number", 0.05, rng=SMALL_DISTANCE)
+    track = sa.get("tracking_error_bound_m", "number", 0.0, rng=SMALL_DISTANCE)
+    spacing = sa.get("min_event_spacing_s", "number", 0.01, rng=SPACING)
     sa.finish()
 
     fo = root.table("follower")
     f_start = fo.get("start_m", "vec3")
     f_dest = fo.get("destination_m", "vec3")
-    f_cruise = fo.get("cruise_speed_mps", "number", positive=True)
-    f_vmax = fo.get("v_max_mps", "number", positive=True)
-    f_amax = fo.get("a_max_mps2", "number", positive=True)
-    f_brake = fo.get("brake_accel_mps2", "number", min(1.0, f_amax), positive=True)
+    f_cruise = fo.get("cruise_speed_mps", "number", rng=SPEED)
+    f_vmax = fo.get("v_max_mps", "number", rng=SPEED)
+    f_amax = fo.get("a_max_mps2", "number", rng=ACCEL)
+    f_brake = fo.get("brake_accel_mps2", "number", min(1.0, f_amax), rng=ACCEL)
     fo.finish()
+    if f_brake > f_amax:
+        raise SpecError(source, "follower.brake_accel_mps2",
+                        f"a number <= follower.a_max_mps2 = {f_amax:g} m/s^2", f_brake)
 
     le = root.table("leader")
     l_start = le.get("start_m", "vec3")
-    l_vmax = le.get("v_max_mps", "number", positive=True)
-    l_amax = le.get("a_max_mps2", "number", None, positive=True)
-    plan = _path_spec(le.table("plan"))
+    l_vmax = le.get("v_max_mps", "number", rng=SPEED)
+    l_amax = le.get("a_max_mps2", "number", None, rng=ACCEL)
+    plan_r = le.table("plan")
     act = le.table("actual", required=False)
+    le.finish()
+    plan = _path_spec(plan_r, l_start)
     if act is None:
         motion = LeaderMotionSpec()
     else:
         policy = act.get("policy", "str", choices=POLICIES)
-        t_switch = act.get("switch_time_s", "number", 0.0 if policy == "pursuit" else ..., nonneg=True) \
+        allowed = {"plan": ("policy",), "switch": ("policy", "switch_time_s") + _PATH_KEYS,
+                   "pursuit": ("policy", "switch_time_s", "speed_mps")}[policy]
+        for k in sorted(set(act.data) - set(allowed)):
+            if k in ("switch_time_s",) + _PATH_KEYS:
+                raise SpecError(source, act._path(k), f"no {k} with policy = \"{policy}\" "
+                                f"(it takes: {', '.join(allowed)})", act.data[k])
+        t_switch = act.get("switch_time_s", "number", 0.0 if policy == "pursuit" else ..., rng=TIME_S) \
             if policy != "plan" else math.inf
         path = None
         if policy == "switch":
-            sub = {k: act.data[k] for k in ("speed_mps", "heading_deg", "waypoints_m") if k in act.data}
+            sub = {k: act.data[k] for k in _PATH_KEYS if k in act.data}
             act.used.update(sub)
+            act.finish()
             path = _path_spec(_Reader(source, sub, act.prefix))
         elif policy == "pursuit":
-            path = PathSpec(speed_mps=act.get("speed_mps", "number", l_vmax, positive=True),
+            path = PathSpec(speed_mps=act.get("speed_mps", "number", l_vmax, rng=SPEED),
                             heading_deg=0.0)
         act.finish()
         motion = LeaderMotionSpec(policy=policy, switch_time_s=t_switch, path=path)
-    le.finish()
 
     ne = root.table("network", required=False) or _Reader(source, {}, "network.")
     bits_r = ne.table("bits", required=False)
     bits = {"request": 64, "data": 2400, "ack": 64, "nack": 64}
     if bits_r is not None:
         for k in MESSAGE_KINDS:
-            bits[k] = bits_r.get(k, "int", bits[k], positive=True)
+            bits[k] = bits_r.get(k, "int", bits[k], rng=BITS)
         bits_r.finish()
     rules = []
     for lr in ne.tables("losses"):
-        rules.append(LossRule(
+        rule = LossRule(
             kind=lr.get("kind", "str", None, choices=MESSAGE_KINDS),
             direction=lr.get("direction", "str", None, choices=("FL", "LF")),
-            nth=lr.get("nth", "int", None, positive=True),
-            sent_after_s=lr.get("sent_after_s", "number", -math.inf),
-            sent_before_s=lr.get("sent_before_s", "number", math.inf),
-        ))
+            nth=lr.get("nth", "int", None, rng=NTH),
+            sent_after_s=lr.get("sent_after_s", "number", -math.inf, rng=TIME_S),
+            sent_before_s=lr.get("sent_before_s", "number", math.inf, rng=TIME_S),
+        )
         lr.finish()
+        if rule.sent_after_s > rule.sent_before_s:
+            raise SpecError(source, lr._path("sent_before_s"),
+                            f"a time >= {lr._path('sent_after_s')} = {rule.sent_after_s:g} s "
+                            "(the window is sent_after_s <= t <= sent_before_s)", rule.sent_before_s)
+        rules.append(rule)
     radio = estimator = None
     ra = ne.table("radio", required=False)
     if ra is not None:
         from .radio import RadioSpec
 
-        radio = RadioSpec(
-            tx_power_dbm=ra.get("tx_power_dbm", "number", 0.0),
-            path_loss_1m_db=ra.get("path_loss_1m_db", "number", 40.0),
-            path_loss_exponent=ra.get("path_loss_exponent", "number", 2.5, positive=True),
-            noise_dbm=ra.get("noise_dbm", "number", -90.0),
-            bandwidth_hz=ra.get("bandwidth_hz", "number", 20e3, positive=True),
-            efficiency=ra.get("efficiency", "number", 0.5, positive=True),
-            rician_k=ra.get("rician_k", "number", 4.0, nonneg=True),
-            snr_min_db=ra.get("snr_min_db", "number", 3.0),
-            p_good_to_bad=ra.get("p_good_to_bad", "number", 0.02, nonneg=True),
-            p_bad_to_good=ra.get("p_bad_to_good", "number", 0.6, positive=True),
-            jitter_s=ra.get("jitter_s", "number", 0.0, nonneg=True),
-            seed=ra.get("seed", "int", 0),
-        )
-        for key in ("p_good_to_bad", "p_bad_to_good", "efficiency"):
-            if getattr(radio, key) > 1.0:
-                raise SpecError(source, f"network.radio.{key}", "a number in [0, 1]",
-                                getattr(radio, key))
+        defaults = RadioSpec()
+        values = {k: ra.get(k, "number", getattr(defaults, k), rng=r) for k, r in RADIO.items()}
+        radio = RadioSpec(**values, seed=ra.get("seed", "int", 0, rng=SEED_RANGE))
         ra.finish()
     es = ne.table("estimator", required=False)
     if es is not None:
         from .estimator import EstimatorSettings
 
+        conf = es.get("confidence", "number", 0.999, rng=CONFIDENCE)
+        enabled = es.get("enabled", "bool", True)
+        settings = EstimatorSettings(
+            confidence=conf,
+            lookahead_s=es.get("lookahead_s", "number", 1.0, rng=LOOKAHEAD),
+            delta_max_cap=es.get("delta_max_cap", "int", 10, rng=(1, DELTA_MAX[1])),
+        )
+        es.finish()
         if radio is None:
             raise SpecError(source, "network.estimator", "a [network.radio] table to measure",
                             "no radio model")
-        conf = es.get("confidence", "number", 0.999, positive=True)
-        if not 0.5 < conf < 1.0:
-            raise SpecError(source, "network.estimator.confidence", "a number in (0.5, 1)", conf)
-        enabled = es.get("enabled", "bool", True)
-        estimator = EstimatorSettings(
-            confidence=conf,
-            lookahead_s=es.get("lookahead_s", "number", 1.0, nonneg=True),
-            delta_max_cap=es.get("delta_max_cap", "int", 10, positive=True),
-        ) if enabled else None
-        es.finish()
+        estimator = settings if enabled else None
     network = NetworkSpec(
         radio=radio,
         estimator=estimator,
-        tau_c_s=ne.get("tau_c_s", "number", 0.0, nonneg=True),
-        rate_bps=ne.get("rate_bps", "number", math.inf, positive=True),
-        tau_max_s=ne.get("tau_max_s", "number", 0.0, nonneg=True),
-        delta_max=ne.get("delta_max", "int", 0, nonneg=True),
-        jitter_s=ne.get("jitter_s", "number", 0.0, nonneg=True),
-        loss_probability=ne.get("loss_probability", "number", 0.0, nonneg=True),
-        seed=ne.get("seed", "int", 0),
+        tau_c_s=ne.get("tau_c_s", "number", 0.0, rng=DELAY),
+        rate_bps=ne.get("rate_bps", "number", math.inf, rng=RATE, allow_inf=True),
+        tau_max_s=ne.get("tau_max_s", "number", 0.0, rng=DELAY),
+        delta_max=ne.get("delta_max", "int", 0, rng=DELTA_MAX),
+        jitter_s=ne.get("jitter_s", "number", 0.0, rng=DELAY),
+        loss_probability=ne.get("loss_probability", "number", 0.0, rng=LOSS_PROBABILITY),
+        seed=ne.get("seed", "int", 0, rng=SEED_RANGE),
         bits=bits,
         losses=tuple(rules),
         recovery=ne.get("recovery", "str", "ack", choices=("ack", "nack")),
         clock=ne.get("clock", "str", "synchronised", choices=("synchronised", "unsynchronised")),
     )
-    if network.loss_probability >= 1.0:
-        raise SpecError(source, "network.loss_probability", "a probability in [0, 1)",
-                        network.loss_probability)
     ne.finish()
 
     pl = root.table("planner", required=False)
     planner = PlannerSpec()
     if pl is not None:
         planner = PlannerSpec(
-            evasive_accel_fraction=pl.get("evasive_accel_fraction", "number", 0.5, positive=True),
-            clearance_margin_m=pl.get("clearance_margin_m", "number", 0.05, nonneg=True),
-            emergency_poll_s=pl.get("emergency_poll_s", "number", 0.3, positive=True),
-            grid_dt_s=pl.get("grid_dt_s", "number", 0.05, positive=True),
-            max_offset_m=pl.get("max_offset_m", "number", 4.0, positive=True),
-            min_replan_interval_s=pl.get("min_replan_interval_s", "number", 0.2, nonneg=True),
+            evasive_accel_fraction=pl.get("evasive_accel_fraction", "number", 0.5, rng=FRACTION),
+            clearance_margin_m=pl.get("clearance_margin_m", "number", 0.05, rng=SMALL_DISTANCE),
+            emergency_poll_s=pl.get("emergency_poll_s", "number", 0.3, rng=POLL),
+            grid_dt_s=pl.get("grid_dt_s", "number", 0.05, rng=GRID_DT),
+            max_offset_m=pl.get("max_offset_m", "number", 4.0, rng=MAX_OFFSET),
+            min_replan_interval_s=pl.get("min_replan_interval_s", "number", 0.2, rng=REPLAN),
         )
-        if planner.evasive_accel_fraction > 1.0:
-            raise SpecError(source, "planner.evasive_accel_fraction", "a number in (0, 1]",
-                            planner.evasive_accel_fraction)
         pl.finish()
     root.finish()
+    if horizon / planner.grid_dt_s > MAX_PLAN_GRID_POINTS:
+        raise SpecError(source, "planner.grid_dt_s",
+                        f"a step >= scenario.horizon_s / {MAX_PLAN_GRID_POINTS} = "
+                        f"{horizon / MAX_PLAN_GRID_POINTS:.4g} s (the planner's grid reaches the "
+                        "horizon; this bounds its memory)", planner.grid_dt_s)
 
     spec = Spec(
         name=name, source=source, method=method, horizon_s=horizon, description=description,

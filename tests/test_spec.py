@@ -41,7 +41,7 @@ def test_shipped_scenarios_load(name):
 @pytest.mark.parametrize(
     ("path", "value", "key", "expected"),
     [
-        ("safety.s_bar_m", -1.0, "safety.s_bar_m", "> 0"),
+        ("safety.s_bar_m", -1.0, "safety.s_bar_m", "(0, 100] m"),
         ("safety.s_bar_m", "0.6", "safety.s_bar_m", "a number"),
         ("safety.e_bar_m", _DELETE, "safety.e_bar_m", "a number"),
         ("scenario.method", "magic", "scenario.method", "one of earlier, proposed"),
@@ -84,7 +84,7 @@ def test_cli_bad_input_exit_2_and_nothing_written(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["simulate", str(bad), "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert "bad.toml" in err and "safety.s_bar_m" in err and "> 0" in err
+    assert "bad.toml" in err and "safety.s_bar_m" in err and "(0, 100] m" in err
     assert not out.exists()
     assert main(["simulate", str(tmp_path / "missing.toml")]) == 2
 
