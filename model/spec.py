@@ -686,17 +686,35 @@ def check_assumptions(spec: Spec) -> None:
 
 
 def load_spec(path: str | Path) -> Spec:
-    """Read and validate a TOML spec file."""
+    """Read and validate a TOML spec file; every failure is a SpecError naming the file."""
     p = Path(path)
     source = str(p)
     try:
-        text = p.read_text(encoding="utf-8")
+        is_dir = p.is_dir()
+        if not is_dir:
+            with p.open("rb") as fh:  # read at most one byte more than the cap (/dev/zero ends)
+                raw = fh.read(MAX_FILE_BYTES + 1)
     except FileNotFoundError:
         raise SpecError(source, "(file)", "an existing TOML file", "no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SpecError(source, "(file)", "a readable UTF-8 TOML file", str(exc)) from None
+    except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the path
+        raise SpecError(source, "(file)", "a readable TOML file", str(exc)) from None
+    if is_dir:
+        raise SpecError(source, "(file)", "a TOML file", "a directory")
+    if len(raw) > MAX_FILE_BYTES:
+        raise SpecError(source, "(file)", f"a TOML spec of at most {MAX_FILE_BYTES} bytes",
+                        f"more than {MAX_FILE_BYTES} bytes")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise SpecError(source, "(file)", "a UTF-8 text file (a TOML spec)",
+                        f"byte {raw[exc.start]:#04x} at offset {exc.start} is not UTF-8") from None
+    if not text.strip():
+        raise SpecError(source, "(file)", "a TOML spec with [scenario], [safety], [follower], [leader]",
+                        "an empty file")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(source, "(syntax)", "valid TOML", str(exc)) from None
+    except RecursionError:
+        raise SpecError(source, "(syntax)", "valid TOML", "arrays or tables nested too deeply") from None
     return parse_spec(data, source)
