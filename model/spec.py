@@ -9,7 +9,9 @@ The format is documented in spec/README.md. Units are in the key names; ENU fram
 from __future__ import annotations
 
 import difflib
+import json
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -250,6 +252,11 @@ def _show(value: Any) -> str:
     return text if len(text) <= 120 else text[:117] + "..."
 
 
+def _key_text(key: str) -> str:
+    """A key as the error shows it: bare if TOML allows it bare, else quoted and escaped."""
+    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else json.dumps(key)
+
+
 def _close(word: str, known: set[str] | list[str]) -> str:
     match = difflib.get_close_matches(word, sorted(known), n=1, cutoff=0.6)
     return f"did you mean '{match[0]}'? " if match else ""
@@ -271,7 +278,7 @@ class _Reader:
         self.parent, self.absent = parent, absent
 
     def _path(self, key: str) -> str:
-        return f"{self.prefix}{key}"
+        return f"{self.prefix}{_key_text(key)}"
 
     def table(self, key: str, required: bool = True) -> _Reader | None:
         self.used.add(key)
