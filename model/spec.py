@@ -389,7 +389,7 @@ class _Reader:
             where = f"[{self.prefix.rstrip('.')}]" if self.prefix else "the top level"
             raise SpecError(
                 self.source, self._path(key),
-                f"a known key of {where}; '{key}' is unknown: {_close(key, known)}"
+                f"a known key of {where}; {_key_text(key)} is unknown: {_close(key, known)}"
                 f"(known: {', '.join(known)})", self.data[key] if not isinstance(self.data[key], dict)
                 else "a table")
         if self.absent is not None:
@@ -400,7 +400,7 @@ class _Reader:
                 hint = difflib.get_close_matches(name, spare, n=1, cutoff=0.6)
                 if hint:
                     raise SpecError(self.source, parent._path(hint[0]),
-                                    f"a known key; '{hint[0]}' is unknown: did you mean '{name}'?",
+                                    f"a known key; {_key_text(hint[0])} is unknown: did you mean '{name}'?",
                                     "a table" if isinstance(parent.data[hint[0]], dict)
                                     else parent.data[hint[0]])
             raise self.absent
