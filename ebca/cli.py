@@ -15,14 +15,116 @@ from pathlib import Path
 __all__ = ["main", "resolve_spec_path"]
 
 
+def shipped_scenarios() -> list[tuple[str, str]]:
+    """(name, one-line description) of every scenario shipped in ebca/spec/scenarios."""
+    import tomllib
+
+    from ebca.spec import SCENARIOS
+
+    out = []
+    for f in sorted(SCENARIOS.glob("*.toml")):
+        try:
+            text = tomllib.loads(f.read_text(encoding="utf-8")).get("scenario", {}).get("description", "")
+        except (OSError, tomllib.TOMLDecodeError):
+            text = "(unreadable)"
+        out.append((f.stem, _first_sentence(str(text))))
+    return out
+
+
+def _first_sentence(text: str) -> str:
+    text = " ".join(text.split())
+    return text.split(". ", 1)[0].rstrip(".") + "." if text else "(no description)"
+
+
 def resolve_spec_path(arg: str) -> Path:
-    """A path, or the name of a shipped scenario (e.g. ``paper-3``)."""
+    """A path, or the name of a shipped scenario (e.g. ``paper-3``); an unknown name is an
+    error that lists the shipped scenarios (and the closest one)."""
     p = Path(arg)
     if p.exists() or p.suffix == ".toml" or "/" in arg:
         return p
     from ebca.spec import SCENARIOS
 
-    return SCENARIOS / f"{arg}.toml"
+    shipped = SCENARIOS / f"{arg}.toml"
+    if shipped.exists():
+        return shipped
+    import difflib
+
+    from ebca.model.spec import SpecError
+
+    names = [n for n, _ in shipped_scenarios()]
+    close = difflib.get_close_matches(arg, names, n=1)
+    hint = f" (did you mean {close[0]}?)" if close else ""
+    err = SpecError(arg, "(spec)", "a spec file or a shipped scenario", "neither")
+    err.args = (f"{arg}: no such spec file or shipped scenario{hint}; shipped scenarios: "
+                f"{', '.join(names)} (`ebca scenarios` describes them)",)
+    raise err
+
+
+# Output paths are checked before any work, and reported as the user gave them.
+
+def _path_error(option: str, arg: str, problem: str) -> Exception:
+    """A SpecError (exit 2) that reads `OPTION PATH: problem`."""
+    from ebca.model.spec import SpecError
+
+    err = SpecError(option, arg, "a usable output path", problem)
+    err.args = (f"{option} {arg}: {problem}",)
+    return err
+
+
+def _nearest_existing(p: Path) -> Path:
+    q = p
+    while not q.exists() and q != q.parent:
+        q = q.parent
+    return q
+
+
+def output_folder(arg: str, option: str = "--out") -> Path:
+    """A folder to write a run into: an existing writable folder, or one that can be created."""
+    import os
+
+    p = Path(arg)
+    if p.exists():
+        if not p.is_dir():
+            raise _path_error(option, arg, "is a file; expected a folder (existing or new)")
+        if not os.access(p, os.W_OK | os.X_OK):
+            raise _path_error(option, arg, "is a folder this user cannot write to")
+        return p
+    base = _nearest_existing(p.absolute().parent)
+    if not base.is_dir():
+        raise _path_error(option, arg, f"cannot be created: {base} is a file, not a folder")
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise _path_error(option, arg, f"cannot be created: folder {base} is not writable")
+    return p
+
+
+def output_file(arg: str, option: str) -> Path:
+    """A file to write: not a folder, inside an existing writable folder."""
+    import os
+
+    p = Path(arg)
+    if p.is_dir() or arg.endswith(("/", os.sep)):
+        raise _path_error(option, arg, "is a folder; expected a file name")
+    parent = p.absolute().parent
+    if not parent.exists():
+        raise _path_error(option, arg, f"folder {p.parent} does not exist (create it first)")
+    if not parent.is_dir():
+        raise _path_error(option, arg, f"{p.parent} is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise _path_error(option, arg, "cannot be written by this user")
+    return p
+
+
+def _prepare_run_folder(arg: str, quiet: bool = False) -> Path:
+    """Check --out, then clear the files of an earlier run there and say which."""
+    from ebca.model.outputs import clear_owned_files
+
+    out = output_folder(arg)
+    if out.is_dir():
+        removed = clear_owned_files(out)
+        if removed and not quiet:
+            print(f"ebca: {arg} held an earlier run: removed {', '.join(removed)} "
+                  "(other files left as they were)", file=sys.stderr)
+    return out
 
 
 def _load(arg: str, method: str | None):
@@ -32,7 +134,18 @@ def _load(arg: str, method: str | None):
     return spec.with_method(method) if method else spec
 
 
-def _print_summary(summary, elapsed_s: float, out_dir: Path | None) -> None:
+def _back_on_path(d: dict) -> str:
+    """'never left' for a follower that kept its path, not 'back at 0.00 s'."""
+    if d.get("left_path_s") is None and d["returned_to_path_s"] is not None:
+        return "never left"
+    if d["returned_to_path_s"] is None:
+        return "never" + (f" (left at {d['left_path_s']:.2f} s)" if d.get("left_path_s") is not None
+                          else "")
+    return f"{d['returned_to_path_s']:.2f} s (left at {d['left_path_s']:.2f} s)"
+
+
+def _print_summary(summary, elapsed_s: float, out_dir: Path | None,
+                   extra_rows: list[tuple[str, str]] | None = None) -> None:
     from rich.console import Console
     from rich.table import Table
 
@@ -55,13 +168,13 @@ def _print_summary(summary, elapsed_s: float, out_dir: Path | None) -> None:
         ("channel vs tau_max", f"max delay {d['max_delay_s']:.3f} s; "
                                f"{d['deliveries_later_than_tau_max']} deliveries later than "
                                f"tau_max; {d['events_without_data']} events without data"),
-        ("back on path at", f"{d['returned_to_path_s']:.2f} s" if d["returned_to_path_s"]
-         is not None else "never"),
+        ("back on path at", _back_on_path(d)),
         ("reached destination", "yes" if d["reached_destination"] else "no"),
         ("follower peak speed / accel", f"{d['follower_max_speed_mps']:.2f} m/s / "
                                         f"{d['follower_max_accel_mps2']:.2f} m/s^2"),
         ("wall time", f"{elapsed_s:.3f} s"),
     ]
+    rows.extend(extra_rows or [])
     if out_dir is not None:
         rows.append(("outputs", str(out_dir)))
     for k, v in rows:
@@ -74,10 +187,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from ebca.model.simulator import simulate
 
     spec = _load(args.spec, args.method)
+    out = _prepare_run_folder(args.out, args.quiet) if args.out else None
     t0 = time.perf_counter()
     run = simulate(spec)
     elapsed = time.perf_counter() - t0
-    out = Path(args.out) if args.out else None
     summary = write_outputs(run, out, plots=not args.no_plots) if out else summarize(run)
     if not args.quiet:
         _print_summary(summary, elapsed, out)
@@ -91,19 +204,39 @@ def cmd_automaton(args: argparse.Namespace) -> int:
     from ebca.model.protocol import build_network
 
     spec = _load(args.spec, args.method)
+    dot = output_file(args.dot, "--dot") if args.dot else None
     net = build_network(spec)
     print(net.describe())
-    if args.dot:
-        path = Path(args.dot)
+    if dot is not None:
+        path = dot
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write(path, net.to_dot())
         print(f"wrote {path}")
     return 0
 
 
+def format_margin(margin: float | None, unit: str) -> str:
+    """A margin with its sign and a precision that suits its unit: mm, ms, mm/s; an exact
+    zero reads 'tight', never '+0' or '-0'."""
+    import math
+
+    if margin is None:
+        return ""
+    head, _, rest = unit.partition(" ")
+    rest = f" {rest}" if rest else ""
+    if margin == 0.0:
+        return f"0 {head} (tight){rest}"
+    if not math.isfinite(margin):
+        return f"{margin:+} {head}{rest}"
+    scale, shown = {"m": (1e3, "mm"), "s": (1e3, "ms"), "m/s": (1e3, "mm/s")}.get(head, (1.0, head))
+    value = margin * scale
+    text = f"{value:+.1f}" if abs(value) >= 0.05 else f"{value:+.2g}"
+    return f"{text} {shown}{rest}"
+
+
 def _certificate_rows(certs):
     for c in certs:
-        margin = "" if c.margin is None else f"{c.margin:+.4g} {c.margin_unit}"
+        margin = format_margin(c.margin, c.margin_unit)
         yield c.obligation, c.verdict, margin, f"{c.time_s * 1e3:.1f} ms", c.counterexample
 
 
@@ -111,7 +244,6 @@ def cmd_check(args: argparse.Namespace) -> int:
     import json
 
     from rich.console import Console
-    from rich.progress import Progress
     from rich.table import Table
 
     from ebca.model.outputs import atomic_write, to_jsonable
@@ -121,6 +253,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 
     spec = _load(args.spec, args.method)
     overrides = _parse_overrides(args.set)
+    json_path = _check_outputs(args)
     console = Console()
     net = build_network(spec, overrides)
     certs = discharge_all(spec, net)
@@ -128,11 +261,11 @@ def cmd_check(args: argparse.Namespace) -> int:
     n_runs = len(adversaries(spec, grid))
     result = None
     if not args.no_sweep:
-        with Progress(console=console, transient=True) as prog:
-            task = prog.add_task(f"adversarial sweep ({n_runs} runs)", total=n_runs)
+        if args.grid == "full":
+            _warn_expected_time(spec, n_runs, args.workers, args.scheduler, overrides)
+        with _sweep_progress(console, n_runs) as progress:
             result = sweep(spec, grid, overrides=overrides, workers=args.workers,
-                           progress=lambda done, total: prog.update(task, completed=done),
-                           scheduler=args.scheduler)
+                           progress=progress, scheduler=args.scheduler)
     table = Table(title=f"ebca check: {spec.name} ({spec.method} method)")
     for col in ("obligation / property", "verdict", "margin", "time", "counterexample"):
         table.add_column(col)
@@ -164,8 +297,8 @@ def cmd_check(args: argparse.Namespace) -> int:
                       f"{result.runs} runs on "
                       f"{'the dask cluster' if result.workers < 0 else str(result.workers) + ' workers'}, "
                       f"{result.runs / max(result.elapsed_s, 1e-9):.1f} runs/s")
-    for p in cex_paths:
-        console.print(f"counterexample: {p}  (ebca replay {p} --out DIR)")
+    if result is not None:
+        _print_violations(console, result, cex_paths)
     ok = all(c.holds for c in certs) and (result is None or result.holds)
     if args.json:
         report = {"spec": spec.source, "method": spec.method, "overrides": overrides,
@@ -175,10 +308,94 @@ def cmd_check(args: argparse.Namespace) -> int:
                       "min_separation_m": result.min_separation_m,
                       "elapsed_s": result.elapsed_s, "workers": result.workers,
                       "grid": result.grid.__dict__, "counterexamples": [str(p) for p in cex_paths]}}
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write(path, json.dumps(to_jsonable(report), indent=2) + "\n")
+        atomic_write(json_path, json.dumps(to_jsonable(report), indent=2) + "\n")
     return 0 if ok else 1
+
+
+def _check_outputs(args: argparse.Namespace) -> Path | None:
+    """check's --json and --out, checked before the work; old counterexample files of the
+    --out folder are removed (and named) so none of an earlier check is taken for this one's."""
+    json_path = output_file(args.json, "--json") if args.json else None
+    if not args.no_sweep:
+        out = output_folder(args.out)
+        old = sorted(out.glob("counterexample-*.json")) if out.is_dir() else []
+        for f in old:
+            f.unlink()
+        if old:
+            print(f"ebca: removed {len(old)} counterexample file(s) of an earlier check from {args.out}",
+                  file=sys.stderr)
+    return json_path
+
+
+class _sweep_progress:
+    """A progress bar on a terminal; otherwise a line to stderr every ~10 % of the runs,
+    so a log or a CI job shows that the sweep is alive."""
+
+    def __init__(self, console, n_runs: int) -> None:
+        self.console, self.n_runs = console, n_runs
+        self.step = max(1, n_runs // 10)
+        self.bar = None
+        self.t0 = time.perf_counter()
+
+    def __enter__(self):
+        if self.console.is_terminal:
+            from rich.progress import Progress
+
+            self.bar = Progress(console=self.console, transient=True)
+            self.bar.__enter__()
+            task = self.bar.add_task(f"adversarial sweep ({self.n_runs} runs)", total=self.n_runs)
+            return lambda done, total: self.bar.update(task, completed=done)
+        print(f"ebca check: adversarial sweep of {self.n_runs} runs started", file=sys.stderr, flush=True)
+        return self._line
+
+    def _line(self, done: int, total: int) -> None:
+        if done % self.step == 0 or done == total:
+            print(f"ebca check: {done}/{total} runs ({time.perf_counter() - self.t0:.1f} s)",
+                  file=sys.stderr, flush=True)
+
+    def __exit__(self, *exc) -> None:
+        if self.bar is not None:
+            self.bar.__exit__(*exc)
+
+
+def _warn_expected_time(spec, n_runs: int, workers: int | None, scheduler: str | None,
+                        overrides: dict[str, float]) -> None:
+    """Time one run of the grid (the leader on its plan) and extrapolate to the sweep."""
+    import math
+    import os
+
+    from ebca.proofs.exhaustive import Adversary, run_one
+
+    t0 = time.perf_counter()
+    run_one((0, spec, Adversary("none", math.inf), dict(overrides)))
+    one_s = time.perf_counter() - t0
+    if scheduler is not None:
+        where = f"on the dask cluster (about {n_runs * one_s:.0f} s of compute)"
+    else:
+        w = workers or os.cpu_count() or 1
+        where = f"about {n_runs * one_s / w / 60:.1f} min on {w} worker(s)"
+    print(f"ebca check: warning: --grid full runs {n_runs} simulations at ~{one_s:.2f} s each: "
+          f"expect {where}; --grid quick is ~10x smaller", file=sys.stderr, flush=True)
+
+
+def _print_violations(console, result, cex_paths: list[Path]) -> None:
+    """Each violating run: when s(t) < s_bar began, what the adversary did, and a replay
+    command that can be copied as it is."""
+    import shlex
+
+    for i, (adv, res) in enumerate(result.violations):
+        when = (f"s(t) < s_bar from t = {res.first_violation_s:.3f} s (min s = {res.min_separation_m:.3f} m)"
+                if res.error is None else f"the run failed: {res.error}")
+        console.print(f"violation {i + 1}: {when}; {describe_adversary(adv)}", highlight=False,
+                      soft_wrap=True, markup=False)
+        if i < len(cex_paths):
+            p = str(cex_paths[i])
+            console.print(f"  replay: ebca replay {shlex.quote(p)} --out "
+                          f"{shlex.quote(str(Path(p).with_suffix('')) + '-replay')}",
+                          highlight=False, soft_wrap=True, markup=False)
+        if i >= 9 and len(result.violations) > 10:
+            console.print(f"... and {len(result.violations) - 10} more violating runs", highlight=False)
+            break
 
 
 def _parse_overrides(items: list[str] | None) -> dict[str, float]:
@@ -199,16 +416,51 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from ebca.proofs.exhaustive import load_counterexample, replay_simulator
 
     spec, adv, fates, overrides, doc = load_counterexample(Path(args.file))
+    out = _prepare_run_folder(args.out)
+    t0 = time.perf_counter()
     run = replay_simulator(spec, adv, fates, overrides).run()
-    out = Path(args.out)
-    summary = write_outputs(run, out, plots=not args.no_plots)
-    _print_summary(summary, 0.0, out)
+    elapsed = time.perf_counter() - t0
+    origin = counterexample_origin(spec, adv, overrides)
+    summary = write_outputs(run, out, plots=not args.no_plots, title_note=f"COUNTEREXAMPLE of {origin}")
+    _print_summary(summary, elapsed, out, [("counterexample of", origin)])
     recorded, now = doc.get("first_violation_s"), summary["first_violation_s"]
     same = (recorded is None and now is None) or (
         recorded is not None and now is not None and abs(recorded - now) <= 1e-9)
     print(f"recorded first violation {recorded}, replayed {now}: "
           + ("identical" if same else "DIFFERENT"))
     return 0 if same else 1
+
+
+def describe_adversary(adv) -> str:
+    """An adversary of the sweep in words: leader, delays, losses."""
+    if adv.deviation == "switch":
+        leader = f"leader switches at {adv.t_dev_s:g} s to heading {adv.heading_deg:g} deg"
+    elif adv.deviation == "pursuit":
+        leader = f"leader pursues from {adv.t_dev_s:g} s"
+    else:
+        leader = "leader keeps its plan"
+    parts = [leader, f"every delay {adv.delay_s:.4g} s"]
+    if adv.lost_data:
+        parts.append("leader data no. " + ", ".join(map(str, adv.lost_data)) + " lost")
+    if adv.lost_requests:
+        parts.append("request no. " + ", ".join(map(str, adv.lost_requests)) + " lost")
+    if not adv.lost_data and not adv.lost_requests:
+        parts.append("no loss")
+    return "; ".join(parts)
+
+
+def counterexample_origin(spec, adv, overrides: dict[str, float]) -> str:
+    """Which check found a counterexample: the command, then the adversary."""
+    sets = "".join(f" --set {k}={v:g}" for k, v in overrides.items())
+    return f"ebca check {spec.source} --method {spec.method}{sets} ({describe_adversary(adv)})"
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    rows = shipped_scenarios()
+    width = max(len(n) for n, _ in rows)
+    for name, text in rows:
+        print(f"{name:<{width}}  {text}")
+    return 0
 
 
 def cmd_estimate(args: argparse.Namespace) -> int:
@@ -232,8 +484,8 @@ def cmd_estimate(args: argparse.Namespace) -> int:
         from ebca.model.spec import SpecError
 
         raise SpecError("--confidence", "confidence", "a number in (0.5, 1)", confidence)
+    out = output_file(args.out, "--out")
     text, counts = estimate_csv(Path(args.csv), radio, tau_c, bits, vrel, confidence)
-    out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write(out, text)
     print(f"{counts['rows']} rows, {counts['used']} used, {counts['rejected']} rejected; "
@@ -285,7 +537,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True)
     p.add_argument("--no-plots", action="store_true")
     p.set_defaults(func=cmd_replay)
+    _add_general_commands(parser, sub)
     return parser
+
+
+def _add_general_commands(parser: argparse.ArgumentParser, sub) -> None:
+    """`ebca --version` and `ebca scenarios`."""
+    from ebca import __version__
+
+    parser.add_argument("--version", action="version", version=f"ebca {__version__}")
+    p = sub.add_parser("scenarios", help="list the shipped scenarios with one-line descriptions")
+    p.set_defaults(func=cmd_scenarios)
 
 
 def main(argv: list[str] | None = None) -> int:

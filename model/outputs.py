@@ -22,7 +22,14 @@ from scipy.optimize import brentq, minimize_scalar
 from .simulator import SimulationRun
 from .trajectory import Trajectory
 
-__all__ = ["Summary", "summarize", "trace_rows", "write_outputs", "to_jsonable", "atomic_write"]
+__all__ = ["Summary", "summarize", "trace_rows", "write_outputs", "to_jsonable", "atomic_write",
+           "OWNED_FILES", "clear_owned_files"]
+
+# Every file a run writes into its --out folder. A reused folder is cleared of exactly
+# these before a run, so no file of an earlier run (a channel.png of another scenario,
+# PNGs beside the CSV of a --no-plots run) sits beside the new results; other files stay.
+OWNED_FILES = ("trace.csv", "events.json", "summary.json", "paths.png", "events.png", "separation.png",
+               "channel.png")
 
 TRACE_DT_S = 0.01
 CHECK_DT_S = 1e-3
@@ -89,6 +96,7 @@ def summarize(run: SimulationRun) -> Summary:
     dev = np.linalg.norm(pos - nominal.position(ts), axis=1)
     off = np.nonzero(dev > ON_PATH_TOL_M)[0]
     returned = None if off.size and off[-1] == len(ts) - 1 else (float(ts[off[-1] + 1]) if off.size else 0.0)
+    left = float(ts[off[0]]) if off.size else None  # None: the follower never left its path
     dest = np.asarray(spec.follower_destination_m)
     at_dest = np.linalg.norm(pos - dest, axis=1) <= DESTINATION_TOL_M
     arrival = None
@@ -120,13 +128,16 @@ def summarize(run: SimulationRun) -> Summary:
         "tau_max_s": spec.network.tau_max_s,
         "max_delay_s": max((d for ok, d in w.fates if ok), default=0.0),
         "deliveries_later_than_tau_max": w.late_deliveries,
+        # e0 events whose data had not arrived; the earlier method's e0 events at which data
+        # are only assumed (eqn (3), `assumed`) are not counted: nothing was missing there
         "events_without_data": sum(1 for ev in run.events if ev["kind"] == "e0"
-                                   and ev.get("data_available") is False),
+                                   and ev.get("data_available") is False and not ev.get("assumed")),
         # > 0: the true leader left the prediction set (the safety argument's premise broke)
         "leader_outside_set_m": outside,
         "reached_destination": arrival is not None,
         "arrival_time_s": arrival,
         "returned_to_path_s": returned,
+        "left_path_s": left,
         "event_counts": {k: counts.get(k, 0) for k in ("e0", "e1", "e2")},
         "e1_times_s": [ev["t"] for ev in run.events if ev["kind"] == "e1"],
         "e2_times_s": [ev["t"] for ev in run.events if ev["kind"] == "e2"],
@@ -176,14 +187,35 @@ def events_json(run: SimulationRun) -> list[dict[str, Any]]:
 
 
 def atomic_write(path: Path, text: str) -> None:
-    """Write via a temporary file and rename, so no half-written file is ever seen."""
+    """Write via a temporary file and rename, so no half-written file is ever seen.
+    An error names `path`, the file the user asked for, not the temporary file."""
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
 
 
-def write_outputs(run: SimulationRun, out_dir: Path, *, plots: bool = True) -> Summary:
+def clear_owned_files(out_dir: Path) -> list[str]:
+    """Remove the files a run owns (OWNED_FILES) from a reused folder; return their names."""
+    removed = []
+    for name in OWNED_FILES:
+        p = out_dir / name
+        if p.is_file() or p.is_symlink():
+            p.unlink()
+            removed.append(name)
+    return removed
+
+
+def write_outputs(run: SimulationRun, out_dir: Path, *, plots: bool = True,
+                  title_note: str | None = None) -> Summary:
+    """Write trace, events, summary (and the PNGs) into out_dir, after clearing the files
+    of an earlier run there (the CLI clears and reports them before the work).
+    title_note labels every figure (e.g. "counterexample of ebca check ...")."""
     out_dir.mkdir(parents=True, exist_ok=True)
+    clear_owned_files(out_dir)
     summary = summarize(run)
     header, rows = trace_rows(run)
     buf = io.StringIO()
@@ -196,5 +228,5 @@ def write_outputs(run: SimulationRun, out_dir: Path, *, plots: bool = True) -> S
     if plots:
         from .plots import write_plots  # matplotlib only when plots are asked for
 
-        write_plots(run, summary, out_dir)
+        write_plots(run, summary, out_dir, title_note=title_note)
     return summary

@@ -16,14 +16,16 @@ from .simulator import SimulationRun  # noqa: E402
 __all__ = ["write_plots"]
 
 
-def _save(fig: plt.Figure, path: Path) -> None:
+def _save(fig: plt.Figure, path: Path, note: str | None = None) -> None:
+    if note:
+        fig.suptitle(note, color="tab:red", fontsize=9, fontweight="bold")
     tmp = path.with_name(f".{path.stem}.tmp.png")
     fig.savefig(tmp, dpi=120, bbox_inches="tight")
     plt.close(fig)
     tmp.replace(path)
 
 
-def _paths(run: SimulationRun, summary: Summary, path: Path) -> None:
+def _paths(run: SimulationRun, summary: Summary, path: Path, note: str | None = None) -> None:
     spec = run.spec
     ts = np.linspace(0.0, spec.horizon_s, 2001)
     lead = run.leader.positions(ts)
@@ -56,10 +58,10 @@ def _paths(run: SimulationRun, summary: Summary, path: Path) -> None:
     ax.set_title(f"{spec.name}: {spec.method} method (circles: s_bar, s_bar + e_bar at e1/e2)")
     ax.legend(fontsize=7, loc="best")
     ax.grid(alpha=0.3)
-    _save(fig, path)
+    _save(fig, path, note)
 
 
-def _events(run: SimulationRun, path: Path) -> None:
+def _events(run: SimulationRun, path: Path, note: str | None = None) -> None:
     spec = run.spec
     fig, ax = plt.subplots(figsize=(9, 2.8))
     rows = {"e0 (t_k)": 4, "t_c,k / request": 3, "e1": 2, "e2": 1, "loss": 0}
@@ -83,10 +85,10 @@ def _events(run: SimulationRun, path: Path) -> None:
     ax.set_title("events: black e0 at t_k, grey sends (requests and leader data), red e1, "
                  "magenta e2, x lost")
     ax.grid(axis="x", alpha=0.3)
-    _save(fig, path)
+    _save(fig, path, note)
 
 
-def _separation(run: SimulationRun, summary: Summary, path: Path) -> None:
+def _separation(run: SimulationRun, summary: Summary, path: Path, note: str | None = None) -> None:
     spec = run.spec
     ts = np.linspace(0.0, spec.horizon_s, 4001)
     s = np.linalg.norm(run.follower_actual.position(ts) - run.leader.positions(ts), axis=1)
@@ -101,10 +103,10 @@ def _separation(run: SimulationRun, summary: Summary, path: Path) -> None:
     ax.set_xlim(0, spec.horizon_s)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    _save(fig, path)
+    _save(fig, path, note)
 
 
-def _channel(run: SimulationRun, path: Path) -> None:
+def _channel(run: SimulationRun, path: Path, note: str | None = None) -> None:
     est = [e for e in run.events if e["kind"] == "estimate"]
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 4), sharex=True)
     t = [e["t"] for e in est]
@@ -121,17 +123,19 @@ def _channel(run: SimulationRun, path: Path) -> None:
     a2.legend(fontsize=8)
     a2.grid(alpha=0.3)
     a1.set_title("network estimator: bounds in force and the delays that occurred")
-    _save(fig, path)
+    _save(fig, path, note)
 
 
-def write_plots(run: SimulationRun, summary: Summary, out_dir: Path) -> list[Path]:
+def write_plots(run: SimulationRun, summary: Summary, out_dir: Path, *,
+                title_note: str | None = None) -> list[Path]:
+    """The figures of a run; title_note (e.g. "counterexample of ebca check ...") heads each."""
     paths = [out_dir / "paths.png", out_dir / "events.png", out_dir / "separation.png"]
-    _paths(run, summary, paths[0])
-    _events(run, paths[1])
-    _separation(run, summary, paths[2])
+    _paths(run, summary, paths[0], title_note)
+    _events(run, paths[1], title_note)
+    _separation(run, summary, paths[2], title_note)
     if any(e["kind"] == "estimate" for e in run.events):
         paths.append(out_dir / "channel.png")
-        _channel(run, paths[-1])
+        _channel(run, paths[-1], title_note)
     return paths
 
 
