@@ -9,6 +9,7 @@ Objects are frozen and reject unknown attributes, so a typo fails loudly.
 
 from __future__ import annotations
 
+import textwrap
 from dataclasses import dataclass, field
 
 import sympy as sp
@@ -171,27 +172,47 @@ class Network:
                     lines.append(f"      ({e.paper})")
         return "\n".join(lines)
 
-    def to_dot(self) -> str:
-        out = ["digraph ebca {", '  rankdir=LR; node [shape=box, style=rounded, fontname="Helvetica"];']
+    def to_dot(self, guard_chars: int = 28) -> str:
+        """Graphviz DOT, readable at normal size: the edges between the same two locations
+        (self-loops included) share one arrow with a line per edge, and every guard or
+        invariant longer than `guard_chars` is named (G1, G2, ...) and written out once in
+        a legend instead of on every edge it labels."""
+        names: dict[str, str] = {}
+
+        def short(expr: sp.Basic) -> str:
+            text = str(expr)
+            if len(text) <= guard_chars:
+                return text
+            return names.setdefault(text, f"G{len(names) + 1}")
+
+        out = ["digraph ebca {",
+               '  rankdir=LR; node [shape=box, style=rounded, fontname="Helvetica", fontsize=11];',
+               '  graph [fontname="Helvetica"]; edge [fontname="Helvetica", fontsize=9];']
         for a in self.automata:
             out.append(f'  subgraph "cluster_{a.name}" {{ label="{a.name}";')
             for loc in a.locations:
                 shape = ', peripheries=2' if loc.name == a.initial else ""
                 text = f"{loc.name}\\n{_esc(loc.flow)}"
                 if loc.invariant != sp.true:
-                    text += f"\\ninv: {_esc(str(loc.invariant))}"
+                    text += f"\\ninv: {_esc(short(loc.invariant))}"
                 out.append(f'    "{a.name}.{loc.name}" [label="{text}"{shape}];')
             out.append("  }")
+            grouped: dict[tuple[str, str], list[str]] = {}
             for e in a.edges:
-                parts = [e.label]
-                if e.trigger:
-                    parts.append(e.trigger)
+                parts = [e.label + (f" {e.trigger}" if e.trigger else "")]
                 if e.guard != sp.true:
-                    parts.append(str(e.guard))
+                    parts.append(f"[{short(e.guard)}]")
                 if e.sends:
                     parts.append(" ".join("!" + s for s in e.sends))
-                out.append(f'  "{a.name}.{e.source}" -> "{a.name}.{e.target}" '
-                           f'[label="{_esc(chr(10).join(parts))}"];')
+                grouped.setdefault((e.source, e.target), []).append(" ".join(parts))
+            for (src, dst), lines in grouped.items():
+                label = "".join(_esc(line) + "\\l" for line in lines)
+                out.append(f'  "{a.name}.{src}" -> "{a.name}.{dst}" [label="{label}"];')
+        if names:
+            legend = "guards and invariants\\l" + "".join(
+                "\\l      ".join(_esc(part) for part in textwrap.wrap(f"{n} := {text}", 90)) + "\\l"
+                for text, n in names.items())
+            out.append(f'  legend [shape=note, fontsize=9, label="{legend}"];')
         out.append("}")
         return "\n".join(out) + "\n"
 
