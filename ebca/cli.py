@@ -225,12 +225,15 @@ def format_margin(margin: float | None, unit: str) -> str:
     head, _, rest = unit.partition(" ")
     rest = f" {rest}" if rest else ""
     if margin == 0.0:
-        return f"0 {head} (tight){rest}"
+        return f"0 {head}, tight{rest}"
     if not math.isfinite(margin):
         return f"{margin:+} {head}{rest}"
-    scale, shown = {"m": (1e3, "mm"), "s": (1e3, "ms"), "m/s": (1e3, "mm/s")}.get(head, (1.0, head))
+    scale, shown = (1e3, {"m": "mm", "s": "ms"}[head]) if head in ("m", "s") and abs(margin) < 1.0 \
+        else (1.0, head)
     value = margin * scale
-    text = f"{value:+.1f}" if abs(value) >= 0.05 else f"{value:+.2g}"
+    text = f"{value:+.1f}" if scale > 1.0 else f"{value:+.3f}"
+    if abs(value) < 0.05 * (1.0 if scale > 1.0 else 0.01):  # below the shown precision
+        text = f"{value:+.2g}"
     return f"{text} {shown}{rest}"
 
 
@@ -451,8 +454,14 @@ def describe_adversary(adv) -> str:
 
 def counterexample_origin(spec, adv, overrides: dict[str, float]) -> str:
     """Which check found a counterexample: the command, then the adversary."""
+    import shlex
+
+    from ebca.spec import SCENARIOS
+
+    src = Path(spec.source)
+    name = src.stem if src.parent.resolve() == SCENARIOS and src.exists() else shlex.quote(spec.source)
     sets = "".join(f" --set {k}={v:g}" for k, v in overrides.items())
-    return f"ebca check {spec.source} --method {spec.method}{sets} ({describe_adversary(adv)})"
+    return f"ebca check {name} --method {spec.method}{sets} ({describe_adversary(adv)})"
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:

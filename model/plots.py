@@ -17,8 +17,12 @@ __all__ = ["write_plots"]
 
 
 def _save(fig: plt.Figure, path: Path, note: str | None = None) -> None:
-    if note:
-        fig.suptitle(note, color="tab:red", fontsize=9, fontweight="bold")
+    if note:  # wrapped to the figure's width, so it never runs off the canvas
+        import textwrap
+
+        width = int(fig.get_size_inches()[0] * 12)
+        fig.suptitle("\n".join(textwrap.wrap(note, width)), color="tab:red", fontsize=9,
+                     fontweight="bold")
     tmp = path.with_name(f".{path.stem}.tmp.png")
     fig.savefig(tmp, dpi=120, bbox_inches="tight")
     plt.close(fig)
