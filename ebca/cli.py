@@ -114,14 +114,15 @@ def output_file(arg: str, option: str) -> Path:
     return p
 
 
-def _prepare_run_folder(arg: str, quiet: bool = False) -> Path:
-    """Check --out, then clear the files of an earlier run there and say which."""
+def _prepare_run_folder(arg: str) -> Path:
+    """Check --out, then clear the files of an earlier run there and say which (on stderr,
+    also with --quiet: deleting files is never silent)."""
     from ebca.model.outputs import clear_owned_files
 
     out = output_folder(arg)
     if out.is_dir():
         removed = clear_owned_files(out)
-        if removed and not quiet:
+        if removed:
             print(f"ebca: {arg} held an earlier run: removed {', '.join(removed)} "
                   "(other files left as they were)", file=sys.stderr)
     return out
@@ -187,7 +188,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from ebca.model.simulator import simulate
 
     spec = _load(args.spec, args.method)
-    out = _prepare_run_folder(args.out, args.quiet) if args.out else None
+    out = _prepare_run_folder(args.out) if args.out else None
     t0 = time.perf_counter()
     run = simulate(spec)
     elapsed = time.perf_counter() - t0
