@@ -395,8 +395,8 @@ class _Reader:
         if self.absent is not None:
             parent = self.parent
             name = self.prefix.rstrip(".").rsplit(".", 1)[-1]
-            if parent is not None:
-                spare = sorted(set(parent.data) - parent.used)
+            if parent is not None:  # a misspelt table? (never suggest another table of the schema)
+                spare = sorted(set(parent.data) - parent.used - _TABLE_NAMES)
                 hint = difflib.get_close_matches(name, spare, n=1, cutoff=0.6)
                 if hint:
                     raise SpecError(self.source, parent._path(hint[0]),
@@ -448,6 +448,8 @@ def _placeholder(kind: str, rng: Any, choices: tuple[str, ...] | None) -> Any:
     return False
 
 
+_TABLE_NAMES = {"scenario", "safety", "follower", "leader", "network", "planner", "plan", "actual",
+                "bits", "radio", "estimator", "losses"}
 _PATH_KEYS = ("speed_mps", "heading_deg", "waypoints_m")
 
 

@@ -289,3 +289,12 @@ def test_a_directory_is_a_spec_error(tmp_path, capsys):
 def test_shipped_channel_scenarios_load(name):
     spec = load_spec(SCENARIOS / f"{name}.toml")
     assert spec.name == name and spec.network.radio is not None
+
+
+def test_a_missing_table_is_not_blamed_on_a_similar_table():
+    d = copy.deepcopy(BASE)
+    del d["leader"]
+    d["planner"] = {"grid_dt_s": 0.05}  # "planner" is close to "leader" but a table of its own
+    with pytest.raises(SpecError) as exc:
+        parse_spec(d, "case.toml")
+    assert exc.value.key == "leader" and exc.value.expected == "a table"

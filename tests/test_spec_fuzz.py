@@ -105,9 +105,10 @@ def _variants(draw) -> tuple[dict, dict, list[tuple]]:
         paths = _paths(doc) + _OPTIONAL
         path = draw(st.sampled_from(paths))
         parent = _parent(doc, path)
-        if not isinstance(parent, dict | list):
-            continue
         key = path[-1]
+        if not (isinstance(parent, dict) and isinstance(key, str)
+                or isinstance(parent, list) and isinstance(key, int) and key < len(parent)):
+            continue  # an earlier mutation replaced the table on the way
         op = draw(st.sampled_from(["set", "set", "scale", "nudge", "nudge", "delete", "unknown", "typo"]))
         if isinstance(parent, list):
             op = "set"
@@ -268,3 +269,67 @@ def test_issue_8_values_are_exit_2_naming_the_key(tmp_path, capsys, base, path, 
     err = capsys.readouterr().err
     assert err.startswith(f"ebca: error: {p}: {key}: expected "), err
     assert not out.exists()
+
+
+def _ranged_keys() -> list[tuple[str, Any]]:
+    from ebca.model import spec as S
+
+    keys = [
+        ("safety.s_bar_m", S.DISTANCE), ("safety.e_bar_m", S.DISTANCE),
+        ("safety.deviation_tolerance_m", S.SMALL_DISTANCE),
+        ("safety.tracking_error_bound_m", S.SMALL_DISTANCE),
+        ("safety.min_event_spacing_s", S.SPACING), ("follower.cruise_speed_mps", S.SPEED),
+        ("follower.v_max_mps", S.SPEED), ("follower.a_max_mps2", S.ACCEL),
+        ("leader.v_max_mps", S.SPEED), ("leader.plan.heading_deg", S.HEADING),
+        ("leader.plan.speed_mps", S.SPEED), ("leader.actual.switch_time_s", S.TIME_S),
+        ("leader.actual.heading_deg", S.HEADING), ("leader.actual.speed_mps", S.SPEED),
+        ("network.tau_c_s", S.DELAY), ("network.tau_max_s", S.DELAY), ("network.jitter_s", S.DELAY),
+        ("network.rate_bps", S.RATE), ("network.loss_probability", S.LOSS_PROBABILITY),
+        ("planner.grid_dt_s", S.GRID_DT), ("planner.max_offset_m", S.MAX_OFFSET),
+        ("planner.emergency_poll_s", S.POLL), ("planner.min_replan_interval_s", S.REPLAN),
+        ("planner.evasive_accel_fraction", S.FRACTION), ("planner.clearance_margin_m", S.SMALL_DISTANCE),
+        ("network.delta_max", S.DELTA_MAX), ("network.seed", S.SEED_RANGE),
+    ]
+    return keys
+
+
+@st.composite
+def _inside(draw, r: Any) -> Any:
+    """A value the loader accepts for this range: an end, or anywhere inside."""
+    if isinstance(r, tuple):
+        return draw(st.sampled_from([r[0], r[1], min(r[0] + 1, r[1])]) | st.integers(*r))
+    ends = [x for x, is_open in ((r.lo, r.lo_open), (r.hi, r.hi_open)) if not is_open]
+    inner = st.floats(r.lo, r.hi, exclude_min=r.lo_open, exclude_max=r.hi_open)
+    return draw(st.sampled_from(ends) | inner if ends else inner)
+
+
+@settings(max_examples=int(os.environ.get("EBCA_FUZZ_EXAMPLES", "25")), deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_any_accepted_in_range_spec_runs_without_a_traceback(tmp_path, data):
+    """Values inside the documented ranges (ends included), with or without the assumption
+    checks: the simulator finishes (exit 0) or the loader names a cross-key rule (exit 2)."""
+    base = data.draw(st.sampled_from(["paper-3", "waypoints", "channel-degrading"]))
+    doc = copy.deepcopy(_BASES[base])
+    doc["scenario"]["horizon_s"] = HORIZON_CAP_S
+    doc["scenario"]["allow_assumption_violations"] = data.draw(st.booleans())
+    keys = data.draw(st.lists(st.sampled_from(_ranged_keys()), min_size=1, max_size=6,
+                              unique_by=lambda k: k[0]))
+    for path, r in keys:
+        if base == "waypoints" and path.startswith("leader.plan.heading"):
+            continue
+        if base == "channel-degrading" and path.startswith("leader.actual.heading"):
+            continue
+        parts = path.split(".")
+        node = doc
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = data.draw(_inside(r), label=path)
+    text = dumps(doc)
+    path = tmp_path / "inrange.toml"
+    path.write_text(text, encoding="utf-8")
+    code, err = _run(path, text)
+    event(f"exit {code}")
+    assert code in (0, 2), f"{err}\n{text}"
+    if code == 2:
+        assert re.match(rf"ebca: error: {re.escape(str(path))}: (.+?): expected .+, found ", err), err
