@@ -519,6 +519,9 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
         motion = LeaderMotionSpec()
     else:
         policy = act.get("policy", "str", choices=POLICIES)
+        if act.missing:  # no policy: say so (or name an unknown key), not "no ... with policy = plan"
+            act.used.update(("switch_time_s",) + _PATH_KEYS)
+            act.finish()
         allowed = {"plan": ("policy",), "switch": ("policy", "switch_time_s") + _PATH_KEYS,
                    "pursuit": ("policy", "switch_time_s", "speed_mps")}[policy]
         for k in sorted(set(act.data) - set(allowed)):

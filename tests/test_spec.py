@@ -298,3 +298,11 @@ def test_a_missing_table_is_not_blamed_on_a_similar_table():
     with pytest.raises(SpecError) as exc:
         parse_spec(d, "case.toml")
     assert exc.value.key == "leader" and exc.value.expected == "a table"
+
+
+def test_a_missing_policy_is_named_as_missing():
+    d = copy.deepcopy(BASE)
+    del d["leader"]["actual"]["policy"]
+    with pytest.raises(SpecError) as exc:
+        parse_spec(d, "case.toml")
+    assert exc.value.key == "leader.actual.policy" and exc.value.found == "nothing"
