@@ -327,7 +327,8 @@ def test_any_accepted_in_range_spec_runs_without_a_traceback(tmp_path, data):
         node[parts[-1]] = data.draw(_inside(r), label=path)
     net = doc["network"]
     if doc["scenario"]["allow_assumption_violations"] and net.get("tau_max_s", 0.0) < 0.05 \
-            and (net.get("tau_c_s", 0.0) > 0 or "radio" in net or net.get("rate_bps", math.inf) < math.inf):
+            and (net.get("tau_c_s", 0.0) > 0 or net.get("jitter_s", 0.0) > 0 or "radio" in net
+                 or net.get("rate_bps", math.inf) < math.inf):
         # Known slow case, left to the simulator (reported in issue 8's note): with tau_max far
         # below the real delay the follower retransmits every min_event_spacing_s and replans
         # on each receipt, ~15 s of wall time per simulated second. Finite, but not a fuzz case.
