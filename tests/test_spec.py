@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import copy
+import math
 import tomllib
 
 import pytest
+from ebca.model import spec as S
 from ebca.model.spec import SpecError, load_spec, parse_spec
 from ebca.spec import SCENARIOS
 from hypothesis import given
@@ -97,10 +99,6 @@ def test_unwritable_output_is_a_clear_error(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------ ranges, unknown keys, files
-import math  # noqa: E402
-
-from ebca.model import spec as S  # noqa: E402
-
 CHANNEL = tomllib.loads((SCENARIOS / "channel-degrading.toml").read_text())
 
 RANGED = [
