@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import copy
+import math
 import tomllib
 
 import pytest
+from ebca.model import spec as S
 from ebca.model.spec import SpecError, load_spec, parse_spec
 from ebca.spec import SCENARIOS
 from hypothesis import given
@@ -97,10 +99,6 @@ def test_unwritable_output_is_a_clear_error(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------ ranges, unknown keys, files
-import math  # noqa: E402
-
-from ebca.model import spec as S  # noqa: E402
-
 CHANNEL = tomllib.loads((SCENARIOS / "channel-degrading.toml").read_text())
 
 RANGED = [
@@ -289,3 +287,20 @@ def test_a_directory_is_a_spec_error(tmp_path, capsys):
 def test_shipped_channel_scenarios_load(name):
     spec = load_spec(SCENARIOS / f"{name}.toml")
     assert spec.name == name and spec.network.radio is not None
+
+
+def test_a_missing_table_is_not_blamed_on_a_similar_table():
+    d = copy.deepcopy(BASE)
+    del d["leader"]
+    d["planner"] = {"grid_dt_s": 0.05}  # "planner" is close to "leader" but a table of its own
+    with pytest.raises(SpecError) as exc:
+        parse_spec(d, "case.toml")
+    assert exc.value.key == "leader" and exc.value.expected == "a table"
+
+
+def test_a_missing_policy_is_named_as_missing():
+    d = copy.deepcopy(BASE)
+    del d["leader"]["actual"]["policy"]
+    with pytest.raises(SpecError) as exc:
+        parse_spec(d, "case.toml")
+    assert exc.value.key == "leader.actual.policy" and exc.value.found == "nothing"
