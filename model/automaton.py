@@ -42,6 +42,8 @@ _SYMBOL_DOCS: dict[str, str] = {
     "d_best": "min clearance of the best evasive plan against the new leader plan, m",
     "t_free": "first crossing of the candidate return plan minus t, s",
     "lead": "time the data need to arrive before an event (2 tau_max, or the spacing), s",
+    "lead_request": "eqn (4): the request for t_1 goes at t_c,1 = t_1 - lead_request, s",
+    "lead_send": "eqn (5): the leader sends the data for t_k at t_c,k = t_k - lead_send, s",
     "t_deliver": "next delivery time of a message in the channel, s",
     "t_e0": "time of the last e0 event, s",
     "dt_min": "minimum spacing of events (no Zeno behaviour), s",
@@ -128,6 +130,11 @@ class Automaton:
 
     def edges_from(self, location: str) -> tuple[Edge, ...]:
         return tuple(e for e in self.edges if e.source == location)
+
+    def resets_of(self, var: str) -> tuple[tuple[Edge, sp.Basic], ...]:
+        """Every edge that resets `var`, with the expression it assigns (the rules and the
+        proofs read the method's timing factors from here, not from a parameter table)."""
+        return tuple((e, expr) for e in self.edges for v, expr in e.resets if v == var)
 
 
 @dataclass(frozen=True, slots=True)

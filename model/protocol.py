@@ -15,12 +15,15 @@ Two methods, two edge sets (not if/else in a loop):
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import sympy as sp
 
 from .automaton import Automaton, Edge, Location, Network, sym
 from .spec import Spec
 
-__all__ = ["build_network", "FOLLOWER", "LEADER", "CHANNEL"]
+__all__ = ["build_network", "FOLLOWER", "LEADER", "CHANNEL", "Factors", "SCHEDULING_ACTIONS",
+           "method_parameters"]
 
 FOLLOWER, LEADER, CHANNEL = "follower", "leader", "channel"
 
@@ -36,6 +39,43 @@ t_e0, dt_min, d_best = sym("t_e0"), sym("dt_min"), sym("d_best")
 t_e1, dt_replan = sym("t_e1"), sym("dt_replan")
 
 TRACKING = ("init", "nominal", "evasive")
+lead_request, lead_send = sym("lead_request"), sym("lead_send")
+
+# Actions that compute a schedule of events: the edges carrying them state the leads of
+# (4) and (5) as resets (lead_request, lead_send), which the schedule action reads.
+SCHEDULING_ACTIONS = ("schedule", "schedule_if_changed", "advance_event")
+
+
+@dataclass(frozen=True)
+class Factors:
+    """The method's timing factors as sympy expressions, written once here and placed in the
+    edges (guards and resets); the rules and the proofs read them back from the edges."""
+
+    request_lead: sp.Expr  # eqn (4): t_c,1 = t_1 - request_lead
+    send_lead: sp.Expr  # eqn (5): t_c,k = t_k - send_lead
+    retry: sp.Expr  # 5.3: an unanswered request is sent again after this
+    ack_timeout: sp.Expr  # 5.3: unacknowledged data are sent again after this
+
+    @classmethod
+    def from_parameters(cls, p: dict[str, float]) -> Factors:
+        return cls(request_lead=sp.nsimplify(p["request_lead_tau"]) * tau_max,
+                   send_lead=sp.nsimplify(p["send_lead_tau"]) * tau_max,
+                   retry=sp.Max(sp.nsimplify(p["retry_timeout_tau"]) * tau_max, dt_min),
+                   ack_timeout=sp.nsimplify(p["ack_timeout_tau"]) * tau_max)
+
+
+def _leads(fx: Factors | None, actions: tuple[str, ...]) -> tuple[tuple[str, sp.Basic], ...]:
+    if fx is None or not any(a in SCHEDULING_ACTIONS for a in actions):
+        return ()
+    return (("lead_request", fx.request_lead), ("lead_send", fx.send_lead))
+
+
+def _edge(src: str, dst: str, label: str, guard: sp.Basic, trigger: str | None, *,
+          fx: Factors | None = None, actions: tuple[str, ...] = (),
+          resets: tuple[tuple[str, sp.Basic], ...] = (), **kw) -> Edge:
+    """An edge; one that schedules events also carries the leads of (4), (5)."""
+    return Edge(src, dst, label, guard, trigger, actions=actions,
+                resets=resets + _leads(fx, actions), **kw)
 
 
 def _follower_locations() -> tuple[Location, ...]:
@@ -50,8 +90,12 @@ def _follower_locations() -> tuple[Location, ...]:
     )
 
 
-def _data_edges(sources: tuple[str, ...], proposed: bool, acks: bool = True) -> list[Edge]:
-    """Receipt of leader data in a tracking location: (7) before (6), else accept."""
+def _data_edges(sources: tuple[str, ...], proposed: bool, acks: bool = True,
+                fx: Factors | None = None, take: str = "take_data") -> list[Edge]:
+    """Receipt of leader data in a tracking location: (7) before (6), else accept.
+
+    `take` dates the data: "take_data" grows the set from the leader's send stamp,
+    "take_data_at_receipt" from the time of receipt (the earlier method; unsound)."""
     extra = ("acknowledge",) if proposed and acks else ()
     sched = ("schedule",) if proposed else ()
     sched_changed = ("schedule_if_changed",) if proposed else ()
@@ -60,59 +104,66 @@ def _data_edges(sources: tuple[str, ...], proposed: bool, acks: bool = True) -> 
     may_replan = t >= t_e1 + dt_replan  # minimum spacing of replans: no chattering
     for src in sources:
         edges += [
-            Edge(src, "emergency", "e2",
-                 sp.Or(d_now <= s_bar + e_bar, sp.And(conflict, d_best <= s_bar + e_bar, may_replan)),
-                 "?data",
-                 actions=("take_data", "plan_emergency") + extra, priority=1,
-                 paper="eqn (7): collision threatens immediately (or no evasive plan keeps "
-                       "s_bar + e_bar)"),
-            Edge(src, "evasive", "e1",
-                 sp.And(d_now > s_bar + e_bar, conflict, d_best > s_bar + e_bar, may_replan),
-                 "?data", actions=("take_data", "plan_evasive") + sched + extra, priority=2,
-                 resets=(("t_e1", t),),
-                 paper="eqn (6): future conflict, plan an evasive trajectory"),
-            Edge(src, src if src != "init" else "nominal", "data",
-                 sp.And(d_now > s_bar + e_bar,
-                        sp.Or(changed <= 0, d_plan > s_bar + 2 * e_bar, sp.Not(may_replan))),
-                 "?data", actions=("take_data",) + sched_changed + extra, priority=3,
-                 paper="Fig. 7: data received, no conflict"),
+            _edge(src, "emergency", "e2",
+                  sp.Or(d_now <= s_bar + e_bar, sp.And(conflict, d_best <= s_bar + e_bar, may_replan)),
+                  "?data", fx=fx,
+                  actions=(take, "plan_emergency") + extra, priority=1,
+                  paper="eqn (7): collision threatens immediately (or no evasive plan keeps "
+                        "s_bar + e_bar)"),
+            _edge(src, "evasive", "e1",
+                  sp.And(d_now > s_bar + e_bar, conflict, d_best > s_bar + e_bar, may_replan),
+                  "?data", fx=fx, actions=(take, "plan_evasive") + sched + extra, priority=2,
+                  resets=(("t_e1", t),),
+                  paper="eqn (6): future conflict, plan an evasive trajectory"),
+            _edge(src, src if src != "init" else "nominal", "data",
+                  sp.And(d_now > s_bar + e_bar,
+                         sp.Or(changed <= 0, d_plan > s_bar + 2 * e_bar, sp.Not(may_replan))),
+                  "?data", fx=fx, actions=(take,) + sched_changed + extra, priority=3,
+                  paper="Fig. 7: data received, no conflict"),
         ]
     return edges
 
 
-def _return_edges(proposed: bool, acks: bool = True) -> list[Edge]:
+def _return_edges(proposed: bool, acks: bool = True, fx: Factors | None = None,
+                  take: str = "take_data", retry: sp.Basic | None = None) -> list[Edge]:
+    """From the escape back to a plan: only one whose first event leaves time for (4)."""
     sched = ("schedule",) if proposed else ()
     ack = ("acknowledge",) if proposed and acks else ()
+    need = (fx.request_lead if fx is not None and proposed else 0) + dt_min
+    poll_resets = (("t_retry", t + retry),) if retry is not None else ()
     return [
-        Edge("emergency", "evasive", "e1",
-             sp.And(d_now > s_bar + e_bar, t_free >= lead, d_best > s_bar + e_bar), "?data",
-             actions=("take_data", "plan_return") + sched + ack, priority=1, resets=(("t_e1", t),),
-             paper="5.3: data after the loss, an evasive plan with a timely next event"),
+        _edge("emergency", "evasive", "e1",
+              sp.And(d_now > s_bar + e_bar, t_free >= need, d_best > s_bar + e_bar), "?data", fx=fx,
+              actions=(take, "plan_return") + sched + ack, priority=1, resets=(("t_e1", t),),
+              paper="5.3: data after the loss, an evasive plan with a timely next event"),
         Edge("emergency", "emergency", "data",
-             sp.Or(d_now <= s_bar + e_bar, t_free < lead, d_best <= s_bar + e_bar), "?data",
-             actions=("take_data", "replan_emergency") + ack, priority=2,
+             sp.Or(d_now <= s_bar + e_bar, t_free < need, d_best <= s_bar + e_bar), "?data",
+             actions=(take, "replan_emergency") + ack, priority=2,
              paper="5.3: keep escaping (re-aimed with the new data where provably safe)"),
         Edge("emergency", "emergency", "poll", t >= t_poll, None, actions=("poll",),
-             sends=("request",), priority=5, paper="5.3: ask again while no plan is accepted"),
+             sends=("request",), priority=5, resets=poll_resets,
+             paper="5.3: ask again while no plan is accepted"),
     ]
 
 
-def _follower_proposed(acks: bool, escape: bool = True) -> Automaton:
+def _follower_proposed(acks: bool, fx: Factors, escape: bool = True, take: str = "take_data"
+                       ) -> Automaton:
+    retry = (("t_retry", t + fx.retry),)
     edges = [
         Edge(src, src, "request", sp.And(t >= t_req, awaiting <= 0), None,
-             actions=("send_request",), sends=("request",),
+             actions=("send_request",), sends=("request",), resets=retry,
              priority=0, paper="eqn (4): request at t_c,1 = t_1 - 2 tau_max, extended request (2)")
         for src in TRACKING
     ]
     edges += [
-        Edge(src, src, "e0", sp.And(t >= t_k, t_sample >= t_ck), None, actions=("advance_event",),
-             priority=3, paper="5.2: event t_k with the data at hand")
+        _edge(src, src, "e0", sp.And(t >= t_k, t_sample >= t_ck), None, fx=fx,
+              actions=("advance_event",), priority=3, paper="5.2: event t_k with the data at hand")
         for src in ("nominal", "evasive")
     ]
     edges += [] if not escape else [
-        Edge(src, "emergency", "e2", sp.And(t >= t_k, t_sample < t_ck), None,
-             actions=("advance_event", "plan_emergency", "nack"), sends=("nack",), priority=1,
-             paper="5.3 / Alg. 1 (5): data for t_k missing at t_k")
+        _edge(src, "emergency", "e2", sp.And(t >= t_k, t_sample < t_ck), None, fx=fx,
+              actions=("advance_event", "plan_emergency", "nack"), sends=("nack",), priority=1,
+              paper="5.3 / Alg. 1 (5): data for t_k missing at t_k")
         for src in ("nominal", "evasive")
     ]
     edges += [] if not escape else [
@@ -122,12 +173,12 @@ def _follower_proposed(acks: bool, escape: bool = True) -> Automaton:
     ]
     edges += [
         Edge(src, src, "retransmit", sp.And(awaiting > 0, t >= t_retry), None,
-             actions=("resend_request",), sends=("request",), priority=6,
+             actions=("resend_request",), sends=("request",), resets=retry, priority=6,
              paper="5.3: unanswered request sent again after 2 tau_max")
         for src in TRACKING + ("emergency",)
     ]
-    edges += _data_edges(TRACKING, proposed=True, acks=acks)
-    edges += _return_edges(proposed=True, acks=acks)
+    edges += _data_edges(TRACKING, proposed=True, acks=acks, fx=fx, take=take)
+    edges += _return_edges(proposed=True, acks=acks, fx=fx, take=take, retry=fx.retry)
     edges.append(Edge("evasive", "nominal", "rejoin", t >= t_rejoin, None, priority=9,
                       paper="back on the original path"))
     return Automaton(
@@ -138,7 +189,7 @@ def _follower_proposed(acks: bool, escape: bool = True) -> Automaton:
     )
 
 
-def _follower_earlier() -> Automaton:
+def _follower_earlier(fx: Factors, take: str = "take_data_at_receipt") -> Automaton:
     edges = [
         Edge("init", "init", "request", t >= t_req, None, actions=("send_request",), sends=("request",),
              priority=4, paper="t = 0: initial request")
@@ -150,8 +201,8 @@ def _follower_earlier() -> Automaton:
              paper="eqn (3): event, data assumed available at once (earlier method)")
         for src in ("nominal", "evasive")
     ]
-    edges += _data_edges(TRACKING, proposed=False)
-    edges += _return_edges(proposed=False)
+    edges += _data_edges(TRACKING, proposed=False, take=take)
+    edges += _return_edges(proposed=False, take=take, retry=fx.retry)
     edges.append(Edge("evasive", "nominal", "rejoin", t >= t_rejoin, None, priority=9,
                       paper="back on the original path"))
     return Automaton(
@@ -161,7 +212,7 @@ def _follower_earlier() -> Automaton:
     )
 
 
-def _leader_proposed(acks: bool, ack_timeout_tau: float = 2.0) -> Automaton:
+def _leader_proposed(acks: bool, fx: Factors) -> Automaton:
     """With ACKs (Fig. 7) the leader resends unacknowledged data after 2 tau_max; without
     (network.recovery = "nack") it resends only when the follower reports missing data."""
     target = "await_ack" if acks else "idle"
@@ -172,7 +223,7 @@ def _leader_proposed(acks: bool, ack_timeout_tau: float = 2.0) -> Automaton:
     if acks:
         locs += (Location("await_ack", "p_L = leader motion", t <= t_ack,
                           "data sent, waiting for the ACK"),)
-    resets = (("t_ack", t + sp.nsimplify(ack_timeout_tau) * tau_max),) if acks else ()
+    resets = (("t_ack", t + fx.ack_timeout),) if acks else ()
     edges = [
         Edge("idle", "idle", "reply", sp.true, "?request", actions=("store_schedule", "send_data"),
              sends=("data",), priority=1, paper="Fig. 7: answer a request at once"),
@@ -225,9 +276,11 @@ def _channel() -> Automaton:
                      description="communication network: carries each message or loses it")
 
 
-def build_network(spec: Spec, overrides: dict[str, float] | None = None) -> Network:
-    """The automaton network for the spec's method, with the spec's parameters."""
-    params = {
+def method_parameters(spec: Spec) -> dict[str, float]:
+    """The builder's knobs: the spec's numbers and the method's factors (`--set NAME=VALUE`
+    overrides one: a mutation). Only build_network reads them; everything else reads the
+    edges they become."""
+    return {
         "s_bar": spec.s_bar_m,
         "e_bar": spec.e_bar_m,
         "tau_max": spec.network.tau_max_s,
@@ -235,19 +288,34 @@ def build_network(spec: Spec, overrides: dict[str, float] | None = None) -> Netw
         "v_F_max": spec.follower_v_max_mps,
         "a_F_max": spec.follower_a_max_mps2,
         "delta_max": float(spec.network.delta_max),
-        # method parameters the rules read and the proofs check (mutations change them):
         "request_lead_tau": 2.0,  # eqn (4): t_c,1 = t_1 - 2 tau_max
         "send_lead_tau": 1.0,  # eqn (5): t_c,k = t_k - tau_max
         "stamp_at_send": 1.0 if spec.method == "proposed" else 0.0,  # set grown from send time
         "ack_timeout_tau": 2.0,  # 5.3: resend after 2 tau_max without ACK
+        "retry_timeout_tau": 2.0,  # 5.3: request sent again after 2 tau_max without reply
         "escape_on_missing_data": 1.0 if spec.method == "proposed" else 0.0,
     }
+
+
+def build_network(spec: Spec, overrides: dict[str, float] | None = None) -> Network:
+    """The automaton network for the spec's method, with the spec's parameters.
+
+    Unknown override names are an error (a typo must not pass as a verified mutation)."""
+    params = method_parameters(spec)
+    unknown = sorted(set(overrides or {}) - set(params))
+    if unknown:
+        from .spec import SpecError
+
+        raise SpecError("--set", unknown[0], f"a known parameter name (known: {', '.join(params)})",
+                        unknown[0])
     # (recovery mode is structural: it selects edges, it is not a guard parameter)
     params.update(overrides or {})
+    fx = Factors.from_parameters(params)
+    take = "take_data" if params["stamp_at_send"] > 0 else "take_data_at_receipt"
     if spec.method == "proposed":
         acks = spec.network.recovery == "ack"
-        follower = _follower_proposed(acks, escape=params["escape_on_missing_data"] > 0)
-        automata = (follower, _leader_proposed(acks, params["ack_timeout_tau"]), _channel())
+        follower = _follower_proposed(acks, fx, escape=params["escape_on_missing_data"] > 0, take=take)
+        automata = (follower, _leader_proposed(acks, fx), _channel())
     else:
-        automata = (_follower_earlier(), _leader_earlier(), _channel())
+        automata = (_follower_earlier(fx, take=take), _leader_earlier(), _channel())
     return Network(spec.method, automata, params)

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from .automaton import Network
 from .channel import Channel, Message
 from .estimator import NetworkEstimator
 from .events import Schedule, conflict_e1, imminent_e2, next_event_time, predict_schedule
@@ -84,6 +85,17 @@ class World:
     # report. None: the vehicle tracks its reference exactly (point mass). Queried only at
     # the current time or earlier, so a causal source (integrated or streamed) suffices.
     follower_measured: Callable[[float], np.ndarray] | None = None
+    # The method's timing factors, read from the automaton's resets (lead_request,
+    # lead_send, t_retry - t), compiled once: the single source is the automaton.
+    factors: dict[str, tuple[Callable[..., Any], tuple[str, ...]]] = field(default_factory=dict)
+
+    def factor_s(self, name: str) -> float:
+        """A timing factor of the automaton (s), evaluated with the values in force now."""
+        try:
+            fn, names = self.factors[name]
+        except KeyError:
+            raise KeyError(f"the automaton states no {name!r} (no edge resets it)") from None
+        return float(fn(*(self.vars[n] for n in names)))
 
     def param(self, name: str, default: float) -> float:
         return float(self.params.get(name, default))
@@ -105,7 +117,8 @@ class World:
         return self.spec.s_bar_m + self.spec.e_bar_m
 
     def retry_period_s(self) -> float:
-        return max(2.0 * self.tau_max_s(), self.spec.min_event_spacing_s)
+        """The follower's retry period: the automaton's reset t_retry := t + (this)."""
+        return self.factor_s("retry")
 
     def tau_max_s(self) -> float:
         """The delay bound in force: the estimator's current one, or the spec's constant."""
@@ -122,8 +135,29 @@ def _new_set(spec: Spec, centre: np.ndarray, t_s: float, velocity: np.ndarray) -
     return SpeedBall(np.asarray(centre, float), float(t_s), spec.leader_v_max_mps)
 
 
+def timing_factors(network: Network) -> dict[str, tuple[Callable[..., Any], tuple[str, ...]]]:
+    """Compile the follower's timing factors from its edges' resets (first edge that states
+    each; the proofs check every edge that does)."""
+    import sympy as sp
+
+    from .automaton import sym
+    from .protocol import FOLLOWER
+
+    follower = network.automaton(FOLLOWER)
+    t = sym("t")
+    out = {}
+    for name, var, minus_t in (("request_lead", "lead_request", False),
+                               ("send_lead", "lead_send", False), ("retry", "t_retry", True)):
+        found = follower.resets_of(var)
+        if found:
+            expr = sp.simplify(found[0][1] - t) if minus_t else found[0][1]
+            names = tuple(sorted(s.name for s in expr.free_symbols))
+            out[name] = (sp.lambdify([sym(n) for n in names], expr, modules="math"), names)
+    return out
+
+
 def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..., LeaderMotion],
-                params: dict[str, float] | None = None) -> World:
+                params: dict[str, float] | None = None, network: Network | None = None) -> World:
     nominal = StraightWithStop(np.array(spec.follower_start_m), np.array(spec.follower_destination_m),
                                spec.follower_cruise_mps, spec.follower_brake_mps2)
     plan0 = Plan(nominal, "nominal", 0.0, np.nan, (0.0, 0.0, 0.0), 0.0, True)
@@ -151,10 +185,13 @@ def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..
         "dt_replan": max(2 * spec.network.tau_max_s, spec.planner.min_replan_interval_s),
         "s_bar": spec.s_bar_m, "e_bar": spec.e_bar_m,
         "tau_max": spec.network.tau_max_s, "delta_max": float(spec.network.delta_max),
-        "lead": (2 * spec.network.tau_max_s if spec.method == "proposed" else 0.0)
-        + spec.min_event_spacing_s,
     }
-    world = World(spec, limits, fs, LeaderState(motion), channel, variables, params=dict(params or {}))
+    if network is None:
+        from .protocol import build_network
+
+        network = build_network(spec, params)
+    world = World(spec, limits, fs, LeaderState(motion), channel, variables, params=dict(params or {}),
+                  factors=timing_factors(network))
     holder.append(world)
     net = spec.network
     if net.estimator is not None:
@@ -176,7 +213,6 @@ def refresh_bounds(w: World, t: float) -> None:
     tau = b.tau_max_s
     w.vars["tau_max"] = tau
     w.vars["delta_max"] = float(b.delta_max)
-    w.vars["lead"] = 2 * tau + w.spec.min_event_spacing_s
     w.vars["dt_replan"] = max(2 * tau, w.spec.planner.min_replan_interval_s)
     w.log(t, "estimate", tau_max_s=tau, delta_max=b.delta_max, snr_low_db=b.snr_low_db,
           **est.state())
@@ -251,33 +287,31 @@ def _current_schedule_payload(w: World) -> list[float]:
 def a_send_request(w: World, t: float) -> None:
     w.last_request_seq = send(w, t, "request", schedule=_current_schedule_payload(w)).seq
     w.vars["awaiting"] = 1.0
-    w.vars["t_req"] = INF
-    w.vars["t_retry"] = t + w.retry_period_s() if w.proposed else INF
+    w.vars["t_req"] = INF  # (t_retry: the edge's reset)
 
 
 def a_resend_request(w: World, t: float) -> None:
     w.last_request_seq = send(w, t, "request", retransmission=True,
                               schedule=_current_schedule_payload(w)).seq
-    w.vars["t_retry"] = t + w.retry_period_s()
 
 
 def a_poll(w: World, t: float) -> None:
     w.last_request_seq = send(w, t, "request", schedule=[]).seq
     w.vars["awaiting"] = 1.0
     w.vars["t_poll"] = t + max(w.spec.planner.emergency_poll_s, w.retry_period_s())
-    w.vars["t_retry"] = t + w.retry_period_s()
 
 
-def data_time_s(w: World, msg: Message, t: float) -> float:
+def data_time_s(w: World, msg: Message, t: float, at_receipt: bool = False) -> float:
     """The earliest time the data can describe: the set is grown from here.
 
     Proposed, synchronised clocks: the leader's send stamp (exact). Unsynchronised: a
     reply was sent after its request left, so the request's send time bounds its age
     for sure; data the leader sent on its own can only be dated by t - tau_max(t),
     which is sound only while tau_max(t) really bounds the delay. Earlier method: the
-    time of receipt (the data are taken to be current, which is not sound).
+    time of receipt (the data are taken to be current, which is not sound): the edge's
+    action `take_data_at_receipt` says so.
     """
-    if w.param("stamp_at_send", 1.0 if w.proposed else 0.0) <= 0:
+    if at_receipt:
         return t
     if w.spec.network.clock == "synchronised":
         return msg.sent_s
@@ -287,10 +321,19 @@ def data_time_s(w: World, msg: Message, t: float) -> float:
 
 def a_take_data(w: World, t: float) -> None:
     """Apply received leader data (runs before the guards are evaluated)."""
+    _take_data(w, t, at_receipt=False)
+
+
+def a_take_data_at_receipt(w: World, t: float) -> None:
+    """Apply received leader data dated at their receipt (earlier method)."""
+    _take_data(w, t, at_receipt=True)
+
+
+def _take_data(w: World, t: float, at_receipt: bool) -> None:
     f, msg, spec = w.follower, w.current_msg, w.spec
     assert msg is not None
     p = msg.payload
-    stamp = data_time_s(w, msg, t)
+    stamp = data_time_s(w, msg, t, at_receipt)
     changed = False
     if stamp >= w.vars["t_sample"] or f.leader_plan is None:
         expected = f.leader_plan.position(stamp) if f.leader_plan is not None else None
@@ -407,14 +450,22 @@ def a_nack(w: World, t: float) -> None:
 
 
 def a_schedule(w: World, t: float) -> None:
-    """Predict all future event times (2), (4), (5) and arm the request timer."""
+    """Predict all future event times (2), (4), (5) and arm the request timer.
+
+    The leads are the automaton's (resets lead_request, lead_send), passed as multiples of
+    tau_max (predict_schedule's form); with tau_max = 0 as seconds over a unit tau."""
     f, spec = w.follower, w.spec
+    tau = w.tau_max_s()
+    lead_req, lead_send = w.factor_s("request_lead"), w.factor_s("send_lead")
+    if tau > 0:
+        lead_req, lead_send = lead_req / tau, lead_send / tau
+    else:
+        tau = 1.0
     sched = predict_schedule(
         f.plan.trajectory, f.leader_plan, f.pset, threshold_m=w.threshold_m(), t_now_s=t,
         t_until_s=spec.horizon_s, v_leader_max_mps=spec.leader_v_max_mps,
-        v_follower_max_mps=spec.follower_v_max_mps, tau_max_s=w.tau_max_s(),
-        request_lead_factor=w.param("request_lead_tau", 2.0),
-        send_lead_factor=w.param("send_lead_tau", 1.0),
+        v_follower_max_mps=spec.follower_v_max_mps, tau_max_s=tau,
+        request_lead_factor=lead_req, send_lead_factor=lead_send,
         deviation_tolerance_m=spec.deviation_tolerance_m, min_spacing_s=spec.min_event_spacing_s,
         max_events=SCHEDULE_MAX_EVENTS,
     )
@@ -517,6 +568,7 @@ ACTIONS: dict[str, Callable[[World, float], None]] = {
     "resend_request": a_resend_request,
     "poll": a_poll,
     "take_data": a_take_data,
+    "take_data_at_receipt": a_take_data_at_receipt,
     "plan_evasive": a_plan_evasive,
     "plan_return": a_plan_return,
     "plan_emergency": a_plan_emergency,
@@ -535,4 +587,4 @@ ACTIONS: dict[str, Callable[[World, float], None]] = {
     "draw_fate": draw_fate,
     "deliver_next": a_deliver_next,
 }
-PRE_GUARD_ACTIONS = frozenset({"take_data"})
+PRE_GUARD_ACTIONS = frozenset({"take_data", "take_data_at_receipt"})

@@ -143,7 +143,7 @@ class Simulator:
         self.network = network or build_network(spec)
         factory = leader_factory or (lambda fpos: leader_from_spec(spec, fpos))
         self.world = build_world(spec, channel or default_channel(spec), factory,
-                                 self.network.parameters)
+                                 self.network.parameters, network=self.network)
         self.loc = {a.name: a.initial for a in self.network.automata}
         self._guards: dict[int, _Guard] = {}
         self._crossing_cache: dict[tuple[int, int], tuple[float, float]] = {}
