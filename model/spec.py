@@ -16,6 +16,10 @@ from typing import Any
 
 __all__ = [
     "SpecError",
+    "AssumptionCheck",
+    "assumption_checks",
+    "assumption_violations",
+    "channel_loss_run_bound",
     "PathSpec",
     "LeaderMotionSpec",
     "LossRule",
@@ -442,43 +446,142 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
     return spec
 
 
-def assumption_violations(spec: Spec) -> list[tuple[str, str, str, Any]]:
-    """The paper's assumptions that the spec's numbers break, as (key, assumption, expected, found)."""
-    out: list[tuple[str, str, str, Any]] = []
-    if spec.leader_v_max_mps > spec.follower_v_max_mps:
-        out.append(("leader.v_max_mps", "Assumption 1 (v_L,max <= v_F,max)",
-                    f"<= follower.v_max_mps = {spec.follower_v_max_mps}", spec.leader_v_max_mps))
-    if spec.leader_plan.speed_mps > spec.leader_v_max_mps:
-        out.append(("leader.plan.speed_mps", "Assumption 1 (leader speed <= v_L,max)",
-                    f"<= leader.v_max_mps = {spec.leader_v_max_mps}", spec.leader_plan.speed_mps))
-    mpath = spec.leader_motion.path
-    if mpath is not None and mpath.speed_mps > spec.leader_v_max_mps:
-        out.append(("leader.actual.speed_mps", "Assumption 1 (leader speed <= v_L,max)",
-                    f"<= leader.v_max_mps = {spec.leader_v_max_mps}", mpath.speed_mps))
-    if spec.follower_cruise_mps > spec.follower_v_max_mps:
-        out.append(("follower.cruise_speed_mps", "Assumption 1 (follower speed <= v_F,max)",
-                    f"<= follower.v_max_mps = {spec.follower_v_max_mps}", spec.follower_cruise_mps))
+@dataclass(frozen=True)
+class AssumptionCheck:
+    """One assumption of the method tested on the spec's numbers, with a signed margin
+    (> 0: holds with room; the unit is the margin's). `group` names the obligation of
+    `ebca check` that reports it."""
+
+    group: str  # leader_speed | leader_accel | follower_limits | initial_state | channel
+    key: str
+    assumption: str
+    expected: str
+    found: Any
+    margin: float
+    unit: str
+
+    @property
+    def holds(self) -> bool:
+        return self.margin >= 0
+
+
+def _leader_paths(spec: Spec) -> list[tuple[str, PathSpec]]:
+    out = [("leader.plan", spec.leader_plan)]
+    if spec.leader_motion.path is not None:
+        out.append(("leader.actual", spec.leader_motion.path))
+    return out
+
+
+def _corners(path: PathSpec, start: tuple[float, float, float]) -> tuple[int, float]:
+    """(number of corners, length) of a waypoint path; a corner is a change of direction."""
+    pts = [start, *path.waypoints_m]
+    dirs, length = [], 0.0
+    for a, b in zip(pts, pts[1:], strict=False):
+        d = [b[i] - a[i] for i in range(3)]
+        n = math.sqrt(sum(x * x for x in d))
+        length += n
+        if n > 1e-12:
+            dirs.append([x / n for x in d])
+    corners = sum(1 for u, v in zip(dirs, dirs[1:], strict=False)
+                  if sum(x * y for x, y in zip(u, v, strict=True)) < 1.0 - 1e-9)
+    return corners, length
+
+
+def channel_loss_run_bound(net: NetworkSpec, direction: str) -> float:
+    """The longest run of consecutive losses in one direction the spec's channel can make:
+    runs of consecutive `nth` among its loss rules, plus delta_max for random losses (the
+    channel caps those runs), inf for a rule without `nth` or random losses with no cap."""
+    kinds = ("data",) if direction == "LF" else ("request", "ack", "nack")
+    nths: set[int] = set()
+    unbounded = False
+    for r in net.losses:
+        if r.direction not in (None, direction) or (r.kind is not None and r.kind not in kinds):
+            continue
+        if r.nth is None:
+            unbounded = True
+        else:
+            nths.add(r.nth)
+    if net.radio is not None and net.radio.p_good_to_bad > 0 and net.estimator is None:
+        unbounded = True  # Gilbert-Elliott bursts are not capped (the estimator bounds them
+        # by delta_max(t) at its stated confidence: a statistical premise, stated by check)
+    run, best = 0, 0
+    for n in sorted(nths):
+        run = run + 1 if n - 1 in nths else 1
+        best = max(best, run)
+    if net.loss_probability > 0:
+        if net.delta_max == 0:
+            unbounded = True
+        best += net.delta_max
+    return math.inf if unbounded else float(best)
+
+
+def assumption_checks(spec: Spec) -> list[AssumptionCheck]:
+    """Every assumption of the method the spec's numbers can be tested against (the loader
+    refuses a failed one unless allowed; `ebca check` reports each as an obligation)."""
+    out: list[AssumptionCheck] = []
+    add = out.append
+    vl, vf = spec.leader_v_max_mps, spec.follower_v_max_mps
+    add(AssumptionCheck("leader_speed", "leader.v_max_mps", "Assumption 1 (v_L,max <= v_F,max)",
+                        f"<= follower.v_max_mps = {vf}", vl, vf - vl, "m/s"))
+    for key, path in _leader_paths(spec):
+        add(AssumptionCheck("leader_speed", f"{key}.speed_mps", "Assumption 1 (leader speed <= v_L,max)",
+                            f"<= leader.v_max_mps = {vl}", path.speed_mps, vl - path.speed_mps, "m/s"))
+    if spec.prediction_set == "accel_ball":
+        al = spec.leader_a_max_mps2
+        add(AssumptionCheck("leader_accel", "leader.a_max_mps2",
+                            "the accel_ball prediction set needs a leader acceleration bound",
+                            "a number > 0", al, 0.0 if al is not None else -math.inf, "m/s^2"))
+        if spec.leader_motion.policy != "plan":
+            add(AssumptionCheck("leader_accel", "scenario.prediction_set",
+                                "accel_ball needs a leader that respects a_max "
+                                "(switch and pursuit turn instantly)", "speed_ball", "accel_ball",
+                                -math.inf, "m/s^2"))
+        for key, path in _leader_paths(spec):
+            if not path.waypoints_m:
+                continue
+            start = spec.leader_start_m  # (a switch path starts elsewhere: corners counted alike)
+            corners, length = _corners(path, start)
+            stops = key == "leader.plan" and length / path.speed_mps < spec.horizon_s
+            if corners or stops:
+                add(AssumptionCheck("leader_accel", f"{key}.waypoints_m",
+                                    "accel_ball needs a leader that respects a_max (a waypoint "
+                                    "corner or the stop at the last waypoint is an infinite "
+                                    "acceleration)", "a straight path not ending before the horizon",
+                                    f"{corners} corner(s)" + (", stops before the horizon"
+                                                              if stops else ""), -math.inf, "m/s^2"))
+    add(AssumptionCheck("follower_limits", "follower.cruise_speed_mps",
+                        "Assumption 1 (follower speed <= v_F,max)", f"<= follower.v_max_mps = {vf}",
+                        spec.follower_cruise_mps, vf - spec.follower_cruise_mps, "m/s"))
+    af = spec.follower_a_max_mps2
+    add(AssumptionCheck("follower_limits", "follower.brake_accel_mps2",
+                        "the nominal path's braking within the follower's a_max",
+                        f"<= follower.a_max_mps2 = {af}", spec.follower_brake_mps2,
+                        af - spec.follower_brake_mps2, "m/s^2"))
+    d0 = math.dist(spec.follower_start_m, spec.leader_start_m)
+    need = spec.s_bar_m + spec.e_bar_m
+    add(AssumptionCheck("initial_state", "leader.start_m",
+                        "initial state: the follower starts outside s_bar + e_bar of the leader (the "
+                        "escape lemma needs dist >= s_bar + e_bar at the first event)",
+                        f"a start at least s_bar + e_bar = {need:g} m from follower.start_m",
+                        round(d0, 6), d0 - need, "m"))
     net = spec.network
     if spec.method == "proposed" and net.radio is None:
-        for kind in MESSAGE_KINDS:
-            worst = net.nominal_delay_s(kind, estimate=True) + net.jitter_s
-            if worst > net.tau_max_s + 1e-12:
-                out.append(("network.tau_max_s", f"Assumption 2 (delay of '{kind}' <= tau_max)",
-                            f">= {worst:.6g} s (tau_c + bits/rate + jitter)", net.tau_max_s))
-                break
+        worst = max(net.nominal_delay_s(k, estimate=True) for k in MESSAGE_KINDS) + net.jitter_s
+        kind = max(MESSAGE_KINDS, key=lambda k: net.nominal_delay_s(k, estimate=True))
+        add(AssumptionCheck("channel", "network.tau_max_s", f"Assumption 2 (delay of '{kind}' <= tau_max)",
+                            f">= {worst:.6g} s (tau_c + bits/rate + jitter)", net.tau_max_s,
+                            net.tau_max_s - worst + 1e-12, "s"))
     if spec.method == "proposed" and net.radio is not None and net.estimator is None:
         worst = net.worst_delay_s()
-        if worst > net.tau_max_s + 1e-12:
-            out.append(("network.tau_max_s", "Assumption 2 (the radio's slowest decodable delay "
-                        "<= tau_max; enable [network.estimator] for a bound from measurements)",
-                        f">= {worst:.6g} s", net.tau_max_s))
-    if spec.prediction_set == "accel_ball" and spec.leader_a_max_mps2 is None:
-        out.append(("leader.a_max_mps2", "the accel_ball prediction set needs a leader acceleration bound",
-                    "a number > 0", None))
-    if spec.prediction_set == "accel_ball" and spec.leader_motion.policy != "plan":
-        out.append(("scenario.prediction_set", "accel_ball needs a leader that respects a_max "
-                    "(switch and pursuit turn instantly)", "speed_ball", "accel_ball"))
+        add(AssumptionCheck("channel", "network.tau_max_s", "Assumption 2 (the radio's slowest decodable "
+                            "delay <= tau_max; enable [network.estimator] for a bound from measurements)",
+                            f">= {worst:.6g} s", net.tau_max_s, net.tau_max_s - worst + 1e-12, "s"))
     return out
+
+
+def assumption_violations(spec: Spec) -> list[tuple[str, str, str, Any]]:
+    """The paper's assumptions that the spec's numbers break, as (key, assumption, expected, found)."""
+    return [(c.key, c.assumption, c.expected, c.found) for c in assumption_checks(spec) if not c.holds]
 
 
 def check_assumptions(spec: Spec) -> None:

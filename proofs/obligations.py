@@ -1,10 +1,13 @@
 """Proof obligations generated from an automaton network and its spec, and their solvers.
 
-Each obligation reads the numbers it needs from the Network (its parameters and edges,
-the same ones the simulator executes) and the Spec, states premises and a claim, and
-is decided by z3 (nonlinear real arithmetic) on the negated claim: unsat = proved,
-sat = refuted with the model as concrete violating numbers. Closed forms come from
-sympy (the escape closure C, the least sufficient e_bar). Derivations: proofs/README.md.
+Each obligation locates the edges it relies on in the Network (by location, label,
+trigger and action: proofs/rules_read.py) and reads their sympy guards and resets, the
+same ones the simulator executes; the spec gives the numbers. It states premises and a
+claim, decided by z3 on the negated claim: unsat = proved, sat = refuted with the model
+as concrete violating numbers; a rule that is missing refutes, naming what is missing.
+Every assumption the spec's numbers can be tested against is an obligation too
+(proofs/assumptions.py). Closed forms come from sympy (the escape closure C, the least
+sufficient e_bar). Derivations and the list: proofs/README.md.
 """
 
 from __future__ import annotations
@@ -15,10 +18,30 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import sympy as sp
-from ebca.model.automaton import Network
-from ebca.model.spec import Spec
+from ebca.model.automaton import Network, sym
+from ebca.model.spec import Spec, channel_loss_run_bound
 
-__all__ = ["Certificate", "discharge_all", "OBLIGATIONS", "escape_closure_symbolic"]
+from .rules_read import (
+    ESCAPE,
+    armed_locations,
+    edge_name,
+    first_enabled,
+    follower_and_leader,
+    implied,
+    period_terms,
+    reset_terms,
+    scheduling_edges,
+    spec_env,
+)
+from .z3expr import to_z3
+
+__all__ = ["Certificate", "discharge_all", "OBLIGATIONS", "escape_closure_symbolic", "KINDS",
+           "verdict_holds"]
+
+# What a verdict means for `ebca check`: safety and assumption obligations make up the
+# separation proof; timing ones (data in time) refute on their own (exit 1) but are
+# covered by the escape; liveness ones (regaining d_L) are reported, never exit 1.
+KINDS = ("safety", "assumption", "timing", "liveness")
 
 
 @dataclass(frozen=True)
@@ -35,6 +58,7 @@ class Certificate:
     counterexample: dict[str, float] | None = None
     derivation: str = ""
     details: dict[str, Any] = field(default_factory=dict)
+    kind: str = "safety"  # one of KINDS
 
     @property
     def holds(self) -> bool:
@@ -74,6 +98,7 @@ SOLVER_TIMEOUT_MS = 20_000  # a claim z3 cannot settle in this time is "unknown"
 
 def _decide(title: str, oid: str, premises: list[str], claim: str, solver, variables,
             negated_claim, t0: float, **kw) -> Certificate:
+    """z3 on the negated claim: unsat = proved, sat = refuted with the model's numbers."""
     z3 = _z3()
     solver.set("timeout", SOLVER_TIMEOUT_MS)
     solver.add(negated_claim)
@@ -88,18 +113,42 @@ def _decide(title: str, oid: str, premises: list[str], claim: str, solver, varia
                        counterexample=cex, **kw)
 
 
+def _dating(net: Network) -> tuple[str, list[str]]:
+    """How the follower's receipt edges date the data: 'send' (stamp), 'receipt', or
+    'none' (no edge takes data: the set keeps growing from the start, sound)."""
+    follower, _ = follower_and_leader(net)
+    takes = [e for e in follower.edges if e.trigger == "?data"]
+    at_receipt = [edge_name(follower, e) for e in takes if "take_data_at_receipt" in e.actions]
+    if at_receipt:
+        return "receipt", at_receipt
+    stamped = [edge_name(follower, e) for e in takes if "take_data" in e.actions]
+    return ("send", stamped) if stamped else ("none", [])
+
+
+def _leader_speed_mps(spec: Spec) -> float:
+    """The fastest the spec's own leader moves (plan, switch path, pursuit)."""
+    speeds = [spec.leader_plan.speed_mps]
+    if spec.leader_motion.path is not None:
+        speeds.append(spec.leader_motion.path.speed_mps)
+    return max(speeds)
+
+
 # --------------------------------------------------------------------------- O1
 def prediction_set_sound(spec: Spec, net: Network) -> Certificate:
-    """The leader is inside P_L(t) for every motion with speed <= v_L,max.
+    """The leader is inside P_L(t) for every motion the spec allows: speed <= v_L,max, and
+    the spec's own leader (which may break that where assumption violations are allowed).
 
     One straight piece suffices (the ball is convex and grows at v_L: pieces chain by
     the triangle inequality). The set is grown from the stamp t_s + delta, where
-    delta = 0 if data are stamped at sending and delta = the delay if at receipt.
+    delta = 0 if the receipt edges date data at sending and delta = the delay if at
+    receipt (the action on the automaton's ?data edges says which).
     """
     z3 = _z3()
     t0 = time.perf_counter()
     vl = spec.leader_v_max_mps
-    at_send = net.parameters["stamp_at_send"] > 0
+    v_true = max(vl, _leader_speed_mps(spec))  # what the leader may really do
+    dating_kind, dating_edges = _dating(net)
+    at_send = dating_kind != "receipt"
     unsync = at_send and spec.network.clock == "unsynchronised"
     estimated = spec.network.estimator is not None
     worst = spec.network.worst_delay_s()  # what the channel really does
@@ -119,28 +168,99 @@ def prediction_set_sound(spec: Spec, net: Network) -> Certificate:
                   f"clocks; the channel's delays reach {worst:.4g} s)")
     vx, vy, dt, delta = z3.Reals("vx vy dt delta")
     s = z3.Solver()
-    s.add(vx * vx + vy * vy <= Q(vl) * Q(vl), dt >= 0, delta >= 0, delta <= Q(d_max), delta <= dt)
+    s.add(vx * vx + vy * vy <= Q(v_true) * Q(v_true), dt >= 0, delta >= 0, delta <= Q(d_max),
+          delta <= dt)
     radius = Q(vl) * (dt - delta)
     # claim: |v| dt <= radius  (both sides >= 0, so compare squares)
     neg = (vx * vx + vy * vy) * dt * dt > radius * radius
+    shortfall = vl * d_max + (v_true - vl)  # radius lost per unit time since the stamp (~)
     return _decide(
         "prediction set contains the leader", "set_soundness",
         [f"Assumption 1: |v_L| <= v_L,max = {vl:g} m/s",
-         "set grown from the " + dating,
+         f"the spec's own leader moves at <= {_leader_speed_mps(spec):g} m/s (plan, "
+         f"{spec.leader_motion.policy})",
+         "set grown from the " + dating + (f" (edges: {', '.join(dating_edges[:2])}"
+                                           f"{', ...' if len(dating_edges) > 2 else ''})"
+                                           if dating_edges else " (no edge takes data)"),
          f"age error (true age - assumed age) in [0, {d_max:.4g}] s"],
         "|p_L(t) - p_s| <= v_L,max (t - t_stamp) for all t >= t_stamp",
         s, [vx, vy, dt, delta], neg, t0,
-        margin=-vl * d_max if d_max > 0 else 0.0, margin_unit="m (worst radius shortfall)",
+        margin=-shortfall if shortfall > 0 else 0.0, margin_unit="m (worst radius shortfall, per s)",
         derivation="|p_L(t)-p_L(t_send)| <= v_L (t - t_send); dating data later than their "
-                   "send time loses v_L * (the error) of radius")
+                   "send time loses v_L * (the error) of radius; a leader faster than v_L,max "
+                   "leaves the ball at (v - v_L,max) per second",
+        details={"dating": dating_kind, "leader_speed_mps": _leader_speed_mps(spec)})
+
+
+def receipt_rule(spec: Spec, net: Network) -> Certificate:
+    """Eqn (7): on receipt of data with d_now <= s_bar + e_bar the first edge to fire escapes
+    (tracking locations: to the escape with plan_emergency; in the escape: stay there)."""
+    t0 = time.perf_counter()
+    follower, _ = follower_and_leader(net)
+    env = spec_env(spec)
+    premise = sym("d_now") <= sym("s_bar") + sym("e_bar")
+    findings = []
+    for loc in follower.locations:
+        if not any(e.trigger == "?data" for e in follower.edges_from(loc.name)):
+            continue
+        if loc.name == ESCAPE:
+            def good(e):
+                return e.target == ESCAPE
+        else:
+            def good(e):
+                return e.target == ESCAPE and "plan_emergency" in e.actions
+        findings.append(first_enabled(follower, loc.name, "?data", premise, good, env,
+                                      "eqn (7) on receipt"))
+    return _from_findings(
+        "eqn (7): receipt with d_now <= s_bar + e_bar escapes", "receipt_rule",
+        [f"s_bar + e_bar = {spec.s_bar_m + spec.e_bar_m:g} m",
+         "every other signal (d_plan, d_best, t_free, changed, timers) free"],
+        "in every location with a ?data edge, d_now <= s_bar + e_bar => the first enabled "
+        "?data edge leads to the escape (with plan_emergency)", findings, t0,
+        missing_if_empty="no location receives data")
+
+
+def _from_findings(title: str, oid: str, premises: list[str], claim: str, findings: list,
+                   t0: float, kind: str = "safety", missing_if_empty: str | None = None,
+                   **kw) -> Certificate:
+    bad = [f for f in findings if not f.ok]
+    if not findings and missing_if_empty:
+        verdict, cex, why = "refuted", None, [missing_if_empty]
+    elif any(f.unknown for f in bad):
+        verdict, cex, why = "unknown", None, [f.what for f in bad]
+    elif bad:
+        verdict, cex, why = "refuted", bad[0].counterexample, [f.what for f in bad]
+    else:
+        verdict, cex, why = "proved", None, []
+    details = dict(kw.pop("details", {}))
+    details.update({"rules_read": [f.what for f in findings if f.ok], "failing_rules": why})
+    return Certificate(oid, title, premises, claim, verdict, "z3 (automaton guards)",
+                       time.perf_counter() - t0, counterexample=cex, details=details, kind=kind,
+                       **kw)
 
 
 # --------------------------------------------------------------------------- O2
+def _lead_terms(spec: Spec, net: Network) -> tuple[list, list]:
+    follower, _ = follower_and_leader(net)
+    edges = scheduling_edges(follower)
+    return (reset_terms(follower, "lead_request", edges), reset_terms(follower, "lead_send", edges))
+
+
+def _z3_num(expr, env) -> Any:
+    return to_z3(expr, dict(env))
+
+
+def _value(expr, env) -> float:
+    import sympy as sp
+
+    return float(sp.sympify(expr).subs({sym(k): v for k, v in env.items()}))
+
+
 def timeliness(spec: Spec, net: Network) -> Certificate:
-    """With (4) and (5) and delays <= tau_max the data for t_k arrive by t_k."""
+    """With (4) and (5) and delays <= tau_max the data for t_k arrive by t_k. The leads are
+    the resets lead_request, lead_send on every scheduling edge of the follower."""
     z3 = _z3()
     t0 = time.perf_counter()
-    p = net.parameters
     proposed = spec.method == "proposed"
     tau = spec.network.tau_max_s
     worst = spec.network.worst_delay_s()
@@ -148,75 +268,221 @@ def timeliness(spec: Spec, net: Network) -> Certificate:
     # with the estimator the leads scale with its tau_max(t), which bounds each delay at
     # its stated confidence: decide the rule with delays <= tau_max (a statistical premise)
     real = tau if estimated else worst
+    env = spec_env(spec)
     d_req, d_rep, d_auto, tk = z3.Reals("d_request d_reply d_autonomous t_k")
     s = z3.Solver()
     s.add(d_req >= 0, d_rep >= 0, d_auto >= 0, d_req <= Q(real), d_rep <= Q(real),
           d_auto <= Q(real))
+    details: dict[str, Any] = {}
     if proposed:
-        lead1 = Q(p["request_lead_tau"]) * Q(tau)
-        leadk = Q(p["send_lead_tau"]) * Q(tau)
-        late = z3.Or(tk - lead1 + d_req + d_rep > tk, tk - leadk + d_auto > tk)
-        premises = [f"request at t_c,1 = t_1 - {p['request_lead_tau']:g} tau_max (4)",
-                    f"leader sends at t_c,k = t_k - {p['send_lead_tau']:g} tau_max (5)",
+        req, snd = _lead_terms(spec, net)
+        if not req or not snd:
+            return Certificate("timeliness", "data for each event arrive in time",
+                               ["the automaton's scheduling edges state the leads of (4), (5)"],
+                               "arrival of the data for t_k <= t_k (no losses)", "refuted",
+                               "automaton", time.perf_counter() - t0, kind="timing",
+                               details={"failing_rules": ["no scheduling edge resets "
+                                                          + ("lead_request" if not req else "lead_send")]})
+        late = z3.Or(*[tk - _z3_num(x, env) + d_req + d_rep > tk for _, x in req],
+                     *[tk - _z3_num(x, env) + d_auto > tk for _, x in snd])
+        lead1 = min(_value(x, env) for _, x in req)
+        leadk = min(_value(x, env) for _, x in snd)
+        exprs1 = sorted({str(x) for _, x in req})
+        exprsk = sorted({str(x) for _, x in snd})
+        premises = [f"request at t_c,1 = t_1 - lead_request, lead_request := {' | '.join(exprs1)} "
+                    f"(resets on {len(req)} scheduling edges) (4)",
+                    f"leader sends at t_c,k = t_k - lead_send, lead_send := {' | '.join(exprsk)} (5)",
                     (f"every delay <= tau_max(t) with probability >= "
                      f"{spec.network.estimator.confidence:g} (the estimator's bound; the radio's "
                      f"slowest packet takes {worst:.4g} s)") if estimated else
                     f"every delay <= {real:.6g} s (channel), tau_max = {tau:g} s"]
+        margin = min(lead1 - 2 * real, leadk - real)
+        details = {"lead_request_s": lead1, "lead_send_s": leadk}
     else:
         late = tk + d_req + d_rep > tk
         premises = ["earlier method: request at t_k, data assumed there at once",
                     f"every delay <= {real:.6g} s (channel)"]
-    margin = (min(p["request_lead_tau"] * tau - 2 * real, p["send_lead_tau"] * tau - real)
-              if proposed else -2 * real)
+        margin = -2 * real
     return _decide("data for each event arrive in time", "timeliness", premises,
                    "arrival of the data for t_k <= t_k (no losses)", s,
-                   [d_req, d_rep, d_auto, tk], late, t0, margin=margin, margin_unit="s")
+                   [d_req, d_rep, d_auto, tk], late, t0, margin=margin, margin_unit="s",
+                   kind="timing", details=details)
+
+
+def initial_timeliness(spec: Spec, net: Network) -> Certificate:
+    """The first event is late enough for its request: the first data arrive only after a
+    round trip (request at t = 0, reply), and t_1 - lead_request must not be earlier.
+
+    Any follower plan and leader motion close the distance at <= v_F + v_L, so
+    t_1 >= T_0 = (d_0 - (s_bar + e_bar)) / (v_L + v_F) (d_0 the initial distance)."""
+    z3 = _z3()
+    t0 = time.perf_counter()
+    vl, vf = spec.leader_v_max_mps, spec.follower_v_max_mps
+    import math as _m
+
+    d0 = _m.dist(spec.follower_start_m, spec.leader_start_m)
+    t_first = (d0 - spec.s_bar_m - spec.e_bar_m) / (vl + vf)
+    proposed = spec.method == "proposed"
+    real = spec.network.tau_max_s if (proposed and spec.network.estimator is not None) \
+        else spec.network.worst_delay_s()
+    env = spec_env(spec)
+    req, _ = _lead_terms(spec, net) if proposed else ([], [])
+    lead = max((_value(x, env) for _, x in req), default=0.0)
+    d1, d2, t1 = z3.Reals("d_request d_reply t_1")
+    s = z3.Solver()
+    s.add(d1 >= 0, d2 >= 0, d1 <= Q(real), d2 <= Q(real), t1 >= Q(t_first))
+    neg = t1 - Q(lead) < d1 + d2
+    return _decide(
+        "first event leaves time for the first round trip", "initial_timeliness",
+        [f"initial distance d_0 = {d0:.4g} m, s_bar + e_bar = {spec.s_bar_m + spec.e_bar_m:g} m",
+         f"closing speed <= v_L,max + v_F,max = {vl + vf:g} m/s: t_1 >= {t_first:.4g} s",
+         f"first data after a round trip <= 2 x {real:.4g} s; lead_request = {lead:.4g} s"],
+        "t_1 - lead_request >= arrival of the first data", s, [d1, d2, t1], neg, t0,
+        margin=t_first - lead - 2 * real, margin_unit="s", kind="timing",
+        details={"t_1_lower_bound_s": t_first})
+
+
+def _escape_on_missing_data(spec: Spec, net: Network) -> list:
+    """From every location with an armed schedule: at t >= t_k with the data for t_k
+    missing (t_sample < t_ck) the first edge to fire escapes with plan_emergency."""
+    follower, _ = follower_and_leader(net)
+    env = spec_env(spec)
+    premise = sym("t") >= sym("t_k")
+    premise = premise & (sym("t_sample") < sym("t_ck"))
+
+    def good(e):
+        return e.target == ESCAPE and "plan_emergency" in e.actions
+
+    return [first_enabled(follower, loc, None, premise, good, env, "e2 on missing data")
+            for loc in armed_locations(follower)]
+
+
+def _resend_chain(spec: Spec, net: Network):
+    """How lost data are sent again, read from the leader's edges. Returns (findings,
+    period term or None, chain name)."""
+    from .rules_read import Finding
+
+    follower, leader = follower_and_leader(net)
+    env = spec_env(spec)
+    t = sym("t")
+    findings = []
+    sends = [e for e in leader.edges if "send_data" in e.actions and e.trigger is None]
+    waiting = {e.target for e in sends if e.target != e.source or e.target != "idle"}
+    timer_ok, period = False, None
+    for loc in sorted(waiting):
+        if not any(loc == x.name for x in leader.locations) or loc == "idle":
+            continue
+        resend = [e for e in leader.edges_from(loc) if e.trigger is None and "resend_data" in e.actions
+                  and implied(t >= sym("t_ack"), e.guard, env)]
+        armed = [e for e in sends if e.target == loc]
+        terms = period_terms(leader, "t_ack", armed + resend)
+        if resend and terms and all(any(x is e for x, _ in terms) for e in armed + resend):
+            timer_ok = True
+            period = terms
+            findings.append(Finding(True, "resend on the ACK timer: " + "; ".join(
+                f"{edge_name(leader, e)} resets t_ack := t + {x}" for e, x in terms)))
+        else:
+            what = ("no edge resends the data when t >= t_ack" if not resend else
+                    "an edge that sends data does not arm the ACK timer t_ack")
+            findings.append(Finding(False, f"leader.{loc}: {what}", {"t": 0.0}))
+    nack_sent = all("nack" in e.sends for e in follower.edges
+                    if e.target == ESCAPE and e.trigger is None and "advance_event" in e.actions)
+    nack_heard = all(any(e.trigger == "?nack" and "resend_data" in e.actions
+                         for e in leader.edges_from(loc.name)) for loc in leader.locations)
+    nack_ok = nack_sent and nack_heard and any(e.trigger is None and "advance_event" in e.actions
+                                               and e.target == ESCAPE for e in follower.edges)
+    if timer_ok:
+        return findings, period, "ack"
+    if not waiting - {"idle"} and nack_ok:
+        return [Finding(True, "resend on the follower's NACK (network.recovery = 'nack'): "
+                        "e2 edges send !nack, every leader location answers ?nack with resend_data")], \
+            None, "nack"
+    if not waiting - {"idle"}:
+        findings.append(Finding(False, "no ACK timer and no NACK chain: lost data are never sent "
+                                "again (the follower's polls only)", {"t": 0.0}))
+    return findings, None, "none"
 
 
 def loss_recovery(spec: Spec, net: Network) -> Certificate:
     """With up to delta_max consecutive losses the data arrive by t_k + 2 tau_max delta_max,
-    and missing data at t_k start the escape (e2), which keeps s >= s_bar (threshold)."""
+    and missing data at t_k start the escape (e2), which keeps s >= s_bar (threshold).
+
+    Read from the automaton: the e2 edges on missing data (from every armed location,
+    not preempted), the leader's resend chain and its period (reset of t_ack), the
+    follower's request retry (reset of t_retry) and the leads of (4), (5)."""
     z3 = _z3()
     t0 = time.perf_counter()
-    p = net.parameters
     tau = spec.network.tau_max_s
     dm = spec.network.delta_max
-    lossy = dm > 0 or spec.network.loss_probability > 0 or bool(spec.network.losses)
-    escape = p["escape_on_missing_data"] > 0 and spec.method == "proposed"
-    # Assumption 3 for this channel: how many losses in a row can it produce?
     net_spec = spec.network
-    run_bound = sum(1 if r.nth is not None else math.inf for r in net_spec.losses)
-    if net_spec.loss_probability > 0:
-        run_bound += dm if dm > 0 else math.inf
-    j, d, tk = z3.Int("losses"), z3.Real("d_last"), z3.Real("t_k")
+    lossy = dm > 0 or net_spec.loss_probability > 0 or bool(net_spec.losses) or \
+        (net_spec.radio is not None and net_spec.radio.p_good_to_bad > 0)
+    proposed = spec.method == "proposed"
+    run_bound = max(channel_loss_run_bound(net_spec, "LF"), channel_loss_run_bound(net_spec, "FL"))
+    env = spec_env(spec)
+    if not lossy:
+        return Certificate("loss_recovery", "lost packets are recovered and handled",
+                           ["the channel loses nothing (no loss rule, probability 0, delta_max 0)"],
+                           "nothing to recover", "proved", "z3", time.perf_counter() - t0,
+                           details={"lossy": False})
+    findings = _escape_on_missing_data(spec, net) if proposed else []
+    from .rules_read import Finding
+
+    if not proposed or not findings:
+        findings.append(Finding(False, "no location with a schedule escapes on missing data "
+                                "(earlier method or no e2 rule)", {"losses": 1.0}))
+    chain_findings, period, chain = _resend_chain(spec, net) if proposed else ([], None, "none")
+    findings += chain_findings
+    follower, _ = follower_and_leader(net)
+    retry = period_terms(follower, "t_retry")
+    req, snd = _lead_terms(spec, net) if proposed else ([], [])
+    # the arrival bound (z3): j <= delta_max losses in a row, the last copy delivered
+    j, d, d2, tk = z3.Int("losses"), z3.Real("d_last"), z3.Real("d_reply"), z3.Real("t_k")
     s = z3.Solver()
-    s.add(j >= 0, d >= 0, d <= Q(tau))
+    s.set("timeout", SOLVER_TIMEOUT_MS)
+    s.add(j >= 0, d >= 0, d <= Q(tau), d2 >= 0, d2 <= Q(tau))
     if math.isfinite(run_bound):
         s.add(j <= int(run_bound))
-    # resend i leaves at t_c,k + i * ack_timeout * tau; the last copy is delivered
-    arrival = (tk - Q(p["send_lead_tau"]) * Q(tau) + z3.ToReal(j) * Q(p["ack_timeout_tau"]) * Q(tau)
-               + d)
     bound = tk + 2 * Q(tau) * dm
-    if not lossy:
-        neg = z3.BoolVal(False)
-    elif not escape:
-        # without an escape on missing data the follower relies on data it may not have
-        neg = j >= 1
+    late = [j > dm]  # more losses in a row than delta_max: Assumption 3 broken
+    jr = z3.ToReal(j)
+    if chain == "ack" and period and snd:
+        for _, b in period:
+            for _, a in snd:
+                late.append(tk - _z3_num(a, env) + jr * _z3_num(b, env) + d > bound)
+    elif chain == "nack":
+        poll = max(spec.planner.emergency_poll_s, max((_value(x, env) for _, x in retry), default=0.0))
+        late.append(z3.And(j >= 1, tk + Q(poll) * (jr - 1) + d + d2 > bound))
+    for _, r in retry if proposed else []:  # a lost request is sent again after the retry
+        for _, a in req:
+            late.append(tk - _z3_num(a, env) + jr * _z3_num(r, env) + d + d2 > bound)
+    structural = [f for f in findings if not f.ok]
+    if structural:
+        cert = _from_findings("lost packets are recovered and handled", "loss_recovery", [], "",
+                              findings, t0)
+        verdict, cex = cert.verdict, cert.counterexample
     else:
-        # more losses in a row than delta_max (Assumption 3 broken), or data later than
-        # the bound the automaton assumes
-        neg = z3.Or(j > dm, arrival > bound)
-    return _decide(
-        "lost packets are recovered and handled", "loss_recovery",
+        s.add(z3.Or(*late))
+        res = s.check()
+        verdict = "proved" if res == z3.unsat else "refuted" if res == z3.sat else "unknown"
+        cex = _model_dict(s.model(), [j, d, d2, tk]) if res == z3.sat else None
+    period_txt = " | ".join(sorted({str(b) for _, b in period})) if period else chain
+    return Certificate(
+        "loss_recovery", "lost packets are recovered and handled",
         [f"at most delta_max = {dm} consecutive losses (Assumption 3); this channel: "
          f"{'unbounded' if math.isinf(run_bound) else int(run_bound)}",
-         f"resend after {p['ack_timeout_tau']:g} tau_max or on NACK",
-         "e2 escape when the data for t_k are missing at t_k" if escape else
-         "no e2 on missing data (earlier method or mutation)"],
+         f"data resent after t_ack := t + {period_txt} (leader edges) or on NACK",
+         f"request resent after t_retry := t + {' | '.join(sorted({str(r) for _, r in retry})) or '-'}",
+         "e2 escape when the data for t_k are missing at t_k, from "
+         + ", ".join(armed_locations(follower))],
         "data within t_k + 2 tau_max delta_max, and the follower escapes meanwhile",
-        s, [j, d, tk], neg, t0, margin=None,
+        verdict, "z3 (automaton guards and resets)", time.perf_counter() - t0,
+        counterexample=cex,
         details={"d_L_m": spec.leader_v_max_mps * 2 * tau * max(dm, 1), "lossy": lossy,
-                 "channel_max_consecutive_losses": None if math.isinf(run_bound) else run_bound})
+                 "resend_chain": chain,
+                 "channel_max_consecutive_losses": None if math.isinf(run_bound) else run_bound,
+                 "rules_read": [f.what for f in findings if f.ok],
+                 "failing_rules": [f.what for f in findings if not f.ok]})
 
 
 # --------------------------------------------------------------------------- O3
@@ -284,14 +550,16 @@ def threshold(spec: Spec, net: Network) -> Certificate:
 
 # --------------------------------------------------------------------------- O4
 def feasibility(spec: Spec, net: Network) -> Certificate:
-    """Consecutive events are far enough apart for (5): tau_max below the event spacing."""
+    """Consecutive events are far enough apart for (5): the send lead (the automaton's
+    lead_send) below the event spacing."""
     z3 = _z3()
     t0 = time.perf_counter()
-    p = net.parameters
     vl, vf = spec.leader_v_max_mps, spec.follower_v_max_mps
     tol = spec.deviation_tolerance_m
     spacing = (spec.e_bar_m - tol) / (vl + vf)
-    lead = p["send_lead_tau"] * spec.network.tau_max_s if spec.method == "proposed" else 0.0
+    env = spec_env(spec)
+    _, snd = _lead_terms(spec, net) if spec.method == "proposed" else ([], [])
+    lead = max((_value(x, env) for _, x in snd), default=0.0)
     gap = z3.Real("t_next_minus_t_c")
     s = z3.Solver()
     s.add(gap >= Q(spacing))
@@ -299,14 +567,19 @@ def feasibility(spec: Spec, net: Network) -> Certificate:
     return _decide(
         "events are spaced and (5) is realisable (no Zeno)", "feasibility",
         ["plan clearance >= s_bar + 2 e_bar (the e1 criterion)",
-         f"on-track tolerance {tol:g} m", "|d/dt f_k| <= v_L,max + v_F,max"],
+         f"on-track tolerance {tol:g} m", "|d/dt f_k| <= v_L,max + v_F,max",
+         f"send lead (5) = {lead:.4g} s (automaton)"],
         "t_{k+1} - t_c,k >= (e_bar - tol)/(v_L + v_F) > send lead", s, [gap], neg, t0,
-        margin=spacing - lead, margin_unit="s",
+        margin=spacing - lead, margin_unit="s", kind="timing",
         details={"min_event_spacing_s": spacing})
 
 
 def escape_outruns(spec: Spec, net: Network) -> Certificate:
-    """eqn (8): the escape regains d_L = v_L 2 tau_max delta_max (needs v_F > v_L)."""
+    """eqn (8): the escape regains d_L = v_L 2 tau_max delta_max (needs v_F > v_L).
+
+    A liveness property: with v_F = v_L (allowed by Assumption 1) the gap stops shrinking
+    after the ramp (so s >= s_bar still holds, see threshold) but never grows back: the
+    follower keeps fleeing. It never decides the safety verdict."""
     z3 = _z3()
     t0 = time.perf_counter()
     vl, vf = spec.leader_v_max_mps, spec.follower_v_max_mps
@@ -322,43 +595,72 @@ def escape_outruns(spec: Spec, net: Network) -> Certificate:
     s.add(rate == Q(vf) - Q(vl))
     neg = rate <= 0
     return _decide(
-        "the escape regains d_L (eqn 8)", "escape_gain",
-        [f"d_L = v_L,max * 2 tau_max * delta_max = {d_l:.4f} m"],
+        "the escape regains d_L (eqn 8; liveness)", "escape_gain",
+        [f"d_L = v_L,max * 2 tau_max * delta_max = {d_l:.4f} m",
+         "a liveness property: its refutation costs progress, not separation"],
         "after its ramp the escape opens the gap at v_F - v_L > 0", s, [rate], neg, t0,
-        margin=vf - vl, margin_unit="m/s",
+        margin=vf - vl, margin_unit="m/s", kind="liveness",
         details={"d_L_m": d_l, "time_to_regain_d_L_s": t_gain})
+
+
+def _tau_multiple(expr) -> Any:
+    """c if expr == c * tau_max for a number c, else None (the homogeneous form)."""
+    import sympy as sp
+
+    c = sp.simplify(expr / sym("tau_max"))
+    return c if c.is_number else None
 
 
 def universal_rules(spec: Spec, net: Network) -> Certificate:
     """The method's timing rules hold for every parameter value, not only the spec's.
 
-    With the network's leads (request_lead_tau a1, send_lead_tau a, ack_timeout_tau b)
-    and v_L > 0, tau_max >= 0, delta_max >= 0 free: the set grown from the send time
-    contains the leader; (4)/(5) data arrive by t_k; after j <= delta_max losses by
-    t_k + 2 tau_max delta_max. The timing claims are homogeneous in tau_max (every delay
-    is a share u in [0, 1] of it, t_k cancels), so tau_max > 0 scales out and each claim
-    becomes linear over the integers and reals, which z3 decides outright; tau_max = 0
-    makes them trivial. The set claim scales v_L to 1. Each claim gets its own solver.
+    With the automaton's leads (lead_request = a1 tau_max, lead_send = a tau_max, the ACK
+    timer's period b tau_max; each must be a constant multiple of tau_max) and v_L > 0,
+    tau_max >= 0, delta_max >= 0 free: the set grown from the send time contains the
+    leader; (4)/(5) data arrive by t_k; after j <= delta_max losses by t_k + 2 tau_max
+    delta_max. The timing claims are homogeneous in tau_max (every delay is a share u in
+    [0, 1] of it, t_k cancels), so tau_max > 0 scales out and each claim becomes linear
+    over the integers and reals, which z3 decides outright; tau_max = 0 makes them
+    trivial. The set claim scales v_L to 1. Each claim gets its own solver.
     """
     z3 = _z3()
     t0 = time.perf_counter()
-    p = net.parameters
-    a1, a, b = Q(p["request_lead_tau"]), Q(p["send_lead_tau"]), Q(p["ack_timeout_tau"])
+    _, leader = follower_and_leader(net)
+    req, snd = _lead_terms(spec, net)
+    acks = period_terms(leader, "t_ack")
+    found = {"lead_request": [_tau_multiple(x) for _, x in req],
+             "lead_send": [_tau_multiple(x) for _, x in snd],
+             "ack timer": [_tau_multiple(x) for _, x in acks]}
+    missing = [k for k, v in found.items() if (not v and k != "ack timer") or any(c is None for c in v)]
+    if missing:
+        return Certificate(
+            "universal_rules", "timing rules hold for all parameters",
+            ["the leads and timers are constant multiples of tau_max"],
+            "set soundness, (4), (5) and loss recovery for all v_L, tau_max, delta_max",
+            "unknown", "automaton", time.perf_counter() - t0, kind="timing",
+            details={"failing_claim": f"{', '.join(missing)} missing or not c * tau_max"})
+    a1 = min(Q(float(c)) for c in found["lead_request"]) if len(found["lead_request"]) == 1 else None
+    a1s = [Q(float(c)) for c in found["lead_request"]]
+    as_ = [Q(float(c)) for c in found["lead_send"]]
+    bs = [Q(float(c)) for c in found["ack timer"]]
+    del a1
     vx, vy, dt, w = z3.Reals("vx vy dt w")  # velocity / v_L, time since the stamp, delay / v_L
     u1, u2, u3 = z3.Reals("u_request u_reply u_autonomous")
     j, dm = z3.Ints("j delta_max")
     unit = [z3.And(u >= 0, u <= 1) for u in (u1, u2, u3)]
-    stamp_ok = p["stamp_at_send"] > 0
+    stamp_ok = _dating(net)[0] != "receipt"
     # receipt dating: the set starts a delay w later; |v| (dt + w) <= dt must hold
     lag = 0 if stamp_ok else w
     claims = [
         ("set soundness", [vx * vx + vy * vy <= 1, dt >= 0, w >= 0],
          (vx * vx + vy * vy) * (dt + lag) * (dt + lag) > dt * dt, [vx, vy, dt, w]),
-        ("(4) request and reply in time", unit, u1 + u2 > a1, [u1, u2]),
-        ("(5) autonomous data in time", unit, u3 > a, [u3]),
-        ("resends within 2 tau_max delta_max", unit + [dm >= 0, j >= 0, j <= dm],
-         -a + z3.ToReal(j) * b + u3 > 2 * z3.ToReal(dm), [j, dm, u3]),
+        ("(4) request and reply in time", unit, z3.Or(*[u1 + u2 > a for a in a1s]), [u1, u2]),
+        ("(5) autonomous data in time", unit, z3.Or(*[u3 > a for a in as_]), [u3]),
     ]
+    if bs:
+        claims.append(("resends within 2 tau_max delta_max", unit + [dm >= 0, j >= 0, j <= dm],
+                       z3.Or(*[-a + z3.ToReal(j) * b + u3 > 2 * z3.ToReal(dm) for a in as_ for b in bs]),
+                       [j, dm, u3]))
     verdict, cex, failed = "proved", None, None
     for name, premises, negated, variables in claims:
         sol = z3.Solver()
@@ -373,41 +675,57 @@ def universal_rules(spec: Spec, net: Network) -> Certificate:
     return Certificate(
         "universal_rules", "timing rules hold for all parameters",
         ["v_L > 0, tau_max >= 0, delta_max >= 0 free (not the spec's numbers)",
-         "every delay in [0, tau_max]"],
+         "every delay in [0, tau_max]",
+         "leads and timers as the automaton states them: " + "; ".join(
+             f"{k} = {', '.join(str(c) for c in v)} tau_max" for k, v in found.items() if v)],
         "set soundness, (4), (5) and loss recovery for all v_L, tau_max, delta_max",
-        verdict, "z3", time.perf_counter() - t0, counterexample=cex,
+        verdict, "z3", time.perf_counter() - t0, counterexample=cex, kind="timing",
         derivation="homogeneous in tau_max: delays u tau_max, u in [0, 1]; v_L scaled to 1",
         details={"failing_claim": failed} if failed else {})
 
 
-OBLIGATIONS = (prediction_set_sound, timeliness, loss_recovery, threshold, feasibility,
-               escape_outruns)
+OBLIGATIONS = (prediction_set_sound, receipt_rule, timeliness, initial_timeliness, loss_recovery,
+               threshold, feasibility, escape_outruns)
+SAFETY_PARTS = ("set_soundness", "receipt_rule", "loss_recovery", "threshold")
 
 
 def separation(parts: list[Certificate]) -> Certificate:
-    """s(t) >= s_bar: the composition of the obligations above (proofs/README.md section 4)."""
-    need = {"set_soundness", "loss_recovery", "threshold"}
-    failing = [c for c in parts if c.obligation in need and not c.holds]
-    late = [c for c in parts if c.obligation == "timeliness" and not c.holds]
-    verdict = "refuted" if failing else "proved"
-    cex = failing[0].counterexample if failing else None
+    """s(t) >= s_bar: the composition of the obligations above (proofs/README.md section 4)
+    and of every assumption the spec's numbers were tested against."""
+    need = [c for c in parts if c.obligation in SAFETY_PARTS or c.kind == "assumption"]
+    failing = [c for c in need if not c.holds]
+    late = [c for c in parts if c.kind == "timing" and not c.holds]
+    verdict = "refuted" if any(c.verdict == "refuted" for c in failing) else \
+        "unknown" if failing else "proved"
+    cex = next((c.counterexample for c in failing if c.counterexample), None)
+    premises = [f"{c.obligation} ({c.verdict})" for c in need]
+    premises.append("timeliness (or, if late, the e2 escape at t_k)")
+    for c in need:
+        premises += [f"  {c.obligation}: {p}" for p in c.premises]
     return Certificate(
-        "separation", "s(t) >= s_bar at all times (eqn 1)",
-        ["set_soundness", "loss_recovery", "threshold",
-         "timeliness (or, if late, the e2 escape at t_k)"],
+        "separation", "s(t) >= s_bar at all times (eqn 1)", premises,
         "between events f_k > 0 keeps the leader >= s_bar + e_bar away; at events fresh data "
         "or the escape", verdict, "composition", sum(c.time_s for c in parts),
         margin=None if failing else min((c.margin for c in parts if c.obligation == "threshold"),
                                         default=None),
         margin_unit="m", counterexample=cex,
         details={"failing": [c.obligation for c in failing],
+                 "broken_assumptions": [c.obligation for c in failing if c.kind == "assumption"],
                  "late_data_handled_by_escape": bool(late) and not failing})
 
 
 def discharge_all(spec: Spec, net: Network) -> list[Certificate]:
-    """Every obligation for the spec's numbers, and, for the proposed method (whose rules
-    are meant to hold on any network), its timing rules for all parameter values."""
-    parts = [ob(spec, net) for ob in OBLIGATIONS]
+    """Every obligation for the spec's numbers and the network's rules, every assumption of
+    the spec, and, for the proposed method (whose rules are meant to hold on any network),
+    its timing rules for all parameter values."""
+    from .assumptions import assumption_certificates
+
+    parts = assumption_certificates(spec) + [ob(spec, net) for ob in OBLIGATIONS]
     if spec.method == "proposed":
         parts.append(universal_rules(spec, net))
     return parts + [separation(parts)]
+
+
+def verdict_holds(certs: list[Certificate]) -> bool:
+    """What `ebca check` reports as holding: every obligation except the liveness ones."""
+    return all(c.holds for c in certs if c.kind != "liveness")
