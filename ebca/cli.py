@@ -111,20 +111,21 @@ def cmd_check(args: argparse.Namespace) -> int:
     import json
 
     from rich.console import Console
+    from rich.markup import escape
     from rich.progress import Progress
     from rich.table import Table
 
     from ebca.model.outputs import atomic_write, to_jsonable
     from ebca.model.protocol import build_network
     from ebca.proofs.exhaustive import Grid, adversaries, max_adversary_delay_s, save_counterexample, sweep
-    from ebca.proofs.obligations import discharge_all
+    from ebca.proofs.obligations import discharge_all, verdict_holds
 
     spec = _load(args.spec, args.method)
     overrides = _parse_overrides(args.set)
     console = Console()
     net = build_network(spec, overrides)
     certs = discharge_all(spec, net)
-    grid = Grid.quick() if args.grid == "quick" else Grid()
+    grid = Grid.quick() if args.grid == "quick" else Grid.full()
     n_runs = len(adversaries(spec, grid))
     result = None
     if not args.no_sweep:
@@ -136,8 +137,11 @@ def cmd_check(args: argparse.Namespace) -> int:
     table = Table(title=f"ebca check: {spec.name} ({spec.method} method)")
     for col in ("obligation / property", "verdict", "margin", "time", "counterexample"):
         table.add_column(col)
+    kinds = {c.obligation: c.kind for c in certs}
     for name, verdict, margin, t, cex in _certificate_rows(certs):
-        colour = "green" if verdict == "proved" else "red"
+        colour = "green" if verdict == "proved" else "yellow" if kinds[name] == "liveness" else "red"
+        if kinds[name] == "liveness" and verdict != "proved":
+            verdict = f"{verdict} (liveness only)"
         table.add_row(name, f"[{colour}]{verdict}[/]", margin, t,
                       "" if cex is None else ", ".join(f"{k}={v:.6g}" for k, v in cex.items()))
     cex_paths = []
@@ -156,8 +160,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     console.print(table)
     if result is not None:
         g = result.grid
-        console.print(f"sweep grid: leader none / switch at {list(g.deviation_times_s)} s to "
-                      f"{g.headings} headings at v_L,max / pursuit={g.pursuit}; delays {g.delays} "
+        console.print(f"sweep grid: {g.describe(spec)}; delays {g.delays} "
                       f"values in [0, {max_adversary_delay_s(spec):.4g}] s; up to {g.max_losses} "
                       "lost data message(s) among the "
                       f"first {g.loss_window} (<= delta_max in a row) or one lost request; "
@@ -166,10 +169,33 @@ def cmd_check(args: argparse.Namespace) -> int:
                       f"{result.runs / max(result.elapsed_s, 1e-9):.1f} runs/s")
     for p in cex_paths:
         console.print(f"counterexample: {p}  (ebca replay {p} --out DIR)")
-    ok = all(c.holds for c in certs) and (result is None or result.holds)
+    ok = verdict_holds(certs) and (result is None or result.holds)
+    sep = next(c for c in certs if c.obligation == "separation")
+    premises = [p for c in certs if c.kind in ("assumption", "safety", "timing")
+                and c.obligation != "separation" for p in c.premises]
+    if ok:
+        console.print("[green]holds[/] (s(t) >= s_bar for every run the spec allows), under the premises:")
+        for p in dict.fromkeys(premises):
+            console.print(f"  - {escape(p)}")
+        if result is None:
+            console.print("  (obligations only: no adversarial sweep was run)")
+    else:
+        console.print("[red]refuted[/]: " + escape("; ".join(
+            [f"{c.obligation}: " + "; ".join(c.details.get("broken") or c.details.get("failing_rules")
+                                             or [c.claim]) for c in certs
+             if not c.holds and c.kind != "liveness" and c.obligation != "separation"]
+            + ([f"sweep: {len(result.violations)} of {result.runs} runs below s_bar"]
+               if result is not None and not result.holds else []))))
+    for c in certs:
+        if c.kind == "liveness" and not c.holds:
+            console.print(f"[yellow]liveness not guaranteed[/]: {c.obligation}: {escape(c.claim)} "
+                          f"(margin {c.margin:+.4g} {c.margin_unit}); safety does not rest on it")
     if args.json:
         report = {"spec": spec.source, "method": spec.method, "overrides": overrides,
-                  "holds": ok, "obligations": [c.to_json() for c in certs],
+                  "holds": ok, "premises": premises if ok else None,
+                  "separation": sep.verdict,
+                  "liveness": {c.obligation: c.verdict for c in certs if c.kind == "liveness"},
+                  "obligations": [c.to_json() for c in certs],
                   "sweep": None if result is None else {
                       "runs": result.runs, "violations": len(result.violations),
                       "min_separation_m": result.min_separation_m,

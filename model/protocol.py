@@ -23,7 +23,7 @@ from .automaton import Automaton, Edge, Location, Network, sym
 from .spec import Spec
 
 __all__ = ["build_network", "FOLLOWER", "LEADER", "CHANNEL", "Factors", "SCHEDULING_ACTIONS",
-           "method_parameters"]
+           "method_parameters", "METHOD_KNOBS"]
 
 FOLLOWER, LEADER, CHANNEL = "follower", "leader", "channel"
 
@@ -276,6 +276,11 @@ def _channel() -> Automaton:
                      description="communication network: carries each message or loses it")
 
 
+# The knobs `--set NAME=VALUE` may change (each becomes edges, guards or resets).
+METHOD_KNOBS = ("request_lead_tau", "send_lead_tau", "stamp_at_send", "ack_timeout_tau",
+                "retry_timeout_tau", "escape_on_missing_data")
+
+
 def method_parameters(spec: Spec) -> dict[str, float]:
     """The builder's knobs: the spec's numbers and the method's factors (`--set NAME=VALUE`
     overrides one: a mutation). Only build_network reads them; everything else reads the
@@ -302,12 +307,12 @@ def build_network(spec: Spec, overrides: dict[str, float] | None = None) -> Netw
 
     Unknown override names are an error (a typo must not pass as a verified mutation)."""
     params = method_parameters(spec)
-    unknown = sorted(set(overrides or {}) - set(params))
+    unknown = sorted(set(overrides or {}) - set(METHOD_KNOBS))
     if unknown:
         from .spec import SpecError
 
-        raise SpecError("--set", unknown[0], f"a known parameter name (known: {', '.join(params)})",
-                        unknown[0])
+        raise SpecError("--set", unknown[0], f"a known method parameter (known: {', '.join(METHOD_KNOBS)}; "
+                        "the spec's own numbers are changed in the spec)", unknown[0])
     # (recovery mode is structural: it selects edges, it is not a guard parameter)
     params.update(overrides or {})
     fx = Factors.from_parameters(params)

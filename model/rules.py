@@ -473,11 +473,19 @@ def a_schedule(w: World, t: float) -> None:
     w.vars["t_poll"] = INF
     if len(sched):
         w.vars.update(t_k=sched.event_times_s[0], t_ck=sched.send_times_s[0],
-                      t_req=max(t, sched.send_times_s[0]))
+                      t_req=max(t, sched.send_times_s[0], _next_request_allowed_s(w)))
     else:
         w.vars.update(t_k=INF, t_ck=-INF, t_req=INF)
     w.log(t, "schedule", event_times_s=list(sched.event_times_s),
           send_times_s=list(sched.send_times_s), infeasible=list(sched.infeasible))
+
+
+def _next_request_allowed_s(w: World) -> float:
+    """Requests at least min_event_spacing_s apart: with a zero delay an instant reply to
+    a request whose first event is already due would re-trigger it at the same instant
+    without end (Zeno; found by the sweep's pursuit from t = 0 on paper-3)."""
+    last = w.asked_s.get(w.last_request_seq)
+    return -INF if last is None else last + w.spec.min_event_spacing_s
 
 
 def a_schedule_if_changed(w: World, t: float) -> None:

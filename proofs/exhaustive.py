@@ -1,8 +1,10 @@
 """Exhaustive adversarial simulation: every leader deviation, delay and loss pattern of a grid.
 
 The adversary chooses
-* the leader: keep the plan; switch at t_dev to a heading (grid of times x headings,
-  at v_L,max); or pursue the follower at v_L,max from t_dev;
+* the leader: keep the plan; the spec's own `[leader.actual]` motion (which may break
+  Assumption 1 where the spec allows it); switch at t_dev to a heading (grid of times
+  from t = 0 up to the horizon x headings, at v_L,max); or pursue the follower at
+  v_L,max from t_dev (the same times, and more pursuit starts every `pursuit_step_s`);
 * the delay of every message: one value of a grid over [0, tau_max] (both ends in),
   or up to the channel's worst delay where that exceeds a fixed tau_max;
 * the losses: none, or any set of up to `max_losses` leader data messages / follower
@@ -37,22 +39,52 @@ __all__ = ["Grid", "Adversary", "adversaries", "max_adversary_delay_s", "run_one
 
 @dataclass(frozen=True)
 class Grid:
-    deviation_times_s: tuple[float, ...] = (0.5, 1.5, 2.5, 4.0)
+    """The adversary's grid. Deviation times: the given ones, or every deviation_step_s from
+    t = 0 below the horizon; pursuit also starts every pursuit_step_s (0: no extra starts)."""
+
+    deviation_times_s: tuple[float, ...] | None = None
     headings: int = 8  # directions, evenly spaced
     pursuit: bool = True
     delays: int = 3  # points in [0, tau_max], ends included
     max_losses: int = 1
     loss_window: int = 6
+    deviation_step_s: float = 2.0
+    pursuit_step_s: float = 0.0
+    spec_leader: bool = True  # the spec's own [leader.actual] motion as one more leader
+    request_losses: int = 3  # a single lost request among the first this many
 
     @classmethod
     def quick(cls) -> Grid:
-        return cls(deviation_times_s=(1.5,), headings=4, pursuit=True, delays=2, max_losses=1,
-                   loss_window=3)
+        return cls(deviation_times_s=(0.0, 1.5), headings=4, pursuit=True, delays=2, max_losses=1,
+                   loss_window=2, pursuit_step_s=3.0, request_losses=1)
+
+    @classmethod
+    def full(cls) -> Grid:
+        return cls(deviation_step_s=2.0, pursuit_step_s=1.0)
+
+    def switch_times_s(self, horizon_s: float) -> list[float]:
+        if self.deviation_times_s is not None:
+            return [t for t in self.deviation_times_s if t < horizon_s]
+        n = int(math.ceil(horizon_s / self.deviation_step_s - 1e-9))
+        return [round(i * self.deviation_step_s, 9) for i in range(n)]
+
+    def pursuit_times_s(self, horizon_s: float) -> list[float]:
+        times = set(self.switch_times_s(horizon_s)) if self.pursuit else set()
+        if self.pursuit and self.pursuit_step_s > 0:
+            n = int(math.ceil(horizon_s / self.pursuit_step_s - 1e-9))
+            times |= {round(i * self.pursuit_step_s, 9) for i in range(n)}
+        return sorted(times)
+
+    def describe(self, spec: Spec) -> str:
+        h = spec.horizon_s
+        return (f"leader: plan{', the spec' + chr(39) + 's own' if self.spec_leader else ''}; "
+                f"switch at {self.switch_times_s(h)} s to {self.headings} headings at v_L,max; "
+                f"pursuit at v_L,max from {self.pursuit_times_s(h)} s")
 
 
 @dataclass(frozen=True)
 class Adversary:
-    deviation: str  # "none" | "switch" | "pursuit"
+    deviation: str  # "none" | "spec" (its own leader) | "switch" | "pursuit"
     t_dev_s: float = math.inf
     heading_deg: float = 0.0
     delay_s: float = 0.0
@@ -111,11 +143,11 @@ def adversaries(spec: Spec, grid: Grid) -> list[Adversary]:
     delays = sorted({tau * i / max(grid.delays - 1, 1) for i in range(grid.delays)}) if tau > 0 \
         else [0.0]
     leaders: list[tuple[str, float, float]] = [("none", math.inf, 0.0)]
-    for t in grid.deviation_times_s:
-        if t < spec.horizon_s:
-            leaders += [("switch", t, 360.0 * i / grid.headings) for i in range(grid.headings)]
-            if grid.pursuit:
-                leaders.append(("pursuit", t, 0.0))
+    if grid.spec_leader and spec.leader_motion.policy != "plan":
+        leaders.append(("spec", spec.leader_motion.switch_time_s, 0.0))
+    for t in grid.switch_times_s(spec.horizon_s):
+        leaders += [("switch", t, 360.0 * i / grid.headings) for i in range(grid.headings)]
+    leaders += [("pursuit", t, 0.0) for t in grid.pursuit_times_s(spec.horizon_s)]
     delta = spec.network.delta_max
     net = spec.network
     if delta == 0 and (net.loss_probability > 0 or net.losses):
@@ -126,12 +158,14 @@ def adversaries(spec: Spec, grid: Grid) -> list[Adversary]:
         out.append(Adversary(dev, t, h, d, ld))
     if delta > 0:  # lost requests too (single losses)
         for (dev, t, h), d in itertools.product(leaders, delays):
-            for r in range(1, min(grid.loss_window, 3) + 1):
+            for r in range(1, min(grid.loss_window, grid.request_losses) + 1):
                 out.append(Adversary(dev, t, h, d, (), (r,)))
     return out
 
 
 def spec_with_adversary(spec: Spec, adv: Adversary) -> Spec:
+    if adv.deviation == "spec":
+        return spec
     if adv.deviation == "switch":
         motion = LeaderMotionSpec("switch", adv.t_dev_s,
                                   PathSpec(speed_mps=spec.leader_v_max_mps,

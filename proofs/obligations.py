@@ -403,6 +403,29 @@ def _resend_chain(spec: Spec, net: Network):
     return findings, None, "none"
 
 
+def _request_retry(spec: Spec, net: Network) -> list:
+    """A lost request is sent again: wherever the follower may wait for a reply (a location
+    with an edge that sends a request and arms t_retry), an urgent edge resends it once
+    t >= t_retry while awaiting a reply."""
+    from .rules_read import Finding
+
+    follower, _ = follower_and_leader(net)
+    env = spec_env(spec)
+    armed = {e.source for e, _ in follower.resets_of("t_retry")}
+    if not armed:
+        return [Finding(False, "no follower edge arms the request retry t_retry", {"t": 0.0})]
+    waiting = {e.target for e in follower.edges if e.source in armed} | armed
+    out = []
+    cond = (sym("awaiting") > 0) & (sym("t") >= sym("t_retry"))
+    for loc in sorted(waiting):
+        ok = [e for e in follower.edges_from(loc) if e.trigger is None and "resend_request" in e.actions
+              and implied(cond, e.guard, env)]
+        out.append(Finding(bool(ok), f"request retry in follower.{loc}: " + (
+            edge_name(follower, ok[0]) if ok else "no edge resends the request at t >= t_retry"),
+            None if ok else {"awaiting": 1.0, "t": 0.0, "t_retry": 0.0}))
+    return out
+
+
 def loss_recovery(spec: Spec, net: Network) -> Certificate:
     """With up to delta_max consecutive losses the data arrive by t_k + 2 tau_max delta_max,
     and missing data at t_k start the escape (e2), which keeps s >= s_bar (threshold).
@@ -432,7 +455,7 @@ def loss_recovery(spec: Spec, net: Network) -> Certificate:
         findings.append(Finding(False, "no location with a schedule escapes on missing data "
                                 "(earlier method or no e2 rule)", {"losses": 1.0}))
     chain_findings, period, chain = _resend_chain(spec, net) if proposed else ([], None, "none")
-    findings += chain_findings
+    findings += chain_findings + (_request_retry(spec, net) if proposed else [])
     follower, _ = follower_and_leader(net)
     retry = period_terms(follower, "t_retry")
     req, snd = _lead_terms(spec, net) if proposed else ([], [])
@@ -677,7 +700,7 @@ def universal_rules(spec: Spec, net: Network) -> Certificate:
         ["v_L > 0, tau_max >= 0, delta_max >= 0 free (not the spec's numbers)",
          "every delay in [0, tau_max]",
          "leads and timers as the automaton states them: " + "; ".join(
-             f"{k} = {', '.join(str(c) for c in v)} tau_max" for k, v in found.items() if v)],
+             f"{k} = {' | '.join(sorted({str(c) for c in v}))} tau_max" for k, v in found.items() if v)],
         "set soundness, (4), (5) and loss recovery for all v_L, tau_max, delta_max",
         verdict, "z3", time.perf_counter() - t0, counterexample=cex, kind="timing",
         derivation="homogeneous in tau_max: delays u tau_max, u in [0, 1]; v_L scaled to 1",

@@ -1,0 +1,312 @@
+"""`ebca check` never says "holds" for a spec that collides (issue 8), and the prover reads the
+automaton: delete a rule, lose the verdict; one number, one place."""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from dataclasses import replace
+
+import pytest
+import sympy as sp
+from ebca.model.automaton import Network, sym
+from ebca.model.protocol import FOLLOWER, LEADER, build_network
+from ebca.model.spec import assumption_violations, load_spec, parse_spec
+from ebca.proofs.exhaustive import Grid, adversaries, sweep
+from ebca.proofs.obligations import discharge_all, verdict_holds
+from ebca.proofs.z3expr import to_z3
+from ebca.spec import SCENARIOS
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ebca.cli import main
+
+PAPER3 = (SCENARIOS / "paper-3.toml").read_text()
+
+
+def _paper3(**edits) -> dict:
+    d = tomllib.loads(PAPER3)
+    for path, value in edits.items():
+        *keys, last = path.split(".")
+        node = d
+        for k in keys:
+            node = node.setdefault(k, {})
+        if value is None:
+            node.pop(last, None)
+        else:
+            node[last] = value
+    return d
+
+
+def _write(tmp_path, name: str, d: dict) -> str:
+    """A TOML file from a dict (flat tables, arrays of tables for network.losses)."""
+    lines = []
+
+    def emit(prefix, table):
+        scalars = {k: v for k, v in table.items() if not isinstance(v, dict | list)
+                   or (isinstance(v, list) and v and not isinstance(v[0], dict))}
+        if prefix:
+            lines.append(f"[{prefix}]")
+        for k, v in scalars.items():
+            lines.append(f"{k} = {json.dumps(v)}")
+        for k, v in table.items():
+            if isinstance(v, dict):
+                emit(f"{prefix}.{k}" if prefix else k, v)
+            elif isinstance(v, list) and v and isinstance(v[0], dict):
+                for item in v:
+                    lines.append(f"[[{prefix}.{k}]]" if prefix else f"[[{k}]]")
+                    lines.extend(f"{a} = {json.dumps(b)}" for a, b in item.items())
+
+    emit("", d)
+    path = tmp_path / f"{name}.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return str(path)
+
+
+def _certs(spec, net=None):
+    return {c.obligation: c for c in discharge_all(spec, net or build_network(spec))}
+
+
+# ------------------------------------------------------------------ the specs of issue 8
+def _fast_pursuer(speed: float) -> dict:
+    return _paper3(**{"scenario.allow_assumption_violations": True,
+                      "leader.actual": {"policy": "pursuit", "switch_time_s": 1.5, "speed_mps": speed}})
+
+
+def _close_start() -> dict:
+    return _paper3(**{"scenario.allow_assumption_violations": True,
+                      "leader.start_m": [0.0, 2.95, 1.0],  # 0.75 m from the follower
+                      "leader.actual": {"policy": "pursuit", "switch_time_s": 0.0}})
+
+
+@pytest.mark.parametrize("speed", [1.6, 1.1])
+def test_a_leader_faster_than_declared_is_refuted(speed, tmp_path):
+    spec = parse_spec(_fast_pursuer(speed), "fast")
+    assert any(k == "leader.actual.speed_mps" for k, *_ in assumption_violations(spec))
+    certs = _certs(spec)
+    assert certs["leader_speed"].verdict == "refuted"
+    assert certs["leader_speed"].counterexample == {"leader.actual.speed_mps": speed}
+    assert certs["set_soundness"].verdict == "refuted"  # the leader can leave the ball
+    assert certs["separation"].verdict == "refuted"
+    assert "leader_speed" in certs["separation"].details["broken_assumptions"]
+    path = _write(tmp_path, "fast", _fast_pursuer(speed))
+    out = tmp_path / "r.json"
+    assert main(["check", path, "--no-sweep", "--json", str(out)]) == 1
+    assert json.loads(out.read_text())["holds"] is False
+
+
+def test_the_sweep_flies_the_specs_own_leader_and_finds_the_fast_pursuer():
+    spec = parse_spec(_fast_pursuer(1.6), "fast")
+    grid = Grid(deviation_times_s=(), headings=0, pursuit=False, delays=1, max_losses=0,
+                loss_window=0, request_losses=0)
+    advs = adversaries(spec, grid)
+    assert [a.deviation for a in advs] == ["none", "spec"]
+    res = sweep(spec, grid, workers=1)
+    assert [a.deviation for a, _ in res.violations] == ["spec"]
+
+
+def test_a_close_start_is_refused_by_the_loader_and_refuted_by_check(tmp_path):
+    d = _close_start()
+    d["scenario"]["allow_assumption_violations"] = False
+    with pytest.raises(ValueError, match="leader.start_m"):
+        parse_spec(d, "close")
+    spec = parse_spec(_close_start(), "close")
+    certs = _certs(spec)
+    assert certs["initial_state"].verdict == "refuted"
+    assert certs["initial_state"].margin == pytest.approx(0.75 - 1.1)
+    assert certs["separation"].verdict == "refuted"
+    assert main(["check", _write(tmp_path, "close", _close_start()), "--no-sweep"]) == 1
+
+
+def test_the_sweep_deviates_from_t0_and_up_to_the_horizon():
+    spec = load_spec(SCENARIOS / "paper-3.toml")
+    for grid in (Grid.quick(), Grid.full()):
+        pursuits = sorted({a.t_dev_s for a in adversaries(spec, grid) if a.deviation == "pursuit"})
+        assert pursuits[0] == 0.0 and pursuits[-1] >= spec.horizon_s - 3.0
+    switches = {a.t_dev_s for a in adversaries(spec, Grid.full()) if a.deviation == "switch"}
+    assert min(switches) == 0.0 and max(switches) >= spec.horizon_s - 2.0
+
+
+def test_accel_ball_with_a_cornering_waypoint_plan_is_an_assumption_violation():
+    d = _paper3(**{"scenario.prediction_set": "accel_ball", "leader.a_max_mps2": 2.0,
+                   "leader.plan.heading_deg": None,
+                   "leader.plan.waypoints_m": [[2.0, 4.0, 1.0], [2.0, 0.0, 1.0], [3.0, -20.0, 1.0]],
+                   "leader.actual": None})
+    with pytest.raises(ValueError, match="waypoints_m"):
+        parse_spec(d, "corner")
+    d["scenario"]["allow_assumption_violations"] = True
+    certs = _certs(parse_spec(d, "corner"))
+    assert certs["leader_accel"].verdict == "refuted"
+    assert certs["separation"].verdict == "refuted"
+
+
+# ------------------------------------------------------------------ a geometry of our own
+def _head_on(e_bar: float) -> dict:
+    """Not from the shipped specs: a head-on crossing at 2 m altitude along x."""
+    return {
+        "scenario": {"name": "head-on", "method": "proposed", "horizon_s": 9.0},
+        "safety": {"s_bar_m": 0.5, "e_bar_m": e_bar},
+        "follower": {"start_m": [0.0, 0.0, 2.0], "destination_m": [8.0, 0.0, 2.0],
+                     "cruise_speed_mps": 1.0, "v_max_mps": 1.5, "a_max_mps2": 10.0},
+        "leader": {"start_m": [9.0, 0.4, 2.0], "v_max_mps": 1.0,
+                   "plan": {"heading_deg": 180.0, "speed_mps": 0.7}},
+        "network": {"tau_c_s": 0.02, "rate_bps": 48000.0, "tau_max_s": 0.08, "delta_max": 1,
+                    "losses": [{"kind": "data", "nth": 2}]},
+    }
+
+
+def test_own_geometry_refuted_with_too_small_a_threshold_and_proved_with_enough(tmp_path):
+    from ebca.model.planner import escape_closure_m
+
+    closure = escape_closure_m(1.0, 1.5, 10.0)
+    bad, good = _head_on(round(closure * 0.6, 3)), _head_on(round(closure + 0.15, 3))
+    assert main(["check", _write(tmp_path, "bad", bad), "--no-sweep"]) == 1
+    assert _certs(parse_spec(bad, "bad"))["threshold"].verdict == "refuted"
+    assert main(["check", _write(tmp_path, "good", good), "--no-sweep"]) == 0
+
+
+def test_equal_speeds_prove_safety_and_report_liveness_apart(tmp_path):
+    d = _paper3(**{"follower.v_max_mps": 0.8, "safety.e_bar_m": 0.5})
+    spec = parse_spec(d, "equal")
+    certs = discharge_all(spec, build_network(spec))
+    by = {c.obligation: c for c in certs}
+    assert by["escape_gain"].verdict == "refuted" and by["escape_gain"].kind == "liveness"
+    assert math.isfinite(by["threshold"].details["closure_m"])
+    assert by["separation"].verdict == "proved" and verdict_holds(certs)
+    out = tmp_path / "r.json"
+    assert main(["check", _write(tmp_path, "equal", d), "--no-sweep", "--json", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert report["liveness"] == {"escape_gain": "refuted"} and report["premises"]
+
+
+def test_unknown_set_name_is_an_error(capsys):
+    assert main(["check", "paper-3", "--no-sweep", "--set", "request_lead_tua=0"]) == 2
+    err = capsys.readouterr().err
+    assert "request_lead_tua" in err and "request_lead_tau" in err
+
+
+# ------------------------------------------------------------------ delete a rule, lose the verdict
+def _mutate(net: Network, automaton: str, edit) -> Network:
+    autos = []
+    for a in net.automata:
+        if a.name != automaton:
+            autos.append(a)
+            continue
+        edges = tuple(x for x in (edit(e) for e in a.edges) if x is not None)
+        autos.append(replace(a, edges=edges))
+    return Network(net.method, tuple(autos), net.parameters)
+
+
+def _drop_e2(e):
+    return None if e.label == "e2" else e
+
+
+def _weaken_7(e):
+    if e.label == "e2" and e.trigger == "?data":
+        return replace(e, guard=e.guard.subs(sym("e_bar"), sym("e_bar") / 2))
+    return e
+
+
+def _ack_3tau(e):
+    return replace(e, resets=tuple((v, sym("t") + 3 * sym("tau_max")) if v == "t_ack" else (v, x)
+                                   for v, x in e.resets))
+
+
+def _drop_leader_retransmit(e):
+    return None if e.label == "retransmit" and e.trigger is None else e
+
+
+def _drop_follower_retransmit(e):
+    return None if e.label == "retransmit" else e
+
+
+def _request_lead_1_5(e):
+    return replace(e, resets=tuple((v, sp.Rational(3, 2) * sym("tau_max")) if v == "lead_request"
+                                   else (v, x) for v, x in e.resets))
+
+
+def _e0_preempts(e):
+    """e0 without its data test, and before e2: the event passes with the data missing."""
+    return replace(e, priority=0, guard=sym("t") >= sym("t_k")) if e.label == "e0" else e
+
+
+AUTOMATON_MUTATIONS = {
+    "delete every e2 edge": (FOLLOWER, _drop_e2, {"receipt_rule", "loss_recovery"}),
+    "weaken the (7) guard to e_bar/2": (FOLLOWER, _weaken_7, {"receipt_rule"}),
+    "ACK timeout reset 3 tau_max": (LEADER, _ack_3tau, {"loss_recovery", "universal_rules"}),
+    "drop the leader's retransmit edge": (LEADER, _drop_leader_retransmit, {"loss_recovery"}),
+    "drop the follower's retransmit edges": (FOLLOWER, _drop_follower_retransmit, {"loss_recovery"}),
+    "(4) lead reset 1.5 tau_max": (FOLLOWER, _request_lead_1_5, {"timeliness", "universal_rules"}),
+    "e0 without the data test, before e2": (FOLLOWER, _e0_preempts, {"loss_recovery"}),
+}
+
+
+@pytest.mark.parametrize("name", sorted(AUTOMATON_MUTATIONS))
+def test_mutating_the_automaton_flips_a_verdict(name):
+    spec = load_spec(SCENARIOS / "paper-3.toml")
+    automaton, edit, expect = AUTOMATON_MUTATIONS[name]
+    before = _certs(spec)
+    after = _certs(spec, _mutate(build_network(spec), automaton, edit))
+    assert all(before[o].verdict == "proved" for o in expect)
+    flipped = {o for o in expect if after[o].verdict == "refuted"}
+    assert flipped == expect, {o: after[o].verdict for o in expect}
+    assert after["separation"].verdict == "refuted" or expect <= {"timeliness", "universal_rules"}
+
+
+def test_refutations_name_the_edge_and_give_numbers():
+    spec = load_spec(SCENARIOS / "paper-3.toml")
+    c = _certs(spec, _mutate(build_network(spec), FOLLOWER, _weaken_7))["receipt_rule"]
+    assert any("follower.nominal" in w for w in c.details["failing_rules"])
+    cex = c.counterexample
+    # the numbers really break (7): d_now within s_bar + e_bar but above the weakened guard
+    assert spec.s_bar_m + spec.e_bar_m / 2 < cex["d_now"] <= spec.s_bar_m + spec.e_bar_m
+
+
+# ------------------------------------------------------------------ one number, one place
+def test_the_simulator_reads_the_factors_from_the_automaton():
+    """Change the (5) lead only in the automaton's resets: the schedule the simulator
+    computes follows it (nothing else holds a copy of the factor)."""
+    from ebca.model.simulator import Simulator
+
+    spec = load_spec(SCENARIOS / "paper-3.toml")
+    net = build_network(spec)
+    lead = sp.Rational(1, 2) * sym("tau_max")
+    mutated = _mutate(net, FOLLOWER, lambda e: replace(e, resets=tuple(
+        (v, lead) if v == "lead_send" else (v, x) for v, x in e.resets)))
+
+    def gaps(network):
+        run = Simulator(spec, network=network).run()
+        sched = next(e for e in run.events if e["kind"] == "schedule" and len(e["event_times_s"]) > 1)
+        return [tk - tc for tk, tc in zip(sched["event_times_s"][1:], sched["send_times_s"][1:],
+                                          strict=True)]
+
+    assert all(g == pytest.approx(spec.network.tau_max_s) for g in gaps(net))
+    assert all(g == pytest.approx(spec.network.tau_max_s / 2) for g in gaps(mutated))
+
+
+# ------------------------------------------------------------------ sympy -> z3
+_x, _y = sp.symbols("x y", real=True)
+_exprs = st.recursive(
+    st.sampled_from([_x, _y, sp.Integer(2), sp.Rational(1, 3), sp.Float(0.25)]),
+    lambda inner: st.one_of(
+        st.builds(lambda a, b: a + b, inner, inner), st.builds(lambda a, b: a * b, inner, inner),
+        st.builds(lambda a: a**2, inner), st.builds(sp.Max, inner, inner),
+        st.builds(sp.Min, inner, inner)),
+    max_leaves=6)
+
+
+@settings(max_examples=60, deadline=None)
+@given(e=_exprs, f=_exprs, xv=st.fractions(-3, 3, max_denominator=7),
+       yv=st.fractions(-3, 3, max_denominator=7))
+def test_sympy_to_z3_agrees_with_sympy(e, f, xv, yv):
+    import z3
+
+    vals = {_x: sp.Rational(xv.numerator, xv.denominator), _y: sp.Rational(yv.numerator, yv.denominator)}
+    env = {"x": z3.RealVal(f"{xv.numerator}/{xv.denominator}"),
+           "y": z3.RealVal(f"{yv.numerator}/{yv.denominator}")}
+    term = z3.simplify(to_z3(e, dict(env)))
+    assert sp.Rational(term.as_fraction()) == sp.nsimplify(e.subs(vals))
+    for rel in (sp.Le(e, f), sp.Gt(e, f), sp.And(e <= f, sp.Not(f > 1)), sp.Or(sp.Eq(e, f), e < 0)):
+        want = bool(rel.subs(vals))
+        assert z3.is_true(z3.simplify(to_z3(rel, dict(env)))) == want
