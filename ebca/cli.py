@@ -438,9 +438,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
 def describe_adversary(adv) -> str:
     """An adversary of the sweep in words: leader, delays, losses."""
     if adv.deviation == "switch":
-        leader = f"leader switches at {adv.t_dev_s:g} s to heading {adv.heading_deg:g} deg"
+        leader = f"leader switches at {adv.t_dev_s:g} s to heading {adv.heading_deg:g} deg at v_L,max"
     elif adv.deviation == "pursuit":
-        leader = f"leader pursues from {adv.t_dev_s:g} s"
+        leader = f"leader pursues from {adv.t_dev_s:g} s at v_L,max"
     else:
         leader = "leader keeps its plan"
     parts = [leader, f"every delay {adv.delay_s:.4g} s"]

@@ -196,7 +196,8 @@ def _separation(run: SimulationRun, summary: Summary, path: Path, note: str | No
 def _channel(run: SimulationRun, path: Path, note: str | None = None) -> None:
     est = [e for e in run.events if e["kind"] == "estimate"]
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 4), sharex=True)
-    t = [e["t"] for e in est]
+    t = [e["t"] for e in est] + [run.spec.horizon_s]  # the last bound stays in force to the end
+    est = est + est[-1:]
     a1.step(t, [e["tau_max_s"] for e in est], where="post", color="b", label=r"$\tau_{\max}(t)$")
     sends = [e for e in run.events if e["kind"] == "send" and e["message"] == "data"]
     a1.plot([e["t"] for e in sends], [e["delay_s"] for e in sends], "k.", ms=4,
@@ -207,6 +208,10 @@ def _channel(run: SimulationRun, path: Path, note: str | None = None) -> None:
     a2.step(t, [e["delta_max"] for e in est], where="post", color="m", label=r"$\delta_{\max}(t)$")
     a2.set_ylabel("losses")
     a2.set_xlabel("$t$ (s)")
+    a1.set_xlim(-0.01 * run.spec.horizon_s, 1.01 * run.spec.horizon_s)
+    a1.set_ylim(bottom=0)
+    a2.set_ylim(bottom=0)
+    a2.yaxis.get_major_locator().set_params(integer=True)
     a2.legend(fontsize=8)
     a2.grid(alpha=0.3)
     a1.set_title("network estimator: bounds in force and the delays that occurred")
