@@ -397,6 +397,9 @@ def _print_violations(console, result, cex_paths: list[Path]) -> None:
             console.print(f"  replay: ebca replay {shlex.quote(p)} --out "
                           f"{shlex.quote(str(Path(p).with_suffix('')) + '-replay')}",
                           highlight=False, soft_wrap=True, markup=False)
+        else:
+            console.print(f"  (not saved: only the first {len(cex_paths)} are; raise --keep)",
+                          highlight=False, soft_wrap=True, markup=False)
         if i >= 9 and len(result.violations) > 10:
             console.print(f"... and {len(result.violations) - 10} more violating runs", highlight=False)
             break

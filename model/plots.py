@@ -96,6 +96,11 @@ def _paths(run: SimulationRun, summary: Summary, path: Path, note: str | None = 
             p = run.follower_actual.position(ev["t"])
             for r, style in ((spec.s_bar_m, "-"), (spec.s_bar_m + spec.e_bar_m, "--")):
                 ax.add_patch(plt.Circle((p[0], p[1]), r, fill=False, ls=style, color="0.45", lw=0.8))
+    for ev in events:  # a thin line joins the two vehicles at each e1/e2: matched in time
+        if ev["kind"] in ("e1", "e2"):
+            pf, pl = run.follower_actual.position(ev["t"]), run.leader.position(ev["t"])
+            ax.plot([pf[0], pl[0]], [pf[1], pl[1]], ls=(0, (1, 2)), lw=0.8,
+                    color=EVENT_STYLE[ev["kind"]][1], zorder=3)
     labelled: list[tuple[float, str, np.ndarray]] = []
     for ev in events:  # event marks on BOTH paths at the same instant (drawn last: t = 0 visible)
         marker, colour, size = EVENT_STYLE[ev["kind"]]
@@ -127,6 +132,8 @@ def _paths(run: SimulationRun, summary: Summary, path: Path, note: str | None = 
         Line2D([], [], color="0.45", ls="--", lw=0.8,
                label=r"$\bar{s} + \bar{e}$ around the follower at e1/e2"),
         Line2D([], [], color="k", lw=0.9, label="minimum separation"),
+        Line2D([], [], color="tab:orange", ls=(0, (1, 2)), lw=0.8,
+               label="follower to leader at an e1/e2 (same instant)"),
     ]
     for kind, text in (("e0", "e0 (communication event $t_k$)"), ("e1", "e1 (replanning)"),
                        ("e2", "e2 (emergency escape)")):
