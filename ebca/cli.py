@@ -368,8 +368,9 @@ def _warn_expected_time(spec, n_runs: int, workers: int | None, scheduler: str |
     import math
     import os
 
-    from ebca.proofs.exhaustive import Adversary, run_one
+    from ebca.proofs.exhaustive import Adversary, Grid, adversaries, run_one
 
+    n_quick = len(adversaries(spec, Grid.quick()))
     t0 = time.perf_counter()
     run_one((0, spec, Adversary("none", math.inf), dict(overrides)))
     one_s = time.perf_counter() - t0
@@ -379,7 +380,7 @@ def _warn_expected_time(spec, n_runs: int, workers: int | None, scheduler: str |
         w = workers or os.cpu_count() or 1
         where = f"about {n_runs * one_s / w / 60:.1f} min on {w} worker(s)"
     print(f"ebca check: warning: --grid full runs {n_runs} simulations at ~{one_s:.2f} s each: "
-          f"expect {where}; --grid quick is ~10x smaller", file=sys.stderr, flush=True)
+          f"expect {where} (--grid quick: {n_quick} runs)", file=sys.stderr, flush=True)
 
 
 def _print_violations(console, result, cex_paths: list[Path]) -> None:
