@@ -350,3 +350,35 @@ def test_dot_groups_edges_and_names_every_long_guard_once(method):
     for name, text in legend.items():
         assert len(text) > 28 and dot.count(f"[{name}]") >= 1
     assert max(len(line) for lab in labels.values() for line in lab.split("\\l")) <= 80
+
+
+# ------------------------------------------------------------------ documented defaults
+
+def _documented_defaults() -> list[tuple[str, str]]:
+    """(key, TOML literal) of every spec/README.md row whose default is a single `literal`."""
+    text = (SCENARIOS.parent / "README.md").read_text()
+    table = text.split("## Required keys and defaults", 1)[1].split("\n## ", 1)[0]
+    return re.findall(r"^\| `([a-z0-9_.]+)` \| `([^`]+)`", table, flags=re.M)
+
+
+def test_every_documented_default_is_the_loaders_default():
+    """Leaving a key out and setting it to the documented default give the same Spec."""
+    import copy
+
+    rows = _documented_defaults()
+    assert len(rows) >= 41
+    base = tomllib.loads((SCENARIOS / "channel-degrading.toml").read_text())  # radio + estimator
+    for key, literal in rows:
+        *tables, leaf = key.split(".")
+        value = tomllib.loads(f"v = {literal}")["v"]
+        without = copy.deepcopy(base)
+        node = without
+        for t in tables:
+            node = node.setdefault(t, {})
+        node.pop(leaf, None)
+        with_default = copy.deepcopy(without)
+        node = with_default
+        for t in tables:
+            node = node[t]
+        node[leaf] = value
+        assert parse_spec(without, "s") == parse_spec(with_default, "s"), (key, literal)
