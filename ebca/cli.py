@@ -394,8 +394,9 @@ def _warn_expected_time(spec, n_runs: int, workers: int | None, scheduler: str |
     import math
     import os
 
-    from ebca.proofs.exhaustive import Adversary, run_one
+    from ebca.proofs.exhaustive import Adversary, Grid, adversaries, run_one
 
+    n_quick = len(adversaries(spec, Grid.quick()))
     t0 = time.perf_counter()
     run_one((0, spec, Adversary("none", math.inf), dict(overrides)))
     one_s = time.perf_counter() - t0
@@ -405,7 +406,7 @@ def _warn_expected_time(spec, n_runs: int, workers: int | None, scheduler: str |
         w = workers or os.cpu_count() or 1
         where = f"about {n_runs * one_s / w / 60:.1f} min on {w} worker(s)"
     print(f"ebca check: warning: --grid full runs {n_runs} simulations at ~{one_s:.2f} s each: "
-          f"expect {where}; --grid quick is ~10x smaller", file=sys.stderr, flush=True)
+          f"expect {where} (--grid quick: {n_quick} runs)", file=sys.stderr, flush=True)
 
 
 def _print_violations(console, result, cex_paths: list[Path]) -> None:
@@ -422,6 +423,9 @@ def _print_violations(console, result, cex_paths: list[Path]) -> None:
             p = str(cex_paths[i])
             console.print(f"  replay: ebca replay {shlex.quote(p)} --out "
                           f"{shlex.quote(str(Path(p).with_suffix('')) + '-replay')}",
+                          highlight=False, soft_wrap=True, markup=False)
+        else:
+            console.print(f"  (not saved: only the first {len(cex_paths)} are; raise --keep)",
                           highlight=False, soft_wrap=True, markup=False)
         if i >= 9 and len(result.violations) > 10:
             console.print(f"... and {len(result.violations) - 10} more violating runs", highlight=False)
@@ -464,9 +468,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
 def describe_adversary(adv) -> str:
     """An adversary of the sweep in words: leader, delays, losses."""
     if adv.deviation == "switch":
-        leader = f"leader switches at {adv.t_dev_s:g} s to heading {adv.heading_deg:g} deg"
+        leader = f"leader switches at {adv.t_dev_s:g} s to heading {adv.heading_deg:g} deg at v_L,max"
     elif adv.deviation == "pursuit":
-        leader = f"leader pursues from {adv.t_dev_s:g} s"
+        leader = f"leader pursues from {adv.t_dev_s:g} s at v_L,max"
     else:
         leader = "leader keeps its plan"
     parts = [leader, f"every delay {adv.delay_s:.4g} s"]

@@ -96,6 +96,11 @@ def _paths(run: SimulationRun, summary: Summary, path: Path, note: str | None = 
             p = run.follower_actual.position(ev["t"])
             for r, style in ((spec.s_bar_m, "-"), (spec.s_bar_m + spec.e_bar_m, "--")):
                 ax.add_patch(plt.Circle((p[0], p[1]), r, fill=False, ls=style, color="0.45", lw=0.8))
+    for ev in events:  # a thin line joins the two vehicles at each e1/e2: matched in time
+        if ev["kind"] in ("e1", "e2"):
+            pf, pl = run.follower_actual.position(ev["t"]), run.leader.position(ev["t"])
+            ax.plot([pf[0], pl[0]], [pf[1], pl[1]], ls=(0, (1, 2)), lw=0.8,
+                    color=EVENT_STYLE[ev["kind"]][1], zorder=3)
     labelled: list[tuple[float, str, np.ndarray]] = []
     for ev in events:  # event marks on BOTH paths at the same instant (drawn last: t = 0 visible)
         marker, colour, size = EVENT_STYLE[ev["kind"]]
@@ -127,6 +132,8 @@ def _paths(run: SimulationRun, summary: Summary, path: Path, note: str | None = 
         Line2D([], [], color="0.45", ls="--", lw=0.8,
                label=r"$\bar{s} + \bar{e}$ around the follower at e1/e2"),
         Line2D([], [], color="k", lw=0.9, label="minimum separation"),
+        Line2D([], [], color="tab:orange", ls=(0, (1, 2)), lw=0.8,
+               label="follower to leader at an e1/e2 (same instant)"),
     ]
     for kind, text in (("e0", "e0 (communication event $t_k$)"), ("e1", "e1 (replanning)"),
                        ("e2", "e2 (emergency escape)")):
@@ -196,7 +203,8 @@ def _separation(run: SimulationRun, summary: Summary, path: Path, note: str | No
 def _channel(run: SimulationRun, path: Path, note: str | None = None) -> None:
     est = [e for e in run.events if e["kind"] == "estimate"]
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 4), sharex=True)
-    t = [e["t"] for e in est]
+    t = [e["t"] for e in est] + [run.spec.horizon_s]  # the last bound stays in force to the end
+    est = est + est[-1:]
     a1.step(t, [e["tau_max_s"] for e in est], where="post", color="b", label=r"$\tau_{\max}(t)$")
     sends = [e for e in run.events if e["kind"] == "send" and e["message"] == "data"]
     a1.plot([e["t"] for e in sends], [e["delay_s"] for e in sends], "k.", ms=4,
@@ -207,6 +215,10 @@ def _channel(run: SimulationRun, path: Path, note: str | None = None) -> None:
     a2.step(t, [e["delta_max"] for e in est], where="post", color="m", label=r"$\delta_{\max}(t)$")
     a2.set_ylabel("losses")
     a2.set_xlabel("$t$ (s)")
+    a1.set_xlim(-0.01 * run.spec.horizon_s, 1.01 * run.spec.horizon_s)
+    a1.set_ylim(bottom=0)
+    a2.set_ylim(bottom=0)
+    a2.yaxis.get_major_locator().set_params(integer=True)
     a2.legend(fontsize=8)
     a2.grid(alpha=0.3)
     a1.set_title("network estimator: bounds in force and the delays that occurred")
