@@ -304,3 +304,15 @@ def test_a_missing_policy_is_named_as_missing():
     with pytest.raises(SpecError) as exc:
         parse_spec(d, "case.toml")
     assert exc.value.key == "leader.actual.policy" and exc.value.found == "nothing"
+
+
+def test_horizon_and_grid_step_bound_the_planner_grid():
+    """At most MAX_PLAN_GRID_POINTS planner grid points: 120 s at 0.02 s loads, finer does not."""
+    d = _set(_set(BASE, "scenario.horizon_s", S.MAX_HORIZON_S), "planner.grid_dt_s", 0.02)
+    assert parse_spec(d, "case.toml").planner.grid_dt_s == 0.02
+    with pytest.raises(SpecError) as exc:
+        parse_spec(_set(d, "planner.grid_dt_s", 0.019), "case.toml")
+    assert exc.value.key == "planner.grid_dt_s" and "0.02 s" in exc.value.expected
+    with pytest.raises(SpecError) as exc:
+        parse_spec(_set(d, "scenario.horizon_s", 120.5), "case.toml")
+    assert exc.value.key == "scenario.horizon_s" and "(0, 120] s" in exc.value.expected
