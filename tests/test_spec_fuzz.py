@@ -31,10 +31,11 @@ from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 
 from ebca.cli import main
-from tests.tomlwrite import dumps
+
+from .tomlwrite import dumps
 
 HORIZON_CAP_S = 2.0
-HANG_S = 30  # a 2 s horizon runs in well under a second; 30 s means a hang, even under load
+HANG_S = 30  # a 2 s horizon runs in at most a few seconds; 30 s means a hang, even under load
 
 _BASES = {n: tomllib.loads((SCENARIOS / f"{n}.toml").read_text())
           for n in ("paper-3", "paper-1", "channel-degrading")}
