@@ -29,7 +29,7 @@ def main() -> None:
     certs = discharge_all(spec, net)
     print(f"obligations: {len(certs)} discharged in {time.perf_counter() - t0:.3f} s "
           f"({sum(c.holds for c in certs)} proved)")
-    grid = Grid.quick() if args.grid == "quick" else Grid()
+    grid = Grid.quick() if args.grid == "quick" else Grid.full()
     n = len(adversaries(spec, grid))
     plain = sweep(spec, grid, workers=1)
     par = sweep(spec, grid, workers=os.cpu_count())

@@ -173,7 +173,10 @@ def prediction_set_sound(spec: Spec, net: Network) -> Certificate:
     radius = Q(vl) * (dt - delta)
     # claim: |v| dt <= radius  (both sides >= 0, so compare squares)
     neg = (vx * vx + vy * vy) * dt * dt > radius * radius
-    shortfall = vl * d_max + (v_true - vl)  # radius lost per unit time since the stamp (~)
+    if v_true > vl:  # the spec's own leader outruns the ball: the radius falls behind per second
+        margin, unit = -(v_true - vl), "m/s (leader speed above v_L,max)"
+    else:
+        margin, unit = (-vl * d_max if d_max > 0 else 0.0), "m (worst radius shortfall)"
     return _decide(
         "prediction set contains the leader", "set_soundness",
         [f"Assumption 1: |v_L| <= v_L,max = {vl:g} m/s",
@@ -185,7 +188,7 @@ def prediction_set_sound(spec: Spec, net: Network) -> Certificate:
          f"age error (true age - assumed age) in [0, {d_max:.4g}] s"],
         "|p_L(t) - p_s| <= v_L,max (t - t_stamp) for all t >= t_stamp",
         s, [vx, vy, dt, delta], neg, t0,
-        margin=-shortfall if shortfall > 0 else 0.0, margin_unit="m (worst radius shortfall, per s)",
+        margin=margin, margin_unit=unit,
         derivation="|p_L(t)-p_L(t_send)| <= v_L (t - t_send); dating data later than their "
                    "send time loses v_L * (the error) of radius; a leader faster than v_L,max "
                    "leaves the ball at (v - v_L,max) per second",
