@@ -1,173 +1,546 @@
-"""Network estimator N: upper bounds tau_max(t) and delta_max(t) from measurements.
+"""Network estimator N: upper bounds tau_max(t) and delta_max(t) learned from measurements.
 
-Filter (filterpy KalmanFilter, linear): the mean SNR in dB follows log-distance path
-loss, SNR(d) = c0 - c1 * 10 log10(d), with unknown c0 (power budget) and c1 (path-loss
-exponent) as a slowly drifting state x = [c0, c1]. The distance d is a known input, so
-the measurement matrix H = [1, -10 log10 d] changes per sample; the model is linear in
-x, so the plain Kalman filter is exact here (an EKF/UKF would add nothing). Each
-delivered message reports its faded SNR z = SNR(d) + F, F = 10 log10 |h|^2 with Rician
-|h|^2 (factor K known from the spec): z - E[F] is an unbiased measurement with
-variance Var[F].
+Everything the bounds use is learned from the data; the radio spec, where given, is only
+the prior (and the fallback before there are data). Three parts:
 
-Delay bound at confidence c = 1 - alpha (split alpha/2 + alpha/2):
-  SNR_q = H x - z_{1-alpha/2} sqrt(H P H^T) + F_{alpha/2},
-F_{alpha/2} the lower fading quantile (noncentral chi-square, exact for Rician), and
-tau_max = tau_c + bits / R(max(SNR_q, SNR_min)) + jitter, with R = eta B log2(1 + SNR)
-the sender's rate: tau is decreasing in SNR, so P(tau <= tau_max) >= c. The bound is
-evaluated at a look-ahead distance d + (v_L + v_F) T (the vehicles move until the next
-messages). The prior is the radio's nominal link budget with wide uncertainty (6 dB, 0.5 in the
-exponent); with little data P stays wide, SNR_q falls towards SNR_min and tau_max
-towards the slowest decodable delay: conservative, never optimistic.
+1. SNR line (filterpy KalmanFilter): the mean faded SNR in dB follows log-distance path
+   loss, SNR(d) = c0 - c1 * 10 log10 d, x = [c0, c1] a slowly drifting state; H = [1,
+   -10 log10 d] is linear in x, so the plain Kalman filter is exact. Its measurement
+   variance is learned (running variance of the innovations).
+2. Fading/shadowing: the innovations f = z - H x^- (the line as predicted *before* the
+   message) are kept in a sorted window; the lower (alpha/2)-quantile of the fading is
+   their conformal order statistic (rank floor((n + 1) a)), which covers a new
+   exchangeable draw with probability >= 1 - a whatever the fading law. Before n >= 1/a - 1
+   there is no such rank: the quantile is extrapolated from the median and the extreme
+   with an exponential tail (exact for the Rayleigh/Rician lower tail in dB, conservative
+   for log-normal shadowing; see proofs/README.md section 7).
+3. Delay map (a second filterpy KalmanFilter, a recursive least-squares fit): a transfer of
+   b bits over `legs` hops takes y = legs * tau_0 + b * k * x(SNR) + jitter with
+   x(SNR) = 1 / log2(1 + SNR): the paper's tau = tau_c + bits / (eta B log2(1 + SNR)) with
+   tau_0 and k = 1 / (eta B) unknown. One-way delays (shared clock) have legs = 1; round
+   trips (request + reply, both seeing the same SNR) legs = 2. The jitter's upper tail is
+   the conformal quantile of the residuals (as above). Without SNR measurements the map
+   falls back to delay-only: x is replaced by log10 of the distance (a covariate).
 
-Loss bound: losses come in Gilbert-Elliott bursts; with q = P(loss | previous loss)
-and a Beta(1, 1) prior updated on observed transitions, q_hi is its c-quantile and
-delta_max = min{n >= 1 : q_hi^n <= alpha} (capped), the run length exceeded with
-probability at most alpha.
+Delay bound at confidence c = 1 - alpha for a data message of bits_max bits, at the
+look-ahead distance d + v_rel T: SNR_low = line(d) - z sd_line + F_(alpha/2), clamped to
+the decoding floor (the lowest SNR seen decoded, or the prior's threshold), and
+tau_max = tau_0 + bits k x(SNR_low) + z sd_fit + J_(1-alpha/2). Union bound: P(tau >
+tau_max) <= alpha/2 + alpha/2. Where the line predicts a mean SNR below the decoding
+threshold at the look-ahead distance, a message is not expected to be decoded at all:
+there is no finite delay bound and tau_max = inf, with the reason in `Bounds.reason`.
+
+Loss bound: losses not explained by the distance (Gilbert-Elliott bursts) have a
+continuation probability q with a Beta posterior (prior from the spec's p_bad_to_good, or
+uniform); the predictive run tail is P(L > n) = E[q_eff^n] with per-step continuation
+1 - (1 - p_out)(1 - q), p_out = P(SNR < threshold at the look-ahead distance) from the
+fading window (counted conservatively, (m + 1)/(n + 1)). delta_max = min{n : P(L > n) <=
+alpha}; inf where an outage is predicted.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
+from collections import deque
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
-from scipy import integrate, stats
+from scipy import stats
 
-from .radio import RadioSpec, rate_bps
+from .radio import RadioSpec
 
-__all__ = ["EstimatorSettings", "NetworkEstimator", "fading_db_stats", "Bounds"]
+__all__ = ["EstimatorSettings", "NetworkEstimator", "Bounds", "SortedWindow", "x_of_snr"]
+
+SNR_ABSURD_DB = 200.0
+DELAY_ABSURD_S = 3600.0
+DISTANCE_ABSURD_M = 1e7
+LOSS_BINS = 160  # 1 m .. 10^8 m in 0.05-decade bins
+OUTAGE_LOSS_RATE = 0.5  # a distance where at least this share is lost is an outage
+GATE_RESET = 10  # this many pessimistic gated measurements in a row: a real change, accept
 
 
 @dataclass(frozen=True)
 class EstimatorSettings:
     confidence: float = 0.999
     lookahead_s: float = 1.0
-    delta_max_cap: int = 10
+    delta_max_cap: int = 10_000  # finite bounds are capped here (inf where an outage is predicted)
     prior_c0_db: float | None = None  # None: from the radio's nominal link budget
     prior_c1: float | None = None  # None: the radio's nominal path-loss exponent
     prior_sd_c0_db: float = 6.0
     prior_sd_c1: float = 0.5
     drift_c0_db_per_sqrt_s: float = 0.3
     outlier_sigma: float = 6.0
+    window: int = 0  # residual window; 0: max(4000, 4 / alpha)
 
 
 @dataclass(frozen=True)
 class Bounds:
-    tau_max_s: float
-    delta_max: int
+    tau_max_s: float  # inf: no finite bound (decoding not expected at the look-ahead distance)
+    delta_max: float  # an integer, or inf
     snr_low_db: float
+    reason: str = ""
 
 
-@lru_cache(maxsize=64)
-def fading_db_stats(k: float) -> tuple[float, float]:
-    """Mean and variance of 10 log10 |h|^2 for Rician fading with E|h|^2 = 1."""
-    dist = stats.ncx2(df=2, nc=2 * k, scale=1.0 / (2 * (k + 1)))
-    f = lambda x: 10 * math.log10(max(x, 1e-300)) * dist.pdf(x)  # noqa: E731
-    g = lambda x: (10 * math.log10(max(x, 1e-300))) ** 2 * dist.pdf(x)  # noqa: E731
-    hi = float(dist.ppf(1 - 1e-12))
-    mean = integrate.quad(f, 0, hi, limit=200)[0]
-    m2 = integrate.quad(g, 0, hi, limit=200)[0]
-    return mean, max(m2 - mean**2, 1e-6)
+def x_of_snr(snr_db: float) -> float:
+    """1 / log2(1 + SNR): air time per bit per unit rate (decreasing in SNR)."""
+    s = min(max(snr_db, -30.0), 60.0)
+    return 1.0 / math.log2(1.0 + 10.0 ** (s / 10.0))
 
 
-def fading_quantile_db(k: float, p: float) -> float:
-    dist = stats.ncx2(df=2, nc=2 * k, scale=1.0 / (2 * (k + 1)))
-    return 10 * math.log10(max(float(dist.ppf(p)), 1e-300))
+class SortedWindow:
+    """The last `size` values, kept sorted: O(log n) rank queries, O(n) memmove inserts."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self.fifo: deque[float] = deque()
+        self.sorted: list[float] = []
+
+    def __len__(self) -> int:
+        return len(self.sorted)
+
+    def add(self, v: float) -> None:
+        self.fifo.append(v)
+        bisect.insort(self.sorted, v)
+        if len(self.fifo) > self.size:
+            old = self.fifo.popleft()
+            del self.sorted[bisect.bisect_left(self.sorted, old)]
+
+    def upper(self, a: float) -> float | None:
+        """A value a new exchangeable draw exceeds with probability <= a (None: no data)."""
+        n = len(self.sorted)
+        if n < 3:
+            return None
+        k = math.ceil((n + 1) * (1.0 - a))
+        if k <= n:
+            return self.sorted[k - 1]
+        med, top = self.sorted[n // 2], self.sorted[-1]
+        return med + (top - med) * math.log(0.5 / a) / math.log((n + 1) / 2.0)
+
+    def lower(self, a: float) -> float | None:
+        n = len(self.sorted)
+        if n < 3:
+            return None
+        k = math.floor((n + 1) * a)
+        if k >= 1:
+            return self.sorted[k - 1]
+        med, bot = self.sorted[n // 2], self.sorted[0]
+        return med - (med - bot) * math.log(0.5 / a) / math.log((n + 1) / 2.0)
+
+    def cdf_conservative(self, x: float) -> float:
+        """(#{v < x} + 1) / (n + 1): an upper bound on P(V < x) for a new draw."""
+        n = len(self.sorted)
+        return (bisect.bisect_left(self.sorted, x) + 1) / (n + 1)
+
+
+def _kf(x0: list[float], sd: list[float]) -> KalmanFilter:
+    kf = KalmanFilter(dim_x=2, dim_z=1)
+    kf.x = np.array([[x0[0]], [x0[1]]])
+    kf.P = np.diag([sd[0] ** 2, sd[1] ** 2])
+    kf.F = np.eye(2)
+    return kf
 
 
 class NetworkEstimator:
-    def __init__(self, radio: RadioSpec, tau_c_s: float, bits_max: int, v_rel_max_mps: float,
-                 settings: EstimatorSettings = EstimatorSettings()) -> None:
+    def __init__(self, radio: RadioSpec | None, tau_c_s: float, bits_max: int, v_rel_max_mps: float | None,
+                 settings: EstimatorSettings = EstimatorSettings(), *, bits_request: int = 64) -> None:
         if not 0.5 < settings.confidence < 1.0:
             raise ValueError("confidence must be in (0.5, 1)")
-        self.radio, self.tau_c_s, self.bits_max = radio, tau_c_s, bits_max
-        self.v_rel = v_rel_max_mps
+        self.radio, self.tau_c_s, self.bits_max, self.bits_request = radio, tau_c_s, bits_max, bits_request
+        self.v_rel = v_rel_max_mps  # None: learned from the distances seen
+        self.v_rel_seen = 0.0
         self.s = settings
-        self.kf = KalmanFilter(dim_x=2, dim_z=1)
-        c0 = settings.prior_c0_db
-        if c0 is None:
+        self.alpha = 1.0 - settings.confidence
+        self.z = float(stats.norm.ppf(1.0 - self.alpha / 2.0))
+        w = settings.window or max(4000, math.ceil(4.0 / self.alpha))
+        # SNR line prior: the radio's nominal link budget, or a wide generic one
+        if radio is not None:
             c0 = radio.tx_power_dbm - radio.path_loss_1m_db - radio.noise_dbm
-        c1 = radio.path_loss_exponent if settings.prior_c1 is None else settings.prior_c1
-        self.kf.x = np.array([[c0], [c1]])
-        self.kf.P = np.diag([settings.prior_sd_c0_db**2, settings.prior_sd_c1**2])
-        self.kf.F = np.eye(2)
-        self.fade_mean_db, self.fade_var_db2 = fading_db_stats(radio.rician_k)
-        self.kf.R = np.array([[self.fade_var_db2]])
-        alpha = 1.0 - settings.confidence
-        self.z_param = float(stats.norm.ppf(1.0 - alpha / 2.0))
-        self.fade_q_db = fading_quantile_db(radio.rician_k, alpha / 2.0)
+            c1 = radio.path_loss_exponent
+        else:
+            c0, c1 = 50.0, 2.5
+        c0 = c0 if settings.prior_c0_db is None else settings.prior_c0_db
+        c1 = c1 if settings.prior_c1 is None else settings.prior_c1
+        sd0 = settings.prior_sd_c0_db if radio is not None else max(settings.prior_sd_c0_db, 20.0)
+        sd1 = settings.prior_sd_c1 if radio is not None else max(settings.prior_sd_c1, 1.0)
+        self.kf = _kf([c0, c1], [sd0, sd1])
+        self.snr_var = 16.0 if radio is None else _rician_db_var(radio.rician_k)
+        self.snr_var_n = 0
+        # delay map prior: tau_0 = tau_c, k = 1 / (eta B) (the spec), or wide generic values
+        if radio is not None:
+            k0 = 1.0 / (radio.efficiency * radio.bandwidth_hz)
+            self.kd = _kf([tau_c_s + radio.jitter_s / 2, k0], [0.1 * tau_c_s + 0.005, 0.1 * k0])
+            self.jitter_prior_s = radio.jitter_s / 2 + 1e-4
+            self.snr_floor_prior = radio.snr_min_db
+        else:
+            self.kd = _kf([0.05, 1e-4], [0.2, 1e-3])
+            self.jitter_prior_s = math.inf  # nothing known: no bound until data come
+            self.snr_floor_prior = None
+        self.delay_var = (self.jitter_prior_s if math.isfinite(self.jitter_prior_s) else 0.05) ** 2
+        self.delay_var_n = 0
+        self.fade = SortedWindow(w)  # SNR innovations, dB
+        self.jit = SortedWindow(w)  # delay residuals, s
+        self.snr_seen = SortedWindow(w)  # decoded SNRs (the decoding floor)
+        # paired (fade, jitter) of the same messages: the joint tail, no union bound needed
+        self.pair_size = max(2000, math.ceil(2.0 / self.alpha))
+        self.pair_f = np.zeros(self.pair_size)
+        self.pair_j = np.zeros(self.pair_size)
+        self.pair_n = 0
+        self._last_fade: float | None = None
+        self._pair_cache: tuple[int, float, float] | None = None
+        self.snr_min_seen = math.inf
+        self.snr_measured = False
+        self.delay_mode: str | None = None  # "snr", or "distance" (delay-only: no SNR measured)
+        self.delay_unplaced = 0
         self.t_last: float | None = None
-        self.loss_after_loss = 0
-        self.ok_after_loss = 0
+        self.gated_snr = self.gated_delay = 0
+        # loss runs: Beta counts of loss->loss (not explained by an outage) and loss->ok
+        if radio is not None:
+            q0 = 1.0 - radio.p_bad_to_good
+            # the spec's p_bad_to_good, worth 20 observed transitions
+            self.beta_a, self.beta_b = 1.0 + 20.0 * q0, 1.0 + 20.0 * (1.0 - q0)
+        else:
+            self.beta_a, self.beta_b = 1.0, 1.0
         self.prev_lost = False
-        self.samples = 0
+        # loss rate per distance bin (0.05 decades): outages the distance trend predicts
+        self.bin_lost = np.zeros(LOSS_BINS)
+        self.bin_total = np.zeros(LOSS_BINS)
+        self.bin_max = -1
+        self.samples = self.delay_samples = 0
         self.rejected = 0
+        self.rejected_by: dict[str, int] = {}
         self.distance_m = 1.0
+        self._d_time: tuple[float, float] | None = None
+        self._delta_cache: dict[tuple[float, float, float], float] = {}
+        # coverage bookkeeping (bounds issued before each message)
+        self._issued: Bounds | None = None
+        self.tau_checked = self.tau_covered = 0
+        self.run_len = 0
+        self.run_bound: float | None = None
+        self.runs_checked = self.runs_covered = 0
+
+    # ---------------------------------------------------------------- input checks
+    def _reject(self, reason: str) -> bool:
+        self.rejected += 1
+        self.rejected_by[reason] = self.rejected_by.get(reason, 0) + 1
+        return False
+
+    def _see_distance(self, t: float, distance_m: float | None) -> bool:
+        if distance_m is None or not math.isfinite(distance_m) or not 0 <= distance_m <= DISTANCE_ABSURD_M:
+            return False
+        d = max(float(distance_m), 1.0)
+        if self._d_time is not None and t > self._d_time[0]:
+            self.v_rel_seen = max(self.v_rel_seen, abs(d - self._d_time[1]) / (t - self._d_time[0]))
+        self._d_time = (t, d)
+        self.distance_m = d
+        return True
 
     # ---------------------------------------------------------------- updates
     def _predict_to(self, t: float) -> None:
         if self.t_last is not None and t > self.t_last:
-            dt = t - self.t_last
-            q = self.s.drift_c0_db_per_sqrt_s**2 * dt
+            q = self.s.drift_c0_db_per_sqrt_s ** 2 * (t - self.t_last)
             self.kf.predict(Q=np.diag([q, q * 1e-3]))
         self.t_last = t if self.t_last is None else max(self.t_last, t)
 
-    def delivered(self, t: float, distance_m: float, snr_db: float | None) -> bool:
-        """A message arrived; returns False when its measurement was rejected."""
+    def delivered(self, t: float, distance_m: float | None, snr_db: float | None, *,
+                  delay_s: float | None = None, rtt_s: float | None = None) -> bool:
+        """A message arrived; False when its measurement was rejected (counted by reason).
+
+        delay_s: its one-way delay (a shared clock); rtt_s: the round trip of the request it
+        answers. Either, both or neither may be known."""
+        self._score_delivery(delay_s)
         self._outcome(False)
-        if distance_m is None or not math.isfinite(distance_m) or distance_m < 0:
-            self.rejected += 1
-            return False
-        self.distance_m = max(float(distance_m), 1.0)
-        if snr_db is None or not math.isfinite(snr_db) or abs(snr_db) > 200:
-            self.rejected += 1
-            return False
-        self._predict_to(t)
-        H = np.array([[1.0, -10.0 * math.log10(self.distance_m)]])
-        z = float(snr_db) - self.fade_mean_db
-        innov = z - float((H @ self.kf.x)[0, 0])
-        s2 = float((H @ self.kf.P @ H.T)[0, 0]) + self.fade_var_db2
-        if abs(innov) > self.s.outlier_sigma * math.sqrt(s2) and self.samples >= 3:
-            self.rejected += 1
-            return False
-        self.kf.update(np.array([[z]]), H=H)
+        if not self._see_distance(t, distance_m):
+            return self._reject("distance missing or impossible")
+        if snr_db is not None and (not math.isfinite(snr_db) or abs(snr_db) > SNR_ABSURD_DB):
+            return self._reject("snr_db impossible")
+        for name, v in (("delay_s", delay_s), ("rtt_s", rtt_s)):
+            if v is not None and (not math.isfinite(v) or v < 0 or v > DELAY_ABSURD_S):
+                return self._reject(f"{name} impossible")
+        if snr_db is None and delay_s is None and rtt_s is None:
+            return self._reject("no snr_db, delay_s or rtt_s to learn from")
+        self._last_fade = None
+        if snr_db is not None:
+            self._update_snr(t, float(snr_db))
+        if delay_s is not None:
+            self._update_delay(float(delay_s), 1, self.bits_max, snr_db)
+        elif rtt_s is not None:
+            self._update_delay(float(rtt_s), 2, self.bits_max + self.bits_request, snr_db)
+        self._count_bin(False)
         self.samples += 1
         return True
 
-    def lost(self, t: float) -> None:
+    def _H(self, d: float) -> np.ndarray:
+        return np.array([[1.0, -10.0 * math.log10(max(d, 1.0))]])
+
+    def _update_snr(self, t: float, snr: float) -> None:
+        self.snr_measured = True
+        self._predict_to(t)
+        H = self._H(self.distance_m)
+        innov = snr - float((H @ self.kf.x)[0, 0])
+        hph = float((H @ self.kf.P @ H.T)[0, 0])
+        s2 = hph + self.snr_var
+        self.snr_seen.add(snr)
+        self.snr_min_seen = min(self.snr_min_seen, snr)
+        gated = abs(innov) > self.s.outlier_sigma * math.sqrt(s2) and self.samples >= 3
+        # a persistent change is accepted only in the pessimistic direction (lower SNR)
+        if gated and (innov > 0 or self.gated_snr < GATE_RESET):
+            self.gated_snr += 1
+            if innov < 0:
+                self.fade.add(innov)  # a deep fade is real until shown otherwise: keep it (conservative)
+                self._last_fade = innov
+            return
+        self.gated_snr = 0
+        self.fade.add(innov)
+        self._last_fade = innov
+        # learned measurement variance (Welford on the innovations, the filter's share removed)
+        self.snr_var_n += 1
+        w = 1.0 / min(self.snr_var_n + 4, 500)
+        self.snr_var = max((1 - w) * self.snr_var + w * max(innov * innov - hph, 0.01), 0.01)
+        self.kf.update(np.array([[snr]]), R=np.array([[self.snr_var]]), H=H)
+
+    @staticmethod
+    def _distance_feature(d: float) -> float:
+        return math.log10(max(d, 1.0)) + 1.0
+
+    def _update_delay(self, y: float, legs: int, bits: int, snr_db: float | None) -> None:
+        if self.delay_mode is None:
+            # decided by the first delay: without SNR the map is on the distance (delay-only)
+            self.delay_mode = "snr" if snr_db is not None else "distance"
+            if self.delay_mode == "distance":
+                self.kd = _kf([0.05, 0.0], [0.2, 0.2])
+        if self.delay_mode == "snr":
+            if snr_db is None:
+                self.delay_unplaced += 1  # cannot be placed on the SNR map: not used
+                return
+            H = np.array([[float(legs), bits * x_of_snr(snr_db)]])
+        else:
+            H = np.array([[float(legs), legs * self._distance_feature(self.distance_m)]])
+        pred = float((H @ self.kd.x)[0, 0])
+        hph = float((H @ self.kd.P @ H.T)[0, 0])
+        resid = (y - pred) / legs  # per leg: the jitter of one message is at most this tail
+        s2 = hph + legs * self.delay_var
+        gated = abs(y - pred) > self.s.outlier_sigma * math.sqrt(s2) and self.delay_samples >= 5
+        if gated and (resid < 0 or self.gated_delay < GATE_RESET):
+            self.gated_delay += 1
+            if resid > 0:
+                self.jit.add(resid)  # a slow message counts against the bound, never for it
+                self._pair(resid)
+            return
+        self.gated_delay = 0
+        self.jit.add(resid)
+        self._pair(resid)
+        self.delay_samples += 1
+        w = 1.0 / min(self.delay_samples + 4, 500)
+        self.delay_var = max((1 - w) * self.delay_var + w * max(resid * resid - hph / legs, 1e-10), 1e-10)
+        self.kd.update(np.array([[y]]), R=np.array([[legs * self.delay_var]]), H=H)
+
+    def _pair(self, resid: float) -> None:
+        if self.delay_mode != "snr" or self._last_fade is None:
+            return
+        i = self.pair_n % self.pair_size
+        self.pair_f[i], self.pair_j[i] = self._last_fade, resid
+        self.pair_n += 1
+        self._pair_cache = None
+
+    def lost(self, t: float, distance_m: float | None = None) -> None:
+        if distance_m is not None and self._see_distance(t, distance_m):
+            self._count_bin(True)
         self._outcome(True)
 
+    @staticmethod
+    def _bin(d: float) -> int:
+        return min(int(math.log10(max(d, 1.0)) / 0.05), LOSS_BINS - 1)
+
+    def _count_bin(self, lost: bool) -> None:
+        b = self._bin(self.distance_m)
+        self.bin_total[b] += 1
+        self.bin_lost[b] += lost
+        self.bin_max = max(self.bin_max, b)
+
+    def loss_rate(self, d: float) -> float | None:
+        """The share lost near distance d (None: too few messages there); beyond the farthest
+        distance seen, the farthest bin's rate (the trend goes on, never assumed to improve)."""
+        if self.bin_max < 0:
+            return None
+        b = min(self._bin(d), self.bin_max)
+        lo, hi = max(b - 1, 0), min(b + 2, LOSS_BINS)
+        tot = float(self.bin_total[lo:hi].sum())
+        if tot < 10:
+            return None
+        return float(self.bin_lost[lo:hi].sum()) / tot
+
     def _outcome(self, lost: bool) -> None:
+        b = self._issued
+        if lost:
+            if self.run_len == 0:
+                self.run_bound = b.delta_max if b is not None else None
+            self.run_len += 1
+        elif self.run_len:
+            if self.run_bound is not None:
+                self.runs_checked += 1
+                self.runs_covered += int(self.run_len <= self.run_bound)
+            self.run_len = 0
         if self.prev_lost:
             if lost:
-                self.loss_after_loss += 1
+                # a continuation the distance explains (predicted outage) is not a burst
+                rate = self.loss_rate(self.distance_m)
+                if self._p_out(self.distance_m) < 0.05 and (rate is None or rate < OUTAGE_LOSS_RATE):
+                    self.beta_a += 1.0
             else:
-                self.ok_after_loss += 1
+                self.beta_b += 1.0
         self.prev_lost = lost
+        self._issued = None
+
+    def _score_delivery(self, delay_s: float | None) -> None:
+        b = self._issued
+        if b is not None and delay_s is not None and math.isfinite(delay_s):
+            self.tau_checked += 1
+            self.tau_covered += int(delay_s <= b.tau_max_s)
 
     # ---------------------------------------------------------------- bounds
-    def bounds(self, distance_m: float | None = None) -> Bounds:
+    def _line(self, d: float) -> tuple[float, float]:
+        H = self._H(d)
+        return float((H @ self.kf.x)[0, 0]), math.sqrt(max(float((H @ self.kf.P @ H.T)[0, 0]), 0.0))
+
+    def _snr_threshold(self) -> float | None:
+        """The decoding threshold: the prior's, else the lowest SNR seen decoded."""
+        if self.snr_floor_prior is not None:
+            return self.snr_floor_prior
+        return self.snr_min_seen if math.isfinite(self.snr_min_seen) else None
+
+    def _snr_floor(self) -> float:
+        """The lowest SNR a delivered message may have (clamps SNR_low from below)."""
+        lo = self.snr_seen.lower(self.alpha / 2.0)
+        cands = [v for v in (self.snr_floor_prior, lo) if v is not None]
+        return min(cands) if cands else -10.0
+
+    def _p_out(self, d: float) -> float:
+        thr = self._snr_threshold()
+        if thr is None or not self.snr_measured or len(self.fade) < 3:
+            return 0.0
+        mean, sd = self._line(d)
+        return self.fade.cdf_conservative(thr - (mean - sd))
+
+    def lookahead_distance(self, distance_m: float | None = None, lookahead_s: float | None = None) -> float:
         d = self.distance_m if distance_m is None or not math.isfinite(distance_m) else distance_m
-        d = max(d, 1.0) + self.v_rel * self.s.lookahead_s
-        H = np.array([[1.0, -10.0 * math.log10(d)]])
-        mean = float((H @ self.kf.x)[0, 0])
-        sd = math.sqrt(max(float((H @ self.kf.P @ H.T)[0, 0]), 0.0))
-        snr_low = mean - self.z_param * sd + self.fade_q_db
-        snr_use = max(snr_low, self.radio.snr_min_db)
-        tau = self.tau_c_s + self.bits_max / float(rate_bps(self.radio, snr_use)) + self.radio.jitter_s
-        alpha = 1.0 - self.s.confidence
-        q_hi = float(stats.beta.ppf(self.s.confidence, 1 + self.loss_after_loss, 1 + self.ok_after_loss))
-        if q_hi <= 0.0:
-            n = 1
-        elif q_hi >= 1.0:
-            n = self.s.delta_max_cap
+        v = self.v_rel if self.v_rel is not None else 1.5 * self.v_rel_seen
+        T = self.s.lookahead_s if lookahead_s is None else lookahead_s
+        return max(d, 1.0) + v * T
+
+    def bounds(self, distance_m: float | None = None, lookahead_s: float | None = None) -> Bounds:
+        """The bounds for the next message (also remembered to score coverage)."""
+        d = self.lookahead_distance(distance_m, lookahead_s)
+        a2 = self.alpha / 2.0
+        mean, sd = self._line(d)
+        thr = self._snr_threshold()
+        fq = self.fade.lower(a2)
+        if fq is None:
+            fq = (-6.0 * math.sqrt(self.snr_var) if self.radio is None
+                  else _rician_db_q(self.radio.rician_k, a2))
+        snr_low = mean - self.z * sd + fq
+        reason = ""
+        rate = self.loss_rate(d)
+        outage = self.snr_measured and thr is not None and mean < thr
+        if outage:
+            reason = (f"mean SNR {mean:.1f} dB at the look-ahead distance {d:.1f} m is below the decoding "
+                      f"threshold {thr:.1f} dB: no message is expected to be decoded")
+            tau = math.inf
+        elif rate is not None and rate >= OUTAGE_LOSS_RATE:
+            outage = True
+            reason = (f"{rate:.0%} of the messages near the look-ahead distance {d:.1f} m were lost: "
+                      "the link is expected to be down")
+            tau = math.inf
         else:
-            n = math.ceil(math.log(alpha) / math.log(q_hi))
-        return Bounds(tau, int(min(max(n, 1), self.s.delta_max_cap)), snr_low)
+            tau = self._tau_bound(snr_low, d, mean - self.z * sd)
+            if not math.isfinite(tau):
+                reason = "no delay measured yet and no prior (give --spec or more data)"
+        delta = math.inf if outage else self._delta_max(self._p_out(d))
+        b = Bounds(tau, delta, snr_low, reason)
+        self._issued = b
+        return b
+
+    def _joint_tail(self, snr_line_db: float) -> float:
+        """Upper conformal quantile of bits k x(SNR_line + f_i) + j_i over the paired past
+        messages: the fading and the jitter of one message taken together (no union bound)."""
+        key = round(snr_line_db, 2)
+        if self._pair_cache is not None and self._pair_cache[0] == self.pair_n and self._pair_cache[1] == key:
+            return self._pair_cache[2]
+        n = min(self.pair_n, self.pair_size)
+        snr = np.maximum(snr_line_db + self.pair_f[:n], self._snr_floor())
+        snr = np.minimum(snr, 60.0)
+        v = self.bits_max * float(self.kd.x[1, 0]) / np.log2(1.0 + 10.0 ** (snr / 10.0)) + self.pair_j[:n]
+        k = math.ceil((n + 1) * (1.0 - self.alpha))
+        if k <= n:
+            q = float(np.partition(v, k - 1)[k - 1])
+        else:
+            med, top = float(np.median(v)), float(v.max())
+            q = med + (top - med) * math.log(0.5 / self.alpha) / math.log((n + 1) / 2.0)
+        self._pair_cache = (self.pair_n, key, q)
+        return q
+
+    def _tau_bound(self, snr_low: float, d: float, snr_line: float) -> float:
+        a2 = self.alpha / 2.0
+        if self.delay_mode == "distance":
+            H = np.array([[1.0, self._distance_feature(d)]])
+        else:
+            H = np.array([[1.0, self.bits_max * x_of_snr(max(snr_low, self._snr_floor()))]])
+        if self.delay_samples == 0 and self.radio is not None:
+            # nothing measured yet: the spec's own slowest decodable delay (the prior)
+            r = self.radio
+            snr = max(snr_low, r.snr_min_db)
+            return self.tau_c_s + self.bits_max * x_of_snr(snr) / (r.efficiency * r.bandwidth_hz) + r.jitter_s
+        pred = float((H @ self.kd.x)[0, 0])
+        sd = math.sqrt(max(float((H @ self.kd.P @ H.T)[0, 0]), 0.0))
+        if self.delay_mode == "snr" and min(self.pair_n, self.pair_size) >= 20:
+            return max(float(self.kd.x[0, 0]) + self._joint_tail(snr_line) + self.z * sd, 0.0)
+        jq = self.jit.upper(a2)
+        if jq is None or len(self.jit) < 20:
+            jq = self.jitter_prior_s if jq is None else max(jq, self.jitter_prior_s if
+                                                            math.isfinite(self.jitter_prior_s) else jq)
+        return max(pred + self.z * sd + max(jq, 0.0), 0.0)
+
+    def _delta_max(self, p_out: float) -> float:
+        key = (self.beta_a, self.beta_b, round(p_out, 3))
+        hit = self._delta_cache.get(key)
+        if hit is not None:
+            return hit
+        a, b, p = self.beta_a, self.beta_b, min(key[2], 1.0)
+        tail, n, cap = 1.0, 0, self.s.delta_max_cap
+        # P(L > n) = prod_{i<n} (1 - (1 - p) b / (a + b + i)): the Beta-predictive run tail
+        # (exact for p = 0), each step's stopping chance thinned by the outage probability
+        while tail > self.alpha and n < cap:
+            tail *= 1.0 - (1.0 - p) * b / (a + b + n)
+            n += 1
+        val = float(max(n, 1)) if tail <= self.alpha else math.inf
+        if len(self._delta_cache) > 4096:
+            self._delta_cache.clear()
+        self._delta_cache[key] = val
+        return val
+
+    # ---------------------------------------------------------------- reports
+    def coverage(self) -> dict[str, float | int | None]:
+        """Coverage of the bounds issued before each message (delays known only where measured)."""
+        return {"tau_checked": self.tau_checked,
+                "tau_coverage": self.tau_covered / self.tau_checked if self.tau_checked else None,
+                "loss_runs_checked": self.runs_checked,
+                "delta_coverage": self.runs_covered / self.runs_checked if self.runs_checked else None}
 
     def state(self) -> dict[str, float]:
         x, P = self.kf.x.ravel(), self.kf.P
+        k = self.kd.x.ravel()
         return {"c0_db": float(x[0]), "c1": float(x[1]), "sd_c0_db": math.sqrt(P[0, 0]),
-                "sd_c1": math.sqrt(P[1, 1]), "samples": self.samples, "rejected": self.rejected}
+                "sd_c1": math.sqrt(P[1, 1]), "tau0_s": float(k[0]), "k_s_per_bit": float(k[1]),
+                "samples": self.samples, "rejected": self.rejected}
+
+
+def _rician_db_var(k: float) -> float:
+    dist = stats.ncx2(df=2, nc=2 * k, scale=1.0 / (2 * (k + 1))) if k > 0 else stats.expon()
+    xs = dist.ppf(np.linspace(0.0005, 0.9995, 2000))
+    return float(np.var(10 * np.log10(np.maximum(xs, 1e-300))))
+
+
+def _rician_db_q(k: float, p: float) -> float:
+    dist = stats.ncx2(df=2, nc=2 * k, scale=1.0 / (2 * (k + 1))) if k > 0 else stats.expon()
+    return 10 * math.log10(max(float(dist.ppf(p)), 1e-300))

@@ -7,6 +7,7 @@ and writes only the `World`; nothing here decides which edge fires.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -111,8 +112,9 @@ class World:
         """The delay bound in force: the estimator's current one, or the spec's constant."""
         return float(self.vars["tau_max"])
 
-    def delta_max(self) -> int:
-        return int(self.vars.get("delta_max", self.spec.network.delta_max))
+    def delta_max(self) -> float:
+        """Consecutive losses bound in force (an integer, or inf while an outage is predicted)."""
+        return float(self.vars.get("delta_max", self.spec.network.delta_max))
 
 
 def _new_set(spec: Spec, centre: np.ndarray, t_s: float, velocity: np.ndarray) -> PredictionSet:
@@ -160,7 +162,7 @@ def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..
     if net.estimator is not None:
         world.estimator = NetworkEstimator(net.radio, net.tau_c_s, max(net.bits.values()),
                                            spec.leader_v_max_mps + spec.follower_v_max_mps,
-                                           net.estimator)
+                                           net.estimator, bits_request=net.bits["request"])
         d0 = float(np.linalg.norm(np.subtract(spec.follower_start_m, spec.leader_start_m)))
         world.estimator.distance_m = max(d0, 1.0)
         refresh_bounds(world, 0.0)
@@ -174,12 +176,18 @@ def refresh_bounds(w: World, t: float) -> None:
         return
     b = est.bounds()
     tau = b.tau_max_s
+    if not math.isfinite(tau):
+        # No finite bound: the estimator expects no message to be decoded (an outage at the
+        # look-ahead distance). Data cannot be relied upon: none is expected, so the missing
+        # data at t_k start the e2 escape (section 4). Any message that is still decoded is
+        # no slower than the radio's slowest decodable packet, which keeps timers finite.
+        tau = w.spec.network.worst_delay_s()
     w.vars["tau_max"] = tau
     w.vars["delta_max"] = float(b.delta_max)
     w.vars["lead"] = 2 * tau + w.spec.min_event_spacing_s
     w.vars["dt_replan"] = max(2 * tau, w.spec.planner.min_replan_interval_s)
     w.log(t, "estimate", tau_max_s=tau, delta_max=b.delta_max, snr_low_db=b.snr_low_db,
-          **est.state())
+          tau_max_estimated_s=b.tau_max_s, reason=b.reason, **est.state())
 
 
 # --------------------------------------------------------------------------- messages
@@ -304,7 +312,12 @@ def a_take_data(w: World, t: float) -> None:
         w.vars["t_sample"] = stamp
     f.last_changed = changed
     if w.estimator is not None:
-        w.estimator.delivered(t, msg.distance_m, p.get("snr_db"))
+        # the delay is measured where the clocks allow it: one way with a shared clock, the
+        # round trip of the request a reply answers otherwise
+        one_way = t - msg.sent_s if w.spec.network.clock == "synchronised" else None
+        asked = w.asked_s.get(p.get("reply_to"))
+        w.estimator.delivered(t, msg.distance_m, p.get("snr_db"), delay_s=one_way,
+                              rtt_s=None if asked is None else t - asked)
         refresh_bounds(w, t)
     w.vars["has_plan"] = 1.0
     if p.get("reply_to") == w.last_request_seq:

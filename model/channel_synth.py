@@ -1,0 +1,262 @@
+"""Synthetic radio channels with known truth, for scoring the network estimator.
+
+A channel is drawn at random (`draw_truth`): a distance profile, log-distance path
+loss, one of several fading/shadowing kinds, Gilbert-Elliott bursts, a decoding
+threshold (SNR-dependent losses and long outages where the distance grows), a
+capacity-based delay tau = tau_0 + bits / (eta B log2(1 + SNR)) + jitter (jitter of
+several kinds). `generate` gives, per message, both the measurement columns an
+estimator may see (t, distance_m, delivered, snr_db, delay_s, rtt_s) and the truth it
+must not see (the mean SNR, the GE state). Seeded and reproducible; ENU metres, s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+__all__ = ["ChannelTruth", "Measurements", "draw_truth", "generate", "loss_runs", "FADING_KINDS",
+           "JITTER_KINDS", "DISTANCE_KINDS"]
+
+FADING_KINDS = ("rician", "rayleigh", "lognormal", "rician+shadowing")
+JITTER_KINDS = ("none", "uniform", "exponential", "gamma")
+DISTANCE_KINDS = ("static", "random_walk", "out_and_back", "sweep_out")
+
+
+@dataclass(frozen=True)
+class ChannelTruth:
+    c0_db: float  # mean SNR at 1 m
+    path_loss_exponent: float
+    fading: str
+    rician_k: float
+    shadow_sd_db: float
+    shadow_corr_s: float
+    snr_min_db: float  # not decoded below
+    p_good_to_bad: float
+    p_bad_to_good: float
+    tau0_s: float  # per-transmission fixed cost (channel estimate, processing)
+    rate_hz: float  # eta * B: the rate is rate_hz * log2(1 + SNR)
+    bits_data: int
+    bits_request: int
+    jitter: str
+    jitter_scale_s: float
+    distance: str
+    d_near_m: float
+    d_far_m: float
+    period_s: float
+    dt_s: float
+
+    @property
+    def distance_varying(self) -> bool:
+        return self.distance != "static"
+
+    def describe(self) -> str:
+        return (f"{self.fading}(K={self.rician_k:.1f},sh={self.shadow_sd_db:.1f}dB) "
+                f"n={self.path_loss_exponent:.2f} ge={self.p_good_to_bad:.3f}/{self.p_bad_to_good:.2f} "
+                f"jit={self.jitter}:{self.jitter_scale_s * 1e3:.1f}ms "
+                f"d={self.distance}[{self.d_near_m:.0f},{self.d_far_m:.0f}]")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class Measurements:
+    t_s: np.ndarray
+    distance_m: np.ndarray
+    delivered: np.ndarray  # bool
+    snr_db: np.ndarray  # faded SNR of the data message; nan where lost
+    delay_s: np.ndarray  # one-way delay of the data message (the truth to bound); nan where lost
+    rtt_s: np.ndarray  # request + data round trip; nan where the data were lost
+    mean_snr_db: np.ndarray  # truth, not for the estimator
+    bad_state: np.ndarray  # truth: Gilbert-Elliott bad state
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+
+def draw_truth(rng: np.random.Generator, *, distance: str | None = None,
+               fading: str | None = None) -> ChannelTruth:
+    """A random channel; its far distance is chosen so that outages occur on some channels."""
+    fading = fading or str(rng.choice(FADING_KINDS))
+    distance = distance or str(rng.choice(DISTANCE_KINDS))
+    n_exp = float(rng.uniform(2.0, 3.5))
+    c0 = float(rng.uniform(45.0, 65.0))
+    snr_min = float(rng.uniform(0.0, 6.0))
+    d_near = float(rng.uniform(1.0, 4.0))
+    # where the mean SNR reaches the threshold plus a margin in [-4, 15] dB
+    margin = float(rng.uniform(-4.0, 15.0))
+    d_far = min(10 ** ((c0 - snr_min - margin) / (10 * n_exp)), 200.0)
+    d_far = max(d_far, d_near + 3.0)
+    k = {"rician": float(rng.uniform(2.0, 12.0)), "rayleigh": 0.0, "lognormal": 0.0,
+         "rician+shadowing": float(rng.uniform(3.0, 10.0))}[fading]
+    shadow = {"lognormal": float(rng.uniform(2.0, 6.0)), "rician+shadowing": float(rng.uniform(1.0, 4.0))}
+    jitter = str(rng.choice(JITTER_KINDS))
+    return ChannelTruth(
+        c0_db=c0, path_loss_exponent=n_exp, fading=fading, rician_k=k,
+        shadow_sd_db=shadow.get(fading, 0.0), shadow_corr_s=float(rng.uniform(0.5, 5.0)),
+        snr_min_db=snr_min, p_good_to_bad=float(rng.uniform(0.0, 0.05)),
+        p_bad_to_good=float(rng.uniform(0.3, 0.9)), tau0_s=float(rng.uniform(0.005, 0.1)),
+        rate_hz=float(rng.uniform(5e3, 60e3)), bits_data=int(rng.choice([800, 1600, 2400])),
+        bits_request=64, jitter=jitter,
+        jitter_scale_s=0.0 if jitter == "none" else float(rng.uniform(0.001, 0.02)),
+        distance=distance, d_near_m=d_near, d_far_m=d_far, period_s=float(rng.uniform(60.0, 240.0)),
+        dt_s=float(rng.choice([0.05, 0.1, 0.2])))
+
+
+def _distance(truth: ChannelTruth, t: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    lo, hi = truth.d_near_m, truth.d_far_m
+    if truth.distance == "static":
+        return np.full_like(t, 0.5 * (lo + hi) if hi < 4 * lo else 2.0 * lo)
+    if truth.distance == "out_and_back":
+        return lo + (hi - lo) * 0.5 * (1 - np.cos(2 * math.pi * t / truth.period_s))
+    if truth.distance == "sweep_out":
+        return lo + (hi - lo) * np.minimum(t / max(t[-1], 1e-9), 1.0)
+    # a reflected random walk at <= 2 m/s
+    step = rng.normal(0.0, 1.0, len(t)) * min(2.0, (hi - lo) / 20) * math.sqrt(truth.dt_s)
+    d = np.empty_like(t)
+    x = lo
+    for i, s in enumerate(step):
+        x += s
+        x = 2 * lo - x if x < lo else (2 * hi - x if x > hi else x)
+        d[i] = x
+    return d
+
+
+def _fading_db(truth: ChannelTruth, n: int, rng: np.random.Generator) -> np.ndarray:
+    out = np.zeros(n)
+    if truth.fading in ("rician", "rayleigh", "rician+shadowing"):
+        k = truth.rician_k
+        los, sc = math.sqrt(k / (k + 1)), math.sqrt(1 / (2 * (k + 1)))
+        h = (los + sc * rng.standard_normal(n)) + 1j * sc * rng.standard_normal(n)
+        out += 10 * np.log10(np.maximum(np.abs(h) ** 2, 1e-12))
+    if truth.shadow_sd_db > 0:
+        # AR(1) shadowing with the correlation time shadow_corr_s
+        a = math.exp(-truth.dt_s / truth.shadow_corr_s)
+        e = rng.standard_normal(n) * truth.shadow_sd_db * math.sqrt(1 - a * a)
+        s = np.empty(n)
+        x = rng.standard_normal() * truth.shadow_sd_db
+        for i in range(n):
+            x = a * x + e[i]
+            s[i] = x
+        out += s
+    return out
+
+
+def _jitter(truth: ChannelTruth, n: int, rng: np.random.Generator) -> np.ndarray:
+    s = truth.jitter_scale_s
+    if truth.jitter == "none" or s <= 0:
+        return np.zeros(n)
+    if truth.jitter == "uniform":
+        return rng.uniform(0.0, s, n)
+    if truth.jitter == "exponential":
+        return rng.exponential(s / 3, n)
+    return rng.gamma(2.0, s / 6, n)
+
+
+def _delay(truth: ChannelTruth, snr_db: np.ndarray, bits: int, jitter: np.ndarray) -> np.ndarray:
+    snr = 10 ** (np.maximum(snr_db, truth.snr_min_db) / 10)
+    return truth.tau0_s + bits / (truth.rate_hz * np.log2(1 + snr)) + jitter
+
+
+def generate(truth: ChannelTruth, n: int, seed: int) -> Measurements:
+    """n data messages, one per dt_s; each answers a request sent at the same time."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * truth.dt_s
+    d = _distance(truth, t, rng)
+    mean = truth.c0_db - 10 * truth.path_loss_exponent * np.log10(np.maximum(d, 1.0))
+    snr = mean + _fading_db(truth, n, rng)
+    bad = np.zeros(n, dtype=bool)
+    state = False
+    u = rng.random(n)
+    for i in range(n):
+        p = truth.p_bad_to_good if state else truth.p_good_to_bad
+        if u[i] < p:
+            state = not state
+        bad[i] = state
+    delivered = (~bad) & (snr >= truth.snr_min_db)
+    delay = _delay(truth, snr, truth.bits_data, _jitter(truth, n, rng))
+    # the request sees the same mean channel, its own small-scale fade and jitter
+    snr_req = mean + _fading_db(truth, n, rng)
+    req = _delay(truth, snr_req, truth.bits_request, _jitter(truth, n, rng))
+    req_ok = snr_req >= truth.snr_min_db
+    ok = delivered & req_ok
+    return Measurements(t, d, ok, np.where(ok, snr, np.nan), np.where(ok, delay, np.nan),
+                        np.where(ok, req + delay, np.nan), mean, bad)
+
+
+def loss_runs(delivered: np.ndarray) -> list[tuple[int, int]]:
+    """(index of the first loss, length) of every run of consecutive losses."""
+    runs, start = [], None
+    for i, ok in enumerate(delivered):
+        if not ok and start is None:
+            start = i
+        elif ok and start is not None:
+            runs.append((start, i - start))
+            start = None
+    if start is not None:
+        runs.append((start, len(delivered) - start))
+    return runs
+
+
+@dataclass(frozen=True)
+class Score:
+    n_delivered: int
+    tau_coverage: float
+    tau_tightness: float  # median tau_max / true delay over delivered messages
+    const_bound_s: float  # best constant bound in hindsight at the same coverage
+    const_tightness: float
+    tau_inf_share: float  # share of messages with no finite delay bound (predicted outage)
+    delta_coverage: float | None  # share of loss runs no longer than the delta_max issued before
+    delta_median: float  # median finite delta_max issued
+    true_run_quantile: float  # the truth's run-length quantile at the confidence
+    runs: int
+
+
+def true_run_quantile(truth: ChannelTruth, n: int, confidence: float, seed: int) -> float:
+    """The run-length quantile of this channel, from a 4x longer independent draw."""
+    m = generate(truth, 4 * n, seed + 7919)
+    lens = sorted(r for _, r in loss_runs(m.delivered))
+    if not lens:
+        return 0.0
+    return float(lens[min(len(lens) - 1, math.ceil(confidence * len(lens)) - 1)])
+
+
+def score(truth: ChannelTruth, m: Measurements, estimator, *, use: str = "delay",
+          confidence: float = 0.999, seed: int = 0) -> Score:
+    """Run `estimator` (a NetworkEstimator) over m, each bound issued before its message.
+
+    use: "delay" (one-way delays and SNR), "rtt" (round trips and SNR) or "nosnr" (one-way
+    delays only). The estimator never sees the truth columns."""
+    n = len(m)
+    tau = np.full(n, np.nan)
+    delta = np.full(n, np.nan)
+    prev_d, prev_t = float(m.distance_m[0]), float(m.t_s[0])
+    for i in range(n):
+        t, d = float(m.t_s[i]), float(m.distance_m[i])
+        b = estimator.bounds(prev_d, lookahead_s=max(t - prev_t, 0.0))
+        tau[i], delta[i] = b.tau_max_s, b.delta_max
+        if m.delivered[i]:
+            snr = None if use == "nosnr" else float(m.snr_db[i])
+            if use == "rtt":
+                estimator.delivered(t, d, snr, rtt_s=float(m.rtt_s[i]))
+            else:
+                estimator.delivered(t, d, snr, delay_s=float(m.delay_s[i]))
+        else:
+            estimator.lost(t, d)
+        prev_d, prev_t = d, t
+    ok = m.delivered
+    true = m.delay_s[ok]
+    cov = float(np.mean(true <= tau[ok])) if ok.any() else 1.0
+    ratio = tau[ok] / true
+    srt = np.sort(true)
+    const = float(srt[min(len(srt) - 1, max(math.ceil(cov * len(srt)) - 1, 0))]) if len(srt) else math.nan
+    runs = loss_runs(ok)
+    done = [(s, r) for s, r in runs if s + r < n]
+    dcov = float(np.mean([r <= delta[s] for s, r in done])) if done else None
+    fin = delta[np.isfinite(delta)]
+    return Score(int(ok.sum()), cov, float(np.median(ratio)) if len(ratio) else math.nan, const,
+                 float(np.median(const / true)) if len(true) else math.nan,
+                 float(np.mean(~np.isfinite(tau))), dcov, float(np.median(fin)) if len(fin) else math.inf,
+                 true_run_quantile(truth, n, confidence, seed), len(done))
