@@ -212,32 +212,45 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_estimate(args: argparse.Namespace) -> int:
-    from ebca.model.estimate_offline import estimate_csv
+    from ebca.model.estimate_offline import estimate_file
     from ebca.model.outputs import atomic_write
-    from ebca.model.radio import RadioSpec
+    from ebca.model.spec import SpecError
 
-    radio, tau_c, bits, vrel = RadioSpec(), 0.09, {"request": 64, "data": 2400, "ack": 64,
-                                                  "nack": 64}, 2.0
+    # Without --spec nothing about the radio is assumed: the estimator learns it all.
+    radio, tau_c, bits, vrel = None, 0.0, {"request": 64, "data": 2400, "ack": 64, "nack": 64}, None
     confidence = args.confidence
     if args.spec:
         spec = _load(args.spec, None)
         net = spec.network
-        radio = net.radio or radio
+        radio = net.radio
         tau_c, bits = net.tau_c_s, dict(net.bits)
         vrel = spec.leader_v_max_mps + spec.follower_v_max_mps
         if confidence is None and net.estimator is not None:
             confidence = net.estimator.confidence
     confidence = 0.999 if confidence is None else confidence
     if not 0.5 < confidence < 1.0:
-        from ebca.model.spec import SpecError
-
         raise SpecError("--confidence", "confidence", "a number in (0.5, 1)", confidence)
-    text, counts = estimate_csv(Path(args.csv), radio, tau_c, bits, vrel, confidence)
+    res = estimate_file(Path(args.csv), radio, tau_c, bits, vrel, confidence)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write(out, text)
-    print(f"{counts['rows']} rows, {counts['used']} used, {counts['rejected']} rejected; "
-          f"confidence {confidence}; wrote {out}")
+    atomic_write(out, res.text)
+    c = res.counts
+    print(f"{c['rows']} rows ({c['delivered']} delivered, {c['lost']} lost), {c['used']} used, "
+          f"{c['rejected']} rejected; confidence {confidence}; delay model: {c['delay_model']}; wrote {out}")
+    for reason, n in {**c["rejected_by"], **c["notes"]}.items():
+        print(f"  {n} {reason}")
+    if c["tau_coverage"] is not None:
+        print(f"  coverage of tau_max over measured one-way delays: {c['tau_coverage']:.4f}")
+    if c["delta_coverage"] is not None:
+        print(f"  coverage of delta_max over loss runs: {c['delta_coverage']:.4f}")
+    if c["tau_inf_rows"]:
+        print(f"  {c['tau_inf_rows']} rows with no finite tau_max (an outage predicted at the look-ahead "
+              "distance: data cannot be relied upon)")
+    if args.plot:
+        from ebca.model.estimate_plot import estimate_plot
+
+        estimate_plot(res, Path(args.plot))
+        print(f"  plot: {args.plot}")
     return 0
 
 
@@ -275,8 +288,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a method parameter (e.g. request_lead_tau=0): a mutation")
     p.set_defaults(func=cmd_check)
     p = sub.add_parser("estimate", help="run the network estimator on recorded measurements")
-    p.add_argument("csv", help="columns t, distance_m, rtt_s, delivered[, snr_db]")
-    p.add_argument("--out", required=True, help="output CSV: t, tau_max_s, delta_max, filter state")
+    p.add_argument("csv", help="CSV (columns t, distance_m, rtt_s, delivered[, snr_db, delay_s]) "
+                   "or a MAVLink .tlog")
+    p.add_argument("--out", required=True, help="output CSV: per row the bounds in force before it")
+    p.add_argument("--plot", metavar="FILE.png", help="draw tau_max(t) over the delays, delta_max(t) "
+                   "over the loss runs")
     p.add_argument("--confidence", type=float, default=None, help="default: the spec's, or 0.999")
     p.add_argument("--spec", help="spec whose [network.radio] describes the channel")
     p.set_defaults(func=cmd_estimate)

@@ -1,11 +1,19 @@
-"""Offline estimation: run the network estimator on recorded measurements (CSV in, CSV out).
+"""Offline estimation: run the network estimator on recorded measurements.
 
-Input columns: t (s), distance_m, rtt_s (empty when the packet was lost), delivered
-(0/1), optional snr_db. Where snr_db is missing but a round-trip time is there, the SNR
-is inferred from it: rtt = 2 tau_c + (bits_request + bits_data) / R and
-R = eta B log2(1 + SNR), both directions assumed to see the same channel.
-Rows with impossible values (NaN, negative times or distances, absurd SNR) are kept
-in the output with the bounds unchanged and counted as rejected, never used.
+Sources:
+* CSV with columns t (s), distance_m, rtt_s (empty when lost), delivered (0/1), and the
+  optional snr_db (dB) and delay_s (one-way, where the clocks are shared).
+* MAVLink telemetry log (.tlog: 8-byte big-endian microsecond stamp + one packet): losses
+  from the header's sequence gaps of the vehicle's stream, round trips from TIMESYNC
+  request/response pairs, the SNR from RADIO_STATUS (SiK-style units: (rssi - noise) / 1.9
+  dB; the worse of the local and remote ends), the distance between the ground station
+  (HOME_POSITION, else the first fix) and the vehicle from GLOBAL_POSITION_INT.
+
+Each output row is the bound in force *before* that row's message (issued after the
+previous row, at the previous distance plus the look-ahead to this row's time). Rows
+with impossible values are kept in the output, never used, and counted by reason; rows
+out of time order are sorted (counted); exact duplicates are rejected (counted). Bad
+files raise SpecError (exit 2), never a traceback.
 """
 
 from __future__ import annotations
@@ -13,15 +21,40 @@ from __future__ import annotations
 import csv
 import io
 import math
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from .estimator import EstimatorSettings, NetworkEstimator
 from .radio import RadioSpec
 from .spec import SpecError
 
-__all__ = ["estimate_csv", "REQUIRED_COLUMNS"]
+__all__ = ["estimate_csv", "estimate_file", "read_measurements", "read_tlog", "REQUIRED_COLUMNS", "Row",
+           "EstimateResult"]
 
+NO_POSITION = "no position to give the distance"
 REQUIRED_COLUMNS = ("t", "distance_m", "rtt_s", "delivered")
+OUT_COLUMNS = ["t", "distance_m", "delivered", "delay_s", "rtt_s", "snr_db", "tau_max_s", "delta_max",
+               "snr_low_db", "used", "rejected_reason", "bound_note"]
+
+
+@dataclass
+class Row:
+    t: float
+    distance_m: float | None
+    delivered: bool
+    rtt_s: float | None = None
+    snr_db: float | None = None
+    delay_s: float | None = None
+    reject: str = ""  # a reason: the row is kept in the output, never used
+
+
+@dataclass
+class EstimateResult:
+    text: str
+    counts: dict[str, object] = field(default_factory=dict)
+    rows: list[Row] = field(default_factory=list)
+    tau_max_s: list[float] = field(default_factory=list)
+    delta_max: list[float] = field(default_factory=list)
 
 
 def _num(text: str | None) -> float | None:
@@ -33,58 +66,227 @@ def _num(text: str | None) -> float | None:
         return math.nan
 
 
-def snr_from_rtt_db(rtt_s: float, radio: RadioSpec, tau_c_s: float, bits: int) -> float | None:
-    air = rtt_s - 2 * tau_c_s
-    if not math.isfinite(air) or air <= 0:
-        return None
-    rate = bits / air
-    snr = 2.0 ** (rate / (radio.efficiency * radio.bandwidth_hz)) - 1.0
-    return 10 * math.log10(snr) if snr > 0 else None
+def _delay_ok(v: float | None) -> bool:
+    return v is None or (math.isfinite(v) and 0 <= v <= 3600)
 
 
-def estimate_csv(src: Path, radio: RadioSpec, tau_c_s: float, bits: dict[str, int],
-                 v_rel_max_mps: float, confidence: float) -> tuple[str, dict[str, int]]:
-    """The output CSV text and counts (rows, used, rejected)."""
+def _read_text(src: Path) -> bytes:
     try:
-        text = Path(src).read_text(encoding="utf-8")
+        return Path(src).read_bytes()
     except FileNotFoundError:
-        raise SpecError(str(src), "(file)", "an existing CSV file", "no such file") from None
+        raise SpecError(str(src), "(file)", "an existing CSV or .tlog file", "no such file") from None
+    except IsADirectoryError:
+        raise SpecError(str(src), "(file)", "a CSV or .tlog file", "a directory") from None
+
+
+def read_csv_rows(src: Path, raw: bytes) -> tuple[list[Row], dict[str, int]]:
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise SpecError(str(src), f"(byte {exc.start})", "UTF-8 CSV text or a MAVLink .tlog",
+                        "binary or non-UTF-8 data") from None
+    if "\x00" in text:
+        raise SpecError(str(src), "(content)", "UTF-8 CSV text or a MAVLink .tlog", "binary data (NUL bytes)")
     reader = csv.DictReader(io.StringIO(text))
-    missing = [c for c in REQUIRED_COLUMNS if c not in (reader.fieldnames or [])]
+    names = [n.strip() for n in (reader.fieldnames or [])]
+    if not names:
+        raise SpecError(str(src), "(header)", f"a header with columns {', '.join(REQUIRED_COLUMNS)}",
+                        "an empty file")
+    reader.fieldnames = names
+    missing = [c for c in REQUIRED_COLUMNS if c not in names]
     if missing:
         raise SpecError(str(src), f"column {missing[0]}", f"columns {', '.join(REQUIRED_COLUMNS)}"
-                        " (snr_db optional)", reader.fieldnames)
-    est = NetworkEstimator(radio, tau_c_s, max(bits.values()), v_rel_max_mps,
-                           EstimatorSettings(confidence=confidence))
+                        " (snr_db, delay_s optional)", names)
+    rows: list[Row] = []
+    notes: dict[str, int] = {}
+    seen: set[tuple] = set()
+    for raw_row in reader:
+        key = tuple(raw_row.get(c) for c in names)
+        t, d = _num(raw_row.get("t")), _num(raw_row.get("distance_m"))
+        deliv = _num(raw_row.get("delivered"))
+        r = Row(t if t is not None else math.nan, d, deliv == 1.0, _num(raw_row.get("rtt_s")),
+                _num(raw_row.get("snr_db")), _num(raw_row.get("delay_s")))
+        if key in seen:
+            r.reject = "duplicate row"
+        elif t is None or not math.isfinite(t) or t < 0:
+            r.reject = "t missing, not a number or negative"
+        elif deliv not in (0.0, 1.0):
+            r.reject = "delivered not 0 or 1"
+        elif d is None or not math.isfinite(d) or not 0 <= d <= 1e7:
+            r.reject = "distance_m missing or impossible"
+        elif r.delivered and not _delay_ok(r.rtt_s):
+            r.reject = "rtt_s impossible"
+        elif r.delivered and not _delay_ok(r.delay_s):
+            r.reject = "delay_s impossible"
+        elif r.delivered and r.snr_db is not None and (not math.isfinite(r.snr_db) or abs(r.snr_db) > 200):
+            r.reject = "snr_db impossible"
+        elif r.delivered and r.rtt_s is None and r.delay_s is None and r.snr_db is None:
+            r.reject = "delivered without rtt_s, delay_s or snr_db"
+        seen.add(key)
+        rows.append(r)
+    if not rows:
+        raise SpecError(str(src), "(rows)", "at least one data row", "a header only")
+    order = sorted(range(len(rows)), key=lambda i: (rows[i].t if math.isfinite(rows[i].t) else math.inf, i))
+    moved = sum(1 for k, i in enumerate(order) if k != i)
+    if moved:
+        notes["rows out of time order (sorted)"] = moved
+    return [rows[i] for i in order], notes
+
+
+# ------------------------------------------------------------------------ MAVLink .tlog
+
+def _flat_distance_m(a: tuple[float, float, float], b: tuple[float, float, float]) -> float:
+    lat0 = math.radians(0.5 * (a[0] + b[0]))
+    dn = math.radians(b[0] - a[0]) * 6371000.0
+    de = math.radians(b[1] - a[1]) * 6371000.0 * math.cos(lat0)
+    return math.sqrt(dn * dn + de * de + (b[2] - a[2]) ** 2)
+
+
+def read_tlog(src: Path) -> tuple[list[Row], dict[str, int]]:
+    """Rows from a telemetry log: one per vehicle packet (delivered) or per sequence gap
+    entry (lost), with a round trip where a TIMESYNC response arrived."""
+    try:
+        from pymavlink import mavutil
+    except ImportError:  # pragma: no cover - pymavlink is a dependency
+        raise SpecError(str(src), "(file)", "pymavlink installed to read .tlog", "missing") from None
+    try:
+        conn = mavutil.mavlink_connection(str(src), notimestamps=False, robust_parsing=True)
+    except Exception as exc:  # noqa: BLE001 - any failure to open is a bad input file
+        raise SpecError(str(src), "(file)", "a MAVLink .tlog", str(exc)) from None
+    rows: list[Row] = []
+    notes: dict[str, int] = {}
+    home = pos = None
+    snr = None
+    last_seq: dict[tuple[int, int], int] = {}
+    pending: dict[int, float] = {}  # TIMESYNC ts1 -> log time of the request
+    vehicle = None
+    t0 = None
+    while True:
+        try:
+            msg = conn.recv_match(blocking=False)
+        except Exception:  # noqa: BLE001 - a corrupt packet: counted, reading goes on
+            notes["corrupt packets"] = notes.get("corrupt packets", 0) + 1
+            continue
+        if msg is None:
+            break
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            notes["corrupt packets"] = notes.get("corrupt packets", 0) + 1
+            continue
+        t_abs = getattr(msg, "_timestamp", None)
+        if t_abs is None:
+            continue
+        t0 = t_abs if t0 is None else t0
+        t = t_abs - t0
+        src_id = (msg.get_srcSystem(), msg.get_srcComponent())
+        if kind == "HOME_POSITION":
+            home = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1e3)
+        elif kind == "GLOBAL_POSITION_INT" and msg.get_srcSystem() != 255:
+            pos = (msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1e3)
+            home = home or pos
+        elif kind == "RADIO_STATUS":
+            local = (msg.rssi - msg.noise) / 1.9
+            remote = (msg.remrssi - msg.remnoise) / 1.9
+            snr = min(local, remote)
+        d = _flat_distance_m(home, pos) if home and pos else None
+        if kind == "TIMESYNC":
+            if msg.tc1 == 0:
+                pending[msg.ts1] = t
+            elif msg.ts1 in pending:
+                rows.append(Row(t, d, True, rtt_s=t - pending.pop(msg.ts1), snr_db=snr))
+                if d is None:
+                    rows[-1].reject = NO_POSITION
+                continue
+        if src_id[0] in (255, 0):
+            continue  # the ground station's own packets are not received over the link
+        vehicle = vehicle or src_id
+        if src_id != vehicle:
+            continue
+        seq = msg.get_seq()
+        if src_id in last_seq:
+            gap = (seq - last_seq[src_id] - 1) % 256
+            for _ in range(gap):
+                rows.append(Row(t, d, False, reject="" if d is not None else NO_POSITION))
+        last_seq[src_id] = seq
+        if kind == "RADIO_STATUS" or snr is not None:
+            rows.append(Row(t, d, True, snr_db=snr,
+                            reject="" if d is not None else NO_POSITION))
+    if not rows:
+        raise SpecError(str(src), "(packets)", "MAVLink packets of a vehicle (RADIO_STATUS, TIMESYNC, "
+                        "GLOBAL_POSITION_INT)", "none found")
+    return rows, notes
+
+
+def read_measurements(src: Path) -> tuple[list[Row], dict[str, int]]:
+    raw = _read_text(src)
+    if not raw.strip():
+        raise SpecError(str(src), "(file)", "a CSV with a header and rows, or a .tlog", "an empty file")
+    if Path(src).suffix.lower() == ".tlog":
+        return read_tlog(Path(src))
+    return read_csv_rows(Path(src), raw)
+
+
+def _fmt(v: float | None, digits: int = 6) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float) and math.isinf(v):
+        return "inf"
+    return f"{v:.{digits}f}"
+
+
+def estimate_file(src: Path, radio: RadioSpec | None, tau_c_s: float, bits: dict[str, int],
+                  v_rel_max_mps: float | None, confidence: float) -> EstimateResult:
+    """Run the estimator over a measurement file; the output CSV and counts by reason."""
+    rows, notes = read_measurements(src)
+    est = NetworkEstimator(radio, tau_c_s, bits["data"], v_rel_max_mps,
+                           EstimatorSettings(confidence=confidence), bits_request=bits["request"])
     out = io.StringIO()
     w = csv.writer(out, lineterminator="\n")
-    w.writerow(["t", "tau_max_s", "delta_max", "snr_low_db", "c0_db", "c1", "sd_c0_db", "sd_c1",
-                "used"])
-    rows = used = 0
-    last_t = -math.inf
-    for row in reader:
-        rows += 1
-        t, d = _num(row.get("t")), _num(row.get("distance_m"))
-        rtt, deliv = _num(row.get("rtt_s")), _num(row.get("delivered"))
-        snr = _num(row.get("snr_db"))
-        ok = (t is not None and math.isfinite(t) and t >= last_t and d is not None
-              and math.isfinite(d) and d >= 0 and deliv in (0.0, 1.0))
+    w.writerow(OUT_COLUMNS)
+    res = EstimateResult("", rows=rows)
+    rejected: dict[str, int] = {}
+    used = 0
+    prev_t: float | None = None
+    prev_d: float | None = None
+    for r in rows:
+        look = 0.0 if prev_t is None or r.reject else max(r.t - prev_t, 0.0)
+        b = est.bounds(prev_d if prev_d is not None else r.distance_m, lookahead_s=look)
         took = False
-        if ok:
-            last_t = t
-            if deliv == 0.0:
-                est.lost(t)
-                took = True
+        reason = r.reject
+        if not reason:
+            before = dict(est.rejected_by)
+            if r.delivered:
+                took = est.delivered(r.t, r.distance_m, r.snr_db, delay_s=r.delay_s, rtt_s=r.rtt_s)
+                if not took:
+                    reason = next((k for k, v in est.rejected_by.items() if v != before.get(k, 0)),
+                                  "rejected")
             else:
-                if (snr is None or not math.isfinite(snr)) and rtt is not None and rtt >= 0:
-                    snr = snr_from_rtt_db(rtt, radio, tau_c_s, bits["request"] + bits["data"])
-                took = est.delivered(t, d, snr)
-        else:
-            est.rejected += 1
+                est.lost(r.t, r.distance_m)
+                took = True
+            prev_t, prev_d = r.t, r.distance_m
+        if reason:
+            rejected[reason] = rejected.get(reason, 0) + 1
         used += int(took)
-        b = est.bounds(d if ok else None)
-        s = est.state()
-        w.writerow([row.get("t"), f"{b.tau_max_s:.6f}", b.delta_max, f"{b.snr_low_db:.3f}",
-                    f"{s['c0_db']:.4f}", f"{s['c1']:.5f}", f"{s['sd_c0_db']:.4f}",
-                    f"{s['sd_c1']:.5f}", int(took)])
-    return out.getvalue(), {"rows": rows, "used": used, "rejected": est.rejected}
+        res.tau_max_s.append(b.tau_max_s)
+        res.delta_max.append(b.delta_max)
+        w.writerow([_fmt(r.t), _fmt(r.distance_m, 3), int(r.delivered), _fmt(r.delay_s), _fmt(r.rtt_s),
+                    _fmt(r.snr_db, 2), _fmt(b.tau_max_s),
+                    "inf" if math.isinf(b.delta_max) else int(b.delta_max),
+                    _fmt(b.snr_low_db, 3), int(took), reason, b.reason])
+    cov = est.coverage()
+    res.text = out.getvalue()
+    res.counts = {"rows": len(rows), "used": used, "rejected": sum(rejected.values()),
+                  "rejected_by": rejected, "notes": notes,
+                  "delivered": sum(1 for r in rows if r.delivered and not r.reject),
+                  "lost": sum(1 for r in rows if not r.delivered and not r.reject),
+                  "tau_coverage": cov["tau_coverage"], "delta_coverage": cov["delta_coverage"],
+                  "tau_inf_rows": sum(1 for v in res.tau_max_s if math.isinf(v)),
+                  "delay_model": est.delay_mode or "prior only (no delays measured)"}
+    return res
+
+
+def estimate_csv(src: Path, radio: RadioSpec | None, tau_c_s: float, bits: dict[str, int],
+                 v_rel_max_mps: float | None, confidence: float) -> tuple[str, dict[str, object]]:
+    """The output CSV text and counts (rows, used, rejected, rejected_by, ...)."""
+    res = estimate_file(src, radio, tau_c_s, bits, v_rel_max_mps, confidence)
+    return res.text, res.counts
