@@ -61,6 +61,52 @@ def _set_excess_m(run: SimulationRun, ts: np.ndarray) -> float:
     return worst
 
 
+def _finite_or_none(v: float) -> float | None:
+    return v if math.isfinite(v) else None
+
+
+def _estimator_summary(run: SimulationRun) -> dict[str, Any] | None:
+    """With the estimator on: the tau_max(t), delta_max(t) actually used and their coverage
+    in this run (deliveries no later than the tau_max in force when sent; loss runs no
+    longer than the delta_max in force when they began)."""
+    est = [e for e in run.events if e["kind"] == "estimate"]
+    if run.world.estimator is None or not est:
+        return None
+    taus = [e["tau_max_s"] for e in est]
+    deltas = [e["delta_max"] for e in est]
+    fin_d = [d for d in deltas if math.isfinite(d)]
+    lost = {e["seq"] for e in run.events if e["kind"] == "loss"}
+    delta_now, runs, covered = deltas[0], 0, 0
+    run_len: dict[str, int] = {}
+    bound_at: dict[str, float] = {}
+    for e in run.events:
+        if e["kind"] == "estimate":
+            delta_now = e["delta_max"]
+        elif e["kind"] == "send":
+            k = e["direction"]
+            if e["seq"] in lost:
+                if run_len.get(k, 0) == 0:
+                    bound_at[k] = delta_now
+                run_len[k] = run_len.get(k, 0) + 1
+            elif run_len.get(k, 0):
+                runs += 1
+                covered += int(run_len[k] <= bound_at[k])
+                run_len[k] = 0
+    delivered = sum(1 for ok, _ in run.world.fates if ok)
+    return {
+        "tau_max_s_start": taus[0], "tau_max_s_min": min(taus), "tau_max_s_max": max(taus),
+        "tau_max_s_final": taus[-1],
+        "tau_max_infinite_estimates": sum(1 for e in est
+                                          if not math.isfinite(e.get("tau_max_estimated_s", 0.0))),
+        "delta_max_start": _finite_or_none(deltas[0]), "delta_max_min": min(fin_d) if fin_d else None,
+        "delta_max_max": max(fin_d) if fin_d else None, "delta_max_final": _finite_or_none(deltas[-1]),
+        "delta_max_infinite_estimates": len(deltas) - len(fin_d),
+        "tau_coverage": (1.0 - run.world.late_deliveries / delivered) if delivered else None,
+        "loss_runs": runs, "delta_coverage": covered / runs if runs else None,
+        "estimates": len(est),
+    }
+
+
 def summarize(run: SimulationRun) -> Summary:
     spec = run.spec
     H = spec.horizon_s
@@ -136,6 +182,12 @@ def summarize(run: SimulationRun) -> Summary:
         "follower_accel_bound_mps2": spec.follower_a_max_mps2,
         "final_follower_mode": run.mode_history[-1][1],
     }
+    est = _estimator_summary(run)
+    if est is not None:
+        # the bounds actually used, not the spec's start values (which read as if broken)
+        data["tau_max_s"] = est["tau_max_s_final"]
+        data["delta_max"] = est["delta_max_final"]
+        data["estimator"] = est
     return Summary(data)
 
 
