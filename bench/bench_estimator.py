@@ -1,40 +1,92 @@
-"""Benchmark: network-estimator update and bound time per event. Prints figures only."""
+"""Benchmark: the network estimator scored against synthetic channels with known truth.
+
+Per channel (drawn at random by model/channel_synth.py; the estimator sees only the
+measurement columns, no radio spec): coverage of tau_max (each bound issued before its
+message), tightness = median tau_max / true delay beside the best constant bound in
+hindsight at the same coverage, the share of messages with tau_max = inf (outage
+predicted), coverage of delta_max over the loss runs, median delta_max beside the truth's
+run-length quantile; then the cost per update and per bound query. Prints figures only.
+
+    python bench/bench_estimator.py [CHANNELS] [MESSAGES] [delay|rtt|nosnr]
+"""
 
 from __future__ import annotations
 
+import sys
 import time
 
 import numpy as np
-from ebca.model.channel import Message
+from ebca.model.channel_synth import draw_truth, generate, score
 from ebca.model.estimator import EstimatorSettings, NetworkEstimator
-from ebca.model.radio import RadioChannel, RadioSpec
+
+CONFIDENCE = 0.999
+
+
+def _estimator(truth) -> NetworkEstimator:
+    return NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=CONFIDENCE),
+                            bits_request=truth.bits_request)
+
+
+def table(channels: int, n: int, use: str) -> None:
+    print(f"confidence {CONFIDENCE}, {n} messages per channel, measurements: {use}")
+    print(f"{'#':>2} {'channel':64} {'tau cov':>7} {'tight':>5} {'const':>5} {'inf':>5} "
+          f"{'d cov':>6} {'d med':>5} {'true q':>6} {'runs':>5}")
+    rows = []
+    for seed in range(channels):
+        truth = draw_truth(np.random.default_rng(seed))
+        m = generate(truth, n, seed)
+        s = score(truth, m, _estimator(truth), use=use, confidence=CONFIDENCE, seed=seed)
+        rows.append((truth, s))
+        dcov = "-" if s.delta_coverage is None else f"{s.delta_coverage:.4f}"
+        print(f"{seed:2d} {truth.describe()[:64]:64} {s.tau_coverage:7.4f} {s.tau_tightness:5.2f} "
+              f"{s.const_tightness:5.2f} {s.tau_inf_share:5.2f} {dcov:>6} {s.delta_median:5.0f} "
+              f"{s.true_run_quantile:6.0f} {s.runs:5d}")
+    varying = [s for t, s in rows if t.distance_varying]
+    print(f"min tau coverage {min(s.tau_coverage for _, s in rows):.4f}; "
+          f"distance-varying channels: tightness <= 1.6 in {sum(s.tau_tightness <= 1.6 for s in varying)}"
+          f"/{len(varying)}, better than the constant in "
+          f"{sum(s.tau_tightness < s.const_tightness for s in varying)}/{len(varying)}; "
+          f"delta coverage >= 0.99 in {sum((s.delta_coverage or 1.0) >= 0.99 for _, s in rows)}/{len(rows)}; "
+          f"|median delta - true q| <= 2 in "
+          f"{sum(abs(s.delta_median - s.true_run_quantile) <= 2 for _, s in rows)}/{len(rows)}")
+
+
+def cost(n: int = 5000) -> None:
+    truth = draw_truth(np.random.default_rng(3), distance="out_and_back")
+    m = generate(truth, n, 3)
+    est = _estimator(truth)
+    t_upd = t_b = 0.0
+    c0 = time.process_time()
+    for i in range(n):
+        t0 = time.perf_counter()
+        est.bounds(float(m.distance_m[i]), lookahead_s=truth.dt_s)
+        t1 = time.perf_counter()
+        if m.delivered[i]:
+            est.delivered(float(m.t_s[i]), float(m.distance_m[i]), float(m.snr_db[i]),
+                          delay_s=float(m.delay_s[i]))
+        else:
+            est.lost(float(m.t_s[i]), float(m.distance_m[i]))
+        t2 = time.perf_counter()
+        t_b += t1 - t0
+        t_upd += t2 - t1
+    cpu = (time.process_time() - c0) / n
+    # a second query at another distance after the same update (the cached tail is reused)
+    t0 = time.perf_counter()
+    for i in range(n):
+        est.bounds(float(m.distance_m[i]) + 1.0)
+    t_q = (time.perf_counter() - t0) / n
+    print(f"estimator update: {t_upd / n * 1e3:.4f} ms per measurement; bound query after an update: "
+          f"{t_b / n * 1e3:.4f} ms; repeated query (no new data): {t_q * 1e3:.4f} ms "
+          f"({n} messages; wall clock)\n"
+          f"CPU time per message (update + query): {cpu * 1e3:.4f} ms")
 
 
 def main() -> None:
-    radio = RadioSpec(seed=1)
-    ch = RadioChannel(radio, 0.09, {"request": 64, "data": 2400, "ack": 64, "nack": 64})
-    est = NetworkEstimator(radio, 0.09, 2400, 2.0, EstimatorSettings(confidence=0.999))
-    rng = np.random.default_rng(0)
-    samples = []
-    for i in range(5000):
-        d = float(rng.uniform(1, 20))
-        m = Message("data", "LF", i * 0.2, i, True)
-        m.distance_m = d
-        f = ch.fate(m)
-        samples.append((i * 0.2, d, m.payload["snr_db"] if f.delivered else None))
-    t0 = time.perf_counter()
-    for t, d, snr in samples:
-        if snr is None:
-            est.lost(t)
-        else:
-            est.delivered(t, d, snr)
-    t_upd = (time.perf_counter() - t0) / len(samples)
-    t0 = time.perf_counter()
-    for _, d, _ in samples:
-        est.bounds(d)
-    t_b = (time.perf_counter() - t0) / len(samples)
-    print(f"estimator update: {t_upd * 1e3:.4f} ms per measurement; bounds: {t_b * 1e3:.4f} ms "
-          f"per query ({len(samples)} samples)")
+    channels = int(sys.argv[1]) if len(sys.argv) > 1 else 12
+    n = int(sys.argv[2]) if len(sys.argv) > 2 else 5000
+    use = sys.argv[3] if len(sys.argv) > 3 else "delay"
+    table(channels, n, use)
+    cost()
 
 
 if __name__ == "__main__":

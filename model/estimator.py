@@ -58,6 +58,7 @@ DELAY_ABSURD_S = 3600.0
 DISTANCE_ABSURD_M = 1e7
 LOSS_BINS = 160  # 1 m .. 10^8 m in 0.05-decade bins
 OUTAGE_LOSS_RATE = 0.5  # a distance where at least this share is lost is an outage
+PAIR_REFRESH = 8  # the joint tail is recomputed at most every this many new messages
 GATE_RESET = 10  # this many pessimistic gated measurements in a row: a real change, accept
 
 
@@ -188,7 +189,7 @@ class NetworkEstimator:
         self.pair_j = np.zeros(self.pair_size)
         self.pair_n = 0
         self._last_fade: float | None = None
-        self._pair_cache: tuple[int, float, float] | None = None
+        self._pair_cache: tuple[int, dict[float, float], float] | None = None
         self.snr_min_seen = math.inf
         self.snr_measured = False
         self.delay_mode: str | None = None  # "snr", or "distance" (delay-only: no SNR measured)
@@ -342,7 +343,6 @@ class NetworkEstimator:
         i = self.pair_n % self.pair_size
         self.pair_f[i], self.pair_j[i] = self._last_fade, resid
         self.pair_n += 1
-        self._pair_cache = None
 
     def lost(self, t: float, distance_m: float | None = None) -> None:
         if distance_m is not None and self._see_distance(t, distance_m):
@@ -401,8 +401,8 @@ class NetworkEstimator:
 
     # ---------------------------------------------------------------- bounds
     def _line(self, d: float) -> tuple[float, float]:
-        H = self._H(d)
-        return float((H @ self.kf.x)[0, 0]), math.sqrt(max(float((H @ self.kf.P @ H.T)[0, 0]), 0.0))
+        """Mean SNR at d and its standard deviation (scalar arithmetic: this is the hot path)."""
+        return _lin2(self.kf.x, self.kf.P, 1.0, -10.0 * math.log10(max(d, 1.0)))
 
     def _snr_threshold(self) -> float | None:
         """The decoding threshold: the prior's, else the lowest SNR seen decoded."""
@@ -464,20 +464,26 @@ class NetworkEstimator:
     def _joint_tail(self, snr_line_db: float) -> float:
         """Upper conformal quantile of bits k x(SNR_line + f_i) + j_i over the paired past
         messages: the fading and the jitter of one message taken together (no union bound)."""
-        key = round(snr_line_db, 2)
-        if self._pair_cache is not None and self._pair_cache[0] == self.pair_n and self._pair_cache[1] == key:
-            return self._pair_cache[2]
+        # Cached on a 0.1 dB grid of the line, rounded down (a lower SNR: a larger bound), and
+        # refreshed every PAIR_REFRESH new messages or when the fit moved (only past data either way).
+        grid = math.floor(snr_line_db * 10.0) / 10.0
+        epoch = self.pair_n // PAIR_REFRESH if self.pair_n >= 20 * PAIR_REFRESH else -self.pair_n
+        if self._pair_cache is None or self._pair_cache[0] != epoch:
+            self._pair_cache = (epoch, {}, float(self.kd.x[1, 0]))
+        hit = self._pair_cache[1].get(grid)
+        if hit is not None:
+            return hit
         n = min(self.pair_n, self.pair_size)
-        snr = np.maximum(snr_line_db + self.pair_f[:n], self._snr_floor())
+        snr = np.maximum(grid + self.pair_f[:n], self._snr_floor())
         snr = np.minimum(snr, 60.0)
-        v = self.bits_max * float(self.kd.x[1, 0]) / np.log2(1.0 + 10.0 ** (snr / 10.0)) + self.pair_j[:n]
+        v = self.bits_max * self._pair_cache[2] / np.log2(1.0 + 10.0 ** (snr / 10.0)) + self.pair_j[:n]
         k = math.ceil((n + 1) * (1.0 - self.alpha))
         if k <= n:
             q = float(np.partition(v, k - 1)[k - 1])
         else:
             med, top = float(np.median(v)), float(v.max())
             q = med + (top - med) * math.log(0.5 / self.alpha) / math.log((n + 1) / 2.0)
-        self._pair_cache = (self.pair_n, key, q)
+        self._pair_cache[1][grid] = q
         return q
 
     def _tau_bound(self, snr_low: float, d: float, snr_line: float) -> float:
@@ -491,8 +497,7 @@ class NetworkEstimator:
             r = self.radio
             snr = max(snr_low, r.snr_min_db)
             return self.tau_c_s + self.bits_max * x_of_snr(snr) / (r.efficiency * r.bandwidth_hz) + r.jitter_s
-        pred = float((H @ self.kd.x)[0, 0])
-        sd = math.sqrt(max(float((H @ self.kd.P @ H.T)[0, 0]), 0.0))
+        pred, sd = _lin2(self.kd.x, self.kd.P, float(H[0, 0]), float(H[0, 1]))
         if self.delay_mode == "snr" and min(self.pair_n, self.pair_size) >= 20:
             return max(float(self.kd.x[0, 0]) + self._joint_tail(snr_line) + self.z * sd, 0.0)
         jq = self.jit.upper(a2)
@@ -502,7 +507,7 @@ class NetworkEstimator:
         return max(pred + self.z * sd + max(jq, 0.0), 0.0)
 
     def _delta_max(self, p_out: float) -> float:
-        key = (self.beta_a, self.beta_b, round(p_out, 3))
+        key = (self.beta_a, self.beta_b, math.ceil(p_out * 200.0) / 200.0)  # rounded up: conservative
         hit = self._delta_cache.get(key)
         if hit is not None:
             return hit
@@ -533,6 +538,13 @@ class NetworkEstimator:
         return {"c0_db": float(x[0]), "c1": float(x[1]), "sd_c0_db": math.sqrt(P[0, 0]),
                 "sd_c1": math.sqrt(P[1, 1]), "tau0_s": float(k[0]), "k_s_per_bit": float(k[1]),
                 "samples": self.samples, "rejected": self.rejected}
+
+
+def _lin2(x: np.ndarray, P: np.ndarray, h0: float, h1: float) -> tuple[float, float]:
+    """h x and sqrt(h P h^T) for a 2-state filter."""
+    mean = h0 * float(x[0, 0]) + h1 * float(x[1, 0])
+    var = h0 * h0 * float(P[0, 0]) + 2 * h0 * h1 * float(P[0, 1]) + h1 * h1 * float(P[1, 1])
+    return mean, math.sqrt(max(var, 0.0))
 
 
 def _rician_db_var(k: float) -> float:
