@@ -189,14 +189,9 @@ def read_tlog(src: Path) -> tuple[list[Row], dict[str, int]]:
             remote = (msg.remrssi - msg.remnoise) / 1.9
             snr = min(local, remote)
         d = _flat_distance_m(home, pos) if home and pos else None
-        if kind == "TIMESYNC":
-            if msg.tc1 == 0:
-                pending[msg.ts1] = t
-            elif msg.ts1 in pending:
-                rows.append(Row(t, d, True, rtt_s=t - pending.pop(msg.ts1), snr_db=snr))
-                if d is None:
-                    rows[-1].reject = NO_POSITION
-                continue
+        if kind == "TIMESYNC" and msg.tc1 == 0 and src_id[0] in (255, 0):
+            pending[msg.ts1] = t  # the ground station's request, answered with its ts1
+            continue
         if src_id[0] in (255, 0):
             continue  # the ground station's own packets are not received over the link
         vehicle = vehicle or src_id
@@ -208,9 +203,11 @@ def read_tlog(src: Path) -> tuple[list[Row], dict[str, int]]:
             for _ in range(gap):
                 rows.append(Row(t, d, False, reject="" if d is not None else NO_POSITION))
         last_seq[src_id] = seq
-        if kind == "RADIO_STATUS" or snr is not None:
-            rows.append(Row(t, d, True, snr_db=snr,
+        if kind == "TIMESYNC" and msg.ts1 in pending:
+            rows.append(Row(t, d, True, rtt_s=t - pending.pop(msg.ts1), snr_db=snr,
                             reject="" if d is not None else NO_POSITION))
+        elif kind == "RADIO_STATUS" or snr is not None:
+            rows.append(Row(t, d, True, snr_db=snr, reject="" if d is not None else NO_POSITION))
     if not rows:
         raise SpecError(str(src), "(packets)", "MAVLink packets of a vehicle (RADIO_STATUS, TIMESYNC, "
                         "GLOBAL_POSITION_INT)", "none found")

@@ -204,6 +204,7 @@ class NetworkEstimator:
         else:
             self.beta_a, self.beta_b = 1.0, 1.0
         self.prev_lost = False
+        self.runs = SortedWindow(w)  # lengths of the completed loss runs
         # loss rate per distance bin (0.05 decades): outages the distance trend predicts
         self.bin_lost = np.zeros(LOSS_BINS)
         self.bin_total = np.zeros(LOSS_BINS)
@@ -381,12 +382,13 @@ class NetworkEstimator:
             if self.run_bound is not None:
                 self.runs_checked += 1
                 self.runs_covered += int(self.run_len <= self.run_bound)
+            self.runs.add(float(self.run_len))
             self.run_len = 0
         if self.prev_lost:
             if lost:
                 # a continuation the distance explains (predicted outage) is not a burst
                 rate = self.loss_rate(self.distance_m)
-                if self._p_out(self.distance_m) < 0.05 and (rate is None or rate < OUTAGE_LOSS_RATE):
+                if rate is None or rate < OUTAGE_LOSS_RATE:
                     self.beta_a += 1.0
             else:
                 self.beta_b += 1.0
@@ -456,7 +458,9 @@ class NetworkEstimator:
             tau = self._tau_bound(snr_low, d, mean - self.z * sd)
             if not math.isfinite(tau):
                 reason = "no delay measured yet and no prior (give --spec or more data)"
-        delta = math.inf if outage else self._delta_max(self._p_out(d))
+        # per-step loss chance from the outage: the fading's, or the share lost near d (which
+        # also holds the bursts: counted twice, conservative), whichever is larger
+        delta = math.inf if outage else self._delta_bound(max(self._p_out(d), rate or 0.0))
         b = Bounds(tau, delta, snr_low, reason)
         self._issued = b
         return b
@@ -505,6 +509,18 @@ class NetworkEstimator:
             jq = self.jitter_prior_s if jq is None else max(jq, self.jitter_prior_s if
                                                             math.isfinite(self.jitter_prior_s) else jq)
         return max(pred + self.z * sd + max(jq, 0.0), 0.0)
+
+    def _delta_bound(self, p: float) -> float:
+        """The larger of the run-length tail learned from the past runs (conformal over runs;
+        it holds bursts and correlated shadowing whatever their law) and the run an
+        independent per-message loss chance p at the look-ahead distance gives (p^n <= alpha)."""
+        q = self.runs.upper(self.alpha)
+        base = self._delta_max(0.0) if q is None else float(max(math.ceil(q - 1e-9), 1))
+        if p >= 1.0:
+            return math.inf
+        out = math.ceil(math.log(self.alpha) / math.log(p)) if p > 0.0 else 1
+        val = float(max(base, out, 1))
+        return val if val <= self.s.delta_max_cap else math.inf
 
     def _delta_max(self, p_out: float) -> float:
         key = (self.beta_a, self.beta_b, math.ceil(p_out * 200.0) / 200.0)  # rounded up: conservative

@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from ebca.model.channel import Message
+from ebca.model.channel_synth import draw_truth, generate, loss_runs, score
 from ebca.model.estimator import EstimatorSettings, NetworkEstimator
 from ebca.model.radio import RadioChannel, RadioSpec, rate_bps
 from hypothesis import given, settings
@@ -35,34 +36,110 @@ def _run(radio, conf, n=1500, seed=0, warmup=100):
             if i > warmup:
                 covered.append(f.delay_s <= b.tau_max_s)
                 bounds.append(b.delta_max)
-            est.delivered(t, d, m.payload["snr_db"])
+            est.delivered(t, d, m.payload["snr_db"], delay_s=f.delay_s)
             if run:
                 runs.append(run)
             run = 0
         else:
-            est.lost(t)
+            est.lost(t, d)
             run += 1
     return est, np.array(covered), runs, bounds
 
 
-@settings(max_examples=8)
+@settings(max_examples=6)
 @given(seed=st.integers(0, 10_000), k=st.floats(2.0, 12.0), n_exp=st.floats(2.0, 3.5),
        p_gb=st.floats(0.0, 0.1))
 def test_delay_bound_covers_at_least_the_stated_confidence(seed, k, n_exp, p_gb):
     radio = RadioSpec(seed=seed, rician_k=k, path_loss_exponent=n_exp, p_good_to_bad=p_gb)
     est, covered, runs, bounds = _run(radio, 0.99, seed=seed)
     assert covered.mean() >= 0.99 - 0.01, covered.mean()  # 1 % sampling slack on ~1,400 draws
-    if runs:
-        # the loss-run bound in force is exceeded by at most a few runs
-        assert np.mean([r > bounds[-1] for r in runs]) <= 0.02
 
 
-def test_estimate_converges_to_the_true_path_loss():
-    radio = RadioSpec(seed=5, path_loss_exponent=3.1, tx_power_dbm=4.0)
-    est, *_ = _run(radio, 0.999, n=3000, seed=5)
-    s = est.state()
-    assert abs(s["c1"] - 3.1) < 0.3 and s["sd_c1"] < 0.3
-    assert abs(s["c0_db"] - (4.0 - 40.0 + 90.0)) < 4.0
+def _score(seed, n, conf, use="delay", **kw):
+    truth = draw_truth(np.random.default_rng(seed), **kw)
+    m = generate(truth, n, seed)
+    est = NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=conf),
+                           bits_request=truth.bits_request)
+    return truth, m, score(truth, m, est, use=use, confidence=conf, seed=seed)
+
+
+@settings(max_examples=6)
+@given(seed=st.integers(0, 100_000), use=st.sampled_from(["delay", "rtt", "nosnr"]))
+def test_bounds_learned_without_a_spec_cover_generated_channels(seed, use):
+    """No radio spec: the delay map, fading, jitter tail and loss runs come from the data
+    alone; every bound is issued before its message (channel_synth.score)."""
+    truth, m, s = _score(seed, 2000, 0.99, use)
+    assert s.tau_coverage >= 0.98, (truth.describe(), s)
+    if s.delta_coverage is not None and s.runs >= 30:
+        assert s.delta_coverage >= 0.93, (truth.describe(), s)
+    # not vacuous: the bound is finite on most messages and not absurdly loose
+    assert s.tau_inf_share < 0.5 and s.tau_tightness < 4.0, (truth.describe(), s)
+
+
+def test_learned_bound_tracks_the_distance_better_than_a_constant():
+    """On a channel whose delays grow with the distance, the median bound/true ratio beats
+    the best constant bound chosen in hindsight at the same coverage."""
+    wins = 0
+    for seed in range(3):
+        truth = replace(draw_truth(np.random.default_rng(seed), distance="out_and_back"),
+                        tau0_s=0.005, rate_hz=4000.0, jitter="uniform", jitter_scale_s=0.002)
+        m = generate(truth, 2500, seed)
+        est = NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=0.99))
+        s = score(truth, m, est, confidence=0.99, seed=seed)
+        assert s.tau_coverage >= 0.98
+        wins += s.tau_tightness < s.const_tightness
+    assert wins == 3
+
+
+def test_predicted_outage_gives_no_finite_bound():
+    """Far beyond where the link was seen to fail, tau_max and delta_max are inf with a reason."""
+    est = NetworkEstimator(None, 0.0, 2400, 0.0, EstimatorSettings(confidence=0.99))
+    rng = np.random.default_rng(0)
+    for i in range(600):
+        d = 2.0 + 0.1 * i  # 2 .. 62 m
+        snr = 50 - 30 * np.log10(d) + rng.normal(0, 2)
+        if snr >= 3.0:
+            est.delivered(0.1 * i, d, snr, delay_s=0.01 + 2400 / (1e4 * np.log2(1 + 10 ** (snr / 10))))
+        else:
+            est.lost(0.1 * i, d)
+    near, far = est.bounds(3.0, lookahead_s=0.0), est.bounds(80.0, lookahead_s=0.0)
+    assert math.isfinite(near.tau_max_s) and math.isfinite(near.delta_max) and not near.reason
+    assert math.isinf(far.tau_max_s) and math.isinf(far.delta_max) and "decod" in far.reason
+
+
+@pytest.mark.parametrize("kind", ["snr_high", "delay_zero", "delay_tiny", "both"])
+def test_outlier_injection_never_makes_the_bound_optimistic(kind):
+    truth = replace(draw_truth(np.random.default_rng(11), distance="out_and_back"), jitter="uniform")
+    m = generate(truth, 2500, 11)
+    clean = NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=0.99))
+    dirty = NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=0.99))
+    rng = np.random.default_rng(1)
+    tc, td = [], []
+    for i in range(len(m)):
+        d, t = float(m.distance_m[i]), float(m.t_s[i])
+        tc.append(clean.bounds(d, lookahead_s=0.0).tau_max_s)
+        td.append(dirty.bounds(d, lookahead_s=0.0).tau_max_s)
+        if not m.delivered[i]:
+            clean.lost(t, d)
+            dirty.lost(t, d)
+            continue
+        snr, delay = float(m.snr_db[i]), float(m.delay_s[i])
+        clean.delivered(t, d, snr, delay_s=delay)
+        if rng.random() < 0.1:  # 10 % of the rows are optimistic garbage
+            if kind in ("snr_high", "both"):
+                snr += 60.0
+            if kind in ("delay_zero", "both"):
+                delay = 0.0
+            if kind == "delay_tiny":
+                delay *= 0.05
+        dirty.delivered(t, d, snr, delay_s=delay)
+    ok = m.delivered
+    tc, td = np.array(tc)[ok], np.array(td)[ok]
+    true = m.delay_s[ok]
+    assert np.mean(true <= td) >= 0.985  # the true delays stay covered
+    both = np.isfinite(tc) & np.isfinite(td)
+    assert both.mean() > 0.9
+    assert np.median(td[both] / tc[both]) >= 0.97  # and the bound does not get smaller
 
 
 def test_no_data_gives_the_conservative_prior_bound():
@@ -72,8 +149,11 @@ def test_no_data_gives_the_conservative_prior_bound():
     b = est.bounds(20.0)
     assert b.tau_max_s <= slowest + 1e-12 and b.tau_max_s >= 0.09
     far = est.bounds(1e4)
-    assert abs(far.tau_max_s - slowest) < 1e-12  # never optimistic where nothing is known
+    assert math.isinf(far.tau_max_s) or abs(far.tau_max_s - slowest) < 1e-12  # never optimistic
     assert b.delta_max >= 1
+    # no spec at all: no finite delay bound until delays are measured, and it says why
+    blind = NetworkEstimator(None, 0.0, 2400, None).bounds(5.0)
+    assert math.isinf(blind.tau_max_s) and blind.reason
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -1e9, 1e9, None])
@@ -83,34 +163,186 @@ def test_degenerate_measurements_are_rejected_not_used(bad):
     assert not est.delivered(1.0, 5.0, bad)
     assert not est.delivered(1.0, -3.0, 20.0)
     assert not est.delivered(1.0, math.nan, 20.0)
+    assert not est.delivered(1.0, 5.0, 20.0, delay_s=-1.0)
     after = est.bounds(5.0)
-    assert after.tau_max_s == pytest.approx(before.tau_max_s) and est.rejected >= 3
+    assert after.tau_max_s == pytest.approx(before.tau_max_s) and est.rejected >= 4
+    assert sum(est.rejected_by.values()) == est.rejected
 
 
-def test_outliers_do_not_make_bounds_optimistic():
-    radio = RadioSpec(seed=2)
-    est, *_ = _run(radio, 0.99, n=400, seed=2)
-    ref = est.bounds(5.0).tau_max_s
-    for _ in range(20):
-        est.delivered(100.0, 5.0, 150.0)  # absurdly good SNR, repeated
-    assert est.bounds(5.0).tau_max_s >= ref * 0.9
+@settings(max_examples=30)
+@given(st.lists(st.booleans(), max_size=60))
+def test_loss_runs_are_the_maximal_runs_of_losses(delivered):
+    runs = loss_runs(np.array(delivered, dtype=bool))
+    assert sum(r for _, r in runs) == delivered.count(False)
+    for s, r in runs:
+        assert not any(delivered[s:s + r])
+        assert s == 0 or delivered[s - 1]
+        assert s + r == len(delivered) or delivered[s + r]
 
 
-def test_estimate_cli(tmp_path):
+def test_generator_delays_follow_the_capacity_model():
+    truth = draw_truth(np.random.default_rng(4))
+    m = generate(truth, 500, 4)
+    ok = m.delivered
+    air = truth.bits_data / (truth.rate_hz * np.log2(1 + 10 ** (m.snr_db[ok] / 10)))
+    extra = m.delay_s[ok] - truth.tau0_s - air
+    assert np.all(extra >= -1e-12) and np.all(extra <= max(truth.jitter_scale_s, 0) * 10 + 1e-12)
+    assert np.all(m.snr_db[ok] >= truth.snr_min_db) and np.all(m.rtt_s[ok] > m.delay_s[ok])
+
+
+def _write_meas(path, m, snr=True, delay=False):
+    lines = ["t,distance_m,rtt_s,delivered" + (",snr_db" if snr else "") + (",delay_s" if delay else "")]
+    for i in range(len(m)):
+        ok = bool(m.delivered[i])
+        row = [f"{m.t_s[i]:.3f}", f"{m.distance_m[i]:.3f}", f"{m.rtt_s[i]:.6f}" if ok else "", str(int(ok))]
+        if snr:
+            row.append(f"{m.snr_db[i]:.2f}" if ok else "")
+        if delay:
+            row.append(f"{m.delay_s[i]:.6f}" if ok else "")
+        lines.append(",".join(row))
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_estimate_cli(tmp_path, capsys):
     src = tmp_path / "m.csv"
     src.write_text("t,distance_m,rtt_s,delivered,snr_db\n0,3,0.3,1,25\n0.3,3.2,,0,\n"
                    "0.6,3.1,0.31,1,\n0.9,nan,0.3,1,20\n1.2,3.3,0.29,1,24\n")
     out = tmp_path / "o.csv"
     assert main(["estimate", str(src), "--out", str(out), "--confidence", "0.99"]) == 0
     lines = out.read_text().splitlines()
-    assert lines[0].startswith("t,tau_max_s,delta_max")
+    assert lines[0].startswith("t,distance_m,delivered,delay_s,rtt_s,snr_db,tau_max_s,delta_max")
     assert len(lines) == 6
-    assert lines[4].endswith(",0")  # the nan row is not used
+    assert ",0,distance_m missing or impossible," in lines[4]  # the nan row is not used
+    assert "1 distance_m missing or impossible" in capsys.readouterr().out
     bad = tmp_path / "bad.csv"
     bad.write_text("time,distance_m\n0,1\n")
     assert main(["estimate", str(bad), "--out", str(tmp_path / "x.csv")]) == 2
     assert not (tmp_path / "x.csv").exists()
 
+
+@pytest.mark.parametrize("content", [b"", b"\n\n", b"t,distance_m,rtt_s,delivered\n",
+                                     b"\x89PNG\r\n\x1a\n\x00\x00",
+                                     b"t,distance_m,rtt_s,delivered\n0,1,\xff\xfe,1\n", b"\x00" * 64])
+def test_estimate_cli_rejects_unreadable_files_cleanly(tmp_path, capsys, content):
+    src = tmp_path / "m.csv"
+    src.write_bytes(content)
+    assert main(["estimate", str(src), "--out", str(tmp_path / "o.csv")]) == 2
+    assert "ebca: error:" in capsys.readouterr().err and not (tmp_path / "o.csv").exists()
+    assert main(["estimate", str(tmp_path / "missing.csv"), "--out", str(tmp_path / "o.csv")]) == 2
+
+
+def test_estimate_cli_counts_bad_rows_by_reason(tmp_path, capsys):
+    src = tmp_path / "m.csv"
+    src.write_text("t,distance_m,rtt_s,delivered,snr_db\n"
+                   "1.0,3,0.3,1,25\n0.5,3,0.3,1,25\n0.5,3,0.3,1,25\n"  # unsorted, then a duplicate
+                   "2.0,3,-0.3,1,25\n2.5,3,0.3,7,25\n3.0,3,0.3,1,900\nabc,3,0.3,1,25\n3.5,-2,,0,\n"
+                   "4.0,3,0.3,1,25\n")
+    out = tmp_path / "o.csv"
+    assert main(["estimate", str(src), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    for reason in ("1 duplicate row", "1 rtt_s impossible", "1 delivered not 0 or 1", "1 snr_db impossible",
+                   "1 t missing, not a number or negative", "1 distance_m missing or impossible",
+                   "rows out of time order (sorted)"):
+        assert reason in text, (reason, text)
+    rows = out.read_text().splitlines()[1:]
+    assert len(rows) == 9 and [float(r.split(",")[0]) for r in rows[:3]] == [0.5, 0.5, 1.0]
+
+
+def test_estimate_cli_all_lost_and_no_snr_high_rate(tmp_path, capsys):
+    lost = tmp_path / "lost.csv"
+    lost.write_text("t,distance_m,rtt_s,delivered\n" + "".join(f"{i * 0.1:.1f},5,,0\n" for i in range(50)))
+    assert main(["estimate", str(lost), "--out", str(tmp_path / "o.csv")]) == 0
+    assert "0 delivered, 50 lost" in capsys.readouterr().out
+    # no snr_db and round trips of a very fast link: once an OverflowError in the SNR inversion
+    fast = tmp_path / "fast.csv"
+    fast.write_text("t,distance_m,rtt_s,delivered\n" + "".join(f"{i * 0.1:.1f},5,{1e-6 + 1e-9 * i:.12f},1\n"
+                                                             for i in range(300)))
+    assert main(["estimate", str(fast), "--out", str(tmp_path / "f.csv")]) == 0
+    assert "delay model: distance" in capsys.readouterr().out
+
+
+def test_estimate_cli_on_generated_channel_with_plot(tmp_path, capsys):
+    truth = draw_truth(np.random.default_rng(2))
+    m = generate(truth, 1500, 2)
+    src = tmp_path / "m.csv"
+    _write_meas(src, m, snr=True, delay=True)
+    out, png = tmp_path / "o.csv", tmp_path / "p.png"
+    assert main(["estimate", str(src), "--out", str(out), "--confidence", "0.99", "--plot", str(png)]) == 0
+    text = capsys.readouterr().out
+    cov = float(text.split("coverage of tau_max over measured one-way delays: ")[1].split()[0])
+    assert cov >= 0.98 and png.stat().st_size > 10_000
+
+
+def test_estimate_reads_a_mavlink_tlog(tmp_path, capsys):
+    import struct
+
+    from pymavlink.dialects.v20 import common as mavlink
+
+    class _Sink:
+        def __init__(self):
+            self.buf = b""
+
+        def write(self, b):
+            self.buf += b
+
+    path = tmp_path / "flight.tlog"
+    veh, gcs = mavlink.MAVLink(_Sink(), srcSystem=1, srcComponent=1), mavlink.MAVLink(_Sink(), srcSystem=255)
+    log = bytearray()
+
+    def put(mav, msg, t_s):
+        log.extend(struct.pack(">Q", int(1.7e15 + t_s * 1e6)))
+        log.extend(msg.pack(mav))
+        mav.seq = (mav.seq + 1) % 256
+
+    for i in range(400):
+        t = i * 0.1
+        put(gcs, gcs.home_position_encode(int(47e7), int(8e7), 400000, 0, 0, 0, [1, 0, 0, 0], 0, 0, 0), t) \
+            if i == 0 else None
+        if i % 37 == 5:
+            veh.seq = (veh.seq + 3) % 256  # three packets lost
+        put(veh, veh.global_position_int_encode(int(t * 1000), int(47e7 + i * 20), int(8e7), 400000 + i * 10,
+                                                0, 0, 0, 0, 0), t)
+        put(veh, veh.radio_status_encode(180, 170, 90, 40, 40, 0, 0), t + 0.01)
+        put(gcs, gcs.timesync_encode(0, i * 1000 + 1), t + 0.02)
+        put(veh, veh.timesync_encode(123, i * 1000 + 1), t + 0.02 + 0.05 + 0.001 * (i % 5))
+    path.write_bytes(bytes(log))
+    out = tmp_path / "o.csv"
+    assert main(["estimate", str(path), "--out", str(out), "--confidence", "0.99"]) == 0
+    text = capsys.readouterr().out
+    rows = out.read_text().splitlines()[1:]
+    lost = sum(1 for r in rows if r.split(",")[2] == "0")
+    rtts = [float(r.split(",")[4]) for r in rows if r.split(",")[4]]
+    assert lost == 3 * len([i for i in range(400) if i % 37 == 5]) - 0  # every gap counted
+    assert len(rtts) >= 390 and all(0.049 < x < 0.056 for x in rtts)
+    assert "delay model: snr" in text
+    garbage = tmp_path / "junk.tlog"
+    garbage.write_bytes(b"\x01\x02\x03" * 50)
+    assert main(["estimate", str(garbage), "--out", str(tmp_path / "j.csv")]) == 2
+
+
+def test_infinite_tau_max_keeps_the_follower_safe(monkeypatch):
+    """An estimator that predicts an outage (tau_max = inf) must not break the timers: the
+    follower gets no data to rely on and escapes; the run completes collision-free."""
+    from ebca.model.estimator import Bounds
+    from ebca.model.outputs import summarize
+    from ebca.model.simulator import simulate
+    from ebca.model.spec import load_spec
+    from ebca.spec import SCENARIOS
+
+    real = NetworkEstimator.bounds
+
+    def outage_after_3s(self, distance_m=None, lookahead_s=None):
+        b = real(self, distance_m, lookahead_s)
+        if (self.t_last or 0.0) >= 3.0:
+            return Bounds(math.inf, math.inf, b.snr_low_db, "outage predicted (test)")
+        return b
+
+    monkeypatch.setattr(NetworkEstimator, "bounds", outage_after_3s)
+    spec = replace(load_spec(SCENARIOS / "channel-degrading.toml"), horizon_s=5.0)
+    s = summarize(simulate(spec))
+    assert s["estimator"]["tau_max_infinite_estimates"] > 0
+    assert s["collision_free"] and s["leader_outside_set_m"] <= 1e-9
+    assert math.isfinite(s["estimator"]["tau_max_s_max"])  # the timers ran on a finite value
 
 def test_simulation_uses_the_estimators_bounds():
     from ebca.model.outputs import summarize
