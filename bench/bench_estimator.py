@@ -8,6 +8,10 @@ predicted), coverage of delta_max over the loss runs, median delta_max beside th
 run-length quantile; then the cost per update and per bound query. Prints figures only.
 
     python bench/bench_estimator.py [CHANNELS] [MESSAGES] [delay|rtt|nosnr]
+
+span = q90/q10 of the channel's noiseless delay over the run (how much the distance
+moves the delay); a channel with span near 1 has an almost constant delay, where no
+estimator can beat the hindsight constant by much.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ def _estimator(truth) -> NetworkEstimator:
 def table(channels: int, n: int, use: str) -> None:
     print(f"confidence {CONFIDENCE}, {n} messages per channel, measurements: {use}")
     print(f"{'#':>2} {'channel':64} {'tau cov':>7} {'tight':>5} {'const':>5} {'inf':>5} "
-          f"{'d cov':>6} {'d med':>5} {'true q':>6} {'runs':>5}")
+          f"{'d cov':>6} {'d med':>5} {'true q':>6} {'runs':>5} {'span':>5}")
     rows = []
     for seed in range(channels):
         truth = draw_truth(np.random.default_rng(seed))
@@ -40,12 +44,14 @@ def table(channels: int, n: int, use: str) -> None:
         dcov = "-" if s.delta_coverage is None else f"{s.delta_coverage:.4f}"
         print(f"{seed:2d} {truth.describe()[:64]:64} {s.tau_coverage:7.4f} {s.tau_tightness:5.2f} "
               f"{s.const_tightness:5.2f} {s.tau_inf_share:5.2f} {dcov:>6} {s.delta_median:5.0f} "
-              f"{s.true_run_quantile:6.0f} {s.runs:5d}")
-    varying = [s for t, s in rows if t.distance_varying]
-    print(f"min tau coverage {min(s.tau_coverage for _, s in rows):.4f}; "
-          f"distance-varying channels: tightness <= 1.6 in {sum(s.tau_tightness <= 1.6 for s in varying)}"
-          f"/{len(varying)}, better than the constant in "
-          f"{sum(s.tau_tightness < s.const_tightness for s in varying)}/{len(varying)}; "
+              f"{s.true_run_quantile:6.0f} {s.runs:5d} {s.delay_span:5.2f}")
+    for label, varying in (("moving-distance", [s for t, s in rows if t.distance_varying]),
+                           ("delay-varying (span >= 1.25)", [s for _, s in rows if s.delay_span >= 1.25])):
+        print(f"{label} channels: tightness <= 1.6 in {sum(s.tau_tightness <= 1.6 for s in varying)}"
+              f"/{len(varying)}, better than the constant in "
+              f"{sum(s.tau_tightness < s.const_tightness for s in varying)}/{len(varying)}")
+    print(f"min tau coverage {min(s.tau_coverage for _, s in rows):.4f} "
+          f"(>= 0.995 in {sum(s.tau_coverage >= 0.995 for _, s in rows)}/{len(rows)}); "
           f"delta coverage >= 0.99 in {sum((s.delta_coverage or 1.0) >= 0.99 for _, s in rows)}/{len(rows)}; "
           f"|median delta - true q| <= 2 in "
           f"{sum(abs(s.delta_median - s.true_run_quantile) <= 2 for _, s in rows)}/{len(rows)}")

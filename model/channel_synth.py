@@ -212,6 +212,7 @@ class Score:
     delta_median: float  # median finite delta_max issued
     true_run_quantile: float  # the truth's run-length quantile at the confidence
     runs: int
+    delay_span: float  # q90 / q10 of the noiseless delay over the run: how much the distance matters
 
 
 def true_run_quantile(truth: ChannelTruth, n: int, confidence: float, seed: int) -> float:
@@ -256,7 +257,9 @@ def score(truth: ChannelTruth, m: Measurements, estimator, *, use: str = "delay"
     done = [(s, r) for s, r in runs if s + r < n]
     dcov = float(np.mean([r <= delta[s] for s, r in done])) if done else None
     fin = delta[np.isfinite(delta)]
+    clean = _delay(truth, m.mean_snr_db, truth.bits_data, np.zeros(n))
+    span = float(np.percentile(clean, 90) / np.percentile(clean, 10))
     return Score(int(ok.sum()), cov, float(np.median(ratio)) if len(ratio) else math.nan, const,
                  float(np.median(const / true)) if len(true) else math.nan,
                  float(np.mean(~np.isfinite(tau))), dcov, float(np.median(fin)) if len(fin) else math.inf,
-                 true_run_quantile(truth, n, confidence, seed), len(done))
+                 true_run_quantile(truth, n, confidence, seed), len(done), span)

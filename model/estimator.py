@@ -185,11 +185,13 @@ class NetworkEstimator:
         self.snr_seen = SortedWindow(w)  # decoded SNRs (the decoding floor)
         # paired (fade, jitter) of the same messages: the joint tail, no union bound needed
         self.pair_size = max(2000, math.ceil(2.0 / self.alpha))
-        self.pair_f = np.zeros(self.pair_size)
-        self.pair_j = np.zeros(self.pair_size)
+        # raw (snr, -10 log10 d, y, legs, bits) per message; the residuals are taken against
+        # the current fits when the tail is refreshed (early, poorer fits do not inflate it)
+        self.pair_raw = np.zeros((self.pair_size, 5))
         self.pair_n = 0
         self._last_fade: float | None = None
-        self._pair_cache: tuple[int, dict[float, float], float] | None = None
+        self._last_snr = 0.0
+        self._pair_cache: tuple[int, dict[float, float], float, np.ndarray, np.ndarray] | None = None
         self.snr_min_seen = math.inf
         self.snr_measured = False
         self.delay_mode: str | None = None  # "snr", or "distance" (delay-only: no SNR measured)
@@ -292,10 +294,12 @@ class NetworkEstimator:
             if innov < 0:
                 self.fade.add(innov)  # a deep fade is real until shown otherwise: keep it (conservative)
                 self._last_fade = innov
+                self._last_snr = snr
             return
         self.gated_snr = 0
         self.fade.add(innov)
         self._last_fade = innov
+        self._last_snr = snr
         # learned measurement variance (Welford on the innovations, the filter's share removed)
         self.snr_var_n += 1
         w = 1.0 / min(self.snr_var_n + 4, 500)
@@ -328,21 +332,21 @@ class NetworkEstimator:
             self.gated_delay += 1
             if resid > 0:
                 self.jit.add(resid)  # a slow message counts against the bound, never for it
-                self._pair(resid)
+                self._pair(y, legs, bits)
             return
         self.gated_delay = 0
         self.jit.add(resid)
-        self._pair(resid)
+        self._pair(y, legs, bits)
         self.delay_samples += 1
         w = 1.0 / min(self.delay_samples + 4, 500)
         self.delay_var = max((1 - w) * self.delay_var + w * max(resid * resid - hph / legs, 1e-10), 1e-10)
         self.kd.update(np.array([[y]]), R=np.array([[legs * self.delay_var]]), H=H)
 
-    def _pair(self, resid: float) -> None:
+    def _pair(self, y: float, legs: int, bits: int) -> None:
         if self.delay_mode != "snr" or self._last_fade is None:
             return
         i = self.pair_n % self.pair_size
-        self.pair_f[i], self.pair_j[i] = self._last_fade, resid
+        self.pair_raw[i] = (self._last_snr, -10.0 * math.log10(max(self.distance_m, 1.0)), y, legs, bits)
         self.pair_n += 1
 
     def lost(self, t: float, distance_m: float | None = None) -> None:
@@ -473,14 +477,22 @@ class NetworkEstimator:
         grid = math.floor(snr_line_db * 10.0) / 10.0
         epoch = self.pair_n // PAIR_REFRESH if self.pair_n >= 20 * PAIR_REFRESH else -self.pair_n
         if self._pair_cache is None or self._pair_cache[0] != epoch:
-            self._pair_cache = (epoch, {}, float(self.kd.x[1, 0]))
+            n = min(self.pair_n, self.pair_size)
+            raw = self.pair_raw[:n]
+            c0, c1 = float(self.kf.x[0, 0]), float(self.kf.x[1, 0])
+            tau0, k = float(self.kd.x[0, 0]), float(self.kd.x[1, 0])
+            snr = np.clip(raw[:, 0], -30.0, 60.0)
+            f = raw[:, 0] - (c0 + c1 * raw[:, 1])
+            air = raw[:, 4] * k / np.log2(1.0 + 10.0 ** (snr / 10.0))
+            j = (raw[:, 2] - raw[:, 3] * tau0 - air) / raw[:, 3]
+            self._pair_cache = (epoch, {}, k, f, j)
         hit = self._pair_cache[1].get(grid)
         if hit is not None:
             return hit
-        n = min(self.pair_n, self.pair_size)
-        snr = np.maximum(grid + self.pair_f[:n], self._snr_floor())
-        snr = np.minimum(snr, 60.0)
-        v = self.bits_max * self._pair_cache[2] / np.log2(1.0 + 10.0 ** (snr / 10.0)) + self.pair_j[:n]
+        _, _, k, f, j = self._pair_cache
+        n = len(f)
+        snr = np.minimum(np.maximum(grid + f, self._snr_floor()), 60.0)
+        v = self.bits_max * k / np.log2(1.0 + 10.0 ** (snr / 10.0)) + j
         k = math.ceil((n + 1) * (1.0 - self.alpha))
         if k <= n:
             q = float(np.partition(v, k - 1)[k - 1])
