@@ -265,8 +265,8 @@ class NetworkEstimator:
         if snr_db is None and delay_s is None and rtt_s is None:
             return self._reject("no snr_db, delay_s or rtt_s to learn from")
         self._last_fade = None
-        if snr_db is not None:
-            self._update_snr(t, float(snr_db))
+        if snr_db is not None and not self._update_snr(t, float(snr_db)):
+            snr_db = None  # an implausibly good SNR: its delay is not placed on the map with it
         if delay_s is not None:
             self._update_delay(float(delay_s), 1, self.bits_max, snr_db)
         elif rtt_s is not None:
@@ -278,7 +278,8 @@ class NetworkEstimator:
     def _H(self, d: float) -> np.ndarray:
         return np.array([[1.0, -10.0 * math.log10(max(d, 1.0))]])
 
-    def _update_snr(self, t: float, snr: float) -> None:
+    def _update_snr(self, t: float, snr: float) -> bool:
+        """Filter one SNR; False when it was gated as implausibly good (not used)."""
         self.snr_measured = True
         self._predict_to(t)
         H = self._H(self.distance_m)
@@ -295,7 +296,8 @@ class NetworkEstimator:
                 self.fade.add(innov)  # a deep fade is real until shown otherwise: keep it (conservative)
                 self._last_fade = innov
                 self._last_snr = snr
-            return
+                return True
+            return False
         self.gated_snr = 0
         self.fade.add(innov)
         self._last_fade = innov
@@ -305,6 +307,7 @@ class NetworkEstimator:
         w = 1.0 / min(self.snr_var_n + 4, 500)
         self.snr_var = max((1 - w) * self.snr_var + w * max(innov * innov - hph, 0.01), 0.01)
         self.kf.update(np.array([[snr]]), R=np.array([[self.snr_var]]), H=H)
+        return True
 
     @staticmethod
     def _distance_feature(d: float) -> float:
