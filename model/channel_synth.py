@@ -113,13 +113,17 @@ def _distance(truth: ChannelTruth, t: np.ndarray, rng: np.random.Generator) -> n
         return lo + (hi - lo) * 0.5 * (1 - np.cos(2 * math.pi * t / truth.period_s))
     if truth.distance == "sweep_out":
         return lo + (hi - lo) * np.minimum(t / max(t[-1], 1e-9), 1.0)
-    # a reflected random walk at <= 2 m/s
-    step = rng.normal(0.0, 1.0, len(t)) * min(2.0, (hi - lo) / 20) * math.sqrt(truth.dt_s)
+    # a reflected random walk: the closing speed is a mean-reverting process clipped to 2 m/s
+    v_max = min(2.0, (hi - lo) / 20.0)
+    kick = rng.normal(0.0, 1.0, len(t)) * 0.3 * v_max
     d = np.empty_like(t)
-    x = lo
-    for i, s in enumerate(step):
-        x += s
-        x = 2 * lo - x if x < lo else (2 * hi - x if x > hi else x)
+    x, v = lo, 0.0
+    for i, k in enumerate(kick):
+        v = float(np.clip(0.95 * v + k, -v_max, v_max))
+        x += v * truth.dt_s
+        if x < lo or x > hi:
+            x = 2 * lo - x if x < lo else 2 * hi - x
+            v = -v
         d[i] = x
     return d
 

@@ -57,7 +57,7 @@ SNR_ABSURD_DB = 200.0
 DELAY_ABSURD_S = 3600.0
 DISTANCE_ABSURD_M = 1e7
 LOSS_BINS = 160  # 1 m .. 10^8 m in 0.05-decade bins
-OUTAGE_LOSS_RATE = 0.5  # a distance where at least this share is lost is an outage
+OUTAGE_LOSS_RATE = 0.9  # where at least this share is (expected to be) lost: an outage, no finite bound
 PAIR_REFRESH = 8  # the joint tail is recomputed at most every this many new messages
 GATE_RESET = 10  # this many pessimistic gated measurements in a row: a real change, accept
 
@@ -395,7 +395,7 @@ class NetworkEstimator:
             if lost:
                 # a continuation the distance explains (predicted outage) is not a burst
                 rate = self.loss_rate(self.distance_m)
-                if rate is None or rate < OUTAGE_LOSS_RATE:
+                if rate is None or rate < 0.5:
                     self.beta_a += 1.0
             else:
                 self.beta_b += 1.0
@@ -432,6 +432,14 @@ class NetworkEstimator:
         mean, sd = self._line(d)
         return self.fade.cdf_conservative(thr - (mean - sd))
 
+    def _p_decode(self, mean_db: float, thr: float | None) -> float | None:
+        """The share of the fades seen that would lift a message at this mean SNR over the
+        threshold (None: no SNR measured or too few fades to say)."""
+        if thr is None or not self.snr_measured or len(self.fade) < 20:
+            return None
+        n = len(self.fade)
+        return 1.0 - bisect.bisect_left(self.fade.sorted, thr - mean_db) / n
+
     def lookahead_distance(self, distance_m: float | None = None, lookahead_s: float | None = None) -> float:
         d = self.distance_m if distance_m is None or not math.isfinite(distance_m) else distance_m
         v = self.v_rel if self.v_rel is not None else 1.5 * self.v_rel_seen
@@ -451,10 +459,11 @@ class NetworkEstimator:
         snr_low = mean - self.z * sd + fq
         reason = ""
         rate = self.loss_rate(d)
-        outage = self.snr_measured and thr is not None and mean < thr
+        p_decode = self._p_decode(mean, thr)
+        outage = p_decode is not None and p_decode < 1.0 - OUTAGE_LOSS_RATE
         if outage:
-            reason = (f"mean SNR {mean:.1f} dB at the look-ahead distance {d:.1f} m is below the decoding "
-                      f"threshold {thr:.1f} dB: no message is expected to be decoded")
+            reason = (f"mean SNR {mean:.1f} dB at the look-ahead distance {d:.1f} m: with the fading seen, "
+                      f"{p_decode:.0%} of the messages would reach the decoding threshold {thr:.1f} dB")
             tau = math.inf
         elif rate is not None and rate >= OUTAGE_LOSS_RATE:
             outage = True
