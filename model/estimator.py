@@ -58,7 +58,7 @@ DELAY_ABSURD_S = 3600.0
 DISTANCE_ABSURD_M = 1e7
 LOSS_BINS = 160  # 1 m .. 10^8 m in 0.05-decade bins
 OUTAGE_LOSS_RATE = 0.9  # where at least this share is (expected to be) lost: an outage, no finite bound
-PAIR_REFRESH = 8  # the joint tail is recomputed at most every this many new messages
+PAIR_REFRESH = 16  # the joint tail is recomputed at most every this many new messages
 GATE_RESET = 10  # this many pessimistic gated measurements in a row: a real change, accept
 
 
@@ -283,8 +283,8 @@ class NetworkEstimator:
         self.snr_measured = True
         self._predict_to(t)
         H = self._H(self.distance_m)
-        innov = snr - float((H @ self.kf.x)[0, 0])
-        hph = float((H @ self.kf.P @ H.T)[0, 0])
+        mean, sd = _lin2(self.kf.x, self.kf.P, 1.0, float(H[0, 1]))
+        innov, hph = snr - mean, sd * sd
         s2 = hph + self.snr_var
         self.snr_seen.add(snr)
         self.snr_min_seen = min(self.snr_min_seen, snr)
@@ -326,8 +326,8 @@ class NetworkEstimator:
             H = np.array([[float(legs), bits * x_of_snr(snr_db)]])
         else:
             H = np.array([[float(legs), legs * self._distance_feature(self.distance_m)]])
-        pred = float((H @ self.kd.x)[0, 0])
-        hph = float((H @ self.kd.P @ H.T)[0, 0])
+        pred, sd = _lin2(self.kd.x, self.kd.P, float(H[0, 0]), float(H[0, 1]))
+        hph = sd * sd
         resid = (y - pred) / legs  # per leg: the jitter of one message is at most this tail
         s2 = hph + legs * self.delay_var
         gated = abs(y - pred) > self.s.outlier_sigma * math.sqrt(s2) and self.delay_samples >= 5
@@ -484,9 +484,9 @@ class NetworkEstimator:
     def _joint_tail(self, snr_line_db: float) -> float:
         """Upper conformal quantile of bits k x(SNR_line + f_i) + j_i over the paired past
         messages: the fading and the jitter of one message taken together (no union bound)."""
-        # Cached on a 0.1 dB grid of the line, rounded down (a lower SNR: a larger bound), and
+        # Cached on a 0.25 dB grid of the line, rounded down (a lower SNR: a larger bound), and
         # refreshed every PAIR_REFRESH new messages or when the fit moved (only past data either way).
-        grid = math.floor(snr_line_db * 10.0) / 10.0
+        grid = math.floor(snr_line_db * 4.0) / 4.0
         epoch = self.pair_n // PAIR_REFRESH if self.pair_n >= 20 * PAIR_REFRESH else -self.pair_n
         if self._pair_cache is None or self._pair_cache[0] != epoch:
             n = min(self.pair_n, self.pair_size)
