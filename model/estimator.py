@@ -328,7 +328,9 @@ class NetworkEstimator:
             H = np.array([[float(legs), legs * self._distance_feature(self.distance_m)]])
         pred, sd = _lin2(self.kd.x, self.kd.P, float(H[0, 0]), float(H[0, 1]))
         hph = sd * sd
-        resid = (y - pred) / legs  # per leg: the jitter of one message is at most this tail
+        # The whole residual, not per leg: of a round trip, the data leg's jitter can be most of
+        # it (halving the sum would be optimistic where the request leg was quick).
+        resid = y - pred
         s2 = hph + legs * self.delay_var
         gated = abs(y - pred) > self.s.outlier_sigma * math.sqrt(s2) and self.delay_samples >= 5
         if gated and (resid < 0 or self.gated_delay < GATE_RESET):
@@ -342,7 +344,7 @@ class NetworkEstimator:
         self._pair(y, legs, bits)
         self.delay_samples += 1
         w = 1.0 / min(self.delay_samples + 4, 500)
-        self.delay_var = max((1 - w) * self.delay_var + w * max(resid * resid - hph / legs, 1e-10), 1e-10)
+        self.delay_var = max((1 - w) * self.delay_var + w * max((resid * resid - hph) / legs, 1e-10), 1e-10)
         self.kd.update(np.array([[y]]), R=np.array([[legs * self.delay_var]]), H=H)
 
     def _pair(self, y: float, legs: int, bits: int) -> None:
@@ -496,7 +498,7 @@ class NetworkEstimator:
             snr = np.clip(raw[:, 0], -30.0, 60.0)
             f = raw[:, 0] - (c0 + c1 * raw[:, 1])
             air = raw[:, 4] * k / np.log2(1.0 + 10.0 ** (snr / 10.0))
-            j = (raw[:, 2] - raw[:, 3] * tau0 - air) / raw[:, 3]
+            j = raw[:, 2] - raw[:, 3] * tau0 - air  # whole residual (see _update_delay)
             self._pair_cache = (epoch, {}, k, f, j)
         hit = self._pair_cache[1].get(grid)
         if hit is not None:
