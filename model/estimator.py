@@ -1,41 +1,32 @@
 """Network estimator N: upper bounds tau_max(t) and delta_max(t) learned from measurements.
 
 Everything the bounds use is learned from the data; the radio spec, where given, is only
-the prior (and the fallback before there are data). Three parts:
+the prior (and the fallback before there are data). Parts (proofs/README.md section 7):
 
 1. SNR line (filterpy KalmanFilter): the mean faded SNR in dB follows log-distance path
    loss, SNR(d) = c0 - c1 * 10 log10 d, x = [c0, c1] a slowly drifting state; H = [1,
    -10 log10 d] is linear in x, so the plain Kalman filter is exact. Its measurement
-   variance is learned (running variance of the innovations).
-2. Fading/shadowing: the innovations f = z - H x^- (the line as predicted *before* the
-   message) are kept in a sorted window; the lower (alpha/2)-quantile of the fading is
-   their conformal order statistic (rank floor((n + 1) a)), which covers a new
-   exchangeable draw with probability >= 1 - a whatever the fading law. Before n >= 1/a - 1
-   there is no such rank: the quantile is extrapolated from the median and the extreme
-   with an exponential tail (exact for the Rayleigh/Rician lower tail in dB, conservative
-   for log-normal shadowing; see proofs/README.md section 7).
-3. Delay map (a second filterpy KalmanFilter, a recursive least-squares fit): a transfer of
-   b bits over `legs` hops takes y = legs * tau_0 + b * k * x(SNR) + jitter with
-   x(SNR) = 1 / log2(1 + SNR): the paper's tau = tau_c + bits / (eta B log2(1 + SNR)) with
-   tau_0 and k = 1 / (eta B) unknown. One-way delays (shared clock) have legs = 1; round
-   trips (request + reply, both seeing the same SNR) legs = 2. The jitter's upper tail is
-   the conformal quantile of the residuals (as above). Without SNR measurements the map
-   falls back to delay-only: x is replaced by log10 of the distance (a covariate).
-
-Delay bound at confidence c = 1 - alpha for a data message of bits_max bits, at the
-look-ahead distance d + v_rel T: SNR_low = line(d) - z sd_line + F_(alpha/2), clamped to
-the decoding floor (the lowest SNR seen decoded, or the prior's threshold), and
-tau_max = tau_0 + bits k x(SNR_low) + z sd_fit + J_(1-alpha/2). Union bound: P(tau >
-tau_max) <= alpha/2 + alpha/2. Where the line predicts a mean SNR below the decoding
-threshold at the look-ahead distance, a message is not expected to be decoded at all:
-there is no finite delay bound and tau_max = inf, with the reason in `Bounds.reason`.
-
-Loss bound: losses not explained by the distance (Gilbert-Elliott bursts) have a
-continuation probability q with a Beta posterior (prior from the spec's p_bad_to_good, or
-uniform); the predictive run tail is P(L > n) = E[q_eff^n] with per-step continuation
-1 - (1 - p_out)(1 - q), p_out = P(SNR < threshold at the look-ahead distance) from the
-fading window (counted conservatively, (m + 1)/(n + 1)). delta_max = min{n : P(L > n) <=
-alpha}; inf where an outage is predicted.
+   variance is learned from the innovations.
+2. Delay map (a second filterpy KalmanFilter, a recursive least-squares fit): a transfer of
+   b bits over `legs` hops takes y = legs * tau_0 + b * k * x(SNR) + jitter, x(SNR) =
+   1 / log2(1 + SNR): the paper's tau = tau_c + bits / (eta B log2(1 + SNR)) with tau_0 and
+   k = 1 / (eta B) unknown. One-way delays (shared clock): legs = 1; round trips (request and
+   reply, both seeing the same SNR): legs = 2. Without SNR measurements the map falls back to
+   delay-only, log10 of the distance as the covariate.
+3. Joint fading + jitter tail: per delivered message its fade f_i (SNR minus the line) and
+   its delay residual j_i against the current fits; at the look-ahead distance d,
+   tau_max = tau_0 + Q_{1-alpha}{bits k x(max(line(d) - z sd + f_i, floor)) + j_i} + z sd_fit,
+   Q the conformal order statistic (rank ceil((n + 1)(1 - alpha))): it covers a new
+   exchangeable message with probability >= 1 - alpha whatever the fading and jitter laws.
+   Before n >= 1/alpha - 1 the tail is extrapolated with an exponential tail from the
+   median and the extreme (exact for the Rician lower tail in dB, not guaranteed beyond).
+4. Outages: where under 10 % of the messages are expected to be decoded at the look-ahead
+   distance (the fades seen against the decoding threshold, or the share lost near that
+   distance), there is no finite delay bound: tau_max = delta_max = inf, `Bounds.reason` says why.
+5. Loss runs: delta_max = max(conformal quantile of the past loss-run lengths, the run an
+   independent per-message loss chance p at the look-ahead distance gives, ceil(ln alpha /
+   ln p)); before 3 runs the Beta-predictive Gilbert-Elliott run tail (prior from the spec's
+   p_bad_to_good, else uniform).
 """
 
 from __future__ import annotations
