@@ -263,13 +263,27 @@ def a_send_request(w: World, t: float) -> None:
     w.vars["t_retry"] = t + w.retry_period_s() if w.proposed else INF
 
 
+def _note_unanswered(w: World, t: float) -> None:
+    """A request unanswered by its retry time: a loss (of it or its reply) for the estimator,
+    at the follower's own estimate of the distance (to the leader's plan, else the set's
+    centre), so outages the distance trend predicts show in tau_max(t), delta_max(t)."""
+    est, f = w.estimator, w.follower
+    if est is None or w.vars.get("awaiting", 0.0) <= 0:
+        return
+    leader = f.leader_plan.position(t) if f.leader_plan is not None else f.pset.centre_m
+    est.lost(t, float(np.linalg.norm(w.follower_position(t) - np.asarray(leader, dtype=float))))
+    refresh_bounds(w, t)
+
+
 def a_resend_request(w: World, t: float) -> None:
+    _note_unanswered(w, t)
     w.last_request_seq = send(w, t, "request", retransmission=True,
                               schedule=_current_schedule_payload(w)).seq
     w.vars["t_retry"] = t + w.retry_period_s()
 
 
 def a_poll(w: World, t: float) -> None:
+    _note_unanswered(w, t)
     w.last_request_seq = send(w, t, "request", schedule=[]).seq
     w.vars["awaiting"] = 1.0
     w.vars["t_poll"] = t + max(w.spec.planner.emergency_poll_s, w.retry_period_s())
