@@ -244,8 +244,8 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     if c["delta_coverage"] is not None:
         print(f"  coverage of delta_max over loss runs: {c['delta_coverage']:.4f}")
     if c["tau_inf_rows"]:
-        print(f"  {c['tau_inf_rows']} rows with no finite tau_max (an outage predicted at the look-ahead "
-              "distance: data cannot be relied upon)")
+        print(f"  {c['tau_inf_rows']} rows with no finite tau_max (column bound_note: an outage predicted "
+              "at the look-ahead distance, or too few delays yet without a --spec prior)")
     if args.plot:
         from ebca.model.estimate_plot import estimate_plot
 
