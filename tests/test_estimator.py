@@ -356,7 +356,16 @@ def test_simulation_uses_the_estimators_bounds():
     assert len(est) >= 5
     taus = [e["tau_max_s"] for e in est]
     assert min(taus) < max(taus)  # the bound moves with the measurements
-    assert summarize(run)["collision_free"]
+    s = summarize(run)
+    assert s["collision_free"]
+    # summary.json reports the bounds actually used and the coverage seen, not the spec's start values
+    block = s["estimator"]
+    assert (block["tau_max_s_min"], block["tau_max_s_max"], block["tau_max_s_final"]) == (
+        min(taus), max(taus), taus[-1])
+    assert s["tau_max_s"] == taus[-1] != spec.network.tau_max_s
+    delivered = sum(1 for ok, _ in run.world.fates if ok)
+    assert block["tau_coverage"] == pytest.approx(1 - s["deliveries_later_than_tau_max"] / delivered)
+    assert block["loss_runs"] >= 1 and 0.0 <= block["delta_coverage"] <= 1.0
 
 
 def _constant_delay_run(spec, delay_s, clock):
