@@ -285,6 +285,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True)
     p.add_argument("--no-plots", action="store_true")
     p.set_defaults(func=cmd_replay)
+    from ebca.mavlink_bridge.cli import register as register_bridge  # stream, sitl, replay-tlog
+
+    register_bridge(sub)
     return parser
 
 

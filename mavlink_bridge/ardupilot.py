@@ -1,0 +1,187 @@
+"""ArduPilot Copter's guided rules, both sides (autopilot-facts.md, ArduCopter mode_guided).
+
+* SITL serves MAVLink on TCP 5760 + 10 N; the vehicle's system id is SYSID_THISMAV (1).
+* GUIDED is custom mode 4. Arm, then MAV_CMD_NAV_TAKEOFF; position targets are ignored
+  outside GUIDED and before the takeoff. Frames LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED and
+  BODY_OFFSET_NED are accepted.
+* No proof of life for position targets (GUID_TIMEOUT, 3 s, applies to velocity and
+  acceleration targets only): a companion that stalls leaves the copter on the last
+  target, so the bridge's own hold is what stops it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .dynamics import Target
+from .mav import mavlink
+from .px4 import _result, _target_of
+from .setpoint import ARDUPILOT_FRAMES, POS_BITS, Setpoint, from_message, rejection_reason
+
+__all__ = ["ARDUPILOT", "ArduPilotBehaviour", "COPTER_MODES"]
+
+COPTER_MODES = {0: "STABILIZE", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL", 9: "LAND",
+                17: "BRAKE"}
+GUIDED, LOITER, RTL, LAND, BRAKE, STABILIZE = 4, 5, 6, 9, 17, 0
+GUID_TIMEOUT_S = 3.0
+TAKEOFF_CLIMB_MPS = 2.5
+
+
+class _ArduPilotBridge:
+    name = "ardupilot"
+    frames = ARDUPILOT_FRAMES
+    stream_before_entry = False  # setpoints before GUIDED and the takeoff are ignored anyway
+
+    @staticmethod
+    def default_url(instance: int = 0) -> str:
+        return f"tcp:127.0.0.1:{5760 + 10 * instance}"
+
+    @staticmethod
+    def mode_name(custom_mode: int) -> str:
+        return COPTER_MODES.get(custom_mode, f"mode {custom_mode}")
+
+    @staticmethod
+    def in_control(custom_mode: int) -> bool:
+        return custom_mode == GUIDED
+
+    def enter(self, link, stream, say, takeoff_alt_m: float) -> None:
+        """GUIDED (confirmed by HEARTBEAT), arm (confirmed), takeoff to the start height."""
+        from .link import LinkError
+
+        res = link.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED)
+        say(f"DO_SET_MODE GUIDED: {_result(res)}")
+        link.wait(lambda v: self.in_control(v.custom_mode), 3.0, "HEARTBEAT reporting GUIDED")
+        if not link.view.armed:
+            res = link.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            say(f"ARM: {_result(res)}")
+            link.wait(lambda v: v.armed, 3.0, "HEARTBEAT reporting armed")
+        res = link.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, takeoff_alt_m)
+        say(f"TAKEOFF to {takeoff_alt_m:.2f} m: {_result(res)}")
+        if res != mavlink.MAV_RESULT_ACCEPTED:
+            raise LinkError(f"takeoff refused ({_result(res)})")
+        link.wait(lambda v: v.position_ned_m is not None and -v.position_ned_m[2] >= takeoff_alt_m - 0.1,
+                  4.0 + takeoff_alt_m / TAKEOFF_CLIMB_MPS, f"the climb to {takeoff_alt_m:.2f} m")
+
+    def leave(self, link, how: str) -> str:
+        mode = LAND if how == "land" else LOITER
+        link.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode,
+                     timeout_s=1.5)
+        link.wait(lambda v: v.custom_mode == mode, 2.0, f"HEARTBEAT reporting {COPTER_MODES[mode]}")
+        return COPTER_MODES[mode]
+
+
+ARDUPILOT = _ArduPilotBridge()
+
+
+class ArduPilotBehaviour:
+    """What the built-in vehicle does as ArduPilot Copter."""
+
+    autopilot = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+    frames = ARDUPILOT_FRAMES
+
+    def __init__(self, home_ned_m=(0.0, 0.0, 0.0)) -> None:
+        self.mode_num = STABILIZE
+        self.armed = False
+        self.home = np.asarray(home_ned_m, float)
+        self.airborne = False
+        self.takeoff_alt_m: float | None = None
+        self.setpoint: Setpoint | None = None
+        self.last_sp_s = -np.inf
+        self.hold_point: np.ndarray | None = None
+        self.dropped = 0
+        self.ignored = 0
+        self.accepted = 0
+        self.events: list[tuple[float, str]] = []
+
+    @property
+    def custom_mode(self) -> int:
+        return self.mode_num
+
+    @property
+    def mode(self) -> str:
+        return COPTER_MODES.get(self.mode_num, str(self.mode_num))
+
+    def _set_mode(self, now: float, mode: int, state) -> None:
+        if mode != self.mode_num:
+            self.mode_num = mode
+            self.hold_point = state.position_ned_m.copy()
+            self.setpoint = None
+            self.events.append((now, self.mode))
+
+    def on_setpoint(self, now: float, msg, state=None) -> None:
+        sp = from_message(msg)
+        if rejection_reason(sp, self.frames) is not None:
+            self.dropped += 1
+            return
+        if self.mode_num != GUIDED or not self.airborne:
+            self.ignored += 1  # outside GUIDED, or before the takeoff: ignored
+            return
+        if sp.frame != mavlink.MAV_FRAME_LOCAL_NED and state is not None:  # offsets from here, yaw 0
+            base = state.position_ned_m if sp.type_mask & POS_BITS != POS_BITS else np.zeros(3)
+            sp = Setpoint(tuple(np.asarray(sp.position_ned_m) + base), sp.velocity_ned_mps,
+                          sp.accel_ned_mps2, sp.type_mask, mavlink.MAV_FRAME_LOCAL_NED)
+        self.setpoint, self.last_sp_s = sp, now
+        self.accepted += 1
+
+    def on_set_mode(self, now: float, mode: int, state) -> int:
+        if mode not in COPTER_MODES:
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        self._set_mode(now, mode, state)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def on_command(self, now: float, cmd: int, p: list[float], state) -> int:
+        m = mavlink
+        if cmd == m.MAV_CMD_DO_SET_MODE:
+            return self.on_set_mode(now, int(p[1]), state)
+        if cmd == m.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p[0] >= 0.5:
+                if self.mode_num not in (GUIDED, LOITER, STABILIZE, 2):
+                    return m.MAV_RESULT_DENIED
+                self.armed = True
+                self.events.append((now, "armed"))
+                return m.MAV_RESULT_ACCEPTED
+            if state.on_ground or int(p[1]) == 21196:
+                self.armed, self.airborne = False, False
+                self.events.append((now, "disarmed"))
+                return m.MAV_RESULT_ACCEPTED
+            return m.MAV_RESULT_DENIED
+        if cmd == m.MAV_CMD_NAV_TAKEOFF:
+            if self.mode_num != GUIDED or not self.armed or not state.on_ground:
+                return m.MAV_RESULT_FAILED
+            self.takeoff_alt_m = float(p[6])
+            self.airborne = True
+            self.events.append((now, f"takeoff {self.takeoff_alt_m:.2f} m"))
+            return m.MAV_RESULT_ACCEPTED
+        if cmd == m.MAV_CMD_NAV_LAND:
+            self._set_mode(now, LAND, state)
+            return m.MAV_RESULT_ACCEPTED
+        return m.MAV_RESULT_UNSUPPORTED
+
+    def tick(self, now: float, state) -> None:
+        if self.armed and self.airborne and state.on_ground and self.mode_num in (LAND, RTL):
+            self.armed, self.airborne = False, False
+            self.events.append((now, "disarmed"))
+
+    def target(self, now: float, state) -> Target | None:
+        if not self.armed:
+            return None
+        p = state.position_ned_m
+        hold = self.hold_point if self.hold_point is not None else p
+        if self.mode_num == GUIDED:
+            if not self.airborne:
+                return Target(p.copy())
+            if self.setpoint is not None:
+                t = _target_of(self.setpoint)
+                if t.position_ned_m is None and now - self.last_sp_s > GUID_TIMEOUT_S:
+                    return Target(None, np.zeros(3))  # velocity/accel targets time out
+                return t
+            if self.takeoff_alt_m is not None:
+                return Target(np.array([hold[0], hold[1], -self.takeoff_alt_m]))
+            return Target(hold)
+        if self.mode_num == LAND:
+            return Target(None, np.array([0.0, 0.0, 0.5]))
+        if self.mode_num == RTL:
+            if np.linalg.norm(p[:2] - self.home[:2]) > 0.3:
+                return Target(np.array([self.home[0], self.home[1], min(p[2], -1.0)]))
+            return Target(None, np.array([0.0, 0.0, 0.5]))
+        return Target(hold)

@@ -1,0 +1,172 @@
+"""The bridge's subcommands: `stream`, `sitl`, `replay-tlog` (registered by ebca/cli.py).
+
+Exit codes of `stream`: 0 done, 1 a safety violation with --fail-on-violation, 2 bad
+input, 3 vehicle lost (no HEARTBEAT > 3 s), 4 taken over (mode changed by someone
+else, or disarmed), 5 held (planner stall, runtime monitor or planner failure),
+6 link or handshake failure, 130 Ctrl-C (after the hold and LOITER/LAND).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+__all__ = ["register"]
+
+
+def register(sub) -> None:
+    p = sub.add_parser("stream", help="fly the follower's plan on PX4 (offboard) or ArduPilot (guided)")
+    p.add_argument("spec", nargs="?", default="paper-3")
+    p.add_argument("--connect", help="pymavlink URL (default: PX4 udpin:127.0.0.1:14540, "
+                                     "ArduPilot tcp:127.0.0.1:5760)")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
+    p.add_argument("--rate-hz", type=float, default=50.0)
+    p.add_argument("--tlog", help="record both directions to this .tlog")
+    p.add_argument("--signing-key", help="MAVLink 2 signing key file (64 hex digits or a passphrase)")
+    p.add_argument("--method", choices=("earlier", "proposed"))
+    p.add_argument("--horizon-s", type=float, help="fly only this long (default: the spec's horizon)")
+    p.add_argument("--lookahead-s", type=float, default=0.5,
+                   help="how far the planner runs ahead of the wall clock (0: every position a report)")
+    p.add_argument("--on-exit", choices=("loiter", "land"), default="loiter")
+    p.add_argument("--geofence-m", help="XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX in the model frame (ENU m)")
+    p.add_argument("--heartbeat-timeout-s", type=float, default=3.0)
+    p.add_argument("--inject-stall-at-s", type=float, help="fault injection: the planner hangs at this time")
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no live line")
+    p.add_argument("--fail-on-violation", action="store_true")
+    p.set_defaults(func=cmd_stream)
+
+    p = sub.add_parser("sitl", help="the built-in SITL-style vehicle (PX4 or ArduPilot rules)")
+    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
+    p.add_argument("--instance", type=int, default=0)
+    p.add_argument("--sysid", type=int, help="default: instance + 1")
+    p.add_argument("--api-port", type=int, help="PX4: the port it sends to; ArduPilot: the TCP port")
+    p.add_argument("--listen-port", type=int, help="PX4: the port it listens on")
+    p.add_argument("--delay-s", type=float, default=0.0)
+    p.add_argument("--drop", type=float, default=0.0, help="probability an outgoing packet is lost")
+    p.add_argument("--duplicate", type=float, default=0.0)
+    p.add_argument("--reorder", type=float, default=0.0)
+    p.add_argument("--freeze-after-s", type=float, help="stop answering after this long")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--signing-key")
+    p.add_argument("--duration-s", type=float, help="stop after this long (default: until Ctrl-C)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_sitl)
+
+    p = sub.add_parser("replay-tlog", help="rebuild the flown trace and summary from a .tlog")
+    p.add_argument("file")
+    p.add_argument("--out", required=True)
+    p.add_argument("--spec", help="the spec, if the recording does not name it")
+    p.add_argument("--no-plots", action="store_true")
+    p.set_defaults(func=cmd_replay_tlog)
+
+
+def _check_probability(name: str, x: float) -> None:
+    from ebca.model.spec import SpecError
+
+    if not 0.0 <= x <= 1.0:
+        raise SpecError(f"--{name}", name, "a probability in [0, 1]", x)
+
+
+def cmd_stream(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from ebca.model.spec import SpecError
+
+    from ebca.cli import _load, _print_summary
+
+    from .mission import MissionConfig, autopilot_rules, run_mission, write_mission_outputs
+    from .monitor import parse_geofence
+    from .signing import load_key
+
+    spec = _load(args.spec, args.method)
+    if args.horizon_s is not None:
+        if not args.horizon_s > 0:
+            raise SpecError("--horizon-s", "horizon_s", "a positive number", args.horizon_s)
+        spec = dataclasses.replace(spec, horizon_s=min(args.horizon_s, spec.horizon_s))
+    if not 1.0 <= args.rate_hz <= 500.0:
+        raise SpecError("--rate-hz", "rate_hz", "a rate in [1, 500] Hz (PX4 needs >= 2 Hz)", args.rate_hz)
+    if args.lookahead_s < 0:
+        raise SpecError("--lookahead-s", "lookahead_s", "a number >= 0", args.lookahead_s)
+    cfg = MissionConfig(
+        spec=spec, url=args.connect or autopilot_rules(args.autopilot).default_url(0),
+        autopilot=args.autopilot, rate_hz=args.rate_hz, lookahead_s=args.lookahead_s, on_exit=args.on_exit,
+        heartbeat_timeout_s=args.heartbeat_timeout_s,
+        geofence=parse_geofence(args.geofence_m) if args.geofence_m else None,
+        tlog=Path(args.tlog) if args.tlog else None,
+        signing_key=load_key(Path(args.signing_key)) if args.signing_key else None,
+        stall_at_s=args.inject_stall_at_s, live=None if args.quiet else print)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        result = run_mission(cfg)
+    except KeyboardInterrupt:
+        print("ebca stream: interrupted before the mission started", file=sys.stderr)
+        return 130
+    print(f"ebca stream: {result.message} (exit {result.exit_code})")
+    if result.run is None and result.stream is None:
+        return result.exit_code
+    summary = write_mission_outputs(result, out, plots=not args.no_plots)
+    if result.run is not None:
+        from ebca.model.outputs import Summary
+
+        _print_summary(Summary(summary), 0.0, out)
+        b = summary["bridge"]
+        print(f"tracking error flown: max {b['tracking_error_m']['max']:.3f} m, rms "
+              f"{b['tracking_error_m']['rms']:.3f} m; period sd {b['period_ms']['sd']:.3f} ms, p99 "
+              f"{b['period_ms']['p99']:.2f} ms; decision->wire p99 {b['decision_to_wire_ms']['p99']:.3f} ms")
+        if result.exit_code == 0 and args.fail_on_violation and not summary["collision_free"]:
+            return 1
+    return result.exit_code
+
+
+def cmd_sitl(args: argparse.Namespace) -> int:
+    import time
+
+    from .signing import load_key
+    from .sitl import SitlConfig, SitlVehicle
+    from .transport import Faults
+
+    for name in ("drop", "duplicate", "reorder"):
+        _check_probability(name, getattr(args, name))
+    cfg = SitlConfig(args.autopilot, args.instance, args.sysid, api_port=args.api_port,
+                     listen_port=args.listen_port,
+                     faults=Faults(args.delay_s, args.drop, args.duplicate, args.reorder, args.freeze_after_s,
+                                   args.seed),
+                     signing_key=load_key(Path(args.signing_key)) if args.signing_key else None)
+    vehicle = SitlVehicle(cfg)
+    where = (f"UDP 127.0.0.1:{vehicle.link.sock.getsockname()[1]} -> :{vehicle.link.remote[1]}"
+             if args.autopilot == "px4" else f"TCP 127.0.0.1:{vehicle.link.server.getsockname()[1]}")
+    print(f"ebca sitl: {args.autopilot} vehicle, system id {vehicle.system_id}, {where} (Ctrl-C stops)",
+          flush=True)
+    vehicle.start()
+    t_end = time.monotonic() + args.duration_s if args.duration_s else float("inf")
+    try:
+        while time.monotonic() < t_end:
+            time.sleep(min(1.0, max(t_end - time.monotonic(), 0.0)))
+            if not args.quiet:
+                p = vehicle.position_enu_m()
+                print(f"{vehicle.mode:>11} {'ARMED' if vehicle.armed else 'disarmed'} ENU "
+                      f"{p[0]:7.2f} {p[1]:7.2f} {p[2]:6.2f}  dropped setpoints {vehicle.rules.dropped}",
+                      flush=True)
+    except KeyboardInterrupt:
+        pass
+    vehicle.stop()
+    return 0
+
+
+def cmd_replay_tlog(args: argparse.Namespace) -> int:
+    from ebca.model.outputs import write_outputs
+
+    from ebca.cli import _print_summary
+
+    from .replay import replay_tlog
+
+    run, rec = replay_tlog(Path(args.file), args.spec)
+    out = Path(args.out)
+    summary = write_outputs(run, out, plots=not args.no_plots)
+    _print_summary(summary, 0.0, out)
+    print(f"{len(rec.reports)} position reports, {len(rec.setpoints)} setpoints in {args.file}")
+    return 0

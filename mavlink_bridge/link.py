@@ -1,0 +1,157 @@
+"""The bridge's side of one vehicle link: a receive thread, the vehicle as last reported,
+commands with COMMAND_ACK, and a lock so the stream and the handshake can both send.
+
+Only packets from the expected system id (once known) and its autopilot component are
+used; the others are counted as foreign. With signing on, pymavlink rejects unsigned
+and wrongly signed packets before they get here (counted in ``signing_counts``).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .mav import BRIDGE_COMPONENT_ID, connect, mavlink
+
+__all__ = ["Link", "VehicleView", "LinkError"]
+
+
+class LinkError(RuntimeError):
+    """The vehicle did not answer as an autopilot must (the message says what failed)."""
+
+
+@dataclass
+class VehicleView:
+    """The vehicle as it last reported itself (local NED, wall-clock receive times)."""
+
+    system_id: int | None = None
+    component_id: int = 1
+    autopilot: int | None = None
+    heartbeat_s: float | None = None
+    custom_mode: int = 0
+    base_mode: int = 0
+    position_ned_m: np.ndarray | None = None
+    velocity_ned_mps: np.ndarray | None = None
+    position_s: float | None = None
+    time_boot_ms: int = 0
+    target_echo: object | None = None  # last POSITION_TARGET_LOCAL_NED
+    history: list[tuple[float, tuple[float, ...]]] = field(default_factory=list)
+    acks: dict[int, tuple[int, float]] = field(default_factory=dict)
+    statustext: list[str] = field(default_factory=list)
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+
+
+class Link:
+    def __init__(self, url: str, expected_system: int | None = None, *, signing_key: bytes | None = None,
+                 recorder=None, clock: Callable[[], float] = time.monotonic) -> None:
+        self.conn = connect(url, source_system=expected_system or 1, source_component=BRIDGE_COMPONENT_ID)
+        self.mav = self.conn.mav
+        self.clock = clock
+        self.lock = threading.Lock()
+        self.view = VehicleView(system_id=expected_system)
+        self.changed = threading.Condition()
+        self.foreign = 0
+        self.received = 0
+        self.recorder = recorder
+        self._halt = threading.Event()
+        if signing_key is not None:
+            from .signing import enable_signing
+
+            enable_signing(self.conn, signing_key)
+        if recorder is not None:
+            self.mav.set_send_callback(lambda m: recorder.write(m.get_msgbuf()))
+        self._thread = threading.Thread(target=self._run, name="mavlink-rx", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ receiving
+    def _run(self) -> None:
+        while not self._halt.is_set():
+            try:
+                msg = self.conn.recv_match(blocking=True, timeout=0.05)
+            except (OSError, ValueError):
+                if self._halt.is_set():
+                    return
+                time.sleep(0.01)
+                continue
+            if msg is None:
+                continue
+            self._take(msg)
+
+    def _take(self, msg) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            return
+        v, now = self.view, self.clock()
+        src = msg.get_srcSystem()
+        if v.system_id is None and kind == "HEARTBEAT" and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID:
+            v.system_id, v.component_id = src, msg.get_srcComponent()
+            self.mav.srcSystem = src  # a companion takes its vehicle's system id
+        if self.recorder is not None:
+            self.recorder.write(msg.get_msgbuf())
+        if v.system_id is None:
+            return  # nothing is known about the vehicle before its first HEARTBEAT
+        if src != v.system_id or msg.get_srcComponent() != v.component_id:
+            self.foreign += 1
+            return
+        self.received += 1
+        if kind == "HEARTBEAT":
+            v.heartbeat_s, v.custom_mode, v.base_mode, v.autopilot = now, msg.custom_mode, msg.base_mode, \
+                msg.autopilot
+        elif kind == "LOCAL_POSITION_NED":
+            v.position_ned_m = np.array([msg.x, msg.y, msg.z])
+            v.velocity_ned_mps = np.array([msg.vx, msg.vy, msg.vz])
+            v.position_s, v.time_boot_ms = now, msg.time_boot_ms
+            v.history.append((now, (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)))
+        elif kind == "POSITION_TARGET_LOCAL_NED":
+            v.target_echo = msg
+        elif kind == "COMMAND_ACK":
+            v.acks[msg.command] = (msg.result, now)
+        elif kind == "STATUSTEXT":
+            v.statustext.append(msg.text)
+        with self.changed:
+            self.changed.notify_all()
+
+    def wait(self, predicate: Callable[[VehicleView], bool], timeout_s: float, what: str) -> None:
+        deadline = self.clock() + timeout_s
+        with self.changed:
+            while not predicate(self.view):
+                left = deadline - self.clock()
+                if left <= 0:
+                    raise LinkError(f"timed out after {timeout_s:.1f} s waiting for {what}")
+                self.changed.wait(min(left, 0.05))
+
+    # ------------------------------------------------------------------ sending
+    def command(self, command: int, *params: float, timeout_s: float = 2.0, retries: int = 3) -> int:
+        """COMMAND_LONG to the vehicle; the COMMAND_ACK result (retried on silence)."""
+        p = list(params) + [0.0] * (7 - len(params))
+        for attempt in range(retries):
+            sent = self.clock()
+            with self.lock:
+                self.mav.command_long_send(self.view.system_id or 1, self.view.component_id, command,
+                                           attempt, *p)
+            try:
+                self.wait(lambda v, sent=sent: command in v.acks and v.acks[command][1] >= sent,
+                          timeout_s / retries, f"COMMAND_ACK for command {command}")
+                return self.view.acks[command][0]
+            except LinkError:
+                continue
+        raise LinkError(f"no COMMAND_ACK for command {command} within {timeout_s:.1f} s")
+
+    def send(self, fn: Callable[..., None], *args) -> None:
+        with self.lock:
+            fn(*args)
+
+    def close(self) -> None:
+        self._halt.set()
+        self._thread.join(timeout=1.0)
+        try:
+            self.conn.close()
+        except OSError:
+            pass

@@ -1,0 +1,421 @@
+"""The closed loop: the follower's automaton in real time against a vehicle.
+
+Sequence: the vehicle's HEARTBEAT -> its local position (the model frame is placed so
+the spec's follower start is where the vehicle stands, heights above its home) -> the
+autopilot's entry (px4.py / ardupilot.py) -> a climb and approach to the start -> the
+mission: t = 0 at that instant, the automaton (model.simulator.Simulator) stepped by a
+planner thread with advance_to, the stream (stream.py) sampling the executed C^4 plan
+-> the end (horizon, Ctrl-C, a fail-safe) -> AUTO.LOITER/LAND or LOITER/LAND.
+
+Closed loop: World.follower_measured returns where the vehicle reported itself. The
+planner runs lookahead_s ahead of the wall clock, so a slow planning step (an e1 plan
+takes tens to hundreds of ms) does not stall the stream; for a model time the vehicle
+has not reached yet the follower's position is predicted as the plan there plus the
+last measured offset from the plan (with lookahead 0 every query is a report). The
+stream holds when the planner has not reached the present at two consecutive ticks.
+"""
+
+from __future__ import annotations
+
+import bisect
+import dataclasses
+import json
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from ebca.model.simulator import Simulator
+from ebca.model.trajectory import Hold, StraightWithStop
+
+from .frames import LocalFrame, ned_to_enu
+from .link import Link, LinkError
+from .mav import mavlink
+from .monitor import Geofence, RuntimeMonitor
+from .stream import SetpointStream
+
+__all__ = ["MissionConfig", "MissionResult", "run_mission", "EXIT_CODES", "autopilot_rules"]
+
+EXIT_CODES = {"done": 0, "violation": 1, "bad input": 2, "vehicle lost": 3, "taken over": 4,
+              "held": 5, "link": 6, "interrupted": 130}
+APPROACH_SPEED_MPS = 1.0
+START_TOL_M = 0.1
+GIL_SWITCH_S = 0.0005  # the stream thread waits at most this long for a busy planner
+PLANNER_HEAD_START_S = 0.3  # the planner's first steps (an e1 plan) run before t = 0
+
+
+def autopilot_rules(name: str):
+    from .ardupilot import ARDUPILOT
+    from .px4 import PX4
+
+    return {"px4": PX4, "ardupilot": ARDUPILOT}[name]
+
+
+@dataclass
+class MissionConfig:
+    spec: object
+    url: str
+    autopilot: str = "px4"
+    rate_hz: float = 50.0
+    lookahead_s: float = 0.5
+    on_exit: str = "loiter"
+    heartbeat_timeout_s: float = 3.0
+    connect_timeout_s: float = 10.0
+    geofence: Geofence | None = None
+    tlog: Path | None = None
+    signing_key: bytes | None = None
+    system_id: int | None = None
+    stall_at_s: float | None = None     # fault injection: the planner stops at this model time
+    stall_for_s: float = 1.0
+    live: Callable[[str], None] | None = print
+    say: Callable[[str], None] = print
+
+
+@dataclass
+class MissionResult:
+    reason: str
+    message: str
+    exit_code: int
+    run: object | None = None          # SimulationRun with the flown follower track
+    stats: dict = field(default_factory=dict)
+    stream: object | None = None
+
+
+class _Planner(threading.Thread):
+    """Steps the automaton to (wall - T0 + lookahead) at mid-period instants."""
+
+    def __init__(self, sim: Simulator, clock, t0_wall: float, period_s: float, lookahead_s: float,
+                 horizon_s: float, stall_at_s: float | None, stall_for_s: float) -> None:
+        super().__init__(name="planner", daemon=True)
+        self.sim, self.clock, self.t0, self.period = sim, clock, t0_wall, period_s
+        self.lookahead, self.horizon = lookahead_s, horizon_s
+        self.stall_at, self.stall_for = stall_at_s, stall_for_s
+        self.done_model_s = -np.inf   # every transition up to here has fired
+        self.step_s: list[float] = []
+        self.error: BaseException | None = None
+        self.stall_started_wall: float | None = None
+        self._halt = threading.Event()
+
+    def current(self, wall_now: float) -> bool:
+        """Has every transition up to the present fired (so the plan sampled now is final)?"""
+        return wall_now < self.t0 or self.done_model_s >= min(wall_now - self.t0, self.horizon)
+
+    def run(self) -> None:
+        from .stream import sleep_until
+
+        k = int(np.floor((self.clock() - self.t0) / self.period))
+        try:
+            while not self._halt.is_set() and self.done_model_s < self.horizon:
+                sleep_until(self.t0 + (k + 0.5) * self.period, self.clock, 0.0)
+                k = max(k + 1, int((self.clock() - self.t0) / self.period))
+                target = min(self.clock() - self.t0 + self.lookahead, self.horizon)
+                if self.stall_at is not None and target >= self.stall_at and self.stall_started_wall is None:
+                    self.stall_started_wall = self.clock()
+                    time.sleep(self.stall_for)  # injected fault: the planner hangs
+                w0 = self.clock()
+                self.sim.advance_to(target)
+                self.step_s.append(self.clock() - w0)
+                self.done_model_s = target
+        except BaseException as exc:  # noqa: BLE001 - reported by the mission, the stream holds
+            self.error = exc
+
+    def stop(self) -> None:
+        self._halt.set()
+        self.join(timeout=2.0)
+
+
+def _measured(link: Link, frame: LocalFrame, t0_wall: float, plan_position: Callable[[float], np.ndarray]):
+    """World.follower_measured: the report at model time t, or the plan + last offset beyond it."""
+    hist = link.view.history
+
+    def at(t: float) -> np.ndarray:
+        n = len(hist)
+        if n == 0:
+            return plan_position(t)
+        wall = t0_wall + t
+        i = bisect.bisect_right(hist, wall, 0, n, key=lambda h: h[0])
+        if i >= n:
+            w_last, last = hist[n - 1]
+            p_last = frame.to_model(last[:3])
+            return plan_position(t) + (p_last - plan_position(w_last - t0_wall))
+        if i == 0:
+            return frame.to_model(hist[0][1][:3])
+        (wa, a), (wb, b) = hist[i - 1], hist[i]
+        s = (wall - wa) / (wb - wa) if wb > wa else 1.0
+        return frame.to_model(np.asarray(a[:3]) * (1 - s) + np.asarray(b[:3]) * s)
+
+    return at
+
+
+def _approach(stream: SetpointStream, link: Link, frame: LocalFrame, start_enu: np.ndarray, clock,
+              say) -> None:
+    """Fly from where the vehicle is to the spec's start and settle there."""
+    here = frame.to_model(link.view.position_ned_m)
+    dist = float(np.linalg.norm(start_enu - here))
+    if dist > 1e-3:
+        path = StraightWithStop(here, start_enu, APPROACH_SPEED_MPS, 2.0)
+        t0 = clock()
+        stream.source = lambda now: (path.position(now - t0), path.velocity(now - t0), np.zeros(3))
+        say(f"approach: {dist:.2f} m to the start {np.round(start_enu, 3).tolist()} (ENU)")
+    else:
+        stream.source = lambda now: (start_enu, np.zeros(3), np.zeros(3))
+
+    def settled(v) -> bool:
+        if v.position_ned_m is None:
+            return False
+        p = frame.to_model(v.position_ned_m)
+        return float(np.linalg.norm(p - start_enu)) <= START_TOL_M and \
+            float(np.linalg.norm(v.velocity_ned_mps)) <= 0.1
+    link.wait(settled, 10.0 + dist / APPROACH_SPEED_MPS, "the vehicle to settle at the start")
+
+
+def run_mission(cfg: MissionConfig) -> MissionResult:
+    import sys
+
+    spec = cfg.spec
+    sys.setswitchinterval(GIL_SWITCH_S)
+    rules = autopilot_rules(cfg.autopilot)
+    clock = time.monotonic
+    recorder = None
+    if cfg.tlog is not None:
+        from .tlog import TlogWriter
+
+        recorder = TlogWriter(cfg.tlog)
+    link = Link(cfg.url, cfg.system_id, signing_key=cfg.signing_key, recorder=recorder, clock=clock)
+    stream: SetpointStream | None = None
+    planner: _Planner | None = None
+    result: MissionResult
+    try:
+        try:
+            link.wait(lambda v: v.heartbeat_s is not None, cfg.connect_timeout_s, f"a HEARTBEAT on {cfg.url}")
+        except LinkError as exc:
+            return MissionResult("link", str(exc), EXIT_CODES["link"])
+        v = link.view
+        expect = mavlink.MAV_AUTOPILOT_PX4 if cfg.autopilot == "px4" else mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+        if v.autopilot != expect:
+            return MissionResult("link", f"the vehicle reports autopilot {v.autopilot}, not {cfg.autopilot} "
+                                         f"({expect}): pass --autopilot", EXIT_CODES["link"])
+        cfg.say(f"vehicle: system {v.system_id}, component {v.component_id}, {cfg.autopilot}, mode "
+                f"{rules.mode_name(v.custom_mode)}, {'armed' if v.armed else 'disarmed'}")
+        link.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                     1e6 / max(cfg.rate_hz, 10.0))
+        link.wait(lambda v: v.position_ned_m is not None, 3.0, "LOCAL_POSITION_NED")
+        frame = LocalFrame.placing(spec.follower_start_m, v.position_ned_m)
+        start = np.asarray(spec.follower_start_m, dtype=float)
+        cfg.say("frame: model ENU = ned_to_enu(local NED) + ("
+                + ", ".join(f"{x:.3f}" for x in frame.offset_enu_m) + ") m")
+        stream = SetpointStream(link, rules.frames, frame, cfg.rate_hz, spec.follower_a_max_mps2,
+                                clock=clock, say=cfg.say)
+        here = frame.to_model(v.position_ned_m)
+        stream.source = lambda now: (here, np.zeros(3), np.zeros(3))
+        if rules.stream_before_entry:
+            stream.sending.set()
+        stream.start()
+        rules.enter(link, stream, cfg.say, takeoff_alt_m=float(start[2]))
+        stream.sending.set()
+        _approach(stream, link, frame, start, clock, cfg.say)
+
+        sim = Simulator(dataclasses.replace(spec))
+        executed = sim.world.follower.executed
+        t0 = clock() + PLANNER_HEAD_START_S
+        sim.world.follower_measured = _measured(link, frame, t0, executed.position)
+        stream.model_time = lambda now: now - t0
+        if recorder is not None:
+            t0_epoch = time.time() - (clock() - t0)
+            recorder.annotate(f"spec={_spec_ref(spec)}", v.system_id, t0_epoch)
+            ofs = ",".join(f"{x:.6f}" for x in frame.offset_enu_m)
+            recorder.annotate(f"ofs={ofs}", v.system_id, t0_epoch)
+            recorder.annotate(f"method={spec.method}", v.system_id, t0_epoch)
+            recorder.annotate(f"t0={v.system_id}", v.system_id, t0_epoch)
+        planner = _Planner(sim, clock, t0, 1.0 / cfg.rate_hz, cfg.lookahead_s, spec.horizon_s,
+                           cfg.stall_at_s, cfg.stall_for_s)
+        monitor = RuntimeMonitor.for_spec(spec, lambda: sim.world.follower.pset, cfg.geofence)
+
+        def plan_sample(now: float):
+            t = max(now - t0, 0.0)
+            return executed.position(t), executed.velocity(t), executed.acceleration(t)
+
+        stream.planner_current = planner.current
+        stream.monitor = monitor
+        stream.source = plan_sample
+        planner.start()
+        cfg.say(f"mission: {spec.name} ({spec.method}), {spec.horizon_s:g} s at {cfg.rate_hz:g} Hz")
+        result = _watch(cfg, link, rules, stream, planner, t0, clock)
+        _leave(cfg, link, rules, stream, result, clock)
+        run = _flown_run(sim, link, frame, t0, planner)
+        result.run = run
+        result.stats = _stats(stream, planner, link, monitor, frame, t0, rules)
+        result.stream = stream
+        return result
+    except LinkError as exc:
+        if stream is not None:
+            stream.hold(f"link error: {exc}")
+        return MissionResult("link", str(exc), EXIT_CODES["link"], stream=stream)
+    finally:
+        if planner is not None and planner.is_alive():
+            planner.stop()
+        if stream is not None and stream.is_alive():
+            stream.stop()  # the heartbeat stops with the stream
+        link.close()
+        if recorder is not None:
+            recorder.close()
+
+
+def _spec_ref(spec) -> str:
+    """The spec's shipped name if it is one, else its path (for the recording)."""
+    from ebca.cli import resolve_spec_path
+
+    try:
+        if Path(spec.source).resolve() == resolve_spec_path(spec.name).resolve():
+            return spec.name
+    except OSError:
+        pass
+    return str(spec.source)
+
+
+def _watch(cfg: MissionConfig, link: Link, rules, stream: SetpointStream, planner: _Planner, t0: float,
+           clock) -> MissionResult:
+    """Watch the vehicle and the planner until the horizon or a fail-safe."""
+    spec = cfg.spec
+    next_live = clock()
+    try:
+        while True:
+            time.sleep(0.02)
+            now = clock()
+            v = link.view
+            if now - (v.heartbeat_s or 0.0) > cfg.heartbeat_timeout_s:
+                return MissionResult("vehicle lost", f"no HEARTBEAT for {now - v.heartbeat_s:.1f} s "
+                                     f"(> {cfg.heartbeat_timeout_s:g} s): mission stopped",
+                                     EXIT_CODES["vehicle lost"])
+            if not rules.in_control(v.custom_mode):
+                mode = rules.mode_name(v.custom_mode)
+                return MissionResult("taken over", f"the vehicle switched to {mode} (pilot or failsafe): "
+                                     "streaming stopped", EXIT_CODES["taken over"])
+            if not v.armed:
+                return MissionResult("taken over", "the vehicle disarmed: streaming stopped",
+                                     EXIT_CODES["taken over"])
+            if planner.error is not None:
+                stream.hold(f"the planner failed: {planner.error!r}")
+            if stream.held and stream.hold_settled():
+                reason = stream.stats.hold["reason"] if stream.stats.hold else "hold"
+                return MissionResult("held", f"mission stopped after a hold ({reason})", EXIT_CODES["held"])
+            if now - t0 >= spec.horizon_s and not stream.held:
+                return MissionResult("done", f"horizon {spec.horizon_s:g} s reached", EXIT_CODES["done"])
+            if cfg.live is not None and now >= next_live:
+                next_live = now + 0.5
+                cfg.live(_live_line(spec, link, rules, stream, planner, now - t0))
+    except KeyboardInterrupt:
+        stream.hold("Ctrl-C")
+        return MissionResult("interrupted", f"interrupted: leaving for {cfg.on_exit.upper()}",
+                             EXIT_CODES["interrupted"])
+
+
+def _live_line(spec, link: Link, rules, stream: SetpointStream, planner: _Planner, t: float) -> str:
+    v = link.view
+    w = planner.sim.world
+    mode = planner.sim.loc.get("follower", "?")
+    last = [e for e in w.events if e["kind"] in ("e0", "e1", "e2", "rejoin")]
+    sp = stream._last[0] if stream._last is not None else np.full(3, np.nan)
+    pos = stream.frame.to_model(v.position_ned_m) if v.position_ned_m is not None else np.full(3, np.nan)
+    sep = float(np.linalg.norm(pos - w.leader.motion.position(max(t, 0.0))))
+    ev = f"{last[-1]['kind']}@{last[-1]['t']:.2f}" if last else "-"
+    return (f"t={t:6.2f}s {rules.mode_name(v.custom_mode):>11} {'ARMED' if v.armed else 'disarmed'} "
+            f"follower={mode:<9} event={ev:<9} sp={np.round(sp, 2).tolist()} "
+            f"at={np.round(pos, 2).tolist()} err={float(np.linalg.norm(sp - pos)):.3f}m sep={sep:.2f}m")
+
+
+def _leave(cfg: MissionConfig, link: Link, rules, stream: SetpointStream, result: MissionResult,
+           clock) -> None:
+    """End the mission the way a pilot expects: hold, then the autopilot's loiter or land."""
+    if result.reason == "taken over":
+        stream.sending.clear()  # do not fight the pilot or the failsafe
+        cfg.say(result.message)
+        return
+    if result.reason == "done":
+        stream.source = _hold_at(stream)
+    else:
+        stream.hold(result.message)
+    deadline = clock() + 3.0
+    while stream.held and not stream.hold_settled() and clock() < deadline:
+        time.sleep(0.02)
+    cfg.say(result.message)
+    if result.reason == "vehicle lost":
+        return  # nobody to command; the autopilot's own failsafe acts
+    try:
+        mode = rules.leave(link, cfg.on_exit)
+        cfg.say(f"left for {mode}")
+    except LinkError as exc:
+        cfg.say(f"could not leave the mode: {exc}")
+    stream.sending.clear()
+
+
+def _hold_at(stream: SetpointStream):
+    p = stream._last[0] if stream._last is not None else np.zeros(3)
+    hold = Hold(np.asarray(p, float))
+    return lambda now: (hold.position(0.0), np.zeros(3), np.zeros(3))
+
+
+def _flown_run(sim: Simulator, link: Link, frame: LocalFrame, t0: float, planner: _Planner):
+    from .flown import FlownTrack, FlownVehicle
+
+    planner.stop()
+    run = sim.finish()
+    hist = [h for h in link.view.history if h[0] >= t0 - 0.2]
+    if not hist:
+        return run
+    ts = np.array([h[0] - t0 for h in hist])
+    data = np.array([h[1] for h in hist])
+    track = FlownTrack(ts, frame.to_model(data[:, :3]), ned_to_enu(data[:, 3:]))
+    return dataclasses.replace(run, vehicle=FlownVehicle(track, run.spec.tracking_error_bound_m))
+
+
+def _stats(stream: SetpointStream, planner: _Planner, link: Link, monitor: RuntimeMonitor, frame: LocalFrame,
+           t0: float, rules) -> dict:
+    from .signing import signing_counts
+
+    sent = np.array([s for s in stream.stats.sent_s if s >= t0])  # the mission's ticks only
+    periods = np.diff(sent) * 1e3 if len(sent) > 2 else np.zeros(1)
+    lat = np.array(stream.stats.latency_s or [0.0]) * 1e3
+    steps = np.array(planner.step_s or [0.0]) * 1e3
+    return {
+        "autopilot": rules.name, "frame_offset_enu_m": list(frame.offset_enu_m),
+        "setpoints_sent": int(len(sent)), "skipped_ticks": stream.stats.skipped_ticks,
+        "period_ms": {"mean": float(periods.mean()), "sd": float(periods.std()),
+                      "p99": float(np.percentile(periods, 99)), "max": float(periods.max())},
+        "decision_to_wire_ms": {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
+                                "max": float(lat.max())},
+        "planner_step_ms": {"p50": float(np.percentile(steps, 50)), "max": float(steps.max())},
+        "hold": stream.stats.hold, "monitor": {"checked": monitor.checked, "failed": monitor.failed,
+                                               "min_clearance_margin_m": monitor.min_margin_m},
+        "not_sent_invalid": stream.stats.not_sent_invalid,
+        "received": link.received, "foreign_rejected": link.foreign,
+        "signing": signing_counts(link.mav) if link.mav.signing.secret_key is not None else None,
+    }
+
+
+def write_mission_outputs(result: MissionResult, out: Path, plots: bool = True) -> dict:
+    """The simulate outputs with the flown follower, plus bridge.json and setpoints.csv."""
+    from ebca.model.outputs import atomic_write, to_jsonable, write_outputs
+
+    out.mkdir(parents=True, exist_ok=True)
+    extra = {"exit_reason": result.reason, "exit_message": result.message, **result.stats}
+    summary = None
+    if result.run is not None:
+        s = write_outputs(result.run, out, plots=plots)
+        run = result.run
+        ts = np.linspace(0.0, run.spec.horizon_s, int(run.spec.horizon_s / 0.01) + 1)
+        flown, plan = run.follower_actual.position(ts), run.world.follower.executed.position(ts)
+        err = np.linalg.norm(flown - plan, axis=1)
+        extra["tracking_error_m"] = {"max": float(err.max()), "rms": float(np.sqrt(np.mean(err ** 2))),
+                                     "mean": float(err.mean())}
+        summary = {**s.data, "bridge": extra}
+        atomic_write(out / "summary.json", json.dumps(to_jsonable(summary), indent=2) + "\n")
+    log = result.stream.stats.log if result.stream is not None else []
+    lines = ["t,x,y,z,vx,vy,vz,held"] + [
+        f"{r['t']:.4f},{r['p'][0]:.5f},{r['p'][1]:.5f},{r['p'][2]:.5f},{r['v'][0]:.5f},{r['v'][1]:.5f},"
+        f"{r['v'][2]:.5f},{int(r['held'])}" for r in log if "p" in r]
+    atomic_write(out / "setpoints.csv", "\n".join(lines) + "\n")
+    atomic_write(out / "bridge.json", json.dumps(to_jsonable(extra), indent=2) + "\n")
+    return summary or extra

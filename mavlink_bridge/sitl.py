@@ -1,0 +1,224 @@
+"""The built-in SITL-style vehicle: PX4 or ArduPilot rules over a real MAVLink link.
+
+It speaks to the bridge exactly where the real autopilot would (PX4: UDP, sends to
+14540 + N and listens on 14580 + N, system id N + 1; ArduPilot: TCP server 5760 + 10 N),
+runs the autopilot's mode and command rules (px4.py / ardupilot.py), flies its dynamics
+(dynamics.py: a position-controlled point mass until the quadrotor model lands) and
+publishes HEARTBEAT (1 Hz), LOCAL_POSITION_NED, ATTITUDE, POSITION_TARGET_LOCAL_NED
+(what it tracks) and COMMAND_ACK. Faults on its link: delay, drop, duplicate,
+reorder, freeze.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .ardupilot import ArduPilotBehaviour
+from .dynamics import PointMassDynamics, VehicleState
+from .mav import mavlink
+from .px4 import Px4Behaviour
+from .transport import Faults, FaultyOutbox, TcpServerLink, UdpLink
+
+__all__ = ["SitlConfig", "SitlVehicle", "make_dynamics", "px4_ports", "ardupilot_port"]
+
+PHYSICS_DT_S = 0.005
+
+
+def px4_ports(instance: int) -> tuple[int, int]:
+    """(the API port it sends to, the port it listens on)."""
+    return 14540 + instance, 14580 + instance
+
+
+def ardupilot_port(instance: int) -> int:
+    return 5760 + 10 * instance
+
+
+@dataclass
+class SitlConfig:
+    autopilot: str = "px4"
+    instance: int = 0
+    system_id: int | None = None  # default: PX4 N + 1, ArduPilot 1 + N
+    host: str = "127.0.0.1"
+    api_port: int | None = None  # PX4: where it sends; ArduPilot: the TCP port it serves
+    listen_port: int | None = None  # PX4 only
+    home_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    position_rate_hz: float = 50.0
+    faults: Faults = field(default_factory=Faults)
+    signing_key: bytes | None = None
+
+
+def make_dynamics(cfg: SitlConfig):
+    """The vehicle's motion model: the one line to change for the quadrotor model."""
+    return PointMassDynamics(cfg.home_ned_m)
+
+
+class SitlVehicle:
+    """Run with ``start()`` (a thread) or ``run_forever()``; ``stop()`` ends it."""
+
+    def __init__(self, cfg: SitlConfig) -> None:
+        self.cfg = cfg
+        n = cfg.instance
+        if cfg.autopilot == "px4":
+            api, listen = px4_ports(n)
+            self.link = UdpLink(cfg.host, cfg.listen_port or listen, cfg.api_port or api)
+            self.rules = Px4Behaviour(cfg.home_ned_m)
+            self.system_id = cfg.system_id or n + 1
+            self.mav_type = mavlink.MAV_TYPE_QUADROTOR
+        elif cfg.autopilot == "ardupilot":
+            self.link = TcpServerLink(cfg.host, cfg.api_port or ardupilot_port(n))
+            self.rules = ArduPilotBehaviour(cfg.home_ned_m)
+            self.system_id = cfg.system_id or n + 1
+            self.mav_type = mavlink.MAV_TYPE_QUADROTOR
+        else:
+            raise ValueError(f"autopilot must be px4 or ardupilot, not {cfg.autopilot!r}")
+        self.dyn = make_dynamics(cfg)
+        self.state: VehicleState = self.dyn.state()
+        self.out = FaultyOutbox(self.link, cfg.faults)
+        self.mav = mavlink.MAVLink(self, srcSystem=self.system_id, srcComponent=1)
+        self.mav.robust_parsing = True
+        if cfg.signing_key is not None:
+            from .signing import sign_mav
+
+            sign_mav(self.mav, cfg.signing_key)
+        self.t0 = time.monotonic()
+        self._now = self._last_step = self.t0
+        self.intervals_s = {"LOCAL_POSITION_NED": 1.0 / cfg.position_rate_hz, "ATTITUDE": 0.1,
+                            "POSITION_TARGET_LOCAL_NED": 1.0 / cfg.position_rate_hz, "HEARTBEAT": 1.0}
+        self._next = dict.fromkeys(self.intervals_s, self.t0)
+        self.frozen = False
+        self.foreign = 0
+        self.received = 0
+        self._halt = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.last_target = None
+
+    # pymavlink writes packed messages through its file object: this vehicle
+    def write(self, buf: bytes) -> None:
+        self.out.write(buf, self._now)
+
+    @property
+    def mode(self) -> str:
+        return self.rules.mode
+
+    @property
+    def armed(self) -> bool:
+        return self.rules.armed
+
+    def freeze(self) -> None:
+        """Stop answering: nothing is read or sent from now on (a hung autopilot link)."""
+        self.frozen = True
+
+    # ------------------------------------------------------------------ inputs
+    def _handle(self, msg, now: float) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            return
+        self.received += 1
+        target = getattr(msg, "target_system", None)
+        if target not in (None, 0, self.system_id):
+            self.foreign += 1
+            return
+        r, s = self.rules, self.state
+        if kind == "SET_POSITION_TARGET_LOCAL_NED":
+            if isinstance(r, ArduPilotBehaviour):
+                r.on_setpoint(now, msg, s)
+            else:
+                r.on_setpoint(now, msg)
+        elif kind == "COMMAND_LONG":
+            params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
+            if msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+                result = self._set_interval(int(msg.param1), msg.param2)
+            else:
+                result = r.on_command(now, msg.command, params, s)
+            self.mav.command_ack_send(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        elif kind == "SET_MODE" and isinstance(r, ArduPilotBehaviour):
+            r.on_set_mode(now, msg.custom_mode, s)
+
+    def _set_interval(self, msg_id: int, interval_us: float) -> int:
+        names = {mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "LOCAL_POSITION_NED",
+                 mavlink.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE",
+                 mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: "POSITION_TARGET_LOCAL_NED"}
+        if msg_id not in names or interval_us == 0:
+            return mavlink.MAV_RESULT_UNSUPPORTED if msg_id not in names else mavlink.MAV_RESULT_ACCEPTED
+        self.intervals_s[names[msg_id]] = 1e9 if interval_us < 0 else max(interval_us * 1e-6, 0.005)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    # ------------------------------------------------------------------ outputs
+    def _telemetry(self, now: float) -> None:
+        boot_ms = int((now - self.t0) * 1000) & 0xFFFFFFFF
+        s, r = self.state, self.rules
+        for name, interval in self.intervals_s.items():
+            if now < self._next[name]:
+                continue
+            self._next[name] = max(self._next[name] + interval, now - interval)
+            if name == "HEARTBEAT":
+                base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
+                    mavlink.MAV_MODE_FLAG_SAFETY_ARMED if r.armed else 0)
+                status = mavlink.MAV_STATE_ACTIVE if r.armed else mavlink.MAV_STATE_STANDBY
+                self.mav.heartbeat_send(self.mav_type, r.autopilot, base, r.custom_mode, status)
+            elif name == "LOCAL_POSITION_NED":
+                p, v = s.position_ned_m, s.velocity_ned_mps
+                self.mav.local_position_ned_send(boot_ms, *map(float, p), *map(float, v))
+            elif name == "ATTITUDE":
+                roll, pitch = s.attitude_rad()
+                self.mav.attitude_send(boot_ms, roll, pitch, 0.0, 0.0, 0.0, 0.0)
+            elif name == "POSITION_TARGET_LOCAL_NED" and r.setpoint is not None:
+                sp = r.setpoint
+                self.mav.position_target_local_ned_send(boot_ms, sp.frame, sp.type_mask, *sp.position_ned_m,
+                                                        *sp.velocity_ned_mps, *sp.accel_ned_mps2, 0.0, 0.0)
+
+    # ------------------------------------------------------------------ the loop
+    def step(self, now: float) -> None:
+        self._now = now
+        f = self.cfg.faults
+        if f.freeze_after_s is not None and now - self.t0 >= f.freeze_after_s:
+            self.frozen = True
+        if self.frozen:
+            return
+        data = self.link.recv()
+        if data:
+            try:
+                msgs = self.mav.parse_buffer(data) or []
+            except mavlink.MAVError:
+                msgs = []
+            for msg in msgs:
+                self._handle(msg, now)
+        self.rules.tick(now, self.state)
+        self.last_target = self.rules.target(now, self.state)
+        dt = min(max(now - self._last_step, 1e-4), 0.05)  # real elapsed time, bounded
+        self._last_step = now
+        self.state = self.dyn.step(dt, self.last_target)
+        self._telemetry(now)
+        self.out.flush(now)
+
+    def run_forever(self) -> None:
+        deadline = time.monotonic()
+        while not self._halt.is_set():
+            deadline += PHYSICS_DT_S
+            delay = deadline - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -0.1:  # far behind (a suspended process): do not replay the backlog
+                deadline = time.monotonic()
+            self.step(time.monotonic())
+        self.link.close()
+
+    def start(self) -> SitlVehicle:
+        self._thread = threading.Thread(target=self.run_forever, name=f"sitl-{self.cfg.autopilot}",
+                                        daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._halt.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+
+    def position_enu_m(self) -> np.ndarray:
+        from .frames import ned_to_enu
+
+        return ned_to_enu(self.state.position_ned_m)

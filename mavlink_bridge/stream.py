@@ -1,0 +1,169 @@
+"""The real-time setpoint loop: absolute deadlines, a 1 Hz heartbeat, the hold.
+
+Tick k is due at t_start + k * period (never sleep(period): the error would add up);
+the thread sleeps to just before the deadline and spins the rest. A tick that comes
+more than a period late is skipped, not replayed in a burst. Each tick samples the
+setpoint source (the follower's C^4 plan at the present time), passes it through the
+runtime monitor and sends it in the vehicle's frame. If the planner has missed 2
+periods (the source says it is not current at two consecutive ticks), or the monitor
+rejects a setpoint, or the mission asks, the stream latches a hold: from the last
+setpoint sent it brakes to rest within a_F,max (model.trajectory.Flee.braking's
+profile) and keeps sending that point, so the vehicle never flies a stale target.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from ebca.model.trajectory import SMOOTHSTEP_MAX_D1, Flee
+
+from .frames import LocalFrame, enu_to_ned
+from .mav import send_heartbeat
+from .setpoint import Setpoint, rejection_reason, send_setpoint
+
+__all__ = ["SetpointStream", "StreamStats", "sleep_until", "HOLD_AFTER_MISSED"]
+
+HOLD_AFTER_MISSED = 2
+HEARTBEAT_PERIOD_S = 1.0
+DEFAULT_SPIN_S = 0.0012
+
+Sample = tuple[np.ndarray, np.ndarray, np.ndarray]  # position, velocity, acceleration (ENU)
+
+
+def sleep_until(deadline_s: float, clock: Callable[[], float] = time.monotonic,
+                spin_s: float = DEFAULT_SPIN_S) -> None:
+    """Sleep to spin_s before an absolute deadline, then spin (the kernel's wake-up is late)."""
+    left = deadline_s - clock()
+    if left > spin_s:
+        time.sleep(left - spin_s)
+    while clock() < deadline_s:
+        pass
+
+
+@dataclass
+class StreamStats:
+    sent_s: list[float] = field(default_factory=list)         # wall time of each setpoint sent
+    latency_s: list[float] = field(default_factory=list)      # decision -> after sendto
+    skipped_ticks: int = 0
+    not_sent_invalid: int = 0
+    monitor_fallbacks: int = 0
+    hold: dict | None = None
+    log: list[dict] = field(default_factory=list)             # model t, p, v, a, held (ENU)
+
+
+class SetpointStream(threading.Thread):
+    def __init__(self, link, frames: frozenset[int], frame: LocalFrame, rate_hz: float, a_max_mps2: float,
+                 *, clock: Callable[[], float] = time.monotonic, say: Callable[[str], None] = print,
+                 spin_s: float = DEFAULT_SPIN_S) -> None:
+        super().__init__(name="setpoint-stream", daemon=True)
+        self.link, self.frames, self.frame = link, frames, frame
+        self.period_s = 1.0 / rate_hz
+        self.a_max = a_max_mps2
+        self.clock, self.say, self.spin_s = clock, say, spin_s
+        self.source: Callable[[float], Sample] | None = None  # wall time -> setpoint (ENU)
+        self.planner_current: Callable[[float], bool] | None = None
+        self.monitor = None
+        self.model_time: Callable[[float], float] = lambda now: float("nan")  # wall -> model time
+        self.sending = threading.Event()  # off: heartbeat only (e.g. ArduPilot before takeoff)
+        self.stats = StreamStats()
+        self._halt = threading.Event()
+        self._held: Flee | None = None
+        self._misses = 0
+        self._last: Sample | None = None
+        self._first_sent_s: float | None = None
+        self._t_boot = clock()
+
+    # ------------------------------------------------------------------ control
+    def streaming_for_s(self) -> float:
+        return 0.0 if self._first_sent_s is None else self.clock() - self._first_sent_s
+
+    @property
+    def held(self) -> bool:
+        return self._held is not None
+
+    def hold(self, reason: str, now: float | None = None) -> None:
+        """Latch the hold: brake to rest from the last setpoint sent, within a_F,max."""
+        if self._held is not None:
+            return
+        now = self.clock() if now is None else now
+        p, v = (self._last[0], self._last[1]) if self._last is not None else (None, np.zeros(3))
+        if p is None:
+            ned = self.link.view.position_ned_m
+            p = self.frame.to_model(ned if ned is not None else np.zeros(3))
+        ramp = max(float(np.linalg.norm(v)) * SMOOTHSTEP_MAX_D1 / self.a_max, 1e-3)
+        self._held = Flee(np.asarray(p, float), np.asarray(v, float), np.zeros(3), now, ramp)
+        self.stats.hold = {"reason": reason, "wall_s": now, "model_t_s": self.model_time(now),
+                           "brake_s": ramp, "tick": len(self.stats.sent_s)}
+        self.say(f"HOLD: {reason}; braking to rest within a_F,max = {self.a_max:g} m/s^2 "
+                 f"({ramp:.2f} s) and holding")
+
+    def hold_settled(self) -> bool:
+        return self._held is not None and self.clock() >= self._held.t0_s + self._held.ramp_s
+
+    def stop(self) -> None:
+        self._halt.set()
+        self.join(timeout=2.0)
+
+    # ------------------------------------------------------------------ the loop
+    def _choose(self, now: float) -> tuple[Sample, bool]:
+        if self._held is None and self.planner_current is not None:
+            self._misses = 0 if self.planner_current(now) else self._misses + 1
+            if self._misses >= HOLD_AFTER_MISSED:
+                self.hold(f"the planner missed {self._misses} periods", now)
+        if self._held is None and self.source is not None:
+            sample = self.source(now)
+            if self.monitor is not None:
+                verdict = self.monitor.check(self.model_time(now), *sample)
+                if not verdict.ok:
+                    self.stats.monitor_fallbacks += 1
+                    self.stats.log.append({"monitor": list(verdict.reasons), "t": self.model_time(now),
+                                           "margin_m": verdict.clearance_margin_m})
+                    self.hold("runtime monitor: " + "; ".join(verdict.reasons), now)
+            if self._held is None:
+                return sample, False
+        if self._held is None:  # no source yet: hold where the vehicle is
+            self.hold("no setpoint source", now)
+        h = self._held
+        return (h.position(now), h.velocity(now), h.acceleration(now)), True
+
+    def run(self) -> None:
+        t_start = self.clock()
+        k, next_hb = 0, t_start
+        while not self._halt.is_set():
+            k += 1
+            deadline = t_start + k * self.period_s
+            sleep_until(deadline, self.clock, self.spin_s)
+            now = self.clock()
+            if now - deadline > self.period_s:  # far late: skip the missed ticks, no burst
+                missed = int((now - deadline) / self.period_s)
+                self.stats.skipped_ticks += missed
+                k += missed
+            if now >= next_hb:
+                self.link.send(send_heartbeat, self.link.mav)
+                next_hb += HEARTBEAT_PERIOD_S
+            if not self.sending.is_set():
+                continue
+            self._tick(now)
+
+    def _tick(self, now: float) -> None:
+        t_decide = self.clock()
+        (p, v, a), held = self._choose(now)
+        sp = Setpoint.full(self.frame.to_local(p), enu_to_ned(v), enu_to_ned(a))
+        if rejection_reason(sp, self.frames) is not None:  # never send what the autopilot drops
+            self.stats.not_sent_invalid += 1
+            return
+        view = self.link.view
+        self.link.send(send_setpoint, self.link.mav, view.system_id or 1, view.component_id, sp,
+                       int((now - self._t_boot) * 1000))
+        t_wire = self.clock()
+        if self._first_sent_s is None:
+            self._first_sent_s = t_wire
+        self._last = (np.asarray(p, float), np.asarray(v, float), np.asarray(a, float))
+        self.stats.sent_s.append(t_wire)
+        self.stats.latency_s.append(t_wire - t_decide)
+        self.stats.log.append({"t": self.model_time(now), "p": [float(x) for x in p],
+                               "v": [float(x) for x in v], "held": held})
