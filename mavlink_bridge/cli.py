@@ -27,7 +27,7 @@ def register(sub) -> None:
     p.add_argument("--signing-key", help="MAVLink 2 signing key file (64 hex digits or a passphrase)")
     p.add_argument("--method", choices=("earlier", "proposed"))
     p.add_argument("--horizon-s", type=float, help="fly only this long (default: the spec's horizon)")
-    p.add_argument("--lookahead-s", type=float, default=0.5,
+    p.add_argument("--lookahead-s", type=float, default=2.0,
                    help="how far the planner runs ahead of the wall clock (0: every position a report)")
     p.add_argument("--on-exit", choices=("loiter", "land"), default="loiter")
     p.add_argument("--geofence-m", help="XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX in the model frame (ENU m)")

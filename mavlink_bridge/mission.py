@@ -28,12 +28,12 @@ from pathlib import Path
 
 import numpy as np
 from ebca.model.simulator import Simulator
-from ebca.model.trajectory import Hold, StraightWithStop
+from ebca.model.trajectory import SMOOTHSTEP_MAX_D1, Hold, StraightWithStop
 
 from .frames import LocalFrame, ned_to_enu
 from .link import Link, LinkError
 from .mav import mavlink
-from .monitor import Geofence, RuntimeMonitor
+from .monitor import Geofence, RuntimeMonitor, set_in_force
 from .stream import SetpointStream
 
 __all__ = ["MissionConfig", "MissionResult", "run_mission", "EXIT_CODES", "autopilot_rules"]
@@ -59,7 +59,7 @@ class MissionConfig:
     url: str
     autopilot: str = "px4"
     rate_hz: float = 50.0
-    lookahead_s: float = 0.5
+    lookahead_s: float = 2.0
     on_exit: str = "loiter"
     heartbeat_timeout_s: float = 3.0
     connect_timeout_s: float = 10.0
@@ -155,7 +155,9 @@ def _approach(stream: SetpointStream, link: Link, frame: LocalFrame, start_enu: 
     here = frame.to_model(link.view.position_ned_m)
     dist = float(np.linalg.norm(start_enu - here))
     if dist > 1e-3:
-        path = StraightWithStop(here, start_enu, APPROACH_SPEED_MPS, 2.0)
+        brake = 2.0
+        speed = min(APPROACH_SPEED_MPS, 0.9 * float(np.sqrt(2 * brake * dist / SMOOTHSTEP_MAX_D1)))
+        path = StraightWithStop(here, start_enu, speed, brake)
         t0 = clock()
         stream.source = lambda now: (path.position(now - t0), path.velocity(now - t0), np.zeros(3))
         say(f"approach: {dist:.2f} m to the start {np.round(start_enu, 3).tolist()} (ENU)")
@@ -228,10 +230,12 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
             ofs = ",".join(f"{x:.6f}" for x in frame.offset_enu_m)
             recorder.annotate(f"ofs={ofs}", v.system_id, t0_epoch)
             recorder.annotate(f"method={spec.method}", v.system_id, t0_epoch)
+            recorder.annotate(f"horizon={spec.horizon_s!r}", v.system_id, t0_epoch)
             recorder.annotate(f"t0={v.system_id}", v.system_id, t0_epoch)
         planner = _Planner(sim, clock, t0, 1.0 / cfg.rate_hz, cfg.lookahead_s, spec.horizon_s,
                            cfg.stall_at_s, cfg.stall_for_s)
-        monitor = RuntimeMonitor.for_spec(spec, lambda: sim.world.follower.pset, cfg.geofence)
+        history = sim.world.follower.pset_history
+        monitor = RuntimeMonitor.for_spec(spec, lambda t: set_in_force(history, t), cfg.geofence)
 
         def plan_sample(now: float):
             t = max(now - t0, 0.0)

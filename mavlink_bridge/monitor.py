@@ -4,19 +4,21 @@ The monitor checks what the automaton promises of the follower's reference: spee
 <= v_F,max, acceleration <= a_F,max, inside the geofence (if given), and the certified
 clearance: the distance from the setpoint to the prediction set in force at least
 s_bar + the tracking-error bound (the leader is in the set, so this is eqn (1) for the
-reference). It reports each verdict with the clearance margin; the stream replaces a
+reference; the set is the one in force at the setpoint's time, as the planner may
+have run ahead). It reports each verdict with the clearance margin; the stream replaces a
 failing setpoint by its fallback (the hold: brake to rest within a_F,max from the last
 setpoint that passed) and logs why.
 """
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Verdict", "RuntimeMonitor", "Geofence", "parse_geofence"]
+__all__ = ["Verdict", "RuntimeMonitor", "Geofence", "parse_geofence", "set_in_force"]
 
 REL_TOL = 1e-6
 
@@ -46,6 +48,12 @@ def parse_geofence(text: str) -> Geofence:
     return Geofence(tuple(v[:3]), tuple(v[3:]))
 
 
+def set_in_force(history: list[tuple[float, object]], t_s: float):
+    """The prediction set in force at t_s: the last one adopted at or before t_s."""
+    i = bisect.bisect_right(history, t_s, key=lambda h: h[0]) - 1
+    return history[i][1] if i >= 0 else None
+
+
 @dataclass(frozen=True)
 class Verdict:
     ok: bool
@@ -55,7 +63,7 @@ class Verdict:
 
 class RuntimeMonitor:
     def __init__(self, v_max_mps: float, a_max_mps2: float, required_clearance_m: float,
-                 prediction_set: Callable[[], object] | None = None,
+                 prediction_set: Callable[[float], object] | None = None,
                  geofence: Geofence | None = None) -> None:
         self.v_max, self.a_max = v_max_mps, a_max_mps2
         self.required_m = required_clearance_m
@@ -84,7 +92,7 @@ class RuntimeMonitor:
             reasons.append(f"{x:.3f} m outside the geofence")
         margin = None
         if self.prediction_set is not None:
-            pset = self.prediction_set()
+            pset = self.prediction_set(t_s)
             if pset is not None:
                 d = float(pset.distance(p[None, :], np.array([t_s]))[0])
                 margin = d - self.required_m

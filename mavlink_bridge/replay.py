@@ -33,6 +33,11 @@ def replay_tlog(path: Path, spec_arg: str | None = None):
     if rec.t0_s is None or "ofs" not in rec.notes:
         raise SpecError(str(path), "t0", "the annotations of a recorded mission (t0 and ofs)", rec.notes)
     spec = _load(ref, rec.notes.get("method"))
+    if "horizon" in rec.notes:
+        try:
+            spec = dataclasses.replace(spec, horizon_s=float(rec.notes["horizon"]))
+        except ValueError:
+            raise SpecError(str(path), "horizon", "a number of seconds", rec.notes["horizon"]) from None
     try:
         offset = tuple(float(x) for x in rec.notes["ofs"].split(","))
     except ValueError:
