@@ -90,8 +90,9 @@ class Link:
             return
         v, now = self.view, self.clock()
         src = msg.get_srcSystem()
-        if v.system_id is None and kind == "HEARTBEAT" and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID:
-            v.system_id, v.component_id = src, msg.get_srcComponent()
+        if kind == "HEARTBEAT" and v.heartbeat_s is None and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID \
+                and v.system_id in (None, src) and msg.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1:
+            v.system_id, v.component_id = src, msg.get_srcComponent()  # the first autopilot, or the expected
             self.mav.srcSystem = src  # a companion takes its vehicle's system id
         if self.recorder is not None:
             self.recorder.write(msg.get_msgbuf())

@@ -42,6 +42,7 @@ EXIT_CODES = {"done": 0, "violation": 1, "bad input": 2, "vehicle lost": 3, "tak
               "held": 5, "link": 6, "interrupted": 130}
 APPROACH_SPEED_MPS = 1.0
 START_TOL_M = 0.1
+MAX_MODEL_STEP_S = 0.1  # the planner advances at most this much model time a step
 GIL_SWITCH_S = 0.0005  # the stream thread waits at most this long for a busy planner
 PLANNER_HEAD_START_S = 0.3  # the planner's first steps (an e1 plan) run before t = 0
 
@@ -96,6 +97,7 @@ class _Planner(threading.Thread):
         self.step_s: list[float] = []
         self.error: BaseException | None = None
         self.stall_started_wall: float | None = None
+        self.stall_done_model_s: float | None = None  # how far the plan was final when it hung
         self._halt = threading.Event()
 
     def current(self, wall_now: float) -> bool:
@@ -110,14 +112,18 @@ class _Planner(threading.Thread):
             while not self._halt.is_set() and self.done_model_s < self.horizon:
                 sleep_until(self.t0 + (k + 0.5) * self.period, self.clock, 0.0)
                 k = max(k + 1, int((self.clock() - self.t0) / self.period))
-                target = min(self.clock() - self.t0 + self.lookahead, self.horizon)
+                # up to the lookahead, but in small steps: the run-up (and a long step) is spread
+                # over several ticks instead of one burst the stream would have to wait for
+                target = min(self.clock() - self.t0 + self.lookahead, self.horizon,
+                             max(self.done_model_s, 0.0) + MAX_MODEL_STEP_S)
                 if self.stall_at is not None and target >= self.stall_at and self.stall_started_wall is None:
                     self.stall_started_wall = self.clock()
+                    self.stall_done_model_s = self.done_model_s
                     time.sleep(self.stall_for)  # injected fault: the planner hangs
                 w0 = self.clock()
                 self.sim.advance_to(target)
                 self.step_s.append(self.clock() - w0)
-                self.done_model_s = target
+                self.done_model_s = max(self.done_model_s, target)
         except BaseException as exc:  # noqa: BLE001 - reported by the mission, the stream holds
             self.error = exc
 
@@ -126,27 +132,30 @@ class _Planner(threading.Thread):
         self.join(timeout=2.0)
 
 
-def _measured(link: Link, frame: LocalFrame, t0_wall: float, plan_position: Callable[[float], np.ndarray]):
-    """World.follower_measured: the report at model time t, or the plan + last offset beyond it."""
-    hist = link.view.history
+class _Measured:
+    """World.follower_measured: the report at model time t, or the plan + last offset beyond it.
 
-    def at(t: float) -> np.ndarray:
-        n = len(hist)
+    t0_wall (the wall time of model t = 0) may be set after the planner's warm-up."""
+
+    def __init__(self, link: Link, frame: LocalFrame, plan_position: Callable[[float], np.ndarray],
+                 t0_wall: float) -> None:
+        self.hist, self.frame, self.plan, self.t0 = link.view.history, frame, plan_position, t0_wall
+
+    def __call__(self, t: float) -> np.ndarray:
+        hist, n = self.hist, len(self.hist)
         if n == 0:
-            return plan_position(t)
-        wall = t0_wall + t
+            return self.plan(t)
+        wall = self.t0 + t
         i = bisect.bisect_right(hist, wall, 0, n, key=lambda h: h[0])
         if i >= n:
             w_last, last = hist[n - 1]
-            p_last = frame.to_model(last[:3])
-            return plan_position(t) + (p_last - plan_position(w_last - t0_wall))
+            offset = self.frame.to_model(last[:3]) - self.plan(max(w_last - self.t0, 0.0))
+            return self.plan(t) + offset
         if i == 0:
-            return frame.to_model(hist[0][1][:3])
+            return self.frame.to_model(hist[0][1][:3])
         (wa, a), (wb, b) = hist[i - 1], hist[i]
         s = (wall - wa) / (wb - wa) if wb > wa else 1.0
-        return frame.to_model(np.asarray(a[:3]) * (1 - s) + np.asarray(b[:3]) * s)
-
-    return at
+        return self.frame.to_model(np.asarray(a[:3]) * (1 - s) + np.asarray(b[:3]) * s)
 
 
 def _approach(stream: SetpointStream, link: Link, frame: LocalFrame, start_enu: np.ndarray, clock,
@@ -221,8 +230,16 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
 
         sim = Simulator(dataclasses.replace(spec))
         executed = sim.world.follower.executed
+        # warm-up: the first lookahead is planned while the vehicle hovers at the start (the
+        # first plans cost the most), with the hover's offset from the start as the prediction
+        measured = _Measured(link, frame, executed.position, clock() + 1e6)
+        sim.world.follower_measured = measured
+        warm = time.monotonic()
+        sim.advance_to(min(cfg.lookahead_s, spec.horizon_s))
+        cfg.say(f"planner warm-up: {min(cfg.lookahead_s, spec.horizon_s):g} s planned in "
+                f"{time.monotonic() - warm:.2f} s")
         t0 = clock() + PLANNER_HEAD_START_S
-        sim.world.follower_measured = _measured(link, frame, t0, executed.position)
+        measured.t0 = t0
         stream.model_time = lambda now: now - t0
         if recorder is not None:
             t0_epoch = time.time() - (clock() - t0)
@@ -234,6 +251,7 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
             recorder.annotate(f"t0={v.system_id}", v.system_id, t0_epoch)
         planner = _Planner(sim, clock, t0, 1.0 / cfg.rate_hz, cfg.lookahead_s, spec.horizon_s,
                            cfg.stall_at_s, cfg.stall_for_s)
+        planner.done_model_s = min(cfg.lookahead_s, spec.horizon_s)
         history = sim.world.follower.pset_history
         monitor = RuntimeMonitor.for_spec(spec, lambda t: set_in_force(history, t), cfg.geofence)
 
@@ -391,6 +409,8 @@ def _stats(stream: SetpointStream, planner: _Planner, link: Link, monitor: Runti
         "decision_to_wire_ms": {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
                                 "max": float(lat.max())},
         "planner_step_ms": {"p50": float(np.percentile(steps, 50)), "max": float(steps.max())},
+        "injected_stall": None if planner.stall_started_wall is None else {
+            "wall_s": planner.stall_started_wall, "plan_final_to_s": planner.stall_done_model_s},
         "hold": stream.stats.hold, "monitor": {"checked": monitor.checked, "failed": monitor.failed,
                                                "min_clearance_margin_m": monitor.min_margin_m},
         "not_sent_invalid": stream.stats.not_sent_invalid,

@@ -47,6 +47,7 @@ class SitlConfig:
     listen_port: int | None = None  # PX4 only
     home_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     position_rate_hz: float = 50.0
+    heartbeat_hz: float = 1.0  # PX4 and ArduPilot: 1 Hz
     faults: Faults = field(default_factory=Faults)
     signing_key: bytes | None = None
 
@@ -87,7 +88,8 @@ class SitlVehicle:
         self.t0 = time.monotonic()
         self._now = self._last_step = self.t0
         self.intervals_s = {"LOCAL_POSITION_NED": 1.0 / cfg.position_rate_hz, "ATTITUDE": 0.1,
-                            "POSITION_TARGET_LOCAL_NED": 1.0 / cfg.position_rate_hz, "HEARTBEAT": 1.0}
+                            "POSITION_TARGET_LOCAL_NED": 1.0 / cfg.position_rate_hz,
+                            "HEARTBEAT": 1.0 / cfg.heartbeat_hz}
         self._next = dict.fromkeys(self.intervals_s, self.t0)
         self.frozen = False
         self.foreign = 0
@@ -95,6 +97,8 @@ class SitlVehicle:
         self._halt = threading.Event()
         self._thread: threading.Thread | None = None
         self.last_target = None
+        self.companion_heartbeats: list[tuple[float, int, int]] = []
+        self.setpoint_times: list[float] = []
 
     # pymavlink writes packed messages through its file object: this vehicle
     def write(self, buf: bytes) -> None:
@@ -107,6 +111,22 @@ class SitlVehicle:
     @property
     def armed(self) -> bool:
         return self.rules.armed
+
+    def pilot_mode(self, name: str) -> None:
+        """A pilot (RC switch) or the autopilot's own failsafe changes the mode."""
+        from .ardupilot import COPTER_MODES
+        from .px4 import _NAMES
+
+        if isinstance(self.rules, ArduPilotBehaviour):
+            num = {v: k for k, v in COPTER_MODES.items()}[name]
+            self.rules._set_mode(self._now, num, self.state)
+        else:
+            main, sub = {v: k for k, v in _NAMES.items()}[name]
+            self.rules._set_mode(self._now, main, sub, self.state)
+
+    def pilot_disarm(self) -> None:
+        self.rules.armed = False
+        self.rules.events.append((self._now, "disarmed by the pilot"))
 
     def freeze(self) -> None:
         """Stop answering: nothing is read or sent from now on (a hung autopilot link)."""
@@ -123,7 +143,10 @@ class SitlVehicle:
             self.foreign += 1
             return
         r, s = self.rules, self.state
+        if kind == "HEARTBEAT" and msg.type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER:
+            self.companion_heartbeats.append((now, msg.get_srcSystem(), msg.get_srcComponent()))
         if kind == "SET_POSITION_TARGET_LOCAL_NED":
+            self.setpoint_times.append(now)
             if isinstance(r, ArduPilotBehaviour):
                 r.on_setpoint(now, msg, s)
             else:

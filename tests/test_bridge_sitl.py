@@ -1,0 +1,387 @@
+"""The bridge against the built-in vehicle (and MAVSDK as an independent peer).
+
+Every socket is on 127.0.0.1 with ports the OS reports free; every wait is bounded.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+from ebca.mavlink_bridge.mav import connect, mavlink
+from ebca.mavlink_bridge.mission import MissionConfig, run_mission, write_mission_outputs
+from ebca.mavlink_bridge.px4 import MAIN_OFFBOARD, px4_mode_name
+from ebca.mavlink_bridge.setpoint import MASK_POS_VEL_ACC, Setpoint, send_setpoint
+from ebca.mavlink_bridge.sitl import SitlConfig, SitlVehicle
+from ebca.model.spec import load_spec
+from ebca.spec import SCENARIOS
+
+PAPER3 = load_spec(SCENARIOS / "paper-3.toml")
+
+
+def free_port(kind=socket.SOCK_DGRAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+FAST_HEARTBEAT_HZ = 4.0  # the vehicles beat faster than 1 Hz here only to keep the tests short
+
+
+def px4_vehicle(**kw) -> tuple[SitlVehicle, str]:
+    kw.setdefault("heartbeat_hz", FAST_HEARTBEAT_HZ)
+    api = free_port()
+    v = SitlVehicle(SitlConfig("px4", api_port=api, listen_port=free_port(), **kw)).start()
+    return v, f"udpin:127.0.0.1:{api}"
+
+
+def ardupilot_vehicle(**kw) -> tuple[SitlVehicle, str]:
+    kw.setdefault("heartbeat_hz", FAST_HEARTBEAT_HZ)
+    port = free_port(socket.SOCK_STREAM)
+    v = SitlVehicle(SitlConfig("ardupilot", api_port=port, **kw)).start()
+    return v, f"tcp:127.0.0.1:{port}"
+
+
+def mission(url: str, horizon_s: float, *, spec=PAPER3, messages=None, **kw) -> MissionConfig:
+    """A mission; the planner runs 3 s ahead here, since an e1 plan took up to 2 s on a loaded CI box."""
+    msgs = [] if messages is None else messages
+    kw.setdefault("lookahead_s", 3.0)
+    return MissionConfig(spec=dataclasses.replace(spec, horizon_s=horizon_s), url=url, live=None,
+                         say=msgs.append, connect_timeout_s=5.0, **kw)
+
+
+def wait_for(pred, timeout_s: float, what: str) -> None:
+    t_end = time.monotonic() + timeout_s
+    while not pred():
+        if time.monotonic() > t_end:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.01)
+
+
+# --------------------------------------------------------------------------- the vehicle's rules
+
+def test_builtin_px4_follows_px4s_offboard_rules():
+    v, url = px4_vehicle(instance=3)
+    gcs = connect(url, source_system=4, source_component=191)
+    try:
+        hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=3)
+        assert hb is not None and hb.get_srcSystem() == 4  # system id = instance + 1
+        assert hb.autopilot == mavlink.MAV_AUTOPILOT_PX4 and px4_mode_name(hb.custom_mode) == "AUTO.LOITER"
+
+        def command(cmd, *p):
+            gcs.mav.command_long_send(4, 1, cmd, 0, *(list(p) + [0.0] * (7 - len(p))))
+            ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=2)
+            assert ack is not None and ack.command == cmd
+            return ack.result
+
+        offboard = (mavlink.MAV_CMD_DO_SET_MODE, 1, MAIN_OFFBOARD)
+        assert command(*offboard) == mavlink.MAV_RESULT_DENIED  # no stream
+        bad = [Setpoint((0, 0, -1), type_mask=0x1FF | MASK_POS_VEL_ACC),                 # every field ignored
+               Setpoint((0, 0, -1), frame=mavlink.MAV_FRAME_LOCAL_OFFSET_NED),           # not a PX4 frame
+               Setpoint((0, 0, -1), type_mask=MASK_POS_VEL_ACC | 512),                   # FORCE
+               Setpoint((float("nan"), 0, -1))]                                          # NaN in a used field
+        for sp in bad:
+            send_setpoint(gcs.mav, 4, 1, sp, 0)
+        wait_for(lambda: v.rules.dropped == len(bad), 2, "the invalid setpoints to be dropped")
+        assert v.rules.accepted == 0
+
+        def stream(duration_s):
+            t_end = time.monotonic() + duration_s
+            while time.monotonic() < t_end:
+                send_setpoint(gcs.mav, 4, 1, Setpoint((0.0, 0.0, -1.0)), 0)
+                time.sleep(0.05)
+
+        stream(0.5)
+        assert command(mavlink.MAV_CMD_DO_SET_MODE, 1, MAIN_OFFBOARD) == mavlink.MAV_RESULT_DENIED  # < 1 s
+        stream(0.6)
+        assert command(mavlink.MAV_CMD_DO_SET_MODE, 1, MAIN_OFFBOARD) == mavlink.MAV_RESULT_ACCEPTED
+        stream(0.1)
+        assert command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_ACCEPTED
+        stream(0.3)
+        hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=2)
+        assert (hb.custom_mode >> 16) & 0xFF == MAIN_OFFBOARD and hb.base_mode & 128  # from the HEARTBEAT
+        wait_for(lambda: v.mode == "AUTO.RTL", 2.0, "the loss-of-offboard failsafe")
+        t_rtl = next(t for t, e in v.rules.events if e == "AUTO.RTL")
+        lost_after = t_rtl - v.rules.last_sp_s
+        assert 0.95 <= lost_after <= 1.4, lost_after  # COM_OF_LOSS_T = 1 s
+        threading.Thread(target=stream, args=(0.5,), daemon=True).start()
+        wait_for(lambda: v.mode == "OFFBOARD", 1.0, "OFFBOARD again once the stream resumes")
+    finally:
+        gcs.close()
+        v.stop()
+
+
+def test_builtin_ardupilot_follows_guided_rules():
+    v, url = ardupilot_vehicle()
+    gcs = connect(url, source_system=1, source_component=191)
+    try:
+        hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=3)
+        assert hb is not None and hb.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+
+        def command(cmd, *p):
+            gcs.mav.command_long_send(1, 1, cmd, 0, *(list(p) + [0.0] * (7 - len(p))))
+            ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=2)
+            assert ack is not None and ack.command == cmd
+            return ack.result
+
+        send_setpoint(gcs.mav, 1, 1, Setpoint((0.0, 0.0, -2.0)), 0)
+        wait_for(lambda: v.rules.ignored == 1, 2, "a target outside GUIDED to be ignored")
+        assert command(mavlink.MAV_CMD_DO_SET_MODE, 1, 4) == mavlink.MAV_RESULT_ACCEPTED
+        takeoff = (mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 1.0)
+        assert command(*takeoff) == mavlink.MAV_RESULT_FAILED  # disarmed
+        assert command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_ACCEPTED
+        send_setpoint(gcs.mav, 1, 1, Setpoint((0.0, 0.0, -2.0)), 0)
+        wait_for(lambda: v.rules.ignored == 2, 2, "a target before the takeoff to be ignored")
+        assert command(*takeoff) == mavlink.MAV_RESULT_ACCEPTED
+        wait_for(lambda: v.state.position_ned_m[2] < -0.95, 4, "the climb")
+        send_setpoint(gcs.mav, 1, 1, Setpoint((1.0, 0.0, -1.0)), 0)
+        wait_for(lambda: v.rules.accepted == 1, 2, "the target in GUIDED")
+        time.sleep(1.5)  # no proof of life for position targets: it stays on the last one
+        assert v.mode == "GUIDED" and np.allclose(v.state.position_ned_m, [1.0, 0.0, -1.0], atol=0.05)
+    finally:
+        gcs.close()
+        v.stop()
+
+
+# --------------------------------------------------------------------------- the bridge
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_stream_handshake_mission_and_exit(autopilot, tmp_path):
+    v, url = px4_vehicle() if autopilot == "px4" else ardupilot_vehicle()
+    msgs: list[str] = []
+    try:
+        res = run_mission(mission(url, 1.0, messages=msgs, autopilot=autopilot))
+        assert res.reason == "done" and res.exit_code == 0, (res.message, msgs)
+        assert v.mode == ("AUTO.LOITER" if autopilot == "px4" else "LOITER")  # left the mode properly
+        assert v.rules.dropped == 0  # no packet the autopilot would drop
+        hbs = [h for h in v.companion_heartbeats]
+        assert hbs and all(h[2] == 191 for h in hbs)
+        gaps = np.diff([h[0] for h in hbs])
+        assert np.all((gaps > 0.8) & (gaps < 1.3))  # 1 Hz
+        n_after = len(v.companion_heartbeats)
+        time.sleep(1.3)
+        assert len(v.companion_heartbeats) == n_after  # the heartbeat stops with the planner
+        s = write_mission_outputs(res, tmp_path, plots=False)
+        assert s["collision_free"] and s["bridge"]["setpoints_sent"] >= 40
+        assert s["bridge"]["tracking_error_m"]["max"] < 0.25
+        assert (tmp_path / "trace.csv").exists() and (tmp_path / "events.json").exists()
+    finally:
+        v.stop()
+
+
+def test_planner_stall_holds_within_two_periods():
+    v, url = px4_vehicle()
+    try:
+        res = run_mission(mission(url, 3.0, lookahead_s=0.1, stall_at_s=0.4, stall_for_s=2.5))
+        assert res.reason == "held" and res.exit_code == 5, res.message
+        hold = res.stats["hold"]
+        assert "planner missed 2 periods" in hold["reason"]
+        log = [r for r in res.stream.stats.log if "p" in r]
+        first_held = next(i for i, r in enumerate(log) if r["held"])
+        done = res.stats["injected_stall"]["plan_final_to_s"]  # the plan was final up to here
+        assert 0.2 < done < 0.4
+        beyond = [r for r in log[:first_held] if r["t"] > done]
+        assert len(beyond) <= 1  # at most one tick on an unfinished plan: the second is the hold
+        speeds = [np.linalg.norm(r["v"]) for r in log[first_held:]]
+        assert speeds[-1] < 1e-6  # braked to rest
+        assert v.mode == "AUTO.LOITER"
+    finally:
+        v.stop()
+
+
+def test_frozen_vehicle_stops_the_mission_cleanly():
+    v, url = px4_vehicle()
+    try:
+        msgs: list[str] = []
+
+        def say(m: str) -> None:
+            msgs.append(m)
+            if m.startswith("mission:"):
+                threading.Timer(0.2, v.freeze).start()
+
+        cfg = mission(url, 12.0)
+        cfg.say = say
+        t0 = time.monotonic()
+        res = run_mission(cfg)
+        assert res.reason == "vehicle lost" and res.exit_code == 3, res.message
+        assert "no HEARTBEAT" in res.message
+        assert time.monotonic() - t0 < 12.0
+    finally:
+        v.stop()
+
+
+def test_a_pilot_mode_change_stops_streaming():
+    v, url = px4_vehicle()
+    try:
+        switched: list[float] = []
+
+        def say(m: str) -> None:
+            if m.startswith("mission:"):
+                def take_over():
+                    switched.append(time.monotonic())
+                    v.pilot_mode("POSCTL")
+                threading.Timer(0.3, take_over).start()
+
+        cfg = mission(url, 12.0)
+        cfg.say = say
+        res = run_mission(cfg)
+        assert res.reason == "taken over" and res.exit_code == 4, res.message
+        assert "POSCTL" in res.message and v.mode == "POSCTL"  # the bridge does not fight the pilot
+        assert max(v.setpoint_times) < switched[0] + 1.2  # streaming stopped (HEARTBEAT at 1 Hz)
+    finally:
+        v.stop()
+
+
+def test_signing_rejects_foreign_and_unsigned_packets(tmp_path):
+    key = bytes(range(32))
+    v, url = px4_vehicle(signing_key=key)
+    port = int(url.rsplit(":", 1)[1])
+    intruder = connect(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+    signed_stranger = connect(f"udpout:127.0.0.1:{port}", source_system=99, source_component=1)
+    signed_stranger.setup_signing(key, sign_outgoing=True)
+    stop = threading.Event()
+
+    def pester() -> None:
+        while not stop.is_set():
+            intruder.mav.heartbeat_send(2, 12, 0, 0, 0)          # unsigned, posing as the vehicle
+            signed_stranger.mav.heartbeat_send(2, 12, 0, 0, 0)   # signed, but another system
+            time.sleep(0.05)
+
+    th = threading.Thread(target=pester, daemon=True)
+    try:
+        th.start()
+        res = run_mission(mission(url, 0.5, signing_key=key, system_id=1))  # the stranger beats too
+        assert res.exit_code == 0, res.message
+        sig = res.stats["signing"]
+        assert sig["good"] > 50 and sig["rejected"] > 5
+        assert res.stats["foreign_rejected"] > 5
+    finally:
+        stop.set()
+        th.join(1)
+        intruder.close()
+        signed_stranger.close()
+        v.stop()
+    v2, url2 = px4_vehicle(signing_key=bytes(32))  # the vehicle has another key: nothing gets through
+    try:
+        cfg = mission(url2, 0.5, signing_key=key)
+        cfg.connect_timeout_s = 1.5
+        res = run_mission(cfg)
+        assert res.exit_code == 6 and "HEARTBEAT" in res.message
+        assert v2.rules.accepted == 0
+    finally:
+        v2.stop()
+
+
+# --------------------------------------------------------------------------- paper 3, closed loop
+
+@pytest.fixture(scope="module")
+def paper3_flown(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper3")
+    v, url = px4_vehicle()
+    try:
+        res = run_mission(mission(url, PAPER3.horizon_s, tlog=out / "run.tlog"))
+        reports = list(v.rules.events)
+    finally:
+        v.stop()
+    summary = write_mission_outputs(res, out / "live", plots=False)
+    return res, summary, out, reports
+
+
+def test_paper3_flown_closed_loop_is_collision_free(paper3_flown):
+    res, s, out, _ = paper3_flown
+    assert res.exit_code == 0, res.message
+    assert s["collision_free"] and s["min_separation_m"] > PAPER3.s_bar_m + 0.5
+    assert s["event_counts"]["e2"] >= 1 and s["event_counts"]["e1"] >= 2  # the paper's e2, resend, e1
+    assert 1.9 < s["e2_times_s"][0] < 2.1
+    assert s["leader_outside_set_m"] <= 1e-9
+    assert s["reached_destination"]
+    assert s["bridge"]["monitor"]["failed"] == 0 and s["bridge"]["monitor"]["min_clearance_margin_m"] > 0
+    assert s["bridge"]["tracking_error_m"]["max"] < 0.25
+    # the separation is the vehicle's: the trace's follower is the reported track, not the plan
+    rows = list(csv.DictReader(open(out / "live" / "trace.csv")))
+    run = res.run
+    ts = np.array([float(r["t"]) for r in rows])
+    fol = np.array([[float(r[k]) for k in ("follower_x", "follower_y", "follower_z")] for r in rows])
+    assert np.allclose(fol, run.follower_actual.position(ts), atol=1e-5)
+    plan = run.world.follower.executed.position(ts)
+    assert np.max(np.linalg.norm(fol - plan, axis=1)) > 1e-3  # it is not the plan
+
+
+def test_tlog_replay_reproduces_the_flown_trace(paper3_flown, tmp_path):
+    import shutil
+    import subprocess
+
+    from ebca.cli import main
+
+    res, s, out, _ = paper3_flown
+    assert main(["replay-tlog", str(out / "run.tlog"), "--out", str(tmp_path), "--no-plots"]) == 0
+    live = list(csv.DictReader(open(out / "live" / "trace.csv")))
+    again = list(csv.DictReader(open(tmp_path / "trace.csv")))
+    cols = ("follower_x", "follower_y", "follower_z")
+    grid = np.arange(0.0, PAPER3.horizon_s, 0.01)
+
+    def on_grid(rows):
+        t = np.array([float(r["t"]) for r in rows])
+        return np.stack([np.interp(grid, t, [float(r[c]) for r in rows]) for c in cols], axis=1)
+
+    assert np.max(np.abs(on_grid(live) - on_grid(again))) < 1e-4
+    import json
+
+    replayed = json.loads((tmp_path / "summary.json").read_text())
+    assert replayed["min_separation_m"] == pytest.approx(s["min_separation_m"], abs=1e-4)
+    tool = shutil.which("mavlogdump.py")
+    if tool:  # the recording reads with pymavlink's own tool
+        dump = subprocess.run([tool, "--types", "SET_POSITION_TARGET_LOCAL_NED,LOCAL_POSITION_NED",
+                               str(out / "run.tlog")], capture_output=True, text=True, timeout=60)
+        assert "SET_POSITION_TARGET_LOCAL_NED" in dump.stdout and "LOCAL_POSITION_NED" in dump.stdout
+
+
+def test_a_truncated_recording_still_replays(paper3_flown, tmp_path):
+    from ebca.mavlink_bridge.tlog import read_tlog
+
+    _, _, out, _ = paper3_flown
+    data = (out / "run.tlog").read_bytes()
+    cut = tmp_path / "cut.tlog"
+    cut.write_bytes(data[: len(data) - 7])  # a crash in the middle of the last record
+    rec = read_tlog(cut)
+    full = read_tlog(out / "run.tlog")
+    assert len(full.reports) - len(rec.reports) <= 1 and len(full.setpoints) - len(rec.setpoints) <= 1
+
+
+# --------------------------------------------------------------------------- an independent peer
+
+def test_mavsdk_offboard_client_flies_the_builtin_px4():
+    mavsdk = pytest.importorskip("mavsdk")
+    from mavsdk.plugins.action import Action
+    from mavsdk.plugins.offboard import Offboard, PositionNedYaw
+
+    v, url = px4_vehicle()
+    port = int(url.rsplit(":", 1)[1])
+    try:
+        try:
+            config = mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION)
+            m = mavsdk.Mavsdk(config)
+        except (OSError, RuntimeError) as exc:
+            pytest.skip(f"MAVSDK cannot start here: {exc}")
+        try:
+            assert m.add_any_connection(f"udpin://127.0.0.1:{port}") == 0
+            wait_for(lambda: m.system_count() > 0, 5, "MAVSDK to discover the vehicle")
+            system = m.get_systems()[0]
+            assert system.has_autopilot()
+            off, act = Offboard(system), Action(system)
+            off.set_position_ned(PositionNedYaw(1.0, 0.5, -1.0, 0.0))  # MAVSDK resends it at 20 Hz
+            time.sleep(1.2)
+            act.arm()
+            off.start()  # MAVSDK's own DO_SET_MODE OFFBOARD, confirmed by its reading of the HEARTBEAT
+            wait_for(lambda: np.linalg.norm(v.state.position_ned_m - [1.0, 0.5, -1.0]) < 0.1, 6,
+                     "the vehicle to reach MAVSDK's target")
+            assert v.mode == "OFFBOARD" and v.armed and v.rules.dropped == 0
+        finally:
+            m.destroy()
+    finally:
+        v.stop()

@@ -1,0 +1,175 @@
+"""The bridge's pure parts: frames, setpoint packets and masks, monitor, hold, flown track."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from ebca.mavlink_bridge.dynamics import PointMassDynamics, Target
+from ebca.mavlink_bridge.flown import FlownTrack
+from ebca.mavlink_bridge.frames import LocalFrame, enu_to_ned, ned_to_enu
+from ebca.mavlink_bridge.mav import mavlink
+from ebca.mavlink_bridge.monitor import Geofence, RuntimeMonitor, parse_geofence, set_in_force
+from ebca.mavlink_bridge.setpoint import (
+    ARDUPILOT_FRAMES,
+    MASK_POS,
+    MASK_POS_VEL,
+    MASK_POS_VEL_ACC,
+    MASK_VEL,
+    PX4_FRAMES,
+    Setpoint,
+    from_message,
+    rejection_reason,
+    send_setpoint,
+)
+from ebca.model.prediction import SpeedBall
+from ebca.model.spec import SpecError
+from hypothesis import given
+from hypothesis import strategies as st
+
+finite = st.floats(-1e4, 1e4, allow_nan=False)
+vec = st.tuples(finite, finite, finite)
+
+
+@given(vec)
+def test_enu_ned_round_trip_and_axes(v):
+    n = enu_to_ned(v)
+    assert np.allclose(ned_to_enu(n), v)
+    assert n[0] == v[1] and n[1] == v[0] and n[2] == -v[2]  # north = y_ENU, east = x_ENU, down = -up
+
+
+@given(vec, vec)
+def test_local_frame_round_trip(offset, p):
+    f = LocalFrame(offset)
+    assert np.allclose(f.to_model(f.to_local(p)), p, atol=1e-6)
+
+
+@given(vec, vec)
+def test_placing_puts_the_vehicle_at_the_start_horizontally(start, vehicle_ned):
+    f = LocalFrame.placing(start, vehicle_ned)
+    here = f.to_model(vehicle_ned)
+    assert np.allclose(here[:2], start[:2], atol=1e-6)
+    assert here[2] == pytest.approx(-vehicle_ned[2])  # height above the vehicle's home, unshifted
+
+
+def test_the_documented_type_masks():
+    assert (MASK_POS, MASK_VEL, MASK_POS_VEL, MASK_POS_VEL_ACC) == (3576, 3527, 3520, 3072)
+
+
+class _Buf:
+    def __init__(self) -> None:
+        self.data = b""
+
+    def write(self, b: bytes) -> None:
+        self.data += b
+
+
+@given(vec, vec, vec, st.integers(0, 2**32 - 1))
+def test_every_setpoint_packet_parses_back_in_px4s_supported_set(p, v, a, boot_ms):
+    buf = _Buf()
+    tx = mavlink.MAVLink(buf, srcSystem=1, srcComponent=191)
+    sp = Setpoint.full(p, v, a)
+    assert rejection_reason(sp, PX4_FRAMES) is None
+    send_setpoint(tx, 7, 1, sp, boot_ms)
+    rx = mavlink.MAVLink(None)
+    msgs = rx.parse_buffer(buf.data)
+    assert len(msgs) == 1 and msgs[0].get_type() == "SET_POSITION_TARGET_LOCAL_NED"
+    m = msgs[0]
+    assert (m.target_system, m.target_component, m.get_srcComponent()) == (7, 1, 191)
+    assert buf.data[0] == 0xFD  # MAVLink 2
+    back = from_message(m)
+    assert back.type_mask == 3072 and back.frame == mavlink.MAV_FRAME_LOCAL_NED
+    assert np.allclose(back.position_ned_m, p, rtol=1e-6, atol=1e-3)  # float32 on the wire
+    assert np.allclose(back.velocity_ned_mps, v, rtol=1e-6, atol=1e-3)
+    assert rejection_reason(back, PX4_FRAMES) is None
+
+
+@given(st.integers(0, 4095), st.sampled_from(sorted(set(range(0, 22)))))
+def test_rejection_matches_px4s_rules(mask, frame):
+    sp = Setpoint((1.0, 2.0, 3.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), mask, frame)
+    reason = rejection_reason(sp, PX4_FRAMES)
+    all_ignored = (mask & 0x1FF) == 0x1FF
+    expected_ok = frame in (1, 8) and not all_ignored and not mask & 512
+    assert (reason is None) == expected_ok
+
+
+@given(st.integers(0, 8), st.sampled_from([0, 1, 7, 8, 9, 11]))
+def test_nan_only_allowed_in_ignored_fields(k, frame):
+    values = [0.0] * 9
+    values[k] = math.nan
+    for mask in (MASK_POS_VEL_ACC, MASK_POS_VEL_ACC | (1 << k)):
+        sp = Setpoint(tuple(values[:3]), tuple(values[3:6]), tuple(values[6:]), mask, frame)
+        ok = rejection_reason(sp, ARDUPILOT_FRAMES) is None
+        assert ok == (frame in ARDUPILOT_FRAMES and bool(mask & (1 << k)))
+
+
+@given(vec, st.floats(0.1, 5.0), st.floats(1.0, 20.0), vec, vec, st.floats(0.0, 3.0))
+def test_monitor_verdicts(p, v_max, a_max, v, a, r):
+    mon = RuntimeMonitor(v_max, a_max, 0.6)
+    verdict = mon.check(0.0, p, v, a)
+    too_fast = np.linalg.norm(v) > v_max * (1 + 1e-6)
+    too_hard = np.linalg.norm(a) > a_max * (1 + 1e-6)
+    assert verdict.ok == (not too_fast and not too_hard)
+    ball = SpeedBall(np.array([0.0, 0.0, 0.0]), 0.0, r)
+    mon2 = RuntimeMonitor(1e9, 1e9, 0.6, lambda t: ball)
+    verdict2 = mon2.check(1.0, p, (0, 0, 0), (0, 0, 0))
+    d = max(float(np.linalg.norm(p)) - r, 0.0)  # distance to the ball of radius r at t = 1 s
+    assert verdict2.clearance_margin_m == pytest.approx(d - 0.6)
+    assert verdict2.ok == (d >= 0.6)
+
+
+def test_geofence_and_its_parser():
+    g = parse_geofence("-1,-1,0,1,1,2")
+    assert g == Geofence((-1.0, -1.0, 0.0), (1.0, 1.0, 2.0))
+    assert g.excess_m(np.array([0.0, 0.0, 1.0])) == 0.0
+    assert g.excess_m(np.array([2.0, 0.0, 3.0])) == pytest.approx(math.sqrt(2))
+    assert not RuntimeMonitor(9, 9, 0, geofence=g).check(0, (2, 0, 1), (0, 0, 0), (0, 0, 0)).ok
+    for bad in ("1,2,3", "0,0,0,0,1,1", "a,b,c,d,e,f"):
+        with pytest.raises(SpecError, match="geofence"):
+            parse_geofence(bad)
+
+
+def test_set_in_force_picks_the_last_adopted():
+    hist = [(0.0, "a"), (1.0, "b"), (2.5, "c")]
+    assert [set_in_force(hist, t) for t in (-1, 0, 0.9, 1.0, 3)] == [None, "a", "a", "b", "c"]
+
+
+@given(vec, st.floats(0.0, 2.0), st.floats(1.0, 20.0))
+def test_hold_brakes_to_rest_within_a_max(v, speed, a_max):
+    from ebca.model.trajectory import SMOOTHSTEP_MAX_D1, Flee
+
+    v = np.asarray(v, float)
+    v = v / max(np.linalg.norm(v), 1e-9) * speed
+    ramp = max(speed * SMOOTHSTEP_MAX_D1 / a_max, 1e-3)
+    hold = Flee(np.zeros(3), v, np.zeros(3), 0.0, ramp)  # what SetpointStream.hold builds
+    ts = np.linspace(0, ramp * 1.5, 301)
+    assert np.max(np.linalg.norm(hold.acceleration(ts), axis=1)) <= a_max * (1 + 1e-6)
+    assert np.max(np.linalg.norm(hold.velocity(ts), axis=1)) <= speed * (1 + 1e-9) + 1e-12
+    assert np.allclose(hold.velocity(ramp * 1.01), 0.0)
+    assert np.allclose(hold.position(ramp * 1.2), hold.position(ramp * 1.5))
+
+
+def test_flown_track_interpolates_reports():
+    ts = np.array([0.0, 0.1, 0.2])
+    p = np.array([[0, 0, 1], [0.1, 0, 1], [0.3, 0, 1]], float)
+    v = np.array([[1, 0, 0], [2, 0, 0], [2, 0, 0]], float)
+    tr = FlownTrack(ts, p, v)
+    assert np.allclose(tr.position(0.05), [0.05, 0, 1])
+    assert np.allclose(tr.position(5.0), [0.3, 0, 1])  # held after the last report
+    assert np.allclose(tr.acceleration(0.05), [10, 0, 0])
+
+
+def test_point_mass_reaches_a_target_and_respects_limits():
+    dyn = PointMassDynamics((0, 0, 0), v_max_mps=2.0, a_max_mps2=5.0)
+    peak_v = peak_a = 0.0
+    for _ in range(2000):
+        s = dyn.step(0.005, Target(np.array([1.0, 2.0, -1.0])))
+        peak_v = max(peak_v, np.linalg.norm(s.velocity_ned_mps))
+        peak_a = max(peak_a, np.linalg.norm(s.accel_ned_mps2))
+    assert np.allclose(s.position_ned_m, [1, 2, -1], atol=0.01)
+    assert peak_v <= 2.0 + 1e-9 and peak_a <= 5.0 + 1e-6
+    s = dyn.step(0.005, Target(np.array([0.0, 0.0, 5.0])))  # below ground: stops on it
+    for _ in range(1000):
+        s = dyn.step(0.005, Target(np.array([0.0, 0.0, 5.0])))
+    assert s.position_ned_m[2] == 0.0 and s.on_ground
