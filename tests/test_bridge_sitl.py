@@ -237,6 +237,26 @@ def test_a_pilot_mode_change_stops_streaming():
         v.stop()
 
 
+def test_ctrl_c_brakes_and_loiters():
+    import _thread
+
+    v, url = ardupilot_vehicle()
+    try:
+        def say(m: str) -> None:
+            if m.startswith("mission:"):
+                threading.Timer(0.5, _thread.interrupt_main).start()  # what SIGINT does
+
+        cfg = mission(url, 12.0, autopilot="ardupilot")
+        cfg.say = say
+        res = run_mission(cfg)
+        assert res.reason == "interrupted" and res.exit_code == 130, res.message
+        assert res.stats["hold"]["reason"] == "Ctrl-C"
+        assert v.mode == "LOITER" and v.armed  # left GUIDED for LOITER, still flying
+        assert np.linalg.norm(v.state.velocity_ned_mps) < 0.1
+    finally:
+        v.stop()
+
+
 def test_signing_rejects_foreign_and_unsigned_packets(tmp_path):
     key = bytes(range(32))
     v, url = px4_vehicle(signing_key=key)
