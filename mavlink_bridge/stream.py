@@ -9,6 +9,8 @@ periods (the source says it is not current at two consecutive ticks), or the mon
 rejects a setpoint, or the mission asks, the stream latches a hold: from the last
 setpoint sent it brakes to rest within a_F,max (model.trajectory.Flee.braking's
 profile) and keeps sending that point, so the vehicle never flies a stale target.
+The thread asks for SCHED_FIFO (as on a companion computer) and runs without it where
+the OS refuses; the stats say which.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ __all__ = ["SetpointStream", "StreamStats", "sleep_until", "HOLD_AFTER_MISSED"]
 HOLD_AFTER_MISSED = 2
 HEARTBEAT_PERIOD_S = 1.0
 DEFAULT_SPIN_S = 0.0012
+REALTIME_PRIORITY = 10  # SCHED_FIFO, low among real-time threads: above every ordinary one
 
 Sample = tuple[np.ndarray, np.ndarray, np.ndarray]  # position, velocity, acceleration (ENU)
 
@@ -48,6 +51,8 @@ def sleep_until(deadline_s: float, clock: Callable[[], float] = time.monotonic,
 class StreamStats:
     sent_s: list[float] = field(default_factory=list)         # wall time of each setpoint sent
     latency_s: list[float] = field(default_factory=list)      # decision -> after sendto
+    lateness_s: list[float] = field(default_factory=list)     # after sendto minus the tick's deadline
+    scheduler: str = "SCHED_OTHER"
     skipped_ticks: int = 0
     not_sent_invalid: int = 0
     monitor_fallbacks: int = 0
@@ -58,12 +63,12 @@ class StreamStats:
 class SetpointStream(threading.Thread):
     def __init__(self, link, frames: frozenset[int], frame: LocalFrame, rate_hz: float, a_max_mps2: float,
                  *, clock: Callable[[], float] = time.monotonic, say: Callable[[str], None] = print,
-                 spin_s: float = DEFAULT_SPIN_S) -> None:
+                 spin_s: float = DEFAULT_SPIN_S, realtime: bool = True) -> None:
         super().__init__(name="setpoint-stream", daemon=True)
         self.link, self.frames, self.frame = link, frames, frame
         self.period_s = 1.0 / rate_hz
         self.a_max = a_max_mps2
-        self.clock, self.say, self.spin_s = clock, say, spin_s
+        self.clock, self.say, self.spin_s, self.realtime = clock, say, spin_s, realtime
         self.source: Callable[[float], Sample] | None = None  # wall time -> setpoint (ENU)
         self.planner_current: Callable[[float], bool] | None = None
         self.monitor = None
@@ -130,7 +135,20 @@ class SetpointStream(threading.Thread):
         h = self._held
         return (h.position(now), h.velocity(now), h.acceleration(now)), True
 
+    def _go_realtime(self) -> None:
+        """SCHED_FIFO for this thread where the OS allows it (a companion computer's setting)."""
+        import os
+
+        if not self.realtime or not hasattr(os, "sched_setscheduler"):
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(REALTIME_PRIORITY))
+            self.stats.scheduler = f"SCHED_FIFO {REALTIME_PRIORITY}"
+        except (OSError, PermissionError):
+            pass  # not permitted: the ordinary scheduler, said so in the stats
+
     def run(self) -> None:
+        self._go_realtime()
         t_start = self.clock()
         k, next_hb = 0, t_start
         while not self._halt.is_set():
@@ -147,9 +165,9 @@ class SetpointStream(threading.Thread):
                 next_hb += HEARTBEAT_PERIOD_S
             if not self.sending.is_set():
                 continue
-            self._tick(now)
+            self._tick(now, deadline)
 
-    def _tick(self, now: float) -> None:
+    def _tick(self, now: float, deadline: float) -> None:
         t_decide = self.clock()
         (p, v, a), held = self._choose(now)
         sp = Setpoint.full(self.frame.to_local(p), enu_to_ned(v), enu_to_ned(a))
@@ -165,5 +183,6 @@ class SetpointStream(threading.Thread):
         self._last = (np.asarray(p, float), np.asarray(v, float), np.asarray(a, float))
         self.stats.sent_s.append(t_wire)
         self.stats.latency_s.append(t_wire - t_decide)
+        self.stats.lateness_s.append(t_wire - deadline)
         self.stats.log.append({"t": self.model_time(now), "p": [float(x) for x in p],
                                "v": [float(x) for x in v], "held": held})
