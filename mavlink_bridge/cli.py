@@ -27,6 +27,10 @@ def register(sub) -> None:
     p.add_argument("--signing-key", help="MAVLink 2 signing key file (64 hex digits or a passphrase)")
     p.add_argument("--target-system", type=int, help="the vehicle's system id (default: the first autopilot "
                                                      "HEARTBEAT on the link)")
+    p.add_argument("--leader-connect", metavar="URL",
+                   help="a second vehicle as the leader, flown along the spec's leader path")
+    p.add_argument("--leader-autopilot", choices=("px4", "ardupilot"), default="px4")
+    p.add_argument("--leader-target-system", type=int)
     p.add_argument("--method", choices=("earlier", "proposed"))
     p.add_argument("--horizon-s", type=float, help="fly only this long (default: the spec's horizon)")
     p.add_argument("--lookahead-s", type=float, default=2.0,
@@ -99,7 +103,9 @@ def cmd_stream(args: argparse.Namespace) -> int:
         geofence=parse_geofence(args.geofence_m) if args.geofence_m else None,
         tlog=Path(args.tlog) if args.tlog else None,
         signing_key=load_key(Path(args.signing_key)) if args.signing_key else None,
-        stall_at_s=args.inject_stall_at_s, system_id=args.target_system, live=None if args.quiet else print)
+        stall_at_s=args.inject_stall_at_s, system_id=args.target_system, leader_url=args.leader_connect,
+        leader_autopilot=args.leader_autopilot, leader_system_id=args.leader_target_system,
+        live=None if args.quiet else print)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     try:

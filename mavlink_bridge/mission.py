@@ -70,6 +70,9 @@ class MissionConfig:
     system_id: int | None = None
     stall_at_s: float | None = None     # fault injection: the planner stops at this model time
     stall_for_s: float = 1.0
+    leader_url: str | None = None       # a second vehicle flown along the spec's leader path
+    leader_autopilot: str = "px4"
+    leader_system_id: int | None = None
     live: Callable[[str], None] | None = print
     say: Callable[[str], None] = print
 
@@ -133,13 +136,17 @@ class _Planner(threading.Thread):
 
 
 class _Measured:
-    """World.follower_measured: the report at model time t, or the plan + last offset beyond it.
+    """A vehicle's reported position (or velocity) at model time t; beyond the last report
+    the model's own curve there plus the last measured offset from it (a prediction).
 
-    t0_wall (the wall time of model t = 0) may be set after the planner's warm-up."""
+    Used as World.follower_measured and for a leader vehicle. t0_wall (the wall time of
+    model t = 0) may be set after the planner's warm-up."""
 
-    def __init__(self, link: Link, frame: LocalFrame, plan_position: Callable[[float], np.ndarray],
-                 t0_wall: float) -> None:
-        self.hist, self.frame, self.plan, self.t0 = link.view.history, frame, plan_position, t0_wall
+    def __init__(self, link: Link, frame: LocalFrame, model_curve: Callable[[float], np.ndarray],
+                 t0_wall: float, velocity: bool = False) -> None:
+        self.hist, self.frame, self.plan, self.t0 = link.view.history, frame, model_curve, t0_wall
+        self.cols = slice(3, 6) if velocity else slice(0, 3)
+        self.convert = ned_to_enu if velocity else frame.to_model
 
     def __call__(self, t: float) -> np.ndarray:
         hist, n = self.hist, len(self.hist)
@@ -149,18 +156,43 @@ class _Measured:
         i = bisect.bisect_right(hist, wall, 0, n, key=lambda h: h[0])
         if i >= n:
             w_last, last = hist[n - 1]
-            offset = self.frame.to_model(last[:3]) - self.plan(max(w_last - self.t0, 0.0))
+            offset = self.convert(last[self.cols]) - self.plan(max(w_last - self.t0, 0.0))
             return self.plan(t) + offset
         if i == 0:
-            return self.frame.to_model(hist[0][1][:3])
+            return self.convert(hist[0][1][self.cols])
         (wa, a), (wb, b) = hist[i - 1], hist[i]
         s = (wall - wa) / (wb - wa) if wb > wa else 1.0
-        return self.frame.to_model(np.asarray(a[:3]) * (1 - s) + np.asarray(b[:3]) * s)
+        return self.convert(np.asarray(a[self.cols]) * (1 - s) + np.asarray(b[self.cols]) * s)
+
+
+class _VehicleLeader:
+    """The leader when it is a vehicle: where it reported itself (ENU), the plan it
+    communicates from the spec's leader (which the bridge also flies it along)."""
+
+    def __init__(self, spec_motion, position: Callable[[float], np.ndarray],
+                 velocity: Callable[[float], np.ndarray], vectorized: bool = False) -> None:
+        self.spec_motion, self._position, self._velocity = spec_motion, position, velocity
+        self.vectorized = vectorized
+        self.pursuing = spec_motion.pursuing
+
+    def position(self, t: float) -> np.ndarray:
+        return np.asarray(self._position(t), dtype=float)
+
+    def positions(self, ts) -> np.ndarray:
+        if self.vectorized:
+            return np.asarray(self._position(np.atleast_1d(np.asarray(ts, dtype=float))), dtype=float)
+        return np.array([self.position(float(t)) for t in np.atleast_1d(ts)]).reshape(-1, 3)
+
+    def velocity(self, t: float) -> np.ndarray:
+        return np.asarray(self._velocity(t), dtype=float)
+
+    def communicated(self, t: float):
+        return self.spec_motion.communicated(t)
 
 
 def _approach(stream: SetpointStream, link: Link, frame: LocalFrame, start_enu: np.ndarray, clock,
-              say) -> None:
-    """Fly from where the vehicle is to the spec's start and settle there."""
+              say) -> Callable[[], None]:
+    """Fly from where the vehicle is to its start; returns the wait for it to settle there."""
     here = frame.to_model(link.view.position_ned_m)
     dist = float(np.linalg.norm(start_enu - here))
     if dist > 1e-3:
@@ -179,7 +211,43 @@ def _approach(stream: SetpointStream, link: Link, frame: LocalFrame, start_enu: 
         p = frame.to_model(v.position_ned_m)
         return float(np.linalg.norm(p - start_enu)) <= START_TOL_M and \
             float(np.linalg.norm(v.velocity_ned_mps)) <= 0.1
-    link.wait(settled, 10.0 + dist / APPROACH_SPEED_MPS, "the vehicle to settle at the start")
+
+    return lambda: link.wait(settled, 10.0 + dist / APPROACH_SPEED_MPS, "the vehicle to settle at the start")
+
+
+def _bring_up(url: str, autopilot: str, system_id: int | None, start_enu, a_max_mps2: float,
+              cfg: MissionConfig, recorder, clock, role: str, opened: list):
+    """Connect, identify, place the frame, start the stream and enter the autopilot's mode.
+
+    Returns (link, rules, frame, stream); what it opens goes into `opened` (the caller closes
+    it, also on error)."""
+    rules = autopilot_rules(autopilot)
+    link = Link(url, system_id, signing_key=cfg.signing_key, recorder=recorder, clock=clock)
+    opened.append(link)
+    link.wait(lambda v: v.heartbeat_s is not None, cfg.connect_timeout_s, f"a HEARTBEAT on {url}")
+    v = link.view
+    expect = mavlink.MAV_AUTOPILOT_PX4 if autopilot == "px4" else mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+    if v.autopilot != expect:
+        raise LinkError(f"the {role} reports autopilot {v.autopilot}, not {autopilot} ({expect}): "
+                        "pass --autopilot")
+    cfg.say(f"{role}: system {v.system_id}, component {v.component_id}, {autopilot}, mode "
+            f"{rules.mode_name(v.custom_mode)}, {'armed' if v.armed else 'disarmed'}")
+    link.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                 1e6 / max(cfg.rate_hz, 10.0))
+    link.wait(lambda v: v.position_ned_m is not None, 3.0, "LOCAL_POSITION_NED")
+    frame = LocalFrame.placing(start_enu, v.position_ned_m)
+    cfg.say(f"{role} frame: model ENU = ned_to_enu(local NED) + ("
+            + ", ".join(f"{x:.3f}" for x in frame.offset_enu_m) + ") m")
+    stream = SetpointStream(link, rules.frames, frame, cfg.rate_hz, a_max_mps2, clock=clock, say=cfg.say)
+    opened.append(stream)
+    here = frame.to_model(v.position_ned_m)
+    stream.source = lambda now: (here, np.zeros(3), np.zeros(3))
+    if rules.stream_before_entry:
+        stream.sending.set()
+    stream.start()
+    rules.enter(link, stream, cfg.say, takeoff_alt_m=float(start_enu[2]))
+    stream.sending.set()
+    return link, rules, frame, stream
 
 
 def run_mission(cfg: MissionConfig) -> MissionResult:
@@ -194,41 +262,49 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
         from .tlog import TlogWriter
 
         recorder = TlogWriter(cfg.tlog)
-    link = Link(cfg.url, cfg.system_id, signing_key=cfg.signing_key, recorder=recorder, clock=clock)
+    opened: list = []
     stream: SetpointStream | None = None
     planner: _Planner | None = None
+    leader = None  # (link, rules, frame, stream) of a leader vehicle
     result: MissionResult
     try:
+        start = np.asarray(spec.follower_start_m, dtype=float)
         try:
-            link.wait(lambda v: v.heartbeat_s is not None, cfg.connect_timeout_s, f"a HEARTBEAT on {cfg.url}")
+            link, rules, frame, stream = _bring_up(cfg.url, cfg.autopilot, cfg.system_id, start,
+                                                   spec.follower_a_max_mps2, cfg, recorder, clock, "vehicle",
+                                                   opened)
         except LinkError as exc:
             return MissionResult("link", str(exc), EXIT_CODES["link"])
         v = link.view
-        expect = mavlink.MAV_AUTOPILOT_PX4 if cfg.autopilot == "px4" else mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
-        if v.autopilot != expect:
-            return MissionResult("link", f"the vehicle reports autopilot {v.autopilot}, not {cfg.autopilot} "
-                                         f"({expect}): pass --autopilot", EXIT_CODES["link"])
-        cfg.say(f"vehicle: system {v.system_id}, component {v.component_id}, {cfg.autopilot}, mode "
-                f"{rules.mode_name(v.custom_mode)}, {'armed' if v.armed else 'disarmed'}")
-        link.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-                     1e6 / max(cfg.rate_hz, 10.0))
-        link.wait(lambda v: v.position_ned_m is not None, 3.0, "LOCAL_POSITION_NED")
-        frame = LocalFrame.placing(spec.follower_start_m, v.position_ned_m)
-        start = np.asarray(spec.follower_start_m, dtype=float)
-        cfg.say("frame: model ENU = ned_to_enu(local NED) + ("
-                + ", ".join(f"{x:.3f}" for x in frame.offset_enu_m) + ") m")
-        stream = SetpointStream(link, rules.frames, frame, cfg.rate_hz, spec.follower_a_max_mps2,
-                                clock=clock, say=cfg.say)
-        here = frame.to_model(v.position_ned_m)
-        stream.source = lambda now: (here, np.zeros(3), np.zeros(3))
-        if rules.stream_before_entry:
-            stream.sending.set()
-        stream.start()
-        rules.enter(link, stream, cfg.say, takeoff_alt_m=float(start[2]))
-        stream.sending.set()
-        _approach(stream, link, frame, start, clock, cfg.say)
+        if cfg.leader_url is not None:
+            try:
+                leader = _bring_up(cfg.leader_url, cfg.leader_autopilot, cfg.leader_system_id,
+                                   np.asarray(spec.leader_start_m, dtype=float), 2 * spec.follower_a_max_mps2,
+                                   cfg, None, clock, "leader", opened)
+            except LinkError as exc:
+                stream.hold(f"the leader vehicle failed: {exc}")
+                time.sleep(0.3)
+                rules.leave(link, cfg.on_exit)
+                return MissionResult("link", f"leader: {exc}", EXIT_CODES["link"])
+        waits = [_approach(stream, link, frame, start, clock, cfg.say)]
+        if leader is not None:
+            waits.append(_approach(leader[3], leader[0], leader[2], np.asarray(spec.leader_start_m, float),
+                                   clock, cfg.say))
+        for wait in waits:
+            wait()
 
-        sim = Simulator(dataclasses.replace(spec))
+        leader_factory = None
+        leader_measured: list[_Measured] = []
+        if leader is not None:
+            from ebca.model.leader import leader_from_spec
+
+            def leader_factory(fpos):
+                motion = leader_from_spec(spec, fpos)
+                pos = _Measured(leader[0], leader[2], motion.position, clock() + 1e6)
+                vel = _Measured(leader[0], leader[2], motion.velocity, clock() + 1e6, velocity=True)
+                leader_measured.extend([pos, vel])
+                return _VehicleLeader(motion, pos, vel)
+        sim = Simulator(spec, leader_factory=leader_factory)
         executed = sim.world.follower.executed
         # warm-up: the first lookahead is planned while the vehicle hovers at the start (the
         # first plans cost the most), with the hover's offset from the start as the prediction
@@ -240,7 +316,18 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
                 f"{time.monotonic() - warm:.2f} s")
         t0 = clock() + PLANNER_HEAD_START_S
         measured.t0 = t0
+        for m in leader_measured:
+            m.t0 = t0
         stream.model_time = lambda now: now - t0
+        if leader is not None:
+            spec_leader = sim.world.leader.motion.spec_motion
+
+            def leader_sample(now: float):
+                t = max(now - t0, 0.0)
+                return spec_leader.position(t), spec_leader.velocity(t), np.zeros(3)
+
+            leader[3].model_time = stream.model_time
+            leader[3].source = leader_sample
         if recorder is not None:
             t0_epoch = time.time() - (clock() - t0)
             recorder.annotate(f"spec={_spec_ref(spec)}", v.system_id, t0_epoch)
@@ -264,23 +351,29 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
         stream.source = plan_sample
         planner.start()
         cfg.say(f"mission: {spec.name} ({spec.method}), {spec.horizon_s:g} s at {cfg.rate_hz:g} Hz")
-        result = _watch(cfg, link, rules, stream, planner, t0, clock)
+        result = _watch(cfg, link, rules, stream, planner, t0, clock, leader)
         _leave(cfg, link, rules, stream, result, clock)
-        run = _flown_run(sim, link, frame, t0, planner)
+        if leader is not None:
+            _leave(cfg, leader[0], leader[1], leader[3], dataclasses.replace(result, reason="done"), clock)
+        run = _flown_run(sim, link, frame, t0, planner, leader)
         result.run = run
         result.stats = _stats(stream, planner, link, monitor, frame, t0, rules)
         result.stream = stream
         return result
     except LinkError as exc:
-        if stream is not None:
-            stream.hold(f"link error: {exc}")
+        for item in opened:
+            if isinstance(item, SetpointStream):
+                item.hold(f"link error: {exc}")
         return MissionResult("link", str(exc), EXIT_CODES["link"], stream=stream)
     finally:
         if planner is not None and planner.is_alive():
             planner.stop()
-        if stream is not None and stream.is_alive():
-            stream.stop()  # the heartbeat stops with the stream
-        link.close()
+        for item in reversed(opened):  # streams first (their heartbeats stop with them), then links
+            if isinstance(item, SetpointStream):
+                if item.is_alive():
+                    item.stop()
+            else:
+                item.close()
         if recorder is not None:
             recorder.close()
 
@@ -298,7 +391,7 @@ def _spec_ref(spec) -> str:
 
 
 def _watch(cfg: MissionConfig, link: Link, rules, stream: SetpointStream, planner: _Planner, t0: float,
-           clock) -> MissionResult:
+           clock, leader=None) -> MissionResult:
     """Watch the vehicle and the planner until the horizon or a fail-safe."""
     spec = cfg.spec
     next_live = clock()
@@ -306,18 +399,11 @@ def _watch(cfg: MissionConfig, link: Link, rules, stream: SetpointStream, planne
         while True:
             time.sleep(0.02)
             now = clock()
-            v = link.view
-            if now - (v.heartbeat_s or 0.0) > cfg.heartbeat_timeout_s:
-                return MissionResult("vehicle lost", f"no HEARTBEAT for {now - v.heartbeat_s:.1f} s "
-                                     f"(> {cfg.heartbeat_timeout_s:g} s): mission stopped",
-                                     EXIT_CODES["vehicle lost"])
-            if not rules.in_control(v.custom_mode):
-                mode = rules.mode_name(v.custom_mode)
-                return MissionResult("taken over", f"the vehicle switched to {mode} (pilot or failsafe): "
-                                     "streaming stopped", EXIT_CODES["taken over"])
-            if not v.armed:
-                return MissionResult("taken over", "the vehicle disarmed: streaming stopped",
-                                     EXIT_CODES["taken over"])
+            watched = [("vehicle", link, rules)] + ([("leader", leader[0], leader[1])] if leader else [])
+            for role, lk, rl in watched:
+                stop = _vehicle_check(role, lk.view, rl, now, cfg.heartbeat_timeout_s)
+                if stop is not None:
+                    return stop
             if planner.error is not None:
                 stream.hold(f"the planner failed: {planner.error!r}")
             if stream.held and stream.hold_settled():
@@ -332,6 +418,21 @@ def _watch(cfg: MissionConfig, link: Link, rules, stream: SetpointStream, planne
         stream.hold("Ctrl-C")
         return MissionResult("interrupted", f"interrupted: leaving for {cfg.on_exit.upper()}",
                              EXIT_CODES["interrupted"])
+
+
+def _vehicle_check(role: str, v, rules, now: float, timeout_s: float) -> MissionResult | None:
+    """A reason to stop: the HEARTBEAT lost, the mode changed by someone else, disarmed."""
+    if now - (v.heartbeat_s or 0.0) > timeout_s:
+        return MissionResult("vehicle lost", f"no HEARTBEAT from the {role} for {now - v.heartbeat_s:.1f} s "
+                             f"(> {timeout_s:g} s): mission stopped", EXIT_CODES["vehicle lost"])
+    if not rules.in_control(v.custom_mode):
+        mode = rules.mode_name(v.custom_mode)
+        return MissionResult("taken over", f"the {role} switched to {mode} (pilot or failsafe): "
+                             "streaming stopped", EXIT_CODES["taken over"])
+    if not v.armed:
+        return MissionResult("taken over", f"the {role} disarmed: streaming stopped",
+                             EXIT_CODES["taken over"])
+    return None
 
 
 def _live_line(spec, link: Link, rules, stream: SetpointStream, planner: _Planner, t: float) -> str:
@@ -379,17 +480,31 @@ def _hold_at(stream: SetpointStream):
     return lambda now: (hold.position(0.0), np.zeros(3), np.zeros(3))
 
 
-def _flown_run(sim: Simulator, link: Link, frame: LocalFrame, t0: float, planner: _Planner):
-    from .flown import FlownTrack, FlownVehicle
+def _track_of(link: Link, frame: LocalFrame, t0: float):
+    from .flown import FlownTrack
+
+    hist = [h for h in link.view.history if h[0] >= t0 - 0.2]
+    if not hist:
+        return None
+    ts = np.array([h[0] - t0 for h in hist])
+    data = np.array([h[1] for h in hist])
+    return FlownTrack(ts, frame.to_model(data[:, :3]), ned_to_enu(data[:, 3:]))
+
+
+def _flown_run(sim: Simulator, link: Link, frame: LocalFrame, t0: float, planner: _Planner, leader=None):
+    from .flown import FlownVehicle
 
     planner.stop()
     run = sim.finish()
-    hist = [h for h in link.view.history if h[0] >= t0 - 0.2]
-    if not hist:
+    if leader is not None:
+        track = _track_of(leader[0], leader[2], t0)
+        if track is not None:  # the separation in the outputs is between the two vehicles' reports
+            m = run.world.leader.motion
+            run.world.leader.motion = _VehicleLeader(m.spec_motion, track.position, track.velocity,
+                                                     vectorized=True)
+    track = _track_of(link, frame, t0)
+    if track is None:
         return run
-    ts = np.array([h[0] - t0 for h in hist])
-    data = np.array([h[1] for h in hist])
-    track = FlownTrack(ts, frame.to_model(data[:, :3]), ned_to_enu(data[:, 3:]))
     return dataclasses.replace(run, vehicle=FlownVehicle(track, run.spec.tracking_error_bound_m))
 
 
@@ -400,10 +515,15 @@ def _stats(stream: SetpointStream, planner: _Planner, link: Link, monitor: Runti
     sent = np.array([s for s in stream.stats.sent_s if s >= t0])  # the mission's ticks only
     periods = np.diff(sent) * 1e3 if len(sent) > 2 else np.zeros(1)
     lat = np.array(stream.stats.latency_s or [0.0]) * 1e3
+    late = np.array([x for s, x in zip(stream.stats.sent_s, stream.stats.lateness_s, strict=True) if s >= t0]
+                    or [0.0]) * 1e3
     steps = np.array(planner.step_s or [0.0]) * 1e3
     return {
         "autopilot": rules.name, "frame_offset_enu_m": list(frame.offset_enu_m),
         "setpoints_sent": int(len(sent)), "skipped_ticks": stream.stats.skipped_ticks,
+        "scheduler": stream.stats.scheduler,
+        "past_deadline_ms": {"p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99)),
+                             "max": float(late.max())},
         "period_ms": {"mean": float(periods.mean()), "sd": float(periods.std()),
                       "p99": float(np.percentile(periods, 99)), "max": float(periods.max())},
         "decision_to_wire_ms": {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
