@@ -280,7 +280,7 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
             try:
                 leader = _bring_up(cfg.leader_url, cfg.leader_autopilot, cfg.leader_system_id,
                                    np.asarray(spec.leader_start_m, dtype=float), 2 * spec.follower_a_max_mps2,
-                                   cfg, None, clock, "leader", opened)
+                                   cfg, recorder, clock, "leader", opened)
             except LinkError as exc:
                 stream.hold(f"the leader vehicle failed: {exc}")
                 time.sleep(0.3)
@@ -335,6 +335,10 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
             recorder.annotate(f"ofs={ofs}", v.system_id, t0_epoch)
             recorder.annotate(f"method={spec.method}", v.system_id, t0_epoch)
             recorder.annotate(f"horizon={spec.horizon_s!r}", v.system_id, t0_epoch)
+            if leader is not None:
+                lofs = ",".join(f"{x:.6f}" for x in leader[2].offset_enu_m)
+                recorder.annotate(f"lofs={lofs}", v.system_id, t0_epoch)
+                recorder.annotate(f"leader={leader[0].view.system_id}", v.system_id, t0_epoch)
             recorder.annotate(f"t0={v.system_id}", v.system_id, t0_epoch)
         planner = _Planner(sim, clock, t0, 1.0 / cfg.rate_hz, cfg.lookahead_s, spec.horizon_s,
                            cfg.stall_at_s, cfg.stall_for_s)
@@ -358,6 +362,10 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
         run = _flown_run(sim, link, frame, t0, planner, leader)
         result.run = run
         result.stats = _stats(stream, planner, link, monitor, frame, t0, rules)
+        if leader is not None:
+            result.stats["leader"] = {"system_id": leader[0].view.system_id,
+                                      "frame_offset_enu_m": list(leader[2].offset_enu_m),
+                                      "setpoints_sent": len(leader[3].stats.sent_s)}
         result.stream = stream
         return result
     except LinkError as exc:

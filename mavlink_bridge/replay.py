@@ -44,7 +44,23 @@ def replay_tlog(path: Path, spec_arg: str | None = None):
         raise SpecError(str(path), "ofs", "three numbers", rec.notes["ofs"]) from None
     ts, pos, vel = rec.track(offset)
     track = FlownTrack(ts, pos, vel)
-    sim = Simulator(spec)
+    factory = None
+    if rec.leader_reports:  # the leader was a vehicle too: its recorded track is the leader
+        from ebca.model.leader import leader_from_spec
+
+        from .mission import _VehicleLeader
+
+        try:
+            lofs = tuple(float(x) for x in rec.notes["lofs"].split(","))
+        except (KeyError, ValueError):
+            raise SpecError(str(path), "lofs", "the leader's frame offset", rec.notes.get("lofs")) from None
+        lt, lp, lv = rec.track(lofs, leader=True)
+        leader_track = FlownTrack(lt, lp, lv)
+
+        def factory(fpos):
+            return _VehicleLeader(leader_from_spec(spec, fpos), leader_track.position, leader_track.velocity,
+                                  vectorized=True)
+    sim = Simulator(spec, leader_factory=factory)
     sim.world.follower_measured = track.position
     run = sim.run()
     return dataclasses.replace(run, vehicle=FlownVehicle(track, spec.tracking_error_bound_m)), rec

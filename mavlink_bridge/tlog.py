@@ -65,15 +65,17 @@ class Recording:
     reports: list[tuple[float, tuple[float, ...]]]  # (epoch s, x y z vx vy vz NED)
     setpoints: list[tuple[float, tuple[float, ...]]]
     messages: dict[str, int]
+    leader_reports: list[tuple[float, tuple[float, ...]]] | None = None  # a leader vehicle's
 
-    def track(self, offset_enu_m) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(model t, position ENU, velocity ENU) of the vehicle's reports."""
+    def track(self, offset_enu_m, leader: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(model t, position ENU, velocity ENU) of the vehicle's (or the leader's) reports."""
         from .frames import LocalFrame, ned_to_enu
 
-        if not self.reports or self.t0_s is None:
+        reports = self.leader_reports if leader else self.reports
+        if not reports or self.t0_s is None:
             raise ValueError("the recording has no mission start or no position reports")
-        data = np.array([r[1] for r in self.reports])
-        ts = np.array([r[0] for r in self.reports]) - self.t0_s
+        data = np.array([r[1] for r in reports])
+        ts = np.array([r[0] for r in reports]) - self.t0_s
         return ts, LocalFrame(tuple(offset_enu_m)).to_model(data[:, :3]), ned_to_enu(data[:, 3:])
 
 
@@ -105,8 +107,11 @@ def read_tlog(path: Path) -> Recording:
                 vehicle = int(value)
         elif kind == "LOCAL_POSITION_NED":
             reports.append((ts, (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz), msg.get_srcSystem()))
-        elif kind == "SET_POSITION_TARGET_LOCAL_NED" and msg.get_srcComponent() == BRIDGE_COMPONENT_ID:
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED" and msg.get_srcComponent() == BRIDGE_COMPONENT_ID \
+                and (vehicle is None or msg.target_system == vehicle):
             setpoints.append((ts, (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)))
     log.close()
+    lead = int(notes["leader"]) if notes.get("leader", "").isdigit() else None
+    leader_reports = [(t, r) for t, r, src in reports if src == lead] if lead is not None else None
     reports = [(t, r) for t, r, src in reports if vehicle is None or src == vehicle]
-    return Recording(notes, t0, vehicle, reports, setpoints, counts)
+    return Recording(notes, t0, vehicle, reports, setpoints, counts, leader_reports)

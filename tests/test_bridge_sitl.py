@@ -301,24 +301,48 @@ def test_signing_rejects_foreign_and_unsigned_packets(tmp_path):
 
 @pytest.fixture(scope="module")
 def paper3_flown(tmp_path_factory):
+    """Paper 3 flown closed loop against two built-in vehicles (follower and leader)."""
     out = tmp_path_factory.mktemp("paper3")
     v, url = px4_vehicle()
+    lv, lurl = px4_vehicle(instance=1)
+    truth: list[tuple[np.ndarray, np.ndarray]] = []  # the vehicles' own states, sampled aside
+    stop = threading.Event()
+
+    def sample() -> None:
+        while not stop.is_set():
+            truth.append((v.state.position_ned_m.copy(), lv.state.position_ned_m.copy()))
+            time.sleep(0.005)
+
+    th = threading.Thread(target=sample, daemon=True)
+    th.start()
     try:
-        res = run_mission(mission(url, PAPER3.horizon_s, tlog=out / "run.tlog"))
-        reports = list(v.rules.events)
+        res = run_mission(mission(url, PAPER3.horizon_s, tlog=out / "run.tlog", leader_url=lurl))
     finally:
+        stop.set()
+        th.join(1)
         v.stop()
+        lv.stop()
     summary = write_mission_outputs(res, out / "live", plots=False)
-    return res, summary, out, reports
+    return res, summary, out, truth
 
 
 def test_paper3_flown_closed_loop_is_collision_free(paper3_flown):
-    res, s, out, _ = paper3_flown
+    from ebca.mavlink_bridge.frames import ned_to_enu
+
+    res, s, out, truth = paper3_flown
     assert res.exit_code == 0, res.message
     assert s["collision_free"] and s["min_separation_m"] > PAPER3.s_bar_m + 0.5
     assert s["event_counts"]["e2"] >= 1 and s["event_counts"]["e1"] >= 2  # the paper's e2, resend, e1
     assert 1.9 < s["e2_times_s"][0] < 2.1
-    assert s["leader_outside_set_m"] <= 1e-9
+    # the separation is between the two vehicles: their own states, sampled beside the bridge,
+    # placed by the frame offsets the bridge chose, give the same minimum
+    fo, lo = np.array(res.stats["frame_offset_enu_m"]), np.array(res.stats["leader"]["frame_offset_enu_m"])
+    seps = [np.linalg.norm((ned_to_enu(f) + fo) - (ned_to_enu(q) + lo)) for f, q in truth]
+    airborne = [d for d, (f, _) in zip(seps, truth, strict=True) if f[2] < -0.9]
+    assert min(airborne) == pytest.approx(s["min_separation_m"], abs=0.05)
+    # the leader vehicle lags its path at the heading switch, and its data ahead of the wall clock
+    # are predicted (lookahead): the set may miss it by that lag, well inside e_bar
+    assert s["leader_outside_set_m"] < 0.25
     assert s["reached_destination"]
     assert s["bridge"]["monitor"]["failed"] == 0 and s["bridge"]["monitor"]["min_clearance_margin_m"] > 0
     assert s["bridge"]["tracking_error_m"]["max"] < 0.25
