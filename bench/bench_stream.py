@@ -71,14 +71,15 @@ def _sink() -> tuple[socket.socket, threading.Event]:
 
 
 def _row(name: str, periods_ms: np.ndarray, lat_ms: np.ndarray | None = None,
-         late_ms: np.ndarray | None = None) -> str:
+         late_ms: np.ndarray | None = None, decide_ms: np.ndarray | None = None) -> str:
     text = (f"{name:<40} n={len(periods_ms):5d}  period mean {periods_ms.mean():7.3f} ms  sd "
             f"{periods_ms.std():6.3f}  p99 {np.percentile(periods_ms, 99):7.3f}  max {periods_ms.max():7.3f}")
     if lat_ms is not None:
         text += (f"\n{'':40} decision->wire p50 {np.percentile(lat_ms, 50):.3f} p99 "
                  f"{np.percentile(lat_ms, 99):.3f} max {lat_ms.max():.3f} ms; past the deadline p50 "
                  f"{np.percentile(late_ms, 50):.3f} p99 {np.percentile(late_ms, 99):.3f} "
-                 f"max {late_ms.max():.3f} ms")
+                 f"max {late_ms.max():.3f} ms; deciding (plan sample + monitor) p50 "
+                 f"{np.percentile(decide_ms, 50):.3f} p99 {np.percentile(decide_ms, 99):.3f} ms")
     return text
 
 
@@ -111,7 +112,7 @@ def bridge(seconds: float, rate_hz: float, port: int, realtime: bool):
     sent = np.array(stream.stats.sent_s)
     st = stream.stats
     return (np.diff(sent) * 1e3, np.array(st.latency_s) * 1e3, np.array(st.lateness_s) * 1e3,
-            st.skipped_ticks, st.scheduler)
+            np.array(st.decide_s) * 1e3, st.skipped_ticks, st.scheduler)
 
 
 def main() -> None:
@@ -126,8 +127,8 @@ def main() -> None:
           f"{os.cpu_count()} cores")
     print(_row("naive time.sleep(period) loop", naive(args.seconds, args.rate_hz, port)))
     for realtime in (False, True):
-        periods, lat, late, skipped, sched = bridge(args.seconds, args.rate_hz, port, realtime)
-        print(_row(f"bridge stream, {sched}", periods, lat, late) + f"; skipped ticks {skipped}")
+        periods, lat, late, decide, skipped, sched = bridge(args.seconds, args.rate_hz, port, realtime)
+        print(_row(f"bridge stream, {sched}", periods, lat, late, decide) + f"; skipped ticks {skipped}")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     stop.set()
 

@@ -523,6 +523,7 @@ def _stats(stream: SetpointStream, planner: _Planner, link: Link, monitor: Runti
     sent = np.array([s for s in stream.stats.sent_s if s >= t0])  # the mission's ticks only
     periods = np.diff(sent) * 1e3 if len(sent) > 2 else np.zeros(1)
     lat = np.array(stream.stats.latency_s or [0.0]) * 1e3
+    dec = np.array(stream.stats.decide_s or [0.0]) * 1e3
     late = np.array([x for s, x in zip(stream.stats.sent_s, stream.stats.lateness_s, strict=True) if s >= t0]
                     or [0.0]) * 1e3
     steps = np.array(planner.step_s or [0.0]) * 1e3
@@ -536,6 +537,7 @@ def _stats(stream: SetpointStream, planner: _Planner, link: Link, monitor: Runti
                       "p99": float(np.percentile(periods, 99)), "max": float(periods.max())},
         "decision_to_wire_ms": {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
                                 "max": float(lat.max())},
+        "deciding_ms": {"p50": float(np.percentile(dec, 50)), "p99": float(np.percentile(dec, 99))},
         "planner_step_ms": {"p50": float(np.percentile(steps, 50)), "max": float(steps.max())},
         "injected_stall": None if planner.stall_started_wall is None else {
             "wall_s": planner.stall_started_wall, "plan_final_to_s": planner.stall_done_model_s},

@@ -51,6 +51,7 @@ def sleep_until(deadline_s: float, clock: Callable[[], float] = time.monotonic,
 class StreamStats:
     sent_s: list[float] = field(default_factory=list)         # wall time of each setpoint sent
     latency_s: list[float] = field(default_factory=list)      # decision -> after sendto
+    decide_s: list[float] = field(default_factory=list)       # sampling the plan + the monitor
     lateness_s: list[float] = field(default_factory=list)     # after sendto minus the tick's deadline
     scheduler: str = "SCHED_OTHER"
     skipped_ticks: int = 0
@@ -168,8 +169,9 @@ class SetpointStream(threading.Thread):
             self._tick(now, deadline)
 
     def _tick(self, now: float, deadline: float) -> None:
+        t_sample = self.clock()
+        (p, v, a), held = self._choose(now)  # the decision: the plan sampled, the monitor passed
         t_decide = self.clock()
-        (p, v, a), held = self._choose(now)
         sp = Setpoint.full(self.frame.to_local(p), enu_to_ned(v), enu_to_ned(a))
         if rejection_reason(sp, self.frames) is not None:  # never send what the autopilot drops
             self.stats.not_sent_invalid += 1
@@ -183,6 +185,7 @@ class SetpointStream(threading.Thread):
         self._last = (np.asarray(p, float), np.asarray(v, float), np.asarray(a, float))
         self.stats.sent_s.append(t_wire)
         self.stats.latency_s.append(t_wire - t_decide)
+        self.stats.decide_s.append(t_decide - t_sample)
         self.stats.lateness_s.append(t_wire - deadline)
         self.stats.log.append({"t": self.model_time(now), "p": [float(x) for x in p],
                                "v": [float(x) for x in v], "held": held})
