@@ -173,3 +173,45 @@ def test_point_mass_reaches_a_target_and_respects_limits():
     for _ in range(1000):
         s = dyn.step(0.005, Target(np.array([0.0, 0.0, 5.0])))
     assert s.position_ned_m[2] == 0.0 and s.on_ground
+
+
+def test_bad_bridge_input_exits_2_and_writes_nothing(tmp_path, capsys):
+    from ebca.cli import main
+
+    out = tmp_path / "out"
+    cases = [
+        ["stream", "paper-3", "--out", str(out), "--rate-hz", "0"],
+        ["stream", "paper-3", "--out", str(out), "--geofence-m", "1,2"],
+        ["stream", "paper-3", "--out", str(out), "--signing-key", str(tmp_path / "missing.key")],
+        ["stream", "paper-3", "--out", str(out), "--horizon-s", "-1"],
+        ["stream", str(tmp_path / "nope.toml"), "--out", str(out)],
+        ["sitl", "--drop", "1.5"],
+    ]
+    for argv in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert "error" in err
+    assert not out.exists()
+    blank = tmp_path / "blank.tlog"
+    blank.write_bytes(b"")
+    assert main(["replay-tlog", str(blank), "--out", str(out)]) == 2
+    assert "spec" in capsys.readouterr().err
+    assert main(["replay-tlog", str(tmp_path / "none.tlog"), "--out", str(out)]) == 2
+    assert not out.exists()
+
+
+def test_signing_key_file_forms(tmp_path):
+    import hashlib
+
+    from ebca.mavlink_bridge.signing import load_key
+
+    hexkey = tmp_path / "hex.key"
+    hexkey.write_text("00" * 31 + "ff\n")
+    assert load_key(hexkey) == bytes(31) + b"\xff"
+    phrase = tmp_path / "phrase.key"
+    phrase.write_text("correct horse\n")
+    assert load_key(phrase) == hashlib.sha256(b"correct horse").digest()
+    empty = tmp_path / "empty.key"
+    empty.write_text("\n")
+    with pytest.raises(SpecError):
+        load_key(empty)
