@@ -152,7 +152,11 @@ def test_builtin_ardupilot_follows_guided_rules():
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_stream_handshake_mission_and_exit(autopilot, tmp_path):
-    v, url = px4_vehicle() if autopilot == "px4" else ardupilot_vehicle()
+    from ebca.mavlink_bridge.transport import Faults
+
+    # PX4's UDP link with faults on the vehicle's side: the handshake must still go through
+    faults = Faults(delay_s=0.005, drop=0.05, duplicate=0.05, reorder=0.05, seed=3)
+    v, url = px4_vehicle(faults=faults) if autopilot == "px4" else ardupilot_vehicle()
     msgs: list[str] = []
     try:
         res = run_mission(mission(url, 1.0, messages=msgs, autopilot=autopilot))

@@ -215,3 +215,76 @@ def test_signing_key_file_forms(tmp_path):
     empty.write_text("\n")
     with pytest.raises(SpecError):
         load_key(empty)
+
+
+def test_vehicle_checks_stop_for_lost_heartbeat_takeover_and_disarm():
+    from ebca.mavlink_bridge.link import VehicleView
+    from ebca.mavlink_bridge.mission import _vehicle_check
+    from ebca.mavlink_bridge.px4 import PX4, px4_custom_mode
+
+    offboard = px4_custom_mode(6)
+    ok = VehicleView(system_id=1, heartbeat_s=10.0, custom_mode=offboard, base_mode=128 | 1)
+    assert _vehicle_check("vehicle", ok, PX4, 12.9, 3.0) is None
+    lost = _vehicle_check("vehicle", ok, PX4, 13.1, 3.0)
+    assert lost.reason == "vehicle lost" and lost.exit_code == 3
+    loiter = VehicleView(system_id=1, heartbeat_s=10.0, custom_mode=px4_custom_mode(4, 3), base_mode=129)
+    took = _vehicle_check("leader", loiter, PX4, 10.5, 3.0)
+    assert took.exit_code == 4 and "AUTO.LOITER" in took.message and "leader" in took.message
+    disarmed = VehicleView(system_id=1, heartbeat_s=10.0, custom_mode=offboard, base_mode=1)
+    assert _vehicle_check("vehicle", disarmed, PX4, 10.5, 3.0).exit_code == 4
+
+
+class _Sink:
+    def __init__(self) -> None:
+        self.sent: list[bytes] = []
+
+    def send(self, buf: bytes) -> None:
+        self.sent.append(buf)
+
+
+@given(st.floats(0.0, 0.6), st.floats(0.0, 0.6), st.integers(0, 10_000))
+def test_faulty_outbox_drops_duplicates_and_delays(drop, dup, seed):
+    from ebca.mavlink_bridge.transport import Faults, FaultyOutbox
+
+    sink = _Sink()
+    box = FaultyOutbox(sink, Faults(delay_s=0.05, drop=drop, duplicate=dup, seed=seed))
+    n = 400
+    for i in range(n):
+        box.write(i.to_bytes(2, "big"), now_s=0.0)
+    box.flush(0.049)
+    assert sink.sent == []  # nothing before the delay
+    box.flush(0.05)
+    kept = [int.from_bytes(b, "big") for b in sink.sent]
+    assert len(set(kept)) == n - box.dropped
+    assert abs(box.dropped / n - drop) < 0.12
+    assert kept == sorted(kept)  # without reorder the order is kept
+    assert len(kept) - len(set(kept)) <= n  # duplicates are extra copies of kept packets
+
+
+def test_faulty_outbox_reorders():
+    from ebca.mavlink_bridge.transport import Faults, FaultyOutbox
+
+    sink = _Sink()
+    box = FaultyOutbox(sink, Faults(reorder=0.3, seed=1))
+    for i in range(200):
+        box.write(i.to_bytes(2, "big"), now_s=i * 0.001)
+        box.flush(i * 0.001)
+    box.flush(10.0)
+    got = [int.from_bytes(b, "big") for b in sink.sent]
+    assert sorted(got) == list(range(200)) and got != list(range(200))
+
+
+def test_sitl_command_runs_and_stops(tmp_path, capsys):
+    import socket
+
+    from ebca.cli import main
+
+    ports = []
+    for _ in range(2):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            ports.append(s.getsockname()[1])
+    argv = ["sitl", "--api-port", str(ports[0]), "--listen-port", str(ports[1]), "--duration-s", "0.3"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "px4 vehicle, system id 1" in out and "AUTO.LOITER" in out
