@@ -433,3 +433,36 @@ def test_mavsdk_offboard_client_flies_the_builtin_px4():
             m.destroy()
     finally:
         v.stop()
+
+
+def test_through_mavproxy_as_a_router(tmp_path):
+    """vehicle <-> MAVProxy <-> bridge, a usual topology; MAVProxy decodes the modes itself."""
+    import shutil
+    import subprocess
+
+    tool = shutil.which("mavproxy.py")
+    if tool is None:
+        pytest.skip("MAVProxy not installed (pip install mavproxy)")
+    from ebca.mavlink_bridge.tlog import read_tlog
+
+    a, b = free_port(), free_port()
+    v = SitlVehicle(SitlConfig("px4", api_port=a, listen_port=free_port(), heartbeat_hz=FAST_HEARTBEAT_HZ))
+    v.start()
+    proxy = subprocess.Popen([tool, f"--master=udpin:127.0.0.1:{a}", f"--out=udpout:127.0.0.1:{b}",
+                              "--daemon", "--non-interactive", f"--state-basedir={tmp_path}", "--logfile",
+                              str(tmp_path / "proxy.tlog")],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        res = run_mission(mission(f"udpin:127.0.0.1:{b}", 1.0))
+        assert res.exit_code == 0, res.message
+        assert v.mode == "AUTO.LOITER" and v.rules.dropped == 0
+    finally:
+        proxy.terminate()
+        try:
+            out, _ = proxy.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            proxy.kill()
+            out, _ = proxy.communicate()
+        v.stop()
+    assert "Mode OFFBOARD" in out and "ARMED" in out  # MAVProxy's own reading of the HEARTBEAT
+    assert len(read_tlog(tmp_path / "proxy.tlog").setpoints) > 40  # our packets, in MAVProxy's recording
