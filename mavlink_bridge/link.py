@@ -54,6 +54,8 @@ class Link:
         self.conn = connect(url, source_system=expected_system or 1, source_component=BRIDGE_COMPONENT_ID)
         self.mav = self.conn.mav
         self.clock = clock
+        # epoch = clock + this: the recording's stamps are the receive instants the bridge used
+        self.epoch_offset_s = time.time() - clock()
         self.lock = threading.Lock()
         self.view = VehicleView(system_id=expected_system)
         self.changed = threading.Condition()
@@ -66,7 +68,8 @@ class Link:
 
             enable_signing(self.conn, signing_key)
         if recorder is not None:
-            self.mav.set_send_callback(lambda m: recorder.write(m.get_msgbuf()))
+            self.mav.set_send_callback(
+                lambda m: recorder.write(m.get_msgbuf(), clock() + self.epoch_offset_s))
         self._thread = threading.Thread(target=self._run, name="mavlink-rx", daemon=True)
         self._thread.start()
 
@@ -95,7 +98,7 @@ class Link:
             v.system_id, v.component_id = src, msg.get_srcComponent()  # the first autopilot, or the expected
             self.mav.srcSystem = src  # a companion takes its vehicle's system id
         if self.recorder is not None:
-            self.recorder.write(msg.get_msgbuf())
+            self.recorder.write(msg.get_msgbuf(), now + self.epoch_offset_s)
         if v.system_id is None:
             return  # nothing is known about the vehicle before its first HEARTBEAT
         if src != v.system_id or msg.get_srcComponent() != v.component_id:

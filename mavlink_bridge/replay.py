@@ -48,7 +48,7 @@ def replay_tlog(path: Path, spec_arg: str | None = None):
     if rec.leader_reports:  # the leader was a vehicle too: its recorded track is the leader
         from ebca.model.leader import leader_from_spec
 
-        from .mission import _VehicleLeader
+        from .realtime import VehicleLeader
 
         try:
             lofs = tuple(float(x) for x in rec.notes["lofs"].split(","))
@@ -58,7 +58,7 @@ def replay_tlog(path: Path, spec_arg: str | None = None):
         leader_track = FlownTrack(lt, lp, lv)
 
         def factory(fpos):
-            return _VehicleLeader(leader_from_spec(spec, fpos), leader_track.position, leader_track.velocity,
+            return VehicleLeader(leader_from_spec(spec, fpos), leader_track.position, leader_track.velocity,
                                   vectorized=True)
     sim = Simulator(spec, leader_factory=factory)
     sim.world.follower_measured = track.position

@@ -166,7 +166,7 @@ def test_stream_handshake_mission_and_exit(autopilot, tmp_path):
         hbs = [h for h in v.companion_heartbeats]
         assert hbs and all(h[2] == 191 for h in hbs)
         gaps = np.diff([h[0] for h in hbs])
-        assert np.all((gaps > 0.8) & (gaps < 1.3))  # 1 Hz
+        assert 0.9 < gaps.mean() < 1.1 and np.all((gaps > 0.5) & (gaps < 1.5))  # 1 Hz (absolute schedule)
         n_after = len(v.companion_heartbeats)
         time.sleep(1.3)
         assert len(v.companion_heartbeats) == n_after  # the heartbeat stops with the planner

@@ -1,0 +1,127 @@
+"""The real-time side of the automaton: the planner thread and the reported curves.
+
+The planner thread steps model.simulator.Simulator with advance_to, running lookahead_s
+ahead of the wall clock (see proofs/README section 8); ReportedCurve is a vehicle's
+reported position (or velocity) in the model frame, with a prediction beyond the last
+report; VehicleLeader is the automaton's leader when the leader is a vehicle.
+"""
+
+from __future__ import annotations
+
+import bisect
+import threading
+import time
+from collections.abc import Callable
+
+import numpy as np
+from ebca.model.simulator import Simulator
+
+from .frames import LocalFrame, ned_to_enu
+from .link import Link
+
+__all__ = ["PlannerThread", "ReportedCurve", "VehicleLeader", "MAX_MODEL_STEP_S"]
+
+MAX_MODEL_STEP_S = 0.1  # the planner advances at most this much model time a step
+
+
+class PlannerThread(threading.Thread):
+    """Steps the automaton to (wall - T0 + lookahead) at mid-period instants."""
+
+    def __init__(self, sim: Simulator, clock, t0_wall: float, period_s: float, lookahead_s: float,
+                 horizon_s: float, stall_at_s: float | None, stall_for_s: float) -> None:
+        super().__init__(name="planner", daemon=True)
+        self.sim, self.clock, self.t0, self.period = sim, clock, t0_wall, period_s
+        self.lookahead, self.horizon = lookahead_s, horizon_s
+        self.stall_at, self.stall_for = stall_at_s, stall_for_s
+        self.done_model_s = -np.inf   # every transition up to here has fired
+        self.step_s: list[float] = []
+        self.error: BaseException | None = None
+        self.stall_started_wall: float | None = None
+        self.stall_done_model_s: float | None = None  # how far the plan was final when it hung
+        self._halt = threading.Event()
+
+    def current(self, wall_now: float) -> bool:
+        """Has every transition up to the present fired (so the plan sampled now is final)?"""
+        return wall_now < self.t0 or self.done_model_s >= min(wall_now - self.t0, self.horizon)
+
+    def run(self) -> None:
+        from .stream import sleep_until
+
+        k = int(np.floor((self.clock() - self.t0) / self.period))
+        try:
+            while not self._halt.is_set() and self.done_model_s < self.horizon:
+                sleep_until(self.t0 + (k + 0.5) * self.period, self.clock, 0.0)
+                k = max(k + 1, int((self.clock() - self.t0) / self.period))
+                # up to the lookahead, but in small steps: the run-up (and a long step) is spread
+                # over several ticks instead of one burst the stream would have to wait for
+                target = min(self.clock() - self.t0 + self.lookahead, self.horizon,
+                             max(self.done_model_s, 0.0) + MAX_MODEL_STEP_S)
+                if self.stall_at is not None and target >= self.stall_at and self.stall_started_wall is None:
+                    self.stall_started_wall = self.clock()
+                    self.stall_done_model_s = self.done_model_s
+                    time.sleep(self.stall_for)  # injected fault: the planner hangs
+                w0 = self.clock()
+                self.sim.advance_to(target)
+                self.step_s.append(self.clock() - w0)
+                self.done_model_s = max(self.done_model_s, target)
+        except BaseException as exc:  # noqa: BLE001 - reported by the mission, the stream holds
+            self.error = exc
+
+    def stop(self) -> None:
+        self._halt.set()
+        self.join(timeout=2.0)
+
+
+class ReportedCurve:
+    """A vehicle's reported position (or velocity) at model time t; beyond the last report
+    the model's own curve there plus the last measured offset from it (a prediction).
+
+    Used as World.follower_measured and for a leader vehicle. t0_wall (the wall time of
+    model t = 0) may be set after the planner's warm-up."""
+
+    def __init__(self, link: Link, frame: LocalFrame, model_curve: Callable[[float], np.ndarray],
+                 t0_wall: float, velocity: bool = False) -> None:
+        self.hist, self.frame, self.plan, self.t0 = link.view.history, frame, model_curve, t0_wall
+        self.cols = slice(3, 6) if velocity else slice(0, 3)
+        self.convert = ned_to_enu if velocity else frame.to_model
+
+    def __call__(self, t: float) -> np.ndarray:
+        hist, n = self.hist, len(self.hist)
+        if n == 0:
+            return self.plan(t)
+        wall = self.t0 + t
+        i = bisect.bisect_right(hist, wall, 0, n, key=lambda h: h[0])
+        if i >= n:
+            w_last, last = hist[n - 1]
+            offset = self.convert(last[self.cols]) - self.plan(max(w_last - self.t0, 0.0))
+            return self.plan(t) + offset
+        if i == 0:
+            return self.convert(hist[0][1][self.cols])
+        (wa, a), (wb, b) = hist[i - 1], hist[i]
+        s = (wall - wa) / (wb - wa) if wb > wa else 1.0
+        return self.convert(np.asarray(a[self.cols]) * (1 - s) + np.asarray(b[self.cols]) * s)
+
+
+class VehicleLeader:
+    """The leader when it is a vehicle: where it reported itself (ENU), the plan it
+    communicates from the spec's leader (which the bridge also flies it along)."""
+
+    def __init__(self, spec_motion, position: Callable[[float], np.ndarray],
+                 velocity: Callable[[float], np.ndarray], vectorized: bool = False) -> None:
+        self.spec_motion, self._position, self._velocity = spec_motion, position, velocity
+        self.vectorized = vectorized
+        self.pursuing = spec_motion.pursuing
+
+    def position(self, t: float) -> np.ndarray:
+        return np.asarray(self._position(t), dtype=float)
+
+    def positions(self, ts) -> np.ndarray:
+        if self.vectorized:
+            return np.asarray(self._position(np.atleast_1d(np.asarray(ts, dtype=float))), dtype=float)
+        return np.array([self.position(float(t)) for t in np.atleast_1d(ts)]).reshape(-1, 3)
+
+    def velocity(self, t: float) -> np.ndarray:
+        return np.asarray(self._velocity(t), dtype=float)
+
+    def communicated(self, t: float):
+        return self.spec_motion.communicated(t)
