@@ -150,8 +150,8 @@ def test_builtin_ardupilot_follows_guided_rules():
 
 # --------------------------------------------------------------------------- the bridge
 
-@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
-def test_stream_handshake_mission_and_exit(autopilot, tmp_path):
+def test_stream_handshake_mission_and_exit(tmp_path):
+    autopilot = "px4"  # ArduPilot's: test_ebca_stream_command_against_builtin_ardupilot
     from ebca.mavlink_bridge.transport import Faults
 
     # PX4's UDP link with faults on the vehicle's side: the handshake must still go through
@@ -176,6 +176,29 @@ def test_stream_handshake_mission_and_exit(autopilot, tmp_path):
         assert (tmp_path / "trace.csv").exists() and (tmp_path / "events.json").exists()
     finally:
         v.stop()
+
+
+def test_ebca_stream_command_against_builtin_ardupilot(tmp_path, capsys):
+    import json
+
+    from ebca.cli import main
+
+    v, url = ardupilot_vehicle()
+    try:
+        code = main(["stream", "paper-3", "--autopilot", "ardupilot", "--connect", url, "--out",
+                     str(tmp_path), "--horizon-s", "1.5", "--lookahead-s", "3", "--no-plots"])
+    finally:
+        v.stop()
+    text = capsys.readouterr().out
+    assert code == 0, text
+    assert "DO_SET_MODE GUIDED: ACCEPTED" in text and "TAKEOFF to 1.00 m: ACCEPTED" in text
+    assert "GUIDED ARMED" in text  # the live line
+    assert "left for LOITER" in text and v.mode == "LOITER"
+    for name in ("trace.csv", "events.json", "summary.json", "bridge.json", "setpoints.csv"):
+        assert (tmp_path / name).is_file(), name
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["bridge"]["autopilot"] == "ardupilot" and summary["bridge"]["exit_reason"] == "done"
+    assert summary["horizon_s"] == 1.5
 
 
 def test_planner_stall_holds_within_two_periods():
