@@ -105,6 +105,9 @@ def test_builtin_px4_follows_px4s_offboard_rules():
         stream(0.3)
         hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=2)
         assert (hb.custom_mode >> 16) & 0xFF == MAIN_OFFBOARD and hb.base_mode & 128  # from the HEARTBEAT
+        echo = gcs.recv_match(type="POSITION_TARGET_LOCAL_NED", blocking=True, timeout=2)
+        assert echo is not None and echo.type_mask == MASK_POS_VEL_ACC and echo.z == pytest.approx(-1.0)
+        assert gcs.recv_match(type="ATTITUDE", blocking=True, timeout=2) is not None
         wait_for(lambda: v.mode == "AUTO.RTL", 2.0, "the loss-of-offboard failsafe")
         t_rtl = next(t for t, e in v.rules.events if e == "AUTO.RTL")
         lost_after = t_rtl - v.rules.last_sp_s
