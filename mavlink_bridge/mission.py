@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 from ebca.model.simulator import Simulator
-from ebca.model.trajectory import SMOOTHSTEP_MAX_D1, Hold, StraightWithStop
+from ebca.model.trajectory import SMOOTHSTEP_MAX_D1, StraightWithStop
 
 from .frames import LocalFrame
 from .link import Link, LinkError
@@ -269,6 +269,10 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
             if isinstance(item, SetpointStream):
                 item.hold(f"link error: {exc}")
         return MissionResult("link", str(exc), EXIT_CODES["link"], stream=stream)
+    except KeyboardInterrupt:  # before the mission ran: hold what flies, then LOITER/LAND
+        _abort_bring_up(cfg, opened, "Ctrl-C")
+        return MissionResult("interrupted", "interrupted before the mission", EXIT_CODES["interrupted"],
+                             stream=stream)
     finally:
         if planner is not None and planner.is_alive():
             planner.stop()
@@ -280,6 +284,23 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
                 item.close()
         if recorder is not None:
             recorder.close()
+
+
+def _abort_bring_up(cfg: MissionConfig, opened: list, reason: str) -> None:
+    """Hold every vehicle that streams and ask its autopilot for LOITER/LAND (best effort)."""
+    pairs = [(opened[i - 1], item) for i, item in enumerate(opened) if isinstance(item, SetpointStream)]
+    for _, stream in pairs:
+        stream.hold(reason)
+    time.sleep(0.3)
+    for link, _ in pairs:
+        view = link.view
+        for rules in (autopilot_rules("px4"), autopilot_rules("ardupilot")):
+            expect = mavlink.MAV_AUTOPILOT_PX4 if rules.name == "px4" else mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+            if view.autopilot == expect and view.armed:
+                try:
+                    cfg.say(f"left for {rules.leave(link, cfg.on_exit)}")
+                except (LinkError, KeyboardInterrupt) as exc:
+                    cfg.say(f"could not leave the mode: {exc!r}")
 
 
 def _spec_ref(spec) -> str:
@@ -360,10 +381,7 @@ def _leave(cfg: MissionConfig, link: Link, rules, stream: SetpointStream, result
         stream.sending.clear()  # do not fight the pilot or the failsafe
         cfg.say(result.message)
         return
-    if result.reason == "done":
-        stream.source = _hold_at(stream)
-    else:
-        stream.hold(result.message)
+    stream.hold(result.message)  # also at the horizon: brake within a_F,max, then LOITER
     deadline = clock() + 3.0
     while stream.held and not stream.hold_settled() and clock() < deadline:
         time.sleep(0.02)
@@ -376,9 +394,3 @@ def _leave(cfg: MissionConfig, link: Link, rules, stream: SetpointStream, result
     except LinkError as exc:
         cfg.say(f"could not leave the mode: {exc}")
     stream.sending.clear()
-
-
-def _hold_at(stream: SetpointStream):
-    p = stream._last[0] if stream._last is not None else np.zeros(3)
-    hold = Hold(np.asarray(p, float))
-    return lambda now: (hold.position(0.0), np.zeros(3), np.zeros(3))

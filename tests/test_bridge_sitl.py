@@ -287,6 +287,24 @@ def test_ctrl_c_brakes_and_loiters():
         v.stop()
 
 
+def test_ctrl_c_during_the_climb_holds_and_loiters():
+    import _thread
+
+    v, url = px4_vehicle()
+    try:
+        def say(m: str) -> None:
+            if m.startswith("ARM:"):
+                threading.Timer(0.3, _thread.interrupt_main).start()
+
+        cfg = mission(url, 12.0)
+        cfg.say = say
+        res = run_mission(cfg)
+        assert res.reason == "interrupted" and res.exit_code == 130, res.message
+        assert v.mode == "AUTO.LOITER"  # not left in OFFBOARD without a stream
+    finally:
+        v.stop()
+
+
 def test_signing_rejects_foreign_and_unsigned_packets(tmp_path):
     key = bytes(range(32))
     v, url = px4_vehicle(signing_key=key)
