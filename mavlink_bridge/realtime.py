@@ -125,3 +125,8 @@ class VehicleLeader:
 
     def communicated(self, t: float):
         return self.spec_motion.communicated(t)
+
+    @property
+    def plan(self):
+        """The plan it first communicates (the spec's leader plan; the plots draw it)."""
+        return self.spec_motion.plan

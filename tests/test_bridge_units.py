@@ -288,3 +288,25 @@ def test_sitl_command_runs_and_stops(tmp_path, capsys):
     assert main(argv) == 0
     out = capsys.readouterr().out
     assert "px4 vehicle, system id 1" in out and "AUTO.LOITER" in out
+
+
+def test_vehicle_leader_serves_the_outputs_and_plots(tmp_path):
+    """A run whose leader is a vehicle's track writes every simulate output, plots too."""
+    import dataclasses
+
+    from ebca.mavlink_bridge.realtime import VehicleLeader
+    from ebca.model.leader import leader_from_spec
+    from ebca.model.outputs import write_outputs
+    from ebca.model.simulator import Simulator
+    from ebca.model.spec import load_spec
+    from ebca.spec import SCENARIOS
+
+    spec = dataclasses.replace(load_spec(SCENARIOS / "paper-1.toml"), horizon_s=2.0)
+    motion = leader_from_spec(spec)
+    ts = np.linspace(0.0, 2.0, 201)
+    vel = np.array([motion.velocity(t) for t in ts])
+    track = FlownTrack(ts, motion.positions(ts) + [0.01, 0.0, 0.0], vel)
+    sim = Simulator(spec, leader_factory=lambda fpos: VehicleLeader(motion, track.position, track.velocity,
+                                                                    vectorized=True))
+    s = write_outputs(sim.run(), tmp_path, plots=True)
+    assert (tmp_path / "paths.png").is_file() and s["collision_free"]
