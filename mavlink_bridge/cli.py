@@ -39,6 +39,7 @@ def register(sub) -> None:
     p.add_argument("--geofence-m", help="XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX in the model frame (ENU m)")
     p.add_argument("--heartbeat-timeout-s", type=float, default=3.0)
     p.add_argument("--inject-stall-at-s", type=float, help="fault injection: the planner hangs at this time")
+    p.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO for the stream")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--quiet", action="store_true", help="no live line")
     p.add_argument("--fail-on-violation", action="store_true")
@@ -105,7 +106,7 @@ def cmd_stream(args: argparse.Namespace) -> int:
         signing_key=load_key(Path(args.signing_key)) if args.signing_key else None,
         stall_at_s=args.inject_stall_at_s, system_id=args.target_system, leader_url=args.leader_connect,
         leader_autopilot=args.leader_autopilot, leader_system_id=args.leader_target_system,
-        live=None if args.quiet else print)
+        realtime=not args.no_realtime, live=None if args.quiet else print)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     try:

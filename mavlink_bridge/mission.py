@@ -69,6 +69,7 @@ class MissionConfig:
     system_id: int | None = None
     stall_at_s: float | None = None     # fault injection: the planner stops at this model time
     stall_for_s: float = 1.0
+    realtime: bool = True               # ask for SCHED_FIFO for the stream threads
     leader_url: str | None = None       # a second vehicle flown along the spec's leader path
     leader_autopilot: str = "px4"
     leader_system_id: int | None = None
@@ -134,7 +135,8 @@ def _bring_up(url: str, autopilot: str, system_id: int | None, start_enu, a_max_
     frame = LocalFrame.placing(start_enu, v.position_ned_m)
     cfg.say(f"{role} frame: model ENU = ned_to_enu(local NED) + ("
             + ", ".join(f"{x:.3f}" for x in frame.offset_enu_m) + ") m")
-    stream = SetpointStream(link, rules.frames, frame, cfg.rate_hz, a_max_mps2, clock=clock, say=cfg.say)
+    stream = SetpointStream(link, rules.frames, frame, cfg.rate_hz, a_max_mps2, clock=clock, say=cfg.say,
+                            realtime=cfg.realtime)
     opened.append(stream)
     here = frame.to_model(v.position_ned_m)
     stream.source = lambda now: (here, np.zeros(3), np.zeros(3))
