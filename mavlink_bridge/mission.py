@@ -40,7 +40,7 @@ __all__ = ["MissionConfig", "MissionResult", "run_mission", "EXIT_CODES", "autop
 
 EXIT_CODES = {"done": 0, "violation": 1, "bad input": 2, "vehicle lost": 3, "taken over": 4,
               "held": 5, "link": 6, "interrupted": 130}
-APPROACH_SPEED_MPS = 1.0
+APPROACH_SPEED_MPS = 1.5  # climb and approach to the start (PX4 MPC_Z_VEL_MAX_UP is 3 m/s)
 START_TOL_M = 0.1
 GIL_SWITCH_S = 0.0005  # the stream thread waits at most this long for a busy planner
 PLANNER_HEAD_START_S = 0.3  # the planner's first steps (an e1 plan) run before t = 0
@@ -93,7 +93,7 @@ def _approach(stream: SetpointStream, link: Link, frame: LocalFrame, start_enu: 
     here = frame.to_model(link.view.position_ned_m)
     dist = float(np.linalg.norm(start_enu - here))
     if dist > 1e-3:
-        brake = 2.0
+        brake = 3.0
         speed = min(APPROACH_SPEED_MPS, 0.9 * float(np.sqrt(2 * brake * dist / SMOOTHSTEP_MAX_D1)))
         path = StraightWithStop(here, start_enu, speed, brake)
         t0 = clock()
