@@ -433,6 +433,24 @@ def test_tlog_replay_reproduces_the_flown_trace(paper3_flown, tmp_path):
         assert "SET_POSITION_TARGET_LOCAL_NED" in dump.stdout and "LOCAL_POSITION_NED" in dump.stdout
 
 
+def test_every_setpoint_flown_is_one_px4_accepts(paper3_flown):
+    from ebca.mavlink_bridge.mav import mavutil
+    from ebca.mavlink_bridge.setpoint import PX4_FRAMES, from_message, rejection_reason
+
+    _, _, out, _ = paper3_flown
+    log = mavutil.mavlink_connection(str(out / "run.tlog"))
+    n = 0
+    while (msg := log.recv_match(type="SET_POSITION_TARGET_LOCAL_NED")) is not None:
+        if msg.get_srcComponent() != 191:
+            continue
+        n += 1
+        sp = from_message(msg)
+        assert rejection_reason(sp, PX4_FRAMES) is None and sp.type_mask == MASK_POS_VEL_ACC
+        assert msg.target_system in (1, 2) and msg.target_component == 1
+    log.close()
+    assert n > 1000  # both vehicles, 12 s at 50 Hz and the approach
+
+
 def test_a_truncated_recording_still_replays(paper3_flown, tmp_path):
     from ebca.mavlink_bridge.tlog import read_tlog
 
