@@ -180,9 +180,7 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
                                    np.asarray(spec.leader_start_m, dtype=float), 2 * spec.follower_a_max_mps2,
                                    cfg, recorder, clock, "leader", opened)
             except LinkError as exc:
-                stream.hold(f"the leader vehicle failed: {exc}")
-                time.sleep(0.3)
-                rules.leave(link, cfg.on_exit)
+                _abort_bring_up(cfg, opened, f"the leader vehicle failed: {exc}")
                 return MissionResult("link", f"leader: {exc}", EXIT_CODES["link"])
         waits = [_approach(stream, link, frame, start, clock, cfg.say)]
         if leader is not None:
@@ -239,7 +237,7 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
                 recorder.annotate(f"leader={leader[0].view.system_id}", v.system_id, t0_epoch)
             recorder.annotate(f"t0={v.system_id}", v.system_id, t0_epoch)
         planner = PlannerThread(sim, clock, t0, 1.0 / cfg.rate_hz, cfg.lookahead_s, spec.horizon_s,
-                           cfg.stall_at_s, cfg.stall_for_s)
+                                cfg.stall_at_s, cfg.stall_for_s)
         planner.done_model_s = min(cfg.lookahead_s, spec.horizon_s)
         history = sim.world.follower.pset_history
         monitor = RuntimeMonitor.for_spec(spec, lambda t: set_in_force(history, t), cfg.geofence)
@@ -266,10 +264,8 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
                                       "setpoints_sent": len(leader[3].stats.sent_s)}
         result.stream = stream
         return result
-    except LinkError as exc:
-        for item in opened:
-            if isinstance(item, SetpointStream):
-                item.hold(f"link error: {exc}")
+    except LinkError as exc:  # e.g. the climb never settled: hold what flies, then LOITER/LAND
+        _abort_bring_up(cfg, opened, f"link error: {exc}")
         return MissionResult("link", str(exc), EXIT_CODES["link"], stream=stream)
     except KeyboardInterrupt:  # before the mission ran: hold what flies, then LOITER/LAND
         _abort_bring_up(cfg, opened, "Ctrl-C")

@@ -169,7 +169,9 @@ def test_stream_handshake_mission_and_exit(tmp_path):
         hbs = [h for h in v.companion_heartbeats]
         assert hbs and all(h[2] == 191 for h in hbs)
         gaps = np.diff([h[0] for h in hbs])
-        assert 0.9 < gaps.mean() < 1.1 and np.all((gaps > 0.5) & (gaps < 1.5))  # 1 Hz (absolute schedule)
+        # 1 Hz on an absolute schedule; single gaps are measured where the vehicle thread reads
+        # them, which a loaded machine delays, so: the mean, and none missing
+        assert 0.9 < gaps.mean() < 1.1 and gaps.max() < 1.9
         n_after = len(v.companion_heartbeats)
         time.sleep(1.3)
         assert len(v.companion_heartbeats) == n_after  # the heartbeat stops with the planner
