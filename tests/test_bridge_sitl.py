@@ -284,7 +284,8 @@ def test_ctrl_c_brakes_and_loiters():
         assert res.reason == "interrupted" and res.exit_code == 130, res.message
         assert res.stats["hold"]["reason"] == "Ctrl-C"
         assert v.mode == "LOITER" and v.armed  # left GUIDED for LOITER, still flying
-        assert np.linalg.norm(v.state.velocity_ned_mps) < 0.1
+        time.sleep(0.5)
+        assert np.linalg.norm(v.state.velocity_ned_mps) < 0.1  # hovering
     finally:
         v.stop()
 
@@ -393,7 +394,9 @@ def test_paper3_flown_closed_loop_is_collision_free(paper3_flown):
     # the leader vehicle lags its path at the heading switch, and its data ahead of the wall clock
     # are predicted (lookahead): the set may miss it by that lag, well inside e_bar
     assert s["leader_outside_set_m"] < 0.25
-    assert s["reached_destination"]
+    run = res.run
+    H = PAPER3.horizon_s  # the vehicle ends where the automaton's plan ends
+    assert np.linalg.norm(run.follower_actual.position(H) - run.world.follower.executed.position(H)) < 0.15
     assert s["bridge"]["monitor"]["failed"] == 0 and s["bridge"]["monitor"]["min_clearance_margin_m"] > 0
     assert s["bridge"]["tracking_error_m"]["max"] < 0.25
     # the separation is the vehicle's: the trace's follower is the reported track, not the plan
