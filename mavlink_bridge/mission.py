@@ -1,0 +1,394 @@
+"""The closed loop: the follower's automaton in real time against a vehicle.
+
+Sequence: the vehicle's HEARTBEAT -> its local position (the model frame is placed so
+the spec's follower start is where the vehicle stands, heights above its home) -> the
+autopilot's entry (px4.py / ardupilot.py) -> a climb and approach to the start -> the
+mission: t = 0 at that instant, the automaton (model.simulator.Simulator) stepped by a
+planner thread with advance_to, the stream (stream.py) sampling the executed C^4 plan
+-> the end (horizon, Ctrl-C, a fail-safe) -> AUTO.LOITER/LAND or LOITER/LAND.
+
+Closed loop: World.follower_measured returns where the vehicle reported itself. The
+planner runs lookahead_s ahead of the wall clock, so a slow planning step (an e1 plan
+takes tens to hundreds of ms) does not stall the stream; for a model time the vehicle
+has not reached yet the follower's position is predicted as the plan there plus the
+last measured offset from the plan (with lookahead 0 every query is a report). The
+stream holds when the planner has not reached the present at two consecutive ticks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from ebca.model.simulator import Simulator
+from ebca.model.trajectory import SMOOTHSTEP_MAX_D1, StraightWithStop
+
+from .frames import LocalFrame
+from .link import Link, LinkError
+from .mav import mavlink
+from .mission_outputs import flown_run, mission_stats, write_mission_outputs
+from .monitor import Geofence, RuntimeMonitor, set_in_force
+from .realtime import PlannerThread, ReportedCurve, VehicleLeader
+from .stream import SetpointStream
+
+__all__ = ["MissionConfig", "MissionResult", "run_mission", "EXIT_CODES", "autopilot_rules",
+           "write_mission_outputs"]
+
+EXIT_CODES = {"done": 0, "violation": 1, "bad input": 2, "vehicle lost": 3, "taken over": 4,
+              "held": 5, "link": 6, "interrupted": 130}
+APPROACH_SPEED_MPS = 1.5  # climb and approach to the start (PX4 MPC_Z_VEL_MAX_UP is 3 m/s)
+START_TOL_M = 0.1
+GIL_SWITCH_S = 0.0005  # the stream thread waits at most this long for a busy planner
+PLANNER_HEAD_START_S = 0.3  # the planner's first steps (an e1 plan) run before t = 0
+
+
+def autopilot_rules(name: str):
+    from .ardupilot import ARDUPILOT
+    from .px4 import PX4
+
+    return {"px4": PX4, "ardupilot": ARDUPILOT}[name]
+
+
+@dataclass
+class MissionConfig:
+    spec: object
+    url: str
+    autopilot: str = "px4"
+    rate_hz: float = 50.0
+    lookahead_s: float = 2.0
+    on_exit: str = "loiter"
+    heartbeat_timeout_s: float = 3.0
+    connect_timeout_s: float = 10.0
+    geofence: Geofence | None = None
+    tlog: Path | None = None
+    signing_key: bytes | None = None
+    system_id: int | None = None
+    stall_at_s: float | None = None     # fault injection: the planner stops at this model time
+    stall_for_s: float = 1.0
+    realtime: bool = True               # ask for SCHED_FIFO for the stream threads
+    leader_url: str | None = None       # a second vehicle flown along the spec's leader path
+    leader_autopilot: str = "px4"
+    leader_system_id: int | None = None
+    live: Callable[[str], None] | None = print
+    say: Callable[[str], None] = print
+
+
+@dataclass
+class MissionResult:
+    reason: str
+    message: str
+    exit_code: int
+    run: object | None = None          # SimulationRun with the flown follower track
+    stats: dict = field(default_factory=dict)
+    stream: object | None = None
+
+
+def _approach(stream: SetpointStream, link: Link, frame: LocalFrame, start_enu: np.ndarray, clock,
+              say) -> Callable[[], None]:
+    """Fly from where the vehicle is to its start; returns the wait for it to settle there."""
+    here = frame.to_model(link.view.position_ned_m)
+    dist = float(np.linalg.norm(start_enu - here))
+    if dist > 1e-3:
+        brake = 3.0
+        speed = min(APPROACH_SPEED_MPS, 0.9 * float(np.sqrt(2 * brake * dist / SMOOTHSTEP_MAX_D1)))
+        path = StraightWithStop(here, start_enu, speed, brake)
+        t0 = clock()
+        stream.source = lambda now: (path.position(now - t0), path.velocity(now - t0), np.zeros(3))
+        say(f"approach: {dist:.2f} m to the start {np.round(start_enu, 3).tolist()} (ENU)")
+    else:
+        stream.source = lambda now: (start_enu, np.zeros(3), np.zeros(3))
+
+    def settled(v) -> bool:
+        if v.position_ned_m is None:
+            return False
+        p = frame.to_model(v.position_ned_m)
+        return float(np.linalg.norm(p - start_enu)) <= START_TOL_M and \
+            float(np.linalg.norm(v.velocity_ned_mps)) <= 0.1
+
+    return lambda: link.wait(settled, 10.0 + dist / APPROACH_SPEED_MPS, "the vehicle to settle at the start")
+
+
+def _bring_up(url: str, autopilot: str, system_id: int | None, start_enu, a_max_mps2: float,
+              cfg: MissionConfig, recorder, clock, role: str, opened: list):
+    """Connect, identify, place the frame, start the stream and enter the autopilot's mode.
+
+    Returns (link, rules, frame, stream); what it opens goes into `opened` (the caller closes
+    it, also on error)."""
+    rules = autopilot_rules(autopilot)
+    link = Link(url, system_id, signing_key=cfg.signing_key, recorder=recorder, clock=clock)
+    opened.append(link)
+    link.wait(lambda v: v.heartbeat_s is not None, cfg.connect_timeout_s, f"a HEARTBEAT on {url}")
+    v = link.view
+    expect = mavlink.MAV_AUTOPILOT_PX4 if autopilot == "px4" else mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+    if v.autopilot != expect:
+        raise LinkError(f"the {role} reports autopilot {v.autopilot}, not {autopilot} ({expect}): "
+                        "pass --autopilot")
+    cfg.say(f"{role}: system {v.system_id}, component {v.component_id}, {autopilot}, mode "
+            f"{rules.mode_name(v.custom_mode)}, {'armed' if v.armed else 'disarmed'}")
+    link.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                 1e6 / max(cfg.rate_hz, 10.0))
+    link.wait(lambda v: v.position_ned_m is not None, 3.0, "LOCAL_POSITION_NED")
+    frame = LocalFrame.placing(start_enu, v.position_ned_m)
+    cfg.say(f"{role} frame: model ENU = ned_to_enu(local NED) + ("
+            + ", ".join(f"{x:.3f}" for x in frame.offset_enu_m) + ") m")
+    stream = SetpointStream(link, rules.frames, frame, cfg.rate_hz, a_max_mps2, clock=clock, say=cfg.say,
+                            realtime=cfg.realtime)
+    opened.append(stream)
+    here = frame.to_model(v.position_ned_m)
+    stream.source = lambda now: (here, np.zeros(3), np.zeros(3))
+    if rules.stream_before_entry:
+        stream.sending.set()
+    stream.start()
+    rules.enter(link, stream, cfg.say, takeoff_alt_m=float(start_enu[2]))
+    stream.sending.set()
+    return link, rules, frame, stream
+
+
+def run_mission(cfg: MissionConfig) -> MissionResult:
+    import sys
+
+    spec = cfg.spec
+    sys.setswitchinterval(GIL_SWITCH_S)
+    rules = autopilot_rules(cfg.autopilot)
+    clock = time.monotonic
+    recorder = None
+    if cfg.tlog is not None:
+        from .tlog import TlogWriter
+
+        recorder = TlogWriter(cfg.tlog)
+    opened: list = []
+    stream: SetpointStream | None = None
+    planner: PlannerThread | None = None
+    leader = None  # (link, rules, frame, stream) of a leader vehicle
+    result: MissionResult
+    try:
+        start = np.asarray(spec.follower_start_m, dtype=float)
+        try:
+            link, rules, frame, stream = _bring_up(cfg.url, cfg.autopilot, cfg.system_id, start,
+                                                   spec.follower_a_max_mps2, cfg, recorder, clock, "vehicle",
+                                                   opened)
+        except LinkError as exc:
+            return MissionResult("link", str(exc), EXIT_CODES["link"])
+        v = link.view
+        if cfg.leader_url is not None:
+            try:
+                leader = _bring_up(cfg.leader_url, cfg.leader_autopilot, cfg.leader_system_id,
+                                   np.asarray(spec.leader_start_m, dtype=float), 2 * spec.follower_a_max_mps2,
+                                   cfg, recorder, clock, "leader", opened)
+            except LinkError as exc:
+                _abort_bring_up(cfg, opened, f"the leader vehicle failed: {exc}")
+                return MissionResult("link", f"leader: {exc}", EXIT_CODES["link"])
+        waits = [_approach(stream, link, frame, start, clock, cfg.say)]
+        if leader is not None:
+            waits.append(_approach(leader[3], leader[0], leader[2], np.asarray(spec.leader_start_m, float),
+                                   clock, cfg.say))
+        for wait in waits:
+            wait()
+
+        leader_factory = None
+        leader_measured: list[ReportedCurve] = []
+        if leader is not None:
+            from ebca.model.leader import leader_from_spec
+
+            def leader_factory(fpos):
+                motion = leader_from_spec(spec, fpos)
+                pos = ReportedCurve(leader[0], leader[2], motion.position, clock() + 1e6)
+                vel = ReportedCurve(leader[0], leader[2], motion.velocity, clock() + 1e6, velocity=True)
+                leader_measured.extend([pos, vel])
+                return VehicleLeader(motion, pos, vel)
+        sim = Simulator(spec, leader_factory=leader_factory)
+        executed = sim.world.follower.executed
+        # warm-up: the first lookahead is planned while the vehicle hovers at the start (the
+        # first plans cost the most), with the hover's offset from the start as the prediction
+        measured = ReportedCurve(link, frame, executed.position, clock() + 1e6)
+        sim.world.follower_measured = measured
+        warm = time.monotonic()
+        sim.advance_to(min(cfg.lookahead_s, spec.horizon_s))
+        cfg.say(f"planner warm-up: {min(cfg.lookahead_s, spec.horizon_s):g} s planned in "
+                f"{time.monotonic() - warm:.2f} s")
+        t0 = clock() + PLANNER_HEAD_START_S
+        measured.t0 = t0
+        for m in leader_measured:
+            m.t0 = t0
+        stream.model_time = lambda now: now - t0
+        if leader is not None:
+            spec_leader = sim.world.leader.motion.spec_motion
+
+            def leader_sample(now: float):
+                t = max(now - t0, 0.0)
+                return spec_leader.position(t), spec_leader.velocity(t), np.zeros(3)
+
+            leader[3].model_time = stream.model_time
+            leader[3].source = leader_sample
+        if recorder is not None:
+            t0_epoch = t0 + link.epoch_offset_s
+            recorder.annotate(f"spec={_spec_ref(spec)}", v.system_id, t0_epoch)
+            ofs = ",".join(f"{x:.6f}" for x in frame.offset_enu_m)
+            recorder.annotate(f"ofs={ofs}", v.system_id, t0_epoch)
+            recorder.annotate(f"method={spec.method}", v.system_id, t0_epoch)
+            recorder.annotate(f"horizon={spec.horizon_s!r}", v.system_id, t0_epoch)
+            if leader is not None:
+                lofs = ",".join(f"{x:.6f}" for x in leader[2].offset_enu_m)
+                recorder.annotate(f"lofs={lofs}", v.system_id, t0_epoch)
+                recorder.annotate(f"leader={leader[0].view.system_id}", v.system_id, t0_epoch)
+            recorder.annotate(f"t0={v.system_id}", v.system_id, t0_epoch)
+        planner = PlannerThread(sim, clock, t0, 1.0 / cfg.rate_hz, cfg.lookahead_s, spec.horizon_s,
+                                cfg.stall_at_s, cfg.stall_for_s)
+        planner.done_model_s = min(cfg.lookahead_s, spec.horizon_s)
+        history = sim.world.follower.pset_history
+        monitor = RuntimeMonitor.for_spec(spec, lambda t: set_in_force(history, t), cfg.geofence)
+
+        def plan_sample(now: float):
+            t = max(now - t0, 0.0)
+            return executed.position(t), executed.velocity(t), executed.acceleration(t)
+
+        stream.planner_current = planner.current
+        stream.monitor = monitor
+        stream.source = plan_sample
+        planner.start()
+        cfg.say(f"mission: {spec.name} ({spec.method}), {spec.horizon_s:g} s at {cfg.rate_hz:g} Hz")
+        result = _watch(cfg, link, rules, stream, planner, t0, clock, leader)
+        _leave(cfg, link, rules, stream, result, clock)
+        if leader is not None:
+            _leave(cfg, leader[0], leader[1], leader[3], dataclasses.replace(result, reason="done"), clock)
+        run = flown_run(sim, link, frame, t0, planner, leader)
+        result.run = run
+        result.stats = mission_stats(stream, planner, link, monitor, frame, t0, rules)
+        if leader is not None:
+            result.stats["leader"] = {"system_id": leader[0].view.system_id,
+                                      "frame_offset_enu_m": list(leader[2].offset_enu_m),
+                                      "setpoints_sent": len(leader[3].stats.sent_s)}
+        result.stream = stream
+        return result
+    except LinkError as exc:  # e.g. the climb never settled: hold what flies, then LOITER/LAND
+        _abort_bring_up(cfg, opened, f"link error: {exc}")
+        return MissionResult("link", str(exc), EXIT_CODES["link"], stream=stream)
+    except KeyboardInterrupt:  # before the mission ran: hold what flies, then LOITER/LAND
+        _abort_bring_up(cfg, opened, "Ctrl-C")
+        return MissionResult("interrupted", "interrupted before the mission", EXIT_CODES["interrupted"],
+                             stream=stream)
+    finally:
+        if planner is not None and planner.is_alive():
+            planner.stop()
+        for item in reversed(opened):  # streams first (their heartbeats stop with them), then links
+            if isinstance(item, SetpointStream):
+                if item.is_alive():
+                    item.stop()
+            else:
+                item.close()
+        if recorder is not None:
+            recorder.close()
+
+
+def _abort_bring_up(cfg: MissionConfig, opened: list, reason: str) -> None:
+    """Hold every vehicle that streams and ask its autopilot for LOITER/LAND (best effort)."""
+    pairs = [(opened[i - 1], item) for i, item in enumerate(opened) if isinstance(item, SetpointStream)]
+    for _, stream in pairs:
+        stream.hold(reason)
+    time.sleep(0.3)
+    for link, _ in pairs:
+        view = link.view
+        for rules in (autopilot_rules("px4"), autopilot_rules("ardupilot")):
+            expect = mavlink.MAV_AUTOPILOT_PX4 if rules.name == "px4" else mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+            if view.autopilot == expect and view.armed:
+                try:
+                    cfg.say(f"left for {rules.leave(link, cfg.on_exit)}")
+                except (LinkError, KeyboardInterrupt) as exc:
+                    cfg.say(f"could not leave the mode: {exc!r}")
+
+
+def _spec_ref(spec) -> str:
+    """The spec's shipped name if it is one, else its path (for the recording)."""
+    from ebca.cli import resolve_spec_path
+
+    try:
+        if Path(spec.source).resolve() == resolve_spec_path(spec.name).resolve():
+            return spec.name
+    except OSError:
+        pass
+    return str(spec.source)
+
+
+def _watch(cfg: MissionConfig, link: Link, rules, stream: SetpointStream, planner: PlannerThread, t0: float,
+           clock, leader=None) -> MissionResult:
+    """Watch the vehicle and the planner until the horizon or a fail-safe."""
+    spec = cfg.spec
+    next_live = clock()
+    try:
+        while True:
+            time.sleep(0.02)
+            now = clock()
+            watched = [("vehicle", link, rules)] + ([("leader", leader[0], leader[1])] if leader else [])
+            for role, lk, rl in watched:
+                stop = _vehicle_check(role, lk.view, rl, now, cfg.heartbeat_timeout_s)
+                if stop is not None:
+                    return stop
+            if planner.error is not None:
+                stream.hold(f"the planner failed: {planner.error!r}")
+            if stream.held and stream.hold_settled():
+                reason = stream.stats.hold["reason"] if stream.stats.hold else "hold"
+                return MissionResult("held", f"mission stopped after a hold ({reason})", EXIT_CODES["held"])
+            if now - t0 >= spec.horizon_s and not stream.held:
+                return MissionResult("done", f"horizon {spec.horizon_s:g} s reached", EXIT_CODES["done"])
+            if cfg.live is not None and now >= next_live:
+                next_live = now + 0.5
+                cfg.live(_live_line(spec, link, rules, stream, planner, now - t0))
+    except KeyboardInterrupt:
+        stream.hold("Ctrl-C")
+        return MissionResult("interrupted", f"interrupted: leaving for {cfg.on_exit.upper()}",
+                             EXIT_CODES["interrupted"])
+
+
+def _vehicle_check(role: str, v, rules, now: float, timeout_s: float) -> MissionResult | None:
+    """A reason to stop: the HEARTBEAT lost, the mode changed by someone else, disarmed."""
+    if now - (v.heartbeat_s or 0.0) > timeout_s:
+        return MissionResult("vehicle lost", f"no HEARTBEAT from the {role} for {now - v.heartbeat_s:.1f} s "
+                             f"(> {timeout_s:g} s): mission stopped", EXIT_CODES["vehicle lost"])
+    if not rules.in_control(v.custom_mode):
+        mode = rules.mode_name(v.custom_mode)
+        return MissionResult("taken over", f"the {role} switched to {mode} (pilot or failsafe): "
+                             "streaming stopped", EXIT_CODES["taken over"])
+    if not v.armed:
+        return MissionResult("taken over", f"the {role} disarmed: streaming stopped",
+                             EXIT_CODES["taken over"])
+    return None
+
+
+def _live_line(spec, link: Link, rules, stream: SetpointStream, planner: PlannerThread, t: float) -> str:
+    v = link.view
+    w = planner.sim.world
+    mode = planner.sim.loc.get("follower", "?")
+    last = [e for e in w.events if e["kind"] in ("e0", "e1", "e2", "rejoin")]
+    sp = stream._last[0] if stream._last is not None else np.full(3, np.nan)
+    pos = stream.frame.to_model(v.position_ned_m) if v.position_ned_m is not None else np.full(3, np.nan)
+    sep = float(np.linalg.norm(pos - w.leader.motion.position(max(t, 0.0))))
+    ev = f"{last[-1]['kind']}@{last[-1]['t']:.2f}" if last else "-"
+    return (f"t={t:6.2f}s {rules.mode_name(v.custom_mode):>11} {'ARMED' if v.armed else 'disarmed'} "
+            f"follower={mode:<9} event={ev:<9} sp={np.round(sp, 2).tolist()} "
+            f"at={np.round(pos, 2).tolist()} err={float(np.linalg.norm(sp - pos)):.3f}m sep={sep:.2f}m")
+
+
+def _leave(cfg: MissionConfig, link: Link, rules, stream: SetpointStream, result: MissionResult,
+           clock) -> None:
+    """End the mission the way a pilot expects: hold, then the autopilot's loiter or land."""
+    if result.reason == "taken over":
+        stream.sending.clear()  # do not fight the pilot or the failsafe
+        cfg.say(result.message)
+        return
+    stream.hold(result.message)  # also at the horizon: brake within a_F,max, then LOITER
+    deadline = clock() + 3.0
+    while stream.held and not stream.hold_settled() and clock() < deadline:
+        time.sleep(0.02)
+    cfg.say(result.message)
+    if result.reason == "vehicle lost":
+        return  # nobody to command; the autopilot's own failsafe acts
+    try:
+        mode = rules.leave(link, cfg.on_exit)
+        cfg.say(f"left for {mode}")
+    except LinkError as exc:
+        cfg.say(f"could not leave the mode: {exc}")
+    stream.sending.clear()
