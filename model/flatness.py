@@ -1,0 +1,238 @@
+"""Differential flatness of the quadrotor: a planned curve -> thrust, attitude, rates, rotors.
+
+Flat outputs: position p(t) (ENU) and the heading, fixed here by "no torsion": the
+attitude is the shortest rotation from e_z to the thrust direction (`tilt_rotation`),
+so a straight manoeuvre needs no yaw torque (the rotors' yaw authority k_D/k_T =
+2.5 cm is 9x smaller than the arm; a constant-yaw attitude made diagonal escapes need
+n > 140 rev/s). From the acceleration a, jerk j and snap s of the plan:
+  specific thrust t = a + g e_z, F = m |t|, z_b = t / |t|, R = tilt_rotation(z_b);
+  body rates [w]_x = R^T R' (R' from j), angular accelerations from
+  d/dt(R^T R') = R'^T R' + R^T R'' (needs s), torques tau = J w' + w x J w, and the
+  rotor speeds n_i = sqrt(M^-1 [F, tau]) (the mixer of model/quadrotor.py). Used as the
+  controller's feed-forward and to check every plan.
+
+A plan is feasible when along it n_lo <= n_i <= n_hi and |roll|, |pitch| <= tilt_max.
+A rotor speed that would need n_i^2 < 0 is reported as -sqrt(-n_i^2) (so "min n < 0"
+reads as "needs negative thrust").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._jit import njit
+from .quadrotor import QuadrotorParams, mixer_matrix
+from .trajectory import Trajectory
+
+__all__ = ["FlatState", "flat_state", "flat_state_of", "FeasibilityReport", "plan_feasible",
+           "FEASIBILITY_DT_S", "flat_table", "flat_kernel", "tilt_rotation", "FLAT_COLUMNS",
+           "flat_matrix_form"]
+
+FEASIBILITY_DT_S = 0.01
+# flat_kernel's output columns: F, R (9, row-major), w (3), w' (3), tau (3), n^2 (4)
+FLAT_COLUMNS = 23
+
+
+@njit
+def _skew(k0, k1, k2):
+    return np.array([[0.0, -k2, k1], [k2, 0.0, -k0], [-k1, k0, 0.0]])
+
+
+@njit
+def _unit3(u0, u1, u2, d0, d1, d2, e0, e1, e2):
+    """u/|u| and its first two time derivatives (u = n u_hat differentiated twice)."""
+    n = np.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+    h0, h1, h2 = u0 / n, u1 / n, u2 / n
+    nd = h0 * d0 + h1 * d1 + h2 * d2
+    dh0, dh1, dh2 = (d0 - h0 * nd) / n, (d1 - h1 * nd) / n, (d2 - h2 * nd) / n
+    ndd = (d0 * d0 + d1 * d1 + d2 * d2 + u0 * e0 + u1 * e1 + u2 * e2 - nd * nd) / n
+    ddh0 = (e0 - h0 * ndd - 2.0 * dh0 * nd) / n
+    ddh1 = (e1 - h1 * ndd - 2.0 * dh1 * nd) / n
+    ddh2 = (e2 - h2 * ndd - 2.0 * dh2 * nd) / n
+    return h0, h1, h2, dh0, dh1, dh2, ddh0, ddh1, ddh2, n
+
+
+@njit
+def tilt_rotation(z0, z1, z2):
+    """The shortest rotation taking e_z to the unit vector z (no torsion about the thrust).
+
+    R = I + K + K^2 / (1 + c), K = [e_z x z]_x, c = z . e_z. A motion in one vertical
+    plane then rotates the body about one fixed horizontal axis (no yaw rate); singular
+    only for z = -e_z (upside down), far outside the 60 deg tilt limit.
+    """
+    K = _skew(-z1, z0, 0.0)
+    return np.eye(3) + K + (K @ K) / (1.0 + z2)
+
+
+@njit
+def flat_kernel(acc, jerk, snap, inertia, mass, minv):
+    """The flatness map, one sample at a time on plain floats (numba: well under 1 us a sample).
+
+    For the torsion-free attitude the world angular velocity is w_W = z x z' + lam z with
+    lam = -(z x z')_z / (1 + z_z) (the body z rate is then zero), and w_W' follows by one
+    more derivative; body rates w = R^T w_W, w' = R^T w_W' (R^T' w_W = 0). The matrix
+    form R^T R' agrees to round-off (tests/test_quadrotor_flatness.py).
+    """
+    N = acc.shape[0]
+    out = np.empty((N, 23))
+    jx, jy, jz = inertia[0], inertia[1], inertia[2]
+    for i in range(N):
+        z0, z1, z2, d0, d1, d2, e0, e1, e2, c = _unit3(
+            acc[i, 0], acc[i, 1], acc[i, 2] + 9.81, jerk[i, 0], jerk[i, 1], jerk[i, 2],
+            snap[i, 0], snap[i, 1], snap[i, 2])
+        u0, u1, u2 = z1 * d2 - z2 * d1, z2 * d0 - z0 * d2, z0 * d1 - z1 * d0  # z x z'
+        v0, v1, v2 = z1 * e2 - z2 * e1, z2 * e0 - z0 * e2, z0 * e1 - z1 * e0  # z x z''
+        den = 1.0 + z2
+        lam = -u2 / den
+        lamd = -v2 / den + u2 * d2 / (den * den)
+        ww0, ww1, ww2 = u0 + lam * z0, u1 + lam * z1, u2 + lam * z2
+        wd0, wd1, wd2 = v0 + lamd * z0 + lam * d0, v1 + lamd * z1 + lam * d1, v2 + lamd * z2 + lam * d2
+        # R = I + K + h (k k^T - |k|^2 I), k = e_z x z = (-z1, z0, 0)
+        k0, k1 = -z1, z0
+        h = 1.0 / den
+        kk = k0 * k0 + k1 * k1
+        r00, r01, r02 = 1.0 + h * (k0 * k0 - kk), h * k0 * k1, k1
+        r10, r11, r12 = h * k1 * k0, 1.0 + h * (k1 * k1 - kk), -k0
+        r20, r21, r22 = -k1, k0, 1.0 - h * kk
+        w0 = r00 * ww0 + r10 * ww1 + r20 * ww2
+        w1 = r01 * ww0 + r11 * ww1 + r21 * ww2
+        w2 = r02 * ww0 + r12 * ww1 + r22 * ww2
+        a0 = r00 * wd0 + r10 * wd1 + r20 * wd2
+        a1 = r01 * wd0 + r11 * wd1 + r21 * wd2
+        a2 = r02 * wd0 + r12 * wd1 + r22 * wd2
+        t0 = jx * a0 + (w1 * jz * w2 - w2 * jy * w1)
+        t1 = jy * a1 + (w2 * jx * w0 - w0 * jz * w2)
+        t2 = jz * a2 + (w0 * jy * w1 - w1 * jx * w0)
+        F = mass * c
+        out[i, 0] = F
+        out[i, 1], out[i, 2], out[i, 3] = r00, r01, r02
+        out[i, 4], out[i, 5], out[i, 6] = r10, r11, r12
+        out[i, 7], out[i, 8], out[i, 9] = r20, r21, r22
+        out[i, 10], out[i, 11], out[i, 12] = w0, w1, w2
+        out[i, 13], out[i, 14], out[i, 15] = a0, a1, a2
+        out[i, 16], out[i, 17], out[i, 18] = t0, t1, t2
+        for k in range(4):
+            out[i, 19 + k] = minv[k, 0] * F + minv[k, 1] * t0 + minv[k, 2] * t1 + minv[k, 3] * t2
+    return out
+
+
+def flat_matrix_form(acc: np.ndarray, jerk: np.ndarray, snap: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Body rates and accelerations from R^T R' and its derivative (R' by the product rule):
+    an independent derivation the kernel is tested against. Returns (w, w'), each (N, 3)."""
+    ws, wds = [], []
+    for a, j, s in zip(np.atleast_2d(acc), np.atleast_2d(jerk), np.atleast_2d(snap), strict=True):
+        z0, z1, z2, d0, d1, d2, e0, e1, e2, _c = _unit3(a[0], a[1], a[2] + 9.81, j[0], j[1], j[2],
+                                                        s[0], s[1], s[2])
+        K, Kd, Kdd = _skew(-z1, z0, 0.0), _skew(-d1, d0, 0.0), _skew(-e1, e0, 0.0)
+        h = 1.0 / (1.0 + z2)
+        hd = -d2 * h * h
+        hdd = -e2 * h * h + 2.0 * d2 * d2 * h**3
+        KK, S1 = K @ K, Kd @ K + K @ Kd
+        R = np.eye(3) + K + KK * h
+        Rd = Kd + S1 * h + KK * hd
+        Rdd = Kdd + (Kdd @ K + 2.0 * (Kd @ Kd) + K @ Kdd) * h + 2.0 * S1 * hd + KK * hdd
+        W, Wd = R.T @ Rd, Rd.T @ Rd + R.T @ Rdd
+        ws.append([W[2, 1], W[0, 2], W[1, 0]])
+        wds.append([Wd[2, 1], Wd[0, 2], Wd[1, 0]])
+    return np.array(ws), np.array(wds)
+
+
+def _args(params: QuadrotorParams) -> tuple:
+    return (np.asarray(params.inertia_kgm2, dtype=float), float(params.mass_kg),
+            np.linalg.inv(mixer_matrix(params)))
+
+
+def flat_table(traj: Trajectory, ts: np.ndarray, params: QuadrotorParams) -> np.ndarray:
+    """flat_kernel on a trajectory's samples: (len(ts), FLAT_COLUMNS)."""
+    ts = np.asarray(ts, dtype=float)
+    return flat_kernel(traj.derivative(ts, 2), traj.derivative(ts, 3), traj.derivative(ts, 4),
+                       *_args(params))
+
+
+@dataclass(frozen=True)
+class FlatState:
+    thrust_n: np.ndarray  # (N,)
+    rotation: np.ndarray  # (N, 3, 3) body -> world
+    omega_radps: np.ndarray  # (N, 3) body rates
+    omega_dot_radps2: np.ndarray  # (N, 3)
+    torque_nm: np.ndarray  # (N, 3)
+    rotor_sq: np.ndarray  # (N, 4) n_i^2 (may be < 0 where the plan is infeasible)
+
+    @property
+    def rotor_rps(self) -> np.ndarray:
+        return np.sign(self.rotor_sq) * np.sqrt(np.abs(self.rotor_sq))
+
+    @property
+    def roll_pitch_deg(self) -> np.ndarray:
+        return _roll_pitch_deg(self.rotation.reshape(-1, 9))
+
+
+def _roll_pitch_deg(R9: np.ndarray) -> np.ndarray:
+    """ZYX roll = atan2(R32, R33), pitch = -asin(R31) from row-major rotations."""
+    roll = np.arctan2(R9[:, 7], R9[:, 8])
+    pitch = -np.arcsin(np.clip(R9[:, 6], -1.0, 1.0))
+    return np.degrees(np.stack([roll, pitch], axis=1))
+
+
+def flat_state(acc: np.ndarray, jerk: np.ndarray, snap: np.ndarray, params: QuadrotorParams) -> FlatState:
+    """The inputs and attitude that make the model fly p with p'' = acc, p''' = jerk, p'''' = snap."""
+    acc, jerk, snap = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (acc, jerk, snap))
+    tab = flat_kernel(acc, jerk, snap, *_args(params))
+    return FlatState(tab[:, 0], tab[:, 1:10].reshape(-1, 3, 3), tab[:, 10:13], tab[:, 13:16],
+                     tab[:, 16:19], tab[:, 19:23])
+
+
+def flat_state_of(traj: Trajectory, ts: np.ndarray, params: QuadrotorParams) -> FlatState:
+    ts = np.asarray(ts, dtype=float)
+    return flat_state(traj.derivative(ts, 2), traj.derivative(ts, 3), traj.derivative(ts, 4), params)
+
+
+@dataclass(frozen=True)
+class FeasibilityReport:
+    feasible: bool
+    n_peak_rps: float
+    n_min_rps: float
+    tilt_peak_deg: float  # max(|roll|, |pitch|)
+    t_worst_s: float  # where the worst limit is closest / most exceeded
+    reason: str
+
+    def as_dict(self) -> dict:
+        return {"feasible": self.feasible, "n_peak_rps": self.n_peak_rps, "n_min_rps": self.n_min_rps,
+                "tilt_peak_deg": self.tilt_peak_deg, "t_worst_s": self.t_worst_s, "reason": self.reason}
+
+
+def plan_feasible(traj: Trajectory, t0_s: float, t1_s: float, params: QuadrotorParams,
+                  dt_s: float = FEASIBILITY_DT_S) -> FeasibilityReport:
+    """Rotor-speed and roll/pitch limits along traj on [t0, t1] (grid dt_s, ends included).
+
+    The grid is the check's resolution: the plans are C^4 polynomials of the smoothstep
+    with ramps >= 0.1 s, so a 10 ms grid sees their peaks to within a fraction of a
+    per cent (tests/test_quadrotor_flatness.py compares with a 1 ms grid).
+    """
+    n = max(int(np.ceil((t1_s - t0_s) / dt_s)) + 1, 2)
+    ts = np.linspace(t0_s, t1_s, n)
+    tab = flat_table(traj, ts, params)
+    sq = tab[:, 19:23]
+    nr = np.sign(sq) * np.sqrt(np.abs(sq))
+    # roll = atan2(R32, R33), pitch = -asin(R31) (ZYX); R is row-major in columns 1..9
+    roll = np.degrees(np.abs(np.arctan2(tab[:, 8], tab[:, 9])))
+    pitch = np.degrees(np.abs(np.arcsin(np.clip(tab[:, 7], -1.0, 1.0))))
+    tilt = np.maximum(roll, pitch)
+    peak, low, tpk = float(nr.max()), float(nr.min()), float(tilt.max())
+    # the margin to each limit, normalised; the worst instant is where it is smallest
+    margin = np.minimum.reduce([(params.n_max_rps - nr.max(axis=1)) / params.n_max_rps,
+                                (nr.min(axis=1) - params.n_min_rps) / max(params.n_max_rps, 1e-9),
+                                (params.tilt_max_deg - tilt) / params.tilt_max_deg])
+    k = int(np.argmin(margin))
+    reasons = []
+    if peak > params.n_max_rps:
+        reasons.append(f"rotor speed {peak:.1f} rev/s > n_max {params.n_max_rps:g}")
+    if low < params.n_min_rps:
+        reasons.append(f"rotor speed {low:.1f} rev/s < n_min {params.n_min_rps:g}")
+    if tpk > params.tilt_max_deg:
+        reasons.append(f"roll/pitch {tpk:.1f} deg > {params.tilt_max_deg:g} deg")
+    return FeasibilityReport(not reasons, peak, low, tpk, float(ts[k]), "; ".join(reasons) or "within limits")
+
+
