@@ -21,6 +21,7 @@ from .planner import Plan, PlannerLimits, plan_emergency, plan_evasive
 from .prediction import AccelBall, PredictionSet, SpeedBall
 from .spec import Spec
 from .trajectory import Piecewise, StraightWithStop, Trajectory
+from .vehicle import effective_tracking_error_m
 
 __all__ = ["World", "ACTIONS", "PRE_GUARD_ACTIONS", "receipt_signals", "build_world"]
 
@@ -84,6 +85,7 @@ class World:
     # report. None: the vehicle tracks its reference exactly (point mass). Queried only at
     # the current time or earlier, so a causal source (integrated or streamed) suffices.
     follower_measured: Callable[[float], np.ndarray] | None = None
+    quadrotor: Any = None  # the follower's QuadrotorParams: every installed plan is checked
 
     def param(self, name: str, default: float) -> float:
         return float(self.params.get(name, default))
@@ -235,6 +237,10 @@ def pop_delivery(w: World, t: float) -> Message:
 
 def _install(w: World, t: float, plan: Plan) -> None:
     f = w.follower
+    if w.quadrotor is not None:
+        from .vehicle import log_plan_feasibility
+
+        log_plan_feasibility(w, t, plan)
     f.plan = plan
     f.executed.append(t, plan.trajectory)
     f.version += 1
@@ -364,7 +370,7 @@ def _emergency_plan(w: World, t: float) -> Plan:
     f, spec = w.follower, w.spec
     return plan_emergency(t, f.plan.trajectory, f.pset, w.limits, s_bar_m=spec.s_bar_m,
                           v_leader_max_mps=spec.leader_v_max_mps,
-                          tracking_error_m=spec.tracking_error_bound_m,
+                          tracking_error_m=effective_tracking_error_m(spec),
                           leader_plan=f.leader_plan, nominal=f.nominal)
 
 

@@ -104,6 +104,7 @@ class SimulationRun:
     world: World
     locations: dict[str, str]
     vehicle: PointMass
+    quadrotor: Any = None  # model.vehicle.QuadrotorVehicle when the follower is a quadrotor
 
     @property
     def events(self) -> list[dict[str, Any]]:
@@ -111,7 +112,10 @@ class SimulationRun:
 
     @property
     def follower_actual(self):
-        """What the vehicle really flies (the point mass tracks its reference exactly)."""
+        """What the vehicle really flies (the point mass tracks its reference exactly; a
+        quadrotor's motion is its integrated closed loop, sampled at the controller rate)."""
+        if self.quadrotor is not None:
+            return self.quadrotor.motion(self.spec.horizon_s)
         return self.vehicle.track(self.world.follower.executed)
 
     @property
@@ -145,6 +149,15 @@ class Simulator:
         self.world = build_world(spec, channel or default_channel(spec), factory,
                                  self.network.parameters)
         self.loc = {a.name: a.initial for a in self.network.automata}
+        self.quadrotor = None
+        if spec.follower_quadrotor is not None:
+            from .vehicle import QuadrotorVehicle
+
+            # the follower's true position: its closed loop integrated causally along the
+            # executed reference (eqn 7, the e2 rule, the pursuit leader and the channel use it)
+            self.quadrotor = QuadrotorVehicle(spec.follower_quadrotor, self.world.follower.executed)
+            self.world.follower_measured = self.quadrotor.position
+            self.world.quadrotor = spec.follower_quadrotor
         self._guards: dict[int, _Guard] = {}
         self._crossing_cache: dict[tuple[int, int], tuple[float, float]] = {}
         self._t, self._last_t, self._same_instant = 0.0, -1.0, 0  # advance_to's clock
@@ -304,7 +317,9 @@ class Simulator:
         w.log(spec.horizon_s, "end")
         vehicle = PointMass(spec.follower_v_max_mps, spec.follower_a_max_mps2,
                             spec.tracking_error_bound_m)
-        return SimulationRun(spec, self.network, w, dict(self.loc), vehicle)
+        if self.quadrotor is not None:
+            self.quadrotor.advance(spec.horizon_s)
+        return SimulationRun(spec, self.network, w, dict(self.loc), vehicle, self.quadrotor)
 
 
 def simulate(spec: Spec, channel: Channel | None = None) -> SimulationRun:

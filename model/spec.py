@@ -155,6 +155,8 @@ class Spec:
     prediction_set: str = "speed_ball"
     leader_a_max_mps2: float | None = None
     allow_assumption_violations: bool = False
+    follower_vehicle: str = "point_mass"  # or "quadrotor" (model/vehicle.py parse_vehicle)
+    follower_quadrotor: Any = None  # model.quadrotor.QuadrotorParams
 
     def with_method(self, method: str) -> Spec:
         if method not in METHODS:
@@ -296,6 +298,9 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
     f_vmax = fo.get("v_max_mps", "number", positive=True)
     f_amax = fo.get("a_max_mps2", "number", positive=True)
     f_brake = fo.get("brake_accel_mps2", "number", min(1.0, f_amax), positive=True)
+    from .vehicle import parse_vehicle
+
+    f_vehicle, f_quad = parse_vehicle(fo, source)
     fo.finish()
 
     le = root.table("leader")
@@ -425,7 +430,7 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
         follower_v_max_mps=f_vmax, follower_a_max_mps2=f_amax, follower_brake_mps2=f_brake,
         leader_start_m=l_start, leader_v_max_mps=l_vmax, leader_a_max_mps2=l_amax,
         leader_plan=plan, leader_motion=motion, network=network, planner=planner,
-        allow_assumption_violations=allow,
+        allow_assumption_violations=allow, follower_vehicle=f_vehicle, follower_quadrotor=f_quad,
     )
     import numpy as _np
 
@@ -437,6 +442,9 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
         raise SpecError(source, "follower.destination_m",
                         f"a point at least {need:.3f} m from follower.start_m (the braking "
                         f"distance at cruise_speed_mps with brake_accel_mps2)", list(f_dest))
+    from .vehicle import check_vehicle_limits
+
+    check_vehicle_limits(spec)
     if not allow:
         check_assumptions(spec)
     return spec

@@ -10,12 +10,15 @@ safety.tracking_error_bound_m).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
 from .trajectory import Trajectory
 
-__all__ = ["Vehicle", "PointMass", "BoundReport"]
+__all__ = ["Vehicle", "PointMass", "BoundReport", "QuadrotorVehicle", "QuadrotorSim", "SampledMotion",
+           "AccelLimits", "derived_accel_limits", "static_accel_limits", "parse_vehicle",
+           "check_vehicle_limits", "effective_tracking_error_m", "VEHICLES", "log_plan_feasibility"]
 
 
 @dataclass(frozen=True)
@@ -52,3 +55,340 @@ class PointMass(Vehicle):
         a = float(np.max(np.linalg.norm(motion.acceleration(ts), axis=1)))
         ok = v <= self.v_max_mps * (1 + 1e-6) and a <= self.a_max_mps2 * (1 + 1e-6)
         return BoundReport(v, a, ok)
+
+
+# --------------------------------------------------------------------------- quadrotor
+
+@dataclass(frozen=True)
+class AccelLimits:
+    """What the limits allow (m/s^2); the point-mass a_max of a quadrotor follower is `planner`."""
+
+    horizontal_static_mps2: float  # min(g tan tilt_max, sqrt((F_max/m)^2 - g^2)): level flight
+    ball_static_mps2: float  # |a| <= A in every direction (vertical too): much smaller
+    planner_mps2: float  # largest a_max whose e2 escapes (C^4 ramps) stay within the limits
+    v_max_mps: float
+
+    def report(self) -> str:
+        return (f"a_max derived: {self.planner_mps2:.3f} m/s^2 for the planner (escapes at v_max "
+                f"{self.v_max_mps:g} m/s feasible by flatness); static limits: horizontal "
+                f"{self.horizontal_static_mps2:.3f}, any direction {self.ball_static_mps2:.3f} m/s^2")
+
+
+def static_accel_limits(p) -> tuple[float, float]:
+    """(horizontal, ball) acceleration bounds from tilt and thrust alone (see proofs/README)."""
+    from .quadrotor import G_MPS2, thrust_max_n
+
+    g = G_MPS2
+    fmax = thrust_max_n(p) / p.mass_kg
+    fmin = 4.0 * p.k_thrust * p.n_min_rps**2 / p.mass_kg
+    th = np.radians(p.tilt_max_deg)
+    horizontal = min(g * np.tan(th), float(np.sqrt(max(fmax**2 - g**2, 0.0))))
+    # a + g e_z must lie in the cone of half-angle tilt_max and fmin <= |a + g e_z| <= fmax for
+    # every |a| <= A: the largest ball about g e_z inside that set.
+    ball = min(g * np.sin(np.pi / 2 - th), fmax - g, g - fmin)
+    return float(horizontal), float(max(ball, 0.0))
+
+
+def derived_accel_limits(p, v_max_mps: float) -> AccelLimits:
+    return _derived_cached(p.key(), p, float(v_max_mps))
+
+
+@lru_cache(maxsize=64)
+def _derived_cached(key: tuple, p, v_max_mps: float) -> AccelLimits:
+    """The largest planner a_max for which every plan of the escape family is feasible.
+
+    The e2 ramp lasts T = 2 v_max S'_max / a_max, so a larger a_max also means more jerk
+    and snap, i.e. more torque: the rotor limits bind before the tilt limit does. Bisection
+    (to 0.01 m/s^2, rounded down) on the flatness check of model/flatness.py.
+    """
+    from .controller import escape_family
+    from .flatness import plan_feasible
+
+    horizontal, ball = static_accel_limits(p)
+
+    def ok(a: float) -> bool:
+        return all(plan_feasible(tr, 0.2, 0.4 + 2 * v_max_mps * 2.4609375 / a, p, 0.005).feasible
+                   for tr in escape_family(v_max_mps, a))
+
+    lo, hi = 0.0, horizontal
+    if ok(hi):
+        lo = hi
+    while hi - lo > 1e-2:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return AccelLimits(horizontal, ball, float(lo), float(v_max_mps))
+
+
+class SampledMotion(Trajectory):
+    """The flown motion, sampled at the controller ticks (cubic Hermite position, linear v, a)."""
+
+    def __init__(self, ts: np.ndarray, states: np.ndarray, accel: np.ndarray) -> None:
+        self.ts, self.states, self.accel = ts, states, accel
+
+    def _derivative(self, t: np.ndarray, order: int) -> np.ndarray:
+        ts, X = self.ts, self.states
+        if order == 1:
+            return np.stack([np.interp(t, ts, X[:, 3 + k]) for k in range(3)], axis=1)
+        if order == 2:
+            return np.stack([np.interp(t, ts, self.accel[:, k]) for k in range(3)], axis=1)
+        if order > 2:
+            return np.zeros((len(t), 3))
+        i = np.clip(np.searchsorted(ts, t, side="right") - 1, 0, len(ts) - 2)
+        h = ts[i + 1] - ts[i]
+        s = np.clip((t - ts[i]) / h, 0.0, 1.0)[:, None]
+        p0, p1, v0, v1 = X[i, 0:3], X[i + 1, 0:3], X[i, 3:6], X[i + 1, 3:6]
+        h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+        return h00 * p0 + h10 * h[:, None] * v0 + h01 * p1 + h11 * h[:, None] * v1
+
+    def column(self, t: np.ndarray, k: int) -> np.ndarray:
+        return np.interp(t, self.ts, self.states[:, k])
+
+
+def _accelerations(p, states: np.ndarray, wind: np.ndarray) -> np.ndarray:
+    from .quadrotor import G_MPS2
+
+    q = states[:, 6:10] / np.linalg.norm(states[:, 6:10], axis=1, keepdims=True)
+    w, x, y, z = q.T
+    zb = np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=1)
+    F = p.k_thrust * np.sum(states[:, 13:17] ** 2, axis=1)
+    return (zb * F[:, None] + wind) / p.mass_kg - np.array([0.0, 0.0, G_MPS2])
+
+
+class QuadrotorVehicle(Vehicle):
+    """A quadrotor flying a reference that grows while the simulation runs (causal).
+
+    `position(t)` integrates the closed loop forward to t (whole controller periods are
+    committed; the rest of a period is integrated on a copy with the period's held
+    command), so it may be queried at the current time while plans are still being
+    appended to the reference after it.
+    """
+
+    def __init__(self, params, reference: Trajectory, t0_s: float = 0.0,
+                 wind_n: np.ndarray | None = None) -> None:
+        from .controller import design_controller, initial_state, kernel_args
+
+        self.params, self.reference = params, reference
+        self.wind = np.asarray(params.wind_force_n if wind_n is None else wind_n, dtype=float)
+        self.design = design_controller(params)
+        self.args = kernel_args(params, self.design, self.wind)
+        self.dt = self.args[0]
+        self.t0 = t0_s
+        x0 = initial_state(reference, t0_s, params)
+        self._chunks: list[np.ndarray] = [x0[None]]
+        self._x = x0
+        self._k = 0  # ticks committed
+        self.saturated_periods = 0
+
+    @property
+    def t_committed_s(self) -> float:
+        return self.t0 + self._k * self.dt
+
+    def advance(self, t_s: float) -> None:
+        from .controller import fly_kernel, reference_table
+
+        n = int(np.floor((t_s - self.t0) / self.dt + 1e-9)) - self._k
+        if n <= 0:
+            return
+        ts = self.t0 + self.dt * (self._k + np.arange(n))
+        ref = reference_table(self.reference, ts, self.params)
+        states, sat = fly_kernel(self._x, *self.args[:2], ref, *self.args[2:])
+        self.saturated_periods += int(sat)
+        self._chunks.append(states)
+        self._x = states[-1]
+        self._k += n
+
+    def position(self, t_s: float) -> np.ndarray:
+        from .controller import fly_kernel, reference_table
+
+        self.advance(t_s)
+        rest = t_s - self.t_committed_s
+        if rest <= 1e-12:
+            return self._x[0:3].copy()
+        # the running period: its command is held, so integrate a copy for the remainder
+        dt, sub, gains, consts, minv, lo, hi, tt = self.args
+        ref = reference_table(self.reference, np.array([self.t_committed_s]), self.params)
+        frac_sub = max(int(np.ceil(sub * rest / dt)), 1)
+        states, _ = fly_kernel(self._x, rest, frac_sub, ref, gains, consts, minv, lo, hi, tt)
+        return states[-1, 0:3].copy()
+
+    def samples(self) -> tuple[np.ndarray, np.ndarray]:
+        X = np.vstack(self._chunks)
+        self._chunks = [X]
+        return self.t0 + self.dt * np.arange(len(X)), X
+
+    def motion(self, t_end_s: float) -> SampledMotion:
+        self.advance(t_end_s + self.dt)
+        ts, X = self.samples()
+        return SampledMotion(ts, X, _accelerations(self.params, X, self.wind))
+
+    def track(self, reference: Trajectory) -> Trajectory:
+        raise NotImplementedError("QuadrotorVehicle flies the reference it was built with: use motion()")
+
+
+class QuadrotorSim:
+    """A stand-alone quadrotor for a real-time driver: `step(dt, setpoint)` (ENU).
+
+    The setpoint is position, velocity and acceleration (jerk and snap zero, as a MAVLink
+    position target carries): the controller's feed-forward is then the thrust and
+    attitude for that acceleration, with zero rate feed-forward.
+    """
+
+    def __init__(self, params, position_m: np.ndarray, velocity_mps: np.ndarray | None = None,
+                 wind_n: np.ndarray | None = None) -> None:
+        from .controller import design_controller, kernel_args
+        from .quadrotor import hover_state
+
+        self.params = params
+        self.wind = np.asarray(params.wind_force_n if wind_n is None else wind_n, dtype=float)
+        self.args = kernel_args(params, design_controller(params), self.wind)
+        self.state = hover_state(params, np.asarray(position_m, dtype=float), velocity_mps)
+        self.t_s = 0.0
+        self._carry = 0.0
+
+    def step(self, dt_s: float, position_m, velocity_mps=(0.0, 0.0, 0.0),
+             accel_mps2=(0.0, 0.0, 0.0)) -> np.ndarray:
+        """Advance dt_s (whole controller periods; a remainder carries to the next call)."""
+        from .controller import REF_COLUMNS, fly_kernel
+
+        per = self.args[0]
+        self._carry += dt_s
+        n = int(np.floor(self._carry / per + 1e-9))
+        if n > 0:
+            ref = np.zeros((n, REF_COLUMNS))
+            ref[:, 0:3], ref[:, 3:6], ref[:, 6:9] = position_m, velocity_mps, accel_mps2
+            states, _ = fly_kernel(self.state, per, self.args[1], ref, *self.args[2:])
+            self.state = states[-1]
+            self._carry -= n * per
+            self.t_s += n * per
+        return self.state.copy()
+
+    @property
+    def position_m(self) -> np.ndarray:
+        return self.state[0:3].copy()
+
+    @property
+    def velocity_mps(self) -> np.ndarray:
+        return self.state[3:6].copy()
+
+
+# --------------------------------------------------------------------------- spec keys
+
+VEHICLES = ("point_mass", "quadrotor")
+
+
+def parse_vehicle(r, source: str):
+    """`vehicle = "point_mass" | "quadrotor"` and the `quadrotor` sub-table of a follower/leader.
+
+    r is the spec's table reader (model/spec.py `_Reader`). Returns (kind, QuadrotorParams or
+    None). Errors name the key: negative mass, hover thrust above the rotor limit, a tilt
+    limit >= 90 deg, ... are SpecErrors.
+    """
+    from .quadrotor import G_MPS2, QuadrotorParams
+    from .spec import SpecError
+
+    kind = r.get("vehicle", "str", "point_mass", choices=VEHICLES)
+    qt = r.table("quadrotor", required=False)
+    if qt is None:
+        return kind, (QuadrotorParams() if kind == "quadrotor" else None)
+    if kind != "quadrotor":
+        raise SpecError(source, qt.prefix.rstrip("."), 'no table unless vehicle = "quadrotor"',
+                        "a [quadrotor] table")
+    d = QuadrotorParams()
+    inertia = qt.get("inertia_kgm2", "vec3", d.inertia_kgm2)
+    if not all(j > 0 for j in inertia):
+        raise SpecError(source, qt.prefix + "inertia_kgm2", "three numbers > 0 (diagonal of J)",
+                        list(inertia))
+    params = QuadrotorParams(
+        mass_kg=qt.get("mass_kg", "number", d.mass_kg, positive=True),
+        k_thrust=qt.get("k_thrust", "number", d.k_thrust, positive=True),
+        k_drag=qt.get("k_drag", "number", d.k_drag, positive=True),
+        arm_m=qt.get("arm_m", "number", d.arm_m, positive=True),
+        inertia_kgm2=tuple(inertia),
+        n_min_rps=qt.get("n_min_rps", "number", d.n_min_rps, nonneg=True),
+        n_max_rps=qt.get("n_max_rps", "number", d.n_max_rps, positive=True),
+        tilt_max_deg=qt.get("tilt_max_deg", "number", d.tilt_max_deg, positive=True),
+        motor_time_constant_s=qt.get("motor_time_constant_s", "number", 0.0, nonneg=True),
+        wind_force_n=qt.get("wind_force_n", "vec3", d.wind_force_n),
+        disturbance_bound_n=qt.get("disturbance_bound_n", "number", DEFAULT_DISTURBANCE_N, nonneg=True),
+        controller_rate_hz=qt.get("controller_rate_hz", "number", d.controller_rate_hz, positive=True),
+        integration_rate_hz=qt.get("integration_rate_hz", "number", d.integration_rate_hz, positive=True),
+    )
+    pre = qt.prefix
+    if params.tilt_max_deg >= 90.0:
+        raise SpecError(source, pre + "tilt_max_deg", "a number in (0, 90) degrees", params.tilt_max_deg)
+    if params.n_min_rps >= params.n_max_rps:
+        raise SpecError(source, pre + "n_min_rps", f"a number < n_max_rps = {params.n_max_rps:g}",
+                        params.n_min_rps)
+    weight = params.mass_kg * G_MPS2
+    fmax = 4 * params.k_thrust * params.n_max_rps**2
+    if fmax <= weight:
+        raise SpecError(source, pre + "n_max_rps", f"a speed whose thrust 4 k_T n_max^2 exceeds the weight "
+                        f"m g = {weight:.3f} N (found {fmax:.3f} N: the vehicle cannot hover)",
+                        params.n_max_rps)
+    if 4 * params.k_thrust * params.n_min_rps**2 >= weight:
+        raise SpecError(source, pre + "n_min_rps", f"a speed whose thrust is below the weight {weight:.3f} N "
+                        "(else the vehicle cannot hover or descend)", params.n_min_rps)
+    if params.integration_rate_hz < params.controller_rate_hz or params.integration_rate_hz < 1000.0:
+        raise SpecError(source, pre + "integration_rate_hz",
+                        f">= max(1000, controller_rate_hz = {params.controller_rate_hz:g}) Hz",
+                        params.integration_rate_hz)
+    if float(np.linalg.norm(params.wind_force_n)) > params.disturbance_bound_n + 1e-12:
+        raise SpecError(source, pre + "wind_force_n", f"a force of norm <= disturbance_bound_n = "
+                        f"{params.disturbance_bound_n:g} N (the bound the tracking error covers)",
+                        list(params.wind_force_n))
+    qt.finish()
+    return kind, params
+
+
+# a light gust on a 1 kg vehicle (5 % of its weight): what eps covers unless the spec says otherwise
+DEFAULT_DISTURBANCE_N = 0.5
+
+
+def check_vehicle_limits(spec) -> None:
+    """A quadrotor follower's a_max must be flyable: refuse a spec whose a_max exceeds the derived one."""
+    from .spec import SpecError
+
+    p = getattr(spec, "follower_quadrotor", None)
+    if p is None:
+        return
+    lim = derived_accel_limits(p, spec.follower_v_max_mps)
+    if spec.follower_a_max_mps2 > lim.planner_mps2 + 1e-9:
+        raise SpecError(spec.source, "follower.a_max_mps2",
+                        f"<= {lim.planner_mps2:.2f} m/s^2, the largest a_max whose e2 escape the "
+                        f"quadrotor can fly within n in [{p.n_min_rps:g}, {p.n_max_rps:g}] rev/s and tilt "
+                        f"<= {p.tilt_max_deg:g} deg (static bounds: horizontal "
+                        f"{lim.horizontal_static_mps2:.2f}, any direction {lim.ball_static_mps2:.2f} m/s^2)",
+                        spec.follower_a_max_mps2)
+
+
+def effective_tracking_error_m(spec) -> float:
+    """The tracking error bound the proof uses: the spec's number for a point mass, the
+    computed bound (model/controller.py tracking_error_bound) for a quadrotor follower."""
+    p = getattr(spec, "follower_quadrotor", None)
+    typed = float(spec.tracking_error_bound_m)
+    if p is None:
+        return typed
+    from .controller import tracking_error_bound
+
+    return max(typed, tracking_error_bound(p, spec.follower_v_max_mps, spec.follower_a_max_mps2).eps_m)
+
+
+def log_plan_feasibility(world, t_s: float, plan) -> None:
+    """Check a plan being installed for the rotor and tilt limits (flatness) and log it.
+
+    The window is the manoeuvre: an escape's ramp, an evasive plan until it rejoins the
+    nominal path (at least 3 s). An infeasible plan is logged (kind "feasibility",
+    feasible = false) and counted; it is still flown, with the controller saturating,
+    because the automaton has no other candidate at that instant.
+    """
+    from .flatness import plan_feasible
+
+    H = world.spec.horizon_s
+    traj = plan.trajectory
+    if plan.kind == "emergency":
+        t1 = t_s + float(getattr(traj, "ramp_s", 1.0)) + 0.2
+    else:
+        rejoin = plan.rejoin_time_s if np.isfinite(plan.rejoin_time_s) else t_s + 3.0
+        t1 = max(rejoin, t_s + 3.0)
+    rep = plan_feasible(traj, t_s, min(t1, H), world.quadrotor)
+    world.log(t_s, "feasibility", plan=plan.kind, **rep.as_dict())

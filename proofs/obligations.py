@@ -250,7 +250,8 @@ def threshold(spec: Spec, net: Network) -> Certificate:
     else:
         s_star = sp.nsolve(S - k, sym["s"], 0.5 + 0.4 * float(k - sp.Rational(1, 2)))
     c_num = float(closure.subs(sym["s"], s_star))
-    eps = spec.tracking_error_bound_m
+    from ebca.model.vehicle import effective_tracking_error_m  # computed for a quadrotor
+    eps = effective_tracking_error_m(spec)
     e_bar = spec.e_bar_m
     # z3: exists s in [0,1] with S(s) = k and e_bar < C(s) + eps ?
     zs = z3.Real("s")

@@ -1,0 +1,401 @@
+"""The quadrotor's local tracking controller C_F (and C_L): flatness feed-forward + feedback.
+
+Two degrees of freedom. Feed-forward: the flatness map of the plan (model/flatness.py)
+gives the thrust, the attitude, the body rates and the angular accelerations that make
+the model fly the plan exactly. Feedback: a cascade whose gains are LQR designs
+(`control.lqr`) on the hover linearisation, computed here from the model:
+  outer  a_cmd = a_r - K_p e_p - K_d e_v (per axis; double integrator, Bryson weights),
+  thrust vector t = a_cmd + g e_z (horizontal part limited to the tilt limit), F = m t . R e_z,
+  desired attitude R_d = tilt_rotation(t/|t|) (torsion-free, like the feed-forward),
+  inner  tau = J(-K_R e_R - K_w e_w + R^T R_d w_r') + w x J w,
+         e_R = vee(R_d^T R - R^T R_d)/2, e_w = w - R^T R_d w_r (per axis; J theta'' = tau),
+  rotor speeds from the inverse mixer, saturated to [n_lo, n_hi] (counted).
+The controller runs at controller_rate_hz (500 Hz: zero-order hold of rotor commands),
+the model is integrated with RK4 at integration_rate_hz (1 kHz).
+
+`design_controller` reports the closed-loop poles of the full 12-state hover
+linearisation (continuous and sampled at the controller rate) and the gain and phase
+margins with the loop broken at each input (thrust, roll, pitch, yaw torque) in turn.
+`tracking_error_bound` computes the bound eps on |p - w| that the safety argument uses.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from ._jit import njit
+from .flatness import flat_table
+from .quadrotor import (
+    G_MPS2,
+    STATE_SIZE,
+    QuadrotorParams,
+    constants,
+    hover_speed_rps,
+    mixer_matrix,
+    rk4_step,
+)
+from .trajectory import Trajectory
+
+__all__ = ["ControllerDesign", "design_controller", "fly_kernel", "reference_table", "fly",
+           "TrackingBound", "tracking_error_bound", "l1_gain_force_to_position", "escape_family",
+           "initial_state", "REF_COLUMNS", "BRYSON"]
+
+REF_COLUMNS = 15  # p(3) v(3) a(3) w_r(3) w_r'(3)
+
+# Bryson's rule: the largest acceptable error and effort per loop (the design's only inputs)
+BRYSON = {
+    "position": (0.1, 0.25, 3.0),  # e_p [m], e_v [m/s], a [m/s^2]
+    "altitude": (0.1, 0.25, 3.0),
+    "attitude": (0.03, 0.5, 60.0),  # e_R [rad], e_w [rad/s], w' [rad/s^2]
+    "yaw": (0.1, 1.0, 5.0),
+}
+
+
+@dataclass(frozen=True)
+class LoopMargin:
+    loop: str
+    gain_margin_db: float
+    phase_margin_deg: float
+    crossover_radps: float
+
+
+@dataclass(frozen=True)
+class ControllerDesign:
+    gains: np.ndarray  # kp_xy, kd_xy, kp_z, kd_z, kR_xy, kw_xy, kR_z, kw_z
+    K: np.ndarray  # (4, 12) the linearised law u = -K x (x = p, v, eta, w; u = dF, tau)
+    A: np.ndarray
+    B: np.ndarray
+    poles: np.ndarray  # continuous closed loop
+    poles_sampled_abs: np.ndarray  # |z| of the closed loop sampled at the controller rate
+    margins: tuple[LoopMargin, ...]
+    controller_rate_hz: float
+    integration_rate_hz: float
+
+    def report(self) -> str:
+        lines = [f"controller {self.controller_rate_hz:g} Hz (ZOH), model RK4 at "
+                 f"{self.integration_rate_hz:g} Hz",
+                 "gains: " + " ".join(f"{n} {v:.3f}" for n, v in zip(
+                     ("kp_xy", "kd_xy", "kp_z", "kd_z", "kR_xy", "kw_xy", "kR_z", "kw_z"), self.gains,
+                     strict=True)),
+                 "closed-loop poles (rad/s): " + ", ".join(
+                     f"{p.real:.2f}{p.imag:+.2f}j" for p in sorted(self.poles, key=lambda z: z.real)),
+                 f"sampled at {self.controller_rate_hz:g} Hz: max |z| = "
+                 f"{float(np.max(self.poles_sampled_abs)):.6f} (< 1: stable)"]
+        for m in self.margins:
+            lines.append(f"loop broken at {m.loop:>6}: gain margin {m.gain_margin_db:6.1f} dB, "
+                         f"phase margin {m.phase_margin_deg:5.1f} deg at {m.crossover_radps:.2f} rad/s")
+        return "\n".join(lines)
+
+
+def _lqr2(e_x: float, e_v: float, u: float) -> tuple[float, float]:
+    import control
+
+    A = np.array([[0.0, 1.0], [0.0, 0.0]])
+    B = np.array([[0.0], [1.0]])
+    K, _, _ = control.lqr(A, B, np.diag([1 / e_x**2, 1 / e_v**2]), np.array([[1 / u**2]]))
+    return float(K[0, 0]), float(K[0, 1])
+
+
+def hover_linearisation(p: QuadrotorParams) -> tuple[np.ndarray, np.ndarray]:
+    """x = (p, v, roll/pitch/yaw, body rates), u = (dF, tau): the model at hover (ENU, FLU)."""
+    A = np.zeros((12, 12))
+    A[0:3, 3:6] = np.eye(3)
+    A[3, 7] = G_MPS2  # v_x' = g theta
+    A[4, 6] = -G_MPS2  # v_y' = -g phi
+    A[6:9, 9:12] = np.eye(3)
+    B = np.zeros((12, 4))
+    B[5, 0] = 1.0 / p.mass_kg
+    J = np.asarray(p.inertia_kgm2, dtype=float)
+    B[9, 1], B[10, 2], B[11, 3] = 1 / J[0], 1 / J[1], 1 / J[2]
+    return A, B
+
+
+def _linear_law(p: QuadrotorParams, g: np.ndarray) -> np.ndarray:
+    kp, kd, kpz, kdz, kr, kw, krz, kwz = g
+    J = np.asarray(p.inertia_kgm2, dtype=float)
+    K = np.zeros((4, 12))
+    K[0, 2], K[0, 5] = p.mass_kg * kpz, p.mass_kg * kdz  # dF = m a_z,cmd
+    # roll: phi_d = -a_y,cmd / g = (kp y + kd v_y)/g ; tau_x = J(-kr (phi - phi_d) - kw w_x)
+    K[1, 6], K[1, 9] = J[0] * kr, J[0] * kw
+    K[1, 1], K[1, 4] = -J[0] * kr * kp / G_MPS2, -J[0] * kr * kd / G_MPS2
+    # pitch: theta_d = a_x,cmd / g = -(kp x + kd v_x)/g
+    K[2, 7], K[2, 10] = J[1] * kr, J[1] * kw
+    K[2, 0], K[2, 3] = J[1] * kr * kp / G_MPS2, J[1] * kr * kd / G_MPS2
+    K[3, 8], K[3, 11] = J[2] * krz, J[2] * kwz
+    return K
+
+
+@lru_cache(maxsize=32)
+def _design_cached(key: tuple, p: QuadrotorParams) -> ControllerDesign:
+    import control
+
+    kp, kd = _lqr2(*BRYSON["position"])
+    kpz, kdz = _lqr2(*BRYSON["altitude"])
+    kr, kw = _lqr2(*BRYSON["attitude"])
+    krz, kwz = _lqr2(*BRYSON["yaw"])
+    gains = np.array([kp, kd, kpz, kdz, kr, kw, krz, kwz])
+    A, B = hover_linearisation(p)
+    K = _linear_law(p, gains)
+    Acl = A - B @ K
+    poles = np.linalg.eigvals(Acl)
+    dt = 1.0 / p.controller_rate_hz
+    sysd = control.c2d(control.ss(A, B, np.eye(12), np.zeros((12, 4))), dt, method="zoh")
+    zabs = np.abs(np.linalg.eigvals(np.asarray(sysd.A) - np.asarray(sysd.B) @ K))
+    margins = []
+    for i, name in enumerate(("thrust", "roll", "pitch", "yaw")):
+        others = [j for j in range(4) if j != i]
+        Ai = A - B[:, others] @ K[others]
+        L = control.ss(Ai, B[:, [i]], K[[i]], np.zeros((1, 1)))
+        gm, pm, _wcg, wcp = control.margin(L)
+        margins.append(LoopMargin(name, float(20 * np.log10(gm)) if np.isfinite(gm) and gm > 0 else math.inf,
+                                  float(pm), float(wcp)))
+    return ControllerDesign(gains, K, A, B, poles, zabs, tuple(margins), p.controller_rate_hz,
+                            p.integration_rate_hz)
+
+
+def design_controller(p: QuadrotorParams) -> ControllerDesign:
+    """The controller for these parameters (computed once per parameter set)."""
+    return _design_cached(p.key(), p)
+
+
+# --------------------------------------------------------------------------- closed loop kernel
+
+@njit
+def fly_kernel(x0, dt, substeps, ref, gains, consts, minv, n_lo, n_hi, tan_tilt):
+    """Fly len(ref) controller periods from x0; ref row k is the reference at tick k.
+
+    Returns the states after each period (len(ref), 17; columns 13..16 hold the rotor
+    speeds that acted) and the number of periods with a saturated rotor or tilt command.
+    """
+    N = ref.shape[0]
+    out = np.empty((N, 17))
+    x = x0.copy()
+    m, kt = consts[0], consts[1]
+    jx, jy, jz, tm = consts[4], consts[5], consts[6], consts[7]
+    kp, kd, kpz, kdz, kr, kw, krz, kwz = (gains[0], gains[1], gains[2], gains[3], gains[4],
+                                          gains[5], gains[6], gains[7])
+    g = consts[11]
+    ncmd = np.empty(4)
+    saturated = 0
+    h = dt / substeps
+    lo2, hi2 = n_lo * n_lo, n_hi * n_hi
+    for k in range(N):
+        qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+        # R (body -> world) from the quaternion
+        R00 = 1 - 2 * (qy * qy + qz * qz)
+        R01 = 2 * (qx * qy - qw * qz)
+        R02 = 2 * (qx * qz + qw * qy)
+        R10 = 2 * (qx * qy + qw * qz)
+        R11 = 1 - 2 * (qx * qx + qz * qz)
+        R12 = 2 * (qy * qz - qw * qx)
+        R20 = 2 * (qx * qz - qw * qy)
+        R21 = 2 * (qy * qz + qw * qx)
+        R22 = 1 - 2 * (qx * qx + qy * qy)
+        ax = ref[k, 6] - kp * (x[0] - ref[k, 0]) - kd * (x[3] - ref[k, 3])
+        ay = ref[k, 7] - kp * (x[1] - ref[k, 1]) - kd * (x[4] - ref[k, 4])
+        az = ref[k, 8] - kpz * (x[2] - ref[k, 2]) - kdz * (x[5] - ref[k, 5])
+        tx, ty, tz = ax, ay, az + g
+        sat = False
+        if tz < 0.1 * g:
+            tz = 0.1 * g
+            sat = True
+        th = math.sqrt(tx * tx + ty * ty)
+        if th > tz * tan_tilt:
+            s = tz * tan_tilt / th
+            tx, ty = tx * s, ty * s
+            sat = True
+        F = m * (tx * R02 + ty * R12 + tz * R22)
+        if F < 0.0:
+            F = 0.0
+        tn = math.sqrt(tx * tx + ty * ty + tz * tz)
+        z0, z1, z2 = tx / tn, ty / tn, tz / tn
+        hh = 1.0 / (1.0 + z2)
+        k0, k1 = -z1, z0
+        kk = k0 * k0 + k1 * k1
+        D00, D01, D02 = 1.0 + hh * (k0 * k0 - kk), hh * k0 * k1, k1
+        D10, D11, D12 = hh * k1 * k0, 1.0 + hh * (k1 * k1 - kk), -k0
+        D20, D21, D22 = -k1, k0, 1.0 - hh * kk
+        # M = R_d^T R
+        M00 = D00 * R00 + D10 * R10 + D20 * R20
+        M01 = D00 * R01 + D10 * R11 + D20 * R21
+        M02 = D00 * R02 + D10 * R12 + D20 * R22
+        M10 = D01 * R00 + D11 * R10 + D21 * R20
+        M11 = D01 * R01 + D11 * R11 + D21 * R21
+        M12 = D01 * R02 + D11 * R12 + D21 * R22
+        M20 = D02 * R00 + D12 * R10 + D22 * R20
+        M21 = D02 * R01 + D12 * R11 + D22 * R21
+        M22 = D02 * R02 + D12 * R12 + D22 * R22
+        eR0 = 0.5 * (M21 - M12)
+        eR1 = 0.5 * (M02 - M20)
+        eR2 = 0.5 * (M10 - M01)
+        # R^T R_d = M^T applied to the reference rates and accelerations
+        wr0, wr1, wr2 = ref[k, 9], ref[k, 10], ref[k, 11]
+        ar0, ar1, ar2 = ref[k, 12], ref[k, 13], ref[k, 14]
+        c0 = M00 * wr0 + M10 * wr1 + M20 * wr2
+        c1 = M01 * wr0 + M11 * wr1 + M21 * wr2
+        c2 = M02 * wr0 + M12 * wr1 + M22 * wr2
+        f0 = M00 * ar0 + M10 * ar1 + M20 * ar2
+        f1 = M01 * ar0 + M11 * ar1 + M21 * ar2
+        f2 = M02 * ar0 + M12 * ar1 + M22 * ar2
+        w0, w1, w2 = x[10], x[11], x[12]
+        u0 = -kr * eR0 - kw * (w0 - c0) + f0
+        u1 = -kr * eR1 - kw * (w1 - c1) + f1
+        u2 = -krz * eR2 - kwz * (w2 - c2) + f2
+        t0 = jx * u0 + (w1 * jz * w2 - w2 * jy * w1)
+        t1 = jy * u1 + (w2 * jx * w0 - w0 * jz * w2)
+        t2 = jz * u2 + (w0 * jy * w1 - w1 * jx * w0)
+        for i in range(4):
+            n2 = minv[i, 0] * F + minv[i, 1] * t0 + minv[i, 2] * t1 + minv[i, 3] * t2
+            if n2 < lo2:
+                if n2 < lo2 - 1e-9:
+                    sat = True
+                n2 = lo2
+            elif n2 > hi2:
+                if n2 > hi2 + 1e-9:
+                    sat = True
+                n2 = hi2
+            ncmd[i] = math.sqrt(n2)
+        if sat:
+            saturated += 1
+        for _ in range(substeps):
+            x = rk4_step(x, ncmd, consts, h)
+        if tm <= 0.0:
+            x[13:17] = ncmd
+        out[k] = x
+        _ = kt
+    return out, saturated
+
+
+def reference_table(traj: Trajectory, ts: np.ndarray, p: QuadrotorParams) -> np.ndarray:
+    """Rows (p, v, a, w_r, w_r') of the reference at the controller ticks ts."""
+    ts = np.asarray(ts, dtype=float)
+    tab = flat_table(traj, ts, p)
+    return np.concatenate([traj.derivative(ts, 0), traj.derivative(ts, 1), traj.derivative(ts, 2),
+                           tab[:, 10:13], tab[:, 13:16]], axis=1)
+
+
+def initial_state(traj: Trajectory, t0_s: float, p: QuadrotorParams) -> np.ndarray:
+    """The state that is on the plan at t0: position, velocity, attitude, rates, rotors."""
+    from .quadrotor import rotation_to_quat
+
+    tab = flat_table(traj, np.array([t0_s]), p)[0]
+    x = np.zeros(STATE_SIZE)
+    x[0:3] = traj.position(t0_s)
+    x[3:6] = traj.velocity(t0_s)
+    x[6:10] = rotation_to_quat(tab[1:10].reshape(3, 3))
+    x[10:13] = tab[10:13]
+    sq = tab[19:23]
+    x[13:17] = np.sqrt(np.clip(sq, p.n_min_rps**2, p.n_max_rps**2)) if np.all(np.isfinite(sq)) \
+        else hover_speed_rps(p)
+    return x
+
+
+def kernel_args(p: QuadrotorParams, design: ControllerDesign | None = None,
+                wind_n: np.ndarray | None = None, feedback: bool = True) -> tuple:
+    """(dt, substeps, gains, consts, minv, n_lo, n_hi, tan_tilt) for fly_kernel."""
+    d = design or design_controller(p)
+    dt = 1.0 / p.controller_rate_hz
+    sub = max(int(round(p.integration_rate_hz / p.controller_rate_hz)), 1)
+    gains = d.gains if feedback else np.zeros(8)
+    return (dt, sub, np.asarray(gains, dtype=float), constants(p, wind_n),
+            np.linalg.inv(mixer_matrix(p)), float(p.n_min_rps), float(p.n_max_rps),
+            math.tan(math.radians(p.tilt_max_deg)))
+
+
+def fly(traj: Trajectory, t0_s: float, t1_s: float, p: QuadrotorParams, *, feedback: bool = True,
+        wind_n: np.ndarray | None = None, x0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, int]:
+    """Fly traj from t0 to t1 (closed loop, or feed-forward alone): (tick times, states, saturated)."""
+    dt, sub, gains, consts, minv, lo, hi, tt = kernel_args(p, wind_n=wind_n, feedback=feedback)
+    n = int(round((t1_s - t0_s) / dt))
+    ts = t0_s + dt * np.arange(n + 1)
+    x = initial_state(traj, t0_s, p) if x0 is None else np.asarray(x0, dtype=float)
+    states, sat = fly_kernel(x, dt, sub, reference_table(traj, ts[:-1], p), gains, consts, minv, lo, hi, tt)
+    return ts, np.vstack([x[None], states]), int(sat)
+
+
+# --------------------------------------------------------------------------- tracking error bound
+
+@dataclass(frozen=True)
+class TrackingBound:
+    """eps = eps_disturbance + eps_residual: the bound on |p - w| the proof adds to C."""
+
+    eps_m: float
+    disturbance_m: float  # L1 (peak-to-peak) gain of the linear closed loop x disturbance bound
+    l1_gain_m_per_n: float
+    residual_m: float  # worst error of the nonlinear sampled loop on the escape family, no wind
+    cases: int
+    saturated_periods: int
+
+    def report(self) -> str:
+        return (f"eps = {self.eps_m:.4f} m = disturbance {self.disturbance_m:.4f} m (L1 gain "
+                f"{self.l1_gain_m_per_n:.4f} m/N x bound) + residual {self.residual_m:.4f} m (worst of "
+                f"{self.cases} escapes flown, {self.saturated_periods} saturated periods)")
+
+
+def l1_gain_force_to_position(p: QuadrotorParams) -> float:
+    """int_0^inf ||C e^{A_cl t} B_d||_2 dt: |e_p|_inf <= this x |f|_inf for any force |f(t)| <= bound.
+
+    From the closed-loop hover linearisation (python-control impulse responses, 3 force
+    inputs to 3 position outputs; the spectral norm of the 3x3 kernel at each instant).
+    """
+    import control
+
+    d = design_controller(p)
+    Acl = d.A - d.B @ d.K
+    Bd = np.zeros((12, 3))
+    Bd[3:6, :] = np.eye(3) / p.mass_kg
+    C = np.zeros((3, 12))
+    C[:, 0:3] = np.eye(3)
+    slow = float(np.min(-np.real(d.poles)))
+    T = np.linspace(0.0, 40.0 / slow, 8001)
+    resp = control.impulse_response(control.ss(Acl, Bd, C, np.zeros((3, 3))), T)
+    y = np.asarray(resp.outputs)  # (3 outputs, 3 inputs, len(T))
+    norms = np.array([np.linalg.norm(y[:, :, k], 2) for k in range(len(T))])
+    return float(np.trapezoid(norms, T))
+
+
+def escape_family(v_max_mps: float, a_max_mps2: float, height_m: float = 1.0) -> list[Trajectory]:
+    """The planner's most demanding plans: the e2 escape (a full C^4 velocity ramp at a_max)
+    from -v_max, from rest and from a 90 deg turn, along an axis and a diagonal."""
+    from .planner import flee_ramp_time_s
+    from .trajectory import Flee
+
+    ramp = flee_ramp_time_s(v_max_mps, a_max_mps2)
+    out: list[Trajectory] = []
+    p0 = np.array([0.0, 0.0, height_m])
+    for ang in (0.0, math.pi / 4):
+        d = np.array([math.cos(ang), math.sin(ang), 0.0])
+        side = np.array([-d[1], d[0], 0.0])
+        for v0 in (-v_max_mps * d, np.zeros(3), v_max_mps * side):
+            out.append(Flee(p0, v0, v_max_mps * d, 0.3, ramp))
+    return out
+
+
+@lru_cache(maxsize=64)
+def _bound_cached(key: tuple, p: QuadrotorParams, v_max: float, a_max: float) -> TrackingBound:
+    gain = l1_gain_force_to_position(p)
+    worst, sat, fam = 0.0, 0, escape_family(v_max, a_max)
+    for tr in fam:
+        t1 = 0.3 + 2 * v_max * 2.4609375 / a_max + 1.5
+        ts, X, s = fly(tr, 0.0, t1, p, wind_n=np.zeros(3))
+        worst = max(worst, float(np.max(np.linalg.norm(X[:, :3] - tr.position(ts), axis=1))))
+        sat += s
+    dist = gain * p.disturbance_bound_n
+    return TrackingBound(dist + worst, dist, gain, worst, len(fam), sat)
+
+
+def tracking_error_bound(p: QuadrotorParams, v_max_mps: float, a_max_mps2: float) -> TrackingBound:
+    """eps for plans within (v_max, a_max): computed from the model and the controller.
+
+    Disturbance part: the L1 gain from a force to the position error of the linear closed
+    loop times the spec's disturbance bound (a bound, for the linearised loop). Residual
+    part: the largest error of the nonlinear, sampled closed loop flying the escape
+    family without disturbance (ZOH at the controller rate, saturation, the cascade's
+    nonlinearity): a worst case over the plans the planner makes at a_max, not a bound
+    over all signals; it is small (sub-millimetre for the defaults) next to the first.
+    """
+    return _bound_cached((p.key(), v_max_mps, a_max_mps2), p, float(v_max_mps), float(a_max_mps2))
