@@ -358,11 +358,14 @@ def l1_gain_force_to_position(p: QuadrotorParams) -> float:
     return float(np.trapezoid(norms, T))
 
 
-def escape_family(v_max_mps: float, a_max_mps2: float, height_m: float = 1.0) -> list[Trajectory]:
+def escape_family(v_max_mps: float, a_max_mps2: float, height_m: float = 1.0,
+                  t0_s: float = 0.3) -> list[Trajectory]:
     """The planner's most demanding plans: the e2 escape (a full C^4 velocity ramp at a_max)
-    from -v_max, from rest and from a 90 deg turn, along an axis and a diagonal."""
+    from -v_max, from rest and from a 90 deg turn, along an axis and a diagonal; and the
+    escape cut in while the previous plan accelerates at a_max (the Flee starts with zero
+    acceleration, so the reference's acceleration jumps by up to a_max at the switch)."""
     from .planner import flee_ramp_time_s
-    from .trajectory import Flee
+    from .trajectory import Flee, Piecewise
 
     ramp = flee_ramp_time_s(v_max_mps, a_max_mps2)
     out: list[Trajectory] = []
@@ -371,7 +374,12 @@ def escape_family(v_max_mps: float, a_max_mps2: float, height_m: float = 1.0) ->
         d = np.array([math.cos(ang), math.sin(ang), 0.0])
         side = np.array([-d[1], d[0], 0.0])
         for v0 in (-v_max_mps * d, np.zeros(3), v_max_mps * side):
-            out.append(Flee(p0, v0, v_max_mps * d, 0.3, ramp))
+            out.append(Flee(p0, v0, v_max_mps * d, t0_s, ramp))
+        # mid-ramp of an earlier manoeuvre (peak acceleration) when the escape starts
+        pre = Flee(p0, -v_max_mps * side, v_max_mps * side, t0_s - ramp / 2, ramp)
+        cut = Piecewise(pre, -1.0)
+        cut.append(t0_s, Flee(pre.position(t0_s), pre.velocity(t0_s), v_max_mps * d, t0_s, ramp))
+        out.append(cut)
     return out
 
 

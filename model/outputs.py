@@ -136,6 +136,9 @@ def summarize(run: SimulationRun) -> Summary:
         "follower_accel_bound_mps2": spec.follower_a_max_mps2,
         "final_follower_mode": run.mode_history[-1][1],
     }
+    from .vehicle import quadrotor_summary
+
+    data.update(quadrotor_summary(run))  # rotor speeds, tilt, tracking error (quadrotor only)
     return Summary(data)
 
 
@@ -152,6 +155,12 @@ def trace_rows(run: SimulationRun) -> tuple[list[str], list[list[Any]]]:
               "follower_mode", "separation_m"]
     rows = [[f"{t:.9f}", *(f"{x:.6f}" for x in lead[k]), *(f"{x:.6f}" for x in fol[k]), modes[k],
              f"{sep[k]:.6f}"] for k, t in enumerate(ts)]
+    from .vehicle import quadrotor_trace_columns
+
+    q_head, q_rows = quadrotor_trace_columns(run, ts)  # attitude and rotor speeds (quadrotor only)
+    if q_head:
+        header += q_head
+        rows = [r + q for r, q in zip(rows, q_rows, strict=True)]
     return header, rows
 
 

@@ -20,6 +20,7 @@ documented in proofs/README.md ("Planner"):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -58,6 +59,8 @@ class PlannerLimits:
     grid_dt_s: float
     max_offset_m: float
     horizon_s: float
+    # (plan, t_now) -> can the vehicle fly it (rotor and tilt limits; model/vehicle.py)? None: yes
+    flyable: Callable[[Plan, float], bool] | None = None
 
 
 @dataclass(frozen=True)
@@ -378,7 +381,7 @@ def plan_evasive(
     behind that only the second can rejoin it within v_F,max); the better wins.
     """
     current = prune(current, t_now_s)
-    plan = _plan_evasive_from(t_now_s, current, nominal, leader_plan, limits)
+    plan = _flyable(_plan_evasive_from(t_now_s, current, nominal, leader_plan, limits), limits, t_now_s)
     if isinstance(current, Flee):
         braked = Blend(current, current.braking(t_now_s, limits.a_max_mps2), t_now_s, 1e-6)
         alt = _plan_evasive_from(t_now_s, braked, nominal, leader_plan,
@@ -387,9 +390,17 @@ def plan_evasive(
         req = limits.clearance_required_m + limits.margin_m
         key = lambda p: (p.feasible, min(p.min_clearance_m, req), -p.blend_s)  # noqa: E731
         for other in (alt, hermite):
+            other = _flyable(other, limits, t_now_s)
             if key(other) > key(plan):
                 plan = other
     return plan
+
+
+def _flyable(plan: Plan, limits: PlannerLimits, t_now_s: float) -> Plan:
+    """A candidate the vehicle cannot fly (limits.flyable) is marked infeasible, so the next wins."""
+    if limits.flyable is None or not plan.feasible or limits.flyable(plan, t_now_s):
+        return plan
+    return replace(plan, feasible=False)
 
 
 def _make_plan(t_now: float, current: Trajectory, nominal: Trajectory, fam: _Family,

@@ -158,6 +158,12 @@ class Simulator:
             self.quadrotor = QuadrotorVehicle(spec.follower_quadrotor, self.world.follower.executed)
             self.world.follower_measured = self.quadrotor.position
             self.world.quadrotor = spec.follower_quadrotor
+            from dataclasses import replace
+
+            from .vehicle import flyable_check
+
+            self.world.limits = replace(self.world.limits,
+                                        flyable=flyable_check(spec.follower_quadrotor, spec.horizon_s))
         self._guards: dict[int, _Guard] = {}
         self._crossing_cache: dict[tuple[int, int], tuple[float, float]] = {}
         self._t, self._last_t, self._same_instant = 0.0, -1.0, 0  # advance_to's clock

@@ -18,7 +18,9 @@ from .trajectory import Trajectory
 
 __all__ = ["Vehicle", "PointMass", "BoundReport", "QuadrotorVehicle", "QuadrotorSim", "SampledMotion",
            "AccelLimits", "derived_accel_limits", "static_accel_limits", "parse_vehicle",
-           "check_vehicle_limits", "effective_tracking_error_m", "VEHICLES", "log_plan_feasibility"]
+           "check_vehicle_limits", "effective_tracking_error_m", "VEHICLES", "log_plan_feasibility",
+           "quadrotor_trace_columns", "quadrotor_summary",
+           "check_plan", "flyable_check"]
 
 
 @dataclass(frozen=True)
@@ -107,7 +109,7 @@ def _derived_cached(key: tuple, p, v_max_mps: float) -> AccelLimits:
     horizontal, ball = static_accel_limits(p)
 
     def ok(a: float) -> bool:
-        return all(plan_feasible(tr, 0.2, 0.4 + 2 * v_max_mps * 2.4609375 / a, p, 0.005).feasible
+        return all(plan_feasible(tr, 0.3, 0.4 + 2 * v_max_mps * 2.4609375 / a, p, 0.005).feasible
                    for tr in escape_family(v_max_mps, a))
 
     lo, hi = 0.0, horizontal
@@ -381,14 +383,84 @@ def log_plan_feasibility(world, t_s: float, plan) -> None:
     feasible = false) and counted; it is still flown, with the controller saturating,
     because the automaton has no other candidate at that instant.
     """
+    rep = check_plan(world.quadrotor, plan, t_s, world.spec.horizon_s)
+    world.log(t_s, "feasibility", plan=plan.kind, **rep.as_dict())
+
+
+def check_plan(params, plan, t_s: float, horizon_s: float):
+    """plan_feasible over the manoeuvre's window: an escape's ramp, an evasive plan until it
+    rejoins the nominal path (at least 3 s), within the horizon."""
     from .flatness import plan_feasible
 
-    H = world.spec.horizon_s
-    traj = plan.trajectory
     if plan.kind == "emergency":
-        t1 = t_s + float(getattr(traj, "ramp_s", 1.0)) + 0.2
+        t1 = t_s + float(getattr(plan.trajectory, "ramp_s", 1.0)) + 0.2
     else:
         rejoin = plan.rejoin_time_s if np.isfinite(plan.rejoin_time_s) else t_s + 3.0
         t1 = max(rejoin, t_s + 3.0)
-    rep = plan_feasible(traj, t_s, min(t1, H), world.quadrotor)
-    world.log(t_s, "feasibility", plan=plan.kind, **rep.as_dict())
+    return plan_feasible(plan.trajectory, t_s, max(min(t1, horizon_s), t_s + 0.05), params)
+
+
+def flyable_check(params, horizon_s: float):
+    """The planner's hook (PlannerLimits.flyable): reject candidates the rotors cannot fly."""
+    return lambda plan, t_s: check_plan(params, plan, t_s, horizon_s).feasible
+
+
+# --------------------------------------------------------------------------- outputs
+
+def quadrotor_trace_columns(run, ts: np.ndarray) -> tuple[list[str], list[list[str]]]:
+    """roll, pitch, yaw (deg, ZYX) and n_1..n_4 (rev/s) of a quadrotor follower at ts."""
+    from .quadrotor import quats_to_euler_deg
+
+    q = run.quadrotor
+    if q is None:
+        return [], [[] for _ in ts]
+    m = q.motion(run.spec.horizon_s)
+    quat = np.stack([m.column(ts, k) for k in range(6, 10)], axis=1)
+    eul = quats_to_euler_deg(quat)
+    rot = np.stack([m.column(ts, k) for k in range(13, 17)], axis=1)
+    header = ["follower_roll_deg", "follower_pitch_deg", "follower_yaw_deg",
+              "follower_n1_rps", "follower_n2_rps", "follower_n3_rps", "follower_n4_rps"]
+    rows = [[*(f"{x:.4f}" for x in eul[k]), *(f"{x:.3f}" for x in rot[k])] for k in range(len(ts))]
+    return header, rows
+
+
+def quadrotor_summary(run) -> dict:
+    """Peak rotor speeds, tilt and tracking error of a quadrotor follower (empty otherwise)."""
+    from .controller import tracking_error_bound
+    from .quadrotor import quats_to_euler_deg
+
+    q = run.quadrotor
+    if q is None:
+        return {}
+    spec, p = run.spec, q.params
+    m = q.motion(spec.horizon_s)
+    keep = m.ts <= spec.horizon_s + 1e-9
+    X = m.states[keep]
+    eul = quats_to_euler_deg(X[:, 6:10])
+    ref = run.world.follower.executed.position(m.ts[keep])
+    err = np.linalg.norm(X[:, 0:3] - ref, axis=1)
+    bound = tracking_error_bound(p, spec.follower_v_max_mps, spec.follower_a_max_mps2)
+    lim = derived_accel_limits(p, spec.follower_v_max_mps)
+    checks = [ev for ev in run.events if ev["kind"] == "feasibility"]
+    e2 = [ev["t"] for ev in run.events if ev["kind"] == "e2"]
+    after = m.ts[keep] >= (e2[0] if e2 else np.inf)
+    return {
+        "follower_vehicle": "quadrotor",
+        "follower_peak_rotor_rps": float(X[:, 13:17].max()),
+        "follower_min_rotor_rps": float(X[:, 13:17].min()),
+        "rotor_limits_rps": [p.n_min_rps, p.n_max_rps],
+        "follower_peak_roll_deg": float(np.abs(eul[:, 0]).max()),
+        "follower_peak_pitch_deg": float(np.abs(eul[:, 1]).max()),
+        "tilt_limit_deg": p.tilt_max_deg,
+        "follower_peak_rotor_after_e2_rps": float(X[after, 13:17].max()) if after.any() else None,
+        "follower_peak_tilt_after_e2_deg": float(np.abs(eul[after, :2]).max()) if after.any() else None,
+        "saturated_controller_periods": int(q.saturated_periods),
+        "follower_max_tracking_error_m": float(err.max()),
+        "tracking_error_bound_m": bound.eps_m,
+        "tracking_error_bound_parts_m": {"disturbance": bound.disturbance_m, "residual": bound.residual_m},
+        "derived_a_max_mps2": lim.planner_mps2,
+        "plans_checked": len(checks),
+        "plans_infeasible": sum(1 for ev in checks if not ev["feasible"]),
+        "controller_rate_hz": p.controller_rate_hz,
+        "integration_rate_hz": p.integration_rate_hz,
+    }
