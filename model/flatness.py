@@ -203,23 +203,30 @@ class FeasibilityReport:
                 "tilt_peak_deg": self.tilt_peak_deg, "t_worst_s": self.t_worst_s, "reason": self.reason}
 
 
+def _limits_at(traj: Trajectory, ts: np.ndarray, params: QuadrotorParams) -> tuple[np.ndarray, np.ndarray]:
+    """Signed rotor speeds (N, 4) and max(|roll|, |pitch|) (N,) along traj at ts."""
+    tab = flat_table(traj, ts, params)
+    sq = tab[:, 19:23]
+    return np.sign(sq) * np.sqrt(np.abs(sq)), np.abs(_roll_pitch_deg(tab[:, 1:10])).max(axis=1)
+
+
 def plan_feasible(traj: Trajectory, t0_s: float, t1_s: float, params: QuadrotorParams,
                   dt_s: float = FEASIBILITY_DT_S) -> FeasibilityReport:
     """Rotor-speed and roll/pitch limits along traj on [t0, t1] (grid dt_s, ends included).
 
-    The grid is the check's resolution: the plans are C^4 polynomials of the smoothstep
-    with ramps >= 0.1 s, so a 10 ms grid sees their peaks to within a fraction of a
-    per cent (tests/test_quadrotor_flatness.py compares with a 1 ms grid).
+    The extremes found on the grid are refined on a 20x finer grid around them, so the
+    peaks of these smooth (C^4 polynomial) plans are found to well under 0.1 %
+    (tests/test_quadrotor.py compares with a 1 ms grid).
     """
     n = max(int(np.ceil((t1_s - t0_s) / dt_s)) + 1, 2)
     ts = np.linspace(t0_s, t1_s, n)
-    tab = flat_table(traj, ts, params)
-    sq = tab[:, 19:23]
-    nr = np.sign(sq) * np.sqrt(np.abs(sq))
-    # roll = atan2(R32, R33), pitch = -asin(R31) (ZYX); R is row-major in columns 1..9
-    roll = np.degrees(np.abs(np.arctan2(tab[:, 8], tab[:, 9])))
-    pitch = np.degrees(np.abs(np.arcsin(np.clip(tab[:, 7], -1.0, 1.0))))
-    tilt = np.maximum(roll, pitch)
+    nr, tilt = _limits_at(traj, ts, params)
+    # refine around the extremes (largest n, smallest n, largest tilt) on a 20x finer grid
+    h = (t1_s - t0_s) / (n - 1)
+    idx = {int(np.argmax(nr.max(axis=1))), int(np.argmin(nr.min(axis=1))), int(np.argmax(tilt))}
+    extra = np.concatenate([np.linspace(max(ts[i] - h, t0_s), min(ts[i] + h, t1_s), 41) for i in idx])
+    nr2, tilt2 = _limits_at(traj, extra, params)
+    ts, nr, tilt = np.concatenate([ts, extra]), np.vstack([nr, nr2]), np.concatenate([tilt, tilt2])
     peak, low, tpk = float(nr.max()), float(nr.min()), float(tilt.max())
     # the margin to each limit, normalised; the worst instant is where it is smallest
     margin = np.minimum.reduce([(params.n_max_rps - nr.max(axis=1)) / params.n_max_rps,

@@ -109,7 +109,7 @@ def _derived_cached(key: tuple, p, v_max_mps: float) -> AccelLimits:
     horizontal, ball = static_accel_limits(p)
 
     def ok(a: float) -> bool:
-        return all(plan_feasible(tr, 0.3, 0.4 + 2 * v_max_mps * 2.4609375 / a, p, 0.005).feasible
+        return all(plan_feasible(tr, 0.3, 0.4 + 2 * v_max_mps * 2.4609375 / a, p, 0.002).feasible
                    for tr in escape_family(v_max_mps, a))
 
     lo, hi = 0.0, horizontal

@@ -1,0 +1,202 @@
+"""The quadrotor model, its flatness map and its controller (issue 9, item 7)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from ebca.model.controller import design_controller, fly, l1_gain_force_to_position, tracking_error_bound
+from ebca.model.flatness import flat_matrix_form, flat_state, flat_state_of, plan_feasible
+from ebca.model.planner import PlannerLimits, flee_ramp_time_s, plan_emergency
+from ebca.model.prediction import SpeedBall
+from ebca.model.quadrotor import (
+    G_MPS2,
+    QuadrotorParams,
+    constants,
+    derivative,
+    hover_speed_rps,
+    hover_state,
+    mixer_matrix,
+    quat_to_rotation,
+    rotation_to_quat,
+)
+from ebca.model.trajectory import Flee, OffsetBump, StraightWithStop
+from ebca.model.vehicle import QuadrotorSim, QuadrotorVehicle, derived_accel_limits, static_accel_limits
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+P = QuadrotorParams()
+vec = st.tuples(*[st.floats(-1.0, 1.0)] * 3).map(np.array)
+
+
+def test_hover_speed_is_78_3_rps_and_hover_is_an_equilibrium():
+    n = hover_speed_rps(P)
+    assert n == pytest.approx(78.3, abs=0.05)
+    assert n == pytest.approx(np.sqrt(P.mass_kg * G_MPS2 / (4 * P.k_thrust)))
+    fs = flat_state(np.zeros(3), np.zeros(3), np.zeros(3), P)
+    assert np.allclose(fs.rotor_rps, n)
+    x = hover_state(P, np.array([1.0, 2.0, 3.0]))
+    assert np.max(np.abs(derivative(x, np.full(4, n), constants(P)))) < 1e-12
+    # 1 % more on every rotor climbs: the equilibrium is not an artefact of zero thrust
+    assert derivative(x, np.full(4, 1.01 * n), constants(P))[5] > 0.19
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(0.0, 124.0), min_size=4, max_size=4))
+def test_dynamics_apply_the_documented_mixer(n):
+    """F, tau from the module's mixer equal what the rigid body feels (at rest, level)."""
+    n = np.array(n)
+    d = derivative(hover_state(P, np.zeros(3)), n, constants(P))
+    F, tx, ty, tz = mixer_matrix(P) @ n**2
+    assert d[5] == pytest.approx(F / P.mass_kg - G_MPS2, abs=1e-9)
+    J = P.inertia_kgm2
+    assert np.allclose(d[10:13], [tx / J[0], ty / J[1], tz / J[2]], atol=1e-9)
+    # rotor 1 is at the front (+x_b): more thrust on it pitches the nose up (negative tau_y)
+    d1 = derivative(hover_state(P, np.zeros(3)), np.array([80.0, 78.0, 78.0, 78.0]), constants(P))
+    assert d1[11] < 0 and abs(d1[10]) < 1e-12
+
+
+@settings(max_examples=40, deadline=None)
+@given(vec, vec, vec)
+def test_flatness_kernel_matches_the_matrix_derivation(a, j, s):
+    acc, jerk, snap = 6.0 * a, 30.0 * j, 300.0 * s
+    fs = flat_state(acc, jerk, snap, P)
+    w, wd = flat_matrix_form(acc, jerk, snap)
+    assert np.allclose(fs.omega_radps, w, atol=1e-9)
+    assert np.allclose(fs.omega_dot_radps2, wd, atol=1e-7)
+    R = fs.rotation[0]
+    assert np.allclose(R @ R.T, np.eye(3), atol=1e-12)
+    assert np.allclose(R[:, 2], (acc + [0, 0, G_MPS2]) / np.linalg.norm(acc + [0, 0, G_MPS2]))
+    assert fs.thrust_n[0] == pytest.approx(P.mass_kg * np.linalg.norm(acc + [0, 0, G_MPS2]))
+
+
+def test_flatness_rates_are_the_time_derivative_of_the_attitude():
+    nom = StraightWithStop(np.zeros(3), np.array([5.0, 3.0, 0.0]), 0.5, 1.0)
+    tr = OffsetBump(nom, np.array([0.3, -1.0, 0.2]), 0.5, 1.5, 0.3, 0.5)
+    h = 1e-6
+    for t in (0.6, 0.75, 1.6, 1.9):
+        fs = flat_state_of(tr, np.array([t - h, t, t + h]), P)
+        W = fs.rotation[1].T @ (fs.rotation[2] - fs.rotation[0]) / (2 * h)
+        assert np.allclose([W[2, 1], W[0, 2], W[1, 0]], fs.omega_radps[1], atol=1e-5)
+        wd = (fs.omega_radps[2] - fs.omega_radps[0]) / (2 * h)
+        assert np.allclose(wd, fs.omega_dot_radps2[1], atol=1e-3 * (1 + np.abs(wd).max()))
+
+
+def _plans():
+    nom = StraightWithStop(np.array([0.0, 2.2, 1.0]), np.array([2.5, 6.53, 1.0]), 0.5, 1.0)
+    bump = OffsetBump(nom, np.array([-0.8, 0.5, 0.0]), 0.3, 1.6, 0.5, 0.8)
+    d = np.array([0.6, -0.8, 0.0])
+    escape = Flee(np.array([0.0, 0.0, 1.0]), -1.2 * d, 1.2 * d, 0.2, flee_ramp_time_s(1.2, 10.0))
+    return [bump, escape]
+
+
+@pytest.mark.parametrize("k", [0, 1])
+def test_feed_forward_alone_inverts_the_model(k):
+    """No feedback, no disturbance: the flatness feed-forward flies a C^4 plan to <= 1 mm."""
+    fast = QuadrotorParams(controller_rate_hz=2000.0, integration_rate_hz=2000.0)
+    tr = _plans()[k]
+    ts, X, sat = fly(tr, 0.0, 2.5, fast, feedback=False)
+    err = np.linalg.norm(X[:, :3] - tr.position(ts), axis=1)
+    assert sat == 0 and err.max() <= 1e-3
+    # the same open loop pushed by 0.05 N (not in the feed-forward) drifts away: the test can fail
+    ts2, X2, _ = fly(tr, 0.0, 2.5, fast, feedback=False, wind_n=np.array([0.05, 0.0, 0.0]))
+    assert np.linalg.norm(X2[:, :3] - tr.position(ts2), axis=1).max() > 0.1
+
+
+def test_design_is_stable_with_margins():
+    d = design_controller(P)
+    assert np.all(d.poles.real < 0) and np.max(d.poles_sampled_abs) < 1.0
+    for m in d.margins:
+        assert m.phase_margin_deg > 45.0
+    report = d.report()
+    assert "500 Hz" in report and "phase margin" in report
+
+
+def test_l1_bound_covers_a_constant_wind():
+    """A wind of the bound's size moves the hovering vehicle by less than the L1 bound says."""
+    gain = l1_gain_force_to_position(P)
+    f = 0.5
+    hover = Flee(np.array([0.0, 0.0, 1.0]), np.zeros(3), np.zeros(3), 0.0, 1.0)
+    ts, X, _ = fly(hover, 0.0, 4.0, P, wind_n=np.array([f, 0.0, 0.0]))
+    err = np.linalg.norm(X[:, :3] - hover.position(ts), axis=1)
+    kp = design_controller(P).gains[0]
+    assert err[-1] == pytest.approx(f / (P.mass_kg * kp), rel=0.05)  # steady state: f / (m k_p)
+    assert err.max() <= gain * f
+
+
+def test_tracking_bound_grows_with_the_disturbance_bound():
+    b0 = tracking_error_bound(QuadrotorParams(disturbance_bound_n=0.0), 1.2, 10.0)
+    b1 = tracking_error_bound(QuadrotorParams(disturbance_bound_n=1.0), 1.2, 10.0)
+    assert b0.disturbance_m == 0.0
+    assert b1.eps_m - b0.eps_m == pytest.approx(b1.l1_gain_m_per_n, rel=1e-9)
+    assert b0.residual_m > 0 and b0.eps_m == b0.residual_m
+
+
+def test_derived_acceleration_limits():
+    horizontal, ball = static_accel_limits(P)
+    assert horizontal == pytest.approx(G_MPS2 * np.tan(np.radians(60)))  # tilt binds before thrust
+    assert ball == pytest.approx(G_MPS2 * 0.5)  # g sin(30 deg): the cone around g e_z
+    lim = derived_accel_limits(P, 1.2)
+    assert 5.0 < lim.planner_mps2 < horizontal
+    ok = Flee(np.zeros(3), np.array([-1.2, 0, 0]), np.array([1.2, 0, 0]), 0.0,
+              flee_ramp_time_s(1.2, lim.planner_mps2))
+    bad = Flee(np.zeros(3), np.array([-1.2, 0, 0]), np.array([1.2, 0, 0]), 0.0,
+               flee_ramp_time_s(1.2, lim.planner_mps2 + 0.2))
+    assert plan_feasible(ok, 0.0, 1.0, P, 0.0005).feasible
+    rep = plan_feasible(bad, 0.0, 1.0, P)
+    assert not rep.feasible and "rotor speed" in rep.reason
+
+
+def test_feasibility_grid_sees_the_peaks():
+    for tr in _plans():
+        coarse, fine = plan_feasible(tr, 0.0, 3.0, P), plan_feasible(tr, 0.0, 3.0, P, 0.001)
+        assert coarse.n_peak_rps == pytest.approx(fine.n_peak_rps, rel=1e-3)
+        assert coarse.n_min_rps == pytest.approx(fine.n_min_rps, abs=0.05)
+        assert coarse.tilt_peak_deg == pytest.approx(fine.tilt_peak_deg, rel=1e-3)
+
+
+_LIM = derived_accel_limits(P, 1.2).planner_mps2
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(0, 2 * np.pi), st.floats(0.0, 1.2), st.floats(0, 2 * np.pi),
+       st.floats(0.3, 1.0), st.floats(0.5, 1.0))
+def test_escapes_within_the_derived_a_max_are_flyable(heading, speed, side, frac_r, frac_a):
+    """Any e2 plan the planner makes with a_max <= the derived one is within the rotor/tilt limits."""
+    a_max = frac_a * _LIM
+    v0 = speed * np.array([np.cos(heading), np.sin(heading), 0.0])
+    p0 = np.array([0.0, 0.0, 1.0])
+    centre = p0 + 1.5 * np.array([np.cos(side), np.sin(side), 0.0])
+    current = Flee(p0, v0, v0, -1.0, 1.0)
+    limits = PlannerLimits(1.2, a_max, 0.5 * a_max, 1.6, 0.05, 0.05, 4.0, 10.0)
+    plan = plan_emergency(0.0, current, SpeedBall(centre, 0.0, 0.8), limits, s_bar_m=0.6 * frac_r,
+                          v_leader_max_mps=0.8)
+    rep = plan_feasible(plan.trajectory, 0.0, plan.trajectory.ramp_s + 0.1, P, 0.005)
+    assert rep.feasible, rep.reason
+
+
+def test_quaternion_round_trip():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        q *= np.sign(q[0])
+        assert np.allclose(rotation_to_quat(quat_to_rotation(q)), q, atol=1e-12)
+
+
+def test_vehicle_integration_is_causal_and_consistent():
+    """Querying position step by step (while the run goes on) gives the motion found after it."""
+    tr = _plans()[0]
+    live = QuadrotorVehicle(P, tr)
+    ts = np.sort(np.random.default_rng(1).uniform(0.0, 3.0, 40))
+    got = np.array([live.position(t) for t in ts])
+    after = QuadrotorVehicle(P, tr).motion(3.0)
+    assert np.allclose(got, after.position(ts), atol=2e-6)
+    assert np.linalg.norm(got - tr.position(ts), axis=1).max() < 0.01
+
+
+def test_sim_step_api_reaches_a_position_setpoint():
+    sim = QuadrotorSim(P, np.array([0.0, 0.0, 1.0]))
+    for _ in range(300):  # 6 s in 20 ms steps
+        sim.step(0.02, (1.0, -0.5, 1.5))
+    assert np.linalg.norm(sim.position_m - [1.0, -0.5, 1.5]) < 0.02
+    assert np.all(sim.state[13:17] <= P.n_max_rps) and np.all(sim.state[13:17] >= P.n_min_rps)
