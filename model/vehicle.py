@@ -118,7 +118,7 @@ def _derived_cached(key: tuple, p, v_max_mps: float) -> AccelLimits:
     while hi - lo > 1e-2:
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if ok(mid) else (lo, mid)
-    return AccelLimits(horizontal, ball, float(lo), float(v_max_mps))
+    return AccelLimits(horizontal, ball, float(np.floor(lo * 100.0) / 100.0), float(v_max_mps))
 
 
 class SampledMotion(Trajectory):
@@ -356,10 +356,10 @@ def check_vehicle_limits(spec) -> None:
     lim = derived_accel_limits(p, spec.follower_v_max_mps)
     if spec.follower_a_max_mps2 > lim.planner_mps2 + 1e-9:
         raise SpecError(spec.source, "follower.a_max_mps2",
-                        f"<= {lim.planner_mps2:.2f} m/s^2, the largest a_max whose e2 escape the "
+                        f"<= {lim.planner_mps2:.2f} m/s^2 (derived: the largest a_max whose e2 escape the "
                         f"quadrotor can fly within n in [{p.n_min_rps:g}, {p.n_max_rps:g}] rev/s and tilt "
                         f"<= {p.tilt_max_deg:g} deg (static bounds: horizontal "
-                        f"{lim.horizontal_static_mps2:.2f}, any direction {lim.ball_static_mps2:.2f} m/s^2)",
+                        f"{lim.horizontal_static_mps2:.2f}, any direction {lim.ball_static_mps2:.2f} m/s^2))",
                         spec.follower_a_max_mps2)
 
 

@@ -1,0 +1,122 @@
+"""Quadrotor followers in specs, the simulator, the outputs and the proof (issue 9)."""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from ebca.model.outputs import summarize, trace_rows
+from ebca.model.protocol import build_network
+from ebca.model.simulator import simulate
+from ebca.model.spec import SpecError, load_spec, parse_spec
+from ebca.model.vehicle import effective_tracking_error_m
+from ebca.proofs.obligations import threshold
+from ebca.spec import __file__ as _spec_init
+
+from .conftest import SCENARIOS
+
+QUAD = ("paper-1-quad", "paper-2-quad", "paper-3-quad")
+BASE = tomllib.loads((SCENARIOS / "paper-3-quad.toml").read_text())
+
+
+def _with(**quad):
+    data = tomllib.loads((SCENARIOS / "paper-3-quad.toml").read_text())
+    for k, v in quad.items():
+        if k.startswith("follower."):
+            data["follower"][k.split(".", 1)[1]] = v
+        else:
+            data["follower"]["quadrotor"][k] = v
+    return data
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {name: simulate(load_spec(SCENARIOS / f"{name}.toml")) for name in QUAD}
+
+
+@pytest.mark.parametrize("name", QUAD)
+def test_limits_respected_on_shipped_quadrotor_scenarios(runs, name):
+    run = runs[name]
+    s = summarize(run).data
+    p = run.spec.follower_quadrotor
+    assert p.n_min_rps <= s["follower_min_rotor_rps"] and s["follower_peak_rotor_rps"] <= p.n_max_rps
+    assert s["follower_peak_roll_deg"] <= p.tilt_max_deg and s["follower_peak_pitch_deg"] <= p.tilt_max_deg
+    assert s["plans_infeasible"] == 0 and s["plans_checked"] >= 2
+    # the flown motion stays within the computed tracking error of the reference
+    assert s["follower_max_tracking_error_m"] <= s["tracking_error_bound_m"]
+    header, rows = trace_rows(run)
+    assert header[-7:] == ["follower_roll_deg", "follower_pitch_deg", "follower_yaw_deg",
+                           "follower_n1_rps", "follower_n2_rps", "follower_n3_rps", "follower_n4_rps"]
+    n = np.array([[float(x) for x in r[-4:]] for r in rows])
+    assert n.max() <= p.n_max_rps + 1e-9 and n.min() >= p.n_min_rps - 1e-9
+
+
+def test_e2_escape_tracked_within_eps_and_separation_from_the_true_position(runs):
+    run = runs["paper-3-quad"]
+    t_e2 = next(ev["t"] for ev in run.events if ev["kind"] == "e2")
+    eps = effective_tracking_error_m(run.spec)
+    ts = np.linspace(t_e2, t_e2 + 1.0, 501)
+    flown = run.follower_actual.position(ts)
+    err = np.linalg.norm(flown - run.world.follower.executed.position(ts), axis=1)
+    assert 0.0 < err.max() <= eps
+    # the true position is what the separation uses (not the plan)
+    lead = run.leader.positions(ts)
+    s_true = np.linalg.norm(flown - lead, axis=1)
+    s_plan = np.linalg.norm(run.world.follower.executed.position(ts) - lead, axis=1)
+    assert not np.allclose(s_true, s_plan, atol=1e-7)
+    s = summarize(run).data
+    assert s["min_separation_m"] <= float(s_true.min()) + 1e-9
+    assert s["follower_peak_rotor_after_e2_rps"] >= 100.0  # the escape works the rotors hard
+
+
+def test_point_mass_scenarios_are_unchanged():
+    spec = load_spec(SCENARIOS / "paper-3.toml")
+    assert spec.follower_vehicle == "point_mass" and spec.follower_quadrotor is None
+    assert effective_tracking_error_m(spec) == spec.tracking_error_bound_m
+
+
+@pytest.mark.parametrize("change, key, words", [
+    ({"mass_kg": -1.0}, "follower.quadrotor.mass_kg", "> 0"),
+    ({"n_max_rps": 70.0}, "follower.quadrotor.n_max_rps", "cannot hover"),
+    ({"tilt_max_deg": 90.0}, "follower.quadrotor.tilt_max_deg", "(0, 90)"),
+    ({"inertia_kgm2": [0.01, 0.0, 0.02]}, "follower.quadrotor.inertia_kgm2", "> 0"),
+    ({"integration_rate_hz": 400.0}, "follower.quadrotor.integration_rate_hz", ">= max(1000"),
+    ({"wind_force_n": [1.0, 0.0, 0.0]}, "follower.quadrotor.wind_force_n", "disturbance_bound_n"),
+    ({"thrust": 1.0}, "follower.quadrotor.thrust", "a known key"),
+    ({"follower.a_max_mps2": 14.0}, "follower.a_max_mps2", "derived"),
+])
+def test_bad_quadrotor_parameters_are_spec_errors(change, key, words):
+    with pytest.raises(SpecError) as exc:
+        parse_spec(_with(**change), "q.toml")
+    assert exc.value.key == key and words in str(exc.value)
+
+
+def test_quadrotor_table_needs_the_quadrotor_vehicle():
+    data = _with()
+    data["follower"]["vehicle"] = "point_mass"
+    with pytest.raises(SpecError) as exc:
+        parse_spec(data, "q.toml")
+    assert exc.value.key == "follower.quadrotor"
+
+
+def test_threshold_obligation_uses_the_computed_tracking_error():
+    spec = load_spec(SCENARIOS / "paper-3-quad.toml")
+    eps = effective_tracking_error_m(spec)
+    assert eps > 0.0 and spec.tracking_error_bound_m == 0.0
+    cert = threshold(spec, build_network(spec))
+    least = cert.details["least_sufficient_e_bar_m"]
+    assert least == pytest.approx(cert.details["closure_m"] + eps)
+    assert (cert.counterexample is None) == (spec.e_bar_m >= least)
+    roomy = replace(spec, e_bar_m=round(least + 0.05, 3))
+    assert threshold(roomy, build_network(roomy)).counterexample is None
+    tight = replace(spec, e_bar_m=round(least - 0.02, 3))
+    assert threshold(tight, build_network(tight)).counterexample is not None
+
+
+def test_shipped_quadrotor_specs_are_packaged():
+    from pathlib import Path
+
+    names = {p.stem for p in (Path(_spec_init).parent / "scenarios").glob("*-quad.toml")}
+    assert set(QUAD) <= names
