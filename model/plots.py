@@ -132,6 +132,9 @@ def write_plots(run: SimulationRun, summary: Summary, out_dir: Path) -> list[Pat
     if any(e["kind"] == "estimate" for e in run.events):
         paths.append(out_dir / "channel.png")
         _channel(run, paths[-1])
+    from .plots_quadrotor import write_quadrotor_plots
+
+    paths += write_quadrotor_plots(run, out_dir)  # rotors.png, path3d.png (quadrotor only)
     return paths
 
 
