@@ -28,7 +28,7 @@ from functools import lru_cache
 import numpy as np
 
 from ._jit import njit
-from .flatness import flat_table
+from .flatness import derivatives_upto, flat_table
 from .quadrotor import (
     G_MPS2,
     STATE_SIZE,
@@ -273,9 +273,9 @@ def fly_kernel(x0, dt, substeps, ref, gains, consts, minv, n_lo, n_hi, tan_tilt)
 def reference_table(traj: Trajectory, ts: np.ndarray, p: QuadrotorParams) -> np.ndarray:
     """Rows (p, v, a, w_r, w_r') of the reference at the controller ticks ts."""
     ts = np.asarray(ts, dtype=float)
-    tab = flat_table(traj, ts, p)
-    return np.concatenate([traj.derivative(ts, 0), traj.derivative(ts, 1), traj.derivative(ts, 2),
-                           tab[:, 10:13], tab[:, 13:16]], axis=1)
+    d = derivatives_upto(traj, ts, 4)
+    tab = flat_table(traj, ts, p, d)
+    return np.concatenate([d[0], d[1], d[2], tab[:, 10:13], tab[:, 13:16]], axis=1)
 
 
 def initial_state(traj: Trajectory, t0_s: float, p: QuadrotorParams) -> np.ndarray:

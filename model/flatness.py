@@ -24,11 +24,11 @@ import numpy as np
 
 from ._jit import njit
 from .quadrotor import QuadrotorParams, mixer_matrix
-from .trajectory import Trajectory
+from .trajectory import Blend, Piecewise, Trajectory, smoothstep
 
 __all__ = ["FlatState", "flat_state", "flat_state_of", "FeasibilityReport", "plan_feasible",
            "FEASIBILITY_DT_S", "flat_table", "flat_kernel", "tilt_rotation", "FLAT_COLUMNS",
-           "flat_matrix_form"]
+           "flat_matrix_form", "derivatives_upto"]
 
 FEASIBILITY_DT_S = 0.01
 # flat_kernel's output columns: F, R (9, row-major), w (3), w' (3), tau (3), n^2 (4)
@@ -144,11 +144,53 @@ def _args(params: QuadrotorParams) -> tuple:
             np.linalg.inv(mixer_matrix(params)))
 
 
-def flat_table(traj: Trajectory, ts: np.ndarray, params: QuadrotorParams) -> np.ndarray:
-    """flat_kernel on a trajectory's samples: (len(ts), FLAT_COLUMNS)."""
+def derivatives_upto(traj: Trajectory, ts: np.ndarray, kmax: int = 4) -> list[np.ndarray]:
+    """[p, p', .., p^(kmax)] at ts in one pass: the same numbers as traj.derivative(ts, k) for
+    each k, but a Blend (or the executed Piecewise of Blends) evaluates its two sides once
+    for all orders instead of once per order (the Leibniz sum of Blend._derivative)."""
+    from math import comb
+
     ts = np.asarray(ts, dtype=float)
-    return flat_kernel(traj.derivative(ts, 2), traj.derivative(ts, 3), traj.derivative(ts, 4),
-                       *_args(params))
+    if isinstance(traj, Piecewise):
+        idx = np.clip(np.searchsorted(traj.starts, ts, side="right") - 1, 0, len(traj.pieces) - 1)
+        out = [np.empty((len(ts), 3)) for _ in range(kmax + 1)]
+        for i in np.unique(idx):
+            mask = idx == i
+            for k, d in enumerate(derivatives_upto(traj.pieces[i], ts[mask], kmax)):
+                out[k][mask] = d
+        return out
+    if isinstance(traj, Blend):
+        s = (ts - traj.t0_s) / traj.duration_s
+        use_old, use_new = s < 1.0, s > 0.0
+        if not use_new.any():
+            return derivatives_upto(traj.old, ts, kmax)
+        if not use_old.any():
+            return derivatives_upto(traj.new, ts, kmax)
+        olds = derivatives_upto(traj.old, ts[use_old], kmax)
+        news = derivatives_upto(traj.new, ts[use_new], kmax)
+        mid = use_old & use_new
+        m_old, m_new = mid[use_old], mid[use_new]
+        sig = [smoothstep(s[mid], j)[:, None] / traj.duration_s**j for j in range(kmax + 1)]
+        out = []
+        for k in range(kmax + 1):
+            o = np.empty((len(ts), 3))
+            o[use_old] = olds[k]
+            o[~use_old] = news[k][~m_new]
+            if mid.any():
+                acc = olds[k][m_old].copy()
+                for j in range(k + 1):
+                    acc += comb(k, j) * sig[j] * (news[k - j][m_new] - olds[k - j][m_old])
+                o[mid] = acc
+            out.append(o)
+        return out
+    return [traj._derivative(ts, k) for k in range(kmax + 1)]
+
+
+def flat_table(traj: Trajectory, ts: np.ndarray, params: QuadrotorParams,
+               derivs: list[np.ndarray] | None = None) -> np.ndarray:
+    """flat_kernel on a trajectory's samples: (len(ts), FLAT_COLUMNS)."""
+    d = derivs if derivs is not None else derivatives_upto(traj, ts, 4)
+    return flat_kernel(d[2], d[3], d[4], *_args(params))
 
 
 @dataclass(frozen=True)

@@ -200,3 +200,19 @@ def test_sim_step_api_reaches_a_position_setpoint():
         sim.step(0.02, (1.0, -0.5, 1.5))
     assert np.linalg.norm(sim.position_m - [1.0, -0.5, 1.5]) < 0.02
     assert np.all(sim.state[13:17] <= P.n_max_rps) and np.all(sim.state[13:17] >= P.n_min_rps)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.floats(0.1, 3.0), st.floats(0.2, 2.0), vec, st.floats(0.0, 2.0))
+def test_one_pass_derivatives_equal_the_per_order_ones(t0, dur, off, t_cut):
+    """derivatives_upto (the controller's reference) gives exactly Trajectory.derivative."""
+    from ebca.model.flatness import derivatives_upto
+    from ebca.model.trajectory import Blend, Piecewise
+
+    nom = StraightWithStop(np.zeros(3), np.array([5.0, 3.0, 1.0]), 0.5, 1.0)
+    inner = Blend(nom, OffsetBump(nom, off, t0, t0 + 1.0, 0.3, 0.5), t0, dur)
+    pw = Piecewise(nom, 0.0)
+    pw.append(t_cut, Blend(inner, Flee(np.zeros(3), np.zeros(3), off, t_cut, 0.4), t_cut + 0.1, dur))
+    ts = np.linspace(0.0, 6.0, 301)
+    for k, d in enumerate(derivatives_upto(pw, ts, 4)):
+        assert np.allclose(d, pw.derivative(ts, k), rtol=1e-12, atol=1e-9)
