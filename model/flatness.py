@@ -30,7 +30,7 @@ __all__ = ["FlatState", "flat_state", "flat_state_of", "FeasibilityReport", "pla
            "FEASIBILITY_DT_S", "flat_table", "flat_kernel", "tilt_rotation", "FLAT_COLUMNS",
            "flat_matrix_form", "derivatives_upto"]
 
-FEASIBILITY_DT_S = 0.01
+FEASIBILITY_DT_S = 0.02
 # flat_kernel's output columns: F, R (9, row-major), w (3), w' (3), tau (3), n^2 (4)
 FLAT_COLUMNS = 23
 
@@ -256,17 +256,17 @@ def plan_feasible(traj: Trajectory, t0_s: float, t1_s: float, params: QuadrotorP
                   dt_s: float = FEASIBILITY_DT_S) -> FeasibilityReport:
     """Rotor-speed and roll/pitch limits along traj on [t0, t1] (grid dt_s, ends included).
 
-    The extremes found on the grid are refined on a 20x finer grid around them, so the
+    The extremes found on the grid are refined on a 10x finer grid around them, so the
     peaks of these smooth (C^4 polynomial) plans are found to well under 0.1 %
     (tests/test_quadrotor.py compares with a 1 ms grid).
     """
     n = max(int(np.ceil((t1_s - t0_s) / dt_s)) + 1, 2)
     ts = np.linspace(t0_s, t1_s, n)
     nr, tilt = _limits_at(traj, ts, params)
-    # refine around the extremes (largest n, smallest n, largest tilt) on a 20x finer grid
+    # refine around the extremes (largest n, smallest n, largest tilt) on a 10x finer grid
     h = (t1_s - t0_s) / (n - 1)
     idx = {int(np.argmax(nr.max(axis=1))), int(np.argmin(nr.min(axis=1))), int(np.argmax(tilt))}
-    extra = np.concatenate([np.linspace(max(ts[i] - h, t0_s), min(ts[i] + h, t1_s), 41) for i in idx])
+    extra = np.concatenate([np.linspace(max(ts[i] - h, t0_s), min(ts[i] + h, t1_s), 21) for i in idx])
     nr2, tilt2 = _limits_at(traj, extra, params)
     ts, nr, tilt = np.concatenate([ts, extra]), np.vstack([nr, nr2]), np.concatenate([tilt, tilt2])
     peak, low, tpk = float(nr.max()), float(nr.min()), float(tilt.max())
