@@ -105,6 +105,7 @@ class SimulationRun:
     locations: dict[str, str]
     vehicle: PointMass
     quadrotor: Any = None  # model.vehicle.QuadrotorVehicle when the follower is a quadrotor
+    leader_flown: Any = None  # model.vehicle.SampledMotion when the leader is a quadrotor
 
     @property
     def events(self) -> list[dict[str, Any]]:
@@ -120,6 +121,10 @@ class SimulationRun:
 
     @property
     def leader(self) -> LeaderMotion:
+        if self.leader_flown is not None:  # true positions flown; what it sends stays the motion
+            from .vehicle import FlownLeader
+
+            return FlownLeader(self.world.leader.motion, self.leader_flown)  # type: ignore[return-value]
         return self.world.leader.motion
 
     @property
@@ -325,7 +330,12 @@ class Simulator:
                             spec.tracking_error_bound_m)
         if self.quadrotor is not None:
             self.quadrotor.advance(spec.horizon_s)
-        return SimulationRun(spec, self.network, w, dict(self.loc), vehicle, self.quadrotor)
+        flown = None
+        if spec.leader_quadrotor is not None:
+            from .vehicle import fly_leader
+
+            flown = fly_leader(spec, w.leader.motion)
+        return SimulationRun(spec, self.network, w, dict(self.loc), vehicle, self.quadrotor, flown)
 
 
 def simulate(spec: Spec, channel: Channel | None = None) -> SimulationRun:

@@ -157,6 +157,8 @@ class Spec:
     allow_assumption_violations: bool = False
     follower_vehicle: str = "point_mass"  # or "quadrotor" (model/vehicle.py parse_vehicle)
     follower_quadrotor: Any = None  # model.quadrotor.QuadrotorParams
+    leader_vehicle: str = "point_mass"
+    leader_quadrotor: Any = None
 
     def with_method(self, method: str) -> Spec:
         if method not in METHODS:
@@ -325,6 +327,7 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
                             heading_deg=0.0)
         act.finish()
         motion = LeaderMotionSpec(policy=policy, switch_time_s=t_switch, path=path)
+    l_vehicle, l_quad = parse_vehicle(le, source)
     le.finish()
 
     ne = root.table("network", required=False) or _Reader(source, {}, "network.")
@@ -431,6 +434,7 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
         leader_start_m=l_start, leader_v_max_mps=l_vmax, leader_a_max_mps2=l_amax,
         leader_plan=plan, leader_motion=motion, network=network, planner=planner,
         allow_assumption_violations=allow, follower_vehicle=f_vehicle, follower_quadrotor=f_quad,
+        leader_vehicle=l_vehicle, leader_quadrotor=l_quad,
     )
     import numpy as _np
 

@@ -20,7 +20,8 @@ __all__ = ["Vehicle", "PointMass", "BoundReport", "QuadrotorVehicle", "Quadrotor
            "AccelLimits", "derived_accel_limits", "static_accel_limits", "parse_vehicle",
            "check_vehicle_limits", "effective_tracking_error_m", "VEHICLES", "log_plan_feasibility",
            "quadrotor_trace_columns", "quadrotor_summary",
-           "check_plan", "flyable_check"]
+           "check_plan", "flyable_check",
+           "MotionReference", "FlownLeader", "leader_deviation_bound_m", "fly_leader"]
 
 
 @dataclass(frozen=True)
@@ -364,15 +365,20 @@ def check_vehicle_limits(spec) -> None:
 
 
 def effective_tracking_error_m(spec) -> float:
-    """The tracking error bound the proof uses: the spec's number for a point mass, the
-    computed bound (model/controller.py tracking_error_bound) for a quadrotor follower."""
+    """The tracking error bound the proof uses: the spec's number for point masses; with
+    quadrotors the computed bounds (model/controller.py tracking_error_bound for the
+    follower, leader_deviation_bound_m for the leader) summed, if larger."""
     p = getattr(spec, "follower_quadrotor", None)
+    pl = getattr(spec, "leader_quadrotor", None)
     typed = float(spec.tracking_error_bound_m)
-    if p is None:
+    if p is None and pl is None:
         return typed
     from .controller import tracking_error_bound
 
-    return max(typed, tracking_error_bound(p, spec.follower_v_max_mps, spec.follower_a_max_mps2).eps_m)
+    eps_f = tracking_error_bound(p, spec.follower_v_max_mps, spec.follower_a_max_mps2).eps_m \
+        if p is not None else 0.0
+    eps_l = leader_deviation_bound_m(pl, spec.leader_v_max_mps) if pl is not None else 0.0
+    return max(typed, eps_f + eps_l)
 
 
 def log_plan_feasibility(world, t_s: float, plan) -> None:
@@ -429,9 +435,10 @@ def quadrotor_summary(run) -> dict:
     from .controller import tracking_error_bound
     from .quadrotor import quats_to_euler_deg
 
+    out = _leader_summary(run)
     q = run.quadrotor
     if q is None:
-        return {}
+        return out
     spec, p = run.spec, q.params
     m = q.motion(spec.horizon_s)
     keep = m.ts <= spec.horizon_s + 1e-9
@@ -463,4 +470,88 @@ def quadrotor_summary(run) -> dict:
         "plans_infeasible": sum(1 for ev in checks if not ev["feasible"]),
         "controller_rate_hz": p.controller_rate_hz,
         "integration_rate_hz": p.integration_rate_hz,
+        **out,
     }
+
+
+def _leader_summary(run) -> dict:
+    flown = getattr(run, "leader_flown", None)
+    if flown is None:
+        return {}
+    spec = run.spec
+    ts = flown.ts[flown.ts <= spec.horizon_s + 1e-9]
+    dev = np.linalg.norm(flown.position(ts) - run.world.leader.motion.positions(ts), axis=1)
+    X = flown.states[: len(ts)]
+    return {"leader_vehicle": "quadrotor",
+            "leader_max_deviation_m": float(dev.max()),
+            "leader_deviation_bound_m": leader_deviation_bound_m(spec.leader_quadrotor,
+                                                                 spec.leader_v_max_mps),
+            "leader_peak_rotor_rps": float(X[:, 13:17].max()),
+            "leader_min_rotor_rps": float(X[:, 13:17].min())}
+
+
+# --------------------------------------------------------------------------- quadrotor leader
+
+class MotionReference(Trajectory):
+    """A LeaderMotion (polyline legs, instant turns) as a reference: position and velocity;
+    no acceleration feed-forward (the legs are straight, the turns are steps in velocity)."""
+
+    def __init__(self, motion) -> None:
+        self.motion = motion
+
+    def _derivative(self, t: np.ndarray, order: int) -> np.ndarray:
+        if order == 0:
+            return self.motion.positions(t)
+        if order == 1:
+            return np.array([self.motion.velocity(float(x)) for x in t]).reshape(-1, 3)
+        return np.zeros((len(t), 3))
+
+
+class FlownLeader:
+    """The leader as flown by its quadrotor: positions() are the true ones; what it sends
+    (position(), velocity(), communicated(), plan) is its reference, the LeaderMotion."""
+
+    def __init__(self, motion, flown: SampledMotion) -> None:
+        self._motion, self.flown = motion, flown
+
+    def positions(self, ts: np.ndarray) -> np.ndarray:
+        return self.flown.position(np.asarray(ts, dtype=float))
+
+    def __getattr__(self, name: str):
+        return getattr(self._motion, name)
+
+
+def leader_cases(v_mps: float, height_m: float = 1.0):
+    """The instant turns a leader makes (a reversal, a 90 deg turn, a stop), as references."""
+    from .trajectory import Polyline
+
+    p0 = np.array([0.0, 0.0, height_m])
+    e, n = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
+    return [Polyline(np.stack([p0, p0 + e * v_mps, p0]), v_mps),
+            Polyline(np.stack([p0, p0 + e * v_mps, p0 + e * v_mps + n * 2 * v_mps]), v_mps),
+            Polyline(np.stack([p0, p0 + e * v_mps]), v_mps)]
+
+
+@lru_cache(maxsize=32)
+def _leader_bound_cached(key: tuple, p, v_mps: float) -> float:
+    from .controller import fly, l1_gain_force_to_position
+
+    worst = 0.0
+    for ref in leader_cases(v_mps):
+        ts, X, _ = fly(ref, 0.0, 4.0, p, wind_n=np.zeros(3))
+        worst = max(worst, float(np.max(np.linalg.norm(X[:, :3] - ref.position(ts), axis=1))))
+    return worst + l1_gain_force_to_position(p) * p.disturbance_bound_n
+
+
+def leader_deviation_bound_m(p, v_max_mps: float) -> float:
+    """How far a quadrotor leader is from what it sends (its reference, whose turns are
+    instant): the worst error of its closed loop over a reversal, a 90 deg turn and a stop
+    at v_L,max, plus the L1 disturbance part. Enters the threshold like the follower's eps."""
+    return _leader_bound_cached((p.key(), float(v_max_mps)), p, float(v_max_mps))
+
+
+def fly_leader(spec, motion) -> SampledMotion:
+    """Integrate the leader's quadrotor along its real motion to the horizon (after the run:
+    nothing in the automaton reads the leader's true position)."""
+    veh = QuadrotorVehicle(spec.leader_quadrotor, MotionReference(motion))
+    return veh.motion(spec.horizon_s)

@@ -120,3 +120,30 @@ def test_shipped_quadrotor_specs_are_packaged():
 
     names = {p.stem for p in (Path(_spec_init).parent / "scenarios").glob("*-quad.toml")}
     assert set(QUAD) <= names
+
+
+def test_quadrotor_leader_flies_its_motion_within_its_bound(runs):
+    from ebca.model.vehicle import leader_deviation_bound_m
+
+    run = runs["paper-3-quad"]
+    spec = run.spec
+    assert spec.leader_quadrotor is not None
+    ts = np.linspace(0.0, spec.horizon_s, 2401)
+    sent = run.world.leader.motion.positions(ts)  # what it sends: its reference
+    flown = run.leader.positions(ts)  # where it really is
+    dev = np.linalg.norm(flown - sent, axis=1)
+    bound = leader_deviation_bound_m(spec.leader_quadrotor, spec.leader_v_max_mps)
+    assert 0.01 < dev.max() <= bound  # the instant turn at 1.5 s shows; the bound covers it
+    assert run.leader.plan is run.world.leader.motion.plan
+    s = summarize(run).data
+    assert s["leader_max_deviation_m"] == pytest.approx(dev.max(), abs=1e-3)
+    # the proof's eps is the sum of both vehicles' bounds
+    assert effective_tracking_error_m(spec) == pytest.approx(s["tracking_error_bound_m"] + bound)
+
+
+def test_bad_leader_quadrotor_is_a_spec_error():
+    data = _with()
+    data["leader"]["quadrotor"]["tilt_max_deg"] = 95.0
+    with pytest.raises(SpecError) as exc:
+        parse_spec(data, "q.toml")
+    assert exc.value.key == "leader.quadrotor.tilt_max_deg"
