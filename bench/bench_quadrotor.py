@@ -23,7 +23,7 @@ from ebca.model.quadrotor import QuadrotorParams
 from ebca.model.simulator import simulate
 from ebca.model.spec import load_spec
 from ebca.model.trajectory import Blend, Flee, OffsetBump, StraightWithStop
-from ebca.model.vehicle import derived_accel_limits
+from ebca.model.vehicle import derived_accel_limits, effective_tracking_error_m, leader_deviation_bound_m
 from ebca.spec import SCENARIOS
 
 
@@ -45,15 +45,17 @@ def main() -> None:
     print(design_controller(p).report())
     print(derived_accel_limits(p, spec.follower_v_max_mps).report())
     b = tracking_error_bound(p, spec.follower_v_max_mps, spec.follower_a_max_mps2)
-    print(b.report())
-    smooth = tracking_error_bound(p, spec.follower_v_max_mps, spec.follower_a_max_mps2)
+    print("follower " + b.report())
+    eps_l = leader_deviation_bound_m(spec.leader_quadrotor, spec.leader_v_max_mps) \
+        if spec.leader_quadrotor is not None else 0.0
+    print(f"leader deviation bound eps_L = {eps_l:.4f} m (instant turns at v_L,max)")
+    eps = effective_tracking_error_m(spec)
     c = escape_closure_m(spec.leader_v_max_mps, spec.follower_v_max_mps, spec.follower_a_max_mps2)
-    print(f"threshold: C = {c:.4f} m (a_max {spec.follower_a_max_mps2:g}), C + eps = {c + b.eps_m:.4f} m "
-          f"vs e_bar = {spec.e_bar_m:g} m: {'holds' if spec.e_bar_m >= c + b.eps_m else 'REFUTED'}; "
-          f"with a C^2 hand-over only (no acceleration jump at the switch) eps would be "
-          f"{b.disturbance_m + _smooth_residual(p, spec):.4f} m, C + eps = "
-          f"{c + b.disturbance_m + _smooth_residual(p, spec):.4f} m")
-    del smooth
+    smooth = b.disturbance_m + _smooth_residual(p, spec)
+    for label, e in (("both quadrotors", eps), ("follower only", b.eps_m),
+                     ("follower only, C^2 hand-over into the escape", smooth)):
+        print(f"threshold ({label}): C = {c:.4f} m + eps {e:.4f} m = {c + e:.4f} m vs e_bar = "
+              f"{spec.e_bar_m:g} m: {'holds' if spec.e_bar_m >= c + e else 'REFUTED'}")
 
     d = np.array([0.6, -0.8, 0.0])
     esc = Flee(np.array([0.0, 0.0, 1.0]), -1.2 * d, 1.2 * d, 0.5, flee_ramp_time_s(1.2, 11.5))

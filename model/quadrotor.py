@@ -22,7 +22,7 @@ paper's 0 <= n_i <= 124 rev/s); a saturation is counted, never hidden.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -56,7 +56,6 @@ class QuadrotorParams:
     disturbance_bound_n: float = 0.0  # |f_wind| <= this is what the tracking error bound covers
     controller_rate_hz: float = 500.0
     integration_rate_hz: float = 1000.0
-    extra: dict = field(default_factory=dict, compare=False, hash=False, repr=False)
 
     @property
     def inertia(self) -> np.ndarray:
