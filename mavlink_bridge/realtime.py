@@ -1,7 +1,7 @@
 """The real-time side of the automaton: the planner thread and the reported curves.
 
 The planner thread steps model.simulator.Simulator with advance_to, running lookahead_s
-ahead of the wall clock (see proofs/README section 8); ReportedCurve is a vehicle's
+ahead of the wall clock (see proofs/README section 11); ReportedCurve is a vehicle's
 reported position (or velocity) in the model frame, with a prediction beyond the last
 report; VehicleLeader is the automaton's leader when the leader is a vehicle.
 """

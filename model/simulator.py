@@ -104,6 +104,8 @@ class SimulationRun:
     world: World
     locations: dict[str, str]
     vehicle: PointMass
+    quadrotor: Any = None  # model.vehicle.QuadrotorVehicle when the follower is a quadrotor
+    leader_flown: Any = None  # model.vehicle.SampledMotion when the leader is a quadrotor
 
     @property
     def events(self) -> list[dict[str, Any]]:
@@ -111,11 +113,18 @@ class SimulationRun:
 
     @property
     def follower_actual(self):
-        """What the vehicle really flies (the point mass tracks its reference exactly)."""
+        """What the vehicle really flies (the point mass tracks its reference exactly; a
+        quadrotor's motion is its integrated closed loop, sampled at the controller rate)."""
+        if self.quadrotor is not None:
+            return self.quadrotor.motion(self.spec.horizon_s)
         return self.vehicle.track(self.world.follower.executed)
 
     @property
     def leader(self) -> LeaderMotion:
+        if self.leader_flown is not None:  # true positions flown; what it sends stays the motion
+            from .vehicle import FlownLeader
+
+            return FlownLeader(self.world.leader.motion, self.leader_flown)  # type: ignore[return-value]
         return self.world.leader.motion
 
     @property
@@ -145,6 +154,21 @@ class Simulator:
         self.world = build_world(spec, channel or default_channel(spec), factory,
                                  self.network.parameters, network=self.network)
         self.loc = {a.name: a.initial for a in self.network.automata}
+        self.quadrotor = None
+        if spec.follower_quadrotor is not None:
+            from .vehicle import QuadrotorVehicle
+
+            # the follower's true position: its closed loop integrated causally along the
+            # executed reference (eqn 7, the e2 rule, the pursuit leader and the channel use it)
+            self.quadrotor = QuadrotorVehicle(spec.follower_quadrotor, self.world.follower.executed)
+            self.world.follower_measured = self.quadrotor.position
+            self.world.quadrotor = spec.follower_quadrotor
+            from dataclasses import replace
+
+            from .vehicle import flyable_check
+
+            self.world.limits = replace(self.world.limits,
+                                        flyable=flyable_check(spec.follower_quadrotor, spec.horizon_s))
         self._guards: dict[int, _Guard] = {}
         self._crossing_cache: dict[tuple[int, int], tuple[float, float]] = {}
         self._t, self._last_t, self._same_instant = 0.0, -1.0, 0  # advance_to's clock
@@ -304,7 +328,14 @@ class Simulator:
         w.log(spec.horizon_s, "end")
         vehicle = PointMass(spec.follower_v_max_mps, spec.follower_a_max_mps2,
                             spec.tracking_error_bound_m)
-        return SimulationRun(spec, self.network, w, dict(self.loc), vehicle)
+        if self.quadrotor is not None:
+            self.quadrotor.advance(spec.horizon_s)
+        flown = None
+        if spec.leader_quadrotor is not None:
+            from .vehicle import fly_leader
+
+            flown = fly_leader(spec, w.leader.motion)
+        return SimulationRun(spec, self.network, w, dict(self.loc), vehicle, self.quadrotor, flown)
 
 
 def simulate(spec: Spec, channel: Channel | None = None) -> SimulationRun:

@@ -162,6 +162,10 @@ class Spec:
     prediction_set: str = "speed_ball"
     leader_a_max_mps2: float | None = None
     allow_assumption_violations: bool = False
+    follower_vehicle: str = "point_mass"  # or "quadrotor" (model/vehicle.py parse_vehicle)
+    follower_quadrotor: Any = None  # model.quadrotor.QuadrotorParams
+    leader_vehicle: str = "point_mass"
+    leader_quadrotor: Any = None
 
     def with_method(self, method: str) -> Spec:
         if method not in METHODS:
@@ -506,6 +510,9 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
     f_vmax = fo.get("v_max_mps", "number", rng=SPEED)
     f_amax = fo.get("a_max_mps2", "number", rng=ACCEL)
     f_brake = fo.get("brake_accel_mps2", "number", min(1.0, f_amax), rng=ACCEL)
+    from .vehicle import parse_vehicle
+
+    f_vehicle, f_quad = parse_vehicle(fo, source)
     fo.finish()
     if f_brake > f_amax:
         raise SpecError(source, "follower.brake_accel_mps2",
@@ -517,6 +524,7 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
     l_amax = le.get("a_max_mps2", "number", None, rng=ACCEL)
     plan_r = le.table("plan")
     act = le.table("actual", required=False)
+    l_vehicle, l_quad = parse_vehicle(le, source)
     le.finish()
     plan = _path_spec(plan_r, l_start)
     if act is None:
@@ -637,7 +645,8 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
         follower_v_max_mps=f_vmax, follower_a_max_mps2=f_amax, follower_brake_mps2=f_brake,
         leader_start_m=l_start, leader_v_max_mps=l_vmax, leader_a_max_mps2=l_amax,
         leader_plan=plan, leader_motion=motion, network=network, planner=planner,
-        allow_assumption_violations=allow,
+        allow_assumption_violations=allow, follower_vehicle=f_vehicle, follower_quadrotor=f_quad,
+        leader_vehicle=l_vehicle, leader_quadrotor=l_quad,
     )
     import numpy as _np
 
@@ -649,6 +658,9 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
         raise SpecError(source, "follower.destination_m",
                         f"a point at least {need:.3f} m from follower.start_m (the braking "
                         f"distance at cruise_speed_mps with brake_accel_mps2)", list(f_dest))
+    from .vehicle import check_vehicle_limits
+
+    check_vehicle_limits(spec)
     if not allow:
         check_assumptions(spec)
     return spec
