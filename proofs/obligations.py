@@ -512,6 +512,11 @@ def loss_recovery(spec: Spec, net: Network) -> Certificate:
 
 
 # --------------------------------------------------------------------------- O3
+def _exact(x: float) -> sp.Rational:
+    """The spec number as an exact rational (nsimplify may return a radical z3 cannot read)."""
+    return sp.Rational(repr(float(x)))
+
+
 def escape_closure_symbolic():
     """sympy: the escape's worst loss of distance C(V_L, V_F, A_F) and its pieces."""
     s, vl, vf, af = sp.symbols("s V_L V_F A_F", positive=True)
@@ -530,9 +535,9 @@ def threshold(spec: Spec, net: Network) -> Certificate:
     z3 = _z3()
     t0 = time.perf_counter()
     sym = escape_closure_symbolic()
-    vals = {sym["V_L"]: sp.nsimplify(spec.leader_v_max_mps),
-            sym["V_F"]: sp.nsimplify(spec.follower_v_max_mps),
-            sym["A_F"]: sp.nsimplify(spec.follower_a_max_mps2)}
+    vals = {sym["V_L"]: _exact(spec.leader_v_max_mps),
+            sym["V_F"]: _exact(spec.follower_v_max_mps),
+            sym["A_F"]: _exact(spec.follower_a_max_mps2)}
     k = (vals[sym["V_L"]] + vals[sym["V_F"]]) / (2 * vals[sym["V_F"]])
     closure = sym["closure_at_s"].subs(vals)
     S = sym["S"]
@@ -558,7 +563,7 @@ def threshold(spec: Spec, net: Network) -> Certificate:
 
     solver = z3.Solver()
     solver.add(zs >= 0, zs <= 1, to_z3(poly) == z3.RealVal(str(sp.Rational(k))))
-    neg = z3.RealVal(str(sp.nsimplify(e_bar))) < to_z3(cl) + z3.RealVal(str(sp.nsimplify(eps)))
+    neg = z3.RealVal(str(_exact(e_bar))) < to_z3(cl) + z3.RealVal(str(_exact(eps)))
     cert = _decide(
         "threshold e_bar is large enough to escape", "threshold",
         [f"v_L,max = {spec.leader_v_max_mps:g} <= v_F,max = {spec.follower_v_max_mps:g} m/s",
