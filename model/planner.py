@@ -32,17 +32,19 @@ from .trajectory import (
     Flee,
     OffsetBump,
     Rejoin,
+    TimeWarp,
     Trajectory,
     hermite_basis,
     prune,
     smooth_ramp,
     smoothstep,
     smoothstep_integral,
+    warp_compose,
 )
 
 __all__ = [
     "PlannerLimits", "Plan", "plan_evasive", "plan_emergency", "flee_ramp_time_s",
-    "escape_closure_m",
+    "escape_closure_m", "lookahead_end_s", "inside_geofence",
 ]
 
 _DIRECTIONS = 16
@@ -57,7 +59,16 @@ class PlannerLimits:
     margin_m: float
     grid_dt_s: float
     max_offset_m: float
-    horizon_s: float
+    # Unused by the planner (kept for callers): the horizon ends the simulation, never the
+    # look-ahead, which is lookahead_end_s() (proofs/README, "Planner": horizon independence).
+    horizon_s: float = float("inf")
+    lookahead_s: float = 8.0  # past the nominal arrival plus max_delay_s
+    max_delay_s: float = 3.0  # the latest re-timing of the nominal the planner offers
+    # Geofence: lowest allowed altitude (ground + margin; -inf: none) and an optional box.
+    z_min_m: float = float("-inf")
+    box_min_m: tuple[float, float, float] | None = None
+    box_max_m: tuple[float, float, float] | None = None
+    planar: bool = False  # every path at one height: the follower keeps it (2-D problem)
 
 
 @dataclass(frozen=True)
@@ -69,6 +80,28 @@ class Plan:
     offset_m: tuple[float, float, float]
     blend_s: float
     feasible: bool
+    delay_s: float = 0.0  # arrival at the destination later than the nominal's (< 0: earlier)
+
+
+def lookahead_end_s(t_now_s: float, nominal: Trajectory, limits: PlannerLimits) -> float:
+    """End of the planner's (and the conflict test's) look-ahead from t_now.
+
+    Independent of the simulation horizon: the nominal arrival plus the longest re-timing
+    offered plus lookahead_s, and at least lookahead_s ahead of now (a follower that has
+    arrived keeps watching). Same spec, two horizons: the same decisions up to the shorter.
+    """
+    arrival = float(getattr(nominal, "arrival_time_s", t_now_s))
+    return max(arrival + limits.max_delay_s, t_now_s) + limits.lookahead_s
+
+
+def inside_geofence(pos_m: np.ndarray, limits: PlannerLimits, tol_m: float = 1e-9) -> np.ndarray:
+    """Per curve (pos_m shape (..., n, 3)): does it stay above z_min and inside the box?"""
+    ok = np.all(pos_m[..., 2] >= limits.z_min_m - tol_m, axis=-1)
+    if limits.box_min_m is not None:
+        ok &= np.all(pos_m >= np.asarray(limits.box_min_m) - tol_m, axis=(-1, -2))
+    if limits.box_max_m is not None:
+        ok &= np.all(pos_m <= np.asarray(limits.box_max_m) + tol_m, axis=(-1, -2))
+    return ok
 
 
 def flee_ramp_time_s(v_max_mps: float, a_max_mps2: float) -> float:
@@ -171,7 +204,8 @@ class _Family:
 
     def __init__(self, t_now: float, current: Trajectory, nominal: Trajectory,
                  leader_plan: Trajectory, limits: PlannerLimits, dt_s: float) -> None:
-        t_end = max(limits.horizon_s, t_now + 1.0)
+        t_end = max(lookahead_end_s(t_now, nominal, limits), t_now + 1.0)
+        self.nominal = nominal
         n = max(int(np.ceil((t_end - t_now) / dt_s)) + 1, 3)
         self.ts = np.linspace(t_now, t_end, n)
         self.t_now, self.limits = t_now, limits
@@ -223,6 +257,36 @@ class _Family:
         vmax = np.max(np.linalg.norm(vel, axis=-1), axis=-1)
         amax = np.max(np.linalg.norm(acc, axis=-1), axis=-1)
         ok = (vmax <= self.limits.v_max_mps * (1 + 1e-9)) & (amax <= self.a_allow * (1 + 1e-9))
+        ok &= inside_geofence(pos, self.limits)
+        return clear, ok, amax
+
+    def warp_targets(self, shift: np.ndarray, delay: np.ndarray, start: np.ndarray,
+                     accel: np.ndarray, cruise: np.ndarray) -> list[np.ndarray]:
+        """Position, velocity, acceleration (K, n, 3) of K re-timed nominals (TimeWarp)."""
+        ts = self.ts[None, :]
+        ramp = [smooth_ramp(ts, start[:, None], accel[:, None], cruise[:, None], k) for k in range(3)]
+        sig = [ts - shift[:, None] - delay[:, None] * ramp[0], 1.0 - delay[:, None] * ramp[1],
+               -delay[:, None] * ramp[2]]
+        flat = sig[0].ravel()
+        base = [self.nominal.derivative(flat, k).reshape(*sig[0].shape, 3) for k in range(3)]
+        return [warp_compose(base, sig, k) for k in range(3)]
+
+    def evaluate_targets(self, tgt: list[np.ndarray], blends: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(min clearance, feasible, peak accel) of Blend(current, target_k, now, blend_k)."""
+        ts = self.ts[None, :]
+        ub, b_inv = np.unique(blends, return_inverse=True)
+        B = ub[:, None]
+        sb = [(smoothstep((ts - self.t_now) / B, k) / B**k)[b_inv.ravel()][:, :, None] for k in range(3)]
+        g = [tgt[k] - self.cur[k][None] for k in range(3)]
+        pos = self.cur[0] + sb[0] * g[0]
+        clear = np.min(np.linalg.norm(pos - self.lead, axis=-1), axis=-1)
+        vel = self.cur[1] + sb[1] * g[0] + sb[0] * g[1]
+        acc = self.cur[2] + sb[2] * g[0] + 2.0 * sb[1] * g[1] + sb[0] * g[2]
+        vmax = np.max(np.linalg.norm(vel, axis=-1), axis=-1)
+        amax = np.max(np.linalg.norm(acc, axis=-1), axis=-1)
+        ok = (vmax <= self.limits.v_max_mps * (1 + 1e-9)) & (amax <= self.a_allow * (1 + 1e-9))
+        ok &= inside_geofence(pos, self.limits)
         return clear, ok, amax
 
 
@@ -364,6 +428,96 @@ def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
     return Plan(traj, "evasive", rejoin, clear_i, tuple(float(x) for x in offs[i]), float(T), ok_i)
 
 
+# Re-timings the planner offers (s; > 0 slows down / waits, < 0 speeds up) and the
+# (accel, cruise) times of the C^4 warp ramp; a delay is used only with cruise >= delay,
+# so sigma' >= 0 and the follower never backs up along its path.
+_WARP_DELAYS_S = np.array([-1.5, -1.0, -0.5, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0])
+_WARP_TIMINGS = np.array([(0.5, 1.0), (0.5, 2.0), (1.0, 3.0), (1.0, 4.0)])
+
+
+def _arrival_s(traj: Trajectory, fallback: float) -> float:
+    """When a plan (bump, warp, blend or hand-over of them) first reaches the destination."""
+    if isinstance(traj, Blend):
+        return max(_arrival_s(traj.new, fallback), traj.t0_s + traj.duration_s)
+    if isinstance(traj, Rejoin):
+        return max(_arrival_s(traj.target, fallback), traj.t0_s + traj.duration_s)
+    if isinstance(traj, OffsetBump):
+        base = _arrival_s(traj.base, fallback)
+        return max(base, traj.end_s) if traj.rise_start_s < base else base
+    return float(getattr(traj, "arrival_time_s", fallback))
+
+
+def _retimed_base(current: Trajectory, nominal: Trajectory) -> Trajectory:
+    """The re-timed nominal the follower is flying (or the nominal): new plans start from it,
+    so a second conflict does not undo the first one's delay."""
+    tr = current
+    while isinstance(tr, (Blend, Rejoin, OffsetBump)):
+        tr = tr.new if isinstance(tr, Blend) else tr.target if isinstance(tr, Rejoin) else tr.base
+    if isinstance(tr, TimeWarp):
+        return tr
+    return nominal
+
+
+def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nominal: Trajectory,
+                    leader_plan: Trajectory, limits: PlannerLimits, blend_set: np.ndarray,
+                    escaping: bool) -> Plan | None:
+    """Slow down, wait or speed up along the path: Blend(current, TimeWarp(base, ...)).
+
+    Along the conflict, each re-timing (_WARP_DELAYS_S x _WARP_TIMINGS, the ramp starting
+    now or ending at the conflict) is scored like the bumps; from an escape, the base is
+    also shifted in time (0.5 s steps, around the point of the path nearest to the
+    follower) so the hand-over meets the path where the follower is, not where the
+    nominal has gone meanwhile. The best capped clearance wins, then the least delay.
+    """
+    coarse = _Family(t_now_s, current, base, leader_plan, limits, max(limits.grid_dt_s, 0.1))
+    arrival0 = float(nominal.arrival_time_s)  # type: ignore[attr-defined]
+    rows = []  # (shift, delay, start, accel, cruise, blend)
+    shifts = [0.0]
+    if escaping:
+        p0 = current.position(t_now_s)
+        taus = np.linspace(0.0, max(arrival0, 1e-3), 200)
+        tau_star = float(taus[np.argmin(np.linalg.norm(base.position(taus) - p0, axis=1))])
+        s0 = t_now_s - tau_star
+        shifts = sorted({float(x) for x in np.clip(s0 + np.arange(-1.0, 4.01, 0.5), 0.0, None)} | {0.0})
+    for sh in shifts:
+        for bl in blend_set:
+            rows.append((sh, 0.0, t_now_s, 0.5, 1.0, bl))
+    if coarse.has_conflict:
+        for d in _WARP_DELAYS_S:
+            for a, c in _WARP_TIMINGS:
+                if d > c:
+                    continue
+                starts = {t_now_s, max(t_now_s, coarse.t_a - a - c)}
+                for st in starts:
+                    for sh in shifts:
+                        for bl in (blend_set if escaping else blend_set[:1]):
+                            rows.append((sh, d, st, a, c, bl))
+    R = np.array(rows)
+    sh, dl, st, ac, cr, bl = (R[:, k] for k in range(6))
+    tgt = coarse.warp_targets(sh, dl, st, ac, cr)
+    clear, ok, amax = coarse.evaluate_targets(tgt, bl)
+    base_delay = _arrival_s(base, arrival0) - arrival0
+    delay = base_delay + sh + dl + np.maximum(t_now_s + bl - (arrival0 + base_delay + sh + dl), 0.0)
+    cost = np.maximum(delay, 0.0) + 0.1 * np.abs(dl) + 0.02 * bl + 0.002 * amax
+    i = _pick(clear, ok, cost, coarse.req)
+    fine = _Family(t_now_s, current, base, leader_plan, limits, limits.grid_dt_s)
+    one = [np.array([x[i]]) for x in (sh, dl, st, ac, cr)]
+    c1, ok1, _ = fine.evaluate_targets(fine.warp_targets(*one), np.array([bl[i]]))
+    warp = TimeWarp(base, float(sh[i]), float(dl[i]), float(st[i]), float(ac[i]), float(cr[i]))
+    traj = Blend(current, warp, t_now_s, float(bl[i]))
+    rejoin = max(t_now_s + float(bl[i]), float(st[i] + ac[i] + cr[i]) if dl[i] != 0 else t_now_s)
+    return Plan(traj, "evasive", rejoin, float(c1[0]), (0.0, 0.0, 0.0), float(bl[i]), bool(ok1[0]),
+                float(delay[i]))
+
+
+def _plan_key(plan: Plan, req: float) -> tuple:
+    """Feasible first, then clearance (capped at the e1 criterion plus margin), then the
+    arrival delay (a pilot's choice: get there as planned), then the shorter hand-over."""
+    clear = min(plan.min_clearance_m, req)
+    clear = req if clear >= req - 1e-3 else clear
+    return (plan.feasible, clear, -max(plan.delay_s, 0.0), -plan.blend_s)
+
+
 def plan_evasive(
     t_now_s: float,
     current: Trajectory,
@@ -378,18 +532,32 @@ def plan_evasive(
     behind that only the second can rejoin it within v_F,max); the better wins.
     """
     current = prune(current, t_now_s)
-    plan = _plan_evasive_from(t_now_s, current, nominal, leader_plan, limits)
-    if isinstance(current, Flee):
+    base = _retimed_base(current, nominal)
+    arrival0 = float(getattr(nominal, "arrival_time_s", t_now_s))
+    escaping = isinstance(current, Flee)
+    full = replace(limits, a_evasive_mps2=limits.a_max_mps2) if escaping else limits
+    plans = [_plan_evasive_from(t_now_s, current, base, leader_plan, limits)]
+    if hasattr(nominal, "arrival_time_s"):
+        blends = np.array([2.0, 4.0, 7.0]) if escaping else np.array([0.5, 1.0, 2.0])
+        plans.append(_plan_warp_from(t_now_s, current, base, nominal, leader_plan, full, blends, escaping))
+    if escaping:
         braked = Blend(current, current.braking(t_now_s, limits.a_max_mps2), t_now_s, 1e-6)
-        alt = _plan_evasive_from(t_now_s, braked, nominal, leader_plan,
-                                 replace(limits, a_evasive_mps2=limits.a_max_mps2), long_blends=True)
-        hermite = _plan_rejoin(t_now_s, current, nominal, leader_plan, limits)
-        req = limits.clearance_required_m + limits.margin_m
-        key = lambda p: (p.feasible, min(p.min_clearance_m, req), -p.blend_s)  # noqa: E731
-        for other in (alt, hermite):
-            if key(other) > key(plan):
-                plan = other
-    return plan
+        plans.append(_plan_evasive_from(t_now_s, braked, base, leader_plan, full, long_blends=True))
+        plans.append(_plan_rejoin(t_now_s, current, base, leader_plan, limits))
+        if hasattr(nominal, "arrival_time_s"):
+            plans.append(_plan_warp_from(t_now_s, braked, base, nominal, leader_plan, full,
+                                         np.array([2.0, 4.0, 7.0]), True))
+    req = limits.clearance_required_m + limits.margin_m
+    best = None
+    for p in plans:
+        if p is None:
+            continue
+        if p.delay_s == 0.0:
+            p = replace(p, delay_s=_arrival_s(p.trajectory, arrival0) - arrival0)
+        if best is None or _plan_key(p, req) > _plan_key(best, req):
+            best = p
+    assert best is not None
+    return best
 
 
 def _make_plan(t_now: float, current: Trajectory, nominal: Trajectory, fam: _Family,

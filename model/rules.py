@@ -17,7 +17,7 @@ from .channel import Channel, Message
 from .estimator import NetworkEstimator
 from .events import Schedule, conflict_e1, imminent_e2, next_event_time, predict_schedule
 from .leader import LeaderMotion
-from .planner import Plan, PlannerLimits, plan_emergency, plan_evasive
+from .planner import Plan, PlannerLimits, lookahead_end_s, plan_emergency, plan_evasive
 from .prediction import AccelBall, PredictionSet, SpeedBall
 from .spec import Spec
 from .trajectory import Piecewise, StraightWithStop, Trajectory
@@ -323,8 +323,9 @@ def receipt_signals(w: World, t: float, location: str) -> dict[str, float]:
     """
     f, spec = w.follower, w.spec
     _, d_now = imminent_e2(w.follower_position(t), f.pset, t, spec.s_bar_m, spec.e_bar_m)
-    _, d_plan = conflict_e1(f.plan.trajectory, f.leader_plan, spec.s_bar_m, spec.e_bar_m, t,
-                            spec.horizon_s)
+    # the look-ahead, not the horizon, bounds the conflict test (horizon independence)
+    ahead = lookahead_end_s(t, f.nominal, w.limits)
+    _, d_plan = conflict_e1(f.plan.trajectory, f.leader_plan, spec.s_bar_m, spec.e_bar_m, t, ahead)
     sig = {"d_now": d_now, "d_plan": d_plan, "changed": 1.0 if f.last_changed else 0.0,
            "t_free": -INF, "d_best": -INF}
     f.candidate = None
@@ -334,7 +335,7 @@ def receipt_signals(w: World, t: float, location: str) -> dict[str, float]:
         cand = plan_evasive(t, f.plan.trajectory, f.nominal, f.leader_plan, w.limits)
         f.candidate = cand
         sig["d_best"] = cand.min_clearance_m if cand.feasible else -INF
-        tc = next_event_time(cand.trajectory, f.pset, w.threshold_m(), t, spec.horizon_s,
+        tc = next_event_time(cand.trajectory, f.pset, w.threshold_m(), t, ahead,
                              spec.follower_v_max_mps)
         sig["t_free"] = (tc - t) if tc is not None else INF
     return sig

@@ -29,6 +29,8 @@ __all__ = [
     "smooth_ramp",
     "prune",
     "Rejoin",
+    "TimeWarp",
+    "warp_compose",
     "hermite_basis",
     "SMOOTHSTEP_MAX_D1",
     "SMOOTHSTEP_MAX_D2",
@@ -363,6 +365,69 @@ class Rejoin(Trajectory):
             basis = hermite_basis(np.maximum(tau[inside], 0.0), order)
             out[inside] = basis @ self._coeff() / T**order
         return out
+
+
+def warp_compose(base_derivs: list[np.ndarray], sigma_derivs: list[np.ndarray], order: int) -> np.ndarray:
+    """d^order/dt^order of base(sigma(t)) by Faa di Bruno, order <= 4.
+
+    base_derivs[k] is base^(k) evaluated at sigma(t) (shape (..., 3)); sigma_derivs[k] is
+    sigma^(k)(t) (shape (...)). Both lists start at k = 0.
+    """
+    n = [base_derivs[k] for k in range(order + 1)]
+    s = [sigma_derivs[k][..., None] for k in range(order + 1)]
+    if order == 0:
+        return n[0]
+    if order == 1:
+        return n[1] * s[1]
+    if order == 2:
+        return n[2] * s[1] ** 2 + n[1] * s[2]
+    if order == 3:
+        return n[3] * s[1] ** 3 + 3.0 * n[2] * s[1] * s[2] + n[1] * s[3]
+    if order == 4:
+        return (n[4] * s[1] ** 4 + 6.0 * n[3] * s[1] ** 2 * s[2]
+                + n[2] * (3.0 * s[2] ** 2 + 4.0 * s[1] * s[3]) + n[1] * s[4])
+    raise ValueError(f"time warps are differentiated up to order 4 (snap), not {order}")
+
+
+@dataclass(frozen=True, eq=False)
+class TimeWarp(Trajectory):
+    """base(sigma(t)), sigma(t) = t - shift - delay * R(t): the same path, re-timed.
+
+    A pilot's slow-down (delay > 0: wait along the path), speed-up (delay < 0) or a late
+    re-entry (a constant shift after an escape). R is the C^4 smooth_ramp from 0 to 1 on
+    [ramp_start, ramp_start + accel + cruise], so sigma is C^4 and the path's speed is
+    multiplied by sigma' = 1 - delay * R' in [1 - delay / cruise, 1]: delay <= cruise keeps
+    sigma' >= 0 (the follower never backs up; delay = cruise is a full stop).
+    """
+
+    base: Trajectory
+    shift_s: float = 0.0
+    delay_s: float = 0.0
+    ramp_start_s: float = 0.0
+    accel_s: float = 0.5
+    cruise_s: float = 1.0
+
+    def sigma(self, t: np.ndarray, order: int = 0) -> np.ndarray:
+        ramp = smooth_ramp(t, self.ramp_start_s, self.accel_s, self.cruise_s, order)
+        if order == 0:
+            return t - self.shift_s - self.delay_s * ramp
+        if order == 1:
+            return 1.0 - self.delay_s * ramp
+        return -self.delay_s * ramp
+
+    @property
+    def total_delay_s(self) -> float:
+        return self.shift_s + self.delay_s
+
+    @property
+    def arrival_time_s(self) -> float:
+        """The base's arrival, re-timed (base must have one; sigma is increasing)."""
+        return float(self.base.arrival_time_s) + self.total_delay_s  # type: ignore[attr-defined]
+
+    def _derivative(self, t: np.ndarray, order: int) -> np.ndarray:
+        sig = [self.sigma(t, k) for k in range(order + 1)]
+        base = [self.base._derivative(sig[0], k) for k in range(order + 1)]
+        return warp_compose(base, sig, order)
 
 
 def prune(traj: Trajectory, t_s: float) -> Trajectory:

@@ -1,0 +1,129 @@
+"""Benchmark: does the follower get where it is going? (issue 13, item 1)
+
+Generated admissible crossing encounters (the generator of tests/strategies.py, drawn
+with a seeded numpy generator so a case is reproducible from its index), per leader
+policy: the share of cases in which the follower reaches its destination within
+length / cruise + 3 s (the horizon), the mean delay of those that arrive (arrival minus
+the nominal arrival), the e1 / e2 counts, and violations (s < s_bar; must be 0).
+Prints a table; asserts nothing.
+
+Run: python bench/bench_liveness.py [--cases N] [--seed S] [--policies plan,switch,pursuit]
+     [--show-misses]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+from ebca.model.outputs import DESTINATION_TOL_M, summarize
+from ebca.model.planner import escape_closure_m
+from ebca.model.simulator import SimulationRun, simulate
+from ebca.model.spec import Spec, parse_spec
+
+
+def generated_case(rng: np.random.Generator, policy: str, lossy: bool = True) -> Spec:
+    """One admissible case; the same distributions as tests/strategies.admissible_specs."""
+    u = rng.uniform
+    ang = u(0, 2 * math.pi)
+    length = u(3.0, 7.0)
+    cruise = u(0.3, 0.7)
+    vl = u(0.3, 0.9)
+    vf = u(max(vl, 0.8), 1.4)
+    af = u(8.0, 15.0)
+    s_bar = u(0.3, 0.8)
+    e_bar = escape_closure_m(vl, vf, af) + u(0.05, 0.4)
+    dest = [length * math.cos(ang), length * math.sin(ang), 1.0]
+    along = u(0.3, 0.8) * length
+    side = float(rng.choice([-1.0, 1.0])) * u(2.5, 5.0)
+    nx, ny = -math.sin(ang), math.cos(ang)
+    lx = along * math.cos(ang) + side * nx
+    ly = along * math.sin(ang) + side * ny
+    if math.hypot(lx, ly) < s_bar + e_bar + 1.0:
+        lx, ly = lx + 3.0 * nx, ly + 3.0 * ny
+    heading = math.degrees(math.atan2(-side * ny, -side * nx)) + u(-50, 50)
+    tau_c = u(0.0, 0.09)
+    rate = u(2.0e4, 1.0e5)
+    jitter = u(0.0, 0.04)
+    tau_max = tau_c + 2400 / rate + jitter + u(0.0, 0.05)
+    d: dict = {
+        "scenario": {"name": f"generated-{policy}", "method": "proposed",
+                     "horizon_s": length / cruise + 3.0},
+        "safety": {"s_bar_m": s_bar, "e_bar_m": e_bar},
+        "follower": {"start_m": [0.0, 0.0, 1.0], "destination_m": dest, "cruise_speed_mps": cruise,
+                     "v_max_mps": vf, "a_max_mps2": af},
+        "leader": {"start_m": [lx, ly, 1.0], "v_max_mps": vl,
+                   "plan": {"heading_deg": heading, "speed_mps": vl * u(0.3, 1.0)}},
+        "network": {"tau_c_s": tau_c, "rate_bps": rate, "tau_max_s": tau_max, "jitter_s": jitter,
+                    "delta_max": int(rng.integers(1, 3)),
+                    "loss_probability": u(0.0, 0.35) if lossy else 0.0,
+                    "seed": int(rng.integers(0, 10_000))},
+    }
+    if policy == "switch":
+        d["leader"]["actual"] = {"policy": "switch", "switch_time_s": u(0.0, 4.0),
+                                 "heading_deg": u(0, 360), "speed_mps": vl * u(0.3, 1.0)}
+    elif policy == "pursuit":
+        d["leader"]["actual"] = {"policy": "pursuit", "switch_time_s": u(0.0, 4.0)}
+    return parse_spec(d, f"generated {policy}")
+
+
+def first_arrival_s(run: SimulationRun, dt_s: float = 0.01) -> float | None:
+    """First time the follower is within the destination tolerance (None: never).
+
+    The first arrival, not the last: a leader whose plan later crosses the destination
+    makes a safe follower step aside from it, which is not a failure to get there.
+    """
+    spec = run.spec
+    ts = np.arange(0.0, spec.horizon_s + dt_s / 2, dt_s)
+    dist = np.linalg.norm(run.follower_actual.position(ts) - np.asarray(spec.follower_destination_m), axis=1)
+    hit = np.nonzero(dist <= DESTINATION_TOL_M)[0]
+    return float(ts[hit[0]]) if hit.size else None
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--cases", type=int, default=40, help="cases per policy")
+    ap.add_argument("--seed", type=int, default=13)
+    ap.add_argument("--policies", default="plan,switch,pursuit")
+    ap.add_argument("--show-misses", action="store_true")
+    args = ap.parse_args()
+    rows = []
+    t_all = time.perf_counter()
+    for k, policy in enumerate(args.policies.split(",")):
+        rng = np.random.default_rng([args.seed, k])
+        arrived, stays, delays, viol, e1, e2, misses = 0, 0, [], 0, 0, 0, []
+        for i in range(args.cases):
+            spec = generated_case(rng, policy)
+            run = simulate(spec)
+            s = summarize(run)
+            length = float(np.linalg.norm(np.asarray(spec.follower_destination_m)))
+            nominal_arrival = length / spec.follower_cruise_mps
+            viol += 0 if s["collision_free"] else 1
+            e1 += s["event_counts"]["e1"]
+            e2 += s["event_counts"]["e2"]
+            t_arr = first_arrival_s(run)
+            stays += 1 if s["reached_destination"] else 0
+            if t_arr is not None and t_arr <= nominal_arrival + 3.0 + 1e-9:
+                arrived += 1
+                delays.append(t_arr - nominal_arrival)
+            else:
+                misses.append((i, s["event_counts"], s["final_follower_mode"], s["min_separation_m"]))
+        rows.append((policy, args.cases, arrived, float(np.mean(delays)) if delays else math.nan,
+                     viol, e1, e2, stays))
+        if args.show_misses:
+            for m in misses:
+                print(f"  miss {policy} #{m[0]}: events {m[1]}, final mode {m[2]}, min s {m[3]:.3f} m")
+    print(f"{'policy':8} {'cases':>5} {'arrived':>8} {'share':>7} {'mean delay s':>12} "
+          f"{'violations':>10} {'e1':>5} {'e2':>5} {'there at end':>12}")
+    for policy, n, a, dl, v, n1, n2, st in rows:
+        print(f"{policy:8} {n:5d} {a:8d} {100 * a / n:6.1f}% {dl:12.2f} {v:10d} {n1:5d} {n2:5d} "
+              f"{100 * st / n:11.1f}%")
+    print(f"(arrived: first within the destination tolerance by length/cruise + 3 s; delay: "
+          f"that arrival minus length/cruise; there at end: still there at the horizon; "
+          f"wall time {time.perf_counter() - t_all:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()

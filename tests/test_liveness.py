@@ -1,0 +1,101 @@
+"""Planner moves besides a detour (re-timing the nominal), horizon independence, geofence.
+
+Liveness over generated cases is a benchmark table (bench/bench_liveness.py), not a test;
+here the properties the planner must keep whatever it chooses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from ebca.model.planner import PlannerLimits, inside_geofence, lookahead_end_s, plan_evasive
+from ebca.model.simulator import simulate
+from ebca.model.spec import load_spec
+from ebca.model.trajectory import Polyline, StraightWithStop, TimeWarp
+from ebca.spec import SCENARIOS
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+
+def _fd(traj, ts, order, h=1e-5):
+    return (traj.derivative(ts + h, order - 1) - traj.derivative(ts - h, order - 1)) / (2 * h)
+
+
+@given(shift=st.floats(0.0, 3.0), delay=st.floats(-1.5, 3.0), start=st.floats(0.0, 6.0),
+       accel=st.floats(0.3, 1.5), cruise=st.floats(0.5, 4.0))
+def test_time_warp_is_c4_and_never_backs_up(shift, delay, start, accel, cruise):
+    nominal = StraightWithStop(np.zeros(3), np.array([4.0, 2.0, 1.0]), 0.5, 0.5)
+    delay = min(delay, cruise)  # the planner's rule: delay <= cruise
+    w = TimeWarp(nominal, shift, delay, start, accel, cruise)
+    ts = np.linspace(0.0, 20.0, 801)
+    for k in range(1, 5):  # position .. snap consistent (C^4 by construction)
+        scale = 1.0 + np.max(np.abs(w.derivative(ts, k)))
+        np.testing.assert_allclose(w.derivative(ts, k), _fd(w, ts, k), atol=1e-4 * scale * 10 ** k)
+    assert np.min(w.sigma(ts, 1)) >= -1e-12  # sigma' >= 0: the follower never backs up
+    # it follows the same path: every point lies on the nominal's segment
+    p = w.position(ts)
+    d = nominal.destination_m / np.linalg.norm(nominal.destination_m)
+    perp = p - np.outer(p @ d, d)
+    assert np.max(np.linalg.norm(perp, axis=1)) < 1e-9
+    np.testing.assert_allclose(w.arrival_time_s, nominal.arrival_time_s + shift + delay)
+
+
+def _limits(**kw) -> PlannerLimits:
+    base = dict(v_max_mps=1.2, a_max_mps2=12.0, a_evasive_mps2=6.0, clearance_required_m=1.6,
+                margin_m=0.05, grid_dt_s=0.05, max_offset_m=4.0)
+    base.update(kw)
+    return PlannerLimits(**base)
+
+
+@settings(max_examples=25, deadline=None)
+@given(cross=st.floats(0.3, 0.8), side=st.sampled_from([-1.0, 1.0]), dist=st.floats(2.0, 4.0),
+       lspeed=st.floats(0.2, 0.8), z_min=st.sampled_from([-np.inf, 0.8]))
+def test_evasive_plans_keep_the_limits_and_the_geofence(cross, side, dist, lspeed, z_min):
+    """Whatever move wins (detour, re-timing), a feasible plan keeps v, a and the fence."""
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([6.0, 0.0, 1.0]), 0.5, 5.0)
+    cx = cross * 6.0
+    t_cross = cx / 0.5
+    start = np.array([cx, side * dist, 1.0])
+    leader = Polyline(np.array([start, start + np.array([0.0, -side * 30.0, 0.0])]), lspeed,
+                      t0_s=t_cross - dist / lspeed)
+    box = (-1.0, -3.0, 0.5) if z_min > 0 else None
+    lim = _limits(z_min_m=z_min, box_min_m=box, box_max_m=(8.0, 3.0, 3.0) if box else None)
+    plan = plan_evasive(0.2, nominal, nominal, leader, lim)
+    if not plan.feasible:
+        return
+    ts = np.linspace(0.2, lookahead_end_s(0.2, nominal, lim), 2001)
+    tr = plan.trajectory
+    assert np.max(np.linalg.norm(tr.velocity(ts), axis=1)) <= lim.v_max_mps * (1 + 1e-6)
+    assert np.max(np.linalg.norm(tr.acceleration(ts), axis=1)) <= max(lim.a_evasive_mps2, 5.0) * (1 + 1e-3)
+    assert bool(inside_geofence(tr.position(ts), lim, tol_m=1e-6))
+    # the reported clearance is what the plan keeps against the leader plan (to the grid)
+    clear = np.min(np.linalg.norm(tr.position(ts) - leader.position(ts), axis=1))
+    assert clear >= plan.min_clearance_m - 0.05
+
+
+def test_a_blocked_crossing_is_passed_by_waiting_not_by_missing_the_destination():
+    """A leader crossing the follower's path slowly just ahead of it: the follower gets to
+    its destination within 3 s of the nominal arrival (re-timing or detour)."""
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([5.0, 0.0, 1.0]), 0.5, 5.0)
+    leader = Polyline(np.array([[2.5, 3.0, 1.0], [2.5, -30.0, 1.0]]), 0.6, t0_s=0.0)
+    lim = _limits()
+    plan = plan_evasive(0.1, nominal, nominal, leader, lim)
+    assert plan.feasible and plan.min_clearance_m >= lim.clearance_required_m
+    ts = np.linspace(0.1, nominal.arrival_time_s + 3.0, 3001)
+    at = np.linalg.norm(plan.trajectory.position(ts) - nominal.destination_m, axis=1) <= 0.1
+    assert at.any()
+    assert plan.delay_s <= 3.0
+
+
+@pytest.mark.parametrize("name", ["paper-3", "paper-1"])
+def test_the_horizon_ends_the_run_not_the_look_ahead(name):
+    """Same spec, two horizons: the same events (kind and time) up to the shorter one."""
+    spec = load_spec(SCENARIOS / f"{name}.toml")
+    short = replace(spec, horizon_s=7.0)
+    long = replace(spec, horizon_s=14.0)
+    pick = lambda run, h: [(e["kind"], round(e["t"], 9)) for e in run.events  # noqa: E731
+                           if e["kind"] in ("e0", "e1", "e2", "plan") and e["t"] <= h]
+    a, b = pick(simulate(short), 7.0), pick(simulate(long), 7.0)
+    assert a == b and any(k == "e1" for k, _ in a)
