@@ -68,7 +68,6 @@ class PlannerLimits:
     z_min_m: float = float("-inf")
     box_min_m: tuple[float, float, float] | None = None
     box_max_m: tuple[float, float, float] | None = None
-    planar: bool = False  # every path at one height: the follower keeps it (2-D problem)
 
 
 @dataclass(frozen=True)
@@ -168,16 +167,19 @@ def plan_emergency(
     ramp = flee_ramp_time_s(limits.v_max_mps, limits.a_max_mps2)
     ts = t_now_s + np.linspace(0.0, 4.0, 41)
     lead = leader_plan.position(ts) if leader_plan is not None else None
-    best, best_score, certified = radial, -np.inf, False
-    for th in np.linspace(-np.pi / 2, np.pi / 2, 25):
-        cth, sth = np.cos(th), np.sin(th)
-        cand = np.array([cth * radial[0] - sth * radial[1], sth * radial[0] + cth * radial[1], radial[2]])
-        cand /= np.linalg.norm(cand)
+    best, best_score, certified = _allowed_direction(radial, v0, limits), -np.inf, False
+    for th, cand in _escape_directions(radial, v0, limits):
         closure = escape_closure_m(v_leader_max_mps, limits.v_max_mps, limits.a_max_mps2,
                                    float(v0 @ cand)) + tracking_error_m
         if float(offset @ cand) < s_bar_m + radius + closure:
             continue
         score = -1e-3 * abs(th)
+        if limits.box_min_m is not None or limits.box_max_m is not None:
+            # a box cannot hold an escape for ever (proofs/geofence.py): prefer the
+            # directions that stay inside it longest
+            pos = Flee(p0, v0, limits.v_max_mps * cand, t_now_s, ramp).position(ts)
+            inside = np.array([bool(inside_geofence(pos[: k + 1], limits)) for k in range(len(ts))])
+            score -= 10.0 * float(np.mean(~inside))
         if lead is not None:
             pos = Flee(p0, v0, limits.v_max_mps * cand, t_now_s, ramp).position(ts)
             clear = float(np.min(np.linalg.norm(pos - lead, axis=1)))
@@ -188,6 +190,36 @@ def plan_emergency(
             best, best_score, certified = cand, score, True
     traj = Flee(p0_m=p0, v0_mps=v0, v1_mps=limits.v_max_mps * best, t0_s=t_now_s, ramp_s=ramp)
     return Plan(traj, "emergency", np.inf, np.nan, (0.0, 0.0, 0.0), 0.0, certified)
+
+
+def _allowed_direction(d: np.ndarray, v0: np.ndarray, limits: PlannerLimits) -> np.ndarray:
+    """d restricted to the geofence's directions, unit length: d_z >= 0 above a ground (a
+    flee never ends by itself, so a descending one reaches any ground); any d without one."""
+    d = np.asarray(d, dtype=float).copy()
+    if np.isfinite(limits.z_min_m):
+        d[2] = max(d[2], 0.0)
+    n = float(np.linalg.norm(d))
+    if n < 1e-9:  # straight below the set's centre: the current heading, else +x
+        h = np.array([v0[0], v0[1], 0.0])
+        return h / np.linalg.norm(h) if np.linalg.norm(h) > 1e-9 else np.array([1.0, 0.0, 0.0])
+    return d / n
+
+
+def _escape_directions(radial: np.ndarray, v0: np.ndarray, limits: PlannerLimits):
+    """(angle, unit direction) candidates: the radial turned about the vertical by up to
+    +-90 deg, restricted to the geofence's directions, and above a ground also tilted up
+    (a leader below the follower is escaped upwards)."""
+    base = _allowed_direction(radial, v0, limits)
+    for th in np.linspace(-np.pi / 2, np.pi / 2, 25):
+        cth, sth = np.cos(th), np.sin(th)
+        cand = np.array([cth * base[0] - sth * base[1], sth * base[0] + cth * base[1], base[2]])
+        yield float(th), _allowed_direction(cand, v0, limits)
+    if np.isfinite(limits.z_min_m):
+        h = np.hypot(base[0], base[1])
+        for elev in np.radians([20.0, 45.0, 70.0, 90.0]):
+            horiz = base[:2] / h if h > 1e-9 else np.zeros(2)
+            cand = np.array([np.cos(elev) * horiz[0], np.cos(elev) * horiz[1], np.sin(elev)])
+            yield float(elev), _allowed_direction(cand, v0, limits)
 
 
 def _unit(angles: np.ndarray) -> np.ndarray:
@@ -410,6 +442,7 @@ def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
         vmax = np.max(np.linalg.norm(out[1], axis=-1), axis=-1)
         amax = np.max(np.linalg.norm(out[2], axis=-1), axis=-1)
         ok = (vmax <= limits.v_max_mps * (1 + 1e-9)) & (amax <= limits.a_max_mps2 * (1 + 1e-9))
+        ok &= inside_geofence(out[0], limits)
         i = _pick(clear, ok, M + 0.02 * amax, fam.req)
         cand = (bool(ok[i]), min(float(clear[i]), fam.req), -T, i, T, float(clear[i]))
         if best is None or cand[:3] > best[:3]:

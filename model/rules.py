@@ -122,6 +122,13 @@ def _new_set(spec: Spec, centre: np.ndarray, t_s: float, velocity: np.ndarray) -
     return SpeedBall(np.asarray(centre, float), float(t_s), spec.leader_v_max_mps)
 
 
+def escape_dip_m(spec: Spec) -> float:
+    """How far an escape's ramp can still carry a descending follower down (v_F T / 2)."""
+    from .trajectory import SMOOTHSTEP_MAX_D1
+
+    return spec.follower_v_max_mps**2 * SMOOTHSTEP_MAX_D1 / spec.follower_a_max_mps2
+
+
 def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..., LeaderMotion],
                 params: dict[str, float] | None = None) -> World:
     nominal = StraightWithStop(np.array(spec.follower_start_m), np.array(spec.follower_destination_m),
@@ -134,6 +141,8 @@ def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..
         clearance_required_m=spec.s_bar_m + 2 * spec.e_bar_m, margin_m=spec.planner.clearance_margin_m,
         grid_dt_s=spec.planner.grid_dt_s, max_offset_m=spec.planner.max_offset_m,
         horizon_s=spec.horizon_s,
+        z_min_m=-INF if spec.z_min_m is None else spec.z_min_m + spec.ground_margin_m + escape_dip_m(spec),
+        box_min_m=spec.geofence_min_m, box_max_m=spec.geofence_max_m,
     )
     holder: list[World] = []  # the pursuit leader chases the follower's true position
     motion = leader_motion_factory(

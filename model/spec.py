@@ -155,6 +155,12 @@ class Spec:
     prediction_set: str = "speed_ball"
     leader_a_max_mps2: float | None = None
     allow_assumption_violations: bool = False
+    # Geofence (ENU, m): the ground the follower never goes below (None: no ground, the
+    # default of a planar spec, a 2-D problem), its margin, an optional box.
+    z_min_m: float | None = None
+    ground_margin_m: float = 0.2
+    geofence_min_m: tuple[float, float, float] | None = None
+    geofence_max_m: tuple[float, float, float] | None = None
 
     def with_method(self, method: str) -> Spec:
         if method not in METHODS:
@@ -287,6 +293,10 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
     tol = sa.get("deviation_tolerance_m", "number", 0.05, nonneg=True)
     track = sa.get("tracking_error_bound_m", "number", 0.0, nonneg=True)
     spacing = sa.get("min_event_spacing_s", "number", 0.01, positive=True)
+    z_min = sa.get("z_min_m", "number", None)
+    ground_margin = sa.get("ground_margin_m", "number", 0.2, nonneg=True)
+    fence_lo = sa.get("geofence_min_m", "vec3", None)
+    fence_hi = sa.get("geofence_max_m", "vec3", None)
     sa.finish()
 
     fo = root.table("follower")
@@ -427,6 +437,7 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
         leader_plan=plan, leader_motion=motion, network=network, planner=planner,
         allow_assumption_violations=allow,
     )
+    spec = _with_geofence(spec, z_min, ground_margin, fence_lo, fence_hi)
     import numpy as _np
 
     from .trajectory import SMOOTHSTEP_MAX_D1
@@ -440,6 +451,54 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
     if not allow:
         check_assumptions(spec)
     return spec
+
+
+def path_heights_m(spec: Spec) -> set[float]:
+    """Every height a path of the spec names (starts, destination, waypoints)."""
+    pts = [spec.follower_start_m, spec.follower_destination_m, spec.leader_start_m,
+           *spec.leader_plan.waypoints_m]
+    if spec.leader_motion.path is not None:
+        pts += list(spec.leader_motion.path.waypoints_m)
+    return {float(p[2]) for p in pts}
+
+
+def is_planar(spec: Spec) -> bool:
+    """All paths at one height: a 2-D problem (headings are horizontal; pursuit stays in it)."""
+    return len(path_heights_m(spec)) == 1
+
+
+def _with_geofence(spec: Spec, z_min: float | None, margin: float,
+                   lo: tuple[float, float, float] | None, hi: tuple[float, float, float] | None) -> Spec:
+    """Default the ground (0 m for a 3-D spec, none for a planar one) and check that the
+    follower's start and destination lie inside the geofence, above ground + margin."""
+    from dataclasses import replace as _replace
+
+    from .trajectory import SMOOTHSTEP_MAX_D1
+
+    src = spec.source
+    # an escape's velocity ramp can still carry a descending follower down by at most
+    # v_F T / 2 = v_F^2 S'_max / a_F (T the ramp time): plans keep that much more height
+    dip = spec.follower_v_max_mps**2 * SMOOTHSTEP_MAX_D1 / spec.follower_a_max_mps2
+    if z_min is not None and not math.isfinite(z_min):
+        raise SpecError(src, "safety.z_min_m", "a finite number (m, ENU up)", z_min)
+    if z_min is None and not is_planar(spec):
+        z_min = 0.0
+    for key, p in (("follower.start_m", spec.follower_start_m),
+                   ("follower.destination_m", spec.follower_destination_m)):
+        if z_min is not None and p[2] < z_min + margin + dip:
+            raise SpecError(src, key, f"a point with z >= safety.z_min_m + safety.ground_margin_m + "
+                            f"v_F,max^2 S'max / a_F,max (an escape's dip) = {z_min + margin + dip:.4g} m",
+                            list(p))
+        if lo is not None and any(a < b for a, b in zip(p, lo, strict=True)):
+            raise SpecError(src, key, f"a point inside the geofence (>= safety.geofence_min_m {list(lo)})",
+                            list(p))
+        if hi is not None and any(a > b for a, b in zip(p, hi, strict=True)):
+            raise SpecError(src, key, f"a point inside the geofence (<= safety.geofence_max_m {list(hi)})",
+                            list(p))
+    if lo is not None and hi is not None and not all(a < b for a, b in zip(lo, hi, strict=True)):
+        raise SpecError(src, "safety.geofence_max_m", f"each coordinate > safety.geofence_min_m {list(lo)}",
+                        list(hi))
+    return _replace(spec, z_min_m=z_min, ground_margin_m=margin, geofence_min_m=lo, geofence_max_m=hi)
 
 
 def assumption_violations(spec: Spec) -> list[tuple[str, str, str, Any]]:

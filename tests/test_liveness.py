@@ -99,3 +99,87 @@ def test_the_horizon_ends_the_run_not_the_look_ahead(name):
                            if e["kind"] in ("e0", "e1", "e2", "plan") and e["t"] <= h]
     a, b = pick(simulate(short), 7.0), pick(simulate(long), 7.0)
     assert a == b and any(k == "e1" for k, _ in a)
+
+
+# --------------------------------------------------------------------------- geofence
+
+def _spec_dict(f_start=(0.0, 0.0, 1.0), f_dest=(5.0, 0.0, 1.0), l_start=(2.5, 3.0, 1.0), **safety):
+    return {
+        "scenario": {"name": "fence", "method": "proposed", "horizon_s": 14.0},
+        "safety": {"s_bar_m": 0.6, "e_bar_m": 0.6, **safety},
+        "follower": {"start_m": list(f_start), "destination_m": list(f_dest), "cruise_speed_mps": 0.5,
+                     "v_max_mps": 1.2, "a_max_mps2": 14.0},
+        "leader": {"start_m": list(l_start), "v_max_mps": 0.8,
+                   "plan": {"heading_deg": -90.0, "speed_mps": 0.5},
+                   "actual": {"policy": "pursuit", "switch_time_s": 1.0}},
+        "network": {"tau_c_s": 0.02, "rate_bps": 1e5, "tau_max_s": 0.1, "delta_max": 1},
+    }
+
+
+def test_the_ground_defaults_to_zero_for_3d_specs_only():
+    from ebca.model.spec import SpecError, parse_spec
+
+    assert parse_spec(_spec_dict()).z_min_m is None  # planar: a 2-D problem, no ground
+    s3 = parse_spec(_spec_dict(f_dest=(5.0, 0.0, 2.0)))
+    assert s3.z_min_m == 0.0 and s3.ground_margin_m == 0.2
+    with pytest.raises(SpecError, match="follower.start_m.*z_min_m"):
+        parse_spec(_spec_dict(f_start=(0.0, 0.0, 0.4), f_dest=(5.0, 0.0, 2.0)))  # < 0.2 + 0.253
+    with pytest.raises(SpecError, match="geofence"):
+        parse_spec(_spec_dict(geofence_min_m=[-1.0, -3.0, 0.0], geofence_max_m=[4.0, 3.0, 3.0]))
+    with pytest.raises(SpecError, match="geofence_max_m"):
+        parse_spec(_spec_dict(geofence_min_m=[-1.0, -3.0, 0.0], geofence_max_m=[8.0, -4.0, 3.0]))
+
+
+def test_geofence_obligation_says_where_the_escape_lemma_closes():
+    from ebca.model.spec import parse_spec
+    from ebca.proofs.geofence import geofence
+
+    planar = geofence(parse_spec(_spec_dict()), None)
+    assert planar.verdict == "proved"
+    ground = geofence(parse_spec(_spec_dict(f_dest=(5.0, 0.0, 2.0))), None)
+    assert ground.verdict == "refuted" and ground.counterexample["best_projection_m"] == 0.0
+    assert ground.margin < 0
+    box = geofence(parse_spec(_spec_dict(geofence_min_m=[-1.0, -3.0, 0.0],
+                                         geofence_max_m=[8.0, 4.0, 3.0])), None)
+    assert box.verdict == "refuted" and box.counterexample["escape_leaves_box_by_s"] > 0
+    for shipped in ("paper-1", "paper-2", "paper-3"):
+        assert geofence(load_spec(SCENARIOS / f"{shipped}.toml"), None).verdict == "proved"
+
+
+@settings(max_examples=60, deadline=None)
+@given(off=st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(-3, 3)),
+       v=st.tuples(st.floats(-0.8, 0.8), st.floats(-0.8, 0.8), st.floats(-0.6, 0.6)))
+def test_escape_above_a_ground_never_descends_and_keeps_its_certificate(off, v):
+    from ebca.model.planner import escape_closure_m, plan_emergency
+    from ebca.model.prediction import SpeedBall
+    from ebca.model.trajectory import Flee
+
+    p0, v0 = np.array([0.0, 0.0, 1.0]), np.array(v)
+    centre = p0 - np.array(off)
+    ball = SpeedBall(centre, 0.0, 0.8)
+    cur = Flee(p0, v0, v0, 0.0, 1.0)  # constant velocity v0 through p0 at t = 0
+    lim = _limits(z_min_m=0.2)
+    plan = plan_emergency(0.0, cur, ball, lim, s_bar_m=0.6, v_leader_max_mps=0.8)
+    d = plan.trajectory.v1_mps / np.linalg.norm(plan.trajectory.v1_mps)
+    assert d[2] >= -1e-12  # never towards the ground
+    if plan.feasible:  # the certificate: the projection test of plan_emergency, unweakened
+        closure = escape_closure_m(0.8, lim.v_max_mps, lim.a_max_mps2, float(v0 @ d))
+        assert float((p0 - centre) @ d) >= 0.6 + closure - 1e-9
+    # the ramp can carry a descending follower down by at most v_F T / 2, then it climbs or
+    # keeps its height: the loader and the planner keep that much above ground + margin
+    ts = np.linspace(0.0, 10.0, 1001)
+    dip = lim.v_max_mps * plan.trajectory.ramp_s / 2
+    assert np.min(plan.trajectory.position(ts)[:, 2]) >= p0[2] - dip - 1e-9
+
+
+def test_a_3d_escape_stays_above_the_ground():
+    """Issue 8: a 3-D escape flew to z = -0.886 m. With the ground at 0 (+0.2 m margin) and a
+    pursuer coming from above, the follower's flown path stays above 0.2 m."""
+    from ebca.model.spec import parse_spec
+
+    spec = parse_spec(_spec_dict(f_start=(0.0, 0.0, 0.6), f_dest=(5.0, 0.0, 0.8),
+                                 l_start=(2.5, 2.5, 2.5)))
+    run = simulate(spec)
+    ts = np.linspace(0.0, spec.horizon_s, 2801)
+    z = run.follower_actual.position(ts)[:, 2]
+    assert np.min(z) >= spec.z_min_m + spec.ground_margin_m - 1e-6
