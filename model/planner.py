@@ -12,6 +12,13 @@ documented in proofs/README.md ("Planner"):
   leader plan, then the smallest offset, within v_F,max and the evasive acceleration
   budget. The bump falls back to zero after the conflict, so the follower returns to
   its path and reaches its destination.
+* Re-timing (e1 too, and the rejoin after an escape): the nominal path flown later or
+  earlier, Blend(w_cur, w_nom(sigma(t))) with a C^4 time warp sigma (slow down, wait,
+  speed up within v_F,max; after an escape also shifted in time so the hand-over meets
+  the path where the follower is). Among plans with the full capped clearance the
+  least arrival delay wins (proofs/README, "A pilot's other moves").
+* Geofence: every candidate leaving the ground + margin or the box is infeasible; an
+  escape above a ground never descends (proofs/README 3.4).
 * Emergency (e2): flee straight away from the prediction set's centre, ramping the
   velocity to v_F,max along that direction in the fixed time
   T = 2 v_F,max S'_max / a_F,max. The fixed ramp is what makes the worst-case closing
