@@ -82,6 +82,13 @@ def first_arrival_s(run: SimulationRun, dt_s: float = 0.01) -> float | None:
     return float(ts[hit[0]]) if hit.size else None
 
 
+def leader_near_destination_m(run: SimulationRun, nominal_arrival_s: float) -> float:
+    """Closest the true leader came to the destination in [nominal arrival, + 3 s]."""
+    ts = np.linspace(nominal_arrival_s, min(nominal_arrival_s + 3.0, run.spec.horizon_s), 301)
+    dest = np.asarray(run.spec.follower_destination_m)
+    return float(np.min(np.linalg.norm(run.leader.positions(ts) - dest, axis=1)))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--cases", type=int, default=40, help="cases per policy")
@@ -93,7 +100,7 @@ def main() -> None:
     t_all = time.perf_counter()
     for k, policy in enumerate(args.policies.split(",")):
         rng = np.random.default_rng([args.seed, k])
-        arrived, stays, delays, viol, e1, e2, misses = 0, 0, [], 0, 0, 0, []
+        arrived, stays, delays, viol, e1, e2, misses, crowded = 0, 0, [], 0, 0, 0, [], 0
         for i in range(args.cases):
             spec = generated_case(rng, policy)
             run = simulate(spec)
@@ -109,19 +116,25 @@ def main() -> None:
                 arrived += 1
                 delays.append(t_arr - nominal_arrival)
             else:
-                misses.append((i, s["event_counts"], s["final_follower_mode"], s["min_separation_m"]))
+                near = leader_near_destination_m(run, nominal_arrival)
+                crowded += near < spec.s_bar_m + 2 * spec.e_bar_m
+                misses.append((i, s["event_counts"], s["final_follower_mode"], s["min_separation_m"], near))
         rows.append((policy, args.cases, arrived, float(np.mean(delays)) if delays else math.nan,
-                     viol, e1, e2, stays))
+                     viol, e1, e2, stays, crowded))
         if args.show_misses:
             for m in misses:
-                print(f"  miss {policy} #{m[0]}: events {m[1]}, final mode {m[2]}, min s {m[3]:.3f} m")
+                print(f"  miss {policy} #{m[0]}: events {m[1]}, final mode {m[2]}, min s {m[3]:.3f} m, "
+                      f"leader {m[4]:.2f} m from the destination in the arrival window")
     print(f"{'policy':8} {'cases':>5} {'arrived':>8} {'share':>7} {'mean delay s':>12} "
-          f"{'violations':>10} {'e1':>5} {'e2':>5} {'there at end':>12}")
-    for policy, n, a, dl, v, n1, n2, st in rows:
+          f"{'violations':>10} {'e1':>5} {'e2':>5} {'there at end':>12} {'misses, dest crowded':>20}")
+    for policy, n, a, dl, v, n1, n2, st, cr in rows:
         print(f"{policy:8} {n:5d} {a:8d} {100 * a / n:6.1f}% {dl:12.2f} {v:10d} {n1:5d} {n2:5d} "
-              f"{100 * st / n:11.1f}%")
+              f"{100 * st / n:11.1f}% {n - a:9d}, {cr:d}")
     print(f"(arrived: first within the destination tolerance by length/cruise + 3 s; delay: "
           f"that arrival minus length/cruise; there at end: still there at the horizon; "
+          f"dest crowded: misses in which the true "
+          f"leader came within s_bar + 2 e_bar of the destination between the nominal arrival and "
+          f"3 s later (the e1 criterion then forbids arriving in that window); "
           f"wall time {time.perf_counter() - t_all:.0f} s)")
 
 

@@ -339,6 +339,14 @@ def _pick(clear: np.ndarray, ok: np.ndarray, effort: np.ndarray, req: float) -> 
     return int(np.argmin(np.where(choose, effort, np.inf)))
 
 
+def _bump_delay_s(fam: _Family, accel: np.ndarray, cruise: np.ndarray, arrival_s: float) -> np.ndarray:
+    """How long each bump keeps the follower from its destination past the base's arrival
+    (a bump still out at the arrival ends it only when it has fallen back)."""
+    rise, fall = fam.timing(accel, cruise)
+    end = fall + accel + cruise
+    return np.where(rise < arrival_s, np.maximum(end - arrival_s, 0.0), 0.0)
+
+
 def _plan_evasive_from(
     t_now_s: float,
     current: Trajectory,
@@ -383,7 +391,8 @@ def _plan_evasive_from(
     acc, cru = _TIMINGS[T, 0], _TIMINGS[T, 1]
     bl = blends[Bi] if t_blend_min > 0.0 else coarse.blend_time(acc, cru)
     clear, ok, amax = coarse.evaluate(M[:, None] * _unit(Aa), acc, cru, bl)
-    i = _pick(clear, ok, M + 0.02 * amax + 0.05 * bl, coarse.req)
+    arrival = _arrival_s(nominal, t_now_s)
+    i = _pick(clear, ok, M + 0.02 * amax + 0.05 * bl + _bump_delay_s(coarse, acc, cru, arrival), coarse.req)
     fine = _Family(t_now_s, current, nominal, leader_plan, limits, limits.grid_dt_s)
     m2 = np.clip(M[i] + np.arange(-0.3, 0.3001, 0.05), 0.05, limits.max_offset_m)
     a2 = Aa[i] + np.radians(np.arange(-15, 16, 5))
@@ -393,7 +402,7 @@ def _plan_evasive_from(
     bl2 = np.full(len(M2), bl[i])
     offs2 = M2[:, None] * _unit(A2)
     c2, ok2, am2 = fine.evaluate(offs2, acc2, cru2, bl2)
-    j = _pick(c2, ok2, M2 + 0.02 * am2, fine.req)
+    j = _pick(c2, ok2, M2 + 0.02 * am2 + _bump_delay_s(fine, acc2, cru2, arrival), fine.req)
     return _make_plan(t_now_s, current, nominal, fine, offs2[j], float(acc2[j]), float(cru2[j]),
                       float(bl2[j]), c2[j], ok2[j])
 
@@ -471,7 +480,7 @@ def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
 # Re-timings the planner offers (s; > 0 slows down / waits, < 0 speeds up) and the
 # (accel, cruise) times of the C^4 warp ramp; a delay is used only with cruise >= delay,
 # so sigma' >= 0 and the follower never backs up along its path.
-_WARP_DELAYS_S = np.array([-1.5, -1.0, -0.5, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0])
+_WARP_DELAYS_S = np.array([-3.0, -2.0, -1.5, -1.0, -0.5, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0])
 _WARP_TIMINGS = np.array([(0.5, 1.0), (0.5, 2.0), (1.0, 3.0), (1.0, 4.0)])
 
 
@@ -500,7 +509,7 @@ def _retimed_base(current: Trajectory, nominal: Trajectory) -> Trajectory:
 
 def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nominal: Trajectory,
                     leader_plan: Trajectory, limits: PlannerLimits, blend_set: np.ndarray,
-                    escaping: bool) -> Plan | None:
+                    escaping: bool) -> tuple[Plan, TimeWarp | None]:
     """Slow down, wait or speed up along the path: Blend(current, TimeWarp(base, ...)).
 
     Along the conflict, each re-timing (_WARP_DELAYS_S x _WARP_TIMINGS, the ramp starting
@@ -508,6 +517,8 @@ def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nomin
     also shifted in time (0.5 s steps, around the point of the path nearest to the
     follower) so the hand-over meets the path where the follower is, not where the
     nominal has gone meanwhile. The best capped clearance wins, then the least delay.
+    Also returned: the earliest-arriving feasible re-timing (None if none is earlier than
+    the base), a base on which a detour after the arrival can be laid.
     """
     coarse = _Family(t_now_s, current, base, leader_plan, limits, max(limits.grid_dt_s, 0.1))
     arrival0 = float(nominal.arrival_time_s)  # type: ignore[attr-defined]
@@ -546,8 +557,14 @@ def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nomin
     warp = TimeWarp(base, float(sh[i]), float(dl[i]), float(st[i]), float(ac[i]), float(cr[i]))
     traj = Blend(current, warp, t_now_s, float(bl[i]))
     rejoin = max(t_now_s + float(bl[i]), float(st[i] + ac[i] + cr[i]) if dl[i] != 0 else t_now_s)
-    return Plan(traj, "evasive", rejoin, float(c1[0]), (0.0, 0.0, 0.0), float(bl[i]), bool(ok1[0]),
+    plan = Plan(traj, "evasive", rejoin, float(c1[0]), (0.0, 0.0, 0.0), float(bl[i]), bool(ok1[0]),
                 float(delay[i]))
+    early = None
+    fast = np.nonzero(ok & (dl < 0))[0]
+    if fast.size:
+        k = int(fast[np.argmin(delay[fast])])
+        early = TimeWarp(base, float(sh[k]), float(dl[k]), float(st[k]), float(ac[k]), float(cr[k]))
+    return plan, early
 
 
 def _plan_key(plan: Plan, req: float) -> tuple:
@@ -577,17 +594,22 @@ def plan_evasive(
     escaping = isinstance(current, Flee)
     full = replace(limits, a_evasive_mps2=limits.a_max_mps2) if escaping else limits
     plans = [_plan_evasive_from(t_now_s, current, base, leader_plan, limits)]
+    req = limits.clearance_required_m + limits.margin_m
     if hasattr(nominal, "arrival_time_s"):
         blends = np.array([2.0, 4.0, 7.0]) if escaping else np.array([0.5, 1.0, 2.0])
-        plans.append(_plan_warp_from(t_now_s, current, base, nominal, leader_plan, full, blends, escaping))
+        warp, early = _plan_warp_from(t_now_s, current, base, nominal, leader_plan, full, blends, escaping)
+        plans.append(warp)
+        late = all(_arrival_s(p.trajectory, arrival0) > arrival0 + 1e-6 for p in plans)
+        if early is not None and late:
+            # hurry there, then step aside: a detour laid on the earliest re-timing
+            plans.append(_plan_evasive_from(t_now_s, current, early, leader_plan, limits))
     if escaping:
         braked = Blend(current, current.braking(t_now_s, limits.a_max_mps2), t_now_s, 1e-6)
         plans.append(_plan_evasive_from(t_now_s, braked, base, leader_plan, full, long_blends=True))
         plans.append(_plan_rejoin(t_now_s, current, base, leader_plan, limits))
         if hasattr(nominal, "arrival_time_s"):
             plans.append(_plan_warp_from(t_now_s, braked, base, nominal, leader_plan, full,
-                                         np.array([2.0, 4.0, 7.0]), True))
-    req = limits.clearance_required_m + limits.margin_m
+                                         np.array([2.0, 4.0, 7.0]), True)[0])
     best = None
     for p in plans:
         if p is None:
