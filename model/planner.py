@@ -38,6 +38,7 @@ from .trajectory import (
     Blend,
     Flee,
     OffsetBump,
+    RampBlend,
     Rejoin,
     TimeWarp,
     Trajectory,
@@ -310,13 +311,19 @@ class _Family:
         base = [self.nominal.derivative(flat, k).reshape(*sig[0].shape, 3) for k in range(3)]
         return [warp_compose(base, sig, k) for k in range(3)]
 
-    def evaluate_targets(self, tgt: list[np.ndarray], blends: np.ndarray
-                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(min clearance, feasible, peak accel) of Blend(current, target_k, now, blend_k)."""
+    def evaluate_targets(self, tgt: list[np.ndarray], blends: np.ndarray,
+                         ramp: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(min clearance, feasible, peak accel) of Blend(current, target_k, now, blend_k), or
+        of RampBlend(current, target_k, now, _RAMP_ACCEL_S, blend_k - _RAMP_ACCEL_S) where
+        ramp_k is true."""
         ts = self.ts[None, :]
-        ub, b_inv = np.unique(blends, return_inverse=True)
-        B = ub[:, None]
-        sb = [(smoothstep((ts - self.t_now) / B, k) / B**k)[b_inv.ravel()][:, :, None] for k in range(3)]
+        kind = np.zeros(len(blends)) if ramp is None else ramp.astype(float)
+        ub, b_inv = np.unique(np.stack([blends, kind], axis=1), axis=0, return_inverse=True)
+        b_inv = b_inv.ravel()
+        B, R = ub[:, :1], ub[:, 1:] > 0
+        A = np.full_like(B, _RAMP_ACCEL_S)
+        sb = [np.where(R, smooth_ramp(ts, self.t_now, A, np.maximum(B - A, 1e-3), k),
+                       smoothstep((ts - self.t_now) / B, k) / B**k)[b_inv][:, :, None] for k in range(3)]
         g = [tgt[k] - self.cur[k][None] for k in range(3)]
         pos = self.cur[0] + sb[0] * g[0]
         clear = np.min(np.linalg.norm(pos - self.lead, axis=-1), axis=-1)
@@ -362,7 +369,8 @@ def _plan_evasive_from(
     (5 deg, 0.05 m, timings x0.8-1.25) on the planner grid. Among feasible candidates
     the best capped clearance wins, then the least effort (offset and peak accel).
     """
-    if isinstance(current, Flee) or (isinstance(current, Blend) and isinstance(current.old, Flee)):
+    if isinstance(current, Flee) or (isinstance(current, Blend | RampBlend)
+                                     and isinstance(current.old, Flee)):
         # Leaving an escape is still part of the emergency: the full bound applies.
         limits = replace(limits, a_evasive_mps2=limits.a_max_mps2)
     coarse = _Family(t_now_s, current, nominal, leader_plan, limits, max(limits.grid_dt_s, 0.1))
@@ -482,11 +490,14 @@ def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
 # so sigma' >= 0 and the follower never backs up along its path.
 _WARP_DELAYS_S = np.array([-3.0, -2.0, -1.5, -1.0, -0.5, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0])
 _WARP_TIMINGS = np.array([(0.5, 1.0), (0.5, 2.0), (1.0, 3.0), (1.0, 4.0)])
+# Ramp hand-overs (RampBlend) from an escape: accel time and total durations (s).
+_RAMP_ACCEL_S = 1.0
+_RAMP_HANDOVERS_S = np.array([2.5, 3.5, 5.0, 7.0, 9.0])
 
 
 def _arrival_s(traj: Trajectory, fallback: float) -> float:
     """When a plan (bump, warp, blend or hand-over of them) first reaches the destination."""
-    if isinstance(traj, Blend):
+    if isinstance(traj, Blend | RampBlend):
         return max(_arrival_s(traj.new, fallback), traj.t0_s + traj.duration_s)
     if isinstance(traj, Rejoin):
         return max(_arrival_s(traj.target, fallback), traj.t0_s + traj.duration_s)
@@ -500,8 +511,8 @@ def _retimed_base(current: Trajectory, nominal: Trajectory) -> Trajectory:
     """The re-timed nominal the follower is flying (or the nominal): new plans start from it,
     so a second conflict does not undo the first one's delay."""
     tr = current
-    while isinstance(tr, (Blend, Rejoin, OffsetBump)):
-        tr = tr.new if isinstance(tr, Blend) else tr.target if isinstance(tr, Rejoin) else tr.base
+    while isinstance(tr, Blend | RampBlend | Rejoin | OffsetBump):
+        tr = tr.new if isinstance(tr, Blend | RampBlend) else tr.target if isinstance(tr, Rejoin) else tr.base
     if isinstance(tr, TimeWarp):
         return tr
     return nominal
@@ -532,7 +543,10 @@ def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nomin
         shifts = sorted({float(x) for x in np.clip(s0 + np.arange(-1.0, 4.01, 0.5), 0.0, None)} | {0.0})
     for sh in shifts:
         for bl in blend_set:
-            rows.append((sh, 0.0, t_now_s, 0.5, 1.0, bl))
+            rows.append((sh, 0.0, t_now_s, 0.5, 1.0, bl, 0.0))
+        if escaping:
+            for bl in _RAMP_HANDOVERS_S:
+                rows.append((sh, 0.0, t_now_s, 0.5, 1.0, bl, 1.0))
     if coarse.has_conflict:
         for d in _WARP_DELAYS_S:
             for a, c in _WARP_TIMINGS:
@@ -542,20 +556,21 @@ def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nomin
                 for st in starts:
                     for sh in shifts:
                         for bl in (blend_set if escaping else blend_set[:1]):
-                            rows.append((sh, d, st, a, c, bl))
+                            rows.append((sh, d, st, a, c, bl, 0.0))
     R = np.array(rows)
-    sh, dl, st, ac, cr, bl = (R[:, k] for k in range(6))
+    sh, dl, st, ac, cr, bl, rp = (R[:, k] for k in range(7))
     tgt = coarse.warp_targets(sh, dl, st, ac, cr)
-    clear, ok, amax = coarse.evaluate_targets(tgt, bl)
+    clear, ok, amax = coarse.evaluate_targets(tgt, bl, rp > 0)
     base_delay = _arrival_s(base, arrival0) - arrival0
     delay = base_delay + sh + dl + np.maximum(t_now_s + bl - (arrival0 + base_delay + sh + dl), 0.0)
     cost = np.maximum(delay, 0.0) + 0.1 * np.abs(dl) + 0.02 * bl + 0.002 * amax
     i = _pick(clear, ok, cost, coarse.req)
     fine = _Family(t_now_s, current, base, leader_plan, limits, limits.grid_dt_s)
     one = [np.array([x[i]]) for x in (sh, dl, st, ac, cr)]
-    c1, ok1, _ = fine.evaluate_targets(fine.warp_targets(*one), np.array([bl[i]]))
+    c1, ok1, _ = fine.evaluate_targets(fine.warp_targets(*one), np.array([bl[i]]), np.array([rp[i] > 0]))
     warp = TimeWarp(base, float(sh[i]), float(dl[i]), float(st[i]), float(ac[i]), float(cr[i]))
-    traj = Blend(current, warp, t_now_s, float(bl[i]))
+    traj = (RampBlend(current, warp, t_now_s, _RAMP_ACCEL_S, max(float(bl[i]) - _RAMP_ACCEL_S, 1e-3))
+            if rp[i] > 0 else Blend(current, warp, t_now_s, float(bl[i])))
     rejoin = max(t_now_s + float(bl[i]), float(st[i] + ac[i] + cr[i]) if dl[i] != 0 else t_now_s)
     plan = Plan(traj, "evasive", rejoin, float(c1[0]), (0.0, 0.0, 0.0), float(bl[i]), bool(ok1[0]),
                 float(delay[i]))
@@ -604,7 +619,8 @@ def plan_evasive(
             # hurry there, then step aside: a detour laid on the earliest re-timing
             plans.append(_plan_evasive_from(t_now_s, current, early, leader_plan, limits))
     if escaping:
-        braked = Blend(current, current.braking(t_now_s, limits.a_max_mps2), t_now_s, 1e-6)
+        # brake at half the bound: the hand-over needs the rest of the acceleration budget
+        braked = Blend(current, current.braking(t_now_s, 0.5 * limits.a_max_mps2), t_now_s, 1e-6)
         plans.append(_plan_evasive_from(t_now_s, braked, base, leader_plan, full, long_blends=True))
         plans.append(_plan_rejoin(t_now_s, current, base, leader_plan, limits))
         if hasattr(nominal, "arrival_time_s"):

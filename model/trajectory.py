@@ -30,6 +30,7 @@ __all__ = [
     "prune",
     "Rejoin",
     "TimeWarp",
+    "RampBlend",
     "warp_compose",
     "hermite_basis",
     "SMOOTHSTEP_MAX_D1",
@@ -309,6 +310,43 @@ class Blend(Trajectory):
         return out
 
 
+@dataclass(frozen=True, eq=False)
+class RampBlend(Trajectory):
+    """old(t) + R(t) * (new(t) - old(t)), R the C^4 smooth_ramp over accel + cruise.
+
+    The hand-over from far off the path (after an escape): R has a rate plateau 1/cruise,
+    so the hand-over's speed is about gap / cruise, where a smoothstep Blend peaks at
+    S'_max gap / T = 2.46 gap / T; the same gap is closed in about 40 % of the time.
+    C^4 at both ends, like Blend.
+    """
+
+    old: Trajectory
+    new: Trajectory
+    t0_s: float
+    accel_s: float
+    cruise_s: float
+
+    @property
+    def duration_s(self) -> float:
+        return self.accel_s + self.cruise_s
+
+    def weight(self, t: np.ndarray, order: int = 0) -> np.ndarray:
+        return smooth_ramp(t, self.t0_s, self.accel_s, self.cruise_s, order)
+
+    def _derivative(self, t: np.ndarray, order: int) -> np.ndarray:
+        s = (t - self.t0_s) / self.duration_s
+        if not (s > 0.0).any():
+            return self.old._derivative(t, order)
+        if not (s < 1.0).any():
+            return self.new._derivative(t, order)
+        olds = [self.old._derivative(t, k) for k in range(order + 1)]
+        news = [self.new._derivative(t, k) for k in range(order + 1)]
+        out = olds[order].copy()
+        for j in range(order + 1):
+            out += comb(order, j) * self.weight(t, j)[:, None] * (news[order - j] - olds[order - j])
+        return out
+
+
 def _hermite_basis() -> np.ndarray:
     """Coefficients (monomials tau^0..tau^9) of the 10 two-point Hermite basis polynomials.
 
@@ -437,9 +475,13 @@ def prune(traj: Trajectory, t_s: float) -> Trajectory:
     short as the blends still in progress, so evaluation cost does not grow with
     the number of replans.
     """
-    while isinstance(traj, Blend) and t_s >= traj.t0_s + traj.duration_s:
+    while isinstance(traj, Blend | RampBlend) and t_s >= traj.t0_s + traj.duration_s:
         traj = traj.new
-    if isinstance(traj, Blend):
+    if isinstance(traj, RampBlend):
+        old = prune(traj.old, t_s)
+        if old is not traj.old:
+            traj = RampBlend(old, traj.new, traj.t0_s, traj.accel_s, traj.cruise_s)
+    elif isinstance(traj, Blend):
         old = prune(traj.old, t_s)
         if old is not traj.old:
             traj = Blend(old, traj.new, traj.t0_s, traj.duration_s)
