@@ -42,6 +42,44 @@ def test_time_warp_is_c4_and_never_backs_up(shift, delay, start, accel, cruise):
     np.testing.assert_allclose(w.arrival_time_s, nominal.arrival_time_s + shift + delay)
 
 
+@given(accel=st.floats(0.3, 2.0), cruise=st.floats(0.5, 8.0), t0=st.floats(0.0, 4.0))
+def test_ramp_hand_over_is_c4_and_ends_on_the_new_curve(accel, cruise, t0):
+    from ebca.model.trajectory import Flee, RampBlend
+
+    old = Flee(np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0]), np.zeros(3), 0.0, 0.5)
+    new = StraightWithStop(np.zeros(3), np.array([6.0, 0.0, 1.0]), 0.5, 0.5)
+    rb = RampBlend(old, new, t0, accel, cruise)
+    ts = np.linspace(0.0, t0 + accel + cruise + 2.0, 801)
+    for k in range(1, 5):
+        scale = 1.0 + np.max(np.abs(rb.derivative(ts, k)))
+        np.testing.assert_allclose(rb.derivative(ts, k), _fd(rb, ts, k), atol=1e-4 * scale * 10 ** k)
+    before, after = ts <= t0, ts >= t0 + accel + cruise
+    for k in range(5):  # equal to the old curve before, the new one after (to snap)
+        np.testing.assert_allclose(rb.derivative(ts[before], k), old.derivative(ts[before], k), atol=1e-9)
+        np.testing.assert_allclose(rb.derivative(ts[after], k), new.derivative(ts[after], k), atol=1e-9)
+
+
+def test_rejoin_after_an_escape_meets_the_path_where_the_follower_is():
+    """3 s of escape at v_F leave the follower 3.6 m off its path: the hand-over (a
+    re-timed nominal, a ramp blend) is feasible within v_F and a_F and reaches the
+    destination, later by about the escape's length, not never."""
+    from ebca.model.trajectory import Flee
+
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([6.0, 0.0, 1.0]), 0.5, 5.0)
+    lim = _limits(a_max_mps2=12.0)
+    d = np.array([-0.5, np.sqrt(0.75), 0.0])
+    flee = Flee(nominal.position(2.0), nominal.velocity(2.0), 1.2 * d, 2.0, 0.5)
+    far = Polyline(np.array([[20.0, 20.0, 1.0], [21.0, 20.0, 1.0]]), 0.1)
+    plan = plan_evasive(5.0, flee, nominal, far, lim)
+    assert plan.feasible
+    ts = np.linspace(5.0, 40.0, 3501)
+    tr = plan.trajectory
+    assert np.max(np.linalg.norm(tr.velocity(ts), axis=1)) <= lim.v_max_mps * (1 + 1e-6)
+    assert np.max(np.linalg.norm(tr.acceleration(ts), axis=1)) <= lim.a_max_mps2 * (1 + 1e-6)
+    at = np.nonzero(np.linalg.norm(tr.position(ts) - nominal.destination_m, axis=1) <= 0.1)[0]
+    assert at.size and ts[at[0]] <= nominal.arrival_time_s + 6.0
+
+
 def _limits(**kw) -> PlannerLimits:
     base = dict(v_max_mps=1.2, a_max_mps2=12.0, a_evasive_mps2=6.0, clearance_required_m=1.6,
                 margin_m=0.05, grid_dt_s=0.05, max_offset_m=4.0)
