@@ -12,6 +12,13 @@ documented in proofs/README.md ("Planner"):
   leader plan, then the smallest offset, within v_F,max and the evasive acceleration
   budget. The bump falls back to zero after the conflict, so the follower returns to
   its path and reaches its destination.
+* Re-timing (e1 too, and the rejoin after an escape): the nominal path flown later or
+  earlier, Blend(w_cur, w_nom(sigma(t))) with a C^4 time warp sigma (slow down, wait,
+  speed up within v_F,max; after an escape also shifted in time so the hand-over meets
+  the path where the follower is). Among plans with the full capped clearance the
+  least arrival delay wins (proofs/README, "A pilot's other moves").
+* Geofence: every candidate leaving the ground + margin or the box is infeasible; an
+  escape above a ground never descends (proofs/README 3.4).
 * Emergency (e2): flee straight away from the prediction set's centre, ramping the
   velocity to v_F,max along that direction in the fixed time
   T = 2 v_F,max S'_max / a_F,max. The fixed ramp is what makes the worst-case closing
@@ -32,18 +39,21 @@ from .trajectory import (
     Blend,
     Flee,
     OffsetBump,
+    RampBlend,
     Rejoin,
+    TimeWarp,
     Trajectory,
     hermite_basis,
     prune,
     smooth_ramp,
     smoothstep,
     smoothstep_integral,
+    warp_compose,
 )
 
 __all__ = [
     "PlannerLimits", "Plan", "plan_evasive", "plan_emergency", "flee_ramp_time_s",
-    "escape_closure_m",
+    "escape_closure_m", "lookahead_end_s", "inside_geofence",
 ]
 
 _DIRECTIONS = 16
@@ -58,7 +68,15 @@ class PlannerLimits:
     margin_m: float
     grid_dt_s: float
     max_offset_m: float
-    horizon_s: float
+    # Unused by the planner (kept for callers): the horizon ends the simulation, never the
+    # look-ahead, which is lookahead_end_s() (proofs/README, "Planner": horizon independence).
+    horizon_s: float = float("inf")
+    lookahead_s: float = 8.0  # past the nominal arrival plus max_delay_s
+    max_delay_s: float = 3.0  # the latest re-timing of the nominal the planner offers
+    # Geofence: lowest allowed altitude (ground + margin; -inf: none) and an optional box.
+    z_min_m: float = float("-inf")
+    box_min_m: tuple[float, float, float] | None = None
+    box_max_m: tuple[float, float, float] | None = None
     # (plan, t_now) -> can the vehicle fly it (rotor and tilt limits; model/vehicle.py)? None: yes
     flyable: Callable[[Plan, float], bool] | None = None
 
@@ -72,6 +90,28 @@ class Plan:
     offset_m: tuple[float, float, float]
     blend_s: float
     feasible: bool
+    delay_s: float = 0.0  # arrival at the destination later than the nominal's (< 0: earlier)
+
+
+def lookahead_end_s(t_now_s: float, nominal: Trajectory, limits: PlannerLimits) -> float:
+    """End of the planner's (and the conflict test's) look-ahead from t_now.
+
+    Independent of the simulation horizon: the nominal arrival plus the longest re-timing
+    offered plus lookahead_s, and at least lookahead_s ahead of now (a follower that has
+    arrived keeps watching). Same spec, two horizons: the same decisions up to the shorter.
+    """
+    arrival = float(getattr(nominal, "arrival_time_s", t_now_s))
+    return max(arrival + limits.max_delay_s, t_now_s) + limits.lookahead_s
+
+
+def inside_geofence(pos_m: np.ndarray, limits: PlannerLimits, tol_m: float = 1e-9) -> np.ndarray:
+    """Per curve (pos_m shape (..., n, 3)): does it stay above z_min and inside the box?"""
+    ok = np.all(pos_m[..., 2] >= limits.z_min_m - tol_m, axis=-1)
+    if limits.box_min_m is not None:
+        ok &= np.all(pos_m >= np.asarray(limits.box_min_m) - tol_m, axis=(-1, -2))
+    if limits.box_max_m is not None:
+        ok &= np.all(pos_m <= np.asarray(limits.box_max_m) + tol_m, axis=(-1, -2))
+    return ok
 
 
 def flee_ramp_time_s(v_max_mps: float, a_max_mps2: float) -> float:
@@ -138,16 +178,19 @@ def plan_emergency(
     ramp = flee_ramp_time_s(limits.v_max_mps, limits.a_max_mps2)
     ts = t_now_s + np.linspace(0.0, 4.0, 41)
     lead = leader_plan.position(ts) if leader_plan is not None else None
-    best, best_score, certified = radial, -np.inf, False
-    for th in np.linspace(-np.pi / 2, np.pi / 2, 25):
-        cth, sth = np.cos(th), np.sin(th)
-        cand = np.array([cth * radial[0] - sth * radial[1], sth * radial[0] + cth * radial[1], radial[2]])
-        cand /= np.linalg.norm(cand)
+    best, best_score, certified = _allowed_direction(radial, v0, limits), -np.inf, False
+    for th, cand in _escape_directions(radial, v0, limits):
         closure = escape_closure_m(v_leader_max_mps, limits.v_max_mps, limits.a_max_mps2,
                                    float(v0 @ cand)) + tracking_error_m
         if float(offset @ cand) < s_bar_m + radius + closure:
             continue
         score = -1e-3 * abs(th)
+        if limits.box_min_m is not None or limits.box_max_m is not None:
+            # a box cannot hold an escape for ever (proofs/geofence.py): prefer the
+            # directions that stay inside it longest
+            pos = Flee(p0, v0, limits.v_max_mps * cand, t_now_s, ramp).position(ts)
+            inside = np.array([bool(inside_geofence(pos[: k + 1], limits)) for k in range(len(ts))])
+            score -= 10.0 * float(np.mean(~inside))
         if lead is not None:
             pos = Flee(p0, v0, limits.v_max_mps * cand, t_now_s, ramp).position(ts)
             clear = float(np.min(np.linalg.norm(pos - lead, axis=1)))
@@ -158,6 +201,36 @@ def plan_emergency(
             best, best_score, certified = cand, score, True
     traj = Flee(p0_m=p0, v0_mps=v0, v1_mps=limits.v_max_mps * best, t0_s=t_now_s, ramp_s=ramp)
     return Plan(traj, "emergency", np.inf, np.nan, (0.0, 0.0, 0.0), 0.0, certified)
+
+
+def _allowed_direction(d: np.ndarray, v0: np.ndarray, limits: PlannerLimits) -> np.ndarray:
+    """d restricted to the geofence's directions, unit length: d_z >= 0 above a ground (a
+    flee never ends by itself, so a descending one reaches any ground); any d without one."""
+    d = np.asarray(d, dtype=float).copy()
+    if np.isfinite(limits.z_min_m):
+        d[2] = max(d[2], 0.0)
+    n = float(np.linalg.norm(d))
+    if n < 1e-9:  # straight below the set's centre: the current heading, else +x
+        h = np.array([v0[0], v0[1], 0.0])
+        return h / np.linalg.norm(h) if np.linalg.norm(h) > 1e-9 else np.array([1.0, 0.0, 0.0])
+    return d / n
+
+
+def _escape_directions(radial: np.ndarray, v0: np.ndarray, limits: PlannerLimits):
+    """(angle, unit direction) candidates: the radial turned about the vertical by up to
+    +-90 deg, restricted to the geofence's directions, and above a ground also tilted up
+    (a leader below the follower is escaped upwards)."""
+    base = _allowed_direction(radial, v0, limits)
+    for th in np.linspace(-np.pi / 2, np.pi / 2, 25):
+        cth, sth = np.cos(th), np.sin(th)
+        cand = np.array([cth * base[0] - sth * base[1], sth * base[0] + cth * base[1], base[2]])
+        yield float(th), _allowed_direction(cand, v0, limits)
+    if np.isfinite(limits.z_min_m):
+        h = np.hypot(base[0], base[1])
+        for elev in np.radians([20.0, 45.0, 70.0, 90.0]):
+            horiz = base[:2] / h if h > 1e-9 else np.zeros(2)
+            cand = np.array([np.cos(elev) * horiz[0], np.cos(elev) * horiz[1], np.sin(elev)])
+            yield float(elev), _allowed_direction(cand, v0, limits)
 
 
 def _unit(angles: np.ndarray) -> np.ndarray:
@@ -174,7 +247,8 @@ class _Family:
 
     def __init__(self, t_now: float, current: Trajectory, nominal: Trajectory,
                  leader_plan: Trajectory, limits: PlannerLimits, dt_s: float) -> None:
-        t_end = max(limits.horizon_s, t_now + 1.0)
+        t_end = max(lookahead_end_s(t_now, nominal, limits), t_now + 1.0)
+        self.nominal = nominal
         n = max(int(np.ceil((t_end - t_now) / dt_s)) + 1, 3)
         self.ts = np.linspace(t_now, t_end, n)
         self.t_now, self.limits = t_now, limits
@@ -226,6 +300,42 @@ class _Family:
         vmax = np.max(np.linalg.norm(vel, axis=-1), axis=-1)
         amax = np.max(np.linalg.norm(acc, axis=-1), axis=-1)
         ok = (vmax <= self.limits.v_max_mps * (1 + 1e-9)) & (amax <= self.a_allow * (1 + 1e-9))
+        ok &= inside_geofence(pos, self.limits)
+        return clear, ok, amax
+
+    def warp_targets(self, shift: np.ndarray, delay: np.ndarray, start: np.ndarray,
+                     accel: np.ndarray, cruise: np.ndarray) -> list[np.ndarray]:
+        """Position, velocity, acceleration (K, n, 3) of K re-timed nominals (TimeWarp)."""
+        ts = self.ts[None, :]
+        ramp = [smooth_ramp(ts, start[:, None], accel[:, None], cruise[:, None], k) for k in range(3)]
+        sig = [ts - shift[:, None] - delay[:, None] * ramp[0], 1.0 - delay[:, None] * ramp[1],
+               -delay[:, None] * ramp[2]]
+        flat = sig[0].ravel()
+        base = [self.nominal.derivative(flat, k).reshape(*sig[0].shape, 3) for k in range(3)]
+        return [warp_compose(base, sig, k) for k in range(3)]
+
+    def evaluate_targets(self, tgt: list[np.ndarray], blends: np.ndarray,
+                         ramp: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(min clearance, feasible, peak accel) of Blend(current, target_k, now, blend_k), or
+        of RampBlend(current, target_k, now, _RAMP_ACCEL_S, blend_k - _RAMP_ACCEL_S) where
+        ramp_k is true."""
+        ts = self.ts[None, :]
+        kind = np.zeros(len(blends)) if ramp is None else ramp.astype(float)
+        ub, b_inv = np.unique(np.stack([blends, kind], axis=1), axis=0, return_inverse=True)
+        b_inv = b_inv.ravel()
+        B, R = ub[:, :1], ub[:, 1:] > 0
+        A = np.full_like(B, _RAMP_ACCEL_S)
+        sb = [np.where(R, smooth_ramp(ts, self.t_now, A, np.maximum(B - A, 1e-3), k),
+                       smoothstep((ts - self.t_now) / B, k) / B**k)[b_inv][:, :, None] for k in range(3)]
+        g = [tgt[k] - self.cur[k][None] for k in range(3)]
+        pos = self.cur[0] + sb[0] * g[0]
+        clear = np.min(np.linalg.norm(pos - self.lead, axis=-1), axis=-1)
+        vel = self.cur[1] + sb[1] * g[0] + sb[0] * g[1]
+        acc = self.cur[2] + sb[2] * g[0] + 2.0 * sb[1] * g[1] + sb[0] * g[2]
+        vmax = np.max(np.linalg.norm(vel, axis=-1), axis=-1)
+        amax = np.max(np.linalg.norm(acc, axis=-1), axis=-1)
+        ok = (vmax <= self.limits.v_max_mps * (1 + 1e-9)) & (amax <= self.a_allow * (1 + 1e-9))
+        ok &= inside_geofence(pos, self.limits)
         return clear, ok, amax
 
 
@@ -237,6 +347,14 @@ def _pick(clear: np.ndarray, ok: np.ndarray, effort: np.ndarray, req: float) -> 
     primary = np.where(mask, np.minimum(clear, req), -np.inf)
     choose = mask & (primary >= primary.max() - 1e-3)
     return int(np.argmin(np.where(choose, effort, np.inf)))
+
+
+def _bump_delay_s(fam: _Family, accel: np.ndarray, cruise: np.ndarray, arrival_s: float) -> np.ndarray:
+    """How long each bump keeps the follower from its destination past the base's arrival
+    (a bump still out at the arrival ends it only when it has fallen back)."""
+    rise, fall = fam.timing(accel, cruise)
+    end = fall + accel + cruise
+    return np.where(rise < arrival_s, np.maximum(end - arrival_s, 0.0), 0.0)
 
 
 def _plan_evasive_from(
@@ -254,7 +372,8 @@ def _plan_evasive_from(
     (5 deg, 0.05 m, timings x0.8-1.25) on the planner grid. Among feasible candidates
     the best capped clearance wins, then the least effort (offset and peak accel).
     """
-    if isinstance(current, Flee) or (isinstance(current, Blend) and isinstance(current.old, Flee)):
+    if isinstance(current, Flee) or (isinstance(current, Blend | RampBlend)
+                                     and isinstance(current.old, Flee)):
         # Leaving an escape is still part of the emergency: the full bound applies.
         limits = replace(limits, a_evasive_mps2=limits.a_max_mps2)
     coarse = _Family(t_now_s, current, nominal, leader_plan, limits, max(limits.grid_dt_s, 0.1))
@@ -283,7 +402,8 @@ def _plan_evasive_from(
     acc, cru = _TIMINGS[T, 0], _TIMINGS[T, 1]
     bl = blends[Bi] if t_blend_min > 0.0 else coarse.blend_time(acc, cru)
     clear, ok, amax = coarse.evaluate(M[:, None] * _unit(Aa), acc, cru, bl)
-    i = _pick(clear, ok, M + 0.02 * amax + 0.05 * bl, coarse.req)
+    arrival = _arrival_s(nominal, t_now_s)
+    i = _pick(clear, ok, M + 0.02 * amax + 0.05 * bl + _bump_delay_s(coarse, acc, cru, arrival), coarse.req)
     fine = _Family(t_now_s, current, nominal, leader_plan, limits, limits.grid_dt_s)
     m2 = np.clip(M[i] + np.arange(-0.3, 0.3001, 0.05), 0.05, limits.max_offset_m)
     a2 = Aa[i] + np.radians(np.arange(-15, 16, 5))
@@ -293,7 +413,7 @@ def _plan_evasive_from(
     bl2 = np.full(len(M2), bl[i])
     offs2 = M2[:, None] * _unit(A2)
     c2, ok2, am2 = fine.evaluate(offs2, acc2, cru2, bl2)
-    j = _pick(c2, ok2, M2 + 0.02 * am2, fine.req)
+    j = _pick(c2, ok2, M2 + 0.02 * am2 + _bump_delay_s(fine, acc2, cru2, arrival), fine.req)
     return _make_plan(t_now_s, current, nominal, fine, offs2[j], float(acc2[j]), float(cru2[j]),
                       float(bl2[j]), c2[j], ok2[j])
 
@@ -349,6 +469,7 @@ def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
         vmax = np.max(np.linalg.norm(out[1], axis=-1), axis=-1)
         amax = np.max(np.linalg.norm(out[2], axis=-1), axis=-1)
         ok = (vmax <= limits.v_max_mps * (1 + 1e-9)) & (amax <= limits.a_max_mps2 * (1 + 1e-9))
+        ok &= inside_geofence(out[0], limits)
         i = _pick(clear, ok, M + 0.02 * amax, fam.req)
         cand = (bool(ok[i]), min(float(clear[i]), fam.req), -T, i, T, float(clear[i]))
         if best is None or cand[:3] > best[:3]:
@@ -367,6 +488,111 @@ def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
     return Plan(traj, "evasive", rejoin, clear_i, tuple(float(x) for x in offs[i]), float(T), ok_i)
 
 
+# Re-timings the planner offers (s; > 0 slows down / waits, < 0 speeds up) and the
+# (accel, cruise) times of the C^4 warp ramp; a delay is used only with cruise >= delay,
+# so sigma' >= 0 and the follower never backs up along its path.
+_WARP_DELAYS_S = np.array([-3.0, -2.0, -1.5, -1.0, -0.5, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0])
+_WARP_TIMINGS = np.array([(0.5, 1.0), (0.5, 2.0), (1.0, 3.0), (1.0, 4.0)])
+# Ramp hand-overs (RampBlend) from an escape: accel time and total durations (s).
+_RAMP_ACCEL_S = 1.0
+_RAMP_HANDOVERS_S = np.array([2.5, 3.5, 5.0, 7.0, 9.0])
+
+
+def _arrival_s(traj: Trajectory, fallback: float) -> float:
+    """When a plan (bump, warp, blend or hand-over of them) first reaches the destination."""
+    if isinstance(traj, Blend | RampBlend):
+        return max(_arrival_s(traj.new, fallback), traj.t0_s + traj.duration_s)
+    if isinstance(traj, Rejoin):
+        return max(_arrival_s(traj.target, fallback), traj.t0_s + traj.duration_s)
+    if isinstance(traj, OffsetBump):
+        base = _arrival_s(traj.base, fallback)
+        return max(base, traj.end_s) if traj.rise_start_s < base else base
+    return float(getattr(traj, "arrival_time_s", fallback))
+
+
+def _retimed_base(current: Trajectory, nominal: Trajectory) -> Trajectory:
+    """The re-timed nominal the follower is flying (or the nominal): new plans start from it,
+    so a second conflict does not undo the first one's delay."""
+    tr = current
+    while isinstance(tr, Blend | RampBlend | Rejoin | OffsetBump):
+        tr = tr.new if isinstance(tr, Blend | RampBlend) else tr.target if isinstance(tr, Rejoin) else tr.base
+    if isinstance(tr, TimeWarp):
+        return tr
+    return nominal
+
+
+def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nominal: Trajectory,
+                    leader_plan: Trajectory, limits: PlannerLimits, blend_set: np.ndarray,
+                    escaping: bool) -> tuple[Plan, TimeWarp | None]:
+    """Slow down, wait or speed up along the path: Blend(current, TimeWarp(base, ...)).
+
+    Along the conflict, each re-timing (_WARP_DELAYS_S x _WARP_TIMINGS, the ramp starting
+    now or ending at the conflict) is scored like the bumps; from an escape, the base is
+    also shifted in time (0.5 s steps, around the point of the path nearest to the
+    follower) so the hand-over meets the path where the follower is, not where the
+    nominal has gone meanwhile. The best capped clearance wins, then the least delay.
+    Also returned: the earliest-arriving feasible re-timing (None if none is earlier than
+    the base), a base on which a detour after the arrival can be laid.
+    """
+    coarse = _Family(t_now_s, current, base, leader_plan, limits, max(limits.grid_dt_s, 0.1))
+    arrival0 = float(nominal.arrival_time_s)  # type: ignore[attr-defined]
+    rows = []  # (shift, delay, start, accel, cruise, blend)
+    shifts = [0.0]
+    if escaping:
+        p0 = current.position(t_now_s)
+        taus = np.linspace(0.0, max(arrival0, 1e-3), 200)
+        tau_star = float(taus[np.argmin(np.linalg.norm(base.position(taus) - p0, axis=1))])
+        s0 = t_now_s - tau_star
+        shifts = sorted({float(x) for x in np.clip(s0 + np.arange(-1.0, 4.01, 0.5), 0.0, None)} | {0.0})
+    for sh in shifts:
+        for bl in blend_set:
+            rows.append((sh, 0.0, t_now_s, 0.5, 1.0, bl, 0.0))
+        if escaping:
+            for bl in _RAMP_HANDOVERS_S:
+                rows.append((sh, 0.0, t_now_s, 0.5, 1.0, bl, 1.0))
+    if coarse.has_conflict:
+        for d in _WARP_DELAYS_S:
+            for a, c in _WARP_TIMINGS:
+                if d > c:
+                    continue
+                starts = {t_now_s, max(t_now_s, coarse.t_a - a - c)}
+                for st in starts:
+                    for sh in shifts:
+                        for bl in (blend_set if escaping else blend_set[:1]):
+                            rows.append((sh, d, st, a, c, bl, 0.0))
+    R = np.array(rows)
+    sh, dl, st, ac, cr, bl, rp = (R[:, k] for k in range(7))
+    tgt = coarse.warp_targets(sh, dl, st, ac, cr)
+    clear, ok, amax = coarse.evaluate_targets(tgt, bl, rp > 0)
+    base_delay = _arrival_s(base, arrival0) - arrival0
+    delay = base_delay + sh + dl + np.maximum(t_now_s + bl - (arrival0 + base_delay + sh + dl), 0.0)
+    cost = np.maximum(delay, 0.0) + 0.1 * np.abs(dl) + 0.02 * bl + 0.002 * amax
+    i = _pick(clear, ok, cost, coarse.req)
+    fine = _Family(t_now_s, current, base, leader_plan, limits, limits.grid_dt_s)
+    one = [np.array([x[i]]) for x in (sh, dl, st, ac, cr)]
+    c1, ok1, _ = fine.evaluate_targets(fine.warp_targets(*one), np.array([bl[i]]), np.array([rp[i] > 0]))
+    warp = TimeWarp(base, float(sh[i]), float(dl[i]), float(st[i]), float(ac[i]), float(cr[i]))
+    traj = (RampBlend(current, warp, t_now_s, _RAMP_ACCEL_S, max(float(bl[i]) - _RAMP_ACCEL_S, 1e-3))
+            if rp[i] > 0 else Blend(current, warp, t_now_s, float(bl[i])))
+    rejoin = max(t_now_s + float(bl[i]), float(st[i] + ac[i] + cr[i]) if dl[i] != 0 else t_now_s)
+    plan = Plan(traj, "evasive", rejoin, float(c1[0]), (0.0, 0.0, 0.0), float(bl[i]), bool(ok1[0]),
+                float(delay[i]))
+    early = None
+    fast = np.nonzero(ok & (dl < 0))[0]
+    if fast.size:
+        k = int(fast[np.argmin(delay[fast])])
+        early = TimeWarp(base, float(sh[k]), float(dl[k]), float(st[k]), float(ac[k]), float(cr[k]))
+    return plan, early
+
+
+def _plan_key(plan: Plan, req: float) -> tuple:
+    """Feasible first, then clearance (capped at the e1 criterion plus margin), then the
+    arrival delay (a pilot's choice: get there as planned), then the shorter hand-over."""
+    clear = min(plan.min_clearance_m, req)
+    clear = req if clear >= req - 1e-3 else clear
+    return (plan.feasible, clear, -max(plan.delay_s, 0.0), -plan.blend_s)
+
+
 def plan_evasive(
     t_now_s: float,
     current: Trajectory,
@@ -381,19 +607,39 @@ def plan_evasive(
     behind that only the second can rejoin it within v_F,max); the better wins.
     """
     current = prune(current, t_now_s)
-    plan = _flyable(_plan_evasive_from(t_now_s, current, nominal, leader_plan, limits), limits, t_now_s)
-    if isinstance(current, Flee):
-        braked = Blend(current, current.braking(t_now_s, limits.a_max_mps2), t_now_s, 1e-6)
-        alt = _plan_evasive_from(t_now_s, braked, nominal, leader_plan,
-                                 replace(limits, a_evasive_mps2=limits.a_max_mps2), long_blends=True)
-        hermite = _plan_rejoin(t_now_s, current, nominal, leader_plan, limits)
-        req = limits.clearance_required_m + limits.margin_m
-        key = lambda p: (p.feasible, min(p.min_clearance_m, req), -p.blend_s)  # noqa: E731
-        for other in (alt, hermite):
-            other = _flyable(other, limits, t_now_s)
-            if key(other) > key(plan):
-                plan = other
-    return plan
+    base = _retimed_base(current, nominal)
+    arrival0 = float(getattr(nominal, "arrival_time_s", t_now_s))
+    escaping = isinstance(current, Flee)
+    full = replace(limits, a_evasive_mps2=limits.a_max_mps2) if escaping else limits
+    plans = [_plan_evasive_from(t_now_s, current, base, leader_plan, limits)]
+    req = limits.clearance_required_m + limits.margin_m
+    if hasattr(nominal, "arrival_time_s"):
+        blends = np.array([2.0, 4.0, 7.0]) if escaping else np.array([0.5, 1.0, 2.0])
+        warp, early = _plan_warp_from(t_now_s, current, base, nominal, leader_plan, full, blends, escaping)
+        plans.append(warp)
+        late = all(_arrival_s(p.trajectory, arrival0) > arrival0 + 1e-6 for p in plans)
+        if early is not None and late:
+            # hurry there, then step aside: a detour laid on the earliest re-timing
+            plans.append(_plan_evasive_from(t_now_s, current, early, leader_plan, limits))
+    if escaping:
+        # brake at half the bound: the hand-over needs the rest of the acceleration budget
+        braked = Blend(current, current.braking(t_now_s, 0.5 * limits.a_max_mps2), t_now_s, 1e-6)
+        plans.append(_plan_evasive_from(t_now_s, braked, base, leader_plan, full, long_blends=True))
+        plans.append(_plan_rejoin(t_now_s, current, base, leader_plan, limits))
+        if hasattr(nominal, "arrival_time_s"):
+            plans.append(_plan_warp_from(t_now_s, braked, base, nominal, leader_plan, full,
+                                         np.array([2.0, 4.0, 7.0]), True)[0])
+    best = None
+    for p in plans:
+        if p is None:
+            continue
+        p = _flyable(p, limits, t_now_s)  # candidates the rotors cannot fly lose to the next
+        if p.delay_s == 0.0:
+            p = replace(p, delay_s=_arrival_s(p.trajectory, arrival0) - arrival0)
+        if best is None or _plan_key(p, req) > _plan_key(best, req):
+            best = p
+    assert best is not None
+    return best
 
 
 def _flyable(plan: Plan, limits: PlannerLimits, t_now_s: float) -> Plan:

@@ -19,7 +19,7 @@ from .channel import Channel, Message
 from .estimator import NetworkEstimator
 from .events import Schedule, conflict_e1, imminent_e2, next_event_time, predict_schedule
 from .leader import LeaderMotion
-from .planner import Plan, PlannerLimits, plan_emergency, plan_evasive
+from .planner import Plan, PlannerLimits, lookahead_end_s, plan_emergency, plan_evasive
 from .prediction import AccelBall, PredictionSet, SpeedBall
 from .spec import Spec
 from .trajectory import Piecewise, StraightWithStop, Trajectory
@@ -160,6 +160,13 @@ def timing_factors(network: Network) -> dict[str, tuple[Callable[..., Any], tupl
     return out
 
 
+def escape_dip_m(spec: Spec) -> float:
+    """How far an escape's ramp can still carry a descending follower down (v_F T / 2)."""
+    from .trajectory import SMOOTHSTEP_MAX_D1
+
+    return spec.follower_v_max_mps**2 * SMOOTHSTEP_MAX_D1 / spec.follower_a_max_mps2
+
+
 def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..., LeaderMotion],
                 params: dict[str, float] | None = None, network: Network | None = None) -> World:
     nominal = StraightWithStop(np.array(spec.follower_start_m), np.array(spec.follower_destination_m),
@@ -172,6 +179,8 @@ def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..
         clearance_required_m=spec.s_bar_m + 2 * spec.e_bar_m, margin_m=spec.planner.clearance_margin_m,
         grid_dt_s=spec.planner.grid_dt_s, max_offset_m=spec.planner.max_offset_m,
         horizon_s=spec.horizon_s,
+        z_min_m=-INF if spec.z_min_m is None else spec.z_min_m + spec.ground_margin_m + escape_dip_m(spec),
+        box_min_m=spec.geofence_min_m, box_max_m=spec.geofence_max_m,
     )
     holder: list[World] = []  # the pursuit leader chases the follower's true position
     motion = leader_motion_factory(
@@ -399,8 +408,9 @@ def receipt_signals(w: World, t: float, location: str) -> dict[str, float]:
     """
     f, spec = w.follower, w.spec
     _, d_now = imminent_e2(w.follower_position(t), f.pset, t, spec.s_bar_m, spec.e_bar_m)
-    _, d_plan = conflict_e1(f.plan.trajectory, f.leader_plan, spec.s_bar_m, spec.e_bar_m, t,
-                            spec.horizon_s)
+    # the look-ahead, not the horizon, bounds the conflict test (horizon independence)
+    ahead = lookahead_end_s(t, f.nominal, w.limits)
+    _, d_plan = conflict_e1(f.plan.trajectory, f.leader_plan, spec.s_bar_m, spec.e_bar_m, t, ahead)
     sig = {"d_now": d_now, "d_plan": d_plan, "changed": 1.0 if f.last_changed else 0.0,
            "t_free": -INF, "d_best": -INF}
     f.candidate = None
@@ -410,7 +420,7 @@ def receipt_signals(w: World, t: float, location: str) -> dict[str, float]:
         cand = plan_evasive(t, f.plan.trajectory, f.nominal, f.leader_plan, w.limits)
         f.candidate = cand
         sig["d_best"] = cand.min_clearance_m if cand.feasible else -INF
-        tc = next_event_time(cand.trajectory, f.pset, w.threshold_m(), t, spec.horizon_s,
+        tc = next_event_time(cand.trajectory, f.pset, w.threshold_m(), t, ahead,
                              spec.follower_v_max_mps)
         sig["t_free"] = (tc - t) if tc is not None else INF
     return sig

@@ -29,6 +29,9 @@ __all__ = [
     "smooth_ramp",
     "prune",
     "Rejoin",
+    "TimeWarp",
+    "RampBlend",
+    "warp_compose",
     "hermite_basis",
     "SMOOTHSTEP_MAX_D1",
     "SMOOTHSTEP_MAX_D2",
@@ -307,6 +310,43 @@ class Blend(Trajectory):
         return out
 
 
+@dataclass(frozen=True, eq=False)
+class RampBlend(Trajectory):
+    """old(t) + R(t) * (new(t) - old(t)), R the C^4 smooth_ramp over accel + cruise.
+
+    The hand-over from far off the path (after an escape): R has a rate plateau 1/cruise,
+    so the hand-over's speed is about gap / cruise, where a smoothstep Blend peaks at
+    S'_max gap / T = 2.46 gap / T; the same gap is closed in about 40 % of the time.
+    C^4 at both ends, like Blend.
+    """
+
+    old: Trajectory
+    new: Trajectory
+    t0_s: float
+    accel_s: float
+    cruise_s: float
+
+    @property
+    def duration_s(self) -> float:
+        return self.accel_s + self.cruise_s
+
+    def weight(self, t: np.ndarray, order: int = 0) -> np.ndarray:
+        return smooth_ramp(t, self.t0_s, self.accel_s, self.cruise_s, order)
+
+    def _derivative(self, t: np.ndarray, order: int) -> np.ndarray:
+        s = (t - self.t0_s) / self.duration_s
+        if not (s > 0.0).any():
+            return self.old._derivative(t, order)
+        if not (s < 1.0).any():
+            return self.new._derivative(t, order)
+        olds = [self.old._derivative(t, k) for k in range(order + 1)]
+        news = [self.new._derivative(t, k) for k in range(order + 1)]
+        out = olds[order].copy()
+        for j in range(order + 1):
+            out += comb(order, j) * self.weight(t, j)[:, None] * (news[order - j] - olds[order - j])
+        return out
+
+
 def _hermite_basis() -> np.ndarray:
     """Coefficients (monomials tau^0..tau^9) of the 10 two-point Hermite basis polynomials.
 
@@ -365,6 +405,69 @@ class Rejoin(Trajectory):
         return out
 
 
+def warp_compose(base_derivs: list[np.ndarray], sigma_derivs: list[np.ndarray], order: int) -> np.ndarray:
+    """d^order/dt^order of base(sigma(t)) by Faa di Bruno, order <= 4.
+
+    base_derivs[k] is base^(k) evaluated at sigma(t) (shape (..., 3)); sigma_derivs[k] is
+    sigma^(k)(t) (shape (...)). Both lists start at k = 0.
+    """
+    n = [base_derivs[k] for k in range(order + 1)]
+    s = [sigma_derivs[k][..., None] for k in range(order + 1)]
+    if order == 0:
+        return n[0]
+    if order == 1:
+        return n[1] * s[1]
+    if order == 2:
+        return n[2] * s[1] ** 2 + n[1] * s[2]
+    if order == 3:
+        return n[3] * s[1] ** 3 + 3.0 * n[2] * s[1] * s[2] + n[1] * s[3]
+    if order == 4:
+        return (n[4] * s[1] ** 4 + 6.0 * n[3] * s[1] ** 2 * s[2]
+                + n[2] * (3.0 * s[2] ** 2 + 4.0 * s[1] * s[3]) + n[1] * s[4])
+    raise ValueError(f"time warps are differentiated up to order 4 (snap), not {order}")
+
+
+@dataclass(frozen=True, eq=False)
+class TimeWarp(Trajectory):
+    """base(sigma(t)), sigma(t) = t - shift - delay * R(t): the same path, re-timed.
+
+    A pilot's slow-down (delay > 0: wait along the path), speed-up (delay < 0) or a late
+    re-entry (a constant shift after an escape). R is the C^4 smooth_ramp from 0 to 1 on
+    [ramp_start, ramp_start + accel + cruise], so sigma is C^4 and the path's speed is
+    multiplied by sigma' = 1 - delay * R' in [1 - delay / cruise, 1]: delay <= cruise keeps
+    sigma' >= 0 (the follower never backs up; delay = cruise is a full stop).
+    """
+
+    base: Trajectory
+    shift_s: float = 0.0
+    delay_s: float = 0.0
+    ramp_start_s: float = 0.0
+    accel_s: float = 0.5
+    cruise_s: float = 1.0
+
+    def sigma(self, t: np.ndarray, order: int = 0) -> np.ndarray:
+        ramp = smooth_ramp(t, self.ramp_start_s, self.accel_s, self.cruise_s, order)
+        if order == 0:
+            return t - self.shift_s - self.delay_s * ramp
+        if order == 1:
+            return 1.0 - self.delay_s * ramp
+        return -self.delay_s * ramp
+
+    @property
+    def total_delay_s(self) -> float:
+        return self.shift_s + self.delay_s
+
+    @property
+    def arrival_time_s(self) -> float:
+        """The base's arrival, re-timed (base must have one; sigma is increasing)."""
+        return float(self.base.arrival_time_s) + self.total_delay_s  # type: ignore[attr-defined]
+
+    def _derivative(self, t: np.ndarray, order: int) -> np.ndarray:
+        sig = [self.sigma(t, k) for k in range(order + 1)]
+        base = [self.base._derivative(sig[0], k) for k in range(order + 1)]
+        return warp_compose(base, sig, order)
+
+
 def prune(traj: Trajectory, t_s: float) -> Trajectory:
     """The same curve from t_s on, without blends that finished before t_s.
 
@@ -372,9 +475,13 @@ def prune(traj: Trajectory, t_s: float) -> Trajectory:
     short as the blends still in progress, so evaluation cost does not grow with
     the number of replans.
     """
-    while isinstance(traj, Blend) and t_s >= traj.t0_s + traj.duration_s:
+    while isinstance(traj, Blend | RampBlend) and t_s >= traj.t0_s + traj.duration_s:
         traj = traj.new
-    if isinstance(traj, Blend):
+    if isinstance(traj, RampBlend):
+        old = prune(traj.old, t_s)
+        if old is not traj.old:
+            traj = RampBlend(old, traj.new, traj.t0_s, traj.accel_s, traj.cruise_s)
+    elif isinstance(traj, Blend):
         old = prune(traj.old, t_s)
         if old is not traj.old:
             traj = Blend(old, traj.new, traj.t0_s, traj.duration_s)

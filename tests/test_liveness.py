@@ -1,0 +1,223 @@
+"""Planner moves besides a detour (re-timing the nominal), horizon independence, geofence.
+
+Liveness over generated cases is a benchmark table (bench/bench_liveness.py), not a test;
+here the properties the planner must keep whatever it chooses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from ebca.model.planner import PlannerLimits, inside_geofence, lookahead_end_s, plan_evasive
+from ebca.model.simulator import simulate
+from ebca.model.spec import load_spec
+from ebca.model.trajectory import Polyline, StraightWithStop, TimeWarp
+from ebca.spec import SCENARIOS
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+
+def _fd(traj, ts, order, h=1e-5):
+    return (traj.derivative(ts + h, order - 1) - traj.derivative(ts - h, order - 1)) / (2 * h)
+
+
+@given(shift=st.floats(0.0, 3.0), delay=st.floats(-1.5, 3.0), start=st.floats(0.0, 6.0),
+       accel=st.floats(0.3, 1.5), cruise=st.floats(0.5, 4.0))
+def test_time_warp_is_c4_and_never_backs_up(shift, delay, start, accel, cruise):
+    nominal = StraightWithStop(np.zeros(3), np.array([4.0, 2.0, 1.0]), 0.5, 0.5)
+    delay = min(delay, cruise)  # the planner's rule: delay <= cruise
+    w = TimeWarp(nominal, shift, delay, start, accel, cruise)
+    ts = np.linspace(0.0, 20.0, 801)
+    for k in range(1, 5):  # position .. snap consistent (C^4 by construction)
+        scale = 1.0 + np.max(np.abs(w.derivative(ts, k)))
+        np.testing.assert_allclose(w.derivative(ts, k), _fd(w, ts, k), atol=1e-4 * scale * 10 ** k)
+    assert np.min(w.sigma(ts, 1)) >= -1e-12  # sigma' >= 0: the follower never backs up
+    # it follows the same path: every point lies on the nominal's segment
+    p = w.position(ts)
+    d = nominal.destination_m / np.linalg.norm(nominal.destination_m)
+    perp = p - np.outer(p @ d, d)
+    assert np.max(np.linalg.norm(perp, axis=1)) < 1e-9
+    np.testing.assert_allclose(w.arrival_time_s, nominal.arrival_time_s + shift + delay)
+
+
+@given(accel=st.floats(0.3, 2.0), cruise=st.floats(0.5, 8.0), t0=st.floats(0.0, 4.0))
+def test_ramp_hand_over_is_c4_and_ends_on_the_new_curve(accel, cruise, t0):
+    from ebca.model.trajectory import Flee, RampBlend
+
+    old = Flee(np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0]), np.zeros(3), 0.0, 0.5)
+    new = StraightWithStop(np.zeros(3), np.array([6.0, 0.0, 1.0]), 0.5, 0.5)
+    rb = RampBlend(old, new, t0, accel, cruise)
+    ts = np.linspace(0.0, t0 + accel + cruise + 2.0, 801)
+    for k in range(1, 5):
+        scale = 1.0 + np.max(np.abs(rb.derivative(ts, k)))
+        np.testing.assert_allclose(rb.derivative(ts, k), _fd(rb, ts, k), atol=1e-4 * scale * 10 ** k)
+    before, after = ts <= t0, ts >= t0 + accel + cruise
+    for k in range(5):  # equal to the old curve before, the new one after (to snap)
+        np.testing.assert_allclose(rb.derivative(ts[before], k), old.derivative(ts[before], k), atol=1e-9)
+        np.testing.assert_allclose(rb.derivative(ts[after], k), new.derivative(ts[after], k), atol=1e-9)
+
+
+def test_rejoin_after_an_escape_meets_the_path_where_the_follower_is():
+    """3 s of escape at v_F leave the follower 3.6 m off its path: the hand-over (a
+    re-timed nominal, a ramp blend) is feasible within v_F and a_F and reaches the
+    destination, later by about the escape's length, not never."""
+    from ebca.model.trajectory import Flee
+
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([6.0, 0.0, 1.0]), 0.5, 5.0)
+    lim = _limits(a_max_mps2=12.0)
+    d = np.array([-0.5, np.sqrt(0.75), 0.0])
+    flee = Flee(nominal.position(2.0), nominal.velocity(2.0), 1.2 * d, 2.0, 0.5)
+    far = Polyline(np.array([[20.0, 20.0, 1.0], [21.0, 20.0, 1.0]]), 0.1)
+    plan = plan_evasive(5.0, flee, nominal, far, lim)
+    assert plan.feasible
+    ts = np.linspace(5.0, 40.0, 3501)
+    tr = plan.trajectory
+    assert np.max(np.linalg.norm(tr.velocity(ts), axis=1)) <= lim.v_max_mps * (1 + 1e-6)
+    assert np.max(np.linalg.norm(tr.acceleration(ts), axis=1)) <= lim.a_max_mps2 * (1 + 1e-6)
+    at = np.nonzero(np.linalg.norm(tr.position(ts) - nominal.destination_m, axis=1) <= 0.1)[0]
+    assert at.size and ts[at[0]] <= nominal.arrival_time_s + 6.0
+
+
+def _limits(**kw) -> PlannerLimits:
+    base = dict(v_max_mps=1.2, a_max_mps2=12.0, a_evasive_mps2=6.0, clearance_required_m=1.6,
+                margin_m=0.05, grid_dt_s=0.05, max_offset_m=4.0)
+    base.update(kw)
+    return PlannerLimits(**base)
+
+
+@settings(max_examples=25, deadline=None)
+@given(cross=st.floats(0.3, 0.8), side=st.sampled_from([-1.0, 1.0]), dist=st.floats(2.0, 4.0),
+       lspeed=st.floats(0.2, 0.8), z_min=st.sampled_from([-np.inf, 0.8]))
+def test_evasive_plans_keep_the_limits_and_the_geofence(cross, side, dist, lspeed, z_min):
+    """Whatever move wins (detour, re-timing), a feasible plan keeps v, a and the fence."""
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([6.0, 0.0, 1.0]), 0.5, 5.0)
+    cx = cross * 6.0
+    t_cross = cx / 0.5
+    start = np.array([cx, side * dist, 1.0])
+    leader = Polyline(np.array([start, start + np.array([0.0, -side * 30.0, 0.0])]), lspeed,
+                      t0_s=t_cross - dist / lspeed)
+    box = (-1.0, -3.0, 0.5) if z_min > 0 else None
+    lim = _limits(z_min_m=z_min, box_min_m=box, box_max_m=(8.0, 3.0, 3.0) if box else None)
+    plan = plan_evasive(0.2, nominal, nominal, leader, lim)
+    if not plan.feasible:
+        return
+    ts = np.linspace(0.2, lookahead_end_s(0.2, nominal, lim), 2001)
+    tr = plan.trajectory
+    assert np.max(np.linalg.norm(tr.velocity(ts), axis=1)) <= lim.v_max_mps * (1 + 1e-6)
+    assert np.max(np.linalg.norm(tr.acceleration(ts), axis=1)) <= max(lim.a_evasive_mps2, 5.0) * (1 + 1e-3)
+    assert bool(inside_geofence(tr.position(ts), lim, tol_m=1e-6))
+    # the reported clearance is what the plan keeps against the leader plan (to the grid)
+    clear = np.min(np.linalg.norm(tr.position(ts) - leader.position(ts), axis=1))
+    assert clear >= plan.min_clearance_m - 0.05
+
+
+def test_a_blocked_crossing_is_passed_by_waiting_not_by_missing_the_destination():
+    """A leader crossing the follower's path slowly just ahead of it: the follower gets to
+    its destination within 3 s of the nominal arrival (re-timing or detour)."""
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([5.0, 0.0, 1.0]), 0.5, 5.0)
+    leader = Polyline(np.array([[2.5, 3.0, 1.0], [2.5, -30.0, 1.0]]), 0.6, t0_s=0.0)
+    lim = _limits()
+    plan = plan_evasive(0.1, nominal, nominal, leader, lim)
+    assert plan.feasible and plan.min_clearance_m >= lim.clearance_required_m
+    ts = np.linspace(0.1, nominal.arrival_time_s + 3.0, 3001)
+    at = np.linalg.norm(plan.trajectory.position(ts) - nominal.destination_m, axis=1) <= 0.1
+    assert at.any()
+    assert plan.delay_s <= 3.0
+
+
+@pytest.mark.parametrize("name", ["paper-3", "paper-1"])
+def test_the_horizon_ends_the_run_not_the_look_ahead(name):
+    """Same spec, two horizons: the same events (kind and time) up to the shorter one."""
+    spec = load_spec(SCENARIOS / f"{name}.toml")
+    short = replace(spec, horizon_s=7.0)
+    long = replace(spec, horizon_s=14.0)
+    pick = lambda run, h: [(e["kind"], round(e["t"], 9)) for e in run.events  # noqa: E731
+                           if e["kind"] in ("e0", "e1", "e2", "plan") and e["t"] <= h]
+    a, b = pick(simulate(short), 7.0), pick(simulate(long), 7.0)
+    assert a == b and any(k == "e1" for k, _ in a)
+
+
+# --------------------------------------------------------------------------- geofence
+
+def _spec_dict(f_start=(0.0, 0.0, 1.0), f_dest=(5.0, 0.0, 1.0), l_start=(2.5, 3.0, 1.0), **safety):
+    return {
+        "scenario": {"name": "fence", "method": "proposed", "horizon_s": 14.0},
+        "safety": {"s_bar_m": 0.6, "e_bar_m": 0.6, **safety},
+        "follower": {"start_m": list(f_start), "destination_m": list(f_dest), "cruise_speed_mps": 0.5,
+                     "v_max_mps": 1.2, "a_max_mps2": 14.0},
+        "leader": {"start_m": list(l_start), "v_max_mps": 0.8,
+                   "plan": {"heading_deg": -90.0, "speed_mps": 0.5},
+                   "actual": {"policy": "pursuit", "switch_time_s": 1.0}},
+        "network": {"tau_c_s": 0.02, "rate_bps": 1e5, "tau_max_s": 0.1, "delta_max": 1},
+    }
+
+
+def test_the_ground_defaults_to_zero_for_3d_specs_only():
+    from ebca.model.spec import SpecError, parse_spec
+
+    assert parse_spec(_spec_dict()).z_min_m is None  # planar: a 2-D problem, no ground
+    s3 = parse_spec(_spec_dict(f_dest=(5.0, 0.0, 2.0)))
+    assert s3.z_min_m == 0.0 and s3.ground_margin_m == 0.2
+    with pytest.raises(SpecError, match="follower.start_m.*z_min_m"):
+        parse_spec(_spec_dict(f_start=(0.0, 0.0, 0.4), f_dest=(5.0, 0.0, 2.0)))  # < 0.2 + 0.253
+    with pytest.raises(SpecError, match="geofence"):
+        parse_spec(_spec_dict(geofence_min_m=[-1.0, -3.0, 0.0], geofence_max_m=[4.0, 3.0, 3.0]))
+    with pytest.raises(SpecError, match="geofence_max_m"):
+        parse_spec(_spec_dict(geofence_min_m=[-1.0, -3.0, 0.0], geofence_max_m=[8.0, -4.0, 3.0]))
+
+
+def test_geofence_obligation_says_where_the_escape_lemma_closes():
+    from ebca.model.spec import parse_spec
+    from ebca.proofs.geofence import geofence
+
+    planar = geofence(parse_spec(_spec_dict()), None)
+    assert planar.verdict == "proved"
+    ground = geofence(parse_spec(_spec_dict(f_dest=(5.0, 0.0, 2.0))), None)
+    assert ground.verdict == "refuted" and ground.counterexample["best_projection_m"] == 0.0
+    assert ground.margin < 0
+    box = geofence(parse_spec(_spec_dict(geofence_min_m=[-1.0, -3.0, 0.0],
+                                         geofence_max_m=[8.0, 4.0, 3.0])), None)
+    assert box.verdict == "refuted" and box.counterexample["escape_leaves_box_by_s"] > 0
+    for shipped in ("paper-1", "paper-2", "paper-3"):
+        assert geofence(load_spec(SCENARIOS / f"{shipped}.toml"), None).verdict == "proved"
+
+
+@settings(max_examples=60, deadline=None)
+@given(off=st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(-3, 3)),
+       v=st.tuples(st.floats(-0.8, 0.8), st.floats(-0.8, 0.8), st.floats(-0.6, 0.6)))
+def test_escape_above_a_ground_never_descends_and_keeps_its_certificate(off, v):
+    from ebca.model.planner import escape_closure_m, plan_emergency
+    from ebca.model.prediction import SpeedBall
+    from ebca.model.trajectory import Flee
+
+    p0, v0 = np.array([0.0, 0.0, 1.0]), np.array(v)
+    centre = p0 - np.array(off)
+    ball = SpeedBall(centre, 0.0, 0.8)
+    cur = Flee(p0, v0, v0, 0.0, 1.0)  # constant velocity v0 through p0 at t = 0
+    lim = _limits(z_min_m=0.2)
+    plan = plan_emergency(0.0, cur, ball, lim, s_bar_m=0.6, v_leader_max_mps=0.8)
+    d = plan.trajectory.v1_mps / np.linalg.norm(plan.trajectory.v1_mps)
+    assert d[2] >= -1e-12  # never towards the ground
+    if plan.feasible:  # the certificate: the projection test of plan_emergency, unweakened
+        closure = escape_closure_m(0.8, lim.v_max_mps, lim.a_max_mps2, float(v0 @ d))
+        assert float((p0 - centre) @ d) >= 0.6 + closure - 1e-9
+    # the ramp can carry a descending follower down by at most v_F T / 2, then it climbs or
+    # keeps its height: the loader and the planner keep that much above ground + margin
+    ts = np.linspace(0.0, 10.0, 1001)
+    dip = lim.v_max_mps * plan.trajectory.ramp_s / 2
+    assert np.min(plan.trajectory.position(ts)[:, 2]) >= p0[2] - dip - 1e-9
+
+
+def test_a_3d_escape_stays_above_the_ground():
+    """Issue 8: a 3-D escape flew to z = -0.886 m. With the ground at 0 (+0.2 m margin) and a
+    pursuer coming from above, the follower's flown path stays above 0.2 m."""
+    from ebca.model.spec import parse_spec
+
+    spec = parse_spec(_spec_dict(f_start=(0.0, 0.0, 0.6), f_dest=(5.0, 0.0, 0.8),
+                                 l_start=(2.5, 2.5, 2.5)))
+    run = simulate(spec)
+    ts = np.linspace(0.0, spec.horizon_s, 2801)
+    z = run.follower_actual.position(ts)[:, 2]
+    assert np.min(z) >= spec.z_min_m + spec.ground_margin_m - 1e-6
