@@ -751,8 +751,9 @@ def discharge_all(spec: Spec, net: Network) -> list[Certificate]:
     the spec, and, for the proposed method (whose rules are meant to hold on any network),
     its timing rules for all parameter values."""
     from .assumptions import assumption_certificates
+    from .geofence import geofence  # (imports Certificate from here: imported late)
 
-    parts = assumption_certificates(spec) + [ob(spec, net) for ob in OBLIGATIONS]
+    parts = assumption_certificates(spec) + [ob(spec, net) for ob in OBLIGATIONS] + [geofence(spec, net)]
     if spec.method == "proposed":
         parts.append(universal_rules(spec, net))
     return parts + [separation(parts)]
