@@ -58,6 +58,8 @@ def register(sub) -> None:
     p.add_argument("--freeze-after-s", type=float, help="stop answering after this long")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--signing-key")
+    p.add_argument("--dynamics", choices=("quadrotor", "point_mass"), default="quadrotor",
+                   help="the vehicle's motion model (default: the 6-DOF quadrotor of model/vehicle.py)")
     p.add_argument("--duration-s", type=float, help="stop after this long (default: until Ctrl-C)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_sitl)
@@ -144,7 +146,8 @@ def cmd_sitl(args: argparse.Namespace) -> int:
                      listen_port=args.listen_port,
                      faults=Faults(args.delay_s, args.drop, args.duplicate, args.reorder, args.freeze_after_s,
                                    args.seed),
-                     signing_key=load_key(Path(args.signing_key)) if args.signing_key else None)
+                     signing_key=load_key(Path(args.signing_key)) if args.signing_key else None,
+                     dynamics=args.dynamics)
     vehicle = SitlVehicle(cfg)
     where = (f"UDP 127.0.0.1:{vehicle.link.sock.getsockname()[1]} -> :{vehicle.link.remote[1]}"
              if args.autopilot == "px4" else f"TCP 127.0.0.1:{vehicle.link.server.getsockname()[1]}")

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .ardupilot import ArduPilotBehaviour
-from .dynamics import PointMassDynamics, VehicleState
+from .dynamics import PointMassDynamics, QuadrotorDynamics, VehicleState
 from .mav import mavlink
 from .px4 import Px4Behaviour
 from .transport import Faults, FaultyOutbox, TcpServerLink, UdpLink
@@ -50,11 +50,15 @@ class SitlConfig:
     heartbeat_hz: float = 1.0  # PX4 and ArduPilot: 1 Hz
     faults: Faults = field(default_factory=Faults)
     signing_key: bytes | None = None
+    dynamics: str = "quadrotor"  # or "point_mass"
 
 
 def make_dynamics(cfg: SitlConfig):
-    """The vehicle's motion model: the one line to change for the quadrotor model."""
-    return PointMassDynamics(cfg.home_ned_m)
+    """The vehicle's motion model: the 6-DOF quadrotor (model/vehicle.py), or the
+    position-controlled point mass (`dynamics = "point_mass"`, cheaper)."""
+    if cfg.dynamics == "point_mass":
+        return PointMassDynamics(cfg.home_ned_m)
+    return QuadrotorDynamics(cfg.home_ned_m)
 
 
 class SitlVehicle:
