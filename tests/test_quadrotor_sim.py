@@ -78,7 +78,7 @@ def test_point_mass_scenarios_are_unchanged():
 
 
 @pytest.mark.parametrize("change, key, words", [
-    ({"mass_kg": -1.0}, "follower.quadrotor.mass_kg", "> 0"),
+    ({"mass_kg": -1.0}, "follower.quadrotor.mass_kg", "(0, inf]"),
     ({"n_max_rps": 70.0}, "follower.quadrotor.n_max_rps", "cannot hover"),
     ({"tilt_max_deg": 90.0}, "follower.quadrotor.tilt_max_deg", "(0, 90)"),
     ({"inertia_kgm2": [0.01, 0.0, 0.02]}, "follower.quadrotor.inertia_kgm2", "> 0"),

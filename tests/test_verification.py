@@ -116,8 +116,8 @@ def test_sweep_finds_the_earlier_method_failing_and_replay_reproduces_it(tmp_pat
 
 def test_sweep_holds_for_the_proposed_method_on_a_small_grid():
     spec = _spec("paper-3")
-    grid = Grid(deviation_times_s=(1.5,), headings=3, pursuit=True, delays=2, max_losses=1,
-                loss_window=2)
+    grid = Grid(deviation_times_s=(1.5,), headings=2, pursuit=True, delays=2, max_losses=1,
+                loss_window=2, request_losses=1)
     res = sweep(spec, grid, workers=2)
     assert res.runs >= 40 and res.holds, [(a, r.first_violation_s) for a, r in res.violations]
     assert res.min_separation_m >= spec.s_bar_m
