@@ -10,6 +10,7 @@ ebca does not control the leader; it is the adversary. Three behaviours:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -46,27 +47,67 @@ class LeaderMotion:
         self.pursuit_speed_mps = pursuit_speed_mps
         self.follower_position = follower_position
         self.step_s = step_s
-        self._grid_t: list[float] = []
-        self._grid_p: list[np.ndarray] = []
+        # The pursuit grid (times, positions), grown in place (capacity doubles).
+        self._gt = np.empty(0)
+        self._gp = np.empty((0, 3))
+        self._n = 0
         self._sends = 0
 
     @property
     def pursuing(self) -> bool:
         return self.pursuit_speed_mps is not None
 
+    def _append(self, ts: np.ndarray, ps: np.ndarray) -> None:
+        need = self._n + len(ts)
+        if need > len(self._gt):
+            cap = max(need, 2 * len(self._gt), 1024)
+            gt, gp = np.empty(cap), np.empty((cap, 3))
+            gt[:self._n], gp[:self._n] = self._gt[:self._n], self._gp[:self._n]
+            self._gt, self._gp = gt, gp
+        self._gt[self._n:need], self._gp[self._n:need] = ts, ps
+        self._n = need
+
+    def _targets(self, ts: np.ndarray) -> np.ndarray:
+        """The follower's position at each of ts: one vectorised query where the source offers
+        it (attribute `batch`), else one call per time."""
+        batch = getattr(self.follower_position, "batch", None)
+        if batch is not None:
+            return np.asarray(batch(ts), dtype=float).reshape(len(ts), 3)
+        return np.array([self.follower_position(float(x)) for x in ts], dtype=float).reshape(len(ts), 3)
+
     def _pursuit_to(self, t: float) -> None:
-        if not self._grid_t:
-            self._grid_t.append(self.switch_time_s)
-            self._grid_p.append(self.plan.position(self.switch_time_s))
-        while self._grid_t[-1] < t:
-            t0, p0 = self._grid_t[-1], self._grid_p[-1]
-            target = self.follower_position(t0)
-            d = target - p0
-            n = float(np.linalg.norm(d))
-            step = self.pursuit_speed_mps * self.step_s
-            p1 = p0 + (d / n) * min(step, n) if n > 1e-12 else p0
-            self._grid_t.append(t0 + self.step_s)
-            self._grid_p.append(p1)
+        """Extend the pursuit grid (step step_s) until it reaches t.
+
+        The same recursion as one step at a time: p_{j+1} = p_j + (d/|d|) min(v h, |d|) with
+        d the follower's position at t_j minus p_j, and t_{j+1} = t_j + h accumulated in the
+        same order; only the follower's positions are fetched in one batch and the steps run
+        on floats (|d| by math.sqrt instead of np.linalg.norm: equal up to one rounding).
+        The grid ends where the step-by-step loop ended, so no position is queried later
+        than before (the follower's future may still change)."""
+        if self._n == 0:
+            self._append(np.array([self.switch_time_s]), self.plan.position(self.switch_time_s)[None, :])
+        last = float(self._gt[self._n - 1])
+        if not last < t:
+            return
+        h = self.step_s
+        times: list[float] = []
+        tk = last
+        while tk < t:
+            tk = tk + h
+            times.append(tk)
+        targets = self._targets(np.array([last] + times[:-1]))
+        px, py, pz = (float(v) for v in self._gp[self._n - 1])
+        step = self.pursuit_speed_mps * h
+        out: list[tuple[float, float, float]] = []
+        sqrt = math.sqrt
+        for tx, ty, tz in targets.tolist():
+            dx, dy, dz = tx - px, ty - py, tz - pz
+            n = sqrt(dx * dx + dy * dy + dz * dz)
+            if n > 1e-12:
+                m = min(step, n)
+                px, py, pz = px + (dx / n) * m, py + (dy / n) * m, pz + (dz / n) * m
+            out.append((px, py, pz))
+        self._append(np.array(times), np.array(out))
 
     def positions(self, ts: np.ndarray) -> np.ndarray:
         ts = np.asarray(ts, dtype=float)
@@ -76,7 +117,7 @@ class LeaderMotion:
             return out
         if self.pursuing:
             self._pursuit_to(float(ts.max()))
-            gt, gp = np.asarray(self._grid_t), np.asarray(self._grid_p)
+            gt, gp = self._gt[:self._n], self._gp[:self._n]
             for k in range(3):
                 out[after, k] = np.interp(ts[after], gt, gp[:, k])
         else:

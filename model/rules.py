@@ -9,19 +9,21 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .automaton import Network
 from .channel import Channel, Message
-from .estimator import NetworkEstimator
 from .events import Schedule, conflict_e1, imminent_e2, next_event_time, predict_schedule
 from .leader import LeaderMotion
 from .planner import Plan, PlannerLimits, plan_emergency, plan_evasive
 from .prediction import AccelBall, PredictionSet, SpeedBall
 from .spec import Spec
 from .trajectory import Piecewise, StraightWithStop, Trajectory
+
+if TYPE_CHECKING:  # the estimator (filterpy, scipy.stats) is imported only where it is used
+    from .estimator import NetworkEstimator
 
 __all__ = ["World", "ACTIONS", "PRE_GUARD_ACTIONS", "receipt_signals", "build_world"]
 
@@ -106,6 +108,12 @@ class World:
             return np.asarray(self.follower_measured(t), dtype=float)
         return self.follower.executed.position(t)
 
+    def follower_positions(self, ts: np.ndarray) -> np.ndarray:
+        """follower_position at many times (one vectorised query for the point mass)."""
+        if self.follower_measured is not None:
+            return np.array([self.follower_position(float(x)) for x in ts], dtype=float)
+        return self.follower.executed.position(np.asarray(ts, dtype=float))
+
     @property
     def proposed(self) -> bool:
         return self.spec.method == "proposed"
@@ -150,10 +158,16 @@ def timing_factors(network: Network) -> dict[str, tuple[Callable[..., Any], tupl
                                ("send_lead", "lead_send", False), ("retry", "t_retry", True)):
         found = follower.resets_of(var)
         if found:
-            expr = sp.simplify(found[0][1] - t) if minus_t else found[0][1]
-            names = tuple(sorted(s.name for s in expr.free_symbols))
-            out[name] = (sp.lambdify([sym(n) for n in names], expr, modules="math"), names)
+            key = (found[0][1], minus_t)
+            if key not in _FACTOR_CACHE:  # compiled once per process, shared by every run
+                expr = sp.simplify(found[0][1] - t) if minus_t else found[0][1]
+                names = tuple(sorted(s.name for s in expr.free_symbols))
+                _FACTOR_CACHE[key] = (sp.lambdify([sym(n) for n in names], expr, modules="math"), names)
+            out[name] = _FACTOR_CACHE[key]
     return out
+
+
+_FACTOR_CACHE: dict[tuple[Any, bool], tuple[Callable[..., Any], tuple[str, ...]]] = {}
 
 
 def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..., LeaderMotion],
@@ -170,8 +184,13 @@ def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..
         horizon_s=spec.horizon_s,
     )
     holder: list[World] = []  # the pursuit leader chases the follower's true position
-    motion = leader_motion_factory(
-        lambda t: holder[0].follower_position(t) if holder else executed.position(t))
+
+    def follower_at(t: float) -> np.ndarray:
+        return holder[0].follower_position(t) if holder else executed.position(t)
+
+    # The pursuit leader fetches the follower's positions in batches where this is offered.
+    follower_at.batch = lambda ts: holder[0].follower_positions(ts) if holder else executed.position(ts)
+    motion = leader_motion_factory(follower_at)
     # The leader's start is known to the follower at t = 0 (pre-shared), so the set
     # is defined from the outset and the first crossing is an ordinary event.
     pset = _new_set(spec, motion.position(0.0), 0.0, motion.velocity(0.0))
@@ -195,6 +214,8 @@ def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..
     holder.append(world)
     net = spec.network
     if net.estimator is not None:
+        from .estimator import NetworkEstimator
+
         world.estimator = NetworkEstimator(net.radio, net.tau_c_s, max(net.bits.values()),
                                            spec.leader_v_max_mps + spec.follower_v_max_mps,
                                            net.estimator)

@@ -46,10 +46,36 @@ class SimulationError(RuntimeError):
     pass
 
 
+# Compiled once per process and shared by every run (a sweep builds thousands of
+# simulators over the same few dozen expressions). Keyed by the sympy expression itself
+# (structural equality and hash), so a network built again, or with other parameters
+# that change an expression, maps to the right compiled form.
+_FN_CACHE: dict[sp.Basic, tuple[Callable[..., Any], tuple[str, ...]]] = {}
+_GUARD_CACHE: dict[sp.Basic, _Guard] = {}
+
+
 def _fn(expr: sp.Basic) -> tuple[Callable[..., Any], tuple[str, ...]]:
+    hit = _FN_CACHE.get(expr)
+    if hit is not None:
+        return hit
     names = tuple(sorted(s.name for s in expr.free_symbols))
     f = sp.lambdify([sym(n) for n in names], expr, modules="math")
+    _FN_CACHE[expr] = (f, names)
     return f, names
+
+
+def _guard(expr: sp.Basic) -> _Guard:
+    """The compiled guard (immutable once built, so shared by every run)."""
+    g = _GUARD_CACHE.get(expr)
+    if g is None:
+        g = _GUARD_CACHE[expr] = _Guard(expr)
+    return g
+
+
+def _reset_value(expr: sp.Basic, vals: dict[str, float]) -> float:
+    """A reset's value: the compiled expression on the values in force (what `subs` gave)."""
+    f, names = _fn(expr)
+    return float(f(*(vals[n] for n in names)))
 
 
 class _Guard:
@@ -150,7 +176,7 @@ class Simulator:
         self._t, self._last_t, self._same_instant = 0.0, -1.0, 0  # advance_to's clock
         for a in self.network.automata:
             for e in a.edges:
-                g = _Guard(e.guard)
+                g = _guard(e.guard)
                 if e.trigger is None and not g.timed_ok:
                     raise SimulationError(f"{a.name}: edge {e.label!r} has a guard the simulator "
                                           f"cannot time: {e.guard}")
@@ -214,9 +240,7 @@ class Simulator:
         w = self.world
         src = self.loc[a.name]
         vals = self._values(t)
-        new_vals = {var: float(expr.subs({sym(k): v for k, v in vals.items()
-                                          if sym(k) in expr.free_symbols}))
-                    for var, expr in e.resets}
+        new_vals = {var: _reset_value(expr, vals) for var, expr in e.resets}
         for name in e.actions:
             if pre_done and name in PRE_GUARD_ACTIONS:
                 continue

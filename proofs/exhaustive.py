@@ -90,16 +90,23 @@ class Adversary:
     delay_s: float = 0.0
     lost_data: tuple[int, ...] = ()  # 1-based indices of leader data messages
     lost_requests: tuple[int, ...] = ()
+    # Per-message delays (the i-th message sent, any kind, gets delays_s[i-1]; later ones
+    # delay_s): the falsifier's (proofs/falsify.py) choice; empty on the grid.
+    delays_s: tuple[float, ...] = ()
 
     def to_json(self) -> dict[str, Any]:
-        return {"deviation": self.deviation, "t_dev_s": None if math.isinf(self.t_dev_s)
-                else self.t_dev_s, "heading_deg": self.heading_deg, "delay_s": self.delay_s,
-                "lost_data": list(self.lost_data), "lost_requests": list(self.lost_requests)}
+        d = {"deviation": self.deviation, "t_dev_s": None if math.isinf(self.t_dev_s)
+             else self.t_dev_s, "heading_deg": self.heading_deg, "delay_s": self.delay_s,
+             "lost_data": list(self.lost_data), "lost_requests": list(self.lost_requests)}
+        if self.delays_s:
+            d["delays_s"] = list(self.delays_s)
+        return d
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> Adversary:
         return cls(d["deviation"], math.inf if d["t_dev_s"] is None else d["t_dev_s"],
-                   d["heading_deg"], d["delay_s"], tuple(d["lost_data"]), tuple(d["lost_requests"]))
+                   d["heading_deg"], d["delay_s"], tuple(d["lost_data"]), tuple(d["lost_requests"]),
+                   tuple(d.get("delays_s", ())))
 
 
 class AdversaryChannel(Channel):
@@ -108,6 +115,7 @@ class AdversaryChannel(Channel):
     def __init__(self, adv: Adversary) -> None:
         self.adv = adv
         self.counts = {"data": 0, "request": 0}
+        self.sent = 0
 
     def fate(self, msg: Message) -> Fate:
         lost = False
@@ -115,7 +123,9 @@ class AdversaryChannel(Channel):
             self.counts[msg.kind] += 1
             n = self.counts[msg.kind]
             lost = n in (self.adv.lost_data if msg.kind == "data" else self.adv.lost_requests)
-        return Fate(not lost, self.adv.delay_s)
+        self.sent += 1
+        delays = self.adv.delays_s
+        return Fate(not lost, delays[self.sent - 1] if self.sent <= len(delays) else self.adv.delay_s)
 
 
 def _loss_sets(n: int, k_max: int, run_max: int) -> Iterator[tuple[int, ...]]:

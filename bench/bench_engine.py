@@ -1,0 +1,150 @@
+"""Benchmark: the engine before and after the per-run optimisations, side by side in one run.
+
+For two source trees, the optimised one (this checkout) and a baseline commit (extracted
+with `git archive` into a temporary folder), each measured in fresh interpreters:
+* import of the CLI's simulate path (ebca.cli, outputs, simulator), s;
+* `simulate paper-3` after imports: first run in the process (compiles the guards) and a
+  second run, s;
+* adversarial closed-loop runs of paper-3 per second (a fixed selection of the quick grid of
+  proofs/exhaustive.py, one core, after one warm-up run);
+* the event-time search (first_crossing, eqn 3 and the simulator's signal guards): calls and
+  mean time per call during those runs, microseconds.
+
+Prints figures; asserts nothing. The machine may be shared: compare the two columns of one
+run, not figures of different runs.
+Run: python bench/bench_engine.py [--baseline REV] [--runs N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+# The last commit before the optimisations of issue 11 (guards compiled once, batched leader).
+BASELINE_REV = "bb36419"
+_PACKAGES = ("model", "proofs", "spec", "mavlink_bridge")
+
+_IMPORT = ("import time; t = time.perf_counter(); import ebca.cli; "
+           "from ebca.model.outputs import summarize; from ebca.model.simulator import simulate; "
+           "import sys; print(time.perf_counter() - t); "
+           "print(int(any(m.startswith(('filterpy', 'scipy.stats')) for m in sys.modules)))")
+
+_PRELUDE = ("import sys; sys.meta_path[:] = [f for f in sys.meta_path "
+            "if 'editable' not in repr(f).lower()]\n")
+
+
+def _child() -> None:
+    """Measure in this interpreter (the tree on sys.path) and print one JSON line."""
+    import time
+
+    from ebca.model import simulator as sim_mod
+    from ebca.model.outputs import summarize
+    from ebca.model.simulator import simulate
+    from ebca.model.spec import load_spec
+    from ebca.proofs.exhaustive import Grid, adversaries, run_one
+    from ebca.spec import SCENARIOS
+
+    runs = int(os.environ["EBCA_BENCH_RUNS"])
+    spec = load_spec(SCENARIOS / "paper-3.toml")
+    sims = []
+    for _ in range(2):
+        t0 = time.perf_counter()
+        summarize(simulate(spec))
+        sims.append(time.perf_counter() - t0)
+    advs = adversaries(spec, Grid.quick())
+    stride = max(len(advs) // runs, 1)
+    sel = [advs[i] for i in range(0, len(advs), stride)][:runs]
+    run_one((0, spec, sel[0], {}))  # warm-up
+    calls, spent = [0], [0.0]
+    inner = sim_mod.first_crossing
+
+    def timed(*a, **k):
+        t = time.perf_counter()
+        try:
+            return inner(*a, **k)
+        finally:
+            calls[0] += 1
+            spent[0] += time.perf_counter() - t
+
+    sim_mod.first_crossing = timed
+    t0 = time.perf_counter()
+    for i, adv in enumerate(sel):
+        run_one((i, spec, adv, {}))
+    elapsed = time.perf_counter() - t0
+    print(json.dumps({"simulate_first_s": sims[0], "simulate_again_s": sims[1], "runs": len(sel),
+                      "runs_per_s": len(sel) / elapsed, "event_calls": calls[0],
+                      "event_us": 1e6 * spent[0] / max(calls[0], 1)}))
+
+
+def _baseline_tree(rev: str, tmp: Path) -> Path:
+    src, pkg = tmp / "src", tmp / "pkg"
+    src.mkdir()
+    pkg.mkdir()
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev], check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(src)], input=archive, check=True)
+    shutil.copytree(src / "ebca", pkg / "ebca")
+    for d in _PACKAGES:
+        if (src / d).exists():
+            (pkg / "ebca" / d).symlink_to(src / d)
+    return pkg
+
+
+def _current_tree(tmp: Path) -> Path:
+    pkg = tmp / "cur"
+    (pkg / "ebca").mkdir(parents=True)
+    for f in (ROOT / "ebca").iterdir():
+        (pkg / "ebca" / f.name).symlink_to(f)
+    for d in _PACKAGES:
+        (pkg / "ebca" / d).symlink_to(ROOT / d)
+    return pkg
+
+
+def _run(tree: Path, code: str, runs: int) -> str:
+    env = dict(os.environ, PYTHONPATH=str(tree), EBCA_BENCH_RUNS=str(runs))
+    return subprocess.run([sys.executable, "-c", _PRELUDE + code], cwd=tree, env=env, check=True,
+                          capture_output=True, text=True).stdout
+
+
+def main() -> None:
+    if os.environ.get("EBCA_BENCH_CHILD"):
+        _child()
+        return
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--baseline", default=BASELINE_REV, help="git revision of the plain loop")
+    ap.add_argument("--runs", type=int, default=12, help="adversarial runs per tree")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as d:
+        trees = {"baseline " + args.baseline: _baseline_tree(args.baseline, Path(d)),
+                 "optimised (this tree)": _current_tree(Path(d))}
+        rows: dict[str, dict] = {}
+        for name, tree in trees.items():
+            imp = _run(tree, _IMPORT, args.runs).split()
+            child = ("import os; os.environ['EBCA_BENCH_CHILD'] = '1'; import runpy; "
+                     f"runpy.run_path({str(ROOT / 'bench' / 'bench_engine.py')!r}, run_name='__main__')")
+            res = json.loads(_run(tree, child, args.runs).strip().splitlines()[-1])
+            rows[name] = {"import_s": float(imp[0]), "estimator_imported": bool(int(imp[1])), **res}
+    names = list(rows)
+    print(f"{'':34s}" + "".join(f"{n:>26s}" for n in names))
+    labels = [("CLI simulate-path import, s", "import_s", "{:.2f}"),
+              ("filterpy/scipy.stats imported", "estimator_imported", "{}"),
+              ("simulate paper-3, first run, s", "simulate_first_s", "{:.3f}"),
+              ("simulate paper-3, again, s", "simulate_again_s", "{:.3f}"),
+              ("adversarial runs (quick grid)", "runs", "{}"),
+              ("runs per second, one core", "runs_per_s", "{:.3f}"),
+              ("event searches", "event_calls", "{}"),
+              ("event search, us per call", "event_us", "{:.0f}")]
+    for label, key, fmt in labels:
+        print(f"{label:34s}" + "".join(f"{fmt.format(rows[n][key]):>26s}" for n in names))
+    a, b = (rows[n]["runs_per_s"] for n in names)
+    print(f"speed-up of the one-at-a-time loop: {b / a:.2f}x")
+
+
+if __name__ == "__main__":
+    main()
