@@ -271,6 +271,7 @@ def cmd_check(args: argparse.Namespace) -> int:
         with _sweep_progress(console, n_runs) as progress:
             result = sweep(spec, grid, overrides=overrides, workers=args.workers,
                            progress=progress, scheduler=args.scheduler)
+    falsified = _falsify(args, spec, overrides, result)
     table = Table(title=f"ebca check: {spec.name} ({spec.method} method)")
     for col in ("obligation / property", "verdict", "margin", "time", "counterexample"):
         table.add_column(col)
@@ -294,6 +295,14 @@ def cmd_check(args: argparse.Namespace) -> int:
             f"min s = {result.min_separation_m:.3f} m", f"{result.elapsed_s:.1f} s",
             f"{len(result.violations)} of {result.runs} runs violate"
             + (f"; first: {cex_paths[0]}" if cex_paths else ""))
+    if falsified is not None:
+        fpath = save_counterexample(Path(args.out) / "falsified-1.json", spec, falsified.best,
+                                    falsified.best_run, overrides) if falsified.violated else None
+        table.add_row("falsifier: min s - s_bar", "[red]refuted[/]" if falsified.violated
+                      else "[green]none found[/]", f"{falsified.best_margin_m:.3f} m",
+                      f"{falsified.evaluations} runs",
+                      ", ".join(f"{k}={v}" for k, v in falsified.best.to_json().items() if k != "delays_s")
+                      + (f"; {fpath}" if fpath else ""))
     console.print(table)
     if result is not None:
         g = result.grid
@@ -306,7 +315,8 @@ def cmd_check(args: argparse.Namespace) -> int:
                       f"{result.runs / max(result.elapsed_s, 1e-9):.1f} runs/s")
     if result is not None:
         _print_violations(console, result, cex_paths)
-    ok = verdict_holds(certs) and (result is None or result.holds)
+    ok = verdict_holds(certs) and (result is None or result.holds) and \
+        (falsified is None or not falsified.violated)
     sep = next(c for c in certs if c.obligation == "separation")
     premises = [p for c in certs if c.kind in ("assumption", "safety", "timing")
                 and c.obligation != "separation" for p in c.premises]
@@ -322,7 +332,9 @@ def cmd_check(args: argparse.Namespace) -> int:
                                              or [c.claim]) for c in certs
              if not c.holds and c.kind != "liveness" and c.obligation != "separation"]
             + ([f"sweep: {len(result.violations)} of {result.runs} runs below s_bar"]
-               if result is not None and not result.holds else []))))
+               if result is not None and not result.holds else [])
+            + ([f"falsifier: margin {falsified.best_margin_m:.3f} m"]
+               if falsified is not None and falsified.violated else []))))
     for c in certs:
         if c.kind == "liveness" and not c.holds:
             console.print(f"[yellow]liveness not guaranteed[/]: {c.obligation}: {escape(c.claim)} "
@@ -337,9 +349,25 @@ def cmd_check(args: argparse.Namespace) -> int:
                       "runs": result.runs, "violations": len(result.violations),
                       "min_separation_m": result.min_separation_m,
                       "elapsed_s": result.elapsed_s, "workers": result.workers,
-                      "grid": result.grid.__dict__, "counterexamples": [str(p) for p in cex_paths]}}
+                      "grid": result.grid.__dict__, "counterexamples": [str(p) for p in cex_paths]},
+                  "falsifier": None if falsified is None else {
+                      "lowest_margin_m": falsified.best_margin_m, "evaluations": falsified.evaluations,
+                      "case": falsified.best.to_json(), "history_m": falsified.history}}
         atomic_write(json_path, json.dumps(to_jsonable(report), indent=2) + "\n")
     return 0 if ok else 1
+
+
+def _falsify(args: argparse.Namespace, spec, overrides, result):
+    """The falsifier after the grid (issue 11 item 4), centred on the grid's first violation."""
+    if not getattr(args, "falsify", 0):
+        return None
+    from ebca.proofs.falsify import SearchSettings, falsify
+
+    start = result.violations[0][0] if result is not None and result.violations else None
+    import os
+
+    return falsify(spec, SearchSettings(iterations=args.falsify), start=start, overrides=overrides,
+                   workers=args.workers or os.cpu_count() or 1)
 
 
 def _check_outputs(args: argparse.Namespace) -> Path | None:
@@ -565,6 +593,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keep", type=int, default=3, help="counterexamples to save")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="override a method parameter (e.g. request_lead_tau=0): a mutation")
+    p.add_argument("--falsify", type=int, default=0, metavar="ITERATIONS",
+                   help="after the sweep, a cross-entropy search for the lowest margin min s - s_bar "
+                        "(this many iterations of 16 runs; 0: off)")
     p.set_defaults(func=cmd_check)
     p = sub.add_parser("estimate", help="run the network estimator on recorded measurements")
     p.add_argument("csv", help="columns t, distance_m, rtt_s, delivered[, snr_db]")

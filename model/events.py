@@ -14,7 +14,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
 
 from .prediction import PredictionSet, SpeedBall
 from .trajectory import Trajectory
@@ -98,6 +97,8 @@ def _refine_root(f: VecFn, lo: float, hi: float, xtol: float) -> float:
             return lo
         lo, hi = float(ts[i - 1]), float(ts[i])
     if hi - lo > 1e-7:
+        from scipy.optimize import brentq  # rarely needed: kept off the import path
+
         return float(brentq(lambda x: float(f(np.array([x]))[0]), lo, hi, xtol=xtol))
     flo, fhi = (float(v) for v in f(np.array([lo, hi])))
     if flo <= 0.0:
@@ -109,7 +110,14 @@ def _first_in_cells(
     f: VecFn, L: float, ts: np.ndarray, fs: np.ndarray, resolution: float
 ) -> tuple[float, float, float, float] | None:
     """Earliest cell that may hold a zero, refined until it brackets one or is tiny."""
-    cells = [(ts[i], fs[i], ts[i + 1], fs[i + 1]) for i in range(len(ts) - 1)]
+    # Cells with both ends positive and certified free are skipped by the loop below without
+    # effect; screen them in one vector operation and start at the first other cell.
+    skip = (fs[:-1] > 0.0) & (fs[1:] > 0.0) & (fs[:-1] + fs[1:] > L * (ts[1:] - ts[:-1]))
+    rest = np.nonzero(~skip)[0]
+    if not rest.size:
+        return None
+    i0 = int(rest[0])
+    cells = [(ts[i], fs[i], ts[i + 1], fs[i + 1]) for i in range(i0, len(ts) - 1)]
     stack = cells[::-1]
     while stack:
         lo, flo, hi, fhi = stack.pop()
