@@ -502,6 +502,9 @@ def describe_adversary(adv) -> str:
     else:
         leader = "leader keeps its plan"
     parts = [leader, f"every delay {adv.delay_s:.4g} s"]
+    if getattr(adv, "delays_s", ()):  # the falsifier's per-message delays
+        parts[1] = (f"delays of messages 1-{len(adv.delays_s)}: "
+                    + ", ".join(f"{x:.4g}" for x in adv.delays_s) + f" s, later {adv.delay_s:.4g} s")
     if adv.lost_data:
         parts.append("leader data no. " + ", ".join(map(str, adv.lost_data)) + " lost")
     if adv.lost_requests:
