@@ -331,5 +331,24 @@ class Simulator:
         return SimulationRun(spec, self.network, w, dict(self.loc), vehicle)
 
 
+_NETWORK_CACHE: dict[str, Network] = {}
+
+
+def network_for(spec: Spec, overrides: dict[str, float] | None = None) -> Network:
+    """build_network(spec, overrides), built once per process for every spec that differs only
+    in the leader's actual motion (the adversary's choice, which no guard reads): a sweep's
+    runs share one immutable network instead of rebuilding its sympy expressions per run.
+    Keyed by the spec's full text form without that motion, so any other change rebuilds."""
+    from dataclasses import replace
+
+    from .spec import LeaderMotionSpec
+
+    key = repr((replace(spec, leader_motion=LeaderMotionSpec()), sorted((overrides or {}).items())))
+    net = _NETWORK_CACHE.get(key)
+    if net is None:
+        net = _NETWORK_CACHE[key] = build_network(spec, overrides)
+    return net
+
+
 def simulate(spec: Spec, channel: Channel | None = None) -> SimulationRun:
     return Simulator(spec, channel).run()

@@ -30,7 +30,7 @@ from typing import Any
 from ebca.model.channel import Channel, Fate, Message, ScriptedChannel, SpecChannel
 from ebca.model.outputs import atomic_write, summarize
 from ebca.model.protocol import build_network
-from ebca.model.simulator import Simulator
+from ebca.model.simulator import Simulator, network_for
 from ebca.model.spec import LeaderMotionSpec, PathSpec, Spec, parse_spec
 
 __all__ = ["Grid", "Adversary", "adversaries", "max_adversary_delay_s", "run_one", "sweep", "SweepResult",
@@ -202,7 +202,7 @@ def run_one(args: tuple[int, Spec, Adversary, dict[str, float]]) -> RunResult:
     index, spec, adv, overrides = args
     s = spec_with_adversary(spec, adv)
     try:
-        run = Simulator(s, AdversaryChannel(adv), network=build_network(s, overrides)).run()
+        run = Simulator(s, AdversaryChannel(adv), network=network_for(s, overrides)).run()
         summ = summarize(run)
     except Exception as exc:  # a crash is a finding too, never a pass
         return RunResult(index, False, None, float("nan"), [], f"{type(exc).__name__}: {exc}")
