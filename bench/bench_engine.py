@@ -12,7 +12,7 @@ with `git archive` into a temporary folder), each measured in fresh interpreters
 
 Prints figures; asserts nothing. The machine may be shared: compare the two columns of one
 run, not figures of different runs.
-Run: python bench/bench_engine.py [--baseline REV] [--runs N]
+Run: python bench/bench_engine.py [--baseline REV] [--runs N] [--rounds R]
 """
 
 from __future__ import annotations
@@ -118,18 +118,26 @@ def main() -> None:
         return
     ap = argparse.ArgumentParser()
     ap.add_argument("--baseline", default=BASELINE_REV, help="git revision of the plain loop")
-    ap.add_argument("--runs", type=int, default=12, help="adversarial runs per tree")
+    ap.add_argument("--runs", type=int, default=12, help="adversarial runs per tree and round")
+    ap.add_argument("--rounds", type=int, default=1,
+                    help="alternate the trees this many times; the median of each figure is printed")
     args = ap.parse_args()
+    import statistics
+
     with tempfile.TemporaryDirectory() as d:
         trees = {"baseline " + args.baseline: _baseline_tree(args.baseline, Path(d)),
                  "optimised (this tree)": _current_tree(Path(d))}
-        rows: dict[str, dict] = {}
-        for name, tree in trees.items():
-            imp = _run(tree, _IMPORT, args.runs).split()
-            child = ("import os; os.environ['EBCA_BENCH_CHILD'] = '1'; import runpy; "
-                     f"runpy.run_path({str(ROOT / 'bench' / 'bench_engine.py')!r}, run_name='__main__')")
-            res = json.loads(_run(tree, child, args.runs).strip().splitlines()[-1])
-            rows[name] = {"import_s": float(imp[0]), "estimator_imported": bool(int(imp[1])), **res}
+        samples: dict[str, list[dict]] = {n: [] for n in trees}
+        for _ in range(args.rounds):  # alternated, so a change of load hits both trees alike
+            for name, tree in trees.items():
+                imp = _run(tree, _IMPORT, args.runs).split()
+                child = ("import os; os.environ['EBCA_BENCH_CHILD'] = '1'; import runpy; "
+                         f"runpy.run_path({str(ROOT / 'bench' / 'bench_engine.py')!r}, run_name='__main__')")
+                res = json.loads(_run(tree, child, args.runs).strip().splitlines()[-1])
+                samples[name].append({"import_s": float(imp[0]), "estimator_imported": bool(int(imp[1])),
+                                      **res})
+        rows = {n: {k: (statistics.median(x[k] for x in v) if isinstance(v[0][k], float) else v[0][k])
+                    for k in v[0]} for n, v in samples.items()}
     names = list(rows)
     print(f"{'':34s}" + "".join(f"{n:>26s}" for n in names))
     labels = [("CLI simulate-path import, s", "import_s", "{:.2f}"),
