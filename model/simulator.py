@@ -46,10 +46,36 @@ class SimulationError(RuntimeError):
     pass
 
 
+# Compiled once per process and shared by every run (a sweep builds thousands of
+# simulators over the same few dozen expressions). Keyed by the sympy expression itself
+# (structural equality and hash), so a network built again, or with other parameters
+# that change an expression, maps to the right compiled form.
+_FN_CACHE: dict[sp.Basic, tuple[Callable[..., Any], tuple[str, ...]]] = {}
+_GUARD_CACHE: dict[sp.Basic, _Guard] = {}
+
+
 def _fn(expr: sp.Basic) -> tuple[Callable[..., Any], tuple[str, ...]]:
+    hit = _FN_CACHE.get(expr)
+    if hit is not None:
+        return hit
     names = tuple(sorted(s.name for s in expr.free_symbols))
     f = sp.lambdify([sym(n) for n in names], expr, modules="math")
+    _FN_CACHE[expr] = (f, names)
     return f, names
+
+
+def _guard(expr: sp.Basic) -> _Guard:
+    """The compiled guard (immutable once built, so shared by every run)."""
+    g = _GUARD_CACHE.get(expr)
+    if g is None:
+        g = _GUARD_CACHE[expr] = _Guard(expr)
+    return g
+
+
+def _reset_value(expr: sp.Basic, vals: dict[str, float]) -> float:
+    """A reset's value: the compiled expression on the values in force (what `subs` gave)."""
+    f, names = _fn(expr)
+    return float(f(*(vals[n] for n in names)))
 
 
 class _Guard:
@@ -174,7 +200,7 @@ class Simulator:
         self._t, self._last_t, self._same_instant = 0.0, -1.0, 0  # advance_to's clock
         for a in self.network.automata:
             for e in a.edges:
-                g = _Guard(e.guard)
+                g = _guard(e.guard)
                 if e.trigger is None and not g.timed_ok:
                     raise SimulationError(f"{a.name}: edge {e.label!r} has a guard the simulator "
                                           f"cannot time: {e.guard}")
@@ -238,9 +264,7 @@ class Simulator:
         w = self.world
         src = self.loc[a.name]
         vals = self._values(t)
-        new_vals = {var: float(expr.subs({sym(k): v for k, v in vals.items()
-                                          if sym(k) in expr.free_symbols}))
-                    for var, expr in e.resets}
+        new_vals = {var: _reset_value(expr, vals) for var, expr in e.resets}
         for name in e.actions:
             if pre_done and name in PRE_GUARD_ACTIONS:
                 continue
@@ -336,6 +360,25 @@ class Simulator:
 
             flown = fly_leader(spec, w.leader.motion)
         return SimulationRun(spec, self.network, w, dict(self.loc), vehicle, self.quadrotor, flown)
+
+
+_NETWORK_CACHE: dict[str, Network] = {}
+
+
+def network_for(spec: Spec, overrides: dict[str, float] | None = None) -> Network:
+    """build_network(spec, overrides), built once per process for every spec that differs only
+    in the leader's actual motion (the adversary's choice, which no guard reads): a sweep's
+    runs share one immutable network instead of rebuilding its sympy expressions per run.
+    Keyed by the spec's full text form without that motion, so any other change rebuilds."""
+    from dataclasses import replace
+
+    from .spec import LeaderMotionSpec
+
+    key = repr((replace(spec, leader_motion=LeaderMotionSpec()), sorted((overrides or {}).items())))
+    net = _NETWORK_CACHE.get(key)
+    if net is None:
+        net = _NETWORK_CACHE[key] = build_network(spec, overrides)
+    return net
 
 
 def simulate(spec: Spec, channel: Channel | None = None) -> SimulationRun:
