@@ -20,7 +20,7 @@ from .events import Schedule, conflict_e1, imminent_e2, next_event_time, predict
 from .leader import LeaderMotion
 from .planner import Plan, PlannerLimits, lookahead_end_s, plan_emergency, plan_evasive
 from .prediction import AccelBall, PredictionSet, SpeedBall
-from .spec import Spec
+from .spec import Spec, escape_dip_m
 from .trajectory import Piecewise, StraightWithStop, Trajectory
 from .vehicle import effective_tracking_error_m
 
@@ -172,13 +172,6 @@ def timing_factors(network: Network) -> dict[str, tuple[Callable[..., Any], tupl
                 _FACTOR_CACHE[key] = (sp.lambdify([sym(n) for n in names], expr, modules="math"), names)
             out[name] = _FACTOR_CACHE[key]
     return out
-
-
-def escape_dip_m(spec: Spec) -> float:
-    """How far an escape's ramp can still carry a descending follower down (v_F T / 2)."""
-    from .trajectory import SMOOTHSTEP_MAX_D1
-
-    return spec.follower_v_max_mps**2 * SMOOTHSTEP_MAX_D1 / spec.follower_a_max_mps2
 
 
 def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..., LeaderMotion],

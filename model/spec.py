@@ -691,18 +691,23 @@ def is_planar(spec: Spec) -> bool:
     return len(path_heights_m(spec)) == 1
 
 
+def escape_dip_m(spec: Spec) -> float:
+    """How far an escape's velocity ramp can still carry a descending follower down:
+    v_F T / 2 = v_F^2 S'_max / a_F (T the ramp time); plans keep that much more height."""
+    from .trajectory import SMOOTHSTEP_MAX_D1
+
+    return spec.follower_v_max_mps**2 * SMOOTHSTEP_MAX_D1 / spec.follower_a_max_mps2
+
+
 def _with_geofence(spec: Spec, z_min: float | None, margin: float,
                    lo: tuple[float, float, float] | None, hi: tuple[float, float, float] | None) -> Spec:
     """Default the ground (0 m for a 3-D spec, none for a planar one) and check that the
     follower's start and destination lie inside the geofence, above ground + margin."""
     from dataclasses import replace as _replace
 
-    from .trajectory import SMOOTHSTEP_MAX_D1
 
     src = spec.source
-    # an escape's velocity ramp can still carry a descending follower down by at most
-    # v_F T / 2 = v_F^2 S'_max / a_F (T the ramp time): plans keep that much more height
-    dip = spec.follower_v_max_mps**2 * SMOOTHSTEP_MAX_D1 / spec.follower_a_max_mps2
+    dip = escape_dip_m(spec)
     if z_min is not None and not math.isfinite(z_min):
         raise SpecError(src, "safety.z_min_m", "a finite number (m, ENU up)", z_min)
     if z_min is None and not is_planar(spec):
