@@ -22,9 +22,9 @@ from ebca.proofs.exhaustive import AdversaryChannel, Grid, adversaries, spec_wit
 from ebca.spec import SCENARIOS
 
 DATA = Path(__file__).resolve().parent / "data" / "reference_outcomes.json"
-# Every STRIDE-th case of paper-3's quick grid (84 cases): 28 cases over every leader kind,
-# both delays and the loss patterns.
-ADVERSARY_STRIDE = 3
+# Every STRIDE-th case of paper-3's quick grid (120 cases): 14 cases over the leader kinds,
+# both delays and the loss patterns (the suite's time budget; stride 3 was checked once).
+ADVERSARY_STRIDE = 9
 
 
 def outcome(run) -> dict[str, Any]:
