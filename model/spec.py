@@ -712,6 +712,9 @@ def _with_geofence(spec: Spec, z_min: float | None, margin: float,
         raise SpecError(src, "safety.z_min_m", "a finite number (m, ENU up)", z_min)
     if z_min is None and not is_planar(spec):
         z_min = 0.0
+    if lo is not None and hi is not None and not all(a < b for a, b in zip(lo, hi, strict=True)):
+        raise SpecError(src, "safety.geofence_max_m", f"each coordinate > safety.geofence_min_m {list(lo)}",
+                        list(hi))
     for key, p in (("follower.start_m", spec.follower_start_m),
                    ("follower.destination_m", spec.follower_destination_m)):
         if z_min is not None and p[2] < z_min + margin + dip:
@@ -724,9 +727,6 @@ def _with_geofence(spec: Spec, z_min: float | None, margin: float,
         if hi is not None and any(a > b for a, b in zip(p, hi, strict=True)):
             raise SpecError(src, key, f"a point inside the geofence (<= safety.geofence_max_m {list(hi)})",
                             list(p))
-    if lo is not None and hi is not None and not all(a < b for a, b in zip(lo, hi, strict=True)):
-        raise SpecError(src, "safety.geofence_max_m", f"each coordinate > safety.geofence_min_m {list(lo)}",
-                        list(hi))
     return _replace(spec, z_min_m=z_min, ground_margin_m=margin, geofence_min_m=lo, geofence_max_m=hi)
 
 
@@ -772,26 +772,31 @@ def _corners(path: PathSpec, start: tuple[float, float, float]) -> tuple[int, fl
 
 
 def channel_loss_run_bound(net: NetworkSpec, direction: str) -> float:
-    """The longest run of consecutive losses in one direction the spec's channel can make:
-    runs of consecutive `nth` among its loss rules, plus delta_max for random losses (the
-    channel caps those runs), inf for a rule without `nth` or random losses with no cap."""
+    """The longest run of consecutive losses in one direction the spec's channel can make.
+
+    Each loss rule with `nth` loses one message. When all of them match the same messages
+    (one kind, direction and window), a run is a run of consecutive `nth`; otherwise rules
+    with different filters can hit consecutive messages, and only their number bounds the
+    run. Random losses add delta_max (the channel caps their runs); a rule without `nth`,
+    random losses with no cap, or a radio without the estimator (Rician fading can push
+    any packet below the decoding threshold, Gilbert-Elliott bursts are uncapped) make the
+    run unbounded."""
     kinds = ("data",) if direction == "LF" else ("request", "ack", "nack")
-    nths: set[int] = set()
-    unbounded = False
-    for r in net.losses:
-        if r.direction not in (None, direction) or (r.kind is not None and r.kind not in kinds):
-            continue
-        if r.nth is None:
-            unbounded = True
-        else:
-            nths.add(r.nth)
-    if net.radio is not None and net.radio.p_good_to_bad > 0 and net.estimator is None:
-        unbounded = True  # Gilbert-Elliott bursts are not capped (the estimator bounds them
-        # by delta_max(t) at its stated confidence: a statistical premise, stated by check)
-    run, best = 0, 0
-    for n in sorted(nths):
-        run = run + 1 if n - 1 in nths else 1
-        best = max(best, run)
+    rules = [r for r in net.losses
+             if r.direction in (None, direction) and (r.kind is None or r.kind in kinds)]
+    unbounded = any(r.nth is None for r in rules)
+    if net.radio is not None and net.estimator is None:
+        unbounded = True  # (with the estimator: delta_max(t) at its stated confidence, a
+        # statistical premise that check states)
+    nths = sorted({r.nth for r in rules if r.nth is not None})
+    filters = {(r.kind, r.direction, r.sent_after_s, r.sent_before_s) for r in rules}
+    if len(filters) <= 1:
+        run, best = 0, 0
+        for i, n in enumerate(nths):
+            run = run + 1 if i and n - 1 == nths[i - 1] else 1
+            best = max(best, run)
+    else:
+        best = sum(1 for r in rules if r.nth is not None)
     if net.loss_probability > 0:
         if net.delta_max == 0:
             unbounded = True
@@ -813,7 +818,7 @@ def assumption_checks(spec: Spec) -> list[AssumptionCheck]:
     if spec.prediction_set == "accel_ball":
         al = spec.leader_a_max_mps2
         add(AssumptionCheck("leader_accel", "leader.a_max_mps2",
-                            "the accel_ball prediction set needs a leader acceleration bound",
+                            "the leader acceleration bound that the accel_ball prediction set needs",
                             "a number > 0", al, 0.0 if al is not None else -math.inf, "m/s^2"))
         if spec.leader_motion.policy != "plan":
             add(AssumptionCheck("leader_accel", "scenario.prediction_set",

@@ -310,3 +310,72 @@ def test_sympy_to_z3_agrees_with_sympy(e, f, xv, yv):
     for rel in (sp.Le(e, f), sp.Gt(e, f), sp.And(e <= f, sp.Not(f > 1)), sp.Or(sp.Eq(e, f), e < 0)):
         want = bool(rel.subs(vals))
         assert z3.is_true(z3.simplify(to_z3(rel, dict(env)))) == want
+
+
+_P3_BASE = """
+[scenario]
+name = "x"
+method = "proposed"
+horizon_s = 10.0
+allow_assumption_violations = true
+[safety]
+s_bar_m = 0.6
+e_bar_m = 0.5
+[follower]
+start_m = [0.0, 2.2, 1.0]
+destination_m = [2.5, 6.530127, 1.0]
+cruise_speed_mps = 0.5
+v_max_mps = 1.2
+a_max_mps2 = 14.0
+[leader]
+start_m = [0.0, 5.0, 1.0]
+v_max_mps = 0.8
+[leader.plan]
+heading_deg = -20.0
+speed_mps = 0.6
+"""
+
+
+@pytest.mark.parametrize("network", [
+    # three windowed rules, each the first data message of its window: they can hit three
+    # data messages in a row (seen in a simulation), not "a run of 1"
+    """[network]
+tau_c_s = 0.09
+rate_bps = 40000.0
+tau_max_s = 0.15
+delta_max = 1
+[[network.losses]]
+kind = "data"
+nth = 1
+sent_after_s = 1.2
+[[network.losses]]
+kind = "data"
+nth = 1
+sent_after_s = 1.3
+[[network.losses]]
+kind = "data"
+nth = 1
+sent_after_s = 1.5
+""",
+    # a radio without bursts still loses packets to fading below the decoding threshold
+    """[network]
+tau_c_s = 0.02
+tau_max_s = 0.2
+delta_max = 0
+clock = "unsynchronised"
+[network.radio]
+tx_power_dbm = -30.0
+path_loss_exponent = 3.0
+bandwidth_hz = 20000.0
+rician_k = 0.5
+snr_min_db = 3.0
+p_good_to_bad = 0.0
+seed = 5
+""",
+], ids=["windowed-nth-rules", "radio-fading-without-bursts"])
+def test_channels_that_lose_more_in_a_row_than_delta_max_are_refuted(network):
+    """Found by red-teaming: both specs were 'holds' with a loss premise the channel breaks."""
+    spec = parse_spec(tomllib.loads(_P3_BASE + network), "redteam.toml")
+    certs = {c.obligation: c for c in discharge_all(spec, build_network(spec))}
+    assert certs["channel"].verdict == "refuted"
+    assert not verdict_holds(list(certs.values()))
