@@ -293,6 +293,11 @@ class _Family:
         sb = [(smoothstep((ts - self.t_now) / B, k) / B**k)[b_inv.ravel()][:, :, None] for k in range(3)]
         o = offsets[:, None, :]
         g = [self.delta[k][None] + beta[k][:, :, None] * o for k in range(3)]
+        return self._score(sb, g)
+
+    def _score(self, sb: list[np.ndarray], g: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(min clearance, feasible, peak accel) of cur + S(t) g(t) (a hand-over weight S and
+        the gap g to the target, with their first two derivatives): the blend's product rule."""
         pos = self.cur[0] + sb[0] * g[0]
         clear = np.min(np.linalg.norm(pos - self.lead, axis=-1), axis=-1)
         vel = self.cur[1] + sb[1] * g[0] + sb[0] * g[1]
@@ -328,15 +333,7 @@ class _Family:
         sb = [np.where(R, smooth_ramp(ts, self.t_now, A, np.maximum(B - A, 1e-3), k),
                        smoothstep((ts - self.t_now) / B, k) / B**k)[b_inv][:, :, None] for k in range(3)]
         g = [tgt[k] - self.cur[k][None] for k in range(3)]
-        pos = self.cur[0] + sb[0] * g[0]
-        clear = np.min(np.linalg.norm(pos - self.lead, axis=-1), axis=-1)
-        vel = self.cur[1] + sb[1] * g[0] + sb[0] * g[1]
-        acc = self.cur[2] + sb[2] * g[0] + 2.0 * sb[1] * g[1] + sb[0] * g[2]
-        vmax = np.max(np.linalg.norm(vel, axis=-1), axis=-1)
-        amax = np.max(np.linalg.norm(acc, axis=-1), axis=-1)
-        ok = (vmax <= self.limits.v_max_mps * (1 + 1e-9)) & (amax <= self.a_allow * (1 + 1e-9))
-        ok &= inside_geofence(pos, self.limits)
-        return clear, ok, amax
+        return self._score(sb, g)
 
 
 _TIMINGS = np.array([(0.3, 0.5), (0.5, 1.0), (0.5, 2.0), (1.0, 1.0), (1.0, 3.0)])
