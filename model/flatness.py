@@ -24,11 +24,12 @@ import numpy as np
 
 from ._jit import njit
 from .quadrotor import QuadrotorParams, mixer_matrix
-from .trajectory import Blend, Piecewise, Trajectory, smoothstep
+from .trajectory import Trajectory
+from .trajectory_jet import jet
 
 __all__ = ["FlatState", "flat_state", "flat_state_of", "FeasibilityReport", "plan_feasible",
            "FEASIBILITY_DT_S", "flat_table", "flat_kernel", "tilt_rotation", "FLAT_COLUMNS",
-           "flat_matrix_form", "derivatives_upto"]
+           "flat_matrix_form", "derivatives_upto", "plan_feasible_reference"]
 
 FEASIBILITY_DT_S = 0.02
 # flat_kernel's output columns: F, R (9, row-major), w (3), w' (3), tau (3), n^2 (4)
@@ -140,50 +141,26 @@ def flat_matrix_form(acc: np.ndarray, jerk: np.ndarray, snap: np.ndarray) -> tup
 
 
 def _args(params: QuadrotorParams) -> tuple:
-    return (np.asarray(params.inertia_kgm2, dtype=float), float(params.mass_kg),
-            np.linalg.inv(mixer_matrix(params)))
+    """(inertia, mass, inverse mixer) for flat_kernel, computed once per parameter set."""
+    key = params.key()
+    args = _ARGS_CACHE.get(key)
+    if args is None:
+        args = (np.asarray(params.inertia_kgm2, dtype=float), float(params.mass_kg),
+                np.linalg.inv(mixer_matrix(params)))
+        for a in args[::2]:
+            a.setflags(write=False)
+        _ARGS_CACHE[key] = args
+    return args
+
+
+_ARGS_CACHE: dict[tuple, tuple] = {}
 
 
 def derivatives_upto(traj: Trajectory, ts: np.ndarray, kmax: int = 4) -> list[np.ndarray]:
     """[p, p', .., p^(kmax)] at ts in one pass: the same numbers as traj.derivative(ts, k) for
-    each k, but a Blend (or the executed Piecewise of Blends) evaluates its two sides once
-    for all orders instead of once per order (the Leibniz sum of Blend._derivative)."""
-    from math import comb
-
-    ts = np.asarray(ts, dtype=float)
-    if isinstance(traj, Piecewise):
-        idx = np.clip(np.searchsorted(traj.starts, ts, side="right") - 1, 0, len(traj.pieces) - 1)
-        out = [np.empty((len(ts), 3)) for _ in range(kmax + 1)]
-        for i in np.unique(idx):
-            mask = idx == i
-            for k, d in enumerate(derivatives_upto(traj.pieces[i], ts[mask], kmax)):
-                out[k][mask] = d
-        return out
-    if isinstance(traj, Blend):
-        s = (ts - traj.t0_s) / traj.duration_s
-        use_old, use_new = s < 1.0, s > 0.0
-        if not use_new.any():
-            return derivatives_upto(traj.old, ts, kmax)
-        if not use_old.any():
-            return derivatives_upto(traj.new, ts, kmax)
-        olds = derivatives_upto(traj.old, ts[use_old], kmax)
-        news = derivatives_upto(traj.new, ts[use_new], kmax)
-        mid = use_old & use_new
-        m_old, m_new = mid[use_old], mid[use_new]
-        sig = [smoothstep(s[mid], j)[:, None] / traj.duration_s**j for j in range(kmax + 1)]
-        out = []
-        for k in range(kmax + 1):
-            o = np.empty((len(ts), 3))
-            o[use_old] = olds[k]
-            o[~use_old] = news[k][~m_new]
-            if mid.any():
-                acc = olds[k][m_old].copy()
-                for j in range(k + 1):
-                    acc += comb(k, j) * sig[j] * (news[k - j][m_new] - olds[k - j][m_old])
-                o[mid] = acc
-            out.append(o)
-        return out
-    return [traj._derivative(ts, k) for k in range(kmax + 1)]
+    each k, but each part of a composed plan is evaluated once for all orders instead of once
+    per order (model/trajectory_jet.py)."""
+    return jet(traj, ts, kmax)
 
 
 def flat_table(traj: Trajectory, ts: np.ndarray, params: QuadrotorParams,
@@ -245,11 +222,32 @@ class FeasibilityReport:
                 "tilt_peak_deg": self.tilt_peak_deg, "t_worst_s": self.t_worst_s, "reason": self.reason}
 
 
-def _limits_at(traj: Trajectory, ts: np.ndarray, params: QuadrotorParams) -> tuple[np.ndarray, np.ndarray]:
-    """Signed rotor speeds (N, 4) and max(|roll|, |pitch|) (N,) along traj at ts."""
-    tab = flat_table(traj, ts, params)
+def _limits_from_table(tab: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Signed rotor speeds (N, 4) and max(|roll|, |pitch|) (N,) from flat_kernel rows."""
     sq = tab[:, 19:23]
     return np.sign(sq) * np.sqrt(np.abs(sq)), np.abs(_roll_pitch_deg(tab[:, 1:10])).max(axis=1)
+
+
+def _limits_at(traj: Trajectory, ts: np.ndarray, params: QuadrotorParams) -> tuple[np.ndarray, np.ndarray]:
+    """Signed rotor speeds and peak tilt along traj at ts: the plan's jet in one pass."""
+    d = jet(traj, ts, 4)
+    return _limits_from_table(flat_kernel(d[2], d[3], d[4], *_args(params)))
+
+
+def _limits_at_reference(traj: Trajectory, ts: np.ndarray,
+                         params: QuadrotorParams) -> tuple[np.ndarray, np.ndarray]:
+    """The same from traj.derivative one order at a time (the definition _limits_at must equal)."""
+    args = (np.asarray(params.inertia_kgm2, dtype=float), float(params.mass_kg),
+            np.linalg.inv(mixer_matrix(params)))
+    tab = flat_kernel(traj.derivative(ts, 2), traj.derivative(ts, 3), traj.derivative(ts, 4), *args)
+    return _limits_from_table(tab)
+
+
+def plan_feasible_reference(traj: Trajectory, t0_s: float, t1_s: float, params: QuadrotorParams,
+                            dt_s: float = FEASIBILITY_DT_S) -> FeasibilityReport:
+    """plan_feasible evaluated the slow, obvious way (per-order derivatives): what the fast
+    check is tested against (tests/test_flatness_fast.py)."""
+    return _feasibility(_limits_at_reference, traj, t0_s, t1_s, params, dt_s)
 
 
 def plan_feasible(traj: Trajectory, t0_s: float, t1_s: float, params: QuadrotorParams,
@@ -258,16 +256,23 @@ def plan_feasible(traj: Trajectory, t0_s: float, t1_s: float, params: QuadrotorP
 
     The extremes found on the grid are refined on a 10x finer grid around them, so the
     peaks of these smooth (C^4 polynomial) plans are found to well under 0.1 %
-    (tests/test_quadrotor.py compares with a 1 ms grid).
+    (tests/test_quadrotor.py compares with a 1 ms grid). Cost: two evaluations of the
+    plan's jet (grid, refinement) and of the compiled flatness map; the same report as
+    plan_feasible_reference, bit for bit.
     """
+    return _feasibility(_limits_at, traj, t0_s, t1_s, params, dt_s)
+
+
+def _feasibility(limits_at, traj: Trajectory, t0_s: float, t1_s: float, params: QuadrotorParams,
+                 dt_s: float) -> FeasibilityReport:
     n = max(int(np.ceil((t1_s - t0_s) / dt_s)) + 1, 2)
     ts = np.linspace(t0_s, t1_s, n)
-    nr, tilt = _limits_at(traj, ts, params)
+    nr, tilt = limits_at(traj, ts, params)
     # refine around the extremes (largest n, smallest n, largest tilt) on a 10x finer grid
     h = (t1_s - t0_s) / (n - 1)
     idx = {int(np.argmax(nr.max(axis=1))), int(np.argmin(nr.min(axis=1))), int(np.argmax(tilt))}
     extra = np.concatenate([np.linspace(max(ts[i] - h, t0_s), min(ts[i] + h, t1_s), 21) for i in idx])
-    nr2, tilt2 = _limits_at(traj, extra, params)
+    nr2, tilt2 = limits_at(traj, extra, params)
     ts, nr, tilt = np.concatenate([ts, extra]), np.vstack([nr, nr2]), np.concatenate([tilt, tilt2])
     peak, low, tpk = float(nr.max()), float(nr.min()), float(tilt.max())
     # the margin to each limit, normalised; the worst instant is where it is smallest
