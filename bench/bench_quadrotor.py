@@ -4,9 +4,13 @@
 * the derived acceleration limits and the tracking error bound eps, and where the
   paper's e_bar = 0.5 m falls against C + eps;
 * the closed loop alone: simulated seconds per wall second (12 s of the e2 escape plan);
-* paper-3 end to end, point mass vs quadrotor follower (simulated s per wall s);
-* the cost of one flatness feasibility check of a plan.
-Run: python bench/bench_quadrotor.py [--repeats N]
+* paper-3 end to end, point mass vs quadrotor follower (simulated s per wall s, and per
+  CPU second of this process: on a shared machine the CPU figure is the steadier one);
+* the cost of one flatness feasibility check of a plan, fast (plan_feasible) and the
+  per-order definition it must equal (plan_feasible_reference), side by side;
+* with --profile: where paper-3-quad's time goes (cProfile, cumulative seconds of the
+  planner, the feasibility checks, the quadrotor's integration, the leader's flight).
+Run: python bench/bench_quadrotor.py [--repeats N] [--profile]
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ import time
 
 import numpy as np
 from ebca.model.controller import design_controller, fly, tracking_error_bound
-from ebca.model.flatness import plan_feasible
+from ebca.model.flatness import plan_feasible, plan_feasible_reference
 from ebca.model.planner import escape_closure_m, flee_ramp_time_s
 from ebca.model.quadrotor import QuadrotorParams
 from ebca.model.simulator import simulate
@@ -28,17 +32,58 @@ from ebca.spec import SCENARIOS
 
 
 def _median(fn, repeats: int) -> float:
-    times = []
+    return _median2(fn, repeats)[0]
+
+
+def _median2(fn, repeats: int) -> tuple[float, float]:
+    """Median wall and CPU (this process) seconds of fn over repeats calls."""
+    walls, cpus = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return statistics.median(walls), statistics.median(cpus)
+
+
+def _per_call_ms(fn, n: int) -> tuple[float, float]:
+    """(wall, CPU) milliseconds per call of fn, over n calls."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    for _ in range(n):
+        fn()
+    return (time.perf_counter() - t0) / n * 1e3, (time.process_time() - c0) / n * 1e3
+
+
+# the parts of a quadrotor run that the profile reports (function name as cProfile keys it)
+_PARTS = (("planner (plan_evasive, incl. its flyable checks)", "planner.py", "plan_evasive"),
+          ("  of which flatness checks of candidates (_flyable)", "planner.py", "_flyable"),
+          ("feasibility checks, all (plan_feasible)", "flatness.py", "plan_feasible"),
+          ("follower integration (QuadrotorVehicle.advance)", "vehicle.py", "advance"),
+          ("leader integration after the run (fly_leader)", "vehicle.py", "fly_leader"),
+          ("event search (next_event_time)", "events.py", "next_event_time"))
+
+
+def _profile(spec) -> None:
+    import cProfile
+    import pstats
+
+    prof = cProfile.Profile()
+    prof.enable()
+    simulate(spec)
+    prof.disable()
+    stats = pstats.Stats(prof).stats  # type: ignore[attr-defined]
+    total = max(v[3] for v in stats.values())
+    print(f"profile of {spec.name} (cProfile, cumulative s; total {total:.2f} s):")
+    for label, fname, func in _PARTS:
+        cum = sum(v[3] for k, v in stats.items() if k[0].endswith(fname) and k[2] == func)
+        calls = sum(v[1] for k, v in stats.items() if k[0].endswith(fname) and k[2] == func)
+        print(f"  {label:<52} {cum:7.2f} s  {100 * cum / total:5.1f} %  ({calls} calls)")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--profile", action="store_true", help="cProfile breakdown of paper-3-quad")
     args = ap.parse_args()
     spec = load_spec(SCENARIOS / "paper-3-quad.toml")
     p = spec.follower_quadrotor
@@ -67,19 +112,21 @@ def main() -> None:
     for name in ("paper-3", "paper-3-quad"):
         s = load_spec(SCENARIOS / f"{name}.toml")
         simulate(s)
-        wall = _median(lambda s=s: simulate(s), args.repeats)
+        wall, cpu = _median2(lambda s=s: simulate(s), args.repeats)
         print(f"{name}: simulate {s.horizon_s:g} s in {wall:.3f} s = {s.horizon_s / wall:.1f}x real time "
-              f"(median of {args.repeats})")
+              f"(CPU {cpu:.3f} s = {s.horizon_s / cpu:.1f}x; median of {args.repeats})")
 
     nom = StraightWithStop(np.array([0.0, 2.2, 1.0]), np.array([2.5, 6.53, 1.0]), 0.5, 1.0)
     bump = Blend(nom, OffsetBump(nom, np.array([-0.8, 0.5, 0.0]), 0.5, 2.0, 0.5, 1.0), 0.3, 1.0)
     for label, tr, t1 in (("escape (0.6 s window)", esc, 1.2), ("evasive (3 s window)", bump, 3.3)):
-        plan_feasible(tr, 0.3, t1, p)
-        n = 200
-        t0 = time.perf_counter()
-        for _ in range(n):
-            plan_feasible(tr, 0.3, t1, p)
-        print(f"feasibility check, {label}: {(time.perf_counter() - t0) / n * 1e3:.3f} ms per plan")
+        if plan_feasible(tr, 0.3, t1, p) != plan_feasible_reference(tr, 0.3, t1, p):
+            raise SystemExit(f"fast and reference feasibility differ on the {label} plan")
+        fw, fc = _per_call_ms(lambda tr=tr, t1=t1: plan_feasible(tr, 0.3, t1, p), 300)
+        rw, rc = _per_call_ms(lambda tr=tr, t1=t1: plan_feasible_reference(tr, 0.3, t1, p), 100)
+        print(f"feasibility check, {label}: fast {fw:.3f} ms per plan (CPU {fc:.3f}); per-order "
+              f"reference {rw:.3f} ms (CPU {rc:.3f}); same report")
+    if args.profile:
+        _profile(load_spec(SCENARIOS / "paper-3-quad.toml"))
     print("(figures measured on a shared, loaded 2-core machine)")
 
 

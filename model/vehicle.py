@@ -503,8 +503,27 @@ class MotionReference(Trajectory):
         if order == 0:
             return self.motion.positions(t)
         if order == 1:
-            return np.array([self.motion.velocity(float(x)) for x in t]).reshape(-1, 3)
+            return self._velocities(t)
         return np.zeros((len(t), 3))
+
+    def _velocities(self, t: np.ndarray) -> np.ndarray:
+        """LeaderMotion.velocity at each of t in one vectorised query (the same cases and the
+        same arithmetic as the per-instant method: its plan's velocity up to the switch, then
+        the new plan's, or the pursuit's backward difference over one grid step)."""
+        m = self.motion
+        t = np.asarray(t, dtype=float)
+        out = np.asarray(m.plan.velocity(t), dtype=float).reshape(-1, 3).copy()
+        after = t > m.switch_time_s
+        if not after.any():
+            return out
+        ta = t[after]
+        if m.pursuing:
+            h = m.step_s
+            back = np.maximum(ta - h, m.switch_time_s)
+            out[after] = (m.positions(ta) - m.positions(back)) / h
+        else:
+            out[after] = m.new_plan.velocity(ta)
+        return out
 
 
 class FlownLeader:
