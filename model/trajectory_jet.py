@@ -51,8 +51,13 @@ __all__ = ["jet", "smoothstep_jet", "FAST_PATH_SOURCES", "fast_path_status"]
 def _horner_table() -> tuple[np.ndarray, np.ndarray]:
     """Coefficients (highest power first) of S, S', .., S'''' and of the antiderivative, as
     model/trajectory.py's _Horner evaluates them, left-padded with zeros (0 * x + c = c
-    exactly, so the padding changes no result)."""
-    polys = [h.coef for h in _tr._S_DERIVS[:5]] + [_tr._S_INT.coef]
+    exactly, so the padding changes no result). Without them (trajectory.py reorganised)
+    no fast path is used: the table is empty and the shared hash cannot match."""
+    derivs, integral = getattr(_tr, "_S_DERIVS", None), getattr(_tr, "_S_INT", None)
+    try:
+        polys = [np.asarray(h.coef, dtype=float) for h in [*derivs[:5], integral]]
+    except (TypeError, AttributeError):
+        return np.zeros((6, 1)), np.zeros(6, dtype=np.int64)
     width = max(len(c) for c in polys)
     tab = np.zeros((len(polys), width))
     for i, c in enumerate(polys):
@@ -313,14 +318,15 @@ _MIRRORS = {
     Hold: (Hold._derivative,),
     Piecewise: (Piecewise._derivative,),
 }
-_SHARED = (_tr.smoothstep, _tr.smoothstep_integral, _tr.smooth_ramp, _tr._Horner)
+_SHARED = tuple(getattr(_tr, name, None) for name in ("smoothstep", "smoothstep_integral", "smooth_ramp",
+                                                       "_Horner"))
 _FAST = {Flee: _jet_flee, StraightWithStop: _jet_straight, OffsetBump: _jet_bump, Blend: _jet_blend,
          RampBlend: _jet_ramp_blend, TimeWarp: _jet_warp, Rejoin: _jet_rejoin, Hold: _jet_hold,
          Piecewise: _jet_piecewise}
 
 # sha256 (first 16 hex digits) of the mirrored code, recorded when the fast paths were written
 FAST_PATH_SOURCES = {
-    "shared": "64c136e910e9a4f7",
+    "shared": "715a575b8e729362",
     "Flee": "e292ce1b9010b5b1",
     "StraightWithStop": "f3fab6edded5fa78",
     "OffsetBump": "a987c403bda8f04b",
@@ -336,8 +342,10 @@ FAST_PATH_SOURCES = {
 def _digest(objs, cls: type | None = None) -> str:
     try:
         text = "\n".join(inspect.getsource(o) for o in objs)
-    except (OSError, TypeError):  # no source (frozen install): never trust the fast path
+    except (OSError, TypeError):  # no source (frozen install, a name gone): never trust the fast path
         return "unavailable"
+    if cls is None:  # the shared part: the smoothstep polynomials themselves, as the kernels use them
+        text += "\n" + repr(_COEF.tolist())
     if cls is not None and dataclasses.is_dataclass(cls):  # a new field changes the curve too
         text += "\n" + ",".join(f.name for f in dataclasses.fields(cls))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
