@@ -61,21 +61,21 @@ def cost(n: int = 5000) -> None:
     truth = draw_truth(np.random.default_rng(3), distance="out_and_back")
     m = generate(truth, n, 3)
     est = _estimator(truth)
-    t_upd = t_b = 0.0
-    c0 = time.process_time()
+    t_upd = t_b = c_upd = c_b = 0.0
     for i in range(n):
-        t0 = time.perf_counter()
+        t0, p0 = time.perf_counter(), time.thread_time()
         est.bounds(float(m.distance_m[i]), lookahead_s=truth.dt_s)
-        t1 = time.perf_counter()
+        t1, p1 = time.perf_counter(), time.thread_time()
         if m.delivered[i]:
             est.delivered(float(m.t_s[i]), float(m.distance_m[i]), float(m.snr_db[i]),
                           delay_s=float(m.delay_s[i]))
         else:
             est.lost(float(m.t_s[i]), float(m.distance_m[i]))
-        t2 = time.perf_counter()
+        t2, p2 = time.perf_counter(), time.thread_time()
         t_b += t1 - t0
         t_upd += t2 - t1
-    cpu = (time.process_time() - c0) / n
+        c_b += p1 - p0
+        c_upd += p2 - p1
     # a second query at another distance after the same update (the cached tail is reused)
     t0 = time.perf_counter()
     for i in range(n):
@@ -84,7 +84,7 @@ def cost(n: int = 5000) -> None:
     print(f"estimator update: {t_upd / n * 1e3:.4f} ms per measurement; bound query after an update: "
           f"{t_b / n * 1e3:.4f} ms; repeated query (no new data): {t_q * 1e3:.4f} ms "
           f"({n} messages; wall clock)\n"
-          f"CPU time per message (update + query): {cpu * 1e3:.4f} ms")
+          f"CPU time (thread): update {c_upd / n * 1e3:.4f} ms, query after an update {c_b / n * 1e3:.4f} ms")
 
 
 def main() -> None:

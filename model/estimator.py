@@ -37,12 +37,12 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 from scipy import stats
 
 from .radio import RadioSpec
 
-__all__ = ["EstimatorSettings", "NetworkEstimator", "Bounds", "SortedWindow", "x_of_snr"]
+__all__ = ["EstimatorSettings", "NetworkEstimator", "Bounds", "SortedWindow", "Kalman2", "top_layers",
+           "x_of_snr"]
 
 SNR_ABSURD_DB = 200.0
 DELAY_ABSURD_S = 3600.0
@@ -126,12 +126,42 @@ class SortedWindow:
         return (bisect.bisect_left(self.sorted, x) + 1) / (n + 1)
 
 
-def _kf(x0: list[float], sd: list[float]) -> KalmanFilter:
-    kf = KalmanFilter(dim_x=2, dim_z=1)
-    kf.x = np.array([[x0[0]], [x0[1]]])
-    kf.P = np.diag([sd[0] ** 2, sd[1] ** 2])
-    kf.F = np.eye(2)
-    return kf
+class Kalman2:
+    """A linear Kalman filter with two states and one scalar measurement z = h0 x0 + h1 x1 + v,
+    v ~ N(0, r), random-walk states (F = I). The same numbers filterpy's KalmanFilter gives
+    (Joseph-form covariance update; tests/test_estimator.py checks they agree), written out in
+    scalars because the general matrix version costs ~0.1 ms per update, the whole budget."""
+
+    __slots__ = ("x0", "x1", "p00", "p01", "p11")
+
+    def __init__(self, x: tuple[float, float], sd: tuple[float, float]) -> None:
+        self.x0, self.x1 = float(x[0]), float(x[1])
+        self.p00, self.p01, self.p11 = float(sd[0]) ** 2, 0.0, float(sd[1]) ** 2
+
+    def predict(self, q0: float, q1: float) -> None:
+        self.p00 += q0
+        self.p11 += q1
+
+    def mean_sd(self, h0: float, h1: float) -> tuple[float, float]:
+        """h x and sqrt(h P h^T): the predicted measurement and its standard deviation."""
+        var = h0 * h0 * self.p00 + 2.0 * h0 * h1 * self.p01 + h1 * h1 * self.p11
+        return h0 * self.x0 + h1 * self.x1, math.sqrt(max(var, 0.0))
+
+    def update(self, z: float, h0: float, h1: float, r: float) -> None:
+        p00, p01, p11 = self.p00, self.p01, self.p11
+        ph0, ph1 = p00 * h0 + p01 * h1, p01 * h0 + p11 * h1  # P h^T
+        s = h0 * ph0 + h1 * ph1 + r
+        k0, k1 = ph0 / s, ph1 / s
+        y = z - (h0 * self.x0 + h1 * self.x1)
+        self.x0 += k0 * y
+        self.x1 += k1 * y
+        # Joseph form: P = A P A^T + r K K^T, A = I - K h
+        a00, a01, a10, a11 = 1.0 - k0 * h0, -k0 * h1, -k1 * h0, 1.0 - k1 * h1
+        b00, b01 = a00 * p00 + a01 * p01, a00 * p01 + a01 * p11  # row 0 of A P
+        b10, b11 = a10 * p00 + a11 * p01, a10 * p01 + a11 * p11  # row 1 of A P
+        self.p00 = b00 * a00 + b01 * a01 + r * k0 * k0
+        self.p01 = b00 * a10 + b01 * a11 + r * k0 * k1
+        self.p11 = b10 * a10 + b11 * a11 + r * k1 * k1
 
 
 class NetworkEstimator:
@@ -156,17 +186,17 @@ class NetworkEstimator:
         c1 = c1 if settings.prior_c1 is None else settings.prior_c1
         sd0 = settings.prior_sd_c0_db if radio is not None else max(settings.prior_sd_c0_db, 20.0)
         sd1 = settings.prior_sd_c1 if radio is not None else max(settings.prior_sd_c1, 1.0)
-        self.kf = _kf([c0, c1], [sd0, sd1])
+        self.kf = Kalman2((c0, c1), (sd0, sd1))
         self.snr_var = 16.0 if radio is None else _rician_db_var(radio.rician_k)
         self.snr_var_n = 0
         # delay map prior: tau_0 = tau_c, k = 1 / (eta B) (the spec), or wide generic values
         if radio is not None:
             k0 = 1.0 / (radio.efficiency * radio.bandwidth_hz)
-            self.kd = _kf([tau_c_s + radio.jitter_s / 2, k0], [0.1 * tau_c_s + 0.005, 0.1 * k0])
+            self.kd = Kalman2((tau_c_s + radio.jitter_s / 2, k0), (0.1 * tau_c_s + 0.005, 0.1 * k0))
             self.jitter_prior_s = radio.jitter_s / 2 + 1e-4
             self.snr_floor_prior = radio.snr_min_db
         else:
-            self.kd = _kf([0.05, 1e-4], [0.2, 1e-3])
+            self.kd = Kalman2((0.05, 1e-4), (0.2, 1e-3))
             self.jitter_prior_s = math.inf  # nothing known: no bound until data come
             self.snr_floor_prior = None
         self.delay_var = (self.jitter_prior_s if math.isfinite(self.jitter_prior_s) else 0.05) ** 2
@@ -182,7 +212,7 @@ class NetworkEstimator:
         self.pair_n = 0
         self._last_fade: float | None = None
         self._last_snr = 0.0
-        self._pair_cache: tuple[int, dict[float, float], float, np.ndarray, np.ndarray] | None = None
+        self._pair_cache: tuple[int, dict[float, float], float, np.ndarray, np.ndarray, int] | None = None
         self.snr_min_seen = math.inf
         self.snr_measured = False
         self.delay_mode: str | None = None  # "snr", or "distance" (delay-only: no SNR measured)
@@ -199,8 +229,8 @@ class NetworkEstimator:
         self.prev_lost = False
         self.runs = SortedWindow(w)  # lengths of the completed loss runs
         # loss rate per distance bin (0.05 decades): outages the distance trend predicts
-        self.bin_lost = np.zeros(LOSS_BINS)
-        self.bin_total = np.zeros(LOSS_BINS)
+        self.bin_lost = [0] * LOSS_BINS
+        self.bin_total = [0] * LOSS_BINS
         self.bin_max = -1
         self.samples = self.delay_samples = 0
         self.rejected = 0
@@ -235,7 +265,7 @@ class NetworkEstimator:
     def _predict_to(self, t: float) -> None:
         if self.t_last is not None and t > self.t_last:
             q = self.s.drift_c0_db_per_sqrt_s ** 2 * (t - self.t_last)
-            self.kf.predict(Q=np.diag([q, q * 1e-3]))
+            self.kf.predict(q, q * 1e-3)
         self.t_last = t if self.t_last is None else max(self.t_last, t)
 
     def delivered(self, t: float, distance_m: float | None, snr_db: float | None, *,
@@ -266,15 +296,12 @@ class NetworkEstimator:
         self.samples += 1
         return True
 
-    def _H(self, d: float) -> np.ndarray:
-        return np.array([[1.0, -10.0 * math.log10(max(d, 1.0))]])
-
     def _update_snr(self, t: float, snr: float) -> bool:
         """Filter one SNR; False when it was gated as implausibly good (not used)."""
         self.snr_measured = True
         self._predict_to(t)
-        H = self._H(self.distance_m)
-        mean, sd = _lin2(self.kf.x, self.kf.P, 1.0, float(H[0, 1]))
+        h1 = -10.0 * math.log10(max(self.distance_m, 1.0))
+        mean, sd = self.kf.mean_sd(1.0, h1)
         innov, hph = snr - mean, sd * sd
         s2 = hph + self.snr_var
         self.snr_seen.add(snr)
@@ -297,7 +324,7 @@ class NetworkEstimator:
         self.snr_var_n += 1
         w = 1.0 / min(self.snr_var_n + 4, 500)
         self.snr_var = max((1 - w) * self.snr_var + w * max(innov * innov - hph, 0.01), 0.01)
-        self.kf.update(np.array([[snr]]), R=np.array([[self.snr_var]]), H=H)
+        self.kf.update(snr, 1.0, h1, self.snr_var)
         return True
 
     @staticmethod
@@ -309,15 +336,15 @@ class NetworkEstimator:
             # decided by the first delay: without SNR the map is on the distance (delay-only)
             self.delay_mode = "snr" if snr_db is not None else "distance"
             if self.delay_mode == "distance":
-                self.kd = _kf([0.05, 0.0], [0.2, 0.2])
+                self.kd = Kalman2((0.05, 0.0), (0.2, 0.2))
         if self.delay_mode == "snr":
             if snr_db is None:
                 self.delay_unplaced += 1  # cannot be placed on the SNR map: not used
                 return
-            H = np.array([[float(legs), bits * x_of_snr(snr_db)]])
+            h1 = bits * x_of_snr(snr_db)
         else:
-            H = np.array([[float(legs), legs * self._distance_feature(self.distance_m)]])
-        pred, sd = _lin2(self.kd.x, self.kd.P, float(H[0, 0]), float(H[0, 1]))
+            h1 = legs * self._distance_feature(self.distance_m)
+        pred, sd = self.kd.mean_sd(float(legs), h1)
         hph = sd * sd
         # The whole residual, not per leg: of a round trip, the data leg's jitter can be most of
         # it (halving the sum would be optimistic where the request leg was quick).
@@ -336,7 +363,7 @@ class NetworkEstimator:
         self.delay_samples += 1
         w = 1.0 / min(self.delay_samples + 4, 500)
         self.delay_var = max((1 - w) * self.delay_var + w * max((resid * resid - hph) / legs, 1e-10), 1e-10)
-        self.kd.update(np.array([[y]]), R=np.array([[legs * self.delay_var]]), H=H)
+        self.kd.update(y, float(legs), h1, legs * self.delay_var)
 
     def _pair(self, y: float, legs: int, bits: int) -> None:
         if self.delay_mode != "snr" or self._last_fade is None:
@@ -357,7 +384,7 @@ class NetworkEstimator:
     def _count_bin(self, lost: bool) -> None:
         b = self._bin(self.distance_m)
         self.bin_total[b] += 1
-        self.bin_lost[b] += lost
+        self.bin_lost[b] += int(lost)
         self.bin_max = max(self.bin_max, b)
 
     def loss_rate(self, d: float) -> float | None:
@@ -367,10 +394,10 @@ class NetworkEstimator:
             return None
         b = min(self._bin(d), self.bin_max)
         lo, hi = max(b - 1, 0), min(b + 2, LOSS_BINS)
-        tot = float(self.bin_total[lo:hi].sum())
+        tot = sum(self.bin_total[lo:hi])
         if tot < 10:
             return None
-        return float(self.bin_lost[lo:hi].sum()) / tot
+        return sum(self.bin_lost[lo:hi]) / tot
 
     def _outcome(self, lost: bool) -> None:
         b = self._issued
@@ -404,7 +431,7 @@ class NetworkEstimator:
     # ---------------------------------------------------------------- bounds
     def _line(self, d: float) -> tuple[float, float]:
         """Mean SNR at d and its standard deviation (scalar arithmetic: this is the hot path)."""
-        return _lin2(self.kf.x, self.kf.P, 1.0, -10.0 * math.log10(max(d, 1.0)))
+        return self.kf.mean_sd(1.0, -10.0 * math.log10(max(d, 1.0)))
 
     def _snr_threshold(self) -> float | None:
         """The decoding threshold: the prior's, else the lowest SNR seen decoded."""
@@ -484,23 +511,28 @@ class NetworkEstimator:
         if self._pair_cache is None or self._pair_cache[0] != epoch:
             n = min(self.pair_n, self.pair_size)
             raw = self.pair_raw[:n]
-            c0, c1 = float(self.kf.x[0, 0]), float(self.kf.x[1, 0])
-            tau0, k = float(self.kd.x[0, 0]), float(self.kd.x[1, 0])
+            c0, c1 = self.kf.x0, self.kf.x1
+            tau0, k = self.kd.x0, self.kd.x1
             snr = np.clip(raw[:, 0], -30.0, 60.0)
             f = raw[:, 0] - (c0 + c1 * raw[:, 1])
             air = raw[:, 4] * k / np.log2(1.0 + 10.0 ** (snr / 10.0))
             j = raw[:, 2] - raw[:, 3] * tau0 - air  # whole residual (see _update_delay)
-            self._pair_cache = (epoch, {}, k, f, j)
+            rank = math.ceil((n + 1) * (1.0 - self.alpha))
+            if rank <= n and k >= 0.0:
+                # only the candidates for the top n - rank + 1 values at any line SNR (exact)
+                keep = top_layers(f, j, n - rank + 1)
+                f, j = f[keep], j[keep]
+            self._pair_cache = (epoch, {}, k, f, j, n)
         hit = self._pair_cache[1].get(grid)
         if hit is not None:
             return hit
-        _, _, k, f, j = self._pair_cache
-        n = len(f)
+        _, _, k, f, j, n = self._pair_cache
         snr = np.minimum(np.maximum(grid + f, self._snr_floor()), 60.0)
         v = self.bits_max * k / np.log2(1.0 + 10.0 ** (snr / 10.0)) + j
-        k = math.ceil((n + 1) * (1.0 - self.alpha))
-        if k <= n:
-            q = float(np.partition(v, k - 1)[k - 1])
+        rank = math.ceil((n + 1) * (1.0 - self.alpha))
+        if rank <= n:
+            top = n - rank + 1  # the rank-th smallest of n is the top-th largest
+            q = float(np.partition(v, len(v) - top)[len(v) - top])
         else:
             med, top = float(np.median(v)), float(v.max())
             q = med + (top - med) * math.log(0.5 / self.alpha) / math.log((n + 1) / 2.0)
@@ -510,17 +542,17 @@ class NetworkEstimator:
     def _tau_bound(self, snr_low: float, d: float, snr_line: float) -> float:
         a2 = self.alpha / 2.0
         if self.delay_mode == "distance":
-            H = np.array([[1.0, self._distance_feature(d)]])
+            h1 = self._distance_feature(d)
         else:
-            H = np.array([[1.0, self.bits_max * x_of_snr(max(snr_low, self._snr_floor()))]])
+            h1 = self.bits_max * x_of_snr(max(snr_low, self._snr_floor()))
         if self.delay_samples == 0 and self.radio is not None:
             # nothing measured yet: the spec's own slowest decodable delay (the prior)
             r = self.radio
             snr = max(snr_low, r.snr_min_db)
             return self.tau_c_s + self.bits_max * x_of_snr(snr) / (r.efficiency * r.bandwidth_hz) + r.jitter_s
-        pred, sd = _lin2(self.kd.x, self.kd.P, float(H[0, 0]), float(H[0, 1]))
+        pred, sd = self.kd.mean_sd(1.0, h1)
         if self.delay_mode == "snr" and min(self.pair_n, self.pair_size) >= 20:
-            return max(float(self.kd.x[0, 0]) + self._joint_tail(snr_line) + self.z * sd, 0.0)
+            return max(self.kd.x0 + self._joint_tail(snr_line) + self.z * sd, 0.0)
         jq = self.jit.upper(a2)
         if jq is None or len(self.jit) < 20:
             jq = self.jitter_prior_s if jq is None else max(jq, self.jitter_prior_s if
@@ -566,18 +598,33 @@ class NetworkEstimator:
                 "delta_coverage": self.runs_covered / self.runs_checked if self.runs_checked else None}
 
     def state(self) -> dict[str, float]:
-        x, P = self.kf.x.ravel(), self.kf.P
-        k = self.kd.x.ravel()
-        return {"c0_db": float(x[0]), "c1": float(x[1]), "sd_c0_db": math.sqrt(P[0, 0]),
-                "sd_c1": math.sqrt(P[1, 1]), "tau0_s": float(k[0]), "k_s_per_bit": float(k[1]),
+        kf, kd = self.kf, self.kd
+        return {"c0_db": kf.x0, "c1": kf.x1, "sd_c0_db": math.sqrt(kf.p00),
+                "sd_c1": math.sqrt(kf.p11), "tau0_s": kd.x0, "k_s_per_bit": kd.x1,
                 "samples": self.samples, "rejected": self.rejected}
 
 
-def _lin2(x: np.ndarray, P: np.ndarray, h0: float, h1: float) -> tuple[float, float]:
-    """h x and sqrt(h P h^T) for a 2-state filter."""
-    mean = h0 * float(x[0, 0]) + h1 * float(x[1, 0])
-    var = h0 * h0 * float(P[0, 0]) + 2 * h0 * h1 * float(P[0, 1]) + h1 * h1 * float(P[1, 1])
-    return mean, math.sqrt(max(var, 0.0))
+def top_layers(f: np.ndarray, j: np.ndarray, m: int) -> np.ndarray:
+    """Indices of the first m dominance layers of the pairs (f_i, j_i), a message dominating
+    another when its fade is no higher and its residual no lower (an earlier one in the order
+    (f up, j down) breaking ties). For any value v_i = g(f_i) + j_i with g non-increasing, the
+    m largest values are attained inside these layers (an element outside has a chain of m
+    dominators, each with a value at least its own), so the m-th largest over the layers is the
+    m-th largest over all: the conformal quantile from a few dozen candidates instead of n."""
+    order = np.lexsort((-j, f))
+    alive = order
+    keep = []
+    for _ in range(m):
+        if len(alive) == 0:
+            break
+        jj = j[alive]
+        prev = np.empty(len(jj))
+        prev[0] = -np.inf
+        np.maximum.accumulate(jj[:-1], out=prev[1:])
+        sky = jj > prev
+        keep.append(alive[sky])
+        alive = alive[~sky]
+    return np.concatenate(keep) if keep else order[:0]
 
 
 def _rician_db_var(k: float) -> float:

@@ -441,3 +441,45 @@ def test_check_refutes_set_soundness_for_a_fixed_bound_without_clocks():
     assert verdicts(synced)["set_soundness"].holds
     est = verdicts(load_spec(SCENARIOS / "channel-degrading.toml"))
     assert est["set_soundness"].holds and est["timeliness"].holds and est["separation"].holds
+
+
+@settings(max_examples=40)
+@given(seed=st.integers(0, 10_000), steps=st.integers(1, 30))
+def test_scalar_kalman_matches_filterpy(seed, steps):
+    """Kalman2 is filterpy's KalmanFilter (F = I, Joseph update) written out in scalars."""
+    from ebca.model.estimator import Kalman2
+    from filterpy.kalman import KalmanFilter
+
+    rng = np.random.default_rng(seed)
+    x0, sd = rng.normal(0, 10, 2), rng.uniform(0.01, 5, 2)
+    ours = Kalman2((x0[0], x0[1]), (sd[0], sd[1]))
+    ref = KalmanFilter(dim_x=2, dim_z=1)
+    ref.x, ref.P, ref.F = x0.reshape(2, 1), np.diag(sd ** 2), np.eye(2)
+    for _ in range(steps):
+        q = rng.uniform(0, 1, 2)
+        ours.predict(q[0], q[1])
+        ref.predict(Q=np.diag(q))
+        h, z, r = rng.normal(0, 3, 2), float(rng.normal(0, 20)), float(rng.uniform(0.01, 10))
+        ours.update(z, h[0], h[1], r)
+        ref.update(np.array([[z]]), R=np.array([[r]]), H=h.reshape(1, 2))
+        assert np.allclose([ours.x0, ours.x1], ref.x.ravel(), rtol=1e-9, atol=1e-9)
+        assert np.allclose([[ours.p00, ours.p01], [ours.p01, ours.p11]], ref.P, rtol=1e-7, atol=1e-9)
+
+
+@settings(max_examples=60)
+@given(seed=st.integers(0, 10_000), n=st.integers(1, 300), m=st.integers(1, 12), ties=st.booleans())
+def test_top_layers_hold_the_m_largest_values_for_any_line(seed, n, m, ties):
+    """The conformal quantile over the dominance layers equals the one over all pairs, for a
+    decreasing air-time map at any line SNR (the joint tail's shortcut is exact)."""
+    from ebca.model.estimator import top_layers
+
+    rng = np.random.default_rng(seed)
+    f, j = rng.normal(0, 5, n), rng.exponential(0.01, n)
+    if ties:
+        f, j = np.round(f), np.round(j, 2)
+    keep = top_layers(f, j, m)
+    assert len(set(keep.tolist())) == len(keep) and len(keep) >= min(m, n)
+    for line in rng.uniform(-5, 40, 5):
+        v = 1e-3 / np.log2(1 + 10 ** (np.maximum(line + f, 0.0) / 10)) + j
+        top = min(m, n)
+        assert np.sort(v[keep])[-top] == np.sort(v)[-top]
