@@ -7,7 +7,14 @@ hindsight at the same coverage, the share of messages with tau_max = inf (outage
 predicted), coverage of delta_max over the loss runs, median delta_max beside the truth's
 run-length quantile; then the cost per update and per bound query. Prints figures only.
 
-    python bench/bench_estimator.py [CHANNELS] [MESSAGES] [delay|rtt|nosnr]
+    python bench/bench_estimator.py [CHANNELS] [MESSAGES] [delay|rtt|nosnr] [FIRST_SEED]
+
+orac = median q/true delay, q the truth's own conditional delay quantile at the confidence
+given the mean SNR (channel_synth.oracle_tau): what a calibrated bound of the paper's form
+can reach at best (exponential jitter alone can put it above 1.6). true q = the run-length
+quantile over all complete runs of 4 fresh draws of the same run; cond q = the median over
+messages of that quantile among runs starting within 2 dB of the message's mean SNR (what
+delta_max(t), conditional on the distance, aims at).
 
 span = q90/q10 of the channel's noiseless delay over the run (how much the distance
 moves the delay); a channel with span near 1 has an almost constant delay, where no
@@ -31,30 +38,37 @@ def _estimator(truth) -> NetworkEstimator:
                             bits_request=truth.bits_request)
 
 
-def table(channels: int, n: int, use: str) -> None:
-    print(f"confidence {CONFIDENCE}, {n} messages per channel, measurements: {use}")
-    print(f"{'#':>2} {'channel':64} {'tau cov':>7} {'tight':>5} {'const':>5} {'inf':>5} "
-          f"{'d cov':>6} {'d med':>5} {'true q':>6} {'runs':>5} {'span':>5}")
+def table(channels: int, n: int, use: str, first_seed: int = 0) -> list:
+    print(f"confidence {CONFIDENCE}, {n} messages per channel, measurements: {use}, seeds {first_seed}.."
+          f"{first_seed + channels - 1}")
+    print(f"{'seed':>4} {'tau cov':>7} {'tight':>5} {'const':>5} {'orac':>5} {'inf':>5} "
+          f"{'d cov':>6} {'d med':>5} {'true q':>6} {'cond q':>6} {'runs':>5} {'span':>5}  channel")
     rows = []
-    for seed in range(channels):
+    for seed in range(first_seed, first_seed + channels):
         truth = draw_truth(np.random.default_rng(seed))
         m = generate(truth, n, seed)
         s = score(truth, m, _estimator(truth), use=use, confidence=CONFIDENCE, seed=seed)
         rows.append((truth, s))
         dcov = "-" if s.delta_coverage is None else f"{s.delta_coverage:.4f}"
-        print(f"{seed:2d} {truth.describe()[:64]:64} {s.tau_coverage:7.4f} {s.tau_tightness:5.2f} "
-              f"{s.const_tightness:5.2f} {s.tau_inf_share:5.2f} {dcov:>6} {s.delta_median:5.0f} "
-              f"{s.true_run_quantile:6.0f} {s.runs:5d} {s.delay_span:5.2f}")
+        print(f"{seed:4d} {s.tau_coverage:7.4f} {s.tau_tightness:5.2f} {s.const_tightness:5.2f} "
+              f"{s.oracle_tightness:5.2f} {s.tau_inf_share:5.2f} {dcov:>6} {s.delta_median:5.0f} "
+              f"{s.true_run_quantile:6.0f} {s.true_run_cond_median:6.0f} {s.runs:5d} {s.delay_span:5.2f}  "
+              f"{truth.describe()}")
     for label, varying in (("moving-distance", [s for t, s in rows if t.distance_varying]),
                            ("delay-varying (span >= 1.25)", [s for _, s in rows if s.delay_span >= 1.25])):
         print(f"{label} channels: tightness <= 1.6 in {sum(s.tau_tightness <= 1.6 for s in varying)}"
-              f"/{len(varying)}, better than the constant in "
-              f"{sum(s.tau_tightness < s.const_tightness for s in varying)}/{len(varying)}")
+              f"/{len(varying)} (the truth's own quantile <= 1.6 in "
+              f"{sum(s.oracle_tightness <= 1.6 for s in varying)}), better than the constant in "
+              f"{sum(s.tau_tightness < s.const_tightness for s in varying)}/{len(varying)} (the truth's "
+              f"own quantile in {sum(s.oracle_tightness < s.const_tightness for s in varying)})")
     print(f"min tau coverage {min(s.tau_coverage for _, s in rows):.4f} "
           f"(>= 0.995 in {sum(s.tau_coverage >= 0.995 for _, s in rows)}/{len(rows)}); "
           f"delta coverage >= 0.99 in {sum((s.delta_coverage or 1.0) >= 0.99 for _, s in rows)}/{len(rows)}; "
           f"|median delta - true q| <= 2 in "
-          f"{sum(abs(s.delta_median - s.true_run_quantile) <= 2 for _, s in rows)}/{len(rows)}")
+          f"{sum(abs(s.delta_median - s.true_run_quantile) <= 2 for _, s in rows)}/{len(rows)}, "
+          f"|median delta - median conditional q| <= 2 in "
+          f"{sum(abs(s.delta_median - s.true_run_cond_median) <= 2 for _, s in rows)}/{len(rows)}")
+    return rows
 
 
 def cost(n: int = 5000) -> None:
@@ -91,7 +105,8 @@ def main() -> None:
     channels = int(sys.argv[1]) if len(sys.argv) > 1 else 12
     n = int(sys.argv[2]) if len(sys.argv) > 2 else 5000
     use = sys.argv[3] if len(sys.argv) > 3 else "delay"
-    table(channels, n, use)
+    first = int(sys.argv[4]) if len(sys.argv) > 4 else 0
+    table(channels, n, use, first)
     cost()
 
 

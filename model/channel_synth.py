@@ -164,11 +164,14 @@ def _delay(truth: ChannelTruth, snr_db: np.ndarray, bits: int, jitter: np.ndarra
     return truth.tau0_s + bits / (truth.rate_hz * np.log2(1 + snr)) + jitter
 
 
-def generate(truth: ChannelTruth, n: int, seed: int) -> Measurements:
-    """n data messages, one per dt_s; each answers a request sent at the same time."""
+def generate(truth: ChannelTruth, n: int, seed: int, distance_m: np.ndarray | None = None) -> Measurements:
+    """n data messages, one per dt_s; each answers a request sent at the same time.
+    distance_m: a given distance profile (another draw of the same run's fading and bursts)."""
     rng = np.random.default_rng(seed)
     t = np.arange(n) * truth.dt_s
     d = _distance(truth, t, rng)
+    if distance_m is not None:
+        d = np.asarray(distance_m, dtype=float)
     mean = truth.c0_db - 10 * truth.path_loss_exponent * np.log10(np.maximum(d, 1.0))
     snr = mean + _fading_db(truth, n, rng)
     bad = np.zeros(n, dtype=bool)
@@ -217,15 +220,74 @@ class Score:
     true_run_quantile: float  # the truth's run-length quantile at the confidence
     runs: int
     delay_span: float  # q90 / q10 of the noiseless delay over the run: how much the distance matters
+    oracle_tightness: float  # median q / true delay, q the truth's conditional quantile given the mean SNR
+    true_run_cond_median: float  # median over messages of the truth's run quantile near their mean SNR
 
 
-def true_run_quantile(truth: ChannelTruth, n: int, confidence: float, seed: int) -> float:
-    """The run-length quantile of this channel, from a 4x longer independent draw."""
-    m = generate(truth, 4 * n, seed + 7919)
-    lens = sorted(r for _, r in loss_runs(m.delivered))
+def _upper_q(lens: list[int] | np.ndarray, confidence: float) -> float:
+    lens = sorted(lens)
     if not lens:
         return 0.0
     return float(lens[min(len(lens) - 1, math.ceil(confidence * len(lens)) - 1)])
+
+
+REPLICAS = 4
+
+
+def true_runs(truth: ChannelTruth, m: Measurements, seed: int) -> tuple[list[int], list[float]]:
+    """The complete loss runs (length, mean SNR at their start) of REPLICAS independent draws
+    of the same run: the same distance profile, fresh fading, bursts and jitter."""
+    lens, where = [], []
+    for r in range(REPLICAS):
+        rep = generate(truth, len(m), seed + 7919 * (r + 1), distance_m=m.distance_m)
+        for s, k in loss_runs(rep.delivered):
+            if s + k < len(m):
+                lens.append(k)
+                where.append(float(rep.mean_snr_db[s]))
+    return lens, where
+
+
+def true_run_quantile(truth: ChannelTruth, m: Measurements, confidence: float, seed: int,
+                      runs: tuple[list[int], list[float]] | None = None) -> float:
+    """The run-length quantile of this run's channel over all its complete runs."""
+    return _upper_q((runs or true_runs(truth, m, seed))[0], confidence)
+
+
+def true_run_conditional(truth: ChannelTruth, m: Measurements, confidence: float, seed: int,
+                         runs: tuple[list[int], list[float]] | None = None,
+                         bin_db: float = 2.0) -> np.ndarray:
+    """Per message, the truth's run-length quantile over the runs that started at a mean SNR
+    within the same bin_db bin (the distance-conditional target of delta_max(t))."""
+    lens, where = runs or true_runs(truth, m, seed)
+    if not lens:
+        return np.zeros(len(m))
+    b = np.floor(np.asarray(where) / bin_db)
+    lens_a = np.asarray(lens)
+    q = {k: _upper_q(lens_a[b == k], confidence) for k in np.unique(b)}
+    allq = _upper_q(lens, confidence)
+    return np.array([q.get(k, allq) for k in np.floor(m.mean_snr_db / bin_db)])
+
+
+def oracle_tau(truth: ChannelTruth, mean_snr_db: np.ndarray, confidence: float, samples: int = 40_000,
+               seed: int = 0) -> np.ndarray:
+    """The truth's own delay quantile at the confidence for a decoded message, given its mean
+    SNR (the fading and jitter laws known, the current shadowing state not): the tightest a
+    calibrated bound of the paper's form can be. Sampled i.i.d., on a 0.1 dB grid."""
+    rng = np.random.default_rng(seed + 104729)
+    iid = ChannelTruth(**{**truth.to_dict(), "shadow_corr_s": 1e-9})
+    fade, jit = _fading_db(iid, samples, rng), _jitter(truth, samples, rng)
+    lo, hi = math.floor(float(np.min(mean_snr_db)) * 10) / 10, math.ceil(float(np.max(mean_snr_db)) * 10) / 10
+    grid = np.arange(lo, hi + 0.1, 0.1)
+    q = np.full(len(grid), np.nan)
+    for i, g in enumerate(grid):
+        snr = g + fade
+        ok = snr >= truth.snr_min_db
+        if ok.sum() >= 50:
+            q[i] = np.quantile(_delay(truth, snr[ok], truth.bits_data, jit[ok]), confidence)
+    good = np.isfinite(q)
+    if not good.any():
+        return np.full(len(mean_snr_db), np.nan)
+    return np.interp(mean_snr_db, grid[good], q[good])
 
 
 def score(truth: ChannelTruth, m: Measurements, estimator, *, use: str = "delay",
@@ -263,7 +325,11 @@ def score(truth: ChannelTruth, m: Measurements, estimator, *, use: str = "delay"
     fin = delta[np.isfinite(delta)]
     clean = _delay(truth, m.mean_snr_db, truth.bits_data, np.zeros(n))
     span = float(np.percentile(clean, 90) / np.percentile(clean, 10))
+    orc = oracle_tau(truth, m.mean_snr_db[ok], confidence, seed=seed) / true if len(true) else np.array([])
+    truth_runs = true_runs(truth, m, seed)
+    cond = true_run_conditional(truth, m, confidence, seed, truth_runs)
     return Score(int(ok.sum()), cov, float(np.median(ratio)) if len(ratio) else math.nan, const,
                  float(np.median(const / true)) if len(true) else math.nan,
                  float(np.mean(~np.isfinite(tau))), dcov, float(np.median(fin)) if len(fin) else math.inf,
-                 true_run_quantile(truth, n, confidence, seed), len(done), span)
+                 true_run_quantile(truth, m, confidence, seed, truth_runs), len(done), span,
+                 float(np.median(orc)) if len(orc) else math.nan, float(np.median(cond)))

@@ -15,15 +15,17 @@ the prior (and the fallback before there are data). Parts (proofs/README.md sect
    delay-only, log10 of the distance as the covariate.
 3. Joint fading + jitter tail: per delivered message its fade f_i (SNR minus the line) and
    its delay residual j_i against the current fits; at the look-ahead distance d,
-   tau_max = tau_0 + Q_{1-alpha}{bits k x(max(line(d) - z sd + f_i, floor)) + j_i} + z sd_fit,
-   Q the conformal order statistic (rank ceil((n + 1)(1 - alpha))): it covers a new
+   tau_max = tau_0 + Q_{1-alpha}{bits k x(max(line(d) - z sd_rel + f_i, floor)) + j_i} + z sd_rel,map,
+   the sd's of the fits' errors relative to the pairs' mean (a common error is in f_i, j_i
+   already), Q the conformal order statistic (rank ceil((n + 1)(1 - alpha))): it covers a new
    exchangeable message with probability >= 1 - alpha whatever the fading and jitter laws.
    Before n >= 1/alpha - 1 the tail is extrapolated with an exponential tail from the
    median and the extreme (exact for the Rician lower tail in dB, not guaranteed beyond).
 4. Outages: where under 10 % of the messages are expected to be decoded at the look-ahead
    distance (the fades seen against the decoding threshold, or the share lost near that
    distance), there is no finite delay bound: tau_max = delta_max = inf, `Bounds.reason` says why.
-5. Loss runs: delta_max = max(conformal quantile of the past loss-run lengths, the run an
+5. Loss runs: delta_max = max(conformal quantile of the past loss-run lengths, the same over
+   the runs that started near the look-ahead distance, the run an
    independent per-message loss chance p at the look-ahead distance gives, ceil(ln alpha /
    ln p)); before 3 runs the Beta-predictive Gilbert-Elliott run tail (prior from the spec's
    p_bad_to_good, else uniform).
@@ -50,6 +52,8 @@ DISTANCE_ABSURD_M = 1e7
 LOSS_BINS = 160  # 1 m .. 10^8 m in 0.05-decade bins
 OUTAGE_LOSS_RATE = 0.9  # where at least this share is (expected to be) lost: an outage, no finite bound
 PAIR_REFRESH = 16  # the joint tail is recomputed at most every this many new messages
+RUN_BINS_NEAR = 2  # loss runs that started within this many 0.05-decade bins count as near
+RUN_MIN_NEAR = 10  # fewer near runs than this: those that started near or farther are used
 GATE_RESET = 10  # this many pessimistic gated measurements in a row: a real change, accept
 
 
@@ -212,6 +216,7 @@ class NetworkEstimator:
         self.pair_n = 0
         self._last_fade: float | None = None
         self._last_snr = 0.0
+        self._pair_means: tuple[float, float] | None = None
         self._pair_cache: tuple[int, dict[float, float], float, np.ndarray, np.ndarray, int] | None = None
         self.snr_min_seen = math.inf
         self.snr_measured = False
@@ -228,6 +233,9 @@ class NetworkEstimator:
             self.beta_a, self.beta_b = 1.0, 1.0
         self.prev_lost = False
         self.runs = SortedWindow(w)  # lengths of the completed loss runs
+        self.run_bins: dict[int, SortedWindow] = {}  # the same, by the distance bin of their start
+        self.run_start_bin = 0
+        self._runs_near_cache: dict[int, float | None] = {}
         # loss rate per distance bin (0.05 decades): outages the distance trend predicts
         self.bin_lost = [0] * LOSS_BINS
         self.bin_total = [0] * LOSS_BINS
@@ -404,12 +412,16 @@ class NetworkEstimator:
         if lost:
             if self.run_len == 0:
                 self.run_bound = b.delta_max if b is not None else None
+                self.run_start_bin = self._bin(self.distance_m)
             self.run_len += 1
         elif self.run_len:
             if self.run_bound is not None:
                 self.runs_checked += 1
                 self.runs_covered += int(self.run_len <= self.run_bound)
             self.runs.add(float(self.run_len))
+            near = self.run_bins.setdefault(self.run_start_bin, SortedWindow(self.runs.size))
+            near.add(float(self.run_len))
+            self._runs_near_cache.clear()
             self.run_len = 0
         if self.prev_lost:
             if lost:
@@ -491,12 +503,12 @@ class NetworkEstimator:
                       "the link is expected to be down")
             tau = math.inf
         else:
-            tau = self._tau_bound(snr_low, d, mean - self.z * sd)
+            tau = self._tau_bound(snr_low, d, mean - self.z * self._line_sd_relative(d, sd))
             if not math.isfinite(tau):
                 reason = "no delay measured yet and no prior (give --spec or more data)"
         # per-step loss chance from the outage: the fading's, or the share lost near d (which
         # also holds the bursts: counted twice, conservative), whichever is larger
-        delta = math.inf if outage else self._delta_bound(max(self._p_out(d), rate or 0.0))
+        delta = math.inf if outage else self._delta_bound(max(self._p_out(d), rate or 0.0), d)
         b = Bounds(tau, delta, snr_low, reason)
         self._issued = b
         return b
@@ -515,8 +527,10 @@ class NetworkEstimator:
             tau0, k = self.kd.x0, self.kd.x1
             snr = np.clip(raw[:, 0], -30.0, 60.0)
             f = raw[:, 0] - (c0 + c1 * raw[:, 1])
-            air = raw[:, 4] * k / np.log2(1.0 + 10.0 ** (snr / 10.0))
-            j = raw[:, 2] - raw[:, 3] * tau0 - air  # whole residual (see _update_delay)
+            h = raw[:, 4] / np.log2(1.0 + 10.0 ** (snr / 10.0))  # the map's air-time feature
+            j = raw[:, 2] - raw[:, 3] * tau0 - k * h  # whole residual (see _update_delay)
+            # the pairs' mean features, for the relative fit errors (_line_sd_relative)
+            self._pair_means = (float(raw[:, 1].mean()), float(h.mean()))
             rank = math.ceil((n + 1) * (1.0 - self.alpha))
             if rank <= n and k >= 0.0:
                 # only the candidates for the top n - rank + 1 values at any line SNR (exact)
@@ -539,6 +553,20 @@ class NetworkEstimator:
         self._pair_cache[1][grid] = q
         return q
 
+    # The fades and residuals of the joint tail are taken against the current fits, so a fit
+    # error common to all messages (c0, tau_0) is in them already and cancels: only the part
+    # that differs between the query and the past messages is added, z standard deviations of
+    # the slope's error times the offset from the pairs' mean (log-distance, air time).
+    def _line_sd_relative(self, d: float, sd_full: float) -> float:
+        if self._pair_means is None:
+            return sd_full
+        off = -10.0 * math.log10(max(d, 1.0)) - self._pair_means[0]
+        return min(math.sqrt(max(self.kf.p11, 0.0)) * abs(off), sd_full)
+
+    def _map_sd_relative(self, snr_line: float) -> float:
+        off = self.bits_max * x_of_snr(max(snr_line, self._snr_floor())) - self._pair_means[1]
+        return math.sqrt(max(self.kd.p11, 0.0)) * abs(off)
+
     def _tau_bound(self, snr_low: float, d: float, snr_line: float) -> float:
         a2 = self.alpha / 2.0
         if self.delay_mode == "distance":
@@ -552,18 +580,41 @@ class NetworkEstimator:
             return self.tau_c_s + self.bits_max * x_of_snr(snr) / (r.efficiency * r.bandwidth_hz) + r.jitter_s
         pred, sd = self.kd.mean_sd(1.0, h1)
         if self.delay_mode == "snr" and min(self.pair_n, self.pair_size) >= 20:
-            return max(self.kd.x0 + self._joint_tail(snr_line) + self.z * sd, 0.0)
+            tail = self._joint_tail(snr_line)
+            return max(self.kd.x0 + tail + self.z * self._map_sd_relative(snr_line), 0.0)
         jq = self.jit.upper(a2)
         if jq is None or len(self.jit) < 20:
             jq = self.jitter_prior_s if jq is None else max(jq, self.jitter_prior_s if
                                                             math.isfinite(self.jitter_prior_s) else jq)
         return max(pred + self.z * sd + max(jq, 0.0), 0.0)
 
-    def _delta_bound(self, p: float) -> float:
-        """The larger of the run-length tail learned from the past runs (conformal over runs;
-        it holds bursts and correlated shadowing whatever their law) and the run an
+    def _runs_near(self, d: float) -> float | None:
+        """The conformal upper run length over the runs that started near distance d (within
+        RUN_BINS_NEAR bins; beyond the farthest distance seen, near the farthest), else over
+        those that started there or farther (longer runs, conservative), else None."""
+        b = min(self._bin(d), max(self.bin_max, 0))
+        if b in self._runs_near_cache:
+            return self._runs_near_cache[b]
+        near = [v for k in range(b - RUN_BINS_NEAR, b + RUN_BINS_NEAR + 1) if k in self.run_bins
+                for v in self.run_bins[k].sorted]
+        if len(near) < RUN_MIN_NEAR:
+            near = [v for k, w in self.run_bins.items() if k >= b - RUN_BINS_NEAR for v in w.sorted]
+        q = None
+        if len(near) >= 3:
+            win = SortedWindow(len(near))
+            win.sorted = sorted(near)
+            q = win.upper(self.alpha)
+        self._runs_near_cache[b] = q
+        return q
+
+    def _delta_bound(self, p: float, d: float | None = None) -> float:
+        """The larger of the run-length tail learned from the past runs that started near the
+        look-ahead distance (conformal over runs; it holds bursts and correlated shadowing
+        whatever their law; all runs where too few started near or beyond d) and the run an
         independent per-message loss chance p at the look-ahead distance gives (p^n <= alpha)."""
+        near = self._runs_near(d) if d is not None else None
         q = self.runs.upper(self.alpha)
+        q = near if q is None else (q if near is None else max(q, near))
         base = self._delta_max(0.0) if q is None else float(max(math.ceil(q - 1e-9), 1))
         if p >= 1.0:
             return math.inf
