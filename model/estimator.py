@@ -12,7 +12,9 @@ the prior (and the fallback before there are data). Parts (proofs/README.md sect
    1 / log2(1 + SNR): the paper's tau = tau_c + bits / (eta B log2(1 + SNR)) with tau_0 and
    k = 1 / (eta B) unknown. One-way delays (shared clock): legs = 1; round trips (request and
    reply, both seeing the same SNR): legs = 2. Without SNR measurements the map falls back to
-   delay-only, log10 of the distance as the covariate.
+   delay-only, log10 of the distance as the covariate; its bound is the fit plus the larger
+   of the conformal (1 - alpha) residual quantiles over all messages and over those near the
+   distance, the residuals re-taken against the current fit.
 3. Joint fading + jitter tail: per delivered message its fade f_i (SNR minus the line) and
    its delay residual j_i against the current fits; at the look-ahead distance d,
    tau_max = tau_0 + Q_{1-alpha}{bits k x(max(line(d) - z sd_rel + f_i, floor)) + j_i} + z sd_rel,map,
@@ -214,6 +216,10 @@ class NetworkEstimator:
         # the current fits when the tail is refreshed (early, poorer fits do not inflate it)
         self.pair_raw = np.zeros((self.pair_size, 5))
         self.pair_n = 0
+        # delay-only mode: raw (feature, delay, legs), residuals re-taken against the current fit
+        self.dist_raw = np.zeros((self.pair_size, 4))
+        self.dist_n = 0
+        self._dist_cache: tuple[int, float, float, np.ndarray, dict[int, float]] | None = None
         self._last_fade: float | None = None
         self._last_snr = 0.0
         self._pair_means: tuple[float, float] | None = None
@@ -364,14 +370,42 @@ class NetworkEstimator:
             if resid > 0:
                 self.jit.add(resid)  # a slow message counts against the bound, never for it
                 self._pair(y, legs, bits)
+                self._dist(h1, y, legs)
             return
         self.gated_delay = 0
         self.jit.add(resid)
         self._pair(y, legs, bits)
+        self._dist(h1, y, legs)
         self.delay_samples += 1
         w = 1.0 / min(self.delay_samples + 4, 500)
         self.delay_var = max((1 - w) * self.delay_var + w * max((resid * resid - hph) / legs, 1e-10), 1e-10)
         self.kd.update(y, float(legs), h1, legs * self.delay_var)
+
+    def _dist(self, h1: float, y: float, legs: int) -> None:
+        if self.delay_mode != "distance":
+            return
+        self.dist_raw[self.dist_n % self.pair_size] = (h1, y, legs, self._bin(self.distance_m))
+        self.dist_n += 1
+
+    def _dist_tail(self, d: float) -> tuple[float, float]:
+        """Delay-only mode: the conformal (1 - alpha) quantile of the residuals against the
+        current fit (not the fit each message met: early, poorer fits would inflate it), the
+        larger of it over all messages and over those near d (the log-distance line is only
+        a proxy of the rate: its misfit differs along the distance), and the messages' mean
+        per-leg feature; refreshed every PAIR_REFRESH messages."""
+        epoch = self.dist_n // PAIR_REFRESH if self.dist_n >= 20 * PAIR_REFRESH else -self.dist_n
+        if self._dist_cache is None or self._dist_cache[0] != epoch:
+            raw = self.dist_raw[:min(self.dist_n, self.pair_size)]
+            j = raw[:, 1] - raw[:, 2] * self.kd.x0 - self.kd.x1 * raw[:, 0]
+            self._dist_cache = (epoch, conformal_upper(j, self.alpha), float((raw[:, 0] / raw[:, 2]).mean()),
+                                j, {})
+        _, q_all, h_mean, j, near = self._dist_cache
+        b = min(self._bin(d), max(self.bin_max, 0))
+        if b not in near:
+            bins = self.dist_raw[:len(j), 3]
+            sel = j[np.abs(bins - b) <= RUN_BINS_NEAR]
+            near[b] = conformal_upper(sel, self.alpha) if len(sel) >= 20 else -math.inf
+        return max(q_all, near[b]), h_mean
 
     def _pair(self, y: float, legs: int, bits: int) -> None:
         if self.delay_mode != "snr" or self._last_fade is None:
@@ -579,6 +613,10 @@ class NetworkEstimator:
             snr = max(snr_low, r.snr_min_db)
             return self.tau_c_s + self.bits_max * x_of_snr(snr) / (r.efficiency * r.bandwidth_hz) + r.jitter_s
         pred, sd = self.kd.mean_sd(1.0, h1)
+        if self.delay_mode == "distance" and min(self.dist_n, self.pair_size) >= 20:
+            q, h_mean = self._dist_tail(d)  # the whole alpha: there is no SNR term to share it with
+            rel = math.sqrt(max(self.kd.p11, 0.0)) * abs(h1 - h_mean)
+            return max(self.kd.x0 + self.kd.x1 * h1 + q + self.z * rel, 0.0)
         if self.delay_mode == "snr" and min(self.pair_n, self.pair_size) >= 20:
             tail = self._joint_tail(snr_line)
             return max(self.kd.x0 + tail + self.z * self._map_sd_relative(snr_line), 0.0)
@@ -653,6 +691,18 @@ class NetworkEstimator:
         return {"c0_db": kf.x0, "c1": kf.x1, "sd_c0_db": math.sqrt(kf.p00),
                 "sd_c1": math.sqrt(kf.p11), "tau0_s": kd.x0, "k_s_per_bit": kd.x1,
                 "samples": self.samples, "rejected": self.rejected}
+
+
+def conformal_upper(v: np.ndarray, alpha: float) -> float:
+    """The order statistic of rank ceil((n + 1)(1 - alpha)) (covers a new exchangeable draw
+    with probability >= 1 - alpha); below n = 1/alpha - 1 the exponential-tail extrapolation
+    from the median and the extreme (SortedWindow.upper)."""
+    n = len(v)
+    k = math.ceil((n + 1) * (1.0 - alpha))
+    if k <= n:
+        return float(np.partition(v, k - 1)[k - 1])
+    med, top = float(np.median(v)), float(v.max())
+    return med + (top - med) * math.log(0.5 / alpha) / math.log((n + 1) / 2.0)
 
 
 def top_layers(f: np.ndarray, j: np.ndarray, m: int) -> np.ndarray:
