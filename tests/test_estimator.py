@@ -91,6 +91,19 @@ def test_learned_bound_tracks_the_distance_better_than_a_constant():
     assert wins == 3
 
 
+def test_delay_only_bound_tracks_the_distance_better_than_a_constant():
+    """Without SNR measurements (distance the only covariate) the bound still follows the
+    distance: the median bound/true ratio beats the best constant in hindsight."""
+    for seed in range(3):
+        truth = replace(draw_truth(np.random.default_rng(seed), distance="out_and_back"),
+                        tau0_s=0.005, rate_hz=4000.0, jitter="uniform", jitter_scale_s=0.002)
+        m = generate(truth, 2500, seed)
+        est = NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=0.99))
+        s = score(truth, m, est, confidence=0.99, seed=seed, use="nosnr")
+        assert est.delay_mode == "distance" and s.tau_coverage >= 0.98, s
+        assert s.tau_tightness < s.const_tightness, s
+
+
 def test_predicted_outage_gives_no_finite_bound():
     """Far beyond where the link was seen to fail, tau_max and delta_max are inf with a reason."""
     est = NetworkEstimator(None, 0.0, 2400, 0.0, EstimatorSettings(confidence=0.99))
