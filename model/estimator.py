@@ -3,11 +3,11 @@
 Everything the bounds use is learned from the data; the radio spec, where given, is only
 the prior (and the fallback before there are data). Parts (proofs/README.md section 7):
 
-1. SNR line (filterpy KalmanFilter): the mean faded SNR in dB follows log-distance path
-   loss, SNR(d) = c0 - c1 * 10 log10 d, x = [c0, c1] a slowly drifting state; H = [1,
-   -10 log10 d] is linear in x, so the plain Kalman filter is exact. Its measurement
-   variance is learned from the innovations.
-2. Delay map (a second filterpy KalmanFilter, a recursive least-squares fit): a transfer of
+1. SNR line (a Kalman filter, Kalman2: filterpy's KalmanFilter written out in scalars): the
+   mean faded SNR in dB follows log-distance path loss, SNR(d) = c0 - c1 * 10 log10 d,
+   x = [c0, c1] a slowly drifting state; H = [1, -10 log10 d] is linear in x, so the plain
+   Kalman filter is exact. Its measurement variance is learned from the innovations.
+2. Delay map (a second Kalman2, a recursive least-squares fit): a transfer of
    b bits over `legs` hops takes y = legs * tau_0 + b * k * x(SNR) + jitter, x(SNR) =
    1 / log2(1 + SNR): the paper's tau = tau_c + bits / (eta B log2(1 + SNR)) with tau_0 and
    k = 1 / (eta B) unknown. One-way delays (shared clock): legs = 1; round trips (request and
