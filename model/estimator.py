@@ -3,27 +3,31 @@
 Everything the bounds use is learned from the data; the radio spec, where given, is only
 the prior (and the fallback before there are data). Parts (proofs/README.md section 7):
 
-1. SNR line (filterpy KalmanFilter): the mean faded SNR in dB follows log-distance path
-   loss, SNR(d) = c0 - c1 * 10 log10 d, x = [c0, c1] a slowly drifting state; H = [1,
-   -10 log10 d] is linear in x, so the plain Kalman filter is exact. Its measurement
-   variance is learned from the innovations.
-2. Delay map (a second filterpy KalmanFilter, a recursive least-squares fit): a transfer of
+1. SNR line (a Kalman filter, Kalman2: filterpy's KalmanFilter written out in scalars): the
+   mean faded SNR in dB follows log-distance path loss, SNR(d) = c0 - c1 * 10 log10 d,
+   x = [c0, c1] a slowly drifting state; H = [1, -10 log10 d] is linear in x, so the plain
+   Kalman filter is exact. Its measurement variance is learned from the innovations.
+2. Delay map (a second Kalman2, a recursive least-squares fit): a transfer of
    b bits over `legs` hops takes y = legs * tau_0 + b * k * x(SNR) + jitter, x(SNR) =
    1 / log2(1 + SNR): the paper's tau = tau_c + bits / (eta B log2(1 + SNR)) with tau_0 and
    k = 1 / (eta B) unknown. One-way delays (shared clock): legs = 1; round trips (request and
    reply, both seeing the same SNR): legs = 2. Without SNR measurements the map falls back to
-   delay-only, log10 of the distance as the covariate.
+   delay-only, log10 of the distance as the covariate; its bound is the fit plus the larger
+   of the conformal (1 - alpha) residual quantiles over all messages and over those near the
+   distance, the residuals re-taken against the current fit.
 3. Joint fading + jitter tail: per delivered message its fade f_i (SNR minus the line) and
    its delay residual j_i against the current fits; at the look-ahead distance d,
-   tau_max = tau_0 + Q_{1-alpha}{bits k x(max(line(d) - z sd + f_i, floor)) + j_i} + z sd_fit,
-   Q the conformal order statistic (rank ceil((n + 1)(1 - alpha))): it covers a new
+   tau_max = tau_0 + Q_{1-alpha}{bits k x(max(line(d) - z sd_rel + f_i, floor)) + j_i} + z sd_rel,map,
+   the sd's of the fits' errors relative to the pairs' mean (a common error is in f_i, j_i
+   already), Q the conformal order statistic (rank ceil((n + 1)(1 - alpha))): it covers a new
    exchangeable message with probability >= 1 - alpha whatever the fading and jitter laws.
    Before n >= 1/alpha - 1 the tail is extrapolated with an exponential tail from the
    median and the extreme (exact for the Rician lower tail in dB, not guaranteed beyond).
 4. Outages: where under 10 % of the messages are expected to be decoded at the look-ahead
    distance (the fades seen against the decoding threshold, or the share lost near that
    distance), there is no finite delay bound: tau_max = delta_max = inf, `Bounds.reason` says why.
-5. Loss runs: delta_max = max(conformal quantile of the past loss-run lengths, the run an
+5. Loss runs: delta_max = max(conformal quantile of the past loss-run lengths, the same over
+   the runs that started near the look-ahead distance, the run an
    independent per-message loss chance p at the look-ahead distance gives, ceil(ln alpha /
    ln p)); before 3 runs the Beta-predictive Gilbert-Elliott run tail (prior from the spec's
    p_bad_to_good, else uniform).
@@ -37,12 +41,12 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 from scipy import stats
 
 from .radio import RadioSpec
 
-__all__ = ["EstimatorSettings", "NetworkEstimator", "Bounds", "SortedWindow", "x_of_snr"]
+__all__ = ["EstimatorSettings", "NetworkEstimator", "Bounds", "SortedWindow", "Kalman2", "top_layers",
+           "x_of_snr"]
 
 SNR_ABSURD_DB = 200.0
 DELAY_ABSURD_S = 3600.0
@@ -50,6 +54,8 @@ DISTANCE_ABSURD_M = 1e7
 LOSS_BINS = 160  # 1 m .. 10^8 m in 0.05-decade bins
 OUTAGE_LOSS_RATE = 0.9  # where at least this share is (expected to be) lost: an outage, no finite bound
 PAIR_REFRESH = 16  # the joint tail is recomputed at most every this many new messages
+RUN_BINS_NEAR = 2  # loss runs that started within this many 0.05-decade bins count as near
+RUN_MIN_NEAR = 10  # fewer near runs than this: those that started near or farther are used
 GATE_RESET = 10  # this many pessimistic gated measurements in a row: a real change, accept
 
 
@@ -126,12 +132,42 @@ class SortedWindow:
         return (bisect.bisect_left(self.sorted, x) + 1) / (n + 1)
 
 
-def _kf(x0: list[float], sd: list[float]) -> KalmanFilter:
-    kf = KalmanFilter(dim_x=2, dim_z=1)
-    kf.x = np.array([[x0[0]], [x0[1]]])
-    kf.P = np.diag([sd[0] ** 2, sd[1] ** 2])
-    kf.F = np.eye(2)
-    return kf
+class Kalman2:
+    """A linear Kalman filter with two states and one scalar measurement z = h0 x0 + h1 x1 + v,
+    v ~ N(0, r), random-walk states (F = I). The same numbers filterpy's KalmanFilter gives
+    (Joseph-form covariance update; tests/test_estimator.py checks they agree), written out in
+    scalars because the general matrix version costs ~0.1 ms per update, the whole budget."""
+
+    __slots__ = ("x0", "x1", "p00", "p01", "p11")
+
+    def __init__(self, x: tuple[float, float], sd: tuple[float, float]) -> None:
+        self.x0, self.x1 = float(x[0]), float(x[1])
+        self.p00, self.p01, self.p11 = float(sd[0]) ** 2, 0.0, float(sd[1]) ** 2
+
+    def predict(self, q0: float, q1: float) -> None:
+        self.p00 += q0
+        self.p11 += q1
+
+    def mean_sd(self, h0: float, h1: float) -> tuple[float, float]:
+        """h x and sqrt(h P h^T): the predicted measurement and its standard deviation."""
+        var = h0 * h0 * self.p00 + 2.0 * h0 * h1 * self.p01 + h1 * h1 * self.p11
+        return h0 * self.x0 + h1 * self.x1, math.sqrt(max(var, 0.0))
+
+    def update(self, z: float, h0: float, h1: float, r: float) -> None:
+        p00, p01, p11 = self.p00, self.p01, self.p11
+        ph0, ph1 = p00 * h0 + p01 * h1, p01 * h0 + p11 * h1  # P h^T
+        s = h0 * ph0 + h1 * ph1 + r
+        k0, k1 = ph0 / s, ph1 / s
+        y = z - (h0 * self.x0 + h1 * self.x1)
+        self.x0 += k0 * y
+        self.x1 += k1 * y
+        # Joseph form: P = A P A^T + r K K^T, A = I - K h
+        a00, a01, a10, a11 = 1.0 - k0 * h0, -k0 * h1, -k1 * h0, 1.0 - k1 * h1
+        b00, b01 = a00 * p00 + a01 * p01, a00 * p01 + a01 * p11  # row 0 of A P
+        b10, b11 = a10 * p00 + a11 * p01, a10 * p01 + a11 * p11  # row 1 of A P
+        self.p00 = b00 * a00 + b01 * a01 + r * k0 * k0
+        self.p01 = b00 * a10 + b01 * a11 + r * k0 * k1
+        self.p11 = b10 * a10 + b11 * a11 + r * k1 * k1
 
 
 class NetworkEstimator:
@@ -156,17 +192,17 @@ class NetworkEstimator:
         c1 = c1 if settings.prior_c1 is None else settings.prior_c1
         sd0 = settings.prior_sd_c0_db if radio is not None else max(settings.prior_sd_c0_db, 20.0)
         sd1 = settings.prior_sd_c1 if radio is not None else max(settings.prior_sd_c1, 1.0)
-        self.kf = _kf([c0, c1], [sd0, sd1])
+        self.kf = Kalman2((c0, c1), (sd0, sd1))
         self.snr_var = 16.0 if radio is None else _rician_db_var(radio.rician_k)
         self.snr_var_n = 0
         # delay map prior: tau_0 = tau_c, k = 1 / (eta B) (the spec), or wide generic values
         if radio is not None:
             k0 = 1.0 / (radio.efficiency * radio.bandwidth_hz)
-            self.kd = _kf([tau_c_s + radio.jitter_s / 2, k0], [0.1 * tau_c_s + 0.005, 0.1 * k0])
+            self.kd = Kalman2((tau_c_s + radio.jitter_s / 2, k0), (0.1 * tau_c_s + 0.005, 0.1 * k0))
             self.jitter_prior_s = radio.jitter_s / 2 + 1e-4
             self.snr_floor_prior = radio.snr_min_db
         else:
-            self.kd = _kf([0.05, 1e-4], [0.2, 1e-3])
+            self.kd = Kalman2((0.05, 1e-4), (0.2, 1e-3))
             self.jitter_prior_s = math.inf  # nothing known: no bound until data come
             self.snr_floor_prior = None
         self.delay_var = (self.jitter_prior_s if math.isfinite(self.jitter_prior_s) else 0.05) ** 2
@@ -180,9 +216,14 @@ class NetworkEstimator:
         # the current fits when the tail is refreshed (early, poorer fits do not inflate it)
         self.pair_raw = np.zeros((self.pair_size, 5))
         self.pair_n = 0
+        # delay-only mode: raw (feature, delay, legs), residuals re-taken against the current fit
+        self.dist_raw = np.zeros((self.pair_size, 4))
+        self.dist_n = 0
+        self._dist_cache: tuple[int, float, float, np.ndarray, dict[int, float]] | None = None
         self._last_fade: float | None = None
         self._last_snr = 0.0
-        self._pair_cache: tuple[int, dict[float, float], float, np.ndarray, np.ndarray] | None = None
+        self._pair_means: tuple[float, float] | None = None
+        self._pair_cache: tuple[int, dict[float, float], float, np.ndarray, np.ndarray, int] | None = None
         self.snr_min_seen = math.inf
         self.snr_measured = False
         self.delay_mode: str | None = None  # "snr", or "distance" (delay-only: no SNR measured)
@@ -198,9 +239,12 @@ class NetworkEstimator:
             self.beta_a, self.beta_b = 1.0, 1.0
         self.prev_lost = False
         self.runs = SortedWindow(w)  # lengths of the completed loss runs
+        self.run_bins: dict[int, SortedWindow] = {}  # the same, by the distance bin of their start
+        self.run_start_bin = 0
+        self._runs_near_cache: dict[int, float | None] = {}
         # loss rate per distance bin (0.05 decades): outages the distance trend predicts
-        self.bin_lost = np.zeros(LOSS_BINS)
-        self.bin_total = np.zeros(LOSS_BINS)
+        self.bin_lost = [0] * LOSS_BINS
+        self.bin_total = [0] * LOSS_BINS
         self.bin_max = -1
         self.samples = self.delay_samples = 0
         self.rejected = 0
@@ -235,7 +279,7 @@ class NetworkEstimator:
     def _predict_to(self, t: float) -> None:
         if self.t_last is not None and t > self.t_last:
             q = self.s.drift_c0_db_per_sqrt_s ** 2 * (t - self.t_last)
-            self.kf.predict(Q=np.diag([q, q * 1e-3]))
+            self.kf.predict(q, q * 1e-3)
         self.t_last = t if self.t_last is None else max(self.t_last, t)
 
     def delivered(self, t: float, distance_m: float | None, snr_db: float | None, *,
@@ -266,15 +310,12 @@ class NetworkEstimator:
         self.samples += 1
         return True
 
-    def _H(self, d: float) -> np.ndarray:
-        return np.array([[1.0, -10.0 * math.log10(max(d, 1.0))]])
-
     def _update_snr(self, t: float, snr: float) -> bool:
         """Filter one SNR; False when it was gated as implausibly good (not used)."""
         self.snr_measured = True
         self._predict_to(t)
-        H = self._H(self.distance_m)
-        mean, sd = _lin2(self.kf.x, self.kf.P, 1.0, float(H[0, 1]))
+        h1 = -10.0 * math.log10(max(self.distance_m, 1.0))
+        mean, sd = self.kf.mean_sd(1.0, h1)
         innov, hph = snr - mean, sd * sd
         s2 = hph + self.snr_var
         self.snr_seen.add(snr)
@@ -297,7 +338,7 @@ class NetworkEstimator:
         self.snr_var_n += 1
         w = 1.0 / min(self.snr_var_n + 4, 500)
         self.snr_var = max((1 - w) * self.snr_var + w * max(innov * innov - hph, 0.01), 0.01)
-        self.kf.update(np.array([[snr]]), R=np.array([[self.snr_var]]), H=H)
+        self.kf.update(snr, 1.0, h1, self.snr_var)
         return True
 
     @staticmethod
@@ -309,15 +350,15 @@ class NetworkEstimator:
             # decided by the first delay: without SNR the map is on the distance (delay-only)
             self.delay_mode = "snr" if snr_db is not None else "distance"
             if self.delay_mode == "distance":
-                self.kd = _kf([0.05, 0.0], [0.2, 0.2])
+                self.kd = Kalman2((0.05, 0.0), (0.2, 0.2))
         if self.delay_mode == "snr":
             if snr_db is None:
                 self.delay_unplaced += 1  # cannot be placed on the SNR map: not used
                 return
-            H = np.array([[float(legs), bits * x_of_snr(snr_db)]])
+            h1 = bits * x_of_snr(snr_db)
         else:
-            H = np.array([[float(legs), legs * self._distance_feature(self.distance_m)]])
-        pred, sd = _lin2(self.kd.x, self.kd.P, float(H[0, 0]), float(H[0, 1]))
+            h1 = legs * self._distance_feature(self.distance_m)
+        pred, sd = self.kd.mean_sd(float(legs), h1)
         hph = sd * sd
         # The whole residual, not per leg: of a round trip, the data leg's jitter can be most of
         # it (halving the sum would be optimistic where the request leg was quick).
@@ -329,14 +370,42 @@ class NetworkEstimator:
             if resid > 0:
                 self.jit.add(resid)  # a slow message counts against the bound, never for it
                 self._pair(y, legs, bits)
+                self._dist(h1, y, legs)
             return
         self.gated_delay = 0
         self.jit.add(resid)
         self._pair(y, legs, bits)
+        self._dist(h1, y, legs)
         self.delay_samples += 1
         w = 1.0 / min(self.delay_samples + 4, 500)
         self.delay_var = max((1 - w) * self.delay_var + w * max((resid * resid - hph) / legs, 1e-10), 1e-10)
-        self.kd.update(np.array([[y]]), R=np.array([[legs * self.delay_var]]), H=H)
+        self.kd.update(y, float(legs), h1, legs * self.delay_var)
+
+    def _dist(self, h1: float, y: float, legs: int) -> None:
+        if self.delay_mode != "distance":
+            return
+        self.dist_raw[self.dist_n % self.pair_size] = (h1, y, legs, self._bin(self.distance_m))
+        self.dist_n += 1
+
+    def _dist_tail(self, d: float) -> tuple[float, float]:
+        """Delay-only mode: the conformal (1 - alpha) quantile of the residuals against the
+        current fit (not the fit each message met: early, poorer fits would inflate it), the
+        larger of it over all messages and over those near d (the log-distance line is only
+        a proxy of the rate: its misfit differs along the distance), and the messages' mean
+        per-leg feature; refreshed every PAIR_REFRESH messages."""
+        epoch = self.dist_n // PAIR_REFRESH if self.dist_n >= 20 * PAIR_REFRESH else -self.dist_n
+        if self._dist_cache is None or self._dist_cache[0] != epoch:
+            raw = self.dist_raw[:min(self.dist_n, self.pair_size)]
+            j = raw[:, 1] - raw[:, 2] * self.kd.x0 - self.kd.x1 * raw[:, 0]
+            self._dist_cache = (epoch, conformal_upper(j, self.alpha), float((raw[:, 0] / raw[:, 2]).mean()),
+                                j, {})
+        _, q_all, h_mean, j, near = self._dist_cache
+        b = min(self._bin(d), max(self.bin_max, 0))
+        if b not in near:
+            bins = self.dist_raw[:len(j), 3]
+            sel = j[np.abs(bins - b) <= RUN_BINS_NEAR]
+            near[b] = conformal_upper(sel, self.alpha) if len(sel) >= 20 else -math.inf
+        return max(q_all, near[b]), h_mean
 
     def _pair(self, y: float, legs: int, bits: int) -> None:
         if self.delay_mode != "snr" or self._last_fade is None:
@@ -357,7 +426,7 @@ class NetworkEstimator:
     def _count_bin(self, lost: bool) -> None:
         b = self._bin(self.distance_m)
         self.bin_total[b] += 1
-        self.bin_lost[b] += lost
+        self.bin_lost[b] += int(lost)
         self.bin_max = max(self.bin_max, b)
 
     def loss_rate(self, d: float) -> float | None:
@@ -367,22 +436,26 @@ class NetworkEstimator:
             return None
         b = min(self._bin(d), self.bin_max)
         lo, hi = max(b - 1, 0), min(b + 2, LOSS_BINS)
-        tot = float(self.bin_total[lo:hi].sum())
+        tot = sum(self.bin_total[lo:hi])
         if tot < 10:
             return None
-        return float(self.bin_lost[lo:hi].sum()) / tot
+        return sum(self.bin_lost[lo:hi]) / tot
 
     def _outcome(self, lost: bool) -> None:
         b = self._issued
         if lost:
             if self.run_len == 0:
                 self.run_bound = b.delta_max if b is not None else None
+                self.run_start_bin = self._bin(self.distance_m)
             self.run_len += 1
         elif self.run_len:
             if self.run_bound is not None:
                 self.runs_checked += 1
                 self.runs_covered += int(self.run_len <= self.run_bound)
             self.runs.add(float(self.run_len))
+            near = self.run_bins.setdefault(self.run_start_bin, SortedWindow(self.runs.size))
+            near.add(float(self.run_len))
+            self._runs_near_cache.clear()
             self.run_len = 0
         if self.prev_lost:
             if lost:
@@ -404,7 +477,7 @@ class NetworkEstimator:
     # ---------------------------------------------------------------- bounds
     def _line(self, d: float) -> tuple[float, float]:
         """Mean SNR at d and its standard deviation (scalar arithmetic: this is the hot path)."""
-        return _lin2(self.kf.x, self.kf.P, 1.0, -10.0 * math.log10(max(d, 1.0)))
+        return self.kf.mean_sd(1.0, -10.0 * math.log10(max(d, 1.0)))
 
     def _snr_threshold(self) -> float | None:
         """The decoding threshold: the prior's, else the lowest SNR seen decoded."""
@@ -464,12 +537,12 @@ class NetworkEstimator:
                       "the link is expected to be down")
             tau = math.inf
         else:
-            tau = self._tau_bound(snr_low, d, mean - self.z * sd)
+            tau = self._tau_bound(snr_low, d, mean - self.z * self._line_sd_relative(d, sd))
             if not math.isfinite(tau):
                 reason = "no delay measured yet and no prior (give --spec or more data)"
         # per-step loss chance from the outage: the fading's, or the share lost near d (which
         # also holds the bursts: counted twice, conservative), whichever is larger
-        delta = math.inf if outage else self._delta_bound(max(self._p_out(d), rate or 0.0))
+        delta = math.inf if outage else self._delta_bound(max(self._p_out(d), rate or 0.0), d)
         b = Bounds(tau, delta, snr_low, reason)
         self._issued = b
         return b
@@ -484,54 +557,102 @@ class NetworkEstimator:
         if self._pair_cache is None or self._pair_cache[0] != epoch:
             n = min(self.pair_n, self.pair_size)
             raw = self.pair_raw[:n]
-            c0, c1 = float(self.kf.x[0, 0]), float(self.kf.x[1, 0])
-            tau0, k = float(self.kd.x[0, 0]), float(self.kd.x[1, 0])
+            c0, c1 = self.kf.x0, self.kf.x1
+            tau0, k = self.kd.x0, self.kd.x1
             snr = np.clip(raw[:, 0], -30.0, 60.0)
             f = raw[:, 0] - (c0 + c1 * raw[:, 1])
-            air = raw[:, 4] * k / np.log2(1.0 + 10.0 ** (snr / 10.0))
-            j = raw[:, 2] - raw[:, 3] * tau0 - air  # whole residual (see _update_delay)
-            self._pair_cache = (epoch, {}, k, f, j)
+            h = raw[:, 4] / np.log2(1.0 + 10.0 ** (snr / 10.0))  # the map's air-time feature
+            j = raw[:, 2] - raw[:, 3] * tau0 - k * h  # whole residual (see _update_delay)
+            # the pairs' mean features, for the relative fit errors (_line_sd_relative)
+            self._pair_means = (float(raw[:, 1].mean()), float(h.mean()))
+            rank = math.ceil((n + 1) * (1.0 - self.alpha))
+            if rank <= n and k >= 0.0:
+                # only the candidates for the top n - rank + 1 values at any line SNR (exact)
+                keep = top_layers(f, j, n - rank + 1)
+                f, j = f[keep], j[keep]
+            self._pair_cache = (epoch, {}, k, f, j, n)
         hit = self._pair_cache[1].get(grid)
         if hit is not None:
             return hit
-        _, _, k, f, j = self._pair_cache
-        n = len(f)
+        _, _, k, f, j, n = self._pair_cache
         snr = np.minimum(np.maximum(grid + f, self._snr_floor()), 60.0)
         v = self.bits_max * k / np.log2(1.0 + 10.0 ** (snr / 10.0)) + j
-        k = math.ceil((n + 1) * (1.0 - self.alpha))
-        if k <= n:
-            q = float(np.partition(v, k - 1)[k - 1])
+        rank = math.ceil((n + 1) * (1.0 - self.alpha))
+        if rank <= n:
+            top = n - rank + 1  # the rank-th smallest of n is the top-th largest
+            q = float(np.partition(v, len(v) - top)[len(v) - top])
         else:
             med, top = float(np.median(v)), float(v.max())
             q = med + (top - med) * math.log(0.5 / self.alpha) / math.log((n + 1) / 2.0)
         self._pair_cache[1][grid] = q
         return q
 
+    # The fades and residuals of the joint tail are taken against the current fits, so a fit
+    # error common to all messages (c0, tau_0) is in them already and cancels: only the part
+    # that differs between the query and the past messages is added, z standard deviations of
+    # the slope's error times the offset from the pairs' mean (log-distance, air time).
+    def _line_sd_relative(self, d: float, sd_full: float) -> float:
+        if self._pair_means is None:
+            return sd_full
+        off = -10.0 * math.log10(max(d, 1.0)) - self._pair_means[0]
+        return min(math.sqrt(max(self.kf.p11, 0.0)) * abs(off), sd_full)
+
+    def _map_sd_relative(self, snr_line: float) -> float:
+        off = self.bits_max * x_of_snr(max(snr_line, self._snr_floor())) - self._pair_means[1]
+        return math.sqrt(max(self.kd.p11, 0.0)) * abs(off)
+
     def _tau_bound(self, snr_low: float, d: float, snr_line: float) -> float:
         a2 = self.alpha / 2.0
         if self.delay_mode == "distance":
-            H = np.array([[1.0, self._distance_feature(d)]])
+            h1 = self._distance_feature(d)
         else:
-            H = np.array([[1.0, self.bits_max * x_of_snr(max(snr_low, self._snr_floor()))]])
+            h1 = self.bits_max * x_of_snr(max(snr_low, self._snr_floor()))
         if self.delay_samples == 0 and self.radio is not None:
             # nothing measured yet: the spec's own slowest decodable delay (the prior)
             r = self.radio
             snr = max(snr_low, r.snr_min_db)
             return self.tau_c_s + self.bits_max * x_of_snr(snr) / (r.efficiency * r.bandwidth_hz) + r.jitter_s
-        pred, sd = _lin2(self.kd.x, self.kd.P, float(H[0, 0]), float(H[0, 1]))
+        pred, sd = self.kd.mean_sd(1.0, h1)
+        if self.delay_mode == "distance" and min(self.dist_n, self.pair_size) >= 20:
+            q, h_mean = self._dist_tail(d)  # the whole alpha: there is no SNR term to share it with
+            rel = math.sqrt(max(self.kd.p11, 0.0)) * abs(h1 - h_mean)
+            return max(self.kd.x0 + self.kd.x1 * h1 + q + self.z * rel, 0.0)
         if self.delay_mode == "snr" and min(self.pair_n, self.pair_size) >= 20:
-            return max(float(self.kd.x[0, 0]) + self._joint_tail(snr_line) + self.z * sd, 0.0)
+            tail = self._joint_tail(snr_line)
+            return max(self.kd.x0 + tail + self.z * self._map_sd_relative(snr_line), 0.0)
         jq = self.jit.upper(a2)
         if jq is None or len(self.jit) < 20:
             jq = self.jitter_prior_s if jq is None else max(jq, self.jitter_prior_s if
                                                             math.isfinite(self.jitter_prior_s) else jq)
         return max(pred + self.z * sd + max(jq, 0.0), 0.0)
 
-    def _delta_bound(self, p: float) -> float:
-        """The larger of the run-length tail learned from the past runs (conformal over runs;
-        it holds bursts and correlated shadowing whatever their law) and the run an
+    def _runs_near(self, d: float) -> float | None:
+        """The conformal upper run length over the runs that started near distance d (within
+        RUN_BINS_NEAR bins; beyond the farthest distance seen, near the farthest), else over
+        those that started there or farther (longer runs, conservative), else None."""
+        b = min(self._bin(d), max(self.bin_max, 0))
+        if b in self._runs_near_cache:
+            return self._runs_near_cache[b]
+        near = [v for k in range(b - RUN_BINS_NEAR, b + RUN_BINS_NEAR + 1) if k in self.run_bins
+                for v in self.run_bins[k].sorted]
+        if len(near) < RUN_MIN_NEAR:
+            near = [v for k, w in self.run_bins.items() if k >= b - RUN_BINS_NEAR for v in w.sorted]
+        q = None
+        if len(near) >= 3:
+            win = SortedWindow(len(near))
+            win.sorted = sorted(near)
+            q = win.upper(self.alpha)
+        self._runs_near_cache[b] = q
+        return q
+
+    def _delta_bound(self, p: float, d: float | None = None) -> float:
+        """The larger of the run-length tail learned from the past runs that started near the
+        look-ahead distance (conformal over runs; it holds bursts and correlated shadowing
+        whatever their law; all runs where too few started near or beyond d) and the run an
         independent per-message loss chance p at the look-ahead distance gives (p^n <= alpha)."""
+        near = self._runs_near(d) if d is not None else None
         q = self.runs.upper(self.alpha)
+        q = near if q is None else (q if near is None else max(q, near))
         base = self._delta_max(0.0) if q is None else float(max(math.ceil(q - 1e-9), 1))
         if p >= 1.0:
             return math.inf
@@ -566,18 +687,45 @@ class NetworkEstimator:
                 "delta_coverage": self.runs_covered / self.runs_checked if self.runs_checked else None}
 
     def state(self) -> dict[str, float]:
-        x, P = self.kf.x.ravel(), self.kf.P
-        k = self.kd.x.ravel()
-        return {"c0_db": float(x[0]), "c1": float(x[1]), "sd_c0_db": math.sqrt(P[0, 0]),
-                "sd_c1": math.sqrt(P[1, 1]), "tau0_s": float(k[0]), "k_s_per_bit": float(k[1]),
+        kf, kd = self.kf, self.kd
+        return {"c0_db": kf.x0, "c1": kf.x1, "sd_c0_db": math.sqrt(kf.p00),
+                "sd_c1": math.sqrt(kf.p11), "tau0_s": kd.x0, "k_s_per_bit": kd.x1,
                 "samples": self.samples, "rejected": self.rejected}
 
 
-def _lin2(x: np.ndarray, P: np.ndarray, h0: float, h1: float) -> tuple[float, float]:
-    """h x and sqrt(h P h^T) for a 2-state filter."""
-    mean = h0 * float(x[0, 0]) + h1 * float(x[1, 0])
-    var = h0 * h0 * float(P[0, 0]) + 2 * h0 * h1 * float(P[0, 1]) + h1 * h1 * float(P[1, 1])
-    return mean, math.sqrt(max(var, 0.0))
+def conformal_upper(v: np.ndarray, alpha: float) -> float:
+    """The order statistic of rank ceil((n + 1)(1 - alpha)) (covers a new exchangeable draw
+    with probability >= 1 - alpha); below n = 1/alpha - 1 the exponential-tail extrapolation
+    from the median and the extreme (SortedWindow.upper)."""
+    n = len(v)
+    k = math.ceil((n + 1) * (1.0 - alpha))
+    if k <= n:
+        return float(np.partition(v, k - 1)[k - 1])
+    med, top = float(np.median(v)), float(v.max())
+    return med + (top - med) * math.log(0.5 / alpha) / math.log((n + 1) / 2.0)
+
+
+def top_layers(f: np.ndarray, j: np.ndarray, m: int) -> np.ndarray:
+    """Indices of the first m dominance layers of the pairs (f_i, j_i), a message dominating
+    another when its fade is no higher and its residual no lower (an earlier one in the order
+    (f up, j down) breaking ties). For any value v_i = g(f_i) + j_i with g non-increasing, the
+    m largest values are attained inside these layers (an element outside has a chain of m
+    dominators, each with a value at least its own), so the m-th largest over the layers is the
+    m-th largest over all: the conformal quantile from a few dozen candidates instead of n."""
+    order = np.lexsort((-j, f))
+    alive = order
+    keep = []
+    for _ in range(m):
+        if len(alive) == 0:
+            break
+        jj = j[alive]
+        prev = np.empty(len(jj))
+        prev[0] = -np.inf
+        np.maximum.accumulate(jj[:-1], out=prev[1:])
+        sky = jj > prev
+        keep.append(alive[sky])
+        alive = alive[~sky]
+    return np.concatenate(keep) if keep else order[:0]
 
 
 def _rician_db_var(k: float) -> float:
