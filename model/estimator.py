@@ -3,7 +3,7 @@
 Everything the bounds use is learned from the data; the radio spec, where given, is only
 the prior (and the fallback before there are data). Parts (proofs/README.md section 7):
 
-1. SNR line (a Kalman filter, Kalman2: filterpy's KalmanFilter written out in scalars): the
+1. SNR line (filterpy's KalmanFilter, through the Kalman2 adapter): the
    mean faded SNR in dB follows log-distance path loss, SNR(d) = c0 - c1 * 10 log10 d,
    x = [c0, c1] a slowly drifting state; H = [1, -10 log10 d] is linear in x, so the plain
    Kalman filter is exact. Its measurement variance is learned from the innovations.
@@ -41,6 +41,7 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+from filterpy.kalman import KalmanFilter
 from scipy import stats
 
 from .radio import RadioSpec
@@ -133,41 +134,59 @@ class SortedWindow:
 
 
 class Kalman2:
-    """A linear Kalman filter with two states and one scalar measurement z = h0 x0 + h1 x1 + v,
-    v ~ N(0, r), random-walk states (F = I). The same numbers filterpy's KalmanFilter gives
-    (Joseph-form covariance update; tests/test_estimator.py checks they agree), written out in
-    scalars because the general matrix version costs ~0.1 ms per update, the whole budget."""
+    """filterpy's KalmanFilter with two random-walk states (F = I) and one scalar measurement
+    z = h0 x0 + h1 x1 + v, v ~ N(0, r): the estimator is built on filterpy (the user's named
+    dependency); this adapter only gives the scalar views the bounds read (x0, x1, p00, p01,
+    p11) and passes H and R per update, since both change with every message."""
 
-    __slots__ = ("x0", "x1", "p00", "p01", "p11")
+    __slots__ = ("kf", "_h", "_r", "_q", "_z")
 
     def __init__(self, x: tuple[float, float], sd: tuple[float, float]) -> None:
-        self.x0, self.x1 = float(x[0]), float(x[1])
-        self.p00, self.p01, self.p11 = float(sd[0]) ** 2, 0.0, float(sd[1]) ** 2
+        kf = KalmanFilter(dim_x=2, dim_z=1)
+        kf.x = np.array([[float(x[0])], [float(x[1])]])
+        kf.P = np.diag([float(sd[0]) ** 2, float(sd[1]) ** 2])
+        kf.F = np.eye(2)
+        self.kf = kf
+        self._h = np.zeros((1, 2))
+        self._r = np.zeros((1, 1))
+        self._q = np.zeros((2, 2))
+        self._z = np.zeros((1, 1))
+
+    @property
+    def x0(self) -> float:
+        return float(self.kf.x[0, 0])
+
+    @property
+    def x1(self) -> float:
+        return float(self.kf.x[1, 0])
+
+    @property
+    def p00(self) -> float:
+        return float(self.kf.P[0, 0])
+
+    @property
+    def p01(self) -> float:
+        return float(self.kf.P[0, 1])
+
+    @property
+    def p11(self) -> float:
+        return float(self.kf.P[1, 1])
 
     def predict(self, q0: float, q1: float) -> None:
-        self.p00 += q0
-        self.p11 += q1
+        self._q[0, 0], self._q[1, 1] = q0, q1
+        self.kf.predict(Q=self._q)
 
     def mean_sd(self, h0: float, h1: float) -> tuple[float, float]:
         """h x and sqrt(h P h^T): the predicted measurement and its standard deviation."""
-        var = h0 * h0 * self.p00 + 2.0 * h0 * h1 * self.p01 + h1 * h1 * self.p11
-        return h0 * self.x0 + h1 * self.x1, math.sqrt(max(var, 0.0))
+        x, P = self.kf.x, self.kf.P
+        var = h0 * h0 * P[0, 0] + 2.0 * h0 * h1 * P[0, 1] + h1 * h1 * P[1, 1]
+        return float(h0 * x[0, 0] + h1 * x[1, 0]), math.sqrt(max(float(var), 0.0))
 
     def update(self, z: float, h0: float, h1: float, r: float) -> None:
-        p00, p01, p11 = self.p00, self.p01, self.p11
-        ph0, ph1 = p00 * h0 + p01 * h1, p01 * h0 + p11 * h1  # P h^T
-        s = h0 * ph0 + h1 * ph1 + r
-        k0, k1 = ph0 / s, ph1 / s
-        y = z - (h0 * self.x0 + h1 * self.x1)
-        self.x0 += k0 * y
-        self.x1 += k1 * y
-        # Joseph form: P = A P A^T + r K K^T, A = I - K h
-        a00, a01, a10, a11 = 1.0 - k0 * h0, -k0 * h1, -k1 * h0, 1.0 - k1 * h1
-        b00, b01 = a00 * p00 + a01 * p01, a00 * p01 + a01 * p11  # row 0 of A P
-        b10, b11 = a10 * p00 + a11 * p01, a10 * p01 + a11 * p11  # row 1 of A P
-        self.p00 = b00 * a00 + b01 * a01 + r * k0 * k0
-        self.p01 = b00 * a10 + b01 * a11 + r * k0 * k1
-        self.p11 = b10 * a10 + b11 * a11 + r * k1 * k1
+        self._h[0, 0], self._h[0, 1] = h0, h1
+        self._r[0, 0] = r
+        self._z[0, 0] = z
+        self.kf.update(self._z, R=self._r, H=self._h)
 
 
 class NetworkEstimator:

@@ -459,7 +459,7 @@ def test_check_refutes_set_soundness_for_a_fixed_bound_without_clocks():
 @settings(max_examples=40)
 @given(seed=st.integers(0, 10_000), steps=st.integers(1, 30))
 def test_scalar_kalman_matches_filterpy(seed, steps):
-    """Kalman2 is filterpy's KalmanFilter (F = I, Joseph update) written out in scalars."""
+    """Kalman2's scalar views and per-update H, R give what filterpy's KalmanFilter driven directly gives."""
     from ebca.model.estimator import Kalman2
     from filterpy.kalman import KalmanFilter
 
@@ -477,6 +477,10 @@ def test_scalar_kalman_matches_filterpy(seed, steps):
         ref.update(np.array([[z]]), R=np.array([[r]]), H=h.reshape(1, 2))
         assert np.allclose([ours.x0, ours.x1], ref.x.ravel(), rtol=1e-9, atol=1e-9)
         assert np.allclose([[ours.p00, ours.p01], [ours.p01, ours.p11]], ref.P, rtol=1e-7, atol=1e-9)
+        hh = rng.normal(0, 3, 2)
+        m, s = ours.mean_sd(hh[0], hh[1])
+        assert np.isclose(m, float(hh @ ref.x.ravel()), rtol=1e-9, atol=1e-9)
+        assert np.isclose(s, float(np.sqrt(hh @ ref.P @ hh)), rtol=1e-7, atol=1e-9)
 
 
 @settings(max_examples=60)
