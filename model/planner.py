@@ -79,6 +79,10 @@ class PlannerLimits:
     box_max_m: tuple[float, float, float] | None = None
     # (plan, t_now) -> can the vehicle fly it (rotor and tilt limits; model/vehicle.py)? None: yes
     flyable: Callable[[Plan, float], bool] | None = None
+    # The vehicle cannot follow a step in acceleration (a quadrotor: its attitude would have
+    # to jump): the escape-to-rest hand-over then stops only where the escape's ramp has
+    # ended (Flee.braking smooth=True) instead of a 1 us blend (proofs/README section 12).
+    smooth_handovers: bool = False
 
 
 @dataclass(frozen=True)
@@ -151,6 +155,7 @@ def plan_emergency(
     tracking_error_m: float = 0.0,
     leader_plan: Trajectory | None = None,
     nominal: Trajectory | None = None,
+    start_state: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Plan:
     """Flee at full speed in a direction that provably keeps s >= s_bar.
 
@@ -162,9 +167,21 @@ def plan_emergency(
     (sideways out of its path rather than ahead of it). With none certified the plan is
     straight away from c and not feasible: the caller decides (a first e2 from
     dist >= s_bar + e_bar always has a certified direction, proofs/README section 3).
+
+    start_state = (position, velocity) measured on the vehicle (a quadrotor): the escape
+    starts there, not on the plan, so the certificate projects where the vehicle is and
+    the tracking error it adds covers only the escape's own transient (proofs/README 12).
+    The measured speed is capped at v_F,max (the ramp's closure assumes |v0| <= v_F,max).
     """
-    p0 = current.position(t_now_s)
-    v0 = current.velocity(t_now_s)
+    if start_state is None:
+        p0 = current.position(t_now_s)
+        v0 = current.velocity(t_now_s)
+    else:
+        p0 = np.asarray(start_state[0], dtype=float).copy()
+        v0 = np.asarray(start_state[1], dtype=float).copy()
+        speed = float(np.linalg.norm(v0))
+        if speed > limits.v_max_mps:
+            v0 *= limits.v_max_mps / speed
     c = np.asarray(pset.centre_m, dtype=float)
     radius = max(float(np.linalg.norm(p0 - c)) - float(pset.distance(p0[None], np.array([t_now_s]))[0]),
                  0.0)
@@ -620,7 +637,8 @@ def plan_evasive(
             plans.append(_plan_evasive_from(t_now_s, current, early, leader_plan, limits))
     if escaping:
         # brake at half the bound: the hand-over needs the rest of the acceleration budget
-        braked = Blend(current, current.braking(t_now_s, 0.5 * limits.a_max_mps2), t_now_s, 1e-6)
+        braked = (current.braking(t_now_s, 0.5 * limits.a_max_mps2, smooth=True) if limits.smooth_handovers
+                  else Blend(current, current.braking(t_now_s, 0.5 * limits.a_max_mps2), t_now_s, 1e-6))
         plans.append(_plan_evasive_from(t_now_s, braked, base, leader_plan, full, long_blends=True))
         plans.append(_plan_rejoin(t_now_s, current, base, leader_plan, limits))
         if hasattr(nominal, "arrival_time_s"):

@@ -89,6 +89,8 @@ class World:
     # report. None: the vehicle tracks its reference exactly (point mass). Queried only at
     # the current time or earlier, so a causal source (integrated or streamed) suffices.
     follower_measured: Callable[[float], np.ndarray] | None = None
+    # (position, velocity) of the vehicle at t (a quadrotor): the e2 escape starts there
+    follower_measured_state: Callable[[float], tuple[np.ndarray, np.ndarray]] | None = None
     # The method's timing factors, read from the automaton's resets (lead_request,
     # lead_send, t_retry - t), compiled once: the single source is the automaton.
     factors: dict[str, tuple[Callable[..., Any], tuple[str, ...]]] = field(default_factory=dict)
@@ -465,7 +467,9 @@ def _emergency_plan(w: World, t: float) -> Plan:
     return plan_emergency(t, f.plan.trajectory, f.pset, w.limits, s_bar_m=spec.s_bar_m,
                           v_leader_max_mps=spec.leader_v_max_mps,
                           tracking_error_m=effective_tracking_error_m(spec),
-                          leader_plan=f.leader_plan, nominal=f.nominal)
+                          leader_plan=f.leader_plan, nominal=f.nominal,
+                          start_state=(w.follower_measured_state(t) if w.follower_measured_state is not None
+                                       else None))
 
 
 def _install_emergency(w: World, t: float, plan: Plan) -> None:

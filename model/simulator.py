@@ -188,13 +188,15 @@ class Simulator:
             # executed reference (eqn 7, the e2 rule, the pursuit leader and the channel use it)
             self.quadrotor = QuadrotorVehicle(spec.follower_quadrotor, self.world.follower.executed)
             self.world.follower_measured = self.quadrotor.position
+            self.world.follower_measured_state = self.quadrotor.position_velocity
             self.world.quadrotor = spec.follower_quadrotor
             from dataclasses import replace
 
             from .vehicle import flyable_check
 
             self.world.limits = replace(self.world.limits,
-                                        flyable=flyable_check(spec.follower_quadrotor, spec.horizon_s))
+                                        flyable=flyable_check(spec.follower_quadrotor, spec.horizon_s),
+                                        smooth_handovers=True)
         self._guards: dict[int, _Guard] = {}
         self._crossing_cache: dict[tuple[int, int], tuple[float, float]] = {}
         self._t, self._last_t, self._same_instant = 0.0, -1.0, 0  # advance_to's clock

@@ -10,7 +10,7 @@ with relative degree 4, so snap must be continuous); they are assembled from the
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from math import comb
 
 import numpy as np
@@ -494,6 +494,9 @@ class Flee(Trajectory):
 
     With T = |v1 - v0| * S'_max / a the acceleration never exceeds a, and the
     speed never exceeds max(|v0|, |v1|) because the velocity is a convex mix.
+    A stop (stop_s finite, set by `braking`): from stop_s the velocity falls C^4 from v1
+    to rest over stop_ramp_s; stop_s is never inside the ramp, so the stop starts where
+    the acceleration, jerk and snap are zero (no hand-over step).
     """
 
     p0_m: np.ndarray
@@ -501,26 +504,50 @@ class Flee(Trajectory):
     v1_mps: np.ndarray
     t0_s: float
     ramp_s: float
+    stop_s: float = float("inf")
+    stop_ramp_s: float = 1.0
 
     def _derivative(self, t: np.ndarray, order: int) -> np.ndarray:
         dt = t - self.t0_s
         s = dt / self.ramp_s
         dv = np.asarray(self.v1_mps) - np.asarray(self.v0_mps)
         if order == 0:
-            return (
+            out = (
                 self.p0_m
                 + np.outer(dt, self.v0_mps)
                 + np.outer(self.ramp_s * smoothstep_integral(s), dv)
             )
-        if order == 1:
-            return np.asarray(self.v0_mps) + np.outer(smoothstep(s, 0), dv)
-        return np.outer(smoothstep(s, order - 1) / self.ramp_s ** (order - 1), dv)
+        elif order == 1:
+            out = np.asarray(self.v0_mps) + np.outer(smoothstep(s, 0), dv)
+        else:
+            out = np.outer(smoothstep(s, order - 1) / self.ramp_s ** (order - 1), dv)
+        if np.isfinite(self.stop_s):
+            R = self.stop_ramp_s
+            q = (t - self.stop_s) / R
+            v1 = np.asarray(self.v1_mps)
+            if order == 0:
+                out = out - np.outer(R * smoothstep_integral(q), v1)
+            else:
+                out = out - np.outer(smoothstep(q, order - 1) / R ** (order - 1), v1)
+        return out
 
-    def braking(self, t_s: float, a_max_mps2: float) -> Flee:
-        """The same motion from t_s on, but brought to rest within a_max (C^4 once ramped)."""
-        p, v = self.position(t_s), self.velocity(t_s)
-        ramp = max(float(np.linalg.norm(v)) * SMOOTHSTEP_MAX_D1 / a_max_mps2, 1e-3)
-        return Flee(p, v, np.zeros(3), t_s, ramp)
+    def braking(self, t_s: float, a_max_mps2: float, smooth: bool = False) -> Flee:
+        """The same motion from t_s on, but brought to rest within a_max (C^4 once ramped).
+
+        smooth = False: a new escape from t_s's position and velocity with zero
+        acceleration (a step in acceleration mid-ramp: a point mass flies it, the caller
+        blends it in). smooth = True (a quadrotor): this escape with a stop that starts
+        at t_s, or where its ramp ends if t_s is inside the ramp, so the stop starts at
+        zero acceleration, jerk and snap: C^4, speed and acceleration within the bounds.
+        """
+        if not smooth:
+            p, v = self.position(t_s), self.velocity(t_s)
+            ramp = max(float(np.linalg.norm(v)) * SMOOTHSTEP_MAX_D1 / a_max_mps2, 1e-3)
+            return Flee(p, v, np.zeros(3), t_s, ramp)
+        if self.stop_s <= max(t_s, self.t0_s + self.ramp_s):
+            return self  # already stopping (or stopped)
+        ramp = max(float(np.linalg.norm(self.v1_mps)) * SMOOTHSTEP_MAX_D1 / a_max_mps2, 1e-3)
+        return replace(self, stop_s=max(t_s, self.t0_s + self.ramp_s), stop_ramp_s=ramp)
 
 
 class Piecewise(Trajectory):

@@ -201,18 +201,26 @@ class QuadrotorVehicle(Vehicle):
         self._k += n
 
     def position(self, t_s: float) -> np.ndarray:
+        return self._state_at(t_s)[0:3].copy()
+
+    def position_velocity(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Where the vehicle is and how fast it moves at t_s (the e2 escape starts there)."""
+        x = self._state_at(t_s)
+        return x[0:3].copy(), x[3:6].copy()
+
+    def _state_at(self, t_s: float) -> np.ndarray:
         from .controller import fly_kernel, reference_table
 
         self.advance(t_s)
         rest = t_s - self.t_committed_s
         if rest <= 1e-12:
-            return self._x[0:3].copy()
+            return self._x
         # the running period: its command is held, so integrate a copy for the remainder
         dt, sub, gains, consts, minv, lo, hi, tt = self.args
         ref = reference_table(self.reference, np.array([self.t_committed_s]), self.params)
         frac_sub = max(int(np.ceil(sub * rest / dt)), 1)
         states, _ = fly_kernel(self._x, rest, frac_sub, ref, gains, consts, minv, lo, hi, tt)
-        return states[-1, 0:3].copy()
+        return states[-1]
 
     def samples(self) -> tuple[np.ndarray, np.ndarray]:
         X = np.vstack(self._chunks)

@@ -216,3 +216,65 @@ def test_one_pass_derivatives_equal_the_per_order_ones(t0, dur, off, t_cut):
     ts = np.linspace(0.0, 6.0, 301)
     for k, d in enumerate(derivatives_upto(pw, ts, 4)):
         assert np.allclose(d, pw.derivative(ts, k), rtol=1e-12, atol=1e-9)
+
+
+_esc_state = st.tuples(st.floats(0, 2 * np.pi), st.floats(0.0, 1.2), st.floats(0, 2 * np.pi),
+                       st.floats(-0.2, 1.5))
+
+
+def _escape(heading: float, speed: float, aim: float) -> Flee:
+    v0 = speed * np.array([np.cos(heading), np.sin(heading), 0.0])
+    v1 = 1.2 * np.array([np.cos(aim), np.sin(aim), 0.0])
+    return Flee(np.array([0.0, 0.0, 1.0]), v0, v1, 0.0, flee_ramp_time_s(1.2, 11.5))
+
+
+@settings(max_examples=30, deadline=None)
+@given(_esc_state)
+def test_smooth_braking_is_c4_within_the_bounds_and_stops(case):
+    """Flee.braking(smooth=True) (the escape-to-rest hand-over for a quadrotor): position to snap
+    continuous everywhere, speed and acceleration within the escape's bounds, at rest at the end."""
+    heading, speed, aim, frac = case
+    esc = _escape(heading, speed, aim)
+    t_s = frac * esc.ramp_s
+    br = esc.braking(t_s, 0.5 * 11.5, smooth=True)
+    assert br.stop_s >= max(t_s, esc.ramp_s) - 1e-12  # never inside the ramp
+    ts = np.linspace(t_s, br.stop_s + br.stop_ramp_s + 0.5, 4001)
+    for k in range(5):  # identical to the escape until the stop, and no jump at it
+        before = np.linspace(t_s, br.stop_s, 50)
+        assert np.allclose(br.derivative(before, k), esc.derivative(before, k), atol=1e-9)
+        left, right = br.derivative(br.stop_s - 1e-7, k), br.derivative(br.stop_s + 1e-7, k)
+        assert np.linalg.norm(left - right) < 1e-5
+    assert np.max(np.linalg.norm(br.velocity(ts), axis=1)) <= 1.2 + 1e-9
+    assert np.max(np.linalg.norm(br.acceleration(ts), axis=1)) <= 11.5 * (1 + 1e-6)
+    assert np.linalg.norm(br.velocity(ts[-1])) < 1e-12
+
+
+@settings(max_examples=8, deadline=None)
+@given(_esc_state)
+def test_smooth_braking_from_any_escape_state_is_flyable(case):
+    """The 1 us braking blend needed up to 175 rev/s; the smooth stop is within the rotor limits
+    from any instant of an escape at the shipped a_max (11.5 m/s^2)."""
+    heading, speed, aim, frac = case
+    esc = _escape(heading, speed, aim)
+    t_s = frac * esc.ramp_s
+    br = esc.braking(t_s, 0.5 * 11.5, smooth=True)
+    rep = plan_feasible(br, t_s, br.stop_s + br.stop_ramp_s + 0.1, P, 0.005)
+    assert rep.feasible, rep.reason
+
+
+def test_emergency_starts_at_the_measured_state_and_certifies_it():
+    """For a quadrotor the e2 escape starts where the vehicle is (start_state), and the
+    certificate projects that position: a vehicle lagging towards the set is not certified
+    where its plan would have been; its measured speed above v_F,max is capped."""
+    limits = PlannerLimits(1.2, 11.5, 5.75, 1.6, 0.05, 0.05, 4.0, 10.0)
+    pset = SpeedBall(np.array([0.0, 0.0, 1.0]), 0.0, 0.8)
+    plan_pos = np.array([1.1, 0.0, 1.0])  # s_bar + e_bar from the set's centre (radius 0)
+    current = Flee(plan_pos, np.zeros(3), np.zeros(3), -1.0, 1.0)  # hovering there
+    kw = dict(s_bar_m=0.6, v_leader_max_mps=0.8)
+    on_plan = plan_emergency(0.0, current, pset, limits, **kw)
+    assert on_plan.feasible  # e_bar = 0.5 >= C = 0.467 from rest... and from the plan's state
+    lagging = (plan_pos - np.array([0.1, 0.0, 0.0]), np.array([-1.5, 0.0, 0.0]))
+    meas = plan_emergency(0.0, current, pset, limits, start_state=lagging, **kw)
+    assert np.allclose(meas.trajectory.position(0.0), lagging[0])
+    assert np.allclose(meas.trajectory.velocity(0.0), [-1.2, 0.0, 0.0])  # capped at v_F,max
+    assert not meas.feasible  # 0.1 m nearer and heading in: no direction certified
