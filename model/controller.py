@@ -42,7 +42,7 @@ from .trajectory import Trajectory
 
 __all__ = ["ControllerDesign", "design_controller", "fly_kernel", "reference_table", "fly",
            "TrackingBound", "tracking_error_bound", "l1_gain_force_to_position", "escape_family",
-           "initial_state", "REF_COLUMNS", "BRYSON"]
+           "initial_state", "REF_COLUMNS", "BRYSON", "CUT_FRACTIONS"]
 
 REF_COLUMNS = 15  # p(3) v(3) a(3) w_r(3) w_r'(3)
 
@@ -329,11 +329,33 @@ class TrackingBound:
     residual_m: float  # worst error of the nonlinear sampled loop on the escape family, no wind
     cases: int
     saturated_periods: int
+    # the residual split by the acceleration the vehicle has when the escape starts (the
+    # reference's acceleration steps from it to zero): zero, and each tabulated value
+    residual_at_rest_m: float = 0.0
+    cut_accels_mps2: tuple[float, ...] = ()
+    residual_by_cut_m: tuple[float, ...] = ()
+
+    def eps_at_accel(self, accel_mps2: float) -> float:
+        """eps for an escape that starts while the vehicle accelerates at accel_mps2: the
+        residual of the tabulated cut-in at or above it (beyond the table: scaled up
+        linearly from the largest), plus the disturbance part."""
+        a = max(float(accel_mps2), 0.0)
+        if not self.cut_accels_mps2:
+            return self.eps_m
+        if a <= 1e-9:
+            return self.disturbance_m + self.residual_at_rest_m
+        for a_k, r_k in zip(self.cut_accels_mps2, self.residual_by_cut_m, strict=True):
+            if a <= a_k + 1e-9:
+                return self.disturbance_m + r_k
+        return self.disturbance_m + self.residual_by_cut_m[-1] * a / self.cut_accels_mps2[-1]
 
     def report(self) -> str:
+        cuts = ", ".join(f"{a:.2f} m/s^2: {r:.4f} m" for a, r in zip(self.cut_accels_mps2,
+                                                                     self.residual_by_cut_m, strict=True))
         return (f"eps = {self.eps_m:.4f} m = disturbance {self.disturbance_m:.4f} m (L1 gain "
                 f"{self.l1_gain_m_per_n:.4f} m/N x bound) + residual {self.residual_m:.4f} m (worst of "
-                f"{self.cases} escapes flown, {self.saturated_periods} saturated periods)")
+                f"{self.cases} escapes flown, {self.saturated_periods} saturated periods); residual by "
+                f"the acceleration at the e2 switch: 0: {self.residual_at_rest_m:.4f} m, {cuts}")
 
 
 def l1_gain_force_to_position(p: QuadrotorParams) -> float:
@@ -359,11 +381,12 @@ def l1_gain_force_to_position(p: QuadrotorParams) -> float:
 
 
 def escape_family(v_max_mps: float, a_max_mps2: float, height_m: float = 1.0,
-                  t0_s: float = 0.3) -> list[Trajectory]:
+                  t0_s: float = 0.3, cut_fractions: tuple[float, ...] = (1.0,)) -> list[Trajectory]:
     """The planner's most demanding plans: the e2 escape (a full C^4 velocity ramp at a_max)
     from -v_max, from rest and from a 90 deg turn, along an axis and a diagonal; and the
-    escape cut in while the previous plan accelerates at a_max (the Flee starts with zero
-    acceleration, so the reference's acceleration jumps by up to a_max at the switch)."""
+    escape cut in while the previous plan accelerates at f * a_max (f in cut_fractions; at
+    the middle of an earlier ramp, at rest): the Flee starts with zero acceleration, so the
+    reference's acceleration steps by f * a_max at the switch."""
     from .planner import flee_ramp_time_s
     from .trajectory import Flee, Piecewise
 
@@ -375,25 +398,39 @@ def escape_family(v_max_mps: float, a_max_mps2: float, height_m: float = 1.0,
         side = np.array([-d[1], d[0], 0.0])
         for v0 in (-v_max_mps * d, np.zeros(3), v_max_mps * side):
             out.append(Flee(p0, v0, v_max_mps * d, t0_s, ramp))
-        # mid-ramp of an earlier manoeuvre (peak acceleration) when the escape starts
-        pre = Flee(p0, -v_max_mps * side, v_max_mps * side, t0_s - ramp / 2, ramp)
-        cut = Piecewise(pre, -1.0)
-        cut.append(t0_s, Flee(pre.position(t0_s), pre.velocity(t0_s), v_max_mps * d, t0_s, ramp))
-        out.append(cut)
+        for f in cut_fractions:
+            # mid-ramp of an earlier manoeuvre (peak acceleration f a_max) when the escape starts
+            pre = Flee(p0, -f * v_max_mps * side, f * v_max_mps * side, t0_s - ramp / 2, ramp)
+            cut = Piecewise(pre, -1.0)
+            cut.append(t0_s, Flee(pre.position(t0_s), pre.velocity(t0_s), v_max_mps * d, t0_s, ramp))
+            out.append(cut)
     return out
+
+
+# The initial accelerations (fractions of a_max) at which the escape's tracking error is
+# tabulated: the e2 certificate uses the entry at or above the vehicle's acceleration.
+CUT_FRACTIONS = (0.25, 0.5, 0.75, 1.0)
 
 
 @lru_cache(maxsize=64)
 def _bound_cached(key: tuple, p: QuadrotorParams, v_max: float, a_max: float) -> TrackingBound:
     gain = l1_gain_force_to_position(p)
-    worst, sat, fam = 0.0, 0, escape_family(v_max, a_max)
+    fam = escape_family(v_max, a_max, cut_fractions=CUT_FRACTIONS)
+    errs, sat = [], 0
     for tr in fam:
         t1 = 0.3 + 2 * v_max * 2.4609375 / a_max + 1.5
         ts, X, s = fly(tr, 0.0, t1, p, wind_n=np.zeros(3))
-        worst = max(worst, float(np.max(np.linalg.norm(X[:, :3] - tr.position(ts), axis=1))))
+        errs.append(float(np.max(np.linalg.norm(X[:, :3] - tr.position(ts), axis=1))))
         sat += s
+    # family order per direction: 3 escapes with zero initial acceleration, then the cuts
+    per = 3 + len(CUT_FRACTIONS)
+    smooth = max(e for i, e in enumerate(errs) if i % per < 3)
+    by_cut = tuple(max([smooth] + [errs[i] for i in range(len(errs))
+                                   if i % per >= 3 and CUT_FRACTIONS[i % per - 3] <= f + 1e-12])
+                   for f in CUT_FRACTIONS)
     dist = gain * p.disturbance_bound_n
-    return TrackingBound(dist + worst, dist, gain, worst, len(fam), sat)
+    return TrackingBound(dist + max(errs), dist, gain, max(errs), len(fam), sat,
+                         smooth, tuple(f * a_max for f in CUT_FRACTIONS), by_cut)
 
 
 def tracking_error_bound(p: QuadrotorParams, v_max_mps: float, a_max_mps2: float) -> TrackingBound:

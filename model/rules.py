@@ -22,7 +22,7 @@ from .planner import Plan, PlannerLimits, lookahead_end_s, plan_emergency, plan_
 from .prediction import AccelBall, PredictionSet, SpeedBall
 from .spec import Spec, escape_dip_m
 from .trajectory import Piecewise, StraightWithStop, Trajectory
-from .vehicle import effective_tracking_error_m
+from .vehicle import effective_tracking_error_m, escape_tracking_error_m
 
 if TYPE_CHECKING:  # the estimator (filterpy, scipy.stats) is imported only where it is used
     from .estimator import NetworkEstimator
@@ -89,8 +89,9 @@ class World:
     # report. None: the vehicle tracks its reference exactly (point mass). Queried only at
     # the current time or earlier, so a causal source (integrated or streamed) suffices.
     follower_measured: Callable[[float], np.ndarray] | None = None
-    # (position, velocity) of the vehicle at t (a quadrotor): the e2 escape starts there
-    follower_measured_state: Callable[[float], tuple[np.ndarray, np.ndarray]] | None = None
+    # (position, velocity, acceleration) of the vehicle at t (a quadrotor): the e2 escape starts
+    # there, and its certificate's tracking error depends on that acceleration
+    follower_measured_state: Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
     # The method's timing factors, read from the automaton's resets (lead_request,
     # lead_send, t_retry - t), compiled once: the single source is the automaton.
     factors: dict[str, tuple[Callable[..., Any], tuple[str, ...]]] = field(default_factory=dict)
@@ -464,12 +465,15 @@ def a_plan_return(w: World, t: float) -> None:
 
 def _emergency_plan(w: World, t: float) -> Plan:
     f, spec = w.follower, w.spec
+    measured = w.follower_measured_state(t) if w.follower_measured_state is not None else None
     return plan_emergency(t, f.plan.trajectory, f.pset, w.limits, s_bar_m=spec.s_bar_m,
                           v_leader_max_mps=spec.leader_v_max_mps,
                           tracking_error_m=effective_tracking_error_m(spec),
                           leader_plan=f.leader_plan, nominal=f.nominal,
-                          start_state=(w.follower_measured_state(t) if w.follower_measured_state is not None
-                                       else None))
+                          start_state=None if measured is None else measured[:2],
+                          tracking_error_at=None if measured is None else
+                          (lambda a: escape_tracking_error_m(spec, a)),
+                          start_accel_mps2=None if measured is None else measured[2])
 
 
 def _install_emergency(w: World, t: float, plan: Plan) -> None:

@@ -188,7 +188,7 @@ class Simulator:
             # executed reference (eqn 7, the e2 rule, the pursuit leader and the channel use it)
             self.quadrotor = QuadrotorVehicle(spec.follower_quadrotor, self.world.follower.executed)
             self.world.follower_measured = self.quadrotor.position
-            self.world.follower_measured_state = self.quadrotor.position_velocity
+            self.world.follower_measured_state = self.quadrotor.measured_state
             self.world.quadrotor = spec.follower_quadrotor
             from dataclasses import replace
 

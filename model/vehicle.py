@@ -18,7 +18,8 @@ from .trajectory import Trajectory
 
 __all__ = ["Vehicle", "PointMass", "BoundReport", "QuadrotorVehicle", "QuadrotorSim", "SampledMotion",
            "AccelLimits", "derived_accel_limits", "static_accel_limits", "parse_vehicle",
-           "check_vehicle_limits", "effective_tracking_error_m", "VEHICLES", "log_plan_feasibility",
+           "check_vehicle_limits", "effective_tracking_error_m", "escape_tracking_error_m", "VEHICLES",
+           "log_plan_feasibility",
            "quadrotor_trace_columns", "quadrotor_summary",
            "check_plan", "flyable_check",
            "MotionReference", "FlownLeader", "leader_deviation_bound_m", "fly_leader"]
@@ -203,10 +204,12 @@ class QuadrotorVehicle(Vehicle):
     def position(self, t_s: float) -> np.ndarray:
         return self._state_at(t_s)[0:3].copy()
 
-    def position_velocity(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """Where the vehicle is and how fast it moves at t_s (the e2 escape starts there)."""
+    def measured_state(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity and acceleration (thrust along the body z axis, weight and
+        wind) of the vehicle at t_s: the e2 escape starts there."""
         x = self._state_at(t_s)
-        return x[0:3].copy(), x[3:6].copy()
+        acc = _accelerations(self.params, x[None], self.wind)[0]
+        return x[0:3].copy(), x[3:6].copy(), acc
 
     def _state_at(self, t_s: float) -> np.ndarray:
         from .controller import fly_kernel, reference_table
@@ -387,6 +390,24 @@ def effective_tracking_error_m(spec) -> float:
         if p is not None else 0.0
     eps_l = leader_deviation_bound_m(pl, spec.leader_v_max_mps) if pl is not None else 0.0
     return max(typed, eps_f + eps_l)
+
+
+def escape_tracking_error_m(spec, accel_mps2: float) -> float:
+    """The tracking error the e2 certificate adds for an escape that starts while the follower
+    accelerates at accel_mps2 (the escape's reference starts at zero acceleration, so the
+    vehicle's attitude must swing from that acceleration's): the follower's residual of
+    the tabulated cut-in at or above it (controller.TrackingBound.eps_at_accel), plus the
+    leader's part, as in effective_tracking_error_m, which is its worst case over accel."""
+    p = getattr(spec, "follower_quadrotor", None)
+    if p is None:
+        return effective_tracking_error_m(spec)
+    from .controller import tracking_error_bound
+
+    pl = getattr(spec, "leader_quadrotor", None)
+    bound = tracking_error_bound(p, spec.follower_v_max_mps, spec.follower_a_max_mps2)
+    eps_f = bound.eps_at_accel(accel_mps2)
+    eps_l = leader_deviation_bound_m(pl, spec.leader_v_max_mps) if pl is not None else 0.0
+    return max(float(spec.tracking_error_bound_m), eps_f + eps_l)
 
 
 def log_plan_feasibility(world, t_s: float, plan) -> None:

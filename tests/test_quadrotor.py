@@ -278,3 +278,31 @@ def test_emergency_starts_at_the_measured_state_and_certifies_it():
     assert np.allclose(meas.trajectory.position(0.0), lagging[0])
     assert np.allclose(meas.trajectory.velocity(0.0), [-1.2, 0.0, 0.0])  # capped at v_F,max
     assert not meas.feasible  # 0.1 m nearer and heading in: no direction certified
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.floats(0, 2 * np.pi), st.floats(0.0, 1.0), st.floats(0.0, 1.0), st.floats(0, 2 * np.pi),
+       st.floats(0.0, 1.2))
+def test_escapes_cut_in_mid_manoeuvre_are_tracked_within_the_computed_eps(pre_dir, pre_size, phase, aim,
+                                                                          speed):
+    """The e2 certificate's eps for an escape that starts while the vehicle accelerates at a0
+    (TrackingBound.eps_at_accel, tabulated on a few cut-ins) bounds the flown error of cut-ins
+    the table never saw: any direction, phase and size of the manoeuvre being flown, from the
+    vehicle's own state (as the planner now starts it), any escape direction."""
+    from ebca.model.trajectory import Piecewise
+
+    a_max, v_max = 11.5, 1.2
+    bound = tracking_error_bound(P, v_max, a_max)
+    ramp = flee_ramp_time_s(v_max, a_max)
+    u = np.array([np.cos(pre_dir), np.sin(pre_dir), 0.0])
+    p0 = np.array([0.0, 0.0, 1.0])
+    pre = Flee(p0, -pre_size * v_max * u, pre_size * v_max * u, 0.3, ramp)
+    t_cut = 0.3 + phase * ramp
+    d = np.array([np.cos(aim), np.sin(aim), 0.0])
+    v_cut = pre.velocity(t_cut)
+    ref = Piecewise(pre, -1.0)
+    ref.append(t_cut, Flee(pre.position(t_cut), v_cut, speed * d, t_cut, ramp))
+    ts, X, _ = fly(ref, 0.3, t_cut + ramp + 1.5, P, wind_n=np.zeros(3), x0=None)
+    err = float(np.max(np.linalg.norm(X[:, :3] - ref.position(ts), axis=1)))
+    a0 = float(np.linalg.norm(pre.acceleration(t_cut)))
+    assert err <= bound.eps_at_accel(a0) + 1e-4, (err, a0, bound.eps_at_accel(a0))
