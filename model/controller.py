@@ -409,7 +409,7 @@ def escape_family(v_max_mps: float, a_max_mps2: float, height_m: float = 1.0,
 
 # The initial accelerations (fractions of a_max) at which the escape's tracking error is
 # tabulated: the e2 certificate uses the entry at or above the vehicle's acceleration.
-CUT_FRACTIONS = (0.25, 0.5, 0.75, 1.0)
+CUT_FRACTIONS = (0.0625, 0.125, 0.25, 0.5, 0.75, 1.0)
 
 
 @lru_cache(maxsize=64)

@@ -547,8 +547,11 @@ def threshold(spec: Spec, net: Network) -> Certificate:
     else:
         s_star = sp.nsolve(S - k, sym["s"], 0.5 + 0.4 * float(k - sp.Rational(1, 2)))
     c_num = float(closure.subs(sym["s"], s_star))
-    from ebca.model.vehicle import effective_tracking_error_m  # computed for a quadrotor
-    eps = effective_tracking_error_m(spec)
+    from ebca.model.vehicle import effective_tracking_error_m, escape_tracking_error_m
+    eps = effective_tracking_error_m(spec)  # computed for a quadrotor: the worst initial acceleration
+    # informative (a quadrotor's eps grows with the acceleration it has at the e2 switch,
+    # proofs/README 3.5 and 12): the line for an e2 from unaccelerated flight
+    eps_rest = escape_tracking_error_m(spec, 0.0)
     e_bar = spec.e_bar_m
     # z3: exists s in [0,1] with S(s) = k and e_bar < C(s) + eps ?
     zs = z3.Real("s")
@@ -574,7 +577,9 @@ def threshold(spec: Spec, net: Network) -> Certificate:
         derivation=f"C = T[(V_L+V_F)s* - 2V_F int_0^s* S], T = {sp.simplify(sym['T'])}, "
                    f"S(s*) = (V_L+V_F)/(2V_F); here C = {c_num:.6f} m, s* = {float(s_star):.6f}",
         details={"closure_m": c_num, "least_sufficient_e_bar_m": c_num + eps,
-                 "s_star": float(s_star)})
+                 "s_star": float(s_star), "tracking_error_m": eps,
+                 "tracking_error_from_rest_m": eps_rest,
+                 "least_sufficient_e_bar_from_rest_m": c_num + eps_rest})
     if cert.counterexample is not None:
         cert.counterexample.update({"e_bar_m": e_bar, "closure_m": c_num})
     return cert
