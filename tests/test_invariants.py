@@ -90,3 +90,30 @@ def test_escape_keeps_s_bar_with_a_tight_threshold_and_re_aims(seed, margin_m):
     assert summary["leader_outside_set_m"] <= 1e-9
     assert summary["collision_free"], (
         f"s < s_bar at {summary['first_violation_s']} s, min {summary['min_separation_m']:.4f} m")
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0.3, 2.0), st.floats(0.0, 1.0), st.floats(2.0, 20.0), st.floats(0, 2 * np.pi),
+       st.floats(0.0, 1.0), st.floats(-1.0, 1.0))
+def test_escape_closure_bounds_the_flown_loss_from_any_initial_velocity(v_f, k_l, a_f, aim, size, along):
+    """The closure C(u0) the e2 certificate uses (planner.escape_closure_m) is the worst loss of
+    distance along the flee direction of the escape the planner builds (plan_emergency's Flee,
+    from any initial velocity |v0| <= v_F,max), against a leader closing at v_L,max: the flown
+    loss never exceeds C(u0), and C(u0) is attained (it is the maximum, not a loose bound)."""
+    from ebca.model.planner import escape_closure_m, flee_ramp_time_s
+    from ebca.model.trajectory import Flee
+
+    v_l = k_l * v_f
+    d = np.array([np.cos(aim), np.sin(aim), 0.0])
+    side = np.array([-d[1], d[0], 0.0])
+    v0 = size * v_f * (along * d + np.sqrt(1 - along**2) * side)
+    T = flee_ramp_time_s(v_f, a_f)
+    esc = Flee(np.zeros(3), v0, v_f * d, 0.0, T)
+    ts = np.linspace(0.0, 2 * T, 20001)
+    # a leader chasing along d at v_L: the gap changes at u - v_L, so the loss is v_L t - p . d
+    loss = v_l * ts - esc.position(ts) @ d
+    c = escape_closure_m(v_l, v_f, a_f, float(v0 @ d))
+    assert float(loss.max()) <= c + 1e-9
+    assert float(loss.max()) >= c - 1e-6 * (1 + c)
+    assert np.max(np.linalg.norm(esc.velocity(ts), axis=1)) <= v_f * (1 + 1e-9)
+    assert np.max(np.linalg.norm(esc.acceleration(ts), axis=1)) <= a_f * (1 + 1e-9)
