@@ -9,7 +9,7 @@ A_F 11.5 m/s^2; measured on a loaded machine where times are shown):
    derived with sympy, worst case over |v0| <= V_F, |a0| <= A_F;
 2. the rotor speeds that hand-over needs from |a0| = A_F (flatness), against n in [0, 124];
 3. the tracking error of the escape ebca flies, by the acceleration the vehicle has when it
-   starts (the table the e2 certificate uses: TrackingBound.eps_at_accel).
+   starts (the table the e2 certificate uses: TrackingBound.eps_at_state, by acceleration and jerk).
 
 Usage: python bench/bench_escape_handover.py
 """
@@ -99,9 +99,10 @@ def main() -> None:
     print(f"tracking error of the escape ebca flies ({time.perf_counter() - t0:.1f} s, loaded machine):")
     print("  " + b.report())
     for a in (0.0, 2.0, 5.0, 8.0, A_F):
-        print(f"  eps at |a0| = {a:5.2f} m/s^2: {b.eps_at_accel(a):.4f} m")
+        print(f"  eps at |a0| = {a:5.2f} m/s^2, zero jerk: {b.eps_at_state(a, 0.0):.4f} m")
     print(f"paper-3-quad line: C + eps_F(worst) = {c0 + b.eps_m:.4f} m; "
-          f"from cruise (a0 = 0): {c0 + b.eps_at_accel(0.0):.4f} m (e_bar = 0.5; leader part not included)")
+          f"from cruise (a0 = 0): {c0 + b.eps_at_state(0.0, 0.0):.4f} m "
+          "(e_bar = 0.5; leader part not included)")
 
 
 if __name__ == "__main__":

@@ -42,7 +42,7 @@ from .trajectory import Trajectory
 
 __all__ = ["ControllerDesign", "design_controller", "fly_kernel", "reference_table", "fly",
            "TrackingBound", "tracking_error_bound", "l1_gain_force_to_position", "escape_family",
-           "initial_state", "REF_COLUMNS", "BRYSON", "CUT_FRACTIONS"]
+           "initial_state", "REF_COLUMNS", "BRYSON", "CUT_FRACTIONS", "escape_cases"]
 
 REF_COLUMNS = 15  # p(3) v(3) a(3) w_r(3) w_r'(3)
 
@@ -333,29 +333,33 @@ class TrackingBound:
     # reference's acceleration steps from it to zero): zero, and each tabulated value
     residual_at_rest_m: float = 0.0
     cut_accels_mps2: tuple[float, ...] = ()
+    cut_jerks_mps3: tuple[float, ...] = ()  # the largest jerk among the cut-ins up to each entry
     residual_by_cut_m: tuple[float, ...] = ()
 
-    def eps_at_accel(self, accel_mps2: float) -> float:
-        """eps for an escape that starts while the vehicle accelerates at accel_mps2: the
-        residual of the tabulated cut-in at or above it (beyond the table: scaled up
-        linearly from the largest), plus the disturbance part."""
-        a = max(float(accel_mps2), 0.0)
+    def eps_at_state(self, accel_mps2: float, jerk_mps3: float) -> float:
+        """eps for an escape that starts while the vehicle accelerates at accel_mps2 with jerk
+        jerk_mps3 (the reference's acceleration steps to zero; the jerk is the attitude still
+        turning): the residual of the first table entry whose cut-ins had at least that
+        acceleration and jerk, plus the disturbance part; a state beyond the table (more
+        acceleration or jerk than any cut-in flown) gets the worst case eps_m."""
+        a, j = max(float(accel_mps2), 0.0), max(float(jerk_mps3), 0.0)
         if not self.cut_accels_mps2:
             return self.eps_m
-        if a <= 1e-9:
+        if a <= 1e-9 and j <= 1e-9:
             return self.disturbance_m + self.residual_at_rest_m
-        for a_k, r_k in zip(self.cut_accels_mps2, self.residual_by_cut_m, strict=True):
-            if a <= a_k + 1e-9:
+        for a_k, j_k, r_k in zip(self.cut_accels_mps2, self.cut_jerks_mps3, self.residual_by_cut_m,
+                                 strict=True):
+            if a <= a_k + 1e-9 and j <= j_k + 1e-9:
                 return self.disturbance_m + r_k
-        return self.disturbance_m + self.residual_by_cut_m[-1] * a / self.cut_accels_mps2[-1]
+        return self.eps_m
 
     def report(self) -> str:
-        cuts = ", ".join(f"{a:.2f} m/s^2: {r:.4f} m" for a, r in zip(self.cut_accels_mps2,
-                                                                     self.residual_by_cut_m, strict=True))
+        cuts = ", ".join(f"{a:.2f} m/s^2 & {j:.0f} m/s^3: {r:.4f} m" for a, j, r in zip(
+            self.cut_accels_mps2, self.cut_jerks_mps3, self.residual_by_cut_m, strict=True))
         return (f"eps = {self.eps_m:.4f} m = disturbance {self.disturbance_m:.4f} m (L1 gain "
                 f"{self.l1_gain_m_per_n:.4f} m/N x bound) + residual {self.residual_m:.4f} m (worst of "
                 f"{self.cases} escapes flown, {self.saturated_periods} saturated periods); residual by "
-                f"the acceleration at the e2 switch: 0: {self.residual_at_rest_m:.4f} m, {cuts}")
+                f"the acceleration and jerk at the e2 switch: 0: {self.residual_at_rest_m:.4f} m, {cuts}")
 
 
 def l1_gain_force_to_position(p: QuadrotorParams) -> float:
@@ -384,26 +388,45 @@ def escape_family(v_max_mps: float, a_max_mps2: float, height_m: float = 1.0,
                   t0_s: float = 0.3, cut_fractions: tuple[float, ...] = (1.0,)) -> list[Trajectory]:
     """The planner's most demanding plans: the e2 escape (a full C^4 velocity ramp at a_max)
     from -v_max, from rest and from a 90 deg turn, along an axis and a diagonal; and the
-    escape cut in while the previous plan accelerates at f * a_max (f in cut_fractions; at
-    the middle of an earlier ramp, at rest): the Flee starts with zero acceleration, so the
-    reference's acceleration steps by f * a_max at the switch."""
+    escape cut in while the previous plan accelerates at f * a_max (f in cut_fractions): the
+    Flee starts with zero acceleration, so the reference's acceleration steps by f * a_max
+    at the switch (escape_cases says where the cuts are)."""
+    return [tr for tr, _ in escape_cases(v_max_mps, a_max_mps2, height_m, t0_s, cut_fractions)]
+
+
+def escape_cases(v_max_mps: float, a_max_mps2: float, height_m: float = 1.0, t0_s: float = 0.3,
+                 cut_fractions: tuple[float, ...] = (1.0,)) -> list[tuple[Trajectory, float]]:
+    """(plan, f): the escape family with the acceleration fraction f of each cut-in (0: none).
+
+    For each f the cut is at the middle of an earlier ramp scaled to peak f * a_max (zero
+    jerk), and, for f < 1, on a full earlier ramp where its acceleration rises through, and
+    falls through, f * a_max: for a given acceleration that is the largest jerk (body rate)
+    a ramp of the planner has there, and the jerk matters too (a cut while the attitude is
+    still turning is tracked worse than one at the same acceleration and rest)."""
+    from scipy.optimize import brentq
+
     from .planner import flee_ramp_time_s
-    from .trajectory import Flee, Piecewise
+    from .trajectory import SMOOTHSTEP_MAX_D1, Flee, Piecewise, smoothstep
 
     ramp = flee_ramp_time_s(v_max_mps, a_max_mps2)
-    out: list[Trajectory] = []
+    out: list[tuple[Trajectory, float]] = []
     p0 = np.array([0.0, 0.0, height_m])
     for ang in (0.0, math.pi / 4):
         d = np.array([math.cos(ang), math.sin(ang), 0.0])
         side = np.array([-d[1], d[0], 0.0])
         for v0 in (-v_max_mps * d, np.zeros(3), v_max_mps * side):
-            out.append(Flee(p0, v0, v_max_mps * d, t0_s, ramp))
+            out.append((Flee(p0, v0, v_max_mps * d, t0_s, ramp), 0.0))
         for f in cut_fractions:
-            # mid-ramp of an earlier manoeuvre (peak acceleration f a_max) when the escape starts
-            pre = Flee(p0, -f * v_max_mps * side, f * v_max_mps * side, t0_s - ramp / 2, ramp)
-            cut = Piecewise(pre, -1.0)
-            cut.append(t0_s, Flee(pre.position(t0_s), pre.velocity(t0_s), v_max_mps * d, t0_s, ramp))
-            out.append(cut)
+            cuts = [(f, 0.5)]  # (size of the earlier ramp, phase of the cut in it)
+            if f < 1.0:
+                rise = float(brentq(lambda x, f=f: float(smoothstep(np.array(x), 1)) / SMOOTHSTEP_MAX_D1 - f,
+                                    0.0, 0.5))
+                cuts += [(1.0, rise), (1.0, 1.0 - rise)]
+            for size, phase in cuts:
+                pre = Flee(p0, -size * v_max_mps * side, size * v_max_mps * side, t0_s - phase * ramp, ramp)
+                cut = Piecewise(pre, -1.0)
+                cut.append(t0_s, Flee(pre.position(t0_s), pre.velocity(t0_s), v_max_mps * d, t0_s, ramp))
+                out.append((cut, f))
     return out
 
 
@@ -415,22 +438,24 @@ CUT_FRACTIONS = (0.0625, 0.125, 0.25, 0.5, 0.75, 1.0)
 @lru_cache(maxsize=64)
 def _bound_cached(key: tuple, p: QuadrotorParams, v_max: float, a_max: float) -> TrackingBound:
     gain = l1_gain_force_to_position(p)
-    fam = escape_family(v_max, a_max, cut_fractions=CUT_FRACTIONS)
+    cases = escape_cases(v_max, a_max, cut_fractions=CUT_FRACTIONS)
     errs, sat = [], 0
-    for tr in fam:
+    for tr, _ in cases:
         t1 = 0.3 + 2 * v_max * 2.4609375 / a_max + 1.5
         ts, X, s = fly(tr, 0.0, t1, p, wind_n=np.zeros(3))
         errs.append(float(np.max(np.linalg.norm(X[:, :3] - tr.position(ts), axis=1))))
         sat += s
-    # family order per direction: 3 escapes with zero initial acceleration, then the cuts
-    per = 3 + len(CUT_FRACTIONS)
-    smooth = max(e for i, e in enumerate(errs) if i % per < 3)
-    by_cut = tuple(max([smooth] + [errs[i] for i in range(len(errs))
-                                   if i % per >= 3 and CUT_FRACTIONS[i % per - 3] <= f + 1e-12])
-                   for f in CUT_FRACTIONS)
+    fracs = [f for _, f in cases]
+    # the jerk the previous plan had at each cut (0 for the escapes without one)
+    jerks = [float(np.linalg.norm(tr.derivative(0.3 - 1e-9, 3))) if f > 0.0 else 0.0 for tr, f in cases]
+    smooth = max(e for e, f in zip(errs, fracs, strict=True) if f == 0.0)
+    # the residual for a state up to f a_max: the worst cut-in at or below f (and the jerks it covers)
+    below = [[i for i, g in enumerate(fracs) if 0.0 < g <= f + 1e-12] for f in CUT_FRACTIONS]
+    by_cut = tuple(max([smooth] + [errs[i] for i in idx]) for idx in below)
+    jerk_cut = tuple(max([0.0] + [jerks[i] for i in idx]) for idx in below)
     dist = gain * p.disturbance_bound_n
-    return TrackingBound(dist + max(errs), dist, gain, max(errs), len(fam), sat,
-                         smooth, tuple(f * a_max for f in CUT_FRACTIONS), by_cut)
+    return TrackingBound(dist + max(errs), dist, gain, max(errs), len(cases), sat,
+                         smooth, tuple(f * a_max for f in CUT_FRACTIONS), jerk_cut, by_cut)
 
 
 def tracking_error_bound(p: QuadrotorParams, v_max_mps: float, a_max_mps2: float) -> TrackingBound:

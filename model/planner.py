@@ -156,7 +156,7 @@ def plan_emergency(
     leader_plan: Trajectory | None = None,
     nominal: Trajectory | None = None,
     start_state: tuple[np.ndarray, np.ndarray] | None = None,
-    tracking_error_at: Callable[[float], float] | None = None,
+    tracking_error_at: Callable[[float, float], float] | None = None,
     start_accel_mps2: np.ndarray | None = None,
 ) -> Plan:
     """Flee at full speed in a direction that provably keeps s >= s_bar.
@@ -174,9 +174,10 @@ def plan_emergency(
     starts there, not on the plan, so the certificate projects where the vehicle is and
     the tracking error it adds covers only the escape's own transient (proofs/README 12).
     The measured speed is capped at v_F,max (the ramp's closure assumes |v0| <= v_F,max).
-    tracking_error_at(|a0|): the tracking error for an escape that starts while the vehicle
-    accelerates at a0 (start_accel_mps2, else the plan's); it replaces tracking_error_m,
-    which is its worst case (the escape starts at zero acceleration: a quadrotor lags it).
+    tracking_error_at(|a0|, |j0|): the tracking error for an escape that starts while the
+    vehicle accelerates at a0 (the larger of start_accel_mps2, measured, and the plan's) with
+    the plan's jerk j0; it replaces tracking_error_m, which is its worst case (the escape
+    starts at zero acceleration: a quadrotor lags it).
     """
     if start_state is None:
         p0 = current.position(t_now_s)
@@ -199,8 +200,11 @@ def plan_emergency(
     radial = d / dist
     ramp = flee_ramp_time_s(limits.v_max_mps, limits.a_max_mps2)
     if tracking_error_at is not None:
-        a0 = current.acceleration(t_now_s) if start_accel_mps2 is None else np.asarray(start_accel_mps2)
-        tracking_error_m = float(tracking_error_at(float(np.linalg.norm(a0))))
+        a0 = float(np.linalg.norm(current.acceleration(t_now_s)))
+        if start_accel_mps2 is not None:
+            a0 = max(a0, float(np.linalg.norm(start_accel_mps2)))
+        j0 = float(np.linalg.norm(current.derivative(t_now_s, 3)))
+        tracking_error_m = float(tracking_error_at(a0, j0))
     ts = t_now_s + np.linspace(0.0, 4.0, 41)
     lead = leader_plan.position(ts) if leader_plan is not None else None
     best, best_score, certified = _allowed_direction(radial, v0, limits), -np.inf, False

@@ -472,7 +472,7 @@ def _emergency_plan(w: World, t: float) -> Plan:
                           leader_plan=f.leader_plan, nominal=f.nominal,
                           start_state=None if measured is None else measured[:2],
                           tracking_error_at=None if measured is None else
-                          (lambda a: escape_tracking_error_m(spec, a)),
+                          (lambda a, j: escape_tracking_error_m(spec, a, j)),
                           start_accel_mps2=None if measured is None else measured[2])
 
 

@@ -392,12 +392,13 @@ def effective_tracking_error_m(spec) -> float:
     return max(typed, eps_f + eps_l)
 
 
-def escape_tracking_error_m(spec, accel_mps2: float) -> float:
+def escape_tracking_error_m(spec, accel_mps2: float, jerk_mps3: float = 0.0) -> float:
     """The tracking error the e2 certificate adds for an escape that starts while the follower
-    accelerates at accel_mps2 (the escape's reference starts at zero acceleration, so the
-    vehicle's attitude must swing from that acceleration's): the follower's residual of
-    the tabulated cut-in at or above it (controller.TrackingBound.eps_at_accel), plus the
-    leader's part, as in effective_tracking_error_m, which is its worst case over accel."""
+    accelerates at accel_mps2 with jerk jerk_mps3 (the escape's reference starts at zero
+    acceleration, so the vehicle's attitude must swing from that acceleration's): the
+    follower's residual of the tabulated cut-in covering that state
+    (controller.TrackingBound.eps_at_state), plus the leader's part, as in
+    effective_tracking_error_m, which is its worst case over all states."""
     p = getattr(spec, "follower_quadrotor", None)
     if p is None:
         return effective_tracking_error_m(spec)
@@ -405,7 +406,7 @@ def escape_tracking_error_m(spec, accel_mps2: float) -> float:
 
     pl = getattr(spec, "leader_quadrotor", None)
     bound = tracking_error_bound(p, spec.follower_v_max_mps, spec.follower_a_max_mps2)
-    eps_f = bound.eps_at_accel(accel_mps2)
+    eps_f = bound.eps_at_state(accel_mps2, jerk_mps3)
     eps_l = leader_deviation_bound_m(pl, spec.leader_v_max_mps) if pl is not None else 0.0
     return max(float(spec.tracking_error_bound_m), eps_f + eps_l)
 

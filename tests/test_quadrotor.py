@@ -285,8 +285,8 @@ def test_emergency_starts_at_the_measured_state_and_certifies_it():
        st.floats(0.0, 1.2))
 def test_escapes_cut_in_mid_manoeuvre_are_tracked_within_the_computed_eps(pre_dir, pre_size, phase, aim,
                                                                           speed):
-    """The e2 certificate's eps for an escape that starts while the vehicle accelerates at a0
-    (TrackingBound.eps_at_accel, tabulated on a few cut-ins) bounds the flown error of cut-ins
+    """The e2 certificate's eps for an escape that starts while the vehicle accelerates at a0 with
+    jerk j0 (TrackingBound.eps_at_state, tabulated on a few cut-ins) bounds the flown error of cut-ins
     the table never saw: any direction, phase and size of the manoeuvre being flown, from the
     vehicle's own state (as the planner now starts it), any escape direction."""
     from ebca.model.trajectory import Piecewise
@@ -305,4 +305,6 @@ def test_escapes_cut_in_mid_manoeuvre_are_tracked_within_the_computed_eps(pre_di
     ts, X, _ = fly(ref, 0.3, t_cut + ramp + 1.5, P, wind_n=np.zeros(3), x0=None)
     err = float(np.max(np.linalg.norm(X[:, :3] - ref.position(ts), axis=1)))
     a0 = float(np.linalg.norm(pre.acceleration(t_cut)))
-    assert err <= bound.eps_at_accel(a0) + 1e-4, (err, a0, bound.eps_at_accel(a0))
+    j0 = float(np.linalg.norm(pre.derivative(t_cut, 3)))
+    eps = bound.eps_at_state(a0, j0)
+    assert err <= eps + 1e-4, (err, a0, j0, eps)
