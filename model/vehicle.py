@@ -18,7 +18,8 @@ from .trajectory import Trajectory
 
 __all__ = ["Vehicle", "PointMass", "BoundReport", "QuadrotorVehicle", "QuadrotorSim", "SampledMotion",
            "AccelLimits", "derived_accel_limits", "static_accel_limits", "parse_vehicle",
-           "check_vehicle_limits", "effective_tracking_error_m", "VEHICLES", "log_plan_feasibility",
+           "check_vehicle_limits", "effective_tracking_error_m", "escape_tracking_error_m", "VEHICLES",
+           "log_plan_feasibility",
            "quadrotor_trace_columns", "quadrotor_summary",
            "check_plan", "flyable_check",
            "MotionReference", "FlownLeader", "leader_deviation_bound_m", "fly_leader"]
@@ -201,18 +202,28 @@ class QuadrotorVehicle(Vehicle):
         self._k += n
 
     def position(self, t_s: float) -> np.ndarray:
+        return self._state_at(t_s)[0:3].copy()
+
+    def measured_state(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity and acceleration (thrust along the body z axis, weight and
+        wind) of the vehicle at t_s: the e2 escape starts there."""
+        x = self._state_at(t_s)
+        acc = _accelerations(self.params, x[None], self.wind)[0]
+        return x[0:3].copy(), x[3:6].copy(), acc
+
+    def _state_at(self, t_s: float) -> np.ndarray:
         from .controller import fly_kernel, reference_table
 
         self.advance(t_s)
         rest = t_s - self.t_committed_s
         if rest <= 1e-12:
-            return self._x[0:3].copy()
+            return self._x
         # the running period: its command is held, so integrate a copy for the remainder
         dt, sub, gains, consts, minv, lo, hi, tt = self.args
         ref = reference_table(self.reference, np.array([self.t_committed_s]), self.params)
         frac_sub = max(int(np.ceil(sub * rest / dt)), 1)
         states, _ = fly_kernel(self._x, rest, frac_sub, ref, gains, consts, minv, lo, hi, tt)
-        return states[-1, 0:3].copy()
+        return states[-1]
 
     def samples(self) -> tuple[np.ndarray, np.ndarray]:
         X = np.vstack(self._chunks)
@@ -379,6 +390,25 @@ def effective_tracking_error_m(spec) -> float:
         if p is not None else 0.0
     eps_l = leader_deviation_bound_m(pl, spec.leader_v_max_mps) if pl is not None else 0.0
     return max(typed, eps_f + eps_l)
+
+
+def escape_tracking_error_m(spec, accel_mps2: float, jerk_mps3: float = 0.0) -> float:
+    """The tracking error the e2 certificate adds for an escape that starts while the follower
+    accelerates at accel_mps2 with jerk jerk_mps3 (the escape's reference starts at zero
+    acceleration, so the vehicle's attitude must swing from that acceleration's): the
+    follower's residual of the tabulated cut-in covering that state
+    (controller.TrackingBound.eps_at_state), plus the leader's part, as in
+    effective_tracking_error_m, which is its worst case over all states."""
+    p = getattr(spec, "follower_quadrotor", None)
+    if p is None:
+        return effective_tracking_error_m(spec)
+    from .controller import tracking_error_bound
+
+    pl = getattr(spec, "leader_quadrotor", None)
+    bound = tracking_error_bound(p, spec.follower_v_max_mps, spec.follower_a_max_mps2)
+    eps_f = bound.eps_at_state(accel_mps2, jerk_mps3)
+    eps_l = leader_deviation_bound_m(pl, spec.leader_v_max_mps) if pl is not None else 0.0
+    return max(float(spec.tracking_error_bound_m), eps_f + eps_l)
 
 
 def log_plan_feasibility(world, t_s: float, plan) -> None:
