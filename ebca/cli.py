@@ -277,9 +277,14 @@ def cmd_check(args: argparse.Namespace) -> int:
         table.add_column(col)
     kinds = {c.obligation: c.kind for c in certs}
     for name, verdict, margin, t, cex in _certificate_rows(certs):
-        colour = "green" if verdict == "proved" else "yellow" if kinds[name] == "liveness" else "red"
+        colour = "green" if verdict == "proved" else "cyan" if verdict == "statistical" else \
+            "yellow" if kinds[name] == "liveness" else "red"
         if kinds[name] == "liveness" and verdict != "proved":
             verdict = f"{verdict} (liveness only)"
+        elif verdict == "statistical":
+            verdict = "statistical (holds at the estimator's confidence)"
+        elif verdict == "vacuous":
+            verdict = "vacuous (premises unsatisfiable: not holding)"
         table.add_row(name, f"[{colour}]{verdict}[/]", margin, t,
                       "" if cex is None else ", ".join(f"{k}={v:.6g}" for k, v in cex.items()))
     cex_paths = []

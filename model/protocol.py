@@ -58,10 +58,15 @@ class Factors:
 
     @classmethod
     def from_parameters(cls, p: dict[str, float]) -> Factors:
-        return cls(request_lead=sp.nsimplify(p["request_lead_tau"]) * tau_max,
-                   send_lead=sp.nsimplify(p["send_lead_tau"]) * tau_max,
-                   retry=sp.Max(sp.nsimplify(p["retry_timeout_tau"]) * tau_max, dt_min),
-                   ack_timeout=sp.nsimplify(p["ack_timeout_tau"]) * tau_max)
+        # the number as written, exactly (nsimplify would turn 0.7071067811865476 into sqrt(2)/2,
+        # which is not the number given and which no linear solver reads)
+        def exact(x: float) -> sp.Rational:
+            return sp.Rational(repr(float(x)))
+
+        return cls(request_lead=exact(p["request_lead_tau"]) * tau_max,
+                   send_lead=exact(p["send_lead_tau"]) * tau_max,
+                   retry=sp.Max(exact(p["retry_timeout_tau"]) * tau_max, dt_min),
+                   ack_timeout=exact(p["ack_timeout_tau"]) * tau_max)
 
 
 def _leads(fx: Factors | None, actions: tuple[str, ...]) -> tuple[tuple[str, sp.Basic], ...]:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import sympy as sp
@@ -33,15 +33,22 @@ from .rules_read import (
     scheduling_edges,
     spec_env,
 )
-from .z3expr import to_z3
+from .z3expr import exact_real, to_z3
 
 __all__ = ["Certificate", "discharge_all", "OBLIGATIONS", "escape_closure_symbolic", "KINDS",
-           "verdict_holds"]
+           "verdict_holds", "VERDICTS", "HOLDING", "honest"]
 
 # What a verdict means for `ebca check`: safety and assumption obligations make up the
 # separation proof; timing ones (data in time) refute on their own (exit 1) but are
 # covered by the escape; liveness ones (regaining d_L) are reported, never exit 1.
 KINDS = ("safety", "assumption", "timing", "liveness")
+# proved: z3 unsat on the negated claim with satisfiable premises; statistical: proved from a
+# premise that holds only at a stated confidence (the estimator's); refuted: a model breaks
+# the claim; vacuous: the premises are unsatisfiable, so the unsat says nothing; unknown:
+# the solver gave up (timeout) or the verdict contradicts its own margin. Only the first
+# two count as holding.
+VERDICTS = ("proved", "statistical", "refuted", "vacuous", "unknown")
+HOLDING = ("proved", "statistical")
 
 
 @dataclass(frozen=True)
@@ -50,7 +57,7 @@ class Certificate:
     title: str
     premises: list[str]
     claim: str
-    verdict: str  # "proved" | "refuted" | "unknown"
+    verdict: str  # one of VERDICTS
     solver: str
     time_s: float
     margin: float | None = None  # signed; > 0 means the claim holds with room to spare
@@ -62,7 +69,7 @@ class Certificate:
 
     @property
     def holds(self) -> bool:
-        return self.verdict == "proved"
+        return self.verdict in HOLDING
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -75,8 +82,9 @@ def _z3():
 
 
 def Q(x: float):
-    """An exact z3 rational for a spec number (no binary round-off in the claims)."""
-    return _z3().RealVal(repr(float(x)))
+    """An exact z3 rational for a spec number: the float's own value (no round-off, and no
+    decimal string with an exponent that z3 would not parse)."""
+    return exact_real(x)
 
 
 def _model_dict(model, variables) -> dict[str, float]:
@@ -94,23 +102,54 @@ def _model_dict(model, variables) -> dict[str, float]:
 
 
 SOLVER_TIMEOUT_MS = 20_000  # a claim z3 cannot settle in this time is "unknown", never "proved"
+VACUITY_TIMEOUT_MS = 1_000  # the premises alone; undecided here, a later unsat stays "unknown"
 
 
 def _decide(title: str, oid: str, premises: list[str], claim: str, solver, variables,
-            negated_claim, t0: float, **kw) -> Certificate:
-    """z3 on the negated claim: unsat = proved, sat = refuted with the model's numbers."""
+            negated_claim, t0: float, statistical: str | None = None, **kw) -> Certificate:
+    """z3 on the negated claim: unsat = proved, sat = refuted with the model's numbers.
+
+    The premises alone are checked first: unsatisfiable premises make every claim "proved",
+    so that verdict is "vacuous" instead. `statistical` names a premise that holds only at
+    a confidence: a proof from it is "statistical", not "proved"."""
     z3 = _z3()
+    details = dict(kw.pop("details", {}))
+    premises_only = _z3().Solver()  # (a separate solver: a timed-out check spoils the next one)
+    premises_only.set("timeout", VACUITY_TIMEOUT_MS)
+    premises_only.add(*solver.assertions())
+    alone = premises_only.check()
+    if alone == z3.unsat:
+        details["vacuous"] = "the premises are unsatisfiable: the claim was not tested"
+        return Certificate(oid, title, premises, claim, "vacuous", "z3", time.perf_counter() - t0,
+                           details=details, **kw)
     solver.set("timeout", SOLVER_TIMEOUT_MS)
     solver.add(negated_claim)
     res = solver.check()
-    if res == z3.unsat:
-        verdict, cex = "proved", None
+    if res == z3.unsat and alone != z3.sat:  # (a refutation's model shows them satisfiable)
+        verdict, cex = "unknown", None
+        details["unknown"] = "unsat, but z3 could not show the premises satisfiable (vacuity undecided)"
+    elif res == z3.unsat:
+        verdict, cex = ("statistical" if statistical else "proved"), None
+        if statistical:
+            details["statistical_premise"] = statistical
     elif res == z3.sat:
         verdict, cex = "refuted", _model_dict(solver.model(), variables)
     else:
         verdict, cex = "unknown", None
+        details["unknown"] = f"z3 returned {res} ({solver.reason_unknown()})"
     return Certificate(oid, title, premises, claim, verdict, "z3", time.perf_counter() - t0,
-                       counterexample=cex, **kw)
+                       counterexample=cex, details=details, **kw)
+
+
+def honest(cert: Certificate) -> Certificate:
+    """A holding verdict with a negative margin contradicts itself: the solver and the
+    closed form disagree, so neither is trusted ("unknown", both numbers kept)."""
+    if cert.holds and cert.margin is not None and cert.margin < 0:
+        details = dict(cert.details)
+        details["honesty"] = (f"{cert.verdict} by {cert.solver}, but the margin is {cert.margin:g} "
+                              f"{cert.margin_unit}: not trusted")
+        return replace(cert, verdict="unknown", details=details)
+    return cert
 
 
 def _dating(net: Network) -> tuple[str, list[str]]:
@@ -188,6 +227,9 @@ def prediction_set_sound(spec: Spec, net: Network) -> Certificate:
          f"age error (true age - assumed age) in [0, {d_max:.4g}] s"],
         "|p_L(t) - p_s| <= v_L,max (t - t_stamp) for all t >= t_stamp",
         s, [vx, vy, dt, delta], neg, t0,
+        statistical=(f"delay <= tau_max(t) per message at confidence "
+                     f"{spec.network.estimator.confidence:g} (the estimator's bound)")
+        if unsync and estimated else None,
         margin=margin, margin_unit=unit,
         derivation="|p_L(t)-p_L(t_send)| <= v_L (t - t_send); dating data later than their "
                    "send time loses v_L * (the error) of radius; a leader faster than v_L,max "
@@ -309,7 +351,9 @@ def timeliness(spec: Spec, net: Network) -> Certificate:
     return _decide("data for each event arrive in time", "timeliness", premises,
                    "arrival of the data for t_k <= t_k (no losses)", s,
                    [d_req, d_rep, d_auto, tk], late, t0, margin=margin, margin_unit="s",
-                   kind="timing", details=details)
+                   kind="timing", details=details,
+                   statistical=(f"delay <= tau_max(t) per message at confidence "
+                                f"{spec.network.estimator.confidence:g}") if estimated else None)
 
 
 def initial_timeliness(spec: Spec, net: Network) -> Certificate:
@@ -341,6 +385,9 @@ def initial_timeliness(spec: Spec, net: Network) -> Certificate:
          f"closing speed <= v_L,max + v_F,max = {vl + vf:g} m/s: t_1 >= {t_first:.4g} s",
          f"first data after a round trip <= 2 x {real:.4g} s; lead_request = {lead:.4g} s"],
         "t_1 - lead_request >= arrival of the first data", s, [d1, d2, t1], neg, t0,
+        statistical=(f"delay <= tau_max(t) per message at confidence "
+                     f"{spec.network.estimator.confidence:g}")
+        if proposed and spec.network.estimator is not None else None,
         margin=t_first - lead - 2 * real, margin_unit="s", kind="timing",
         details={"t_1_lower_bound_s": t_first})
 
@@ -447,16 +494,18 @@ def loss_recovery(spec: Spec, net: Network) -> Certificate:
     run_bound = max(channel_loss_run_bound(net_spec, "LF"), channel_loss_run_bound(net_spec, "FL"))
     env = spec_env(spec)
     if not lossy:
-        return Certificate("loss_recovery", "lost packets are recovered and handled",
+        return Certificate("loss_recovery", "lost packets are recovered (liveness)",
                            ["the channel loses nothing (no loss rule, probability 0, delta_max 0)"],
                            "nothing to recover", "proved", "z3", time.perf_counter() - t0,
-                           details={"lossy": False})
-    findings = _escape_on_missing_data(spec, net) if proposed else []
+                           details={"lossy": False}, kind="liveness")
+    # (the escape on missing data, which is what keeps s >= s_bar meanwhile, is the safety
+    # premise event_rule; this obligation is the arrival bound only: liveness)
+    findings = []
     from .rules_read import Finding
 
-    if not proposed or not findings:
-        findings.append(Finding(False, "no location with a schedule escapes on missing data "
-                                "(earlier method or no e2 rule)", {"losses": 1.0}))
+    if not proposed:
+        findings.append(Finding(False, "no resend of lost data and no request retry "
+                                "(earlier method)", {"losses": 1.0}))
     chain_findings, period, chain = _resend_chain(spec, net) if proposed else ([], None, "none")
     findings += chain_findings + (_request_retry(spec, net) if proposed else [])
     follower, _ = follower_and_leader(net)
@@ -484,8 +533,8 @@ def loss_recovery(spec: Spec, net: Network) -> Certificate:
             late.append(tk - _z3_num(a, env) + jr * _z3_num(r, env) + d + d2 > bound)
     structural = [f for f in findings if not f.ok]
     if structural:
-        cert = _from_findings("lost packets are recovered and handled", "loss_recovery", [], "",
-                              findings, t0)
+        cert = _from_findings("lost packets are recovered (liveness)", "loss_recovery", [], "",
+                              findings, t0, kind="liveness")
         verdict, cex = cert.verdict, cert.counterexample
     else:
         s.add(z3.Or(*late))
@@ -494,16 +543,16 @@ def loss_recovery(spec: Spec, net: Network) -> Certificate:
         cex = _model_dict(s.model(), [j, d, d2, tk]) if res == z3.sat else None
     period_txt = " | ".join(sorted({str(b) for _, b in period})) if period else chain
     return Certificate(
-        "loss_recovery", "lost packets are recovered and handled",
+        "loss_recovery", "lost packets are recovered (liveness)",
         [f"at most delta_max = {dm} consecutive losses (Assumption 3); this channel: "
          f"{'unbounded' if math.isinf(run_bound) else int(run_bound)}",
          f"data resent after t_ack := t + {period_txt} (leader edges) or on NACK",
          f"request resent after t_retry := t + {' | '.join(sorted({str(r) for _, r in retry})) or '-'}",
          "e2 escape when the data for t_k are missing at t_k, from "
          + ", ".join(armed_locations(follower))],
-        "data within t_k + 2 tau_max delta_max, and the follower escapes meanwhile",
+        "data within t_k + 2 tau_max delta_max (the escape keeps s >= s_bar meanwhile: event_rule)",
         verdict, "z3 (automaton guards and resets)", time.perf_counter() - t0,
-        counterexample=cex,
+        counterexample=cex, kind="liveness",
         details={"d_L_m": spec.leader_v_max_mps * 2 * tau * max(dm, 1), "lossy": lossy,
                  "resend_chain": chain,
                  "channel_max_consecutive_losses": None if math.isinf(run_bound) else run_bound,
@@ -718,47 +767,73 @@ def universal_rules(spec: Spec, net: Network) -> Certificate:
 
 OBLIGATIONS = (prediction_set_sound, receipt_rule, timeliness, initial_timeliness, loss_recovery,
                threshold, feasibility, escape_outruns)
-SAFETY_PARTS = ("set_soundness", "receipt_rule", "loss_recovery", "threshold")
+# The separation argument's premises, in the order of the induction (proofs/README.md 4, 8):
+# the set contains the leader, new sets nest, f_k > 0 on a plan, (7) at receipt, at t_k data
+# or e2, the escape lemma (with the threshold), the return plan; and the automaton's
+# structure (every message handled, edges ordered, invariants entered).
+SAFETY_PARTS = ("set_soundness", "set_nesting", "plan_installed", "receipt_rule", "event_rule",
+                "threshold", "escape_lemma", "return_plan", "guard_coverage", "determinism",
+                "invariants_implied")
 
 
 def separation(parts: list[Certificate]) -> Certificate:
-    """s(t) >= s_bar: the composition of the obligations above (proofs/README.md section 4)
-    and of every assumption the spec's numbers were tested against."""
-    need = [c for c in parts if c.obligation in SAFETY_PARTS or c.kind == "assumption"]
+    """s(t) >= s_bar by induction over events (proofs/README.md section 4): every premise is
+    its own certificate, listed with its verdict; assumptions too. It is proved only if each
+    premise is proved (statistical if one holds only at a confidence); a vacuous or unknown
+    premise leaves it unknown; liveness premises are reported apart, not in the conjunction."""
+    by = {c.obligation: c for c in parts}
+    missing = [o for o in SAFETY_PARTS if o not in by]
+    need = [by[o] for o in SAFETY_PARTS if o in by] + [c for c in parts if c.kind == "assumption"]
     failing = [c for c in need if not c.holds]
     late = [c for c in parts if c.kind == "timing" and not c.holds]
-    verdict = "refuted" if any(c.verdict == "refuted" for c in failing) else \
-        "unknown" if failing else "proved"
+    if any(c.verdict == "refuted" for c in failing):
+        verdict = "refuted"
+    elif failing or missing:
+        verdict = "unknown"
+    elif any(c.verdict == "statistical" for c in need):
+        verdict = "statistical"
+    else:
+        verdict = "proved"
     cex = next((c.counterexample for c in failing if c.counterexample), None)
     premises = [f"{c.obligation} ({c.verdict})" for c in need]
-    premises.append("timeliness (or, if late, the e2 escape at t_k)")
+    premises += [f"{o} (missing)" for o in missing]
+    premises.append("timeliness (or, if late, the e2 escape at t_k: event_rule)")
     for c in need:
         premises += [f"  {c.obligation}: {p}" for p in c.premises]
+    thr = by.get("threshold")
     return Certificate(
         "separation", "s(t) >= s_bar at all times (eqn 1)", premises,
         "between events f_k > 0 keeps the leader >= s_bar + e_bar away; at events fresh data "
-        "or the escape", verdict, "composition", sum(c.time_s for c in parts),
-        margin=None if failing else min((c.margin for c in parts if c.obligation == "threshold"),
-                                        default=None),
+        "or the escape", verdict, "induction over events", sum(c.time_s for c in parts),
+        margin=None if failing or thr is None else thr.margin,
         margin_unit="m", counterexample=cex,
-        details={"failing": [c.obligation for c in failing],
+        details={"failing": [c.obligation for c in failing] + missing,
+                 "premise_verdicts": {c.obligation: c.verdict for c in need},
+                 "liveness_premises": {c.obligation: c.verdict for c in parts if c.kind == "liveness"},
                  "broken_assumptions": [c.obligation for c in failing if c.kind == "assumption"],
                  "late_data_handled_by_escape": bool(late) and not failing})
 
 
 def discharge_all(spec: Spec, net: Network) -> list[Certificate]:
     """Every obligation for the spec's numbers and the network's rules, every assumption of
-    the spec, and, for the proposed method (whose rules are meant to hold on any network),
-    its timing rules for all parameter values."""
+    the spec, the structural obligations of every automaton, the premises of the separation
+    induction, and, for the proposed method (whose rules are meant to hold on any network),
+    its timing rules for all parameter values. No verdict holds with a negative margin."""
     from .assumptions import assumption_certificates
     from .geofence import geofence  # (imports Certificate from here: imported late)
+    from .induction import INDUCTION, escape_lemma
+    from .structure import STRUCTURAL
 
     parts = assumption_certificates(spec) + [ob(spec, net) for ob in OBLIGATIONS] + [geofence(spec, net)]
+    parts += [ob(spec, net) for ob in STRUCTURAL + INDUCTION]
+    parts.append(escape_lemma(spec, net, next(c for c in parts if c.obligation == "threshold")))
     if spec.method == "proposed":
         parts.append(universal_rules(spec, net))
+    parts = [honest(c) for c in parts]
     return parts + [separation(parts)]
 
 
 def verdict_holds(certs: list[Certificate]) -> bool:
-    """What `ebca check` reports as holding: every obligation except the liveness ones."""
+    """What `ebca check` reports as holding: every obligation except the liveness ones
+    (proved, or statistical: proved from a premise that holds at a stated confidence)."""
     return all(c.holds for c in certs if c.kind != "liveness")

@@ -8,15 +8,41 @@ operator, never a silent approximation.
 
 from __future__ import annotations
 
+import math
+from fractions import Fraction
 from typing import Any
 
 import sympy as sp
 
-__all__ = ["to_z3", "Z3ConversionError"]
+__all__ = ["to_z3", "Z3ConversionError", "exact_real", "exact_fraction"]
 
 
 class Z3ConversionError(ValueError):
     pass
+
+
+def exact_fraction(x: float | int | Fraction | sp.Rational) -> Fraction:
+    """The exact value of a binary float (or an integer, a fraction, a sympy rational) as a
+    fraction: 0.7071067811865476 is the float's own value, not sqrt(2)/2, and subnormals,
+    1e-300 and 1e300 are exact too. A non-finite number is an error (no z3 real is inf)."""
+    if isinstance(x, sp.Rational):
+        return Fraction(int(x.p), int(x.q))
+    if isinstance(x, bool):
+        raise Z3ConversionError(f"a boolean is not a number: {x!r}")
+    if isinstance(x, float | int) and not isinstance(x, Fraction):
+        if isinstance(x, float) and not math.isfinite(x):
+            raise Z3ConversionError(f"no exact rational for the non-finite number {x!r}")
+        return Fraction(x)
+    if isinstance(x, Fraction):
+        return x
+    return exact_fraction(float(x))
+
+
+def exact_real(x: float | int | Fraction | sp.Rational) -> Any:
+    """A z3 rational equal to `x` exactly, written as p/q (z3 parses every such string; a
+    decimal with an exponent such as '1e+300' it does not)."""
+    f = exact_fraction(x)
+    return _z3().RealVal(f"{f.numerator}/{f.denominator}")
 
 
 def _z3():
@@ -53,11 +79,11 @@ def to_z3(expr: sp.Basic, env: dict[str, Any]) -> Any:
             if e.name not in env:
                 env[e.name] = z3.Real(e.name)
             v = env[e.name]
-            return z3.RealVal(repr(float(v))) if isinstance(v, int | float) else v
+            return exact_real(v) if isinstance(v, int | float | Fraction) else v
         if isinstance(e, sp.Rational):  # Integer too
             return z3.RealVal(f"{e.p}/{e.q}")
         if isinstance(e, sp.Float):
-            return z3.RealVal(str(sp.Rational(e)))
+            return exact_real(sp.Rational(e))
         if isinstance(e, sp.Add):
             return z3.Sum([conv(a) for a in e.args])
         if isinstance(e, sp.Mul):

@@ -177,7 +177,8 @@ def test_equal_speeds_prove_safety_and_report_liveness_apart(tmp_path):
     out = tmp_path / "r.json"
     assert main(["check", _write(tmp_path, "equal", d), "--no-sweep", "--json", str(out)]) == 0
     report = json.loads(out.read_text())
-    assert report["liveness"] == {"escape_gain": "refuted"} and report["premises"]
+    assert report["liveness"]["escape_gain"] == "refuted" and report["premises"]
+    assert set(report["liveness"]) == {"escape_gain", "loss_recovery"}
 
 
 def test_unknown_set_name_is_an_error(capsys):
@@ -231,14 +232,58 @@ def _e0_preempts(e):
     return replace(e, priority=0, guard=sym("t") >= sym("t_k")) if e.label == "e0" else e
 
 
+def _seven_without_e_bar(e):
+    """Eqn (7) with s_bar instead of s_bar + e_bar (issue 14): data with s_bar < d_now <=
+    s_bar + e_bar then match no ?data edge."""
+    if e.label == "e2" and e.trigger == "?data":
+        d, sb, eb = sym("d_now"), sym("s_bar"), sym("e_bar")
+        return replace(e, guard=e.guard.xreplace({sp.Le(d, sb + eb): sp.Le(d, sb)}))
+    return e
+
+
+def _return_without_lead(e):
+    """The return plan's t_free >= 2 tau_max + dt_min weakened to t_free >= dt_min."""
+    if e.source == "emergency" and e.target == "evasive":
+        return replace(e, guard=e.guard.xreplace({
+            sym("t_free") >= 2 * sym("tau_max") + sym("dt_min"): sym("t_free") >= sym("dt_min")}))
+    return e
+
+
+def _drop_rejoin(e):
+    return None if e.label == "rejoin" else e
+
+
+def _e1_same_priority_as_data(e):
+    return replace(e, priority=3) if e.label == "e1" and e.source != "emergency" else e
+
+
+def _e0_without_data_test(e):
+    """e0 fires at t_k whatever the data (priority kept: e2 on missing data comes first)."""
+    return replace(e, guard=sym("t") >= sym("t_k")) if e.label == "e0" else e
+
+
+def _overlapping_e1_data(e):
+    """The data edge's guard loses its no-conflict test, at e1's priority: both enabled."""
+    if e.label == "data" and e.trigger == "?data" and e.source != "emergency":
+        return replace(e, guard=sym("d_now") > sym("s_bar") + sym("e_bar"), priority=2)
+    return e
+
+
 AUTOMATON_MUTATIONS = {
-    "delete every e2 edge": (FOLLOWER, _drop_e2, {"receipt_rule", "loss_recovery"}),
+    "delete every e2 edge": (FOLLOWER, _drop_e2, {"receipt_rule", "event_rule", "guard_coverage"}),
     "weaken the (7) guard to e_bar/2": (FOLLOWER, _weaken_7, {"receipt_rule"}),
     "ACK timeout reset 3 tau_max": (LEADER, _ack_3tau, {"loss_recovery", "universal_rules"}),
-    "drop the leader's retransmit edge": (LEADER, _drop_leader_retransmit, {"loss_recovery"}),
+    # (await_ack's invariant t <= t_ack then ends with no edge enabled: a time-lock)
+    "drop the leader's retransmit edge": (LEADER, _drop_leader_retransmit,
+                                          {"loss_recovery", "guard_coverage"}),
     "drop the follower's retransmit edges": (FOLLOWER, _drop_follower_retransmit, {"loss_recovery"}),
     "(4) lead reset 1.5 tau_max": (FOLLOWER, _request_lead_1_5, {"timeliness", "universal_rules"}),
-    "e0 without the data test, before e2": (FOLLOWER, _e0_preempts, {"loss_recovery"}),
+    "e0 without the data test, before e2": (FOLLOWER, _e0_preempts, {"event_rule", "set_nesting"}),
+    "(7) guard s_bar instead of s_bar + e_bar": (FOLLOWER, _seven_without_e_bar, {"guard_coverage"}),
+    "return plan without the request lead": (FOLLOWER, _return_without_lead, {"return_plan"}),
+    "drop the rejoin edge": (FOLLOWER, _drop_rejoin, {"guard_coverage", "invariants_implied"}),
+    "data and e1 overlap at one priority": (FOLLOWER, _overlapping_e1_data, {"determinism"}),
+    "e0 without the data test": (FOLLOWER, _e0_without_data_test, {"set_nesting", "event_rule"}),
 }
 
 
@@ -251,7 +296,11 @@ def test_mutating_the_automaton_flips_a_verdict(name):
     assert all(before[o].verdict == "proved" for o in expect)
     flipped = {o for o in expect if after[o].verdict == "refuted"}
     assert flipped == expect, {o: after[o].verdict for o in expect}
-    assert after["separation"].verdict == "refuted" or expect <= {"timeliness", "universal_rules"}
+    # a safety premise refuted refutes the separation; a timing or liveness one does not
+    safety = {o for o in expect if after[o].kind == "safety"}
+    assert (after["separation"].verdict == "refuted") == bool(safety), after["separation"].details
+    # exit 1 unless only liveness is lost (then it is reported, and safety rests on the escape)
+    assert verdict_holds(list(after.values())) == all(after[o].kind == "liveness" for o in expect)
 
 
 def test_refutations_name_the_edge_and_give_numbers():
@@ -379,3 +428,155 @@ def test_channels_that_lose_more_in_a_row_than_delta_max_are_refuted(network):
     certs = {c.obligation: c for c in discharge_all(spec, build_network(spec))}
     assert certs["channel"].verdict == "refuted"
     assert not verdict_holds(list(certs.values()))
+
+
+# ------------------------------------------------------------------ generated structural obligations
+def _seven_at(c):
+    """The (7) guard's threshold moved to s_bar + c."""
+    def edit(e):
+        if e.label == "e2" and e.trigger == "?data":
+            d, sb, eb = sym("d_now"), sym("s_bar"), sym("e_bar")
+            return replace(e, guard=e.guard.xreplace({sp.Le(d, sb + eb): sp.Le(d, sb + c)}))
+        return e
+    return edit
+
+
+@settings(max_examples=4, deadline=None)
+@given(share=st.floats(0.0, 0.95))
+def test_coverage_refutes_a_lowered_eqn_7_with_the_uncovered_d_now_interval(share):
+    from ebca.proofs.structure import guard_coverage
+
+    spec = load_spec(SCENARIOS / "paper-3.toml")
+    c = round(share * spec.e_bar_m, 3)
+    cert = guard_coverage(spec, _mutate(build_network(spec), FOLLOWER, _seven_at(sp.Rational(repr(c)))))
+    assert cert.verdict == "refuted"
+    lo, hi = spec.s_bar_m + c, spec.s_bar_m + spec.e_bar_m
+    want = f"d_now in ({lo:.6g}, {hi:.6g}]"
+    nominal = [w for w in cert.details["failing_rules"] if w.startswith("follower.nominal")]
+    assert nominal and want in nominal[0], (want, nominal)
+    assert lo < cert.counterexample["d_now"] <= hi  # z3's numbers are inside it
+
+
+def test_the_shipped_automata_pass_the_structural_obligations():
+    from ebca.proofs.structure import STRUCTURAL
+
+    spec = load_spec(SCENARIOS / "paper-3.toml")
+    net = build_network(spec)
+    for ob in STRUCTURAL:
+        cert = ob(spec, net)
+        assert cert.verdict == "proved", (cert.obligation, cert.details["failing_rules"])
+    cov = STRUCTURAL[0](spec, net)
+    # a late duplicate ACK in idle is the one message kind a location does not handle
+    assert cov.details["not_handled_by_design"] == ["leader.idle ?ack"]
+
+
+# ------------------------------------------------------------------ vacuity and honesty
+def test_a_leader_faster_than_the_follower_makes_the_threshold_vacuous_not_proved():
+    """Issue 14: V_L = 1.3 > V_F, e_bar = 0.05 gave "proved" with margin -0.498 m (its premise
+    S(s) = (V_L + V_F)/(2 V_F) > 1 has no solution in [0, 1])."""
+    from ebca.proofs.obligations import threshold
+
+    spec = replace(load_spec(SCENARIOS / "paper-3.toml"), leader_v_max_mps=1.3, e_bar_m=0.05)
+    cert = threshold(spec, None)
+    assert cert.verdict == "vacuous" and not cert.holds
+    certs = _certs(spec)
+    assert certs["threshold"].verdict == "vacuous"
+    assert certs["escape_lemma"].verdict == "refuted"  # (V_F >= V_L fails too)
+    assert certs["separation"].verdict != "proved" and not verdict_holds(list(certs.values()))
+
+
+@settings(max_examples=15, deadline=None)
+@given(e_bar=st.floats(0.01, 1.0), vl=st.floats(0.2, 1.6))
+def test_nothing_holds_with_a_negative_margin(e_bar, vl):
+    from ebca.proofs.obligations import honest, threshold
+
+    spec = replace(load_spec(SCENARIOS / "paper-3.toml"), e_bar_m=e_bar, leader_v_max_mps=vl)
+    cert = honest(threshold(spec, None))
+    if cert.holds:
+        assert cert.margin is not None and cert.margin >= 0
+    forged = replace(cert, verdict="proved", margin=-abs(cert.margin or 0.0) - 1e-9)
+    assert honest(forged).verdict == "unknown" and "honesty" in honest(forged).details
+
+
+def test_a_solver_timeout_is_unknown_never_proved_or_refuted():
+    """A solver that gives up (as z3 does at its timeout) yields "unknown", not a verdict."""
+    import time
+
+    import z3
+    from ebca.proofs import obligations
+
+    class GivesUp:
+        def __init__(self):
+            self.timeouts = []
+
+        def set(self, key, value):
+            self.timeouts.append(value)
+
+        def add(self, *_):
+            pass
+
+        def assertions(self):
+            return [z3.Real("x") > 0]
+
+        def check(self):
+            return z3.unknown
+
+        def reason_unknown(self):
+            return "timeout"
+
+    solver = GivesUp()
+    x = z3.Real("x")
+    cert = obligations._decide("hard", "hard", [], "x > 0", solver, [x], x <= 0, time.perf_counter())
+    assert cert.verdict == "unknown" and not cert.holds and cert.counterexample is None
+    assert "timeout" in cert.details["unknown"] and solver.timeouts == [obligations.SOLVER_TIMEOUT_MS]
+
+
+def test_statistical_premises_are_their_own_verdict_and_shown(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    assert main(["check", "channel-degrading", "--no-sweep", "--json", str(out)]) == 0
+    report = json.loads(out.read_text())
+    by = {o["obligation"]: o for o in report["obligations"]}
+    assert by["set_soundness"]["verdict"] == "statistical"
+    assert "confidence" in by["set_soundness"]["details"]["statistical_premise"]
+    assert report["separation"] == "statistical"
+    assert "statistical" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------ exact rationals for every float
+_SPECIAL_FLOATS = [0.7071067811865476, 1e-300, 1e300, 5e-324, 2.2250738585072014e-308, -0.0, 0.1,
+                   1.7976931348623157e308]
+
+
+@settings(max_examples=80, deadline=None)
+@given(x=st.one_of(st.sampled_from(_SPECIAL_FLOATS), st.floats(allow_nan=False, allow_infinity=False)))
+def test_every_float_becomes_the_exact_rational_z3_reads(x):
+    from fractions import Fraction
+
+    import z3
+    from ebca.proofs.obligations import Q
+    from ebca.proofs.z3expr import exact_real
+
+    for term in (exact_real(x), Q(x), z3.simplify(to_z3(sym("s_bar"), {"s_bar": x}))):
+        assert Fraction(term.as_fraction()) == Fraction(x)
+    solver = z3.Solver()
+    solver.add(to_z3(sym("d_now") <= sym("s_bar"), {"s_bar": x}), z3.Real("d_now") == exact_real(x))
+    assert solver.check() == z3.sat
+
+
+def test_non_finite_numbers_are_an_error_not_a_guess():
+    from ebca.proofs.z3expr import Z3ConversionError, exact_real
+
+    for bad in (math.inf, -math.inf, math.nan):
+        with pytest.raises(Z3ConversionError, match="non-finite"):
+            exact_real(bad)
+
+
+def test_float_factors_and_thresholds_do_not_crash_the_prover():
+    """Issue 14: e_bar = 0.7071067811865476 crashed the threshold (nsimplify made it sqrt(2)/2)."""
+    from ebca.proofs.obligations import threshold, timeliness, universal_rules
+
+    spec = replace(load_spec(SCENARIOS / "paper-3.toml"), e_bar_m=0.7071067811865476)
+    net = build_network(spec, {"request_lead_tau": 0.7071067811865476, "ack_timeout_tau": 1e300})
+    assert threshold(spec, net).verdict == "proved"
+    assert timeliness(spec, net).verdict == "refuted"  # a lead of 0.707 tau_max < one round trip
+    assert universal_rules(spec, net).verdict == "refuted"

@@ -68,8 +68,10 @@ MUTATIONS = {
     "e_bar halved": ({}, lambda s: replace(s, e_bar_m=s.e_bar_m / 2), "threshold"),
     "delta_max underestimated": (
         {}, lambda s: replace(s, network=replace(s.network, losses=s.network.losses + (
-            LossRule(kind="data", nth=4),))), "loss_recovery"),
-    "emergency manoeuvre disabled": ({"escape_on_missing_data": 0.0}, None, "loss_recovery"),
+            LossRule(kind="data", nth=4),))), "channel"),
+    "emergency manoeuvre disabled": ({"escape_on_missing_data": 0.0}, None, "event_rule"),
+    # a late resend costs progress (liveness) and breaks the universal timing rule, not
+    # separation: the follower escapes meanwhile (84 sweep runs: safe)
     "resend after 4 tau_max": ({"ack_timeout_tau": 4.0}, None, "loss_recovery"),
 }
 
@@ -83,7 +85,7 @@ def test_check_refutes_every_mutated_rule(mutation, tmp_path, capsys):
     certs = _verdicts(spec, overrides)
     assert certs[expected].verdict == "refuted", mutation
     assert certs[expected].counterexample is not None
-    assert certs["separation"].verdict == "refuted" or expected in ("timeliness",)
+    assert (certs["separation"].verdict == "refuted") == (certs[expected].kind not in ("timing", "liveness"))
     if not edit:  # the CLI refutes it too (exit 1) and says with which numbers
         args = ["check", "paper-3", "--no-sweep", "--json", str(tmp_path / "r.json")]
         for k, v in overrides.items():

@@ -1,0 +1,275 @@
+"""The premises of the separation argument (proofs/README.md section 4), each its own
+obligation with its own verdict, read from the automaton's edges and the model's formulas.
+
+Invariant: the follower is on a plan with f_k > 0 until its next event t_k, or escaping
+inside the certified cone. Induction step, one premise each:
+
+* set_nesting: at a receipt that keeps the schedule, the new set lies inside the set the
+  schedule predicted (so f_k > 0 still holds up to t_k): decided symbolically from the
+  prediction set's own radius formula (model/prediction.SpeedBall.radius evaluated on
+  sympy symbols) and the e0 guard's data test;
+* plan_installed: every edge that takes data or installs a plan outside the escape needs
+  d_now > s_bar + e_bar (f_k > 0 at that instant), an evasive plan d_best > s_bar + e_bar,
+  and its next event is the first crossing of f_k (a scheduling action, or an urgent edge
+  watching f_k);
+* event_rule: at t >= t_k the first edge to fire either has the fresh data (e0 with
+  t_sample >= t_ck) or escapes with plan_emergency, from dist = s_bar + e_bar;
+* escape_lemma: the threshold certificate, V_F >= V_L, every edge into the escape starts a
+  certified flee, and a re-aim is certified from the present velocity (C(u0) <= C);
+* return_plan: the emergency -> evasive guard has t_free >= lead_request + dt_min and the
+  plan's clearance, so the data for its first event can arrive in time.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import sympy as sp
+from ebca.model.automaton import Network, sym
+from ebca.model.spec import Spec
+
+from .obligations import Certificate, _escape_on_missing_data, _from_findings
+from .rules_read import (
+    ESCAPE,
+    Finding,
+    armed_locations,
+    edge_name,
+    first_enabled,
+    follower_and_leader,
+    implied,
+    reset_terms,
+    scheduling_edges,
+    spec_env,
+)
+
+__all__ = ["set_nesting", "plan_installed", "event_rule", "escape_lemma", "return_plan", "INDUCTION"]
+
+s_bar, e_bar, d_now = sym("s_bar"), sym("e_bar"), sym("d_now")
+CLEAR = d_now > s_bar + e_bar
+_PLAN_ACTIONS = ("plan_evasive", "plan_return")
+
+
+def _radius_formula():
+    """The prediction set's radius r(t) = SpeedBall.radius, evaluated on symbols with t >= t_s
+    (the model's own code, not a copy): returns (r as a sympy expression, its symbols)."""
+    from ebca.model.prediction import SpeedBall
+
+    V, r0, ts = sp.Symbol("V", nonnegative=True), sp.Symbol("r0", nonnegative=True), sp.Symbol("t_s")
+    age = sp.Symbol("age", nonnegative=True)
+
+    def radius(centre_time, v, rad0, t_minus_centre):
+        ball = SpeedBall(centre_m=None, sample_time_s=centre_time, v_max_mps=v, radius0_m=rad0)
+        out = ball.radius(centre_time + t_minus_centre)
+        return sp.sympify(out.item() if hasattr(out, "item") else out)
+
+    return radius, (V, r0, ts, age)
+
+
+def set_nesting(spec: Spec, net: Network) -> Certificate:
+    """At t_k with data sent at t_s >= t_c,k and on track (|p_s - w_L(t_s)| <= tol), the new
+    set B(p_s, r(t; t_s, 0)) lies in the predicted B(w_L(t_c,k), r(t; t_c,k, tol)) for all
+    t >= t_s: ball inclusion |p_s - w_L(t_c,k)| + r_new(t) <= r_pred(t), with
+    |p_s - w_L(t_c,k)| <= tol + V_L (t_s - t_c,k) (the plan moves at <= V_L)."""
+    import z3
+
+    t0 = time.perf_counter()
+    follower, _ = follower_and_leader(net)
+    env = spec_env(spec)
+    keeps = [e for e in follower.edges if e.trigger is None and "advance_event" in e.actions
+             and e.target != ESCAPE]
+    findings = []
+    for e in keeps:
+        ok = implied(e.guard, sym("t_sample") >= sym("t_ck"), env)
+        findings.append(Finding(ok, f"{edge_name(follower, e)}: guard => t_sample >= t_ck"
+                                + ("" if ok else " fails (data older than the planned sample kept)"),
+                                None if ok else {"t_sample": -1.0, "t_ck": 0.0}))
+    tracking_data = [e for e in follower.edges if e.trigger == "?data" and e.target != ESCAPE]
+    if keeps:
+        for e in tracking_data:
+            ok = any(a in ("schedule", "schedule_if_changed") for a in e.actions)
+            findings.append(Finding(ok, f"{edge_name(follower, e)}: off-track data reschedule"
+                                    + ("" if ok else " missing (the old schedule is kept)"),
+                                    None if ok else {"changed": 1.0}))
+    radius, (V, r0, ts, age) = _radius_formula()
+    tol, lag = sp.Symbol("tol", nonnegative=True), sp.Symbol("lag", nonnegative=True)  # lag = t_s - t_ck
+    # t - t_ck = lag + age, t - t_s = age
+    r_pred = radius(ts, V, tol, lag + age)
+    r_new = radius(ts + lag, V, 0, age)
+    gap = sp.Symbol("gap", nonnegative=True)  # |p_s - w_L(t_ck)|
+    zenv = {}
+    from .z3expr import to_z3
+
+    claim = to_z3(sp.Le(gap + r_new, r_pred), zenv)
+    prem = [to_z3(x, zenv) for x in (V >= 0, tol >= 0, lag >= 0, age >= 0, gap >= 0,
+                                    sp.Le(gap, tol + V * lag))]
+    s = z3.Solver()
+    s.set("timeout", 10_000)
+    s.add(*prem)
+    sat_alone = s.check()
+    s.add(z3.Not(claim))
+    res = s.check()
+    formula = f"r_pred = {r_pred}, r_new = {r_new}"
+    if sat_alone != z3.sat:
+        findings.append(Finding(False, f"nesting premises unsatisfiable ({formula})", unknown=True))
+    elif res == z3.unsat:
+        findings.append(Finding(True, f"ball inclusion for all V_L, tol, ages ({formula})"))
+    elif res == z3.sat:
+        m = s.model()
+        cex = {str(d): float(m[d].as_fraction()) for d in m.decls() if z3.is_rational_value(m[d])}
+        findings.append(Finding(False, f"the new set leaves the predicted one ({formula})", cex))
+    else:
+        findings.append(Finding(False, "z3 could not decide the ball inclusion", unknown=True))
+    cert = _from_findings(
+        "the new set lies inside the predicted one at each receipt", "set_nesting",
+        ["prediction set radius from model/prediction.SpeedBall.radius; the schedule's sets "
+         "grown from w_L(t_c,k) with radius0 = deviation tolerance (model/events.py)",
+         "a sample counts as on track iff |p_s - w_L(t_s)| <= tolerance (else changed: reschedule)",
+         "the communicated plan moves at <= v_L,max (leader_speed)"],
+        "t_s >= t_c,k and on track => B(p_s, r_new(t)) inside B(w_L(t_c,k), r_pred(t)) for t >= t_s",
+        findings, t0)
+    if not keeps:
+        cert.details["note"] = "no edge keeps a predicted schedule across a receipt (nothing to nest)"
+    return cert
+
+
+def plan_installed(spec: Spec, net: Network) -> Certificate:
+    """f_k > 0 when data are taken or a plan is installed, and until the next event."""
+    t0 = time.perf_counter()
+    follower, _ = follower_and_leader(net)
+    env = spec_env(spec)
+    findings = []
+    for e in follower.edges:
+        if e.target == ESCAPE:
+            continue
+        installs = any(a in _PLAN_ACTIONS for a in e.actions)
+        if e.trigger == "?data" or installs:
+            ok = implied(e.guard, CLEAR, env)
+            findings.append(Finding(ok, f"{edge_name(follower, e)}: guard => d_now > s_bar + e_bar"
+                                    + ("" if ok else " fails"), None if ok else {"d_now": 0.0}))
+        if installs:
+            ok = implied(e.guard, sym("d_best") > s_bar + e_bar, env)
+            findings.append(Finding(ok, f"{edge_name(follower, e)}: guard => d_best > s_bar + e_bar"
+                                    + ("" if ok else " fails"), None if ok else {"d_best": 0.0}))
+            watched = any(a in ("schedule", "schedule_if_changed") for a in e.actions) or any(
+                x.trigger is None and "f_k" in {s.name for s in x.guard.free_symbols}
+                for x in follower.edges_from(e.target))
+            findings.append(Finding(watched, f"{edge_name(follower, e)}: next event = first crossing of "
+                                    "f_k (" + ("scheduled or watched" if watched else "neither scheduled "
+                                                                                      "nor watched") + ")",
+                                    None if watched else {"f_k": -1.0}))
+    return _from_findings(
+        "f_k > 0 when a plan is installed and until its next event", "plan_installed",
+        ["f_k = dist(w_F, P_L) - (s_bar + e_bar); the plan starts at the follower's position",
+         "the schedule's t_k is the first crossing of f_k (model/events.py, certified cells)"],
+        "every non-escape edge taking data or installing a plan: guard => d_now > s_bar + e_bar "
+        "(and d_best > s_bar + e_bar for a plan), next event scheduled or watched", findings, t0,
+        missing_if_empty="no edge takes data outside the escape")
+
+
+def event_rule(spec: Spec, net: Network) -> Certificate:
+    """At t_k fresh data are there (e0 with t_sample >= t_ck), or e2 escapes."""
+    t0 = time.perf_counter()
+    follower, _ = follower_and_leader(net)
+    env = spec_env(spec)
+    armed = armed_locations(follower)
+    findings = []
+    if armed:
+        def good(e):
+            return (e.target == ESCAPE and "plan_emergency" in e.actions) or (
+                "advance_event" in e.actions and implied(e.guard, sym("t_sample") >= sym("t_ck"), env))
+
+        findings += [first_enabled(follower, loc, None, sym("t") >= sym("t_k"), good, env,
+                                   "at t_k: fresh data or e2") for loc in armed]
+        findings += _escape_on_missing_data(spec, net)
+    else:
+        net_spec = spec.network
+        lossy = net_spec.delta_max > 0 or net_spec.loss_probability > 0 or bool(net_spec.losses) or \
+            (net_spec.radio is not None and net_spec.radio.p_good_to_bad > 0)
+        instant = not lossy and spec.network.worst_delay_s() == 0.0
+        findings.append(Finding(instant, "no schedule: data are assumed at hand at each event, "
+                                + ("true here (no delay, no loss)" if instant else
+                                   "false here (delays or losses), and no e2 on missing data"),
+                                None if instant else {"delay_s": spec.network.worst_delay_s()}))
+    return _from_findings(
+        "at t_k fresh data are there or e2 escapes", "event_rule",
+        ["t_k is a crossing: dist(p_F, P_L) = s_bar + e_bar at t_k (the escape lemma's premise)"],
+        "in every location with a schedule: t >= t_k => the first edge to fire is e0 with "
+        "t_sample >= t_ck, or escapes with plan_emergency; t_sample < t_ck => it escapes",
+        findings, t0)
+
+
+def escape_lemma(spec: Spec, net: Network, threshold_cert: Certificate | None) -> Certificate:
+    """The escape keeps s >= s_bar: ē >= C + ε (the threshold certificate), V_F >= V_L, every
+    edge into the escape flies a certified flee, a re-aim is certified from its present
+    velocity, and the re-aim closure C(u0) of the planner never exceeds C."""
+    t0 = time.perf_counter()
+    follower, _ = follower_and_leader(net)
+    findings = []
+    if threshold_cert is None:
+        findings.append(Finding(False, "no threshold certificate", {}))
+    else:
+        ok = threshold_cert.holds
+        findings.append(Finding(ok, f"threshold: {threshold_cert.verdict}", threshold_cert.counterexample,
+                                unknown=threshold_cert.verdict in ("unknown",)))
+    vl, vf, af = spec.leader_v_max_mps, spec.follower_v_max_mps, spec.follower_a_max_mps2
+    findings.append(Finding(vf >= vl, f"V_F = {vf:g} >= V_L = {vl:g} m/s", None if vf >= vl else
+                            {"v_F_max": vf, "v_L_max": vl}))
+    for e in follower.edges:
+        if e.target != ESCAPE:
+            continue
+        if e.source != ESCAPE:
+            ok = "plan_emergency" in e.actions
+            findings.append(Finding(ok, f"{edge_name(follower, e)}: starts the certified flee"
+                                    + ("" if ok else " missing (plan_emergency)"), None if ok else {}))
+        else:
+            bad = [a for a in e.actions if a.startswith("plan_")]
+            findings.append(Finding(not bad, f"{edge_name(follower, e)}: "
+                                    + ("keeps or re-aims the flee (replan_emergency: certified from "
+                                       "the present velocity)" if not bad else
+                                       f"restarts the flee without the re-aim rule ({', '.join(bad)})"),
+                                    None if not bad else {}))
+    if vf >= vl and vf > 0 and af > 0:
+        from ebca.model.planner import escape_closure_m
+
+        c_full = escape_closure_m(vl, vf, af)
+        worst = max(escape_closure_m(vl, vf, af, u0) for u0 in [-vf + 2 * vf * i / 40 for i in range(41)])
+        ok = worst <= c_full * (1 + 1e-12) + 1e-15 and math.isfinite(worst)
+        findings.append(Finding(ok, f"re-aim closure C(u0) <= C = {c_full:.6g} m on u0 in [-V_F, V_F] "
+                                f"(max {worst:.6g} m, 41 points)",
+                                None if ok else {"closure_reaim_m": worst}))
+    cert = _from_findings(
+        "the escape keeps s >= s_bar (lemma of section 3)", "escape_lemma",
+        ["threshold: e_bar >= C + tracking error (its own certificate)",
+         "re-aim accepted only if the fresh set certifies it with C(u0) (model/rules.a_replan_emergency)"],
+        "threshold holds, V_F >= V_L, every entry to the escape flies plan_emergency, re-aims certified",
+        findings, t0)
+    return cert
+
+
+def return_plan(spec: Spec, net: Network) -> Certificate:
+    """emergency -> tracking: guard => t_free >= lead_request + dt_min, d_now and d_best clear."""
+    t0 = time.perf_counter()
+    follower, _ = follower_and_leader(net)
+    env = spec_env(spec)
+    leads = [x for _, x in reset_terms(follower, "lead_request", scheduling_edges(follower))]
+    findings = []
+    for e in follower.edges_from(ESCAPE):
+        if e.target == ESCAPE:
+            continue
+        own = [x for v, x in e.resets if v == "lead_request"] or leads or [sp.Integer(0)]
+        need = sp.And(*[sym("t_free") >= x + sym("dt_min") for x in own])
+        for what, claim in (("t_free >= lead_request + dt_min", need), ("d_now > s_bar + e_bar", CLEAR),
+                            ("d_best > s_bar + e_bar", sym("d_best") > s_bar + e_bar)):
+            ok = implied(e.guard, claim, env)
+            findings.append(Finding(ok, f"{edge_name(follower, e)}: guard => {what}"
+                                    + ("" if ok else f" fails (lead_request := {' | '.join(map(str, own))})"),
+                                    None if ok else {"t_free": float(env["dt_min"])}))
+    return _from_findings(
+        "a return plan leaves time for its first data", "return_plan",
+        ["lead_request read from the scheduling edges' resets (eqn 4)"],
+        "every edge leaving the escape: guard => t_free >= lead_request + dt_min, d_now and d_best "
+        "> s_bar + e_bar", findings, t0, missing_if_empty=None)
+
+
+INDUCTION = (set_nesting, plan_installed, event_rule, return_plan)
