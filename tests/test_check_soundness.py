@@ -3,6 +3,7 @@ automaton: delete a rule, lose the verdict; one number, one place."""
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import tomllib
@@ -287,11 +288,16 @@ AUTOMATON_MUTATIONS = {
 }
 
 
+@functools.cache
+def _paper3_unmutated() -> dict:
+    return _certs(load_spec(SCENARIOS / "paper-3.toml"))
+
+
 @pytest.mark.parametrize("name", sorted(AUTOMATON_MUTATIONS))
 def test_mutating_the_automaton_flips_a_verdict(name):
     spec = load_spec(SCENARIOS / "paper-3.toml")
     automaton, edit, expect = AUTOMATON_MUTATIONS[name]
-    before = _certs(spec)
+    before = _paper3_unmutated()
     after = _certs(spec, _mutate(build_network(spec), automaton, edit))
     assert all(before[o].verdict == "proved" for o in expect)
     flipped = {o for o in expect if after[o].verdict == "refuted"}
