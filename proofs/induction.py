@@ -34,6 +34,7 @@ from .rules_read import (
     ESCAPE,
     Finding,
     armed_locations,
+    decide_implied,
     edge_name,
     first_enabled,
     follower_and_leader,
@@ -42,6 +43,15 @@ from .rules_read import (
     scheduling_edges,
     spec_env,
 )
+
+
+def _implies(what: str, premise, claim, env, cex: dict) -> Finding:
+    """A Finding for premise => claim: holds, refuted (with `cex` as the hint), or unknown."""
+    res = decide_implied(premise, claim, env)
+    if res is None:
+        return Finding(False, f"{what}: z3 could not decide", unknown=True)
+    return Finding(res, what + ("" if res else " fails"), None if res else cex)
+
 
 __all__ = ["set_nesting", "plan_installed", "event_rule", "escape_lemma", "return_plan", "INDUCTION"]
 
@@ -80,10 +90,9 @@ def set_nesting(spec: Spec, net: Network) -> Certificate:
              and e.target != ESCAPE]
     findings = []
     for e in keeps:
-        ok = implied(e.guard, sym("t_sample") >= sym("t_ck"), env)
-        findings.append(Finding(ok, f"{edge_name(follower, e)}: guard => t_sample >= t_ck"
-                                + ("" if ok else " fails (data older than the planned sample kept)"),
-                                None if ok else {"t_sample": -1.0, "t_ck": 0.0}))
+        findings.append(_implies(f"{edge_name(follower, e)}: guard => t_sample >= t_ck (data no "
+                                 "older than the planned sample)", e.guard,
+                                 sym("t_sample") >= sym("t_ck"), env, {"t_sample": -1.0, "t_ck": 0.0}))
     tracking_data = [e for e in follower.edges if e.trigger == "?data" and e.target != ESCAPE]
     if keeps:
         for e in tracking_data:
@@ -144,13 +153,11 @@ def plan_installed(spec: Spec, net: Network) -> Certificate:
             continue
         installs = any(a in _PLAN_ACTIONS for a in e.actions)
         if e.trigger == "?data" or installs:
-            ok = implied(e.guard, CLEAR, env)
-            findings.append(Finding(ok, f"{edge_name(follower, e)}: guard => d_now > s_bar + e_bar"
-                                    + ("" if ok else " fails"), None if ok else {"d_now": 0.0}))
+            findings.append(_implies(f"{edge_name(follower, e)}: guard => d_now > s_bar + e_bar",
+                                     e.guard, CLEAR, env, {"d_now": 0.0}))
         if installs:
-            ok = implied(e.guard, sym("d_best") > s_bar + e_bar, env)
-            findings.append(Finding(ok, f"{edge_name(follower, e)}: guard => d_best > s_bar + e_bar"
-                                    + ("" if ok else " fails"), None if ok else {"d_best": 0.0}))
+            findings.append(_implies(f"{edge_name(follower, e)}: guard => d_best > s_bar + e_bar",
+                                     e.guard, sym("d_best") > s_bar + e_bar, env, {"d_best": 0.0}))
             watched = any(a in ("schedule", "schedule_if_changed") for a in e.actions) or any(
                 x.trigger is None and "f_k" in {s.name for s in x.guard.free_symbols}
                 for x in follower.edges_from(e.target))
@@ -261,10 +268,9 @@ def return_plan(spec: Spec, net: Network) -> Certificate:
         need = sp.And(*[sym("t_free") >= x + sym("dt_min") for x in own])
         for what, claim in (("t_free >= lead_request + dt_min", need), ("d_now > s_bar + e_bar", CLEAR),
                             ("d_best > s_bar + e_bar", sym("d_best") > s_bar + e_bar)):
-            ok = implied(e.guard, claim, env)
-            findings.append(Finding(ok, f"{edge_name(follower, e)}: guard => {what}"
-                                    + ("" if ok else f" fails (lead_request := {' | '.join(map(str, own))})"),
-                                    None if ok else {"t_free": float(env["dt_min"])}))
+            findings.append(_implies(f"{edge_name(follower, e)}: guard => {what} (lead_request := "
+                                     f"{' | '.join(map(str, own))})", e.guard, claim, env,
+                                     {"t_free": float(env["dt_min"])}))
     return _from_findings(
         "a return plan leaves time for its first data", "return_plan",
         ["lead_request read from the scheduling edges' resets (eqn 4)"],

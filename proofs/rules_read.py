@@ -19,7 +19,7 @@ from ebca.model.spec import Spec
 from .z3expr import to_z3
 
 __all__ = ["ESCAPE", "Finding", "spec_env", "edge_name", "armed_locations", "first_enabled",
-           "implied", "reset_terms", "period_terms", "HARMLESS_ACTIONS"]
+           "implied", "decide_implied", "reset_terms", "period_terms", "HARMLESS_ACTIONS"]
 
 ESCAPE = "emergency"  # the follower's escape location (flow: full-speed flight from the set)
 # Actions that change neither the location nor t_k, t_ck, t_sample: an edge made of only these
@@ -117,13 +117,22 @@ def first_enabled(a: Automaton, loc: str, trigger: str | None, premise: sp.Basic
 
 
 def implied(premise: sp.Basic, guard: sp.Basic, env: dict[str, Any]) -> bool:
-    """premise => guard for every value of the free symbols (z3)."""
+    """premise => guard for every value of the free symbols (z3); undecided counts as not."""
+    return decide_implied(premise, guard, env) is True
+
+
+def decide_implied(premise: sp.Basic, guard: sp.Basic, env: dict[str, Any],
+                   timeout_ms: int = 20_000) -> bool | None:
+    """premise => guard: True (z3 unsat of the negation), False (a model), None (z3 gave up,
+    which an obligation must report as unknown, not as refuted)."""
     import z3
 
     env = dict(env)
     s = z3.Solver()
+    s.set("timeout", timeout_ms)
     s.add(to_z3(premise, env), z3.Not(to_z3(guard, env)))
-    return s.check() == z3.unsat
+    res = s.check()
+    return True if res == z3.unsat else False if res == z3.sat else None
 
 
 def reset_terms(a: Automaton, var: str, edges: Iterable[Edge] | None = None
