@@ -586,3 +586,21 @@ def test_float_factors_and_thresholds_do_not_crash_the_prover():
     assert threshold(spec, net).verdict == "proved"
     assert timeliness(spec, net).verdict == "refuted"  # a lead of 0.707 tau_max < one round trip
     assert universal_rules(spec, net).verdict == "refuted"
+
+
+@pytest.mark.parametrize("growth", [0.5, 1.0])
+def test_set_nesting_reads_the_prediction_sets_own_radius(monkeypatch, growth):
+    """Plant a bug in model/prediction.py (the ball grows at half v_L): the nesting premise,
+    decided from SpeedBall.radius itself, is refuted; the unplanted code proves it."""
+    import numpy as np
+    from ebca.model.prediction import SpeedBall
+    from ebca.proofs.induction import set_nesting
+
+    def radius(self, t_s):
+        age = np.maximum(np.asarray(t_s) - self.sample_time_s, 0.0)
+        return self.radius0_m + growth * self.v_max_mps * age
+
+    monkeypatch.setattr(SpeedBall, "radius", radius)
+    spec = load_spec(SCENARIOS / "paper-3.toml")
+    cert = set_nesting(spec, build_network(spec))
+    assert cert.verdict == ("proved" if growth == 1.0 else "refuted"), cert.details["failing_rules"]
