@@ -227,6 +227,9 @@ def _overlaps(a: Automaton, loc: str, trig: str | None, base: dict[str, Any]
     bad, ordered = [], []
     for i, e in enumerate(edges):
         for f in edges[i + 1:]:
+            if e.priority != f.priority:  # the stated order decides any overlap: no solver needed
+                ordered.append(f"{edge_name(a, e)} and {edge_name(a, f)}: ordered by priority")
+                continue
             env = dict(base)
             s = _solver()
             s.add(to_z3(e.guard, env), to_z3(f.guard, env), to_z3(a.location(loc).invariant, env))
@@ -237,11 +240,9 @@ def _overlaps(a: Automaton, loc: str, trig: str | None, base: dict[str, Any]
             pair = f"{edge_name(a, e)} and {edge_name(a, f)}"
             if res != z3.sat:
                 bad.append(Finding(False, f"{pair}: z3 could not decide the overlap", unknown=True))
-            elif e.priority == f.priority:
+            else:
                 bad.append(Finding(False, f"{pair} are both enabled with the same priority "
                                    "(no stated order)", _model(z3, s, env)))
-            else:
-                ordered.append(f"{pair}: overlap ordered by priority")
     return bad, ordered
 
 
