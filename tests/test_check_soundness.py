@@ -546,6 +546,8 @@ def test_statistical_premises_are_their_own_verdict_and_shown(tmp_path, capsys):
     assert "confidence" in by["set_soundness"]["details"]["statistical_premise"]
     assert report["separation"] == "statistical"
     assert "statistical" in capsys.readouterr().out
+    for o in report["obligations"]:  # no holding verdict with a negative margin
+        assert o["verdict"] not in ("proved", "statistical") or o["margin"] is None or o["margin"] >= 0, o
 
 
 # ------------------------------------------------------------------ exact rationals for every float
