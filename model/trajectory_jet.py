@@ -213,8 +213,16 @@ def _vec(x) -> np.ndarray:
 
 def _jet_flee(tr: Flee, t: np.ndarray, kmax: int) -> np.ndarray:
     dv = np.asarray(tr.v1_mps) - np.asarray(tr.v0_mps)
-    return _flee_kernel(t, float(tr.t0_s), float(tr.ramp_s), _vec(tr.p0_m), _vec(tr.v0_mps), _vec(dv),
-                        _powers(float(tr.ramp_s), kmax), kmax + 1, _COEF, _FIRST)
+    out = _flee_kernel(t, float(tr.t0_s), float(tr.ramp_s), _vec(tr.p0_m), _vec(tr.v0_mps), _vec(dv),
+                       _powers(float(tr.ramp_s), kmax), kmax + 1, _COEF, _FIRST)
+    if np.isfinite(tr.stop_s):  # the stop, subtracted as Flee._derivative does
+        R = tr.stop_ramp_s
+        S = smoothstep_jet((t - tr.stop_s) / R)
+        v1 = np.asarray(tr.v1_mps)
+        out[0] = out[0] - np.outer(R * S[5], v1)
+        for o in range(1, kmax + 1):
+            out[o] = out[o] - np.outer(S[o - 1] / R ** (o - 1), v1)
+    return out
 
 
 def _jet_straight(tr: StraightWithStop, t: np.ndarray, kmax: int) -> np.ndarray:
@@ -327,7 +335,7 @@ _FAST = {Flee: _jet_flee, StraightWithStop: _jet_straight, OffsetBump: _jet_bump
 # sha256 (first 16 hex digits) of the mirrored code, recorded when the fast paths were written
 FAST_PATH_SOURCES = {
     "shared": "715a575b8e729362",
-    "Flee": "e292ce1b9010b5b1",
+    "Flee": "304f708536be2387",
     "StraightWithStop": "f3fab6edded5fa78",
     "OffsetBump": "a987c403bda8f04b",
     "Blend": "041805457c099d8f",

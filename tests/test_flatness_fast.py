@@ -45,7 +45,10 @@ span = st.floats(0.05, 3.0)
 def leaves(draw):
     kind = draw(st.sampled_from(["flee", "straight", "hold", "polyline"]))
     if kind == "flee":
-        return Flee(draw(vec), draw(small_vec), draw(small_vec), draw(when), draw(span))
+        flee = Flee(draw(vec), draw(small_vec), draw(small_vec), draw(when), draw(span))
+        if draw(st.booleans()):  # with its stop (Flee.braking smooth=True)
+            flee = flee.braking(draw(when), draw(st.floats(1.0, 14.0)), smooth=True)
+        return flee
     if kind == "straight":
         speed, brake = draw(st.floats(0.2, 1.2)), draw(st.floats(1.0, 12.0))
         ang = draw(st.floats(0.0, 2 * np.pi))
@@ -103,6 +106,8 @@ def _edges(traj) -> list[float]:
         out.append(float(traj.t0_s + traj.duration_s))
     if isinstance(traj, Flee):
         out.append(float(traj.t0_s + traj.ramp_s))
+        if np.isfinite(traj.stop_s):
+            out += [float(traj.stop_s), float(traj.stop_s + traj.stop_ramp_s)]
     for child in ("old", "new", "base", "target"):
         if hasattr(traj, child):
             out += _edges(getattr(traj, child))
