@@ -7,8 +7,10 @@ with `git archive` into a temporary folder), each measured in fresh interpreters
   second run, s;
 * adversarial closed-loop runs of paper-3 per second (a fixed selection of the quick grid of
   proofs/exhaustive.py, one core, after one warm-up run);
-* the event-time search (first_crossing, eqn 3 and the simulator's signal guards): calls and
-  mean time per call during those runs, microseconds.
+* the event-time search (eqn 3 in the schedule and the simulator's signal guards: first_crossing,
+  or event_crossing with its compiled kernel): calls and mean time per call during those runs, us.
+Wall-clock figures and CPU-time figures (time.process_time of the measuring process) are both
+printed: on a shared machine the CPU figures are the steadier ones.
 
 Prints figures; asserts nothing. The machine may be shared: compare the two columns of one
 run, not figures of different runs.
@@ -55,32 +57,44 @@ def _child() -> None:
     spec = load_spec(SCENARIOS / "paper-3.toml")
     sims = []
     for _ in range(2):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         summarize(simulate(spec))
         sims.append(time.perf_counter() - t0)
+    sim_cpu = time.process_time() - c0
     advs = adversaries(spec, Grid.quick())
     stride = max(len(advs) // runs, 1)
     sel = [advs[i] for i in range(0, len(advs), stride)][:runs]
     run_one((0, spec, sel[0], {}))  # warm-up
-    calls, spent = [0], [0.0]
-    inner = sim_mod.first_crossing
+    calls, spent, depth = [0], [0.0], [0]
+    from ebca.model import events as ev_mod
 
-    def timed(*a, **k):
-        t = time.perf_counter()
-        try:
-            return inner(*a, **k)
-        finally:
-            calls[0] += 1
-            spent[0] += time.perf_counter() - t
+    def timed(inner):
+        def wrapper(*a, **k):
+            depth[0] += 1
+            t = time.perf_counter()
+            try:
+                return inner(*a, **k)
+            finally:
+                depth[0] -= 1
+                if depth[0] == 0:  # the outermost search only (the compiled one may fall back)
+                    calls[0] += 1
+                    spent[0] += time.perf_counter() - t
+        return wrapper
 
-    sim_mod.first_crossing = timed
-    t0 = time.perf_counter()
+    # every event-time search: the simulator's signal guards and the schedule's (eqn 3), in
+    # whichever form the tree has (first_crossing, or event_crossing with its compiled kernel)
+    for mod in (sim_mod, ev_mod):
+        for name in ("first_crossing", "event_crossing"):
+            if hasattr(mod, name):
+                setattr(mod, name, timed(getattr(mod, name)))
+    t0, c0 = time.perf_counter(), time.process_time()
     for i, adv in enumerate(sel):
         run_one((i, spec, adv, {}))
-    elapsed = time.perf_counter() - t0
-    print(json.dumps({"simulate_first_s": sims[0], "simulate_again_s": sims[1], "runs": len(sel),
-                      "runs_per_s": len(sel) / elapsed, "event_calls": calls[0],
-                      "event_us": 1e6 * spent[0] / max(calls[0], 1)}))
+    elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
+    print(json.dumps({"simulate_first_s": sims[0], "simulate_again_s": sims[1],
+                      "simulate_again_cpu_s": sim_cpu, "runs": len(sel),
+                      "runs_per_s": len(sel) / elapsed, "runs_per_cpu_s": len(sel) / cpu,
+                      "event_calls": calls[0], "event_us": 1e6 * spent[0] / max(calls[0], 1)}))
 
 
 def _baseline_tree(rev: str, tmp: Path) -> Path:
@@ -144,14 +158,19 @@ def main() -> None:
               ("filterpy/scipy.stats imported", "estimator_imported", "{}"),
               ("simulate paper-3, first run, s", "simulate_first_s", "{:.3f}"),
               ("simulate paper-3, again, s", "simulate_again_s", "{:.3f}"),
+              ("simulate paper-3, again, CPU s", "simulate_again_cpu_s", "{:.3f}"),
               ("adversarial runs (quick grid)", "runs", "{}"),
               ("runs per second, one core", "runs_per_s", "{:.3f}"),
+              ("runs per CPU second", "runs_per_cpu_s", "{:.3f}"),
               ("event searches", "event_calls", "{}"),
               ("event search, us per call", "event_us", "{:.0f}")]
     for label, key, fmt in labels:
         print(f"{label:34s}" + "".join(f"{fmt.format(rows[n][key]):>26s}" for n in names))
     a, b = (rows[n]["runs_per_s"] for n in names)
-    print(f"speed-up of the one-at-a-time loop: {b / a:.2f}x")
+    ca, cb = (rows[n]["runs_per_cpu_s"] for n in names)
+    ea, eb = (rows[n]["event_us"] for n in names)
+    print(f"speed-up of the one-at-a-time loop: {b / a:.2f}x wall, {cb / ca:.2f}x CPU; "
+          f"event search {ea / max(eb, 1e-9):.1f}x faster")
 
 
 if __name__ == "__main__":

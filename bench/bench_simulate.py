@@ -11,7 +11,7 @@ import statistics
 import time
 
 import numpy as np
-from ebca.model.events import next_event_time, predict_schedule
+from ebca.model.events import event_function, first_crossing, next_event_time, predict_schedule
 from ebca.model.outputs import summarize
 from ebca.model.prediction import SpeedBall
 from ebca.model.simulator import simulate
@@ -47,15 +47,28 @@ def main() -> None:
     leader_plan = run.leader.plan
     thr = spec.s_bar_m + spec.e_bar_m
     starts = np.linspace(t_plan, 9.0, 200)
-    t0 = time.perf_counter()
-    found = 0
-    for ts in starts:
-        ball = SpeedBall(leader_plan.position(ts), ts, spec.leader_v_max_mps)
-        if next_event_time(plan, ball, thr, ts, spec.horizon_s, spec.follower_v_max_mps) is not None:
-            found += 1
-    per = (time.perf_counter() - t0) / len(starts)
-    print(f"event-time search (3): {per * 1e3:.3f} ms per event time "
-          f"({found}/{len(starts)} crossings found, last plan of paper-3)")
+    balls = [SpeedBall(leader_plan.position(ts), ts, spec.leader_v_max_mps) for ts in starts]
+    lip = spec.follower_v_max_mps + spec.leader_v_max_mps
+    searches = {
+        "compiled (next_event_time)": lambda ts, ball: next_event_time(
+            plan, ball, thr, ts, spec.horizon_s, spec.follower_v_max_mps),
+        "numpy first_crossing": lambda ts, ball: first_crossing(
+            event_function(plan, ball, thr), lip, ts, spec.horizon_s),
+    }
+    found: dict[str, list] = {}
+    for name, search in searches.items():
+        search(starts[0], balls[0])  # a first call loads the compiled kernel
+        t0, c0 = time.perf_counter(), time.process_time()
+        found[name] = [search(ts, ball) for ts, ball in zip(starts, balls, strict=True)]
+        per, cpu = (time.perf_counter() - t0) / len(starts), (time.process_time() - c0) / len(starts)
+        n = sum(x is not None for x in found[name])
+        print(f"event-time search (3), {name}: {per * 1e6:.0f} us per event time wall, {cpu * 1e6:.0f} us "
+              f"CPU ({n}/{len(starts)} crossings found, last plan of paper-3)")
+    a, b = found.values()
+    pairs = [(x, y) for x, y in zip(a, b, strict=True) if x is not None and y is not None]
+    worst = max((abs(x - y) for x, y in pairs), default=0.0)
+    print(f"  the two searches agree: {[x is None for x in a] == [y is None for y in b]}, "
+          f"largest difference {worst:.1e} s")
     first = SpeedBall(leader_plan.position(t_plan), t_plan, spec.leader_v_max_mps)
     t0 = time.perf_counter()
     sched = predict_schedule(plan, leader_plan, first, threshold_m=thr, t_now_s=t_plan,

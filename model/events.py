@@ -22,6 +22,7 @@ __all__ = [
     "first_crossing",
     "event_function",
     "next_event_time",
+    "event_crossing",
     "Schedule",
     "predict_schedule",
     "min_separation",
@@ -158,7 +159,23 @@ def next_event_time(
 ) -> float | None:
     """Eqn (3): t_{k+1} = min{t > t_k : dist(w_F(t), P_L(t)) <= s_bar + e_bar}."""
     lip = v_follower_max_mps + pset.growth_rate_bound(t_until_s)
-    return first_crossing(event_function(plan, pset, threshold_m), lip, t_from_s, t_until_s)
+    return event_crossing(plan, pset, threshold_m, 0.0, lip, t_from_s, t_until_s)
+
+
+def event_crossing(plan: Trajectory, pset: PredictionSet, threshold_m: float, shift_m: float,
+                   lipschitz: float, t_from_s: float, t_until_s: float) -> float | None:
+    """First t in [t_from, t_until] with (dist(w_F(t), P_L(t)) - threshold) - shift <= 0.
+
+    The search of first_crossing, compiled with the event function where the plan and the set
+    are of the compiled kinds (model/compiled_crossing.py), else first_crossing itself."""
+    from . import compiled_crossing as cc
+
+    prog = cc.program(plan)
+    ps = cc.pset_params(pset) if prog is not None else None
+    if ps is not None:
+        return cc.crossing(prog, ps, threshold_m, shift_m, lipschitz, t_from_s, t_until_s)
+    f = event_function(plan, pset, threshold_m)
+    return first_crossing((lambda ts: f(ts) - shift_m) if shift_m else f, lipschitz, t_from_s, t_until_s)
 
 
 @dataclass(frozen=True)

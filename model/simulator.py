@@ -20,7 +20,7 @@ import sympy as sp
 
 from .automaton import Automaton, Edge, Network, sym
 from .channel import Channel, SpecChannel
-from .events import first_crossing
+from .events import event_crossing
 from .leader import LeaderMotion, leader_from_spec
 from .protocol import FOLLOWER, LEADER, build_network
 from .rules import (
@@ -214,10 +214,6 @@ class Simulator:
             v.update(extra)
         return v
 
-    def _f_k(self, ts: np.ndarray) -> np.ndarray:
-        f = self.world.follower
-        return f.pset.distance(f.plan.trajectory.position(ts), ts) - self.world.threshold_m()
-
     def _earliest(self, e: Edge, t: float) -> float:
         g = self._guards[id(e)]
         vals = self._values(t)
@@ -248,7 +244,7 @@ class Simulator:
             return hit[1]
         spec = self.spec
         lip = spec.follower_v_max_mps + f.pset.growth_rate_bound(spec.horizon_s)
-        tc = first_crossing(lambda ts: self._f_k(ts) - c, lip, lo, spec.horizon_s)
+        tc = event_crossing(f.plan.trajectory, f.pset, self.world.threshold_m(), c, lip, lo, spec.horizon_s)
         res = INF if tc is None else tc
         self._crossing_cache[key] = (lo, res)
         return res

@@ -16,6 +16,8 @@ from math import comb
 import numpy as np
 from numpy.polynomial import Polynomial
 
+from . import smooth_kernels as _kernels
+
 __all__ = [
     "Trajectory",
     "Hold",
@@ -64,8 +66,29 @@ _grid = np.linspace(0.0, 1.0, 20001)
 SMOOTHSTEP_MAX_D2 = float(np.max(np.abs(_S.deriv(2)(_grid))))  # ~ 7.61
 
 
+# Horner coefficients (highest power first) for the compiled loops of model/smooth_kernels.py.
+_S_COEF = [np.array(h.coef) for h in _S_DERIVS]
+_S_INT_COEF = np.array(_S_INT.coef)
+
+
+def _flat(x: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(x, dtype=float).reshape(-1)
+
+
 def smoothstep(s: np.ndarray, order: int = 0) -> np.ndarray:
     """C^4 step from 0 to 1 on s in [0, 1] (clamped outside), or its derivative."""
+    s = np.asarray(s, dtype=float)
+    if order >= len(_S_DERIVS):
+        return np.zeros_like(s)
+    if _kernels.HAVE_NUMBA:  # the same numbers as the numpy path below, without its overhead
+        out = np.empty(s.size)
+        _kernels.smoothstep_into(_flat(s), _S_COEF[order], order, out)
+        return out.reshape(s.shape)
+    return _smoothstep_numpy(s, order)
+
+
+def _smoothstep_numpy(s: np.ndarray, order: int = 0) -> np.ndarray:
+    """smoothstep on numpy ufuncs (the reference the compiled loop reproduces bit for bit)."""
     s = np.asarray(s, dtype=float)
     if order >= len(_S_DERIVS):
         return np.zeros_like(s)
@@ -83,6 +106,15 @@ def smoothstep(s: np.ndarray, order: int = 0) -> np.ndarray:
 
 def smoothstep_integral(s: np.ndarray) -> np.ndarray:
     """Integral of the clamped smoothstep from 0 to s (s - 1/2 beyond 1)."""
+    s = np.asarray(s, dtype=float)
+    if _kernels.HAVE_NUMBA:
+        out = np.empty(s.size)
+        _kernels.integral_into(_flat(s), _S_INT_COEF, out)
+        return out.reshape(s.shape)
+    return _smoothstep_integral_numpy(s)
+
+
+def _smoothstep_integral_numpy(s: np.ndarray) -> np.ndarray:
     s = np.asarray(s, dtype=float)
     # Int_0^1 S = 1/2 and S = 1 beyond 1, so the clamped integral plus the excess is exact.
     return _S_INT(np.clip(s, 0.0, 1.0)) + np.maximum(s - 1.0, 0.0)
@@ -232,9 +264,22 @@ def smooth_ramp(t: np.ndarray, start: np.ndarray, accel_s: np.ndarray, cruise_s:
     s1 = (t - start) / accel_s
     s2 = s1 - cruise_s / accel_s
     k = accel_s / cruise_s
+    if _kernels.HAVE_NUMBA and order <= len(_S_DERIVS):
+        s1, s2 = np.broadcast_arrays(s1, s2)
+        diff = np.empty(s1.size)
+        if order == 0:
+            _kernels.integral_diff_into(_flat(s1), _flat(s2), _S_INT_COEF, diff)
+            return k * diff.reshape(s1.shape)
+        _kernels.ramp_diff_into(_flat(s1), _flat(s2), _S_COEF[order - 1], order - 1, diff)
+        return k * diff.reshape(s1.shape) / accel_s**order
+    return _smooth_ramp_numpy(s1, s2, k, accel_s, order)
+
+
+def _smooth_ramp_numpy(s1: np.ndarray, s2: np.ndarray, k: np.ndarray, accel_s: np.ndarray,
+                       order: int) -> np.ndarray:
     if order == 0:
-        return k * (smoothstep_integral(s1) - smoothstep_integral(s2))
-    return k * (smoothstep(s1, order - 1) - smoothstep(s2, order - 1)) / accel_s**order
+        return k * (_smoothstep_integral_numpy(s1) - _smoothstep_integral_numpy(s2))
+    return k * (_smoothstep_numpy(s1, order - 1) - _smoothstep_numpy(s2, order - 1)) / accel_s**order
 
 
 @dataclass(frozen=True, eq=False)

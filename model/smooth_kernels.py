@@ -1,0 +1,81 @@
+"""Compiled element loops for the smoothstep family (model/trajectory.py's hot path).
+
+Every planner candidate, blend and braking ramp evaluates the 9th-order smoothstep, its
+derivatives or its integral; numpy spends ~20 ufunc calls (and temporaries) per call on
+Horner's rule, the clamp and the mirror. These loops do the same floating-point operations
+in the same order on one element at a time (no fused multiply-add: numba compiles without
+fastmath), so they return the numpy path's numbers bit for bit (tests/test_engine_caches.py
+checks that on generated inputs); numba only removes the overhead. Without numba they are
+plain Python and model/trajectory.py keeps its numpy path.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._jit import HAVE_NUMBA, njit
+
+__all__ = ["HAVE_NUMBA", "smoothstep_into", "integral_into", "ramp_diff_into", "integral_diff_into"]
+
+
+@njit
+def _step(si: float, coef: np.ndarray, order: int) -> float:
+    """S^(order)(si) as trajectory.smoothstep computes it: clamp, mirror the upper half, Horner."""
+    x = si
+    if x < 0.0:
+        x = 0.0
+    elif x > 1.0:
+        x = 1.0
+    upper = x > 0.5
+    y = 1.0 - x if upper else x
+    acc = coef[0]
+    for j in range(1, coef.size):
+        acc = acc * y + coef[j]
+    if order == 0:
+        return 1.0 - acc if upper else acc
+    if upper and order % 2 == 0:  # even derivatives are odd about s = 1/2
+        acc = -acc
+    return acc if (si > 0.0 and si < 1.0) else 0.0
+
+
+@njit
+def _integral(si: float, coef: np.ndarray) -> float:
+    """Int_0^si of the clamped smoothstep, as trajectory.smoothstep_integral computes it."""
+    x = si
+    if x < 0.0:
+        x = 0.0
+    elif x > 1.0:
+        x = 1.0
+    acc = coef[0]
+    for j in range(1, coef.size):
+        acc = acc * x + coef[j]
+    excess = si - 1.0
+    if excess < 0.0:
+        excess = 0.0
+    return acc + excess
+
+
+@njit
+def smoothstep_into(s: np.ndarray, coef: np.ndarray, order: int, out: np.ndarray) -> None:
+    for i in range(s.size):
+        out[i] = _step(s[i], coef, order)
+
+
+@njit
+def integral_into(s: np.ndarray, coef: np.ndarray, out: np.ndarray) -> None:
+    for i in range(s.size):
+        out[i] = _integral(s[i], coef)
+
+
+@njit
+def ramp_diff_into(s1: np.ndarray, s2: np.ndarray, coef: np.ndarray, order: int, out: np.ndarray) -> None:
+    """out = S^(order)(s1) - S^(order)(s2) (the two edges of a smooth_ramp)."""
+    for i in range(s1.size):
+        out[i] = _step(s1[i], coef, order) - _step(s2[i], coef, order)
+
+
+@njit
+def integral_diff_into(s1: np.ndarray, s2: np.ndarray, coef: np.ndarray, out: np.ndarray) -> None:
+    """out = I(s1) - I(s2), I the clamped smoothstep's integral (a smooth_ramp's value)."""
+    for i in range(s1.size):
+        out[i] = _integral(s1[i], coef) - _integral(s2[i], coef)
