@@ -150,16 +150,27 @@ def program(traj: Trajectory) -> Program | None:
     return prog
 
 
+_PSET_CACHE: dict[int, tuple[PredictionSet, np.ndarray | None]] = {}
+
+
 def pset_params(pset: PredictionSet) -> np.ndarray | None:
-    """[kind, centre(3), sample time, v_max, r0, velocity(3), a_max] of a compiled set, or None."""
+    """[kind, centre(3), sample time, v_max, r0, velocity(3), a_max] of a compiled set, or None
+    (cached per set object: the sets are frozen)."""
+    hit = _PSET_CACHE.get(id(pset))
+    if hit is not None and hit[0] is pset:
+        return hit[1]
+    out = None
     if type(pset) is SpeedBall:
         c = np.asarray(pset.centre_m, dtype=float).reshape(3)
-        return np.array([0.0, *c, pset.sample_time_s, pset.v_max_mps, pset.radius0_m, 0.0, 0.0, 0.0, 0.0])
-    if type(pset) is AccelBall:
+        out = np.array([0.0, *c, pset.sample_time_s, pset.v_max_mps, pset.radius0_m, 0.0, 0.0, 0.0, 0.0])
+    elif type(pset) is AccelBall:
         c = np.asarray(pset.centre_m, dtype=float).reshape(3)
         v = np.asarray(pset.velocity_mps, dtype=float).reshape(3)
-        return np.array([1.0, *c, pset.sample_time_s, pset.v_max_mps, pset.radius0_m, *v, pset.a_max_mps2])
-    return None
+        out = np.array([1.0, *c, pset.sample_time_s, pset.v_max_mps, pset.radius0_m, *v, pset.a_max_mps2])
+    if len(_PSET_CACHE) >= _CACHE_MAX:
+        _PSET_CACHE.pop(next(iter(_PSET_CACHE)))
+    _PSET_CACHE[id(pset)] = (pset, out)  # the reference keeps id(pset) from being reused
+    return out
 
 
 # ------------------------------------------------------------------ kernels
@@ -296,11 +307,9 @@ def _f(prog, ps, thr, shift, t, tim, pos):
 
 
 @njit
-def _crossing(ints, kids, par, aux, ps, q6, grid):
-    """model/events.first_crossing on the compiled f; nan for "no crossing".
-    q6 = [threshold, shift, Lipschitz bound, t0, t1, resolution]."""
+def _crossing(ints, kids, par, aux, ps, thr, shift, lip, t0, t1, grid, resolution):
+    """model/events.first_crossing on the compiled f; nan for "no crossing"."""
     prog = (ints, kids, par, aux)
-    thr, shift, lip, t0, t1, resolution = q6[0], q6[1], q6[2], q6[3], q6[4], q6[5]
     tim, pos = np.empty(ints.shape[0]), np.empty((ints.shape[0], 3))
     if t1 < t0:
         return np.nan
@@ -439,6 +448,6 @@ def positions(prog: Program, ts: np.ndarray) -> np.ndarray:
 def crossing(prog: Program, pset: np.ndarray, threshold_m: float, shift_m: float, lipschitz: float,
              t0_s: float, t1_s: float, *, grid: int = 64, resolution_s: float = 1e-9) -> float | None:
     """First t in [t0, t1] with (dist(w_F(t), P_L(t)) - threshold) - shift <= 0, or None."""
-    q6 = np.array([threshold_m, shift_m, lipschitz, t0_s, t1_s, resolution_s], dtype=float)
-    res = _crossing(prog.ints, prog.kids, prog.par, prog.aux, pset, q6, grid)
+    res = _crossing(prog.ints, prog.kids, prog.par, prog.aux, pset, float(threshold_m), float(shift_m),
+                    float(lipschitz), float(t0_s), float(t1_s), int(grid), float(resolution_s))
     return None if math.isnan(res) else float(res)

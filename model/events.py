@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import compiled_crossing as cc
 from .prediction import PredictionSet, SpeedBall
 from .trajectory import Trajectory
 
@@ -168,8 +169,6 @@ def event_crossing(plan: Trajectory, pset: PredictionSet, threshold_m: float, sh
 
     The search of first_crossing, compiled with the event function where the plan and the set
     are of the compiled kinds (model/compiled_crossing.py), else first_crossing itself."""
-    from . import compiled_crossing as cc
-
     prog = cc.program(plan)
     ps = cc.pset_params(pset) if prog is not None else None
     if ps is not None:
