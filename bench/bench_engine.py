@@ -33,9 +33,9 @@ ROOT = Path(__file__).resolve().parents[1]
 BASELINE_REV = "bb36419"
 _PACKAGES = ("model", "proofs", "spec", "mavlink_bridge")
 
-_IMPORT = ("import time; t = time.perf_counter(); import ebca.cli; "
+_IMPORT = ("import time; t, c = time.perf_counter(), time.process_time(); import ebca.cli; "
            "from ebca.model.outputs import summarize; from ebca.model.simulator import simulate; "
-           "import sys; print(time.perf_counter() - t); "
+           "import sys; print(time.perf_counter() - t); print(time.process_time() - c); "
            "print(int(any(m.startswith(('filterpy', 'scipy.stats')) for m in sys.modules)))")
 
 _PRELUDE = ("import sys; sys.meta_path[:] = [f for f in sys.meta_path "
@@ -65,13 +65,13 @@ def _child() -> None:
     stride = max(len(advs) // runs, 1)
     sel = [advs[i] for i in range(0, len(advs), stride)][:runs]
     run_one((0, spec, sel[0], {}))  # warm-up
-    calls, spent, depth = [0], [0.0], [0]
+    calls, spent, spent_cpu, depth = [0], [0.0], [0.0], [0]
     from ebca.model import events as ev_mod
 
     def timed(inner):
         def wrapper(*a, **k):
             depth[0] += 1
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             try:
                 return inner(*a, **k)
             finally:
@@ -79,6 +79,7 @@ def _child() -> None:
                 if depth[0] == 0:  # the outermost search only (the compiled one may fall back)
                     calls[0] += 1
                     spent[0] += time.perf_counter() - t
+                    spent_cpu[0] += time.process_time() - c
         return wrapper
 
     # every event-time search: the simulator's signal guards and the schedule's (eqn 3), in
@@ -94,7 +95,8 @@ def _child() -> None:
     print(json.dumps({"simulate_first_s": sims[0], "simulate_again_s": sims[1],
                       "simulate_again_cpu_s": sim_cpu, "runs": len(sel),
                       "runs_per_s": len(sel) / elapsed, "runs_per_cpu_s": len(sel) / cpu,
-                      "event_calls": calls[0], "event_us": 1e6 * spent[0] / max(calls[0], 1)}))
+                      "event_calls": calls[0], "event_us": 1e6 * spent[0] / max(calls[0], 1),
+                      "event_cpu_us": 1e6 * spent_cpu[0] / max(calls[0], 1)}))
 
 
 def _baseline_tree(rev: str, tmp: Path) -> Path:
@@ -148,13 +150,15 @@ def main() -> None:
                 child = ("import os; os.environ['EBCA_BENCH_CHILD'] = '1'; import runpy; "
                          f"runpy.run_path({str(ROOT / 'bench' / 'bench_engine.py')!r}, run_name='__main__')")
                 res = json.loads(_run(tree, child, args.runs).strip().splitlines()[-1])
-                samples[name].append({"import_s": float(imp[0]), "estimator_imported": bool(int(imp[1])),
+                samples[name].append({"import_s": float(imp[0]), "import_cpu_s": float(imp[1]),
+                                      "estimator_imported": bool(int(imp[2])),
                                       **res})
         rows = {n: {k: (statistics.median(x[k] for x in v) if isinstance(v[0][k], float) else v[0][k])
                     for k in v[0]} for n, v in samples.items()}
     names = list(rows)
     print(f"{'':34s}" + "".join(f"{n:>26s}" for n in names))
     labels = [("CLI simulate-path import, s", "import_s", "{:.2f}"),
+              ("CLI simulate-path import, CPU s", "import_cpu_s", "{:.2f}"),
               ("filterpy/scipy.stats imported", "estimator_imported", "{}"),
               ("simulate paper-3, first run, s", "simulate_first_s", "{:.3f}"),
               ("simulate paper-3, again, s", "simulate_again_s", "{:.3f}"),
@@ -163,14 +167,15 @@ def main() -> None:
               ("runs per second, one core", "runs_per_s", "{:.3f}"),
               ("runs per CPU second", "runs_per_cpu_s", "{:.3f}"),
               ("event searches", "event_calls", "{}"),
-              ("event search, us per call", "event_us", "{:.0f}")]
+              ("event search, us per call", "event_us", "{:.0f}"),
+              ("event search, CPU us per call", "event_cpu_us", "{:.0f}")]
     for label, key, fmt in labels:
         print(f"{label:34s}" + "".join(f"{fmt.format(rows[n][key]):>26s}" for n in names))
     a, b = (rows[n]["runs_per_s"] for n in names)
     ca, cb = (rows[n]["runs_per_cpu_s"] for n in names)
-    ea, eb = (rows[n]["event_us"] for n in names)
+    ea, eb = (rows[n]["event_cpu_us"] for n in names)
     print(f"speed-up of the one-at-a-time loop: {b / a:.2f}x wall, {cb / ca:.2f}x CPU; "
-          f"event search {ea / max(eb, 1e-9):.1f}x faster")
+          f"event search {ea / max(eb, 1e-9):.1f}x faster (CPU)")
 
 
 if __name__ == "__main__":
