@@ -15,7 +15,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import compiled_crossing as cc
 from .prediction import PredictionSet, SpeedBall
 from .trajectory import Trajectory
 
@@ -163,12 +162,24 @@ def next_event_time(
     return event_crossing(plan, pset, threshold_m, 0.0, lip, t_from_s, t_until_s)
 
 
+_COMPILED = []  # model/compiled_crossing, loaded at the first search (it imports numba)
+
+
+def _compiled():
+    if not _COMPILED:
+        from . import compiled_crossing
+
+        _COMPILED.append(compiled_crossing)
+    return _COMPILED[0]
+
+
 def event_crossing(plan: Trajectory, pset: PredictionSet, threshold_m: float, shift_m: float,
                    lipschitz: float, t_from_s: float, t_until_s: float) -> float | None:
     """First t in [t_from, t_until] with (dist(w_F(t), P_L(t)) - threshold) - shift <= 0.
 
     The search of first_crossing, compiled with the event function where the plan and the set
     are of the compiled kinds (model/compiled_crossing.py), else first_crossing itself."""
+    cc = _compiled()
     prog = cc.program(plan)
     ps = cc.pset_params(pset) if prog is not None else None
     if ps is not None:

@@ -16,8 +16,6 @@ from math import comb
 import numpy as np
 from numpy.polynomial import Polynomial
 
-from . import smooth_kernels as _kernels
-
 __all__ = [
     "Trajectory",
     "Hold",
@@ -75,14 +73,26 @@ def _flat(x: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(x, dtype=float).reshape(-1)
 
 
+_KERNELS = []  # model/smooth_kernels, loaded at first use: importing numba costs ~0.4 s of CPU
+
+
+def _kernels():
+    if not _KERNELS:
+        from . import smooth_kernels
+
+        _KERNELS.append(smooth_kernels)
+    return _KERNELS[0]
+
+
 def smoothstep(s: np.ndarray, order: int = 0) -> np.ndarray:
     """C^4 step from 0 to 1 on s in [0, 1] (clamped outside), or its derivative."""
     s = np.asarray(s, dtype=float)
     if order >= len(_S_DERIVS):
         return np.zeros_like(s)
-    if _kernels.HAVE_NUMBA:  # the same numbers as the numpy path below, without its overhead
+    k = _kernels()
+    if k.HAVE_NUMBA:  # the same numbers as the numpy path below, without its overhead
         out = np.empty(s.size)
-        _kernels.smoothstep_into(_flat(s), _S_COEF[order], order, out)
+        k.smoothstep_into(_flat(s), _S_COEF[order], order, out)
         return out.reshape(s.shape)
     return _smoothstep_numpy(s, order)
 
@@ -107,9 +117,10 @@ def _smoothstep_numpy(s: np.ndarray, order: int = 0) -> np.ndarray:
 def smoothstep_integral(s: np.ndarray) -> np.ndarray:
     """Integral of the clamped smoothstep from 0 to s (s - 1/2 beyond 1)."""
     s = np.asarray(s, dtype=float)
-    if _kernels.HAVE_NUMBA:
+    k = _kernels()
+    if k.HAVE_NUMBA:
         out = np.empty(s.size)
-        _kernels.integral_into(_flat(s), _S_INT_COEF, out)
+        k.integral_into(_flat(s), _S_INT_COEF, out)
         return out.reshape(s.shape)
     return _smoothstep_integral_numpy(s)
 
@@ -264,13 +275,14 @@ def smooth_ramp(t: np.ndarray, start: np.ndarray, accel_s: np.ndarray, cruise_s:
     s1 = (t - start) / accel_s
     s2 = s1 - cruise_s / accel_s
     k = accel_s / cruise_s
-    if _kernels.HAVE_NUMBA and order <= len(_S_DERIVS):
+    kern = _kernels()
+    if kern.HAVE_NUMBA and order <= len(_S_DERIVS):
         s1, s2 = np.broadcast_arrays(s1, s2)
         diff = np.empty(s1.size)
         if order == 0:
-            _kernels.integral_diff_into(_flat(s1), _flat(s2), _S_INT_COEF, diff)
+            kern.integral_diff_into(_flat(s1), _flat(s2), _S_INT_COEF, diff)
             return k * diff.reshape(s1.shape)
-        _kernels.ramp_diff_into(_flat(s1), _flat(s2), _S_COEF[order - 1], order - 1, diff)
+        kern.ramp_diff_into(_flat(s1), _flat(s2), _S_COEF[order - 1], order - 1, diff)
         return k * diff.reshape(s1.shape) / accel_s**order
     return _smooth_ramp_numpy(s1, s2, k, accel_s, order)
 
