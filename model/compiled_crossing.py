@@ -11,9 +11,11 @@ search costs microseconds instead of a dozen vectorised numpy evaluations of the
 
 Only the curve types `_describe` names and the two prediction sets are compiled; anything else
 (a new curve class, a sampled quadrotor motion) makes `program` return None and the caller uses
-the generic search. Positions agree with the numpy evaluation to round-off (the same formulas;
-a matrix product or a clamp may round differently, ~1e-15 m), so an event time agrees to far
-below the 2e-9 s that tests/test_reference_outcomes.py allows.
+the generic search, as does a flattened plan whose positions differ from Trajectory.position on
+a check grid (a class's formula changed here or there without the other). Positions agree with
+the numpy evaluation to round-off (the same formulas; a matrix product or a clamp may round
+differently, ~1e-15 m), so an event time agrees to far below the 2e-9 s that
+tests/test_reference_outcomes.py allows.
 """
 
 from __future__ import annotations
@@ -144,10 +146,24 @@ def program(traj: Trajectory) -> Program | None:
         return None
     b = _Builder()
     prog = b.build() if b.add(traj) is not None else None
+    if prog is not None and not _agrees(traj, prog):
+        prog = None  # a curve class whose formula changed without this module: the generic search
     if len(_CACHE) >= _CACHE_MAX:
         _CACHE.pop(next(iter(_CACHE)))
     _CACHE[id(traj)] = (traj, prog)  # the reference keeps id(traj) from being reused
     return prog
+
+
+def _agrees(traj: Trajectory, prog: Program) -> bool:
+    """A guard against drift between the node formulas here and model/trajectory.py: the
+    compiled positions must equal Trajectory.position (to 1e-9 m) on a grid and around every
+    parameter value that may be a break time of a node (one vector evaluation per new plan)."""
+    cand = prog.par.ravel()
+    cand = cand[(cand > -1.0) & (cand < 100.0)]
+    ts = np.concatenate([np.linspace(-1.0, 30.0, 63), cand - 1e-3, cand, cand + 1e-3])
+    want = traj.position(ts)
+    err = np.abs(positions(prog, ts) - want)
+    return bool(np.all(err <= 1e-9 * (1.0 + np.abs(want))))
 
 
 _PSET_CACHE: dict[int, tuple[PredictionSet, np.ndarray | None]] = {}

@@ -136,3 +136,15 @@ def test_unknown_curves_take_the_generic_search():
     ball = SpeedBall(np.array([5.0, 0, 0]), 0.0, 1.0)
     t = ev.event_crossing(Shifted(np.zeros(3)), ball, 1.0, 0.0, 1.0, 0.0, 10.0)
     assert t is not None and abs(t - 4.0) < 1e-9
+
+
+@needs_numba
+def test_a_curve_formula_changed_without_the_kernel_takes_the_generic_search(monkeypatch):
+    """The flattening checks itself against Trajectory.position, so a formula edited in
+    model/trajectory.py alone cannot make the compiled search use a stale one."""
+    flee = tr.Flee(np.zeros(3), np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]), 0.5, 1.0)
+    assert cc.program(flee) is not None
+    plain = tr.Flee._derivative
+    monkeypatch.setattr(tr.Flee, "_derivative", lambda self, t, order: plain(self, t, order) * 1.001)
+    drifted = tr.Flee(np.zeros(3), np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]), 0.5, 1.0)
+    assert cc.program(drifted) is None
