@@ -75,7 +75,10 @@ class _Builder:
         self.par.append(np.zeros(_NPAR))
         self.kids.append([])
         self.aux.append(np.zeros(0))
-        kind, par, children, aux = _describe(traj)
+        try:
+            kind, par, children, aux = _describe(traj)
+        except (AttributeError, TypeError, ValueError):  # a class changed its fields: not compiled
+            return None
         if kind is None:
             return None
         self.kind[i] = kind

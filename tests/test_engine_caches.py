@@ -148,3 +148,16 @@ def test_a_curve_formula_changed_without_the_kernel_takes_the_generic_search(mon
     monkeypatch.setattr(tr.Flee, "_derivative", lambda self, t, order: plain(self, t, order) * 1.001)
     drifted = tr.Flee(np.zeros(3), np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]), 0.5, 1.0)
     assert cc.program(drifted) is None
+
+
+
+def test_a_curve_with_renamed_fields_takes_the_generic_search():
+    """A field the flattening reads that a class no longer has: not compiled, no crash."""
+    sws = tr.StraightWithStop(np.zeros(3), np.array([10.0, 0.0, 0.0]), 1.0, 2.0)
+    object.__delattr__(sws, "_dir")  # as if the class had renamed it
+    assert cc.program(sws) is None
+    ball = SpeedBall(np.array([20.0, 0, 0]), 0.0, 0.0)
+    fresh = tr.StraightWithStop(np.zeros(3), np.array([10.0, 0.0, 0.0]), 1.0, 2.0)
+    assert cc.program(fresh) is not None
+    assert ev.event_crossing(fresh, ball, 9.5, 0.0, 1.0, 0.0, 20.0) is None  # stops 10 m short
+    assert abs(ev.event_crossing(fresh, ball, 11.0, 0.0, 1.0, 0.0, 20.0) - 9.0) < 1e-9  # at 1 m/s
