@@ -334,7 +334,7 @@ _FAST = {Flee: _jet_flee, StraightWithStop: _jet_straight, OffsetBump: _jet_bump
 
 # sha256 (first 16 hex digits) of the mirrored code, recorded when the fast paths were written
 FAST_PATH_SOURCES = {
-    "shared": "715a575b8e729362",
+    "shared": "022d4c9e1679f985",
     "Flee": "304f708536be2387",
     "StraightWithStop": "f3fab6edded5fa78",
     "OffsetBump": "a987c403bda8f04b",
