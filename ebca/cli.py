@@ -258,19 +258,22 @@ def cmd_check(args: argparse.Namespace) -> int:
 
     spec = _load(args.spec, args.method)
     overrides = _parse_overrides(args.set)
+    # The budgeted grid before the outputs: a budget below the coarsest grid removes nothing.
+    budgeted = None if args.grid or args.no_sweep else _budget_grid(args, spec, overrides)
     json_path = _check_outputs(args)
     console = Console()
     net = build_network(spec, overrides)
     certs = discharge_all(spec, net)
     grid = Grid.quick() if args.grid == "quick" else Grid.full()
-    n_runs = len(adversaries(spec, grid))
+    n_runs = budgeted.runs if budgeted else len(adversaries(spec, grid))
     result = None
     if not args.no_sweep:
         if args.grid == "full":
             _warn_expected_time(spec, n_runs, args.workers, args.scheduler, overrides)
         with _sweep_progress(console, n_runs) as progress:
-            result = sweep(spec, grid, overrides=overrides, workers=args.workers,
-                           progress=progress, scheduler=args.scheduler)
+            result = sweep(spec, budgeted or grid, overrides=overrides, workers=args.workers,
+                           progress=progress, scheduler=args.scheduler,
+                           advs=budgeted.adversaries if budgeted else None)
     falsified = _falsify(args, spec, overrides, result)
     table = Table(title=f"ebca check: {spec.name} ({spec.method} method)")
     for col in ("obligation / property", "verdict", "margin", "time", "counterexample"):
@@ -304,7 +307,9 @@ def cmd_check(args: argparse.Namespace) -> int:
                       ", ".join(f"{k}={v}" for k, v in falsified.best.to_json().items() if k != "delays_s")
                       + (f"; {fpath}" if fpath else ""))
     console.print(table)
-    if result is not None:
+    if budgeted is not None and result is not None:
+        _print_coverage(console, budgeted, result)
+    elif result is not None:
         g = result.grid
         console.print(f"sweep grid: {g.describe(spec)}; delays {g.delays} "
                       f"values in [0, {max_adversary_delay_s(spec):.4g}] s; up to {g.max_losses} "
@@ -349,12 +354,50 @@ def cmd_check(args: argparse.Namespace) -> int:
                       "runs": result.runs, "violations": len(result.violations),
                       "min_separation_m": result.min_separation_m,
                       "elapsed_s": result.elapsed_s, "workers": result.workers,
-                      "grid": result.grid.__dict__, "counterexamples": [str(p) for p in cex_paths]},
+                      "grid": budgeted.to_json() if budgeted else result.grid.__dict__,
+                      "distinct_runs": result.runs, "counterexamples": [str(p) for p in cex_paths]},
                   "falsifier": None if falsified is None else {
                       "lowest_margin_m": falsified.best_margin_m, "evaluations": falsified.evaluations,
                       "case": falsified.best.to_json(), "history_m": falsified.history}}
         atomic_write(json_path, json.dumps(to_jsonable(report), indent=2) + "\n")
     return 0 if ok else 1
+
+
+def _budget_grid(args: argparse.Namespace, spec, overrides):
+    """check's budgeted grid (issue 11 item 3): --budget RUNS, --budget-s SECONDS, or the default."""
+    import os
+
+    from ebca.proofs.coverage import DEFAULT_BUDGET_RUNS, budget_grid, time_per_run_s
+
+    def timed(spec, overrides):
+        print(f"ebca check: timing one plan run and one pursuit run of {spec.name} for --budget-s",
+              file=sys.stderr, flush=True)
+        return time_per_run_s(spec, overrides)
+
+    if args.budget_s is not None:
+        return budget_grid(spec, seconds=args.budget_s, workers=args.workers or os.cpu_count() or 1,
+                           overrides=overrides, timer=timed)
+    return budget_grid(spec, runs=DEFAULT_BUDGET_RUNS if args.budget is None else args.budget)
+
+
+def _print_coverage(console, budgeted, result) -> None:
+    """What the sweep covered: each dimension, its resolution, its points, and for a
+    continuous one whether its corners are argued to be worst cases."""
+    from rich.table import Table
+
+    table = Table(title=f"sweep coverage ({budgeted.budget}): {result.runs} distinct runs, every "
+                        "combination of the rows")
+    for col in ("dimension", "resolution", "points", "corners worst case?"):
+        table.add_column(col, overflow="fold")
+    for d in budgeted.dimensions:
+        table.add_row(d.name, d.resolution, str(d.count),
+                      "(discrete: enumerated)" if d.corner_argument is None else d.corner_argument)
+    console.print(table)
+    dup = "; ".join(f"{n} removed: {why}" for why, n in budgeted.deduplicated.items())
+    console.print(f"{budgeted.generated} combinations, {result.runs} distinct runs"
+                  + (f" ({dup})" if dup else "") + " on "
+                  + ("the dask cluster" if result.workers < 0 else f"{result.workers} workers")
+                  + f", {result.runs / max(result.elapsed_s, 1e-9):.3g} runs/s", highlight=False)
 
 
 def _falsify(args: argparse.Namespace, spec, overrides, result):
@@ -496,7 +539,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
 def describe_adversary(adv) -> str:
     """An adversary of the sweep in words: leader, delays, losses."""
     if adv.deviation == "switch":
-        leader = f"leader switches at {adv.t_dev_s:g} s to heading {adv.heading_deg:g} deg at v_L,max"
+        speed = "v_L,max" if getattr(adv, "speed_mps", None) is None else f"{adv.speed_mps:g} m/s"
+        leader = f"leader switches at {adv.t_dev_s:g} s to heading {adv.heading_deg:g} deg at {speed}"
     elif adv.deviation == "pursuit":
         leader = f"leader pursues from {adv.t_dev_s:g} s at v_L,max"
     else:
@@ -598,8 +642,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("check", help="discharge the proof obligations and run the adversarial sweep")
     p.add_argument("spec", nargs="?", default="paper-3")
     p.add_argument("--method", choices=("earlier", "proposed"))
-    p.add_argument("--grid", choices=("quick", "full"), default="quick",
-                   help="adversary grid (quick: ~100 runs; full: ~1,000)")
+    size = p.add_mutually_exclusive_group()
+    size.add_argument("--grid", choices=("quick", "full"), default=None,
+                      help="a fixed sample grid instead of the budgeted one (quick: ~100 runs; full: ~1,000)")
+    size.add_argument("--budget", type=int, metavar="RUNS",
+                      help="the finest budgeted grid of at most RUNS distinct runs (default: 240)")
+    size.add_argument("--budget-s", type=float, metavar="SECONDS",
+                      help="the finest budgeted grid expected to take at most SECONDS (timed on this spec)")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--no-sweep", action="store_true", help="obligations only")
     p.add_argument("--scheduler", metavar="ADDRESS",

@@ -93,6 +93,8 @@ class Adversary:
     # Per-message delays (the i-th message sent, any kind, gets delays_s[i-1]; later ones
     # delay_s): the falsifier's (proofs/falsify.py) choice; empty on the grid.
     delays_s: tuple[float, ...] = ()
+    # The leader's speed after a switch (None: v_L,max): the budgeted grid's speed dimension.
+    speed_mps: float | None = None
 
     def to_json(self) -> dict[str, Any]:
         d = {"deviation": self.deviation, "t_dev_s": None if math.isinf(self.t_dev_s)
@@ -100,13 +102,15 @@ class Adversary:
              "lost_data": list(self.lost_data), "lost_requests": list(self.lost_requests)}
         if self.delays_s:
             d["delays_s"] = list(self.delays_s)
+        if self.speed_mps is not None:
+            d["speed_mps"] = self.speed_mps
         return d
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> Adversary:
         return cls(d["deviation"], math.inf if d["t_dev_s"] is None else d["t_dev_s"],
                    d["heading_deg"], d["delay_s"], tuple(d["lost_data"]), tuple(d["lost_requests"]),
-                   tuple(d.get("delays_s", ())))
+                   tuple(d.get("delays_s", ())), d.get("speed_mps"))
 
 
 class AdversaryChannel(Channel):
@@ -177,8 +181,9 @@ def spec_with_adversary(spec: Spec, adv: Adversary) -> Spec:
     if adv.deviation == "spec":
         return spec
     if adv.deviation == "switch":
+        speed = spec.leader_v_max_mps if adv.speed_mps is None else adv.speed_mps
         motion = LeaderMotionSpec("switch", adv.t_dev_s,
-                                  PathSpec(speed_mps=spec.leader_v_max_mps,
+                                  PathSpec(speed_mps=speed,
                                            heading_deg=adv.heading_deg))
     elif adv.deviation == "pursuit":
         motion = LeaderMotionSpec("pursuit", adv.t_dev_s,
@@ -217,7 +222,7 @@ class SweepResult:
     violations: list[tuple[Adversary, RunResult]]
     min_separation_m: float
     elapsed_s: float
-    grid: Grid
+    grid: Any  # a Grid, or a coverage.BudgetGrid
     workers: int
 
     @property
@@ -227,12 +232,14 @@ class SweepResult:
 
 def sweep(spec: Spec, grid: Grid, *, overrides: dict[str, float] | None = None,
           workers: int | None = None, progress: Callable[[int, int], None] | None = None,
-          stop_after: int | None = None, scheduler: str | None = None) -> SweepResult:
-    """Run every adversary of the grid; on this machine's cores, or on a dask.distributed
-    cluster when `scheduler` is its address ("tcp://host:8786")."""
+          stop_after: int | None = None, scheduler: str | None = None,
+          advs: list[Adversary] | None = None) -> SweepResult:
+    """Run every adversary of the grid (or the given ones: a budgeted grid of
+    proofs/coverage.py); on this machine's cores, or on a dask.distributed cluster when
+    `scheduler` is its address ("tcp://host:8786")."""
     import time
 
-    advs = adversaries(spec, grid)
+    advs = adversaries(spec, grid) if advs is None else list(advs)
     jobs = [(i, spec, a, dict(overrides or {})) for i, a in enumerate(advs)]
     workers = workers or os.cpu_count() or 1
     t0 = time.perf_counter()

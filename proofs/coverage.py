@@ -1,0 +1,309 @@
+"""The budgeted sweep: each adversary dimension's resolution chosen from a budget, and what it covered.
+
+A budgeted grid is the full product of its dimensions (every combination is run):
+* leader: the plan; the spec's own `[leader.actual]`; a switch at each of `deviation_times`
+  times i*H/n in [0, H) to each of `headings` directions at each of `speeds` speeds
+  v_L,max*k/n (k = 1..n); a pursuit at v_L,max from each of `pursuit_times` times i*H/n;
+* delays: the first `per_message_delays` messages each get any of the delay levels, every
+  later message any one level. Levels: `delay_levels` points evenly spaced in [0, tau_max]
+  (both ends in), plus the channel's worst delay where it exceeds a fixed tau_max;
+* losses: every set of the first `data_loss_window` leader data messages and (jointly) every
+  set of the first `request_loss_window` follower requests with no run longer than delta_max
+  (1 for a lossy channel that states none; nothing for a lossless one).
+Every level sequence is nested (the points at n are among those at 2n), so a grid that is
+at least as fine in every dimension runs every case of the coarser one. Cases that are
+provably the same run are run once: a deviation at t >= H (no position before the horizon
+changes: the same run as the plan), the spec's own leader when it equals a grid leader. The
+budget is a number of runs, or seconds (a cost model timed on one plan run and one pursuit
+run of the spec).
+
+No continuous dimension has an argument that its grid corners are the worst cases (the
+closed loop is not monotone in any of them; see proofs/README.md section 10): the grid is a
+sample of them, and the obligations carry the proof for the continuum.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
+from typing import Any
+
+from ebca.model.spec import Spec, SpecError
+
+from .exhaustive import Adversary, _loss_sets, run_one, spec_with_adversary
+
+__all__ = ["Resolution", "BudgetGrid", "budget_grid", "grid_for_resolution", "time_per_run_s",
+           "DEFAULT_BUDGET_RUNS", "CORNER_ARGUMENTS"]
+
+# The default `ebca check` budget: about 2-3 minutes on paper-3 on this project's 2-core machine
+# at today's per-run cost (a pursuit run costs ~10 plan runs); see proofs/README.md section 10.
+DEFAULT_BUDGET_RUNS = 240
+
+# Each continuous dimension: is there an argument that its grid's corners are worst cases?
+CORNER_ARGUMENTS: dict[str, str] = {
+    "deviation time": "none: the closed loop is not monotone in t_dev (it decides which messages still "
+                      "carry the old plan and where the follower is when the plan changes); sampled",
+    "heading": "none: no symmetry of the geometry is known to the sweep; sampled",
+    "speed": "none: a slower leader is not provably safer for the closed loop (it meets other plans of the "
+             "follower); sampled. The obligations cover every speed <= v_L,max",
+    "pursuit start": "none: the closed loop is not monotone in the pursuit's start; sampled",
+    "delay": "none: a shorter delay moves receipts and so events, not monotonically; sampled. The range's "
+             "ends are the channel's: no delivery is later than its top level. The obligations "
+             "(set_soundness, timeliness) are proved for every delay in [0, tau_max]",
+}
+
+_CAPS = {"deviation_times": 256, "headings": 64, "speeds": 8, "pursuit_times": 256, "delay_levels": 17,
+         "per_message_delays": 12, "data_loss_window": 16, "request_loss_window": 16}
+# The order in which the budget refines the dimensions (one step of each in turn).
+_ORDER = ("data_loss_window", "deviation_times", "headings", "delay_levels", "pursuit_times",
+          "request_loss_window", "per_message_delays", "speeds")
+
+
+@dataclass(frozen=True)
+class Resolution:
+    """Points per dimension (see the module docstring)."""
+
+    deviation_times: int = 1
+    headings: int = 1
+    speeds: int = 1
+    pursuit_times: int = 1
+    delay_levels: int = 2
+    per_message_delays: int = 0
+    data_loss_window: int = 0
+    request_loss_window: int = 0
+
+    def refined(self, name: str) -> Resolution | None:
+        """The next nested level of one dimension (None at its cap)."""
+        n = getattr(self, name)
+        if name in ("per_message_delays", "data_loss_window", "request_loss_window"):
+            nxt = n + 1
+        elif name == "delay_levels":
+            nxt = 2 * n - 1  # 2, 3, 5, 9, 17: the old points stay
+        else:
+            nxt = 2 * n
+        return None if nxt > _CAPS[name] else replace(self, **{name: nxt})
+
+
+def _nested(n: int, top: float) -> list[float]:
+    return [round(top * i / n, 9) for i in range(n)]
+
+
+@dataclass
+class Dimension:
+    name: str
+    kind: str  # "continuous" | "discrete"
+    resolution: str
+    values: list[Any]
+    count: int
+    corner_argument: str | None  # continuous dimensions only
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass
+class BudgetGrid:
+    """A budgeted grid: its resolution, its distinct adversaries and what they cover."""
+
+    resolution: Resolution
+    budget: str  # "240 runs", "150 s (estimated ...)"
+    adversaries: list[Adversary]
+    dimensions: list[Dimension]
+    generated: int  # combinations before deduplication
+    deduplicated: dict[str, int]  # reason -> combinations removed as the same run
+
+    @property
+    def runs(self) -> int:
+        return len(self.adversaries)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"budget": self.budget, "resolution": asdict(self.resolution),
+                "distinct_runs": self.runs, "generated": self.generated,
+                "deduplicated": dict(self.deduplicated),
+                "dimensions": [d.to_json() for d in self.dimensions]}
+
+
+def _loss_run_cap(spec: Spec) -> int:
+    net = spec.network
+    delta = net.delta_max
+    if delta == 0 and (net.loss_probability > 0 or net.losses):
+        delta = 1  # a lossy channel that states no bound: the adversary may lose one
+    return delta
+
+
+def delay_levels_s(spec: Spec, n: int) -> list[float]:
+    """n points of [0, tau_max] (ends in), and the channel's worst delay where a fixed tau_max is below it."""
+    net = spec.network
+    tau = net.tau_max_s
+    levels = {0.0} if tau <= 0 else {tau * i / (n - 1) for i in range(n)}
+    if net.estimator is None and net.worst_delay_s() > tau:
+        levels.add(net.worst_delay_s())
+    return sorted(levels)
+
+
+def _leaders(spec: Spec, r: Resolution) -> tuple[list[Adversary], dict[str, int]]:
+    """The distinct leaders (delays and losses left empty), and the duplicates removed."""
+    h, vmax = spec.horizon_s, spec.leader_v_max_mps
+    cands = [Adversary("none")]
+    if spec.leader_motion.policy != "plan":
+        cands.append(Adversary("spec", spec.leader_motion.switch_time_s))
+    speeds = [round(vmax * k / r.speeds, 9) for k in range(1, r.speeds + 1)]
+    for t, i, v in itertools.product(_nested(r.deviation_times, h), range(r.headings), speeds):
+        cands.append(Adversary("switch", t, 360.0 * i / r.headings, speed_mps=None if v == vmax else v))
+    cands += [Adversary("pursuit", t) for t in _nested(r.pursuit_times, h)]
+    seen: dict[Any, Adversary] = {}
+    dup: dict[str, int] = {}
+    for a in cands:
+        key = _leader_key(spec, a)
+        if key in seen:
+            reason = ("a deviation at or after the horizon is the plan" if key == "plan"
+                      else "the spec's own leader is a grid leader")
+            dup[reason] = dup.get(reason, 0) + 1
+            continue
+        seen[key] = a
+    return list(seen.values()), dup
+
+
+def _leader_key(spec: Spec, a: Adversary) -> Any:
+    """Two leaders with one key fly the same positions and send the same plans before the horizon."""
+    motion = spec_with_adversary(spec, a).leader_motion
+    if motion.policy == "plan" or motion.switch_time_s >= spec.horizon_s:
+        return "plan"
+    return motion
+
+
+def _delay_patterns(spec: Spec, r: Resolution) -> list[tuple[tuple[float, ...], float]]:
+    """(per-message delays of the first messages, delay of every later one); the per-message
+    tuple is canonical: trailing entries equal to the later delay are dropped."""
+    levels = delay_levels_s(spec, r.delay_levels)
+    out = []
+    for combo in itertools.product(levels, repeat=r.per_message_delays + 1):
+        first, rest = list(combo[:-1]), combo[-1]
+        while first and first[-1] == rest:
+            first.pop()
+        out.append((tuple(first), rest))
+    return out
+
+
+def _loss_patterns(spec: Spec, r: Resolution) -> list[tuple[tuple[int, ...], tuple[int, ...]]]:
+    cap = _loss_run_cap(spec)
+    if cap <= 0:
+        return [((), ())]
+    data = list(_loss_sets(r.data_loss_window, r.data_loss_window, cap))
+    reqs = list(_loss_sets(r.request_loss_window, r.request_loss_window, cap))
+    return list(itertools.product(data, reqs))
+
+
+def _counts(spec: Spec, r: Resolution) -> tuple[int, int, int]:
+    """(leaders, of them pursuits) x delay patterns x loss patterns, without building the product."""
+    leaders, _ = _leaders(spec, r)
+    n_l = len(leaders)
+    n_p = sum(a.deviation == "pursuit" or (a.deviation == "spec" and spec.leader_motion.policy == "pursuit")
+              for a in leaders)
+    per = len(_delay_patterns(spec, r)) * len(_loss_patterns(spec, r))
+    return n_l * per, n_p * per, per
+
+
+def grid_for_resolution(spec: Spec, r: Resolution, budget: str = "") -> BudgetGrid:
+    leaders, dup = _leaders(spec, r)
+    delays = _delay_patterns(spec, r)
+    losses = _loss_patterns(spec, r)
+    advs = [replace(a, delay_s=rest, delays_s=first, lost_data=ld, lost_requests=lr)
+            for a, (first, rest), (ld, lr) in itertools.product(leaders, delays, losses)]
+    per = len(delays) * len(losses)
+    return BudgetGrid(r, budget, advs, _dimensions(spec, r, leaders, len(delays), losses),
+                      len(advs) + sum(dup.values()) * per, {k: v * per for k, v in dup.items()})
+
+
+def _dimensions(spec: Spec, r: Resolution, leaders: list[Adversary], n_delay_patterns: int,
+                losses: list[tuple[tuple[int, ...], tuple[int, ...]]]) -> list[Dimension]:
+    h, vmax = spec.horizon_s, spec.leader_v_max_mps
+    levels = delay_levels_s(spec, r.delay_levels)
+    worst = " and the channel's worst delay" if levels[-1] > spec.network.tau_max_s else ""
+    cap = _loss_run_cap(spec)
+    speeds = [round(vmax * k / r.speeds, 9) for k in range(1, r.speeds + 1)]
+    headings = [360.0 * i / r.headings for i in range(r.headings)]
+    kinds = [a.deviation for a in leaders]
+
+    def lossy(text: str) -> str:
+        return text if cap > 0 else "none (the channel loses nothing)"
+
+    return [
+        Dimension("deviation time", "continuous", f"every {h / r.deviation_times:g} s in [0, {h:g}) s",
+                  _nested(r.deviation_times, h), r.deviation_times, CORNER_ARGUMENTS["deviation time"]),
+        Dimension("heading", "continuous", f"every {360.0 / r.headings:g} deg", headings, r.headings,
+                  CORNER_ARGUMENTS["heading"]),
+        Dimension("speed", "continuous", f"v_L,max*k/{r.speeds}, k = 1..{r.speeds}", speeds, r.speeds,
+                  CORNER_ARGUMENTS["speed"]),
+        Dimension("pursuit start", "continuous",
+                  f"every {h / r.pursuit_times:g} s in [0, {h:g}) s at v_L,max",
+                  _nested(r.pursuit_times, h), r.pursuit_times, CORNER_ARGUMENTS["pursuit start"]),
+        Dimension("delay", "continuous", f"{r.delay_levels} levels evenly in [0, tau_max]{worst}", levels,
+                  len(levels), CORNER_ARGUMENTS["delay"]),
+        Dimension("per-message delays", "discrete", f"the first {r.per_message_delays} messages each any "
+                  "delay level, every later one any one level", [r.per_message_delays], n_delay_patterns,
+                  None),
+        Dimension("data losses", "discrete", lossy(f"every set of the first {r.data_loss_window} data "
+                  f"messages, runs <= {cap}"), [r.data_loss_window], len({ld for ld, _ in losses}), None),
+        Dimension("request losses", "discrete", lossy(f"every set of the first {r.request_loss_window} "
+                  f"requests, runs <= {cap}"), [r.request_loss_window], len({lr for _, lr in losses}), None),
+        Dimension("leaders", "discrete", "the plan, the spec's own, the switches, the pursuits (distinct)",
+                  {k: kinds.count(k) for k in ("none", "spec", "switch", "pursuit")}, len(leaders), None),
+    ]
+
+
+def time_per_run_s(spec: Spec, overrides: dict[str, float] | None = None) -> tuple[float, float]:
+    """Seconds of one plan run and of one pursuit run of this spec (the --budget-s cost model)."""
+    out = []
+    for adv in (Adversary("none"), Adversary("pursuit", 0.0)):
+        t0 = time.perf_counter()
+        run_one((0, spec, adv, dict(overrides or {})))
+        out.append(time.perf_counter() - t0)
+    return out[0], out[1]
+
+
+def budget_grid(spec: Spec, *, runs: int | None = None, seconds: float | None = None,
+                workers: int | None = None, overrides: dict[str, float] | None = None,
+                run_costs_s: tuple[float, float] | None = None,
+                timer: Callable[..., tuple[float, float]] = time_per_run_s) -> BudgetGrid:
+    """The finest grid within the budget: each dimension refined in turn (`_ORDER`) while the
+    grid's cost (distinct runs, or estimated seconds on `workers`) stays within it."""
+    if (runs is None) == (seconds is None):
+        raise ValueError("give exactly one of runs, seconds")
+    workers = workers or os.cpu_count() or 1
+    if runs is not None:
+        if runs < 1:
+            raise SpecError("--budget", "RUNS", "a positive number of runs", runs)
+        limit, label = float(runs), f"{runs} runs"
+
+        def cost(r: Resolution) -> float:
+            return float(_counts(spec, r)[0])
+    else:
+        if not seconds > 0:
+            raise SpecError("--budget-s", "SECONDS", "a positive number of seconds", seconds)
+        t_plan, t_pursuit = run_costs_s or timer(spec, overrides)
+        limit = float(seconds)
+        label = (f"{seconds:g} s on {workers} worker(s) (estimated from one plan run {t_plan:.2f} s and "
+                 f"one pursuit run {t_pursuit:.2f} s)")
+
+        def cost(r: Resolution) -> float:
+            n, n_p, _ = _counts(spec, r)
+            return ((n - n_p) * t_plan + n_p * t_pursuit) / workers
+
+    r = Resolution()
+    if cost(r) > limit:
+        option = "--budget" if runs is not None else "--budget-s"
+        need = f"{cost(r):.0f} runs" if runs is not None else f"about {cost(r):.0f} s"
+        raise SpecError(option, "budget", f"at least the coarsest grid of {spec.name} ({need})", label)
+    changed = True
+    while changed:
+        changed = False
+        for name in _ORDER:
+            nxt = r.refined(name)
+            if nxt is None or _counts(spec, nxt)[0] == _counts(spec, r)[0] or cost(nxt) > limit:
+                continue
+            r, changed = nxt, True
+    return grid_for_resolution(spec, r, label)
