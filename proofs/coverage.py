@@ -24,6 +24,7 @@ sample of them, and the obligations carry the proof for the continuum.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import os
 import time
@@ -33,7 +34,7 @@ from typing import Any
 
 from ebca.model.spec import Spec, SpecError
 
-from .exhaustive import Adversary, _loss_sets, run_one, spec_with_adversary
+from .exhaustive import Adversary, _loss_sets, leader_motion_of, run_one
 
 __all__ = ["Resolution", "BudgetGrid", "budget_grid", "grid_for_resolution", "time_per_run_s",
            "DEFAULT_BUDGET_RUNS", "CORNER_ARGUMENTS"]
@@ -169,7 +170,7 @@ def _leaders(spec: Spec, r: Resolution) -> tuple[list[Adversary], dict[str, int]
 
 def _leader_key(spec: Spec, a: Adversary) -> Any:
     """Two leaders with one key fly the same positions and send the same plans before the horizon."""
-    motion = spec_with_adversary(spec, a).leader_motion
+    motion = leader_motion_of(spec, a)
     if motion.policy == "plan" or motion.switch_time_s >= spec.horizon_s:
         return "plan"
     return motion
@@ -274,13 +275,14 @@ def budget_grid(spec: Spec, *, runs: int | None = None, seconds: float | None = 
     if (runs is None) == (seconds is None):
         raise ValueError("give exactly one of runs, seconds")
     workers = workers or os.cpu_count() or 1
+    counts = functools.lru_cache(maxsize=None)(lambda r: _counts(spec, r))
     if runs is not None:
         if runs < 1:
             raise SpecError("--budget", "RUNS", "a positive number of runs", runs)
         limit, label = float(runs), f"{runs} runs"
 
         def cost(r: Resolution) -> float:
-            return float(_counts(spec, r)[0])
+            return float(counts(r)[0])
     else:
         if not seconds > 0:
             raise SpecError("--budget-s", "SECONDS", "a positive number of seconds", seconds)
@@ -290,7 +292,7 @@ def budget_grid(spec: Spec, *, runs: int | None = None, seconds: float | None = 
                  f"one pursuit run {t_pursuit:.2f} s)")
 
         def cost(r: Resolution) -> float:
-            n, n_p, _ = _counts(spec, r)
+            n, n_p, _ = counts(r)
             return ((n - n_p) * t_plan + n_p * t_pursuit) / workers
 
     r = Resolution()
@@ -303,7 +305,7 @@ def budget_grid(spec: Spec, *, runs: int | None = None, seconds: float | None = 
         changed = False
         for name in _ORDER:
             nxt = r.refined(name)
-            if nxt is None or _counts(spec, nxt)[0] == _counts(spec, r)[0] or cost(nxt) > limit:
+            if nxt is None or counts(nxt)[0] == counts(r)[0] or cost(nxt) > limit:
                 continue
             r, changed = nxt, True
     return grid_for_resolution(spec, r, label)

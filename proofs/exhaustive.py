@@ -180,17 +180,20 @@ def adversaries(spec: Spec, grid: Grid) -> list[Adversary]:
 def spec_with_adversary(spec: Spec, adv: Adversary) -> Spec:
     if adv.deviation == "spec":
         return spec
+    return replace(spec, leader_motion=leader_motion_of(spec, adv))
+
+
+def leader_motion_of(spec: Spec, adv: Adversary) -> LeaderMotionSpec:
+    """The leader's real motion under this adversary."""
+    if adv.deviation == "spec":
+        return spec.leader_motion
     if adv.deviation == "switch":
         speed = spec.leader_v_max_mps if adv.speed_mps is None else adv.speed_mps
-        motion = LeaderMotionSpec("switch", adv.t_dev_s,
-                                  PathSpec(speed_mps=speed,
-                                           heading_deg=adv.heading_deg))
-    elif adv.deviation == "pursuit":
-        motion = LeaderMotionSpec("pursuit", adv.t_dev_s,
-                                  PathSpec(speed_mps=spec.leader_v_max_mps, heading_deg=0.0))
-    else:
-        motion = LeaderMotionSpec()
-    return replace(spec, leader_motion=motion)
+        return LeaderMotionSpec("switch", adv.t_dev_s, PathSpec(speed_mps=speed, heading_deg=adv.heading_deg))
+    if adv.deviation == "pursuit":
+        return LeaderMotionSpec("pursuit", adv.t_dev_s,
+                                PathSpec(speed_mps=spec.leader_v_max_mps, heading_deg=0.0))
+    return LeaderMotionSpec()
 
 
 @dataclass
