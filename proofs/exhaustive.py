@@ -258,13 +258,17 @@ def sweep(spec: Spec, grid: Grid, *, overrides: dict[str, float] | None = None,
             if stop_after and sum(not r.collision_free for r in results) >= stop_after:
                 break
     else:
+        # One run per task, pursuits (the longest runs, up to ~10x a plan run) first: a chunk
+        # of several, or a pursuit left to the end, would leave the other workers idle at the
+        # tail. Results are keyed by their index, so the order changes no outcome.
+        ordered = sorted(jobs, key=lambda j: j[2].deviation != "pursuit")
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            for r in pool.map(run_one, jobs, chunksize=max(1, len(jobs) // (workers * 8))):
+            for r in pool.map(run_one, ordered, chunksize=1):
                 results.append(r)
                 if progress:
                     progress(len(results), len(jobs))
     bad = [(advs[r.index], r) for r in results if not r.collision_free]
-    bad.sort(key=lambda x: (x[1].first_violation_s is None, x[1].first_violation_s or 0.0))
+    bad.sort(key=lambda x: (x[1].first_violation_s is None, x[1].first_violation_s or 0.0, x[1].index))
     mins = [r.min_separation_m for r in results if not math.isnan(r.min_separation_m)]
     return SweepResult(len(results), bad, min(mins) if mins else float("nan"),
                        time.perf_counter() - t0, grid, workers)
