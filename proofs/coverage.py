@@ -39,8 +39,9 @@ from .exhaustive import Adversary, _loss_sets, leader_motion_of, run_one
 __all__ = ["Resolution", "BudgetGrid", "budget_grid", "grid_for_resolution", "time_per_run_s",
            "DEFAULT_BUDGET_RUNS", "CORNER_ARGUMENTS"]
 
-# The default `ebca check` budget: about 2-3 minutes on paper-3 on this project's 2-core machine
-# at today's per-run cost (a pursuit run costs ~10 plan runs); see proofs/README.md section 10.
+# The default `ebca check` budget: 216 distinct runs on paper-3, about 400 CPU-s at today's
+# per-run cost (measured under load: pursuits ~9 s of CPU each, the rest ~0.2-2 s), i.e. about
+# 3 minutes on this project's 2-core machine; see proofs/README.md section 10.
 DEFAULT_BUDGET_RUNS = 240
 
 # Each continuous dimension: is there an argument that its grid's corners are worst cases?
