@@ -93,6 +93,8 @@ class Adversary:
     # Per-message delays (the i-th message sent, any kind, gets delays_s[i-1]; later ones
     # delay_s): the falsifier's (proofs/falsify.py) choice; empty on the grid.
     delays_s: tuple[float, ...] = ()
+    # The leader's speed after a switch (None: v_L,max): the budgeted grid's speed dimension.
+    speed_mps: float | None = None
 
     def to_json(self) -> dict[str, Any]:
         d = {"deviation": self.deviation, "t_dev_s": None if math.isinf(self.t_dev_s)
@@ -100,13 +102,15 @@ class Adversary:
              "lost_data": list(self.lost_data), "lost_requests": list(self.lost_requests)}
         if self.delays_s:
             d["delays_s"] = list(self.delays_s)
+        if self.speed_mps is not None:
+            d["speed_mps"] = self.speed_mps
         return d
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> Adversary:
         return cls(d["deviation"], math.inf if d["t_dev_s"] is None else d["t_dev_s"],
                    d["heading_deg"], d["delay_s"], tuple(d["lost_data"]), tuple(d["lost_requests"]),
-                   tuple(d.get("delays_s", ())))
+                   tuple(d.get("delays_s", ())), d.get("speed_mps"))
 
 
 class AdversaryChannel(Channel):
@@ -176,16 +180,20 @@ def adversaries(spec: Spec, grid: Grid) -> list[Adversary]:
 def spec_with_adversary(spec: Spec, adv: Adversary) -> Spec:
     if adv.deviation == "spec":
         return spec
+    return replace(spec, leader_motion=leader_motion_of(spec, adv))
+
+
+def leader_motion_of(spec: Spec, adv: Adversary) -> LeaderMotionSpec:
+    """The leader's real motion under this adversary."""
+    if adv.deviation == "spec":
+        return spec.leader_motion
     if adv.deviation == "switch":
-        motion = LeaderMotionSpec("switch", adv.t_dev_s,
-                                  PathSpec(speed_mps=spec.leader_v_max_mps,
-                                           heading_deg=adv.heading_deg))
-    elif adv.deviation == "pursuit":
-        motion = LeaderMotionSpec("pursuit", adv.t_dev_s,
-                                  PathSpec(speed_mps=spec.leader_v_max_mps, heading_deg=0.0))
-    else:
-        motion = LeaderMotionSpec()
-    return replace(spec, leader_motion=motion)
+        speed = spec.leader_v_max_mps if adv.speed_mps is None else adv.speed_mps
+        return LeaderMotionSpec("switch", adv.t_dev_s, PathSpec(speed_mps=speed, heading_deg=adv.heading_deg))
+    if adv.deviation == "pursuit":
+        return LeaderMotionSpec("pursuit", adv.t_dev_s,
+                                PathSpec(speed_mps=spec.leader_v_max_mps, heading_deg=0.0))
+    return LeaderMotionSpec()
 
 
 @dataclass
@@ -217,7 +225,7 @@ class SweepResult:
     violations: list[tuple[Adversary, RunResult]]
     min_separation_m: float
     elapsed_s: float
-    grid: Grid
+    grid: Any  # a Grid, or a coverage.BudgetGrid
     workers: int
 
     @property
@@ -227,12 +235,14 @@ class SweepResult:
 
 def sweep(spec: Spec, grid: Grid, *, overrides: dict[str, float] | None = None,
           workers: int | None = None, progress: Callable[[int, int], None] | None = None,
-          stop_after: int | None = None, scheduler: str | None = None) -> SweepResult:
-    """Run every adversary of the grid; on this machine's cores, or on a dask.distributed
-    cluster when `scheduler` is its address ("tcp://host:8786")."""
+          stop_after: int | None = None, scheduler: str | None = None,
+          advs: list[Adversary] | None = None) -> SweepResult:
+    """Run every adversary of the grid (or the given ones: a budgeted grid of
+    proofs/coverage.py); on this machine's cores, or on a dask.distributed cluster when
+    `scheduler` is its address ("tcp://host:8786")."""
     import time
 
-    advs = adversaries(spec, grid)
+    advs = adversaries(spec, grid) if advs is None else list(advs)
     jobs = [(i, spec, a, dict(overrides or {})) for i, a in enumerate(advs)]
     workers = workers or os.cpu_count() or 1
     t0 = time.perf_counter()
@@ -248,13 +258,17 @@ def sweep(spec: Spec, grid: Grid, *, overrides: dict[str, float] | None = None,
             if stop_after and sum(not r.collision_free for r in results) >= stop_after:
                 break
     else:
+        # One run per task, pursuits (the longest runs, up to ~10x a plan run) first: a chunk
+        # of several, or a pursuit left to the end, would leave the other workers idle at the
+        # tail. Results are keyed by their index, so the order changes no outcome.
+        ordered = sorted(jobs, key=lambda j: j[2].deviation != "pursuit")
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            for r in pool.map(run_one, jobs, chunksize=max(1, len(jobs) // (workers * 8))):
+            for r in pool.map(run_one, ordered, chunksize=1):
                 results.append(r)
                 if progress:
                     progress(len(results), len(jobs))
     bad = [(advs[r.index], r) for r in results if not r.collision_free]
-    bad.sort(key=lambda x: (x[1].first_violation_s is None, x[1].first_violation_s or 0.0))
+    bad.sort(key=lambda x: (x[1].first_violation_s is None, x[1].first_violation_s or 0.0, x[1].index))
     mins = [r.min_separation_m for r in results if not math.isnan(r.min_separation_m)]
     return SweepResult(len(results), bad, min(mins) if mins else float("nan"),
                        time.perf_counter() - t0, grid, workers)
