@@ -23,6 +23,8 @@ from ebca.model.planner import escape_closure_m
 from ebca.model.simulator import SimulationRun, simulate
 from ebca.model.spec import Spec, parse_spec
 
+POLICIES = ("plan", "switch", "pursuit")
+
 
 def generated_case(rng: np.random.Generator, policy: str, lossy: bool = True) -> Spec:
     """One admissible case; the same distributions as tests/strategies.admissible_specs."""
@@ -89,18 +91,35 @@ def leader_near_destination_m(run: SimulationRun, nominal_arrival_s: float) -> f
     return float(np.min(np.linalg.norm(run.leader.positions(ts) - dest, axis=1)))
 
 
+def destination_blocked(run: SimulationRun) -> bool:
+    """Was the destination within s_bar + 2 e_bar of the true leader at every instant from the
+    earliest possible arrival (length / v_F,max) to the horizon? Then no plan that keeps the
+    e1 clearance (6) can be there in time (exact for a leader that follows its plan, whose
+    communicated plan is its motion): the miss is the leader's, not the planner's."""
+    spec = run.spec
+    dest = np.asarray(spec.follower_destination_m)
+    earliest = float(np.linalg.norm(dest - np.asarray(spec.follower_start_m))) / spec.follower_v_max_mps
+    ts = np.linspace(earliest, spec.horizon_s, 401)
+    near = np.linalg.norm(run.leader.positions(ts) - dest, axis=1)
+    return bool(np.all(near < spec.s_bar_m + 2 * spec.e_bar_m))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--cases", type=int, default=40, help="cases per policy")
     ap.add_argument("--seed", type=int, default=13)
     ap.add_argument("--policies", default="plan,switch,pursuit")
     ap.add_argument("--show-misses", action="store_true")
+    ap.add_argument("--progress", action="store_true", help="a line per case (flushed)")
     args = ap.parse_args()
     rows = []
     t_all = time.perf_counter()
-    for k, policy in enumerate(args.policies.split(",")):
-        rng = np.random.default_rng([args.seed, k])
+    for policy in args.policies.split(","):
+        # the stream of a policy depends on its name only: one policy run alone (e.g. one
+        # per process) draws the same cases as in the full run
+        rng = np.random.default_rng([args.seed, POLICIES.index(policy)])
         arrived, stays, delays, viol, e1, e2, misses, crowded = 0, 0, [], 0, 0, 0, [], 0
+        blocked, final_modes = 0, {}
         for i in range(args.cases):
             spec = generated_case(rng, policy)
             run = simulate(spec)
@@ -111,30 +130,45 @@ def main() -> None:
             e1 += s["event_counts"]["e1"]
             e2 += s["event_counts"]["e2"]
             t_arr = first_arrival_s(run)
+            final_modes[s["final_follower_mode"]] = final_modes.get(s["final_follower_mode"], 0) + 1
             stays += 1 if s["reached_destination"] else 0
+            if args.progress:
+                print(f"case {policy} #{i}: arrival {t_arr}, nominal {nominal_arrival:.3f}, "
+                      f"collision free {s['collision_free']}, events {s['event_counts']}", flush=True)
             if t_arr is not None and t_arr <= nominal_arrival + 3.0 + 1e-9:
                 arrived += 1
                 delays.append(t_arr - nominal_arrival)
             else:
                 near = leader_near_destination_m(run, nominal_arrival)
                 crowded += near < spec.s_bar_m + 2 * spec.e_bar_m
-                misses.append((i, s["event_counts"], s["final_follower_mode"], s["min_separation_m"], near))
+                blk = destination_blocked(run)
+                blocked += blk
+                misses.append((i, s["event_counts"], s["final_follower_mode"], s["min_separation_m"], near,
+                               blk))
         rows.append((policy, args.cases, arrived, float(np.mean(delays)) if delays else math.nan,
-                     viol, e1, e2, stays, crowded))
+                     viol, e1, e2, stays, crowded, blocked))
+        print(f"{policy}: final follower modes at the horizon {dict(sorted(final_modes.items()))}",
+              flush=True)
         if args.show_misses:
             for m in misses:
                 print(f"  miss {policy} #{m[0]}: events {m[1]}, final mode {m[2]}, min s {m[3]:.3f} m, "
-                      f"leader {m[4]:.2f} m from the destination in the arrival window")
-    print(f"{'policy':8} {'cases':>5} {'arrived':>8} {'share':>7} {'mean delay s':>12} "
-          f"{'violations':>10} {'e1':>5} {'e2':>5} {'there at end':>12} {'misses, dest crowded':>20}")
-    for policy, n, a, dl, v, n1, n2, st, cr in rows:
-        print(f"{policy:8} {n:5d} {a:8d} {100 * a / n:6.1f}% {dl:12.2f} {v:10d} {n1:5d} {n2:5d} "
-              f"{100 * st / n:11.1f}% {n - a:9d}, {cr:d}")
+                      f"leader {m[4]:.2f} m from the destination in the arrival window"
+                      f"{', destination blocked' if m[5] else ''}")
+    print(f"seed {args.seed} (a policy's cases: numpy default_rng([seed, k]), k its index in {POLICIES})")
+    print(f"{'policy':8} {'cases':>5} {'arrived':>8} {'share':>7} {'not blocked':>11} {'mean delay s':>12} "
+          f"{'violations':>10} {'e1':>5} {'e2':>5} {'there at end':>12} {'misses, crowded, blocked':>24}")
+    for policy, n, a, dl, v, n1, n2, st, cr, bl in rows:
+        free = 100 * a / (n - bl) if n > bl else math.nan
+        print(f"{policy:8} {n:5d} {a:8d} {100 * a / n:6.1f}% {free:10.1f}% {dl:12.2f} {v:10d} {n1:5d} "
+              f"{n2:5d} {100 * st / n:11.1f}% {n - a:9d}, {cr:d}, {bl:d}")
     print(f"(arrived: first within the destination tolerance by length/cruise + 3 s; delay: "
           f"that arrival minus length/cruise; there at end: still there at the horizon; "
           f"dest crowded: misses in which the true "
           f"leader came within s_bar + 2 e_bar of the destination between the nominal arrival and "
-          f"3 s later (the e1 criterion then forbids arriving in that window); "
+          f"3 s later (the e1 criterion then forbids arriving in that window); blocked: misses in which "
+          f"the true leader was within s_bar + 2 e_bar of the destination from length/v_F,max to the "
+          f"horizon (no plan with the e1 clearance can arrive; 'not blocked' is the share of the other "
+          f"cases that arrived); "
           f"wall time {time.perf_counter() - t_all:.0f} s)")
 
 

@@ -50,6 +50,10 @@ _SYMBOL_DOCS: dict[str, str] = {
     "dt_min": "minimum spacing of events (no Zeno behaviour), s",
     "t_e1": "time of the last replanning (e1), s",
     "dt_replan": "minimum spacing of replannings, s",
+    "gain": "arrival at the destination brought forward by the candidate plan over the plan flown, s",
+    "dt_gain": "least arrival gain worth a replanning without a conflict (relax), s",
+    "t_check": "next request for fresh data while an evasive plan is flown, s",
+    "dt_check": "period of those requests (the follower learns that a conflict is gone), s",
 }
 SYMBOLS: dict[str, sp.Symbol] = {name: sp.Symbol(name, real=True) for name in _SYMBOL_DOCS}
 

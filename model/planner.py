@@ -53,7 +53,7 @@ from .trajectory import (
 
 __all__ = [
     "PlannerLimits", "Plan", "plan_evasive", "plan_emergency", "flee_ramp_time_s",
-    "escape_closure_m", "lookahead_end_s", "inside_geofence",
+    "escape_closure_m", "lookahead_end_s", "inside_geofence", "arrival_s",
 ]
 
 _DIRECTIONS = 16
@@ -507,6 +507,12 @@ def _arrival_s(traj: Trajectory, fallback: float) -> float:
     return float(getattr(traj, "arrival_time_s", fallback))
 
 
+def arrival_s(traj: Trajectory, fallback_s: float) -> float:
+    """When a plan first reaches the destination (fallback_s for one that never does by
+    itself, e.g. an escape): the rules compare plans by it (protocol._relax_edges)."""
+    return _arrival_s(traj, fallback_s)
+
+
 def _retimed_base(current: Trajectory, nominal: Trajectory) -> Trajectory:
     """The re-timed nominal the follower is flying (or the nominal): new plans start from it,
     so a second conflict does not undo the first one's delay."""
@@ -524,7 +530,8 @@ def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nomin
     """Slow down, wait or speed up along the path: Blend(current, TimeWarp(base, ...)).
 
     Along the conflict, each re-timing (_WARP_DELAYS_S x _WARP_TIMINGS, the ramp starting
-    now or ending at the conflict) is scored like the bumps; from an escape, the base is
+    now or ending at the conflict) is scored like the bumps; from an escape (or off the
+    base's path, `escaping` true: a detour flown), the base is
     also shifted in time (0.5 s steps, around the point of the path nearest to the
     follower) so the hand-over meets the path where the follower is, not where the
     nominal has gone meanwhile. The best capped clearance wins, then the least delay.
@@ -547,8 +554,11 @@ def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nomin
         if escaping:
             for bl in _RAMP_HANDOVERS_S:
                 rows.append((sh, 0.0, t_now_s, 0.5, 1.0, bl, 1.0))
-    if coarse.has_conflict:
-        for d in _WARP_DELAYS_S:
+    base_late = _arrival_s(base, arrival0) > arrival0 + 1e-6
+    if coarse.has_conflict or base_late or escaping:
+        # along a conflict every re-timing; without one (a delay no longer needed, or the
+        # time lost off the path) the speed-ups that win it back
+        for d in _WARP_DELAYS_S if coarse.has_conflict else _WARP_DELAYS_S[_WARP_DELAYS_S < 0]:
             for a, c in _WARP_TIMINGS:
                 if d > c:
                     continue
@@ -582,6 +592,12 @@ def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nomin
     return plan, early
 
 
+def _gap_m(t_now_s: float, current: Trajectory, base: Trajectory) -> float:
+    """How far the plan flown is from the base over the next 2 s (0: on it)."""
+    ts = t_now_s + np.linspace(0.0, 2.0, 21)
+    return float(np.max(np.linalg.norm(current.position(ts) - base.position(ts), axis=1)))
+
+
 def _plan_key(plan: Plan, req: float) -> tuple:
     """Feasible first, then clearance (capped at the e1 criterion plus margin), then the
     arrival delay (a pilot's choice: get there as planned), then the shorter hand-over."""
@@ -609,10 +625,17 @@ def plan_evasive(
     escaping = isinstance(current, Flee)
     full = replace(limits, a_evasive_mps2=limits.a_max_mps2) if escaping else limits
     plans = [_plan_evasive_from(t_now_s, current, base, leader_plan, limits)]
+    if base is not nominal and not escaping:
+        # the delay flown may no longer be needed (the leader went elsewhere): back to the
+        # nominal itself competes (the least delay wins among the fully clear plans)
+        plans.append(_plan_evasive_from(t_now_s, current, nominal, leader_plan, limits))
     req = limits.clearance_required_m + limits.margin_m
     if hasattr(nominal, "arrival_time_s"):
-        blends = np.array([2.0, 4.0, 7.0]) if escaping else np.array([0.5, 1.0, 2.0])
-        warp, early = _plan_warp_from(t_now_s, current, base, nominal, leader_plan, full, blends, escaping)
+        # off the base's path (a detour flown, an escape): long hand-overs that meet the path
+        # where the follower is (shifted in time) compete, also without a conflict
+        far = escaping or _gap_m(t_now_s, current, base) > 0.05
+        blends = np.array([2.0, 4.0, 7.0]) if far else np.array([0.5, 1.0, 2.0])
+        warp, early = _plan_warp_from(t_now_s, current, base, nominal, leader_plan, full, blends, far)
         plans.append(warp)
         late = all(_arrival_s(p.trajectory, arrival0) > arrival0 + 1e-6 for p in plans)
         if early is not None and late:

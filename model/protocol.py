@@ -37,6 +37,7 @@ awaiting, has_plan = sym("awaiting"), sym("has_plan")
 d_now, d_plan, changed, t_free = sym("d_now"), sym("d_plan"), sym("changed"), sym("t_free")
 t_e0, dt_min, d_best = sym("t_e0"), sym("dt_min"), sym("d_best")
 t_e1, dt_replan = sym("t_e1"), sym("dt_replan")
+gain, dt_gain, t_check, dt_check = sym("gain"), sym("dt_gain"), sym("t_check"), sym("dt_check")
 
 TRACKING = ("init", "nominal", "evasive")
 lead_request, lead_send = sym("lead_request"), sym("lead_send")
@@ -113,7 +114,7 @@ def _data_edges(sources: tuple[str, ...], proposed: bool, acks: bool = True,
             _edge(src, "evasive", "e1",
                   sp.And(d_now > s_bar + e_bar, conflict, d_best > s_bar + e_bar, may_replan),
                   "?data", fx=fx, actions=(take, "plan_evasive") + sched + extra, priority=2,
-                  resets=(("t_e1", t),),
+                  resets=(("t_e1", t),) + _check_reset(proposed),
                   paper="eqn (6): future conflict, plan an evasive trajectory"),
             _edge(src, src if src != "init" else "nominal", "data",
                   sp.And(d_now > s_bar + e_bar,
@@ -122,6 +123,44 @@ def _data_edges(sources: tuple[str, ...], proposed: bool, acks: bool = True,
                   paper="Fig. 7: data received, no conflict"),
         ]
     return edges
+
+
+def _check_reset(proposed: bool) -> tuple[tuple[str, sp.Basic], ...]:
+    """An evasive plan installed (proposed method): the follower asks for fresh data every
+    dt_check while it flies it (_relax_edges), so it learns when the conflict is gone."""
+    return (("t_check", t + dt_check),) if proposed else ()
+
+
+def _relax_edges(fx: Factors, acks: bool, take: str) -> list[Edge]:
+    """Liveness (issue 13; not in the paper): leave a detour or delay that is no longer needed.
+
+    * check: while an evasive plan is flown, a request every dt_check. Without it a follower
+      whose detour lies far from the prediction set has no event, never hears that the leader
+      went elsewhere, and flies the stale detour to the end (proofs/README 5, "Relax"). It
+      carries the leader's send times still due (the events' data are unaffected), is not
+      retried (the next check follows) and keeps clear of a scheduled request (4).
+    * relax: data with no conflict (the e1 and e2 guards fail) and a candidate plan that keeps
+      the full e1 clearance s_bar + 2 e_bar against the leader plan, reaches the destination at
+      least dt_gain earlier than the plan flown, and leaves time for (4) before its first event
+      (t_free, as for a return from the escape): install it. Priority 2 as e1, whose guard
+      (a conflict) it excludes; the data edge (3) takes the rest.
+    """
+    ack = ("acknowledge",) if acks else ()
+    need = fx.request_lead + dt_min
+    no_conflict = sp.Or(changed <= 0, d_plan > s_bar + 2 * e_bar)
+    return [
+        Edge("evasive", "evasive", "check",
+             sp.And(t >= t_check, awaiting <= 0, t <= t_req - need), None,
+             actions=("send_check",), sends=("request",), resets=(("t_check", t + dt_check),),
+             priority=7, paper="liveness (not in the paper): ask for fresh data while a detour "
+                               "is flown (not within (4)'s lead of a scheduled request)"),
+        _edge("evasive", "evasive", "relax",
+              sp.And(d_now > s_bar + e_bar, no_conflict, d_best > s_bar + 2 * e_bar, gain >= dt_gain,
+                     t_free >= need, t >= t_e1 + dt_replan), "?data", fx=fx,
+              actions=(take, "plan_relax", "schedule") + ack, priority=2,
+              resets=(("t_e1", t), ("t_check", t + dt_check)),
+              paper="liveness (not in the paper): the conflict is gone, a faster certified plan"),
+    ]
 
 
 def _return_edges(proposed: bool, acks: bool = True, fx: Factors | None = None,
@@ -134,7 +173,8 @@ def _return_edges(proposed: bool, acks: bool = True, fx: Factors | None = None,
     return [
         _edge("emergency", "evasive", "e1",
               sp.And(d_now > s_bar + e_bar, t_free >= need, d_best > s_bar + e_bar), "?data", fx=fx,
-              actions=(take, "plan_return") + sched + ack, priority=1, resets=(("t_e1", t),),
+              actions=(take, "plan_return") + sched + ack, priority=1,
+              resets=(("t_e1", t),) + _check_reset(proposed),
               paper="5.3: data after the loss, an evasive plan with a timely next event"),
         Edge("emergency", "emergency", "data",
              sp.Or(d_now <= s_bar + e_bar, t_free < need, d_best <= s_bar + e_bar), "?data",
@@ -179,12 +219,13 @@ def _follower_proposed(acks: bool, fx: Factors, escape: bool = True, take: str =
     ]
     edges += _data_edges(TRACKING, proposed=True, acks=acks, fx=fx, take=take)
     edges += _return_edges(proposed=True, acks=acks, fx=fx, take=take, retry=fx.retry)
+    edges += _relax_edges(fx, acks, take)
     edges.append(Edge("evasive", "nominal", "rejoin", t >= t_rejoin, None, priority=9,
                       paper="back on the original path"))
     return Automaton(
         FOLLOWER, _follower_locations(), tuple(edges), "init",
         variables=("t_k", "t_ck", "t_req", "t_sample", "t_retry", "t_poll", "t_rejoin", "awaiting",
-                   "has_plan"),
+                   "has_plan", "t_check"),
         description="event-based collision avoidance unit A_F (proposed method)",
     )
 

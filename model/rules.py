@@ -18,7 +18,7 @@ from .automaton import Network
 from .channel import Channel, Message
 from .events import Schedule, conflict_e1, imminent_e2, next_event_time, predict_schedule
 from .leader import LeaderMotion
-from .planner import Plan, PlannerLimits, lookahead_end_s, plan_emergency, plan_evasive
+from .planner import Plan, PlannerLimits, arrival_s, lookahead_end_s, plan_emergency, plan_evasive
 from .prediction import AccelBall, PredictionSet, SpeedBall
 from .spec import Spec, escape_dip_m
 from .trajectory import Piecewise, StraightWithStop, Trajectory
@@ -32,6 +32,11 @@ __all__ = ["World", "ACTIONS", "PRE_GUARD_ACTIONS", "receipt_signals", "build_wo
 INF = float("inf")
 # A request carries at most this many future times; the schedule is extended when used up.
 SCHEDULE_MAX_EVENTS = 25
+# Liveness (protocol._relax_edges, proofs/README 5 "Relax"): while an evasive plan is flown
+# the follower asks for data this often, and replans without a conflict only for an arrival
+# at least this much earlier (smaller gains are not worth a new hand-over).
+RELAX_CHECK_PERIOD_S = 1.0
+RELAX_MIN_GAIN_S = 0.25
 
 
 @dataclass
@@ -208,6 +213,9 @@ def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..
         "t_deliver": INF, "t_e0": -INF, "dt_min": spec.min_event_spacing_s,
         "t_e1": -INF,
         "dt_replan": max(2 * spec.network.tau_max_s, spec.planner.min_replan_interval_s),
+        # liveness (protocol._relax_edges): fresh data every dt_check while a detour is flown;
+        # a replanning without a conflict only for an arrival at least dt_gain earlier
+        "t_check": INF, "dt_check": RELAX_CHECK_PERIOD_S, "dt_gain": RELAX_MIN_GAIN_S,
         "s_bar": spec.s_bar_m, "e_bar": spec.e_bar_m,
         "tau_max": spec.network.tau_max_s, "delta_max": float(spec.network.delta_max),
     }
@@ -339,6 +347,17 @@ def _note_unanswered(w: World, t: float) -> None:
     refresh_bounds(w, t)
 
 
+def a_send_check(w: World, t: float) -> None:
+    """A request for fresh data between events (protocol._relax_edges, edge "check").
+
+    It carries every leader send time still due (the next event's too: the leader's stored
+    schedule is replaced by a request's), leaves the request state (awaiting, t_req, the
+    latest request's number) alone and is not retried: the next check follows dt_check later."""
+    s = w.follower.schedule
+    due = [] if s is None else [x for x in s.send_times_s[max(w.follower.schedule_index, 1):] if x > t]
+    send(w, t, "request", schedule=due)
+
+
 def a_resend_request(w: World, t: float) -> None:
     _note_unanswered(w, t)
     w.last_request_seq = send(w, t, "request", retransmission=True,
@@ -426,18 +445,40 @@ def receipt_signals(w: World, t: float, location: str) -> dict[str, float]:
     ahead = lookahead_end_s(t, f.nominal, w.limits)
     _, d_plan = conflict_e1(f.plan.trajectory, f.leader_plan, spec.s_bar_m, spec.e_bar_m, t, ahead)
     sig = {"d_now": d_now, "d_plan": d_plan, "changed": 1.0 if f.last_changed else 0.0,
-           "t_free": -INF, "d_best": -INF}
+           "t_free": -INF, "d_best": -INF, "gain": -INF}
     f.candidate = None
     conflict = f.last_changed and d_plan <= spec.s_bar_m + 2 * spec.e_bar_m
     may_replan = t >= w.vars["t_e1"] + w.vars["dt_replan"]
-    if location == "emergency" or (conflict and may_replan):
+    relax = (location == "evasive" and not conflict and may_replan and w.proposed
+             and _late_by_s(f, t) >= w.vars["dt_gain"])
+    if location == "emergency" or (conflict and may_replan) or relax:
         cand = plan_evasive(t, f.plan.trajectory, f.nominal, f.leader_plan, w.limits)
+        if relax:
+            sig["gain"] = arrival_s(f.plan.trajectory, t) - arrival_s(cand.trajectory, t)
         f.candidate = cand
         sig["d_best"] = cand.min_clearance_m if cand.feasible else -INF
         tc = next_event_time(cand.trajectory, f.pset, w.threshold_m(), t, ahead,
                              spec.follower_v_max_mps)
         sig["t_free"] = (tc - t) if tc is not None else INF
     return sig
+
+
+def _late_by_s(f: FollowerState, t: float) -> float:
+    """How much later than the nominal the plan flown reaches the destination (the most a
+    relax can gain, short of a speed-up; a plan on time is never relaxed)."""
+    return arrival_s(f.plan.trajectory, t) - arrival_s(f.nominal, t)
+
+
+def a_plan_relax(w: World, t: float) -> None:
+    """Install the candidate of a receipt without conflict (protocol._relax_edges)."""
+    f = w.follower
+    assert f.candidate is not None
+    plan = f.candidate
+    f.candidate = None
+    _install(w, t, plan)
+    w.log(t, "plan", plan=plan.kind, offset_m=list(plan.offset_m), blend_s=plan.blend_s,
+          min_clearance_m=plan.min_clearance_m, feasible=plan.feasible,
+          rejoin_s=plan.rejoin_time_s, relax=True)
 
 
 def a_plan_evasive(w: World, t: float) -> None:
@@ -631,11 +672,13 @@ def a_deliver_next(w: World, t: float) -> None:
 ACTIONS: dict[str, Callable[[World, float], None]] = {
     "send_request": a_send_request,
     "resend_request": a_resend_request,
+    "send_check": a_send_check,
     "poll": a_poll,
     "take_data": a_take_data,
     "take_data_at_receipt": a_take_data_at_receipt,
     "plan_evasive": a_plan_evasive,
     "plan_return": a_plan_return,
+    "plan_relax": a_plan_relax,
     "plan_emergency": a_plan_emergency,
     "nack": a_nack,
     "replan_emergency": a_replan_emergency,

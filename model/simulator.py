@@ -292,7 +292,7 @@ class Simulator:
             ACTIONS[name](w, t)
         extra: dict[str, float] = {}
         if any(self._guards[id(e)].full_names and set(self._guards[id(e)].full_names)
-               & {"d_now", "d_plan", "changed", "t_free", "d_best"} for e in edges):
+               & {"d_now", "d_plan", "changed", "t_free", "d_best", "gain"} for e in edges):
             extra = receipt_signals(w, t, loc)
         vals = self._values(t, extra)
         if extra:

@@ -24,7 +24,7 @@ __all__ = ["ESCAPE", "Finding", "spec_env", "edge_name", "armed_locations", "fir
 ESCAPE = "emergency"  # the follower's escape location (flow: full-speed flight from the set)
 # Actions that change neither the location nor t_k, t_ck, t_sample: an edge made of only these
 # may fire before an escape edge without disabling it (urgent semantics re-evaluates).
-HARMLESS_ACTIONS = frozenset({"send_request", "resend_request", "poll", "nack", "acknowledge"})
+HARMLESS_ACTIONS = frozenset({"send_request", "resend_request", "send_check", "poll", "nack", "acknowledge"})
 _EVENT_VARS = frozenset({"t_k", "t_ck", "t_sample"})
 
 

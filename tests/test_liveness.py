@@ -221,3 +221,84 @@ def test_a_3d_escape_stays_above_the_ground():
     ts = np.linspace(0.0, spec.horizon_s, 2801)
     z = run.follower_actual.position(ts)[:, 2]
     assert np.min(z) >= spec.z_min_m + spec.ground_margin_m - 1e-6
+
+
+# --------------------------------------------------------------------------- relax (issue 13)
+
+def test_relax_edge_installs_only_a_conflict_free_certified_faster_plan():
+    """The relax edge's guard (read from the automaton) implies: no e2 (d_now), no conflict
+    (6) on the data, the candidate keeps the full e1 clearance, gains at least dt_gain and
+    leaves (4)'s lead before its first event; and it is disjoint from the e1 edge."""
+    import sympy as sp
+    from ebca.model.automaton import sym
+    from ebca.model.protocol import FOLLOWER, build_network
+    from ebca.proofs.rules_read import implied, spec_env
+
+    spec = load_spec(SCENARIOS / "paper-3.toml")  # the proposed method (the earlier has none)
+    follower = build_network(spec).automaton(FOLLOWER)
+    relax = [e for e in follower.edges if e.label == "relax"]
+    e1 = [e for e in follower.edges_from("evasive") if e.label == "e1" and e.trigger == "?data"]
+    assert len(relax) == 1 and relax[0].source == relax[0].target == "evasive" and len(e1) == 1
+    g, env = relax[0].guard, spec_env(spec)
+    s_bar, e_bar = sym("s_bar"), sym("e_bar")
+    ret = [e.guard for e in follower.edges if e.source == "emergency" and e.label == "e1"][0]
+    t_free_atom = [a for a in sp.And.make_args(ret) if sym("t_free") in a.free_symbols][0]
+    for claim in (sym("d_now") > s_bar + e_bar, sym("d_best") > s_bar + 2 * e_bar,
+                  sym("gain") >= sym("dt_gain"), t_free_atom,
+                  sp.Or(sym("changed") <= 0, sym("d_plan") > s_bar + 2 * e_bar)):
+        assert implied(g, claim, env), claim
+    assert implied(g, sp.Not(e1[0].guard), env)  # disjoint from e1
+    assert not implied(g, sym("gain") >= sym("dt_gain") + 1, env)  # the test can fail
+    assert relax[0].priority < min(e.priority for e in follower.edges_from("evasive")
+                                   if e.label == "data")
+
+
+def _stale_detour(offset_y: float):
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([6.0, 0.0, 1.0]), 0.5, 5.0)
+    from ebca.model.trajectory import Blend, OffsetBump
+
+    bump = OffsetBump(nominal, np.array([0.0, offset_y, 0.0]), 1.0, 20.0, 1.0, 1.0)
+    return nominal, Blend(nominal, bump, 0.0, 1.0)
+
+
+@settings(max_examples=12, deadline=None)
+@given(offset_y=st.floats(-1.2, 1.2).filter(lambda y: abs(y) > 0.2), t_now=st.floats(3.0, 8.0),
+       far=st.tuples(st.floats(15.0, 30.0), st.floats(-30.0, 30.0)))
+def test_a_stale_detour_is_left_for_a_plan_that_arrives_earlier(offset_y, t_now, far):
+    """A detour held far past the arrival (the conflict it avoided is gone: the leader is far
+    away): the planner offers a feasible plan, within v_F and a_F and with the full e1
+    clearance, that reaches the destination earlier than the detour would."""
+    from ebca.model.planner import arrival_s
+
+    nominal, detour = _stale_detour(offset_y)
+    lim = _limits()
+    leader = Polyline(np.array([[far[0], far[1], 1.0], [far[0] + 1.0, far[1], 1.0]]), 0.1)
+    plan = plan_evasive(t_now, detour, nominal, leader, lim)
+    assert plan.feasible and plan.min_clearance_m >= lim.clearance_required_m
+    assert arrival_s(plan.trajectory, t_now) < arrival_s(detour, t_now) - 1.0
+    ts = np.linspace(t_now, 40.0, 3001)
+    tr = plan.trajectory
+    assert np.max(np.linalg.norm(tr.velocity(ts), axis=1)) <= lim.v_max_mps * (1 + 1e-6)
+    assert np.max(np.linalg.norm(tr.acceleration(ts), axis=1)) <= lim.a_max_mps2 * (1 + 1e-6)
+    at = np.nonzero(np.linalg.norm(tr.position(ts) - nominal.destination_m, axis=1) <= 0.1)[0]
+    assert at.size and ts[at[0]] <= arrival_s(plan.trajectory, t_now) + 0.05
+
+
+def test_a_leader_that_turns_away_releases_the_follower_from_its_detour():
+    """A leader crossing ahead turns away after the follower's e1: the periodic check brings
+    the news, a relax puts the follower back on a plan that arrives, the data for every event
+    still come (the check keeps the leader's send times) and s >= s_bar holds."""
+    from ebca.model.outputs import summarize
+    from ebca.model.spec import parse_spec
+
+    d = _spec_dict(l_start=(4.5, 1.5, 1.0))  # crawls across the path near the destination
+    d["leader"]["plan"] = {"heading_deg": -90.0, "speed_mps": 0.1}
+    d["leader"]["actual"] = {"policy": "switch", "switch_time_s": 2.0, "heading_deg": 90.0,
+                             "speed_mps": 0.6}
+    run = simulate(parse_spec(d))
+    s = summarize(run)
+    relaxed = [ev for ev in run.events if ev["kind"] == "plan" and ev.get("relax")]
+    assert s["collision_free"] and relaxed
+    assert all(ev["data_available"] for ev in run.events if ev["kind"] == "e0")
+    # on time (5 m at 0.5 m/s); the detour against the crawling plan would hold it off longer
+    assert s["reached_destination"] and s["arrival_time_s"] <= 5.0 / 0.5 + 0.5
