@@ -1,0 +1,519 @@
+"""Mutation power on the model's own code: plant one declared bug, see what notices.
+
+Each `Mutant` names a file of the sources (as laid out in the repository: model/...,
+proofs/...), an exact snippet that must occur there exactly once, its replacement, the
+rule it breaks and the rule's kind. A mutant is applied in a temporary copy of the
+sources (never the checkout in place), imported from there in fresh subprocesses, and
+judged by three detectors:
+
+(a) the obligations: `discharge_all` on the shipped point-mass specs; killed when any
+    certificate's verdict differs from the unmutated sources' (or the prover crashes);
+(b) the sweep: paper-3's quick adversary grid (run by `exhaustive.run_one`, stopped at
+    the first violating or crashing run), then, if that finds nothing, the falsifier;
+(c) a fast test subset chosen per mutant (pytest -x in the copy).
+
+Kinds: "safety" (a rule the separation argument rests on), "timing" (late data are
+covered by the e2 escape: more escapes, no loss of separation), "liveness", "assumption"
+(the environment model leaves an assumption the proof takes), "statistical" (the
+estimator's confidence premise), "prover" (the prover's own reading of the rules; the
+sweep cannot see those). `equivalent` states why a mutant cannot change any behaviour.
+proofs/README.md section 15 states the method and what a survivor means.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+__all__ = ["Mutant", "MUTANTS", "Settings", "MutantResult", "source_file", "snippet_problems",
+           "source_copy", "applied", "run_mutants", "format_table", "score"]
+
+KINDS = ("safety", "timing", "liveness", "assumption", "statistical", "prover")
+# The sub-packages of `ebca` and the repository folders they are installed from (pyproject).
+PACKAGES = {"model": "ebca.model", "proofs": "ebca.proofs", "mavlink_bridge": "ebca.mavlink_bridge",
+            "spec": "ebca.spec", "ebca": "ebca"}
+POINT_MASS_SPECS = ("paper-1", "paper-2", "paper-3", "channel-degrading", "channel-degrading-fixed")
+QUICK_SPECS = ("paper-2", "paper-3")
+FAST_TESTS = ("tests/test_events.py", "tests/test_prediction.py")
+
+
+@dataclass(frozen=True)
+class Mutant:
+    name: str
+    file: str  # repository path, e.g. "model/events.py"
+    snippet: str  # must occur exactly once in the file
+    replacement: str
+    rule: str  # what the mutant breaks
+    kind: str  # one of KINDS
+    tests: tuple[str, ...] = FAST_TESTS  # pytest node ids run for (c)
+    sweep_spec: str = "paper-3"
+    equivalent: str | None = None  # the reason no behaviour can change, if none can
+
+    @property
+    def safety(self) -> bool:
+        return self.kind == "safety"
+
+
+_SOUND = ("tests/test_check_soundness.py",)
+_INV = ("tests/test_invariants.py",)
+MUTANTS: tuple[Mutant, ...] = (
+    # ---- the eight kinds of issue 14
+    Mutant("event_lipschitz", "model/events.py",
+           "    lip = v_follower_max_mps + pset.growth_rate_bound(t_until_s)\n",
+           "    lip = v_follower_max_mps\n",
+           "eqn (3) certified search: |f_k'| <= V_F + V_L (README 2); without V_L crossings can be skipped",
+           "safety"),
+    Mutant("request_lead_events", "model/events.py",
+           "        lead = (request_lead_factor if k == 0 else send_lead_factor) * tau_max_s\n",
+           "        lead = send_lead_factor * tau_max_s\n",
+           "eqn (4) in the simulator's schedule: request at t_1 - tau_max instead of t_1 - 2 tau_max",
+           "timing", tests=FAST_TESTS + _SOUND),
+    Mutant("set_growth_time", "model/events.py",
+           "            centre_m=leader_plan.position(tc),\n            sample_time_s=tc,\n",
+           "            centre_m=leader_plan.position(tk),\n            sample_time_s=tk,\n",
+           "schedule: set for k >= 2 grown from t_k-1 (the paper's text) instead of t_c,k-1 (README 2)",
+           "safety"),
+    Mutant("set_radius_speed", "model/prediction.py",
+           "        return self.radius0_m + self.v_max_mps * np.maximum(",
+           "        return self.radius0_m + 0.5 * self.v_max_mps * np.maximum(",
+           "P_L radius grows at v_L,max / 2 (Assumption 1 says v_L,max)", "safety"),
+    Mutant("retry_period", "model/protocol.py",
+           'retry=sp.Max(sp.nsimplify(p["retry_timeout_tau"]) * tau_max, dt_min),',
+           'retry=sp.Max(sp.nsimplify(p["retry_timeout_tau"]) * tau_max * 3, dt_min),',
+           "5.3: unanswered request resent after 6 tau_max instead of 2 tau_max", "liveness",
+           tests=FAST_TESTS + _SOUND),
+    Mutant("escape_cert_no_radius", "model/planner.py",
+           "        if float(offset @ cand) < s_bar_m + radius + closure:\n",
+           "        if float(offset @ cand) < s_bar_m + closure:\n",
+           "escape certificate (p_F - c).d >= s_bar + r + C(u0) without the set radius r (README 3)",
+           "safety", tests=_INV),
+    Mutant("closure_ramp_time", "model/planner.py",
+           "    T = flee_ramp_time_s(vf, a_follower_max_mps2)\n    k = min(",
+           "    T = flee_ramp_time_s(vf, 2 * a_follower_max_mps2)\n    k = min(",
+           "escape closure C(u0) computed with half the ramp time (certificate optimistic by C/2)",
+           "safety", tests=_INV),
+    Mutant("eqn7_guard", "model/protocol.py",
+           "                  sp.Or(d_now <= s_bar + e_bar, sp.And(conflict, d_best <= s_bar + e_bar, "
+           "may_replan)),\n",
+           "                  sp.Or(d_now <= s_bar, sp.And(conflict, d_best <= s_bar + e_bar, "
+           "may_replan)),\n",
+           "eqn (7) guard on receipt d_now <= s_bar instead of s_bar + e_bar (data in between ignored)",
+           "safety", tests=FAST_TESTS + _SOUND),
+    # ---- more rules of the automaton and the simulator's actions
+    Mutant("ack_timeout", "model/protocol.py",
+           'ack_timeout=sp.nsimplify(p["ack_timeout_tau"]) * tau_max)',
+           'ack_timeout=sp.nsimplify(p["ack_timeout_tau"]) * tau_max * 2)',
+           "5.3: unacknowledged data resent after 4 tau_max instead of 2 tau_max", "liveness",
+           tests=FAST_TESTS + _SOUND),
+    Mutant("e2_on_loss_late", "model/protocol.py",
+           '"e2", sp.And(t >= t_k, t_sample < t_ck), None, fx=fx,\n',
+           '"e2", sp.And(t >= t_k + tau_max, t_sample < t_ck), None, fx=fx,\n',
+           "5.3: e2 on missing data tau_max after t_k instead of at t_k", "safety",
+           tests=FAST_TESTS + _SOUND),
+    Mutant("dating_at_receipt", "model/rules.py",
+           '    if w.spec.network.clock == "synchronised":\n        return msg.sent_s\n',
+           '    if w.spec.network.clock == "synchronised":\n        return t\n',
+           "set grown from the time of receipt under the action take_data (which promises the stamp)",
+           "safety"),
+    Mutant("planner_clearance", "model/rules.py",
+           "clearance_required_m=spec.s_bar_m + 2 * spec.e_bar_m, margin_m=",
+           "clearance_required_m=spec.s_bar_m + spec.e_bar_m, margin_m=",
+           "e1 planner's clearance s_bar + e_bar instead of s_bar + 2 e_bar (eqn 6's criterion)",
+           "timing", tests=_INV),
+    Mutant("rejoin_t_free_lead", "model/protocol.py",
+           "    need = (fx.request_lead if fx is not None and proposed else 0) + dt_min\n",
+           "    need = dt_min\n",
+           "5.3: return plan accepted with t_free < the request lead of (4)", "timing",
+           tests=FAST_TESTS + _SOUND),
+    Mutant("delta_max_channel", "model/channel.py",
+           "self._run[msg.direction] < net.delta_max):",
+           "self._run[msg.direction] <= net.delta_max):",
+           "Assumption 3 in the channel: random draws may lose delta_max + 1 messages in a row",
+           "assumption", tests=("tests/test_spec.py",)),
+    Mutant("estimator_quantile", "model/estimator.py",
+           "        self.alpha = 1.0 - settings.confidence\n",
+           "        self.alpha = 10.0 * (1.0 - settings.confidence)\n",
+           "estimator bounds at 1 - 10 (1 - confidence): tau_max(t), delta_max(t) too small",
+           "statistical", tests=("tests/test_estimator.py",), sweep_spec="channel-degrading"),
+    Mutant("on_track_tolerance", "model/rules.py",
+           'or float(np.linalg.norm(p["position"] - expected)) > spec.deviation_tolerance_m\n',
+           'or float(np.linalg.norm(p["position"] - expected)) > 10 * spec.deviation_tolerance_m\n',
+           "a sample 10x the tolerance off the plan counts as on track; the schedule's sets "
+           "are inflated by 1x only (README 2)", "safety"),
+    Mutant("event_threshold", "model/rules.py",
+           "        return self.spec.s_bar_m + self.spec.e_bar_m\n",
+           "        return self.spec.s_bar_m + 0.5 * self.spec.e_bar_m\n",
+           "eqn (3) event at s_bar + e_bar / 2 in the simulator (the automaton's f_k <= 0 reads it)",
+           "safety"),
+    Mutant("escape_ramp_time", "model/planner.py",
+           "    return 2.0 * v_max_mps * SMOOTHSTEP_MAX_D1 / a_max_mps2\n",
+           "    return v_max_mps * SMOOTHSTEP_MAX_D1 / a_max_mps2\n",
+           "escape ramp T = V_F S'max / A_F: the escape needs 2 a_F,max (not flyable)", "safety",
+           tests=_INV),
+    Mutant("replan_emergency_uncertified", "model/rules.py",
+           "    if not plan.feasible:\n        w.log(t, \"plan\", plan=\"emergency\", kept=True,",
+           "    if False:\n        w.log(t, \"plan\", plan=\"emergency\", kept=True,",
+           "re-aim of a running escape to a direction the new set does not certify", "safety",
+           tests=_INV),
+    # ---- the prover's own reading of the rules
+    Mutant("prover_priority_order", "proofs/rules_read.py",
+           "and not (trigger is None and _harmless(e, loc))), key=lambda e: e.priority)",
+           "and not (trigger is None and _harmless(e, loc))), key=lambda e: -e.priority)",
+           "the prover reads the edges in reverse priority (which edge fires first)", "prover",
+           tests=_SOUND),
+    Mutant("prover_run_bound", "model/spec.py",
+           "        best += net.delta_max\n",
+           "        best += 0\n",
+           "Assumption 3 check: random losses add no run (the prover's assumption certificate)",
+           "prover", tests=("tests/test_spec.py",) + _SOUND),
+    # ---- declared equivalent (run only without --quick, to confirm)
+    Mutant("imminent_e2_flag", "model/events.py",
+           "    return d <= s_bar_m + e_bar_m, d\n",
+           "    return d <= s_bar_m, d\n",
+           "imminent_e2's flag", "safety",
+           equivalent="its only caller (rules.receipt_signals) discards the flag and passes d_now "
+                      "to the automaton's guard, which decides eqn (7)"),
+    Mutant("data_e2_priority", "model/protocol.py",
+           '                  actions=(take, "plan_emergency") + extra, priority=1,\n',
+           '                  actions=(take, "plan_emergency") + extra, priority=4,\n',
+           "priority of eqn (7)'s edge among the ?data edges", "safety",
+           equivalent="the three ?data guards of a tracking location (e2, e1, data) are pairwise "
+                      "disjoint (d_now <= / > s_bar + e_bar; d_best <= / >; conflict and may_replan "
+                      "or not), so at most one is enabled and priority never decides"),
+)
+
+
+# --------------------------------------------------------------------------- sources
+def _package_dir(top: str) -> Path:
+    import importlib
+
+    mod = importlib.import_module(PACKAGES[top])
+    return Path(mod.__file__).resolve().parent
+
+
+def source_file(rel: str) -> Path:
+    """The installed file for a repository path ("model/events.py" -> .../model/events.py)."""
+    top, _, rest = rel.partition("/")
+    if top not in PACKAGES or top == "ebca":
+        raise ValueError(f"{rel}: not in a sub-package of ebca ({', '.join(PACKAGES)[:-6]})")
+    return _package_dir(top) / rest
+
+
+def repository_root() -> Path | None:
+    """The repository (where tests/ lives) when ebca runs from a checkout, else None."""
+    root = _package_dir("proofs").parent
+    return root if (root / "tests").is_dir() and (root / "pyproject.toml").is_file() else None
+
+
+def snippet_problems(mutants: tuple[Mutant, ...] = MUTANTS, root: Path | None = None) -> list[str]:
+    """Every declared snippet must occur exactly once in its file, and differ from its
+    replacement; names unique; kinds known. An empty list means the declarations are valid."""
+    out = []
+    seen = set()
+    for m in mutants:
+        if m.name in seen:
+            out.append(f"{m.name}: duplicate name")
+        seen.add(m.name)
+        if m.kind not in KINDS:
+            out.append(f"{m.name}: kind {m.kind!r} not in {KINDS}")
+        if m.snippet == m.replacement:
+            out.append(f"{m.name}: the replacement equals the snippet")
+        path = (root / m.file) if root is not None else source_file(m.file)
+        n = path.read_text().count(m.snippet) if path.is_file() else -1
+        if n != 1:
+            out.append(f"{m.name}: snippet found {n} times in {m.file} (expected exactly once)")
+    return out
+
+
+def _ignore(_dir: str, names: list[str]) -> set[str]:
+    return {n for n in names if n in ("__pycache__", ".pytest_cache", ".hypothesis") or n.endswith(".pyc")}
+
+
+@contextmanager
+def source_copy(with_tests: bool = True) -> Iterator[Path]:
+    """A temporary copy of the sources in the repository's layout (model/, proofs/, ...,
+    tests/, pyproject.toml) and an importable `pkg/ebca` (ebca's own modules, symlinks to
+    the sub-packages).
+    Run code from it with PYTHONPATH=<copy>/pkg:<copy> (see `_env`)."""
+    tmp = Path(tempfile.mkdtemp(prefix="ebca-mutation-"))
+    try:
+        pkg = tmp / "pkg" / "ebca"
+        # the top package's own modules (cli.py, ...) go straight into pkg/ebca: a folder
+        # named ebca in the working directory would shadow pkg/ and let the installed
+        # sub-packages be imported instead of the copy's
+        shutil.copytree(_package_dir("ebca"), pkg, ignore=lambda d, n: _ignore(d, n) | set(PACKAGES))
+        for top in PACKAGES:
+            if top != "ebca":
+                shutil.copytree(_package_dir(top), tmp / top, ignore=_ignore)
+                (pkg / top).symlink_to(tmp / top, target_is_directory=True)
+        repo = repository_root()
+        if with_tests and repo is not None:
+            shutil.copytree(repo / "tests", tmp / "tests", ignore=_ignore)
+            shutil.copy2(repo / "pyproject.toml", tmp / "pyproject.toml")
+        yield tmp
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+@contextmanager
+def applied(copy: Path, mutant: Mutant) -> Iterator[Path]:
+    """The mutant written into the copy's file, the original restored afterwards."""
+    path = copy / mutant.file
+    original = path.read_text()
+    if original.count(mutant.snippet) != 1:
+        raise ValueError(f"{mutant.name}: snippet not found exactly once in {mutant.file}")
+    path.write_text(original.replace(mutant.snippet, mutant.replacement))
+    try:
+        yield path
+    finally:
+        path.write_text(original)
+
+
+def _env(copy: Path) -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(copy / "pkg"), str(copy)])
+    env["PYTHONDONTWRITEBYTECODE"] = "1"  # no stale bytecode between a mutant and its revert
+    env.setdefault("NUMBA_CACHE_DIR", str(Path(tempfile.gettempdir()) / "ebca-mutation-numba"))
+    return env
+
+
+# --------------------------------------------------------------------------- detectors
+@dataclass(frozen=True)
+class Settings:
+    specs: tuple[str, ...] = POINT_MASS_SPECS  # (a) discharge_all on these
+    sweep_runs: int | None = None  # (b) None: the whole quick grid
+    falsify_iterations: int = 2  # (b) after a clean sweep; 0: off
+    falsify_population: int = 8
+    tests: bool = True  # (c)
+    timeout_s: float = 900.0  # per detector and mutant
+
+    @classmethod
+    def quick(cls) -> Settings:
+        return cls(specs=QUICK_SPECS, sweep_runs=16, falsify_iterations=1, falsify_population=8)
+
+
+@dataclass
+class Detection:
+    killed: bool | None  # None: not run
+    how: str = ""
+    time_s: float = 0.0
+
+
+@dataclass
+class MutantResult:
+    mutant: Mutant
+    obligations: Detection
+    sweep: Detection
+    tests: Detection
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def killed(self) -> bool:
+        return bool(self.obligations.killed or self.sweep.killed or self.tests.killed)
+
+    def to_json(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["mutant"] = {k: v for k, v in asdict(self.mutant).items() if k not in ("snippet", "replacement")}
+        d["killed"] = self.killed
+        return d
+
+
+def _sweep_order(advs: list) -> list[int]:
+    """Most aggressive adversaries first (pursuit, then switches, then the plan; the largest
+    delay and the losses first), so that a budgeted sweep spends its runs where the grid
+    found violations so far; a stable order otherwise."""
+    rank = {"pursuit": 0, "spec": 1, "switch": 2, "none": 3}
+    return sorted(range(len(advs)), key=lambda i: (rank.get(advs[i].deviation, 4), -advs[i].delay_s,
+                                                  -(len(advs[i].lost_data) + len(advs[i].lost_requests)),
+                                                  i))
+
+
+def worker(mode: str, specs: list[str], sweep_runs: int | None, falsify_iterations: int,
+           falsify_population: int) -> dict[str, Any]:
+    """Run in the copy's subprocess: (a) verdicts per spec and obligation, or (b) the sweep."""
+    from ebca.model.protocol import build_network
+    from ebca.model.spec import load_spec
+    from ebca.spec import SCENARIOS
+
+    if mode == "obligations":
+        from ebca.proofs.obligations import discharge_all
+
+        out: dict[str, Any] = {}
+        for name in specs:
+            spec = load_spec(SCENARIOS / f"{name}.toml")
+            try:
+                out[name] = {c.obligation: c.verdict for c in discharge_all(spec, build_network(spec))}
+            except Exception as exc:  # the prover crashing is a detection
+                out[name] = {"(crash)": f"{type(exc).__name__}: {exc}"}
+        return out
+    from ebca.proofs.exhaustive import Grid, adversaries, run_one
+
+    spec = load_spec(SCENARIOS / f"{specs[0]}.toml")
+    advs = adversaries(spec, Grid.quick())
+    order = _sweep_order(advs)[: sweep_runs or None]
+    runs, min_sep = 0, float("inf")
+    for i in order:
+        r = run_one((i, spec, advs[i], {}))
+        runs += 1
+        if r.error is not None or not r.collision_free:
+            what = r.error or (f"s < s_bar from t = {r.first_violation_s:.3f} s "
+                               f"(min s {r.min_separation_m:.3f} m)")
+            return {"violated": True, "runs": runs, "how": f"grid run {runs}: {what}; {advs[i].to_json()}"}
+        min_sep = min(min_sep, r.min_separation_m)
+    if falsify_iterations > 0:
+        from ebca.proofs.falsify import SearchSettings, falsify
+
+        f = falsify(spec, SearchSettings(iterations=falsify_iterations, population=falsify_population))
+        if f.violated:
+            return {"violated": True, "runs": runs + f.evaluations,
+                    "how": f"falsifier: margin {f.best_margin_m:.3f} m after {f.evaluations} runs"}
+        return {"violated": False, "runs": runs + f.evaluations,
+                "how": f"{runs} grid + {f.evaluations} falsifier runs, min s {min_sep:.3f} m, "
+                       f"falsifier margin {f.best_margin_m:+.3f} m"}
+    return {"violated": False, "runs": runs, "how": f"{runs} grid runs, min s {min_sep:.3f} m"}
+
+
+def _call_worker(copy: Path, timeout_s: float, *args) -> tuple[dict[str, Any] | None, str]:
+    code = ("import json, sys; from ebca.proofs.mutation import worker; "
+            f"print('@@' + json.dumps(worker(*{args!r})))")
+    try:
+        p = subprocess.run([sys.executable, "-c", code], cwd=copy, env=_env(copy), capture_output=True,
+                           text=True, timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        return None, f"timeout after {timeout_s:.0f} s"
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("@@")]
+    if p.returncode != 0 or not lines:
+        tail = (p.stderr.strip().splitlines() or ["(no output)"])[-1]
+        return None, f"crash: {tail[:200]}"
+    return json.loads(lines[-1][2:]), ""
+
+
+def _obligations(copy: Path, s: Settings, baseline: dict[str, Any] | None) -> tuple[Detection, dict]:
+    t0 = time.perf_counter()
+    got, err = _call_worker(copy, s.timeout_s, "obligations", list(s.specs), None, 0, 0)
+    dt = time.perf_counter() - t0
+    if got is None:
+        return Detection(True, f"the prover fails to run ({err})", dt), {}
+    if baseline is None:
+        return Detection(None, "baseline", dt), got
+    diffs = []
+    for spec, verdicts in got.items():
+        base = baseline.get(spec, {})
+        for ob in sorted(set(verdicts) | set(base)):
+            if verdicts.get(ob) != base.get(ob):
+                diffs.append(f"{spec}: {ob} {base.get(ob, '-')} -> {verdicts.get(ob, '-')}")
+    return Detection(bool(diffs), "; ".join(diffs[:3]) + (f" (+{len(diffs) - 3})" if len(diffs) > 3 else ""),
+                     dt), got
+
+
+def _sweep(copy: Path, m: Mutant, s: Settings) -> Detection:
+    t0 = time.perf_counter()
+    got, err = _call_worker(copy, s.timeout_s, "sweep", [m.sweep_spec], s.sweep_runs,
+                            s.falsify_iterations, s.falsify_population)
+    dt = time.perf_counter() - t0
+    if got is None:
+        return Detection(True, err, dt)
+    return Detection(bool(got["violated"]), f"{m.sweep_spec}: {got['how']}", dt)
+
+
+def _tests(copy: Path, m: Mutant, s: Settings) -> Detection:
+    if not s.tests or not (copy / "tests").is_dir():
+        return Detection(None, "not run")
+    t0 = time.perf_counter()
+    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *m.tests]
+    try:
+        p = subprocess.run(cmd, cwd=copy, env=_env(copy), capture_output=True, text=True,
+                           timeout=s.timeout_s)
+    except subprocess.TimeoutExpired:
+        return Detection(True, f"timeout after {s.timeout_s:.0f} s", time.perf_counter() - t0)
+    dt = time.perf_counter() - t0
+    failed = [ln.split(" - ")[0] for ln in p.stdout.splitlines() if ln.startswith(("FAILED", "ERROR"))]
+    last = (p.stdout.strip().splitlines() or [""])[-1]
+    return Detection(p.returncode != 0, (failed[0] if failed else last)[:160], dt)
+
+
+def run_mutants(mutants: tuple[Mutant, ...], settings: Settings, *, progress=None) -> tuple[
+        list[MutantResult], MutantResult]:
+    """The unmutated sources first (each detector must pass there, or its kills mean
+    nothing), then every mutant, each applied and reverted in one temporary copy."""
+    bad = snippet_problems(mutants)
+    if bad:
+        raise ValueError("; ".join(bad))
+    results = []
+    with source_copy(with_tests=settings.tests) as copy:
+        base_m = Mutant("(unmutated)", "", "", "-", "none", "safety",
+                        tests=tuple(sorted({t for m in mutants for t in m.tests})))
+        base_ob, base_verdicts = _obligations(copy, settings, None)
+        base = MutantResult(base_m, base_ob, Detection(None), Detection(None))
+        sweeps = [_sweep(copy, replace(base_m, sweep_spec=spec), settings)
+                  for spec in sorted({m.sweep_spec for m in mutants if m.kind != "prover"})]
+        base.sweep = Detection(any(d.killed for d in sweeps), "; ".join(d.how for d in sweeps),
+                               sum(d.time_s for d in sweeps))
+        base.tests = _tests(copy, base_m, settings)
+        if progress:
+            progress(base)
+        for m in mutants:
+            with applied(copy, m):
+                ob, _ = _obligations(copy, settings, base_verdicts)
+                sw = _sweep(copy, m, settings) if m.kind != "prover" else \
+                    Detection(None, "the sweep runs no prover code")
+                te = _tests(copy, m, settings)
+            r = MutantResult(m, ob, sw, te)
+            if m.equivalent and r.killed:
+                r.notes.append("declared equivalent but killed: the declaration is wrong")
+            results.append(r)
+            if progress:
+                progress(r)
+    return results, base
+
+
+# --------------------------------------------------------------------------- report
+def _mark(d: Detection) -> str:
+    return "-" if d.killed is None else "KILL" if d.killed else "."
+
+
+def format_table(results: list[MutantResult], base: MutantResult | None = None) -> str:
+    rows = [("mutant", "kind", "oblig.", "sweep", "tests", "time", "what killed it / note")]
+    for r in ([base] if base else []) + results:
+        t = r.obligations.time_s + r.sweep.time_s + r.tests.time_s
+        how = next((f"{k}: {d.how}" for k, d in (("oblig", r.obligations), ("sweep", r.sweep),
+                                                  ("tests", r.tests)) if d.killed), "")
+        if r.mutant.equivalent:
+            how = ("equivalent: " + r.mutant.equivalent)[:110] if not r.killed else how
+        elif not r.killed and r is not base:
+            how = f"SURVIVES ({r.sweep.how})"[:110]
+        if r is base:
+            how = "baseline: " + "; ".join(f"{k} {'FAIL ' if d.killed else ''}{d.how}" for k, d in
+                                           (("sweep", r.sweep), ("tests", r.tests)))[:200]
+        rows.append((r.mutant.name, r.mutant.kind if r is not base else "-", _mark(r.obligations),
+                     _mark(r.sweep), _mark(r.tests), f"{t:.0f} s", how))
+    widths = [max(len(row[i]) for row in rows) for i in range(6)]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(row[:6], widths, strict=True)) + "  " + row[6]
+                     for row in rows)
+
+
+def score(results: list[MutantResult]) -> dict[str, Any]:
+    """Kill counts over the non-equivalent mutants, overall and per detector; the
+    safety-relevant survivors of obligations and sweep (findings)."""
+    live = [r for r in results if not r.mutant.equivalent]
+    safety = [r for r in live if r.mutant.safety]
+    by = {k: sum(1 for r in live if getattr(r, k).killed) for k in ("obligations", "sweep", "tests")}
+    return {
+        "mutants": len(live), "equivalent": [r.mutant.name for r in results if r.mutant.equivalent],
+        "killed": sum(r.killed for r in live), "by_detector": by,
+        "safety": len(safety),
+        "safety_killed_by_obligations_or_sweep": sum(bool(r.obligations.killed or r.sweep.killed)
+                                                     for r in safety),
+        "findings": [r.mutant.name for r in safety if not (r.obligations.killed or r.sweep.killed)],
+        "survivors": [r.mutant.name for r in live if not r.killed],
+    }
