@@ -258,6 +258,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 
     spec = _load(args.spec, args.method)
     overrides = _parse_overrides(args.set)
+    box = _parse_box(args)  # bad --box input: exit 2 before any work
     json_path = _check_outputs(args)
     console = Console()
     net = build_network(spec, overrides)
@@ -272,6 +273,7 @@ def cmd_check(args: argparse.Namespace) -> int:
             result = sweep(spec, grid, overrides=overrides, workers=args.workers,
                            progress=progress, scheduler=args.scheduler)
     falsified = _falsify(args, spec, overrides, result)
+    boxed = _decide_box(args, box, overrides)
     table = Table(title=f"ebca check: {spec.name} ({spec.method} method)")
     for col in ("obligation / property", "verdict", "margin", "time", "counterexample"):
         table.add_column(col)
@@ -317,6 +319,9 @@ def cmd_check(args: argparse.Namespace) -> int:
         _print_violations(console, result, cex_paths)
     ok = verdict_holds(certs) and (result is None or result.holds) and \
         (falsified is None or not falsified.violated)
+    if boxed is not None:
+        _print_box(console, boxed)
+        ok = ok and boxed.holds
     sep = next(c for c in certs if c.obligation == "separation")
     premises = [p for c in certs if c.kind in ("assumption", "safety", "timing")
                 and c.obligation != "separation" for p in c.premises]
@@ -353,8 +358,39 @@ def cmd_check(args: argparse.Namespace) -> int:
                   "falsifier": None if falsified is None else {
                       "lowest_margin_m": falsified.best_margin_m, "evaluations": falsified.evaluations,
                       "case": falsified.best.to_json(), "history_m": falsified.history}}
+        if boxed is not None:
+            report["box"] = boxed.to_json()
         atomic_write(json_path, json.dumps(to_jsonable(report), indent=2) + "\n")
     return 0 if ok else 1
+
+
+def _parse_box(args: argparse.Namespace):
+    """--box NAME=LO:HI items (proofs/boxes.py), checked before any work."""
+    if not getattr(args, "box", None):
+        return None
+    from ebca.model.spec import SpecError
+    from ebca.proofs.boxes import parse_box
+
+    if not 0 <= args.box_depth <= 12:
+        raise SpecError("--box-depth", "N", "an integer in [0, 12]", str(args.box_depth))
+    return parse_box(args.box)
+
+
+def _decide_box(args: argparse.Namespace, box, overrides):
+    if box is None:
+        return None
+    from ebca.proofs.boxes import decide_box
+
+    return decide_box(resolve_spec_path(args.spec), box, method=args.method, overrides=overrides,
+                      max_depth=args.box_depth)
+
+
+def _print_box(console, boxed) -> None:
+    """The box verdict: decided (corner-complete) or sampled, and every failing sub-box."""
+    colour = "green" if boxed.holds else "red"
+    console.print(f"[{colour}]box[/]: {boxed.summary()}", highlight=False, soft_wrap=True)
+    for b in boxed.sub_boxes:
+        console.print(f"  {b.describe()}", highlight=False, soft_wrap=True, markup=False)
 
 
 def _falsify(args: argparse.Namespace, spec, overrides, result):
@@ -612,6 +648,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--falsify", type=int, default=0, metavar="ITERATIONS",
                    help="after the sweep, a cross-entropy search for the lowest margin min s - s_bar "
                         "(this many iterations of 16 runs; 0: off)")
+    p.add_argument("--box", action="append", metavar="NAME=LO:HI",
+                   help="decide the obligations for every value in [LO, HI] of a spec number "
+                        "(repeatable; proofs/boxes.py): tau_max_s, delta_max, e_bar_m, s_bar_m, "
+                        "deviation_tolerance_m, leader_v_max_mps, follower_v_max_mps, follower_a_max_mps2")
+    p.add_argument("--box-depth", type=int, default=4, metavar="N",
+                   help="halvings of each box side at most (resolution (HI - LO) / 2^N; default 4)")
     p.set_defaults(func=cmd_check)
     p = sub.add_parser("estimate", help="run the network estimator on recorded measurements")
     p.add_argument("csv", help="CSV (columns t, distance_m, rtt_s, delivered[, snr_db, delay_s]) "

@@ -1,0 +1,288 @@
+"""Parameter boxes: decide the obligations for every value of some spec numbers in a box.
+
+`ebca check SPEC --box NAME=LO:HI ...` runs `discharge_all` on points of the box (the spec
+re-read with those numbers, so every derived value is recomputed by the loader) and
+branches and bounds: a sub-box whose corners all hold is settled, one with a failing
+corner is split along its widest side (relative to the box) down to `max_depth` halvings.
+
+What a corner check proves (proofs/README.md section 15): a predicate that is monotone in
+each box variable separately (in either direction) takes its worst value over a box at
+one of its corners, so "true at every corner" is "true on the whole box", and "false at
+every corner" is "false on the whole box". `CORNER_COMPLETE` lists, per obligation, the
+box variables in which each of its conjuncts is shown monotone (the derivations are in
+the README); an obligation whose verdict holds at every corner is *decided* on a sub-box
+only if every box variable is in its list, otherwise it is *sampled* (corners and the
+refinement points: no proof). Only point-mass specs get the decided form: a quadrotor's
+tracking error bound (threshold) comes from a simulation of the vehicle.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ebca.model.spec import SpecError
+
+__all__ = ["PARAMETERS", "CORNER_COMPLETE", "parse_box", "decide_box", "BoxResult", "SubBox"]
+
+# box name -> (TOML table path, key, integer?)
+PARAMETERS: dict[str, tuple[tuple[str, ...], str, bool]] = {
+    "tau_max_s": (("network",), "tau_max_s", False),
+    "delta_max": (("network",), "delta_max", True),
+    "e_bar_m": (("safety",), "e_bar_m", False),
+    "s_bar_m": (("safety",), "s_bar_m", False),
+    "deviation_tolerance_m": (("safety",), "deviation_tolerance_m", False),
+    "leader_v_max_mps": (("leader",), "v_max_mps", False),
+    "follower_v_max_mps": (("follower",), "v_max_mps", False),
+    "follower_a_max_mps2": (("follower",), "a_max_mps2", False),
+}
+_ALL = frozenset(PARAMETERS)
+_SPEEDS = frozenset({"leader_v_max_mps", "follower_v_max_mps"})
+# Obligation -> the box variables in which each of its conjuncts is monotone (README 15).
+# An obligation that does not read a variable is constant (monotone) in it.
+CORNER_COMPLETE: dict[str, frozenset[str]] = {
+    # e_bar >= C(V_L, V_F, A_F) + eps: C = T int_0^1 max(0, V_L + V_F - 2 V_F S(u)) du rises
+    # with V_L, T = 2 V_F S'max / A_F falls with A_F; not shown monotone in V_F
+    "threshold": _ALL - {"follower_v_max_mps"},
+    # |v| <= max(V_L, leader speed); age error max(worst delay - tau_max, 0): rises with
+    # V_L (the leader's own speed fixed), falls with tau_max
+    "set_soundness": _ALL,
+    # leads c tau_max (c >= 0) against the channel's fixed worst delay, or against tau_max
+    "timeliness": _ALL,
+    # (d_0 - s_bar - e_bar)/(V_L + V_F) >= round trip + lead_request: each side monotone
+    "initial_timeliness": _ALL,
+    # (e_bar - tol)/(V_L + V_F) > lead_send = c tau_max: each side monotone
+    "feasibility": _ALL,
+    "escape_gain": _ALL,  # V_F - V_L > 0
+    "universal_rules": _ALL,  # reads no spec number (all tau_max, v_L, delta_max)
+    # V_L <= V_F; the plan's speeds <= V_L; cruise <= V_F; braking <= A_F; d_0 >= s_bar + e_bar
+    "leader_speed": _ALL,
+    "follower_limits": _ALL,
+    "initial_state": _ALL,
+    # the channel's fixed worst delay (tau_c + bits/rate + jitter) <= tau_max; its loss-run
+    # bound (loss rules, random losses) <= delta_max
+    "channel": _ALL,
+    "leader_accel": _ALL,  # reads a_L,max, the set's kind, the leader's paths: no box variable
+}
+
+
+@dataclass(frozen=True)
+class SubBox:
+    bounds: dict[str, tuple[float, float]]
+    status: str  # "holds" | "fails" | "mixed" (a boundary: both at its corners)
+    decided: bool  # holds/fails on the whole sub-box (corner-complete), not just sampled
+    point: dict[str, float] | None = None  # a failing point
+    failing: tuple[str, ...] = ()  # obligations that fail at it
+
+    def describe(self) -> str:
+        box = ", ".join(f"{k} in [{lo:.6g}, {hi:.6g}]" for k, (lo, hi) in self.bounds.items())
+        if self.status == "holds":
+            return f"{box}: holds ({'decided' if self.decided else 'sampled at its corners'})"
+        where = ", ".join(f"{k}={v:.6g}" for k, v in (self.point or {}).items())
+        if self.status == "mixed":
+            return (f"{box}: boundary, holds at a corner and fails at another "
+                    f"({'; '.join(self.failing)} at {where})")
+        whole = "on the whole sub-box (decided)" if self.decided else "at a point (sampled)"
+        return f"{box}: fails {whole} ({'; '.join(self.failing)} at {where})"
+
+
+@dataclass
+class BoxResult:
+    box: dict[str, tuple[float, float]]
+    holds: bool  # no evaluated point fails
+    decided: bool  # holds on the whole box by corner-completeness (not only sampled)
+    sub_boxes: list[SubBox]
+    evaluations: int
+    max_depth: int
+    undecided: dict[str, list[str]] = field(default_factory=dict)  # obligation -> box vars not shown monotone
+
+    @property
+    def failing(self) -> list[SubBox]:
+        return [b for b in self.sub_boxes if b.status != "holds"]
+
+    def resolution(self) -> dict[str, float]:
+        return {k: (hi - lo) / 2 ** self.max_depth for k, (lo, hi) in self.box.items()}
+
+    def summary(self) -> str:
+        if self.holds and self.decided:
+            return (f"holds on the whole box (decided: every obligation is monotone in each box "
+                    f"variable, all {self.evaluations} corner evaluations hold)")
+        if self.holds:
+            return (f"holds at every one of {self.evaluations} sampled points (corners of sub-boxes down "
+                    f"to {self.max_depth} halvings); NOT a proof for: "
+                    + "; ".join(f"{ob} (not shown monotone in {', '.join(v)})"
+                                for ob, v in sorted(self.undecided.items())))
+        res = ", ".join(f"{k} {v:.3g}" for k, v in self.resolution().items())
+        return (f"fails: {len(self.failing)} failing or boundary sub-box(es) at resolution {res} "
+                f"({self.evaluations} evaluations)")
+
+    def to_json(self) -> dict[str, Any]:
+        return {"box": {k: list(v) for k, v in self.box.items()}, "holds": self.holds,
+                "decided": self.decided, "evaluations": self.evaluations, "max_depth": self.max_depth,
+                "undecided": self.undecided, "summary": self.summary(),
+                "sub_boxes": [{"bounds": {k: list(v) for k, v in b.bounds.items()}, "status": b.status,
+                               "decided": b.decided, "point": b.point, "failing": list(b.failing)}
+                              for b in self.sub_boxes]}
+
+
+def parse_box(items: list[str]) -> dict[str, tuple[float, float]]:
+    """NAME=LO:HI items; SpecError naming the item for bad syntax, an unknown NAME, a NAME
+    given twice, LO > HI, a non-finite number or a non-integer bound of an integer NAME."""
+    out: dict[str, tuple[float, float]] = {}
+    known = ", ".join(PARAMETERS)
+    for item in items:
+        name, eq, rng = item.partition("=")
+        name = name.strip()
+        lo_s, colon, hi_s = rng.partition(":")
+        if not eq or not colon:
+            raise SpecError("--box", item, "NAME=LO:HI (e.g. tau_max_s=0.1:0.2)", item)
+        if name not in PARAMETERS:
+            raise SpecError("--box", name or item, f"a box parameter (known: {known})", name or item)
+        if name in out:
+            raise SpecError("--box", name, "each NAME in one --box only", "given twice")
+        try:
+            lo, hi = float(lo_s), float(hi_s)
+        except ValueError:
+            raise SpecError("--box", name, "LO and HI numbers (NAME=LO:HI)", rng) from None
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            raise SpecError("--box", name, "finite LO and HI", rng)
+        if lo > hi:
+            raise SpecError("--box", name, "LO <= HI", rng)
+        if PARAMETERS[name][2] and (lo != int(lo) or hi != int(hi)):
+            raise SpecError("--box", name, "integer LO and HI", rng)
+        out[name] = (lo, hi)
+    return out
+
+
+def _spec_at(data: dict[str, Any], source: str, method: str | None, point: dict[str, float]):
+    from ebca.model.spec import parse_spec
+
+    d = copy.deepcopy(data)
+    d.setdefault("scenario", {})["allow_assumption_violations"] = True  # check, not the loader, judges
+    for name, value in point.items():
+        tables, key, integer = PARAMETERS[name]
+        node = d
+        for t in tables:
+            node = node.setdefault(t, {})
+        node[key] = int(round(value)) if integer else float(value)
+    spec = parse_spec(d, f"{source} with " + ", ".join(f"{k}={v:g}" for k, v in point.items()))
+    return spec.with_method(method) if method else spec
+
+
+class _Evaluator:
+    """discharge_all at a point, cached; a point the loader refuses fails with its reason."""
+
+    def __init__(self, data, source, method, overrides) -> None:
+        self.data, self.source, self.method, self.overrides = data, source, method, overrides
+        self.cache: dict[tuple, tuple[str, ...]] = {}
+        self.point_mass = True
+
+    def failing(self, point: dict[str, float]) -> tuple[str, ...]:
+        key = tuple(sorted(point.items()))
+        if key not in self.cache:
+            from ebca.model.protocol import build_network
+            from ebca.proofs.obligations import discharge_all
+
+            try:
+                spec = _spec_at(self.data, self.source, self.method, point)
+            except SpecError as exc:
+                self.cache[key] = (f"spec refused: {exc}",)
+                return self.cache[key]
+            if getattr(spec, "vehicle", None) is not None and getattr(spec.vehicle, "kind", "point_mass") \
+                    != "point_mass":
+                self.point_mass = False
+            certs = discharge_all(spec, build_network(spec, self.overrides))
+            self.cache[key] = tuple(c.obligation for c in certs if c.kind != "liveness" and not c.holds)
+            self.names = [c.obligation for c in certs if c.kind != "liveness"]
+        return self.cache[key]
+
+
+def _corners(bounds: dict[str, tuple[float, float]], integer: dict[str, bool]) -> list[dict[str, float]]:
+    axes = []
+    for k, (lo, hi) in bounds.items():
+        if integer[k]:
+            lo, hi = math.floor(lo), math.ceil(hi)
+        axes.append([(k, v) for v in sorted({lo, hi})])
+    return [dict(c) for c in itertools.product(*axes)]
+
+
+def decide_box(path: str | Path, box: dict[str, tuple[float, float]], *, method: str | None = None,
+               overrides: dict[str, float] | None = None, max_depth: int = 4,
+               max_evaluations: int = 200) -> BoxResult:
+    """Branch and bound over the box (see the module docstring)."""
+    p = Path(path)
+    data = tomllib.loads(p.read_text())
+    ev = _Evaluator(data, str(p), method, dict(overrides or {}))
+    integer = {k: PARAMETERS[k][2] for k in box}
+    width = {k: (hi - lo) for k, (lo, hi) in box.items()}
+    out: list[SubBox] = []
+    stack = [(dict(box), 0)]
+    undecided: dict[str, set[str]] = {}
+    while stack:
+        b, depth = stack.pop()
+        corners = _corners(b, integer)
+        fails = [(c, ev.failing(c)) for c in corners]
+        bad = [(c, f) for c, f in fails if f]
+        names = getattr(ev, "names", [])
+        if not bad:
+            lacking = {ob: sorted(set(b) - CORNER_COMPLETE.get(ob, frozenset())) for ob in names}
+            lacking = {ob: v for ob, v in lacking.items() if v and ob != "separation"}
+            if not ev.point_mass:
+                lacking = {ob: sorted(b) for ob in names if ob != "separation"}
+            can_split = depth < max_depth and len(ev.cache) < max_evaluations
+            if lacking and can_split:  # sampled only: refine (more points, still no proof)
+                stack += [(h, depth + 1) for h in _halves(b, width, integer)]
+                continue
+            for ob, v in lacking.items():
+                undecided.setdefault(ob, set()).update(v)
+            out.append(SubBox(b, "holds", decided=not lacking))
+            continue
+        whole = [ob for ob in set.intersection(*(set(f) for _, f in fails))
+                 if ob != "separation" and ev.point_mass and set(b) <= CORNER_COMPLETE.get(ob, frozenset())]
+        splittable = depth < max_depth and len(ev.cache) < max_evaluations and any(
+            hi - lo > (0.5 if integer[k] else 0.0) for k, (lo, hi) in b.items())
+        if whole or not splittable:
+            c, f = bad[0]
+            out.append(SubBox(b, "fails" if whole or len(bad) == len(fails) else "mixed",
+                              decided=bool(whole), point=c, failing=tuple(whole or f)))
+            continue
+        stack += [(h, depth + 1) for h in _halves(b, width, integer)]
+    out.sort(key=lambda s: tuple(s.bounds[k][0] for k in box))
+    holds = all(s.status == "holds" for s in out)
+    return BoxResult(dict(box), holds, holds and all(s.decided for s in out), _merge(out, box),
+                     len(ev.cache), max_depth, {k: sorted(v) for k, v in undecided.items()})
+
+
+def _halves(b: dict[str, tuple[float, float]], width: dict[str, float], integer: dict[str, bool]):
+    """Split along the side widest relative to the box (an integer side at an integer)."""
+    k = max(b, key=lambda n: (b[n][1] - b[n][0]) / width[n] if width[n] > 0 else -1.0)
+    lo, hi = b[k]
+    mid = (lo + hi) / 2
+    if integer[k]:
+        mid = math.floor(mid)
+        left, right = (lo, mid), (mid + 1, hi)
+    else:
+        left, right = (lo, mid), (mid, hi)
+    return [{**b, k: right}, {**b, k: left}]
+
+
+def _merge(boxes: list[SubBox], box: dict[str, tuple[float, float]]) -> list[SubBox]:
+    """Neighbouring holding sub-boxes of a one-variable box joined (shorter reports)."""
+    if len(box) != 1:
+        return boxes
+    (k,) = box
+    out: list[SubBox] = []
+    for s in boxes:
+        prev = out[-1] if out else None
+        gap = 1 if PARAMETERS[k][2] else 0  # integer sides abut at the next integer
+        if prev and prev.status == s.status == "holds" and prev.decided == s.decided \
+                and prev.bounds[k][1] + gap == s.bounds[k][0]:
+            out[-1] = SubBox({k: (prev.bounds[k][0], s.bounds[k][1])}, "holds", prev.decided)
+            continue
+        out.append(s)
+    return out
