@@ -24,13 +24,16 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", action="append", metavar="NAME", help="run only this mutant (repeatable)")
     ap.add_argument("--quick", action="store_true",
-                    help="obligations on paper-2, paper-3 only; 16 grid runs and 1 falsifier iteration; "
-                         "declared-equivalent mutants skipped")
+                    help="obligations on paper-2, paper-3 (and the mutant's sweep spec) only; 6 grid runs, "
+                         "no falsifier, 480 s per detector; declared-equivalent mutants skipped")
     ap.add_argument("--no-tests", action="store_true", help="skip detector (c)")
     ap.add_argument("--sweep-runs", type=int, default=None, help="grid runs per mutant (default: all, "
-                    "or 16 with --quick)")
+                    "or 6 with --quick)")
     ap.add_argument("--falsify", type=int, default=None, metavar="ITERATIONS",
-                    help="falsifier iterations after a clean grid (default 2, 1 with --quick; 0: off)")
+                    help="falsifier iterations after a clean grid (default 2, 0 with --quick; 0: off)")
+    ap.add_argument("--jobs", type=int, default=1, help="mutants judged in parallel (one copy each)")
+    ap.add_argument("--timeout", type=float, default=None, help="seconds per detector and mutant "
+                    "(a timeout is undecided, never a kill)")
     ap.add_argument("--json", help="write the results here")
     ap.add_argument("--list", action="store_true", help="list the declared mutants and exit")
     args = ap.parse_args()
@@ -55,6 +58,8 @@ def main() -> int:
         s = replace(s, sweep_runs=args.sweep_runs)
     if args.falsify is not None:
         s = replace(s, falsify_iterations=args.falsify)
+    if args.timeout is not None:
+        s = replace(s, timeout_s=args.timeout)
     if args.no_tests:
         s = replace(s, tests=False)
     t0 = time.perf_counter()
@@ -64,7 +69,7 @@ def main() -> int:
               f"obligations {r.obligations.killed}, sweep {r.sweep.killed}, tests {r.tests.killed}",
               file=sys.stderr, flush=True)
 
-    results, base = run_mutants(chosen, s, progress=progress)
+    results, base = run_mutants(chosen, s, jobs=args.jobs, progress=progress)
     print(format_table(results, base))
     sc = score(results)
     print(f"\nscore: {sc['killed']} of {sc['mutants']} non-equivalent mutants killed "

@@ -299,7 +299,7 @@ class Settings:
 
     @classmethod
     def quick(cls) -> Settings:
-        return cls(specs=QUICK_SPECS, sweep_runs=16, falsify_iterations=1, falsify_population=8)
+        return cls(specs=QUICK_SPECS, sweep_runs=6, falsify_iterations=0, timeout_s=480.0)
 
 
 @dataclass
@@ -329,18 +329,20 @@ class MutantResult:
 
 
 def _sweep_order(advs: list) -> list[int]:
-    """Most aggressive adversaries first (pursuit, then switches, then the plan; the largest
-    delay and the losses first), so that a budgeted sweep spends its runs where the grid
-    found violations so far; a stable order otherwise."""
-    rank = {"pursuit": 0, "spec": 1, "switch": 2, "none": 3}
-    return sorted(range(len(advs)), key=lambda i: (rank.get(advs[i].deviation, 4), -advs[i].delay_s,
-                                                  -(len(advs[i].lost_data) + len(advs[i].lost_requests)),
-                                                  i))
+    """The order a budgeted sweep takes the quick grid's cases in: the largest delay and
+    the losses first (what the method must absorb), the leader's own and switch motions
+    before pursuits (a pursuit run costs ~10 times a switch run: the follower escapes and
+    replans on every receipt), every case in the end."""
+    rank = {"spec": 0, "switch": 1, "none": 2, "pursuit": 3}
+    return sorted(range(len(advs)), key=lambda i: (
+        -advs[i].delay_s, -(len(advs[i].lost_data) + len(advs[i].lost_requests)),
+        rank.get(advs[i].deviation, 4), i))
 
 
 def worker(mode: str, specs: list[str], sweep_runs: int | None, falsify_iterations: int,
            falsify_population: int) -> dict[str, Any]:
-    """Run in the copy's subprocess: (a) verdicts per spec and obligation, or (b) the sweep."""
+    """Run in the copy's subprocess: (a) verdicts per spec and obligation, or (b) the sweep
+    (each grid run also printed as it ends, so a timeout keeps what was done)."""
     from ebca.model.protocol import build_network
     from ebca.model.spec import load_spec
     from ebca.spec import SCENARIOS
@@ -365,6 +367,7 @@ def worker(mode: str, specs: list[str], sweep_runs: int | None, falsify_iteratio
     for i in order:
         r = run_one((i, spec, advs[i], {}))
         runs += 1
+        print(f"@run {runs} {r.min_separation_m:.4f}", flush=True)
         if r.error is not None or not r.collision_free:
             what = r.error or (f"s < s_bar from t = {r.first_violation_s:.3f} s "
                                f"(min s {r.min_separation_m:.3f} m)")
@@ -384,13 +387,17 @@ def worker(mode: str, specs: list[str], sweep_runs: int | None, falsify_iteratio
 
 
 def _call_worker(copy: Path, timeout_s: float, *args) -> tuple[dict[str, Any] | None, str]:
+    """The worker's result, or None and why: 'timeout ...' (undecided, with the grid runs
+    done by then) or 'crash: ...' (a detection)."""
     code = ("import json, sys; from ebca.proofs.mutation import worker; "
             f"print('@@' + json.dumps(worker(*{args!r})))")
     try:
         p = subprocess.run([sys.executable, "-c", code], cwd=copy, env=_env(copy), capture_output=True,
                            text=True, timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        return None, f"timeout after {timeout_s:.0f} s"
+    except subprocess.TimeoutExpired as exc:
+        out = exc.stdout.decode() if isinstance(exc.stdout, bytes) else (exc.stdout or "")
+        done = [ln for ln in out.splitlines() if ln.startswith("@run ")]
+        return None, f"timeout after {timeout_s:.0f} s ({len(done)} grid runs done, none violating)"
     lines = [ln for ln in p.stdout.splitlines() if ln.startswith("@@")]
     if p.returncode != 0 or not lines:
         tail = (p.stderr.strip().splitlines() or ["(no output)"])[-1]
@@ -398,11 +405,14 @@ def _call_worker(copy: Path, timeout_s: float, *args) -> tuple[dict[str, Any] | 
     return json.loads(lines[-1][2:]), ""
 
 
-def _obligations(copy: Path, s: Settings, baseline: dict[str, Any] | None) -> tuple[Detection, dict]:
+def _obligations(copy: Path, s: Settings, baseline: dict[str, Any] | None,
+                 specs: list[str]) -> tuple[Detection, dict]:
     t0 = time.perf_counter()
-    got, err = _call_worker(copy, s.timeout_s, "obligations", list(s.specs), None, 0, 0)
+    got, err = _call_worker(copy, s.timeout_s, "obligations", specs, None, 0, 0)
     dt = time.perf_counter() - t0
     if got is None:
+        if err.startswith("timeout"):
+            return Detection(None, err, dt), {}
         return Detection(True, f"the prover fails to run ({err})", dt), {}
     if baseline is None:
         return Detection(None, "baseline", dt), got
@@ -422,7 +432,7 @@ def _sweep(copy: Path, m: Mutant, s: Settings) -> Detection:
                             s.falsify_iterations, s.falsify_population)
     dt = time.perf_counter() - t0
     if got is None:
-        return Detection(True, err, dt)
+        return Detection(None if err.startswith("timeout") else True, f"{m.sweep_spec}: {err}", dt)
     return Detection(bool(got["violated"]), f"{m.sweep_spec}: {got['how']}", dt)
 
 
@@ -434,47 +444,73 @@ def _tests(copy: Path, m: Mutant, s: Settings) -> Detection:
     try:
         p = subprocess.run(cmd, cwd=copy, env=_env(copy), capture_output=True, text=True,
                            timeout=s.timeout_s)
-    except subprocess.TimeoutExpired:
-        return Detection(True, f"timeout after {s.timeout_s:.0f} s", time.perf_counter() - t0)
+    except subprocess.TimeoutExpired:  # undecided: on a loaded machine a slow run is no detection
+        return Detection(None, f"timeout after {s.timeout_s:.0f} s", time.perf_counter() - t0)
     dt = time.perf_counter() - t0
     failed = [ln.split(" - ")[0] for ln in p.stdout.splitlines() if ln.startswith(("FAILED", "ERROR"))]
     last = (p.stdout.strip().splitlines() or [""])[-1]
     return Detection(p.returncode != 0, (failed[0] if failed else last)[:160], dt)
 
 
-def run_mutants(mutants: tuple[Mutant, ...], settings: Settings, *, progress=None) -> tuple[
-        list[MutantResult], MutantResult]:
+def _specs_for(settings: Settings, mutants) -> list[str]:
+    return list(dict.fromkeys([*settings.specs, *(m.sweep_spec for m in mutants)]))
+
+
+def _judge(copy: Path, m: Mutant, settings: Settings, base_verdicts: dict) -> MutantResult:
+    with applied(copy, m):
+        ob, _ = _obligations(copy, settings, base_verdicts, _specs_for(settings, [m]))
+        sw = _sweep(copy, m, settings) if m.kind != "prover" else \
+            Detection(None, "the sweep runs no prover code")
+        te = _tests(copy, m, settings)
+    r = MutantResult(m, ob, sw, te)
+    if m.equivalent and r.killed:
+        r.notes.append("declared equivalent but killed: the declaration is wrong")
+    return r
+
+
+def run_mutants(mutants: tuple[Mutant, ...], settings: Settings, *, jobs: int = 1, progress=None
+                ) -> tuple[list[MutantResult], MutantResult]:
     """The unmutated sources first (each detector must pass there, or its kills mean
-    nothing), then every mutant, each applied and reverted in one temporary copy."""
+    nothing), then every mutant, each applied and reverted in a temporary copy (one copy
+    per parallel job)."""
+    from concurrent.futures import ThreadPoolExecutor
+
     bad = snippet_problems(mutants)
     if bad:
         raise ValueError("; ".join(bad))
-    results = []
+    base_m = Mutant("(unmutated)", "", "", "-", "none", "safety",
+                    tests=tuple(sorted({t for m in mutants for t in m.tests})))
     with source_copy(with_tests=settings.tests) as copy:
-        base_m = Mutant("(unmutated)", "", "", "-", "none", "safety",
-                        tests=tuple(sorted({t for m in mutants for t in m.tests})))
-        base_ob, base_verdicts = _obligations(copy, settings, None)
-        base = MutantResult(base_m, base_ob, Detection(None), Detection(None))
-        sweeps = [_sweep(copy, replace(base_m, sweep_spec=spec), settings)
-                  for spec in sorted({m.sweep_spec for m in mutants if m.kind != "prover"})]
-        base.sweep = Detection(any(d.killed for d in sweeps), "; ".join(d.how for d in sweeps),
-                               sum(d.time_s for d in sweeps))
-        base.tests = _tests(copy, base_m, settings)
-        if progress:
-            progress(base)
-        for m in mutants:
-            with applied(copy, m):
-                ob, _ = _obligations(copy, settings, base_verdicts)
-                sw = _sweep(copy, m, settings) if m.kind != "prover" else \
-                    Detection(None, "the sweep runs no prover code")
-                te = _tests(copy, m, settings)
-            r = MutantResult(m, ob, sw, te)
-            if m.equivalent and r.killed:
-                r.notes.append("declared equivalent but killed: the declaration is wrong")
-            results.append(r)
-            if progress:
-                progress(r)
-    return results, base
+        def baseline_sweep(spec: str) -> Detection:
+            return _sweep(copy, replace(base_m, sweep_spec=spec), settings)
+
+        with ThreadPoolExecutor(max_workers=max(jobs, 1)) as pool:
+            f_ob = pool.submit(_obligations, copy, settings, None, _specs_for(settings, mutants))
+            f_sw = [pool.submit(baseline_sweep, spec)
+                    for spec in sorted({m.sweep_spec for m in mutants if m.kind != "prover"})]
+            f_te = pool.submit(_tests, copy, base_m, settings)
+            base_ob, base_verdicts = f_ob.result()
+            sweeps = [f.result() for f in f_sw]
+            base = MutantResult(base_m, base_ob, Detection(
+                any(d.killed for d in sweeps), "; ".join(d.how for d in sweeps),
+                sum(d.time_s for d in sweeps)), f_te.result())
+    if progress:
+        progress(base)
+    results: dict[str, MutantResult] = {}
+    queue = list(mutants)
+
+    def run_queue() -> None:
+        with source_copy(with_tests=settings.tests) as copy:
+            while queue:
+                m = queue.pop(0)
+                results[m.name] = _judge(copy, m, settings, base_verdicts)
+                if progress:
+                    progress(results[m.name])
+
+    with ThreadPoolExecutor(max_workers=max(jobs, 1)) as pool:
+        for f in [pool.submit(run_queue) for _ in range(max(jobs, 1))]:
+            f.result()
+    return [results[m.name] for m in mutants], base
 
 
 # --------------------------------------------------------------------------- report
