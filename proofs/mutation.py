@@ -64,8 +64,15 @@ class Mutant:
         return self.kind == "safety"
 
 
-_SOUND = ("tests/test_check_soundness.py",)
-_INV = ("tests/test_invariants.py",)
+_SOUND = ("tests/test_check_soundness.py::test_mutating_the_automaton_flips_a_verdict",
+          "tests/test_check_soundness.py::test_refutations_name_the_edge_and_give_numbers",
+          "tests/test_check_soundness.py::test_the_simulator_reads_the_factors_from_the_automaton",
+          "tests/test_check_soundness.py::test_channels_that_lose_more_in_a_row_than_delta_max_are_refuted")
+_INV = ("tests/test_invariants.py::test_escape_keeps_s_bar_with_a_tight_threshold_and_re_aims",
+        "tests/test_invariants.py::test_proposed_method_invariants")
+_EST = ("tests/test_estimator.py::test_delay_bound_covers_at_least_the_stated_confidence",
+        "tests/test_estimator.py::test_bounds_learned_without_a_spec_cover_generated_channels")
+INVARIANT_EXAMPLES = "10"  # generated specs per run of test_proposed_method_invariants (default 30)
 MUTANTS: tuple[Mutant, ...] = (
     # ---- the eight kinds of issue 14
     Mutant("event_lipschitz", "model/events.py",
@@ -91,7 +98,7 @@ MUTANTS: tuple[Mutant, ...] = (
            'retry=sp.Max(sp.nsimplify(p["retry_timeout_tau"]) * tau_max, dt_min),',
            'retry=sp.Max(sp.nsimplify(p["retry_timeout_tau"]) * tau_max * 3, dt_min),',
            "5.3: unanswered request resent after 6 tau_max instead of 2 tau_max", "liveness",
-           tests=FAST_TESTS + _SOUND),
+           tests=_SOUND),
     Mutant("escape_cert_no_radius", "model/planner.py",
            "        if float(offset @ cand) < s_bar_m + radius + closure:\n",
            "        if float(offset @ cand) < s_bar_m + closure:\n",
@@ -108,23 +115,23 @@ MUTANTS: tuple[Mutant, ...] = (
            "                  sp.Or(d_now <= s_bar, sp.And(conflict, d_best <= s_bar + e_bar, "
            "may_replan)),\n",
            "eqn (7) guard on receipt d_now <= s_bar instead of s_bar + e_bar (data in between ignored)",
-           "safety", tests=FAST_TESTS + _SOUND),
+           "safety", tests=_SOUND),
     # ---- more rules of the automaton and the simulator's actions
     Mutant("ack_timeout", "model/protocol.py",
            'ack_timeout=sp.nsimplify(p["ack_timeout_tau"]) * tau_max)',
            'ack_timeout=sp.nsimplify(p["ack_timeout_tau"]) * tau_max * 2)',
            "5.3: unacknowledged data resent after 4 tau_max instead of 2 tau_max", "liveness",
-           tests=FAST_TESTS + _SOUND),
+           tests=_SOUND),
     Mutant("e2_on_loss_late", "model/protocol.py",
            '"e2", sp.And(t >= t_k, t_sample < t_ck), None, fx=fx,\n',
            '"e2", sp.And(t >= t_k + tau_max, t_sample < t_ck), None, fx=fx,\n',
            "5.3: e2 on missing data tau_max after t_k instead of at t_k", "safety",
-           tests=FAST_TESTS + _SOUND),
+           tests=_SOUND),
     Mutant("dating_at_receipt", "model/rules.py",
            '    if w.spec.network.clock == "synchronised":\n        return msg.sent_s\n',
            '    if w.spec.network.clock == "synchronised":\n        return t\n',
            "set grown from the time of receipt under the action take_data (which promises the stamp)",
-           "safety"),
+           "safety", tests=_INV),
     Mutant("planner_clearance", "model/rules.py",
            "clearance_required_m=spec.s_bar_m + 2 * spec.e_bar_m, margin_m=",
            "clearance_required_m=spec.s_bar_m + spec.e_bar_m, margin_m=",
@@ -134,27 +141,27 @@ MUTANTS: tuple[Mutant, ...] = (
            "    need = (fx.request_lead if fx is not None and proposed else 0) + dt_min\n",
            "    need = dt_min\n",
            "5.3: return plan accepted with t_free < the request lead of (4)", "timing",
-           tests=FAST_TESTS + _SOUND),
+           tests=_SOUND),
     Mutant("delta_max_channel", "model/channel.py",
            "self._run[msg.direction] < net.delta_max):",
            "self._run[msg.direction] <= net.delta_max):",
            "Assumption 3 in the channel: random draws may lose delta_max + 1 messages in a row",
-           "assumption", tests=("tests/test_spec.py",)),
+           "assumption", tests=_INV[1:]),
     Mutant("estimator_quantile", "model/estimator.py",
            "        self.alpha = 1.0 - settings.confidence\n",
            "        self.alpha = 10.0 * (1.0 - settings.confidence)\n",
            "estimator bounds at 1 - 10 (1 - confidence): tau_max(t), delta_max(t) too small",
-           "statistical", tests=("tests/test_estimator.py",), sweep_spec="channel-degrading"),
+           "statistical", tests=_EST, sweep_spec="channel-degrading"),
     Mutant("on_track_tolerance", "model/rules.py",
            'or float(np.linalg.norm(p["position"] - expected)) > spec.deviation_tolerance_m\n',
            'or float(np.linalg.norm(p["position"] - expected)) > 10 * spec.deviation_tolerance_m\n',
            "a sample 10x the tolerance off the plan counts as on track; the schedule's sets "
-           "are inflated by 1x only (README 2)", "safety"),
+           "are inflated by 1x only (README 2)", "safety", tests=_INV),
     Mutant("event_threshold", "model/rules.py",
            "        return self.spec.s_bar_m + self.spec.e_bar_m\n",
            "        return self.spec.s_bar_m + 0.5 * self.spec.e_bar_m\n",
            "eqn (3) event at s_bar + e_bar / 2 in the simulator (the automaton's f_k <= 0 reads it)",
-           "safety"),
+           "safety", tests=_INV),
     Mutant("escape_ramp_time", "model/planner.py",
            "    return 2.0 * v_max_mps * SMOOTHSTEP_MAX_D1 / a_max_mps2\n",
            "    return v_max_mps * SMOOTHSTEP_MAX_D1 / a_max_mps2\n",
@@ -175,7 +182,7 @@ MUTANTS: tuple[Mutant, ...] = (
            "        best += net.delta_max\n",
            "        best += 0\n",
            "Assumption 3 check: random losses add no run (the prover's assumption certificate)",
-           "prover", tests=("tests/test_spec.py",) + _SOUND),
+           "prover", tests=_SOUND[3:]),
     # ---- declared equivalent (run only without --quick, to confirm)
     Mutant("imminent_e2_flag", "model/events.py",
            "    return d <= s_bar_m + e_bar_m, d\n",
@@ -283,6 +290,7 @@ def _env(copy: Path) -> dict[str, str]:
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(copy / "pkg"), str(copy)])
     env["PYTHONDONTWRITEBYTECODE"] = "1"  # no stale bytecode between a mutant and its revert
+    env.setdefault("EBCA_INVARIANT_EXAMPLES", INVARIANT_EXAMPLES)
     env.setdefault("NUMBA_CACHE_DIR", str(Path(tempfile.gettempdir()) / "ebca-mutation-numba"))
     return env
 
