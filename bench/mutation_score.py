@@ -78,6 +78,8 @@ def main() -> int:
           f"{sc['safety_killed_by_obligations_or_sweep']} of {sc['safety']}")
     if sc["findings"]:
         print("findings (safety-relevant, survive obligations and sweep): " + ", ".join(sc["findings"]))
+    if sc["undecided"]:
+        print("not killed, with a detector undecided (timeout or not run): " + ", ".join(sc["undecided"]))
     if sc["survivors"]:
         print("survivors (no detector): " + ", ".join(sc["survivors"]))
     if sc["equivalent"]:

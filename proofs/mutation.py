@@ -558,6 +558,9 @@ def score(results: list[MutantResult]) -> dict[str, Any]:
         "safety": len(safety),
         "safety_killed_by_obligations_or_sweep": sum(bool(r.obligations.killed or r.sweep.killed)
                                                      for r in safety),
-        "findings": [r.mutant.name for r in safety if not (r.obligations.killed or r.sweep.killed)],
+        "findings": [r.mutant.name for r in safety if not (r.obligations.killed or r.sweep.killed)
+                     and r.sweep.killed is not None],
+        "undecided": [r.mutant.name for r in live if not r.killed
+                      and None in (r.obligations.killed, r.sweep.killed, r.tests.killed)],
         "survivors": [r.mutant.name for r in live if not r.killed],
     }
