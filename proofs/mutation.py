@@ -79,7 +79,8 @@ MUTANTS: tuple[Mutant, ...] = (
            "    lip = v_follower_max_mps + pset.growth_rate_bound(t_until_s)\n",
            "    lip = v_follower_max_mps\n",
            "eqn (3) certified search: |f_k'| <= V_F + V_L (README 2); without V_L crossings can be skipped",
-           "safety"),
+           "safety", tests=("tests/test_mutation.py::test_a_brief_dip_below_the_threshold_is_never_skipped",)
+           + FAST_TESTS),
     Mutant("request_lead_events", "model/events.py",
            "        lead = (request_lead_factor if k == 0 else send_lead_factor) * tau_max_s\n",
            "        lead = send_lead_factor * tau_max_s\n",

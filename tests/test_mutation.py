@@ -17,6 +17,8 @@ from ebca.proofs.mutation import (
     source_copy,
     source_file,
 )
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
 
 
 def test_every_declared_snippet_is_found_exactly_once():
@@ -54,3 +56,46 @@ def test_a_mutant_is_applied_in_a_copy_imported_from_there_and_reverted():
             assert out[0].startswith(str(copy)) and out[1] == "MUTATED"
         assert target.read_text() == before  # reverted
     assert not copy.exists()
+
+
+# ---------------------------------------------------------------- tests that kill survivors
+class _Reversal:
+    """A follower plan along x: towards the set at v_F until t_turn, then away at v_F (any
+    plan with speed <= v_F is allowed; the event search must not depend on smoothness)."""
+
+    def __init__(self, x0: float, v: float, t_turn: float) -> None:
+        self.x0, self.v, self.t_turn = x0, v, t_turn
+
+    def position(self, t):
+        import numpy as np
+
+        t = np.asarray(t, dtype=float)
+        x = np.where(t <= self.t_turn, self.x0 - self.v * t,
+                     self.x0 - self.v * self.t_turn + self.v * (t - self.t_turn))
+        return np.stack([x, np.zeros_like(x), np.zeros_like(x)], axis=-1)
+
+
+@given(cell=st.integers(2, 8), eps=st.floats(0.0005, 0.004), back=st.floats(2.6, 3.4),
+       vf=st.floats(1.0, 1.4), vl=st.floats(0.6, 0.9))
+@example(cell=8, eps=0.002, back=3.0, vf=1.2, vl=0.8)
+@settings(max_examples=25)
+def test_a_brief_dip_below_the_threshold_is_never_skipped(cell, eps, back, vf, vl):
+    """Eqn (3)'s certified search needs |f_k'| <= v_F + v_L: the set grows at v_L. A plan that
+    turns just after touching s_bar + e_bar - eps dips below zero inside one search cell; with
+    v_F alone as the bound the cell is certified free and the event is missed (the
+    event_lipschitz mutant). The event time is never later than a dense brute-force scan's."""
+    import numpy as np
+    from ebca.model.events import event_function, next_event_time
+    from ebca.model.prediction import SpeedBall
+
+    thr, h = 1.1, 2.0 / 64  # the search's first cells (span 2 s for f(0) <= 2 (v_F + v_L) / 4)
+    t_turn = (cell + 1) * h - back * eps
+    f0 = (vf + vl) * t_turn - eps  # f(t_turn) = -eps
+    plan = _Reversal(thr + f0, vf, t_turn)
+    ball = SpeedBall(np.zeros(3), 0.0, vl)
+    ts = np.linspace(0.0, 2.0, 400_001)
+    fs = event_function(plan, ball, thr)(ts)
+    assert fs.min() < 0
+    first = float(ts[np.argmax(fs <= 0.0)])
+    got = next_event_time(plan, ball, thr, 0.0, 5.0, vf)
+    assert got is not None and got <= first + 1e-9
