@@ -3,6 +3,7 @@ sub-box located, bad input refused before any work (proofs/boxes.py)."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import pytest
@@ -18,9 +19,14 @@ from ebca.cli import main
 PAPER3 = SCENARIOS / "paper-3.toml"
 
 
-def test_a_box_that_holds(capsys):
+def test_a_box_that_holds(capsys, tmp_path):
     # e_bar in [0.45, 0.5]: above the closure C = 0.384 m, spacing (e_bar - tol)/(V_L + V_F) > tau_max
-    assert main(["check", "paper-3", "--no-sweep", "--box", "e_bar_m=0.45:0.5", "--box-depth", "0"]) == 0
+    report = tmp_path / "r.json"
+    assert main(["check", "paper-3", "--no-sweep", "--box", "e_bar_m=0.45:0.5", "--box-depth", "0",
+                 "--json", str(report)]) == 0
+    box = json.loads(report.read_text())["box"]
+    assert box["holds"] and not box["decided"] and box["evaluations"] == 2
+    assert box["box"] == {"e_bar_m": [0.45, 0.5]} and "receipt_rule" in box["undecided"]
     out = capsys.readouterr().out
     assert "box" in out and "holds at every one of 2 sampled points" in out
     # the obligations not shown monotone are named: a sampled check is not called a proof
