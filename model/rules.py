@@ -286,7 +286,8 @@ def draw_fate(w: World, t: float) -> None:
         w.fates.append((fate.delivered, fate.delay_s))
         w.messages_sent[msg.kind] = w.messages_sent.get(msg.kind, 0) + 1
         w.log(t, "send", message=msg.kind, seq=msg.seq, direction=msg.direction,
-              retransmission=msg.retransmission, delay_s=fate.delay_s)
+              retransmission=msg.retransmission, delay_s=fate.delay_s,
+              **({"purpose": "check"} if msg.payload.get("check") else {}))
         if msg.retransmission:
             w.log(t, "retransmit", message=msg.kind, seq=msg.seq)
         if fate.delivered:
@@ -358,7 +359,7 @@ def a_send_check(w: World, t: float) -> None:
     latest request's number) alone and is not retried: the next check follows dt_check later."""
     s = w.follower.schedule
     due = [] if s is None else [x for x in s.send_times_s[max(w.follower.schedule_index, 1):] if x > t]
-    send(w, t, "request", schedule=due)
+    send(w, t, "request", schedule=due, check=True)
 
 
 def a_resend_request(w: World, t: float) -> None:

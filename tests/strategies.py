@@ -32,8 +32,9 @@ def admissible_specs(draw, method: str = "proposed", lossy: bool = True) -> Spec
     nx, ny = -math.sin(ang), math.cos(ang)
     lx = along * math.cos(ang) + side * nx
     ly = along * math.sin(ang) + side * ny
-    if math.hypot(lx, ly) < s_bar + e_bar + 1.0:
-        lx, ly = lx + 3.0 * nx, ly + 3.0 * ny
+    sgn = 1.0 if side > 0 else -1.0
+    while math.hypot(lx, ly) < s_bar + e_bar + 1.0:  # pushed further out on its own side
+        lx, ly = lx + sgn * nx, ly + sgn * ny
     heading = math.degrees(math.atan2(-side * ny, -side * nx)) + draw(st.floats(-50, 50))
     policy = draw(st.sampled_from(["plan", "switch", "pursuit"]))
     tau_c = draw(st.floats(0.0, 0.09))

@@ -50,8 +50,10 @@ def test_proposed_method_invariants(spec):
             tk, tc = np.array(ev["event_times_s"]), np.array(ev["send_times_s"])
             assert np.all(tc <= tk - tau + 1e-12) or ev["infeasible"], (tk, tc)
             assert np.all(np.diff(tk) > 0) and np.all(np.diff(tc) > 0)
-    # every request answered or sent again
-    sends = [ev for ev in events if ev["kind"] == "send" and ev["message"] == "request"]
+    # every request answered or sent again (a relax check request is not retried by design:
+    # the schedule's own requests carry the safety argument, the next check follows 1 s later)
+    sends = [ev for ev in events if ev["kind"] == "send" and ev["message"] == "request"
+             and ev.get("purpose") != "check"]
     replies = {ev["reply_to"]: ev["t"] for ev in events
                if ev["kind"] == "receive" and ev["message"] == "data" and ev.get("reply_to")}
     horizon = spec.horizon_s
