@@ -356,9 +356,14 @@ def a_send_check(w: World, t: float) -> None:
 
     It carries every leader send time still due (the next event's too: the leader's stored
     schedule is replaced by a request's), leaves the request state (awaiting, t_req, the
-    latest request's number) alone and is not retried: the next check follows dt_check later."""
-    s = w.follower.schedule
-    due = [] if s is None else [x for x in s.send_times_s[max(w.follower.schedule_index, 1):] if x > t]
+    latest request's number) alone and is not retried: the next check follows dt_check later.
+    Sent only while the plan flown arrives RELAX_MIN_GAIN_S or more after the nominal: a plan on
+    time has nothing to gain from fresh data, so no message is spent on it."""
+    f = w.follower
+    if f.plan is None or _late_by_s(f, t) < RELAX_MIN_GAIN_S:
+        return  # nothing a relax could gain: no message (the paper's economy of messages)
+    s = f.schedule
+    due = [] if s is None else [x for x in s.send_times_s[max(f.schedule_index, 1):] if x > t]
     send(w, t, "request", schedule=due, check=True)
 
 
