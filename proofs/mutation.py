@@ -72,6 +72,7 @@ _INV = ("tests/test_invariants.py::test_escape_keeps_s_bar_with_a_tight_threshol
         "tests/test_invariants.py::test_proposed_method_invariants")
 _EST = ("tests/test_estimator.py::test_delay_bound_covers_at_least_the_stated_confidence",
         "tests/test_estimator.py::test_bounds_learned_without_a_spec_cover_generated_channels")
+_KILLS = "tests/test_mutant_kills.py::"  # tests written to kill one mutant each
 INVARIANT_EXAMPLES = "10"  # generated specs per run of test_proposed_method_invariants (default 30)
 MUTANTS: tuple[Mutant, ...] = (
     # ---- the eight kinds of issue 14
@@ -162,12 +163,12 @@ MUTANTS: tuple[Mutant, ...] = (
            "        return self.spec.s_bar_m + self.spec.e_bar_m\n",
            "        return self.spec.s_bar_m + 0.5 * self.spec.e_bar_m\n",
            "eqn (3) event at s_bar + e_bar / 2 in the simulator (the automaton's f_k <= 0 reads it)",
-           "safety", tests=_INV),
+           "safety", tests=_INV + (_KILLS + "test_first_event_is_where_the_plan_reaches_s_bar_plus_e_bar",)),
     Mutant("escape_ramp_time", "model/planner.py",
            "    return 2.0 * v_max_mps * SMOOTHSTEP_MAX_D1 / a_max_mps2\n",
            "    return v_max_mps * SMOOTHSTEP_MAX_D1 / a_max_mps2\n",
            "escape ramp T = V_F S'max / A_F: the escape needs 2 a_F,max (not flyable)", "safety",
-           tests=_INV),
+           tests=_INV + (_KILLS + "test_every_escape_plan_stays_within_the_follower_limits",)),
     Mutant("replan_emergency_uncertified", "model/rules.py",
            "    if not plan.feasible:\n        w.log(t, \"plan\", plan=\"emergency\", kept=True,",
            "    if False:\n        w.log(t, \"plan\", plan=\"emergency\", kept=True,",

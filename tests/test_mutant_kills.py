@@ -1,0 +1,111 @@
+"""Properties that kill two safety mutants no other test noticed (proofs/mutation.py).
+
+event_threshold: the simulator's event threshold is eqn (3)'s s_bar + e_bar, read at every
+schedule the follower computes: dist(w_F(t), P_L(t)) stays above s_bar + e_bar before the
+first predicted event t_1 and equals it at t_1 (or t_1 is the schedule's own time when the
+plan is already inside). A threshold of s_bar + e_bar / 2 puts t_1 e_bar / 2 deeper.
+
+escape_ramp_time: every escape plan_emergency builds, from any |v0| <= v_F,max, stays within
+a_F,max and v_F,max (derivatives from the sampled positions, not only the analytic ones).
+"""
+
+from __future__ import annotations
+
+from unittest import mock
+
+import numpy as np
+from ebca.model import rules
+from ebca.model.planner import PlannerLimits, plan_emergency
+from ebca.model.prediction import SpeedBall
+from ebca.model.simulator import simulate
+from ebca.model.trajectory import Hold
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from .strategies import admissible_specs
+
+THRESHOLD_TOL_M = 1e-6  # the crossing search refines its root to 1e-12 s
+LIMIT_REL_TOL = 1e-9
+
+
+def _scheduled_runs(spec):
+    """Simulate, recording every call of the event prediction: (plan, first set, t_now, t_until,
+    the Schedule returned)."""
+    calls = []
+    real = rules.predict_schedule
+
+    def recording(plan, leader_plan, first_set, **kw):
+        sched = real(plan, leader_plan, first_set, **kw)
+        calls.append((plan, first_set, kw["t_now_s"], kw["t_until_s"], sched))
+        return sched
+
+    with mock.patch.object(rules, "predict_schedule", recording):
+        run = simulate(spec)
+    return run, calls
+
+
+@settings(max_examples=4, deadline=None)
+@given(spec=admissible_specs())
+def test_first_event_is_where_the_plan_reaches_s_bar_plus_e_bar(spec):
+    _, calls = _scheduled_runs(spec)
+    assert calls, "no schedule computed"
+    threshold = spec.s_bar_m + spec.e_bar_m  # eqn (3), from the spec, not from the simulator
+    for plan, pset, t_now, t_until, sched in calls:
+        def dist(ts, plan=plan, pset=pset):
+            ts = np.asarray(ts, dtype=float)
+            return pset.distance(plan.position(ts), ts)
+
+        d_now = float(dist([t_now])[0])
+        t_end = sched.event_times_s[0] if len(sched) else t_until
+        if len(sched) and d_now <= threshold:
+            assert sched.event_times_s[0] == t_now, (t_now, d_now, threshold, sched.event_times_s[0])
+            continue
+        ts = np.linspace(t_now, t_end, 4001)[:-1] if t_end > t_now else np.array([t_now])
+        before = dist(ts)
+        assert before.min() >= threshold - THRESHOLD_TOL_M, (
+            f"schedule at {t_now:.4f} s: plan within {before.min():.4f} m < s_bar + e_bar = "
+            f"{threshold:.4f} m at {ts[before.argmin()]:.4f} s, before t_1 = {t_end:.4f} s")
+        if len(sched):
+            d_k = float(dist([t_end])[0])
+            assert abs(d_k - threshold) <= THRESHOLD_TOL_M, (
+                f"schedule at {t_now:.4f} s: dist at t_1 = {t_end:.4f} s is {d_k:.6f} m, "
+                f"not s_bar + e_bar = {threshold:.6f} m")
+
+
+def _limits(v_max, a_max):
+    return PlannerLimits(v_max_mps=v_max, a_max_mps2=a_max, a_evasive_mps2=0.5 * a_max,
+                         clearance_required_m=2.0, margin_m=0.1, grid_dt_s=0.05, max_offset_m=3.0)
+
+
+def _assert_within(traj, t0, t1, v_max, a_max, what):
+    ts = np.linspace(t0, t1, 20001)
+    dt = ts[1] - ts[0]
+    pos = traj.position(ts)
+    vel_fd = np.gradient(pos, dt, axis=0, edge_order=2)
+    acc_fd = np.gradient(vel_fd, dt, axis=0, edge_order=2)
+    speed = max(np.linalg.norm(traj.velocity(ts), axis=1).max(), np.linalg.norm(vel_fd, axis=1).max())
+    acc_an = np.linalg.norm(traj.acceleration(ts), axis=1).max()
+    acc_num = np.linalg.norm(acc_fd[2:-2], axis=1).max()
+    assert speed <= v_max * (1 + 1e-6), f"{what}: speed {speed:.6f} > v_F,max {v_max}"
+    assert acc_an <= a_max * (1 + LIMIT_REL_TOL), f"{what}: |a| {acc_an:.6f} > a_F,max {a_max}"
+    # the finite-difference acceleration agrees with the analytic one (not a trusted derivative)
+    assert acc_num <= a_max * (1 + 1e-3), f"{what}: sampled |a| {acc_num:.6f} > a_F,max {a_max}"
+
+
+@settings(max_examples=60, deadline=None)
+@given(v_max=st.floats(0.3, 2.0), a_max=st.floats(2.0, 20.0), size=st.floats(0.0, 1.0),
+       v_az=st.floats(0, 2 * np.pi), v_el=st.floats(-1.0, 1.0), away=st.floats(0, 2 * np.pi),
+       gap=st.floats(0.5, 3.0))
+def test_every_escape_plan_stays_within_the_follower_limits(v_max, a_max, size, v_az, v_el, away, gap):
+    """From any initial velocity |v0| <= v_F,max and any side of the set, plan_emergency's
+    escape (ramp and cruise) keeps |v| <= v_F,max and |a| <= a_F,max."""
+    horiz = np.sqrt(1 - v_el**2)
+    v0 = size * v_max * np.array([horiz * np.cos(v_az), horiz * np.sin(v_az), v_el])
+    p0 = np.array([0.0, 0.0, 5.0])
+    centre = p0 - gap * np.array([np.cos(away), np.sin(away), 0.0])
+    pset = SpeedBall(centre, 0.0, 0.5 * v_max, radius0_m=0.1)
+    plan = plan_emergency(0.0, Hold(p0), pset, _limits(v_max, a_max), s_bar_m=0.2,
+                          v_leader_max_mps=0.5 * v_max, start_state=(p0, v0))
+    assert plan.kind == "emergency"
+    ramp = plan.trajectory.ramp_s
+    _assert_within(plan.trajectory, 0.0, 2.0 * ramp, v_max, a_max, f"escape from v0 = {v0}")
