@@ -11,6 +11,7 @@ a_F,max and v_F,max (derivatives from the sampled positions, not only the analyt
 
 from __future__ import annotations
 
+from dataclasses import replace
 from unittest import mock
 
 import numpy as np
@@ -109,3 +110,41 @@ def test_every_escape_plan_stays_within_the_follower_limits(v_max, a_max, size, 
     assert plan.kind == "emergency"
     ramp = plan.trajectory.ramp_s
     _assert_within(plan.trajectory, 0.0, 2.0 * ramp, v_max, a_max, f"escape from v0 = {v0}")
+
+
+def _assert_flown_within(run, spec, need_emergency=False):
+    """Peak |a| of every piece of the executed reference over the time it was flown."""
+    ex = run.world.follower.executed
+    starts = list(ex.starts) + [spec.horizon_s]
+    for i, piece in enumerate(ex.pieces):
+        t0, t1 = starts[i], max(starts[i + 1], starts[i])
+        if t1 > t0:
+            ts = np.linspace(t0, t1, 4001)
+            a = float(np.linalg.norm(piece.acceleration(ts), axis=1).max())
+            assert a <= spec.follower_a_max_mps2 * (1 + LIMIT_REL_TOL), (
+                f"flown piece {i} ({type(piece).__name__}) from {t0:.3f} s: |a| {a:.4f} > "
+                f"a_F,max {spec.follower_a_max_mps2}")
+    if need_emergency:
+        flown = [ev for ev in run.events if ev["kind"] == "plan" and ev.get("plan") == "emergency"]
+        assert flown, "no escape flown: the check would be vacuous"
+
+
+@settings(max_examples=3, deadline=None)
+@given(spec=admissible_specs())
+def test_every_flown_plan_of_generated_runs_stays_within_the_follower_limits(spec):
+    _assert_flown_within(simulate(spec), spec)
+
+
+@settings(max_examples=1, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_every_flown_escape_stays_within_the_follower_limits(seed):
+    """A tight threshold and a slow radio (test_invariants' escape case): many escapes flown."""
+    from ebca.model.planner import escape_closure_m
+    from ebca.model.spec import load_spec
+    from ebca.spec import SCENARIOS
+
+    base = load_spec(SCENARIOS / "channel-degrading-fixed.toml")
+    c = escape_closure_m(base.leader_v_max_mps, base.follower_v_max_mps, base.follower_a_max_mps2)
+    net = replace(base.network, clock="synchronised", radio=replace(base.network.radio, seed=seed))
+    spec = replace(base, network=net, horizon_s=6.0, e_bar_m=c + base.tracking_error_bound_m + 0.01)
+    _assert_flown_within(simulate(spec), spec, need_emergency=True)
