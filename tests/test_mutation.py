@@ -31,7 +31,7 @@ def test_every_declared_snippet_is_found_exactly_once():
 def test_a_missing_or_repeated_snippet_is_reported():
     m = MUTANTS[0]
     missing = replace(m, name="x", snippet="no such text anywhere 12345")
-    twice = Mutant("y", "model/events.py", "import", "imp0rt", "-", "safety")  # many imports
+    twice = Mutant("y", "model/trajectory.py", "def ", "dfe ", "-", "safety")  # many definitions
     same = replace(m, name="z", replacement=m.snippet)
     probs = snippet_problems((missing, twice, same))
     assert any(p.startswith("x: snippet found 0 times") for p in probs)
