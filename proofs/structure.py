@@ -31,7 +31,7 @@ from ebca.model.automaton import Automaton, Edge, Network, sym
 from ebca.model.spec import Spec
 
 from .obligations import Certificate
-from .rules_read import Finding, edge_name, spec_env
+from .rules_read import Finding, _model, edge_name, spec_env
 from .z3expr import to_z3
 
 __all__ = ["DOMAIN", "guard_coverage", "determinism", "invariants_implied", "STRUCTURAL",
@@ -69,20 +69,6 @@ def _solver():
     s = z3.Solver()
     s.set("timeout", TIMEOUT_MS)
     return s
-
-
-def _model(z3, s, env: dict[str, Any]) -> dict[str, float]:
-    m = s.model()
-    out = {}
-    for name, v in env.items():
-        if isinstance(v, int | float):
-            continue
-        val = m.eval(v, model_completion=True)
-        if z3.is_rational_value(val):
-            out[name] = float(val.as_fraction())
-        elif z3.is_algebraic_value(val):
-            out[name] = float(val.approx(12).as_fraction())
-    return out
 
 
 def _bound(z3, value) -> tuple[float | None, bool]:
