@@ -267,6 +267,29 @@ def _unit(angles: np.ndarray) -> np.ndarray:
     return np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], axis=-1)
 
 
+_KERNELS: list = []  # model/planner_kernels, loaded at the first plan (importing numba costs ~0.4 s)
+
+
+def _planner_kernels():
+    """model/planner_kernels if its compiled scoring is to run, else None (the numpy path)."""
+    if not _KERNELS:
+        from . import planner_kernels
+
+        _KERNELS.append(planner_kernels)
+    return _KERNELS[0] if _KERNELS[0].active() else None
+
+
+def _geofence_bounds(limits: PlannerLimits, tol_m: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
+    """Per axis, the lowest and highest position inside_geofence accepts (its tolerance included)."""
+    lo = np.array([-np.inf, -np.inf, limits.z_min_m - tol_m])
+    hi = np.full(3, np.inf)
+    if limits.box_min_m is not None:
+        lo = np.maximum(lo, np.asarray(limits.box_min_m) - tol_m)
+    if limits.box_max_m is not None:
+        hi = np.asarray(limits.box_max_m) + tol_m
+    return lo.astype(float), np.asarray(hi, dtype=float)
+
+
 class _Family:
     """Vectorised evaluation of evasive candidates Blend(w_cur, w_nom + o * beta).
 
@@ -292,6 +315,22 @@ class _Family:
         self.t_b = self.ts[conflict[-1]] if conflict.size else t_now
         a_cur = float(np.max(np.linalg.norm(self.cur[2], axis=1)))
         self.a_allow = max(limits.a_evasive_mps2, a_cur)
+        self._kern = _planner_kernels()
+        if self._kern is not None:  # the compiled scoring's inputs, contiguous once per family
+            self._cur_arr = np.ascontiguousarray(np.stack(self.cur))
+            self._delta_arr = np.ascontiguousarray(np.stack(self.delta))
+            self.lead = np.ascontiguousarray(self.lead, dtype=float)
+
+    def _bounds(self) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """(lo, hi, v limit, a limit) as _score and inside_geofence compare them: the same
+        thresholds, so a sample inside one is inside the other (pos >= max(a, b) is
+        pos >= a and pos >= b)."""
+        return _geofence_bounds(self.limits) + (self.limits.v_max_mps * (1 + 1e-9),
+                                                self.a_allow * (1 + 1e-9))
+
+    @staticmethod
+    def _outputs(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return np.empty(k), np.empty(k, dtype=bool), np.empty(k)
 
     def timing(self, accel: np.ndarray, cruise: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         move = accel + cruise
@@ -306,6 +345,8 @@ class _Family:
     def evaluate(self, offsets: np.ndarray, accel: np.ndarray, cruise: np.ndarray,
                  blends: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(min clearance, feasible, peak accel) for K candidates."""
+        if self._kern is not None:
+            return self._evaluate_compiled(offsets, accel, cruise, blends, self._kern)
         ts = self.ts[None, :]
         # beta depends only on the timing and the blend only on its duration: evaluate
         # them once per distinct value and index, not once per candidate.
@@ -323,6 +364,27 @@ class _Family:
         o = offsets[:, None, :]
         g = [self.delta[k][None] + beta[k][:, :, None] * o for k in range(3)]
         return self._score(sb, g)
+
+    def _evaluate_compiled(self, offsets: np.ndarray, accel: np.ndarray, cruise: np.ndarray,
+                           blends: np.ndarray | None, kern) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """evaluate's numbers by model/planner_kernels.score_bumps: beta per distinct timing
+        and the blend weight per distinct blend go in as factors, no (K, n, 3) array is made."""
+        ts = self.ts[None, :]
+        timing, t_inv = np.unique(np.stack([accel, cruise], axis=1), axis=0, return_inverse=True)
+        ua, uc = timing[:, 0], timing[:, 1]
+        r0, f0 = self.timing(ua, uc)
+        A, C = ua[:, None], uc[:, None]
+        beta = np.stack([smooth_ramp(ts, r0[:, None], A, C, k) - smooth_ramp(ts, f0[:, None], A, C, k)
+                         for k in range(3)])
+        bl = self.blend_time(accel, cruise) if blends is None else blends
+        ub, b_inv = np.unique(bl, return_inverse=True)
+        B = ub[:, None]
+        sb = np.stack([smoothstep((ts - self.t_now) / B, k) / B**k for k in range(3)])
+        offs = np.ascontiguousarray(offsets, dtype=float).reshape(-1, 3)
+        out = self._outputs(len(offs))
+        kern.score_bumps(self._cur_arr, self._delta_arr, self.lead, beta, t_inv.ravel().astype(np.int64),
+                         sb, b_inv.ravel().astype(np.int64), offs, *self._bounds(), *out)
+        return out
 
     def _score(self, sb: list[np.ndarray], g: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(min clearance, feasible, peak accel) of cur + S(t) g(t) (a hand-over weight S and
@@ -359,8 +421,15 @@ class _Family:
         b_inv = b_inv.ravel()
         B, R = ub[:, :1], ub[:, 1:] > 0
         A = np.full_like(B, _RAMP_ACCEL_S)
-        sb = [np.where(R, smooth_ramp(ts, self.t_now, A, np.maximum(B - A, 1e-3), k),
-                       smoothstep((ts - self.t_now) / B, k) / B**k)[b_inv][:, :, None] for k in range(3)]
+        sbu = np.stack([np.where(R, smooth_ramp(ts, self.t_now, A, np.maximum(B - A, 1e-3), k),
+                                 smoothstep((ts - self.t_now) / B, k) / B**k) for k in range(3)])
+        if self._kern is not None:  # the same numbers without the (K, n, 3) gaps and sums
+            out = self._outputs(len(blends))
+            tg = [np.ascontiguousarray(x, dtype=float) for x in tgt]
+            self._kern.score_targets(self._cur_arr, self.lead, *tg, sbu, b_inv.astype(np.int64),
+                                     *self._bounds(), *out)
+            return out
+        sb = [sbu[k][b_inv][:, :, None] for k in range(3)]
         g = [tgt[k] - self.cur[k][None] for k in range(3)]
         return self._score(sb, g)
 

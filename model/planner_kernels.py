@@ -1,0 +1,180 @@
+"""Compiled candidate scoring for the evasive planner (model/planner.py's hot loop).
+
+A planner candidate is w(t) = cur(t) + S(t) g(t): the plan flown, a hand-over weight S (per
+distinct blend) and the gap g to the candidate's target (for a bump g = delta + beta o: the
+nominal's gap, beta per distinct timing, the offset o). The numpy path (model/planner.py,
+_Family._score) materialises a dozen (K, n, 3) arrays per call to take, per candidate k,
+min_t |pos - lead|, max_t |vel|, max_t |acc| and the geofence test. These loops compute the
+same numbers from the factors, one sample at a time, without the arrays.
+
+Bit-identical to the numpy path (tests/test_planner_kernels.py checks it on generated inputs):
+every sample is formed by the same floating-point operations in the same order as the numpy
+expressions (numba compiles without fastmath, so no fused multiply-add), the squared norm is
+summed (x0^2 + x1^2) + x2^2 as numpy's add.reduce over a length-3 axis does, and the square
+root is taken once per candidate of the extreme squared norm: sqrt is correctly rounded and
+monotone, so sqrt(min x) == min sqrt(x) and sqrt(max x) == max sqrt(x) exactly. The offset's
+linearity (|X + q o|^2 = |X|^2 + 2q X.o + q^2 |o|^2) would save a third of the operations but
+round differently, so it is not used: an outcome must not depend on which path ran.
+
+Without numba these functions are plain Python (far too slow for the planner's sizes), so
+model/planner.py uses them only when HAVE_NUMBA and `enabled` is true; `enabled = False`
+forces the numpy reference path (bench/bench_planner.py, the tests).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._jit import HAVE_NUMBA, njit
+
+__all__ = ["HAVE_NUMBA", "enabled", "active", "score_bumps", "score_targets", "score_rejoin"]
+
+enabled = True  # False: model/planner.py takes its numpy reference path
+
+
+def active() -> bool:
+    """Do the planner's compiled kernels run (numba installed and not switched off)?"""
+    return HAVE_NUMBA and enabled
+
+
+@njit
+def _finish(k: int, d2min: float, v2max: float, a2max: float, inside: bool, v_lim: float, a_lim: float,
+            clear: np.ndarray, ok: np.ndarray, amax: np.ndarray) -> None:
+    vmax = math.sqrt(v2max)
+    am = math.sqrt(a2max)
+    clear[k] = math.sqrt(d2min)
+    amax[k] = am
+    ok[k] = (vmax <= v_lim) and (am <= a_lim) and inside
+
+
+@njit
+def score_bumps(cur: np.ndarray, delta: np.ndarray, lead: np.ndarray, beta: np.ndarray, t_inv: np.ndarray,
+                sb: np.ndarray, b_inv: np.ndarray, offs: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                v_lim: float, a_lim: float, clear: np.ndarray, ok: np.ndarray, amax: np.ndarray) -> None:
+    """Blend(cur, nominal + o_k beta_u(k)) over blend b(k): _Family.evaluate's numbers.
+
+    cur, delta (3, n, 3): the current plan's and the gap's position, velocity, acceleration;
+    lead (n, 3); beta (3, U, n) per distinct timing, sb (3, B, n) per distinct blend (its
+    derivatives already divided by B^k); offs (K, 3); lo, hi (3,): the geofence bounds with
+    their tolerance (-inf / inf: none). Writes clear, ok, amax (K,).
+    """
+    n = lead.shape[0]
+    for k in range(offs.shape[0]):
+        u = t_inv[k]
+        b = b_inv[k]
+        d2min = np.inf
+        v2max = -np.inf
+        a2max = -np.inf
+        inside = True
+        for t in range(n):
+            s0 = sb[0, b, t]
+            s1 = sb[1, b, t]
+            s2 = sb[2, b, t]
+            b0 = beta[0, u, t]
+            b1 = beta[1, u, t]
+            b2 = beta[2, u, t]
+            d2 = 0.0
+            v2 = 0.0
+            a2 = 0.0
+            for c in range(3):
+                o = offs[k, c]
+                g0 = delta[0, t, c] + b0 * o
+                g1 = delta[1, t, c] + b1 * o
+                g2 = delta[2, t, c] + b2 * o
+                p = cur[0, t, c] + s0 * g0
+                x = p - lead[t, c]
+                v = (cur[1, t, c] + s1 * g0) + s0 * g1
+                a = ((cur[2, t, c] + s2 * g0) + (2.0 * s1) * g1) + s0 * g2
+                d2 += x * x
+                v2 += v * v
+                a2 += a * a
+                if not (p >= lo[c] and p <= hi[c]):
+                    inside = False
+            d2min = min(d2min, d2)
+            v2max = max(v2max, v2)
+            a2max = max(a2max, a2)
+        _finish(k, d2min, v2max, a2max, inside, v_lim, a_lim, clear, ok, amax)
+
+
+@njit
+def score_targets(cur: np.ndarray, lead: np.ndarray, tgt0: np.ndarray, tgt1: np.ndarray, tgt2: np.ndarray,
+                  sb: np.ndarray, b_inv: np.ndarray, lo: np.ndarray, hi: np.ndarray, v_lim: float,
+                  a_lim: float, clear: np.ndarray, ok: np.ndarray, amax: np.ndarray) -> None:
+    """Blend(cur, target_k) over blend b(k): _Family.evaluate_targets's numbers.
+
+    tgt0..2 (K, n, 3): the targets' position, velocity, acceleration; g = tgt - cur.
+    """
+    n = lead.shape[0]
+    for k in range(tgt0.shape[0]):
+        b = b_inv[k]
+        d2min = np.inf
+        v2max = -np.inf
+        a2max = -np.inf
+        inside = True
+        for t in range(n):
+            s0 = sb[0, b, t]
+            s1 = sb[1, b, t]
+            s2 = sb[2, b, t]
+            d2 = 0.0
+            v2 = 0.0
+            a2 = 0.0
+            for c in range(3):
+                g0 = tgt0[k, t, c] - cur[0, t, c]
+                g1 = tgt1[k, t, c] - cur[1, t, c]
+                g2 = tgt2[k, t, c] - cur[2, t, c]
+                p = cur[0, t, c] + s0 * g0
+                x = p - lead[t, c]
+                v = (cur[1, t, c] + s1 * g0) + s0 * g1
+                a = ((cur[2, t, c] + s2 * g0) + (2.0 * s1) * g1) + s0 * g2
+                d2 += x * x
+                v2 += v * v
+                a2 += a * a
+                if not (p >= lo[c] and p <= hi[c]):
+                    inside = False
+            d2min = min(d2min, d2)
+            v2max = max(v2max, v2)
+            a2max = max(a2max, a2)
+        _finish(k, d2min, v2max, a2max, inside, v_lim, a_lim, clear, ok, amax)
+
+
+@njit
+def score_rejoin(herm0: np.ndarray, herm1: np.ndarray, herm2: np.ndarray, n_in: int, nom: np.ndarray,
+                 beta: np.ndarray, offs: np.ndarray, lead: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                 v_lim: float, a_lim: float, clear: np.ndarray, ok: np.ndarray, amax: np.ndarray) -> None:
+    """A Hermite hand-over, then nominal + o_k beta_k: _plan_rejoin's numbers for one duration.
+
+    herm0..2 (K, n_in, 3): the hand-over's position, velocity, acceleration on the first n_in
+    samples (already divided by T^d); nom (3, n, 3); beta (3, K, n); offs (K, 3).
+    """
+    n = lead.shape[0]
+    for k in range(offs.shape[0]):
+        d2min = np.inf
+        v2max = -np.inf
+        a2max = -np.inf
+        inside = True
+        for t in range(n):
+            d2 = 0.0
+            v2 = 0.0
+            a2 = 0.0
+            for c in range(3):
+                if t < n_in:
+                    p = herm0[k, t, c]
+                    v = herm1[k, t, c]
+                    a = herm2[k, t, c]
+                else:
+                    o = offs[k, c]
+                    p = nom[0, t, c] + beta[0, k, t] * o
+                    v = nom[1, t, c] + beta[1, k, t] * o
+                    a = nom[2, t, c] + beta[2, k, t] * o
+                x = p - lead[t, c]
+                d2 += x * x
+                v2 += v * v
+                a2 += a * a
+                if not (p >= lo[c] and p <= hi[c]):
+                    inside = False
+            d2min = min(d2min, d2)
+            v2max = max(v2max, v2)
+            a2max = max(a2max, a2)
+        _finish(k, d2min, v2max, a2max, inside, v_lim, a_lim, clear, ok, amax)
