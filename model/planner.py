@@ -541,7 +541,17 @@ def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
         return (smooth_ramp(tt, r0[:, None], acc_t[:, None], cru_t[:, None], k)
                 - smooth_ramp(tt, f0[:, None], acc_t[:, None], cru_t[:, None], k))
 
-    beta_ts = [beta(ts, k) for k in range(3)]
+    kern = fam._kern
+    if kern is None:
+        beta_ts = [beta(ts, k) for k in range(3)]
+    else:  # beta depends on the timing only: once per timing row (the same numbers), indexed by Ti
+        uta, utc = _TIMINGS[:, 0], _TIMINGS[:, 1]
+        ur0, uf0 = fam.timing(uta, utc)
+        tt = ts[None, :]
+        beta_u = np.stack([smooth_ramp(tt, ur0[:, None], uta[:, None], utc[:, None], k)
+                           - smooth_ramp(tt, uf0[:, None], uta[:, None], utc[:, None], k) for k in range(3)])
+        nom_arr = np.ascontiguousarray(np.stack(nom_ts))
+        bounds = _geofence_bounds(limits) + (limits.v_max_mps * (1 + 1e-9), limits.a_max_mps2 * (1 + 1e-9))
     best: tuple | None = None
     for T in _REJOIN_TIMES_S:
         tj = t_now_s + T
@@ -551,20 +561,29 @@ def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
         end = np.stack([nominal.derivative(tj, k)[None, :] + beta(np.array([tj]), k)[:, :1] * offs
                         for k in range(5)], axis=1)  # (K, 5, 3)
         coeff_end = end * scale[None]
-        out = []
-        for d in range(3):
-            b = hermite_basis(tau, d)
-            herm = (b[:, :5] @ (start * scale))[None] + np.einsum("nj,kjc->knc", b[:, 5:], coeff_end)
-            after = nom_ts[d][None, ~inside] + beta_ts[d][:, ~inside, None] * offs[:, None, :]
-            full = np.empty((len(M), len(ts), 3))
-            full[:, inside] = herm / T**d
-            full[:, ~inside] = after
-            out.append(full)
-        clear = np.min(np.linalg.norm(out[0] - fam.lead, axis=-1), axis=-1)
-        vmax = np.max(np.linalg.norm(out[1], axis=-1), axis=-1)
-        amax = np.max(np.linalg.norm(out[2], axis=-1), axis=-1)
-        ok = (vmax <= limits.v_max_mps * (1 + 1e-9)) & (amax <= limits.a_max_mps2 * (1 + 1e-9))
-        ok &= inside_geofence(out[0], limits)
+        if kern is not None:  # model/planner_kernels.score_rejoin: the numbers of the numpy branch
+            bases = [hermite_basis(tau, d) for d in range(3)]
+            h0 = np.stack([b[:, :5] @ (start * scale) for b in bases])
+            bb = np.ascontiguousarray(np.stack([b[:, 5:] for b in bases]))
+            clear, ok, amax = (np.empty(len(M)), np.empty(len(M), dtype=bool), np.empty(len(M)))
+            kern.score_rejoin(h0, bb, np.ascontiguousarray(coeff_end), np.array([T**d for d in range(3)]),
+                              nom_arr, beta_u, Ti.astype(np.int64), np.ascontiguousarray(offs), fam.lead,
+                              *bounds, clear, ok, amax)
+        else:
+            out = []
+            for d in range(3):
+                b = hermite_basis(tau, d)
+                herm = (b[:, :5] @ (start * scale))[None] + np.einsum("nj,kjc->knc", b[:, 5:], coeff_end)
+                after = nom_ts[d][None, ~inside] + beta_ts[d][:, ~inside, None] * offs[:, None, :]
+                full = np.empty((len(M), len(ts), 3))
+                full[:, inside] = herm / T**d
+                full[:, ~inside] = after
+                out.append(full)
+            clear = np.min(np.linalg.norm(out[0] - fam.lead, axis=-1), axis=-1)
+            vmax = np.max(np.linalg.norm(out[1], axis=-1), axis=-1)
+            amax = np.max(np.linalg.norm(out[2], axis=-1), axis=-1)
+            ok = (vmax <= limits.v_max_mps * (1 + 1e-9)) & (amax <= limits.a_max_mps2 * (1 + 1e-9))
+            ok &= inside_geofence(out[0], limits)
         i = _pick(clear, ok, M + 0.02 * amax, fam.req)
         cand = (bool(ok[i]), min(float(clear[i]), fam.req), -T, i, T, float(clear[i]))
         if best is None or cand[:3] > best[:3]:

@@ -140,16 +140,21 @@ def score_targets(cur: np.ndarray, lead: np.ndarray, tgt0: np.ndarray, tgt1: np.
 
 
 @njit
-def score_rejoin(herm0: np.ndarray, herm1: np.ndarray, herm2: np.ndarray, n_in: int, nom: np.ndarray,
-                 beta: np.ndarray, offs: np.ndarray, lead: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                 v_lim: float, a_lim: float, clear: np.ndarray, ok: np.ndarray, amax: np.ndarray) -> None:
-    """A Hermite hand-over, then nominal + o_k beta_k: _plan_rejoin's numbers for one duration.
+def score_rejoin(h0: np.ndarray, bb: np.ndarray, ce: np.ndarray, td: np.ndarray, nom: np.ndarray,
+                 beta: np.ndarray, t_inv: np.ndarray, offs: np.ndarray, lead: np.ndarray, lo: np.ndarray,
+                 hi: np.ndarray, v_lim: float, a_lim: float, clear: np.ndarray, ok: np.ndarray,
+                 amax: np.ndarray) -> None:
+    """A Hermite hand-over of duration T, then nominal + o_k beta_u(k): _plan_rejoin's numbers.
 
-    herm0..2 (K, n_in, 3): the hand-over's position, velocity, acceleration on the first n_in
-    samples (already divided by T^d); nom (3, n, 3); beta (3, K, n); offs (K, 3).
+    On the first n_in samples (h0.shape[1]) the d-th derivative is (h0[d] + sum_j bb[d, :, j]
+    ce[k, j]) / td[d]: the start's part h0 (3, n_in, 3) is the same for every candidate, the
+    end's coefficients ce (K, 5, 3) are summed over j in order as numpy's einsum does; td the
+    T^d. After them nom (3, n, 3) + beta (3, U, n) o_k.
     """
     n = lead.shape[0]
+    n_in = h0.shape[1]
     for k in range(offs.shape[0]):
+        u = t_inv[k]
         d2min = np.inf
         v2max = -np.inf
         a2max = -np.inf
@@ -160,14 +165,22 @@ def score_rejoin(herm0: np.ndarray, herm1: np.ndarray, herm2: np.ndarray, n_in: 
             a2 = 0.0
             for c in range(3):
                 if t < n_in:
-                    p = herm0[k, t, c]
-                    v = herm1[k, t, c]
-                    a = herm2[k, t, c]
+                    e0 = 0.0
+                    e1 = 0.0
+                    e2 = 0.0
+                    for j in range(5):
+                        cj = ce[k, j, c]
+                        e0 += bb[0, t, j] * cj
+                        e1 += bb[1, t, j] * cj
+                        e2 += bb[2, t, j] * cj
+                    p = (h0[0, t, c] + e0) / td[0]
+                    v = (h0[1, t, c] + e1) / td[1]
+                    a = (h0[2, t, c] + e2) / td[2]
                 else:
                     o = offs[k, c]
-                    p = nom[0, t, c] + beta[0, k, t] * o
-                    v = nom[1, t, c] + beta[1, k, t] * o
-                    a = nom[2, t, c] + beta[2, k, t] * o
+                    p = nom[0, t, c] + beta[0, u, t] * o
+                    v = nom[1, t, c] + beta[1, u, t] * o
+                    a = nom[2, t, c] + beta[2, u, t] * o
                 x = p - lead[t, c]
                 d2 += x * x
                 v2 += v * v
