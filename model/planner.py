@@ -35,12 +35,15 @@ from scipy.optimize import brentq
 
 from .prediction import PredictionSet
 from .trajectory import (
+    _S_COEF,
+    _S_INT_COEF,
     SMOOTHSTEP_MAX_D1,
     Blend,
     Flee,
     OffsetBump,
     RampBlend,
     Rejoin,
+    StraightWithStop,
     TimeWarp,
     Trajectory,
     hermite_basis,
@@ -406,6 +409,16 @@ class _Family:
         ramp = [smooth_ramp(ts, start[:, None], accel[:, None], cruise[:, None], k) for k in range(3)]
         sig = [ts - shift[:, None] - delay[:, None] * ramp[0], 1.0 - delay[:, None] * ramp[1],
                -delay[:, None] * ramp[2]]
+        if self._kern is not None and type(self.nominal) is StraightWithStop:
+            # the straight nominal (most re-timings) by a compiled loop: the same numbers
+            sw = self.nominal
+            out = [np.empty((*sig[0].shape, 3)) for _ in range(3)]
+            self._kern.straight_warp_into(
+                *(np.ascontiguousarray(np.broadcast_to(x, sig[0].shape), dtype=float) for x in sig),
+                np.asarray(sw.start_m, dtype=float), np.asarray(sw._dir, dtype=float),  # type: ignore[attr-defined]
+                float(sw.speed_mps), float(sw.t0_s), float(sw._t_brake), float(sw._brake_s),  # type: ignore[attr-defined]
+                float(sw._dist), _S_INT_COEF, _S_COEF[0], _S_COEF[1], *out)  # type: ignore[attr-defined]
+            return out
         flat = sig[0].ravel()
         base = [self.nominal.derivative(flat, k).reshape(*sig[0].shape, 3) for k in range(3)]
         return [warp_compose(base, sig, k) for k in range(3)]

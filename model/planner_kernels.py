@@ -28,8 +28,10 @@ import math
 import numpy as np
 
 from ._jit import HAVE_NUMBA, njit
+from .smooth_kernels import _integral, _step
 
-__all__ = ["HAVE_NUMBA", "enabled", "active", "score_bumps", "score_targets", "score_rejoin"]
+__all__ = ["HAVE_NUMBA", "enabled", "active", "score_bumps", "score_targets", "score_rejoin",
+           "straight_warp_into"]
 
 enabled = True  # False: model/planner.py takes its numpy reference path
 
@@ -191,3 +193,36 @@ def score_rejoin(h0: np.ndarray, bb: np.ndarray, ce: np.ndarray, td: np.ndarray,
             v2max = max(v2max, v2)
             a2max = max(a2max, a2)
         _finish(k, d2min, v2max, a2max, inside, v_lim, a_lim, clear, ok, amax)
+
+
+@njit
+def straight_warp_into(sig0: np.ndarray, sig1: np.ndarray, sig2: np.ndarray, start: np.ndarray,
+                       direction: np.ndarray, v: float, t0: float, tb: float, brake: float, dist: float,
+                       int_coef: np.ndarray, coef0: np.ndarray, coef1: np.ndarray, out0: np.ndarray,
+                       out1: np.ndarray, out2: np.ndarray) -> None:
+    """Position, velocity, acceleration of StraightWithStop(sigma(t)) (Faa di Bruno, as
+    trajectory.warp_compose): _Family.warp_targets's numbers for a straight nominal.
+
+    sig0..2 (K, n): sigma and its two derivatives; the straight line's parameters as
+    StraightWithStop stores them (start, unit direction, speed, t0, braking start, braking
+    time, length); the smoothstep's Horner coefficients (its integral, S, S'). The arc length
+    is formed by the operations of StraightWithStop._arc, so the numbers are the same.
+    """
+    for k in range(sig0.shape[0]):
+        for t in range(sig0.shape[1]):
+            tau = sig0[k, t]
+            s = (tau - tb) / brake
+            if tau < tb:
+                arc0 = v * (tau - t0)
+            else:
+                arc0 = v * (tb - t0) + v * brake * (s - _integral(s, int_coef))
+            arc0 = min(arc0, dist)
+            arc1 = v * (1.0 - _step(s, coef0, 0))
+            arc2 = -v * _step(s, coef1, 1) / brake
+            q1 = sig1[k, t]
+            q2 = sig2[k, t]
+            for c in range(3):
+                n1 = arc1 * direction[c]
+                out0[k, t, c] = arc0 * direction[c] + start[c]
+                out1[k, t, c] = n1 * q1
+                out2[k, t, c] = (arc2 * direction[c]) * (q1 * q1) + n1 * q2
