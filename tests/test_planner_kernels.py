@@ -1,0 +1,199 @@
+"""The planner's compiled scoring (model/planner_kernels.py) gives the numpy path's numbers.
+
+Not close: equal, bit for bit, on generated geometries (follower lines, crossing leaders,
+escapes, grounds and boxes) and candidate sets that include duplicates and capped clearances,
+so `_pick` (which breaks ties by index) chooses the same candidate and the planner the same
+plan whichever path ran. The numpy path (planner_kernels.enabled = False) is the reference.
+"""
+
+from __future__ import annotations
+
+import math
+from contextlib import contextmanager
+
+import numpy as np
+import pytest
+from ebca.model import planner as pl
+from ebca.model import planner_kernels as pk
+from ebca.model.trajectory import Flee, Polyline, StraightWithStop, TimeWarp
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+pytestmark = pytest.mark.skipif(not pk.HAVE_NUMBA, reason="the compiled path needs numba")
+SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+
+
+@contextmanager
+def compiled(on: bool):
+    old = pk.enabled
+    pk.enabled = on
+    try:
+        yield
+    finally:
+        pk.enabled = old
+
+
+@st.composite
+def geometries(draw, escaping: bool = False):
+    """(t_now, current, nominal, leader plan, limits): a follower line crossed by a leader."""
+    ang = draw(st.floats(0.0, 2 * math.pi))
+    length = draw(st.floats(3.0, 6.0))
+    cruise = draw(st.floats(0.3, 0.7))
+    start = np.array([0.0, 0.0, 1.0])
+    dest = start + length * np.array([math.cos(ang), math.sin(ang), 0.0])
+    nominal = StraightWithStop(start, dest, cruise, draw(st.floats(0.5, 2.0)))
+    along = draw(st.floats(0.2, 0.9)) * length
+    side = draw(st.sampled_from([-1.0, 1.0])) * draw(st.floats(1.0, 4.0))
+    normal = np.array([-math.sin(ang), math.cos(ang), 0.0])
+    cross = start + along * np.array([math.cos(ang), math.sin(ang), 0.0])
+    lead0 = cross + side * normal + np.array([0.0, 0.0, draw(st.floats(-0.3, 0.3))])
+    lead1 = cross - side * normal + draw(st.floats(-1.0, 1.0)) * normal[[1, 0, 2]]
+    leader = Polyline(np.stack([lead0, lead1]), draw(st.floats(0.2, 0.8)), 0.0)
+    t_now = draw(st.floats(0.0, 0.6)) * float(nominal.arrival_time_s)
+    current = nominal
+    if draw(st.booleans()):  # a re-timed plan flown
+        current = TimeWarp(nominal, 0.0, draw(st.floats(0.2, 0.9)), t_now, 0.5, 1.0)
+    if escaping:
+        p0 = nominal.position(t_now)
+        v0 = nominal.velocity(t_now)
+        v1 = 1.2 * np.array([math.cos(ang + 2.0), math.sin(ang + 2.0), draw(st.floats(0.0, 0.3))])
+        current = Flee(p0, v0, v1, max(t_now - draw(st.floats(0.0, 1.0)), 0.0), 0.3)
+    z_min = draw(st.sampled_from([-math.inf, 0.3, 0.95]))
+    box = draw(st.booleans())
+    limits = pl.PlannerLimits(
+        v_max_mps=draw(st.floats(0.8, 1.4)), a_max_mps2=draw(st.floats(6.0, 15.0)),
+        a_evasive_mps2=draw(st.floats(2.0, 7.0)), clearance_required_m=draw(st.floats(0.8, 1.8)),
+        margin_m=0.05, grid_dt_s=draw(st.sampled_from([0.05, 0.1])), max_offset_m=draw(st.floats(1.0, 3.0)),
+        lookahead_s=draw(st.floats(2.0, 8.0)), z_min_m=z_min,
+        box_min_m=(-8.0, -8.0, 0.0) if box else None,
+        box_max_m=(8.0, 8.0, draw(st.floats(1.0, 4.0))) if box else None)
+    return t_now, current, nominal, leader, limits
+
+
+@st.composite
+def candidates(draw, max_offset: float):
+    """Offsets, timings and blends; repeated rows make exact ties for _pick."""
+    k = draw(st.integers(1, 40))
+    mags = np.array(draw(st.lists(st.floats(0.0, max_offset), min_size=k, max_size=k)))
+    angs = np.array(draw(st.lists(st.floats(0.0, 2 * math.pi), min_size=k, max_size=k)))
+    rows = np.array(draw(st.lists(st.integers(0, len(pl._TIMINGS) - 1), min_size=k, max_size=k)))
+    scale = np.array(draw(st.lists(st.sampled_from([0.8, 1.0, 1.25]), min_size=k, max_size=k)))
+    blends = np.array(draw(st.lists(st.sampled_from([0.5, 1.0, 2.0, 4.0, 7.0]), min_size=k, max_size=k)))
+    offs = mags[:, None] * pl._unit(angs)
+    acc, cru = pl._TIMINGS[rows, 0] * scale, pl._TIMINGS[rows, 1] * scale
+    dup = draw(st.integers(0, k))  # the first `dup` candidates appear twice
+    idx = np.concatenate([np.arange(k), np.arange(dup)])
+    return offs[idx], acc[idx], cru[idx], blends[idx]
+
+
+def _families(geo, dt_s):
+    out = []
+    for on in (False, True):
+        with compiled(on):
+            out.append(pl._Family(*geo, dt_s))
+    assert out[0]._kern is None and out[1]._kern is not None
+    return out
+
+
+def _same(a, b):
+    for x, y in zip(a, b, strict=True):
+        assert x.dtype == y.dtype and x.shape == y.shape
+        assert np.array_equal(x, y), (x, y)
+
+
+@settings(max_examples=60, **SETTINGS)
+@given(data=st.data())
+def test_evaluate_is_bit_identical(data):
+    geo = data.draw(geometries(escaping=data.draw(st.booleans())))
+    ref, fast = _families(geo, data.draw(st.sampled_from([0.05, 0.1])))
+    offs, acc, cru, bl = data.draw(candidates(geo[4].max_offset_m))
+    blends = None if data.draw(st.booleans()) else bl
+    want = ref.evaluate(offs, acc, cru, blends)
+    got = fast.evaluate(offs, acc, cru, blends)
+    _same(want, got)
+    effort = np.linalg.norm(offs, axis=1) + 0.02 * want[2]
+    for req in (ref.req, float(np.median(want[0]))):  # the capped clearance ties every clear one
+        assert pl._pick(*want[:2], effort, req) == pl._pick(*got[:2], effort, req)
+
+
+@settings(max_examples=60, **SETTINGS)
+@given(data=st.data())
+def test_warp_targets_and_their_scores_are_bit_identical(data):
+    t_now, current, nominal, leader, limits = data.draw(geometries(escaping=data.draw(st.booleans())))
+    if data.draw(st.booleans()):  # a re-timed base: its warps by the numpy path, scored by the kernel
+        nominal = TimeWarp(nominal, 0.0, 0.5, t_now, 0.5, 1.0)
+    ref, fast = _families((t_now, current, nominal, leader, limits), 0.1)
+    k = data.draw(st.integers(1, 30))
+    row = st.tuples(st.sampled_from([0.0, 0.5, 1.5]), st.sampled_from([-2.0, -0.5, 0.0, 0.5, 1.0]),
+                    st.floats(0.0, 3.0), st.sampled_from([0.5, 1.0]), st.sampled_from([1.0, 2.0, 4.0]),
+                    st.sampled_from([0.5, 2.0, 4.0, 7.0]), st.booleans())
+    R = np.array(data.draw(st.lists(row, min_size=k, max_size=k)), dtype=float)
+    R = np.concatenate([R, R[: data.draw(st.integers(0, k))]])
+    sh, dl, stt, ac, cr, bl, rp = (R[:, i] for i in range(7))
+    stt = t_now + stt
+    t_ref = ref.warp_targets(sh, dl, stt, ac, cr)
+    t_fast = fast.warp_targets(sh, dl, stt, ac, cr)
+    _same(t_ref, t_fast)
+    want = ref.evaluate_targets(t_ref, bl, rp > 0)
+    got = fast.evaluate_targets(t_fast, bl, rp > 0)
+    _same(want, got)
+    cost = np.abs(dl) + 0.02 * bl + 0.002 * want[2]
+    assert pl._pick(*want[:2], cost, ref.req) == pl._pick(*got[:2], cost, ref.req)
+
+
+def _plan_fields(plan: pl.Plan, t_now: float) -> tuple:
+    ts = t_now + np.linspace(0.0, 12.0, 97)
+    return (plan.kind, plan.rejoin_time_s, plan.min_clearance_m, plan.offset_m, plan.blend_s,
+            plan.feasible, plan.delay_s, type(plan.trajectory).__name__,
+            *(plan.trajectory.derivative(ts, k).tobytes() for k in range(3)))
+
+
+@settings(max_examples=12, **SETTINGS)
+@given(geo=geometries(escaping=True))
+def test_rejoin_plan_is_the_same(geo):
+    plans = []
+    for on in (False, True):
+        with compiled(on):
+            plans.append(_plan_fields(pl._plan_rejoin(*geo), geo[0]))
+    assert plans[0] == plans[1]
+
+
+@settings(max_examples=8, **SETTINGS)
+@given(geo=geometries(escaping=False))
+def test_plan_evasive_chooses_the_same_plan(geo):
+    plans = []
+    for on in (False, True):
+        with compiled(on):
+            plans.append(_plan_fields(pl.plan_evasive(*geo), geo[0]))
+    assert plans[0] == plans[1]
+
+
+@settings(max_examples=4, **SETTINGS)
+@given(geo=geometries(escaping=True))
+def test_plan_evasive_from_an_escape_chooses_the_same_plan(geo):
+    plans = []
+    for on in (False, True):
+        with compiled(on):
+            plans.append(_plan_fields(pl.plan_evasive(*geo), geo[0]))
+    assert plans[0] == plans[1]
+
+
+def test_kernels_see_the_geofence_and_limits():
+    """The compiled path's verdicts move with the limits (a check that the test above compares
+    paths that can differ): a ground above the path makes every candidate infeasible."""
+    start, dest = np.array([0.0, 0.0, 1.0]), np.array([4.0, 0.0, 1.0])
+    nominal = StraightWithStop(start, dest, 0.5, 1.0)
+    leader = Polyline(np.array([[2.0, 2.0, 1.0], [2.0, -2.0, 1.0]]), 0.5)
+    base = dict(v_max_mps=1.2, a_max_mps2=14.0, a_evasive_mps2=7.0, clearance_required_m=1.6,
+                margin_m=0.05, grid_dt_s=0.1, max_offset_m=3.0)
+    offs = np.array([[0.0, 0.5, 0.0], [0.0, -1.0, 0.0]])
+    acc, cru, bl = np.array([1.0, 1.0]), np.array([3.0, 3.0]), np.array([1.0, 1.0])
+    with compiled(True):
+        free = pl._Family(0.5, nominal, nominal, leader, pl.PlannerLimits(**base), 0.1)
+        ground = pl._Family(0.5, nominal, nominal, leader, pl.PlannerLimits(**base, z_min_m=1.5), 0.1)
+        slow = pl._Family(0.5, nominal, nominal, leader, pl.PlannerLimits(**{**base, "v_max_mps": 0.1}), 0.1)
+        c1, ok1, _ = free.evaluate(offs, acc, cru, bl)
+        _, ok2, _ = ground.evaluate(offs, acc, cru, bl)
+        _, ok3, _ = slow.evaluate(offs, acc, cru, bl)
+    assert ok1.all() and not ok2.any() and not ok3.any()
+    assert c1[1] > c1[0]  # the larger offset passes the leader farther away
