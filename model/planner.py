@@ -27,7 +27,7 @@ documented in proofs/README.md ("Planner"):
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -293,6 +293,25 @@ def _geofence_bounds(limits: PlannerLimits, tol_m: float = 1e-9) -> tuple[np.nda
     return lo.astype(float), np.asarray(hi, dtype=float)
 
 
+class _WarpTargets(Sequence):
+    """What warp_targets returns on the compiled path: a sequence of the three (K, n, 3) arrays
+    (position, velocity, acceleration; made on first indexing), held as the distinct
+    re-timings' arrays and each row's index into them, which evaluate_targets scores directly
+    (rows that differ only by their blend share one target)."""
+
+    def __init__(self, unique: list[np.ndarray], inv: np.ndarray) -> None:
+        self.unique, self.inv = unique, inv
+        self._full: list[np.ndarray] | None = None
+
+    def __len__(self) -> int:
+        return 3
+
+    def __getitem__(self, k):  # type: ignore[override]
+        if self._full is None:
+            self._full = [x[self.inv] for x in self.unique]
+        return self._full[k]
+
+
 class _Family:
     """Vectorised evaluation of evasive candidates Blend(w_cur, w_nom + o * beta).
 
@@ -405,12 +424,32 @@ class _Family:
     def warp_targets(self, shift: np.ndarray, delay: np.ndarray, start: np.ndarray,
                      accel: np.ndarray, cruise: np.ndarray) -> list[np.ndarray]:
         """Position, velocity, acceleration (K, n, 3) of K re-timed nominals (TimeWarp)."""
+        if self._kern is not None and len(shift):
+            return self._warp_targets_compiled(shift, delay, start, accel, cruise)
         ts = self.ts[None, :]
         ramp = [smooth_ramp(ts, start[:, None], accel[:, None], cruise[:, None], k) for k in range(3)]
         sig = [ts - shift[:, None] - delay[:, None] * ramp[0], 1.0 - delay[:, None] * ramp[1],
                -delay[:, None] * ramp[2]]
-        if self._kern is not None and type(self.nominal) is StraightWithStop:
-            # the straight nominal (most re-timings) by a compiled loop: the same numbers
+        flat = sig[0].ravel()
+        base = [self.nominal.derivative(flat, k).reshape(*sig[0].shape, 3) for k in range(3)]
+        return [warp_compose(base, sig, k) for k in range(3)]
+
+    def _warp_targets_compiled(self, shift: np.ndarray, delay: np.ndarray, start: np.ndarray,
+                               accel: np.ndarray, cruise: np.ndarray) -> list[np.ndarray]:
+        """warp_targets's numbers with less work: every formula is elementwise, so a re-timing
+        repeated in the rows (the same warp under several blends) is evaluated once and its
+        ramp once per distinct (start, accel, cruise); a straight nominal (most re-timings) is
+        evaluated and composed by a compiled loop (planner_kernels.straight_warp_into)."""
+        rows = np.stack([shift, delay, start, accel, cruise], axis=1).astype(float)
+        uniq, inv = np.unique(rows, axis=0, return_inverse=True)
+        timing, t_inv = np.unique(uniq[:, 2:], axis=0, return_inverse=True)
+        sh, dl = uniq[:, 0], uniq[:, 1]
+        ts = self.ts[None, :]
+        ramp = [smooth_ramp(ts, timing[:, :1], timing[:, 1:2], timing[:, 2:3], k)[t_inv.ravel()]
+                for k in range(3)]
+        sig = [ts - sh[:, None] - dl[:, None] * ramp[0], 1.0 - dl[:, None] * ramp[1],
+               -dl[:, None] * ramp[2]]
+        if type(self.nominal) is StraightWithStop:
             sw = self.nominal
             out = [np.empty((*sig[0].shape, 3)) for _ in range(3)]
             self._kern.straight_warp_into(
@@ -418,10 +457,11 @@ class _Family:
                 np.asarray(sw.start_m, dtype=float), np.asarray(sw._dir, dtype=float),  # type: ignore[attr-defined]
                 float(sw.speed_mps), float(sw.t0_s), float(sw._t_brake), float(sw._brake_s),  # type: ignore[attr-defined]
                 float(sw._dist), _S_INT_COEF, _S_COEF[0], _S_COEF[1], *out)  # type: ignore[attr-defined]
-            return out
-        flat = sig[0].ravel()
-        base = [self.nominal.derivative(flat, k).reshape(*sig[0].shape, 3) for k in range(3)]
-        return [warp_compose(base, sig, k) for k in range(3)]
+        else:
+            flat = sig[0].ravel()
+            base = [self.nominal.derivative(flat, k).reshape(*sig[0].shape, 3) for k in range(3)]
+            out = [warp_compose(base, sig, k) for k in range(3)]
+        return _WarpTargets(out, inv.ravel().astype(np.int64))  # type: ignore[return-value]
 
     def evaluate_targets(self, tgt: list[np.ndarray], blends: np.ndarray,
                          ramp: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -438,8 +478,12 @@ class _Family:
                                  smoothstep((ts - self.t_now) / B, k) / B**k) for k in range(3)])
         if self._kern is not None:  # the same numbers without the (K, n, 3) gaps and sums
             out = self._outputs(len(blends))
-            tg = [np.ascontiguousarray(x, dtype=float) for x in tgt]
-            self._kern.score_targets(self._cur_arr, self.lead, *tg, sbu, b_inv.astype(np.int64),
+            if isinstance(tgt, _WarpTargets):  # the distinct re-timings, each row's index
+                tg, rows = tgt.unique, tgt.inv
+            else:
+                tg = [np.ascontiguousarray(x, dtype=float) for x in tgt]
+                rows = np.arange(len(blends), dtype=np.int64)
+            self._kern.score_targets(self._cur_arr, self.lead, *tg, rows, sbu, b_inv.astype(np.int64),
                                      *self._bounds(), *out)
             return out
         sb = [sbu[k][b_inv][:, :, None] for k in range(3)]

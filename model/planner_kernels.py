@@ -102,14 +102,16 @@ def score_bumps(cur: np.ndarray, delta: np.ndarray, lead: np.ndarray, beta: np.n
 
 @njit
 def score_targets(cur: np.ndarray, lead: np.ndarray, tgt0: np.ndarray, tgt1: np.ndarray, tgt2: np.ndarray,
-                  sb: np.ndarray, b_inv: np.ndarray, lo: np.ndarray, hi: np.ndarray, v_lim: float,
-                  a_lim: float, clear: np.ndarray, ok: np.ndarray, amax: np.ndarray) -> None:
-    """Blend(cur, target_k) over blend b(k): _Family.evaluate_targets's numbers.
+                  rows: np.ndarray, sb: np.ndarray, b_inv: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                  v_lim: float, a_lim: float, clear: np.ndarray, ok: np.ndarray, amax: np.ndarray) -> None:
+    """Blend(cur, target_r(k)) over blend b(k): _Family.evaluate_targets's numbers.
 
-    tgt0..2 (K, n, 3): the targets' position, velocity, acceleration; g = tgt - cur.
+    tgt0..2 (R, n, 3): the targets' position, velocity, acceleration; g = tgt - cur; rows (K,):
+    candidate k's target.
     """
     n = lead.shape[0]
-    for k in range(tgt0.shape[0]):
+    for k in range(b_inv.shape[0]):
+        r = rows[k]
         b = b_inv[k]
         d2min = np.inf
         v2max = -np.inf
@@ -123,9 +125,9 @@ def score_targets(cur: np.ndarray, lead: np.ndarray, tgt0: np.ndarray, tgt1: np.
             v2 = 0.0
             a2 = 0.0
             for c in range(3):
-                g0 = tgt0[k, t, c] - cur[0, t, c]
-                g1 = tgt1[k, t, c] - cur[1, t, c]
-                g2 = tgt2[k, t, c] - cur[2, t, c]
+                g0 = tgt0[r, t, c] - cur[0, t, c]
+                g1 = tgt1[r, t, c] - cur[1, t, c]
+                g2 = tgt2[r, t, c] - cur[2, t, c]
                 p = cur[0, t, c] + s0 * g0
                 x = p - lead[t, c]
                 v = (cur[1, t, c] + s1 * g0) + s0 * g1
