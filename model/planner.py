@@ -31,10 +31,13 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numpy.polynomial import Polynomial
+from numpy.polynomial.polynomial import polyval
 from scipy.optimize import brentq
 
 from .prediction import PredictionSet
 from .trajectory import (
+    _HERMITE,
     _S_COEF,
     _S_INT_COEF,
     SMOOTHSTEP_MAX_D1,
@@ -571,6 +574,21 @@ def _plan_evasive_from(
 
 
 _REJOIN_TIMES_S = np.array([1.5, 2.5, 4.0, 6.0])
+_HERMITE_COEF: dict[int, list[np.ndarray]] = {}  # order -> the 10 basis polynomials' coefficients
+
+
+def _hermite_basis_fast(tau: np.ndarray, order: int) -> np.ndarray:
+    """trajectory.hermite_basis without building 10 Polynomial objects per call: the same
+    coefficients (Polynomial(...).deriv(order), made once) evaluated by the same polyval
+    (Polynomial.__call__ maps its default domain to itself, x -> 0 + 1 x = x: the same numbers)."""
+    if order not in _HERMITE_COEF:
+        polys = [Polynomial(_HERMITE[j]) for j in range(10)]
+        _HERMITE_COEF[order] = [(p.deriv(order) if order else p).coef for p in polys]
+    tau = np.asarray(tau, dtype=float)
+    out = np.zeros((len(tau), 10))
+    for j, coef in enumerate(_HERMITE_COEF[order]):
+        out[:, j] = polyval(tau, coef)
+    return out
 
 
 def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
@@ -619,7 +637,7 @@ def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
                         for k in range(5)], axis=1)  # (K, 5, 3)
         coeff_end = end * scale[None]
         if kern is not None:  # model/planner_kernels.score_rejoin: the numbers of the numpy branch
-            bases = [hermite_basis(tau, d) for d in range(3)]
+            bases = [_hermite_basis_fast(tau, d) for d in range(3)]
             h0 = np.stack([b[:, :5] @ (start * scale) for b in bases])
             bb = np.ascontiguousarray(np.stack([b[:, 5:] for b in bases]))
             clear, ok, amax = (np.empty(len(M)), np.empty(len(M), dtype=bool), np.empty(len(M)))

@@ -197,3 +197,12 @@ def test_kernels_see_the_geofence_and_limits():
         _, ok3, _ = slow.evaluate(offs, acc, cru, bl)
     assert ok1.all() and not ok2.any() and not ok3.any()
     assert c1[1] > c1[0]  # the larger offset passes the leader farther away
+
+
+@settings(max_examples=50, **SETTINGS)
+@given(tau=st.lists(st.floats(0.0, 1.0), max_size=60), order=st.integers(0, 2))
+def test_rejoin_hermite_basis_is_trajectory_s(tau, order):
+    from ebca.model.trajectory import hermite_basis
+
+    t = np.sort(np.array(tau, dtype=float))
+    assert np.array_equal(pl._hermite_basis_fast(t, order), hermite_basis(t, order))
