@@ -452,7 +452,7 @@ class _Family:
                 for k in range(3)]
         sig = [ts - sh[:, None] - dl[:, None] * ramp[0], 1.0 - dl[:, None] * ramp[1],
                -dl[:, None] * ramp[2]]
-        if type(self.nominal) is StraightWithStop:
+        if type(self.nominal) is StraightWithStop and self._kern.straight_warp_current():
             sw = self.nominal
             out = [np.empty((*sig[0].shape, 3)) for _ in range(3)]
             self._kern.straight_warp_into(

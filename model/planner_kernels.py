@@ -23,6 +23,8 @@ forces the numpy reference path (bench/bench_planner.py, the tests).
 
 from __future__ import annotations
 
+import hashlib
+import inspect
 import math
 
 import numpy as np
@@ -34,6 +36,36 @@ __all__ = ["HAVE_NUMBA", "enabled", "active", "score_bumps", "score_targets", "s
            "straight_warp_into"]
 
 enabled = True  # False: model/planner.py takes its numpy reference path
+
+# straight_warp_into mirrors StraightWithStop's arc length and warp_compose (model/trajectory.py):
+# sha256 (16 hex digits) of that code when the loop was written. If it changes, the loop is not
+# used (the numpy evaluation of the warps is, still right) and tests/test_planner_kernels.py
+# says so: re-check straight_warp_into against the new code, then record the new hash.
+STRAIGHT_WARP_SOURCE = "6ea5885475c78b4c"
+
+
+def straight_warp_digest() -> str:
+    """The hash of the trajectory code straight_warp_into mirrors ("unavailable": no source)."""
+    from . import trajectory as tr
+
+    try:
+        objs = (tr.StraightWithStop.__post_init__, tr.StraightWithStop._arc, tr.StraightWithStop._derivative,
+                tr.warp_compose, tr.smoothstep, tr.smoothstep_integral, tr._Horner)
+        text = "\n".join(inspect.getsource(o) for o in objs)
+    except (OSError, TypeError, AttributeError):
+        return "unavailable"
+    text += "\n" + repr([c.tolist() for c in tr._S_COEF[:2]] + [tr._S_INT_COEF.tolist()])
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+_STRAIGHT_OK: list[bool] = []
+
+
+def straight_warp_current() -> bool:
+    """May straight_warp_into stand in for StraightWithStop + warp_compose (code unchanged)?"""
+    if not _STRAIGHT_OK:
+        _STRAIGHT_OK.append(straight_warp_digest() == STRAIGHT_WARP_SOURCE)
+    return _STRAIGHT_OK[0]
 
 
 def active() -> bool:

@@ -206,3 +206,11 @@ def test_rejoin_hermite_basis_is_trajectory_s(tau, order):
 
     t = np.sort(np.array(tau, dtype=float))
     assert np.array_equal(pl._hermite_basis_fast(t, order), hermite_basis(t, order))
+
+
+def test_straight_warp_mirror_is_current():
+    """straight_warp_into mirrors StraightWithStop and warp_compose: if model/trajectory.py
+    changed that code, the loop is off (the numpy warps run) and this names it: re-check the
+    loop against the new code, then record planner_kernels.STRAIGHT_WARP_SOURCE."""
+    assert pk.straight_warp_digest() == pk.STRAIGHT_WARP_SOURCE
+    assert pk.straight_warp_current()
