@@ -27,6 +27,7 @@ documented in proofs/README.md ("Planner"):
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
@@ -296,6 +297,48 @@ def _geofence_bounds(limits: PlannerLimits, tol_m: float = 1e-9) -> tuple[np.nda
     return lo.astype(float), np.asarray(hi, dtype=float)
 
 
+_GRID_CACHE: dict[tuple, tuple] = {}  # the last few families' samples (plan_evasive builds several alike)
+_GRID_CACHE_SIZE = 8
+
+
+def _immutable(traj: Trajectory) -> bool:
+    """A frozen dataclass curve all of whose curve fields are too: its samples cannot change
+    (a Piecewise grows in place, so a curve holding one is not cached)."""
+    if not dataclasses.is_dataclass(traj) or not type(traj).__dataclass_params__.frozen:  # type: ignore
+        return False
+    return all(_immutable(v) for f in dataclasses.fields(traj)
+               if isinstance(v := getattr(traj, f.name), Trajectory))
+
+
+def _grid_samples(t_now: float, t_end: float, n: int, current: Trajectory, nominal: Trajectory,
+                  leader_plan: Trajectory) -> tuple:
+    """(ts, current's p/v/a, nominal's p/v/a, their gaps, the leader's positions) on the grid.
+
+    plan_evasive builds the same coarse and fine families several times (the bump search and
+    the re-timing search from one state, the limits differing only in the evasive acceleration);
+    the samples depend only on the grid and the three curves, so they are computed once per
+    (grid, curves) while those are immutable, held with the curves (so an id is never reused)
+    and handed out read-only. The same numbers: the same calls on the same arrays."""
+    objs = (current, nominal, leader_plan)
+    key = (t_now, t_end, n, *map(id, objs))
+    hit = _GRID_CACHE.get(key)
+    if hit is not None and all(a is b for a, b in zip(hit[0], objs, strict=True)):
+        return hit[1]
+    ts = np.linspace(t_now, t_end, n)
+    cur = [current.derivative(ts, k) for k in range(3)]
+    nom = [nominal.derivative(ts, k) for k in range(3)]
+    delta = [nom[k] - cur[k] for k in range(3)]
+    lead = leader_plan.position(ts)
+    out = (ts, cur, nom, delta, lead)
+    if all(_immutable(o) for o in objs):
+        for a in (ts, lead, *cur, *nom, *delta):
+            a.flags.writeable = False
+        if len(_GRID_CACHE) >= _GRID_CACHE_SIZE:
+            _GRID_CACHE.pop(next(iter(_GRID_CACHE)))
+        _GRID_CACHE[key] = (objs, out)
+    return out
+
+
 class _WarpTargets(Sequence):
     """What warp_targets returns on the compiled path: a sequence of the three (K, n, 3) arrays
     (position, velocity, acceleration; made on first indexing), held as the distinct
@@ -327,12 +370,9 @@ class _Family:
         t_end = max(lookahead_end_s(t_now, nominal, limits), t_now + 1.0)
         self.nominal = nominal
         n = max(int(np.ceil((t_end - t_now) / dt_s)) + 1, 3)
-        self.ts = np.linspace(t_now, t_end, n)
         self.t_now, self.limits = t_now, limits
-        self.cur = [current.derivative(self.ts, k) for k in range(3)]
-        nom = [nominal.derivative(self.ts, k) for k in range(3)]
-        self.delta = [nom[k] - self.cur[k] for k in range(3)]
-        self.lead = leader_plan.position(self.ts)
+        self.ts, self.cur, nom, self.delta, self.lead = _grid_samples(t_now, t_end, n, current, nominal,
+                                                                      leader_plan)
         self.req = limits.clearance_required_m + limits.margin_m
         conflict = np.nonzero(np.linalg.norm(nom[0] - self.lead, axis=1) < self.req)[0]
         self.has_conflict = bool(conflict.size)
@@ -341,7 +381,7 @@ class _Family:
         a_cur = float(np.max(np.linalg.norm(self.cur[2], axis=1)))
         self.a_allow = max(limits.a_evasive_mps2, a_cur)
         self._kern = _planner_kernels()
-        if self._kern is not None:  # the compiled scoring's inputs, contiguous once per family
+        if self._kern is not None:  # the compiled scoring's inputs, contiguous
             self._cur_arr = np.ascontiguousarray(np.stack(self.cur))
             self._delta_arr = np.ascontiguousarray(np.stack(self.delta))
             self.lead = np.ascontiguousarray(self.lead, dtype=float)
