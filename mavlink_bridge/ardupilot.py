@@ -31,6 +31,7 @@ class _ArduPilotBridge:
     name = "ardupilot"
     frames = ARDUPILOT_FRAMES
     stream_before_entry = False  # setpoints before GUIDED and the takeoff are ignored anyway
+    offboard_timeout_s = GUID_TIMEOUT_S  # the bridge's reports go stale after this (realtime.StaleReport)
 
     @staticmethod
     def default_url(instance: int = 0) -> str:

@@ -40,6 +40,7 @@ class VehicleView:
     time_boot_ms: int = 0
     target_echo: object | None = None  # last POSITION_TARGET_LOCAL_NED
     history: list[tuple[float, tuple[float, ...]]] = field(default_factory=list)
+    boot_ms: list[int] = field(default_factory=list)  # each history entry's time_boot_ms (vehicle clock)
     acks: dict[int, tuple[int, float]] = field(default_factory=dict)
     statustext: list[str] = field(default_factory=list)
 
@@ -113,6 +114,7 @@ class Link:
             v.velocity_ned_mps = np.array([msg.vx, msg.vy, msg.vz])
             v.position_s, v.time_boot_ms = now, msg.time_boot_ms
             v.history.append((now, (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)))
+            v.boot_ms.append(int(msg.time_boot_ms))
         elif kind == "POSITION_TARGET_LOCAL_NED":
             v.target_echo = msg
         elif kind == "COMMAND_ACK":

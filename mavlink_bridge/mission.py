@@ -7,12 +7,16 @@ mission: t = 0 at that instant, the automaton (model.simulator.Simulator) steppe
 planner thread with advance_to, the stream (stream.py) sampling the executed C^4 plan
 -> the end (horizon, Ctrl-C, a fail-safe) -> AUTO.LOITER/LAND or LOITER/LAND.
 
-Closed loop: World.follower_measured returns where the vehicle reported itself. The
-planner runs lookahead_s ahead of the wall clock, so a slow planning step (an e1 plan
-takes tens to hundreds of ms) does not stall the stream; for a model time the vehicle
-has not reached yet the follower's position is predicted as the plan there plus the
-last measured offset from the plan (with lookahead 0 every query is a report). The
-stream holds when the planner has not reached the present at two consecutive ticks.
+Closed loop: World.follower_measured returns where the vehicle reported itself, and
+World.follower_measured_state its position, velocity and estimated acceleration, where
+the e2 escape starts (realtime.ReportedState). The planner runs lookahead_s ahead of the
+wall clock, so a slow planning step (an e1 plan takes tens to hundreds of ms) does not
+stall the stream; for a model time the vehicle has not reached yet the follower's state
+is predicted as the plan there plus the last measured offset from the plan (with
+lookahead 0 every query is a report). The stream holds when the planner has not reached
+the present at two consecutive ticks, and when a vehicle's last LOCAL_POSITION_NED is
+older than its autopilot's offboard timeout (stale data: the planner's queries raise
+StaleReport, and the watch loop holds even when nothing queries).
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from .link import Link, LinkError
 from .mav import mavlink
 from .mission_outputs import flown_run, mission_stats, write_mission_outputs
 from .monitor import Geofence, RuntimeMonitor, set_in_force
-from .realtime import PlannerThread, ReportedCurve, VehicleLeader
+from .realtime import PlannerThread, ReportedCurve, ReportedState, VehicleLeader
 from .stream import SetpointStream
 
 __all__ = ["MissionConfig", "MissionResult", "run_mission", "EXIT_CODES", "autopilot_rules",
@@ -60,6 +64,7 @@ class MissionConfig:
     autopilot: str = "px4"
     rate_hz: float = 50.0
     lookahead_s: float = 2.0
+    warmup_s: float | None = None       # model time planned before t = 0 (default: lookahead_s)
     on_exit: str = "loiter"
     heartbeat_timeout_s: float = 3.0
     connect_timeout_s: float = 10.0
@@ -194,21 +199,28 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
         if leader is not None:
             from ebca.model.leader import leader_from_spec
 
+            stale_l = leader[1].offboard_timeout_s
+
             def leader_factory(fpos):
                 motion = leader_from_spec(spec, fpos)
-                pos = ReportedCurve(leader[0], leader[2], motion.position, clock() + 1e6)
-                vel = ReportedCurve(leader[0], leader[2], motion.velocity, clock() + 1e6, velocity=True)
+                pos = ReportedCurve(leader[0], leader[2], motion.position, clock() + 1e6,
+                                    stale_after_s=stale_l)
+                vel = ReportedCurve(leader[0], leader[2], motion.velocity, clock() + 1e6, velocity=True,
+                                    stale_after_s=stale_l)
                 leader_measured.extend([pos, vel])
                 return VehicleLeader(motion, pos, vel)
         sim = Simulator(spec, leader_factory=leader_factory)
         executed = sim.world.follower.executed
         # warm-up: the first lookahead is planned while the vehicle hovers at the start (the
         # first plans cost the most), with the hover's offset from the start as the prediction
-        measured = ReportedCurve(link, frame, executed.position, clock() + 1e6)
-        sim.world.follower_measured = measured
+        measured = ReportedState(link, frame, executed, clock() + 1e6, stale_after_s=rules.offboard_timeout_s)
+        # the vehicle's reports replace the simulator's own quadrotor model (a quadrotor spec)
+        sim.world.follower_measured = measured.position
+        sim.world.follower_measured_state = measured
         warm = time.monotonic()
-        sim.advance_to(min(cfg.lookahead_s, spec.horizon_s))
-        cfg.say(f"planner warm-up: {min(cfg.lookahead_s, spec.horizon_s):g} s planned in "
+        warmup = min(cfg.lookahead_s if cfg.warmup_s is None else cfg.warmup_s, spec.horizon_s)
+        sim.advance_to(warmup)
+        cfg.say(f"planner warm-up: {warmup:g} s planned in "
                 f"{time.monotonic() - warm:.2f} s")
         t0 = clock() + PLANNER_HEAD_START_S
         measured.t0 = t0
@@ -238,7 +250,7 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
             recorder.annotate(f"t0={v.system_id}", v.system_id, t0_epoch)
         planner = PlannerThread(sim, clock, t0, 1.0 / cfg.rate_hz, cfg.lookahead_s, spec.horizon_s,
                                 cfg.stall_at_s, cfg.stall_for_s)
-        planner.done_model_s = min(cfg.lookahead_s, spec.horizon_s)
+        planner.done_model_s = warmup
         history = sim.world.follower.pset_history
         monitor = RuntimeMonitor.for_spec(spec, lambda t: set_in_force(history, t), cfg.geofence)
 
@@ -258,6 +270,8 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
         run = flown_run(sim, link, frame, t0, planner, leader)
         result.run = run
         result.stats = mission_stats(stream, planner, link, monitor, frame, t0, rules)
+        result.stats["measured_state"] = {"stale_after_s": rules.offboard_timeout_s,
+                                          "queries": list(measured.queries)}
         if leader is not None:
             result.stats["leader"] = {"system_id": leader[0].view.system_id,
                                       "frame_offset_enu_m": list(leader[2].offset_enu_m),
@@ -316,8 +330,11 @@ def _spec_ref(spec) -> str:
 def _watch(cfg: MissionConfig, link: Link, rules, stream: SetpointStream, planner: PlannerThread, t0: float,
            clock, leader=None) -> MissionResult:
     """Watch the vehicle and the planner until the horizon or a fail-safe."""
+    from .realtime import StaleReport
+
     spec = cfg.spec
     next_live = clock()
+    stale_at: float | None = None  # a stale-data hold: a vehicle that also stops beating is "lost"
     try:
         while True:
             time.sleep(0.02)
@@ -327,8 +344,16 @@ def _watch(cfg: MissionConfig, link: Link, rules, stream: SetpointStream, planne
                 stop = _vehicle_check(role, lk.view, rl, now, cfg.heartbeat_timeout_s)
                 if stop is not None:
                     return stop
+                stale = _stale_reports(role, lk.view, rl, now)
+                if stale is not None:
+                    stream.hold(stale)
+                    stale_at = now if stale_at is None else stale_at
             if planner.error is not None:
                 stream.hold(f"the planner failed: {planner.error!r}")
+                if isinstance(planner.error, StaleReport) and stale_at is None:
+                    stale_at = now
+            if stale_at is not None and now - stale_at < cfg.heartbeat_timeout_s:
+                continue  # held on stale data: wait out the HEARTBEAT timeout before ending as "held"
             if stream.held and stream.hold_settled():
                 reason = stream.stats.hold["reason"] if stream.stats.hold else "hold"
                 return MissionResult("held", f"mission stopped after a hold ({reason})", EXIT_CODES["held"])
@@ -355,6 +380,15 @@ def _vehicle_check(role: str, v, rules, now: float, timeout_s: float) -> Mission
     if not v.armed:
         return MissionResult("taken over", f"the {role} disarmed: streaming stopped",
                              EXIT_CODES["taken over"])
+    return None
+
+
+def _stale_reports(role: str, v, rules, now: float) -> str | None:
+    """A reason to hold: the vehicle beats but its last LOCAL_POSITION_NED is older than the
+    autopilot's offboard timeout (the automaton would plan on a state it no longer knows)."""
+    if v.position_s is not None and now - v.position_s > rules.offboard_timeout_s:
+        return (f"no LOCAL_POSITION_NED from the {role} for {now - v.position_s:.2f} s (> "
+                f"{rules.offboard_timeout_s:g} s, the offboard timeout): the measured state is stale")
     return None
 
 

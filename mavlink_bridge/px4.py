@@ -49,6 +49,7 @@ class _Px4Bridge:
     name = "px4"
     frames = PX4_FRAMES
     stream_before_entry = True  # PX4 needs the stream running before OFFBOARD
+    offboard_timeout_s = COM_OF_LOSS_T_S  # the bridge's reports go stale after this (realtime.StaleReport)
 
     @staticmethod
     def default_url(instance: int = 0) -> str:

@@ -3,7 +3,10 @@
 The planner thread steps model.simulator.Simulator with advance_to, running lookahead_s
 ahead of the wall clock (see proofs/README section 11); ReportedCurve is a vehicle's
 reported position (or velocity) in the model frame, with a prediction beyond the last
-report; VehicleLeader is the automaton's leader when the leader is a vehicle.
+report; ReportedState is the follower's measured (position, velocity, acceleration) for
+the e2 escape (World.follower_measured_state); VehicleLeader is the automaton's leader when
+the leader is a vehicle. A report older than the autopilot's offboard timeout is stale:
+querying it raises StaleReport (the planner fails, the stream holds: a fail-safe).
 """
 
 from __future__ import annotations
@@ -19,9 +22,15 @@ from ebca.model.simulator import Simulator
 from .frames import LocalFrame, ned_to_enu
 from .link import Link
 
-__all__ = ["PlannerThread", "ReportedCurve", "VehicleLeader", "MAX_MODEL_STEP_S"]
+__all__ = ["PlannerThread", "ReportedCurve", "ReportedState", "StaleReport", "VehicleLeader",
+           "MAX_MODEL_STEP_S", "ACCEL_WINDOW_S"]
 
 MAX_MODEL_STEP_S = 0.1  # the planner advances at most this much model time a step
+ACCEL_WINDOW_S = 0.06  # the reported velocities whose slope is the measured acceleration (~3 at 50 Hz)
+
+
+class StaleReport(RuntimeError):
+    """The vehicle's last LOCAL_POSITION_NED is older than the autopilot's offboard timeout."""
 
 
 class PlannerThread(threading.Thread):
@@ -80,15 +89,26 @@ class ReportedCurve:
     model t = 0) may be set after the planner's warm-up."""
 
     def __init__(self, link: Link, frame: LocalFrame, model_curve: Callable[[float], np.ndarray],
-                 t0_wall: float, velocity: bool = False) -> None:
+                 t0_wall: float, velocity: bool = False, stale_after_s: float | None = None) -> None:
         self.hist, self.frame, self.plan, self.t0 = link.view.history, frame, model_curve, t0_wall
         self.cols = slice(3, 6) if velocity else slice(0, 3)
         self.convert = ned_to_enu if velocity else frame.to_model
+        self.clock, self.stale_after_s = link.clock, stale_after_s
+
+    def check_fresh(self) -> None:
+        """Raise StaleReport when the newest report is older than stale_after_s (wall clock now)."""
+        if self.stale_after_s is None or not self.hist:
+            return
+        age = self.clock() - self.hist[-1][0]
+        if age > self.stale_after_s:
+            raise StaleReport(f"no LOCAL_POSITION_NED for {age:.2f} s (> {self.stale_after_s:g} s, the "
+                              "autopilot's offboard timeout): the measured state is stale")
 
     def __call__(self, t: float) -> np.ndarray:
         hist, n = self.hist, len(self.hist)
         if n == 0:
             return self.plan(t)
+        self.check_fresh()
         wall = self.t0 + t
         i = bisect.bisect_right(hist, wall, 0, n, key=lambda h: h[0])
         if i >= n:
@@ -100,6 +120,87 @@ class ReportedCurve:
         (wa, a), (wb, b) = hist[i - 1], hist[i]
         s = (wall - wa) / (wb - wa) if wb > wa else 1.0
         return self.convert(np.asarray(a[self.cols]) * (1 - s) + np.asarray(b[self.cols]) * s)
+
+
+class ReportedState:
+    """The follower's measured (position, velocity, acceleration) at model time t (ENU):
+    World.follower_measured_state, where the e2 escape starts (model/rules.py).
+
+    Position and velocity are the vehicle's LOCAL_POSITION_NED reports (ReportedCurve:
+    interpolated where reported; for a model time beyond the last report, the plan there
+    plus the last measured offset from the plan). LOCAL_POSITION_NED has no acceleration,
+    so it is *estimated*: the least-squares slope of the reported velocities over the last
+    ACCEL_WINDOW_S before the instant, on the vehicle's own time stamps (time_boot_ms: the
+    receive times jitter by milliseconds, which a 20 ms difference would turn into m/s^2);
+    beyond the last report, by the same rule as position and velocity (the plan's
+    acceleration plus the last estimated offset from it). Why estimated and not the plan's:
+    the acceleration picks the e2 certificate's tracking error entry (a quadrotor lags an
+    acceleration step, proofs/README 12), and plan_emergency takes the larger of this and
+    the plan's, so the plan's alone would hide a vehicle that accelerates more than planned.
+    Every query is recorded (model time, wall age of the newest report, how far ahead of
+    it the state is predicted) for the mission's statistics."""
+
+    def __init__(self, link: Link, frame: LocalFrame, plan, t0_wall: float,
+                 stale_after_s: float | None = None) -> None:
+        self.view, self.plan = link.view, plan
+        self.position = ReportedCurve(link, frame, plan.position, t0_wall, stale_after_s=stale_after_s)
+        self.velocity = ReportedCurve(link, frame, plan.velocity, t0_wall, velocity=True,
+                                      stale_after_s=stale_after_s)
+        self.queries: list[dict] = []
+
+    @property
+    def t0(self) -> float:
+        return self.position.t0
+
+    @t0.setter
+    def t0(self, value: float) -> None:
+        self.position.t0 = self.velocity.t0 = value
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        p, v = self.position(t), self.velocity(t)
+        a = self.acceleration(t)
+        hist = self.view.history
+        last = hist[-1][0] - self.t0 if hist else -np.inf
+        self.queries.append({"t": float(t), "report_age_s": float(self.position.clock() - hist[-1][0])
+                             if hist else None, "predicted_ahead_s": float(max(t - last, 0.0)),
+                             "position_m": p.tolist(), "velocity_mps": v.tolist(),
+                             "accel_mps2": a.tolist()})
+        return p, v, a
+
+    def acceleration(self, t: float) -> np.ndarray:
+        hist, boot = self.view.history, self.view.boot_ms
+        n = min(len(hist), len(boot))
+        plan_a = np.asarray(self.plan.acceleration(t), dtype=float)
+        if n < 2:
+            return plan_a
+        wall = self.t0 + t
+        i = bisect.bisect_right(hist, wall, 0, n, key=lambda h: h[0])
+        if i == 0:
+            return plan_a
+        est = _velocity_slope(hist, boot, i, ACCEL_WINDOW_S)
+        if est is None:
+            return plan_a
+        if i < n:
+            return est
+        w_last = hist[n - 1][0]
+        return plan_a + est - np.asarray(self.plan.acceleration(max(w_last - self.t0, 0.0)), dtype=float)
+
+
+def _velocity_slope(hist, boot, i: int, window_s: float) -> np.ndarray | None:
+    """Least-squares slope (ENU, m/s^2) of the reported velocities hist[j], j < i, received
+    within window_s before hist[i-1], on the vehicle's time stamps; None if fewer than 2."""
+    w_end = hist[i - 1][0]
+    j = i - 1
+    while j > 0 and w_end - hist[j - 1][0] <= window_s + 1e-9:
+        j -= 1
+    if i - j < 2:
+        return None
+    ts = np.array(boot[j:i], dtype=float) * 1e-3
+    if ts[-1] - ts[0] <= 0.0:
+        return None
+    vs = ned_to_enu(np.array([h[1][3:6] for h in hist[j:i]], dtype=float))
+    tc = ts - ts.mean()
+    return (tc @ (vs - vs.mean(axis=0))) / float(tc @ tc)
 
 
 class VehicleLeader:

@@ -62,5 +62,9 @@ def replay_tlog(path: Path, spec_arg: str | None = None):
                                   vectorized=True)
     sim = Simulator(spec, leader_factory=factory)
     sim.world.follower_measured = track.position
+    # the e2 escape starts from the recorded state (the live run's may have been a prediction
+    # over the lookahead: realtime.ReportedState; the recording has the reports only)
+    sim.world.follower_measured_state = lambda t: (track.position(t), track.velocity(t),
+                                                   track.acceleration(t))
     run = sim.run()
     return dataclasses.replace(run, vehicle=FlownVehicle(track, spec.tracking_error_bound_m)), rec

@@ -51,14 +51,27 @@ class SitlConfig:
     faults: Faults = field(default_factory=Faults)
     signing_key: bytes | None = None
     dynamics: str = "quadrotor"  # or "point_mass"
+    # a vehicle that lags its setpoints: a constant force on the quadrotor (local NED, N; its
+    # position settles off the setpoint by about f / (m k_p)), a speed cap on the point mass
+    wind_force_ned_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    v_max_mps: float = 12.0
 
 
 def make_dynamics(cfg: SitlConfig):
     """The vehicle's motion model: the 6-DOF quadrotor (model/vehicle.py), or the
     position-controlled point mass (`dynamics = "point_mass"`, cheaper)."""
     if cfg.dynamics == "point_mass":
-        return PointMassDynamics(cfg.home_ned_m)
-    return QuadrotorDynamics(cfg.home_ned_m)
+        return PointMassDynamics(cfg.home_ned_m, v_max_mps=cfg.v_max_mps)
+    params = None
+    if any(cfg.wind_force_ned_n):
+        from ebca.model.quadrotor import QuadrotorParams
+
+        from .frames import ned_to_enu
+
+        wind = ned_to_enu(cfg.wind_force_ned_n)  # the model is ENU
+        params = QuadrotorParams(wind_force_n=tuple(float(x) for x in wind),
+                                 disturbance_bound_n=float(np.linalg.norm(wind)))
+    return QuadrotorDynamics(cfg.home_ned_m, params)
 
 
 class SitlVehicle:

@@ -209,7 +209,9 @@ def test_ebca_stream_command_against_builtin_ardupilot(tmp_path, capsys):
 def test_planner_stall_holds_within_two_periods():
     v, url = px4_vehicle()
     try:
-        res = run_mission(mission(url, 3.0, lookahead_s=0.1, stall_at_s=0.4, stall_for_s=2.5))
+        # the e1 at 0.24 s is planned in the warm-up: on a loaded machine planning it live alone
+        # missed 2 periods before the injected stall
+        res = run_mission(mission(url, 3.0, lookahead_s=0.1, warmup_s=0.3, stall_at_s=0.4, stall_for_s=2.5))
         assert res.reason == "held" and res.exit_code == 5, res.message
         hold = res.stats["hold"]
         assert "planner missed 2 periods" in hold["reason"]
@@ -346,6 +348,60 @@ def test_signing_rejects_foreign_and_unsigned_packets(tmp_path):
         assert v2.rules.accepted == 0
     finally:
         v2.stop()
+
+
+# --------------------------------------------------------------------------- the measured state
+
+def test_e2_starts_from_the_lagging_vehicles_measured_state():
+    """A vehicle that cannot fly the plan's speed (capped at 0.3 m/s; the plan cruises at
+    0.38-0.5 m/s) lags ~0.18 m behind it by the paper-3 e2: the escape starts where the vehicle
+    is and as fast as it moves (its reports, predicted over the 0.1 s lookahead), not on the plan."""
+    v, url = px4_vehicle(dynamics="point_mass", v_max_mps=0.3)
+    try:
+        res = run_mission(mission(url, 2.1, lookahead_s=0.1, warmup_s=0.4))  # e1 at 0.24 s in the warm-up
+    finally:
+        v.stop()
+    assert res.exit_code == 0, res.message
+    run = res.run
+    e2 = [e["t"] for e in run.events if e["kind"] == "e2"]
+    assert e2 and 1.9 < e2[0] < 2.1
+    t = e2[0]
+    ex, truth = run.world.follower.executed, run.follower_actual  # truth: the reports, after the fact
+    p0, v0 = ex.position(t), ex.velocity(t)  # the escape's start
+    p_plan, v_plan = ex.position(t - 1e-6), ex.velocity(t - 1e-6)  # the plan it was flying
+    p_true, v_true = truth.position(t), truth.velocity(t)
+    assert np.linalg.norm(p_plan - p_true) > 0.12 and np.linalg.norm(v_plan - v_true) > 0.06  # it lags
+    assert np.linalg.norm(p0 - p_true) < 0.04 and np.linalg.norm(v0 - v_true) < 0.04
+    q = next(q for q in res.stats["measured_state"]["queries"] if q["t"] == t)
+    assert np.allclose(q["position_m"], p0, atol=1e-9) and np.allclose(q["velocity_mps"], v0, atol=1e-9)
+    assert q["report_age_s"] < 0.1 and q["predicted_ahead_s"] < 0.25
+    assert res.stats["measured_state"]["stale_after_s"] == 1.0  # PX4's COM_OF_LOSS_T
+
+
+def test_stale_position_reports_hold_the_mission():
+    """The vehicle keeps beating but stops reporting its position: after the offboard timeout
+    (PX4 1 s) the measured state is stale, the stream holds and the vehicle loiters."""
+    v, url = px4_vehicle(dynamics="point_mass")
+    stopped: list[float] = []
+    try:
+        def say(m: str) -> None:
+            if m.startswith("mission:"):
+                def silence():
+                    stopped.append(time.monotonic())
+                    v.intervals_s["LOCAL_POSITION_NED"] = 1e9
+                threading.Timer(0.3, silence).start()
+
+        cfg = mission(url, 12.0, lookahead_s=0.5)
+        cfg.say, cfg.heartbeat_timeout_s = say, 1.5
+        t0 = time.monotonic()
+        res = run_mission(cfg)
+        assert res.reason == "held" and res.exit_code == 5, res.message
+        hold = res.stats["hold"]
+        assert "LOCAL_POSITION_NED" in hold["reason"] and "stale" in hold["reason"], hold
+        assert 0.95 < hold["wall_s"] - stopped[0] < 1.5
+        assert v.mode == "AUTO.LOITER" and time.monotonic() - t0 < 12.0  # (after the HEARTBEAT timeout)
+    finally:
+        v.stop()
 
 
 # --------------------------------------------------------------------------- paper 3, closed loop
