@@ -244,6 +244,23 @@ def _certificate_rows(certs):
         yield c.obligation, c.verdict, margin, f"{c.time_s * 1e3:.1f} ms", c.counterexample
 
 
+def _print_tracking_error(console, certs) -> None:
+    """A quadrotor's eps in the threshold: the bound and the family's worst case, and which is used."""
+    thr = next((c for c in certs if c.obligation == "threshold"), None)
+    d = thr.details if thr is not None else {}
+    if d.get("tracking_error_source") not in ("bound", "family"):
+        return
+    console.print(f"threshold eps = {d['tracking_error_m']:.4f} m ({d['tracking_error_source']} used): "
+                  f"bound {d['tracking_error_bound_m']:.4f} m, escape-family worst case "
+                  f"{d['tracking_error_family_m']:.4f} m; least sufficient e_bar "
+                  f"{d['least_sufficient_e_bar_m']:.4f} m (with the family's: "
+                  f"{d['least_sufficient_e_bar_family_m']:.4f} m); from unaccelerated flight: bound "
+                  f"{d['tracking_error_bound_from_rest_m']:.4f} m, family "
+                  f"{d['tracking_error_family_from_rest_m']:.4f} m, least sufficient e_bar "
+                  f"{d['least_sufficient_e_bar_from_rest_m']:.4f} m",
+                  highlight=False, soft_wrap=True)
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     import json
 
@@ -350,6 +367,7 @@ def cmd_check(args: argparse.Namespace) -> int:
                if result is not None and not result.holds else [])
             + ([f"falsifier: margin {falsified.best_margin_m:.3f} m"]
                if falsified is not None and falsified.violated else []))))
+    _print_tracking_error(console, certs)
     for c in certs:
         if c.kind == "liveness" and not c.holds:
             console.print(f"[yellow]liveness not guaranteed[/]: {c.obligation}: {escape(c.claim)} "

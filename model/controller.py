@@ -42,7 +42,8 @@ from .trajectory import Trajectory
 
 __all__ = ["ControllerDesign", "design_controller", "fly_kernel", "reference_table", "fly",
            "TrackingBound", "tracking_error_bound", "l1_gain_force_to_position", "escape_family",
-           "initial_state", "REF_COLUMNS", "BRYSON", "CUT_FRACTIONS", "escape_cases"]
+           "initial_state", "REF_COLUMNS", "BRYSON", "CUT_FRACTIONS", "escape_cases",
+           "outer_error_l1_gain_s2", "accel_residual"]
 
 REF_COLUMNS = 15  # p(3) v(3) a(3) w_r(3) w_r'(3)
 
@@ -336,6 +337,40 @@ class TrackingBound:
     cut_jerks_mps3: tuple[float, ...] = ()  # the largest jerk among the cut-ins up to each entry
     residual_by_cut_m: tuple[float, ...] = ()
 
+    # the bound over a signal class (proofs/README 12, "eps as a bound"): e'' + K_d e' + K_p e = delta
+    # holds exactly for the flown motion (delta = a_vehicle - a_cmd), so |e| <= outer_l1 |delta|_inf
+    outer_l1_gain_s2: float = 0.0  # int ||h(t)|| dt of the outer error system (python-control)
+    accel_residual_at_rest_mps2: float = 0.0  # sup |delta| flown from a state at rest (measured)
+    accel_residual_by_cut_mps2: tuple[float, ...] = ()  # sup |delta| per table entry (measured)
+    zoh_residual_derived_mps2: float = 0.0  # J_max dt: the held feed-forward's part, derived
+
+    def _entry(self, accel_mps2: float, jerk_mps3: float) -> int | None:
+        """Index of the table entry covering (|a0|, |j0|); -1 at rest; None beyond the table."""
+        a, j = max(float(accel_mps2), 0.0), max(float(jerk_mps3), 0.0)
+        if a <= 1e-9 and j <= 1e-9:
+            return -1
+        for k, (a_k, j_k) in enumerate(zip(self.cut_accels_mps2, self.cut_jerks_mps3, strict=True)):
+            if a <= a_k + 1e-9 and j <= j_k + 1e-9:
+                return k
+        return None
+
+    def bound_at_state(self, accel_mps2: float, jerk_mps3: float) -> float:
+        """eps as a bound: outer_l1 x the residual bound of the entry covering the state at the
+        switch (beyond the table: the largest), plus the disturbance part (L1 x f_bar)."""
+        k = self._entry(accel_mps2, jerk_mps3) if self.accel_residual_by_cut_mps2 else None
+        if k == -1:
+            res = max(self.accel_residual_at_rest_mps2, self.zoh_residual_derived_mps2)
+        elif k is None:
+            res = max(self.accel_residual_by_cut_mps2, default=self.accel_residual_at_rest_mps2)
+        else:
+            res = self.accel_residual_by_cut_mps2[k]
+        return self.disturbance_m + self.outer_l1_gain_s2 * res
+
+    @property
+    def bound_m(self) -> float:
+        """The bound at the worst state (any acceleration and jerk at the switch)."""
+        return self.bound_at_state(np.inf, np.inf)
+
     def eps_at_state(self, accel_mps2: float, jerk_mps3: float) -> float:
         """eps for an escape that starts while the vehicle accelerates at accel_mps2 with jerk
         jerk_mps3 (the reference's acceleration steps to zero; the jerk is the attitude still
@@ -382,6 +417,52 @@ def l1_gain_force_to_position(p: QuadrotorParams) -> float:
     y = np.asarray(resp.outputs)  # (3 outputs, 3 inputs, len(T))
     norms = np.array([np.linalg.norm(y[:, :, k], 2) for k in range(len(T))])
     return float(np.trapezoid(norms, T))
+
+
+def outer_error_l1_gain_s2(p: QuadrotorParams) -> float:
+    """int_0^inf ||h(t)||_2 dt of the outer loop's error system e'' + K_d e' + K_p e = delta (3 axes,
+    the position loop's LQR gains): |e|_inf <= this x |delta|_inf for any delta, from e = e' = 0.
+
+    delta = a_vehicle - a_cmd, a_cmd = a_r - K_p e - K_d e' the position loop's (unclipped) law:
+    whatever the attitude loop, the rotors, their limits and the sampling make of it, the
+    position error obeys this linear equation exactly (it is the definition of delta), so
+    the gain needs no linearisation; python-control impulse responses, as for the force gain.
+    """
+    import control
+
+    kp, kd, kpz, kdz = (float(x) for x in design_controller(p).gains[:4])
+    Kp, Kd = np.diag([kp, kp, kpz]), np.diag([kd, kd, kdz])
+    A = np.block([[np.zeros((3, 3)), np.eye(3)], [-Kp, -Kd]])
+    B = np.vstack([np.zeros((3, 3)), np.eye(3)])
+    C = np.hstack([np.eye(3), np.zeros((3, 3))])
+    slow = float(np.min(-np.real(np.linalg.eigvals(A))))
+    T = np.linspace(0.0, 40.0 / slow, 8001)
+    y = np.asarray(control.impulse_response(control.ss(A, B, C, np.zeros((3, 3))), T).outputs)
+    norms = np.array([np.linalg.norm(y[:, :, k], 2) for k in range(len(T))])
+    return float(np.trapezoid(norms, T))
+
+
+def accel_residual(traj: Trajectory, ts: np.ndarray, X: np.ndarray, p: QuadrotorParams,
+                   wind_n: np.ndarray | None = None) -> np.ndarray:
+    """|delta| at the controller ticks of a flight (fly's ts, X): delta = a_vehicle - a_r + K_p e
+    + K_d e', the acceleration the vehicle fails to realise of the position loop's command.
+    At each tick both sides of the rotor switch (the thrust of the period before and after,
+    at the attitude of the tick) are taken, the larger counted."""
+    from .vehicle import _accelerations
+
+    gains = design_controller(p).gains
+    Kp = np.array([gains[0], gains[0], gains[2]])
+    Kd = np.array([gains[1], gains[1], gains[3]])
+    wind = np.zeros(3) if wind_n is None else np.asarray(wind_n, dtype=float)
+    d = derivatives_upto(traj, ts, 2)
+    fb = Kp * (X[:, 0:3] - d[0]) + Kd * (X[:, 3:6] - d[1]) - d[2]
+    before = _accelerations(p, X, wind) + fb
+    after_x = X[:-1].copy()
+    after_x[:, 13:17] = X[1:, 13:17]
+    after = _accelerations(p, after_x, wind) + fb[:-1]
+    out = np.linalg.norm(before, axis=1)
+    out[:-1] = np.maximum(out[:-1], np.linalg.norm(after, axis=1))
+    return out
 
 
 def escape_family(v_max_mps: float, a_max_mps2: float, height_m: float = 1.0,
@@ -439,11 +520,14 @@ CUT_FRACTIONS = (0.0625, 0.125, 0.25, 0.5, 0.75, 1.0)
 def _bound_cached(key: tuple, p: QuadrotorParams, v_max: float, a_max: float) -> TrackingBound:
     gain = l1_gain_force_to_position(p)
     cases = escape_cases(v_max, a_max, cut_fractions=CUT_FRACTIONS)
-    errs, sat = [], 0
+    errs, resid, sat = [], [], 0
+    jmax = 0.0
     for tr, _ in cases:
         t1 = 0.3 + 2 * v_max * 2.4609375 / a_max + 1.5
         ts, X, s = fly(tr, 0.0, t1, p, wind_n=np.zeros(3))
         errs.append(float(np.max(np.linalg.norm(X[:, :3] - tr.position(ts), axis=1))))
+        resid.append(float(np.max(accel_residual(tr, ts, X, p))))
+        jmax = max(jmax, float(np.max(np.linalg.norm(tr.derivative(ts, 3), axis=1))))
         sat += s
     fracs = [f for _, f in cases]
     # the jerk the previous plan had at each cut (0 for the escapes without one)
@@ -454,8 +538,11 @@ def _bound_cached(key: tuple, p: QuadrotorParams, v_max: float, a_max: float) ->
     by_cut = tuple(max([smooth] + [errs[i] for i in idx]) for idx in below)
     jerk_cut = tuple(max([0.0] + [jerks[i] for i in idx]) for idx in below)
     dist = gain * p.disturbance_bound_n
+    smooth_d = max(r for r, f in zip(resid, fracs, strict=True) if f == 0.0)
+    d_cut = tuple(max([smooth_d] + [resid[i] for i in idx]) for idx in below)
     return TrackingBound(dist + max(errs), dist, gain, max(errs), len(cases), sat,
-                         smooth, tuple(f * a_max for f in CUT_FRACTIONS), jerk_cut, by_cut)
+                         smooth, tuple(f * a_max for f in CUT_FRACTIONS), jerk_cut, by_cut,
+                         outer_error_l1_gain_s2(p), smooth_d, d_cut, jmax / p.controller_rate_hz)
 
 
 def tracking_error_bound(p: QuadrotorParams, v_max_mps: float, a_max_mps2: float) -> TrackingBound:

@@ -19,6 +19,7 @@ from .trajectory import Trajectory
 __all__ = ["Vehicle", "PointMass", "BoundReport", "QuadrotorVehicle", "QuadrotorSim", "SampledMotion",
            "AccelLimits", "derived_accel_limits", "static_accel_limits", "parse_vehicle",
            "check_vehicle_limits", "effective_tracking_error_m", "escape_tracking_error_m", "VEHICLES",
+           "threshold_tracking_error",
            "log_plan_feasibility",
            "quadrotor_trace_columns", "quadrotor_summary",
            "check_plan", "flyable_check",
@@ -409,6 +410,34 @@ def escape_tracking_error_m(spec, accel_mps2: float, jerk_mps3: float = 0.0) -> 
     eps_f = bound.eps_at_state(accel_mps2, jerk_mps3)
     eps_l = leader_deviation_bound_m(pl, spec.leader_v_max_mps) if pl is not None else 0.0
     return max(float(spec.tracking_error_bound_m), eps_f + eps_l)
+
+
+def threshold_tracking_error(spec) -> dict:
+    """The tracking error the threshold obligation uses (ebar >= C + eps), with both figures:
+
+    family_m: the worst flown error over the escape family (effective_tracking_error_m);
+    bound_m: the bound over the signal class (TrackingBound.bound_m: the outer loop's L1 gain
+    x the acceleration-residual bound, plus the disturbance part), plus the leader's part.
+    The obligation uses the larger (the bound for every shipped quadrotor spec), `used_m`;
+    the `_rest_m` figures are for an e2 from unaccelerated flight. Point masses: the typed
+    number for all."""
+    typed = float(spec.tracking_error_bound_m)
+    p = getattr(spec, "follower_quadrotor", None)
+    family, family_rest = effective_tracking_error_m(spec), escape_tracking_error_m(spec, 0.0)
+    if p is None:
+        bound, bound_rest, source = family, family_rest, "typed (spec safety.tracking_error_bound_m)"
+    else:
+        from .controller import tracking_error_bound
+
+        pl = getattr(spec, "leader_quadrotor", None)
+        b = tracking_error_bound(p, spec.follower_v_max_mps, spec.follower_a_max_mps2)
+        eps_l = leader_deviation_bound_m(pl, spec.leader_v_max_mps) if pl is not None else 0.0
+        bound = max(typed, b.bound_m + eps_l)
+        bound_rest = max(typed, b.bound_at_state(0.0, 0.0) + eps_l)
+        source = "bound" if bound >= family else "family"
+    return {"used_m": max(bound, family), "family_m": family, "bound_m": bound,
+            "used_rest_m": max(bound_rest, family_rest), "family_rest_m": family_rest,
+            "bound_rest_m": bound_rest, "source": source}
 
 
 def log_plan_feasibility(world, t_s: float, plan) -> None:

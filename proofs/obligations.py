@@ -596,11 +596,14 @@ def threshold(spec: Spec, net: Network) -> Certificate:
     else:
         s_star = sp.nsolve(S - k, sym["s"], 0.5 + 0.4 * float(k - sp.Rational(1, 2)))
     c_num = float(closure.subs(sym["s"], s_star))
-    from ebca.model.vehicle import effective_tracking_error_m, escape_tracking_error_m
-    eps = effective_tracking_error_m(spec)  # computed for a quadrotor: the worst initial acceleration
+    from ebca.model.vehicle import threshold_tracking_error
+    # a quadrotor's eps: the larger of the bound over the signal class and the family's worst case
+    # (proofs/README 12, "eps as a bound"), at the worst acceleration at the e2 switch
+    te = threshold_tracking_error(spec)
+    eps = te["used_m"]
     # informative (a quadrotor's eps grows with the acceleration it has at the e2 switch,
     # proofs/README 3.5 and 12): the line for an e2 from unaccelerated flight
-    eps_rest = escape_tracking_error_m(spec, 0.0)
+    eps_rest = te["used_rest_m"]
     e_bar = spec.e_bar_m
     # z3: exists s in [0,1] with S(s) = k and e_bar < C(s) + eps ?
     zs = z3.Real("s")
@@ -620,7 +623,8 @@ def threshold(spec: Spec, net: Network) -> Certificate:
         "threshold e_bar is large enough to escape", "threshold",
         [f"v_L,max = {spec.leader_v_max_mps:g} <= v_F,max = {spec.follower_v_max_mps:g} m/s",
          f"escape: C^4 velocity ramp to v_F,max within a_F,max = {spec.follower_a_max_mps2:g} m/s^2",
-         f"tracking error <= {eps:g} m", "at an event dist(p_F, P_L) = s_bar + e_bar"],
+         f"tracking error <= {eps:g} m ({te['source']}; family worst case {te['family_m']:g} m, "
+         f"bound {te['bound_m']:g} m)", "at an event dist(p_F, P_L) = s_bar + e_bar"],
         "e_bar >= C(v_L, v_F, a_F) + tracking error", solver, [zs], neg, t0,
         margin=e_bar - (c_num + eps), margin_unit="m",
         derivation=f"C = T[(V_L+V_F)s* - 2V_F int_0^s* S], T = {sp.simplify(sym['T'])}, "
@@ -628,7 +632,12 @@ def threshold(spec: Spec, net: Network) -> Certificate:
         details={"closure_m": c_num, "least_sufficient_e_bar_m": c_num + eps,
                  "s_star": float(s_star), "tracking_error_m": eps,
                  "tracking_error_from_rest_m": eps_rest,
-                 "least_sufficient_e_bar_from_rest_m": c_num + eps_rest})
+                 "least_sufficient_e_bar_from_rest_m": c_num + eps_rest,
+                 "tracking_error_source": te["source"], "tracking_error_family_m": te["family_m"],
+                 "tracking_error_bound_m": te["bound_m"],
+                 "tracking_error_family_from_rest_m": te["family_rest_m"],
+                 "tracking_error_bound_from_rest_m": te["bound_rest_m"],
+                 "least_sufficient_e_bar_family_m": c_num + te["family_m"]})
     if cert.counterexample is not None:
         cert.counterexample.update({"e_bar_m": e_bar, "closure_m": c_num})
     return cert

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from ebca.model.controller import design_controller, fly, l1_gain_force_to_position, tracking_error_bound
+from ebca.model.controller import (
+    accel_residual,
+    design_controller,
+    fly,
+    l1_gain_force_to_position,
+    outer_error_l1_gain_s2,
+    tracking_error_bound,
+)
 from ebca.model.flatness import flat_matrix_form, flat_state, flat_state_of, plan_feasible
 from ebca.model.planner import PlannerLimits, flee_ramp_time_s, plan_emergency
 from ebca.model.prediction import SpeedBall
@@ -129,6 +136,29 @@ def test_tracking_bound_grows_with_the_disturbance_bound():
     assert b0.disturbance_m == 0.0
     assert b1.eps_m - b0.eps_m == pytest.approx(b1.l1_gain_m_per_n, rel=1e-9)
     assert b0.residual_m > 0 and b0.eps_m == b0.residual_m
+    # the bound over the signal class: the same disturbance part, the residual through the outer gain
+    assert b1.bound_m - b0.bound_m == pytest.approx(b1.l1_gain_m_per_n, rel=1e-9)
+    assert b0.bound_m == pytest.approx(b0.outer_l1_gain_s2 * max(b0.accel_residual_by_cut_mps2), rel=1e-12)
+    assert b0.bound_m >= b0.eps_m and b0.bound_at_state(0.0, 0.0) >= b0.eps_at_state(0.0, 0.0)
+
+
+def test_outer_error_gain_is_the_overdamped_loops_dc_gain():
+    """The position loop's error system 1/(s^2 + k_d s + k_p) has real poles (LQR with these
+    weights): its impulse response is >= 0, so its L1 norm is its DC gain 1/k_p."""
+    kp, kd, kpz, kdz = design_controller(P).gains[:4]
+    assert kd**2 > 4 * kp and kdz**2 > 4 * kpz  # overdamped
+    assert outer_error_l1_gain_s2(P) == pytest.approx(1.0 / min(kp, kpz), rel=2e-3)
+
+
+def test_accel_residual_is_zero_for_a_vehicle_that_flies_its_command():
+    """delta = a_vehicle - a_cmd: on a hover (no command change, on the plan) it is the hover's
+    thrust error only, ~0; a constant wind shows up in it as f/m once the loop has settled."""
+    hover = Flee(np.array([0.0, 0.0, 1.0]), np.zeros(3), np.zeros(3), 0.0, 1.0)
+    ts, X, _ = fly(hover, 0.0, 1.0, P, wind_n=np.zeros(3))
+    assert float(np.max(accel_residual(hover, ts, X, P))) < 1e-6
+    f = np.array([0.5, 0.0, 0.0])
+    ts, X, _ = fly(hover, 0.0, 4.0, P, wind_n=f)
+    assert accel_residual(hover, ts, X, P, wind_n=f)[-1] == pytest.approx(0.5 / P.mass_kg, rel=0.05)
 
 
 def test_derived_acceleration_limits():
@@ -308,3 +338,14 @@ def test_escapes_cut_in_mid_manoeuvre_are_tracked_within_the_computed_eps(pre_di
     j0 = float(np.linalg.norm(pre.derivative(t_cut, 3)))
     eps = bound.eps_at_state(a0, j0)
     assert err <= eps + 1e-4, (err, a0, j0, eps)
+    # eps as a bound (proofs/README 12): e'' + K_d e' + K_p e = delta holds for the flown motion, so
+    # its error is within the outer loop's L1 gain x sup |delta| (a theorem: sampling aside) ...
+    delta = float(np.max(accel_residual(ref, ts, X, P)))
+    assert err <= bound.outer_l1_gain_s2 * delta + 1e-4, (err, delta)
+    # ... and sup |delta| within the table's entry for the state at the switch (the statistical
+    # premise, here on cut-ins the table never flew), so within the bound
+    k = bound._entry(a0, j0)
+    entry = max(bound.accel_residual_at_rest_mps2, bound.zoh_residual_derived_mps2) if k == -1 else \
+        bound.accel_residual_by_cut_mps2[k] if k is not None else max(bound.accel_residual_by_cut_mps2)
+    assert delta <= entry, (delta, entry, a0, j0)
+    assert err <= bound.bound_at_state(a0, j0) and bound.bound_at_state(a0, j0) >= eps - 1e-12

@@ -102,12 +102,21 @@ def test_quadrotor_table_needs_the_quadrotor_vehicle():
 
 
 def test_threshold_obligation_uses_the_computed_tracking_error():
+    from ebca.model.vehicle import threshold_tracking_error
+
     spec = load_spec(SCENARIOS / "paper-3-quad.toml")
-    eps = effective_tracking_error_m(spec)
-    assert eps > 0.0 and spec.tracking_error_bound_m == 0.0
+    te = threshold_tracking_error(spec)
+    eps = te["used_m"]
+    # the bound over the signal class is used; the family's worst case is reported beside it
+    assert te["family_m"] == effective_tracking_error_m(spec) > 0.0 and spec.tracking_error_bound_m == 0.0
+    assert te["source"] == "bound" and eps == te["bound_m"] >= te["family_m"]
     cert = threshold(spec, build_network(spec))
     least = cert.details["least_sufficient_e_bar_m"]
     assert least == pytest.approx(cert.details["closure_m"] + eps)
+    assert cert.details["least_sufficient_e_bar_family_m"] == pytest.approx(cert.details["closure_m"]
+                                                                            + te["family_m"])
+    # the paper's e_bar = 0.5 m: refuted with either eps (no silent flip)
+    assert spec.e_bar_m < cert.details["least_sufficient_e_bar_family_m"] < least
     assert (cert.counterexample is None) == (spec.e_bar_m >= least)
     roomy = replace(spec, e_bar_m=round(least + 0.05, 3))
     assert threshold(roomy, build_network(roomy)).counterexample is None
