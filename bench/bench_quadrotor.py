@@ -27,7 +27,12 @@ from ebca.model.quadrotor import QuadrotorParams
 from ebca.model.simulator import simulate
 from ebca.model.spec import load_spec
 from ebca.model.trajectory import Blend, Flee, OffsetBump, StraightWithStop
-from ebca.model.vehicle import derived_accel_limits, effective_tracking_error_m, leader_deviation_bound_m
+from ebca.model.vehicle import (
+    derived_accel_limits,
+    effective_tracking_error_m,
+    leader_deviation_bound_m,
+    threshold_tracking_error,
+)
 from ebca.spec import SCENARIOS
 
 
@@ -91,6 +96,13 @@ def main() -> None:
     print(derived_accel_limits(p, spec.follower_v_max_mps).report())
     b = tracking_error_bound(p, spec.follower_v_max_mps, spec.follower_a_max_mps2)
     print("follower " + b.report())
+    print("follower " + b.bound_report())
+    te = threshold_tracking_error(spec)
+    c0 = escape_closure_m(spec.leader_v_max_mps, spec.follower_v_max_mps, spec.follower_a_max_mps2)
+    print(f"ebca check's threshold uses eps = {te['used_m']:.4f} m ({te['source']}); family "
+          f"{te['family_m']:.4f} m: least sufficient e_bar {c0 + te['used_m']:.4f} m (family "
+          f"{c0 + te['family_m']:.4f} m); from unaccelerated flight {c0 + te['used_rest_m']:.4f} m "
+          f"(family {c0 + te['family_rest_m']:.4f} m)")
     eps_l = leader_deviation_bound_m(spec.leader_quadrotor, spec.leader_v_max_mps) \
         if spec.leader_quadrotor is not None else 0.0
     print(f"leader deviation bound eps_L = {eps_l:.4f} m (instant turns at v_L,max)")

@@ -388,6 +388,21 @@ class TrackingBound:
                 return self.disturbance_m + r_k
         return self.eps_m
 
+    def bound_report(self) -> str:
+        """The bound over the signal class beside the family's worst case, entry by entry."""
+        rest = max(self.accel_residual_at_rest_mps2, self.zoh_residual_derived_mps2)
+        rows = [f"eps as a bound = disturbance {self.disturbance_m:.4f} m + outer L1 gain "
+                f"{self.outer_l1_gain_s2:.5f} s^2 x sup|delta| (delta = a_vehicle - a_cmd); at rest: "
+                f"sup|delta| = max(measured {self.accel_residual_at_rest_mps2:.3f}, derived J_max dt "
+                f"{self.zoh_residual_derived_mps2:.3f}) m/s^2 -> {self.bound_at_state(0.0, 0.0):.4f} m "
+                f"(family {self.eps_at_state(0.0, 0.0):.4f} m)"]
+        for a, j, d in zip(self.cut_accels_mps2, self.cut_jerks_mps3, self.accel_residual_by_cut_mps2,
+                           strict=True):
+            rows.append(f"  up to {a:5.2f} m/s^2 & {j:3.0f} m/s^3: sup|delta| {d:6.2f} m/s^2 -> bound "
+                        f"{self.bound_at_state(a, j):.4f} m (family {self.eps_at_state(a, j):.4f} m)")
+        rows.append(f"worst: bound {self.bound_m:.4f} m, family {self.eps_m:.4f} m (rest entry {rest:.3f})")
+        return "\n".join(rows)
+
     def report(self) -> str:
         cuts = ", ".join(f"{a:.2f} m/s^2 & {j:.0f} m/s^3: {r:.4f} m" for a, j, r in zip(
             self.cut_accels_mps2, self.cut_jerks_mps3, self.residual_by_cut_m, strict=True))
