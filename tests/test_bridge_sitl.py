@@ -352,11 +352,16 @@ def test_signing_rejects_foreign_and_unsigned_packets(tmp_path):
 
 # --------------------------------------------------------------------------- the measured state
 
-def test_e2_starts_from_the_lagging_vehicles_measured_state():
-    """A vehicle that cannot fly the plan's speed (capped at 0.3 m/s; the plan cruises at
-    0.38-0.5 m/s) lags ~0.18 m behind it by the paper-3 e2: the escape starts where the vehicle
-    is and as fast as it moves (its reports, predicted over the 0.1 s lookahead), not on the plan."""
-    v, url = px4_vehicle(dynamics="point_mass", v_max_mps=0.3)
+@pytest.mark.parametrize("vehicle,plan_off_m,plan_off_mps", [
+    ({"dynamics": "point_mass", "v_max_mps": 0.3}, 0.12, 0.06),  # capped below the plan's speed
+    ({"wind_force_ned_n": (0.0, -3.0, 0.0)}, 0.08, 0.0),  # the 6-DOF quadrotor in a 3 N wind (west)
+])
+def test_e2_starts_from_the_lagging_vehicles_measured_state(vehicle, plan_off_m, plan_off_mps):
+    """A vehicle that lags its plan: capped at 0.3 m/s while the plan cruises at 0.38-0.5 m/s
+    (0.18 m and 0.09 m/s behind it at the paper-3 e2), or a quadrotor pushed 0.1 m off it by a
+    wind. The escape starts where the vehicle is and as fast as it moves (its reports,
+    predicted over the 0.1 s lookahead), not on the plan."""
+    v, url = px4_vehicle(**vehicle)
     try:
         res = run_mission(mission(url, 2.1, lookahead_s=0.1, warmup_s=0.4))  # e1 at 0.24 s in the warm-up
     finally:
@@ -370,7 +375,7 @@ def test_e2_starts_from_the_lagging_vehicles_measured_state():
     p0, v0 = ex.position(t), ex.velocity(t)  # the escape's start
     p_plan, v_plan = ex.position(t - 1e-6), ex.velocity(t - 1e-6)  # the plan it was flying
     p_true, v_true = truth.position(t), truth.velocity(t)
-    assert np.linalg.norm(p_plan - p_true) > 0.12 and np.linalg.norm(v_plan - v_true) > 0.06  # it lags
+    assert np.linalg.norm(p_plan - p_true) > plan_off_m and np.linalg.norm(v_plan - v_true) >= plan_off_mps
     assert np.linalg.norm(p0 - p_true) < 0.04 and np.linalg.norm(v0 - v_true) < 0.04
     q = next(q for q in res.stats["measured_state"]["queries"] if q["t"] == t)
     assert np.allclose(q["position_m"], p0, atol=1e-9) and np.allclose(q["velocity_mps"], v0, atol=1e-9)
