@@ -310,3 +310,56 @@ def test_vehicle_leader_serves_the_outputs_and_plots(tmp_path):
                                                                     vectorized=True))
     s = write_outputs(sim.run(), tmp_path, plots=True)
     assert (tmp_path / "paths.png").is_file() and s["collision_free"]
+
+
+class _FakeLink:
+    """What ReportedCurve/ReportedState read of a Link: its view (history, time stamps) and clock."""
+
+    def __init__(self, now: float) -> None:
+        from ebca.mavlink_bridge.link import VehicleView
+
+        self.view, self.now = VehicleView(), now
+
+    def clock(self) -> float:
+        return self.now
+
+
+@given(st.tuples(*[st.floats(-5.0, 5.0)] * 3), st.floats(0.0, 0.004), st.integers(0, 2**16))
+def test_reported_state_is_the_vehicles_and_predicts_with_the_last_offset(accel, jitter_s, seed):
+    """A vehicle accelerating at a (ENU) reports at 50 Hz (receive times jittered by up to 4 ms):
+    within the reports the state is theirs (the acceleration from the velocities' slope on the
+    vehicle's clock, not on the jittered receive times); beyond the newest one it is the plan
+    plus the last offset, for all three; older than the offboard timeout it is stale."""
+    from ebca.mavlink_bridge.realtime import ReportedState, StaleReport
+    from ebca.model.trajectory import Flee
+
+    a = np.array(accel)
+    rng = np.random.default_rng(seed)
+    frame = LocalFrame((1.0, -2.0, 0.0))
+    t0 = 100.0
+    link = _FakeLink(t0 + 1.0)
+    for k in range(51):  # reports over model times 0 .. 1 s
+        t = 0.02 * k
+        p_enu, v_enu = 0.5 * a * t**2, a * t
+        local = frame.to_local(p_enu)
+        link.view.history.append((t0 + t + float(rng.uniform(0.0, jitter_s)),
+                                  (*local, *enu_to_ned(v_enu))))
+        link.view.boot_ms.append(int(round(1000 * (5.0 + t))))
+    plan = Flee(np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0]), 0.0, 2.0)  # some other motion
+    state = ReportedState(link, frame, plan, t0, stale_after_s=1.0)
+    p, v, acc = state(0.5)
+    assert np.linalg.norm(p - 0.5 * a * 0.25) < np.linalg.norm(a) * 0.02 * 0.5 + 1e-6  # within a report step
+    assert np.linalg.norm(v - a * 0.5) < np.linalg.norm(a) * 0.005 + 1e-6
+    assert np.allclose(acc, a, atol=1e-6)  # exact slope: the vehicle's stamps
+    # beyond the newest report (model 1 s, received at ~t0 + 1): the plan plus the last offset
+    last_t = link.view.history[-1][0] - t0
+    p2, v2, a2 = state(1.6)
+    assert np.allclose(p2 - plan.position(1.6), frame.to_model(link.view.history[-1][1][:3])
+                       - plan.position(last_t), atol=1e-9)
+    assert np.allclose(v2 - plan.velocity(1.6), a * 1.0 - plan.velocity(last_t), atol=1e-9)
+    assert np.allclose(a2 - plan.acceleration(1.6), a - plan.acceleration(last_t), atol=1e-6)
+    q = state.queries[-1]
+    assert q["predicted_ahead_s"] == pytest.approx(1.6 - last_t) and q["report_age_s"] <= 1.0
+    link.now = link.view.history[-1][0] + 1.01  # no report for longer than the offboard timeout
+    with pytest.raises(StaleReport, match="offboard timeout"):
+        state(1.6)
