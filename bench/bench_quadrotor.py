@@ -109,7 +109,9 @@ def main() -> None:
     eps = effective_tracking_error_m(spec)
     c = escape_closure_m(spec.leader_v_max_mps, spec.follower_v_max_mps, spec.follower_a_max_mps2)
     smooth = b.disturbance_m + _smooth_residual(p, spec)
-    for label, e in (("both quadrotors", eps), ("follower only", b.eps_m),
+    for label, e in (("both quadrotors, family worst case", eps), ("both quadrotors, bound", te["used_m"]),
+                     ("follower only, family worst case", b.eps_m), ("follower only, bound", b.bound_m),
+                     ("follower only, e2 from unaccelerated flight, bound", b.bound_at_state(0.0, 0.0)),
                      ("follower only, C^2 hand-over into the escape", smooth)):
         print(f"threshold ({label}): C = {c:.4f} m + eps {e:.4f} m = {c + e:.4f} m vs e_bar = "
               f"{spec.e_bar_m:g} m: {'holds' if spec.e_bar_m >= c + e else 'REFUTED'}")
