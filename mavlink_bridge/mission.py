@@ -211,12 +211,19 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
                 return VehicleLeader(motion, pos, vel)
         sim = Simulator(spec, leader_factory=leader_factory)
         executed = sim.world.follower.executed
+        if spec.follower_quadrotor is not None or spec.leader_quadrotor is not None:
+            from ebca.model.vehicle import effective_tracking_error_m
+
+            # the e2 certificate's tracking-error table flies the escape family (seconds of CPU,
+            # cached): computed now, not in the planner thread at the first e2 (a stall, a hold)
+            effective_tracking_error_m(spec)
         # warm-up: the first lookahead is planned while the vehicle hovers at the start (the
         # first plans cost the most), with the hover's offset from the start as the prediction
         measured = ReportedState(link, frame, executed, clock() + 1e6, stale_after_s=rules.offboard_timeout_s)
         # the vehicle's reports replace the simulator's own quadrotor model (a quadrotor spec)
         sim.world.follower_measured = measured.position
         sim.world.follower_measured_state = measured
+        sim.quadrotor = None  # nothing reads the simulator's own quadrotor model any more
         warm = time.monotonic()
         warmup = min(cfg.lookahead_s if cfg.warmup_s is None else cfg.warmup_s, spec.horizon_s)
         sim.advance_to(warmup)

@@ -42,10 +42,14 @@ def flown_run(sim: Simulator, link: Link, frame: LocalFrame, t0: float, planner:
             m = run.world.leader.motion
             run.world.leader.motion = VehicleLeader(m.spec_motion, track.position, track.velocity,
                                                      vectorized=True)
+            run = dataclasses.replace(run, leader_flown=None)  # not the simulator's leader model
     track = _track_of(link, frame, t0)
     if track is None:
         return run
-    return dataclasses.replace(run, vehicle=FlownVehicle(track, run.spec.tracking_error_bound_m))
+    # a quadrotor spec's own model of the follower (and its rotor summary) is not the vehicle:
+    # the outputs are the reports
+    return dataclasses.replace(run, vehicle=FlownVehicle(track, run.spec.tracking_error_bound_m),
+                               quadrotor=None)
 
 
 def mission_stats(stream: SetpointStream, planner: PlannerThread, link: Link, monitor: RuntimeMonitor,
