@@ -669,12 +669,44 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
         raise SpecError(source, "follower.destination_m",
                         f"a point at least {need:.3f} m from follower.start_m (the braking "
                         f"distance at cruise_speed_mps with brake_accel_mps2)", list(f_dest))
+    _check_leader_parking(spec)
     from .vehicle import check_vehicle_limits
 
     check_vehicle_limits(spec)
     if not allow:
         check_assumptions(spec)
     return spec
+
+
+def _check_leader_parking(spec: Spec) -> None:
+    """A leader whose waypoint path (its plan, or the spec's own [leader.actual] switch path)
+    stops within s_bar + e_bar of the follower's destination before the horizon makes the
+    mission impossible: arriving there breaks eqn (1) or keeps the follower in its event band
+    (dist <= s_bar + e_bar: e2) for ever. That is a mistake in the spec, not a case to study."""
+    from .leader import path_trajectory
+
+    need = spec.s_bar_m + spec.e_bar_m
+    plan = path_trajectory(spec.leader_plan, spec.leader_start_m, 0.0)
+    paths = [("leader.plan.waypoints_m", spec.leader_plan, spec.leader_start_m, 0.0)]
+    m = spec.leader_motion
+    if m.policy == "switch" and m.path is not None and m.switch_time_s < spec.horizon_s:
+        paths.append(("leader.actual.waypoints_m", m.path,
+                      tuple(float(x) for x in plan.position(m.switch_time_s)), m.switch_time_s))
+    for key, path, start, t0 in paths:
+        if not path.waypoints_m:
+            continue
+        pts = [start, *path.waypoints_m]
+        length = sum(math.dist(a, b) for a, b in zip(pts, pts[1:], strict=False))
+        stop_s = t0 + length / path.speed_mps
+        last = path.waypoints_m[-1]
+        gap = math.dist(last, spec.follower_destination_m)
+        if stop_s < spec.horizon_s and gap < need:
+            raise SpecError(spec.source, f"{key}[{len(path.waypoints_m) - 1}]",
+                            f"a last waypoint (where the leader stops, at {stop_s:.3g} s) at least "
+                            f"s_bar + e_bar = {need:g} m from follower.destination_m "
+                            f"{list(spec.follower_destination_m)} (the follower could never arrive "
+                            f"without entering s_bar + e_bar of the parked leader)",
+                            f"{list(last)}, {gap:.3g} m from it")
 
 
 def path_heights_m(spec: Spec) -> set[float]:

@@ -1,0 +1,107 @@
+"""Red team (bench/redteam.py): specs an outsider writes, hostile specs, and the regressions of
+what the red team found. Hostile input is exit 2 with file, key and expected form, never a
+traceback; a spec `ebca check` accepts must not collide under an adversary within its
+assumptions."""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+
+import pytest
+from ebca.model.spec import SpecError, load_spec, parse_spec
+from ebca.spec import SCENARIOS
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ebca.cli import main
+
+from .tomlwrite import dumps
+
+BASE = tomllib.loads((SCENARIOS / "paper-3.toml").read_text())
+
+
+def _parking(last_waypoint, where: str = "plan") -> dict:
+    """paper-3 with a leader whose waypoint path ends at `last_waypoint` (m, ENU)."""
+    d = copy.deepcopy(BASE)
+    path = {"speed_mps": 0.6, "waypoints_m": [[1.0, 5.0, 1.0], list(last_waypoint)]}
+    if where == "plan":
+        d["leader"]["plan"] = path
+        d["leader"].pop("actual", None)
+    else:
+        d["leader"]["actual"] = {"policy": "switch", "switch_time_s": 1.5, **path}
+    return d
+
+
+@pytest.mark.parametrize("where", ["plan", "actual"])
+def test_a_leader_parked_on_the_destination_is_exit_2_naming_the_waypoint(tmp_path, capsys, where):
+    dest = BASE["follower"]["destination_m"]
+    p = tmp_path / "park.toml"
+    p.write_text(dumps(_parking([dest[0], dest[1] - 0.3, 1.0], where)))
+    assert main(["check", str(p), "--no-sweep"]) == 2
+    err = capsys.readouterr().err
+    key = f"leader.{where}.waypoints_m[1]"
+    assert str(p) in err and key in err and "s_bar + e_bar = 1.1 m" in err and "Traceback" not in err
+
+
+@given(st.floats(0.0, 2 * math.pi), st.floats(0.0, 3.0))
+@settings(max_examples=40, deadline=None)
+def test_the_parking_rule_refuses_exactly_a_stop_within_s_bar_plus_e_bar(angle, dist):
+    dest = BASE["follower"]["destination_m"]
+    last = [dest[0] + dist * math.cos(angle), dest[1] + dist * math.sin(angle), 1.0]
+    d = _parking(last)
+    if dist < 1.1 - 1e-9:
+        with pytest.raises(SpecError) as exc:
+            parse_spec(d, "gen")
+        assert exc.value.key == "leader.plan.waypoints_m[1]"
+    elif dist > 1.1 + 1e-9:
+        parse_spec(d, "gen")  # a stop farther away is a legal spec
+
+
+def test_a_leader_that_stops_after_the_horizon_is_not_parked():
+    dest = BASE["follower"]["destination_m"]
+    d = _parking([dest[0], dest[1] - 0.3, 1.0])
+    d["leader"]["plan"]["speed_mps"] = 0.1  # 1 m + ~3.6 m at 0.1 m/s: beyond the 12 s horizon
+    parse_spec(d, "gen")
+
+
+_HOSTILE = [
+    ("safety.s_bar_m", "nan", "safety.s_bar_m"),
+    ("network.tau_max_s", "inf", "network.tau_max_s"),
+    ("scenario.horizon_s", "-3.0", "scenario.horizon_s"),
+    ("leader.actual.switch_time_s", "-1.5", "leader.actual.switch_time_s"),
+    ("leader.start_m", "[0.0, 2.5, 1.0]", "leader.start_m"),  # the follower inside s_bar + e_bar
+    ("follower.start_m", "[0.0, 2.2]", "follower.start_m"),
+    ("network.delta_max", "1.0", "network.delta_max"),
+    ("safety.s_bar_m", '"0.6"', "safety.s_bar_m"),
+]
+
+
+@pytest.mark.parametrize(("key", "text", "named"), _HOSTILE)
+def test_hostile_values_are_exit_2_naming_file_and_key(tmp_path, capsys, key, text, named):
+    table, _, leaf = key.rpartition(".")
+    lines, section = [], None
+    for line in (SCENARIOS / "paper-3.toml").read_text().splitlines():
+        s = line.strip()
+        if s.startswith("["):
+            section = s.split("]")[0].strip("[ ")
+        elif section == table and s.split("=")[0].strip() == leaf:
+            line = f"{leaf} = {text}"
+        lines.append(line)
+    p = tmp_path / "hostile.toml"
+    p.write_text("\n".join(lines) + "\n")
+    assert main(["check", str(p), "--no-sweep"]) == 2
+    err = capsys.readouterr().err
+    assert str(p) in err and named in err and "expected" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("raw", [b"\xff\xfe[scenario]\n", b"", b"[scenario]\nname = 'x'\n[scenario]\n"])
+def test_binary_empty_or_broken_files_are_exit_2(tmp_path, capsys, raw):
+    p = tmp_path / "raw.toml"
+    p.write_bytes(raw)
+    assert main(["simulate", str(p), "--no-plots", "--quiet", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert str(p) in err and "Traceback" not in err
+    with pytest.raises(SpecError):
+        load_spec(p)
