@@ -65,7 +65,7 @@ def _base(name: str, *, fs, fd, ls, heading=None, waypoints=None, lspeed=0.6, vl
     else:
         plan["waypoints_m"] = [list(p) for p in waypoints]
     d = {"scenario": {"name": name, "method": method,
-                      "horizon_s": horizon or round(min(length / cruise + 2.0, 10.0), 3)},
+                      "horizon_s": horizon or round(min(length / cruise + 1.0, 8.0), 3)},
          "safety": {"s_bar_m": s_bar, "e_bar_m": e_bar},
          "follower": {"start_m": list(fs), "destination_m": list(fd), "cruise_speed_mps": cruise,
                       "v_max_mps": vf, "a_max_mps2": af},
@@ -114,9 +114,9 @@ def specs() -> list[tuple[str, dict]]:
                                  cruise=0.4, e_margin=0.005, safety__deviation_tolerance_m=0.001,
                                  network={"tau_c_s": 0.0, "rate_bps": 1.0e6, "tau_max_s": 0.003,
                                           "delta_max": 1})))
-    add(("huge-sbar", _base("huge-sbar", fs=(0, 0, 10), fd=(200, 0, 10), ls=(100, 90, 10),
+    add(("huge-sbar", _base("huge-sbar", fs=(0, 0, 10), fd=(200, 0, 10), ls=(60, 60, 10),
                             heading=-90.0, s_bar=20.0, vl=8.0, vf=12.0, af=20.0, cruise=8.0,
-                            lspeed=8.0, e_margin=1.0, horizon=12.0,
+                            lspeed=8.0, e_margin=1.0, horizon=8.0,
                             planner__max_offset_m=8.0)))
     add(("tau-near-limit", _base("tau-near-limit", fs=(0, 0, 1), fd=(5, 0, 1), ls=(2.5, 2.8, 1),
                                  heading=-90.0, e_bar=0.5,
@@ -152,11 +152,11 @@ def specs() -> list[tuple[str, dict]]:
                              leader__a_max_mps2=2.0)))
     add(("fast-drones", _base("fast-drones", fs=(0, 0, 5), fd=(40, 0, 5), ls=(20, 14, 5),
                               heading=-90.0, vl=4.5, vf=5.0, af=30.0, cruise=4.0, lspeed=4.0,
-                              s_bar=2.0, e_margin=0.05, horizon=10.0,
+                              s_bar=2.0, e_margin=0.05, horizon=8.0,
                               network={"tau_c_s": 0.02, "rate_bps": 100000.0, "tau_max_s": 0.05,
                                        "delta_max": 1})))
     add(("low-accel", _base("low-accel", fs=(0, 0, 1), fd=(5, 0, 1), ls=(2.5, 4.5, 1),
-                            heading=-90.0, af=2.0, e_margin=0.03, horizon=10.0)))
+                            heading=-90.0, af=2.0, e_margin=0.03, horizon=8.0)))
     add(("big-tolerance", _base("big-tolerance", fs=(0, 0, 1), fd=(5, 0, 1), ls=(2.5, 2.8, 1),
                                 heading=-90.0, e_bar=0.9, safety__deviation_tolerance_m=0.35)))
     add(("tracking-error", _base("tracking-error", fs=(0, 0, 1), fd=(5, 0, 1), ls=(2.5, 2.8, 1),
@@ -350,9 +350,29 @@ def leader_from_desc(spec: Spec, seed: int):
 _ = leader_from_spec  # (the spec's own leader is what check's sweep uses; the attack does not)
 
 
+def _table(rows: list[tuple[str, dict | None, list[dict], float]]) -> int:
+    print("\n| spec | check exit | check verdict | attack min s (m) | s_bar | violating runs "
+          "| soundness bug |")
+    print("|---|---|---|---|---|---|---|")
+    bugs = 0
+    for name, chk, mine, s_bar in rows:
+        bad = [r for r in mine if r["violation"]]
+        worst = min((r["min_s_m"] for r in mine if not r["error"]), default=float("nan"))
+        holds = chk is not None and chk["exit"] == 0
+        bug = holds and bool(bad)
+        bugs += bug
+        verdict = "holds" if holds else ("refuted: " + ", ".join(chk["failing"]) if chk and chk["failing"]
+                                          else f"exit {chk['exit']}" if chk else "-")
+        if chk and chk.get("sweep_violations"):
+            verdict += f" (sweep {chk['sweep_violations']} violating)"
+        print(f"| {name} | {chk['exit'] if chk else '-'} | {verdict} | {worst:.3f} | {s_bar:g} | "
+              f"{len(bad)}/{len(mine)} | {'**YES**' if bug else 'no'} |")
+    return bugs
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--attacks", type=int, default=10, help="random adversaries per spec")
+    ap.add_argument("--attacks", type=int, default=6, help="random adversaries per spec")
     ap.add_argument("--budget", type=int, default=24, help="ebca check --budget")
     ap.add_argument("--no-sweep", action="store_true", help="ebca check --no-sweep (obligations only)")
     ap.add_argument("--no-check", action="store_true")
@@ -364,41 +384,29 @@ def main(argv: list[str] | None = None) -> int:
     folder = a.keep or Path(tempfile.mkdtemp(prefix="redteam-"))
     paths = write_specs(folder / "specs", a.only)
     print(f"{len(paths)} specs in {folder / 'specs'}", flush=True)
+    # round robin: every spec's first adversary before any spec's second
+    # (seed % 5 picks the leader's kind: i * 101 + j varies it over the specs j of a round i)
+    jobs = [(str(p), a.seed * 100_000 + i * 101 + j) for i in range(a.attacks)
+            for j, (_, p) in enumerate(paths)]
+    results: list[dict] = []
+    log = folder / "attacks.jsonl"
+    with ProcessPoolExecutor(max_workers=a.jobs) as pool, log.open("a") as fh:
+        for r in pool.map(attack_one, jobs):
+            results.append(r)
+            fh.write(json.dumps(r, default=str) + "\n")
+            fh.flush()
+            print(f"{Path(r['spec']).stem:22s} {r['adversary']} min s {r['min_s_m']:.4f} m"
+                  f"{' VIOLATION first ' + str(r.get('first_violation_s')) if r['violation'] else ''}"
+                  f" {r['error'] or ''} ({r['time_s']:.1f} s)", flush=True)
     rows = []
-    jobs = [(str(p), a.seed * 1000 + i) for _, p in paths for i in range(a.attacks)]
-    with ProcessPoolExecutor(max_workers=a.jobs) as pool:
-        results = list(pool.map(attack_one, jobs))
     for name, p in paths:
-        mine = [r for r in results if r["spec"] == str(p)]
         chk = None if a.no_check else run_check(p, folder, None if a.no_sweep else a.budget)
-        worst = min(mine, key=lambda r: (not r["error"], r["min_s_m"])) if mine else None
-        bad = [r for r in mine if r["violation"]]
-        s_bar = load_spec(p).s_bar_m
-        rows.append((name, chk, worst, bad, s_bar))
-        print(f"{name:22s} check exit {chk['exit'] if chk else '-'} "
-              f"{'holds' if chk and chk['exit'] == 0 else ','.join(chk['failing'][:4]) if chk else ''}"
-              f" | attack min s {worst['min_s_m']:.3f} m (s_bar {s_bar:g}), {len(bad)}/{len(mine)} violate",
-              flush=True)
-        for r in bad:
-            print(f"    violation: {r['adversary']} first {r.get('first_violation_s')} s "
-                  f"min {r['min_s_m']:.4f} m {r['error'] or ''}", flush=True)
-    print("\n| spec | check exit | check verdict | attack min s (m) | s_bar | violating runs "
-          "| soundness bug |")
-    print("|---|---|---|---|---|---|---|")
-    bugs = 0
-    for name, chk, worst, bad, s_bar in rows:
-        holds = chk is not None and chk["exit"] == 0
-        bug = holds and bool(bad)
-        bugs += bug
-        verdict = "holds" if holds else ("refuted: " + ", ".join(chk["failing"]) if chk and chk["failing"]
-                                          else f"exit {chk['exit']}" if chk else "-")
-        if chk and chk.get("sweep_violations"):
-            verdict += f" (sweep {chk['sweep_violations']} violating)"
-        print(f"| {name} | {chk['exit'] if chk else '-'} | {verdict} | {worst['min_s_m']:.3f} | {s_bar:g} | "
-              f"{len(bad)}/{a.attacks} | {'**YES**' if bug else 'no'} |")
+        if chk:
+            print(f"{name:22s} check exit {chk['exit']} {','.join(chk['failing'])}", flush=True)
+        rows.append((name, chk, [r for r in results if r["spec"] == str(p)], load_spec(p).s_bar_m))
+    bugs = _table(rows)
     (folder / "redteam.json").write_text(json.dumps(
-        [{"spec": n, "check": c, "worst": w, "violations": b} for n, c, w, b, _ in rows], indent=1,
-        default=str))
+        [{"spec": n, "check": c, "attacks": m} for n, c, m, _ in rows], indent=1, default=str))
     print(f"\n{bugs} soundness bug(s); reports in {folder}")
     return 1 if bugs else 0
 

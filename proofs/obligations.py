@@ -779,6 +779,10 @@ OBLIGATIONS = (prediction_set_sound, receipt_rule, timeliness, initial_timelines
 SAFETY_PARTS = ("set_soundness", "set_nesting", "plan_installed", "receipt_rule", "event_rule",
                 "threshold", "escape_lemma", "return_plan", "guard_coverage", "determinism",
                 "invariants_implied")
+# Premises that discharge_all always adds but a hand-made list may leave out: the escape
+# lemma with a ground or a box (proofs/geofence.py; refuted for every 3-D spec, section 3.4).
+# Without it here a 3-D spec printed "separation: proved" beside "geofence: refuted".
+OPTIONAL_SAFETY_PARTS = ("geofence",)
 
 
 def separation(parts: list[Certificate]) -> Certificate:
@@ -788,7 +792,8 @@ def separation(parts: list[Certificate]) -> Certificate:
     premise leaves it unknown; liveness premises are reported apart, not in the conjunction."""
     by = {c.obligation: c for c in parts}
     missing = [o for o in SAFETY_PARTS if o not in by]
-    need = [by[o] for o in SAFETY_PARTS if o in by] + [c for c in parts if c.kind == "assumption"]
+    need = [by[o] for o in SAFETY_PARTS + OPTIONAL_SAFETY_PARTS if o in by] + \
+        [c for c in parts if c.kind == "assumption"]
     failing = [c for c in need if not c.holds]
     late = [c for c in parts if c.kind == "timing" and not c.holds]
     if any(c.verdict == "refuted" for c in failing):

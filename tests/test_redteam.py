@@ -105,3 +105,20 @@ def test_binary_empty_or_broken_files_are_exit_2(tmp_path, capsys, raw):
     assert str(p) in err and "Traceback" not in err
     with pytest.raises(SpecError):
         load_spec(p)
+
+
+def test_a_3d_spec_is_not_separation_proved_while_its_geofence_is_refuted():
+    """Found by the red team: a 3-D spec (a ground at z = 0, the escape cone cut to d_z >= 0)
+    printed "separation: proved" beside "geofence: refuted"; the exit code was 1, but the
+    verdict of the separation itself (and the JSON's "separation") said the opposite."""
+    from ebca.model.protocol import build_network
+    from ebca.proofs.obligations import discharge_all, verdict_holds
+
+    d = copy.deepcopy(BASE)
+    d["follower"]["start_m"] = [0.0, 2.2, 2.0]
+    d["follower"]["destination_m"] = [2.5, 6.530127, 2.0]
+    spec = parse_spec(d, "3d")
+    certs = {c.obligation: c for c in discharge_all(spec, build_network(spec))}
+    assert certs["geofence"].verdict == "refuted"
+    assert certs["separation"].verdict == "refuted" and "geofence" in certs["separation"].details["failing"]
+    assert not verdict_holds(list(certs.values()))
