@@ -122,3 +122,31 @@ def test_a_3d_spec_is_not_separation_proved_while_its_geofence_is_refuted():
     assert certs["geofence"].verdict == "refuted"
     assert certs["separation"].verdict == "refuted" and "geofence" in certs["separation"].details["failing"]
     assert not verdict_holds(list(certs.values()))
+
+
+def _redteam():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "bench" / "redteam.py"
+    mod_spec = importlib.util.spec_from_file_location("redteam", path)
+    mod = importlib.util.module_from_spec(mod_spec)
+    mod_spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_spec_whose_obligations_hold_survives_the_red_team_adversary(tmp_path, seed):
+    """The red team's own adversary (bench/redteam.py: per-message random delays in
+    [0, tau_max], losses of any kind within delta_max, a switch / zig-zag / intercepting
+    leader) on its tightest spec (s_bar = 5 cm, e_bar = C + 5 mm, tau_max = 3 ms)."""
+    from ebca.model.protocol import build_network
+    from ebca.proofs.obligations import discharge_all, verdict_holds
+
+    rt = _redteam()
+    (name, path), = rt.write_specs(tmp_path, ["tiny-sbar-ebar"])
+    spec = load_spec(path)
+    if seed == 0:
+        assert verdict_holds(discharge_all(spec, build_network(spec)))
+    r = rt.attack_one((str(path), seed))
+    assert r["error"] is None and r["min_s_m"] >= spec.s_bar_m, r
