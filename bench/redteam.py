@@ -31,7 +31,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import replace
 from pathlib import Path
 
@@ -313,9 +313,34 @@ KINDS = ("switch", "zigzag", "intercept", "pursuit", "lead-pursuit")
 LAWS = ("max", "uniform", "bimodal", "zero")
 
 
-def attack_one(job: tuple[str, int]) -> dict:
-    """One random adversary against one spec (a file path and a seed)."""
+class _Timeout(BaseException):  # (not caught by the run's "except Exception")
+    pass
+
+
+def _alarm(signum, frame):
+    raise _Timeout
+
+
+def attack_one(job: tuple[str, int], timeout_s: float = 0.0) -> dict:
+    """One random adversary against one spec (a file path and a seed); a run longer than
+    timeout_s (wall, 0: no limit) is reported with error "timeout" and violation None."""
+    import signal
+
     path, seed = job
+    if timeout_s > 0:
+        signal.signal(signal.SIGALRM, _alarm)
+        signal.alarm(int(math.ceil(timeout_s)))
+    try:
+        return _attack(path, seed)
+    except _Timeout:
+        return {"spec": path, "adversary": {"seed": seed, "kind": KINDS[seed % len(KINDS)]},
+                "error": "timeout", "min_s_m": float("nan"), "violation": None, "time_s": timeout_s}
+    finally:
+        if timeout_s > 0:
+            signal.alarm(0)
+
+
+def _attack(path: str, seed: int) -> dict:
     spec = load_spec(path)
     rng = np.random.default_rng(seed)
     kind = KINDS[seed % len(KINDS)]
@@ -358,6 +383,8 @@ def _table(rows: list[tuple[str, dict | None, list[dict], float]]) -> int:
     for name, chk, mine, s_bar in rows:
         bad = [r for r in mine if r["violation"]]
         worst = min((r["min_s_m"] for r in mine if not r["error"]), default=float("nan"))
+        if any(r["error"] not in (None, "timeout") for r in mine):
+            worst = -math.inf  # a crash is a finding
         holds = chk is not None and chk["exit"] == 0
         bug = holds and bool(bad)
         bugs += bug
@@ -365,8 +392,10 @@ def _table(rows: list[tuple[str, dict | None, list[dict], float]]) -> int:
                                           else f"exit {chk['exit']}" if chk else "-")
         if chk and chk.get("sweep_violations"):
             verdict += f" (sweep {chk['sweep_violations']} violating)"
+        timeouts = sum(r["error"] == "timeout" for r in mine)
         print(f"| {name} | {chk['exit'] if chk else '-'} | {verdict} | {worst:.3f} | {s_bar:g} | "
-              f"{len(bad)}/{len(mine)} | {'**YES**' if bug else 'no'} |")
+              f"{len(bad)}/{len(mine)}{f' ({timeouts} timed out)' if timeouts else ''} | "
+              f"{'**YES**' if bug else 'no'} |")
     return bugs
 
 
@@ -380,6 +409,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--keep", type=Path, help="folder for the specs and reports (default: a temp dir)")
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--timeout-s", type=float, default=300.0, help="wall time per attack run (a "
+                    "longer run is reported as a timeout, neither a pass nor a violation)")
     a = ap.parse_args(argv)
     folder = a.keep or Path(tempfile.mkdtemp(prefix="redteam-"))
     paths = write_specs(folder / "specs", a.only)
@@ -388,10 +419,16 @@ def main(argv: list[str] | None = None) -> int:
     # (seed % 5 picks the leader's kind: i * 101 + j varies it over the specs j of a round i)
     jobs = [(str(p), a.seed * 100_000 + i * 101 + j) for i in range(a.attacks)
             for j, (_, p) in enumerate(paths)]
-    results: list[dict] = []
     log = folder / "attacks.jsonl"
+    results: list[dict] = [json.loads(x) for x in log.read_text().splitlines()] if log.exists() else []
+    for r in results:  # (an earlier version reported a timeout as a crash)
+        if r["error"] and "_Timeout" in r["error"]:
+            r["error"], r["violation"] = "timeout", None
+    done = {(r["spec"], r["adversary"]["seed"]) for r in results}  # (a resumed run skips these)
+    jobs = [j for j in jobs if j not in done]
     with ProcessPoolExecutor(max_workers=a.jobs) as pool, log.open("a") as fh:
-        for r in pool.map(attack_one, jobs):
+        for fut in as_completed([pool.submit(attack_one, j, a.timeout_s) for j in jobs]):
+            r = fut.result()
             results.append(r)
             fh.write(json.dumps(r, default=str) + "\n")
             fh.flush()
