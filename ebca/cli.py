@@ -350,6 +350,12 @@ def cmd_check(args: argparse.Namespace) -> int:
                if result is not None and not result.holds else [])
             + ([f"falsifier: margin {falsified.best_margin_m:.3f} m"]
                if falsified is not None and falsified.violated else []))))
+        failing_kinds = {c.kind for c in certs if not c.holds and c.kind != "liveness"
+                         and c.obligation != "separation"}
+        if failing_kinds == {"timing"} and sep.holds and (result is None or result.holds) and \
+                (falsified is None or not falsified.violated) and (boxed is None or boxed.holds):
+            console.print(f"  (timing only: the separation s(t) >= s_bar is {sep.verdict}; data may "
+                          "arrive after their event, which the e2 escape covers - proofs/README.md 8)")
     for c in certs:
         if c.kind == "liveness" and not c.holds:
             console.print(f"[yellow]liveness not guaranteed[/]: {c.obligation}: {escape(c.claim)} "

@@ -150,3 +150,15 @@ def test_a_spec_whose_obligations_hold_survives_the_red_team_adversary(tmp_path,
         assert verdict_holds(discharge_all(spec, build_network(spec)))
     r = rt.attack_one((str(path), seed))
     assert r["error"] is None and r["min_s_m"] >= spec.s_bar_m, r
+
+
+def test_a_timing_only_refutation_says_the_separation_still_holds(tmp_path, capsys):
+    """Found by the red team: a leader 1.3 m abreast (parallel paths) refutes only
+    initial_timeliness (the first data can come after the first event); check printed
+    "refuted" with no word that s(t) >= s_bar is proved, which reads as "this spec collides"."""
+    rt = _redteam()
+    (name, path), = rt.write_specs(tmp_path, ["parallel-same-way"])
+    assert main(["check", str(path), "--no-sweep"]) == 1
+    out = capsys.readouterr().out
+    assert "refuted: initial_timeliness" in out
+    assert "timing only: the separation s(t) >= s_bar is proved" in out
