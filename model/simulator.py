@@ -339,6 +339,18 @@ class Simulator:
             else:
                 self._fire(a, e, t)
 
+    def fork(self, memo: dict[int, Any] | None = None) -> Simulator:
+        """An independent copy of this run's state (proofs/tree.py explores the adversary's
+        choices from it). The immutable parts are shared, not copied: the spec, the network
+        and the compiled guards (keyed by the shared edges). `memo` may map more objects
+        (by id) to what the copy should hold instead, e.g. another channel."""
+        import copy
+
+        memo = {} if memo is None else memo
+        for shared in (self.spec, self.network, self._guards, self.world.factors, self.world.limits):
+            memo.setdefault(id(shared), shared)
+        return copy.deepcopy(self, memo)
+
     def run(self) -> SimulationRun:
         spec = self.spec
         self.advance_to(spec.horizon_s)

@@ -227,27 +227,43 @@ class SweepResult:
     elapsed_s: float
     grid: Any  # a Grid, or a coverage.BudgetGrid
     workers: int
+    engine: str = "plain"  # "plain": every case alone; "tree": proofs/tree.py (prefixes shared)
+    tree: Any = None  # the tree engine's tree.TreeStats (distinct runs, simulated time saved)
 
     @property
     def holds(self) -> bool:
         return not self.violations
 
 
+# The sweep's engine unless told otherwise (`ebca check --engine`); see proofs/README.md section 10.
+DEFAULT_ENGINE = "plain"
+ENGINES = ("plain", "tree")
+
+
 def sweep(spec: Spec, grid: Grid, *, overrides: dict[str, float] | None = None,
           workers: int | None = None, progress: Callable[[int, int], None] | None = None,
           stop_after: int | None = None, scheduler: str | None = None,
-          advs: list[Adversary] | None = None) -> SweepResult:
+          advs: list[Adversary] | None = None, engine: str | None = None) -> SweepResult:
     """Run every adversary of the grid (or the given ones: a budgeted grid of
     proofs/coverage.py); on this machine's cores, or on a dask.distributed cluster when
-    `scheduler` is its address ("tcp://host:8786")."""
+    `scheduler` is its address ("tcp://host:8786"). engine "plain" runs every case alone,
+    "tree" shares the cases' common prefixes (proofs/tree.py; the same results)."""
     import time
 
+    engine = engine or DEFAULT_ENGINE
+    if engine not in ENGINES:
+        raise ValueError(f"engine: expected one of {ENGINES}, got {engine!r}")
     advs = adversaries(spec, grid) if advs is None else list(advs)
     jobs = [(i, spec, a, dict(overrides or {})) for i, a in enumerate(advs)]
     workers = workers or os.cpu_count() or 1
     t0 = time.perf_counter()
     results: list[RunResult] = []
-    if scheduler is not None:
+    stats = None
+    if engine == "tree":
+        results, stats = _sweep_tree(spec, advs, dict(overrides or {}), workers, progress, stop_after,
+                                     scheduler)
+        workers = -1 if scheduler is not None else workers
+    elif scheduler is not None:
         results = _sweep_dask(scheduler, jobs, progress)
         workers = -1
     elif workers == 1:
@@ -271,7 +287,49 @@ def sweep(spec: Spec, grid: Grid, *, overrides: dict[str, float] | None = None,
     bad.sort(key=lambda x: (x[1].first_violation_s is None, x[1].first_violation_s or 0.0, x[1].index))
     mins = [r.min_separation_m for r in results if not math.isnan(r.min_separation_m)]
     return SweepResult(len(results), bad, min(mins) if mins else float("nan"),
-                       time.perf_counter() - t0, grid, workers)
+                       time.perf_counter() - t0, grid, workers, engine, stats)
+
+
+def _sweep_tree(spec: Spec, advs: list[Adversary], overrides: dict[str, float], workers: int,
+                progress: Callable[[int, int], None] | None, stop_after: int | None,
+                scheduler: str | None) -> tuple[list[RunResult], Any]:
+    """The tree engine: in-process on one worker; else the cases split into top-level groups
+    (whole leaders, proofs/tree.py) run as tasks of the process pool or of the dask cluster."""
+    from .tree import TreeStats, run_tree, run_tree_task, top_level_groups
+
+    indexed = list(enumerate(advs))
+    total = len(indexed)
+    if scheduler is None and workers == 1:
+        found: list[RunResult] = []
+
+        def on_result(r: RunResult) -> bool:
+            found.append(r)
+            if progress:
+                progress(len(found), total)
+            return bool(stop_after) and sum(not x.collision_free for x in found) >= stop_after
+
+        return run_tree(spec, indexed, overrides, on_result)
+    tasks = [(spec, g, overrides) for g in top_level_groups(spec, indexed, 4 * max(workers, 1))]
+    results: list[RunResult] = []
+    stats = TreeStats()
+
+    def take(out: tuple[list[RunResult], Any]) -> None:
+        results.extend(out[0])
+        stats.add(out[1])
+        if progress:
+            progress(len(results), total)
+
+    if scheduler is not None:
+        from dask.distributed import Client, as_completed
+
+        with Client(scheduler, timeout="30s") as client:
+            for fut in as_completed(client.map(run_tree_task, tasks, pure=False)):
+                take(fut.result())
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for out in pool.map(run_tree_task, tasks, chunksize=1):
+                take(out)
+    return results, stats
 
 
 def _sweep_dask(address: str, jobs: list, progress: Callable[[int, int], None] | None

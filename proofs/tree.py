@@ -1,0 +1,326 @@
+"""The sweep's tree engine: many adversary cases advanced together while their choices agree.
+
+Adversary cases share long prefixes: a leader that deviates at t_dev flies and sends the plan
+until t_dev; a loss pattern is "no loss" until its first lost message; a delay pattern is
+shared up to the first message whose delay differs. This engine runs one `Simulator` (the
+one of `ebca simulate`, nothing re-implemented) per group of cases that have agreed so far,
+and forks it (`Simulator.fork`, a deep copy) where they diverge:
+
+* the leader: the group is advanced (`advance_to`) up to the earliest deviation time among
+  its cases that do not fly the group's leader yet; there the cases deviating now are
+  split off, each leader into a fork that flies it from then on (built by
+  `leader_from_spec`, as a lone run builds it). Every query of the leader before or at
+  t_dev answers the plan (model/leader.py: `t <= switch_time_s`), so the prefix is the
+  lone run's;
+* the channel: the group's channel asks the channel of every case (each its own
+  `AdversaryChannel`, advanced in lock-step on the same messages, i.e. in the state of its
+  lone run) for the fate of each message sent. Where the fates differ, the cases are
+  partitioned by fate: the first part continues in this simulator, every other part in a
+  fork taken at this instant (inside `draw_fate`, the message just taken from the outbox).
+  A fork resumes exactly where the lone run is: the message is put back at the front of
+  its outbox with its fate already decided, `draw_fate` finishes the outbox, the message
+  being received (if any) is done with, and `advance_to` goes on.
+
+A group that reaches the horizon is a leaf: all its cases had the same leader before the
+horizon and the same fate for every message sent, so their lone runs are this one run; it is
+summarised once and its result given to each (the distinct-run count is the leaves).
+`advance_to(a)` followed by `advance_to(b)` fires the same transitions as `advance_to(b)`
+(the real-time bridge relies on this too). tests/test_tree_engine.py compares every case's
+fates, events, minimum separation and verdict with its lone run (`exhaustive.run_one`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from ebca.model.channel import Channel, Fate, Message
+from ebca.model.leader import leader_from_spec
+from ebca.model.outputs import summarize
+from ebca.model.rules import World, draw_fate
+from ebca.model.simulator import SimulationRun, Simulator, network_for
+from ebca.model.spec import Spec
+
+from .exhaustive import Adversary, AdversaryChannel, RunResult, leader_motion_of, run_one, spec_with_adversary
+
+__all__ = ["TreeStats", "run_tree", "top_level_groups"]
+
+_PLAN = "plan"
+
+
+@dataclass
+class _Case:
+    index: int
+    adv: Adversary
+    spec: Spec  # the spec under this adversary (its leader motion)
+    leader_key: Any  # cases with one key fly the same leader before the horizon
+    t_dev_s: float  # when its leader leaves the plan (inf: never)
+    channel: AdversaryChannel = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.channel = AdversaryChannel(self.adv)
+
+
+@dataclass
+class TreeStats:
+    """What the sharing saved: simulated time of the tree against that of the lone runs."""
+
+    cases: int = 0
+    leaves: int = 0  # distinct runs: groups of cases whose runs are one run
+    forks_leader: int = 0
+    forks_channel: int = 0
+    simulated_s: float = 0.0  # simulated seconds actually advanced, over every node
+    lone_s: float = 0.0  # simulated seconds the lone runs would advance (cases x horizon)
+    fallbacks: int = 0  # cases run alone because a fork failed (never changes a result)
+
+    @property
+    def saved_share(self) -> float:
+        return 1.0 - self.simulated_s / self.lone_s if self.lone_s > 0 else 0.0
+
+    def add(self, other: TreeStats) -> None:
+        for k in ("cases", "leaves", "forks_leader", "forks_channel", "simulated_s", "lone_s", "fallbacks"):
+            setattr(self, k, getattr(self, k) + getattr(other, k))
+
+
+class _TreeError(RuntimeError):
+    """The engine itself failed (not the simulated run): the cases are run alone instead."""
+
+
+class _GroupChannel(Channel):
+    """The channel of one group: the fate its cases agree on, or a fork per disagreeing part."""
+
+    def __init__(self, engine: _Engine, cases: list[_Case], decided: Fate | None = None) -> None:
+        self.engine = engine
+        self.cases = cases
+        self.sim: Simulator | None = None
+        self.decided = decided  # the fate of the message a fork resumes with (already drawn)
+
+    def fate(self, msg: Message) -> Fate:
+        if self.decided is not None:
+            f, self.decided = self.decided, None
+            return f
+        parts: dict[Fate, list[_Case]] = {}
+        for c in self.cases:
+            parts.setdefault(c.channel.fate(msg), []).append(c)
+        if len(parts) == 1:
+            return next(iter(parts))
+        (keep, kept), *others = parts.items()
+        for f, cases in others:
+            self.engine.fork_at_fate(self, msg, f, cases)
+        self.cases = kept
+        return keep
+
+
+@dataclass
+class _Node:
+    sim: Simulator
+    channel: _GroupChannel
+    leader_key: Any
+    resume: bool  # forked inside draw_fate: finish that draw first
+    start_s: float
+
+
+def _follower_source(world: World) -> Callable[[float], np.ndarray]:
+    """The follower's true position as build_world hands it to the leader (pursuit chases it)."""
+
+    def at(t: float) -> np.ndarray:
+        return world.follower_position(t)
+
+    at.batch = world.follower_positions  # type: ignore[attr-defined]
+    return at
+
+
+def _leader_key(spec: Spec, adv: Adversary) -> tuple[Any, float]:
+    motion = leader_motion_of(spec, adv)
+    if motion.policy == "plan":
+        return _PLAN, math.inf
+    return repr(motion), float(motion.switch_time_s)
+
+
+class _Engine:
+    def __init__(self, spec: Spec, overrides: dict[str, float],
+                 on_result: Callable[[RunResult], bool] | None,
+                 on_leaf: Callable[[SimulationRun, list[int]], None] | None = None) -> None:
+        self.on_leaf = on_leaf
+        self.spec = spec
+        self.overrides = overrides
+        self.horizon_s = spec.horizon_s
+        self.stack: list[_Node] = []
+        self.results: list[RunResult] = []
+        self.stats = TreeStats()
+        self.on_result = on_result  # returns True to stop the exploration
+        self.stopped = False
+        self.alone: list[_Case] = []  # cases whose fork failed: run alone (never changes a result)
+
+    # ------------------------------------------------------------------ forks
+    def _fork(self, sim: Simulator, channel: _GroupChannel, extra: tuple = ()) -> tuple[Simulator, tuple]:
+        memo: dict[int, Any] = {id(sim.world.channel): channel}
+        try:
+            import copy
+
+            child = sim.fork(memo)
+            copied = copy.deepcopy(extra, memo)
+        except Exception as exc:  # noqa: BLE001 - an engine failure, reported as a fallback
+            raise _TreeError(f"fork failed: {type(exc).__name__}: {exc}") from exc
+        channel.sim = child
+        return child, copied
+
+    def fork_at_fate(self, parent: _GroupChannel, msg: Message, fate: Fate, cases: list[_Case]) -> None:
+        assert parent.sim is not None
+        child_channel = _GroupChannel(self, cases, decided=fate)
+        try:
+            child, (msg_copy,) = self._fork(parent.sim, child_channel, (msg,))
+        except _TreeError:
+            self.alone.extend(cases)
+            return
+        child.world.outbox.insert(0, msg_copy)
+        node = self._current
+        self.stack.append(_Node(child, child_channel, node.leader_key, True, child._t))
+        self.stats.forks_channel += 1
+
+    def _fork_leader(self, node: _Node, cases: list[_Case]) -> None:
+        child_channel = _GroupChannel(self, cases)
+        try:
+            child, _ = self._fork(node.sim, child_channel)
+        except _TreeError:
+            self.alone.extend(cases)
+            return
+        s = cases[0].spec
+        child.spec = child.world.spec = s
+        child.world.leader.motion = leader_from_spec(s, _follower_source(child.world))
+        self.stack.append(_Node(child, child_channel, cases[0].leader_key, False, child._t))
+        self.stats.forks_leader += 1
+
+    # ------------------------------------------------------------------ nodes
+    def root(self, cases: list[_Case]) -> None:
+        s = spec_with_adversary(self.spec, Adversary("none"))
+        channel = _GroupChannel(self, cases)
+        sim = Simulator(s, channel, network=network_for(s, self.overrides))
+        channel.sim = sim
+        self.stack.append(_Node(sim, channel, _PLAN, False, 0.0))
+
+    def _advance(self, node: _Node, t_s: float) -> None:
+        before = node.sim._t
+        node.sim.advance_to(t_s)
+        self.stats.simulated_s += max(node.sim._t - before, 0.0)
+
+    def _run_node(self, node: _Node) -> None:
+        sim, ch = node.sim, node.channel
+        if node.resume:  # the rest of the draw_fate this fork was taken in, and of its receipt
+            draw_fate(sim.world, sim._t)
+            sim.world.current_msg = None
+        while True:
+            pending = [c for c in ch.cases if c.leader_key != node.leader_key]
+            t_stop = min([self.horizon_s] + [c.t_dev_s for c in pending])
+            self._advance(node, t_stop)
+            pending = [c for c in ch.cases if c.leader_key != node.leader_key]
+            at_end = t_stop >= self.horizon_s
+            due = [c for c in pending if at_end or c.t_dev_s <= t_stop]
+            if due:
+                by_leader: dict[Any, list[_Case]] = {}
+                for c in due:
+                    by_leader.setdefault(c.leader_key, []).append(c)
+                for group in by_leader.values():
+                    self._fork_leader(node, group)
+                gone = {id(c) for c in due}
+                ch.cases = [c for c in ch.cases if id(c) not in gone]
+                if not ch.cases:
+                    return
+                continue
+            if at_end:
+                self._leaf(node)
+                return
+
+    def _leaf(self, node: _Node) -> None:
+        run = node.sim.finish()
+        if self.on_leaf is not None:
+            self.on_leaf(run, [c.index for c in node.channel.cases])
+        summ = summarize(run)
+        ok = bool(summ["collision_free"])
+        fates = [] if ok else list(run.world.fates)
+        self.stats.leaves += 1
+        for c in node.channel.cases:
+            self._emit(RunResult(c.index, ok, summ["first_violation_s"], float(summ["min_separation_m"]),
+                                 list(fates)))
+
+    def _emit(self, r: RunResult) -> None:
+        self.results.append(r)
+        if self.on_result is not None and self.on_result(r):
+            self.stopped = True
+
+    def run(self) -> None:
+        while self.stack and not self.stopped:
+            node = self.stack.pop()
+            self._current = node
+            try:
+                self._run_node(node)
+            except Exception as exc:  # a crash is a finding too, never a pass (as run_one)
+                for c in node.channel.cases:
+                    self._emit(RunResult(c.index, False, None, float("nan"), [],
+                                         f"{type(exc).__name__}: {exc}"))
+        while self.alone and not self.stopped:  # the engine failed, not the run: run them alone
+            c = self.alone.pop()
+            self.stats.fallbacks += 1
+            self._emit(run_one((c.index, self.spec, c.adv, dict(self.overrides))))
+
+
+def _cases(spec: Spec, jobs: list[tuple[int, Adversary]]) -> list[_Case]:
+    out = []
+    for i, adv in jobs:
+        key, t_dev = _leader_key(spec, adv)
+        out.append(_Case(i, adv, spec_with_adversary(spec, adv), key, t_dev))
+    return out
+
+
+def run_tree(spec: Spec, jobs: list[tuple[int, Adversary]], overrides: dict[str, float] | None = None,
+             on_result: Callable[[RunResult], bool] | None = None,
+             on_leaf: Callable[[SimulationRun, list[int]], None] | None = None,
+             ) -> tuple[list[RunResult], TreeStats]:
+    """Run the cases (index, adversary) as one tree; a RunResult per case, as run_one gives it.
+
+    on_result is called with each result as it is found; returning True stops the
+    exploration (the results found so far are returned). on_leaf sees each distinct run
+    and the indices of the cases it is the run of (the tests compare it with lone runs)."""
+    eng = _Engine(spec, dict(overrides or {}), on_result, on_leaf)
+    cases = _cases(spec, jobs)
+    eng.stats.cases = len(cases)
+    eng.stats.lone_s = len(cases) * spec.horizon_s
+    if cases:
+        eng.root(cases)
+        eng.run()
+    return eng.results, eng.stats
+
+
+def run_tree_task(args: tuple[Spec, list[tuple[int, Adversary]], dict[str, float]]
+                  ) -> tuple[list[RunResult], TreeStats]:
+    """One top-level group, in a worker process or on a dask worker."""
+    spec, jobs, overrides = args
+    return run_tree(spec, jobs, overrides)
+
+
+def top_level_groups(spec: Spec, jobs: list[tuple[int, Adversary]], n: int
+                     ) -> list[list[tuple[int, Adversary]]]:
+    """Split the cases into at most n groups (tasks for workers), largest first: whole leaders
+    (a leader's cases share the most: its delays and losses), balanced by an estimated cost
+    (a pursuit run costs about 10 other runs, proofs/coverage.py), longest first into the
+    lightest group. Only the plan's prefix before the leaders' deviation is run once per group
+    instead of once in all."""
+    by_leader: dict[Any, list[tuple[int, Adversary]]] = {}
+    cost: dict[Any, float] = {}
+    for i, adv in jobs:
+        key, _ = _leader_key(spec, adv)
+        by_leader.setdefault(key, []).append((i, adv))
+        pursuit = leader_motion_of(spec, adv).policy == "pursuit"
+        cost[key] = cost.get(key, 0.0) + (10.0 if pursuit else 1.0)
+    n = max(1, min(n, len(by_leader)))
+    groups: list[list[tuple[int, Adversary]]] = [[] for _ in range(n)]
+    load = [0.0] * n
+    for key in sorted(by_leader, key=lambda k: (-cost[k], str(k))):
+        j = min(range(n), key=lambda x: load[x])
+        groups[j].extend(by_leader[key])
+        load[j] += cost[key]
+    order = sorted(range(n), key=lambda x: -load[x])
+    return [sorted(groups[j]) for j in order if groups[j]]
