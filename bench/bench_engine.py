@@ -12,9 +12,17 @@ with `git archive` into a temporary folder), each measured in fresh interpreters
 Wall-clock figures and CPU-time figures (time.process_time of the measuring process) are both
 printed: on a shared machine the CPU figures are the steadier ones.
 
+Then (issue 11 item 2) the sweep's two engines side by side on the same budgeted grids of
+paper-3: the plain loop (every case alone from t = 0) and the tree engine (proofs/tree.py:
+common prefixes run once), each on 1 and 2 workers: runs/s (wall) and runs per CPU second
+(this process and its worker processes), the cases and the distinct runs the tree found, the
+share of simulated time it shared instead of running again, and whether the two engines'
+verdicts and minimum separations agree.
+
 Prints figures; asserts nothing. The machine may be shared: compare the two columns of one
 run, not figures of different runs.
-Run: python bench/bench_engine.py [--baseline REV] [--runs N] [--rounds R]
+Run: python bench/bench_engine.py [--baseline REV] [--runs N] [--rounds R] [--budgets 24,240]
+     [--part loop|engines|all]
 """
 
 from __future__ import annotations
@@ -128,6 +136,54 @@ def _run(tree: Path, code: str, runs: int) -> str:
                           capture_output=True, text=True).stdout
 
 
+def _cpu_s() -> float:
+    """CPU seconds of this process and of its reaped children (the pool's workers)."""
+    import resource
+    import time
+
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + ch.ru_utime + ch.ru_stime
+
+
+def _engines(budgets: list[int], spec_name: str) -> None:
+    """The plain loop and the tree engine side by side on the same cases (see the docstring)."""
+    import time
+
+    from ebca.model.spec import load_spec
+    from ebca.proofs.coverage import budget_grid
+    from ebca.proofs.exhaustive import Adversary, run_one, sweep
+    from ebca.spec import SCENARIOS
+
+    spec = load_spec(SCENARIOS / f"{spec_name}.toml")
+    run_one((0, spec, Adversary("none"), {}))  # warm: guard compilation, imports
+    print(f"\nsweep engines on {spec_name} (load average {' '.join(f'{x:.1f}' for x in os.getloadavg())} on "
+          f"{os.cpu_count()} cores; under load the figures are lower bounds)")
+    print(f"{'budget':>7} {'cases':>6} {'engine':>6} {'workers':>7} {'wall s':>8} {'runs/s':>8} "
+          f"{'CPU s':>8} {'runs/CPU s':>10} {'distinct runs':>13} {'time shared':>11}  verdicts")
+
+    def key(res):
+        return sorted((repr(a.to_json()), r.first_violation_s, r.min_separation_m)
+                      for a, r in res.violations)
+
+    for budget in budgets:
+        g = budget_grid(spec, runs=budget)
+        ref = None
+        for engine in ("plain", "tree"):
+            for workers in (1, 2):
+                c0, t0 = _cpu_s(), time.perf_counter()
+                res = sweep(spec, g, workers=workers, advs=g.adversaries, engine=engine)
+                wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
+                same = "reference" if ref is None else (
+                    "same" if (key(res), res.min_separation_m) == ref else "ERROR: differ from plain")
+                ref = ref or (key(res), res.min_separation_m)
+                t = res.tree
+                print(f"{budget:>7} {res.runs:>6} {engine:>6} {workers:>7} {wall:>8.1f} "
+                      f"{res.runs / wall:>8.3f} {cpu:>8.1f} {res.runs / cpu:>10.3f} "
+                      f"{t.leaves if t else res.runs:>13} "
+                      f"{(f'{100 * t.saved_share:.0f} %' if t else '-'):>11}  {same}; "
+                      f"{len(res.violations)} violating, min s {res.min_separation_m:.4f} m", flush=True)
+
+
 def main() -> None:
     if os.environ.get("EBCA_BENCH_CHILD"):
         _child()
@@ -137,7 +193,18 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=12, help="adversarial runs per tree and round")
     ap.add_argument("--rounds", type=int, default=1,
                     help="alternate the trees this many times; the median of each figure is printed")
+    ap.add_argument("--budgets", default="24,240", help="budgets (distinct runs) of the engines' comparison")
+    ap.add_argument("--spec", default="paper-3", help="the engines' comparison's spec")
+    ap.add_argument("--part", choices=("loop", "engines", "all"), default="all",
+                    help="loop: this tree against the baseline; engines: plain loop against tree engine")
     args = ap.parse_args()
+    if args.part in ("loop", "all"):
+        _loop(args)
+    if args.part in ("engines", "all"):
+        _engines([int(b) for b in args.budgets.split(",") if b], args.spec)
+
+
+def _loop(args: argparse.Namespace) -> None:
     import statistics
 
     with tempfile.TemporaryDirectory() as d:

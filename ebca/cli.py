@@ -274,7 +274,7 @@ def cmd_check(args: argparse.Namespace) -> int:
         with _sweep_progress(console, n_runs) as progress:
             result = sweep(spec, budgeted or grid, overrides=overrides, workers=args.workers,
                            progress=progress, scheduler=args.scheduler,
-                           advs=budgeted.adversaries if budgeted else None)
+                           advs=budgeted.adversaries if budgeted else None, engine=args.engine)
     falsified = _falsify(args, spec, overrides, result)
     boxed = _decide_box(args, box, overrides)
     table = Table(title=f"ebca check: {spec.name} ({spec.method} method)")
@@ -325,6 +325,8 @@ def cmd_check(args: argparse.Namespace) -> int:
                       f"{result.runs} runs on "
                       f"{'the dask cluster' if result.workers < 0 else str(result.workers) + ' workers'}, "
                       f"{result.runs / max(result.elapsed_s, 1e-9):.1f} runs/s")
+    if result is not None and result.tree is not None:
+        _print_tree_engine(console, result)
     if result is not None:
         _print_violations(console, result, cex_paths)
     ok = verdict_holds(certs) and (result is None or result.holds) and \
@@ -365,7 +367,9 @@ def cmd_check(args: argparse.Namespace) -> int:
                       "min_separation_m": result.min_separation_m,
                       "elapsed_s": result.elapsed_s, "workers": result.workers,
                       "grid": budgeted.to_json() if budgeted else result.grid.__dict__,
-                      "distinct_runs": result.runs, "counterexamples": [str(p) for p in cex_paths]},
+                      "distinct_runs": result.runs, "counterexamples": [str(p) for p in cex_paths],
+                      "engine": result.engine,
+                      "tree": None if result.tree is None else result.tree.to_json()},
                   "falsifier": None if falsified is None else {
                       "lowest_margin_m": falsified.best_margin_m, "evaluations": falsified.evaluations,
                       "case": falsified.best.to_json(), "history_m": falsified.history}}
@@ -410,6 +414,14 @@ def _print_coverage(console, budgeted, result) -> None:
                   + (f" ({dup})" if dup else "") + " on "
                   + ("the dask cluster" if result.workers < 0 else f"{result.workers} workers")
                   + f", {result.runs / max(result.elapsed_s, 1e-9):.3g} runs/s", highlight=False)
+def _print_tree_engine(console, result) -> None:
+    """What the tree engine shared (proofs/tree.py): the cases, the runs they turned out to be."""
+    t = result.tree
+    console.print(f"tree engine: {t.cases} cases as {t.leaves} distinct runs ({t.forks_leader} leader and "
+                  f"{t.forks_channel} channel forks); {100 * t.saved_share:.0f} % of the simulated time "
+                  "shared instead of run again", highlight=False)
+
+
 def _parse_box(args: argparse.Namespace):
     """--box NAME=LO:HI items (proofs/boxes.py), checked before any work."""
     if not getattr(args, "box", None):
@@ -690,6 +702,10 @@ def build_parser() -> argparse.ArgumentParser:
                       help="the finest budgeted grid expected to take at most SECONDS (timed on this spec)")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--no-sweep", action="store_true", help="obligations only")
+    p.add_argument("--engine", choices=("plain", "tree"), default=None,
+                   help="the sweep's engine: every case alone (plain) or the cases' common prefixes run "
+                        "once (tree, proofs/tree.py); the same results (default: proofs.exhaustive."
+                        "DEFAULT_ENGINE)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run the sweep on a dask.distributed cluster (e.g. tcp://host:8786)")
     p.add_argument("--json", help="write the full report here")

@@ -309,7 +309,7 @@ def _sweep_tree(spec: Spec, advs: list[Adversary], overrides: dict[str, float], 
             return bool(stop_after) and sum(not x.collision_free for x in found) >= stop_after
 
         return run_tree(spec, indexed, overrides, on_result)
-    tasks = [(spec, g, overrides) for g in top_level_groups(spec, indexed, 4 * max(workers, 1))]
+    tasks = [(spec, g, overrides) for g in top_level_groups(spec, indexed, 2 * max(workers, 1), overrides)]
     results: list[RunResult] = []
     stats = TreeStats()
 

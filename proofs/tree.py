@@ -80,6 +80,12 @@ class TreeStats:
     def saved_share(self) -> float:
         return 1.0 - self.simulated_s / self.lone_s if self.lone_s > 0 else 0.0
 
+    def to_json(self) -> dict[str, Any]:
+        return {"cases": self.cases, "distinct_runs_simulated": self.leaves,
+                "forks_leader": self.forks_leader, "forks_channel": self.forks_channel,
+                "simulated_s": self.simulated_s, "lone_s": self.lone_s,
+                "saved_share": self.saved_share, "fallbacks": self.fallbacks}
+
     def add(self, other: TreeStats) -> None:
         for k in ("cases", "leaves", "forks_leader", "forks_channel", "simulated_s", "lone_s", "fallbacks"):
             setattr(self, k, getattr(self, k) + getattr(other, k))
@@ -123,14 +129,18 @@ class _Node:
     start_s: float
 
 
-def _follower_source(world: World) -> Callable[[float], np.ndarray]:
-    """The follower's true position as build_world hands it to the leader (pursuit chases it)."""
+class _FollowerSource:
+    """The follower's true position as build_world hands it to the leader (a pursuit chases it).
+    An object, not a closure: a fork's deep copy then chases the fork's own follower."""
 
-    def at(t: float) -> np.ndarray:
-        return world.follower_position(t)
+    def __init__(self, world: World) -> None:
+        self.world = world
 
-    at.batch = world.follower_positions  # type: ignore[attr-defined]
-    return at
+    def __call__(self, t: float) -> np.ndarray:
+        return self.world.follower_position(t)
+
+    def batch(self, ts: np.ndarray) -> np.ndarray:
+        return self.world.follower_positions(ts)
 
 
 def _leader_key(spec: Spec, adv: Adversary) -> tuple[Any, float]:
@@ -190,7 +200,7 @@ class _Engine:
             return
         s = cases[0].spec
         child.spec = child.world.spec = s
-        child.world.leader.motion = leader_from_spec(s, _follower_source(child.world))
+        child.world.leader.motion = leader_from_spec(s, _FollowerSource(child.world))
         self.stack.append(_Node(child, child_channel, cases[0].leader_key, False, child._t))
         self.stats.forks_leader += 1
 
@@ -301,26 +311,79 @@ def run_tree_task(args: tuple[Spec, list[tuple[int, Adversary]], dict[str, float
     return run_tree(spec, jobs, overrides)
 
 
-def top_level_groups(spec: Spec, jobs: list[tuple[int, Adversary]], n: int
-                     ) -> list[list[tuple[int, Adversary]]]:
-    """Split the cases into at most n groups (tasks for workers), largest first: whole leaders
-    (a leader's cases share the most: its delays and losses), balanced by an estimated cost
-    (a pursuit run costs about 10 other runs, proofs/coverage.py), longest first into the
-    lightest group. Only the plan's prefix before the leaders' deviation is run once per group
-    instead of once in all."""
-    by_leader: dict[Any, list[tuple[int, Adversary]]] = {}
-    cost: dict[Any, float] = {}
-    for i, adv in jobs:
-        key, _ = _leader_key(spec, adv)
-        by_leader.setdefault(key, []).append((i, adv))
-        pursuit = leader_motion_of(spec, adv).policy == "pursuit"
-        cost[key] = cost.get(key, 0.0) + (10.0 if pursuit else 1.0)
-    n = max(1, min(n, len(by_leader)))
+class _Diverged(Exception):
+    def __init__(self, parts: list[list[_Case]]) -> None:
+        self.parts = parts
+
+
+class _ProbeChannel(Channel):
+    """The root's channel until the cases first disagree on a fate (then: stop, with the parts)."""
+
+    def __init__(self, cases: list[_Case]) -> None:
+        self.cases = cases
+
+    def fate(self, msg: Message) -> Fate:
+        parts: dict[Fate, list[_Case]] = {}
+        for c in self.cases:
+            parts.setdefault(c.channel.fate(msg), []).append(c)
+        if len(parts) > 1:
+            raise _Diverged(list(parts.values()))
+        return next(iter(parts))
+
+
+def first_split(spec: Spec, jobs: list[tuple[int, Adversary]], overrides: dict[str, float] | None = None
+                ) -> list[list[tuple[int, Adversary]]]:
+    """The cases partitioned by the first message fate they disagree on, found by running the
+    root (the plan leader) until then or until the first deviation of a leader (one part)."""
+    cases = _cases(spec, jobs)
+    s = spec_with_adversary(spec, Adversary("none"))
+    t_stop = min([spec.horizon_s] + [c.t_dev_s for c in cases if c.leader_key != _PLAN])
+    try:
+        Simulator(s, _ProbeChannel(cases), network=network_for(s, dict(overrides or {}))).advance_to(t_stop)
+    except _Diverged as d:
+        return [[(c.index, c.adv) for c in p] for p in d.parts]
+    except Exception:  # noqa: BLE001 - the runs will meet it again and report it
+        pass
+    return [list(jobs)]
+
+
+def top_level_groups(spec: Spec, jobs: list[tuple[int, Adversary]], n: int,
+                     overrides: dict[str, float] | None = None) -> list[list[tuple[int, Adversary]]]:
+    """Split the cases into at most n groups (tasks for workers), costliest first, losing as
+    little sharing as possible: first by the first message fate they disagree on (those parts
+    share nothing after it, `first_split`); where that gives fewer than n parts, each part by
+    whole leaders (a leader's cases share the most: its delays and losses). The pieces are
+    balanced by an estimated cost (a pursuit run about 10 other runs, proofs/coverage.py),
+    costliest first into the lightest group."""
+    def cost(piece: list[tuple[int, Adversary]]) -> float:
+        return sum(10.0 if leader_motion_of(spec, a).policy == "pursuit" else 1.0 for _, a in piece)
+
+    def halves(piece: list[tuple[int, Adversary]]) -> list[list[tuple[int, Adversary]]] | None:
+        by_leader: dict[Any, list[tuple[int, Adversary]]] = {}
+        t_of: dict[Any, float] = {}
+        for i, adv in piece:
+            key, t_of[key] = _leader_key(spec, adv)
+            by_leader.setdefault(key, []).append((i, adv))
+        if len(by_leader) < 2:
+            return None
+        out: list[list[tuple[int, Adversary]]] = [[], []]
+        for j, key in enumerate(sorted(by_leader, key=lambda k: (t_of[k], str(k)))):
+            out[j % 2].extend(by_leader[key])  # early and late deviations in both halves
+        return out
+
+    pieces = first_split(spec, jobs, overrides) if n > 1 else [list(jobs)]
+    while len(pieces) < n:  # halve the costliest piece until there are enough
+        pieces.sort(key=cost)
+        split = next(((k, h) for k in range(len(pieces) - 1, -1, -1) if (h := halves(pieces[k]))), None)
+        if split is None:
+            break
+        pieces[split[0]:split[0] + 1] = split[1]
+    n = max(1, min(n, len(pieces)))
     groups: list[list[tuple[int, Adversary]]] = [[] for _ in range(n)]
     load = [0.0] * n
-    for key in sorted(by_leader, key=lambda k: (-cost[k], str(k))):
+    for piece in sorted(pieces, key=lambda p: (-cost(p), p[0][0])):
         j = min(range(n), key=lambda x: load[x])
-        groups[j].extend(by_leader[key])
-        load[j] += cost[key]
+        groups[j].extend(piece)
+        load[j] += cost(piece)
     order = sorted(range(n), key=lambda x: -load[x])
-    return [sorted(groups[j]) for j in order if groups[j]]
+    return [sorted(groups[j], key=lambda x: x[0]) for j in order if groups[j]]

@@ -13,6 +13,7 @@ from ebca.proofs.exhaustive import (
     Adversary,
     AdversaryChannel,
     Grid,
+    adversaries,
     load_counterexample,
     replay_simulator,
     save_counterexample,
@@ -25,7 +26,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 # A short horizon keeps every run cheap; the prefixes and the forks are those of a long one.
-_H_S = 4.0
+_H_S = 3.0
 
 
 def _spec(name: str = "paper-3"):
@@ -66,14 +67,17 @@ def _assert_tree_equals_lone(spec, advs):
 def test_tree_equals_lone_runs_on_a_small_grid():
     spec = _spec()
     tau = spec.network.tau_max_s
-    leaders = [Adversary("none"), Adversary("spec", spec.leader_motion.switch_time_s),
-               Adversary("switch", 1.0, 90.0), Adversary("pursuit", 3.5)]
-    advs = [replace(a, delay_s=d, lost_data=ld, lost_requests=lr)
-            for a in leaders for d in (0.0, tau) for ld, lr in (((), ()), ((1,), ()), ((), (1,)))]
-    advs.append(replace(leaders[0], delay_s=0.0, delays_s=(0.0, 0.0, tau)))  # diverges at the 3rd
+    none, own = Adversary("none"), Adversary("spec", spec.leader_motion.switch_time_s)
+    pursuit = Adversary("pursuit", 2.5)
+    advs = [replace(none, delay_s=d, lost_data=ld, lost_requests=lr)
+            for d in (0.0, tau) for ld, lr in (((), ()), ((1,), ()), ((), (1,)))]
+    advs += [replace(own, delay_s=tau, lost_data=ld) for ld in ((), (1,))]
+    # a pursuit whose cases fork on a lost message after its start (the fork chases its own follower)
+    advs += [replace(pursuit, lost_data=ld) for ld in ((), (5,))]
+    advs.append(replace(none, delays_s=(0.0, 0.0, tau)))  # diverges from the plan's at the 3rd message
     stats = _assert_tree_equals_lone(spec, advs)
     # the sharing is real: leaders fork off the plan, losses and delays off each other
-    assert stats.forks_leader >= 3 and stats.forks_channel >= 3
+    assert stats.forks_leader >= 2 and stats.forks_channel >= 4
     assert stats.saved_share > 0.1, stats
 
 
@@ -83,45 +87,51 @@ _POOL_TIMES = (0.0, 0.5, 1.5, 2.5)
 @st.composite
 def _small_grid(draw):
     tau = _spec().network.tau_max_s
-    n = draw(st.integers(2, 4))
+    n = draw(st.integers(2, 3))
     out = []
     for _ in range(n):
         kind = draw(st.sampled_from(["none", "switch", "switch", "pursuit"]))
         t = draw(st.sampled_from(_POOL_TIMES[1:] if kind == "pursuit" else _POOL_TIMES))
         if kind == "pursuit":
-            t = 3.0 + t / 5  # a late pursuit: cheap, and it still forks off the plan
+            t = 2.4 + t / 5  # a late pursuit: cheap, and it still forks off the plan
         adv = Adversary(kind, t if kind != "none" else math.inf,
                         draw(st.sampled_from([0.0, 135.0, 270.0])) if kind == "switch" else 0.0,
                         draw(st.sampled_from([0.0, tau])),
-                        tuple(draw(st.sets(st.integers(1, 3), max_size=1))),
+                        tuple(draw(st.sets(st.integers(1, 6), max_size=1))),
                         tuple(draw(st.sets(st.integers(1, 2), max_size=1))),
                         tuple(draw(st.lists(st.sampled_from([0.0, tau / 2, tau]), max_size=3))))
         out.append(adv)
     return out
 
 
-@settings(max_examples=4)
+@settings(max_examples=3)
 @given(advs=_small_grid())
 def test_tree_equals_lone_runs_on_generated_grids(advs):
     _assert_tree_equals_lone(_spec(), advs)
 
 
-def test_top_level_groups_partition_whole_leaders():
+def test_top_level_groups_partition_the_cases_and_keep_what_shares():
     spec = load_spec(SCENARIOS / "paper-3.toml")
     from ebca.proofs.coverage import budget_grid
+    from ebca.proofs.tree import first_split
 
     jobs = list(enumerate(budget_grid(spec, runs=240).adversaries))
-    groups = top_level_groups(spec, jobs, 8)
-    assert sorted(i for g in groups for i, _ in g) == [i for i, _ in jobs]
-    leader = {}
-    for k, g in enumerate(groups):
-        for _, adv in g:
-            key = (adv.deviation, adv.t_dev_s, adv.heading_deg, adv.speed_mps)
-            assert leader.setdefault(key, k) == k  # a leader's cases stay together
+    parts = first_split(spec, jobs)
+    assert len(parts) == 6  # 3 delay levels x the first request (the first message) lost or not
+    part_of = {i: k for k, p in enumerate(parts) for i, _ in p}
+    for n in (1, 2, 4):
+        groups = top_level_groups(spec, jobs, n)
+        assert len(groups) <= n and sorted(i for g in groups for i, _ in g) == [i for i, _ in jobs]
+        for g in groups:  # a group holds whole leaders of one part, or whole parts
+            keys = {(part_of[i], a.deviation, a.t_dev_s, a.heading_deg, a.speed_mps) for i, a in g}
+            for i, a in jobs:
+                if (part_of[i], a.deviation, a.t_dev_s, a.heading_deg, a.speed_mps) in keys:
+                    assert (i, a) in g
+    assert len(top_level_groups(spec, jobs, 1)) == 1
 
 
 def test_tree_sweep_on_two_workers_finds_what_the_plain_loop_finds_and_replays(tmp_path):
-    spec = load_spec(SCENARIOS / "paper-2.toml")
+    spec = _spec("paper-2")  # the earlier method: lossy cases violate (at 2.73 s)
     grid = Grid(deviation_times_s=(1.5,), headings=2, pursuit=False, delays=1, max_losses=1,
                 loss_window=2)
     plain = sweep(spec, grid, workers=1, engine="plain")
@@ -148,10 +158,14 @@ def test_tree_sweep_stops_after_the_first_violation():
     grid = Grid(deviation_times_s=(1.5,), headings=2, pursuit=False, delays=1, max_losses=1,
                 loss_window=2)
     res = sweep(spec, grid, workers=1, engine="tree", stop_after=1)
-    assert len(res.violations) == 1 and res.runs < len(__import__("ebca.proofs.exhaustive", fromlist=["x"])
-                                                        .adversaries(spec, grid))
+    assert len(res.violations) == 1 and res.runs < len(adversaries(spec, grid))
 
 
 def test_unknown_engine_is_refused():
     with pytest.raises(ValueError, match="engine"):
         sweep(_spec(), Grid.quick(), engine="fast", advs=[])
+    from ebca.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["check", "paper-3", "--engine", "fast"])
+    assert exc.value.code == 2
