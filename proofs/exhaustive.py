@@ -236,7 +236,7 @@ class SweepResult:
 
 
 # The sweep's engine unless told otherwise (`ebca check --engine`); see proofs/README.md section 10.
-DEFAULT_ENGINE = "plain"
+DEFAULT_ENGINE = "tree"
 ENGINES = ("plain", "tree")
 
 
