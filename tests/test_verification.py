@@ -334,8 +334,8 @@ def test_check_reports_what_its_sweep_covered(tmp_path, monkeypatch, capsys):
 
     monkeypatch.setattr(ex, "run_one", fake_run)
     out = tmp_path / "r.json"
-    assert main(["check", "paper-3", "--budget", "40", "--workers", "1", "--json", str(out),
-                 "--out", str(tmp_path / "cx")]) == 0
+    assert main(["check", "paper-3", "--budget", "40", "--workers", "1", "--engine", "plain",  # per case
+                 "--json", str(out), "--out", str(tmp_path / "cx")]) == 0
     sweep_doc = json.loads(out.read_text())["sweep"]
     grid = sweep_doc["grid"]
     assert sweep_doc["runs"] == grid["distinct_runs"] == len(seen) == len(set(seen)) <= 40
