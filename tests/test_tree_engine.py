@@ -1,0 +1,171 @@
+"""The tree engine (proofs/tree.py) gives every case exactly its lone run's results."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import pytest
+from ebca.model.outputs import summarize
+from ebca.model.simulator import Simulator, network_for
+from ebca.model.spec import load_spec
+from ebca.proofs.exhaustive import (
+    Adversary,
+    AdversaryChannel,
+    Grid,
+    adversaries,
+    load_counterexample,
+    replay_simulator,
+    save_counterexample,
+    spec_with_adversary,
+    sweep,
+)
+from ebca.proofs.tree import run_tree, top_level_groups
+from ebca.spec import SCENARIOS
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+# A short horizon keeps every run cheap; the prefixes and the forks are those of a long one.
+_H_S = 3.0
+
+
+def _spec(name: str = "paper-3"):
+    return replace(load_spec(SCENARIOS / f"{name}.toml"), horizon_s=_H_S)
+
+
+def _lone(spec, adv):
+    """The case run alone from t = 0, as exhaustive.run_one runs it (the run kept)."""
+    s = spec_with_adversary(spec, adv)
+    return Simulator(s, AdversaryChannel(adv), network=network_for(s, {})).run()
+
+
+def _assert_tree_equals_lone(spec, advs):
+    leaves: dict[int, tuple[str, list]] = {}
+
+    def on_leaf(run, indices):
+        for i in indices:
+            leaves[i] = (repr(run.world.events), list(run.world.fates))
+
+    results, stats = run_tree(spec, list(enumerate(advs)), on_leaf=on_leaf)
+    assert sorted(r.index for r in results) == list(range(len(advs)))
+    assert stats.leaves <= len(advs) and stats.simulated_s <= stats.lone_s + 1e-9
+    by_index = {r.index: r for r in results}
+    for i, adv in enumerate(advs):
+        lone = _lone(spec, adv)
+        summ = summarize(lone)
+        events, fates = leaves[i]
+        assert fates == list(lone.world.fates), adv
+        assert events == repr(lone.world.events), adv
+        r = by_index[i]
+        assert r.error is None, r.error
+        assert r.collision_free == bool(summ["collision_free"]), adv
+        assert r.first_violation_s == summ["first_violation_s"], adv
+        assert r.min_separation_m == float(summ["min_separation_m"]), adv
+    return stats
+
+
+def test_tree_equals_lone_runs_on_a_small_grid():
+    spec = _spec()
+    tau = spec.network.tau_max_s
+    none, own = Adversary("none"), Adversary("spec", spec.leader_motion.switch_time_s)
+    pursuit = Adversary("pursuit", 2.5)
+    advs = [replace(none, delay_s=d, lost_data=ld, lost_requests=lr)
+            for d in (0.0, tau) for ld, lr in (((), ()), ((1,), ()), ((), (1,)))]
+    advs += [replace(own, delay_s=tau, lost_data=ld) for ld in ((), (1,))]
+    # a pursuit whose cases fork on a lost message after its start (the fork chases its own follower)
+    advs += [replace(pursuit, lost_data=ld) for ld in ((), (5,))]
+    advs.append(replace(none, delays_s=(0.0, 0.0, tau)))  # diverges from the plan's at the 3rd message
+    stats = _assert_tree_equals_lone(spec, advs)
+    # the sharing is real: leaders fork off the plan, losses and delays off each other
+    assert stats.forks_leader >= 2 and stats.forks_channel >= 4
+    assert stats.saved_share > 0.1, stats
+
+
+_POOL_TIMES = (0.0, 0.5, 1.5, 2.5)
+
+
+@st.composite
+def _small_grid(draw):
+    tau = _spec().network.tau_max_s
+    n = draw(st.integers(2, 3))
+    out = []
+    for _ in range(n):
+        kind = draw(st.sampled_from(["none", "switch", "switch", "pursuit"]))
+        t = draw(st.sampled_from(_POOL_TIMES[1:] if kind == "pursuit" else _POOL_TIMES))
+        if kind == "pursuit":
+            t = 2.4 + t / 5  # a late pursuit: cheap, and it still forks off the plan
+        adv = Adversary(kind, t if kind != "none" else math.inf,
+                        draw(st.sampled_from([0.0, 135.0, 270.0])) if kind == "switch" else 0.0,
+                        draw(st.sampled_from([0.0, tau])),
+                        tuple(draw(st.sets(st.integers(1, 6), max_size=1))),
+                        tuple(draw(st.sets(st.integers(1, 2), max_size=1))),
+                        tuple(draw(st.lists(st.sampled_from([0.0, tau / 2, tau]), max_size=3))))
+        out.append(adv)
+    return out
+
+
+@settings(max_examples=3)
+@given(advs=_small_grid())
+def test_tree_equals_lone_runs_on_generated_grids(advs):
+    _assert_tree_equals_lone(_spec(), advs)
+
+
+def test_top_level_groups_partition_the_cases_and_keep_what_shares():
+    spec = load_spec(SCENARIOS / "paper-3.toml")
+    from ebca.proofs.coverage import budget_grid
+    from ebca.proofs.tree import first_split
+
+    jobs = list(enumerate(budget_grid(spec, runs=240).adversaries))
+    parts = first_split(spec, jobs)
+    assert len(parts) == 6  # 3 delay levels x the first request (the first message) lost or not
+    part_of = {i: k for k, p in enumerate(parts) for i, _ in p}
+    for n in (1, 2, 4):
+        groups = top_level_groups(spec, jobs, n)
+        assert len(groups) <= n and sorted(i for g in groups for i, _ in g) == [i for i, _ in jobs]
+        for g in groups:  # a group holds whole leaders of one part, or whole parts
+            keys = {(part_of[i], a.deviation, a.t_dev_s, a.heading_deg, a.speed_mps) for i, a in g}
+            for i, a in jobs:
+                if (part_of[i], a.deviation, a.t_dev_s, a.heading_deg, a.speed_mps) in keys:
+                    assert (i, a) in g
+    assert len(top_level_groups(spec, jobs, 1)) == 1
+
+
+def test_tree_sweep_on_two_workers_finds_what_the_plain_loop_finds_and_replays(tmp_path):
+    spec = _spec("paper-2")  # the earlier method: lossy cases violate (at 2.73 s)
+    grid = Grid(deviation_times_s=(1.5,), headings=2, pursuit=False, delays=1, max_losses=1,
+                loss_window=2)
+    plain = sweep(spec, grid, workers=1, engine="plain")
+    seen = []
+    tree = sweep(spec, grid, workers=2, engine="tree", progress=lambda d, n: seen.append((d, n)))
+    assert tree.engine == "tree" and tree.tree.cases == tree.runs == plain.runs
+    assert seen[-1] == (plain.runs, plain.runs)
+
+    def key(res):
+        return sorted((a.to_json()["heading_deg"], a.lost_data, a.lost_requests, r.first_violation_s,
+                       r.min_separation_m, tuple(r.fates)) for a, r in res.violations)
+
+    assert plain.violations and key(tree) == key(plain)
+    assert tree.min_separation_m == plain.min_separation_m
+    adv, res = tree.violations[0]
+    spec2, adv2, fates, overrides, doc = load_counterexample(save_counterexample(tmp_path / "c.json", spec,
+                                                                                 adv, res))
+    replayed = summarize(replay_simulator(spec2, adv2, fates, overrides).run())
+    assert abs(replayed["first_violation_s"] - doc["first_violation_s"]) <= 1e-9
+
+
+def test_tree_sweep_stops_after_the_first_violation():
+    spec = _spec("paper-2")
+    grid = Grid(deviation_times_s=(1.5,), headings=2, pursuit=False, delays=1, max_losses=1,
+                loss_window=2)
+    res = sweep(spec, grid, workers=1, engine="tree", stop_after=1)
+    assert len(res.violations) == 1 and res.runs < len(adversaries(spec, grid))
+
+
+def test_unknown_engine_is_refused():
+    with pytest.raises(ValueError, match="engine"):
+        sweep(_spec(), Grid.quick(), engine="fast", advs=[])
+    from ebca.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["check", "paper-3", "--engine", "fast"])
+    assert exc.value.code == 2
