@@ -22,6 +22,8 @@ __all__ = [
     "first_crossing",
     "event_function",
     "next_event_time",
+    "event_lipschitz_mps",
+    "schedule_set",
     "event_crossing",
     "Schedule",
     "predict_schedule",
@@ -149,6 +151,13 @@ def event_function(
     return f
 
 
+def event_lipschitz_mps(v_follower_max_mps: float, pset: PredictionSet, t_until_s: float) -> float:
+    """The Lipschitz bound the certified search (3) uses for f_k up to t_until:
+    |d/dt f_k| <= |w_F'| + |d/dt dist(p, P_L(t))| <= V_F + the set's growth rate. The
+    simulator's search and the prover (proofs/induction.event_search_sound) both call this."""
+    return v_follower_max_mps + pset.growth_rate_bound(t_until_s)
+
+
 def next_event_time(
     plan: Trajectory,
     pset: PredictionSet,
@@ -158,7 +167,7 @@ def next_event_time(
     v_follower_max_mps: float,
 ) -> float | None:
     """Eqn (3): t_{k+1} = min{t > t_k : dist(w_F(t), P_L(t)) <= s_bar + e_bar}."""
-    lip = v_follower_max_mps + pset.growth_rate_bound(t_until_s)
+    lip = event_lipschitz_mps(v_follower_max_mps, pset, t_until_s)
     return event_crossing(plan, pset, threshold_m, 0.0, lip, t_from_s, t_until_s)
 
 
@@ -246,14 +255,24 @@ def predict_schedule(
             tc = floor
         events.append(tk)
         sends.append(tc)
-        pset = SpeedBall(
-            centre_m=leader_plan.position(tc),
-            sample_time_s=tc,
-            v_max_mps=v_leader_max_mps,
-            radius0_m=deviation_tolerance_m,
-        )
+        pset = schedule_set(leader_plan, tc, tk, v_leader_max_mps, deviation_tolerance_m)
         t_from = max(tk + min_spacing_s, tc)
     return Schedule(tuple(events), tuple(sends), tuple(infeasible))
+
+
+def schedule_set(leader_plan: Trajectory, t_send_s: float, t_event_s: float, v_leader_max_mps: float,
+                 deviation_tolerance_m: float) -> SpeedBall:
+    """The set the schedule assumes after the data for event k (send time t_c,k, event
+    t_k): grown from w_L at the planned sample time t_c,k (the leader samples when it
+    sends; not t_k, which would be optimistic by v_L,max (t_k - t_c,k)), inflated by the
+    on-track tolerance. predict_schedule and the prover (proofs/induction.set_nesting,
+    which evaluates it on symbols) both call this."""
+    return SpeedBall(
+        centre_m=leader_plan.position(t_send_s),
+        sample_time_s=t_send_s,
+        v_max_mps=v_leader_max_mps,
+        radius0_m=deviation_tolerance_m,
+    )
 
 
 def min_separation(

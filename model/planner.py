@@ -53,7 +53,7 @@ from .trajectory import (
 
 __all__ = [
     "PlannerLimits", "Plan", "plan_evasive", "plan_emergency", "flee_ramp_time_s",
-    "escape_closure_m", "lookahead_end_s", "inside_geofence", "arrival_s",
+    "escape_closure_m", "escape_certified", "lookahead_end_s", "inside_geofence", "arrival_s",
 ]
 
 _DIRECTIONS = 16
@@ -144,6 +144,15 @@ def escape_closure_m(v_leader_max_mps: float, v_follower_max_mps: float,
     return T * ((vl - u0) * s_star - (vf - u0) * float(smoothstep_integral(np.array(s_star))))
 
 
+def escape_certified(projection_m: float, s_bar_m: float, radius_m: float, closure_m: float) -> bool:
+    """The escape certificate of plan_emergency for a flee direction d: (p_F - c) . d =
+    projection_m >= s_bar + r + C(u0) (c, r the set's centre and radius, C the ramp's
+    closure plus the tracking error). The prover (proofs/induction.escape_lemma) evaluates
+    this on symbols and checks it implies (p_F - p_L) . d - C >= s_bar for every leader in
+    the set."""
+    return projection_m >= s_bar_m + radius_m + closure_m
+
+
 def plan_emergency(
     t_now_s: float,
     current: Trajectory,
@@ -211,7 +220,7 @@ def plan_emergency(
     for th, cand in _escape_directions(radial, v0, limits):
         closure = escape_closure_m(v_leader_max_mps, limits.v_max_mps, limits.a_max_mps2,
                                    float(v0 @ cand)) + tracking_error_m
-        if float(offset @ cand) < s_bar_m + radius + closure:
+        if not escape_certified(float(offset @ cand), s_bar_m, radius, closure):
             continue
         score = -1e-3 * abs(th)
         if limits.box_min_m is not None or limits.box_max_m is not None:

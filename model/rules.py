@@ -398,6 +398,14 @@ def data_time_s(w: World, msg: Message, t: float, at_receipt: bool = False) -> f
     return asked if asked is not None else t - w.tau_max_s()
 
 
+def on_track(deviation_m: float, tolerance_m: float) -> bool:
+    """A sample |p_s - w_L(t_s)| = deviation_m off the communicated plan counts as on track
+    (the schedule is kept) iff it is within the tolerance the schedule's sets are inflated
+    by (events.schedule_set). _take_data and the prover (proofs/induction.set_nesting,
+    which evaluates it on symbols) both call this."""
+    return deviation_m <= tolerance_m
+
+
 def a_take_data(w: World, t: float) -> None:
     """Apply received leader data (runs before the guards are evaluated)."""
     _take_data(w, t, at_receipt=False)
@@ -419,7 +427,7 @@ def _take_data(w: World, t: float, at_receipt: bool) -> None:
         changed = (
             f.leader_plan is None
             or p["plan_id"] != f.leader_plan_id
-            or float(np.linalg.norm(p["position"] - expected)) > spec.deviation_tolerance_m
+            or not on_track(float(np.linalg.norm(p["position"] - expected)), spec.deviation_tolerance_m)
         )
         f.set_pset(t, _new_set(spec, p["position"], stamp, p["velocity"]))
         f.leader_plan, f.leader_plan_id = p["plan"], p["plan_id"]

@@ -20,7 +20,7 @@ import sympy as sp
 
 from .automaton import Automaton, Edge, Network, sym
 from .channel import Channel, SpecChannel
-from .events import event_crossing
+from .events import event_crossing, event_lipschitz_mps
 from .leader import LeaderMotion, leader_from_spec
 from .protocol import FOLLOWER, LEADER, build_network
 from .rules import (
@@ -245,7 +245,7 @@ class Simulator:
         if hit is not None and hit[0] <= lo <= hit[1]:
             return hit[1]
         spec = self.spec
-        lip = spec.follower_v_max_mps + f.pset.growth_rate_bound(spec.horizon_s)
+        lip = event_lipschitz_mps(spec.follower_v_max_mps, f.pset, spec.horizon_s)
         tc = event_crossing(f.plan.trajectory, f.pset, self.world.threshold_m(), c, lip, lo, spec.horizon_s)
         res = INF if tc is None else tc
         self._crossing_cache[key] = (lo, res)

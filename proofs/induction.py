@@ -53,7 +53,46 @@ def _implies(what: str, premise, claim, env, cex: dict) -> Finding:
     return Finding(res, what + ("" if res else " fails"), None if res else cex)
 
 
-__all__ = ["set_nesting", "plan_installed", "event_rule", "escape_lemma", "return_plan", "INDUCTION"]
+def _for_all(what: str, premises: list, claim, note: str = "") -> Finding:
+    """A Finding for: for all reals (>= 0 or > 0 where a symbol says so), premises => claim
+    (sympy relations, decided by z3): holds,
+    refuted with the z3 model as the counterexample, vacuous premises or unknown reported as
+    unknown."""
+    import z3
+
+    from .z3expr import to_z3
+
+    env: dict = {}
+    prem = [to_z3(p, env) for p in premises]
+    goal = to_z3(claim, env)
+    names = {x for e in (*premises, claim) for x in sp.sympify(e).free_symbols}
+    for x in sorted(names, key=str):  # the symbols' own assumptions (sympy folds `x >= 0` to True)
+        if x.is_nonnegative and x.name in env:
+            prem.append(env[x.name] > 0 if x.is_positive else env[x.name] >= 0)
+    s = z3.Solver()
+    s.set("timeout", 10_000)
+    s.add(*prem)
+    alone = s.check()
+    if alone == z3.unsat:
+        return Finding(False, f"{what}: premises unsatisfiable (vacuous){note}", unknown=True)
+    s.add(z3.Not(goal))
+    res = s.check()
+    if res == z3.unsat and alone == z3.sat:
+        return Finding(True, what + note)
+    if res == z3.sat:
+        m = s.model()
+        cex = {str(d): float(m[d].as_fraction()) for d in m.decls() if z3.is_rational_value(m[d])}
+        return Finding(False, f"{what} fails{note}", cex)
+    return Finding(False, f"{what}: z3 could not decide{note}", unknown=True)
+
+
+def _exact(expr):
+    """A model formula evaluated on symbols, its float constants made exact rationals."""
+    return sp.nsimplify(sp.sympify(expr), rational=True)
+
+
+__all__ = ["set_nesting", "plan_installed", "event_rule", "escape_lemma", "return_plan", "INDUCTION",
+           "event_search_sound"]
 
 s_bar, e_bar, d_now = sym("s_bar"), sym("e_bar"), sym("d_now")
 CLEAR = d_now > s_bar + e_bar
@@ -76,13 +115,48 @@ def _radius_formula():
     return radius, (V, r0, ts, age)
 
 
+class _TimeProbe:
+    """A leader plan whose position at time x is x itself: a set built from it names, as
+    its centre, the time at which the plan was sampled."""
+
+    def position(self, t):
+        return t
+
+
+def _nesting_finding() -> Finding:
+    """Ball inclusion for the sets the model builds, read from its own code on symbols: the
+    schedule's set (events.schedule_set: centre time, sample time, radius0), the on-track
+    test (rules.on_track), the new set's radius (SpeedBall.radius from the stamp t_s)."""
+    from ebca.model.events import schedule_set
+    from ebca.model.rules import on_track
+
+    radius, (V, _, _, age) = _radius_formula()
+    tol, lag = sp.Symbol("tol", nonnegative=True), sp.Symbol("lag", nonnegative=True)  # lag = t_s - t_ck
+    lead, dev = sp.Symbol("lead", nonnegative=True), sp.Symbol("dev", nonnegative=True)
+    t_ck = sp.Symbol("t_ck")
+    t_k, t_s = t_ck + lead, t_ck + lag  # event after its send time; data sent at t_s >= t_ck
+    t = t_s + age  # every time the new set is used (t >= t_s)
+    pred = schedule_set(_TimeProbe(), t_ck, t_k, V, tol)
+    centre_time, sample = sp.sympify(pred.centre_m), sp.sympify(pred.sample_time_s)
+    r_pred = radius(sample, sp.sympify(pred.v_max_mps), sp.sympify(pred.radius0_m), sp.Max(t - sample, 0))
+    r_new = radius(t_s, V, 0, age)
+    gap = sp.Symbol("gap", nonnegative=True)  # |p_s - w_L(centre_time)|
+    accepted = sp.sympify(on_track(dev, tol))  # dev = |p_s - w_L(t_s)|: the sample is kept
+    # |p_s - w_L(c)| <= |p_s - w_L(t_s)| + |w_L(t_s) - w_L(c)| <= dev + V |t_s - c|
+    prem = [V >= 0, accepted, sp.Le(gap, dev + V * sp.Max(t_s - centre_time, centre_time - t_s))]
+    formula = (f"predicted: centre w_L({centre_time}), r_pred = {r_pred}; new: r_new = {r_new}; "
+               f"on track: {accepted}")
+    return _for_all("ball inclusion gap + r_new(t) <= r_pred(t) for all V_L, tol, t >= t_s",
+                    prem, sp.Le(gap + r_new, r_pred), f" ({formula})")
+
+
 def set_nesting(spec: Spec, net: Network) -> Certificate:
     """At t_k with data sent at t_s >= t_c,k and on track (|p_s - w_L(t_s)| <= tol), the new
     set B(p_s, r(t; t_s, 0)) lies in the predicted B(w_L(t_c,k), r(t; t_c,k, tol)) for all
     t >= t_s: ball inclusion |p_s - w_L(t_c,k)| + r_new(t) <= r_pred(t), with
-    |p_s - w_L(t_c,k)| <= tol + V_L (t_s - t_c,k) (the plan moves at <= V_L)."""
-    import z3
-
+    |p_s - w_L(t_c,k)| <= tol + V_L (t_s - t_c,k) (the plan moves at <= V_L). The predicted
+    set is events.schedule_set and the on-track test rules.on_track, both evaluated on
+    symbols (_nesting_finding)."""
     t0 = time.perf_counter()
     follower, _ = follower_and_leader(net)
     env = spec_env(spec)
@@ -100,46 +174,52 @@ def set_nesting(spec: Spec, net: Network) -> Certificate:
             findings.append(Finding(ok, f"{edge_name(follower, e)}: off-track data reschedule"
                                     + ("" if ok else " missing (the old schedule is kept)"),
                                     None if ok else {"changed": 1.0}))
-    radius, (V, r0, ts, age) = _radius_formula()
-    tol, lag = sp.Symbol("tol", nonnegative=True), sp.Symbol("lag", nonnegative=True)  # lag = t_s - t_ck
-    # t - t_ck = lag + age, t - t_s = age
-    r_pred = radius(ts, V, tol, lag + age)
-    r_new = radius(ts + lag, V, 0, age)
-    gap = sp.Symbol("gap", nonnegative=True)  # |p_s - w_L(t_ck)|
-    zenv = {}
-    from .z3expr import to_z3
-
-    claim = to_z3(sp.Le(gap + r_new, r_pred), zenv)
-    prem = [to_z3(x, zenv) for x in (V >= 0, tol >= 0, lag >= 0, age >= 0, gap >= 0,
-                                    sp.Le(gap, tol + V * lag))]
-    s = z3.Solver()
-    s.set("timeout", 10_000)
-    s.add(*prem)
-    sat_alone = s.check()
-    s.add(z3.Not(claim))
-    res = s.check()
-    formula = f"r_pred = {r_pred}, r_new = {r_new}"
-    if sat_alone != z3.sat:
-        findings.append(Finding(False, f"nesting premises unsatisfiable ({formula})", unknown=True))
-    elif res == z3.unsat:
-        findings.append(Finding(True, f"ball inclusion for all V_L, tol, ages ({formula})"))
-    elif res == z3.sat:
-        m = s.model()
-        cex = {str(d): float(m[d].as_fraction()) for d in m.decls() if z3.is_rational_value(m[d])}
-        findings.append(Finding(False, f"the new set leaves the predicted one ({formula})", cex))
-    else:
-        findings.append(Finding(False, "z3 could not decide the ball inclusion", unknown=True))
+    findings.append(_nesting_finding())
     cert = _from_findings(
         "the new set lies inside the predicted one at each receipt", "set_nesting",
         ["prediction set radius from model/prediction.SpeedBall.radius; the schedule's sets "
-         "grown from w_L(t_c,k) with radius0 = deviation tolerance (model/events.py)",
-         "a sample counts as on track iff |p_s - w_L(t_s)| <= tolerance (else changed: reschedule)",
+         "from model/events.schedule_set (centre, sample time, radius0), on symbols",
+         "a sample counts as on track iff model/rules.on_track (on symbols; else changed: reschedule)",
          "the communicated plan moves at <= v_L,max (leader_speed)"],
         "t_s >= t_c,k and on track => B(p_s, r_new(t)) inside B(w_L(t_c,k), r_pred(t)) for t >= t_s",
         findings, t0)
     if not keeps:
         cert.details["note"] = "no edge keeps a predicted schedule across a receipt (nothing to nest)"
     return cert
+
+
+def event_search_sound(spec: Spec, net: Network) -> Certificate:
+    """The certified search for t_k (eqn 3) skips a cell only where f_k cannot reach zero:
+    its Lipschitz constant L (events.event_lipschitz_mps, the simulator's and the
+    schedule's) must bound |d/dt f_k| <= V_F + dr/dt, dr/dt the set's growth rate
+    (SpeedBall.radius differentiated), for all V_F, V_L >= 0; and the simulator's event
+    threshold (World.threshold_m) must be >= s_bar + e_bar (the escape lemma starts there)."""
+    from types import SimpleNamespace
+
+    from ebca.model.events import event_lipschitz_mps
+    from ebca.model.prediction import SpeedBall
+    from ebca.model.rules import World
+
+    t0 = time.perf_counter()
+    radius, (V, r0, ts, age) = _radius_formula()
+    vf, horizon = sp.Symbol("V_F", nonnegative=True), sp.Symbol("t_until", nonnegative=True)
+    growth = sp.diff(radius(ts, V, r0, age), age)  # d/dt r(t) for t > t_s
+    ball = SpeedBall(centre_m=None, sample_time_s=ts, v_max_mps=V, radius0_m=r0)
+    lip = _exact(event_lipschitz_mps(vf, ball, ts + horizon))
+    findings = [_for_all("search Lipschitz bound L >= V_F + dr/dt", [V >= 0, vf >= 0],
+                         sp.Ge(lip, vf + sp.Max(growth, -growth)),
+                         f" (L = {lip}, dr/dt = {growth})")]
+    sb, eb = sp.Symbol("s_bar", nonnegative=True), sp.Symbol("e_bar", nonnegative=True)
+    thr = _exact(World.threshold_m(SimpleNamespace(spec=SimpleNamespace(s_bar_m=sb, e_bar_m=eb))))
+    findings.append(_for_all("simulator's event threshold >= s_bar + e_bar", [], sp.Ge(thr, sb + eb),
+                             f" (threshold_m = {thr})"))
+    return _from_findings(
+        "the event search finds the first crossing of f_k", "event_search_sound",
+        ["a cell [a, b] with f(a) + f(b) > L (b - a) holds no zero if |f'| <= L (model/events.py)",
+         "the plan moves at <= v_F,max; the set's radius is SpeedBall.radius",
+         "f_k = dist(w_F, P_L) - World.threshold_m"],
+        "L = event_lipschitz_mps >= V_F + dr/dt for all V_F, V_L >= 0; threshold_m >= s_bar + e_bar",
+        findings, t0)
 
 
 def plan_installed(spec: Spec, net: Network) -> Certificate:
@@ -206,6 +286,68 @@ def event_rule(spec: Spec, net: Network) -> Certificate:
         findings, t0)
 
 
+def _true_closure_m(vl: float, vf: float, af: float, u0: float) -> float:
+    """The ramp's loss of distance from the closed form (obligations.escape_closure_symbolic:
+    the flee's own smoothstep S and the ramp time plan_emergency flies), from speed u0 along
+    the flee direction: T [(V_L - u0) s* - (V_F - u0) Sigma(s*)], S(s*) = (V_L - u0)/(V_F - u0)."""
+    import numpy as np
+
+    from .obligations import escape_closure_symbolic
+
+    sy = escape_closure_symbolic()
+    if u0 >= vl:
+        return 0.0
+    k = min((vl - u0) / (vf - u0), 1.0) if vf > u0 else 1.0
+    if k >= 1.0:
+        s_star = 1.0
+    else:
+        coeffs = [float(c) for c in sp.Poly(sy["S"] - sp.Rational(k), sy["s"]).all_coeffs()]
+        roots = [r.real for r in np.roots(coeffs) if abs(r.imag) < 1e-9 and -1e-12 <= r.real <= 1 + 1e-12]
+        s_star = min(max(min(roots), 0.0), 1.0)
+    vals = {sy["V_L"]: vl, sy["V_F"]: vf, sy["A_F"]: af}
+    T = float(sy["T"].subs(vals))
+    sigma = float(sy["Sigma"].subs(sy["s"], s_star))
+    return T * ((vl - u0) * s_star - (vf - u0) * sigma)
+
+
+def _escape_rules_read(spec: Spec) -> list[Finding]:
+    """The planner's escape numbers, read from its own functions: the ramp it flies is
+    flyable (flee_ramp_time_s on symbols >= 2 V_F S'max / A_F: a velocity change of up to
+    2 V_F along the smoothstep S), the closure its certificate uses (escape_closure_m) is
+    no smaller than the closed form's for the ramp flown, and its certificate test
+    (escape_certified on symbols) implies the lemma's (p_F - p_L).d - C >= s_bar for every
+    leader in the set."""
+    from ebca.model.planner import escape_certified, escape_closure_m
+
+    from .obligations import _ramp_time_symbolic, escape_closure_symbolic
+
+    out = []
+    sy = escape_closure_symbolic()
+    V, A, s_ = sp.Symbol("V_F", positive=True), sp.Symbol("A_F", positive=True), sy["s"]
+    s_max = sp.diff(sy["S"], s_).subs(s_, sp.Rational(1, 2))
+    T = _ramp_time_symbolic(V, A)
+    out.append(_for_all("flee ramp flyable: flee_ramp_time_s(V_F, A_F) * A_F >= 2 V_F S'max",
+                        [V > 0, A > 0], sp.Ge(sp.expand(T * A), 2 * V * s_max), f" (T = {T})"))
+    vl, vf, af = spec.leader_v_max_mps, spec.follower_v_max_mps, spec.follower_a_max_mps2
+    if vf >= vl and vf > 0 and af > 0:
+        worst, at = 0.0, None
+        for u0 in [-vf + 2 * vf * i / 8 for i in range(9)]:
+            model_c = escape_closure_m(vl, vf, af, None if u0 == -vf else u0)
+            short = _true_closure_m(vl, vf, af, u0) - model_c
+            if short > worst:
+                worst, at = short, u0
+        ok = bool(worst <= 1e-9 * max(1.0, vf * vf / af))
+        out.append(Finding(ok, "escape_closure_m(u0) >= the closed form's C(u0) for the ramp flown "
+                           f"(u0 on 9 points of [-V_F, V_F]; largest shortfall {worst:.3g} m)",
+                           None if ok else {"u0_mps": at, "closure_shortfall_m": worst}))
+    x, sb, r, c, q = (sp.Symbol(n, nonnegative=True) for n in ("proj", "s_bar", "r", "C", "q"))
+    cert = sp.sympify(escape_certified(x, sb, r, c))
+    # a leader in the set is at c + q u, |u| = 1, q <= r: (p_F - p_L).d >= (p_F - c).d - q
+    out.append(_for_all("escape_certified => (p_F - p_L).d - C >= s_bar for every leader in the set",
+                        [cert, sp.Le(q, r)], sp.Ge(x - q - c, sb), f" (certificate: {cert})"))
+    return out
+
+
 def escape_lemma(spec: Spec, net: Network, threshold_cert: Certificate | None) -> Certificate:
     """The escape keeps s >= s_bar: ē >= C + ε (the threshold certificate), V_F >= V_L, every
     edge into the escape flies a certified flee, a re-aim is certified from its present
@@ -245,6 +387,7 @@ def escape_lemma(spec: Spec, net: Network, threshold_cert: Certificate | None) -
         findings.append(Finding(ok, f"re-aim closure C(u0) <= C = {c_full:.6g} m on u0 in [-V_F, V_F] "
                                 f"(max {worst:.6g} m, 41 points)",
                                 None if ok else {"closure_reaim_m": worst}))
+    findings += _escape_rules_read(spec)
     cert = _from_findings(
         "the escape keeps s >= s_bar (lemma of section 3)", "escape_lemma",
         ["threshold: e_bar >= C + tracking error (its own certificate)",
@@ -278,4 +421,4 @@ def return_plan(spec: Spec, net: Network) -> Certificate:
         "> s_bar + e_bar", findings, t0, missing_if_empty=None)
 
 
-INDUCTION = (set_nesting, plan_installed, event_rule, return_plan)
+INDUCTION = (set_nesting, plan_installed, event_rule, return_plan, event_search_sound)

@@ -77,8 +77,8 @@ INVARIANT_EXAMPLES = "10"  # generated specs per run of test_proposed_method_inv
 MUTANTS: tuple[Mutant, ...] = (
     # ---- the eight kinds of issue 14
     Mutant("event_lipschitz", "model/events.py",
-           "    lip = v_follower_max_mps + pset.growth_rate_bound(t_until_s)\n",
-           "    lip = v_follower_max_mps\n",
+           "    return v_follower_max_mps + pset.growth_rate_bound(t_until_s)\n",
+           "    return v_follower_max_mps\n",
            "eqn (3) certified search: |f_k'| <= V_F + V_L (README 2); without V_L crossings can be skipped",
            "safety", tests=("tests/test_mutation.py::test_a_brief_dip_below_the_threshold_is_never_skipped",)
            + FAST_TESTS),
@@ -88,8 +88,8 @@ MUTANTS: tuple[Mutant, ...] = (
            "eqn (4) in the simulator's schedule: request at t_1 - tau_max instead of t_1 - 2 tau_max",
            "timing", tests=FAST_TESTS + _SOUND),
     Mutant("set_growth_time", "model/events.py",
-           "            centre_m=leader_plan.position(tc),\n            sample_time_s=tc,\n",
-           "            centre_m=leader_plan.position(tk),\n            sample_time_s=tk,\n",
+           "        centre_m=leader_plan.position(t_send_s),\n        sample_time_s=t_send_s,\n",
+           "        centre_m=leader_plan.position(t_event_s),\n        sample_time_s=t_event_s,\n",
            "schedule: set for k >= 2 grown from t_k-1 (the paper's text) instead of t_c,k-1 (README 2)",
            "safety"),
     Mutant("set_radius_speed", "model/prediction.py",
@@ -102,8 +102,8 @@ MUTANTS: tuple[Mutant, ...] = (
            "5.3: unanswered request resent after 6 tau_max instead of 2 tau_max", "liveness",
            tests=_SOUND),
     Mutant("escape_cert_no_radius", "model/planner.py",
-           "        if float(offset @ cand) < s_bar_m + radius + closure:\n",
-           "        if float(offset @ cand) < s_bar_m + closure:\n",
+           "    return projection_m >= s_bar_m + radius_m + closure_m\n",
+           "    return projection_m >= s_bar_m + closure_m\n",
            "escape certificate (p_F - c).d >= s_bar + r + C(u0) without the set radius r (README 3)",
            "safety", tests=_INV),
     Mutant("closure_ramp_time", "model/planner.py",
@@ -155,8 +155,8 @@ MUTANTS: tuple[Mutant, ...] = (
            "estimator bounds at 1 - 10 (1 - confidence): tau_max(t), delta_max(t) too small",
            "statistical", tests=_EST, sweep_spec="channel-degrading"),
     Mutant("on_track_tolerance", "model/rules.py",
-           'or float(np.linalg.norm(p["position"] - expected)) > spec.deviation_tolerance_m\n',
-           'or float(np.linalg.norm(p["position"] - expected)) > 10 * spec.deviation_tolerance_m\n',
+           "    return deviation_m <= tolerance_m\n",
+           "    return deviation_m <= 10 * tolerance_m\n",
            "a sample 10x the tolerance off the plan counts as on track; the schedule's sets "
            "are inflated by 1x only (README 2)", "safety", tests=_INV),
     Mutant("event_threshold", "model/rules.py",
@@ -306,10 +306,11 @@ class Settings:
     falsify_population: int = 8
     tests: bool = True  # (c)
     timeout_s: float = 900.0  # per detector and mutant
+    first_kill: bool = False  # stop at the first detector that kills (in the order a, b, c)
 
     @classmethod
     def quick(cls) -> Settings:
-        return cls(specs=QUICK_SPECS, sweep_runs=6, falsify_iterations=0, timeout_s=480.0)
+        return cls(specs=QUICK_SPECS, sweep_runs=6, falsify_iterations=0, timeout_s=480.0, first_kill=True)
 
 
 @dataclass
@@ -469,9 +470,15 @@ def _specs_for(settings: Settings, mutants) -> list[str]:
 def _judge(copy: Path, m: Mutant, settings: Settings, base_verdicts: dict) -> MutantResult:
     with applied(copy, m):
         ob, _ = _obligations(copy, settings, base_verdicts, _specs_for(settings, [m]))
-        sw = _sweep(copy, m, settings) if m.kind != "prover" else \
-            Detection(None, "the sweep runs no prover code")
-        te = _tests(copy, m, settings)
+        if settings.first_kill and ob.killed:
+            sw = Detection(None, "not run (killed by the obligations)")
+        else:
+            sw = _sweep(copy, m, settings) if m.kind != "prover" else \
+                Detection(None, "the sweep runs no prover code")
+        if settings.first_kill and (ob.killed or sw.killed):
+            te = Detection(None, "not run (killed before)")
+        else:
+            te = _tests(copy, m, settings)
     r = MutantResult(m, ob, sw, te)
     if m.equivalent and r.killed:
         r.notes.append("declared equivalent but killed: the declaration is wrong")

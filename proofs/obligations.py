@@ -164,6 +164,39 @@ def _dating(net: Network) -> tuple[str, list[str]]:
     return ("send", stamped) if stamped else ("none", [])
 
 
+def dating_error_s(spec: Spec, at_receipt: bool, delay_bound_s: float, tau_max_s: float) -> tuple[float, str]:
+    """How much later than the leader's sample the follower dates data, at worst: the model's
+    own rule (rules.data_time_s) evaluated on symbols for a reply (sent after its request)
+    and for data sent on the leader's own, with every delay in [0, delay_bound] and tau_max
+    the given number. Returns (the largest stamp - send time, >= 0; the stamps read)."""
+    from types import SimpleNamespace
+
+    from ebca.model.rules import data_time_s
+
+    t_send = sp.Symbol("t_send")
+    delay = sp.Symbol("delay", nonnegative=True)
+    ask_gap = sp.Symbol("ask_gap", nonnegative=True)  # a reply leaves after its request did
+    worst, texts = 0.0, []
+    for reply in (True, False):
+        w = SimpleNamespace(spec=SimpleNamespace(network=SimpleNamespace(clock=spec.network.clock)),
+                            asked_s={1: t_send - ask_gap} if reply else {},
+                            tau_max_s=lambda: sp.Symbol("tau_max"))
+        msg = SimpleNamespace(sent_s=t_send, payload={"reply_to": 1 if reply else None})
+        stamp = sp.sympify(data_time_s(w, msg, t_send + delay, at_receipt))
+        err = sp.expand(stamp - t_send)
+        texts.append(f"{'reply' if reply else 'own'}: stamp - t_send = {err}")
+        # linear in delay and ask_gap (each rule is): the worst is at a corner of the box
+        for d in (0.0, delay_bound_s):
+            val = err.subs({delay: sp.Rational(repr(float(d))), ask_gap: 0,
+                            sp.Symbol("tau_max"): sp.Rational(repr(float(tau_max_s)))})
+            if not val.is_number:
+                raise ValueError(f"data_time_s gives {stamp}, not a number of delay, tau_max")
+            worst = max(worst, float(val))
+        if sp.diff(err, ask_gap).is_positive:
+            worst = math.inf  # later the earlier the request: no bound
+    return worst, "; ".join(texts)
+
+
 def _leader_speed_mps(spec: Spec) -> float:
     """The fastest the spec's own leader moves (plan, switch path, pursuit)."""
     speeds = [spec.leader_plan.speed_mps]
@@ -205,6 +238,13 @@ def prediction_set_sound(spec: Spec, net: Network) -> Certificate:
         d_max = max(worst - spec.network.tau_max_s, 0.0)
         dating = (f"receipt - tau_max = receipt - {spec.network.tau_max_s:g} s (unsynchronised "
                   f"clocks; the channel's delays reach {worst:.4g} s)")
+    # the age error of the dating the edges use, read from the model's rule (rules.data_time_s):
+    # the estimator's delays are bounded by its tau_max(t) (the statistical premise)
+    d_read, stamps = dating_error_s(spec, not at_send, spec.network.tau_max_s if estimated else worst,
+                                    spec.network.tau_max_s)
+    if d_read > d_max + 1e-9:
+        dating += f" -- but the model's rule dates data up to {d_read:.4g} s late ({stamps})"
+    d_max = d_read
     vx, vy, dt, delta = z3.Reals("vx vy dt delta")
     s = z3.Solver()
     s.add(vx * vx + vy * vy <= Q(v_true) * Q(v_true), dt >= 0, delta >= 0, delta <= Q(d_max),
@@ -566,13 +606,22 @@ def _exact(x: float) -> sp.Rational:
     return sp.Rational(repr(float(x)))
 
 
+def _ramp_time_symbolic(vf, af):
+    """model/planner.flee_ramp_time_s evaluated on sympy symbols (floats made exact)."""
+    from ebca.model.planner import flee_ramp_time_s
+
+    return sp.nsimplify(sp.sympify(flee_ramp_time_s(vf, af)), rational=True)
+
+
 def escape_closure_symbolic():
     """sympy: the escape's worst loss of distance C(V_L, V_F, A_F) and its pieces."""
     s, vl, vf, af = sp.symbols("s V_L V_F A_F", positive=True)
     S = 126 * s**5 - 420 * s**6 + 540 * s**7 - 315 * s**8 + 70 * s**9
     Smax = sp.Rational(315, 128)  # max of S' at s = 1/2
     assert sp.simplify(sp.diff(S, s).subs(s, sp.Rational(1, 2)) - Smax) == 0
-    T = 2 * vf * Smax / af
+    # the ramp time plan_emergency flies (the planner's own formula, on symbols); the escape
+    # lemma checks it is flyable (T >= 2 V_F S'max / A_F)
+    T = _ramp_time_symbolic(vf, af)
     Sigma = sp.integrate(S, (s, 0, s))
     closure = T * ((vl + vf) * s - 2 * vf * Sigma)  # at s = s*, S(s*) = (V_L+V_F)/(2V_F)
     return {"s": s, "V_L": vl, "V_F": vf, "A_F": af, "S": S, "T": T, "Sigma": Sigma,
@@ -778,7 +827,7 @@ OBLIGATIONS = (prediction_set_sound, receipt_rule, timeliness, initial_timelines
 # structure (every message handled, edges ordered, invariants entered).
 SAFETY_PARTS = ("set_soundness", "set_nesting", "plan_installed", "receipt_rule", "event_rule",
                 "threshold", "escape_lemma", "return_plan", "guard_coverage", "determinism",
-                "invariants_implied")
+                "invariants_implied", "event_search_sound")
 
 
 def separation(parts: list[Certificate]) -> Certificate:

@@ -50,7 +50,8 @@ def test_a_mutant_is_applied_in_a_copy_imported_from_there_and_reverted():
             assert m.replacement in text and m.snippet not in text
             assert checkout.read_text() == before  # the checkout is never touched
             code = ("import inspect, ebca.model.events as e; print(e.__file__); "
-                    "print('MUTATED' if 'lip = v_follower_max_mps\\n' in inspect.getsource(e) else 'ORIG')")
+                    "print('MUTATED' if '    return v_follower_max_mps\\n' in inspect.getsource(e) "
+                    "else 'ORIG')")
             out = subprocess.run([sys.executable, "-c", code], cwd=copy, env=_env(copy),
                                  capture_output=True, text=True, timeout=60).stdout.split()
             assert out[0].startswith(str(copy)) and out[1] == "MUTATED"
