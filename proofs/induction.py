@@ -348,6 +348,36 @@ def _escape_rules_read(spec: Spec) -> list[Finding]:
     return out
 
 
+def _reaim_rule_read(spec: Spec) -> Finding:
+    """The re-aim action itself (rules.a_replan_emergency), run on a world built by
+    rules.build_world for the spec: fresh data whose set certifies no direction (centred on
+    the follower) must leave the running escape in place; a set that certifies one re-aims."""
+    import numpy as np
+    from ebca.model.leader import leader_from_spec
+    from ebca.model.prediction import SpeedBall
+    from ebca.model.rules import a_replan_emergency, build_world
+
+    w = build_world(spec, None, lambda follower_at: leader_from_spec(spec, follower_at))
+    f, t = w.follower, 0.0
+    p0 = f.plan.trajectory.position(t)
+    f.set_pset(t, SpeedBall(np.asarray(p0, dtype=float), t, spec.leader_v_max_mps))
+    f.last_changed = True
+    before = f.plan
+    a_replan_emergency(w, t)
+    kept = f.plan is before
+    far = np.asarray(p0, dtype=float) - np.array([10.0 * (spec.s_bar_m + spec.e_bar_m) + 100.0, 0.0, 0.0])
+    f.set_pset(t, SpeedBall(far, t, spec.leader_v_max_mps))
+    a_replan_emergency(w, t)
+    reaimed = f.plan is not before and f.plan.kind == "emergency" and f.plan.feasible
+    # (never re-aiming is safe, only the certified re-aim is checked; `reaimed` says the
+    # world was one where the action does install a plan, so `kept` is not vacuous)
+    return Finding(kept, "rules.a_replan_emergency: " + (
+        "keeps the running escape when the fresh set certifies no direction" if kept else
+        "re-aims to a direction the fresh set does not certify") + (
+        ", re-aims when it certifies one" if reaimed else ", and never re-aims (the check saw no install)"),
+        None if kept else {"uncertified_reaim_installed": 1.0})
+
+
 def escape_lemma(spec: Spec, net: Network, threshold_cert: Certificate | None) -> Certificate:
     """The escape keeps s >= s_bar: ē >= C + ε (the threshold certificate), V_F >= V_L, every
     edge into the escape flies a certified flee, a re-aim is certified from its present
@@ -388,6 +418,8 @@ def escape_lemma(spec: Spec, net: Network, threshold_cert: Certificate | None) -
                                 f"(max {worst:.6g} m, 41 points)",
                                 None if ok else {"closure_reaim_m": worst}))
     findings += _escape_rules_read(spec)
+    if any("replan_emergency" in e.actions for e in follower.edges):
+        findings.append(_reaim_rule_read(spec))
     cert = _from_findings(
         "the escape keeps s >= s_bar (lemma of section 3)", "escape_lemma",
         ["threshold: e_bar >= C + tracking error (its own certificate)",

@@ -132,3 +132,14 @@ def test_the_simulator_calls_the_functions_the_prover_reads(name):
     assert f"{name}(" in src
     if name == "event_lipschitz_mps":
         assert "event_lipschitz_mps(" in inspect.getsource(simulator)
+
+
+def test_a_reaim_to_an_uncertified_direction_is_refuted(monkeypatch):
+    """The escape lemma runs rules.a_replan_emergency itself: an action that installs every
+    re-aim (certified or not) is refuted; one that keeps every running escape is safe."""
+    monkeypatch.setattr(rules, "a_replan_emergency",
+                        lambda w, t: rules._install_emergency(w, t, rules._emergency_plan(w, t)))
+    cert = _escape(*_paper3())
+    assert cert.verdict == "refuted" and any("does not certify" in r for r in cert.details["failing_rules"])
+    monkeypatch.setattr(rules, "a_replan_emergency", lambda w, t: None)
+    assert _escape(*_paper3()).verdict == "proved"
