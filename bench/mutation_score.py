@@ -5,7 +5,7 @@ the sources), then prints per mutant whether (a) the obligations on the shipped 
 (b) the sweep (paper-3's quick grid, then the falsifier) and (c) its fast test subset
 notice it, and the score. Asserts nothing; the unmutated sources run first and every
 detector must pass there.
-Run: python bench/mutation_score.py [--quick] [--only NAME ...] [--no-tests] [--json FILE]
+Run: python bench/mutation_score.py [--quick] [--only NAME ...] [--no-tests] [--all-detectors] [--json FILE]
      python bench/mutation_score.py --list
 """
 
@@ -25,8 +25,12 @@ def main() -> int:
     ap.add_argument("--only", action="append", metavar="NAME", help="run only this mutant (repeatable)")
     ap.add_argument("--quick", action="store_true",
                     help="obligations on paper-2, paper-3 (and the mutant's sweep spec) only; 6 grid runs, "
-                         "no falsifier, 480 s per detector; declared-equivalent mutants skipped")
+                         "no falsifier, 480 s per detector, stop at the first kill; declared-equivalent "
+                         "mutants skipped")
     ap.add_argument("--no-tests", action="store_true", help="skip detector (c)")
+    ap.add_argument("--all-detectors", action="store_true",
+                    help="run every detector on every mutant (default with --quick: stop at the first kill, "
+                         "obligations first)")
     ap.add_argument("--sweep-runs", type=int, default=None, help="grid runs per mutant (default: all, "
                     "or 6 with --quick)")
     ap.add_argument("--falsify", type=int, default=None, metavar="ITERATIONS",
@@ -62,6 +66,8 @@ def main() -> int:
         s = replace(s, timeout_s=args.timeout)
     if args.no_tests:
         s = replace(s, tests=False)
+    if args.all_detectors:
+        s = replace(s, first_kill=False)
     t0 = time.perf_counter()
 
     def progress(r):

@@ -11,6 +11,8 @@ judged by three detectors:
 (b) the sweep: paper-3's quick adversary grid (run by `exhaustive.run_one`, stopped at
     the first violating or crashing run), then, if that finds nothing, the falsifier;
 (c) a fast test subset chosen per mutant (pytest -x in the copy).
+With `Settings.first_kill` (the quick settings) the detectors run in that order and stop
+at the first that kills (the obligations take seconds, the sweep and tests minutes).
 
 Kinds: "safety" (a rule the separation argument rests on), "timing" (late data are
 covered by the e2 escape: more escapes, no loss of separation), "liveness", "assumption"
@@ -467,6 +469,16 @@ def _specs_for(settings: Settings, mutants) -> list[str]:
     return list(dict.fromkeys([*settings.specs, *(m.sweep_spec for m in mutants)]))
 
 
+_BASE_TESTS: dict[tuple[str, ...], Detection] = {}
+
+
+def _baseline_tests(copy: Path, m: Mutant, settings: Settings) -> Detection:
+    """The mutant's test subset on the unmutated copy (cached per subset)."""
+    if m.tests not in _BASE_TESTS:
+        _BASE_TESTS[m.tests] = _tests(copy, replace(m, name="(unmutated)"), settings)
+    return _BASE_TESTS[m.tests]
+
+
 def _judge(copy: Path, m: Mutant, settings: Settings, base_verdicts: dict) -> MutantResult:
     with applied(copy, m):
         ob, _ = _obligations(copy, settings, base_verdicts, _specs_for(settings, [m]))
@@ -479,6 +491,11 @@ def _judge(copy: Path, m: Mutant, settings: Settings, base_verdicts: dict) -> Mu
             te = Detection(None, "not run (killed before)")
         else:
             te = _tests(copy, m, settings)
+    if settings.first_kill and te.killed:  # (the up-front baseline skipped its tests: check here)
+        base = _baseline_tests(copy, m, settings)
+        if base.killed is not False:
+            te = Detection(None, f"{te.how}; but the subset does not pass on the unmutated sources "
+                                 f"({base.how})", te.time_s + base.time_s)
     r = MutantResult(m, ob, sw, te)
     if m.equivalent and r.killed:
         r.notes.append("declared equivalent but killed: the declaration is wrong")
@@ -505,12 +522,15 @@ def run_mutants(mutants: tuple[Mutant, ...], settings: Settings, *, jobs: int = 
             f_ob = pool.submit(_obligations, copy, settings, None, _specs_for(settings, mutants))
             f_sw = [pool.submit(baseline_sweep, spec)
                     for spec in sorted({m.sweep_spec for m in mutants if m.kind != "prover"})]
-            f_te = pool.submit(_tests, copy, base_m, settings)
+            # first_kill: most mutants never reach (c), so each test subset is run on the
+            # unmutated sources only when a mutant's run of it fails (_judge, lazily)
+            f_te = None if settings.first_kill else pool.submit(_tests, copy, base_m, settings)
             base_ob, base_verdicts = f_ob.result()
             sweeps = [f.result() for f in f_sw]
             base = MutantResult(base_m, base_ob, Detection(
                 any(d.killed for d in sweeps), "; ".join(d.how for d in sweeps),
-                sum(d.time_s for d in sweeps)), f_te.result())
+                sum(d.time_s for d in sweeps)),
+                f_te.result() if f_te is not None else Detection(None, "per subset, when a mutant fails it"))
     if progress:
         progress(base)
     results: dict[str, MutantResult] = {}

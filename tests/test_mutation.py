@@ -100,3 +100,41 @@ def test_a_brief_dip_below_the_threshold_is_never_skipped(cell, eps, back, vf, v
     first = float(ts[np.argmax(fs <= 0.0)])
     got = next_event_time(plan, ball, thr, 0.0, 5.0, vf)
     assert got is not None and got <= first + 1e-9
+
+
+def test_quick_judging_stops_at_the_first_kill_and_checks_a_failing_subset_on_the_unmutated_code(
+        tmp_path, monkeypatch):
+    """Settings.quick: obligations first; a kill there skips the sweep and the tests. A test
+    kill counts only if the same subset passes once the mutant is reverted."""
+    from ebca.proofs import mutation as mu
+
+    (tmp_path / "model").mkdir()
+    (tmp_path / "model" / "x.py").write_text("a = 1\n")
+    m = Mutant("m", "model/x.py", "a = 1\n", "a = 2\n", "-", "safety", tests=("t",))
+    s = mu.Settings.quick()
+    calls, base = [], {}
+
+    def never(*a, **k):
+        raise AssertionError("detector run after a kill")
+
+    monkeypatch.setattr(mu, "_obligations", lambda *a: (mu.Detection(True, "ob"), {}))
+    monkeypatch.setattr(mu, "_sweep", never)
+    monkeypatch.setattr(mu, "_tests", never)
+    r = mu._judge(tmp_path, m, s, {})
+    assert r.killed and r.sweep.killed is None and r.tests.killed is None
+
+    def tests(copy, mutant, settings):  # fails on the mutant; on the reverted copy per `base_fails`
+        mutated = (copy / "model" / "x.py").read_text() == "a = 2\n"
+        calls.append(mutated)
+        return mu.Detection(True if mutated else base["fails"], "t")
+
+    monkeypatch.setattr(mu, "_obligations", lambda *a: (mu.Detection(False, "ob"), {}))
+    monkeypatch.setattr(mu, "_sweep", lambda *a: mu.Detection(False, "sw"))
+    monkeypatch.setattr(mu, "_tests", tests)
+    for fails, killed in ((True, None), (False, True)):
+        base["fails"] = fails
+        mu._BASE_TESTS.clear()
+        calls.clear()
+        r = mu._judge(tmp_path, m, s, {})
+        assert r.tests.killed is killed and calls == [True, False]
+    assert (tmp_path / "model" / "x.py").read_text() == "a = 1\n"
