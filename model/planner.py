@@ -27,20 +27,27 @@ documented in proofs/README.md ("Planner"):
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import dataclasses
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numpy.polynomial import Polynomial
+from numpy.polynomial.polynomial import polyval
 from scipy.optimize import brentq
 
 from .prediction import PredictionSet
 from .trajectory import (
+    _HERMITE,
+    _S_COEF,
+    _S_INT_COEF,
     SMOOTHSTEP_MAX_D1,
     Blend,
     Flee,
     OffsetBump,
     RampBlend,
     Rejoin,
+    StraightWithStop,
     TimeWarp,
     Trajectory,
     hermite_basis,
@@ -276,6 +283,90 @@ def _unit(angles: np.ndarray) -> np.ndarray:
     return np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], axis=-1)
 
 
+_KERNELS: list = []  # model/planner_kernels, loaded at the first plan (importing numba costs ~0.4 s)
+
+
+def _planner_kernels():
+    """model/planner_kernels if its compiled scoring is to run, else None (the numpy path)."""
+    if not _KERNELS:
+        from . import planner_kernels
+
+        _KERNELS.append(planner_kernels)
+    return _KERNELS[0] if _KERNELS[0].active() else None
+
+
+def _geofence_bounds(limits: PlannerLimits, tol_m: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
+    """Per axis, the lowest and highest position inside_geofence accepts (its tolerance included)."""
+    lo = np.array([-np.inf, -np.inf, limits.z_min_m - tol_m])
+    hi = np.full(3, np.inf)
+    if limits.box_min_m is not None:
+        lo = np.maximum(lo, np.asarray(limits.box_min_m) - tol_m)
+    if limits.box_max_m is not None:
+        hi = np.asarray(limits.box_max_m) + tol_m
+    return lo.astype(float), np.asarray(hi, dtype=float)
+
+
+_GRID_CACHE: dict[tuple, tuple] = {}  # the last few families' samples (plan_evasive builds several alike)
+_GRID_CACHE_SIZE = 8
+
+
+def _immutable(traj: Trajectory) -> bool:
+    """A frozen dataclass curve all of whose curve fields are too: its samples cannot change
+    (a Piecewise grows in place, so a curve holding one is not cached)."""
+    if not dataclasses.is_dataclass(traj) or not type(traj).__dataclass_params__.frozen:  # type: ignore
+        return False
+    return all(_immutable(v) for f in dataclasses.fields(traj)
+               if isinstance(v := getattr(traj, f.name), Trajectory))
+
+
+def _grid_samples(t_now: float, t_end: float, n: int, current: Trajectory, nominal: Trajectory,
+                  leader_plan: Trajectory) -> tuple:
+    """(ts, current's p/v/a, nominal's p/v/a, their gaps, the leader's positions) on the grid.
+
+    plan_evasive builds the same coarse and fine families several times (the bump search and
+    the re-timing search from one state, the limits differing only in the evasive acceleration);
+    the samples depend only on the grid and the three curves, so they are computed once per
+    (grid, curves) while those are immutable, held with the curves (so an id is never reused)
+    and handed out read-only. The same numbers: the same calls on the same arrays."""
+    objs = (current, nominal, leader_plan)
+    key = (t_now, t_end, n, *map(id, objs))
+    hit = _GRID_CACHE.get(key)
+    if hit is not None and all(a is b for a, b in zip(hit[0], objs, strict=True)):
+        return hit[1]
+    ts = np.linspace(t_now, t_end, n)
+    cur = [current.derivative(ts, k) for k in range(3)]
+    nom = [nominal.derivative(ts, k) for k in range(3)]
+    delta = [nom[k] - cur[k] for k in range(3)]
+    lead = leader_plan.position(ts)
+    out = (ts, cur, nom, delta, lead)
+    if all(_immutable(o) for o in objs):
+        for a in (ts, lead, *cur, *nom, *delta):
+            a.flags.writeable = False
+        if len(_GRID_CACHE) >= _GRID_CACHE_SIZE:
+            _GRID_CACHE.pop(next(iter(_GRID_CACHE)))
+        _GRID_CACHE[key] = (objs, out)
+    return out
+
+
+class _WarpTargets(Sequence):
+    """What warp_targets returns on the compiled path: a sequence of the three (K, n, 3) arrays
+    (position, velocity, acceleration; made on first indexing), held as the distinct
+    re-timings' arrays and each row's index into them, which evaluate_targets scores directly
+    (rows that differ only by their blend share one target)."""
+
+    def __init__(self, unique: list[np.ndarray], inv: np.ndarray) -> None:
+        self.unique, self.inv = unique, inv
+        self._full: list[np.ndarray] | None = None
+
+    def __len__(self) -> int:
+        return 3
+
+    def __getitem__(self, k):  # type: ignore[override]
+        if self._full is None:
+            self._full = [x[self.inv] for x in self.unique]
+        return self._full[k]
+
+
 class _Family:
     """Vectorised evaluation of evasive candidates Blend(w_cur, w_nom + o * beta).
 
@@ -288,12 +379,9 @@ class _Family:
         t_end = max(lookahead_end_s(t_now, nominal, limits), t_now + 1.0)
         self.nominal = nominal
         n = max(int(np.ceil((t_end - t_now) / dt_s)) + 1, 3)
-        self.ts = np.linspace(t_now, t_end, n)
         self.t_now, self.limits = t_now, limits
-        self.cur = [current.derivative(self.ts, k) for k in range(3)]
-        nom = [nominal.derivative(self.ts, k) for k in range(3)]
-        self.delta = [nom[k] - self.cur[k] for k in range(3)]
-        self.lead = leader_plan.position(self.ts)
+        self.ts, self.cur, nom, self.delta, self.lead = _grid_samples(t_now, t_end, n, current, nominal,
+                                                                      leader_plan)
         self.req = limits.clearance_required_m + limits.margin_m
         conflict = np.nonzero(np.linalg.norm(nom[0] - self.lead, axis=1) < self.req)[0]
         self.has_conflict = bool(conflict.size)
@@ -301,6 +389,22 @@ class _Family:
         self.t_b = self.ts[conflict[-1]] if conflict.size else t_now
         a_cur = float(np.max(np.linalg.norm(self.cur[2], axis=1)))
         self.a_allow = max(limits.a_evasive_mps2, a_cur)
+        self._kern = _planner_kernels()
+        if self._kern is not None:  # the compiled scoring's inputs, contiguous
+            self._cur_arr = np.ascontiguousarray(np.stack(self.cur))
+            self._delta_arr = np.ascontiguousarray(np.stack(self.delta))
+            self.lead = np.ascontiguousarray(self.lead, dtype=float)
+
+    def _bounds(self) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """(lo, hi, v limit, a limit) as _score and inside_geofence compare them: the same
+        thresholds, so a sample inside one is inside the other (pos >= max(a, b) is
+        pos >= a and pos >= b)."""
+        return _geofence_bounds(self.limits) + (self.limits.v_max_mps * (1 + 1e-9),
+                                                self.a_allow * (1 + 1e-9))
+
+    @staticmethod
+    def _outputs(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return np.empty(k), np.empty(k, dtype=bool), np.empty(k)
 
     def timing(self, accel: np.ndarray, cruise: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         move = accel + cruise
@@ -315,6 +419,8 @@ class _Family:
     def evaluate(self, offsets: np.ndarray, accel: np.ndarray, cruise: np.ndarray,
                  blends: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(min clearance, feasible, peak accel) for K candidates."""
+        if self._kern is not None:
+            return self._evaluate_compiled(offsets, accel, cruise, blends, self._kern)
         ts = self.ts[None, :]
         # beta depends only on the timing and the blend only on its duration: evaluate
         # them once per distinct value and index, not once per candidate.
@@ -333,6 +439,27 @@ class _Family:
         g = [self.delta[k][None] + beta[k][:, :, None] * o for k in range(3)]
         return self._score(sb, g)
 
+    def _evaluate_compiled(self, offsets: np.ndarray, accel: np.ndarray, cruise: np.ndarray,
+                           blends: np.ndarray | None, kern) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """evaluate's numbers by model/planner_kernels.score_bumps: beta per distinct timing
+        and the blend weight per distinct blend go in as factors, no (K, n, 3) array is made."""
+        ts = self.ts[None, :]
+        timing, t_inv = np.unique(np.stack([accel, cruise], axis=1), axis=0, return_inverse=True)
+        ua, uc = timing[:, 0], timing[:, 1]
+        r0, f0 = self.timing(ua, uc)
+        A, C = ua[:, None], uc[:, None]
+        beta = np.stack([smooth_ramp(ts, r0[:, None], A, C, k) - smooth_ramp(ts, f0[:, None], A, C, k)
+                         for k in range(3)])
+        bl = self.blend_time(accel, cruise) if blends is None else blends
+        ub, b_inv = np.unique(bl, return_inverse=True)
+        B = ub[:, None]
+        sb = np.stack([smoothstep((ts - self.t_now) / B, k) / B**k for k in range(3)])
+        offs = np.ascontiguousarray(offsets, dtype=float).reshape(-1, 3)
+        out = self._outputs(len(offs))
+        kern.score_bumps(self._cur_arr, self._delta_arr, self.lead, beta, t_inv.ravel().astype(np.int64),
+                         sb, b_inv.ravel().astype(np.int64), offs, *self._bounds(), *out)
+        return out
+
     def _score(self, sb: list[np.ndarray], g: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(min clearance, feasible, peak accel) of cur + S(t) g(t) (a hand-over weight S and
         the gap g to the target, with their first two derivatives): the blend's product rule."""
@@ -349,6 +476,8 @@ class _Family:
     def warp_targets(self, shift: np.ndarray, delay: np.ndarray, start: np.ndarray,
                      accel: np.ndarray, cruise: np.ndarray) -> list[np.ndarray]:
         """Position, velocity, acceleration (K, n, 3) of K re-timed nominals (TimeWarp)."""
+        if self._kern is not None and len(shift):
+            return self._warp_targets_compiled(shift, delay, start, accel, cruise)
         ts = self.ts[None, :]
         ramp = [smooth_ramp(ts, start[:, None], accel[:, None], cruise[:, None], k) for k in range(3)]
         sig = [ts - shift[:, None] - delay[:, None] * ramp[0], 1.0 - delay[:, None] * ramp[1],
@@ -356,6 +485,35 @@ class _Family:
         flat = sig[0].ravel()
         base = [self.nominal.derivative(flat, k).reshape(*sig[0].shape, 3) for k in range(3)]
         return [warp_compose(base, sig, k) for k in range(3)]
+
+    def _warp_targets_compiled(self, shift: np.ndarray, delay: np.ndarray, start: np.ndarray,
+                               accel: np.ndarray, cruise: np.ndarray) -> list[np.ndarray]:
+        """warp_targets's numbers with less work: every formula is elementwise, so a re-timing
+        repeated in the rows (the same warp under several blends) is evaluated once and its
+        ramp once per distinct (start, accel, cruise); a straight nominal (most re-timings) is
+        evaluated and composed by a compiled loop (planner_kernels.straight_warp_into)."""
+        rows = np.stack([shift, delay, start, accel, cruise], axis=1).astype(float)
+        uniq, inv = np.unique(rows, axis=0, return_inverse=True)
+        timing, t_inv = np.unique(uniq[:, 2:], axis=0, return_inverse=True)
+        sh, dl = uniq[:, 0], uniq[:, 1]
+        ts = self.ts[None, :]
+        ramp = [smooth_ramp(ts, timing[:, :1], timing[:, 1:2], timing[:, 2:3], k)[t_inv.ravel()]
+                for k in range(3)]
+        sig = [ts - sh[:, None] - dl[:, None] * ramp[0], 1.0 - dl[:, None] * ramp[1],
+               -dl[:, None] * ramp[2]]
+        if type(self.nominal) is StraightWithStop and self._kern.straight_warp_current():
+            sw = self.nominal
+            out = [np.empty((*sig[0].shape, 3)) for _ in range(3)]
+            self._kern.straight_warp_into(
+                *(np.ascontiguousarray(np.broadcast_to(x, sig[0].shape), dtype=float) for x in sig),
+                np.asarray(sw.start_m, dtype=float), np.asarray(sw._dir, dtype=float),  # type: ignore[attr-defined]
+                float(sw.speed_mps), float(sw.t0_s), float(sw._t_brake), float(sw._brake_s),  # type: ignore[attr-defined]
+                float(sw._dist), _S_INT_COEF, _S_COEF[0], _S_COEF[1], *out)  # type: ignore[attr-defined]
+        else:
+            flat = sig[0].ravel()
+            base = [self.nominal.derivative(flat, k).reshape(*sig[0].shape, 3) for k in range(3)]
+            out = [warp_compose(base, sig, k) for k in range(3)]
+        return _WarpTargets(out, inv.ravel().astype(np.int64))  # type: ignore[return-value]
 
     def evaluate_targets(self, tgt: list[np.ndarray], blends: np.ndarray,
                          ramp: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -368,8 +526,19 @@ class _Family:
         b_inv = b_inv.ravel()
         B, R = ub[:, :1], ub[:, 1:] > 0
         A = np.full_like(B, _RAMP_ACCEL_S)
-        sb = [np.where(R, smooth_ramp(ts, self.t_now, A, np.maximum(B - A, 1e-3), k),
-                       smoothstep((ts - self.t_now) / B, k) / B**k)[b_inv][:, :, None] for k in range(3)]
+        sbu = np.stack([np.where(R, smooth_ramp(ts, self.t_now, A, np.maximum(B - A, 1e-3), k),
+                                 smoothstep((ts - self.t_now) / B, k) / B**k) for k in range(3)])
+        if self._kern is not None:  # the same numbers without the (K, n, 3) gaps and sums
+            out = self._outputs(len(blends))
+            if isinstance(tgt, _WarpTargets):  # the distinct re-timings, each row's index
+                tg, rows = tgt.unique, tgt.inv
+            else:
+                tg = [np.ascontiguousarray(x, dtype=float) for x in tgt]
+                rows = np.arange(len(blends), dtype=np.int64)
+            self._kern.score_targets(self._cur_arr, self.lead, *tg, rows, sbu, b_inv.astype(np.int64),
+                                     *self._bounds(), *out)
+            return out
+        sb = [sbu[k][b_inv][:, :, None] for k in range(3)]
         g = [tgt[k] - self.cur[k][None] for k in range(3)]
         return self._score(sb, g)
 
@@ -454,6 +623,21 @@ def _plan_evasive_from(
 
 
 _REJOIN_TIMES_S = np.array([1.5, 2.5, 4.0, 6.0])
+_HERMITE_COEF: dict[int, list[np.ndarray]] = {}  # order -> the 10 basis polynomials' coefficients
+
+
+def _hermite_basis_fast(tau: np.ndarray, order: int) -> np.ndarray:
+    """trajectory.hermite_basis without building 10 Polynomial objects per call: the same
+    coefficients (Polynomial(...).deriv(order), made once) evaluated by the same polyval
+    (Polynomial.__call__ maps its default domain to itself, x -> 0 + 1 x = x: the same numbers)."""
+    if order not in _HERMITE_COEF:
+        polys = [Polynomial(_HERMITE[j]) for j in range(10)]
+        _HERMITE_COEF[order] = [(p.deriv(order) if order else p).coef for p in polys]
+    tau = np.asarray(tau, dtype=float)
+    out = np.zeros((len(tau), 10))
+    for j, coef in enumerate(_HERMITE_COEF[order]):
+        out[:, j] = polyval(tau, coef)
+    return out
 
 
 def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
@@ -481,7 +665,17 @@ def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
         return (smooth_ramp(tt, r0[:, None], acc_t[:, None], cru_t[:, None], k)
                 - smooth_ramp(tt, f0[:, None], acc_t[:, None], cru_t[:, None], k))
 
-    beta_ts = [beta(ts, k) for k in range(3)]
+    kern = fam._kern
+    if kern is None:
+        beta_ts = [beta(ts, k) for k in range(3)]
+    else:  # beta depends on the timing only: once per timing row (the same numbers), indexed by Ti
+        uta, utc = _TIMINGS[:, 0], _TIMINGS[:, 1]
+        ur0, uf0 = fam.timing(uta, utc)
+        tt = ts[None, :]
+        beta_u = np.stack([smooth_ramp(tt, ur0[:, None], uta[:, None], utc[:, None], k)
+                           - smooth_ramp(tt, uf0[:, None], uta[:, None], utc[:, None], k) for k in range(3)])
+        nom_arr = np.ascontiguousarray(np.stack(nom_ts))
+        bounds = _geofence_bounds(limits) + (limits.v_max_mps * (1 + 1e-9), limits.a_max_mps2 * (1 + 1e-9))
     best: tuple | None = None
     for T in _REJOIN_TIMES_S:
         tj = t_now_s + T
@@ -491,20 +685,29 @@ def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
         end = np.stack([nominal.derivative(tj, k)[None, :] + beta(np.array([tj]), k)[:, :1] * offs
                         for k in range(5)], axis=1)  # (K, 5, 3)
         coeff_end = end * scale[None]
-        out = []
-        for d in range(3):
-            b = hermite_basis(tau, d)
-            herm = (b[:, :5] @ (start * scale))[None] + np.einsum("nj,kjc->knc", b[:, 5:], coeff_end)
-            after = nom_ts[d][None, ~inside] + beta_ts[d][:, ~inside, None] * offs[:, None, :]
-            full = np.empty((len(M), len(ts), 3))
-            full[:, inside] = herm / T**d
-            full[:, ~inside] = after
-            out.append(full)
-        clear = np.min(np.linalg.norm(out[0] - fam.lead, axis=-1), axis=-1)
-        vmax = np.max(np.linalg.norm(out[1], axis=-1), axis=-1)
-        amax = np.max(np.linalg.norm(out[2], axis=-1), axis=-1)
-        ok = (vmax <= limits.v_max_mps * (1 + 1e-9)) & (amax <= limits.a_max_mps2 * (1 + 1e-9))
-        ok &= inside_geofence(out[0], limits)
+        if kern is not None:  # model/planner_kernels.score_rejoin: the numbers of the numpy branch
+            bases = [_hermite_basis_fast(tau, d) for d in range(3)]
+            h0 = np.stack([b[:, :5] @ (start * scale) for b in bases])
+            bb = np.ascontiguousarray(np.stack([b[:, 5:] for b in bases]))
+            clear, ok, amax = (np.empty(len(M)), np.empty(len(M), dtype=bool), np.empty(len(M)))
+            kern.score_rejoin(h0, bb, np.ascontiguousarray(coeff_end), np.array([T**d for d in range(3)]),
+                              nom_arr, beta_u, Ti.astype(np.int64), np.ascontiguousarray(offs), fam.lead,
+                              *bounds, clear, ok, amax)
+        else:
+            out = []
+            for d in range(3):
+                b = hermite_basis(tau, d)
+                herm = (b[:, :5] @ (start * scale))[None] + np.einsum("nj,kjc->knc", b[:, 5:], coeff_end)
+                after = nom_ts[d][None, ~inside] + beta_ts[d][:, ~inside, None] * offs[:, None, :]
+                full = np.empty((len(M), len(ts), 3))
+                full[:, inside] = herm / T**d
+                full[:, ~inside] = after
+                out.append(full)
+            clear = np.min(np.linalg.norm(out[0] - fam.lead, axis=-1), axis=-1)
+            vmax = np.max(np.linalg.norm(out[1], axis=-1), axis=-1)
+            amax = np.max(np.linalg.norm(out[2], axis=-1), axis=-1)
+            ok = (vmax <= limits.v_max_mps * (1 + 1e-9)) & (amax <= limits.a_max_mps2 * (1 + 1e-9))
+            ok &= inside_geofence(out[0], limits)
         i = _pick(clear, ok, M + 0.02 * amax, fam.req)
         cand = (bool(ok[i]), min(float(clear[i]), fam.req), -T, i, T, float(clear[i]))
         if best is None or cand[:3] > best[:3]:

@@ -1,0 +1,262 @@
+"""Compiled candidate scoring for the evasive planner (model/planner.py's hot loop).
+
+A planner candidate is w(t) = cur(t) + S(t) g(t): the plan flown, a hand-over weight S (per
+distinct blend) and the gap g to the candidate's target (for a bump g = delta + beta o: the
+nominal's gap, beta per distinct timing, the offset o). The numpy path (model/planner.py,
+_Family._score) materialises a dozen (K, n, 3) arrays per call to take, per candidate k,
+min_t |pos - lead|, max_t |vel|, max_t |acc| and the geofence test. These loops compute the
+same numbers from the factors, one sample at a time, without the arrays.
+
+Bit-identical to the numpy path (tests/test_planner_kernels.py checks it on generated inputs):
+every sample is formed by the same floating-point operations in the same order as the numpy
+expressions (numba compiles without fastmath, so no fused multiply-add), the squared norm is
+summed (x0^2 + x1^2) + x2^2 as numpy's add.reduce over a length-3 axis does, and the square
+root is taken once per candidate of the extreme squared norm: sqrt is correctly rounded and
+monotone, so sqrt(min x) == min sqrt(x) and sqrt(max x) == max sqrt(x) exactly. The offset's
+linearity (|X + q o|^2 = |X|^2 + 2q X.o + q^2 |o|^2) would save a third of the operations but
+round differently, so it is not used: an outcome must not depend on which path ran.
+
+Without numba these functions are plain Python (far too slow for the planner's sizes), so
+model/planner.py uses them only when HAVE_NUMBA and `enabled` is true; `enabled = False`
+forces the numpy reference path (bench/bench_planner.py, the tests).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import math
+
+import numpy as np
+
+from ._jit import HAVE_NUMBA, njit
+from .smooth_kernels import _integral, _step
+
+__all__ = ["HAVE_NUMBA", "enabled", "active", "score_bumps", "score_targets", "score_rejoin",
+           "straight_warp_into"]
+
+enabled = True  # False: model/planner.py takes its numpy reference path
+
+# straight_warp_into mirrors StraightWithStop's arc length and warp_compose (model/trajectory.py):
+# sha256 (16 hex digits) of that code when the loop was written. If it changes, the loop is not
+# used (the numpy evaluation of the warps is, still right) and tests/test_planner_kernels.py
+# says so: re-check straight_warp_into against the new code, then record the new hash.
+STRAIGHT_WARP_SOURCE = "6ea5885475c78b4c"
+
+
+def straight_warp_digest() -> str:
+    """The hash of the trajectory code straight_warp_into mirrors ("unavailable": no source)."""
+    from . import trajectory as tr
+
+    try:
+        objs = (tr.StraightWithStop.__post_init__, tr.StraightWithStop._arc, tr.StraightWithStop._derivative,
+                tr.warp_compose, tr.smoothstep, tr.smoothstep_integral, tr._Horner)
+        text = "\n".join(inspect.getsource(o) for o in objs)
+    except (OSError, TypeError, AttributeError):
+        return "unavailable"
+    text += "\n" + repr([c.tolist() for c in tr._S_COEF[:2]] + [tr._S_INT_COEF.tolist()])
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+_STRAIGHT_OK: list[bool] = []
+
+
+def straight_warp_current() -> bool:
+    """May straight_warp_into stand in for StraightWithStop + warp_compose (code unchanged)?"""
+    if not _STRAIGHT_OK:
+        _STRAIGHT_OK.append(straight_warp_digest() == STRAIGHT_WARP_SOURCE)
+    return _STRAIGHT_OK[0]
+
+
+def active() -> bool:
+    """Do the planner's compiled kernels run (numba installed and not switched off)?"""
+    return HAVE_NUMBA and enabled
+
+
+@njit
+def _finish(k: int, d2min: float, v2max: float, a2max: float, inside: bool, v_lim: float, a_lim: float,
+            clear: np.ndarray, ok: np.ndarray, amax: np.ndarray) -> None:
+    vmax = math.sqrt(v2max)
+    am = math.sqrt(a2max)
+    clear[k] = math.sqrt(d2min)
+    amax[k] = am
+    ok[k] = (vmax <= v_lim) and (am <= a_lim) and inside
+
+
+@njit
+def score_bumps(cur: np.ndarray, delta: np.ndarray, lead: np.ndarray, beta: np.ndarray, t_inv: np.ndarray,
+                sb: np.ndarray, b_inv: np.ndarray, offs: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                v_lim: float, a_lim: float, clear: np.ndarray, ok: np.ndarray, amax: np.ndarray) -> None:
+    """Blend(cur, nominal + o_k beta_u(k)) over blend b(k): _Family.evaluate's numbers.
+
+    cur, delta (3, n, 3): the current plan's and the gap's position, velocity, acceleration;
+    lead (n, 3); beta (3, U, n) per distinct timing, sb (3, B, n) per distinct blend (its
+    derivatives already divided by B^k); offs (K, 3); lo, hi (3,): the geofence bounds with
+    their tolerance (-inf / inf: none). Writes clear, ok, amax (K,).
+    """
+    n = lead.shape[0]
+    for k in range(offs.shape[0]):
+        u = t_inv[k]
+        b = b_inv[k]
+        d2min = np.inf
+        v2max = -np.inf
+        a2max = -np.inf
+        inside = True
+        for t in range(n):
+            s0 = sb[0, b, t]
+            s1 = sb[1, b, t]
+            s2 = sb[2, b, t]
+            b0 = beta[0, u, t]
+            b1 = beta[1, u, t]
+            b2 = beta[2, u, t]
+            d2 = 0.0
+            v2 = 0.0
+            a2 = 0.0
+            for c in range(3):
+                o = offs[k, c]
+                g0 = delta[0, t, c] + b0 * o
+                g1 = delta[1, t, c] + b1 * o
+                g2 = delta[2, t, c] + b2 * o
+                p = cur[0, t, c] + s0 * g0
+                x = p - lead[t, c]
+                v = (cur[1, t, c] + s1 * g0) + s0 * g1
+                a = ((cur[2, t, c] + s2 * g0) + (2.0 * s1) * g1) + s0 * g2
+                d2 += x * x
+                v2 += v * v
+                a2 += a * a
+                if not (p >= lo[c] and p <= hi[c]):
+                    inside = False
+            d2min = min(d2min, d2)
+            v2max = max(v2max, v2)
+            a2max = max(a2max, a2)
+        _finish(k, d2min, v2max, a2max, inside, v_lim, a_lim, clear, ok, amax)
+
+
+@njit
+def score_targets(cur: np.ndarray, lead: np.ndarray, tgt0: np.ndarray, tgt1: np.ndarray, tgt2: np.ndarray,
+                  rows: np.ndarray, sb: np.ndarray, b_inv: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                  v_lim: float, a_lim: float, clear: np.ndarray, ok: np.ndarray, amax: np.ndarray) -> None:
+    """Blend(cur, target_r(k)) over blend b(k): _Family.evaluate_targets's numbers.
+
+    tgt0..2 (R, n, 3): the targets' position, velocity, acceleration; g = tgt - cur; rows (K,):
+    candidate k's target.
+    """
+    n = lead.shape[0]
+    for k in range(b_inv.shape[0]):
+        r = rows[k]
+        b = b_inv[k]
+        d2min = np.inf
+        v2max = -np.inf
+        a2max = -np.inf
+        inside = True
+        for t in range(n):
+            s0 = sb[0, b, t]
+            s1 = sb[1, b, t]
+            s2 = sb[2, b, t]
+            d2 = 0.0
+            v2 = 0.0
+            a2 = 0.0
+            for c in range(3):
+                g0 = tgt0[r, t, c] - cur[0, t, c]
+                g1 = tgt1[r, t, c] - cur[1, t, c]
+                g2 = tgt2[r, t, c] - cur[2, t, c]
+                p = cur[0, t, c] + s0 * g0
+                x = p - lead[t, c]
+                v = (cur[1, t, c] + s1 * g0) + s0 * g1
+                a = ((cur[2, t, c] + s2 * g0) + (2.0 * s1) * g1) + s0 * g2
+                d2 += x * x
+                v2 += v * v
+                a2 += a * a
+                if not (p >= lo[c] and p <= hi[c]):
+                    inside = False
+            d2min = min(d2min, d2)
+            v2max = max(v2max, v2)
+            a2max = max(a2max, a2)
+        _finish(k, d2min, v2max, a2max, inside, v_lim, a_lim, clear, ok, amax)
+
+
+@njit
+def score_rejoin(h0: np.ndarray, bb: np.ndarray, ce: np.ndarray, td: np.ndarray, nom: np.ndarray,
+                 beta: np.ndarray, t_inv: np.ndarray, offs: np.ndarray, lead: np.ndarray, lo: np.ndarray,
+                 hi: np.ndarray, v_lim: float, a_lim: float, clear: np.ndarray, ok: np.ndarray,
+                 amax: np.ndarray) -> None:
+    """A Hermite hand-over of duration T, then nominal + o_k beta_u(k): _plan_rejoin's numbers.
+
+    On the first n_in samples (h0.shape[1]) the d-th derivative is (h0[d] + sum_j bb[d, :, j]
+    ce[k, j]) / td[d]: the start's part h0 (3, n_in, 3) is the same for every candidate, the
+    end's coefficients ce (K, 5, 3) are summed over j in order as numpy's einsum does; td the
+    T^d. After them nom (3, n, 3) + beta (3, U, n) o_k.
+    """
+    n = lead.shape[0]
+    n_in = h0.shape[1]
+    for k in range(offs.shape[0]):
+        u = t_inv[k]
+        d2min = np.inf
+        v2max = -np.inf
+        a2max = -np.inf
+        inside = True
+        for t in range(n):
+            d2 = 0.0
+            v2 = 0.0
+            a2 = 0.0
+            for c in range(3):
+                if t < n_in:
+                    e0 = 0.0
+                    e1 = 0.0
+                    e2 = 0.0
+                    for j in range(5):
+                        cj = ce[k, j, c]
+                        e0 += bb[0, t, j] * cj
+                        e1 += bb[1, t, j] * cj
+                        e2 += bb[2, t, j] * cj
+                    p = (h0[0, t, c] + e0) / td[0]
+                    v = (h0[1, t, c] + e1) / td[1]
+                    a = (h0[2, t, c] + e2) / td[2]
+                else:
+                    o = offs[k, c]
+                    p = nom[0, t, c] + beta[0, u, t] * o
+                    v = nom[1, t, c] + beta[1, u, t] * o
+                    a = nom[2, t, c] + beta[2, u, t] * o
+                x = p - lead[t, c]
+                d2 += x * x
+                v2 += v * v
+                a2 += a * a
+                if not (p >= lo[c] and p <= hi[c]):
+                    inside = False
+            d2min = min(d2min, d2)
+            v2max = max(v2max, v2)
+            a2max = max(a2max, a2)
+        _finish(k, d2min, v2max, a2max, inside, v_lim, a_lim, clear, ok, amax)
+
+
+@njit
+def straight_warp_into(sig0: np.ndarray, sig1: np.ndarray, sig2: np.ndarray, start: np.ndarray,
+                       direction: np.ndarray, v: float, t0: float, tb: float, brake: float, dist: float,
+                       int_coef: np.ndarray, coef0: np.ndarray, coef1: np.ndarray, out0: np.ndarray,
+                       out1: np.ndarray, out2: np.ndarray) -> None:
+    """Position, velocity, acceleration of StraightWithStop(sigma(t)) (Faa di Bruno, as
+    trajectory.warp_compose): _Family.warp_targets's numbers for a straight nominal.
+
+    sig0..2 (K, n): sigma and its two derivatives; the straight line's parameters as
+    StraightWithStop stores them (start, unit direction, speed, t0, braking start, braking
+    time, length); the smoothstep's Horner coefficients (its integral, S, S'). The arc length
+    is formed by the operations of StraightWithStop._arc, so the numbers are the same.
+    """
+    for k in range(sig0.shape[0]):
+        for t in range(sig0.shape[1]):
+            tau = sig0[k, t]
+            s = (tau - tb) / brake
+            if tau < tb:
+                arc0 = v * (tau - t0)
+            else:
+                arc0 = v * (tb - t0) + v * brake * (s - _integral(s, int_coef))
+            arc0 = min(arc0, dist)
+            arc1 = v * (1.0 - _step(s, coef0, 0))
+            arc2 = -v * _step(s, coef1, 1) / brake
+            q1 = sig1[k, t]
+            q2 = sig2[k, t]
+            for c in range(3):
+                n1 = arc1 * direction[c]
+                out0[k, t, c] = arc0 * direction[c] + start[c]
+                out1[k, t, c] = n1 * q1
+                out2[k, t, c] = (arc2 * direction[c]) * (q1 * q1) + n1 * q2
