@@ -33,6 +33,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.optimize import brentq
 
+from .plan_limits import breakpoints, within_limits
 from .prediction import PredictionSet
 from .trajectory import (
     SMOOTHSTEP_MAX_D1,
@@ -693,10 +694,26 @@ def plan_evasive(
 
 
 def _flyable(plan: Plan, limits: PlannerLimits, t_now_s: float) -> Plan:
-    """A candidate the vehicle cannot fly (limits.flyable) is marked infeasible, so the next wins."""
-    if limits.flyable is None or not plan.feasible or limits.flyable(plan, t_now_s):
+    """A candidate the vehicle cannot fly is marked infeasible, so the next wins: one whose
+    speed or acceleration exceeds v_F,max or a_F,max anywhere, also between the planner's
+    grid samples (certified bound, model/plan_limits.py), or that limits.flyable rejects."""
+    if not plan.feasible:
+        return plan
+    if not within_limits(plan.trajectory, t_now_s, _limits_check_end_s(plan, t_now_s),
+                         limits.v_max_mps, limits.a_max_mps2):
+        return replace(plan, feasible=False)
+    if limits.flyable is None or limits.flyable(plan, t_now_s):
         return plan
     return replace(plan, feasible=False)
+
+
+def _limits_check_end_s(plan: Plan, t_now_s: float) -> float:
+    """Past the plan's last join (blend, ramp, bump, warp, brake) every piece of it flies a
+    steady state (constant velocity or rest), so checking up to there covers all of it."""
+    joins = [b for b in breakpoints(plan.trajectory) if np.isfinite(b)]
+    if np.isfinite(plan.rejoin_time_s):
+        joins.append(plan.rejoin_time_s)
+    return min(max([t_now_s, *joins]) + 0.5, t_now_s + 120.0)
 
 
 def _make_plan(t_now: float, current: Trajectory, nominal: Trajectory, fam: _Family,

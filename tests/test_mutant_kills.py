@@ -5,6 +5,9 @@ schedule the follower computes: dist(w_F(t), P_L(t)) stays above s_bar + e_bar b
 first predicted event t_1 and equals it at t_1 (or t_1 is the schedule's own time when the
 plan is already inside). A threshold of s_bar + e_bar / 2 puts t_1 e_bar / 2 deeper.
 
+velocity (restored): every flown piece of generated runs keeps |v| <= v_F,max and |a| <=
+a_F,max, sampled finely (a speed peak between the planner's grid samples once broke it).
+
 escape_ramp_time: every escape plan_emergency builds, from any |v0| <= v_F,max, stays within
 a_F,max and v_F,max (derivatives from the sampled positions, not only the analytic ones).
 """
@@ -19,8 +22,9 @@ from ebca.model import rules
 from ebca.model.planner import PlannerLimits, plan_emergency
 from ebca.model.prediction import SpeedBall
 from ebca.model.simulator import simulate
+from ebca.model.spec import parse_spec
 from ebca.model.trajectory import Hold
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from .strategies import admissible_specs
@@ -113,14 +117,20 @@ def test_every_escape_plan_stays_within_the_follower_limits(v_max, a_max, size, 
 
 
 def _assert_flown_within(run, spec, need_emergency=False):
-    """Peak |a| of every piece of the executed reference over the time it was flown."""
+    """Peak |v| and |a| of every piece of the executed reference over the time it was flown,
+    sampled every 0.5 ms (10-100 times finer than the planner's grid, on which a speed peak
+    between samples once flew 1.000187 v_F,max: the @example below)."""
     ex = run.world.follower.executed
     starts = list(ex.starts) + [spec.horizon_s]
     for i, piece in enumerate(ex.pieces):
         t0, t1 = starts[i], max(starts[i + 1], starts[i])
         if t1 > t0:
-            ts = np.linspace(t0, t1, 4001)
+            ts = np.linspace(t0, t1, max(int((t1 - t0) / 5e-4), 4000) + 1)
+            v = float(np.linalg.norm(piece.velocity(ts), axis=1).max())
             a = float(np.linalg.norm(piece.acceleration(ts), axis=1).max())
+            assert v <= spec.follower_v_max_mps * (1 + LIMIT_REL_TOL), (
+                f"flown piece {i} ({type(piece).__name__}) from {t0:.3f} s: |v| {v:.7f} > "
+                f"v_F,max {spec.follower_v_max_mps}")
             assert a <= spec.follower_a_max_mps2 * (1 + LIMIT_REL_TOL), (
                 f"flown piece {i} ({type(piece).__name__}) from {t0:.3f} s: |a| {a:.4f} > "
                 f"a_F,max {spec.follower_a_max_mps2}")
@@ -129,8 +139,29 @@ def _assert_flown_within(run, spec, need_emergency=False):
         assert flown, "no escape flown: the check would be vacuous"
 
 
+def _overspeed_case():
+    """A generated case (hypothesis seed 2 of a dense probe) whose RampBlend hand-over from an
+    escape at 7.138 s peaked at 0.9080242 m/s > v_F,max = 0.9078541 m/s between two samples of
+    the planner's 0.05 s grid (sampled peak 0.9077738): caught now by model/plan_limits.py."""
+    return parse_spec({
+        "scenario": {"name": "generated", "method": "proposed", "horizon_s": 12.647649340797376},
+        "safety": {"s_bar_m": 0.7263166600912141, "e_bar_m": 0.7537736027587434},
+        "follower": {"start_m": [0.0, 0.0, 1.0],
+                     "destination_m": [2.0116509499270756, -3.1329607287258012, 1.0],
+                     "cruise_speed_mps": 0.3859173426700308, "v_max_mps": 0.9078541458211491,
+                     "a_max_mps2": 8.735408179632577},
+        "leader": {"start_m": [-2.653624355352851, -3.270487801364788, 1.0],
+                   "v_max_mps": 0.7672079109644117,
+                   "plan": {"heading_deg": 30.33998674990137, "speed_mps": 0.6362831192013543}},
+        "network": {"tau_c_s": 0.007968952101742388, "rate_bps": 33821.29860416654,
+                    "tau_max_s": 0.13033812061820474, "jitter_s": 0.019447648428930077,
+                    "delta_max": 1, "loss_probability": 0.2537291927743306, "seed": 5324},
+    }, "generated")
+
+
 @settings(max_examples=3, deadline=None)
 @given(spec=admissible_specs())
+@example(spec=_overspeed_case())
 def test_every_flown_plan_of_generated_runs_stays_within_the_follower_limits(spec):
     _assert_flown_within(simulate(spec), spec)
 
