@@ -43,7 +43,7 @@ __all__ = ["breakpoints", "peak_bounds", "within_limits", "BASE_STEP_S", "MIN_ST
            "MAX_SAMPLES"]
 
 BASE_STEP_S = 0.02  # first sampling step; refined where a bound reaches the limit
-MIN_STEP_S = 1e-5  # no interval is refined below this (a bound above the limit there: not flyable)
+MIN_STEP_S = 1e-7  # no interval is refined below this (a bound above the limit there: not flyable)
 REL_TOL = 1e-9  # the planner's own tolerance on its limits
 MAX_SAMPLES = 200_000  # refinement stops here; a bound still above a limit then rejects the plan
 _SHORT_PIECE_SAMPLES = 8  # interior samples between breakpoints closer than BASE_STEP_S
@@ -117,7 +117,7 @@ def _interval_bounds(ts: np.ndarray, d: list[np.ndarray]) -> tuple[np.ndarray, n
 
 
 def peak_bounds(traj: Trajectory, t0_s: float, t1_s: float, v_max_mps: float = np.inf,
-                a_max_mps2: float = np.inf, max_levels: int = 14) -> tuple[float, float]:
+                a_max_mps2: float = np.inf, max_levels: int = 20) -> tuple[float, float]:
     """Upper bounds of max |v| and max |a| of traj on [t0_s, t1_s].
 
     Intervals whose bound exceeds the given limits are halved (down to MIN_STEP_S), so the
