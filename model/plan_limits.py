@@ -1,4 +1,4 @@
-"""Certified peak speed and acceleration of a plan between its samples (proofs/README 3.6).
+"""Certified peak speed and acceleration of a plan between its samples (proofs/README 5.1).
 
 The planner scores candidates on its grid (grid_dt_s, 0.05-0.1 s), so a candidate whose
 speed peaks between two samples could pass the grid check and fly faster than v_F,max
