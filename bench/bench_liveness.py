@@ -1,29 +1,51 @@
 """Benchmark: does the follower get where it is going? (issue 13, item 1)
 
-Generated admissible crossing encounters (the generator of tests/strategies.py, drawn
-with a seeded numpy generator so a case is reproducible from its index), per leader
-policy: the share of cases in which the follower reaches its destination within
-length / cruise + 3 s (the horizon), the mean delay of those that arrive (arrival minus
-the nominal arrival), the e1 / e2 counts, and violations (s < s_bar; must be 0).
-Prints a table; asserts nothing.
+Generated admissible crossing encounters (the distributions of tests/strategies.py), per
+leader policy: the share of cases in which the follower reaches its destination within
+length / cruise + 3 s (the deadline), the mean delay of those that arrive (arrival minus
+the nominal arrival), the e1 / e2 counts, and violations (s < s_bar; must be 0). Every
+miss is classified by cause (proofs/README, "Liveness: which cases count"):
+
+* unreachable: the leader's motion as the case data give it (its plan, or for a switch its
+  plan and then its new path; never the follower's run) keeps within s_bar + e_bar of every
+  point within the destination tolerance over the whole arrival window [length / v_F,max,
+  deadline]: a follower there would be inside the e2 distance (7), so no follower that
+  obeys the rules can arrive;
+* e1-blocked: the same with s_bar + 2 e_bar: every plan that arrives breaks the e1
+  clearance (6) against the leader's plan, so no plan the rules install can arrive;
+* planner miss: the rest, labelled by what the run shows (still escaping at the horizon,
+  the destination crowded by the leader for part of the window, or simply late).
+
+A case is drawn from numpy default_rng([seed, k, i]) (k the policy's index in POLICIES, i
+the case's index), so any case is reproducible alone, in any order, in any process: the
+cases are run in --jobs processes and each result is appended as one JSON line to --out
+as it ends; a second run with the same --out skips the cases it holds (resumable), and
+the table is computed from the file. Prints a table; asserts nothing.
 
 Run: python bench/bench_liveness.py [--cases N] [--seed S] [--policies plan,switch,pursuit]
-     [--show-misses]
+     [--jobs J] [--out cases.jsonl] [--show-misses] [--index I ...] [--repeat]
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import math
+import multiprocessing as mp
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
+from ebca.model.leader import leader_from_spec
 from ebca.model.outputs import DESTINATION_TOL_M, summarize
-from ebca.model.planner import escape_closure_m
+from ebca.model.planner import arrival_s, escape_closure_m
 from ebca.model.simulator import SimulationRun, simulate
 from ebca.model.spec import Spec, parse_spec
 
 POLICIES = ("plan", "switch", "pursuit")
+ARRIVAL_SLACK_S = 3.0  # the deadline: length / cruise + this
 
 
 def generated_case(rng: np.random.Generator, policy: str, lossy: bool = True) -> Spec:
@@ -52,7 +74,7 @@ def generated_case(rng: np.random.Generator, policy: str, lossy: bool = True) ->
     tau_max = tau_c + 2400 / rate + jitter + u(0.0, 0.05)
     d: dict = {
         "scenario": {"name": f"generated-{policy}", "method": "proposed",
-                     "horizon_s": length / cruise + 3.0},
+                     "horizon_s": length / cruise + ARRIVAL_SLACK_S},
         "safety": {"s_bar_m": s_bar, "e_bar_m": e_bar},
         "follower": {"start_m": [0.0, 0.0, 1.0], "destination_m": dest, "cruise_speed_mps": cruise,
                      "v_max_mps": vf, "a_max_mps2": af},
@@ -71,6 +93,33 @@ def generated_case(rng: np.random.Generator, policy: str, lossy: bool = True) ->
     return parse_spec(d, f"generated {policy}")
 
 
+def case_spec(policy: str, seed: int, index: int) -> Spec:
+    """Case `index` of `policy` under `seed`, independent of every other case."""
+    return generated_case(np.random.default_rng([seed, POLICIES.index(policy), index]), policy)
+
+
+def arrival_window_s(spec: Spec) -> tuple[float, float]:
+    """[earliest possible arrival (straight at v_F,max), deadline (length / cruise + 3 s)]."""
+    gap = np.asarray(spec.follower_destination_m) - np.asarray(spec.follower_start_m)
+    length = float(np.linalg.norm(gap))
+    return length / spec.follower_v_max_mps, length / spec.follower_cruise_mps + ARRIVAL_SLACK_S
+
+
+def leader_keeps_destination(spec: Spec, radius_m: float, n: int = 801) -> bool | None:
+    """From the case data alone: is the leader's motion (not a pursuit: that depends on the
+    follower; None) within radius_m of every point within the destination tolerance at
+    every instant of the arrival window? The leader's distance to the destination is then
+    below radius_m - DESTINATION_TOL_M throughout (the farthest point of the tolerance ball
+    from the leader is that much farther)."""
+    if spec.leader_motion.policy == "pursuit":
+        return None
+    leader = leader_from_spec(spec)
+    t0, t1 = arrival_window_s(spec)
+    ts = np.linspace(t0, t1, n)
+    near = np.linalg.norm(leader.positions(ts) - np.asarray(spec.follower_destination_m), axis=1)
+    return bool(np.all(near < radius_m - DESTINATION_TOL_M))
+
+
 def first_arrival_s(run: SimulationRun, dt_s: float = 0.01) -> float | None:
     """First time the follower is within the destination tolerance (None: never).
 
@@ -84,92 +133,205 @@ def first_arrival_s(run: SimulationRun, dt_s: float = 0.01) -> float | None:
     return float(ts[hit[0]]) if hit.size else None
 
 
-def leader_near_destination_m(run: SimulationRun, nominal_arrival_s: float) -> float:
-    """Closest the true leader came to the destination in [nominal arrival, + 3 s]."""
-    ts = np.linspace(nominal_arrival_s, min(nominal_arrival_s + 3.0, run.spec.horizon_s), 301)
-    dest = np.asarray(run.spec.follower_destination_m)
-    return float(np.min(np.linalg.norm(run.leader.positions(ts) - dest, axis=1)))
-
-
-def destination_blocked(run: SimulationRun) -> bool:
-    """Was the destination within s_bar + 2 e_bar of the true leader at every instant from the
-    earliest possible arrival (length / v_F,max) to the horizon? Then no plan that keeps the
-    e1 clearance (6) can be there in time (exact for a leader that follows its plan, whose
-    communicated plan is its motion): the miss is the leader's, not the planner's."""
+def _crowded(run: SimulationRun) -> bool:
+    """Did the true leader come within s_bar + 2 e_bar of the destination at some instant of
+    the arrival window (the e1 criterion then forbids arriving at that instant)?"""
     spec = run.spec
-    dest = np.asarray(spec.follower_destination_m)
-    earliest = float(np.linalg.norm(dest - np.asarray(spec.follower_start_m))) / spec.follower_v_max_mps
-    ts = np.linspace(earliest, spec.horizon_s, 401)
-    near = np.linalg.norm(run.leader.positions(ts) - dest, axis=1)
-    return bool(np.all(near < spec.s_bar_m + 2 * spec.e_bar_m))
+    t0, t1 = arrival_window_s(spec)
+    ts = np.linspace(t0, min(t1, spec.horizon_s), 401)
+    near = np.linalg.norm(run.leader.positions(ts) - np.asarray(spec.follower_destination_m), axis=1)
+    return bool(np.min(near) < spec.s_bar_m + 2 * spec.e_bar_m)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--cases", type=int, default=40, help="cases per policy")
+def _events_digest(run: SimulationRun) -> str:
+    """A hash of the events' kinds and times (to 1 us): equal digests, same decisions."""
+    keys = [(e["kind"], round(float(e["t"]), 6)) for e in run.events]
+    return hashlib.sha1(repr(keys).encode()).hexdigest()[:12]
+
+
+def run_case(task: tuple[str, int, int]) -> dict:
+    """Simulate one case; everything the table and the miss list need, JSON-able."""
+    policy, seed, index = task
+    t_cpu = time.process_time()
+    spec = case_spec(policy, seed, index)
+    run = simulate(spec)
+    s = summarize(run)
+    t_arr = first_arrival_s(run)
+    t0, deadline = arrival_window_s(spec)
+    nominal = deadline - ARRIVAL_SLACK_S
+    arrived = t_arr is not None and t_arr <= deadline + 1e-9
+    rec = {
+        "policy": policy, "seed": seed, "index": index,
+        "nominal_arrival_s": nominal, "deadline_s": deadline, "first_arrival_s": t_arr,
+        "arrived": arrived, "delay_s": (t_arr - nominal) if arrived else None,
+        "there_at_end": bool(s["reached_destination"]),
+        "collision_free": bool(s["collision_free"]), "min_separation_m": s["min_separation_m"],
+        "s_bar_m": spec.s_bar_m, "e_bar_m": spec.e_bar_m,
+        "e1": s["event_counts"].get("e1", 0), "e2": s["event_counts"].get("e2", 0),
+        "final_mode": s["final_follower_mode"],
+        "unreachable": leader_keeps_destination(spec, spec.s_bar_m + spec.e_bar_m),
+        "e1_blocked": leader_keeps_destination(spec, spec.s_bar_m + 2 * spec.e_bar_m),
+        "digest": _events_digest(run),
+    }
+    f = run.world.follower
+    rec["last_plan_arrival_s"] = float(arrival_s(f.plan.trajectory, math.inf))
+    if policy == "pursuit":
+        ts = np.linspace(0.0, spec.horizon_s, 2001)
+        sep = np.linalg.norm(run.follower_actual.position(ts) - run.leader.positions(ts), axis=1)
+        e2_times = [float(e["t"]) for e in run.events if e["kind"] == "e2"]
+        rec["final_separation_m"] = float(sep[-1])
+        rec["last_e2_s"] = e2_times[-1] if e2_times else None
+        rec["emergency_share"] = float(np.mean([m == "emergency" for m in _modes(run, ts)]))
+    rec["cause"] = miss_cause(rec, run) if not arrived else None
+    rec["cpu_s"] = time.process_time() - t_cpu
+    return rec
+
+
+def _modes(run: SimulationRun, ts: np.ndarray) -> list[str]:
+    starts = np.array([h[0] for h in run.mode_history])
+    idx = np.searchsorted(starts, ts, side="right") - 1
+    return [run.mode_history[max(i, 0)][1] for i in idx]
+
+
+def miss_cause(rec: dict, run: SimulationRun) -> str:
+    """unreachable / e1-blocked (from the case data alone), else a planner miss labelled by
+    what the run shows."""
+    if rec["unreachable"]:
+        return "unreachable"
+    if rec["e1_blocked"]:
+        return "e1-blocked"
+    if rec["final_mode"] == "emergency":
+        return "planner: escaping at the horizon"
+    if _crowded(run):
+        return "planner: destination crowded for part of the window"
+    return "planner: late"
+
+
+def _load(path: Path | None) -> dict[tuple[str, int, int], dict]:
+    done: dict[tuple[str, int, int], dict] = {}
+    if path is None or not path.exists():
+        return done
+    for line in path.read_text().splitlines():
+        if line.strip():
+            r = json.loads(line)
+            done[(r["policy"], r["seed"], r["index"])] = r
+    return done
+
+
+def table(records: list[dict], policies: list[str]) -> list[str]:
+    """The table lines: per policy the shares, the delay, the causes of the misses."""
+    out = [f"{'policy':8} {'cases':>5} {'arrived':>7} {'share':>6} {'admissible':>10} {'share adm.':>10} "
+           f"{'mean delay s':>12} {'violations':>10} {'e1':>5} {'e2':>5} {'unreach.':>8} {'e1-blk':>6} "
+           f"{'planner':>7} {'cpu s/case':>10}"]
+    for p in policies:
+        rs = [r for r in records if r["policy"] == p]
+        if not rs:
+            continue
+        n = len(rs)
+        arrived = [r for r in rs if r["arrived"]]
+        unreach = sum(1 for r in rs if not r["arrived"] and r["cause"] == "unreachable")
+        blocked = sum(1 for r in rs if not r["arrived"] and r["cause"] == "e1-blocked")
+        adm = [r for r in rs if not (r["unreachable"] or r["e1_blocked"])]
+        adm_arr = sum(1 for r in adm if r["arrived"])
+        planner = n - len(arrived) - unreach - blocked
+        delay = float(np.mean([r["delay_s"] for r in arrived])) if arrived else math.nan
+        share_adm = 100 * adm_arr / len(adm) if adm else math.nan
+        out.append(f"{p:8} {n:5d} {len(arrived):7d} {100 * len(arrived) / n:5.1f}% {len(adm):10d} "
+                   f"{share_adm:9.1f}% {delay:12.2f} {sum(not r['collision_free'] for r in rs):10d} "
+                   f"{sum(r['e1'] for r in rs):5d} {sum(r['e2'] for r in rs):5d} {unreach:8d} {blocked:6d} "
+                   f"{planner:7d} {np.mean([r['cpu_s'] for r in rs]):10.1f}")
+    return out
+
+
+def pursuit_lines(records: list[dict]) -> list[str]:
+    """How the pursuit cases end: the pursuer never gives up (it chases the follower's
+    position at its speed until the horizon), so a case ends at the horizon; what differs is
+    where the follower is then."""
+    rs = [r for r in records if r["policy"] == "pursuit"]
+    if not rs:
+        return []
+    modes: dict[str, int] = {}
+    for r in rs:
+        modes[r["final_mode"]] = modes.get(r["final_mode"], 0) + 1
+    arrived = [r for r in rs if r["arrived"]]
+    stay = sum(r["there_at_end"] for r in rs)
+    return [f"pursuit: {len(arrived)}/{len(rs)} arrived by the deadline, {stay} still there at the horizon "
+            f"(the pursuer never gives up: every case ends at the horizon); final follower modes "
+            f"{dict(sorted(modes.items()))}; final separation median "
+            f"{np.median([r['final_separation_m'] for r in rs]):.2f} m (min "
+            f"{min(r['final_separation_m'] for r in rs):.2f} m); time in emergency mean "
+            f"{100 * np.mean([r['emergency_share'] for r in rs]):.0f}%; min separation over all "
+            f"{min(r['min_separation_m'] for r in rs):.3f} m"]
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--cases", type=int, default=40, help="cases per policy (indices 0 .. N-1)")
     ap.add_argument("--seed", type=int, default=13)
     ap.add_argument("--policies", default="plan,switch,pursuit")
+    ap.add_argument("--jobs", type=int, default=1, help="worker processes")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="JSON lines, one per case, appended as cases end; cases already in it are skipped")
+    ap.add_argument("--index", type=int, action="append", default=None,
+                    help="run only these indices (repeatable), e.g. to re-run misses")
+    ap.add_argument("--repeat", action="store_true",
+                    help="re-run the selected cases even if --out holds them and report digests that differ")
     ap.add_argument("--show-misses", action="store_true")
     ap.add_argument("--progress", action="store_true", help="a line per case (flushed)")
-    args = ap.parse_args()
-    rows = []
+    args = ap.parse_args(argv)
+    policies = args.policies.split(",")
+    for p in policies:
+        if p not in POLICIES:
+            ap.error(f"--policies: unknown policy {p!r} (expected a comma list of {', '.join(POLICIES)})")
+    indices = args.index if args.index is not None else list(range(args.cases))
+    wanted = [(p, args.seed, i) for p in policies for i in indices]
+    done = _load(args.out)
+    todo = wanted if args.repeat else [k for k in wanted if k not in done]
     t_all = time.perf_counter()
-    for policy in args.policies.split(","):
-        # the stream of a policy depends on its name only: one policy run alone (e.g. one
-        # per process) draws the same cases as in the full run
-        rng = np.random.default_rng([args.seed, POLICIES.index(policy)])
-        arrived, stays, delays, viol, e1, e2, misses, crowded = 0, 0, [], 0, 0, 0, [], 0
-        blocked, final_modes = 0, {}
-        for i in range(args.cases):
-            spec = generated_case(rng, policy)
-            run = simulate(spec)
-            s = summarize(run)
-            length = float(np.linalg.norm(np.asarray(spec.follower_destination_m)))
-            nominal_arrival = length / spec.follower_cruise_mps
-            viol += 0 if s["collision_free"] else 1
-            e1 += s["event_counts"]["e1"]
-            e2 += s["event_counts"]["e2"]
-            t_arr = first_arrival_s(run)
-            final_modes[s["final_follower_mode"]] = final_modes.get(s["final_follower_mode"], 0) + 1
-            stays += 1 if s["reached_destination"] else 0
+    fresh: dict[tuple[str, int, int], dict] = {}
+    sink = args.out.open("a") if args.out is not None else None
+    pool = mp.Pool(args.jobs) if args.jobs > 1 and len(todo) > 1 else None
+    try:
+        results = pool.imap_unordered(run_case, todo) if pool else map(run_case, todo)
+        for r in results:
+            key = (r["policy"], r["seed"], r["index"])
+            fresh[key] = r
+            if sink is not None and not (args.repeat and key in done):
+                sink.write(json.dumps(r) + "\n")
+                sink.flush()
             if args.progress:
-                print(f"case {policy} #{i}: arrival {t_arr}, nominal {nominal_arrival:.3f}, "
-                      f"collision free {s['collision_free']}, events {s['event_counts']}", flush=True)
-            if t_arr is not None and t_arr <= nominal_arrival + 3.0 + 1e-9:
-                arrived += 1
-                delays.append(t_arr - nominal_arrival)
-            else:
-                near = leader_near_destination_m(run, nominal_arrival)
-                crowded += near < spec.s_bar_m + 2 * spec.e_bar_m
-                blk = destination_blocked(run)
-                blocked += blk
-                misses.append((i, s["event_counts"], s["final_follower_mode"], s["min_separation_m"], near,
-                               blk))
-        rows.append((policy, args.cases, arrived, float(np.mean(delays)) if delays else math.nan,
-                     viol, e1, e2, stays, crowded, blocked))
-        print(f"{policy}: final follower modes at the horizon {dict(sorted(final_modes.items()))}",
-              flush=True)
-        if args.show_misses:
-            for m in misses:
-                print(f"  miss {policy} #{m[0]}: events {m[1]}, final mode {m[2]}, min s {m[3]:.3f} m, "
-                      f"leader {m[4]:.2f} m from the destination in the arrival window"
-                      f"{', destination blocked' if m[5] else ''}")
-    print(f"seed {args.seed} (a policy's cases: numpy default_rng([seed, k]), k its index in {POLICIES})")
-    print(f"{'policy':8} {'cases':>5} {'arrived':>8} {'share':>7} {'not blocked':>11} {'mean delay s':>12} "
-          f"{'violations':>10} {'e1':>5} {'e2':>5} {'there at end':>12} {'misses, crowded, blocked':>24}")
-    for policy, n, a, dl, v, n1, n2, st, cr, bl in rows:
-        free = 100 * a / (n - bl) if n > bl else math.nan
-        print(f"{policy:8} {n:5d} {a:8d} {100 * a / n:6.1f}% {free:10.1f}% {dl:12.2f} {v:10d} {n1:5d} "
-              f"{n2:5d} {100 * st / n:11.1f}% {n - a:9d}, {cr:d}, {bl:d}")
-    print(f"(arrived: first within the destination tolerance by length/cruise + 3 s; delay: "
-          f"that arrival minus length/cruise; there at end: still there at the horizon; "
-          f"dest crowded: misses in which the true "
-          f"leader came within s_bar + 2 e_bar of the destination between the nominal arrival and "
-          f"3 s later (the e1 criterion then forbids arriving in that window); blocked: misses in which "
-          f"the true leader was within s_bar + 2 e_bar of the destination from length/v_F,max to the "
-          f"horizon (no plan with the e1 clearance can arrive; 'not blocked' is the share of the other "
-          f"cases that arrived); "
-          f"wall time {time.perf_counter() - t_all:.0f} s)")
+                print(f"case {key[0]} #{key[2]}: arrival {r['first_arrival_s']}, deadline "
+                      f"{r['deadline_s']:.2f}, cause {r['cause']}, collision free {r['collision_free']}, "
+                      f"e1 {r['e1']} e2 {r['e2']}, cpu {r['cpu_s']:.1f} s", flush=True)
+    finally:
+        if pool:
+            pool.close()
+            pool.join()
+        if sink is not None:
+            sink.close()
+    if args.repeat:
+        differ = [k for k in fresh if k in done and done[k]["digest"] != fresh[k]["digest"]]
+        print(f"repeat: {len(differ)} of {sum(k in done for k in fresh)} re-run cases changed their events"
+              + (f": {sorted(differ)}" if differ else ""))
+    records = [{**done, **fresh}[k] for k in wanted]
+    print(f"seed {args.seed}, cases {len(indices)} per policy (case i of policy k: numpy "
+          f"default_rng([seed, k, i]), k the index in {POLICIES}); {len(todo)} run now, "
+          f"{len(wanted) - len(todo)} read from {args.out}")
+    print("\n".join(table(records, policies)))
+    print("\n".join(pursuit_lines(records)))
+    if args.show_misses:
+        for r in records:
+            if not r["arrived"]:
+                print(f"  miss {r['policy']} #{r['index']}: {r['cause']}; e1 {r['e1']} e2 {r['e2']}, "
+                      f"final mode {r['final_mode']}, first arrival {r['first_arrival_s']}, deadline "
+                      f"{r['deadline_s']:.2f} s, last plan arrives {r['last_plan_arrival_s']:.2f} s, "
+                      f"min s {r['min_separation_m']:.3f} m")
+    print(f"(arrived: first within {DESTINATION_TOL_M} m of the destination by length/cruise + "
+          f"{ARRIVAL_SLACK_S:g} s; share adm.: among the cases neither unreachable nor e1-blocked, both "
+          f"decided from the case data alone (see the module docstring); delay: that arrival minus "
+          f"length/cruise; cpu s/case: process time of a case, its simulation and classification; "
+          f"wall time {time.perf_counter() - t_all:.0f} s with {args.jobs} job(s))")
+    sys.stdout.flush()
 
 
 if __name__ == "__main__":
