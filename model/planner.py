@@ -524,16 +524,25 @@ _RAMP_ACCEL_S = 1.0
 _RAMP_HANDOVERS_S = np.array([2.5, 3.5, 5.0, 7.0, 9.0])
 
 
-def _arrival_s(traj: Trajectory, fallback: float) -> float:
-    """When a plan (bump, warp, blend or hand-over of them) first reaches the destination."""
+def _arrival_s(traj: Trajectory, fallback: float, after_s: float = -np.inf) -> float:
+    """When a plan (bump, warp, blend or hand-over of them) first is at the destination at or
+    after after_s (a blend or hand-over: after it has ended; the base curves stay there once
+    arrived).
+
+    A bump is off the destination strictly between its rise start and its end: a base that
+    is there from a (>= after_s) on makes the bump there at a if a <= rise start, else at
+    max(a, end). after_s matters for a bump laid on a base that arrived before the hand-over
+    into it ended (hurry there, then step aside): the plan is there only once the bump is
+    over, not at the base's arrival (which the hand-over hid).
+    """
     if isinstance(traj, Blend | RampBlend):
-        return max(_arrival_s(traj.new, fallback), traj.t0_s + traj.duration_s)
+        return _arrival_s(traj.new, fallback, max(after_s, traj.t0_s + traj.duration_s))
     if isinstance(traj, Rejoin):
-        return max(_arrival_s(traj.target, fallback), traj.t0_s + traj.duration_s)
+        return _arrival_s(traj.target, fallback, max(after_s, traj.t0_s + traj.duration_s))
     if isinstance(traj, OffsetBump):
-        base = _arrival_s(traj.base, fallback)
-        return max(base, traj.end_s) if traj.rise_start_s < base else base
-    return float(getattr(traj, "arrival_time_s", fallback))
+        base = _arrival_s(traj.base, fallback, after_s)
+        return base if base <= traj.rise_start_s else max(base, traj.end_s)
+    return max(float(getattr(traj, "arrival_time_s", fallback)), after_s)
 
 
 def arrival_s(traj: Trajectory, fallback_s: float) -> float:
@@ -555,7 +564,7 @@ def _retimed_base(current: Trajectory, nominal: Trajectory) -> Trajectory:
 
 def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nominal: Trajectory,
                     leader_plan: Trajectory, limits: PlannerLimits, blend_set: np.ndarray,
-                    escaping: bool) -> tuple[Plan, TimeWarp | None]:
+                    escaping: bool) -> tuple[Plan, list[TimeWarp]]:
     """Slow down, wait or speed up along the path: Blend(current, TimeWarp(base, ...)).
 
     Along the conflict, each re-timing (_WARP_DELAYS_S x _WARP_TIMINGS, the ramp starting
@@ -564,8 +573,9 @@ def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nomin
     also shifted in time (0.5 s steps, around the point of the path nearest to the
     follower) so the hand-over meets the path where the follower is, not where the
     nominal has gone meanwhile. The best capped clearance wins, then the least delay.
-    Also returned: the earliest-arriving feasible re-timing (None if none is earlier than
-    the base), a base on which a detour after the arrival can be laid.
+    Also returned: the feasible speed-ups (the least costly per re-timing, the most hurried
+    first; empty if none is earlier than the base), bases on which a detour or a step aside
+    after the arrival can be laid.
     """
     coarse = _Family(t_now_s, current, base, leader_plan, limits, max(limits.grid_dt_s, 0.1))
     arrival0 = float(nominal.arrival_time_s)  # type: ignore[attr-defined]
@@ -613,18 +623,95 @@ def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nomin
     rejoin = max(t_now_s + float(bl[i]), float(st[i] + ac[i] + cr[i]) if dl[i] != 0 else t_now_s)
     plan = Plan(traj, "evasive", rejoin, float(c1[0]), (0.0, 0.0, 0.0), float(bl[i]), bool(ok1[0]),
                 float(delay[i]))
-    early = None
-    fast = np.nonzero(ok & (dl < 0))[0]
-    if fast.size:
-        k = int(fast[np.argmin(delay[fast])])
-        early = TimeWarp(base, float(sh[k]), float(dl[k]), float(st[k]), float(ac[k]), float(cr[k]))
-    return plan, early
+    earlies = []
+    for d in np.unique(dl[ok & (dl < 0)]):  # the most hurried first
+        fast = np.nonzero(ok & (dl == d))[0]
+        k = int(fast[np.argmin(cost[fast])])
+        earlies.append(TimeWarp(base, float(sh[k]), float(dl[k]), float(st[k]), float(ac[k]), float(cr[k])))
+    return plan, earlies
+
+
+# Arrive, then step aside: how long after the base's arrival the bump may start rising (s).
+_ASIDE_DWELL_S = np.array([0.0, 0.25, 0.75])
+
+
+def _plan_arrive_aside(t_now_s: float, current: Trajectory, base: Trajectory,
+                       leader_plan: Trajectory, limits: PlannerLimits) -> Plan | None:
+    """Arrive, then step aside: Blend(current, base + o beta), beta rising only once the base
+    has reached the destination (a dwell of _ASIDE_DWELL_S after its arrival) and falling
+    after the conflict window (t_b), so the plan reaches the destination when the base does.
+
+    The bumps of _plan_evasive_from end their rise where the conflict starts; a leader that
+    crawls over the destination after the arrival makes that conflict start while the
+    follower waits there, so those bumps rise before the arrival and keep the follower off
+    its destination until the leader has passed (bench_liveness: the "crowded" misses).
+    Offsets: 12 horizontal directions (0.3 m steps to max_offset_m), and straight up or down
+    where the spec is 3-D (a ground, z_min finite: the geofence check keeps them above it).
+    None when the base has no conflict or has arrived already (the usual bumps cover that).
+    """
+    arrival = _arrival_s(base, t_now_s)
+    if not np.isfinite(arrival) or arrival <= t_now_s:
+        return None
+    coarse = _Family(t_now_s, current, base, leader_plan, limits, max(limits.grid_dt_s, 0.1))
+    if not coarse.has_conflict or coarse.t_b <= arrival:
+        return None
+    ts = coarse.ts
+    mags = np.arange(0.3, limits.max_offset_m + 1e-9, 0.3)
+    dirs = _unit(np.arange(12) * (np.pi / 6))
+    if np.isfinite(limits.z_min_m):
+        dirs = np.vstack([dirs, [[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]])
+    Mi, Di, Ti, Wi = (x.ravel() for x in np.meshgrid(np.arange(len(mags)), np.arange(len(dirs)),
+                                                     np.arange(len(_TIMINGS)), np.arange(len(_ASIDE_DWELL_S)),
+                                                     indexing="ij"))
+    offs = mags[Mi][:, None] * dirs[Di]
+    acc, cru = _TIMINGS[Ti, 0], _TIMINGS[Ti, 1]
+    r0 = arrival + _ASIDE_DWELL_S[Wi]
+    f0 = np.maximum(coarse.t_b, r0 + acc + cru)
+    base_k = [base.derivative(ts, k) for k in range(3)]
+
+    def targets(fam: _Family, o: np.ndarray, r: np.ndarray, f: np.ndarray, a: np.ndarray,
+                c: np.ndarray, base_d: list[np.ndarray]) -> list[np.ndarray]:
+        t = fam.ts[None, :]
+        beta = [smooth_ramp(t, r[:, None], a[:, None], c[:, None], k)
+                - smooth_ramp(t, f[:, None], a[:, None], c[:, None], k) for k in range(3)]
+        return [base_d[k][None] + beta[k][:, :, None] * o[:, None, :] for k in range(3)]
+
+    gap = float(np.max(np.linalg.norm(coarse.delta[0][ts <= t_now_s + 2.0], axis=1)))
+    blend_set = np.array([0.5, 1.0, 2.0]) if gap < 0.05 else np.array([2.0, 4.0, 7.0])
+    tgt = targets(coarse, offs, r0, f0, acc, cru, base_k)
+    best = None
+    for bl in blend_set:
+        if t_now_s + bl > arrival:  # a hand-over still running at the arrival would delay it
+            continue
+        clear, ok, amax = coarse.evaluate_targets(tgt, np.full(len(offs), bl))
+        i = _pick(clear, ok, mags[Mi] + 0.02 * amax + 0.05 * bl, coarse.req)
+        key = (bool(ok[i]), min(float(clear[i]), coarse.req), -float(mags[Mi[i]]))
+        if best is None or key > best[0]:
+            best = (key, i, float(bl))
+    if best is None:
+        return None
+    _, i, bl = best
+    fine = _Family(t_now_s, current, base, leader_plan, limits, limits.grid_dt_s)
+    one = (offs[i:i + 1], r0[i:i + 1], f0[i:i + 1], acc[i:i + 1], cru[i:i + 1])
+    tgt1 = targets(fine, *one, [base.derivative(fine.ts, k) for k in range(3)])
+    c1, ok1, _ = fine.evaluate_targets(tgt1, np.array([bl]))
+    bump = OffsetBump(base, offs[i], float(r0[i]), float(f0[i]), float(acc[i]), float(cru[i]))
+    traj = Blend(current, bump, t_now_s, bl)
+    return Plan(traj, "evasive", max(bump.end_s, t_now_s + bl), float(c1[0]),
+                tuple(float(x) for x in offs[i]), bl, bool(ok1[0]))
 
 
 def _gap_m(t_now_s: float, current: Trajectory, base: Trajectory) -> float:
     """How far the plan flown is from the base over the next 2 s (0: on it)."""
     ts = t_now_s + np.linspace(0.0, 2.0, 21)
     return float(np.max(np.linalg.norm(current.position(ts) - base.position(ts), axis=1)))
+
+
+def _on_time_and_clear(plan: Plan, arrival0_s: float, req: float) -> bool:
+    """A feasible plan with the full capped clearance that arrives no later than the nominal:
+    nothing to gain from a further family."""
+    return (plan.feasible and plan.min_clearance_m >= req - 1e-3
+            and _arrival_s(plan.trajectory, arrival0_s) <= arrival0_s + 1e-6)
 
 
 def _plan_key(plan: Plan, req: float) -> tuple:
@@ -664,12 +751,21 @@ def plan_evasive(
         # where the follower is (shifted in time) compete, also without a conflict
         far = escaping or _gap_m(t_now_s, current, base) > 0.05
         blends = np.array([2.0, 4.0, 7.0]) if far else np.array([0.5, 1.0, 2.0])
-        warp, early = _plan_warp_from(t_now_s, current, base, nominal, leader_plan, full, blends, far)
+        warp, earlies = _plan_warp_from(t_now_s, current, base, nominal, leader_plan, full, blends, far)
         plans.append(warp)
         late = all(_arrival_s(p.trajectory, arrival0) > arrival0 + 1e-6 for p in plans)
-        if early is not None and late:
+        if earlies and late:
             # hurry there, then step aside: a detour laid on the earliest re-timing
-            plans.append(_plan_evasive_from(t_now_s, current, early, leader_plan, limits))
+            plans.append(_plan_evasive_from(t_now_s, current, earlies[0], leader_plan, limits))
+        if not any(_on_time_and_clear(p, arrival0, req) for p in plans):
+            # arrive (on the base, or hurried there by a feasible speed-up, the least hurry
+            # first), then step aside from a leader that crosses the destination after the
+            # arrival; the first such plan on time with the full clearance ends the search
+            for b in [base, *earlies[::-1]]:
+                aside = _plan_arrive_aside(t_now_s, current, b, leader_plan, limits)
+                plans.append(aside)
+                if aside is not None and _on_time_and_clear(aside, arrival0, req):
+                    break
     if escaping:
         # brake at half the bound: the hand-over needs the rest of the acceleration budget
         braked = (current.braking(t_now_s, 0.5 * limits.a_max_mps2, smooth=True) if limits.smooth_handovers

@@ -302,3 +302,83 @@ def test_a_leader_that_turns_away_releases_the_follower_from_its_detour():
     assert all(ev["data_available"] for ev in run.events if ev["kind"] == "e0")
     # on time (5 m at 0.5 m/s); the detour against the crawling plan would hold it off longer
     assert s["reached_destination"] and s["arrival_time_s"] <= 5.0 / 0.5 + 0.5
+
+
+# --------------------------------------------------------------------------- arrive, then step aside
+
+@settings(max_examples=60, deadline=None)
+@given(delay=st.floats(-1.5, 3.0), ramp=st.floats(0.0, 6.0), rise=st.floats(0.0, 20.0),
+       hold=st.floats(0.0, 6.0), move=st.floats(0.5, 3.0), blend=st.floats(0.5, 12.0),
+       off=st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5)))
+def test_a_plans_reported_arrival_is_where_it_is_at_the_destination(delay, ramp, rise, hold, move, blend,
+                                                                    off):
+    """arrival_s (which the relax edge and the choice of plans compare) is a time at which the
+    plan is at its destination, for a bump laid on a re-timed nominal and handed over by a
+    blend in any order: a bump rising after the base's arrival but while the hand-over still
+    runs (hurry there, then step aside) holds the plan off the destination until it is over."""
+    from ebca.model.planner import arrival_s
+    from ebca.model.trajectory import Blend, OffsetBump
+
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([4.0, 2.0, 1.0]), 0.5, 5.0)
+    warp = TimeWarp(nominal, 0.0, min(delay, 1.0), ramp, 0.5, 1.0)
+    o = np.array([off[0], off[1], 0.0])
+    bump = OffsetBump(warp, o, rise, rise + move + hold, 0.4 * move, 0.6 * move)
+    plan = Blend(nominal, bump, 1.0, blend)
+    t_arr = arrival_s(plan, np.inf)
+    assert t_arr >= 1.0 + blend  # never while the hand-over runs
+    np.testing.assert_allclose(plan.position(t_arr), nominal.destination_m, atol=1e-6)
+    if np.linalg.norm(o) > 0.1 and rise < t_arr < bump.end_s:
+        raise AssertionError("reported arrival inside the bump")  # off the destination there
+
+
+def _crawler(nominal, dest_gap_m: float, speed: float, t_over_s: float, angle: float):
+    """A leader plan that passes dest_gap_m from the destination at t_over_s, heading angle."""
+    d = np.array([np.cos(angle), np.sin(angle), 0.0])
+    closest = nominal.destination_m + dest_gap_m * np.array([-d[1], d[0], 0.0])
+    start = closest - speed * t_over_s * d
+    return Polyline(np.array([start, start + 60.0 * d]), speed)
+
+
+@settings(max_examples=10, deadline=None)
+@given(lag=st.floats(1.0, 3.0), speed=st.floats(0.1, 0.3), angle=st.floats(0.0, 2 * np.pi),
+       gap=st.floats(0.0, 0.4))
+def test_a_leader_crawling_over_the_destination_after_the_arrival_is_met_there_then_avoided(
+        lag, speed, angle, gap):
+    """A leader plan that passes over the destination `lag` s after the nominal arrival, too
+    slowly for a detour to wait it out within 3 s: the chosen plan keeps the full clearance
+    and the limits and arrives no later than the step-aside plan laid on the nominal whenever
+    that one is feasible and fully clear (the choice by arrival among fully clear plans)."""
+    from ebca.model.planner import _plan_arrive_aside, arrival_s
+
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([4.0, 0.0, 1.0]), 0.5, 5.0)
+    leader = _crawler(nominal, gap, speed, nominal.arrival_time_s + lag + 1.6 / speed, angle)
+    lim = _limits()
+    req = lim.clearance_required_m + lim.margin_m
+    plan = plan_evasive(0.1, nominal, nominal, leader, lim)
+    aside = _plan_arrive_aside(0.1, nominal, nominal, leader, lim)
+    assert aside is None or arrival_s(aside.trajectory, np.inf) == pytest.approx(nominal.arrival_time_s)
+    if aside is not None and aside.feasible and aside.min_clearance_m >= req - 1e-3:
+        assert plan.feasible and plan.min_clearance_m >= req - 1e-3
+        assert arrival_s(plan.trajectory, np.inf) <= arrival_s(aside.trajectory, np.inf) + 1e-6
+    if plan.feasible:
+        ts = np.linspace(0.1, lookahead_end_s(0.1, nominal, lim), 2001)
+        tr = plan.trajectory
+        assert np.max(np.linalg.norm(tr.velocity(ts), axis=1)) <= lim.v_max_mps * (1 + 1e-6)
+        clear = np.min(np.linalg.norm(tr.position(ts) - leader.position(ts), axis=1))
+        assert clear >= plan.min_clearance_m - 0.05
+        t_arr = arrival_s(tr, np.inf)
+        np.testing.assert_allclose(tr.position(t_arr), nominal.destination_m, atol=1e-6)
+
+
+def test_the_step_aside_is_found_where_the_old_families_miss():
+    """The crawling leader of the bench's plan case 24 in miniature: it reaches the follower's
+    destination 1.5 s after the nominal arrival and stays near it for long. Before the step
+    aside, every plan kept the follower off its destination until the leader had passed."""
+    from ebca.model.planner import arrival_s
+
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([4.0, 0.0, 1.0]), 0.5, 5.0)
+    leader = _crawler(nominal, 0.0, 0.15, nominal.arrival_time_s + 1.5 + 1.6 / 0.15, np.pi / 2)
+    lim = _limits()
+    plan = plan_evasive(0.1, nominal, nominal, leader, lim)
+    assert plan.feasible and plan.min_clearance_m >= lim.clearance_required_m
+    assert arrival_s(plan.trajectory, np.inf) <= nominal.arrival_time_s + 1e-6
