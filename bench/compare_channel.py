@@ -4,7 +4,9 @@ For each variant (estimator / fixed tau_max = 0.12 s; clocks unsynchronised as s
 and synchronised), prints: runs collision-free, runs whose true leader left the
 prediction set (the safety argument's premise) and by how much, deliveries later than
 the tau_max in force, events without data, e2 escapes, messages, runs that reached the
-destination, the smallest separation. Run: python bench/compare_channel.py [N]
+destination, the smallest separation. Run: python bench/compare_channel.py [N] [SCENARIO ...]
+(the scenarios default to both; the fixed one does not depend on the estimator, so it can be
+run once and the estimator's re-run alone).
 """
 
 from __future__ import annotations
@@ -26,9 +28,9 @@ def _row(spec) -> tuple[float, ...]:
             s["reached_destination"], s["min_separation_m"])
 
 
-def main(n: int = 12) -> None:
+def main(n: int = 12, names: tuple[str, ...] = ("channel-degrading", "channel-degrading-fixed")) -> None:
     for clock in ("unsynchronised", "synchronised"):
-        for name in ("channel-degrading", "channel-degrading-fixed"):
+        for name in names:
             base = load_spec(SCENARIOS / f"{name}.toml")
             rows = []
             for seed in range(n):
@@ -40,8 +42,10 @@ def main(n: int = 12) -> None:
                   f"leader outside the set in {int(outside.sum())}/{n} (max {a[:, 1].max():.3f} m); "
                   f"late deliveries {a[:, 2].mean():.1f}; events without data {a[:, 3].mean():.1f}; "
                   f"e2 {a[:, 4].mean():.1f}; messages {a[:, 5].mean():.1f}; "
-                  f"reached destination {int(a[:, 6].sum())}/{n}; min separation {a[:, 7].min():.3f} m")
+                  f"reached destination {int(a[:, 6].sum())}/{n}; min separation {a[:, 7].min():.3f} m",
+                  flush=True)
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 12)
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 12, tuple(sys.argv[2:]) or
+         ("channel-degrading", "channel-degrading-fixed"))

@@ -42,12 +42,12 @@ from dataclasses import dataclass
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
-from scipy import stats
+from scipy import special, stats
 
 from .radio import RadioSpec
 
 __all__ = ["EstimatorSettings", "NetworkEstimator", "Bounds", "SortedWindow", "Kalman2", "top_layers",
-           "x_of_snr"]
+           "x_of_snr", "run_tail_bound", "correlated_continuation"]
 
 SNR_ABSURD_DB = 200.0
 DELAY_ABSURD_S = 3600.0
@@ -227,6 +227,10 @@ class NetworkEstimator:
         self.delay_var = (self.jitter_prior_s if math.isfinite(self.jitter_prior_s) else 0.05) ** 2
         self.delay_var_n = 0
         self.fade = SortedWindow(w)  # SNR innovations, dB
+        # lag-1 correlation of the fades of consecutive delivered messages (correlated shadowing):
+        # sums n, x, y, xx, yy, xy over the pairs (previous fade, this fade)
+        self._lag = [0.0] * 6
+        self._lag_prev: float | None = None
         self.jit = SortedWindow(w)  # delay residuals, s
         self.snr_seen = SortedWindow(w)  # decoded SNRs (the decoding floor)
         # paired (fade, jitter) of the same messages: the joint tail, no union bound needed
@@ -264,6 +268,10 @@ class NetworkEstimator:
         # loss rate per distance bin (0.05 decades): outages the distance trend predicts
         self.bin_lost = [0] * LOSS_BINS
         self.bin_total = [0] * LOSS_BINS
+        # per distance bin, of the messages after a loss: how many were lost too (a run's
+        # continuation chance there: bursts and correlated shadowing alike)
+        self.bin_cont = [0] * LOSS_BINS
+        self.bin_after = [0] * LOSS_BINS
         self.bin_max = -1
         self.samples = self.delay_samples = 0
         self.rejected = 0
@@ -308,6 +316,7 @@ class NetworkEstimator:
         delay_s: its one-way delay (a shared clock); rtt_s: the round trip of the request it
         answers. Either, both or neither may be known."""
         self._score_delivery(delay_s)
+        after_loss = self.prev_lost
         self._outcome(False)
         if not self._see_distance(t, distance_m):
             return self._reject("distance missing or impossible")
@@ -325,7 +334,7 @@ class NetworkEstimator:
             self._update_delay(float(delay_s), 1, self.bits_max, snr_db)
         elif rtt_s is not None:
             self._update_delay(float(rtt_s), 2, self.bits_max + self.bits_request, snr_db)
-        self._count_bin(False)
+        self._count_bin(False, after_loss)
         self.samples += 1
         return True
 
@@ -351,6 +360,7 @@ class NetworkEstimator:
             return False
         self.gated_snr = 0
         self.fade.add(innov)
+        self._see_lag(innov)
         self._last_fade = innov
         self._last_snr = snr
         # learned measurement variance (Welford on the innovations, the filter's share removed)
@@ -359,6 +369,29 @@ class NetworkEstimator:
         self.snr_var = max((1 - w) * self.snr_var + w * max(innov * innov - hph, 0.01), 0.01)
         self.kf.update(snr, 1.0, h1, self.snr_var)
         return True
+
+    def _see_lag(self, f: float) -> None:
+        if self._lag_prev is not None:
+            x, L = self._lag_prev, self._lag
+            L[0] += 1.0
+            L[1] += x
+            L[2] += f
+            L[3] += x * x
+            L[4] += f * f
+            L[5] += x * f
+        self._lag_prev = f
+
+    def fade_correlation(self) -> float | None:
+        """An upper bound on the lag-1 correlation of the fades of consecutive messages (the
+        estimate plus 2 standard errors, (1 - r^2) / sqrt(n)); None: under 30 pairs."""
+        n, sx, sy, sxx, syy, sxy = self._lag
+        if n < 30:
+            return None
+        vx, vy = sxx - sx * sx / n, syy - sy * sy / n
+        if vx <= 0 or vy <= 0:
+            return None
+        r = (sxy - sx * sy / n) / math.sqrt(vx * vy)
+        return min(max(r + 2.0 * (1.0 - r * r) / math.sqrt(n), 0.0), 0.999)
 
     @staticmethod
     def _distance_feature(d: float) -> float:
@@ -434,18 +467,22 @@ class NetworkEstimator:
         self.pair_n += 1
 
     def lost(self, t: float, distance_m: float | None = None) -> None:
+        self._lag_prev = None  # only consecutive deliveries pair their fades
         if distance_m is not None and self._see_distance(t, distance_m):
-            self._count_bin(True)
+            self._count_bin(True, self.prev_lost)
         self._outcome(True)
 
     @staticmethod
     def _bin(d: float) -> int:
         return min(int(math.log10(max(d, 1.0)) / 0.05), LOSS_BINS - 1)
 
-    def _count_bin(self, lost: bool) -> None:
+    def _count_bin(self, lost: bool, after_loss: bool) -> None:
         b = self._bin(self.distance_m)
         self.bin_total[b] += 1
         self.bin_lost[b] += int(lost)
+        if after_loss:
+            self.bin_after[b] += 1
+            self.bin_cont[b] += int(lost)
         self.bin_max = max(self.bin_max, b)
 
     def loss_rate(self, d: float) -> float | None:
@@ -459,6 +496,19 @@ class NetworkEstimator:
         if tot < 10:
             return None
         return sum(self.bin_lost[lo:hi]) / tot
+
+    def continuation(self, d: float) -> float | None:
+        """P(lost | the previous message lost) near distance d, the Beta(1, 1) posterior mean
+        over the bins b - 1 .. b + 1 (beyond the farthest seen, the farthest); None: under 5
+        such messages there."""
+        if self.bin_max < 0:
+            return None
+        b = min(self._bin(d), self.bin_max)
+        lo, hi = max(b - 1, 0), min(b + 2, LOSS_BINS)
+        tot = sum(self.bin_after[lo:hi])
+        if tot < 5:
+            return None
+        return (sum(self.bin_cont[lo:hi]) + 1.0) / (tot + 2.0)
 
     def _outcome(self, lost: bool) -> None:
         b = self._issued
@@ -646,9 +696,10 @@ class NetworkEstimator:
         return max(pred + self.z * sd + max(jq, 0.0), 0.0)
 
     def _runs_near(self, d: float) -> float | None:
-        """The conformal upper run length over the runs that started near distance d (within
-        RUN_BINS_NEAR bins; beyond the farthest distance seen, near the farthest), else over
-        those that started there or farther (longer runs, conservative), else None."""
+        """The larger run-length bound (run_tail_bound) over the runs that started near
+        distance d (within RUN_BINS_NEAR bins; beyond the farthest distance seen, near the
+        farthest; with fewer than RUN_MIN_NEAR there, those that started there or farther) and
+        over those that started there or nearer; None under 3 runs."""
         b = min(self._bin(d), max(self.bin_max, 0))
         if b in self._runs_near_cache:
             return self._runs_near_cache[b]
@@ -656,26 +707,34 @@ class NetworkEstimator:
                 for v in self.run_bins[k].sorted]
         if len(near) < RUN_MIN_NEAR:
             near = [v for k, w in self.run_bins.items() if k >= b - RUN_BINS_NEAR for v in w.sorted]
-        q = None
-        if len(near) >= 3:
-            win = SortedWindow(len(near))
-            win.sorted = sorted(near)
-            q = win.upper(self.alpha)
+        # and the runs that started there or nearer: the far end's outages do not inflate the
+        # bound at a nearer distance, while the nearer runs back a thin near sample
+        upto = [v for k, w in self.run_bins.items() if k <= b + RUN_BINS_NEAR for v in w.sorted]
+        cands = [run_tail_bound(sorted(x), self.alpha, self.s.delta_max_cap) for x in (near, upto)]
+        cands = [c for c in cands if c is not None]
+        q = max(cands) if cands else None
         self._runs_near_cache[b] = q
         return q
 
+    def _near_runs_thin(self, d: float) -> bool:
+        b = min(self._bin(d), max(self.bin_max, 0))
+        return sum(len(self.run_bins[k]) for k in range(b - RUN_BINS_NEAR, b + RUN_BINS_NEAR + 1)
+                   if k in self.run_bins) < RUN_MIN_NEAR
+
     def _delta_bound(self, p: float, d: float | None = None) -> float:
-        """The larger of the run-length tail learned from the past runs that started near the
-        look-ahead distance (conformal over runs; it holds bursts and correlated shadowing
-        whatever their law; all runs where too few started near or beyond d) and the run an
+        """The run-length bound learned from the past runs that started near the look-ahead
+        distance (run_tail_bound: a geometric tail fitted above the upper runs, Beta-predictive;
+        all runs where too few started near or beyond d), and never below the run an
         independent per-message loss chance p at the look-ahead distance gives (p^n <= alpha)."""
-        near = self._runs_near(d) if d is not None else None
-        q = self.runs.upper(self.alpha)
-        q = near if q is None else (q if near is None else max(q, near))
+        q = self._runs_near(d if d is not None else self.distance_m)
         base = self._delta_max(0.0) if q is None else float(max(math.ceil(q - 1e-9), 1))
         if p >= 1.0:
             return math.inf
         out = math.ceil(math.log(self.alpha) / math.log(p)) if p > 0.0 else 1
+        c = max(self.continuation(d if d is not None else self.distance_m) or 0.0, correlated_continuation(
+            p, self.fade_correlation() or 0.0))
+        if 0.0 < c < 1.0:
+            out = max(out, math.ceil(math.log(self.alpha) / math.log(c)))
         val = float(max(base, out, 1))
         return val if val <= self.s.delta_max_cap else math.inf
 
@@ -722,6 +781,56 @@ def conformal_upper(v: np.ndarray, alpha: float) -> float:
         return float(np.partition(v, k - 1)[k - 1])
     med, top = float(np.median(v)), float(v.max())
     return med + (top - med) * math.log(0.5 / alpha) / math.log((n + 1) / 2.0)
+
+
+def correlated_continuation(p: float, rho: float) -> float:
+    """The chance a loss run goes on, for losses that come from a correlated fade below a
+    level: a Gaussian copula with lag-1 correlation rho on the per-message loss chance p.
+    With z = Phi^-1(p), P(lost now, not before) = Phi(z) - Phi2(z, z; rho) = 2 T(z, a),
+    a = sqrt((1 - rho) / (1 + rho)) (Owen's T), so the mean run is p / (2 T) and the
+    continuation 1 - 2 T / p (= p for rho = 0: independent losses)."""
+    if p <= 0.0 or p >= 1.0:
+        return min(max(p, 0.0), 1.0)
+    z = float(special.ndtri(p))
+    a = math.sqrt((1.0 - rho) / (1.0 + rho))
+    return min(max(1.0 - 2.0 * float(special.owens_t(z, a)) / p, p), 1.0)
+
+
+RUN_TAIL_MIN = 10  # the geometric tail is fitted over at least this many of the longest runs
+RUN_TAIL_SHARE = 0.2  # ... and at least this share of them
+
+
+def run_tail_bound(lens_sorted: list[float], alpha: float, cap: float = math.inf) -> float | None:
+    """A loss-run length a new run exceeds with probability <= alpha (None: under 3 runs).
+
+    Peaks over a threshold with a geometric tail: u the m-th longest run (m = the larger of
+    RUN_TAIL_MIN and RUN_TAIL_SHARE of the runs), the excesses E = L - u of the runs L >= u
+    geometric, P(E >= k) = c^k (exact for a Gilbert-Elliott bad state, and for any Markov
+    loss chain's far tail), c with a uniform prior updated by the excesses' continuations and
+    stops, the Beta-predictive P(E >= k) = prod_{i<k} (a + i) / (a + b + i), and P(L >= u)
+    counted conservatively, (m_u + 1) / (n + 1). The answer is the least u + k with
+    P(L >= u) P(E >= k + 1) <= alpha; inf beyond cap."""
+    n = len(lens_sorted)
+    if n < 3:
+        return None
+    m = min(n, max(RUN_TAIL_MIN, math.ceil(RUN_TAIL_SHARE * n)))
+    u = lens_sorted[n - m]
+    lo = bisect.bisect_left(lens_sorted, u)
+    m_u = n - lo
+    excess = sum(lens_sorted[lo:]) - u * m_u
+    a, b = 1.0 + excess, 1.0 + m_u
+    target = alpha * (n + 1) / (m_u + 1)  # P(E >= k + 1) must be at most this
+    if target >= 1.0:
+        return float(u)
+    tail, k = 1.0, 0
+    limit = cap if math.isfinite(cap) else 1e6
+    while True:
+        tail *= (a + k) / (a + b + k)  # now P(E >= k + 1)
+        if tail <= target:
+            return float(u + k)
+        k += 1
+        if u + k > limit:
+            return math.inf
 
 
 def top_layers(f: np.ndarray, j: np.ndarray, m: int) -> np.ndarray:
