@@ -5,9 +5,11 @@ Sources:
   optional snr_db (dB) and delay_s (one-way, where the clocks are shared).
 * MAVLink telemetry log (.tlog: 8-byte big-endian microsecond stamp + one packet): losses
   from the header's sequence gaps of the vehicle's stream, round trips from TIMESYNC
-  request/response pairs, the SNR from RADIO_STATUS (SiK-style units: (rssi - noise) / 1.9
-  dB; the worse of the local and remote ends), the distance between the ground station
-  (HOME_POSITION, else the first fix) and the vehicle from GLOBAL_POSITION_INT.
+  request/response pairs (or, where the log holds received packets only, from the reply's
+  ts1: the ground station's send time in ns, echoed), the SNR from RADIO_STATUS
+  (SiK-style units: (rssi - noise) / 1.9 dB; the worse of the local and remote ends), the
+  distance between the ground station (HOME_POSITION, else the first fix) and the vehicle
+  from GLOBAL_POSITION_INT.
 
 Each output row is the bound in force *before* that row's message (issued after the
 previous row, at the previous distance plus the look-ahead to this row's time). Rows
@@ -32,6 +34,7 @@ __all__ = ["estimate_csv", "estimate_file", "read_measurements", "read_tlog", "R
            "EstimateResult"]
 
 NO_POSITION = "no position to give the distance"
+TIMESYNC_WINDOW_S = 60.0  # a TIMESYNC reply's ts1 within this of its record's stamp: our request's time
 REQUIRED_COLUMNS = ("t", "distance_m", "rtt_s", "delivered")
 OUT_COLUMNS = ["t", "distance_m", "delivered", "delay_s", "rtt_s", "snr_db", "tau_max_s", "delta_max",
                "snr_low_db", "used", "rejected_reason", "bound_note"]
@@ -203,8 +206,15 @@ def read_tlog(src: Path) -> tuple[list[Row], dict[str, int]]:
             for _ in range(gap):
                 rows.append(Row(t, d, False, reject="" if d is not None else NO_POSITION))
         last_seq[src_id] = seq
+        sent_ns = msg.ts1 * 1e-9 if kind == "TIMESYNC" and msg.tc1 != 0 else None
         if kind == "TIMESYNC" and msg.ts1 in pending:
             rows.append(Row(t, d, True, rtt_s=t - pending.pop(msg.ts1), snr_db=snr,
+                            reject="" if d is not None else NO_POSITION))
+        elif sent_ns is not None and 0.0 <= t_abs - sent_ns < TIMESYNC_WINDOW_S:
+            # the request is not in the log (a log of received packets only, as pymavlink's
+            # setup_logfile writes): its ts1 is the ground station's send time in ns, the
+            # clock that stamped this record
+            rows.append(Row(t, d, True, rtt_s=t_abs - sent_ns, snr_db=snr,
                             reject="" if d is not None else NO_POSITION))
         elif kind == "RADIO_STATUS" or snr is not None:
             rows.append(Row(t, d, True, snr_db=snr, reject="" if d is not None else NO_POSITION))

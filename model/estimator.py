@@ -80,6 +80,9 @@ class Bounds:
     delta_max: float  # an integer, or inf
     snr_low_db: float
     reason: str = ""
+    # an outage is predicted at the look-ahead distance: no message is expected to be decoded
+    # (tau_max = delta_max = inf); the follower acts on it (model/rules.py refresh_bounds)
+    undecodable: bool = False
 
 
 def x_of_snr(snr_db: float) -> float:
@@ -612,7 +615,7 @@ class NetworkEstimator:
         # per-step loss chance from the outage: the fading's, or the share lost near d (which
         # also holds the bursts: counted twice, conservative), whichever is larger
         delta = math.inf if outage else self._delta_bound(max(self._p_out(d), rate or 0.0), d)
-        b = Bounds(tau, delta, snr_low, reason)
+        b = Bounds(tau, delta, snr_low, reason, undecodable=outage)
         self._issued = b
         return b
 
@@ -727,7 +730,10 @@ class NetworkEstimator:
         all runs where too few started near or beyond d), and never below the run an
         independent per-message loss chance p at the look-ahead distance gives (p^n <= alpha)."""
         q = self._runs_near(d if d is not None else self.distance_m)
-        base = self._delta_max(0.0) if q is None else float(max(math.ceil(q - 1e-9), 1))
+        if q is None:
+            base = self._delta_max(0.0)
+        else:
+            base = math.inf if math.isinf(q) else float(max(math.ceil(q - 1e-9), 1))
         if p >= 1.0:
             return math.inf
         out = math.ceil(math.log(self.alpha) / math.log(p)) if p > 0.0 else 1
@@ -820,17 +826,17 @@ def run_tail_bound(lens_sorted: list[float], alpha: float, cap: float = math.inf
     excess = sum(lens_sorted[lo:]) - u * m_u
     a, b = 1.0 + excess, 1.0 + m_u
     target = alpha * (n + 1) / (m_u + 1)  # P(E >= k + 1) must be at most this
-    if target >= 1.0:
-        return float(u)
-    tail, k = 1.0, 0
     limit = cap if math.isfinite(cap) else 1e6
+    if target >= 1.0:
+        return float(u) if u <= limit else math.inf
+    tail, k = 1.0, 0
     while True:
         tail *= (a + k) / (a + b + k)  # now P(E >= k + 1)
+        if u + k > limit:
+            return math.inf
         if tail <= target:
             return float(u + k)
         k += 1
-        if u + k > limit:
-            return math.inf
 
 
 def top_layers(f: np.ndarray, j: np.ndarray, m: int) -> np.ndarray:

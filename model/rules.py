@@ -258,8 +258,12 @@ def refresh_bounds(w: World, t: float) -> None:
     w.vars["tau_max"] = tau
     w.vars["delta_max"] = float(b.delta_max)
     w.vars["dt_replan"] = max(2 * tau, w.spec.planner.min_replan_interval_s)
+    # an outage predicted at the look-ahead distance (estimator.Bounds.undecodable): no check
+    # request is spent and no detour is relaxed on data that are not expected to keep coming
+    w.vars["undecodable"] = 1.0 if getattr(b, "undecodable", False) else 0.0
     w.log(t, "estimate", tau_max_s=tau, delta_max=b.delta_max, snr_low_db=b.snr_low_db,
-          tau_max_estimated_s=b.tau_max_s, reason=b.reason, **est.state())
+          tau_max_estimated_s=b.tau_max_s, reason=b.reason, undecodable=bool(w.vars["undecodable"]),
+          **est.state())
 
 
 # --------------------------------------------------------------------------- messages
@@ -362,6 +366,8 @@ def a_send_check(w: World, t: float) -> None:
     f = w.follower
     if f.plan is None or _late_by_s(f, t) < RELAX_MIN_GAIN_S:
         return  # nothing a relax could gain: no message (the paper's economy of messages)
+    if w.vars.get("undecodable", 0.0) > 0:
+        return  # the estimator expects no message to be decoded: none is spent
     s = f.schedule
     due = [] if s is None else [x for x in s.send_times_s[max(f.schedule_index, 1):] if x > t]
     send(w, t, "request", schedule=due, check=True)
@@ -459,7 +465,7 @@ def receipt_signals(w: World, t: float, location: str) -> dict[str, float]:
     conflict = f.last_changed and d_plan <= spec.s_bar_m + 2 * spec.e_bar_m
     may_replan = t >= w.vars["t_e1"] + w.vars["dt_replan"]
     relax = (location == "evasive" and not conflict and may_replan and w.proposed
-             and _late_by_s(f, t) >= w.vars["dt_gain"])
+             and _late_by_s(f, t) >= w.vars["dt_gain"] and not w.vars.get("undecodable", 0.0) > 0)
     if location == "emergency" or (conflict and may_replan) or relax:
         cand = plan_evasive(t, f.plan.trajectory, f.nominal, f.leader_plan, w.limits)
         if relax:

@@ -500,3 +500,163 @@ def test_top_layers_hold_the_m_largest_values_for_any_line(seed, n, m, ties):
         v = 1e-3 / np.log2(1 + 10 ** (np.maximum(line + f, 0.0) / 10)) + j
         top = min(m, n)
         assert np.sort(v[keep])[-top] == np.sort(v)[-top]
+
+
+def test_undecodable_flag_stops_checks_and_relaxes(monkeypatch):
+    """An outage predicted at the look-ahead distance (Bounds.undecodable) is acted on: the
+    follower spends no check request and relaxes no detour on data it does not expect, and
+    the estimate event says so; with the flag cleared both come back."""
+    from ebca.model import rules
+    from ebca.model.estimator import Bounds
+    from ebca.model.simulator import Simulator
+    from ebca.model.spec import load_spec
+    from ebca.spec import SCENARIOS
+
+    w = Simulator(load_spec(SCENARIOS / "channel-degrading.toml")).world
+    monkeypatch.setattr(rules, "_late_by_s", lambda f, t: 10.0)  # a detour worth relaxing
+    est = w.estimator
+    w.follower.leader_plan_id, w.follower.leader_plan = w.leader.motion.communicated(0.5)
+    rules.a_send_check(w, 0.5)
+    assert len(w.outbox) == 1 and w.vars["undecodable"] == 0.0
+    w.outbox.clear()
+    sig = rules.receipt_signals(w, 0.5, "evasive")
+    assert math.isfinite(sig["gain"])  # the relax candidate is evaluated
+    monkeypatch.setattr(est, "bounds", lambda *a, **k: Bounds(math.inf, math.inf, -5.0, "outage", True))
+    rules.refresh_bounds(w, 0.6)
+    ev = w.events[-1]
+    assert ev["kind"] == "estimate" and ev["undecodable"] and w.vars["undecodable"] == 1.0
+    assert math.isfinite(w.tau_max_s())  # the timers keep a finite value
+    rules.a_send_check(w, 0.7)
+    assert not w.outbox
+    assert rules.receipt_signals(w, 0.7, "evasive")["gain"] == -math.inf
+    monkeypatch.setattr(est, "bounds", lambda *a, **k: Bounds(0.3, 5.0, 10.0))
+    rules.refresh_bounds(w, 0.8)
+    rules.a_send_check(w, 0.9)
+    assert len(w.outbox) == 1 and w.vars["undecodable"] == 0.0
+
+
+def test_estimator_flags_a_predicted_outage_as_undecodable():
+    est = NetworkEstimator(None, 0.0, 2400, 0.0, EstimatorSettings(confidence=0.99))
+    rng = np.random.default_rng(0)
+    for i in range(600):
+        d = 2.0 + 0.1 * i
+        snr = 50 - 30 * np.log10(d) + rng.normal(0, 2)
+        if snr >= 3.0:
+            est.delivered(0.1 * i, d, snr, delay_s=0.01 + 2400 / (1e4 * np.log2(1 + 10 ** (snr / 10))))
+        else:
+            est.lost(0.1 * i, d)
+    assert est.bounds(80.0, lookahead_s=0.0).undecodable
+    assert not est.bounds(3.0, lookahead_s=0.0).undecodable
+    # no delay measured and no prior: no finite bound, but not an outage
+    blind = NetworkEstimator(None, 0.0, 2400, None).bounds(5.0)
+    assert math.isinf(blind.tau_max_s) and not blind.undecodable
+
+
+def test_estimate_reads_a_tlog_written_by_pymavlink_over_loopback(tmp_path, capsys):
+    """A real MAVLink exchange over TCP on 127.0.0.1: a vehicle peer streams GLOBAL_POSITION_INT and
+    RADIO_STATUS (some packets skipped: sequence gaps) and answers the ground station's
+    TIMESYNC requests; the ground station's pymavlink connection writes the .tlog itself
+    (setup_logfile: the received packets, each after its 8-byte microsecond stamp).
+    `ebca estimate` reads it: every gap a loss, a round trip per reply, the SNR map."""
+    import socket
+    import time
+
+    from pymavlink import mavutil
+
+    probe = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    gcs = mavutil.mavlink_connection(f"tcpin:127.0.0.1:{port}", source_system=255)
+    veh = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=1, source_component=1)
+    path = tmp_path / "flight.tlog"
+    gcs.setup_logfile(str(path))
+    deadline = time.monotonic() + 20.0
+    gaps, replies = 0, 0
+    try:
+        veh.mav.heartbeat_send(2, 3, 0, 0, 0)
+        assert gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=2.0) is not None
+        for i in range(300):
+            assert time.monotonic() < deadline
+            if i % 41 == 7:
+                veh.mav.seq = (veh.mav.seq + 2) % 256  # two packets lost on the air
+                gaps += 2
+            d_north = 2.0 + 0.2 * i
+            veh.mav.global_position_int_send(i * 100, int(47e7 + d_north / 111320.0 * 1e7), int(8e7),
+                                             400000, 0, 0, 0, 0, 0)
+            rssi = int(max(200 - 2.0 * 10 * np.log10(d_north) * 1.9 / 2, 60))
+            veh.mav.radio_status_send(rssi, rssi, 90, 40, 40, 0, 0)
+            for _ in range(2):
+                assert gcs.recv_match(blocking=True, timeout=2.0) is not None
+            gcs.mav.timesync_send(0, time.time_ns())
+            req = veh.recv_match(type="TIMESYNC", blocking=True, timeout=2.0)
+            if i > 0:
+                veh.mav.timesync_send(time.time_ns(), req.ts1)
+                assert gcs.recv_match(type="TIMESYNC", blocking=True, timeout=2.0) is not None
+                replies += 1
+    finally:
+        gcs.logfile.close()
+        gcs.close()
+        veh.close()
+    out = tmp_path / "o.csv"
+    assert main(["estimate", str(path), "--out", str(out), "--confidence", "0.99"]) == 0
+    text = capsys.readouterr().out
+    rows = [r.split(",") for r in out.read_text().splitlines()[1:]]
+    assert sum(r[2] == "0" for r in rows) == gaps
+    rtts = [float(r[4]) for r in rows if r[4]]
+    assert len(rtts) == replies and all(0.0 <= x < 2.0 for x in rtts)
+    assert "delay model: snr" in text
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), c=st.floats(0.0, 0.9), n=st.integers(30, 400))
+def test_run_tail_bound_covers_geometric_runs(seed, c, n):
+    """Gilbert-Elliott bad-state runs are geometric: the bound learned from n runs covers a
+    fresh run with at least the stated confidence on average over the samples it is learned
+    from (here 0.95; 16 samples, 2,000 fresh runs each, a 1.5 % sampling slack); a bound
+    beyond the cap is no finite bound."""
+    from ebca.model.estimator import run_tail_bound
+
+    rng = np.random.default_rng(seed)
+    cover = []
+    for _ in range(16):
+        runs = sorted(float(x) for x in rng.geometric(1.0 - c, n))
+        q = run_tail_bound(runs, 0.05)
+        cover.append(np.mean(rng.geometric(1.0 - c, 2000) <= q))
+        assert run_tail_bound(runs, 0.05, cap=q - 1) == math.inf
+    assert np.mean(cover) >= 0.95 - 0.015, (np.mean(cover), c, n)
+
+
+@settings(max_examples=40)
+@given(p=st.floats(1e-4, 0.99), r1=st.floats(0.0, 0.99), r2=st.floats(0.0, 0.99))
+def test_correlated_continuation_grows_with_the_correlation(p, r1, r2):
+    """Independent losses continue a run with chance p; a correlated fade makes it likelier,
+    never less (monotone in rho), and it stays a probability."""
+    from ebca.model.estimator import correlated_continuation
+
+    lo, hi = sorted((r1, r2))
+    assert correlated_continuation(p, 0.0) == pytest.approx(p, rel=1e-6, abs=1e-9)
+    a, b = correlated_continuation(p, lo), correlated_continuation(p, hi)
+    assert p - 1e-12 <= a <= b + 1e-9 <= 1.0 + 1e-9
+
+
+def test_correlated_shadowing_runs_are_covered_where_they_grow():
+    """A sweep out into log-normal AR(1) shadowing (runs lengthen with the distance beyond
+    any run seen before): delta_max covers the loss runs at 0.999 (channel seeds 4 and 5 of
+    the bench, which an i.i.d. loss model missed at 0.97 and 0.979)."""
+    for seed in (4, 5):
+        truth = draw_truth(np.random.default_rng(seed))
+        m = generate(truth, 4000, seed)
+        est = NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=0.999),
+                               bits_request=truth.bits_request)
+        delta, prev_d, prev_t = [], float(m.distance_m[0]), 0.0
+        for i in range(len(m)):
+            t, d = float(m.t_s[i]), float(m.distance_m[i])
+            delta.append(est.bounds(prev_d, lookahead_s=max(t - prev_t, 0.0)).delta_max)
+            if m.delivered[i]:
+                est.delivered(t, d, float(m.snr_db[i]), delay_s=float(m.delay_s[i]))
+            else:
+                est.lost(t, d)
+            prev_d, prev_t = d, t
+        done = [(s, r) for s, r in loss_runs(m.delivered) if s + r < len(m)]
+        assert len(done) >= 90 and np.mean([r <= delta[s] for s, r in done]) >= 0.985, seed
