@@ -26,11 +26,14 @@ the prior (and the fallback before there are data). Parts (proofs/README.md sect
 4. Outages: where under 10 % of the messages are expected to be decoded at the look-ahead
    distance (the fades seen against the decoding threshold, or the share lost near that
    distance), there is no finite delay bound: tau_max = delta_max = inf, `Bounds.reason` says why.
-5. Loss runs: delta_max = max(conformal quantile of the past loss-run lengths, the same over
-   the runs that started near the look-ahead distance, the run an
-   independent per-message loss chance p at the look-ahead distance gives, ceil(ln alpha /
-   ln p)); before 3 runs the Beta-predictive Gilbert-Elliott run tail (prior from the spec's
-   p_bad_to_good, else uniform).
+5. Loss runs: delta_max = max(the geometric-tail run bound (run_tail_bound: peaks over a
+   threshold, Beta-predictive) over the runs that started near the look-ahead distance, the
+   same over those that started there or nearer (far outages do not inflate a nearer bound),
+   ceil(ln alpha / ln c), c the run's continuation chance: the per-bin P(lost | lost) or the
+   Gaussian-copula continuation of a correlated fade, correlated_continuation(p, rho), p the
+   loss chance at the look-ahead distance, rho the fades' lag-1 correlation); before 3 runs
+   the Beta-predictive Gilbert-Elliott run tail (prior from the spec's p_bad_to_good, else
+   uniform). An outage predicted there sets Bounds.undecodable (model/rules.py acts on it).
 """
 
 from __future__ import annotations
