@@ -36,6 +36,10 @@ def main(n: int = 12, names: tuple[str, ...] = ("channel-degrading", "channel-de
             for seed in range(n):
                 net = replace(base.network, clock=clock, radio=replace(base.network.radio, seed=seed))
                 rows.append(_row(replace(base, network=net)))
+                r = rows[-1]
+                print(f"  {name} {clock} radio seed {seed}: collision-free {bool(r[0])}, leader outside "
+                      f"{r[1]:.3f} m, late {int(r[2])}, e2 {int(r[4])}, messages {int(r[5])}, "
+                      f"min separation {r[7]:.3f} m", flush=True)
             a = np.array(rows, dtype=float)
             outside = a[:, 1] > 1e-9
             print(f"{name:24s} clock {clock:15s}: collision-free {int(a[:, 0].sum())}/{n}; "
