@@ -73,6 +73,8 @@ def main() -> None:
     print(f"benchmarked grid: {g.runs} distinct runs of {spec.name} (--budget {args.budget})")
     loop = sweep(spec, g, workers=1, advs=g.adversaries)
     base = loop.runs / loop.elapsed_s
+    print(f"engine: {loop.engine} (the sweep's default; bench/bench_engine.py --part engines compares "
+          f"tree and plain)")
 
     def row(name: str, res) -> None:  # printed as measured, so a long benchmark shows progress
         rate = res.runs / res.elapsed_s
