@@ -171,6 +171,95 @@ def specs() -> list[tuple[str, dict]]:
                                                  "snr_min_db": 6.0, "p_good_to_bad": 0.0,
                                                  "seed": 1}},
                                    scenario__allow_assumption_violations=True)))
+    return out + new_specs()
+
+
+def new_specs() -> list[tuple[str, dict]]:
+    """Session 6's outsider specs (written from spec/README.md alone): 3-D with vertical
+    separation, near-parallel paths, a leader that crosses twice, tau_max near what the loader
+    takes, delta_max at its largest admissible value, radio channels, the estimator, quadrotors,
+    equal speeds, geofence boxes and e_bar just above the escape closure."""
+    out = []
+    add = out.append
+    net = {"tau_c_s": 0.05, "rate_bps": 40000.0, "tau_max_s": 0.11, "delta_max": 1}
+    add(("3d-overhead-cross", _base("3d-overhead-cross", fs=(0, 0, 1), fd=(5, 0, 1), ls=(2.5, 3, 1.9),
+                                    heading=-90.0, lspeed=0.7)))
+    add(("3d-stacked-same-way", _base("3d-stacked-same-way", fs=(0, 0, 1.5), fd=(5, 0, 1.5),
+                                      ls=(0.3, 0, 2.8), heading=0.0, lspeed=0.45)))
+    add(("near-parallel-3deg", _base("near-parallel-3deg", fs=(0, 0, 1), fd=(6, 0, 1), ls=(-1, 1.45, 1),
+                                     heading=-3.0, lspeed=0.7, horizon=10.0)))
+    add(("near-parallel-opp-2deg", _base("near-parallel-opp-2deg", fs=(0, 0, 1), fd=(5, 0, 1),
+                                         ls=(6, 1.3, 1), heading=182.0, lspeed=0.6)))
+    add(("crosses-twice", _base("crosses-twice", fs=(0, 0, 1), fd=(6, 0, 1), ls=(1.2, 2.2, 1),
+                                waypoints=[(2.2, -1.6, 1), (3.6, 1.6, 1), (4.0, -8.0, 1)], lspeed=0.7,
+                                horizon=12.0, e_margin=0.02)))
+    add(("tau-1s", _base("tau-1s", fs=(0, 0, 1), fd=(5, 0, 1), ls=(2.5, 3.5, 1), heading=-90.0,
+                         lspeed=0.4, horizon=11.0,
+                         network={"tau_c_s": 0.9, "rate_bps": 40000.0, "tau_max_s": 1.0, "delta_max": 1})))
+    add(("tau-2s-slow", _base("tau-2s-slow", fs=(0, 0, 1), fd=(4, 0, 1), ls=(2, 4.5, 1), heading=-90.0,
+                              lspeed=0.3, vl=0.4, vf=0.8, cruise=0.3, horizon=14.0,
+                              planner__emergency_poll_s=4.0,
+                              network={"tau_c_s": 1.8, "rate_bps": 20000.0, "tau_max_s": 2.0,
+                                       "delta_max": 1})))
+    add(("delta-100", _base("delta-100", fs=(0, 0, 1), fd=(5, 0, 1), ls=(2.5, 2.7, 1), heading=-90.0,
+                            network={**net, "delta_max": 100, "loss_probability": 0.5, "seed": 11})))
+    add(("delta-10-nack", _base("delta-10-nack", fs=(0, 0, 1), fd=(5, 0, 1), ls=(1.0, 2.6, 1),
+                                heading=-60.0, network={**net, "delta_max": 10, "loss_probability": 0.3,
+                                                        "recovery": "nack", "seed": 4})))
+    add(("radio-estimator-3d", _base("radio-estimator-3d", fs=(0, 0, 1), fd=(4, 0, 2), ls=(2, 2.5, 2.0),
+                                     heading=-90.0, e_bar=0.45, horizon=8.0, network={
+                                         "tau_c_s": 0.02, "tau_max_s": 0.3, "delta_max": 2,
+                                         "radio": {"tx_power_dbm": -5.0, "bandwidth_hz": 30000.0,
+                                                   "p_good_to_bad": 0.15, "p_bad_to_good": 0.4,
+                                                   "seed": 9},
+                                         "estimator": {"confidence": 0.995}})))
+    add(("radio-estimator-pursuit", _base("radio-estimator-pursuit", fs=(0, 0, 1), fd=(4, 0, 1),
+                                          ls=(2, 2.6, 1), heading=-90.0, e_bar=0.45, horizon=8.0,
+                                          leader__actual={"policy": "pursuit", "switch_time_s": 1.0},
+                                          network={"tau_c_s": 0.02, "tau_max_s": 0.3, "delta_max": 2,
+                                                   "clock": "unsynchronised",
+                                                   "radio": {"tx_power_dbm": -10.0, "bandwidth_hz": 20000.0,
+                                                             "seed": 2},
+                                                   "estimator": {"confidence": 0.99}})))
+    add(("radio-fixed-worst", _base("radio-fixed-worst", fs=(0, 0, 1), fd=(4, 0, 1), ls=(2, 2.5, 1),
+                                    heading=-90.0, e_bar=0.5, horizon=8.0, network={
+                                        "tau_c_s": 0.02, "tau_max_s": 0.2, "delta_max": 2,
+                                        "radio": {"tx_power_dbm": 10.0, "bandwidth_hz": 100000.0,
+                                                  "p_good_to_bad": 0.0, "seed": 3}})))
+    add(("quad-crossing", _base("quad-crossing", fs=(0, 0, 1), fd=(4, 0, 1), ls=(2, 2.8, 1),
+                                heading=-90.0, af=11.5, e_bar=0.85, horizon=9.0,
+                                follower__vehicle="quadrotor")))
+    add(("quad-both-3d", _base("quad-both-3d", fs=(0, 0, 1), fd=(4, 0, 1.5), ls=(2, 2.8, 1.5),
+                               heading=-90.0, af=11.5, e_bar=1.0, horizon=9.0,
+                               follower__vehicle="quadrotor", leader__vehicle="quadrotor")))
+    add(("equal-speeds-head-on", _base("equal-speeds-head-on", fs=(0, 0, 1), fd=(5, 0, 1),
+                                       ls=(7, 0.2, 1), heading=180.0, vl=0.8, vf=0.8, lspeed=0.8,
+                                       e_margin=0.01)))
+    add(("equal-speeds-fast", _base("equal-speeds-fast", fs=(0, 0, 3), fd=(20, 0, 3), ls=(10, 8, 3),
+                                    heading=-90.0, vl=3.0, vf=3.0, lspeed=3.0, cruise=2.5, af=20.0,
+                                    s_bar=1.0, e_margin=0.02, horizon=8.0,
+                                    network={"tau_c_s": 0.03, "rate_bps": 100000.0, "tau_max_s": 0.06,
+                                             "delta_max": 1})))
+    add(("geofence-corridor", _base("geofence-corridor", fs=(0, 0, 1), fd=(5, 0, 1), ls=(2.5, 1.9, 1),
+                                    heading=-90.0, lspeed=0.5, safety__geofence_min_m=[-1.0, -1.3, 0.5],
+                                    safety__geofence_max_m=[6.0, 1.3, 2.0])))
+    add(("geofence-low-ceiling", _base("geofence-low-ceiling", fs=(0, 0, 1), fd=(5, 0, 1),
+                                       ls=(2.5, 2.8, 1.2), heading=-90.0,
+                                       safety__geofence_min_m=[-2.0, -3.0, 0.5],
+                                       safety__geofence_max_m=[7.0, 3.0, 1.4])))
+    add(("ebar-closure-1e-4", _base("ebar-closure-1e-4", fs=(0, 0, 1), fd=(5, 0, 1), ls=(2.5, 2.5, 1),
+                                    heading=-90.0, e_margin=1e-4, safety__deviation_tolerance_m=0.0)))
+    add(("ebar-closure-unsync", _base("ebar-closure-unsync", fs=(0, 0, 1), fd=(5, 0, 1), ls=(1.5, 2.3, 1),
+                                      heading=-75.0, e_margin=1e-3,
+                                      network={**net, "jitter_s": 0.03, "tau_max_s": 0.14,
+                                               "clock": "unsynchronised", "loss_probability": 0.2})))
+    add(("cruise-at-vmax", _base("cruise-at-vmax", fs=(0, 0, 1), fd=(6, 0, 1), ls=(3, 3.2, 1),
+                                 heading=-90.0, cruise=1.2, vf=1.2, lspeed=0.8, horizon=6.0)))
+    add(("leader-parks-midpath", _base("leader-parks-midpath", fs=(0, 0, 1), fd=(6, 0, 1), ls=(3, 3, 1),
+                                       waypoints=[(3.0, 0.3, 1)], lspeed=0.6, horizon=12.0)))
+    add(("accel-ball-3d", _base("accel-ball-3d", fs=(0, 0, 1), fd=(5, 0, 2), ls=(2.5, 2.6, 2.5),
+                                heading=-90.0, scenario__prediction_set="accel_ball",
+                                leader__a_max_mps2=1.0)))
     return out
 
 
@@ -249,13 +338,14 @@ def _lossy(spec: Spec) -> int:
     return 1 if (net.loss_probability > 0 or net.losses) else 0
 
 
-def _leader(spec: Spec, rng: np.random.Generator, kind: str):
-    """A leader factory for Simulator: the spec's plan until t_dev, then the adversary."""
+def _leader(spec: Spec, rng: np.random.Generator, kind: str, t_dev: float | None = None):
+    """A leader factory for Simulator: the spec's plan until t_dev (random unless given),
+    then the adversary."""
     H = spec.horizon_s
     vl = spec.leader_v_max_mps
     start = np.asarray(spec.leader_start_m, float)
     plan = path_trajectory(spec.leader_plan, start, 0.0)
-    t_dev = float(rng.uniform(0.0, 0.8 * H))
+    t_dev = float(rng.uniform(0.0, 0.8 * H)) if t_dev is None else float(t_dev)
     speed = vl * float(rng.uniform(0.4, 1.0)) if rng.random() < 0.6 else vl
     p0 = plan.position(t_dev)
     fs, fd = np.asarray(spec.follower_start_m, float), np.asarray(spec.follower_destination_m, float)
@@ -366,6 +456,162 @@ def _attack(path: str, seed: int) -> dict:
             "time_s": time.perf_counter() - t0}
 
 
+# ----------------------------------------------------------------------------- adaptive attacks
+class ForcedChannel(RedChannel):
+    """RedChannel whose draws are consumed exactly as without forcing (so a run's prefix before
+    the first forced message is that of the unforced run), with some messages (by index in
+    order of sending) forced lost and/or to a given delay. A forced loss is still capped at
+    delta_max consecutive losses per direction (Assumption 3); delays stay in [0, d_max]."""
+
+    def __init__(self, *args, lose: set[int] = frozenset(), delay: dict[int, float] | None = None,
+                 **kw) -> None:
+        super().__init__(*args, **kw)
+        self.lose, self.delay, self.n = set(lose), dict(delay or {}), 0
+
+    def fate(self, msg: Message) -> Fate:
+        i, self.n = self.n, self.n + 1
+        run = self.run[msg.direction]
+        f = super().fate(msg)  # (draws as unforced; its run count is redone below)
+        lost = not f.delivered
+        if i in self.lose:
+            lost = self.delta > 0 and run < self.delta
+        d = min(max(self.delay.get(i, f.delay_s), 0.0), self.d_max)
+        self.run[msg.direction] = run + 1 if lost else 0
+        self.log[-1] = (msg.kind, msg.direction, msg.sent_s, not lost, d)
+        return Fate(not lost, d)
+
+
+class LoggedChannel(Channel):
+    """Any channel (the radio's), its fates logged as RedChannel logs them."""
+
+    def __init__(self, inner: Channel) -> None:
+        self.inner, self.log = inner, []
+
+    def fate(self, msg: Message) -> Fate:
+        f = self.inner.fate(msg)
+        self.log.append((msg.kind, msg.direction, msg.sent_s, f.delivered, f.delay_s))
+        return f
+
+
+ADAPTIVE = ("loss-then-deviate", "after-e2", "window-at-min")
+_PURSUERS = ("intercept", "pursuit", "lead-pursuit", "switch", "zigzag")
+
+
+def _run(spec: Spec, channel: Channel, factory) -> dict:
+    run = Simulator(spec, channel, leader_factory=factory, network=network_for(spec)).run()
+    summ = summarize(run)
+    e2 = [float(e["t"]) for e in run.events if e["kind"] == "e2"]
+    return {"min_s_m": float(summ["min_separation_m"]), "first_violation_s": summ["first_violation_s"],
+            "violation": not summ["collision_free"], "t_min_s": float(summ["t_min_separation_s"]),
+            "e2_s": e2}
+
+
+def _adaptive(path: str, seed: int) -> list[dict]:
+    """Three runs, each chosen from the run before it (the prefix up to the change is the
+    earlier run's, so what the adversary reacts to really happened):
+    1. the leader keeps its plan; a data message (leader -> follower) of that run is lost,
+       with the next delta_max - 1 data messages, and the leader deviates (intercept,
+       pursuit, ...) at the instant the first of them was sent;
+    2. that run again, with the first delta_max messages of each direction sent after its
+       first e2 lost and every later message at the largest delay d_max;
+    3. the worse of 1 and 2 again, with every message sent in the 2 s before its closest
+       approach at d_max and the requests / data there lost (within delta_max)."""
+    spec = load_spec(path)
+    rng = np.random.default_rng(10_000_019 + seed)
+    radio = spec.network.radio is not None
+    if radio:
+        net = replace(spec.network, radio=replace(spec.network.radio, seed=int(rng.integers(0, 2**31))))
+        spec = replace(spec, network=net)
+    law = LAWS[int(rng.integers(0, len(LAWS)))]
+    p = float(rng.choice([0.0, 0.2, 0.4]))
+    d_max, delta = _adversary_delay_s(spec), _lossy(spec)
+    ch_seed = int(rng.integers(0, 2**31))
+
+    def channel(lose=(), delay=None):
+        if radio:
+            return LoggedChannel(default_channel(spec))
+        return ForcedChannel(np.random.default_rng(ch_seed), d_max, delta, law, p, lose=set(lose),
+                             delay=delay)
+
+    out: list[dict] = []
+    plan = path_trajectory(spec.leader_plan, np.asarray(spec.leader_start_m, float), 0.0)
+    ch0 = channel()
+    t0 = time.perf_counter()
+    base = _run(spec, ch0, lambda fpos: LeaderMotion(plan))
+    log = ch0.log
+    lf = [i for i, m in enumerate(log) if m[1] == "LF" and m[2] < 0.8 * spec.horizon_s]
+    if radio:  # the radio decides fates: deviate when it really lost one (else at a data send)
+        lost = [i for i in lf if not log[i][3]]
+        lf = lost or lf
+    if not lf:
+        return [{"spec": path, "adversary": {"kind": "adaptive-none", "seed": seed}, "error": None,
+                 **base, "time_s": time.perf_counter() - t0}]
+    i0 = int(rng.choice(lf))
+    lose = [j for j in range(i0, len(log)) if log[j][1] == "LF"][:max(delta, 1)] if delta else []
+    kind = _PURSUERS[int(rng.integers(0, len(_PURSUERS)))]
+    lrng = int(rng.integers(0, 2**31))
+
+    def leader(t_dev):
+        return _leader(spec, np.random.default_rng(lrng), kind, t_dev=t_dev)
+
+    factory, desc = leader(log[i0][2])
+    desc.update({"law": "radio" if radio else law, "p_loss": p, "seed": seed, "lost_from": i0,
+                 "lost": lose})
+    ch1 = channel(lose)
+    r1 = _run(spec, ch1, factory)
+    out.append({"spec": path, "adversary": {**desc, "kind": "loss-then-deviate:" + kind}, "error": None,
+                **r1, "time_s": time.perf_counter() - t0})
+    best, best_lose, best_delay, best_log = r1, list(lose), {}, ch1.log
+    if r1["e2_s"] and not radio:
+        t_e2 = r1["e2_s"][0]
+        after = [j for j, m in enumerate(ch1.log) if m[2] >= t_e2]
+        extra = [j for d in ("LF", "FL") for j in [j for j in after if ch1.log[j][1] == d][:delta]]
+        delay = {j: d_max for j in after}
+        t0 = time.perf_counter()
+        ch2 = channel(set(lose) | set(extra), delay)
+        r2 = _run(spec, ch2, factory)
+        out.append({"spec": path, "adversary": {**desc, "kind": "after-e2:" + kind, "t_e2_s": t_e2,
+                                                "lost": sorted(set(lose) | set(extra))},
+                    "error": None, **r2, "time_s": time.perf_counter() - t0})
+        if r2["min_s_m"] < best["min_s_m"]:
+            best, best_lose, best_delay, best_log = r2, sorted(set(lose) | set(extra)), delay, ch2.log
+    if not radio:
+        tm = best["t_min_s"]
+        win = [j for j, m in enumerate(best_log) if tm - 2.0 <= m[2] <= tm]
+        if win:
+            t0 = time.perf_counter()
+            lose3 = set(best_lose) | {j for j in win if best_log[j][0] in ("request", "data")}
+            delay3 = {**best_delay, **{j: d_max for j in win}}
+            r3 = _run(spec, channel(lose3, delay3), factory)
+            out.append({"spec": path, "adversary": {**desc, "kind": "window-at-min:" + kind, "t_min_s": tm,
+                                                    "lost": sorted(lose3)},
+                        "error": None, **r3, "time_s": time.perf_counter() - t0})
+    return out
+
+
+def adaptive_one(job: tuple[str, int], timeout_s: float = 0.0) -> list[dict]:
+    """The adaptive attack of one seed (see _adaptive); a crash or timeout is one record."""
+    import signal
+
+    path, seed = job
+    if timeout_s > 0:
+        signal.signal(signal.SIGALRM, _alarm)
+        signal.alarm(int(math.ceil(timeout_s)))
+    t0 = time.perf_counter()
+    try:
+        return _adaptive(path, seed)
+    except _Timeout:
+        return [{"spec": path, "adversary": {"seed": seed, "kind": "adaptive"}, "error": "timeout",
+                 "min_s_m": float("nan"), "violation": None, "time_s": timeout_s}]
+    except Exception as exc:  # a crash is a finding
+        return [{"spec": path, "adversary": {"seed": seed, "kind": "adaptive"},
+                 "error": f"{type(exc).__name__}: {exc}", "min_s_m": float("nan"), "violation": True,
+                 "time_s": time.perf_counter() - t0}]
+    finally:
+        if timeout_s > 0:
+            signal.alarm(0)
+
+
 def leader_from_desc(spec: Spec, seed: int):
     """The same leader factory again (for replaying a finding)."""
     rng = np.random.default_rng(seed)
@@ -402,6 +648,7 @@ def _table(rows: list[tuple[str, dict | None, list[dict], float]]) -> int:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--attacks", type=int, default=6, help="random adversaries per spec")
+    ap.add_argument("--adaptive", type=int, default=0, help="adaptive seeds per spec (3 runs each)")
     ap.add_argument("--budget", type=int, default=24, help="ebca check --budget")
     ap.add_argument("--no-sweep", action="store_true", help="ebca check --no-sweep (obligations only)")
     ap.add_argument("--no-check", action="store_true")
@@ -419,6 +666,13 @@ def main(argv: list[str] | None = None) -> int:
     # (seed % 5 picks the leader's kind: i * 101 + j varies it over the specs j of a round i)
     jobs = [(str(p), a.seed * 100_000 + i * 101 + j) for i in range(a.attacks)
             for j, (_, p) in enumerate(paths)]
+    # adaptive seeds interleaved with the random ones (three runs each, see _adaptive)
+    ada = [(str(p), -(a.seed * 100_000 + i * 101 + j + 1)) for i in range(a.adaptive)
+           for j, (_, p) in enumerate(paths)]
+    mixed = []
+    for k in range(max(len(jobs), len(ada))):
+        mixed += jobs[k:k + 1] + ada[k:k + 1]
+    jobs = mixed
     log = folder / "attacks.jsonl"
     results: list[dict] = [json.loads(x) for x in log.read_text().splitlines()] if log.exists() else []
     for r in results:  # (an earlier version reported a timeout as a crash)
@@ -426,15 +680,23 @@ def main(argv: list[str] | None = None) -> int:
             r["error"], r["violation"] = "timeout", None
     done = {(r["spec"], r["adversary"]["seed"]) for r in results}  # (a resumed run skips these)
     jobs = [j for j in jobs if j not in done]
+    def submit(pool, j):
+        if j[1] < 0:  # an adaptive seed
+            return pool.submit(adaptive_one, (j[0], -j[1]), a.timeout_s)
+        return pool.submit(attack_one, j, a.timeout_s)
+
     with ProcessPoolExecutor(max_workers=a.jobs) as pool, log.open("a") as fh:
-        for fut in as_completed([pool.submit(attack_one, j, a.timeout_s) for j in jobs]):
-            r = fut.result()
-            results.append(r)
-            fh.write(json.dumps(r, default=str) + "\n")
-            fh.flush()
-            print(f"{Path(r['spec']).stem:22s} {r['adversary']} min s {r['min_s_m']:.4f} m"
-                  f"{' VIOLATION first ' + str(r.get('first_violation_s')) if r['violation'] else ''}"
-                  f" {r['error'] or ''} ({r['time_s']:.1f} s)", flush=True)
+        for fut in as_completed([submit(pool, j) for j in jobs]):
+            got = fut.result()
+            for r in got if isinstance(got, list) else [got]:
+                if r["adversary"]["kind"].startswith((*ADAPTIVE, "adaptive")):
+                    r["adversary"]["seed"] = -abs(r["adversary"]["seed"])  # (so a resumed run skips it)
+                results.append(r)
+                fh.write(json.dumps(r, default=str) + "\n")
+                fh.flush()
+                print(f"{Path(r['spec']).stem:22s} {r['adversary']} min s {r['min_s_m']:.4f} m"
+                      f"{' VIOLATION first ' + str(r.get('first_violation_s')) if r['violation'] else ''}"
+                      f" {r['error'] or ''} ({r['time_s']:.1f} s)", flush=True)
     rows = []
     for name, p in paths:
         chk = None if a.no_check else run_check(p, folder, None if a.no_sweep else a.budget)

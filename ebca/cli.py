@@ -274,6 +274,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     from ebca.proofs.obligations import discharge_all, verdict_holds
 
     spec = _load(args.spec, args.method)
+    _check_counts(args)
     overrides = _parse_overrides(args.set)
     box = _parse_box(args)  # bad --box input: exit 2 before any work
     # The budgeted grid before the outputs: a budget below the coarsest grid removes nothing.
@@ -494,7 +495,8 @@ def _check_outputs(args: argparse.Namespace) -> Path | None:
     json_path = output_file(args.json, "--json") if args.json else None
     if not args.no_sweep:
         out = output_folder(args.out)
-        old = sorted(out.glob("counterexample-*.json")) if out.is_dir() else []
+        old = sorted([*out.glob("counterexample-*.json"), *out.glob("falsified-*.json")]) \
+            if out.is_dir() else []
         for f in old:
             f.unlink()
         if old:
@@ -578,7 +580,21 @@ def _print_violations(console, result, cex_paths: list[Path]) -> None:
             break
 
 
+def _check_counts(args: argparse.Namespace) -> None:
+    """check's integer options, before any work: a negative --keep would save all but the
+    last counterexamples, --workers <= 0 crashed the process pool, --falsify < 0 the search."""
+    from ebca.model.spec import SpecError
+
+    for option, value, least, what in (("--workers", args.workers, 1, "a number of processes >= 1"),
+                                       ("--keep", args.keep, 0, "a number of counterexamples >= 0"),
+                                       ("--falsify", args.falsify, 0, "a number of iterations >= 0")):
+        if value is not None and value < least:
+            raise SpecError(option, option.lstrip("-").upper(), what, value)
+
+
 def _parse_overrides(items: list[str] | None) -> dict[str, float]:
+    import math
+
     from ebca.model.spec import SpecError
 
     out: dict[str, float] = {}
@@ -588,6 +604,8 @@ def _parse_overrides(items: list[str] | None) -> dict[str, float]:
             out[key.strip()] = float(value)
         except ValueError:
             raise SpecError("--set", key.strip() or item, "NAME=NUMBER", item) from None
+        if not math.isfinite(out[key.strip()]):  # (nan / inf crashed the automaton's exact factors)
+            raise SpecError("--set", key.strip(), "NAME=NUMBER with a finite number", item)
     return out
 
 

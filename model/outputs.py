@@ -29,7 +29,8 @@ __all__ = ["Summary", "summarize", "trace_rows", "write_outputs", "to_jsonable",
 # these before a run, so no file of an earlier run (a channel.png of another scenario,
 # PNGs beside the CSV of a --no-plots run) sits beside the new results; other files stay.
 OWNED_FILES = ("trace.csv", "events.json", "summary.json", "paths.png", "events.png", "separation.png",
-               "channel.png")
+               "channel.png", "rotors.png", "path3d.png",  # (quadrotor followers)
+               "bridge.json", "setpoints.csv")  # (ebca stream)
 
 TRACE_DT_S = 0.01
 CHECK_DT_S = 1e-3

@@ -381,15 +381,32 @@ def load_counterexample(path: Path) -> tuple[Spec, Adversary, list[Fate], dict[s
             from None
     except json.JSONDecodeError as exc:
         raise SpecError(str(path), "(syntax)", "valid JSON", str(exc)) from None
-    if doc.get("format") != "ebca-counterexample/1":
-        raise SpecError(str(path), "format", "'ebca-counterexample/1'", doc.get("format"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SpecError(str(path), "(file)", "a readable counterexample JSON", str(exc)) from None
+    if not isinstance(doc, dict) or doc.get("format") != "ebca-counterexample/1":
+        raise SpecError(str(path), "format", "'ebca-counterexample/1'",
+                        doc.get("format") if isinstance(doc, dict) else type(doc).__name__)
     if not doc.get("spec_toml"):
         raise SpecError(str(path), "spec_toml", "the embedded spec text", None)
-    spec = parse_spec(tomllib.loads(doc["spec_toml"]), doc.get("spec_source", str(path)))
-    spec = spec.with_method(doc["method"])
-    adv = Adversary.from_json(doc["adversary"])
-    fates = [Fate(bool(d), float(x)) for d, x in doc["fates"]]
-    return spec, adv, fates, dict(doc.get("method_overrides", {})), doc
+    try:
+        data = tomllib.loads(doc["spec_toml"])
+    except (tomllib.TOMLDecodeError, TypeError) as exc:
+        raise SpecError(str(path), "spec_toml", "the embedded spec as TOML text", str(exc)) from None
+    spec = parse_spec(data, doc.get("spec_source", str(path)))
+    key = "method"
+    try:  # (a hand-edited file: a missing or malformed field is named, not a traceback)
+        spec = spec.with_method(doc["method"])
+        key = "adversary"
+        adv = Adversary.from_json(doc["adversary"])
+        key = "fates"
+        fates = [Fate(bool(d), float(x)) for d, x in doc["fates"]]
+        key = "method_overrides"
+        overrides = {str(k): float(v) for k, v in dict(doc.get("method_overrides", {})).items()}
+    except SpecError:
+        raise
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise SpecError(str(path), key, "the field as `ebca check` writes it", repr(exc)) from None
+    return spec, adv, fates, overrides, doc
 
 
 def replay_simulator(spec: Spec, adv: Adversary, fates: list[Fate],

@@ -382,3 +382,78 @@ def test_every_documented_default_is_the_loaders_default():
             node = node[t]
         node[leaf] = value
         assert parse_spec(without, "s") == parse_spec(with_default, "s"), (key, literal)
+
+
+# ------------------------------------------------------------------ red team II (session 6)
+
+@pytest.mark.parametrize("argv, option", [
+    (["--workers", "0"], "--workers"), (["--workers", "-1"], "--workers"),
+    (["--keep", "-1"], "--keep"), (["--falsify", "-2"], "--falsify"),
+    (["--set", "request_lead_tau=nan"], "--set"), (["--set", "send_lead_tau=inf"], "--set"),
+    (["--set", "request_lead_tua=0"], "--set"),
+])
+def test_bad_check_options_are_exit_2_before_the_work(monkeypatch, capsys, argv, option):
+    """Found as a new user: --workers -1 crashed the process pool, --falsify -2 an assertion,
+    --set NAME=nan the automaton's exact factors (tracebacks, exit 1), --keep -1 saved all but
+    the last counterexample."""
+    _forbid(monkeypatch, "ebca.proofs.obligations", "discharge_all")
+    assert main(["check", "paper-3", "--no-sweep", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"ebca: error: {option}") and "expected" in err and "Traceback" not in err
+
+
+@pytest.fixture(scope="module")
+def saved_counterexample(tmp_path_factory) -> dict:
+    path, _, _ = _counterexample(tmp_path_factory.mktemp("cx"))
+    return json.loads(path.read_text())
+
+
+@pytest.mark.parametrize("damage, field", [
+    (lambda d: [d], "format"), (lambda d: "text", "format"),
+    (lambda d: {**d, "spec_toml": "[scenario"}, "spec_toml"),
+    (lambda d: {k: v for k, v in d.items() if k != "adversary"}, "adversary"),
+    (lambda d: {**d, "adversary": {"deviation": "switch"}}, "adversary"),
+    (lambda d: {k: v for k, v in d.items() if k != "fates"}, "fates"),
+    (lambda d: {**d, "fates": [[True]]}, "fates"),
+    (lambda d: {**d, "fates": 3}, "fates"),
+    (lambda d: {**d, "method_overrides": {"request_lead_tau": "x"}}, "method_overrides"),
+    (lambda d: {k: v for k, v in d.items() if k != "method"}, "method"),
+])
+def test_a_damaged_counterexample_file_is_exit_2_naming_the_field(tmp_path, capsys, saved_counterexample,
+                                                                 damage, field):
+    """Found as a new user: `ebca replay` of a JSON list crashed with AttributeError; a file
+    without `adversary` or `fates` with KeyError. Nothing is written into --out."""
+    p = tmp_path / "cx.json"
+    p.write_text(json.dumps(damage(saved_counterexample)))
+    out = tmp_path / "replay"
+    assert main(["replay", str(p), "--out", str(out), "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert f"ebca: error: {p}: {field}: expected" in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_check_out_folder_loses_an_earlier_falsified_counterexample_too(tmp_path, capsys):
+    """An earlier `check --falsify` left falsified-1.json; a later check that finds nothing
+    kept it beside its own results, read as this check's counterexample."""
+    import argparse
+
+    out = tmp_path / "check-out"
+    out.mkdir()
+    for name in ("counterexample-1.json", "falsified-1.json", "notes.txt"):
+        (out / name).write_text("old")
+    cli._check_outputs(argparse.Namespace(json=None, no_sweep=False, out=str(out)))
+    assert {p.name for p in out.iterdir()} == {"notes.txt"}
+    assert "removed 2 counterexample file(s)" in capsys.readouterr().err
+
+
+def test_a_quadrotor_runs_figures_do_not_outlive_it_in_a_reused_folder(tmp_path, capsys):
+    """rotors.png and path3d.png (quadrotor followers) and bridge.json / setpoints.csv (ebca
+    stream) were not among the files a run clears: a point-mass run into the folder of a
+    quadrotor run kept the old rotor figure beside its own results."""
+    out = tmp_path / "run"
+    out.mkdir()
+    for name in ("rotors.png", "path3d.png", "bridge.json", "setpoints.csv"):
+        (out / name).write_text("old")
+    assert main(["simulate", "paper-1", "--out", str(out), "--no-plots", "--quiet"]) == 0
+    assert {p.name for p in out.iterdir()} == {"trace.csv", "events.json", "summary.json"}
+    assert "rotors.png" in capsys.readouterr().err
