@@ -257,6 +257,12 @@ def new_specs() -> list[tuple[str, dict]]:
                                  heading=-90.0, cruise=1.2, vf=1.2, lspeed=0.8, horizon=6.0)))
     add(("leader-parks-midpath", _base("leader-parks-midpath", fs=(0, 0, 1), fd=(6, 0, 1), ls=(3, 3, 1),
                                        waypoints=[(3.0, 0.3, 1)], lspeed=0.6, horizon=12.0)))
+    add(("3d-overhead-no-ground", _base("3d-overhead-no-ground", fs=(0, 0, 1), fd=(5, 0, 1),
+                                        ls=(2.5, 3, 1.9), heading=-90.0, lspeed=0.7,
+                                        safety__z_min_m=-10000.0)))
+    add(("3d-dive-no-ground", _base("3d-dive-no-ground", fs=(0, 0, 1), fd=(5, 0, 1), ls=(2.5, 0.5, 4.0),
+                                    waypoints=[(2.5, 0.0, 1.6), (2.5, -6.0, 1.6)], lspeed=0.6,
+                                    safety__z_min_m=-10000.0)))
     add(("accel-ball-3d", _base("accel-ball-3d", fs=(0, 0, 1), fd=(5, 0, 2), ls=(2.5, 2.6, 2.5),
                                 heading=-90.0, scenario__prediction_set="accel_ball",
                                 leader__a_max_mps2=1.0)))

@@ -37,7 +37,6 @@ from .trajectory import (
     TimeWarp,
     Trajectory,
 )
-from .trajectory_jet import jet
 
 __all__ = ["breakpoints", "peak_bounds", "within_limits", "BASE_STEP_S", "MIN_STEP_S", "REL_TOL",
            "MAX_SAMPLES"]
@@ -97,6 +96,8 @@ def _samples(traj: Trajectory, t0_s: float, t1_s: float) -> np.ndarray:
 
 def _norms(traj: Trajectory, ts: np.ndarray) -> list[np.ndarray]:
     """Velocity .. snap at ts, (n, 3) each, every node of the plan evaluated once (jet)."""
+    from .trajectory_jet import jet  # (here, not at import: it imports numba, ~0.4 s of CPU)
+
     return jet(traj, ts, 4)[1:]
 
 

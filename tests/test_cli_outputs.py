@@ -457,3 +457,16 @@ def test_a_quadrotor_runs_figures_do_not_outlive_it_in_a_reused_folder(tmp_path,
     assert main(["simulate", "paper-1", "--out", str(out), "--no-plots", "--quiet"]) == 0
     assert {p.name for p in out.iterdir()} == {"trace.csv", "events.json", "summary.json"}
     assert "rotors.png" in capsys.readouterr().err
+
+
+def test_the_simulate_path_imports_no_estimator_jit_or_solver_libraries():
+    """Issue 11 item 7: `ebca simulate`'s imports (the CLI, outputs, simulator) stay light:
+    filterpy / scipy.stats only where the estimator runs, numba at the first kernel call
+    (model/plan_limits.py imported it through trajectory_jet at import, ~0.4 s of CPU),
+    z3 / matplotlib / python-control / pymavlink only where checked, drawn, flown or bridged."""
+    code = ("import sys, ebca.cli; from ebca.model.outputs import summarize, write_outputs; "
+            "from ebca.model.simulator import simulate; print(' '.join(sorted(sys.modules)))")
+    mods = set(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                              cwd=ROOT).stdout.split())
+    heavy = {m.split(".")[0] if not m.startswith("scipy.stats") else "scipy.stats" for m in mods}
+    assert not heavy & {"filterpy", "scipy.stats", "numba", "z3", "matplotlib", "control", "pymavlink"}
