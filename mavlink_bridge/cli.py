@@ -79,6 +79,29 @@ def _check_probability(name: str, x: float) -> None:
         raise SpecError(f"--{name}", name, "a probability in [0, 1]", x)
 
 
+_NET_SCHEMES = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")
+
+
+def check_mavlink_url(option: str, url: str | None) -> None:
+    """A pymavlink URL, checked before the work: SCHEME:HOST:PORT with a known network scheme and
+    a port in 1..65535, or a serial device path (pymavlink's own parse crashed on `bogus://`)."""
+    if url is None:
+        return
+    from ebca.model.spec import SpecError
+
+    scheme, _, rest = url.partition(":")
+    if scheme in _NET_SCHEMES:
+        host, _, port = rest.rpartition(":")
+        if host and port.isdigit() and 1 <= int(port) <= 65535:
+            return
+    elif not rest and url.startswith("/"):  # a serial device (/dev/ttyACM0)
+        return
+    elif scheme.startswith("/") and rest.isdigit():  # a serial device with its baud rate
+        return
+    raise SpecError(option, "URL", f"SCHEME:HOST:PORT with SCHEME one of {', '.join(_NET_SCHEMES)} and a "
+                    "port in 1..65535 (e.g. udpin:127.0.0.1:14540), or a serial device path", url)
+
+
 def cmd_stream(args: argparse.Namespace) -> int:
     import dataclasses
 
@@ -91,6 +114,11 @@ def cmd_stream(args: argparse.Namespace) -> int:
     from .signing import load_key
 
     spec = _load(args.spec, args.method)
+    check_mavlink_url("--connect", args.connect)
+    check_mavlink_url("--leader-connect", args.leader_connect)
+    from ebca.cli import output_folder
+
+    output_folder(args.out)  # (a file or an unwritable folder: exit 2 before connecting)
     if args.horizon_s is not None:
         if not args.horizon_s > 0:
             raise SpecError("--horizon-s", "horizon_s", "a positive number", args.horizon_s)

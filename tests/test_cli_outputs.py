@@ -470,3 +470,34 @@ def test_the_simulate_path_imports_no_estimator_jit_or_solver_libraries():
                               cwd=ROOT).stdout.split())
     heavy = {m.split(".")[0] if not m.startswith("scipy.stats") else "scipy.stats" for m in mods}
     assert not heavy & {"filterpy", "scipy.stats", "numba", "z3", "matplotlib", "control", "pymavlink"}
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["--connect", "bogus://"], "--connect"), (["--connect", "udpin:127.0.0.1:99999"], "--connect"),
+    (["--connect", "udp:14540"], "--connect"), (["--leader-connect", "tcp:localhost"], "--leader-connect"),
+])
+def test_a_bad_mavlink_url_is_exit_2_before_connecting(tmp_path, monkeypatch, capsys, argv, option):
+    """Found as a new user: `ebca stream paper-3 --connect bogus://` crashed inside pymavlink
+    (ValueError traceback, exit 1) after creating --out."""
+    _forbid(monkeypatch, "ebca.mavlink_bridge.mission", "run_mission")
+    out = tmp_path / "s"
+    assert main(["stream", "paper-3", "--out", str(out), *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"ebca: error: {option}: URL: expected SCHEME:HOST:PORT") and "Traceback" not in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("url", ["udpin:127.0.0.1:14540", "tcp:127.0.0.1:5760", "udpin:0.0.0.0:14540",
+                                 "udpout:localhost:14550", "/dev/ttyACM0", "/dev/ttyUSB0:57600", None])
+def test_the_documented_mavlink_urls_pass_the_check(url):
+    from ebca.mavlink_bridge.cli import check_mavlink_url
+
+    check_mavlink_url("--connect", url)
+
+
+def test_stream_out_naming_a_file_fails_before_connecting(tmp_path, monkeypatch, capsys):
+    _forbid(monkeypatch, "ebca.mavlink_bridge.mission", "run_mission")
+    f = tmp_path / "results.txt"
+    f.write_text("keep me")
+    assert main(["stream", "paper-3", "--out", str(f)]) == 2
+    assert f"--out {f}: is a file" in capsys.readouterr().err and f.read_text() == "keep me"
