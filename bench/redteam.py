@@ -263,6 +263,11 @@ def new_specs() -> list[tuple[str, dict]]:
     add(("3d-dive-no-ground", _base("3d-dive-no-ground", fs=(0, 0, 1), fd=(5, 0, 1), ls=(2.5, 0.5, 4.0),
                                     waypoints=[(2.5, 0.0, 1.6), (2.5, -6.0, 1.6)], lspeed=0.6,
                                     safety__z_min_m=-10000.0)))
+    add(("quad-leader-planar", _base("quad-leader-planar", fs=(0, 0, 1), fd=(4, 0, 1), ls=(2, 2.8, 1),
+                                     heading=-90.0, e_bar=0.8, horizon=9.0, leader__vehicle="quadrotor")))
+    add(("earlier-delayed", _base("earlier-delayed", fs=(0, 0, 1), fd=(5, 0, 1), ls=(2.5, 2.8, 1),
+                                  heading=-90.0, method="earlier",
+                                  network={"tau_c_s": 0.05, "rate_bps": 40000.0, "tau_max_s": 0.11})))
     add(("accel-ball-3d", _base("accel-ball-3d", fs=(0, 0, 1), fd=(5, 0, 2), ls=(2.5, 2.6, 2.5),
                                 heading=-90.0, scenario__prediction_set="accel_ball",
                                 leader__a_max_mps2=1.0)))
@@ -301,6 +306,22 @@ def run_check(path: Path, out: Path, budget: int | None) -> dict:
             res["sweep_min_m"] = rep["sweep"]["min_separation_m"]
             res["sweep_violations"] = rep["sweep"]["violations"]
     return res
+
+
+def check_in_process(path: Path) -> dict:
+    """What `ebca check PATH --no-sweep` decides (its exit code is 0 iff verdict_holds of these
+    certificates), without a process start per spec (the CLI's import costs more than the
+    obligations on a loaded machine)."""
+    from ebca.model.protocol import build_network
+    from ebca.proofs.obligations import discharge_all, verdict_holds
+
+    t0 = time.perf_counter()
+    spec = load_spec(path)
+    certs = discharge_all(spec, build_network(spec))
+    holds = verdict_holds(certs)
+    return {"exit": 0 if holds else 1, "time_s": time.perf_counter() - t0, "sweep_min_m": None, "stderr": "",
+            "failing": [c.obligation for c in certs if not c.holds and c.kind != "liveness"
+                        and c.obligation != "separation"]}
 
 
 # ----------------------------------------------------------------------------- attack
@@ -628,9 +649,9 @@ _ = leader_from_spec  # (the spec's own leader is what check's sweep uses; the a
 
 
 def _table(rows: list[tuple[str, dict | None, list[dict], float]]) -> int:
-    print("\n| spec | check exit | check verdict | attack min s (m) | s_bar | violating runs "
-          "| soundness bug |")
-    print("|---|---|---|---|---|---|---|")
+    print("\n| spec | check exit | check verdict | attack min s (m) | s_bar | min s - s_bar (m) "
+          "| violating runs | soundness bug |")
+    print("|---|---|---|---|---|---|---|---|")
     bugs = 0
     for name, chk, mine, s_bar in rows:
         bad = [r for r in mine if r["violation"]]
@@ -646,6 +667,7 @@ def _table(rows: list[tuple[str, dict | None, list[dict], float]]) -> int:
             verdict += f" (sweep {chk['sweep_violations']} violating)"
         timeouts = sum(r["error"] == "timeout" for r in mine)
         print(f"| {name} | {chk['exit'] if chk else '-'} | {verdict} | {worst:.3f} | {s_bar:g} | "
+              f"{worst - s_bar:+.4f} | "
               f"{len(bad)}/{len(mine)}{f' ({timeouts} timed out)' if timeouts else ''} | "
               f"{'**YES**' if bug else 'no'} |")
     return bugs
@@ -658,6 +680,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--budget", type=int, default=24, help="ebca check --budget")
     ap.add_argument("--no-sweep", action="store_true", help="ebca check --no-sweep (obligations only)")
     ap.add_argument("--no-check", action="store_true")
+    ap.add_argument("--in-process", action="store_true", help="decide the obligations in this process "
+                    "(what `ebca check --no-sweep` exits with) instead of running `ebca check`")
     ap.add_argument("--only", nargs="*")
     ap.add_argument("--keep", type=Path, help="folder for the specs and reports (default: a temp dir)")
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
@@ -705,7 +729,8 @@ def main(argv: list[str] | None = None) -> int:
                       f" {r['error'] or ''} ({r['time_s']:.1f} s)", flush=True)
     rows = []
     for name, p in paths:
-        chk = None if a.no_check else run_check(p, folder, None if a.no_sweep else a.budget)
+        chk = None if a.no_check else check_in_process(p) if a.in_process else \
+            run_check(p, folder, None if a.no_sweep else a.budget)
         if chk:
             print(f"{name:22s} check exit {chk['exit']} {','.join(chk['failing'])}", flush=True)
         rows.append((name, chk, [r for r in results if r["spec"] == str(p)], load_spec(p).s_bar_m))

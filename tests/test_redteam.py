@@ -162,3 +162,35 @@ def test_a_timing_only_refutation_says_the_separation_still_holds(tmp_path, caps
     out = capsys.readouterr().out
     assert "refuted: initial_timeliness" in out
     assert "timing only: the separation s(t) >= s_bar is proved" in out
+
+
+@given(seed=st.integers(0, 2**31), delta=st.integers(1, 4),
+       law=st.sampled_from(["max", "uniform", "bimodal"]),
+       p=st.sampled_from([0.0, 0.3, 0.6]), lose=st.sets(st.integers(0, 59), max_size=12),
+       kinds=st.lists(st.sampled_from([("data", "LF"), ("request", "FL"), ("ack", "FL")]), min_size=60,
+                      max_size=60))
+@settings(max_examples=60, deadline=None)
+def test_the_adaptive_channel_keeps_the_prefix_and_assumption_3(seed, delta, law, p, lose, kinds):
+    """The adaptive attacks (bench/redteam.py _adaptive) rest on two properties of ForcedChannel:
+    before the first forced message every fate is the unforced run's (so what the adversary
+    reacts to really happened), and forcing never loses more than delta_max in a row per
+    direction nor delays beyond d_max (the adversary stays within Assumptions 2 and 3)."""
+    import numpy as np
+    from ebca.model.channel import Message
+
+    rt = _redteam()
+    msgs = [Message(k, d, 0.1 * i, i, False) for i, (k, d) in enumerate(kinds)]
+    plain = rt.ForcedChannel(np.random.default_rng(seed), 0.2, delta, law, p)
+    forced = rt.ForcedChannel(np.random.default_rng(seed), 0.2, delta, law, p, lose=lose,
+                              delay={i: 5.0 for i in lose})
+    a, b = [plain.fate(m) for m in msgs], [forced.fate(m) for m in msgs]
+    first = min(lose, default=len(msgs))
+    assert a[:first] == b[:first]
+    run = {"LF": 0, "FL": 0}
+    for i, (m, f) in enumerate(zip(msgs, b, strict=True)):
+        if i in lose:  # forced: lost unless that would make delta_max + 1 in a row
+            assert f.delivered == (run[m.direction] >= delta)
+        run[m.direction] = run[m.direction] + 1 if not f.delivered else 0
+        assert run[m.direction] <= delta
+    assert all(0.0 <= f.delay_s <= 0.2 for f in b)
+    assert all(b[i].delay_s == 0.2 for i in lose)  # (asked 5 s: clipped to d_max)
