@@ -795,11 +795,23 @@ def _add_general_commands(parser: argparse.ArgumentParser, sub) -> None:
     p.set_defaults(func=cmd_scenarios)
 
 
+def _refuse_empty_paths(args: argparse.Namespace) -> None:
+    """An empty path (`--out ""`, `--json ""`) read as "not given": the run wrote nothing and
+    exited 0. It is bad input (exit 2), named as the option the user typed."""
+    from ebca.model.spec import SpecError
+
+    for attr in ("spec", "file", "csv", "out", "json", "dot", "plot", "tlog", "signing_key"):
+        if isinstance(getattr(args, attr, None), str) and not getattr(args, attr).strip():
+            option = attr if attr in ("spec", "file", "csv") else "--" + attr.replace("_", "-")
+            raise SpecError(option, "(path)", "a file or folder name", "an empty string")
+
+
 def main(argv: list[str] | None = None) -> int:
     from ebca.model.spec import SpecError
 
     args = build_parser().parse_args(argv)
     try:
+        _refuse_empty_paths(args)
         return int(args.func(args))
     except SpecError as exc:
         print(f"ebca: error: {exc}", file=sys.stderr)

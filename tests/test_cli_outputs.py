@@ -501,3 +501,20 @@ def test_stream_out_naming_a_file_fails_before_connecting(tmp_path, monkeypatch,
     f.write_text("keep me")
     assert main(["stream", "paper-3", "--out", str(f)]) == 2
     assert f"--out {f}: is a file" in capsys.readouterr().err and f.read_text() == "keep me"
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["simulate", "paper-3", "--out", "", "--quiet"], "--out"),
+    (["check", "paper-3", "--no-sweep", "--json", ""], "--json"),
+    (["automaton", "paper-3", "--dot", " "], "--dot"),
+    (["simulate", ""], "spec"), (["replay", "", "--out", "r"], "file"),
+])
+def test_an_empty_path_is_bad_input_not_no_output(monkeypatch, capsys, argv, option):
+    """Found as a new user: `--out ""` and `--json ""` read as "not given" (exit 0, nothing
+    written); `simulate ""` was reported as the folder "."."""
+    _forbid(monkeypatch, "ebca.model.simulator", "simulate")
+    _forbid(monkeypatch, "ebca.proofs.obligations", "discharge_all")
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"ebca: error: {option}: (path): expected a file or folder name")
+    assert "Traceback" not in err
