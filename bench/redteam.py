@@ -14,11 +14,18 @@ with adversaries of its own that do not use the project's sweep or falsifier:
   larger), drawn per run from one of several laws (all at d_max, uniform, 0-or-d_max), and
   lost at random with never more than delta_max in a row per direction.
 
-A run with min s < s_bar on a spec whose check exits 0 is a soundness bug. Prints the table
-spec x (check verdict, attack min s, violation?).
+Adaptive attacks (--adaptive N seeds per spec, three runs each, see _adaptive): each run is
+chosen from what the run before it did, on the same prefix: a data message of a real run is
+lost and the leader deviates at the instant it was sent; then the first delta_max messages of
+each direction after its first e2 are lost and every later one is at d_max; then every message
+of the 2 s before its closest approach is at d_max and its requests / data lost. climb() walks
+a found attack's deviation time while min s falls.
 
-    python bench/redteam.py [--attacks N] [--budget 24 | --no-sweep] [--only NAME ...]
-                            [--keep DIR] [--jobs J]
+A run with min s < s_bar on a spec whose check exits 0 is a soundness bug. Prints the table
+spec x (check verdict, attack min s, min s - s_bar, violation?).
+
+    python bench/redteam.py [--attacks N] [--adaptive N] [--budget 24 | --no-sweep | --in-process]
+                            [--only NAME ...] [--keep DIR] [--jobs J] [--seed S]
 """
 
 from __future__ import annotations
@@ -365,14 +372,17 @@ def _lossy(spec: Spec) -> int:
     return 1 if (net.loss_probability > 0 or net.losses) else 0
 
 
-def _leader(spec: Spec, rng: np.random.Generator, kind: str, t_dev: float | None = None):
-    """A leader factory for Simulator: the spec's plan until t_dev (random unless given),
-    then the adversary."""
+def _leader(spec: Spec, rng: np.random.Generator, kind: str, t_dev: float | None = None,
+            t_shift_s: float = 0.0):
+    """A leader factory for Simulator: the spec's plan until t_dev (random unless given; a
+    drawn one moved by t_shift_s, every other draw unchanged: what climb() varies), then the
+    adversary."""
     H = spec.horizon_s
     vl = spec.leader_v_max_mps
     start = np.asarray(spec.leader_start_m, float)
     plan = path_trajectory(spec.leader_plan, start, 0.0)
     t_dev = float(rng.uniform(0.0, 0.8 * H)) if t_dev is None else float(t_dev)
+    t_dev = min(max(t_dev + t_shift_s, 0.0), H * (1 - 1e-9))
     speed = vl * float(rng.uniform(0.4, 1.0)) if rng.random() < 0.6 else vl
     p0 = plan.position(t_dev)
     fs, fd = np.asarray(spec.follower_start_m, float), np.asarray(spec.follower_destination_m, float)
@@ -457,11 +467,11 @@ def attack_one(job: tuple[str, int], timeout_s: float = 0.0) -> dict:
             signal.alarm(0)
 
 
-def _attack(path: str, seed: int) -> dict:
+def _attack(path: str, seed: int, t_shift_s: float = 0.0) -> dict:
     spec = load_spec(path)
     rng = np.random.default_rng(seed)
     kind = KINDS[seed % len(KINDS)]
-    factory, desc = _leader(spec, rng, kind)
+    factory, desc = _leader(spec, rng, kind, t_shift_s=t_shift_s)
     if spec.network.radio is not None:  # the radio decides delays and losses (its own seed)
         net = replace(spec.network, radio=replace(spec.network.radio, seed=int(rng.integers(0, 2**31))))
         spec = replace(spec, network=net)
@@ -637,6 +647,23 @@ def adaptive_one(job: tuple[str, int], timeout_s: float = 0.0) -> list[dict]:
     finally:
         if timeout_s > 0:
             signal.alarm(0)
+
+
+def climb(path: str, seed: int, steps_s: tuple[float, ...] = (0.4, 0.2, 0.1, 0.05)) -> list[dict]:
+    """A local search from one random attack (seed): move its deviation time by +-step (every
+    other choice of the adversary kept) while that lowers min s, halving the step; returns
+    every run. The random attacks sample t_dev once; the worst instant is near a found one."""
+    best = _attack(path, seed)
+    out, shift = [best], 0.0
+    for step in steps_s:
+        for sign in (1.0, -1.0):
+            r = _attack(path, seed, shift + sign * step)
+            r["adversary"]["climb_shift_s"] = round(shift + sign * step, 4)
+            out.append(r)
+            if r["error"] is None and r["min_s_m"] < best["min_s_m"]:
+                best, shift = r, shift + sign * step
+                break
+    return out
 
 
 def leader_from_desc(spec: Spec, seed: int):
