@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.optimize import brentq, minimize_scalar
 
 from .simulator import SimulationRun
 from .trajectory import Trajectory
@@ -115,8 +116,6 @@ def _estimator_summary(run: SimulationRun) -> dict[str, Any] | None:
 
 
 def summarize(run: SimulationRun) -> Summary:
-    from scipy.optimize import brentq, minimize_scalar  # (here: ~0.4 s of CPU off the CLI's import)
-
     spec = run.spec
     H = spec.horizon_s
     ts = np.linspace(0.0, H, int(round(H / CHECK_DT_S)) + 1)
