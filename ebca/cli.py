@@ -471,8 +471,21 @@ def _print_box(console, boxed) -> None:
     """The box verdict: decided (corner-complete) or sampled, and every failing sub-box."""
     colour = "green" if boxed.holds else "red"
     console.print(f"[{colour}]box[/]: {boxed.summary()}", highlight=False, soft_wrap=True)
+    for v in getattr(boxed, "symbolic", []):  # decided by z3 over the box (proofs/box_z3.py)
+        console.print(f"  z3 {v.describe()}", highlight=False, soft_wrap=True, markup=False)
+        for note in v.notes:
+            console.print(f"      ({note})", highlight=False, soft_wrap=True, markup=False)
+    for name, why in sorted(getattr(boxed, "sampled_only", {}).items()):
+        console.print(f"  sampled {name}: no symbolic form here ({why})", highlight=False, soft_wrap=True,
+                      markup=False)
+    if getattr(boxed, "sub_boxes", None):
+        console.print("  at corners (assumptions, and the obligations with no z3 form over the box):",
+                      highlight=False, soft_wrap=True, markup=False)
     for b in boxed.sub_boxes:
         console.print(f"  {b.describe()}", highlight=False, soft_wrap=True, markup=False)
+    if hasattr(boxed, "separation"):
+        console.print(f"  separation over the box: {boxed.separation()}", highlight=False, soft_wrap=True,
+                      markup=False)
 
 
 def _falsify(args: argparse.Namespace, spec, overrides, result):

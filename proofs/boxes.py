@@ -1,9 +1,14 @@
 """Parameter boxes: decide the obligations for every value of some spec numbers in a box.
 
-`ebca check SPEC --box NAME=LO:HI ...` runs `discharge_all` on points of the box (the spec
-re-read with those numbers, so every derived value is recomputed by the loader) and
-branches and bounds: a sub-box whose corners all hold is settled, one with a failing
-corner is split along its widest side (relative to the box) down to `max_depth` halvings.
+`ebca check SPEC --box NAME=LO:HI ...` decides each obligation that has a symbolic form by
+z3 over the box variables themselves (proofs/box_z3.py: for all x in the box, premises =>
+claim, as unsat of box & premises & not claim; a sat model is a witness inside the box, and
+bisection guided by z3 locates the failing sub-boxes). The obligations with no symbolic
+form (loss_recovery, geofence, escape_lemma's numeric grids, a quadrotor's threshold) and
+the assumption checks are run on points of the box (the spec re-read with those numbers,
+so every derived value is recomputed by the loader), by branch and bound: a sub-box whose
+corners all hold is settled, one with a failing corner is split along its widest side
+(relative to the box) down to `max_depth` halvings.
 
 What a corner check proves (proofs/README.md section 15): a predicate that is monotone in
 each box variable separately (in either direction) takes its worst value over a box at
@@ -28,7 +33,8 @@ from typing import Any
 
 from ebca.model.spec import SpecError
 
-__all__ = ["PARAMETERS", "CORNER_COMPLETE", "parse_box", "decide_box", "BoxResult", "SubBox"]
+__all__ = ["PARAMETERS", "CORNER_COMPLETE", "parse_box", "decide_box", "BoxResult", "SubBox",
+           "point_verdict", "symbolic_verdicts"]
 
 # box name -> (TOML table path, key, integer?)
 PARAMETERS: dict[str, tuple[tuple[str, ...], str, bool]] = {
@@ -100,18 +106,46 @@ class BoxResult:
     evaluations: int
     max_depth: int
     undecided: dict[str, list[str]] = field(default_factory=dict)  # obligation -> box vars not shown monotone
+    symbolic: list = field(default_factory=list)  # box_z3.BoxVerdict per obligation decided by z3
+    sampled_only: dict[str, str] = field(default_factory=dict)  # obligation -> why it has no z3 form here
 
     @property
     def failing(self) -> list[SubBox]:
         return [b for b in self.sub_boxes if b.status != "holds"]
 
+    @property
+    def symbolic_holds(self) -> bool:
+        """Every z3-decided obligation but the liveness ones holds on the whole box."""
+        return all(v.holds for v in self.symbolic if v.kind != "liveness")
+
+    def separation(self) -> str:
+        """The separation argument over the box: its premises' box verdicts, conjoined."""
+        from .obligations import SAFETY_PARTS
+
+        by = {v.obligation: v for v in self.symbolic}
+        bad = [f"{o} ({by[o].verdict})" for o in SAFETY_PARTS if o in by and not by[o].holds]
+        corner_bad = sorted({ob for b in self.failing for ob in b.failing})
+        if bad or corner_bad:
+            return "not proved on the whole box: " + ", ".join(bad + corner_bad)
+        z3_parts = [o for o in SAFETY_PARTS if o in by]
+        rest = [o for o in SAFETY_PARTS if o not in by]
+        if not rest and self.decided:
+            return "proved on the whole box (every premise by z3, assumptions by corners)"
+        return (f"{len(z3_parts)} of {len(SAFETY_PARTS)} premises proved on the whole box by z3; "
+                f"sampled: {', '.join(rest + sorted(self.undecided)) or '-'}")
+
     def resolution(self) -> dict[str, float]:
         return {k: (hi - lo) / 2 ** self.max_depth for k, (lo, hi) in self.box.items()}
 
     def summary(self) -> str:
+        z3_bad = [v.obligation for v in self.symbolic if not v.holds and v.kind != "liveness"]
+        if z3_bad:
+            return (f"fails: z3 refutes or cannot decide {', '.join(z3_bad)} on part of the box"
+                    + (f"; and {len(self.failing)} failing corner sub-box(es)" if self.failing else ""))
         if self.holds and self.decided:
-            return (f"holds on the whole box (decided: every obligation is monotone in each box "
-                    f"variable, all {self.evaluations} corner evaluations hold)")
+            return (f"holds on the whole box (decided: {len(self.symbolic)} obligations by z3 over the box, "
+                    f"the rest monotone in each box variable, all {self.evaluations} corner evaluations "
+                    "hold)")
         if self.holds:
             return (f"holds at every one of {self.evaluations} sampled points (corners of sub-boxes down "
                     f"to {self.max_depth} halvings); NOT a proof for: "
@@ -124,7 +158,8 @@ class BoxResult:
     def to_json(self) -> dict[str, Any]:
         return {"box": {k: list(v) for k, v in self.box.items()}, "holds": self.holds,
                 "decided": self.decided, "evaluations": self.evaluations, "max_depth": self.max_depth,
-                "undecided": self.undecided, "summary": self.summary(),
+                "undecided": self.undecided, "summary": self.summary(), "separation": self.separation(),
+                "symbolic": [v.to_json() for v in self.symbolic], "sampled_only": self.sampled_only,
                 "sub_boxes": [{"bounds": {k: list(v) for k, v in b.bounds.items()}, "status": b.status,
                                "decided": b.decided, "point": b.point, "failing": list(b.failing)}
                               for b in self.sub_boxes]}
@@ -174,11 +209,44 @@ def _spec_at(data: dict[str, Any], source: str, method: str | None, point: dict[
     return spec.with_method(method) if method else spec
 
 
-class _Evaluator:
-    """discharge_all at a point, cached; a point the loader refuses fails with its reason."""
+# point obligation functions by the obligation they certify (their names, where they differ)
+_RENAMED = {"prediction_set_sound": "set_soundness", "escape_outruns": "escape_gain"}
 
-    def __init__(self, data, source, method, overrides) -> None:
+
+def _point_functions() -> dict[str, Any]:
+    from .induction import INDUCTION
+    from .obligations import OBLIGATIONS, universal_rules
+    from .structure import STRUCTURAL
+
+    return {_RENAMED.get(f.__name__, f.__name__): f
+            for f in (*OBLIGATIONS, *STRUCTURAL, *INDUCTION, universal_rules)}
+
+
+def _point_certificates(spec, net, skip: frozenset[str]) -> list:
+    """discharge_all's certificates except those in `skip` (decided by z3 over the box), not
+    computed at all; escape_lemma reads the point threshold certificate."""
+    from .assumptions import assumption_certificates
+    from .geofence import geofence
+    from .induction import escape_lemma
+    from .obligations import honest, threshold
+
+    certs = assumption_certificates(spec) + [geofence(spec, net)]
+    for name, f in _point_functions().items():
+        if name not in skip and not (name == "universal_rules" and spec.method != "proposed"):
+            certs.append(f(spec, net))
+    if "escape_lemma" not in skip:
+        thr = next((c for c in certs if c.obligation == "threshold"), None) or threshold(spec, net)
+        certs.append(escape_lemma(spec, net, thr))
+    return [honest(c) for c in certs]
+
+
+class _Evaluator:
+    """The obligations not decided by z3 at a point, cached; a point the loader refuses
+    fails with its reason."""
+
+    def __init__(self, data, source, method, overrides, skip: frozenset[str] = frozenset()) -> None:
         self.data, self.source, self.method, self.overrides = data, source, method, overrides
+        self.skip = skip
         self.cache: dict[tuple, tuple[str, ...]] = {}
         self.point_mass = True
 
@@ -186,7 +254,6 @@ class _Evaluator:
         key = tuple(sorted(point.items()))
         if key not in self.cache:
             from ebca.model.protocol import build_network
-            from ebca.proofs.obligations import discharge_all
 
             try:
                 spec = _spec_at(self.data, self.source, self.method, point)
@@ -196,10 +263,82 @@ class _Evaluator:
             if getattr(spec, "vehicle", None) is not None and getattr(spec.vehicle, "kind", "point_mass") \
                     != "point_mass":
                 self.point_mass = False
-            certs = discharge_all(spec, build_network(spec, self.overrides))
+            certs = _point_certificates(spec, build_network(spec, self.overrides), self.skip)
             self.cache[key] = tuple(c.obligation for c in certs if c.kind != "liveness" and not c.holds)
             self.names = [c.obligation for c in certs if c.kind != "liveness"]
         return self.cache[key]
+
+
+def point_verdict(data: dict[str, Any], source: str, method: str | None, overrides: dict[str, float],
+                  obligation: str, point: dict[str, float]) -> str:
+    """The point obligation's verdict on the spec re-read at `point` ("spec refused" if the
+    loader refuses it)."""
+    from ebca.model.protocol import build_network
+
+    try:
+        spec = _spec_at(data, source, method, point)
+    except SpecError:
+        return "spec refused"
+    return _point_functions()[obligation](spec, build_network(spec, overrides)).verdict
+
+
+def _corner_specs(data, source, method, box):
+    """The spec at the box's lower and upper corner (the numbers a z3 box check does not
+    read are the same at both; the guard readers' one numeric read, event_rule's
+    `delta_max > 0`, is monotone in delta_max: both ends cover it)."""
+    lo = {k: v[0] for k, v in box.items()}
+    hi = {k: v[1] for k, v in box.items()}
+    specs = [_spec_at(data, source, method, lo)]
+    if hi != lo:
+        specs.append(_spec_at(data, source, method, hi))
+    return specs
+
+
+def symbolic_verdicts(data: dict[str, Any], source: str, method: str | None, overrides: dict[str, float],
+                      box: dict[str, tuple[float, float]], max_depth: int = 4) -> tuple[list, dict[str, str]]:
+    """Every obligation with a symbolic form decided by z3 over the box (proofs/box_z3.py);
+    and, for those without one on this spec, why."""
+    from ebca.model.protocol import build_network
+
+    from . import box_z3
+    from .rules_read import over_box
+
+    try:
+        specs = _corner_specs(data, source, method, box)
+    except SpecError as exc:
+        return [], {"*": f"a corner of the box is refused by the loader: {exc}"}
+    spec = specs[0]
+    net = build_network(spec, overrides)
+    funcs = _point_functions()
+    out, none = [], {}
+
+    def confirm(name):
+        return lambda pt: point_verdict(data, source, method, overrides, name, {**pt})
+
+    for name in box_z3.FORMULAS:
+        f = box_z3.box_formula(name, spec, net)
+        if isinstance(f, str):
+            none[name] = f
+            continue
+        out.append(box_z3.decide_formula(f, spec, box, max_depth=max_depth, point_verdict=confirm(name)))
+    guard_box = {box_z3.SYMBOL[k]: v for k, v in box.items() if box_z3.SYMBOL[k] in
+                 ("s_bar", "e_bar", "tau_max", "delta_max")}
+    nets = [(sp_, build_network(sp_, overrides)) for sp_ in specs]
+    for name in box_z3.GUARD_READERS:
+        if name == "universal_rules" and spec.method != "proposed":
+            continue
+        f = funcs[name]
+        probe = f(spec, net)
+
+        def run(b, f=f):
+            sub = {box_z3.SYMBOL[k]: v for k, v in b.items() if box_z3.SYMBOL[k] in guard_box}
+            with over_box(sub):
+                certs = [f(s_, n_) for s_, n_ in nets]
+            return next((c for c in certs if not c.holds), certs[0])
+
+        out.append(box_z3.decide_reader(name, probe.kind, run, box, max_depth=max_depth,
+                                        point_verdict=confirm(name)))
+    return out, none
 
 
 def _corners(bounds: dict[str, tuple[float, float]], integer: dict[str, bool]) -> list[dict[str, float]]:
@@ -213,11 +352,15 @@ def _corners(bounds: dict[str, tuple[float, float]], integer: dict[str, bool]) -
 
 def decide_box(path: str | Path, box: dict[str, tuple[float, float]], *, method: str | None = None,
                overrides: dict[str, float] | None = None, max_depth: int = 4,
-               max_evaluations: int = 200) -> BoxResult:
-    """Branch and bound over the box (see the module docstring)."""
+               max_evaluations: int = 200, sample_depth: int = 2) -> BoxResult:
+    """z3 over the box for the obligations with a symbolic form, branch and bound on corners
+    for the rest (see the module docstring). A sub-box where only sampled obligations hold
+    is refined to at most `sample_depth` halvings (more points, still no proof)."""
     p = Path(path)
     data = tomllib.loads(p.read_text())
-    ev = _Evaluator(data, str(p), method, dict(overrides or {}))
+    symbolic, no_form = symbolic_verdicts(data, str(p), method, dict(overrides or {}), box, max_depth)
+    decided_by_z3 = frozenset(v.obligation for v in symbolic)
+    ev = _Evaluator(data, str(p), method, dict(overrides or {}), decided_by_z3)
     integer = {k: PARAMETERS[k][2] for k in box}
     width = {k: (hi - lo) for k, (lo, hi) in box.items()}
     out: list[SubBox] = []
@@ -234,7 +377,7 @@ def decide_box(path: str | Path, box: dict[str, tuple[float, float]], *, method:
             lacking = {ob: v for ob, v in lacking.items() if v and ob != "separation"}
             if not ev.point_mass:
                 lacking = {ob: sorted(b) for ob in names if ob != "separation"}
-            can_split = depth < max_depth and len(ev.cache) < max_evaluations
+            can_split = depth < min(max_depth, sample_depth) and len(ev.cache) < max_evaluations
             if lacking and can_split:  # sampled only: refine (more points, still no proof)
                 stack += [(h, depth + 1) for h in _halves(b, width, integer)]
                 continue
@@ -253,9 +396,13 @@ def decide_box(path: str | Path, box: dict[str, tuple[float, float]], *, method:
             continue
         stack += [(h, depth + 1) for h in _halves(b, width, integer)]
     out.sort(key=lambda s: tuple(s.bounds[k][0] for k in box))
-    holds = all(s.status == "holds" for s in out)
-    return BoxResult(dict(box), holds, holds and all(s.decided for s in out), _merge(out, box),
-                     len(ev.cache), max_depth, {k: sorted(v) for k, v in undecided.items()})
+    corners_hold = all(s.status == "holds" for s in out)
+    z3_hold = all(v.holds for v in symbolic if v.kind != "liveness")
+    z3_decided = all(v.holds for v in symbolic)
+    return BoxResult(dict(box), corners_hold and z3_hold,
+                     corners_hold and z3_hold and z3_decided and all(s.decided for s in out),
+                     _merge(out, box), len(ev.cache), max_depth, {k: sorted(v) for k, v in undecided.items()},
+                     symbolic, no_form)
 
 
 def _halves(b: dict[str, tuple[float, float]], width: dict[str, float], integer: dict[str, bool]):

@@ -7,7 +7,9 @@ reset, and the facts found here change (DESIGN.md, "delete a rule, lose the verd
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass
 from typing import Any
 
@@ -18,8 +20,8 @@ from ebca.model.spec import Spec
 
 from .z3expr import to_z3
 
-__all__ = ["ESCAPE", "Finding", "spec_env", "edge_name", "armed_locations", "first_enabled",
-           "implied", "decide_implied", "reset_terms", "period_terms", "HARMLESS_ACTIONS"]
+__all__ = ["ESCAPE", "Finding", "spec_env", "over_box", "GUARD_CONSTANTS", "edge_name", "armed_locations",
+           "first_enabled", "implied", "decide_implied", "reset_terms", "period_terms", "HARMLESS_ACTIONS"]
 
 ESCAPE = "emergency"  # the follower's escape location (flow: full-speed flight from the set)
 # Actions that change neither the location nor t_k, t_ck, t_sample: an edge made of only these
@@ -38,10 +40,50 @@ class Finding:
     unknown: bool = False
 
 
+# The spec's constants that guards name, and whether each is an integer.
+GUARD_CONSTANTS = {"s_bar": False, "e_bar": False, "tau_max": False, "dt_min": False, "delta_max": True}
+_BOX: ContextVar[dict[str, tuple[float, float]] | None] = ContextVar("rules_read_box", default=None)
+
+
+@contextmanager
+def over_box(bounds: dict[str, tuple[float, float]]) -> Iterator[None]:
+    """Within this block spec_env gives each named guard constant (s_bar, e_bar, tau_max,
+    dt_min, delta_max) as a z3 term ranging exactly over [lo, hi] instead of the spec's
+    number: every obligation that reads guards through spec_env then decides its claim for
+    all values in the box (proofs/README.md 15). The term is the clamp
+    If(x < lo, lo, If(x > hi, hi, x)) of a free real x: its values are the whole closed
+    interval, so no solver needs the bounds as separate constraints."""
+    unknown = sorted(set(bounds) - set(GUARD_CONSTANTS))
+    if unknown:
+        raise ValueError(f"not a guard constant: {', '.join(unknown)} (known: {', '.join(GUARD_CONSTANTS)})")
+    token = _BOX.set(dict(bounds))
+    try:
+        yield
+    finally:
+        _BOX.reset(token)
+
+
+def _box_term(name: str, lo: float, hi: float) -> Any:
+    import z3
+
+    from .z3expr import exact_real
+
+    lo_z, hi_z = exact_real(lo), exact_real(hi)
+    if GUARD_CONSTANTS[name]:
+        x = z3.ToReal(z3.Int(f"{name}__box"))
+    else:
+        x = z3.Real(f"{name}__box")
+    return z3.If(x < lo_z, lo_z, z3.If(x > hi_z, hi_z, x))
+
+
 def spec_env(spec: Spec) -> dict[str, Any]:
-    """The spec's constants that guards name (everything else is a free z3 real)."""
-    return {"s_bar": spec.s_bar_m, "e_bar": spec.e_bar_m, "tau_max": spec.network.tau_max_s,
-            "dt_min": spec.min_event_spacing_s, "delta_max": float(spec.network.delta_max)}
+    """The spec's constants that guards name (everything else is a free z3 real); inside
+    `over_box`, the boxed ones are z3 terms over their interval."""
+    env: dict[str, Any] = {"s_bar": spec.s_bar_m, "e_bar": spec.e_bar_m, "tau_max": spec.network.tau_max_s,
+                           "dt_min": spec.min_event_spacing_s, "delta_max": float(spec.network.delta_max)}
+    for name, (lo, hi) in (_BOX.get() or {}).items():
+        env[name] = _box_term(name, lo, hi)
+    return env
 
 
 def edge_name(a: Automaton, e: Edge) -> str:
