@@ -26,32 +26,37 @@ def test_a_box_that_holds(capsys, tmp_path):
                  "--json", str(report)]) == 0
     box = json.loads(report.read_text())["box"]
     assert box["holds"] and not box["decided"] and box["evaluations"] == 2
-    assert box["box"] == {"e_bar_m": [0.45, 0.5]} and "receipt_rule" in box["undecided"]
+    assert box["box"] == {"e_bar_m": [0.45, 0.5]}
+    z3_verdicts = {v["obligation"]: v["verdict"] for v in box["symbolic"]}
+    # decided by z3 over the whole box, not sampled
+    assert z3_verdicts["threshold"] == z3_verdicts["feasibility"] == z3_verdicts["receipt_rule"] == "proved"
+    assert "receipt_rule" not in box["undecided"] and "escape_lemma" in box["undecided"]
     out = capsys.readouterr().out
-    assert "box" in out and "holds at every one of 2 sampled points" in out
-    # the obligations not shown monotone are named: a sampled check is not called a proof
-    assert "NOT a proof for" in out and "receipt_rule" in out
+    assert "z3 threshold: proved over the box" in out
+    # the obligations with no z3 form are named: a sampled check is not called a proof
+    assert "holds at every one of 2 sampled points" in out and "NOT a proof for" in out and "escape_lemma" in out
 
 
 def test_the_upper_part_of_a_tau_box_fails_and_the_boundary_is_located():
     spec = load_spec(PAPER3)
     r = decide_box(PAPER3, {"tau_max_s": (0.15, 0.4)}, max_depth=2)
-    assert not r.holds
-    # feasibility fails exactly above (e_bar - tol)/(V_L + V_F) (the automaton's send lead tau_max)
+    assert not r.holds and "feasibility" in r.summary()
+    # feasibility fails exactly from (e_bar - tol)/(V_L + V_F) on (the automaton's send lead tau_max)
     boundary = (spec.e_bar_m - spec.deviation_tolerance_m) / (spec.leader_v_max_mps + spec.follower_v_max_mps)
-    holds = [b for b in r.sub_boxes if b.status == "holds"]
-    bad = r.failing
+    feas = next(v for v in r.symbolic if v.obligation == "feasibility")
+    assert feas.verdict == "refuted" and feas.method == "z3 formula"
+    holds = [lf for lf in feas.leaves if lf.verdict == "proved"]
+    bad = feas.failing
     assert holds and holds[0].bounds["tau_max_s"][0] == 0.15
-    assert all(b.bounds["tau_max_s"][1] <= boundary for b in holds)
-    assert all(b.bounds["tau_max_s"][1] > boundary for b in bad)
-    top = max(bad, key=lambda b: b.bounds["tau_max_s"][1])
-    assert top.bounds["tau_max_s"][1] == 0.4 and top.status == "fails" and top.decided
-    assert "feasibility" in top.failing and top.point is not None
-    edge = [b for b in bad if b.status == "mixed"]
-    assert edge and edge[0].bounds["tau_max_s"][0] <= boundary <= edge[0].bounds["tau_max_s"][1]
-    width = edge[0].bounds["tau_max_s"][1] - edge[0].bounds["tau_max_s"][0]
-    assert width == pytest.approx(r.resolution()["tau_max_s"])
-    assert "fails" in r.summary()
+    assert all(lf.bounds["tau_max_s"][1] <= boundary for lf in holds)
+    assert all(lf.bounds["tau_max_s"][1] >= boundary for lf in bad)
+    edge = next(lf for lf in bad if lf.bounds["tau_max_s"][0] <= boundary <= lf.bounds["tau_max_s"][1])
+    assert edge.bounds["tau_max_s"][1] - edge.bounds["tau_max_s"][0] == pytest.approx(0.25 / 4)
+    assert max(lf.bounds["tau_max_s"][1] for lf in bad) == 0.4
+    lo, hi = feas.failing_hull()["tau_max_s"]
+    assert lo <= boundary and hi == 0.4
+    # the witness lies in the failing part, and the point obligation is refuted there
+    assert boundary <= feas.witness["tau_max_s"] <= 0.4 and feas.witness_point_verdict == "refuted"
 
 
 @pytest.mark.parametrize("item, what", [
