@@ -5,13 +5,32 @@ from __future__ import annotations
 
 import json
 import math
+import tomllib
+from dataclasses import replace
+from functools import cache
 
 import pytest
+import sympy as sp
+from ebca.model import planner
+from ebca.model.automaton import sym
 from ebca.model.planner import escape_closure_m
+from ebca.model.protocol import build_network
 from ebca.model.spec import SpecError, load_spec
-from ebca.proofs.boxes import CORNER_COMPLETE, PARAMETERS, _corners, _halves, decide_box, parse_box
+from ebca.proofs.box_z3 import SYMBOL, box_formula, decide_formula, decide_reader
+from ebca.proofs.boxes import (
+    CORNER_COMPLETE,
+    PARAMETERS,
+    _corners,
+    _halves,
+    decide_box,
+    parse_box,
+    point_verdict,
+)
+from ebca.proofs.obligations import HOLDING, receipt_rule
+from ebca.proofs.rules_read import ESCAPE, over_box, spec_env
+from ebca.proofs.z3expr import exact_real
 from ebca.spec import SCENARIOS
-from hypothesis import given
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from ebca.cli import main
@@ -34,7 +53,8 @@ def test_a_box_that_holds(capsys, tmp_path):
     out = capsys.readouterr().out
     assert "z3 threshold: proved over the box" in out
     # the obligations with no z3 form are named: a sampled check is not called a proof
-    assert "holds at every one of 2 sampled points" in out and "NOT a proof for" in out and "escape_lemma" in out
+    assert "holds at every one of 2 sampled points" in out
+    assert "NOT a proof for" in out and "escape_lemma" in out
 
 
 def test_the_upper_part_of_a_tau_box_fails_and_the_boundary_is_located():
@@ -110,3 +130,120 @@ def test_the_closure_is_monotone_where_the_threshold_is_declared_corner_complete
     assert escape_closure_m(min(vl * k, vf), vf, af) >= c - 1e-12
     assert escape_closure_m(vl, vf, af * k) <= c + 1e-12
     assert math.isfinite(c)
+
+
+# --------------------------------------------------------------------------- z3 over the box
+_DATA = tomllib.loads(PAPER3.read_text())
+_BOXES = settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+
+
+@cache
+def _paper3():
+    spec = load_spec(PAPER3)
+    return spec, build_network(spec)
+
+
+def _point(name, pt, net=None):
+    if net is None:
+        return point_verdict(_DATA, str(PAPER3), None, {}, name, pt)
+    from ebca.proofs.boxes import _point_functions, _spec_at
+
+    return _point_functions()[name](_spec_at(_DATA, str(PAPER3), None, pt), net).verdict
+
+
+def _inside(pt, box):
+    return set(pt) == set(box) and all(lo <= pt[k] <= hi for k, (lo, hi) in box.items())
+
+
+def _interval(lo, hi):
+    return st.tuples(st.floats(lo, hi), st.floats(lo, hi)).map(lambda t: tuple(sorted(t)))
+
+
+def _agree(v, box, data, name, net=None):
+    """proved => the point obligation holds at drawn points of the box; refuted (or vacuous
+    somewhere) => a witness inside the box at which the point obligation does not hold."""
+    assert v.verdict != "unknown", v.describe()
+    if v.holds:
+        for _ in range(3):
+            pt = {k: data.draw(st.floats(lo, hi), label=k) for k, (lo, hi) in box.items()}
+            assert _point(name, pt, net) in HOLDING, (pt, v.describe())
+    else:
+        assert v.witness is not None and _inside(v.witness, box), v.describe()
+        assert v.witness_point_verdict not in HOLDING, v.describe()
+        assert _point(name, v.witness, net) == v.witness_point_verdict
+        for lf in v.failing:  # each z3 model lies in its own sub-box
+            if lf.witness and "vacuity_every_point" not in lf.witness:
+                assert _inside(lf.witness, lf.bounds)
+
+
+@_BOXES
+@given(name=st.sampled_from(["feasibility", "timeliness", "initial_timeliness", "set_soundness",
+                             "escape_gain"]),
+       e_bar=_interval(0.2, 0.9), tau=_interval(0.02, 0.3), v_l=_interval(0.3, 1.4), data=st.data())
+def test_z3_box_verdicts_agree_with_the_point_obligation(name, e_bar, tau, v_l, data):
+    spec, net = _paper3()
+    box = {"e_bar_m": e_bar, "tau_max_s": tau, "leader_v_max_mps": v_l}
+    v = decide_formula(box_formula(name, spec, net), spec, box, max_depth=2,
+                       point_verdict=lambda pt: _point(name, pt))
+    _agree(v, box, data, name)
+
+
+def _weaken_eqn7(net, cap_m):
+    """(7) escapes only while d_now <= s_bar + Min(e_bar, cap): a bug that shows only for
+    e_bar above cap (a point check at a small e_bar misses it; the box must not)."""
+    out = []
+    for a in net.automata:
+        edges = tuple(replace(e, guard=e.guard.subs(sym("e_bar"), sp.Min(sym("e_bar"), cap_m)))
+                      if e.trigger == "?data" and e.target == ESCAPE else e for e in a.edges)
+        out.append(replace(a, edges=edges))
+    return replace(net, automata=tuple(out))
+
+
+@_BOXES
+@given(e_bar=_interval(0.2, 0.9), s_bar=_interval(0.3, 0.9), cap=st.sampled_from([0.35, 0.5, 0.7]),
+       data=st.data())
+def test_a_guard_mutant_flips_the_box_verdict_exactly_where_the_box_reaches_it(e_bar, s_bar, cap, data):
+    spec, net = _paper3()
+    box = {"e_bar_m": e_bar, "s_bar_m": s_bar}
+    bad_net = _weaken_eqn7(net, cap)
+
+    def run(b, n):
+        with over_box({SYMBOL[k]: v for k, v in b.items()}):
+            return receipt_rule(spec, n)
+
+    real = decide_reader("receipt_rule", "safety", lambda b: run(b, net), box, max_depth=2)
+    assert real.verdict == "proved"
+    mutant = decide_reader("receipt_rule", "safety", lambda b: run(b, bad_net), box, max_depth=2,
+                           point_verdict=lambda pt: _point("receipt_rule", pt, bad_net))
+    assert mutant.verdict == ("refuted" if e_bar[1] > cap else "proved"), mutant.describe()
+    _agree(mutant, box, data, "receipt_rule", bad_net)
+    if mutant.verdict == "refuted":  # the failing part is above the cap only
+        assert all(lf.bounds["e_bar_m"][1] > cap for lf in mutant.failing)
+        assert all(lf.bounds["e_bar_m"][1] <= cap for lf in mutant.leaves if lf.verdict == "proved")
+
+
+def test_a_ramp_time_mutant_flips_the_threshold_box_verdict(monkeypatch):
+    """planner.flee_ramp_time_s is what the threshold formula reads (on symbols): 1.5x the
+    ramp makes C = 0.576 m > e_bar on all of [0.45, 0.5]; the real one proves the box."""
+    spec, net = _paper3()
+    box = {"e_bar_m": (0.45, 0.5)}
+    real = decide_formula(box_formula("threshold", spec, net), spec, box, max_depth=0)
+    assert real.verdict == "proved"
+    ramp = planner.flee_ramp_time_s
+    monkeypatch.setattr(planner, "flee_ramp_time_s", lambda v, a: 1.5 * ramp(v, a))
+    bad = decide_formula(box_formula("threshold", spec, net), spec, box, max_depth=0,
+                         point_verdict=lambda pt: _point("threshold", pt))
+    assert bad.verdict == "refuted" and _inside(bad.witness, box)
+    assert bad.witness_point_verdict == "refuted"
+
+
+@given(lo=st.floats(-5, 5), width=st.floats(0, 3), x=st.floats(-10, 10))
+def test_over_box_terms_range_exactly_over_the_interval(lo, width, x):
+    import z3
+
+    hi = lo + width
+    with over_box({"e_bar": (lo, hi)}):
+        term = spec_env(_paper3()[0])["e_bar"]
+    s = z3.Solver()
+    s.add(term == exact_real(x))
+    assert (s.check() == z3.sat) == (lo <= x <= hi)
