@@ -280,7 +280,7 @@ class BoxVerdict:
         if hull is not None and self.verdict != "unknown":
             whole = sum(lf.whole for lf in self.failing)
             head += (f"; fails within {_fmt_box(hull)} ({len(self.failing)} sub-box(es), "
-                     f"{whole} failing at every point)")
+                     f"{whole} shown failing at every point)")
         elif self.verdict == "unknown":
             head += "; a z3 query ran out of time (not a proof, not a refutation)"
         if self.witness is not None:
