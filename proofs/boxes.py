@@ -131,8 +131,9 @@ class BoxResult:
         rest = [o for o in SAFETY_PARTS if o not in by]
         if not rest and self.decided:
             return "proved on the whole box (every premise by z3, assumptions by corners)"
+        sampled = sorted(set(rest) | set(self.undecided))
         return (f"{len(z3_parts)} of {len(SAFETY_PARTS)} premises proved on the whole box by z3; "
-                f"sampled: {', '.join(rest + sorted(self.undecided)) or '-'}")
+                f"sampled: {', '.join(sampled) or '-'}")
 
     def resolution(self) -> dict[str, float]:
         return {k: (hi - lo) / 2 ** self.max_depth for k, (lo, hi) in self.box.items()}
@@ -260,9 +261,9 @@ class _Evaluator:
             except SpecError as exc:
                 self.cache[key] = (f"spec refused: {exc}",)
                 return self.cache[key]
-            if getattr(spec, "vehicle", None) is not None and getattr(spec.vehicle, "kind", "point_mass") \
-                    != "point_mass":
-                self.point_mass = False
+            if getattr(spec, "follower_quadrotor", None) is not None or \
+                    getattr(spec, "leader_quadrotor", None) is not None:
+                self.point_mass = False  # (a quadrotor's eps comes from a simulation: sampled only)
             certs = _point_certificates(spec, build_network(spec, self.overrides), self.skip)
             self.cache[key] = tuple(c.obligation for c in certs if c.kind != "liveness" and not c.holds)
             self.names = [c.obligation for c in certs if c.kind != "liveness"]
