@@ -348,10 +348,10 @@ class _Query:
         self.premises = [to_z3(p, env) for p in f.premises]
         self.negated = to_z3(f.negated, env)
 
-    def solver(self, timeout_ms: int = QUERY_TIMEOUT_MS):
+    def solver(self, timeout_ms: int | None = None):
         z3 = _z3()
         s = z3.Solver()
-        s.set("timeout", timeout_ms)
+        s.set("timeout", QUERY_TIMEOUT_MS if timeout_ms is None else timeout_ms)
         s.add(*self.box)
         return s
 
@@ -538,3 +538,11 @@ GUARD_READERS = ("receipt_rule", "plan_installed", "event_rule", "return_plan", 
                  "event_search_sound", "guard_coverage", "determinism", "invariants_implied",
                  "universal_rules")
 SYMBOLIC = frozenset(FORMULAS) | frozenset(GUARD_READERS)
+# the obligations with no symbolic form over a box, and why (they are sampled at corners)
+NO_FORM = {
+    "escape_lemma": "its C(u0) <= C checks are numeric grids of planner.escape_closure_m over u0 and its "
+                    "re-aim check executes rules.a_replan_emergency on one world; its threshold premise is "
+                    "the z3 threshold",
+    "geofence": "numpy geometry of the start and the fence",
+    "loss_recovery": "liveness; the channel's loss-run bound and the NACK poll are numeric",
+}

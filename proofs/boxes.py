@@ -339,6 +339,7 @@ def symbolic_verdicts(data: dict[str, Any], source: str, method: str | None, ove
 
         out.append(box_z3.decide_reader(name, probe.kind, run, box, max_depth=max_depth,
                                         point_verdict=confirm(name)))
+    none.update(box_z3.NO_FORM)
     return out, none
 
 

@@ -247,3 +247,24 @@ def test_over_box_terms_range_exactly_over_the_interval(lo, width, x):
     s = z3.Solver()
     s.add(term == exact_real(x))
     assert (s.check() == z3.sat) == (lo <= x <= hi)
+
+
+def test_a_box_where_the_premises_cannot_hold_is_vacuous_not_proved():
+    """V_L > V_F: no ramp phase s solves 2 V_F S(s) = V_L + V_F, so the threshold's unsat says
+    nothing; the box verdict is vacuous with a point inside, as the point obligation is."""
+    spec, net = _paper3()
+    box = {"leader_v_max_mps": (1.25, 1.4)}
+    v = decide_formula(box_formula("threshold", spec, net), spec, box, max_depth=1,
+                       point_verdict=lambda pt: _point("threshold", pt))
+    assert v.verdict == "vacuous" and not v.holds
+    assert _inside(v.witness, box) and v.witness_point_verdict == "vacuous"
+
+
+def test_a_solver_timeout_is_unknown_never_proved(monkeypatch):
+    from ebca.proofs import box_z3
+
+    spec, net = _paper3()
+    monkeypatch.setattr(box_z3, "QUERY_TIMEOUT_MS", 1)
+    v = decide_formula(box_formula("threshold", spec, net), spec, {"e_bar_m": (0.3, 0.8)}, max_depth=2)
+    assert v.verdict == "unknown" and not v.holds and v.witness is None
+    assert "ran out of time" in v.describe()
