@@ -36,7 +36,7 @@ import sympy as sp
 from .z3expr import to_z3
 
 __all__ = ["SYMBOL", "FORMULAS", "GUARD_READERS", "SYMBOLIC", "Formula", "BoxVerdict", "Leaf",
-           "box_formula", "decide_formula", "decide_reader", "QUERY_TIMEOUT_MS"]
+           "box_formula", "decide_formula", "decide_reader", "QUERY_TIMEOUT_MS", "NO_FORM"]
 
 # box name -> the symbol the formulas (and the automaton's guards) use for it
 SYMBOL: dict[str, str] = {
@@ -243,6 +243,7 @@ class Leaf:
     verdict: str  # proved | statistical | refuted | vacuous | unknown
     witness: dict[str, float] | None = None  # box name -> value (inside bounds)
     whole: bool = False  # refuted at every point of the sub-box (z3: no point holds)
+    note: str = ""
 
 
 @dataclass
@@ -296,7 +297,8 @@ class BoxVerdict:
                 "witness": self.witness, "witness_point_verdict": self.witness_point_verdict,
                 "notes": self.notes,
                 "leaves": [{"bounds": {k: list(v) for k, v in lf.bounds.items()}, "verdict": lf.verdict,
-                            "witness": lf.witness, "whole": lf.whole} for lf in self.leaves]}
+                            "witness": lf.witness, "whole": lf.whole, "note": lf.note}
+                           for lf in self.leaves]}
 
 
 def _fmt_box(b: dict[str, tuple[float, float]]) -> str:
@@ -363,6 +365,9 @@ class _Query:
         return z3.ForAll(self.inner, body) if self.inner else body
 
 
+_SOME_ONLY = "premises shown satisfiable somewhere in the sub-box; at every point: z3 undecided"
+
+
 def _check_formula(f: Formula, spec, bounds, bottom: bool = False,
                    state: dict | None = None) -> tuple[Leaf, int, bool]:
     """One sub-box: (leaf, queries, split?) -- split when refuted or vacuous somewhere but
@@ -402,7 +407,7 @@ def _check_formula(f: Formula, spec, bounds, bottom: bool = False,
         return Leaf(bounds, "unknown"), 3, False
     verdict = "statistical" if f.statistical else "proved"
     if r_every == z3.unknown:  # satisfiable somewhere, not shown at every point
-        return Leaf(bounds, verdict, {"vacuity_every_point": math.nan}), 3, False
+        return Leaf(bounds, verdict, note=_SOME_ONLY), 3, False
     return Leaf(bounds, verdict), 3, False
 
 
@@ -468,7 +473,7 @@ def _confirm(v: BoxVerdict, point_verdict: Callable[[dict[str, float]], str] | N
     if not bad:
         return
     first = bad[0]
-    cands = ([first.witness] if first.witness and "vacuity_every_point" not in first.witness else [])
+    cands = [first.witness] if first.witness else []
     cands += _corners_and_centre(first.bounds)
     v.witness = cands[0]
     if point_verdict is None:
@@ -493,8 +498,8 @@ def decide_formula(f: Formula, spec, box: dict[str, tuple[float, float]], *, max
 
     leaves, queries = _search(check, box, max_depth, budget, {k for k in box if SYMBOL[k] in f.reads})
     v = BoxVerdict(f.obligation, f.kind, _overall(leaves), "z3 formula", leaves, queries, f.text)
-    if any(lf.witness and "vacuity_every_point" in lf.witness for lf in leaves):
-        v.notes.append("premises shown satisfiable somewhere in the box; at every point: z3 undecided")
+    if any(lf.note == _SOME_ONLY for lf in leaves):
+        v.notes.append(_SOME_ONLY.replace("sub-box", "box"))
     unread = sorted(k for k in box if SYMBOL[k] not in f.reads)
     if unread:
         v.notes.append(f"reads no {', '.join(unread)} (constant in it)")

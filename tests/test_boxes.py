@@ -172,7 +172,7 @@ def _agree(v, box, data, name, net=None):
         assert v.witness_point_verdict not in HOLDING, v.describe()
         assert _point(name, v.witness, net) == v.witness_point_verdict
         for lf in v.failing:  # each z3 model lies in its own sub-box
-            if lf.witness and "vacuity_every_point" not in lf.witness:
+            if lf.witness:
                 assert _inside(lf.witness, lf.bounds)
 
 
