@@ -329,7 +329,10 @@ class _Query:
         env: dict[str, Any] = {}
         self.box = []
         by_symbol = {SYMBOL[k]: (k, b) for k, b in bounds.items()}
-        for name in f.reads | set(by_symbol):
+        # only the variables the formula reads: an unread integer (delta_max) would turn the
+        # query into nonlinear integer arithmetic, where z3 is incomplete
+        self.unread = {k: b for k, b in bounds.items() if SYMBOL[k] not in f.reads}
+        for name in f.reads:
             if name in by_symbol:
                 box_name, (lo, hi) = by_symbol[name]
                 if box_name in INTEGER:
@@ -358,7 +361,12 @@ class _Query:
         return s
 
     def witness(self, model) -> dict[str, float]:
-        return {k: _model_value(model.eval(v, model_completion=True)) for k, v in self.vars.items()}
+        """z3's values of the box variables read; the unread ones (any value is a witness
+        too) at the middle of their side."""
+        w = {k: _model_value(model.eval(v, model_completion=True)) for k, v in self.vars.items()}
+        for k, (lo, hi) in self.unread.items():
+            w[k] = float(math.floor((lo + hi) / 2)) if k in INTEGER else (lo + hi) / 2
+        return w
 
     def for_all_inner(self, body):
         z3 = _z3()

@@ -165,7 +165,8 @@ def _agree(v, box, data, name, net=None):
     assert v.verdict != "unknown", v.describe()
     if v.holds:
         for _ in range(3):
-            pt = {k: data.draw(st.floats(lo, hi), label=k) for k, (lo, hi) in box.items()}
+            pt = {k: data.draw(st.integers(int(lo), int(hi)).map(float) if PARAMETERS[k][2] else
+                               st.floats(lo, hi), label=k) for k, (lo, hi) in box.items()}
             assert _point(name, pt, net) in HOLDING, (pt, v.describe())
     else:
         assert v.witness is not None and _inside(v.witness, box), v.describe()
@@ -179,10 +180,13 @@ def _agree(v, box, data, name, net=None):
 @_BOXES
 @given(name=st.sampled_from(["feasibility", "timeliness", "initial_timeliness", "set_soundness",
                              "escape_gain"]),
-       e_bar=_interval(0.2, 0.9), tau=_interval(0.02, 0.3), v_l=_interval(0.3, 1.4), data=st.data())
-def test_z3_box_verdicts_agree_with_the_point_obligation(name, e_bar, tau, v_l, data):
+       e_bar=_interval(0.2, 0.9), tau=_interval(0.02, 0.3), v_l=_interval(0.3, 1.4),
+       losses=st.tuples(st.integers(0, 3), st.integers(0, 3)).map(sorted), data=st.data())
+def test_z3_box_verdicts_agree_with_the_point_obligation(name, e_bar, tau, v_l, losses, data):
     spec, net = _paper3()
-    box = {"e_bar_m": e_bar, "tau_max_s": tau, "leader_v_max_mps": v_l}
+    # (delta_max: an integer none of these reads; it must not turn the query into integer arithmetic)
+    box = {"e_bar_m": e_bar, "tau_max_s": tau, "leader_v_max_mps": v_l,
+           "delta_max": (float(losses[0]), float(losses[1]))}
     v = decide_formula(box_formula(name, spec, net), spec, box, max_depth=2,
                        point_verdict=lambda pt: _point(name, pt))
     _agree(v, box, data, name)
