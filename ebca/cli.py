@@ -368,7 +368,8 @@ def cmd_check(args: argparse.Namespace) -> int:
             + ([f"sweep: {len(result.violations)} of {result.runs} runs below s_bar"]
                if result is not None and not result.holds else [])
             + ([f"falsifier: margin {falsified.best_margin_m:.3f} m"]
-               if falsified is not None and falsified.violated else []))))
+               if falsified is not None and falsified.violated else [])
+            + ([f"box: {boxed.summary()}"] if boxed is not None and not boxed.holds else []))))
         failing_kinds = {c.kind for c in certs if not c.holds and c.kind != "liveness"
                          and c.obligation != "separation"}
         if failing_kinds == {"timing"} and sep.holds and (result is None or result.holds) and \
