@@ -12,17 +12,18 @@ with `git archive` into a temporary folder), each measured in fresh interpreters
 Wall-clock figures and CPU-time figures (time.process_time of the measuring process) are both
 printed: on a shared machine the CPU figures are the steadier ones.
 
-Then (issue 11 item 2) the sweep's two engines side by side on the same budgeted grids of
-paper-3: the plain loop (every case alone from t = 0) and the tree engine (proofs/tree.py:
-common prefixes run once), each on 1 and 2 workers: runs/s (wall) and runs per CPU second
-(this process and its worker processes), the cases and the distinct runs the tree found, the
-share of simulated time it shared instead of running again, and whether the two engines'
-verdicts and minimum separations agree.
+Then (issue 11 items 2, 7) the sweep's engines side by side on the same budgeted grids of
+paper-3 (default budgets 240, 2,400, 10^4): the plain loop (every case alone from t = 0; on an
+even sample of each grid, `--plain-sample`), the tree engine (proofs/tree.py: common prefixes
+run once) on 1 worker and on 2: cases/s (wall) and cases per CPU second (this process and its
+worker processes), the distinct runs the tree found and their rate, its segments (nodes) and
+its sharing factor (lone-run simulated seconds per simulated second), and whether the full
+rows' verdicts and minimum separations agree.
 
 Prints figures; asserts nothing. The machine may be shared: compare the two columns of one
 run, not figures of different runs.
-Run: python bench/bench_engine.py [--baseline REV] [--runs N] [--rounds R] [--budgets 24,240]
-     [--part loop|engines|all]
+Run: python bench/bench_engine.py [--baseline REV] [--runs N] [--rounds R] [--budgets 240,2400,10000]
+     [--plain-sample K] [--rows plain1,tree1,tree2] [--part loop|engines|all]
 """
 
 from __future__ import annotations
@@ -145,8 +146,14 @@ def _cpu_s() -> float:
     return time.process_time() + ch.ru_utime + ch.ru_stime
 
 
-def _engines(budgets: list[int], spec_name: str) -> None:
-    """The plain loop and the tree engine side by side on the same cases (see the docstring)."""
+def _engines(budgets: list[int], spec_name: str, plain_sample: int = 0,
+             rows: str = "plain1,tree1,tree2") -> None:
+    """The plain loop and the tree engine side by side on the same cases (see the docstring).
+
+    Rows (`rows`): plain1 (every case alone, one worker), plain2, tree1 (one tree in this process),
+    tree2 (the tree split into top-level groups on two worker processes). With plain_sample K > 0
+    the plain loop runs every k-th case only (at most K cases; its runs/s is then an estimate of the
+    whole grid's, marked "sampled") - at 10^4 cases the full plain loop takes hours."""
     import time
 
     from ebca.model.spec import load_spec
@@ -158,30 +165,40 @@ def _engines(budgets: list[int], spec_name: str) -> None:
     run_one((0, spec, Adversary("none"), {}))  # warm: guard compilation, imports
     print(f"\nsweep engines on {spec_name} (load average {' '.join(f'{x:.1f}' for x in os.getloadavg())} on "
           f"{os.cpu_count()} cores; under load the figures are lower bounds)")
-    print(f"{'budget':>7} {'cases':>6} {'engine':>6} {'workers':>7} {'wall s':>8} {'runs/s':>8} "
-          f"{'CPU s':>8} {'runs/CPU s':>10} {'distinct runs':>13} {'time shared':>11}  verdicts")
+    print(f"{'budget':>7} {'cases':>6} {'engine':>6} {'workers':>7} {'wall s':>8} {'cases/s':>8} "
+          f"{'CPU s':>8} {'cases/CPU s':>11} {'distinct runs':>13} {'runs/s':>7} {'segments':>8} "
+          f"{'sharing':>7}  verdicts")
 
-    def key(res):
+    def key(res, only=None):
         return sorted((repr(a.to_json()), r.first_violation_s, r.min_separation_m)
-                      for a, r in res.violations)
+                      for a, r in res.violations if only is None or repr(a.to_json()) in only)
 
     for budget in budgets:
         g = budget_grid(spec, runs=budget)
-        ref = None
-        for engine in ("plain", "tree"):
-            for workers in (1, 2):
-                c0, t0 = _cpu_s(), time.perf_counter()
-                res = sweep(spec, g, workers=workers, advs=g.adversaries, engine=engine)
-                wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
+        ref = None  # (violations, min s) of the first full row
+        for row in [r for r in rows.split(",") if r]:
+            engine, workers = row[:-1], int(row[-1])
+            advs = g.adversaries
+            sampled = engine == "plain" and plain_sample and len(advs) > plain_sample
+            if sampled:
+                stride = -(-len(advs) // plain_sample)
+                advs = advs[::stride]
+            c0, t0 = _cpu_s(), time.perf_counter()
+            res = sweep(spec, g, workers=workers, advs=advs, engine=engine)
+            wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
+            if sampled:
+                same = f"sampled {len(advs)} of {g.runs}"
+            else:
                 same = "reference" if ref is None else (
-                    "same" if (key(res), res.min_separation_m) == ref else "ERROR: differ from plain")
+                    "same" if (key(res), res.min_separation_m) == ref else "ERROR: differ")
                 ref = ref or (key(res), res.min_separation_m)
-                t = res.tree
-                print(f"{budget:>7} {res.runs:>6} {engine:>6} {workers:>7} {wall:>8.1f} "
-                      f"{res.runs / wall:>8.3f} {cpu:>8.1f} {res.runs / cpu:>10.3f} "
-                      f"{t.leaves if t else res.runs:>13} "
-                      f"{(f'{100 * t.saved_share:.0f} %' if t else '-'):>11}  {same}; "
-                      f"{len(res.violations)} violating, min s {res.min_separation_m:.4f} m", flush=True)
+            t = res.tree
+            leaves = t.leaves if t else res.runs
+            print(f"{budget:>7} {res.runs:>6} {engine:>6} {workers:>7} {wall:>8.1f} "
+                  f"{res.runs / wall:>8.3f} {cpu:>8.1f} {res.runs / cpu:>11.3f} {leaves:>13} "
+                  f"{leaves / wall:>7.3f} {(t.nodes if t else res.runs):>8} "
+                  f"{(f'{t.sharing_factor:.2f}' if t else '1.00'):>7}  {same}; "
+                  f"{len(res.violations)} violating, min s {res.min_separation_m:.4f} m", flush=True)
 
 
 def main() -> None:
@@ -193,7 +210,12 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=12, help="adversarial runs per tree and round")
     ap.add_argument("--rounds", type=int, default=1,
                     help="alternate the trees this many times; the median of each figure is printed")
-    ap.add_argument("--budgets", default="24,240", help="budgets (distinct runs) of the engines' comparison")
+    ap.add_argument("--budgets", default="240,2400,10000",
+                    help="budgets (distinct runs) of the engines' comparison")
+    ap.add_argument("--plain-sample", type=int, default=120,
+                    help="the plain loop runs at most this many cases of each grid, evenly spread (0: all)")
+    ap.add_argument("--rows", default="plain1,tree1,tree2",
+                    help="engine+workers rows, e.g. plain1,plain2,tree1,tree2")
     ap.add_argument("--spec", default="paper-3", help="the engines' comparison's spec")
     ap.add_argument("--part", choices=("loop", "engines", "all"), default="all",
                     help="loop: this tree against the baseline; engines: plain loop against tree engine")
@@ -201,7 +223,7 @@ def main() -> None:
     if args.part in ("loop", "all"):
         _loop(args)
     if args.part in ("engines", "all"):
-        _engines([int(b) for b in args.budgets.split(",") if b], args.spec)
+        _engines([int(b) for b in args.budgets.split(",") if b], args.spec, args.plain_sample, args.rows)
 
 
 def _loop(args: argparse.Namespace) -> None:

@@ -442,8 +442,9 @@ def _print_tree_engine(console, result) -> None:
     """What the tree engine shared (proofs/tree.py): the cases, the runs they turned out to be."""
     t = result.tree
     console.print(f"tree engine: {t.cases} cases as {t.leaves} distinct runs ({t.forks_leader} leader and "
-                  f"{t.forks_channel} channel forks); {100 * t.saved_share:.0f} % of the simulated time "
-                  "shared instead of run again", highlight=False)
+                  f"{t.forks_channel} channel forks, {t.nodes} segments); {100 * t.saved_share:.0f} % of the "
+                  f"simulated time shared instead of run again (sharing factor {t.sharing_factor:.2f}: "
+                  f"{t.lone_s:.0f} s of lone runs as {t.simulated_s:.0f} s simulated)", highlight=False)
 
 
 def _parse_box(args: argparse.Namespace):

@@ -114,7 +114,9 @@ def _estimator_summary(run: SimulationRun) -> dict[str, Any] | None:
     }
 
 
-def summarize(run: SimulationRun) -> Summary:
+def separation_verdict(run: SimulationRun) -> tuple[float, float, float | None, np.ndarray, np.ndarray]:
+    """(min separation, its time, the first violation of eqn (1) or None, the 1 ms grid, s on it):
+    the part of `summarize` a sweep's verdict needs (proofs/exhaustive.py calls only this)."""
     spec = run.spec
     H = spec.horizon_s
     ts = np.linspace(0.0, H, int(round(H / CHECK_DT_S)) + 1)
@@ -136,6 +138,13 @@ def summarize(run: SimulationRun) -> Summary:
         else:
             f = lambda x: float(_separation(run, np.array([x]))[0]) - spec.s_bar_m  # noqa: E731
             first_violation = float(brentq(f, ts[j - 1], ts[j], xtol=1e-12))
+    return s_min, t_min, first_violation, ts, s
+
+
+def summarize(run: SimulationRun) -> Summary:
+    spec = run.spec
+    H = spec.horizon_s
+    s_min, t_min, first_violation, ts, s = separation_verdict(run)
     follower = run.follower_actual
     nominal = run.world.follower.nominal
     pos = follower.position(ts)

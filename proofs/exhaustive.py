@@ -28,9 +28,9 @@ from pathlib import Path
 from typing import Any
 
 from ebca.model.channel import Channel, Fate, Message, ScriptedChannel, SpecChannel
-from ebca.model.outputs import atomic_write, summarize
+from ebca.model.outputs import atomic_write, separation_verdict
 from ebca.model.protocol import build_network
-from ebca.model.simulator import Simulator, network_for
+from ebca.model.simulator import SimulationRun, Simulator, network_for
 from ebca.model.spec import LeaderMotionSpec, PathSpec, Spec, parse_spec
 
 __all__ = ["Grid", "Adversary", "adversaries", "max_adversary_delay_s", "run_one", "sweep", "SweepResult",
@@ -211,12 +211,18 @@ def run_one(args: tuple[int, Spec, Adversary, dict[str, float]]) -> RunResult:
     s = spec_with_adversary(spec, adv)
     try:
         run = Simulator(s, AdversaryChannel(adv), network=network_for(s, overrides)).run()
-        summ = summarize(run)
+        return result_of(index, run)
     except Exception as exc:  # a crash is a finding too, never a pass
         return RunResult(index, False, None, float("nan"), [], f"{type(exc).__name__}: {exc}")
-    fates = list(run.world.fates) if not summ["collision_free"] else []
-    return RunResult(index, bool(summ["collision_free"]), summ["first_violation_s"],
-                     float(summ["min_separation_m"]), fates)
+
+
+def result_of(index: int, run: SimulationRun) -> RunResult:
+    """A case's result from its run: the verdict part of `summarize` only (its min separation,
+    first violation and collision_free by the same code, `separation_verdict`); the rest of the
+    summary (deviation, arrival, set excess: ~60 % of its cost) no verdict reads."""
+    s_min, _, first_violation, _, _ = separation_verdict(run)
+    ok = first_violation is None
+    return RunResult(index, ok, first_violation, float(s_min), [] if ok else list(run.world.fates))
 
 
 @dataclass

@@ -33,18 +33,25 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 from ebca.model.channel import Channel, Fate, Message
 from ebca.model.leader import leader_from_spec
-from ebca.model.outputs import summarize
 from ebca.model.rules import World, draw_fate
 from ebca.model.simulator import SimulationRun, Simulator, network_for
 from ebca.model.spec import Spec
 
-from .exhaustive import Adversary, AdversaryChannel, RunResult, leader_motion_of, run_one, spec_with_adversary
+from .exhaustive import (
+    Adversary,
+    AdversaryChannel,
+    RunResult,
+    leader_motion_of,
+    result_of,
+    run_one,
+    spec_with_adversary,
+)
 
 __all__ = ["TreeStats", "run_tree", "top_level_groups"]
 
@@ -75,19 +82,27 @@ class TreeStats:
     simulated_s: float = 0.0  # simulated seconds actually advanced, over every node
     lone_s: float = 0.0  # simulated seconds the lone runs would advance (cases x horizon)
     fallbacks: int = 0  # cases run alone because a fork failed (never changes a result)
+    nodes: int = 0  # segments run: the root(s) and every fork, each advanced from its start to its end
 
     @property
     def saved_share(self) -> float:
         return 1.0 - self.simulated_s / self.lone_s if self.lone_s > 0 else 0.0
 
+    @property
+    def sharing_factor(self) -> float:
+        """Simulated seconds of the lone runs per simulated second of the tree (1: nothing shared)."""
+        return self.lone_s / self.simulated_s if self.simulated_s > 0 else 1.0
+
     def to_json(self) -> dict[str, Any]:
         return {"cases": self.cases, "distinct_runs_simulated": self.leaves,
                 "forks_leader": self.forks_leader, "forks_channel": self.forks_channel,
-                "simulated_s": self.simulated_s, "lone_s": self.lone_s,
-                "saved_share": self.saved_share, "fallbacks": self.fallbacks}
+                "nodes": self.nodes, "simulated_s": self.simulated_s, "lone_s": self.lone_s,
+                "saved_share": self.saved_share, "sharing_factor": self.sharing_factor,
+                "fallbacks": self.fallbacks}
 
     def add(self, other: TreeStats) -> None:
-        for k in ("cases", "leaves", "forks_leader", "forks_channel", "simulated_s", "lone_s", "fallbacks"):
+        for k in ("cases", "leaves", "forks_leader", "forks_channel", "simulated_s", "lone_s", "fallbacks",
+                  "nodes"):
             setattr(self, k, getattr(self, k) + getattr(other, k))
 
 
@@ -248,13 +263,10 @@ class _Engine:
         run = node.sim.finish()
         if self.on_leaf is not None:
             self.on_leaf(run, [c.index for c in node.channel.cases])
-        summ = summarize(run)
-        ok = bool(summ["collision_free"])
-        fates = [] if ok else list(run.world.fates)
+        res = result_of(-1, run)
         self.stats.leaves += 1
         for c in node.channel.cases:
-            self._emit(RunResult(c.index, ok, summ["first_violation_s"], float(summ["min_separation_m"]),
-                                 list(fates)))
+            self._emit(replace(res, index=c.index, fates=list(res.fates)))
 
     def _emit(self, r: RunResult) -> None:
         self.results.append(r)
@@ -265,6 +277,7 @@ class _Engine:
         while self.stack and not self.stopped:
             node = self.stack.pop()
             self._current = node
+            self.stats.nodes += 1
             try:
                 self._run_node(node)
             except Exception as exc:  # a crash is a finding too, never a pass (as run_one)
