@@ -16,6 +16,7 @@ from ebca.proofs.exhaustive import (
     adversaries,
     load_counterexample,
     replay_simulator,
+    result_of,
     save_counterexample,
     spec_with_adversary,
     sweep,
@@ -61,6 +62,11 @@ def _assert_tree_equals_lone(spec, advs):
         assert r.collision_free == bool(summ["collision_free"]), adv
         assert r.first_violation_s == summ["first_violation_s"], adv
         assert r.min_separation_m == float(summ["min_separation_m"]), adv
+        # the plain loop's verdict (result_of: summarize's separation part only) is summarize's too
+        alone = result_of(i, lone)
+        assert (alone.collision_free, alone.first_violation_s, alone.min_separation_m) == \
+            (bool(summ["collision_free"]), summ["first_violation_s"], float(summ["min_separation_m"]))
+        assert alone.fates == ([] if alone.collision_free else list(lone.world.fates))
     return stats
 
 
@@ -108,6 +114,74 @@ def _small_grid(draw):
 @given(advs=_small_grid())
 def test_tree_equals_lone_runs_on_generated_grids(advs):
     _assert_tree_equals_lone(_spec(), advs)
+
+
+@st.composite
+def _budget_dimensions(draw):
+    """Cases over the budgeted grid's dimensions (proofs/coverage.py): switch speeds, the delay
+    levels (both ends of [0, tau_max] and the channel's worst where it exceeds a fixed tau_max) per
+    message, and loss patterns within delta_max of data and requests jointly; one leader per draw
+    plus the plan, so that the cases part on the channel at several messages."""
+    from ebca.proofs.coverage import delay_levels_s
+
+    spec = _spec()
+    levels = delay_levels_s(spec, 3)
+    vmax = spec.leader_v_max_mps
+    t = draw(st.sampled_from(_POOL_TIMES))
+    leader = Adversary("switch", t, draw(st.sampled_from([0.0, 90.0, 225.0])),
+                       speed_mps=draw(st.sampled_from([None, vmax / 2])))
+    loss = st.lists(st.integers(1, 6), max_size=2, unique=True).map(sorted).filter(
+        lambda xs: all(b - a > spec.network.delta_max for a, b in zip(xs, xs[1:], strict=False)))
+    out = []
+    for base in (Adversary("none"), leader):
+        for _ in range(draw(st.integers(1, 2))):
+            out.append(replace(base, delay_s=draw(st.sampled_from(levels)),
+                               delays_s=tuple(draw(st.lists(st.sampled_from(levels), max_size=4))),
+                               lost_data=tuple(draw(loss)),
+                               lost_requests=tuple(draw(st.sets(st.integers(1, 3), max_size=1)))))
+    return out
+
+
+@settings(max_examples=3, deadline=None)
+@given(advs=_budget_dimensions())
+def test_tree_equals_lone_runs_over_the_budget_dimensions(advs):
+    _assert_tree_equals_lone(_spec(), advs)
+
+
+def _fates(adv, n_messages: int):
+    """The fate a case's channel gives each message of a stream of every kind (as AdversaryChannel
+    counts them: data and requests by kind, per-message delays by the order of sending)."""
+    from ebca.model.channel import Message
+
+    ch = AdversaryChannel(adv)
+    kinds = ("request", "data", "ack", "nack")
+    return tuple(ch.fate(Message(kinds[k % 4], "FL" if k % 4 in (0, 2) else "LF", 0.0, k, False))
+                 for k in range(n_messages))
+
+
+@pytest.mark.parametrize("name,budget", [("paper-3", 240), ("paper-3", 2400), ("paper-3", 10_000),
+                                         ("paper-1", 240)])
+def test_every_case_of_a_budget_grid_is_a_distinct_adversary(name, budget):
+    """The distinct cases counted are distinct adversaries: no two give the same leader and the same
+    fate to every message of a stream longer than every window (so the count has no duplicates)."""
+    from ebca.proofs.coverage import budget_grid
+
+    spec = load_spec(SCENARIOS / f"{name}.toml")
+    from ebca.proofs.coverage import _leader_key
+
+    g = budget_grid(spec, runs=budget)
+    assert g.runs == len(g.adversaries) <= budget
+    r = g.resolution
+    # longer than every window: each kind is sent at least window + 1 times, every message counted
+    n = 4 * (max(r.data_loss_window, r.request_loss_window, r.per_message_delays) + 2)
+    keys: dict = {}
+    sigs = set()
+    for a in g.adversaries:
+        leader = (a.deviation, a.t_dev_s, a.heading_deg, a.speed_mps)
+        if leader not in keys:
+            keys[leader] = _leader_key(spec, a)  # the leader it flies before the horizon
+        sigs.add((keys[leader], _fates(a, n)))
+    assert len(sigs) == g.runs
 
 
 def test_top_level_groups_partition_the_cases_and_keep_what_shares():
