@@ -167,7 +167,7 @@ def _engines(budgets: list[int], spec_name: str, plain_sample: int = 0,
           f"{os.cpu_count()} cores; under load the figures are lower bounds)")
     print(f"{'budget':>7} {'cases':>6} {'engine':>6} {'workers':>7} {'wall s':>8} {'cases/s':>8} "
           f"{'CPU s':>8} {'cases/CPU s':>11} {'distinct runs':>13} {'runs/s':>7} {'segments':>8} "
-          f"{'sharing':>7}  verdicts")
+          f"{'sharing':>7} {'bound':>6}  verdicts")
 
     def key(res, only=None):
         return sorted((repr(a.to_json()), r.first_violation_s, r.min_separation_m)
@@ -197,7 +197,8 @@ def _engines(budgets: list[int], spec_name: str, plain_sample: int = 0,
             print(f"{budget:>7} {res.runs:>6} {engine:>6} {workers:>7} {wall:>8.1f} "
                   f"{res.runs / wall:>8.3f} {cpu:>8.1f} {res.runs / cpu:>11.3f} {leaves:>13} "
                   f"{leaves / wall:>7.3f} {(t.nodes if t else res.runs):>8} "
-                  f"{(f'{t.sharing_factor:.2f}' if t else '1.00'):>7}  {same}; "
+                  f"{(f'{t.sharing_factor:.2f}' if t else '1.00'):>7} "
+                  f"{(f'{t.sharing_bound:.2f}' if t else '1.00'):>6}  {same}; "
                   f"{len(res.violations)} violating, min s {res.min_separation_m:.4f} m", flush=True)
 
 

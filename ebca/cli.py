@@ -444,7 +444,9 @@ def _print_tree_engine(console, result) -> None:
     console.print(f"tree engine: {t.cases} cases as {t.leaves} distinct runs ({t.forks_leader} leader and "
                   f"{t.forks_channel} channel forks, {t.nodes} segments); {100 * t.saved_share:.0f} % of the "
                   f"simulated time shared instead of run again (sharing factor {t.sharing_factor:.2f}: "
-                  f"{t.lone_s:.0f} s of lone runs as {t.simulated_s:.0f} s simulated)", highlight=False)
+                  f"{t.lone_s:.0f} s of lone runs as {t.simulated_s:.0f} s simulated; at most "
+                  f"{t.sharing_bound:.2f} for these cases: each distinct run still simulates its own "
+                  f"{t.leaf_tail_s / max(t.leaves, 1):.1f} s from its last fork on average)", highlight=False)
 
 
 def _parse_box(args: argparse.Namespace):

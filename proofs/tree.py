@@ -83,6 +83,9 @@ class TreeStats:
     lone_s: float = 0.0  # simulated seconds the lone runs would advance (cases x horizon)
     fallbacks: int = 0  # cases run alone because a fork failed (never changes a result)
     nodes: int = 0  # segments run: the root(s) and every fork, each advanced from its start to its end
+    # simulated seconds of the leaves' own segments (from the fork a leaf starts at to the horizon):
+    # no sharing of prefixes can save them, so lone_s / leaf_tail_s bounds the sharing factor
+    leaf_tail_s: float = 0.0
 
     @property
     def saved_share(self) -> float:
@@ -93,16 +96,22 @@ class TreeStats:
         """Simulated seconds of the lone runs per simulated second of the tree (1: nothing shared)."""
         return self.lone_s / self.simulated_s if self.simulated_s > 0 else 1.0
 
+    @property
+    def sharing_bound(self) -> float:
+        """The best sharing factor these cases allow: every leaf still runs its own tail."""
+        return self.lone_s / self.leaf_tail_s if self.leaf_tail_s > 0 else 1.0
+
     def to_json(self) -> dict[str, Any]:
         return {"cases": self.cases, "distinct_runs_simulated": self.leaves,
                 "forks_leader": self.forks_leader, "forks_channel": self.forks_channel,
                 "nodes": self.nodes, "simulated_s": self.simulated_s, "lone_s": self.lone_s,
                 "saved_share": self.saved_share, "sharing_factor": self.sharing_factor,
+                "leaf_tail_s": self.leaf_tail_s, "sharing_bound": self.sharing_bound,
                 "fallbacks": self.fallbacks}
 
     def add(self, other: TreeStats) -> None:
         for k in ("cases", "leaves", "forks_leader", "forks_channel", "simulated_s", "lone_s", "fallbacks",
-                  "nodes"):
+                  "nodes", "leaf_tail_s"):
             setattr(self, k, getattr(self, k) + getattr(other, k))
 
 
@@ -265,6 +274,7 @@ class _Engine:
             self.on_leaf(run, [c.index for c in node.channel.cases])
         res = result_of(-1, run)
         self.stats.leaves += 1
+        self.stats.leaf_tail_s += self.horizon_s - node.start_s
         for c in node.channel.cases:
             self._emit(replace(res, index=c.index, fates=list(res.fates)))
 

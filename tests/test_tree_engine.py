@@ -50,6 +50,9 @@ def _assert_tree_equals_lone(spec, advs):
     results, stats = run_tree(spec, list(enumerate(advs)), on_leaf=on_leaf)
     assert sorted(r.index for r in results) == list(range(len(advs)))
     assert stats.leaves <= len(advs) and stats.simulated_s <= stats.lone_s + 1e-9
+    # every leaf's own segment is simulated once: the tree's time is at least the leaves' tails
+    assert 0 < stats.leaf_tail_s <= stats.simulated_s + 1e-9 and stats.nodes >= stats.leaves
+    assert stats.sharing_factor <= stats.sharing_bound + 1e-9
     by_index = {r.index: r for r in results}
     for i, adv in enumerate(advs):
         lone = _lone(spec, adv)
