@@ -427,11 +427,12 @@ def _print_coverage(console, budgeted, result) -> None:
 
     table = Table(title=f"sweep coverage ({budgeted.budget}): {result.runs} distinct runs, every "
                         "combination of the rows")
-    for col in ("dimension", "resolution", "points", "corners worst case?"):
+    for col in ("dimension", "resolution", "points", "corners worst case?", "cases part (tree)"):
         table.add_column(col, overflow="fold")
     for d in budgeted.dimensions:
         table.add_row(d.name, d.resolution, str(d.count),
-                      "(discrete: enumerated)" if d.corner_argument is None else d.corner_argument)
+                      "(discrete: enumerated)" if d.corner_argument is None else d.corner_argument,
+                      d.forks_at)
     console.print(table)
     dup = "; ".join(f"{n} removed: {why}" for why, n in budgeted.deduplicated.items())
     console.print(f"{budgeted.generated} combinations, {result.runs} distinct runs"

@@ -101,6 +101,9 @@ class Dimension:
     values: list[Any]
     count: int
     corner_argument: str | None  # continuous dimensions only
+    # where the tree engine (proofs/tree.py) parts the cases that differ in this dimension: the
+    # later, the more of their runs is shared (each still simulates its own rest to the horizon)
+    forks_at: str = ""
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -233,7 +236,7 @@ def _dimensions(spec: Spec, r: Resolution, leaders: list[Adversary], n_delay_pat
     def lossy(text: str) -> str:
         return text if cap > 0 else "none (the channel loses nothing)"
 
-    return [
+    dims = [
         Dimension("deviation time", "continuous", f"every {h / r.deviation_times:g} s in [0, {h:g}) s",
                   _nested(r.deviation_times, h), r.deviation_times, CORNER_ARGUMENTS["deviation time"]),
         Dimension("heading", "continuous", f"every {360.0 / r.headings:g} deg", headings, r.headings,
@@ -255,6 +258,20 @@ def _dimensions(spec: Spec, r: Resolution, leaders: list[Adversary], n_delay_pat
         Dimension("leaders", "discrete", "the plan, the spec's own, the switches, the pursuits (distinct)",
                   {k: kinds.count(k) for k in ("none", "spec", "switch", "pursuit")}, len(leaders), None),
     ]
+    first_later = "at t = 0 (the first message)" if r.per_message_delays == 0 else \
+        f"at message {r.per_message_delays + 1} sent"
+    for d in dims:
+        d.forks_at = _FORKS_AT.get(d.name, "") or first_later
+    return dims
+
+
+# Where the tree parts the cases of each dimension (the delay level of the later messages: at the
+# first of them, filled in per grid).
+_FORKS_AT = {"deviation time": "at t_dev", "heading": "at t_dev", "speed": "at t_dev",
+             "pursuit start": "at the pursuit's start", "delay": "",
+             "per-message delays": "at the first message whose delay differs (message i <= m)",
+             "data losses": "at the first lost data message's sending",
+             "request losses": "at the first lost request's sending", "leaders": "at t_dev"}
 
 
 def time_per_run_s(spec: Spec, overrides: dict[str, float] | None = None) -> tuple[float, float]:
