@@ -23,7 +23,8 @@ rows' verdicts and minimum separations agree.
 Prints figures; asserts nothing. The machine may be shared: compare the two columns of one
 run, not figures of different runs.
 Run: python bench/bench_engine.py [--baseline REV] [--runs N] [--rounds R] [--budgets 240,2400,10000]
-     [--plain-sample K] [--rows plain1,tree1,tree2] [--part loop|engines|all]
+     [--plain-sample K] [--rows plain1,tree1,tree2] [--sizes 2,4,8]
+     [--part loop|engines|growth|all]
 """
 
 from __future__ import annotations
@@ -202,6 +203,44 @@ def _engines(budgets: list[int], spec_name: str, plain_sample: int = 0,
                   f"{len(res.violations)} violating, min s {res.min_separation_m:.4f} m", flush=True)
 
 
+def _growth(spec_name: str, sizes: list[int]) -> None:
+    """The cost per distinct case as one late-forking dimension grows, the others held (issue 11
+    item 2): the tree engine on one worker, in this process, over (a) every data-loss pattern within
+    delta_max of the first N data messages (plan leader, delays tau_max) and (b) switch deviations
+    at n times i*H/n (one heading, v_L,max; no losses). CPU seconds per distinct case, the sharing
+    factor and its bound (every distinct run still simulates its own tail after its last fork)."""
+    import time
+
+    from ebca.model.spec import load_spec
+    from ebca.proofs.coverage import Resolution, grid_for_resolution
+    from ebca.proofs.exhaustive import Adversary, run_one
+    from ebca.proofs.tree import run_tree
+    from ebca.spec import SCENARIOS
+
+    spec = load_spec(SCENARIOS / f"{spec_name}.toml")
+    run_one((0, spec, Adversary("none"), {}))  # warm
+    tau = spec.network.tau_max_s
+    print(f"\ncost per distinct case as a dimension grows ({spec_name}, tree engine, 1 worker; load average "
+          f"{' '.join(f'{x:.1f}' for x in os.getloadavg())} on {os.cpu_count()} cores)")
+    print(f"{'dimension':>22} {'n':>4} {'cases':>6} {'distinct':>8} {'segments':>8} {'CPU s':>7} "
+          f"{'CPU s/case':>10} {'sharing':>7} {'bound':>6}")
+    for n in sizes:
+        grids = {
+            "data-loss window N": [a for a in grid_for_resolution(spec, Resolution(
+                delay_levels=2, data_loss_window=n)).adversaries
+                if a.deviation == "none" and a.delay_s == tau],
+            "deviation times n": [Adversary("switch", round(spec.horizon_s * i / n, 9), 90.0)
+                                  for i in range(n)],
+        }
+        for label, advs in grids.items():
+            c0 = time.process_time()
+            _, st = run_tree(spec, list(enumerate(advs)))
+            cpu = time.process_time() - c0
+            print(f"{label:>22} {n:>4} {st.cases:>6} {st.leaves:>8} {st.nodes:>8} {cpu:>7.1f} "
+                  f"{cpu / max(st.leaves, 1):>10.3f} {st.sharing_factor:>7.2f} {st.sharing_bound:>6.2f}",
+                  flush=True)
+
+
 def main() -> None:
     if os.environ.get("EBCA_BENCH_CHILD"):
         _child()
@@ -218,13 +257,16 @@ def main() -> None:
     ap.add_argument("--rows", default="plain1,tree1,tree2",
                     help="engine+workers rows, e.g. plain1,plain2,tree1,tree2")
     ap.add_argument("--spec", default="paper-3", help="the engines' comparison's spec")
-    ap.add_argument("--part", choices=("loop", "engines", "all"), default="all",
+    ap.add_argument("--sizes", default="2,4,8", help="the growth part's dimension sizes")
+    ap.add_argument("--part", choices=("loop", "engines", "growth", "all"), default="all",
                     help="loop: this tree against the baseline; engines: plain loop against tree engine")
     args = ap.parse_args()
     if args.part in ("loop", "all"):
         _loop(args)
     if args.part in ("engines", "all"):
         _engines([int(b) for b in args.budgets.split(",") if b], args.spec, args.plain_sample, args.rows)
+    if args.part in ("growth", "all"):
+        _growth(args.spec, [int(n) for n in args.sizes.split(",") if n])
 
 
 def _loop(args: argparse.Namespace) -> None:

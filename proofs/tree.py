@@ -23,7 +23,10 @@ and forks it (`Simulator.fork`, a deep copy) where they diverge:
 
 A group that reaches the horizon is a leaf: all its cases had the same leader before the
 horizon and the same fate for every message sent, so their lone runs are this one run; it is
-summarised once and its result given to each (the distinct-run count is the leaves).
+summarised once and its result given to each (the distinct-run count is the leaves). A leaf
+still simulates its own tail, from the fork it starts at to the horizon: no order of the
+dimensions shares that, so lone_s / leaf_tail_s bounds the sharing (TreeStats.sharing_bound;
+proofs/README.md section 10, "Scale").
 `advance_to(a)` followed by `advance_to(b)` fires the same transitions as `advance_to(b)`
 (the real-time bridge relies on this too). tests/test_tree_engine.py compares every case's
 fates, events, minimum separation and verdict with its lone run (`exhaustive.run_one`).
