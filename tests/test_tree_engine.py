@@ -246,3 +246,14 @@ def test_unknown_engine_is_refused():
     with pytest.raises(SystemExit) as exc:
         main(["check", "paper-3", "--engine", "fast"])
     assert exc.value.code == 2
+
+
+def test_the_coverage_states_where_the_tree_parts_each_dimension():
+    from ebca.proofs.coverage import Resolution, grid_for_resolution
+
+    spec = load_spec(SCENARIOS / "paper-3.toml")
+    for m in (0, 2):
+        dims = {d.name: d for d in grid_for_resolution(spec, Resolution(per_message_delays=m)).dimensions}
+        assert all(d.forks_at and d.to_json()["forks_at"] == d.forks_at for d in dims.values())
+        assert dims["deviation time"].forks_at == "at t_dev"
+        assert dims["delay"].forks_at == ("at t = 0 (the first message)" if m == 0 else "at message 3 sent")
