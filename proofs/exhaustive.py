@@ -219,7 +219,7 @@ def run_one(args: tuple[int, Spec, Adversary, dict[str, float]]) -> RunResult:
 def result_of(index: int, run: SimulationRun) -> RunResult:
     """A case's result from its run: the verdict part of `summarize` only (its min separation,
     first violation and collision_free by the same code, `separation_verdict`); the rest of the
-    summary (deviation, arrival, set excess: ~60 % of its cost) no verdict reads."""
+    summary (deviation, arrival, set excess: ~80 % of its cost) no verdict reads."""
     s_min, _, first_violation, _, _ = separation_verdict(run)
     ok = first_violation is None
     return RunResult(index, ok, first_violation, float(s_min), [] if ok else list(run.world.fates))
