@@ -428,11 +428,12 @@ def _print_coverage(console, budgeted, result) -> None:
 
     table = Table(title=f"sweep coverage ({budgeted.budget}): {result.runs} distinct runs, every "
                         "combination of the rows")
-    for col in ("dimension", "resolution", "points", "corners worst case?"):
+    for col in ("dimension", "resolution", "points", "corners worst case?", "cases part (tree)"):
         table.add_column(col, overflow="fold")
     for d in budgeted.dimensions:
         table.add_row(d.name, d.resolution, str(d.count),
-                      "(discrete: enumerated)" if d.corner_argument is None else d.corner_argument)
+                      "(discrete: enumerated)" if d.corner_argument is None else d.corner_argument,
+                      d.forks_at)
     console.print(table)
     dup = "; ".join(f"{n} removed: {why}" for why, n in budgeted.deduplicated.items())
     console.print(f"{budgeted.generated} combinations, {result.runs} distinct runs"
@@ -443,8 +444,11 @@ def _print_tree_engine(console, result) -> None:
     """What the tree engine shared (proofs/tree.py): the cases, the runs they turned out to be."""
     t = result.tree
     console.print(f"tree engine: {t.cases} cases as {t.leaves} distinct runs ({t.forks_leader} leader and "
-                  f"{t.forks_channel} channel forks); {100 * t.saved_share:.0f} % of the simulated time "
-                  "shared instead of run again", highlight=False)
+                  f"{t.forks_channel} channel forks, {t.nodes} segments); {100 * t.saved_share:.0f} % of the "
+                  f"simulated time shared instead of run again (sharing factor {t.sharing_factor:.2f}: "
+                  f"{t.lone_s:.0f} s of lone runs as {t.simulated_s:.0f} s simulated; at most "
+                  f"{t.sharing_bound:.2f} for these cases: each distinct run still simulates its own "
+                  f"{t.leaf_tail_s / max(t.leaves, 1):.1f} s from its last fork on average)", highlight=False)
 
 
 def _parse_box(args: argparse.Namespace):
