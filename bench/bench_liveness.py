@@ -7,14 +7,19 @@ the nominal arrival), the e1 / e2 counts, and violations (s < s_bar; must be 0).
 miss is classified by cause (proofs/README, "Liveness: which cases count"):
 
 * unreachable: the leader's motion as the case data give it (its plan, or for a switch its
-  plan and then its new path; never the follower's run) keeps within s_bar + e_bar of every
-  point within the destination tolerance over the whole arrival window [length / v_F,max,
-  deadline]: a follower there would be inside the e2 distance (7), so no follower that
-  obeys the rules can arrive;
-* e1-blocked: the same with s_bar + 2 e_bar: every plan that arrives breaks the e1
-  clearance (6) against the leader's plan, so no plan the rules install can arrive;
+  plan and then its new path; never the follower's run) keeps within s_bar of every point
+  within the destination tolerance over the whole arrival window [earliest possible arrival
+  (from cruise speed, straight at a_F,max up to v_F,max), deadline]: a follower there would
+  be closer than s_bar, which no safe run is (the bench checks s >= s_bar on every case);
+* e1-blocked: the same with s_bar + e_bar: every plan that arrives in the window keeps at
+  most s_bar + e_bar from the leader's plan, and the rules install a plan only with more
+  (e1 and the return: d_best > s_bar + e_bar; relax: > s_bar + 2 e_bar), so no plan the rules
+  install arrives (for a switch: no plan made with the new leader plan);
 * planner miss: the rest, labelled by what the run shows (still escaping at the horizon,
-  the destination crowded by the leader for part of the window, or simply late).
+  the destination crowded by the leader for part of the window, or simply late). The
+  column clr-blk counts the admissible cases in which the leader keeps within s_bar + 2 e_bar
+  of the destination over the window: the planner, which puts the full e1 clearance first,
+  then has no on-time plan with it (counted as admissible, never dropped).
 
 A case is drawn from numpy default_rng([seed, k, i]) (k the policy's index in POLICIES, i
 the case's index), so any case is reproducible alone, in any order, in any process: the
@@ -46,6 +51,7 @@ from ebca.model.spec import Spec, parse_spec
 
 POLICIES = ("plan", "switch", "pursuit")
 ARRIVAL_SLACK_S = 3.0  # the deadline: length / cruise + this
+CRITERIA = 2  # the admissibility criteria a record was classified by (2: the window from a_F,max too)
 
 
 def generated_case(rng: np.random.Generator, policy: str, lossy: bool = True) -> Spec:
@@ -98,11 +104,26 @@ def case_spec(policy: str, seed: int, index: int) -> Spec:
     return generated_case(np.random.default_rng([seed, POLICIES.index(policy), index]), policy)
 
 
+def earliest_arrival_s(spec: Spec) -> float:
+    """The earliest time any follower within v_F,max and a_F,max can be within the destination
+    tolerance: it starts at cruise speed towards the destination (the nominal's start) and at
+    best accelerates straight at a_F,max up to v_F,max (along the line to the destination the
+    speed and acceleration bounds hold for the component too, so no path is faster)."""
+    gap = np.asarray(spec.follower_destination_m) - np.asarray(spec.follower_start_m)
+    dist = max(float(np.linalg.norm(gap)) - DESTINATION_TOL_M, 0.0)
+    v0, vf, af = min(spec.follower_cruise_mps, spec.follower_v_max_mps), spec.follower_v_max_mps, \
+        spec.follower_a_max_mps2
+    d_acc = (vf**2 - v0**2) / (2.0 * af)
+    if dist >= d_acc:
+        return (vf - v0) / af + (dist - d_acc) / vf
+    return (-v0 + math.sqrt(v0**2 + 2.0 * af * dist)) / af
+
+
 def arrival_window_s(spec: Spec) -> tuple[float, float]:
-    """[earliest possible arrival (straight at v_F,max), deadline (length / cruise + 3 s)]."""
+    """[earliest possible arrival (earliest_arrival_s), deadline (length / cruise + 3 s)]."""
     gap = np.asarray(spec.follower_destination_m) - np.asarray(spec.follower_start_m)
     length = float(np.linalg.norm(gap))
-    return length / spec.follower_v_max_mps, length / spec.follower_cruise_mps + ARRIVAL_SLACK_S
+    return earliest_arrival_s(spec), length / spec.follower_cruise_mps + ARRIVAL_SLACK_S
 
 
 def leader_keeps_destination(spec: Spec, radius_m: float, n: int = 801) -> bool | None:
@@ -161,7 +182,7 @@ def run_case(task: tuple[str, int, int]) -> dict:
     nominal = deadline - ARRIVAL_SLACK_S
     arrived = t_arr is not None and t_arr <= deadline + 1e-9
     rec = {
-        "policy": policy, "seed": seed, "index": index,
+        "policy": policy, "seed": seed, "index": index, "criteria": CRITERIA,
         "nominal_arrival_s": nominal, "deadline_s": deadline, "first_arrival_s": t_arr,
         "arrived": arrived, "delay_s": (t_arr - nominal) if arrived else None,
         "there_at_end": bool(s["reached_destination"]),
@@ -169,8 +190,9 @@ def run_case(task: tuple[str, int, int]) -> dict:
         "s_bar_m": spec.s_bar_m, "e_bar_m": spec.e_bar_m,
         "e1": s["event_counts"].get("e1", 0), "e2": s["event_counts"].get("e2", 0),
         "final_mode": s["final_follower_mode"],
-        "unreachable": leader_keeps_destination(spec, spec.s_bar_m + spec.e_bar_m),
-        "e1_blocked": leader_keeps_destination(spec, spec.s_bar_m + 2 * spec.e_bar_m),
+        "unreachable": leader_keeps_destination(spec, spec.s_bar_m),
+        "e1_blocked": leader_keeps_destination(spec, spec.s_bar_m + spec.e_bar_m),
+        "clearance_blocked": leader_keeps_destination(spec, spec.s_bar_m + 2 * spec.e_bar_m),
         "digest": _events_digest(run),
     }
     f = run.world.follower
@@ -214,33 +236,43 @@ def _load(path: Path | None) -> dict[tuple[str, int, int], dict]:
     for line in path.read_text().splitlines():
         if line.strip():
             r = json.loads(line)
-            done[(r["policy"], r["seed"], r["index"])] = r
+            if r.get("criteria") == CRITERIA:  # a record of other admissibility criteria is run again
+                done[(r["policy"], r["seed"], r["index"])] = r
     return done
 
 
 def table(records: list[dict], policies: list[str]) -> list[str]:
     """The table lines: per policy the shares, the delay, the causes of the misses."""
-    out = [f"{'policy':8} {'cases':>5} {'arrived':>7} {'share':>6} {'admissible':>10} {'share adm.':>10} "
-           f"{'mean delay s':>12} {'violations':>10} {'e1':>5} {'e2':>5} {'unreach.':>8} {'e1-blk':>6} "
-           f"{'planner':>7} {'cpu s/case':>10}"]
+    out = [f"{'policy':8} {'cases':>5} {'arrived':>7} {'share':>6} {'unreach.':>8} {'e1-blk':>6} "
+           f"{'admissible':>10} {'arr. adm.':>9} {'share adm.':>10} {'clr-blk':>7} {'mean delay s':>12} "
+           f"{'violations':>10} {'e1':>5} {'e2':>5} {'planner':>7} {'cpu s/case':>10}"]
+    classes = []
     for p in policies:
         rs = [r for r in records if r["policy"] == p]
         if not rs:
             continue
         n = len(rs)
         arrived = [r for r in rs if r["arrived"]]
-        unreach = sum(1 for r in rs if not r["arrived"] and r["cause"] == "unreachable")
-        blocked = sum(1 for r in rs if not r["arrived"] and r["cause"] == "e1-blocked")
+        unreach = sum(1 for r in rs if r["unreachable"])
+        blocked = sum(1 for r in rs if r["e1_blocked"] and not r["unreachable"])
         adm = [r for r in rs if not (r["unreachable"] or r["e1_blocked"])]
         adm_arr = sum(1 for r in adm if r["arrived"])
-        planner = n - len(arrived) - unreach - blocked
+        clr = sum(1 for r in adm if r.get("clearance_blocked"))
+        misses = [r for r in adm if not r["arrived"]]
+        cpu = float(np.mean([r["cpu_s"] for r in rs]))
         delay = float(np.mean([r["delay_s"] for r in arrived])) if arrived else math.nan
         share_adm = 100 * adm_arr / len(adm) if adm else math.nan
-        out.append(f"{p:8} {n:5d} {len(arrived):7d} {100 * len(arrived) / n:5.1f}% {len(adm):10d} "
-                   f"{share_adm:9.1f}% {delay:12.2f} {sum(not r['collision_free'] for r in rs):10d} "
-                   f"{sum(r['e1'] for r in rs):5d} {sum(r['e2'] for r in rs):5d} {unreach:8d} {blocked:6d} "
-                   f"{planner:7d} {np.mean([r['cpu_s'] for r in rs]):10.1f}")
-    return out
+        out.append(f"{p:8} {n:5d} {len(arrived):7d} {100 * len(arrived) / n:5.1f}% {unreach:8d} {blocked:6d} "
+                   f"{len(adm):10d} {adm_arr:9d} {share_adm:9.1f}% {clr:7d} {delay:12.2f} "
+                   f"{sum(not r['collision_free'] for r in rs):10d} {sum(r['e1'] for r in rs):5d} "
+                   f"{sum(r['e2'] for r in rs):5d} {len(misses):7d} {cpu:10.1f}")
+        by: dict[str, int] = {}
+        for r in misses:
+            by[r["cause"]] = by.get(r["cause"], 0) + 1
+        classes.append(f"  {p}: planner misses by class {dict(sorted(by.items()))}; arrived among "
+                       f"unreachable / e1-blocked: {sum(r['arrived'] for r in rs if r['unreachable'])} / "
+                       f"{sum(r['arrived'] for r in rs if r['e1_blocked'] and not r['unreachable'])}")
+    return out + classes
 
 
 def pursuit_lines(records: list[dict]) -> list[str]:

@@ -844,12 +844,82 @@ def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nomin
     return plan, earlies
 
 
+# Hurry in before the leader (issue 13): fractions of the deepest speed-up v_F,max allows, the
+# ramp's accel times (s), and how many of the re-timings clear before their arrival are tried.
+_HURRY_FRACTIONS = np.array([0.5, 0.7, 0.85, 0.97])
+_HURRY_ACCEL_S = np.array([0.5, 1.0])
+_HURRY_TRIES = 4
+
+
+def _hurry_warps(t_now_s: float, current: Trajectory, base: Trajectory, leader_plan: Trajectory,
+                 limits: PlannerLimits, blend_s: float) -> list[TimeWarp]:
+    """Speed-ups deeper than _WARP_DELAYS_S offers, the least hurry first: TimeWarp(base, 0, -d,
+    now, a, c) with its ramp ending where the base starts braking or where it arrives (a + c =
+    T - d, T the time left to that point; the ramp is over by the arrival, so the warp arrives
+    d earlier exactly) and its plateau speed v_base (1 + d / c) below v_F,max, so
+    d <= k (T - a) / (1 + k), k = v_F,max / v_base - 1.
+
+    A leader that heads onto the destination before the nominal arrival leaves it clear only
+    early (bench_liveness: most "crowded" misses): a pilot hurries in and then steps aside
+    (_plan_arrive_aside is laid on these). Returned: the re-timings the limits and the geofence
+    allow (scored like every warp) whose target keeps the capped clearance up to its arrival
+    (the step aside changes only what follows), at most _HURRY_TRIES of them.
+    """
+    arrival = _arrival_s(base, np.inf)
+    if not np.isfinite(arrival) or arrival - t_now_s <= 2.0 * float(np.max(_HURRY_ACCEL_S)):
+        return []
+    ts = np.linspace(t_now_s, arrival, 200)
+    speed = np.linalg.norm(base.velocity(ts), axis=1)
+    v_base = float(np.max(speed))
+    k = limits.v_max_mps / max(v_base, 1e-9) - 1.0
+    # the ramp ends where the base starts braking (its last sample at cruise) or at its arrival
+    ends = {float(ts[np.nonzero(speed >= 0.95 * v_base)[0][-1]]) - t_now_s, arrival - t_now_s}
+    deepest = -float(np.min(_WARP_DELAYS_S))
+    rows = []
+    for t_left in sorted(ends):
+        for a in _HURRY_ACCEL_S:
+            d_max = k * (t_left - a) / (1.0 + k)
+            for f in _HURRY_FRACTIONS:
+                d = float(f * d_max)
+                if d > deepest + 0.25 and t_left - d - a >= 0.5:
+                    rows.append((d, float(a), t_left - d - a))
+    if not rows:
+        return []
+    R = np.array(rows)
+    d, ac, cr = R[:, 0], R[:, 1], R[:, 2]
+    n = len(d)
+    coarse = _Family(t_now_s, current, base, leader_plan, limits, max(limits.grid_dt_s, 0.1))
+    tgt = coarse.warp_targets(np.zeros(n), -d, np.full(n, t_now_s), ac, cr)
+    _, ok, _ = coarse.evaluate_targets(tgt, np.full(n, blend_s))
+    new_arrival = arrival - d
+    before = coarse.ts[None, :] <= new_arrival[:, None]
+    gap = np.linalg.norm(tgt[0] - coarse.lead[None], axis=-1)
+    pre_clear = np.min(np.where(before, gap, np.inf), axis=1)
+    keep = np.nonzero(ok & (pre_clear >= coarse.req - 1e-3))[0]
+    keep = keep[np.argsort(-new_arrival[keep], kind="stable")][:_HURRY_TRIES]  # the least hurry first
+    return [TimeWarp(base, 0.0, -float(d[i]), t_now_s, float(ac[i]), float(cr[i])) for i in keep]
+
+
+def _plan_on_warp(t_now_s: float, current: Trajectory, warp: TimeWarp, leader_plan: Trajectory,
+                  limits: PlannerLimits, blend_s: float) -> Plan:
+    """Blend(current, warp) as a plan, scored on the planner grid like the warp family's pick."""
+    fine = _Family(t_now_s, current, warp.base, leader_plan, limits, limits.grid_dt_s)
+    one = [np.array([x]) for x in (warp.shift_s, warp.delay_s, warp.ramp_start_s, warp.accel_s,
+                                   warp.cruise_s)]
+    c1, ok1, _ = fine.evaluate_targets(fine.warp_targets(*one), np.array([blend_s]))
+    delay = warp.arrival_time_s - float(getattr(warp.base, "arrival_time_s", np.nan))
+    return Plan(Blend(current, warp, t_now_s, blend_s), "evasive",
+                max(t_now_s + blend_s, warp.ramp_start_s + warp.accel_s + warp.cruise_s),
+                float(c1[0]), (0.0, 0.0, 0.0), blend_s, bool(ok1[0]), float(delay))
+
+
 # Arrive, then step aside: how long after the base's arrival the bump may start rising (s).
 _ASIDE_DWELL_S = np.array([0.0, 0.25, 0.75])
 
 
 def _plan_arrive_aside(t_now_s: float, current: Trajectory, base: Trajectory,
-                       leader_plan: Trajectory, limits: PlannerLimits) -> Plan | None:
+                       leader_plan: Trajectory, limits: PlannerLimits,
+                       blends: np.ndarray | None = None) -> Plan | None:
     """Arrive, then step aside: Blend(current, base + o beta), beta rising only once the base
     has reached the destination (a dwell of _ASIDE_DWELL_S after its arrival) and falling
     after the conflict window (t_b), so the plan reaches the destination when the base does.
@@ -861,6 +931,9 @@ def _plan_arrive_aside(t_now_s: float, current: Trajectory, base: Trajectory,
     Offsets: 12 horizontal directions (0.3 m steps to max_offset_m), and straight up or down
     where the spec is 3-D (a ground, z_min finite: the geofence check keeps them above it).
     None when the base has no conflict or has arrived already (the usual bumps cover that).
+    blends: the hand-over times to try (default: short ones when the follower is on the base
+    now and over the next 2 s, else long ones); a hurry starts on the follower's plan and
+    draws away from it, so its hand-over must be short (_hurry_warps).
     """
     arrival = _arrival_s(base, t_now_s)
     if not np.isfinite(arrival) or arrival <= t_now_s:
@@ -891,6 +964,8 @@ def _plan_arrive_aside(t_now_s: float, current: Trajectory, base: Trajectory,
 
     gap = float(np.max(np.linalg.norm(coarse.delta[0][ts <= t_now_s + 2.0], axis=1)))
     blend_set = np.array([0.5, 1.0, 2.0]) if gap < 0.05 else np.array([2.0, 4.0, 7.0])
+    if blends is not None:
+        blend_set = blends
     tgt = targets(coarse, offs, r0, f0, acc, cru, base_k)
     best = None
     for bl in blend_set:
@@ -978,6 +1053,15 @@ def plan_evasive(
                 aside = _plan_arrive_aside(t_now_s, current, b, leader_plan, limits)
                 plans.append(aside)
                 if aside is not None and _on_time_and_clear(aside, arrival0, req):
+                    break
+        if not escaping and not any(p is not None and _on_time_and_clear(p, arrival0, req) for p in plans):
+            # hurry in before the leader gets there (deeper than the warp family's speed-ups),
+            # then step aside if its plan crosses the destination later: the least hurry first
+            for hw in _hurry_warps(t_now_s, current, base, leader_plan, full, float(blends[0])):
+                cand = (_plan_arrive_aside(t_now_s, current, hw, leader_plan, limits, blends[:1])
+                        or _plan_on_warp(t_now_s, current, hw, leader_plan, full, float(blends[0])))
+                plans.append(cand)
+                if _on_time_and_clear(cand, arrival0, req):
                     break
     if escaping:
         # brake at half the bound: the hand-over needs the rest of the acceleration budget
