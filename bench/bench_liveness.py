@@ -131,14 +131,16 @@ def leader_keeps_destination(spec: Spec, radius_m: float, n: int = 801) -> bool 
     follower; None) within radius_m of every point within the destination tolerance at
     every instant of the arrival window? The leader's distance to the destination is then
     below radius_m - DESTINATION_TOL_M throughout (the farthest point of the tolerance ball
-    from the leader is that much farther)."""
+    from the leader is that much farther). Sampled on n instants, with the margin
+    v_L,max dt / 2 the leader can move between two samples dt apart, so it holds between them."""
     if spec.leader_motion.policy == "pursuit":
         return None
     leader = leader_from_spec(spec)
     t0, t1 = arrival_window_s(spec)
     ts = np.linspace(t0, t1, n)
+    between = spec.leader_v_max_mps * (t1 - t0) / (n - 1) / 2.0
     near = np.linalg.norm(leader.positions(ts) - np.asarray(spec.follower_destination_m), axis=1)
-    return bool(np.all(near < radius_m - DESTINATION_TOL_M))
+    return bool(np.all(near < radius_m - DESTINATION_TOL_M - between))
 
 
 def first_arrival_s(run: SimulationRun, dt_s: float = 0.01) -> float | None:

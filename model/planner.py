@@ -846,7 +846,7 @@ def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nomin
 
 # Hurry in before the leader (issue 13): fractions of the deepest speed-up v_F,max allows, the
 # ramp's accel times (s), and how many of the re-timings clear before their arrival are tried.
-_HURRY_FRACTIONS = np.array([0.5, 0.7, 0.85, 0.97])
+_HURRY_FRACTIONS = np.array([0.5, 0.7, 0.85, 0.97, 0.99])
 _HURRY_ACCEL_S = np.array([0.5, 1.0])
 _HURRY_TRIES = 4
 
@@ -854,9 +854,9 @@ _HURRY_TRIES = 4
 def _hurry_warps(t_now_s: float, current: Trajectory, base: Trajectory, leader_plan: Trajectory,
                  limits: PlannerLimits, blend_s: float) -> list[TimeWarp]:
     """Speed-ups deeper than _WARP_DELAYS_S offers, the least hurry first: TimeWarp(base, 0, -d,
-    now, a, c) with its ramp ending where the base starts braking or where it arrives (a + c =
-    T - d, T the time left to that point; the ramp is over by the arrival, so the warp arrives
-    d earlier exactly) and its plateau speed v_base (1 + d / c) below v_F,max, so
+    now + blend, a, c) with its ramp ending where the base starts braking or where it arrives
+    (a + c = T - d, T the time from the ramp's start to that point; the ramp is over by the
+    arrival, so the warp arrives d earlier exactly) and its plateau speed v_base (1 + d / c) below v_F,max, so
     d <= k (T - a) / (1 + k), k = v_F,max / v_base - 1.
 
     A leader that heads onto the destination before the nominal arrival leaves it clear only
@@ -866,14 +866,17 @@ def _hurry_warps(t_now_s: float, current: Trajectory, base: Trajectory, leader_p
     (the step aside changes only what follows), at most _HURRY_TRIES of them.
     """
     arrival = _arrival_s(base, np.inf)
-    if not np.isfinite(arrival) or arrival - t_now_s <= 2.0 * float(np.max(_HURRY_ACCEL_S)):
+    if not np.isfinite(arrival) or arrival - t_now_s - blend_s <= 2.0 * float(np.max(_HURRY_ACCEL_S)):
         return []
     ts = np.linspace(t_now_s, arrival, 200)
     speed = np.linalg.norm(base.velocity(ts), axis=1)
     v_base = float(np.max(speed))
     k = limits.v_max_mps / max(v_base, 1e-9) - 1.0
     # the ramp ends where the base starts braking (its last sample at cruise) or at its arrival
-    ends = {float(ts[np.nonzero(speed >= 0.95 * v_base)[0][-1]]) - t_now_s, arrival - t_now_s}
+    # it starts once the hand-over into it is over: the follower on the base then meets a warp
+    # still equal to the base (a hand-over into a curve drawing away overshoots v_F,max)
+    t_start = t_now_s + blend_s
+    ends = {float(ts[np.nonzero(speed >= 0.999 * v_base)[0][-1]]) - t_start, arrival - t_start}
     deepest = -float(np.min(_WARP_DELAYS_S))
     rows = []
     for t_left in sorted(ends):
@@ -889,7 +892,7 @@ def _hurry_warps(t_now_s: float, current: Trajectory, base: Trajectory, leader_p
     d, ac, cr = R[:, 0], R[:, 1], R[:, 2]
     n = len(d)
     coarse = _Family(t_now_s, current, base, leader_plan, limits, max(limits.grid_dt_s, 0.1))
-    tgt = coarse.warp_targets(np.zeros(n), -d, np.full(n, t_now_s), ac, cr)
+    tgt = coarse.warp_targets(np.zeros(n), -d, np.full(n, t_start), ac, cr)
     _, ok, _ = coarse.evaluate_targets(tgt, np.full(n, blend_s))
     new_arrival = arrival - d
     before = coarse.ts[None, :] <= new_arrival[:, None]
@@ -897,7 +900,7 @@ def _hurry_warps(t_now_s: float, current: Trajectory, base: Trajectory, leader_p
     pre_clear = np.min(np.where(before, gap, np.inf), axis=1)
     keep = np.nonzero(ok & (pre_clear >= coarse.req - 1e-3))[0]
     keep = keep[np.argsort(-new_arrival[keep], kind="stable")][:_HURRY_TRIES]  # the least hurry first
-    return [TimeWarp(base, 0.0, -float(d[i]), t_now_s, float(ac[i]), float(cr[i])) for i in keep]
+    return [TimeWarp(base, 0.0, -float(d[i]), t_start, float(ac[i]), float(cr[i])) for i in keep]
 
 
 def _plan_on_warp(t_now_s: float, current: Trajectory, warp: TimeWarp, leader_plan: Trajectory,

@@ -382,3 +382,167 @@ def test_the_step_aside_is_found_where_the_old_families_miss():
     plan = plan_evasive(0.1, nominal, nominal, leader, lim)
     assert plan.feasible and plan.min_clearance_m >= lim.clearance_required_m
     assert arrival_s(plan.trajectory, np.inf) <= nominal.arrival_time_s + 1e-6
+
+
+# --------------------------------------------------------------------------- hurry in, then step aside
+
+def _onto(nominal, speed: float, t_over_s: float, angle: float):
+    """A leader plan that crosses the destination itself at t_over_s, heading angle."""
+    d = np.array([np.cos(angle), np.sin(angle), 0.0])
+    start = nominal.destination_m - speed * t_over_s * d
+    return Polyline(np.array([start, start + 60.0 * d]), speed)
+
+
+@settings(max_examples=8, deadline=None)
+@given(speed=st.floats(0.15, 0.4), early=st.floats(1.0, 5.0), angle=st.floats(0.0, 2 * np.pi),
+       vmax=st.floats(0.9, 1.4), t_now=st.floats(0.0, 1.5))
+def test_a_hurry_keeps_the_path_never_slows_and_arrives_when_it_says(speed, early, angle, vmax, t_now):
+    """Every hurry the planner offers (_hurry_warps) flies the nominal's own path (no point off
+    its segment: the corridor is the path itself), never slower than the base (sigma' >= 1),
+    within v_F,max, is at the destination at its reported arrival and earlier than the base
+    by more than the warp family's deepest speed-up."""
+    from ebca.model.planner import _WARP_DELAYS_S, _hurry_warps, arrival_s
+    from ebca.model.trajectory import Blend
+
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([4.0, 1.0, 1.0]), 0.4, 2.0)
+    arr0 = nominal.arrival_time_s
+    leader = _onto(nominal, speed, arr0 - early + 1.7 / speed, angle)
+    lim = _limits(v_max_mps=vmax)
+    hurries = _hurry_warps(t_now, nominal, nominal, leader, lim, 0.5)
+    ts = np.linspace(t_now, arr0 + 2.0, 1201)
+    axis = nominal.destination_m - nominal.start_m
+    axis = axis / np.linalg.norm(axis)
+    for w in hurries:
+        p = w.position(ts) - nominal.start_m
+        assert np.max(np.linalg.norm(p - np.outer(p @ axis, axis), axis=1)) < 1e-9
+        assert np.min(w.sigma(ts, 1)) >= 1.0 - 1e-12
+        plan = Blend(nominal, w, t_now, 0.5)
+        assert np.max(np.linalg.norm(plan.velocity(ts), axis=1)) <= vmax * (1 + 1e-3)
+        t_arr = arrival_s(plan, np.inf)
+        np.testing.assert_allclose(plan.position(t_arr), nominal.destination_m, atol=1e-6)
+        assert t_arr < arr0 + float(np.min(_WARP_DELAYS_S)) - 0.2
+
+
+@settings(max_examples=6, deadline=None)
+@given(speed=st.floats(0.2, 0.35), early=st.floats(2.0, 4.0), angle=st.floats(0.0, 2 * np.pi))
+def test_the_chosen_plan_is_never_later_than_a_fully_clear_hurry(speed, early, angle):
+    """A leader plan onto the destination before the nominal arrival: whenever some hurry (or
+    hurry then step aside) is feasible and keeps the full capped clearance, the plan chosen
+    keeps it too and arrives no later than that one (or than the nominal)."""
+    from ebca.model.planner import _flyable, _hurry_warps, _plan_arrive_aside, _plan_on_warp, arrival_s
+
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([4.0, 0.0, 1.0]), 0.5, 5.0)
+    arr0 = nominal.arrival_time_s
+    leader = _onto(nominal, speed, arr0 - early + 1.7 / speed, angle)
+    lim = _limits()
+    req = lim.clearance_required_m + lim.margin_m
+    plan = plan_evasive(0.1, nominal, nominal, leader, lim)
+    for w in _hurry_warps(0.1, nominal, nominal, leader, lim, 0.5):
+        for c in (_plan_on_warp(0.1, nominal, w, leader, lim, 0.5),
+                  _plan_arrive_aside(0.1, nominal, w, leader, lim, np.array([0.5]))):
+            if c is None:
+                continue
+            c = _flyable(c, lim, 0.1)
+            if c.feasible and c.min_clearance_m >= req - 1e-3:
+                assert plan.feasible and plan.min_clearance_m >= req - 1e-3
+                assert arrival_s(plan.trajectory, np.inf) <= max(arrival_s(c.trajectory, np.inf), arr0) + 1e-6
+
+
+def test_a_leader_onto_the_destination_before_the_arrival_is_beaten_there():
+    """The bench's "crowded" misses in miniature: the leader's plan comes within the clearance of
+    the destination 2.5 s before the nominal arrival and crawls over it, staying within it until
+    after the deadline. Waiting cannot arrive; the follower hurries in, then steps aside, with the full
+    clearance."""
+    from ebca.model.planner import arrival_s
+
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([4.0, 0.0, 1.0]), 0.5, 5.0)
+    leader = _onto(nominal, 0.25, 12.0, np.pi / 2)
+    lim = _limits()
+    ts = np.linspace(nominal.arrival_time_s - 2.5, nominal.arrival_time_s + 3.0, 56)
+    assert np.all(np.linalg.norm(leader.position(ts) - nominal.destination_m, axis=1) < 1.65)
+    plan = plan_evasive(0.1, nominal, nominal, leader, lim)
+    assert plan.feasible and plan.min_clearance_m >= lim.clearance_required_m + lim.margin_m - 1e-3
+    assert arrival_s(plan.trajectory, np.inf) <= nominal.arrival_time_s - 2.5
+
+
+# --------------------------------------------------------------------------- admissibility (bench)
+
+def _bench():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "bench" / "bench_liveness.py"
+    spec = importlib.util.spec_from_file_location("bench_liveness", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@settings(max_examples=40, deadline=None)
+@given(v0=st.floats(0.2, 0.7), vf=st.floats(0.8, 1.4), af=st.floats(0.5, 15.0), dist=st.floats(1.0, 8.0))
+def test_the_earliest_arrival_is_the_fastest_straight_run(v0, vf, af, dist):
+    """earliest_arrival_s (the start of the window the admissibility test uses) is the time of
+    the fastest run within v_F,max and a_F,max from cruise speed: a bang-bang run integrated
+    finely (its speed raised before each step, so it is ahead of the exact run) gets there at
+    most a step earlier and within 2 ms of it: the window misses no arrival."""
+    from ebca.model.outputs import DESTINATION_TOL_M
+    from ebca.model.spec import parse_spec
+
+    b = _bench()
+    spec = parse_spec({
+        "scenario": {"name": "t", "method": "proposed", "horizon_s": 30.0},
+        "safety": {"s_bar_m": 0.5, "e_bar_m": 0.5},
+        "follower": {"start_m": [0.0, 0.0, 1.0], "destination_m": [dist + 0.3, 0.0, 1.0],
+                     "cruise_speed_mps": v0, "v_max_mps": vf, "a_max_mps2": af},
+        "leader": {"start_m": [0.0, 5.0, 1.0], "v_max_mps": 0.5,
+                   "plan": {"heading_deg": 90, "speed_mps": 0.3}}}, "t")
+    t_min = b.earliest_arrival_s(spec)
+    dt, x, v, t = 1e-4, 0.0, v0, 0.0
+    while x < dist + 0.3 - DESTINATION_TOL_M:
+        v = min(v + af * dt, vf)
+        x += v * dt
+        t += dt
+    assert t_min <= t + dt + 1e-9 and abs(t - t_min) < 2e-3
+
+
+def _near_case(b, dx: float, dy: float, heading: float, speed: float, switch: float | None):
+    from ebca.model.spec import parse_spec
+
+    leader = {"start_m": [4.0 + dx, 1.0 + dy, 1.0], "v_max_mps": 0.5,
+              "plan": {"heading_deg": heading, "speed_mps": speed}}
+    if switch is not None:
+        leader["actual"] = {"policy": "switch", "switch_time_s": switch,
+                            "heading_deg": (heading + 90.0) % 360.0, "speed_mps": speed}
+    return parse_spec({
+        "scenario": {"name": "t", "method": "proposed", "horizon_s": 20.0},
+        "safety": {"s_bar_m": 0.6, "e_bar_m": 0.5},
+        "follower": {"start_m": [0.0, 0.0, 1.0], "destination_m": [4.0, 1.0, 1.0], "cruise_speed_mps": 0.5,
+                     "v_max_mps": 1.2, "a_max_mps2": 10.0},
+        "leader": leader}, "t")
+
+
+@settings(max_examples=40, deadline=None)
+@given(dx=st.floats(-1.5, 1.5), dy=st.floats(-1.5, 1.5), heading=st.floats(0.0, 360.0),
+       speed=st.floats(0.005, 0.12), switch=st.one_of(st.none(), st.floats(0.0, 10.0)))
+def test_a_case_marked_unreachable_has_the_leader_near_the_destination_all_window(dx, dy, heading, speed,
+                                                                                 switch):
+    """Soundness of the bench's admissibility test, from the case data alone: a case marked
+    unreachable (e1-blocked) has the leader within s_bar (s_bar + e_bar) of every point of the
+    destination tolerance at every instant of [earliest possible arrival, deadline], checked on
+    a grid 8x finer than the test's; the marks nest (unreachable implies e1-blocked)."""
+    from ebca.model.leader import leader_from_spec
+    from ebca.model.outputs import DESTINATION_TOL_M
+
+    b = _bench()
+    spec = _near_case(b, dx, dy, heading, speed, switch)
+    dest = np.asarray(spec.follower_destination_m)
+    marks = {}
+    for radius in (spec.s_bar_m, spec.s_bar_m + spec.e_bar_m):
+        marks[radius] = b.leader_keeps_destination(spec, radius)
+        if marks[radius]:
+            t0, t1 = b.arrival_window_s(spec)
+            ts = np.linspace(t0, t1, 6401)
+            near = np.linalg.norm(leader_from_spec(spec).positions(ts) - dest, axis=1)
+            assert np.all(near + DESTINATION_TOL_M < radius)
+    if marks[spec.s_bar_m]:
+        assert marks[spec.s_bar_m + spec.e_bar_m]
