@@ -143,6 +143,27 @@ def leader_keeps_destination(spec: Spec, radius_m: float, n: int = 801) -> bool 
     return bool(np.all(near < radius_m - DESTINATION_TOL_M - between))
 
 
+def clear_slack_s(spec: Spec, n: int = 801) -> float | None:
+    """How long after the earliest possible arrival the destination is last clear of the
+    leader's motion (from the case data; farther than s_bar + 2 e_bar from every point within the
+    tolerance) before the deadline: the time a follower has to spare over a minimum-time run
+    (-inf: never clear in the window; None: a pursuit). A diagnosis for the miss list, never a
+    classification: small slack means only a near minimum-time run gets there."""
+    if spec.leader_motion.policy == "pursuit":
+        return None
+    t0, t1 = arrival_window_s(spec)
+    ts = np.linspace(t0, t1, n)
+    dest = np.asarray(spec.follower_destination_m)
+    near = np.linalg.norm(leader_from_spec(spec).positions(ts) - dest, axis=1)
+    clear = np.nonzero(near > spec.s_bar_m + 2 * spec.e_bar_m + DESTINATION_TOL_M)[0]
+    return float(ts[clear[-1]] - t0) if clear.size else -math.inf
+
+
+def _slack_text(rec: dict) -> str:
+    x = clear_slack_s(case_spec(rec["policy"], rec["seed"], rec["index"]))
+    return "n/a (pursuit)" if x is None else f"{x:.2f} s"
+
+
 def first_arrival_s(run: SimulationRun, dt_s: float = 0.01) -> float | None:
     """First time the follower is within the destination tolerance (None: never).
 
@@ -271,7 +292,11 @@ def table(records: list[dict], policies: list[str]) -> list[str]:
         by: dict[str, int] = {}
         for r in misses:
             by[r["cause"]] = by.get(r["cause"], 0) + 1
-        classes.append(f"  {p}: planner misses by class {dict(sorted(by.items()))}; arrived among "
+        slack = [clear_slack_s(case_spec(r["policy"], r["seed"], r["index"])) for r in misses]
+        tight = sum(1 for x in slack if x is not None and x < 1.0)
+        classes.append(f"  {p}: planner misses by class {dict(sorted(by.items()))}, {tight} of them with the "
+                       f"destination clear (s_bar + 2 e_bar) less than 1 s after the earliest possible "
+                       f"arrival only (clear slack); arrived among "
                        f"unreachable / e1-blocked: {sum(r['arrived'] for r in rs if r['unreachable'])} / "
                        f"{sum(r['arrived'] for r in rs if r['e1_blocked'] and not r['unreachable'])}")
     return out + classes
@@ -359,7 +384,8 @@ def main(argv: list[str] | None = None) -> None:
                 print(f"  miss {r['policy']} #{r['index']}: {r['cause']}; e1 {r['e1']} e2 {r['e2']}, "
                       f"final mode {r['final_mode']}, first arrival {r['first_arrival_s']}, deadline "
                       f"{r['deadline_s']:.2f} s, last plan arrives {r['last_plan_arrival_s']:.2f} s, "
-                      f"min s {r['min_separation_m']:.3f} m")
+                      f"min s {r['min_separation_m']:.3f} m, clear slack "
+                      f"{_slack_text(r)}")
     print(f"(arrived: first within {DESTINATION_TOL_M} m of the destination by length/cruise + "
           f"{ARRIVAL_SLACK_S:g} s; share adm.: among the cases neither unreachable nor e1-blocked, both "
           f"decided from the case data alone (see the module docstring); delay: that arrival minus "
