@@ -54,7 +54,8 @@ ARRIVAL_SLACK_S = 3.0  # the deadline: length / cruise + this
 CRITERIA = 2  # the admissibility criteria a record was classified by (2: the window from a_F,max too)
 
 
-def generated_case(rng: np.random.Generator, policy: str, lossy: bool = True) -> Spec:
+def generated_case(rng: np.random.Generator, policy: str, lossy: bool = True,
+                   vertical: np.random.Generator | None = None) -> Spec:
     """One admissible case; the same distributions as tests/strategies.admissible_specs."""
     u = rng.uniform
     ang = u(0, 2 * math.pi)
@@ -96,12 +97,31 @@ def generated_case(rng: np.random.Generator, policy: str, lossy: bool = True) ->
                                  "heading_deg": u(0, 360), "speed_mps": vl * u(0.3, 1.0)}
     elif policy == "pursuit":
         d["leader"]["actual"] = {"policy": "pursuit", "switch_time_s": u(0.0, 4.0)}
+    if vertical is not None:
+        # a 3-D case (the ground at 0 m by default): the destination and the leader's flight
+        # height drawn apart, so the planner may also step up or down (a planar spec is 2-D)
+        d["follower"]["destination_m"][2] = 1.0 + vertical.uniform(0.5, 2.0)
+        d["leader"]["start_m"][2] = 1.0 + vertical.uniform(0.0, 2.5)
     return parse_spec(d, f"generated {policy}")
 
 
-def case_spec(policy: str, seed: int, index: int) -> Spec:
-    """Case `index` of `policy` under `seed`, independent of every other case."""
-    return generated_case(np.random.default_rng([seed, POLICIES.index(policy), index]), policy)
+VERTICAL = False  # --vertical: every case drawn 3-D (the same horizontal draws)
+
+
+def _set_vertical(on: bool) -> None:
+    """Worker initialiser: the workers draw the same kind of cases as the parent."""
+    global VERTICAL
+    VERTICAL = on
+
+
+def case_spec(policy: str, seed: int, index: int, vertical: bool | None = None) -> Spec:
+    """Case `index` of `policy` under `seed`, independent of every other case; 3-D with
+    heights from their own stream default_rng([seed, k, index, 1]) if vertical (default
+    VERTICAL), so the horizontal draws are those of the planar case."""
+    vertical = VERTICAL if vertical is None else vertical
+    k = POLICIES.index(policy)
+    return generated_case(np.random.default_rng([seed, k, index]), policy,
+                          vertical=np.random.default_rng([seed, k, index, 1]) if vertical else None)
 
 
 def earliest_arrival_s(spec: Spec) -> float:
@@ -205,7 +225,7 @@ def run_case(task: tuple[str, int, int]) -> dict:
     nominal = deadline - ARRIVAL_SLACK_S
     arrived = t_arr is not None and t_arr <= deadline + 1e-9
     rec = {
-        "policy": policy, "seed": seed, "index": index, "criteria": CRITERIA,
+        "policy": policy, "seed": seed, "index": index, "criteria": CRITERIA, "vertical": VERTICAL,
         "nominal_arrival_s": nominal, "deadline_s": deadline, "first_arrival_s": t_arr,
         "arrived": arrived, "delay_s": (t_arr - nominal) if arrived else None,
         "there_at_end": bool(s["reached_destination"]),
@@ -259,7 +279,8 @@ def _load(path: Path | None) -> dict[tuple[str, int, int], dict]:
     for line in path.read_text().splitlines():
         if line.strip():
             r = json.loads(line)
-            if r.get("criteria") == CRITERIA:  # a record of other admissibility criteria is run again
+            if r.get("criteria") == CRITERIA and bool(r.get("vertical")) == VERTICAL:
+                # a record of other admissibility criteria (or the other dimension) is run again
                 done[(r["policy"], r["seed"], r["index"])] = r
     return done
 
@@ -337,7 +358,11 @@ def main(argv: list[str] | None = None) -> None:
                     help="re-run the selected cases even if --out holds them and report digests that differ")
     ap.add_argument("--show-misses", action="store_true")
     ap.add_argument("--progress", action="store_true", help="a line per case (flushed)")
+    ap.add_argument("--vertical", action="store_true",
+                    help="3-D cases (destination and leader heights drawn apart; the ground at 0 m)")
     args = ap.parse_args(argv)
+    global VERTICAL
+    VERTICAL = bool(args.vertical)
     policies = args.policies.split(",")
     for p in policies:
         if p not in POLICIES:
@@ -349,7 +374,7 @@ def main(argv: list[str] | None = None) -> None:
     t_all = time.perf_counter()
     fresh: dict[tuple[str, int, int], dict] = {}
     sink = args.out.open("a") if args.out is not None else None
-    pool = mp.Pool(args.jobs) if args.jobs > 1 and len(todo) > 1 else None
+    pool = mp.Pool(args.jobs, _set_vertical, (VERTICAL,)) if args.jobs > 1 and len(todo) > 1 else None
     try:
         results = pool.imap_unordered(run_case, todo) if pool else map(run_case, todo)
         for r in results:
@@ -373,7 +398,8 @@ def main(argv: list[str] | None = None) -> None:
         print(f"repeat: {len(differ)} of {sum(k in done for k in fresh)} re-run cases changed their events"
               + (f": {sorted(differ)}" if differ else ""))
     records = [{**done, **fresh}[k] for k in wanted]
-    print(f"seed {args.seed}, cases {len(indices)} per policy (case i of policy k: numpy "
+    print(f"{'3-D' if VERTICAL else 'planar'} cases, "
+          f"seed {args.seed}, cases {len(indices)} per policy (case i of policy k: numpy "
           f"default_rng([seed, k, i]), k the index in {POLICIES}); {len(todo)} run now, "
           f"{len(wanted) - len(todo)} read from {args.out}")
     print("\n".join(table(records, policies)))

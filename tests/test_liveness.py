@@ -546,3 +546,17 @@ def test_a_case_marked_unreachable_has_the_leader_near_the_destination_all_windo
             assert np.all(near + DESTINATION_TOL_M < radius)
     if marks[spec.s_bar_m]:
         assert marks[spec.s_bar_m + spec.e_bar_m]
+
+
+@settings(max_examples=20, deadline=None)
+@given(index=st.integers(0, 100_000), policy=st.sampled_from(["plan", "switch", "pursuit"]))
+def test_the_bench_draws_3d_cases_with_the_planar_cases_horizontal_draws(index, policy):
+    """bench_liveness --vertical: every case is a valid 3-D spec (a ground, so the planner may
+    also step up or down), its horizontal geometry that of the planar case of the same index."""
+    b = _bench()
+    flat, up = b.case_spec(policy, 13, index, vertical=False), b.case_spec(policy, 13, index, vertical=True)
+    assert flat.z_min_m is None and up.z_min_m == 0.0
+    dest_up, dest_flat = np.asarray(up.follower_destination_m), np.asarray(flat.follower_destination_m)
+    np.testing.assert_allclose(dest_up[:2], dest_flat[:2])
+    assert dest_up[2] > dest_flat[2]
+    assert up.s_bar_m == flat.s_bar_m and up.e_bar_m == flat.e_bar_m
