@@ -316,8 +316,8 @@ def table(records: list[dict], policies: list[str]) -> list[str]:
         slack = [clear_slack_s(case_spec(r["policy"], r["seed"], r["index"])) for r in misses]
         tight = sum(1 for x in slack if x is not None and x < 1.0)
         classes.append(f"  {p}: planner misses by class {dict(sorted(by.items()))}, {tight} of them with the "
-                       f"destination clear (s_bar + 2 e_bar) less than 1 s after the earliest possible "
-                       f"arrival only (clear slack); arrived among "
+                       f"destination never clear (s_bar + 2 e_bar) in the window or last clear less than 1 s "
+                       f"after the earliest possible arrival (clear slack); arrived among "
                        f"unreachable / e1-blocked: {sum(r['arrived'] for r in rs if r['unreachable'])} / "
                        f"{sum(r['arrived'] for r in rs if r['e1_blocked'] and not r['unreachable'])}")
     return out + classes
