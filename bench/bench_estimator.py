@@ -16,6 +16,19 @@ quantile over all complete runs of 4 fresh draws of the same run; cond q = the m
 messages of that quantile among runs starting within 2 dB of the message's mean SNR (what
 delta_max(t), conditional on the distance, aims at).
 
+ex q = the exact conditional truth (exact_run_quantiles, channels without shadowing only):
+per message, the 0.999 quantile of a run starting there given the distance profile, by a
+forward recursion over the Gilbert-Elliott states with the fading's own loss chance; its
+median over the messages where it and delta_max are finite, d@ex the median delta_max at
+the same messages, d-ex the median over them of delta_max - ex q (paired: on a channel that
+dwells at two distances the two medians can fall in different modes), infok the share of
+the messages whose exact run has no finite quantile
+(an outage: it ends when the distance comes back) where delta_max was inf too; d inf the
+share of all messages with delta_max = inf (an outage predicted, or a run starting there
+expected to run into one: no finite loss count). true q and
+cond q are sample maxima in effect (0.999 of a few hundred runs is the largest), biased low
+and noisy; cond q also pools runs going into an outage with runs coming out of it.
+
 span = q90/q10 of the channel's noiseless delay over the run (how much the distance
 moves the delay); a channel with span near 1 has an almost constant delay, where no
 estimator can beat the hindsight constant by much.
@@ -23,36 +36,124 @@ estimator can beat the hindsight constant by much.
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 
 import numpy as np
 from ebca.model.channel_synth import draw_truth, generate, score
 from ebca.model.estimator import EstimatorSettings, NetworkEstimator
+from scipy import stats
 
 CONFIDENCE = 0.999
+EXACT_EVERY = 5  # the exact conditional run quantile is computed at every this many messages
+EXACT_STEPS = 4000  # ... following a run at most this many messages (longer: "until the outage ends")
+
+
+def exact_run_quantiles(truth, m, confidence: float) -> np.ndarray | None:
+    """Per message i (every EXACT_EVERY-th), the exact (1 - alpha) quantile of the length of a
+    loss run that starts at i (message i - 1 delivered, i lost), given the distance profile:
+    the truth delta_max(t) aims at. Exact for channels without shadowing: a message is lost
+    when the Gilbert-Elliott chain is bad or its data or its request fades below the threshold
+    (i.i.d. Rician / Rayleigh fades, both legs), so P(L >= k | start i) is a forward
+    recursion over the chain's two states. None for shadowed channels (their correlated fade
+    has no finite state to recurse on; the replica quantile there is near the sample's
+    maximum: see the module docstring). inf: the run has not ended with probability > alpha
+    after EXACT_STEPS messages (an outage: its length is set by when the distance comes
+    back, not by a loss count); nan where the data end first."""
+    if truth.shadow_sd_db > 0:
+        return None
+    alpha = 1.0 - confidence
+    k = truth.rician_k
+    dist = stats.ncx2(df=2, nc=2 * k, scale=1.0 / (2 * (k + 1))) if k > 0 else stats.expon()
+    p = dist.cdf(10.0 ** ((truth.snr_min_db - m.mean_snr_db) / 10.0))
+    f = 1.0 - (1.0 - p) ** 2  # data or request faded: lost in the good state
+    n = len(m)
+    g2b, b2g = truth.p_good_to_bad, truth.p_bad_to_good
+    starts = np.arange(1, n, EXACT_EVERY)
+    # after a delivery the chain is good; the first loss: good and faded, or turned bad
+    vg, vb = (1.0 - g2b) * f[starts], np.full(len(starts), g2b)
+    z = vg + vb
+    vg, vb = vg / z, vb / z
+    q = np.full(len(starts), np.inf)
+    open_ = np.ones(len(starts), dtype=bool)
+    for step in range(1, EXACT_STEPS):
+        idx = starts + step
+        inside = idx < n
+        fi = np.where(inside, f[np.minimum(idx, n - 1)], 1.0)
+        vg, vb = (vg * (1.0 - g2b) + vb * b2g) * fi, vg * g2b + vb * (1.0 - b2g)
+        tail = vg + vb  # P(L >= step + 1)
+        done = open_ & inside & (tail <= alpha)
+        q[done] = step
+        open_ &= ~done
+        q[open_ & ~inside] = np.nan  # the data ended first: unknown, not counted
+        open_ &= inside
+        if not open_.any():
+            break
+    out = np.full(n, np.nan)
+    out[starts] = q
+    return out
+
+
+class _Recording(NetworkEstimator):
+    """The estimator, remembering every delta_max it issued (score() queries once per message)."""
+
+    def __init__(self, *a, **k) -> None:
+        super().__init__(*a, **k)
+        self.deltas: list[float] = []
+
+    def bounds(self, *a, **k):
+        b = super().bounds(*a, **k)
+        self.deltas.append(b.delta_max)
+        return b
 
 
 def _estimator(truth) -> NetworkEstimator:
-    return NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=CONFIDENCE),
-                            bits_request=truth.bits_request)
+    return _Recording(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=CONFIDENCE),
+                      bits_request=truth.bits_request)
+
+
+def _exact_columns(truth, m, est) -> tuple[float, float, float, float] | None:
+    """(median exact q over the messages where it and delta_max are finite, median delta_max
+    there, the share of the messages whose exact run has no finite quantile where delta_max
+    was inf too, the median paired difference delta_max - exact q); None on shadowed channels."""
+    q = exact_run_quantiles(truth, m, CONFIDENCE)
+    if q is None:
+        return None
+    d = np.asarray(est.deltas[:len(m)], dtype=float)
+    at = np.isfinite(q)
+    fin = at & np.isfinite(d)
+    inf_q = ~np.isnan(q) & ~at
+    said = float(np.mean(~np.isfinite(d[inf_q]))) if inf_q.any() else math.nan
+    if not fin.any():
+        return math.nan, math.nan, said, math.nan
+    return float(np.median(q[fin])), float(np.median(d[fin])), said, float(np.median(d[fin] - q[fin]))
 
 
 def table(channels: int, n: int, use: str, first_seed: int = 0) -> list:
     print(f"confidence {CONFIDENCE}, {n} messages per channel, measurements: {use}, seeds {first_seed}.."
           f"{first_seed + channels - 1}")
     print(f"{'seed':>4} {'tau cov':>7} {'tight':>5} {'const':>5} {'orac':>5} {'inf':>5} "
-          f"{'d cov':>6} {'d med':>5} {'true q':>6} {'cond q':>6} {'runs':>5} {'span':>5}  channel")
-    rows = []
+          f"{'d cov':>6} {'d med':>5} {'true q':>6} {'cond q':>6} {'ex q':>5} {'d@ex':>5} {'d-ex':>5} "
+          f"{'infok':>5} {'d inf':>5} "
+          f"{'runs':>5} {'span':>5}  channel")
+    rows, exact = [], []
     for seed in range(first_seed, first_seed + channels):
         truth = draw_truth(np.random.default_rng(seed))
         m = generate(truth, n, seed)
-        s = score(truth, m, _estimator(truth), use=use, confidence=CONFIDENCE, seed=seed)
+        est = _estimator(truth)
+        s = score(truth, m, est, use=use, confidence=CONFIDENCE, seed=seed)
         rows.append((truth, s))
+        ex = _exact_columns(truth, m, est)
+        exact.append(ex)
+        exs = ("    -     -     -     -" if ex is None
+               else f"{ex[0]:5.0f} {ex[1]:5.0f} {ex[3]:5.0f} {ex[2]:5.2f}")
+        exs += f" {np.mean(~np.isfinite(np.asarray(est.deltas, dtype=float))):5.2f}"
         dcov = "-" if s.delta_coverage is None else f"{s.delta_coverage:.4f}"
         print(f"{seed:4d} {s.tau_coverage:7.4f} {s.tau_tightness:5.2f} {s.const_tightness:5.2f} "
               f"{s.oracle_tightness:5.2f} {s.tau_inf_share:5.2f} {dcov:>6} {s.delta_median:5.0f} "
-              f"{s.true_run_quantile:6.0f} {s.true_run_cond_median:6.0f} {s.runs:5d} {s.delay_span:5.2f}  "
+              f"{s.true_run_quantile:6.0f} {s.true_run_cond_median:6.0f} {exs} {s.runs:5d} "
+              f"{s.delay_span:5.2f}  "
               f"{truth.describe()}")
     for label, varying in (("moving-distance", [s for t, s in rows if t.distance_varying]),
                            ("delay-varying (span >= 1.25)", [s for _, s in rows if s.delay_span >= 1.25])):
@@ -68,6 +169,11 @@ def table(channels: int, n: int, use: str, first_seed: int = 0) -> list:
           f"{sum(abs(s.delta_median - s.true_run_quantile) <= 2 for _, s in rows)}/{len(rows)}, "
           f"|median delta - median conditional q| <= 2 in "
           f"{sum(abs(s.delta_median - s.true_run_cond_median) <= 2 for _, s in rows)}/{len(rows)}")
+    ex = [e for e in exact if e is not None and math.isfinite(e[0])]
+    print(f"channels without shadowing (exact conditional run quantile, 'ex q'): median delta_max within 2 "
+          f"of it in {sum(abs(e[1] - e[0]) <= 2 for e in ex)}/{len(ex)}, the median paired difference "
+          f"delta_max - ex q within 2 in {sum(abs(e[3]) <= 2 for e in ex)}/{len(ex)}, within 30 % + 2 in "
+          f"{sum(e[1] <= 1.3 * e[0] + 2 and e[1] >= e[0] - 2 for e in ex)}/{len(ex)}")
     return rows
 
 

@@ -4,9 +4,10 @@ For each variant (estimator / fixed tau_max = 0.12 s; clocks unsynchronised as s
 and synchronised), prints: runs collision-free, runs whose true leader left the
 prediction set (the safety argument's premise) and by how much, deliveries later than
 the tau_max in force, events without data, e2 escapes, messages, runs that reached the
-destination, the smallest separation. Run: python bench/compare_channel.py [N] [SCENARIO ...]
-(the scenarios default to both; the fixed one does not depend on the estimator, so it can be
-run once and the estimator's re-run alone).
+destination, the smallest separation. Run:
+python bench/compare_channel.py [N] [SCENARIO ...] [--clock unsynchronised|synchronised]
+(the scenarios default to both, the clocks to both; the fixed one does not depend on the
+estimator, so it can be run once and the estimator's re-run alone).
 """
 
 from __future__ import annotations
@@ -28,8 +29,9 @@ def _row(spec) -> tuple[float, ...]:
             s["reached_destination"], s["min_separation_m"])
 
 
-def main(n: int = 12, names: tuple[str, ...] = ("channel-degrading", "channel-degrading-fixed")) -> None:
-    for clock in ("unsynchronised", "synchronised"):
+def main(n: int = 12, names: tuple[str, ...] = ("channel-degrading", "channel-degrading-fixed"),
+         clocks: tuple[str, ...] = ("unsynchronised", "synchronised")) -> None:
+    for clock in clocks:
         for name in names:
             base = load_spec(SCENARIOS / f"{name}.toml")
             rows = []
@@ -51,5 +53,11 @@ def main(n: int = 12, names: tuple[str, ...] = ("channel-degrading", "channel-de
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 12, tuple(sys.argv[2:]) or
-         ("channel-degrading", "channel-degrading-fixed"))
+    args = sys.argv[1:]
+    clocks: tuple[str, ...] = ("unsynchronised", "synchronised")
+    if "--clock" in args:
+        i = args.index("--clock")
+        clocks = (args[i + 1],)
+        del args[i:i + 2]
+    main(int(args[0]) if args else 12, tuple(args[1:]) or ("channel-degrading", "channel-degrading-fixed"),
+         clocks)

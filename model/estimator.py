@@ -47,6 +47,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 from scipy import special, stats
 
+from .loss_runs import run_tail_bound
 from .radio import RadioSpec
 
 __all__ = ["EstimatorSettings", "NetworkEstimator", "Bounds", "SortedWindow", "Kalman2", "top_layers",
@@ -271,6 +272,11 @@ class NetworkEstimator:
         self.run_bins: dict[int, SortedWindow] = {}  # the same, by the distance bin of their start
         self.run_start_bin = 0
         self._runs_near_cache: dict[int, float | None] = {}
+        # runs that reached a predicted outage (their length is the outage's, not a loss count),
+        # by the distance bin of their start; kept out of the finite run samples (run_bins)
+        self.run_outage = False
+        self.outage_run_bins: dict[int, int] = {}
+        self._delta_reason = ""
         # loss rate per distance bin (0.05 decades): outages the distance trend predicts
         self.bin_lost = [0] * LOSS_BINS
         self.bin_total = [0] * LOSS_BINS
@@ -477,6 +483,24 @@ class NetworkEstimator:
         if distance_m is not None and self._see_distance(t, distance_m):
             self._count_bin(True, self.prev_lost)
         self._outcome(True)
+        if not self.run_outage and self._outage_here(self.distance_m):
+            self.run_outage = True
+
+    def _outage_here(self, d: float) -> bool:
+        """The link is down at distance d: under 1 - OUTAGE_LOSS_RATE of the messages are
+        expected to reach the decoding threshold (the SNR line and the fades seen), or at
+        least OUTAGE_LOSS_RATE of those near d were lost, this run's own losses not counted."""
+        if self.snr_measured:
+            p_decode = self._p_decode(self._line(d)[0], self._snr_threshold())
+            if p_decode is not None and p_decode < 1.0 - OUTAGE_LOSS_RATE:
+                return True
+        # the share lost near d without this run's own losses (a burst in a thinly visited
+        # bin is not an outage by itself); the same two criteria as Bounds.undecodable
+        b = min(self._bin(d), self.bin_max)
+        lo, hi = max(b - 1, 0), min(b + 2, LOSS_BINS)
+        tot = sum(self.bin_total[lo:hi]) - self.run_len
+        lost = sum(self.bin_lost[lo:hi]) - self.run_len
+        return tot >= 10 and lost >= OUTAGE_LOSS_RATE * tot
 
     @staticmethod
     def _bin(d: float) -> int:
@@ -528,10 +552,14 @@ class NetworkEstimator:
                 self.runs_checked += 1
                 self.runs_covered += int(self.run_len <= self.run_bound)
             self.runs.add(float(self.run_len))
-            near = self.run_bins.setdefault(self.run_start_bin, SortedWindow(self.runs.size))
-            near.add(float(self.run_len))
+            if self.run_outage:
+                self.outage_run_bins[self.run_start_bin] = self.outage_run_bins.get(self.run_start_bin, 0) + 1
+            else:
+                near = self.run_bins.setdefault(self.run_start_bin, SortedWindow(self.runs.size))
+                near.add(float(self.run_len))
             self._runs_near_cache.clear()
             self.run_len = 0
+            self.run_outage = False
         if self.prev_lost:
             if lost:
                 # a continuation the distance explains (predicted outage) is not a burst
@@ -618,6 +646,8 @@ class NetworkEstimator:
         # per-step loss chance from the outage: the fading's, or the share lost near d (which
         # also holds the bursts: counted twice, conservative), whichever is larger
         delta = math.inf if outage else self._delta_bound(max(self._p_out(d), rate or 0.0), d)
+        if not outage and self._delta_reason and not reason:
+            reason = self._delta_reason
         b = Bounds(tau, delta, snr_low, reason, undecodable=outage)
         self._issued = b
         return b
@@ -722,6 +752,18 @@ class NetworkEstimator:
         self._runs_near_cache[b] = q
         return q
 
+    def _outage_runs_near(self, d: float) -> tuple[int, int]:
+        """(runs that ran into an outage, all runs) among those that started near distance d
+        (within RUN_BINS_NEAR bins; beyond the farthest seen, near the farthest). Not widened
+        to farther starts where the near sample is thin (as _runs_near is): an outage run that
+        started farther out is no evidence that a run starting here ends in an outage."""
+        if not self.outage_run_bins:
+            return 0, 0
+        b = min(self._bin(d), max(self.bin_max, 0))
+        near = range(b - RUN_BINS_NEAR, b + RUN_BINS_NEAR + 1)
+        k = sum(self.outage_run_bins.get(j, 0) for j in near)
+        return k, k + sum(len(self.run_bins[j]) for j in near if j in self.run_bins)
+
     def _near_runs_thin(self, d: float) -> bool:
         b = min(self._bin(d), max(self.bin_max, 0))
         return sum(len(self.run_bins[k]) for k in range(b - RUN_BINS_NEAR, b + RUN_BINS_NEAR + 1)
@@ -732,20 +774,35 @@ class NetworkEstimator:
         distance (run_tail_bound: a geometric tail fitted above the upper runs, Beta-predictive;
         all runs where too few started near or beyond d), and never below the run an
         independent per-message loss chance p at the look-ahead distance gives (p^n <= alpha)."""
-        q = self._runs_near(d if d is not None else self.distance_m)
+        d = d if d is not None else self.distance_m
+        self._delta_reason = ""
+        k_out, n_near = self._outage_runs_near(d)
+        if k_out and k_out > self.alpha * n_near:
+            # more than alpha of the runs that started near d lasted until an outage ended:
+            # at the confidence a run starting here has no finite loss count (its length is
+            # the outage's, set by when the distance comes back); say so, not a huge number
+            self._delta_reason = (f"{k_out} of {n_near} loss runs that started near {d:.1f} m ran into an "
+                                  "outage: a run starting here lasts until the outage ends (no finite count)")
+            return math.inf
+        q = self._runs_near(d)
         if q is None:
             base = self._delta_max(0.0)
         else:
             base = math.inf if math.isinf(q) else float(max(math.ceil(q - 1e-9), 1))
         if p >= 1.0:
+            self._delta_reason = f"every message near {d:.1f} m is expected to be lost: the link is down"
             return math.inf
         out = math.ceil(math.log(self.alpha) / math.log(p)) if p > 0.0 else 1
-        c = max(self.continuation(d if d is not None else self.distance_m) or 0.0, correlated_continuation(
+        c = max(self.continuation(d) or 0.0, correlated_continuation(
             p, self.fade_correlation() or 0.0))
         if 0.0 < c < 1.0:
             out = max(out, math.ceil(math.log(self.alpha) / math.log(c)))
         val = float(max(base, out, 1))
-        return val if val <= self.s.delta_max_cap else math.inf
+        if val > self.s.delta_max_cap:
+            self._delta_reason = (f"the loss-run bound near {d:.1f} m exceeds delta_max_cap "
+                                  f"{self.s.delta_max_cap} (runs or a continuation chance near 1)")
+            return math.inf
+        return val
 
     def _delta_max(self, p_out: float) -> float:
         key = (self.beta_a, self.beta_b, math.ceil(p_out * 200.0) / 200.0)  # rounded up: conservative
@@ -803,43 +860,6 @@ def correlated_continuation(p: float, rho: float) -> float:
     z = float(special.ndtri(p))
     a = math.sqrt((1.0 - rho) / (1.0 + rho))
     return min(max(1.0 - 2.0 * float(special.owens_t(z, a)) / p, p), 1.0)
-
-
-RUN_TAIL_MIN = 10  # the geometric tail is fitted over at least this many of the longest runs
-RUN_TAIL_SHARE = 0.2  # ... and at least this share of them
-
-
-def run_tail_bound(lens_sorted: list[float], alpha: float, cap: float = math.inf) -> float | None:
-    """A loss-run length a new run exceeds with probability <= alpha (None: under 3 runs).
-
-    Peaks over a threshold with a geometric tail: u the m-th longest run (m = the larger of
-    RUN_TAIL_MIN and RUN_TAIL_SHARE of the runs), the excesses E = L - u of the runs L >= u
-    geometric, P(E >= k) = c^k (exact for a Gilbert-Elliott bad state, and for any Markov
-    loss chain's far tail), c with a uniform prior updated by the excesses' continuations and
-    stops, the Beta-predictive P(E >= k) = prod_{i<k} (a + i) / (a + b + i), and P(L >= u)
-    counted conservatively, (m_u + 1) / (n + 1). The answer is the least u + k with
-    P(L >= u) P(E >= k + 1) <= alpha; inf beyond cap."""
-    n = len(lens_sorted)
-    if n < 3:
-        return None
-    m = min(n, max(RUN_TAIL_MIN, math.ceil(RUN_TAIL_SHARE * n)))
-    u = lens_sorted[n - m]
-    lo = bisect.bisect_left(lens_sorted, u)
-    m_u = n - lo
-    excess = sum(lens_sorted[lo:]) - u * m_u
-    a, b = 1.0 + excess, 1.0 + m_u
-    target = alpha * (n + 1) / (m_u + 1)  # P(E >= k + 1) must be at most this
-    limit = cap if math.isfinite(cap) else 1e6
-    if target >= 1.0:
-        return float(u) if u <= limit else math.inf
-    tail, k = 1.0, 0
-    while True:
-        tail *= (a + k) / (a + b + k)  # now P(E >= k + 1)
-        if u + k > limit:
-            return math.inf
-        if tail <= target:
-            return float(u + k)
-        k += 1
 
 
 def top_layers(f: np.ndarray, j: np.ndarray, m: int) -> np.ndarray:

@@ -11,7 +11,7 @@ from ebca.model.channel import Message
 from ebca.model.channel_synth import draw_truth, generate, loss_runs, score
 from ebca.model.estimator import EstimatorSettings, NetworkEstimator
 from ebca.model.radio import RadioChannel, RadioSpec, rate_bps
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from ebca.cli import main
@@ -661,3 +661,85 @@ def test_correlated_shadowing_runs_are_covered_where_they_grow():
             prev_d, prev_t = d, t
         done = [(s, r) for s, r in loss_runs(m.delivered) if s + r < len(m)]
         assert len(done) >= 90 and np.mean([r <= delta[s] for s, r in done]) >= 0.985, seed
+
+
+# --- delta ---
+
+
+@settings(max_examples=20, deadline=None)
+@given(c=st.floats(0.05, 0.95), n=st.integers(30, 200), alpha=st.sampled_from([0.05, 0.01, 0.001]))
+@example(c=0.9, n=30, alpha=0.05).via("the Beta(1, 1) predictive's worst case: 0.947")
+def test_geometric_run_bound_is_exact_with_few_runs(c, n, alpha):
+    """Learned from n geometric runs (a Gilbert-Elliott bad state), the run bound covers a
+    fresh run with probability >= 1 - alpha over the draw of the n runs as well: computed
+    exactly (geometric_coverage sums over the negative-binomial law of the continuations),
+    not sampled. Already from 30 runs."""
+    from ebca.model.loss_runs import geometric_coverage
+
+    assert geometric_coverage(n, c, alpha) >= 1.0 - alpha - 1e-9
+
+
+def test_the_uniform_prior_is_optimistic_with_few_runs():
+    """The check above can fail: the previous Beta(1, 1) predictive (one stop counted that
+    was never seen) covers under 0.95 at 30 runs of continuation 0.9 (alpha = 0.05)."""
+    from ebca.model.loss_runs import geometric_coverage, predictive_excess
+
+    def uniform(lens, alpha):
+        return 1.0 + predictive_excess(float(np.sum(lens)) - len(lens), len(lens) + 1.0, alpha)
+
+    assert geometric_coverage(30, 0.9, 0.05, bound=uniform) < 0.95
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 10_000), c=st.floats(0.05, 0.92), alpha=st.sampled_from([0.05, 0.001]))
+def test_run_tail_bound_is_calibrated_at_30_runs(seed, c, alpha):
+    """The peaks-over-threshold run bound the estimator uses (run_tail_bound), fed 30
+    geometric runs: its mean miss over 300 samples, each miss c^q known exactly, is at most
+    alpha (plus the sampling error of 300 samples), and it is not loose: the median bound is
+    within 30 % (+ 2) of the true quantile."""
+    from ebca.model.loss_runs import run_tail_bound
+
+    rng = np.random.default_rng(seed)
+    qs = np.array([run_tail_bound(sorted(float(x) for x in rng.geometric(1.0 - c, 30)), alpha)
+                   for _ in range(300)])
+    miss = c ** qs
+    assert miss.mean() <= alpha + 3.0 * miss.std() / math.sqrt(len(qs)) + 1e-12, (miss.mean(), c)
+    true_q = max(math.ceil(math.log(alpha) / math.log(c)), 1)
+    assert np.median(qs) <= 1.3 * true_q + 2, (np.median(qs), true_q)
+
+
+def _issue_bounds(seed: int, n: int = 5000):
+    truth = draw_truth(np.random.default_rng(seed))
+    m = generate(truth, n, seed)
+    est = NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=0.999),
+                           bits_request=truth.bits_request)
+    issued, prev_d, prev_t = [], float(m.distance_m[0]), 0.0
+    for i in range(len(m)):
+        t, d = float(m.t_s[i]), float(m.distance_m[i])
+        issued.append(est.bounds(prev_d, lookahead_s=max(t - prev_t, 0.0)))
+        if m.delivered[i]:
+            est.delivered(t, d, float(m.snr_db[i]), delay_s=float(m.delay_s[i]))
+        else:
+            est.lost(t, d)
+        prev_d, prev_t = d, t
+    return m, est, issued
+
+
+def test_runs_into_an_outage_give_no_finite_count():
+    """An out-and-back into outage (bench channel 16: log-normal shadowing out to 67 m, the
+    link down at the far end): the runs that ran into the outage are told apart, and where
+    they are more than alpha of the runs that started near the look-ahead distance, delta_max
+    says inf with the reason (its length is the outage's), not a huge number: the finite
+    delta_max's median is a loss count (it was 968 when the outage runs were pooled in), and
+    the runs are still covered. A channel without outages (channel 6) never gets there."""
+    m, est, issued = _issue_bounds(16)
+    assert est.outage_run_bins
+    delta = np.array([b.delta_max for b in issued])
+    fin = delta[np.isfinite(delta)]
+    assert len(fin) > 500 and np.median(fin) <= 100, np.median(fin)
+    said = [b for b in issued if math.isinf(b.delta_max) and not b.undecodable]
+    assert all(b.reason for b in said) and sum("until the outage ends" in b.reason for b in said) > 100
+    done = [(s, r) for s, r in loss_runs(m.delivered) if s + r < len(m)]
+    assert np.mean([r <= delta[s] for s, r in done]) >= 0.98
+    m, est, issued = _issue_bounds(6)
+    assert not est.outage_run_bins and all(math.isfinite(b.delta_max) for b in issued[100:])
