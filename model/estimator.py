@@ -34,6 +34,10 @@ the prior (and the fallback before there are data). Parts (proofs/README.md sect
    loss chance at the look-ahead distance, rho the fades' lag-1 correlation); before 3 runs
    the Beta-predictive Gilbert-Elliott run tail (prior from the spec's p_bad_to_good, else
    uniform). An outage predicted there sets Bounds.undecodable (model/rules.py acts on it).
+   The run bound is exact with few runs (model/loss_runs.py: the scale-invariant predictive).
+   A run that reaches a predicted outage (_outage_here) lasts as long as the outage, not a
+   loss count: it is kept out of the finite samples, and where such runs are more than alpha
+   of the runs that started near the look-ahead distance, delta_max = inf with the reason.
 """
 
 from __future__ import annotations

@@ -613,9 +613,9 @@ def test_estimate_reads_a_tlog_written_by_pymavlink_over_loopback(tmp_path, caps
 def test_run_tail_bound_covers_geometric_runs(seed, c, n):
     """Gilbert-Elliott bad-state runs are geometric: the bound learned from n runs covers a
     fresh run with about the stated confidence on average over the samples it is learned
-    from (here 0.95; 16 samples, 2,000 fresh runs each). The Beta-predictive is not an exact
-    frequentist bound: measured, the mean coverage is 0.947 at n = 30 (as low as 0.931 for
-    c ~ 0.9) and >= 0.95 from n = 100, hence the 3 % slack. A bound beyond the cap is inf."""
+    from (here 0.95; 16 samples, 2,000 fresh runs each; the 3 % slack is for that sampling:
+    the exact check is test_geometric_run_bound_is_exact_with_few_runs). A bound beyond the
+    cap is inf."""
     from ebca.model.estimator import run_tail_bound
 
     rng = np.random.default_rng(seed)
