@@ -65,6 +65,7 @@ OUTAGE_LOSS_RATE = 0.9  # where at least this share is (expected to be) lost: an
 PAIR_REFRESH = 16  # the joint tail is recomputed at most every this many new messages
 RUN_BINS_NEAR = 2  # loss runs that started within this many 0.05-decade bins count as near
 RUN_MIN_NEAR = 10  # fewer near runs than this: those that started near or farther are used
+RUN_MIN_WIDEN = 30  # ... the next farther bins, nearest first, until this many runs
 GATE_RESET = 10  # this many pessimistic gated measurements in a row: a real change, accept
 
 
@@ -738,15 +739,22 @@ class NetworkEstimator:
     def _runs_near(self, d: float) -> float | None:
         """The larger run-length bound (run_tail_bound) over the runs that started near
         distance d (within RUN_BINS_NEAR bins; beyond the farthest distance seen, near the
-        farthest; with fewer than RUN_MIN_NEAR there, those that started there or farther) and
-        over those that started there or nearer; None under 3 runs."""
+        farthest; with fewer than RUN_MIN_NEAR there, those of the next farther bins, nearest
+        first, until RUN_MIN_WIDEN) and over those that started there or nearer; None under 3
+        runs."""
         b = min(self._bin(d), max(self.bin_max, 0))
         if b in self._runs_near_cache:
             return self._runs_near_cache[b]
         near = [v for k in range(b - RUN_BINS_NEAR, b + RUN_BINS_NEAR + 1) if k in self.run_bins
                 for v in self.run_bins[k].sorted]
         if len(near) < RUN_MIN_NEAR:
-            near = [v for k, w in self.run_bins.items() if k >= b - RUN_BINS_NEAR for v in w.sorted]
+            # too few near: add the next farther bins, nearest first, until RUN_MIN_WIDEN runs
+            # (farther runs are no shorter, so conservative; the first version pooled all the
+            # farther runs, so an out-and-back's far outage-edge runs set the bound close in)
+            for k in sorted(j for j in self.run_bins if j > b + RUN_BINS_NEAR):
+                near.extend(self.run_bins[k].sorted)
+                if len(near) >= RUN_MIN_WIDEN:
+                    break
         # and the runs that started there or nearer: the far end's outages do not inflate the
         # bound at a nearer distance, while the nearer runs back a thin near sample
         upto = [v for k, w in self.run_bins.items() if k <= b + RUN_BINS_NEAR for v in w.sorted]
@@ -789,6 +797,12 @@ class NetworkEstimator:
                                   "outage: a run starting here lasts until the outage ends (no finite count)")
             return math.inf
         q = self._runs_near(d)
+        if q is None and self.radio is None:
+            # under 3 runs and no spec: the data-free Beta(1, 1) tail would give about 1/alpha
+            # (1000 at 0.999, 44 after one run of 1), a number from the prior, not the channel
+            self._delta_reason = ("fewer than 3 loss runs seen and no radio spec for a prior: "
+                                  "nothing bounds a run's length yet")
+            return math.inf
         if q is None:
             base = self._delta_max(0.0)
         else:

@@ -742,4 +742,6 @@ def test_runs_into_an_outage_give_no_finite_count():
     done = [(s, r) for s, r in loss_runs(m.delivered) if s + r < len(m)]
     assert np.mean([r <= delta[s] for s, r in done]) >= 0.98
     m, est, issued = _issue_bounds(6)
-    assert not est.outage_run_bins and all(math.isfinite(b.delta_max) for b in issued[100:])
+    assert not est.outage_run_bins and all(math.isfinite(b.delta_max) for b in issued[len(issued) // 2:])
+    # before 3 runs there is no finite bound without a spec, and it says so
+    assert all("fewer than 3 loss runs" in b.reason for b in issued[10:] if math.isinf(b.delta_max))
