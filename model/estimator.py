@@ -64,7 +64,7 @@ LOSS_BINS = 160  # 1 m .. 10^8 m in 0.05-decade bins
 OUTAGE_LOSS_RATE = 0.9  # where at least this share is (expected to be) lost: an outage, no finite bound
 PAIR_REFRESH = 16  # the joint tail is recomputed at most every this many new messages
 RUN_BINS_NEAR = 2  # loss runs that started within this many 0.05-decade bins count as near
-RUN_MIN_NEAR = 10  # fewer near runs than this: those that started near or farther are used
+RUN_MIN_NEAR = 10  # fewer near runs than this: the runs of the next farther bins are added
 RUN_MIN_WIDEN = 30  # ... the next farther bins, nearest first, until this many runs
 GATE_RESET = 10  # this many pessimistic gated measurements in a row: a real change, accept
 
