@@ -130,6 +130,8 @@ def main() -> None:
         print(f"{name}: simulate {s.horizon_s:g} s in {wall:.3f} s = {s.horizon_s / wall:.1f}x real time "
               f"(CPU {cpu:.3f} s = {s.horizon_s / cpu:.1f}x; median of {args.repeats})")
 
+    _loop_cost(load_spec(SCENARIOS / "paper-3-quad.toml"), args.repeats)
+
     nom = StraightWithStop(np.array([0.0, 2.2, 1.0]), np.array([2.5, 6.53, 1.0]), 0.5, 1.0)
     bump = Blend(nom, OffsetBump(nom, np.array([-0.8, 0.5, 0.0]), 0.5, 2.0, 0.5, 1.0), 0.3, 1.0)
     for label, tr, t1 in (("escape (0.6 s window)", esc, 1.2), ("evasive (3 s window)", bump, 3.3)):
@@ -142,6 +144,38 @@ def main() -> None:
     if args.profile:
         _profile(load_spec(SCENARIOS / "paper-3-quad.toml"))
     print("(figures measured on a shared, loaded 2-core machine)")
+
+
+def _loop_cost(spec, repeats: int) -> None:
+    """CPU per simulated second of the vehicle loop alone, on paper-3-quad's executed reference:
+    the flatness reference table, the compiled controller + RK4 kernel, the follower's
+    QuadrotorVehicle in one pass and as the simulator uses it (a position query every 50 ms,
+    each integrating the running period on a copy), and the leader's flight after the run."""
+    from ebca.model.controller import fly_kernel, kernel_args, reference_table
+    from ebca.model.vehicle import QuadrotorVehicle, fly_leader
+
+    run = simulate(spec)
+    p, ex, H = spec.follower_quadrotor, run.world.follower.executed, spec.horizon_s
+    args = kernel_args(p)
+    ts = np.arange(0.0, H, args[0])
+    ref = reference_table(ex, ts, p)
+    x0 = run.quadrotor.samples()[1][0]
+
+    def causal() -> None:
+        v = QuadrotorVehicle(p, ex)
+        for t in np.arange(0.05, H, 0.05):
+            v.position(float(t) + 0.0123)
+
+    parts = (("reference table (flatness, numpy)", lambda: reference_table(ex, ts, p)),
+             ("controller + RK4 kernel (numba)", lambda: fly_kernel(x0, args[0], args[1], ref, *args[2:])),
+             ("follower, one pass", lambda: QuadrotorVehicle(p, ex).motion(H)),
+             ("follower, causal (query every 50 ms)", causal),
+             ("leader, after the run", lambda: fly_leader(spec, run.world.leader.motion)))
+    print(f"vehicle loop on {spec.name} ({p.controller_rate_hz:g} Hz control, RK4 "
+          f"{p.integration_rate_hz:g} Hz), CPU per simulated second (median of {repeats}):")
+    for label, fn in parts:
+        _, cpu = _median2(fn, repeats)
+        print(f"  {label:<40} {cpu / H * 1e3:7.3f} ms  ({H / cpu:7.0f}x real time)")
 
 
 def _smooth_residual(p: QuadrotorParams, spec) -> float:

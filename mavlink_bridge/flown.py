@@ -48,6 +48,8 @@ class FlownTrack(Trajectory):
 class FlownVehicle(Vehicle):
     track_flown: FlownTrack
     tracking_error_bound_m: float = 0.0
+    # the same reports on the vehicle's own clock (time_boot_ms; mission_outputs.vehicle_clock_track)
+    track_vehicle_clock: FlownTrack | None = None
 
     def track(self, reference: Trajectory) -> Trajectory:
         return self.track_flown

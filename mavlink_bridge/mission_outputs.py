@@ -17,7 +17,7 @@ from .monitor import RuntimeMonitor
 from .realtime import PlannerThread, VehicleLeader
 from .stream import SetpointStream
 
-__all__ = ["flown_run", "mission_stats", "write_mission_outputs"]
+__all__ = ["flown_run", "mission_stats", "write_mission_outputs", "vehicle_clock_track"]
 
 
 def _track_of(link: Link, frame: LocalFrame, t0: float):
@@ -29,6 +29,43 @@ def _track_of(link: Link, frame: LocalFrame, t0: float):
     ts = np.array([h[0] - t0 for h in hist])
     data = np.array([h[1] for h in hist])
     return FlownTrack(ts, frame.to_model(data[:, :3]), ned_to_enu(data[:, 3:]))
+
+
+def vehicle_clock_track(link: Link, frame: LocalFrame, t0: float):
+    """The follower's reports placed on the vehicle's own clock (LOCAL_POSITION_NED's
+    time_boot_ms), not on when the bridge's link thread received them.
+
+    The receipt time is the vehicle's instant plus the link latency, which on a loaded machine
+    (a starved receive thread) reaches 0.1-0.2 s: at 1.2 m/s that alone reads as 0.1-0.25 m of
+    "tracking error". The boot clock is mapped to the bridge's clock by the smallest receipt
+    delay seen (wall - boot over all reports: the least-delayed report bounds the offset to
+    within its own latency), so a report's model time is when the vehicle was there."""
+    from .flown import FlownTrack
+
+    hist, boot = link.view.history, link.view.boot_ms
+    n = min(len(hist), len(boot))
+    if n == 0:
+        return None
+    wall = np.array([h[0] for h in hist[:n]], dtype=float)
+    boot_s = np.array(boot[:n], dtype=float) * 1e-3
+    ts = boot_s + float(np.min(wall - boot_s)) - t0
+    keep = ts >= -0.2
+    if not keep.any():
+        return None
+    data = np.array([h[1] for h in hist[:n]], dtype=float)[keep]
+    return FlownTrack(ts[keep], frame.to_model(data[:, :3]), ned_to_enu(data[:, 3:]))
+
+
+def _receipt_delay_ms(link: Link) -> dict | None:
+    """How much later than the least-delayed one each position report was received (bridge
+    clock minus the vehicle's time_boot_ms, less its minimum): the link's latency jitter."""
+    hist, boot = link.view.history, link.view.boot_ms
+    n = min(len(hist), len(boot))
+    if n == 0:
+        return None
+    d = np.array([h[0] for h in hist[:n]]) - np.array(boot[:n], dtype=float) * 1e-3
+    d = (d - d.min()) * 1e3
+    return {"p50": float(np.percentile(d, 50)), "p99": float(np.percentile(d, 99)), "max": float(d.max())}
 
 
 def flown_run(sim: Simulator, link: Link, frame: LocalFrame, t0: float, planner: PlannerThread, leader=None):
@@ -48,7 +85,8 @@ def flown_run(sim: Simulator, link: Link, frame: LocalFrame, t0: float, planner:
         return run
     # a quadrotor spec's own model of the follower (and its rotor summary) is not the vehicle:
     # the outputs are the reports
-    return dataclasses.replace(run, vehicle=FlownVehicle(track, run.spec.tracking_error_bound_m),
+    return dataclasses.replace(run, vehicle=FlownVehicle(track, run.spec.tracking_error_bound_m,
+                                                         vehicle_clock_track(link, frame, t0)),
                                quadrotor=None)
 
 
@@ -81,6 +119,7 @@ def mission_stats(stream: SetpointStream, planner: PlannerThread, link: Link, mo
                                                "min_clearance_margin_m": monitor.min_margin_m},
         "not_sent_invalid": stream.stats.not_sent_invalid,
         "received": link.received, "foreign_rejected": link.foreign,
+        "report_receipt_delay_ms": _receipt_delay_ms(link),
         "signing": signing_counts(link.mav) if link.mav.signing.secret_key is not None else None,
     }
 
@@ -99,7 +138,13 @@ def write_mission_outputs(result, out: Path, plots: bool = True) -> dict:
         flown, plan = run.follower_actual.position(ts), run.world.follower.executed.position(ts)
         err = np.linalg.norm(flown - plan, axis=1)
         extra["tracking_error_m"] = {"max": float(err.max()), "rms": float(np.sqrt(np.mean(err ** 2))),
-                                     "mean": float(err.mean())}
+                                     "mean": float(err.mean()), "t_max_s": float(ts[int(np.argmax(err))])}
+        vc = getattr(run.vehicle, "track_vehicle_clock", None)
+        if vc is not None:  # the same on the vehicle's clock: the link's receipt latency taken out
+            err_vc = np.linalg.norm(vc.position(ts) - plan, axis=1)
+            extra["tracking_error_vehicle_clock_m"] = {
+                "max": float(err_vc.max()), "rms": float(np.sqrt(np.mean(err_vc ** 2))),
+                "mean": float(err_vc.mean()), "t_max_s": float(ts[int(np.argmax(err_vc))])}
         summary = {**s.data, "bridge": extra}
         atomic_write(out / "summary.json", json.dumps(to_jsonable(summary), indent=2) + "\n")
     log = result.stream.stats.log if result.stream is not None else []

@@ -3,11 +3,11 @@
 The monitor checks what the automaton promises of the follower's reference: speed
 <= v_F,max, acceleration <= a_F,max, inside the geofence (if given), and the certified
 clearance: the distance from the setpoint to the prediction set in force at least
-s_bar + the tracking-error bound (the leader is in the set, so this is eqn (1) for the
-reference; the set is the one in force at the setpoint's time, as the planner may
-have run ahead). It reports each verdict with the clearance margin; the stream replaces a
-failing setpoint by its fallback (the hold: brake to rest within a_F,max from the last
-setpoint that passed) and logs why.
+s_bar + the tracking-error bound (typed for a point mass, computed for a quadrotor; the
+leader is in the set, so this is eqn (1) for the reference; the set is the one in force
+at the setpoint's time, as the planner may have run ahead). It reports each verdict with
+the clearance margin; the stream replaces a failing setpoint by its fallback (the hold:
+brake to rest within a_F,max from the last setpoint that passed) and logs why.
 """
 
 from __future__ import annotations
@@ -75,8 +75,12 @@ class RuntimeMonitor:
 
     @staticmethod
     def for_spec(spec, prediction_set=None, geofence: Geofence | None = None) -> RuntimeMonitor:
+        """The spec's monitor: the tracking error is the computed one for quadrotors
+        (model/vehicle.py monitor_tracking_error_m), the typed one for point masses."""
+        from ebca.model.vehicle import monitor_tracking_error_m
+
         return RuntimeMonitor(spec.follower_v_max_mps, spec.follower_a_max_mps2,
-                              spec.s_bar_m + spec.tracking_error_bound_m, prediction_set, geofence)
+                              spec.s_bar_m + monitor_tracking_error_m(spec), prediction_set, geofence)
 
     def check(self, t_s: float, p, v, a) -> Verdict:
         p, v, a = (np.asarray(x, dtype=float) for x in (p, v, a))

@@ -359,12 +359,13 @@ class TrackingBound:
         switch (beyond the table: the largest), plus the disturbance part (L1 x f_bar)."""
         k = self._entry(accel_mps2, jerk_mps3) if self.accel_residual_by_cut_mps2 else None
         if k == -1:
-            res = max(self.accel_residual_at_rest_mps2, self.zoh_residual_derived_mps2)
+            res = self.accel_residual_at_rest_mps2
         elif k is None:
             res = max(self.accel_residual_by_cut_mps2, default=self.accel_residual_at_rest_mps2)
         else:
             res = self.accel_residual_by_cut_mps2[k]
-        return self.disturbance_m + self.outer_l1_gain_s2 * res
+        # the held feed-forward's residual (derived) is there from every state, not only at rest
+        return self.disturbance_m + self.outer_l1_gain_s2 * max(res, self.zoh_residual_derived_mps2)
 
     @property
     def bound_m(self) -> float:
@@ -527,8 +528,11 @@ def escape_cases(v_max_mps: float, a_max_mps2: float, height_m: float = 1.0, t0_
 
 
 # The initial accelerations (fractions of a_max) at which the escape's tracking error is
-# tabulated: the e2 certificate uses the entry at or above the vehicle's acceleration.
-CUT_FRACTIONS = (0.0625, 0.125, 0.25, 0.5, 0.75, 1.0)
+# tabulated: the e2 certificate uses the entry at or above the vehicle's acceleration. The
+# two small entries (1/256, 1/64) are for a vehicle in cruise: its measured acceleration is
+# never exactly zero (paper-1-quad's e2: 2e-5 m/s^2), and without them such a state fell to
+# the 1/16 entry (bound 0.164 m instead of 0.025 m).
+CUT_FRACTIONS = (1.0 / 256.0, 1.0 / 64.0, 0.0625, 0.125, 0.25, 0.5, 0.75, 1.0)
 
 
 @lru_cache(maxsize=64)

@@ -182,8 +182,10 @@ def plan_emergency(
     escaping (c, r the set's centre and radius now, C(u0) the closure of the ramp from
     the present speed u0 along d), so any d with (p_F - c) . d >= s_bar + r + C(u0)
     keeps s >= s_bar: such a plan is marked feasible (certified). Among certified
-    directions we keep farthest from the communicated leader plan over the next 4 s
-    (sideways out of its path rather than ahead of it). With none certified the plan is
+    directions we keep farthest from the communicated leader plan over the next 4 s, prefer
+    one from which the follower could stop beside the leader's path (_stop_aside_clearance_m:
+    sideways out of its path rather than ahead of it) and end near the nominal path. With
+    none certified the plan is
     straight away from c and not feasible: the caller decides (a first e2 from
     dist >= s_bar + e_bar always has a certified direction, proofs/README section 3).
 
@@ -238,15 +240,51 @@ def plan_emergency(
             inside = np.array([bool(inside_geofence(pos[: k + 1], limits)) for k in range(len(ts))])
             score -= 10.0 * float(np.mean(~inside))
         if lead is not None:
-            pos = Flee(p0, v0, limits.v_max_mps * cand, t_now_s, ramp).position(ts)
+            flee = Flee(p0, v0, limits.v_max_mps * cand, t_now_s, ramp)
+            pos = flee.position(ts)
             clear = float(np.min(np.linalg.norm(pos - lead, axis=1)))
             score += min(clear, limits.clearance_required_m + limits.margin_m)
+            score += _stop_aside_clearance_m(flee, leader_plan, t_now_s, limits)
             if nominal is not None:
-                score -= 0.05 * float(np.linalg.norm(pos[-1] - nominal.position(ts[-1])))
+                score -= _NOMINAL_WEIGHT * float(np.linalg.norm(pos[-1] - nominal.position(ts[-1])))
         if score > best_score:
             best, best_score, certified = cand, score, True
     traj = Flee(p0_m=p0, v0_mps=v0, v1_mps=limits.v_max_mps * best, t0_s=t_now_s, ramp_s=ramp)
     return Plan(traj, "emergency", np.inf, np.nan, (0.0, 0.0, 0.0), 0.0, certified)
+
+
+# when the escape could stop (seconds after its ramp) and the window the stopped follower is judged over
+_STOP_AFTER_RAMP_S = (0.0, 0.5, 1.0, 2.0)
+_STOP_WINDOW_S = 8.0
+# metres from the nominal path (at the 4-s point) against metres of clearance, one for one: at
+# 0.05 the stop-aside term above would send paper-1's point mass away from its destination
+# (west instead of east of the leader's path) and it lost its rejoin
+_NOMINAL_WEIGHT = 1.0
+
+
+def _stop_aside_clearance_m(flee: Flee, leader_plan: Trajectory, t_now_s: float,
+                            limits: PlannerLimits) -> float:
+    """How well an escape direction lets the follower get out of the leader's way: the best,
+    over a few stop times after the ramp, of the closest approach of the communicated leader
+    plan to the escape brought to rest there (Flee.braking, smooth), over 8 s, capped at the
+    e1 clearance s_bar + 2 e_bar + margin.
+
+    Only a score among certified directions (the certificate alone decides safety). The
+    4-s clearance above is nearly the same for every direction of the cone (its minimum is
+    at the start), so without this term the choice fell to the angle and the nominal terms
+    and fled along the leader's new path, ahead of it: no return plan ever cleared the
+    leader again (paper-1-quad, proofs/README 12). A direction from which the follower can
+    stop beside the leader's path lets the leader pass, and the e1 return can follow."""
+    cap = limits.clearance_required_m + limits.margin_m
+    ts = t_now_s + np.linspace(0.0, _STOP_WINDOW_S, 81)
+    lead = leader_plan.position(ts)
+    best = 0.0
+    for wait in _STOP_AFTER_RAMP_S:
+        stop = flee.braking(t_now_s + flee.ramp_s + wait, limits.a_max_mps2, smooth=True)
+        best = max(best, float(np.min(np.linalg.norm(stop.position(ts) - lead, axis=1))))
+        if best >= cap:
+            break
+    return min(best, cap)
 
 
 def _allowed_direction(d: np.ndarray, v0: np.ndarray, limits: PlannerLimits) -> np.ndarray:

@@ -19,6 +19,7 @@ from .trajectory import Trajectory
 __all__ = ["Vehicle", "PointMass", "BoundReport", "QuadrotorVehicle", "QuadrotorSim", "SampledMotion",
            "AccelLimits", "derived_accel_limits", "static_accel_limits", "parse_vehicle",
            "check_vehicle_limits", "effective_tracking_error_m", "escape_tracking_error_m", "VEHICLES",
+           "family_escape_tracking_error_m", "monitor_tracking_error_m",
            "threshold_tracking_error",
            "log_plan_feasibility",
            "quadrotor_trace_columns", "quadrotor_summary",
@@ -397,9 +398,11 @@ def escape_tracking_error_m(spec, accel_mps2: float, jerk_mps3: float = 0.0) -> 
     """The tracking error the e2 certificate adds for an escape that starts while the follower
     accelerates at accel_mps2 with jerk jerk_mps3 (the escape's reference starts at zero
     acceleration, so the vehicle's attitude must swing from that acceleration's): the
-    follower's residual of the tabulated cut-in covering that state
-    (controller.TrackingBound.eps_at_state), plus the leader's part, as in
-    effective_tracking_error_m, which is its worst case over all states."""
+    follower's *bound* for that state (controller.TrackingBound.bound_at_state: the outer
+    loop's L1 gain x the residual bound of the table entry covering the state, plus the
+    disturbance part; the flown family's worst case of that entry if it were larger), plus
+    the leader's part, as in effective_tracking_error_m. The same standard as the threshold
+    obligation's `bound` (threshold_tracking_error), for the state the vehicle is really in."""
     p = getattr(spec, "follower_quadrotor", None)
     if p is None:
         return effective_tracking_error_m(spec)
@@ -407,9 +410,48 @@ def escape_tracking_error_m(spec, accel_mps2: float, jerk_mps3: float = 0.0) -> 
 
     pl = getattr(spec, "leader_quadrotor", None)
     bound = tracking_error_bound(p, spec.follower_v_max_mps, spec.follower_a_max_mps2)
-    eps_f = bound.eps_at_state(accel_mps2, jerk_mps3)
+    eps_f = max(bound.bound_at_state(accel_mps2, jerk_mps3), bound.eps_at_state(accel_mps2, jerk_mps3))
     eps_l = leader_deviation_bound_m(pl, spec.leader_v_max_mps) if pl is not None else 0.0
     return max(float(spec.tracking_error_bound_m), eps_f + eps_l)
+
+
+def family_escape_tracking_error_m(spec, accel_mps2: float, jerk_mps3: float = 0.0) -> float:
+    """The flown escape family's worst case for that state (TrackingBound.eps_at_state), plus
+    the leader's part: the figure the certificate used before it took the bound; reported
+    beside the bound (threshold_tracking_error's `family_rest_m`)."""
+    p = getattr(spec, "follower_quadrotor", None)
+    if p is None:
+        return effective_tracking_error_m(spec)
+    from .controller import tracking_error_bound
+
+    pl = getattr(spec, "leader_quadrotor", None)
+    bound = tracking_error_bound(p, spec.follower_v_max_mps, spec.follower_a_max_mps2)
+    eps_l = leader_deviation_bound_m(pl, spec.leader_v_max_mps) if pl is not None else 0.0
+    return max(float(spec.tracking_error_bound_m), bound.eps_at_state(accel_mps2, jerk_mps3) + eps_l)
+
+
+def monitor_tracking_error_m(spec) -> float:
+    """The tracking error the runtime monitor (mavlink_bridge/monitor.py) adds to s_bar when it
+    checks a setpoint's clearance from the prediction set: the typed number for a point mass;
+    for a quadrotor the computed bound for an e2 from unaccelerated flight
+    (TrackingBound.bound_at_state(0, 0)) plus the leader's part. Every e2 certificate adds at
+    least this (escape_tracking_error_m is increasing in the state), and a plan in force
+    between events keeps s_bar + e_bar >= s_bar + this, so the monitor checks a condition the
+    automaton promises and never rejects a certified escape; a larger, state-blind figure (the
+    threshold's worst case) would reject escapes certified for the state they start from."""
+    typed = float(spec.tracking_error_bound_m)
+    p = getattr(spec, "follower_quadrotor", None)
+    pl = getattr(spec, "leader_quadrotor", None)
+    if p is None and pl is None:
+        return typed
+    eps_f = 0.0
+    if p is not None:
+        from .controller import tracking_error_bound
+
+        b = tracking_error_bound(p, spec.follower_v_max_mps, spec.follower_a_max_mps2)
+        eps_f = b.bound_at_state(0.0, 0.0)
+    eps_l = leader_deviation_bound_m(pl, spec.leader_v_max_mps) if pl is not None else 0.0
+    return max(typed, eps_f + eps_l)
 
 
 def threshold_tracking_error(spec) -> dict:
@@ -423,7 +465,7 @@ def threshold_tracking_error(spec) -> dict:
     number for all."""
     typed = float(spec.tracking_error_bound_m)
     p = getattr(spec, "follower_quadrotor", None)
-    family, family_rest = effective_tracking_error_m(spec), escape_tracking_error_m(spec, 0.0)
+    family, family_rest = effective_tracking_error_m(spec), family_escape_tracking_error_m(spec, 0.0)
     if p is None:
         bound, bound_rest, source = family, family_rest, "typed (spec safety.tracking_error_bound_m)"
     else:

@@ -459,7 +459,15 @@ def test_paper3_flown_closed_loop_is_collision_free(paper3_flown):
     H = PAPER3.horizon_s  # the vehicle ends where the automaton's plan ends
     assert np.linalg.norm(run.follower_actual.position(H) - run.world.follower.executed.position(H)) < 0.15
     assert s["bridge"]["monitor"]["failed"] == 0 and s["bridge"]["monitor"]["min_clearance_margin_m"] > 0
-    assert s["bridge"]["tracking_error_m"]["max"] < 0.25
+    # the vehicle's tracking error, judged on its own clock (time_boot_ms): the receipt time of a
+    # report adds the link thread's latency, which a loaded machine makes large (ci6 read 0.429 m
+    # on the receipt clock); the two figures may differ by at most that latency at the speed flown
+    vc, rx = s["bridge"]["tracking_error_vehicle_clock_m"], s["bridge"]["tracking_error_m"]
+    print("tracking error max: vehicle clock", vc["max"], "receipt clock", rx["max"],
+          "receipt delay ms", s["bridge"]["report_receipt_delay_ms"])
+    assert vc["max"] < 0.25
+    lag_s = s["bridge"]["report_receipt_delay_ms"]["max"] * 1e-3 + 0.02  # + one report period
+    assert rx["max"] <= vc["max"] + PAPER3.follower_v_max_mps * lag_s + 1e-6
     # the separation is the vehicle's: the trace's follower is the reported track, not the plan
     rows = list(csv.DictReader(open(out / "live" / "trace.csv")))
     run = res.run

@@ -363,3 +363,36 @@ def test_reported_state_is_the_vehicles_and_predicts_with_the_last_offset(accel,
     link.now = link.view.history[-1][0] + 1.01  # no report for longer than the offboard timeout
     with pytest.raises(StaleReport, match="offboard timeout"):
         state(1.6)
+
+
+@given(st.floats(0.1, 1.5), st.floats(0.0, 0.25), st.floats(0.0, 0.003), st.integers(0, 2**16))
+def test_vehicle_clock_track_takes_the_receipt_latency_out(speed, stall_s, base_s, seed):
+    """A vehicle flying at constant speed reports at 50 Hz; the bridge receives each report after a
+    latency (a base of up to 3 ms, jitter, and a stall of up to 0.25 s for a burst of reports, as a
+    starved receive thread has). On the receipt clock the track lags by that latency (up to
+    speed x stall); on the vehicle's clock (time_boot_ms mapped by the least delay) it is where the
+    vehicle was, to within the least delay x speed; the receipt delays are reported."""
+    from ebca.mavlink_bridge.mission_outputs import _receipt_delay_ms, _track_of, vehicle_clock_track
+
+    rng = np.random.default_rng(seed)
+    frame, t0 = LocalFrame((0.5, 0.0, 0.0)), 50.0
+    link = _FakeLink(t0 + 2.0)
+    u = np.array([speed, 0.0, 0.0])
+    delays = base_s + rng.uniform(0.0, 0.002, 101)
+    delays[40:50] += stall_s * np.linspace(1.0, 0.1, 10)  # a burst received late
+    for k in range(101):
+        t = 0.02 * k
+        link.view.history.append((t0 + t + float(delays[k]), (*frame.to_local(u * t), *enu_to_ned(u))))
+        link.view.boot_ms.append(int(round(1000 * (7.0 + t))))
+    ts = np.linspace(0.1, 1.9, 181)
+    truth = u[None, :] * ts[:, None]
+    vc = vehicle_clock_track(link, frame, t0)
+    rx = _track_of(link, frame, t0)
+    err_vc = float(np.max(np.linalg.norm(vc.position(ts) - truth, axis=1)))
+    err_rx = float(np.max(np.linalg.norm(rx.position(ts) - truth, axis=1)))
+    assert err_vc <= speed * (float(delays.min()) + 1e-3) + 1e-9  # the least delay, and ms rounding
+    if stall_s >= 0.02:  # the stall shows on the receipt clock (reports stamped late, out of order)
+        assert err_rx >= 0.3 * speed * stall_s
+    rd = _receipt_delay_ms(link)
+    assert rd["max"] == pytest.approx((delays.max() - delays.min()) * 1e3, abs=1.0)
+    assert err_rx <= err_vc + speed * rd["max"] * 1e-3 + speed * 1e-3 + 1e-9

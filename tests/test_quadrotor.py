@@ -345,7 +345,8 @@ def test_escapes_cut_in_mid_manoeuvre_are_tracked_within_the_computed_eps(pre_di
     # ... and sup |delta| within the table's entry for the state at the switch (the statistical
     # premise, here on cut-ins the table never flew), so within the bound
     k = bound._entry(a0, j0)
-    entry = max(bound.accel_residual_at_rest_mps2, bound.zoh_residual_derived_mps2) if k == -1 else \
+    entry = bound.accel_residual_at_rest_mps2 if k == -1 else \
         bound.accel_residual_by_cut_mps2[k] if k is not None else max(bound.accel_residual_by_cut_mps2)
+    entry = max(entry, bound.zoh_residual_derived_mps2)  # the held feed-forward's part, from any state
     assert delta <= entry, (delta, entry, a0, j0)
     assert err <= bound.bound_at_state(a0, j0) and bound.bound_at_state(a0, j0) >= eps - 1e-12

@@ -156,3 +156,62 @@ def test_bad_leader_quadrotor_is_a_spec_error():
     with pytest.raises(SpecError) as exc:
         parse_spec(data, "q.toml")
     assert exc.value.key == "leader.quadrotor.tilt_max_deg"
+
+
+def test_paper1_quad_escape_steps_aside_and_the_follower_returns(runs):
+    """paper-1-quad: the leader turns onto the follower's path (heading -105 deg) and the e2 at
+    2.157 s finds both quadrotors' tracking errors (eps ~ 0.30 m, 0.28 m of it the leader's) in the
+    certificate, which leaves only directions within ~+-35 deg of the radial one. Fleeing along the
+    leader's new path (the old choice, (-0.02, -1.00)) kept the follower ahead of the leader to the
+    horizon, no return plan clearing it; the escape now steps aside of the leader's path, the
+    leader passes and the e1 return fires from the emergency mode, collision-free."""
+    run = runs["paper-1-quad"]
+    e2 = [ev for ev in run.events if ev["kind"] == "e2"]
+    assert len(e2) == 1 and 2.1 < e2[0]["t"] < 2.2
+    esc = next(ev for ev in run.events if ev["kind"] == "plan" and ev.get("plan") == "emergency")
+    assert esc["certified"]
+    heading = np.degrees(np.arctan2(esc["direction"][1], esc["direction"][0]))
+    assert heading < -120.0  # west of the leader's path (-105 deg), not along it (-91 deg)
+    back = [ev for ev in run.events if ev["kind"] == "e1" and ev.get("source") == "emergency"]
+    assert back and back[0]["t"] < 4.5, back
+    s = summarize(run).data
+    assert s["collision_free"] and s["min_separation_m"] > run.spec.s_bar_m + run.spec.e_bar_m
+
+
+def test_e2_certificate_and_monitor_use_the_computed_bound():
+    """The e2 certificate adds the follower's *bound* for its state at the switch (L1 gain x the
+    residual bound of the table entry, never below the flown family's figure) plus the leader's
+    eps_L; the runtime monitor adds the least of these (the bound from unaccelerated flight), so it
+    never rejects a certified escape; point masses keep the typed number for both."""
+    from ebca.mavlink_bridge.monitor import RuntimeMonitor
+    from ebca.model.controller import tracking_error_bound
+    from ebca.model.vehicle import (
+        escape_tracking_error_m,
+        family_escape_tracking_error_m,
+        leader_deviation_bound_m,
+        monitor_tracking_error_m,
+    )
+
+    spec = load_spec(SCENARIOS / "paper-1-quad.toml")
+    b = tracking_error_bound(spec.follower_quadrotor, spec.follower_v_max_mps, spec.follower_a_max_mps2)
+    eps_l = leader_deviation_bound_m(spec.leader_quadrotor, spec.leader_v_max_mps)
+    mon = monitor_tracking_error_m(spec)
+    assert mon == pytest.approx(b.bound_at_state(0.0, 0.0) + eps_l, rel=1e-12) and mon > 0.2
+    assert RuntimeMonitor.for_spec(spec).required_m == pytest.approx(spec.s_bar_m + mon, rel=1e-12)
+    rng = np.random.default_rng(9)
+    states = [(0.0, 0.0), (2e-5, 0.0), (11.5, 85.0), (1e3, 1e3)] + \
+        [(float(a), float(j)) for a, j in zip(rng.uniform(0, 12, 40), rng.uniform(0, 100, 40), strict=True)]
+    prev = None
+    for a, j in sorted(states):
+        cert = escape_tracking_error_m(spec, a, j)
+        assert cert == pytest.approx(max(b.bound_at_state(a, j), b.eps_at_state(a, j)) + eps_l, rel=1e-12)
+        assert cert >= family_escape_tracking_error_m(spec, a, j) - 1e-12 and cert >= mon - 1e-12
+        assert b.bound_at_state(a, j) >= b.disturbance_m + b.outer_l1_gain_s2 * b.zoh_residual_derived_mps2
+        if prev is not None and a >= prev[0] and j >= prev[1]:
+            assert cert >= prev[2] - 1e-12  # more acceleration and jerk at the switch: no smaller eps
+        prev = (a, j, cert) if prev is None or (a >= prev[0] and j >= prev[1]) else prev
+    # a cruise state's measured acceleration is never exactly zero: it gets the smallest entry
+    assert b.bound_at_state(2e-5, 0.0) == pytest.approx(b.bound_at_state(0.0, 0.0), rel=1e-12)
+    assert b.bound_at_state(2e-5, 0.0) < b.bound_at_state(0.0625 * 11.5, 0.0)
+    pm = load_spec(SCENARIOS / "paper-1.toml")
+    assert monitor_tracking_error_m(pm) == escape_tracking_error_m(pm, 5.0) == pm.tracking_error_bound_m
