@@ -278,10 +278,16 @@ def _stop_aside_clearance_m(flee: Flee, leader_plan: Trajectory, t_now_s: float,
     cap = limits.clearance_required_m + limits.margin_m
     ts = t_now_s + np.linspace(0.0, _STOP_WINDOW_S, 81)
     lead = leader_plan.position(ts)
+    # flee.braking(t_stop, a_max, smooth=True) in closed form for all stop times at once: the
+    # running escape minus the stop ramp R S_int((t - t_stop)/R) v1 (Flee._derivative's stop term)
+    v1 = np.asarray(flee.v1_mps, dtype=float)
+    R = max(float(np.linalg.norm(v1)) * SMOOTHSTEP_MAX_D1 / limits.a_max_mps2, 1e-3)
+    pos = flee.position(ts)
     best = 0.0
     for wait in _STOP_AFTER_RAMP_S:
-        stop = flee.braking(t_now_s + flee.ramp_s + wait, limits.a_max_mps2, smooth=True)
-        best = max(best, float(np.min(np.linalg.norm(stop.position(ts) - lead, axis=1))))
+        q = (ts - (t_now_s + flee.ramp_s + wait)) / R
+        stop = pos - np.outer(R * smoothstep_integral(q), v1)
+        best = max(best, float(np.min(np.linalg.norm(stop - lead, axis=1))))
         if best >= cap:
             break
     return min(best, cap)
