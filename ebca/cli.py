@@ -369,7 +369,8 @@ def cmd_check(args: argparse.Namespace) -> int:
             + ([f"sweep: {len(result.violations)} of {result.runs} runs below s_bar"]
                if result is not None and not result.holds else [])
             + ([f"falsifier: margin {falsified.best_margin_m:.3f} m"]
-               if falsified is not None and falsified.violated else []))))
+               if falsified is not None and falsified.violated else [])
+            + ([f"box: {boxed.summary()}"] if boxed is not None and not boxed.holds else []))))
         failing_kinds = {c.kind for c in certs if not c.holds and c.kind != "liveness"
                          and c.obligation != "separation"}
         if failing_kinds == {"timing"} and sep.holds and (result is None or result.holds) and \
@@ -428,11 +429,12 @@ def _print_coverage(console, budgeted, result) -> None:
 
     table = Table(title=f"sweep coverage ({budgeted.budget}): {result.runs} distinct runs, every "
                         "combination of the rows")
-    for col in ("dimension", "resolution", "points", "corners worst case?"):
+    for col in ("dimension", "resolution", "points", "corners worst case?", "cases part (tree)"):
         table.add_column(col, overflow="fold")
     for d in budgeted.dimensions:
         table.add_row(d.name, d.resolution, str(d.count),
-                      "(discrete: enumerated)" if d.corner_argument is None else d.corner_argument)
+                      "(discrete: enumerated)" if d.corner_argument is None else d.corner_argument,
+                      d.forks_at)
     console.print(table)
     dup = "; ".join(f"{n} removed: {why}" for why, n in budgeted.deduplicated.items())
     console.print(f"{budgeted.generated} combinations, {result.runs} distinct runs"
@@ -443,8 +445,11 @@ def _print_tree_engine(console, result) -> None:
     """What the tree engine shared (proofs/tree.py): the cases, the runs they turned out to be."""
     t = result.tree
     console.print(f"tree engine: {t.cases} cases as {t.leaves} distinct runs ({t.forks_leader} leader and "
-                  f"{t.forks_channel} channel forks); {100 * t.saved_share:.0f} % of the simulated time "
-                  "shared instead of run again", highlight=False)
+                  f"{t.forks_channel} channel forks, {t.nodes} segments); {100 * t.saved_share:.0f} % of the "
+                  f"simulated time shared instead of run again (sharing factor {t.sharing_factor:.2f}: "
+                  f"{t.lone_s:.0f} s of lone runs as {t.simulated_s:.0f} s simulated; at most "
+                  f"{t.sharing_bound:.2f} for these cases: each distinct run still simulates its own "
+                  f"{t.leaf_tail_s / max(t.leaves, 1):.1f} s from its last fork on average)", highlight=False)
 
 
 def _parse_box(args: argparse.Namespace):
@@ -472,8 +477,21 @@ def _print_box(console, boxed) -> None:
     """The box verdict: decided (corner-complete) or sampled, and every failing sub-box."""
     colour = "green" if boxed.holds else "red"
     console.print(f"[{colour}]box[/]: {boxed.summary()}", highlight=False, soft_wrap=True)
+    for v in getattr(boxed, "symbolic", []):  # decided by z3 over the box (proofs/box_z3.py)
+        console.print(f"  z3 {v.describe()}", highlight=False, soft_wrap=True, markup=False)
+        for note in v.notes:
+            console.print(f"      ({note})", highlight=False, soft_wrap=True, markup=False)
+    for name, why in sorted(getattr(boxed, "sampled_only", {}).items()):
+        console.print(f"  sampled {name}: no symbolic form here ({why})", highlight=False, soft_wrap=True,
+                      markup=False)
+    if getattr(boxed, "sub_boxes", None):
+        console.print("  at corners (assumptions, and the obligations with no z3 form over the box):",
+                      highlight=False, soft_wrap=True, markup=False)
     for b in boxed.sub_boxes:
         console.print(f"  {b.describe()}", highlight=False, soft_wrap=True, markup=False)
+    if hasattr(boxed, "separation"):
+        console.print(f"  separation over the box: {boxed.separation()}", highlight=False, soft_wrap=True,
+                      markup=False)
 
 
 def _falsify(args: argparse.Namespace, spec, overrides, result):

@@ -182,8 +182,10 @@ def plan_emergency(
     escaping (c, r the set's centre and radius now, C(u0) the closure of the ramp from
     the present speed u0 along d), so any d with (p_F - c) . d >= s_bar + r + C(u0)
     keeps s >= s_bar: such a plan is marked feasible (certified). Among certified
-    directions we keep farthest from the communicated leader plan over the next 4 s
-    (sideways out of its path rather than ahead of it). With none certified the plan is
+    directions we keep farthest from the communicated leader plan over the next 4 s, prefer
+    one from which the follower could stop beside the leader's path (_stop_aside_clearance_m:
+    sideways out of its path rather than ahead of it) and end near the nominal path. With
+    none certified the plan is
     straight away from c and not feasible: the caller decides (a first e2 from
     dist >= s_bar + e_bar always has a certified direction, proofs/README section 3).
 
@@ -238,15 +240,57 @@ def plan_emergency(
             inside = np.array([bool(inside_geofence(pos[: k + 1], limits)) for k in range(len(ts))])
             score -= 10.0 * float(np.mean(~inside))
         if lead is not None:
-            pos = Flee(p0, v0, limits.v_max_mps * cand, t_now_s, ramp).position(ts)
+            flee = Flee(p0, v0, limits.v_max_mps * cand, t_now_s, ramp)
+            pos = flee.position(ts)
             clear = float(np.min(np.linalg.norm(pos - lead, axis=1)))
             score += min(clear, limits.clearance_required_m + limits.margin_m)
+            score += _stop_aside_clearance_m(flee, leader_plan, t_now_s, limits)
             if nominal is not None:
-                score -= 0.05 * float(np.linalg.norm(pos[-1] - nominal.position(ts[-1])))
+                score -= _NOMINAL_WEIGHT * float(np.linalg.norm(pos[-1] - nominal.position(ts[-1])))
         if score > best_score:
             best, best_score, certified = cand, score, True
     traj = Flee(p0_m=p0, v0_mps=v0, v1_mps=limits.v_max_mps * best, t0_s=t_now_s, ramp_s=ramp)
     return Plan(traj, "emergency", np.inf, np.nan, (0.0, 0.0, 0.0), 0.0, certified)
+
+
+# when the escape could stop (seconds after its ramp) and the window the stopped follower is judged over
+_STOP_AFTER_RAMP_S = (0.0, 0.5, 1.0, 2.0)
+_STOP_WINDOW_S = 8.0
+# metres from the nominal path (at the 4-s point) against metres of clearance, one for one: at
+# 0.05 the stop-aside term above would send paper-1's point mass away from its destination
+# (west instead of east of the leader's path) and it lost its rejoin
+_NOMINAL_WEIGHT = 1.0
+
+
+def _stop_aside_clearance_m(flee: Flee, leader_plan: Trajectory, t_now_s: float,
+                            limits: PlannerLimits) -> float:
+    """How well an escape direction lets the follower get out of the leader's way: the best,
+    over a few stop times after the ramp, of the closest approach of the communicated leader
+    plan to the escape brought to rest there (Flee.braking, smooth), over 8 s, capped at the
+    e1 clearance s_bar + 2 e_bar + margin.
+
+    Only a score among certified directions (the certificate alone decides safety). The
+    4-s clearance above is nearly the same for every direction of the cone (its minimum is
+    at the start), so without this term the choice fell to the angle and the nominal terms
+    and fled along the leader's new path, ahead of it: no return plan ever cleared the
+    leader again (paper-1-quad, proofs/README 12). A direction from which the follower can
+    stop beside the leader's path lets the leader pass, and the e1 return can follow."""
+    cap = limits.clearance_required_m + limits.margin_m
+    ts = t_now_s + np.linspace(0.0, _STOP_WINDOW_S, 81)
+    lead = leader_plan.position(ts)
+    # flee.braking(t_stop, a_max, smooth=True) in closed form for all stop times at once: the
+    # running escape minus the stop ramp R S_int((t - t_stop)/R) v1 (Flee._derivative's stop term)
+    v1 = np.asarray(flee.v1_mps, dtype=float)
+    R = max(float(np.linalg.norm(v1)) * SMOOTHSTEP_MAX_D1 / limits.a_max_mps2, 1e-3)
+    pos = flee.position(ts)
+    best = 0.0
+    for wait in _STOP_AFTER_RAMP_S:
+        q = (ts - (t_now_s + flee.ramp_s + wait)) / R
+        stop = pos - np.outer(R * smoothstep_integral(q), v1)
+        best = max(best, float(np.min(np.linalg.norm(stop - lead, axis=1))))
+        if best >= cap:
+            break
+    return min(best, cap)
 
 
 def _allowed_direction(d: np.ndarray, v0: np.ndarray, limits: PlannerLimits) -> np.ndarray:
@@ -844,12 +888,85 @@ def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nomin
     return plan, earlies
 
 
+# Hurry in before the leader (issue 13): fractions of the deepest speed-up v_F,max allows, the
+# ramp's accel times (s), and how many of the re-timings clear before their arrival are tried.
+_HURRY_FRACTIONS = np.array([0.5, 0.7, 0.85, 0.97, 0.99])
+_HURRY_ACCEL_S = np.array([0.5, 1.0])
+_HURRY_TRIES = 4
+
+
+def _hurry_warps(t_now_s: float, current: Trajectory, base: Trajectory, leader_plan: Trajectory,
+                 limits: PlannerLimits, blend_s: float) -> list[TimeWarp]:
+    """Speed-ups deeper than _WARP_DELAYS_S offers, the least hurry first: TimeWarp(base, 0, -d,
+    now + blend, a, c) with its ramp ending where the base starts braking or where it arrives
+    (a + c = T - d, T the time from the ramp's start to that point; the ramp is over by the
+    arrival, so the warp arrives d earlier exactly) and its plateau speed v_base (1 + d / c) below v_F,max, so
+    d <= k (T - a) / (1 + k), k = v_F,max / v_base - 1.
+
+    A leader that heads onto the destination before the nominal arrival leaves it clear only
+    early (bench_liveness: most "crowded" misses): a pilot hurries in and then steps aside
+    (_plan_arrive_aside is laid on these). Returned: the re-timings the limits and the geofence
+    allow (scored like every warp) whose target keeps the capped clearance up to its arrival
+    (the step aside changes only what follows), at most _HURRY_TRIES of them.
+    """
+    arrival = _arrival_s(base, np.inf)
+    if not np.isfinite(arrival) or arrival - t_now_s - blend_s <= 2.0 * float(np.max(_HURRY_ACCEL_S)):
+        return []
+    ts = np.linspace(t_now_s, arrival, 200)
+    speed = np.linalg.norm(base.velocity(ts), axis=1)
+    v_base = float(np.max(speed))
+    k = limits.v_max_mps / max(v_base, 1e-9) - 1.0
+    # the ramp ends where the base starts braking (its last sample at cruise) or at its arrival
+    # it starts once the hand-over into it is over: the follower on the base then meets a warp
+    # still equal to the base (a hand-over into a curve drawing away overshoots v_F,max)
+    t_start = t_now_s + blend_s
+    ends = {float(ts[np.nonzero(speed >= 0.999 * v_base)[0][-1]]) - t_start, arrival - t_start}
+    deepest = -float(np.min(_WARP_DELAYS_S))
+    rows = []
+    for t_left in sorted(ends):
+        for a in _HURRY_ACCEL_S:
+            d_max = k * (t_left - a) / (1.0 + k)
+            for f in _HURRY_FRACTIONS:
+                d = float(f * d_max)
+                if d > deepest + 0.25 and t_left - d - a >= 0.5:
+                    rows.append((d, float(a), t_left - d - a))
+    if not rows:
+        return []
+    R = np.array(rows)
+    d, ac, cr = R[:, 0], R[:, 1], R[:, 2]
+    n = len(d)
+    coarse = _Family(t_now_s, current, base, leader_plan, limits, max(limits.grid_dt_s, 0.1))
+    tgt = coarse.warp_targets(np.zeros(n), -d, np.full(n, t_start), ac, cr)
+    _, ok, _ = coarse.evaluate_targets(tgt, np.full(n, blend_s))
+    new_arrival = arrival - d
+    before = coarse.ts[None, :] <= new_arrival[:, None]
+    gap = np.linalg.norm(tgt[0] - coarse.lead[None], axis=-1)
+    pre_clear = np.min(np.where(before, gap, np.inf), axis=1)
+    keep = np.nonzero(ok & (pre_clear >= coarse.req - 1e-3))[0]
+    keep = keep[np.argsort(-new_arrival[keep], kind="stable")][:_HURRY_TRIES]  # the least hurry first
+    return [TimeWarp(base, 0.0, -float(d[i]), t_start, float(ac[i]), float(cr[i])) for i in keep]
+
+
+def _plan_on_warp(t_now_s: float, current: Trajectory, warp: TimeWarp, leader_plan: Trajectory,
+                  limits: PlannerLimits, blend_s: float) -> Plan:
+    """Blend(current, warp) as a plan, scored on the planner grid like the warp family's pick."""
+    fine = _Family(t_now_s, current, warp.base, leader_plan, limits, limits.grid_dt_s)
+    one = [np.array([x]) for x in (warp.shift_s, warp.delay_s, warp.ramp_start_s, warp.accel_s,
+                                   warp.cruise_s)]
+    c1, ok1, _ = fine.evaluate_targets(fine.warp_targets(*one), np.array([blend_s]))
+    delay = warp.arrival_time_s - float(getattr(warp.base, "arrival_time_s", np.nan))
+    return Plan(Blend(current, warp, t_now_s, blend_s), "evasive",
+                max(t_now_s + blend_s, warp.ramp_start_s + warp.accel_s + warp.cruise_s),
+                float(c1[0]), (0.0, 0.0, 0.0), blend_s, bool(ok1[0]), float(delay))
+
+
 # Arrive, then step aside: how long after the base's arrival the bump may start rising (s).
 _ASIDE_DWELL_S = np.array([0.0, 0.25, 0.75])
 
 
 def _plan_arrive_aside(t_now_s: float, current: Trajectory, base: Trajectory,
-                       leader_plan: Trajectory, limits: PlannerLimits) -> Plan | None:
+                       leader_plan: Trajectory, limits: PlannerLimits,
+                       blends: np.ndarray | None = None) -> Plan | None:
     """Arrive, then step aside: Blend(current, base + o beta), beta rising only once the base
     has reached the destination (a dwell of _ASIDE_DWELL_S after its arrival) and falling
     after the conflict window (t_b), so the plan reaches the destination when the base does.
@@ -861,6 +978,9 @@ def _plan_arrive_aside(t_now_s: float, current: Trajectory, base: Trajectory,
     Offsets: 12 horizontal directions (0.3 m steps to max_offset_m), and straight up or down
     where the spec is 3-D (a ground, z_min finite: the geofence check keeps them above it).
     None when the base has no conflict or has arrived already (the usual bumps cover that).
+    blends: the hand-over times to try (default: short ones when the follower is on the base
+    now and over the next 2 s, else long ones); a hurry starts on the follower's plan and
+    draws away from it, so its hand-over must be short (_hurry_warps).
     """
     arrival = _arrival_s(base, t_now_s)
     if not np.isfinite(arrival) or arrival <= t_now_s:
@@ -891,6 +1011,8 @@ def _plan_arrive_aside(t_now_s: float, current: Trajectory, base: Trajectory,
 
     gap = float(np.max(np.linalg.norm(coarse.delta[0][ts <= t_now_s + 2.0], axis=1)))
     blend_set = np.array([0.5, 1.0, 2.0]) if gap < 0.05 else np.array([2.0, 4.0, 7.0])
+    if blends is not None:
+        blend_set = blends
     tgt = targets(coarse, offs, r0, f0, acc, cru, base_k)
     best = None
     for bl in blend_set:
@@ -978,6 +1100,15 @@ def plan_evasive(
                 aside = _plan_arrive_aside(t_now_s, current, b, leader_plan, limits)
                 plans.append(aside)
                 if aside is not None and _on_time_and_clear(aside, arrival0, req):
+                    break
+        if not escaping and not any(p is not None and _on_time_and_clear(p, arrival0, req) for p in plans):
+            # hurry in before the leader gets there (deeper than the warp family's speed-ups),
+            # then step aside if its plan crosses the destination later: the least hurry first
+            for hw in _hurry_warps(t_now_s, current, base, leader_plan, full, float(blends[0])):
+                cand = (_plan_arrive_aside(t_now_s, current, hw, leader_plan, limits, blends[:1])
+                        or _plan_on_warp(t_now_s, current, hw, leader_plan, full, float(blends[0])))
+                plans.append(cand)
+                if _on_time_and_clear(cand, arrival0, req):
                     break
     if escaping:
         # brake at half the bound: the hand-over needs the rest of the acceleration budget
