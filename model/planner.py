@@ -320,6 +320,33 @@ def _immutable(traj: Trajectory) -> bool:
                if isinstance(v := getattr(traj, f.name), Trajectory))
 
 
+_CURVE_CACHE: dict[tuple, tuple] = {}  # one curve's samples on one grid (families share a current plan)
+_CURVE_CACHE_SIZE = 24
+
+
+def _curve_samples(traj: Trajectory, ts: np.ndarray, grid: tuple, kmax: int) -> list[np.ndarray]:
+    """[p, .., p^(kmax)] of traj at ts = linspace(*grid), kmax <= 2: the numbers of
+    traj.derivative(ts, k) (trajectory_jet.jet, each node evaluated once for all orders: equal
+    bit for bit, tests/test_flatness_fast.py), cached while traj is immutable (held with it, so
+    an id is never reused) and handed out read-only. The families of one plan_evasive share the
+    current plan on several grids' worth of bases, so it is evaluated once per grid, not once
+    per family."""
+    key = (*grid, id(traj), kmax)
+    hit = _CURVE_CACHE.get(key)
+    if hit is not None and hit[0] is traj:
+        return hit[1]
+    from .trajectory_jet import jet
+
+    out = jet(traj, ts, kmax) if kmax else [traj.derivative(ts, 0)]
+    if _immutable(traj):
+        for a in out:
+            a.flags.writeable = False
+        if len(_CURVE_CACHE) >= _CURVE_CACHE_SIZE:
+            _CURVE_CACHE.pop(next(iter(_CURVE_CACHE)))
+        _CURVE_CACHE[key] = (traj, out)
+    return out
+
+
 def _grid_samples(t_now: float, t_end: float, n: int, current: Trajectory, nominal: Trajectory,
                   leader_plan: Trajectory) -> tuple:
     """(ts, current's p/v/a, nominal's p/v/a, their gaps, the leader's positions) on the grid.
@@ -335,10 +362,11 @@ def _grid_samples(t_now: float, t_end: float, n: int, current: Trajectory, nomin
     if hit is not None and all(a is b for a, b in zip(hit[0], objs, strict=True)):
         return hit[1]
     ts = np.linspace(t_now, t_end, n)
-    cur = [current.derivative(ts, k) for k in range(3)]
-    nom = [nominal.derivative(ts, k) for k in range(3)]
+    grid = (t_now, t_end, n)
+    cur = _curve_samples(current, ts, grid, 2)
+    nom = _curve_samples(nominal, ts, grid, 2)
     delta = [nom[k] - cur[k] for k in range(3)]
-    lead = leader_plan.position(ts)
+    lead = _curve_samples(leader_plan, ts, grid, 0)[0]
     out = (ts, cur, nom, delta, lead)
     if all(_immutable(o) for o in objs):
         for a in (ts, lead, *cur, *nom, *delta):
@@ -368,6 +396,28 @@ class _WarpTargets(Sequence):
         return self._full[k]
 
 
+class _OffsetTargets(Sequence):
+    """The compiled path's targets base + beta o of many offsets (_plan_arrive_aside): a
+    sequence of the three (K, n, 3) arrays (made on first indexing, by the numpy path's
+    expression), held as the base's samples, beta once per distinct timing with each row's
+    index into it, and the offsets, which evaluate_targets scores directly."""
+
+    def __init__(self, base: list[np.ndarray], beta: np.ndarray, inv: np.ndarray, offs: np.ndarray) -> None:
+        self.base = np.ascontiguousarray(np.stack(base), dtype=float)
+        self.beta, self.inv = np.ascontiguousarray(beta, dtype=float), inv.astype(np.int64)
+        self.offs = np.ascontiguousarray(offs, dtype=float).reshape(-1, 3)
+        self._full: list[np.ndarray] | None = None
+
+    def __len__(self) -> int:
+        return 3
+
+    def __getitem__(self, k):  # type: ignore[override]
+        if self._full is None:
+            self._full = [self.base[j][None] + self.beta[j][self.inv][:, :, None] * self.offs[:, None, :]
+                          for j in range(3)]
+        return self._full[k]
+
+
 class _Family:
     """Vectorised evaluation of evasive candidates Blend(w_cur, w_nom + o * beta).
 
@@ -383,6 +433,7 @@ class _Family:
         self.t_now, self.limits = t_now, limits
         self.ts, self.cur, nom, self.delta, self.lead = _grid_samples(t_now, t_end, n, current, nominal,
                                                                       leader_plan)
+        self.nom = nom  # the nominal's p, v, a on the grid (read-only where cached)
         self.req = limits.clearance_required_m + limits.margin_m
         conflict = np.nonzero(np.linalg.norm(nom[0] - self.lead, axis=1) < self.req)[0]
         self.has_conflict = bool(conflict.size)
@@ -510,9 +561,11 @@ class _Family:
                 np.asarray(sw.start_m, dtype=float), np.asarray(sw._dir, dtype=float),  # type: ignore[attr-defined]
                 float(sw.speed_mps), float(sw.t0_s), float(sw._t_brake), float(sw._brake_s),  # type: ignore[attr-defined]
                 float(sw._dist), _S_INT_COEF, _S_COEF[0], _S_COEF[1], *out)  # type: ignore[attr-defined]
-        else:
+        else:  # the base's p, v, a in one pass (trajectory_jet.jet: derivative's numbers, bit for bit)
+            from .trajectory_jet import jet
+
             flat = sig[0].ravel()
-            base = [self.nominal.derivative(flat, k).reshape(*sig[0].shape, 3) for k in range(3)]
+            base = [x.reshape(*sig[0].shape, 3) for x in jet(self.nominal, flat, 2)]
             out = [warp_compose(base, sig, k) for k in range(3)]
         return _WarpTargets(out, inv.ravel().astype(np.int64))  # type: ignore[return-value]
 
@@ -531,6 +584,10 @@ class _Family:
                                  smoothstep((ts - self.t_now) / B, k) / B**k) for k in range(3)])
         if self._kern is not None:  # the same numbers without the (K, n, 3) gaps and sums
             out = self._outputs(len(blends))
+            if isinstance(tgt, _OffsetTargets):  # base + beta o from its factors
+                self._kern.score_offset_targets(self._cur_arr, self.lead, tgt.base, tgt.beta, tgt.inv,
+                                                tgt.offs, sbu, b_inv.astype(np.int64), *self._bounds(), *out)
+                return out
             if isinstance(tgt, _WarpTargets):  # the distinct re-timings, each row's index
                 tg, rows = tgt.unique, tgt.inv
             else:
@@ -880,11 +937,19 @@ def _plan_arrive_aside(t_now_s: float, current: Trajectory, base: Trajectory,
     acc, cru = _TIMINGS[Ti, 0], _TIMINGS[Ti, 1]
     r0 = arrival + _ASIDE_DWELL_S[Wi]
     f0 = np.maximum(coarse.t_b, r0 + acc + cru)
-    base_k = [base.derivative(ts, k) for k in range(3)]
+    base_k = coarse.nom  # base.derivative(ts, k), k = 0..2 (the family's samples of it)
 
     def targets(fam: _Family, o: np.ndarray, r: np.ndarray, f: np.ndarray, a: np.ndarray,
                 c: np.ndarray, base_d: list[np.ndarray]) -> list[np.ndarray]:
         t = fam.ts[None, :]
+        if fam._kern is not None:
+            # the compiled path: beta once per distinct timing (every formula is elementwise, so
+            # the same numbers), the targets scored from their factors (score_offset_targets)
+            rows, inv = np.unique(np.stack([r, f, a, c], axis=1), axis=0, return_inverse=True)
+            ur, uf, ua, uc = (rows[:, j:j + 1] for j in range(4))
+            beta_u = np.stack([smooth_ramp(t, ur, ua, uc, k) - smooth_ramp(t, uf, ua, uc, k)
+                               for k in range(3)])
+            return _OffsetTargets(base_d, beta_u, inv.ravel(), o)  # type: ignore[return-value]
         beta = [smooth_ramp(t, r[:, None], a[:, None], c[:, None], k)
                 - smooth_ramp(t, f[:, None], a[:, None], c[:, None], k) for k in range(3)]
         return [base_d[k][None] + beta[k][:, :, None] * o[:, None, :] for k in range(3)]
@@ -906,7 +971,7 @@ def _plan_arrive_aside(t_now_s: float, current: Trajectory, base: Trajectory,
     _, i, bl = best
     fine = _Family(t_now_s, current, base, leader_plan, limits, limits.grid_dt_s)
     one = (offs[i:i + 1], r0[i:i + 1], f0[i:i + 1], acc[i:i + 1], cru[i:i + 1])
-    tgt1 = targets(fine, *one, [base.derivative(fine.ts, k) for k in range(3)])
+    tgt1 = targets(fine, *one, fine.nom)
     c1, ok1, _ = fine.evaluate_targets(tgt1, np.array([bl]))
     bump = OffsetBump(base, offs[i], float(r0[i]), float(f0[i]), float(acc[i]), float(cru[i]))
     traj = Blend(current, bump, t_now_s, bl)

@@ -32,8 +32,8 @@ import numpy as np
 from ._jit import HAVE_NUMBA, njit
 from .smooth_kernels import _integral, _step
 
-__all__ = ["HAVE_NUMBA", "enabled", "active", "score_bumps", "score_targets", "score_rejoin",
-           "straight_warp_into"]
+__all__ = ["HAVE_NUMBA", "enabled", "active", "score_bumps", "score_targets", "score_offset_targets",
+           "score_rejoin", "straight_warp_into"]
 
 enabled = True  # False: model/planner.py takes its numpy reference path
 
@@ -160,6 +160,56 @@ def score_targets(cur: np.ndarray, lead: np.ndarray, tgt0: np.ndarray, tgt1: np.
                 g0 = tgt0[r, t, c] - cur[0, t, c]
                 g1 = tgt1[r, t, c] - cur[1, t, c]
                 g2 = tgt2[r, t, c] - cur[2, t, c]
+                p = cur[0, t, c] + s0 * g0
+                x = p - lead[t, c]
+                v = (cur[1, t, c] + s1 * g0) + s0 * g1
+                a = ((cur[2, t, c] + s2 * g0) + (2.0 * s1) * g1) + s0 * g2
+                d2 += x * x
+                v2 += v * v
+                a2 += a * a
+                if not (p >= lo[c] and p <= hi[c]):
+                    inside = False
+            d2min = min(d2min, d2)
+            v2max = max(v2max, v2)
+            a2max = max(a2max, a2)
+        _finish(k, d2min, v2max, a2max, inside, v_lim, a_lim, clear, ok, amax)
+
+
+@njit
+def score_offset_targets(cur: np.ndarray, lead: np.ndarray, base: np.ndarray, beta: np.ndarray,
+                         t_inv: np.ndarray, offs: np.ndarray, sb: np.ndarray, b_inv: np.ndarray,
+                         lo: np.ndarray, hi: np.ndarray, v_lim: float, a_lim: float, clear: np.ndarray,
+                         ok: np.ndarray, amax: np.ndarray) -> None:
+    """Blend(cur, base + o_k beta_u(k)) over blend b(k), the target formed first and the gap
+    to it second, g = (base + beta o) - cur: _plan_arrive_aside's targets scored by
+    _Family.evaluate_targets (score_bumps forms (base - cur) + beta o, which rounds differently).
+
+    base (3, n, 3): the base's position, velocity, acceleration; beta (3, U, n) per distinct
+    timing; offs (K, 3); sb (3, B, n) per distinct blend.
+    """
+    n = lead.shape[0]
+    for k in range(offs.shape[0]):
+        u = t_inv[k]
+        b = b_inv[k]
+        d2min = np.inf
+        v2max = -np.inf
+        a2max = -np.inf
+        inside = True
+        for t in range(n):
+            s0 = sb[0, b, t]
+            s1 = sb[1, b, t]
+            s2 = sb[2, b, t]
+            b0 = beta[0, u, t]
+            b1 = beta[1, u, t]
+            b2 = beta[2, u, t]
+            d2 = 0.0
+            v2 = 0.0
+            a2 = 0.0
+            for c in range(3):
+                o = offs[k, c]
+                g0 = (base[0, t, c] + b0 * o) - cur[0, t, c]
+                g1 = (base[1, t, c] + b1 * o) - cur[1, t, c]
+                g2 = (base[2, t, c] + b2 * o) - cur[2, t, c]
                 p = cur[0, t, c] + s0 * g0
                 x = p - lead[t, c]
                 v = (cur[1, t, c] + s1 * g0) + s0 * g1

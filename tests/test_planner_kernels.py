@@ -214,3 +214,90 @@ def test_straight_warp_mirror_is_current():
     loop against the new code, then record planner_kernels.STRAIGHT_WARP_SOURCE."""
     assert pk.straight_warp_digest() == pk.STRAIGHT_WARP_SOURCE
     assert pk.straight_warp_current()
+
+
+@settings(max_examples=40, **SETTINGS)
+@given(data=st.data())
+def test_offset_targets_and_their_scores_are_bit_identical(data):
+    """_plan_arrive_aside's targets base + beta o: materialised by the numpy expression and scored
+    by score_targets (the reference), or held as factors and scored by score_offset_targets."""
+    geo = data.draw(geometries(escaping=data.draw(st.booleans())))
+    ref, fast = _families(geo, data.draw(st.sampled_from([0.05, 0.1])))
+    offs, acc, cru, bl = data.draw(candidates(geo[4].max_offset_m))
+    t_now = geo[0]
+    r = t_now + np.array(data.draw(st.lists(st.sampled_from([0.0, 0.25, 0.75, 2.0]), min_size=len(acc),
+                                            max_size=len(acc))))
+    f = np.maximum(t_now + data.draw(st.floats(0.0, 6.0)), r + acc + cru)
+    base = [geo[2].derivative(ref.ts, k) for k in range(3)]
+    t = ref.ts[None, :]
+    beta = [pl.smooth_ramp(t, r[:, None], acc[:, None], cru[:, None], k)
+            - pl.smooth_ramp(t, f[:, None], acc[:, None], cru[:, None], k) for k in range(3)]
+    want_tgt = [base[k][None] + beta[k][:, :, None] * offs[:, None, :] for k in range(3)]
+    rows, inv = np.unique(np.stack([r, f, acc, cru], axis=1), axis=0, return_inverse=True)
+    ur, uf, ua, uc = (rows[:, j:j + 1] for j in range(4))
+    beta_u = np.stack([pl.smooth_ramp(t, ur, ua, uc, k) - pl.smooth_ramp(t, uf, ua, uc, k) for k in range(3)])
+    got_tgt = pl._OffsetTargets(base, beta_u, inv.ravel(), offs)
+    blends = np.full(len(acc), float(bl[0]))
+    want = ref.evaluate_targets(want_tgt, blends)
+    got = fast.evaluate_targets(got_tgt, blends)
+    _same(want, got)
+    _same(want_tgt, got_tgt)  # indexing it makes the reference's arrays
+    cost = np.linalg.norm(offs, axis=1) + 0.02 * want[2]
+    assert pl._pick(*want[:2], cost, ref.req) == pl._pick(*got[:2], cost, ref.req)
+
+
+@st.composite
+def aside_geometries(draw):
+    """A follower that arrives, and a leader that crawls over its destination afterwards."""
+    t_now, _, nominal, _, limits = draw(geometries())
+    dest = nominal.position(float(nominal.arrival_time_s) + 1.0)
+    ang = draw(st.floats(0.0, 2 * math.pi))
+    d = np.array([math.cos(ang), math.sin(ang), 0.0])
+    speed = draw(st.floats(0.1, 0.4))
+    late = draw(st.floats(0.5, 4.0))  # the leader is over the destination this long after the arrival
+    reach = speed * (float(nominal.arrival_time_s) + late)
+    leader = Polyline(np.stack([dest - reach * d, dest + 3.0 * d]), speed, 0.0)
+    t_now = min(t_now, 0.5 * float(nominal.arrival_time_s))
+    return t_now, nominal, nominal, leader, limits
+
+
+@settings(max_examples=10, **SETTINGS)
+@given(geo=aside_geometries())
+def test_arrive_aside_plan_is_the_same(geo):
+    plans = []
+    for on in (False, True):
+        with compiled(on):
+            p = pl._plan_arrive_aside(*geo)
+            plans.append(None if p is None else _plan_fields(p, geo[0]))
+    assert plans[0] == plans[1]
+
+
+def test_arrive_aside_is_reached():
+    """The geometry above makes the aside search run (so the test above compares two plans)."""
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([4.0, 0.0, 1.0]), 0.5, 1.0)
+    dest = nominal.position(float(nominal.arrival_time_s) + 1.0)
+    leader = Polyline(np.stack([dest - 0.3 * (float(nominal.arrival_time_s) + 2.0) * np.array([0, 1.0, 0]),
+                                dest + np.array([0.0, 3.0, 0.0])]), 0.3)
+    lim = pl.PlannerLimits(1.2, 14.0, 7.0, 1.6, 0.05, 0.1, 3.0)
+    plans = []
+    for on in (False, True):
+        with compiled(on):
+            plans.append(pl._plan_arrive_aside(1.0, nominal, nominal, leader, lim))
+    assert plans[0] is not None and plans[0].feasible
+    assert _plan_fields(plans[0], 1.0) == _plan_fields(plans[1], 1.0)
+
+
+@settings(max_examples=30, **SETTINGS)
+@given(geo=geometries(escaping=False), esc=geometries(escaping=True), dt=st.sampled_from([0.05, 0.1]))
+def test_family_samples_are_the_curves_derivatives(geo, esc, dt):
+    """The families' grid samples (one jet per curve and grid, cached and shared) are the numbers
+    of Trajectory.derivative, order by order, also when a second family reuses them."""
+    for t_now, current, nominal, leader, limits in (geo, esc):
+        for _ in range(2):  # the second family takes the cached samples
+            fam = pl._Family(t_now, current, nominal, leader, limits, dt)
+            for k in range(3):
+                assert np.array_equal(fam.cur[k], current.derivative(fam.ts, k))
+                assert np.array_equal(fam.nom[k], nominal.derivative(fam.ts, k))
+                gap = nominal.derivative(fam.ts, k) - current.derivative(fam.ts, k)
+                assert np.array_equal(fam.delta[k], gap)
+            assert np.array_equal(fam.lead, leader.position(fam.ts))
