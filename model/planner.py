@@ -311,13 +311,25 @@ _GRID_CACHE: dict[tuple, tuple] = {}  # the last few families' samples (plan_eva
 _GRID_CACHE_SIZE = 8
 
 
+_IMMUTABLE: dict[int, tuple[Trajectory, bool]] = {}  # id -> (curve, answer): the answer cannot change
+_IMMUTABLE_SIZE = 256
+
+
 def _immutable(traj: Trajectory) -> bool:
     """A frozen dataclass curve all of whose curve fields are too: its samples cannot change
-    (a Piecewise grows in place, so a curve holding one is not cached)."""
+    (a Piecewise grows in place, so a curve holding one is not cached). Remembered per curve
+    (held, so an id is never reused): a frozen curve's fields never change, nor the answer."""
+    hit = _IMMUTABLE.get(id(traj))
+    if hit is not None and hit[0] is traj:
+        return hit[1]
     if not dataclasses.is_dataclass(traj) or not type(traj).__dataclass_params__.frozen:  # type: ignore
         return False
-    return all(_immutable(v) for f in dataclasses.fields(traj)
-               if isinstance(v := getattr(traj, f.name), Trajectory))
+    ok = all(_immutable(v) for f in dataclasses.fields(traj)
+             if isinstance(v := getattr(traj, f.name), Trajectory))
+    if len(_IMMUTABLE) >= _IMMUTABLE_SIZE:
+        _IMMUTABLE.pop(next(iter(_IMMUTABLE)))
+    _IMMUTABLE[id(traj)] = (traj, ok)
+    return ok
 
 
 _CURVE_CACHE: dict[tuple, tuple] = {}  # one curve's samples on one grid (families share a current plan)
@@ -375,6 +387,23 @@ def _grid_samples(t_now: float, t_end: float, n: int, current: Trajectory, nomin
             _GRID_CACHE.pop(next(iter(_GRID_CACHE)))
         _GRID_CACHE[key] = (objs, out)
     return out
+
+
+def _distinct_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(distinct rows, each row's index into them) of a (K, m) float array, for the compiled
+    paths: np.unique(rows, axis=0, return_inverse=True) without its sort of a structured dtype
+    (~0.7 ms a call). Rows are grouped by their bits, so each row's representative is the row
+    itself bit for bit (np.unique would merge 0.0 and -0.0); the distinct rows come in another
+    order than np.unique's, which no caller depends on (each indexes by the inverse)."""
+    r = np.ascontiguousarray(rows, dtype=float)
+    bits = r.view(np.int64)
+    order = np.lexsort(bits.T[::-1])
+    srt = bits[order]
+    new = np.ones(len(srt), dtype=bool)
+    new[1:] = np.any(srt[1:] != srt[:-1], axis=1)
+    inv = np.empty(len(srt), dtype=np.int64)
+    inv[order] = np.cumsum(new) - 1
+    return r[order[new]], inv
 
 
 class _WarpTargets(Sequence):
@@ -496,7 +525,7 @@ class _Family:
         """evaluate's numbers by model/planner_kernels.score_bumps: beta per distinct timing
         and the blend weight per distinct blend go in as factors, no (K, n, 3) array is made."""
         ts = self.ts[None, :]
-        timing, t_inv = np.unique(np.stack([accel, cruise], axis=1), axis=0, return_inverse=True)
+        timing, t_inv = _distinct_rows(np.stack([accel, cruise], axis=1))
         ua, uc = timing[:, 0], timing[:, 1]
         r0, f0 = self.timing(ua, uc)
         A, C = ua[:, None], uc[:, None]
@@ -545,8 +574,8 @@ class _Family:
         ramp once per distinct (start, accel, cruise); a straight nominal (most re-timings) is
         evaluated and composed by a compiled loop (planner_kernels.straight_warp_into)."""
         rows = np.stack([shift, delay, start, accel, cruise], axis=1).astype(float)
-        uniq, inv = np.unique(rows, axis=0, return_inverse=True)
-        timing, t_inv = np.unique(uniq[:, 2:], axis=0, return_inverse=True)
+        uniq, inv = _distinct_rows(rows)
+        timing, t_inv = _distinct_rows(uniq[:, 2:])
         sh, dl = uniq[:, 0], uniq[:, 1]
         ts = self.ts[None, :]
         ramp = [smooth_ramp(ts, timing[:, :1], timing[:, 1:2], timing[:, 2:3], k)[t_inv.ravel()]
@@ -576,7 +605,9 @@ class _Family:
         ramp_k is true."""
         ts = self.ts[None, :]
         kind = np.zeros(len(blends)) if ramp is None else ramp.astype(float)
-        ub, b_inv = np.unique(np.stack([blends, kind], axis=1), axis=0, return_inverse=True)
+        pairs = np.stack([blends, kind], axis=1)
+        ub, b_inv = (_distinct_rows(pairs) if self._kern is not None
+                     else np.unique(pairs, axis=0, return_inverse=True))
         b_inv = b_inv.ravel()
         B, R = ub[:, :1], ub[:, 1:] > 0
         A = np.full_like(B, _RAMP_ACCEL_S)
@@ -945,7 +976,7 @@ def _plan_arrive_aside(t_now_s: float, current: Trajectory, base: Trajectory,
         if fam._kern is not None:
             # the compiled path: beta once per distinct timing (every formula is elementwise, so
             # the same numbers), the targets scored from their factors (score_offset_targets)
-            rows, inv = np.unique(np.stack([r, f, a, c], axis=1), axis=0, return_inverse=True)
+            rows, inv = _distinct_rows(np.stack([r, f, a, c], axis=1))
             ur, uf, ua, uc = (rows[:, j:j + 1] for j in range(4))
             beta_u = np.stack([smooth_ramp(t, ur, ua, uc, k) - smooth_ramp(t, uf, ua, uc, k)
                                for k in range(3)])

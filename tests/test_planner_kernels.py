@@ -301,3 +301,21 @@ def test_family_samples_are_the_curves_derivatives(geo, esc, dt):
                 gap = nominal.derivative(fam.ts, k) - current.derivative(fam.ts, k)
                 assert np.array_equal(fam.delta[k], gap)
             assert np.array_equal(fam.lead, leader.position(fam.ts))
+
+
+@settings(max_examples=80, **SETTINGS)
+@given(vals=st.lists(st.sampled_from([0.0, -0.0, 0.5, 1.0, 1.0 + 2**-52, -2.0, 3.25, math.inf]), min_size=0,
+                     max_size=60), m=st.integers(1, 5))
+def test_distinct_rows_groups_rows_by_their_bits(vals, m):
+    """The compiled paths' dedupe: every row is its representative bit for bit, no two
+    representatives are the same bits, and without signed zeros the groups are np.unique's."""
+    k = len(vals) // m
+    rows = np.array(vals[: k * m], dtype=float).reshape(k, m)
+    uniq, inv = pl._distinct_rows(rows)
+    assert inv.dtype == np.int64 and inv.shape == (k,)
+    assert np.array_equal(uniq[inv].view(np.int64), rows.view(np.int64))
+    assert len({r.tobytes() for r in uniq}) == len(uniq)
+    if not np.any((rows == 0.0) & np.signbit(rows)):
+        ref, ref_inv = np.unique(rows.reshape(k, m), axis=0, return_inverse=True)
+        assert len(ref) == len(uniq)
+        assert np.array_equal(ref[ref_inv.ravel()], uniq[inv])
