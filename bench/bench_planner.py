@@ -8,14 +8,28 @@ Prints (CPU seconds of this process; on a shared machine the steadier figure):
 * adversarial runs per CPU second on a few cases of paper-3's quick grid (run_one), both paths.
 Asserts nothing. Run: python bench/bench_planner.py [--repeats N] [--numpy-only] [--cases N]
 (--numpy-only forces the reference path everywhere: planner_kernels.enabled = False).
+
+Before/after, side by side (`--baseline DIR`, DIR a source tree of the code to compare with,
+e.g. `mkdir /tmp/base && git archive main | tar -x -C /tmp/base`): the same measurements run in
+a subprocess on each tree (alternating, `--rounds N`, the least CPU figure of each kept, since
+the machine is shared): plan_evasive CPU ms per call, `simulate paper-3` CPU s, paper-3-quad
+simulated s per CPU s, and the 22-run sample of paper-3's default grid
+(coverage.budget_grid(runs=240).adversaries[::10], plain engine, 1 worker): runs per CPU s and
+the planner's CPU s in it; then whether both trees chose the same plans and gave the same
+outcomes (verdicts and minimum separations of every run, every plan's fields).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -26,12 +40,126 @@ def _cpu(fn) -> float:
     return time.process_time() - c0
 
 
+def measure(repeats: int) -> dict:
+    """The before/after figures of this process's code (the tree it imports ebca from)."""
+    from ebca.model import planner as pl
+    from ebca.model import rules
+    from ebca.model.simulator import simulate
+    from ebca.model.spec import load_spec
+    from ebca.proofs import coverage, exhaustive
+    from ebca.spec import SCENARIOS
+
+    orig = pl.plan_evasive
+    calls: list[float] = []
+    plans: list[str] = []
+
+    def timed(*a, **k):
+        c0 = time.process_time()
+        p = orig(*a, **k)
+        calls.append(time.process_time() - c0)
+        plans.append(repr((p.kind, p.min_clearance_m, p.offset_m, p.blend_s, p.feasible, p.delay_s,
+                           p.rejoin_time_s, type(p.trajectory).__name__)))
+        return p
+
+    out: dict = {}
+    spec3 = load_spec(SCENARIOS / "paper-3.toml")
+    advs = coverage.budget_grid(spec3, runs=240).adversaries[::10]
+    exhaustive.sweep(spec3, None, advs=advs[:2], workers=1, engine="plain")  # warm: every kernel loaded
+    rules.plan_evasive = timed
+    try:
+        for name in ("paper-3", "paper-3-quad"):
+            spec = load_spec(SCENARIOS / f"{name}.toml")
+            simulate(spec)
+            calls.clear()
+            cpus = []
+            for _ in range(repeats):
+                n0 = len(calls)
+                c0 = time.process_time()
+                simulate(spec)
+                cpus.append(time.process_time() - c0)
+                n_calls, plan_s = len(calls) - n0, sum(calls[n0:])
+            cpu = min(cpus)
+            out[name] = {"cpu_s": cpu, "sim_per_cpu": spec.horizon_s / cpu, "calls": n_calls,
+                         "plan_ms": 1e3 * plan_s / max(n_calls, 1)}
+        calls.clear()
+        plans.clear()
+        c0 = time.process_time()  # what sweep(workers=1, engine="plain") runs, each result kept
+        res = [exhaustive.run_one((i, spec3, a, {})) for i, a in enumerate(advs)]
+        cpu = time.process_time() - c0
+    finally:
+        rules.plan_evasive = orig
+    out["sweep"] = {"runs": len(res), "cpu_s": cpu, "runs_per_cpu_s": len(res) / cpu, "plan_s": sum(calls),
+                    "calls": len(calls), "plan_ms": 1e3 * sum(calls) / max(len(calls), 1)}
+    out["outcomes"] = [repr((r.index, r.collision_free, r.first_violation_s, r.min_separation_m, r.error))
+                       for r in res]
+    out["plans"] = plans
+    return out
+
+
+def _shim(tree: Path, into: Path) -> Path:
+    """A directory that makes `import ebca` load the source tree `tree` (its top-level folders
+    mapped as pyproject.toml maps them), ahead of this checkout's editable install."""
+    pkg = into / "ebca"
+    pkg.mkdir(parents=True)
+    for f in (tree / "ebca").iterdir():
+        (pkg / f.name).symlink_to(f)
+    for sub in ("model", "proofs", "mavlink_bridge", "spec"):
+        (pkg / sub).symlink_to(tree / sub)
+    return into
+
+
+def compare(baseline: Path, rounds: int, repeats: int) -> None:
+    """Before (baseline tree) and after (this tree) side by side, each in its own process."""
+    here = Path(__file__).resolve().parents[1]
+    figures: dict[str, list[dict]] = {"before": [], "after": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        envs = {"before": _shim(baseline.resolve(), Path(tmp) / "before"),
+                "after": _shim(here, Path(tmp) / "after")}
+        for _ in range(rounds):
+            for label, path in envs.items():
+                env = {**os.environ, "PYTHONPATH": str(path)}
+                cmd = [sys.executable, __file__, "--json", "--repeats", str(repeats)]
+                proc = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+                figures[label].append(json.loads(proc.stdout.strip().splitlines()[-1]))
+    best = {k: v[0] for k, v in figures.items()}
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores: figures measured under that "
+          f"load (CPU seconds; the best of {rounds} round(s) per row)")
+    print(f"{'':48s}{'before':>12s}{'after':>12s}{'ratio':>8s}")
+
+    def row(label: str, get, fmt: str = "{:12.3f}", higher_better: bool = False) -> None:
+        pick = max if higher_better else min
+        b, a = (pick(get(f) for f in figures[k]) for k in ("before", "after"))
+        ratio = a / b if higher_better else b / a
+        print(f"{label:48s}{fmt.format(b)}{fmt.format(a)}{ratio:7.2f}x")
+
+    row("plan_evasive CPU ms/call, paper-3", lambda f: f["paper-3"]["plan_ms"], "{:12.1f}")
+    row("plan_evasive CPU ms/call, paper-3-quad", lambda f: f["paper-3-quad"]["plan_ms"], "{:12.1f}")
+    row("plan_evasive CPU ms/call, 22-run sweep sample", lambda f: f["sweep"]["plan_ms"], "{:12.1f}")
+    row("planner CPU s in the 22-run sweep sample", lambda f: f["sweep"]["plan_s"])
+    row("simulate paper-3 CPU s", lambda f: f["paper-3"]["cpu_s"])
+    row("paper-3-quad simulated s per CPU s", lambda f: f["paper-3-quad"]["sim_per_cpu"], "{:12.1f}", True)
+    row("22-run sweep sample: runs per CPU s", lambda f: f["sweep"]["runs_per_cpu_s"], "{:12.2f}", True)
+    same_plans = best["before"]["plans"] == best["after"]["plans"]
+    same_out = best["before"]["outcomes"] == best["after"]["outcomes"]
+    print(f"the same plans chosen in the sweep sample ({len(best['after']['plans'])} calls): {same_plans}; "
+          f"the same outcomes (verdicts, min separations): {same_out}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--cases", type=int, default=6, help="adversary cases of paper-3's quick grid")
     ap.add_argument("--numpy-only", action="store_true", help="force the numpy reference path")
+    ap.add_argument("--baseline", type=Path, help="source tree to compare with (before/after side by side)")
+    ap.add_argument("--rounds", type=int, default=1, help="alternating rounds of --baseline's comparison")
+    ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)  # one tree's figures (internal)
     args = ap.parse_args()
+    if args.json:
+        print(json.dumps(measure(args.repeats)))
+        return
+    if args.baseline is not None:
+        compare(args.baseline, args.rounds, args.repeats)
+        return
 
     t0 = time.process_time()
     from ebca.model import planner as pl

@@ -100,8 +100,28 @@ def _norms(traj: Trajectory, ts: np.ndarray) -> list[np.ndarray]:
     return jet(traj, ts, 4)[1:]
 
 
+_KERNELS: list = []  # model/planner_kernels, loaded at first use
+
+
 def _interval_bounds(ts: np.ndarray, d: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Upper bounds of |v| and |a| on each interval [ts[i], ts[i+1]] (module docstring)."""
+    """Upper bounds of |v| and |a| on each interval [ts[i], ts[i+1]] (module docstring); by the
+    compiled loop planner_kernels.interval_bounds_into where it runs (the same numbers, bit for
+    bit: tests/test_planner_kernels.py), else by _interval_bounds_numpy."""
+    if not _KERNELS:
+        from . import planner_kernels
+
+        _KERNELS.append(planner_kernels)
+    kern = _KERNELS[0]
+    if not kern.active() or len(ts) < 2:
+        return _interval_bounds_numpy(ts, d)
+    bv, ba = np.empty(len(ts) - 1), np.empty(len(ts) - 1)
+    kern.interval_bounds_into(np.ascontiguousarray(ts, dtype=float),
+                              *(np.ascontiguousarray(x, dtype=float) for x in d), bv, ba)
+    return bv, ba
+
+
+def _interval_bounds_numpy(ts: np.ndarray, d: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """_interval_bounds on numpy arrays: the reference the compiled loop reproduces."""
     v, a, j, sn = d
     ns = np.linalg.norm(sn, axis=1)
     snap_bound = 2.0 * np.maximum(ns[:-1], ns[1:])

@@ -735,7 +735,12 @@ def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
     snap) to the nominal path plus an evasive bump, searched like the evasive family."""
     fam = _Family(t_now_s, current, nominal, leader_plan, limits, max(limits.grid_dt_s, 0.1))
     ts = fam.ts
-    start = np.stack([current.derivative(t_now_s, k) for k in range(5)])
+    if fam._kern is not None:  # position..snap in one pass (jet: derivative's numbers, bit for bit)
+        from .trajectory_jet import jet
+
+        start = np.stack([x[0] for x in jet(current, np.array([t_now_s]), 4)])
+    else:
+        start = np.stack([current.derivative(t_now_s, k) for k in range(5)])
     if fam.has_conflict:
         mags = np.concatenate([[0.0], np.arange(0.3, limits.max_offset_m + 1e-9, 0.3)])
     else:
@@ -747,7 +752,7 @@ def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
     acc_t, cru_t = _TIMINGS[Ti, 0], _TIMINGS[Ti, 1]
     offs = M[:, None] * _unit(Aa)
     r0, f0 = fam.timing(acc_t, cru_t)
-    nom_ts = [nominal.derivative(ts, k) for k in range(3)]
+    nom_ts = fam.nom if fam._kern is not None else [nominal.derivative(ts, k) for k in range(3)]
 
     def beta(t: np.ndarray, k: int) -> np.ndarray:  # (K, len(t))
         tt = t[None, :]
@@ -771,7 +776,11 @@ def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
         inside = ts < tj
         tau = (ts[inside] - t_now_s) / T
         scale = T ** np.arange(5)[:, None]
-        end = np.stack([nominal.derivative(tj, k)[None, :] + beta(np.array([tj]), k)[:, :1] * offs
+        if kern is not None:  # the nominal's position..snap at tj in one pass (jet), as below
+            nom_end = [x[0] for x in jet(nominal, np.array([tj]), 4)]
+        else:
+            nom_end = [nominal.derivative(tj, k) for k in range(5)]
+        end = np.stack([nom_end[k][None, :] + beta(np.array([tj]), k)[:, :1] * offs
                         for k in range(5)], axis=1)  # (K, 5, 3)
         coeff_end = end * scale[None]
         if kern is not None:  # model/planner_kernels.score_rejoin: the numbers of the numpy branch

@@ -33,7 +33,7 @@ from ._jit import HAVE_NUMBA, njit
 from .smooth_kernels import _integral, _step
 
 __all__ = ["HAVE_NUMBA", "enabled", "active", "score_bumps", "score_targets", "score_offset_targets",
-           "score_rejoin", "straight_warp_into"]
+           "score_rejoin", "straight_warp_into", "interval_bounds_into"]
 
 enabled = True  # False: model/planner.py takes its numpy reference path
 
@@ -310,3 +310,46 @@ def straight_warp_into(sig0: np.ndarray, sig1: np.ndarray, sig2: np.ndarray, sta
                 out0[k, t, c] = arc0 * direction[c] + start[c]
                 out1[k, t, c] = n1 * q1
                 out2[k, t, c] = (arc2 * direction[c]) * (q1 * q1) + n1 * q2
+
+
+@njit
+def _norm3(x0: float, x1: float, x2: float) -> float:
+    """np.linalg.norm of one row: sqrt of the squares summed (x0^2 + x1^2) + x2^2."""
+    return math.sqrt((x0 * x0 + x1 * x1) + x2 * x2)
+
+
+@njit
+def _maximum(a: float, b: float) -> float:
+    """np.maximum of two floats (a NaN propagates)."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a >= b else b
+
+
+@njit
+def _ext_bound(x: np.ndarray, dx: np.ndarray, i: int, h: float) -> float:
+    """max(|x_i|, |x_i+1|, |x_i + dx_i h/2|, |x_i+1 - dx_i+1 h/2|), np.maximum.reduce's number."""
+    m = _maximum(_norm3(x[i, 0], x[i, 1], x[i, 2]), _norm3(x[i + 1, 0], x[i + 1, 1], x[i + 1, 2]))
+    m = _maximum(m, _norm3(x[i, 0] + dx[i, 0] * h / 2.0, x[i, 1] + dx[i, 1] * h / 2.0,
+                           x[i, 2] + dx[i, 2] * h / 2.0))
+    return _maximum(m, _norm3(x[i + 1, 0] - dx[i + 1, 0] * h / 2.0, x[i + 1, 1] - dx[i + 1, 1] * h / 2.0,
+                              x[i + 1, 2] - dx[i + 1, 2] * h / 2.0))
+
+
+@njit
+def interval_bounds_into(ts: np.ndarray, v: np.ndarray, a: np.ndarray, j: np.ndarray, sn: np.ndarray,
+                         bv: np.ndarray, ba: np.ndarray) -> None:
+    """plan_limits._interval_bounds's numbers, one interval at a time (no temporaries): the
+    bounds of |v| and |a| on [ts[i], ts[i+1]] from the ends' velocity .. snap (n, 3), written to
+    bv, ba (n - 1,). Each expression is the numpy one's operations in its order."""
+    for i in range(ts.shape[0] - 1):
+        h = ts[i + 1] - ts[i]
+        snap_bound = 2.0 * _maximum(_norm3(sn[i, 0], sn[i, 1], sn[i, 2]),
+                                    _norm3(sn[i + 1, 0], sn[i + 1, 1], sn[i + 1, 2]))
+        jerk = _maximum(_norm3(j[i, 0], j[i, 1], j[i, 2]), _norm3(j[i + 1, 0], j[i + 1, 1], j[i + 1, 2])) \
+            + snap_bound * h / 2.0
+        h2 = h * h
+        bv[i] = _ext_bound(v, a, i, h) + jerk * h2 / 8.0
+        ba[i] = _ext_bound(a, j, i, h) + snap_bound * h2 / 8.0

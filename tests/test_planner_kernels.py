@@ -319,3 +319,30 @@ def test_distinct_rows_groups_rows_by_their_bits(vals, m):
         ref, ref_inv = np.unique(rows.reshape(k, m), axis=0, return_inverse=True)
         assert len(ref) == len(uniq)
         assert np.array_equal(ref[ref_inv.ravel()], uniq[inv])
+
+
+_ROW = st.tuples(*[st.floats(-50.0, 50.0, allow_subnormal=False)] * 3)
+
+
+@settings(max_examples=80, **SETTINGS)
+@given(data=st.data())
+def test_interval_bounds_kernel_is_bit_identical(data):
+    """plan_limits' certified bounds between samples: the compiled loop gives the numpy
+    reference's numbers (sample rows with zeros, repeated rows, a NaN or an inf)."""
+    from ebca.model import plan_limits as plm
+
+    n = data.draw(st.integers(2, 40))
+    ts = np.cumsum(np.array(data.draw(st.lists(st.sampled_from([1e-7, 1e-3, 0.01, 0.02, 0.5]),
+                                               min_size=n, max_size=n))))
+    special = st.sampled_from([(0.0, 0.0, 0.0), (1.0, -2.0, 0.5), (math.nan, 0.0, 0.0), (math.inf, 1.0, 0.0)])
+    rows = st.one_of(_ROW, _ROW, _ROW, special)
+    d = [np.array(data.draw(st.lists(rows, min_size=n, max_size=n)), dtype=float) for _ in range(4)]
+    with np.errstate(all="ignore"):  # inf - inf in the reference
+        want = plm._interval_bounds_numpy(ts, d)
+    with compiled(True):
+        got = plm._interval_bounds(ts, d)
+    for x, y in zip(want, got, strict=True):
+        assert x.shape == y.shape and np.array_equal(x, y, equal_nan=True), (x, y)
+    with compiled(False), np.errstate(all="ignore"):
+        ref = plm._interval_bounds(ts, d)
+    assert all(np.array_equal(x, y, equal_nan=True) for x, y in zip(want, ref, strict=True))
