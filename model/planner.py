@@ -355,13 +355,52 @@ _GRID_CACHE: dict[tuple, tuple] = {}  # the last few families' samples (plan_eva
 _GRID_CACHE_SIZE = 8
 
 
+_IMMUTABLE: dict[int, tuple[Trajectory, bool]] = {}  # id -> (curve, answer): the answer cannot change
+_IMMUTABLE_SIZE = 256
+
+
 def _immutable(traj: Trajectory) -> bool:
     """A frozen dataclass curve all of whose curve fields are too: its samples cannot change
-    (a Piecewise grows in place, so a curve holding one is not cached)."""
+    (a Piecewise grows in place, so a curve holding one is not cached). Remembered per curve
+    (held, so an id is never reused): a frozen curve's fields never change, nor the answer."""
+    hit = _IMMUTABLE.get(id(traj))
+    if hit is not None and hit[0] is traj:
+        return hit[1]
     if not dataclasses.is_dataclass(traj) or not type(traj).__dataclass_params__.frozen:  # type: ignore
         return False
-    return all(_immutable(v) for f in dataclasses.fields(traj)
-               if isinstance(v := getattr(traj, f.name), Trajectory))
+    ok = all(_immutable(v) for f in dataclasses.fields(traj)
+             if isinstance(v := getattr(traj, f.name), Trajectory))
+    if len(_IMMUTABLE) >= _IMMUTABLE_SIZE:
+        _IMMUTABLE.pop(next(iter(_IMMUTABLE)))
+    _IMMUTABLE[id(traj)] = (traj, ok)
+    return ok
+
+
+_CURVE_CACHE: dict[tuple, tuple] = {}  # one curve's samples on one grid (families share a current plan)
+_CURVE_CACHE_SIZE = 24
+
+
+def _curve_samples(traj: Trajectory, ts: np.ndarray, grid: tuple, kmax: int) -> list[np.ndarray]:
+    """[p, .., p^(kmax)] of traj at ts = linspace(*grid), kmax <= 2: the numbers of
+    traj.derivative(ts, k) (trajectory_jet.jet, each node evaluated once for all orders: equal
+    bit for bit, tests/test_flatness_fast.py), cached while traj is immutable (held with it, so
+    an id is never reused) and handed out read-only. The families of one plan_evasive share the
+    current plan on several grids' worth of bases, so it is evaluated once per grid, not once
+    per family."""
+    key = (*grid, id(traj), kmax)
+    hit = _CURVE_CACHE.get(key)
+    if hit is not None and hit[0] is traj:
+        return hit[1]
+    from .trajectory_jet import jet
+
+    out = jet(traj, ts, kmax) if kmax else [traj.derivative(ts, 0)]
+    if _immutable(traj):
+        for a in out:
+            a.flags.writeable = False
+        if len(_CURVE_CACHE) >= _CURVE_CACHE_SIZE:
+            _CURVE_CACHE.pop(next(iter(_CURVE_CACHE)))
+        _CURVE_CACHE[key] = (traj, out)
+    return out
 
 
 def _grid_samples(t_now: float, t_end: float, n: int, current: Trajectory, nominal: Trajectory,
@@ -379,10 +418,11 @@ def _grid_samples(t_now: float, t_end: float, n: int, current: Trajectory, nomin
     if hit is not None and all(a is b for a, b in zip(hit[0], objs, strict=True)):
         return hit[1]
     ts = np.linspace(t_now, t_end, n)
-    cur = [current.derivative(ts, k) for k in range(3)]
-    nom = [nominal.derivative(ts, k) for k in range(3)]
+    grid = (t_now, t_end, n)
+    cur = _curve_samples(current, ts, grid, 2)
+    nom = _curve_samples(nominal, ts, grid, 2)
     delta = [nom[k] - cur[k] for k in range(3)]
-    lead = leader_plan.position(ts)
+    lead = _curve_samples(leader_plan, ts, grid, 0)[0]
     out = (ts, cur, nom, delta, lead)
     if all(_immutable(o) for o in objs):
         for a in (ts, lead, *cur, *nom, *delta):
@@ -391,6 +431,23 @@ def _grid_samples(t_now: float, t_end: float, n: int, current: Trajectory, nomin
             _GRID_CACHE.pop(next(iter(_GRID_CACHE)))
         _GRID_CACHE[key] = (objs, out)
     return out
+
+
+def _distinct_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(distinct rows, each row's index into them) of a (K, m) float array, for the compiled
+    paths: np.unique(rows, axis=0, return_inverse=True) without its sort of a structured dtype
+    (~0.7 ms a call). Rows are grouped by their bits, so each row's representative is the row
+    itself bit for bit (np.unique would merge 0.0 and -0.0); the distinct rows come in another
+    order than np.unique's, which no caller depends on (each indexes by the inverse)."""
+    r = np.ascontiguousarray(rows, dtype=float)
+    bits = r.view(np.int64)
+    order = np.lexsort(bits.T[::-1])
+    srt = bits[order]
+    new = np.ones(len(srt), dtype=bool)
+    new[1:] = np.any(srt[1:] != srt[:-1], axis=1)
+    inv = np.empty(len(srt), dtype=np.int64)
+    inv[order] = np.cumsum(new) - 1
+    return r[order[new]], inv
 
 
 class _WarpTargets(Sequence):
@@ -412,6 +469,28 @@ class _WarpTargets(Sequence):
         return self._full[k]
 
 
+class _OffsetTargets(Sequence):
+    """The compiled path's targets base + beta o of many offsets (_plan_arrive_aside): a
+    sequence of the three (K, n, 3) arrays (made on first indexing, by the numpy path's
+    expression), held as the base's samples, beta once per distinct timing with each row's
+    index into it, and the offsets, which evaluate_targets scores directly."""
+
+    def __init__(self, base: list[np.ndarray], beta: np.ndarray, inv: np.ndarray, offs: np.ndarray) -> None:
+        self.base = np.ascontiguousarray(np.stack(base), dtype=float)
+        self.beta, self.inv = np.ascontiguousarray(beta, dtype=float), inv.astype(np.int64)
+        self.offs = np.ascontiguousarray(offs, dtype=float).reshape(-1, 3)
+        self._full: list[np.ndarray] | None = None
+
+    def __len__(self) -> int:
+        return 3
+
+    def __getitem__(self, k):  # type: ignore[override]
+        if self._full is None:
+            self._full = [self.base[j][None] + self.beta[j][self.inv][:, :, None] * self.offs[:, None, :]
+                          for j in range(3)]
+        return self._full[k]
+
+
 class _Family:
     """Vectorised evaluation of evasive candidates Blend(w_cur, w_nom + o * beta).
 
@@ -427,6 +506,7 @@ class _Family:
         self.t_now, self.limits = t_now, limits
         self.ts, self.cur, nom, self.delta, self.lead = _grid_samples(t_now, t_end, n, current, nominal,
                                                                       leader_plan)
+        self.nom = nom  # the nominal's p, v, a on the grid (read-only where cached)
         self.req = limits.clearance_required_m + limits.margin_m
         conflict = np.nonzero(np.linalg.norm(nom[0] - self.lead, axis=1) < self.req)[0]
         self.has_conflict = bool(conflict.size)
@@ -489,7 +569,7 @@ class _Family:
         """evaluate's numbers by model/planner_kernels.score_bumps: beta per distinct timing
         and the blend weight per distinct blend go in as factors, no (K, n, 3) array is made."""
         ts = self.ts[None, :]
-        timing, t_inv = np.unique(np.stack([accel, cruise], axis=1), axis=0, return_inverse=True)
+        timing, t_inv = _distinct_rows(np.stack([accel, cruise], axis=1))
         ua, uc = timing[:, 0], timing[:, 1]
         r0, f0 = self.timing(ua, uc)
         A, C = ua[:, None], uc[:, None]
@@ -538,8 +618,8 @@ class _Family:
         ramp once per distinct (start, accel, cruise); a straight nominal (most re-timings) is
         evaluated and composed by a compiled loop (planner_kernels.straight_warp_into)."""
         rows = np.stack([shift, delay, start, accel, cruise], axis=1).astype(float)
-        uniq, inv = np.unique(rows, axis=0, return_inverse=True)
-        timing, t_inv = np.unique(uniq[:, 2:], axis=0, return_inverse=True)
+        uniq, inv = _distinct_rows(rows)
+        timing, t_inv = _distinct_rows(uniq[:, 2:])
         sh, dl = uniq[:, 0], uniq[:, 1]
         ts = self.ts[None, :]
         ramp = [smooth_ramp(ts, timing[:, :1], timing[:, 1:2], timing[:, 2:3], k)[t_inv.ravel()]
@@ -554,9 +634,11 @@ class _Family:
                 np.asarray(sw.start_m, dtype=float), np.asarray(sw._dir, dtype=float),  # type: ignore[attr-defined]
                 float(sw.speed_mps), float(sw.t0_s), float(sw._t_brake), float(sw._brake_s),  # type: ignore[attr-defined]
                 float(sw._dist), _S_INT_COEF, _S_COEF[0], _S_COEF[1], *out)  # type: ignore[attr-defined]
-        else:
+        else:  # the base's p, v, a in one pass (trajectory_jet.jet: derivative's numbers, bit for bit)
+            from .trajectory_jet import jet
+
             flat = sig[0].ravel()
-            base = [self.nominal.derivative(flat, k).reshape(*sig[0].shape, 3) for k in range(3)]
+            base = [x.reshape(*sig[0].shape, 3) for x in jet(self.nominal, flat, 2)]
             out = [warp_compose(base, sig, k) for k in range(3)]
         return _WarpTargets(out, inv.ravel().astype(np.int64))  # type: ignore[return-value]
 
@@ -567,7 +649,9 @@ class _Family:
         ramp_k is true."""
         ts = self.ts[None, :]
         kind = np.zeros(len(blends)) if ramp is None else ramp.astype(float)
-        ub, b_inv = np.unique(np.stack([blends, kind], axis=1), axis=0, return_inverse=True)
+        pairs = np.stack([blends, kind], axis=1)
+        ub, b_inv = (_distinct_rows(pairs) if self._kern is not None
+                     else np.unique(pairs, axis=0, return_inverse=True))
         b_inv = b_inv.ravel()
         B, R = ub[:, :1], ub[:, 1:] > 0
         A = np.full_like(B, _RAMP_ACCEL_S)
@@ -575,6 +659,10 @@ class _Family:
                                  smoothstep((ts - self.t_now) / B, k) / B**k) for k in range(3)])
         if self._kern is not None:  # the same numbers without the (K, n, 3) gaps and sums
             out = self._outputs(len(blends))
+            if isinstance(tgt, _OffsetTargets):  # base + beta o from its factors
+                self._kern.score_offset_targets(self._cur_arr, self.lead, tgt.base, tgt.beta, tgt.inv,
+                                                tgt.offs, sbu, b_inv.astype(np.int64), *self._bounds(), *out)
+                return out
             if isinstance(tgt, _WarpTargets):  # the distinct re-timings, each row's index
                 tg, rows = tgt.unique, tgt.inv
             else:
@@ -691,7 +779,12 @@ def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
     snap) to the nominal path plus an evasive bump, searched like the evasive family."""
     fam = _Family(t_now_s, current, nominal, leader_plan, limits, max(limits.grid_dt_s, 0.1))
     ts = fam.ts
-    start = np.stack([current.derivative(t_now_s, k) for k in range(5)])
+    if fam._kern is not None:  # position..snap in one pass (jet: derivative's numbers, bit for bit)
+        from .trajectory_jet import jet
+
+        start = np.stack([x[0] for x in jet(current, np.array([t_now_s]), 4)])
+    else:
+        start = np.stack([current.derivative(t_now_s, k) for k in range(5)])
     if fam.has_conflict:
         mags = np.concatenate([[0.0], np.arange(0.3, limits.max_offset_m + 1e-9, 0.3)])
     else:
@@ -703,7 +796,7 @@ def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
     acc_t, cru_t = _TIMINGS[Ti, 0], _TIMINGS[Ti, 1]
     offs = M[:, None] * _unit(Aa)
     r0, f0 = fam.timing(acc_t, cru_t)
-    nom_ts = [nominal.derivative(ts, k) for k in range(3)]
+    nom_ts = fam.nom if fam._kern is not None else [nominal.derivative(ts, k) for k in range(3)]
 
     def beta(t: np.ndarray, k: int) -> np.ndarray:  # (K, len(t))
         tt = t[None, :]
@@ -727,7 +820,11 @@ def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
         inside = ts < tj
         tau = (ts[inside] - t_now_s) / T
         scale = T ** np.arange(5)[:, None]
-        end = np.stack([nominal.derivative(tj, k)[None, :] + beta(np.array([tj]), k)[:, :1] * offs
+        if kern is not None:  # the nominal's position..snap at tj in one pass (jet), as below
+            nom_end = [x[0] for x in jet(nominal, np.array([tj]), 4)]
+        else:
+            nom_end = [nominal.derivative(tj, k) for k in range(5)]
+        end = np.stack([nom_end[k][None, :] + beta(np.array([tj]), k)[:, :1] * offs
                         for k in range(5)], axis=1)  # (K, 5, 3)
         coeff_end = end * scale[None]
         if kern is not None:  # model/planner_kernels.score_rejoin: the numbers of the numpy branch
@@ -1000,11 +1097,19 @@ def _plan_arrive_aside(t_now_s: float, current: Trajectory, base: Trajectory,
     acc, cru = _TIMINGS[Ti, 0], _TIMINGS[Ti, 1]
     r0 = arrival + _ASIDE_DWELL_S[Wi]
     f0 = np.maximum(coarse.t_b, r0 + acc + cru)
-    base_k = [base.derivative(ts, k) for k in range(3)]
+    base_k = coarse.nom  # base.derivative(ts, k), k = 0..2 (the family's samples of it)
 
     def targets(fam: _Family, o: np.ndarray, r: np.ndarray, f: np.ndarray, a: np.ndarray,
                 c: np.ndarray, base_d: list[np.ndarray]) -> list[np.ndarray]:
         t = fam.ts[None, :]
+        if fam._kern is not None:
+            # the compiled path: beta once per distinct timing (every formula is elementwise, so
+            # the same numbers), the targets scored from their factors (score_offset_targets)
+            rows, inv = _distinct_rows(np.stack([r, f, a, c], axis=1))
+            ur, uf, ua, uc = (rows[:, j:j + 1] for j in range(4))
+            beta_u = np.stack([smooth_ramp(t, ur, ua, uc, k) - smooth_ramp(t, uf, ua, uc, k)
+                               for k in range(3)])
+            return _OffsetTargets(base_d, beta_u, inv.ravel(), o)  # type: ignore[return-value]
         beta = [smooth_ramp(t, r[:, None], a[:, None], c[:, None], k)
                 - smooth_ramp(t, f[:, None], a[:, None], c[:, None], k) for k in range(3)]
         return [base_d[k][None] + beta[k][:, :, None] * o[:, None, :] for k in range(3)]
@@ -1028,7 +1133,7 @@ def _plan_arrive_aside(t_now_s: float, current: Trajectory, base: Trajectory,
     _, i, bl = best
     fine = _Family(t_now_s, current, base, leader_plan, limits, limits.grid_dt_s)
     one = (offs[i:i + 1], r0[i:i + 1], f0[i:i + 1], acc[i:i + 1], cru[i:i + 1])
-    tgt1 = targets(fine, *one, [base.derivative(fine.ts, k) for k in range(3)])
+    tgt1 = targets(fine, *one, fine.nom)
     c1, ok1, _ = fine.evaluate_targets(tgt1, np.array([bl]))
     bump = OffsetBump(base, offs[i], float(r0[i]), float(f0[i]), float(acc[i]), float(cru[i]))
     traj = Blend(current, bump, t_now_s, bl)

@@ -32,8 +32,8 @@ import numpy as np
 from ._jit import HAVE_NUMBA, njit
 from .smooth_kernels import _integral, _step
 
-__all__ = ["HAVE_NUMBA", "enabled", "active", "score_bumps", "score_targets", "score_rejoin",
-           "straight_warp_into"]
+__all__ = ["HAVE_NUMBA", "enabled", "active", "score_bumps", "score_targets", "score_offset_targets",
+           "score_rejoin", "straight_warp_into", "interval_bounds_into"]
 
 enabled = True  # False: model/planner.py takes its numpy reference path
 
@@ -176,6 +176,56 @@ def score_targets(cur: np.ndarray, lead: np.ndarray, tgt0: np.ndarray, tgt1: np.
 
 
 @njit
+def score_offset_targets(cur: np.ndarray, lead: np.ndarray, base: np.ndarray, beta: np.ndarray,
+                         t_inv: np.ndarray, offs: np.ndarray, sb: np.ndarray, b_inv: np.ndarray,
+                         lo: np.ndarray, hi: np.ndarray, v_lim: float, a_lim: float, clear: np.ndarray,
+                         ok: np.ndarray, amax: np.ndarray) -> None:
+    """Blend(cur, base + o_k beta_u(k)) over blend b(k), the target formed first and the gap
+    to it second, g = (base + beta o) - cur: _plan_arrive_aside's targets scored by
+    _Family.evaluate_targets (score_bumps forms (base - cur) + beta o, which rounds differently).
+
+    base (3, n, 3): the base's position, velocity, acceleration; beta (3, U, n) per distinct
+    timing; offs (K, 3); sb (3, B, n) per distinct blend.
+    """
+    n = lead.shape[0]
+    for k in range(offs.shape[0]):
+        u = t_inv[k]
+        b = b_inv[k]
+        d2min = np.inf
+        v2max = -np.inf
+        a2max = -np.inf
+        inside = True
+        for t in range(n):
+            s0 = sb[0, b, t]
+            s1 = sb[1, b, t]
+            s2 = sb[2, b, t]
+            b0 = beta[0, u, t]
+            b1 = beta[1, u, t]
+            b2 = beta[2, u, t]
+            d2 = 0.0
+            v2 = 0.0
+            a2 = 0.0
+            for c in range(3):
+                o = offs[k, c]
+                g0 = (base[0, t, c] + b0 * o) - cur[0, t, c]
+                g1 = (base[1, t, c] + b1 * o) - cur[1, t, c]
+                g2 = (base[2, t, c] + b2 * o) - cur[2, t, c]
+                p = cur[0, t, c] + s0 * g0
+                x = p - lead[t, c]
+                v = (cur[1, t, c] + s1 * g0) + s0 * g1
+                a = ((cur[2, t, c] + s2 * g0) + (2.0 * s1) * g1) + s0 * g2
+                d2 += x * x
+                v2 += v * v
+                a2 += a * a
+                if not (p >= lo[c] and p <= hi[c]):
+                    inside = False
+            d2min = min(d2min, d2)
+            v2max = max(v2max, v2)
+            a2max = max(a2max, a2)
+        _finish(k, d2min, v2max, a2max, inside, v_lim, a_lim, clear, ok, amax)
+
+
+@njit
 def score_rejoin(h0: np.ndarray, bb: np.ndarray, ce: np.ndarray, td: np.ndarray, nom: np.ndarray,
                  beta: np.ndarray, t_inv: np.ndarray, offs: np.ndarray, lead: np.ndarray, lo: np.ndarray,
                  hi: np.ndarray, v_lim: float, a_lim: float, clear: np.ndarray, ok: np.ndarray,
@@ -260,3 +310,46 @@ def straight_warp_into(sig0: np.ndarray, sig1: np.ndarray, sig2: np.ndarray, sta
                 out0[k, t, c] = arc0 * direction[c] + start[c]
                 out1[k, t, c] = n1 * q1
                 out2[k, t, c] = (arc2 * direction[c]) * (q1 * q1) + n1 * q2
+
+
+@njit
+def _norm3(x0: float, x1: float, x2: float) -> float:
+    """np.linalg.norm of one row: sqrt of the squares summed (x0^2 + x1^2) + x2^2."""
+    return math.sqrt((x0 * x0 + x1 * x1) + x2 * x2)
+
+
+@njit
+def _maximum(a: float, b: float) -> float:
+    """np.maximum of two floats (a NaN propagates)."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a >= b else b
+
+
+@njit
+def _ext_bound(x: np.ndarray, dx: np.ndarray, i: int, h: float) -> float:
+    """max(|x_i|, |x_i+1|, |x_i + dx_i h/2|, |x_i+1 - dx_i+1 h/2|), np.maximum.reduce's number."""
+    m = _maximum(_norm3(x[i, 0], x[i, 1], x[i, 2]), _norm3(x[i + 1, 0], x[i + 1, 1], x[i + 1, 2]))
+    m = _maximum(m, _norm3(x[i, 0] + dx[i, 0] * h / 2.0, x[i, 1] + dx[i, 1] * h / 2.0,
+                           x[i, 2] + dx[i, 2] * h / 2.0))
+    return _maximum(m, _norm3(x[i + 1, 0] - dx[i + 1, 0] * h / 2.0, x[i + 1, 1] - dx[i + 1, 1] * h / 2.0,
+                              x[i + 1, 2] - dx[i + 1, 2] * h / 2.0))
+
+
+@njit
+def interval_bounds_into(ts: np.ndarray, v: np.ndarray, a: np.ndarray, j: np.ndarray, sn: np.ndarray,
+                         bv: np.ndarray, ba: np.ndarray) -> None:
+    """plan_limits._interval_bounds's numbers, one interval at a time (no temporaries): the
+    bounds of |v| and |a| on [ts[i], ts[i+1]] from the ends' velocity .. snap (n, 3), written to
+    bv, ba (n - 1,). Each expression is the numpy one's operations in its order."""
+    for i in range(ts.shape[0] - 1):
+        h = ts[i + 1] - ts[i]
+        snap_bound = 2.0 * _maximum(_norm3(sn[i, 0], sn[i, 1], sn[i, 2]),
+                                    _norm3(sn[i + 1, 0], sn[i + 1, 1], sn[i + 1, 2]))
+        jerk = _maximum(_norm3(j[i, 0], j[i, 1], j[i, 2]), _norm3(j[i + 1, 0], j[i + 1, 1], j[i + 1, 2])) \
+            + snap_bound * h / 2.0
+        h2 = h * h
+        bv[i] = _ext_bound(v, a, i, h) + jerk * h2 / 8.0
+        ba[i] = _ext_bound(a, j, i, h) + snap_bound * h2 / 8.0
