@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.optimize import brentq, minimize_scalar
 
 from .simulator import SimulationRun
 from .trajectory import Trajectory
@@ -118,6 +117,8 @@ def _estimator_summary(run: SimulationRun) -> dict[str, Any] | None:
 def separation_verdict(run: SimulationRun) -> tuple[float, float, float | None, np.ndarray, np.ndarray]:
     """(min separation, its time, the first violation of eqn (1) or None, the 1 ms grid, s on it):
     the part of `summarize` a sweep's verdict needs (proofs/exhaustive.py calls only this)."""
+    from scipy.optimize import brentq, minimize_scalar  # here: ~0.4 s off the CLI's simulate import
+
     spec = run.spec
     H = spec.horizon_s
     ts = np.linspace(0.0, H, int(round(H / CHECK_DT_S)) + 1)

@@ -34,7 +34,6 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.polynomial import Polynomial
 from numpy.polynomial.polynomial import polyval
-from scipy.optimize import brentq
 
 from .plan_limits import breakpoints, within_limits
 from .prediction import PredictionSet
@@ -148,6 +147,8 @@ def escape_closure_m(v_leader_max_mps: float, v_follower_max_mps: float,
         return 0.0
     T = flee_ramp_time_s(vf, a_follower_max_mps2)
     k = min((vl - u0) / (vf - u0), 1.0) if vf > u0 else 1.0
+    from scipy.optimize import brentq  # here: scipy.optimize costs ~0.4 s of the CLI's import
+
     s_star = 1.0 if k >= 1.0 else float(brentq(lambda x: float(smoothstep(np.array(x))) - k, 0, 1))
     return T * ((vl - u0) * s_star - (vf - u0) * float(smoothstep_integral(np.array(s_star))))
 

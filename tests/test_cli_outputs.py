@@ -470,6 +470,8 @@ def test_the_simulate_path_imports_no_estimator_jit_or_solver_libraries():
                               cwd=ROOT).stdout.split())
     heavy = {m.split(".")[0] if not m.startswith("scipy.stats") else "scipy.stats" for m in mods}
     assert not heavy & {"filterpy", "scipy.stats", "numba", "z3", "matplotlib", "control", "pymavlink"}
+    # scipy.optimize (~0.4 s): imported where a root or a minimum is searched, not at import
+    assert not any(m.startswith("scipy.optimize") for m in mods)
 
 
 @pytest.mark.parametrize("argv, option", [
