@@ -47,6 +47,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 from scipy import special, stats
 
+from .delay_map import IsotonicDelayMap
 from .radio import RadioSpec
 
 __all__ = ["EstimatorSettings", "NetworkEstimator", "Bounds", "SortedWindow", "Kalman2", "top_layers",
@@ -60,6 +61,10 @@ OUTAGE_LOSS_RATE = 0.9  # where at least this share is (expected to be) lost: an
 PAIR_REFRESH = 16  # the joint tail is recomputed at most every this many new messages
 RUN_BINS_NEAR = 2  # loss runs that started within this many 0.05-decade bins count as near
 RUN_MIN_NEAR = 10  # fewer near runs than this: those that started near or farther are used
+ISO_MIN_PAIRS = 400  # one-way pairs before the isotonic delay map is used beside the parametric one
+ISO_LACK_OF_FIT = 1.1  # the parametric residual variance over the isotonic's beyond which it misfits
+ISO_USE = True
+ISO_MODE = "min"  # "param": the parametric map only (for comparison in the bench)
 GATE_RESET = 10  # this many pessimistic gated measurements in a row: a real change, accept
 
 
@@ -252,7 +257,8 @@ class NetworkEstimator:
         self._last_fade: float | None = None
         self._last_snr = 0.0
         self._pair_means: tuple[float, float] | None = None
-        self._pair_cache: tuple[int, dict[float, float], float, np.ndarray, np.ndarray, int] | None = None
+        self._pair_cache: tuple | None = None  # (epoch, bounds by query, param sets, iso sets, k, n)
+        self._iso_map: IsotonicDelayMap | None = None
         self.snr_min_seen = math.inf
         self.snr_measured = False
         self.delay_mode: str | None = None  # "snr", or "distance" (delay-only: no SNR measured)
@@ -622,45 +628,75 @@ class NetworkEstimator:
         self._issued = b
         return b
 
-    def _joint_tail(self, snr_line_db: float) -> float:
-        """Upper conformal quantile of bits k x(SNR_line + f_i) + j_i over the paired past
-        messages: the fading and the jitter of one message taken together (no union bound)."""
+    def _joint_tail(self, snr_line_db: float, alpha: float | None = None, iso: bool = False) -> float | None:
+        """Upper conformal quantile at level alpha (default: the estimator's) of
+        bits k x(SNR_line + f_i) + j_i over the paired past messages: the fading and the jitter
+        of one message taken together (no union bound). iso: the same with the isotonic map,
+        m(SNR_line + f_i) + r_i, r_i = y_i - m(SNR_i), the whole delay (None: no such map)."""
         # Cached on a 0.25 dB grid of the line, rounded down (a lower SNR: a larger bound), and
         # refreshed every PAIR_REFRESH new messages or when the fit moved (only past data either way).
+        alpha = self.alpha if alpha is None else alpha
         grid = math.floor(snr_line_db * 4.0) / 4.0
         epoch = self.pair_n // PAIR_REFRESH if self.pair_n >= 20 * PAIR_REFRESH else -self.pair_n
         if self._pair_cache is None or self._pair_cache[0] != epoch:
-            n = min(self.pair_n, self.pair_size)
-            raw = self.pair_raw[:n]
-            c0, c1 = self.kf.x0, self.kf.x1
-            tau0, k = self.kd.x0, self.kd.x1
-            snr = np.clip(raw[:, 0], -30.0, 60.0)
-            f = raw[:, 0] - (c0 + c1 * raw[:, 1])
-            h = raw[:, 4] / np.log2(1.0 + 10.0 ** (snr / 10.0))  # the map's air-time feature
-            j = raw[:, 2] - raw[:, 3] * tau0 - k * h  # whole residual (see _update_delay)
-            # the pairs' mean features, for the relative fit errors (_line_sd_relative)
-            self._pair_means = (float(raw[:, 1].mean()), float(h.mean()))
-            rank = math.ceil((n + 1) * (1.0 - self.alpha))
-            if rank <= n and k >= 0.0:
-                # only the candidates for the top n - rank + 1 values at any line SNR (exact)
-                keep = top_layers(f, j, n - rank + 1)
-                f, j = f[keep], j[keep]
-            self._pair_cache = (epoch, {}, k, f, j, n)
-        hit = self._pair_cache[1].get(grid)
-        if hit is not None:
-            return hit
-        _, _, k, f, j, n = self._pair_cache
-        snr = np.minimum(np.maximum(grid + f, self._snr_floor()), 60.0)
-        v = self.bits_max * k / np.log2(1.0 + 10.0 ** (snr / 10.0)) + j
-        rank = math.ceil((n + 1) * (1.0 - self.alpha))
-        if rank <= n:
-            top = n - rank + 1  # the rank-th smallest of n is the top-th largest
-            q = float(np.partition(v, len(v) - top)[len(v) - top])
+            self._refresh_pairs(epoch)
+        key = (grid, alpha, iso)
+        cache = self._pair_cache[1]
+        if key in cache:
+            return cache[key]
+        sets = self._pair_cache[3] if iso else self._pair_cache[2]
+        if sets is None:
+            cache[key] = None
+            return None
+        f, j, n = sets
+        # A past fade that would put the message below the decoding floor here is clamped to the
+        # floor (its largest delay), not dropped: conditioning on decoding (dropping) was tried and
+        # under-covered on a sweep out into Rayleigh fading (0.978 at 0.99, round trips), where
+        # the clamp's margin was hiding the extrapolated line's error.
+        floor = self._snr_floor()
+        snr = np.minimum(np.maximum(grid + f, floor), 60.0)
+        if iso:
+            up = self._iso_map.upper(snr)
+            if up is None:  # a plugged SNR below the map's support: no isotonic bound here
+                cache[key] = None
+                return None
+            v = up + j
         else:
-            med, top = float(np.median(v)), float(v.max())
-            q = med + (top - med) * math.log(0.5 / self.alpha) / math.log((n + 1) / 2.0)
-        self._pair_cache[1][grid] = q
+            v = self.bits_max * self._pair_cache[4] / np.log2(1.0 + 10.0 ** (snr / 10.0)) + j
+        q = _rank_upper(v, n, alpha)
+        cache[key] = q
         return q
+
+    def _refresh_pairs(self, epoch: int) -> None:
+        """Fades and residuals of the paired messages against the current fits (parametric
+        and, from one-way delays, isotonic), pruned to the dominance layers the ranks need."""
+        n = min(self.pair_n, self.pair_size)
+        raw = self.pair_raw[:n]
+        c0, c1 = self.kf.x0, self.kf.x1
+        tau0, k = self.kd.x0, self.kd.x1
+        snr = np.clip(raw[:, 0], -30.0, 60.0)
+        f = raw[:, 0] - (c0 + c1 * raw[:, 1])
+        h = raw[:, 4] / np.log2(1.0 + 10.0 ** (snr / 10.0))  # the map's air-time feature
+        j = raw[:, 2] - raw[:, 3] * tau0 - k * h  # whole residual (see _update_delay)
+        # the pairs' mean features, for the relative fit errors (_line_sd_relative)
+        self._pair_means = (float(raw[:, 1].mean()), float(h.mean()))
+        rank = math.ceil((n + 1) * (1.0 - self.alpha))
+        top = n - rank + 1 if rank <= n and k >= 0.0 else None
+        param = _prune(f, j, n, top)
+        iso = None
+        self._iso_map = None
+        one_way = (raw[:, 3] == 1.0) & (raw[:, 4] == self.bits_max)
+        if ISO_USE and one_way.sum() >= ISO_MIN_PAIRS:
+            fo, yo, so = f[one_way], raw[one_way, 2], raw[one_way, 0]
+            m = IsotonicDelayMap.fit(so, yo)
+            # used only where the parametric map misfits: its residual variance exceeds the
+            # isotonic's by more than ISO_LACK_OF_FIT (about 1 + blocks / n where it is right)
+            if m is not None and float(np.var(j[one_way])) > ISO_LACK_OF_FIT * float(np.var(yo - m(so))):
+                self._iso_map = m
+                no = len(fo)
+                rank_o = math.ceil((no + 1) * (1.0 - self.alpha))
+                iso = _prune(fo, yo - m(so), no, no - rank_o + 1 if rank_o <= no else None)
+        self._pair_cache = (epoch, {}, param, iso, k, n)
 
     # The fades and residuals of the joint tail are taken against the current fits, so a fit
     # error common to all messages (c0, tau_0) is in them already and cancels: only the part
@@ -675,6 +711,24 @@ class NetworkEstimator:
     def _map_sd_relative(self, snr_line: float) -> float:
         off = self.bits_max * x_of_snr(max(snr_line, self._snr_floor())) - self._pair_means[1]
         return math.sqrt(max(self.kd.p11, 0.0)) * abs(off)
+
+    def _tau_snr(self, snr_line: float) -> float:
+        """SNR mode: the parametric map's joint-tail bound at the whole alpha; once the isotonic
+        map exists, the smaller of the two maps' bounds each at alpha / 2 (union bound: a miss
+        of the smaller is a miss of one of them, P <= alpha / 2 + alpha / 2), chosen per query."""
+        full = self._joint_tail(snr_line)  # refreshes the pairs (and _pair_means) first
+        margin = self.z * self._map_sd_relative(snr_line)
+        mode = ISO_MODE
+        if mode == "param" or self._iso_q(snr_line, self.alpha / 2.0) is None:
+            return max(self.kd.x0 + full + margin, 0.0)
+        if mode == "iso":
+            return max(self._iso_q(snr_line, self.alpha), 0.0)
+        half = self.alpha / 2.0
+        p = self.kd.x0 + self._joint_tail(snr_line, half) + margin
+        return max(min(p, self._iso_q(snr_line, half)), 0.0)
+
+    def _iso_q(self, snr_line: float, alpha: float | None = None) -> float | None:
+        return self._joint_tail(snr_line, alpha if alpha is not None else self.alpha / 2.0, iso=True)
 
     def _tau_bound(self, snr_low: float, d: float, snr_line: float) -> float:
         a2 = self.alpha / 2.0
@@ -693,8 +747,7 @@ class NetworkEstimator:
             rel = math.sqrt(max(self.kd.p11, 0.0)) * abs(h1 - h_mean)
             return max(self.kd.x0 + self.kd.x1 * h1 + q + self.z * rel, 0.0)
         if self.delay_mode == "snr" and min(self.pair_n, self.pair_size) >= 20:
-            tail = self._joint_tail(snr_line)
-            return max(self.kd.x0 + tail + self.z * self._map_sd_relative(snr_line), 0.0)
+            return self._tau_snr(snr_line)
         jq = self.jit.upper(a2)
         if jq is None or len(self.jit) < 20:
             jq = self.jitter_prior_s if jq is None else max(jq, self.jitter_prior_s if
@@ -778,6 +831,25 @@ class NetworkEstimator:
         return {"c0_db": kf.x0, "c1": kf.x1, "sd_c0_db": math.sqrt(kf.p00),
                 "sd_c1": math.sqrt(kf.p11), "tau0_s": kd.x0, "k_s_per_bit": kd.x1,
                 "samples": self.samples, "rejected": self.rejected}
+
+
+def _rank_upper(v: np.ndarray, n: int, alpha: float) -> float:
+    """The conformal (1 - alpha) rank over n values of which v holds (at least) the largest
+    ones needed; below n = 1/alpha - 1 the exponential-tail extrapolation (SortedWindow.upper)."""
+    rank = math.ceil((n + 1) * (1.0 - alpha))
+    if rank <= n:
+        top = n - rank + 1  # the rank-th smallest of n is the top-th largest
+        return float(np.partition(v, len(v) - top)[len(v) - top])
+    med, top = float(np.median(v)), float(v.max())
+    return med + (top - med) * math.log(0.5 / alpha) / math.log((n + 1) / 2.0)
+
+
+def _prune(f: np.ndarray, j: np.ndarray, n: int, top: int | None) -> tuple:
+    """(f, j) pruned to the first `top` dominance layers (all where top is None), and n."""
+    if top is not None:
+        keep = top_layers(f, j, top)
+        f, j = f[keep], j[keep]
+    return f, j, n
 
 
 def conformal_upper(v: np.ndarray, alpha: float) -> float:
