@@ -65,6 +65,9 @@ ISO_MIN_PAIRS = 400  # one-way pairs before the isotonic delay map is used besid
 ISO_LACK_OF_FIT = 1.1  # the parametric residual variance over the isotonic's beyond which it misfits
 ISO_USE = True
 ISO_MODE = "min"  # "param": the parametric map only (for comparison in the bench)
+TREND_WEIGHT = 0.05  # the look-ahead's weight on the latest change of the distance rate
+TREND_SIGMA = 4.0  # spreads of the rate's change added to the last rate
+TREND_MIN = 20  # rate changes before the trend replaces 1.5 x the fastest rate seen
 GATE_RESET = 10  # this many pessimistic gated measurements in a row: a real change, accept
 
 
@@ -290,6 +293,9 @@ class NetworkEstimator:
         self.rejected_by: dict[str, int] = {}
         self.distance_m = 1.0
         self._d_time: tuple[float, float] | None = None
+        self._rate_last: float | None = None  # the distance trend (trend_rate_mps)
+        self._rate_n = 0
+        self._dv_ms = 0.0
         self._delta_cache: dict[tuple[float, float, float], float] = {}
         # coverage bookkeeping (bounds issued before each message)
         self._issued: Bounds | None = None
@@ -309,10 +315,31 @@ class NetworkEstimator:
             return False
         d = max(float(distance_m), 1.0)
         if self._d_time is not None and t > self._d_time[0]:
-            self.v_rel_seen = max(self.v_rel_seen, abs(d - self._d_time[1]) / (t - self._d_time[0]))
+            rate = (d - self._d_time[1]) / (t - self._d_time[0])
+            self.v_rel_seen = max(self.v_rel_seen, abs(rate))
+            self._see_trend(rate)
         self._d_time = (t, d)
         self.distance_m = d
         return True
+
+    def _see_trend(self, rate_mps: float) -> None:
+        """The distance trend: the last rate and the spread of its changes (exponentially
+        weighted, TREND_WEIGHT), for the look-ahead without a given v_rel."""
+        if self._rate_last is not None:
+            dv = rate_mps - self._rate_last
+            w = max(TREND_WEIGHT, 1.0 / (self._rate_n + 1))
+            self._dv_ms = (1.0 - w) * self._dv_ms + w * dv * dv
+            self._rate_n += 1
+        self._rate_last = rate_mps
+
+    def trend_rate_mps(self) -> float:
+        """An upper bound on the distance rate over the next step: the last rate plus
+        TREND_SIGMA spreads of its changes, never below 0 (closing: the current distance) nor
+        above 1.5 times the fastest rate seen (the previous look-ahead)."""
+        if self._rate_last is None or self._rate_n < TREND_MIN:
+            return 1.5 * self.v_rel_seen
+        up = self._rate_last + TREND_SIGMA * math.sqrt(self._dv_ms)
+        return min(max(up, 0.0), 1.5 * self.v_rel_seen)
 
     # ---------------------------------------------------------------- updates
     def _predict_to(self, t: float) -> None:
@@ -589,7 +616,7 @@ class NetworkEstimator:
 
     def lookahead_distance(self, distance_m: float | None = None, lookahead_s: float | None = None) -> float:
         d = self.distance_m if distance_m is None or not math.isfinite(distance_m) else distance_m
-        v = self.v_rel if self.v_rel is not None else 1.5 * self.v_rel_seen
+        v = self.v_rel if self.v_rel is not None else self.trend_rate_mps()
         T = self.s.lookahead_s if lookahead_s is None else lookahead_s
         return max(d, 1.0) + v * T
 
