@@ -7,7 +7,11 @@ hindsight at the same coverage, the share of messages with tau_max = inf (outage
 predicted), coverage of delta_max over the loss runs, median delta_max beside the truth's
 run-length quantile; then the cost per update and per bound query. Prints figures only.
 
-    python bench/bench_estimator.py [CHANNELS] [MESSAGES] [delay|rtt|nosnr] [FIRST_SEED]
+    python bench/bench_estimator.py [CHANNELS] [MESSAGES] [delay|rtt|nosnr] [FIRST_SEED] [nostep]
+
+With one-way delays + SNR ("delay") a second table runs the first 8 channels again with a
+stepped-rate radio (the parametric map misfits it): parametric map alone beside parametric +
+isotonic (model/delay_map.py), and the share of queries the isotonic answered ("nostep": skip).
 
 orac = median q/true delay, q the truth's own conditional delay quantile at the confidence
 given the mean SNR (channel_synth.oracle_tau): what a calibrated bound of the paper's form
@@ -25,6 +29,7 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 from ebca.model.channel_synth import draw_truth, generate, score
@@ -61,6 +66,7 @@ def table(channels: int, n: int, use: str, first_seed: int = 0) -> list:
               f"{sum(s.oracle_tightness <= 1.6 for s in varying)}), better than the constant in "
               f"{sum(s.tau_tightness < s.const_tightness for s in varying)}/{len(varying)} (the truth's "
               f"own quantile in {sum(s.oracle_tightness < s.const_tightness for s in varying)})")
+    _tau_by_kind(rows)
     print(f"min tau coverage {min(s.tau_coverage for _, s in rows):.4f} "
           f"(>= 0.995 in {sum(s.tau_coverage >= 0.995 for _, s in rows)}/{len(rows)}); "
           f"delta coverage >= 0.99 in {sum((s.delta_coverage or 1.0) >= 0.99 for _, s in rows)}/{len(rows)}; "
@@ -69,6 +75,53 @@ def table(channels: int, n: int, use: str, first_seed: int = 0) -> list:
           f"|median delta - median conditional q| <= 2 in "
           f"{sum(abs(s.delta_median - s.true_run_cond_median) <= 2 for _, s in rows)}/{len(rows)}")
     return rows
+
+
+def _tau_by_kind(rows: list) -> None:
+    """tau_max per distance kind: min coverage, median tightness beside the constant's."""
+    print(f"{'tau by distance kind':<22} {'n':>3} {'min cov':>7} {'med tight':>9} {'med const':>9} "
+          f"{'<= 1.6':>6} {'beats const':>11}")
+    for kind in sorted({t.distance for t, _ in rows}):
+        ss = [s for t, s in rows if t.distance == kind]
+        print(f"{kind:<22} {len(ss):3d} {min(s.tau_coverage for s in ss):7.4f} "
+              f"{float(np.median([s.tau_tightness for s in ss])):9.3f} "
+              f"{float(np.median([s.const_tightness for s in ss])):9.3f} "
+              f"{sum(s.tau_tightness <= 1.6 for s in ss):>6} "
+              f"{sum(s.tau_tightness < s.const_tightness for s in ss):>11}")
+
+
+def _stepped(truth, m, steps_db=(0.0, 6.0, 12.0, 18.0, 24.0)):
+    """The same run with the delay of an adaptive-modulation radio: the rate is a step
+    function of the SNR (one rate per step), not eta B log2(1 + SNR) - the parametric map
+    misfits it, the isotonic one does not need the shape."""
+    snr = np.where(m.delivered, m.snr_db, 0.0)
+    lvl = np.searchsorted(np.asarray(steps_db), snr, side="right")
+    rate = truth.rate_hz * (1.0 + lvl)  # bits/s per step
+    jit = m.delay_s - (truth.tau0_s + truth.bits_data / (truth.rate_hz * np.log2(1 + 10 ** (
+        np.maximum(snr, truth.snr_min_db) / 10))))
+    delay = np.where(m.delivered, truth.tau0_s + truth.bits_data / rate + jit, np.nan)
+    return replace(m, delay_s=delay, rtt_s=delay)
+
+
+def stepped(channels: int, n: int, first_seed: int) -> None:
+    """Isotonic map against the parametric one on stepped-rate radios (one-way delays + SNR)."""
+    from ebca.model import estimator as est_mod
+    print(f"stepped-rate radios (adaptive modulation, 5 SNR steps), {n} messages, seeds {first_seed}.."
+          f"{first_seed + channels - 1}: parametric map only | parametric + isotonic (min at alpha/2)")
+    print(f"{'seed':>4} {'cov':>7} {'tight':>5} | {'cov':>7} {'tight':>5} {'iso %':>5} {'const':>5}  channel")
+    for seed in range(first_seed, first_seed + channels):
+        truth = draw_truth(np.random.default_rng(seed))
+        m = _stepped(truth, generate(truth, n, seed))
+        out = []
+        for mode in ("param", "min"):
+            est_mod.ISO_MODE = mode
+            e = _estimator(truth)
+            out.append((score(truth, m, e, use="delay", confidence=CONFIDENCE, seed=seed), e))
+        est_mod.ISO_MODE = "min"
+        (a, _), (b, eb) = out
+        print(f"{seed:4d} {a.tau_coverage:7.4f} {a.tau_tightness:5.2f} | {b.tau_coverage:7.4f} "
+              f"{b.tau_tightness:5.2f} {100.0 * eb.iso_chosen / n:5.1f} {b.const_tightness:5.2f}  "
+              f"{truth.describe()}")
 
 
 def cost(n: int = 5000) -> None:
@@ -107,6 +160,8 @@ def main() -> None:
     use = sys.argv[3] if len(sys.argv) > 3 else "delay"
     first = int(sys.argv[4]) if len(sys.argv) > 4 else 0
     table(channels, n, use, first)
+    if use == "delay" and (len(sys.argv) <= 5 or sys.argv[5] != "nostep"):
+        stepped(min(channels, 8), n, first)
     cost()
 
 

@@ -50,10 +50,10 @@ class IsotonicDelayMap:
     at the lower SNR side: the larger delay of the two neighbours' choice. Below the lowest
     edge there is no data: `support_db` says where the map is known."""
 
-    __slots__ = ("edges", "values", "support_db", "n")
+    __slots__ = ("edges", "values", "support_db", "n", "low_max_s")
 
-    def __init__(self, edges: np.ndarray, values: np.ndarray, n: int) -> None:
-        self.edges, self.values, self.n = edges, values, n
+    def __init__(self, edges: np.ndarray, values: np.ndarray, n: int, low_max_s: float) -> None:
+        self.edges, self.values, self.n, self.low_max_s = edges, values, n, low_max_s
         self.support_db = float(edges[0]) if len(edges) else float("inf")
 
     @classmethod
@@ -87,7 +87,10 @@ class IsotonicDelayMap:
             counts[-1] += acc_c
         c = np.asarray(counts)
         starts, vals = pava_nonincreasing(np.asarray(sums) / c, c)
-        return cls(np.asarray(lo_edges)[starts], vals, n)
+        edges = np.asarray(lo_edges)[starts]
+        snr_db, delay_s = np.asarray(snr_db), np.asarray(delay_s)
+        in_low = snr_db < edges[1] if len(edges) > 1 else np.ones(n, dtype=bool)
+        return cls(edges, vals, n, float(delay_s[in_low].max()))
 
     def __call__(self, snr_db: np.ndarray) -> np.ndarray:
         """The fitted step value at each SNR (the block holding it; below the support the
@@ -95,16 +98,17 @@ class IsotonicDelayMap:
         idx = np.searchsorted(self.edges, snr_db, side="right") - 1
         return self.values[np.clip(idx, 0, len(self.values) - 1)]
 
-    def upper(self, snr_db: np.ndarray) -> np.ndarray | None:
-        """An upper envelope for a query: at an SNR in block b the value of block b - 1. For a
-        non-increasing true map m, block b - 1's mean is over SNRs below edge b, so it is at
-        least m(edge b) >= m(SNR) (up to the noise of a mean over >= MIN_BLOCK messages).
-        None where any query lies in the lowest block or below it (no block below to bound it:
-        the map is not extrapolated)."""
+    def upper(self, snr_db: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """An upper envelope for a query, and where it is only the lowest block's maximum.
+
+        At an SNR in block b >= 1 the value of block b - 1: for a non-increasing true map m,
+        block b - 1's mean is over SNRs below edge b, so it is at least m(edge b) >= m(SNR) (up
+        to the noise of a mean over >= MIN_BLOCK messages). In the lowest block or below it
+        there is no block below: the largest delay measured in the lowest block (`low_max_s`),
+        the map not extrapolated; the caller adds only a positive residual to it."""
         idx = np.searchsorted(self.edges, snr_db, side="right") - 1
-        if len(idx) == 0 or int(idx.min()) < 1:
-            return None
-        return self.values[idx - 1]
+        low = idx < 1
+        return np.where(low, self.low_max_s, self.values[np.maximum(idx - 1, 0)]), low
 
     @property
     def upper_support_db(self) -> float:

@@ -262,6 +262,7 @@ class NetworkEstimator:
         self._pair_means: tuple[float, float] | None = None
         self._pair_cache: tuple | None = None  # (epoch, bounds by query, param sets, iso sets, k, n)
         self._iso_map: IsotonicDelayMap | None = None
+        self.iso_chosen = 0  # bound queries answered by the isotonic map (the smaller of the two)
         self.snr_min_seen = math.inf
         self.snr_measured = False
         self.delay_mode: str | None = None  # "snr", or "distance" (delay-only: no SNR measured)
@@ -683,11 +684,8 @@ class NetworkEstimator:
         floor = self._snr_floor()
         snr = np.minimum(np.maximum(grid + f, floor), 60.0)
         if iso:
-            up = self._iso_map.upper(snr)
-            if up is None:  # a plugged SNR below the map's support: no isotonic bound here
-                cache[key] = None
-                return None
-            v = up + j
+            up, low = self._iso_map.upper(snr)
+            v = up + np.where(low, np.maximum(j, 0.0), j)
         else:
             v = self.bits_max * self._pair_cache[4] / np.log2(1.0 + 10.0 ** (snr / 10.0)) + j
         q = _rank_upper(v, n, alpha)
@@ -752,7 +750,9 @@ class NetworkEstimator:
             return max(self._iso_q(snr_line, self.alpha), 0.0)
         half = self.alpha / 2.0
         p = self.kd.x0 + self._joint_tail(snr_line, half) + margin
-        return max(min(p, self._iso_q(snr_line, half)), 0.0)
+        q = self._iso_q(snr_line, half)
+        self.iso_chosen += int(q < p)
+        return max(min(p, q), 0.0)
 
     def _iso_q(self, snr_line: float, alpha: float | None = None) -> float | None:
         return self._joint_tail(snr_line, alpha if alpha is not None else self.alpha / 2.0, iso=True)

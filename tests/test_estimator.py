@@ -661,3 +661,107 @@ def test_correlated_shadowing_runs_are_covered_where_they_grow():
             prev_d, prev_t = d, t
         done = [(s, r) for s, r in loss_runs(m.delivered) if s + r < len(m)]
         assert len(done) >= 90 and np.mean([r <= delta[s] for s, r in done]) >= 0.985, seed
+
+
+# --- tau ---
+from ebca.model import estimator as estimator_mod  # noqa: E402
+from ebca.model.delay_map import MIN_BLOCK, IsotonicDelayMap, pava_nonincreasing  # noqa: E402
+
+
+@settings(max_examples=40, deadline=None)
+@given(ys=st.lists(st.floats(-5.0, 5.0), min_size=1, max_size=60), seed=st.integers(0, 1000))
+def test_pava_is_monotone_and_keeps_the_weighted_mean(ys, seed):
+    y = np.asarray(ys)
+    w = np.random.default_rng(seed).uniform(0.5, 3.0, len(y))
+    starts, vals = pava_nonincreasing(y, w)
+    assert np.all(np.diff(vals) <= 1e-12)
+    fit = np.repeat(vals, np.diff(np.append(starts, len(y))))
+    assert abs(float(np.sum(w * fit) - np.sum(w * y))) <= 1e-9 * (1 + float(np.sum(np.abs(w * y))))
+    # no worse than the best constant (a monotone candidate)
+    assert np.sum(w * (y - fit) ** 2) <= np.sum(w * (y - np.average(y, weights=w)) ** 2) + 1e-9
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), steps=st.integers(1, 6))
+def test_isotonic_upper_envelope_is_above_a_monotone_map(seed, steps):
+    """Noiseless delays of any non-increasing map of the SNR: the envelope a query reads is
+    never below the true delay there (it reads the block at lower SNR)."""
+    rng = np.random.default_rng(seed)
+    edges = np.sort(rng.uniform(0.0, 30.0, steps))
+    def true(s):
+        return 0.01 + 0.05 / (1.0 + np.searchsorted(edges, s, side="right")) + 0.002 * np.exp(-s / 10)
+    snr = rng.uniform(-2.0, 35.0, 3 * MIN_BLOCK + int(rng.integers(0, 2000)))
+    m = IsotonicDelayMap.fit(snr, true(snr))
+    assert m is not None and np.all(np.diff(m.values) <= 0)
+    q = rng.uniform(float(snr.min()), 40.0, 500)  # the estimator never queries below the data (floor)
+    up, _ = m.upper(q)
+    assert np.all(up >= true(q) - 1e-12)
+
+
+def _stepped_run(seed, n, conf, mode, outliers=0.0):
+    truth = draw_truth(np.random.default_rng(seed), distance="out_and_back")
+    m = generate(truth, n, seed)
+    steps = np.array([0.0, 8.0, 16.0, 24.0])
+    snr = np.where(m.delivered, m.snr_db, 0.0)
+    rate = truth.rate_hz * (1.0 + np.searchsorted(steps, snr, side="right"))
+    delay = np.where(m.delivered, truth.tau0_s + truth.bits_data / rate
+                     + np.random.default_rng(seed + 1).uniform(0, 0.003, n), np.nan)
+    est = NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=conf))
+    rng = np.random.default_rng(seed + 2)
+    old = estimator_mod.ISO_MODE
+    estimator_mod.ISO_MODE = mode
+    try:
+        ok, cov = [], []
+        for i in range(n):
+            b = est.bounds(float(m.distance_m[i - 1] if i else m.distance_m[0]), lookahead_s=truth.dt_s)
+            if m.delivered[i]:
+                if i > 300:
+                    cov.append(delay[i] <= b.tau_max_s)
+                    ok.append(b.tau_max_s / delay[i])
+                est.delivered(float(m.t_s[i]), float(m.distance_m[i]), float(m.snr_db[i]),
+                              delay_s=float(delay[i]))
+                if rng.random() < outliers:  # optimistic garbage: a near-zero delay at a great SNR
+                    est.delivered(float(m.t_s[i]), float(m.distance_m[i]), 60.0, delay_s=1e-4)
+            else:
+                est.lost(float(m.t_s[i]), float(m.distance_m[i]))
+    finally:
+        estimator_mod.ISO_MODE = old
+    return est, np.mean(cov), float(np.median(ok))
+
+
+@settings(max_examples=3, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_isotonic_bound_covers_a_stepped_rate_radio_at_a_low_confidence(seed):
+    """The isotonic map alone (mode "iso"), on a radio whose rate steps with the SNR (the
+    parametric map misfits): its conformal bound covers at the stated 0.95 (1 % slack)."""
+    est, cov, _ = _stepped_run(seed, 1500, 0.95, "iso")
+    assert est._iso_map is not None
+    assert cov >= 0.94, cov
+
+
+def test_outliers_never_make_the_isotonic_bound_optimistic():
+    """10 % optimistic garbage (SNR 60 dB, 0.1 ms delays) injected: coverage holds and the
+    median bound does not fall."""
+    _, cov0, r0 = _stepped_run(5, 1500, 0.95, "min")
+    _, cov1, r1 = _stepped_run(5, 1500, 0.95, "min", outliers=0.1)
+    assert cov1 >= 0.94 and r1 >= r0 * 0.99, (cov0, r0, cov1, r1)
+
+
+@settings(max_examples=30, deadline=None)
+@given(v=st.floats(-2.0, 2.0), noise=st.floats(0.0, 0.05), seed=st.integers(0, 1000))
+def test_trend_lookahead_covers_the_next_distance_and_stays_bounded(v, noise, seed):
+    """Receding or closing at a steady rate (with small noise on the distance): the look-ahead
+    distance one step on is at least the next distance, and the rate is in [0, 1.5 v_seen]."""
+    rng = np.random.default_rng(seed)
+    est = NetworkEstimator(None, 0.0, 800, None, EstimatorSettings(confidence=0.99))
+    d, dt = 50.0, 0.1
+    misses = 0
+    for i in range(200):
+        ahead = est.lookahead_distance(lookahead_s=dt)
+        d_next = d + v * dt + rng.normal(0.0, noise)
+        if i > 30:
+            misses += ahead < max(d_next, 1.0) - 1e-9
+        d = d_next
+        est.lost(i * dt, d)
+        assert 0.0 <= est.trend_rate_mps() <= 1.5 * est.v_rel_seen + 1e-12
+    assert misses <= 2, misses
