@@ -64,6 +64,7 @@ RUN_MIN_NEAR = 10  # fewer near runs than this: those that started near or farth
 ISO_MIN_PAIRS = 400  # one-way pairs before the isotonic delay map is used beside the parametric one
 ISO_LACK_OF_FIT = 1.1  # the parametric residual variance over the isotonic's beyond which it misfits
 ISO_USE = True
+ISO_REFIT = 8  # the isotonic map is refitted every this many pair refreshes (PAIR_REFRESH messages each)
 ISO_MODE = "min"  # "param": the parametric map only (for comparison in the bench)
 TREND_WEIGHT = 0.05  # the look-ahead's weight on the latest change of the distance rate
 TREND_SIGMA = 4.0  # spreads of the rate's change added to the last rate
@@ -261,7 +262,8 @@ class NetworkEstimator:
         self._last_snr = 0.0
         self._pair_means: tuple[float, float] | None = None
         self._pair_cache: tuple | None = None  # (epoch, bounds by query, param sets, iso sets, k, n)
-        self._iso_map: IsotonicDelayMap | None = None
+        self._iso_map: IsotonicDelayMap | None = None  # the map in use (None: parametric only)
+        self._iso_fit: tuple[int, IsotonicDelayMap | None] | None = None
         self.iso_chosen = 0  # bound queries answered by the isotonic map (the smaller of the two)
         self.snr_min_seen = math.inf
         self.snr_measured = False
@@ -686,6 +688,9 @@ class NetworkEstimator:
         if iso:
             up, low = self._iso_map.upper(snr)
             v = up + np.where(low, np.maximum(j, 0.0), j)
+            # below every SNR the map was fitted on nothing is known (a sweep out's frontier):
+            # inf, so the isotonic bound is finite only if its rank lies above all of those
+            v[snr < self._iso_map.support_db] = math.inf
         else:
             v = self.bits_max * self._pair_cache[4] / np.log2(1.0 + 10.0 ** (snr / 10.0)) + j
         q = _rank_upper(v, n, alpha)
@@ -713,7 +718,10 @@ class NetworkEstimator:
         one_way = (raw[:, 3] == 1.0) & (raw[:, 4] == self.bits_max)
         if ISO_USE and one_way.sum() >= ISO_MIN_PAIRS:
             fo, yo, so = f[one_way], raw[one_way, 2], raw[one_way, 0]
-            m = IsotonicDelayMap.fit(so, yo)
+            # the map itself is refitted every ISO_REFIT refreshes (its cost), the residuals each time
+            if self._iso_fit is None or abs(epoch - self._iso_fit[0]) >= ISO_REFIT:
+                self._iso_fit = (epoch, IsotonicDelayMap.fit(so, yo))
+            m = self._iso_fit[1]
             # used only where the parametric map misfits: its residual variance exceeds the
             # isotonic's by more than ISO_LACK_OF_FIT (about 1 + blocks / n where it is right)
             if m is not None and float(np.var(j[one_way])) > ISO_LACK_OF_FIT * float(np.var(yo - m(so))):
