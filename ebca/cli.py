@@ -274,6 +274,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     from ebca.proofs.obligations import discharge_all, verdict_holds
 
     spec = _load(args.spec, args.method)
+    _check_counts(args)
     overrides = _parse_overrides(args.set)
     box = _parse_box(args)  # bad --box input: exit 2 before any work
     # The budgeted grid before the outputs: a budget below the coarsest grid removes nothing.
@@ -368,7 +369,8 @@ def cmd_check(args: argparse.Namespace) -> int:
             + ([f"sweep: {len(result.violations)} of {result.runs} runs below s_bar"]
                if result is not None and not result.holds else [])
             + ([f"falsifier: margin {falsified.best_margin_m:.3f} m"]
-               if falsified is not None and falsified.violated else []))))
+               if falsified is not None and falsified.violated else [])
+            + ([f"box: {boxed.summary()}"] if boxed is not None and not boxed.holds else []))))
         failing_kinds = {c.kind for c in certs if not c.holds and c.kind != "liveness"
                          and c.obligation != "separation"}
         if failing_kinds == {"timing"} and sep.holds and (result is None or result.holds) and \
@@ -427,11 +429,12 @@ def _print_coverage(console, budgeted, result) -> None:
 
     table = Table(title=f"sweep coverage ({budgeted.budget}): {result.runs} distinct runs, every "
                         "combination of the rows")
-    for col in ("dimension", "resolution", "points", "corners worst case?"):
+    for col in ("dimension", "resolution", "points", "corners worst case?", "cases part (tree)"):
         table.add_column(col, overflow="fold")
     for d in budgeted.dimensions:
         table.add_row(d.name, d.resolution, str(d.count),
-                      "(discrete: enumerated)" if d.corner_argument is None else d.corner_argument)
+                      "(discrete: enumerated)" if d.corner_argument is None else d.corner_argument,
+                      d.forks_at)
     console.print(table)
     dup = "; ".join(f"{n} removed: {why}" for why, n in budgeted.deduplicated.items())
     console.print(f"{budgeted.generated} combinations, {result.runs} distinct runs"
@@ -442,8 +445,11 @@ def _print_tree_engine(console, result) -> None:
     """What the tree engine shared (proofs/tree.py): the cases, the runs they turned out to be."""
     t = result.tree
     console.print(f"tree engine: {t.cases} cases as {t.leaves} distinct runs ({t.forks_leader} leader and "
-                  f"{t.forks_channel} channel forks); {100 * t.saved_share:.0f} % of the simulated time "
-                  "shared instead of run again", highlight=False)
+                  f"{t.forks_channel} channel forks, {t.nodes} segments); {100 * t.saved_share:.0f} % of the "
+                  f"simulated time shared instead of run again (sharing factor {t.sharing_factor:.2f}: "
+                  f"{t.lone_s:.0f} s of lone runs as {t.simulated_s:.0f} s simulated; at most "
+                  f"{t.sharing_bound:.2f} for these cases: each distinct run still simulates its own "
+                  f"{t.leaf_tail_s / max(t.leaves, 1):.1f} s from its last fork on average)", highlight=False)
 
 
 def _parse_box(args: argparse.Namespace):
@@ -471,8 +477,21 @@ def _print_box(console, boxed) -> None:
     """The box verdict: decided (corner-complete) or sampled, and every failing sub-box."""
     colour = "green" if boxed.holds else "red"
     console.print(f"[{colour}]box[/]: {boxed.summary()}", highlight=False, soft_wrap=True)
+    for v in getattr(boxed, "symbolic", []):  # decided by z3 over the box (proofs/box_z3.py)
+        console.print(f"  z3 {v.describe()}", highlight=False, soft_wrap=True, markup=False)
+        for note in v.notes:
+            console.print(f"      ({note})", highlight=False, soft_wrap=True, markup=False)
+    for name, why in sorted(getattr(boxed, "sampled_only", {}).items()):
+        console.print(f"  sampled {name}: no symbolic form here ({why})", highlight=False, soft_wrap=True,
+                      markup=False)
+    if getattr(boxed, "sub_boxes", None):
+        console.print("  at corners (assumptions, and the obligations with no z3 form over the box):",
+                      highlight=False, soft_wrap=True, markup=False)
     for b in boxed.sub_boxes:
         console.print(f"  {b.describe()}", highlight=False, soft_wrap=True, markup=False)
+    if hasattr(boxed, "separation"):
+        console.print(f"  separation over the box: {boxed.separation()}", highlight=False, soft_wrap=True,
+                      markup=False)
 
 
 def _falsify(args: argparse.Namespace, spec, overrides, result):
@@ -494,7 +513,8 @@ def _check_outputs(args: argparse.Namespace) -> Path | None:
     json_path = output_file(args.json, "--json") if args.json else None
     if not args.no_sweep:
         out = output_folder(args.out)
-        old = sorted(out.glob("counterexample-*.json")) if out.is_dir() else []
+        old = sorted([*out.glob("counterexample-*.json"), *out.glob("falsified-*.json")]) \
+            if out.is_dir() else []
         for f in old:
             f.unlink()
         if old:
@@ -578,7 +598,21 @@ def _print_violations(console, result, cex_paths: list[Path]) -> None:
             break
 
 
+def _check_counts(args: argparse.Namespace) -> None:
+    """check's integer options, before any work: a negative --keep would save all but the
+    last counterexamples, --workers <= 0 crashed the process pool, --falsify < 0 the search."""
+    from ebca.model.spec import SpecError
+
+    for option, value, least, what in (("--workers", args.workers, 1, "a number of processes >= 1"),
+                                       ("--keep", args.keep, 0, "a number of counterexamples >= 0"),
+                                       ("--falsify", args.falsify, 0, "a number of iterations >= 0")):
+        if value is not None and value < least:
+            raise SpecError(option, option.lstrip("-").upper(), what, value)
+
+
 def _parse_overrides(items: list[str] | None) -> dict[str, float]:
+    import math
+
     from ebca.model.spec import SpecError
 
     out: dict[str, float] = {}
@@ -588,6 +622,8 @@ def _parse_overrides(items: list[str] | None) -> dict[str, float]:
             out[key.strip()] = float(value)
         except ValueError:
             raise SpecError("--set", key.strip() or item, "NAME=NUMBER", item) from None
+        if not math.isfinite(out[key.strip()]):  # (nan / inf crashed the automaton's exact factors)
+            raise SpecError("--set", key.strip(), "NAME=NUMBER with a finite number", item)
     return out
 
 
@@ -777,11 +813,23 @@ def _add_general_commands(parser: argparse.ArgumentParser, sub) -> None:
     p.set_defaults(func=cmd_scenarios)
 
 
+def _refuse_empty_paths(args: argparse.Namespace) -> None:
+    """An empty path (`--out ""`, `--json ""`) read as "not given": the run wrote nothing and
+    exited 0. It is bad input (exit 2), named as the option the user typed."""
+    from ebca.model.spec import SpecError
+
+    for attr in ("spec", "file", "csv", "out", "json", "dot", "plot", "tlog", "signing_key"):
+        if isinstance(getattr(args, attr, None), str) and not getattr(args, attr).strip():
+            option = attr if attr in ("spec", "file", "csv") else "--" + attr.replace("_", "-")
+            raise SpecError(option, "(path)", "a file or folder name", "an empty string")
+
+
 def main(argv: list[str] | None = None) -> int:
     from ebca.model.spec import SpecError
 
     args = build_parser().parse_args(argv)
     try:
+        _refuse_empty_paths(args)
         return int(args.func(args))
     except SpecError as exc:
         print(f"ebca: error: {exc}", file=sys.stderr)

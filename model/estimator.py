@@ -34,6 +34,10 @@ the prior (and the fallback before there are data). Parts (proofs/README.md sect
    loss chance at the look-ahead distance, rho the fades' lag-1 correlation); before 3 runs
    the Beta-predictive Gilbert-Elliott run tail (prior from the spec's p_bad_to_good, else
    uniform). An outage predicted there sets Bounds.undecodable (model/rules.py acts on it).
+   The run bound is exact with few runs (model/loss_runs.py: the scale-invariant predictive).
+   A run that reaches a predicted outage (_outage_here) lasts as long as the outage, not a
+   loss count: it is kept out of the finite samples, and where such runs are more than alpha
+   of the runs that started near the look-ahead distance, delta_max = inf with the reason.
 """
 
 from __future__ import annotations
@@ -48,6 +52,7 @@ from filterpy.kalman import KalmanFilter
 from scipy import special, stats
 
 from .delay_map import IsotonicDelayMap
+from .loss_runs import run_tail_bound
 from .radio import RadioSpec
 
 __all__ = ["EstimatorSettings", "NetworkEstimator", "Bounds", "SortedWindow", "Kalman2", "top_layers",
@@ -60,7 +65,8 @@ LOSS_BINS = 160  # 1 m .. 10^8 m in 0.05-decade bins
 OUTAGE_LOSS_RATE = 0.9  # where at least this share is (expected to be) lost: an outage, no finite bound
 PAIR_REFRESH = 16  # the joint tail is recomputed at most every this many new messages
 RUN_BINS_NEAR = 2  # loss runs that started within this many 0.05-decade bins count as near
-RUN_MIN_NEAR = 10  # fewer near runs than this: those that started near or farther are used
+RUN_MIN_NEAR = 10  # fewer near runs than this: the runs of the next farther bins are added
+RUN_MIN_WIDEN = 30  # ... the next farther bins, nearest first, until this many runs
 ISO_MIN_PAIRS = 400  # one-way pairs before the isotonic delay map is used beside the parametric one
 ISO_LACK_OF_FIT = 1.1  # the parametric residual variance over the isotonic's beyond which it misfits
 ISO_USE = True
@@ -283,6 +289,11 @@ class NetworkEstimator:
         self.run_bins: dict[int, SortedWindow] = {}  # the same, by the distance bin of their start
         self.run_start_bin = 0
         self._runs_near_cache: dict[int, float | None] = {}
+        # runs that reached a predicted outage (their length is the outage's, not a loss count),
+        # by the distance bin of their start; kept out of the finite run samples (run_bins)
+        self.run_outage = False
+        self.outage_run_bins: dict[int, int] = {}
+        self._delta_reason = ""
         # loss rate per distance bin (0.05 decades): outages the distance trend predicts
         self.bin_lost = [0] * LOSS_BINS
         self.bin_total = [0] * LOSS_BINS
@@ -513,6 +524,24 @@ class NetworkEstimator:
         if distance_m is not None and self._see_distance(t, distance_m):
             self._count_bin(True, self.prev_lost)
         self._outcome(True)
+        if not self.run_outage and self._outage_here(self.distance_m):
+            self.run_outage = True
+
+    def _outage_here(self, d: float) -> bool:
+        """The link is down at distance d: under 1 - OUTAGE_LOSS_RATE of the messages are
+        expected to reach the decoding threshold (the SNR line and the fades seen), or at
+        least OUTAGE_LOSS_RATE of those near d were lost, this run's own losses not counted."""
+        if self.snr_measured:
+            p_decode = self._p_decode(self._line(d)[0], self._snr_threshold())
+            if p_decode is not None and p_decode < 1.0 - OUTAGE_LOSS_RATE:
+                return True
+        # the share lost near d without this run's own losses (a burst in a thinly visited
+        # bin is not an outage by itself); the same two criteria as Bounds.undecodable
+        b = min(self._bin(d), self.bin_max)
+        lo, hi = max(b - 1, 0), min(b + 2, LOSS_BINS)
+        tot = sum(self.bin_total[lo:hi]) - self.run_len
+        lost = sum(self.bin_lost[lo:hi]) - self.run_len
+        return tot >= 10 and lost >= OUTAGE_LOSS_RATE * tot
 
     @staticmethod
     def _bin(d: float) -> int:
@@ -564,10 +593,14 @@ class NetworkEstimator:
                 self.runs_checked += 1
                 self.runs_covered += int(self.run_len <= self.run_bound)
             self.runs.add(float(self.run_len))
-            near = self.run_bins.setdefault(self.run_start_bin, SortedWindow(self.runs.size))
-            near.add(float(self.run_len))
+            if self.run_outage:
+                self.outage_run_bins[self.run_start_bin] = self.outage_run_bins.get(self.run_start_bin, 0) + 1
+            else:
+                near = self.run_bins.setdefault(self.run_start_bin, SortedWindow(self.runs.size))
+                near.add(float(self.run_len))
             self._runs_near_cache.clear()
             self.run_len = 0
+            self.run_outage = False
         if self.prev_lost:
             if lost:
                 # a continuation the distance explains (predicted outage) is not a burst
@@ -654,6 +687,8 @@ class NetworkEstimator:
         # per-step loss chance from the outage: the fading's, or the share lost near d (which
         # also holds the bursts: counted twice, conservative), whichever is larger
         delta = math.inf if outage else self._delta_bound(max(self._p_out(d), rate or 0.0), d)
+        if not outage and self._delta_reason and not reason:
+            reason = self._delta_reason
         b = Bounds(tau, delta, snr_low, reason, undecodable=outage)
         self._issued = b
         return b
@@ -792,15 +827,22 @@ class NetworkEstimator:
     def _runs_near(self, d: float) -> float | None:
         """The larger run-length bound (run_tail_bound) over the runs that started near
         distance d (within RUN_BINS_NEAR bins; beyond the farthest distance seen, near the
-        farthest; with fewer than RUN_MIN_NEAR there, those that started there or farther) and
-        over those that started there or nearer; None under 3 runs."""
+        farthest; with fewer than RUN_MIN_NEAR there, those of the next farther bins, nearest
+        first, until RUN_MIN_WIDEN) and over those that started there or nearer; None under 3
+        runs."""
         b = min(self._bin(d), max(self.bin_max, 0))
         if b in self._runs_near_cache:
             return self._runs_near_cache[b]
         near = [v for k in range(b - RUN_BINS_NEAR, b + RUN_BINS_NEAR + 1) if k in self.run_bins
                 for v in self.run_bins[k].sorted]
         if len(near) < RUN_MIN_NEAR:
-            near = [v for k, w in self.run_bins.items() if k >= b - RUN_BINS_NEAR for v in w.sorted]
+            # too few near: add the next farther bins, nearest first, until RUN_MIN_WIDEN runs
+            # (farther runs are no shorter, so conservative; the first version pooled all the
+            # farther runs, so an out-and-back's far outage-edge runs set the bound close in)
+            for k in sorted(j for j in self.run_bins if j > b + RUN_BINS_NEAR):
+                near.extend(self.run_bins[k].sorted)
+                if len(near) >= RUN_MIN_WIDEN:
+                    break
         # and the runs that started there or nearer: the far end's outages do not inflate the
         # bound at a nearer distance, while the nearer runs back a thin near sample
         upto = [v for k, w in self.run_bins.items() if k <= b + RUN_BINS_NEAR for v in w.sorted]
@@ -809,6 +851,18 @@ class NetworkEstimator:
         q = max(cands) if cands else None
         self._runs_near_cache[b] = q
         return q
+
+    def _outage_runs_near(self, d: float) -> tuple[int, int]:
+        """(runs that ran into an outage, all runs) among those that started near distance d
+        (within RUN_BINS_NEAR bins; beyond the farthest seen, near the farthest). Not widened
+        to farther starts where the near sample is thin (as _runs_near is): an outage run that
+        started farther out is no evidence that a run starting here ends in an outage."""
+        if not self.outage_run_bins:
+            return 0, 0
+        b = min(self._bin(d), max(self.bin_max, 0))
+        near = range(b - RUN_BINS_NEAR, b + RUN_BINS_NEAR + 1)
+        k = sum(self.outage_run_bins.get(j, 0) for j in near)
+        return k, k + sum(len(self.run_bins[j]) for j in near if j in self.run_bins)
 
     def _near_runs_thin(self, d: float) -> bool:
         b = min(self._bin(d), max(self.bin_max, 0))
@@ -820,20 +874,41 @@ class NetworkEstimator:
         distance (run_tail_bound: a geometric tail fitted above the upper runs, Beta-predictive;
         all runs where too few started near or beyond d), and never below the run an
         independent per-message loss chance p at the look-ahead distance gives (p^n <= alpha)."""
-        q = self._runs_near(d if d is not None else self.distance_m)
+        d = d if d is not None else self.distance_m
+        self._delta_reason = ""
+        k_out, n_near = self._outage_runs_near(d)
+        if k_out and k_out > self.alpha * n_near:
+            # more than alpha of the runs that started near d lasted until an outage ended:
+            # at the confidence a run starting here has no finite loss count (its length is
+            # the outage's, set by when the distance comes back); say so, not a huge number
+            self._delta_reason = (f"{k_out} of {n_near} loss runs that started near {d:.1f} m ran into an "
+                                  "outage: a run starting here lasts until the outage ends (no finite count)")
+            return math.inf
+        q = self._runs_near(d)
+        if q is None and self.radio is None:
+            # under 3 runs and no spec: the data-free Beta(1, 1) tail would give about 1/alpha
+            # (1000 at 0.999, 44 after one run of 1), a number from the prior, not the channel
+            self._delta_reason = ("fewer than 3 loss runs seen and no radio spec for a prior: "
+                                  "nothing bounds a run's length yet")
+            return math.inf
         if q is None:
             base = self._delta_max(0.0)
         else:
             base = math.inf if math.isinf(q) else float(max(math.ceil(q - 1e-9), 1))
         if p >= 1.0:
+            self._delta_reason = f"every message near {d:.1f} m is expected to be lost: the link is down"
             return math.inf
         out = math.ceil(math.log(self.alpha) / math.log(p)) if p > 0.0 else 1
-        c = max(self.continuation(d if d is not None else self.distance_m) or 0.0, correlated_continuation(
+        c = max(self.continuation(d) or 0.0, correlated_continuation(
             p, self.fade_correlation() or 0.0))
         if 0.0 < c < 1.0:
             out = max(out, math.ceil(math.log(self.alpha) / math.log(c)))
         val = float(max(base, out, 1))
-        return val if val <= self.s.delta_max_cap else math.inf
+        if val > self.s.delta_max_cap:
+            self._delta_reason = (f"the loss-run bound near {d:.1f} m exceeds delta_max_cap "
+                                  f"{self.s.delta_max_cap} (runs or a continuation chance near 1)")
+            return math.inf
+        return val
 
     def _delta_max(self, p_out: float) -> float:
         key = (self.beta_a, self.beta_b, math.ceil(p_out * 200.0) / 200.0)  # rounded up: conservative
@@ -910,43 +985,6 @@ def correlated_continuation(p: float, rho: float) -> float:
     z = float(special.ndtri(p))
     a = math.sqrt((1.0 - rho) / (1.0 + rho))
     return min(max(1.0 - 2.0 * float(special.owens_t(z, a)) / p, p), 1.0)
-
-
-RUN_TAIL_MIN = 10  # the geometric tail is fitted over at least this many of the longest runs
-RUN_TAIL_SHARE = 0.2  # ... and at least this share of them
-
-
-def run_tail_bound(lens_sorted: list[float], alpha: float, cap: float = math.inf) -> float | None:
-    """A loss-run length a new run exceeds with probability <= alpha (None: under 3 runs).
-
-    Peaks over a threshold with a geometric tail: u the m-th longest run (m = the larger of
-    RUN_TAIL_MIN and RUN_TAIL_SHARE of the runs), the excesses E = L - u of the runs L >= u
-    geometric, P(E >= k) = c^k (exact for a Gilbert-Elliott bad state, and for any Markov
-    loss chain's far tail), c with a uniform prior updated by the excesses' continuations and
-    stops, the Beta-predictive P(E >= k) = prod_{i<k} (a + i) / (a + b + i), and P(L >= u)
-    counted conservatively, (m_u + 1) / (n + 1). The answer is the least u + k with
-    P(L >= u) P(E >= k + 1) <= alpha; inf beyond cap."""
-    n = len(lens_sorted)
-    if n < 3:
-        return None
-    m = min(n, max(RUN_TAIL_MIN, math.ceil(RUN_TAIL_SHARE * n)))
-    u = lens_sorted[n - m]
-    lo = bisect.bisect_left(lens_sorted, u)
-    m_u = n - lo
-    excess = sum(lens_sorted[lo:]) - u * m_u
-    a, b = 1.0 + excess, 1.0 + m_u
-    target = alpha * (n + 1) / (m_u + 1)  # P(E >= k + 1) must be at most this
-    limit = cap if math.isfinite(cap) else 1e6
-    if target >= 1.0:
-        return float(u) if u <= limit else math.inf
-    tail, k = 1.0, 0
-    while True:
-        tail *= (a + k) / (a + b + k)  # now P(E >= k + 1)
-        if u + k > limit:
-            return math.inf
-        if tail <= target:
-            return float(u + k)
-        k += 1
 
 
 def top_layers(f: np.ndarray, j: np.ndarray, m: int) -> np.ndarray:

@@ -28,9 +28,9 @@ from pathlib import Path
 from typing import Any
 
 from ebca.model.channel import Channel, Fate, Message, ScriptedChannel, SpecChannel
-from ebca.model.outputs import atomic_write, summarize
+from ebca.model.outputs import atomic_write, separation_verdict
 from ebca.model.protocol import build_network
-from ebca.model.simulator import Simulator, network_for
+from ebca.model.simulator import SimulationRun, Simulator, network_for
 from ebca.model.spec import LeaderMotionSpec, PathSpec, Spec, parse_spec
 
 __all__ = ["Grid", "Adversary", "adversaries", "max_adversary_delay_s", "run_one", "sweep", "SweepResult",
@@ -211,12 +211,18 @@ def run_one(args: tuple[int, Spec, Adversary, dict[str, float]]) -> RunResult:
     s = spec_with_adversary(spec, adv)
     try:
         run = Simulator(s, AdversaryChannel(adv), network=network_for(s, overrides)).run()
-        summ = summarize(run)
+        return result_of(index, run)
     except Exception as exc:  # a crash is a finding too, never a pass
         return RunResult(index, False, None, float("nan"), [], f"{type(exc).__name__}: {exc}")
-    fates = list(run.world.fates) if not summ["collision_free"] else []
-    return RunResult(index, bool(summ["collision_free"]), summ["first_violation_s"],
-                     float(summ["min_separation_m"]), fates)
+
+
+def result_of(index: int, run: SimulationRun) -> RunResult:
+    """A case's result from its run: the verdict part of `summarize` only (its min separation,
+    first violation and collision_free by the same code, `separation_verdict`); the rest of the
+    summary (deviation, arrival, set excess: ~80 % of its cost) no verdict reads."""
+    s_min, _, first_violation, _, _ = separation_verdict(run)
+    ok = first_violation is None
+    return RunResult(index, ok, first_violation, float(s_min), [] if ok else list(run.world.fates))
 
 
 @dataclass
@@ -381,15 +387,32 @@ def load_counterexample(path: Path) -> tuple[Spec, Adversary, list[Fate], dict[s
             from None
     except json.JSONDecodeError as exc:
         raise SpecError(str(path), "(syntax)", "valid JSON", str(exc)) from None
-    if doc.get("format") != "ebca-counterexample/1":
-        raise SpecError(str(path), "format", "'ebca-counterexample/1'", doc.get("format"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SpecError(str(path), "(file)", "a readable counterexample JSON", str(exc)) from None
+    if not isinstance(doc, dict) or doc.get("format") != "ebca-counterexample/1":
+        raise SpecError(str(path), "format", "'ebca-counterexample/1'",
+                        doc.get("format") if isinstance(doc, dict) else type(doc).__name__)
     if not doc.get("spec_toml"):
         raise SpecError(str(path), "spec_toml", "the embedded spec text", None)
-    spec = parse_spec(tomllib.loads(doc["spec_toml"]), doc.get("spec_source", str(path)))
-    spec = spec.with_method(doc["method"])
-    adv = Adversary.from_json(doc["adversary"])
-    fates = [Fate(bool(d), float(x)) for d, x in doc["fates"]]
-    return spec, adv, fates, dict(doc.get("method_overrides", {})), doc
+    try:
+        data = tomllib.loads(doc["spec_toml"])
+    except (tomllib.TOMLDecodeError, TypeError) as exc:
+        raise SpecError(str(path), "spec_toml", "the embedded spec as TOML text", str(exc)) from None
+    spec = parse_spec(data, doc.get("spec_source", str(path)))
+    key = "method"
+    try:  # (a hand-edited file: a missing or malformed field is named, not a traceback)
+        spec = spec.with_method(doc["method"])
+        key = "adversary"
+        adv = Adversary.from_json(doc["adversary"])
+        key = "fates"
+        fates = [Fate(bool(d), float(x)) for d, x in doc["fates"]]
+        key = "method_overrides"
+        overrides = {str(k): float(v) for k, v in dict(doc.get("method_overrides", {})).items()}
+    except SpecError:
+        raise
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise SpecError(str(path), key, "the field as `ebca check` writes it", repr(exc)) from None
+    return spec, adv, fates, overrides, doc
 
 
 def replay_simulator(spec: Spec, adv: Adversary, fates: list[Fate],

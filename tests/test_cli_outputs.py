@@ -382,3 +382,139 @@ def test_every_documented_default_is_the_loaders_default():
             node = node[t]
         node[leaf] = value
         assert parse_spec(without, "s") == parse_spec(with_default, "s"), (key, literal)
+
+
+# ------------------------------------------------------------------ red team II (session 6)
+
+@pytest.mark.parametrize("argv, option", [
+    (["--workers", "0"], "--workers"), (["--workers", "-1"], "--workers"),
+    (["--keep", "-1"], "--keep"), (["--falsify", "-2"], "--falsify"),
+    (["--set", "request_lead_tau=nan"], "--set"), (["--set", "send_lead_tau=inf"], "--set"),
+    (["--set", "request_lead_tua=0"], "--set"),
+])
+def test_bad_check_options_are_exit_2_before_the_work(monkeypatch, capsys, argv, option):
+    """Found as a new user: --workers -1 crashed the process pool, --falsify -2 an assertion,
+    --set NAME=nan the automaton's exact factors (tracebacks, exit 1), --keep -1 saved all but
+    the last counterexample."""
+    _forbid(monkeypatch, "ebca.proofs.obligations", "discharge_all")
+    assert main(["check", "paper-3", "--no-sweep", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"ebca: error: {option}") and "expected" in err and "Traceback" not in err
+
+
+@pytest.fixture(scope="module")
+def saved_counterexample(tmp_path_factory) -> dict:
+    path, _, _ = _counterexample(tmp_path_factory.mktemp("cx"))
+    return json.loads(path.read_text())
+
+
+@pytest.mark.parametrize("damage, field", [
+    (lambda d: [d], "format"), (lambda d: "text", "format"),
+    (lambda d: {**d, "spec_toml": "[scenario"}, "spec_toml"),
+    (lambda d: {k: v for k, v in d.items() if k != "adversary"}, "adversary"),
+    (lambda d: {**d, "adversary": {"deviation": "switch"}}, "adversary"),
+    (lambda d: {k: v for k, v in d.items() if k != "fates"}, "fates"),
+    (lambda d: {**d, "fates": [[True]]}, "fates"),
+    (lambda d: {**d, "fates": 3}, "fates"),
+    (lambda d: {**d, "method_overrides": {"request_lead_tau": "x"}}, "method_overrides"),
+    (lambda d: {k: v for k, v in d.items() if k != "method"}, "method"),
+])
+def test_a_damaged_counterexample_file_is_exit_2_naming_the_field(tmp_path, capsys, saved_counterexample,
+                                                                 damage, field):
+    """Found as a new user: `ebca replay` of a JSON list crashed with AttributeError; a file
+    without `adversary` or `fates` with KeyError. Nothing is written into --out."""
+    p = tmp_path / "cx.json"
+    p.write_text(json.dumps(damage(saved_counterexample)))
+    out = tmp_path / "replay"
+    assert main(["replay", str(p), "--out", str(out), "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert f"ebca: error: {p}: {field}: expected" in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_check_out_folder_loses_an_earlier_falsified_counterexample_too(tmp_path, capsys):
+    """An earlier `check --falsify` left falsified-1.json; a later check that finds nothing
+    kept it beside its own results, read as this check's counterexample."""
+    import argparse
+
+    out = tmp_path / "check-out"
+    out.mkdir()
+    for name in ("counterexample-1.json", "falsified-1.json", "notes.txt"):
+        (out / name).write_text("old")
+    cli._check_outputs(argparse.Namespace(json=None, no_sweep=False, out=str(out)))
+    assert {p.name for p in out.iterdir()} == {"notes.txt"}
+    assert "removed 2 counterexample file(s)" in capsys.readouterr().err
+
+
+def test_a_quadrotor_runs_figures_do_not_outlive_it_in_a_reused_folder(tmp_path, capsys):
+    """rotors.png and path3d.png (quadrotor followers) and bridge.json / setpoints.csv (ebca
+    stream) were not among the files a run clears: a point-mass run into the folder of a
+    quadrotor run kept the old rotor figure beside its own results."""
+    out = tmp_path / "run"
+    out.mkdir()
+    for name in ("rotors.png", "path3d.png", "bridge.json", "setpoints.csv"):
+        (out / name).write_text("old")
+    assert main(["simulate", "paper-1", "--out", str(out), "--no-plots", "--quiet"]) == 0
+    assert {p.name for p in out.iterdir()} == {"trace.csv", "events.json", "summary.json"}
+    assert "rotors.png" in capsys.readouterr().err
+
+
+def test_the_simulate_path_imports_no_estimator_jit_or_solver_libraries():
+    """Issue 11 item 7: `ebca simulate`'s imports (the CLI, outputs, simulator) stay light:
+    filterpy / scipy.stats only where the estimator runs, numba at the first kernel call
+    (model/plan_limits.py imported it through trajectory_jet at import, ~0.4 s of CPU),
+    z3 / matplotlib / python-control / pymavlink only where checked, drawn, flown or bridged."""
+    code = ("import sys, ebca.cli; from ebca.model.outputs import summarize, write_outputs; "
+            "from ebca.model.simulator import simulate; print(' '.join(sorted(sys.modules)))")
+    mods = set(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                              cwd=ROOT).stdout.split())
+    heavy = {m.split(".")[0] if not m.startswith("scipy.stats") else "scipy.stats" for m in mods}
+    assert not heavy & {"filterpy", "scipy.stats", "numba", "z3", "matplotlib", "control", "pymavlink"}
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["--connect", "bogus://"], "--connect"), (["--connect", "udpin:127.0.0.1:99999"], "--connect"),
+    (["--connect", "udp:14540"], "--connect"), (["--leader-connect", "tcp:localhost"], "--leader-connect"),
+])
+def test_a_bad_mavlink_url_is_exit_2_before_connecting(tmp_path, monkeypatch, capsys, argv, option):
+    """Found as a new user: `ebca stream paper-3 --connect bogus://` crashed inside pymavlink
+    (ValueError traceback, exit 1) after creating --out."""
+    _forbid(monkeypatch, "ebca.mavlink_bridge.mission", "run_mission")
+    out = tmp_path / "s"
+    assert main(["stream", "paper-3", "--out", str(out), *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"ebca: error: {option}: URL: expected SCHEME:HOST:PORT") and "Traceback" not in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("url", ["udpin:127.0.0.1:14540", "tcp:127.0.0.1:5760", "udpin:0.0.0.0:14540",
+                                 "udpout:localhost:14550", "/dev/ttyACM0", "/dev/ttyUSB0:57600", None])
+def test_the_documented_mavlink_urls_pass_the_check(url):
+    from ebca.mavlink_bridge.cli import check_mavlink_url
+
+    check_mavlink_url("--connect", url)
+
+
+def test_stream_out_naming_a_file_fails_before_connecting(tmp_path, monkeypatch, capsys):
+    _forbid(monkeypatch, "ebca.mavlink_bridge.mission", "run_mission")
+    f = tmp_path / "results.txt"
+    f.write_text("keep me")
+    assert main(["stream", "paper-3", "--out", str(f)]) == 2
+    assert f"--out {f}: is a file" in capsys.readouterr().err and f.read_text() == "keep me"
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["simulate", "paper-3", "--out", "", "--quiet"], "--out"),
+    (["check", "paper-3", "--no-sweep", "--json", ""], "--json"),
+    (["automaton", "paper-3", "--dot", " "], "--dot"),
+    (["simulate", ""], "spec"), (["replay", "", "--out", "r"], "file"),
+])
+def test_an_empty_path_is_bad_input_not_no_output(monkeypatch, capsys, argv, option):
+    """Found as a new user: `--out ""` and `--json ""` read as "not given" (exit 0, nothing
+    written); `simulate ""` was reported as the folder "."."""
+    _forbid(monkeypatch, "ebca.model.simulator", "simulate")
+    _forbid(monkeypatch, "ebca.proofs.obligations", "discharge_all")
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"ebca: error: {option}: (path): expected a file or folder name")
+    assert "Traceback" not in err
