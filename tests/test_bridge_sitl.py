@@ -271,7 +271,18 @@ def test_a_pilot_mode_change_stops_streaming():
         v.stop()
 
 
-def test_ctrl_c_brakes_and_loiters():
+@pytest.fixture
+def sigint_handled():
+    """Ctrl-C as at a terminal: a process started in the background by a non-interactive shell
+    (a CI runner's `cmd &`) inherits SIGINT ignored, and then _thread.interrupt_main does nothing."""
+    import signal
+
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
+def test_ctrl_c_brakes_and_loiters(sigint_handled):
     import _thread
 
     v, url = ardupilot_vehicle()
@@ -292,7 +303,7 @@ def test_ctrl_c_brakes_and_loiters():
         v.stop()
 
 
-def test_ctrl_c_during_the_climb_holds_and_loiters():
+def test_ctrl_c_during_the_climb_holds_and_loiters(sigint_handled):
     import _thread
 
     v, url = px4_vehicle()
