@@ -3,12 +3,13 @@
 Exit codes of `stream`: 0 done, 1 a safety violation with --fail-on-violation, 2 bad
 input, 3 vehicle lost (no HEARTBEAT > 3 s), 4 taken over (mode changed by someone
 else, or disarmed), 5 held (planner stall, runtime monitor or planner failure),
-6 link or handshake failure, 130 Ctrl-C (after the hold and LOITER/LAND).
+6 link or handshake failure, 130 Ctrl-C or SIGTERM (after the hold and LOITER/LAND).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 
@@ -140,7 +141,8 @@ def cmd_stream(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     try:
-        result = run_mission(cfg)
+        with _sigterm_as_interrupt():
+            result = run_mission(cfg)
     except KeyboardInterrupt:
         print("ebca stream: interrupted before the mission started", file=sys.stderr)
         return 130
@@ -159,6 +161,28 @@ def cmd_stream(args: argparse.Namespace) -> int:
         if result.exit_code == 0 and args.fail_on_violation and not summary["collision_free"]:
             return 1
     return result.exit_code
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """While a mission flies, SIGTERM stops it as Ctrl-C does (hold, LOITER/LAND, exit 130)."""
+    import signal
+    import threading
+
+    from .mission import Terminated
+
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signal handlers can only be set from the main thread
+        return
+
+    def on_term(signum, frame):  # noqa: ARG001 - the signal module's signature
+        raise Terminated()
+
+    previous = signal.signal(signal.SIGTERM, on_term)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def cmd_sitl(args: argparse.Namespace) -> int:

@@ -50,6 +50,16 @@ GIL_SWITCH_S = 0.0005  # the stream thread waits at most this long for a busy pl
 PLANNER_HEAD_START_S = 0.3  # the planner's first steps (an e1 plan) run before t = 0
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM during a mission (a service manager or `kill` stopping the stream): handled as
+    Ctrl-C is (brake, then LOITER/LAND) instead of going silent and leaving the vehicle to its
+    offboard-loss failsafe."""
+
+
+def _interrupt_reason(exc: BaseException) -> str:
+    return "SIGTERM" if isinstance(exc, Terminated) else "Ctrl-C"
+
+
 def autopilot_rules(name: str):
     from .ardupilot import ARDUPILOT
     from .px4 import PX4
@@ -288,8 +298,8 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
     except LinkError as exc:  # e.g. the climb never settled: hold what flies, then LOITER/LAND
         _abort_bring_up(cfg, opened, f"link error: {exc}")
         return MissionResult("link", str(exc), EXIT_CODES["link"], stream=stream)
-    except KeyboardInterrupt:  # before the mission ran: hold what flies, then LOITER/LAND
-        _abort_bring_up(cfg, opened, "Ctrl-C")
+    except KeyboardInterrupt as exc:  # before the mission ran: hold what flies, then LOITER/LAND
+        _abort_bring_up(cfg, opened, _interrupt_reason(exc))
         return MissionResult("interrupted", "interrupted before the mission", EXIT_CODES["interrupted"],
                              stream=stream)
     finally:
@@ -369,8 +379,8 @@ def _watch(cfg: MissionConfig, link: Link, rules, stream: SetpointStream, planne
             if cfg.live is not None and now >= next_live:
                 next_live = now + 0.5
                 cfg.live(_live_line(spec, link, rules, stream, planner, now - t0))
-    except KeyboardInterrupt:
-        stream.hold("Ctrl-C")
+    except KeyboardInterrupt as exc:
+        stream.hold(_interrupt_reason(exc))
         return MissionResult("interrupted", f"interrupted: leaving for {cfg.on_exit.upper()}",
                              EXIT_CODES["interrupted"])
 

@@ -613,3 +613,42 @@ def test_through_mavproxy_as_a_router(tmp_path):
         v.stop()
     assert "Mode OFFBOARD" in out and "ARMED" in out  # MAVProxy's own reading of the HEARTBEAT
     assert len(read_tlog(tmp_path / "proxy.tlog").setpoints) > 40  # our packets, in MAVProxy's recording
+
+
+def test_sigterm_during_a_stream_holds_loiters_and_exits_130(tmp_path, capsys):
+    """A service manager's `kill` (SIGTERM) stops `ebca stream` as Ctrl-C does: the stream
+    brakes and the vehicle is left in LOITER, still flying, instead of losing its setpoints."""
+    import json
+    import os
+    import signal
+
+    from ebca.cli import main
+
+    v, url = ardupilot_vehicle()
+    sent = threading.Event()
+
+    def kill_when_streaming() -> None:
+        t_end = time.monotonic() + 30.0
+        while time.monotonic() < t_end and not sent.is_set():
+            if v.mode == "GUIDED" and v.armed and len(v.setpoint_times) > 50:
+                sent.set()
+                os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.05)
+
+    previous = signal.getsignal(signal.SIGTERM)
+    threading.Thread(target=kill_when_streaming, daemon=True).start()
+    try:
+        code = main(["stream", "paper-3", "--autopilot", "ardupilot", "--connect", url, "--out",
+                     str(tmp_path), "--horizon-s", "12", "--lookahead-s", "3", "--no-plots"])
+        text = capsys.readouterr().out
+        assert sent.is_set()
+        assert code == 130, text
+        assert "HOLD: SIGTERM" in text and v.mode == "LOITER" and v.armed
+        if (tmp_path / "summary.json").is_file():  # the signal came after the bring-up
+            summary = json.loads((tmp_path / "summary.json").read_text())
+            assert summary["bridge"]["exit_reason"] == "interrupted"
+            assert summary["bridge"]["hold"]["reason"] == "SIGTERM"
+        assert signal.getsignal(signal.SIGTERM) == previous  # the handler is the stream's only
+    finally:
+        sent.set()
+        v.stop()
