@@ -43,7 +43,8 @@ from .trajectory import Trajectory
 __all__ = ["ControllerDesign", "design_controller", "fly_kernel", "reference_table", "fly",
            "TrackingBound", "tracking_error_bound", "l1_gain_force_to_position", "escape_family",
            "initial_state", "REF_COLUMNS", "BRYSON", "CUT_FRACTIONS", "escape_cases",
-           "outer_error_l1_gain_s2", "accel_residual"]
+           "outer_error_l1_gain_s2", "accel_residual", "outer_error_impulse", "step_response_bound_s",
+           "residual_convolution_m"]
 
 REF_COLUMNS = 15  # p(3) v(3) a(3) w_r(3) w_r'(3)
 
@@ -456,6 +457,56 @@ def outer_error_l1_gain_s2(p: QuadrotorParams) -> float:
     y = np.asarray(control.impulse_response(control.ss(A, B, C, np.zeros((3, 3))), T).outputs)
     norms = np.array([np.linalg.norm(y[:, :, k], 2) for k in range(len(T))])
     return float(np.trapezoid(norms, T))
+
+
+def outer_error_impulse(p: QuadrotorParams, dt_s: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    return _impulse_cached(p.key(), p, dt_s)
+
+
+@lru_cache(maxsize=32)
+def _impulse_cached(key: tuple, p: QuadrotorParams, dt_s: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """(u, H) with H[k] = the per-axis impulse responses (x, y, z) of the outer loop's error system
+    e'' + K_d e' + K_p e = input at u[k] (python-control; u on the controller's tick grid unless
+    dt_s is given, long enough for 40 time constants of the slowest pole)."""
+    import control
+
+    kp, kd, kpz, kdz = (float(x) for x in design_controller(p).gains[:4])
+    dt = 1.0 / p.controller_rate_hz if dt_s is None else float(dt_s)
+    out = []
+    slow = min(float(np.min(-np.real(np.roots([1.0, kd, kp])))), float(np.min(-np.real(np.roots([1.0, kdz,
+                                                                                                  kpz])))))
+    u = np.arange(0.0, 40.0 / slow, dt)
+    for k_p, k_d in ((kp, kd), (kp, kd), (kpz, kdz)):
+        A = np.array([[0.0, 1.0], [-k_p, -k_d]])
+        sys = control.ss(A, np.array([[0.0], [1.0]]), np.array([[1.0, 0.0]]), np.zeros((1, 1)))
+        out.append(np.asarray(control.impulse_response(sys, u).outputs).reshape(-1))
+    return u, np.stack(out, axis=1)
+
+
+def step_response_bound_s(p: QuadrotorParams) -> float:
+    return _step_bound_cached(p.key(), p)
+
+
+@lru_cache(maxsize=32)
+def _step_bound_cached(key: tuple, p: QuadrotorParams) -> float:
+    """sup_tau [ ||H(tau)|| + int_0^tau ||H'(u)|| du ]: the position error of the ideal outer loop
+    (the vehicle realises its command, delta = 0) that flies a reference whose velocity, steps
+    included, stays in the ball |v_r| <= 1 m/s, is at most this x 1 m/s (proofs/README 12, eps_L):
+    e(t) = -int H(t - s) dv_r(s) = -H(t - t0) v_r(t0) - int H'(t - s) v_r(s) ds by parts (H(0) = 0).
+    For an overdamped loop H >= 0 rises to its peak h* and decays, so this is 2 h*."""
+    u, H = outer_error_impulse(p, 1e-4)
+    norm = np.max(np.abs(H), axis=1)
+    dnorm = np.max(np.abs(np.diff(H, axis=0)), axis=1)
+    return float(np.max(norm[1:] + np.cumsum(dnorm)))
+
+
+def residual_convolution_m(p: QuadrotorParams, delta_mps2: np.ndarray) -> float:
+    """sup_t int_0^t ||H(t - s)|| |delta(s)| ds for |delta| sampled at the controller ticks: a bound on
+    the part of the position error that the unrealised acceleration delta causes (from e = e' = 0)."""
+    u, H = outer_error_impulse(p)
+    h = np.max(np.abs(H), axis=1)
+    conv = np.convolve(np.asarray(delta_mps2, dtype=float), h)[: len(delta_mps2)] * (u[1] - u[0])
+    return float(np.max(conv)) if len(conv) else 0.0
 
 
 def accel_residual(traj: Trajectory, ts: np.ndarray, X: np.ndarray, p: QuadrotorParams,

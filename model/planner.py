@@ -176,6 +176,8 @@ def plan_emergency(
     start_state: tuple[np.ndarray, np.ndarray] | None = None,
     tracking_error_at: Callable[[float, float], float] | None = None,
     start_accel_mps2: np.ndarray | None = None,
+    tracking_error_of: Callable[[Trajectory], float] | None = None,
+    tracking_error_floor_m: float = 0.0,
 ) -> Plan:
     """Flee at full speed in a direction that provably keeps s >= s_bar.
 
@@ -198,6 +200,11 @@ def plan_emergency(
     vehicle accelerates at a0 (the larger of start_accel_mps2, measured, and the plan's) with
     the plan's jerk j0; it replaces tracking_error_m, which is its worst case (the escape
     starts at zero acceleration: a quadrotor lags it).
+    tracking_error_of(escape): the tracking error of that very escape flown from the vehicle's
+    true state (a quadrotor in the simulator: its calm flight integrated, plus the disturbance
+    and leader parts; never below tracking_error_floor_m). Asked only for a direction the
+    state's table figure does not certify but the floor would: it replaces the table figure
+    where smaller (both are bounds; proofs/README 12, "the escape's own flight").
     """
     if start_state is None:
         p0 = current.position(t_now_s)
@@ -229,10 +236,15 @@ def plan_emergency(
     lead = leader_plan.position(ts) if leader_plan is not None else None
     best, best_score, certified = _allowed_direction(radial, v0, limits), -np.inf, False
     for th, cand in _escape_directions(radial, v0, limits):
-        closure = escape_closure_m(v_leader_max_mps, limits.v_max_mps, limits.a_max_mps2,
-                                   float(v0 @ cand)) + tracking_error_m
-        if not escape_certified(float(offset @ cand), s_bar_m, radius, closure):
-            continue
+        ramp_loss = escape_closure_m(v_leader_max_mps, limits.v_max_mps, limits.a_max_mps2, float(v0 @ cand))
+        proj = float(offset @ cand)
+        if not escape_certified(proj, s_bar_m, radius, ramp_loss + tracking_error_m):
+            if tracking_error_of is None or not escape_certified(proj, s_bar_m, radius,
+                                                                 ramp_loss + tracking_error_floor_m):
+                continue
+            own = float(tracking_error_of(Flee(p0, v0, limits.v_max_mps * cand, t_now_s, ramp)))
+            if not escape_certified(proj, s_bar_m, radius, ramp_loss + max(own, tracking_error_floor_m)):
+                continue
         score = -1e-3 * abs(th)
         if limits.box_min_m is not None or limits.box_max_m is not None:
             # a box cannot hold an escape for ever (proofs/geofence.py): prefer the

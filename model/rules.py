@@ -18,11 +18,24 @@ from .automaton import Network
 from .channel import Channel, Message
 from .events import Schedule, conflict_e1, imminent_e2, next_event_time, predict_schedule
 from .leader import LeaderMotion
-from .planner import Plan, PlannerLimits, arrival_s, lookahead_end_s, plan_emergency, plan_evasive
+from .planner import (
+    Plan,
+    PlannerLimits,
+    arrival_s,
+    flee_ramp_time_s,
+    lookahead_end_s,
+    plan_emergency,
+    plan_evasive,
+)
 from .prediction import AccelBall, PredictionSet, SpeedBall
 from .spec import Spec, escape_dip_m
 from .trajectory import Piecewise, StraightWithStop, Trajectory
-from .vehicle import effective_tracking_error_m, escape_tracking_error_m
+from .vehicle import (
+    effective_tracking_error_m,
+    escape_tracking_error_m,
+    flown_escape_tracking_error_m,
+    monitor_tracking_error_m,
+)
 
 if TYPE_CHECKING:  # the estimator (filterpy, scipy.stats) is imported only where it is used
     from .estimator import NetworkEstimator
@@ -97,6 +110,9 @@ class World:
     # (position, velocity, acceleration) of the vehicle at t (a quadrotor): the e2 escape starts
     # there, and its certificate's tracking error depends on that acceleration
     follower_measured_state: Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+    # (t, escape, window) -> the calm tracking error of that escape flown from the vehicle's true
+    # state (a simulated quadrotor: QuadrotorVehicle.escape_error_m); None: not available
+    follower_escape_error: Callable[[float, Any, float], float] | None = None
     # The method's timing factors, read from the automaton's resets (lead_request,
     # lead_send, t_retry - t), compiled once: the single source is the automaton.
     factors: dict[str, tuple[Callable[..., Any], tuple[str, ...]]] = field(default_factory=dict)
@@ -534,7 +550,19 @@ def _emergency_plan(w: World, t: float) -> Plan:
                           start_state=None if measured is None else measured[:2],
                           tracking_error_at=None if measured is None else
                           (lambda a, j: escape_tracking_error_m(spec, a, j)),
-                          start_accel_mps2=None if measured is None else measured[2])
+                          start_accel_mps2=None if measured is None else measured[2],
+                          **_own_escape_error(w, t))
+
+
+def _own_escape_error(w: World, t: float) -> dict:
+    """plan_emergency's tracking_error_of for a vehicle whose escape flight can be integrated
+    (model/vehicle.flown_escape_tracking_error_m; the window is the ramp plus 1.5 s of settling)."""
+    if w.follower_escape_error is None:
+        return {}
+    spec, window = w.spec, flee_ramp_time_s(w.limits.v_max_mps, w.limits.a_max_mps2) + 1.5
+    return {"tracking_error_of": lambda esc: flown_escape_tracking_error_m(
+                spec, w.follower_escape_error(t, esc, window)),  # type: ignore[misc]
+            "tracking_error_floor_m": monitor_tracking_error_m(spec)}
 
 
 def _install_emergency(w: World, t: float, plan: Plan) -> None:

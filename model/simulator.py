@@ -189,6 +189,7 @@ class Simulator:
             self.quadrotor = QuadrotorVehicle(spec.follower_quadrotor, self.world.follower.executed)
             self.world.follower_measured = self.quadrotor.position
             self.world.follower_measured_state = self.quadrotor.measured_state
+            self.world.follower_escape_error = self.quadrotor.escape_error_m
             self.world.quadrotor = spec.follower_quadrotor
             from dataclasses import replace
 

@@ -9,6 +9,7 @@ safety.tracking_error_bound_m).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -19,12 +20,14 @@ from .trajectory import Trajectory
 __all__ = ["Vehicle", "PointMass", "BoundReport", "QuadrotorVehicle", "QuadrotorSim", "SampledMotion",
            "AccelLimits", "derived_accel_limits", "static_accel_limits", "parse_vehicle",
            "check_vehicle_limits", "effective_tracking_error_m", "escape_tracking_error_m", "VEHICLES",
-           "family_escape_tracking_error_m", "monitor_tracking_error_m",
+           "family_escape_tracking_error_m", "monitor_tracking_error_m", "flown_escape_tracking_error_m",
            "threshold_tracking_error",
            "log_plan_feasibility",
            "quadrotor_trace_columns", "quadrotor_summary",
            "check_plan", "flyable_check",
-           "MotionReference", "FlownLeader", "leader_deviation_bound_m", "fly_leader"]
+           "MotionReference", "FlownLeader", "leader_deviation_bound_m", "fly_leader",
+           "LeaderBound", "leader_bound", "leader_turn", "leader_turn_figures", "LEADER_TURNS_DEG",
+           "LEADER_DWELL_S", "leader_turn_sequence"]
 
 
 @dataclass(frozen=True)
@@ -227,6 +230,37 @@ class QuadrotorVehicle(Vehicle):
         states, _ = fly_kernel(self._x, rest, frac_sub, ref, gains, consts, minv, lo, hi, tt)
         return states[-1]
 
+    def escape_error_m(self, t_s: float, escape: Trajectory, window_s: float) -> float:
+        """The tracking error, without wind, of this vehicle flying `escape` from t_s on, from the
+        state it is really in (attitude, rates and rotors included): its closed loop integrated on
+        a copy over window_s (the ramp and the settling after it), plus a bound on the rest
+        (|e| + h* |e'| at the end: the free response of the outer loop, which is overdamped). The
+        running period keeps the command of the plan in force; the escape's reference starts at the
+        next controller tick at or after t_s. Deterministic: the e2 certificate of this escape
+        needs no premise on the vehicle's residual, only the disturbance part added by the caller."""
+        from .controller import fly_kernel, kernel_args, reference_table, step_response_bound_s
+
+        self.advance(t_s)
+        tc, dt = self.t_committed_s, self.dt
+        n = max(int(np.ceil(window_s / dt)), 2)
+        ts = tc + dt * np.arange(n)
+        new = ts >= t_s - 1e-12
+        ref = np.empty((n, 15))
+        ref[new] = reference_table(escape, ts[new], self.params)
+        if (~new).any():
+            ref[~new] = reference_table(self.reference, ts[~new], self.params)
+        if not hasattr(self, "_calm_args"):
+            self._calm_args = kernel_args(self.params, self.design, np.zeros(3))
+        dt_, sub, gains, consts, minv, lo, hi, tt = self._calm_args
+        states, _ = fly_kernel(self._x, dt_, sub, ref, gains, consts, minv, lo, hi, tt)
+        after = ts + dt
+        keep = after >= t_s
+        e = states[keep, 0:3] - escape.position(after[keep])
+        ev = states[-1, 3:6] - escape.velocity(np.array([after[-1]]))[0]
+        h_peak_s = 0.5 * step_response_bound_s(self.params)
+        tail = float(np.linalg.norm(e[-1])) + h_peak_s * float(np.linalg.norm(ev))
+        return max(float(np.max(np.linalg.norm(e, axis=1))), tail)
+
     def samples(self) -> tuple[np.ndarray, np.ndarray]:
         X = np.vstack(self._chunks)
         self._chunks = [X]
@@ -411,6 +445,25 @@ def escape_tracking_error_m(spec, accel_mps2: float, jerk_mps3: float = 0.0) -> 
     pl = getattr(spec, "leader_quadrotor", None)
     bound = tracking_error_bound(p, spec.follower_v_max_mps, spec.follower_a_max_mps2)
     eps_f = max(bound.bound_at_state(accel_mps2, jerk_mps3), bound.eps_at_state(accel_mps2, jerk_mps3))
+    eps_l = leader_deviation_bound_m(pl, spec.leader_v_max_mps) if pl is not None else 0.0
+    return max(float(spec.tracking_error_bound_m), eps_f + eps_l)
+
+
+def flown_escape_tracking_error_m(spec, flown_no_wind_m: float) -> float:
+    """The e2 certificate's tracking error for one planned escape whose calm flight from the
+    vehicle's true state was integrated (QuadrotorVehicle.escape_error_m = flown_no_wind_m): that
+    error plus the disturbance part (L1 gain x f_bar, the premise every eps figure shares), never
+    below the bound from unaccelerated flight (so the runtime monitor, which adds that, never
+    rejects a certified escape), plus the leader's eps_L (proofs/README 12, "the escape's own
+    flight"). No table entry and no premise on the residual: the state and the escape are known."""
+    p = getattr(spec, "follower_quadrotor", None)
+    if p is None:
+        return effective_tracking_error_m(spec)
+    from .controller import tracking_error_bound
+
+    pl = getattr(spec, "leader_quadrotor", None)
+    b = tracking_error_bound(p, spec.follower_v_max_mps, spec.follower_a_max_mps2)
+    eps_f = max(b.disturbance_m + float(flown_no_wind_m), b.bound_at_state(0.0, 0.0))
     eps_l = leader_deviation_bound_m(pl, spec.leader_v_max_mps) if pl is not None else 0.0
     return max(float(spec.tracking_error_bound_m), eps_f + eps_l)
 
@@ -641,33 +694,118 @@ class FlownLeader:
         return getattr(self._motion, name)
 
 
-def leader_cases(v_mps: float, height_m: float = 1.0):
-    """The instant turns a leader makes (a reversal, a 90 deg turn, a stop), as references."""
+# the leader's turns the premise of its bound is measured on (degrees; 0: a start from rest, -1: a stop)
+LEADER_TURNS_DEG = (-1.0, 0.0, 45.0, 90.0, 135.0, 180.0)
+
+
+def leader_turn(v_mps: float, turn_deg: float, heading_deg: float = 0.0, height_m: float = 1.0,
+                t_turn_s: float = 1.0, v_after_mps: float | None = None) -> Trajectory:
+    """A leader reference with one instant turn at t_turn_s: by turn_deg at speed v_mps (then
+    v_after_mps), or a stop (turn_deg = -1), or a start from rest (turn_deg = 0)."""
+    from .trajectory import Hold, Piecewise, Polyline
+
+    h = math.radians(heading_deg)
+    e = np.array([math.cos(h), math.sin(h), 0.0])
+    p0 = np.array([0.0, 0.0, height_m])
+    v1 = v_mps if v_after_mps is None else float(v_after_mps)
+    if turn_deg == 0.0:
+        pw = Piecewise(Hold(p0), -1.0)
+        pw.append(t_turn_s, Polyline(np.stack([p0, p0 + e * 10.0 * v1]), v1, t_turn_s))
+        return pw
+    corner = p0 + e * v_mps * t_turn_s
+    if turn_deg < 0.0:
+        return Polyline(np.stack([p0, corner]), v_mps)
+    a = h + math.radians(turn_deg)
+    out = np.array([math.cos(a), math.sin(a), 0.0])
+    first = Polyline(np.stack([p0, corner]), v_mps)
+    pw = Piecewise(first, -1.0)
+    pw.append(t_turn_s, Polyline(np.stack([corner, corner + out * 10.0 * v1]), v1, t_turn_s))
+    return pw
+
+
+# the class eps_L covers: instant turns at least this far apart (Assumption 1 alone allows a leader
+# that zig-zags faster; reversals every 0.2 s are flown 0.325 m from the reference, proofs/README 12)
+LEADER_DWELL_S = 1.0
+
+
+def leader_turn_sequence(v_mps: float, turns_deg: tuple[float, ...], gaps_s: tuple[float, ...],
+                         heading_deg: float = 0.0, height_m: float = 1.0) -> Trajectory:
+    """A polyline at v_mps that turns by turns_deg[k] (signed, to the left) after gaps_s[k]."""
     from .trajectory import Polyline
 
-    p0 = np.array([0.0, 0.0, height_m])
-    e, n = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
-    return [Polyline(np.stack([p0, p0 + e * v_mps, p0]), v_mps),
-            Polyline(np.stack([p0, p0 + e * v_mps, p0 + e * v_mps + n * 2 * v_mps]), v_mps),
-            Polyline(np.stack([p0, p0 + e * v_mps]), v_mps)]
+    pts, h = [np.array([0.0, 0.0, height_m])], math.radians(heading_deg)
+    for th, gap in zip((0.0, *turns_deg), (*gaps_s, 10.0), strict=True):
+        h += math.radians(th)
+        pts.append(pts[-1] + v_mps * gap * np.array([math.cos(h), math.sin(h), 0.0]))
+    return Polyline(np.stack(pts), v_mps)
+
+
+def leader_cases(v_mps: float, height_m: float = 1.0):
+    """The references the premise of eps_L is measured on: one instant turn of each of
+    LEADER_TURNS_DEG at v_mps, and turns of 90, 135 and 180 deg every LEADER_DWELL_S (the same
+    way round and alternating), five in a row."""
+    out = [leader_turn(v_mps, th, height_m=height_m) for th in LEADER_TURNS_DEG]
+    gaps = (1.0,) + (LEADER_DWELL_S,) * 4
+    for th in (90.0, 135.0, 180.0):
+        for sign in ((1, 1, 1, 1, 1), (1, -1, 1, -1, 1)) if th < 180.0 else ((1, 1, 1, 1, 1),):
+            out.append(leader_turn_sequence(v_mps, tuple(s * th for s in sign), gaps, height_m=height_m))
+    return out
+
+
+@dataclass(frozen=True)
+class LeaderBound:
+    """eps_L = disturbance + linear + residual (proofs/README 12): the bound on the distance of a
+    quadrotor leader from the reference it sends (|v_r| <= v_L,max, instant turns allowed)."""
+
+    eps_m: float
+    disturbance_m: float  # L1 gain force -> position of the linear closed loop x f_bar
+    linear_m: float  # v_L,max x step_response_bound_s: the ideal loop's error, any turns (derived)
+    residual_m: float  # sup int ||H|| |delta|: the unrealised acceleration's part (measured premise)
+    flown_m: float  # the worst error flown over the same turns (no wind): for comparison
+    cases: int
+
+    def report(self) -> str:
+        return (f"eps_L = {self.eps_m:.4f} m = disturbance {self.disturbance_m:.4f} + linear "
+                f"{self.linear_m:.4f} (derived: v_L,max x 2h*, any reference with |v| <= v_L,max) + residual "
+                f"{self.residual_m:.4f} "
+                f"(sup of ||H|| * |delta| over {self.cases} turns: the measured premise); worst flown "
+                f"{self.flown_m:.4f} m (+ disturbance {self.flown_m + self.disturbance_m:.4f} m)")
+
+
+def leader_turn_figures(p, ref: Trajectory, t1_s: float = 4.0) -> tuple[float, float]:
+    """(worst flown error, sup ||H|| * |delta|) of the leader's closed loop flying ref from 0 to t1
+    without wind: the two measured figures of leader_bound."""
+    from .controller import accel_residual, fly, residual_convolution_m
+
+    ts, X, _ = fly(ref, 0.0, t1_s, p, wind_n=np.zeros(3))
+    err = float(np.max(np.linalg.norm(X[:, :3] - ref.position(ts), axis=1)))
+    return err, residual_convolution_m(p, accel_residual(ref, ts, X, p))
 
 
 @lru_cache(maxsize=32)
-def _leader_bound_cached(key: tuple, p, v_mps: float) -> float:
-    from .controller import fly, l1_gain_force_to_position
+def _leader_bound_cached(key: tuple, p, v_mps: float) -> LeaderBound:
+    from .controller import l1_gain_force_to_position, step_response_bound_s
 
-    worst = 0.0
-    for ref in leader_cases(v_mps):
-        ts, X, _ = fly(ref, 0.0, 4.0, p, wind_n=np.zeros(3))
-        worst = max(worst, float(np.max(np.linalg.norm(X[:, :3] - ref.position(ts), axis=1))))
-    return worst + l1_gain_force_to_position(p) * p.disturbance_bound_n
+    figs = [leader_turn_figures(p, ref, 4.0 + 6.0 * LEADER_DWELL_S) for ref in leader_cases(v_mps)]
+    dist = l1_gain_force_to_position(p) * p.disturbance_bound_n
+    lin = v_mps * step_response_bound_s(p)
+    res = max(r for _, r in figs)
+    return LeaderBound(dist + lin + res, dist, lin, res, max(e for e, _ in figs), len(figs))
+
+
+def leader_bound(p, v_max_mps: float) -> LeaderBound:
+    """The parts of eps_L for a quadrotor leader (parameters p) at v_L,max (cached)."""
+    return _leader_bound_cached((p.key(), float(v_max_mps)), p, float(v_max_mps))
 
 
 def leader_deviation_bound_m(p, v_max_mps: float) -> float:
-    """How far a quadrotor leader is from what it sends (its reference, whose turns are
-    instant): the worst error of its closed loop over a reversal, a 90 deg turn and a stop
-    at v_L,max, plus the L1 disturbance part. Enters the threshold like the follower's eps."""
-    return _leader_bound_cached((p.key(), float(v_max_mps)), p, float(v_max_mps))
+    """How far a quadrotor leader is from what it sends (its reference, whose turns are instant):
+    e = p - w obeys e'' + K_d e' + K_p e = delta - w'' exactly (delta = what the vehicle fails to
+    realise of the outer loop's command), so |e| <= |H * w''| + |H * delta| + disturbance part:
+    the first is at most v_L,max x 2h* for any reference with |v| <= v_L,max (derived, by parts),
+    the second is the measured premise sup ||H|| * |delta| over the turn family (LEADER_TURNS_DEG),
+    the third the L1 gain of the linear loop x f_bar. Enters the threshold like the follower's eps."""
+    return leader_bound(p, v_max_mps).eps_m
 
 
 def fly_leader(spec, motion) -> SampledMotion:

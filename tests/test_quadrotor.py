@@ -350,3 +350,44 @@ def test_escapes_cut_in_mid_manoeuvre_are_tracked_within_the_computed_eps(pre_di
     entry = max(entry, bound.zoh_residual_derived_mps2)  # the held feed-forward's part, from any state
     assert delta <= entry, (delta, entry, a0, j0)
     assert err <= bound.bound_at_state(a0, j0) and bound.bound_at_state(a0, j0) >= eps - 1e-12
+
+
+def test_leader_turn_part_is_twice_the_peak_of_the_overdamped_impulse_response():
+    """The derived part of eps_L: the ideal outer loop flying any reference with |v| <= 1 m/s is
+    within 2 h* (h* the peak of e'' + k_d e' + k_p e = impulse), the closed form of the roots."""
+    from ebca.model.controller import step_response_bound_s
+
+    kp, kd = (float(x) for x in design_controller(P).gains[:2])
+    r1, r2 = sorted(-np.real(np.roots([1.0, kd, kp])))
+    t_peak = np.log(r2 / r1) / (r2 - r1)
+    h_peak = (np.exp(-r1 * t_peak) - np.exp(-r2 * t_peak)) / (r2 - r1)
+    assert step_response_bound_s(P) == pytest.approx(2.0 * h_peak, rel=2e-3)
+
+
+_turns = st.lists(st.tuples(st.floats(-180.0, 180.0), st.floats(1.0, 2.5)), min_size=1, max_size=3)
+
+
+@settings(max_examples=6, deadline=None)
+@given(_turns, st.floats(0.2, 0.8), st.floats(0.0, 360.0))
+def test_leader_flies_generated_turn_sequences_within_eps_l(turns, speed, heading):
+    """eps_L = disturbance + v_L 2h* (derived) + the premise sup ||H|| * |delta| (measured on the turn
+    family): on leader references the family never flew (any turn angles, speeds <= v_L, headings,
+    turns >= LEADER_DWELL_S apart) the error equation's split holds on each flight (a theorem:
+    |e| <= v_L 2h* + ||H|| * |delta|) and the premise holds, so the flown leader is within eps_L."""
+    from dataclasses import replace
+
+    from ebca.model.controller import accel_residual, residual_convolution_m, step_response_bound_s
+    from ebca.model.vehicle import LEADER_DWELL_S, leader_bound, leader_turn_sequence
+
+    p = replace(P, disturbance_bound_n=0.5)
+    v_l = 0.8
+    b = leader_bound(p, v_l)
+    gaps = (1.0,) + tuple(max(g, LEADER_DWELL_S) for _, g in turns[:-1])
+    ref = leader_turn_sequence(speed, tuple(a for a, _ in turns), gaps, heading_deg=heading)
+    ts, X, _ = fly(ref, 0.0, sum(gaps) + 4.0, p, wind_n=np.zeros(3))
+    err = float(np.max(np.linalg.norm(X[:, :3] - ref.position(ts), axis=1)))
+    conv = residual_convolution_m(p, accel_residual(ref, ts, X, p))
+    assert err <= speed * step_response_bound_s(p) + conv + 2e-3, (err, conv)
+    assert conv <= b.residual_m, (conv, b.residual_m, turns)
+    assert err + b.disturbance_m <= b.eps_m
+    assert b.eps_m == pytest.approx(b.disturbance_m + b.linear_m + b.residual_m)

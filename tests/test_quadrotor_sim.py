@@ -215,3 +215,43 @@ def test_e2_certificate_and_monitor_use_the_computed_bound():
     assert b.bound_at_state(2e-5, 0.0) < b.bound_at_state(0.0625 * 11.5, 0.0)
     pm = load_spec(SCENARIOS / "paper-1.toml")
     assert monitor_tracking_error_m(pm) == escape_tracking_error_m(pm, 5.0) == pm.tracking_error_bound_m
+
+
+def test_paper3_quad_escape_is_certified_by_its_own_flight(runs):
+    """paper-3-quad's e2 at 1.983 s and its re-aim at 2.135 s are certified (issue 9): no table
+    entry certifies them, but the escape flown from the vehicle's true state does. The flown
+    follower then stays within that flight's error (the model is deterministic: a fresh vehicle on
+    the same executed reference predicts each escape from the same state), and the certificate's
+    eps is at least that error plus the disturbance and leader parts, and never below the
+    monitor's eps."""
+    from ebca.model.planner import flee_ramp_time_s
+    from ebca.model.vehicle import (
+        QuadrotorVehicle,
+        escape_tracking_error_m,
+        flown_escape_tracking_error_m,
+        monitor_tracking_error_m,
+    )
+
+    run = runs["paper-3-quad"]
+    spec = run.spec
+    esc = [ev for ev in run.events if ev["kind"] == "plan" and ev.get("plan") == "emergency"
+           and "certified" in ev]
+    assert [round(ev["t"], 3) for ev in esc[:2]] == [1.983, 2.135] and all(ev["certified"] for ev in esc)
+    executed = run.world.follower.executed
+    fresh = QuadrotorVehicle(spec.follower_quadrotor, executed)
+    flown = run.follower_actual
+    window = flee_ramp_time_s(spec.follower_v_max_mps, spec.follower_a_max_mps2) + 1.5
+    for ev in esc:
+        t = ev["t"]
+        k = next(i for i, s in enumerate(executed.starts) if abs(s - t) < 1e-9)
+        piece = executed.pieces[k]
+        end = executed.starts[k + 1] if k + 1 < len(executed.starts) else spec.horizon_s
+        own = fresh.escape_error_m(t, piece, window)
+        ts = np.arange(t, min(t + window, end, spec.horizon_s), 0.002)
+        err = float(np.max(np.linalg.norm(flown.position(ts) - piece.position(ts), axis=1)))
+        assert err <= own + 1e-6, (t, err, own)
+        cert = flown_escape_tracking_error_m(spec, own)
+        assert cert >= monitor_tracking_error_m(spec) - 1e-12
+        assert cert < escape_tracking_error_m(spec, 0.148, 1.055)  # tighter than the table's entry
+    s = summarize(run).data
+    assert s["collision_free"] and s["follower_peak_rotor_rps"] <= spec.follower_quadrotor.n_max_rps
