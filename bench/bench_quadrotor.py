@@ -28,8 +28,10 @@ from ebca.model.simulator import simulate
 from ebca.model.spec import load_spec
 from ebca.model.trajectory import Blend, Flee, OffsetBump, StraightWithStop
 from ebca.model.vehicle import (
+    QuadrotorVehicle,
     derived_accel_limits,
     effective_tracking_error_m,
+    leader_bound,
     leader_deviation_bound_m,
     threshold_tracking_error,
 )
@@ -85,6 +87,21 @@ def _profile(spec) -> None:
         print(f"  {label:<52} {cum:7.2f} s  {100 * cum / total:5.1f} %  ({calls} calls)")
 
 
+def _own_flight_cost(spec, repeats: int) -> None:
+    """CPU of one e2 certificate's own-flight check (QuadrotorVehicle.escape_error_m: the closed loop
+    flown from the vehicle's state along one candidate escape, ramp + 1.5 s), from cruise."""
+    p = spec.follower_quadrotor
+    nom = StraightWithStop(np.array([0.0, 2.2, 1.0]), np.array([2.5, 6.53, 1.0]), 0.5, 1.0)
+    veh = QuadrotorVehicle(p, nom)
+    ramp = flee_ramp_time_s(spec.follower_v_max_mps, spec.follower_a_max_mps2)
+    t = 2.0
+    esc = Flee(nom.position(t), nom.velocity(t), np.array([0.0, -1.2, 0.0]), t, ramp)
+    err = veh.escape_error_m(t, esc, ramp + 1.5)
+    wall, cpu = _per_call_ms(lambda: veh.escape_error_m(t, esc, ramp + 1.5), max(repeats, 1) * 20)
+    print(f"own-flight check of one escape candidate (ramp + 1.5 s at {p.controller_rate_hz:g} Hz): "
+          f"{wall:.2f} ms wall, {cpu:.2f} ms CPU per candidate (calm error {err:.4f} m from cruise)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
@@ -106,6 +123,9 @@ def main() -> None:
     eps_l = leader_deviation_bound_m(spec.leader_quadrotor, spec.leader_v_max_mps) \
         if spec.leader_quadrotor is not None else 0.0
     print(f"leader deviation bound eps_L = {eps_l:.4f} m (instant turns at v_L,max)")
+    if spec.leader_quadrotor is not None:
+        print("leader " + leader_bound(spec.leader_quadrotor, spec.leader_v_max_mps).report())
+    _own_flight_cost(spec, args.repeats)
     eps = effective_tracking_error_m(spec)
     c = escape_closure_m(spec.leader_v_max_mps, spec.follower_v_max_mps, spec.follower_a_max_mps2)
     smooth = b.disturbance_m + _smooth_residual(p, spec)
