@@ -11,6 +11,7 @@ urgent: an edge fires at the first instant its guard holds.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -168,6 +169,18 @@ def default_channel(spec: Spec) -> Channel:
     return SpecChannel(net)
 
 
+def _own_escape_error(world: World, quad: Any) -> Callable[[float, Any, float], float]:
+    """The e2 certificate's own-flight check (QuadrotorVehicle.escape_error_m) while this model is
+    the vehicle that flies; inf (no certificate from it: the table's figure decides) once a caller
+    has put another source of the true position in its place (mavlink_bridge: a real vehicle)."""
+    def own(t_s: float, escape: Any, window_s: float) -> float:
+        if world.follower_measured != quad.position:
+            return math.inf
+        return quad.escape_error_m(t_s, escape, window_s)
+
+    return own
+
+
 class Simulator:
     """Runs one spec's automaton network with a channel (the spec's, unless given)."""
 
@@ -189,7 +202,7 @@ class Simulator:
             self.quadrotor = QuadrotorVehicle(spec.follower_quadrotor, self.world.follower.executed)
             self.world.follower_measured = self.quadrotor.position
             self.world.follower_measured_state = self.quadrotor.measured_state
-            self.world.follower_escape_error = self.quadrotor.escape_error_m
+            self.world.follower_escape_error = _own_escape_error(self.world, self.quadrotor)
             self.world.quadrotor = spec.follower_quadrotor
             from dataclasses import replace
 

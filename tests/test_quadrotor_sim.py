@@ -255,3 +255,19 @@ def test_paper3_quad_escape_is_certified_by_its_own_flight(runs):
         assert cert < escape_tracking_error_m(spec, 0.148, 1.055)  # tighter than the table's entry
     s = summarize(run).data
     assert s["collision_free"] and s["follower_peak_rotor_rps"] <= spec.follower_quadrotor.n_max_rps
+
+
+def test_own_flight_check_only_while_the_model_is_the_vehicle():
+    """The bridge (mavlink_bridge/mission.py, replay.py) puts a real vehicle's reports in place of
+    the simulator's quadrotor: the own-flight check then declines (inf: the table decides), as it
+    would otherwise certify an escape for a model the real vehicle is not in."""
+    from ebca.model.simulator import Simulator
+    from ebca.model.trajectory import Flee
+
+    sim = Simulator(load_spec(SCENARIOS / "paper-3-quad.toml"))
+    w = sim.world
+    p0, v0, _ = w.follower_measured_state(0.5)
+    esc = Flee(p0, v0, np.array([0.0, -1.2, 0.0]), 0.5, 0.5)
+    assert 0.0 <= w.follower_escape_error(0.5, esc, 2.0) < 0.05
+    w.follower_measured = lambda t: np.zeros(3)
+    assert w.follower_escape_error(0.6, esc, 2.0) == np.inf
