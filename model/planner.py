@@ -178,6 +178,7 @@ def plan_emergency(
     start_accel_mps2: np.ndarray | None = None,
     tracking_error_of: Callable[[Trajectory], float] | None = None,
     tracking_error_floor_m: float = 0.0,
+    margins: list | None = None,
 ) -> Plan:
     """Flee at full speed in a direction that provably keeps s >= s_bar.
 
@@ -205,6 +206,10 @@ def plan_emergency(
     and leader parts; never below tracking_error_floor_m). Asked only for a direction the
     state's table figure does not certify but the floor would: it replaces the table figure
     where smaller (both are bounds; proofs/README 12, "the escape's own flight").
+    margins: if a list, one row per candidate direction is appended (a diagnostic, the
+    certificate's own numbers: bench/escape_margins.py): angle, direction, projection, ramp
+    closure C(u0), the table's eps, the own flight's eps (nan where not flown), and the margin
+    projection - (s_bar + r + C + eps) with the eps the certificate used.
     """
     if start_state is None:
         p0 = current.position(t_now_s)
@@ -238,13 +243,19 @@ def plan_emergency(
     for th, cand in _escape_directions(radial, v0, limits):
         ramp_loss = escape_closure_m(v_leader_max_mps, limits.v_max_mps, limits.a_max_mps2, float(v0 @ cand))
         proj = float(offset @ cand)
-        if not escape_certified(proj, s_bar_m, radius, ramp_loss + tracking_error_m):
-            if tracking_error_of is None or not escape_certified(proj, s_bar_m, radius,
-                                                                 ramp_loss + tracking_error_floor_m):
-                continue
-            own = float(tracking_error_of(Flee(p0, v0, limits.v_max_mps * cand, t_now_s, ramp)))
-            if not escape_certified(proj, s_bar_m, radius, ramp_loss + max(own, tracking_error_floor_m)):
-                continue
+        eps_used, own = tracking_error_m, np.nan
+        ok = escape_certified(proj, s_bar_m, radius, ramp_loss + tracking_error_m)
+        if not ok and tracking_error_of is not None and escape_certified(proj, s_bar_m, radius,
+                                                                        ramp_loss + tracking_error_floor_m):
+            own = max(float(tracking_error_of(Flee(p0, v0, limits.v_max_mps * cand, t_now_s, ramp))),
+                      tracking_error_floor_m)
+            eps_used = min(own, tracking_error_m)
+            ok = escape_certified(proj, s_bar_m, radius, ramp_loss + eps_used)
+        if margins is not None:
+            margins.append((th, cand.copy(), proj, ramp_loss, tracking_error_m, own,
+                            proj - (s_bar_m + radius + ramp_loss + eps_used)))
+        if not ok:
+            continue
         score = -1e-3 * abs(th)
         if limits.box_min_m is not None or limits.box_max_m is not None:
             # a box cannot hold an escape for ever (proofs/geofence.py): prefer the
