@@ -478,7 +478,8 @@ def _print_box(console, boxed) -> None:
     colour = "green" if boxed.holds else "red"
     console.print(f"[{colour}]box[/]: {boxed.summary()}", highlight=False, soft_wrap=True)
     for v in getattr(boxed, "symbolic", []):  # decided by z3 over the box (proofs/box_z3.py)
-        console.print(f"  z3 {v.describe()}", highlight=False, soft_wrap=True, markup=False)
+        engine = "z3 " if v.method.startswith("z3") else ""  # (geofence: a closed form)
+        console.print(f"  {engine}{v.describe()}", highlight=False, soft_wrap=True, markup=False)
         for note in v.notes:
             console.print(f"      ({note})", highlight=False, soft_wrap=True, markup=False)
     for name, why in sorted(getattr(boxed, "sampled_only", {}).items()):

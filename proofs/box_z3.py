@@ -120,11 +120,19 @@ def _threshold(spec, net) -> Formula | str:
     S = sy["S"].subs(ren)
     eps = exact_real_fraction(threshold_tracking_error(spec)["used_m"])
     vl, vf, af = P("V_L"), P("V_F"), P("A_F")
+    del S  # (the root 2 V_F S(s*) = V_L + V_F is not needed: see below)
+    # The max form: C = max over the ramp phase s in [0,1] of closure_at_s (the point
+    # obligation's root s* is where it peaks -- escape_box's "maximiser" premise, decided for
+    # the model's S -- so e_bar >= C + eps iff e_bar >= closure_at_s(s) + eps for every s).
+    # Without the degree-9 root equality nlsat decides a V_L x V_F box in seconds, where the
+    # root form ran out of its 20 s. V_F >= V_L is the premise under which the point
+    # obligation's root exists (it is vacuous where V_L > V_F; so is this).
     return Formula("threshold", "safety",
-                   (vl > 0, vf > 0, af > 0, s >= 0, s <= 1, sp.Eq(2 * vf * S, vl + vf)),
+                   (vl > 0, vf > 0, af > 0, vf >= vl, s >= 0, s <= 1),
                    P("e_bar") < closure + eps, (s,), frozenset({"V_L", "V_F", "A_F", "e_bar"}),
-                   f"forall s in [0,1]: 2 V_F S(s) = V_L + V_F => e_bar >= C(s) + {float(eps):g}, "
-                   f"C = {closure} (T = planner.flee_ramp_time_s on symbols)")
+                   f"forall s in [0,1]: V_F >= V_L => e_bar >= C(s) + {float(eps):g} (C = max_s C(s), "
+                   f"the root 2 V_F S(s*) = V_L + V_F its peak), C(s) = {closure} "
+                   "(T = planner.flee_ramp_time_s on symbols)")
 
 
 def _set_soundness(spec, net) -> Formula | str:
@@ -519,10 +527,12 @@ def decide_formula(f: Formula, spec, box: dict[str, tuple[float, float]], *, max
 
 def decide_reader(name: str, kind: str, run: Callable[[dict[str, tuple[float, float]]], Any],
                   box: dict[str, tuple[float, float]], *, max_depth: int = 4, budget: int = 60,
-                  point_verdict: Callable | None = None) -> BoxVerdict:
+                  point_verdict: Callable | None = None, reads: frozenset[str] | None = None) -> BoxVerdict:
     """A guard-reading obligation over the box: `run(sub_box)` is its certificate computed
-    under rules_read.over_box (z3 decides the guards for every boxed constant at once)."""
-    guard_names = {k for k in box if SYMBOL[k] in ("s_bar", "e_bar", "tau_max", "delta_max")}
+    under rules_read.over_box (z3 decides the guards for every boxed constant at once).
+    `reads`: the symbols it reads, if fewer than all guard constants (split only on those)."""
+    guard_names = {k for k in box if SYMBOL[k] in ("s_bar", "e_bar", "tau_max", "delta_max")
+                   and (reads is None or SYMBOL[k] in reads)}
 
     def check(b, bottom):
         cert = run(b)
@@ -551,11 +561,7 @@ GUARD_READERS = ("receipt_rule", "plan_installed", "event_rule", "return_plan", 
                  "event_search_sound", "guard_coverage", "determinism", "invariants_implied",
                  "universal_rules")
 SYMBOLIC = frozenset(FORMULAS) | frozenset(GUARD_READERS)
-# the obligations with no symbolic form over a box, and why (they are sampled at corners)
-NO_FORM = {
-    "escape_lemma": "its C(u0) <= C checks are numeric grids of planner.escape_closure_m over u0 and its "
-                    "re-aim check executes rules.a_replan_emergency on one world; its threshold premise is "
-                    "the z3 threshold",
-    "geofence": "numpy geometry of the start and the fence",
-    "loss_recovery": "liveness; the channel's loss-run bound and the NACK poll are numeric",
-}
+# the obligations with no symbolic form over a box, and why (sampled at corners): none since
+# escape_lemma (proofs/escape_box.py), geofence (geofence.geofence_over_box) and loss_recovery
+# (boxes._loss_recovery_over_box) have theirs; a quadrotor's threshold and escape_lemma say why
+NO_FORM: dict[str, str] = {}

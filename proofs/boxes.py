@@ -120,17 +120,21 @@ class BoxResult:
 
     def separation(self) -> str:
         """The separation argument over the box: its premises' box verdicts, conjoined."""
-        from .obligations import SAFETY_PARTS
+        from .obligations import OPTIONAL_SAFETY_PARTS, SAFETY_PARTS
 
         by = {v.obligation: v for v in self.symbolic}
-        bad = [f"{o} ({by[o].verdict})" for o in SAFETY_PARTS if o in by and not by[o].holds]
+        parts = SAFETY_PARTS + tuple(o for o in OPTIONAL_SAFETY_PARTS if o in by)
+        bad = [f"{o} ({by[o].verdict}{_where(by[o])})" for o in parts if o in by and not by[o].holds]
         corner_bad = sorted({ob for b in self.failing for ob in b.failing})
         if bad or corner_bad:
             return "not proved on the whole box: " + ", ".join(bad + corner_bad)
         z3_parts = [o for o in SAFETY_PARTS if o in by]
         rest = [o for o in SAFETY_PARTS if o not in by]
         if not rest and self.decided:
-            return "proved on the whole box (every premise by z3, assumptions by corners)"
+            kind = "statistical" if any(by[o].verdict == "statistical" for o in parts) else "proved"
+            return (f"{kind} on the whole box (every premise by z3 over the box or for every number, "
+                    "assumptions by corners; escape_lemma's planner closure tied to its root form at "
+                    "sampled points, proofs/escape_box.py)")
         sampled = sorted(set(rest) | set(self.undecided))
         return (f"{len(z3_parts)} of {len(SAFETY_PARTS)} premises proved on the whole box by z3; "
                 f"sampled: {', '.join(sampled) or '-'}")
@@ -144,7 +148,8 @@ class BoxResult:
             return (f"fails: z3 refutes or cannot decide {', '.join(z3_bad)} on part of the box"
                     + (f"; and {len(self.failing)} failing corner sub-box(es)" if self.failing else ""))
         if self.holds and self.decided:
-            return (f"holds on the whole box (decided: {len(self.symbolic)} obligations by z3 over the box, "
+            return (f"holds on the whole box (decided: {len(self.symbolic)} obligations over the box by z3 "
+                    "or a closed form that reads no box number, "
                     f"the rest monotone in each box variable, all {self.evaluations} corner evaluations "
                     "hold)")
         if self.holds:
@@ -164,6 +169,19 @@ class BoxResult:
                 "sub_boxes": [{"bounds": {k: list(v) for k, v in b.bounds.items()}, "status": b.status,
                                "decided": b.decided, "point": b.point, "failing": list(b.failing)}
                               for b in self.sub_boxes]}
+
+
+def _where(v) -> str:
+    """A failing premise's failing sub-box hull and witness (with the point obligation's verdict)."""
+    from .box_z3 import _fmt_box
+
+    hull = v.failing_hull()
+    out = f" within {_fmt_box(hull)}" if hull else ""
+    if v.witness:
+        out += "; witness " + ", ".join(f"{k}={x:.6g}" for k, x in v.witness.items())
+        if v.witness_point_verdict:
+            out += f", point obligation there: {v.witness_point_verdict}"
+    return out
 
 
 def parse_box(items: list[str]) -> dict[str, tuple[float, float]]:
@@ -231,7 +249,7 @@ def _point_certificates(spec, net, skip: frozenset[str]) -> list:
     from .induction import escape_lemma
     from .obligations import honest, threshold
 
-    certs = assumption_certificates(spec) + [geofence(spec, net)]
+    certs = assumption_certificates(spec) + ([geofence(spec, net)] if "geofence" not in skip else [])
     for name, f in _point_functions().items():
         if name not in skip and not (name == "universal_rules" and spec.method != "proposed"):
             certs.append(f(spec, net))
@@ -280,7 +298,17 @@ def point_verdict(data: dict[str, Any], source: str, method: str | None, overrid
         spec = _spec_at(data, source, method, point)
     except SpecError:
         return "spec refused"
-    return _point_functions()[obligation](spec, build_network(spec, overrides)).verdict
+    net = build_network(spec, overrides)
+    if obligation == "escape_lemma":  # (it reads the threshold's point certificate)
+        from .induction import escape_lemma
+        from .obligations import threshold
+
+        return escape_lemma(spec, net, threshold(spec, net)).verdict
+    if obligation == "geofence":
+        from .geofence import geofence
+
+        return geofence(spec, net).verdict
+    return _point_functions()[obligation](spec, net).verdict
 
 
 def _corner_specs(data, source, method, box):
@@ -339,8 +367,85 @@ def symbolic_verdicts(data: dict[str, Any], source: str, method: str | None, ove
 
         out.append(box_z3.decide_reader(name, probe.kind, run, box, max_depth=max_depth,
                                         point_verdict=confirm(name)))
+    out += _fence_and_escape(data, source, method, overrides, box, specs, net, out, none, confirm, max_depth)
+    out.append(_loss_recovery_over_box(data, source, method, overrides, box, spec, confirm, max_depth))
     none.update(box_z3.NO_FORM)
     return out, none
+
+
+def _fence_and_escape(data, source, method, overrides, box, specs, net, decided, none, confirm, max_depth):
+    """escape_lemma (proofs/escape_box.py; needs the threshold's z3 form) and geofence
+    (proofs/geofence.geofence_over_box) over the box."""
+    from .escape_box import escape_lemma_over_box
+    from .geofence import geofence_over_box
+
+    out = [geofence_over_box(specs, net, box, point_verdict=confirm("geofence"))]
+    thr = next((v for v in decided if v.obligation == "threshold"), None)
+    if thr is None:
+        none["escape_lemma"] = "its threshold premise has no symbolic form here (" + \
+            none.get("threshold", "no threshold verdict") + ")"
+        return out
+    out.append(escape_lemma_over_box(specs[0], net, box, thr, max_depth=max_depth,
+                                     point_verdict=confirm("escape_lemma")))
+    return out
+
+
+MAX_INTEGER_VALUES = 64  # delta_max values loss_recovery decides one by one in one sub-box
+
+
+def _loss_recovery_over_box(data, source, method, overrides, box, spec, confirm, max_depth):
+    """loss_recovery for every value in the box: per integer delta_max of the box (its
+    counts are integers: exact, one z3 query each, on the spec re-read at that value),
+    with tau_max a z3 term over its side (rules_read.over_box; the arrival bound is linear
+    in it once delta_max is fixed). It reads no other box number."""
+    from ebca.model.protocol import build_network
+
+    from . import box_z3
+    from .obligations import Certificate, loss_recovery
+    from .rules_read import over_box
+
+    low = {k: lo for k, (lo, _) in box.items()}
+    nets: dict[int, tuple] = {}
+
+    def at(dm: int):
+        if dm not in nets:
+            pt = {k: v for k, v in low.items() if k != "delta_max"}
+            pt["delta_max"] = float(dm)
+            try:
+                sp_ = _spec_at(data, source, method, pt)
+            except SpecError as exc:
+                nets[dm] = (None, str(exc))
+            else:
+                nets[dm] = (sp_, build_network(sp_, overrides))
+        return nets[dm]
+
+    def run(b):
+        dlo, dhi = b.get("delta_max", (float(spec.network.delta_max),) * 2)
+        values = range(math.ceil(dlo), math.floor(dhi) + 1)
+        tau = {"tau_max": b["tau_max_s"]} if "tau_max_s" in b else {}
+        fill = {box_z3.SYMBOL[k]: lo for k, (lo, _) in b.items()}
+        if len(values) > MAX_INTEGER_VALUES:
+            return Certificate("loss_recovery", "", [], "", "unknown", "box", 0.0, kind="liveness")
+        last = None
+        for dm in values:
+            sp_, net_ = at(dm)
+            if sp_ is None:
+                return Certificate("loss_recovery", "", [], "", "refuted", "loader", 0.0, kind="liveness",
+                                   counterexample={**fill, "delta_max": float(dm)})
+            with over_box(tau):
+                last = loss_recovery(sp_, net_)
+            if not last.holds:
+                last.counterexample = {**fill, **(last.counterexample or {}), "delta_max": float(dm)}
+                return last
+        return last
+
+    v = box_z3.decide_reader("loss_recovery", "liveness", run, box, max_depth=max_depth,
+                             point_verdict=confirm("loss_recovery"),
+                             reads=frozenset({"tau_max", "delta_max"}))
+    v.method = "z3 per integer delta_max, tau_max over the box (over_box)"
+    v.formula = ("the point obligation's arrival bound with tau_max a z3 term over the box, per "
+                 "delta_max value")
+    return v
 
 
 def _corners(bounds: dict[str, tuple[float, float]], integer: dict[str, bool]) -> list[dict[str, float]]:

@@ -122,3 +122,43 @@ def geofence(spec: Spec, net: Network) -> Certificate:
                    "directions reach the ground while a pursuer keeps the follower escaping. With "
                    "o_z >= 0 the radial is allowed and o . d = |o| >= s_bar + e_bar + r >= need.",
         details=details)
+
+
+def fence_case(spec: Spec) -> tuple[str, float]:
+    """Which branch geofence's verdict takes, and the nominal margin it compares: "outside"
+    (the nominal path's ends are outside the fence: refuted), "box" (refuted), "none"
+    (proved), "ground" (refuted). Both read only the fence's geometry, the start and the
+    destination: no number a parameter box ranges over (proofs/boxes.PARAMETERS)."""
+    margin = _nominal_margin_m(spec)
+    if margin < 0:
+        return "outside", margin
+    if spec.geofence_min_m is not None or spec.geofence_max_m is not None:
+        return "box", margin
+    return ("ground" if spec.z_min_m is not None else "none"), margin
+
+
+def geofence_over_box(specs: list[Spec], net: Network, box: dict[str, tuple[float, float]],
+                      point_verdict=None):
+    """geofence for every value in the box: its verdict is fixed by fence_case, which reads
+    no box number, so the verdict at the box's corner specs (they must agree) is the
+    verdict on the whole box; the margins (which do read V_F, s_bar, e_bar, the closure)
+    are reported at both corners."""
+    from .box_z3 import BoxVerdict, Leaf, _confirm
+
+    cases = [fence_case(s) for s in specs]
+    certs = [geofence(s, net) for s in specs]
+    centre = {k: (lo + hi) / 2 for k, (lo, hi) in box.items()}
+    if len({c for c, _ in cases}) != 1 or len({c.verdict for c in certs}) != 1:
+        leaf = Leaf(dict(box), "unknown", note="the fence's case differs between the box's corners")
+    else:
+        v = certs[0].verdict
+        leaf = Leaf(dict(box), v, None if v in ("proved", "statistical") else dict(centre), whole=True)
+    out = BoxVerdict("geofence", "safety", leaf.verdict, "closed form (reads no box number)", [leaf],
+                     len(specs), f"case {cases[0][0]!r} of geofence (nominal margin {cases[0][1]:.4g} m): "
+                     + certs[0].derivation)
+    margins = [c.margin for c in certs if c.margin is not None]
+    if margins:
+        at = ", ".join(f"{m:.4g}" for m in margins)
+        out.notes.append(f"margin at the box's lower and upper corner: {at} {certs[0].margin_unit}")
+    _confirm(out, point_verdict)
+    return out

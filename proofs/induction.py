@@ -317,35 +317,54 @@ def _escape_rules_read(spec: Spec) -> list[Finding]:
     no smaller than the closed form's for the ramp flown, and its certificate test
     (escape_certified on symbols) implies the lemma's (p_F - p_L).d - C >= s_bar for every
     leader in the set."""
-    from ebca.model.planner import escape_certified, escape_closure_m
+    out = [_ramp_flyable_finding()]
+    vl, vf, af = spec.leader_v_max_mps, spec.follower_v_max_mps, spec.follower_a_max_mps2
+    if vf >= vl and vf > 0 and af > 0:
+        out.append(_closure_grid_finding(vl, vf, af))
+    out.append(_certificate_finding())
+    return out
 
+
+def _ramp_flyable_finding() -> Finding:
+    """flee_ramp_time_s on symbols: T A_F >= 2 V_F S'max for all V_F, A_F > 0 (no spec number:
+    the same verdict on every parameter box)."""
     from .obligations import _ramp_time_symbolic, escape_closure_symbolic
 
-    out = []
     sy = escape_closure_symbolic()
     V, A, s_ = sp.Symbol("V_F", positive=True), sp.Symbol("A_F", positive=True), sy["s"]
     s_max = sp.diff(sy["S"], s_).subs(s_, sp.Rational(1, 2))
     T = _ramp_time_symbolic(V, A)
-    out.append(_for_all("flee ramp flyable: flee_ramp_time_s(V_F, A_F) * A_F >= 2 V_F S'max",
-                        [V > 0, A > 0], sp.Ge(sp.expand(T * A), 2 * V * s_max), f" (T = {T})"))
-    vl, vf, af = spec.leader_v_max_mps, spec.follower_v_max_mps, spec.follower_a_max_mps2
-    if vf >= vl and vf > 0 and af > 0:
-        worst, at = 0.0, None
-        for u0 in [-vf + 2 * vf * i / 8 for i in range(9)]:
-            model_c = escape_closure_m(vl, vf, af, None if u0 == -vf else u0)
-            short = _true_closure_m(vl, vf, af, u0) - model_c
-            if short > worst:
-                worst, at = short, u0
-        ok = bool(worst <= 1e-9 * max(1.0, vf * vf / af))
-        out.append(Finding(ok, "escape_closure_m(u0) >= the closed form's C(u0) for the ramp flown "
-                           f"(u0 on 9 points of [-V_F, V_F]; largest shortfall {worst:.3g} m)",
-                           None if ok else {"u0_mps": at, "closure_shortfall_m": worst}))
+    return _for_all("flee ramp flyable: flee_ramp_time_s(V_F, A_F) * A_F >= 2 V_F S'max",
+                    [V > 0, A > 0], sp.Ge(sp.expand(T * A), 2 * V * s_max), f" (T = {T})")
+
+
+def _closure_grid_finding(vl: float, vf: float, af: float, points: int = 9) -> Finding:
+    """planner.escape_closure_m(u0) >= the closed form's C(u0) on `points` u0 of [-V_F, V_F]
+    (the planner's closure is a root-finder: numeric)."""
+    from ebca.model.planner import escape_closure_m
+
+    worst, at = 0.0, None
+    for u0 in [-vf + 2 * vf * i / (points - 1) for i in range(points)]:
+        model_c = escape_closure_m(vl, vf, af, None if u0 == -vf else u0)
+        short = _true_closure_m(vl, vf, af, u0) - model_c
+        if short > worst:
+            worst, at = short, u0
+    ok = bool(worst <= 1e-9 * max(1.0, vf * vf / af))
+    return Finding(ok, "escape_closure_m(u0) >= the closed form's C(u0) for the ramp flown "
+                   f"(u0 on {points} points of [-V_F, V_F]; largest shortfall {worst:.3g} m)",
+                   None if ok else {"u0_mps": at, "closure_shortfall_m": worst})
+
+
+def _certificate_finding() -> Finding:
+    """planner.escape_certified on symbols implies the lemma's claim for every leader in the
+    set, for all x, s_bar, r, C, q >= 0 (no spec number)."""
+    from ebca.model.planner import escape_certified
+
     x, sb, r, c, q = (sp.Symbol(n, nonnegative=True) for n in ("proj", "s_bar", "r", "C", "q"))
     cert = sp.sympify(escape_certified(x, sb, r, c))
     # a leader in the set is at c + q u, |u| = 1, q <= r: (p_F - p_L).d >= (p_F - c).d - q
-    out.append(_for_all("escape_certified => (p_F - p_L).d - C >= s_bar for every leader in the set",
-                        [cert, sp.Le(q, r)], sp.Ge(x - q - c, sb), f" (certificate: {cert})"))
-    return out
+    return _for_all("escape_certified => (p_F - p_L).d - C >= s_bar for every leader in the set",
+                    [cert, sp.Le(q, r)], sp.Ge(x - q - c, sb), f" (certificate: {cert})")
 
 
 def _reaim_rule_read(spec: Spec) -> Finding:
@@ -378,6 +397,27 @@ def _reaim_rule_read(spec: Spec) -> Finding:
         None if kept else {"uncertified_reaim_installed": 1.0})
 
 
+def _escape_entry_findings(follower) -> list[Finding]:
+    """Every edge into the escape starts the certified flee; a self-loop only keeps or re-aims
+    it (read from the automaton: no spec number)."""
+    findings = []
+    for e in follower.edges:
+        if e.target != ESCAPE:
+            continue
+        if e.source != ESCAPE:
+            ok = "plan_emergency" in e.actions
+            findings.append(Finding(ok, f"{edge_name(follower, e)}: starts the certified flee"
+                                    + ("" if ok else " missing (plan_emergency)"), None if ok else {}))
+        else:
+            bad = [a for a in e.actions if a.startswith("plan_")]
+            findings.append(Finding(not bad, f"{edge_name(follower, e)}: "
+                                    + ("keeps or re-aims the flee (replan_emergency: certified from "
+                                       "the present velocity)" if not bad else
+                                       f"restarts the flee without the re-aim rule ({', '.join(bad)})"),
+                                    None if not bad else {}))
+    return findings
+
+
 def escape_lemma(spec: Spec, net: Network, threshold_cert: Certificate | None) -> Certificate:
     """The escape keeps s >= s_bar: ē >= C + ε (the threshold certificate), V_F >= V_L, every
     edge into the escape flies a certified flee, a re-aim is certified from its present
@@ -394,20 +434,7 @@ def escape_lemma(spec: Spec, net: Network, threshold_cert: Certificate | None) -
     vl, vf, af = spec.leader_v_max_mps, spec.follower_v_max_mps, spec.follower_a_max_mps2
     findings.append(Finding(vf >= vl, f"V_F = {vf:g} >= V_L = {vl:g} m/s", None if vf >= vl else
                             {"v_F_max": vf, "v_L_max": vl}))
-    for e in follower.edges:
-        if e.target != ESCAPE:
-            continue
-        if e.source != ESCAPE:
-            ok = "plan_emergency" in e.actions
-            findings.append(Finding(ok, f"{edge_name(follower, e)}: starts the certified flee"
-                                    + ("" if ok else " missing (plan_emergency)"), None if ok else {}))
-        else:
-            bad = [a for a in e.actions if a.startswith("plan_")]
-            findings.append(Finding(not bad, f"{edge_name(follower, e)}: "
-                                    + ("keeps or re-aims the flee (replan_emergency: certified from "
-                                       "the present velocity)" if not bad else
-                                       f"restarts the flee without the re-aim rule ({', '.join(bad)})"),
-                                    None if not bad else {}))
+    findings += _escape_entry_findings(follower)
     if vf >= vl and vf > 0 and af > 0:
         from ebca.model.planner import escape_closure_m
 

@@ -555,10 +555,13 @@ def loss_recovery(spec: Spec, net: Network) -> Certificate:
     j, d, d2, tk = z3.Int("losses"), z3.Real("d_last"), z3.Real("d_reply"), z3.Real("t_k")
     s = z3.Solver()
     s.set("timeout", SOLVER_TIMEOUT_MS)
-    s.add(j >= 0, d >= 0, d <= Q(tau), d2 >= 0, d2 <= Q(tau))
+    # tau_max: the spec's number, or inside rules_read.over_box the z3 term over its box
+    # (delta_max stays the spec's integer: a box decides per integer value, proofs/README 15)
+    tau_z = env["tau_max"] if not isinstance(env["tau_max"], int | float) else Q(tau)
+    s.add(j >= 0, d >= 0, d <= tau_z, d2 >= 0, d2 <= tau_z)
     if math.isfinite(run_bound):
         s.add(j <= int(run_bound))
-    bound = tk + 2 * Q(tau) * dm
+    bound = tk + 2 * tau_z * dm
     late = [j > dm]  # more losses in a row than delta_max: Assumption 3 broken
     jr = z3.ToReal(j)
     if chain == "ack" and period and snd:
@@ -566,8 +569,11 @@ def loss_recovery(spec: Spec, net: Network) -> Certificate:
             for _, a in snd:
                 late.append(tk - _z3_num(a, env) + jr * _z3_num(b, env) + d > bound)
     elif chain == "nack":
-        poll = max(spec.planner.emergency_poll_s, max((_value(x, env) for _, x in retry), default=0.0))
-        late.append(z3.And(j >= 1, tk + Q(poll) * (jr - 1) + d + d2 > bound))
+        poll = Q(spec.planner.emergency_poll_s)
+        for _, x in retry:  # (a z3 max: the retry period is a z3 term over a box)
+            r_z = _z3_num(x, env)
+            poll = z3.If(r_z > poll, r_z, poll)
+        late.append(z3.And(j >= 1, tk + poll * (jr - 1) + d + d2 > bound))
     for _, r in retry if proposed else []:  # a lost request is sent again after the retry
         for _, a in req:
             late.append(tk - _z3_num(a, env) + jr * _z3_num(r, env) + d + d2 > bound)
@@ -581,6 +587,8 @@ def loss_recovery(spec: Spec, net: Network) -> Certificate:
         res = s.check()
         verdict = "proved" if res == z3.unsat else "refuted" if res == z3.sat else "unknown"
         cex = _model_dict(s.model(), [j, d, d2, tk]) if res == z3.sat else None
+        if cex is not None and not isinstance(env["tau_max"], int | float):  # the box's witness
+            cex["tau_max"] = _model_dict(s.model(), [env["tau_max"]])[str(env["tau_max"])]
     period_txt = " | ".join(sorted({str(b) for _, b in period})) if period else chain
     return Certificate(
         "loss_recovery", "lost packets are recovered (liveness)",

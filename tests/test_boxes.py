@@ -44,17 +44,19 @@ def test_a_box_that_holds(capsys, tmp_path):
     assert main(["check", "paper-3", "--no-sweep", "--box", "e_bar_m=0.45:0.5", "--box-depth", "0",
                  "--json", str(report)]) == 0
     box = json.loads(report.read_text())["box"]
-    assert box["holds"] and not box["decided"] and box["evaluations"] == 2
+    assert box["holds"] and box["decided"] and box["evaluations"] == 2
     assert box["box"] == {"e_bar_m": [0.45, 0.5]}
     z3_verdicts = {v["obligation"]: v["verdict"] for v in box["symbolic"]}
-    # decided by z3 over the whole box, not sampled
-    assert z3_verdicts["threshold"] == z3_verdicts["feasibility"] == z3_verdicts["receipt_rule"] == "proved"
-    assert "receipt_rule" not in box["undecided"] and "escape_lemma" in box["undecided"]
+    # decided over the whole box, not sampled: escape_lemma, geofence, loss_recovery too
+    for name in ("threshold", "feasibility", "receipt_rule", "escape_lemma", "geofence", "loss_recovery"):
+        assert z3_verdicts[name] == "proved", name
+    assert not box["undecided"] and not box["sampled_only"]
+    assert box["separation"].startswith("proved on the whole box")
     out = capsys.readouterr().out
-    assert "z3 threshold: proved over the box" in out
-    # the obligations with no z3 form are named: a sampled check is not called a proof
-    assert "holds at every one of 2 sampled points" in out
-    assert "NOT a proof for" in out and "escape_lemma" in out
+    assert "z3 threshold: proved over the box" in out and "z3 escape_lemma: proved over the box" in out
+    assert "separation over the box: proved on the whole box" in out
+    # the one sampled step is named: the planner's root-finder closure against its root form
+    assert "the one sampled step" in out
 
 
 def test_the_upper_part_of_a_tau_box_fails_and_the_boundary_is_located():
