@@ -27,7 +27,7 @@ import copy
 import itertools
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -435,8 +435,8 @@ def _loss_recovery_over_box(data, source, method, overrides, box, spec, confirm,
             with over_box(tau):
                 last = loss_recovery(sp_, net_)
             if not last.holds:
-                last.counterexample = {**fill, **(last.counterexample or {}), "delta_max": float(dm)}
-                return last
+                return replace(last, counterexample={**fill, **(last.counterexample or {}),
+                                                     "delta_max": float(dm)})
         return last
 
     v = box_z3.decide_reader("loss_recovery", "liveness", run, box, max_depth=max_depth,

@@ -12,19 +12,29 @@ same verdict kinds, bisection and witnesses as the other box formulas):
   the root of (V_F - u0) S(sigma) = V_L - u0 that the planner's closure uses is where the
   ramp's loss of distance T g(u0, s) peaks, so C(u0) is the *true* closure, the max over
   the ramp phase (g(u0, sigma) - g(u0, s) = (V_F - u0) h(s, sigma) at the root);
-* re-aim certificate, quantified over u0: for all u0 in [-V_F, V_F], every ramp phase s,
-  every leader q <= r in the set and every tracking error eps >= 0: the planner's test
-  escape_certified(x, s_bar, r, C(u0) + eps) (on symbols) with C(u0) the root form
-  (an auxiliary sigma with its defining constraint; 0 for u0 >= V_L) implies
-  x - q - T g(u0, s) - eps >= s_bar, i.e. (p_F - p_L).d >= s_bar through the re-aimed ramp;
-* re-aim closure: T g(u0, s) <= T g(-V_F, s) for all u0, s (with the maximiser,
+* re-aim closure is the peak loss, for every u0 in [-V_F, V_F]: with C(u0) the planner's
+  root form (an auxiliary sigma with its defining constraint (V_F - u0) S(sigma) = V_L - u0,
+  C(u0) = T g(u0, sigma); C(u0) = 0 for u0 >= V_L), T g(u0, s) <= C(u0) at every ramp
+  phase s. Decided on terms: the identity g(u0, sigma) - g(u0, s) = (V_F - u0) h(s, sigma)
+  at the root is exact (sympy checks the difference is (sigma - s) times the root
+  equation), h >= 0 is the maximiser premise, so z3 gets g(u0, s), g(u0, sigma), h as
+  reals tied by them (on the degree-10 polynomials themselves nlsat ran out of 20 s);
+* re-aim certificate: the planner's test escape_certified(x, s_bar, r, C + eps) (on
+  symbols), a leader q <= r in the set and a ramp loss L <= C (the premise above) give
+  x - q - L - eps >= s_bar: (p_F - p_L).d >= s_bar through the re-aimed ramp. With the
+  one above this is the re-aim rule for every admissible u0 and every ramp phase, not the
+  one executed state of the point obligation;
+* closure bound: T g(u0, s) <= T g(-V_F, s) for all u0, s (with the maximiser,
   C(u0) <= C: a re-aim never needs more than the first escape's threshold);
 * the threshold: box_z3's threshold verdict (e_bar >= C + eps over the box).
 
 T is planner.flee_ramp_time_s on symbols, g(u0, s) = (V_L - u0) s - (V_F - u0) Sigma(s).
 Premises that read no spec number (the automaton's entries into the escape, the ramp
-flyable for all V_F, A_F > 0, escape_certified => the lemma for all numbers, the re-aim
-action keeping an uncertified escape) are decided once and hold or fail on the whole box.
+flyable for all V_F, A_F > 0, escape_certified => the lemma for all numbers, the
+threshold's S being the model's) are decided once and hold or fail on the whole box; the
+re-aim action (rules.a_replan_emergency keeps the running escape when the fresh set
+certifies no direction) is executed once, on the box's lower-corner spec: it checks the
+code path (the action consults the certificate), whose soundness is the premises above.
 The planner's closure itself (planner.escape_closure_m) is a root finder (brentq), with no
 symbolic form: it is tied to the root form above by the twin check (induction
 ._closure_grid_finding: escape_closure_m(u0) >= the closed form) at the box's corners, its
@@ -73,7 +83,7 @@ def escape_formulas(spec) -> list[Formula]:
     from .obligations import _ramp_time_symbolic
 
     vl, vf, af, sb = P("V_L"), P("V_F"), P("A_F"), P("s_bar")
-    u0, s, sg, x, r, q, c, eps = sp.symbols("u0 s sigma proj r q C eps")
+    u0, s, sg, x, r, q, c, eps, loss = sp.symbols("u0 s sigma proj r q C eps L")
     S, Sig = smoothstep_symbolic(s)
 
     def at(e, v):
@@ -87,9 +97,17 @@ def escape_formulas(spec) -> list[Formula]:
     h = at(S, sg) * (sg - s) - (at(Sig, sg) - Sig)
     unit = [s >= 0, s <= 1, sg >= 0, sg <= 1]
     speeds = [vl > 0, vf >= vl, af > 0, u0 >= -vf, u0 <= vf]
-    root = sp.Or(sp.And(u0 < vl, sp.Eq((vf - u0) * at(S, sg), vl - u0), sp.Eq(c, T * g(u0, sg))),
-                 sp.And(u0 >= vl, sp.Eq(c, 0)))
     cert = sp.sympify(escape_certified(x, sb, r, c + eps))
+    # The peak premise, abstracted: with H = h(s, sigma) >= 0 (the maximiser premise, for every
+    # s, sigma) and the exact identity g(u0, sigma) - g(u0, s) = (V_F - u0) H at the root (checked
+    # here by sympy: the difference is (sigma - s) times the root equation), the loss at phase s
+    # is T g(u0, s) = C(u0) - T (V_F - u0) H. nlsat on the degree-10 polynomials themselves ran
+    # out of its 20 s on a box where V_F < V_L in part; on these terms it is instant.
+    rest = sp.expand(g(u0, sg) - g(u0, s) - (vf - u0) * h - (sg - s) * ((vl - u0) - (vf - u0) * at(S, sg)))
+    assert rest == 0, rest
+    g_s, g_sg, hv = sp.symbols("g_s g_sigma H")
+    root = sp.Or(sp.And(u0 < vl, sp.Eq(g_sg - g_s, (vf - u0) * hv), hv >= 0, sp.Eq(c, T * g_sg)),
+                 sp.And(u0 >= vl, sp.Eq(g_s, g(u0, s)), s >= 0, s <= 1, Sig >= 0, sp.Eq(c, 0)))
     out = [
         Formula("escape_lemma", "safety", (sp.true,), vf < vl, (), frozenset({"V_L", "V_F"}),
                 "speeds: V_F >= V_L (after the ramp the gap opens at V_F - V_L >= 0)"),
@@ -97,18 +115,21 @@ def escape_formulas(spec) -> list[Formula]:
                 frozenset(), "maximiser: for all s, sigma in [0,1]: S(sigma)(sigma - s) >= Sigma(sigma) - "
                 "Sigma(s), 0 <= Sigma(s) <= s (S = model/trajectory._S): the root form's C(u0) is the "
                 "ramp's largest loss"),
-        Formula("escape_lemma", "safety",
-                tuple(speeds + unit + [root, h >= 0, Sig >= 0, s - Sig >= 0, cert, r >= 0, q >= 0, q <= r,
-                                       eps >= 0]),
-                x - q - T * g(u0, s) - eps < sb, (u0, s, sg, x, r, q, c, eps),
-                frozenset({"V_L", "V_F", "A_F", "s_bar"}),
-                f"re-aim certificate for every u0 in [-V_F, V_F]: escape_certified(x, s_bar, r, C(u0) + eps) "
-                f"= {cert} with C(u0) = T g(u0, sigma), (V_F - u0) S(sigma) = V_L - u0 (0 for u0 >= V_L), "
-                f"q <= r => x - q - T g(u0, s) - eps >= s_bar for every ramp phase s; T = {T}"),
+        Formula("escape_lemma", "safety", tuple(speeds + [root]),
+                T * g_s > c, (u0, s, g_s, g_sg, hv, c), frozenset({"V_L", "V_F", "A_F"}),
+                "re-aim closure is the peak loss for every u0 in [-V_F, V_F]: C(u0) = T g(u0, sigma) at the "
+                "planner's root (V_F - u0) S(sigma) = V_L - u0, g(u0, sigma) - g(u0, s) = (V_F - u0) H with "
+                "H = h(s, sigma) >= 0 (maximiser; the identity exact by sympy); C(u0) = 0 for u0 >= V_L "
+                f"=> the loss T g(u0, s) <= C(u0) at every ramp phase s in [0,1]; T = {T}"),
+        Formula("escape_lemma", "safety", (cert, q >= 0, q <= r, eps >= 0, loss <= c),
+                x - q - loss - eps < sb, (x, r, q, c, eps, loss), frozenset({"s_bar"}),
+                f"re-aim certificate: escape_certified(x, s_bar, r, C + eps) = {cert}, a leader q <= r in "
+                "the set, a ramp loss L <= C (the premise above, for every u0 and phase) => "
+                "x - q - L - eps >= s_bar: (p_F - p_L).d >= s_bar through the re-aimed ramp"),
         Formula("escape_lemma", "safety", tuple(speeds + [s >= 0, s <= 1]),
                 sp.expand(T * g(u0, s)) > sp.expand(T * g(-vf, s)), (u0, s),
                 frozenset({"V_L", "V_F", "A_F"}),
-                "re-aim closure: T g(u0, s) <= T g(-V_F, s) for all u0 in [-V_F, V_F], s in [0,1] "
+                "closure bound: T g(u0, s) <= T g(-V_F, s) for all u0 in [-V_F, V_F], s in [0,1] "
                 "(with the maximiser: C(u0) <= C)"),
     ]
     return out

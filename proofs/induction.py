@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import time
+from functools import cache
 
 import sympy as sp
 from ebca.model.automaton import Network, sym
@@ -289,25 +290,40 @@ def event_rule(spec: Spec, net: Network) -> Certificate:
 def _true_closure_m(vl: float, vf: float, af: float, u0: float) -> float:
     """The ramp's loss of distance from the closed form (obligations.escape_closure_symbolic:
     the flee's own smoothstep S and the ramp time plan_emergency flies), from speed u0 along
-    the flee direction: T [(V_L - u0) s* - (V_F - u0) Sigma(s*)], S(s*) = (V_L - u0)/(V_F - u0)."""
-    import numpy as np
+    the flee direction: T [(V_L - u0) s* - (V_F - u0) Sigma(s*)], S(s*) = (V_L - u0)/(V_F - u0).
+    s* by bisection on the increasing S (np.roots lost the root near s = 1, where S - 1 has a
+    five-fold zero, and crashed for V_L just below V_F)."""
+    from ebca.model.planner import flee_ramp_time_s
 
-    from .obligations import escape_closure_symbolic
-
-    sy = escape_closure_symbolic()
+    S, Sigma = _smooth_polys()
     if u0 >= vl:
         return 0.0
     k = min((vl - u0) / (vf - u0), 1.0) if vf > u0 else 1.0
     if k >= 1.0:
         s_star = 1.0
     else:
-        coeffs = [float(c) for c in sp.Poly(sy["S"] - sp.Rational(k), sy["s"]).all_coeffs()]
-        roots = [r.real for r in np.roots(coeffs) if abs(r.imag) < 1e-9 and -1e-12 <= r.real <= 1 + 1e-12]
-        s_star = min(max(min(roots), 0.0), 1.0)
-    vals = {sy["V_L"]: vl, sy["V_F"]: vf, sy["A_F"]: af}
-    T = float(sy["T"].subs(vals))
-    sigma = float(sy["Sigma"].subs(sy["s"], s_star))
-    return T * ((vl - u0) * s_star - (vf - u0) * sigma)
+        lo, hi = 0.0, 1.0
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            if mid in (lo, hi):
+                break
+            lo, hi = (mid, hi) if S(mid) < k else (lo, mid)
+        s_star = 0.5 * (lo + hi)
+    T = flee_ramp_time_s(vf, af)  # (the function escape_closure_symbolic's T reads on symbols)
+    return T * ((vl - u0) * s_star - (vf - u0) * Sigma(s_star))
+
+
+@cache
+def _smooth_polys():
+    """escape_closure_symbolic's S and Sigma as float polynomials (exact integer-ratio
+    coefficients; no spec number, so cached)."""
+    from numpy.polynomial import Polynomial
+
+    from .obligations import escape_closure_symbolic
+
+    sy = escape_closure_symbolic()
+    return tuple(Polynomial([float(c) for c in reversed(sp.Poly(sy[n], sy["s"]).all_coeffs())])
+                 for n in ("S", "Sigma"))
 
 
 def _escape_rules_read(spec: Spec) -> list[Finding]:

@@ -274,3 +274,189 @@ def test_a_solver_timeout_is_unknown_never_proved(monkeypatch):
     v = decide_formula(box_formula("threshold", spec, net), spec, {"e_bar_m": (0.3, 0.8)}, max_depth=2)
     assert v.verdict == "unknown" and not v.holds and v.witness is None
     assert "ran out of time" in v.describe()
+
+
+# --------------------------------------------------------------------- escape lemma, geofence, loss recovery
+def _box_specs(box, data=_DATA):
+    from ebca.proofs.boxes import _corner_specs
+
+    return _corner_specs(data, str(PAPER3), None, box)
+
+
+@given(st.floats(0.0, 1.0))
+def test_the_symbolic_smoothstep_is_the_models(x):
+    import numpy as np
+    from ebca.model.trajectory import smoothstep, smoothstep_integral
+    from ebca.proofs.escape_box import smoothstep_symbolic
+
+    S, Sig = _smooth_numeric(smoothstep_symbolic)
+    assert S(x) == pytest.approx(float(smoothstep(np.array(x))), abs=1e-12)
+    assert Sig(x) == pytest.approx(float(smoothstep_integral(np.array(x))), abs=1e-12)
+
+
+@cache
+def _smooth_numeric(smoothstep_symbolic):
+    s = sp.Symbol("s")
+    return tuple(sp.lambdify(s, e) for e in smoothstep_symbolic(s))
+
+
+@given(vf=st.floats(0.2, 3.0), share=st.floats(0.0, 1.0), af=st.floats(0.5, 30.0), w=st.floats(-1.0, 1.0))
+def test_the_closure_twin_is_the_planners_closure_and_the_peak_of_the_ramp_loss(vf, share, af, w):
+    """The twin z3 decides (the root form, induction._true_closure_m) equals the planner's
+    root-finder closure, and is the largest loss over the ramp phase (the maximiser premise)."""
+    import numpy as np
+    from ebca.model.trajectory import smoothstep_integral
+    from ebca.proofs.induction import _true_closure_m
+
+    vl, u0 = share * vf, w * vf
+    twin = _true_closure_m(vl, vf, af, u0)
+    assert twin == pytest.approx(escape_closure_m(vl, vf, af, u0), rel=1e-7, abs=1e-12)
+    s = np.linspace(0.0, 1.0, 4001)
+    loss = planner.flee_ramp_time_s(vf, af) * ((vl - u0) * s - (vf - u0) * smoothstep_integral(s))
+    scale = vf * vf / af
+    assert float(np.max(loss)) <= twin + 1e-9 * scale
+    assert float(np.max(loss)) >= twin - 1e-5 * scale
+
+
+def _escape_box(box, threshold_depth=0, max_depth=1, confirm=True):
+    from ebca.proofs.escape_box import escape_lemma_over_box
+
+    spec, net = _paper3()
+    thr = decide_formula(box_formula("threshold", spec, net), spec, box, max_depth=threshold_depth)
+    return escape_lemma_over_box(spec, net, box, thr, max_depth=max_depth,
+                                 point_verdict=(lambda pt: _point_escape(pt)) if confirm else None)
+
+
+@cache
+def _fixed_once():
+    from ebca.proofs.escape_box import _fixed_findings
+
+    return _fixed_findings(*_paper3())
+
+
+def _point_escape(pt):
+    return point_verdict(_DATA, str(PAPER3), None, {}, "escape_lemma", pt)
+
+
+@settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(v_l=_interval(0.3, 1.4), v_f=_interval(0.6, 1.6), e_bar=_interval(0.3, 0.9), data=st.data())
+def test_escape_lemma_box_verdicts_agree_with_the_point_obligation(v_l, v_f, e_bar, data):
+    from ebca.proofs import escape_box
+
+    box = {"leader_v_max_mps": v_l, "follower_v_max_mps": v_f, "e_bar_m": e_bar}
+    fixed = _fixed_once()  # (they read no box number: one evaluation serves every box)
+    real = escape_box._fixed_findings
+    escape_box._fixed_findings = lambda spec, net: fixed
+    try:
+        v = _escape_box(box)
+    finally:
+        escape_box._fixed_findings = real
+    assert v.verdict != "unknown", v.describe()
+    if v.holds:
+        for _ in range(2):
+            pt = {k: data.draw(st.floats(lo, hi), label=k) for k, (lo, hi) in box.items()}
+            assert _point_escape(pt) in HOLDING, (pt, v.describe())
+    else:
+        assert v.witness is not None and _inside(v.witness, box), v.describe()
+        assert v.witness_point_verdict not in HOLDING, v.describe()
+
+
+def test_the_escape_lemma_is_proved_on_a_whole_speed_box_for_every_reaim_velocity():
+    box = {"leader_v_max_mps": (0.5, 0.8), "follower_v_max_mps": (1.1, 1.3), "e_bar_m": (0.45, 0.5)}
+    v = _escape_box(box, confirm=False)
+    assert v.verdict == "proved", v.describe()
+    parts = " ".join(v.notes)
+    for part in ("speeds: proved", "maximiser: proved", "re-aim closure is the peak loss for every u0",
+                 "re-aim certificate: proved", "closure bound: proved", "threshold: proved"):
+        assert part in parts, part
+    assert "the one sampled step" in parts
+
+
+def test_an_escape_certificate_without_the_set_radius_flips_the_box_verdict(monkeypatch):
+    box = {"e_bar_m": (0.45, 0.5)}
+    assert _escape_box(box, confirm=False).verdict == "proved"
+    monkeypatch.setattr(planner, "escape_certified", lambda x, sb, r, c: x >= sb + c)
+    bad = _escape_box(box)
+    assert bad.verdict == "refuted" and _inside(bad.witness, box), bad.describe()
+    assert bad.witness_point_verdict == "refuted"
+    assert "re-aim certificate: refuted" in " ".join(bad.notes)  # the z3 formula reads it too
+
+
+def test_a_closure_with_half_the_ramp_time_flips_the_box_verdict(monkeypatch):
+    """planner.escape_closure_m computed with 2 A_F (the closure_ramp_time mutant of
+    proofs/mutation.py): the certificate is optimistic by C/2 everywhere in the box."""
+    real = planner.escape_closure_m
+    box = {"leader_v_max_mps": (0.5, 1.0)}
+    monkeypatch.setattr(planner, "escape_closure_m", lambda vl, vf, af, u0=None: real(vl, vf, 2 * af, u0))
+    bad = _escape_box(box)
+    assert bad.verdict == "refuted" and _inside(bad.witness, box), bad.describe()
+    assert bad.witness_point_verdict == "refuted"
+
+
+def test_a_capped_closure_is_refuted_only_where_the_cap_bites(monkeypatch):
+    real = planner.escape_closure_m
+    spec, _ = _paper3()
+    vf, af = spec.follower_v_max_mps, spec.follower_a_max_mps2
+    cap = real(0.6, vf, af)  # C at V_L = 0.6: below it the capped closure is the real one
+    monkeypatch.setattr(planner, "escape_closure_m",
+                        lambda vl, vf, af, u0=None: min(real(vl, vf, af, u0), cap))
+    bad = _escape_box({"leader_v_max_mps": (0.5, 1.0)})
+    assert bad.verdict == "refuted", bad.describe()
+    lo, hi = bad.failing_hull()["leader_v_max_mps"]
+    assert 0.6 < lo and hi == 1.0  # V_L = 0.5 holds; the witness lies where the cap bites
+    assert bad.witness["leader_v_max_mps"] > 0.6 and bad.witness_point_verdict == "refuted"
+
+
+def test_geofence_over_a_box_is_the_verdict_of_its_case():
+    from ebca.proofs.geofence import geofence_over_box
+
+    spec, net = _paper3()
+    box = {"follower_v_max_mps": (1.0, 1.5), "s_bar_m": (0.5, 0.7)}
+    v = geofence_over_box(_box_specs(box), net, box)
+    assert v.verdict == "proved" and v.leaves[0].whole
+    grounded = copy_with(_DATA, ("safety", "z_min_m"), -10.0)
+    specs = _box_specs(box, grounded)
+    bad = geofence_over_box(specs, build_network(specs[0]), box,
+                            point_verdict=lambda pt: point_verdict(grounded, "g", None, {}, "geofence", pt))
+    assert bad.verdict == "refuted" and _inside(bad.witness, box) and bad.witness_point_verdict == "refuted"
+
+
+def copy_with(data, path, value):
+    import copy
+
+    d = copy.deepcopy(data)
+    node = d
+    for k in path[:-1]:
+        node = node.setdefault(k, {})
+    node[path[-1]] = value
+    return d
+
+
+_DEGRADING = SCENARIOS / "channel-degrading-fixed.toml"
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(which=st.sampled_from([PAPER3, _DEGRADING]), tau=_interval(0.05, 0.4),
+       losses=st.tuples(st.integers(0, 4), st.integers(0, 4)).map(sorted), data=st.data())
+def test_loss_recovery_box_verdicts_agree_with_the_point_obligation_per_integer_delta_max(which, tau, losses,
+                                                                                          data):
+    from ebca.proofs.boxes import _loss_recovery_over_box
+
+    raw = tomllib.loads(which.read_text())
+    box = {"tau_max_s": tau, "delta_max": (float(losses[0]), float(losses[1]))}
+    spec = load_spec(which)
+
+    def confirm(name):
+        return lambda pt: point_verdict(raw, str(which), None, {}, name, pt)
+
+    v = _loss_recovery_over_box(raw, str(which), None, {}, box, spec, confirm, 1)
+    assert v.verdict != "unknown", v.describe()
+    if v.holds:
+        for _ in range(2):
+            pt = {"tau_max_s": data.draw(st.floats(*tau)),
+                  "delta_max": float(data.draw(st.integers(losses[0], losses[1])))}
+            assert confirm("loss_recovery")(pt) in HOLDING, (pt, v.describe())
+    else:
+        assert v.witness is not None and _inside(v.witness, box), v.describe()
+        assert v.witness["delta_max"] == int(v.witness["delta_max"])
+        assert v.witness_point_verdict not in HOLDING, v.describe()
