@@ -130,7 +130,8 @@ class BoxResult:
             return "not proved on the whole box: " + ", ".join(bad + corner_bad)
         z3_parts = [o for o in SAFETY_PARTS if o in by]
         rest = [o for o in SAFETY_PARTS if o not in by]
-        if not rest and self.decided:
+        # (timing and liveness verdicts do not enter: late data are covered by the e2 escape)
+        if not rest and all(s.status == "holds" and s.decided for s in self.sub_boxes):
             kind = "statistical" if any(by[o].verdict == "statistical" for o in parts) else "proved"
             return (f"{kind} on the whole box (every premise by z3 over the box or for every number, "
                     "assumptions by corners; escape_lemma's planner closure tied to its root form at "

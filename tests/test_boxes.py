@@ -79,6 +79,18 @@ def test_the_upper_part_of_a_tau_box_fails_and_the_boundary_is_located():
     assert lo <= boundary and hi == 0.4
     # the witness lies in the failing part, and the point obligation is refuted there
     assert boundary <= feas.witness["tau_max_s"] <= 0.4 and feas.witness_point_verdict == "refuted"
+    # feasibility is a timing obligation (late data are covered by the e2 escape): the
+    # separation argument still holds on the whole box, escape lemma included
+    assert r.separation().startswith("proved on the whole box"), r.separation()
+
+
+def test_a_box_below_the_threshold_names_the_failing_premises_with_witnesses():
+    r = decide_box(PAPER3, {"e_bar_m": (0.3, 0.35)}, max_depth=0)
+    sep = r.separation()
+    assert sep.startswith("not proved on the whole box")
+    for name in ("threshold (refuted within e_bar_m in [0.3, 0.35]", "escape_lemma (refuted within e_bar_m"):
+        assert name in sep, sep
+    assert sep.count("point obligation there: refuted") >= 2
 
 
 @pytest.mark.parametrize("item, what", [
