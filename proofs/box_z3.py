@@ -11,6 +11,9 @@ exact rational. Two families (proofs/README.md 15):
   (planner.flee_ramp_time_s and the sympy closure C for the threshold, rules.data_time_s
   for the dating, the automaton's lead_request / lead_send resets for (4), (5)), on sympy
   symbols, translated by z3expr.to_z3;
+- *escape_lemma* (proofs/escape_box.py): its parts are Formulas decided here too (speeds,
+  the maximiser, the re-aim closure's peak and certificate for every u0, the closure
+  bound), conjoined with the threshold's verdict;
 - *guard readers* (receipt_rule, plan_installed, event_rule, return_plan, set_nesting,
   event_search_sound, guard_coverage, determinism, invariants_implied, universal_rules): the
   point obligations themselves, run under rules_read.over_box, which makes spec_env's

@@ -3,9 +3,11 @@
 `ebca check SPEC --box NAME=LO:HI ...` decides each obligation that has a symbolic form by
 z3 over the box variables themselves (proofs/box_z3.py: for all x in the box, premises =>
 claim, as unsat of box & premises & not claim; a sat model is a witness inside the box, and
-bisection guided by z3 locates the failing sub-boxes). The obligations with no symbolic
-form (loss_recovery, geofence, escape_lemma's numeric grids, a quadrotor's threshold) and
-the assumption checks are run on points of the box (the spec re-read with those numbers,
+bisection guided by z3 locates the failing sub-boxes); escape_lemma by its parts
+(proofs/escape_box.py), geofence by its case (it reads no box number), loss_recovery per
+integer delta_max with tau_max a z3 term. The obligations with no symbolic form (a
+quadrotor's threshold and escape_lemma: eps from a simulation) and the assumption checks
+are run on points of the box (the spec re-read with those numbers,
 so every derived value is recomputed by the loader), by branch and bound: a sub-box whose
 corners all hold is settled, one with a failing corner is split along its widest side
 (relative to the box) down to `max_depth` halvings.
