@@ -472,3 +472,24 @@ def test_loss_recovery_box_verdicts_agree_with_the_point_obligation_per_integer_
         assert v.witness is not None and _inside(v.witness, box), v.describe()
         assert v.witness["delta_max"] == int(v.witness["delta_max"])
         assert v.witness_point_verdict not in HOLDING, v.describe()
+
+
+def test_an_escape_entry_without_the_certified_flee_refutes_the_escape_lemma_on_the_whole_box():
+    """The automaton's premise (every edge into the escape starts plan_emergency) reads no
+    spec number: deleting the action from e2 refutes the lemma on every point of the box."""
+    from ebca.proofs.escape_box import escape_lemma_over_box
+
+    spec, net = _paper3()
+    out = []
+    for a in net.automata:
+        edges = tuple(replace(e, actions=tuple(x for x in e.actions if x != "plan_emergency"))
+                      if e.target == ESCAPE and e.source != ESCAPE and e.label == "e2" else e
+                      for e in a.edges)
+        out.append(replace(a, edges=edges))
+    bad_net = replace(net, automata=tuple(out))
+    box = {"e_bar_m": (0.45, 0.5), "leader_v_max_mps": (0.6, 0.8)}
+    thr = decide_formula(box_formula("threshold", spec, net), spec, box, max_depth=0)
+    v = escape_lemma_over_box(spec, bad_net, box, thr, max_depth=0)
+    assert v.verdict == "refuted" and _inside(v.witness, box), v.describe()
+    whole = [lf for lf in v.failing if lf.whole]
+    assert whole and whole[0].bounds == box and "starts the certified flee missing" in whole[0].note
