@@ -493,3 +493,19 @@ def test_an_escape_entry_without_the_certified_flee_refutes_the_escape_lemma_on_
     assert v.verdict == "refuted" and _inside(v.witness, box), v.describe()
     whole = [lf for lf in v.failing if lf.whole]
     assert whole and whole[0].bounds == box and "starts the certified flee missing" in whole[0].note
+
+
+def test_a_non_monotone_smoothstep_refutes_the_maximiser_premise(monkeypatch):
+    """S(s) = 5s - 12s^2 + 8s^3 (S(0) = 0, S(1) = 1, but S' < 0 around s = 1/2): the root of
+    S = k is then not where the ramp's loss peaks, and the z3 maximiser part says so."""
+    from ebca.model import trajectory
+    from ebca.proofs.escape_box import escape_formulas
+    from numpy.polynomial import Polynomial
+
+    spec, _ = _paper3()
+    box = {"e_bar_m": (0.45, 0.5)}
+    real = next(f for f in escape_formulas(spec) if f.text.startswith("maximiser"))
+    assert decide_formula(real, spec, box, max_depth=0).verdict == "proved"
+    monkeypatch.setattr(trajectory, "_S", Polynomial([0.0, 5.0, -12.0, 8.0]))
+    bad = next(f for f in escape_formulas(spec) if f.text.startswith("maximiser"))
+    assert decide_formula(bad, spec, box, max_depth=0).verdict == "refuted"
