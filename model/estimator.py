@@ -51,6 +51,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 from scipy import special, stats
 
+from .burst_model import BurstModel
 from .delay_map import IsotonicDelayMap
 from .loss_runs import run_tail_bound
 from .radio import RadioSpec
@@ -76,6 +77,11 @@ TREND_WEIGHT = 0.05  # the look-ahead's weight on the latest change of the dista
 TREND_SIGMA = 4.0  # spreads of the rate's change added to the last rate
 TREND_MIN = 20  # rate changes before the trend replaces 1.5 x the fastest rate seen
 GATE_RESET = 10  # this many pessimistic gated measurements in a row: a real change, accept
+GE_USE = True  # delta_max from the fitted burst model (model/burst_model.py) where it fits
+GE_RHO_MAX = 0.3  # fades correlated more than this (upper bound, lag 1): the i.i.d.-fade model misfits
+GE_BIN_DECADES = 0.01  # the burst model's distance bins (finer than LOSS_BINS': a frontier's f rises fast)
+GE_BINS = 800  # 1 m .. 10^8 m
+GE_NU_RANGE = (0.5, 4.0)  # the decodes a delivery needs (1 - f = P(decode)^nu), clipped to this
 
 
 @dataclass(frozen=True)
@@ -285,6 +291,13 @@ class NetworkEstimator:
         else:
             self.beta_a, self.beta_b = 1.0, 1.0
         self.prev_lost = False
+        # the Gilbert-Elliott chain conditioned on decoding, fitted online (delta_max where it fits)
+        self.burst = BurstModel(GE_BINS, GE_BIN_DECADES, self.alpha,
+                                prior_b2g=radio.p_bad_to_good if radio is not None else None)
+        self._dt_msg: float | None = None  # message spacing (EWMA), for the run's distance trend
+        self._t_outcome: float | None = None
+        self.ge_nu: float | None = None  # 1 - f = P(one decode)^nu, fitted (SNR measured only)
+        self.ge_answered = 0  # delta_max queries answered by the burst model
         self.runs = SortedWindow(w)  # lengths of the completed loss runs
         self.run_bins: dict[int, SortedWindow] = {}  # the same, by the distance bin of their start
         self.run_start_bin = 0
@@ -582,6 +595,7 @@ class NetworkEstimator:
         return (sum(self.bin_cont[lo:hi]) + 1.0) / (tot + 2.0)
 
     def _outcome(self, lost: bool) -> None:
+        self._see_burst(lost)
         b = self._issued
         if lost:
             if self.run_len == 0:
@@ -869,6 +883,81 @@ class NetworkEstimator:
         return sum(len(self.run_bins[k]) for k in range(b - RUN_BINS_NEAR, b + RUN_BINS_NEAR + 1)
                    if k in self.run_bins) < RUN_MIN_NEAR
 
+    def _see_burst(self, lost: bool) -> None:
+        """One outcome into the burst model (its distance bin: the latest distance seen, for a
+        delivery the previous message's: _outcome runs before the distance is taken), the
+        message spacing from the times seen, and a refit where one is due (model/burst_model.py)."""
+        t = self._d_time[0] if self._d_time is not None else None
+        if t is not None and self._t_outcome is not None and t > self._t_outcome:
+            dt = t - self._t_outcome
+            self._dt_msg = dt if self._dt_msg is None else 0.95 * self._dt_msg + 0.05 * dt
+        if t is not None:
+            self._t_outcome = t
+        self.burst.see(lost, min(int(math.log10(max(self.distance_m, 1.0)) / GE_BIN_DECADES), GE_BINS - 1))
+        if GE_USE and self.burst.due():
+            self.burst.refit()
+            self.ge_nu = self._fit_nu()
+
+    def _p_fade(self, d: float) -> float | None:
+        """One decode's failure chance at distance d: the share of the fades seen that leave
+        the SNR line below the decoding threshold (None: no SNR measured, too few fades)."""
+        pd = self._p_decode(self._line(d)[0], self._snr_threshold())
+        return None if pd is None else 1.0 - pd
+
+    def _fit_nu(self) -> float | None:
+        """The loss chance in the good state given the SNR: 1 - f = (1 - p)^nu, p one decode's
+        failure chance (_p_fade), nu the decodes a delivery needs (data and request: 2), fitted
+        as the ratio of the summed log-survivals of the chain's per-bin f to p's, weighted by
+        the good-state messages, over the bins where p is in (0.01, 0.99); None: no SNR or
+        no such bins."""
+        thr = self._snr_threshold()
+        if not self.snr_measured or thr is None or len(self.fade) < 20:
+            return None
+        trials = self.burst.trials()
+        seen = np.nonzero(trials > 0)[0]
+        h1 = -10.0 * (seen + 0.5) * GE_BIN_DECADES  # -10 log10 of the bins' centre distances
+        mean = self.kf.x0 + self.kf.x1 * h1
+        p = np.searchsorted(np.asarray(self.fade.sorted), thr - mean) / len(self.fade)  # = _p_fade
+        use = (p > 0.01) & (p < 0.99)
+        if not use.any():
+            return None
+        f = np.minimum(self.burst.gl[seen][use] / trials[seen][use], 1.0 - 1e-9)
+        w = trials[seen][use]
+        num, den = float(np.sum(w * -np.log1p(-f))), float(np.sum(w * -np.log1p(-p[use])))
+        if den <= 0.0:
+            return None
+        return min(max(num / den, GE_NU_RANGE[0]), GE_NU_RANGE[1])
+
+    def _ge_bound(self, d: float) -> float | None:
+        """The fitted burst model's run bound at distance d, the distance moving along its
+        trend over the run (v_rel, else trend_rate_mps, per message spacing); None where the
+        model is not fitted or misfits (its goodness-of-fit test failed, or the fades are
+        correlated: shadowing makes fade runs longer than i.i.d. fades do)."""
+        if not GE_USE or not self.burst.fits:
+            return None
+        rho = self.fade_correlation()
+        if rho is not None and rho > GE_RHO_MAX:
+            return None
+        v = self.v_rel if self.v_rel is not None else self.trend_rate_mps()
+        step = max(v, 0.0) * (self._dt_msg or 0.0)
+        q = self.burst.quantile(d, step)
+        if q is None or self.ge_nu is None or not math.isfinite(q):
+            return q
+        # the loss chance the SNR model gives at the run's far end (d + step q) as a floor from
+        # d on: the chain's per-bin f lags a frontier (a sweep out's last bin is half-visited)
+        for _ in range(3):
+            p = self._p_fade(d + step * q)
+            if p is None:
+                break
+            f = 1.0 - (1.0 - p) ** self.ge_nu
+            q2 = self.burst.quantile(d, step, f)
+            if q2 is None or q2 <= q:
+                break
+            q = q2
+            if not math.isfinite(q):
+                break
+        return q
+
     def _delta_bound(self, p: float, d: float | None = None) -> float:
         """The run-length bound learned from the past runs that started near the look-ahead
         distance (run_tail_bound: a geometric tail fitted above the upper runs, Beta-predictive;
@@ -884,6 +973,19 @@ class NetworkEstimator:
             self._delta_reason = (f"{k_out} of {n_near} loss runs that started near {d:.1f} m ran into an "
                                   "outage: a run starting here lasts until the outage ends (no finite count)")
             return math.inf
+        ge = self._ge_bound(d)
+        if ge is not None:
+            # the fitted chain (model/burst_model.py): the loss chance at d and the bursts
+            # together, its posterior run quantile; the model-free terms below are its fallback
+            if p >= 1.0:
+                self._delta_reason = f"every message near {d:.1f} m is expected to be lost: the link is down"
+                return math.inf
+            if ge > self.s.delta_max_cap:
+                self._delta_reason = (f"the burst model's run bound near {d:.1f} m exceeds delta_max_cap "
+                                      f"{self.s.delta_max_cap} (a loss chance near 1 there)")
+                return math.inf
+            self.ge_answered += 1
+            return ge
         q = self._runs_near(d)
         if q is None and self.radio is None:
             # under 3 runs and no spec: the data-free Beta(1, 1) tail would give about 1/alpha
