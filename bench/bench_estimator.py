@@ -29,7 +29,9 @@ dwells at two distances the two medians can fall in different modes), infok the 
 the messages whose exact run has no finite quantile
 (an outage: it ends when the distance comes back) where delta_max was inf too; d inf the
 share of all messages with delta_max = inf (an outage predicted, or a run starting there
-expected to run into one: no finite loss count). true q and
+expected to run into one: no finite loss count); ge the share of the delta_max queries the
+fitted burst model answered (model/burst_model.py; the rest: the model-free run bound, where
+the chain misfits, is not fitted yet, or the answer is inf). true q and
 cond q are sample maxima in effect (0.999 of a few hundred runs is the largest), biased low
 and noisy; cond q also pools runs going into an outage with runs coming out of it.
 
@@ -140,7 +142,7 @@ def table(channels: int, n: int, use: str, first_seed: int = 0) -> list:
           f"{first_seed + channels - 1}")
     print(f"{'seed':>4} {'tau cov':>7} {'tight':>5} {'const':>5} {'orac':>5} {'inf':>5} "
           f"{'d cov':>6} {'d med':>5} {'true q':>6} {'cond q':>6} {'ex q':>5} {'d@ex':>5} {'d-ex':>5} "
-          f"{'infok':>5} {'d inf':>5} "
+          f"{'infok':>5} {'d inf':>5} {'ge':>4} "
           f"{'runs':>5} {'span':>5}  channel")
     rows, exact = [], []
     for seed in range(first_seed, first_seed + channels):
@@ -154,6 +156,7 @@ def table(channels: int, n: int, use: str, first_seed: int = 0) -> list:
         exs = ("    -     -     -     -" if ex is None
                else f"{ex[0]:5.0f} {ex[1]:5.0f} {ex[3]:5.0f} {ex[2]:5.2f}")
         exs += f" {np.mean(~np.isfinite(np.asarray(est.deltas, dtype=float))):5.2f}"
+        exs += f" {est.ge_answered / max(len(est.deltas), 1):4.2f}"
         dcov = "-" if s.delta_coverage is None else f"{s.delta_coverage:.4f}"
         print(f"{seed:4d} {s.tau_coverage:7.4f} {s.tau_tightness:5.2f} {s.const_tightness:5.2f} "
               f"{s.oracle_tightness:5.2f} {s.tau_inf_share:5.2f} {dcov:>6} {s.delta_median:5.0f} "

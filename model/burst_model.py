@@ -55,6 +55,7 @@ SLICES_PER_HALVING = 8  # posterior slices of the continuation: 8 per halving of
 SLICE_HALVINGS = 20  # ... down to 2^-20 of mass (the rest counted as never ending: conservative)
 GOF_LEVEL = 0.01  # the goodness-of-fit test counts the runs with P(L >= l | model) <= this
 GOF_P = 0.001  # ... and rejects the model when that count is this unlikely under it
+GOF_FISHER_P = 0.05  # ... or when Fisher's sum of -2 ln u_j is this unlikely (the whole lower tail)
 K_MAX = 10_000  # the run quantile is searched up to this many losses (beyond: inf)
 _EPS = 1e-9
 
@@ -231,6 +232,7 @@ class BurstModel:
         self.epoch = 0
         self.fits = False  # the goodness-of-fit test passed at the last refit
         self.gof = (0, 0)  # (runs with u <= GOF_LEVEL, runs)
+        self.fisher_p = 1.0  # Fisher's combined p of the runs' u_j
         self._slices: tuple[np.ndarray, np.ndarray] | None = None
         self._prev_lost = False
         self._pending = 0
@@ -302,7 +304,10 @@ class BurstModel:
         # the goodness of fit at the last E-step's parameters (one step before the final)
         k = int(np.sum(pit <= GOF_LEVEL))
         self.gof = (k, n)
-        self.fits = bool(k == 0 or stats.binom.sf(k - 1, n, GOF_LEVEL) >= GOF_P)
+        fisher = float(2.0 * np.sum(-np.log(np.maximum(pit, 1e-300))))
+        self.fisher_p = float(stats.chi2.sf(fisher, 2 * n)) if n else 1.0
+        count_ok = k == 0 or stats.binom.sf(k - 1, n, GOF_LEVEL) >= GOF_P
+        self.fits = bool(count_ok and self.fisher_p >= GOF_FISHER_P)
         pa, pb = self._prior()
         # c = 1 - r ~ Beta(1 + BB + prior's continuations, BG + prior's exits)
         self._slices = _slices(1.0 + self.bb + pb, max(self.bg + pa, _EPS))

@@ -941,7 +941,9 @@ class NetworkEstimator:
         v = self.v_rel if self.v_rel is not None else self.trend_rate_mps()
         step = max(v, 0.0) * (self._dt_msg or 0.0)
         q = self.burst.quantile(d, step)
-        if q is None or self.ge_nu is None or not math.isfinite(q):
+        if q is None or not math.isfinite(q):
+            return q
+        if self.ge_nu is None:
             return q
         # the loss chance the SNR model gives at the run's far end (d + step q) as a floor from
         # d on: the chain's per-bin f lags a frontier (a sweep out's last bin is half-visited)
