@@ -849,3 +849,161 @@ def test_trend_lookahead_covers_the_next_distance_and_stays_bounded(v, noise, se
         est.lost(i * dt, d)
         assert 0.0 <= est.trend_rate_mps() <= 1.5 * est.v_rel_seen + 1e-12
     assert misses <= 2, misses
+
+
+# --- delta ---
+# The Gilbert-Elliott chain conditioned on decoding (model/burst_model.py), s7-delta.
+import itertools  # noqa: E402
+
+from ebca.model import burst_model as bm_mod  # noqa: E402
+from ebca.model.loss_runs import predictive_excess  # noqa: E402
+
+
+def _brute_run(g, r, fs, f_end, complete):
+    """Likelihood, expected transitions (GB, GG, BG, BB) and P(G) per position of one run, by
+    summing over every state sequence (the chain starts from G; a complete run ends in G)."""
+    A = {("G", "G"): 1 - g, ("G", "B"): g, ("B", "G"): r, ("B", "B"): 1 - r}
+    tot, cnt, pg = 0.0, dict.fromkeys(("GB", "GG", "BG", "BB"), 0.0), [0.0] * len(fs)
+    for seq in itertools.product("GB", repeat=len(fs)):
+        w, prev, trans = 1.0, "G", []
+        for k, s in enumerate(seq):
+            w *= A[(prev, s)] * (fs[k] if s == "G" else 1.0)
+            trans.append(prev + s)
+            prev = s
+        if complete:
+            w *= A[(prev, "G")] * (1 - f_end)
+            trans.append(prev + "G")
+        tot += w
+        for t in trans:
+            cnt[t] += w
+        for k, s in enumerate(seq):
+            pg[k] += w * (s == "G")
+    return tot, {k: v / tot for k, v in cnt.items()}, [p / tot for p in pg]
+
+
+@settings(max_examples=40, deadline=None)
+@given(g=st.floats(0.01, 0.99), r=st.floats(0.01, 0.99),
+       f=st.lists(st.floats(0.01, 0.99), min_size=3, max_size=3),
+       runs=st.lists(st.tuples(st.integers(1, 6), st.booleans(), st.integers(0, 10_000)),
+                     min_size=1, max_size=5))
+def test_em_pass_is_the_exact_forward_backward(g, r, f, runs):
+    """The E-step over runs between deliveries equals the brute-force sum over every state
+    sequence: the log-likelihood, the expected transitions, each loss's P(good) and each run's
+    P(L >= its length | a run started)."""
+    rng = np.random.default_rng(runs[0][2])
+    f = np.asarray(f)
+    bins = [rng.integers(0, 3, n) for n, _, _ in runs]
+    ends = rng.integers(0, 3, len(runs))
+    lens = np.array([n for n, _, _ in runs], dtype=np.int64)
+    start = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.int64)
+    gl, pit = np.zeros(3), np.zeros(len(runs))
+    complete = np.array([c for _, c, _ in runs])
+    gb, gg, bg, bb, ll = bm_mod.em_pass(np.concatenate(bins).astype(np.int64), start, lens, complete,
+                                        ends.astype(np.int64), f, g, r, gl, pit)
+    want = dict.fromkeys(("GB", "GG", "BG", "BB"), 0.0)
+    want_ll, want_gl = 0.0, np.zeros(3)
+    for j, (n, c, _) in enumerate(runs):
+        fs = f[bins[j]]
+        tot, cnt, pg = _brute_run(g, r, fs, f[ends[j]], c)
+        want_ll += math.log(tot)
+        for k in want:
+            want[k] += cnt[k]
+        for k in range(n):
+            want_gl[bins[j][k]] += pg[k]
+        lost_all, _, _ = _brute_run(g, r, fs, 0.0, False)
+        assert pit[j] == pytest.approx(lost_all / ((1 - g) * fs[0] + g), rel=1e-9)
+    assert ll == pytest.approx(want_ll, rel=1e-9, abs=1e-9)
+    for got, k in ((gb, "GB"), (gg, "GG"), (bg, "BG"), (bb, "BB")):
+        assert got == pytest.approx(want[k], rel=1e-9, abs=1e-9), k
+    assert gl == pytest.approx(want_gl, rel=1e-9, abs=1e-9)
+
+
+@settings(max_examples=30, deadline=None)
+@given(g=st.floats(0.001, 0.5), r=st.floats(0.05, 0.95), f=st.floats(0.0, 0.95),
+       alpha=st.sampled_from([0.05, 0.01, 0.001]))
+def test_run_quantile_is_the_least_k_of_the_exact_tail(g, r, f, alpha):
+    """With the continuation known (one slice of weight 1) the run bound is the least k with
+    P(L > k) <= alpha, P from the chain's recursion (exact_run_tail) for a constant loss chance;
+    checked against the brute-force sum over state sequences for short runs."""
+    fb = np.full(4, f)
+    k = bm_mod.run_quantile(fb, 5.0, 0.0, g, np.array([1.0 - r]), np.array([1.0]), alpha, 10_000, 0.5)
+    assert k >= 1
+    assert bm_mod.exact_run_tail(g, r, f, k) <= alpha
+    assert k == 1 or bm_mod.exact_run_tail(g, r, f, k - 1) > alpha
+    for n in range(1, 6):
+        lost_all, _, _ = _brute_run(g, r, [max(f, 1e-12)] * (n + 1), 0.0, False)
+        first = (1 - g) * max(f, 1e-12) + g
+        assert bm_mod.exact_run_tail(g, r, max(f, 1e-12), n) == pytest.approx(lost_all / first, rel=1e-9)
+
+
+@settings(max_examples=25, deadline=None)
+@given(cont=st.integers(0, 400), stops=st.integers(3, 300), alpha=st.sampled_from([0.05, 0.01, 0.001]))
+def test_posterior_slices_give_the_exact_geometric_predictive(cont, stops, alpha):
+    """Pure bursts (no fade losses): averaging the run tail over the posterior slices of the
+    continuation, Beta(1 + continuations, stops), is the scale-invariant geometric predictive of
+    model/loss_runs.py (whose frequentist coverage is computed exactly there): never below it
+    (the upper Riemann sum is conservative) and at most 15 % + 1 above it."""
+    cs, ws = bm_mod._slices(1.0 + cont, float(stops))
+    k = bm_mod.run_quantile(np.zeros(4), 5.0, 0.0, 1.0, cs, ws, alpha, 100_000, 0.5)
+    want = 1.0 + predictive_excess(float(cont), float(stops), alpha)
+    assert want <= k <= 1.15 * want + 1, (k, want)
+
+
+@settings(max_examples=4, deadline=None, derandomize=True)
+@given(g=st.floats(0.01, 0.05), r=st.floats(0.3, 0.9), fmax=st.floats(0.0, 0.6), seed=st.integers(0, 1000))
+def test_burst_model_recovers_the_chain(g, r, fmax, seed):
+    """Fed 20,000 messages of a Gilbert-Elliott chain whose good-state loss chance grows over
+    ten distance bins, the EM recovers the monotone f, g and r (bursts and fades overlap, so g
+    and r are the less sharply identified), and what matters: the run quantile per bin with
+    the fitted parameters is within 2 of the true chain's; the model passes its own test."""
+    rng = np.random.default_rng(seed)
+    n = 20_000
+    bins = np.arange(n) * 10 // n
+    f = fmax * bins / 9
+    model, bad = bm_mod.BurstModel(10, 0.05, 0.001), False
+    for i in range(n):
+        bad = (rng.random() >= r) if bad else (rng.random() < g)
+        model.see(bool(bad or rng.random() < f[i]), int(bins[i]))
+        if model.due():
+            model.refit()
+    for _ in range(6):
+        model.refit(10)
+    assert model.g == pytest.approx(g, rel=0.5) and model.r == pytest.approx(r, abs=0.1)
+    assert np.all(np.diff(model.f) >= -1e-12) and np.max(np.abs(model.f - f[::n // 10])) < 0.08
+    assert model.fits and model.usable
+    for b in range(10):
+        fit = bm_mod.run_quantile(model.f, 10.0 ** (0.05 * b + 0.01), 0.0, model.g, np.array([1.0 - model.r]),
+                                  np.array([1.0]), 0.001, 10_000, 0.05)
+        true = bm_mod.run_quantile(np.asarray(f[::n // 10]), 10.0 ** (0.05 * b + 0.01), 0.0, g,
+                                   np.array([1.0 - r]), np.array([1.0]), 0.001, 10_000, 0.05)
+        assert abs(fit - true) <= 2, (b, fit, true)
+
+
+def test_burst_model_bound_is_calibrated_and_tight_on_unshadowed_channels():
+    """Bench channels 101 (Rayleigh, sweep out) and 1 (Rayleigh, out and back): delta_max
+    (no spec, 0.999) covers >= 0.99 of the loss runs, the burst model answers most queries, and
+    the paired median of delta_max - the exact conditional run quantile is within 2."""
+    from bench.bench_estimator import exact_run_quantiles
+
+    for seed in (101, 1):
+        m, est, issued = _issue_bounds(seed)
+        delta = np.array([b.delta_max for b in issued])
+        done = [(s, r) for s, r in loss_runs(m.delivered) if s + r < len(m)]
+        assert np.mean([r <= delta[s] for s, r in done]) >= 0.99, seed
+        assert est.ge_answered > 0.6 * len(m), seed
+        q = exact_run_quantiles(draw_truth(np.random.default_rng(seed)), m, 0.999)
+        fin = np.isfinite(q) & np.isfinite(delta)
+        assert abs(np.median(delta[fin] - q[fin])) <= 2, (seed, np.median(delta[fin] - q[fin]))
+
+
+def test_seed_107_is_no_longer_optimistic():
+    """Bench channel 107 (Rician, out and back to 91 m, bursts rare: g = 0.002): the thin
+    near sample made the model-free bound fall below the exact conditional quantile (paired
+    median -3); the burst model's posterior over the few bursts seen is not below it."""
+    from bench.bench_estimator import exact_run_quantiles
+
+    m, est, issued = _issue_bounds(107)
+    delta = np.array([b.delta_max for b in issued])
+    q = exact_run_quantiles(draw_truth(np.random.default_rng(107)), m, 0.999)
+    fin = np.isfinite(q) & np.isfinite(delta)
+    assert np.median(delta[fin] - q[fin]) >= 0
