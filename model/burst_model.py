@@ -159,9 +159,9 @@ def pava_nondecreasing(y, w):
 
 
 @njit
-def run_quantile(fbin, d0, step_m, g, cs, ws, alpha, kmax, bin_decades):
+def run_quantile(fbin, d0, step_m, g, cs, ws, alpha, kmax, bin_decades, f_floor):
     """The least k with P(L > k) <= alpha for a run starting at distance d0 (L >= 1 losses),
-    the good state's loss chance fbin[bin of d0 + k step_m] at its k-th message, averaged over
+    the good state's loss chance max(fbin[bin of d0 + k step_m], f_floor) at its k-th message, averaged over
     the bad state's continuation values cs (weights ws; their sum may be below 1: the rest
     is counted as a run that never ends). -1: not within kmax."""
     m = len(cs)
@@ -169,7 +169,7 @@ def run_quantile(fbin, d0, step_m, g, cs, ws, alpha, kmax, bin_decades):
     vG = np.empty(m)
     vB = np.empty(m)
     b = min(int(math.log10(max(d0, 1.0)) / bin_decades), last)
-    f0 = fbin[b]
+    f0 = max(fbin[b], f_floor)
     x, y = (1.0 - g) * f0, g
     for i in range(m):
         vG[i], vB[i] = x / (x + y), y / (x + y)
@@ -179,7 +179,7 @@ def run_quantile(fbin, d0, step_m, g, cs, ws, alpha, kmax, bin_decades):
     for k in range(1, kmax + 1):
         d = d0 + step_m * k
         b = min(int(math.log10(max(d, 1.0)) / bin_decades), last)
-        fk = fbin[b]
+        fk = max(fbin[b], f_floor)
         tail = max(rest, 0.0)
         for i in range(m):
             r = 1.0 - cs[i]
@@ -234,6 +234,7 @@ class BurstModel:
         self.gof = (0, 0)  # (runs with u <= GOF_LEVEL, runs)
         self.fisher_p = 1.0  # Fisher's combined p of the runs' u_j
         self._slices: tuple[np.ndarray, np.ndarray] | None = None
+        self._q_cache: dict[tuple[int, int, int], float] = {}
         self._prev_lost = False
         self._pending = 0
         self._since = 0  # messages since the last refit
@@ -314,6 +315,7 @@ class BurstModel:
         self.usable = self.bg + pa >= GE_MIN_EXITS
         self.fitted_runs = n
         self.epoch += 1
+        self._q_cache.clear()
 
     def _prior(self) -> tuple[float, float]:
         """(exits, continuations) of the bad state the spec's p_bad_to_good is worth now."""
@@ -352,16 +354,20 @@ class BurstModel:
         beyond K_MAX."""
         if self._slices is None or not self.usable:
             return None
-        fb = self.f
-        if f_floor > 0.0:
-            fb = fb.copy()
-            b = min(int(math.log10(max(d, 1.0)) / self.bin_decades), self.bins - 1)
-            np.maximum(fb[b:], f_floor, out=fb[b:])
-        fb = np.clip(fb, 0.0, 1.0)
+        # cached per refit on a conservative grid: d up to its bin's far edge (f is
+        # non-decreasing in the distance), the step up to 1 mm, the floor up to 1/256
+        b = min(int(math.log10(max(d, 1.0)) / self.bin_decades), self.bins - 1)
+        key = (b, math.ceil(max(step_m, 0.0) * 1000.0), math.ceil(f_floor * 256.0))
+        hit = self._q_cache.get(key)
+        if hit is not None:
+            return hit
+        d_up = 10.0 ** ((b + 1) * self.bin_decades) * (1.0 - 1e-12)
         cs, ws = self._slices
-        k = run_quantile(fb, float(d), max(float(step_m), 0.0), min(max(self.g, 0.0), 1.0), cs, ws,
-                         self.alpha, K_MAX, self.bin_decades)
-        return math.inf if k < 0 else float(max(k, 1))
+        k = run_quantile(self.f, d_up, key[1] / 1000.0, min(max(self.g, 0.0), 1.0), cs, ws,
+                         self.alpha, K_MAX, self.bin_decades, min(key[2] / 256.0, 1.0))
+        q = math.inf if k < 0 else float(max(k, 1))
+        self._q_cache[key] = q
+        return q
 
     def trials(self) -> np.ndarray:
         """Per bin the expected good-state messages (deliveries + expected good-state losses)."""

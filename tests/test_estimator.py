@@ -926,7 +926,7 @@ def test_run_quantile_is_the_least_k_of_the_exact_tail(g, r, f, alpha):
     P(L > k) <= alpha, P from the chain's recursion (exact_run_tail) for a constant loss chance;
     checked against the brute-force sum over state sequences for short runs."""
     fb = np.full(4, f)
-    k = bm_mod.run_quantile(fb, 5.0, 0.0, g, np.array([1.0 - r]), np.array([1.0]), alpha, 10_000, 0.5)
+    k = bm_mod.run_quantile(fb, 5.0, 0.0, g, np.array([1.0 - r]), np.array([1.0]), alpha, 10_000, 0.5, 0.0)
     assert k >= 1
     assert bm_mod.exact_run_tail(g, r, f, k) <= alpha
     assert k == 1 or bm_mod.exact_run_tail(g, r, f, k - 1) > alpha
@@ -944,7 +944,7 @@ def test_posterior_slices_give_the_exact_geometric_predictive(cont, stops, alpha
     model/loss_runs.py (whose frequentist coverage is computed exactly there): never below it
     (the upper Riemann sum is conservative) and at most 15 % + 1 above it."""
     cs, ws = bm_mod._slices(1.0 + cont, float(stops))
-    k = bm_mod.run_quantile(np.zeros(4), 5.0, 0.0, 1.0, cs, ws, alpha, 100_000, 0.5)
+    k = bm_mod.run_quantile(np.zeros(4), 5.0, 0.0, 1.0, cs, ws, alpha, 100_000, 0.5, 0.0)
     want = 1.0 + predictive_excess(float(cont), float(stops), alpha)
     assert want <= k <= 1.15 * want + 1, (k, want)
 
@@ -973,9 +973,9 @@ def test_burst_model_recovers_the_chain(g, r, fmax, seed):
     assert model.fits and model.usable
     for b in range(10):
         fit = bm_mod.run_quantile(model.f, 10.0 ** (0.05 * b + 0.01), 0.0, model.g, np.array([1.0 - model.r]),
-                                  np.array([1.0]), 0.001, 10_000, 0.05)
+                                  np.array([1.0]), 0.001, 10_000, 0.05, 0.0)
         true = bm_mod.run_quantile(np.asarray(f[::n // 10]), 10.0 ** (0.05 * b + 0.01), 0.0, g,
-                                   np.array([1.0 - r]), np.array([1.0]), 0.001, 10_000, 0.05)
+                                   np.array([1.0 - r]), np.array([1.0]), 0.001, 10_000, 0.05, 0.0)
         assert abs(fit - true) <= 2, (b, fit, true)
 
 
