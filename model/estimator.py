@@ -38,6 +38,10 @@ the prior (and the fallback before there are data). Parts (proofs/README.md sect
    A run that reaches a predicted outage (_outage_here) lasts as long as the outage, not a
    loss count: it is kept out of the finite samples, and where such runs are more than alpha
    of the runs that started near the look-ahead distance, delta_max = inf with the reason.
+6. Bursts conditioned on decoding (model/burst_model.py): where it fits, delta_max is instead the
+   posterior run quantile of a Gilbert-Elliott chain whose good state loses with a per-distance
+   chance f(d) (EM online over the runs between deliveries; f >= 1 - (1 - p)^nu from the SNR model
+   at the run's far end); (5) is its fallback where the chain misfits or is not fitted yet.
 """
 
 from __future__ import annotations
