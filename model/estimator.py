@@ -990,8 +990,13 @@ class NetworkEstimator:
                 self._delta_reason = (f"the burst model's run bound near {d:.1f} m exceeds delta_max_cap "
                                       f"{self.s.delta_max_cap} (a loss chance near 1 there)")
                 return math.inf
-            self.ge_answered += 1
-            return ge
+            if self.snr_measured:
+                self.ge_answered += 1
+                return ge
+            # without SNR the fades' correlation cannot be measured, and the runs' own test
+            # misses shadowing (bench channels 103, 106 in delay-only mode: 0.969, 0.978):
+            # there the chain only raises the model-free bound, never lowers it
+        ge_floor = ge if ge is not None else 0.0
         q = self._runs_near(d)
         if q is None and self.radio is None:
             # under 3 runs and no spec: the data-free Beta(1, 1) tail would give about 1/alpha
@@ -1011,7 +1016,7 @@ class NetworkEstimator:
             p, self.fade_correlation() or 0.0))
         if 0.0 < c < 1.0:
             out = max(out, math.ceil(math.log(self.alpha) / math.log(c)))
-        val = float(max(base, out, 1))
+        val = float(max(base, out, 1, ge_floor))
         if val > self.s.delta_max_cap:
             self._delta_reason = (f"the loss-run bound near {d:.1f} m exceeds delta_max_cap "
                                   f"{self.s.delta_max_cap} (runs or a continuation chance near 1)")
