@@ -52,6 +52,7 @@ from filterpy.kalman import KalmanFilter
 from scipy import special, stats
 
 from .delay_map import IsotonicDelayMap
+from .fade_predictor import FadePredictor
 from .loss_runs import run_tail_bound
 from .radio import RadioSpec
 
@@ -72,6 +73,9 @@ ISO_LACK_OF_FIT = 1.1  # the parametric residual variance over the isotonic's be
 ISO_USE = True
 ISO_REFIT = 8  # the isotonic map is refitted every this many pair refreshes (PAIR_REFRESH messages each)
 ISO_MODE = "min"  # "param": the parametric map only (for comparison in the bench)
+ISO_HOLDOUT = 1000  # pairs held out of the calibration window: the isotonic map is fitted and chosen on them
+PAIR_WINDOW_MIN = 2000  # the calibration window of the joint tail holds max(this, 2 / alpha) pairs
+FADE_USE = True  # condition the joint tail on the recent fades (model/fade_predictor.py)
 TREND_WEIGHT = 0.05  # the look-ahead's weight on the latest change of the distance rate
 TREND_SIGMA = 4.0  # spreads of the rate's change added to the last rate
 TREND_MIN = 20  # rate changes before the trend replaces 1.5 x the fastest rate seen
@@ -255,10 +259,15 @@ class NetworkEstimator:
         self.jit = SortedWindow(w)  # delay residuals, s
         self.snr_seen = SortedWindow(w)  # decoded SNRs (the decoding floor)
         # paired (fade, jitter) of the same messages: the joint tail, no union bound needed
-        self.pair_size = max(2000, math.ceil(2.0 / self.alpha))
+        self.pair_size = max(PAIR_WINDOW_MIN, math.ceil(2.0 / self.alpha))
         # raw (snr, -10 log10 d, y, legs, bits) per message; the residuals are taken against
-        # the current fits when the tail is refreshed (early, poorer fits do not inflate it)
-        self.pair_raw = np.zeros((self.pair_size, 5))
+        # the current fits when the tail is refreshed (early, poorer fits do not inflate it).
+        # The ring holds ISO_HOLDOUT more than the calibration window: the isotonic map is
+        # fitted and chosen on the pairs that just left the window (_refresh_pairs)
+        self.pair_ring = self.pair_size + ISO_HOLDOUT
+        self.pair_raw = np.zeros((self.pair_ring, 5))
+        self.pair_t = np.zeros(self.pair_ring)  # the time of each pair (the fade predictor's gaps)
+        self._fade_pred: FadePredictor | None = None  # conditions the fade on the recent fades
         self.pair_n = 0
         # delay-only mode: raw (feature, delay, legs), residuals re-taken against the current fit
         self.dist_raw = np.zeros((self.pair_size, 4))
@@ -515,9 +524,15 @@ class NetworkEstimator:
     def _pair(self, y: float, legs: int, bits: int) -> None:
         if self.delay_mode != "snr" or self._last_fade is None:
             return
-        i = self.pair_n % self.pair_size
-        self.pair_raw[i] = (self._last_snr, -10.0 * math.log10(max(self.distance_m, 1.0)), y, legs, bits)
+        i = self.pair_n % self.pair_ring
+        h = -10.0 * math.log10(max(self.distance_m, 1.0))
+        self.pair_raw[i] = (self._last_snr, h, y, legs, bits)
+        t = self._d_time[0] if self._d_time is not None else 0.0
+        self.pair_t[i] = t
         self.pair_n += 1
+        if self._fade_pred is not None:
+            # between refreshes the predictor's state follows the new fades (the current line)
+            self._fade_pred.see(self._last_snr - (self.kf.x0 + self.kf.x1 * h), t)
 
     def lost(self, t: float, distance_m: float | None = None) -> None:
         self._lag_prev = None  # only consecutive deliveries pair their fades
@@ -681,7 +696,7 @@ class NetworkEstimator:
                       "the link is expected to be down")
             tau = math.inf
         else:
-            tau = self._tau_bound(snr_low, d, mean - self.z * self._line_sd_relative(d, sd))
+            tau = self._tau_bound(snr_low, d, mean - self.z * self._line_sd_relative(d, sd), lookahead_s)
             if not math.isfinite(tau):
                 reason = "no delay measured yet and no prior (give --spec or more data)"
         # per-step loss chance from the outage: the fading's, or the share lost near d (which
@@ -693,23 +708,30 @@ class NetworkEstimator:
         self._issued = b
         return b
 
-    def _joint_tail(self, snr_line_db: float, alpha: float | None = None, iso: bool = False) -> float | None:
+    def _ensure_pairs(self) -> None:
+        """Refresh the paired sets every PAIR_REFRESH new messages (every message early on)."""
+        epoch = self.pair_n // PAIR_REFRESH if self.pair_n >= 20 * PAIR_REFRESH else -self.pair_n
+        if self._pair_cache is None or self._pair_cache[0] != epoch:
+            self._refresh_pairs(epoch)
+
+    def _joint_tail(self, snr_line_db: float, alpha: float | None = None, iso: bool = False,
+                    cond: bool = False) -> float | None:
         """Upper conformal quantile at level alpha (default: the estimator's) of
         bits k x(SNR_line + f_i) + j_i over the paired past messages: the fading and the jitter
         of one message taken together (no union bound). iso: the same with the isotonic map,
-        m(SNR_line + f_i) + r_i, r_i = y_i - m(SNR_i), the whole delay (None: no such map)."""
+        m(SNR_line + f_i) + r_i, r_i = y_i - m(SNR_i), the whole delay (None: no such map).
+        cond: f_i are the residuals of the fade predictor (model/fade_predictor.py) and
+        SNR_line holds the predicted fade already."""
         # Cached on a 0.25 dB grid of the line, rounded down (a lower SNR: a larger bound), and
         # refreshed every PAIR_REFRESH new messages or when the fit moved (only past data either way).
         alpha = self.alpha if alpha is None else alpha
         grid = math.floor(snr_line_db * 4.0) / 4.0
-        epoch = self.pair_n // PAIR_REFRESH if self.pair_n >= 20 * PAIR_REFRESH else -self.pair_n
-        if self._pair_cache is None or self._pair_cache[0] != epoch:
-            self._refresh_pairs(epoch)
-        key = (grid, alpha, iso)
+        self._ensure_pairs()
+        key = (grid, alpha, iso, cond)
         cache = self._pair_cache[1]
         if key in cache:
             return cache[key]
-        sets = self._pair_cache[3] if iso else self._pair_cache[2]
+        sets = self._pair_cache[(7 if cond else 3) if iso else (6 if cond else 2)]
         if sets is None:
             cache[key] = None
             return None
@@ -734,37 +756,69 @@ class NetworkEstimator:
 
     def _refresh_pairs(self, epoch: int) -> None:
         """Fades and residuals of the paired messages against the current fits (parametric
-        and, from one-way delays, isotonic), pruned to the dominance layers the ranks need."""
+        and, from one-way delays, isotonic), pruned to the dominance layers the ranks need.
+
+        The calibration window is the latest pair_size pairs. The isotonic map is fitted, and
+        chosen over the parametric one, on the ISO_HOLDOUT pairs before the window only (held
+        out: the choice and the map are independent of the pairs the ranks are taken over, so
+        the chosen bound keeps its level; before there are such pairs, the parametric map only).
+        The fade predictor is fitted over the whole ring in time order."""
+        n_all = min(self.pair_n, self.pair_ring)
+        if self.pair_n > self.pair_ring:
+            order = np.roll(np.arange(self.pair_ring), -(self.pair_n % self.pair_ring))
+            ring, ring_t = self.pair_raw[order], self.pair_t[order]
+        else:
+            ring, ring_t = self.pair_raw[:n_all], self.pair_t[:n_all]
         n = min(self.pair_n, self.pair_size)
-        raw = self.pair_raw[:n]
         c0, c1 = self.kf.x0, self.kf.x1
         tau0, k = self.kd.x0, self.kd.x1
-        snr = np.clip(raw[:, 0], -30.0, 60.0)
-        f = raw[:, 0] - (c0 + c1 * raw[:, 1])
-        h = raw[:, 4] / np.log2(1.0 + 10.0 ** (snr / 10.0))  # the map's air-time feature
-        j = raw[:, 2] - raw[:, 3] * tau0 - k * h  # whole residual (see _update_delay)
+        f_all = ring[:, 0] - (c0 + c1 * ring[:, 1])
+        snr_all = np.clip(ring[:, 0], -30.0, 60.0)
+        h_all = ring[:, 4] / np.log2(1.0 + 10.0 ** (snr_all / 10.0))  # the map's air-time feature
+        j_all = ring[:, 2] - ring[:, 3] * tau0 - k * h_all  # whole residual (see _update_delay)
+        raw, f, h, j = ring[-n:], f_all[-n:], h_all[-n:], j_all[-n:]
         # the pairs' mean features, for the relative fit errors (_line_sd_relative)
         self._pair_means = (float(raw[:, 1].mean()), float(h.mean()))
         rank = math.ceil((n + 1) * (1.0 - self.alpha))
         top = n - rank + 1 if rank <= n and k >= 0.0 else None
         param = _prune(f, j, n, top)
-        iso = None
+        pred, g_all = FadePredictor.fit(f_all, ring_t) if FADE_USE else (None, None)
+        self._fade_pred = pred
+        e = f - g_all[-n:] if pred is not None else None
+        cparam = _prune(e, j, n, top) if e is not None else None
+        iso = ciso = None
         self._iso_map = None
         one_way = (raw[:, 3] == 1.0) & (raw[:, 4] == self.bits_max)
-        if ISO_USE and one_way.sum() >= ISO_MIN_PAIRS:
-            fo, yo, so = f[one_way], raw[one_way, 2], raw[one_way, 0]
-            # the map itself is refitted every ISO_REFIT refreshes (its cost), the residuals each time
+        hold = ring[:-n]
+        hold_ow = (hold[:, 3] == 1.0) & (hold[:, 4] == self.bits_max)
+        m = None
+        if ISO_USE and hold_ow.sum() >= ISO_MIN_PAIRS:
+            so_h, yo_h = hold[hold_ow, 0], hold[hold_ow, 2]
+            # the map is refitted every ISO_REFIT refreshes (its cost), on the held-out pairs
             if self._iso_fit is None or abs(epoch - self._iso_fit[0]) >= ISO_REFIT:
-                self._iso_fit = (epoch, IsotonicDelayMap.fit(so, yo))
+                self._iso_fit = (epoch, IsotonicDelayMap.fit(so_h, yo_h))
             m = self._iso_fit[1]
-            # used only where the parametric map misfits: its residual variance exceeds the
-            # isotonic's by more than ISO_LACK_OF_FIT (about 1 + blocks / n where it is right)
-            if m is not None and float(np.var(j[one_way])) > ISO_LACK_OF_FIT * float(np.var(yo - m(so))):
-                self._iso_map = m
-                no = len(fo)
-                rank_o = math.ceil((no + 1) * (1.0 - self.alpha))
-                iso = _prune(fo, yo - m(so), no, no - rank_o + 1 if rank_o <= no else None)
-        self._pair_cache = (epoch, {}, param, iso, k, n)
+            # chosen only where the parametric map misfits the held-out pairs: its residual
+            # variance exceeds the isotonic's by more than ISO_LACK_OF_FIT (about 1 + blocks / n
+            # where it is right)
+            if m is not None and not (float(np.var(j_all[:-n][hold_ow]))
+                                      > ISO_LACK_OF_FIT * float(np.var(yo_h - m(so_h)))):
+                m = None
+        elif ISO_USE and ISO_MODE == "iso" and one_way.sum() >= ISO_MIN_PAIRS:
+            # the comparison mode (bench, tests): the map alone, fitted on the window itself
+            if self._iso_fit is None or abs(epoch - self._iso_fit[0]) >= ISO_REFIT:
+                self._iso_fit = (epoch, IsotonicDelayMap.fit(raw[one_way, 0], raw[one_way, 2]))
+            m = self._iso_fit[1]
+        if m is not None and one_way.any():
+            self._iso_map = m
+            fo, yo, so = f[one_way], raw[one_way, 2], raw[one_way, 0]
+            no = len(fo)
+            rank_o = math.ceil((no + 1) * (1.0 - self.alpha))
+            top_o = no - rank_o + 1 if rank_o <= no else None
+            iso = _prune(fo, yo - m(so), no, top_o)
+            if e is not None:
+                ciso = _prune(e[one_way], yo - m(so), no, top_o)
+        self._pair_cache = (epoch, {}, param, iso, k, n, cparam, ciso)
 
     # The fades and residuals of the joint tail are taken against the current fits, so a fit
     # error common to all messages (c0, tau_0) is in them already and cancels: only the part
@@ -780,27 +834,36 @@ class NetworkEstimator:
         off = self.bits_max * x_of_snr(max(snr_line, self._snr_floor())) - self._pair_means[1]
         return math.sqrt(max(self.kd.p11, 0.0)) * abs(off)
 
-    def _tau_snr(self, snr_line: float) -> float:
-        """SNR mode: the parametric map's joint-tail bound at the whole alpha; once the isotonic
-        map exists, the smaller of the two maps' bounds each at alpha / 2 (union bound: a miss
-        of the smaller is a miss of one of them, P <= alpha / 2 + alpha / 2), chosen per query."""
-        full = self._joint_tail(snr_line)  # refreshes the pairs (and _pair_means) first
+    def _tau_snr(self, snr_line: float, lookahead_s: float | None = None) -> float:
+        """SNR mode: the parametric map's joint-tail bound at the whole alpha; where the
+        isotonic map was chosen (on held-out pairs), the smaller of the two maps' bounds each at
+        alpha / 2 (union bound: a miss of the smaller is a miss of one of them, P <= alpha / 2 +
+        alpha / 2), chosen per query. A bound for the next message (lookahead_s within the
+        predictor's step) conditions on the recent fades where they predict the next one."""
+        self._ensure_pairs()
+        pred = self._fade_pred
+        cond = pred is not None and pred.next_message(lookahead_s) and self._d_time is not None
+        if cond:
+            snr_line += pred.predict(self._d_time[0] + lookahead_s)
+        full = self._joint_tail(snr_line, cond=cond)
         margin = self.z * self._map_sd_relative(snr_line)
         mode = ISO_MODE
-        if mode == "param" or self._iso_q(snr_line, self.alpha / 2.0) is None:
+        if mode == "param" or self._iso_q(snr_line, self.alpha / 2.0, cond) is None:
             return max(self.kd.x0 + full + margin, 0.0)
         if mode == "iso":
-            return max(self._iso_q(snr_line, self.alpha), 0.0)
+            return max(self._iso_q(snr_line, self.alpha, cond), 0.0)
         half = self.alpha / 2.0
-        p = self.kd.x0 + self._joint_tail(snr_line, half) + margin
-        q = self._iso_q(snr_line, half)
+        p = self.kd.x0 + self._joint_tail(snr_line, half, cond=cond) + margin
+        q = self._iso_q(snr_line, half, cond)
         self.iso_chosen += int(q < p)
         return max(min(p, q), 0.0)
 
-    def _iso_q(self, snr_line: float, alpha: float | None = None) -> float | None:
-        return self._joint_tail(snr_line, alpha if alpha is not None else self.alpha / 2.0, iso=True)
+    def _iso_q(self, snr_line: float, alpha: float | None = None, cond: bool = False) -> float | None:
+        a = alpha if alpha is not None else self.alpha / 2.0
+        return self._joint_tail(snr_line, a, iso=True, cond=cond)
 
-    def _tau_bound(self, snr_low: float, d: float, snr_line: float) -> float:
+    def _tau_bound(self, snr_low: float, d: float, snr_line: float,
+                   lookahead_s: float | None = None) -> float:
         a2 = self.alpha / 2.0
         if self.delay_mode == "distance":
             h1 = self._distance_feature(d)
@@ -817,7 +880,7 @@ class NetworkEstimator:
             rel = math.sqrt(max(self.kd.p11, 0.0)) * abs(h1 - h_mean)
             return max(self.kd.x0 + self.kd.x1 * h1 + q + self.z * rel, 0.0)
         if self.delay_mode == "snr" and min(self.pair_n, self.pair_size) >= 20:
-            return self._tau_snr(snr_line)
+            return self._tau_snr(snr_line, lookahead_s)
         jq = self.jit.upper(a2)
         if jq is None or len(self.jit) < 20:
             jq = self.jitter_prior_s if jq is None else max(jq, self.jitter_prior_s if

@@ -849,3 +849,107 @@ def test_trend_lookahead_covers_the_next_distance_and_stays_bounded(v, noise, se
         est.lost(i * dt, d)
         assert 0.0 <= est.trend_rate_mps() <= 1.5 * est.v_rel_seen + 1e-12
     assert misses <= 2, misses
+
+
+# --- tau: fade predictor and held-out isotonic choice (session 7) ---
+from ebca.model.fade_predictor import FADE_R2_MIN, FadePredictor  # noqa: E402
+
+
+def _ar1(rng, n, a, sd):
+    x = np.empty(n)
+    x[0] = rng.normal(0.0, sd)
+    e = rng.normal(0.0, sd * math.sqrt(1.0 - a * a), n)
+    for i in range(1, n):
+        x[i] = a * x[i - 1] + e[i]
+    return x
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), corr_steps=st.floats(10.0, 100.0), shadow=st.floats(3.0, 6.0))
+def test_fade_predictor_explains_correlated_shadowing_and_not_iid_fades(seed, corr_steps, shadow):
+    """AR(1) shadowing under i.i.d. small-scale (Rayleigh) fading: the predictor is used and
+    its residuals have a smaller variance than the fades; the i.i.d. fades alone: no predictor
+    (the bound is the unconditioned one)."""
+    rng = np.random.default_rng(seed)
+    n = 2500
+    t = np.arange(n) * 0.1
+    small = 10 * np.log10(rng.exponential(1.0, n))
+    f = _ar1(rng, n, math.exp(-1.0 / corr_steps), shadow) + small
+    p, g = FadePredictor.fit(f, t)
+    assert p is not None and p.r2 >= FADE_R2_MIN
+    assert np.var(f - g) < 0.95 * np.var(f)
+    q, g0 = FadePredictor.fit(small, t)
+    assert q is None and not g0.any()
+
+
+def test_fade_predictor_never_raises_the_fade_after_a_gap():
+    """After a gap (a loss before the message) the prediction is never above 0 dB, in the
+    calibration pairs and at the query alike."""
+    rng = np.random.default_rng(3)
+    n = 2000
+    t = np.arange(n) * 0.1
+    t[1000:] += 0.5  # a gap before message 1000
+    f = _ar1(rng, n, 0.98, 4.0)
+    p, g = FadePredictor.fit(f, t)
+    assert p is not None and g[0] <= 0.0 and g[1000] <= 0.0
+    p.state = p.center + 10.0  # a good shadow state
+    assert p.predict(p.t_last + p.spacing_s) > 0.0
+    assert p.predict(p.t_last + 3.0 * p.spacing_s) == 0.0
+    assert not p.next_message(1.0) and p.next_message(0.1)
+
+
+def _shadow_run(seed, n, conf, lookahead=True):
+    # strong SNR (the decoding floor does not bind) and no jitter: the fade sets the delay's tail
+    truth = replace(draw_truth(np.random.default_rng(seed), fading="lognormal"), shadow_corr_s=3.0,
+                    c0_db=75.0, snr_min_db=0.0, jitter="none", jitter_scale_s=0.0, tau0_s=0.005)
+    m = generate(truth, n, seed)
+    est = NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=conf))
+    cov, ratio = [], []
+    for i in range(n):
+        d_prev = float(m.distance_m[i - 1] if i else m.distance_m[0])
+        b = est.bounds(d_prev, lookahead_s=truth.dt_s if lookahead else None)
+        if m.delivered[i]:
+            if i > 300:
+                cov.append(m.delay_s[i] <= b.tau_max_s)
+                ratio.append(b.tau_max_s / m.delay_s[i])
+            est.delivered(float(m.t_s[i]), float(m.distance_m[i]), float(m.snr_db[i]),
+                          delay_s=float(m.delay_s[i]))
+        else:
+            est.lost(float(m.t_s[i]), float(m.distance_m[i]))
+    return est, float(np.mean(cov)), float(np.median(ratio))
+
+
+@settings(max_examples=3, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_fade_conditioned_bound_covers_correlated_shadowing(seed):
+    """Log-normal shadowing correlated over seconds: the next-message bound conditions on the
+    recent fades and still covers at the stated 0.95 (1 % slack); a bound asked for without a
+    look-ahead (online: in force until the next refresh) does not condition."""
+    est, cov, _ = _shadow_run(seed, 1500, 0.95)
+    assert est._fade_pred is not None, est._fade_pred
+    assert cov >= 0.94, cov
+
+
+def test_fade_conditioning_tightens_a_shadowed_channel():
+    """Same channel, same data: conditioning on the recent fades gives a smaller median bound."""
+    _, cov1, r1 = _shadow_run(7, 1500, 0.95)
+    old = estimator_mod.FADE_USE
+    estimator_mod.FADE_USE = False
+    try:
+        _, cov0, r0 = _shadow_run(7, 1500, 0.95)
+    finally:
+        estimator_mod.FADE_USE = old
+    assert r1 < 0.97 * r0 and cov1 >= 0.94, (r0, r1, cov0, cov1)
+
+
+def test_isotonic_map_is_fitted_and_chosen_on_held_out_pairs_only(monkeypatch):
+    """With a small window and holdout, the isotonic map is chosen on a stepped-rate radio; it
+    was fitted on at most the held-out pairs (never on the calibration window), and the bound
+    covers at 0.95, with and without 10 % optimistic garbage injected."""
+    monkeypatch.setattr(estimator_mod, "PAIR_WINDOW_MIN", 400)
+    monkeypatch.setattr(estimator_mod, "ISO_HOLDOUT", 500)
+    est, cov, r0 = _stepped_run(4, 1500, 0.95, "min")
+    assert est._iso_map is not None and est._iso_map.n <= 500 and est.iso_chosen > 0
+    assert cov >= 0.94, cov
+    _, cov1, r1 = _stepped_run(4, 1500, 0.95, "min", outliers=0.1)
+    assert cov1 >= 0.94 and r1 >= r0 * 0.99, (cov1, r0, r1)
