@@ -268,6 +268,8 @@ class NetworkEstimator:
         self.pair_raw = np.zeros((self.pair_ring, 5))
         self.pair_t = np.zeros(self.pair_ring)  # the time of each pair (the fade predictor's gaps)
         self._fade_pred: FadePredictor | None = None  # conditions the fade on the recent fades
+        self._fade_fit_epoch: int | None = None  # when the predictor's forgetting factor was chosen
+        self._fade_lam: float | None = None  # ... and which (None: no predictor then)
         self.pair_n = 0
         # delay-only mode: raw (feature, delay, legs), residuals re-taken against the current fit
         self.dist_raw = np.zeros((self.pair_size, 4))
@@ -773,16 +775,22 @@ class NetworkEstimator:
         c0, c1 = self.kf.x0, self.kf.x1
         tau0, k = self.kd.x0, self.kd.x1
         f_all = ring[:, 0] - (c0 + c1 * ring[:, 1])
-        snr_all = np.clip(ring[:, 0], -30.0, 60.0)
-        h_all = ring[:, 4] / np.log2(1.0 + 10.0 ** (snr_all / 10.0))  # the map's air-time feature
-        j_all = ring[:, 2] - ring[:, 3] * tau0 - k * h_all  # whole residual (see _update_delay)
-        raw, f, h, j = ring[-n:], f_all[-n:], h_all[-n:], j_all[-n:]
+        raw, f = ring[-n:], f_all[-n:]
+        h, j = self._air_and_residual(raw, tau0, k)
         # the pairs' mean features, for the relative fit errors (_line_sd_relative)
         self._pair_means = (float(raw[:, 1].mean()), float(h.mean()))
         rank = math.ceil((n + 1) * (1.0 - self.alpha))
         top = n - rank + 1 if rank <= n and k >= 0.0 else None
         param = _prune(f, j, n, top)
-        pred, g_all = FadePredictor.fit(f_all, ring_t) if FADE_USE else (None, None)
+        # the predictor's forgetting factor is chosen every ISO_REFIT refreshes (its cost), its
+        # slope and state re-fitted with that factor at every refresh
+        refit = self._fade_fit_epoch is None or abs(epoch - self._fade_fit_epoch) >= ISO_REFIT
+        if refit:
+            self._fade_fit_epoch = epoch
+        lams = None if refit or self._fade_lam is None else (self._fade_lam,)
+        pred, g_all = FadePredictor.fit(f_all, ring_t, lams) if FADE_USE else (None, None)
+        if refit:
+            self._fade_lam = pred.lam if pred is not None else None
         self._fade_pred = pred
         e = f - g_all[-n:] if pred is not None else None
         cparam = _prune(e, j, n, top) if e is not None else None
@@ -793,17 +801,19 @@ class NetworkEstimator:
         hold_ow = (hold[:, 3] == 1.0) & (hold[:, 4] == self.bits_max)
         m = None
         if ISO_USE and hold_ow.sum() >= ISO_MIN_PAIRS:
-            so_h, yo_h = hold[hold_ow, 0], hold[hold_ow, 2]
-            # the map is refitted every ISO_REFIT refreshes (its cost), on the held-out pairs
+            # the map is refitted, and chosen or not, every ISO_REFIT refreshes (its cost), on the
+            # held-out pairs only
             if self._iso_fit is None or abs(epoch - self._iso_fit[0]) >= ISO_REFIT:
-                self._iso_fit = (epoch, IsotonicDelayMap.fit(so_h, yo_h))
+                so_h, yo_h = hold[hold_ow, 0], hold[hold_ow, 2]
+                m = IsotonicDelayMap.fit(so_h, yo_h)
+                # chosen only where the parametric map misfits the held-out pairs: its residual
+                # variance exceeds the isotonic's by more than ISO_LACK_OF_FIT (about 1 + blocks / n
+                # where it is right)
+                if m is not None and not (float(np.var(self._air_and_residual(hold[hold_ow], tau0, k)[1]))
+                                          > ISO_LACK_OF_FIT * float(np.var(yo_h - m(so_h)))):
+                    m = None
+                self._iso_fit = (epoch, m)
             m = self._iso_fit[1]
-            # chosen only where the parametric map misfits the held-out pairs: its residual
-            # variance exceeds the isotonic's by more than ISO_LACK_OF_FIT (about 1 + blocks / n
-            # where it is right)
-            if m is not None and not (float(np.var(j_all[:-n][hold_ow]))
-                                      > ISO_LACK_OF_FIT * float(np.var(yo_h - m(so_h)))):
-                m = None
         elif ISO_USE and ISO_MODE == "iso" and one_way.sum() >= ISO_MIN_PAIRS:
             # the comparison mode (bench, tests): the map alone, fitted on the window itself
             if self._iso_fit is None or abs(epoch - self._iso_fit[0]) >= ISO_REFIT:
@@ -819,6 +829,14 @@ class NetworkEstimator:
             if e is not None:
                 ciso = _prune(e[one_way], yo - m(so), no, top_o)
         self._pair_cache = (epoch, {}, param, iso, k, n, cparam, ciso)
+
+    @staticmethod
+    def _air_and_residual(raw: np.ndarray, tau0: float, k: float) -> tuple[np.ndarray, np.ndarray]:
+        """The map's air-time feature bits x(SNR) and the whole delay residual (see
+        _update_delay) of raw pairs (snr, -10 log10 d, y, legs, bits) against tau0, k."""
+        snr = np.clip(raw[:, 0], -30.0, 60.0)
+        h = raw[:, 4] / np.log2(1.0 + 10.0 ** (snr / 10.0))
+        return h, raw[:, 2] - raw[:, 3] * tau0 - k * h
 
     # The fades and residuals of the joint tail are taken against the current fits, so a fit
     # error common to all messages (c0, tau_0) is in them already and cancels: only the part
@@ -848,7 +866,7 @@ class NetworkEstimator:
         full = self._joint_tail(snr_line, cond=cond)
         margin = self.z * self._map_sd_relative(snr_line)
         mode = ISO_MODE
-        if mode == "param" or self._iso_q(snr_line, self.alpha / 2.0, cond) is None:
+        if mode == "param" or self._iso_map is None or self._iso_q(snr_line, self.alpha / 2.0, cond) is None:
             return max(self.kd.x0 + full + margin, 0.0)
         if mode == "iso":
             return max(self._iso_q(snr_line, self.alpha, cond), 0.0)

@@ -59,10 +59,11 @@ class FadePredictor:
         return lookahead_s is not None and lookahead_s <= FADE_GAP * self.spacing_s
 
     @classmethod
-    def fit(cls, fade_db: np.ndarray, t_s: np.ndarray) -> tuple[FadePredictor | None, np.ndarray]:
+    def fit(cls, fade_db: np.ndarray, t_s: np.ndarray,
+            lambdas: tuple[float, ...] | None = None) -> tuple[FadePredictor | None, np.ndarray]:
         """From the fades in time order: the predictor (None where it explains under FADE_R2_MIN
         of the variance, or too few pairs) and each pair's prediction g_i from the fades before
-        it (zeros where None)."""
+        it (zeros where None). lambdas: the forgetting factors to try (default FADE_LAMBDAS)."""
         n = len(fade_db)
         g = np.zeros(n)
         if n < FADE_MIN_PAIRS:
@@ -78,7 +79,7 @@ class FadePredictor:
         if vf <= 0.0:
             return None, g
         best = None
-        for lam in FADE_LAMBDAS:
+        for lam in FADE_LAMBDAS if lambdas is None else lambdas:
             s = lfilter([1.0 - lam], [1.0, -lam], f, zi=[lam * f[0]])[0]  # S_i after fade i
             e = s[:-1]  # the state before message i (i >= 1)
             ec = e - e.mean()
