@@ -46,7 +46,7 @@ import time
 from dataclasses import replace
 
 import numpy as np
-from ebca.model.channel_synth import draw_truth, generate, score
+from ebca.model.channel_synth import _distance, draw_truth, generate, oracle_tau, score
 from ebca.model.estimator import EstimatorSettings, NetworkEstimator
 from scipy import stats
 
@@ -143,12 +143,14 @@ def table(channels: int, n: int, use: str, first_seed: int = 0) -> list:
           f"{'infok':>5} {'d inf':>5} "
           f"{'runs':>5} {'span':>5}  channel")
     rows, exact = [], []
+    est_by_seed: dict = {}
     for seed in range(first_seed, first_seed + channels):
         truth = draw_truth(np.random.default_rng(seed))
         m = generate(truth, n, seed)
         est = _estimator(truth)
         s = score(truth, m, est, use=use, confidence=CONFIDENCE, seed=seed)
         rows.append((truth, s))
+        est_by_seed[seed] = (m, est)
         ex = _exact_columns(truth, m, est)
         exact.append(ex)
         exs = ("    -     -     -     -" if ex is None
@@ -168,6 +170,7 @@ def table(channels: int, n: int, use: str, first_seed: int = 0) -> list:
               f"{sum(s.tau_tightness < s.const_tightness for s in varying)}/{len(varying)} (the truth's "
               f"own quantile in {sum(s.oracle_tightness < s.const_tightness for s in varying)})")
     _tau_by_kind(rows)
+    _tau_shadow_table(rows, est_by_seed, first_seed)
     print(f"min tau coverage {min(s.tau_coverage for _, s in rows):.4f} "
           f"(>= 0.995 in {sum(s.tau_coverage >= 0.995 for _, s in rows)}/{len(rows)}); "
           f"delta coverage >= 0.99 in {sum((s.delta_coverage or 1.0) >= 0.99 for _, s in rows)}/{len(rows)}; "
@@ -194,6 +197,61 @@ def _tau_by_kind(rows: list) -> None:
               f"{float(np.median([s.const_tightness for s in ss])):9.3f} "
               f"{sum(s.tau_tightness <= 1.6 for s in ss):>6} "
               f"{sum(s.tau_tightness < s.const_tightness for s in ss):>11}")
+
+
+def shadow_series(truth, m, seed: int) -> np.ndarray | None:
+    """The shadowing (dB) of each message of generate(truth, len(m), seed), replayed from the
+    generator's own random stream (the same draws in the same order); None: no shadowing.
+    Checked: on log-normal channels SNR - mean SNR equals it exactly."""
+    if truth.shadow_sd_db <= 0:
+        return None
+    n = len(m)
+    rng = np.random.default_rng(seed)
+    _distance(truth, np.arange(n) * truth.dt_s, rng)
+    if truth.fading in ("rician", "rayleigh", "rician+shadowing"):
+        rng.standard_normal(n)
+        rng.standard_normal(n)
+    a = math.exp(-truth.dt_s / truth.shadow_corr_s)
+    e = rng.standard_normal(n) * truth.shadow_sd_db * math.sqrt(1 - a * a)
+    x = rng.standard_normal() * truth.shadow_sd_db
+    out = np.empty(n)
+    for i in range(n):
+        x = a * x + e[i]
+        out[i] = x
+    return out
+
+
+def shadow_oracle(truth, m, seed: int, confidence: float = CONFIDENCE) -> np.ndarray | None:
+    """Per message, the truth's own delay quantile given its mean SNR *and* the previous
+    message's exact shadowing state s (more than any estimator sees: it sees the fades of the
+    delivered messages only, small-scale fading included): the shadow is then
+    N(a s, sd^2 (1 - a^2)), a = exp(-dt / corr). What a bound conditioned on the recent fades can
+    reach at best; None on channels without shadowing (there oracle_tau is the limit: the fades
+    and the jitter are i.i.d., so nothing in the past tells more than the mean SNR)."""
+    s = shadow_series(truth, m, seed)
+    if s is None:
+        return None
+    a = math.exp(-truth.dt_s / truth.shadow_corr_s)
+    prev = np.concatenate(([0.0], s[:-1]))
+    inno = replace(truth, shadow_sd_db=truth.shadow_sd_db * math.sqrt(1 - a * a))
+    return oracle_tau(inno, m.mean_snr_db + a * prev, confidence, seed=seed)
+
+
+def _tau_shadow_table(rows: list, est_by_seed: dict, first_seed: int) -> None:
+    """Shadowed channels: tightness beside the truth's quantile given the mean SNR (orac) and
+    given the previous message's shadowing too (orac|s: the limit of conditioning on the past)."""
+    print(f"{'shadowed: seed':>14} {'tight':>5} {'const':>5} {'orac':>5} {'orac|s':>6} {'pred':>22}")
+    for seed, (truth, s) in zip(range(first_seed, first_seed + len(rows)), rows, strict=True):
+        m, est = est_by_seed[seed]
+        q = shadow_oracle(truth, m, seed)
+        if q is None:
+            continue
+        ok = m.delivered
+        ratio = float(np.median(q[ok] / m.delay_s[ok]))
+        pred = est._fade_pred
+        ps = "-" if pred is None else f"lam={pred.lam} r2={pred.r2:.2f}"
+        print(f"{seed:14d} {s.tau_tightness:5.2f} {s.const_tightness:5.2f} {s.oracle_tightness:5.2f} "
+              f"{ratio:6.2f} {ps:>22}  {truth.describe()}")
 
 
 def _stepped(truth, m, steps_db=(0.0, 6.0, 12.0, 18.0, 24.0)):
