@@ -33,6 +33,11 @@ expected to run into one: no finite loss count). true q and
 cond q are sample maxima in effect (0.999 of a few hundred runs is the largest), biased low
 and noisy; cond q also pools runs going into an outage with runs coming out of it.
 
+Shadowed channels get a second tau table: orac|s = median q/true delay, q the truth's own
+quantile given the mean SNR and the previous message's exact shadowing state (shadow_oracle:
+the limit of any bound conditioned on the past; on unshadowed channels the fades and jitter
+are i.i.d. and orac is that limit already), and the fade predictor the estimator ended with.
+
 span = q90/q10 of the channel's noiseless delay over the run (how much the distance
 moves the delay); a channel with span near 1 has an almost constant delay, where no
 estimator can beat the hindsight constant by much.
