@@ -323,6 +323,37 @@ def cost(n: int = 5000) -> None:
           f"CPU time (thread): update {c_upd / n * 1e3:.4f} ms, query after an update {c_b / n * 1e3:.4f} ms")
 
 
+def tau_cost(n: int = 5000) -> None:
+    """The tau side's share of the query (CPU time inside _tau_bound, which holds the pairs'
+    refresh every PAIR_REFRESH messages) and the update's tau side (_update_delay), on the
+    cost() channel and on a shadowed one (the fade predictor in use)."""
+    for seed, kw in ((3, {"distance": "out_and_back"}), (4, {"fading": "lognormal"})):
+        truth = draw_truth(np.random.default_rng(seed), **kw)
+        m = generate(truth, n, seed)
+        est = _estimator(truth)
+        spent = {"_tau_bound": 0.0, "_update_delay": 0.0}
+        for name in spent:
+            inner = getattr(est, name)
+
+            def timed(*a, _inner=inner, _name=name, _spent=spent, **k):
+                c0 = time.thread_time()
+                try:
+                    return _inner(*a, **k)
+                finally:
+                    _spent[_name] += time.thread_time() - c0
+            setattr(est, name, timed)
+        for i in range(n):
+            est.bounds(float(m.distance_m[i]), lookahead_s=truth.dt_s)
+            if m.delivered[i]:
+                est.delivered(float(m.t_s[i]), float(m.distance_m[i]), float(m.snr_db[i]),
+                              delay_s=float(m.delay_s[i]))
+            else:
+                est.lost(float(m.t_s[i]), float(m.distance_m[i]))
+        print(f"tau side (thread CPU), {truth.fading} {truth.distance}: query "
+              f"{spent['_tau_bound'] / n * 1e3:.4f} ms, update {spent['_update_delay'] / n * 1e3:.4f} ms "
+              f"per message (fade predictor: {getattr(est, '_fade_pred', None)})")
+
+
 def main() -> None:
     channels = int(sys.argv[1]) if len(sys.argv) > 1 else 12
     n = int(sys.argv[2]) if len(sys.argv) > 2 else 5000
@@ -332,6 +363,7 @@ def main() -> None:
     if use == "delay" and (len(sys.argv) <= 5 or sys.argv[5] != "nostep"):
         stepped(min(channels, 8), n, first)
     cost()
+    tau_cost()
 
 
 if __name__ == "__main__":
