@@ -178,7 +178,7 @@ def specs() -> list[tuple[str, dict]]:
                                                  "snr_min_db": 6.0, "p_good_to_bad": 0.0,
                                                  "seed": 1}},
                                    scenario__allow_assumption_violations=True)))
-    return out + new_specs()
+    return out + new_specs() + red3_specs()
 
 
 def new_specs() -> list[tuple[str, dict]]:
@@ -281,10 +281,104 @@ def new_specs() -> list[tuple[str, dict]]:
     return out
 
 
-def write_specs(folder: Path, only: list[str] | None = None) -> list[tuple[str, Path]]:
+
+def red3_specs() -> list[tuple[str, dict]]:
+    """Session 7's outsider specs (red team III, written from spec/README.md alone): head-on and
+    overtaking with a leader near v_F,max, 3-D crossings, a slow follower, tiny s_bar, huge
+    tau_max, delta_max 0 and large, the estimator on (synchronised and not), the accel_ball set
+    with each clock, large tracking errors and a leader already close at the start."""
+    out = []
+    add = out.append
+    net = {"tau_c_s": 0.05, "rate_bps": 40000.0, "tau_max_s": 0.11, "delta_max": 1}
+    radio = {"tx_power_dbm": -10.0, "bandwidth_hz": 20000.0, "p_good_to_bad": 0.1, "seed": 7}
+    add(("r3-head-on-fast-leader", _base("r3-head-on-fast-leader", fs=(0, 0, 1), fd=(6, 0, 1), ls=(8, 0, 1),
+                                         heading=180.0, vl=1.15, vf=1.2, lspeed=1.15, e_margin=0.01)))
+    add(("r3-head-on-pursuit", _base("r3-head-on-pursuit", fs=(0, 0, 1), fd=(6, 0, 1), ls=(8, 0.1, 1),
+                                     heading=180.0, vl=1.2, vf=1.2, lspeed=1.0, e_margin=0.01, horizon=10.0,
+                                     leader__actual={"policy": "pursuit", "switch_time_s": 0.5})))
+    add(("r3-overtaken-on-line", _base("r3-overtaken-on-line", fs=(0, 0, 1), fd=(6, 0, 1), ls=(-3.2, 0, 1),
+                                       heading=0.0, vl=1.1, vf=1.2, lspeed=1.1, cruise=0.4, e_margin=0.01,
+                                       horizon=10.0)))
+    add(("r3-overtake-slow-offset", _base("r3-overtake-slow-offset", fs=(0, 0, 1), fd=(6, 0, 1),
+                                          ls=(2.0, 0.25, 1), heading=0.0, lspeed=0.2, vl=0.3, cruise=1.0,
+                                          horizon=9.0)))
+    add(("r3-3d-diagonal-dive", _base("r3-3d-diagonal-dive", fs=(0, 0, 3), fd=(6, 0, 3), ls=(3, -2.5, 5.5),
+                                      waypoints=[(3, 2.5, 0.5)], lspeed=0.7, safety__z_min_m=-10000.0)))
+    add(("r3-3d-climb-under", _base("r3-3d-climb-under", fs=(0, 0, 4), fd=(6, 0, 4), ls=(3, 0, 1.0),
+                                    waypoints=[(3, 0, 8.0)], lspeed=0.45, safety__z_min_m=-10000.0)))
+    add(("r3-3d-head-on-tilted", _base("r3-3d-head-on-tilted", fs=(0, 0, 2), fd=(6, 0, 4), ls=(7, 0, 4.5),
+                                       waypoints=[(-1, 0, 1.5)], lspeed=0.7, e_margin=0.01,
+                                       safety__z_min_m=-10000.0)))
+    add(("r3-slow-follower", _base("r3-slow-follower", fs=(0, 0, 1), fd=(3, 0, 1), ls=(1.5, 2.0, 1),
+                                   heading=-90.0, vl=0.4, vf=0.45, af=3.0, cruise=0.3, lspeed=0.35,
+                                   e_margin=0.01, horizon=12.0)))
+    add(("r3-fast-leader-cross", _base("r3-fast-leader-cross", fs=(0, 0, 1), fd=(6, 0, 1), ls=(3, 3.5, 1),
+                                       heading=-90.0, vl=1.19, vf=1.2, lspeed=1.19, cruise=0.6,
+                                       e_margin=0.005)))
+    add(("r3-tiny-sbar", _base("r3-tiny-sbar", fs=(0, 0, 1), fd=(3, 0, 1), ls=(1.5, 1.5, 1), heading=-90.0,
+                               s_bar=0.01, vl=0.3, vf=0.5, af=14.0, lspeed=0.3, cruise=0.4, e_margin=0.002,
+                               safety__deviation_tolerance_m=0.0005,
+                               network={"tau_c_s": 0.0, "rate_bps": 1.0e6, "tau_max_s": 0.003,
+                                        "delta_max": 1})))
+    add(("r3-tiny-sbar-lossy", _base("r3-tiny-sbar-lossy", fs=(0, 0, 1), fd=(3, 0, 1), ls=(1.2, 1.5, 1),
+                                     heading=-80.0, s_bar=0.02, vl=0.3, vf=0.5, af=14.0, lspeed=0.3,
+                                     cruise=0.4, e_margin=0.003, safety__deviation_tolerance_m=0.001,
+                                     network={"tau_c_s": 0.001, "rate_bps": 1.0e6, "tau_max_s": 0.004,
+                                              "delta_max": 3, "loss_probability": 0.4, "seed": 2})))
+    add(("r3-huge-tau-3s", _base("r3-huge-tau-3s", fs=(0, 0, 1), fd=(12, 0, 1), ls=(4, 14, 1),
+                                 heading=-90.0, vl=0.25, vf=0.6, cruise=0.2, lspeed=0.25, horizon=60.0,
+                                 e_bar=2.8, planner__emergency_poll_s=6.0, planner__max_offset_m=5.0,
+                                 network={"tau_c_s": 2.8, "rate_bps": 20000.0, "tau_max_s": 3.0,
+                                          "delta_max": 1})))
+    add(("r3-huge-tau-lossy", _base("r3-huge-tau-lossy", fs=(0, 0, 1), fd=(8, 0, 1), ls=(5, 11, 1),
+                                    heading=-90.0, lspeed=0.8, horizon=18.0, e_bar=2.2,
+                                    network={"tau_c_s": 0.6, "rate_bps": 40000.0, "tau_max_s": 0.9,
+                                             "jitter_s": 0.15, "delta_max": 3, "loss_probability": 0.3,
+                                             "seed": 6})))
+    add(("r3-delta0-jitter", _base("r3-delta0-jitter", fs=(0, 0, 1), fd=(5, 0, 1), ls=(2.5, 2.4, 1),
+                                   heading=-90.0, e_bar=0.5,
+                                   network={"tau_c_s": 0.02, "rate_bps": 40000.0, "tau_max_s": 0.2,
+                                            "jitter_s": 0.09, "delta_max": 0})))
+    add(("r3-delta-60", _base("r3-delta-60", fs=(0, 0, 1), fd=(5, 0, 1), ls=(1.5, 2.4, 1), heading=-70.0,
+                              e_margin=0.005, network={**net, "delta_max": 60, "loss_probability": 0.6,
+                                                       "seed": 21})))
+    add(("r3-estimator-head-on", _base("r3-estimator-head-on", fs=(0, 0, 1), fd=(4, 0, 1), ls=(6, 0.1, 1),
+                                       heading=180.0, e_bar=0.75, horizon=8.0, network={
+                                           "tau_c_s": 0.02, "tau_max_s": 0.3, "delta_max": 2,
+                                           "radio": radio, "estimator": {"confidence": 0.99}})))
+    add(("r3-estimator-unsync-nack", _base("r3-estimator-unsync-nack", fs=(0, 0, 1), fd=(4, 0, 1),
+                                           ls=(2, 3.6, 1), heading=-90.0, e_bar=0.75, horizon=9.0, network={
+                                               "tau_c_s": 0.02, "tau_max_s": 0.3, "delta_max": 2,
+                                               "clock": "unsynchronised", "recovery": "nack",
+                                               "radio": {**radio, "p_good_to_bad": 0.2, "seed": 8},
+                                               "estimator": {"confidence": 0.995}})))
+    add(("r3-accel-ball-head-on", _base("r3-accel-ball-head-on", fs=(0, 0, 1), fd=(6, 0, 1), ls=(8, 0.05, 1),
+                                        heading=180.0, lspeed=0.8, e_margin=0.01,
+                                        scenario__prediction_set="accel_ball", leader__a_max_mps2=0.5)))
+    add(("r3-accel-ball-unsync", _base("r3-accel-ball-unsync", fs=(0, 0, 1), fd=(5, 0, 1), ls=(2.5, 4.0, 1),
+                                       heading=-90.0, lspeed=0.8, e_bar=0.7,
+                                       scenario__prediction_set="accel_ball", leader__a_max_mps2=0.2,
+                                       network={**net, "tau_max_s": 0.3, "jitter_s": 0.12,
+                                                "clock": "unsynchronised"})))
+    add(("r3-big-tracking-error", _base("r3-big-tracking-error", fs=(0, 0, 1), fd=(5, 0, 1),
+                                        ls=(2.5, 2.8, 1), heading=-90.0, e_margin=0.41,
+                                        safety__tracking_error_bound_m=0.4)))
+    add(("r3-close-start", _base("r3-close-start", fs=(0, 0, 1), fd=(5, 0, 1), ls=(0.6, 1.45, 1),
+                                 heading=-90.0, lspeed=0.3, e_margin=0.005)))
+    add(("r3-huge-ebar", _base("r3-huge-ebar", fs=(0, 0, 1), fd=(8, 0, 1), ls=(4, 6, 1), heading=-90.0,
+                               e_bar=3.0, horizon=14.0, planner__max_offset_m=6.0)))
+    add(("r3-low-accel-fast-leader", _base("r3-low-accel-fast-leader", fs=(0, 0, 1), fd=(6, 0, 1),
+                                           ls=(3, 5, 1), heading=-90.0, vl=0.95, vf=1.0, af=1.5,
+                                           lspeed=0.95, e_margin=0.005, horizon=10.0)))
+    return out
+
+SETS = {"all": lambda: specs(), "red3": lambda: red3_specs()}
+
+
+def write_specs(folder: Path, only: list[str] | None = None, which: str = "all") -> list[tuple[str, Path]]:
     folder.mkdir(parents=True, exist_ok=True)
     paths = []
-    for name, d in specs():
+    for name, d in SETS[which]():
         if only and name not in only:
             continue
         p = folder / f"{name}.toml"
@@ -294,14 +388,21 @@ def write_specs(folder: Path, only: list[str] | None = None) -> list[tuple[str, 
 
 
 # ----------------------------------------------------------------------------- check
-def run_check(path: Path, out: Path, budget: int | None) -> dict:
-    """`ebca check` as a user runs it; the verdict, exit code and failing obligations."""
+def run_check(path: Path, out: Path, budget: int | None, falsify: int = 0, timeout_s: float = 3600.0) -> dict:
+    """`ebca check` as a user runs it (with `--falsify N` when falsify > 0); the verdict, exit
+    code, failing obligations and the sweep's runs. A check longer than timeout_s is exit None."""
     js = out / f"{path.stem}.json"
     cmd = [sys.executable, "-m", "ebca", "check", str(path), "--json", str(js),
            "--out", str(out / f"{path.stem}-cex")]
     cmd += ["--no-sweep"] if budget is None else ["--budget", str(budget)]
+    if falsify > 0 and budget is not None:
+        cmd += ["--falsify", str(falsify)]
     t0 = time.perf_counter()
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
+    try:
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        return {"exit": None, "time_s": timeout_s, "failing": ["(check timed out)"], "sweep_min_m": None,
+                "stderr": f"timeout after {timeout_s:.0f} s"}
     res = {"exit": p.returncode, "time_s": time.perf_counter() - t0, "failing": [], "sweep_min_m": None,
            "stderr": p.stderr[-2000:] if p.returncode not in (0, 1) else ""}
     if js.exists():
@@ -312,6 +413,12 @@ def run_check(path: Path, out: Path, budget: int | None) -> dict:
         if rep.get("sweep"):
             res["sweep_min_m"] = rep["sweep"]["min_separation_m"]
             res["sweep_violations"] = rep["sweep"]["violations"]
+            res["sweep_runs"] = rep["sweep"].get("runs")
+        if rep.get("falsifier"):
+            fz = rep["falsifier"]
+            res["falsify"] = {"best_margin_m": fz.get("lowest_margin_m"),
+                              "evaluations": fz.get("evaluations"),
+                              "violated": (fz.get("lowest_margin_m") or 0.0) < 0}
     return res
 
 
@@ -677,8 +784,8 @@ _ = leader_from_spec  # (the spec's own leader is what check's sweep uses; the a
 
 def _table(rows: list[tuple[str, dict | None, list[dict], float]]) -> int:
     print("\n| spec | check exit | check verdict | attack min s (m) | s_bar | min s - s_bar (m) "
-          "| violating runs | soundness bug |")
-    print("|---|---|---|---|---|---|---|---|")
+          "| violating runs | check's runs (sweep + falsifier), their min s - s_bar | soundness bug |")
+    print("|---|---|---|---|---|---|---|---|---|")
     bugs = 0
     for name, chk, mine, s_bar in rows:
         bad = [r for r in mine if r["violation"]]
@@ -693,9 +800,14 @@ def _table(rows: list[tuple[str, dict | None, list[dict], float]]) -> int:
         if chk and chk.get("sweep_violations"):
             verdict += f" (sweep {chk['sweep_violations']} violating)"
         timeouts = sum(r["error"] == "timeout" for r in mine)
+        fz = (chk or {}).get("falsify") or {}
+        runs = ((chk or {}).get("sweep_runs") or 0) + (fz.get("evaluations") or 0)
+        cmin = (chk or {}).get("sweep_min_m")
+        own = (f"{runs}: {cmin - s_bar:+.4f}" if cmin is not None else f"{runs}: -") + \
+            (f", falsifier {fz['best_margin_m']:+.4f}" if fz.get("best_margin_m") is not None else "")
         print(f"| {name} | {chk['exit'] if chk else '-'} | {verdict} | {worst:.3f} | {s_bar:g} | "
               f"{worst - s_bar:+.4f} | "
-              f"{len(bad)}/{len(mine)}{f' ({timeouts} timed out)' if timeouts else ''} | "
+              f"{len(bad)}/{len(mine)}{f' ({timeouts} timed out)' if timeouts else ''} | {own} | "
               f"{'**YES**' if bug else 'no'} |")
     return bugs
 
@@ -710,6 +822,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--in-process", action="store_true", help="decide the obligations in this process "
                     "(what `ebca check --no-sweep` exits with) instead of running `ebca check`")
     ap.add_argument("--only", nargs="*")
+    ap.add_argument("--set", dest="which", choices=sorted(SETS), default="all",
+                    help="which specs: all, or red3 (session 7's only)")
+    ap.add_argument("--falsify", type=int, default=0, metavar="ITERATIONS",
+                    help="ebca check --falsify ITERATIONS too (with the sweep)")
+    ap.add_argument("--spec-cap-s", type=float, default=0.0,
+                    help="attack seconds per spec at most (later jobs of a spec are skipped; 0: no cap)")
+    ap.add_argument("--check-timeout-s", type=float, default=1800.0, help="wall time of one `ebca check`")
     ap.add_argument("--keep", type=Path, help="folder for the specs and reports (default: a temp dir)")
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
     ap.add_argument("--seed", type=int, default=0)
@@ -717,7 +836,7 @@ def main(argv: list[str] | None = None) -> int:
                     "longer run is reported as a timeout, neither a pass nor a violation)")
     a = ap.parse_args(argv)
     folder = a.keep or Path(tempfile.mkdtemp(prefix="redteam-"))
-    paths = write_specs(folder / "specs", a.only)
+    paths = write_specs(folder / "specs", a.only, a.which)
     print(f"{len(paths)} specs in {folder / 'specs'}", flush=True)
     # round robin: every spec's first adversary before any spec's second
     # (seed % 5 picks the leader's kind: i * 101 + j varies it over the specs j of a round i)
@@ -742,10 +861,31 @@ def main(argv: list[str] | None = None) -> int:
             return pool.submit(adaptive_one, (j[0], -j[1]), a.timeout_s)
         return pool.submit(attack_one, j, a.timeout_s)
 
+    spent: dict[str, float] = {}  # attack seconds per spec (the --spec-cap-s budget)
+    for r in results:
+        spent[r["spec"]] = spent.get(r["spec"], 0.0) + float(r.get("time_s") or 0.0)
+    queue = list(jobs)
+    capped: dict[str, int] = {}
+
+    def next_jobs(pool, n):
+        out = []
+        while queue and len(out) < n:
+            j = queue.pop(0)
+            if a.spec_cap_s > 0 and spent.get(j[0], 0.0) >= a.spec_cap_s:
+                capped[j[0]] = capped.get(j[0], 0) + 1
+                continue
+            out.append(submit(pool, j))
+        return out
+
     with ProcessPoolExecutor(max_workers=a.jobs) as pool, log.open("a") as fh:
-        for fut in as_completed([submit(pool, j) for j in jobs]):
+        running = set(next_jobs(pool, 2 * a.jobs))
+        while running:
+            fut = next(as_completed(running))
+            running.discard(fut)
+            running |= set(next_jobs(pool, 1))
             got = fut.result()
             for r in got if isinstance(got, list) else [got]:
+                spent[r["spec"]] = spent.get(r["spec"], 0.0) + float(r.get("time_s") or 0.0)
                 if r["adversary"]["kind"].startswith((*ADAPTIVE, "adaptive")):
                     r["adversary"]["seed"] = -abs(r["adversary"]["seed"])  # (so a resumed run skips it)
                 results.append(r)
@@ -754,10 +894,13 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{Path(r['spec']).stem:22s} {r['adversary']} min s {r['min_s_m']:.4f} m"
                       f"{' VIOLATION first ' + str(r.get('first_violation_s')) if r['violation'] else ''}"
                       f" {r['error'] or ''} ({r['time_s']:.1f} s)", flush=True)
+    for spec_path, n in capped.items():
+        print(f"{Path(spec_path).stem:22s} {n} attack job(s) skipped: the spec's {a.spec_cap_s:g} s cap was "
+              f"spent ({spent[spec_path]:.0f} s)", flush=True)
     rows = []
     for name, p in paths:
         chk = None if a.no_check else check_in_process(p) if a.in_process else \
-            run_check(p, folder, None if a.no_sweep else a.budget)
+            run_check(p, folder, None if a.no_sweep else a.budget, a.falsify, a.check_timeout_s)
         if chk:
             print(f"{name:22s} check exit {chk['exit']} {','.join(chk['failing'])}", flush=True)
         rows.append((name, chk, [r for r in results if r["spec"] == str(p)], load_spec(p).s_bar_m))
