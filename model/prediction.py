@@ -65,18 +65,55 @@ class AccelBall(PredictionSet):
     a_max_mps2: float
     radius0_m: float = 0.0
 
+    # The two balls as functions of the age tau = t - t_s >= 0: the prover reads these on
+    # sympy symbols (proofs/accel_ball.py: the set contains a leader with |a| <= a_L for the
+    # dating the edges use, and the event search's Lipschitz bound covers their growth).
+    def speed_radius(self, tau):
+        return self.radius0_m + self.v_max_mps * tau
+
+    def acc_centre_offset(self, tau):
+        """The acceleration ball's centre minus the sample's position, per axis."""
+        return np.outer(tau, self.velocity_mps)
+
+    def acc_radius(self, tau):
+        return self.radius0_m + 0.5 * self.a_max_mps2 * tau**2
+
     def distance(self, points_m: np.ndarray, t_s: np.ndarray) -> np.ndarray:
         # dist(p, A ∩ B) >= max(dist(p, A), dist(p, B)): the max is a lower bound of
         # the true distance, so events fire no later than they would with the exact set.
         pts = np.atleast_2d(points_m)
         tau = np.maximum(np.asarray(t_s, dtype=float) - self.sample_time_s, 0.0)
-        d_speed = np.linalg.norm(pts - self.centre_m, axis=-1) - (
-            self.radius0_m + self.v_max_mps * tau
-        )
-        centre = self.centre_m + np.outer(tau, self.velocity_mps)
-        d_acc = np.linalg.norm(pts - centre, axis=-1) - (self.radius0_m + 0.5 * self.a_max_mps2 * tau**2)
+        d_speed = np.linalg.norm(pts - self.centre_m, axis=-1) - self.speed_radius(tau)
+        centre = self.centre_m + self.acc_centre_offset(tau)
+        d_acc = np.linalg.norm(pts - centre, axis=-1) - self.acc_radius(tau)
         return np.maximum(np.maximum(d_speed, d_acc), 0.0)
 
     def growth_rate_bound(self, t_end_s: float) -> float:
-        tau = max(t_end_s - self.sample_time_s, 0.0)
-        return max(self.v_max_mps, float(np.linalg.norm(self.velocity_mps)) + self.a_max_mps2 * tau)
+        """max(v_L,max, |v_s| + a_L tau_end): the speed ball's radius grows at v_L,max; the
+        acceleration ball's centre moves at |v_s| and its radius grows at a_L tau <= a_L
+        tau_end. On sympy numbers (the prover's reading) the same formula, symbolically."""
+        tau = _max(t_end_s - self.sample_time_s, 0.0)
+        return _max(self.v_max_mps, _norm(self.velocity_mps) + self.a_max_mps2 * tau)
+
+
+def _is_symbolic(*xs) -> bool:
+    return any(type(x).__module__.startswith("sympy") for x in xs)
+
+
+def _max(a, b):
+    """max() for floats, sympy.Max for the prover's symbols."""
+    if _is_symbolic(a, b):
+        import sympy as sp
+
+        return sp.Max(a, b)
+    return max(a, b)
+
+
+def _norm(v):
+    """|v| as a float, or as a sympy expression when v holds symbols."""
+    xs = list(np.asarray(v, dtype=object).ravel())
+    if _is_symbolic(*xs):
+        import sympy as sp
+
+        return sp.sqrt(sum(x * x for x in xs))
+    return float(np.linalg.norm(np.asarray(v, dtype=float)))

@@ -852,6 +852,14 @@ def assumption_checks(spec: Spec) -> list[AssumptionCheck]:
         add(AssumptionCheck("leader_accel", "leader.a_max_mps2",
                             "the leader acceleration bound that the accel_ball prediction set needs",
                             "a number > 0", al, 0.0 if al is not None else -math.inf, "m/s^2"))
+        if spec.network.clock != "synchronised" and spec.method == "proposed":
+            # a sample dated earlier than its send time (a reply by its request, own data by
+            # t - tau_max) moves the ball's centre along v_s: not conservative, unlike the speed
+            # ball's (proofs/accel_ball.py refutes it; README 7)
+            add(AssumptionCheck("leader_accel", "network.clock",
+                                "accel_ball needs exact sample times (synchronised clocks): its "
+                                "centre is extrapolated along the sample's velocity",
+                                "synchronised", spec.network.clock, -math.inf, ""))
         if spec.leader_motion.policy != "plan":
             add(AssumptionCheck("leader_accel", "scenario.prediction_set",
                                 "accel_ball needs a leader that respects a_max "

@@ -840,7 +840,8 @@ SAFETY_PARTS = ("set_soundness", "set_nesting", "plan_installed", "receipt_rule"
 # Premises that discharge_all always adds but a hand-made list may leave out: the escape
 # lemma with a ground or a box (proofs/geofence.py; refuted for every 3-D spec, section 3.4).
 # Without it here a 3-D spec printed "separation: proved" beside "geofence: refuted".
-OPTIONAL_SAFETY_PARTS = ("geofence",)
+# The accel_ball set's own soundness (proofs/accel_ball.py) is added for accel_ball specs only.
+OPTIONAL_SAFETY_PARTS = ("geofence", "accel_ball")
 
 
 def separation(parts: list[Certificate]) -> Certificate:
@@ -895,6 +896,10 @@ def discharge_all(spec: Spec, net: Network) -> list[Certificate]:
     parts = assumption_certificates(spec) + [ob(spec, net) for ob in OBLIGATIONS] + [geofence(spec, net)]
     parts += [ob(spec, net) for ob in STRUCTURAL + INDUCTION]
     parts.append(escape_lemma(spec, net, next(c for c in parts if c.obligation == "threshold")))
+    if spec.prediction_set == "accel_ball":
+        from .accel_ball import accel_ball_sound
+
+        parts.append(accel_ball_sound(spec, net))
     if spec.method == "proposed":
         parts.append(universal_rules(spec, net))
     parts = [honest(c) for c in parts]

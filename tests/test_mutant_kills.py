@@ -179,3 +179,72 @@ def test_every_flown_escape_stays_within_the_follower_limits(seed):
     net = replace(base.network, clock="synchronised", radio=replace(base.network.radio, seed=seed))
     spec = replace(base, network=net, horizon_s=6.0, e_bar_m=c + base.tracking_error_bound_m + 0.01)
     _assert_flown_within(simulate(spec), spec, need_emergency=True)
+
+
+# ---------------------------------------------------------------- the accel_ball set (proofs/accel_ball.py)
+def _accel_spec(clock: str, a_l: float, v_l: float, jitter: float = 0.0, allow: bool = True):
+    from ebca.model.spec import parse_spec
+
+    return parse_spec({
+        "scenario": {"name": "accel", "method": "proposed", "horizon_s": 8.0, "prediction_set": "accel_ball",
+                     "allow_assumption_violations": allow},
+        "safety": {"s_bar_m": 0.6, "e_bar_m": 0.75},
+        "follower": {"start_m": [0.0, 0.0, 1.0], "destination_m": [5.0, 0.0, 1.0], "cruise_speed_mps": 0.5,
+                     "v_max_mps": 1.2, "a_max_mps2": 14.0},
+        "leader": {"start_m": [2.5, 4.0, 1.0], "v_max_mps": v_l, "a_max_mps2": a_l,
+                   "plan": {"heading_deg": -90.0, "speed_mps": 0.5 * v_l}},
+        "network": {"tau_c_s": 0.05, "rate_bps": 40000.0, "tau_max_s": 0.11 + jitter, "jitter_s": jitter,
+                    "delta_max": 1, "clock": clock}}, "accel")
+
+
+@settings(max_examples=6, deadline=None)
+@given(a_l=st.floats(0.1, 5.0), v_l=st.floats(0.3, 1.1), jitter=st.floats(0.0, 0.1),
+       clock=st.sampled_from(["synchronised", "unsynchronised"]))
+def test_the_accel_ball_is_proved_exactly_when_its_samples_are_dated_exactly(a_l, v_l, jitter, clock):
+    """The acceleration ball's centre is extrapolated along the sample's velocity, so a stamp
+    earlier than the send time (unsynchronised clocks: a reply dated by its request) is not
+    conservative: refuted there with a counterexample, proved with synchronised clocks."""
+    from ebca.model.protocol import build_network
+    from ebca.proofs.accel_ball import accel_ball_sound
+
+    spec = _accel_spec(clock, a_l, v_l, jitter)
+    cert = accel_ball_sound(spec, build_network(spec))
+    if clock == "synchronised":
+        assert cert.verdict == "proved", cert.details
+    else:
+        assert cert.verdict == "refuted" and cert.counterexample, cert.details
+        e = cert.counterexample.get("e", 0.0)
+        assert e < 0  # the stamp is earlier than the true send time
+
+
+def test_the_accel_ball_certificate_reads_the_balls_radius_and_growth():
+    """Planted in AccelBall's own formulas, each mutant refutes the certificate on a synchronised
+    spec that is proved unmutated: a radius of a_L tau^2 / 4 (too small) and a growth bound that
+    leaves out a_L tau (the event search could skip a crossing)."""
+    from ebca.model import prediction
+    from ebca.model.protocol import build_network
+    from ebca.proofs.accel_ball import accel_ball_sound
+    from ebca.proofs.obligations import discharge_all
+
+    spec = _accel_spec("synchronised", 1.0, 0.8, allow=False)
+    net = build_network(spec)
+    certs = {c.obligation: c for c in discharge_all(spec, net)}
+    assert certs["accel_ball"].verdict == "proved" and certs["separation"].holds
+    def small(self, tau):
+        return 0.25 * self.a_max_mps2 * tau**2
+
+    def slow(self, t_end_s):
+        return prediction._max(self.v_max_mps, prediction._norm(self.velocity_mps))
+
+    with mock.patch.object(prediction.AccelBall, "acc_radius", small):
+        assert accel_ball_sound(spec, net).verdict == "refuted"
+    with mock.patch.object(prediction.AccelBall, "growth_rate_bound", slow):
+        assert accel_ball_sound(spec, net).verdict == "refuted"
+
+
+def test_the_loader_refuses_accel_ball_with_unsynchronised_clocks():
+    import pytest
+    from ebca.model.spec import SpecError
+
+    with pytest.raises(SpecError, match="network.clock"):
+        _accel_spec("unsynchronised", 1.0, 0.8, allow=False)
