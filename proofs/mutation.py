@@ -47,6 +47,16 @@ PACKAGES = {"model": "ebca.model", "proofs": "ebca.proofs", "mavlink_bridge": "e
 POINT_MASS_SPECS = ("paper-1", "paper-2", "paper-3", "channel-degrading", "channel-degrading-fixed")
 QUICK_SPECS = ("paper-2", "paper-3")
 FAST_TESTS = ("tests/test_events.py", "tests/test_prediction.py")
+# Detector specs beyond the shipped ones (built from paper-3 in `detector_spec`):
+#   paper-3-tight: e_bar 1 mm below C + eps with a typed tracking error of 5 cm (the threshold is
+#     refuted by 1 mm: a mutant that shrinks C or eps flips it; the monitor's margin shows eps);
+#   accel-ball: paper-3 with the accel_ball set, a straight leader within a_L (synchronised).
+# Specs the loader must refuse (a mutant of its checks lets one load: a detection):
+#   quad-over-limit: paper-3-quad with a_F,max 1.5 x the derived flyable limit;
+#   accel-ball-unsync: accel-ball with unsynchronised clocks.
+EXTRA_SPECS = ("paper-3-tight", "accel-ball")
+REFUSED_SPECS = ("quad-over-limit", "accel-ball-unsync")
+BOX_SPECS = ("paper-3", "paper-3-tight")  # the box formulas at the spec's point (`_box_at_point`)
 
 
 @dataclass(frozen=True)
@@ -75,6 +85,11 @@ _INV = ("tests/test_invariants.py::test_escape_keeps_s_bar_with_a_tight_threshol
 _EST = ("tests/test_estimator.py::test_delay_bound_covers_at_least_the_stated_confidence",
         "tests/test_estimator.py::test_bounds_learned_without_a_spec_cover_generated_channels")
 _KILLS = "tests/test_mutant_kills.py::"  # tests written to kill one mutant each
+_ISO = ("tests/test_estimator.py::test_isotonic_upper_envelope_is_above_a_monotone_map",
+        "tests/test_estimator.py::test_outliers_never_make_the_isotonic_bound_optimistic")
+_HURRY = ("tests/test_liveness.py::test_the_chosen_plan_is_never_later_than_a_fully_clear_hurry",
+          "tests/test_liveness.py::test_a_leader_onto_the_destination_before_the_arrival_is_beaten_there")
+_QUAD_EPS = ("tests/test_quadrotor_sim.py::test_e2_certificate_and_monitor_use_the_computed_bound",)
 INVARIANT_EXAMPLES = "10"  # generated specs per run of test_proposed_method_invariants (default 30)
 MUTANTS: tuple[Mutant, ...] = (
     # ---- the eight kinds of issue 14
@@ -187,6 +202,80 @@ MUTANTS: tuple[Mutant, ...] = (
            "        best += 0\n",
            "Assumption 3 check: random losses add no run (the prover's assumption certificate)",
            "prover", tests=_SOUND[3:]),
+    # ---- session 7: the code added in session 6 (the accel_ball set, the estimator's delay map and
+    # run prior, the hurry family, the quadrotor's e2 tracking error and flyable limit, the monitor,
+    # the box formulas) and callers that pass the prover's functions other arguments
+    Mutant("accel_ball_radius", "model/prediction.py",
+           "        return self.radius0_m + 0.5 * self.a_max_mps2 * tau**2\n",
+           "        return self.radius0_m + 0.25 * self.a_max_mps2 * tau**2\n",
+           "accel_ball: the acceleration ball's radius a_L tau^2 / 4 (a leader within a_L leaves it)",
+           "safety", tests=(_KILLS + "test_the_accel_ball_certificate_reads_the_balls_radius_and_growth",),
+           sweep_spec="accel-ball"),
+    Mutant("accel_ball_growth", "model/prediction.py",
+           "        return _max(self.v_max_mps, _norm(self.velocity_mps) + self.a_max_mps2 * tau)\n",
+           "        return _max(self.v_max_mps, _norm(self.velocity_mps))\n",
+           "accel_ball: the event search's growth bound without a_L tau (cells certified free wrongly)",
+           "safety", tests=(_KILLS + "test_the_accel_ball_certificate_reads_the_balls_radius_and_growth",),
+           sweep_spec="accel-ball"),
+    Mutant("accel_ball_clock_check", "model/spec.py",
+           '        if spec.network.clock != "synchronised" and spec.method == "proposed":\n',
+           "        if False:\n",
+           "loader: accel_ball accepted with unsynchronised clocks (an early stamp moves the centre)",
+           "assumption", tests=(_KILLS + "test_the_loader_refuses_accel_ball_with_unsynchronised_clocks",)),
+    Mutant("delay_map_envelope", "model/delay_map.py",
+           "self.values[np.maximum(idx - 1, 0)]), low\n",
+           "self.values[np.maximum(idx, 0)]), low\n",
+           "isotonic delay map: the upper envelope is the query's own block mean (not the block below)",
+           "statistical", tests=_ISO,
+           sweep_spec="channel-degrading"),
+    Mutant("loss_runs_prior", "model/loss_runs.py",
+           "    a, b = 1.0 + continuations, float(stops)\n",
+           "    a, b = 1.0 + continuations, float(stops) + 1.0\n",
+           "loss-run bound: the uniform Beta(1, 1) prior (one stop never seen: optimistic with few runs)",
+           "statistical", tests=("tests/test_estimator.py::test_geometric_run_bound_is_exact_with_few_runs",
+                                 "tests/test_estimator.py::test_run_tail_bound_is_calibrated_at_30_runs"),
+           sweep_spec="channel-degrading"),
+    Mutant("hurry_pre_clear", "model/planner.py",
+           "    keep = np.nonzero(ok & (pre_clear >= coarse.req - 1e-3))[0]\n",
+           "    keep = np.nonzero(ok)[0]\n",
+           "hurry family: re-timings kept without the clearance check up to their arrival",
+           "liveness", tests=_HURRY),
+    Mutant("hurry_claims_clearance", "model/planner.py",
+           "                float(c1[0]), (0.0, 0.0, 0.0), blend_s, bool(ok1[0]), float(delay))\n",
+           "                float(c1[0]) + 10.0, (0.0, 0.0, 0.0), blend_s, bool(ok1[0]), float(delay))\n",
+           "hurry plan reports 10 m more clearance than it has (the e1 guard's d_best reads it)",
+           "timing", tests=_HURRY),
+    Mutant("e2_eps_family_only", "model/vehicle.py",
+           "    eps_f = max(bound.bound_at_state(accel_mps2, jerk_mps3), "
+           "bound.eps_at_state(accel_mps2, jerk_mps3))\n",
+           "    eps_f = bound.eps_at_state(accel_mps2, jerk_mps3)\n",
+           "quadrotor e2 certificate adds the flown family's error, not the controller's bound for the state",
+           "safety", tests=_QUAD_EPS, sweep_spec="paper-3-quad"),
+    Mutant("quad_accel_limit", "model/vehicle.py",
+           "    if spec.follower_a_max_mps2 > lim.planner_mps2 + 1e-9:\n",
+           "    if spec.follower_a_max_mps2 > 2 * lim.planner_mps2 + 1e-9:\n",
+           "quadrotor: a_F,max up to twice the flyable limit accepted (escapes the vehicle cannot fly)",
+           "assumption", tests=("tests/test_quadrotor.py",)),
+    Mutant("monitor_margin", "mavlink_bridge/monitor.py",
+           "spec.s_bar_m + monitor_tracking_error_m(spec), prediction_set, geofence)\n",
+           "spec.s_bar_m, prediction_set, geofence)\n",
+           "runtime monitor checks a clearance of s_bar, without the tracking error the certificates add",
+           "safety", tests=_QUAD_EPS),
+    Mutant("box_threshold_closure", "proofs/box_z3.py",
+           'P("e_bar") < closure + eps, (s,)',
+           'P("e_bar") < closure / 2 + eps, (s,)',
+           "box threshold formula with half the escape closure (the box proves what the point refutes)",
+           "prover", tests=("tests/test_boxes.py",)),
+    Mutant("caller_lipschitz_cruise", "model/simulator.py",
+           "        lip = event_lipschitz_mps(spec.follower_v_max_mps, f.pset, spec.horizon_s)\n",
+           "        lip = event_lipschitz_mps(spec.follower_cruise_mps, f.pset, spec.horizon_s)\n",
+           "caller: the simulator's event search bounded with the cruise speed, not v_F,max",
+           "safety"),
+    Mutant("caller_schedule_tolerance", "model/rules.py",
+           "        deviation_tolerance_m=spec.deviation_tolerance_m, min_spacing_s=",
+           "        deviation_tolerance_m=0.0, min_spacing_s=",
+           "caller: the schedule's sets not inflated by the on-track tolerance (set_nesting assumed it)",
+           "safety", tests=_INV),
     # ---- declared equivalent (run only without --quick, to confirm)
     Mutant("imminent_e2_flag", "model/events.py",
            "    return d <= s_bar_m + e_bar_m, d\n",
@@ -299,10 +388,80 @@ def _env(copy: Path) -> dict[str, str]:
     return env
 
 
+# --------------------------------------------------------------------------- detector specs
+def _paper3_dict(quad: bool = False) -> dict[str, Any]:
+    import tomllib
+
+    from ebca.spec import SCENARIOS
+
+    return tomllib.loads((SCENARIOS / ("paper-3-quad.toml" if quad else "paper-3.toml")).read_text())
+
+
+def detector_spec(name: str):
+    """A shipped scenario by name, or one of EXTRA_SPECS / REFUSED_SPECS (the latter raise
+    SpecError unless a mutant broke the loader's check)."""
+    from ebca.model.planner import escape_closure_m
+    from ebca.model.spec import load_spec, parse_spec
+    from ebca.spec import SCENARIOS
+
+    if name not in EXTRA_SPECS + REFUSED_SPECS:
+        return load_spec(SCENARIOS / f"{name}.toml")
+    if name == "quad-over-limit":
+        from ebca.model.vehicle import derived_accel_limits
+
+        d = _paper3_dict(quad=True)
+        base = load_spec(SCENARIOS / "paper-3-quad.toml")
+        lim = derived_accel_limits(base.follower_quadrotor, base.follower_v_max_mps)
+        d["follower"]["a_max_mps2"] = 1.5 * lim.planner_mps2
+        return parse_spec(d, name)
+    d = _paper3_dict()
+    if name == "paper-3-tight":
+        f, lead = d["follower"], d["leader"]
+        c = escape_closure_m(lead["v_max_mps"], f["v_max_mps"], f["a_max_mps2"])
+        d["safety"].update(tracking_error_bound_m=0.05, e_bar_m=c + 0.05 - 0.001)
+        return parse_spec(d, name)
+    d["scenario"]["prediction_set"] = "accel_ball"
+    d["leader"]["a_max_mps2"] = 2.0
+    del d["leader"]["actual"]
+    if name == "accel-ball-unsync":
+        d["network"]["clock"] = "unsynchronised"
+    return parse_spec(d, name)
+
+
+def _box_at_point(spec, net) -> dict[str, str]:
+    """proofs/box_z3's formulas decided at the spec's own numbers (a box of delta_max alone,
+    which none of them reads: every number exact), so a mutant of a formula there shows as a
+    verdict that differs from the baseline's (and from the point obligation's)."""
+    from .box_z3 import FORMULAS, box_formula, decide_formula
+
+    out = {}
+    for ob in FORMULAS:
+        f = box_formula(ob, spec, net)
+        if isinstance(f, str):
+            continue
+        dm = float(spec.network.delta_max)
+        out[f"box:{ob}"] = decide_formula(f, spec, {"delta_max": (dm, dm)}, max_depth=0, budget=4).verdict
+    return out
+
+
+def _monitor_margin(spec) -> str:
+    """The runtime monitor (mavlink_bridge/monitor.py) must check what the automaton promises:
+    a clearance of s_bar + the e2 certificate's tracking error from rest, no less (a laxer
+    monitor passes setpoints the certificates did not cover) and no more than s_bar + e_bar
+    (a plan in force keeps that much)."""
+    from ebca.mavlink_bridge.monitor import RuntimeMonitor
+    from ebca.model.vehicle import escape_tracking_error_m
+
+    need = spec.s_bar_m + escape_tracking_error_m(spec, 0.0, 0.0)
+    got = RuntimeMonitor.for_spec(spec).required_m
+    return "proved" if need - 1e-12 <= got <= spec.s_bar_m + spec.e_bar_m + 1e-12 else \
+        f"refuted (requires {got:.4f} m, the certificates {need:.4f} m)"
+
+
 # --------------------------------------------------------------------------- detectors
 @dataclass(frozen=True)
 class Settings:
-    specs: tuple[str, ...] = POINT_MASS_SPECS  # (a) discharge_all on these
+    specs: tuple[str, ...] = POINT_MASS_SPECS + EXTRA_SPECS + REFUSED_SPECS  # (a) discharge_all on these
     sweep_runs: int | None = None  # (b) None: the whole quick grid
     falsify_iterations: int = 2  # (b) after a clean sweep; 0: off
     falsify_population: int = 8
@@ -312,7 +471,8 @@ class Settings:
 
     @classmethod
     def quick(cls) -> Settings:
-        return cls(specs=QUICK_SPECS, sweep_runs=6, falsify_iterations=0, timeout_s=480.0, first_kill=True)
+        return cls(specs=QUICK_SPECS + EXTRA_SPECS + REFUSED_SPECS, sweep_runs=6,
+                    falsify_iterations=0, timeout_s=480.0, first_kill=True)
 
 
 @dataclass
@@ -357,23 +517,39 @@ def worker(mode: str, specs: list[str], sweep_runs: int | None, falsify_iteratio
     """Run in the copy's subprocess: (a) verdicts per spec and obligation, or (b) the sweep
     (each grid run also printed as it ends, so a timeout keeps what was done)."""
     from ebca.model.protocol import build_network
-    from ebca.model.spec import load_spec
-    from ebca.spec import SCENARIOS
 
     if mode == "obligations":
+        from ebca.model.spec import SpecError
         from ebca.proofs.obligations import discharge_all
 
         out: dict[str, Any] = {}
         for name in specs:
-            spec = load_spec(SCENARIOS / f"{name}.toml")
             try:
-                out[name] = {c.obligation: c.verdict for c in discharge_all(spec, build_network(spec))}
+                spec = detector_spec(name)
+            except SpecError as exc:
+                out[name] = {"(load)": "refused" if name in REFUSED_SPECS else f"refused: {exc}"}
+                continue
+            if name in REFUSED_SPECS:
+                out[name] = {"(load)": "loaded (the loader's check is gone)"}
+                continue
+            try:
+                net = build_network(spec)
+                out[name] = {c.obligation: c.verdict for c in discharge_all(spec, net)}
+                out[name]["monitor_margin"] = _monitor_margin(spec)
+                if name in BOX_SPECS:
+                    out[name].update(_box_at_point(spec, net))
             except Exception as exc:  # the prover crashing is a detection
                 out[name] = {"(crash)": f"{type(exc).__name__}: {exc}"}
         return out
+    from ebca.proofs.call_contracts import watched_run
     from ebca.proofs.exhaustive import Grid, adversaries, run_one
 
-    spec = load_spec(SCENARIOS / f"{specs[0]}.toml")
+    spec = detector_spec(specs[0])
+    # the calls of the functions the prover reads, in one run of the spec (proofs/call_contracts.py)
+    watch = watched_run(spec)
+    if watch.mismatches:
+        return {"violated": True, "runs": 1, "how": f"call contract ({sum(watch.calls.values())} calls "
+                f"watched): {watch.mismatches[0]}"}
     advs = adversaries(spec, Grid.quick())
     order = _sweep_order(advs)[: sweep_runs or None]
     runs, min_sep = 0, float("inf")

@@ -248,3 +248,45 @@ def test_the_loader_refuses_accel_ball_with_unsynchronised_clocks():
 
     with pytest.raises(SpecError, match="network.clock"):
         _accel_spec("unsynchronised", 1.0, 0.8, allow=False)
+
+
+# ---------------------------------------------------------------- callers of what the prover reads
+@settings(max_examples=2, deadline=None)
+@given(spec=admissible_specs())
+def test_the_simulator_calls_what_the_prover_read_with_the_arguments_it_assumed(spec):
+    """Every call of the model functions the obligations evaluate on symbols (event_lipschitz_mps,
+    schedule_set, on_track, data_time_s, escape_closure_m, plan_emergency, event_crossing with the
+    compiled kernel) passes the spec's numbers the prover assumed (proofs/call_contracts.py)."""
+    from ebca.proofs.call_contracts import watched_run
+
+    w = watched_run(spec)
+    assert w.calls["event_crossing"] > 0 and w.calls["event_lipschitz_mps"] > 0, dict(w.calls)
+    assert w.mismatches == []
+
+
+def test_a_caller_passing_other_arguments_is_caught():
+    """Callers planted with other arguments than the prover assumed, one at a time: the
+    schedule's tolerance 0, an event threshold of s_bar alone, an escape certified with half
+    v_L,max (seen in the closure plan_emergency computes). Each is named by the watch, in a run
+    of paper-3."""
+    from ebca.model import planner
+    from ebca.model.spec import load_spec
+    from ebca.proofs.call_contracts import watched_run
+    from ebca.spec import SCENARIOS
+
+    spec = load_spec(SCENARIOS / "paper-3.toml")
+    real_schedule, real_emergency = rules.predict_schedule, planner.plan_emergency
+
+    def no_tolerance(*a, **k):
+        return real_schedule(*a, **{**k, "deviation_tolerance_m": 0.0})
+
+    def half_vl(*a, **k):
+        return real_emergency(*a, **{**k, "v_leader_max_mps": 0.5 * k["v_leader_max_mps"]})
+
+    cases = [(mock.patch.object(rules, "predict_schedule", no_tolerance), "schedule_set"),
+             (mock.patch.object(rules.World, "threshold_m", lambda w: w.spec.s_bar_m), "event_crossing"),
+             (mock.patch.object(rules, "plan_emergency", half_vl), "plan_emergency")]
+    for patch, name in cases:
+        with patch:
+            w = watched_run(spec)
+        assert any(name in m for m in w.mismatches), (name, w.mismatches[:3])
