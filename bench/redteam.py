@@ -828,6 +828,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="ebca check --falsify ITERATIONS too (with the sweep)")
     ap.add_argument("--spec-cap-s", type=float, default=0.0,
                     help="attack seconds per spec at most (later jobs of a spec are skipped; 0: no cap)")
+    ap.add_argument("--checks-only", action="store_true", help="run the checks (no attacks) and keep them "
+                    "for a later --reuse-checks")
+    ap.add_argument("--reuse-checks", action="store_true", help="take a spec's check from an earlier run "
+                    "in the same --keep folder")
     ap.add_argument("--check-timeout-s", type=float, default=1800.0, help="wall time of one `ebca check`")
     ap.add_argument("--keep", type=Path, help="folder for the specs and reports (default: a temp dir)")
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
@@ -840,6 +844,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{len(paths)} specs in {folder / 'specs'}", flush=True)
     # round robin: every spec's first adversary before any spec's second
     # (seed % 5 picks the leader's kind: i * 101 + j varies it over the specs j of a round i)
+    if a.checks_only:
+        a.attacks, a.adaptive = 0, 0
     jobs = [(str(p), a.seed * 100_000 + i * 101 + j) for i in range(a.attacks)
             for j, (_, p) in enumerate(paths)]
     # adaptive seeds interleaved with the random ones (three runs each, see _adaptive)
@@ -899,8 +905,14 @@ def main(argv: list[str] | None = None) -> int:
               f"spent ({spent[spec_path]:.0f} s)", flush=True)
     rows = []
     for name, p in paths:
-        chk = None if a.no_check else check_in_process(p) if a.in_process else \
-            run_check(p, folder, None if a.no_sweep else a.budget, a.falsify, a.check_timeout_s)
+        done_check = folder / f"{p.stem}.check.json"
+        if a.reuse_checks and done_check.exists():
+            chk = json.loads(done_check.read_text())
+        else:
+            chk = None if a.no_check else check_in_process(p) if a.in_process else \
+                run_check(p, folder, None if a.no_sweep else a.budget, a.falsify, a.check_timeout_s)
+            if chk is not None:
+                done_check.write_text(json.dumps(chk, default=str))
         if chk:
             print(f"{name:22s} check exit {chk['exit']} {','.join(chk['failing'])}", flush=True)
         rows.append((name, chk, [r for r in results if r["spec"] == str(p)], load_spec(p).s_bar_m))

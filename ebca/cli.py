@@ -608,6 +608,14 @@ def _check_counts(args: argparse.Namespace) -> None:
                                        ("--falsify", args.falsify, 0, "a number of iterations >= 0")):
         if value is not None and value < least:
             raise SpecError(option, option.lstrip("-").upper(), what, value)
+    if args.no_sweep:  # a sweep option beside --no-sweep did nothing, silently (a new user's trial)
+        given = [o for o, v in (("--falsify", args.falsify), ("--budget", args.budget),
+                                ("--budget-s", args.budget_s), ("--grid", args.grid),
+                                ("--engine", args.engine), ("--scheduler", args.scheduler)) if v]
+        if given:
+            raise SpecError("--no-sweep", given[0], "no sweep option with --no-sweep (they need the sweep: "
+                            "drop --no-sweep, or drop " + ", ".join(given) + ")", getattr(
+                                args, given[0].lstrip("-").replace("-", "_")))
 
 
 def _parse_overrides(items: list[str] | None) -> dict[str, float]:

@@ -402,6 +402,17 @@ def test_bad_check_options_are_exit_2_before_the_work(monkeypatch, capsys, argv,
     assert err.startswith(f"ebca: error: {option}") and "expected" in err and "Traceback" not in err
 
 
+@pytest.mark.parametrize("argv", [["--falsify", "1"], ["--budget", "5"], ["--grid", "quick"],
+                                  ["--engine", "tree"], ["--budget-s", "30"]])
+def test_a_sweep_option_beside_no_sweep_is_exit_2_not_silently_dropped(monkeypatch, capsys, argv):
+    """Found as a new user (red team III): `check --no-sweep --falsify 1` ran no falsifier and
+    printed no word of it; every sweep option beside --no-sweep is now an error naming both."""
+    _forbid(monkeypatch, "ebca.proofs.obligations", "discharge_all")
+    assert main(["check", "paper-3", "--no-sweep", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("ebca: error: --no-sweep") and argv[0] in err and "Traceback" not in err
+
+
 @pytest.fixture(scope="module")
 def saved_counterexample(tmp_path_factory) -> dict:
     path, _, _ = _counterexample(tmp_path_factory.mktemp("cx"))
