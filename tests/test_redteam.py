@@ -194,3 +194,58 @@ def test_the_adaptive_channel_keeps_the_prefix_and_assumption_3(seed, delta, law
         assert run[m.direction] <= delta
     assert all(0.0 <= f.delay_s <= 0.2 for f in b)
     assert all(b[i].delay_s == 0.2 for i in lose)  # (asked 5 s: clipped to d_max)
+
+
+def _accel_unsync(clock: str, allow: bool) -> dict:
+    """Red team III's `r3-accel-ball-unsync`: paper-3's geometry with the accel_ball set, a straight
+    leader within a_L = 0.2 m/s^2, jittery delays (0.18-0.3 s), and the given clock."""
+    d = copy.deepcopy(BASE)
+    d["scenario"].update(prediction_set="accel_ball", allow_assumption_violations=allow, horizon_s=8.0)
+    d["leader"].update(a_max_mps2=0.2)
+    d["leader"].pop("actual", None)
+    d["leader"]["plan"] = {"heading_deg": -90.0, "speed_mps": 0.8}
+    d["leader"]["start_m"] = [1.5, 6.0, 1.0]
+    d["safety"]["e_bar_m"] = 0.7
+    d["network"].update(tau_max_s=0.3, jitter_s=0.12, clock=clock)
+    d["network"].pop("losses", None)
+    return d
+
+
+@pytest.mark.parametrize("clock", ["unsynchronised", "synchronised"])
+def test_the_accel_ball_set_holds_the_leader_only_with_synchronised_clocks(clock):
+    """Red team III found `ebca check` exit 0 on an accel_ball spec with unsynchronised clocks
+    although the follower's set misses the simulated leader by up to ~0.15 m: a sample dated
+    earlier than its send time shifts the acceleration ball's centre along v_s. Now the loader
+    refuses the combination, and with assumption violations allowed the accel_ball obligation
+    refutes it; with synchronised clocks the leader stays inside every set and it is proved."""
+    from unittest import mock
+
+    import numpy as np
+    from ebca.model import rules
+    from ebca.model.protocol import build_network
+    from ebca.model.simulator import simulate
+    from ebca.proofs.obligations import discharge_all
+
+    if clock == "unsynchronised":
+        with pytest.raises(SpecError, match="network.clock"):
+            parse_spec(_accel_unsync(clock, allow=False), "x")
+    spec = parse_spec(_accel_unsync(clock, allow=True), "x")
+    sets, real = [], rules._new_set
+
+    def recording(*args):
+        sets.append(real(*args))
+        return sets[-1]
+
+    with mock.patch.object(rules, "_new_set", recording):
+        run = simulate(spec)
+    motion = run.world.leader.motion
+    outside = 0.0
+    for s in sets[1:]:  # (the first is the leader's start, exact)
+        ts = np.linspace(s.sample_time_s, s.sample_time_s + 1.0, 51)
+        outside = max(outside, float(s.distance(np.array([motion.position(float(t)) for t in ts]), ts).max()))
+    certs = {c.obligation: c for c in discharge_all(spec, build_network(spec))}
+    if clock == "unsynchronised":
+        assert outside > 0.05 and certs["accel_ball"].verdict == "refuted"
+        assert certs["separation"].verdict == "refuted"
+    else:
+        assert outside <= 1e-9 and certs["accel_ball"].verdict == "proved"
