@@ -138,3 +138,24 @@ def test_quick_judging_stops_at_the_first_kill_and_checks_a_failing_subset_on_th
         r = mu._judge(tmp_path, m, s, {})
         assert r.tests.killed is killed and calls == [True, False]
     assert (tmp_path / "model" / "x.py").read_text() == "a = 1\n"
+
+
+def test_the_detector_specs_build_and_the_refused_ones_are_refused():
+    """The harness's own specs (proofs/mutation.py EXTRA_SPECS, REFUSED_SPECS): paper-3-tight's
+    threshold is refuted by exactly 1 mm (a mutant that shrinks C or eps flips it), accel-ball is
+    proved, and each refused spec raises SpecError naming the check it must trip."""
+    import pytest
+    from ebca.model.protocol import build_network
+    from ebca.model.spec import SpecError
+    from ebca.proofs.accel_ball import accel_ball_sound
+    from ebca.proofs.mutation import detector_spec
+    from ebca.proofs.obligations import threshold
+
+    tight = detector_spec("paper-3-tight")
+    cert = threshold(tight, build_network(tight))
+    assert cert.verdict == "refuted" and abs(cert.margin + 0.001) < 1e-9
+    ball = detector_spec("accel-ball")
+    assert accel_ball_sound(ball, build_network(ball)).verdict == "proved"
+    for name, key in (("quad-over-limit", "follower.a_max_mps2"), ("accel-ball-unsync", "network.clock")):
+        with pytest.raises(SpecError, match=key):
+            detector_spec(name)
