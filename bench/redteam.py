@@ -38,6 +38,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import tomllib
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import replace
 from pathlib import Path
@@ -427,10 +428,15 @@ def check_in_process(path: Path) -> dict:
     certificates), without a process start per spec (the CLI's import costs more than the
     obligations on a loaded machine)."""
     from ebca.model.protocol import build_network
+    from ebca.model.spec import SpecError
     from ebca.proofs.obligations import discharge_all, verdict_holds
 
     t0 = time.perf_counter()
-    spec = load_spec(path)
+    try:
+        spec = load_spec(path)
+    except SpecError as exc:  # what `ebca check` exits 2 with
+        return {"exit": 2, "time_s": time.perf_counter() - t0, "sweep_min_m": None, "stderr": str(exc),
+                "failing": [f"(refused: {str(exc).split(': ')[1] if ': ' in str(exc) else exc})"]}
     certs = discharge_all(spec, build_network(spec))
     holds = verdict_holds(certs)
     return {"exit": 0 if holds else 1, "time_s": time.perf_counter() - t0, "sweep_min_m": None, "stderr": "",
@@ -915,7 +921,8 @@ def main(argv: list[str] | None = None) -> int:
                 done_check.write_text(json.dumps(chk, default=str))
         if chk:
             print(f"{name:22s} check exit {chk['exit']} {','.join(chk['failing'])}", flush=True)
-        rows.append((name, chk, [r for r in results if r["spec"] == str(p)], load_spec(p).s_bar_m))
+        s_bar = float(tomllib.loads(p.read_text())["safety"]["s_bar_m"])  # (a refused spec loads no Spec)
+        rows.append((name, chk, [r for r in results if r["spec"] == str(p)], s_bar))
     bugs = _table(rows)
     (folder / "redteam.json").write_text(json.dumps(
         [{"spec": n, "check": c, "attacks": m} for n, c, m, _ in rows], indent=1, default=str))
