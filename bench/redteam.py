@@ -26,6 +26,11 @@ spec x (check verdict, attack min s, min s - s_bar, violation?).
 
     python bench/redteam.py [--attacks N] [--adaptive N] [--budget 24 | --no-sweep | --in-process]
                             [--only NAME ...] [--keep DIR] [--jobs J] [--seed S]
+                            [--set all|red3] [--falsify N] [--spec-cap-s S] [--checks-only | --reuse-checks]
+
+Red team III (session 7, proofs/README.md 16):
+    python bench/redteam.py --set red3 --attacks 10 --adaptive 4 --spec-cap-s 240 --timeout-s 120 \
+        --budget 8 --falsify 1 --keep DIR
 """
 
 from __future__ import annotations
