@@ -913,7 +913,7 @@ def _retimed_base(current: Trajectory, nominal: Trajectory) -> Trajectory:
     while isinstance(tr, Blend | RampBlend | Rejoin | OffsetBump):
         tr = tr.new if isinstance(tr, Blend | RampBlend) else tr.target if isinstance(tr, Rejoin) else tr.base
     if isinstance(tr, TimeWarp):
-        return tr
+        return tr  # a re-timing (also a minimum-time run: planner_moves, a warped straight run)
     return nominal
 
 
@@ -994,7 +994,7 @@ _HURRY_TRIES = 4
 
 
 def _hurry_warps(t_now_s: float, current: Trajectory, base: Trajectory, leader_plan: Trajectory,
-                 limits: PlannerLimits, blend_s: float) -> list[TimeWarp]:
+                 limits: PlannerLimits, blend_s: float, ramp: bool = False) -> list[TimeWarp]:
     """Speed-ups deeper than _WARP_DELAYS_S offers, the least hurry first: TimeWarp(base, 0, -d,
     now + blend, a, c) with its ramp ending where the base starts braking or where it arrives
     (a + c = T - d, T the time from the ramp's start to that point; the ramp is over by the
@@ -1005,7 +1005,8 @@ def _hurry_warps(t_now_s: float, current: Trajectory, base: Trajectory, leader_p
     early (bench_liveness: most "crowded" misses): a pilot hurries in and then steps aside
     (_plan_arrive_aside is laid on these). Returned: the re-timings the limits and the geofence
     allow (scored like every warp) whose target keeps the capped clearance up to its arrival
-    (the step aside changes only what follows), at most _HURRY_TRIES of them.
+    (the step aside changes only what follows), at most _HURRY_TRIES of them. ramp: the hand-over
+    is a RampBlend (accel _RAMP_ACCEL_S, total blend_s: from an escape, planner_moves), not a Blend.
     """
     arrival = _arrival_s(base, np.inf)
     if not np.isfinite(arrival) or arrival - t_now_s - blend_s <= 2.0 * float(np.max(_HURRY_ACCEL_S)):
@@ -1035,10 +1036,15 @@ def _hurry_warps(t_now_s: float, current: Trajectory, base: Trajectory, leader_p
     n = len(d)
     coarse = _Family(t_now_s, current, base, leader_plan, limits, max(limits.grid_dt_s, 0.1))
     tgt = coarse.warp_targets(np.zeros(n), -d, np.full(n, t_start), ac, cr)
-    _, ok, _ = coarse.evaluate_targets(tgt, np.full(n, blend_s))
+    _, ok, _ = coarse.evaluate_targets(tgt, np.full(n, blend_s), np.full(n, ramp) if ramp else None)
     new_arrival = arrival - d
     before = coarse.ts[None, :] <= new_arrival[:, None]
-    gap = np.linalg.norm(tgt[0] - coarse.lead[None], axis=-1)
+    # the plan's positions (the hand-over's weight S on the gap to the target), not the target's:
+    # from an escape the target runs on the path while the follower is still handed over to it
+    w = (smooth_ramp(coarse.ts, t_now_s, _RAMP_ACCEL_S, max(blend_s - _RAMP_ACCEL_S, 1e-3)) if ramp
+         else smoothstep(np.clip((coarse.ts - t_now_s) / blend_s, 0.0, 1.0)))[None, :, None]
+    pos = coarse.cur[0][None] + w * (tgt[0] - coarse.cur[0][None])
+    gap = np.linalg.norm(pos - coarse.lead[None], axis=-1)
     pre_clear = np.min(np.where(before, gap, np.inf), axis=1)
     keep = np.nonzero(ok & (pre_clear >= coarse.req - 1e-3))[0]
     keep = keep[np.argsort(-new_arrival[keep], kind="stable")][:_HURRY_TRIES]  # the least hurry first
@@ -1148,6 +1154,13 @@ def _gap_m(t_now_s: float, current: Trajectory, base: Trajectory) -> float:
     return float(np.max(np.linalg.norm(current.position(ts) - base.position(ts), axis=1)))
 
 
+def _handover_left_s(current: Trajectory, t_now_s: float) -> float:
+    """How long the hand-over the follower is in (a blend, ramp blend or rejoin) still runs."""
+    if isinstance(current, Blend | RampBlend | Rejoin):
+        return max(current.t0_s + current.duration_s - t_now_s, 0.0)
+    return 0.0
+
+
 def _on_time_and_clear(plan: Plan, arrival0_s: float, req: float) -> bool:
     """A feasible plan with the full capped clearance that arrives no later than the nominal:
     nothing to gain from a further family."""
@@ -1190,7 +1203,9 @@ def plan_evasive(
     if hasattr(nominal, "arrival_time_s"):
         # off the base's path (a detour flown, an escape): long hand-overs that meet the path
         # where the follower is (shifted in time) compete, also without a conflict
-        far = escaping or _gap_m(t_now_s, current, base) > 0.05
+        # (a hand-over still running for more than 0.5 s cannot be cut short either: the short
+        # blends then leave no feasible plan, so the long ones are offered)
+        far = escaping or _gap_m(t_now_s, current, base) > 0.05 or _handover_left_s(current, t_now_s) > 0.5
         blends = np.array([2.0, 4.0, 7.0]) if far else np.array([0.5, 1.0, 2.0])
         warp, earlies = _plan_warp_from(t_now_s, current, base, nominal, leader_plan, full, blends, far)
         plans.append(warp)
@@ -1216,6 +1231,15 @@ def plan_evasive(
                 plans.append(cand)
                 if _on_time_and_clear(cand, arrival0, req):
                     break
+        if not escaping and not any(p is not None and _on_time_and_clear(p, arrival0, req) for p in plans):
+            # still late or not clear: the minimum-time run along the path (planner_moves), for
+            # an arrival earlier than every plan so far
+            from .planner_moves import min_time_runs
+
+            beat = min((_arrival_s(p.trajectory, np.inf) for p in plans
+                        if p is not None and p.feasible and p.min_clearance_m >= req - 1e-3), default=np.inf)
+            beat = min(beat, _arrival_s(base, np.inf) + 30.0)
+            plans += min_time_runs(t_now_s, current, nominal, leader_plan, full, beat)
     if escaping:
         # brake at half the bound: the hand-over needs the rest of the acceleration budget
         braked = (current.braking(t_now_s, 0.5 * limits.a_max_mps2, smooth=True) if limits.smooth_handovers
@@ -1225,6 +1249,12 @@ def plan_evasive(
         if hasattr(nominal, "arrival_time_s"):
             plans.append(_plan_warp_from(t_now_s, braked, base, nominal, leader_plan, full,
                                          np.array([2.0, 4.0, 7.0]), True)[0])
+            if not any(p is not None and _on_time_and_clear(p, arrival0, req) for p in plans):
+                # from the escape: hurry along the path the warp family's hand-overs meet
+                # (planner_moves.hurry_from_escape), for the earliest certified arrival
+                from .planner_moves import hurry_from_escape
+
+                plans += hurry_from_escape(t_now_s, [plans[-1], warp], leader_plan, full, arrival0)
     best = None
     for p in plans:
         if p is None:

@@ -136,6 +136,23 @@ def _check_reset(proposed: bool) -> tuple[tuple[str, sp.Basic], ...]:
     return (("t_check", t + dt_check),) if proposed else ()
 
 
+# the relax compares two clearances of different origin (the planner's grid, the conflict test's
+# search): a candidate this much below the plan flown counts as no closer (safety rests on
+# d_best > s_bar + e_bar alone)
+RELAX_CLEARANCE_TOL_M = 0.01
+
+
+def _relax_clear() -> sp.Basic:
+    """The relax's clearance condition on the candidate: what e1 asks (d_best > s_bar + e_bar),
+    and either the full e1 clearance or no less than the plan flown keeps (d_best >= d_plan).
+    The second lets a late plan whose clearance is below s_bar + 2 e_bar because the leader is
+    near now (a return from the escape beside the leader, paper-1-quad) be replaced by one that
+    arrives earlier with the same clearance: certified as any e1 plan, never closer than the
+    plan it replaces (proofs/README 5, "Relax")."""
+    return sp.And(d_best > s_bar + e_bar,
+                  sp.Or(d_best > s_bar + 2 * e_bar, d_best + RELAX_CLEARANCE_TOL_M >= d_plan))
+
+
 def _relax_edges(fx: Factors, acks: bool, take: str) -> list[Edge]:
     """Liveness (issue 13; not in the paper): leave a detour or delay that is no longer needed.
 
@@ -160,12 +177,41 @@ def _relax_edges(fx: Factors, acks: bool, take: str) -> list[Edge]:
              priority=7, paper="liveness (not in the paper): ask for fresh data while a detour "
                                "is flown (not within (4)'s lead of a scheduled request)"),
         _edge("evasive", "evasive", "relax",
-              sp.And(d_now > s_bar + e_bar, no_conflict, d_best > s_bar + 2 * e_bar, gain >= dt_gain,
+              sp.And(d_now > s_bar + e_bar, no_conflict, _relax_clear(), gain >= dt_gain,
                      t_free >= need, t >= t_e1 + dt_replan), "?data", fx=fx,
               actions=(take, "plan_relax", "schedule") + ack, priority=2,
               resets=(("t_e1", t), ("t_check", t + dt_check)),
               paper="liveness (not in the paper): the conflict is gone, a faster certified plan"),
+        # the same two in `nominal`: a late re-timing (or a return plan) that took the rejoin
+        # edge onto the path is still late; the check keeps asking (a_send_check sends only
+        # while the plan flown is late) and a faster certified plan is installed as an e1 plan
+        Edge("nominal", "nominal", "check",
+             sp.And(t >= t_check, awaiting <= 0, t <= t_req - need), None,
+             actions=("send_check",), sends=("request",), resets=(("t_check", t + dt_check),),
+             priority=7, paper="liveness (not in the paper): ask for fresh data while a late plan "
+                               "is flown on the path (not within (4)'s lead of a scheduled request)"),
+        _edge("nominal", "evasive", "relax",
+              sp.And(d_now > s_bar + e_bar, no_conflict, _relax_clear(), gain >= dt_gain,
+                     t_free >= need, t >= t_e1 + dt_replan), "?data", fx=fx,
+              actions=(take, "plan_relax", "schedule") + ack, priority=2,
+              resets=(("t_e1", t), ("t_check", t + dt_check)),
+              paper="liveness (not in the paper): a late plan on the path, a faster certified plan"),
     ]
+
+
+def _relax_edges_earlier(take: str) -> list[Edge]:
+    """The relax of _relax_edges for the earlier method (liveness, not in either paper): its data
+    come at the events it asks at (eqn (3)), so no check request is added; data without a
+    conflict and a candidate with the full e1 clearance that arrives dt_gain earlier than the
+    late plan flown (on a detour or back on the path) install the candidate, as its e1 does
+    (no schedule: the earlier method has none; t_free >= spacing as its return asks)."""
+    no_conflict = sp.Or(changed <= 0, d_plan > s_bar + 2 * e_bar)
+    guard = sp.And(d_now > s_bar + e_bar, no_conflict, _relax_clear(), gain >= dt_gain,
+                   t_free >= dt_min, t >= t_e1 + dt_replan)
+    return [Edge(src, "evasive", "relax", guard, "?data", actions=(take, "plan_relax"), priority=2,
+                 resets=(("t_e1", t),),
+                 paper="liveness (not in the paper): a late plan, a faster certified plan")
+            for src in ("evasive", "nominal")]
 
 
 def _return_edges(proposed: bool, acks: bool = True, fx: Factors | None = None,
@@ -249,6 +295,7 @@ def _follower_earlier(fx: Factors, take: str = "take_data_at_receipt") -> Automa
     ]
     edges += _data_edges(TRACKING, proposed=False, take=take)
     edges += _return_edges(proposed=False, take=take, retry=fx.retry)
+    edges += _relax_edges_earlier(take)
     edges.append(Edge("evasive", "nominal", "rejoin", t >= t_rejoin, None, priority=9,
                       paper="back on the original path"))
     return Automaton(

@@ -472,7 +472,7 @@ def receipt_signals(w: World, t: float, location: str) -> dict[str, float]:
     f.candidate = None
     conflict = f.last_changed and d_plan <= spec.s_bar_m + 2 * spec.e_bar_m
     may_replan = t >= w.vars["t_e1"] + w.vars["dt_replan"]
-    relax = (location == "evasive" and not conflict and may_replan and w.proposed
+    relax = (location in ("evasive", "nominal") and not conflict and may_replan
              and _late_by_s(f, t) >= w.vars["dt_gain"] and not w.vars.get("undecodable", 0.0) > 0)
     if location == "emergency" or (conflict and may_replan) or relax:
         cand = plan_evasive(t, f.plan.trajectory, f.nominal, f.leader_plan, w.limits)

@@ -227,7 +227,8 @@ def test_a_3d_escape_stays_above_the_ground():
 
 def test_relax_edge_installs_only_a_conflict_free_certified_faster_plan():
     """The relax edge's guard (read from the automaton) implies: no e2 (d_now), no conflict
-    (6) on the data, the candidate keeps the full e1 clearance, gains at least dt_gain and
+    (6) on the data, the candidate is certified as an e1 plan (d_best > s_bar + e_bar; fully
+    clear or no closer than the plan flown: the test below), gains at least dt_gain and
     leaves (4)'s lead before its first event; and it is disjoint from the e1 edge."""
     import sympy as sp
     from ebca.model.automaton import sym
@@ -236,14 +237,14 @@ def test_relax_edge_installs_only_a_conflict_free_certified_faster_plan():
 
     spec = load_spec(SCENARIOS / "paper-3.toml")  # the proposed method (the earlier has none)
     follower = build_network(spec).automaton(FOLLOWER)
-    relax = [e for e in follower.edges if e.label == "relax"]
+    relax = [e for e in follower.edges_from("evasive") if e.label == "relax"]  # nominal's: below
     e1 = [e for e in follower.edges_from("evasive") if e.label == "e1" and e.trigger == "?data"]
     assert len(relax) == 1 and relax[0].source == relax[0].target == "evasive" and len(e1) == 1
     g, env = relax[0].guard, spec_env(spec)
     s_bar, e_bar = sym("s_bar"), sym("e_bar")
     ret = [e.guard for e in follower.edges if e.source == "emergency" and e.label == "e1"][0]
     t_free_atom = [a for a in sp.And.make_args(ret) if sym("t_free") in a.free_symbols][0]
-    for claim in (sym("d_now") > s_bar + e_bar, sym("d_best") > s_bar + 2 * e_bar,
+    for claim in (sym("d_now") > s_bar + e_bar, sym("d_best") > s_bar + e_bar,
                   sym("gain") >= sym("dt_gain"), t_free_atom,
                   sp.Or(sym("changed") <= 0, sym("d_plan") > s_bar + 2 * e_bar)):
         assert implied(g, claim, env), claim
@@ -560,3 +561,130 @@ def test_the_bench_draws_3d_cases_with_the_planar_cases_horizontal_draws(index, 
     np.testing.assert_allclose(dest_up[:2], dest_flat[:2])
     assert dest_up[2] > dest_flat[2]
     assert up.s_bar_m == flat.s_bar_m and up.e_bar_m == flat.e_bar_m
+
+
+# --------------------------------------------------------------------------- liveness III (issue 13)
+
+@settings(max_examples=8, deadline=None)
+@given(length=st.floats(3.0, 7.0), cruise=st.floats(0.3, 0.7), vmax=st.floats(0.8, 1.4),
+       a_max=st.floats(8.0, 15.0), frac=st.floats(0.0, 0.5), angle=st.floats(0.0, 2 * np.pi))
+def test_a_minimum_time_run_keeps_the_path_and_the_limits_and_arrives_when_it_says(
+        length, cruise, vmax, a_max, frac, angle):
+    """Every minimum-time run offered (planner_moves.min_time_runs) flies the nominal's own segment
+    (never off it, never back up), within v_F,max and the evasive acceleration budget on a fine grid
+    (not only the planner's), is at the destination at its reported arrival, and arrives earlier
+    than the plan it is asked to beat."""
+    from ebca.model.planner import arrival_s
+    from ebca.model.planner_moves import min_time_runs
+
+    d = np.array([np.cos(angle), np.sin(angle), 0.0])
+    start = np.array([0.0, 0.0, 1.0])
+    nominal = StraightWithStop(start, start + length * d, cruise, 0.5)
+    lim = _limits(v_max_mps=vmax, a_max_mps2=a_max, a_evasive_mps2=0.5 * a_max)
+    t_now = frac * nominal.arrival_time_s
+    far = Polyline(np.array([[40.0, 40.0, 1.0], [41.0, 40.0, 1.0]]), 0.1)
+    beat = nominal.arrival_time_s
+    plans = min_time_runs(t_now, nominal, nominal, far, lim, beat)
+    assert plans  # far from the leader, v_F,max > cruise: a faster run always exists
+    ts = np.linspace(t_now, beat + 2.0, 4001)
+    for plan in plans:
+        if not plan.feasible:
+            continue
+        tr = plan.trajectory
+        p = tr.position(ts) - start
+        assert np.max(np.linalg.norm(p - np.outer(p @ d, d), axis=1)) < 1e-6  # on the segment
+        assert np.min(tr.velocity(ts) @ d) >= -1e-9  # never backs up
+        assert np.max(np.linalg.norm(tr.velocity(ts), axis=1)) <= vmax * (1 + 1e-6)
+        assert np.max(np.linalg.norm(tr.acceleration(ts), axis=1)) <= lim.a_evasive_mps2 * (1 + 1e-3)
+        t_arr = arrival_s(tr, np.inf)
+        assert t_arr < beat
+        np.testing.assert_allclose(tr.position(t_arr), nominal.destination_m, atol=1e-6)
+
+
+def test_a_minimum_time_run_beats_the_hurry_where_the_destination_is_clear_only_early():
+    """A leader plan onto the destination shortly after the earliest a hurry can get there: the
+    planner's choice arrives before the leader is near (full clearance) and earlier than every
+    hurry it offers, by braking harder than the nominal (the run family, not the re-timing)."""
+    from ebca.model.planner import _hurry_warps, arrival_s
+
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([5.0, 0.0, 1.0]), 0.4, 0.5)
+    lim = _limits(v_max_mps=1.0)
+    hurries = _hurry_warps(0.1, nominal, nominal, Polyline(np.array([[40.0, 40, 1], [41, 40, 1]]), 0.1),
+                           lim, 0.5)
+    best_hurry = min(w.arrival_time_s for w in hurries)
+    # the leader is within the clearance radius of the destination before the best hurry arrives
+    leader = _onto(nominal, 0.25, best_hurry - 0.3 + 1.7 / 0.25, np.pi / 2)
+    plan = plan_evasive(0.1, nominal, nominal, leader, lim)
+    assert plan.feasible and plan.min_clearance_m >= lim.clearance_required_m + lim.margin_m - 1e-3
+    assert arrival_s(plan.trajectory, np.inf) < best_hurry
+
+
+@settings(max_examples=6, deadline=None)
+@given(t_esc=st.floats(1.0, 3.0), dur=st.floats(0.8, 2.0), angle=st.floats(-0.6, 0.6))
+def test_hurries_from_an_escape_keep_the_limits_and_arrive_when_they_say(t_esc, dur, angle):
+    """From a running escape the hurries laid on the warp family's hand-overs
+    (planner_moves.hurry_from_escape) are within v_F,max and a_F,max on a fine grid, reach the
+    destination at their reported arrival, earlier than the hand-over they hurry, and the chosen
+    plan from the escape arrives no later than any of them that is feasible with the full capped
+    clearance (or than the nominal)."""
+    from ebca.model.planner import _flyable, _plan_warp_from, arrival_s
+    from ebca.model.planner_moves import hurry_from_escape
+    from ebca.model.trajectory import Flee
+
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([8.0, 0.0, 1.0]), 0.4, 2.0)
+    lim = _limits(a_max_mps2=12.0)
+    full = replace(lim, a_evasive_mps2=lim.a_max_mps2)
+    d = np.array([np.sin(angle), np.cos(angle), 0.0])
+    flee = Flee(nominal.position(t_esc), nominal.velocity(t_esc), 1.2 * d, t_esc, 0.3)
+    t_now = t_esc + dur
+    far = Polyline(np.array([[30.0, 30.0, 1.0], [31.0, 30.0, 1.0]]), 0.1)
+    warp = _plan_warp_from(t_now, flee, nominal, nominal, far, full, np.array([2.0, 4.0, 7.0]), True)[0]
+    plans = hurry_from_escape(t_now, [warp], far, full, nominal.arrival_time_s)
+    assert plans or not warp.feasible  # a feasible hand-over, the leader far: a hurry exists
+    ts = np.linspace(t_now, 60.0, 6001)
+    req = lim.clearance_required_m + lim.margin_m
+    chosen = plan_evasive(t_now, flee, nominal, far, lim)
+    for p in plans:
+        p = _flyable(p, full, t_now)
+        if not p.feasible:
+            continue
+        tr = p.trajectory
+        assert np.max(np.linalg.norm(tr.velocity(ts), axis=1)) <= lim.v_max_mps * (1 + 1e-6)
+        assert np.max(np.linalg.norm(tr.acceleration(ts), axis=1)) <= lim.a_max_mps2 * (1 + 1e-6)
+        t_arr = arrival_s(tr, np.inf)
+        np.testing.assert_allclose(tr.position(t_arr), nominal.destination_m, atol=1e-6)
+        assert t_arr < arrival_s(warp.trajectory, np.inf)  # earlier than the hand-over it hurries
+        if p.min_clearance_m >= req - 1e-3:  # (being early is not preferred to being on time)
+            assert arrival_s(chosen.trajectory, np.inf) <= max(t_arr, nominal.arrival_time_s) + 1e-6
+
+
+def test_relax_edges_for_a_late_plan_on_the_path_and_in_the_earlier_method():
+    """The relax is offered where a late plan can run: in `evasive` and in `nominal` (a late
+    re-timing that took the rejoin edge), for both methods. Each guard implies what an e1 plan
+    needs (no e2, d_best > s_bar + e_bar), no conflict on the data, a gain >= dt_gain, and a
+    candidate either fully clear or no closer than the plan flown (within the stated tolerance);
+    each is disjoint from its location's e1 and goes to `evasive` (a new plan, its rejoin ahead)."""
+    import sympy as sp
+    from ebca.model.automaton import sym
+    from ebca.model.protocol import FOLLOWER, RELAX_CLEARANCE_TOL_M, build_network
+    from ebca.proofs.rules_read import implied, spec_env
+
+    s_bar, e_bar, d_best, d_plan = sym("s_bar"), sym("e_bar"), sym("d_best"), sym("d_plan")
+    for name in ("paper-3", "paper-1"):  # the proposed and the earlier method
+        spec = load_spec(SCENARIOS / f"{name}.toml")
+        follower = build_network(spec).automaton(FOLLOWER)
+        env = spec_env(spec)
+        relax = [e for e in follower.edges if e.label == "relax"]
+        assert sorted(e.source for e in relax) == ["evasive", "nominal"]
+        for e in relax:
+            assert e.target == "evasive" and e.trigger == "?data"
+            e1 = [x for x in follower.edges_from(e.source) if x.label == "e1" and x.trigger == "?data"]
+            for claim in (sym("d_now") > s_bar + e_bar, d_best > s_bar + e_bar, sym("gain") >= sym("dt_gain"),
+                          sp.Or(d_best > s_bar + 2 * e_bar, d_best >= d_plan - RELAX_CLEARANCE_TOL_M),
+                          sp.Or(sym("changed") <= 0, d_plan > s_bar + 2 * e_bar)):
+                assert implied(e.guard, claim, env), (name, e.source, claim)
+            assert implied(e.guard, sp.Not(e1[0].guard), env)
+            assert not implied(e.guard, d_best >= d_plan, env)  # the tolerance is real: it can fail
+        checks = [e for e in follower.edges if e.label == "check"]
+        expected = ["evasive", "nominal"] if spec.method == "proposed" else []
+        assert sorted(e.source for e in checks) == expected

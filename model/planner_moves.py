@@ -1,0 +1,178 @@
+"""More of a pilot's moves for the e1 planner (issue 13, liveness): the minimum-time run along
+the nominal path and the hurry from a running escape.
+
+Both produce candidates that model/planner.plan_evasive compares with its other families by
+the same key (_plan_key: feasible, the capped clearance, then the arrival), scored by the same
+certificates (_Family on the planner grid: clearance against the leader plan, v_F,max, the
+evasive acceleration budget, the geofence; then _flyable's certified limits between samples).
+Nothing here weakens a check; it only offers plans that arrive earlier (proofs/README 5,
+"Minimum-time run" and "Hurry from the escape").
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .planner import (
+    _RAMP_ACCEL_S,
+    Plan,
+    PlannerLimits,
+    _arrival_s,
+    _Family,
+    _hurry_warps,
+    _plan_arrive_aside,
+    _plan_on_warp,
+)
+from .trajectory import Blend, RampBlend, StraightWithStop, TimeWarp, Trajectory
+
+__all__ = ["min_time_runs", "hurry_from_escape"]
+
+# The minimum-time run: cruise speeds (fractions of v_F,max), braking (fractions of the
+# evasive acceleration budget) and how many of the earliest clear runs are turned into plans.
+_RUN_SPEEDS = np.array([0.85, 0.93, 0.985])
+_RUN_BRAKES = np.array([0.5, 0.75, 0.95])
+_RUN_TRIES = 3
+_RUN_HANDOVER_S = 0.5  # the run starts where the follower is, at its speed: a short hand-over
+_ON_PATH_M = 0.05  # the follower must be this close to the nominal's line (else: the other families)
+
+
+def _run_target(nominal: StraightWithStop, arc_m: float, v_now_mps: float, t_now_s: float,
+                speed_mps: float, brake_mps2: float, a_budget_mps2: float,
+                hand_over_s: float = 0.5) -> TimeWarp | None:
+    """The rest of the nominal's segment flown from arc length arc_m at t_now, the speed ramping
+    monotonically (C^4, smooth_ramp's fall) from v_now to speed_mps, braking at brake_mps2: a
+    StraightWithStop at speed_mps time-warped by sigma' = 1 - d R'(t), R the ramp that started
+    a before now: its plateau (factor v_now / speed_mps, every higher derivative zero) holds from
+    t_now over the hand-over (the target flies on at the follower's speed, so the blend into it
+    adds nothing: a blend into a target that draws away overshoots), then the factor rises to 1
+    over a (smooth_ramp's fall, C^4). Its along-path acceleration peaks at
+    (speed - v_now) S'_max / a, so a = that / (0.9 a_budget). None if the rest of the segment is
+    shorter than what the ramp and the braking need."""
+    from .trajectory import SMOOTHSTEP_MAX_D1, smooth_ramp
+
+    length = float(np.linalg.norm(nominal.destination_m - nominal.start_m))
+    brake_s = speed_mps * SMOOTHSTEP_MAX_D1 / brake_mps2
+    dv = speed_mps - v_now_mps
+    a = max(abs(dv) * SMOOTHSTEP_MAX_D1 / (0.9 * a_budget_mps2), 0.2)
+    if length - arc_m < speed_mps * (brake_s / 2.0 + a + hand_over_s) + 1e-6:
+        return None
+    run = StraightWithStop(nominal.start_m, nominal.destination_m, float(speed_mps), float(brake_mps2))
+    c = hand_over_s + a
+    d = c * (1.0 - v_now_mps / speed_mps)
+    r_now = float(smooth_ramp(np.array([t_now_s]), t_now_s - a, a, c)[0])
+    shift = t_now_s - d * r_now - arc_m / speed_mps
+    return TimeWarp(run, float(shift), float(d), float(t_now_s - a), float(a), float(c))
+
+
+def min_time_runs(t_now_s: float, current: Trajectory, nominal: Trajectory, leader_plan: Trajectory,
+                  limits: PlannerLimits, beat_s: float) -> list[Plan]:
+    """Fly the rest of the nominal segment as fast as the limits allow: Blend(current, run), run =
+    _run_target: the speed ramped from the follower's to just under v_F,max, braking at up to the
+    evasive budget (the nominal's own braking is gentle: the hurry, a re-timing of it, keeps it
+    and loses about a second on a bang-bang run, proofs/README 5). The run starts where the
+    follower is, at its speed along the path, so the short hand-over only absorbs the
+    follower's present acceleration.
+
+    Returned: plans of the runs within the limits and the geofence (scored like every family)
+    whose target keeps the capped clearance up to its own arrival and that arrive before beat_s,
+    the earliest first (at most _RUN_TRIES), each as the plain run, and where the leader's plan
+    crosses the destination after the arrival, also with the step aside laid on it
+    (_plan_arrive_aside). Offered only on the nominal's line (a detour or an escape: the other
+    families hand over)."""
+    if not isinstance(nominal, StraightWithStop):
+        return []
+    direction = np.asarray(nominal._dir, dtype=float)  # type: ignore[attr-defined]
+    p0 = current.position(t_now_s)
+    arc0 = float((p0 - nominal.start_m) @ direction)
+    off = p0 - nominal.start_m - arc0 * direction
+    if float(np.linalg.norm(off)) > _ON_PATH_M or not np.isfinite(beat_s):
+        return []
+    v_along = float(np.clip(current.velocity(t_now_s) @ direction, 0.0, limits.v_max_mps))
+    runs: list[tuple[TimeWarp, float]] = []
+    for f in _RUN_SPEEDS:
+        v_run = float(f * limits.v_max_mps)
+        for b in _RUN_BRAKES:
+            run = _run_target(nominal, arc0, v_along, t_now_s, v_run, float(b * limits.a_evasive_mps2),
+                              limits.a_evasive_mps2, _RUN_HANDOVER_S)
+            if run is not None and run.arrival_time_s < beat_s:
+                runs.append((run, _RUN_HANDOVER_S))
+    if not runs:
+        return []
+    coarse = _Family(t_now_s, current, nominal, leader_plan, limits, max(limits.grid_dt_s, 0.1))
+    tgt = [np.stack([r.derivative(coarse.ts, k) for r, _ in runs]) for k in range(3)]
+    bl = np.array([T for _, T in runs])
+    _, ok, _ = coarse.evaluate_targets(tgt, bl)
+    arrival = np.array([r.arrival_time_s for r, _ in runs])
+    before = coarse.ts[None, :] <= arrival[:, None]
+    gap = np.linalg.norm(tgt[0] - coarse.lead[None], axis=-1)
+    pre_clear = np.min(np.where(before, gap, np.inf), axis=1)
+    keep = np.nonzero(ok & (pre_clear >= coarse.req - 1e-3))[0]
+    keep = keep[np.argsort(arrival[keep], kind="stable")][:_RUN_TRIES]
+    arrival0 = float(getattr(nominal, "arrival_time_s", np.nan))
+    plans = []
+    fine = _Family(t_now_s, current, nominal, leader_plan, limits, limits.grid_dt_s)
+    for i in keep:
+        run, T = runs[int(i)]
+        plans.append(_plan_on_run(t_now_s, current, run, T, fine, arrival0))
+        aside = _plan_arrive_aside(t_now_s, current, run, leader_plan, limits, np.array([T]))
+        if aside is not None:
+            plans.append(aside)
+    return plans
+
+
+def _plan_on_run(t_now_s: float, current: Trajectory, run: TimeWarp, blend_s: float,
+                 fine: _Family, arrival0_s: float) -> Plan:
+    """Blend(current, run) as a plan, scored on the planner grid (fine: a family on it)."""
+    tgt = [run.derivative(fine.ts, k)[None] for k in range(3)]
+    c1, ok1, _ = fine.evaluate_targets(tgt, np.array([blend_s]))
+    return Plan(Blend(current, run, t_now_s, blend_s), "evasive", t_now_s + blend_s, float(c1[0]),
+                (0.0, 0.0, 0.0), blend_s, bool(ok1[0]), float(run.arrival_time_s - arrival0_s))
+
+
+def hurry_from_escape(t_now_s: float, hand_overs: list[Plan], leader_plan: Trajectory,
+                      limits: PlannerLimits, arrival0_s: float) -> list[Plan]:
+    """From a running escape: the hurry (_hurry_warps) laid on the re-timed nominal that a
+    feasible hand-over of the warp family meets (Blend(escape, TimeWarp(base, shift, ..)): the
+    hurry's ramp starts once that hand-over is over, with the same hand-over time, so the
+    follower is on the path at the shifted time, then flies it faster up to just under v_F,max).
+    The most hurried first (from an escape the follower is late: the earliest arrival is what
+    counts); each with the step aside laid on it where the leader's plan crosses the destination
+    later, else the plain hurry. Per hand-over, the list ends at the first plan that is feasible
+    with the full capped clearance (the rest on it arrive later)."""
+    req = limits.clearance_required_m + limits.margin_m
+    out: list[Plan] = []
+    for ho in hand_overs:
+        tr = ho.trajectory
+        if not (ho.feasible and isinstance(tr, Blend | RampBlend) and isinstance(tr.new, TimeWarp)):
+            continue
+        ramp = isinstance(tr, RampBlend)
+        if ramp and abs(tr.accel_s - _RAMP_ACCEL_S) > 1e-12:
+            continue  # the families score ramp hand-overs with this accel time only
+        T = float(tr.duration_s)
+        for hw in _hurry_warps(t_now_s, tr.old, tr.new, leader_plan, limits, T, ramp)[::-1]:
+            if ramp:  # the step aside hands over by a Blend only: the plain hurry
+                cand = _plan_on_ramp(t_now_s, tr, hw, leader_plan, limits)
+            else:
+                cand = (_plan_arrive_aside(t_now_s, tr.old, hw, leader_plan, limits, np.array([T]))
+                        or _plan_on_warp(t_now_s, tr.old, hw, leader_plan, limits, T))
+            if cand.delay_s == 0.0:
+                cand = Plan(cand.trajectory, cand.kind, cand.rejoin_time_s, cand.min_clearance_m,
+                            cand.offset_m, cand.blend_s, cand.feasible,
+                            _arrival_s(cand.trajectory, arrival0_s) - arrival0_s)
+            out.append(cand)
+            if cand.feasible and cand.min_clearance_m >= req - 1e-3:
+                break  # the rest on this hand-over arrive later; the next hand-over may be earlier
+    return out
+
+
+def _plan_on_ramp(t_now_s: float, hand_over: RampBlend, warp: TimeWarp, leader_plan: Trajectory,
+                  limits: PlannerLimits) -> Plan:
+    """RampBlend(escape, warp) with hand_over's timing as a plan, scored on the planner grid."""
+    fine = _Family(t_now_s, hand_over.old, warp.base, leader_plan, limits, limits.grid_dt_s)
+    one = [np.array([x]) for x in (warp.shift_s, warp.delay_s, warp.ramp_start_s, warp.accel_s,
+                                   warp.cruise_s)]
+    T = float(hand_over.duration_s)
+    c1, ok1, _ = fine.evaluate_targets(fine.warp_targets(*one), np.array([T]), np.array([True]))
+    traj = RampBlend(hand_over.old, warp, t_now_s, hand_over.accel_s, hand_over.cruise_s)
+    return Plan(traj, "evasive", max(t_now_s + T, warp.ramp_start_s + warp.accel_s + warp.cruise_s),
+                float(c1[0]), (0.0, 0.0, 0.0), T, bool(ok1[0]))
