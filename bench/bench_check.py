@@ -5,7 +5,8 @@ run four ways, side by side on the same cases (the in-process loop = 1 worker, t
 pool on 2 workers, a dask.distributed LocalCluster of 1 and of 2 worker processes), each
 with its speed-up over the loop; then the mean CPU seconds per run of each leader kind
 (every K-th case of the default grid) and what the default budget and a budget of 10^4
-distinct runs cost at that rate. The verdicts
+distinct runs cost at that rate, in the budget's order (pursuit starts last) and in the old one
+(every dimension in turn). The verdicts
 of the four sweeps must agree (a difference is printed as an error). Wall times include
 starting the workers and their imports. Asserts nothing; the machine's load is printed.
 Run: python bench/bench_check.py [--budget RUNS] [--spec paper-3] [--no-dask] [--estimate-every K]
@@ -39,8 +40,9 @@ def _cpu_by_kind_s(spec, every: int) -> dict[str, float]:
     return {k: sum(v) / len(v) for k, v in times.items()}
 
 
-def _estimate_cpu_s(spec, budget: int, cpu: dict[str, float]) -> tuple[int, int, float]:
-    g = budget_grid(spec, runs=budget)
+def _estimate_cpu_s(spec, budget: int, cpu: dict[str, float], pursuits_last: bool = True
+                    ) -> tuple[int, int, float]:
+    g = budget_grid(spec, runs=budget, pursuits_last=pursuits_last)
     fallback = max(cpu.values())
     n_p = sum(a.deviation == "pursuit" for a in g.adversaries)
     return g.runs, n_p, sum(cpu.get(a.deviation, fallback) for a in g.adversaries)
@@ -98,9 +100,10 @@ def main() -> None:
         print(f"CPU per run by leader (every {args.estimate_every}th case of the default grid, in-process): "
               + ", ".join(f"{k} {v:.2f} s" for k, v in cpu.items()), flush=True)
         for label, budget in (("default budget", DEFAULT_BUDGET_RUNS), ("budget 10^4", 10_000)):
-            n, n_p, est = _estimate_cpu_s(spec, budget, cpu)
-            print(f"{label} ({budget}): {n} distinct runs ({n_p} pursuits): about {est:.0f} CPU-s, "
-                  f"{est / 2 / 60:.1f} min on 2 cores")
+            for order, last in (("pursuits last", True), ("old order", False)):
+                n, n_p, est = _estimate_cpu_s(spec, budget, cpu, last)
+                print(f"{label} ({budget}), {order}: {n} distinct runs ({n_p} pursuits): about {est:.0f} "
+                      f"CPU-s, {est / 2 / 60:.1f} min on 2 cores")
     print(f"load average at end: {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
 
 

@@ -13,17 +13,18 @@ Wall-clock figures and CPU-time figures (time.process_time of the measuring proc
 printed: on a shared machine the CPU figures are the steadier ones.
 
 Then (issue 11 items 2, 7) the sweep's engines side by side on the same budgeted grids of
-paper-3 (default budgets 240, 2,400, 10^4): the plain loop (every case alone from t = 0; on an
-even sample of each grid, `--plain-sample`), the tree engine (proofs/tree.py: common prefixes
-run once) on 1 worker and on 2: cases/s (wall) and cases per CPU second (this process and its
-worker processes), the distinct runs the tree found and their rate, its segments (nodes) and
-its sharing factor (lone-run simulated seconds per simulated second), and whether the full
-rows' verdicts and minimum separations agree.
+paper-3 (default budgets 240, 2,400, 10^4; each in the budget's refinement order with pursuit
+starts last and in the old order, every dimension in turn, `--orders`): the plain loop (every
+case alone from t = 0; on an even sample of each grid, `--plain-sample`), the tree engine
+(proofs/tree.py: common prefixes run once) on 1 worker and on 2: cases/s (wall) and cases
+per CPU second (this process and its worker processes), the distinct runs the tree found and
+their rate, its segments (nodes) and its sharing factor (lone-run simulated seconds per
+simulated second), and whether the full rows' verdicts and minimum separations agree.
 
 Prints figures; asserts nothing. The machine may be shared: compare the two columns of one
 run, not figures of different runs.
 Run: python bench/bench_engine.py [--baseline REV] [--runs N] [--rounds R] [--budgets 240,2400,10000]
-     [--plain-sample K] [--rows plain1,tree1,tree2] [--sizes 2,4,8]
+     [--plain-sample K] [--rows plain1,tree1,tree2] [--orders new,old] [--sizes 2,4,8]
      [--part loop|engines|growth|all]
 """
 
@@ -148,13 +149,17 @@ def _cpu_s() -> float:
 
 
 def _engines(budgets: list[int], spec_name: str, plain_sample: int = 0,
-             rows: str = "plain1,tree1,tree2") -> None:
+             rows: str = "plain1,tree1,tree2", orders: str = "new") -> None:
     """The plain loop and the tree engine side by side on the same cases (see the docstring).
 
     Rows (`rows`): plain1 (every case alone, one worker), plain2, tree1 (one tree in this process),
     tree2 (the tree split into top-level groups on two worker processes). With plain_sample K > 0
     the plain loop runs every k-th case only (at most K cases; its runs/s is then an estimate of the
-    whole grid's, marked "sampled") - at 10^4 cases the full plain loop takes hours."""
+    whole grid's, marked "sampled") - at 10^4 cases the full plain loop takes hours.
+
+    orders: the budget's refinement order(s), "new" (pursuit starts last, proofs/coverage.py) and/or
+    "old" (every dimension in turn): the same budget of distinct runs, different cases; each order's
+    rows are compared with that order's first full row."""
     import time
 
     from ebca.model.spec import load_spec
@@ -166,7 +171,8 @@ def _engines(budgets: list[int], spec_name: str, plain_sample: int = 0,
     run_one((0, spec, Adversary("none"), {}))  # warm: guard compilation, imports
     print(f"\nsweep engines on {spec_name} (load average {' '.join(f'{x:.1f}' for x in os.getloadavg())} on "
           f"{os.cpu_count()} cores; under load the figures are lower bounds)")
-    print(f"{'budget':>7} {'cases':>6} {'engine':>6} {'workers':>7} {'wall s':>8} {'cases/s':>8} "
+    print(f"{'budget':>7} {'order':>5} {'cases':>6} {'pursuits':>8} {'engine':>6} {'workers':>7} "
+          f"{'wall s':>8} {'cases/s':>8} "
           f"{'CPU s':>8} {'cases/CPU s':>11} {'distinct runs':>13} {'runs/s':>7} {'segments':>8} "
           f"{'sharing':>7} {'bound':>6}  verdicts")
 
@@ -174,8 +180,9 @@ def _engines(budgets: list[int], spec_name: str, plain_sample: int = 0,
         return sorted((repr(a.to_json()), r.first_violation_s, r.min_separation_m)
                       for a, r in res.violations if only is None or repr(a.to_json()) in only)
 
-    for budget in budgets:
-        g = budget_grid(spec, runs=budget)
+    for budget, order in [(b, o) for b in budgets for o in orders.split(",") if o]:
+        g = budget_grid(spec, runs=budget, pursuits_last=order == "new")
+        n_pursuits = sum(a.deviation == "pursuit" for a in g.adversaries)
         ref = None  # (violations, min s) of the first full row
         for row in [r for r in rows.split(",") if r]:
             engine, workers = row[:-1], int(row[-1])
@@ -195,8 +202,8 @@ def _engines(budgets: list[int], spec_name: str, plain_sample: int = 0,
                 ref = ref or (key(res), res.min_separation_m)
             t = res.tree
             leaves = t.leaves if t else res.runs
-            print(f"{budget:>7} {res.runs:>6} {engine:>6} {workers:>7} {wall:>8.1f} "
-                  f"{res.runs / wall:>8.3f} {cpu:>8.1f} {res.runs / cpu:>11.3f} {leaves:>13} "
+            print(f"{budget:>7} {order:>5} {res.runs:>6} {n_pursuits:>8} {engine:>6} {workers:>7} "
+                  f"{wall:>8.1f} {res.runs / wall:>8.3f} {cpu:>8.1f} {res.runs / cpu:>11.3f} {leaves:>13} "
                   f"{leaves / wall:>7.3f} {(t.nodes if t else res.runs):>8} "
                   f"{(f'{t.sharing_factor:.2f}' if t else '1.00'):>7} "
                   f"{(f'{t.sharing_bound:.2f}' if t else '1.00'):>6}  {same}; "
@@ -257,6 +264,8 @@ def main() -> None:
     ap.add_argument("--rows", default="plain1,tree1,tree2",
                     help="engine+workers rows, e.g. plain1,plain2,tree1,tree2")
     ap.add_argument("--spec", default="paper-3", help="the engines' comparison's spec")
+    ap.add_argument("--orders", default="new,old",
+                    help="the budget's refinement orders to compare: new (pursuits last), old (in turn)")
     ap.add_argument("--sizes", default="2,4,8", help="the growth part's dimension sizes")
     ap.add_argument("--part", choices=("loop", "engines", "growth", "all"), default="all",
                     help="loop: this tree against the baseline; engines: plain loop against tree engine")
@@ -264,7 +273,8 @@ def main() -> None:
     if args.part in ("loop", "all"):
         _loop(args)
     if args.part in ("engines", "all"):
-        _engines([int(b) for b in args.budgets.split(",") if b], args.spec, args.plain_sample, args.rows)
+        _engines([int(b) for b in args.budgets.split(",") if b], args.spec, args.plain_sample, args.rows,
+                 args.orders)
     if args.part in ("growth", "all"):
         _growth(args.spec, [int(n) for n in args.sizes.split(",") if n])
 

@@ -445,7 +445,8 @@ def _print_tree_engine(console, result) -> None:
     """What the tree engine shared (proofs/tree.py): the cases, the runs they turned out to be."""
     t = result.tree
     console.print(f"tree engine: {t.cases} cases as {t.leaves} distinct runs ({t.forks_leader} leader and "
-                  f"{t.forks_channel} channel forks, {t.nodes} segments); {100 * t.saved_share:.0f} % of the "
+                  f"{t.forks_channel} channel forks, {t.nodes} segments, {t.tasks} tasks); "
+                  f"{100 * t.saved_share:.0f} % of the "
                   f"simulated time shared instead of run again (sharing factor {t.sharing_factor:.2f}: "
                   f"{t.lone_s:.0f} s of lone runs as {t.simulated_s:.0f} s simulated; at most "
                   f"{t.sharing_bound:.2f} for these cases: each distinct run still simulates its own "
@@ -524,14 +525,23 @@ def _check_outputs(args: argparse.Namespace) -> Path | None:
 
 
 class _sweep_progress:
-    """A progress bar on a terminal; otherwise a line to stderr every ~10 % of the runs,
-    so a log or a CI job shows that the sweep is alive."""
+    """A progress bar on a terminal; otherwise a line to stderr at every ~10 % of the runs and
+    at least every HEARTBEAT_S seconds (also while no result comes in: a long tree group or a
+    pursuit), so a log or a CI job shows that the sweep is alive, with an ETA from the
+    estimated share of the work done (the sweep's cost model: a pursuit ~10 other runs)."""
+
+    HEARTBEAT_S = 10.0
 
     def __init__(self, console, n_runs: int) -> None:
         self.console, self.n_runs = console, n_runs
         self.step = max(1, n_runs // 10)
         self.bar = None
         self.t0 = time.perf_counter()
+        self.done, self.share, self.next_step = 0, 0.0, self.step
+        self.last_line = self.t0
+        self.stop = None
+        self.lock = None
+        self.first = None  # (time, share) of the first result
 
     def __enter__(self):
         if self.console.is_terminal:
@@ -540,16 +550,53 @@ class _sweep_progress:
             self.bar = Progress(console=self.console, transient=True)
             self.bar.__enter__()
             task = self.bar.add_task(f"adversarial sweep ({self.n_runs} runs)", total=self.n_runs)
-            return lambda done, total: self.bar.update(task, completed=done)
+            return lambda done, total, share=None: self.bar.update(task, completed=done)
+        import threading
+
         print(f"ebca check: adversarial sweep of {self.n_runs} runs started", file=sys.stderr, flush=True)
+        self.lock, self.stop = threading.Lock(), threading.Event()
+        threading.Thread(target=self._heartbeat, name="ebca-check-progress", daemon=True).start()
         return self._line
 
-    def _line(self, done: int, total: int) -> None:
-        if done % self.step == 0 or done == total:
-            print(f"ebca check: {done}/{total} runs ({time.perf_counter() - self.t0:.1f} s)",
-                  file=sys.stderr, flush=True)
+    def _eta(self) -> str:
+        elapsed = time.perf_counter() - self.t0
+        if self.done >= self.n_runs:
+            return ""
+        if self.share <= 0.0:
+            return ", ETA unknown until the first results"
+        left = elapsed * (1.0 - self.share) / self.share
+        t1, s1 = self.first
+        if self.share > s1 + 1e-9:  # the rate since the first result: the workers' start-up is not work
+            left = (time.perf_counter() - t1) * (1.0 - self.share) / (self.share - s1)
+        left_text = f"{left:.0f} s" if left < 120 else f"{left / 60:.1f} min"
+        return f", {100 * self.share:.0f} % of the estimated work, ETA ~{left_text}"
+
+    def _print(self) -> None:
+        self.last_line = time.perf_counter()
+        print(f"ebca check: {self.done}/{self.n_runs} runs ({self.last_line - self.t0:.1f} s{self._eta()})",
+              file=sys.stderr, flush=True)
+
+    def _line(self, done: int, total: int, share: float | None = None) -> None:
+        with self.lock:
+            self.n_runs = total
+            self.done = done
+            self.share = done / max(total, 1) if share is None else share
+            if self.first is None:
+                self.first = (time.perf_counter(), self.share)
+            if done >= self.next_step or done == total:
+                while self.next_step <= done:
+                    self.next_step += self.step
+                self._print()
+
+    def _heartbeat(self) -> None:
+        while not self.stop.wait(min(1.0, self.HEARTBEAT_S / 4)):
+            with self.lock:
+                if time.perf_counter() - self.last_line >= self.HEARTBEAT_S and self.done < self.n_runs:
+                    self._print()
 
     def __exit__(self, *exc) -> None:
+        if self.stop is not None:
+            self.stop.set()
         if self.bar is not None:
             self.bar.__exit__(*exc)
 
@@ -757,7 +804,7 @@ def build_parser() -> argparse.ArgumentParser:
     size.add_argument("--grid", choices=("quick", "full"), default=None,
                       help="a fixed sample grid instead of the budgeted one (quick: ~100 runs; full: ~1,000)")
     size.add_argument("--budget", type=int, metavar="RUNS",
-                      help="the finest budgeted grid of at most RUNS distinct runs (default: 240)")
+                      help="the finest budgeted grid of at most RUNS distinct runs (default: 1100)")
     size.add_argument("--budget-s", type=float, metavar="SECONDS",
                       help="the finest budgeted grid expected to take at most SECONDS (timed on this spec)")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")

@@ -37,12 +37,12 @@ from ebca.model.spec import Spec, SpecError
 from .exhaustive import Adversary, _loss_sets, leader_motion_of, run_one
 
 __all__ = ["Resolution", "BudgetGrid", "budget_grid", "grid_for_resolution", "time_per_run_s",
-           "DEFAULT_BUDGET_RUNS", "CORNER_ARGUMENTS"]
+           "DEFAULT_BUDGET_RUNS", "CORNER_ARGUMENTS", "pursuit_share", "pursuits_held_back"]
 
-# The default `ebca check` budget: 216 distinct runs on paper-3, about 400 CPU-s at today's
-# per-run cost (measured under load: pursuits ~9 s of CPU each, the rest ~0.2-2 s), i.e. about
-# 3 minutes on this project's 2-core machine; see proofs/README.md section 10.
-DEFAULT_BUDGET_RUNS = 240
+# The default `ebca check` budget: 1,080 distinct runs on paper-3 (108 of them pursuits), about
+# 180 CPU-s of sweep by the per-kind costs measured under load (proofs/tree.py PURSUIT_COST), i.e.
+# about 90 s on this project's 2-core machine; see proofs/README.md section 10 (was 240: 216 runs).
+DEFAULT_BUDGET_RUNS = 1100
 
 # Each continuous dimension: is there an argument that its grid's corners are worst cases?
 CORNER_ARGUMENTS: dict[str, str] = {
@@ -62,6 +62,12 @@ _CAPS = {"deviation_times": 256, "headings": 64, "speeds": 8, "pursuit_times": 2
 # The order in which the budget refines the dimensions (one step of each in turn).
 _ORDER = ("data_loss_window", "deviation_times", "headings", "delay_levels", "pursuit_times",
           "request_loss_window", "per_message_delays", "speeds")
+# Pursuits last (issue 11 item 2): a pursuit case costs ~PURSUIT_COST other cases (proofs/tree.py,
+# measured), so pursuit starts beyond PURSUIT_FLOOR are refined only in a pass where no other
+# dimension could be, and only while the pursuits' estimated share of the grid's cost stays within
+# PURSUIT_SHARE. The floor keeps the pursuit at 0 and at H/2 in every grid that has room for them.
+PURSUIT_FLOOR = 2
+PURSUIT_SHARE = 0.5
 
 
 @dataclass(frozen=True)
@@ -287,9 +293,12 @@ def time_per_run_s(spec: Spec, overrides: dict[str, float] | None = None) -> tup
 def budget_grid(spec: Spec, *, runs: int | None = None, seconds: float | None = None,
                 workers: int | None = None, overrides: dict[str, float] | None = None,
                 run_costs_s: tuple[float, float] | None = None,
-                timer: Callable[..., tuple[float, float]] = time_per_run_s) -> BudgetGrid:
+                timer: Callable[..., tuple[float, float]] = time_per_run_s,
+                pursuits_last: bool = True) -> BudgetGrid:
     """The finest grid within the budget: each dimension refined in turn (`_ORDER`) while the
-    grid's cost (distinct runs, or estimated seconds on `workers`) stays within it."""
+    grid's cost (distinct runs, or estimated seconds on `workers`) stays within it; pursuit
+    starts beyond PURSUIT_FLOOR last, while their cost share stays within PURSUIT_SHARE
+    (pursuits_last=False: every dimension in turn, the order before; for the benchmark)."""
     if (runs is None) == (seconds is None):
         raise ValueError("give exactly one of runs, seconds")
     workers = workers or os.cpu_count() or 1
@@ -318,12 +327,35 @@ def budget_grid(spec: Spec, *, runs: int | None = None, seconds: float | None = 
         option = "--budget" if runs is not None else "--budget-s"
         need = f"{cost(r):.0f} runs" if runs is not None else f"about {cost(r):.0f} s"
         raise SpecError(option, "budget", f"at least the coarsest grid of {spec.name} ({need})", label)
+
+    def fits(old: Resolution, nxt: Resolution | None) -> bool:
+        return nxt is not None and counts(nxt)[0] != counts(old)[0] and cost(nxt) <= limit
+
     changed = True
     while changed:
         changed = False
         for name in _ORDER:
+            if pursuits_last and name == "pursuit_times" and r.pursuit_times >= PURSUIT_FLOOR:
+                continue  # refined last, below
             nxt = r.refined(name)
-            if nxt is None or counts(nxt)[0] == counts(r)[0] or cost(nxt) > limit:
-                continue
+            if fits(r, nxt):
+                r, changed = nxt, True
+        nxt = r.refined("pursuit_times")
+        if not changed and fits(r, nxt) and pursuit_share(spec, nxt) <= PURSUIT_SHARE:
             r, changed = nxt, True
     return grid_for_resolution(spec, r, label)
+
+
+def pursuits_held_back(spec: Spec, r: Resolution) -> bool:
+    """True when the budget would not refine r's pursuit starts whatever it allows: past the
+    floor, their cost share after one more refinement would exceed PURSUIT_SHARE."""
+    nxt = r.refined("pursuit_times")
+    return r.pursuit_times >= PURSUIT_FLOOR and nxt is not None and pursuit_share(spec, nxt) > PURSUIT_SHARE
+
+
+def pursuit_share(spec: Spec, r: Resolution) -> float:
+    """The pursuits' estimated share of the grid's cost (proofs/tree.py `PURSUIT_COST`)."""
+    from .tree import PURSUIT_COST
+
+    n, n_p, _ = _counts(spec, r)
+    return n_p * PURSUIT_COST / max((n - n_p) + n_p * PURSUIT_COST, 1e-9)

@@ -247,7 +247,7 @@ ENGINES = ("plain", "tree")
 
 
 def sweep(spec: Spec, grid: Grid, *, overrides: dict[str, float] | None = None,
-          workers: int | None = None, progress: Callable[[int, int], None] | None = None,
+          workers: int | None = None, progress: Callable[..., None] | None = None,
           stop_after: int | None = None, scheduler: str | None = None,
           advs: list[Adversary] | None = None, engine: str | None = None) -> SweepResult:
     """Run every adversary of the grid (or the given ones: a budgeted grid of
@@ -273,10 +273,11 @@ def sweep(spec: Spec, grid: Grid, *, overrides: dict[str, float] | None = None,
         results = _sweep_dask(scheduler, jobs, progress)
         workers = -1
     elif workers == 1:
+        report = _plain_reporter(spec, advs, progress)
         for j in jobs:
             results.append(run_one(j))
-            if progress:
-                progress(len(results), len(jobs))
+            if report:
+                report([j[0]])
             if stop_after and sum(not r.collision_free for r in results) >= stop_after:
                 break
     else:
@@ -284,11 +285,12 @@ def sweep(spec: Spec, grid: Grid, *, overrides: dict[str, float] | None = None,
         # of several, or a pursuit left to the end, would leave the other workers idle at the
         # tail. Results are keyed by their index, so the order changes no outcome.
         ordered = sorted(jobs, key=lambda j: j[2].deviation != "pursuit")
+        report = _plain_reporter(spec, advs, progress)
         with ProcessPoolExecutor(max_workers=workers) as pool:
             for r in pool.map(run_one, ordered, chunksize=1):
                 results.append(r)
-                if progress:
-                    progress(len(results), len(jobs))
+                if report:
+                    report([r.index])
     bad = [(advs[r.index], r) for r in results if not r.collision_free]
     bad.sort(key=lambda x: (x[1].first_violation_s is None, x[1].first_violation_s or 0.0, x[1].index))
     mins = [r.min_separation_m for r in results if not math.isnan(r.min_separation_m)]
@@ -296,34 +298,75 @@ def sweep(spec: Spec, grid: Grid, *, overrides: dict[str, float] | None = None,
                        time.perf_counter() - t0, grid, workers, engine, stats)
 
 
+def _plain_reporter(spec: Spec, advs: list[Adversary], progress: Callable[..., None] | None
+                    ) -> Callable[[list[int]], None] | None:
+    from .tree import case_cost
+
+    return _reporter(progress, [case_cost(spec, a) for a in advs])
+
+
+def _reporter(progress: Callable[..., None] | None, costs: list[float]
+              ) -> Callable[[list[int]], None] | None:
+    """progress(done, total) called as results come in; a callback that takes a third argument
+    also gets the estimated share of the sweep's work done (by `tree.case_cost`: a pursuit
+    counts as ~10 other runs), which an ETA must use: the runs done are not the work done."""
+    if progress is None:
+        return None
+    import inspect
+
+    try:
+        params = inspect.signature(progress).parameters.values()
+        takes_share = sum(p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD) for p in params) >= 3 or \
+            any(p.kind == p.VAR_POSITIONAL for p in params)
+    except (TypeError, ValueError):
+        takes_share = False
+    total, total_cost = len(costs), sum(costs) or 1.0
+    state = {"done": 0, "cost": 0.0}
+
+    def report(indices: list[int]) -> None:
+        state["done"] += len(indices)
+        state["cost"] += sum(costs[i] for i in indices)
+        if takes_share:
+            progress(state["done"], total, min(state["cost"] / total_cost, 1.0))
+        else:
+            progress(state["done"], total)
+
+    return report
+
+
 def _sweep_tree(spec: Spec, advs: list[Adversary], overrides: dict[str, float], workers: int,
-                progress: Callable[[int, int], None] | None, stop_after: int | None,
+                progress: Callable[..., None] | None, stop_after: int | None,
                 scheduler: str | None) -> tuple[list[RunResult], Any]:
-    """The tree engine: in-process on one worker; else the cases split into top-level groups
-    (whole leaders, proofs/tree.py) run as tasks of the process pool or of the dask cluster."""
-    from .tree import TreeStats, run_tree, run_tree_task, top_level_groups
+    """The tree engine: in-process on one worker; else the cases split into many small top-level
+    groups (whole leaders, bounded estimated cost: proofs/tree.py `GROUP_COST`), the costliest
+    first, run as tasks of the process pool or of the dask cluster and taken as they complete."""
+    from .tree import GROUP_COST, TreeStats, case_cost, run_tree, run_tree_task, top_level_groups
 
     indexed = list(enumerate(advs))
     total = len(indexed)
+    report = _reporter(progress, [case_cost(spec, a) for a in advs])
     if scheduler is None and workers == 1:
         found: list[RunResult] = []
+        bad = [0]
 
         def on_result(r: RunResult) -> bool:
             found.append(r)
-            if progress:
-                progress(len(found), total)
-            return bool(stop_after) and sum(not x.collision_free for x in found) >= stop_after
+            bad[0] += not r.collision_free
+            if report:
+                report([r.index])
+            return bool(stop_after) and bad[0] >= stop_after
 
         return run_tree(spec, indexed, overrides, on_result)
-    tasks = [(spec, g, overrides) for g in top_level_groups(spec, indexed, 2 * max(workers, 1), overrides)]
+    groups = top_level_groups(spec, indexed, 2 * max(workers, 1), overrides, max_group_cost=GROUP_COST)
+    tasks = [(spec, g, overrides) for g in groups]
     results: list[RunResult] = []
     stats = TreeStats()
 
     def take(out: tuple[list[RunResult], Any]) -> None:
         results.extend(out[0])
         stats.add(out[1])
-        if progress:
-            progress(len(results), total)
+        if report:
+            report([r.index for r in out[0]])
 
     if scheduler is not None:
         from dask.distributed import Client, as_completed
@@ -332,9 +375,12 @@ def _sweep_tree(spec: Spec, advs: list[Adversary], overrides: dict[str, float], 
             for fut in as_completed(client.map(run_tree_task, tasks, pure=False)):
                 take(fut.result())
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for out in pool.map(run_tree_task, tasks, chunksize=1):
-                take(out)
+        from concurrent.futures import as_completed as completed
+
+        with ProcessPoolExecutor(max_workers=workers) as pool:  # tasks costliest first (tree.py)
+            for fut in completed([pool.submit(run_tree_task, t) for t in tasks]):
+                take(fut.result())
+    assert len(results) == total, (len(results), total)
     return results, stats
 
 

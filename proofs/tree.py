@@ -34,6 +34,7 @@ fates, events, minimum separation and verdict with its lone run (`exhaustive.run
 
 from __future__ import annotations
 
+import heapq
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -56,7 +57,7 @@ from .exhaustive import (
     spec_with_adversary,
 )
 
-__all__ = ["TreeStats", "run_tree", "top_level_groups"]
+__all__ = ["TreeStats", "run_tree", "top_level_groups", "case_cost", "PURSUIT_COST", "GROUP_COST"]
 
 _PLAN = "plan"
 
@@ -89,6 +90,7 @@ class TreeStats:
     # simulated seconds of the leaves' own segments (from the fork a leaf starts at to the horizon):
     # no sharing of prefixes can save them, so lone_s / leaf_tail_s bounds the sharing factor
     leaf_tail_s: float = 0.0
+    tasks: int = 0  # top-level groups run (one per worker task; 1 in one process)
 
     @property
     def saved_share(self) -> float:
@@ -110,11 +112,11 @@ class TreeStats:
                 "nodes": self.nodes, "simulated_s": self.simulated_s, "lone_s": self.lone_s,
                 "saved_share": self.saved_share, "sharing_factor": self.sharing_factor,
                 "leaf_tail_s": self.leaf_tail_s, "sharing_bound": self.sharing_bound,
-                "fallbacks": self.fallbacks}
+                "fallbacks": self.fallbacks, "tasks": self.tasks}
 
     def add(self, other: TreeStats) -> None:
         for k in ("cases", "leaves", "forks_leader", "forks_channel", "simulated_s", "lone_s", "fallbacks",
-                  "nodes", "leaf_tail_s"):
+                  "nodes", "leaf_tail_s", "tasks"):
             setattr(self, k, getattr(self, k) + getattr(other, k))
 
 
@@ -323,6 +325,7 @@ def run_tree(spec: Spec, jobs: list[tuple[int, Adversary]], overrides: dict[str,
     eng = _Engine(spec, dict(overrides or {}), on_result, on_leaf)
     cases = _cases(spec, jobs)
     eng.stats.cases = len(cases)
+    eng.stats.tasks = 1
     eng.stats.lone_s = len(cases) * spec.horizon_s
     if cases:
         eng.root(cases)
@@ -373,43 +376,92 @@ def first_split(spec: Spec, jobs: list[tuple[int, Adversary]], overrides: dict[s
     return [list(jobs)]
 
 
+# The cost model of a case, in units of a non-pursuit case: a pursuit costs about PURSUIT_COST of
+# them (its planner replans against a leader that closes in all the time). Measured on the default
+# grid of paper-3 with the tree engine, one process, per leader kind (loaded machine): plan 0.16,
+# the spec's own leader 0.17, switch 0.048, pursuit 1.15 CPU-s per case, i.e. a pursuit ~16 times
+# the non-pursuit mean (0.071). Used to balance the top-level groups, to weight the sweep's
+# progress and ETA, and to hold pursuits back in the budgeted grid (proofs/coverage.py); it
+# changes no result of a run.
+PURSUIT_COST = 16.0
+# The estimated cost of one top-level group (a task) when the sweep asks for groups of bounded
+# cost: ~60 non-pursuit cases (a few CPU-s on paper-3), so that results arrive every few seconds
+# on every worker and a progress line never waits for a quarter of the sweep (proofs/README.md 10).
+GROUP_COST = 60.0
+
+
+def case_cost(spec: Spec, adv: Adversary) -> float:
+    """The estimated cost of one case (see PURSUIT_COST): what the groups are balanced by."""
+    return PURSUIT_COST if leader_motion_of(spec, adv).policy == "pursuit" else 1.0
+
+
 def top_level_groups(spec: Spec, jobs: list[tuple[int, Adversary]], n: int,
-                     overrides: dict[str, float] | None = None) -> list[list[tuple[int, Adversary]]]:
+                     overrides: dict[str, float] | None = None,
+                     max_group_cost: float | None = None) -> list[list[tuple[int, Adversary]]]:
     """Split the cases into at most n groups (tasks for workers), costliest first, losing as
     little sharing as possible: first by the first message fate they disagree on (those parts
     share nothing after it, `first_split`); where that gives fewer than n parts, each part by
     whole leaders (a leader's cases share the most: its delays and losses). The pieces are
-    balanced by an estimated cost (a pursuit run about 10 other runs, proofs/coverage.py),
-    costliest first into the lightest group."""
-    def cost(piece: list[tuple[int, Adversary]]) -> float:
-        return sum(10.0 if leader_motion_of(spec, a).policy == "pursuit" else 1.0 for _, a in piece)
+    balanced by an estimated cost (`case_cost`), costliest first into the lightest group.
 
-    def halves(piece: list[tuple[int, Adversary]]) -> list[list[tuple[int, Adversary]]] | None:
+    With max_group_cost, pieces are split further until none costs more (a single leader's
+    cases in two contiguous halves as the last resort: they still share their prefix up to
+    their first disagreeing fate inside each half), and there are at least total / max_group_cost
+    groups: many small tasks, so that results come back all the time and no worker idles at
+    the end while another runs a quarter of the sweep."""
+    costs = {i: case_cost(spec, a) for i, a in jobs}
+    keys = {i: _leader_key(spec, a) for i, a in jobs}
+
+    def cost(piece: list[tuple[int, Adversary]]) -> float:
+        return sum(costs[i] for i, _ in piece)
+
+    def halves(piece: list[tuple[int, Adversary]], by_case: bool) -> list[list[tuple[int, Adversary]]] | None:
         by_leader: dict[Any, list[tuple[int, Adversary]]] = {}
         t_of: dict[Any, float] = {}
         for i, adv in piece:
-            key, t_of[key] = _leader_key(spec, adv)
+            key, t_of[key] = keys[i]
             by_leader.setdefault(key, []).append((i, adv))
         if len(by_leader) < 2:
-            return None
-        out: list[list[tuple[int, Adversary]]] = [[], []]
-        for j, key in enumerate(sorted(by_leader, key=lambda k: (t_of[k], str(k)))):
-            out[j % 2].extend(by_leader[key])  # early and late deviations in both halves
-        return out
+            if not by_case or len(piece) < 2:
+                return None
+            ordered = sorted(piece, key=lambda x: x[0])
+            return [ordered[:len(ordered) // 2], ordered[len(ordered) // 2:]]
+        # contiguous in t_dev, of about equal cost: leaders that deviate late stay together, so the
+        # plan's prefix up to their deviation is run in few groups, not in every one
+        ordered_keys = sorted(by_leader, key=lambda k: (t_of[k], str(k)))
+        half, acc, cut = cost(piece) / 2.0, 0.0, 1
+        for j, key in enumerate(ordered_keys[:-1]):
+            acc += cost(by_leader[key])
+            cut = j + 1
+            if acc >= half:
+                break
+        return [[c for k in ordered_keys[:cut] for c in by_leader[k]],
+                [c for k in ordered_keys[cut:] for c in by_leader[k]]]
 
-    pieces = first_split(spec, jobs, overrides) if n > 1 else [list(jobs)]
-    while len(pieces) < n:  # halve the costliest piece until there are enough
-        pieces.sort(key=cost)
-        split = next(((k, h) for k in range(len(pieces) - 1, -1, -1) if (h := halves(pieces[k]))), None)
+    parts = first_split(spec, jobs, overrides) if n > 1 or max_group_cost is not None else [list(jobs)]
+    pieces = [(cost(p), p) for p in parts]
+    while True:  # halve the costliest piece until there are enough, and none too big
+        pieces.sort(key=lambda cp: cp[0])
+        few = len(pieces) < n
+        split = None
+        for k in range(len(pieces) - 1, -1, -1):
+            big = max_group_cost is not None and pieces[k][0] > max_group_cost
+            if not (few or big):
+                break  # sorted by cost: no piece before this one is too big either
+            if (h := halves(pieces[k][1], big)) is not None:
+                split = (k, h)
+                break
         if split is None:
             break
-        pieces[split[0]:split[0] + 1] = split[1]
+        pieces[split[0]:split[0] + 1] = [(cost(h), h) for h in split[1]]
+    if max_group_cost is not None:
+        n = max(n, math.ceil(sum(c for c, _ in pieces) / max_group_cost))
     n = max(1, min(n, len(pieces)))
     groups: list[list[tuple[int, Adversary]]] = [[] for _ in range(n)]
-    load = [0.0] * n
-    for piece in sorted(pieces, key=lambda p: (-cost(p), p[0][0])):
-        j = min(range(n), key=lambda x: load[x])
+    lightest = [(0.0, j) for j in range(n)]  # a heap of (load, group): costliest piece into the lightest
+    for c, piece in sorted(pieces, key=lambda cp: (-cp[0], cp[1][0][0])):
+        load, j = heapq.heappop(lightest)
         groups[j].extend(piece)
-        load[j] += cost(piece)
-    order = sorted(range(n), key=lambda x: -load[x])
+        heapq.heappush(lightest, (load + c, j))
+    order = [j for _, j in sorted(lightest, key=lambda lj: (-lj[0], lj[1]))]
     return [sorted(groups[j], key=lambda x: x[0]) for j in order if groups[j]]

@@ -257,3 +257,100 @@ def test_the_coverage_states_where_the_tree_parts_each_dimension():
         assert all(d.forks_at and d.to_json()["forks_at"] == d.forks_at for d in dims.values())
         assert dims["deviation time"].forks_at == "at t_dev"
         assert dims["delay"].forks_at == ("at t = 0 (the first message)" if m == 0 else "at message 3 sent")
+
+
+# ------------------------------------------------------------------ scale IV: progress, groups, order
+
+
+def test_groups_of_bounded_cost_partition_a_large_grid():
+    """With a group cost bound the sweep's tasks are many and small (whole leaders where they fit,
+    a leader's cases in halves where not): every case in exactly one group, no group above the bound
+    unless it is one case, and at least total cost / bound groups (issue 11: progress that never stalls)."""
+    from ebca.proofs.coverage import budget_grid
+    from ebca.proofs.tree import GROUP_COST, case_cost
+
+    spec = _spec()  # the short horizon: the same grid, a cheaper first_split probe
+    jobs = list(enumerate(budget_grid(spec, runs=2400).adversaries))
+    total = sum(case_cost(spec, a) for _, a in jobs)
+    for bound in (GROUP_COST, 7.0):
+        groups = top_level_groups(spec, jobs, 4, max_group_cost=bound)
+        assert sorted(i for g in groups for i, _ in g) == [i for i, _ in jobs]
+        costs = [sum(case_cost(spec, a) for _, a in g) for g in groups]
+        assert len(groups) >= math.ceil(total / bound) > 4
+        # packing puts pieces of at most `bound` into the lightest group: none exceeds twice the bound
+        assert all(c <= 2 * bound or len(g) == 1 for c, g in zip(costs, groups, strict=True))
+        assert costs == sorted(costs, reverse=True)  # costliest first: no long task left to the end
+
+
+def test_a_multi_group_sweep_reports_progress_before_it_ends(monkeypatch):
+    """Results are taken as each group completes, with the estimated share of the work done: the
+    first report comes long before the end, the share grows to 1, and the cases are all there."""
+    import ebca.proofs.tree as tree_mod
+
+    monkeypatch.setattr(tree_mod, "GROUP_COST", 3.0)
+    spec = _spec()
+    tau = spec.network.tau_max_s
+    advs = [Adversary(kind, t, h, d) for kind, t, h in (("none", math.inf, 0.0), ("switch", 0.5, 90.0),
+                                                        ("switch", 1.5, 180.0), ("pursuit", 2.6, 0.0))
+            for d in (0.0, tau)]
+    seen = []
+    res = sweep(spec, None, workers=2, engine="tree", advs=advs,
+                progress=lambda done, total, share: seen.append((done, total, share)))
+    assert res.runs == len(advs) and res.tree.cases == len(advs)
+    assert len(seen) >= 4 and seen[0][0] < len(advs) and seen[-1][:2] == (len(advs), len(advs))
+    shares = [s for _, _, s in seen]
+    assert shares == sorted(shares) and shares[0] < 1.0 and shares[-1] == pytest.approx(1.0)
+
+
+def test_check_progress_prints_a_line_while_no_result_comes(monkeypatch, capsys):
+    """Off a terminal the sweep prints a line at least every HEARTBEAT_S even between results (a long
+    tree group), with an ETA from the estimated share of the work done."""
+    import io
+    import time
+
+    from rich.console import Console
+
+    from ebca import cli
+
+    monkeypatch.setattr(cli._sweep_progress, "HEARTBEAT_S", 0.2)
+    with cli._sweep_progress(Console(file=io.StringIO()), 10) as progress:
+        progress(1, 10, 0.25)
+        time.sleep(1.0)
+        progress(10, 10, 1.0)
+    lines = capsys.readouterr().err.splitlines()
+    beats = [x for x in lines if x.startswith("ebca check: 1/10 runs")]
+    assert len(beats) >= 3, lines  # the report of the result, then heartbeats with no new result
+    assert all("25 % of the estimated work, ETA ~" in x for x in beats)
+    assert lines[-1].startswith("ebca check: 10/10 runs") and "ETA" not in lines[-1]
+
+
+@pytest.mark.parametrize("budget", [240, 1500, "default", 10_000])
+def test_the_budget_refines_pursuit_starts_last(budget):
+    """Pursuits (~16 other cases each) are held back: past the floor (starts 0 and H/2) they are
+    refined only while their estimated cost share stays within PURSUIT_SHARE, and the grid of a larger
+    budget runs every case of the old default's (nested resolutions)."""
+    from ebca.proofs.coverage import (
+        DEFAULT_BUDGET_RUNS,
+        PURSUIT_FLOOR,
+        PURSUIT_SHARE,
+        Resolution,
+        budget_grid,
+        grid_for_resolution,
+        pursuit_share,
+    )
+    from ebca.proofs.coverage import _leader_key as key
+
+    spec = load_spec(SCENARIOS / "paper-3.toml")
+    g = budget_grid(spec, runs=DEFAULT_BUDGET_RUNS if budget == "default" else budget)
+    r = g.resolution
+    assert r.pursuit_times >= PURSUIT_FLOOR
+    assert r.pursuit_times == PURSUIT_FLOOR or pursuit_share(spec, r) <= PURSUIT_SHARE
+    old_default = Resolution(deviation_times=2, headings=2, speeds=2, pursuit_times=2, delay_levels=3,
+                             data_loss_window=2, request_loss_window=1)
+    if budget == 240:
+        assert r == old_default  # the default of before is unchanged at its budget
+
+    def cases(grid):
+        return {(key(spec, a), a.delays_s, a.delay_s, a.lost_data, a.lost_requests) for a in grid.adversaries}
+
+    assert cases(grid_for_resolution(spec, old_default)) <= cases(g)

@@ -191,7 +191,7 @@ def _product_of_dimensions(g):
 @settings(max_examples=12)
 @given(name=st.sampled_from(SWEEP_SPECS), budget=st.integers(8, 1500))
 def test_budget_grid_is_distinct_within_its_budget_and_as_fine_as_it_allows(name, budget):
-    from ebca.proofs.coverage import _ORDER, _counts, budget_grid
+    from ebca.proofs.coverage import _ORDER, _counts, budget_grid, pursuits_held_back
 
     spec = _spec(name)
     g = budget_grid(spec, runs=budget)
@@ -200,7 +200,8 @@ def test_budget_grid_is_distinct_within_its_budget_and_as_fine_as_it_allows(name
     assert g.runs == _product_of_dimensions(g) == g.generated - sum(g.deduplicated.values())
     for dim in _ORDER:  # no single dimension could have been refined within the budget
         finer = g.resolution.refined(dim)
-        assert finer is None or _counts(spec, finer)[0] in (g.runs,) or _counts(spec, finer)[0] > budget
+        assert finer is None or _counts(spec, finer)[0] in (g.runs,) or _counts(spec, finer)[0] > budget \
+            or (dim == "pursuit_times" and pursuits_held_back(spec, g.resolution))  # pursuits last
 
 
 @settings(max_examples=10)
@@ -289,7 +290,7 @@ def test_budget_grid_runs_provably_identical_cases_once():
 
 
 def test_budget_in_seconds_follows_the_cost_model():
-    from ebca.proofs.coverage import _ORDER, _counts, budget_grid
+    from ebca.proofs.coverage import _ORDER, _counts, budget_grid, pursuits_held_back
 
     spec = _spec("paper-3")
     t_plan, t_pursuit = 0.1, 1.0
@@ -302,7 +303,8 @@ def test_budget_in_seconds_follows_the_cost_model():
     assert cost(g.resolution) <= 60.0 and "60 s on 2 worker(s)" in g.budget
     for dim in _ORDER:
         finer = g.resolution.refined(dim)
-        assert finer is None or _counts(spec, finer)[0] == g.runs or cost(finer) > 60.0
+        assert finer is None or _counts(spec, finer)[0] == g.runs or cost(finer) > 60.0 \
+            or (dim == "pursuit_times" and pursuits_held_back(spec, g.resolution))  # pursuits last
     cheap = budget_grid(spec, seconds=60.0, workers=2, run_costs_s=(t_plan, t_plan))
     assert cheap.runs > g.runs  # cheaper pursuits buy a finer grid
 
