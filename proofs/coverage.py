@@ -39,10 +39,10 @@ from .exhaustive import Adversary, _loss_sets, leader_motion_of, run_one
 __all__ = ["Resolution", "BudgetGrid", "budget_grid", "grid_for_resolution", "time_per_run_s",
            "DEFAULT_BUDGET_RUNS", "CORNER_ARGUMENTS", "pursuit_share", "pursuits_held_back"]
 
-# The default `ebca check` budget: 1,080 distinct runs on paper-3 (108 of them pursuits), about
-# 180 CPU-s of sweep by the per-kind costs measured under load (proofs/tree.py PURSUIT_COST), i.e.
-# about 90 s on this project's 2-core machine; see proofs/README.md section 10 (was 240: 216 runs).
-DEFAULT_BUDGET_RUNS = 1100
+# The default `ebca check` budget: 2,376 distinct runs on paper-3, the former default's 216 (36 of
+# them pursuits) and 2,160 more switches (the cheapest cases), measured at ~90 s on this project's
+# 2-core machine; see proofs/README.md section 10, "Scale IV" (was 240: 216 runs, ~25 s).
+DEFAULT_BUDGET_RUNS = 2400
 
 # Each continuous dimension: is there an argument that its grid's corners are worst cases?
 CORNER_ARGUMENTS: dict[str, str] = {
@@ -62,11 +62,17 @@ _CAPS = {"deviation_times": 256, "headings": 64, "speeds": 8, "pursuit_times": 2
 # The order in which the budget refines the dimensions (one step of each in turn).
 _ORDER = ("data_loss_window", "deviation_times", "headings", "delay_levels", "pursuit_times",
           "request_loss_window", "per_message_delays", "speeds")
-# Pursuits last (issue 11 item 2): a pursuit case costs ~PURSUIT_COST other cases (proofs/tree.py,
-# measured), so pursuit starts beyond PURSUIT_FLOOR are refined only in a pass where no other
-# dimension could be, and only while the pursuits' estimated share of the grid's cost stays within
-# PURSUIT_SHARE. The floor keeps the pursuit at 0 and at H/2 in every grid that has room for them.
-PURSUIT_FLOOR = 2
+# Cheap cases first, pursuits last (issue 11 item 2). A pursuit case costs ~PURSUIT_COST other cases
+# (proofs/tree.py, measured), and every leader, pursuits included, gets every channel pattern: a
+# step of a channel dimension multiplies the pursuits too, a step of a switch dimension adds only
+# switch cases (the cheapest: ~0.05 CPU-s each on paper-3). So past FLOOR (the former default's
+# resolution of the dimensions in _LAST) the dimensions in _LAST are refined only in a pass where no
+# other dimension could be, one step at a time in _LAST's order, and the pursuit starts only while
+# the pursuits' estimated share of the grid's cost stays within PURSUIT_SHARE.
+_LAST = ("data_loss_window", "delay_levels", "request_loss_window", "per_message_delays", "pursuit_times")
+FLOOR = {"pursuit_times": 2, "delay_levels": 3, "data_loss_window": 2, "request_loss_window": 1,
+         "per_message_delays": 0}
+PURSUIT_FLOOR = FLOOR["pursuit_times"]
 PURSUIT_SHARE = 0.5
 
 
@@ -296,9 +302,10 @@ def budget_grid(spec: Spec, *, runs: int | None = None, seconds: float | None = 
                 timer: Callable[..., tuple[float, float]] = time_per_run_s,
                 pursuits_last: bool = True) -> BudgetGrid:
     """The finest grid within the budget: each dimension refined in turn (`_ORDER`) while the
-    grid's cost (distinct runs, or estimated seconds on `workers`) stays within it; pursuit
-    starts beyond PURSUIT_FLOOR last, while their cost share stays within PURSUIT_SHARE
-    (pursuits_last=False: every dimension in turn, the order before; for the benchmark)."""
+    grid's cost (distinct runs, or estimated seconds on `workers`) stays within it; past FLOOR
+    the dimensions that multiply the pursuits (`_LAST`) last, the pursuit starts only while
+    their cost share stays within PURSUIT_SHARE (pursuits_last=False: every dimension in turn,
+    the order before; for the benchmark)."""
     if (runs is None) == (seconds is None):
         raise ValueError("give exactly one of runs, seconds")
     workers = workers or os.cpu_count() or 1
@@ -335,14 +342,18 @@ def budget_grid(spec: Spec, *, runs: int | None = None, seconds: float | None = 
     while changed:
         changed = False
         for name in _ORDER:
-            if pursuits_last and name == "pursuit_times" and r.pursuit_times >= PURSUIT_FLOOR:
+            if pursuits_last and name in _LAST and getattr(r, name) >= FLOOR[name]:
                 continue  # refined last, below
             nxt = r.refined(name)
             if fits(r, nxt):
                 r, changed = nxt, True
-        nxt = r.refined("pursuit_times")
-        if not changed and fits(r, nxt) and pursuit_share(spec, nxt) <= PURSUIT_SHARE:
-            r, changed = nxt, True
+        if changed or not pursuits_last:
+            continue
+        for name in _LAST:  # nothing else fits: one step of the first of these that does
+            nxt = r.refined(name)
+            if fits(r, nxt) and (name != "pursuit_times" or pursuit_share(spec, nxt) <= PURSUIT_SHARE):
+                r, changed = nxt, True
+                break
     return grid_for_resolution(spec, r, label)
 
 

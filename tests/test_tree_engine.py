@@ -326,11 +326,13 @@ def test_check_progress_prints_a_line_while_no_result_comes(monkeypatch, capsys)
 
 @pytest.mark.parametrize("budget", [240, 1500, "default", 10_000])
 def test_the_budget_refines_pursuit_starts_last(budget):
-    """Pursuits (~16 other cases each) are held back: past the floor (starts 0 and H/2) they are
-    refined only while their estimated cost share stays within PURSUIT_SHARE, and the grid of a larger
-    budget runs every case of the old default's (nested resolutions)."""
+    """Cheap cases first: past the former default's resolution the dimensions that multiply the
+    pursuits (channel dimensions, pursuit starts) wait for the switch dimensions, the pursuit starts
+    only while their estimated cost share stays within PURSUIT_SHARE; every grid of a larger budget
+    runs every case of the old default's (nested resolutions), and the default adds no pursuit to it."""
     from ebca.proofs.coverage import (
         DEFAULT_BUDGET_RUNS,
+        FLOOR,
         PURSUIT_FLOOR,
         PURSUIT_SHARE,
         Resolution,
@@ -345,12 +347,19 @@ def test_the_budget_refines_pursuit_starts_last(budget):
     r = g.resolution
     assert r.pursuit_times >= PURSUIT_FLOOR
     assert r.pursuit_times == PURSUIT_FLOOR or pursuit_share(spec, r) <= PURSUIT_SHARE
-    old_default = Resolution(deviation_times=2, headings=2, speeds=2, pursuit_times=2, delay_levels=3,
-                             data_loss_window=2, request_loss_window=1)
+    old_default = Resolution(deviation_times=2, headings=2, speeds=2, **FLOOR)
     if budget == 240:
         assert r == old_default  # the default of before is unchanged at its budget
 
-    def cases(grid):
-        return {(key(spec, a), a.delays_s, a.delay_s, a.lost_data, a.lost_requests) for a in grid.adversaries}
+    def cases(grid, only=None):
+        return {(key(spec, a), a.delays_s, a.delay_s, a.lost_data, a.lost_requests) for a in grid.adversaries
+                if only is None or a.deviation == only}
 
-    assert cases(grid_for_resolution(spec, old_default)) <= cases(g)
+    old = grid_for_resolution(spec, old_default)
+    assert cases(old) <= cases(g)
+    if budget == "default":  # more cases, all of them switches: the same pursuits as before
+        assert cases(g, "pursuit") == cases(old, "pursuit") and g.runs >= 5 * old.runs
+    # the old order (every dimension in turn) spends the same budget on more pursuits
+    before = budget_grid(spec, runs=g.runs, pursuits_last=False)
+    assert sum(a.deviation == "pursuit" for a in before.adversaries) >= \
+        sum(a.deviation == "pursuit" for a in g.adversaries)
