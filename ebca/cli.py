@@ -528,7 +528,7 @@ class _sweep_progress:
     """A progress bar on a terminal; otherwise a line to stderr at every ~10 % of the runs and
     at least every HEARTBEAT_S seconds (also while no result comes in: a long tree group or a
     pursuit), so a log or a CI job shows that the sweep is alive, with an ETA from the
-    estimated share of the work done (the sweep's cost model: a pursuit ~10 other runs)."""
+    estimated share of the work done (the sweep's cost model, proofs/tree.py PURSUIT_COST)."""
 
     HEARTBEAT_S = 10.0
 

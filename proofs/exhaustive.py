@@ -309,7 +309,7 @@ def _reporter(progress: Callable[..., None] | None, costs: list[float]
               ) -> Callable[[list[int]], None] | None:
     """progress(done, total) called as results come in; a callback that takes a third argument
     also gets the estimated share of the sweep's work done (by `tree.case_cost`: a pursuit
-    counts as ~10 other runs), which an ETA must use: the runs done are not the work done."""
+    counts as `tree.PURSUIT_COST` other cases), which an ETA must use: the runs done are not the work done."""
     if progress is None:
         return None
     import inspect
