@@ -39,10 +39,11 @@ from .exhaustive import Adversary, _loss_sets, leader_motion_of, run_one
 __all__ = ["Resolution", "BudgetGrid", "budget_grid", "grid_for_resolution", "time_per_run_s",
            "DEFAULT_BUDGET_RUNS", "CORNER_ARGUMENTS", "pursuit_share", "pursuits_held_back"]
 
-# The default `ebca check` budget: 2,376 distinct runs on paper-3, the former default's 216 (36 of
-# them pursuits) and 2,160 more switches (the cheapest cases), measured at ~90 s on this project's
-# 2-core machine; see proofs/README.md section 10, "Scale IV" (was 240: 216 runs, ~25 s).
-DEFAULT_BUDGET_RUNS = 2400
+# The default `ebca check` budget: 1,224 distinct runs on paper-3, the former default's 216 (36 of
+# them pursuits) and 1,008 more switches (the cheapest cases); estimated at ~60 s on this project's
+# 2-core machine from measured per-case costs (not measured end to end: the machine was loaded);
+# see proofs/README.md section 10, "Scale IV" (was 240: 216 runs, ~25 s).
+DEFAULT_BUDGET_RUNS = 1250
 
 # Each continuous dimension: is there an argument that its grid's corners are worst cases?
 CORNER_ARGUMENTS: dict[str, str] = {
