@@ -39,11 +39,11 @@ from .exhaustive import Adversary, _loss_sets, leader_motion_of, run_one
 __all__ = ["Resolution", "BudgetGrid", "budget_grid", "grid_for_resolution", "time_per_run_s",
            "DEFAULT_BUDGET_RUNS", "CORNER_ARGUMENTS", "pursuit_share", "pursuits_held_back"]
 
-# The default `ebca check` budget: 1,224 distinct runs on paper-3, the former default's 216 (36 of
-# them pursuits) and 1,008 more switches (the cheapest cases); estimated at ~60 s on this project's
-# 2-core machine from measured per-case costs (not measured end to end: the machine was loaded);
-# see proofs/README.md section 10, "Scale IV" (was 240: 216 runs, ~25 s).
-DEFAULT_BUDGET_RUNS = 1250
+# The default `ebca check` budget: 216 distinct runs on paper-3 (36 pursuits), ~25 s on this
+# project's 2-core machine near idle. Not raised (issue 11 item 3): the next grids hold cases of a
+# heavy tail (a switch at 3 s to 90 deg at v_L,max/4 costs 54 CPU-s alone, the planner's
+# arrive-aside family); see proofs/README.md section 10, "Scale IV".
+DEFAULT_BUDGET_RUNS = 240
 
 # Each continuous dimension: is there an argument that its grid's corners are worst cases?
 CORNER_ARGUMENTS: dict[str, str] = {
