@@ -66,7 +66,8 @@ _ORDER = ("data_loss_window", "deviation_times", "headings", "delay_levels", "pu
 # Cheap cases first, pursuits last (issue 11 item 2). A pursuit case costs ~PURSUIT_COST other cases
 # (proofs/tree.py, measured), and every leader, pursuits included, gets every channel pattern: a
 # step of a channel dimension multiplies the pursuits too, a step of a switch dimension adds only
-# switch cases (the cheapest: ~0.05 CPU-s each on paper-3). So past FLOOR (the former default's
+# switch cases (the cheapest on average: ~0.05 CPU-s each on paper-3, with a heavy tail of single
+# slow-leader cases: proofs/README.md 10, "Scale IV"). So past FLOOR (the former default's
 # resolution of the dimensions in _LAST) the dimensions in _LAST are refined only in a pass where no
 # other dimension could be, one step at a time in _LAST's order, and the pursuit starts only while
 # the pursuits' estimated share of the grid's cost stays within PURSUIT_SHARE.
