@@ -37,11 +37,12 @@ from ebca.model.spec import Spec, SpecError
 from .exhaustive import Adversary, _loss_sets, leader_motion_of, run_one
 
 __all__ = ["Resolution", "BudgetGrid", "budget_grid", "grid_for_resolution", "time_per_run_s",
-           "DEFAULT_BUDGET_RUNS", "CORNER_ARGUMENTS"]
+           "DEFAULT_BUDGET_RUNS", "CORNER_ARGUMENTS", "pursuit_share", "pursuits_held_back"]
 
-# The default `ebca check` budget: 216 distinct runs on paper-3, about 400 CPU-s at today's
-# per-run cost (measured under load: pursuits ~9 s of CPU each, the rest ~0.2-2 s), i.e. about
-# 3 minutes on this project's 2-core machine; see proofs/README.md section 10.
+# The default `ebca check` budget: 216 distinct runs on paper-3 (36 pursuits), ~25 s on this
+# project's 2-core machine near idle. Not raised (issue 11 item 3): the next grids hold cases of a
+# heavy tail (a switch at 3 s to 90 deg at v_L,max/4 costs 54 CPU-s alone, the planner's
+# arrive-aside family); see proofs/README.md section 10, "Scale IV".
 DEFAULT_BUDGET_RUNS = 240
 
 # Each continuous dimension: is there an argument that its grid's corners are worst cases?
@@ -62,6 +63,19 @@ _CAPS = {"deviation_times": 256, "headings": 64, "speeds": 8, "pursuit_times": 2
 # The order in which the budget refines the dimensions (one step of each in turn).
 _ORDER = ("data_loss_window", "deviation_times", "headings", "delay_levels", "pursuit_times",
           "request_loss_window", "per_message_delays", "speeds")
+# Cheap cases first, pursuits last (issue 11 item 2). A pursuit case costs ~PURSUIT_COST other cases
+# (proofs/tree.py, measured), and every leader, pursuits included, gets every channel pattern: a
+# step of a channel dimension multiplies the pursuits too, a step of a switch dimension adds only
+# switch cases (the cheapest on average: ~0.05 CPU-s each on paper-3, with a heavy tail of single
+# slow-leader cases: proofs/README.md 10, "Scale IV"). So past FLOOR (the former default's
+# resolution of the dimensions in _LAST) the dimensions in _LAST are refined only in a pass where no
+# other dimension could be, one step at a time in _LAST's order, and the pursuit starts only while
+# the pursuits' estimated share of the grid's cost stays within PURSUIT_SHARE.
+_LAST = ("data_loss_window", "delay_levels", "request_loss_window", "per_message_delays", "pursuit_times")
+FLOOR = {"pursuit_times": 2, "delay_levels": 3, "data_loss_window": 2, "request_loss_window": 1,
+         "per_message_delays": 0}
+PURSUIT_FLOOR = FLOOR["pursuit_times"]
+PURSUIT_SHARE = 0.5
 
 
 @dataclass(frozen=True)
@@ -287,9 +301,13 @@ def time_per_run_s(spec: Spec, overrides: dict[str, float] | None = None) -> tup
 def budget_grid(spec: Spec, *, runs: int | None = None, seconds: float | None = None,
                 workers: int | None = None, overrides: dict[str, float] | None = None,
                 run_costs_s: tuple[float, float] | None = None,
-                timer: Callable[..., tuple[float, float]] = time_per_run_s) -> BudgetGrid:
+                timer: Callable[..., tuple[float, float]] = time_per_run_s,
+                pursuits_last: bool = True) -> BudgetGrid:
     """The finest grid within the budget: each dimension refined in turn (`_ORDER`) while the
-    grid's cost (distinct runs, or estimated seconds on `workers`) stays within it."""
+    grid's cost (distinct runs, or estimated seconds on `workers`) stays within it; past FLOOR
+    the dimensions that multiply the pursuits (`_LAST`) last, the pursuit starts only while
+    their cost share stays within PURSUIT_SHARE (pursuits_last=False: every dimension in turn,
+    the order before; for the benchmark)."""
     if (runs is None) == (seconds is None):
         raise ValueError("give exactly one of runs, seconds")
     workers = workers or os.cpu_count() or 1
@@ -318,12 +336,39 @@ def budget_grid(spec: Spec, *, runs: int | None = None, seconds: float | None = 
         option = "--budget" if runs is not None else "--budget-s"
         need = f"{cost(r):.0f} runs" if runs is not None else f"about {cost(r):.0f} s"
         raise SpecError(option, "budget", f"at least the coarsest grid of {spec.name} ({need})", label)
+
+    def fits(old: Resolution, nxt: Resolution | None) -> bool:
+        return nxt is not None and counts(nxt)[0] != counts(old)[0] and cost(nxt) <= limit
+
     changed = True
     while changed:
         changed = False
         for name in _ORDER:
+            if pursuits_last and name in _LAST and getattr(r, name) >= FLOOR[name]:
+                continue  # refined last, below
             nxt = r.refined(name)
-            if nxt is None or counts(nxt)[0] == counts(r)[0] or cost(nxt) > limit:
-                continue
-            r, changed = nxt, True
+            if fits(r, nxt):
+                r, changed = nxt, True
+        if changed or not pursuits_last:
+            continue
+        for name in _LAST:  # nothing else fits: one step of the first of these that does
+            nxt = r.refined(name)
+            if fits(r, nxt) and (name != "pursuit_times" or pursuit_share(spec, nxt) <= PURSUIT_SHARE):
+                r, changed = nxt, True
+                break
     return grid_for_resolution(spec, r, label)
+
+
+def pursuits_held_back(spec: Spec, r: Resolution) -> bool:
+    """True when the budget would not refine r's pursuit starts whatever it allows: past the
+    floor, their cost share after one more refinement would exceed PURSUIT_SHARE."""
+    nxt = r.refined("pursuit_times")
+    return r.pursuit_times >= PURSUIT_FLOOR and nxt is not None and pursuit_share(spec, nxt) > PURSUIT_SHARE
+
+
+def pursuit_share(spec: Spec, r: Resolution) -> float:
+    """The pursuits' estimated share of the grid's cost (proofs/tree.py `PURSUIT_COST`)."""
+    from .tree import PURSUIT_COST
+
+    n, n_p, _ = _counts(spec, r)
+    return n_p * PURSUIT_COST / max((n - n_p) + n_p * PURSUIT_COST, 1e-9)
