@@ -20,7 +20,12 @@ __all__ = ["HAVE_NUMBA", "smoothstep_into", "integral_into", "ramp_diff_into", "
 
 @njit
 def _step(si: float, coef: np.ndarray, order: int) -> float:
-    """S^(order)(si) as trajectory.smoothstep computes it: clamp, mirror the upper half, Horner."""
+    """S^(order)(si) as trajectory.smoothstep computes it: clamp, mirror the upper half, Horner.
+
+    A derivative outside (0, 1) is 0.0 whatever Horner's rule gave (the last line), so it is
+    returned before the rule is evaluated: the same number, without the work."""
+    if order > 0 and not (si > 0.0 and si < 1.0):
+        return 0.0
     x = si
     if x < 0.0:
         x = 0.0
