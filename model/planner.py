@@ -623,21 +623,25 @@ class _Family:
         timing, t_inv = _distinct_rows(uniq[:, 2:])
         sh, dl = uniq[:, 0], uniq[:, 1]
         ts = self.ts[None, :]
-        ramp = [smooth_ramp(ts, timing[:, :1], timing[:, 1:2], timing[:, 2:3], k)[t_inv.ravel()]
-                for k in range(3)]
-        sig = [ts - sh[:, None] - dl[:, None] * ramp[0], 1.0 - dl[:, None] * ramp[1],
-               -dl[:, None] * ramp[2]]
+        ramp_u = [smooth_ramp(ts, timing[:, :1], timing[:, 1:2], timing[:, 2:3], k) for k in range(3)]
         if type(self.nominal) is StraightWithStop and self._kern.straight_warp_current():
+            # sigma formed inside the loop from the ramps per distinct timing (the numpy
+            # expressions' operations, planner_kernels.straight_warp_rows_into): no (K, n) sigma
             sw = self.nominal
-            out = [np.empty((*sig[0].shape, 3)) for _ in range(3)]
-            self._kern.straight_warp_into(
-                *(np.ascontiguousarray(np.broadcast_to(x, sig[0].shape), dtype=float) for x in sig),
+            out = [np.empty((len(sh), len(self.ts), 3)) for _ in range(3)]
+            self._kern.straight_warp_rows_into(
+                np.ascontiguousarray(self.ts, dtype=float), np.ascontiguousarray(sh),
+                np.ascontiguousarray(dl),
+                np.ascontiguousarray(np.stack(ramp_u)), t_inv.ravel().astype(np.int64),
                 np.asarray(sw.start_m, dtype=float), np.asarray(sw._dir, dtype=float),  # type: ignore[attr-defined]
                 float(sw.speed_mps), float(sw.t0_s), float(sw._t_brake), float(sw._brake_s),  # type: ignore[attr-defined]
                 float(sw._dist), _S_INT_COEF, _S_COEF[0], _S_COEF[1], *out)  # type: ignore[attr-defined]
         else:  # the base's p, v, a in one pass (trajectory_jet.jet: derivative's numbers, bit for bit)
             from .trajectory_jet import jet
 
+            ramp = [r[t_inv.ravel()] for r in ramp_u]
+            sig = [ts - sh[:, None] - dl[:, None] * ramp[0], 1.0 - dl[:, None] * ramp[1],
+                   -dl[:, None] * ramp[2]]
             flat = sig[0].ravel()
             base = [x.reshape(*sig[0].shape, 3) for x in jet(self.nominal, flat, 2)]
             out = [warp_compose(base, sig, k) for k in range(3)]
@@ -757,7 +761,7 @@ def _plan_evasive_from(
 
 
 _REJOIN_TIMES_S = np.array([1.5, 2.5, 4.0, 6.0])
-_HERMITE_COEF: dict[int, list[np.ndarray]] = {}  # order -> the 10 basis polynomials' coefficients
+_HERMITE_COEF: dict = {}  # order -> the 10 basis polynomials' coefficients; (order, "packed") -> 2-D, lengths
 
 
 def _hermite_basis_fast(tau: np.ndarray, order: int) -> np.ndarray:
@@ -769,6 +773,17 @@ def _hermite_basis_fast(tau: np.ndarray, order: int) -> np.ndarray:
         _HERMITE_COEF[order] = [(p.deriv(order) if order else p).coef for p in polys]
     tau = np.asarray(tau, dtype=float)
     out = np.zeros((len(tau), 10))
+    kern = _planner_kernels()
+    if kern is not None:  # polyval's operations in one compiled loop (planner_kernels.hermite_basis_into)
+        if (order, "packed") not in _HERMITE_COEF:
+            coefs = _HERMITE_COEF[order]
+            packed = np.zeros((10, max(len(c) for c in coefs)))
+            for j, c in enumerate(coefs):
+                packed[j, :len(c)] = c
+            _HERMITE_COEF[(order, "packed")] = [packed, np.array([len(c) for c in coefs], dtype=np.int64)]
+        packed, lens = _HERMITE_COEF[(order, "packed")]
+        kern.hermite_basis_into(np.ascontiguousarray(tau), packed, lens, out)
+        return out
     for j, coef in enumerate(_HERMITE_COEF[order]):
         out[:, j] = polyval(tau, coef)
     return out
@@ -934,7 +949,6 @@ def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nomin
     """
     coarse = _Family(t_now_s, current, base, leader_plan, limits, max(limits.grid_dt_s, 0.1))
     arrival0 = float(nominal.arrival_time_s)  # type: ignore[attr-defined]
-    rows = []  # (shift, delay, start, accel, cruise, blend)
     shifts = [0.0]
     if escaping:
         p0 = current.position(t_now_s)
@@ -942,26 +956,9 @@ def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nomin
         tau_star = float(taus[np.argmin(np.linalg.norm(base.position(taus) - p0, axis=1))])
         s0 = t_now_s - tau_star
         shifts = sorted({float(x) for x in np.clip(s0 + np.arange(-1.0, 4.01, 0.5), 0.0, None)} | {0.0})
-    for sh in shifts:
-        for bl in blend_set:
-            rows.append((sh, 0.0, t_now_s, 0.5, 1.0, bl, 0.0))
-        if escaping:
-            for bl in _RAMP_HANDOVERS_S:
-                rows.append((sh, 0.0, t_now_s, 0.5, 1.0, bl, 1.0))
     base_late = _arrival_s(base, arrival0) > arrival0 + 1e-6
-    if coarse.has_conflict or base_late or escaping:
-        # along a conflict every re-timing; without one (a delay no longer needed, or the
-        # time lost off the path) the speed-ups that win it back
-        for d in _WARP_DELAYS_S if coarse.has_conflict else _WARP_DELAYS_S[_WARP_DELAYS_S < 0]:
-            for a, c in _WARP_TIMINGS:
-                if d > c:
-                    continue
-                starts = {t_now_s, max(t_now_s, coarse.t_a - a - c)}
-                for st in starts:
-                    for sh in shifts:
-                        for bl in (blend_set if escaping else blend_set[:1]):
-                            rows.append((sh, d, st, a, c, bl, 0.0))
-    R = np.array(rows)
+    R = _warp_rows(t_now_s, shifts, blend_set, escaping, coarse.has_conflict or base_late or escaping,
+                   coarse.has_conflict, coarse.t_a)
     sh, dl, st, ac, cr, bl, rp = (R[:, k] for k in range(7))
     tgt = coarse.warp_targets(sh, dl, st, ac, cr)
     clear, ok, amax = coarse.evaluate_targets(tgt, bl, rp > 0)
@@ -984,6 +981,46 @@ def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nomin
         k = int(fast[np.argmin(cost[fast])])
         earlies.append(TimeWarp(base, float(sh[k]), float(dl[k]), float(st[k]), float(ac[k]), float(cr[k])))
     return plan, earlies
+
+
+def _warp_rows(t_now_s: float, shifts: list[float], blend_set: np.ndarray, escaping: bool, retime: bool,
+               has_conflict: bool, t_a: float) -> np.ndarray:
+    """_plan_warp_from's candidate rows (shift, delay, start, accel, cruise, blend, ramp kind), in
+    the order of its nested loops (the order matters: _pick breaks ties by index): per shift the
+    plain hand-overs (the blends, then from an escape the ramp hand-overs), then, if `retime`, per
+    delay, warp timing and ramp start (the set {now, conflict start - move}, iterated as a set) every
+    shift and blend. Built as blocks of arrays, not 10^3 tuples: the same numbers (each is the
+    float the loop appended)."""
+    S = np.asarray(shifts, dtype=float)
+    pre = [(bl, 0.0) for bl in blend_set] + ([(bl, 1.0) for bl in _RAMP_HANDOVERS_S] if escaping else [])
+    P = np.array(pre, dtype=float)
+    head = np.empty((len(S), len(P), 7))
+    head[..., 0] = S[:, None]
+    head[..., 1:5] = (0.0, t_now_s, 0.5, 1.0)
+    head[..., 5] = P[None, :, 0]
+    head[..., 6] = P[None, :, 1]
+    blocks = [head.reshape(-1, 7)]
+    if retime:
+        # along a conflict every re-timing; without one (a delay no longer needed, or the
+        # time lost off the path) the speed-ups that win it back
+        combos = []
+        for d in _WARP_DELAYS_S if has_conflict else _WARP_DELAYS_S[_WARP_DELAYS_S < 0]:
+            for a, c in _WARP_TIMINGS:
+                if d > c:
+                    continue
+                for st in {t_now_s, max(t_now_s, t_a - a - c)}:
+                    combos.append((d, st, a, c))
+        if combos:
+            C = np.array(combos, dtype=float)
+            bls = np.asarray(blend_set if escaping else blend_set[:1], dtype=float)
+            body = np.empty((len(C), len(S), len(bls), 7))
+            body[..., 0] = S[None, :, None]
+            for j in range(4):
+                body[..., 1 + j] = C[:, j, None, None]
+            body[..., 5] = bls[None, None, :]
+            body[..., 6] = 0.0
+            blocks.append(body.reshape(-1, 7))
+    return np.concatenate(blocks)
 
 
 # Hurry in before the leader (issue 13): fractions of the deepest speed-up v_F,max allows, the

@@ -30,10 +30,21 @@ import math
 import numpy as np
 
 from ._jit import HAVE_NUMBA, njit
+
+if HAVE_NUMBA:  # per-sample helpers with array arguments: inlined into the loop (a call per sample
+    # would pay numba's reference counting of every array argument, slower than the work itself)
+    from numba import njit as _numba_njit
+
+    def _inline(fn):
+        return _numba_njit(inline="always", cache=True, nogil=True)(fn)
+else:  # pragma: no cover
+    def _inline(fn):
+        return fn
 from .smooth_kernels import _integral, _step
 
 __all__ = ["HAVE_NUMBA", "enabled", "active", "score_bumps", "score_targets", "score_offset_targets",
-           "score_rejoin", "straight_warp_into", "interval_bounds_into", "score_bumps_reference",
+           "score_rejoin", "straight_warp_into", "straight_warp_rows_into", "interval_bounds_into",
+           "score_bumps_reference",
            "score_offset_targets_reference", "score_rejoin_reference"]
 
 enabled = True  # False: model/planner.py takes its numpy reference path
@@ -294,30 +305,85 @@ def straight_warp_into(sig0: np.ndarray, sig1: np.ndarray, sig2: np.ndarray, sta
     time, length); the smoothstep's Horner coefficients (its integral, S, S'). The arc length
     is formed by the operations of StraightWithStop._arc, so the numbers are the same.
     """
-    # Outside [0, 1] the smoothstep clamps its argument, so S there is S(0) or S(1) (the same
-    # operations on the clamped value: computed once here), and the integral beyond 1 is
-    # Horner's value at 1 plus the excess, as _integral forms it: the same numbers, without
-    # Horner's rule per sample (most samples cruise before the braking or rest after it).
     st0_lo = _step(-1.0, coef0, 0)
     st0_hi = _step(2.0, coef0, 0)
-    int_at_1 = int_coef[0]
-    for j in range(1, int_coef.size):
-        int_at_1 = int_at_1 * 1.0 + int_coef[j]
+    arc2_lo = -v * _step(-1.0, coef1, 1) / brake
+    int_at_1 = _horner_at_1(int_coef)
+    fast_lo = brake > 0.0
     for k in range(sig0.shape[0]):
         for t in range(sig0.shape[1]):
             tau = sig0[k, t]
-            s = (tau - tb) / brake
-            if tau < tb:
-                arc0 = v * (tau - t0)
-            else:
-                ival = int_at_1 + (s - 1.0) if s > 1.0 else _integral(s, int_coef)
-                arc0 = v * (tb - t0) + v * brake * (s - ival)
-            arc0 = min(arc0, dist)
-            st0 = st0_lo if s < 0.0 else (st0_hi if s > 1.0 else _step(s, coef0, 0))
-            arc1 = v * (1.0 - st0)
-            arc2 = -v * _step(s, coef1, 1) / brake
             q1 = sig1[k, t]
             q2 = sig2[k, t]
+            if tau < tb and fast_lo:  # before the braking: s < 0 (or -0.0), S(s) = S(0), S'(s) = 0
+                arc0 = v * (tau - t0)
+                st0 = st0_lo
+                arc2 = arc2_lo
+            else:
+                s = (tau - tb) / brake
+                if tau < tb:
+                    arc0 = v * (tau - t0)
+                else:
+                    ival = int_at_1 + (s - 1.0) if s > 1.0 else _integral(s, int_coef)
+                    arc0 = v * (tb - t0) + v * brake * (s - ival)
+                st0 = st0_lo if s < 0.0 else (st0_hi if s > 1.0 else _step(s, coef0, 0))
+                arc2 = -v * _step(s, coef1, 1) / brake
+            arc0 = min(arc0, dist)
+            arc1 = v * (1.0 - st0)
+            for c in range(3):
+                n1 = arc1 * direction[c]
+                out0[k, t, c] = arc0 * direction[c] + start[c]
+                out1[k, t, c] = n1 * q1
+                out2[k, t, c] = (arc2 * direction[c]) * (q1 * q1) + n1 * q2
+
+
+@njit
+def _horner_at_1(coef: np.ndarray) -> float:
+    """Horner's rule at x = 1.0 by _integral's operations (its value for every s >= 1)."""
+    acc = coef[0]
+    for j in range(1, coef.size):
+        acc = acc * 1.0 + coef[j]
+    return acc
+
+
+@njit
+def straight_warp_rows_into(ts: np.ndarray, shift: np.ndarray, delay: np.ndarray, ramp: np.ndarray,
+                            t_inv: np.ndarray, start: np.ndarray, direction: np.ndarray, v: float, t0: float,
+                            tb: float, brake: float, dist: float, int_coef: np.ndarray, coef0: np.ndarray,
+                            coef1: np.ndarray, out0: np.ndarray, out1: np.ndarray, out2: np.ndarray) -> None:
+    """straight_warp_into on the warps' factors: row k's sigma formed here, as
+    _Family.warp_targets's numpy expressions form it ((ts - shift) - delay ramp0, 1 - delay ramp1,
+    (-delay) ramp2, ramp (3, T, n) once per distinct timing, t_inv (K,) each row's timing), so no
+    (K, n) sigma array is made. The loop body is straight_warp_into's."""
+    st0_lo = _step(-1.0, coef0, 0)
+    st0_hi = _step(2.0, coef0, 0)
+    arc2_lo = -v * _step(-1.0, coef1, 1) / brake
+    int_at_1 = _horner_at_1(int_coef)
+    fast_lo = brake > 0.0
+    for k in range(shift.shape[0]):
+        u = t_inv[k]
+        sh = shift[k]
+        dl = delay[k]
+        ndl = -dl
+        for t in range(ts.shape[0]):
+            tau = (ts[t] - sh) - dl * ramp[0, u, t]
+            q1 = 1.0 - dl * ramp[1, u, t]
+            q2 = ndl * ramp[2, u, t]
+            if tau < tb and fast_lo:
+                arc0 = v * (tau - t0)
+                st0 = st0_lo
+                arc2 = arc2_lo
+            else:
+                s = (tau - tb) / brake
+                if tau < tb:
+                    arc0 = v * (tau - t0)
+                else:
+                    ival = int_at_1 + (s - 1.0) if s > 1.0 else _integral(s, int_coef)
+                    arc0 = v * (tb - t0) + v * brake * (s - ival)
+                st0 = st0_lo if s < 0.0 else (st0_hi if s > 1.0 else _step(s, coef0, 0))
+                arc2 = -v * _step(s, coef1, 1) / brake
+            arc0 = min(arc0, dist)
+            arc1 = v * (1.0 - st0)
             for c in range(3):
                 n1 = arc1 * direction[c]
                 out0[k, t, c] = arc0 * direction[c] + start[c]
@@ -380,7 +446,7 @@ def interval_bounds_into(ts: np.ndarray, v: np.ndarray, a: np.ndarray, j: np.nda
 # change, kept for tests/test_planner_kernels.py, which compares both bit for bit.
 
 
-@njit
+@_inline
 def _nonzero_beta(beta: np.ndarray, t0: int) -> tuple[np.ndarray, np.ndarray]:
     """Per timing u, the samples t >= t0 where beta or a derivative is not exactly 0 (a NaN
     included), in increasing order, and how many there are."""
@@ -398,12 +464,12 @@ def _nonzero_beta(beta: np.ndarray, t0: int) -> tuple[np.ndarray, np.ndarray]:
     return act, cnt
 
 
-@njit
+@_inline
 def _finite_row(offs: np.ndarray, k: int) -> bool:
     return abs(offs[k, 0]) < np.inf and abs(offs[k, 1]) < np.inf and abs(offs[k, 2]) < np.inf
 
 
-@njit
+@_inline
 def _blend_sample(c0: np.ndarray, c1: np.ndarray, c2: np.ndarray, g0: np.ndarray, g1: np.ndarray,
                   g2: np.ndarray, lead: np.ndarray, t: int, s0: float, s1: float, s2: float,
                   lo: np.ndarray, hi: np.ndarray) -> tuple[float, float, float, bool]:
@@ -427,7 +493,7 @@ def _blend_sample(c0: np.ndarray, c1: np.ndarray, c2: np.ndarray, g0: np.ndarray
     return d2, v2, a2, inside
 
 
-@njit
+@_inline
 def _bump_gap(cur: np.ndarray, delta: np.ndarray, base: np.ndarray, beta: np.ndarray, offs: np.ndarray,
               k: int, u: int, t: int, offset_target: bool, g: np.ndarray) -> None:
     """The gap's p, v, a at sample t into g (3, 3): delta + beta o (score_bumps) or
@@ -540,7 +606,7 @@ def score_offset_targets(cur: np.ndarray, lead: np.ndarray, base: np.ndarray, be
                    clear, ok, amax)
 
 
-@njit
+@_inline
 def _rejoin_sample(h0: np.ndarray, bb: np.ndarray, ce: np.ndarray, td: np.ndarray, nom: np.ndarray,
                    beta: np.ndarray, offs: np.ndarray, lead: np.ndarray, k: int, u: int, t: int,
                    lo: np.ndarray, hi: np.ndarray) -> tuple[float, float, float, bool]:
@@ -655,3 +721,19 @@ def score_rejoin(h0: np.ndarray, bb: np.ndarray, ce: np.ndarray, td: np.ndarray,
             if not ins:
                 inside = False
         _finish(k, d2min, v2max, a2max, inside, v_lim, a_lim, clear, ok, amax)
+
+
+
+@njit
+def hermite_basis_into(tau: np.ndarray, coef: np.ndarray, lens: np.ndarray, out: np.ndarray) -> None:
+    """out[i, j] = numpy.polynomial.polynomial.polyval(tau[i], coef[j, :lens[j]]) by polyval's
+    operations (c0 = c[-1] + x 0, then c0 = c[-i] + c0 x): the rejoin's Hermite basis polynomials
+    (planner._hermite_basis_fast) without 10 numpy Horner loops per call."""
+    for j in range(coef.shape[0]):
+        m = lens[j]
+        for i in range(tau.shape[0]):
+            x = tau[i]
+            c0 = coef[j, m - 1] + x * 0.0
+            for q in range(2, m + 1):
+                c0 = coef[j, m - q] + c0 * x
+            out[i, j] = c0

@@ -452,3 +452,40 @@ def test_straight_warp_kernel_short_cuts_are_exact(data):
                           _S_COEF[0], _S_COEF[1], *got)
     for x, y in zip(want, got, strict=True):
         assert np.array_equal(x, y), (x, y)
+
+
+
+def _warp_rows_loop(t_now_s, shifts, blend_set, escaping, retime, has_conflict, t_a):
+    """_plan_warp_from's row loops as they were before _warp_rows (the reference)."""
+    rows = []
+    for sh in shifts:
+        for bl in blend_set:
+            rows.append((sh, 0.0, t_now_s, 0.5, 1.0, bl, 0.0))
+        if escaping:
+            for bl in pl._RAMP_HANDOVERS_S:
+                rows.append((sh, 0.0, t_now_s, 0.5, 1.0, bl, 1.0))
+    if retime:
+        for d in pl._WARP_DELAYS_S if has_conflict else pl._WARP_DELAYS_S[pl._WARP_DELAYS_S < 0]:
+            for a, c in pl._WARP_TIMINGS:
+                if d > c:
+                    continue
+                starts = {t_now_s, max(t_now_s, t_a - a - c)}
+                for st_ in starts:
+                    for sh in shifts:
+                        for bl in (blend_set if escaping else blend_set[:1]):
+                            rows.append((sh, d, st_, a, c, bl, 0.0))
+    return np.array(rows)
+
+
+@settings(max_examples=60, **SETTINGS)
+@given(t_now=st.floats(0.0, 20.0),
+       shifts=st.lists(st.floats(0.0, 10.0), min_size=1, max_size=11, unique=True),
+       blends=st.sampled_from([(0.5, 1.0, 2.0), (2.0, 4.0, 7.0)]), escaping=st.booleans(),
+       retime=st.booleans(), conflict=st.booleans(), t_a=st.floats(0.0, 25.0), as_numpy=st.booleans())
+def test_warp_rows_are_the_loops_rows(t_now, shifts, blends, escaping, retime, conflict, t_a, as_numpy):
+    """The warp family's candidate rows built as array blocks: the loops' rows, in their order."""
+    t_a = np.float64(t_a) if as_numpy else t_a
+    args = (t_now, sorted(shifts), np.array(blends), escaping, retime, conflict, t_a)
+    want, got = _warp_rows_loop(*args), pl._warp_rows(*args)
+    assert want.dtype == got.dtype and want.shape == got.shape
+    assert np.array_equal(want.view(np.int64), got.view(np.int64))
