@@ -5,6 +5,8 @@ Prints (CPU seconds of this process; on a shared machine the steadier figure):
 * CPU ms per plan_evasive call over paper-3's and paper-3-quad's runs, numpy path and
   compiled path side by side, and whether every plan chosen was the same;
 * `simulate paper-3` CPU s, paper-3-quad simulated s per CPU s, both paths;
+* (with --baseline) the planner's CPU s in `simulate paper-3-quad` and the CPU ms per flatness
+  feasibility check of a plan (flatness.plan_feasible, as vehicle.check_plan calls it) there;
 * adversarial runs per CPU second on a few cases of paper-3's quick grid (run_one), both paths.
 Asserts nothing. Run: python bench/bench_planner.py [--repeats N] [--numpy-only] [--cases N]
 (--numpy-only forces the reference path everywhere: planner_kernels.enabled = False).
@@ -61,26 +63,42 @@ def measure(repeats: int) -> dict:
                            p.rejoin_time_s, type(p.trajectory).__name__)))
         return p
 
+    from ebca.model import flatness
+
+    feas_orig = flatness.plan_feasible
+    feas: list[float] = []
+
+    def timed_feasible(*a, **k):  # model/vehicle.check_plan imports it at each call: this wrapper
+        c0 = time.process_time()
+        r = feas_orig(*a, **k)
+        feas.append(time.process_time() - c0)
+        return r
+
     out: dict = {}
     spec3 = load_spec(SCENARIOS / "paper-3.toml")
     advs = coverage.budget_grid(spec3, runs=240).adversaries[::10]
     exhaustive.sweep(spec3, None, advs=advs[:2], workers=1, engine="plain")  # warm: every kernel loaded
     rules.plan_evasive = timed
+    flatness.plan_feasible = timed_feasible
     try:
         for name in ("paper-3", "paper-3-quad"):
             spec = load_spec(SCENARIOS / f"{name}.toml")
             simulate(spec)
             calls.clear()
-            cpus = []
+            cpus, plan_cpus, feas_ms = [], [], []
             for _ in range(repeats):
                 n0 = len(calls)
+                feas.clear()
                 c0 = time.process_time()
                 simulate(spec)
                 cpus.append(time.process_time() - c0)
                 n_calls, plan_s = len(calls) - n0, sum(calls[n0:])
+                plan_cpus.append(plan_s)
+                feas_ms.append(1e3 * sum(feas) / len(feas) if feas else float("nan"))
             cpu = min(cpus)
             out[name] = {"cpu_s": cpu, "sim_per_cpu": spec.horizon_s / cpu, "calls": n_calls,
-                         "plan_ms": 1e3 * plan_s / max(n_calls, 1)}
+                         "plan_ms": 1e3 * min(plan_cpus) / max(n_calls, 1), "plan_s": min(plan_cpus),
+                         "feasible_ms": min(feas_ms), "feasible_calls": len(feas)}
         calls.clear()
         plans.clear()
         c0 = time.process_time()  # what sweep(workers=1, engine="plain") runs, each result kept
@@ -88,6 +106,7 @@ def measure(repeats: int) -> dict:
         cpu = time.process_time() - c0
     finally:
         rules.plan_evasive = orig
+        flatness.plan_feasible = feas_orig
     out["sweep"] = {"runs": len(res), "cpu_s": cpu, "runs_per_cpu_s": len(res) / cpu, "plan_s": sum(calls),
                     "calls": len(calls), "plan_ms": 1e3 * sum(calls) / max(len(calls), 1)}
     out["outcomes"] = [repr((r.index, r.collision_free, r.first_violation_s, r.min_separation_m, r.error))
@@ -136,6 +155,8 @@ def compare(baseline: Path, rounds: int, repeats: int) -> None:
     row("plan_evasive CPU ms/call, paper-3-quad", lambda f: f["paper-3-quad"]["plan_ms"], "{:12.1f}")
     row("plan_evasive CPU ms/call, 22-run sweep sample", lambda f: f["sweep"]["plan_ms"], "{:12.1f}")
     row("planner CPU s in the 22-run sweep sample", lambda f: f["sweep"]["plan_s"])
+    row("planner CPU s in simulate paper-3-quad", lambda f: f["paper-3-quad"]["plan_s"])
+    row("flatness feasibility CPU ms per plan, paper-3-quad", lambda f: f["paper-3-quad"]["feasible_ms"])
     row("simulate paper-3 CPU s", lambda f: f["paper-3"]["cpu_s"])
     row("paper-3-quad simulated s per CPU s", lambda f: f["paper-3-quad"]["sim_per_cpu"], "{:12.1f}", True)
     row("22-run sweep sample: runs per CPU s", lambda f: f["sweep"]["runs_per_cpu_s"], "{:12.2f}", True)
