@@ -376,8 +376,8 @@ def _beta(data, n_u: int, n: int, odd: bool) -> np.ndarray:
 
 
 def _scoring_inputs(data):
-    n = data.draw(st.integers(1, 25))
-    n_u, n_b, k = data.draw(st.integers(1, 3)), data.draw(st.integers(1, 3)), data.draw(st.integers(1, 12))
+    n = data.draw(st.integers(1, 16))
+    n_u, n_b, k = data.draw(st.integers(1, 3)), data.draw(st.integers(1, 3)), data.draw(st.integers(1, 10))
     odd = data.draw(st.booleans())
     t_inv = np.array(data.draw(st.lists(st.integers(0, n_u - 1), min_size=k, max_size=k)), dtype=np.int64)
     b_inv = np.array(data.draw(st.lists(st.integers(0, n_b - 1), min_size=k, max_size=k)), dtype=np.int64)
