@@ -840,7 +840,14 @@ def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
             nom_end = [x[0] for x in jet(nominal, np.array([tj]), 4)]
         else:
             nom_end = [nominal.derivative(tj, k) for k in range(5)]
-        end = np.stack([nom_end[k][None, :] + beta(np.array([tj]), k)[:, :1] * offs
+        if kern is not None:  # beta at tj once per timing row (elementwise: the same numbers), by Ti
+            t1 = np.array([tj])[None, :]
+            beta_end = [(smooth_ramp(t1, ur0[:, None], uta[:, None], utc[:, None], k)
+                         - smooth_ramp(t1, uf0[:, None], uta[:, None], utc[:, None], k))[Ti]
+                        for k in range(5)]
+        else:
+            beta_end = [beta(np.array([tj]), k) for k in range(5)]
+        end = np.stack([nom_end[k][None, :] + beta_end[k][:, :1] * offs
                         for k in range(5)], axis=1)  # (K, 5, 3)
         coeff_end = end * scale[None]
         if kern is not None:  # model/planner_kernels.score_rejoin: the numbers of the numpy branch
