@@ -30,22 +30,11 @@ import math
 import numpy as np
 
 from ._jit import HAVE_NUMBA, njit
-
-if HAVE_NUMBA:  # per-sample helpers with array arguments: inlined into the loop (a call per sample
-    # would pay numba's reference counting of every array argument, slower than the work itself)
-    from numba import njit as _numba_njit
-
-    def _inline(fn):
-        return _numba_njit(inline="always", cache=True, nogil=True)(fn)
-else:  # pragma: no cover
-    def _inline(fn):
-        return fn
 from .smooth_kernels import _integral, _step
 
 __all__ = ["HAVE_NUMBA", "enabled", "active", "score_bumps", "score_targets", "score_offset_targets",
            "score_rejoin", "straight_warp_into", "straight_warp_rows_into", "interval_bounds_into",
-           "score_bumps_reference",
-           "score_offset_targets_reference", "score_rejoin_reference"]
+           "hermite_basis_into"]
 
 enabled = True  # False: model/planner.py takes its numpy reference path
 
@@ -96,10 +85,9 @@ def _finish(k: int, d2min: float, v2max: float, a2max: float, inside: bool, v_li
 
 
 @njit
-def score_bumps_reference(cur: np.ndarray, delta: np.ndarray, lead: np.ndarray, beta: np.ndarray,
-                          t_inv: np.ndarray, sb: np.ndarray, b_inv: np.ndarray, offs: np.ndarray,
-                          lo: np.ndarray, hi: np.ndarray, v_lim: float, a_lim: float, clear: np.ndarray,
-                          ok: np.ndarray, amax: np.ndarray) -> None:
+def score_bumps(cur: np.ndarray, delta: np.ndarray, lead: np.ndarray, beta: np.ndarray, t_inv: np.ndarray,
+                sb: np.ndarray, b_inv: np.ndarray, offs: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                v_lim: float, a_lim: float, clear: np.ndarray, ok: np.ndarray, amax: np.ndarray) -> None:
     """Blend(cur, nominal + o_k beta_u(k)) over blend b(k): _Family.evaluate's numbers.
 
     cur, delta (3, n, 3): the current plan's and the gap's position, velocity, acceleration;
@@ -189,7 +177,7 @@ def score_targets(cur: np.ndarray, lead: np.ndarray, tgt0: np.ndarray, tgt1: np.
 
 
 @njit
-def score_offset_targets_reference(cur: np.ndarray, lead: np.ndarray, base: np.ndarray, beta: np.ndarray,
+def score_offset_targets(cur: np.ndarray, lead: np.ndarray, base: np.ndarray, beta: np.ndarray,
                          t_inv: np.ndarray, offs: np.ndarray, sb: np.ndarray, b_inv: np.ndarray,
                          lo: np.ndarray, hi: np.ndarray, v_lim: float, a_lim: float, clear: np.ndarray,
                          ok: np.ndarray, amax: np.ndarray) -> None:
@@ -239,7 +227,7 @@ def score_offset_targets_reference(cur: np.ndarray, lead: np.ndarray, base: np.n
 
 
 @njit
-def score_rejoin_reference(h0: np.ndarray, bb: np.ndarray, ce: np.ndarray, td: np.ndarray, nom: np.ndarray,
+def score_rejoin(h0: np.ndarray, bb: np.ndarray, ce: np.ndarray, td: np.ndarray, nom: np.ndarray,
                  beta: np.ndarray, t_inv: np.ndarray, offs: np.ndarray, lead: np.ndarray, lo: np.ndarray,
                  hi: np.ndarray, v_lim: float, a_lim: float, clear: np.ndarray, ok: np.ndarray,
                  amax: np.ndarray) -> None:
@@ -432,295 +420,6 @@ def interval_bounds_into(ts: np.ndarray, v: np.ndarray, a: np.ndarray, j: np.nda
         h2 = h * h
         bv[i] = _ext_bound(v, a, i, h) + jerk * h2 / 8.0
         ba[i] = _ext_bound(a, j, i, h) + snap_bound * h2 / 8.0
-
-
-# ---- Speed III (issue 9 item 8, issue 11 item 1): the scoring kernels above without the samples
-# where a candidate's offset cannot matter. Where beta and its two derivatives are exactly 0, a
-# bump's gap is delta + 0 o = delta (base + 0 o = base): for every finite offset the same real
-# numbers (a zero's sign aside, which no square or comparison sees), so the sample's squared
-# distance, speed, acceleration and geofence test are the same for every candidate of that
-# timing and blend. They are scored once per (timing, blend) and folded in with min / max / and,
-# which are exact and do not depend on the order of the samples. Only where a NaN appears (or an
-# offset is not finite), whose min / max would depend on the order, is a candidate scored by the
-# full loop in the reference's order. The *_reference kernels above are the loops before this
-# change, kept for tests/test_planner_kernels.py, which compares both bit for bit.
-
-
-@_inline
-def _nonzero_beta(beta: np.ndarray, t0: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per timing u, the samples t >= t0 where beta or a derivative is not exactly 0 (a NaN
-    included), in increasing order, and how many there are."""
-    n_u = beta.shape[1]
-    n = beta.shape[2]
-    act = np.empty((n_u, n), dtype=np.int64)
-    cnt = np.zeros(n_u, dtype=np.int64)
-    for u in range(n_u):
-        m = 0
-        for t in range(t0, n):
-            if beta[0, u, t] != 0.0 or beta[1, u, t] != 0.0 or beta[2, u, t] != 0.0:
-                act[u, m] = t
-                m += 1
-        cnt[u] = m
-    return act, cnt
-
-
-@_inline
-def _finite_row(offs: np.ndarray, k: int) -> bool:
-    return abs(offs[k, 0]) < np.inf and abs(offs[k, 1]) < np.inf and abs(offs[k, 2]) < np.inf
-
-
-@_inline
-def _blend_sample(c0: np.ndarray, c1: np.ndarray, c2: np.ndarray, g0: np.ndarray, g1: np.ndarray,
-                  g2: np.ndarray, lead: np.ndarray, t: int, s0: float, s1: float, s2: float,
-                  lo: np.ndarray, hi: np.ndarray) -> tuple[float, float, float, bool]:
-    """One sample of cur + S g: squared distance to the leader, squared speed and acceleration
-    and the geofence test, by the reference loops' operations in their order (c0..2 the current
-    plan's p, v, a at t; g0..2 the gap's, length 3)."""
-    d2 = 0.0
-    v2 = 0.0
-    a2 = 0.0
-    inside = True
-    for c in range(3):
-        p = c0[c] + s0 * g0[c]
-        x = p - lead[t, c]
-        v = (c1[c] + s1 * g0[c]) + s0 * g1[c]
-        a = ((c2[c] + s2 * g0[c]) + (2.0 * s1) * g1[c]) + s0 * g2[c]
-        d2 += x * x
-        v2 += v * v
-        a2 += a * a
-        if not (p >= lo[c] and p <= hi[c]):
-            inside = False
-    return d2, v2, a2, inside
-
-
-@_inline
-def _bump_gap(cur: np.ndarray, delta: np.ndarray, base: np.ndarray, beta: np.ndarray, offs: np.ndarray,
-              k: int, u: int, t: int, offset_target: bool, g: np.ndarray) -> None:
-    """The gap's p, v, a at sample t into g (3, 3): delta + beta o (score_bumps) or
-    (base + beta o) - cur (score_offset_targets), as the reference loops form it."""
-    for d in range(3):
-        bd = beta[d, u, t]
-        for c in range(3):
-            if offset_target:
-                g[d, c] = (base[d, t, c] + bd * offs[k, c]) - cur[d, t, c]
-            else:
-                g[d, c] = delta[d, t, c] + bd * offs[k, c]
-
-
-@njit
-def _score_offsets(cur: np.ndarray, delta: np.ndarray, base: np.ndarray, offset_target: bool,
-                   lead: np.ndarray, beta: np.ndarray, t_inv: np.ndarray, sb: np.ndarray, b_inv: np.ndarray,
-                   offs: np.ndarray, lo: np.ndarray, hi: np.ndarray, v_lim: float, a_lim: float,
-                   clear: np.ndarray, ok: np.ndarray, amax: np.ndarray) -> None:
-    """score_bumps (offset_target false) or score_offset_targets (true), the samples where beta
-    is 0 scored once per (timing, blend)."""
-    n = lead.shape[0]
-    n_u = beta.shape[1]
-    n_b = sb.shape[1]
-    act, cnt = _nonzero_beta(beta, 0)
-    state = np.zeros((n_u, n_b), dtype=np.int8)  # 0: not scored yet, 1: shared figures, 2: a NaN
-    shared = np.empty((n_u, n_b, 3))
-    shared_in = np.ones((n_u, n_b), dtype=np.bool_)
-    g = np.empty((3, 3))
-    for k in range(offs.shape[0]):
-        u = t_inv[k]
-        b = b_inv[k]
-        fin = _finite_row(offs, k)
-        if fin and state[u, b] == 0:
-            d2min, v2max, a2max, inside, bad = np.inf, -np.inf, -np.inf, True, False
-            i = 0
-            for t in range(n):
-                if i < cnt[u] and act[u, i] == t:
-                    i += 1
-                    continue
-                _bump_gap(cur, delta, base, beta, offs, k, u, t, offset_target, g)
-                d2, v2, a2, ins = _blend_sample(cur[0, t], cur[1, t], cur[2, t], g[0], g[1], g[2], lead, t,
-                                                sb[0, b, t], sb[1, b, t], sb[2, b, t], lo, hi)
-                if d2 != d2 or v2 != v2 or a2 != a2:
-                    bad = True
-                    break
-                d2min = min(d2min, d2)
-                v2max = max(v2max, v2)
-                a2max = max(a2max, a2)
-                if not ins:
-                    inside = False
-            if bad:
-                state[u, b] = 2
-            else:
-                state[u, b] = 1
-                shared[u, b, 0] = d2min
-                shared[u, b, 1] = v2max
-                shared[u, b, 2] = a2max
-                shared_in[u, b] = inside
-        if fin and state[u, b] == 1:
-            d2min, v2max, a2max = shared[u, b, 0], shared[u, b, 1], shared[u, b, 2]
-            inside, bad = shared_in[u, b], False
-            for i in range(cnt[u]):
-                t = act[u, i]
-                _bump_gap(cur, delta, base, beta, offs, k, u, t, offset_target, g)
-                d2, v2, a2, ins = _blend_sample(cur[0, t], cur[1, t], cur[2, t], g[0], g[1], g[2], lead, t,
-                                                sb[0, b, t], sb[1, b, t], sb[2, b, t], lo, hi)
-                if d2 != d2 or v2 != v2 or a2 != a2:
-                    bad = True
-                    break
-                d2min = min(d2min, d2)
-                v2max = max(v2max, v2)
-                a2max = max(a2max, a2)
-                if not ins:
-                    inside = False
-            if not bad:
-                _finish(k, d2min, v2max, a2max, inside, v_lim, a_lim, clear, ok, amax)
-                continue
-        # a NaN or an offset that is not finite: every sample, in the reference's order
-        d2min, v2max, a2max, inside = np.inf, -np.inf, -np.inf, True
-        for t in range(n):
-            _bump_gap(cur, delta, base, beta, offs, k, u, t, offset_target, g)
-            d2, v2, a2, ins = _blend_sample(cur[0, t], cur[1, t], cur[2, t], g[0], g[1], g[2], lead, t,
-                                            sb[0, b, t], sb[1, b, t], sb[2, b, t], lo, hi)
-            d2min = min(d2min, d2)
-            v2max = max(v2max, v2)
-            a2max = max(a2max, a2)
-            if not ins:
-                inside = False
-        _finish(k, d2min, v2max, a2max, inside, v_lim, a_lim, clear, ok, amax)
-
-
-@njit
-def score_bumps(cur: np.ndarray, delta: np.ndarray, lead: np.ndarray, beta: np.ndarray, t_inv: np.ndarray,
-                sb: np.ndarray, b_inv: np.ndarray, offs: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                v_lim: float, a_lim: float, clear: np.ndarray, ok: np.ndarray, amax: np.ndarray) -> None:
-    """score_bumps_reference's numbers (Blend(cur, nominal + o_k beta_u(k)) over blend b(k)), the
-    samples where beta is 0 scored once per (timing, blend)."""
-    _score_offsets(cur, delta, delta, False, lead, beta, t_inv, sb, b_inv, offs, lo, hi, v_lim, a_lim,
-                   clear, ok, amax)
-
-
-@njit
-def score_offset_targets(cur: np.ndarray, lead: np.ndarray, base: np.ndarray, beta: np.ndarray,
-                         t_inv: np.ndarray, offs: np.ndarray, sb: np.ndarray, b_inv: np.ndarray,
-                         lo: np.ndarray, hi: np.ndarray, v_lim: float, a_lim: float, clear: np.ndarray,
-                         ok: np.ndarray, amax: np.ndarray) -> None:
-    """score_offset_targets_reference's numbers (Blend(cur, base + o_k beta_u(k)), g = (base +
-    beta o) - cur), the samples where beta is 0 scored once per (timing, blend)."""
-    _score_offsets(cur, base, base, True, lead, beta, t_inv, sb, b_inv, offs, lo, hi, v_lim, a_lim,
-                   clear, ok, amax)
-
-
-@_inline
-def _rejoin_sample(h0: np.ndarray, bb: np.ndarray, ce: np.ndarray, td: np.ndarray, nom: np.ndarray,
-                   beta: np.ndarray, offs: np.ndarray, lead: np.ndarray, k: int, u: int, t: int,
-                   lo: np.ndarray, hi: np.ndarray) -> tuple[float, float, float, bool]:
-    """One sample of score_rejoin_reference, by its operations in their order."""
-    n_in = h0.shape[1]
-    d2 = 0.0
-    v2 = 0.0
-    a2 = 0.0
-    inside = True
-    for c in range(3):
-        if t < n_in:
-            e0 = 0.0
-            e1 = 0.0
-            e2 = 0.0
-            for j in range(5):
-                cj = ce[k, j, c]
-                e0 += bb[0, t, j] * cj
-                e1 += bb[1, t, j] * cj
-                e2 += bb[2, t, j] * cj
-            p = (h0[0, t, c] + e0) / td[0]
-            v = (h0[1, t, c] + e1) / td[1]
-            a = (h0[2, t, c] + e2) / td[2]
-        else:
-            o = offs[k, c]
-            p = nom[0, t, c] + beta[0, u, t] * o
-            v = nom[1, t, c] + beta[1, u, t] * o
-            a = nom[2, t, c] + beta[2, u, t] * o
-        x = p - lead[t, c]
-        d2 += x * x
-        v2 += v * v
-        a2 += a * a
-        if not (p >= lo[c] and p <= hi[c]):
-            inside = False
-    return d2, v2, a2, inside
-
-
-@njit
-def score_rejoin(h0: np.ndarray, bb: np.ndarray, ce: np.ndarray, td: np.ndarray, nom: np.ndarray,
-                 beta: np.ndarray, t_inv: np.ndarray, offs: np.ndarray, lead: np.ndarray, lo: np.ndarray,
-                 hi: np.ndarray, v_lim: float, a_lim: float, clear: np.ndarray, ok: np.ndarray,
-                 amax: np.ndarray) -> None:
-    """score_rejoin_reference's numbers; after the hand-over (t >= n_in) the samples where beta
-    is 0 (nominal + 0 o: the same for every offset) are scored once per timing."""
-    n = lead.shape[0]
-    n_in = min(h0.shape[1], n)
-    n_u = beta.shape[1]
-    act, cnt = _nonzero_beta(beta, n_in)
-    state = np.zeros(n_u, dtype=np.int8)
-    shared = np.empty((n_u, 3))
-    shared_in = np.ones(n_u, dtype=np.bool_)
-    for k in range(offs.shape[0]):
-        u = t_inv[k]
-        fin = _finite_row(offs, k)
-        if fin and state[u] == 0:
-            d2min, v2max, a2max, inside, bad = np.inf, -np.inf, -np.inf, True, False
-            i = 0
-            for t in range(n_in, n):
-                if i < cnt[u] and act[u, i] == t:
-                    i += 1
-                    continue
-                d2, v2, a2, ins = _rejoin_sample(h0, bb, ce, td, nom, beta, offs, lead, k, u, t, lo, hi)
-                if d2 != d2 or v2 != v2 or a2 != a2:
-                    bad = True
-                    break
-                d2min = min(d2min, d2)
-                v2max = max(v2max, v2)
-                a2max = max(a2max, a2)
-                if not ins:
-                    inside = False
-            if bad:
-                state[u] = 2
-            else:
-                state[u] = 1
-                shared[u, 0] = d2min
-                shared[u, 1] = v2max
-                shared[u, 2] = a2max
-                shared_in[u] = inside
-        if fin and state[u] == 1:
-            d2min, v2max, a2max = shared[u, 0], shared[u, 1], shared[u, 2]
-            inside, bad = shared_in[u], False
-            for t in range(n_in):  # the hand-over: every candidate its own
-                d2, v2, a2, ins = _rejoin_sample(h0, bb, ce, td, nom, beta, offs, lead, k, u, t, lo, hi)
-                if d2 != d2 or v2 != v2 or a2 != a2:
-                    bad = True
-                    break
-                d2min = min(d2min, d2)
-                v2max = max(v2max, v2)
-                a2max = max(a2max, a2)
-                if not ins:
-                    inside = False
-            if not bad:
-                for i in range(cnt[u]):
-                    t = act[u, i]
-                    d2, v2, a2, ins = _rejoin_sample(h0, bb, ce, td, nom, beta, offs, lead, k, u, t, lo, hi)
-                    if d2 != d2 or v2 != v2 or a2 != a2:
-                        bad = True
-                        break
-                    d2min = min(d2min, d2)
-                    v2max = max(v2max, v2)
-                    a2max = max(a2max, a2)
-                    if not ins:
-                        inside = False
-            if not bad:
-                _finish(k, d2min, v2max, a2max, inside, v_lim, a_lim, clear, ok, amax)
-                continue
-        d2min, v2max, a2max, inside = np.inf, -np.inf, -np.inf, True
-        for t in range(n):
-            d2, v2, a2, ins = _rejoin_sample(h0, bb, ce, td, nom, beta, offs, lead, k, u, t, lo, hi)
-            d2min = min(d2min, d2)
-            v2max = max(v2max, v2)
-            a2max = max(a2max, a2)
-            if not ins:
-                inside = False
-        _finish(k, d2min, v2max, a2max, inside, v_lim, a_lim, clear, ok, amax)
 
 
 

@@ -348,85 +348,14 @@ def test_interval_bounds_kernel_is_bit_identical(data):
     assert all(np.array_equal(x, y, equal_nan=True) for x, y in zip(want, ref, strict=True))
 
 
-# ---- Speed III: the kernels that score a timing's zero-beta samples once equal the loops before
-# (score_*_reference, bit for bit on the numpy path: the tests above) on generated factor arrays:
-# beta exactly 0 (both signs) on runs of samples, in between, NaN and inf in the inputs, offsets
-# that are not finite, candidates that share a timing and blend.
+# ---- Speed III: generated factor arrays for the kernel tests below.
 _VAL = st.floats(-3.0, 3.0, allow_nan=False, width=64)
-_ODD = st.sampled_from([0.0, -0.0, math.nan, math.inf, -math.inf, 1e-300])
 
 
-def _factor(data, shape, odd: bool) -> np.ndarray:
+def _factor(data, shape) -> np.ndarray:
     size = int(np.prod(shape))
-    vals = st.one_of(_VAL, _VAL, _VAL, _ODD) if odd else _VAL
+    vals = _VAL
     return np.array(data.draw(st.lists(vals, min_size=size, max_size=size)), dtype=float).reshape(shape)
-
-
-def _beta(data, n_u: int, n: int, odd: bool) -> np.ndarray:
-    """(3, U, n): per timing a zero run before and after a nonzero window (beta of a bump)."""
-    beta = _factor(data, (3, n_u, n), odd)
-    for u in range(n_u):
-        a = data.draw(st.integers(0, n))
-        b = data.draw(st.integers(a, n))
-        beta[:, u, :a] = data.draw(st.sampled_from([0.0, -0.0]))
-        beta[:, u, b:] = 0.0
-        if data.draw(st.booleans()) and b > a:  # a zero inside the window too
-            beta[:, u, data.draw(st.integers(a, b - 1))] = 0.0
-    return beta
-
-
-def _scoring_inputs(data):
-    n = data.draw(st.integers(1, 16))
-    n_u, n_b, k = data.draw(st.integers(1, 3)), data.draw(st.integers(1, 3)), data.draw(st.integers(1, 10))
-    odd = data.draw(st.booleans())
-    t_inv = np.array(data.draw(st.lists(st.integers(0, n_u - 1), min_size=k, max_size=k)), dtype=np.int64)
-    b_inv = np.array(data.draw(st.lists(st.integers(0, n_b - 1), min_size=k, max_size=k)), dtype=np.int64)
-    offs = _factor(data, (k, 3), odd and data.draw(st.booleans()))
-    sb = _factor(data, (3, n_b, n), False)
-    lo = np.array([-np.inf, -np.inf, data.draw(st.sampled_from([-np.inf, -1.0, 0.5]))])
-    hi = np.array([np.inf, data.draw(st.sampled_from([np.inf, 2.0])), np.inf])
-    lims = (data.draw(st.floats(0.5, 10.0)), data.draw(st.floats(0.5, 40.0)))
-    return n, n_u, k, odd, t_inv, b_inv, offs, sb, lo, hi, lims
-
-
-def _run(kernel, *args, k: int):
-    out = (np.empty(k), np.empty(k, dtype=bool), np.empty(k))
-    with np.errstate(all="ignore"):
-        kernel(*args, *out)
-    return out
-
-
-def _equal(a, b):
-    for x, y in zip(a, b, strict=True):
-        assert x.shape == y.shape and np.array_equal(x, y, equal_nan=True), (x, y)
-        assert np.array_equal(np.signbit(x), np.signbit(y)), (x, y)
-
-
-@settings(max_examples=50, **SETTINGS)
-@given(data=st.data())
-def test_zero_beta_sharing_kernels_equal_the_loops_before(data):
-    n, n_u, k, odd, t_inv, b_inv, offs, sb, lo, hi, lims = _scoring_inputs(data)
-    cur, delta, base = (_factor(data, (3, n, 3), odd) for _ in range(3))
-    lead = _factor(data, (n, 3), odd)
-    beta = _beta(data, n_u, n, odd)
-    args = (cur, delta, lead, beta, t_inv, sb, b_inv, offs, lo, hi, *lims)
-    _equal(_run(pk.score_bumps_reference, *args, k=k), _run(pk.score_bumps, *args, k=k))
-    args = (cur, lead, base, beta, t_inv, offs, sb, b_inv, lo, hi, *lims)
-    _equal(_run(pk.score_offset_targets_reference, *args, k=k), _run(pk.score_offset_targets, *args, k=k))
-
-
-@settings(max_examples=50, **SETTINGS)
-@given(data=st.data())
-def test_zero_beta_sharing_rejoin_kernel_equals_the_loop_before(data):
-    n, n_u, k, odd, t_inv, _, offs, _, lo, hi, lims = _scoring_inputs(data)
-    n_in = data.draw(st.integers(0, n))
-    h0, bb = _factor(data, (3, n_in, 3), odd), _factor(data, (3, n_in, 5), False)
-    ce = _factor(data, (k, 5, 3), odd)
-    td = np.array([1.0, *data.draw(st.lists(st.floats(0.5, 8.0), min_size=2, max_size=2))])
-    nom, lead = _factor(data, (3, n, 3), odd), _factor(data, (n, 3), odd)
-    beta = _beta(data, n_u, n, odd)
-    args = (h0, bb, ce, td, nom, beta, t_inv, offs, lead, lo, hi, *lims)
-    _equal(_run(pk.score_rejoin_reference, *args, k=k), _run(pk.score_rejoin, *args, k=k))
 
 
 @settings(max_examples=50, **SETTINGS)
@@ -443,7 +372,7 @@ def test_straight_warp_kernel_short_cuts_are_exact(data):
     special = st.sampled_from([tb, tb + brake, tb - 1e-12, tb + brake + 1e-12, -1.0, 50.0])
     tau = np.array(data.draw(st.lists(st.one_of(st.floats(-2.0, tb + brake + 3.0), special),
                                       min_size=1, max_size=30)))
-    sig = [tau[None], _factor(data, (1, len(tau)), False), _factor(data, (1, len(tau)), False)]
+    sig = [tau[None], _factor(data, (1, len(tau))), _factor(data, (1, len(tau)))]
     base = [sw.derivative(tau, j)[None] for j in range(3)]
     want = [warp_compose(base, sig, j) for j in range(3)]
     got = [np.empty((1, len(tau), 3)) for _ in range(3)]
