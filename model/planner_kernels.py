@@ -33,7 +33,8 @@ from ._jit import HAVE_NUMBA, njit
 from .smooth_kernels import _integral, _step
 
 __all__ = ["HAVE_NUMBA", "enabled", "active", "score_bumps", "score_targets", "score_offset_targets",
-           "score_rejoin", "straight_warp_into", "interval_bounds_into"]
+           "score_rejoin", "straight_warp_into", "straight_warp_rows_into", "interval_bounds_into",
+           "hermite_basis_into"]
 
 enabled = True  # False: model/planner.py takes its numpy reference path
 
@@ -292,19 +293,85 @@ def straight_warp_into(sig0: np.ndarray, sig1: np.ndarray, sig2: np.ndarray, sta
     time, length); the smoothstep's Horner coefficients (its integral, S, S'). The arc length
     is formed by the operations of StraightWithStop._arc, so the numbers are the same.
     """
+    st0_lo = _step(-1.0, coef0, 0)
+    st0_hi = _step(2.0, coef0, 0)
+    arc2_lo = -v * _step(-1.0, coef1, 1) / brake
+    int_at_1 = _horner_at_1(int_coef)
+    fast_lo = brake > 0.0
     for k in range(sig0.shape[0]):
         for t in range(sig0.shape[1]):
             tau = sig0[k, t]
-            s = (tau - tb) / brake
-            if tau < tb:
-                arc0 = v * (tau - t0)
-            else:
-                arc0 = v * (tb - t0) + v * brake * (s - _integral(s, int_coef))
-            arc0 = min(arc0, dist)
-            arc1 = v * (1.0 - _step(s, coef0, 0))
-            arc2 = -v * _step(s, coef1, 1) / brake
             q1 = sig1[k, t]
             q2 = sig2[k, t]
+            if tau < tb and fast_lo:  # before the braking: s < 0 (or -0.0), S(s) = S(0), S'(s) = 0
+                arc0 = v * (tau - t0)
+                st0 = st0_lo
+                arc2 = arc2_lo
+            else:
+                s = (tau - tb) / brake
+                if tau < tb:
+                    arc0 = v * (tau - t0)
+                else:
+                    ival = int_at_1 + (s - 1.0) if s > 1.0 else _integral(s, int_coef)
+                    arc0 = v * (tb - t0) + v * brake * (s - ival)
+                st0 = st0_lo if s < 0.0 else (st0_hi if s > 1.0 else _step(s, coef0, 0))
+                arc2 = -v * _step(s, coef1, 1) / brake
+            arc0 = min(arc0, dist)
+            arc1 = v * (1.0 - st0)
+            for c in range(3):
+                n1 = arc1 * direction[c]
+                out0[k, t, c] = arc0 * direction[c] + start[c]
+                out1[k, t, c] = n1 * q1
+                out2[k, t, c] = (arc2 * direction[c]) * (q1 * q1) + n1 * q2
+
+
+@njit
+def _horner_at_1(coef: np.ndarray) -> float:
+    """Horner's rule at x = 1.0 by _integral's operations (its value for every s >= 1)."""
+    acc = coef[0]
+    for j in range(1, coef.size):
+        acc = acc * 1.0 + coef[j]
+    return acc
+
+
+@njit
+def straight_warp_rows_into(ts: np.ndarray, shift: np.ndarray, delay: np.ndarray, ramp: np.ndarray,
+                            t_inv: np.ndarray, start: np.ndarray, direction: np.ndarray, v: float, t0: float,
+                            tb: float, brake: float, dist: float, int_coef: np.ndarray, coef0: np.ndarray,
+                            coef1: np.ndarray, out0: np.ndarray, out1: np.ndarray, out2: np.ndarray) -> None:
+    """straight_warp_into on the warps' factors: row k's sigma formed here, as
+    _Family.warp_targets's numpy expressions form it ((ts - shift) - delay ramp0, 1 - delay ramp1,
+    (-delay) ramp2, ramp (3, T, n) once per distinct timing, t_inv (K,) each row's timing), so no
+    (K, n) sigma array is made. The loop body is straight_warp_into's."""
+    st0_lo = _step(-1.0, coef0, 0)
+    st0_hi = _step(2.0, coef0, 0)
+    arc2_lo = -v * _step(-1.0, coef1, 1) / brake
+    int_at_1 = _horner_at_1(int_coef)
+    fast_lo = brake > 0.0
+    for k in range(shift.shape[0]):
+        u = t_inv[k]
+        sh = shift[k]
+        dl = delay[k]
+        ndl = -dl
+        for t in range(ts.shape[0]):
+            tau = (ts[t] - sh) - dl * ramp[0, u, t]
+            q1 = 1.0 - dl * ramp[1, u, t]
+            q2 = ndl * ramp[2, u, t]
+            if tau < tb and fast_lo:
+                arc0 = v * (tau - t0)
+                st0 = st0_lo
+                arc2 = arc2_lo
+            else:
+                s = (tau - tb) / brake
+                if tau < tb:
+                    arc0 = v * (tau - t0)
+                else:
+                    ival = int_at_1 + (s - 1.0) if s > 1.0 else _integral(s, int_coef)
+                    arc0 = v * (tb - t0) + v * brake * (s - ival)
+                st0 = st0_lo if s < 0.0 else (st0_hi if s > 1.0 else _step(s, coef0, 0))
+                arc2 = -v * _step(s, coef1, 1) / brake
+            arc0 = min(arc0, dist)
+            arc1 = v * (1.0 - st0)
             for c in range(3):
                 n1 = arc1 * direction[c]
                 out0[k, t, c] = arc0 * direction[c] + start[c]
@@ -353,3 +420,19 @@ def interval_bounds_into(ts: np.ndarray, v: np.ndarray, a: np.ndarray, j: np.nda
         h2 = h * h
         bv[i] = _ext_bound(v, a, i, h) + jerk * h2 / 8.0
         ba[i] = _ext_bound(a, j, i, h) + snap_bound * h2 / 8.0
+
+
+
+@njit
+def hermite_basis_into(tau: np.ndarray, coef: np.ndarray, lens: np.ndarray, out: np.ndarray) -> None:
+    """out[i, j] = numpy.polynomial.polynomial.polyval(tau[i], coef[j, :lens[j]]) by polyval's
+    operations (c0 = c[-1] + x 0, then c0 = c[-i] + c0 x): the rejoin's Hermite basis polynomials
+    (planner._hermite_basis_fast) without 10 numpy Horner loops per call."""
+    for j in range(coef.shape[0]):
+        m = lens[j]
+        for i in range(tau.shape[0]):
+            x = tau[i]
+            c0 = coef[j, m - 1] + x * 0.0
+            for q in range(2, m + 1):
+                c0 = coef[j, m - q] + c0 * x
+            out[i, j] = c0

@@ -346,3 +346,75 @@ def test_interval_bounds_kernel_is_bit_identical(data):
     with compiled(False), np.errstate(all="ignore"):
         ref = plm._interval_bounds(ts, d)
     assert all(np.array_equal(x, y, equal_nan=True) for x, y in zip(want, ref, strict=True))
+
+
+# ---- Speed III: generated factor arrays for the kernel tests below.
+_VAL = st.floats(-3.0, 3.0, allow_nan=False, width=64)
+
+
+def _factor(data, shape) -> np.ndarray:
+    size = int(np.prod(shape))
+    vals = _VAL
+    return np.array(data.draw(st.lists(vals, min_size=size, max_size=size)), dtype=float).reshape(shape)
+
+
+@settings(max_examples=50, **SETTINGS)
+@given(data=st.data())
+def test_straight_warp_kernel_short_cuts_are_exact(data):
+    """straight_warp_into skips Horner's rule where the smoothstep's argument is outside [0, 1]:
+    the numbers of StraightWithStop + warp_compose (the numpy evaluation) stay the same, also
+    on both sides of the braking and past the arrival, and exactly at s = 0 and 1."""
+    from ebca.model.trajectory import _S_COEF, _S_INT_COEF, warp_compose
+
+    sw = StraightWithStop(np.array([0.5, -1.0, 1.0]), np.array([data.draw(st.floats(1.0, 6.0)), 2.0, 1.0]),
+                          data.draw(st.floats(0.3, 1.2)), data.draw(st.floats(1.0, 4.0)))
+    tb, brake = float(sw._t_brake), float(sw._brake_s)
+    special = st.sampled_from([tb, tb + brake, tb - 1e-12, tb + brake + 1e-12, -1.0, 50.0])
+    tau = np.array(data.draw(st.lists(st.one_of(st.floats(-2.0, tb + brake + 3.0), special),
+                                      min_size=1, max_size=30)))
+    sig = [tau[None], _factor(data, (1, len(tau))), _factor(data, (1, len(tau)))]
+    base = [sw.derivative(tau, j)[None] for j in range(3)]
+    want = [warp_compose(base, sig, j) for j in range(3)]
+    got = [np.empty((1, len(tau), 3)) for _ in range(3)]
+    pk.straight_warp_into(*sig, np.asarray(sw.start_m, dtype=float), np.asarray(sw._dir, dtype=float),
+                          float(sw.speed_mps), float(sw.t0_s), tb, brake, float(sw._dist), _S_INT_COEF,
+                          _S_COEF[0], _S_COEF[1], *got)
+    for x, y in zip(want, got, strict=True):
+        assert np.array_equal(x, y), (x, y)
+
+
+
+def _warp_rows_loop(t_now_s, shifts, blend_set, escaping, retime, has_conflict, t_a):
+    """_plan_warp_from's row loops as they were before _warp_rows (the reference)."""
+    rows = []
+    for sh in shifts:
+        for bl in blend_set:
+            rows.append((sh, 0.0, t_now_s, 0.5, 1.0, bl, 0.0))
+        if escaping:
+            for bl in pl._RAMP_HANDOVERS_S:
+                rows.append((sh, 0.0, t_now_s, 0.5, 1.0, bl, 1.0))
+    if retime:
+        for d in pl._WARP_DELAYS_S if has_conflict else pl._WARP_DELAYS_S[pl._WARP_DELAYS_S < 0]:
+            for a, c in pl._WARP_TIMINGS:
+                if d > c:
+                    continue
+                starts = {t_now_s, max(t_now_s, t_a - a - c)}
+                for st_ in starts:
+                    for sh in shifts:
+                        for bl in (blend_set if escaping else blend_set[:1]):
+                            rows.append((sh, d, st_, a, c, bl, 0.0))
+    return np.array(rows)
+
+
+@settings(max_examples=60, **SETTINGS)
+@given(t_now=st.floats(0.0, 20.0),
+       shifts=st.lists(st.floats(0.0, 10.0), min_size=1, max_size=11, unique=True),
+       blends=st.sampled_from([(0.5, 1.0, 2.0), (2.0, 4.0, 7.0)]), escaping=st.booleans(),
+       retime=st.booleans(), conflict=st.booleans(), t_a=st.floats(0.0, 25.0), as_numpy=st.booleans())
+def test_warp_rows_are_the_loops_rows(t_now, shifts, blends, escaping, retime, conflict, t_a, as_numpy):
+    """The warp family's candidate rows built as array blocks: the loops' rows, in their order."""
+    t_a = np.float64(t_a) if as_numpy else t_a
+    args = (t_now, sorted(shifts), np.array(blends), escaping, retime, conflict, t_a)
+    want, got = _warp_rows_loop(*args), pl._warp_rows(*args)
+    assert want.dtype == got.dtype and want.shape == got.shape
+    assert np.array_equal(want.view(np.int64), got.view(np.int64))
