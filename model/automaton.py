@@ -54,6 +54,9 @@ _SYMBOL_DOCS: dict[str, str] = {
     "dt_gain": "least arrival gain worth a replanning without a conflict (relax), s",
     "t_check": "next request for fresh data while an evasive plan is flown, s",
     "dt_check": "period of those requests (the follower learns that a conflict is gone), s",
+    "t_relax": "earliest time of the next relax attempt (a candidate planned without a conflict), s",
+    "dt_relax": "least spacing of relax attempts (liveness only: bounds the planner's work), s",
+    "tried": "1 when this receipt planned a relax candidate, else 0",
 }
 SYMBOLS: dict[str, sp.Symbol] = {name: sp.Symbol(name, real=True) for name in _SYMBOL_DOCS}
 

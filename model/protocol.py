@@ -38,6 +38,11 @@ d_now, d_plan, changed, t_free = sym("d_now"), sym("d_plan"), sym("changed"), sy
 t_e0, dt_min, d_best = sym("t_e0"), sym("dt_min"), sym("d_best")
 t_e1, dt_replan = sym("t_e1"), sym("dt_replan")
 gain, dt_gain, t_check, dt_check = sym("gain"), sym("dt_gain"), sym("t_check"), sym("dt_check")
+t_relax, dt_relax, tried = sym("t_relax"), sym("dt_relax"), sym("tried")
+# A receipt that planned a relax candidate and installed none (the data edge) waits dt_relax
+# before the next attempt; written as arithmetic on the 0/1 signal `tried` so that the reset is
+# one polynomial term the provers read like any other (proofs/README 5, "Relax").
+RELAX_BACKOFF = (("t_relax", (1 - tried) * t_relax + tried * (t + dt_relax)),)
 
 TRACKING = ("init", "nominal", "evasive")
 lead_request, lead_send = sym("lead_request"), sym("lead_send")
@@ -125,7 +130,7 @@ def _data_edges(sources: tuple[str, ...], proposed: bool, acks: bool = True,
                   sp.And(d_now > s_bar + e_bar,
                          sp.Or(changed <= 0, d_plan > s_bar + 2 * e_bar, sp.Not(may_replan))),
                   "?data", fx=fx, actions=(take,) + sched_changed + extra, priority=3,
-                  paper="Fig. 7: data received, no conflict"),
+                  resets=RELAX_BACKOFF, paper="Fig. 7: data received, no conflict"),
         ]
     return edges
 
@@ -177,7 +182,7 @@ def _relax_edges(fx: Factors, acks: bool, take: str) -> list[Edge]:
              priority=7, paper="liveness (not in the paper): ask for fresh data while a detour "
                                "is flown (not within (4)'s lead of a scheduled request)"),
         _edge("evasive", "evasive", "relax",
-              sp.And(d_now > s_bar + e_bar, no_conflict, _relax_clear(), gain >= dt_gain,
+              sp.And(d_now > s_bar + e_bar, no_conflict, _relax_clear(), gain >= dt_gain, t >= t_relax,
                      t_free >= need, t >= t_e1 + dt_replan), "?data", fx=fx,
               actions=(take, "plan_relax", "schedule") + ack, priority=2,
               resets=(("t_e1", t), ("t_check", t + dt_check)),
@@ -191,7 +196,7 @@ def _relax_edges(fx: Factors, acks: bool, take: str) -> list[Edge]:
              priority=7, paper="liveness (not in the paper): ask for fresh data while a late plan "
                                "is flown on the path (not within (4)'s lead of a scheduled request)"),
         _edge("nominal", "evasive", "relax",
-              sp.And(d_now > s_bar + e_bar, no_conflict, _relax_clear(), gain >= dt_gain,
+              sp.And(d_now > s_bar + e_bar, no_conflict, _relax_clear(), gain >= dt_gain, t >= t_relax,
                      t_free >= need, t >= t_e1 + dt_replan), "?data", fx=fx,
               actions=(take, "plan_relax", "schedule") + ack, priority=2,
               resets=(("t_e1", t), ("t_check", t + dt_check)),
@@ -206,7 +211,7 @@ def _relax_edges_earlier(take: str) -> list[Edge]:
     late plan flown (on a detour or back on the path) install the candidate, as its e1 does
     (no schedule: the earlier method has none; t_free >= spacing as its return asks)."""
     no_conflict = sp.Or(changed <= 0, d_plan > s_bar + 2 * e_bar)
-    guard = sp.And(d_now > s_bar + e_bar, no_conflict, _relax_clear(), gain >= dt_gain,
+    guard = sp.And(d_now > s_bar + e_bar, no_conflict, _relax_clear(), gain >= dt_gain, t >= t_relax,
                    t_free >= dt_min, t >= t_e1 + dt_replan)
     return [Edge(src, "evasive", "relax", guard, "?data", actions=(take, "plan_relax"), priority=2,
                  resets=(("t_e1", t),),

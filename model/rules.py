@@ -50,6 +50,7 @@ SCHEDULE_MAX_EVENTS = 25
 # at least this much earlier (smaller gains are not worth a new hand-over).
 RELAX_CHECK_PERIOD_S = 1.0
 RELAX_MIN_GAIN_S = 0.25
+RELAX_RETRY_S = 0.5  # least spacing of relax attempts (protocol.RELAX_BACKOFF)
 
 
 @dataclass
@@ -235,6 +236,9 @@ def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..
         # liveness (protocol._relax_edges): fresh data every dt_check while a detour is flown;
         # a replanning without a conflict only for an arrival at least dt_gain earlier
         "t_check": INF, "dt_check": RELAX_CHECK_PERIOD_S, "dt_gain": RELAX_MIN_GAIN_S,
+        # relax attempts at most every dt_relax (one at each receipt cost a planner call at every
+        # event of a long chain near a crawling leader: 176 calls in one 12-s run)
+        "t_relax": 0.0, "dt_relax": RELAX_RETRY_S,
         "s_bar": spec.s_bar_m, "e_bar": spec.e_bar_m,
         "tau_max": spec.network.tau_max_s, "delta_max": float(spec.network.delta_max),
     }
@@ -484,16 +488,18 @@ def receipt_signals(w: World, t: float, location: str) -> dict[str, float]:
     ahead = lookahead_end_s(t, f.nominal, w.limits)
     _, d_plan = conflict_e1(f.plan.trajectory, f.leader_plan, spec.s_bar_m, spec.e_bar_m, t, ahead)
     sig = {"d_now": d_now, "d_plan": d_plan, "changed": 1.0 if f.last_changed else 0.0,
-           "t_free": -INF, "d_best": -INF, "gain": -INF}
+           "t_free": -INF, "d_best": -INF, "gain": -INF, "tried": 0.0}
     f.candidate = None
     conflict = f.last_changed and d_plan <= spec.s_bar_m + 2 * spec.e_bar_m
     may_replan = t >= w.vars["t_e1"] + w.vars["dt_replan"]
     relax = (location in ("evasive", "nominal") and not conflict and may_replan
+             and t >= w.vars["t_relax"]
              and _late_by_s(f, t) >= w.vars["dt_gain"] and not w.vars.get("undecodable", 0.0) > 0)
     if location == "emergency" or (conflict and may_replan) or relax:
         cand = plan_evasive(t, f.plan.trajectory, f.nominal, f.leader_plan, w.limits)
         if relax:
             sig["gain"] = arrival_s(f.plan.trajectory, t) - arrival_s(cand.trajectory, t)
+            sig["tried"] = 1.0
         f.candidate = cand
         sig["d_best"] = cand.min_clearance_m if cand.feasible else -INF
         tc = next_event_time(cand.trajectory, f.pset, w.threshold_m(), t, ahead,

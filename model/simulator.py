@@ -272,10 +272,12 @@ class Simulator:
             if a.name == FOLLOWER:
                 self.world.follower.mode_history.append((t, target))
 
-    def _fire(self, a: Automaton, e: Edge, t: float, pre_done: bool = False) -> None:
+    def _fire(self, a: Automaton, e: Edge, t: float, pre_done: bool = False,
+              vals: dict[str, float] | None = None) -> None:
         w = self.world
         src = self.loc[a.name]
-        vals = self._values(t)
+        # a receipt's resets read its signals too (the relax back-off reads `tried`)
+        vals = self._values(t) if vals is None else vals
         new_vals = {var: _reset_value(expr, vals) for var, expr in e.resets}
         for name in e.actions:
             if pre_done and name in PRE_GUARD_ACTIONS:
@@ -312,7 +314,7 @@ class Simulator:
                                                 for k, v in extra.items()})
         for e in edges:
             if self._guards[id(e)].holds(vals):
-                self._fire(receiver, e, t, pre_done=bool(pre))
+                self._fire(receiver, e, t, pre_done=bool(pre), vals=vals)
                 break
         else:
             w.log(t, "ignored", message=msg.kind, seq=msg.seq, location=loc)

@@ -688,3 +688,50 @@ def test_relax_edges_for_a_late_plan_on_the_path_and_in_the_earlier_method():
         checks = [e for e in follower.edges if e.label == "check"]
         expected = ["evasive", "nominal"] if spec.method == "proposed" else []
         assert sorted(e.source for e in checks) == expected
+
+
+# --- relax back-off (proofs/README 5, "Relax attempts") ---
+
+def _relax_and_data_edges(method: str):
+    from ebca.model.protocol import FOLLOWER, build_network
+    spec = load_spec(SCENARIOS / "paper-3.toml")
+    spec = spec.with_method(method)
+    follower = build_network(spec).automaton(FOLLOWER)
+    return ([e for e in follower.edges if e.label == "relax"],
+            [e for e in follower.edges if e.label == "data" and e.trigger == "?data"
+             and e.source in ("nominal", "evasive")])
+
+
+@pytest.mark.parametrize("method", ["proposed", "earlier"])
+def test_every_relax_edge_waits_for_the_back_off_and_every_data_edge_sets_it(method):
+    """The back-off is the automaton's: a relax guard without `t >= t_relax`, or a data edge that
+    forgets the attempt, would plan a candidate at every receipt again."""
+    import sympy as sp
+    from ebca.model.protocol import RELAX_BACKOFF
+    relax, data = _relax_and_data_edges(method)
+    assert relax and data
+    t, t_relax = sp.Symbol("t", real=True), sp.Symbol("t_relax", real=True)
+    for e in relax:
+        assert (t >= t_relax) in sp.And.make_args(e.guard), e
+    for e in data:
+        assert dict(e.resets).get("t_relax") == dict(RELAX_BACKOFF)["t_relax"], e
+
+
+def test_relax_attempts_are_spaced_by_the_back_off_and_change_no_plan():
+    """A leader crawling beside the path keeps the follower in a chain of events (one receipt
+    every ~0.07 s): each receipt planned a relax candidate before. The attempts are now at least
+    dt_relax apart, and the plans installed and the separation are those of attempting at every
+    receipt (the reference outcomes pin the same on every shipped scenario)."""
+    from ebca.model.rules import RELAX_RETRY_S
+    from ebca.proofs.exhaustive import Adversary, run_one
+    spec = load_spec(SCENARIOS / "paper-3.toml")
+    adv = Adversary("switch", 3.0, 90.0, 0.0, (), (), (), 0.2)
+    from ebca.model.simulator import Simulator
+    from ebca.proofs.exhaustive import AdversaryChannel, network_for, spec_with_adversary
+    s = spec_with_adversary(spec, adv)
+    run = Simulator(s, AdversaryChannel(adv), network=network_for(s, {})).run()
+    tries = [e["t"] for e in run.events if e["kind"] == "check" and e.get("tried")]
+    receipts = [e["t"] for e in run.events if e["kind"] == "check"]
+    assert len(tries) >= 5 and len(receipts) > 3 * len(tries)
+    assert min(np.diff(tries)) >= RELAX_RETRY_S - 1e-9
+    assert run_one((0, spec, adv, {})).collision_free
