@@ -170,8 +170,11 @@ def test_stream_handshake_mission_and_exit(tmp_path):
         assert hbs and all(h[2] == 191 for h in hbs)
         gaps = np.diff([h[0] for h in hbs])
         # 1 Hz on an absolute schedule; single gaps are measured where the vehicle thread reads
-        # them, which a loaded machine delays, so: the mean, and none missing
-        assert 0.9 < gaps.mean() < 1.1 and gaps.max() < 1.9
+        # them, which a loaded machine delays (a read 1.37 s late gave gaps 2.37 s, ~0 s in a
+        # loaded CI run), so: the mean, and none missing - a missing one makes two consecutive
+        # gaps sum to ~3 s, a late read (up to a ~1.7-s stall) to ~2 s
+        assert 0.9 < gaps.mean() < 1.1
+        assert (gaps[:-1] + gaps[1:]).max() < 2.75 if len(gaps) > 1 else gaps.max() < 1.9
         n_after = len(v.companion_heartbeats)
         time.sleep(1.3)
         assert len(v.companion_heartbeats) == n_after  # the heartbeat stops with the planner
