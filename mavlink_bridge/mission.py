@@ -181,6 +181,7 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
     leader = None  # (link, rules, frame, stream) of a leader vehicle
     result: MissionResult
     try:
+        _compile_before_any_link(cfg)
         start = np.asarray(spec.follower_start_m, dtype=float)
         try:
             link, rules, frame, stream = _bring_up(cfg.url, cfg.autopilot, cfg.system_id, start,
@@ -313,6 +314,21 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
                 item.close()
         if recorder is not None:
             recorder.close()
+
+
+def _compile_before_any_link(cfg: MissionConfig) -> None:
+    """The warm-up's model work once on a throwaway simulator before any link thread runs.
+
+    On a fresh install the numba kernels (planner, smooth ramps, quadrotor) compile at their first
+    call, and LLVM holds the GIL for seconds: during the real warm-up, while the vehicle hovers in
+    offboard/guided, that stalled the setpoint and heartbeat threads by up to ~2.4 s (a CI run on a
+    cold cache), past PX4's offboard-loss timeout. Here it costs only time before connecting (and
+    almost nothing once the kernels are in numba's cache)."""
+    spec = cfg.spec
+    t = time.monotonic()
+    warmup = min(cfg.lookahead_s if cfg.warmup_s is None else cfg.warmup_s, spec.horizon_s)
+    Simulator(spec).advance_to(warmup)
+    cfg.say(f"model compiled and warmed in {time.monotonic() - t:.2f} s (before connecting)")
 
 
 def _abort_bring_up(cfg: MissionConfig, opened: list, reason: str) -> None:

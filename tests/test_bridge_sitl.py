@@ -164,6 +164,8 @@ def test_stream_handshake_mission_and_exit(tmp_path):
     try:
         res = run_mission(mission(url, 1.0, messages=msgs, autopilot=autopilot))
         assert res.reason == "done" and res.exit_code == 0, (res.message, msgs)
+        # the JIT compile (seconds holding the GIL on a fresh install) comes before any link
+        assert msgs[0].startswith("model compiled and warmed"), msgs[:3]
         assert v.mode == ("AUTO.LOITER" if autopilot == "px4" else "LOITER")  # left the mode properly
         assert v.rules.dropped == 0  # no packet the autopilot would drop
         hbs = [h for h in v.companion_heartbeats]
