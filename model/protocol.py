@@ -174,34 +174,33 @@ def _relax_edges(fx: Factors, acks: bool, take: str) -> list[Edge]:
     """
     ack = ("acknowledge",) if acks else ()
     need = fx.request_lead + dt_min
+    edges = []
+    # evasive: a detour flown; nominal: a late re-timing (or a return plan) that took the rejoin
+    # edge onto the path is still late. In both the check keeps asking (a_send_check sends only
+    # while the plan flown is late) and a faster certified plan is installed as an e1 plan.
+    for src, flown, gone in (("evasive", "a detour is flown", "the conflict is gone"),
+                             ("nominal", "a late plan is flown on the path", "a late plan on the path")):
+        edges += [
+            Edge(src, src, "check",
+                 sp.And(t >= t_check, awaiting <= 0, t <= t_req - need), None,
+                 actions=("send_check",), sends=("request",), resets=(("t_check", t + dt_check),),
+                 priority=7, paper=f"liveness (not in the paper): ask for fresh data while {flown} "
+                                   "(not within (4)'s lead of a scheduled request)"),
+            _edge(src, "evasive", "relax", _relax_guard(need), "?data", fx=fx,
+                  actions=(take, "plan_relax", "schedule") + ack, priority=2,
+                  resets=(("t_e1", t), ("t_check", t + dt_check)),
+                  paper=f"liveness (not in the paper): {gone}, a faster certified plan"),
+        ]
+    return edges
+
+
+def _relax_guard(t_free_least: sp.Basic) -> sp.Basic:
+    """A relax's guard: data with no conflict (the e1 and e2 guards fail), a candidate that keeps
+    the relax clearance, arrives dt_gain earlier, leaves t_free_least before its first event, no
+    sooner than dt_replan after the last replanning and dt_relax after the last attempt."""
     no_conflict = sp.Or(changed <= 0, d_plan > s_bar + 2 * e_bar)
-    return [
-        Edge("evasive", "evasive", "check",
-             sp.And(t >= t_check, awaiting <= 0, t <= t_req - need), None,
-             actions=("send_check",), sends=("request",), resets=(("t_check", t + dt_check),),
-             priority=7, paper="liveness (not in the paper): ask for fresh data while a detour "
-                               "is flown (not within (4)'s lead of a scheduled request)"),
-        _edge("evasive", "evasive", "relax",
-              sp.And(d_now > s_bar + e_bar, no_conflict, _relax_clear(), gain >= dt_gain, t >= t_relax,
-                     t_free >= need, t >= t_e1 + dt_replan), "?data", fx=fx,
-              actions=(take, "plan_relax", "schedule") + ack, priority=2,
-              resets=(("t_e1", t), ("t_check", t + dt_check)),
-              paper="liveness (not in the paper): the conflict is gone, a faster certified plan"),
-        # the same two in `nominal`: a late re-timing (or a return plan) that took the rejoin
-        # edge onto the path is still late; the check keeps asking (a_send_check sends only
-        # while the plan flown is late) and a faster certified plan is installed as an e1 plan
-        Edge("nominal", "nominal", "check",
-             sp.And(t >= t_check, awaiting <= 0, t <= t_req - need), None,
-             actions=("send_check",), sends=("request",), resets=(("t_check", t + dt_check),),
-             priority=7, paper="liveness (not in the paper): ask for fresh data while a late plan "
-                               "is flown on the path (not within (4)'s lead of a scheduled request)"),
-        _edge("nominal", "evasive", "relax",
-              sp.And(d_now > s_bar + e_bar, no_conflict, _relax_clear(), gain >= dt_gain, t >= t_relax,
-                     t_free >= need, t >= t_e1 + dt_replan), "?data", fx=fx,
-              actions=(take, "plan_relax", "schedule") + ack, priority=2,
-              resets=(("t_e1", t), ("t_check", t + dt_check)),
-              paper="liveness (not in the paper): a late plan on the path, a faster certified plan"),
-    ]
+    return sp.And(d_now > s_bar + e_bar, no_conflict, _relax_clear(), gain >= dt_gain, t >= t_relax,
+                  t_free >= t_free_least, t >= t_e1 + dt_replan)
 
 
 def _relax_edges_earlier(take: str) -> list[Edge]:
@@ -210,11 +209,8 @@ def _relax_edges_earlier(take: str) -> list[Edge]:
     conflict and a candidate with the full e1 clearance that arrives dt_gain earlier than the
     late plan flown (on a detour or back on the path) install the candidate, as its e1 does
     (no schedule: the earlier method has none; t_free >= spacing as its return asks)."""
-    no_conflict = sp.Or(changed <= 0, d_plan > s_bar + 2 * e_bar)
-    guard = sp.And(d_now > s_bar + e_bar, no_conflict, _relax_clear(), gain >= dt_gain, t >= t_relax,
-                   t_free >= dt_min, t >= t_e1 + dt_replan)
-    return [Edge(src, "evasive", "relax", guard, "?data", actions=(take, "plan_relax"), priority=2,
-                 resets=(("t_e1", t),),
+    return [Edge(src, "evasive", "relax", _relax_guard(dt_min), "?data", actions=(take, "plan_relax"),
+                 priority=2, resets=(("t_e1", t),),
                  paper="liveness (not in the paper): a late plan, a faster certified plan")
             for src in ("evasive", "nominal")]
 
