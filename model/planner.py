@@ -640,7 +640,7 @@ class _Family:
         """warp_targets's numbers with less work: every formula is elementwise, so a re-timing
         repeated in the rows (the same warp under several blends) is evaluated once and its
         ramp once per distinct (start, accel, cruise); a straight nominal (most re-timings) is
-        evaluated and composed by a compiled loop (planner_kernels.straight_warp_into)."""
+        evaluated and composed by a compiled loop (planner_kernels.straight_warp_rows_into)."""
         rows = np.stack([shift, delay, start, accel, cruise], axis=1).astype(float)
         uniq, inv = _distinct_rows(rows)
         timing, t_inv = _distinct_rows(uniq[:, 2:])
