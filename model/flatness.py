@@ -29,7 +29,7 @@ from .trajectory_jet import jet
 
 __all__ = ["FlatState", "flat_state", "flat_state_of", "FeasibilityReport", "plan_feasible",
            "FEASIBILITY_DT_S", "flat_table", "flat_kernel", "tilt_rotation", "FLAT_COLUMNS",
-           "flat_matrix_form", "derivatives_upto", "plan_feasible_reference"]
+           "flat_matrix_form", "derivatives_upto", "plan_feasible_reference", "plan_feasible_numpy"]
 
 FEASIBILITY_DT_S = 0.02
 # flat_kernel's output columns: F, R (9, row-major), w (3), w' (3), tau (3), n^2 (4)
@@ -260,7 +260,71 @@ def plan_feasible(traj: Trajectory, t0_s: float, t1_s: float, params: QuadrotorP
     plan's jet (grid, refinement) and of the compiled flatness map; the same report as
     plan_feasible_reference, bit for bit.
     """
+    return _feasibility_rows(traj, t0_s, t1_s, params, dt_s)
+
+
+def plan_feasible_numpy(traj: Trajectory, t0_s: float, t1_s: float, params: QuadrotorParams,
+                        dt_s: float = FEASIBILITY_DT_S) -> FeasibilityReport:
+    """plan_feasible before its reductions were taken per sample (session 8): the jet, and the
+    whole (N, 4) signed rotor-speed table reduced; kept for the side-by-side benchmark and the
+    bit-identity test (tests/test_flatness_fast.py)."""
     return _feasibility(_limits_at, traj, t0_s, t1_s, params, dt_s)
+
+
+def _signed_sqrt(x: np.ndarray) -> np.ndarray:
+    return np.sign(x) * np.sqrt(np.abs(x))
+
+
+def _row_limits(traj: Trajectory, ts: np.ndarray, params: QuadrotorParams) -> tuple[np.ndarray, ...]:
+    """(fastest rotor, slowest rotor, tilt) per sample of traj at ts, signed rev/s and degrees.
+
+    The same numbers as _limits_at's rows reduced: n -> sign(n) sqrt|n| is monotone and each
+    step is correctly rounded (sqrt, a sign), so the largest (smallest) signed speed of a row
+    is the signed speed of its largest (smallest) n^2, bit for bit; NaN propagates through
+    both. Half the square roots and no (N, 4) table. The tilt is _roll_pitch_deg on the
+    same strided view of the flatness table (numpy's SIMD arctan2/arcsin differ from the
+    scalar libm loops in the last bit, and which loop runs depends on the layout)."""
+    d = jet(traj, ts, 4)
+    tab = flat_kernel(d[2], d[3], d[4], *_args(params))
+    sq = tab[:, 19:23]
+    return (_signed_sqrt(sq.max(axis=1)), _signed_sqrt(sq.min(axis=1)),
+            np.abs(_roll_pitch_deg(tab[:, 1:10])).max(axis=1))
+
+
+def _feasibility_rows(traj: Trajectory, t0_s: float, t1_s: float, params: QuadrotorParams,
+                      dt_s: float) -> FeasibilityReport:
+    """_feasibility on per-sample extremes (_row_limits): the same grid, the same refinement
+    windows in the same order, the same reductions of the same numbers, so the same report
+    field for field (tests/test_flatness_fast.py)."""
+    n = max(int(np.ceil((t1_s - t0_s) / dt_s)) + 1, 2)
+    ts = np.linspace(t0_s, t1_s, n)
+    hi, lo, tilt = _row_limits(traj, ts, params)
+    h = (t1_s - t0_s) / (n - 1)
+    idx = {int(np.argmax(hi)), int(np.argmin(lo)), int(np.argmax(tilt))}
+    extra = np.concatenate([np.linspace(max(ts[i] - h, t0_s), min(ts[i] + h, t1_s), 21) for i in idx])
+    hi2, lo2, tilt2 = _row_limits(traj, extra, params)
+    ts, hi, lo, tilt = (np.concatenate([ts, extra]), np.concatenate([hi, hi2]), np.concatenate([lo, lo2]),
+                        np.concatenate([tilt, tilt2]))
+    return _report(params, ts, hi, lo, tilt)
+
+
+def _report(params: QuadrotorParams, ts: np.ndarray, hi: np.ndarray, lo: np.ndarray,
+            tilt: np.ndarray) -> FeasibilityReport:
+    """The report from the per-sample fastest and slowest rotor and tilt (both checks)."""
+    peak, low, tpk = float(hi.max()), float(lo.min()), float(tilt.max())
+    # the margin to each limit, normalised; the worst instant is where it is smallest
+    margin = np.minimum.reduce([(params.n_max_rps - hi) / params.n_max_rps,
+                                (lo - params.n_min_rps) / max(params.n_max_rps, 1e-9),
+                                (params.tilt_max_deg - tilt) / params.tilt_max_deg])
+    k = int(np.argmin(margin))
+    reasons = []
+    if peak > params.n_max_rps:
+        reasons.append(f"rotor speed {peak:.1f} rev/s > n_max {params.n_max_rps:g}")
+    if low < params.n_min_rps:
+        reasons.append(f"rotor speed {low:.1f} rev/s < n_min {params.n_min_rps:g}")
+    if tpk > params.tilt_max_deg:
+        reasons.append(f"roll/pitch {tpk:.1f} deg > {params.tilt_max_deg:g} deg")
+    return FeasibilityReport(not reasons, peak, low, tpk, float(ts[k]), "; ".join(reasons) or "within limits")
 
 
 def _feasibility(limits_at, traj: Trajectory, t0_s: float, t1_s: float, params: QuadrotorParams,
@@ -274,19 +338,4 @@ def _feasibility(limits_at, traj: Trajectory, t0_s: float, t1_s: float, params: 
     extra = np.concatenate([np.linspace(max(ts[i] - h, t0_s), min(ts[i] + h, t1_s), 21) for i in idx])
     nr2, tilt2 = limits_at(traj, extra, params)
     ts, nr, tilt = np.concatenate([ts, extra]), np.vstack([nr, nr2]), np.concatenate([tilt, tilt2])
-    peak, low, tpk = float(nr.max()), float(nr.min()), float(tilt.max())
-    # the margin to each limit, normalised; the worst instant is where it is smallest
-    margin = np.minimum.reduce([(params.n_max_rps - nr.max(axis=1)) / params.n_max_rps,
-                                (nr.min(axis=1) - params.n_min_rps) / max(params.n_max_rps, 1e-9),
-                                (params.tilt_max_deg - tilt) / params.tilt_max_deg])
-    k = int(np.argmin(margin))
-    reasons = []
-    if peak > params.n_max_rps:
-        reasons.append(f"rotor speed {peak:.1f} rev/s > n_max {params.n_max_rps:g}")
-    if low < params.n_min_rps:
-        reasons.append(f"rotor speed {low:.1f} rev/s < n_min {params.n_min_rps:g}")
-    if tpk > params.tilt_max_deg:
-        reasons.append(f"roll/pitch {tpk:.1f} deg > {params.tilt_max_deg:g} deg")
-    return FeasibilityReport(not reasons, peak, low, tpk, float(ts[k]), "; ".join(reasons) or "within limits")
-
-
+    return _report(params, ts, nr.max(axis=1), nr.min(axis=1), tilt)

@@ -189,3 +189,33 @@ def test_lower_orders(kmax):
     assert len(got) == kmax + 1
     for k in range(kmax + 1):
         assert np.array_equal(got[k], tr.derivative(ts, k))
+
+
+# --------------------------------------------------------------------------- per-sample extremes
+
+specials = st.sampled_from([0.0, -0.0, np.nan, np.inf, -np.inf, 5e-324, -5e-324, 1.0, -1.0])
+sq_value = st.one_of(st.floats(-2.0e4, 2.0e4), specials)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(sq_value, sq_value, sq_value, sq_value), min_size=1, max_size=30))
+def test_row_extremes_equal_the_reduced_signed_table(rows):
+    """_row_limits takes sign(n^2) sqrt|n^2| of each row's largest and smallest n^2 instead of the
+    whole table's signed speeds: the same numbers (monotone, correctly rounded), zeros, NaN and
+    infinities included."""
+    from ebca.model.flatness import _signed_sqrt
+
+    sq = np.array(rows, dtype=float)
+    full = _signed_sqrt(sq)
+    assert np.array_equal(_signed_sqrt(sq.max(axis=1)), full.max(axis=1), equal_nan=True)
+    assert np.array_equal(_signed_sqrt(sq.min(axis=1)), full.min(axis=1), equal_nan=True)
+
+
+@settings(max_examples=40, deadline=None)
+@given(plans(2), when, st.floats(0.05, 3.5))
+def test_fast_feasibility_equals_the_table_reduction(traj, t0, length):
+    """plan_feasible (per-sample extremes) against plan_feasible_numpy (the whole signed table
+    reduced, the code it replaced): the same report, field for field."""
+    from ebca.model.flatness import plan_feasible_numpy
+
+    assert plan_feasible(traj, t0, t0 + length, PARAMS) == plan_feasible_numpy(traj, t0, t0 + length, PARAMS)
