@@ -9,8 +9,17 @@
 * the cost of one flatness feasibility check of a plan, fast (plan_feasible) and the
   per-order definition it must equal (plan_feasible_reference), side by side;
 * with --profile: where paper-3-quad's time goes (cProfile, cumulative seconds of the
-  planner, the feasibility checks, the quadrotor's integration, the leader's flight).
-Run: python bench/bench_quadrotor.py [--repeats N] [--profile]
+  planner, the feasibility checks, the quadrotor's integration, the leader's flight);
+* where the CPU of paper-1-quad and paper-3-quad goes without a profiler (each part timed by
+  process_time around its entry point): the planner, the flatness checks, the follower's
+  stepping and its e2 own-flight checks, the leader's flight, and what a run would cost if
+  every quadrotor-specific part were free (the ceiling of quadrotor work on these scenarios);
+* the flatness check on the plans a paper-3-quad run really checks: plan_feasible against
+  plan_feasible_numpy (the code it replaced) and the per-order reference, interleaved;
+* with --first-use: `simulate paper-3-quad` in a fresh process on an empty numba cache
+  (NUMBA_CACHE_DIR set to a new directory) and on the warm cache, CPU seconds of each.
+Run: python bench/bench_quadrotor.py [--repeats N] [--profile] [--first-use] [--only-new]
+(--only-new prints only the breakdown, the real plans' flatness cost and, with --first-use, that.)
 """
 
 from __future__ import annotations
@@ -21,7 +30,7 @@ import time
 
 import numpy as np
 from ebca.model.controller import design_controller, fly, tracking_error_bound
-from ebca.model.flatness import plan_feasible, plan_feasible_reference
+from ebca.model.flatness import plan_feasible, plan_feasible_numpy, plan_feasible_reference
 from ebca.model.planner import escape_closure_m, flee_ramp_time_s
 from ebca.model.quadrotor import QuadrotorParams
 from ebca.model.simulator import simulate
@@ -106,7 +115,12 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--profile", action="store_true", help="cProfile breakdown of paper-3-quad")
+    ap.add_argument("--first-use", action="store_true", help="simulate paper-3-quad on an empty numba cache")
+    ap.add_argument("--only-new", action="store_true", help="only the CPU breakdown and the real plans' cost")
     args = ap.parse_args()
+    if args.only_new:
+        _new_figures(args)
+        return
     spec = load_spec(SCENARIOS / "paper-3-quad.toml")
     p = spec.follower_quadrotor
     print(design_controller(p).report())
@@ -143,7 +157,7 @@ def main() -> None:
     print(f"closed loop alone ({p.controller_rate_hz:g} Hz control, RK4 {p.integration_rate_hz:g} Hz): "
           f"12 s in {wall * 1e3:.1f} ms = {12.0 / wall:.0f}x real time")
 
-    for name in ("paper-3", "paper-3-quad"):
+    for name in ("paper-3", "paper-1-quad", "paper-3-quad"):
         s = load_spec(SCENARIOS / f"{name}.toml")
         simulate(s)
         wall, cpu = _median2(lambda s=s: simulate(s), args.repeats)
@@ -155,15 +169,180 @@ def main() -> None:
     nom = StraightWithStop(np.array([0.0, 2.2, 1.0]), np.array([2.5, 6.53, 1.0]), 0.5, 1.0)
     bump = Blend(nom, OffsetBump(nom, np.array([-0.8, 0.5, 0.0]), 0.5, 2.0, 0.5, 1.0), 0.3, 1.0)
     for label, tr, t1 in (("escape (0.6 s window)", esc, 1.2), ("evasive (3 s window)", bump, 3.3)):
-        if plan_feasible(tr, 0.3, t1, p) != plan_feasible_reference(tr, 0.3, t1, p):
+        if not plan_feasible(tr, 0.3, t1, p) == plan_feasible_numpy(tr, 0.3, t1, p) \
+                == plan_feasible_reference(tr, 0.3, t1, p):
             raise SystemExit(f"fast and reference feasibility differ on the {label} plan")
         fw, fc = _per_call_ms(lambda tr=tr, t1=t1: plan_feasible(tr, 0.3, t1, p), 300)
+        nw, nc = _per_call_ms(lambda tr=tr, t1=t1: plan_feasible_numpy(tr, 0.3, t1, p), 300)
         rw, rc = _per_call_ms(lambda tr=tr, t1=t1: plan_feasible_reference(tr, 0.3, t1, p), 100)
-        print(f"feasibility check, {label}: fast {fw:.3f} ms per plan (CPU {fc:.3f}); per-order "
-              f"reference {rw:.3f} ms (CPU {rc:.3f}); same report")
+        print(f"feasibility check, {label}: fast {fw:.3f} ms per plan (CPU {fc:.3f}); before (whole "
+              f"table reduced) {nw:.3f} ms (CPU {nc:.3f}); per-order reference {rw:.3f} ms (CPU {rc:.3f}); "
+              f"same report")
     if args.profile:
         _profile(load_spec(SCENARIOS / "paper-3-quad.toml"))
+    _new_figures(args)
+
+
+def _new_figures(args) -> None:
+    for name in ("paper-1-quad", "paper-3-quad"):
+        plans = _cpu_breakdown(load_spec(SCENARIOS / f"{name}.toml"), args.repeats)
+        if name == "paper-3-quad":
+            _real_plans_cost(plans)
+    if args.first_use:
+        _first_use()
     print("(figures measured on a shared, loaded 2-core machine)")
+
+
+class _PartTimer:
+    """CPU seconds (process_time) spent inside wrapped entry points, per label; a call made while
+    another of the same group is running is not counted again (no double counting of nesting)."""
+
+    def __init__(self) -> None:
+        self.cpu: dict[str, float] = {}
+        self.order: list[str] = []  # labels in the order they were wrapped (the print order)
+        self.calls: dict[str, int] = {}
+        self._active: set[str] = set()
+        self._undo: list[tuple[object, str, object]] = []
+
+    def wrap(self, owner: object, name: str, label: str, group: str | None = None) -> None:
+        import functools
+
+        fn = getattr(owner, name)
+        group = group or label
+
+        @functools.wraps(fn)
+        def timed(*a, **k):
+            if group in self._active:
+                return fn(*a, **k)
+            self._active.add(group)
+            c0 = time.process_time()
+            try:
+                return fn(*a, **k)
+            finally:
+                self.cpu[label] = self.cpu.get(label, 0.0) + time.process_time() - c0
+                self.calls[label] = self.calls.get(label, 0) + 1
+                self._active.discard(group)
+
+        if label not in self.order:
+            self.order.append(label)
+        self._undo.append((owner, name, fn))
+        setattr(owner, name, timed)
+
+    def restore(self) -> None:
+        for owner, name, fn in reversed(self._undo):
+            setattr(owner, name, fn)
+        self._undo.clear()
+
+
+def _cpu_breakdown(spec, repeats: int) -> list[tuple]:
+    """Where a warm run's CPU goes (the least total of `repeats` runs is printed), and the
+    feasibility checks' arguments of that run (for _real_plans_cost)."""
+    from ebca.model import flatness, planner, rules, vehicle
+
+    simulate(spec)  # warm: per-process caches (design, bounds, limits), numba's cache loaded
+    best = None
+    for _ in range(max(repeats, 1)):
+        pt, plans = _PartTimer(), []
+        pt.wrap(rules, "plan_evasive", "planner (plan_evasive)")
+        pt.wrap(planner, "within_limits", "  of which v/a limits of candidates (within_limits)")
+        pt.wrap(vehicle, "check_plan", "flatness checks (check_plan: candidates + installs)")
+        for m in ("advance", "_state_at", "measured_state"):
+            pt.wrap(vehicle.QuadrotorVehicle, m, "follower stepping (QuadrotorVehicle)", group="qv")
+        pt.wrap(vehicle.QuadrotorVehicle, "escape_error_m", "e2 own-flight checks (escape_error_m)",
+                group="qv")
+        pt.wrap(vehicle, "fly_leader", "leader's flight after the run (fly_leader)")
+        orig = flatness.plan_feasible
+
+        def record(traj, t0, t1, params, dt_s=flatness.FEASIBILITY_DT_S, plans=plans, orig=orig):
+            plans.append((traj, t0, t1, params, dt_s))
+            return orig(traj, t0, t1, params, dt_s)
+
+        flatness.plan_feasible = record
+        try:
+            c0 = time.process_time()
+            simulate(spec)
+            total = time.process_time() - c0
+        finally:
+            flatness.plan_feasible = orig
+            pt.restore()
+        if best is None or total < best[0]:
+            best = (total, pt, plans)
+    total, pt, plans = best
+    H = spec.horizon_s
+    print(f"{spec.name}: CPU of a warm run {total:.3f} s = {H / total:.1f} simulated s per CPU s "
+          f"(least of {max(repeats, 1)}), by part (process_time around each entry point):")
+    for label in pt.order:
+        if label not in pt.cpu:
+            continue
+        cpu = pt.cpu[label]
+        print(f"  {label:<56} {cpu:7.3f} s {100 * cpu / total:5.1f} %  ({pt.calls[label]} calls, "
+              f"{cpu / pt.calls[label] * 1e3:.3f} ms each)")
+    quad = sum(v for k, v in pt.cpu.items() if not k.startswith(("planner", "  of which")))
+    rest = total - pt.cpu.get("planner (plan_evasive)", 0.0) - quad
+    label = "everything else (events, automaton, channel, outputs)"
+    print(f"  {label:<56} {rest:7.3f} s {100 * rest / total:5.1f} %")
+    print(f"  quadrotor-specific parts together {quad:.3f} s ({100 * quad / total:.1f} %): if they cost "
+          f"nothing the run would take {total - quad:.3f} s = {H / (total - quad):.1f} simulated s per CPU s")
+    return plans
+
+
+def _real_plans_cost(plans: list[tuple]) -> None:
+    """CPU per feasibility check on the plans a run checked: the current path, the code it
+    replaced (plan_feasible_numpy) and the per-order reference, interleaved plan by plan (the
+    least of 7 calls each: the machine is shared); and whether all three gave the same reports."""
+    checks = [c for c in plans if c[4] == plans[0][4]]
+
+    def least(fn) -> float:
+        out = []
+        for _ in range(7):
+            c0 = time.process_time()
+            fn()
+            out.append(time.process_time() - c0)
+        return min(out)
+
+    cost = {"plan_feasible": [], "plan_feasible_numpy (before)": [], "plan_feasible_reference": []}
+    same = True
+    paths = (("plan_feasible", plan_feasible), ("plan_feasible_numpy (before)", plan_feasible_numpy),
+             ("plan_feasible_reference", plan_feasible_reference))
+    for traj, t0, t1, p, dt in checks:
+        for label, fn in paths:
+            cost[label].append(least(lambda fn=fn, c=(traj, t0, t1, p, dt): fn(*c)))
+        same &= plan_feasible(traj, t0, t1, p, dt) == plan_feasible_numpy(traj, t0, t1, p, dt) \
+            == plan_feasible_reference(traj, t0, t1, p, dt)
+    print(f"flatness check on the {len(checks)} plans paper-3-quad's run checked (CPU ms per plan, least "
+          f"of 7; mean / median / max):")
+    for label, xs in cost.items():
+        a = np.array(xs) * 1e3
+        print(f"  {label:<30} {a.mean():6.3f} / {np.median(a):6.3f} / {a.max():6.3f}")
+    print(f"  the same report from all three on every plan: {same}")
+
+
+def _first_use() -> None:
+    """`simulate paper-3-quad` in a fresh process: on an empty numba cache (every kernel compiled)
+    and on the warm cache; CPU seconds of the child (user + system), imports included."""
+    import os
+    import resource
+    import subprocess
+    import sys
+    import tempfile
+
+    code = ("from ebca.model.simulator import simulate; from ebca.model.spec import load_spec; "
+            "from ebca.spec import SCENARIOS; simulate(load_spec(SCENARIOS / 'paper-3-quad.toml'))")
+
+    def child_cpu(env: dict) -> float:
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        subprocess.run([sys.executable, "-c", code], env=env, check=True)
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+
+    with tempfile.TemporaryDirectory() as d:
+        cold = child_cpu({**os.environ, "NUMBA_CACHE_DIR": d})
+        warm_dir = child_cpu({**os.environ, "NUMBA_CACHE_DIR": d})
+    warm = child_cpu(dict(os.environ))
+    print(f"simulate paper-3-quad in a new process: empty numba cache {cold:.1f} s CPU, the same cache "
+          f"again {warm_dir:.1f} s, the installed cache {warm:.1f} s; first use costs "
+          f"{cold - warm_dir:.1f} s CPU of compiling (imports, python-control and the bounds are in every "
+          f"figure)")
 
 
 def _loop_cost(spec, repeats: int) -> None:
