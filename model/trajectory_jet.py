@@ -41,7 +41,6 @@ from .trajectory import (
     StraightWithStop,
     TimeWarp,
     Trajectory,
-    hermite_basis,
     warp_compose,
 )
 
@@ -289,10 +288,15 @@ def _jet_rejoin(tr: Rejoin, t: np.ndarray, kmax: int) -> np.ndarray:
     if (~inside).any():
         out[:, ~inside] = _jet(tr.target, t[~inside], kmax)
     if inside.any():
+        # planner._hermite_basis_fast: hermite_basis's coefficients made once and evaluated by
+        # polyval's operations (no 10 Polynomial objects per order and call): the same numbers,
+        # tests/test_planner_kernels.py; a lazy import, the planner imports this module
+        from .planner import _hermite_basis_fast
+
         coeff = tr._coeff()
         tin = np.maximum(tau[inside], 0.0)
         for k in range(kmax + 1):
-            out[k][inside] = hermite_basis(tin, k) @ coeff / T**k
+            out[k][inside] = _hermite_basis_fast(tin, k) @ coeff / T**k
     return out
 
 
