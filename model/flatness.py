@@ -282,8 +282,9 @@ def _row_limits(traj: Trajectory, ts: np.ndarray, params: QuadrotorParams) -> tu
     step is correctly rounded (sqrt, a sign), so the largest (smallest) signed speed of a row
     is the signed speed of its largest (smallest) n^2, bit for bit; NaN propagates through
     both. Half the square roots and no (N, 4) table. The tilt is _roll_pitch_deg on the
-    same strided view of the flatness table (numpy's SIMD arctan2/arcsin differ from the
-    scalar libm loops in the last bit, and which loop runs depends on the layout)."""
+    same strided view of the flatness table as before (numpy's SIMD arctan2/arcsin differ from
+    libm's in the last bit, so the tilt is not compiled; and the layout is kept in case a numpy
+    build picks its loop by it)."""
     d = jet(traj, ts, 4)
     tab = flat_kernel(d[2], d[3], d[4], *_args(params))
     sq = tab[:, 19:23]
