@@ -20,17 +20,23 @@
   (NUMBA_CACHE_DIR set to a new directory) and on the warm cache, CPU seconds of each.
 Run: python bench/bench_quadrotor.py [--repeats N] [--profile] [--first-use] [--only-new]
 (--only-new prints only the breakdown, the real plans' flatness cost and, with --first-use, that.)
+Before/after side by side: `--baseline DIR [--rounds N]`, DIR a source tree to compare with (e.g.
+`mkdir /tmp/base && git archive main | tar -x -C /tmp/base`): each tree in its own process,
+alternating, the least figure of each kept: simulated s per CPU s of paper-1-quad and paper-3-quad
+and the flatness check's CPU per plan on the plans paper-3-quad's run checks.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import time
+from pathlib import Path
 
 import numpy as np
 from ebca.model.controller import design_controller, fly, tracking_error_bound
-from ebca.model.flatness import plan_feasible, plan_feasible_numpy, plan_feasible_reference
+from ebca.model.flatness import plan_feasible, plan_feasible_reference
 from ebca.model.planner import escape_closure_m, flee_ramp_time_s
 from ebca.model.quadrotor import QuadrotorParams
 from ebca.model.simulator import simulate
@@ -117,7 +123,16 @@ def main() -> None:
     ap.add_argument("--profile", action="store_true", help="cProfile breakdown of paper-3-quad")
     ap.add_argument("--first-use", action="store_true", help="simulate paper-3-quad on an empty numba cache")
     ap.add_argument("--only-new", action="store_true", help="only the CPU breakdown and the real plans' cost")
+    ap.add_argument("--baseline", type=Path, help="source tree to compare with (before/after side by side)")
+    ap.add_argument("--rounds", type=int, default=2, help="alternating rounds of --baseline's comparison")
+    ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)  # one tree's figures (internal)
     args = ap.parse_args()
+    if args.json:
+        print(json.dumps(_tree_figures(args.repeats)))
+        return
+    if args.baseline is not None:
+        _compare(args.baseline, args.rounds, args.repeats)
+        return
     if args.only_new:
         _new_figures(args)
         return
@@ -168,6 +183,8 @@ def main() -> None:
 
     nom = StraightWithStop(np.array([0.0, 2.2, 1.0]), np.array([2.5, 6.53, 1.0]), 0.5, 1.0)
     bump = Blend(nom, OffsetBump(nom, np.array([-0.8, 0.5, 0.0]), 0.5, 2.0, 0.5, 1.0), 0.3, 1.0)
+    from ebca.model.flatness import plan_feasible_numpy
+
     for label, tr, t1 in (("escape (0.6 s window)", esc, 1.2), ("evasive (3 s window)", bump, 3.3)):
         if not plan_feasible(tr, 0.3, t1, p) == plan_feasible_numpy(tr, 0.3, t1, p) \
                 == plan_feasible_reference(tr, 0.3, t1, p):
@@ -290,6 +307,8 @@ def _real_plans_cost(plans: list[tuple]) -> None:
     """CPU per feasibility check on the plans a run checked: the current path, the code it
     replaced (plan_feasible_numpy) and the per-order reference, interleaved plan by plan (the
     least of 7 calls each: the machine is shared); and whether all three gave the same reports."""
+    from ebca.model.flatness import plan_feasible_numpy
+
     checks = [c for c in plans if c[4] == plans[0][4]]
 
     def least(fn) -> float:
@@ -315,6 +334,77 @@ def _real_plans_cost(plans: list[tuple]) -> None:
         a = np.array(xs) * 1e3
         print(f"  {label:<30} {a.mean():6.3f} / {np.median(a):6.3f} / {a.max():6.3f}")
     print(f"  the same report from all three on every plan: {same}")
+
+
+def _tree_figures(repeats: int) -> dict:
+    """This tree's figures for --baseline (only public entry points, so an older tree runs it too)."""
+    from ebca.model import flatness
+
+    out: dict = {}
+    for name in ("paper-1-quad", "paper-3-quad"):
+        spec = load_spec(SCENARIOS / f"{name}.toml")
+        simulate(spec)
+        plans: list[tuple] = []
+        orig = flatness.plan_feasible
+
+        def record(traj, t0, t1, params, dt_s=flatness.FEASIBILITY_DT_S, plans=plans, orig=orig):
+            plans.append((traj, t0, t1, params, dt_s))
+            return orig(traj, t0, t1, params, dt_s)
+
+        cpus = []
+        for i in range(max(repeats, 1)):
+            flatness.plan_feasible = record if i == 0 else orig
+            try:
+                c0 = time.process_time()
+                simulate(spec)
+                cpus.append(time.process_time() - c0)
+            finally:
+                flatness.plan_feasible = orig
+        out[f"{name} simulated s per CPU s"] = spec.horizon_s / min(cpus)
+        if name == "paper-3-quad":
+            per = []
+            for traj, t0, t1, p, dt in plans:
+                best = np.inf
+                for _ in range(7):
+                    c0 = time.process_time()
+                    orig(traj, t0, t1, p, dt)
+                    best = min(best, time.process_time() - c0)
+                per.append(best * 1e3)
+            out["flatness check ms per plan, mean"] = float(np.mean(per))
+            out["flatness check ms per plan, worst"] = float(np.max(per))
+            out["plans checked"] = len(per)
+    return out
+
+
+def _compare(baseline: Path, rounds: int, repeats: int) -> None:
+    """Before (baseline tree) and after (this tree), each in its own process, alternating."""
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_planner import _shim
+
+    here = Path(__file__).resolve()
+    figs: dict[str, list[dict]] = {"before": [], "after": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = {"before": _shim(baseline.resolve(), Path(tmp) / "before"), "after": None}
+        for _ in range(max(rounds, 1)):
+            for which in ("before", "after"):
+                env = dict(os.environ)
+                if paths[which] is not None:
+                    env["PYTHONPATH"] = str(paths[which])
+                cmd = [sys.executable, str(here), "--json", "--repeats", str(repeats)]
+                proc = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
+                figs[which].append(json.loads(proc.stdout.strip().splitlines()[-1]))
+    print(f"before ({baseline}) / after (this tree), the best of {max(rounds, 1)} alternating rounds, "
+          f"CPU of this machine (shared, loaded):")
+    for key in figs["after"][0]:
+        higher = "per CPU s" in key
+        pick = max if higher else min
+        b, a = pick(f[key] for f in figs["before"]), pick(f[key] for f in figs["after"])
+        print(f"  {key:<40} {b:10.3f} {a:10.3f}")
 
 
 def _first_use() -> None:
