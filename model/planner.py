@@ -132,7 +132,8 @@ def flee_ramp_time_s(v_max_mps: float, a_max_mps2: float) -> float:
 
 def escape_closure_m(v_leader_max_mps: float, v_follower_max_mps: float,
                      a_follower_max_mps2: float, u0_mps: float | None = None) -> float:
-    """Worst-case loss of distance along the flee direction during the escape ramp.
+    """Worst-case loss of distance along the flee direction during the escape ramp: a
+    certified upper bound (never below the true loss), not a rounded root.
 
     Along the flee direction d the follower's velocity is u0 + (V_F - u0) S(s) (u0 its
     speed along d when the escape starts; at worst -V_F, heading straight at the
@@ -140,17 +141,97 @@ def escape_closure_m(v_leader_max_mps: float, v_follower_max_mps: float,
     until S(s*) = (V_L - u0)/(V_F - u0). C = T [(V_L - u0) s* - (V_F - u0) Int_0^s* S],
     T the ramp time. For u0 = -V_F this is the number the threshold obligation
     derives symbolically (proofs/README section 3); C falls as u0 grows.
+
+    s* is found by brentq, then bracketed in exact rational arithmetic (closure_root_bracket:
+    S(lo) <= k <= S(hi), by exact bisection where the float guess is off), and the returned number is
+    closure_upper_bound over that bracket (>= C for every s* in it: the loss is concave in s,
+    proofs/escape_box.py decides that on symbols) rounded up to the next float.
     """
+    from fractions import Fraction
+
     vl, vf = v_leader_max_mps, v_follower_max_mps
     u0 = -vf if u0_mps is None else float(np.clip(u0_mps, -vf, vf))
     if u0 >= vl:
         return 0.0
     T = flee_ramp_time_s(vf, a_follower_max_mps2)
-    k = min((vl - u0) / (vf - u0), 1.0) if vf > u0 else 1.0
-    from scipy.optimize import brentq  # here: scipy.optimize costs ~0.4 s of the CLI's import
+    k = min((Fraction(vl) - Fraction(u0)) / (Fraction(vf) - Fraction(u0)), Fraction(1)) if vf > u0 \
+        else Fraction(1)
+    if k >= 1:
+        lo = hi = Fraction(1)
+    else:
+        from scipy.optimize import brentq  # here: scipy.optimize costs ~0.4 s of the CLI's import
 
-    s_star = 1.0 if k >= 1.0 else float(brentq(lambda x: float(smoothstep(np.array(x))) - k, 0, 1))
-    return T * ((vl - u0) * s_star - (vf - u0) * float(smoothstep_integral(np.array(s_star))))
+        guess = float(brentq(lambda x: float(smoothstep(np.array(x))) - float(k), 0, 1))
+        lo, hi = closure_root_bracket(k, guess)
+    bound = closure_upper_bound(Fraction(vl), Fraction(vf), Fraction(T), Fraction(u0), lo, hi,
+                                _exact_smoothstep, _exact_smoothstep_integral)
+    out = float(bound)
+    return out if Fraction(out) >= bound else float(np.nextafter(out, np.inf))
+
+
+def _exact_coefficients(poly: Polynomial) -> tuple:
+    from fractions import Fraction
+
+    return tuple(Fraction(float(c)) for c in poly.coef)  # (integers and halves: exact in binary)
+
+
+_S_EXACT: list = []
+
+
+def _exact_smoothstep(x):
+    """The model's smoothstep polynomial (trajectory._S) in exact arithmetic on [0, 1]."""
+    from .trajectory import _S
+
+    if not _S_EXACT:
+        _S_EXACT.extend([_exact_coefficients(_S), _exact_coefficients(_S.integ())])
+    return _horner(_S_EXACT[0], x)
+
+
+def _exact_smoothstep_integral(x):
+    """Its integral from 0 (trajectory._S.integ()), exact."""
+    _exact_smoothstep(0)
+    return _horner(_S_EXACT[1], x)
+
+
+def _horner(coef: tuple, x):
+    """sum c_i x^i for an exact rational x = n/d, in integers (coefficients are halves)."""
+    from fractions import Fraction
+
+    x = Fraction(x)
+    n, d, deg = x.numerator, x.denominator, len(coef) - 1
+    num = sum(int(2 * c) * n**i * d ** (deg - i) for i, c in enumerate(coef) if c)
+    return Fraction(num, 2 * d**deg)
+
+
+def closure_root_bracket(k, guess: float):
+    """(lo, hi), exact rationals in [0, 1] with S(lo) <= k <= S(hi) checked in exact
+    arithmetic (S the model's smoothstep, increasing on [0, 1]: the root s* of S = k lies
+    in it); widened around the float guess until the check passes, else by exact bisection
+    from (0, 1) (S(0) = 0, S(1) = 1: a bracket for 0 <= k <= 1, kept by every step)."""
+    from fractions import Fraction
+
+    g = Fraction(round(guess * 2**44), 2**44)  # (a short dyadic: small exact numbers)
+    for eta in (Fraction(1, 2**40), Fraction(1, 2**30), Fraction(1, 2**20)):
+        lo, hi = max(g - eta, Fraction(0)), min(g + eta, Fraction(1))
+        if _exact_smoothstep(lo) <= k <= _exact_smoothstep(hi):
+            return lo, hi
+    # the float guess is off (k within float rounding of 1, where S - 1 has a five-fold zero
+    # and the float S is flat over ~1e-3): exact bisection from [0, 1]
+    lo, hi = Fraction(0), Fraction(1)
+    for _ in range(48):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if _exact_smoothstep(mid) <= k else (lo, mid)
+    return lo, hi
+
+
+def closure_upper_bound(vl, vf, ramp_s, u0, lo, hi, S, Sigma):
+    """T [g(lo) + g'(lo) (hi - lo)], g(s) = (V_L - u0) s - (V_F - u0) Sigma(s): the tangent
+    of the concave loss at lo carried to hi. For lo <= s* <= hi with S(lo) <= k it is >=
+    T g(s*) = C(u0) (g' = (V_L - u0) - (V_F - u0) S >= 0 at lo; proofs/escape_box.py
+    decides that inequality on symbols, with this very function evaluated on them)."""
+    g_lo = (vl - u0) * lo - (vf - u0) * Sigma(lo)
+    slope = (vl - u0) - (vf - u0) * S(lo)
+    return ramp_s * (g_lo + slope * (hi - lo))
 
 
 def escape_certified(projection_m: float, s_bar_m: float, radius_m: float, closure_m: float) -> bool:
@@ -273,8 +354,28 @@ def plan_emergency(
                 score -= _NOMINAL_WEIGHT * float(np.linalg.norm(pos[-1] - nominal.position(ts[-1])))
         if score > best_score:
             best, best_score, certified = cand, score, True
+    if certified and not escape_keeps_floor(float(p0[2]), float(v0[2]), ramp, limits):
+        certified = False  # (a re-aim: the running escape goes on, rules.a_replan_emergency)
     traj = Flee(p0_m=p0, v0_mps=v0, v1_mps=limits.v_max_mps * best, t0_s=t_now_s, ramp_s=ramp)
     return Plan(traj, "emergency", np.inf, np.nan, (0.0, 0.0, 0.0), 0.0, certified)
+
+
+def escape_keeps_floor(z0_m, vz0_mps, ramp_s, limits: PlannerLimits):
+    """Can a flee (d_z >= 0) from height z0 and vertical speed vz0 not sink below the ground +
+    margin? Its vertical speed is vz0 (1 - S) + V_F d_z S >= vz0 (1 - S), so it sinks by at
+    most max(0, -vz0) T (s - Sigma(s)) <= max(0, -vz0) T / 2; the ground + margin is the
+    planner's floor (limits.z_min_m) minus the dip V_F T / 2 it keeps for a first e2.
+    A first e2 from a plan (z0 >= the floor, |vz0| <= V_F) always passes; a chain of re-aims
+    each restarting the ramp while still sinking did not (it sank 2.4 m below the floor at
+    one re-aim per 0.06 s): such a re-aim is refused (proofs/geofence.py, README 3.4)."""
+    floor = limits.z_min_m - limits.v_max_mps * ramp_s / 2
+    try:
+        sinking = max(0.0, -vz0_mps)
+    except TypeError:  # (sympy symbols: the prover reads this very test on them)
+        import sympy
+
+        sinking = sympy.Max(0, -vz0_mps)
+    return z0_m - sinking * ramp_s / 2 >= floor - 1e-9
 
 
 # when the escape could stop (seconds after its ramp) and the window the stopped follower is judged over

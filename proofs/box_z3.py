@@ -109,9 +109,21 @@ def _q(x: float):
     return _z3().RealVal(f"{f.p}/{f.q}")
 
 
-def _threshold(spec, net) -> Formula | str:
-    if getattr(spec, "follower_quadrotor", None) is not None or getattr(spec, "leader_quadrotor", None):
-        return "a quadrotor's tracking error bound comes from a simulation of the vehicle: no symbolic form"
+# the box numbers a quadrotor's eps (vehicle.threshold_tracking_error) reads: the follower's
+# bound and escape family at V_F, A_F, the leader's deviation bound at V_L
+EPS_READS = frozenset({"leader_v_max_mps", "follower_v_max_mps", "follower_a_max_mps2"})
+QUAD_EPS_NOTE = ("a quadrotor's eps (vehicle.threshold_tracking_error: the controller's bound and the flown "
+                 "escape family at V_F, A_F, the leader's deviation at V_L) is a number computed per spec, "
+                 "not a formula: over a box that ranges over V_L, V_F or A_F the threshold and escape_lemma "
+                 "are sampled at the box's points (the corner search), never decided")
+
+
+def _threshold(spec, net, eps_m: float | None = None) -> Formula | str:
+    """eps_m: a quadrotor's eps, where the box ranges over none of the numbers it reads
+    (boxes.symbolic_verdicts checks that and computes it at the corners): then a constant."""
+    quad = getattr(spec, "follower_quadrotor", None) is not None or getattr(spec, "leader_quadrotor", None)
+    if quad and eps_m is None:
+        return QUAD_EPS_NOTE
     from ebca.model.vehicle import threshold_tracking_error
 
     from .obligations import escape_closure_symbolic
@@ -121,7 +133,7 @@ def _threshold(spec, net) -> Formula | str:
     ren = {sy["V_L"]: P("V_L"), sy["V_F"]: P("V_F"), sy["A_F"]: P("A_F"), sy["s"]: s}
     closure = sp.expand(sy["closure_at_s"].subs(ren))
     S = sy["S"].subs(ren)
-    eps = exact_real_fraction(threshold_tracking_error(spec)["used_m"])
+    eps = exact_real_fraction(threshold_tracking_error(spec)["used_m"] if eps_m is None else eps_m)
     vl, vf, af = P("V_L"), P("V_F"), P("A_F")
     del S  # (the root 2 V_F S(s*) = V_L + V_F is not needed: see below)
     # The max form: C = max over the ramp phase s in [0,1] of closure_at_s (the point
@@ -460,7 +472,9 @@ def _search(check: Callable, box: dict[str, tuple[float, float]], max_depth: int
         in_time = queries < budget and time.perf_counter() - t0 < SEARCH_BUDGET_S
         leaf, n, split = check(b, depth >= max_depth or not in_time)
         queries += n
-        halves = _halves(b, width, reads) if split and depth < max_depth and in_time else None
+        # (split: True, or the set of variables the failure depends on: split only those)
+        along = reads if split is True else set(split) & reads if split else set()
+        halves = _halves(b, width, along) if along and depth < max_depth and in_time else None
         if halves is None:
             leaves.append(leaf)
             continue
@@ -538,14 +552,20 @@ def decide_reader(name: str, kind: str, run: Callable[[dict[str, tuple[float, fl
                    and (reads is None or SYMBOL[k] in reads)}
 
     def check(b, bottom):
-        cert = run(b)
+        got = run(b)
+        # run may return (certificate, the box names the verdict depends on, queries): split
+        # only along those (e.g. loss_recovery: delta_max where the failing values are some
+        # of the sub-box's, tau_max only where its two ends differ)
+        cert, along, n = got if isinstance(got, tuple) else (got, None, 1)
+        split_names = True if along is None else {k for k in along if k in guard_names}
         if cert.verdict in HOLDING:
-            return Leaf(b, cert.verdict), 1, False
+            return Leaf(b, cert.verdict), n, False
         if cert.verdict == "unknown":
-            return Leaf(b, "unknown"), 1, False
+            return Leaf(b, "unknown", note=cert.derivation), n, split_names if along is not None else False
         cex = cert.counterexample or {}
         w = {k: float(cex[SYMBOL[k]]) for k in b if SYMBOL[k] in cex}
-        return Leaf(b, cert.verdict, w or None), 1, bool(guard_names)
+        whole = along is not None and not split_names
+        return Leaf(b, cert.verdict, w or None, whole=whole), n, bool(guard_names) and split_names
 
     leaves, queries = _search(check, box, max_depth, budget, guard_names)
     v = BoxVerdict(name, kind, _overall(leaves), "z3 guards (over_box)", leaves, queries,
@@ -566,5 +586,6 @@ GUARD_READERS = ("receipt_rule", "plan_installed", "event_rule", "return_plan", 
 SYMBOLIC = frozenset(FORMULAS) | frozenset(GUARD_READERS)
 # the obligations with no symbolic form over a box, and why (sampled at corners): none since
 # escape_lemma (proofs/escape_box.py), geofence (geofence.geofence_over_box) and loss_recovery
-# (boxes._loss_recovery_over_box) have theirs; a quadrotor's threshold and escape_lemma say why
+# (boxes._loss_recovery_over_box) have theirs; a quadrotor's threshold and escape_lemma over a
+# box of EPS_READS say why (QUAD_EPS_NOTE)
 NO_FORM: dict[str, str] = {}

@@ -4,9 +4,10 @@
 z3 over the box variables themselves (proofs/box_z3.py: for all x in the box, premises =>
 claim, as unsat of box & premises & not claim; a sat model is a witness inside the box, and
 bisection guided by z3 locates the failing sub-boxes); escape_lemma by its parts
-(proofs/escape_box.py), geofence by its case (it reads no box number), loss_recovery per
-integer delta_max with tau_max a z3 term. The obligations with no symbolic form (a
-quadrotor's threshold and escape_lemma: eps from a simulation) and the assumption checks
+(proofs/escape_box.py), geofence by its parts (reach and the ground lemma as z3 formulas,
+the floor for every number), loss_recovery per integer delta_max with tau_max a z3 term.
+The obligations with no symbolic form (a quadrotor's threshold and escape_lemma over a box
+of V_L, V_F or A_F: eps from a simulation) and the assumption checks
 are run on points of the box (the spec re-read with those numbers,
 so every derived value is recomputed by the loader), by branch and bound: a sub-box whose
 corners all hold is settled, one with a failing corner is split along its widest side
@@ -136,8 +137,8 @@ class BoxResult:
         if not rest and all(s.status == "holds" and s.decided for s in self.sub_boxes):
             kind = "statistical" if any(by[o].verdict == "statistical" for o in parts) else "proved"
             return (f"{kind} on the whole box (every premise by z3 over the box or for every number, "
-                    "assumptions by corners; escape_lemma's planner closure tied to its root form at "
-                    "sampled points, proofs/escape_box.py)")
+                    "assumptions by corners; escape_lemma's planner closure certified by z3 over every "
+                    "exact root bracket, proofs/escape_box.py)")
         sampled = sorted(set(rest) | set(self.undecided))
         return (f"{len(z3_parts)} of {len(SAFETY_PARTS)} premises proved on the whole box by z3; "
                 f"sampled: {', '.join(sampled) or '-'}")
@@ -271,6 +272,9 @@ class _Evaluator:
         self.skip = skip
         self.cache: dict[tuple, tuple[str, ...]] = {}
         self.point_mass = True
+        # a quadrotor's eps is one number on a box over none of box_z3.EPS_READS: the corner
+        # argument then holds as for a point mass (set by decide_box)
+        self.eps_constant = False
 
     def failing(self, point: dict[str, float]) -> tuple[str, ...]:
         key = tuple(sorted(point.items()))
@@ -282,8 +286,8 @@ class _Evaluator:
             except SpecError as exc:
                 self.cache[key] = (f"spec refused: {exc}",)
                 return self.cache[key]
-            if getattr(spec, "follower_quadrotor", None) is not None or \
-                    getattr(spec, "leader_quadrotor", None) is not None:
+            if (getattr(spec, "follower_quadrotor", None) is not None or
+                    getattr(spec, "leader_quadrotor", None) is not None) and not self.eps_constant:
                 self.point_mass = False  # (a quadrotor's eps comes from a simulation: sampled only)
             certs = _point_certificates(spec, build_network(spec, self.overrides), self.skip)
             self.cache[key] = tuple(c.obligation for c in certs if c.kind != "liveness" and not c.holds)
@@ -347,12 +351,18 @@ def symbolic_verdicts(data: dict[str, Any], source: str, method: str | None, ove
     def confirm(name):
         return lambda pt: point_verdict(data, source, method, overrides, name, {**pt})
 
+    eps_fixed = _constant_quadrotor_eps(specs, box)
     for name in box_z3.FORMULAS:
-        f = box_z3.box_formula(name, spec, net)
+        f = box_z3.box_formula(name, spec, net) if not (name == "threshold" and eps_fixed is not None) \
+            else box_z3._threshold(spec, net, eps_m=eps_fixed)
         if isinstance(f, str):
             none[name] = f
             continue
         out.append(box_z3.decide_formula(f, spec, box, max_depth=max_depth, point_verdict=confirm(name)))
+        if name == "threshold" and eps_fixed is not None:
+            out[-1].notes.append(f"quadrotor eps = {eps_fixed:.6g} m, one number on the whole box: it "
+                                 "reads only V_L, V_F, A_F and the vehicle, none of which the box ranges "
+                                 "over (the corners agree)")
     guard_box = {box_z3.SYMBOL[k]: v for k, v in box.items() if box_z3.SYMBOL[k] in
                  ("s_bar", "e_bar", "tau_max", "delta_max")}
     nets = [(sp_, build_network(sp_, overrides)) for sp_ in specs]
@@ -376,20 +386,36 @@ def symbolic_verdicts(data: dict[str, Any], source: str, method: str | None, ove
     return out, none
 
 
+def _constant_quadrotor_eps(specs, box) -> float | None:
+    """A quadrotor spec's eps where the box ranges over none of the numbers it reads
+    (box_z3.EPS_READS): then it is one number on the whole box (the corner specs must agree);
+    None for a point mass (its eps is the typed number: the usual path) or a box over them."""
+    from ebca.model.vehicle import threshold_tracking_error
+
+    from .box_z3 import EPS_READS
+
+    quad = any(getattr(s, "follower_quadrotor", None) is not None or getattr(s, "leader_quadrotor", None)
+               is not None for s in specs)
+    if not quad or set(box) & EPS_READS:
+        return None
+    eps = {float(threshold_tracking_error(s)["used_m"]) for s in specs}
+    return eps.pop() if len(eps) == 1 else None
+
+
 def _fence_and_escape(data, source, method, overrides, box, specs, net, decided, none, confirm, max_depth):
     """escape_lemma (proofs/escape_box.py; needs the threshold's z3 form) and geofence
     (proofs/geofence.geofence_over_box) over the box."""
     from .escape_box import escape_lemma_over_box
     from .geofence import geofence_over_box
 
-    out = [geofence_over_box(specs, net, box, point_verdict=confirm("geofence"))]
+    out = [geofence_over_box(specs, net, box, point_verdict=confirm("geofence"), max_depth=max_depth)]
     thr = next((v for v in decided if v.obligation == "threshold"), None)
     if thr is None:
         none["escape_lemma"] = "its threshold premise has no symbolic form here (" + \
             none.get("threshold", "no threshold verdict") + ")"
         return out
     out.append(escape_lemma_over_box(specs[0], net, box, thr, max_depth=max_depth,
-                                     point_verdict=confirm("escape_lemma")))
+                                     point_verdict=confirm("escape_lemma"), corner_specs=specs))
     return out
 
 
@@ -422,25 +448,53 @@ def _loss_recovery_over_box(data, source, method, overrides, box, spec, confirm,
                 nets[dm] = (sp_, build_network(sp_, overrides))
         return nets[dm]
 
+    def decide(dm: int, tau: dict):
+        sp_, net_ = at(dm)
+        if sp_ is None:
+            return None
+        with over_box(tau):
+            return loss_recovery(sp_, net_)
+
     def run(b):
+        """Every integer delta_max of the sub-box, tau_max over its side; returns the first
+        failing certificate and the box names its failure depends on: delta_max when some
+        values of the sub-box hold and some fail, tau_max when a failing value's verdict
+        differs between the two ends of the tau side (the arrival bound is linear in tau
+        once delta_max is fixed, so equal ends mean the whole side)."""
         dlo, dhi = b.get("delta_max", (float(spec.network.delta_max),) * 2)
         values = range(math.ceil(dlo), math.floor(dhi) + 1)
         tau = {"tau_max": b["tau_max_s"]} if "tau_max_s" in b else {}
         fill = {box_z3.SYMBOL[k]: lo for k, (lo, _) in b.items()}
-        if len(values) > MAX_INTEGER_VALUES:
-            return Certificate("loss_recovery", "", [], "", "unknown", "box", 0.0, kind="liveness")
-        last = None
+        if len(values) > MAX_INTEGER_VALUES:  # too many to decide one by one: split delta_max first
+            return (Certificate("loss_recovery", "", [], "", "unknown", "box", 0.0, kind="liveness",
+                                derivation=f"more than {MAX_INTEGER_VALUES} delta_max values in one sub-box"),
+                    {"delta_max"}, 0)
+        first_bad, good, n, failing = None, 0, 0, []
         for dm in values:
-            sp_, net_ = at(dm)
-            if sp_ is None:
-                return Certificate("loss_recovery", "", [], "", "refuted", "loader", 0.0, kind="liveness",
+            n += 1
+            cert = decide(dm, tau)
+            if cert is None:
+                cert = Certificate("loss_recovery", "", [], "", "refuted", "loader", 0.0, kind="liveness",
                                    counterexample={**fill, "delta_max": float(dm)})
-            with over_box(tau):
-                last = loss_recovery(sp_, net_)
-            if not last.holds:
-                return replace(last, counterexample={**fill, **(last.counterexample or {}),
-                                                     "delta_max": float(dm)})
-        return last
+            if cert.holds:
+                good += 1
+                last = cert
+                continue
+            failing.append(dm)
+            if first_bad is None:
+                first_bad = replace(cert, counterexample={**fill, **(cert.counterexample or {}),
+                                                          "delta_max": float(dm)})
+        if first_bad is None:
+            return last, set(), n
+        along = {"delta_max"} if good else set()
+        if tau and b["tau_max_s"][0] < b["tau_max_s"][1]:
+            for dm in failing:
+                ends = [decide(dm, {"tau_max": (x, x)}) for x in b["tau_max_s"]]
+                n += 2
+                if any(c is not None and c.holds for c in ends):
+                    along.add("tau_max_s")
+                    break
+        return first_bad, along, n
 
     v = box_z3.decide_reader("loss_recovery", "liveness", run, box, max_depth=max_depth,
                              point_verdict=confirm("loss_recovery"),
@@ -471,6 +525,9 @@ def decide_box(path: str | Path, box: dict[str, tuple[float, float]], *, method:
     symbolic, no_form = symbolic_verdicts(data, str(p), method, dict(overrides or {}), box, max_depth)
     decided_by_z3 = frozenset(v.obligation for v in symbolic)
     ev = _Evaluator(data, str(p), method, dict(overrides or {}), decided_by_z3)
+    from .box_z3 import EPS_READS
+
+    ev.eps_constant = not (set(box) & EPS_READS)
     integer = {k: PARAMETERS[k][2] for k in box}
     width = {k: (hi - lo) for k, (lo, hi) in box.items()}
     out: list[SubBox] = []

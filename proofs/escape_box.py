@@ -33,19 +33,32 @@ Premises that read no spec number (the automaton's entries into the escape, the 
 flyable for all V_F, A_F > 0, escape_certified => the lemma for all numbers, the
 threshold's S being the model's) are decided once and hold or fail on the whole box; the
 re-aim action (rules.a_replan_emergency keeps the running escape when the fresh set
-certifies no direction) is executed once, on the box's lower-corner spec: it checks the
-code path (the action consults the certificate), whose soundness is the premises above.
-The planner's closure itself (planner.escape_closure_m) is a root finder (brentq), with no
-symbolic form: it is tied to the root form above by the twin check (induction
-._closure_grid_finding: escape_closure_m(u0) >= the closed form) at the box's corners, its
-centre and the middles of its sides, 9 u0 each, and by tests/test_boxes.py on generated
-inputs. That tie is the one sampled step; the report says so.
+certifies no direction) is executed on the world of each of the box's corner specs (lower
+and upper): it checks the code path (the action consults the certificate), whose soundness
+is the premises above; that per-corner execution is the one sampled part, and the report
+says so.
+The planner's closure itself (planner.escape_closure_m) is no longer a rounded root: it
+brackets the root in exact rational arithmetic (planner.closure_root_bracket: S(lo) <= k <=
+S(hi) checked exactly on every call, else [0, 1]) and returns closure_upper_bound over the
+bracket, rounded up. Its soundness is decided here, not sampled:
+
+* closure certified (a box formula over V_L, V_F): the model's closure_upper_bound,
+  evaluated on symbols with S(lo), Sigma(lo), Sigma(sigma) as reals, is >= T g(u0, sigma)
+  at the root sigma, for every u0 in [-V_F, V_L), every ramp time T > 0 and every bracket
+  with (V_F - u0) S(lo) <= V_L - u0, lo <= sigma <= hi and
+  H2 = Sigma(sigma) - Sigma(lo) - S(lo)(sigma - lo) >= 0;
+* the bracket facts (no spec number, decided once): S strictly increasing on [0, 1] (so
+  S(lo) <= k = S(sigma) <= S(hi) puts sigma in [lo, hi]) and H2 >= 0 for lo <= sigma (Sigma
+  convex);
+* what stays code, not proof: closure_root_bracket's exact test itself (run on every call;
+  tests/test_boxes.py plants a wrong bracket) and the final round-up to a float.
 """
 
 from __future__ import annotations
 
 import itertools
 from collections.abc import Callable
+from functools import cache
 
 import sympy as sp
 
@@ -60,11 +73,13 @@ from .box_z3 import (
     decide_formula,
 )
 
-__all__ = ["escape_formulas", "escape_lemma_over_box", "smoothstep_symbolic", "TWIN_NOTE"]
+__all__ = ["escape_formulas", "escape_lemma_over_box", "smoothstep_symbolic", "CLOSURE_NOTE",
+           "closure_formula", "bracket_findings"]
 
-TWIN_NOTE = ("the planner's numeric closure escape_closure_m (a root finder) is tied to the root form z3 "
-             "decides by the twin check at {n} point(s) of the box x 9 u0 (and on generated inputs in "
-             "tests/test_boxes.py): the one sampled step")
+CLOSURE_NOTE = ("the planner's closure escape_closure_m is certified for every number: "
+                "closure_upper_bound (on symbols) >= the root form's C(u0) for every exactly checked "
+                "bracket (z3), the bracket facts for the model's S (z3); the bracket test itself runs in "
+                "exact arithmetic on every call")
 
 
 def smoothstep_symbolic(s: sp.Symbol) -> tuple[sp.Expr, sp.Expr]:
@@ -135,18 +150,88 @@ def escape_formulas(spec) -> list[Formula]:
     return out
 
 
-def _speed_points(box: dict[str, tuple[float, float]]) -> list[dict[str, float]]:
-    """Corners, centre and side middles of the box in V_L, V_F, A_F (3 values per side)."""
+def closure_formula(spec) -> Formula:
+    """planner.closure_upper_bound on symbols >= T g(u0, sigma), for every exactly checked
+    bracket (see the module docstring): the planner's closure is never below C(u0)."""
+    from ebca.model.planner import closure_upper_bound
+
+    vl, vf = P("V_L"), P("V_F")
+    u0, lo, hi, sg, T = sp.symbols("u0 lo hi sigma T")
+    S_lo, Sig_lo, Sig_sg = sp.symbols("S_lo Sigma_lo Sigma_sigma")
+    bound = sp.sympify(closure_upper_bound(vl, vf, T, u0, lo, hi, lambda x: S_lo, lambda x: Sig_lo))
+    target = T * ((vl - u0) * sg - (vf - u0) * Sig_sg)
+    prem = (vl > 0, vf >= vl, u0 >= -vf, u0 < vl, T > 0, lo >= 0, lo <= sg, sg <= hi, hi <= 1,
+            (vf - u0) * S_lo <= vl - u0, Sig_sg - Sig_lo - S_lo * (sg - lo) >= 0)
+    return Formula("escape_lemma", "safety", prem, bound < target, (u0, lo, hi, sg, T, S_lo, Sig_lo, Sig_sg),
+                   frozenset({"V_L", "V_F"}),
+                   f"closure certified: planner.closure_upper_bound on symbols = {bound} >= T g(u0, sigma) "
+                   "at the root for every bracket with (V_F - u0) S(lo) <= V_L - u0, lo <= sigma <= hi, "
+                   "Sigma(sigma) - Sigma(lo) - S(lo)(sigma - lo) >= 0 (u0 >= V_L: the planner returns "
+                   "0 = C(u0))")
+
+
+@cache
+def _bracket_facts() -> tuple:
+    from .induction import _for_all
+
+    a, b = sp.symbols("a b")
+    S, Sig = smoothstep_symbolic(a)
+    Sb, Sigb = S.subs(a, b), Sig.subs(a, b)
+    unit = [a >= 0, b >= 0, a <= 1, b <= 1]
+    return (_for_all("S strictly increasing on [0, 1] (a bracket S(lo) <= k <= S(hi) holds the root)",
+                     unit + [a < b], Sb > S),
+            _for_all("Sigma convex: Sigma(b) - Sigma(a) - S(a)(b - a) >= 0 for 0 <= a <= b <= 1",
+                     unit + [a <= b], Sigb - Sig - S * (b - a) >= 0))
+
+
+def exact_closure_lower_m(vl: float, vf: float, af: float, u0: float):
+    """An exact rational lower bound of the root form's C(u0) for the ramp flown
+    (T = planner.flee_ramp_time_s(V_F, A_F)): the loss T g(s) at both ends of a 2^-48 exact
+    bisection bracket of the root (the peak lies between, within ~1e-28 of both)."""
+    from fractions import Fraction
+
+    from ebca.model.planner import _exact_smoothstep, _exact_smoothstep_integral, flee_ramp_time_s
+
+    u0 = max(-vf, min(vf, u0))
+    if u0 >= vl:
+        return Fraction(0)
+    a, b = Fraction(vl) - Fraction(u0), Fraction(vf) - Fraction(u0)
+    k = min(a / b, Fraction(1)) if b > 0 else Fraction(1)
+    lo, hi = Fraction(0), Fraction(1)
+    for _ in range(48):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if _exact_smoothstep(mid) <= k else (lo, mid)
+    T = Fraction(flee_ramp_time_s(vf, af))
+    return max(T * (a * x - b * _exact_smoothstep_integral(x)) for x in (lo, hi))
+
+
+def wiring_finding(vl: float, vf: float, af: float, points: int = 9):
+    """escape_closure_m(V_L, V_F, A_F, u0) >= exact_closure_lower_m in exact arithmetic on
+    `points` u0 of [-V_F, V_F]: the certified bound is fed the ramp flown and the clipped u0
+    (what closure_formula leaves free: T is any positive symbol there)."""
+    from fractions import Fraction
+
+    from ebca.model.planner import escape_closure_m
+
+    from .rules_read import Finding
+
+    worst, at = Fraction(0), None
+    for i in range(points):
+        u0 = -vf + 2 * vf * i / (points - 1)
+        short = exact_closure_lower_m(vl, vf, af, u0) - Fraction(escape_closure_m(vl, vf, af, u0))
+        if short > worst:
+            worst, at = short, u0
+    short = "" if worst <= 0 else f": short by {float(worst):.3g} m"
+    return Finding(worst <= 0, f"wiring: escape_closure_m(u0) >= the exact loss of the ramp flown (T = "
+                   f"flee_ramp_time_s) on {points} u0, exact arithmetic{short}",
+                   None if worst <= 0 else {"u0_mps": at, "closure_shortfall_m": float(worst)})
+
+
+def _wiring_leaves(spec, box) -> tuple[list[Leaf], int]:
+    """The wiring check at the box's corners, centre and side middles in V_L, V_F, A_F."""
     names = [k for k in ("leader_v_max_mps", "follower_v_max_mps", "follower_a_max_mps2") if k in box]
     axes = [sorted({box[k][0], (box[k][0] + box[k][1]) / 2, box[k][1]}) for k in names]
-    return [dict(zip(names, p, strict=True)) for p in itertools.product(*axes)]
-
-
-def _twin_leaves(spec, box) -> tuple[list[Leaf], int]:
-    """The planner's closure against the root form at the speed points of the box."""
-    from .induction import _closure_grid_finding
-
-    pts = _speed_points(box)
+    pts = [dict(zip(names, p, strict=True)) for p in itertools.product(*axes)]
     leaves = []
     for pt in pts:
         vl = pt.get("leader_v_max_mps", spec.leader_v_max_mps)
@@ -154,17 +239,38 @@ def _twin_leaves(spec, box) -> tuple[list[Leaf], int]:
         af = pt.get("follower_a_max_mps2", spec.follower_a_max_mps2)
         if not (vf >= vl and vf > 0 and af > 0):
             continue  # (the speeds part refutes there)
-        f = _closure_grid_finding(vl, vf, af)
+        f = wiring_finding(vl, vf, af)
         if not f.ok:
-            mid = {k: (lo + hi) / 2 for k, (lo, hi) in box.items()}
-            w = {**mid, **pt}
-            leaves.append(Leaf({k: (w[k], w[k]) for k in box}, "refuted", w,
-                               note=f"twin: {f.what}"))
+            w = {**{k: (lo + hi) / 2 for k, (lo, hi) in box.items()}, **pt}
+            leaves.append(Leaf({k: (w[k], w[k]) for k in box}, "refuted", w, note=f.what))
     return leaves, len(pts)
 
 
-def _fixed_findings(spec, net) -> list:
-    """The premises that read no spec number (decided once for the whole box)."""
+def bracket_findings() -> list:
+    """The bracket facts for the model's smoothstep (no spec number: decided once), and the
+    planner's bracket routine's output on guesses far off the root (it must still return a
+    true bracket: exact test, widening, then [0, 1])."""
+    from fractions import Fraction
+
+    from ebca.model.planner import _exact_smoothstep, closure_root_bracket
+
+    from .rules_read import Finding
+
+    bad = []
+    for k in (Fraction(1, 10**6), Fraction(1, 3), Fraction(1, 2), Fraction(999_999, 10**6)):
+        for guess in (0.0, 0.25, 0.5, 0.75, 1.0):
+            lo, hi = closure_root_bracket(k, guess)
+            if not (0 <= lo <= hi <= 1 and _exact_smoothstep(lo) <= k <= _exact_smoothstep(hi)):
+                bad.append((float(k), guess))
+    run = Finding(not bad, "planner.closure_root_bracket returns S(lo) <= k <= S(hi) (exact) from far-off "
+                  "guesses (executed: 4 k x 5 guesses)" + (f" fails at {bad[0]}" if bad else ""),
+                  None if not bad else {"k": bad[0][0], "guess": bad[0][1]})
+    return [*_bracket_facts(), run]
+
+
+def _fixed_findings(spec, net, corner_specs=None) -> list:
+    """The premises that read no spec number (decided once for the whole box); the re-aim
+    action executed on the world of every corner spec given (else of `spec`)."""
     from .induction import (
         _certificate_finding,
         _escape_entry_findings,
@@ -175,9 +281,9 @@ def _fixed_findings(spec, net) -> list:
 
     follower, _ = follower_and_leader(net)
     out = _escape_entry_findings(follower) + [_ramp_flyable_finding(), _certificate_finding(),
-                                              _same_smoothstep_finding()]
+                                              _same_smoothstep_finding()] + bracket_findings()
     if any("replan_emergency" in e.actions for e in follower.edges):
-        out.append(_reaim_rule_read(spec))
+        out += [_reaim_rule_read(c) for c in (corner_specs or [spec])]
     return out
 
 
@@ -196,12 +302,13 @@ def _same_smoothstep_finding():
 
 def escape_lemma_over_box(spec, net, box: dict[str, tuple[float, float]], threshold: BoxVerdict | None,
                           *, max_depth: int = 4,
-                          point_verdict: Callable[[dict[str, float]], str] | None = None) -> BoxVerdict:
+                          point_verdict: Callable[[dict[str, float]], str] | None = None,
+                          corner_specs: list | None = None) -> BoxVerdict:
     """escape_lemma for every value in the box: the conjunction of its parts' box verdicts
     (a point fails iff it fails a part, so the failing sub-boxes are the parts')."""
     parts: list[tuple[str, BoxVerdict | None, list[Leaf]]] = []
     queries = 0
-    for f in escape_formulas(spec):
+    for f in escape_formulas(spec) + [closure_formula(spec)]:
         v = decide_formula(f, spec, box, max_depth=max_depth)
         queries += v.queries
         parts.append((f.text.split(":")[0], v, v.leaves))
@@ -210,20 +317,20 @@ def escape_lemma_over_box(spec, net, box: dict[str, tuple[float, float]], thresh
         parts.append(("threshold", None, [no_thr]))
     else:
         parts.append(("threshold", threshold, threshold.leaves))
+    wiring, n_pts = _wiring_leaves(spec, box)
+    queries += n_pts
+    if wiring:
+        parts.append(("wiring", None, wiring))
     centre = {k: (lo + hi) / 2 for k, (lo, hi) in box.items()}
-    for fd in _fixed_findings(spec, net):
+    for fd in _fixed_findings(spec, net, corner_specs):
         queries += 1
         if not fd.ok:
             kind = "unknown" if fd.unknown else "refuted"
             parts.append((fd.what, None, [Leaf(dict(box), kind, dict(centre), whole=kind == "refuted",
                                                note=fd.what)]))
-    twin, n_pts = _twin_leaves(spec, box)
-    queries += n_pts
-    if twin:
-        parts.append(("twin", None, twin))
     leaves = [lf for _, _, lfs in parts for lf in lfs]
     verdict = _overall(leaves)
-    out = BoxVerdict("escape_lemma", "safety", verdict, "z3 formulas + automaton + twin", leaves, queries,
+    out = BoxVerdict("escape_lemma", "safety", verdict, "z3 formulas + automaton", leaves, queries,
                      "; ".join(v.formula for _, v, _ in parts if v is not None))
     for name, v, lfs in parts:
         if v is not None:
@@ -231,10 +338,20 @@ def escape_lemma_over_box(spec, net, box: dict[str, tuple[float, float]], thresh
         else:
             out.notes.append(f"{name}: {_overall(lfs)}")
     out.notes.append("read from the automaton, for every number: the entries into the escape, the ramp "
-                     "flyable, escape_certified => the lemma, the re-aim action keeping an uncertified "
-                     "escape: " + ("hold" if not any(n for n, v, _ in parts if v is None and n != "twin")
-                                   else "fail (above)"))
-    out.notes.append(TWIN_NOTE.format(n=n_pts) + ("" if not twin else f": FAILS at {len(twin)} point(s)"))
+                     "flyable, escape_certified => the lemma, the bracket facts, the re-aim action "
+                     "keeping an uncertified escape: "
+                     + ("hold" if not any(n for n, v, _ in parts if v is None and n != "wiring")
+                        else "fail (above)"))
+    out.notes.append(CLOSURE_NOTE)
+    out.notes.append(f"wiring (the certified bound fed the ramp flown, T = flee_ramp_time_s, and the clipped "
+                     f"u0): checked in exact arithmetic at {n_pts} speed point(s) x 9 u0"
+                     + ("" if not wiring else f": FAILS at {len(wiring)} point(s)"))
+    n_worlds = len(corner_specs or [spec])
+    out.notes.append(f"the re-aim action (rules.a_replan_emergency) executed on {n_worlds} "
+                     "corner world(s): what that checks is the code path (an uncertified re-aim keeps the "
+                     "running escape, a certified one installs); whether a re-aim is certified is "
+                     "escape_certified with C(u0), quantified above for every u0, ramp phase and number "
+                     "of the box. Sampled: only that the action calls the certificate, per corner")
     holding = [lf for lf in leaves if lf.verdict in HOLDING]
     if verdict in HOLDING and any(lf.verdict == "statistical" for lf in holding):
         out.verdict = "statistical"

@@ -336,9 +336,29 @@ def _escape_rules_read(spec: Spec) -> list[Finding]:
     out = [_ramp_flyable_finding()]
     vl, vf, af = spec.leader_v_max_mps, spec.follower_v_max_mps, spec.follower_a_max_mps2
     if vf >= vl and vf > 0 and af > 0:
-        out.append(_closure_grid_finding(vl, vf, af))
+        out.append(_closure_certified_finding(spec))
     out.append(_certificate_finding())
     return out
+
+
+def _closure_certified_finding(spec: Spec) -> Finding:
+    """The planner's closure is >= the root form's C(u0) for every u0 (escape_box.closure_formula
+    decided by z3 at the spec's numbers, with the bracket facts for the model's S): exact, not
+    sampled. (_closure_grid_finding, the old sampled twin, stays for the tests.)"""
+    from .box_z3 import decide_formula
+    from .escape_box import bracket_findings, closure_formula, wiring_finding
+
+    v = decide_formula(closure_formula(spec), spec, {})
+    facts = bracket_findings() + [wiring_finding(spec.leader_v_max_mps, spec.follower_v_max_mps,
+                                                 spec.follower_a_max_mps2)]
+    bad = [f for f in facts if not f.ok]
+    ok = v.holds and not bad
+    what = ("escape_closure_m(u0) >= the closed form's C(u0) for every u0 in [-V_F, V_F] (z3: "
+            "closure_upper_bound on symbols over every exact bracket; the bracket facts; its wiring "
+            "to the ramp flown in exact arithmetic on 9 u0) "
+            + ("proved" if ok else f"fails: {v.verdict}; " + "; ".join(f.what for f in bad)))
+    return Finding(ok, what, None if ok else {"closure_certified": 0.0},
+                   unknown=not ok and (v.verdict == "unknown" or any(f.unknown for f in bad)))
 
 
 def _ramp_flyable_finding() -> Finding:

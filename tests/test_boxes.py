@@ -8,6 +8,7 @@ import math
 import tomllib
 from dataclasses import replace
 from functools import cache
+from pathlib import Path
 
 import pytest
 import sympy as sp
@@ -55,8 +56,9 @@ def test_a_box_that_holds(capsys, tmp_path):
     out = capsys.readouterr().out
     assert "z3 threshold: proved over the box" in out and "z3 escape_lemma: proved over the box" in out
     assert "separation over the box: proved on the whole box" in out
-    # the one sampled step is named: the planner's root-finder closure against its root form
-    assert "the one sampled step" in out
+    # no sampled step left: the planner's closure is certified (an exact root bracket, z3 on its bound)
+    assert "the one sampled step" not in out and "closure certified: proved" in out
+    assert "closure certified by z3" in box["separation"]
 
 
 def test_the_upper_part_of_a_tau_box_fails_and_the_boundary_is_located():
@@ -358,7 +360,7 @@ def test_escape_lemma_box_verdicts_agree_with_the_point_obligation(v_l, v_f, e_b
     box = {"leader_v_max_mps": v_l, "follower_v_max_mps": v_f, "e_bar_m": e_bar}
     fixed = _fixed_once()  # (they read no box number: one evaluation serves every box)
     real = escape_box._fixed_findings
-    escape_box._fixed_findings = lambda spec, net: fixed
+    escape_box._fixed_findings = lambda spec, net, corner_specs=None: fixed
     try:
         v = _escape_box(box)
     finally:
@@ -379,9 +381,11 @@ def test_the_escape_lemma_is_proved_on_a_whole_speed_box_for_every_reaim_velocit
     assert v.verdict == "proved", v.describe()
     parts = " ".join(v.notes)
     for part in ("speeds: proved", "maximiser: proved", "re-aim closure is the peak loss for every u0",
-                 "re-aim certificate: proved", "closure bound: proved", "threshold: proved"):
+                 "re-aim certificate: proved", "closure bound: proved", "threshold: proved",
+                 "closure certified: proved"):
         assert part in parts, part
-    assert "the one sampled step" in parts
+    assert "the one sampled step" not in parts and "certified for every number" in parts
+    assert "corner world(s)" in parts and "Sampled: only that the action calls the certificate" in parts
 
 
 def test_an_escape_certificate_without_the_set_radius_flips_the_box_verdict(monkeypatch):
@@ -509,3 +513,152 @@ def test_a_non_monotone_smoothstep_refutes_the_maximiser_premise(monkeypatch):
     monkeypatch.setattr(trajectory, "_S", Polynomial([0.0, 5.0, -12.0, 8.0]))
     bad = next(f for f in escape_formulas(spec) if f.text.startswith("maximiser"))
     assert decide_formula(bad, spec, box, max_depth=0).verdict == "refuted"
+
+
+# --------------------------------------------------------------------- issue 14 items 2-4 (session 8)
+def test_loss_recovery_splits_along_delta_max_where_only_it_matters():
+    """paper-3 loses one datum in a row: delta_max = 0 fails for every tau_max, delta_max >= 1
+    holds. The old search split along tau_max too (the widest relative side first: a tie,
+    tau_max listed first); now a sub-box is split only along the names its failure depends on,
+    and the failing one is shown failing at every point."""
+    from ebca.proofs.boxes import _loss_recovery_over_box
+
+    raw = tomllib.loads(PAPER3.read_text())
+    box = {"tau_max_s": (0.15, 0.3), "delta_max": (0.0, 3.0)}
+    spec, _ = _paper3()
+
+    def confirm(name):
+        return lambda pt: point_verdict(raw, str(PAPER3), None, {}, name, pt)
+
+    v = _loss_recovery_over_box(raw, str(PAPER3), None, {}, box, spec, confirm, 3)
+    assert v.verdict == "refuted", v.describe()
+    assert all(lf.bounds["tau_max_s"] == (0.15, 0.3) for lf in v.leaves), [lf.bounds for lf in v.leaves]
+    assert v.failing_hull()["delta_max"] == (0.0, 0.0) and all(lf.whole for lf in v.failing)
+    assert v.witness_point_verdict not in HOLDING
+
+
+def test_loss_recovery_over_many_delta_max_values_splits_instead_of_giving_up():
+    """More than MAX_INTEGER_VALUES delta_max values in one sub-box: the old search returned
+    "unknown" for the whole box and never split; now it splits delta_max until a sub-box is
+    small enough to decide value by value."""
+    from ebca.proofs import boxes
+
+    raw = tomllib.loads(PAPER3.read_text())
+    box = {"delta_max": (1.0, 12.0)}
+    spec, _ = _paper3()
+    real = boxes.MAX_INTEGER_VALUES
+    boxes.MAX_INTEGER_VALUES = 4  # (12 values, so the same path as 65+ at a test's cost)
+    try:
+        v = boxes._loss_recovery_over_box(raw, str(PAPER3), None, {}, box, spec,
+                                          lambda name: lambda pt: "proved", 3)
+    finally:
+        boxes.MAX_INTEGER_VALUES = real
+    assert v.verdict == "proved", v.describe()
+    assert len(v.leaves) > 1 and all(lf.bounds["delta_max"][1] - lf.bounds["delta_max"][0] <= 3
+                                     for lf in v.leaves)
+
+
+def _closure_verdict(box):
+    from ebca.proofs.escape_box import closure_formula
+
+    spec, _ = _paper3()
+    return decide_formula(closure_formula(spec), spec, box, max_depth=1)
+
+
+def test_the_planners_closure_is_certified_and_a_planted_bound_without_its_slope_is_refuted(monkeypatch):
+    """escape_closure_m returns closure_upper_bound over an exact root bracket; z3 decides on
+    that very function (on symbols) that it is >= the root form's C(u0) for every u0 and
+    bracket. A bound that drops the tangent's slope term (g(lo) alone: below the peak when lo
+    < s*) is refuted; so is a bracket routine that returns the float guess unchecked."""
+    from fractions import Fraction
+
+    from ebca.proofs import escape_box
+
+    box = {"leader_v_max_mps": (0.5, 0.9), "follower_v_max_mps": (1.0, 1.4)}
+    assert _closure_verdict(box).verdict == "proved"
+
+    def no_slope(vl, vf, ramp_s, u0, lo, hi, S, Sigma):
+        return ramp_s * ((vl - u0) * lo - (vf - u0) * Sigma(lo))
+
+    monkeypatch.setattr(planner, "closure_upper_bound", no_slope)
+    bad = _closure_verdict(box)
+    assert bad.verdict == "refuted" and _inside(bad.witness, box)
+    monkeypatch.undo()
+    monkeypatch.setattr(planner, "closure_root_bracket",
+                        lambda k, guess: (Fraction(guess), Fraction(guess)))
+    assert not all(f.ok for f in escape_box.bracket_findings())
+
+
+@settings(max_examples=40, deadline=None)
+@given(vf=st.floats(0.2, 3.0), share=st.floats(0.0, 1.0), af=st.floats(0.5, 30.0), w=st.floats(-1.0, 1.0))
+def test_the_planners_closure_is_never_below_the_exact_loss_and_barely_above(vf, share, af, w):
+    """Exact arithmetic: the loss T g(s) at the exact root's bracket ends (48 exact bisection
+    steps) never exceeds escape_closure_m, which is within 1e-9 (relative) of it. (The old
+    float root could fall an ulp short of the exact loss.)"""
+    from fractions import Fraction
+
+    from ebca.model.planner import _exact_smoothstep, _exact_smoothstep_integral, flee_ramp_time_s
+
+    vl, u0 = share * vf, w * vf
+    c = escape_closure_m(vl, vf, af, u0)
+    if u0 >= vl:
+        assert c == 0.0
+        return
+    k = (Fraction(vl) - Fraction(u0)) / (Fraction(vf) - Fraction(u0))
+    lo, hi = Fraction(0), Fraction(1)
+    for _ in range(48):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if _exact_smoothstep(mid) <= k else (lo, mid)
+    T = Fraction(flee_ramp_time_s(vf, af))
+
+    a, b = Fraction(vl) - Fraction(u0), Fraction(vf) - Fraction(u0)
+
+    def loss(s):
+        return T * (a * s - b * _exact_smoothstep_integral(s))
+
+    peak = max(loss(lo), loss(hi))  # (the true peak lies between, within ~1e-28 of both)
+    assert Fraction(c) >= peak
+    assert float(c) <= float(peak) * (1 + 1e-9) + 1e-12
+
+
+def test_a_quadrotors_eps_is_one_number_on_a_box_over_none_of_the_numbers_it_reads(monkeypatch):
+    """A quadrotor's eps (vehicle.threshold_tracking_error) reads V_L, V_F, A_F and the vehicle:
+    over a box of other numbers it is a constant and the threshold gets its z3 form; over a
+    box of V_F it stays sampled, and so does a box whose corners disagree."""
+    from types import SimpleNamespace
+
+    from ebca.model import vehicle
+    from ebca.proofs.boxes import _constant_quadrotor_eps
+
+    quad = [SimpleNamespace(follower_quadrotor=object(), leader_quadrotor=None, v=0.3),
+            SimpleNamespace(follower_quadrotor=object(), leader_quadrotor=None, v=0.3)]
+    monkeypatch.setattr(vehicle, "threshold_tracking_error", lambda s: {"used_m": s.v})
+    assert _constant_quadrotor_eps(quad, {"e_bar_m": (0.5, 0.9), "tau_max_s": (0.1, 0.2)}) == 0.3
+    assert _constant_quadrotor_eps(quad, {"follower_v_max_mps": (1.0, 1.2)}) is None
+    quad[1].v = 0.31
+    assert _constant_quadrotor_eps(quad, {"e_bar_m": (0.5, 0.9)}) is None
+    mass = [SimpleNamespace(follower_quadrotor=None, leader_quadrotor=None, v=0.0)]
+    assert _constant_quadrotor_eps(mass, {"e_bar_m": (0.5, 0.9)}) is None
+
+
+def test_geofence_over_a_box_decides_reach_and_the_ground_lemma_by_z3():
+    """The outsider 3-D spec over a box of V_L: the ground lemma holds for V_L up to about 0.258
+    (h_reach = z_L(0) + V_L H - floor <= h_allowed) and fails above; the failing sub-box, its
+    witness and the point obligation's verdict there agree."""
+    from ebca.proofs.boxes import _corner_specs
+    from ebca.proofs.geofence import geofence_over_box
+
+    path = Path(__file__).resolve().parent / "data" / "outsider-3d-floor-box.toml"
+    raw = tomllib.loads(path.read_text())
+    ok_box = {"leader_v_max_mps": (0.2, 0.25)}
+    specs = _corner_specs(raw, str(path), None, ok_box)
+    v = geofence_over_box(specs, build_network(specs[0]), ok_box)
+    assert v.verdict == "proved", v.describe()
+    box = {"leader_v_max_mps": (0.2, 0.4)}
+    specs = _corner_specs(raw, str(path), None, box)
+    bad = geofence_over_box(specs, build_network(specs[0]), box, max_depth=3,
+                            point_verdict=lambda pt: point_verdict(raw, str(path), None, {}, "geofence", pt))
+    assert bad.verdict == "refuted" and _inside(bad.witness, box)
+    lo, hi = bad.failing_hull()["leader_v_max_mps"]
+    assert 0.25 <= lo <= 0.275 and hi == 0.4
+    assert bad.witness_point_verdict == "refuted"

@@ -8,6 +8,7 @@ import json
 import math
 import tomllib
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 import sympy as sp
@@ -606,3 +607,111 @@ def test_set_nesting_reads_the_prediction_sets_own_radius(monkeypatch, growth):
     spec = load_spec(SCENARIOS / "paper-3.toml")
     cert = set_nesting(spec, build_network(spec))
     assert cert.verdict == ("proved" if growth == 1.0 else "refuted"), cert.details["failing_rules"]
+
+
+# --------------------------------------------------------------------------- 3-D fence (issue 14)
+OUTSIDER_3D = Path(__file__).resolve().parent / "data" / "outsider-3d-floor-box.toml"
+
+
+def _lim3d(**kw):
+    from ebca.model.planner import PlannerLimits
+
+    base = dict(v_max_mps=1.2, a_max_mps2=14.0, a_evasive_mps2=7.0, clearance_required_m=1.6,
+                margin_m=0.1, grid_dt_s=0.05, max_offset_m=3.0, z_min_m=0.2 + 1.2**2 * 315 / 128 / 14.0)
+    return PlannerLimits(**{**base, **kw})
+
+
+@settings(max_examples=6, deadline=None)
+@given(vz=st.floats(-1.2, -0.6), dt=st.floats(0.03, 0.09), side=st.floats(-1.0, 1.0))
+def test_a_chain_of_reaims_never_sinks_below_ground_and_margin(vz, dt, side):
+    """A follower descending at an e2 that re-aims on every fresh datum restarted its ramp while
+    still sinking: each certified re-aim kept most of the downward speed, and the chain went
+    2.4 m below the ground. The planner now refuses (uncertifies) a re-aim whose ramp could sink
+    below ground + margin (planner.escape_keeps_floor), so the running escape goes on."""
+    import numpy as np
+    from ebca.model.planner import flee_ramp_time_s, plan_emergency
+    from ebca.model.prediction import SpeedBall
+    from ebca.model.trajectory import Flee
+
+    lim = _lim3d()
+    ground_margin = lim.z_min_m - lim.v_max_mps * flee_ramp_time_s(1.2, 14.0) / 2
+    p0 = np.array([0.0, 0.0, lim.z_min_m])
+    v0 = np.array([float(np.sqrt(1.44 - vz * vz)), 0.0, vz])
+    cur = Flee(p0, v0, np.array([1.2, 0.0, 0.0]), 0.0, flee_ramp_time_s(1.2, 14.0))
+    t, lowest = 0.0, np.inf
+    for _ in range(14):
+        ts = np.linspace(t, t + dt, 8)
+        lowest = min(lowest, float(np.min(cur.position(ts)[:, 2])))
+        t += dt
+        p = cur.position(t)
+        behind = np.array([-3.0, 3.0 * side, 0.0])  # a fresh set far behind: certifies a re-aim
+        plan = plan_emergency(t, cur, SpeedBall(p + behind, t, 0.4), lim, s_bar_m=0.5, v_leader_max_mps=0.4)
+        if plan.feasible:
+            cur = plan.trajectory
+    ts = np.linspace(t, t + 2.0, 41)
+    lowest = min(lowest, float(np.min(cur.position(ts)[:, 2])))
+    assert lowest >= ground_margin - 1e-9, (lowest, ground_margin)
+
+
+def test_the_outsider_3d_spec_with_a_ground_and_a_box_is_proved_by_geofence():
+    """Every 3-D spec was refuted by geofence. The outsider spec (a follower at 0.5 m, a slow low
+    leader, a lost datum, an e2 near the floor, a box): the floor is kept, the box is out of
+    reach within the horizon, and the leader cannot get more than h_allowed above the follower
+    within it: proved. One number past each bound flips the part that reads it."""
+    from ebca.proofs.geofence import geofence
+
+    d = tomllib.loads(OUTSIDER_3D.read_text())
+    spec = parse_spec(d, "outsider")
+    g = geofence(spec, None)
+    assert g.verdict == "proved", g.derivation
+    assert g.details["parts"] == {"floor kept": "proved", "reach": "proved", "ground lemma": "proved"}
+    assert 0 < g.details["h_reach_m"] < g.details["h_allowed_m"] and g.margin > 0
+    longer = geofence(replace(spec, horizon_s=8.0), None)  # the leader may climb 0.25 m more
+    assert longer.verdict == "refuted" and longer.details["parts"]["ground lemma"] == "refuted"
+    assert longer.details["h_reach_m"] > longer.details["h_allowed_m"]
+    small = geofence(replace(spec, geofence_max_m=(8.0, 12.0, 12.0)), None)  # reach 8.4 m > 8 m
+    assert small.verdict == "refuted" and small.details["parts"]["reach"] == "refuted"
+    assert small.details["parts"]["ground lemma"] == "proved"
+
+
+@settings(max_examples=8, deadline=None)
+@given(s_bar=st.floats(0.3, 1.0), e_bar=st.floats(0.5, 1.5), vl=st.floats(0.2, 0.8),
+       above=st.floats(0.05, 0.95), v_dir=st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)),
+       v_share=st.floats(0.0, 1.0))
+def test_the_ground_bound_is_the_planners_own_certificate(s_bar, e_bar, vl, above, v_dir, v_share):
+    """The derivation behind the ground lemma, checked against plan_emergency itself: with the
+    set's centre h above the follower at a first e2 (|o| = s_bar + e_bar, r = 0) and
+    h^2 <= (e_bar - C)(2 s_bar + e_bar + C), the planner certifies an allowed (d_z >= 0)
+    direction whatever the follower's velocity (|v0| <= V_F); with h above that bound and the
+    worst velocity (V_F horizontally at the leader) its horizontal candidate is not certified,
+    so the bound is tight for the direction the proof uses."""
+    import numpy as np
+    from ebca.model.planner import escape_closure_m, plan_emergency
+    from ebca.model.prediction import SpeedBall
+    from ebca.model.trajectory import Flee
+
+    lim = _lim3d(z_min_m=0.0)
+    C = escape_closure_m(vl, 1.2, 14.0)
+    room = e_bar - C
+    if room <= 0.02:
+        return
+    D = s_bar + e_bar
+    h_max = math.sqrt(room * (2 * s_bar + e_bar + C))
+    p0 = np.array([0.0, 0.0, 1.0])
+
+    def plan_at(h, v0, margins=None):
+        centre = p0 + np.array([-math.sqrt(D * D - h * h), 0.0, h])
+        still = Flee(p0, v0, v0, 0.0, 1.0)
+        return plan_emergency(0.0, still, SpeedBall(centre, 0.0, vl), lim, s_bar_m=s_bar,
+                              v_leader_max_mps=vl, margins=margins)
+
+    n = float(np.linalg.norm(v_dir))
+    v0 = np.asarray(v_dir) / n * 1.2 * v_share if n > 1e-6 else np.zeros(3)
+    below = plan_at(min(h_max * above, D - 1e-3), v0)
+    assert below.feasible and below.trajectory.v1_mps[2] >= -1e-12
+    h_hi = h_max + (D - h_max) * above
+    if h_hi < D - 1e-3 and h_hi - h_max > 1e-3:
+        rows: list = []
+        plan_at(h_hi, np.array([-1.2, 0.0, 0.0]), rows)
+        horizontal = [r for r in rows if r[0] == 0.0 and abs(r[1][2]) < 1e-12]
+        assert horizontal and all(r[-1] < 0 for r in horizontal), horizontal
