@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 import time
+from functools import cache
 from types import SimpleNamespace
 
 import numpy as np
@@ -126,7 +127,13 @@ def fence_formulas(spec: Spec) -> list:
 
 def floor_findings(spec: Spec) -> list:
     """The floor kept by every escape and re-aim chain (reads no spec number: see the module
-    docstring). Findings of rules_read."""
+    docstring; decided once per process). Findings of rules_read."""
+    del spec
+    return list(_floor_findings())
+
+
+@cache
+def _floor_findings() -> tuple:
     from ebca.model.planner import PlannerLimits, _escape_directions, escape_keeps_floor
 
     from .escape_box import smoothstep_symbolic
@@ -168,7 +175,7 @@ def floor_findings(spec: Spec) -> list:
     out.append(Finding(worst >= 0.0, f"every flee direction above a ground has d_z >= 0 (planner "
                        f"_escape_directions executed on 200 radials x 29 candidates; lowest d_z {worst:g})",
                        None if worst >= 0 else {"d_z": worst}))
-    return out
+    return tuple(out)
 
 
 def _decide_formulas(spec: Spec, box: dict | None = None, max_depth: int = 4, point_verdict=None):
@@ -325,7 +332,14 @@ def geofence_over_box(specs: list[Spec], net: Network, box: dict[str, tuple[floa
                 f.what for f in bad)))
         notes.append("floor kept (for every number): " + ("holds" if not bad else "fails: " +
                                                            "; ".join(f.what for f in bad)))
-    for v in _decide_formulas(specs[0], box, max_depth):
+    from .box_z3 import EPS_READS, QUAD_EPS_NOTE
+
+    quad = any(getattr(s, "follower_quadrotor", None) is not None or
+               getattr(s, "leader_quadrotor", None) is not None for s in specs)
+    if quad and set(box) & EPS_READS:  # (eps differs across the box: no constant to decide with)
+        leaves.append(Leaf(dict(box), "unknown", note=QUAD_EPS_NOTE))
+        notes.append("reach and ground lemma: " + QUAD_EPS_NOTE)
+    for v in ([] if quad and set(box) & EPS_READS else _decide_formulas(specs[0], box, max_depth)):
         queries += v.queries
         leaves += v.leaves
         texts.append(v.formula)
