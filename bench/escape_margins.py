@@ -5,7 +5,8 @@ radius, acceleration and jerk at the switch), then per candidate direction the p
 (p_F - c).d, the ramp's closure C(u0), the table's eps for the state, the eps of the escape's
 own flight (where the certificate flew it) and the margin projection - (s_bar + r + C + eps)
 with the eps the certificate used (>= 0: certified). The numbers are plan_emergency's own
-(its `margins` rows), nothing is recomputed here. Prints; asserts nothing.
+(its `margins` rows), nothing is recomputed here; first the eps figures with their parts
+(follower's table, calm and windy; the leader's eps_L; the monitor's floor). Prints; asserts nothing.
 Run: python bench/escape_margins.py [scenario]   (default paper-3-quad)
 """
 
@@ -18,6 +19,22 @@ from ebca.model import rules
 from ebca.model.simulator import simulate
 from ebca.model.spec import load_spec
 from ebca.spec import SCENARIOS
+
+
+def _print_eps_parts(spec) -> None:
+    """The eps figures the margins add, with their parts: the follower's table (calm and windy),
+    the leader's eps_L and the runtime monitor's floor."""
+    from ebca.model.controller import tracking_error_bound
+    from ebca.model.vehicle import leader_bound, monitor_tracking_error_m
+
+    p, pl = spec.follower_quadrotor, spec.leader_quadrotor
+    if p is not None:
+        b = tracking_error_bound(p, spec.follower_v_max_mps, spec.follower_a_max_mps2)
+        print("eps_F " + b.report())
+        print("eps_F " + b.bound_report())
+    if pl is not None:
+        print("eps_L " + leader_bound(pl, spec.leader_v_max_mps).report())
+    print(f"monitor eps (the least a certificate adds) = {monitor_tracking_error_m(spec):.4f} m")
 
 
 def main() -> None:
@@ -38,9 +55,11 @@ def main() -> None:
                   f"margin {margin:+.4f}")
         return plan
 
+    spec = load_spec(SCENARIOS / f"{name}.toml")
+    _print_eps_parts(spec)
     rules.plan_emergency = with_margins
     try:
-        simulate(load_spec(SCENARIOS / f"{name}.toml"))
+        simulate(spec)
     finally:
         rules.plan_emergency = planner_call
 

@@ -44,7 +44,7 @@ __all__ = ["ControllerDesign", "design_controller", "fly_kernel", "reference_tab
            "TrackingBound", "tracking_error_bound", "l1_gain_force_to_position", "escape_family",
            "initial_state", "REF_COLUMNS", "BRYSON", "CUT_FRACTIONS", "escape_cases",
            "outer_error_l1_gain_s2", "accel_residual", "outer_error_impulse", "step_response_bound_s",
-           "residual_convolution_m"]
+           "residual_convolution_m", "WIND_DIRECTIONS", "wind_forces_n"]
 
 REF_COLUMNS = 15  # p(3) v(3) a(3) w_r(3) w_r'(3)
 
@@ -344,6 +344,15 @@ class TrackingBound:
     accel_residual_at_rest_mps2: float = 0.0  # sup |delta| flown from a state at rest (measured)
     accel_residual_by_cut_mps2: tuple[float, ...] = ()  # sup |delta| per table entry (measured)
     zoh_residual_derived_mps2: float = 0.0  # J_max dt: the held feed-forward's part, derived
+    # the same flights under constant winds of norm f_bar (WIND_DIRECTIONS; proofs/README 12, "the
+    # disturbance in saturated flight"): where the rotors saturate, the linear loop's disturbance
+    # part under-counts the wind, so each entry takes the worst windy flight if it is larger
+    family_wind_at_rest_m: float = 0.0  # worst |e| flown with wind, escapes without a cut-in
+    family_wind_by_cut_m: tuple[float, ...] = ()  # per table entry
+    accel_residual_wind_at_rest_mps2: float = 0.0  # sup |delta| flown with wind (wind inside delta)
+    accel_residual_wind_by_cut_mps2: tuple[float, ...] = ()
+    wind_increment_m: float = 0.0  # worst (windy - calm) error over the family: cf. disturbance_m
+    wind_cases: int = 0
 
     def _entry(self, accel_mps2: float, jerk_mps3: float) -> int | None:
         """Index of the table entry covering (|a0|, |j0|); -1 at rest; None beyond the table."""
@@ -359,14 +368,21 @@ class TrackingBound:
         """eps as a bound: outer_l1 x the residual bound of the entry covering the state at the
         switch (beyond the table: the largest), plus the disturbance part (L1 x f_bar)."""
         k = self._entry(accel_mps2, jerk_mps3) if self.accel_residual_by_cut_mps2 else None
-        if k == -1:
-            res = self.accel_residual_at_rest_mps2
-        elif k is None:
-            res = max(self.accel_residual_by_cut_mps2, default=self.accel_residual_at_rest_mps2)
-        else:
-            res = self.accel_residual_by_cut_mps2[k]
+        res, res_w = self._pick(k, self.accel_residual_at_rest_mps2, self.accel_residual_by_cut_mps2), \
+            self._pick(k, self.accel_residual_wind_at_rest_mps2, self.accel_residual_wind_by_cut_mps2)
         # the held feed-forward's residual (derived) is there from every state, not only at rest
-        return self.disturbance_m + self.outer_l1_gain_s2 * max(res, self.zoh_residual_derived_mps2)
+        zoh = self.zoh_residual_derived_mps2
+        # calm delta + the linear disturbance part, or the windy flights' delta (the wind is in it:
+        # e'' + K_d e' + K_p e = delta holds for each windy flight too), whichever is larger
+        return max(self.disturbance_m + self.outer_l1_gain_s2 * max(res, zoh),
+                   self.outer_l1_gain_s2 * max(res_w, zoh))
+
+    @staticmethod
+    def _pick(k: int | None, rest: float, by_cut: tuple[float, ...]) -> float:
+        """The figure of table entry k (-1: at rest; None: beyond the table, the largest)."""
+        if k == -1 or not by_cut:
+            return rest
+        return max(by_cut) if k is None else by_cut[k]
 
     @property
     def bound_m(self) -> float:
@@ -379,16 +395,15 @@ class TrackingBound:
         turning): the residual of the first table entry whose cut-ins had at least that
         acceleration and jerk, plus the disturbance part; a state beyond the table (more
         acceleration or jerk than any cut-in flown) gets the worst case eps_m."""
-        a, j = max(float(accel_mps2), 0.0), max(float(jerk_mps3), 0.0)
         if not self.cut_accels_mps2:
             return self.eps_m
-        if a <= 1e-9 and j <= 1e-9:
-            return self.disturbance_m + self.residual_at_rest_m
-        for a_k, j_k, r_k in zip(self.cut_accels_mps2, self.cut_jerks_mps3, self.residual_by_cut_m,
-                                 strict=True):
-            if a <= a_k + 1e-9 and j <= j_k + 1e-9:
-                return self.disturbance_m + r_k
-        return self.eps_m
+        k = self._entry(accel_mps2, jerk_mps3)
+        if k is None:
+            return self.eps_m
+        calm = self.residual_at_rest_m if k == -1 else self.residual_by_cut_m[k]
+        windy = self.family_wind_at_rest_m if k == -1 else \
+            (self.family_wind_by_cut_m[k] if self.family_wind_by_cut_m else 0.0)
+        return max(self.disturbance_m + calm, windy)
 
     def bound_report(self) -> str:
         """The bound over the signal class beside the family's worst case, entry by entry."""
@@ -402,6 +417,10 @@ class TrackingBound:
                            strict=True):
             rows.append(f"  up to {a:5.2f} m/s^2 & {j:3.0f} m/s^3: sup|delta| {d:6.2f} m/s^2 -> bound "
                         f"{self.bound_at_state(a, j):.4f} m (family {self.eps_at_state(a, j):.4f} m)")
+        if self.wind_cases:
+            w = ", ".join(f"{d:.2f}" for d in self.accel_residual_wind_by_cut_mps2)
+            rows.append(f"  with wind (|f| = f_bar, {self.wind_cases} flights): sup|delta| at rest "
+                        f"{self.accel_residual_wind_at_rest_mps2:.3f}, per entry {w} m/s^2")
         rows.append(f"worst: bound {self.bound_m:.4f} m, family {self.eps_m:.4f} m (rest entry {rest:.3f})")
         return "\n".join(rows)
 
@@ -411,7 +430,13 @@ class TrackingBound:
         return (f"eps = {self.eps_m:.4f} m = disturbance {self.disturbance_m:.4f} m (L1 gain "
                 f"{self.l1_gain_m_per_n:.4f} m/N x bound) + residual {self.residual_m:.4f} m (worst of "
                 f"{self.cases} escapes flown, {self.saturated_periods} saturated periods); residual by "
-                f"the acceleration and jerk at the e2 switch: 0: {self.residual_at_rest_m:.4f} m, {cuts}")
+                f"the acceleration and jerk at the e2 switch: 0: {self.residual_at_rest_m:.4f} m, {cuts}"
+                + (f"; wind in saturated flight: worst windy - calm error {self.wind_increment_m:.4f} m "
+                   f"({self.wind_cases} flights at |f| = f_bar; the linear part is "
+                   f"{self.disturbance_m:.4f} m), "
+                   f"windy family at rest {self.family_wind_at_rest_m:.4f} m, per entry "
+                   + ", ".join(f"{x:.4f}" for x in self.family_wind_by_cut_m) + " m"
+                   if self.wind_cases else ""))
 
 
 def l1_gain_force_to_position(p: QuadrotorParams) -> float:
@@ -515,13 +540,18 @@ def accel_residual(traj: Trajectory, ts: np.ndarray, X: np.ndarray, p: Quadrotor
     + K_d e', the acceleration the vehicle fails to realise of the position loop's command.
     At each tick both sides of the rotor switch (the thrust of the period before and after,
     at the attitude of the tick) are taken, the larger counted."""
+    return _residual_of(derivatives_upto(traj, ts, 2), X, p, wind_n)
+
+
+def _residual_of(d: list[np.ndarray], X: np.ndarray, p: QuadrotorParams,
+                 wind_n: np.ndarray | None = None) -> np.ndarray:
+    """accel_residual from the reference's (p, v, a) at the ticks, d (computed once per plan)."""
     from .vehicle import _accelerations
 
     gains = design_controller(p).gains
     Kp = np.array([gains[0], gains[0], gains[2]])
     Kd = np.array([gains[1], gains[1], gains[3]])
     wind = np.zeros(3) if wind_n is None else np.asarray(wind_n, dtype=float)
-    d = derivatives_upto(traj, ts, 2)
     fb = Kp * (X[:, 0:3] - d[0]) + Kd * (X[:, 3:6] - d[1]) - d[2]
     before = _accelerations(p, X, wind) + fb
     after_x = X[:-1].copy()
@@ -586,33 +616,70 @@ def escape_cases(v_max_mps: float, a_max_mps2: float, height_m: float = 1.0, t0_
 CUT_FRACTIONS = (1.0 / 256.0, 1.0 / 64.0, 0.0625, 0.125, 0.25, 0.5, 0.75, 1.0)
 
 
+# constant wind forces of norm f_bar the family is also flown with (the six axes, the eight
+# diagonals): in saturated flight the wind's effect is not the linear loop's (proofs/README 12)
+WIND_DIRECTIONS = tuple(np.array(v, dtype=float) / np.linalg.norm(v) for v in (
+    (1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1),
+    *((sx, sy, sz) for sx in (1, -1) for sy in (1, -1) for sz in (1, -1))))
+
+
+def wind_forces_n(p: QuadrotorParams) -> list[np.ndarray]:
+    """The constant winds (N, ENU) the windy flights use: f_bar along each of WIND_DIRECTIONS."""
+    if p.disturbance_bound_n <= 0.0:
+        return []
+    return [p.disturbance_bound_n * d for d in WIND_DIRECTIONS]
+
+
 @lru_cache(maxsize=64)
 def _bound_cached(key: tuple, p: QuadrotorParams, v_max: float, a_max: float) -> TrackingBound:
     gain = l1_gain_force_to_position(p)
     cases = escape_cases(v_max, a_max, cut_fractions=CUT_FRACTIONS)
     errs, resid, sat = [], [], 0
+    errs_w, resid_w = [], []
+    winds = wind_forces_n(p)
     jmax = 0.0
     for tr, _ in cases:
         t1 = 0.3 + 2 * v_max * 2.4609375 / a_max + 1.5
         ts, X, s = fly(tr, 0.0, t1, p, wind_n=np.zeros(3))
-        errs.append(float(np.max(np.linalg.norm(X[:, :3] - tr.position(ts), axis=1))))
+        ref_p = tr.position(ts)
+        errs.append(float(np.max(np.linalg.norm(X[:, :3] - ref_p, axis=1))))
         resid.append(float(np.max(accel_residual(tr, ts, X, p))))
         jmax = max(jmax, float(np.max(np.linalg.norm(tr.derivative(ts, 3), axis=1))))
         sat += s
+        e_w, r_w = 0.0, 0.0
+        if winds:  # the same flight as fly(tr, 0, t1, p, wind_n=f), its reference tabulated once
+            table, d = reference_table(tr, ts[:-1], p), derivatives_upto(tr, ts, 2)
+        for f in winds:
+            dt, sub, gains, consts, minv, lo, hi, tt = kernel_args(p, wind_n=f)
+            states, _ = fly_kernel(X[0], dt, sub, table, gains, consts, minv, lo, hi, tt)
+            Xw = np.vstack([X[0][None], states])
+            e_w = max(e_w, float(np.max(np.linalg.norm(Xw[:, :3] - ref_p, axis=1))))
+            r_w = max(r_w, float(np.max(_residual_of(d, Xw, p, f))))
+        errs_w.append(e_w)
+        resid_w.append(r_w)
     fracs = [f for _, f in cases]
     # the jerk the previous plan had at each cut (0 for the escapes without one)
     jerks = [float(np.linalg.norm(tr.derivative(0.3 - 1e-9, 3))) if f > 0.0 else 0.0 for tr, f in cases]
-    smooth = max(e for e, f in zip(errs, fracs, strict=True) if f == 0.0)
-    # the residual for a state up to f a_max: the worst cut-in at or below f (and the jerks it covers)
-    below = [[i for i, g in enumerate(fracs) if 0.0 < g <= f + 1e-12] for f in CUT_FRACTIONS]
-    by_cut = tuple(max([smooth] + [errs[i] for i in idx]) for idx in below)
-    jerk_cut = tuple(max([0.0] + [jerks[i] for i in idx]) for idx in below)
+    rest_idx = [i for i, f in enumerate(fracs) if f == 0.0]
+    # the cases of each entry: the worst cut-in at or below f (and the jerks it covers), and the
+    # escapes without a cut-in
+    below = [rest_idx + [i for i, g in enumerate(fracs) if 0.0 < g <= f + 1e-12] for f in CUT_FRACTIONS]
+
+    def entry(values: list[float]) -> tuple[float, tuple[float, ...]]:
+        return max(values[i] for i in rest_idx), tuple(max(values[i] for i in idx) for idx in below)
+
+    smooth, by_cut = entry(errs)
+    jerk_cut = tuple(max(jerks[i] for i in idx) for idx in below)
     dist = gain * p.disturbance_bound_n
-    smooth_d = max(r for r, f in zip(resid, fracs, strict=True) if f == 0.0)
-    d_cut = tuple(max([smooth_d] + [resid[i] for i in idx]) for idx in below)
-    return TrackingBound(dist + max(errs), dist, gain, max(errs), len(cases), sat,
+    smooth_d, d_cut = entry(resid)
+    wind_rest, wind_cut = entry(errs_w)
+    dw_rest, dw_cut = entry(resid_w)
+    inc = max((w - c for w, c in zip(errs_w, errs, strict=True)), default=0.0) if winds else 0.0
+    return TrackingBound(max(dist + max(errs), max(errs_w)), dist, gain, max(errs), len(cases), sat,
                          smooth, tuple(f * a_max for f in CUT_FRACTIONS), jerk_cut, by_cut,
-                         outer_error_l1_gain_s2(p), smooth_d, d_cut, jmax / p.controller_rate_hz)
+                         outer_error_l1_gain_s2(p), smooth_d, d_cut, jmax / p.controller_rate_hz,
+                         wind_rest, wind_cut if winds else (), dw_rest, dw_cut if winds else (), inc,
+                         len(cases) * len(winds))
 
 
 def tracking_error_bound(p: QuadrotorParams, v_max_mps: float, a_max_mps2: float) -> TrackingBound:
@@ -624,5 +691,8 @@ def tracking_error_bound(p: QuadrotorParams, v_max_mps: float, a_max_mps2: float
     family without disturbance (ZOH at the controller rate, saturation, the cascade's
     nonlinearity): a worst case over the plans the planner makes at a_max, not a bound
     over all signals; it is small (sub-millimetre for the defaults) next to the first.
+    In saturated flight the linear part under-counts the wind (up to 14x for the defaults), so the
+    family is flown again under constant winds of norm f_bar (WIND_DIRECTIONS) and every entry is
+    the larger of calm + linear part and the windy flights' figure (proofs/README 12).
     """
     return _bound_cached((p.key(), v_max_mps, a_max_mps2), p, float(v_max_mps), float(a_max_mps2))

@@ -27,7 +27,8 @@ __all__ = ["Vehicle", "PointMass", "BoundReport", "QuadrotorVehicle", "Quadrotor
            "check_plan", "flyable_check",
            "MotionReference", "FlownLeader", "leader_deviation_bound_m", "fly_leader",
            "LeaderBound", "leader_bound", "leader_turn", "leader_turn_figures", "LEADER_TURNS_DEG",
-           "LEADER_DWELL_S", "leader_turn_sequence"]
+           "LEADER_ZIGZAG_DWELLS_T", "leader_turn_sequence", "leader_filter_width_s",
+           "leader_flown_reference"]
 
 
 @dataclass(frozen=True)
@@ -237,7 +238,10 @@ class QuadrotorVehicle(Vehicle):
         (|e| + h* |e'| at the end: the free response of the outer loop, which is overdamped). The
         running period keeps the command of the plan in force; the escape's reference starts at the
         next controller tick at or after t_s. Deterministic: the e2 certificate of this escape
-        needs no premise on the vehicle's residual, only the disturbance part added by the caller."""
+        needs no premise on the vehicle's residual, only the disturbance part added by the caller.
+        Returns max(calm error, worst error under the constant winds of controller.wind_forces_n
+        less the linear disturbance part L1 x f_bar): the caller's calm + that part then covers the
+        windy flights, which in saturated flight exceed it (the linear part alone under-counts)."""
         from .controller import fly_kernel, kernel_args, reference_table, step_response_bound_s
 
         self.advance(t_s)
@@ -250,16 +254,30 @@ class QuadrotorVehicle(Vehicle):
         if (~new).any():
             ref[~new] = reference_table(self.reference, ts[~new], self.params)
         if not hasattr(self, "_calm_args"):
+            from .controller import l1_gain_force_to_position, wind_forces_n
+
             self._calm_args = kernel_args(self.params, self.design, np.zeros(3))
-        dt_, sub, gains, consts, minv, lo, hi, tt = self._calm_args
-        states, _ = fly_kernel(self._x, dt_, sub, ref, gains, consts, minv, lo, hi, tt)
+            self._windy_args = [kernel_args(self.params, self.design, f) for f in wind_forces_n(self.params)]
+            self._linear_dist_m = l1_gain_force_to_position(self.params) * self.params.disturbance_bound_n
         after = ts + dt
         keep = after >= t_s
-        e = states[keep, 0:3] - escape.position(after[keep])
-        ev = states[-1, 3:6] - escape.velocity(np.array([after[-1]]))[0]
+        ref_p = escape.position(after[keep])
+        ref_v = escape.velocity(np.array([after[-1]]))[0]
         h_peak_s = 0.5 * step_response_bound_s(self.params)
-        tail = float(np.linalg.norm(e[-1])) + h_peak_s * float(np.linalg.norm(ev))
-        return max(float(np.max(np.linalg.norm(e, axis=1))), tail)
+
+        def error(args: tuple) -> float:
+            dt_, sub, gains, consts, minv, lo, hi, tt = args
+            states, _ = fly_kernel(self._x, dt_, sub, ref, gains, consts, minv, lo, hi, tt)
+            e = states[keep, 0:3] - ref_p
+            tail = float(np.linalg.norm(e[-1])) + h_peak_s * float(np.linalg.norm(states[-1, 3:6] - ref_v))
+            return max(float(np.max(np.linalg.norm(e, axis=1))), tail)
+
+        calm = error(self._calm_args)
+        # in saturated flight the wind's effect is not the linear part the caller adds
+        # (proofs/README 12): fly the escape under each constant wind of norm f_bar too, and return
+        # the windy worst less that part where it is larger, so that calm + part covers both
+        windy = max((error(a) for a in self._windy_args), default=0.0)
+        return max(calm, windy - self._linear_dist_m)
 
     def samples(self) -> tuple[np.ndarray, np.ndarray]:
         X = np.vstack(self._chunks)
@@ -455,7 +473,9 @@ def flown_escape_tracking_error_m(spec, flown_no_wind_m: float) -> float:
     error plus the disturbance part (L1 gain x f_bar, the premise every eps figure shares), never
     below the bound from unaccelerated flight (so the runtime monitor, which adds that, never
     rejects a certified escape), plus the leader's eps_L (proofs/README 12, "the escape's own
-    flight"). No table entry and no premise on the residual: the state and the escape are known."""
+    flight"). No table entry and no premise on the residual: the state and the escape are known.
+    escape_error_m returns the calm error or, if larger, the worst error under the constant winds
+    of norm f_bar less the linear part, so the sum covers the windy flights (saturated flight)."""
     p = getattr(spec, "follower_quadrotor", None)
     if p is None:
         return effective_tracking_error_m(spec)
@@ -618,7 +638,8 @@ def quadrotor_summary(run) -> dict:
         "saturated_controller_periods": int(q.saturated_periods),
         "follower_max_tracking_error_m": float(err.max()),
         "tracking_error_bound_m": bound.eps_m,
-        "tracking_error_bound_parts_m": {"disturbance": bound.disturbance_m, "residual": bound.residual_m},
+        "tracking_error_bound_parts_m": {"disturbance": bound.disturbance_m, "residual": bound.residual_m,
+                                         "windy_family": max(bound.family_wind_by_cut_m, default=0.0)},
         "derived_a_max_mps2": lim.planner_mps2,
         "plans_checked": len(checks),
         "plans_infeasible": sum(1 for ev in checks if not ev["feasible"]),
@@ -723,11 +744,6 @@ def leader_turn(v_mps: float, turn_deg: float, heading_deg: float = 0.0, height_
     return pw
 
 
-# the class eps_L covers: instant turns at least this far apart (Assumption 1 alone allows a leader
-# that zig-zags faster; reversals every 0.2 s are flown 0.325 m from the reference, proofs/README 12)
-LEADER_DWELL_S = 1.0
-
-
 def leader_turn_sequence(v_mps: float, turns_deg: tuple[float, ...], gaps_s: tuple[float, ...],
                          heading_deg: float = 0.0, height_m: float = 1.0) -> Trajectory:
     """A polyline at v_mps that turns by turns_deg[k] (signed, to the left) after gaps_s[k]."""
@@ -740,57 +756,113 @@ def leader_turn_sequence(v_mps: float, turns_deg: tuple[float, ...], gaps_s: tup
     return Polyline(np.stack(pts), v_mps)
 
 
-def leader_cases(v_mps: float, height_m: float = 1.0):
-    """The references the premise of eps_L is measured on: one instant turn of each of
-    LEADER_TURNS_DEG at v_mps, and turns of 90, 135 and 180 deg every LEADER_DWELL_S (the same
-    way round and alternating), five in a row."""
-    out = [leader_turn(v_mps, th, height_m=height_m) for th in LEADER_TURNS_DEG]
-    gaps = (1.0,) + (LEADER_DWELL_S,) * 4
-    for th in (90.0, 135.0, 180.0):
-        for sign in ((1, 1, 1, 1, 1), (1, -1, 1, -1, 1)) if th < 180.0 else ((1, 1, 1, 1, 1),):
-            out.append(leader_turn_sequence(v_mps, tuple(s * th for s in sign), gaps, height_m=height_m))
+# the dwells (in box widths T) of the zig-zags the residual premise is measured on: around the
+# smoothing's support 3T, where successive turns' smoothings overlap most (reversals every T were
+# the worst flown at a width that saturates)
+LEADER_ZIGZAG_DWELLS_T = (0.5, 1.0, 2.0, 3.0)
+
+
+def leader_cases(v_mps: float, width_s: float, height_m: float = 1.0) -> list[tuple[Trajectory, float]]:
+    """The sent references the premise of eps_L (the smoothed loop's residual) is measured on: one
+    instant turn of each of LEADER_TURNS_DEG at v_mps, and six alternating turns of 90, 180 deg
+    every d x T for d in LEADER_ZIGZAG_DWELLS_T (T = the prefilter's box width); with the time of
+    each one's last turn."""
+    out = [(leader_turn(v_mps, th, height_m=height_m), 1.0) for th in LEADER_TURNS_DEG]
+    for th in (90.0, 180.0):
+        for d in LEADER_ZIGZAG_DWELLS_T:
+            gaps = (1.0,) + (d * width_s,) * 5
+            out.append((leader_turn_sequence(v_mps, tuple(th * (-1) ** k for k in range(6)), gaps,
+                                             height_m=height_m), sum(gaps)))
     return out
+
+
+def leader_filter_width_s(p, v_max_mps: float) -> float:
+    """The box width T of the leader's prefilter: the least one whose smoothings of every
+    reference with |w'| <= v_L,max are within the rotor and tilt limits by the derived bound
+    (model/reference_filter.py class_feasible; proofs/README 12, eps_L derived)."""
+    return _width_cached((p.key(), float(v_max_mps)), p, float(v_max_mps))
+
+
+@lru_cache(maxsize=32)
+def _width_cached(key: tuple, p, v_max_mps: float) -> float:
+    from .reference_filter import smallest_width_s
+
+    return smallest_width_s(p, v_max_mps)
+
+
+def leader_flown_reference(p, v_max_mps: float, sent: Trajectory, t_end_s: float = math.inf) -> Trajectory:
+    """What the quadrotor leader's controller flies for the reference it sends: the centred
+    three-box smoothing of width leader_filter_width_s (held past t_end_s)."""
+    from .reference_filter import BoxSmoothed
+
+    return BoxSmoothed(sent, leader_filter_width_s(p, v_max_mps), t_end_s)
 
 
 @dataclass(frozen=True)
 class LeaderBound:
-    """eps_L = disturbance + linear + residual (proofs/README 12): the bound on the distance of a
-    quadrotor leader from the reference it sends (|v_r| <= v_L,max, instant turns allowed)."""
+    """eps_L = disturbance + lag + residual (proofs/README 12): the bound on the distance of a
+    quadrotor leader from the reference it sends, for every reference with |w'| <= v_L,max (any
+    turns, any dwell: Assumption 1 and nothing more)."""
 
     eps_m: float
     disturbance_m: float  # L1 gain force -> position of the linear closed loop x f_bar
-    linear_m: float  # v_L,max x step_response_bound_s: the ideal loop's error, any turns (derived)
-    residual_m: float  # sup int ||H|| |delta|: the unrealised acceleration's part (measured premise)
-    flown_m: float  # the worst error flown over the same turns (no wind): for comparison
+    lag_m: float  # |w~ - w| <= v_L (LAG_FACTOR T + h/2): the prefilter's own offset (derived)
+    residual_m: float  # ||h||_1 x delta_bar: the smoothed loop's unrealised acceleration
+    width_s: float  # the prefilter's box width T (derived from the rotor and tilt limits)
+    accel_mps2: float  # the smoothings' derived bounds (any sent reference)
+    jerk_mps3: float
+    snap_mps4: float
+    rotor_range_rps: tuple[float, float]  # the derived feed-forward rotor range over that class
+    delta_bar_mps2: float  # max(measured, derived J dt): the premise on delta
+    delta_measured_mps2: float  # sup |delta| flown over the cases (the measured premise)
+    delta_zoh_mps2: float  # J_max dt: the held feed-forward's part (derived)
+    flown_m: float  # the worst distance from the sent reference flown over the cases (no wind)
     cases: int
+    saturated_periods: int  # over the cases (0: the derived feasibility shows in flight)
 
     def report(self) -> str:
-        return (f"eps_L = {self.eps_m:.4f} m = disturbance {self.disturbance_m:.4f} + linear "
-                f"{self.linear_m:.4f} (derived: v_L,max x 2h*, any reference with |v| <= v_L,max) + residual "
-                f"{self.residual_m:.4f} "
-                f"(sup of ||H|| * |delta| over {self.cases} turns: the measured premise); worst flown "
-                f"{self.flown_m:.4f} m (+ disturbance {self.flown_m + self.disturbance_m:.4f} m)")
+        lo, hi = self.rotor_range_rps
+        return (f"eps_L = {self.eps_m:.4f} m = disturbance {self.disturbance_m:.4f} + lag {self.lag_m:.4f} "
+                f"(derived: the prefilter, T = {self.width_s:.3f} s, for every sent reference with |v| <= "
+                f"v_L,max, any turns and dwell) + residual {self.residual_m:.4f} (||h||_1 x delta_bar "
+                f"{self.delta_bar_mps2:.4f} m/s^2 = max(measured {self.delta_measured_mps2:.4f} over "
+                f"{self.cases} turn cases: the measured premise, derived J dt {self.delta_zoh_mps2:.4f})); "
+                f"the smoothings: |a| <= {self.accel_mps2:.3f} m/s^2, |j| <= {self.jerk_mps3:.2f} m/s^3, "
+                f"|s| <= {self.snap_mps4:.2f} m/s^4, feed-forward rotors within [{lo:.1f}, {hi:.1f}] rev/s "
+                f"(derived); worst flown {self.flown_m:.4f} m, {self.saturated_periods} saturated periods")
 
 
-def leader_turn_figures(p, ref: Trajectory, t1_s: float = 4.0) -> tuple[float, float]:
-    """(worst flown error, sup ||H|| * |delta|) of the leader's closed loop flying ref from 0 to t1
-    without wind: the two measured figures of leader_bound."""
-    from .controller import accel_residual, fly, residual_convolution_m
+def leader_turn_figures(p, ref: Trajectory, v_max_mps: float, t1_s: float = 4.0) -> tuple[float, float, int]:
+    """(worst distance from the sent ref, sup |delta|, saturated periods) of the leader's closed loop
+    flying the smoothing of ref from 0 to t1 without wind."""
+    from .controller import accel_residual, fly
 
-    ts, X, _ = fly(ref, 0.0, t1_s, p, wind_n=np.zeros(3))
+    flown = leader_flown_reference(p, v_max_mps, ref)
+    ts, X, sat = fly(flown, 0.0, t1_s, p, wind_n=np.zeros(3))
     err = float(np.max(np.linalg.norm(X[:, :3] - ref.position(ts), axis=1)))
-    return err, residual_convolution_m(p, accel_residual(ref, ts, X, p))
+    return err, float(np.max(accel_residual(flown, ts, X, p))), int(sat)
 
 
 @lru_cache(maxsize=32)
 def _leader_bound_cached(key: tuple, p, v_mps: float) -> LeaderBound:
-    from .controller import l1_gain_force_to_position, step_response_bound_s
+    from .controller import l1_gain_force_to_position, outer_error_l1_gain_s2
+    from .reference_filter import class_rotor_bounds, smoothed_bounds
 
-    figs = [leader_turn_figures(p, ref, 4.0 + 6.0 * LEADER_DWELL_S) for ref in leader_cases(v_mps)]
+    T = leader_filter_width_s(p, v_mps)
+    sb = smoothed_bounds(v_mps, T)
+    rb = class_rotor_bounds(p, sb["accel_mps2"], sb["jerk_mps3"], sb["snap_mps4"])
+    # each case until its last turn's smoothing (support 3T) has settled for 1 s
+    figs = [leader_turn_figures(p, ref, v_mps, t_last + 3.0 * T + 1.0)
+            for ref, t_last in leader_cases(v_mps, T)]
     dist = l1_gain_force_to_position(p) * p.disturbance_bound_n
-    lin = v_mps * step_response_bound_s(p)
-    res = max(r for _, r in figs)
-    return LeaderBound(dist + lin + res, dist, lin, res, max(e for e, _ in figs), len(figs))
+    measured = max(d for _, d, _ in figs)
+    zoh = sb["jerk_mps3"] / p.controller_rate_hz
+    delta_bar = max(measured, zoh)
+    res = outer_error_l1_gain_s2(p) * delta_bar
+    rng = (math.sqrt(max(rb["n_min_sq"], 0.0)), math.sqrt(max(rb["n_max_sq"], 0.0)))
+    return LeaderBound(dist + sb["lag_m"] + res, dist, sb["lag_m"], res, T, sb["accel_mps2"],
+                       sb["jerk_mps3"], sb["snap_mps4"], rng, delta_bar, measured, zoh,
+                       max(e for e, _, _ in figs), len(figs), sum(s for _, _, s in figs))
 
 
 def leader_bound(p, v_max_mps: float) -> LeaderBound:
@@ -799,17 +871,19 @@ def leader_bound(p, v_max_mps: float) -> LeaderBound:
 
 
 def leader_deviation_bound_m(p, v_max_mps: float) -> float:
-    """How far a quadrotor leader is from what it sends (its reference, whose turns are instant):
-    e = p - w obeys e'' + K_d e' + K_p e = delta - w'' exactly (delta = what the vehicle fails to
-    realise of the outer loop's command), so |e| <= |H * w''| + |H * delta| + disturbance part:
-    the first is at most v_L,max x 2h* for any reference with |v| <= v_L,max (derived, by parts),
-    the second is the measured premise sup ||H|| * |delta| over the turn family (LEADER_TURNS_DEG),
-    the third the L1 gain of the linear loop x f_bar. Enters the threshold like the follower's eps."""
+    """How far a quadrotor leader is from what it sends, w (|w'| <= v_L,max, turns instant): it
+    flies w~, the prefilter's smoothing of w, with full feed-forward, so p - w = (p - w~) + (w~ - w):
+    |w~ - w| <= the derived lag, and e = p - w~ obeys e'' + K_d e' + K_p e = delta exactly, so
+    |e| <= ||h||_1 sup |delta| (delta_bar: the measured premise on the smoothed class, at least the
+    derived J dt) + the disturbance part (L1 gain of the linear loop x f_bar). Enters the threshold
+    like the follower's eps."""
     return leader_bound(p, v_max_mps).eps_m
 
 
 def fly_leader(spec, motion) -> SampledMotion:
     """Integrate the leader's quadrotor along its real motion to the horizon (after the run:
     nothing in the automaton reads the leader's true position)."""
-    veh = QuadrotorVehicle(spec.leader_quadrotor, MotionReference(motion))
+    p = spec.leader_quadrotor
+    ref = leader_flown_reference(p, spec.leader_v_max_mps, MotionReference(motion), spec.horizon_s)
+    veh = QuadrotorVehicle(p, ref)
     return veh.motion(spec.horizon_s)

@@ -676,13 +676,21 @@ def threshold(spec: Spec, net: Network) -> Certificate:
     solver = z3.Solver()
     solver.add(zs >= 0, zs <= 1, to_z3(poly) == z3.RealVal(str(sp.Rational(k))))
     neg = z3.RealVal(str(_exact(e_bar))) < to_z3(cl) + z3.RealVal(str(_exact(eps)))
+    # a quadrotor's eps rests on measured premises (proofs/README 12): a proof from it is statistical
+    measured = [s for s, q in (("the follower's sup|delta| per table entry, calm and under 14 constant "
+                                "winds of norm f_bar (the escape family)", "follower_quadrotor"),
+                               ("the leader's sup|delta| on its smoothed references (below the derived "
+                                "J dt, which is used)", "leader_quadrotor"))
+                if getattr(spec, q, None) is not None]
     cert = _decide(
         "threshold e_bar is large enough to escape", "threshold",
         [f"v_L,max = {spec.leader_v_max_mps:g} <= v_F,max = {spec.follower_v_max_mps:g} m/s",
          f"escape: C^4 velocity ramp to v_F,max within a_F,max = {spec.follower_a_max_mps2:g} m/s^2",
          f"tracking error <= {eps:g} m ({te['source']}; family worst case {te['family_m']:g} m, "
-         f"bound {te['bound_m']:g} m)", "at an event dist(p_F, P_L) = s_bar + e_bar"],
+         f"bound {te['bound_m']:g} m)", "at an event dist(p_F, P_L) = s_bar + e_bar",
+         *(f"measured premise: {m}" for m in measured)],
         "e_bar >= C(v_L, v_F, a_F) + tracking error", solver, [zs], neg, t0,
+        statistical=("measured premise: " + "; ".join(measured)) if measured else None,
         margin=e_bar - (c_num + eps), margin_unit="m",
         derivation=f"C = T[(V_L+V_F)s* - 2V_F int_0^s* S], T = {sp.simplify(sym['T'])}, "
                    f"S(s*) = (V_L+V_F)/(2V_F); here C = {c_num:.6f} m, s* = {float(s_star):.6f}",

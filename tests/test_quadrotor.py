@@ -131,13 +131,20 @@ def test_l1_bound_covers_a_constant_wind():
 
 
 def test_tracking_bound_grows_with_the_disturbance_bound():
-    b0 = tracking_error_bound(QuadrotorParams(disturbance_bound_n=0.0), 1.2, 10.0)
-    b1 = tracking_error_bound(QuadrotorParams(disturbance_bound_n=1.0), 1.2, 10.0)
-    assert b0.disturbance_m == 0.0
-    assert b1.eps_m - b0.eps_m == pytest.approx(b1.l1_gain_m_per_n, rel=1e-9)
+    """The disturbance part: the linear loop's L1 gain x f_bar where the loop is unsaturated (an e2
+    from rest: superposition holds there), at least that and more where the rotors saturate (the
+    windy flights, proofs/README 12: the wind in saturated flight)."""
+    b0 = tracking_error_bound(QuadrotorParams(disturbance_bound_n=0.0), 1.2, 11.5)
+    b1 = tracking_error_bound(QuadrotorParams(disturbance_bound_n=0.5), 1.2, 11.5)
+    assert b0.disturbance_m == 0.0 and b0.wind_cases == 0 and b1.wind_cases == 50 * 14
+    lin = 0.5 * b1.l1_gain_m_per_n
+    assert b1.disturbance_m == pytest.approx(lin, rel=1e-12)
+    assert b1.eps_at_state(0.0, 0.0) - b0.eps_at_state(0.0, 0.0) == pytest.approx(lin, rel=1e-9)
+    assert b1.eps_m - b0.eps_m > 3.0 * lin  # saturated: the linear part under-counts the wind
     assert b0.residual_m > 0 and b0.eps_m == b0.residual_m
-    # the bound over the signal class: the same disturbance part, the residual through the outer gain
-    assert b1.bound_m - b0.bound_m == pytest.approx(b1.l1_gain_m_per_n, rel=1e-9)
+    # the bound over the signal class: at least the same disturbance part, more where saturated
+    assert b1.bound_m - b0.bound_m >= lin - 1e-12
+    assert b1.bound_at_state(11.5, 85.0) >= b1.outer_l1_gain_s2 * max(b1.accel_residual_wind_by_cut_mps2)
     assert b0.bound_m == pytest.approx(b0.outer_l1_gain_s2 * max(b0.accel_residual_by_cut_mps2), rel=1e-12)
     assert b0.bound_m >= b0.eps_m and b0.bound_at_state(0.0, 0.0) >= b0.eps_at_state(0.0, 0.0)
 
@@ -364,30 +371,155 @@ def test_leader_turn_part_is_twice_the_peak_of_the_overdamped_impulse_response()
     assert step_response_bound_s(P) == pytest.approx(2.0 * h_peak, rel=2e-3)
 
 
-_turns = st.lists(st.tuples(st.floats(-180.0, 180.0), st.floats(1.0, 2.5)), min_size=1, max_size=3)
+# any turn angle, any dwell (down to one controller tick): Assumption 1 (|v| <= v_L) and nothing more
+_turns = st.lists(st.tuples(st.floats(-180.0, 180.0), st.floats(0.002, 1.2)), min_size=1, max_size=6)
+
+
+@settings(max_examples=40, deadline=None)
+@given(_turns, st.floats(0.05, 0.8), st.floats(0.0, 360.0), st.floats(0.1, 0.6))
+def test_leader_prefilter_bounds_hold_for_any_turn_sequence(turns, speed, heading, width):
+    """The derived parts of eps_L (model/reference_filter.py): for a sent polyline with any turns
+    and dwells at |v| <= v_L, the centred three-box smoothing stays within the lag bound of it,
+    and its acceleration, jerk and snap within 2 v/T, 4 v/T^2, 8 v/T^3 (pure geometry: would
+    fail for a wrong kernel, a wrong centring or a wrong factor). Its derivatives are those of
+    its position (the feed-forward is consistent)."""
+    from ebca.model.reference_filter import BoxSmoothed, smoothed_bounds
+    from ebca.model.vehicle import leader_turn_sequence
+
+    gaps = (0.5,) + tuple(g for _, g in turns[:-1])
+    ref = leader_turn_sequence(speed, tuple(a for a, _ in turns), gaps, heading_deg=heading)
+    sm = BoxSmoothed(ref, width)
+    b = smoothed_bounds(0.8, width)
+    ts = np.linspace(-0.5, sum(gaps) + 3.0 * width + 0.5, 1501)
+    d = [sm.derivative(ts, k) for k in range(5)]
+    assert np.max(np.linalg.norm(d[0] - ref.position(ts), axis=1)) <= b["lag_m"] + 1e-9
+    for k, key in ((2, "accel_mps2"), (3, "jerk_mps3"), (4, "snap_mps4")):
+        assert np.max(np.linalg.norm(d[k], axis=1)) <= b[key] * (1 + 1e-9), key
+    assert np.max(np.linalg.norm(d[1], axis=1)) <= speed * (1 + 1e-9)
+    # consistency: each order is the derivative of the one before (central differences, away
+    # from the jumps of the snap, which is only piecewise continuous)
+    h = 1e-5
+    t_mid = ts[::50]
+    for k in range(3):
+        fd = (sm.derivative(t_mid + h, k) - sm.derivative(t_mid - h, k)) / (2 * h)
+        assert np.max(np.abs(fd - sm.derivative(t_mid, k + 1))) <= 1e-3 * (1 + b["snap_mps4"] * h), k
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.floats(0.5, 14.0), st.floats(0.0, 200.0), st.floats(0.0, 3000.0), st.integers(0, 10**6))
+def test_class_rotor_bounds_contain_the_flatness_map_of_every_member(a_max, j_max, s_max, seed):
+    """class_rotor_bounds: the feed-forward rotor speeds and tilt of any (a, j, s) with |a| <= A,
+    |j| <= J, |s| <= S lie within the derived range (random points of the class, any direction,
+    on the boundary too, through the flatness kernel itself)."""
+    from ebca.model.flatness import _args, flat_kernel
+    from ebca.model.reference_filter import class_rotor_bounds
+
+    if a_max >= G_MPS2:
+        a_max = 0.95 * G_MPS2
+    rng = np.random.default_rng(seed)
+
+    def ball(r: float, n: int) -> np.ndarray:
+        u = rng.normal(size=(n, 3))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        return u * (r * rng.choice([1.0, rng.uniform()], size=n))[:, None]
+
+    n = 400
+    tab = flat_kernel(ball(a_max, n), ball(j_max, n), ball(s_max, n), *_args(P))
+    r = class_rotor_bounds(P, a_max, j_max, s_max)
+    sq = tab[:, 19:23]
+    assert sq.min() >= r["n_min_sq"] - 1e-6 and sq.max() <= r["n_max_sq"] + 1e-6
+    cos_tilt = tab[:, 9]  # R[2, 2] = z_b . e_z
+    assert np.degrees(np.arccos(np.clip(cos_tilt.min(), -1, 1))) <= r["tilt_deg"] + 1e-9
+
+
+_any_turns = st.lists(st.tuples(st.floats(-180.0, 180.0), st.floats(0.002, 1.0)), min_size=1, max_size=5)
+
+
+_wind = st.tuples(st.floats(0.0, 2 * np.pi), st.floats(-1.0, 1.0), st.floats(0.0, 1.0))
+
+
+def _wind_n(w: tuple[float, float, float], f_bar: float) -> np.ndarray:
+    """A constant force of norm <= f_bar from (azimuth, sin elevation, fraction of f_bar)."""
+    az, sz, frac = w
+    c = np.sqrt(max(1.0 - sz * sz, 0.0))
+    return frac * f_bar * np.array([c * np.cos(az), c * np.sin(az), sz])
 
 
 @settings(max_examples=6, deadline=None)
-@given(_turns, st.floats(0.2, 0.8), st.floats(0.0, 360.0))
-def test_leader_flies_generated_turn_sequences_within_eps_l(turns, speed, heading):
-    """eps_L = disturbance + v_L 2h* (derived) + the premise sup ||H|| * |delta| (measured on the turn
-    family): on leader references the family never flew (any turn angles, speeds <= v_L, headings,
-    turns >= LEADER_DWELL_S apart) the error equation's split holds on each flight (a theorem:
-    |e| <= v_L 2h* + ||H|| * |delta|) and the premise holds, so the flown leader is within eps_L."""
+@given(_any_turns, st.floats(0.2, 0.8), st.floats(0.0, 360.0), _wind)
+def test_leader_flies_any_turn_sequence_within_eps_l(turns, speed, heading, wind):
+    """eps_L = disturbance + lag (derived) + ||h||_1 delta_bar: on sent references with any turn
+    angles and any dwell (reversals every few ms included: the old premise needed 1 s), speeds <=
+    v_L and any heading, the leader's loop flies the prefilter's smoothing without a saturated
+    period (the derived feasibility), e = p - w~ obeys |e| <= ||h||_1 sup|delta| on each flight
+    (the theorem), sup|delta| <= delta_bar (the premise, on flights the cases never flew), so the
+    flown leader is within eps_L of what it sends."""
     from dataclasses import replace
 
-    from ebca.model.controller import accel_residual, residual_convolution_m, step_response_bound_s
-    from ebca.model.vehicle import LEADER_DWELL_S, leader_bound, leader_turn_sequence
+    from ebca.model.vehicle import leader_bound, leader_flown_reference, leader_turn_sequence
 
     p = replace(P, disturbance_bound_n=0.5)
     v_l = 0.8
     b = leader_bound(p, v_l)
-    gaps = (1.0,) + tuple(max(g, LEADER_DWELL_S) for _, g in turns[:-1])
+    gaps = (0.5,) + tuple(g for _, g in turns[:-1])
     ref = leader_turn_sequence(speed, tuple(a for a, _ in turns), gaps, heading_deg=heading)
-    ts, X, _ = fly(ref, 0.0, sum(gaps) + 4.0, p, wind_n=np.zeros(3))
+    flown = leader_flown_reference(p, v_l, ref)
+    ts, X, sat = fly(flown, 0.0, sum(gaps) + 3.0 * b.width_s + 0.5, p, wind_n=np.zeros(3))
+    assert sat == 0
+    e = float(np.max(np.linalg.norm(X[:, :3] - flown.position(ts), axis=1)))
+    delta = float(np.max(accel_residual(flown, ts, X, p)))
+    assert e <= outer_error_l1_gain_s2(p) * delta + 1e-5, (e, delta)
+    assert delta <= b.delta_bar_mps2, (delta, b.delta_bar_mps2, turns)
     err = float(np.max(np.linalg.norm(X[:, :3] - ref.position(ts), axis=1)))
-    conv = residual_convolution_m(p, accel_residual(ref, ts, X, p))
-    assert err <= speed * step_response_bound_s(p) + conv + 2e-3, (err, conv)
-    assert conv <= b.residual_m, (conv, b.residual_m, turns)
     assert err + b.disturbance_m <= b.eps_m
-    assert b.eps_m == pytest.approx(b.disturbance_m + b.linear_m + b.residual_m)
+    assert b.eps_m == pytest.approx(b.disturbance_m + b.lag_m + b.residual_m)
+    assert b.saturated_periods == 0 and b.rotor_range_rps[1] <= p.n_max_rps
+    # with a wind within the bound: the loop stays unsaturated, so the linear disturbance part holds
+    f = _wind_n(wind, p.disturbance_bound_n)
+    ts, Xw, sat_w = fly(flown, 0.0, ts[-1], p, wind_n=f)
+    assert sat_w == 0
+    err_w = float(np.max(np.linalg.norm(Xw[:, :3] - ref.position(ts), axis=1)))
+    assert err_w <= b.eps_m, (err_w, b.eps_m, f)
+    assert float(np.max(np.linalg.norm(Xw[:, :3] - X[:, :3], axis=1))) <= b.disturbance_m
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.floats(0, 2 * np.pi), st.floats(0.0, 1.0), st.floats(0.0, 1.0), st.floats(0, 2 * np.pi),
+       st.floats(0.0, 1.2), _wind)
+def test_saturated_escapes_under_wind_stay_within_the_windy_entries(pre_dir, pre_size, phase, aim, speed,
+                                                                     wind):
+    """The disturbance in saturated flight (proofs/README 12): an escape cut in mid-manoeuvre (the
+    rotors saturate) under a constant wind of any direction and norm <= f_bar is tracked within
+    the table's entry for its state, now the larger of calm + the linear part and the windy
+    family; the error equation's bound ||h||_1 sup|delta| holds for the windy flight (a theorem),
+    and its sup|delta| within the windy entry (the premise, on flights the table never flew)."""
+    from dataclasses import replace
+
+    from ebca.model.controller import accel_residual as resid
+    from ebca.model.trajectory import Piecewise
+
+    p = replace(P, disturbance_bound_n=0.5)
+    a_max, v_max = 11.5, 1.2
+    bound = tracking_error_bound(p, v_max, a_max)
+    # the finding: where the rotors saturate, the wind's effect exceeds the linear loop's part
+    assert bound.wind_increment_m > 3.0 * bound.disturbance_m and bound.wind_cases == 50 * 14
+    ramp = flee_ramp_time_s(v_max, a_max)
+    u = np.array([np.cos(pre_dir), np.sin(pre_dir), 0.0])
+    p0 = np.array([0.0, 0.0, 1.0])
+    pre = Flee(p0, -pre_size * v_max * u, pre_size * v_max * u, 0.3, ramp)
+    t_cut = 0.3 + phase * ramp
+    d = np.array([np.cos(aim), np.sin(aim), 0.0])
+    ref = Piecewise(pre, -1.0)
+    ref.append(t_cut, Flee(pre.position(t_cut), pre.velocity(t_cut), speed * d, t_cut, ramp))
+    f = _wind_n(wind, p.disturbance_bound_n)
+    ts, X, _ = fly(ref, 0.3, t_cut + ramp + 1.5, p, wind_n=f)
+    err = float(np.max(np.linalg.norm(X[:, :3] - ref.position(ts), axis=1)))
+    a0 = float(np.linalg.norm(pre.acceleration(t_cut)))
+    j0 = float(np.linalg.norm(pre.derivative(t_cut, 3)))
+    assert err <= bound.eps_at_state(a0, j0) + 1e-4, (err, a0, j0, bound.eps_at_state(a0, j0))
+    delta = float(np.max(resid(ref, ts, X, p, wind_n=f)))
+    assert err <= bound.outer_l1_gain_s2 * delta + 1e-4
+    k = bound._entry(a0, j0)
+    entry = bound._pick(k, bound.accel_residual_wind_at_rest_mps2, bound.accel_residual_wind_by_cut_mps2)
+    assert delta <= max(entry, bound.zoh_residual_derived_mps2), (delta, entry, a0, j0)
+    assert err <= bound.bound_at_state(a0, j0)

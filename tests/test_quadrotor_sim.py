@@ -150,6 +150,30 @@ def test_quadrotor_leader_flies_its_motion_within_its_bound(runs):
     assert effective_tracking_error_m(spec) == pytest.approx(s["tracking_error_bound_m"] + bound)
 
 
+def test_a_zigzagging_leader_the_old_premise_excluded_is_within_eps_l():
+    """A quadrotor leader that reverses every 0.2 s (the old eps_L, a premise on turns >= 1 s apart,
+    was broken by such a leader at 0.325 m), flown the way the simulator flies it after a run
+    (fly_leader: its LeaderMotion as the reference, the prefilter, the closed loop), stays within
+    the derived eps_L of what it sends, and never saturates a rotor."""
+    from ebca.model.leader import LeaderMotion
+    from ebca.model.trajectory import Polyline
+    from ebca.model.vehicle import fly_leader, leader_deviation_bound_m
+
+    spec = load_spec(SCENARIOS / "paper-3-quad.toml")
+    v = spec.leader_v_max_mps
+    pts = [np.array([0.0, 0.0, 1.0])]
+    for k in range(40):  # 0.2 s legs, reversing with a sideways step: turns of ~180 deg and ~90 deg
+        pts.append(pts[-1] + v * 0.2 * np.array([(-1.0) ** k, 0.0, 0.0] if k % 3 else [0.0, 1.0, 0.0]))
+    motion = LeaderMotion(Polyline(np.stack(pts), v))
+    flown = fly_leader(spec, motion)
+    ts = np.arange(0.0, spec.horizon_s, 0.002)
+    dev = np.linalg.norm(flown.position(ts) - motion.positions(ts), axis=1)
+    bound = leader_deviation_bound_m(spec.leader_quadrotor, v)
+    assert 0.05 < dev.max() <= bound, (dev.max(), bound)
+    assert flown.states[:, 13:17].max() < spec.leader_quadrotor.n_max_rps
+    assert flown.states[:, 13:17].min() > spec.leader_quadrotor.n_min_rps
+
+
 def test_bad_leader_quadrotor_is_a_spec_error():
     data = _with()
     data["leader"]["quadrotor"]["tilt_max_deg"] = 95.0
@@ -158,24 +182,27 @@ def test_bad_leader_quadrotor_is_a_spec_error():
     assert exc.value.key == "leader.quadrotor.tilt_max_deg"
 
 
-def test_paper1_quad_escape_steps_aside_and_the_follower_returns(runs):
+def test_paper1_quad_escape_is_certified_and_the_follower_returns_and_arrives(runs):
     """paper-1-quad: the leader turns onto the follower's path (heading -105 deg) and the e2 at
-    2.157 s finds both quadrotors' tracking errors (eps ~ 0.30 m, 0.28 m of it the leader's) in the
-    certificate, which leaves only directions within ~+-35 deg of the radial one. Fleeing along the
-    leader's new path (the old choice, (-0.02, -1.00)) kept the follower ahead of the leader to the
-    horizon, no return plan clearing it; the escape now steps aside of the leader's path, the
-    leader passes and the e1 return fires from the emergency mode, collision-free."""
+    2.157 s finds both quadrotors' tracking errors in the certificate. With eps_L derived for the
+    leader's smoothed reference (0.182 m; 0.324 m, the old measured premise, left only directions
+    within ~+-35 deg of the radial one and the follower fled ahead of the leader until 3.657 s,
+    never arriving), the certified escape is near the radial direction, east of the leader's
+    path, the e1 return fires one receipt check later and the follower reaches its destination,
+    collision-free."""
     run = runs["paper-1-quad"]
     e2 = [ev for ev in run.events if ev["kind"] == "e2"]
     assert len(e2) == 1 and 2.1 < e2[0]["t"] < 2.2
     esc = next(ev for ev in run.events if ev["kind"] == "plan" and ev.get("plan") == "emergency")
     assert esc["certified"]
     heading = np.degrees(np.arctan2(esc["direction"][1], esc["direction"][0]))
-    assert heading < -120.0  # west of the leader's path (-105 deg), not along it (-91 deg)
+    assert -100.0 < heading < -60.0  # east of the leader's path (-105 deg), near the radial one
     back = [ev for ev in run.events if ev["kind"] == "e1" and ev.get("source") == "emergency"]
-    assert back and back[0]["t"] < 4.5, back
+    assert back and back[0]["t"] < 2.6, back
     s = summarize(run).data
     assert s["collision_free"] and s["min_separation_m"] > run.spec.s_bar_m + run.spec.e_bar_m
+    assert s["reached_destination"]
+    assert s["leader_max_deviation_m"] <= s["leader_deviation_bound_m"]
 
 
 def test_e2_certificate_and_monitor_use_the_computed_bound():
@@ -210,16 +237,20 @@ def test_e2_certificate_and_monitor_use_the_computed_bound():
         if prev is not None and a >= prev[0] and j >= prev[1]:
             assert cert >= prev[2] - 1e-12  # more acceleration and jerk at the switch: no smaller eps
         prev = (a, j, cert) if prev is None or (a >= prev[0] and j >= prev[1]) else prev
-    # a cruise state's measured acceleration is never exactly zero: it gets the smallest entry
-    assert b.bound_at_state(2e-5, 0.0) == pytest.approx(b.bound_at_state(0.0, 0.0), rel=1e-12)
-    assert b.bound_at_state(2e-5, 0.0) < b.bound_at_state(0.0625 * 11.5, 0.0)
+    # a cruise state's measured acceleration is never exactly zero: it gets the smallest entry,
+    # within 3 mm of the rest figure (the windy flights' sup|delta| of that entry: 1.09 against 1.00
+    # m/s^2), far below the a_max/16 entry it fell to before the small entries existed
+    assert b.bound_at_state(0.0, 0.0) <= b.bound_at_state(2e-5, 0.0) <= b.bound_at_state(0.0, 0.0) + 0.003
+    assert b.bound_at_state(2e-5, 0.0) < 0.5 * b.bound_at_state(0.0625 * 11.5, 0.0)
     pm = load_spec(SCENARIOS / "paper-1.toml")
     assert monitor_tracking_error_m(pm) == escape_tracking_error_m(pm, 5.0) == pm.tracking_error_bound_m
 
 
 def test_paper3_quad_escape_is_certified_by_its_own_flight(runs):
-    """paper-3-quad's e2 at 1.983 s and its re-aim at 2.135 s are certified (issue 9): no table
-    entry certifies them, but the escape flown from the vehicle's true state does. The flown
+    """paper-3-quad's e2 at 1.983 s is certified (issue 9), in the direction the score picks by the
+    escape flown from the vehicle's true state (its table entry certifies only directions nearer the
+    radial one since eps_L is derived, session 8; before, no direction, and a re-aim at 2.135 s
+    followed, which the follower no longer needs: it returns by e1 at 2.135 s). The flown
     follower then stays within that flight's error (the model is deterministic: a fresh vehicle on
     the same executed reference predicts each escape from the same state), and the certificate's
     eps is at least that error plus the disturbance and leader parts, and never below the
@@ -236,7 +267,7 @@ def test_paper3_quad_escape_is_certified_by_its_own_flight(runs):
     spec = run.spec
     esc = [ev for ev in run.events if ev["kind"] == "plan" and ev.get("plan") == "emergency"
            and "certified" in ev]
-    assert [round(ev["t"], 3) for ev in esc[:2]] == [1.983, 2.135] and all(ev["certified"] for ev in esc)
+    assert [round(ev["t"], 3) for ev in esc] == [1.983] and all(ev["certified"] for ev in esc)
     executed = run.world.follower.executed
     fresh = QuadrotorVehicle(spec.follower_quadrotor, executed)
     flown = run.follower_actual
