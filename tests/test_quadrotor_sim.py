@@ -119,7 +119,11 @@ def test_threshold_obligation_uses_the_computed_tracking_error():
     assert spec.e_bar_m < cert.details["least_sufficient_e_bar_family_m"] < least
     assert (cert.counterexample is None) == (spec.e_bar_m >= least)
     roomy = replace(spec, e_bar_m=round(least + 0.05, 3))
-    assert threshold(roomy, build_network(roomy)).counterexample is None
+    proof = threshold(roomy, build_network(roomy))
+    assert proof.counterexample is None
+    # eps rests on measured premises (the sup|delta| tables): a proof from them is statistical
+    assert proof.verdict == "statistical" and "measured premise" in proof.details["statistical_premise"]
+    assert any(pr.startswith("measured premise: the follower's") for pr in proof.premises)
     tight = replace(spec, e_bar_m=round(least - 0.02, 3))
     assert threshold(tight, build_network(tight)).counterexample is not None
 
