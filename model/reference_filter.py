@@ -11,7 +11,7 @@ reference, beyond the measured premise ebca used before). So its controller C_L 
 with full flatness feed-forward. For *every* reference with |w'| <= V_L this gives, exactly
 (proofs/README 12, "eps_L derived"):
   |w~ - w|   <= V_L int B(s) |s - 1.5T| ds = V_L * LAG_FACTOR * T     (LAG_FACTOR = 13/32)
-  |w~''|     <= V_L ||B'||_1   = 2 V_L / T
+  |w~''|     <= V_L ||B'||_1   = 1.5 V_L / T  (used: 2 V_L / T, ||b * b||_1 ||delta_0 - delta_T||_1 / T)
   |w~'''|    <= V_L ||B''||_1  = 4 V_L / T^2
   |w~''''|   <= V_L ||B'''||_1 = 8 V_L / T^3   (B''' = third difference of Diracs / T^3)
 so the class the leader's loop must fly is bounded by numbers, whatever the leader does, and
@@ -50,7 +50,8 @@ def _lag_factor() -> float:
 
 
 LAG_FACTOR = _lag_factor()
-# ||B^(k)||_1 * T^k for k = 1, 2, 3: the bounds on w~'' , w~''', w~'''' per V_L / T^k
+# bounds on ||B^(k)||_1 * T^k for k = 1, 2, 3 (exact for k = 2, 3; 1.5 for k = 1, the cruder 2 is
+# used): the bounds on w~'', w~''', w~'''' per V_L / T^k
 DERIVATIVE_FACTORS = (2.0, 4.0, 8.0)
 
 # grid of the piecewise-linear interpolant that is smoothed, per box width
