@@ -156,6 +156,10 @@ class _Node:
     leader_key: Any
     resume: bool  # forked inside draw_fate: finish that draw first
     start_s: float
+    split_s: float = -1.0  # its cases' last disagreement with any other case (the start, or a hand-over)
+
+    def __post_init__(self) -> None:
+        self.split_s = max(self.split_s, self.start_s)
 
 
 class _FollowerSource:
@@ -170,6 +174,13 @@ class _FollowerSource:
 
     def batch(self, ts: np.ndarray) -> np.ndarray:
         return self.world.follower_positions(ts)
+
+
+def _fly(sim: Simulator, spec: Spec) -> None:
+    """From now on the simulator's leader flies the motion of `spec` (a case's leader), built by
+    `leader_from_spec` as a lone run builds it, chasing this simulator's own follower."""
+    sim.spec = sim.world.spec = spec
+    sim.world.leader.motion = leader_from_spec(spec, _FollowerSource(sim.world))
 
 
 def _leader_key(spec: Spec, adv: Adversary) -> tuple[Any, float]:
@@ -227,10 +238,18 @@ class _Engine:
         except _TreeError:
             self.alone.extend(cases)
             return
-        s = cases[0].spec
-        child.spec = child.world.spec = s
-        child.world.leader.motion = leader_from_spec(s, _FollowerSource(child.world))
+        _fly(child, cases[0].spec)
         self.stack.append(_Node(child, child_channel, cases[0].leader_key, False, child._t))
+        self.stats.forks_leader += 1
+
+    def _hand_over(self, node: _Node, cases: list[_Case]) -> None:
+        """The node's own simulator goes on with the last leader due when no case is left to fly the
+        node's leader: what a fork would copy, without the copy, so the segment the node has run is
+        this leaf's and no simulated second belongs to no leaf (proofs/README.md section 14)."""
+        _fly(node.sim, cases[0].spec)
+        node.channel.cases = cases
+        node.leader_key = cases[0].leader_key
+        node.split_s = node.sim._t
         self.stats.forks_leader += 1
 
     # ------------------------------------------------------------------ nodes
@@ -262,12 +281,15 @@ class _Engine:
                 by_leader: dict[Any, list[_Case]] = {}
                 for c in due:
                     by_leader.setdefault(c.leader_key, []).append(c)
-                for group in by_leader.values():
-                    self._fork_leader(node, group)
                 gone = {id(c) for c in due}
-                ch.cases = [c for c in ch.cases if id(c) not in gone]
-                if not ch.cases:
-                    return
+                staying = [c for c in ch.cases if id(c) not in gone]
+                groups = list(by_leader.values())
+                last = groups.pop() if not staying else None
+                for group in groups:
+                    self._fork_leader(node, group)
+                ch.cases = staying
+                if last is not None:  # nobody stays with this leader: the last group takes the node over
+                    self._hand_over(node, last)
                 continue
             if at_end:
                 self._leaf(node)
@@ -279,7 +301,7 @@ class _Engine:
             self.on_leaf(run, [c.index for c in node.channel.cases])
         res = result_of(-1, run)
         self.stats.leaves += 1
-        self.stats.leaf_tail_s += self.horizon_s - node.start_s
+        self.stats.leaf_tail_s += self.horizon_s - node.split_s
         for c in node.channel.cases:
             self._emit(replace(res, index=c.index, fates=list(res.fates)))
 

@@ -51,7 +51,11 @@ def _assert_tree_equals_lone(spec, advs):
     assert sorted(r.index for r in results) == list(range(len(advs)))
     assert stats.leaves <= len(advs) and stats.simulated_s <= stats.lone_s + 1e-9
     # every leaf's own segment is simulated once: the tree's time is at least the leaves' tails
-    assert 0 < stats.leaf_tail_s <= stats.simulated_s + 1e-9 and stats.nodes >= stats.leaves
+    assert 0 < stats.leaf_tail_s <= stats.simulated_s + 1e-9
+    # no segment is run and dropped: every one (the roots, every fork) ends as a distinct run, so
+    # the prefix a group ran is never simulated again nor thrown away (a hand-over, not a fork,
+    # where no case is left to fly the group's leader)
+    assert stats.nodes == stats.leaves and stats.fallbacks == 0
     assert stats.sharing_factor <= stats.sharing_bound + 1e-9
     by_index = {r.index: r for r in results}
     for i, adv in enumerate(advs):
@@ -88,6 +92,19 @@ def test_tree_equals_lone_runs_on_a_small_grid():
     # the sharing is real: leaders fork off the plan, losses and delays off each other
     assert stats.forks_leader >= 2 and stats.forks_channel >= 4
     assert stats.saved_share > 0.1, stats
+
+
+def test_a_group_whose_cases_all_leave_hands_its_simulator_over():
+    """Switches only, no plan case: at the last deviation time no case is left to fly the plan; the
+    group's simulator goes on with that leader instead of being copied and dropped."""
+    spec = _spec()
+    advs = [Adversary("switch", 0.5, 90.0), Adversary("switch", 1.5, 270.0),
+            Adversary("switch", 1.5, 0.0, speed_mps=spec.leader_v_max_mps / 2)]
+    stats = _assert_tree_equals_lone(spec, advs)
+    assert stats.nodes == stats.leaves == 3 and stats.forks_leader == 3
+    # the simulated time: the plan's prefix to 1.5 s once, the tails after each deviation once
+    assert stats.simulated_s == pytest.approx(3 * _H_S - 0.5 - 1.5)
+    assert stats.leaf_tail_s == pytest.approx(3 * _H_S - 0.5 - 1.5 - 1.5)
 
 
 _POOL_TIMES = (0.0, 0.5, 1.5, 2.5)
