@@ -813,7 +813,7 @@ def build_parser() -> argparse.ArgumentParser:
     size.add_argument("--grid", choices=("quick", "full"), default=None,
                       help="a fixed sample grid instead of the budgeted one (quick: ~100 runs; full: ~1,000)")
     size.add_argument("--budget", type=int, metavar="RUNS",
-                      help="the finest budgeted grid of at most RUNS distinct runs (default: 240)")
+                      help="the finest budgeted grid of at most RUNS distinct runs (default: 650)")
     size.add_argument("--budget-s", type=float, metavar="SECONDS",
                       help="the finest budgeted grid expected to take at most SECONDS (timed on this spec)")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")

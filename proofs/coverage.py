@@ -39,11 +39,12 @@ from .exhaustive import Adversary, _loss_sets, leader_motion_of, run_one
 __all__ = ["Resolution", "BudgetGrid", "budget_grid", "grid_for_resolution", "time_per_run_s",
            "DEFAULT_BUDGET_RUNS", "CORNER_ARGUMENTS", "pursuit_share", "pursuits_held_back"]
 
-# The default `ebca check` budget: 216 distinct runs on paper-3 (36 pursuits), ~25 s on this
-# project's 2-core machine near idle. Not raised (issue 11 item 3): the next grids hold cases of a
-# heavy tail (a switch at 3 s to 90 deg at v_L,max/4 costs 54 CPU-s alone, the planner's
-# arrive-aside family); see proofs/README.md section 10, "Scale IV".
-DEFAULT_BUDGET_RUNS = 240
+# The default `ebca check` budget: 648 distinct runs on paper-3 (4 deviation times x 4 headings at
+# v_L,max/2 and v_L,max, 2 pursuit starts = 36 pursuits, delays 0, tau_max/2, tau_max, the first 2 data
+# messages and the first request), 75 s wall on this project's 2-core machine near idle (merged main,
+# s7). The next grid (--budget 1000: 972 runs, 54 pursuits) is estimated at >= 115 s; see
+# proofs/README.md section 10, "Scale V".
+DEFAULT_BUDGET_RUNS = 650
 
 # Each continuous dimension: is there an argument that its grid's corners are worst cases?
 CORNER_ARGUMENTS: dict[str, str] = {
