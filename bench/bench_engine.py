@@ -25,7 +25,9 @@ Prints figures; asserts nothing. The machine may be shared: compare the two colu
 run, not figures of different runs.
 Run: python bench/bench_engine.py [--baseline REV] [--runs N] [--rounds R] [--budgets 240,2400,10000]
      [--plain-sample K] [--rows plain1,tree1,tree2] [--orders new,old] [--sizes 2,4,8]
-     [--part loop|engines|growth|all]
+     [--part loop|engines|growth|side|all]
+`--part side` prints the issue's item-7 table in one run: the baseline commit's plain loop, today's
+plain loop on 1 and 2 workers and the tree engine on 1 and 2 workers, on the same `--runs` cases.
 """
 
 from __future__ import annotations
@@ -248,6 +250,70 @@ def _growth(spec_name: str, sizes: list[int]) -> None:
                   flush=True)
 
 
+_SIDE_CHILD = """
+import json, os, time
+from ebca.model.spec import load_spec
+from ebca.proofs.exhaustive import Grid, adversaries, run_one
+from ebca.spec import SCENARIOS
+spec = load_spec(SCENARIOS / 'paper-3.toml')
+advs = adversaries(spec, Grid.quick())
+runs = int(os.environ['EBCA_BENCH_RUNS'])
+sel = [advs[i] for i in range(0, len(advs), max(len(advs) // runs, 1))][:runs]
+run_one((0, spec, sel[0], {}))
+t0, c0 = time.perf_counter(), time.process_time()
+res = [run_one((i, spec, a, {})) for i, a in enumerate(sel)]
+print(json.dumps({'runs': len(res), 'wall_s': time.perf_counter() - t0, 'cpu_s': time.process_time() - c0,
+                  'violating': sum(not r.collision_free for r in res),
+                  'min_s': min(r.min_separation_m for r in res),
+                  'cases': [[a.deviation, a.t_dev_s, a.heading_deg, a.delay_s, list(a.lost_data),
+                             list(a.lost_requests)] for a in sel]}))
+"""
+
+
+def _side(args: argparse.Namespace) -> None:
+    """Issue 11 item 7 in one run, on the same cases: the plain loop of the baseline commit (every
+    case alone, before the per-run optimisations), today's plain loop (the optimised one-at-a-time
+    loop) on 1 and 2 workers, and the tree engine on 1 and 2 workers. The cases are an even selection
+    of `--runs` of paper-3's quick grid (the baseline knows that grid; it has no budgeted one)."""
+    import time
+
+    from ebca.model.spec import load_spec
+    from ebca.proofs.exhaustive import Grid, adversaries, run_one, sweep
+    from ebca.spec import SCENARIOS
+
+    spec = load_spec(SCENARIOS / "paper-3.toml")
+    advs = adversaries(spec, Grid.quick())
+    sel = [advs[i] for i in range(0, len(advs), max(len(advs) // args.runs, 1))][:args.runs]
+    print(f"\nside by side, {len(sel)} cases of paper-3's quick grid (load average "
+          f"{' '.join(f'{x:.1f}' for x in os.getloadavg())} on {os.cpu_count()} cores; under load the "
+          "figures are lower bounds; wall excludes imports and one warm-up run, includes the workers' start)")
+    print(f"{'row':>34} {'wall s':>8} {'runs/s':>8} {'CPU s':>8} {'runs/CPU s':>10} {'x wall':>7} "
+          f"{'x CPU':>6}  verdicts")
+    rows = []
+    with tempfile.TemporaryDirectory() as d:
+        base = json.loads(_run(_baseline_tree(args.baseline, Path(d)), _SIDE_CHILD, len(sel))
+                          .strip().splitlines()[-1])
+    mine = [[a.deviation, a.t_dev_s, a.heading_deg, a.delay_s, list(a.lost_data), list(a.lost_requests)]
+            for a in sel]
+    if json.loads(json.dumps(mine)) != base["cases"]:
+        print("ERROR: the baseline's quick grid selects other cases; its row is not comparable")
+    rows.append((f"plain loop, baseline {args.baseline}, 1 worker", base["wall_s"], base["cpu_s"],
+                 (base["violating"], round(base["min_s"], 9))))
+    run_one((0, spec, sel[0], {}))  # warm, as the baseline's child is
+    for engine, workers in (("plain", 1), ("plain", 2), ("tree", 1), ("tree", 2)):
+        c0, t0 = _cpu_s(), time.perf_counter()
+        res = sweep(spec, Grid.quick(), workers=workers, advs=sel, engine=engine)
+        label = "plain loop, optimised" if engine == "plain" else "tree engine"
+        rows.append((f"{label}, {workers} worker(s)", time.perf_counter() - t0, _cpu_s() - c0,
+                     (len(res.violations), round(res.min_separation_m, 9))))
+    ref_wall, ref_cpu, ref = rows[0][1], rows[0][2], rows[0][3]
+    for name, wall, cpu, verdict in rows:
+        same = "reference" if verdict is ref else ("same" if verdict == ref else f"DIFFER {verdict}")
+        print(f"{name:>34} {wall:>8.1f} {len(sel) / wall:>8.3f} {cpu:>8.1f} {len(sel) / cpu:>10.3f} "
+              f"{ref_wall / wall:>7.2f} {ref_cpu / cpu:>6.2f}  {same}: {verdict[0]} violating, "
+              f"min s {verdict[1]:.4f} m", flush=True)
+
+
 def main() -> None:
     if os.environ.get("EBCA_BENCH_CHILD"):
         _child()
@@ -267,9 +333,12 @@ def main() -> None:
     ap.add_argument("--orders", default="new,old",
                     help="the budget's refinement orders to compare: new (pursuits last), old (in turn)")
     ap.add_argument("--sizes", default="2,4,8", help="the growth part's dimension sizes")
-    ap.add_argument("--part", choices=("loop", "engines", "growth", "all"), default="all",
-                    help="loop: this tree against the baseline; engines: plain loop against tree engine")
+    ap.add_argument("--part", choices=("loop", "engines", "growth", "side", "all"), default="all",
+                    help="loop: this tree against the baseline; engines: plain against tree; side: the "
+                         "baseline's plain loop, today's and the tree on 1 and 2 workers in one table")
     args = ap.parse_args()
+    if args.part in ("side", "all"):
+        _side(args)
     if args.part in ("loop", "all"):
         _loop(args)
     if args.part in ("engines", "all"):
