@@ -10,6 +10,8 @@ distinct runs cost at that rate, in the budget's order (pursuit starts last) and
 of the four sweeps must agree (a difference is printed as an error). Wall times include
 starting the workers and their imports. Asserts nothing; the machine's load is printed.
 Run: python bench/bench_check.py [--budget RUNS] [--spec paper-3] [--no-dask] [--estimate-every K]
+The plain loop of the baseline commit, today's plain loop and the tree engine on 1 and 2 workers in
+one table: python bench/bench_engine.py --part side.
 """
 
 from __future__ import annotations
