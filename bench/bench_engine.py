@@ -306,9 +306,12 @@ def _side(args: argparse.Namespace) -> None:
         label = "plain loop, optimised" if engine == "plain" else "tree engine"
         rows.append((f"{label}, {workers} worker(s)", time.perf_counter() - t0, _cpu_s() - c0,
                      (len(res.violations), round(res.min_separation_m, 9))))
-    ref_wall, ref_cpu, ref = rows[0][1], rows[0][2], rows[0][3]
-    for name, wall, cpu, verdict in rows:
-        same = "reference" if verdict is ref else ("same" if verdict == ref else f"DIFFER {verdict}")
+    # the speed-ups are over the baseline's loop; the verdicts are compared with today's plain loop (the
+    # baseline runs the rules of its own commit, which later issues changed on purpose)
+    ref_wall, ref_cpu, ref = rows[0][1], rows[0][2], rows[1][3]
+    for k, (name, wall, cpu, verdict) in enumerate(rows):
+        same = ("baseline's own rules" if k == 0 else "reference" if k == 1 else
+                "same" if verdict == ref else "ERROR: differ")
         print(f"{name:>34} {wall:>8.1f} {len(sel) / wall:>8.3f} {cpu:>8.1f} {len(sel) / cpu:>10.3f} "
               f"{ref_wall / wall:>7.2f} {ref_cpu / cpu:>6.2f}  {same}: {verdict[0]} violating, "
               f"min s {verdict[1]:.4f} m", flush=True)
