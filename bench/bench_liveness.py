@@ -163,25 +163,28 @@ def leader_keeps_destination(spec: Spec, radius_m: float, n: int = 801) -> bool 
     return bool(np.all(near < radius_m - DESTINATION_TOL_M - between))
 
 
-def clear_slack_s(spec: Spec, n: int = 801) -> float | None:
+def clear_slack_s(spec: Spec, n: int = 801, e_bars: float = 2.0) -> float | None:
     """How long after the earliest possible arrival the destination is last clear of the
     leader's motion (from the case data; farther than s_bar + 2 e_bar from every point within the
     tolerance) before the deadline: the time a follower has to spare over a minimum-time run
     (-inf: never clear in the window; None: a pursuit). A diagnosis for the miss list, never a
-    classification: small slack means only a near minimum-time run gets there."""
+    classification: small slack means only a near minimum-time run gets there. e_bars: the
+    radius s_bar + e_bars e_bar (2: the full e1 clearance; 1: the least the rules install a plan
+    with, which the planner's on-time tier accepts, proofs/README 5 "On time before fully clear")."""
     if spec.leader_motion.policy == "pursuit":
         return None
     t0, t1 = arrival_window_s(spec)
     ts = np.linspace(t0, t1, n)
     dest = np.asarray(spec.follower_destination_m)
     near = np.linalg.norm(leader_from_spec(spec).positions(ts) - dest, axis=1)
-    clear = np.nonzero(near > spec.s_bar_m + 2 * spec.e_bar_m + DESTINATION_TOL_M)[0]
+    clear = np.nonzero(near > spec.s_bar_m + e_bars * spec.e_bar_m + DESTINATION_TOL_M)[0]
     return float(ts[clear[-1]] - t0) if clear.size else -math.inf
 
 
 def _slack_text(rec: dict) -> str:
-    x = clear_slack_s(case_spec(rec["policy"], rec["seed"], rec["index"]))
-    return "n/a (pursuit)" if x is None else f"{x:.2f} s"
+    spec = case_spec(rec["policy"], rec["seed"], rec["index"])
+    x, y = clear_slack_s(spec), clear_slack_s(spec, e_bars=1.0)
+    return "n/a (pursuit)" if x is None else f"{x:.2f} s (at s_bar + e_bar: {y:.2f} s)"
 
 
 def first_arrival_s(run: SimulationRun, dt_s: float = 0.01) -> float | None:
@@ -315,9 +318,12 @@ def table(records: list[dict], policies: list[str]) -> list[str]:
             by[r["cause"]] = by.get(r["cause"], 0) + 1
         slack = [clear_slack_s(case_spec(r["policy"], r["seed"], r["index"])) for r in misses]
         tight = sum(1 for x in slack if x is not None and x < 1.0)
+        least = [clear_slack_s(case_spec(r["policy"], r["seed"], r["index"]), e_bars=1.0) for r in misses]
+        tight1 = sum(1 for x in least if x is not None and x < 1.0)
         classes.append(f"  {p}: planner misses by class {dict(sorted(by.items()))}, {tight} of them with the "
                        f"destination never clear (s_bar + 2 e_bar) in the window or last clear less than 1 s "
-                       f"after the earliest possible arrival (clear slack); arrived among "
+                       f"after the earliest possible arrival (clear slack), {tight1} at s_bar + e_bar; "
+                       f"arrived among "
                        f"unreachable / e1-blocked: {sum(r['arrived'] for r in rs if r['unreachable'])} / "
                        f"{sum(r['arrived'] for r in rs if r['e1_blocked'] and not r['unreachable'])}")
     return out + classes

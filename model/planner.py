@@ -90,6 +90,11 @@ class PlannerLimits:
     # to jump): the escape-to-rest hand-over then stops only where the escape's ramp has
     # ended (Flee.braking smooth=True) instead of a 1 us blend (proofs/README section 12).
     smooth_handovers: bool = False
+    # The least clearance the rules install an e1 plan with (s_bar + e_bar, plus the margin;
+    # nan: unknown, the clearance-first choice alone). A plan on time (within _ON_TIME_S of the
+    # nominal arrival) that keeps it beats a fully clear late one (_plan_key; proofs/README 5,
+    # "On time before fully clear").
+    clearance_least_m: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -964,7 +969,7 @@ def _retimed_base(current: Trajectory, nominal: Trajectory) -> Trajectory:
 
 def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nominal: Trajectory,
                     leader_plan: Trajectory, limits: PlannerLimits, blend_set: np.ndarray,
-                    escaping: bool) -> tuple[Plan, list[TimeWarp]]:
+                    escaping: bool, on_time: list[Plan] | None = None) -> tuple[Plan, list[TimeWarp]]:
     """Slow down, wait or speed up along the path: Blend(current, TimeWarp(base, ...)).
 
     Along the conflict, each re-timing (_WARP_DELAYS_S x _WARP_TIMINGS, the ramp starting
@@ -976,6 +981,10 @@ def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nomin
     Also returned: the feasible speed-ups (the least costly per re-timing, the most hurried
     first; empty if none is earlier than the base), bases on which a detour or a step aside
     after the arrival can be laid.
+    on_time: if a list, and the pick arrives after the deadline (_on_time_s), the best
+    re-timing that is on time and keeps more than limits.clearance_least_m (hold short, or pass
+    the leader closer than the full e1 clearance but no closer than the rules install a plan
+    with) is appended to it as a plan (the best capped clearance among those, then the cost).
     """
     coarse = _Family(t_now_s, current, base, leader_plan, limits, max(limits.grid_dt_s, 0.1))
     arrival0 = float(nominal.arrival_time_s)  # type: ignore[attr-defined]
@@ -987,8 +996,12 @@ def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nomin
         s0 = t_now_s - tau_star
         shifts = sorted({float(x) for x in np.clip(s0 + np.arange(-1.0, 4.01, 0.5), 0.0, None)} | {0.0})
     base_late = _arrival_s(base, arrival0) > arrival0 + 1e-6
+    late_s = _on_time_s(nominal, limits)
+    hold = None
+    if on_time is not None and np.isfinite(limits.clearance_least_m):
+        hold = round(late_s - (_arrival_s(base, arrival0) - arrival0), 3)  # delays are on the base
     R = _warp_rows(t_now_s, shifts, blend_set, escaping, coarse.has_conflict or base_late or escaping,
-                   coarse.has_conflict, coarse.t_a)
+                   coarse.has_conflict, coarse.t_a, hold)
     sh, dl, st, ac, cr, bl, rp = (R[:, k] for k in range(7))
     tgt = coarse.warp_targets(sh, dl, st, ac, cr)
     clear, ok, amax = coarse.evaluate_targets(tgt, bl, rp > 0)
@@ -997,14 +1010,24 @@ def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nomin
     cost = np.maximum(delay, 0.0) + 0.1 * np.abs(dl) + 0.02 * bl + 0.002 * amax
     i = _pick(clear, ok, cost, coarse.req)
     fine = _Family(t_now_s, current, base, leader_plan, limits, limits.grid_dt_s)
-    one = [np.array([x[i]]) for x in (sh, dl, st, ac, cr)]
-    c1, ok1, _ = fine.evaluate_targets(fine.warp_targets(*one), np.array([bl[i]]), np.array([rp[i] > 0]))
-    warp = TimeWarp(base, float(sh[i]), float(dl[i]), float(st[i]), float(ac[i]), float(cr[i]))
-    traj = (RampBlend(current, warp, t_now_s, _RAMP_ACCEL_S, max(float(bl[i]) - _RAMP_ACCEL_S, 1e-3))
-            if rp[i] > 0 else Blend(current, warp, t_now_s, float(bl[i])))
-    rejoin = max(t_now_s + float(bl[i]), float(st[i] + ac[i] + cr[i]) if dl[i] != 0 else t_now_s)
-    plan = Plan(traj, "evasive", rejoin, float(c1[0]), (0.0, 0.0, 0.0), float(bl[i]), bool(ok1[0]),
-                float(delay[i]))
+
+    def row_plan(i: int) -> Plan:
+        one = [np.array([x[i]]) for x in (sh, dl, st, ac, cr)]
+        c1, ok1, _ = fine.evaluate_targets(fine.warp_targets(*one), np.array([bl[i]]), np.array([rp[i] > 0]))
+        warp = TimeWarp(base, float(sh[i]), float(dl[i]), float(st[i]), float(ac[i]), float(cr[i]))
+        traj = (RampBlend(current, warp, t_now_s, _RAMP_ACCEL_S, max(float(bl[i]) - _RAMP_ACCEL_S, 1e-3))
+                if rp[i] > 0 else Blend(current, warp, t_now_s, float(bl[i])))
+        rejoin = max(t_now_s + float(bl[i]), float(st[i] + ac[i] + cr[i]) if dl[i] != 0 else t_now_s)
+        return Plan(traj, "evasive", rejoin, float(c1[0]), (0.0, 0.0, 0.0), float(bl[i]), bool(ok1[0]),
+                    float(delay[i]))
+
+    plan = row_plan(i)
+    if on_time is not None and delay[i] > late_s:
+        # the clearance-first pick is late: the best on-time re-timing that keeps what the rules
+        # install a plan with competes (_plan_key's tier 2), scored again on the fine grid
+        near = ok & (delay <= late_s) & (clear > limits.clearance_least_m + 0.02)
+        if near.any():
+            on_time.append(row_plan(_pick(clear, near, cost, coarse.req)))
     earlies = []
     for d in np.unique(dl[ok & (dl < 0)]):  # the most hurried first
         fast = np.nonzero(ok & (dl == d))[0]
@@ -1014,13 +1037,14 @@ def _plan_warp_from(t_now_s: float, current: Trajectory, base: Trajectory, nomin
 
 
 def _warp_rows(t_now_s: float, shifts: list[float], blend_set: np.ndarray, escaping: bool, retime: bool,
-               has_conflict: bool, t_a: float) -> np.ndarray:
+               has_conflict: bool, t_a: float, hold_s: float | None = None) -> np.ndarray:
     """_plan_warp_from's candidate rows (shift, delay, start, accel, cruise, blend, ramp kind), in
     the order of its nested loops (the order matters: _pick breaks ties by index): per shift the
     plain hand-overs (the blends, then from an escape the ramp hand-overs), then, if `retime`, per
     delay, warp timing and ramp start (the set {now, conflict start - move}, iterated as a set) every
     shift and blend. Built as blocks of arrays, not 10^3 tuples: the same numbers (each is the
-    float the loop appended)."""
+    float the loop appended). hold_s: along a conflict, one more delay after the others (holding
+    short for as long as the deadline allows, _on_time_s)."""
     S = np.asarray(shifts, dtype=float)
     pre = [(bl, 0.0) for bl in blend_set] + ([(bl, 1.0) for bl in _RAMP_HANDOVERS_S] if escaping else [])
     P = np.array(pre, dtype=float)
@@ -1034,7 +1058,10 @@ def _warp_rows(t_now_s: float, shifts: list[float], blend_set: np.ndarray, escap
         # along a conflict every re-timing; without one (a delay no longer needed, or the
         # time lost off the path) the speed-ups that win it back
         combos = []
-        for d in _WARP_DELAYS_S if has_conflict else _WARP_DELAYS_S[_WARP_DELAYS_S < 0]:
+        delays = _WARP_DELAYS_S if has_conflict else _WARP_DELAYS_S[_WARP_DELAYS_S < 0]
+        if has_conflict and hold_s is not None and 0.0 < hold_s and hold_s not in _WARP_DELAYS_S:
+            delays = np.append(delays, hold_s)
+        for d in delays:
             for a, c in _WARP_TIMINGS:
                 if d > c:
                     continue
@@ -1061,7 +1088,8 @@ _HURRY_TRIES = 4
 
 
 def _hurry_warps(t_now_s: float, current: Trajectory, base: Trajectory, leader_plan: Trajectory,
-                 limits: PlannerLimits, blend_s: float, ramp: bool = False) -> list[TimeWarp]:
+                 limits: PlannerLimits, blend_s: float, ramp: bool = False,
+                 least_m: float | None = None) -> list[TimeWarp]:
     """Speed-ups deeper than _WARP_DELAYS_S offers, the least hurry first: TimeWarp(base, 0, -d,
     now + blend, a, c) with its ramp ending where the base starts braking or where it arrives
     (a + c = T - d, T the time from the ramp's start to that point; the ramp is over by the
@@ -1074,6 +1102,10 @@ def _hurry_warps(t_now_s: float, current: Trajectory, base: Trajectory, leader_p
     allow (scored like every warp) whose target keeps the capped clearance up to its arrival
     (the step aside changes only what follows), at most _HURRY_TRIES of them. ramp: the hand-over
     is a RampBlend (accel _RAMP_ACCEL_S, total blend_s: from an escape, planner_moves), not a Blend.
+    least_m: instead, the re-timings that keep more than least_m (+ 2 cm) but not the capped
+    clearance up to their arrival (the on-time tier of _plan_key: hurry in closer to the leader
+    than the full e1 clearance, no closer than the rules install a plan with), and from 0.25 s
+    on (the warp family's fixed speed-up timings may all exceed the limits where these do not).
     """
     arrival = _arrival_s(base, np.inf)
     if not np.isfinite(arrival) or arrival - t_now_s - blend_s <= 2.0 * float(np.max(_HURRY_ACCEL_S)):
@@ -1094,7 +1126,7 @@ def _hurry_warps(t_now_s: float, current: Trajectory, base: Trajectory, leader_p
             d_max = k * (t_left - a) / (1.0 + k)
             for f in _HURRY_FRACTIONS:
                 d = float(f * d_max)
-                if d > deepest + 0.25 and t_left - d - a >= 0.5:
+                if d > (deepest if least_m is None else 0.0) + 0.25 and t_left - d - a >= 0.5:
                     rows.append((d, float(a), t_left - d - a))
     if not rows:
         return []
@@ -1114,6 +1146,8 @@ def _hurry_warps(t_now_s: float, current: Trajectory, base: Trajectory, leader_p
     gap = np.linalg.norm(pos - coarse.lead[None], axis=-1)
     pre_clear = np.min(np.where(before, gap, np.inf), axis=1)
     keep = np.nonzero(ok & (pre_clear >= coarse.req - 1e-3))[0]
+    if least_m is not None:
+        keep = np.nonzero(ok & (pre_clear > least_m + 0.02) & (pre_clear < coarse.req - 1e-3))[0]
     keep = keep[np.argsort(-new_arrival[keep], kind="stable")][:_HURRY_TRIES]  # the least hurry first
     return [TimeWarp(base, 0.0, -float(d[i]), t_start, float(ac[i]), float(cr[i])) for i in keep]
 
@@ -1235,12 +1269,32 @@ def _on_time_and_clear(plan: Plan, arrival0_s: float, req: float) -> bool:
             and _arrival_s(plan.trajectory, arrival0_s) <= arrival0_s + 1e-6)
 
 
-def _plan_key(plan: Plan, req: float) -> tuple:
-    """Feasible first, then clearance (capped at the e1 criterion plus margin), then the
-    arrival delay (a pilot's choice: get there as planned), then the shorter hand-over."""
+def _on_time_near(plan: Plan, arrival0_s: float, nominal: Trajectory, limits: PlannerLimits) -> bool:
+    """A feasible plan on time (_on_time_s) with more than the clearance the rules install a plan
+    with (limits.clearance_least_m; never where that is nan): _plan_key's tier 2 or 3."""
+    return (plan.feasible and plan.min_clearance_m > limits.clearance_least_m
+            and _arrival_s(plan.trajectory, arrival0_s) <= arrival0_s + _on_time_s(nominal, limits) + 1e-6)
+
+
+def _on_time_s(nominal: Trajectory, limits: PlannerLimits) -> float:
+    """How much later than the nominal's arrival a plan may arrive and still be on time: by
+    length / cruise + max_delay_s (issue 13's deadline, 3 s; the nominal's smooth stop arrives
+    half its braking time after length / cruise), less 0.05 s for the bench's 0.01-s sampling."""
+    brake = float(getattr(nominal, "_brake_s", 1.0))
+    return limits.max_delay_s - brake / 2.0 - 0.05
+
+
+def _plan_key(plan: Plan, req: float, least: float = float("nan"), on_time_s: float = np.inf) -> tuple:
+    """Feasible first; then a tier: fully clear and on time (3), on time with at least the
+    clearance the rules install a plan with, `least` (2; never where least is nan), the rest (0);
+    then clearance (capped at the e1 criterion plus margin), then the arrival delay (a pilot's
+    choice: get there as planned), then the shorter hand-over. With least nan the order is the
+    clearance-first one of before (a fully clear plan on time beats every other either way)."""
     clear = min(plan.min_clearance_m, req)
     clear = req if clear >= req - 1e-3 else clear
-    return (plan.feasible, clear, -max(plan.delay_s, 0.0), -plan.blend_s)
+    on_time = plan.delay_s <= on_time_s
+    tier = 3 if on_time and clear >= req else 2 if on_time and clear > least else 0
+    return (plan.feasible, tier, clear, -max(plan.delay_s, 0.0), -plan.blend_s)
 
 
 def plan_evasive(
@@ -1274,7 +1328,8 @@ def plan_evasive(
         # blends then leave no feasible plan, so the long ones are offered)
         far = escaping or _gap_m(t_now_s, current, base) > 0.05 or _handover_left_s(current, t_now_s) > 0.5
         blends = np.array([2.0, 4.0, 7.0]) if far else np.array([0.5, 1.0, 2.0])
-        warp, earlies = _plan_warp_from(t_now_s, current, base, nominal, leader_plan, full, blends, far)
+        warp, earlies = _plan_warp_from(t_now_s, current, base, nominal, leader_plan, full, blends, far,
+                                        on_time=plans)
         plans.append(warp)
         late = all(_arrival_s(p.trajectory, arrival0) > arrival0 + 1e-6 for p in plans)
         if earlies and late:
@@ -1307,6 +1362,17 @@ def plan_evasive(
                         if p is not None and p.feasible and p.min_clearance_m >= req - 1e-3), default=np.inf)
             beat = min(beat, _arrival_s(base, np.inf) + 30.0)
             plans += min_time_runs(t_now_s, current, nominal, leader_plan, full, beat)
+        if not escaping and not any(p is not None and _on_time_near(p, arrival0, nominal, limits)
+                                    for p in plans):
+            # nothing on time even with the clearance the rules install a plan with: hurry in
+            # keeping only that (then step aside), the least hurry first (_plan_key's tier 2)
+            for hw in _hurry_warps(t_now_s, current, base, leader_plan, full, float(blends[0]),
+                                   least_m=limits.clearance_least_m):
+                cand = (_plan_arrive_aside(t_now_s, current, hw, leader_plan, limits, blends[:1])
+                        or _plan_on_warp(t_now_s, current, hw, leader_plan, full, float(blends[0])))
+                plans.append(cand)
+                if _on_time_near(cand, arrival0, nominal, limits):
+                    break
     if escaping:
         # brake at half the bound: the hand-over needs the rest of the acceleration budget
         braked = (current.braking(t_now_s, 0.5 * limits.a_max_mps2, smooth=True) if limits.smooth_handovers
@@ -1315,7 +1381,7 @@ def plan_evasive(
         plans.append(_plan_rejoin(t_now_s, current, base, leader_plan, limits))
         if hasattr(nominal, "arrival_time_s"):
             plans.append(_plan_warp_from(t_now_s, braked, base, nominal, leader_plan, full,
-                                         np.array([2.0, 4.0, 7.0]), True)[0])
+                                         np.array([2.0, 4.0, 7.0]), True, on_time=plans)[0])
             if not any(p is not None and _on_time_and_clear(p, arrival0, req) for p in plans):
                 # from the escape: hurry along the path the warp family's hand-overs meet
                 # (planner_moves.hurry_from_escape), for the earliest certified arrival
@@ -1323,13 +1389,14 @@ def plan_evasive(
 
                 plans += hurry_from_escape(t_now_s, [plans[-1], warp], leader_plan, full, arrival0)
     best = None
+    tier = (limits.clearance_least_m, _on_time_s(nominal, limits))
     for p in plans:
         if p is None:
             continue
         p = _flyable(p, limits, t_now_s)  # candidates the rotors cannot fly lose to the next
         if p.delay_s == 0.0:
             p = replace(p, delay_s=_arrival_s(p.trajectory, arrival0) - arrival0)
-        if best is None or _plan_key(p, req) > _plan_key(best, req):
+        if best is None or _plan_key(p, req, *tier) > _plan_key(best, req, *tier):
             best = p
     assert best is not None
     return best

@@ -213,6 +213,7 @@ def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..
         horizon_s=spec.horizon_s,
         z_min_m=-INF if spec.z_min_m is None else spec.z_min_m + spec.ground_margin_m + escape_dip_m(spec),
         box_min_m=spec.geofence_min_m, box_max_m=spec.geofence_max_m,
+        clearance_least_m=spec.s_bar_m + spec.e_bar_m + spec.planner.clearance_margin_m,
     )
     holder: list[World] = []  # the pursuit leader chases the follower's true position
 

@@ -735,3 +735,95 @@ def test_relax_attempts_are_spaced_by_the_back_off_and_change_no_plan():
     assert len(tries) >= 5 and len(receipts) > 3 * len(tries)
     assert min(np.diff(tries)) >= RELAX_RETRY_S - 1e-9
     assert run_one((0, spec, adv, {})).collision_free
+
+
+# --------------------------------------------------------------------------- liveness IV (session 8)
+
+@settings(max_examples=10, deadline=None)
+@given(speed=st.floats(0.15, 0.4), early=st.floats(0.0, 5.0), angle=st.floats(0.0, 2 * np.pi),
+       t_now=st.floats(0.0, 1.0))
+def test_every_offered_hurry_keeps_the_full_clearance_up_to_its_own_arrival(speed, early, angle, t_now):
+    """_hurry_warps offers only re-timings whose plan (the hand-over's weight on the gap to the
+    warp) keeps the capped clearance from the leader plan on the planner's coarse grid up to the
+    warp's own arrival: what comes after is the step aside's business, what comes before is not
+    (kills proofs/mutation.py's hurry_pre_clear, which keeps every feasible re-timing)."""
+    from ebca.model.planner import _Family, _hurry_warps, arrival_s
+    from ebca.model.trajectory import Blend
+
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([4.0, 0.0, 1.0]), 0.5, 5.0)
+    leader = _onto(nominal, speed, nominal.arrival_time_s - early + 1.7 / speed, angle)
+    lim = _limits()
+    req = lim.clearance_required_m + lim.margin_m
+    coarse = _Family(t_now, nominal, nominal, leader, lim, max(lim.grid_dt_s, 0.1))
+    for w in _hurry_warps(t_now, nominal, nominal, leader, lim, 0.5):
+        plan = Blend(nominal, w, t_now, 0.5)
+        ts = coarse.ts[coarse.ts <= arrival_s(plan, np.inf)]
+        gap = np.linalg.norm(plan.position(ts) - leader.position(ts), axis=1)
+        assert np.min(gap) >= req - 1e-3 - 1e-9
+
+
+def _plan_of(delay_s: float, clear_m: float, feasible: bool = True, blend_s: float = 1.0):
+    from ebca.model.planner import Plan
+
+    return Plan(StraightWithStop(np.zeros(3), np.array([1.0, 0.0, 0.0]), 0.5, 1.0), "evasive", 0.0,
+                clear_m, (0.0, 0.0, 0.0), blend_s, feasible, delay_s)
+
+
+_DELAY = st.floats(-3.0, 8.0)
+_CLEAR = st.floats(0.0, 3.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(d1=_DELAY, c1=_CLEAR, d2=_DELAY, c2=_CLEAR, least=st.floats(0.5, 1.5), on_time=st.floats(0.5, 3.0))
+def test_an_on_time_plan_with_the_rules_clearance_beats_a_late_fully_clear_one(d1, c1, d2, c2, least,
+                                                                                on_time):
+    """_plan_key's tiers: among feasible plans, fully clear and on time first; then on time with
+    more than the least clearance the rules install (s_bar + e_bar + margin) over any late plan,
+    however clear; within a tier the capped clearance, then the delay. Without a least clearance
+    (nan) the order is clearance first, as before: a fully clear plan beats every less clear one."""
+    from ebca.model.planner import _plan_key
+
+    req = 1.65
+    p, q = _plan_of(d1, c1), _plan_of(d2, c2)
+    k = lambda x, lst=least: _plan_key(x, req, lst, on_time)  # noqa: E731
+    if d1 <= on_time and c1 > least and d2 > on_time:
+        assert k(p) > k(q)
+    if d1 <= on_time and c1 >= req and not (d2 <= on_time and c2 >= req - 1e-3):
+        assert k(p) > k(q)
+    if d1 <= on_time and d2 <= on_time and c1 >= req and c2 >= req and d1 < d2 - 1e-9 and d2 > 0:
+        assert k(p) > k(q)
+    old = lambda x: _plan_key(x, req, float("nan"), on_time)  # noqa: E731
+    if c1 >= req and c2 < req - 1e-3:
+        assert old(p) > old(q)
+    if min(c1, req) > min(c2, req) + 1e-3:
+        assert old(p) > old(q)
+    assert _plan_key(_plan_of(d1, c1, False), req, least, on_time) < k(_plan_of(d2, c2, True))
+
+
+@settings(max_examples=6, deadline=None)
+@given(angle=st.floats(0.0, 2 * np.pi), frac=st.floats(0.2, 0.8))
+def test_a_leader_parked_near_the_destination_is_passed_on_time_with_the_rules_clearance(angle, frac):
+    """A leader parked beside the destination, closer than the full e1 clearance (s_bar + 2 e_bar)
+    but farther than what the rules install a plan with (s_bar + e_bar): the clearance-first choice
+    has no fully clear plan that arrives (the conflict never ends) and keeps the follower off its
+    destination; with clearance_least_m set, the planner arrives on time, its plan feasible within
+    the limits and keeping more than clearance_least_m from the leader on a fine grid."""
+    from ebca.model.planner import _on_time_s, arrival_s
+
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([4.0, 0.0, 1.0]), 0.5, 1.0)
+    least, req = 1.15, 1.6 + 0.05
+    r = least + 0.1 + frac * (req - least - 0.2)
+    park = nominal.destination_m + r * np.array([np.cos(angle), np.sin(angle), 0.0])
+    if park[0] < 4.0 + 0.2:  # beside or beyond the destination, not on the path before it
+        park = nominal.destination_m + r * np.array([abs(np.cos(angle)) + 0.3, np.sin(angle), 0.0]) / \
+            np.hypot(abs(np.cos(angle)) + 0.3, np.sin(angle))
+    leader = Polyline(np.array([park, park + np.array([1e-3, 0.0, 0.0])]), 1e-6)
+    lim = replace(_limits(), clearance_least_m=least)
+    old = plan_evasive(0.2, nominal, nominal, leader, replace(lim, clearance_least_m=float("nan")))
+    new = plan_evasive(0.2, nominal, nominal, leader, lim)
+    late = nominal.arrival_time_s + _on_time_s(nominal, lim)
+    assert arrival_s(old.trajectory, np.inf) > late
+    assert new.feasible and arrival_s(new.trajectory, np.inf) <= late + 1e-6
+    ts = np.linspace(0.2, nominal.arrival_time_s + 12.0, 4001)
+    gap = np.linalg.norm(new.trajectory.position(ts) - leader.position(ts), axis=1)
+    assert np.min(gap) > least - 0.01  # the planner's grid is 0.05 s; the leader does not move
