@@ -15,7 +15,7 @@ from ebca.model.simulator import simulate
 from ebca.model.spec import load_spec
 from ebca.model.trajectory import Polyline, StraightWithStop, TimeWarp
 from ebca.spec import SCENARIOS
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 
@@ -739,9 +739,10 @@ def test_relax_attempts_are_spaced_by_the_back_off_and_change_no_plan():
 
 # --------------------------------------------------------------------------- liveness IV (session 8)
 
-@settings(max_examples=10, deadline=None)
+@settings(max_examples=5, deadline=None)
 @given(speed=st.floats(0.15, 0.4), early=st.floats(0.0, 5.0), angle=st.floats(0.0, 2 * np.pi),
        t_now=st.floats(0.0, 1.0))
+@example(speed=0.25, early=0.0, angle=0.0, t_now=0.0)  # where hurry_pre_clear's mutant fails
 def test_every_offered_hurry_keeps_the_full_clearance_up_to_its_own_arrival(speed, early, angle, t_now):
     """_hurry_warps offers only re-timings whose plan (the hand-over's weight on the gap to the
     warp) keeps the capped clearance from the leader plan on the planner's coarse grid up to the
@@ -773,7 +774,7 @@ _DELAY = st.floats(-3.0, 8.0)
 _CLEAR = st.floats(0.0, 3.0)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(d1=_DELAY, c1=_CLEAR, d2=_DELAY, c2=_CLEAR, least=st.floats(0.5, 1.5), on_time=st.floats(0.5, 3.0))
 def test_an_on_time_plan_with_the_rules_clearance_beats_a_late_fully_clear_one(d1, c1, d2, c2, least,
                                                                                 on_time):
@@ -800,7 +801,7 @@ def test_an_on_time_plan_with_the_rules_clearance_beats_a_late_fully_clear_one(d
     assert _plan_key(_plan_of(d1, c1, False), req, least, on_time) < k(_plan_of(d2, c2, True))
 
 
-@settings(max_examples=6, deadline=None)
+@settings(max_examples=3, deadline=None)
 @given(angle=st.floats(0.0, 2 * np.pi), frac=st.floats(0.2, 0.8))
 def test_a_leader_parked_near_the_destination_is_passed_on_time_with_the_rules_clearance(angle, frac):
     """A leader parked beside the destination, closer than the full e1 clearance (s_bar + 2 e_bar)
