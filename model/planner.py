@@ -91,9 +91,9 @@ class PlannerLimits:
     # ended (Flee.braking smooth=True) instead of a 1 us blend (proofs/README section 12).
     smooth_handovers: bool = False
     # The least clearance the rules install an e1 plan with (s_bar + e_bar, plus the margin;
-    # nan: unknown, the clearance-first choice alone). A plan on time (within _ON_TIME_S of the
-    # nominal arrival) that keeps it beats a fully clear late one (_plan_key; proofs/README 5,
-    # "On time before fully clear").
+    # nan: unknown, the clearance-first choice alone). A plan on time (_on_time_s: by the
+    # issue's deadline) that keeps it beats a fully clear late one (_plan_key; proofs/README 5,
+    # "Liveness IV: on time before fully clear").
     clearance_least_m: float = float("nan")
 
 
