@@ -16,7 +16,9 @@ documented in proofs/README.md ("Planner"):
   earlier, Blend(w_cur, w_nom(sigma(t))) with a C^4 time warp sigma (slow down, wait,
   speed up within v_F,max; after an escape also shifted in time so the hand-over meets
   the path where the follower is). Among plans with the full capped clearance the
-  least arrival delay wins (proofs/README, "A pilot's other moves").
+  least arrival delay wins (proofs/README, "A pilot's other moves"); a plan on time with at
+  least the clearance the rules install (s_bar + e_bar + margin) beats a late fully clear one
+  (_plan_key's tiers, proofs/README 5, "Liveness IV").
 * Geofence: every candidate leaving the ground + margin or the box is infeasible; an
   escape above a ground never descends (proofs/README 3.4).
 * Emergency (e2): flee straight away from the prediction set's centre, ramping the
