@@ -3,9 +3,9 @@ the nominal path and the hurry from a running escape.
 
 Both produce candidates that model/planner.plan_evasive compares with its other families by
 the same key (_plan_key: feasible, the on-time tier, the capped clearance, then the arrival),
-scored by the same
-certificates (_Family on the planner grid: clearance against the leader plan, v_F,max, the
-evasive acceleration budget, the geofence; then _flyable's certified limits between samples).
+scored by the same certificates (_Family on the planner grid: clearance against the leader
+plan, v_F,max, the evasive acceleration budget, the geofence; then _flyable's certified limits
+between samples).
 Nothing here weakens a check; it only offers plans that arrive earlier (proofs/README 5,
 "Minimum-time run" and "Hurry from the escape").
 """
