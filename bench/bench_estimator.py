@@ -8,6 +8,13 @@ predicted), coverage of delta_max over the loss runs, median delta_max beside th
 run-length quantile; then the cost per update and per bound query. Prints figures only.
 
     python bench/bench_estimator.py [CHANNELS] [MESSAGES] [delay|rtt|nosnr] [FIRST_SEED] [nostep]
+    python bench/bench_estimator.py delta [CHANNELS] [MESSAGES] [delay|rtt|nosnr] [FIRST_SEED ...]
+
+The delta mode scores delta_max only (the tau side stubbed out: delta_max does not depend on
+it), on every seed range given, before (SHADOW_USE and GE_NOSNR_THIN off: the session-7 bound)
+and after (the fade-state run bound of model/shadow_runs.py; without SNR the chain raising the
+bound only where the near runs are thin) in one run, and then the delta side's cost per
+update and per query.
 
 With one-way delays + SNR ("delay") a second table runs the first 8 channels again with a
 stepped-rate radio (the parametric map misfits it): parametric map alone beside parametric +
@@ -357,7 +364,98 @@ def tau_cost(n: int = 5000) -> None:
               f"per message (fade predictor: {getattr(est, '_fade_pred', None)})")
 
 
+def _delta_estimator(truth) -> NetworkEstimator:
+    """The recording estimator with the tau side stubbed out (delta_max never reads it)."""
+    est = _estimator(truth)
+    est._tau_bound = lambda *a, **k: 1.0
+    est._update_delay = lambda *a, **k: None
+    return est
+
+
+def delta_table(channels: int, n: int, use: str, first_seed: int) -> dict:
+    """delta_max before (the session-7 bound) and after, per channel, and the counts of the aims."""
+    from ebca.model import estimator as est_mod
+    print(f"delta_max, confidence {CONFIDENCE}, {n} messages, measurements: {use}, seeds {first_seed}.."
+          f"{first_seed + channels - 1}; before (session 7) | after (fade-state run bound)")
+    print(f"{'seed':>4} {'runs':>5} {'true q':>6} {'ex q':>5} | {'d cov':>6} {'d med':>5} {'d-ex':>5} "
+          f"{'d inf':>5} | {'d cov':>6} {'d med':>5} {'d-ex':>5} {'d inf':>5} {'sh':>4}  channel")
+    counts = {"before": [0, 0, 0, 0], "after": [0, 0, 0, 0]}  # cov >= 0.99, channels, d-ex <= 2, exact
+    for seed in range(first_seed, first_seed + channels):
+        truth = draw_truth(np.random.default_rng(seed))
+        m = generate(truth, n, seed)
+        cols = []
+        for label, on in (("before", False), ("after", True)):
+            est_mod.SHADOW_USE = est_mod.GE_NOSNR_THIN = on
+            est = _delta_estimator(truth)
+            s = score(truth, m, est, use=use, confidence=CONFIDENCE, seed=seed)
+            ex = _exact_columns(truth, m, est)
+            c = counts[label]
+            c[0] += int((s.delta_coverage or 1.0) >= 0.99)
+            c[1] += 1
+            if ex is not None and math.isfinite(ex[0]):
+                c[3] += 1
+                c[2] += int(abs(ex[3]) <= 2)
+            dinf = float(np.mean(~np.isfinite(np.asarray(est.deltas, dtype=float))))
+            dcov = "-" if s.delta_coverage is None else f"{s.delta_coverage:.4f}"
+            dex = "    -" if ex is None or not math.isfinite(ex[3]) else f"{ex[3]:5.0f}"
+            cols.append((s, ex, f"{dcov:>6} {s.delta_median:5.0f} {dex} {dinf:5.2f}",
+                         est.shadow_raised / max(len(est.deltas), 1)))
+        est_mod.SHADOW_USE = est_mod.GE_NOSNR_THIN = True
+        (s, ex, a, _), (_, _, b, sh) = cols
+        exq = "    -" if ex is None or not math.isfinite(ex[0]) else f"{ex[0]:5.0f}"
+        print(f"{seed:4d} {s.runs:5d} {s.true_run_quantile:6.0f} {exq} | {a} | {b} {sh:4.2f}  "
+              f"{truth.describe()}")
+    for label, c in counts.items():
+        print(f"  {label}: delta coverage >= 0.99 in {c[0]}/{c[1]}; unshadowed, paired median "
+              f"delta_max - exact q within 2 in {c[2]}/{c[3]}")
+    return counts
+
+
+def delta_cost(n: int = 5000) -> None:
+    """The delta side's CPU time per update (lost/delivered, the tau side stubbed) and per query
+    (_delta_bound with its outage terms, as bounds() calls it), on a shadowed and an unshadowed channel."""
+    for seed, kw in ((3, {"distance": "out_and_back"}), (4, {"fading": "lognormal"})):
+        truth = draw_truth(np.random.default_rng(seed), **kw)
+        m = generate(truth, n, seed)
+        est = _delta_estimator(truth)
+        c_upd = c_q = 0.0
+        for i in range(n):
+            d = float(m.distance_m[i])
+            p0 = time.thread_time()
+            est.bounds(d, lookahead_s=truth.dt_s)
+            p1 = time.thread_time()
+            if m.delivered[i]:
+                est.delivered(float(m.t_s[i]), d, float(m.snr_db[i]), delay_s=float(m.delay_s[i]))
+            else:
+                est.lost(float(m.t_s[i]), d)
+            p2 = time.thread_time()
+            c_q += p1 - p0
+            c_upd += p2 - p1
+        print(f"delta side (thread CPU, tau stubbed), {truth.fading} {truth.distance}: query "
+              f"{c_q / n * 1e3:.4f} ms, update {c_upd / n * 1e3:.4f} ms per message "
+              f"(fade predictor on the delta side: {est.shadow.pred})")
+
+
+def delta_main(argv: list[str]) -> None:
+    channels = int(argv[0]) if argv else 24
+    n = int(argv[1]) if len(argv) > 1 else 5000
+    use = argv[2] if len(argv) > 2 else "delay"
+    firsts = [int(a) for a in argv[3:]] or [0]
+    total = {"before": [0, 0, 0, 0], "after": [0, 0, 0, 0]}
+    for first in firsts:
+        c = delta_table(channels, n, use, first)
+        for k in total:
+            total[k] = [x + y for x, y in zip(total[k], c[k], strict=True)]
+    for label, c in total.items():
+        print(f"all ranges, {label}: delta coverage >= 0.99 in {c[0]}/{c[1]}; unshadowed paired "
+              f"within 2 in {c[2]}/{c[3]}")
+    delta_cost()
+
+
 def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "delta":
+        delta_main(sys.argv[2:])
+        return
     channels = int(sys.argv[1]) if len(sys.argv) > 1 else 12
     n = int(sys.argv[2]) if len(sys.argv) > 2 else 5000
     use = sys.argv[3] if len(sys.argv) > 3 else "delay"

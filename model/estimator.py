@@ -42,6 +42,11 @@ the prior (and the fallback before there are data). Parts (proofs/README.md sect
    posterior run quantile of a Gilbert-Elliott chain whose good state loses with a per-distance
    chance f(d) (EM online over the runs between deliveries; f >= 1 - (1 - p)^nu from the SNR model
    at the run's far end); (5) is its fallback where the chain misfits or is not fitted yet.
+   Without SNR the chain only raises (5), and only where fewer than RUN_MIN_NEAR runs started
+   near the look-ahead distance (_chain_raise_supported).
+7. Loss runs in a shadow (model/shadow_runs.py): where the fades are correlated, delta_max is at
+   least the run bound over the past runs that started at a fade margin (SNR line + predicted
+   fade - threshold) just below the next message's: long in a deep shadow, tight outside one.
 """
 
 from __future__ import annotations
@@ -60,6 +65,7 @@ from .delay_map import IsotonicDelayMap
 from .fade_predictor import FadePredictor
 from .loss_runs import run_tail_bound
 from .radio import RadioSpec
+from .shadow_runs import ShadowRuns
 
 __all__ = ["EstimatorSettings", "NetworkEstimator", "Bounds", "SortedWindow", "Kalman2", "top_layers",
            "x_of_snr", "run_tail_bound", "correlated_continuation"]
@@ -90,6 +96,8 @@ GE_RHO_MAX = 0.3  # fades correlated more than this (upper bound, lag 1): the i.
 GE_BIN_DECADES = 0.01  # the burst model's distance bins (finer than LOSS_BINS': a frontier's f rises fast)
 GE_BINS = 800  # 1 m .. 10^8 m
 GE_NU_RANGE = (0.5, 4.0)  # the decodes a delivery needs (1 - f = P(decode)^nu), clipped to this
+SHADOW_USE = True  # delta_max at least the run bound conditioned on the fade state (model/shadow_runs.py)
+GE_NOSNR_THIN = True  # without SNR the chain raises delta_max only where the runs near d are too few
 
 
 @dataclass(frozen=True)
@@ -313,6 +321,10 @@ class NetworkEstimator:
         self._t_outcome: float | None = None
         self.ge_nu: float | None = None  # 1 - f = P(one decode)^nu, fitted (SNR measured only)
         self.ge_answered = 0  # delta_max queries answered by the burst model
+        # loss runs by the fade margin at their start (correlated shadowing: model/shadow_runs.py)
+        self.shadow = ShadowRuns(self.alpha, settings.delta_max_cap)
+        self._run_margin: float | None = None  # the margin at the run in progress's start
+        self.shadow_raised = 0  # delta_max queries the fade-state bound raised
         self.runs = SortedWindow(w)  # lengths of the completed loss runs
         self.run_bins: dict[int, SortedWindow] = {}  # the same, by the distance bin of their start
         self.run_start_bin = 0
@@ -417,6 +429,8 @@ class NetworkEstimator:
             self._update_delay(float(rtt_s), 2, self.bits_max + self.bits_request, snr_db)
         self._count_bin(False, after_loss)
         self.samples += 1
+        if self._last_fade is not None:
+            self.shadow.see_fade(t, self._last_fade)
         return True
 
     def _update_snr(self, t: float, snr: float) -> bool:
@@ -558,6 +572,8 @@ class NetworkEstimator:
         if distance_m is not None and self._see_distance(t, distance_m):
             self._count_bin(True, self.prev_lost)
         self._outcome(True)
+        if self.run_len == 1:
+            self._run_margin = self._shadow_margin(self.distance_m)
         if not self.run_outage and self._outage_here(self.distance_m):
             self.run_outage = True
 
@@ -628,6 +644,9 @@ class NetworkEstimator:
                 self.runs_checked += 1
                 self.runs_covered += int(self.run_len <= self.run_bound)
             self.runs.add(float(self.run_len))
+            if not self.run_outage and self._run_margin is not None:
+                self.shadow.run_done(self._run_margin, self.run_len)
+            self._run_margin = None
             if self.run_outage:
                 self.outage_run_bins[self.run_start_bin] = self.outage_run_bins.get(self.run_start_bin, 0) + 1
             else:
@@ -1045,6 +1064,45 @@ class NetworkEstimator:
                 break
         return q
 
+    def _chain_raise_supported(self, d: float) -> bool:
+        """Without SNR, may the chain raise the model-free bound at d? Only where fewer than
+        RUN_MIN_NEAR runs started near d: there the model-free bound leans on farther runs and
+        the chain's distance trend guards a frontier (bench channel 108). Where enough runs
+        started near d, their run_tail_bound is the calibrated answer (model/loss_runs.py) and
+        a chain that explains far-off fade clusters as long bursts (r near 0.1 against a true
+        0.4-0.9) is contradicted by them: its raise there put delta_max in the hundreds 3 m
+        from the leader (bench channel 109, no SNR)."""
+        return not GE_NOSNR_THIN or self._near_runs_thin(d)
+
+    def _shadow_margin(self, d: float, t_next: float | None = None) -> float | None:
+        """The fade margin (dB) of a message at distance d: the SNR line there plus the fade the
+        recent fades predict, minus the decoding threshold (model/shadow_runs.py); None where
+        no SNR is measured, no threshold is known, or the fades are not correlated."""
+        thr = self._snr_threshold()
+        if not SHADOW_USE or not self.snr_measured or thr is None:
+            return None
+        g = self.shadow.predicted_fade(t_next)
+        return None if g is None else self._line(d)[0] + g - thr
+
+    def _shadow_raise(self, val: float, d: float) -> float:
+        """val, raised to the run bound over the runs that started at a fade margin no higher
+        than the next message's at d (model/shadow_runs.py; correlated shadowing only)."""
+        x = self._shadow_margin(d)
+        if x is None:
+            return val
+        q = self.shadow.bound(x)
+        if q is None:
+            return val
+        q = math.inf if math.isinf(q) or q > self.s.delta_max_cap else float(max(math.ceil(q - 1e-9), 1))
+        if q > val:
+            self.shadow_raised += 1
+            if math.isinf(q):
+                self._delta_reason = (f"the loss-run bound over the runs that started in a fade as deep as "
+                                      f"the one predicted near {d:.1f} m exceeds delta_max_cap "
+                                      f"{self.s.delta_max_cap}")
+            return q
+        return val
+
     def _delta_bound(self, p: float, d: float | None = None) -> float:
         """The run-length bound learned from the past runs that started near the look-ahead
         distance (run_tail_bound: a geometric tail fitted above the upper runs, Beta-predictive;
@@ -1073,11 +1131,11 @@ class NetworkEstimator:
                 return math.inf
             if self.snr_measured:
                 self.ge_answered += 1
-                return ge
+                return self._shadow_raise(ge, d)
             # without SNR the fades' correlation cannot be measured, and the runs' own test
             # misses shadowing (bench channels 103, 106 in delay-only mode: 0.969, 0.978):
             # there the chain only raises the model-free bound, never lowers it
-        ge_floor = ge if ge is not None else 0.0
+        ge_floor = ge if ge is not None and self._chain_raise_supported(d) else 0.0
         q = self._runs_near(d)
         if q is None and self.radio is None:
             # under 3 runs and no spec: the data-free Beta(1, 1) tail would give about 1/alpha
@@ -1097,7 +1155,7 @@ class NetworkEstimator:
             p, self.fade_correlation() or 0.0))
         if 0.0 < c < 1.0:
             out = max(out, math.ceil(math.log(self.alpha) / math.log(c)))
-        val = float(max(base, out, 1, ge_floor))
+        val = self._shadow_raise(float(max(base, out, 1, ge_floor)), d)
         if val > self.s.delta_max_cap:
             self._delta_reason = (f"the loss-run bound near {d:.1f} m exceeds delta_max_cap "
                                   f"{self.s.delta_max_cap} (runs or a continuation chance near 1)")

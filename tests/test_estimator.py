@@ -1110,3 +1110,128 @@ def test_isotonic_map_is_fitted_and_chosen_on_held_out_pairs_only(monkeypatch):
     assert cov >= 0.94, cov
     _, cov1, r1 = _stepped_run(4, 1500, 0.95, "min", outliers=0.1)
     assert cov1 >= 0.94 and r1 >= r0 * 0.99, (cov1, r0, r1)
+
+
+# ------------------------------------------------------------------ loss runs in a shadow (s8-delta)
+from ebca.model import shadow_runs as shadow_mod  # noqa: E402
+from ebca.model.loss_runs import run_tail_bound as _run_tail_bound  # noqa: E402
+
+
+def _pool(margins, lens, alpha, x):
+    """The pool ShadowRuns.bound promises, computed from its definition (not its code)."""
+    pairs = sorted(zip(margins, lens, strict=True), key=lambda p: p[0])
+    xs = math.floor(x / shadow_mod.MARGIN_STEP_DB) * shadow_mod.MARGIN_STEP_DB
+    below = [p for p in pairs if p[0] <= xs]
+    if len(below) < shadow_mod.POOL_MIN:
+        below = pairs[:shadow_mod.POOL_MIN]
+    near = [p for p in below if p[0] >= xs - shadow_mod.POOL_WINDOW_DB]
+    take = min(max(len(near), shadow_mod.POOL_MIN), shadow_mod.POOL_NEAR)
+    return _run_tail_bound(sorted(p[1] for p in below[-take:]), alpha, 1e4)
+
+
+def _shadow_pool(margins, lens, alpha):
+    sr = shadow_mod.ShadowRuns(alpha, 1e4)
+    sr.pred = object()  # the fades are correlated (a predictor is fitted): the bound answers
+    for x, k in zip(margins, lens, strict=True):
+        sr.run_done(float(x), int(k))
+    return sr
+
+
+@settings(max_examples=40, deadline=None)
+@given(data=st.lists(st.tuples(st.floats(-5.0, 30.0), st.integers(1, 200)), min_size=10, max_size=120),
+       x=st.floats(-8.0, 35.0), alpha=st.sampled_from([0.05, 0.001]))
+def test_shadow_bound_is_the_run_tail_bound_of_the_runs_just_below_the_margin(data, x, alpha):
+    """The fade-state bound at margin x is run_tail_bound over the runs that started within
+    POOL_WINDOW_DB below x (rounded down), at most POOL_NEAR, at least POOL_MIN nearest below."""
+    margins, lens = [p[0] for p in data], [p[1] for p in data]
+    sr = _shadow_pool(margins, lens, alpha)
+    assert sr.bound(x) == _pool(margins, lens, alpha, x)
+
+
+@settings(max_examples=4, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 10_000))
+def test_shadow_bound_is_calibrated_when_deeper_runs_are_longer(seed):
+    """Runs whose continuation chance falls with the margin (a deep shadow: long runs): the
+    bound from 400 past runs covers fresh runs at their own margins at 0.95 (within the
+    sampling error of 4000 runs), and it is higher in a deep shadow than in a good state. A pool
+    of the runs *above* the margin (shorter ones) would miss this coverage."""
+    rng = np.random.default_rng(seed)
+    alpha = 0.05
+
+    def draw(n):
+        x = rng.uniform(0.0, 12.0, n)
+        c = 0.95 - 0.07 * x  # continuation: 0.95 at the threshold, 0.11 at 12 dB above
+        return x, rng.geometric(1.0 - c)
+
+    x0, l0 = draw(400)
+    sr = _shadow_pool(x0, l0, alpha)
+    x1, l1 = draw(4000)
+    miss = float(np.mean([k > sr.bound(float(x)) for x, k in zip(x1, l1, strict=True)]))
+    assert miss <= alpha + 0.01, miss
+    assert sr.bound(0.5) > 3 * sr.bound(11.5), (sr.bound(0.5), sr.bound(11.5))
+
+
+def _delta_run(truth, seed, use="delay", n=3000, **flags):
+    """delta_max issued before each message (the tau side stubbed: delta never reads it)."""
+    old = {k: getattr(estimator_mod, k) for k in flags}
+    try:
+        for k, v in flags.items():
+            setattr(estimator_mod, k, v)
+        m = generate(truth, n, seed)
+        est = NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=0.999),
+                               bits_request=truth.bits_request)
+        est._tau_bound = lambda *a, **k: 1.0
+        est._update_delay = lambda *a, **k: None
+        out = []
+        orig = est.bounds
+
+        def rec(*a, **k):
+            b = orig(*a, **k)
+            out.append(b.delta_max)
+            return b
+        est.bounds = rec
+        s = score(truth, m, est, use=use, confidence=0.999, seed=seed)
+        return est, np.asarray(out), s, m
+    finally:
+        for k, v in old.items():
+            setattr(estimator_mod, k, v)
+
+
+@settings(max_examples=2, deadline=None, derandomize=True)
+@given(seed=st.integers(500, 10_000))
+def test_fade_state_bound_leaves_iid_fading_channels_unchanged(seed):
+    """On a Rician channel (i.i.d. fades) the fade predictor explains nothing, so delta_max is
+    the same with and without the fade-state bound, message by message."""
+    truth = replace(draw_truth(np.random.default_rng(seed), fading="rician"), p_good_to_bad=0.02)
+    est1, d1, _, _ = _delta_run(truth, seed, SHADOW_USE=True)
+    _, d0, _, _ = _delta_run(truth, seed, SHADOW_USE=False)
+    assert est1.shadow.pred is None and est1.shadow_raised == 0
+    assert np.array_equal(d0, d1)
+
+
+def test_fade_state_bound_rises_in_a_deep_shadow_and_only_raises():
+    """Log-normal shadowing correlated over seconds (a fresh seed, not a bench one): the bound
+    with the fade state is never below the one without and above it at some queries, and runs
+    started in a deep shadow (margin under 3 dB) were recorded."""
+    truth = replace(draw_truth(np.random.default_rng(4711), fading="lognormal", distance="random_walk"),
+                    shadow_sd_db=4.0, shadow_corr_s=3.0, dt_s=0.1, p_good_to_bad=0.01)
+    est1, d1, _, m = _delta_run(truth, 4711, SHADOW_USE=True)
+    _, d0, _, _ = _delta_run(truth, 4711, SHADOW_USE=False)
+    assert est1.shadow.pred is not None and est1.shadow_raised > 0
+    assert np.all(d1 >= d0) and np.any(d1 > d0)
+    margins = np.asarray(est1.shadow._order)
+    assert len(margins) >= 20 and margins.min() < 3.0
+
+
+def test_without_snr_the_chain_raises_delta_only_where_near_runs_are_thin():
+    """Delay-only data (no SNR) of a shadowed out-and-back: with GE_NOSNR_THIN the bound is
+    never above the session-7 one (the chain's raise dropped where enough runs started near
+    d), inf at the same messages, and its run coverage is kept (>= 0.99 or the old one's)."""
+    truth = replace(draw_truth(np.random.default_rng(4242), fading="lognormal", distance="out_and_back"),
+                    shadow_sd_db=4.0, shadow_corr_s=2.0, dt_s=0.1, p_good_to_bad=0.02)
+    est1, d1, s1, _ = _delta_run(truth, 4242, use="nosnr", GE_NOSNR_THIN=True)
+    _, d0, s0, _ = _delta_run(truth, 4242, use="nosnr", GE_NOSNR_THIN=False)
+    both = np.isfinite(d0) & np.isfinite(d1)
+    assert np.all(d1[both] <= d0[both]) and np.array_equal(np.isfinite(d0), np.isfinite(d1))
+    assert (s1.delta_coverage or 1.0) >= min(0.99, s0.delta_coverage or 1.0), (s0.delta_coverage,
+                                                                               s1.delta_coverage)

@@ -1,0 +1,133 @@
+"""Loss runs conditioned on the fade state: delta_max(t) where the shadowing is correlated.
+
+Under correlated shadowing (an AR(1) shadow with a correlation time of seconds, a message
+every 0.05-0.2 s) a loss run lasts while the shadow stays below the decoding threshold, so a
+run that starts in a deep shadow is much longer than one that starts from a passing
+small-scale fade. The Gilbert-Elliott chain (model/burst_model.py) assumes i.i.d. fades and
+cannot express this; the distance-pooled run sample (model/estimator.py `_runs_near`) mixes
+both kinds, so its bound is too short in a deep shadow (the session-7 misses: bench seeds 8,
+15, 16, 17, 103, 106) and longer than needed outside one.
+
+The fade state here is the margin x = line(d) + g - threshold (dB) at a run's first message:
+the SNR line at the distance, g the predicted next fade of the recent fades (FadePredictor of
+model/fade_predictor.py, fitted on this module's own record of the delivered messages' fades,
+so it does not depend on the delay side), the decoding threshold. Premise (stochastic
+monotonicity): a run that starts at a lower margin is no shorter in distribution, which holds
+for a shadow below a threshold (the deeper it starts, the longer it takes to come back) and
+for the distance (a lower mean SNR). Under it the runs that started at a margin <= x are a
+sample whose every run is stochastically at least as long as a run starting at x, so the
+loss-run bound of model/loss_runs.py (run_tail_bound: exact for geometric runs with few
+samples) over any such pool covers a new run at x with probability >= 1 - alpha. The pool is
+the runs that started within POOL_WINDOW_DB below x, at most the POOL_NEAR nearest: all runs
+below x would be conservative too, but far too loose in a good state (a query 40 dB above the
+threshold pooled the outage-edge runs: bench channel 109's median delta_max 29 -> 199 in a
+first version, 147 with the 30 nearest below and no window, 51 with the 3-dB window).
+Where fewer than POOL_MIN runs started that low, the POOL_MIN lowest-margin runs are taken
+(the current state is deeper than nearly every run start seen: the nearest data). The query's
+margin is rounded down to MARGIN_STEP_DB (a pool of deeper runs: conservative under the
+premise) so the bound can be cached per refit.
+
+Used only where the fades are correlated (the predictor explains at least FADE_R2_MIN of their
+variance, as on the delay side) and the SNR is measured; the estimator takes the larger of this
+bound and its distance-pooled one (proofs/README.md section 7, "Loss runs in a shadow").
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+
+import numpy as np
+
+from .fade_predictor import FadePredictor
+from .loss_runs import run_tail_bound
+
+__all__ = ["ShadowRuns", "POOL_MIN", "POOL_NEAR", "MARGIN_STEP_DB", "FADE_REFIT"]
+
+POOL_MIN = 10  # fewer runs at or below the margin than this: the POOL_MIN lowest-margin runs
+POOL_NEAR = 30  # the pool: at most the POOL_NEAR runs that started at the highest margins at or below x ...
+POOL_WINDOW_DB = 3.0  # ... and within this much below x (at least POOL_MIN of them)
+MARGIN_STEP_DB = 0.25  # the query's margin is rounded down to this grid (cache; conservative)
+FADE_REFIT = 250  # the fade predictor is refitted every this many new fades
+FADE_WINDOW = 4000  # ... over at most this many of the latest fades
+RUN_WINDOW = 4000  # completed runs kept (the oldest dropped)
+
+
+class ShadowRuns:
+    """The delivered messages' fades (for the fade predictor) and the completed loss runs with
+    the margin at their start; the run bound conditioned on the margin now."""
+
+    def __init__(self, alpha: float, cap: float) -> None:
+        self.alpha, self.cap = alpha, cap
+        self._fade = np.zeros(FADE_WINDOW)
+        self._fade_t = np.zeros(FADE_WINDOW)
+        self._fade_n = 0
+        self._since_fit = 0
+        self.pred: FadePredictor | None = None
+        self._margins: list[float] = []  # sorted run-start margins ...
+        self._lens: list[float] = []  # ... and the run lengths in the same order
+        self._order: list[float] = []  # the margins in arrival order (the window's oldest first)
+        self._cache: dict[int, float | None] = {}
+
+    # -------------------------------------------------------------- data
+    def see_fade(self, t: float, fade_db: float) -> None:
+        """A delivered message's fade (SNR minus the line) at time t; refits the predictor
+        every FADE_REFIT fades (over the latest FADE_WINDOW, in time order)."""
+        i = self._fade_n % FADE_WINDOW
+        self._fade[i], self._fade_t[i] = fade_db, t
+        self._fade_n += 1
+        self._since_fit += 1
+        if self.pred is not None:
+            self.pred.see(fade_db, t)
+        if self._since_fit >= FADE_REFIT:
+            self._since_fit = 0
+            n = min(self._fade_n, FADE_WINDOW)
+            idx = (np.arange(self._fade_n - n, self._fade_n)) % FADE_WINDOW
+            self.pred, _ = FadePredictor.fit(self._fade[idx], self._fade_t[idx])
+            self._cache.clear()
+
+    def predicted_fade(self, t_next: float | None) -> float | None:
+        """The predicted fade (dB) of a message at t_next (None: the fades are not correlated
+        enough to predict, or too few seen). t_next None: the next message."""
+        p = self.pred
+        if p is None:
+            return None
+        return p.predict(p.t_last + p.spacing_s if t_next is None else t_next)
+
+    def run_done(self, margin_db: float, length: int) -> None:
+        """A completed loss run of `length` losses that started at this margin."""
+        j = bisect.bisect_right(self._margins, margin_db)
+        self._margins.insert(j, margin_db)
+        self._lens.insert(j, float(length))
+        self._order.append(margin_db)
+        if len(self._order) > RUN_WINDOW:
+            old = self._order.pop(0)
+            k = bisect.bisect_left(self._margins, old)
+            del self._margins[k]
+            del self._lens[k]
+        self._cache.clear()
+
+    def __len__(self) -> int:
+        return len(self._margins)
+
+    # -------------------------------------------------------------- bound
+    def bound(self, margin_db: float) -> float | None:
+        """The run-length bound for a run starting at this margin x (rounded down to
+        MARGIN_STEP_DB): run_tail_bound over the runs that started within POOL_WINDOW_DB below
+        x, at most the POOL_NEAR nearest, at least the POOL_MIN nearest below (or the POOL_MIN
+        lowest); None: fewer than POOL_MIN runs in all, or the fades are not correlated."""
+        if self.pred is None or len(self._margins) < POOL_MIN:
+            return None
+        key = math.floor(margin_db / MARGIN_STEP_DB)
+        if key in self._cache:
+            return self._cache[key]
+        x = key * MARGIN_STEP_DB
+        k = max(bisect.bisect_right(self._margins, x), POOL_MIN)
+        lo = max(min(bisect.bisect_left(self._margins, x - POOL_WINDOW_DB), k - POOL_MIN), k - POOL_NEAR, 0)
+        q = run_tail_bound(sorted(self._lens[lo:k]), self.alpha, self.cap)
+        self._cache[key] = q
+        return q
+
+    def pool_size(self, margin_db: float) -> int:
+        """How many runs started at a margin at most this one (rounded down as in bound)."""
+        return bisect.bisect_right(self._margins, math.floor(margin_db / MARGIN_STEP_DB) * MARGIN_STEP_DB)
