@@ -11,9 +11,8 @@ run-length quantile; then the cost per update and per bound query. Prints figure
     python bench/bench_estimator.py delta [CHANNELS] [MESSAGES] [delay|rtt|nosnr] [FIRST_SEED ...]
 
 The delta mode scores delta_max only (the tau side stubbed out: delta_max does not depend on
-it), on every seed range given, before (SHADOW_USE and GE_NOSNR_THIN off: the session-7 bound)
-and after (the fade-state run bound of model/shadow_runs.py; without SNR the chain raising the
-bound only where the near runs are thin) in one run, and then the delta side's cost per
+it), on every seed range given, before (SHADOW_USE off: the session-7 bound) and after (the
+fade-state run bound of model/shadow_runs.py) in one run, and then the delta side's cost per
 update and per query.
 
 With one-way delays + SNR ("delay") a second table runs the first 8 channels again with a
@@ -385,7 +384,7 @@ def delta_table(channels: int, n: int, use: str, first_seed: int) -> dict:
         m = generate(truth, n, seed)
         cols = []
         for label, on in (("before", False), ("after", True)):
-            est_mod.SHADOW_USE = est_mod.GE_NOSNR_THIN = on
+            est_mod.SHADOW_USE = on
             est = _delta_estimator(truth)
             s = score(truth, m, est, use=use, confidence=CONFIDENCE, seed=seed)
             ex = _exact_columns(truth, m, est)
@@ -400,7 +399,7 @@ def delta_table(channels: int, n: int, use: str, first_seed: int) -> dict:
             dex = "    -" if ex is None or not math.isfinite(ex[3]) else f"{ex[3]:5.0f}"
             cols.append((s, ex, f"{dcov:>6} {s.delta_median:5.0f} {dex} {dinf:5.2f}",
                          est.shadow_raised / max(len(est.deltas), 1)))
-        est_mod.SHADOW_USE = est_mod.GE_NOSNR_THIN = True
+        est_mod.SHADOW_USE = True
         (s, ex, a, _), (_, _, b, sh) = cols
         exq = "    -" if ex is None or not math.isfinite(ex[0]) else f"{ex[0]:5.0f}"
         print(f"{seed:4d} {s.runs:5d} {s.true_run_quantile:6.0f} {exq} | {a} | {b} {sh:4.2f}  "

@@ -42,8 +42,7 @@ the prior (and the fallback before there are data). Parts (proofs/README.md sect
    posterior run quantile of a Gilbert-Elliott chain whose good state loses with a per-distance
    chance f(d) (EM online over the runs between deliveries; f >= 1 - (1 - p)^nu from the SNR model
    at the run's far end); (5) is its fallback where the chain misfits or is not fitted yet.
-   Without SNR the chain only raises (5), and only where fewer than RUN_MIN_NEAR runs started
-   near the look-ahead distance (_chain_raise_supported).
+   Without SNR the chain only raises (5) (GE_NOSNR_THIN, off: only where few runs started near d).
 7. Loss runs in a shadow (model/shadow_runs.py): where the fades are correlated, delta_max is at
    least the run bound over the past runs that started at a fade margin (SNR line + predicted
    fade - threshold) just below the next message's: long in a deep shadow, tight outside one.
@@ -97,7 +96,9 @@ GE_BIN_DECADES = 0.01  # the burst model's distance bins (finer than LOSS_BINS':
 GE_BINS = 800  # 1 m .. 10^8 m
 GE_NU_RANGE = (0.5, 4.0)  # the decodes a delivery needs (1 - f = P(decode)^nu), clipped to this
 SHADOW_USE = True  # delta_max at least the run bound conditioned on the fade state (model/shadow_runs.py)
-GE_NOSNR_THIN = True  # without SNR the chain raises delta_max only where the runs near d are too few
+# without SNR the chain raises delta_max only where the runs near d are too few: OFF, refuted on the
+# held-out bench range (channel 417, no SNR: coverage 0.9936 -> 0.9851; proofs/README.md section 7)
+GE_NOSNR_THIN = False
 
 
 @dataclass(frozen=True)

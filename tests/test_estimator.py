@@ -1224,7 +1224,8 @@ def test_fade_state_bound_rises_in_a_deep_shadow_and_only_raises():
 
 
 def test_without_snr_the_chain_raises_delta_only_where_near_runs_are_thin():
-    """Delay-only data (no SNR) of a shadowed out-and-back: with GE_NOSNR_THIN the bound is
+    """Delay-only data (no SNR) of a shadowed out-and-back: with GE_NOSNR_THIN (an option, off by
+    default: the held-out bench range refuted it on channel 417) the bound is
     never above the session-7 one (the chain's raise dropped where enough runs started near
     d), inf at the same messages, and its run coverage is kept (>= 0.99 or the old one's)."""
     truth = replace(draw_truth(np.random.default_rng(4242), fading="lognormal", distance="out_and_back"),
