@@ -80,6 +80,13 @@ def flat_kernel(acc, jerk, snap, inertia, mass, minv):
     out = np.empty((N, 23))
     jx, jy, jz = inertia[0], inertia[1], inertia[2]
     for i in range(N):
+        f0, f1, f2 = acc[i, 0], acc[i, 1], acc[i, 2] + 9.81
+        if f0 * f0 + f1 * f1 + f2 * f2 == 0.0 or (f0 == 0.0 and f1 == 0.0 and f2 < 0.0):
+            # free fall (no thrust direction) or thrust straight down (the torsion-free
+            # attitude is singular): no attitude exists; NaN, which plan_feasible refuses
+            for k in range(23):
+                out[i, k] = np.nan
+            continue
         z0, z1, z2, d0, d1, d2, e0, e1, e2, c = _unit3(
             acc[i, 0], acc[i, 1], acc[i, 2] + 9.81, jerk[i, 0], jerk[i, 1], jerk[i, 2],
             snap[i, 0], snap[i, 1], snap[i, 2])
@@ -312,6 +319,13 @@ def _feasibility_rows(traj: Trajectory, t0_s: float, t1_s: float, params: Quadro
 def _report(params: QuadrotorParams, ts: np.ndarray, hi: np.ndarray, lo: np.ndarray,
             tilt: np.ndarray) -> FeasibilityReport:
     """The report from the per-sample fastest and slowest rotor and tilt (both checks)."""
+    bad = ~(np.isfinite(hi) & np.isfinite(lo) & np.isfinite(tilt))
+    if bad.any():  # NaN compares false with every limit: never let it pass as feasible
+        k, ok = int(np.argmax(bad)), ~bad
+        return FeasibilityReport(False, float(hi[ok].max(initial=0.0)), float(lo[ok].min(initial=0.0)),
+                                 float(tilt[ok].max(initial=0.0)), float(ts[k]),
+                                 f"no attitude flies the plan at t = {ts[k]:.3f} s "
+                                 "(thrust zero or straight down)")
     peak, low, tpk = float(hi.max()), float(lo.min()), float(tilt.max())
     # the margin to each limit, normalised; the worst instant is where it is smallest
     margin = np.minimum.reduce([(params.n_max_rps - hi) / params.n_max_rps,

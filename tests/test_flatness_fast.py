@@ -219,3 +219,28 @@ def test_fast_feasibility_equals_the_table_reduction(traj, t0, length):
     from ebca.model.flatness import plan_feasible_numpy
 
     assert plan_feasible(traj, t0, t0 + length, PARAMS) == plan_feasible_numpy(traj, t0, t0 + length, PARAMS)
+
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.floats(0.0, 20.0), st.integers(0, 30), st.floats(-3.0, 3.0))
+def test_free_fall_or_inverted_thrust_is_refused_not_passed(below_g, k, a_x):
+    """Where a plan's acceleration is exactly -g (no thrust direction) or straight down below -g
+    (the torsion-free attitude is singular), the flatness map has no attitude: its row is NaN
+    (compiled and Python alike, never a ZeroDivisionError) and the report refuses the plan with
+    that reason. Before, the kernel raised, and a NaN row compared false with every limit, which
+    read as 'within limits'."""
+    from ebca.model import flatness
+
+    n = 31
+    acc, jerk, snap = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+    acc[:, 0] = a_x
+    acc[k] = (0.0, 0.0, -9.81 - below_g)
+    tab = flatness.flat_kernel(acc, jerk, snap, *flatness._args(QuadrotorParams()))
+    assert np.isnan(tab[k]).all() and np.isfinite(np.delete(tab, k, axis=0)).all()
+    ts = np.linspace(0.0, 3.0, n)
+    sq = tab[:, 19:23]
+    hi, lo = np.sign(sq.max(axis=1)) * np.sqrt(np.abs(sq.max(axis=1))), np.zeros(n) + 50.0
+    rep = flatness._report(QuadrotorParams(), ts, hi, lo, np.zeros(n))
+    assert not rep.feasible and "no attitude" in rep.reason and rep.t_worst_s == ts[k]
+    assert np.isfinite([rep.n_peak_rps, rep.n_min_rps, rep.tilt_peak_deg]).all()
