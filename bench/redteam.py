@@ -60,6 +60,7 @@ from ebca.model.planner import escape_closure_m  # noqa: E402
 from ebca.model.simulator import Simulator, default_channel, network_for  # noqa: E402
 from ebca.model.spec import Spec, load_spec  # noqa: E402
 from ebca.model.trajectory import Polyline  # noqa: E402
+from ebca.spec import SCENARIOS  # noqa: E402
 
 from tests.tomlwrite import dumps  # noqa: E402
 
@@ -184,7 +185,7 @@ def specs() -> list[tuple[str, dict]]:
                                                  "snr_min_db": 6.0, "p_good_to_bad": 0.0,
                                                  "seed": 1}},
                                    scenario__allow_assumption_violations=True)))
-    return out + new_specs() + red3_specs()
+    return out + new_specs() + red3_specs() + red4_specs()
 
 
 def new_specs() -> list[tuple[str, dict]]:
@@ -378,7 +379,114 @@ def red3_specs() -> list[tuple[str, dict]]:
                                            lspeed=0.95, e_margin=0.005, horizon=10.0)))
     return out
 
-SETS = {"all": lambda: specs(), "red3": lambda: red3_specs()}
+def red4_specs() -> list[tuple[str, dict]]:
+    """Session 8's outsider specs (red team IV, written from spec/README.md alone): crossings at
+    shallow angles, a leader at V_F catching up and one faster than V_F (assumption allowed to
+    break: check must refute), long horizons, 3-D with the ground, delta_max large with bursts,
+    the estimator on a harsh radio, e_bar a hair above the closure, a big s_bar, and the accel_ball
+    set (small and large a_L, head-on, lossy, tight e_bar, crossing) for the leader within a_L."""
+    out = []
+    add = out.append
+    net = {"tau_c_s": 0.05, "rate_bps": 40000.0, "tau_max_s": 0.11, "delta_max": 1}
+    harsh = {"tx_power_dbm": -20.0, "bandwidth_hz": 20000.0, "p_good_to_bad": 0.3, "p_bad_to_good": 0.3,
+             "rician_k": 0.5, "seed": 13}
+    add(("r4-shallow-5deg", _base("r4-shallow-5deg", fs=(0, 0, 1), fd=(7, 0, 1), ls=(-2, -0.9, 1),
+                                  heading=5.0, lspeed=0.75, horizon=14.0)))
+    add(("r4-shallow-15deg-lossy", _base("r4-shallow-15deg-lossy", fs=(0, 0, 1), fd=(6, 0, 1),
+                                         ls=(-3, -1.9, 1), heading=15.0, lspeed=0.7, horizon=12.0,
+                                         network={**net, "delta_max": 2, "loss_probability": 0.3,
+                                                  "seed": 5})))
+    add(("r4-shallow-175deg", _base("r4-shallow-175deg", fs=(0, 0, 1), fd=(6, 0, 1), ls=(8, -0.6, 1),
+                                    heading=175.0, lspeed=0.8, e_margin=0.01, horizon=12.0)))
+    add(("r4-catch-up-at-vf", _base("r4-catch-up-at-vf", fs=(0, 0, 1), fd=(8, 0, 1), ls=(-3, 0.2, 1),
+                                    heading=0.0, vl=1.2, vf=1.2, lspeed=1.2, cruise=0.4, e_margin=0.01,
+                                    horizon=14.0)))
+    add(("r4-leader-faster-than-vf", _base("r4-leader-faster-than-vf", fs=(0, 0, 1), fd=(6, 0, 1),
+                                           ls=(3, 3.5, 1), heading=-90.0, vl=1.4, vf=1.2, lspeed=1.3,
+                                           e_margin=0.05, scenario__allow_assumption_violations=True)))
+    add(("r4-long-horizon", _base("r4-long-horizon", fs=(0, 0, 1), fd=(20, 0, 1), ls=(2, 3, 1),
+                                  waypoints=[(6, -3, 1), (10, 3, 1), (14, -3, 1), (18, 3, 1), (22, -3, 1)],
+                                  lspeed=0.6, horizon=45.0)))
+    add(("r4-long-horizon-pursuit", _base("r4-long-horizon-pursuit", fs=(0, 0, 1), fd=(15, 0, 1),
+                                          ls=(5, 6, 1), heading=-90.0, lspeed=0.5, horizon=40.0,
+                                          leader__actual={"policy": "pursuit", "switch_time_s": 3.0,
+                                                          "speed_mps": 0.7})))
+    add(("r4-3d-ground-descend", _base("r4-3d-ground-descend", fs=(0, 0, 0.8), fd=(5, 0, 1.2), ls=(2.5, 0, 4),
+                                       waypoints=[(2.5, 0.0, 0.9), (2.5, -5, 0.9)], lspeed=0.6,
+                                       safety__z_min_m=0.0)))
+    add(("r4-3d-ground-cross", _base("r4-3d-ground-cross", fs=(0, 0, 2), fd=(6, 0, 2.5), ls=(3, 3, 2),
+                                     heading=-90.0, lspeed=0.7)))
+    add(("r4-delta-20-burst", _base("r4-delta-20-burst", fs=(0, 0, 1), fd=(5, 0, 1), ls=(2.5, 3.2, 1),
+                                    heading=-90.0, lspeed=0.6, network={
+                                        **net, "delta_max": 20,
+                                        "losses": [{"kind": "data", "nth": n} for n in range(2, 18)]})))
+    add(("r4-delta-40-random", _base("r4-delta-40-random", fs=(0, 0, 1), fd=(5, 0, 1), ls=(1.2, 2.8, 1),
+                                     heading=-60.0, e_margin=0.01,
+                                     network={**net, "delta_max": 40, "loss_probability": 0.8, "seed": 17})))
+    add(("r4-estimator-harsh", _base("r4-estimator-harsh", fs=(0, 0, 1), fd=(4, 0, 1), ls=(2, 4.5, 1),
+                                     heading=-90.0, e_bar=0.9, horizon=9.0,
+                                     network={"tau_c_s": 0.02, "tau_max_s": 0.4, "delta_max": 3,
+                                              "radio": harsh, "estimator": {"confidence": 0.99}})))
+    add(("r4-estimator-harsh-pursuit", _base("r4-estimator-harsh-pursuit", fs=(0, 0, 1), fd=(4, 0, 1),
+                                             ls=(2, 4.8, 1), heading=-90.0, e_bar=0.9, horizon=9.0,
+                                             leader__actual={"policy": "pursuit", "switch_time_s": 1.5},
+                                             network={"tau_c_s": 0.02, "tau_max_s": 0.4, "delta_max": 3,
+                                                      "radio": {**harsh, "seed": 14},
+                                                      "estimator": {"confidence": 0.995}})))
+    add(("r4-ebar-closure-1e-5", _base("r4-ebar-closure-1e-5", fs=(0, 0, 1), fd=(5, 0, 1), ls=(1.5, 2.4, 1),
+                                       heading=-75.0, e_margin=1e-5, safety__deviation_tolerance_m=0.0,
+                                       network={**net, "jitter_s": 0.05, "tau_max_s": 0.16})))
+    add(("r4-ebar-closure-pursuit", _base("r4-ebar-closure-pursuit", fs=(0, 0, 1), fd=(5, 0, 1),
+                                          ls=(2.5, 2.6, 1), heading=-90.0, vl=1.15, vf=1.2, lspeed=0.9,
+                                          e_margin=1e-4,
+                                          safety__deviation_tolerance_m=0.0,
+                                          leader__actual={"policy": "pursuit", "switch_time_s": 0.8})))
+    add(("r4-big-sbar", _base("r4-big-sbar", fs=(0, 0, 50), fd=(600, 0, 50), ls=(300, 260, 50),
+                              heading=-90.0, s_bar=80.0, vl=20.0, vf=25.0, af=100.0, cruise=20.0, lspeed=18.0,
+                              e_margin=2.0, horizon=30.0,
+                              network={"tau_c_s": 0.05, "rate_bps": 40000.0, "tau_max_s": 0.2,
+                                       "delta_max": 2})))
+    add(("r4-accel-ball-small-al", _base("r4-accel-ball-small-al", fs=(0, 0, 1), fd=(6, 0, 1), ls=(3, 3.4, 1),
+                                         heading=-90.0, lspeed=0.7, e_margin=0.01,
+                                         scenario__prediction_set="accel_ball", leader__a_max_mps2=0.3)))
+    add(("r4-accel-ball-large-al", _base("r4-accel-ball-large-al", fs=(0, 0, 1), fd=(6, 0, 1), ls=(3, 3.4, 1),
+                                         heading=-90.0, lspeed=0.7, e_margin=0.01,
+                                         scenario__prediction_set="accel_ball", leader__a_max_mps2=6.0)))
+    add(("r4-accel-ball-overtaken", _base("r4-accel-ball-overtaken", fs=(0, 0, 1), fd=(7, 0, 1),
+                                          ls=(-2.5, 0.3, 1), heading=0.0, vl=1.1, lspeed=1.0, cruise=0.4,
+                                          e_margin=0.005, horizon=12.0,
+                                          scenario__prediction_set="accel_ball", leader__a_max_mps2=1.0)))
+    add(("r4-accel-ball-lossy", _base("r4-accel-ball-lossy", fs=(0, 0, 1), fd=(5, 0, 1), ls=(0.8, 4.6, 1),
+                                      heading=-70.0, lspeed=0.75, e_margin=0.3,
+                                      scenario__prediction_set="accel_ball", leader__a_max_mps2=1.5,
+                                      network={**net, "tau_max_s": 0.26, "jitter_s": 0.1, "delta_max": 3,
+                                               "loss_probability": 0.4, "seed": 9})))
+    add(("r4-accel-ball-head-on-tight", _base("r4-accel-ball-head-on-tight", fs=(0, 0, 1), fd=(6, 0, 1),
+                                              ls=(8, 0.02, 1), heading=180.0, vl=1.15, lspeed=1.1,
+                                              e_margin=1e-4, safety__deviation_tolerance_m=0.0,
+                                              scenario__prediction_set="accel_ball", leader__a_max_mps2=3.0)))
+    add(("r4-accel-ball-slow-radio", _base("r4-accel-ball-slow-radio", fs=(0, 0, 1), fd=(5, 0, 1),
+                                           ls=(2.5, 7.0, 1), heading=-90.0, lspeed=0.8, e_bar=1.6,
+                                           horizon=12.0,
+                                           scenario__prediction_set="accel_ball", leader__a_max_mps2=2.0,
+                                           network={"tau_c_s": 0.3, "rate_bps": 20000.0, "tau_max_s": 0.5,
+                                                    "delta_max": 2, "loss_probability": 0.3, "seed": 4})))
+    return out
+
+
+def paper_specs() -> list[tuple[str, dict]]:
+    """The shipped paper-3 (the a_L-respecting leader's reference target)."""
+    return [("paper-3", tomllib.loads((SCENARIOS / "paper-3.toml").read_text()))]
+
+
+def _older_accel_ball() -> list[tuple[str, dict]]:
+    """The earlier sessions' accel_ball specs (their attacks turned instantly, outside a_L)."""
+    return [(n, d) for n, d in specs() if d["scenario"].get("prediction_set") == "accel_ball"
+            and not n.startswith("r4-")]
+
+
+SETS = {"all": lambda: specs(), "red3": lambda: red3_specs(),
+        "red4": lambda: red4_specs() + paper_specs() + _older_accel_ball()}
 
 
 def write_specs(folder: Path, only: list[str] | None = None, which: str = "all") -> list[tuple[str, Path]]:
@@ -490,6 +598,172 @@ def _lossy(spec: Spec) -> int:
     return 1 if (net.loss_probability > 0 or net.losses) else 0
 
 
+# ----------------------------------------------------------------------------- a leader within a_L
+class SmoothLeader(LeaderMotion):
+    """A leader that respects an acceleration bound a_max (and v_max): its plan until t_dev, then
+    a manoeuvre flown with piecewise-constant acceleration on a step_s grid, |a_j| <= a_max and
+    |v_j| <= v_max at every node, exact between nodes (p = p_j + v_j dt + a_j dt^2 / 2, v = v_j +
+    a_j dt), so position and velocity are continuous and |a| <= a_max everywhere (no jerk bound:
+    the specs state none). Each step asks a desired velocity v_des of the manoeuvre and moves v
+    towards it by at most a_max step_s, then into the speed ball (both convex: the projection
+    never lengthens the step). A turn rotates v at the rate a_max / |v| instead (constant speed,
+    the chord |dv| <= a_max step_s). It communicates its current tangent line, as the pursuing
+    leader does (a straight plan: what the accel_ball set assumes of the plan).
+    The grid grows lazily, as LeaderMotion's pursuit grid does: a node at t_j reads the follower
+    at t_j only, so no later position of the follower is asked than the simulator has flown."""
+
+    def __init__(self, plan, t_dev_s: float, kind: str, a_max_mps2: float, v_max_mps: float,
+                 follower_position=None, *, speed_mps: float | None = None, turn_rad: float = math.pi,
+                 axis=(0.0, 0.0, 1.0), aim_m=None, lead_s: float = 0.0, target_speed_mps: float = 0.0,
+                 step_s: float = 5e-3) -> None:
+        super().__init__(plan, t_dev_s, pursuit_speed_mps=v_max_mps, follower_position=follower_position,
+                         step_s=step_s)
+        self.kind, self.a_max, self.v_max = kind, float(a_max_mps2), float(v_max_mps)
+        self.speed = float(v_max_mps if speed_mps is None else min(speed_mps, v_max_mps))
+        self.turn_left, self.axis = float(turn_rad), np.asarray(axis, float)
+        self.aim = None if aim_m is None else np.asarray(aim_m, float)
+        self.lead_s, self.target_speed = float(lead_s), float(target_speed_mps)
+        p0 = np.asarray(plan.position(t_dev_s), float)
+        v0 = np.asarray(plan.velocity(t_dev_s), float)
+        self._t, self._p, self._v, self._a = [float(t_dev_s)], [p0], [v0], []
+        self._stopped = False  # a-brake-go: the stop reached, the go phase on
+
+    def _target(self, t: float) -> np.ndarray:
+        f = self.follower_position
+        p = np.asarray(f(t), float)
+        if self.lead_s > 0:
+            back = max(t - 0.05, 0.0)
+            p = p + (p - np.asarray(f(back), float)) / max(t - back, 1e-9) * self.lead_s
+        return p
+
+    def _toward(self, p: np.ndarray, q: np.ndarray, speed: float) -> np.ndarray:
+        d = q - p
+        n = float(np.linalg.norm(d))
+        return d / n * speed if n > 1e-9 else np.zeros(3)
+
+    def _next_v(self, t: float, p: np.ndarray, v: np.ndarray) -> np.ndarray:
+        h, k = self.step_s, self.kind
+        speed = float(np.linalg.norm(v))
+        if k == "a-turn" and self.turn_left > 0 and speed > 1e-9:
+            w = min(self.a_max / speed * h, self.turn_left)  # rotation angle this step
+            self.turn_left -= w
+            ax = self.axis - (self.axis @ v) / speed**2 * v  # the axis made normal to v
+            ax = ax / max(float(np.linalg.norm(ax)), 1e-12)
+            return v * math.cos(w) + np.cross(ax, v) * math.sin(w)
+        if k in ("a-pursuit", "a-lead-pursuit"):
+            want = self._toward(p, self._target(t), self.speed)
+        elif k == "a-intercept":
+            want = self._toward(p, self.aim, self.speed)
+        elif k == "a-brake":
+            want = v / speed * min(self.target_speed, speed) if speed > 1e-9 else np.zeros(3)
+        elif k == "a-speed-up":
+            want = v / speed * self.speed if speed > 1e-9 else self._toward(p, self.aim, self.speed)
+        elif k == "a-brake-go":
+            self._stopped = self._stopped or speed < 1e-6
+            want = self._toward(p, self.aim, self.speed) if self._stopped else np.zeros(3)
+        else:
+            want = v
+        dv = want - v
+        n = float(np.linalg.norm(dv))
+        if n > self.a_max * h:
+            dv = dv * (self.a_max * h / n)
+        out = v + dv
+        s = float(np.linalg.norm(out))
+        return out * (self.v_max / s) if s > self.v_max else out
+
+    def _grow(self, t: float) -> None:
+        h = self.step_s
+        while self._t[-1] < t:
+            tj, pj, vj = self._t[-1], self._p[-1], self._v[-1]
+            vn = self._next_v(tj, pj, vj)
+            a = (vn - vj) / h
+            self._a.append(a)
+            self._t.append(tj + h)
+            self._p.append(pj + vj * h + 0.5 * a * h * h)
+            self._v.append(vn)
+
+    def _state(self, ts: np.ndarray, order: int) -> np.ndarray:
+        self._grow(float(ts.max()))
+        t = np.asarray(self._t)
+        j = np.clip(np.searchsorted(t, ts, side="right") - 1, 0, len(self._a) - 1)
+        dt = (ts - t[j])[:, None]
+        a, v = np.asarray(self._a)[j], np.asarray(self._v)[j]
+        return v + a * dt if order == 1 else np.asarray(self._p)[j] + v * dt + 0.5 * a * dt * dt
+
+    def positions(self, ts: np.ndarray) -> np.ndarray:
+        ts = np.asarray(ts, dtype=float)
+        out = self.plan.position(ts)
+        after = ts > self.switch_time_s
+        if after.any():
+            out[after] = self._state(ts[after], 0)
+        return out
+
+    def velocity(self, t: float) -> np.ndarray:
+        if t <= self.switch_time_s:
+            return self.plan.velocity(t)
+        return self._state(np.array([float(t)]), 1)[0]
+
+    def velocities(self, ts: np.ndarray) -> np.ndarray:
+        ts = np.asarray(ts, dtype=float)
+        out = np.asarray(self.plan.velocity(ts), dtype=float).reshape(-1, 3).copy()
+        after = ts > self.switch_time_s
+        if after.any():
+            out[after] = self._state(ts[after], 1)
+        return out
+
+    def accelerations(self) -> np.ndarray:
+        """The acceleration of every grid step flown so far (for tests: |a| <= a_max)."""
+        return np.asarray(self._a).reshape(-1, 3)
+
+
+SMOOTH_KINDS = ("a-turn", "a-brake", "a-speed-up", "a-intercept", "a-pursuit", "a-lead-pursuit",
+                "a-brake-go")
+# what an attack kind becomes on a spec whose premise bounds the leader's acceleration (accel_ball)
+SMOOTH_OF = {"switch": "a-turn", "zigzag": "a-brake-go", "intercept": "a-intercept", "pursuit": "a-pursuit",
+             "lead-pursuit": "a-lead-pursuit"}
+SMOOTH_A_MPS2 = (0.5, 1.0, 2.0, 4.0)  # a_L drawn for a spec that states none (speed_ball)
+SMOOTH_SEED0 = 1_000_000_000  # a random-attack seed at or above this flies SMOOTH_KINDS[seed % 7]
+
+
+def leader_accel_mps2(spec: Spec) -> float | None:
+    """The leader's acceleration bound the spec's premise states (accel_ball), else None."""
+    return float(spec.leader_a_max_mps2) if spec.prediction_set == "accel_ball" else None
+
+
+def _smooth_leader(spec: Spec, rng: np.random.Generator, kind: str, t_dev: float, speed: float,
+                   nominal, flat: bool):
+    """A factory of a SmoothLeader of this kind (its random choices drawn from rng) and its
+    description."""
+    H = spec.horizon_s
+    a_l = leader_accel_mps2(spec)
+    if a_l is None:
+        a_l = spec.leader_a_max_mps2 or float(rng.choice(SMOOTH_A_MPS2))
+    plan = path_trajectory(spec.leader_plan, np.asarray(spec.leader_start_m, float), 0.0)
+    kw: dict = {"speed_mps": speed}
+    desc = {"kind": kind, "t_dev_s": round(t_dev, 4), "speed_mps": round(speed, 4), "a_l_mps2": a_l}
+    if kind == "a-turn":
+        kw["turn_rad"] = float(rng.uniform(math.pi / 6, 2 * math.pi))
+        side = 1.0 if rng.random() < 0.5 else -1.0
+        kw["axis"] = (0.0, 0.0, side) if flat else tuple(rng.normal(0, 1, 3))
+        desc.update(turn_deg=round(math.degrees(kw["turn_rad"]), 1), axis=[round(x, 3) for x in kw["axis"]])
+    elif kind == "a-brake":
+        kw["target_speed_mps"] = 0.0 if rng.random() < 0.5 else float(rng.uniform(0.0, 0.6)) * speed
+        desc["target_speed_mps"] = round(kw["target_speed_mps"], 4)
+    elif kind in ("a-intercept", "a-brake-go", "a-speed-up"):
+        t_hit = t_dev + float(rng.uniform(0.5, 4.0))
+        aim = nominal(t_hit) + rng.normal(0, 0.2, 3) * np.array([1, 1, 0 if flat else 1])
+        kw["aim_m"] = aim
+        desc.update(t_hit_s=round(t_hit, 3), aim_m=[round(float(x), 3) for x in aim])
+    elif kind == "a-lead-pursuit":
+        kw["lead_s"] = float(rng.uniform(0.2, 1.5))
+        desc["lead_s"] = round(kw["lead_s"], 3)
+    desc["horizon_s"] = H
+
+    def factory(fpos):
+        return SmoothLeader(plan, t_dev, kind, a_l, spec.leader_v_max_mps, fpos, **kw)
+    return factory, desc
+
+
 def _leader(spec: Spec, rng: np.random.Generator, kind: str, t_dev: float | None = None,
             t_shift_s: float = 0.0):
     """A leader factory for Simulator: the spec's plan until t_dev (random unless given; a
@@ -511,6 +785,8 @@ def _leader(spec: Spec, rng: np.random.Generator, kind: str, t_dev: float | None
         n = np.linalg.norm(u)
         return fs + u / n * min(spec.follower_cruise_mps * t, n)
 
+    if kind in SMOOTH_KINDS:
+        return _smooth_leader(spec, rng, kind, t_dev, speed, nominal, flat)
     desc = {"kind": kind, "t_dev_s": round(t_dev, 4), "speed_mps": round(speed, 4)}
     if kind in ("pursuit", "lead-pursuit"):
         lead_s = float(rng.uniform(0.2, 1.5)) if kind == "lead-pursuit" else 0.0
@@ -578,17 +854,27 @@ def attack_one(job: tuple[str, int], timeout_s: float = 0.0) -> dict:
     try:
         return _attack(path, seed)
     except _Timeout:
-        return {"spec": path, "adversary": {"seed": seed, "kind": KINDS[seed % len(KINDS)]},
+        return {"spec": path, "adversary": {"seed": seed, "kind": attack_kind(load_spec(path), seed)},
                 "error": "timeout", "min_s_m": float("nan"), "violation": None, "time_s": timeout_s}
     finally:
         if timeout_s > 0:
             signal.alarm(0)
 
 
+def attack_kind(spec: Spec, seed: int) -> str:
+    """The leader kind of a random attack: SMOOTH_KINDS for a seed from SMOOTH_SEED0 on; else
+    KINDS, each replaced by its a_L-respecting twin (SMOOTH_OF) where the spec's premise bounds
+    the leader's acceleration (an instant turn there is outside the premise: no finding)."""
+    if seed >= SMOOTH_SEED0:
+        return SMOOTH_KINDS[seed % len(SMOOTH_KINDS)]
+    kind = KINDS[seed % len(KINDS)]
+    return SMOOTH_OF[kind] if leader_accel_mps2(spec) is not None else kind
+
+
 def _attack(path: str, seed: int, t_shift_s: float = 0.0) -> dict:
     spec = load_spec(path)
     rng = np.random.default_rng(seed)
-    kind = KINDS[seed % len(KINDS)]
+    kind = attack_kind(spec, seed)
     factory, desc = _leader(spec, rng, kind, t_shift_s=t_shift_s)
     if spec.network.radio is not None:  # the radio decides delays and losses (its own seed)
         net = replace(spec.network, radio=replace(spec.network.radio, seed=int(rng.integers(0, 2**31))))
@@ -704,6 +990,8 @@ def _adaptive(path: str, seed: int) -> list[dict]:
     i0 = int(rng.choice(lf))
     lose = [j for j in range(i0, len(log)) if log[j][1] == "LF"][:max(delta, 1)] if delta else []
     kind = _PURSUERS[int(rng.integers(0, len(_PURSUERS)))]
+    if leader_accel_mps2(spec) is not None:  # the premise bounds a_L: its twin within a_L
+        kind = SMOOTH_OF[kind]
     lrng = int(rng.integers(0, 2**31))
 
     def leader(t_dev):
@@ -787,7 +1075,7 @@ def climb(path: str, seed: int, steps_s: tuple[float, ...] = (0.4, 0.2, 0.1, 0.0
 def leader_from_desc(spec: Spec, seed: int):
     """The same leader factory again (for replaying a finding)."""
     rng = np.random.default_rng(seed)
-    return _leader(spec, rng, KINDS[seed % len(KINDS)])
+    return _leader(spec, rng, attack_kind(spec, seed))
 
 
 _ = leader_from_spec  # (the spec's own leader is what check's sweep uses; the attack does not)
@@ -827,6 +1115,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--attacks", type=int, default=6, help="random adversaries per spec")
     ap.add_argument("--adaptive", type=int, default=0, help="adaptive seeds per spec (3 runs each)")
+    ap.add_argument("--smooth", type=int, default=0, help="attacks per spec by a leader within a_L "
+                    "(SmoothLeader: turns, brakes, speed-ups, pursuits at |a| <= a_L; the spec's a_L "
+                    f"where it states one, else one of {SMOOTH_A_MPS2} m/s^2)")
     ap.add_argument("--budget", type=int, default=24, help="ebca check --budget")
     ap.add_argument("--no-sweep", action="store_true", help="ebca check --no-sweep (obligations only)")
     ap.add_argument("--no-check", action="store_true")
@@ -856,9 +1147,12 @@ def main(argv: list[str] | None = None) -> int:
     # round robin: every spec's first adversary before any spec's second
     # (seed % 5 picks the leader's kind: i * 101 + j varies it over the specs j of a round i)
     if a.checks_only:
-        a.attacks, a.adaptive = 0, 0
+        a.attacks, a.adaptive, a.smooth = 0, 0, 0
     jobs = [(str(p), a.seed * 100_000 + i * 101 + j) for i in range(a.attacks)
             for j, (_, p) in enumerate(paths)]
+    smooth = [(str(p), SMOOTH_SEED0 + a.seed * 100_000 + i * 101 + j) for i in range(a.smooth)
+              for j, (_, p) in enumerate(paths)]
+    jobs = [x for k in range(max(len(jobs), len(smooth))) for x in jobs[k:k + 1] + smooth[k:k + 1]]
     # adaptive seeds interleaved with the random ones (three runs each, see _adaptive)
     ada = [(str(p), -(a.seed * 100_000 + i * 101 + j + 1)) for i in range(a.adaptive)
            for j, (_, p) in enumerate(paths)]

@@ -380,8 +380,10 @@ def cmd_check(args: argparse.Namespace) -> int:
     _print_tracking_error(console, certs)
     for c in certs:
         if c.kind == "liveness" and not c.holds:
+            margin = format_margin(c.margin, c.margin_unit)
             console.print(f"[yellow]liveness not guaranteed[/]: {c.obligation}: {escape(c.claim)} "
-                          f"(margin {format_margin(c.margin, c.margin_unit)}); safety does not rest on it")
+                          + (f"(margin {margin})" if margin else f"({c.verdict})")
+                          + "; safety does not rest on it")
     if args.json:
         report = {"spec": spec.source, "method": spec.method, "overrides": overrides,
                   "holds": ok, "premises": premises if ok else None,

@@ -249,3 +249,42 @@ def test_the_accel_ball_set_holds_the_leader_only_with_synchronised_clocks(clock
         assert certs["separation"].verdict == "refuted"
     else:
         assert outside <= 1e-9 and certs["accel_ball"].verdict == "proved"
+
+
+@given(kind=st.sampled_from(["a-turn", "a-brake", "a-speed-up", "a-intercept", "a-pursuit", "a-lead-pursuit",
+                             "a-brake-go"]),
+       a_l=st.floats(0.2, 6.0), v0=st.floats(0.05, 1.0), vl=st.floats(1.0, 1.5), t_dev=st.floats(0.0, 2.0),
+       heading=st.floats(-math.pi, math.pi), turn=st.floats(0.1, 7.0), side=st.sampled_from([-1.0, 1.0]),
+       t_s=st.floats(0.0, 3.5), age=st.floats(0.0, 1.5))
+@settings(max_examples=20, deadline=None)
+def test_the_smooth_leader_respects_a_l_and_stays_in_every_acceleration_ball(
+        kind, a_l, v0, vl, t_dev, heading, turn, side, t_s, age):
+    """The red team's a_L-respecting leader (bench/redteam.py SmoothLeader): |a| <= a_L and
+    |v| <= v_L at every step, position and velocity continuous (velocity the derivative of the
+    position), and so, from any sample (p_s, v_s) at t_s, the leader stays in the accel_ball
+    premise's ball B(p_s + v_s tau, a_L tau^2 / 2), what model/prediction.AccelBall assumes."""
+    import numpy as np
+    from ebca.model.trajectory import Polyline
+
+    rt = _redteam()
+    d = np.array([math.cos(heading), math.sin(heading), 0.0])
+    plan = Polyline(np.stack([np.zeros(3), d * v0 * 1e4]), v0, 0.0)
+    follower = lambda t: np.array([2.0 + 0.3 * t, 1.0, 0.0])  # noqa: E731
+    leader = rt.SmoothLeader(plan, t_dev, kind, a_l, vl, follower, speed_mps=vl, turn_rad=turn,
+                             axis=(0.0, 0.0, side), aim_m=(3.0, -2.0, 0.0), lead_s=0.5, target_speed_mps=0.0)
+    ts = np.linspace(0.0, 5.0, 1001)
+    pos = leader.positions(ts)
+    vel = leader.velocities(ts)
+    acc = leader.accelerations()
+    assert len(acc) > 100
+    assert np.linalg.norm(acc, axis=1).max() <= a_l * (1 + 1e-9)
+    assert np.linalg.norm(vel, axis=1).max() <= vl * (1 + 1e-9)
+    h = 1e-6  # continuity and velocity = d position / dt, across t_dev and the grid nodes
+    for t in (t_dev, t_dev + 0.0123, 3.3):
+        fd = (leader.positions(np.array([t + h]))[0] - leader.positions(np.array([t - h]))[0]) / (2 * h)
+        assert np.allclose(fd, leader.velocity(t), atol=1e-4)
+    ps, vs = leader.positions(np.array([t_s]))[0], leader.velocity(t_s)
+    tau = np.linspace(0.0, age, 61)
+    off = leader.positions(t_s + tau) - (ps + vs * tau[:, None])
+    assert (np.linalg.norm(off, axis=1) <= 0.5 * a_l * tau**2 + 1e-9).all()
+    assert np.allclose(pos[ts <= t_dev], plan.position(ts[ts <= t_dev]))
