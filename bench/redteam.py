@@ -58,7 +58,7 @@ from ebca.model.leader import LeaderMotion, leader_from_spec, path_trajectory  #
 from ebca.model.outputs import summarize  # noqa: E402
 from ebca.model.planner import escape_closure_m  # noqa: E402
 from ebca.model.simulator import Simulator, default_channel, network_for  # noqa: E402
-from ebca.model.spec import Spec, load_spec  # noqa: E402
+from ebca.model.spec import Spec, SpecError, load_spec  # noqa: E402
 from ebca.model.trajectory import Polyline  # noqa: E402
 from ebca.spec import SCENARIOS  # noqa: E402
 
@@ -480,9 +480,10 @@ def paper_specs() -> list[tuple[str, dict]]:
 
 
 def _older_accel_ball() -> list[tuple[str, dict]]:
-    """The earlier sessions' accel_ball specs (their attacks turned instantly, outside a_L)."""
+    """The earlier sessions' accel_ball specs (their attacks turned instantly, outside a_L), but
+    r3-accel-ball-unsync, which the loader now refuses (exit 2: no run to attack)."""
     return [(n, d) for n, d in specs() if d["scenario"].get("prediction_set") == "accel_ball"
-            and not n.startswith("r4-")]
+            and not n.startswith("r4-") and n != "r3-accel-ball-unsync"]
 
 
 SETS = {"all": lambda: specs(), "red3": lambda: red3_specs(),
@@ -853,6 +854,9 @@ def attack_one(job: tuple[str, int], timeout_s: float = 0.0) -> dict:
         signal.alarm(int(math.ceil(timeout_s)))
     try:
         return _attack(path, seed)
+    except SpecError as exc:  # a spec the loader refuses: nothing to attack (check exits 2)
+        return {"spec": path, "adversary": {"seed": seed, "kind": "refused"}, "error": f"refused: {exc}",
+                "min_s_m": float("nan"), "violation": None, "time_s": 0.0}
     except _Timeout:
         return {"spec": path, "adversary": {"seed": seed, "kind": attack_kind(load_spec(path), seed)},
                 "error": "timeout", "min_s_m": float("nan"), "violation": None, "time_s": timeout_s}
@@ -1043,6 +1047,9 @@ def adaptive_one(job: tuple[str, int], timeout_s: float = 0.0) -> list[dict]:
     t0 = time.perf_counter()
     try:
         return _adaptive(path, seed)
+    except SpecError as exc:  # a spec the loader refuses: nothing to attack (check exits 2)
+        return [{"spec": path, "adversary": {"seed": seed, "kind": "refused"}, "error": f"refused: {exc}",
+                 "min_s_m": float("nan"), "violation": None, "time_s": 0.0}]
     except _Timeout:
         return [{"spec": path, "adversary": {"seed": seed, "kind": "adaptive"}, "error": "timeout",
                  "min_s_m": float("nan"), "violation": None, "time_s": timeout_s}]
@@ -1089,7 +1096,7 @@ def _table(rows: list[tuple[str, dict | None, list[dict], float]]) -> int:
     for name, chk, mine, s_bar in rows:
         bad = [r for r in mine if r["violation"]]
         worst = min((r["min_s_m"] for r in mine if not r["error"]), default=float("nan"))
-        if any(r["error"] not in (None, "timeout") for r in mine):
+        if any(r["error"] not in (None, "timeout") and not r["error"].startswith("refused") for r in mine):
             worst = -math.inf  # a crash is a finding
         holds = chk is not None and chk["exit"] == 0
         bug = holds and bool(bad)

@@ -273,6 +273,9 @@ def cmd_check(args: argparse.Namespace) -> int:
     from ebca.proofs.exhaustive import Grid, adversaries, max_adversary_delay_s, save_counterexample, sweep
     from ebca.proofs.obligations import discharge_all, verdict_holds
 
+    if args.spec is None:  # (a bare `ebca check` ran paper-3's whole sweep without a word of it)
+        print("ebca check: no spec given: checking the shipped scenario paper-3", file=sys.stderr)
+        args.spec = "paper-3"
     spec = _load(args.spec, args.method)
     _check_counts(args)
     overrides = _parse_overrides(args.set)
@@ -804,12 +807,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="exit 1 when s(t) < s_bar at any time")
     p.set_defaults(func=cmd_simulate)
     p = sub.add_parser("automaton", help="print the automaton network; optionally write DOT")
-    p.add_argument("spec", nargs="?", default="paper-3")
+    p.add_argument("spec", nargs="?", default="paper-3",
+                   help="spec file or shipped scenario name (default: paper-3)")
     p.add_argument("--method", choices=("earlier", "proposed"))
     p.add_argument("--dot", help="write Graphviz DOT to this file")
     p.set_defaults(func=cmd_automaton)
     p = sub.add_parser("check", help="discharge the proof obligations and run the adversarial sweep")
-    p.add_argument("spec", nargs="?", default="paper-3")
+    p.add_argument("spec", nargs="?", default=None,
+                   help="spec file or shipped scenario name (default: paper-3; the sweep takes ~30 s)")
     p.add_argument("--method", choices=("earlier", "proposed"))
     size = p.add_mutually_exclusive_group()
     size.add_argument("--grid", choices=("quick", "full"), default=None,

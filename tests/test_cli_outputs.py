@@ -531,3 +531,16 @@ def test_an_empty_path_is_bad_input_not_no_output(monkeypatch, capsys, argv, opt
     err = capsys.readouterr().err
     assert err.startswith(f"ebca: error: {option}: (path): expected a file or folder name")
     assert "Traceback" not in err
+
+
+def test_a_bare_check_says_which_spec_it_checks_and_liveness_lines_show_a_verdict(capsys):
+    """Found trying the CLI as a new user (issue 13): a bare `ebca check` ran paper-3's whole
+    check without naming it, and a liveness refutation without a margin printed '(margin )'."""
+    from ebca.cli import main
+
+    assert main(["check", "--no-sweep"]) == 0
+    assert "no spec given: checking the shipped scenario paper-3" in capsys.readouterr().err
+    assert main(["check", "paper-2", "--no-sweep"]) == 1
+    flat = " ".join(capsys.readouterr().out.split())  # (the console wraps long lines)
+    said = flat[flat.index("liveness not guaranteed: loss_recovery"):].split("safety does not rest")[0]
+    assert "(refuted)" in said and "(margin )" not in flat
