@@ -97,7 +97,7 @@ __all__ = ["set_nesting", "plan_installed", "event_rule", "escape_lemma", "retur
 
 s_bar, e_bar, d_now = sym("s_bar"), sym("e_bar"), sym("d_now")
 CLEAR = d_now > s_bar + e_bar
-_PLAN_ACTIONS = ("plan_evasive", "plan_return")
+_PLAN_ACTIONS = ("plan_evasive", "plan_return", "plan_relax")  # every action that installs a non-escape plan
 
 
 def _radius_formula():

@@ -290,3 +290,25 @@ def test_a_caller_passing_other_arguments_is_caught():
         with patch:
             w = watched_run(spec)
         assert any(name in m for m in w.mismatches), (name, w.mismatches[:3])
+
+
+def test_plan_installed_reads_every_action_that_installs_a_plan_and_the_relax_certificate(monkeypatch):
+    """The relax_clear_floor mutant (proofs/mutation.py: the relax edge without e1's certificate
+    d_best > s_bar + e_bar) survived every obligation: plan_installed listed plan_evasive and
+    plan_return as the actions that install a plan, not session 7's plan_relax. Every action named
+    plan_* on a follower edge except the escape's is now read, and the mutant refutes it."""
+    import sympy as sp
+    from ebca.model import protocol as P
+    from ebca.model.spec import load_spec
+    from ebca.proofs.induction import _PLAN_ACTIONS, plan_installed
+    from ebca.spec import SCENARIOS
+
+    spec = load_spec(SCENARIOS / "paper-3.toml")
+    for method in ("proposed", "earlier"):
+        net = P.build_network(spec.with_method(method))
+        acts = {a for e in net.automaton(P.FOLLOWER).edges for a in e.actions if a.startswith("plan_")}
+        assert "plan_relax" in acts and acts - {"plan_emergency"} <= set(_PLAN_ACTIONS), acts
+    assert plan_installed(spec, P.build_network(spec)).verdict == "proved"
+    monkeypatch.setattr(P, "_relax_clear", lambda: sp.And(sp.true, sp.Or(
+        P.d_best > P.s_bar + 2 * P.e_bar, P.d_best + P.RELAX_CLEARANCE_TOL_M >= P.d_plan)))
+    assert plan_installed(spec, P.build_network(spec)).verdict == "refuted"
