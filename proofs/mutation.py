@@ -54,7 +54,10 @@ FAST_TESTS = ("tests/test_events.py", "tests/test_prediction.py")
 # Specs the loader must refuse (a mutant of its checks lets one load: a detection):
 #   quad-over-limit: paper-3-quad with a_F,max 1.5 x the derived flyable limit;
 #   accel-ball-unsync: accel-ball with unsynchronised clocks.
-EXTRA_SPECS = ("paper-3-tight", "accel-ball")
+#   paper-3-lossy: paper-3 with 10 % random losses beside its loss rule (the channel's run bound is
+#     1 + delta_max = 2 > delta_max: the assumption certificate refutes it; only those are decided).
+EXTRA_SPECS = ("paper-3-tight", "accel-ball", "paper-3-lossy")
+ASSUMPTION_ONLY_SPECS = ("paper-3-lossy",)
 REFUSED_SPECS = ("quad-over-limit", "accel-ball-unsync")
 BOX_SPECS = ("paper-3", "paper-3-tight")  # the box formulas at the spec's point (`_box_at_point`)
 
@@ -460,6 +463,9 @@ def detector_spec(name: str):
         d["follower"]["a_max_mps2"] = 1.5 * lim.planner_mps2
         return parse_spec(d, name)
     d = _paper3_dict()
+    if name == "paper-3-lossy":
+        d["network"].update(loss_probability=0.1, seed=3)
+        return parse_spec(d, name)
     if name == "paper-3-tight":
         f, lead = d["follower"], d["leader"]
         c = escape_closure_m(lead["v_max_mps"], f["v_max_mps"], f["a_max_mps2"])
@@ -576,6 +582,11 @@ def worker(mode: str, specs: list[str], sweep_runs: int | None, falsify_iteratio
                 continue
             if name in REFUSED_SPECS:
                 out[name] = {"(load)": "loaded (the loader's check is gone)"}
+                continue
+            if name in ASSUMPTION_ONLY_SPECS:
+                from ebca.proofs.assumptions import assumption_certificates
+
+                out[name] = {c.obligation: c.verdict for c in assumption_certificates(spec)}
                 continue
             try:
                 net = build_network(spec)

@@ -156,6 +156,10 @@ def test_the_detector_specs_build_and_the_refused_ones_are_refused():
     assert cert.verdict == "refuted" and abs(cert.margin + 0.001) < 1e-9
     ball = detector_spec("accel-ball")
     assert accel_ball_sound(ball, build_network(ball)).verdict == "proved"
+    from ebca.proofs.assumptions import assumption_certificates
+
+    lossy = {c.obligation: c for c in assumption_certificates(detector_spec("paper-3-lossy"))}
+    assert lossy["channel"].verdict == "refuted"  # run bound 1 + delta_max: the prover_run_bound detector
     for name, key in (("quad-over-limit", "follower.a_max_mps2"), ("accel-ball-unsync", "network.clock")):
         with pytest.raises(SpecError, match=key):
             detector_spec(name)
