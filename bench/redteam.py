@@ -21,16 +21,27 @@ each direction after its first e2 are lost and every later one is at d_max; then
 of the 2 s before its closest approach is at d_max and its requests / data lost. climb() walks
 a found attack's deviation time while min s falls.
 
+A leader within a_L (--smooth N per spec; SmoothLeader): turns at a_L,max, brakes, speed-ups, a
+smooth turn onto an intercept course, pursuits and leading pursuits, a stop-and-go, flown with
+|a| <= a_L and |v| <= v_L,max. On a spec whose premise bounds a_L (accel_ball) every attack,
+random and adaptive, uses these in place of the instant turns (SMOOTH_OF), so a run below s_bar
+there is a finding; on a speed_ball spec a_L is the spec's, else drawn from SMOOTH_A_MPS2.
+
 A run with min s < s_bar on a spec whose check exits 0 is a soundness bug. Prints the table
 spec x (check verdict, attack min s, min s - s_bar, violation?).
 
     python bench/redteam.py [--attacks N] [--adaptive N] [--budget 24 | --no-sweep | --in-process]
                             [--only NAME ...] [--keep DIR] [--jobs J] [--seed S]
-                            [--set all|red3] [--falsify N] [--spec-cap-s S] [--checks-only | --reuse-checks]
+                            [--set all|red3|red4] [--falsify N] [--spec-cap-s S] [--smooth N]
+                            [--checks-only | --reuse-checks]
 
 Red team III (session 7, proofs/README.md 16):
     python bench/redteam.py --set red3 --attacks 10 --adaptive 4 --spec-cap-s 240 --timeout-s 120 \
         --budget 8 --falsify 1 --keep DIR
+
+Red team IV (session 8, proofs/README.md 16):
+    python bench/redteam.py --set red4 --attacks 6 --smooth 8 --adaptive 3 --spec-cap-s 150 \
+        --timeout-s 100 --in-process --jobs 2 --keep DIR
 """
 
 from __future__ import annotations
@@ -1132,7 +1143,8 @@ def main(argv: list[str] | None = None) -> int:
                     "(what `ebca check --no-sweep` exits with) instead of running `ebca check`")
     ap.add_argument("--only", nargs="*")
     ap.add_argument("--set", dest="which", choices=sorted(SETS), default="all",
-                    help="which specs: all, or red3 (session 7's only)")
+                    help="which specs: all, red3 (session 7's only) or red4 (session 8's, paper-3 and "
+                         "the earlier accel_ball specs)")
     ap.add_argument("--falsify", type=int, default=0, metavar="ITERATIONS",
                     help="ebca check --falsify ITERATIONS too (with the sweep)")
     ap.add_argument("--spec-cap-s", type=float, default=0.0,
