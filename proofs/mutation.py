@@ -168,7 +168,8 @@ MUTANTS: tuple[Mutant, ...] = (
            "self._run[msg.direction] < net.delta_max):",
            "self._run[msg.direction] <= net.delta_max):",
            "Assumption 3 in the channel: random draws may lose delta_max + 1 messages in a row",
-           "assumption", tests=_INV[1:]),
+           "assumption", tests=(_KILLS + "test_the_spec_channel_never_loses_more_than_delta_max_in_a_row",)
+           + _INV[1:]),
     Mutant("estimator_quantile", "model/estimator.py",
            "        self.alpha = 1.0 - settings.confidence\n",
            "        self.alpha = 10.0 * (1.0 - settings.confidence)\n",

@@ -312,3 +312,26 @@ def test_plan_installed_reads_every_action_that_installs_a_plan_and_the_relax_ce
     monkeypatch.setattr(P, "_relax_clear", lambda: sp.And(sp.true, sp.Or(
         P.d_best > P.s_bar + 2 * P.e_bar, P.d_best + P.RELAX_CLEARANCE_TOL_M >= P.d_plan)))
     assert plan_installed(spec, P.build_network(spec)).verdict == "refuted"
+
+
+@settings(max_examples=30, deadline=None)
+@given(p=st.floats(0.3, 0.95), delta=st.integers(1, 4), seed=st.integers(0, 2**31),
+       dirs=st.lists(st.sampled_from(["FL", "LF"]), min_size=200, max_size=200))
+def test_the_spec_channel_never_loses_more_than_delta_max_in_a_row(p, delta, seed, dirs):
+    """Assumption 3 in the spec's random channel (model/channel.SpecChannel): random draws lose at
+    most delta_max consecutive messages per direction, and do lose some (the cap is reached). The
+    delta_max_channel mutant (a cap of delta_max + 1) survived the obligations, the sweep (its own
+    channel) and test_invariants."""
+    from ebca.model.channel import Message, SpecChannel
+    from ebca.model.spec import NetworkSpec
+
+    net = replace(NetworkSpec(), delta_max=delta, loss_probability=p, seed=seed)
+    ch = SpecChannel(net)
+    run, worst = {"FL": 0, "LF": 0}, 0
+    for i, d in enumerate(dirs):
+        f = ch.fate(Message("data" if d == "LF" else "request", d, 0.01 * i, i, False))
+        run[d] = 0 if f.delivered else run[d] + 1
+        worst = max(worst, run[d])
+    assert worst <= delta
+    if p >= 0.8:
+        assert worst == delta  # (200 draws at p >= 0.8: the cap is met, so the test can fail)
