@@ -54,7 +54,10 @@ FAST_TESTS = ("tests/test_events.py", "tests/test_prediction.py")
 # Specs the loader must refuse (a mutant of its checks lets one load: a detection):
 #   quad-over-limit: paper-3-quad with a_F,max 1.5 x the derived flyable limit;
 #   accel-ball-unsync: accel-ball with unsynchronised clocks.
-EXTRA_SPECS = ("paper-3-tight", "accel-ball")
+#   paper-3-lossy: paper-3 with 10 % random losses beside its loss rule (the channel's run bound is
+#     1 + delta_max = 2 > delta_max: the assumption certificate refutes it; only those are decided).
+EXTRA_SPECS = ("paper-3-tight", "accel-ball", "paper-3-lossy")
+ASSUMPTION_ONLY_SPECS = ("paper-3-lossy",)
 REFUSED_SPECS = ("quad-over-limit", "accel-ball-unsync")
 BOX_SPECS = ("paper-3", "paper-3-tight")  # the box formulas at the spec's point (`_box_at_point`)
 
@@ -165,7 +168,8 @@ MUTANTS: tuple[Mutant, ...] = (
            "self._run[msg.direction] < net.delta_max):",
            "self._run[msg.direction] <= net.delta_max):",
            "Assumption 3 in the channel: random draws may lose delta_max + 1 messages in a row",
-           "assumption", tests=_INV[1:]),
+           "assumption", tests=(_KILLS + "test_the_spec_channel_never_loses_more_than_delta_max_in_a_row",)
+           + _INV[1:]),
     Mutant("estimator_quantile", "model/estimator.py",
            "        self.alpha = 1.0 - settings.confidence\n",
            "        self.alpha = 10.0 * (1.0 - settings.confidence)\n",
@@ -276,6 +280,51 @@ MUTANTS: tuple[Mutant, ...] = (
            "        deviation_tolerance_m=0.0, min_spacing_s=",
            "caller: the schedule's sets not inflated by the on-track tolerance (set_nesting assumed it)",
            "safety", tests=_INV),
+    # ---- session 8: code with no mutation point yet (the relax edge and its back-off, the
+    # minimum-time run, the burst model's run bound, the fade predictor's direction after a gap,
+    # the compiled event kernel's acceleration ball)
+    Mutant("relax_clear_floor", "model/protocol.py",
+           "    return sp.And(d_best > s_bar + e_bar,\n",
+           "    return sp.And(sp.true,\n",
+           "relax installs a candidate without e1's certificate d_best > s_bar + e_bar (only 'no closer "
+           "than the plan flown')", "safety",
+           tests=("tests/test_liveness.py::test_relax_edge_installs_only_a_conflict_free_certified_faster_plan",)),
+    Mutant("relax_backoff_reset", "model/protocol.py",
+           '(("t_relax", (1 - tried) * t_relax + tried * (t + dt_relax)),)',
+           '(("t_relax", (1 - tried) * t_relax + tried * t),)',
+           "relax back-off: a failed attempt waits 0 s (a planner call at every receipt again)", "liveness",
+           tests=("tests/test_liveness.py::test_relax_attempts_are_spaced_by_the_back_off_and_change_no_plan",)),
+    Mutant("relax_backoff_guard", "model/protocol.py",
+           "gain >= dt_gain, t >= t_relax,\n",
+           "gain >= dt_gain,\n",
+           "relax guard without t >= t_relax (in the simulator rules.receipt_signals pre-filters the "
+           "same atom, so only the automaton's text changes)", "liveness",
+           tests=("tests/test_liveness.py::test_every_relax_edge_waits_for_the_back_off_and_every_data_edge_sets_it",)),
+    Mutant("min_time_pre_clear", "model/planner_moves.py",
+           "    keep = np.nonzero(ok & (pre_clear >= coarse.req - 1e-3))[0]\n",
+           "    keep = np.nonzero(ok)[0]\n",
+           "minimum-time runs kept without the clearance check up to their arrival", "liveness",
+           tests=("tests/test_liveness.py::test_a_minimum_time_run_keeps_the_path_and_the_limits_and_arrives_when_it_says",
+                  "tests/test_liveness.py::test_a_minimum_time_run_beats_the_hurry_where_the_destination_is_clear_only_early")),
+    Mutant("burst_run_quantile", "model/burst_model.py",
+           "        if tail <= alpha:  # P(L >= k + 1) <= alpha: P(L > k) <= alpha\n",
+           "        if tail <= 4 * alpha:  # P(L >= k + 1) <= alpha: P(L > k) <= alpha\n",
+           "burst model: the run bound at 4 alpha (delta_max(t) too small)", "statistical",
+           tests=("tests/test_estimator.py::test_run_quantile_is_the_least_k_of_the_exact_tail",
+                  "tests/test_estimator.py::test_burst_model_bound_is_calibrated_and_tight_on_unshadowed_channels"),
+           sweep_spec="channel-degrading"),
+    Mutant("fade_gap_direction", "model/fade_predictor.py",
+           "        return min(g, 0.0) if t_next - self.t_last > FADE_GAP * self.spacing_s else g\n",
+           "        return g\n",
+           "fade predictor may raise the fade after a gap (a loss is evidence of a deep fade)", "statistical",
+           tests=("tests/test_estimator.py::test_fade_predictor_never_raises_the_fade_after_a_gap",),
+           sweep_spec="channel-degrading"),
+    Mutant("compiled_accel_radius", "model/compiled_crossing.py",
+           "(ps[6] + 0.5 * ps[10] * tau ** 2)",
+           "(ps[6] + 0.25 * ps[10] * tau ** 2)",
+           "compiled event kernel: the acceleration ball's radius a_L tau^2 / 4 (the Python set's is / 2)",
+           "safety", tests=("tests/test_engine_caches.py::test_compiled_event_search_equals_first_crossing",),
+           sweep_spec="accel-ball"),
     # ---- declared equivalent (run only without --quick, to confirm)
     Mutant("imminent_e2_flag", "model/events.py",
            "    return d <= s_bar_m + e_bar_m, d\n",
@@ -415,6 +464,9 @@ def detector_spec(name: str):
         d["follower"]["a_max_mps2"] = 1.5 * lim.planner_mps2
         return parse_spec(d, name)
     d = _paper3_dict()
+    if name == "paper-3-lossy":
+        d["network"].update(loss_probability=0.1, seed=3)
+        return parse_spec(d, name)
     if name == "paper-3-tight":
         f, lead = d["follower"], d["leader"]
         c = escape_closure_m(lead["v_max_mps"], f["v_max_mps"], f["a_max_mps2"])
@@ -531,6 +583,11 @@ def worker(mode: str, specs: list[str], sweep_runs: int | None, falsify_iteratio
                 continue
             if name in REFUSED_SPECS:
                 out[name] = {"(load)": "loaded (the loader's check is gone)"}
+                continue
+            if name in ASSUMPTION_ONLY_SPECS:
+                from ebca.proofs.assumptions import assumption_certificates
+
+                out[name] = {c.obligation: c.verdict for c in assumption_certificates(spec)}
                 continue
             try:
                 net = build_network(spec)

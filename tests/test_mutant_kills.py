@@ -290,3 +290,48 @@ def test_a_caller_passing_other_arguments_is_caught():
         with patch:
             w = watched_run(spec)
         assert any(name in m for m in w.mismatches), (name, w.mismatches[:3])
+
+
+def test_plan_installed_reads_every_action_that_installs_a_plan_and_the_relax_certificate(monkeypatch):
+    """The relax_clear_floor mutant (proofs/mutation.py: the relax edge without e1's certificate
+    d_best > s_bar + e_bar) survived every obligation: plan_installed listed plan_evasive and
+    plan_return as the actions that install a plan, not session 7's plan_relax. Every action named
+    plan_* on a follower edge except the escape's is now read, and the mutant refutes it."""
+    import sympy as sp
+    from ebca.model import protocol as P
+    from ebca.model.spec import load_spec
+    from ebca.proofs.induction import _PLAN_ACTIONS, plan_installed
+    from ebca.spec import SCENARIOS
+
+    spec = load_spec(SCENARIOS / "paper-3.toml")
+    for method in ("proposed", "earlier"):
+        net = P.build_network(spec.with_method(method))
+        acts = {a for e in net.automaton(P.FOLLOWER).edges for a in e.actions if a.startswith("plan_")}
+        assert "plan_relax" in acts and acts - {"plan_emergency"} <= set(_PLAN_ACTIONS), acts
+    assert plan_installed(spec, P.build_network(spec)).verdict == "proved"
+    monkeypatch.setattr(P, "_relax_clear", lambda: sp.And(sp.true, sp.Or(
+        P.d_best > P.s_bar + 2 * P.e_bar, P.d_best + P.RELAX_CLEARANCE_TOL_M >= P.d_plan)))
+    assert plan_installed(spec, P.build_network(spec)).verdict == "refuted"
+
+
+@settings(max_examples=30, deadline=None)
+@given(p=st.floats(0.3, 0.95), delta=st.integers(1, 4), seed=st.integers(0, 2**31),
+       dirs=st.lists(st.sampled_from(["FL", "LF"]), min_size=200, max_size=200))
+def test_the_spec_channel_never_loses_more_than_delta_max_in_a_row(p, delta, seed, dirs):
+    """Assumption 3 in the spec's random channel (model/channel.SpecChannel): random draws lose at
+    most delta_max consecutive messages per direction, and do lose some (the cap is reached). The
+    delta_max_channel mutant (a cap of delta_max + 1) survived the obligations, the sweep (its own
+    channel) and test_invariants."""
+    from ebca.model.channel import Message, SpecChannel
+    from ebca.model.spec import NetworkSpec
+
+    net = replace(NetworkSpec(), delta_max=delta, loss_probability=p, seed=seed)
+    ch = SpecChannel(net)
+    run, worst = {"FL": 0, "LF": 0}, 0
+    for i, d in enumerate(dirs):
+        f = ch.fate(Message("data" if d == "LF" else "request", d, 0.01 * i, i, False))
+        run[d] = 0 if f.delivered else run[d] + 1
+        worst = max(worst, run[d])
+    assert worst <= delta
+    if p >= 0.8:
+        assert worst == delta  # (200 draws at p >= 0.8: the cap is met, so the test can fail)
