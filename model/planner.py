@@ -683,8 +683,7 @@ class _Family:
         b_inv = b_inv.ravel()
         B, R = ub[:, :1], ub[:, 1:] > 0
         A = np.full_like(B, _RAMP_ACCEL_S)
-        sbu = np.stack([np.where(R, smooth_ramp(ts, self.t_now, A, np.maximum(B - A, 1e-3), k),
-                                 smoothstep((ts - self.t_now) / B, k) / B**k) for k in range(3)])
+        sbu = np.stack([_blend_weights(ts, self.t_now, A, B, R, k) for k in range(3)])
         if self._kern is not None:  # the same numbers without the (K, n, 3) gaps and sums
             out = self._outputs(len(blends))
             if isinstance(tgt, _OffsetTargets):  # base + beta o from its factors
@@ -702,6 +701,21 @@ class _Family:
         sb = [sbu[k][b_inv][:, :, None] for k in range(3)]
         g = [tgt[k] - self.cur[k][None] for k in range(3)]
         return self._score(sb, g)
+
+
+def _blend_weights(ts: np.ndarray, t_now: float, A: np.ndarray, B: np.ndarray, R: np.ndarray,
+                   k: int) -> np.ndarray:
+    """k-th derivative of each distinct hand-over's weight on the grid (B its duration, R: a
+    RampBlend with accel A, else a Blend): np.where(R, ramp, smoothstep) with the branch no row
+    takes left out (every formula is elementwise, so the rows taken are the same numbers; the
+    planner's hand-overs are mostly of one kind per call: proofs/README 14)."""
+    if not R.any():
+        return np.broadcast_to(smoothstep((ts - t_now) / B, k) / B**k, (B.shape[0], ts.shape[-1]))
+    if R.all():
+        return np.broadcast_to(smooth_ramp(ts, t_now, A, np.maximum(B - A, 1e-3), k),
+                               (B.shape[0], ts.shape[-1]))
+    return np.where(R, smooth_ramp(ts, t_now, A, np.maximum(B - A, 1e-3), k),
+                    smoothstep((ts - t_now) / B, k) / B**k)
 
 
 _TIMINGS = np.array([(0.3, 0.5), (0.5, 1.0), (0.5, 2.0), (1.0, 1.0), (1.0, 3.0)])

@@ -418,3 +418,23 @@ def test_warp_rows_are_the_loops_rows(t_now, shifts, blends, escaping, retime, c
     want, got = _warp_rows_loop(*args), pl._warp_rows(*args)
     assert want.dtype == got.dtype and want.shape == got.shape
     assert np.array_equal(want.view(np.int64), got.view(np.int64))
+
+
+@settings(max_examples=60, **SETTINGS)
+@given(t_now=st.floats(0.0, 20.0), blends=st.lists(st.sampled_from([0.5, 1.0, 2.0, 2.5, 3.5, 7.0, 9.0]),
+                                                   min_size=1, max_size=8),
+       kinds=st.lists(st.booleans(), min_size=8, max_size=8), order=st.integers(0, 2))
+def test_blend_weights_are_the_where_of_both_branches(t_now, blends, kinds, order):
+    """evaluate_targets's hand-over weights leave out the branch no row takes: the numbers of
+    np.where(R, ramp, smoothstep) computed on both, bit for bit, for one kind or mixed kinds."""
+    from ebca.model.trajectory import smooth_ramp, smoothstep
+
+    ts = (t_now + np.linspace(0.0, 12.0, 121))[None, :]
+    B = np.array(blends, dtype=float)[:, None]
+    R = np.array(kinds[: len(blends)])[:, None]
+    A = np.full_like(B, pl._RAMP_ACCEL_S)
+    want = np.where(R, smooth_ramp(ts, t_now, A, np.maximum(B - A, 1e-3), order),
+                    smoothstep((ts - t_now) / B, order) / B**order)
+    got = pl._blend_weights(ts, t_now, A, B, R, order)
+    assert got.shape == want.shape and got.dtype == want.dtype
+    assert np.array_equal(want.view(np.int64), np.ascontiguousarray(got).view(np.int64))
