@@ -281,33 +281,22 @@ def score_rejoin(h0: np.ndarray, bb: np.ndarray, ce: np.ndarray, td: np.ndarray,
 
 
 @njit
-def _straight_sample(tau: float, q1: float, q2: float, k: int, t: int, start: np.ndarray,
-                     direction: np.ndarray, v: float, t0: float, tb: float, brake: float, dist: float,
-                     int_coef: np.ndarray, coef0: np.ndarray, coef1: np.ndarray, st0_lo: float,
-                     st0_hi: float, arc2_lo: float, int_at_1: float, fast_lo: bool, out0: np.ndarray,
-                     out1: np.ndarray, out2: np.ndarray) -> None:
-    """One sample of StraightWithStop(sigma) composed with sigma's derivatives (q1, q2), written at
-    [k, t]: the body both straight-warp loops share (StraightWithStop._arc's operations)."""
+def _straight_arc(tau: float, v: float, t0: float, tb: float, brake: float, int_coef: np.ndarray,
+                  coef0: np.ndarray, coef1: np.ndarray, st0_lo: float, st0_hi: float, arc2_lo: float,
+                  int_at_1: float, fast_lo: bool) -> tuple[float, float, float]:
+    """(arc length, S(s), the arc's second derivative) of StraightWithStop at tau by the
+    operations of StraightWithStop._arc (before the min with the length)."""
     if tau < tb and fast_lo:  # before the braking: s < 0 (or -0.0), S(s) = S(0), S'(s) = 0
+        return v * (tau - t0), st0_lo, arc2_lo
+    s = (tau - tb) / brake
+    if tau < tb:
         arc0 = v * (tau - t0)
-        st0 = st0_lo
-        arc2 = arc2_lo
     else:
-        s = (tau - tb) / brake
-        if tau < tb:
-            arc0 = v * (tau - t0)
-        else:
-            ival = int_at_1 + (s - 1.0) if s > 1.0 else _integral(s, int_coef)
-            arc0 = v * (tb - t0) + v * brake * (s - ival)
-        st0 = st0_lo if s < 0.0 else (st0_hi if s > 1.0 else _step(s, coef0, 0))
-        arc2 = -v * _step(s, coef1, 1) / brake
-    arc0 = min(arc0, dist)
-    arc1 = v * (1.0 - st0)
-    for c in range(3):
-        n1 = arc1 * direction[c]
-        out0[k, t, c] = arc0 * direction[c] + start[c]
-        out1[k, t, c] = n1 * q1
-        out2[k, t, c] = (arc2 * direction[c]) * (q1 * q1) + n1 * q2
+        ival = int_at_1 + (s - 1.0) if s > 1.0 else _integral(s, int_coef)
+        arc0 = v * (tb - t0) + v * brake * (s - ival)
+    st0 = st0_lo if s < 0.0 else (st0_hi if s > 1.0 else _step(s, coef0, 0))
+    arc2 = -v * _step(s, coef1, 1) / brake
+    return arc0, st0, arc2
 
 
 @njit
@@ -333,8 +322,28 @@ def straight_warp_into(sig0: np.ndarray, sig1: np.ndarray, sig2: np.ndarray, sta
             tau = sig0[k, t]
             q1 = sig1[k, t]
             q2 = sig2[k, t]
-            _straight_sample(tau, q1, q2, k, t, start, direction, v, t0, tb, brake, dist, int_coef, coef0,
-                             coef1, st0_lo, st0_hi, arc2_lo, int_at_1, fast_lo, out0, out1, out2)
+            # the sample, written here: a call per sample that passes arrays pays numba's reference
+            # counting on each (~120 ns a sample, 20x the arithmetic); only a sample inside the
+            # braking calls out (Horner's rule), the two short cuts are _straight_arc's branches
+            if tau < tb and fast_lo:  # before the braking
+                arc0 = v * (tau - t0)
+                st0 = st0_lo
+                arc2 = arc2_lo
+            elif fast_lo and tau >= tb and (tau - tb) / brake > 1.0:  # past it: S(s) = 1, S'(s) = 0
+                s = (tau - tb) / brake
+                arc0 = v * (tb - t0) + v * brake * (s - (int_at_1 + (s - 1.0)))
+                st0 = st0_hi
+                arc2 = -v * 0.0 / brake
+            else:
+                arc0, st0, arc2 = _straight_arc(tau, v, t0, tb, brake, int_coef, coef0, coef1, st0_lo,
+                                                st0_hi, arc2_lo, int_at_1, fast_lo)
+            arc0 = min(arc0, dist)
+            arc1 = v * (1.0 - st0)
+            for c in range(3):
+                n1 = arc1 * direction[c]
+                out0[k, t, c] = arc0 * direction[c] + start[c]
+                out1[k, t, c] = n1 * q1
+                out2[k, t, c] = (arc2 * direction[c]) * (q1 * q1) + n1 * q2
 
 
 @njit
@@ -369,8 +378,28 @@ def straight_warp_rows_into(ts: np.ndarray, shift: np.ndarray, delay: np.ndarray
             tau = (ts[t] - sh) - dl * ramp[0, u, t]
             q1 = 1.0 - dl * ramp[1, u, t]
             q2 = ndl * ramp[2, u, t]
-            _straight_sample(tau, q1, q2, k, t, start, direction, v, t0, tb, brake, dist, int_coef, coef0,
-                             coef1, st0_lo, st0_hi, arc2_lo, int_at_1, fast_lo, out0, out1, out2)
+            # the sample, written here: a call per sample that passes arrays pays numba's reference
+            # counting on each (~120 ns a sample, 20x the arithmetic); only a sample inside the
+            # braking calls out (Horner's rule), the two short cuts are _straight_arc's branches
+            if tau < tb and fast_lo:  # before the braking
+                arc0 = v * (tau - t0)
+                st0 = st0_lo
+                arc2 = arc2_lo
+            elif fast_lo and tau >= tb and (tau - tb) / brake > 1.0:  # past it: S(s) = 1, S'(s) = 0
+                s = (tau - tb) / brake
+                arc0 = v * (tb - t0) + v * brake * (s - (int_at_1 + (s - 1.0)))
+                st0 = st0_hi
+                arc2 = -v * 0.0 / brake
+            else:
+                arc0, st0, arc2 = _straight_arc(tau, v, t0, tb, brake, int_coef, coef0, coef1, st0_lo,
+                                                st0_hi, arc2_lo, int_at_1, fast_lo)
+            arc0 = min(arc0, dist)
+            arc1 = v * (1.0 - st0)
+            for c in range(3):
+                n1 = arc1 * direction[c]
+                out0[k, t, c] = arc0 * direction[c] + start[c]
+                out1[k, t, c] = n1 * q1
+                out2[k, t, c] = (arc2 * direction[c]) * (q1 * q1) + n1 * q2
 
 
 @njit
