@@ -419,13 +419,13 @@ def _maximum(a: float, b: float) -> float:
 
 
 @njit
-def _ext_bound(x: np.ndarray, dx: np.ndarray, i: int, h: float) -> float:
-    """max(|x_i|, |x_i+1|, |x_i + dx_i h/2|, |x_i+1 - dx_i+1 h/2|), np.maximum.reduce's number."""
-    m = _maximum(_norm3(x[i, 0], x[i, 1], x[i, 2]), _norm3(x[i + 1, 0], x[i + 1, 1], x[i + 1, 2]))
-    m = _maximum(m, _norm3(x[i, 0] + dx[i, 0] * h / 2.0, x[i, 1] + dx[i, 1] * h / 2.0,
-                           x[i, 2] + dx[i, 2] * h / 2.0))
-    return _maximum(m, _norm3(x[i + 1, 0] - dx[i + 1, 0] * h / 2.0, x[i + 1, 1] - dx[i + 1, 1] * h / 2.0,
-                              x[i + 1, 2] - dx[i + 1, 2] * h / 2.0))
+def _ext_bound(x0: float, x1: float, x2: float, y0: float, y1: float, y2: float, dx0: float, dx1: float,
+               dx2: float, dy0: float, dy1: float, dy2: float, h: float) -> float:
+    """max(|x|, |y|, |x + dx h/2|, |y - dy h/2|) (x, y the interval's ends), np.maximum.reduce's
+    number. On floats, not the arrays: a call passing arrays pays numba's reference counting."""
+    m = _maximum(_norm3(x0, x1, x2), _norm3(y0, y1, y2))
+    m = _maximum(m, _norm3(x0 + dx0 * h / 2.0, x1 + dx1 * h / 2.0, x2 + dx2 * h / 2.0))
+    return _maximum(m, _norm3(y0 - dy0 * h / 2.0, y1 - dy1 * h / 2.0, y2 - dy2 * h / 2.0))
 
 
 @njit
@@ -441,8 +441,10 @@ def interval_bounds_into(ts: np.ndarray, v: np.ndarray, a: np.ndarray, j: np.nda
         jerk = _maximum(_norm3(j[i, 0], j[i, 1], j[i, 2]), _norm3(j[i + 1, 0], j[i + 1, 1], j[i + 1, 2])) \
             + snap_bound * h / 2.0
         h2 = h * h
-        bv[i] = _ext_bound(v, a, i, h) + jerk * h2 / 8.0
-        ba[i] = _ext_bound(a, j, i, h) + snap_bound * h2 / 8.0
+        bv[i] = _ext_bound(v[i, 0], v[i, 1], v[i, 2], v[i + 1, 0], v[i + 1, 1], v[i + 1, 2], a[i, 0], a[i, 1],
+                           a[i, 2], a[i + 1, 0], a[i + 1, 1], a[i + 1, 2], h) + jerk * h2 / 8.0
+        ba[i] = _ext_bound(a[i, 0], a[i, 1], a[i, 2], a[i + 1, 0], a[i + 1, 1], a[i + 1, 2], j[i, 0], j[i, 1],
+                           j[i, 2], j[i + 1, 0], j[i + 1, 1], j[i + 1, 2], h) + snap_bound * h2 / 8.0
 
 
 
