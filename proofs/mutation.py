@@ -91,7 +91,8 @@ _KILLS = "tests/test_mutant_kills.py::"  # tests written to kill one mutant each
 _ISO = ("tests/test_estimator.py::test_isotonic_upper_envelope_is_above_a_monotone_map",
         "tests/test_estimator.py::test_outliers_never_make_the_isotonic_bound_optimistic")
 _HURRY = ("tests/test_liveness.py::test_the_chosen_plan_is_never_later_than_a_fully_clear_hurry",
-          "tests/test_liveness.py::test_a_leader_onto_the_destination_before_the_arrival_is_beaten_there")
+          "tests/test_liveness.py::test_a_leader_onto_the_destination_before_the_arrival_is_beaten_there",
+          "tests/test_liveness.py::test_every_offered_hurry_keeps_the_full_clearance_up_to_its_own_arrival")
 _QUAD_EPS = ("tests/test_quadrotor_sim.py::test_e2_certificate_and_monitor_use_the_computed_bound",)
 INVARIANT_EXAMPLES = "10"  # generated specs per run of test_proposed_method_invariants (default 30)
 MUTANTS: tuple[Mutant, ...] = (
