@@ -8,6 +8,7 @@ predicted), coverage of delta_max over the loss runs, median delta_max beside th
 run-length quantile; then the cost per update and per bound query. Prints figures only.
 
     python bench/bench_estimator.py [CHANNELS] [MESSAGES] [delay|rtt|nosnr] [FIRST_SEED] [nostep]
+    python bench/bench_estimator.py cost    (the cost per update and per query only, in us)
 
 With one-way delays + SNR ("delay") a second table runs the first 8 channels again with a
 stepped-rate radio (the parametric map misfits it): parametric map alone beside parametric +
@@ -296,7 +297,24 @@ def stepped(channels: int, n: int, first_seed: int) -> None:
               f"{truth.describe()}")
 
 
+def _warm() -> None:
+    """Compile the numba kernels (model/burst_model.py) and fill the caches of a first use on a
+    throwaway estimator, as `ebca stream` does before its links run: the first call's JIT
+    compile (seconds) is not a per-message cost."""
+    truth = draw_truth(np.random.default_rng(3), distance="out_and_back")
+    m = generate(truth, 800, 3)
+    est = _estimator(truth)
+    for i in range(len(m)):
+        est.bounds(float(m.distance_m[i]), lookahead_s=truth.dt_s)
+        if m.delivered[i]:
+            est.delivered(float(m.t_s[i]), float(m.distance_m[i]), float(m.snr_db[i]),
+                          delay_s=float(m.delay_s[i]))
+        else:
+            est.lost(float(m.t_s[i]), float(m.distance_m[i]))
+
+
 def cost(n: int = 5000) -> None:
+    _warm()
     truth = draw_truth(np.random.default_rng(3), distance="out_and_back")
     m = generate(truth, n, 3)
     est = _estimator(truth)
@@ -320,10 +338,11 @@ def cost(n: int = 5000) -> None:
     for i in range(n):
         est.bounds(float(m.distance_m[i]) + 1.0)
     t_q = (time.perf_counter() - t0) / n
-    print(f"estimator update: {t_upd / n * 1e3:.4f} ms per measurement; bound query after an update: "
-          f"{t_b / n * 1e3:.4f} ms; repeated query (no new data): {t_q * 1e3:.4f} ms "
-          f"({n} messages; wall clock)\n"
-          f"CPU time (thread): update {c_upd / n * 1e3:.4f} ms, query after an update {c_b / n * 1e3:.4f} ms")
+    print(f"estimator update: {t_upd / n * 1e6:.1f} us per measurement; bound query after an update: "
+          f"{t_b / n * 1e6:.1f} us; repeated query (no new data): {t_q * 1e6:.1f} us "
+          f"({n} messages, after a warm-up; wall clock)\n"
+          f"CPU time (thread): update {c_upd / n * 1e6:.1f} us, query after an update {c_b / n * 1e6:.1f} us "
+          f"per message (aim: <= 100 us each)")
 
 
 def tau_cost(n: int = 5000) -> None:
@@ -353,11 +372,15 @@ def tau_cost(n: int = 5000) -> None:
             else:
                 est.lost(float(m.t_s[i]), float(m.distance_m[i]))
         print(f"tau side (thread CPU), {truth.fading} {truth.distance}: query "
-              f"{spent['_tau_bound'] / n * 1e3:.4f} ms, update {spent['_update_delay'] / n * 1e3:.4f} ms "
+              f"{spent['_tau_bound'] / n * 1e6:.1f} us, update {spent['_update_delay'] / n * 1e6:.1f} us "
               f"per message (fade predictor: {getattr(est, '_fade_pred', None)})")
 
 
 def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "cost":  # the cost figures only
+        cost()
+        tau_cost()
+        return
     channels = int(sys.argv[1]) if len(sys.argv) > 1 else 12
     n = int(sys.argv[2]) if len(sys.argv) > 2 else 5000
     use = sys.argv[3] if len(sys.argv) > 3 else "delay"

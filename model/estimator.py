@@ -57,7 +57,7 @@ from scipy import special, stats
 
 from .burst_model import BurstModel
 from .delay_map import IsotonicDelayMap
-from .fade_predictor import FadePredictor
+from .fade_predictor import FADE_MIN_PAIRS, FadePredictor
 from .loss_runs import run_tail_bound
 from .radio import RadioSpec
 
@@ -70,6 +70,7 @@ DISTANCE_ABSURD_M = 1e7
 LOSS_BINS = 160  # 1 m .. 10^8 m in 0.05-decade bins
 OUTAGE_LOSS_RATE = 0.9  # where at least this share is (expected to be) lost: an outage, no finite bound
 PAIR_REFRESH = 16  # the joint tail is recomputed at most every this many new messages
+PAIR_REFRESH_SLOW = 4  # ... and once the calibration window is full, every this many PAIR_REFRESH
 RUN_BINS_NEAR = 2  # loss runs that started within this many 0.05-decade bins count as near
 RUN_MIN_NEAR = 10  # fewer near runs than this: the runs of the next farther bins are added
 RUN_MIN_WIDEN = 30  # ... the next farther bins, nearest first, until this many runs
@@ -168,6 +169,11 @@ class SortedWindow:
         return (bisect.bisect_left(self.sorted, x) + 1) / (n + 1)
 
 
+def _inverse_1x1(s: np.ndarray) -> np.ndarray:
+    """The inverse of a 1 x 1 matrix (Kalman2's innovation covariance): its reciprocal."""
+    return 1.0 / s
+
+
 class Kalman2:
     """filterpy's KalmanFilter with two random-walk states (F = I) and one scalar measurement
     z = h0 x0 + h1 x1 + v, v ~ N(0, r): the estimator is built on filterpy (the user's named
@@ -181,6 +187,9 @@ class Kalman2:
         kf.x = np.array([[float(x[0])], [float(x[1])]])
         kf.P = np.diag([float(sd[0]) ** 2, float(sd[1]) ** 2])
         kf.F = np.eye(2)
+        # S = H P H^T + R is 1 x 1: filterpy's documented `inv` hook takes its reciprocal
+        # (numpy.linalg.inv's LAPACK call on a 1 x 1 matrix was a third of the update's cost)
+        kf.inv = _inverse_1x1
         self.kf = kf
         self._h = np.zeros((1, 2))
         self._r = np.zeros((1, 1))
@@ -732,7 +741,13 @@ class NetworkEstimator:
         """Refresh the paired sets every PAIR_REFRESH new messages (every message early on)."""
         epoch = self.pair_n // PAIR_REFRESH if self.pair_n >= 20 * PAIR_REFRESH else -self.pair_n
         if self._pair_cache is None or self._pair_cache[0] != epoch:
-            self._refresh_pairs(epoch)
+            # with a full calibration set, every PAIR_REFRESH_SLOW epochs (the refresh's cost;
+            # the bound then rests on calibration pairs at most that many messages older: still
+            # past data, exchangeable with the next message)
+            last = self._pair_cache[0] if self._pair_cache is not None else -1
+            if (epoch < 0 or last < 0 or self.pair_n < self.pair_size
+                    or epoch - last >= PAIR_REFRESH_SLOW):
+                self._refresh_pairs(epoch)
 
     def _joint_tail(self, snr_line_db: float, alpha: float | None = None, iso: bool = False,
                     cond: bool = False) -> float | None:
@@ -806,12 +821,18 @@ class NetworkEstimator:
         if refit:
             self._fade_fit_epoch = epoch
         lams = None if refit or self._fade_lam is None else (self._fade_lam,)
-        pred, g_all = FadePredictor.fit(f_all, ring_t, lams) if FADE_USE else (None, None)
+        # fitted out of sample: on the pairs before the calibration set only (_fade_split)
+        n_fit, c_from = _fade_split(n_all, n)
+        pred, g_all = (FadePredictor.fit_held_out(f_all, ring_t, n_fit, lams) if FADE_USE and n_fit
+                       else (None, None))
         if refit:
             self._fade_lam = pred.lam if pred is not None else None
         self._fade_pred = pred
-        e = f - g_all[-n:] if pred is not None else None
-        cparam = _prune(e, j, n, top) if e is not None else None
+        e = f[c_from:] - g_all[n_all - n + c_from:] if pred is not None else None
+        n_c = n - c_from
+        rank_c = math.ceil((n_c + 1) * (1.0 - self.alpha))
+        top_c = n_c - rank_c + 1 if rank_c <= n_c and k >= 0.0 else None
+        cparam = _prune(e, j[c_from:], n_c, top_c) if e is not None else None
         iso = ciso = None
         self._iso_map = None
         one_way = (raw[:, 3] == 1.0) & (raw[:, 4] == self.bits_max)
@@ -845,7 +866,11 @@ class NetworkEstimator:
             top_o = no - rank_o + 1 if rank_o <= no else None
             iso = _prune(fo, yo - m(so), no, top_o)
             if e is not None:
-                ciso = _prune(e[one_way], yo - m(so), no, top_o)
+                ow_c = one_way[c_from:]
+                nc_o = int(ow_c.sum())
+                rank_co = math.ceil((nc_o + 1) * (1.0 - self.alpha))
+                ciso = _prune(e[ow_c], raw[c_from:][ow_c, 2] - m(raw[c_from:][ow_c, 0]), nc_o,
+                              nc_o - rank_co + 1 if rank_co <= nc_o else None) if nc_o else None
         self._pair_cache = (epoch, {}, param, iso, k, n, cparam, ciso)
 
     @staticmethod
@@ -1146,6 +1171,21 @@ def _rank_upper(v: np.ndarray, n: int, alpha: float) -> float:
         return float(np.partition(v, len(v) - top)[len(v) - top])
     med, top = float(np.median(v)), float(v.max())
     return med + (top - med) * math.log(0.5 / alpha) / math.log((n + 1) / 2.0)
+
+
+def _fade_split(n_all: int, n: int) -> tuple[int, int]:
+    """(n_fit, c_from): the fade predictor is fitted on the first n_fit of the n_all pairs in the
+    ring and its conditioned ranks are taken over the calibration window's pairs from index
+    c_from on (the window is the last n pairs): the held-out pairs before the window where they
+    are at least FADE_MIN_PAIRS, else the first half of the ring (the conditioned bound then
+    calibrates on the second half only); n_fit = 0: too few pairs, no predictor."""
+    hold = n_all - n
+    if hold >= FADE_MIN_PAIRS:
+        return hold, 0
+    if n_all >= 2 * FADE_MIN_PAIRS:
+        n_fit = n_all // 2
+        return n_fit, n_fit - hold
+    return 0, n
 
 
 def _prune(f: np.ndarray, j: np.ndarray, n: int, top: int | None) -> tuple:

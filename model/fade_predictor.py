@@ -18,6 +18,12 @@ predictor is not used (R^2 below FADE_R2_MIN): the bound is the unconditioned on
 After a gap (a loss or a missing measurement: more than FADE_GAP median spacings since the
 previous pair) the predictor may only lower the fade (g <= 0), for the calibration pairs and
 for the query alike: a loss is evidence of a deep fade the predictor did not see.
+
+Out of sample (`fit_held_out`): the estimator fits lambda, beta, the centre and the choice to
+use the predictor at all on earlier pairs than those it calibrates the bound on, then only runs
+the filter (`apply`) over the calibration pairs: their residuals e_i and the next message's are
+exchangeable given the fitting pairs, so the conformal rank keeps its level without the
+in-sample optimism of two fitted parameters and a choice among six values.
 """
 
 from __future__ import annotations
@@ -25,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.signal import lfilter
 
-__all__ = ["FadePredictor", "FADE_LAMBDAS", "FADE_R2_MIN", "FADE_GAP"]
+__all__ = ["FadePredictor", "FADE_LAMBDAS", "FADE_R2_MIN", "FADE_GAP", "FADE_MIN_PAIRS"]
 
 FADE_LAMBDAS = (0.0, 0.5, 0.8, 0.9, 0.95, 0.98)  # forgetting factors tried (0: the last fade)
 FADE_R2_MIN = 0.02  # the predictor's share of the fades' variance below which it is not used
@@ -97,6 +103,39 @@ class FadePredictor:
         after_gap = np.concatenate(([True], gaps > FADE_GAP * spacing))
         g[after_gap] = np.minimum(g[after_gap], 0.0)
         return cls(lam, beta, center, state, float(t_s[-1]), spacing, r2), g
+
+    def apply(self, fade_db: np.ndarray, t_s: np.ndarray) -> np.ndarray:
+        """The predictions g_i of fades in time order with this predictor's parameters (each
+        from the fades before it, the first from the filter's centre), the same gap rule as the
+        query; the state and time move to the end (the next message's prediction)."""
+        f = np.asarray(fade_db, dtype=float)
+        n = len(f)
+        g = np.zeros(n)
+        if n == 0:
+            return g
+        lam = self.lam
+        # S_i after fade i, started from the centre (the mean state over the fitting pairs)
+        s = lfilter([1.0 - lam], [1.0, -lam], f, zi=[lam * self.center])[0]
+        g[0] = 0.0
+        g[1:] = self.beta * (s[:-1] - self.center)
+        gaps = np.diff(np.asarray(t_s, dtype=float))
+        after_gap = np.concatenate(([True], gaps > FADE_GAP * self.spacing_s))
+        g[after_gap] = np.minimum(g[after_gap], 0.0)
+        self.state, self.t_last = float(s[-1]), float(t_s[-1])
+        return g
+
+    @classmethod
+    def fit_held_out(cls, fade_db: np.ndarray, t_s: np.ndarray, n_fit: int,
+                     lambdas: tuple[float, ...] | None = None) -> tuple[FadePredictor | None, np.ndarray]:
+        """Fitted on the first n_fit fades only (lambda, beta, centre, and whether to use it),
+        applied to all of them in time order: (the predictor with the state after the last fade,
+        or None; g_i for every fade, zeros where None). Only the g_i from index n_fit on are
+        out of sample: the caller calibrates on those."""
+        g = np.zeros(len(fade_db))
+        pred, _ = cls.fit(np.asarray(fade_db)[:n_fit], np.asarray(t_s)[:n_fit], lambdas)
+        if pred is None:
+            return None, g
+        return pred, pred.apply(fade_db, t_s)
 
     def __repr__(self) -> str:
         return (f"FadePredictor(lam={self.lam}, beta={self.beta:.3f}, r2={self.r2:.3f}, "
