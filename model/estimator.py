@@ -180,7 +180,7 @@ class Kalman2:
     dependency); this adapter only gives the scalar views the bounds read (x0, x1, p00, p01,
     p11) and passes H and R per update, since both change with every message."""
 
-    __slots__ = ("kf", "_h", "_r", "_q", "_z")
+    __slots__ = ("kf", "_h", "_r", "_q", "_z", "x0", "x1", "p00", "p01", "p11")
 
     def __init__(self, x: tuple[float, float], sd: tuple[float, float]) -> None:
         kf = KalmanFilter(dim_x=2, dim_z=1)
@@ -195,42 +195,32 @@ class Kalman2:
         self._r = np.zeros((1, 1))
         self._q = np.zeros((2, 2))
         self._z = np.zeros((1, 1))
+        self._sync()
 
-    @property
-    def x0(self) -> float:
-        return float(self.kf.x[0, 0])
-
-    @property
-    def x1(self) -> float:
-        return float(self.kf.x[1, 0])
-
-    @property
-    def p00(self) -> float:
-        return float(self.kf.P[0, 0])
-
-    @property
-    def p01(self) -> float:
-        return float(self.kf.P[0, 1])
-
-    @property
-    def p11(self) -> float:
-        return float(self.kf.P[1, 1])
+    def _sync(self) -> None:
+        """The scalar views (x0, x1, p00, p01, p11), read once after each predict and update:
+        the bounds read them many times per query, and numpy element reads cost a microsecond
+        each (the same float64 values, so the same arithmetic)."""
+        x, P = self.kf.x, self.kf.P
+        self.x0, self.x1 = float(x[0, 0]), float(x[1, 0])
+        self.p00, self.p01, self.p11 = float(P[0, 0]), float(P[0, 1]), float(P[1, 1])
 
     def predict(self, q0: float, q1: float) -> None:
         self._q[0, 0], self._q[1, 1] = q0, q1
         self.kf.predict(Q=self._q)
+        self._sync()
 
     def mean_sd(self, h0: float, h1: float) -> tuple[float, float]:
         """h x and sqrt(h P h^T): the predicted measurement and its standard deviation."""
-        x, P = self.kf.x, self.kf.P
-        var = h0 * h0 * P[0, 0] + 2.0 * h0 * h1 * P[0, 1] + h1 * h1 * P[1, 1]
-        return float(h0 * x[0, 0] + h1 * x[1, 0]), math.sqrt(max(float(var), 0.0))
+        var = h0 * h0 * self.p00 + 2.0 * h0 * h1 * self.p01 + h1 * h1 * self.p11
+        return h0 * self.x0 + h1 * self.x1, math.sqrt(max(var, 0.0))
 
     def update(self, z: float, h0: float, h1: float, r: float) -> None:
         self._h[0, 0], self._h[0, 1] = h0, h1
         self._r[0, 0] = r
         self._z[0, 0] = z
         self.kf.update(self._z, R=self._r, H=self._h)
+        self._sync()
 
 
 class NetworkEstimator:
@@ -277,6 +267,7 @@ class NetworkEstimator:
         self._lag_prev: float | None = None
         self.jit = SortedWindow(w)  # delay residuals, s
         self.snr_seen = SortedWindow(w)  # decoded SNRs (the decoding floor)
+        self._floor_cache: float | None = None  # _snr_floor until the next decoded SNR
         # paired (fade, jitter) of the same messages: the joint tail, no union bound needed
         self.pair_size = max(PAIR_WINDOW_MIN, math.ceil(2.0 / self.alpha))
         # raw (snr, -10 log10 d, y, legs, bits) per message; the residuals are taken against
@@ -437,6 +428,7 @@ class NetworkEstimator:
         innov, hph = snr - mean, sd * sd
         s2 = hph + self.snr_var
         self.snr_seen.add(snr)
+        self._floor_cache = None
         self.snr_min_seen = min(self.snr_min_seen, snr)
         gated = abs(innov) > self.s.outlier_sigma * math.sqrt(s2) and self.samples >= 3
         # a persistent change is accepted only in the pessimistic direction (lower SNR)
@@ -674,10 +666,14 @@ class NetworkEstimator:
         return self.snr_min_seen if math.isfinite(self.snr_min_seen) else None
 
     def _snr_floor(self) -> float:
-        """The lowest SNR a delivered message may have (clamps SNR_low from below)."""
+        """The lowest SNR a delivered message may have (clamps SNR_low from below); kept until
+        the next decoded SNR (_update_snr clears it: a query reads it up to three times)."""
+        if self._floor_cache is not None:
+            return self._floor_cache
         lo = self.snr_seen.lower(self.alpha / 2.0)
         cands = [v for v in (self.snr_floor_prior, lo) if v is not None]
-        return min(cands) if cands else -10.0
+        self._floor_cache = min(cands) if cands else -10.0
+        return self._floor_cache
 
     def _p_out(self, d: float) -> float:
         thr = self._snr_threshold()
@@ -906,11 +902,10 @@ class NetworkEstimator:
         cond = pred is not None and pred.next_message(lookahead_s) and self._d_time is not None
         if cond:
             snr_line += pred.predict(self._d_time[0] + lookahead_s)
-        full = self._joint_tail(snr_line, cond=cond)
         margin = self.z * self._map_sd_relative(snr_line)
         mode = ISO_MODE
         if mode == "param" or self._iso_map is None or self._iso_q(snr_line, self.alpha / 2.0, cond) is None:
-            return max(self.kd.x0 + full + margin, 0.0)
+            return max(self.kd.x0 + self._joint_tail(snr_line, cond=cond) + margin, 0.0)
         if mode == "iso":
             return max(self._iso_q(snr_line, self.alpha, cond), 0.0)
         half = self.alpha / 2.0
@@ -926,22 +921,22 @@ class NetworkEstimator:
     def _tau_bound(self, snr_low: float, d: float, snr_line: float,
                    lookahead_s: float | None = None) -> float:
         a2 = self.alpha / 2.0
-        if self.delay_mode == "distance":
-            h1 = self._distance_feature(d)
-        else:
-            h1 = self.bits_max * x_of_snr(max(snr_low, self._snr_floor()))
         if self.delay_samples == 0 and self.radio is not None:
             # nothing measured yet: the spec's own slowest decodable delay (the prior)
             r = self.radio
             snr = max(snr_low, r.snr_min_db)
             return self.tau_c_s + self.bits_max * x_of_snr(snr) / (r.efficiency * r.bandwidth_hz) + r.jitter_s
+        if self.delay_mode == "snr" and min(self.pair_n, self.pair_size) >= 20:
+            return self._tau_snr(snr_line, lookahead_s)  # the hot path: nothing below is needed
+        if self.delay_mode == "distance":
+            h1 = self._distance_feature(d)
+        else:
+            h1 = self.bits_max * x_of_snr(max(snr_low, self._snr_floor()))
         pred, sd = self.kd.mean_sd(1.0, h1)
         if self.delay_mode == "distance" and min(self.dist_n, self.pair_size) >= 20:
             q, h_mean = self._dist_tail(d)  # the whole alpha: there is no SNR term to share it with
             rel = math.sqrt(max(self.kd.p11, 0.0)) * abs(h1 - h_mean)
             return max(self.kd.x0 + self.kd.x1 * h1 + q + self.z * rel, 0.0)
-        if self.delay_mode == "snr" and min(self.pair_n, self.pair_size) >= 20:
-            return self._tau_snr(snr_line, lookahead_s)
         jq = self.jit.upper(a2)
         if jq is None or len(self.jit) < 20:
             jq = self.jitter_prior_s if jq is None else max(jq, self.jitter_prior_s if
@@ -1162,6 +1157,21 @@ class NetworkEstimator:
                 "samples": self.samples, "rejected": self.rejected}
 
 
+def _median_and_max(v: np.ndarray) -> tuple[float, float]:
+    """np.median(v) and v.max() from one partition (the same values: the middle element, or
+    the mean of the two middle ones; np.median's own per-call overhead was most of an early
+    query's cost)."""
+    n = len(v)
+    hi = n // 2
+    if np.isnan(v).any():
+        return math.nan, math.nan
+    if n % 2:
+        p = np.partition(v, (hi, n - 1))
+        return float(p[hi]), float(p[-1])
+    p = np.partition(v, (hi - 1, hi, n - 1))
+    return float((p[hi - 1] + p[hi]) / 2.0), float(p[-1])
+
+
 def _rank_upper(v: np.ndarray, n: int, alpha: float) -> float:
     """The conformal (1 - alpha) rank over n values of which v holds (at least) the largest
     ones needed; below n = 1/alpha - 1 the exponential-tail extrapolation (SortedWindow.upper)."""
@@ -1169,7 +1179,7 @@ def _rank_upper(v: np.ndarray, n: int, alpha: float) -> float:
     if rank <= n:
         top = n - rank + 1  # the rank-th smallest of n is the top-th largest
         return float(np.partition(v, len(v) - top)[len(v) - top])
-    med, top = float(np.median(v)), float(v.max())
+    med, top = _median_and_max(v)
     return med + (top - med) * math.log(0.5 / alpha) / math.log((n + 1) / 2.0)
 
 
