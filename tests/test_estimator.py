@@ -1110,3 +1110,64 @@ def test_isotonic_map_is_fitted_and_chosen_on_held_out_pairs_only(monkeypatch):
     assert cov >= 0.94, cov
     _, cov1, r1 = _stepped_run(4, 1500, 0.95, "min", outliers=0.1)
     assert cov1 >= 0.94 and r1 >= r0 * 0.99, (cov1, r0, r1)
+
+
+# --- tau: the fade predictor out of sample, the cost helpers (session 8) ---
+from ebca.model.estimator import _fade_split, _median_and_max  # noqa: E402
+from ebca.model.fade_predictor import FADE_MIN_PAIRS  # noqa: E402
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), n_fit=st.integers(FADE_MIN_PAIRS, 900), extra=st.integers(1, 600),
+       a=st.floats(0.8, 0.99))
+def test_held_out_fade_predictor_is_fitted_on_the_prefix_only(seed, n_fit, extra, a):
+    """fit_held_out's parameters (lambda, beta, centre, and whether it is used at all) depend
+    on the first n_fit fades only, and each prediction g_i only on the fades before i: garbling
+    the fades from index k on (k >= n_fit) changes no parameter and no g_i for i <= k. An
+    in-sample fit (the session-7 one) fails this."""
+    rng = np.random.default_rng(seed)
+    n = n_fit + extra
+    t = np.arange(n) * 0.1
+    f = _ar1(rng, n, a, 4.0) + 10 * np.log10(rng.exponential(1.0, n))
+    p, g = FadePredictor.fit_held_out(f, t, n_fit)
+    k = int(rng.integers(n_fit, n))
+    f2 = f.copy()
+    f2[k:] = rng.normal(0.0, 20.0, n - k)
+    p2, g2 = FadePredictor.fit_held_out(f2, t, n_fit)
+    if p is None:
+        assert p2 is None and not g.any() and not g2.any()
+        return
+    assert (p.lam, p.beta, p.center, p.r2) == (p2.lam, p2.beta, p2.center, p2.r2)
+    assert np.array_equal(g[:k + 1], g2[:k + 1])
+    # the state the next message's prediction uses: the filter run from the centre to the end
+    s = p.center
+    for x in f:
+        s = p.lam * s + (1.0 - p.lam) * x
+    assert p.state == pytest.approx(s, abs=1e-9) and p.t_last == t[-1]
+
+
+@settings(max_examples=60)
+@given(n_all=st.integers(0, 5000), n=st.integers(1, 2000))
+def test_fade_split_keeps_the_fitting_pairs_before_the_calibration_pairs(n_all, n):
+    """The predictor's fitting pairs (ring indices < n_fit) all come before its calibration
+    pairs (the window's pairs from c_from on, ring indices >= n_all - n + c_from), at least
+    FADE_MIN_PAIRS of each where the predictor is fitted at all."""
+    n = min(n, n_all) if n_all else 0
+    n_fit, c_from = _fade_split(n_all, n)
+    if n_fit == 0:
+        assert n_all < 2 * FADE_MIN_PAIRS and c_from == n
+        return
+    assert n_fit >= FADE_MIN_PAIRS and 0 <= c_from <= n
+    assert n_all - n + c_from == n_fit  # the calibration pairs start right after the fitting pairs
+    if c_from:  # early: the ring split in two, each half at least FADE_MIN_PAIRS
+        assert n - c_from >= FADE_MIN_PAIRS
+
+
+@settings(max_examples=80)
+@given(v=st.lists(st.one_of(st.floats(-1e6, 1e6), st.just(math.inf)), min_size=1, max_size=40))
+def test_median_and_max_equal_numpy(v):
+    """The early joint tail's one-partition median and maximum are numpy's, bit for bit."""
+    a = np.asarray(v, dtype=float)
+    med, top = _median_and_max(a.copy())
+    want_med, want_top = float(np.median(a)), float(a.max())
+    assert (med == want_med or (math.isnan(med) and math.isnan(want_med))) and top == want_top
