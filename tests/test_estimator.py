@@ -1171,3 +1171,36 @@ def test_median_and_max_equal_numpy(v):
     med, top = _median_and_max(a.copy())
     want_med, want_top = float(np.median(a)), float(a.max())
     assert (med == want_med or (math.isnan(med) and math.isnan(want_med))) and top == want_top
+
+
+def test_outliers_never_make_the_fade_conditioned_bound_optimistic():
+    """Correlated shadowing (the fade predictor in use, fitted on held-out pairs): 10 % of the
+    rows optimistic garbage (SNR + 60 dB and a zero delay) leave the next-message bound
+    covering at 0.95 and no smaller than the clean estimator's."""
+    truth = replace(draw_truth(np.random.default_rng(5), fading="lognormal"), shadow_corr_s=3.0,
+                    c0_db=75.0, snr_min_db=0.0, jitter="none", jitter_scale_s=0.0, tau0_s=0.005)
+    m = generate(truth, 1500, 5)
+    ests = [NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=0.95))
+            for _ in range(2)]
+    rng = np.random.default_rng(2)
+    out = np.full((2, len(m)), np.nan)
+    for i in range(len(m)):
+        d_prev = float(m.distance_m[i - 1] if i else m.distance_m[0])
+        for k, est in enumerate(ests):
+            out[k, i] = est.bounds(d_prev, lookahead_s=truth.dt_s).tau_max_s
+        t, d = float(m.t_s[i]), float(m.distance_m[i])
+        if not m.delivered[i]:
+            for est in ests:
+                est.lost(t, d)
+            continue
+        snr, delay = float(m.snr_db[i]), float(m.delay_s[i])
+        ests[0].delivered(t, d, snr, delay_s=delay)
+        if rng.random() < 0.1:
+            snr, delay = snr + 60.0, 0.0
+        ests[1].delivered(t, d, snr, delay_s=delay)
+    assert ests[0]._fade_pred is not None and ests[1]._fade_pred is not None
+    ok = m.delivered.copy()
+    ok[:300] = False
+    clean, dirty, true = out[0, ok], out[1, ok], m.delay_s[ok]
+    assert np.mean(true <= dirty) >= 0.94, np.mean(true <= dirty)
+    assert np.median(dirty / clean) >= 0.97, np.median(dirty / clean)
