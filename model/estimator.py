@@ -288,6 +288,7 @@ class NetworkEstimator:
         self._last_fade: float | None = None
         self._last_snr = 0.0
         self._pair_means: tuple[float, float] | None = None
+        self._pair_h_min = -math.inf  # -10 log10 of the farthest distance the pairs' sets hold
         self._pair_cache: tuple | None = None  # (epoch, bounds by query, param sets, iso sets, k, n)
         self._iso_map: IsotonicDelayMap | None = None  # the map in use (None: parametric only)
         self._iso_fit: tuple[int, IsotonicDelayMap | None] | None = None
@@ -739,9 +740,12 @@ class NetworkEstimator:
         if self._pair_cache is None or self._pair_cache[0] != epoch:
             # with a full calibration set, every PAIR_REFRESH_SLOW epochs (the refresh's cost;
             # the bound then rests on calibration pairs at most that many messages older: still
-            # past data, exchangeable with the next message)
+            # past data, exchangeable with the next message), except beyond the farthest distance
+            # the sets hold (a sweep out's frontier: there the fits extrapolate and a set 64
+            # messages old cost coverage, bench seed 5: 0.9954 -> 0.9950)
             last = self._pair_cache[0] if self._pair_cache is not None else -1
-            if (epoch < 0 or last < 0 or self.pair_n < self.pair_size
+            frontier = -10.0 * math.log10(max(self.distance_m, 1.0)) < self._pair_h_min
+            if (epoch < 0 or last < 0 or self.pair_n < self.pair_size or frontier
                     or epoch - last >= PAIR_REFRESH_SLOW):
                 self._refresh_pairs(epoch)
 
@@ -808,6 +812,7 @@ class NetworkEstimator:
         h, j = self._air_and_residual(raw, tau0, k)
         # the pairs' mean features, for the relative fit errors (_line_sd_relative)
         self._pair_means = (float(raw[:, 1].mean()), float(h.mean()))
+        self._pair_h_min = float(raw[:, 1].min())  # -10 log10 of the farthest distance in the sets
         rank = math.ceil((n + 1) * (1.0 - self.alpha))
         top = n - rank + 1 if rank <= n and k >= 0.0 else None
         param = _prune(f, j, n, top)
