@@ -70,7 +70,8 @@ DISTANCE_ABSURD_M = 1e7
 LOSS_BINS = 160  # 1 m .. 10^8 m in 0.05-decade bins
 OUTAGE_LOSS_RATE = 0.9  # where at least this share is (expected to be) lost: an outage, no finite bound
 PAIR_REFRESH = 16  # the joint tail is recomputed at most every this many new messages
-PAIR_REFRESH_SLOW = 4  # ... and once the calibration window is full, every this many PAIR_REFRESH
+PAIR_REFRESH_SLOW = 4  # ... once the calibration window is full, every this many PAIR_REFRESH
+# (beyond the farthest distance the sets hold: every PAIR_REFRESH still)
 RUN_BINS_NEAR = 2  # loss runs that started within this many 0.05-decade bins count as near
 RUN_MIN_NEAR = 10  # fewer near runs than this: the runs of the next farther bins are added
 RUN_MIN_WIDEN = 30  # ... the next farther bins, nearest first, until this many runs
