@@ -8,6 +8,7 @@ predicted), coverage of delta_max over the loss runs, median delta_max beside th
 run-length quantile; then the cost per update and per bound query. Prints figures only.
 
     python bench/bench_estimator.py [CHANNELS] [MESSAGES] [delay|rtt|nosnr] [FIRST_SEED] [nostep]
+    python bench/bench_estimator.py cost    (the cost per update and per query only, in us)
     python bench/bench_estimator.py delta [CHANNELS] [MESSAGES] [delay|rtt|nosnr] [FIRST_SEED ...]
 
 The delta mode scores delta_max only (the tau side stubbed out: delta_max does not depend on
@@ -302,7 +303,24 @@ def stepped(channels: int, n: int, first_seed: int) -> None:
               f"{truth.describe()}")
 
 
+def _warm() -> None:
+    """Compile the numba kernels (model/burst_model.py) and fill the caches of a first use on a
+    throwaway estimator, as `ebca stream` does before its links run: the first call's JIT
+    compile (seconds) is not a per-message cost."""
+    truth = draw_truth(np.random.default_rng(3), distance="out_and_back")
+    m = generate(truth, 800, 3)
+    est = _estimator(truth)
+    for i in range(len(m)):
+        est.bounds(float(m.distance_m[i]), lookahead_s=truth.dt_s)
+        if m.delivered[i]:
+            est.delivered(float(m.t_s[i]), float(m.distance_m[i]), float(m.snr_db[i]),
+                          delay_s=float(m.delay_s[i]))
+        else:
+            est.lost(float(m.t_s[i]), float(m.distance_m[i]))
+
+
 def cost(n: int = 5000) -> None:
+    _warm()
     truth = draw_truth(np.random.default_rng(3), distance="out_and_back")
     m = generate(truth, n, 3)
     est = _estimator(truth)
@@ -326,10 +344,11 @@ def cost(n: int = 5000) -> None:
     for i in range(n):
         est.bounds(float(m.distance_m[i]) + 1.0)
     t_q = (time.perf_counter() - t0) / n
-    print(f"estimator update: {t_upd / n * 1e3:.4f} ms per measurement; bound query after an update: "
-          f"{t_b / n * 1e3:.4f} ms; repeated query (no new data): {t_q * 1e3:.4f} ms "
-          f"({n} messages; wall clock)\n"
-          f"CPU time (thread): update {c_upd / n * 1e3:.4f} ms, query after an update {c_b / n * 1e3:.4f} ms")
+    print(f"estimator update: {t_upd / n * 1e6:.1f} us per measurement; bound query after an update: "
+          f"{t_b / n * 1e6:.1f} us; repeated query (no new data): {t_q * 1e6:.1f} us "
+          f"({n} messages, after a warm-up; wall clock)\n"
+          f"CPU time (thread): update {c_upd / n * 1e6:.1f} us, query after an update {c_b / n * 1e6:.1f} us "
+          f"per message (aim: <= 100 us each)")
 
 
 def tau_cost(n: int = 5000) -> None:
@@ -359,7 +378,7 @@ def tau_cost(n: int = 5000) -> None:
             else:
                 est.lost(float(m.t_s[i]), float(m.distance_m[i]))
         print(f"tau side (thread CPU), {truth.fading} {truth.distance}: query "
-              f"{spent['_tau_bound'] / n * 1e3:.4f} ms, update {spent['_update_delay'] / n * 1e3:.4f} ms "
+              f"{spent['_tau_bound'] / n * 1e6:.1f} us, update {spent['_update_delay'] / n * 1e6:.1f} us "
               f"per message (fade predictor: {getattr(est, '_fade_pred', None)})")
 
 
@@ -452,6 +471,10 @@ def delta_main(argv: list[str]) -> None:
 
 
 def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "cost":  # the cost figures only
+        cost()
+        tau_cost()
+        return
     if len(sys.argv) > 1 and sys.argv[1] == "delta":
         delta_main(sys.argv[2:])
         return

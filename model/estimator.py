@@ -61,7 +61,7 @@ from scipy import special, stats
 
 from .burst_model import BurstModel
 from .delay_map import IsotonicDelayMap
-from .fade_predictor import FadePredictor
+from .fade_predictor import FADE_MIN_PAIRS, FadePredictor
 from .loss_runs import run_tail_bound
 from .radio import RadioSpec
 from .shadow_runs import ShadowRuns
@@ -75,6 +75,8 @@ DISTANCE_ABSURD_M = 1e7
 LOSS_BINS = 160  # 1 m .. 10^8 m in 0.05-decade bins
 OUTAGE_LOSS_RATE = 0.9  # where at least this share is (expected to be) lost: an outage, no finite bound
 PAIR_REFRESH = 16  # the joint tail is recomputed at most every this many new messages
+PAIR_REFRESH_SLOW = 4  # ... once the calibration window is full, every this many PAIR_REFRESH
+# (beyond the farthest distance the sets hold: every PAIR_REFRESH still)
 RUN_BINS_NEAR = 2  # loss runs that started within this many 0.05-decade bins count as near
 RUN_MIN_NEAR = 10  # fewer near runs than this: the runs of the next farther bins are added
 RUN_MIN_WIDEN = 30  # ... the next farther bins, nearest first, until this many runs
@@ -177,60 +179,58 @@ class SortedWindow:
         return (bisect.bisect_left(self.sorted, x) + 1) / (n + 1)
 
 
+def _inverse_1x1(s: np.ndarray) -> np.ndarray:
+    """The inverse of a 1 x 1 matrix (Kalman2's innovation covariance): its reciprocal."""
+    return 1.0 / s
+
+
 class Kalman2:
     """filterpy's KalmanFilter with two random-walk states (F = I) and one scalar measurement
     z = h0 x0 + h1 x1 + v, v ~ N(0, r): the estimator is built on filterpy (the user's named
     dependency); this adapter only gives the scalar views the bounds read (x0, x1, p00, p01,
     p11) and passes H and R per update, since both change with every message."""
 
-    __slots__ = ("kf", "_h", "_r", "_q", "_z")
+    __slots__ = ("kf", "_h", "_r", "_q", "_z", "x0", "x1", "p00", "p01", "p11")
 
     def __init__(self, x: tuple[float, float], sd: tuple[float, float]) -> None:
         kf = KalmanFilter(dim_x=2, dim_z=1)
         kf.x = np.array([[float(x[0])], [float(x[1])]])
         kf.P = np.diag([float(sd[0]) ** 2, float(sd[1]) ** 2])
         kf.F = np.eye(2)
+        # S = H P H^T + R is 1 x 1: filterpy's documented `inv` hook takes its reciprocal
+        # (numpy.linalg.inv's LAPACK call on a 1 x 1 matrix was a third of the update's cost)
+        kf.inv = _inverse_1x1
         self.kf = kf
         self._h = np.zeros((1, 2))
         self._r = np.zeros((1, 1))
         self._q = np.zeros((2, 2))
         self._z = np.zeros((1, 1))
+        self._sync()
 
-    @property
-    def x0(self) -> float:
-        return float(self.kf.x[0, 0])
-
-    @property
-    def x1(self) -> float:
-        return float(self.kf.x[1, 0])
-
-    @property
-    def p00(self) -> float:
-        return float(self.kf.P[0, 0])
-
-    @property
-    def p01(self) -> float:
-        return float(self.kf.P[0, 1])
-
-    @property
-    def p11(self) -> float:
-        return float(self.kf.P[1, 1])
+    def _sync(self) -> None:
+        """The scalar views (x0, x1, p00, p01, p11), read once after each predict and update:
+        the bounds read them many times per query, and numpy element reads cost a microsecond
+        each (the same float64 values, so the same arithmetic)."""
+        x, P = self.kf.x, self.kf.P
+        self.x0, self.x1 = float(x[0, 0]), float(x[1, 0])
+        self.p00, self.p01, self.p11 = float(P[0, 0]), float(P[0, 1]), float(P[1, 1])
 
     def predict(self, q0: float, q1: float) -> None:
         self._q[0, 0], self._q[1, 1] = q0, q1
         self.kf.predict(Q=self._q)
+        self._sync()
 
     def mean_sd(self, h0: float, h1: float) -> tuple[float, float]:
         """h x and sqrt(h P h^T): the predicted measurement and its standard deviation."""
-        x, P = self.kf.x, self.kf.P
-        var = h0 * h0 * P[0, 0] + 2.0 * h0 * h1 * P[0, 1] + h1 * h1 * P[1, 1]
-        return float(h0 * x[0, 0] + h1 * x[1, 0]), math.sqrt(max(float(var), 0.0))
+        var = h0 * h0 * self.p00 + 2.0 * h0 * h1 * self.p01 + h1 * h1 * self.p11
+        return h0 * self.x0 + h1 * self.x1, math.sqrt(max(var, 0.0))
 
     def update(self, z: float, h0: float, h1: float, r: float) -> None:
         self._h[0, 0], self._h[0, 1] = h0, h1
         self._r[0, 0] = r
         self._z[0, 0] = z
         self.kf.update(self._z, R=self._r, H=self._h)
+        self._sync()
 
 
 class NetworkEstimator:
@@ -277,6 +277,7 @@ class NetworkEstimator:
         self._lag_prev: float | None = None
         self.jit = SortedWindow(w)  # delay residuals, s
         self.snr_seen = SortedWindow(w)  # decoded SNRs (the decoding floor)
+        self._floor_cache: float | None = None  # _snr_floor until the next decoded SNR
         # paired (fade, jitter) of the same messages: the joint tail, no union bound needed
         self.pair_size = max(PAIR_WINDOW_MIN, math.ceil(2.0 / self.alpha))
         # raw (snr, -10 log10 d, y, legs, bits) per message; the residuals are taken against
@@ -297,6 +298,7 @@ class NetworkEstimator:
         self._last_fade: float | None = None
         self._last_snr = 0.0
         self._pair_means: tuple[float, float] | None = None
+        self._pair_h_min = -math.inf  # -10 log10 of the farthest distance the pairs' sets hold
         self._pair_cache: tuple | None = None  # (epoch, bounds by query, param sets, iso sets, k, n)
         self._iso_map: IsotonicDelayMap | None = None  # the map in use (None: parametric only)
         self._iso_fit: tuple[int, IsotonicDelayMap | None] | None = None
@@ -443,6 +445,7 @@ class NetworkEstimator:
         innov, hph = snr - mean, sd * sd
         s2 = hph + self.snr_var
         self.snr_seen.add(snr)
+        self._floor_cache = None
         self.snr_min_seen = min(self.snr_min_seen, snr)
         gated = abs(innov) > self.s.outlier_sigma * math.sqrt(s2) and self.samples >= 3
         # a persistent change is accepted only in the pessimistic direction (lower SNR)
@@ -685,10 +688,14 @@ class NetworkEstimator:
         return self.snr_min_seen if math.isfinite(self.snr_min_seen) else None
 
     def _snr_floor(self) -> float:
-        """The lowest SNR a delivered message may have (clamps SNR_low from below)."""
+        """The lowest SNR a delivered message may have (clamps SNR_low from below); kept until
+        the next decoded SNR (_update_snr clears it: a query reads it up to three times)."""
+        if self._floor_cache is not None:
+            return self._floor_cache
         lo = self.snr_seen.lower(self.alpha / 2.0)
         cands = [v for v in (self.snr_floor_prior, lo) if v is not None]
-        return min(cands) if cands else -10.0
+        self._floor_cache = min(cands) if cands else -10.0
+        return self._floor_cache
 
     def _p_out(self, d: float) -> float:
         thr = self._snr_threshold()
@@ -752,7 +759,16 @@ class NetworkEstimator:
         """Refresh the paired sets every PAIR_REFRESH new messages (every message early on)."""
         epoch = self.pair_n // PAIR_REFRESH if self.pair_n >= 20 * PAIR_REFRESH else -self.pair_n
         if self._pair_cache is None or self._pair_cache[0] != epoch:
-            self._refresh_pairs(epoch)
+            # with a full calibration set, every PAIR_REFRESH_SLOW epochs (the refresh's cost;
+            # the bound then rests on calibration pairs at most that many messages older: still
+            # past data, exchangeable with the next message), except beyond the farthest distance
+            # the sets hold (a sweep out's frontier: there the fits extrapolate and a set 64
+            # messages old cost coverage, bench seed 5: 0.9954 -> 0.9950)
+            last = self._pair_cache[0] if self._pair_cache is not None else -1
+            frontier = -10.0 * math.log10(max(self.distance_m, 1.0)) < self._pair_h_min
+            if (epoch < 0 or last < 0 or self.pair_n < self.pair_size or frontier
+                    or epoch - last >= PAIR_REFRESH_SLOW):
+                self._refresh_pairs(epoch)
 
     def _joint_tail(self, snr_line_db: float, alpha: float | None = None, iso: bool = False,
                     cond: bool = False) -> float | None:
@@ -817,6 +833,7 @@ class NetworkEstimator:
         h, j = self._air_and_residual(raw, tau0, k)
         # the pairs' mean features, for the relative fit errors (_line_sd_relative)
         self._pair_means = (float(raw[:, 1].mean()), float(h.mean()))
+        self._pair_h_min = float(raw[:, 1].min())  # -10 log10 of the farthest distance in the sets
         rank = math.ceil((n + 1) * (1.0 - self.alpha))
         top = n - rank + 1 if rank <= n and k >= 0.0 else None
         param = _prune(f, j, n, top)
@@ -826,12 +843,18 @@ class NetworkEstimator:
         if refit:
             self._fade_fit_epoch = epoch
         lams = None if refit or self._fade_lam is None else (self._fade_lam,)
-        pred, g_all = FadePredictor.fit(f_all, ring_t, lams) if FADE_USE else (None, None)
+        # fitted out of sample: on the pairs before the calibration set only (_fade_split)
+        n_fit, c_from = _fade_split(n_all, n)
+        pred, g_all = (FadePredictor.fit_held_out(f_all, ring_t, n_fit, lams) if FADE_USE and n_fit
+                       else (None, None))
         if refit:
             self._fade_lam = pred.lam if pred is not None else None
         self._fade_pred = pred
-        e = f - g_all[-n:] if pred is not None else None
-        cparam = _prune(e, j, n, top) if e is not None else None
+        e = f[c_from:] - g_all[n_all - n + c_from:] if pred is not None else None
+        n_c = n - c_from
+        rank_c = math.ceil((n_c + 1) * (1.0 - self.alpha))
+        top_c = n_c - rank_c + 1 if rank_c <= n_c and k >= 0.0 else None
+        cparam = _prune(e, j[c_from:], n_c, top_c) if e is not None else None
         iso = ciso = None
         self._iso_map = None
         one_way = (raw[:, 3] == 1.0) & (raw[:, 4] == self.bits_max)
@@ -865,7 +888,11 @@ class NetworkEstimator:
             top_o = no - rank_o + 1 if rank_o <= no else None
             iso = _prune(fo, yo - m(so), no, top_o)
             if e is not None:
-                ciso = _prune(e[one_way], yo - m(so), no, top_o)
+                ow_c = one_way[c_from:]
+                nc_o = int(ow_c.sum())
+                rank_co = math.ceil((nc_o + 1) * (1.0 - self.alpha))
+                ciso = _prune(e[ow_c], raw[c_from:][ow_c, 2] - m(raw[c_from:][ow_c, 0]), nc_o,
+                              nc_o - rank_co + 1 if rank_co <= nc_o else None) if nc_o else None
         self._pair_cache = (epoch, {}, param, iso, k, n, cparam, ciso)
 
     @staticmethod
@@ -901,11 +928,10 @@ class NetworkEstimator:
         cond = pred is not None and pred.next_message(lookahead_s) and self._d_time is not None
         if cond:
             snr_line += pred.predict(self._d_time[0] + lookahead_s)
-        full = self._joint_tail(snr_line, cond=cond)
         margin = self.z * self._map_sd_relative(snr_line)
         mode = ISO_MODE
         if mode == "param" or self._iso_map is None or self._iso_q(snr_line, self.alpha / 2.0, cond) is None:
-            return max(self.kd.x0 + full + margin, 0.0)
+            return max(self.kd.x0 + self._joint_tail(snr_line, cond=cond) + margin, 0.0)
         if mode == "iso":
             return max(self._iso_q(snr_line, self.alpha, cond), 0.0)
         half = self.alpha / 2.0
@@ -921,22 +947,22 @@ class NetworkEstimator:
     def _tau_bound(self, snr_low: float, d: float, snr_line: float,
                    lookahead_s: float | None = None) -> float:
         a2 = self.alpha / 2.0
-        if self.delay_mode == "distance":
-            h1 = self._distance_feature(d)
-        else:
-            h1 = self.bits_max * x_of_snr(max(snr_low, self._snr_floor()))
         if self.delay_samples == 0 and self.radio is not None:
             # nothing measured yet: the spec's own slowest decodable delay (the prior)
             r = self.radio
             snr = max(snr_low, r.snr_min_db)
             return self.tau_c_s + self.bits_max * x_of_snr(snr) / (r.efficiency * r.bandwidth_hz) + r.jitter_s
+        if self.delay_mode == "snr" and min(self.pair_n, self.pair_size) >= 20:
+            return self._tau_snr(snr_line, lookahead_s)  # the hot path: nothing below is needed
+        if self.delay_mode == "distance":
+            h1 = self._distance_feature(d)
+        else:
+            h1 = self.bits_max * x_of_snr(max(snr_low, self._snr_floor()))
         pred, sd = self.kd.mean_sd(1.0, h1)
         if self.delay_mode == "distance" and min(self.dist_n, self.pair_size) >= 20:
             q, h_mean = self._dist_tail(d)  # the whole alpha: there is no SNR term to share it with
             rel = math.sqrt(max(self.kd.p11, 0.0)) * abs(h1 - h_mean)
             return max(self.kd.x0 + self.kd.x1 * h1 + q + self.z * rel, 0.0)
-        if self.delay_mode == "snr" and min(self.pair_n, self.pair_size) >= 20:
-            return self._tau_snr(snr_line, lookahead_s)
         jq = self.jit.upper(a2)
         if jq is None or len(self.jit) < 20:
             jq = self.jitter_prior_s if jq is None else max(jq, self.jitter_prior_s if
@@ -1196,6 +1222,21 @@ class NetworkEstimator:
                 "samples": self.samples, "rejected": self.rejected}
 
 
+def _median_and_max(v: np.ndarray) -> tuple[float, float]:
+    """np.median(v) and v.max() from one partition (the same values: the middle element, or
+    the mean of the two middle ones; np.median's own per-call overhead was most of an early
+    query's cost)."""
+    n = len(v)
+    hi = n // 2
+    if np.isnan(v).any():
+        return math.nan, math.nan
+    if n % 2:
+        p = np.partition(v, (hi, n - 1))
+        return float(p[hi]), float(p[-1])
+    p = np.partition(v, (hi - 1, hi, n - 1))
+    return float((p[hi - 1] + p[hi]) / 2.0), float(p[-1])
+
+
 def _rank_upper(v: np.ndarray, n: int, alpha: float) -> float:
     """The conformal (1 - alpha) rank over n values of which v holds (at least) the largest
     ones needed; below n = 1/alpha - 1 the exponential-tail extrapolation (SortedWindow.upper)."""
@@ -1203,8 +1244,23 @@ def _rank_upper(v: np.ndarray, n: int, alpha: float) -> float:
     if rank <= n:
         top = n - rank + 1  # the rank-th smallest of n is the top-th largest
         return float(np.partition(v, len(v) - top)[len(v) - top])
-    med, top = float(np.median(v)), float(v.max())
+    med, top = _median_and_max(v)
     return med + (top - med) * math.log(0.5 / alpha) / math.log((n + 1) / 2.0)
+
+
+def _fade_split(n_all: int, n: int) -> tuple[int, int]:
+    """(n_fit, c_from): the fade predictor is fitted on the first n_fit of the n_all pairs in the
+    ring and its conditioned ranks are taken over the calibration window's pairs from index
+    c_from on (the window is the last n pairs): the held-out pairs before the window where they
+    are at least FADE_MIN_PAIRS, else the first half of the ring (the conditioned bound then
+    calibrates on the second half only); n_fit = 0: too few pairs, no predictor."""
+    hold = n_all - n
+    if hold >= FADE_MIN_PAIRS:
+        return hold, 0
+    if n_all >= 2 * FADE_MIN_PAIRS:
+        n_fit = n_all // 2
+        return n_fit, n_fit - hold
+    return 0, n
 
 
 def _prune(f: np.ndarray, j: np.ndarray, n: int, top: int | None) -> tuple:

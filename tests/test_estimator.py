@@ -1112,6 +1112,98 @@ def test_isotonic_map_is_fitted_and_chosen_on_held_out_pairs_only(monkeypatch):
     assert cov1 >= 0.94 and r1 >= r0 * 0.99, (cov1, r0, r1)
 
 
+# --- tau: the fade predictor out of sample, the cost helpers (session 8) ---
+from ebca.model.estimator import _fade_split, _median_and_max  # noqa: E402
+from ebca.model.fade_predictor import FADE_MIN_PAIRS  # noqa: E402
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), n_fit=st.integers(FADE_MIN_PAIRS, 900), extra=st.integers(1, 600),
+       a=st.floats(0.8, 0.99))
+def test_held_out_fade_predictor_is_fitted_on_the_prefix_only(seed, n_fit, extra, a):
+    """fit_held_out's parameters (lambda, beta, centre, and whether it is used at all) depend
+    on the first n_fit fades only, and each prediction g_i only on the fades before i: garbling
+    the fades from index k on (k >= n_fit) changes no parameter and no g_i for i <= k. An
+    in-sample fit (the session-7 one) fails this."""
+    rng = np.random.default_rng(seed)
+    n = n_fit + extra
+    t = np.arange(n) * 0.1
+    f = _ar1(rng, n, a, 4.0) + 10 * np.log10(rng.exponential(1.0, n))
+    p, g = FadePredictor.fit_held_out(f, t, n_fit)
+    k = int(rng.integers(n_fit, n))
+    f2 = f.copy()
+    f2[k:] = rng.normal(0.0, 20.0, n - k)
+    p2, g2 = FadePredictor.fit_held_out(f2, t, n_fit)
+    if p is None:
+        assert p2 is None and not g.any() and not g2.any()
+        return
+    assert (p.lam, p.beta, p.center, p.r2) == (p2.lam, p2.beta, p2.center, p2.r2)
+    assert np.array_equal(g[:k + 1], g2[:k + 1])
+    # the state the next message's prediction uses: the filter run from the centre to the end
+    s = p.center
+    for x in f:
+        s = p.lam * s + (1.0 - p.lam) * x
+    assert p.state == pytest.approx(s, abs=1e-9) and p.t_last == t[-1]
+
+
+@settings(max_examples=60)
+@given(n_all=st.integers(0, 5000), n=st.integers(1, 2000))
+def test_fade_split_keeps_the_fitting_pairs_before_the_calibration_pairs(n_all, n):
+    """The predictor's fitting pairs (ring indices < n_fit) all come before its calibration
+    pairs (the window's pairs from c_from on, ring indices >= n_all - n + c_from), at least
+    FADE_MIN_PAIRS of each where the predictor is fitted at all."""
+    n = min(n, n_all) if n_all else 0
+    n_fit, c_from = _fade_split(n_all, n)
+    if n_fit == 0:
+        assert n_all < 2 * FADE_MIN_PAIRS and c_from == n
+        return
+    assert n_fit >= FADE_MIN_PAIRS and 0 <= c_from <= n
+    assert n_all - n + c_from == n_fit  # the calibration pairs start right after the fitting pairs
+    if c_from:  # early: the ring split in two, each half at least FADE_MIN_PAIRS
+        assert n - c_from >= FADE_MIN_PAIRS
+
+
+@settings(max_examples=80)
+@given(v=st.lists(st.one_of(st.floats(-1e6, 1e6), st.just(math.inf)), min_size=1, max_size=40))
+def test_median_and_max_equal_numpy(v):
+    """The early joint tail's one-partition median and maximum are numpy's, bit for bit."""
+    a = np.asarray(v, dtype=float)
+    med, top = _median_and_max(a.copy())
+    want_med, want_top = float(np.median(a)), float(a.max())
+    assert (med == want_med or (math.isnan(med) and math.isnan(want_med))) and top == want_top
+
+
+def test_outliers_never_make_the_fade_conditioned_bound_optimistic():
+    """Correlated shadowing (the fade predictor in use, fitted on held-out pairs): 10 % of the
+    rows optimistic garbage (SNR + 60 dB and a zero delay) leave the next-message bound
+    covering at 0.95 and no smaller than the clean estimator's."""
+    truth = replace(draw_truth(np.random.default_rng(5), fading="lognormal"), shadow_corr_s=3.0,
+                    c0_db=75.0, snr_min_db=0.0, jitter="none", jitter_scale_s=0.0, tau0_s=0.005)
+    m = generate(truth, 1500, 5)
+    ests = [NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=0.95))
+            for _ in range(2)]
+    rng = np.random.default_rng(2)
+    out = np.full((2, len(m)), np.nan)
+    for i in range(len(m)):
+        d_prev = float(m.distance_m[i - 1] if i else m.distance_m[0])
+        for k, est in enumerate(ests):
+            out[k, i] = est.bounds(d_prev, lookahead_s=truth.dt_s).tau_max_s
+        t, d = float(m.t_s[i]), float(m.distance_m[i])
+        if not m.delivered[i]:
+            for est in ests:
+                est.lost(t, d)
+            continue
+        snr, delay = float(m.snr_db[i]), float(m.delay_s[i])
+        ests[0].delivered(t, d, snr, delay_s=delay)
+        if rng.random() < 0.1:
+            snr, delay = snr + 60.0, 0.0
+        ests[1].delivered(t, d, snr, delay_s=delay)
+    assert ests[0]._fade_pred is not None and ests[1]._fade_pred is not None
+    ok = m.delivered.copy()
+    ok[:300] = False
+    clean, dirty, true = out[0, ok], out[1, ok], m.delay_s[ok]
+    assert np.mean(true <= dirty) >= 0.94, np.mean(true <= dirty)
+    assert np.median(dirty / clean) >= 0.97, np.median(dirty / clean)
 # ------------------------------------------------------------------ loss runs in a shadow (s8-delta)
 from ebca.model import shadow_runs as shadow_mod  # noqa: E402
 from ebca.model.loss_runs import run_tail_bound as _run_tail_bound  # noqa: E402
