@@ -68,6 +68,13 @@ def tilt_rotation(z0, z1, z2):
 
 
 @njit
+def _no_attitude(out, i):
+    """Row i has no attitude (zero or inverted thrust): NaN, which plan_feasible refuses."""
+    for k in range(out.shape[1]):
+        out[i, k] = np.nan
+
+
+@njit
 def flat_kernel(acc, jerk, snap, inertia, mass, minv):
     """The flatness map, one sample at a time on plain floats (numba: well under 1 us a sample).
 
@@ -81,15 +88,14 @@ def flat_kernel(acc, jerk, snap, inertia, mass, minv):
     jx, jy, jz = inertia[0], inertia[1], inertia[2]
     for i in range(N):
         f0, f1, f2 = acc[i, 0], acc[i, 1], acc[i, 2] + 9.81
-        if f0 * f0 + f1 * f1 + f2 * f2 == 0.0 or (f0 == 0.0 and f1 == 0.0 and f2 < 0.0):
-            # free fall (no thrust direction) or thrust straight down (the torsion-free
-            # attitude is singular): no attitude exists; NaN, which plan_feasible refuses
-            for k in range(23):
-                out[i, k] = np.nan
+        if f0 * f0 + f1 * f1 + f2 * f2 == 0.0:
+            _no_attitude(out, i)  # free fall: no thrust direction
             continue
         z0, z1, z2, d0, d1, d2, e0, e1, e2, c = _unit3(
-            acc[i, 0], acc[i, 1], acc[i, 2] + 9.81, jerk[i, 0], jerk[i, 1], jerk[i, 2],
-            snap[i, 0], snap[i, 1], snap[i, 2])
+            f0, f1, f2, jerk[i, 0], jerk[i, 1], jerk[i, 2], snap[i, 0], snap[i, 1], snap[i, 2])
+        if 1.0 + z2 == 0.0:
+            _no_attitude(out, i)  # thrust straight down (to rounding): the attitude is singular
+            continue
         u0, u1, u2 = z1 * d2 - z2 * d1, z2 * d0 - z0 * d2, z0 * d1 - z1 * d0  # z x z'
         v0, v1, v2 = z1 * e2 - z2 * e1, z2 * e0 - z0 * e2, z0 * e1 - z1 * e0  # z x z''
         den = 1.0 + z2

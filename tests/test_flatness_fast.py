@@ -223,8 +223,9 @@ def test_fast_feasibility_equals_the_table_reduction(traj, t0, length):
 
 
 @settings(max_examples=25, deadline=None)
-@given(st.floats(0.0, 20.0), st.integers(0, 30), st.floats(-3.0, 3.0))
-def test_free_fall_or_inverted_thrust_is_refused_not_passed(below_g, k, a_x):
+@given(st.floats(0.0, 20.0), st.integers(0, 30), st.floats(-3.0, 3.0),
+       st.sampled_from([0.0, 1e-293, -1e-200]))
+def test_free_fall_or_inverted_thrust_is_refused_not_passed(below_g, k, a_x, a_y_tiny):
     """Where a plan's acceleration is exactly -g (no thrust direction) or straight down below -g
     (the torsion-free attitude is singular), the flatness map has no attitude: its row is NaN
     (compiled and Python alike, never a ZeroDivisionError) and the report refuses the plan with
@@ -235,7 +236,7 @@ def test_free_fall_or_inverted_thrust_is_refused_not_passed(below_g, k, a_x):
     n = 31
     acc, jerk, snap = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
     acc[:, 0] = a_x
-    acc[k] = (0.0, 0.0, -9.81 - below_g)
+    acc[k] = (0.0, a_y_tiny if below_g > 0.0 else 0.0, -9.81 - below_g)  # tiny: 1 + z_z rounds to 0
     tab = flatness.flat_kernel(acc, jerk, snap, *flatness._args(QuadrotorParams()))
     assert np.isnan(tab[k]).all() and np.isfinite(np.delete(tab, k, axis=0)).all()
     ts = np.linspace(0.0, 3.0, n)

@@ -36,7 +36,7 @@ def _python(kernel, **calls):
 
 _rk4 = _python(quadrotor.rk4_step, derivative=quadrotor.derivative)
 FLY_PY = _python(controller.fly_kernel, rk4_step=_rk4)
-FLAT_PY = _python(flatness.flat_kernel, _unit3=flatness._unit3)
+FLAT_PY = _python(flatness.flat_kernel, _unit3=flatness._unit3, _no_attitude=flatness._no_attitude)
 
 
 def unit(v):
