@@ -303,6 +303,15 @@ def stepped(channels: int, n: int, first_seed: int) -> None:
               f"{truth.describe()}")
 
 
+def _feed(est: NetworkEstimator, m, i: int) -> None:
+    """Message i of m to the estimator: its one-way delay and SNR if delivered, else a loss."""
+    if m.delivered[i]:
+        est.delivered(float(m.t_s[i]), float(m.distance_m[i]), float(m.snr_db[i]),
+                      delay_s=float(m.delay_s[i]))
+    else:
+        est.lost(float(m.t_s[i]), float(m.distance_m[i]))
+
+
 def _warm() -> None:
     """Compile the numba kernels (model/burst_model.py) and fill the caches of a first use on a
     throwaway estimator, as `ebca stream` does before its links run: the first call's JIT
@@ -312,11 +321,7 @@ def _warm() -> None:
     est = _estimator(truth)
     for i in range(len(m)):
         est.bounds(float(m.distance_m[i]), lookahead_s=truth.dt_s)
-        if m.delivered[i]:
-            est.delivered(float(m.t_s[i]), float(m.distance_m[i]), float(m.snr_db[i]),
-                          delay_s=float(m.delay_s[i]))
-        else:
-            est.lost(float(m.t_s[i]), float(m.distance_m[i]))
+        _feed(est, m, i)
 
 
 def cost(n: int = 5000) -> None:
@@ -329,11 +334,7 @@ def cost(n: int = 5000) -> None:
         t0, p0 = time.perf_counter(), time.thread_time()
         est.bounds(float(m.distance_m[i]), lookahead_s=truth.dt_s)
         t1, p1 = time.perf_counter(), time.thread_time()
-        if m.delivered[i]:
-            est.delivered(float(m.t_s[i]), float(m.distance_m[i]), float(m.snr_db[i]),
-                          delay_s=float(m.delay_s[i]))
-        else:
-            est.lost(float(m.t_s[i]), float(m.distance_m[i]))
+        _feed(est, m, i)
         t2, p2 = time.perf_counter(), time.thread_time()
         t_b += t1 - t0
         t_upd += t2 - t1
@@ -372,11 +373,7 @@ def tau_cost(n: int = 5000) -> None:
             setattr(est, name, timed)
         for i in range(n):
             est.bounds(float(m.distance_m[i]), lookahead_s=truth.dt_s)
-            if m.delivered[i]:
-                est.delivered(float(m.t_s[i]), float(m.distance_m[i]), float(m.snr_db[i]),
-                              delay_s=float(m.delay_s[i]))
-            else:
-                est.lost(float(m.t_s[i]), float(m.distance_m[i]))
+            _feed(est, m, i)
         print(f"tau side (thread CPU), {truth.fading} {truth.distance}: query "
               f"{spent['_tau_bound'] / n * 1e6:.1f} us, update {spent['_update_delay'] / n * 1e6:.1f} us "
               f"per message (fade predictor: {getattr(est, '_fade_pred', None)})")
@@ -442,10 +439,7 @@ def delta_cost(n: int = 5000) -> None:
             p0 = time.thread_time()
             est.bounds(d, lookahead_s=truth.dt_s)
             p1 = time.thread_time()
-            if m.delivered[i]:
-                est.delivered(float(m.t_s[i]), d, float(m.snr_db[i]), delay_s=float(m.delay_s[i]))
-            else:
-                est.lost(float(m.t_s[i]), d)
+            _feed(est, m, i)
             p2 = time.thread_time()
             c_q += p1 - p0
             c_upd += p2 - p1

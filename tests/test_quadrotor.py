@@ -317,6 +317,27 @@ def test_emergency_starts_at_the_measured_state_and_certifies_it():
     assert not meas.feasible  # 0.1 m nearer and heading in: no direction certified
 
 
+CUT_A_MAX, CUT_V_MAX = 11.5, 1.2  # the cut-in tests' follower limits (m/s^2, m/s)
+
+
+def _cut_in_escape(pre_dir: float, pre_size: float, phase: float, aim: float, speed: float):
+    """An escape cut in mid-manoeuvre: a flee ramp of pre_size * v_max along pre_dir from 0.3 s,
+    switched at `phase` of its ramp to a flee toward `aim` at `speed`. Returns (reference, end of
+    the flight to check (s), |a| and |jerk| at the switch)."""
+    from ebca.model.trajectory import Piecewise
+
+    ramp = flee_ramp_time_s(CUT_V_MAX, CUT_A_MAX)
+    u = np.array([np.cos(pre_dir), np.sin(pre_dir), 0.0])
+    pre = Flee(np.array([0.0, 0.0, 1.0]), -pre_size * CUT_V_MAX * u, pre_size * CUT_V_MAX * u, 0.3, ramp)
+    t_cut = 0.3 + phase * ramp
+    d = np.array([np.cos(aim), np.sin(aim), 0.0])
+    ref = Piecewise(pre, -1.0)
+    ref.append(t_cut, Flee(pre.position(t_cut), pre.velocity(t_cut), speed * d, t_cut, ramp))
+    a0 = float(np.linalg.norm(pre.acceleration(t_cut)))
+    j0 = float(np.linalg.norm(pre.derivative(t_cut, 3)))
+    return ref, t_cut + ramp + 1.5, a0, j0
+
+
 @settings(max_examples=15, deadline=None)
 @given(st.floats(0, 2 * np.pi), st.floats(0.0, 1.0), st.floats(0.0, 1.0), st.floats(0, 2 * np.pi),
        st.floats(0.0, 1.2))
@@ -326,23 +347,10 @@ def test_escapes_cut_in_mid_manoeuvre_are_tracked_within_the_computed_eps(pre_di
     jerk j0 (TrackingBound.eps_at_state, tabulated on a few cut-ins) bounds the flown error of cut-ins
     the table never saw: any direction, phase and size of the manoeuvre being flown, from the
     vehicle's own state (as the planner now starts it), any escape direction."""
-    from ebca.model.trajectory import Piecewise
-
-    a_max, v_max = 11.5, 1.2
-    bound = tracking_error_bound(P, v_max, a_max)
-    ramp = flee_ramp_time_s(v_max, a_max)
-    u = np.array([np.cos(pre_dir), np.sin(pre_dir), 0.0])
-    p0 = np.array([0.0, 0.0, 1.0])
-    pre = Flee(p0, -pre_size * v_max * u, pre_size * v_max * u, 0.3, ramp)
-    t_cut = 0.3 + phase * ramp
-    d = np.array([np.cos(aim), np.sin(aim), 0.0])
-    v_cut = pre.velocity(t_cut)
-    ref = Piecewise(pre, -1.0)
-    ref.append(t_cut, Flee(pre.position(t_cut), v_cut, speed * d, t_cut, ramp))
-    ts, X, _ = fly(ref, 0.3, t_cut + ramp + 1.5, P, wind_n=np.zeros(3), x0=None)
+    bound = tracking_error_bound(P, CUT_V_MAX, CUT_A_MAX)
+    ref, t_end, a0, j0 = _cut_in_escape(pre_dir, pre_size, phase, aim, speed)
+    ts, X, _ = fly(ref, 0.3, t_end, P, wind_n=np.zeros(3), x0=None)
     err = float(np.max(np.linalg.norm(X[:, :3] - ref.position(ts), axis=1)))
-    a0 = float(np.linalg.norm(pre.acceleration(t_cut)))
-    j0 = float(np.linalg.norm(pre.derivative(t_cut, 3)))
     eps = bound.eps_at_state(a0, j0)
     assert err <= eps + 1e-4, (err, a0, j0, eps)
     # eps as a bound (proofs/README 12): e'' + K_d e' + K_p e = delta holds for the flown motion, so
@@ -352,8 +360,7 @@ def test_escapes_cut_in_mid_manoeuvre_are_tracked_within_the_computed_eps(pre_di
     # ... and sup |delta| within the table's entry for the state at the switch (the statistical
     # premise, here on cut-ins the table never flew), so within the bound
     k = bound._entry(a0, j0)
-    entry = bound.accel_residual_at_rest_mps2 if k == -1 else \
-        bound.accel_residual_by_cut_mps2[k] if k is not None else max(bound.accel_residual_by_cut_mps2)
+    entry = bound._pick(k, bound.accel_residual_at_rest_mps2, bound.accel_residual_by_cut_mps2)
     entry = max(entry, bound.zoh_residual_derived_mps2)  # the held feed-forward's part, from any state
     assert delta <= entry, (delta, entry, a0, j0)
     assert err <= bound.bound_at_state(a0, j0) and bound.bound_at_state(a0, j0) >= eps - 1e-12
@@ -496,26 +503,15 @@ def test_saturated_escapes_under_wind_stay_within_the_windy_entries(pre_dir, pre
     from dataclasses import replace
 
     from ebca.model.controller import accel_residual as resid
-    from ebca.model.trajectory import Piecewise
 
     p = replace(P, disturbance_bound_n=0.5)
-    a_max, v_max = 11.5, 1.2
-    bound = tracking_error_bound(p, v_max, a_max)
+    bound = tracking_error_bound(p, CUT_V_MAX, CUT_A_MAX)
     # the finding: where the rotors saturate, the wind's effect exceeds the linear loop's part
     assert bound.wind_increment_m > 3.0 * bound.disturbance_m and bound.wind_cases == 50 * 14
-    ramp = flee_ramp_time_s(v_max, a_max)
-    u = np.array([np.cos(pre_dir), np.sin(pre_dir), 0.0])
-    p0 = np.array([0.0, 0.0, 1.0])
-    pre = Flee(p0, -pre_size * v_max * u, pre_size * v_max * u, 0.3, ramp)
-    t_cut = 0.3 + phase * ramp
-    d = np.array([np.cos(aim), np.sin(aim), 0.0])
-    ref = Piecewise(pre, -1.0)
-    ref.append(t_cut, Flee(pre.position(t_cut), pre.velocity(t_cut), speed * d, t_cut, ramp))
+    ref, t_end, a0, j0 = _cut_in_escape(pre_dir, pre_size, phase, aim, speed)
     f = _wind_n(wind, p.disturbance_bound_n)
-    ts, X, _ = fly(ref, 0.3, t_cut + ramp + 1.5, p, wind_n=f)
+    ts, X, _ = fly(ref, 0.3, t_end, p, wind_n=f)
     err = float(np.max(np.linalg.norm(X[:, :3] - ref.position(ts), axis=1)))
-    a0 = float(np.linalg.norm(pre.acceleration(t_cut)))
-    j0 = float(np.linalg.norm(pre.derivative(t_cut, 3)))
     assert err <= bound.eps_at_state(a0, j0) + 1e-4, (err, a0, j0, bound.eps_at_state(a0, j0))
     delta = float(np.max(resid(ref, ts, X, p, wind_n=f)))
     assert err <= bound.outer_l1_gain_s2 * delta + 1e-4
