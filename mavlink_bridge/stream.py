@@ -50,6 +50,7 @@ def sleep_until(deadline_s: float, clock: Callable[[], float] = time.monotonic,
 @dataclass
 class StreamStats:
     sent_s: list[float] = field(default_factory=list)         # wall time of each setpoint sent
+    heartbeat_s: list[float] = field(default_factory=list)    # wall time of each heartbeat sent
     latency_s: list[float] = field(default_factory=list)      # decision -> after sendto
     decide_s: list[float] = field(default_factory=list)       # sampling the plan + the monitor
     lateness_s: list[float] = field(default_factory=list)     # after sendto minus the tick's deadline
@@ -110,9 +111,14 @@ class SetpointStream(threading.Thread):
     def hold_settled(self) -> bool:
         return self._held is not None and self.clock() >= self._held.t0_s + self._held.ramp_s
 
-    def stop(self) -> None:
+    def stop(self, timeout_s: float = 5.0) -> bool:
+        """Halt the loop; False (and said) if the thread is still running after timeout_s."""
         self._halt.set()
-        self.join(timeout=2.0)
+        self.join(timeout=timeout_s)
+        if self.is_alive():
+            self.say(f"setpoint stream did not stop within {timeout_s:g} s")
+            return False
+        return True
 
     # ------------------------------------------------------------------ the loop
     def _choose(self, now: float) -> tuple[Sample, bool]:
@@ -156,6 +162,8 @@ class SetpointStream(threading.Thread):
             k += 1
             deadline = t_start + k * self.period_s
             sleep_until(deadline, self.clock, self.spin_s)
+            if self._halt.is_set():  # stopped while asleep: nothing more leaves after stop()
+                break
             now = self.clock()
             if now - deadline > self.period_s:  # far late: skip the missed ticks, no burst
                 missed = int((now - deadline) / self.period_s)
@@ -163,6 +171,7 @@ class SetpointStream(threading.Thread):
                 k += missed
             if now >= next_hb:
                 self.link.send(send_heartbeat, self.link.mav)
+                self.stats.heartbeat_s.append(self.clock())
                 next_hb += HEARTBEAT_PERIOD_S
             if not self.sending.is_set():
                 continue

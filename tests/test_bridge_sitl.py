@@ -177,9 +177,14 @@ def test_stream_handshake_mission_and_exit(tmp_path):
         # gaps sum to ~3 s, a late read (up to a ~1.7-s stall) to ~2 s
         assert 0.9 < gaps.mean() < 1.1
         assert (gaps[:-1] + gaps[1:]).max() < 2.75 if len(gaps) > 1 else gaps.max() < 1.9
-        n_after = len(v.companion_heartbeats)
+        # the heartbeat stops with the planner: the stream thread is gone when run_mission returns,
+        # sent nothing after, and every heartbeat it sent (and no other) reached the vehicle
+        back_s = time.monotonic()
+        assert not res.stream.is_alive()
+        sent = res.stream.stats.heartbeat_s
+        assert sent and max(sent) < back_s
         time.sleep(1.3)
-        assert len(v.companion_heartbeats) == n_after  # the heartbeat stops with the planner
+        assert len(v.companion_heartbeats) == len(sent), (len(v.companion_heartbeats), len(sent))
         s = write_mission_outputs(res, tmp_path, plots=False)
         assert s["collision_free"] and s["bridge"]["setpoints_sent"] >= 40
         assert s["bridge"]["tracking_error_m"]["max"] < 0.25
