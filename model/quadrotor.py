@@ -56,6 +56,9 @@ class QuadrotorParams:
     disturbance_bound_n: float = 0.0  # |f_wind| <= this is what the tracking error bound covers
     controller_rate_hz: float = 500.0
     integration_rate_hz: float = 1000.0
+    # a leader's prefilter (model/reference_filter.py): "centred" (previews 1.5 T of its own motion)
+    # or "causal" (reads only the past); spec [leader.quadrotor] reference; unused for a follower
+    reference_smoothing: str = "centred"
 
     @property
     def inertia(self) -> np.ndarray:
@@ -66,7 +69,7 @@ class QuadrotorParams:
         return (self.mass_kg, self.k_thrust, self.k_drag, self.arm_m, tuple(self.inertia_kgm2),
                 self.n_min_rps, self.n_max_rps, self.tilt_max_deg, self.motor_time_constant_s,
                 tuple(self.wind_force_n), self.disturbance_bound_n, self.controller_rate_hz,
-                self.integration_rate_hz)
+                self.integration_rate_hz, self.reference_smoothing)
 
 
 def mixer_matrix(p: QuadrotorParams) -> np.ndarray:

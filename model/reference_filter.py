@@ -19,9 +19,12 @@ so the class the leader's loop must fly is bounded by numbers, whatever the lead
 T is the least for which it stays within the rotor and tilt limits (`smallest_width_s`).
 (In code the smoothed curve is that of the piecewise-linear interpolant of w on a grid of
 T/32, exact in closed form; that adds V_L T/64 to the lag bound, see BoxSmoothed.)
-The smoothing previews its own reference 1.5 T ahead: the leader knows its own decisions that
-far in advance (what it *sends* is unchanged at every instant; nothing in the automaton reads
-the leader's true position). Past t_end_s the reference is held (|w'| = 0 there).
+The centred smoothing previews its own reference 1.5 T ahead: the leader knows its own decisions
+that far in advance (what it *sends* is unchanged at every instant; nothing in the automaton reads
+the leader's true position). A leader that decides online cannot; it uses the *causal* smoothing
+(mode "causal", spec `[leader.quadrotor] reference`), w~(t) = int B(s) w_h(t - h - s) ds, which
+reads only the past and lags by |w~ - w| <= V_L (1.5 T + 1.5 h) (the derivative bounds are the
+same: a shift in time). Past t_end_s the reference is held (|w'| = 0 there).
 """
 
 from __future__ import annotations
@@ -33,7 +36,8 @@ import numpy as np
 from ._jit import njit
 from .trajectory import Trajectory
 
-__all__ = ["BoxSmoothed", "LAG_FACTOR", "DERIVATIVE_FACTORS", "smoothed_bounds"]
+__all__ = ["BoxSmoothed", "LAG_FACTOR", "CAUSAL_LAG_FACTOR", "DERIVATIVE_FACTORS", "REFERENCE_MODES",
+           "smoothed_bounds", "preview_s"]
 
 def _lag_factor() -> float:
     """int_0^3 f(x) |x - 1.5| dx for the Irwin-Hall density f of three unit boxes (= 13/32): the
@@ -57,10 +61,29 @@ DERIVATIVE_FACTORS = (2.0, 4.0, 8.0)
 # grid of the piecewise-linear interpolant that is smoothed, per box width
 GRID_PER_BOX = 32
 
+# how far the smoothing looks ahead in the reference it smooths (proofs/README 12, "causal or centred"):
+# "centred" previews 1.5 T (the leader knows its own motion that far ahead: lag (13/32) V_L T);
+# "causal" reads only the past: the window ends one grid cell h before t, so that the interpolant's
+# last cell is already known (its end point t_i+1 <= t), and the lag is V_L (1.5 T + h) + V_L h / 2
+REFERENCE_MODES = ("centred", "causal")
+# int_0^3 f(x) x dx = 1.5: the causal smoothing's mean delay per unit T (the grid cell h comes on top)
+CAUSAL_LAG_FACTOR = 1.5
+
+
+def preview_s(width_s: float, mode: str = "centred") -> float:
+    """c in w~(t) = int B(s) w_h(t + c - s) ds: +1.5 T (centred) or -h (causal: only the past)."""
+    if mode == "centred":
+        return 1.5 * width_s
+    if mode == "causal":
+        return -width_s / GRID_PER_BOX
+    raise ValueError(f"reference smoothing must be one of {REFERENCE_MODES}, got {mode!r}")
+
 
 class BoxSmoothed(Trajectory):
-    """w~ = the centred three-box smoothing (width T each) of w_h, the piecewise-linear
-    interpolant of base on the grid t_i = i h, h = T / GRID_PER_BOX (base held past t_end_s).
+    """w~ = the three-box smoothing (width T each) of w_h, the piecewise-linear interpolant of
+    base on the grid t_i = i h, h = T / GRID_PER_BOX (base held past t_end_s); centred
+    (w~(t) = int B(s) w_h(t + 1.5T - s) ds) or causal (w_h(t - h - s): only base up to t is read,
+    tested), `mode`.
 
     Exact and consistent in every order: closed forms in the interpolant's velocity steps dv_i
     at t_i, with x_i = (t + 1.5T - t_i)/T: the k-th derivative (k = 2, 3, 4) is
@@ -68,22 +91,32 @@ class BoxSmoothed(Trajectory):
     |w_h'| <= V_L whenever |w'| <= V_L, and |w_h - w| <= V_L h / 2, so the bounds of
     smoothed_bounds hold for w~ exactly."""
 
-    def __init__(self, base: Trajectory, width_s: float, t_end_s: float = math.inf) -> None:
+    def __init__(self, base: Trajectory, width_s: float, t_end_s: float = math.inf,
+                 mode: str = "centred") -> None:
         if not width_s > 0.0:
             raise ValueError(f"box width must be > 0 s, got {width_s}")
         self.base, self.width_s, self.t_end_s = base, float(width_s), float(t_end_s)
         self.grid_s = self.width_s / GRID_PER_BOX
+        self.mode, self.preview_s = mode, preview_s(self.width_s, mode)
 
     def _derivative(self, t: np.ndarray, order: int) -> np.ndarray:
         T, h = self.width_s, self.grid_s
         if order >= 5 or len(t) == 0:
             return np.zeros((len(t), 3))
-        c = 1.5 * T
+        c = self.preview_s
         i0 = np.floor((t + c - 3.0 * T) / h).astype(np.int64)  # a grid point at or before the window
         span = 3 * GRID_PER_BOX + 2
         lo, hi = int(i0.min()), int(i0.max()) + span + 1
         tg = h * np.arange(lo, hi + 1)
-        wg = self.base.position(np.minimum(tg, self.t_end_s))
+        if self.mode == "causal":
+            # a velocity step at t_i+1 >= t + c has weight 0, and the steps before it need base up to
+            # t + c + h = t: read nothing later (hold the last value read for the zero-weight rest)
+            read = tg <= float(t.max()) + c + h * (1.0 + 1e-9)
+            read[:2] = True
+            wg = self.base.position(np.minimum(tg[read], self.t_end_s))
+            wg = np.vstack([wg, np.repeat(wg[-1:], len(tg) - len(wg), axis=0)])
+        else:
+            wg = self.base.position(np.minimum(tg, self.t_end_s))
         vg = np.diff(wg, axis=0) / h  # velocity on cell [t_i, t_i+1]
         dv = np.diff(vg, axis=0)  # dv[m] is the step at tg[m + 1]
         out = np.empty((len(t), 3))
@@ -162,10 +195,19 @@ def _window_sums(t, tg, wg, vg, dv, j0, span, c, T, order, out):
             out[n, 2] = scale * s2
 
 
-def smoothed_bounds(v_mps: float, width_s: float) -> dict[str, float]:
-    """The derived bounds of the smoothing of any reference with |w'| <= v_mps."""
+def smoothed_bounds(v_mps: float, width_s: float, mode: str = "centred") -> dict[str, float]:
+    """The derived bounds of the smoothing (centred or causal) of any reference with |w'| <= v_mps.
+
+    |w~(t) - w(t)| <= int B(s) (|w_h - w|(t + c - s) + |w(t + c - s) - w(t)|) ds
+                   <= v (h / 2 + int B(s) |s - c| ds):  (13/32) T for c = 1.5 T, 1.5 T + h for c = -h.
+    The derivative bounds do not depend on c (a shift in time)."""
     a, j, s = (f * v_mps / width_s**k for k, f in enumerate(DERIVATIVE_FACTORS, start=1))
-    lag = LAG_FACTOR * v_mps * width_s + 0.5 * v_mps * width_s / GRID_PER_BOX  # + the interpolant's
+    h = width_s / GRID_PER_BOX
+    preview_s(width_s, mode)  # validates mode
+    if mode == "centred":  # (the arithmetic of session 8, so that its figures stay bit-identical)
+        lag = LAG_FACTOR * v_mps * width_s + 0.5 * v_mps * width_s / GRID_PER_BOX  # + the interpolant's
+    else:
+        lag = v_mps * (CAUSAL_LAG_FACTOR * width_s + h) + 0.5 * v_mps * h
     return {"lag_m": lag, "accel_mps2": a, "jerk_mps3": j, "snap_mps4": s}
 
 

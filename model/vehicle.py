@@ -352,6 +352,7 @@ def parse_vehicle(r, source: str):
     limit >= 90 deg, ... are SpecErrors.
     """
     from .quadrotor import G_MPS2, QuadrotorParams
+    from .reference_filter import REFERENCE_MODES
     from .spec import SpecError
 
     kind = r.get("vehicle", "str", "point_mass", choices=VEHICLES)
@@ -380,6 +381,9 @@ def parse_vehicle(r, source: str):
         disturbance_bound_n=qt.get("disturbance_bound_n", "number", DEFAULT_DISTURBANCE_N, nonneg=True),
         controller_rate_hz=qt.get("controller_rate_hz", "number", d.controller_rate_hz, positive=True),
         integration_rate_hz=qt.get("integration_rate_hz", "number", d.integration_rate_hz, positive=True),
+        # only a leader has a prefilter (for a follower the key is unknown, and named as such)
+        **({"reference_smoothing": qt.get("reference", "str", d.reference_smoothing,
+                                          choices=REFERENCE_MODES)} if r.prefix == "leader." else {}),
     )
     pre = qt.prefix
     if params.tilt_max_deg >= 90.0:
@@ -791,11 +795,12 @@ def _width_cached(key: tuple, p, v_max_mps: float) -> float:
 
 
 def leader_flown_reference(p, v_max_mps: float, sent: Trajectory, t_end_s: float = math.inf) -> Trajectory:
-    """What the quadrotor leader's controller flies for the reference it sends: the centred
-    three-box smoothing of width leader_filter_width_s (held past t_end_s)."""
+    """What the quadrotor leader's controller flies for the reference it sends: the three-box
+    smoothing of width leader_filter_width_s (held past t_end_s), centred or causal as
+    p.reference_smoothing says."""
     from .reference_filter import BoxSmoothed
 
-    return BoxSmoothed(sent, leader_filter_width_s(p, v_max_mps), t_end_s)
+    return BoxSmoothed(sent, leader_filter_width_s(p, v_max_mps), t_end_s, p.reference_smoothing)
 
 
 @dataclass(frozen=True)
@@ -806,7 +811,7 @@ class LeaderBound:
 
     eps_m: float
     disturbance_m: float  # L1 gain force -> position of the linear closed loop x f_bar
-    lag_m: float  # |w~ - w| <= v_L (LAG_FACTOR T + h/2): the prefilter's own offset (derived)
+    lag_m: float  # |w~ - w| <= v_L (13/32 T + h/2) centred, v_L (1.5 T + 1.5 h) causal (derived)
     residual_m: float  # ||h||_1 x delta_bar: the smoothed loop's unrealised acceleration
     width_s: float  # the prefilter's box width T (derived from the rotor and tilt limits)
     accel_mps2: float  # the smoothings' derived bounds (any sent reference)
@@ -819,14 +824,16 @@ class LeaderBound:
     flown_m: float  # the worst distance from the sent reference flown over the cases (no wind)
     cases: int
     saturated_periods: int  # over the cases (0: the derived feasibility shows in flight)
+    mode: str = "centred"  # the prefilter: "centred" (previews 1.5 T) or "causal" (the past only)
 
     def report(self) -> str:
         lo, hi = self.rotor_range_rps
         return (f"eps_L = {self.eps_m:.4f} m = disturbance {self.disturbance_m:.4f} + lag {self.lag_m:.4f} "
-                f"(derived: the prefilter, T = {self.width_s:.3f} s, for every sent reference with |v| <= "
-                f"v_L,max, any turns and dwell) + residual {self.residual_m:.4f} (||h||_1 x delta_bar "
-                f"{self.delta_bar_mps2:.4f} m/s^2 = max(measured {self.delta_measured_mps2:.4f} over "
-                f"{self.cases} turn cases: the measured premise, derived J dt {self.delta_zoh_mps2:.4f})); "
+                f"(derived: the {self.mode} prefilter, T = {self.width_s:.3f} s, for every sent reference "
+                f"with |v| <= v_L,max, any turns and dwell) + residual {self.residual_m:.4f} (||h||_1 x "
+                f"delta_bar {self.delta_bar_mps2:.4f} m/s^2 = max(measured {self.delta_measured_mps2:.4f} "
+                f"over {self.cases} turn cases: the measured premise, derived J dt "
+                f"{self.delta_zoh_mps2:.4f})); "
                 f"the smoothings: |a| <= {self.accel_mps2:.3f} m/s^2, |j| <= {self.jerk_mps3:.2f} m/s^3, "
                 f"|s| <= {self.snap_mps4:.2f} m/s^4, feed-forward rotors within [{lo:.1f}, {hi:.1f}] rev/s "
                 f"(derived); worst flown {self.flown_m:.4f} m, {self.saturated_periods} saturated periods")
@@ -849,7 +856,7 @@ def _leader_bound_cached(key: tuple, p, v_mps: float) -> LeaderBound:
     from .reference_filter import class_rotor_bounds, smoothed_bounds
 
     T = leader_filter_width_s(p, v_mps)
-    sb = smoothed_bounds(v_mps, T)
+    sb = smoothed_bounds(v_mps, T, p.reference_smoothing)
     rb = class_rotor_bounds(p, sb["accel_mps2"], sb["jerk_mps3"], sb["snap_mps4"])
     # each case until its last turn's smoothing (support 3T) has settled for 1 s
     figs = [leader_turn_figures(p, ref, v_mps, t_last + 3.0 * T + 1.0)
@@ -862,7 +869,8 @@ def _leader_bound_cached(key: tuple, p, v_mps: float) -> LeaderBound:
     rng = (math.sqrt(max(rb["n_min_sq"], 0.0)), math.sqrt(max(rb["n_max_sq"], 0.0)))
     return LeaderBound(dist + sb["lag_m"] + res, dist, sb["lag_m"], res, T, sb["accel_mps2"],
                        sb["jerk_mps3"], sb["snap_mps4"], rng, delta_bar, measured, zoh,
-                       max(e for e, _, _ in figs), len(figs), sum(s for _, _, s in figs))
+                       max(e for e, _, _ in figs), len(figs), sum(s for _, _, s in figs),
+                       p.reference_smoothing)
 
 
 def leader_bound(p, v_max_mps: float) -> LeaderBound:

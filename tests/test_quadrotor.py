@@ -519,3 +519,108 @@ def test_saturated_escapes_under_wind_stay_within_the_windy_entries(pre_dir, pre
     entry = bound._pick(k, bound.accel_residual_wind_at_rest_mps2, bound.accel_residual_wind_by_cut_mps2)
     assert delta <= max(entry, bound.zoh_residual_derived_mps2), (delta, entry, a0, j0)
     assert err <= bound.bound_at_state(a0, j0)
+
+
+# --------------------------------------------------------------------------- session 9: causal leader
+
+class _Recording:
+    """A sent reference that records the latest instant it was read at (causality)."""
+
+    def __init__(self, ref) -> None:
+        self.ref, self.latest_s = ref, -np.inf
+
+    def position(self, t):
+        t_arr = np.atleast_1d(np.asarray(t, dtype=float))
+        self.latest_s = max(self.latest_s, float(t_arr.max()))
+        return self.ref.position(t)
+
+
+@settings(max_examples=40, deadline=None)
+@given(_turns, st.floats(0.05, 0.8), st.floats(0.0, 360.0), st.floats(0.1, 0.6), st.floats(0.0, 1.0))
+def test_causal_prefilter_reads_only_the_past_and_keeps_the_derived_bounds(turns, speed, heading, width,
+                                                                          frac):
+    """The causal smoothing (proofs/README 12, "causal or centred"): at each instant t it reads the
+    sent reference at no instant after t (a leader that decides online can compute it), it equals
+    the smoothing of any other reference that agrees up to t, and it stays within the causal lag
+    bound v (1.5 T + 1.5 h) and the same derivative bounds as the centred one; the lag bound is
+    nearly attained in straight flight (a wrong shift would break the first or the last check)."""
+    from ebca.model.reference_filter import BoxSmoothed, smoothed_bounds
+    from ebca.model.trajectory import Polyline
+    from ebca.model.vehicle import leader_turn_sequence
+
+    gaps = (0.5,) + tuple(g for _, g in turns[:-1])
+    ref = leader_turn_sequence(speed, tuple(a for a, _ in turns), gaps, heading_deg=heading)
+    b = smoothed_bounds(0.8, width, "causal")
+    t_end = sum(gaps) + 3.0 * width + 0.5
+    t_now = frac * t_end
+    rec = _Recording(ref)
+    sm = BoxSmoothed(rec, width, mode="causal")
+    for k in range(5):
+        sm.derivative(np.array([t_now]), k)
+    assert rec.latest_s <= t_now + 1e-9, (rec.latest_s, t_now)
+    # a reference that agrees up to t_now and then turns away: the same smoothing up to t_now
+    p_now = ref.position(t_now)
+    other = Piecewise_after(ref, t_now, Polyline(np.stack([p_now, p_now + np.array([0.0, 0.0, 5.0])]),
+                                                 speed, t_now))
+    ts_past = np.linspace(-0.5, t_now, 40)
+    alt = BoxSmoothed(other, width, mode="causal")
+    for k in range(5):
+        assert np.max(np.abs(alt.derivative(ts_past, k) - sm.derivative(ts_past, k))) <= 1e-9, k
+    ts = np.linspace(-0.5, t_end, 1501)
+    d = [sm.derivative(ts, k) for k in range(5)]
+    lag = np.linalg.norm(d[0] - ref.position(ts), axis=1)
+    assert np.max(lag) <= b["lag_m"] + 1e-9
+    for k, key in ((2, "accel_mps2"), (3, "jerk_mps3"), (4, "snap_mps4")):
+        assert np.max(np.linalg.norm(d[k], axis=1)) <= b[key] * (1 + 1e-9), key
+    assert np.max(np.linalg.norm(d[1], axis=1)) <= speed * (1 + 1e-9)
+    # straight flight (the sent polyline extends its first leg backwards), the window before the first
+    # turn at 0.5 s: the lag is exactly the mean delay 1.5 T + h (the bound adds only h / 2)
+    t_straight = np.array([0.5 - 1e-3])
+    straight = float(np.linalg.norm(sm.position(t_straight) - ref.position(t_straight)))
+    assert straight == pytest.approx(speed * (1.5 * width + width / 32), rel=1e-6)
+
+
+def Piecewise_after(first, t_s: float, then):
+    """first up to t_s, then `then` (a helper for the causality check)."""
+    from ebca.model.trajectory import Piecewise
+
+    pw = Piecewise(first, -1.0)
+    pw.append(t_s, then)
+    return pw
+
+
+@settings(max_examples=6, deadline=None)
+@given(st.lists(st.tuples(st.floats(-3.0, 3.0), st.floats(-3.0, 3.0)), min_size=2, max_size=6),
+       st.floats(0.3, 1.5), st.floats(0.2, 0.8), st.floats(0.0, 1.0), _wind)
+def test_causal_leader_pursuing_online_flies_within_its_eps_l(targets, target_speed, speed, t_switch, wind):
+    """A leader that decides online (it pursues a target that jumps among random points, the
+    sweep's pursuit policy: each step heads for where the target is now) flies the causal smoothing
+    of what it sends within the causal eps_L, calm and under a constant wind <= f_bar, without a
+    saturated period; the residual stays within the premise's delta_bar."""
+    from dataclasses import replace
+
+    from ebca.model.leader import LeaderMotion
+    from ebca.model.trajectory import Polyline
+    from ebca.model.vehicle import MotionReference, leader_bound, leader_flown_reference
+
+    p = replace(P, disturbance_bound_n=0.5, reference_smoothing="causal")
+    v_l = 0.8
+    b = leader_bound(p, v_l)
+    assert b.mode == "causal" and b.lag_m > 3.0 * leader_bound(replace(p, reference_smoothing="centred"),
+                                                                v_l).lag_m
+    pts = np.array([[x, y, 1.0] for x, y in targets])
+    target = Polyline(pts, target_speed)
+    plan = Polyline(np.array([[0.0, 0.0, 1.0], [10.0, 0.0, 1.0]]), speed)
+    motion = LeaderMotion(plan, t_switch, pursuit_speed_mps=speed,
+                          follower_position=lambda t: target.position(t), step_s=2e-3)
+    t1 = 5.0
+    ref = MotionReference(motion)
+    flown = leader_flown_reference(p, v_l, ref, t1)
+    for f in (np.zeros(3), _wind_n(wind, p.disturbance_bound_n)):
+        ts, X, sat = fly(flown, 0.0, t1, p, wind_n=f)
+        assert sat == 0
+        err = float(np.max(np.linalg.norm(X[:, :3] - ref.position(np.minimum(ts, t1)), axis=1)))
+        assert err <= b.eps_m, (err, b.eps_m)
+        if not f.any():
+            assert err + b.disturbance_m <= b.eps_m
+            assert float(np.max(accel_residual(flown, ts, X, p))) <= b.delta_bar_mps2

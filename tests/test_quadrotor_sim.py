@@ -306,3 +306,26 @@ def test_own_flight_check_only_while_the_model_is_the_vehicle():
     assert 0.0 <= w.follower_escape_error(0.5, esc, 2.0) < 0.05
     w.follower_measured = lambda t: np.zeros(3)
     assert w.follower_escape_error(0.6, esc, 2.0) == np.inf
+
+
+def test_leader_reference_smoothing_is_a_leader_key_with_a_clear_error():
+    """[leader.quadrotor] reference = "centred" (default) | "causal" selects the leader's prefilter,
+    and with it eps_L (the causal one lags by v_L (1.5 T + 1.5 h)); a wrong value, or the key on a
+    follower (which has no prefilter), is a SpecError naming the key."""
+    from ebca.model.vehicle import leader_bound
+
+    assert parse_spec(_with(), "q.toml").leader_quadrotor.reference_smoothing == "centred"
+    data = _with()
+    data["leader"]["quadrotor"]["reference"] = "causal"
+    spec = parse_spec(data, "q.toml")
+    assert spec.leader_quadrotor.reference_smoothing == "causal"
+    b = leader_bound(spec.leader_quadrotor, spec.leader_v_max_mps)
+    assert b.lag_m == pytest.approx(0.8 * (1.5 * b.width_s + 1.5 * b.width_s / 32))
+    assert effective_tracking_error_m(spec) > effective_tracking_error_m(parse_spec(_with(), "q.toml")) + 0.4
+    data["leader"]["quadrotor"]["reference"] = "ahead"
+    with pytest.raises(SpecError) as exc:
+        parse_spec(data, "q.toml")
+    assert exc.value.key == "leader.quadrotor.reference"
+    with pytest.raises(SpecError) as exc:
+        parse_spec(_with(reference="causal"), "q.toml")
+    assert exc.value.key.startswith("follower.quadrotor")
