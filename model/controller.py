@@ -44,7 +44,8 @@ __all__ = ["ControllerDesign", "design_controller", "fly_kernel", "reference_tab
            "TrackingBound", "tracking_error_bound", "l1_gain_force_to_position", "escape_family",
            "initial_state", "REF_COLUMNS", "BRYSON", "CUT_FRACTIONS", "escape_cases",
            "outer_error_l1_gain_s2", "accel_residual", "outer_error_impulse", "step_response_bound_s",
-           "residual_convolution_m", "WIND_DIRECTIONS", "wind_forces_n"]
+           "residual_convolution_m", "WIND_DIRECTIONS", "wind_forces_n", "GUST_TIME_CONSTANTS_S",
+           "GUST_ALIGNED_PASSES", "gust_set_n", "error_aligned_gust_n", "gusty_flights"]
 
 REF_COLUMNS = 15  # p(3) v(3) a(3) w_r(3) w_r'(3)
 
@@ -170,12 +171,18 @@ def design_controller(p: QuadrotorParams) -> ControllerDesign:
 def fly_kernel(x0, dt, substeps, ref, gains, consts, minv, n_lo, n_hi, tan_tilt):
     """Fly len(ref) controller periods from x0; ref row k is the reference at tick k.
 
+    A time-varying disturbance (a gust, model/quadrotor.py gust_forces_n): ref rows of
+    REF_COLUMNS + 3 columns carry the force (N, ENU) acting over period k, which then replaces
+    the constant wind of consts; with REF_COLUMNS columns the wind is consts' (constant).
     Returns the states after each period (len(ref), 17; columns 13..16 hold the rotor
     speeds that acted) and the number of periods with a saturated rotor or tilt command.
     """
     N = ref.shape[0]
     out = np.empty((N, 17))
     x = x0.copy()
+    gusty = ref.shape[1] >= 18
+    if gusty:
+        consts = consts.copy()
     m, kt = consts[0], consts[1]
     jx, jy, jz, tm = consts[4], consts[5], consts[6], consts[7]
     kp, kd, kpz, kdz, kr, kw, krz, kwz = (gains[0], gains[1], gains[2], gains[3], gains[4],
@@ -263,6 +270,8 @@ def fly_kernel(x0, dt, substeps, ref, gains, consts, minv, n_lo, n_hi, tan_tilt)
             ncmd[i] = math.sqrt(n2)
         if sat:
             saturated += 1
+        if gusty:
+            consts[8], consts[9], consts[10] = ref[k, 15], ref[k, 16], ref[k, 17]
         for _ in range(substeps):
             x = rk4_step(x, ncmd, consts, h)
         if tm <= 0.0:
@@ -352,7 +361,8 @@ class TrackingBound:
     accel_residual_wind_at_rest_mps2: float = 0.0  # sup |delta| flown with wind (wind inside delta)
     accel_residual_wind_by_cut_mps2: tuple[float, ...] = ()
     wind_increment_m: float = 0.0  # worst (windy - calm) error over the family: cf. disturbance_m
-    wind_cases: int = 0
+    wind_cases: int = 0  # flights under the constant winds
+    gust_cases: int = 0  # flights under gusts (gusty_flights), also in the windy figures above
 
     def _entry(self, accel_mps2: float, jerk_mps3: float) -> int | None:
         """Index of the table entry covering (|a0|, |j0|); -1 at rest; None beyond the table."""
@@ -419,7 +429,8 @@ class TrackingBound:
                         f"{self.bound_at_state(a, j):.4f} m (family {self.eps_at_state(a, j):.4f} m)")
         if self.wind_cases:
             w = ", ".join(f"{d:.2f}" for d in self.accel_residual_wind_by_cut_mps2)
-            rows.append(f"  with wind (|f| = f_bar, {self.wind_cases} flights): sup|delta| at rest "
+            rows.append(f"  with wind (|f| = f_bar, {self.wind_cases} flights; gusts {self.gust_cases}): "
+                        f"sup|delta| at rest "
                         f"{self.accel_residual_wind_at_rest_mps2:.3f}, per entry {w} m/s^2")
         rows.append(f"worst: bound {self.bound_m:.4f} m, family {self.eps_m:.4f} m (rest entry {rest:.3f})")
         return "\n".join(rows)
@@ -432,7 +443,8 @@ class TrackingBound:
                 f"{self.cases} escapes flown, {self.saturated_periods} saturated periods); residual by "
                 f"the acceleration and jerk at the e2 switch: 0: {self.residual_at_rest_m:.4f} m, {cuts}"
                 + (f"; wind in saturated flight: worst windy - calm error {self.wind_increment_m:.4f} m "
-                   f"({self.wind_cases} flights at |f| = f_bar; the linear part is "
+                   f"({self.wind_cases} flights at |f| = f_bar and {self.gust_cases} under gusts; the "
+                   f"linear part is "
                    f"{self.disturbance_m:.4f} m), "
                    f"windy family at rest {self.family_wind_at_rest_m:.4f} m, per entry "
                    + ", ".join(f"{x:.4f}" for x in self.family_wind_by_cut_m) + " m"
@@ -552,11 +564,14 @@ def _residual_of(d: list[np.ndarray], X: np.ndarray, p: QuadrotorParams,
     Kp = np.array([gains[0], gains[0], gains[2]])
     Kd = np.array([gains[1], gains[1], gains[3]])
     wind = np.zeros(3) if wind_n is None else np.asarray(wind_n, dtype=float)
+    # a gust: one force per controller period (len(X) - 1 rows), the period before a tick acting
+    # on its "before" side, the period after it on its "after" side
+    w_before, w_after = (np.vstack([wind[:1], wind]), wind) if wind.ndim == 2 else (wind, wind)
     fb = Kp * (X[:, 0:3] - d[0]) + Kd * (X[:, 3:6] - d[1]) - d[2]
-    before = _accelerations(p, X, wind) + fb
+    before = _accelerations(p, X, w_before) + fb
     after_x = X[:-1].copy()
     after_x[:, 13:17] = X[1:, 13:17]
-    after = _accelerations(p, after_x, wind) + fb[:-1]
+    after = _accelerations(p, after_x, w_after) + fb[:-1]
     out = np.linalg.norm(before, axis=1)
     out[:-1] = np.maximum(out[:-1], np.linalg.norm(after, axis=1))
     return out
@@ -630,6 +645,48 @@ def wind_forces_n(p: QuadrotorParams) -> list[np.ndarray]:
     return [p.disturbance_bound_n * d for d in WIND_DIRECTIONS]
 
 
+# gusts the family is also flown with (proofs/README 12, "gusts"): in saturated flight a wind that
+# varies in time does worse than any constant one (session 9: up to 0.51 m where the constant winds'
+# worst was 0.415 m), so each flight also meets GUST_TIME_CONSTANTS_S random gusts (gust_forces_n,
+# clipped to f_bar) and GUST_ALIGNED_PASSES gusts that push along the error of the flight before
+GUST_TIME_CONSTANTS_S = (0.05, 0.3, 1.0)
+GUST_ALIGNED_PASSES = 2
+
+
+def gust_set_n(p: QuadrotorParams, ts_s: np.ndarray, seed: int) -> list[np.ndarray]:
+    """The random gusts (one force per controller period at ts_s, |f| <= f_bar) of one flight."""
+    from .quadrotor import gust_forces_n
+
+    if p.disturbance_bound_n <= 0.0:
+        return []
+    return [gust_forces_n(ts_s, p.disturbance_bound_n, seed * 31 + k, tc)
+            for k, tc in enumerate(GUST_TIME_CONSTANTS_S)]
+
+
+def error_aligned_gust_n(p: QuadrotorParams, error_m: np.ndarray) -> np.ndarray:
+    """f_bar along the position error at each tick (rows = periods): a gust that pushes the vehicle
+    further from its reference wherever it already is off (an adversary that knows the flight)."""
+    e = np.asarray(error_m, dtype=float)
+    n = np.linalg.norm(e, axis=1, keepdims=True)
+    return np.where(n > 1e-9, p.disturbance_bound_n * e / np.maximum(n, 1e-12), 0.0)
+
+
+def gusty_flights(p: QuadrotorParams, fly_with, ts_s: np.ndarray, calm_error_m: np.ndarray,
+                  seed: int) -> list:
+    """fly_with(W) for each gust of the set: the random ones, then GUST_ALIGNED_PASSES passes of the
+    error-aligned one, each aligned with the error of the flight before (the calm one first).
+    fly_with returns (anything, error per tick); the list holds what it returned."""
+    out = [fly_with(W) for W in gust_set_n(p, ts_s, seed)]
+    if p.disturbance_bound_n <= 0.0:
+        return out
+    e = calm_error_m
+    for _ in range(GUST_ALIGNED_PASSES):
+        r = fly_with(error_aligned_gust_n(p, e[: len(ts_s)]))
+        out.append(r)
+        e = r[1]
+    return out
+
+
 @lru_cache(maxsize=64)
 def _bound_cached(key: tuple, p: QuadrotorParams, v_max: float, a_max: float) -> TrackingBound:
     gain = l1_gain_force_to_position(p)
@@ -655,6 +712,19 @@ def _bound_cached(key: tuple, p: QuadrotorParams, v_max: float, a_max: float) ->
             Xw = np.vstack([X[0][None], states])
             e_w = max(e_w, float(np.max(np.linalg.norm(Xw[:, :3] - ref_p, axis=1))))
             r_w = max(r_w, float(np.max(_residual_of(d, Xw, p, f))))
+        if winds:  # the gusts (time-varying, |f| <= f_bar): the wind column of the kernel
+            args0 = kernel_args(p, wind_n=np.zeros(3))
+
+            def fly_with(W, table=table, d=d, ref_p=ref_p, x0=X[0], args0=args0):
+                dt, sub, gains, consts, minv, lo, hi, tt = args0
+                states, _ = fly_kernel(x0, dt, sub, np.hstack([table, W]), gains, consts, minv, lo, hi, tt)
+                Xg = np.vstack([x0[None], states])
+                e = Xg[:, :3] - ref_p
+                return (float(np.max(np.linalg.norm(e, axis=1))), e,
+                        float(np.max(_residual_of(d, Xg, p, W))))
+
+            for e_g, _, r_g in gusty_flights(p, fly_with, ts[:-1], X[:, :3] - ref_p, len(errs)):
+                e_w, r_w = max(e_w, e_g), max(r_w, r_g)
         errs_w.append(e_w)
         resid_w.append(r_w)
     fracs = [f for _, f in cases]
@@ -679,7 +749,8 @@ def _bound_cached(key: tuple, p: QuadrotorParams, v_max: float, a_max: float) ->
                          smooth, tuple(f * a_max for f in CUT_FRACTIONS), jerk_cut, by_cut,
                          outer_error_l1_gain_s2(p), smooth_d, d_cut, jmax / p.controller_rate_hz,
                          wind_rest, wind_cut if winds else (), dw_rest, dw_cut if winds else (), inc,
-                         len(cases) * len(winds))
+                         len(cases) * len(winds),
+                         len(cases) * (len(GUST_TIME_CONSTANTS_S) + GUST_ALIGNED_PASSES) if winds else 0)
 
 
 def tracking_error_bound(p: QuadrotorParams, v_max_mps: float, a_max_mps2: float) -> TrackingBound:

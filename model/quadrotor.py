@@ -218,3 +218,29 @@ def hover_state(p: QuadrotorParams, position_m: np.ndarray, velocity_mps: np.nda
         x[10:13] = omega
     x[13:17] = hover_speed_rps(p) if rotor_rps is None else rotor_rps
     return x
+
+
+# --------------------------------------------------------------------------- disturbance input
+
+def gust_forces_n(ts_s: np.ndarray, f_bar_n: float, seed: int, time_constant_s: float = 0.3,
+                  mean_n: np.ndarray | None = None) -> np.ndarray:
+    """A gust: a bounded time-varying force (N, ENU) at ts_s (the controller ticks; the kernel
+    holds each over its period), |f(t)| <= f_bar_n at every tick.
+
+    Dryden-like: per axis a first-order Gauss-Markov process (time constant time_constant_s, unit
+    stationary variance, exact discretisation) around mean_n, scaled so that 2 sigma is f_bar, then
+    projected radially onto the ball |f| <= f_bar (the clip is what makes the bound hard; a gust
+    that reaches the bound is held there, in any direction). The tracking bounds cover any time
+    course within |f| <= f_bar (proofs/README 12, "gusts"); this only draws members of the class."""
+    ts = np.asarray(ts_s, dtype=float)
+    rng = np.random.default_rng(seed)
+    x = np.empty((len(ts), 3))
+    if len(ts) == 0:
+        return x
+    x[0] = rng.standard_normal(3)
+    for k in range(1, len(ts)):
+        phi = math.exp(-max(ts[k] - ts[k - 1], 0.0) / time_constant_s)
+        x[k] = phi * x[k - 1] + math.sqrt(1.0 - phi * phi) * rng.standard_normal(3)
+    f = (np.zeros(3) if mean_n is None else np.asarray(mean_n, dtype=float)) + 0.5 * f_bar_n * x
+    norm = np.linalg.norm(f, axis=1, keepdims=True)
+    return f * np.minimum(1.0, f_bar_n / np.maximum(norm, 1e-300))

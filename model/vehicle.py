@@ -239,10 +239,11 @@ class QuadrotorVehicle(Vehicle):
         running period keeps the command of the plan in force; the escape's reference starts at the
         next controller tick at or after t_s. Deterministic: the e2 certificate of this escape
         needs no premise on the vehicle's residual, only the disturbance part added by the caller.
-        Returns max(calm error, worst error under the constant winds of controller.wind_forces_n
-        less the linear disturbance part L1 x f_bar): the caller's calm + that part then covers the
-        windy flights, which in saturated flight exceed it (the linear part alone under-counts)."""
-        from .controller import fly_kernel, kernel_args, reference_table, step_response_bound_s
+        Returns max(calm error, worst error under the constant winds of controller.wind_forces_n and
+        the gusts of controller.gusty_flights less the linear disturbance part L1 x f_bar): the
+        caller's calm + that part then covers the windy flights, which in saturated flight exceed
+        it (the linear part alone under-counts)."""
+        from .controller import fly_kernel, gusty_flights, kernel_args, reference_table, step_response_bound_s
 
         self.advance(t_s)
         tc, dt = self.t_committed_s, self.dt
@@ -265,18 +266,25 @@ class QuadrotorVehicle(Vehicle):
         ref_v = escape.velocity(np.array([after[-1]]))[0]
         h_peak_s = 0.5 * step_response_bound_s(self.params)
 
-        def error(args: tuple) -> float:
+        def error(args: tuple, gust: np.ndarray | None = None) -> tuple[float, np.ndarray]:
             dt_, sub, gains, consts, minv, lo, hi, tt = args
-            states, _ = fly_kernel(self._x, dt_, sub, ref, gains, consts, minv, lo, hi, tt)
+            r = ref if gust is None else np.hstack([ref, gust])
+            states, _ = fly_kernel(self._x, dt_, sub, r, gains, consts, minv, lo, hi, tt)
             e = states[keep, 0:3] - ref_p
             tail = float(np.linalg.norm(e[-1])) + h_peak_s * float(np.linalg.norm(states[-1, 3:6] - ref_v))
-            return max(float(np.max(np.linalg.norm(e, axis=1))), tail)
+            # the error at the start of each period (what an error-aligned gust pushes along)
+            starts = np.vstack([self._x[None, 0:3], states[:-1, 0:3]]) - ref[:, 0:3]
+            return max(float(np.max(np.linalg.norm(e, axis=1))), tail), starts
 
-        calm = error(self._calm_args)
+        calm, calm_e = error(self._calm_args)
         # in saturated flight the wind's effect is not the linear part the caller adds
-        # (proofs/README 12): fly the escape under each constant wind of norm f_bar too, and return
-        # the windy worst less that part where it is larger, so that calm + part covers both
-        windy = max((error(a) for a in self._windy_args), default=0.0)
+        # (proofs/README 12): fly the escape under each constant wind of norm f_bar too, and under
+        # the gusts of controller.gusty_flights (session 9: a gust can do worse than any constant
+        # wind), and return the windy worst less that part where it is larger, so that calm + part
+        # covers them all
+        windy = max((error(a)[0] for a in self._windy_args), default=0.0)
+        gusts = gusty_flights(self.params, lambda W: error(self._calm_args, W), ts, calm_e, 0)
+        windy = max([windy, *(g[0] for g in gusts)])
         return max(calm, windy - self._linear_dist_m)
 
     def samples(self) -> tuple[np.ndarray, np.ndarray]:

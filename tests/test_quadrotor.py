@@ -624,3 +624,75 @@ def test_causal_leader_pursuing_online_flies_within_its_eps_l(targets, target_sp
         if not f.any():
             assert err + b.disturbance_m <= b.eps_m
             assert float(np.max(accel_residual(flown, ts, X, p))) <= b.delta_bar_mps2
+
+
+# --------------------------------------------------------------------------- session 9: gusts
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 10**6), st.floats(0.01, 3.0), st.floats(0.0, 1.0), vec)
+def test_gusts_are_bounded_and_a_constant_gust_column_is_the_constant_wind(seed, tau, frac, mean):
+    """gust_forces_n never exceeds f_bar at any tick, whatever its mean and time constant; the kernel's
+    per-period wind column with a constant force flies exactly the flight of that constant wind."""
+    from ebca.model.controller import REF_COLUMNS, fly_kernel, kernel_args, reference_table
+    from ebca.model.quadrotor import gust_forces_n
+
+    ts = 0.002 * np.arange(600)
+    f_bar = 0.5
+    W = gust_forces_n(ts, f_bar, seed, tau, mean_n=mean * frac)
+    assert W.shape == (600, 3) and np.max(np.linalg.norm(W, axis=1)) <= f_bar * (1 + 1e-12)
+    assert np.ptp(W, axis=0).max() > 0.0  # it varies in time
+    f = f_bar * frac * np.array([0.6, -0.8, 0.0])
+    tr = Flee(np.array([0.0, 0.0, 1.0]), np.zeros(3), np.array([1.2, 0.0, 0.0]), 0.1, 0.5)
+    x0 = hover_state(P, np.array([0.0, 0.0, 1.0]))
+    tab = reference_table(tr, ts[:200], P)
+    args_const = kernel_args(P, wind_n=f)
+    a, _ = fly_kernel(x0, args_const[0], args_const[1], tab, *args_const[2:])
+    args0 = kernel_args(P, wind_n=np.zeros(3))
+    col = np.hstack([tab, np.tile(f, (200, 1))])
+    assert col.shape[1] == REF_COLUMNS + 3
+    b, _ = fly_kernel(x0, args0[0], args0[1], col, *args0[2:])
+    assert np.array_equal(a, b)
+
+
+@settings(max_examples=8, deadline=None)
+@given(st.floats(0, 2 * np.pi), st.floats(0.0, 1.0), st.floats(0.0, 1.0), st.floats(0, 2 * np.pi),
+       st.floats(0.0, 1.2), st.integers(0, 10**6), st.floats(0.02, 2.0))
+def test_cut_in_escapes_under_random_gusts_stay_within_the_bound(pre_dir, pre_size, phase, aim, speed,
+                                                                 seed, tau):
+    """Gusts (proofs/README 12, "gusts"): an escape cut in mid-manoeuvre, flown under a random gust
+    |f(t)| <= f_bar the tables never flew (any seed, time constant), is tracked within the bound the
+    threshold and the e2 certificate use for its state (bound_at_state, with the gust flights in its
+    windy premise), and the error equation's theorem |e| <= ||h||_1 sup|delta| holds for it (delta
+    with the gust inside). The family's entry alone is not asserted: unseen gusts exceed it now and
+    then by a few per cent (bench/bench_gusts.py), which is why the threshold takes the bound."""
+    from dataclasses import replace
+
+    from ebca.model.controller import accel_residual as resid
+    from ebca.model.controller import fly_kernel, gusty_flights, initial_state, kernel_args, reference_table
+    from ebca.model.quadrotor import gust_forces_n
+
+    p = replace(P, disturbance_bound_n=0.5)
+    bound = tracking_error_bound(p, CUT_V_MAX, CUT_A_MAX)
+    assert bound.gust_cases == 50 * 5
+    ref, t_end, a0, j0 = _cut_in_escape(pre_dir, pre_size, phase, aim, speed)
+    dt, sub, gains, consts, minv, lo, hi, tt = kernel_args(p, wind_n=np.zeros(3))
+    n = int(round((t_end - 0.3) / dt))
+    ts = 0.3 + dt * np.arange(n + 1)
+    x0 = initial_state(ref, 0.3, p)
+    tab = reference_table(ref, ts[:-1], p)
+    ref_p = ref.position(ts)
+
+    def flight(W):
+        st_, _ = fly_kernel(x0, dt, sub, np.hstack([tab, W]), gains, consts, minv, lo, hi, tt)
+        X = np.vstack([x0[None], st_])
+        return X, X[:, :3] - ref_p
+
+    W = gust_forces_n(ts[:-1], p.disturbance_bound_n, seed, tau)
+    X, e = flight(W)
+    err = float(np.max(np.linalg.norm(e, axis=1)))
+    assert err <= bound.bound_at_state(a0, j0), (err, a0, j0, bound.bound_at_state(a0, j0))
+    delta = float(np.max(resid(ref, ts, X, p, wind_n=W)))
+    assert err <= bound.outer_l1_gain_s2 * delta + 1e-4
+    # the error-aligned gusts of the tables, on this flight: within the bound too
+    for _, e_a in gusty_flights(p, flight, ts[:-1], e[:n], seed)[-2:]:
+        assert float(np.max(np.linalg.norm(e_a, axis=1))) <= bound.bound_at_state(a0, j0)
