@@ -45,7 +45,7 @@ __all__ = ["ControllerDesign", "design_controller", "fly_kernel", "reference_tab
            "initial_state", "REF_COLUMNS", "BRYSON", "CUT_FRACTIONS", "escape_cases",
            "outer_error_l1_gain_s2", "accel_residual", "outer_error_impulse", "step_response_bound_s",
            "residual_convolution_m", "WIND_DIRECTIONS", "wind_forces_n", "GUST_TIME_CONSTANTS_S",
-           "GUST_ALIGNED_PASSES", "gust_set_n", "error_aligned_gust_n", "gusty_flights"]
+           "GUST_ALIGNED_PASSES", "gust_set_n", "error_aligned_gust_n", "gusty_flights", "cut_in_premise"]
 
 REF_COLUMNS = 15  # p(3) v(3) a(3) w_r(3) w_r'(3)
 
@@ -751,6 +751,27 @@ def _bound_cached(key: tuple, p: QuadrotorParams, v_max: float, a_max: float) ->
                          wind_rest, wind_cut if winds else (), dw_rest, dw_cut if winds else (), inc,
                          len(cases) * len(winds),
                          len(cases) * (len(GUST_TIME_CONSTANTS_S) + GUST_ALIGNED_PASSES) if winds else 0)
+
+
+def cut_in_premise(v_max_mps: float, a_max_mps2: float, p: QuadrotorParams) -> str:
+    """The sample the follower's eps after a cut-in (an e2 switch mid-manoeuvre) rests on, counted
+    from escape_cases itself: the tables' per-entry residuals and errors are measured on these
+    flights, not derived (proofs/README 12, "the follower's eps after a cut-in")."""
+    cases = escape_cases(v_max_mps, a_max_mps2, cut_fractions=CUT_FRACTIONS)
+    cuts = sum(1 for _, f in cases if f > 0.0)
+    gusts = len(GUST_TIME_CONSTANTS_S) + GUST_ALIGNED_PASSES if p.disturbance_bound_n > 0.0 else 0
+    winds = len(wind_forces_n(p))
+    from fractions import Fraction
+
+    levels = ", ".join(str(Fraction(f).limit_denominator(1024)) for f in CUT_FRACTIONS)
+    return (f"the follower's eps after a cut-in (a plan switch mid-manoeuvre) is measured, not derived: "
+            f"{cuts} switches of {len(cases)} escapes (2 escape directions, an axis and a diagonal; "
+            f"3 escapes without a switch each; the previous plan a C^4 velocity reversal across the "
+            f"escape direction, cut at {len(CUT_FRACTIONS)} acceleration levels ({levels}) x a_max = "
+            f"{a_max_mps2:g} m/s^2, at mid-ramp and, below a_max, where its acceleration rises and "
+            f"falls through that level), each flown calm, under {winds} constant winds and {gusts} "
+            f"gusts of norm <= f_bar ({len(cases) * (1 + winds + gusts)} flights); random unseen "
+            f"cut-ins and gusts are checked against it by hypothesis (tests/test_quadrotor.py)")
 
 
 def tracking_error_bound(p: QuadrotorParams, v_max_mps: float, a_max_mps2: float) -> TrackingBound:

@@ -678,10 +678,16 @@ def threshold(spec: Spec, net: Network) -> Certificate:
     neg = z3.RealVal(str(_exact(e_bar))) < to_z3(cl) + z3.RealVal(str(_exact(eps)))
     # a quadrotor's eps rests on measured premises (proofs/README 12): a proof from it is statistical
     measured = [s for s, q in (("the follower's sup|delta| per table entry, calm and under 14 constant "
-                                "winds of norm f_bar (the escape family)", "follower_quadrotor"),
+                                "winds and 5 gusts of norm <= f_bar (the escape family)",
+                                "follower_quadrotor"),
                                ("the leader's sup|delta| on its smoothed references (below the derived "
                                 "J dt, which is used)", "leader_quadrotor"))
                 if getattr(spec, q, None) is not None]
+    if getattr(spec, "follower_quadrotor", None) is not None:  # its sample, counted from the family
+        from ebca.model.controller import cut_in_premise
+
+        measured.append(cut_in_premise(spec.follower_v_max_mps, spec.follower_a_max_mps2,
+                                       spec.follower_quadrotor))
     cert = _decide(
         "threshold e_bar is large enough to escape", "threshold",
         [f"v_L,max = {spec.leader_v_max_mps:g} <= v_F,max = {spec.follower_v_max_mps:g} m/s",

@@ -242,9 +242,10 @@ def test_e2_certificate_and_monitor_use_the_computed_bound():
             assert cert >= prev[2] - 1e-12  # more acceleration and jerk at the switch: no smaller eps
         prev = (a, j, cert) if prev is None or (a >= prev[0] and j >= prev[1]) else prev
     # a cruise state's measured acceleration is never exactly zero: it gets the smallest entry,
-    # within 3 mm of the rest figure (the windy flights' sup|delta| of that entry: 1.09 against 1.00
-    # m/s^2), far below the a_max/16 entry it fell to before the small entries existed
-    assert b.bound_at_state(0.0, 0.0) <= b.bound_at_state(2e-5, 0.0) <= b.bound_at_state(0.0, 0.0) + 0.003
+    # within 10 mm of the rest figure (the windy flights' sup|delta| of that entry: 1.25 against 1.00
+    # m/s^2 since session 9's gust flights, 1.09 with constant winds only: 3 mm then), far below the
+    # a_max/16 entry it fell to before the small entries existed
+    assert b.bound_at_state(0.0, 0.0) <= b.bound_at_state(2e-5, 0.0) <= b.bound_at_state(0.0, 0.0) + 0.010
     assert b.bound_at_state(2e-5, 0.0) < 0.5 * b.bound_at_state(0.0625 * 11.5, 0.0)
     pm = load_spec(SCENARIOS / "paper-1.toml")
     assert monitor_tracking_error_m(pm) == escape_tracking_error_m(pm, 5.0) == pm.tracking_error_bound_m
@@ -329,3 +330,17 @@ def test_leader_reference_smoothing_is_a_leader_key_with_a_clear_error():
     with pytest.raises(SpecError) as exc:
         parse_spec(_with(reference="causal"), "q.toml")
     assert exc.value.key.startswith("follower.quadrotor")
+
+
+def test_threshold_states_the_cut_in_sample_among_its_measured_premises():
+    """The follower's eps after a cut-in is measured (issue 9 item 4): the threshold's premise list says
+    so with the sample it rests on, counted from the escape family (44 switches of 50 escapes, flown
+    calm, under 14 constant winds and 5 gusts), and a point-mass spec has no such premise."""
+    spec = load_spec(SCENARIOS / "paper-3-quad.toml")
+    cert = threshold(spec, build_network(spec))
+    cut = [pr for pr in cert.premises if "after a cut-in" in pr]
+    assert len(cut) == 1 and cut[0].startswith("measured premise: ")
+    assert "44 switches of 50 escapes" in cut[0] and "14 constant winds and 5 gusts" in cut[0]
+    assert "3/4" in cut[0] and "(1000 flights)" in cut[0]
+    plain = load_spec(SCENARIOS / "paper-3.toml")
+    assert not any("cut-in" in pr for pr in threshold(plain, build_network(plain)).premises)
