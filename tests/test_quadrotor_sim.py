@@ -344,3 +344,33 @@ def test_threshold_states_the_cut_in_sample_among_its_measured_premises():
     assert "3/4" in cut[0] and "(1000 flights)" in cut[0]
     plain = load_spec(SCENARIOS / "paper-3.toml")
     assert not any("cut-in" in pr for pr in threshold(plain, build_network(plain)).premises)
+
+
+def test_a_causal_leader_flies_its_switch_through_the_causal_filter():
+    """fly_leader takes the filter from the leader's spec: paper-3-quad's leader (a switch at 1.5 s)
+    with reference = "causal" is flown further from what it sends than the centred eps_L allows (it
+    lags in straight flight, and it does not start turning before it has turned), within its own
+    causal eps_L, and it starts turning only after the switch (the centred one turns 0.72 s early)."""
+    from ebca.model.leader import leader_from_spec
+    from ebca.model.vehicle import fly_leader, leader_deviation_bound_m
+
+    data = _with()
+    data["leader"]["quadrotor"]["reference"] = "causal"
+    causal, centred = parse_spec(data, "q.toml"), parse_spec(_with(), "q.toml")
+    out = {}
+    for name, spec in (("causal", causal), ("centred", centred)):
+        motion = leader_from_spec(spec)
+        flown = fly_leader(spec, motion)
+        ts = flown.ts[flown.ts <= spec.horizon_s]
+        dev = np.linalg.norm(flown.position(ts) - motion.positions(ts), axis=1)
+        # the heading of the flown velocity leaves the plan's (-20 deg) at the turn
+        v = flown.states[: len(ts), 3:5]
+        head = np.degrees(np.arctan2(v[:, 1], v[:, 0]))
+        moving = np.linalg.norm(v, axis=1) > 0.3
+        t_turn = float(ts[np.argmax(moving & (np.abs(head + 20.0) > 1.0) & (ts > 0.5))])
+        out[name] = (float(dev.max()), leader_deviation_bound_m(spec.leader_quadrotor, spec.leader_v_max_mps),
+                     t_turn)
+    (d_c, b_c, t_c), (d_m, b_m, t_m) = out["causal"], out["centred"]
+    assert d_m <= b_m < d_c <= b_c
+    switch = causal.leader_motion.switch_time_s
+    assert t_m < switch - 0.3 and switch <= t_c, (t_m, t_c)
