@@ -59,6 +59,10 @@ class QuadrotorParams:
     # a leader's prefilter (model/reference_filter.py): "centred" (previews 1.5 T of its own motion)
     # or "causal" (reads only the past); spec [leader.quadrotor] reference; unused for a follower
     reference_smoothing: str = "centred"
+    # a gust in the simulation (GustProcess): 0 = none (the constant wind_force_n alone); else the
+    # Gauss-Markov time constant, around wind_force_n, clipped to |f| <= disturbance_bound_n
+    gust_time_constant_s: float = 0.0
+    gust_seed: int = 0
 
     @property
     def inertia(self) -> np.ndarray:
@@ -69,7 +73,7 @@ class QuadrotorParams:
         return (self.mass_kg, self.k_thrust, self.k_drag, self.arm_m, tuple(self.inertia_kgm2),
                 self.n_min_rps, self.n_max_rps, self.tilt_max_deg, self.motor_time_constant_s,
                 tuple(self.wind_force_n), self.disturbance_bound_n, self.controller_rate_hz,
-                self.integration_rate_hz, self.reference_smoothing)
+                self.integration_rate_hz, self.reference_smoothing, self.gust_time_constant_s, self.gust_seed)
 
 
 def mixer_matrix(p: QuadrotorParams) -> np.ndarray:
@@ -244,3 +248,33 @@ def gust_forces_n(ts_s: np.ndarray, f_bar_n: float, seed: int, time_constant_s: 
     f = (np.zeros(3) if mean_n is None else np.asarray(mean_n, dtype=float)) + 0.5 * f_bar_n * x
     norm = np.linalg.norm(f, axis=1, keepdims=True)
     return f * np.minimum(1.0, f_bar_n / np.maximum(norm, 1e-300))
+
+
+class GustProcess:
+    """The gust a simulated vehicle meets: gust_forces_n's process on the controller's tick grid
+    (period dt_s from t0_s), drawn as far as asked and never redrawn, so a vehicle that integrates
+    ahead on a copy and later commits sees the same force in each period. Around p.wind_force_n,
+    |f| <= p.disturbance_bound_n at every tick."""
+
+    def __init__(self, p: QuadrotorParams, dt_s: float) -> None:
+        self.f_bar, self.tau = float(p.disturbance_bound_n), float(p.gust_time_constant_s)
+        self.dt = float(dt_s)
+        self.mean = np.asarray(p.wind_force_n, dtype=float)
+        self._rng = np.random.default_rng(int(p.gust_seed))
+        self._x = np.empty((0, 3))
+
+    def rows(self, k0: int, n: int) -> np.ndarray:
+        """The forces (N, ENU) of periods k0 .. k0 + n - 1."""
+        need = k0 + n
+        if need > len(self._x):
+            phi = math.exp(-self.dt / self.tau)
+            add = np.empty((need - len(self._x), 3))
+            prev = self._x[-1] if len(self._x) else None
+            for i in range(len(add)):
+                z = self._rng.standard_normal(3)
+                prev = z if prev is None else phi * prev + math.sqrt(1.0 - phi * phi) * z
+                add[i] = prev
+            self._x = np.vstack([self._x, add])
+        f = self.mean + 0.5 * self.f_bar * self._x[k0:need]
+        norm = np.linalg.norm(f, axis=1, keepdims=True)
+        return f * np.minimum(1.0, self.f_bar / np.maximum(norm, 1e-300))

@@ -183,6 +183,12 @@ class QuadrotorVehicle(Vehicle):
         self.args = kernel_args(params, self.design, self.wind)
         self.dt = self.args[0]
         self.t0 = t0_s
+        # a gust (spec gust_time_constant_s > 0): one force per controller period, fed to the kernel
+        self.gust = None
+        if params.gust_time_constant_s > 0.0 and wind_n is None:
+            from .quadrotor import GustProcess
+
+            self.gust = GustProcess(params, self.dt)
         x0 = initial_state(reference, t0_s, params)
         self._chunks: list[np.ndarray] = [x0[None]]
         self._x = x0
@@ -201,6 +207,8 @@ class QuadrotorVehicle(Vehicle):
             return
         ts = self.t0 + self.dt * (self._k + np.arange(n))
         ref = reference_table(self.reference, ts, self.params)
+        if self.gust is not None:
+            ref = np.hstack([ref, self.gust.rows(self._k, n)])
         states, sat = fly_kernel(self._x, *self.args[:2], ref, *self.args[2:])
         self.saturated_periods += int(sat)
         self._chunks.append(states)
@@ -214,7 +222,8 @@ class QuadrotorVehicle(Vehicle):
         """Position, velocity and acceleration (thrust along the body z axis, weight and
         wind) of the vehicle at t_s: the e2 escape starts there."""
         x = self._state_at(t_s)
-        acc = _accelerations(self.params, x[None], self.wind)[0]
+        wind = self.wind if self.gust is None else self.gust.rows(self._k, 1)
+        acc = _accelerations(self.params, x[None], wind)[0]
         return x[0:3].copy(), x[3:6].copy(), acc
 
     def _state_at(self, t_s: float) -> np.ndarray:
@@ -227,6 +236,8 @@ class QuadrotorVehicle(Vehicle):
         # the running period: its command is held, so integrate a copy for the remainder
         dt, sub, gains, consts, minv, lo, hi, tt = self.args
         ref = reference_table(self.reference, np.array([self.t_committed_s]), self.params)
+        if self.gust is not None:
+            ref = np.hstack([ref, self.gust.rows(self._k, 1)])
         frac_sub = max(int(np.ceil(sub * rest / dt)), 1)
         states, _ = fly_kernel(self._x, rest, frac_sub, ref, gains, consts, minv, lo, hi, tt)
         return states[-1]
@@ -295,7 +306,11 @@ class QuadrotorVehicle(Vehicle):
     def motion(self, t_end_s: float) -> SampledMotion:
         self.advance(t_end_s + self.dt)
         ts, X = self.samples()
-        return SampledMotion(ts, X, _accelerations(self.params, X, self.wind))
+        wind = self.wind
+        if self.gust is not None:  # row k is the state after period k - 1: that period's force
+            g = self.gust.rows(0, max(len(X) - 1, 1))
+            wind = np.vstack([g[:1], g])[: len(X)]
+        return SampledMotion(ts, X, _accelerations(self.params, X, wind))
 
     def track(self, reference: Trajectory) -> Trajectory:
         raise NotImplementedError("QuadrotorVehicle flies the reference it was built with: use motion()")
@@ -389,6 +404,8 @@ def parse_vehicle(r, source: str):
         disturbance_bound_n=qt.get("disturbance_bound_n", "number", DEFAULT_DISTURBANCE_N, nonneg=True),
         controller_rate_hz=qt.get("controller_rate_hz", "number", d.controller_rate_hz, positive=True),
         integration_rate_hz=qt.get("integration_rate_hz", "number", d.integration_rate_hz, positive=True),
+        gust_time_constant_s=qt.get("gust_time_constant_s", "number", 0.0, nonneg=True),
+        gust_seed=qt.get("gust_seed", "int", 0, nonneg=True),
         # only a leader has a prefilter (for a follower the key is unknown, and named as such)
         **({"reference_smoothing": qt.get("reference", "str", d.reference_smoothing,
                                           choices=REFERENCE_MODES)} if r.prefix == "leader." else {}),
@@ -412,6 +429,9 @@ def parse_vehicle(r, source: str):
         raise SpecError(source, pre + "integration_rate_hz",
                         f">= max(1000, controller_rate_hz = {params.controller_rate_hz:g}) Hz",
                         params.integration_rate_hz)
+    if params.gust_time_constant_s > 0.0 and params.disturbance_bound_n <= 0.0:
+        raise SpecError(source, pre + "gust_time_constant_s", "0 (no gust) unless disturbance_bound_n > 0 "
+                        "(the gust is clipped to that bound)", params.gust_time_constant_s)
     if float(np.linalg.norm(params.wind_force_n)) > params.disturbance_bound_n + 1e-12:
         raise SpecError(source, pre + "wind_force_n", f"a force of norm <= disturbance_bound_n = "
                         f"{params.disturbance_bound_n:g} N (the bound the tracking error covers)",

@@ -374,3 +374,48 @@ def test_a_causal_leader_flies_its_switch_through_the_causal_filter():
     assert d_m <= b_m < d_c <= b_c
     switch = causal.leader_motion.switch_time_s
     assert t_m < switch - 0.3 and switch <= t_c, (t_m, t_c)
+
+
+def test_a_gust_in_the_simulation_is_one_bounded_force_per_period_whatever_the_queries():
+    """[*.quadrotor] gust_time_constant_s > 0: the simulated vehicle meets a gust (GustProcess, around
+    wind_force_n, |f| <= disturbance_bound_n). The force of each period is drawn once, so a vehicle
+    queried at odd instants (the simulator integrates the running period on copies) flies exactly the
+    flight of one pass of the kernel with that gust column; the gust differs from the constant wind's
+    flight; the leader under a gust stays within eps_L (its loop is unsaturated: the linear part
+    covers any time course); a gust without a disturbance bound is a SpecError naming the key."""
+    from ebca.model.controller import fly_kernel, reference_table
+    from ebca.model.leader import leader_from_spec
+    from ebca.model.quadrotor import GustProcess
+    from ebca.model.trajectory import Flee
+    from ebca.model.vehicle import QuadrotorVehicle, fly_leader, leader_deviation_bound_m
+
+    data = _with(gust_time_constant_s=0.3, gust_seed=3)
+    data["leader"]["quadrotor"].update(gust_time_constant_s=0.1, gust_seed=5)
+    spec = parse_spec(data, "q.toml")
+    p = spec.follower_quadrotor
+    assert p.gust_time_constant_s == 0.3 and spec.leader_quadrotor.gust_seed == 5
+    ref = Flee(np.array([0.0, 0.0, 1.0]), np.array([0.5, 0.0, 0.0]), np.array([0.0, 1.2, 0.0]), 0.4, 0.5)
+    veh = QuadrotorVehicle(p, ref)
+    for t in (0.0031, 0.2, 0.2017, 0.5, 0.777, 1.2):
+        veh.position(t)
+        veh.measured_state(t)
+    veh.advance(1.5)
+    ts, X = veh.samples()
+    n = len(X) - 1
+    W = GustProcess(p, veh.dt).rows(0, n)
+    assert np.max(np.linalg.norm(W, axis=1)) <= p.disturbance_bound_n * (1 + 1e-12) and np.ptp(W) > 0.1
+    one, _ = fly_kernel(X[0], veh.dt, veh.args[1], np.hstack([reference_table(ref, ts[:-1], p), W]),
+                        *veh.args[2:])
+    assert np.array_equal(one, X[1:])
+    calm = QuadrotorVehicle(replace(p, gust_time_constant_s=0.0), ref)
+    calm.advance(1.5)
+    assert np.max(np.abs(calm.samples()[1][:, :3] - X[:, :3])) > 1e-4
+    motion = leader_from_spec(spec)
+    flown = fly_leader(spec, motion)
+    tl = flown.ts[flown.ts <= spec.horizon_s]
+    dev = float(np.max(np.linalg.norm(flown.position(tl) - motion.positions(tl), axis=1)))
+    assert dev <= leader_deviation_bound_m(spec.leader_quadrotor, spec.leader_v_max_mps)
+    bad = _with(gust_time_constant_s=0.3, disturbance_bound_n=0.0)
+    with pytest.raises(SpecError) as exc:
+        parse_spec(bad, "q.toml")
+    assert exc.value.key == "follower.quadrotor.gust_time_constant_s"
