@@ -757,12 +757,12 @@ def cut_in_premise(v_max_mps: float, a_max_mps2: float, p: QuadrotorParams) -> s
     """The sample the follower's eps after a cut-in (an e2 switch mid-manoeuvre) rests on, counted
     from escape_cases itself: the tables' per-entry residuals and errors are measured on these
     flights, not derived (proofs/README 12, "the follower's eps after a cut-in")."""
+    from fractions import Fraction
+
     cases = escape_cases(v_max_mps, a_max_mps2, cut_fractions=CUT_FRACTIONS)
     cuts = sum(1 for _, f in cases if f > 0.0)
     gusts = len(GUST_TIME_CONSTANTS_S) + GUST_ALIGNED_PASSES if p.disturbance_bound_n > 0.0 else 0
     winds = len(wind_forces_n(p))
-    from fractions import Fraction
-
     levels = ", ".join(str(Fraction(f).limit_denominator(1024)) for f in CUT_FRACTIONS)
     return (f"the follower's eps after a cut-in (a plan switch mid-manoeuvre) is measured, not derived: "
             f"{cuts} switches of {len(cases)} escapes (2 escape directions, an axis and a diagonal; "

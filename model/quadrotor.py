@@ -233,9 +233,10 @@ def gust_forces_n(ts_s: np.ndarray, f_bar_n: float, seed: int, time_constant_s: 
 
     Dryden-like: per axis a first-order Gauss-Markov process (time constant time_constant_s, unit
     stationary variance, exact discretisation) around mean_n, scaled so that 2 sigma is f_bar, then
-    projected radially onto the ball |f| <= f_bar (the clip is what makes the bound hard; a gust
-    that reaches the bound is held there, in any direction). The tracking bounds cover any time
-    course within |f| <= f_bar (proofs/README 12, "gusts"); this only draws members of the class."""
+    projected radially onto the ball |f| <= f_bar (the clip makes the bound hard: with sigma = f_bar/2
+    per axis a gust spends about a quarter of its time at |f| = f_bar, in changing directions). The
+    tracking bounds cover any time course within |f| <= f_bar (proofs/README 12, "gusts"); this only
+    draws members of the class."""
     ts = np.asarray(ts_s, dtype=float)
     rng = np.random.default_rng(seed)
     x = np.empty((len(ts), 3))
@@ -252,9 +253,9 @@ def gust_forces_n(ts_s: np.ndarray, f_bar_n: float, seed: int, time_constant_s: 
 
 class GustProcess:
     """The gust a simulated vehicle meets: gust_forces_n's process on the controller's tick grid
-    (period dt_s from t0_s), drawn as far as asked and never redrawn, so a vehicle that integrates
-    ahead on a copy and later commits sees the same force in each period. Around p.wind_force_n,
-    |f| <= p.disturbance_bound_n at every tick."""
+    (period dt_s, row k = period k of the vehicle), drawn as far as asked and never redrawn, so a
+    vehicle that integrates ahead on a copy and later commits sees the same force in each period.
+    Around p.wind_force_n, |f| <= p.disturbance_bound_n at every tick."""
 
     def __init__(self, p: QuadrotorParams, dt_s: float) -> None:
         self.f_bar, self.tau = float(p.disturbance_bound_n), float(p.gust_time_constant_s)

@@ -507,7 +507,9 @@ def flown_escape_tracking_error_m(spec, flown_no_wind_m: float) -> float:
     rejects a certified escape), plus the leader's eps_L (proofs/README 12, "the escape's own
     flight"). No table entry and no premise on the residual: the state and the escape are known.
     escape_error_m returns the calm error or, if larger, the worst error under the constant winds
-    of norm f_bar less the linear part, so the sum covers the windy flights (saturated flight)."""
+    of norm f_bar and the 5 gusts of controller.gusty_flights less the linear part, so the sum
+    covers the windy flights (saturated flight): a worst case over those, not a bound over every
+    gust (proofs/README 12, "gusts")."""
     p = getattr(spec, "follower_quadrotor", None)
     if p is None:
         return effective_tracking_error_m(spec)
