@@ -183,6 +183,12 @@ class QuadrotorVehicle(Vehicle):
         self.args = kernel_args(params, self.design, self.wind)
         self.dt = self.args[0]
         self.t0 = t0_s
+        # a gust (spec gust_time_constant_s > 0): one force per controller period, fed to the kernel
+        self.gust = None
+        if params.gust_time_constant_s > 0.0 and wind_n is None:
+            from .quadrotor import GustProcess
+
+            self.gust = GustProcess(params, self.dt)
         x0 = initial_state(reference, t0_s, params)
         self._chunks: list[np.ndarray] = [x0[None]]
         self._x = x0
@@ -201,6 +207,8 @@ class QuadrotorVehicle(Vehicle):
             return
         ts = self.t0 + self.dt * (self._k + np.arange(n))
         ref = reference_table(self.reference, ts, self.params)
+        if self.gust is not None:
+            ref = np.hstack([ref, self.gust.rows(self._k, n)])
         states, sat = fly_kernel(self._x, *self.args[:2], ref, *self.args[2:])
         self.saturated_periods += int(sat)
         self._chunks.append(states)
@@ -214,7 +222,8 @@ class QuadrotorVehicle(Vehicle):
         """Position, velocity and acceleration (thrust along the body z axis, weight and
         wind) of the vehicle at t_s: the e2 escape starts there."""
         x = self._state_at(t_s)
-        acc = _accelerations(self.params, x[None], self.wind)[0]
+        wind = self.wind if self.gust is None else self.gust.rows(self._k, 1)
+        acc = _accelerations(self.params, x[None], wind)[0]
         return x[0:3].copy(), x[3:6].copy(), acc
 
     def _state_at(self, t_s: float) -> np.ndarray:
@@ -227,6 +236,8 @@ class QuadrotorVehicle(Vehicle):
         # the running period: its command is held, so integrate a copy for the remainder
         dt, sub, gains, consts, minv, lo, hi, tt = self.args
         ref = reference_table(self.reference, np.array([self.t_committed_s]), self.params)
+        if self.gust is not None:
+            ref = np.hstack([ref, self.gust.rows(self._k, 1)])
         frac_sub = max(int(np.ceil(sub * rest / dt)), 1)
         states, _ = fly_kernel(self._x, rest, frac_sub, ref, gains, consts, minv, lo, hi, tt)
         return states[-1]
@@ -239,10 +250,11 @@ class QuadrotorVehicle(Vehicle):
         running period keeps the command of the plan in force; the escape's reference starts at the
         next controller tick at or after t_s. Deterministic: the e2 certificate of this escape
         needs no premise on the vehicle's residual, only the disturbance part added by the caller.
-        Returns max(calm error, worst error under the constant winds of controller.wind_forces_n
-        less the linear disturbance part L1 x f_bar): the caller's calm + that part then covers the
-        windy flights, which in saturated flight exceed it (the linear part alone under-counts)."""
-        from .controller import fly_kernel, kernel_args, reference_table, step_response_bound_s
+        Returns max(calm error, worst error under the constant winds of controller.wind_forces_n and
+        the gusts of controller.gusty_flights less the linear disturbance part L1 x f_bar): the
+        caller's calm + that part then covers the windy flights, which in saturated flight exceed
+        it (the linear part alone under-counts)."""
+        from .controller import fly_kernel, gusty_flights, kernel_args, reference_table, step_response_bound_s
 
         self.advance(t_s)
         tc, dt = self.t_committed_s, self.dt
@@ -265,18 +277,25 @@ class QuadrotorVehicle(Vehicle):
         ref_v = escape.velocity(np.array([after[-1]]))[0]
         h_peak_s = 0.5 * step_response_bound_s(self.params)
 
-        def error(args: tuple) -> float:
+        def error(args: tuple, gust: np.ndarray | None = None) -> tuple[float, np.ndarray]:
             dt_, sub, gains, consts, minv, lo, hi, tt = args
-            states, _ = fly_kernel(self._x, dt_, sub, ref, gains, consts, minv, lo, hi, tt)
+            r = ref if gust is None else np.hstack([ref, gust])
+            states, _ = fly_kernel(self._x, dt_, sub, r, gains, consts, minv, lo, hi, tt)
             e = states[keep, 0:3] - ref_p
             tail = float(np.linalg.norm(e[-1])) + h_peak_s * float(np.linalg.norm(states[-1, 3:6] - ref_v))
-            return max(float(np.max(np.linalg.norm(e, axis=1))), tail)
+            # the error at the start of each period (what an error-aligned gust pushes along)
+            starts = np.vstack([self._x[None, 0:3], states[:-1, 0:3]]) - ref[:, 0:3]
+            return max(float(np.max(np.linalg.norm(e, axis=1))), tail), starts
 
-        calm = error(self._calm_args)
+        calm, calm_e = error(self._calm_args)
         # in saturated flight the wind's effect is not the linear part the caller adds
-        # (proofs/README 12): fly the escape under each constant wind of norm f_bar too, and return
-        # the windy worst less that part where it is larger, so that calm + part covers both
-        windy = max((error(a) for a in self._windy_args), default=0.0)
+        # (proofs/README 12): fly the escape under each constant wind of norm f_bar too, and under
+        # the gusts of controller.gusty_flights (session 9: a gust can do worse than any constant
+        # wind), and return the windy worst less that part where it is larger, so that calm + part
+        # covers them all
+        windy = max((error(a)[0] for a in self._windy_args), default=0.0)
+        gusts = gusty_flights(self.params, lambda W: error(self._calm_args, W), ts, calm_e, 0)
+        windy = max([windy, *(g[0] for g in gusts)])
         return max(calm, windy - self._linear_dist_m)
 
     def samples(self) -> tuple[np.ndarray, np.ndarray]:
@@ -287,7 +306,11 @@ class QuadrotorVehicle(Vehicle):
     def motion(self, t_end_s: float) -> SampledMotion:
         self.advance(t_end_s + self.dt)
         ts, X = self.samples()
-        return SampledMotion(ts, X, _accelerations(self.params, X, self.wind))
+        wind = self.wind
+        if self.gust is not None:  # row k is the state after period k - 1: that period's force
+            g = self.gust.rows(0, max(len(X) - 1, 1))
+            wind = np.vstack([g[:1], g])[: len(X)]
+        return SampledMotion(ts, X, _accelerations(self.params, X, wind))
 
     def track(self, reference: Trajectory) -> Trajectory:
         raise NotImplementedError("QuadrotorVehicle flies the reference it was built with: use motion()")
@@ -352,6 +375,7 @@ def parse_vehicle(r, source: str):
     limit >= 90 deg, ... are SpecErrors.
     """
     from .quadrotor import G_MPS2, QuadrotorParams
+    from .reference_filter import REFERENCE_MODES
     from .spec import SpecError
 
     kind = r.get("vehicle", "str", "point_mass", choices=VEHICLES)
@@ -380,6 +404,11 @@ def parse_vehicle(r, source: str):
         disturbance_bound_n=qt.get("disturbance_bound_n", "number", DEFAULT_DISTURBANCE_N, nonneg=True),
         controller_rate_hz=qt.get("controller_rate_hz", "number", d.controller_rate_hz, positive=True),
         integration_rate_hz=qt.get("integration_rate_hz", "number", d.integration_rate_hz, positive=True),
+        gust_time_constant_s=qt.get("gust_time_constant_s", "number", 0.0, nonneg=True),
+        gust_seed=qt.get("gust_seed", "int", 0, nonneg=True),
+        # only a leader has a prefilter (for a follower the key is unknown, and named as such)
+        **({"reference_smoothing": qt.get("reference", "str", d.reference_smoothing,
+                                          choices=REFERENCE_MODES)} if r.prefix == "leader." else {}),
     )
     pre = qt.prefix
     if params.tilt_max_deg >= 90.0:
@@ -400,6 +429,9 @@ def parse_vehicle(r, source: str):
         raise SpecError(source, pre + "integration_rate_hz",
                         f">= max(1000, controller_rate_hz = {params.controller_rate_hz:g}) Hz",
                         params.integration_rate_hz)
+    if params.gust_time_constant_s > 0.0 and params.disturbance_bound_n <= 0.0:
+        raise SpecError(source, pre + "gust_time_constant_s", "0 (no gust) unless disturbance_bound_n > 0 "
+                        "(the gust is clipped to that bound)", params.gust_time_constant_s)
     if float(np.linalg.norm(params.wind_force_n)) > params.disturbance_bound_n + 1e-12:
         raise SpecError(source, pre + "wind_force_n", f"a force of norm <= disturbance_bound_n = "
                         f"{params.disturbance_bound_n:g} N (the bound the tracking error covers)",
@@ -475,7 +507,9 @@ def flown_escape_tracking_error_m(spec, flown_no_wind_m: float) -> float:
     rejects a certified escape), plus the leader's eps_L (proofs/README 12, "the escape's own
     flight"). No table entry and no premise on the residual: the state and the escape are known.
     escape_error_m returns the calm error or, if larger, the worst error under the constant winds
-    of norm f_bar less the linear part, so the sum covers the windy flights (saturated flight)."""
+    of norm f_bar and the 5 gusts of controller.gusty_flights less the linear part, so the sum
+    covers the windy flights (saturated flight): a worst case over those, not a bound over every
+    gust (proofs/README 12, "gusts")."""
     p = getattr(spec, "follower_quadrotor", None)
     if p is None:
         return effective_tracking_error_m(spec)
@@ -791,11 +825,12 @@ def _width_cached(key: tuple, p, v_max_mps: float) -> float:
 
 
 def leader_flown_reference(p, v_max_mps: float, sent: Trajectory, t_end_s: float = math.inf) -> Trajectory:
-    """What the quadrotor leader's controller flies for the reference it sends: the centred
-    three-box smoothing of width leader_filter_width_s (held past t_end_s)."""
+    """What the quadrotor leader's controller flies for the reference it sends: the three-box
+    smoothing of width leader_filter_width_s (held past t_end_s), centred or causal as
+    p.reference_smoothing says."""
     from .reference_filter import BoxSmoothed
 
-    return BoxSmoothed(sent, leader_filter_width_s(p, v_max_mps), t_end_s)
+    return BoxSmoothed(sent, leader_filter_width_s(p, v_max_mps), t_end_s, p.reference_smoothing)
 
 
 @dataclass(frozen=True)
@@ -806,7 +841,7 @@ class LeaderBound:
 
     eps_m: float
     disturbance_m: float  # L1 gain force -> position of the linear closed loop x f_bar
-    lag_m: float  # |w~ - w| <= v_L (LAG_FACTOR T + h/2): the prefilter's own offset (derived)
+    lag_m: float  # |w~ - w| <= v_L (13/32 T + h/2) centred, v_L (1.5 T + 1.5 h) causal (derived)
     residual_m: float  # ||h||_1 x delta_bar: the smoothed loop's unrealised acceleration
     width_s: float  # the prefilter's box width T (derived from the rotor and tilt limits)
     accel_mps2: float  # the smoothings' derived bounds (any sent reference)
@@ -819,14 +854,16 @@ class LeaderBound:
     flown_m: float  # the worst distance from the sent reference flown over the cases (no wind)
     cases: int
     saturated_periods: int  # over the cases (0: the derived feasibility shows in flight)
+    mode: str = "centred"  # the prefilter: "centred" (previews 1.5 T) or "causal" (the past only)
 
     def report(self) -> str:
         lo, hi = self.rotor_range_rps
         return (f"eps_L = {self.eps_m:.4f} m = disturbance {self.disturbance_m:.4f} + lag {self.lag_m:.4f} "
-                f"(derived: the prefilter, T = {self.width_s:.3f} s, for every sent reference with |v| <= "
-                f"v_L,max, any turns and dwell) + residual {self.residual_m:.4f} (||h||_1 x delta_bar "
-                f"{self.delta_bar_mps2:.4f} m/s^2 = max(measured {self.delta_measured_mps2:.4f} over "
-                f"{self.cases} turn cases: the measured premise, derived J dt {self.delta_zoh_mps2:.4f})); "
+                f"(derived: the {self.mode} prefilter, T = {self.width_s:.3f} s, for every sent reference "
+                f"with |v| <= v_L,max, any turns and dwell) + residual {self.residual_m:.4f} (||h||_1 x "
+                f"delta_bar {self.delta_bar_mps2:.4f} m/s^2 = max(measured {self.delta_measured_mps2:.4f} "
+                f"over {self.cases} turn cases: the measured premise, derived J dt "
+                f"{self.delta_zoh_mps2:.4f})); "
                 f"the smoothings: |a| <= {self.accel_mps2:.3f} m/s^2, |j| <= {self.jerk_mps3:.2f} m/s^3, "
                 f"|s| <= {self.snap_mps4:.2f} m/s^4, feed-forward rotors within [{lo:.1f}, {hi:.1f}] rev/s "
                 f"(derived); worst flown {self.flown_m:.4f} m, {self.saturated_periods} saturated periods")
@@ -849,7 +886,7 @@ def _leader_bound_cached(key: tuple, p, v_mps: float) -> LeaderBound:
     from .reference_filter import class_rotor_bounds, smoothed_bounds
 
     T = leader_filter_width_s(p, v_mps)
-    sb = smoothed_bounds(v_mps, T)
+    sb = smoothed_bounds(v_mps, T, p.reference_smoothing)
     rb = class_rotor_bounds(p, sb["accel_mps2"], sb["jerk_mps3"], sb["snap_mps4"])
     # each case until its last turn's smoothing (support 3T) has settled for 1 s
     figs = [leader_turn_figures(p, ref, v_mps, t_last + 3.0 * T + 1.0)
@@ -862,7 +899,8 @@ def _leader_bound_cached(key: tuple, p, v_mps: float) -> LeaderBound:
     rng = (math.sqrt(max(rb["n_min_sq"], 0.0)), math.sqrt(max(rb["n_max_sq"], 0.0)))
     return LeaderBound(dist + sb["lag_m"] + res, dist, sb["lag_m"], res, T, sb["accel_mps2"],
                        sb["jerk_mps3"], sb["snap_mps4"], rng, delta_bar, measured, zoh,
-                       max(e for e, _, _ in figs), len(figs), sum(s for _, _, s in figs))
+                       max(e for e, _, _ in figs), len(figs), sum(s for _, _, s in figs),
+                       p.reference_smoothing)
 
 
 def leader_bound(p, v_max_mps: float) -> LeaderBound:
