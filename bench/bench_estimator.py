@@ -12,9 +12,10 @@ run-length quantile; then the cost per update and per bound query. Prints figure
     python bench/bench_estimator.py delta [CHANNELS] [MESSAGES] [delay|rtt|nosnr] [FIRST_SEED ...]
 
 The delta mode scores delta_max only (the tau side stubbed out: delta_max does not depend on
-it), on every seed range given, before (SHADOW_USE off: the session-7 bound) and after (the
-fade-state run bound of model/shadow_runs.py) in one run, and then the delta side's cost per
-update and per query.
+it), on every seed range given, before (session 8: the session-9 rules S9_FLAGS off) and after
+(the fade-state bound extrapolated below the deepest run starts, model/margin_runs.py, and
+followed along the distance trend) in one run, and then the delta side's cost per update and
+per query.
 
 With one-way delays + SNR ("delay") a second table runs the first 8 channels again with a
 stepped-rate radio (the parametric map misfits it): parametric map alone beside parametric +
@@ -387,11 +388,25 @@ def _delta_estimator(truth) -> NetworkEstimator:
     return est
 
 
+# the session-9 rules of the fade-state bound (module, flag); "before" is all of them off (session 8)
+S9_FLAGS = (("estimator", "SHADOW_OUTAGE_RUNS"), ("estimator", "SHADOW_TREND"),
+            ("shadow_runs", "EXTRAPOLATE"))
+
+
+def _s9(on: bool) -> None:
+    """The session-9 rules on (the shipped code) or off (session 8's fade-state bound)."""
+    from ebca.model import estimator, shadow_runs
+    mods = {"estimator": estimator, "shadow_runs": shadow_runs}
+    for mod, flag in S9_FLAGS:
+        setattr(mods[mod], flag, on)
+
+
 def delta_table(channels: int, n: int, use: str, first_seed: int) -> dict:
-    """delta_max before (the session-7 bound) and after, per channel, and the counts of the aims."""
-    from ebca.model import estimator as est_mod
+    """delta_max before (session 8: the session-9 rules off) and after, per channel, and the
+    counts of the aims."""
     print(f"delta_max, confidence {CONFIDENCE}, {n} messages, measurements: {use}, seeds {first_seed}.."
-          f"{first_seed + channels - 1}; before (session 7) | after (fade-state run bound)")
+          f"{first_seed + channels - 1}; before (session 8) | after (session 9: extrapolated below the "
+          f"deepest run starts, along the distance trend)")
     print(f"{'seed':>4} {'runs':>5} {'true q':>6} {'ex q':>5} | {'d cov':>6} {'d med':>5} {'d-ex':>5} "
           f"{'d inf':>5} | {'d cov':>6} {'d med':>5} {'d-ex':>5} {'d inf':>5} {'sh':>4}  channel")
     counts = {"before": [0, 0, 0, 0], "after": [0, 0, 0, 0]}  # cov >= 0.99, channels, d-ex <= 2, exact
@@ -400,7 +415,7 @@ def delta_table(channels: int, n: int, use: str, first_seed: int) -> dict:
         m = generate(truth, n, seed)
         cols = []
         for label, on in (("before", False), ("after", True)):
-            est_mod.SHADOW_USE = on
+            _s9(on)
             est = _delta_estimator(truth)
             s = score(truth, m, est, use=use, confidence=CONFIDENCE, seed=seed)
             ex = _exact_columns(truth, m, est)
@@ -415,7 +430,7 @@ def delta_table(channels: int, n: int, use: str, first_seed: int) -> dict:
             dex = "    -" if ex is None or not math.isfinite(ex[3]) else f"{ex[3]:5.0f}"
             cols.append((s, ex, f"{dcov:>6} {s.delta_median:5.0f} {dex} {dinf:5.2f}",
                          est.shadow_raised / max(len(est.deltas), 1)))
-        est_mod.SHADOW_USE = True
+        _s9(True)
         (s, ex, a, _), (_, _, b, sh) = cols
         exq = "    -" if ex is None or not math.isfinite(ex[0]) else f"{ex[0]:5.0f}"
         print(f"{seed:4d} {s.runs:5d} {s.true_run_quantile:6.0f} {exq} | {a} | {b} {sh:4.2f}  "

@@ -101,6 +101,12 @@ SHADOW_USE = True  # delta_max at least the run bound conditioned on the fade st
 # without SNR the chain raises delta_max only where the runs near d are too few: OFF, refuted on the
 # held-out bench range (channel 417, no SNR: coverage 0.9936 -> 0.9851; proofs/README.md section 7)
 GE_NOSNR_THIN = False
+# the fade-state pool holds the runs that ran into a predicted outage too (the deepest starts, the
+# longest runs: leaving them out made the pool at a low margin short; proofs/README.md section 7)
+SHADOW_OUTAGE_RUNS = True
+# the fade-state bound follows the distance trend over the run (_shadow_along_trend)
+SHADOW_TREND = True
+SHADOW_TREND_BELOW_DB = 3.0  # ... down to at most this far below the deepest run start seen
 
 
 @dataclass(frozen=True)
@@ -648,7 +654,7 @@ class NetworkEstimator:
                 self.runs_checked += 1
                 self.runs_covered += int(self.run_len <= self.run_bound)
             self.runs.add(float(self.run_len))
-            if not self.run_outage and self._run_margin is not None:
+            if self._run_margin is not None and (SHADOW_OUTAGE_RUNS or not self.run_outage):
                 self.shadow.run_done(self._run_margin, self.run_len)
             self._run_margin = None
             if self.run_outage:
@@ -1120,6 +1126,8 @@ class NetworkEstimator:
         q = self.shadow.bound(x)
         if q is None:
             return val
+        if SHADOW_TREND and math.isfinite(q):
+            q = self._shadow_along_trend(x, d, q)
         q = math.inf if math.isinf(q) or q > self.s.delta_max_cap else float(max(math.ceil(q - 1e-9), 1))
         if q > val:
             self.shadow_raised += 1
@@ -1129,6 +1137,28 @@ class NetworkEstimator:
                                       f"{self.s.delta_max_cap}")
             return q
         return val
+
+    def _shadow_along_trend(self, x: float, d: float, q: float) -> float:
+        """The fade-state bound q at margin x, taken again at the margin the distance trend
+        gives after q messages (the line there, the same predicted fade), up to three times: a
+        run that starts at a frontier moving out lasts into lower margins, where runs are no
+        shorter (the premise of model/shadow_runs.py; the burst chain follows the trend the
+        same way, _ge_bound)."""
+        v = self.v_rel if self.v_rel is not None else self.trend_rate_mps()
+        step = max(v, 0.0) * (self._dt_msg or 0.0)
+        if step <= 0.0:
+            return q
+        line_d = self._line(d)[0]
+        floor = self.shadow.lowest_margin() - SHADOW_TREND_BELOW_DB
+        for _ in range(3):
+            x2 = max(x + self._line(d + step * q)[0] - line_d, min(x, floor))
+            q2 = self.shadow.bound(x2)
+            if q2 is None or q2 <= q:
+                break
+            q = q2
+            if not math.isfinite(q):
+                break
+        return q
 
     def _delta_bound(self, p: float, d: float | None = None) -> float:
         """The run-length bound learned from the past runs that started near the look-ahead

@@ -41,6 +41,7 @@ import numpy as np
 
 from .fade_predictor import FadePredictor
 from .loss_runs import run_tail_bound
+from .margin_runs import FIT_MIN_RUNS, FIT_RUNS, MarginRunFit
 
 __all__ = ["ShadowRuns", "POOL_MIN", "POOL_NEAR", "MARGIN_STEP_DB", "FADE_REFIT"]
 
@@ -51,6 +52,10 @@ MARGIN_STEP_DB = 0.25  # the query's margin is rounded down to this grid (cache;
 FADE_REFIT = 250  # the fade predictor is refitted every this many new fades
 FADE_WINDOW = 4000  # ... over at most this many of the latest fades
 RUN_WINDOW = 4000  # completed runs kept (the oldest dropped)
+# below all but POOL_MIN run starts (and while fewer than POOL_MIN runs have ended, from
+# FIT_MIN_RUNS on) the bound is at least the stop chance's fit on the margin, extrapolated
+# (model/margin_runs.py): the POOL_MIN lowest runs started above x, so they alone are optimistic
+EXTRAPOLATE = True
 
 
 class ShadowRuns:
@@ -68,6 +73,7 @@ class ShadowRuns:
         self._lens: list[float] = []  # ... and the run lengths in the same order
         self._order: list[float] = []  # the margins in arrival order (the window's oldest first)
         self._cache: dict[int, float | None] = {}
+        self._fit: MarginRunFit | None | bool = False  # False: not fitted since the last run
 
     # -------------------------------------------------------------- data
     def see_fade(self, t: float, fade_db: float) -> None:
@@ -106,6 +112,11 @@ class ShadowRuns:
             del self._margins[k]
             del self._lens[k]
         self._cache.clear()
+        self._fit = False
+
+    def lowest_margin(self) -> float:
+        """The lowest margin a run started at (inf: none)."""
+        return self._margins[0] if self._margins else math.inf
 
     def __len__(self) -> int:
         return len(self._margins)
@@ -116,17 +127,34 @@ class ShadowRuns:
         MARGIN_STEP_DB): run_tail_bound over the runs that started within POOL_WINDOW_DB below
         x, at most the POOL_NEAR nearest, at least the POOL_MIN nearest below (or the POOL_MIN
         lowest); None: fewer than POOL_MIN runs in all, or the fades are not correlated."""
-        if self.pred is None or len(self._margins) < POOL_MIN:
+        if self.pred is None or len(self._margins) < (FIT_MIN_RUNS if EXTRAPOLATE else POOL_MIN):
             return None
         key = math.floor(margin_db / MARGIN_STEP_DB)
         if key in self._cache:
             return self._cache[key]
         x = key * MARGIN_STEP_DB
-        k = max(bisect.bisect_right(self._margins, x), POOL_MIN)
-        lo = max(min(bisect.bisect_left(self._margins, x - POOL_WINDOW_DB), k - POOL_MIN), k - POOL_NEAR, 0)
-        q = run_tail_bound(sorted(self._lens[lo:k]), self.alpha, self.cap)
+        below = bisect.bisect_right(self._margins, x)
+        q = None
+        if len(self._margins) >= POOL_MIN:
+            k = max(below, POOL_MIN)
+            lo = max(min(bisect.bisect_left(self._margins, x - POOL_WINDOW_DB), k - POOL_MIN),
+                     k - POOL_NEAR, 0)
+            q = run_tail_bound(sorted(self._lens[lo:k]), self.alpha, self.cap)
+        if EXTRAPOLATE and below < POOL_MIN:
+            fit = self.margin_fit()
+            if fit is not None:
+                e = fit.bound(x, self.alpha, self.cap)
+                q = e if q is None else max(q, e)
         self._cache[key] = q
         return q
+
+    def margin_fit(self) -> MarginRunFit | None:
+        """The stop chance's fit on the margin over the FIT_RUNS lowest-margin runs (cached until
+        the next run ends)."""
+        if self._fit is False:
+            m = min(FIT_RUNS, len(self._margins))
+            self._fit = MarginRunFit.fit(np.asarray(self._margins[:m]), np.asarray(self._lens[:m]))
+        return self._fit
 
     def pool_size(self, margin_db: float) -> int:
         """How many runs started at a margin at most this one (rounded down as in bound)."""

@@ -1205,6 +1205,7 @@ def test_outliers_never_make_the_fade_conditioned_bound_optimistic():
     assert np.mean(true <= dirty) >= 0.94, np.mean(true <= dirty)
     assert np.median(dirty / clean) >= 0.97, np.median(dirty / clean)
 # ------------------------------------------------------------------ loss runs in a shadow (s8-delta)
+from ebca.model import margin_runs as margin_mod  # noqa: E402
 from ebca.model import shadow_runs as shadow_mod  # noqa: E402
 from ebca.model.loss_runs import run_tail_bound as _run_tail_bound  # noqa: E402
 
@@ -1218,7 +1219,15 @@ def _pool(margins, lens, alpha, x):
         below = pairs[:shadow_mod.POOL_MIN]
     near = [p for p in below if p[0] >= xs - shadow_mod.POOL_WINDOW_DB]
     take = min(max(len(near), shadow_mod.POOL_MIN), shadow_mod.POOL_NEAR)
-    return _run_tail_bound(sorted(p[1] for p in below[-take:]), alpha, 1e4)
+    q = _run_tail_bound(sorted(p[1] for p in below[-take:]), alpha, 1e4)
+    if shadow_mod.EXTRAPOLATE and sum(p[0] <= xs for p in pairs) < shadow_mod.POOL_MIN:
+        # below all but POOL_MIN run starts: at least the stop chance's fit on the margin over
+        # the FIT_RUNS lowest-margin runs, extrapolated to xs (session 9, model/margin_runs.py)
+        low = pairs[:margin_mod.FIT_RUNS]
+        fit = margin_mod.MarginRunFit.fit(np.array([p[0] for p in low]), np.array([p[1] for p in low]))
+        if fit is not None:
+            q = max(q, fit.bound(xs, alpha, 1e4))
+    return q
 
 
 def _shadow_pool(margins, lens, alpha):
