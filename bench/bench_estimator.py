@@ -13,9 +13,9 @@ run-length quantile; then the cost per update and per bound query. Prints figure
 
 The delta mode scores delta_max only (the tau side stubbed out: delta_max does not depend on
 it), on every seed range given, before (session 8: the session-9 rules S9_FLAGS off) and after
-(the fade-state bound extrapolated below the deepest run starts, model/margin_runs.py, and
-followed along the distance trend) in one run, and then the delta side's cost per update and
-per query.
+(the fade-state bound extrapolated below the deepest run starts, model/margin_runs.py,
+followed along the distance trend, its fade predictor fitted out of sample) in one run, and
+then the delta side's cost per update and per query.
 
 With one-way delays + SNR ("delay") a second table runs the first 8 channels again with a
 stepped-rate radio (the parametric map misfits it): parametric map alone beside parametric +
@@ -390,7 +390,7 @@ def _delta_estimator(truth) -> NetworkEstimator:
 
 # the session-9 rules of the fade-state bound (module, flag); "before" is all of them off (session 8)
 S9_FLAGS = (("estimator", "SHADOW_OUTAGE_RUNS"), ("estimator", "SHADOW_TREND"),
-            ("shadow_runs", "EXTRAPOLATE"))
+            ("shadow_runs", "EXTRAPOLATE"), ("shadow_runs", "HELD_OUT"))
 
 
 def _s9(on: bool) -> None:

@@ -584,6 +584,8 @@ class NetworkEstimator:
         self._outcome(True)
         if self.run_len == 1:
             self._run_margin = self._shadow_margin(self.distance_m)
+            if self._run_margin is not None:
+                self.shadow.run_started(self._run_margin)
         if not self.run_outage and self._outage_here(self.distance_m):
             self.run_outage = True
 
@@ -1144,7 +1146,10 @@ class NetworkEstimator:
         run that starts at a frontier moving out lasts into lower margins, where runs are no
         shorter (the premise of model/shadow_runs.py; the burst chain follows the trend the
         same way, _ge_bound)."""
-        v = self.v_rel if self.v_rel is not None else self.trend_rate_mps()
+        # the distance's drift, not trend_rate_mps's one-step upper rate (four spreads of the rate's
+        # change above the last rate: over a run of q messages that put a random walk's look-ahead
+        # tens of metres out, bench channel 402's median delta_max 37 -> 150)
+        v = self.v_rel if self.v_rel is not None else (self._rate_last or 0.0)
         step = max(v, 0.0) * (self._dt_msg or 0.0)
         if step <= 0.0:
             return q

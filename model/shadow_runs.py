@@ -38,6 +38,7 @@ import bisect
 import math
 
 import numpy as np
+from scipy.signal import lfilter
 
 from .fade_predictor import FadePredictor
 from .loss_runs import run_tail_bound
@@ -56,6 +57,10 @@ RUN_WINDOW = 4000  # completed runs kept (the oldest dropped)
 # FIT_MIN_RUNS on) the bound is at least the stop chance's fit on the margin, extrapolated
 # (model/margin_runs.py): the POOL_MIN lowest runs started above x, so they alone are optimistic
 EXTRAPOLATE = True
+# the fade predictor fitted out of sample: on the window's older fades, FADE_HOLDOUT held out, the
+# held-out runs' margins re-taken with it (_refit_held_out); off: fitted on the whole window
+HELD_OUT = True
+FADE_HOLDOUT = 1000
 
 
 class ShadowRuns:
@@ -72,6 +77,10 @@ class ShadowRuns:
         self._margins: list[float] = []  # sorted run-start margins ...
         self._lens: list[float] = []  # ... and the run lengths in the same order
         self._order: list[float] = []  # the margins in arrival order (the window's oldest first)
+        self._order_len: list[float] = []  # ... their lengths
+        self._start_n: list[int | None] = []  # ... the fades seen before each run (None: unknown)
+        self._base: list[float] = []  # ... the margin without the predicted fade (line - threshold)
+        self._started: tuple[int, float] | None = None  # the run in progress: (fades seen, base)
         self._cache: dict[int, float | None] = {}
         self._fit: MarginRunFit | None | bool = False  # False: not fitted since the last run
 
@@ -89,8 +98,47 @@ class ShadowRuns:
             self._since_fit = 0
             n = min(self._fade_n, FADE_WINDOW)
             idx = (np.arange(self._fade_n - n, self._fade_n)) % FADE_WINDOW
-            self.pred, _ = FadePredictor.fit(self._fade[idx], self._fade_t[idx])
+            if HELD_OUT:
+                self._refit_held_out(self._fade[idx], self._fade_t[idx])
+            else:
+                self.pred, _ = FadePredictor.fit(self._fade[idx], self._fade_t[idx])
             self._cache.clear()
+            self._fit = False
+
+    def _refit_held_out(self, fade: np.ndarray, t: np.ndarray) -> None:
+        """The predictor fitted (lambda, beta, centre, whether to use it at all) on the window's
+        older fades only, FADE_HOLDOUT held out (a quarter of the window at most); the runs that
+        started among the held-out fades get their margins re-taken with it (their line and
+        threshold as at their start, the fade it predicts for their first message), so they and
+        the queries share one predictor that saw none of their fades (as the delay side's
+        fit_held_out). Older runs keep the margins of the predictor of their time, also fitted
+        before them."""
+        n = len(fade)
+        hold = min(FADE_HOLDOUT, n // 4)
+        pred, _ = FadePredictor.fit(fade[:n - hold], t[:n - hold])
+        self.pred = pred
+        if pred is None:
+            return
+        # the filter's state after each fade (from the centre at the window's start): the fade it
+        # predicts for the next message, as predicted_fade(None) gives it then
+        s = lfilter([1.0 - pred.lam], [1.0, -pred.lam], fade, zi=[pred.lam * pred.center])[0]
+        pred.state, pred.t_last = float(s[-1]), float(t[-1])
+        first = self._fade_n - hold  # the fade count where the held-out fades begin
+        changed = False
+        for j in range(len(self._start_n) - 1, -1, -1):
+            c = self._start_n[j]
+            if c is None or c <= first:
+                if c is not None:
+                    break
+                continue
+            # c fades were seen before the run: the last one is at window index c - 1 - (count - n)
+            i = c - 1 - (self._fade_n - n)
+            self._order[j] = self._base[j] + pred.beta * (float(s[i]) - pred.center)
+            changed = True
+        if changed:
+            pairs = sorted(zip(self._order, self._order_len, strict=True), key=lambda p: p[0])
+            self._margins = [p[0] for p in pairs]
+            self._lens = [p[1] for p in pairs]
 
     def predicted_fade(self, t_next: float | None) -> float | None:
         """The predicted fade (dB) of a message at t_next (None: the fades are not correlated
@@ -100,14 +148,27 @@ class ShadowRuns:
             return None
         return p.predict(p.t_last + p.spacing_s if t_next is None else t_next)
 
+    def run_started(self, margin_db: float) -> None:
+        """A loss run starts at this margin (taken with predicted_fade(None) now): remembered
+        so that a later out-of-sample predictor can re-take it (_refit_held_out)."""
+        g = self.predicted_fade(None)
+        self._started = None if g is None else (self._fade_n, margin_db - g)
+
     def run_done(self, margin_db: float, length: int) -> None:
         """A completed loss run of `length` losses that started at this margin."""
         j = bisect.bisect_right(self._margins, margin_db)
         self._margins.insert(j, margin_db)
         self._lens.insert(j, float(length))
         self._order.append(margin_db)
+        self._order_len.append(float(length))
+        st = self._started
+        self._start_n.append(None if st is None else st[0])
+        self._base.append(math.nan if st is None else st[1])
+        self._started = None
         if len(self._order) > RUN_WINDOW:
             old = self._order.pop(0)
+            for lst in (self._order_len, self._start_n, self._base):
+                del lst[0]
             k = bisect.bisect_left(self._margins, old)
             del self._margins[k]
             del self._lens[k]

@@ -1337,3 +1337,105 @@ def test_without_snr_the_chain_raises_delta_only_where_near_runs_are_thin():
     assert np.all(d1[both] <= d0[both]) and np.array_equal(np.isfinite(d0), np.isfinite(d1))
     assert (s1.delta_coverage or 1.0) >= min(0.99, s0.delta_coverage or 1.0), (s0.delta_coverage,
                                                                                s1.delta_coverage)
+# ------------------------------------------------------------------ below the deepest run starts (s9-delta)
+from ebca.model.fade_predictor import FadePredictor as _FadePredictor  # noqa: E402
+
+
+def _logistic_runs(rng, n, lo, hi, a=-2.5, b=0.35):
+    """n geometric runs whose stop chance is sigmoid(a + b x) at a start margin x ~ U(lo, hi)."""
+    x = rng.uniform(lo, hi, n)
+    stop = 1.0 / (1.0 + np.exp(-(a + b * x)))
+    return x, rng.geometric(stop)
+
+
+def test_margin_fit_covers_runs_below_every_start_seen():
+    """Runs that start below every margin seen (a deeper shadow: longer runs): the stop chance's
+    fit on the margin, extrapolated as a posterior predictive, covers fresh runs there at 0.95 on
+    average over 10 draws of the 80 past runs (the coverage is over the past too; 1000 fresh runs
+    each), while the POOL_MIN lowest runs alone (the session-8 pool, which started above them)
+    miss far more than alpha: the check can fail."""
+    alpha = 0.05
+    miss_fit, miss_pool = [], []
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        x0, l0 = _logistic_runs(rng, 80, 3.0, 12.0)
+        fit = margin_mod.MarginRunFit.fit(x0, l0)
+        assert fit is not None
+        x1, l1 = _logistic_runs(rng, 1000, 0.0, 2.0)
+        miss_fit.append(np.mean([k > fit.bound(float(x), alpha, 1e4) for x, k in zip(x1, l1, strict=True)]))
+        pool = _run_tail_bound(sorted(l0[np.argsort(x0)][:shadow_mod.POOL_MIN]), alpha, 1e4)
+        miss_pool.append(np.mean(l1 > pool))
+    assert float(np.mean(miss_fit)) <= alpha + 0.01, miss_fit
+    assert float(np.mean(miss_pool)) > 2 * alpha, miss_pool
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(5, 60), x=st.floats(-10.0, 0.0))
+def test_margin_fit_bound_grows_below_the_runs_and_with_fewer_of_them(seed, n, x):
+    """The extrapolated bound is at least the one at the lowest start seen when the query lies
+    below it (the slope fitted from runs that lengthen as the margin falls, and the error growing
+    with the distance from the data), and never below 1."""
+    rng = np.random.default_rng(seed)
+    x0, l0 = _logistic_runs(rng, n, 2.0, 10.0, b=0.6)
+    fit = margin_mod.MarginRunFit.fit(x0, l0)
+    if fit is None:
+        return
+    lo = float(x0.min())
+    at_lo = fit.bound(lo, 0.001, 1e6)
+    if fit.coef[1] > 0.0:
+        assert fit.bound(lo + x, 0.001, 1e6) >= at_lo
+    assert at_lo >= 1.0
+
+
+def test_shadow_predictor_is_fitted_on_older_fades_and_retakes_the_held_out_margins():
+    """Out of sample (session 9): the delta side's fade predictor is fitted on the window's older
+    fades only (changing the held-out latest ones leaves lambda, beta and the centre as they are),
+    and a run that started among the held-out fades gets its margin re-taken with it: its line
+    and threshold as at its start plus the fade the predictor gives for its first message."""
+    rng = np.random.default_rng(5)
+    n = 1000
+    a = 0.9
+    f = np.empty(n)
+    v = 0.0
+    for i in range(n):
+        v = a * v + rng.normal(0.0, 2.0)
+        f[i] = v
+    t = np.arange(n) * 0.1
+    hold = min(shadow_mod.FADE_HOLDOUT, n // 4)
+
+    def feed(fades, run_at):
+        sr = shadow_mod.ShadowRuns(0.001, 1e4)
+        for i in range(n):
+            if i == run_at:  # a run starts after fade i - 1: margin = base + the fade predicted
+                g = sr.predicted_fade(None)
+                sr.run_started(3.0 + (g or 0.0))
+                sr.run_done(3.0 + (g or 0.0), 7)
+            sr.see_fade(float(t[i]), float(fades[i]))
+        return sr
+
+    run_at = n - hold + 50
+    sr1 = feed(f, run_at)
+    g2 = f.copy()
+    g2[n - hold:] = rng.normal(0.0, 5.0, hold)  # other held-out fades
+    sr2 = feed(g2, run_at)
+    p1, p2 = sr1.pred, sr2.pred
+    assert p1 is not None and p2 is not None
+    assert (p1.lam, p1.beta, p1.center) == (p2.lam, p2.beta, p2.center)
+    ref, _ = _FadePredictor.fit(f[:n - hold], t[:n - hold])
+    assert (ref.lam, ref.beta, ref.center) == (p1.lam, p1.beta, p1.center)
+    # the run's margin, re-taken: the filter's state after the fade before the run
+    s = ref.center
+    for i in range(run_at):
+        s = ref.lam * s + (1.0 - ref.lam) * f[i]
+    assert sr1._order[0] == pytest.approx(3.0 + ref.beta * (s - ref.center), abs=1e-9)
+
+
+def test_fade_state_bound_along_the_trend_only_raises_and_covers_a_sweep_out():
+    """A log-normal sweep out into a fade (session 9): following the distance trend over the run
+    never lowers delta_max, raises it at some queries, and the runs stay covered at >= 0.99."""
+    truth = replace(draw_truth(np.random.default_rng(9090), fading="lognormal", distance="sweep_out"),
+                    shadow_sd_db=4.0, shadow_corr_s=2.0, dt_s=0.1, p_good_to_bad=0.01)
+    _, d1, s1, _ = _delta_run(truth, 9090, n=2500, SHADOW_TREND=True)
+    _, d0, _, _ = _delta_run(truth, 9090, n=2500, SHADOW_TREND=False)
+    assert np.all(d1 >= d0) and np.any(d1 > d0)
+    assert (s1.delta_coverage or 1.0) >= 0.99, s1.delta_coverage
