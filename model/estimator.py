@@ -46,6 +46,8 @@ the prior (and the fallback before there are data). Parts (proofs/README.md sect
 7. Loss runs in a shadow (model/shadow_runs.py): where the fades are correlated, delta_max is at
    least the run bound over the past runs that started at a fade margin (SNR line + predicted
    fade - threshold) just below the next message's: long in a deep shadow, tight outside one.
+   Below the deepest run starts it extrapolates (model/margin_runs.py), and it follows the
+   distance's drift over the run (_shadow_along_trend); runs into a predicted outage join its pool.
 """
 
 from __future__ import annotations

@@ -31,7 +31,8 @@ from scipy import special
 __all__ = ["MarginRunFit", "FIT_RUNS", "FIT_MIN_RUNS"]
 
 FIT_RUNS = 60  # the stop chance is fitted over this many lowest-margin runs ...
-FIT_MIN_RUNS = 5  # ... and answers only with at least this many
+FIT_MIN_RUNS = 10  # ... and answers only with at least this many (with 5: delta_max inf on up to 23 % more
+# of the messages of channels with few runs, bench 110, 13, 15: a two-parameter fit on 5-9 runs says little)
 NEWTON_ITER = 25
 _GH_X, _GH_W = np.polynomial.hermite_e.hermegauss(40)  # probabilists' Gauss-Hermite: E over N(0, 1)
 _GH_W = _GH_W / _GH_W.sum()

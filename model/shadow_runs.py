@@ -30,6 +30,16 @@ premise) so the bound can be cached per refit.
 Used only where the fades are correlated (the predictor explains at least FADE_R2_MIN of their
 variance, as on the delay side) and the SNR is measured; the estimator takes the larger of this
 bound and its distance-pooled one (proofs/README.md section 7, "Loss runs in a shadow").
+
+Session 9 (proofs/README.md section 7, "Below the deepest run starts"): where fewer than
+POOL_MIN runs started at or below x, the POOL_MIN lowest runs started *above* x and are, under
+the premise, shorter than the run to bound; the bound is then at least the stop chance's fit on
+the margin, extrapolated (model/margin_runs.py; from FIT_MIN_RUNS runs on, = POOL_MIN: an
+earlier answer, from 5 runs, was tried and put delta_max at inf on many more messages). The
+predictor is fitted out of sample (HELD_OUT): on the window's older fades, the latest
+FADE_HOLDOUT (a quarter of the window at most) held out, and the runs that started among those
+get their margins re-taken with it, so the pool's recent runs and the query share one
+predictor that saw none of their fades.
 """
 
 from __future__ import annotations
@@ -53,9 +63,9 @@ MARGIN_STEP_DB = 0.25  # the query's margin is rounded down to this grid (cache;
 FADE_REFIT = 250  # the fade predictor is refitted every this many new fades
 FADE_WINDOW = 4000  # ... over at most this many of the latest fades
 RUN_WINDOW = 4000  # completed runs kept (the oldest dropped)
-# below all but POOL_MIN run starts (and while fewer than POOL_MIN runs have ended, from
-# FIT_MIN_RUNS on) the bound is at least the stop chance's fit on the margin, extrapolated
-# (model/margin_runs.py): the POOL_MIN lowest runs started above x, so they alone are optimistic
+# below all but POOL_MIN run starts the bound is at least the stop chance's fit on the margin,
+# extrapolated (model/margin_runs.py): the POOL_MIN lowest runs started above x, so they alone are
+# optimistic (the code also answers from FIT_MIN_RUNS runs on if that is set below POOL_MIN)
 EXTRAPOLATE = True
 # the fade predictor fitted out of sample: on the window's older fades, FADE_HOLDOUT held out, the
 # held-out runs' margins re-taken with it (_refit_held_out); off: fitted on the whole window

@@ -1370,7 +1370,7 @@ def test_margin_fit_covers_runs_below_every_start_seen():
 
 
 @settings(max_examples=20, deadline=None)
-@given(seed=st.integers(0, 10_000), n=st.integers(5, 60), x=st.floats(-10.0, 0.0))
+@given(seed=st.integers(0, 10_000), n=st.integers(10, 60), x=st.floats(-10.0, 0.0))
 def test_margin_fit_bound_grows_below_the_runs_and_with_fewer_of_them(seed, n, x):
     """The extrapolated bound is at least the one at the lowest start seen when the query lies
     below it (the slope fitted from runs that lengthen as the margin falls, and the error growing
