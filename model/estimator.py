@@ -104,7 +104,7 @@ SHADOW_USE = True  # delta_max at least the run bound conditioned on the fade st
 # held-out bench range (channel 417, no SNR: coverage 0.9936 -> 0.9851; proofs/README.md section 7)
 GE_NOSNR_THIN = False
 # the fade-state pool holds the runs that ran into a predicted outage too (the deepest starts, the
-# longest runs: leaving them out made the pool at a low margin short; proofs/README.md section 7)
+# longest runs: leaving them out can only shorten the pool at a low margin; proofs/README.md section 7)
 SHADOW_OUTAGE_RUNS = True
 # the fade-state bound follows the distance trend over the run (_shadow_along_trend)
 SHADOW_TREND = True
@@ -1150,7 +1150,7 @@ class NetworkEstimator:
         same way, _ge_bound)."""
         # the distance's drift, not trend_rate_mps's one-step upper rate (four spreads of the rate's
         # change above the last rate: over a run of q messages that put a random walk's look-ahead
-        # tens of metres out, bench channel 402's median delta_max 37 -> 150)
+        # tens of metres out, bench channel 402's median delta_max 37 -> 132)
         v = self.v_rel if self.v_rel is not None else (self._rate_last or 0.0)
         step = max(v, 0.0) * (self._dt_msg or 0.0)
         if step <= 0.0:

@@ -197,7 +197,9 @@ class ShadowRuns:
         """The run-length bound for a run starting at this margin x (rounded down to
         MARGIN_STEP_DB): run_tail_bound over the runs that started within POOL_WINDOW_DB below
         x, at most the POOL_NEAR nearest, at least the POOL_MIN nearest below (or the POOL_MIN
-        lowest); None: fewer than POOL_MIN runs in all, or the fades are not correlated."""
+        lowest); where fewer than POOL_MIN started at or below x, at least the extrapolated
+        stop-chance fit (margin_fit, EXTRAPOLATE); None: fewer than POOL_MIN runs in all (or
+        FIT_MIN_RUNS, the fit on), or the fades are not correlated."""
         if self.pred is None or len(self._margins) < (FIT_MIN_RUNS if EXTRAPOLATE else POOL_MIN):
             return None
         key = math.floor(margin_db / MARGIN_STEP_DB)
