@@ -46,6 +46,8 @@ the prior (and the fallback before there are data). Parts (proofs/README.md sect
 7. Loss runs in a shadow (model/shadow_runs.py): where the fades are correlated, delta_max is at
    least the run bound over the past runs that started at a fade margin (SNR line + predicted
    fade - threshold) just below the next message's: long in a deep shadow, tight outside one.
+   Below the deepest run starts it extrapolates (model/margin_runs.py), and it follows the
+   distance's drift over the run (_shadow_along_trend); runs into a predicted outage join its pool.
 """
 
 from __future__ import annotations
@@ -101,6 +103,12 @@ SHADOW_USE = True  # delta_max at least the run bound conditioned on the fade st
 # without SNR the chain raises delta_max only where the runs near d are too few: OFF, refuted on the
 # held-out bench range (channel 417, no SNR: coverage 0.9936 -> 0.9851; proofs/README.md section 7)
 GE_NOSNR_THIN = False
+# the fade-state pool holds the runs that ran into a predicted outage too (the deepest starts, the
+# longest runs: leaving them out can only shorten the pool at a low margin; proofs/README.md section 7)
+SHADOW_OUTAGE_RUNS = True
+# the fade-state bound follows the distance trend over the run (_shadow_along_trend)
+SHADOW_TREND = True
+SHADOW_TREND_BELOW_DB = 3.0  # ... down to at most this far below the deepest run start seen
 
 
 @dataclass(frozen=True)
@@ -578,6 +586,8 @@ class NetworkEstimator:
         self._outcome(True)
         if self.run_len == 1:
             self._run_margin = self._shadow_margin(self.distance_m)
+            if self._run_margin is not None:
+                self.shadow.run_started(self._run_margin)
         if not self.run_outage and self._outage_here(self.distance_m):
             self.run_outage = True
 
@@ -648,7 +658,7 @@ class NetworkEstimator:
                 self.runs_checked += 1
                 self.runs_covered += int(self.run_len <= self.run_bound)
             self.runs.add(float(self.run_len))
-            if not self.run_outage and self._run_margin is not None:
+            if self._run_margin is not None and (SHADOW_OUTAGE_RUNS or not self.run_outage):
                 self.shadow.run_done(self._run_margin, self.run_len)
             self._run_margin = None
             if self.run_outage:
@@ -1120,6 +1130,8 @@ class NetworkEstimator:
         q = self.shadow.bound(x)
         if q is None:
             return val
+        if SHADOW_TREND and math.isfinite(q):
+            q = self._shadow_along_trend(x, d, q)
         q = math.inf if math.isinf(q) or q > self.s.delta_max_cap else float(max(math.ceil(q - 1e-9), 1))
         if q > val:
             self.shadow_raised += 1
@@ -1129,6 +1141,31 @@ class NetworkEstimator:
                                       f"{self.s.delta_max_cap}")
             return q
         return val
+
+    def _shadow_along_trend(self, x: float, d: float, q: float) -> float:
+        """The fade-state bound q at margin x, taken again at the margin the distance trend
+        gives after q messages (the line there, the same predicted fade), up to three times: a
+        run that starts at a frontier moving out lasts into lower margins, where runs are no
+        shorter (the premise of model/shadow_runs.py; the burst chain follows the trend the
+        same way, _ge_bound)."""
+        # the distance's drift, not trend_rate_mps's one-step upper rate (four spreads of the rate's
+        # change above the last rate: over a run of q messages that put a random walk's look-ahead
+        # tens of metres out, bench channel 402's median delta_max 37 -> 132)
+        v = self.v_rel if self.v_rel is not None else (self._rate_last or 0.0)
+        step = max(v, 0.0) * (self._dt_msg or 0.0)
+        if step <= 0.0:
+            return q
+        line_d = self._line(d)[0]
+        floor = self.shadow.lowest_margin() - SHADOW_TREND_BELOW_DB
+        for _ in range(3):
+            x2 = max(x + self._line(d + step * q)[0] - line_d, min(x, floor))
+            q2 = self.shadow.bound(x2)
+            if q2 is None or q2 <= q:
+                break
+            q = q2
+            if not math.isfinite(q):
+                break
+        return q
 
     def _delta_bound(self, p: float, d: float | None = None) -> float:
         """The run-length bound learned from the past runs that started near the look-ahead

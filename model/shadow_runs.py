@@ -30,6 +30,16 @@ premise) so the bound can be cached per refit.
 Used only where the fades are correlated (the predictor explains at least FADE_R2_MIN of their
 variance, as on the delay side) and the SNR is measured; the estimator takes the larger of this
 bound and its distance-pooled one (proofs/README.md section 7, "Loss runs in a shadow").
+
+Session 9 (proofs/README.md section 7, "Below the deepest run starts"): where fewer than
+POOL_MIN runs started at or below x, the POOL_MIN lowest runs started *above* x and are, under
+the premise, shorter than the run to bound; the bound is then at least the stop chance's fit on
+the margin, extrapolated (model/margin_runs.py; from FIT_MIN_RUNS runs on, = POOL_MIN: an
+earlier answer, from 5 runs, was tried and put delta_max at inf on many more messages). The
+predictor is fitted out of sample (HELD_OUT): on the window's older fades, the latest
+FADE_HOLDOUT (a quarter of the window at most) held out, and the runs that started among those
+get their margins re-taken with it, so the pool's recent runs and the query share one
+predictor that saw none of their fades.
 """
 
 from __future__ import annotations
@@ -38,9 +48,11 @@ import bisect
 import math
 
 import numpy as np
+from scipy.signal import lfilter
 
 from .fade_predictor import FadePredictor
 from .loss_runs import run_tail_bound
+from .margin_runs import FIT_MIN_RUNS, FIT_RUNS, MarginRunFit
 
 __all__ = ["ShadowRuns", "POOL_MIN", "POOL_NEAR", "MARGIN_STEP_DB", "FADE_REFIT"]
 
@@ -51,6 +63,14 @@ MARGIN_STEP_DB = 0.25  # the query's margin is rounded down to this grid (cache;
 FADE_REFIT = 250  # the fade predictor is refitted every this many new fades
 FADE_WINDOW = 4000  # ... over at most this many of the latest fades
 RUN_WINDOW = 4000  # completed runs kept (the oldest dropped)
+# below all but POOL_MIN run starts the bound is at least the stop chance's fit on the margin,
+# extrapolated (model/margin_runs.py): the POOL_MIN lowest runs started above x, so they alone are
+# optimistic (the code also answers from FIT_MIN_RUNS runs on if that is set below POOL_MIN)
+EXTRAPOLATE = True
+# the fade predictor fitted out of sample: on the window's older fades, FADE_HOLDOUT held out, the
+# held-out runs' margins re-taken with it (_refit_held_out); off: fitted on the whole window
+HELD_OUT = True
+FADE_HOLDOUT = 1000
 
 
 class ShadowRuns:
@@ -67,7 +87,12 @@ class ShadowRuns:
         self._margins: list[float] = []  # sorted run-start margins ...
         self._lens: list[float] = []  # ... and the run lengths in the same order
         self._order: list[float] = []  # the margins in arrival order (the window's oldest first)
+        self._order_len: list[float] = []  # ... their lengths
+        self._start_n: list[int | None] = []  # ... the fades seen before each run (None: unknown)
+        self._base: list[float] = []  # ... the margin without the predicted fade (line - threshold)
+        self._started: tuple[int, float] | None = None  # the run in progress: (fades seen, base)
         self._cache: dict[int, float | None] = {}
+        self._fit: MarginRunFit | None | bool = False  # False: not fitted since the last run
 
     # -------------------------------------------------------------- data
     def see_fade(self, t: float, fade_db: float) -> None:
@@ -83,8 +108,47 @@ class ShadowRuns:
             self._since_fit = 0
             n = min(self._fade_n, FADE_WINDOW)
             idx = (np.arange(self._fade_n - n, self._fade_n)) % FADE_WINDOW
-            self.pred, _ = FadePredictor.fit(self._fade[idx], self._fade_t[idx])
+            if HELD_OUT:
+                self._refit_held_out(self._fade[idx], self._fade_t[idx])
+            else:
+                self.pred, _ = FadePredictor.fit(self._fade[idx], self._fade_t[idx])
             self._cache.clear()
+            self._fit = False
+
+    def _refit_held_out(self, fade: np.ndarray, t: np.ndarray) -> None:
+        """The predictor fitted (lambda, beta, centre, whether to use it at all) on the window's
+        older fades only, FADE_HOLDOUT held out (a quarter of the window at most); the runs that
+        started among the held-out fades get their margins re-taken with it (their line and
+        threshold as at their start, the fade it predicts for their first message), so they and
+        the queries share one predictor that saw none of their fades (as the delay side's
+        fit_held_out). Older runs keep the margins of the predictor of their time, also fitted
+        before them."""
+        n = len(fade)
+        hold = min(FADE_HOLDOUT, n // 4)
+        pred, _ = FadePredictor.fit(fade[:n - hold], t[:n - hold])
+        self.pred = pred
+        if pred is None:
+            return
+        # the filter's state after each fade (from the centre at the window's start): the fade it
+        # predicts for the next message, as predicted_fade(None) gives it then
+        s = lfilter([1.0 - pred.lam], [1.0, -pred.lam], fade, zi=[pred.lam * pred.center])[0]
+        pred.state, pred.t_last = float(s[-1]), float(t[-1])
+        first = self._fade_n - hold  # the fade count where the held-out fades begin
+        changed = False
+        for j in range(len(self._start_n) - 1, -1, -1):
+            c = self._start_n[j]
+            if c is None or c <= first:
+                if c is not None:
+                    break
+                continue
+            # c fades were seen before the run: the last one is at window index c - 1 - (count - n)
+            i = c - 1 - (self._fade_n - n)
+            self._order[j] = self._base[j] + pred.beta * (float(s[i]) - pred.center)
+            changed = True
+        if changed:
+            pairs = sorted(zip(self._order, self._order_len, strict=True), key=lambda p: p[0])
+            self._margins = [p[0] for p in pairs]
+            self._lens = [p[1] for p in pairs]
 
     def predicted_fade(self, t_next: float | None) -> float | None:
         """The predicted fade (dB) of a message at t_next (None: the fades are not correlated
@@ -94,18 +158,36 @@ class ShadowRuns:
             return None
         return p.predict(p.t_last + p.spacing_s if t_next is None else t_next)
 
+    def run_started(self, margin_db: float) -> None:
+        """A loss run starts at this margin (taken with predicted_fade(None) now): remembered
+        so that a later out-of-sample predictor can re-take it (_refit_held_out)."""
+        g = self.predicted_fade(None)
+        self._started = None if g is None else (self._fade_n, margin_db - g)
+
     def run_done(self, margin_db: float, length: int) -> None:
         """A completed loss run of `length` losses that started at this margin."""
         j = bisect.bisect_right(self._margins, margin_db)
         self._margins.insert(j, margin_db)
         self._lens.insert(j, float(length))
         self._order.append(margin_db)
+        self._order_len.append(float(length))
+        st = self._started
+        self._start_n.append(None if st is None else st[0])
+        self._base.append(math.nan if st is None else st[1])
+        self._started = None
         if len(self._order) > RUN_WINDOW:
             old = self._order.pop(0)
+            for lst in (self._order_len, self._start_n, self._base):
+                del lst[0]
             k = bisect.bisect_left(self._margins, old)
             del self._margins[k]
             del self._lens[k]
         self._cache.clear()
+        self._fit = False
+
+    def lowest_margin(self) -> float:
+        """The lowest margin a run started at (inf: none)."""
+        return self._margins[0] if self._margins else math.inf
 
     def __len__(self) -> int:
         return len(self._margins)
@@ -115,18 +197,37 @@ class ShadowRuns:
         """The run-length bound for a run starting at this margin x (rounded down to
         MARGIN_STEP_DB): run_tail_bound over the runs that started within POOL_WINDOW_DB below
         x, at most the POOL_NEAR nearest, at least the POOL_MIN nearest below (or the POOL_MIN
-        lowest); None: fewer than POOL_MIN runs in all, or the fades are not correlated."""
-        if self.pred is None or len(self._margins) < POOL_MIN:
+        lowest); where fewer than POOL_MIN started at or below x, at least the extrapolated
+        stop-chance fit (margin_fit, EXTRAPOLATE); None: fewer than POOL_MIN runs in all (or
+        FIT_MIN_RUNS, the fit on), or the fades are not correlated."""
+        if self.pred is None or len(self._margins) < (FIT_MIN_RUNS if EXTRAPOLATE else POOL_MIN):
             return None
         key = math.floor(margin_db / MARGIN_STEP_DB)
         if key in self._cache:
             return self._cache[key]
         x = key * MARGIN_STEP_DB
-        k = max(bisect.bisect_right(self._margins, x), POOL_MIN)
-        lo = max(min(bisect.bisect_left(self._margins, x - POOL_WINDOW_DB), k - POOL_MIN), k - POOL_NEAR, 0)
-        q = run_tail_bound(sorted(self._lens[lo:k]), self.alpha, self.cap)
+        below = bisect.bisect_right(self._margins, x)
+        q = None
+        if len(self._margins) >= POOL_MIN:
+            k = max(below, POOL_MIN)
+            lo = max(min(bisect.bisect_left(self._margins, x - POOL_WINDOW_DB), k - POOL_MIN),
+                     k - POOL_NEAR, 0)
+            q = run_tail_bound(sorted(self._lens[lo:k]), self.alpha, self.cap)
+        if EXTRAPOLATE and below < POOL_MIN:
+            fit = self.margin_fit()
+            if fit is not None:
+                e = fit.bound(x, self.alpha, self.cap)
+                q = e if q is None else max(q, e)
         self._cache[key] = q
         return q
+
+    def margin_fit(self) -> MarginRunFit | None:
+        """The stop chance's fit on the margin over the FIT_RUNS lowest-margin runs (cached until
+        the next run ends)."""
+        if self._fit is False:
+            m = min(FIT_RUNS, len(self._margins))
+            self._fit = MarginRunFit.fit(np.asarray(self._margins[:m]), np.asarray(self._lens[:m]))
+        return self._fit
 
     def pool_size(self, margin_db: float) -> int:
         """How many runs started at a margin at most this one (rounded down as in bound)."""
