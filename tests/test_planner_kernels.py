@@ -438,3 +438,162 @@ def test_blend_weights_are_the_where_of_both_branches(t_now, blends, kinds, orde
     got = pl._blend_weights(ts, t_now, A, B, R, order)
     assert got.shape == want.shape and got.dtype == want.dtype
     assert np.array_equal(want.view(np.int64), np.ascontiguousarray(got).view(np.int64))
+
+
+# ----------------------------------------------------------------- the scoring kernels' short cuts
+# score_bumps, score_targets and score_rejoin score the samples where a bump's beta is 0.0, or a
+# hand-over has settled, once for all the candidates they are the same for (proofs/README 14,
+# "Planner speed V"). The reference is the full loop they replace, every sample of every candidate
+# in order, written here in Python (numba's min and max are Python's: the first argument is kept
+# unless the second is smaller or larger, so a NaN sample is never taken), on raw arrays that
+# include exact zeros of both signs, NaN and infinities, repeated targets and non-finite offsets
+# (drawn from a seeded generator: hypothesis draws the sizes, the seed and how often a special
+# value appears).
+
+_SPECIAL = np.array([0.0, -0.0, 1.0, math.inf, -math.inf, math.nan])
+
+
+def _arr(rng, shape, p_special):
+    out = rng.uniform(-20.0, 20.0, shape)
+    pick = rng.random(shape) < p_special
+    out[pick] = rng.choice(_SPECIAL, size=int(pick.sum()))
+    return out
+
+
+def _windowed(rng, shape, p_special):
+    """(3, U, n) factors that are 0.0 or -0.0 outside a window per row (and sometimes inside)."""
+    out = _arr(rng, shape, p_special)
+    n = shape[2]
+    for u in range(shape[1]):
+        a = int(rng.integers(0, n + 1))
+        b = int(rng.integers(a, n + 1))
+        zero = rng.choice([0.0, -0.0], size=(3, n))
+        out[:, u, :a] = zero[:, :a]
+        out[:, u, b:] = zero[:, b:]
+    return out
+
+
+def _settling(rng, B, n, p_special):
+    """(3, B, n) hand-over weights, exactly (1.0, +-0.0, +-0.0) from a settling sample on."""
+    sb = _arr(rng, (3, B, n), p_special) / 10.0
+    for b in range(B):
+        e = int(rng.integers(0, n + 1))
+        sb[0, b, e:] = 1.0
+        sb[1:, b, e:] = rng.choice([0.0, -0.0], size=(2, n - e))
+        if e < n and rng.random() < 0.3:  # one weight off (1, 0, 0) in the tail: it settles later
+            sb[rng.integers(0, 3), b, rng.integers(e, n)] = rng.choice([0.5, 1e-300, -1.0])
+    return sb
+
+
+def _raw_bounds(rng):
+    lo = rng.choice([-math.inf, -5.0, 0.0], size=3)
+    hi = rng.choice([math.inf, 5.0, 10.0], size=3)
+    return lo, hi, float(rng.choice([math.inf, 5.0, 20.0])), float(rng.choice([math.inf, 30.0]))
+
+
+def _sqrt(x: float) -> float:
+    return float(np.sqrt(np.float64(x)))  # numba's math.sqrt: nan below zero, no error
+
+
+def _full_loop(p, v, a, lead, lo, hi, v_lim, a_lim):
+    """One candidate's (clear, ok, amax) from its samples (n, 3), reduced in sample order."""
+    x = p - lead
+    d2 = (0.0 + x[:, 0] * x[:, 0] + x[:, 1] * x[:, 1]) + x[:, 2] * x[:, 2]
+    v2 = (0.0 + v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1]) + v[:, 2] * v[:, 2]
+    a2 = (0.0 + a[:, 0] * a[:, 0] + a[:, 1] * a[:, 1]) + a[:, 2] * a[:, 2]
+    d2min, v2max, a2max = math.inf, -math.inf, -math.inf
+    for t in range(len(p)):
+        d2min, v2max, a2max = min(d2min, d2[t]), max(v2max, v2[t]), max(a2max, a2[t])
+    inside = bool(np.all((p >= lo) & (p <= hi)))
+    am = _sqrt(a2max)
+    return _sqrt(d2min), (_sqrt(v2max) <= v_lim) and (am <= a_lim) and inside, am
+
+
+def _blend(cur, g, s):
+    """cur + S g and its two derivatives (the kernels' operations in their order)."""
+    s0, s1, s2 = (x[:, None] for x in s)
+    return (cur[0] + s0 * g[0], (cur[1] + s1 * g[0]) + s0 * g[1],
+            ((cur[2] + s2 * g[0]) + (2.0 * s1) * g[1]) + s0 * g[2])
+
+
+def _check(kernel_out, want):
+    for got, ref in zip(kernel_out, (np.array(x) for x in zip(*want, strict=True)), strict=True):
+        ref = ref.astype(got.dtype)
+        assert np.array_equal(got, ref, equal_nan=True), (got, ref)
+        if got.dtype == float:
+            assert np.array_equal(np.signbit(got), np.signbit(ref)) or np.isnan(got).any()
+
+
+def _outs(k):
+    return np.empty(k), np.empty(k, dtype=bool), np.empty(k)
+
+
+_RAW_CASE = dict(seed=st.integers(0, 2**32 - 1), p_special=st.sampled_from([0.0, 0.02, 0.2]),
+                 n=st.integers(1, 30), K=st.integers(1, 14), U=st.integers(1, 4))
+
+
+@settings(max_examples=200, **SETTINGS)
+@given(**_RAW_CASE, B=st.integers(1, 3))
+def test_score_bumps_short_cut_is_the_full_loop(seed, p_special, n, K, U, B):
+    rng = np.random.default_rng(seed)
+    cur, delta, lead = (_arr(rng, shape, p_special) for shape in ((3, n, 3), (3, n, 3), (n, 3)))
+    beta, sb = _windowed(rng, (3, U, n), p_special), _settling(rng, B, n, p_special)
+    t_inv, b_inv = rng.integers(0, U, K), rng.integers(0, B, K)
+    offs = _arr(rng, (K, 3), p_special)
+    lims = _raw_bounds(rng)
+    out = _outs(K)
+    pk.score_bumps(cur, delta, lead, beta, t_inv, sb, b_inv, offs, *lims, *out)
+    want = []
+    with np.errstate(all="ignore"):
+        for k in range(K):
+            g = [delta[d] + beta[d, t_inv[k]][:, None] * offs[k][None, :] for d in range(3)]
+            want.append(_full_loop(*_blend(cur, g, sb[:, b_inv[k]]), lead, *lims))
+    _check(out, want)
+
+
+@settings(max_examples=200, **SETTINGS)
+@given(**_RAW_CASE, B=st.integers(1, 3))
+def test_score_targets_short_cut_is_the_full_loop(seed, p_special, n, K, U, B):
+    rng = np.random.default_rng(seed)
+    R = U  # targets, fewer than the candidates as a rule: repeated rows share a target
+    cur, lead = _arr(rng, (3, n, 3), p_special), _arr(rng, (n, 3), p_special)
+    tgt = [_arr(rng, (R, n, 3), p_special) for _ in range(3)]
+    sb = _settling(rng, B, n, p_special)
+    rows, b_inv = rng.integers(0, R, K), rng.integers(0, B, K)
+    lims = _raw_bounds(rng)
+    out = _outs(K)
+    pk.score_targets(cur, lead, *tgt, rows, sb, b_inv, *lims, *out)
+    want = []
+    with np.errstate(all="ignore"):
+        for k in range(K):
+            g = [tgt[d][rows[k]] - cur[d] for d in range(3)]
+            want.append(_full_loop(*_blend(cur, g, sb[:, b_inv[k]]), lead, *lims))
+    _check(out, want)
+
+
+@settings(max_examples=200, **SETTINGS)
+@given(**_RAW_CASE, cut=st.floats(0.0, 1.0))
+def test_score_rejoin_short_cut_is_the_full_loop(seed, p_special, n, K, U, cut):
+    rng = np.random.default_rng(seed)
+    n_in = int(cut * n)
+    h0, bb, ce = (_arr(rng, shape, p_special) for shape in ((3, n_in, 3), (3, n_in, 5), (K, 5, 3)))
+    td = rng.choice([1.0, 2.5, 6.25, 0.5], size=3)  # T^d (numba raises on a division by 0.0, as Python)
+    nom, lead = _arr(rng, (3, n, 3), p_special), _arr(rng, (n, 3), p_special)
+    beta = _windowed(rng, (3, U, n), p_special)
+    t_inv = rng.integers(0, U, K)
+    offs = _arr(rng, (K, 3), p_special)
+    lims = _raw_bounds(rng)
+    out = _outs(K)
+    with np.errstate(all="ignore"):
+        pk.score_rejoin(h0, bb, ce, td, nom, beta, t_inv, offs, lead, *lims, *out)
+        want = []
+        for k in range(K):
+            pva = []
+            for d in range(3):
+                e = np.zeros((n_in, 3))
+                for j in range(5):
+                    e = e + bb[d, :, j][:, None] * ce[k, j][None, :]
+                after = nom[d, n_in:] + beta[d, t_inv[k], n_in:][:, None] * offs[k][None, :]
+                pva.append(np.concatenate([(h0[d] + e) / td[d], after]))
+            want.append(_full_loop(*pva, lead, *lims))
+    _check(out, want)
