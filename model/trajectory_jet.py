@@ -69,11 +69,32 @@ _COEF, _FIRST = _horner_table()
 
 @njit
 def _smoothstep_jet_kernel(s, coef, first):
-    """Rows 0..4: smoothstep(s, j) for j = 0..4; row 5: smoothstep_integral(s) (trajectory.py)."""
+    """Rows 0..4: smoothstep(s, j) for j = 0..4; row 5: smoothstep_integral(s) (trajectory.py).
+
+    Outside [0, 1] (most samples: a ramp or blend is short against the grid) the clamp makes
+    x = 0.0 or 1.0 exactly, so every row is a constant computed once below by the same
+    operations (S at y = 0.0, the integral's Horner at x = 0.0 or 1.0; a derivative is 0.0 there
+    whatever Horner's rule gave), plus the integral's excess si - 1.0: the same numbers, without
+    six Horner polynomials per sample. NaN and the ends 0, 1 take the full evaluation."""
     n = s.shape[0]
     out = np.empty((6, n))
+    v = coef[0, first[0]]  # S at y = 0.0 (x = 0.0; x = 1.0 is mirrored to y = 1.0 - 1.0 = 0.0)
+    for c in range(first[0] + 1, coef.shape[1]):
+        v = v * 0.0 + coef[0, c]
+    s_lo, s_hi = v, 1.0 - v
+    i_lo = coef[5, first[5]]
+    i_hi = coef[5, first[5]]
+    for c in range(first[5] + 1, coef.shape[1]):
+        i_lo = i_lo * 0.0 + coef[5, c]
+        i_hi = i_hi * 1.0 + coef[5, c]
     for i in range(n):
         si = s[i]
+        if si < 0.0 or si > 1.0:
+            out[0, i] = s_lo if si < 0.0 else s_hi
+            for j in range(1, 5):
+                out[j, i] = 0.0
+            out[5, i] = i_lo + 0.0 if si < 0.0 else i_hi + (si - 1.0)
+            continue
         x = min(max(si, 0.0), 1.0)
         upper = x > 0.5
         y = 1.0 - x if upper else x
@@ -244,6 +265,24 @@ def _jet_blend(tr: Blend, t: np.ndarray, kmax: int) -> np.ndarray:
         return _jet(tr.old, t, kmax)
     if not use_old.any():
         return _jet(tr.new, t, kmax)
+    i_new, i_old = int(np.argmax(use_new)), int(np.count_nonzero(use_old))
+    if i_new <= i_old and use_new[i_new:].all() and use_old[:i_old].all():
+        # t ascending (the planner's and plan_limits' grids): the old side is a prefix, the new
+        # one a suffix, so slices stand for the masks (every formula is elementwise: the same
+        # numbers, without the masks' gathers and scatters). The kernels get what the masks gave
+        # them, writable C-contiguous arrays (no new numba signature to compile).
+        if not t.flags.writeable:
+            t = t.copy()
+        out = np.empty((kmax + 1, len(t), 3))
+        olds = _jet(tr.old, t[:i_old], kmax)
+        news = _jet(tr.new, t[i_new:], kmax)
+        out[:, :i_old] = olds
+        out[:, i_old:] = news[:, i_old - i_new:]
+        if i_new < i_old:
+            out[:, i_new:i_old] = _leibniz_kernel(
+                np.ascontiguousarray(olds[:, i_new:]), np.ascontiguousarray(news[:, :i_old - i_new]),
+                smoothstep_jet(s[i_new:i_old]), _powers(tr.duration_s, kmax), _BINOM[: kmax + 1, : kmax + 1])
+        return out
     olds = _jet(tr.old, t[use_old], kmax)
     news = _jet(tr.new, t[use_new], kmax)
     mid = use_old & use_new

@@ -597,3 +597,22 @@ def test_score_rejoin_short_cut_is_the_full_loop(seed, p_special, n, K, U, cut):
                 pva.append(np.concatenate([(h0[d] + e) / td[d], after]))
             want.append(_full_loop(*pva, lead, *lims))
     _check(out, want)
+
+
+@settings(max_examples=120, **SETTINGS)
+@given(s=st.lists(st.one_of(st.floats(-3.0, 4.0), st.sampled_from([0.0, -0.0, 1.0, 0.5, 1e-300, -1e-300,
+                                                                   1.0 + 2**-52, 1.0 - 2**-53, math.inf,
+                                                                   -math.inf, math.nan, 1e300])),
+                  min_size=1, max_size=40))
+def test_smoothstep_jet_short_cut_outside_the_step_is_exact(s):
+    """trajectory_jet's smoothstep rows take constants outside [0, 1]: the numbers (bits) of the numpy
+    reference, S and its four derivatives and the integral, on both sides, at the ends and at NaN."""
+    from ebca.model.trajectory import _smoothstep_integral_numpy, _smoothstep_numpy
+    from ebca.model.trajectory_jet import smoothstep_jet
+
+    x = np.array(s, dtype=float)
+    got = smoothstep_jet(x)
+    with np.errstate(all="ignore"):
+        want = [_smoothstep_numpy(x, j) for j in range(5)] + [_smoothstep_integral_numpy(x)]
+    for j in range(6):
+        assert got[j].tobytes() == np.asarray(want[j], dtype=float).tobytes(), (j, got[j], want[j])
