@@ -85,65 +85,6 @@ def _finish(k: int, d2min: float, v2max: float, a2max: float, inside: bool, v_li
 
 
 @njit
-def _blend_pva(c0: float, c1: float, c2: float, g0: float, g1: float, g2: float, s0: float, s1: float,
-               s2: float) -> tuple[float, float, float]:
-    """Position, velocity, acceleration of cur + S g on one axis (the blend's product rule), by
-    the numpy expressions' operations in their order. On floats: a call passing arrays would pay
-    numba's reference counting on each, per sample."""
-    p = c0 + s0 * g0
-    v = (c1 + s1 * g0) + s0 * g1
-    a = ((c2 + s2 * g0) + (2.0 * s1) * g1) + s0 * g2
-    return p, v, a
-
-
-@njit
-def _windows(beta: np.ndarray) -> np.ndarray:
-    """(U, 2): per timing u, [first, last + 1) of the samples where beta or one of its first two
-    derivatives is not 0.0 (both n where none is). Outside it a bump's gap is the nominal's."""
-    n = beta.shape[2]
-    w = np.full((beta.shape[1], 2), n, dtype=np.int64)
-    for u in range(beta.shape[1]):
-        for t in range(n):
-            if beta[0, u, t] != 0.0 or beta[1, u, t] != 0.0 or beta[2, u, t] != 0.0:
-                if w[u, 1] == n and w[u, 0] == n:
-                    w[u, 0] = t
-                w[u, 1] = t + 1
-    return w
-
-
-@njit
-def _ends(d2: np.ndarray, v2: np.ndarray, a2: np.ndarray, ins: np.ndarray) -> tuple:
-    """Prefix and suffix reductions of per-sample squared distance, speed, acceleration and
-    geofence test (R, n): pre[r, i] over samples [0, i), suf[r, i] over [i, n) (R, n + 1 each;
-    inf / -inf / True when empty). min and max are numba's (and Python's): the first argument
-    is kept unless the second is smaller (larger), so a NaN sample is never taken and any
-    grouping of a sample sequence gives the sequential loop's number."""
-    R, n = d2.shape
-    pd = np.empty((R, n + 1))
-    pv = np.empty((R, n + 1))
-    pa = np.empty((R, n + 1))
-    pi = np.empty((R, n + 1), dtype=np.bool_)
-    sd = np.empty((R, n + 1))
-    sv = np.empty((R, n + 1))
-    sa = np.empty((R, n + 1))
-    si = np.empty((R, n + 1), dtype=np.bool_)
-    for r in range(R):
-        pd[r, 0], pv[r, 0], pa[r, 0], pi[r, 0] = np.inf, -np.inf, -np.inf, True
-        for t in range(n):
-            pd[r, t + 1] = min(pd[r, t], d2[r, t])
-            pv[r, t + 1] = max(pv[r, t], v2[r, t])
-            pa[r, t + 1] = max(pa[r, t], a2[r, t])
-            pi[r, t + 1] = pi[r, t] and ins[r, t]
-        sd[r, n], sv[r, n], sa[r, n], si[r, n] = np.inf, -np.inf, -np.inf, True
-        for t in range(n - 1, -1, -1):
-            sd[r, t] = min(sd[r, t + 1], d2[r, t])
-            sv[r, t] = max(sv[r, t + 1], v2[r, t])
-            sa[r, t] = max(sa[r, t + 1], a2[r, t])
-            si[r, t] = si[r, t + 1] and ins[r, t]
-    return pd, pv, pa, pi, sd, sv, sa, si
-
-
-@njit
 def score_bumps(cur: np.ndarray, delta: np.ndarray, lead: np.ndarray, beta: np.ndarray, t_inv: np.ndarray,
                 sb: np.ndarray, b_inv: np.ndarray, offs: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                 v_lim: float, a_lim: float, clear: np.ndarray, ok: np.ndarray, amax: np.ndarray) -> None:
@@ -157,126 +98,94 @@ def score_bumps(cur: np.ndarray, delta: np.ndarray, lead: np.ndarray, beta: np.n
     Where beta and its derivatives are 0.0 (before the bump rises and after it has fallen: about
     half the samples), the gap delta + 0 o is delta up to the sign of a zero for every finite
     offset, so the sample's squared norms and geofence test are those of the blend alone: they
-    are computed once per blend, reduced over each prefix and suffix (_ends), and a candidate
-    loops over its timing's window only. Every number is the full loop's: a zero's sign changes
-    no square and no comparison, and min / max over the same samples in another grouping are
-    the same number (_ends). A candidate with a non-finite offset (0 o = nan) takes the full loop.
+    are computed once per blend, reduced per (blend, timing) over the samples outside the timing's
+    window, and a candidate loops over that window only. Every number is the full loop's: a zero's
+    sign changes no square and no comparison, and a min / max over the same samples in another
+    grouping is the same number (numba's min and max, like Python's, keep the first argument unless
+    the second is smaller / larger, so a NaN sample is never taken and the result is the least /
+    largest of the others whatever their order). A candidate with a non-finite offset (0 o = nan)
+    takes the full loop.
     """
     n = lead.shape[0]
     B = sb.shape[1]
-    win = _windows(beta)
-    d2s = np.empty((B, n))
-    v2s = np.empty((B, n))
-    a2s = np.empty((B, n))
-    ins = np.empty((B, n), dtype=np.bool_)
-    for b in range(B):
+    U = beta.shape[1]
+    win = np.empty((U, 2), dtype=np.int64)  # per timing, [first, last + 1) of its nonzero samples
+    for u in range(U):
+        win[u, 0] = n
+        win[u, 1] = n
         for t in range(n):
-            d2 = 0.0
-            v2 = 0.0
-            a2 = 0.0
-            inside = True
-            for c in range(3):
-                p, v, a = _blend_pva(cur[0, t, c], cur[1, t, c], cur[2, t, c], delta[0, t, c], delta[1, t, c],
-                                     delta[2, t, c], sb[0, b, t], sb[1, b, t], sb[2, b, t])
-                x = p - lead[t, c]
-                d2 += x * x
-                v2 += v * v
-                a2 += a * a
-                if not (p >= lo[c] and p <= hi[c]):
-                    inside = False
-            d2s[b, t], v2s[b, t], a2s[b, t], ins[b, t] = d2, v2, a2, inside
-    pd, pv, pa, pi, sd, sv, sa, si = _ends(d2s, v2s, a2s, ins)
-    for k in range(offs.shape[0]):
-        u = t_inv[k]
-        b = b_inv[k]
-        o0, o1, o2 = offs[k, 0], offs[k, 1], offs[k, 2]
-        t0, t1 = win[u, 0], win[u, 1]
-        if not (math.isfinite(o0) and math.isfinite(o1) and math.isfinite(o2)):
-            t0, t1 = 0, n
-        d2min = min(np.inf, pd[b, t0])
-        v2max = max(-np.inf, pv[b, t0])
-        a2max = max(-np.inf, pa[b, t0])
-        inside = pi[b, t0]
+            if beta[0, u, t] != 0.0 or beta[1, u, t] != 0.0 or beta[2, u, t] != 0.0:
+                if win[u, 1] == n and win[u, 0] == n:
+                    win[u, 0] = t
+                win[u, 1] = t + 1
+    rd = np.empty((B, U))  # per blend and timing: the samples outside the timing's window
+    rv = np.empty((B, U))
+    ra = np.empty((B, U))
+    ri = np.empty((B, U), dtype=np.bool_)
+    for b in range(B):
+        for u in range(U):
+            rd[b, u] = np.inf
+            rv[b, u] = -np.inf
+            ra[b, u] = -np.inf
+            ri[b, u] = True
+    # jobs 0..B-1 score each blend's samples with the gap delta (beta 0.0) into rd.. ; then the
+    # candidates (one copy of the sample's code: a second one doubled the kernel's compile time)
+    for j in range(B + offs.shape[0]):
+        static = j < B
+        k = j - B
+        if static:
+            b, u, t0, t1 = j, 0, 0, n
+            o0, o1, o2 = 0.0, 0.0, 0.0
+            d2min, v2max, a2max, inside = np.inf, -np.inf, -np.inf, True
+        else:
+            u = t_inv[k]
+            b = b_inv[k]
+            o0, o1, o2 = offs[k, 0], offs[k, 1], offs[k, 2]
+            t0, t1 = win[u, 0], win[u, 1]
+            d2min, v2max, a2max, inside = rd[b, u], rv[b, u], ra[b, u], ri[b, u]
+            if not (math.isfinite(o0) and math.isfinite(o1) and math.isfinite(o2)):
+                t0, t1 = 0, n
+                d2min, v2max, a2max, inside = np.inf, -np.inf, -np.inf, True
         for t in range(t0, t1):
             s0 = sb[0, b, t]
             s1 = sb[1, b, t]
             s2 = sb[2, b, t]
-            b0 = beta[0, u, t]
-            b1 = beta[1, u, t]
-            b2 = beta[2, u, t]
+            b0 = 0.0 if static else beta[0, u, t]
+            b1 = 0.0 if static else beta[1, u, t]
+            b2 = 0.0 if static else beta[2, u, t]
             d2 = 0.0
             v2 = 0.0
             a2 = 0.0
+            here = True
             for c in range(3):
                 o = o0 if c == 0 else (o1 if c == 1 else o2)
-                p, v, a = _blend_pva(cur[0, t, c], cur[1, t, c], cur[2, t, c], delta[0, t, c] + b0 * o,
-                                     delta[1, t, c] + b1 * o, delta[2, t, c] + b2 * o, s0, s1, s2)
+                g0 = delta[0, t, c] + b0 * o
+                g1 = delta[1, t, c] + b1 * o
+                g2 = delta[2, t, c] + b2 * o
+                p = cur[0, t, c] + s0 * g0
                 x = p - lead[t, c]
+                v = (cur[1, t, c] + s1 * g0) + s0 * g1
+                a = ((cur[2, t, c] + s2 * g0) + (2.0 * s1) * g1) + s0 * g2
                 d2 += x * x
                 v2 += v * v
                 a2 += a * a
                 if not (p >= lo[c] and p <= hi[c]):
-                    inside = False
-            d2min = min(d2min, d2)
-            v2max = max(v2max, v2)
-            a2max = max(a2max, a2)
-        if t1 < n:
-            d2min = min(d2min, sd[b, t1])
-            v2max = max(v2max, sv[b, t1])
-            a2max = max(a2max, sa[b, t1])
-            inside = inside and si[b, t1]
+                    here = False
+            if static:
+                for w in range(U):
+                    if t < win[w, 0] or t >= win[w, 1]:
+                        rd[b, w] = min(rd[b, w], d2)
+                        rv[b, w] = max(rv[b, w], v2)
+                        ra[b, w] = max(ra[b, w], a2)
+                        ri[b, w] = ri[b, w] and here
+            else:
+                d2min = min(d2min, d2)
+                v2max = max(v2max, v2)
+                a2max = max(a2max, a2)
+                inside = inside and here
+        if static:
+            continue
         _finish(k, d2min, v2max, a2max, inside, v_lim, a_lim, clear, ok, amax)
-
-
-@njit
-def _settled(sb: np.ndarray) -> np.ndarray:
-    """(B,): per blend, the first sample from which its weight is (1.0, 0.0, 0.0) to the end (the
-    hand-over is over: the plan is its target there, whichever blend led to it)."""
-    n = sb.shape[2]
-    e = np.empty(sb.shape[1], dtype=np.int64)
-    for b in range(sb.shape[1]):
-        i = n
-        while i > 0 and sb[0, b, i - 1] == 1.0 and sb[1, b, i - 1] == 0.0 and sb[2, b, i - 1] == 0.0:
-            i -= 1
-        e[b] = i
-    return e
-
-
-@njit
-def _settled_scores(cur: np.ndarray, lead: np.ndarray, tgt0: np.ndarray, tgt1: np.ndarray, tgt2: np.ndarray,
-                    r: int, e0: int, settle: np.ndarray, lo: np.ndarray, hi: np.ndarray, buf: np.ndarray,
-                    bins: np.ndarray, sd: np.ndarray, sv: np.ndarray, sa: np.ndarray, si: np.ndarray) -> None:
-    """score_targets' samples of target r from e0 on with the hand-over settled (weight (1, 0, 0)),
-    reduced over [settle[b], n) for every blend b into sd, sv, sa, si[r, b] (buf (3, n), bins (n,):
-    scratch). A min or max over the same samples is the same number in any grouping (_ends)."""
-    n = lead.shape[0]
-    for t in range(e0, n):
-        d2 = 0.0
-        v2 = 0.0
-        a2 = 0.0
-        inside = True
-        for c in range(3):
-            p, v, a = _blend_pva(cur[0, t, c], cur[1, t, c], cur[2, t, c], tgt0[r, t, c] - cur[0, t, c],
-                                 tgt1[r, t, c] - cur[1, t, c], tgt2[r, t, c] - cur[2, t, c], 1.0, 0.0, 0.0)
-            x = p - lead[t, c]
-            d2 += x * x
-            v2 += v * v
-            a2 += a * a
-            if not (p >= lo[c] and p <= hi[c]):
-                inside = False
-        buf[0, t], buf[1, t], buf[2, t], bins[t] = d2, v2, a2, inside
-    d2min = np.inf
-    v2max = -np.inf
-    a2max = -np.inf
-    inside = True
-    for t in range(n - 1, e0 - 1, -1):
-        d2min = min(d2min, buf[0, t])
-        v2max = max(v2max, buf[1, t])
-        a2max = max(a2max, buf[2, t])
-        inside = inside and bins[t]
-        for b in range(settle.shape[0]):
-            if settle[b] == t:
-                sd[r, b], sv[r, b], sa[r, b], si[r, b] = d2min, v2max, a2max, inside
 
 
 @njit
@@ -287,46 +196,16 @@ def score_targets(cur: np.ndarray, lead: np.ndarray, tgt0: np.ndarray, tgt1: np.
 
     tgt0..2 (R, n, 3): the targets' position, velocity, acceleration; g = tgt - cur; rows (K,):
     candidate k's target.
-
-    Where several candidates share a target (the same re-timing under several blends), the samples
-    after a hand-over has settled (weight exactly (1, 0, 0), _settled) are the target's whatever
-    the blend: they are scored once per target (the same operations on the same numbers, at the
-    target's first candidate, while its samples are in cache; _settled_scores) and a candidate
-    loops only up to its blend's settling.
     """
     n = lead.shape[0]
-    K = b_inv.shape[0]
-    R = tgt0.shape[0]
-    settle = _settled(sb)
-    B = settle.shape[0]
-    e0 = n
-    for b in range(B):
-        e0 = min(e0, settle[b])
-    uses = np.zeros(R, dtype=np.int64)
-    for k in range(K):
-        uses[rows[k]] += 1
-    done = np.zeros(R, dtype=np.bool_)
-    sd = np.empty((R, B))  # per target and blend: the samples from the blend's settling on
-    sv = np.empty((R, B))
-    sa = np.empty((R, B))
-    si = np.empty((R, B), dtype=np.bool_)
-    buf = np.empty((3, n))
-    bins = np.empty(n, dtype=np.bool_)
-    for k in range(K):
+    for k in range(b_inv.shape[0]):
         r = rows[k]
         b = b_inv[k]
-        t1 = n
-        if uses[r] > 1 and settle[b] < n:
-            if not done[r]:
-                sd[r], sv[r], sa[r], si[r] = np.inf, -np.inf, -np.inf, True
-                _settled_scores(cur, lead, tgt0, tgt1, tgt2, r, e0, settle, lo, hi, buf, bins, sd, sv, sa, si)
-                done[r] = True
-            t1 = settle[b]
         d2min = np.inf
         v2max = -np.inf
         a2max = -np.inf
         inside = True
-        for t in range(t1):
+        for t in range(n):
             s0 = sb[0, b, t]
             s1 = sb[1, b, t]
             s2 = sb[2, b, t]
@@ -334,9 +213,13 @@ def score_targets(cur: np.ndarray, lead: np.ndarray, tgt0: np.ndarray, tgt1: np.
             v2 = 0.0
             a2 = 0.0
             for c in range(3):
-                p, v, a = _blend_pva(cur[0, t, c], cur[1, t, c], cur[2, t, c], tgt0[r, t, c] - cur[0, t, c],
-                                     tgt1[r, t, c] - cur[1, t, c], tgt2[r, t, c] - cur[2, t, c], s0, s1, s2)
+                g0 = tgt0[r, t, c] - cur[0, t, c]
+                g1 = tgt1[r, t, c] - cur[1, t, c]
+                g2 = tgt2[r, t, c] - cur[2, t, c]
+                p = cur[0, t, c] + s0 * g0
                 x = p - lead[t, c]
+                v = (cur[1, t, c] + s1 * g0) + s0 * g1
+                a = ((cur[2, t, c] + s2 * g0) + (2.0 * s1) * g1) + s0 * g2
                 d2 += x * x
                 v2 += v * v
                 a2 += a * a
@@ -345,11 +228,6 @@ def score_targets(cur: np.ndarray, lead: np.ndarray, tgt0: np.ndarray, tgt1: np.
             d2min = min(d2min, d2)
             v2max = max(v2max, v2)
             a2max = max(a2max, a2)
-        if t1 < n:
-            d2min = min(d2min, sd[r, b])
-            v2max = max(v2max, sv[r, b])
-            a2max = max(a2max, sa[r, b])
-            inside = inside and si[r, b]
         _finish(k, d2min, v2max, a2max, inside, v_lim, a_lim, clear, ok, amax)
 
 
@@ -414,58 +292,37 @@ def score_rejoin(h0: np.ndarray, bb: np.ndarray, ce: np.ndarray, td: np.ndarray,
     ce[k, j]) / td[d]: the start's part h0 (3, n_in, 3) is the same for every candidate, the
     end's coefficients ce (K, 5, 3) are summed over j in order as numpy's einsum does; td the
     T^d. After them nom (3, n, 3) + beta (3, U, n) o_k.
-
-    After the hand-over, where beta and its derivatives are 0.0 (outside the timing's window,
-    _windows), nom + 0 o is nom up to the sign of a zero for a finite offset: those samples are
-    the same for every candidate, scored once and reduced over each prefix and suffix (_ends; the
-    samples before n_in are neutral there), as score_bumps does.
     """
     n = lead.shape[0]
     n_in = h0.shape[1]
-    win = _windows(beta)
-    d2s = np.full((1, n), np.inf)
-    v2s = np.full((1, n), -np.inf)
-    a2s = np.full((1, n), -np.inf)
-    ins = np.ones((1, n), dtype=np.bool_)
-    for t in range(n_in, n):
-        d2 = 0.0
-        v2 = 0.0
-        a2 = 0.0
-        inside = True
-        for c in range(3):
-            p = nom[0, t, c]
-            v = nom[1, t, c]
-            a = nom[2, t, c]
-            x = p - lead[t, c]
-            d2 += x * x
-            v2 += v * v
-            a2 += a * a
-            if not (p >= lo[c] and p <= hi[c]):
-                inside = False
-        d2s[0, t], v2s[0, t], a2s[0, t], ins[0, t] = d2, v2, a2, inside
-    pd, pv, pa, pi, sd, sv, sa, si = _ends(d2s, v2s, a2s, ins)
     for k in range(offs.shape[0]):
         u = t_inv[k]
         d2min = np.inf
         v2max = -np.inf
         a2max = -np.inf
         inside = True
-        for t in range(n_in):
+        for t in range(n):
             d2 = 0.0
             v2 = 0.0
             a2 = 0.0
             for c in range(3):
-                e0 = 0.0
-                e1 = 0.0
-                e2 = 0.0
-                for j in range(5):
-                    cj = ce[k, j, c]
-                    e0 += bb[0, t, j] * cj
-                    e1 += bb[1, t, j] * cj
-                    e2 += bb[2, t, j] * cj
-                p = (h0[0, t, c] + e0) / td[0]
-                v = (h0[1, t, c] + e1) / td[1]
-                a = (h0[2, t, c] + e2) / td[2]
+                if t < n_in:
+                    e0 = 0.0
+                    e1 = 0.0
+                    e2 = 0.0
+                    for j in range(5):
+                        cj = ce[k, j, c]
+                        e0 += bb[0, t, j] * cj
+                        e1 += bb[1, t, j] * cj
+                        e2 += bb[2, t, j] * cj
+                    p = (h0[0, t, c] + e0) / td[0]
+                    v = (h0[1, t, c] + e1) / td[1]
+                    a = (h0[2, t, c] + e2) / td[2]
+                else:
+                    o = offs[k, c]
+                    p = nom[0, t, c] + beta[0, u, t] * o
+                    v = nom[1, t, c] + beta[1, u, t] * o
+                    a = nom[2, t, c] + beta[2, u, t] * o
                 x = p - lead[t, c]
                 d2 += x * x
                 v2 += v * v
@@ -475,35 +332,6 @@ def score_rejoin(h0: np.ndarray, bb: np.ndarray, ce: np.ndarray, td: np.ndarray,
             d2min = min(d2min, d2)
             v2max = max(v2max, v2)
             a2max = max(a2max, a2)
-        t0, t1 = max(win[u, 0], n_in), max(win[u, 1], n_in)
-        if not (math.isfinite(offs[k, 0]) and math.isfinite(offs[k, 1]) and math.isfinite(offs[k, 2])):
-            t0, t1 = n_in, n
-        d2min = min(d2min, pd[0, t0])  # [n_in, t0): no beta
-        v2max = max(v2max, pv[0, t0])
-        a2max = max(a2max, pa[0, t0])
-        inside = inside and pi[0, t0]
-        for t in range(t0, t1):
-            d2 = 0.0
-            v2 = 0.0
-            a2 = 0.0
-            for c in range(3):
-                o = offs[k, c]
-                p = nom[0, t, c] + beta[0, u, t] * o
-                v = nom[1, t, c] + beta[1, u, t] * o
-                a = nom[2, t, c] + beta[2, u, t] * o
-                x = p - lead[t, c]
-                d2 += x * x
-                v2 += v * v
-                a2 += a * a
-                if not (p >= lo[c] and p <= hi[c]):
-                    inside = False
-            d2min = min(d2min, d2)
-            v2max = max(v2max, v2)
-            a2max = max(a2max, a2)
-        d2min = min(d2min, sd[0, t1])  # [t1, n): no beta
-        v2max = max(v2max, sv[0, t1])
-        a2max = max(a2max, sa[0, t1])
-        inside = inside and si[0, t1]
         _finish(k, d2min, v2max, a2max, inside, v_lim, a_lim, clear, ok, amax)
 
 
