@@ -441,14 +441,14 @@ def test_blend_weights_are_the_where_of_both_branches(t_now, blends, kinds, orde
 
 
 # ----------------------------------------------------------------- the scoring kernels' short cuts
-# score_bumps, score_targets and score_rejoin score the samples where a bump's beta is 0.0, or a
-# hand-over has settled, once for all the candidates they are the same for (proofs/README 14,
-# "Planner speed V"). The reference is the full loop they replace, every sample of every candidate
-# in order, written here in Python (numba's min and max are Python's: the first argument is kept
-# unless the second is smaller or larger, so a NaN sample is never taken), on raw arrays that
-# include exact zeros of both signs, NaN and infinities, repeated targets and non-finite offsets
-# (drawn from a seeded generator: hypothesis draws the sizes, the seed and how often a special
-# value appears).
+# score_bumps scores the samples where a bump's beta is 0.0 once per blend and timing, for all the
+# candidates they are the same for (proofs/README 14, "Planner speed V"); score_targets and
+# score_rejoin are held to the same reference, so a short cut added to them later is checked too.
+# The reference is the full loop, every sample of every candidate in order, written here in Python
+# (numba's min and max are Python's: the first argument is kept unless the second is smaller or
+# larger, so a NaN sample is never taken), on raw arrays that include exact zeros of both signs,
+# NaN and infinities, repeated targets, hand-overs that settle and non-finite offsets (drawn from a
+# seeded generator: hypothesis draws the sizes, the seed and how often a special value appears).
 
 _SPECIAL = np.array([0.0, -0.0, 1.0, math.inf, -math.inf, math.nan])
 
