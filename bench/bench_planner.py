@@ -10,6 +10,8 @@ Prints (CPU seconds of this process; on a shared machine the steadier figure):
 * adversarial runs per CPU second on a few cases of paper-3's quick grid (run_one), both paths.
 Asserts nothing. Run: python bench/bench_planner.py [--repeats N] [--numpy-only] [--cases N]
 (--numpy-only forces the reference path everywhere: planner_kernels.enabled = False).
+`--breakdown` instead prints where plan_evasive's CPU goes in the 22-run sweep sample below:
+inclusive process time of its parts and of each compiled kernel (wrappers, a few us per call).
 
 Before/after, side by side (`--baseline DIR`, DIR a source tree of the code to compare with,
 e.g. `mkdir /tmp/base && git archive main | tar -x -C /tmp/base`): the same measurements run in
@@ -115,6 +117,66 @@ def measure(repeats: int) -> dict:
     return out
 
 
+def breakdown() -> None:
+    """Inclusive CPU time of plan_evasive's parts and kernels over the 22-run sweep sample (each
+    part wrapped where planner.py calls it; a kernel's figure is its own time, it calls nothing)."""
+    import collections
+
+    from ebca.model import plan_limits, rules
+    from ebca.model import planner as pl
+    from ebca.model import planner_kernels as pk
+    from ebca.model.spec import load_spec
+    from ebca.proofs import coverage, exhaustive
+    from ebca.spec import SCENARIOS
+
+    spent: dict[str, float] = collections.defaultdict(float)
+    count: collections.Counter = collections.Counter()
+
+    def wrap(owner, name: str, label: str) -> None:
+        fn = getattr(owner, name)
+
+        def timed(*a, **k):
+            c0 = time.process_time()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent[label] += time.process_time() - c0
+                count[label] += 1
+        setattr(owner, name, timed)
+
+    spec3 = load_spec(SCENARIOS / "paper-3.toml")
+    advs = coverage.budget_grid(spec3, runs=240).adversaries[::10]
+    exhaustive.sweep(spec3, None, advs=advs, workers=1, engine="plain")  # warm: every kernel loaded
+    for name in ("score_bumps", "score_targets", "score_offset_targets", "score_rejoin",
+                 "straight_warp_rows_into", "interval_bounds_into", "hermite_basis_into"):
+        wrap(pk, name, f"kernel {name}")
+    for name in ("_plan_evasive_from", "_plan_warp_from", "_plan_arrive_aside", "_plan_rejoin",
+                 "_hurry_warps", "_flyable", "_grid_samples", "_distinct_rows", "smooth_ramp",
+                 "_blend_weights"):
+        wrap(pl, name, name)
+    for name in ("__init__", "evaluate", "evaluate_targets", "warp_targets"):
+        wrap(pl._Family, name, f"_Family.{name}")
+    for name in ("_norms", "_samples", "_interval_bounds"):
+        wrap(plan_limits, name, f"plan_limits.{name}")
+    orig = rules.plan_evasive
+    wrap(pl, "plan_evasive", "plan_evasive")
+    rules.plan_evasive = pl.plan_evasive
+    try:
+        c0 = time.process_time()
+        for i, a in enumerate(advs):
+            exhaustive.run_one((i, spec3, a, {}))
+        total = time.process_time() - c0
+    finally:
+        rules.plan_evasive = orig
+    pe = spent["plan_evasive"]
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (CPU seconds under that load)")
+    print(f"22-run sweep sample: {total:.3f} s CPU; plan_evasive {count['plan_evasive']} calls, {pe:.3f} s "
+          f"({100 * pe / total:.0f} %), {1e3 * pe / max(count['plan_evasive'], 1):.2f} ms per call")
+    for label, sec in sorted(spent.items(), key=lambda kv: -kv[1]):
+        print(f"  {label:34s} {count[label]:6d} calls {1e3 * sec:9.1f} ms "
+              f"{100 * sec / pe:6.1f} % of plan_evasive")
+
+
 def _shim(tree: Path, into: Path) -> Path:
     """A directory that makes `import ebca` load the source tree `tree` (its top-level folders
     mapped as pyproject.toml maps them), ahead of this checkout's editable install."""
@@ -174,7 +236,11 @@ def main() -> None:
     ap.add_argument("--baseline", type=Path, help="source tree to compare with (before/after side by side)")
     ap.add_argument("--rounds", type=int, default=1, help="alternating rounds of --baseline's comparison")
     ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)  # one tree's figures (internal)
+    ap.add_argument("--breakdown", action="store_true", help="where plan_evasive's CPU goes (sweep sample)")
     args = ap.parse_args()
+    if args.breakdown:
+        breakdown()
+        return
     if args.json:
         print(json.dumps(measure(args.repeats)))
         return
