@@ -94,27 +94,71 @@ def score_bumps(cur: np.ndarray, delta: np.ndarray, lead: np.ndarray, beta: np.n
     lead (n, 3); beta (3, U, n) per distinct timing, sb (3, B, n) per distinct blend (its
     derivatives already divided by B^k); offs (K, 3); lo, hi (3,): the geofence bounds with
     their tolerance (-inf / inf: none). Writes clear, ok, amax (K,).
+
+    Where beta and its derivatives are 0.0 (before the bump rises and after it has fallen: about
+    half the samples), the gap delta + 0 o is delta up to the sign of a zero for every finite
+    offset, so the sample's squared norms and geofence test are those of the blend alone: they
+    are computed once per blend, reduced per (blend, timing) over the samples outside the timing's
+    window, and a candidate loops over that window only. Every number is the full loop's: a zero's
+    sign changes no square and no comparison, and a min / max over the same samples in another
+    grouping is the same number (numba's min and max, like Python's, keep the first argument unless
+    the second is smaller / larger, so a NaN sample is never taken and the result is the least /
+    largest of the others whatever their order). A candidate with a non-finite offset (0 o = nan)
+    takes the full loop.
     """
     n = lead.shape[0]
-    for k in range(offs.shape[0]):
-        u = t_inv[k]
-        b = b_inv[k]
-        d2min = np.inf
-        v2max = -np.inf
-        a2max = -np.inf
-        inside = True
+    B = sb.shape[1]
+    U = beta.shape[1]
+    win = np.empty((U, 2), dtype=np.int64)  # per timing, [first, last + 1) of its nonzero samples
+    for u in range(U):
+        win[u, 0] = n
+        win[u, 1] = n
         for t in range(n):
+            if beta[0, u, t] != 0.0 or beta[1, u, t] != 0.0 or beta[2, u, t] != 0.0:
+                if win[u, 1] == n and win[u, 0] == n:
+                    win[u, 0] = t
+                win[u, 1] = t + 1
+    rd = np.empty((B, U))  # per blend and timing: the samples outside the timing's window
+    rv = np.empty((B, U))
+    ra = np.empty((B, U))
+    ri = np.empty((B, U), dtype=np.bool_)
+    for b in range(B):
+        for u in range(U):
+            rd[b, u] = np.inf
+            rv[b, u] = -np.inf
+            ra[b, u] = -np.inf
+            ri[b, u] = True
+    # jobs 0..B-1 score each blend's samples with the gap delta (beta 0.0) into rd.. ; then the
+    # candidates (one copy of the sample's code: a second one doubled the kernel's compile time)
+    for j in range(B + offs.shape[0]):
+        static = j < B
+        k = j - B
+        if static:
+            b, u, t0, t1 = j, 0, 0, n
+            o0, o1, o2 = 0.0, 0.0, 0.0
+            d2min, v2max, a2max, inside = np.inf, -np.inf, -np.inf, True
+        else:
+            u = t_inv[k]
+            b = b_inv[k]
+            o0, o1, o2 = offs[k, 0], offs[k, 1], offs[k, 2]
+            t0, t1 = win[u, 0], win[u, 1]
+            d2min, v2max, a2max, inside = rd[b, u], rv[b, u], ra[b, u], ri[b, u]
+            if not (math.isfinite(o0) and math.isfinite(o1) and math.isfinite(o2)):
+                t0, t1 = 0, n
+                d2min, v2max, a2max, inside = np.inf, -np.inf, -np.inf, True
+        for t in range(t0, t1):
             s0 = sb[0, b, t]
             s1 = sb[1, b, t]
             s2 = sb[2, b, t]
-            b0 = beta[0, u, t]
-            b1 = beta[1, u, t]
-            b2 = beta[2, u, t]
+            b0 = 0.0 if static else beta[0, u, t]
+            b1 = 0.0 if static else beta[1, u, t]
+            b2 = 0.0 if static else beta[2, u, t]
             d2 = 0.0
             v2 = 0.0
             a2 = 0.0
+            here = True
             for c in range(3):
-                o = offs[k, c]
+                o = o0 if c == 0 else (o1 if c == 1 else o2)
                 g0 = delta[0, t, c] + b0 * o
                 g1 = delta[1, t, c] + b1 * o
                 g2 = delta[2, t, c] + b2 * o
@@ -126,10 +170,21 @@ def score_bumps(cur: np.ndarray, delta: np.ndarray, lead: np.ndarray, beta: np.n
                 v2 += v * v
                 a2 += a * a
                 if not (p >= lo[c] and p <= hi[c]):
-                    inside = False
-            d2min = min(d2min, d2)
-            v2max = max(v2max, v2)
-            a2max = max(a2max, a2)
+                    here = False
+            if static:
+                for w in range(U):
+                    if t < win[w, 0] or t >= win[w, 1]:
+                        rd[b, w] = min(rd[b, w], d2)
+                        rv[b, w] = max(rv[b, w], v2)
+                        ra[b, w] = max(ra[b, w], a2)
+                        ri[b, w] = ri[b, w] and here
+            else:
+                d2min = min(d2min, d2)
+                v2max = max(v2max, v2)
+                a2max = max(a2max, a2)
+                inside = inside and here
+        if static:
+            continue
         _finish(k, d2min, v2max, a2max, inside, v_lim, a_lim, clear, ok, amax)
 
 
