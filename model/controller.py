@@ -44,7 +44,7 @@ __all__ = ["ControllerDesign", "design_controller", "fly_kernel", "reference_tab
            "TrackingBound", "tracking_error_bound", "l1_gain_force_to_position", "escape_family",
            "initial_state", "REF_COLUMNS", "BRYSON", "CUT_FRACTIONS", "escape_cases",
            "outer_error_l1_gain_s2", "accel_residual", "outer_error_impulse", "step_response_bound_s",
-           "residual_convolution_m", "WIND_DIRECTIONS", "wind_forces_n"]
+           "residual_convolution_m", "WIND_DIRECTIONS", "wind_forces_n", "compute_tracking_bound"]
 
 REF_COLUMNS = 15  # p(3) v(3) a(3) w_r(3) w_r'(3)
 
@@ -632,6 +632,17 @@ def wind_forces_n(p: QuadrotorParams) -> list[np.ndarray]:
 
 @lru_cache(maxsize=64)
 def _bound_cached(key: tuple, p: QuadrotorParams, v_max: float, a_max: float) -> TrackingBound:
+    """The bound from the per-user disk cache (model/disk_cache.py: keyed by every parameter, the
+    limits, the model's source and the libraries' versions), computed and stored on a miss."""
+    from .disk_cache import cached, dataclass_codec, params_args
+
+    encode, decode = dataclass_codec(TrackingBound)
+    return cached("tracking_bound", {"params": params_args(p), "v_max_mps": v_max, "a_max_mps2": a_max},
+                  lambda: compute_tracking_bound(p, v_max, a_max), encode, decode)
+
+
+def compute_tracking_bound(p: QuadrotorParams, v_max: float, a_max: float) -> TrackingBound:
+    """tracking_error_bound without any cache: the escape family flown calm and under each wind."""
     gain = l1_gain_force_to_position(p)
     cases = escape_cases(v_max, a_max, cut_fractions=CUT_FRACTIONS)
     errs, resid, sat = [], [], 0

@@ -26,7 +26,8 @@ __all__ = ["Vehicle", "PointMass", "BoundReport", "QuadrotorVehicle", "Quadrotor
            "quadrotor_trace_columns", "quadrotor_summary",
            "check_plan", "flyable_check",
            "MotionReference", "FlownLeader", "leader_deviation_bound_m", "fly_leader",
-           "LeaderBound", "leader_bound", "leader_turn", "leader_turn_figures", "LEADER_TURNS_DEG",
+           "LeaderBound", "leader_bound", "compute_leader_bound", "leader_turn", "leader_turn_figures",
+           "LEADER_TURNS_DEG",
            "LEADER_ZIGZAG_DWELLS_T", "leader_turn_sequence", "leader_filter_width_s",
            "leader_flown_reference"]
 
@@ -845,6 +846,16 @@ def leader_turn_figures(p, ref: Trajectory, v_max_mps: float, t1_s: float = 4.0)
 
 @lru_cache(maxsize=32)
 def _leader_bound_cached(key: tuple, p, v_mps: float) -> LeaderBound:
+    """The bound from the per-user disk cache (model/disk_cache.py), computed and stored on a miss."""
+    from .disk_cache import cached, dataclass_codec, params_args
+
+    encode, decode = dataclass_codec(LeaderBound)
+    return cached("leader_bound", {"params": params_args(p), "v_max_mps": v_mps},
+                  lambda: compute_leader_bound(p, v_mps), encode, decode)
+
+
+def compute_leader_bound(p, v_mps: float) -> LeaderBound:
+    """leader_bound without any cache: the derived smoothing bounds and the turn cases flown."""
     from .controller import l1_gain_force_to_position, outer_error_l1_gain_s2
     from .reference_filter import class_rotor_bounds, smoothed_bounds
 
