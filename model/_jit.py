@@ -1,5 +1,9 @@
 """numba's njit(cache=True) where numba is installed, else the plain Python function.
 
+`njit_typed(*signatures)` compiles the listed signatures only (eagerly, from the cache when it
+holds them): for the small helpers that every caller reaches with its own literal or readonly
+argument types, which numba would otherwise compile once per caller's types (first use pays each).
+
 The quadrotor's inner loops (integration, controller, flatness per sample) are written
 on plain floats so that both paths compute the same numbers; numba only makes them fast.
 """
@@ -12,11 +16,39 @@ try:  # pragma: no cover - the import path depends on the installation
     def njit(fn):
         return _njit(cache=True, nogil=True)(fn)
 
+    def njit_typed(*signatures):
+        return _njit(list(signatures), cache=True, nogil=True)
+
     HAVE_NUMBA = True
 except ImportError:  # pragma: no cover
     def njit(fn):
         return fn
 
+    def njit_typed(*signatures):
+        return njit
+
     HAVE_NUMBA = False
 
-__all__ = ["njit", "HAVE_NUMBA"]
+__all__ = ["njit", "njit_typed", "signature", "HAVE_NUMBA"]
+
+
+
+def signature(ret: str, *args: str):
+    """A numba signature from short names: "f8", "i8", "b1", "f8[::1]" (a float64 vector) and
+    "f8[::1]ro" (readonly: a frozen global array, to which a writable vector converts); None without
+    numba (njit_typed then ignores it)."""
+    if not HAVE_NUMBA:
+        return None
+    from numba import types
+
+    def one(name: str):
+        scalars = {"f8": types.float64, "i8": types.int64, "b1": types.boolean}
+        if name in scalars:
+            return scalars[name]
+        if name in ("f8[::1]", "f8[::1]ro"):
+            return types.Array(types.float64, 1, "C", readonly=name.endswith("ro"))
+        if name == "b1[::1]":
+            return types.Array(types.boolean, 1, "C")
+        raise ValueError(f"unknown argument type name {name!r}")
+
+    return one(ret)(*(one(a) for a in args))

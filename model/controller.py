@@ -265,9 +265,13 @@ def fly_kernel(x0, dt, substeps, ref, gains, consts, minv, n_lo, n_hi, tan_tilt)
             saturated += 1
         for _ in range(substeps):
             x = rk4_step(x, ncmd, consts, h)
+        # element copies, not slice assignments: those compile numba's shape-mismatch message
+        # (string building) into the kernel, about 1 s of a first use's compiling
         if tm <= 0.0:
-            x[13:17] = ncmd
-        out[k] = x
+            for i in range(4):
+                x[13 + i] = ncmd[i]
+        for i in range(17):
+            out[k, i] = x[i]
         _ = kt
     return out, saturated
 

@@ -186,13 +186,29 @@ def derivative(x: np.ndarray, n_cmd: np.ndarray, c: np.ndarray) -> np.ndarray:
 
 @njit
 def rk4_step(x: np.ndarray, n_cmd: np.ndarray, c: np.ndarray, h: float) -> np.ndarray:
+    """One RK4 step. Element loops rather than array expressions: the same operations in the same
+    order (x + (0.5 h) k1, ..., x + (h/6) (((k1 + 2 k2) + 2 k3) + k4)), but numba compiles no
+    broadcasting machinery for them (about 1 s of a first use's compiling)."""
+    n = x.shape[0]
+    half = 0.5 * h
+    y = np.empty(n)
     k1 = derivative(x, n_cmd, c)
-    k2 = derivative(x + 0.5 * h * k1, n_cmd, c)
-    k3 = derivative(x + 0.5 * h * k2, n_cmd, c)
-    k4 = derivative(x + h * k3, n_cmd, c)
-    out = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+    for i in range(n):
+        y[i] = x[i] + half * k1[i]
+    k2 = derivative(y, n_cmd, c)
+    for i in range(n):
+        y[i] = x[i] + half * k2[i]
+    k3 = derivative(y, n_cmd, c)
+    for i in range(n):
+        y[i] = x[i] + h * k3[i]
+    k4 = derivative(y, n_cmd, c)
+    sixth = h / 6.0
+    out = np.empty(n)
+    for i in range(n):
+        out[i] = x[i] + sixth * (((k1[i] + 2.0 * k2[i]) + 2.0 * k3[i]) + k4[i])
     nq = math.sqrt(out[6] ** 2 + out[7] ** 2 + out[8] ** 2 + out[9] ** 2)
-    out[6:10] = out[6:10] / nq
+    for i in range(6, 10):
+        out[i] = out[i] / nq
     return out
 
 

@@ -13,12 +13,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._jit import HAVE_NUMBA, njit
+from ._jit import HAVE_NUMBA, njit, njit_typed, signature
 
 __all__ = ["HAVE_NUMBA", "smoothstep_into", "integral_into", "ramp_diff_into", "integral_diff_into"]
 
 
-@njit
+# one signature each (a writable coefficient vector converts to the readonly one, a literal order
+# to int64): without it every caller's literal or frozen-global argument types were a compile of
+# their own on first use (4 of _step, 2 of _integral); LLVM still folds a caller's constant order
+@njit_typed(signature("f8", "f8", "f8[::1]ro", "i8"))
 def _step(si: float, coef: np.ndarray, order: int) -> float:
     """S^(order)(si) as trajectory.smoothstep computes it: clamp, mirror the upper half, Horner.
 
@@ -43,7 +46,7 @@ def _step(si: float, coef: np.ndarray, order: int) -> float:
     return acc if (si > 0.0 and si < 1.0) else 0.0
 
 
-@njit
+@njit_typed(signature("f8", "f8", "f8[::1]ro"))
 def _integral(si: float, coef: np.ndarray) -> float:
     """Int_0^si of the clamped smoothstep, as trajectory.smoothstep_integral computes it."""
     x = si

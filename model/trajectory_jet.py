@@ -252,8 +252,10 @@ def _jet_blend(tr: Blend, t: np.ndarray, kmax: int) -> np.ndarray:
     out[:, use_old] = olds
     out[:, ~use_old] = news[:, ~m_new]
     if mid.any():
-        out[:, mid] = _leibniz_kernel(olds[:, m_old], news[:, m_new], smoothstep_jet(s[mid]),
-                                      _powers(tr.duration_s, kmax), _BINOM[: kmax + 1, : kmax + 1])
+        # contiguous copies: a masked view's layout would be a compile of its own on first use
+        c = np.ascontiguousarray
+        out[:, mid] = _leibniz_kernel(c(olds[:, m_old]), c(news[:, m_new]), smoothstep_jet(s[mid]),
+                                      _powers(tr.duration_s, kmax), c(_BINOM[: kmax + 1, : kmax + 1]))
     return out
 
 
@@ -265,8 +267,9 @@ def _jet_ramp_blend(tr: RampBlend, t: np.ndarray, kmax: int) -> np.ndarray:
         return _jet(tr.new, t, kmax)
     w = _ramp_rows(t, float(tr.t0_s), float(tr.accel_s), float(tr.cruise_s), _powers(float(tr.accel_s), kmax),
                    kmax + 1, _COEF, _FIRST)
-    return _leibniz_kernel(_jet(tr.old, t, kmax), _jet(tr.new, t, kmax), w, np.ones(kmax + 1),
-                           _BINOM[: kmax + 1, : kmax + 1])
+    c = np.ascontiguousarray  # one layout: a view's would be a compile of its own on first use
+    return _leibniz_kernel(c(_jet(tr.old, t, kmax)), c(_jet(tr.new, t, kmax)), w, np.ones(kmax + 1),
+                           c(_BINOM[: kmax + 1, : kmax + 1]))
 
 
 def _jet_warp(tr: TimeWarp, t: np.ndarray, kmax: int) -> np.ndarray:
