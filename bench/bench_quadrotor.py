@@ -16,8 +16,9 @@
   every quadrotor-specific part were free (the ceiling of quadrotor work on these scenarios);
 * the flatness check on the plans a paper-3-quad run really checks: plan_feasible against
   plan_feasible_numpy (the code it replaced) and the per-order reference, interleaved;
-* with --first-use: `simulate paper-3-quad` in a fresh process on an empty numba cache
-  (NUMBA_CACHE_DIR set to a new directory) and on the warm cache, CPU seconds of each.
+* with --first-use: `simulate paper-3` then `simulate paper-3-quad`, each in a fresh process, on
+  empty numba and table caches (NUMBA_CACHE_DIR, EBCA_CACHE_DIR new folders) and again on the
+  filled caches, wall and CPU seconds of each.
 Run: python bench/bench_quadrotor.py [--repeats N] [--profile] [--first-use] [--only-new]
 (--only-new prints only the breakdown, the real plans' flatness cost and, with --first-use, that.)
 Before/after side by side: `--baseline DIR [--rounds N]`, DIR a source tree to compare with (e.g.
@@ -121,7 +122,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--profile", action="store_true", help="cProfile breakdown of paper-3-quad")
-    ap.add_argument("--first-use", action="store_true", help="simulate paper-3-quad on an empty numba cache")
+    ap.add_argument("--first-use", action="store_true", help="simulate paper-3, paper-3-quad on empty caches")
     ap.add_argument("--only-new", action="store_true", help="only the CPU breakdown and the real plans' cost")
     ap.add_argument("--baseline", type=Path, help="source tree to compare with (before/after side by side)")
     ap.add_argument("--rounds", type=int, default=2, help="alternating rounds of --baseline's comparison")
@@ -408,31 +409,33 @@ def _compare(baseline: Path, rounds: int, repeats: int) -> None:
 
 
 def _first_use() -> None:
-    """`simulate paper-3-quad` in a fresh process: on an empty numba cache (every kernel compiled)
-    and on the warm cache; CPU seconds of the child (user + system), imports included."""
+    """A new user's first commands, each in a fresh process: `simulate paper-3`, then
+    `simulate paper-3-quad`, on an empty numba cache (NUMBA_CACHE_DIR a new folder) and an empty
+    table cache (EBCA_CACHE_DIR a new folder: model/disk_cache.py), then both again on the caches
+    the first runs filled; wall and CPU seconds of each child (user + system), imports included."""
     import os
     import resource
     import subprocess
     import sys
     import tempfile
 
-    code = ("from ebca.model.simulator import simulate; from ebca.model.spec import load_spec; "
-            "from ebca.spec import SCENARIOS; simulate(load_spec(SCENARIOS / 'paper-3-quad.toml'))")
-
-    def child_cpu(env: dict) -> float:
-        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    def child(name: str, env: dict) -> tuple[float, float]:
+        code = ("from ebca.model.simulator import simulate; from ebca.model.spec import load_spec; "
+                f"from ebca.spec import SCENARIOS; simulate(load_spec(SCENARIOS / '{name}.toml'))")
+        r0, t0 = resource.getrusage(resource.RUSAGE_CHILDREN), time.perf_counter()
         subprocess.run([sys.executable, "-c", code], env=env, check=True)
         r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
-        return (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+        return time.perf_counter() - t0, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
-    with tempfile.TemporaryDirectory() as d:
-        cold = child_cpu({**os.environ, "NUMBA_CACHE_DIR": d})
-        warm_dir = child_cpu({**os.environ, "NUMBA_CACHE_DIR": d})
-    warm = child_cpu(dict(os.environ))
-    print(f"simulate paper-3-quad in a new process: empty numba cache {cold:.1f} s CPU, the same cache "
-          f"again {warm_dir:.1f} s, the installed cache {warm:.1f} s; first use costs "
-          f"{cold - warm_dir:.1f} s CPU of compiling (imports, python-control and the bounds are in every "
-          f"figure)")
+    with tempfile.TemporaryDirectory() as nd, tempfile.TemporaryDirectory() as ed:
+        env = {**os.environ, "NUMBA_CACHE_DIR": nd, "EBCA_CACHE_DIR": ed}
+        rows = [(f"{when} {name}", *child(name, env)) for when in ("first", "again")
+                for name in ("paper-3", "paper-3-quad")]
+    print("simulate in a new process (empty numba and table caches, then both filled), wall / CPU s:")
+    for label, wall, cpu in rows:
+        print(f"  {label:<22} {wall:6.1f} / {cpu:6.1f}")
+    print(f"  first use costs {rows[0][2] - rows[2][2]:.1f} s CPU of compiling for paper-3, then "
+          f"{rows[1][2] - rows[3][2]:.1f} s more for paper-3-quad (its kernels and tables)")
 
 
 def _loop_cost(spec, repeats: int) -> None:
