@@ -300,9 +300,23 @@ def _row_limits(traj: Trajectory, ts: np.ndarray, params: QuadrotorParams) -> tu
     build picks its loop by it)."""
     d = jet(traj, ts, 4)
     tab = flat_kernel(d[2], d[3], d[4], *_args(params))
-    sq = tab[:, 19:23]
-    return (_signed_sqrt(sq.max(axis=1)), _signed_sqrt(sq.min(axis=1)),
-            np.abs(_roll_pitch_deg(tab[:, 1:10])).max(axis=1))
+    # the row's largest and smallest n^2 by pairwise maximum / minimum of the four columns: the
+    # same elements as sq.max(axis=1) / sq.min(axis=1) (a NaN propagates through both), without
+    # numpy's slow reduction over a 4-wide inner axis
+    c = [tab[:, 19 + i] for i in range(4)]
+    top = np.maximum(np.maximum(c[0], c[1]), np.maximum(c[2], c[3]))
+    bottom = np.minimum(np.minimum(c[0], c[1]), np.minimum(c[2], c[3]))
+    return _signed_sqrt(top), _signed_sqrt(bottom), _tilt_deg(tab[:, 1:10])
+
+
+def _tilt_deg(R9: np.ndarray) -> np.ndarray:
+    """max(|roll|, |pitch|) in degrees per row: |_roll_pitch_deg(R9)|.max(axis=1) bit for bit, with
+    the same arctan2 / arcsin calls on the same views, reduced before the conversion. degrees is
+    one correctly rounded multiplication by 180/pi > 0, so it is monotone and odd: it commutes
+    with abs and with max exactly (and a NaN propagates through np.maximum as through max)."""
+    roll = np.arctan2(R9[:, 7], R9[:, 8])
+    pitch = -np.arcsin(np.clip(R9[:, 6], -1.0, 1.0))
+    return np.degrees(np.maximum(np.abs(roll), np.abs(pitch)))
 
 
 def _feasibility_rows(traj: Trajectory, t0_s: float, t1_s: float, params: QuadrotorParams,
