@@ -13,6 +13,7 @@ keyed by all of these is as good as recomputing:
   the expected one exactly and the value decodes (else it is recomputed and rewritten);
 * files are written atomically (a temporary file in the same folder, then os.replace), so a
   reader, another process of a sweep included, sees a whole file or none;
+* at most MAX_FILES files are kept (the oldest written are removed first);
 * the folder: $EBCA_CACHE_DIR if set, else platformdirs' user cache folder for "ebca" if that
   package is installed, else $XDG_CACHE_HOME/ebca or ~/.cache/ebca. EBCA_CACHE_DIR=off (or an
   unwritable folder) computes without the disk.
@@ -114,8 +115,22 @@ def _write(path: Path, key: dict, value: Any) -> None:
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
             raise
+        _prune(path.parent, keep=path)
     except OSError:  # an unwritable cache folder: the value is still returned, only not kept
         pass
+
+
+MAX_FILES = 256  # every edit of the model's code (and every mutant of the mutation harness) is a new key
+
+
+def _prune(folder: Path, keep: Path) -> None:
+    """Remove the least recently written table files beyond MAX_FILES (never `keep`)."""
+    files = [f for f in folder.glob("*-*.json") if f != keep]
+    if len(files) < MAX_FILES:
+        return
+    files.sort(key=lambda f: f.stat().st_mtime)
+    for f in files[: len(files) - MAX_FILES + 1]:
+        f.unlink(missing_ok=True)
 
 
 def cached(name: str, args: Any, compute: Callable[[], T], encode: Callable[[T], Any],

@@ -154,3 +154,19 @@ def test_the_cached_tracking_tables_equal_the_computed_ones(tmp_path, monkeypatc
     with pytest.raises(AssertionError, match="recomputed"):  # another parameter set is a miss
         controller.tracking_error_bound(dataclasses.replace(pf, mass_kg=pf.mass_kg * 1.01), vf, af)
     controller._bound_cached.cache_clear()
+
+
+def test_the_cache_folder_is_pruned_to_its_newest_files(tmp_path, monkeypatch) -> None:
+    import os
+
+    monkeypatch.setenv(disk_cache.ENV, str(tmp_path))
+    monkeypatch.setattr(disk_cache, "MAX_FILES", 5)
+    enc, dec = dataclass_codec(TrackingBound)
+    for k in range(9):
+        cached("t", {"k": k}, lambda k=k: TrackingBound(float(k), 0.0, 0.0, 0.0, k, 0), enc, dec)
+        written = disk_cache._file_for(cache_key("t", {"k": k}), tmp_path)
+        os.utime(written, (1e9 + k, 1e9 + k))  # distinct, increasing write times
+    files = list(tmp_path.glob("t-*.json"))
+    assert len(files) == 5
+    kept = sorted(json.loads(f.read_text())["value"]["cases"] for f in files)
+    assert kept == [4, 5, 6, 7, 8]
