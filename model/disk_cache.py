@@ -52,7 +52,10 @@ def cache_dir() -> Path | None:
 
         return Path(platformdirs.user_cache_dir("ebca"))
     except ImportError:
-        base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+        try:
+            base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+        except RuntimeError:  # no home folder to be found: no disk cache
+            return None
         return Path(base) / "ebca"
 
 
