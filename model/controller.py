@@ -45,7 +45,8 @@ __all__ = ["ControllerDesign", "design_controller", "fly_kernel", "reference_tab
            "initial_state", "REF_COLUMNS", "BRYSON", "CUT_FRACTIONS", "escape_cases",
            "outer_error_l1_gain_s2", "accel_residual", "outer_error_impulse", "step_response_bound_s",
            "residual_convolution_m", "WIND_DIRECTIONS", "wind_forces_n", "GUST_TIME_CONSTANTS_S",
-           "GUST_ALIGNED_PASSES", "gust_set_n", "error_aligned_gust_n", "gusty_flights", "cut_in_premise"]
+           "GUST_ALIGNED_PASSES", "gust_set_n", "error_aligned_gust_n", "gusty_flights", "cut_in_premise",
+           "compute_tracking_bound"]
 
 REF_COLUMNS = 15  # p(3) v(3) a(3) w_r(3) w_r'(3)
 
@@ -274,9 +275,13 @@ def fly_kernel(x0, dt, substeps, ref, gains, consts, minv, n_lo, n_hi, tan_tilt)
             consts[8], consts[9], consts[10] = ref[k, 15], ref[k, 16], ref[k, 17]
         for _ in range(substeps):
             x = rk4_step(x, ncmd, consts, h)
+        # element copies, not slice assignments: those compile numba's shape-mismatch message
+        # (string building) into the kernel, about 1 s of a first use's compiling
         if tm <= 0.0:
-            x[13:17] = ncmd
-        out[k] = x
+            for i in range(4):
+                x[13 + i] = ncmd[i]
+        for i in range(17):
+            out[k, i] = x[i]
         _ = kt
     return out, saturated
 
@@ -689,6 +694,17 @@ def gusty_flights(p: QuadrotorParams, fly_with, ts_s: np.ndarray, calm_error_m: 
 
 @lru_cache(maxsize=64)
 def _bound_cached(key: tuple, p: QuadrotorParams, v_max: float, a_max: float) -> TrackingBound:
+    """The bound from the per-user disk cache (model/disk_cache.py: keyed by every parameter, the
+    limits, the model's source and the libraries' versions), computed and stored on a miss."""
+    from .disk_cache import cached, dataclass_codec, params_args
+
+    encode, decode = dataclass_codec(TrackingBound)
+    return cached("tracking_bound", {"params": params_args(p), "v_max_mps": v_max, "a_max_mps2": a_max},
+                  lambda: compute_tracking_bound(p, v_max, a_max), encode, decode)
+
+
+def compute_tracking_bound(p: QuadrotorParams, v_max: float, a_max: float) -> TrackingBound:
+    """tracking_error_bound without any cache: the escape family flown calm and under each wind."""
     gain = l1_gain_force_to_position(p)
     cases = escape_cases(v_max, a_max, cut_fractions=CUT_FRACTIONS)
     errs, resid, sat = [], [], 0
