@@ -164,6 +164,8 @@ def _encode_field(kind: str, value: Any) -> Any:
         return float(value)
     if kind == "int":
         return int(value)
+    if kind == "str":
+        return str(value)
     return [float(x) for x in value]
 
 
@@ -171,6 +173,8 @@ def _decode_field(kind: str, value: Any) -> Any:
     if kind == "float" and isinstance(value, float):
         return value
     if kind == "int" and isinstance(value, int) and not isinstance(value, bool):
+        return value
+    if kind == "str" and isinstance(value, str):
         return value
     if kind in _FLOAT_TUPLES and isinstance(value, list) and all(isinstance(x, float) for x in value):
         if kind == "tuple[float, float]" and len(value) != 2:
@@ -180,12 +184,12 @@ def _decode_field(kind: str, value: Any) -> Any:
 
 
 def dataclass_codec(cls: type) -> tuple[Callable[[Any], dict], Callable[[Any], Any]]:
-    """(encode, decode) of a dataclass whose fields are floats, ints and tuples of floats: decode
+    """(encode, decode) of a dataclass whose fields are floats, ints, strs and tuples of floats: decode
     accepts exactly the class's field names, each of its own type, and raises on anything else."""
     kinds = {f.name: str(f.type) for f in fields(cls)}
-    bad = {n: k for n, k in kinds.items() if k not in ("float", "int", *_FLOAT_TUPLES)}
+    bad = {n: k for n, k in kinds.items() if k not in ("float", "int", "str", *_FLOAT_TUPLES)}
     if bad:
-        raise TypeError(f"{cls.__name__}: fields {bad} cannot be cached (floats, ints, float tuples only)")
+        raise TypeError(f"{cls.__name__}: fields {bad} cannot be cached (float, int, str, float tuple only)")
 
     def encode(value: Any) -> dict:
         return {n: _encode_field(k, getattr(value, n)) for n, k in kinds.items()}

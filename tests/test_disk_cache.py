@@ -71,7 +71,7 @@ def test_tables_round_trip_bit_for_bit(eps, cases, by_cut, pair) -> None:
                       family_wind_by_cut_m=tuple(reversed(by_cut)))
     enc, dec = dataclass_codec(TrackingBound)
     assert _same(dec(json.loads(json.dumps(enc(b)))), b)
-    lb = LeaderBound(*([eps] * 8), pair, *([eps] * 4), cases, 0)
+    lb = LeaderBound(*([eps] * 8), pair, *([eps] * 4), cases, 0, "causal")
     enc, dec = dataclass_codec(LeaderBound)
     assert _same(dec(json.loads(json.dumps(enc(lb)))), lb)
 
