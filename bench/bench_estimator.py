@@ -10,6 +10,10 @@ run-length quantile; then the cost per update and per bound query. Prints figure
     python bench/bench_estimator.py [CHANNELS] [MESSAGES] [delay|rtt|nosnr] [FIRST_SEED] [nostep]
     python bench/bench_estimator.py cost    (the cost per update and per query only, in us)
     python bench/bench_estimator.py delta [CHANNELS] [MESSAGES] [delay|rtt|nosnr] [FIRST_SEED ...]
+    python bench/bench_estimator.py tau [CHANNELS] [MESSAGES] [FIRST_SEED ...]
+
+The tau mode scores tau_max only (one-way delays + SNR), before (TAU_DITHER off: the plain
+conformal rank) and after (the dithered rank) in one run, on every seed range given.
 
 The delta mode scores delta_max only (the tau side stubbed out: delta_max does not depend on
 it), on every seed range given, before (SHADOW_USE off: the session-7 bound) and after (the
@@ -464,7 +468,72 @@ def delta_main(argv: list[str]) -> None:
     delta_cost()
 
 
+def _tau_score(truth, m, est) -> tuple[float, float, float]:
+    """tau_max only, as channel_synth.score issues it (before each message, at the previous
+    distance and the look-ahead to this message): (coverage, median tau_max / true delay, the
+    best constant's median ratio at the same coverage)."""
+    n = len(m)
+    tau = np.full(n, np.nan)
+    prev_d, prev_t = float(m.distance_m[0]), float(m.t_s[0])
+    for i in range(n):
+        t, d = float(m.t_s[i]), float(m.distance_m[i])
+        tau[i] = est.bounds(prev_d, lookahead_s=max(t - prev_t, 0.0)).tau_max_s
+        _feed(est, m, i)
+        prev_d, prev_t = d, t
+    ok = m.delivered
+    true = m.delay_s[ok]
+    cov = float(np.mean(true <= tau[ok]))
+    srt = np.sort(true)
+    const = float(srt[min(len(srt) - 1, max(math.ceil(cov * len(srt)) - 1, 0))])
+    return cov, float(np.median(tau[ok] / true)), float(np.median(const / true))
+
+
+def tau_table(channels: int, n: int, firsts: list[int]) -> None:
+    """tau_max before (TAU_DITHER off: the plain conformal rank) and after (the dithered rank)
+    in one run, one-way delays + SNR, no spec; per seed range the counts of the aims."""
+    from ebca.model import estimator as est_mod
+    total = {"before": [0, 0, 0, 1.0], "after": [0, 0, 0, 1.0]}  # <= 1.6, beats const, moving, min cov
+    for first in firsts:
+        print(f"tau_max, confidence {CONFIDENCE}, {n} messages, one-way delays + SNR, seeds {first}.."
+              f"{first + channels - 1}: before (plain rank) | after (dithered rank)")
+        print(f"{'seed':>4} {'cov':>7} {'tight':>5} {'const':>5} | {'cov':>7} {'tight':>5} {'const':>5} "
+              f"| {'orac':>5}  channel")
+        counts = {"before": [0, 0, 0, 1.0], "after": [0, 0, 0, 1.0]}
+        for seed in range(first, first + channels):
+            truth = draw_truth(np.random.default_rng(seed))
+            m = generate(truth, n, seed)
+            cols = []
+            for label, on in (("before", False), ("after", True)):
+                est_mod.TAU_DITHER = on
+                cov, tight, const = _tau_score(truth, m, _estimator(truth))
+                c = counts[label]
+                c[3] = min(c[3], cov)
+                if truth.distance_varying:
+                    c[0] += int(tight <= 1.6)
+                    c[1] += int(tight < const)
+                    c[2] += 1
+                cols.append(f"{cov:7.4f} {tight:5.3f} {const:5.3f}")
+            est_mod.TAU_DITHER = True
+            ok = m.delivered
+            q = oracle_tau(truth, m.mean_snr_db[ok], CONFIDENCE, seed=seed)
+            orac = float(np.median(q / m.delay_s[ok]))
+            print(f"{seed:4d} {cols[0]} | {cols[1]} | {orac:5.3f}  {truth.describe()}")
+            sys.stdout.flush()
+        for label, c in counts.items():
+            print(f"  {label}: min coverage {c[3]:.4f}; moving channels <= 1.6 in {c[0]}/{c[2]}, "
+                  f"better than the constant in {c[1]}/{c[2]}")
+            t = total[label]
+            total[label] = [t[0] + c[0], t[1] + c[1], t[2] + c[2], min(t[3], c[3])]
+    for label, c in total.items():
+        print(f"all ranges, {label}: min coverage {c[3]:.4f}; moving <= 1.6 in {c[0]}/{c[2]}, "
+              f"better than the constant in {c[1]}/{c[2]}")
+
+
 def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "tau":  # tau_max before/after only
+        a = sys.argv[2:]
+        tau_table(int(a[0]) if a else 24, int(a[1]) if len(a) > 1 else 5000, [int(x) for x in a[2:]] or [0])
+        return
     if len(sys.argv) > 1 and sys.argv[1] == "cost":  # the cost figures only
         cost()
         tau_cost()

@@ -101,6 +101,11 @@ SHADOW_USE = True  # delta_max at least the run bound conditioned on the fade st
 # without SNR the chain raises delta_max only where the runs near d are too few: OFF, refuted on the
 # held-out bench range (channel 417, no SNR: coverage 0.9936 -> 0.9851; proofs/README.md section 7)
 GE_NOSNR_THIN = False
+# the joint tail's rank dithered between the two order statistics around (n + 1)(1 - alpha): the
+# level is then exactly alpha on average over the refreshes, not 1 / (n + 1) below it
+# (_dithered_upper; proofs/README.md section 7, session 9)
+TAU_DITHER = True
+GOLDEN = 0.6180339887498949  # the dither's low-discrepancy sequence: frac(epoch * GOLDEN)
 
 
 @dataclass(frozen=True)
@@ -777,7 +782,8 @@ class NetworkEstimator:
         of one message taken together (no union bound). iso: the same with the isotonic map,
         m(SNR_line + f_i) + r_i, r_i = y_i - m(SNR_i), the whole delay (None: no such map).
         cond: f_i are the residuals of the fade predictor (model/fade_predictor.py) and
-        SNR_line holds the predicted fade already."""
+        SNR_line holds the predicted fade already. The parametric sets' rank is dithered
+        (TAU_DITHER, _dithered_upper) once there are 1/alpha - 1 pairs."""
         # Cached on a 0.25 dB grid of the line, rounded down (a lower SNR: a larger bound), and
         # refreshed every PAIR_REFRESH new messages or when the fit moved (only past data either way).
         alpha = self.alpha if alpha is None else alpha
@@ -806,9 +812,15 @@ class NetworkEstimator:
             v[snr < self._iso_map.support_db] = math.inf
         else:
             v = self.bits_max * self._pair_cache[4] / np.log2(1.0 + 10.0 ** (snr / 10.0)) + j
-        q = _rank_upper(v, n, alpha)
+        q = _dithered_upper(v, n, alpha, self._dither()) if TAU_DITHER and not iso else None
+        q = _rank_upper(v, n, alpha) if q is None else q
         cache[key] = q
         return q
+
+    def _dither(self) -> float:
+        """The refresh's dither in [0, 1): frac(epoch * GOLDEN), a low-discrepancy sequence over
+        the refreshes (independent of the pairs' values; the same for every query of a refresh)."""
+        return (self._pair_cache[0] * GOLDEN) % 1.0
 
     def _refresh_pairs(self, epoch: int) -> None:
         """Fades and residuals of the paired messages against the current fits (parametric
@@ -836,6 +848,7 @@ class NetworkEstimator:
         self._pair_h_min = float(raw[:, 1].min())  # -10 log10 of the farthest distance in the sets
         rank = math.ceil((n + 1) * (1.0 - self.alpha))
         top = n - rank + 1 if rank <= n and k >= 0.0 else None
+        top = _layers_needed(n, self.alpha, top) if k >= 0.0 else None
         param = _prune(f, j, n, top)
         # the predictor's forgetting factor is chosen every ISO_REFIT refreshes (its cost), its
         # slope and state re-fitted with that factor at every refresh
@@ -854,6 +867,7 @@ class NetworkEstimator:
         n_c = n - c_from
         rank_c = math.ceil((n_c + 1) * (1.0 - self.alpha))
         top_c = n_c - rank_c + 1 if rank_c <= n_c and k >= 0.0 else None
+        top_c = _layers_needed(n_c, self.alpha, top_c) if k >= 0.0 else None
         cparam = _prune(e, j[c_from:], n_c, top_c) if e is not None else None
         iso = ciso = None
         self._iso_map = None
@@ -1246,6 +1260,32 @@ def _rank_upper(v: np.ndarray, n: int, alpha: float) -> float:
         return float(np.partition(v, len(v) - top)[len(v) - top])
     med, top = _median_and_max(v)
     return med + (top - med) * math.log(0.5 / alpha) / math.log((n + 1) / 2.0)
+
+
+def _dithered_upper(v: np.ndarray, n: int, alpha: float, u: float) -> float | None:
+    """The conformal upper bound at exactly level alpha on average over the dither u ~ U[0, 1):
+    with A = alpha (n + 1) - 1 (the past values a bound may have above it, the new one counted
+    as above too), the (e + 1)-th largest of the n values, e = floor(A) + [u < frac(A)]: a new
+    exchangeable value exceeds it with probability (e + 1) / (n + 1), on average over u exactly
+    alpha (randomised conformal prediction). None below n = 1/alpha - 1 (A < 0). v holds at
+    least the e + 1 largest of the n values (_layers_needed)."""
+    a = alpha * (n + 1) - 1.0
+    if a < 0.0:
+        return None
+    e = int(math.floor(a)) + int(u < a - math.floor(a))
+    if e + 1 > len(v):
+        return None
+    return float(np.partition(v, len(v) - 1 - e)[len(v) - 1 - e])
+
+
+def _layers_needed(n: int, alpha: float, top: int | None) -> int | None:
+    """Dominance layers the ranks need (top_layers): the plain rank's `top` and, for the dither,
+    floor(A) + 2 (the dithered rank may take one order statistic further down); None (all
+    pairs) where no rank exists yet (the extrapolated tail needs the median)."""
+    need = [top] if top is not None else []
+    if TAU_DITHER and alpha * (n + 1) - 1.0 >= 0.0:
+        need.append(int(math.floor(alpha * (n + 1) - 1.0)) + 2)
+    return max(need) if need else None
 
 
 def _fade_split(n_all: int, n: int) -> tuple[int, int]:

@@ -1328,3 +1328,89 @@ def test_without_snr_the_chain_raises_delta_only_where_near_runs_are_thin():
     assert np.all(d1[both] <= d0[both]) and np.array_equal(np.isfinite(d0), np.isfinite(d1))
     assert (s1.delta_coverage or 1.0) >= min(0.99, s0.delta_coverage or 1.0), (s0.delta_coverage,
                                                                                s1.delta_coverage)
+
+
+# ---------------------------------------------------------------- session 9: the dithered rank
+from ebca.model.estimator import _dithered_upper, _layers_needed, _rank_upper, top_layers  # noqa: E402
+
+
+@settings(max_examples=12, deadline=None)
+@given(n=st.integers(19, 260), alpha=st.sampled_from([0.1, 0.05, 0.02]), seed=st.integers(0, 10_000))
+def test_dithered_rank_covers_at_exactly_the_level(n, alpha, seed):
+    """Over 40,000 fresh samples of n + 1 exchangeable values (the last one the new message), each
+    with its own dither u ~ U[0, 1): the miss share of the dithered bound is alpha within sampling
+    error, both ways (a wrong side of the dither fails one of them), and it is never above the
+    plain rank's bound, which misses (floor(A) + 1) / (n + 1) <= alpha (A = alpha (n + 1) - 1)."""
+    rng = np.random.default_rng(seed)
+    m = 40_000
+    x = rng.standard_exponential((m, n + 1)) * rng.uniform(0.5, 2.0)
+    u = rng.random(m)
+    a = alpha * (n + 1) - 1.0
+    srt = np.sort(x[:, :n], axis=1)
+    e = np.floor(a).astype(int) + (u < a - math.floor(a))
+    dith = srt[np.arange(m), n - 1 - e]
+    plain = srt[:, n - 1 - int(math.floor(a))]
+    for i in range(0, m, 997):  # the function itself, on a sample of the rows
+        assert _dithered_upper(x[i, :n], n, alpha, float(u[i])) == dith[i]
+        assert _rank_upper(x[i, :n], n, alpha) == plain[i]
+    miss = float(np.mean(x[:, n] > dith))
+    sd = math.sqrt(alpha * (1.0 - alpha) / m)
+    assert abs(miss - alpha) <= 4.5 * sd, (miss, alpha)
+    assert np.all(dith <= plain)
+    assert abs(float(np.mean(x[:, n] > plain)) - (math.floor(a) + 1.0) / (n + 1)) <= 4.5 * sd
+
+
+def test_dithered_rank_needs_one_over_alpha_values():
+    """Below n = 1/alpha - 1 no order statistic has the level: None (the caller's extrapolated
+    tail answers, as before)."""
+    v = np.arange(998.0)
+    assert _dithered_upper(v, 998, 0.001, 0.0) is None
+    assert _dithered_upper(np.arange(999.0), 999, 0.001, 0.99) == 998.0  # the maximum
+    assert _dithered_upper(np.arange(1500.0), 1500, 0.001, 0.0) == 1498.0  # u < 0.501: the second
+    assert _dithered_upper(np.arange(1500.0), 1500, 0.001, 0.9) == 1499.0
+
+
+@settings(max_examples=40)
+@given(seed=st.integers(0, 10_000), n=st.integers(999, 2600), u=st.floats(0.0, 0.999))
+def test_dithered_rank_over_the_pruned_layers_equals_it_over_all_pairs(seed, n, u):
+    """The joint tail prunes the pairs to _layers_needed dominance layers: the dithered order
+    statistic over them is the one over all n pairs at any line SNR (one layer more than the plain
+    rank needs: without it the dither's deeper statistic could be missing)."""
+    rng = np.random.default_rng(seed)
+    f, j = rng.normal(0, 5, n), rng.exponential(0.01, n)
+    rank = math.ceil((n + 1) * (1.0 - 0.001))
+    keep = top_layers(f, j, _layers_needed(n, 0.001, n - rank + 1))
+    for line in rng.uniform(-5, 40, 4):
+        v = 1e-3 / np.log2(1 + 10 ** (np.maximum(line + f, 0.0) / 10)) + j
+        assert _dithered_upper(v[keep], n, 0.001, u) == _dithered_upper(v, n, 0.001, u)
+
+
+def test_dither_leaves_short_runs_unchanged_and_lowers_only_between_order_statistics(monkeypatch):
+    """One channel, the same data: before 999 pairs every bound is identical with and without the
+    dither (so short online runs are unchanged); after, no bound is above the plain rank's and some
+    are below; coverage stays at the 0.999 aim's bench floor (>= 0.995)."""
+    truth = draw_truth(np.random.default_rng(9001), fading="rayleigh", distance="random_walk")
+    m = generate(truth, 2600, 9001)
+
+    def run(on: bool):
+        monkeypatch.setattr(estimator_mod, "TAU_DITHER", on)
+        est = NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=0.999))
+        out, pairs = np.full(len(m), np.nan), np.zeros(len(m))
+        for i in range(len(m)):
+            out[i] = est.bounds(float(m.distance_m[i - 1] if i else m.distance_m[0]),
+                                lookahead_s=truth.dt_s).tau_max_s
+            pairs[i] = est.pair_n
+            if m.delivered[i]:
+                est.delivered(float(m.t_s[i]), float(m.distance_m[i]), float(m.snr_db[i]),
+                              delay_s=float(m.delay_s[i]))
+            else:
+                est.lost(float(m.t_s[i]), float(m.distance_m[i]))
+        return out, pairs
+
+    t1, pairs = run(True)
+    t0, _ = run(False)
+    early = pairs < 999
+    assert early.any() and np.array_equal(t1[early], t0[early])
+    assert np.all(t1[~early] <= t0[~early]) and np.any(t1[~early] < t0[~early])
+    ok = m.delivered
+    assert float(np.mean(m.delay_s[ok] <= t1[ok])) >= 0.995
