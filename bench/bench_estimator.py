@@ -12,8 +12,9 @@ run-length quantile; then the cost per update and per bound query. Prints figure
     python bench/bench_estimator.py delta [CHANNELS] [MESSAGES] [delay|rtt|nosnr] [FIRST_SEED ...]
     python bench/bench_estimator.py tau [CHANNELS] [MESSAGES] [FIRST_SEED ...]
 
-The tau mode scores tau_max only (one-way delays + SNR), before (TAU_DITHER off: the plain
-conformal rank) and after (the dithered rank) in one run, on every seed range given.
+The tau mode scores tau_max only (one-way delays + SNR), before (TAU_DITHER, TAU_DECODED off:
+the plain conformal rank over the clamped pairs) and after (the dithered rank, and the tail
+conditioned on decoding) in one run, on every seed range given.
 
 The delta mode scores delta_max only (the tau side stubbed out: delta_max does not depend on
 it), on every seed range given, before (SHADOW_USE off: the session-7 bound) and after (the
@@ -489,23 +490,26 @@ def _tau_score(truth, m, est) -> tuple[float, float, float]:
 
 
 def tau_table(channels: int, n: int, firsts: list[int]) -> None:
-    """tau_max before (TAU_DITHER off: the plain conformal rank) and after (the dithered rank)
-    in one run, one-way delays + SNR, no spec; per seed range the counts of the aims."""
+    """tau_max before (TAU_DITHER and TAU_DECODED off: the plain conformal rank over the clamped
+    pairs) and after (the dithered rank; the tail conditioned on decoding where nearly every pair
+    is from no farther) in one run, one-way delays + SNR, no spec; per seed range the counts of
+    the aims. dec = the share of the queries the decoded tail answered."""
     from ebca.model import estimator as est_mod
     total = {"before": [0, 0, 0, 1.0], "after": [0, 0, 0, 1.0]}  # <= 1.6, beats const, moving, min cov
     for first in firsts:
         print(f"tau_max, confidence {CONFIDENCE}, {n} messages, one-way delays + SNR, seeds {first}.."
-              f"{first + channels - 1}: before (plain rank) | after (dithered rank)")
+              f"{first + channels - 1}: before (plain rank, clamped) | after (dithered rank, decoded)")
         print(f"{'seed':>4} {'cov':>7} {'tight':>5} {'const':>5} | {'cov':>7} {'tight':>5} {'const':>5} "
-              f"| {'orac':>5}  channel")
+              f"{'dec':>4} | {'orac':>5}  channel")
         counts = {"before": [0, 0, 0, 1.0], "after": [0, 0, 0, 1.0]}
         for seed in range(first, first + channels):
             truth = draw_truth(np.random.default_rng(seed))
             m = generate(truth, n, seed)
             cols = []
             for label, on in (("before", False), ("after", True)):
-                est_mod.TAU_DITHER = on
-                cov, tight, const = _tau_score(truth, m, _estimator(truth))
+                est_mod.TAU_DITHER = est_mod.TAU_DECODED = on
+                est = _estimator(truth)
+                cov, tight, const = _tau_score(truth, m, est)
                 c = counts[label]
                 c[3] = min(c[3], cov)
                 if truth.distance_varying:
@@ -513,7 +517,8 @@ def tau_table(channels: int, n: int, firsts: list[int]) -> None:
                     c[1] += int(tight < const)
                     c[2] += 1
                 cols.append(f"{cov:7.4f} {tight:5.3f} {const:5.3f}")
-            est_mod.TAU_DITHER = True
+            est_mod.TAU_DITHER = est_mod.TAU_DECODED = True
+            cols[1] += f" {est.decoded_answered / n:4.2f}"
             ok = m.delivered
             q = oracle_tau(truth, m.mean_snr_db[ok], CONFIDENCE, seed=seed)
             orac = float(np.median(q / m.delay_s[ok]))

@@ -106,6 +106,10 @@ GE_NOSNR_THIN = False
 # (_dithered_upper; proofs/README.md section 7, session 9)
 TAU_DITHER = True
 GOLDEN = 0.6180339887498949  # the dither's low-discrepancy sequence: frac(epoch * GOLDEN)
+# the joint tail conditioned on decoding where it can be (_decoded_tail): the pairs from no farther
+# than the query, those a message at the query's line could not decode dropped, not clamped
+TAU_DECODED = True
+DECODED_NEAR_SHARE = 0.9  # ... where at least this share of the window's pairs is from no farther
 
 
 @dataclass(frozen=True)
@@ -305,9 +309,11 @@ class NetworkEstimator:
         self._pair_means: tuple[float, float] | None = None
         self._pair_h_min = -math.inf  # -10 log10 of the farthest distance the pairs' sets hold
         self._pair_cache: tuple | None = None  # (epoch, bounds by query, param sets, iso sets, k, n)
+        self._pair_decoded: tuple | None = None  # (f, j, -10 log10 d) of the window (_decoded_tail)
         self._iso_map: IsotonicDelayMap | None = None  # the map in use (None: parametric only)
         self._iso_fit: tuple[int, IsotonicDelayMap | None] | None = None
         self.iso_chosen = 0  # bound queries answered by the isotonic map (the smaller of the two)
+        self.decoded_answered = 0  # bound queries answered by the tail conditioned on decoding
         self.snr_min_seen = math.inf
         self.snr_measured = False
         self.delay_mode: str | None = None  # "snr", or "distance" (delay-only: no SNR measured)
@@ -748,7 +754,8 @@ class NetworkEstimator:
                       "the link is expected to be down")
             tau = math.inf
         else:
-            tau = self._tau_bound(snr_low, d, mean - self.z * self._line_sd_relative(d, sd), lookahead_s)
+            rel = self._line_sd_relative(d, sd)
+            tau = self._tau_bound(snr_low, d, mean - self.z * rel, lookahead_s, line_sd=rel)
             if not math.isfinite(tau):
                 reason = "no delay measured yet and no prior (give --spec or more data)"
         # per-step loss chance from the outage: the fading's, or the share lost near d (which
@@ -814,6 +821,43 @@ class NetworkEstimator:
             v = self.bits_max * self._pair_cache[4] / np.log2(1.0 + 10.0 ** (snr / 10.0)) + j
         q = _dithered_upper(v, n, alpha, self._dither()) if TAU_DITHER and not iso else None
         q = _rank_upper(v, n, alpha) if q is None else q
+        cache[key] = q
+        return q
+
+    def _decoded_tail(self, snr_line_db: float, d: float, snr_up_db: float) -> float | None:
+        """The joint tail conditioned on decoding (parametric map, unconditioned fades): over the
+        pairs from no farther than d (their own line at least the query's: their fades are then
+        observed down to below the query's decoding edge), those that would not be decoded even
+        at the upper line snr_up_db (line + z sd_rel) dropped, the rest valued at the lower line
+        (clamped to the floor as before where they fall under it between the two lines), the
+        dithered rank. Why it covers: a kept pair's fade is the fading law given F >= thr - L_i
+        restricted to F >= thr - L_up, the law of a message decoded at the query (L <= L_up), so
+        the kept pairs and the next decoded message are exchangeable. None where fewer than
+        1/alpha - 1 pairs are kept (the clamped tail over all pairs answers, as before)."""
+        full = self._pair_decoded
+        if full is None or self.kf.x1 <= 0.0:
+            return None
+        alpha = self.alpha
+        grid = math.floor(snr_line_db * 4.0) / 4.0
+        d_q = 10.0 ** (math.floor(math.log10(max(d, 1.0)) * 100.0) / 100.0)  # rounded down: fewer pairs
+        up = math.ceil(snr_up_db * 4.0) / 4.0  # rounded up: fewer dropped
+        key = ("decoded", grid, d_q, up)
+        cache = self._pair_cache[1]
+        if key in cache:
+            return cache[key]
+        f, j, h = full
+        floor = self._snr_floor()
+        near = h >= -10.0 * math.log10(d_q) - 1e-9
+        keep = near & (up + f >= floor)
+        n = int(np.count_nonzero(keep))
+        q = None
+        # used only where nearly every pair is from no farther (DECODED_NEAR_SHARE: a share of the
+        # trajectory, not of the fades or delays); elsewhere the smaller sample loses more to the
+        # rank than dropping gains (bench channel 222, random walk: 1.623 -> 1.635)
+        if alpha * (n + 1) - 1.0 >= 0.0 and np.count_nonzero(near) >= DECODED_NEAR_SHARE * len(h):
+            snr = np.minimum(np.maximum(grid + f[keep], floor), 60.0)
+            v = self.bits_max * self._pair_cache[4] / np.log2(1.0 + 10.0 ** (snr / 10.0)) + j[keep]
+            q = _dithered_upper(v, n, alpha, self._dither())
         cache[key] = q
         return q
 
@@ -908,6 +952,8 @@ class NetworkEstimator:
                 ciso = _prune(e[ow_c], raw[c_from:][ow_c, 2] - m(raw[c_from:][ow_c, 0]), nc_o,
                               nc_o - rank_co + 1 if rank_co <= nc_o else None) if nc_o else None
         self._pair_cache = (epoch, {}, param, iso, k, n, cparam, ciso)
+        # the whole window's fades, residuals and -10 log10 d, for the decoded tail (_decoded_tail)
+        self._pair_decoded = (f, j, raw[:, 1].copy()) if TAU_DECODED and k >= 0.0 else None
 
     @staticmethod
     def _air_and_residual(raw: np.ndarray, tau0: float, k: float) -> tuple[np.ndarray, np.ndarray]:
@@ -931,7 +977,8 @@ class NetworkEstimator:
         off = self.bits_max * x_of_snr(max(snr_line, self._snr_floor())) - self._pair_means[1]
         return math.sqrt(max(self.kd.p11, 0.0)) * abs(off)
 
-    def _tau_snr(self, snr_line: float, lookahead_s: float | None = None) -> float:
+    def _tau_snr(self, snr_line: float, lookahead_s: float | None = None, d: float | None = None,
+                 line_sd: float | None = None) -> float:
         """SNR mode: the parametric map's joint-tail bound at the whole alpha; where the
         isotonic map was chosen (on held-out pairs), the smaller of the two maps' bounds each at
         alpha / 2 (union bound: a miss of the smaller is a miss of one of them, P <= alpha / 2 +
@@ -944,6 +991,12 @@ class NetworkEstimator:
             snr_line += pred.predict(self._d_time[0] + lookahead_s)
         margin = self.z * self._map_sd_relative(snr_line)
         mode = ISO_MODE
+        if TAU_DECODED and not cond and d is not None and line_sd is not None and (
+                mode == "param" or self._iso_map is None):
+            q = self._decoded_tail(snr_line, d, snr_line + 2.0 * self.z * line_sd)
+            if q is not None:
+                self.decoded_answered += 1
+                return max(self.kd.x0 + q + margin, 0.0)
         if mode == "param" or self._iso_map is None or self._iso_q(snr_line, self.alpha / 2.0, cond) is None:
             return max(self.kd.x0 + self._joint_tail(snr_line, cond=cond) + margin, 0.0)
         if mode == "iso":
@@ -959,7 +1012,7 @@ class NetworkEstimator:
         return self._joint_tail(snr_line, a, iso=True, cond=cond)
 
     def _tau_bound(self, snr_low: float, d: float, snr_line: float,
-                   lookahead_s: float | None = None) -> float:
+                   lookahead_s: float | None = None, line_sd: float | None = None) -> float:
         a2 = self.alpha / 2.0
         if self.delay_samples == 0 and self.radio is not None:
             # nothing measured yet: the spec's own slowest decodable delay (the prior)
@@ -967,7 +1020,7 @@ class NetworkEstimator:
             snr = max(snr_low, r.snr_min_db)
             return self.tau_c_s + self.bits_max * x_of_snr(snr) / (r.efficiency * r.bandwidth_hz) + r.jitter_s
         if self.delay_mode == "snr" and min(self.pair_n, self.pair_size) >= 20:
-            return self._tau_snr(snr_line, lookahead_s)  # the hot path: nothing below is needed
+            return self._tau_snr(snr_line, lookahead_s, d, line_sd)  # the hot path: nothing below is needed
         if self.delay_mode == "distance":
             h1 = self._distance_feature(d)
         else:

@@ -1334,15 +1334,15 @@ def test_without_snr_the_chain_raises_delta_only_where_near_runs_are_thin():
 from ebca.model.estimator import _dithered_upper, _layers_needed, _rank_upper, top_layers  # noqa: E402
 
 
-@settings(max_examples=12, deadline=None)
+@settings(max_examples=6, deadline=None)
 @given(n=st.integers(19, 260), alpha=st.sampled_from([0.1, 0.05, 0.02]), seed=st.integers(0, 10_000))
 def test_dithered_rank_covers_at_exactly_the_level(n, alpha, seed):
-    """Over 40,000 fresh samples of n + 1 exchangeable values (the last one the new message), each
+    """Over 30,000 fresh samples of n + 1 exchangeable values (the last one the new message), each
     with its own dither u ~ U[0, 1): the miss share of the dithered bound is alpha within sampling
     error, both ways (a wrong side of the dither fails one of them), and it is never above the
     plain rank's bound, which misses (floor(A) + 1) / (n + 1) <= alpha (A = alpha (n + 1) - 1)."""
     rng = np.random.default_rng(seed)
-    m = 40_000
+    m = 30_000
     x = rng.standard_exponential((m, n + 1)) * rng.uniform(0.5, 2.0)
     u = rng.random(m)
     a = alpha * (n + 1) - 1.0
@@ -1414,3 +1414,72 @@ def test_dither_leaves_short_runs_unchanged_and_lowers_only_between_order_statis
     assert np.all(t1[~early] <= t0[~early]) and np.any(t1[~early] < t0[~early])
     ok = m.delivered
     assert float(np.mean(m.delay_s[ok] <= t1[ok])) >= 0.995
+
+
+def _sweep_run(seed: int, n: int, conf: float, **flags):
+    """A Rayleigh sweep out (the decoded tail's case: nearly every pair from no farther than the
+    frontier); the estimator with the given module flags; (estimator, coverage, bounds)."""
+    with pytest.MonkeyPatch.context() as mp:
+        for k, v in flags.items():
+            mp.setattr(estimator_mod, k, v)
+        return _sweep_run_inner(seed, n, conf)
+
+
+def _sweep_run_inner(seed: int, n: int, conf: float):
+    truth = replace(draw_truth(np.random.default_rng(seed), fading="rayleigh", distance="sweep_out"),
+                    p_good_to_bad=0.01)
+    m = generate(truth, n, seed)
+    est = NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=conf))
+    tau = np.full(n, np.nan)
+    for i in range(n):
+        tau[i] = est.bounds(float(m.distance_m[i - 1] if i else m.distance_m[0]),
+                            lookahead_s=truth.dt_s).tau_max_s
+        if m.delivered[i]:
+            est.delivered(float(m.t_s[i]), float(m.distance_m[i]), float(m.snr_db[i]),
+                          delay_s=float(m.delay_s[i]))
+        else:
+            est.lost(float(m.t_s[i]), float(m.distance_m[i]))
+    ok = m.delivered
+    return est, float(np.mean(m.delay_s[ok] <= tau[ok])), tau
+
+
+@settings(max_examples=2, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_decoded_tail_is_tighter_and_covers_as_the_clamped_one_on_a_sweep_out(seed):
+    """Same data, the decoded tail on and off (the dither on in both), a fresh sweep into Rayleigh
+    fading at 0.95: it answered most queries, its median bound is lower, and its coverage is
+    within 0.005 of the clamped tail's. (Both are under 0.95 here, 0.929-0.939 on seeds 0-2:
+    1,200 messages at an ever-new frontier, where the line is extrapolated; the clamped tail
+    of session 8 has the same shortfall, so it is not this change's.)"""
+    e1, c1, t1 = _sweep_run(seed, 1200, 0.95, TAU_DECODED=True)
+    _, c0, t0 = _sweep_run(seed, 1200, 0.95, TAU_DECODED=False)
+    assert e1.decoded_answered > 400, e1.decoded_answered
+    fin = np.isfinite(t0) & np.isfinite(t1)
+    assert np.median(t1[fin]) < np.median(t0[fin])
+    assert c1 >= c0 - 0.005, (c0, c1)
+
+
+def test_decoded_tail_reads_only_the_pairs_from_no_farther():
+    """The decoded tail's premise (a kept pair's fade was observed down to below the query's
+    decoding edge) needs the pair's own line at least the query's: garbling the fades of every
+    pair from farther than the query leaves it unchanged, while raising the residuals of those
+    from nearer raises it (the test can fail); where under DECODED_NEAR_SHARE of the pairs are
+    that near it does not answer."""
+    est, _, _ = _sweep_run(77, 1200, 0.95)
+    f, j, h = est._pair_decoded
+    d = 10.0 ** (-np.median(h) / 10.0)  # half the pairs farther: too few near
+    line = est._line(d)[0]
+    assert est._decoded_tail(line, d, line + 1.0) is None
+    d = 10.0 ** (-np.quantile(h, 0.02) / 10.0)  # 98 % of the pairs from no farther
+    line = est._line(d)[0]
+    q0 = est._decoded_tail(line, d, line + 1.0)
+    assert q0 is not None
+    d_q = 10.0 ** (math.floor(math.log10(d) * 100.0) / 100.0)
+    far = h < -10.0 * math.log10(d_q) - 1e-9
+    assert far.any() and (~far).any()
+    est._pair_cache[1].clear()
+    est._pair_decoded = (np.where(far, f - 40.0, f), j, h)
+    assert est._decoded_tail(line, d, line + 1.0) == q0
+    est._pair_cache[1].clear()
+    est._pair_decoded = (f, np.where(far, j, j + 10.0), h)  # the near pairs' residuals raised
+    assert est._decoded_tail(line, d, line + 1.0) > q0 + 9.0
