@@ -11,6 +11,11 @@ run-length quantile; then the cost per update and per bound query. Prints figure
     python bench/bench_estimator.py cost    (the cost per update and per query only, in us)
     python bench/bench_estimator.py delta [CHANNELS] [MESSAGES] [delay|rtt|nosnr] [FIRST_SEED ...]
     python bench/bench_estimator.py tau [CHANNELS] [MESSAGES] [FIRST_SEED ...]
+    python bench/bench_estimator.py decompose [SEED ...]
+
+The decompose mode replaces one part of the estimator at a time by the generator's truth (the
+SNR floor, the line, its margin only, the delay map, the look-ahead distance, all of them) and
+prints the median tau_max / true delay of each beside the oracle's, overall and by phase.
 
 The tau mode scores tau_max only (one-way delays + SNR), before (TAU_DITHER, TAU_DECODED off:
 the plain conformal rank over the clamped pairs) and after (the dithered rank, and the tail
@@ -534,7 +539,92 @@ def tau_table(channels: int, n: int, firsts: list[int]) -> None:
               f"better than the constant in {c[1]}/{c[2]}")
 
 
+class _Truthful(_Recording):
+    """The estimator with some of its parts replaced by the generator's truth, to see which part
+    separates it from the oracle: "floor" (the decoding threshold as the SNR floor), "line" (the
+    SNR line reset to the true c0, n after every update, its covariance ~0: no margin), "map"
+    (the delay map reset to the true tau_0, 1 / rate), "look" (queried at the true next distance),
+    "nolinemargin" (the line's relative-error margin at 0, the line estimated)."""
+
+    def __init__(self, truth, parts: set[str]) -> None:
+        super().__init__(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=CONFIDENCE),
+                         bits_request=truth.bits_request)
+        self.truth, self.parts = truth, parts
+
+    @staticmethod
+    def _pin(kf, x0: float, x1: float) -> None:
+        kf.kf.x = np.array([[x0], [x1]])
+        kf.kf.P = np.diag([1e-12, 1e-12])
+        kf._sync()
+
+    def _update_snr(self, t, snr):
+        ok = super()._update_snr(t, snr)
+        if "line" in self.parts:
+            self._pin(self.kf, self.truth.c0_db, self.truth.path_loss_exponent)
+        return ok
+
+    def _update_delay(self, y, legs, bits, snr_db):
+        super()._update_delay(y, legs, bits, snr_db)
+        if "map" in self.parts and self.delay_mode == "snr":
+            self._pin(self.kd, self.truth.tau0_s, 1.0 / self.truth.rate_hz)
+
+    def _snr_floor(self):
+        return self.truth.snr_min_db if "floor" in self.parts else super()._snr_floor()
+
+    def _line_sd_relative(self, d, sd_full):
+        return 0.0 if "nolinemargin" in self.parts else super()._line_sd_relative(d, sd_full)
+
+
+DECOMPOSE_PARTS = ("", "floor", "line", "nolinemargin", "map", "look", "floor+line+map+look")
+PHASES = ((0, 1000), (1000, 2000), (2000, 3000), (3000, 5000))
+
+
+def _decompose_line(label: str, tau: np.ndarray, m, extra: str = "") -> None:
+    ok, idx = m.delivered, np.arange(len(m))
+    r = tau / m.delay_s
+    ph = " ".join(f"{np.median(r[ok & (idx >= a) & (idx < b)]):.3f}" for a, b in PHASES
+                  if (ok & (idx >= a) & (idx < b)).any())
+    print(f"  {label:>24} cov {np.mean(m.delay_s[ok] <= tau[ok]):.4f} tight {np.median(r[ok]):.3f} "
+          f"| phases {ph}{extra}")
+
+
+def decompose(seeds: list[int], n: int = 5000) -> None:
+    """Per channel, median tau_max / true delay of the estimator with each part replaced by the
+    truth (_Truthful), beside the oracle and the hindsight constant, overall and by phase."""
+    for seed in seeds:
+        truth = draw_truth(np.random.default_rng(seed))
+        m = generate(truth, n, seed)
+        ok = m.delivered
+        orac = np.full(n, np.nan)
+        orac[ok] = oracle_tau(truth, m.mean_snr_db[ok], CONFIDENCE, seed=seed)
+        print(f"seed {seed}: {truth.describe()} threshold {truth.snr_min_db:.2f} dB")
+
+        _decompose_line("oracle", orac, m)
+        for parts in DECOMPOSE_PARTS:
+            est = _Truthful(truth, set(parts.split("+")) if parts else set())
+            tau = np.full(n, np.nan)
+            prev_d, prev_t = float(m.distance_m[0]), float(m.t_s[0])
+            for i in range(n):
+                t, d = float(m.t_s[i]), float(m.distance_m[i])
+                look = "look" in est.parts
+                b = est.bounds(d if look else prev_d, lookahead_s=0.0 if look else max(t - prev_t, 0.0))
+                tau[i] = b.tau_max_s
+                _feed(est, m, i)
+                prev_d, prev_t = d, t
+            extra = ""
+            if not parts:
+                cov = float(np.mean(m.delay_s[ok] <= tau[ok]))
+                srt = np.sort(m.delay_s[ok])
+                const = srt[min(len(srt) - 1, max(math.ceil(cov * len(srt)) - 1, 0))]
+                extra = f"  (constant at this coverage: {np.median(const / m.delay_s[ok]):.3f})"
+            _decompose_line("estimator" if not parts else "true " + parts, tau, m, extra)
+        sys.stdout.flush()
+
+
 def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "decompose":  # which part separates tau_max from the oracle
+        decompose([int(x) for x in sys.argv[2:]] or [222, 223])
+        return
     if len(sys.argv) > 1 and sys.argv[1] == "tau":  # tau_max before/after only
         a = sys.argv[2:]
         tau_table(int(a[0]) if a else 24, int(a[1]) if len(a) > 1 else 5000, [int(x) for x in a[2:]] or [0])

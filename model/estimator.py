@@ -23,6 +23,9 @@ the prior (and the fallback before there are data). Parts (proofs/README.md sect
    exchangeable message with probability >= 1 - alpha whatever the fading and jitter laws.
    Before n >= 1/alpha - 1 the tail is extrapolated with an exponential tail from the
    median and the extreme (exact for the Rician lower tail in dB, not guaranteed beyond).
+   From there the rank is dithered between the two order statistics around (n + 1)(1 - alpha)
+   (exact level alpha on average, _dithered_upper), and where nearly every pair is from no
+   farther than the query, the pairs it could not decode are dropped, not clamped (_decoded_tail).
 4. Outages: where under 10 % of the messages are expected to be decoded at the look-ahead
    distance (the fades seen against the decoding threshold, or the share lost near that
    distance), there is no finite delay bound: tau_max = delta_max = inf, `Bounds.reason` says why.
