@@ -519,3 +519,180 @@ def test_saturated_escapes_under_wind_stay_within_the_windy_entries(pre_dir, pre
     entry = bound._pick(k, bound.accel_residual_wind_at_rest_mps2, bound.accel_residual_wind_by_cut_mps2)
     assert delta <= max(entry, bound.zoh_residual_derived_mps2), (delta, entry, a0, j0)
     assert err <= bound.bound_at_state(a0, j0)
+
+
+# --------------------------------------------------------------------------- session 9: causal leader
+
+class _Recording:
+    """A sent reference that records the latest instant it was read at (causality)."""
+
+    def __init__(self, ref) -> None:
+        self.ref, self.latest_s = ref, -np.inf
+
+    def position(self, t):
+        t_arr = np.atleast_1d(np.asarray(t, dtype=float))
+        self.latest_s = max(self.latest_s, float(t_arr.max()))
+        return self.ref.position(t)
+
+
+@settings(max_examples=40, deadline=None)
+@given(_turns, st.floats(0.05, 0.8), st.floats(0.0, 360.0), st.floats(0.1, 0.6), st.floats(0.0, 1.0))
+def test_causal_prefilter_reads_only_the_past_and_keeps_the_derived_bounds(turns, speed, heading, width,
+                                                                          frac):
+    """The causal smoothing (proofs/README 12, "causal or centred"): at each instant t it reads the
+    sent reference at no instant after t (a leader that decides online can compute it), it equals
+    the smoothing of any other reference that agrees up to t, and it stays within the causal lag
+    bound v (1.5 T + 1.5 h) and the same derivative bounds as the centred one; the lag bound is
+    nearly attained in straight flight (a wrong shift would break the first or the last check)."""
+    from ebca.model.reference_filter import BoxSmoothed, smoothed_bounds
+    from ebca.model.trajectory import Polyline
+    from ebca.model.vehicle import leader_turn_sequence
+
+    gaps = (0.5,) + tuple(g for _, g in turns[:-1])
+    ref = leader_turn_sequence(speed, tuple(a for a, _ in turns), gaps, heading_deg=heading)
+    b = smoothed_bounds(0.8, width, "causal")
+    t_end = sum(gaps) + 3.0 * width + 0.5
+    t_now = frac * t_end
+    rec = _Recording(ref)
+    sm = BoxSmoothed(rec, width, mode="causal")
+    for k in range(5):
+        sm.derivative(np.array([t_now]), k)
+    assert rec.latest_s <= t_now + 1e-9, (rec.latest_s, t_now)
+    # a reference that agrees up to t_now and then turns away: the same smoothing up to t_now
+    p_now = ref.position(t_now)
+    other = Piecewise_after(ref, t_now, Polyline(np.stack([p_now, p_now + np.array([0.0, 0.0, 5.0])]),
+                                                 speed, t_now))
+    ts_past = np.linspace(-0.5, t_now, 40)
+    alt = BoxSmoothed(other, width, mode="causal")
+    for k in range(5):
+        assert np.max(np.abs(alt.derivative(ts_past, k) - sm.derivative(ts_past, k))) <= 1e-9, k
+    ts = np.linspace(-0.5, t_end, 1501)
+    d = [sm.derivative(ts, k) for k in range(5)]
+    lag = np.linalg.norm(d[0] - ref.position(ts), axis=1)
+    assert np.max(lag) <= b["lag_m"] + 1e-9
+    for k, key in ((2, "accel_mps2"), (3, "jerk_mps3"), (4, "snap_mps4")):
+        assert np.max(np.linalg.norm(d[k], axis=1)) <= b[key] * (1 + 1e-9), key
+    assert np.max(np.linalg.norm(d[1], axis=1)) <= speed * (1 + 1e-9)
+    # straight flight (the sent polyline extends its first leg backwards), the window before the first
+    # turn at 0.5 s: the lag is exactly the mean delay 1.5 T + h (the bound adds only h / 2)
+    t_straight = np.array([0.5 - 1e-3])
+    straight = float(np.linalg.norm(sm.position(t_straight) - ref.position(t_straight)))
+    assert straight == pytest.approx(speed * (1.5 * width + width / 32), rel=1e-6)
+
+
+def Piecewise_after(first, t_s: float, then):
+    """first up to t_s, then `then` (a helper for the causality check)."""
+    from ebca.model.trajectory import Piecewise
+
+    pw = Piecewise(first, -1.0)
+    pw.append(t_s, then)
+    return pw
+
+
+@settings(max_examples=6, deadline=None)
+@given(st.lists(st.tuples(st.floats(-3.0, 3.0), st.floats(-3.0, 3.0)), min_size=2, max_size=6),
+       st.floats(0.3, 1.5), st.floats(0.2, 0.8), st.floats(0.0, 1.0), _wind)
+def test_causal_leader_pursuing_online_flies_within_its_eps_l(targets, target_speed, speed, t_switch, wind):
+    """A leader that decides online (it pursues a target that jumps among random points, the
+    sweep's pursuit policy: each step heads for where the target is now) flies the causal smoothing
+    of what it sends within the causal eps_L, calm and under a constant wind <= f_bar, without a
+    saturated period; the residual stays within the premise's delta_bar."""
+    from dataclasses import replace
+
+    from ebca.model.leader import LeaderMotion
+    from ebca.model.trajectory import Polyline
+    from ebca.model.vehicle import MotionReference, leader_bound, leader_flown_reference
+
+    p = replace(P, disturbance_bound_n=0.5, reference_smoothing="causal")
+    v_l = 0.8
+    b = leader_bound(p, v_l)
+    assert b.mode == "causal" and b.lag_m > 3.0 * leader_bound(replace(p, reference_smoothing="centred"),
+                                                                v_l).lag_m
+    pts = np.array([[x, y, 1.0] for x, y in targets])
+    target = Polyline(pts, target_speed)
+    plan = Polyline(np.array([[0.0, 0.0, 1.0], [10.0, 0.0, 1.0]]), speed)
+    motion = LeaderMotion(plan, t_switch, pursuit_speed_mps=speed,
+                          follower_position=lambda t: target.position(t), step_s=2e-3)
+    t1 = 5.0
+    ref = MotionReference(motion)
+    flown = leader_flown_reference(p, v_l, ref, t1)
+    for f in (np.zeros(3), _wind_n(wind, p.disturbance_bound_n)):
+        ts, X, sat = fly(flown, 0.0, t1, p, wind_n=f)
+        assert sat == 0
+        err = float(np.max(np.linalg.norm(X[:, :3] - ref.position(np.minimum(ts, t1)), axis=1)))
+        assert err <= b.eps_m, (err, b.eps_m)
+        if not f.any():
+            assert err + b.disturbance_m <= b.eps_m
+            assert float(np.max(accel_residual(flown, ts, X, p))) <= b.delta_bar_mps2
+
+
+# --------------------------------------------------------------------------- session 9: gusts
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 10**6), st.floats(0.01, 3.0), st.floats(0.0, 1.0), vec)
+def test_gusts_are_bounded_and_a_constant_gust_column_is_the_constant_wind(seed, tau, frac, mean):
+    """gust_forces_n never exceeds f_bar at any tick, whatever its mean and time constant; the kernel's
+    per-period wind column with a constant force flies exactly the flight of that constant wind."""
+    from ebca.model.controller import REF_COLUMNS, fly_kernel, kernel_args, reference_table
+    from ebca.model.quadrotor import gust_forces_n
+
+    ts = 0.002 * np.arange(600)
+    f_bar = 0.5
+    W = gust_forces_n(ts, f_bar, seed, tau, mean_n=mean * frac)
+    assert W.shape == (600, 3) and np.max(np.linalg.norm(W, axis=1)) <= f_bar * (1 + 1e-12)
+    assert np.ptp(W, axis=0).max() > 0.0  # it varies in time
+    f = f_bar * frac * np.array([0.6, -0.8, 0.0])
+    tr = Flee(np.array([0.0, 0.0, 1.0]), np.zeros(3), np.array([1.2, 0.0, 0.0]), 0.1, 0.5)
+    x0 = hover_state(P, np.array([0.0, 0.0, 1.0]))
+    tab = reference_table(tr, ts[:200], P)
+    args_const = kernel_args(P, wind_n=f)
+    a, _ = fly_kernel(x0, args_const[0], args_const[1], tab, *args_const[2:])
+    args0 = kernel_args(P, wind_n=np.zeros(3))
+    col = np.hstack([tab, np.tile(f, (200, 1))])
+    assert col.shape[1] == REF_COLUMNS + 3
+    b, _ = fly_kernel(x0, args0[0], args0[1], col, *args0[2:])
+    assert np.array_equal(a, b)
+
+
+@settings(max_examples=8, deadline=None)
+@given(st.floats(0, 2 * np.pi), st.floats(0.0, 1.0), st.floats(0.0, 1.0), st.floats(0, 2 * np.pi),
+       st.floats(0.0, 1.2), st.integers(0, 10**6), st.floats(0.02, 2.0))
+def test_cut_in_escapes_under_random_gusts_stay_within_the_bound(pre_dir, pre_size, phase, aim, speed,
+                                                                 seed, tau):
+    """Gusts (proofs/README 12, "gusts"): an escape cut in mid-manoeuvre, flown under a random gust
+    |f(t)| <= f_bar the tables never flew (any seed, time constant), is tracked within the bound the
+    threshold and the e2 certificate use for its state (bound_at_state, with the gust flights in its
+    windy premise), and the error equation's theorem |e| <= ||h||_1 sup|delta| holds for it (delta
+    with the gust inside). The family's entry alone is not asserted: unseen gusts exceed it now and
+    then by a few per cent (bench/bench_gusts.py), which is why the threshold takes the bound."""
+    from dataclasses import replace
+
+    from ebca.model.controller import accel_residual as resid
+    from ebca.model.controller import fly_kernel, gusty_flights, initial_state, kernel_args, reference_table
+    from ebca.model.quadrotor import gust_forces_n
+
+    p = replace(P, disturbance_bound_n=0.5)
+    bound = tracking_error_bound(p, CUT_V_MAX, CUT_A_MAX)
+    assert bound.gust_cases == 50 * 5
+    ref, t_end, a0, j0 = _cut_in_escape(pre_dir, pre_size, phase, aim, speed)
+    dt, sub, gains, consts, minv, lo, hi, tt = kernel_args(p, wind_n=np.zeros(3))
+    n = int(round((t_end - 0.3) / dt))
+    ts = 0.3 + dt * np.arange(n + 1)
+    x0 = initial_state(ref, 0.3, p)
+    tab = reference_table(ref, ts[:-1], p)
+    ref_p = ref.position(ts)
+
+    def flight(W):
+        st_, _ = fly_kernel(x0, dt, sub, np.hstack([tab, W]), gains, consts, minv, lo, hi, tt)
+        X = np.vstack([x0[None], st_])
+        return X, X[:, :3] - ref_p
+
+    W = gust_forces_n(ts[:-1], p.disturbance_bound_n, seed, tau)
+    X, e = flight(W)
+    err = float(np.max(np.linalg.norm(e, axis=1)))
+    assert err <= bound.bound_at_state(a0, j0), (err, a0, j0, bound.bound_at_state(a0, j0))
+    delta = float(np.max(resid(ref, ts, X, p, wind_n=W)))
+    assert err <= bound.outer_l1_gain_s2 * delta + 1e-4
+    # the error-aligned gusts of the tables, on this flight: within the bound too
+    for _, e_a in gusty_flights(p, flight, ts[:-1], e[:n], seed)[-2:]:
+        assert float(np.max(np.linalg.norm(e_a, axis=1))) <= bound.bound_at_state(a0, j0)

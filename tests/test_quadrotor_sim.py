@@ -242,9 +242,10 @@ def test_e2_certificate_and_monitor_use_the_computed_bound():
             assert cert >= prev[2] - 1e-12  # more acceleration and jerk at the switch: no smaller eps
         prev = (a, j, cert) if prev is None or (a >= prev[0] and j >= prev[1]) else prev
     # a cruise state's measured acceleration is never exactly zero: it gets the smallest entry,
-    # within 3 mm of the rest figure (the windy flights' sup|delta| of that entry: 1.09 against 1.00
-    # m/s^2), far below the a_max/16 entry it fell to before the small entries existed
-    assert b.bound_at_state(0.0, 0.0) <= b.bound_at_state(2e-5, 0.0) <= b.bound_at_state(0.0, 0.0) + 0.003
+    # within 10 mm of the rest figure (the windy flights' sup|delta| of that entry: 1.25 against 1.00
+    # m/s^2 since session 9's gust flights, 1.09 with constant winds only: 3 mm then), far below the
+    # a_max/16 entry it fell to before the small entries existed
+    assert b.bound_at_state(0.0, 0.0) <= b.bound_at_state(2e-5, 0.0) <= b.bound_at_state(0.0, 0.0) + 0.010
     assert b.bound_at_state(2e-5, 0.0) < 0.5 * b.bound_at_state(0.0625 * 11.5, 0.0)
     pm = load_spec(SCENARIOS / "paper-1.toml")
     assert monitor_tracking_error_m(pm) == escape_tracking_error_m(pm, 5.0) == pm.tracking_error_bound_m
@@ -306,3 +307,115 @@ def test_own_flight_check_only_while_the_model_is_the_vehicle():
     assert 0.0 <= w.follower_escape_error(0.5, esc, 2.0) < 0.05
     w.follower_measured = lambda t: np.zeros(3)
     assert w.follower_escape_error(0.6, esc, 2.0) == np.inf
+
+
+def test_leader_reference_smoothing_is_a_leader_key_with_a_clear_error():
+    """[leader.quadrotor] reference = "centred" (default) | "causal" selects the leader's prefilter,
+    and with it eps_L (the causal one lags by v_L (1.5 T + 1.5 h)); a wrong value, or the key on a
+    follower (which has no prefilter), is a SpecError naming the key."""
+    from ebca.model.vehicle import leader_bound
+
+    assert parse_spec(_with(), "q.toml").leader_quadrotor.reference_smoothing == "centred"
+    data = _with()
+    data["leader"]["quadrotor"]["reference"] = "causal"
+    spec = parse_spec(data, "q.toml")
+    assert spec.leader_quadrotor.reference_smoothing == "causal"
+    b = leader_bound(spec.leader_quadrotor, spec.leader_v_max_mps)
+    assert b.lag_m == pytest.approx(0.8 * (1.5 * b.width_s + 1.5 * b.width_s / 32))
+    assert effective_tracking_error_m(spec) > effective_tracking_error_m(parse_spec(_with(), "q.toml")) + 0.4
+    data["leader"]["quadrotor"]["reference"] = "ahead"
+    with pytest.raises(SpecError) as exc:
+        parse_spec(data, "q.toml")
+    assert exc.value.key == "leader.quadrotor.reference"
+    with pytest.raises(SpecError) as exc:
+        parse_spec(_with(reference="causal"), "q.toml")
+    assert exc.value.key.startswith("follower.quadrotor")
+
+
+def test_threshold_states_the_cut_in_sample_among_its_measured_premises():
+    """The follower's eps after a cut-in is measured (issue 9 item 4): the threshold's premise list says
+    so with the sample it rests on, counted from the escape family (44 switches of 50 escapes, flown
+    calm, under 14 constant winds and 5 gusts), and a point-mass spec has no such premise."""
+    spec = load_spec(SCENARIOS / "paper-3-quad.toml")
+    cert = threshold(spec, build_network(spec))
+    cut = [pr for pr in cert.premises if "after a cut-in" in pr]
+    assert len(cut) == 1 and cut[0].startswith("measured premise: ")
+    assert "44 switches of 50 escapes" in cut[0] and "14 constant winds and 5 gusts" in cut[0]
+    assert "3/4" in cut[0] and "(1000 flights)" in cut[0]
+    plain = load_spec(SCENARIOS / "paper-3.toml")
+    assert not any("cut-in" in pr for pr in threshold(plain, build_network(plain)).premises)
+
+
+def test_a_causal_leader_flies_its_switch_through_the_causal_filter():
+    """fly_leader takes the filter from the leader's spec: paper-3-quad's leader (a switch at 1.5 s)
+    with reference = "causal" is flown further from what it sends than the centred eps_L allows (it
+    lags in straight flight, and it does not start turning before it has turned), within its own
+    causal eps_L, and it starts turning only after the switch (the centred one turns 0.72 s early)."""
+    from ebca.model.leader import leader_from_spec
+    from ebca.model.vehicle import fly_leader, leader_deviation_bound_m
+
+    data = _with()
+    data["leader"]["quadrotor"]["reference"] = "causal"
+    causal, centred = parse_spec(data, "q.toml"), parse_spec(_with(), "q.toml")
+    out = {}
+    for name, spec in (("causal", causal), ("centred", centred)):
+        motion = leader_from_spec(spec)
+        flown = fly_leader(spec, motion)
+        ts = flown.ts[flown.ts <= spec.horizon_s]
+        dev = np.linalg.norm(flown.position(ts) - motion.positions(ts), axis=1)
+        # the heading of the flown velocity leaves the plan's (-20 deg) at the turn
+        v = flown.states[: len(ts), 3:5]
+        head = np.degrees(np.arctan2(v[:, 1], v[:, 0]))
+        moving = np.linalg.norm(v, axis=1) > 0.3
+        t_turn = float(ts[np.argmax(moving & (np.abs(head + 20.0) > 1.0) & (ts > 0.5))])
+        out[name] = (float(dev.max()), leader_deviation_bound_m(spec.leader_quadrotor, spec.leader_v_max_mps),
+                     t_turn)
+    (d_c, b_c, t_c), (d_m, b_m, t_m) = out["causal"], out["centred"]
+    assert d_m <= b_m < d_c <= b_c
+    switch = causal.leader_motion.switch_time_s
+    assert t_m < switch - 0.3 and switch <= t_c, (t_m, t_c)
+
+
+def test_a_gust_in_the_simulation_is_one_bounded_force_per_period_whatever_the_queries():
+    """[*.quadrotor] gust_time_constant_s > 0: the simulated vehicle meets a gust (GustProcess, around
+    wind_force_n, |f| <= disturbance_bound_n). The force of each period is drawn once, so a vehicle
+    queried at odd instants (the simulator integrates the running period on copies) flies exactly the
+    flight of one pass of the kernel with that gust column; the gust differs from the constant wind's
+    flight; the leader under a gust stays within eps_L (its loop is unsaturated: the linear part
+    covers any time course); a gust without a disturbance bound is a SpecError naming the key."""
+    from ebca.model.controller import fly_kernel, reference_table
+    from ebca.model.leader import leader_from_spec
+    from ebca.model.quadrotor import GustProcess
+    from ebca.model.trajectory import Flee
+    from ebca.model.vehicle import QuadrotorVehicle, fly_leader, leader_deviation_bound_m
+
+    data = _with(gust_time_constant_s=0.3, gust_seed=3)
+    data["leader"]["quadrotor"].update(gust_time_constant_s=0.1, gust_seed=5)
+    spec = parse_spec(data, "q.toml")
+    p = spec.follower_quadrotor
+    assert p.gust_time_constant_s == 0.3 and spec.leader_quadrotor.gust_seed == 5
+    ref = Flee(np.array([0.0, 0.0, 1.0]), np.array([0.5, 0.0, 0.0]), np.array([0.0, 1.2, 0.0]), 0.4, 0.5)
+    veh = QuadrotorVehicle(p, ref)
+    for t in (0.0031, 0.2, 0.2017, 0.5, 0.777, 1.2):
+        veh.position(t)
+        veh.measured_state(t)
+    veh.advance(1.5)
+    ts, X = veh.samples()
+    n = len(X) - 1
+    W = GustProcess(p, veh.dt).rows(0, n)
+    assert np.max(np.linalg.norm(W, axis=1)) <= p.disturbance_bound_n * (1 + 1e-12) and np.ptp(W) > 0.1
+    one, _ = fly_kernel(X[0], veh.dt, veh.args[1], np.hstack([reference_table(ref, ts[:-1], p), W]),
+                        *veh.args[2:])
+    assert np.array_equal(one, X[1:])
+    calm = QuadrotorVehicle(replace(p, gust_time_constant_s=0.0), ref)
+    calm.advance(1.5)
+    assert np.max(np.abs(calm.samples()[1][:, :3] - X[:, :3])) > 1e-4
+    motion = leader_from_spec(spec)
+    flown = fly_leader(spec, motion)
+    tl = flown.ts[flown.ts <= spec.horizon_s]
+    dev = float(np.max(np.linalg.norm(flown.position(tl) - motion.positions(tl), axis=1)))
+    assert dev <= leader_deviation_bound_m(spec.leader_quadrotor, spec.leader_v_max_mps)
+    bad = _with(gust_time_constant_s=0.3, disturbance_bound_n=0.0)
+    with pytest.raises(SpecError) as exc:
+        parse_spec(bad, "q.toml")
+    assert exc.value.key == "follower.quadrotor.gust_time_constant_s"
