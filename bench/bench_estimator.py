@@ -10,6 +10,16 @@ run-length quantile; then the cost per update and per bound query. Prints figure
     python bench/bench_estimator.py [CHANNELS] [MESSAGES] [delay|rtt|nosnr] [FIRST_SEED] [nostep]
     python bench/bench_estimator.py cost    (the cost per update and per query only, in us)
     python bench/bench_estimator.py delta [CHANNELS] [MESSAGES] [delay|rtt|nosnr] [FIRST_SEED ...]
+    python bench/bench_estimator.py tau [CHANNELS] [MESSAGES] [FIRST_SEED ...]
+    python bench/bench_estimator.py decompose [SEED ...]
+
+The decompose mode replaces one part of the estimator at a time by the generator's truth (the
+SNR floor, the line, its margin only, the delay map, the look-ahead distance, all of them) and
+prints the median tau_max / true delay of each beside the oracle's, overall and by phase.
+
+The tau mode scores tau_max only (one-way delays + SNR), before (TAU_DITHER, TAU_DECODED off:
+the plain conformal rank over the clamped pairs) and after (the dithered rank, and the tail
+conditioned on decoding) in one run, on every seed range given.
 
 The delta mode scores delta_max only (the tau side stubbed out: delta_max does not depend on
 it), on every seed range given, before (session 8: the session-9 rules S9_FLAGS off) and after
@@ -479,7 +489,161 @@ def delta_main(argv: list[str]) -> None:
     delta_cost()
 
 
+def _tau_score(truth, m, est) -> tuple[float, float, float]:
+    """tau_max only, as channel_synth.score issues it (before each message, at the previous
+    distance and the look-ahead to this message): (coverage, median tau_max / true delay, the
+    best constant's median ratio at the same coverage)."""
+    n = len(m)
+    tau = np.full(n, np.nan)
+    prev_d, prev_t = float(m.distance_m[0]), float(m.t_s[0])
+    for i in range(n):
+        t, d = float(m.t_s[i]), float(m.distance_m[i])
+        tau[i] = est.bounds(prev_d, lookahead_s=max(t - prev_t, 0.0)).tau_max_s
+        _feed(est, m, i)
+        prev_d, prev_t = d, t
+    ok = m.delivered
+    true = m.delay_s[ok]
+    cov = float(np.mean(true <= tau[ok]))
+    srt = np.sort(true)
+    const = float(srt[min(len(srt) - 1, max(math.ceil(cov * len(srt)) - 1, 0))])
+    return cov, float(np.median(tau[ok] / true)), float(np.median(const / true))
+
+
+def tau_table(channels: int, n: int, firsts: list[int]) -> None:
+    """tau_max before (TAU_DITHER and TAU_DECODED off: the plain conformal rank over the clamped
+    pairs) and after (the dithered rank; the tail conditioned on decoding where nearly every pair
+    is from no farther) in one run, one-way delays + SNR, no spec; per seed range the counts of
+    the aims. dec = the share of the queries the decoded tail answered."""
+    from ebca.model import estimator as est_mod
+    total = {"before": [0, 0, 0, 1.0], "after": [0, 0, 0, 1.0]}  # <= 1.6, beats const, moving, min cov
+    for first in firsts:
+        print(f"tau_max, confidence {CONFIDENCE}, {n} messages, one-way delays + SNR, seeds {first}.."
+              f"{first + channels - 1}: before (plain rank, clamped) | after (dithered rank, decoded)")
+        print(f"{'seed':>4} {'cov':>7} {'tight':>5} {'const':>5} | {'cov':>7} {'tight':>5} {'const':>5} "
+              f"{'dec':>4} | {'orac':>5}  channel")
+        counts = {"before": [0, 0, 0, 1.0], "after": [0, 0, 0, 1.0]}
+        for seed in range(first, first + channels):
+            truth = draw_truth(np.random.default_rng(seed))
+            m = generate(truth, n, seed)
+            cols = []
+            for label, on in (("before", False), ("after", True)):
+                est_mod.TAU_DITHER = est_mod.TAU_DECODED = on
+                est = _estimator(truth)
+                cov, tight, const = _tau_score(truth, m, est)
+                c = counts[label]
+                c[3] = min(c[3], cov)
+                if truth.distance_varying:
+                    c[0] += int(tight <= 1.6)
+                    c[1] += int(tight < const)
+                    c[2] += 1
+                cols.append(f"{cov:7.4f} {tight:5.3f} {const:5.3f}")
+            est_mod.TAU_DITHER = est_mod.TAU_DECODED = True
+            cols[1] += f" {est.decoded_answered / n:4.2f}"
+            ok = m.delivered
+            q = oracle_tau(truth, m.mean_snr_db[ok], CONFIDENCE, seed=seed)
+            orac = float(np.median(q / m.delay_s[ok]))
+            print(f"{seed:4d} {cols[0]} | {cols[1]} | {orac:5.3f}  {truth.describe()}")
+            sys.stdout.flush()
+        for label, c in counts.items():
+            print(f"  {label}: min coverage {c[3]:.4f}; moving channels <= 1.6 in {c[0]}/{c[2]}, "
+                  f"better than the constant in {c[1]}/{c[2]}")
+            t = total[label]
+            total[label] = [t[0] + c[0], t[1] + c[1], t[2] + c[2], min(t[3], c[3])]
+    for label, c in total.items():
+        print(f"all ranges, {label}: min coverage {c[3]:.4f}; moving <= 1.6 in {c[0]}/{c[2]}, "
+              f"better than the constant in {c[1]}/{c[2]}")
+
+
+class _Truthful(_Recording):
+    """The estimator with some of its parts replaced by the generator's truth, to see which part
+    separates it from the oracle: "floor" (the decoding threshold as the SNR floor), "line" (the
+    SNR line reset to the true c0, n after every update, its covariance ~0: no margin), "map"
+    (the delay map reset to the true tau_0, 1 / rate), "look" (queried at the true next distance),
+    "nolinemargin" (the line's relative-error margin at 0, the line estimated)."""
+
+    def __init__(self, truth, parts: set[str]) -> None:
+        super().__init__(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=CONFIDENCE),
+                         bits_request=truth.bits_request)
+        self.truth, self.parts = truth, parts
+
+    @staticmethod
+    def _pin(kf, x0: float, x1: float) -> None:
+        kf.kf.x = np.array([[x0], [x1]])
+        kf.kf.P = np.diag([1e-12, 1e-12])
+        kf._sync()
+
+    def _update_snr(self, t, snr):
+        ok = super()._update_snr(t, snr)
+        if "line" in self.parts:
+            self._pin(self.kf, self.truth.c0_db, self.truth.path_loss_exponent)
+        return ok
+
+    def _update_delay(self, y, legs, bits, snr_db):
+        super()._update_delay(y, legs, bits, snr_db)
+        if "map" in self.parts and self.delay_mode == "snr":
+            self._pin(self.kd, self.truth.tau0_s, 1.0 / self.truth.rate_hz)
+
+    def _snr_floor(self):
+        return self.truth.snr_min_db if "floor" in self.parts else super()._snr_floor()
+
+    def _line_sd_relative(self, d, sd_full):
+        return 0.0 if "nolinemargin" in self.parts else super()._line_sd_relative(d, sd_full)
+
+
+DECOMPOSE_PARTS = ("", "floor", "line", "nolinemargin", "map", "look", "floor+line+map+look")
+PHASES = ((0, 1000), (1000, 2000), (2000, 3000), (3000, 5000))
+
+
+def _decompose_line(label: str, tau: np.ndarray, m, extra: str = "") -> None:
+    ok, idx = m.delivered, np.arange(len(m))
+    r = tau / m.delay_s
+    ph = " ".join(f"{np.median(r[ok & (idx >= a) & (idx < b)]):.3f}" for a, b in PHASES
+                  if (ok & (idx >= a) & (idx < b)).any())
+    print(f"  {label:>24} cov {np.mean(m.delay_s[ok] <= tau[ok]):.4f} tight {np.median(r[ok]):.3f} "
+          f"| phases {ph}{extra}")
+
+
+def decompose(seeds: list[int], n: int = 5000) -> None:
+    """Per channel, median tau_max / true delay of the estimator with each part replaced by the
+    truth (_Truthful), beside the oracle and the hindsight constant, overall and by phase."""
+    for seed in seeds:
+        truth = draw_truth(np.random.default_rng(seed))
+        m = generate(truth, n, seed)
+        ok = m.delivered
+        orac = np.full(n, np.nan)
+        orac[ok] = oracle_tau(truth, m.mean_snr_db[ok], CONFIDENCE, seed=seed)
+        print(f"seed {seed}: {truth.describe()} threshold {truth.snr_min_db:.2f} dB")
+
+        _decompose_line("oracle", orac, m)
+        for parts in DECOMPOSE_PARTS:
+            est = _Truthful(truth, set(parts.split("+")) if parts else set())
+            tau = np.full(n, np.nan)
+            prev_d, prev_t = float(m.distance_m[0]), float(m.t_s[0])
+            for i in range(n):
+                t, d = float(m.t_s[i]), float(m.distance_m[i])
+                look = "look" in est.parts
+                b = est.bounds(d if look else prev_d, lookahead_s=0.0 if look else max(t - prev_t, 0.0))
+                tau[i] = b.tau_max_s
+                _feed(est, m, i)
+                prev_d, prev_t = d, t
+            extra = ""
+            if not parts:
+                cov = float(np.mean(m.delay_s[ok] <= tau[ok]))
+                srt = np.sort(m.delay_s[ok])
+                const = srt[min(len(srt) - 1, max(math.ceil(cov * len(srt)) - 1, 0))]
+                extra = f"  (constant at this coverage: {np.median(const / m.delay_s[ok]):.3f})"
+            _decompose_line("estimator" if not parts else "true " + parts, tau, m, extra)
+        sys.stdout.flush()
+
+
 def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "decompose":  # which part separates tau_max from the oracle
+        decompose([int(x) for x in sys.argv[2:]] or [222, 223])
+        return
+    if len(sys.argv) > 1 and sys.argv[1] == "tau":  # tau_max before/after only
+        a = sys.argv[2:]
+        tau_table(int(a[0]) if a else 24, int(a[1]) if len(a) > 1 else 5000, [int(x) for x in a[2:]] or [0])
+        return
     if len(sys.argv) > 1 and sys.argv[1] == "cost":  # the cost figures only
         cost()
         tau_cost()

@@ -1439,3 +1439,158 @@ def test_fade_state_bound_along_the_trend_only_raises_and_covers_a_sweep_out():
     _, d0, _, _ = _delta_run(truth, 9090, n=2500, SHADOW_TREND=False)
     assert np.all(d1 >= d0) and np.any(d1 > d0)
     assert (s1.delta_coverage or 1.0) >= 0.99, s1.delta_coverage
+
+
+# ---------------------------------------------------------------- session 9: the dithered rank
+from ebca.model.estimator import _dithered_upper, _layers_needed, _rank_upper, top_layers  # noqa: E402
+
+
+@settings(max_examples=6, deadline=None)
+@given(n=st.integers(19, 260), alpha=st.sampled_from([0.1, 0.05, 0.02]), seed=st.integers(0, 10_000))
+def test_dithered_rank_covers_at_exactly_the_level(n, alpha, seed):
+    """Over 30,000 fresh samples of n + 1 exchangeable values (the last one the new message), each
+    with its own dither u ~ U[0, 1): the miss share of the dithered bound is alpha within sampling
+    error, both ways (a wrong side of the dither fails one of them), and it is never above the
+    plain rank's bound, which misses (floor(A) + 1) / (n + 1) <= alpha (A = alpha (n + 1) - 1)."""
+    rng = np.random.default_rng(seed)
+    m = 30_000
+    x = rng.standard_exponential((m, n + 1)) * rng.uniform(0.5, 2.0)
+    u = rng.random(m)
+    a = alpha * (n + 1) - 1.0
+    srt = np.sort(x[:, :n], axis=1)
+    e = np.floor(a).astype(int) + (u < a - math.floor(a))
+    dith = srt[np.arange(m), n - 1 - e]
+    plain = srt[:, n - 1 - int(math.floor(a))]
+    for i in range(0, m, 997):  # the function itself, on a sample of the rows
+        assert _dithered_upper(x[i, :n], n, alpha, float(u[i])) == dith[i]
+        assert _rank_upper(x[i, :n], n, alpha) == plain[i]
+    miss = float(np.mean(x[:, n] > dith))
+    sd = math.sqrt(alpha * (1.0 - alpha) / m)
+    assert abs(miss - alpha) <= 4.5 * sd, (miss, alpha)
+    assert np.all(dith <= plain)
+    assert abs(float(np.mean(x[:, n] > plain)) - (math.floor(a) + 1.0) / (n + 1)) <= 4.5 * sd
+
+
+def test_dithered_rank_needs_one_over_alpha_values():
+    """Below n = 1/alpha - 1 no order statistic has the level: None (the caller's extrapolated
+    tail answers, as before)."""
+    v = np.arange(998.0)
+    assert _dithered_upper(v, 998, 0.001, 0.0) is None
+    assert _dithered_upper(np.arange(999.0), 999, 0.001, 0.99) == 998.0  # the maximum
+    assert _dithered_upper(np.arange(1500.0), 1500, 0.001, 0.0) == 1498.0  # u < 0.501: the second
+    assert _dithered_upper(np.arange(1500.0), 1500, 0.001, 0.9) == 1499.0
+
+
+@settings(max_examples=40)
+@given(seed=st.integers(0, 10_000), n=st.integers(999, 2600), u=st.floats(0.0, 0.999))
+def test_dithered_rank_over_the_pruned_layers_equals_it_over_all_pairs(seed, n, u):
+    """The joint tail prunes the pairs to _layers_needed dominance layers: the dithered order
+    statistic over them is the one over all n pairs at any line SNR (one layer more than the plain
+    rank needs: without it the dither's deeper statistic could be missing)."""
+    rng = np.random.default_rng(seed)
+    f, j = rng.normal(0, 5, n), rng.exponential(0.01, n)
+    rank = math.ceil((n + 1) * (1.0 - 0.001))
+    keep = top_layers(f, j, _layers_needed(n, 0.001, n - rank + 1))
+    for line in rng.uniform(-5, 40, 4):
+        v = 1e-3 / np.log2(1 + 10 ** (np.maximum(line + f, 0.0) / 10)) + j
+        assert _dithered_upper(v[keep], n, 0.001, u) == _dithered_upper(v, n, 0.001, u)
+
+
+def test_dither_leaves_short_runs_unchanged_and_lowers_only_between_order_statistics(monkeypatch):
+    """One channel, the same data: before 999 pairs every bound is identical with and without the
+    dither (so short online runs are unchanged); after, no bound is above the plain rank's and some
+    are below; coverage stays at the 0.999 aim's bench floor (>= 0.995)."""
+    truth = draw_truth(np.random.default_rng(9001), fading="rayleigh", distance="random_walk")
+    m = generate(truth, 2600, 9001)
+
+    def run(on: bool):
+        monkeypatch.setattr(estimator_mod, "TAU_DITHER", on)
+        est = NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=0.999))
+        out, pairs = np.full(len(m), np.nan), np.zeros(len(m))
+        for i in range(len(m)):
+            out[i] = est.bounds(float(m.distance_m[i - 1] if i else m.distance_m[0]),
+                                lookahead_s=truth.dt_s).tau_max_s
+            pairs[i] = est.pair_n
+            if m.delivered[i]:
+                est.delivered(float(m.t_s[i]), float(m.distance_m[i]), float(m.snr_db[i]),
+                              delay_s=float(m.delay_s[i]))
+            else:
+                est.lost(float(m.t_s[i]), float(m.distance_m[i]))
+        return out, pairs
+
+    t1, pairs = run(True)
+    t0, _ = run(False)
+    early = pairs < 999
+    assert early.any() and np.array_equal(t1[early], t0[early])
+    assert np.all(t1[~early] <= t0[~early]) and np.any(t1[~early] < t0[~early])
+    ok = m.delivered
+    assert float(np.mean(m.delay_s[ok] <= t1[ok])) >= 0.995
+
+
+def _sweep_run(seed: int, n: int, conf: float, **flags):
+    """A Rayleigh sweep out (the decoded tail's case: nearly every pair from no farther than the
+    frontier); the estimator with the given module flags; (estimator, coverage, bounds)."""
+    with pytest.MonkeyPatch.context() as mp:
+        for k, v in flags.items():
+            mp.setattr(estimator_mod, k, v)
+        return _sweep_run_inner(seed, n, conf)
+
+
+def _sweep_run_inner(seed: int, n: int, conf: float):
+    truth = replace(draw_truth(np.random.default_rng(seed), fading="rayleigh", distance="sweep_out"),
+                    p_good_to_bad=0.01)
+    m = generate(truth, n, seed)
+    est = NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=conf))
+    tau = np.full(n, np.nan)
+    for i in range(n):
+        tau[i] = est.bounds(float(m.distance_m[i - 1] if i else m.distance_m[0]),
+                            lookahead_s=truth.dt_s).tau_max_s
+        if m.delivered[i]:
+            est.delivered(float(m.t_s[i]), float(m.distance_m[i]), float(m.snr_db[i]),
+                          delay_s=float(m.delay_s[i]))
+        else:
+            est.lost(float(m.t_s[i]), float(m.distance_m[i]))
+    ok = m.delivered
+    return est, float(np.mean(m.delay_s[ok] <= tau[ok])), tau
+
+
+@settings(max_examples=2, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_decoded_tail_is_tighter_and_covers_as_the_clamped_one_on_a_sweep_out(seed):
+    """Same data, the decoded tail on and off (the dither on in both), a fresh sweep into Rayleigh
+    fading at 0.95: it answered most queries, its median bound is lower, and its coverage is
+    within 0.005 of the clamped tail's. (Both are under 0.95 here, 0.929-0.939 on seeds 0-2:
+    1,200 messages at an ever-new frontier, where the line is extrapolated; the clamped tail
+    of session 8 has the same shortfall, so it is not this change's.)"""
+    e1, c1, t1 = _sweep_run(seed, 1200, 0.95, TAU_DECODED=True)
+    _, c0, t0 = _sweep_run(seed, 1200, 0.95, TAU_DECODED=False)
+    assert e1.decoded_answered > 400, e1.decoded_answered
+    fin = np.isfinite(t0) & np.isfinite(t1)
+    assert np.median(t1[fin]) < np.median(t0[fin])
+    assert c1 >= c0 - 0.005, (c0, c1)
+
+
+def test_decoded_tail_reads_only_the_pairs_from_no_farther():
+    """The decoded tail's premise (a kept pair's fade was observed down to below the query's
+    decoding edge) needs the pair's own line at least the query's: garbling the fades of every
+    pair from farther than the query leaves it unchanged, while raising the residuals of those
+    from nearer raises it (the test can fail); where under DECODED_NEAR_SHARE of the pairs are
+    that near it does not answer."""
+    est, _, _ = _sweep_run(77, 1200, 0.95)
+    f, j, h = est._pair_decoded
+    d = 10.0 ** (-np.median(h) / 10.0)  # half the pairs farther: too few near
+    line = est._line(d)[0]
+    assert est._decoded_tail(line, d, line + 1.0) is None
+    d = 10.0 ** (-np.quantile(h, 0.02) / 10.0)  # 98 % of the pairs from no farther
+    line = est._line(d)[0]
+    q0 = est._decoded_tail(line, d, line + 1.0)
+    assert q0 is not None
+    d_q = 10.0 ** (math.floor(math.log10(d) * 100.0) / 100.0)
+    far = h < -10.0 * math.log10(d_q) - 1e-9
+    assert far.any() and (~far).any()
+    est._pair_cache[1].clear()
+    est._pair_decoded = (np.where(far, f - 40.0, f), j, h)
+    assert est._decoded_tail(line, d, line + 1.0) == q0
+    est._pair_cache[1].clear()
+    est._pair_decoded = (f, np.where(far, j, j + 10.0), h)  # the near pairs' residuals raised
+    assert est._decoded_tail(line, d, line + 1.0) > q0 + 9.0
