@@ -66,6 +66,7 @@ sys.path.insert(0, str(ROOT))
 
 from ebca.model.channel import Channel, Fate, Message  # noqa: E402
 from ebca.model.leader import LeaderMotion, leader_from_spec, path_trajectory  # noqa: E402
+from ebca.model.leader_smooth import SmoothLeader  # noqa: E402,F401  (moved to model/: a sweep leader too)
 from ebca.model.outputs import summarize  # noqa: E402
 from ebca.model.planner import escape_closure_m  # noqa: E402
 from ebca.model.simulator import Simulator, default_channel, network_for  # noqa: E402
@@ -196,7 +197,7 @@ def specs() -> list[tuple[str, dict]]:
                                                  "snr_min_db": 6.0, "p_good_to_bad": 0.0,
                                                  "seed": 1}},
                                    scenario__allow_assumption_violations=True)))
-    return out + new_specs() + red3_specs() + red4_specs()
+    return out + new_specs() + red3_specs() + red4_specs() + red5_specs()
 
 
 def new_specs() -> list[tuple[str, dict]]:
@@ -485,6 +486,96 @@ def red4_specs() -> list[tuple[str, dict]]:
     return out
 
 
+def _cross(name: str, angle_deg: float, *, lspeed: float = 0.6, t_meet_s: float = 5.0, **kw) -> dict:
+    """The follower from (0, 0, 1) to (5, 0, 1) at 0.5 m/s; the leader on a straight line crossing
+    its path at angle_deg (0: same way, 180: head-on), timed to reach the midpoint at t_meet_s."""
+    a = math.radians(angle_deg)
+    back = lspeed * t_meet_s
+    ls = (round(2.5 - back * math.cos(a), 6), round(-back * math.sin(a), 6), 1)
+    return _base(name, fs=(0, 0, 1), fd=(5, 0, 1), ls=ls, heading=angle_deg, lspeed=lspeed,
+                 horizon=kw.pop("horizon", 11.0), **kw)
+
+
+def red5_specs() -> list[tuple[str, dict]]:
+    """Session 9's outsider specs (red team V, written from spec/README.md alone): head-on at
+    several speeds, overtaking both ways, crossings at 30..150 degrees timed to meet mid-path,
+    a follower much faster and one barely faster than the leader, 3-D with the ground and a low
+    follower, a 60 s horizon, tau_max large, delta_max 3-5 with bursts of losses (scripted and a
+    Gilbert-Elliott radio), e_bar a hair above the closure, and the accel_ball set (a leader
+    within a_L: the sweep's a_L leaders and the SmoothLeader attacks)."""
+    out = []
+    add = out.append
+    net = {"tau_c_s": 0.05, "rate_bps": 40000.0, "tau_max_s": 0.11, "delta_max": 1}
+    for ang in (30.0, 45.0, 60.0, 90.0, 120.0, 135.0, 150.0):
+        n = f"r5-cross-{ang:g}"
+        add((n, _cross(n, ang)))
+    add(("r5-head-on-exact", _base("r5-head-on-exact", fs=(0, 0, 1), fd=(6, 0, 1), ls=(9, 0, 1),
+                                   heading=180.0, lspeed=0.6, horizon=12.0)))
+    add(("r5-head-on-fast-follower", _base("r5-head-on-fast-follower", fs=(0, 0, 1), fd=(10, 0, 1),
+                                           ls=(12, 0.05, 1), heading=180.0, vf=2.5, cruise=1.2, af=14.0,
+                                           lspeed=0.8, horizon=9.0)))
+    add(("r5-head-on-slow-follower", _base("r5-head-on-slow-follower", fs=(0, 0, 1), fd=(4, 0, 1),
+                                           ls=(7, 0, 1), heading=180.0, vl=0.8, vf=0.85, af=4.0,
+                                           cruise=0.3, lspeed=0.5, e_margin=0.02, horizon=14.0)))
+    add(("r5-overtake-parked-leader", _base("r5-overtake-parked-leader", fs=(0, 0, 1), fd=(8, 0, 1),
+                                            ls=(3.0, 0.0, 1), heading=0.0, lspeed=0.05, cruise=0.9,
+                                            horizon=10.0)))
+    add(("r5-overtaken-fast-leader", _base("r5-overtaken-fast-leader", fs=(0, 0, 1), fd=(6, 0, 1),
+                                           ls=(-2.5, 0.0, 1), heading=0.0, vl=1.0, vf=1.1, lspeed=0.9,
+                                           cruise=0.3, e_margin=0.02, horizon=14.0)))
+    add(("r5-cross-90-leader-near-vf", _cross("r5-cross-90-leader-near-vf", 90.0, lspeed=1.15, vl=1.18,
+                                              vf=1.2, e_margin=0.01)))
+    add(("r5-3d-floor-low-follower", _base("r5-3d-floor-low-follower", fs=(0, 0, 0.6), fd=(5, 0, 0.6),
+                                           ls=(2.5, 0.3, 3.0), waypoints=[(2.5, 0.0, 0.7), (2.5, -6, 0.7)],
+                                           lspeed=0.5, safety__z_min_m=0.0, horizon=11.0)))
+    add(("r5-3d-floor-climb-cross", _base("r5-3d-floor-climb-cross", fs=(0, 0, 1.0), fd=(5, 0, 1.5),
+                                          ls=(2.5, -3, 0.4), waypoints=[(2.5, 3, 2.4)], lspeed=0.6,
+                                          safety__z_min_m=0.0, horizon=11.0)))
+    add(("r5-long-60s", _base("r5-long-60s", fs=(0, 0, 1), fd=(24, 0, 1), ls=(1, 3, 1),
+                              waypoints=[(4, -3, 1), (8, 3, 1), (12, -3, 1), (16, 3, 1), (20, -3, 1),
+                                         (26, 3, 1), (30, 9, 1)],
+                              lspeed=0.5, cruise=0.4, horizon=60.0)))
+    add(("r5-tau-large", _cross("r5-tau-large", 90.0, lspeed=0.5, e_bar=0.9,
+                                network={"tau_c_s": 0.3, "rate_bps": 20000.0, "tau_max_s": 0.45,
+                                         "delta_max": 1})))
+    add(("r5-tau-large-jitter", _cross("r5-tau-large-jitter", 60.0, lspeed=0.5, e_bar=1.0,
+                                       network={"tau_c_s": 0.1, "rate_bps": 20000.0, "tau_max_s": 0.57,
+                                                "jitter_s": 0.35, "delta_max": 2})))
+    add(("r5-delta-3-burst", _cross("r5-delta-3-burst", 90.0, network={
+        **net, "delta_max": 3, "losses": [{"kind": "data", "nth": n} for n in (2, 3, 4)]})))
+    add(("r5-delta-5-burst", _cross("r5-delta-5-burst", 120.0, network={
+        **net, "delta_max": 5, "loss_probability": 0.2, "seed": 31,
+        "losses": [{"kind": "data", "nth": n} for n in (1, 2, 3, 4, 5)]})))
+    add(("r5-delta-4-both-ways", _cross("r5-delta-4-both-ways", 45.0, network={
+        **net, "delta_max": 4, "losses": [{"direction": "FL", "nth": n} for n in (1, 2, 3, 4)]
+        + [{"direction": "LF", "nth": n} for n in (3, 4, 5, 6)]})))
+    add(("r5-radio-bursts-delta4", _cross("r5-radio-bursts-delta4", 90.0, e_bar=0.6, network={
+        "tau_c_s": 0.02, "tau_max_s": 0.25, "delta_max": 4,
+        "radio": {"tx_power_dbm": -5.0, "bandwidth_hz": 30000.0, "p_good_to_bad": 0.25,
+                  "p_bad_to_good": 0.3, "seed": 19}})))
+    add(("r5-ebar-closure-head-on", _base("r5-ebar-closure-head-on", fs=(0, 0, 1), fd=(6, 0, 1),
+                                          ls=(9, 0.1, 1), heading=180.0, lspeed=0.7, e_margin=1e-3,
+                                          safety__deviation_tolerance_m=0.0, horizon=12.0)))
+    add(("r5-ebar-closure-delta3", _cross("r5-ebar-closure-delta3", 75.0, e_margin=2e-3,
+                                          safety__deviation_tolerance_m=0.0,
+                                          network={**net, "delta_max": 3, "loss_probability": 0.5,
+                                                   "seed": 23})))
+    add(("r5-accel-ball-cross-60", _cross("r5-accel-ball-cross-60", 60.0, e_margin=0.01,
+                                          scenario__prediction_set="accel_ball", leader__a_max_mps2=1.0)))
+    add(("r5-accel-ball-head-on-delta3", _base("r5-accel-ball-head-on-delta3", fs=(0, 0, 1), fd=(6, 0, 1),
+                                               ls=(9, 0.05, 1), heading=180.0, lspeed=0.7, e_margin=0.01,
+                                               horizon=12.0, scenario__prediction_set="accel_ball",
+                                               leader__a_max_mps2=2.0,
+                                               network={**net, "delta_max": 3, "loss_probability": 0.4,
+                                                        "seed": 29})))
+    add(("r5-accel-ball-3d-floor", _base("r5-accel-ball-3d-floor", fs=(0, 0, 0.8), fd=(5, 0, 1.2),
+                                         ls=(2.5, 3.0, 1.0), heading=-90.0, lspeed=0.6, e_margin=0.02,
+                                         safety__z_min_m=0.0, scenario__prediction_set="accel_ball",
+                                         leader__a_max_mps2=0.8, horizon=11.0)))
+    add(("r5-speed-ball-al-stated", _cross("r5-speed-ball-al-stated", 100.0, leader__a_max_mps2=1.5)))
+    return out
+
+
 def paper_specs() -> list[tuple[str, dict]]:
     """The shipped paper-3 (the a_L-respecting leader's reference target)."""
     return [("paper-3", tomllib.loads((SCENARIOS / "paper-3.toml").read_text()))]
@@ -497,7 +588,7 @@ def _older_accel_ball() -> list[tuple[str, dict]]:
             and not n.startswith("r4-") and n != "r3-accel-ball-unsync"]
 
 
-SETS = {"all": lambda: specs(), "red3": lambda: red3_specs(),
+SETS = {"all": lambda: specs(), "red3": lambda: red3_specs(), "red5": lambda: red5_specs(),
         "red4": lambda: red4_specs() + paper_specs() + _older_accel_ball()}
 
 
@@ -611,123 +702,6 @@ def _lossy(spec: Spec) -> int:
 
 
 # ----------------------------------------------------------------------------- a leader within a_L
-class SmoothLeader(LeaderMotion):
-    """A leader that respects an acceleration bound a_max (and v_max): its plan until t_dev, then
-    a manoeuvre flown with piecewise-constant acceleration on a step_s grid, |a_j| <= a_max and
-    |v_j| <= v_max at every node, exact between nodes (p = p_j + v_j dt + a_j dt^2 / 2, v = v_j +
-    a_j dt), so position and velocity are continuous and |a| <= a_max everywhere (no jerk bound:
-    the specs state none). Each step asks a desired velocity v_des of the manoeuvre and moves v
-    towards it by at most a_max step_s, then into the speed ball (both convex: the projection
-    never lengthens the step). A turn rotates v at the rate a_max / |v| instead (constant speed,
-    the chord |dv| <= a_max step_s). It communicates its current tangent line, as the pursuing
-    leader does (a straight plan: what the accel_ball set assumes of the plan).
-    The grid grows lazily, as LeaderMotion's pursuit grid does: a node at t_j reads the follower
-    at t_j only, so no later position of the follower is asked than the simulator has flown."""
-
-    def __init__(self, plan, t_dev_s: float, kind: str, a_max_mps2: float, v_max_mps: float,
-                 follower_position=None, *, speed_mps: float | None = None, turn_rad: float = math.pi,
-                 axis=(0.0, 0.0, 1.0), aim_m=None, lead_s: float = 0.0, target_speed_mps: float = 0.0,
-                 step_s: float = 5e-3) -> None:
-        super().__init__(plan, t_dev_s, pursuit_speed_mps=v_max_mps, follower_position=follower_position,
-                         step_s=step_s)
-        self.kind, self.a_max, self.v_max = kind, float(a_max_mps2), float(v_max_mps)
-        self.speed = float(v_max_mps if speed_mps is None else min(speed_mps, v_max_mps))
-        self.turn_left, self.axis = float(turn_rad), np.asarray(axis, float)
-        self.aim = None if aim_m is None else np.asarray(aim_m, float)
-        self.lead_s, self.target_speed = float(lead_s), float(target_speed_mps)
-        p0 = np.asarray(plan.position(t_dev_s), float)
-        v0 = np.asarray(plan.velocity(t_dev_s), float)
-        self._t, self._p, self._v, self._a = [float(t_dev_s)], [p0], [v0], []
-        self._stopped = False  # a-brake-go: the stop reached, the go phase on
-
-    def _target(self, t: float) -> np.ndarray:
-        f = self.follower_position
-        p = np.asarray(f(t), float)
-        if self.lead_s > 0:
-            back = max(t - 0.05, 0.0)
-            p = p + (p - np.asarray(f(back), float)) / max(t - back, 1e-9) * self.lead_s
-        return p
-
-    def _toward(self, p: np.ndarray, q: np.ndarray, speed: float) -> np.ndarray:
-        d = q - p
-        n = float(np.linalg.norm(d))
-        return d / n * speed if n > 1e-9 else np.zeros(3)
-
-    def _next_v(self, t: float, p: np.ndarray, v: np.ndarray) -> np.ndarray:
-        h, k = self.step_s, self.kind
-        speed = float(np.linalg.norm(v))
-        if k == "a-turn" and self.turn_left > 0 and speed > 1e-9:
-            w = min(self.a_max / speed * h, self.turn_left)  # rotation angle this step
-            self.turn_left -= w
-            ax = self.axis - (self.axis @ v) / speed**2 * v  # the axis made normal to v
-            ax = ax / max(float(np.linalg.norm(ax)), 1e-12)
-            return v * math.cos(w) + np.cross(ax, v) * math.sin(w)
-        if k in ("a-pursuit", "a-lead-pursuit"):
-            want = self._toward(p, self._target(t), self.speed)
-        elif k == "a-intercept":
-            want = self._toward(p, self.aim, self.speed)
-        elif k == "a-brake":
-            want = v / speed * min(self.target_speed, speed) if speed > 1e-9 else np.zeros(3)
-        elif k == "a-speed-up":
-            want = v / speed * self.speed if speed > 1e-9 else self._toward(p, self.aim, self.speed)
-        elif k == "a-brake-go":
-            self._stopped = self._stopped or speed < 1e-6
-            want = self._toward(p, self.aim, self.speed) if self._stopped else np.zeros(3)
-        else:
-            want = v
-        dv = want - v
-        n = float(np.linalg.norm(dv))
-        if n > self.a_max * h:
-            dv = dv * (self.a_max * h / n)
-        out = v + dv
-        s = float(np.linalg.norm(out))
-        return out * (self.v_max / s) if s > self.v_max else out
-
-    def _grow(self, t: float) -> None:
-        h = self.step_s
-        while self._t[-1] < t:
-            tj, pj, vj = self._t[-1], self._p[-1], self._v[-1]
-            vn = self._next_v(tj, pj, vj)
-            a = (vn - vj) / h
-            self._a.append(a)
-            self._t.append(tj + h)
-            self._p.append(pj + vj * h + 0.5 * a * h * h)
-            self._v.append(vn)
-
-    def _state(self, ts: np.ndarray, order: int) -> np.ndarray:
-        self._grow(float(ts.max()))
-        t = np.asarray(self._t)
-        j = np.clip(np.searchsorted(t, ts, side="right") - 1, 0, len(self._a) - 1)
-        dt = (ts - t[j])[:, None]
-        a, v = np.asarray(self._a)[j], np.asarray(self._v)[j]
-        return v + a * dt if order == 1 else np.asarray(self._p)[j] + v * dt + 0.5 * a * dt * dt
-
-    def positions(self, ts: np.ndarray) -> np.ndarray:
-        ts = np.asarray(ts, dtype=float)
-        out = self.plan.position(ts)
-        after = ts > self.switch_time_s
-        if after.any():
-            out[after] = self._state(ts[after], 0)
-        return out
-
-    def velocity(self, t: float) -> np.ndarray:
-        if t <= self.switch_time_s:
-            return self.plan.velocity(t)
-        return self._state(np.array([float(t)]), 1)[0]
-
-    def velocities(self, ts: np.ndarray) -> np.ndarray:
-        ts = np.asarray(ts, dtype=float)
-        out = np.asarray(self.plan.velocity(ts), dtype=float).reshape(-1, 3).copy()
-        after = ts > self.switch_time_s
-        if after.any():
-            out[after] = self._state(ts[after], 1)
-        return out
-
-    def accelerations(self) -> np.ndarray:
-        """The acceleration of every grid step flown so far (for tests: |a| <= a_max)."""
-        return np.asarray(self._a).reshape(-1, 3)
-
-
 SMOOTH_KINDS = ("a-turn", "a-brake", "a-speed-up", "a-intercept", "a-pursuit", "a-lead-pursuit",
                 "a-brake-go")
 # what an attack kind becomes on a spec whose premise bounds the leader's acceleration (accel_ball)
@@ -1143,8 +1117,8 @@ def main(argv: list[str] | None = None) -> int:
                     "(what `ebca check --no-sweep` exits with) instead of running `ebca check`")
     ap.add_argument("--only", nargs="*")
     ap.add_argument("--set", dest="which", choices=sorted(SETS), default="all",
-                    help="which specs: all, red3 (session 7's only) or red4 (session 8's, paper-3 and "
-                         "the earlier accel_ball specs)")
+                    help="which specs: all, red3 (session 7's only), red4 (session 8's, paper-3 and "
+                         "the earlier accel_ball specs) or red5 (session 9's)")
     ap.add_argument("--falsify", type=int, default=0, metavar="ITERATIONS",
                     help="ebca check --falsify ITERATIONS too (with the sweep)")
     ap.add_argument("--spec-cap-s", type=float, default=0.0,

@@ -157,6 +157,10 @@ def leader_from_spec(spec: Spec, follower_position: Callable[[float], np.ndarray
     m = spec.leader_motion
     if m.policy == "plan":
         return LeaderMotion(plan)
+    if m.policy.startswith("smooth-"):  # an a_L leader of the sweep (model/leader_smooth.py)
+        from .leader_smooth import smooth_from_spec
+
+        return smooth_from_spec(spec, plan, m, follower_position)
     if m.policy == "switch":
         p_sw = plan.position(m.switch_time_s)
         return LeaderMotion(plan, m.switch_time_s, path_trajectory(m.path, p_sw, m.switch_time_s))

@@ -4,6 +4,12 @@ A budgeted grid is the full product of its dimensions (every combination is run)
 * leader: the plan; the spec's own `[leader.actual]`; a switch at each of `deviation_times`
   times i*H/n in [0, H) to each of `headings` directions at each of `speeds` speeds
   v_L,max*k/n (k = 1..n); a pursuit at v_L,max from each of `pursuit_times` times i*H/n;
+* where the spec states the leader's acceleration bound a_L (leader.a_max_mps2): a leader within
+  a_L (model/leader_smooth.py) leaving the plan at each of `smooth_times` times i*H/n in [0, H),
+  with each manoeuvre of SMOOTH_MANOEUVRES (turns of +-90 and 180 deg at constant speed, a brake
+  to a stop, a stop-and-go towards the follower, a speed-up to v_L,max, a pursuit), every one
+  at |a| <= a_L and |v| <= v_L,max: the adversary an accel_ball premise allows, which the instant
+  switches and pursuits are not;
 * delays: the first `per_message_delays` messages each get any of the delay levels, every
   later message any one level. Levels: `delay_levels` points evenly spaced in [0, tau_max]
   (both ends in), plus the channel's worst delay where it exceeds a fixed tau_max;
@@ -54,16 +60,19 @@ CORNER_ARGUMENTS: dict[str, str] = {
     "speed": "none: a slower leader is not provably safer for the closed loop (it meets other plans of the "
              "follower); sampled. The obligations cover every speed <= v_L,max",
     "pursuit start": "none: the closed loop is not monotone in the pursuit's start; sampled",
+    "a_L leader start": "none: as the deviation time (the closed loop is not monotone in it); sampled. "
+                        "Between nodes the manoeuvres are enumerated, not the continuum of a_L paths",
     "delay": "none: a shorter delay moves receipts and so events, not monotonically; sampled. The range's "
              "ends are the channel's: no delivery is later than its top level. The obligations "
              "(set_soundness, timeliness) are proved for every delay in [0, tau_max]",
 }
 
-_CAPS = {"deviation_times": 256, "headings": 64, "speeds": 8, "pursuit_times": 256, "delay_levels": 17,
+_CAPS = {"smooth_times": 64,
+         "deviation_times": 256, "headings": 64, "speeds": 8, "pursuit_times": 256, "delay_levels": 17,
          "per_message_delays": 12, "data_loss_window": 16, "request_loss_window": 16}
 # The order in which the budget refines the dimensions (one step of each in turn).
 _ORDER = ("data_loss_window", "deviation_times", "headings", "delay_levels", "pursuit_times",
-          "request_loss_window", "per_message_delays", "speeds")
+          "request_loss_window", "per_message_delays", "speeds", "smooth_times")
 # Cheap cases first, pursuits last (issue 11 item 2). A pursuit case costs ~PURSUIT_COST other cases
 # (proofs/tree.py, measured), and every leader, pursuits included, gets every channel pattern: a
 # step of a channel dimension multiplies the pursuits too, a step of a switch dimension adds only
@@ -72,9 +81,10 @@ _ORDER = ("data_loss_window", "deviation_times", "headings", "delay_levels", "pu
 # resolution of the dimensions in _LAST) the dimensions in _LAST are refined only in a pass where no
 # other dimension could be, one step at a time in _LAST's order, and the pursuit starts only while
 # the pursuits' estimated share of the grid's cost stays within PURSUIT_SHARE.
-_LAST = ("data_loss_window", "delay_levels", "request_loss_window", "per_message_delays", "pursuit_times")
+_LAST = ("data_loss_window", "delay_levels", "request_loss_window", "per_message_delays", "pursuit_times",
+         "smooth_times")
 FLOOR = {"pursuit_times": 2, "delay_levels": 3, "data_loss_window": 2, "request_loss_window": 1,
-         "per_message_delays": 0}
+         "per_message_delays": 0, "smooth_times": 1}
 PURSUIT_FLOOR = FLOOR["pursuit_times"]
 PURSUIT_SHARE = 0.5
 
@@ -91,6 +101,7 @@ class Resolution:
     per_message_delays: int = 0
     data_loss_window: int = 0
     request_loss_window: int = 0
+    smooth_times: int = 1  # starts of the a_L leaders (none where the spec states no a_L)
 
     def refined(self, name: str) -> Resolution | None:
         """The next nested level of one dimension (None at its cap)."""
@@ -174,6 +185,7 @@ def _leaders(spec: Spec, r: Resolution) -> tuple[list[Adversary], dict[str, int]
     for t, i, v in itertools.product(_nested(r.deviation_times, h), range(r.headings), speeds):
         cands.append(Adversary("switch", t, 360.0 * i / r.headings, speed_mps=None if v == vmax else v))
     cands += [Adversary("pursuit", t) for t in _nested(r.pursuit_times, h)]
+    cands += smooth_leaders(spec, r)
     seen: dict[Any, Adversary] = {}
     dup: dict[str, int] = {}
     for a in cands:
@@ -185,6 +197,21 @@ def _leaders(spec: Spec, r: Resolution) -> tuple[list[Adversary], dict[str, int]
             continue
         seen[key] = a
     return list(seen.values()), dup
+
+
+# The a_L leader's manoeuvres at each start: (manoeuvre, signed turn in deg, speed: None = v_L,max)
+SMOOTH_MANOEUVRES: tuple[tuple[str, float, float | None], ...] = (
+    ("turn", 90.0, None), ("turn", -90.0, None), ("turn", 180.0, None), ("brake", 0.0, None),
+    ("brake-go", 0.0, None), ("speed-up", 0.0, None), ("pursuit", 0.0, None))
+
+
+def smooth_leaders(spec: Spec, r: Resolution) -> list[Adversary]:
+    """The a_L leaders of the grid: none unless the spec states leader.a_max_mps2. A turn keeps the
+    speed the plan has at the start (the SmoothLeader turn), the others fly to v_L,max."""
+    if spec.leader_a_max_mps2 is None:
+        return []
+    return [Adversary("smooth", t, turn, manoeuvre=m, speed_mps=v)
+            for t in _nested(r.smooth_times, spec.horizon_s) for m, turn, v in SMOOTH_MANOEUVRES]
 
 
 def _leader_key(spec: Spec, a: Adversary) -> Any:
@@ -222,7 +249,7 @@ def _counts(spec: Spec, r: Resolution) -> tuple[int, int, int]:
     leaders, _ = _leaders(spec, r)
     n_l = len(leaders)
     n_p = sum(a.deviation == "pursuit" or (a.deviation == "spec" and spec.leader_motion.policy == "pursuit")
-              for a in leaders)
+              or (a.deviation == "smooth" and a.manoeuvre == "pursuit") for a in leaders)
     per = len(_delay_patterns(spec, r)) * len(_loss_patterns(spec, r))
     return n_l * per, n_p * per, per
 
@@ -270,14 +297,29 @@ def _dimensions(spec: Spec, r: Resolution, leaders: list[Adversary], n_delay_pat
                   f"messages, runs <= {cap}"), [r.data_loss_window], len({ld for ld, _ in losses}), None),
         Dimension("request losses", "discrete", lossy(f"every set of the first {r.request_loss_window} "
                   f"requests, runs <= {cap}"), [r.request_loss_window], len({lr for _, lr in losses}), None),
-        Dimension("leaders", "discrete", "the plan, the spec's own, the switches, the pursuits (distinct)",
-                  {k: kinds.count(k) for k in ("none", "spec", "switch", "pursuit")}, len(leaders), None),
-    ]
+        Dimension("leaders", "discrete", "the plan, the spec's own, the switches, the pursuits, the a_L "
+                  "leaders (distinct)",
+                  {k: kinds.count(k) for k in ("none", "spec", "switch", "pursuit", "smooth")}, len(leaders),
+                  None),
+    ] + _smooth_dimensions(spec, r)
     first_later = "at t = 0 (the first message)" if r.per_message_delays == 0 else \
         f"at message {r.per_message_delays + 1} sent"
     for d in dims:
         d.forks_at = _FORKS_AT.get(d.name, "") or first_later
     return dims
+
+
+def _smooth_dimensions(spec: Spec, r: Resolution) -> list[Dimension]:
+    """The a_L leader's rows of the coverage report (one saying why there is none without a_L)."""
+    h, al = spec.horizon_s, spec.leader_a_max_mps2
+    if al is None:
+        return [Dimension("a_L leader", "discrete", "none: the spec states no leader.a_max_mps2 (its leaders "
+                          "are the switches and pursuits, which turn instantly)", [], 0, None)]
+    names = [f"{m}{f' {t:+g} deg' if m == 'turn' else ''}" for m, t, _ in SMOOTH_MANOEUVRES]
+    return [Dimension("a_L leader start", "continuous", f"every {h / r.smooth_times:g} s in [0, {h:g}) s",
+                      _nested(r.smooth_times, h), r.smooth_times, CORNER_ARGUMENTS["a_L leader start"]),
+            Dimension("a_L manoeuvre", "discrete", f"each at |a| <= a_L = {al:g} m/s^2, |v| <= v_L,max "
+                      "(model/leader_smooth.py)", names, len(names), None)]
 
 
 # Where the tree parts the cases of each dimension (the delay level of the later messages: at the
@@ -286,7 +328,8 @@ _FORKS_AT = {"deviation time": "at t_dev", "heading": "at t_dev", "speed": "at t
              "pursuit start": "at the pursuit's start", "delay": "",
              "per-message delays": "at the first message whose delay differs (message i <= m)",
              "data losses": "at the first lost data message's sending",
-             "request losses": "at the first lost request's sending", "leaders": "at t_dev"}
+             "request losses": "at the first lost request's sending", "leaders": "at t_dev",
+             "a_L leader start": "at its start", "a_L manoeuvre": "at its start", "a_L leader": "-"}
 
 
 def time_per_run_s(spec: Spec, overrides: dict[str, float] | None = None) -> tuple[float, float]:
@@ -354,7 +397,8 @@ def budget_grid(spec: Spec, *, runs: int | None = None, seconds: float | None = 
             continue
         for name in _LAST:  # nothing else fits: one step of the first of these that does
             nxt = r.refined(name)
-            if fits(r, nxt) and (name != "pursuit_times" or pursuit_share(spec, nxt) <= PURSUIT_SHARE):
+            if fits(r, nxt) and (name not in ("pursuit_times", "smooth_times")
+                                 or pursuit_share(spec, nxt) <= PURSUIT_SHARE):
                 r, changed = nxt, True
                 break
     return grid_for_resolution(spec, r, label)

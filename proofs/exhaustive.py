@@ -84,7 +84,7 @@ class Grid:
 
 @dataclass(frozen=True)
 class Adversary:
-    deviation: str  # "none" | "spec" (its own leader) | "switch" | "pursuit"
+    deviation: str  # "none" | "spec" (its own leader) | "switch" | "pursuit" | "smooth" (within a_L)
     t_dev_s: float = math.inf
     heading_deg: float = 0.0
     delay_s: float = 0.0
@@ -95,6 +95,9 @@ class Adversary:
     delays_s: tuple[float, ...] = ()
     # The leader's speed after a switch (None: v_L,max): the budgeted grid's speed dimension.
     speed_mps: float | None = None
+    # deviation "smooth": the a_L leader's manoeuvre (model/leader_smooth.SWEEP_MANOEUVRES); a turn
+    # turns by heading_deg (signed, + left), at the spec's leader.a_max_mps2
+    manoeuvre: str = ""
 
     def to_json(self) -> dict[str, Any]:
         d = {"deviation": self.deviation, "t_dev_s": None if math.isinf(self.t_dev_s)
@@ -104,13 +107,15 @@ class Adversary:
             d["delays_s"] = list(self.delays_s)
         if self.speed_mps is not None:
             d["speed_mps"] = self.speed_mps
+        if self.manoeuvre:
+            d["manoeuvre"] = self.manoeuvre
         return d
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> Adversary:
         return cls(d["deviation"], math.inf if d["t_dev_s"] is None else d["t_dev_s"],
                    d["heading_deg"], d["delay_s"], tuple(d["lost_data"]), tuple(d["lost_requests"]),
-                   tuple(d.get("delays_s", ())), d.get("speed_mps"))
+                   tuple(d.get("delays_s", ())), d.get("speed_mps"), d.get("manoeuvre", ""))
 
 
 class AdversaryChannel(Channel):
@@ -193,6 +198,10 @@ def leader_motion_of(spec: Spec, adv: Adversary) -> LeaderMotionSpec:
     if adv.deviation == "pursuit":
         return LeaderMotionSpec("pursuit", adv.t_dev_s,
                                 PathSpec(speed_mps=spec.leader_v_max_mps, heading_deg=0.0))
+    if adv.deviation == "smooth":  # built by model/leader_smooth.smooth_from_spec
+        speed = spec.leader_v_max_mps if adv.speed_mps is None else adv.speed_mps
+        return LeaderMotionSpec(f"smooth-{adv.manoeuvre}", adv.t_dev_s,
+                                PathSpec(speed_mps=speed, heading_deg=adv.heading_deg))
     return LeaderMotionSpec()
 
 

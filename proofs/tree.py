@@ -410,11 +410,13 @@ PURSUIT_COST = 16.0
 # cost: ~60 non-pursuit cases (a few CPU-s on paper-3), so that results arrive every few seconds
 # on every worker and a progress line never waits for a quarter of the sweep (proofs/README.md 10).
 GROUP_COST = 60.0
+# The leaders that chase the follower (cost PURSUIT_COST): the instant one and the a_L one.
+PURSUIT_POLICIES = ("pursuit", "smooth-pursuit")
 
 
 def case_cost(spec: Spec, adv: Adversary) -> float:
     """The estimated cost of one case (see PURSUIT_COST): what the groups are balanced by."""
-    return PURSUIT_COST if leader_motion_of(spec, adv).policy == "pursuit" else 1.0
+    return PURSUIT_COST if leader_motion_of(spec, adv).policy in PURSUIT_POLICIES else 1.0
 
 
 def top_level_groups(spec: Spec, jobs: list[tuple[int, Adversary]], n: int,
