@@ -5,7 +5,8 @@ A budgeted grid is the full product of its dimensions (every combination is run)
   times i*H/n in [0, H) to each of `headings` directions at each of `speeds` speeds
   v_L,max*k/n (k = 1..n); a pursuit at v_L,max from each of `pursuit_times` times i*H/n;
 * where the spec states the leader's acceleration bound a_L (leader.a_max_mps2): a leader within
-  a_L (model/leader_smooth.py) leaving the plan at each of `smooth_times` times i*H/n in [0, H),
+  a_L (model/leader_smooth.py) leaving the plan at each of `smooth_times` times (i + 1/2)*H/n
+  (n = 1, 3, 9, ...: nested by tripling; the first is H/2, mid-encounter on most geometries),
   with each manoeuvre of SMOOTH_MANOEUVRES (turns of +-90 and 180 deg at constant speed, a brake
   to a stop, a stop-and-go towards the follower, a speed-up to v_L,max, a pursuit), every one
   at |a| <= a_L and |v| <= v_L,max: the adversary an accel_ball premise allows, which the instant
@@ -61,13 +62,13 @@ CORNER_ARGUMENTS: dict[str, str] = {
              "follower); sampled. The obligations cover every speed <= v_L,max",
     "pursuit start": "none: the closed loop is not monotone in the pursuit's start; sampled",
     "a_L leader start": "none: as the deviation time (the closed loop is not monotone in it); sampled. "
-                        "Between nodes the manoeuvres are enumerated, not the continuum of a_L paths",
+                        "The manoeuvres are seven named ones, not the continuum of paths within a_L",
     "delay": "none: a shorter delay moves receipts and so events, not monotonically; sampled. The range's "
              "ends are the channel's: no delivery is later than its top level. The obligations "
              "(set_soundness, timeliness) are proved for every delay in [0, tau_max]",
 }
 
-_CAPS = {"smooth_times": 64,
+_CAPS = {"smooth_times": 81,
          "deviation_times": 256, "headings": 64, "speeds": 8, "pursuit_times": 256, "delay_levels": 17,
          "per_message_delays": 12, "data_loss_window": 16, "request_loss_window": 16}
 # The order in which the budget refines the dimensions (one step of each in turn).
@@ -110,6 +111,8 @@ class Resolution:
             nxt = n + 1
         elif name == "delay_levels":
             nxt = 2 * n - 1  # 2, 3, 5, 9, 17: the old points stay
+        elif name == "smooth_times":
+            nxt = 3 * n  # midpoints (i + 1/2) H / n: 1, 3, 9, 27, 81 keep the old points
         else:
             nxt = 2 * n
         return None if nxt > _CAPS[name] else replace(self, **{name: nxt})
@@ -117,6 +120,11 @@ class Resolution:
 
 def _nested(n: int, top: float) -> list[float]:
     return [round(top * i / n, 9) for i in range(n)]
+
+
+def _midpoints(n: int, top: float) -> list[float]:
+    """(i + 1/2) top / n: nested when n triples."""
+    return [round(top * (i + 0.5) / n, 9) for i in range(n)]
 
 
 @dataclass
@@ -211,7 +219,7 @@ def smooth_leaders(spec: Spec, r: Resolution) -> list[Adversary]:
     if spec.leader_a_max_mps2 is None:
         return []
     return [Adversary("smooth", t, turn, manoeuvre=m, speed_mps=v)
-            for t in _nested(r.smooth_times, spec.horizon_s) for m, turn, v in SMOOTH_MANOEUVRES]
+            for t in _midpoints(r.smooth_times, spec.horizon_s) for m, turn, v in SMOOTH_MANOEUVRES]
 
 
 def _leader_key(spec: Spec, a: Adversary) -> Any:
@@ -316,8 +324,9 @@ def _smooth_dimensions(spec: Spec, r: Resolution) -> list[Dimension]:
         return [Dimension("a_L leader", "discrete", "none: the spec states no leader.a_max_mps2 (its leaders "
                           "are the switches and pursuits, which turn instantly)", [], 0, None)]
     names = [f"{m}{f' {t:+g} deg' if m == 'turn' else ''}" for m, t, _ in SMOOTH_MANOEUVRES]
-    return [Dimension("a_L leader start", "continuous", f"every {h / r.smooth_times:g} s in [0, {h:g}) s",
-                      _nested(r.smooth_times, h), r.smooth_times, CORNER_ARGUMENTS["a_L leader start"]),
+    return [Dimension("a_L leader start", "continuous",
+                      f"(i + 1/2) * {h / r.smooth_times:g} s in (0, {h:g}) s",
+                      _midpoints(r.smooth_times, h), r.smooth_times, CORNER_ARGUMENTS["a_L leader start"]),
             Dimension("a_L manoeuvre", "discrete", f"each at |a| <= a_L = {al:g} m/s^2, |v| <= v_L,max "
                       "(model/leader_smooth.py)", names, len(names), None)]
 

@@ -55,13 +55,13 @@ def test_the_a_l_leaders_are_in_the_default_grid_exactly_where_the_spec_states_a
         rows = {d.name: d for d in g.dimensions}
         assert rows["a_L manoeuvre"].count == len(SMOOTH_MANOEUVRES)
         assert f"a_L = {spec.leader_a_max_mps2:g} m/s^2" in rows["a_L manoeuvre"].resolution
-        assert rows["a_L leader start"].values == [spec.horizon_s * i / g.resolution.smooth_times
+        assert rows["a_L leader start"].values == [spec.horizon_s * (i + 0.5) / g.resolution.smooth_times
                                                    for i in range(g.resolution.smooth_times)]
         assert rows["a_L leader start"].corner_argument.startswith("none")
         assert rows["leaders"].values["smooth"] == len(SMOOTH_MANOEUVRES) * g.resolution.smooth_times
 
 
-@pytest.mark.parametrize("n", [1, 2, 4])
+@pytest.mark.parametrize("n", [1, 3, 9])
 def test_the_a_l_leader_starts_are_nested(n):
     spec = _paper3(1.0)
 
@@ -69,9 +69,10 @@ def test_the_a_l_leader_starts_are_nested(n):
         advs = smooth_leaders(spec, Resolution(smooth_times=k))
         return {(a.t_dev_s, a.manoeuvre, a.heading_deg) for a in advs}
 
-    coarse, fine = starts(n), starts(2 * n)
-    assert coarse < fine and len(fine) == 2 * len(coarse)
-    assert Resolution(smooth_times=n).refined("smooth_times") == Resolution(smooth_times=2 * n)
+    coarse, fine = starts(n), starts(3 * n)
+    assert coarse < fine and len(fine) == 3 * len(coarse)
+    assert Resolution(smooth_times=n).refined("smooth_times") == Resolution(smooth_times=3 * n)
+    assert all(0 < t < spec.horizon_s for t, _, _ in fine)
 
 
 class _Follower:
