@@ -42,6 +42,13 @@ Red team III (session 7, proofs/README.md 16):
 Red team IV (session 8, proofs/README.md 16):
     python bench/redteam.py --set red4 --attacks 6 --smooth 8 --adaptive 3 --spec-cap-s 150 \
         --timeout-s 100 --in-process --jobs 2 --keep DIR
+
+Red team V (session 9, proofs/README.md 16; the specs check holds, then a second pass on the
+closest and thinnest of them in the same folder):
+    python bench/redteam.py --set red5 --only SPEC ... --attacks 5 --smooth 5 --adaptive 2 \
+        --spec-cap-s 75 --timeout-s 80 --in-process --jobs 2 --keep DIR
+    python bench/redteam.py --set red5 --only SPEC ... --attacks 8 --smooth 8 --adaptive 3 \
+        --spec-cap-s 260 --timeout-s 150 --in-process --jobs 1 --keep DIR --reuse-checks
 """
 
 from __future__ import annotations
