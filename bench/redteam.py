@@ -1054,6 +1054,36 @@ def adaptive_one(job: tuple[str, int], timeout_s: float = 0.0) -> list[dict]:
             signal.alarm(0)
 
 
+def pursuit_grid(path: str, t_devs_s: list[float], leads_s: list[float], law: str = "max") -> list[dict]:
+    """A targeted search near a found close approach: a (leading) pursuit at v_L,max from each
+    t_dev, aiming lead_s ahead of the follower (0: plain pursuit), every message at one delay
+    law (default: all at d_max), no losses. `--pursuit-grid SPEC T,T,... L,L,...` prints one line a run."""
+    spec = load_spec(path)
+    plan = path_trajectory(spec.leader_plan, np.asarray(spec.leader_start_m, float), 0.0)
+    out = []
+    for t_dev in t_devs_s:
+        for lead_s in leads_s:
+            def factory(fpos, t_dev=t_dev, lead_s=lead_s):
+                target = fpos
+                if lead_s > 0:
+                    def target(t, f=fpos):
+                        back = max(t - 0.05, 0.0)
+                        p, q = np.asarray(f(t)), np.asarray(f(back))
+                        return p + (p - q) / max(t - back, 1e-9) * lead_s
+                return LeaderMotion(plan, t_dev, pursuit_speed_mps=spec.leader_v_max_mps,
+                                    follower_position=target)
+            ch = RedChannel(np.random.default_rng(0), _adversary_delay_s(spec), _lossy(spec), law, 0.0)
+            t0 = time.perf_counter()
+            r = _run(spec, ch, factory)
+            row = {"spec": path, "t_dev_s": t_dev, "lead_s": lead_s, "law": law, "min_s_m": r["min_s_m"],
+                   "margin_m": r["min_s_m"] - spec.s_bar_m, "violation": r["violation"],
+                   "t_min_s": r["t_min_s"],
+                   "time_s": round(time.perf_counter() - t0, 1)}
+            print(json.dumps(row), flush=True)
+            out.append(row)
+    return out
+
+
 def climb(path: str, seed: int, steps_s: tuple[float, ...] = (0.4, 0.2, 0.1, 0.05)) -> list[dict]:
     """A local search from one random attack (seed): move its deviation time by +-step (every
     other choice of the adversary kept) while that lowers min s, halving the step; returns
@@ -1140,7 +1170,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--timeout-s", type=float, default=300.0, help="wall time per attack run (a "
                     "longer run is reported as a timeout, neither a pass nor a violation)")
+    ap.add_argument("--pursuit-grid", nargs=3, metavar=("SPEC", "T_DEVS", "LEADS"),
+                    help="only a targeted search on one spec file: leading pursuits from each of the "
+                         "comma-separated T_DEVS (s) with each lead of LEADS (s), delays at d_max")
     a = ap.parse_args(argv)
+    if a.pursuit_grid:
+        spec_path, tds, lds = a.pursuit_grid
+        rows = pursuit_grid(spec_path, [float(x) for x in tds.split(",")], [float(x) for x in lds.split(",")])
+        return 1 if any(r["violation"] for r in rows) else 0
     folder = a.keep or Path(tempfile.mkdtemp(prefix="redteam-"))
     paths = write_specs(folder / "specs", a.only, a.which)
     print(f"{len(paths)} specs in {folder / 'specs'}", flush=True)
