@@ -344,8 +344,10 @@ def test_check_reports_what_its_sweep_covered(tmp_path, monkeypatch, capsys):
     dims = {d["name"]: d for d in grid["dimensions"]}
     assert {"deviation time", "heading", "speed", "pursuit start", "delay", "data losses",
             "request losses", "per-message delays"} <= set(dims)
+    no_al = dims["a_L leader"]
+    assert no_al["count"] == 0 and "states no leader.a_max_mps2" in no_al["resolution"]
     for d in dims.values():
-        assert d["resolution"] and d["count"] >= 1
+        assert d["resolution"] and (d["count"] >= 1 or d["name"] == "a_L leader")  # (paper-3 states no a_L)
         assert (d["corner_argument"] or "").startswith("none") if d["kind"] == "continuous" \
             else d["corner_argument"] is None
     text = capsys.readouterr().out
