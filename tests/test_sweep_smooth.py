@@ -133,3 +133,37 @@ def test_the_grid_costs_a_l_pursuits_as_pursuits():
     g = grid_for_resolution(spec, Resolution(smooth_times=1))
     costs = {a.manoeuvre: case_cost(spec, a) for a in g.adversaries if a.deviation == "smooth"}
     assert costs["pursuit"] == PURSUIT_COST and costs["turn"] == costs["brake"] == 1.0
+
+
+def test_a_smooth_counterexample_replays_exactly(tmp_path):
+    """What `ebca replay` does with a saved a_L case: the same leader, fates and distances."""
+    from ebca.model.outputs import summarize
+    from ebca.model.simulator import Simulator, network_for
+    from ebca.proofs.exhaustive import (
+        AdversaryChannel,
+        RunResult,
+        load_counterexample,
+        replay_simulator,
+        save_counterexample,
+    )
+
+    from .tomlwrite import dumps
+
+    d = tomllib.loads((DATA / "paper-3-al.toml").read_text())
+    d["scenario"]["horizon_s"] = 2.5
+    p = tmp_path / "short.toml"
+    p.write_text(dumps(d), encoding="utf-8")
+    spec = load_spec(p)
+    adv = Adversary("smooth", 0.5, 0.0, 0.15, (1,), manoeuvre="pursuit")
+    s = spec_with_adversary(spec, adv)
+    run = Simulator(s, AdversaryChannel(adv), network=network_for(s, {})).run()
+    fates = list(run.world.fates)
+    out = save_counterexample(tmp_path / "cx.json", spec, adv,
+                              RunResult(0, False, 1.0, float(summarize(run)["min_separation_m"]), fates))
+    spec2, adv2, fates2, overrides, _ = load_counterexample(out)
+    assert adv2 == adv and [(f.delivered, f.delay_s) for f in fates2] == fates
+    again = replay_simulator(spec2, adv2, fates2, overrides).run()
+    assert list(again.world.fates) == fates
+    assert float(summarize(again)["min_separation_m"]) == float(summarize(run)["min_separation_m"])
+    assert np.array_equal(again.world.leader.motion.positions(np.linspace(0, 2.5, 51)),
+                          run.world.leader.motion.positions(np.linspace(0, 2.5, 51)))
