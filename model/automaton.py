@@ -57,6 +57,9 @@ _SYMBOL_DOCS: dict[str, str] = {
     "t_relax": "earliest time of the next relax attempt (a candidate planned without a conflict), s",
     "dt_relax": "least spacing of relax attempts (liveness only: bounds the planner's work), s",
     "tried": "1 when this receipt planned a relax candidate, else 0",
+    "a_best": "arrival at the destination of the candidate plan, s (inf: none planned)",
+    "a_plan": "arrival at the destination of the plan flown, s",
+    "t_due": "the arrival deadline (nominal arrival + the planner's on-time allowance), s",
 }
 SYMBOLS: dict[str, sp.Symbol] = {name: sp.Symbol(name, real=True) for name in _SYMBOL_DOCS}
 

@@ -63,6 +63,7 @@ from .trajectory import (
 __all__ = [
     "PlannerLimits", "Plan", "plan_evasive", "plan_emergency", "flee_ramp_time_s",
     "escape_closure_m", "escape_certified", "lookahead_end_s", "inside_geofence", "arrival_s",
+    "on_time_deadline_s",
 ]
 
 _DIRECTIONS = 16
@@ -1399,6 +1400,13 @@ def _on_time_s(nominal: Trajectory, limits: PlannerLimits) -> float:
     half its braking time after length / cruise), less 0.05 s for the bench's 0.01-s sampling."""
     brake = float(getattr(nominal, "_brake_s", 1.0))
     return limits.max_delay_s - brake / 2.0 - 0.05
+
+
+def on_time_deadline_s(nominal: Trajectory, limits: PlannerLimits) -> float:
+    """The latest arrival _plan_key counts as on time (its tiers 2 and 3): the nominal's arrival
+    plus _on_time_s. The relax guard's t_due (protocol._relax_clear) is this number, so the rules
+    and the planner share one deadline."""
+    return float(getattr(nominal, "arrival_time_s", np.inf)) + _on_time_s(nominal, limits)
 
 
 def _plan_key(plan: Plan, req: float, least: float = float("nan"), on_time_s: float = np.inf) -> tuple:

@@ -39,6 +39,7 @@ t_e0, dt_min, d_best = sym("t_e0"), sym("dt_min"), sym("d_best")
 t_e1, dt_replan = sym("t_e1"), sym("dt_replan")
 gain, dt_gain, t_check, dt_check = sym("gain"), sym("dt_gain"), sym("t_check"), sym("dt_check")
 t_relax, dt_relax, tried = sym("t_relax"), sym("dt_relax"), sym("tried")
+a_best, a_plan, t_due = sym("a_best"), sym("a_plan"), sym("t_due")
 # A receipt that planned a relax candidate and installed none (the data edge) waits dt_relax
 # before the next attempt; written as arithmetic on the 0/1 signal `tried` so that the reset is
 # one polynomial term the provers read like any other (proofs/README 5, "Relax").
@@ -149,13 +150,17 @@ RELAX_CLEARANCE_TOL_M = 0.01
 
 def _relax_clear() -> sp.Basic:
     """The relax's clearance condition on the candidate: what e1 asks (d_best > s_bar + e_bar),
-    and either the full e1 clearance or no less than the plan flown keeps (d_best >= d_plan).
+    and either the full e1 clearance, or no less than the plan flown keeps (d_best >= d_plan), or
+    the on-time tier: the candidate arrives by the deadline t_due and the plan flown does not.
     The second lets a late plan whose clearance is below s_bar + 2 e_bar because the leader is
     near now (a return from the escape beside the leader, paper-1-quad) be replaced by one that
-    arrives earlier with the same clearance: certified as any e1 plan, never closer than the
-    plan it replaces (proofs/README 5, "Relax")."""
+    arrives earlier with the same clearance; the third is the planner's own order (_plan_key's
+    tier 2: on time with more than s_bar + e_bar beats late and fully clear), so a plan the rules
+    would install at an e1 is not refused at a relax (switch 119). Each candidate is certified as
+    any e1 plan, d_best > s_bar + e_bar (proofs/README 5, "Relax")."""
+    on_time = sp.And(a_best <= t_due, a_plan > t_due)
     return sp.And(d_best > s_bar + e_bar,
-                  sp.Or(d_best > s_bar + 2 * e_bar, d_best + RELAX_CLEARANCE_TOL_M >= d_plan))
+                  sp.Or(d_best > s_bar + 2 * e_bar, d_best + RELAX_CLEARANCE_TOL_M >= d_plan, on_time))
 
 
 def _relax_edges(fx: Factors, acks: bool, take: str) -> list[Edge]:

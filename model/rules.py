@@ -24,6 +24,7 @@ from .planner import (
     arrival_s,
     flee_ramp_time_s,
     lookahead_end_s,
+    on_time_deadline_s,
     plan_emergency,
     plan_evasive,
 )
@@ -117,6 +118,10 @@ class World:
     # The method's timing factors, read from the automaton's resets (lead_request,
     # lead_send, t_retry - t), compiled once: the single source is the automaton.
     factors: dict[str, tuple[Callable[..., Any], tuple[str, ...]]] = field(default_factory=dict)
+    # The follower's relax guards by source location, compiled once (relax_guards): the
+    # receipt's pre-filter is the guard itself, evaluated with the candidate's signals at their
+    # most permissive, so that the automaton stays the single source of its atoms.
+    relax_guards: dict[str, tuple[Callable[..., Any], tuple[str, ...]]] = field(default_factory=dict)
 
     def factor_s(self, name: str) -> float:
         """A timing factor of the automaton (s), evaluated with the values in force now."""
@@ -199,6 +204,26 @@ def timing_factors(network: Network) -> dict[str, tuple[Callable[..., Any], tupl
     return out
 
 
+_RELAX_CACHE: dict[Any, tuple[Callable[..., Any], tuple[str, ...]]] = {}
+
+
+def relax_guards(network: Network) -> dict[str, tuple[Callable[..., Any], tuple[str, ...]]]:
+    """The follower's relax guards (the ?data edges labelled "relax"), compiled, by source."""
+    import sympy as sp
+
+    from .automaton import sym
+    from .protocol import FOLLOWER
+
+    out = {}
+    for e in network.automaton(FOLLOWER).edges:
+        if e.label == "relax" and e.trigger == "?data":
+            if e.guard not in _RELAX_CACHE:
+                names = tuple(sorted(x.name for x in e.guard.free_symbols))
+                _RELAX_CACHE[e.guard] = (sp.lambdify([sym(n) for n in names], e.guard, modules="math"), names)
+            out[e.source] = _RELAX_CACHE[e.guard]
+    return out
+
+
 def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..., LeaderMotion],
                 params: dict[str, float] | None = None, network: Network | None = None) -> World:
     nominal = StraightWithStop(np.array(spec.follower_start_m), np.array(spec.follower_destination_m),
@@ -240,6 +265,8 @@ def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..
         # relax attempts at most every dt_relax (one at each receipt cost a planner call at every
         # event of a long chain near a crawling leader: 176 calls in one 12-s run)
         "t_relax": 0.0, "dt_relax": RELAX_RETRY_S,
+        # the deadline the planner's on-time tier uses (the relax guard's on-time alternative)
+        "t_due": on_time_deadline_s(nominal, limits),
         "s_bar": spec.s_bar_m, "e_bar": spec.e_bar_m,
         "tau_max": spec.network.tau_max_s, "delta_max": float(spec.network.delta_max),
     }
@@ -248,7 +275,7 @@ def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..
 
         network = build_network(spec, params)
     world = World(spec, limits, fs, LeaderState(motion), channel, variables, params=dict(params or {}),
-                  factors=timing_factors(network))
+                  factors=timing_factors(network), relax_guards=relax_guards(network))
     holder.append(world)
     net = spec.network
     if net.estimator is not None:
@@ -489,17 +516,17 @@ def receipt_signals(w: World, t: float, location: str) -> dict[str, float]:
     ahead = lookahead_end_s(t, f.nominal, w.limits)
     _, d_plan = conflict_e1(f.plan.trajectory, f.leader_plan, spec.s_bar_m, spec.e_bar_m, t, ahead)
     sig = {"d_now": d_now, "d_plan": d_plan, "changed": 1.0 if f.last_changed else 0.0,
-           "t_free": -INF, "d_best": -INF, "gain": -INF, "tried": 0.0}
+           "t_free": -INF, "d_best": -INF, "gain": -INF, "tried": 0.0, "a_best": INF, "a_plan": -INF}
     f.candidate = None
     conflict = f.last_changed and d_plan <= spec.s_bar_m + 2 * spec.e_bar_m
     may_replan = t >= w.vars["t_e1"] + w.vars["dt_replan"]
-    relax = (location in ("evasive", "nominal") and not conflict and may_replan
-             and t >= w.vars["t_relax"]
-             and _late_by_s(f, t) >= w.vars["dt_gain"] and not w.vars.get("undecodable", 0.0) > 0)
+    relax = _relax_may_hold(w, t, location, sig)
     if location == "emergency" or (conflict and may_replan) or relax:
         cand = plan_evasive(t, f.plan.trajectory, f.nominal, f.leader_plan, w.limits)
         if relax:
-            sig["gain"] = arrival_s(f.plan.trajectory, t) - arrival_s(cand.trajectory, t)
+            sig["a_plan"] = arrival_s(f.plan.trajectory, t)
+            sig["a_best"] = arrival_s(cand.trajectory, t)
+            sig["gain"] = sig["a_plan"] - sig["a_best"]
             sig["tried"] = 1.0
         f.candidate = cand
         sig["d_best"] = cand.min_clearance_m if cand.feasible else -INF
@@ -507,6 +534,33 @@ def receipt_signals(w: World, t: float, location: str) -> dict[str, float]:
                              spec.follower_v_max_mps)
         sig["t_free"] = (tc - t) if tc is not None else INF
     return sig
+
+
+# A relax candidate's own signals at their most permissive (the relax guard is monotone in each:
+# more clearance, a later first event, an earlier arrival never falsify it); the gain is bounded
+# by how late the plan flown is (short of a speed-up past the nominal: a plan on time is never
+# relaxed, the paper's economy of planner calls and messages).
+_PERMISSIVE_CANDIDATE = {"d_best": INF, "t_free": INF, "a_best": -INF}
+
+
+def _relax_may_hold(w: World, t: float, location: str, sig: dict[str, float]) -> bool:
+    """Whether a relax candidate is worth planning at this receipt: the location's relax guard
+    (the automaton's, compiled in w.relax_guards) evaluated on the receipt's signals with the
+    candidate's at their most permissive, first with any gain (cheap), then with the gain bounded
+    by how late the plan flown is. None where the location has no relax edge, or where the
+    estimator expects no message to be decoded (no detour is relaxed on data not expected to
+    keep coming)."""
+    guard = w.relax_guards.get(location)
+    if guard is None or w.vars.get("undecodable", 0.0) > 0:
+        return False
+    fn, names = guard
+    vals = {**w.vars, "t": t, **sig, **_PERMISSIVE_CANDIDATE, "gain": INF, "a_plan": INF}
+    if not fn(*(vals[n] for n in names)):
+        return False
+    f = w.follower
+    vals["a_plan"] = arrival_s(f.plan.trajectory, t)
+    vals["gain"] = vals["a_plan"] - arrival_s(f.nominal, t)  # _late_by_s
+    return bool(fn(*(vals[n] for n in names)))
 
 
 def _late_by_s(f: FollowerState, t: float) -> float:

@@ -306,7 +306,8 @@ class Simulator:
             ACTIONS[name](w, t)
         extra: dict[str, float] = {}
         if any(self._guards[id(e)].full_names and set(self._guards[id(e)].full_names)
-               & {"d_now", "d_plan", "changed", "t_free", "d_best", "gain"} for e in edges):
+               & {"d_now", "d_plan", "changed", "t_free", "d_best", "gain", "a_best",
+                                                          "a_plan"} for e in edges):
             extra = receipt_signals(w, t, loc)
         vals = self._values(t, extra)
         if extra:

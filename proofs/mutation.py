@@ -298,9 +298,11 @@ MUTANTS: tuple[Mutant, ...] = (
     Mutant("relax_backoff_guard", "model/protocol.py",
            "gain >= dt_gain, t >= t_relax,\n",
            "gain >= dt_gain,\n",
-           "relax guard without t >= t_relax (in the simulator rules.receipt_signals pre-filters the "
-           "same atom, so only the automaton's text changes)", "liveness",
-           tests=("tests/test_liveness.py::test_every_relax_edge_waits_for_the_back_off_and_every_data_edge_sets_it",)),
+           "relax guard without t >= t_relax (rules.receipt_signals' pre-filter is the guard itself, "
+           "so a candidate is planned at every receipt again)", "liveness",
+           tests=("tests/test_liveness.py::test_every_relax_edge_waits_for_the_back_off_and_every_data_edge_sets_it",
+                  "tests/test_liveness.py::test_the_relax_pre_filter_is_the_automatons_guard",
+                  "tests/test_liveness.py::test_relax_attempts_are_spaced_by_the_back_off_and_change_no_plan")),
     Mutant("min_time_pre_clear", "model/planner_moves.py",
            "    keep = np.nonzero(ok & (pre_clear >= coarse.req - 1e-3))[0]\n",
            "    keep = np.nonzero(ok)[0]\n",

@@ -663,7 +663,9 @@ def test_relax_edges_for_a_late_plan_on_the_path_and_in_the_earlier_method():
     re-timing that took the rejoin edge), for both methods. Each guard implies what an e1 plan
     needs (no e2, d_best > s_bar + e_bar), no conflict on the data, a gain >= dt_gain, and a
     candidate either fully clear or no closer than the plan flown (within the stated tolerance);
-    each is disjoint from its location's e1 and goes to `evasive` (a new plan, its rejoin ahead)."""
+    each is disjoint from its location's e1 and goes to `evasive` (a new plan, its rejoin ahead).
+    The on-time tier (a candidate by the deadline t_due replacing a plan flown past it) is the
+    third way to the clearance condition, and a real one: without it the guard implies less."""
     import sympy as sp
     from ebca.model.automaton import sym
     from ebca.model.protocol import FOLLOWER, RELAX_CLEARANCE_TOL_M, build_network
@@ -679,12 +681,15 @@ def test_relax_edges_for_a_late_plan_on_the_path_and_in_the_earlier_method():
         for e in relax:
             assert e.target == "evasive" and e.trigger == "?data"
             e1 = [x for x in follower.edges_from(e.source) if x.label == "e1" and x.trigger == "?data"]
+            on_time = sp.And(sym("a_best") <= sym("t_due"), sym("a_plan") > sym("t_due"))
+            clear_or_no_closer = sp.Or(d_best > s_bar + 2 * e_bar, d_best >= d_plan - RELAX_CLEARANCE_TOL_M)
             for claim in (sym("d_now") > s_bar + e_bar, d_best > s_bar + e_bar, sym("gain") >= sym("dt_gain"),
-                          sp.Or(d_best > s_bar + 2 * e_bar, d_best >= d_plan - RELAX_CLEARANCE_TOL_M),
+                          sp.Or(clear_or_no_closer, on_time),
                           sp.Or(sym("changed") <= 0, d_plan > s_bar + 2 * e_bar)):
                 assert implied(e.guard, claim, env), (name, e.source, claim)
             assert implied(e.guard, sp.Not(e1[0].guard), env)
-            assert not implied(e.guard, d_best >= d_plan, env)  # the tolerance is real: it can fail
+            assert not implied(e.guard, sp.Or(d_best >= d_plan, on_time), env)  # the tolerance is real
+            assert not implied(e.guard, clear_or_no_closer, env)  # the on-time tier is real
         checks = [e for e in follower.edges if e.label == "check"]
         expected = ["evasive", "nominal"] if spec.method == "proposed" else []
         assert sorted(e.source for e in checks) == expected
@@ -828,3 +833,92 @@ def test_a_leader_parked_near_the_destination_is_passed_on_time_with_the_rules_c
     ts = np.linspace(0.2, nominal.arrival_time_s + 12.0, 4001)
     gap = np.linalg.norm(new.trajectory.position(ts) - leader.position(ts), axis=1)
     assert np.min(gap) > least - 0.01  # the planner's grid is 0.05 s; the leader does not move
+
+
+# --------------------------------------------------------------------------- liveness V (session 9)
+
+def _relax_world(late_s: float):
+    """A world of paper-3 whose follower flies the nominal re-timed late_s later (a late plan)."""
+    from ebca.model.planner import Plan
+    from ebca.model.simulator import Simulator
+
+    w = Simulator(load_spec(SCENARIOS / "paper-3.toml")).world
+    nom = w.follower.nominal
+    late = TimeWarp(nom, late_s, 0.0, 0.0, 1.0, 1.0)
+    w.follower.plan = Plan(late, "evasive", np.inf, 2.0, (0.0, 0.0, 0.0), 1.0, True)
+    return w
+
+
+_SIG = st.floats(-5.0, 5.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(late=st.floats(0.0, 4.0), d_now=_SIG, d_plan=_SIG, changed=st.sampled_from([0.0, 1.0]),
+       t=st.floats(0.0, 10.0), t_relax=st.floats(0.0, 10.0), t_e1=st.floats(-1.0, 10.0),
+       d_best=_SIG, t_free=st.floats(-1.0, 5.0), a_best=st.floats(0.0, 40.0), share=st.floats(0.0, 1.0),
+       location=st.sampled_from(["evasive", "nominal", "emergency", "init"]))
+def test_the_relax_pre_filter_is_the_automatons_guard(late, d_now, d_plan, changed, t, t_relax, t_e1,
+                                                       d_best, t_free, a_best, share, location):
+    """rules.receipt_signals plans a relax candidate only where the location's relax guard (read
+    from the automaton) can hold: whenever the guard holds for some candidate (any clearance,
+    first event, arrival, and a gain up to how late the plan flown is), the pre-filter holds; and
+    where the pre-filter holds, the best conceivable candidate passes the guard (so it repeats no
+    atom of its own: removing t >= t_relax from the guard removes it from the pre-filter too)."""
+    from ebca.model.planner import arrival_s
+    from ebca.model.rules import _relax_may_hold
+
+    w = _relax_world(late)
+    w.vars.update(t_relax=t_relax, t_e1=t_e1)
+    sig = {"d_now": d_now, "d_plan": d_plan, "changed": changed}
+    guard = w.relax_guards.get(location)
+    pre = _relax_may_hold(w, t, location, dict(sig))
+    if guard is None:
+        assert location in ("emergency", "init") and not pre
+        return
+    fn, names = guard
+    a_plan = arrival_s(w.follower.plan.trajectory, t)
+    bound = a_plan - arrival_s(w.follower.nominal, t)
+    cand = {"d_best": d_best, "t_free": t_free, "a_best": a_best, "a_plan": a_plan, "gain": share * bound}
+    vals = {**w.vars, "t": t, **sig, **cand}
+    if fn(*(vals[n] for n in names)):
+        assert pre
+    best = {**vals, "d_best": 1e9, "t_free": 1e9, "a_best": -1e9, "gain": bound}
+    assert pre == bool(fn(*(best[n] for n in names)))
+    if t < t_relax:  # the back-off is the guard's own atom, and the pre-filter reads it
+        assert not pre
+
+
+@settings(max_examples=100, deadline=None)
+@given(d_best_frac=st.floats(0.01, 0.99), a_best_off=st.floats(-3.0, 3.0), a_plan_off=st.floats(-3.0, 6.0),
+       below_plan=st.floats(0.02, 1.0))
+def test_a_relax_to_an_on_time_plan_may_replace_a_late_one_with_the_rules_clearance(
+        d_best_frac, a_best_off, a_plan_off, below_plan):
+    """The relax guard's on-time tier (switch 119 of seed 13): a candidate closer than the full e1
+    clearance and than the plan flown, but above s_bar + e_bar, is installed iff it arrives by the
+    deadline t_due and the plan flown does not; the deadline is the planner's own (on_time_deadline_s,
+    where _plan_key's tiers end), and below s_bar + e_bar nothing is installed."""
+    from ebca.model.planner import _on_time_s, _plan_key, on_time_deadline_s
+    from ebca.model.protocol import RELAX_CLEARANCE_TOL_M
+    from ebca.model.rules import RELAX_MIN_GAIN_S
+
+    w = _relax_world(0.0)
+    s_bar, e_bar = w.spec.s_bar_m, w.spec.e_bar_m
+    t_due = w.vars["t_due"]
+    assert t_due == on_time_deadline_s(w.follower.nominal, w.limits)
+    fn, names = w.relax_guards["evasive"]
+    d_best = s_bar + e_bar + d_best_frac * e_bar
+    a_best, a_plan = t_due + a_best_off, t_due + a_plan_off
+    vals = {**w.vars, "t": 5.0, "t_relax": 0.0, "t_e1": -10.0, "d_now": 5.0, "changed": 0.0, "t_free": 10.0,
+            "d_plan": d_best + RELAX_CLEARANCE_TOL_M + below_plan, "d_best": d_best, "a_best": a_best,
+            "a_plan": a_plan, "gain": a_plan - a_best}
+    holds = bool(fn(*(vals[n] for n in names)))
+    assert holds == (a_best <= t_due and a_plan > t_due and a_plan - a_best >= RELAX_MIN_GAIN_S)
+    vals["d_best"] = s_bar + e_bar - 1e-6
+    assert not fn(*(vals[n] for n in names))
+    # the deadline is where _plan_key's on-time tiers end
+    arrival0 = w.follower.nominal.arrival_time_s
+    p = _plan_of(a_best - arrival0, d_best)
+    tier = _plan_key(p, w.limits.clearance_required_m + w.limits.margin_m, s_bar + e_bar,
+                     _on_time_s(w.follower.nominal, w.limits))[1]
+    if abs(a_best_off) > 1e-6:  # (at the deadline itself rounding decides)
+        assert (tier >= 2) == (a_best <= t_due)
