@@ -1062,6 +1062,9 @@ def _arrival_s(traj: Trajectory, fallback: float, after_s: float = -np.inf) -> f
         return _arrival_s(traj.new, fallback, max(after_s, traj.t0_s + traj.duration_s))
     if isinstance(traj, Rejoin):
         return _arrival_s(traj.target, fallback, max(after_s, traj.t0_s + traj.duration_s))
+    if isinstance(traj, TimeWarp) and traj.delay_s == 0.0 and not hasattr(traj.base, "arrival_time_s"):
+        # a plan delayed as a whole (planner_moves.resume_from_escape): there shift later
+        return _arrival_s(traj.base, fallback, after_s - traj.shift_s) + traj.shift_s
     if isinstance(traj, OffsetBump):
         base = _arrival_s(traj.base, fallback, after_s)
         return base if base <= traj.rise_start_s else max(base, traj.end_s)
@@ -1428,12 +1431,15 @@ def plan_evasive(
     nominal: Trajectory,
     leader_plan: Trajectory,
     limits: PlannerLimits,
+    interrupted: Plan | None = None,
 ) -> Plan:
     """Best smooth evasive plan from the current state (see module docstring).
 
     From an escape, two hand-overs are tried: from the escape as it runs on, and
     from the escape brought to rest (a long escape leaves the nominal path so far
     behind that only the second can rejoin it within v_F,max); the better wins.
+    interrupted: from an escape, the plan the e2 interrupted; hand-overs back onto it
+    compete (planner_moves.resume_from_escape).
     """
     current = prune(current, t_now_s)
     base = _retimed_base(current, nominal)
@@ -1504,6 +1510,10 @@ def plan_evasive(
                   else Blend(current, current.braking(t_now_s, 0.5 * limits.a_max_mps2), t_now_s, 1e-6))
         plans.append(_plan_evasive_from(t_now_s, braked, base, leader_plan, full, long_blends=True))
         plans.append(_plan_rejoin(t_now_s, current, base, leader_plan, limits))
+        if interrupted is not None and interrupted.kind != "emergency":
+            from .planner_moves import resume_from_escape
+
+            plans += resume_from_escape(t_now_s, current, interrupted, nominal, leader_plan, full)
         if hasattr(nominal, "arrival_time_s"):
             plans.append(_plan_warp_from(t_now_s, braked, base, nominal, leader_plan, full,
                                          np.array([2.0, 4.0, 7.0]), True, on_time=plans)[0])

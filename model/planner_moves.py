@@ -24,9 +24,9 @@ from .planner import (
     _plan_arrive_aside,
     _plan_on_warp,
 )
-from .trajectory import Blend, RampBlend, StraightWithStop, TimeWarp, Trajectory
+from .trajectory import Blend, RampBlend, StraightWithStop, TimeWarp, Trajectory, prune
 
-__all__ = ["min_time_runs", "hurry_from_escape"]
+__all__ = ["min_time_runs", "hurry_from_escape", "resume_from_escape"]
 
 # The minimum-time run: cruise speeds (fractions of v_F,max), braking (fractions of the
 # evasive acceleration budget) and how many of the earliest clear runs are turned into plans.
@@ -177,3 +177,52 @@ def _plan_on_ramp(t_now_s: float, hand_over: RampBlend, warp: TimeWarp, leader_p
     traj = RampBlend(hand_over.old, warp, t_now_s, hand_over.accel_s, hand_over.cruise_s)
     return Plan(traj, "evasive", max(t_now_s + T, warp.ramp_start_s + warp.accel_s + warp.cruise_s),
                 float(c1[0]), (0.0, 0.0, 0.0), T, bool(ok1[0]))
+
+
+# From a running escape back onto the plan it interrupted (resume_from_escape): the escape braked
+# at these fractions of a_F,max (smoothly, from the end of its ramp), the interrupted plan delayed
+# by these shifts (the follower meets it where it is) and these hand-over times; per escape and
+# shift the first _RESUME_TRIES feasible hand-overs (the shortest first) are offered.
+_RESUME_BRAKES = (0.5, 1.0)
+_RESUME_SHIFTS_S = np.array([0.0, 0.25, 0.5, 1.0, 1.5])
+_RESUME_BLENDS_S = np.array([0.75, 1.0, 1.5, 2.0, 3.0])
+_RESUME_TRIES = 2
+
+
+def resume_from_escape(t_now_s: float, escape: Trajectory, interrupted: Plan, nominal: Trajectory,
+                       leader_plan: Trajectory, limits: PlannerLimits) -> list[Plan]:
+    """From a running escape, back onto the plan the e2 interrupted, shifted in time:
+    Blend(escape braked, TimeWarp(that plan, shift)).
+
+    An e2 on lost data (5.3: the data for t_k missing at t_k) brings no news of the leader; the
+    plan it interrupted was on its way (often on time), and an escape of a few tenths of a second
+    has taken the follower only a little way off it. Handing over onto it again, delayed by the
+    time the escape cost, costs the arrival only that delay, where a return onto the nominal
+    (re-timed to where the follower is) loses seconds per escape (bench seed 13 plan 98: five e2s,
+    each return later than the last). The escape is braked smoothly (Flee.braking(smooth=True):
+    the stop starts where its ramp ends, C^4): a blend out of an escape still at v_F,max adds the
+    growing gap's rate to its speed. Every candidate is scored on the planner grid against the
+    *present* leader plan like every family (clearance, v_F,max, a_F,max, the geofence), so a plan
+    made for a leader plan that no longer holds loses; the caller's _flyable (certified limits
+    between samples) and the return guard (d_best > s_bar + e_bar, t_free) decide as for any
+    candidate, and _plan_key chooses (on time first)."""
+    from .trajectory import Flee
+
+    if not isinstance(escape, Flee):
+        return []
+    target = prune(interrupted.trajectory, t_now_s)
+    out = []
+    for frac in _RESUME_BRAKES:
+        esc = escape.braking(t_now_s, frac * limits.a_max_mps2, smooth=True)
+        fam = _Family(t_now_s, esc, nominal, leader_plan, limits, limits.grid_dt_s)
+        for shift in _RESUME_SHIFTS_S:
+            row = [target.derivative(fam.ts - shift, k)[None] for k in range(3)]
+            tgt = [np.repeat(x, len(_RESUME_BLENDS_S), axis=0) for x in row]
+            clear, ok, _ = fam.evaluate_targets(tgt, _RESUME_BLENDS_S)
+            shifted = TimeWarp(target, float(shift), 0.0, t_now_s, 1.0, 1.0) if shift > 0 else target
+            for i in np.nonzero(ok)[0][:_RESUME_TRIES]:
+                T = float(_RESUME_BLENDS_S[i])
+                rejoin = max(t_now_s + T, interrupted.rejoin_time_s + float(shift))
+                out.append(Plan(Blend(esc, shifted, t_now_s, T), "evasive", rejoin, float(clear[i]),
+                                interrupted.offset_m, T, True))
+    return out

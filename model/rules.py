@@ -66,6 +66,7 @@ class FollowerState:
     schedule_index: int = 0
     version: int = 0  # bumped whenever the plan or the set changes
     candidate: Plan | None = None  # return plan evaluated at a receipt
+    interrupted: Plan | None = None  # the plan the running escape interrupted (e2), else None
     last_changed: bool = False
     mode_history: list[tuple[float, str]] = field(default_factory=list)
     pset_history: list[tuple[float, PredictionSet]] = field(default_factory=list)
@@ -368,6 +369,10 @@ def pop_delivery(w: World, t: float) -> Message:
 
 def _install(w: World, t: float, plan: Plan) -> None:
     f = w.follower
+    # an escape keeps the plan it interrupted (a re-aimed escape keeps the first one's): a return
+    # may hand back onto it (planner_moves.resume_from_escape); any other plan ends the escape
+    f.interrupted = (f.interrupted if f.plan.kind == "emergency" else f.plan) if plan.kind == "emergency" \
+        else None
     if w.quadrotor is not None:
         from .vehicle import log_plan_feasibility
 
@@ -522,7 +527,8 @@ def receipt_signals(w: World, t: float, location: str) -> dict[str, float]:
     may_replan = t >= w.vars["t_e1"] + w.vars["dt_replan"]
     relax = _relax_may_hold(w, t, location, sig)
     if location == "emergency" or (conflict and may_replan) or relax:
-        cand = plan_evasive(t, f.plan.trajectory, f.nominal, f.leader_plan, w.limits)
+        cand = plan_evasive(t, f.plan.trajectory, f.nominal, f.leader_plan, w.limits,
+                            interrupted=f.interrupted if location == "emergency" else None)
         if relax:
             sig["a_plan"] = arrival_s(f.plan.trajectory, t)
             sig["a_best"] = arrival_s(cand.trajectory, t)

@@ -922,3 +922,61 @@ def test_a_relax_to_an_on_time_plan_may_replace_a_late_one_with_the_rules_cleara
                      _on_time_s(w.follower.nominal, w.limits))[1]
     if abs(a_best_off) > 1e-6:  # (at the deadline itself rounding decides)
         assert (tier >= 2) == (a_best <= t_due)
+
+
+def _interrupted(kind: str, nominal):
+    """A plan an e2 interrupts: the nominal itself, or a detour laid on it."""
+    from ebca.model.planner import Plan
+    from ebca.model.trajectory import Blend, OffsetBump
+
+    if kind == "nominal":
+        return Plan(nominal, "nominal", 0.0, np.nan, (0.0, 0.0, 0.0), 0.0, True)
+    bump = OffsetBump(nominal, np.array([0.0, 0.8, 0.0]), 2.0, 6.0, 1.0, 1.5)
+    return Plan(Blend(nominal, bump, 0.5, 1.0), "evasive", bump.end_s, 2.0, (0.0, 0.8, 0.0), 1.0, True)
+
+
+@settings(max_examples=5, deadline=None)
+@given(t_esc=st.floats(1.0, 4.0), dur=st.floats(0.0, 0.2), angle=st.floats(0.0, 2 * np.pi),
+       kind=st.sampled_from(["nominal", "detour"]))
+def test_a_return_onto_the_interrupted_plan_keeps_the_limits_and_arrives_when_it_says(t_esc, dur, angle,
+                                                                                       kind):
+    """After an e2 (an escape past its ramp by dur, the leader far away: data were lost, nothing
+    else changed)
+    every hand-over back onto the interrupted plan that _flyable passes is within v_F,max and
+    a_F,max on a fine grid, starts at the escape's state (position to acceleration), is the
+    interrupted plan delayed by its shift once the hand-over is over, and is at the destination at
+    its reported arrival; the chosen return arrives no later than the earliest of them."""
+    from ebca.model.planner import _flyable, arrival_s
+    from ebca.model.planner_moves import resume_from_escape
+    from ebca.model.trajectory import SMOOTHSTEP_MAX_D1, Blend, Flee
+
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([6.0, 0.0, 1.0]), 0.5, 2.0)
+    lim = replace(_limits(a_max_mps2=12.0), clearance_least_m=1.0)
+    full = replace(lim, a_evasive_mps2=lim.a_max_mps2)
+    before = _interrupted(kind, nominal)
+    p0, v0 = before.trajectory.position(t_esc), before.trajectory.velocity(t_esc)
+    d = np.array([np.sin(angle), np.cos(angle), 0.0])
+    ramp = float(np.linalg.norm(lim.v_max_mps * d - v0)) * SMOOTHSTEP_MAX_D1 / 12.0
+    flee = Flee(p0, v0, lim.v_max_mps * d, t_esc, ramp)
+    t_now = t_esc + ramp + dur  # (within the ramp a hand-over adds to a_F,max: none may be feasible)
+    far = Polyline(np.array([[30.0, 30.0, 1.0], [31.0, 30.0, 1.0]]), 0.1)
+    plans = [_flyable(p, full, t_now) for p in resume_from_escape(t_now, flee, before, nominal, far, full)]
+    ok = [p for p in plans if p.feasible]
+    assert ok  # a short escape, the leader far: the interrupted plan can be met again
+    ts = np.linspace(t_now, 40.0, 8001)
+    for p in ok:
+        tr = p.trajectory
+        assert isinstance(tr, Blend)
+        assert np.max(np.linalg.norm(tr.velocity(ts), axis=1)) <= lim.v_max_mps * (1 + 1e-6)
+        assert np.max(np.linalg.norm(tr.acceleration(ts), axis=1)) <= lim.a_max_mps2 * (1 + 1e-6)
+        for k in range(3):
+            np.testing.assert_allclose(tr.derivative(t_now, k), flee.derivative(t_now, k), atol=1e-9)
+        shift = getattr(tr.new, "shift_s", 0.0)
+        after = ts[ts >= tr.t0_s + tr.duration_s]
+        np.testing.assert_allclose(tr.position(after), before.trajectory.position(after - shift), atol=1e-9)
+        t_arr = arrival_s(tr, np.inf)
+        np.testing.assert_allclose(tr.position(t_arr), nominal.destination_m, atol=1e-6)
+    chosen = plan_evasive(t_now, flee, nominal, far, lim, interrupted=before)
+    assert chosen.feasible
+    assert arrival_s(chosen.trajectory, np.inf) <= min(arrival_s(p.trajectory, np.inf) for p in ok) + 1e-6
+
