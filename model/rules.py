@@ -565,7 +565,7 @@ def _relax_may_hold(w: World, t: float, location: str, sig: dict[str, float]) ->
         return False
     f = w.follower
     vals["a_plan"] = arrival_s(f.plan.trajectory, t)
-    vals["gain"] = vals["a_plan"] - arrival_s(f.nominal, t)  # _late_by_s
+    vals["gain"] = _late_by_s(f, t)
     return bool(fn(*(vals[n] for n in names)))
 
 
