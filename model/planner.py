@@ -1062,13 +1062,37 @@ def _arrival_s(traj: Trajectory, fallback: float, after_s: float = -np.inf) -> f
         return _arrival_s(traj.new, fallback, max(after_s, traj.t0_s + traj.duration_s))
     if isinstance(traj, Rejoin):
         return _arrival_s(traj.target, fallback, max(after_s, traj.t0_s + traj.duration_s))
-    if isinstance(traj, TimeWarp) and traj.delay_s == 0.0 and not hasattr(traj.base, "arrival_time_s"):
-        # a plan delayed as a whole (planner_moves.resume_from_escape): there shift later
-        return _arrival_s(traj.base, fallback, after_s - traj.shift_s) + traj.shift_s
+    if isinstance(traj, TimeWarp):
+        # the base's first arrival at or after sigma(after_s), mapped back through sigma (C^4 and
+        # non-decreasing): where the ramp is over by then, shift + delay later; else the root
+        # (TimeWarp.arrival_time_s assumes the first: a hurry whose ramp still ran at the arrival
+        # was reported seconds early, seed 13 plan 83: 6.87 s for 19.99 s)
+        after_sig = float(traj.sigma(np.array([after_s]))[0]) if np.isfinite(after_s) else after_s
+        a = _arrival_s(traj.base, np.inf, after_sig)
+        if not np.isfinite(a):
+            return max(fallback, after_s)
+        return max(_warp_inverse_s(traj, a), after_s)
     if isinstance(traj, OffsetBump):
         base = _arrival_s(traj.base, fallback, after_s)
         return base if base <= traj.rise_start_s else max(base, traj.end_s)
     return max(float(getattr(traj, "arrival_time_s", fallback)), after_s)
+
+
+def _warp_inverse_s(warp: TimeWarp, tau_s: float) -> float:
+    """The first t with warp.sigma(t) >= tau_s (sigma non-decreasing, t - shift - delay R(t))."""
+    end = warp.ramp_start_s + warp.accel_s + warp.cruise_s
+    if float(warp.sigma(np.array([end]))[0]) <= tau_s:
+        return tau_s + warp.shift_s + warp.delay_s  # the ramp is over: sigma = t - shift - delay
+    if float(warp.sigma(np.array([warp.ramp_start_s]))[0]) >= tau_s:
+        return tau_s + warp.shift_s  # before the ramp: sigma = t - shift
+    lo, hi = warp.ramp_start_s, end
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if float(warp.sigma(np.array([mid]))[0]) >= tau_s:
+            hi = mid
+        else:
+            lo = mid
+    return hi
 
 
 def arrival_s(traj: Trajectory, fallback_s: float) -> float:

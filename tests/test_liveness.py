@@ -980,3 +980,24 @@ def test_a_return_onto_the_interrupted_plan_keeps_the_limits_and_arrives_when_it
     assert chosen.feasible
     assert arrival_s(chosen.trajectory, np.inf) <= min(arrival_s(p.trajectory, np.inf) for p in ok) + 1e-6
 
+
+
+@settings(max_examples=60, deadline=None)
+@given(delay=st.floats(-3.0, 3.0), start=st.floats(-2.0, 14.0), accel=st.floats(0.3, 2.0),
+       cruise=st.floats(0.5, 6.0), shift=st.floats(0.0, 2.0), whole=st.floats(0.0, 1.5))
+def test_a_retimed_plan_is_reported_to_arrive_when_it_gets_there(delay, start, accel, cruise, shift,
+                                                                 whole):
+    """arrival_s of a re-timing whose ramp still runs when it reaches the destination (seed 13
+    plan 83: a speed-up reported at 6.87 s that got there at 19.99 s, so the planner took a late
+    plan for an on-time one): the plan is at the destination at the reported time and was not
+    there 0.2 s before; also for a plan delayed as a whole on top (resume_from_escape's form)."""
+    from ebca.model.planner import arrival_s
+
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([5.0, 0.0, 1.0]), 0.5, 2.0)
+    delay = min(delay, cruise)  # sigma' >= 0 (TimeWarp's own condition)
+    warp = TimeWarp(nominal, shift, delay, start, accel, cruise)
+    for tr in (warp, TimeWarp(warp, whole, 0.0, 0.0, 1.0, 1.0)):
+        t_arr = arrival_s(tr, np.inf)
+        assert np.isfinite(t_arr)
+        assert np.linalg.norm(tr.position(t_arr) - nominal.destination_m) <= 1e-6
+        assert np.linalg.norm(tr.position(t_arr - 0.2) - nominal.destination_m) > 1e-9  # (a smooth stop)
