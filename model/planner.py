@@ -1107,8 +1107,10 @@ def _retimed_base(current: Trajectory, nominal: Trajectory) -> Trajectory:
     tr = current
     while isinstance(tr, Blend | RampBlend | Rejoin | OffsetBump):
         tr = tr.new if isinstance(tr, Blend | RampBlend) else tr.target if isinstance(tr, Rejoin) else tr.base
-    if isinstance(tr, TimeWarp):
+    if isinstance(tr, TimeWarp) and hasattr(tr, "arrival_time_s"):
         return tr  # a re-timing (also a minimum-time run: planner_moves, a warped straight run)
+    # (not a plan delayed as a whole, planner_moves.resume_from_escape: a TimeWarp of a blend or
+    # a bump has no arrival_time_s of its own, which the families read off their base)
     return nominal
 
 

@@ -979,6 +979,16 @@ def test_a_return_onto_the_interrupted_plan_keeps_the_limits_and_arrives_when_it
     chosen = plan_evasive(t_now, flee, nominal, far, lim, interrupted=before)
     assert chosen.feasible
     assert arrival_s(chosen.trajectory, np.inf) <= min(arrival_s(p.trajectory, np.inf) for p in ok) + 1e-6
+    # a replan from a return delayed as a whole (seed 57 crashed here: a hurry read the
+    # arrival_time_s of a TimeWarp of a blend): its base is a re-timing with an arrival, or the nominal
+    from ebca.model.planner import _retimed_base
+
+    shifted = next((p for p in ok if getattr(p.trajectory.new, "shift_s", 0.0) > 0), ok[0])
+    base = _retimed_base(shifted.trajectory, nominal)
+    assert base is nominal or np.isfinite(base.arrival_time_s)
+    crawl = Polyline(np.array([[6.0, 2.5, 1.0], [6.0, -2.5, 1.0]]), 0.2)  # over the destination
+    again = plan_evasive(t_now + 0.5, shifted.trajectory, nominal, crawl, lim)
+    assert np.isfinite(again.min_clearance_m)
 
 
 
