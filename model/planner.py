@@ -63,6 +63,7 @@ from .trajectory import (
 __all__ = [
     "PlannerLimits", "Plan", "plan_evasive", "plan_emergency", "flee_ramp_time_s",
     "escape_closure_m", "escape_certified", "lookahead_end_s", "inside_geofence", "arrival_s",
+    "on_time_deadline_s",
 ]
 
 _DIRECTIONS = 16
@@ -1061,10 +1062,37 @@ def _arrival_s(traj: Trajectory, fallback: float, after_s: float = -np.inf) -> f
         return _arrival_s(traj.new, fallback, max(after_s, traj.t0_s + traj.duration_s))
     if isinstance(traj, Rejoin):
         return _arrival_s(traj.target, fallback, max(after_s, traj.t0_s + traj.duration_s))
+    if isinstance(traj, TimeWarp):
+        # the base's first arrival at or after sigma(after_s), mapped back through sigma (C^4 and
+        # non-decreasing): where the ramp is over by then, shift + delay later; else the root
+        # (TimeWarp.arrival_time_s assumes the first: a hurry whose ramp still ran at the arrival
+        # was reported seconds early, seed 13 plan 83: 6.87 s for 19.99 s)
+        after_sig = float(traj.sigma(np.array([after_s]))[0]) if np.isfinite(after_s) else after_s
+        a = _arrival_s(traj.base, np.inf, after_sig)
+        if not np.isfinite(a):
+            return max(fallback, after_s)
+        return max(_warp_inverse_s(traj, a), after_s)
     if isinstance(traj, OffsetBump):
         base = _arrival_s(traj.base, fallback, after_s)
         return base if base <= traj.rise_start_s else max(base, traj.end_s)
     return max(float(getattr(traj, "arrival_time_s", fallback)), after_s)
+
+
+def _warp_inverse_s(warp: TimeWarp, tau_s: float) -> float:
+    """The first t with warp.sigma(t) >= tau_s (sigma non-decreasing, t - shift - delay R(t))."""
+    end = warp.ramp_start_s + warp.accel_s + warp.cruise_s
+    if float(warp.sigma(np.array([end]))[0]) <= tau_s:
+        return tau_s + warp.shift_s + warp.delay_s  # the ramp is over: sigma = t - shift - delay
+    if float(warp.sigma(np.array([warp.ramp_start_s]))[0]) >= tau_s:
+        return tau_s + warp.shift_s  # before the ramp: sigma = t - shift
+    lo, hi = warp.ramp_start_s, end
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if float(warp.sigma(np.array([mid]))[0]) >= tau_s:
+            hi = mid
+        else:
+            lo = mid
+    return hi
 
 
 def arrival_s(traj: Trajectory, fallback_s: float) -> float:
@@ -1079,8 +1107,10 @@ def _retimed_base(current: Trajectory, nominal: Trajectory) -> Trajectory:
     tr = current
     while isinstance(tr, Blend | RampBlend | Rejoin | OffsetBump):
         tr = tr.new if isinstance(tr, Blend | RampBlend) else tr.target if isinstance(tr, Rejoin) else tr.base
-    if isinstance(tr, TimeWarp):
+    if isinstance(tr, TimeWarp) and hasattr(tr, "arrival_time_s"):
         return tr  # a re-timing (also a minimum-time run: planner_moves, a warped straight run)
+    # (not a plan delayed as a whole, planner_moves.resume_from_escape: a TimeWarp of a blend or
+    # a bump has no arrival_time_s of its own, which the families read off their base)
     return nominal
 
 
@@ -1401,6 +1431,13 @@ def _on_time_s(nominal: Trajectory, limits: PlannerLimits) -> float:
     return limits.max_delay_s - brake / 2.0 - 0.05
 
 
+def on_time_deadline_s(nominal: Trajectory, limits: PlannerLimits) -> float:
+    """The latest arrival _plan_key counts as on time (its tiers 2 and 3): the nominal's arrival
+    plus _on_time_s. The relax guard's t_due (protocol._relax_clear) is this number, so the rules
+    and the planner share one deadline."""
+    return float(getattr(nominal, "arrival_time_s", np.inf)) + _on_time_s(nominal, limits)
+
+
 def _plan_key(plan: Plan, req: float, least: float = float("nan"), on_time_s: float = np.inf) -> tuple:
     """Feasible first; then a tier: fully clear and on time (3), on time with at least the
     clearance the rules install a plan with, `least` (2; never where least is nan), the rest (0);
@@ -1420,12 +1457,15 @@ def plan_evasive(
     nominal: Trajectory,
     leader_plan: Trajectory,
     limits: PlannerLimits,
+    interrupted: Plan | None = None,
 ) -> Plan:
     """Best smooth evasive plan from the current state (see module docstring).
 
     From an escape, two hand-overs are tried: from the escape as it runs on, and
     from the escape brought to rest (a long escape leaves the nominal path so far
     behind that only the second can rejoin it within v_F,max); the better wins.
+    interrupted: from an escape, the plan the e2 interrupted; hand-overs back onto it
+    compete (planner_moves.resume_from_escape).
     """
     current = prune(current, t_now_s)
     base = _retimed_base(current, nominal)
@@ -1496,6 +1536,10 @@ def plan_evasive(
                   else Blend(current, current.braking(t_now_s, 0.5 * limits.a_max_mps2), t_now_s, 1e-6))
         plans.append(_plan_evasive_from(t_now_s, braked, base, leader_plan, full, long_blends=True))
         plans.append(_plan_rejoin(t_now_s, current, base, leader_plan, limits))
+        if interrupted is not None and interrupted.kind != "emergency":
+            from .planner_moves import resume_from_escape
+
+            plans += resume_from_escape(t_now_s, current, interrupted, nominal, leader_plan, full)
         if hasattr(nominal, "arrival_time_s"):
             plans.append(_plan_warp_from(t_now_s, braked, base, nominal, leader_plan, full,
                                          np.array([2.0, 4.0, 7.0]), True, on_time=plans)[0])
