@@ -135,6 +135,49 @@ def _linear_law(p: QuadrotorParams, g: np.ndarray) -> np.ndarray:
 
 @lru_cache(maxsize=32)
 def _design_cached(key: tuple, p: QuadrotorParams) -> ControllerDesign:
+    """The design from the per-user disk cache (model/disk_cache.py, keyed like the tracking tables:
+    every parameter, the model's source, the libraries' versions), computed and stored on a miss:
+    python-control (about 1.3 s to import) is then imported only on a miss."""
+    from .disk_cache import cached, params_args
+
+    return cached("controller_design", {"params": params_args(p)}, lambda: compute_controller_design(p),
+                  _encode_design, _decode_design)
+
+
+def _encode_design(d: ControllerDesign) -> dict:
+    from .disk_cache import encode_array
+
+    return {"arrays": {n: encode_array(getattr(d, n)) for n in _DESIGN_ARRAYS},
+            "margins": [[m.loop, float(m.gain_margin_db), float(m.phase_margin_deg), float(m.crossover_radps)]
+                        for m in d.margins],
+            # the rates as the parameters hold them (an int from a spec stays an int)
+            "controller_rate_hz": d.controller_rate_hz, "integration_rate_hz": d.integration_rate_hz}
+
+
+def _decode_design(doc: dict) -> ControllerDesign:
+    """_encode_design's inverse, bit for bit; raises on anything malformed (the file is then recomputed)."""
+    from .disk_cache import decode_array
+
+    if set(doc) != {"arrays", "margins", "controller_rate_hz", "integration_rate_hz"} \
+            or set(doc["arrays"]) != set(_DESIGN_ARRAYS):
+        raise ValueError("a controller design expected")
+    margins = []
+    for m in doc["margins"]:
+        if not (isinstance(m, list) and len(m) == 4 and isinstance(m[0], str)
+                and all(isinstance(x, float) for x in m[1:])):
+            raise ValueError(f"a loop margin expected, got {m!r}")
+        margins.append(LoopMargin(*m))
+    rates = (doc["controller_rate_hz"], doc["integration_rate_hz"])
+    if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in rates):
+        raise ValueError("rates: numbers expected")
+    return ControllerDesign(*(decode_array(doc["arrays"][n]) for n in _DESIGN_ARRAYS), tuple(margins), *rates)
+
+
+_DESIGN_ARRAYS = ("gains", "K", "A", "B", "poles", "poles_sampled_abs")  # ControllerDesign's order
+
+
+def compute_controller_design(p: QuadrotorParams) -> ControllerDesign:
+    """design_controller without any cache: the LQR gains (Bryson's rule), poles and margins."""
     import control
 
     kp, kd = _lqr2(*BRYSON["position"])
@@ -461,7 +504,22 @@ def l1_gain_force_to_position(p: QuadrotorParams) -> float:
 
     From the closed-loop hover linearisation (python-control impulse responses, 3 force
     inputs to 3 position outputs; the spectral norm of the 3x3 kernel at each instant).
+    Once per parameter set and process, from the per-user disk cache where it is there (every e2
+    own-flight check of a run reads it; 8001 norms cost more than the run's other e2 work).
     """
+    return _l1_gain_cached(p.key(), p)
+
+
+@lru_cache(maxsize=32)
+def _l1_gain_cached(key: tuple, p: QuadrotorParams) -> float:
+    from .disk_cache import cached, float_codec, params_args
+
+    return cached("l1_gain_force", {"params": params_args(p)}, lambda: compute_l1_gain_force_to_position(p),
+                  *float_codec())
+
+
+def compute_l1_gain_force_to_position(p: QuadrotorParams) -> float:
+    """l1_gain_force_to_position without any cache."""
     import control
 
     d = design_controller(p)
@@ -531,6 +589,14 @@ def step_response_bound_s(p: QuadrotorParams) -> float:
 
 @lru_cache(maxsize=32)
 def _step_bound_cached(key: tuple, p: QuadrotorParams) -> float:
+    """step_response_bound_s from the per-user disk cache (python-control imported only on a miss)."""
+    from .disk_cache import cached, float_codec, params_args
+
+    return cached("step_response_bound", {"params": params_args(p)}, lambda: compute_step_response_bound_s(p),
+                  *float_codec())
+
+
+def compute_step_response_bound_s(p: QuadrotorParams) -> float:
     """sup_tau [ ||H(tau)|| + int_0^tau ||H'(u)|| du ]: the position error of the ideal outer loop
     (the vehicle realises its command, delta = 0) that flies a reference whose velocity, steps
     included, stays in the ball |v_r| <= 1 m/s, is at most this x 1 m/s (proofs/README 12, eps_L):

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import sys
 import tempfile
@@ -35,7 +36,8 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any, TypeVar
 
-__all__ = ["cache_dir", "code_digest", "cache_key", "cached", "dataclass_codec", "params_args"]
+__all__ = ["cache_dir", "code_digest", "cache_key", "cached", "dataclass_codec", "params_args", "float_codec",
+           "encode_array", "decode_array"]
 
 T = TypeVar("T")
 ENV = "EBCA_CACHE_DIR"
@@ -200,6 +202,57 @@ def dataclass_codec(cls: type) -> tuple[Callable[[Any], dict], Callable[[Any], A
         return cls(**{n: _decode_field(k, doc[n]) for n, k in kinds.items()})
 
     return encode, decode
+
+
+def float_codec() -> tuple[Callable[[float], float], Callable[[Any], float]]:
+    """(encode, decode) of one float (a gain, a bound): decode accepts a JSON float only."""
+
+    def decode(doc: Any) -> float:
+        if not isinstance(doc, float):
+            raise ValueError(f"a float expected, got {doc!r}")
+        return doc
+
+    return float, decode
+
+
+def encode_array(a: Any) -> dict:
+    """A float64 or complex128 array as JSON: dtype, shape and the flat real (and imaginary) parts."""
+    import numpy as np
+
+    arr = np.asarray(a)
+    if arr.dtype not in (np.float64, np.complex128):
+        raise TypeError(f"a float64 or complex128 array expected, got {arr.dtype}")
+    doc = {"dtype": str(arr.dtype), "shape": list(arr.shape), "real": [float(x) for x in arr.real.ravel()]}
+    if arr.dtype == np.complex128:
+        doc["imag"] = [float(x) for x in arr.imag.ravel()]
+    return doc
+
+
+def decode_array(doc: Any) -> Any:
+    """encode_array's inverse, bit for bit (the parts are set, never computed: -0.0 and inf stay);
+    raises on anything malformed."""
+    import numpy as np
+
+    if not isinstance(doc, dict) or doc.get("dtype") not in ("float64", "complex128"):
+        raise ValueError("an encoded float64 or complex128 array expected")
+    shape = doc["shape"]
+    if not isinstance(shape, list) or not all(isinstance(n, int) and n >= 0 for n in shape):
+        raise ValueError(f"a shape expected, got {shape!r}")
+    parts = ("real", "imag") if doc["dtype"] == "complex128" else ("real",)
+    if set(doc) != {"dtype", "shape", *parts}:
+        raise ValueError(f"fields dtype, shape, {', '.join(parts)} expected")
+    size = math.prod(shape)
+    for part in parts:
+        xs = doc[part]
+        if not isinstance(xs, list) or len(xs) != size or not all(isinstance(x, float) for x in xs):
+            raise ValueError(f"{part}: {size} floats expected")
+    out = np.empty(size, dtype=doc["dtype"])
+    if doc["dtype"] == "complex128":
+        out.real = np.array(doc["real"], dtype=float)
+        out.imag = np.array(doc["imag"], dtype=float)
+    else:
+        out[:] = np.array(doc["real"], dtype=float)
+    return out.reshape(shape)
 
 
 def params_args(params: Any) -> dict:

@@ -10,7 +10,7 @@ import struct
 import pytest
 from ebca.model import controller, disk_cache, vehicle
 from ebca.model.controller import TrackingBound
-from ebca.model.disk_cache import cache_key, cached, dataclass_codec, params_args
+from ebca.model.disk_cache import cache_key, cached, dataclass_codec, decode_array, encode_array, params_args
 from ebca.model.quadrotor import QuadrotorParams
 from ebca.model.spec import load_spec
 from ebca.model.vehicle import LeaderBound
@@ -137,7 +137,8 @@ def test_the_cached_tracking_tables_equal_the_computed_ones(tmp_path, monkeypatc
     monkeypatch.setattr(vehicle, "compute_leader_bound", lambda *a: direct_l)
     controller.tracking_error_bound(pf, vf, af)
     vehicle.leader_bound(pl, vl)
-    assert len(list(tmp_path.glob("*.json"))) == 2
+    # the two tables (the controller design and the gains the direct computation read are cached too)
+    assert len(list(tmp_path.glob("tracking_bound-*.json")) + list(tmp_path.glob("leader_bound-*.json"))) == 2
     controller._bound_cached.cache_clear()
     vehicle._leader_bound_cached.cache_clear()
 
@@ -170,3 +171,80 @@ def test_the_cache_folder_is_pruned_to_its_newest_files(tmp_path, monkeypatch) -
     assert len(files) == 5
     kept = sorted(json.loads(f.read_text())["value"]["cases"] for f in files)
     assert kept == [4, 5, 6, 7, 8]
+
+
+def _same_array(a, b) -> bool:
+    """Same dtype, shape and bits (a nan as a nan), real and imaginary parts."""
+    import numpy as np
+
+    if a.dtype != b.dtype or a.shape != b.shape:
+        return False
+    parts = (np.real, np.imag) if a.dtype.kind == "c" else (np.real,)
+    return all(_bits(float(u)) == _bits(float(v)) for f in parts for u, v in zip(f(a).ravel(), f(b).ravel(),
+                                                                                strict=True))
+
+
+@settings(max_examples=60)
+@given(re=st.lists(_ANY_FLOAT, min_size=0, max_size=12), im=st.lists(_ANY_FLOAT, min_size=12, max_size=12),
+       complex_=st.booleans(), rows=st.sampled_from([1, 2, 3]))
+def test_arrays_round_trip_bit_for_bit(re, im, complex_, rows) -> None:
+    import numpy as np
+
+    a = np.array(re[: len(re) // rows * rows], dtype=float).reshape(rows, -1)
+    if complex_:
+        c = np.empty(a.shape, dtype=complex)
+        c.real, c.imag = a, np.array(im[: a.size], dtype=float).reshape(a.shape)
+        a = c
+    back = decode_array(json.loads(json.dumps(encode_array(a))))
+    assert _same_array(back, a)
+    for bad in ({**encode_array(a), "dtype": "int64"}, {**encode_array(a), "shape": [a.size + 1]},
+                {k: v for k, v in encode_array(a).items() if k != "real"}):
+        with pytest.raises(ValueError):
+            decode_array(json.loads(json.dumps(bad)))
+
+
+def test_the_cached_controller_design_and_gains_equal_the_computed_ones(tmp_path, monkeypatch) -> None:
+    """design_controller, l1_gain_force_to_position and step_response_bound_s read back from the disk
+    (the in-process memo cleared, the computation forbidden) equal the direct computation bit for bit;
+    and such a process never imports python-control for them."""
+    import subprocess
+    import sys
+
+    monkeypatch.setenv(disk_cache.ENV, str(tmp_path))
+    p = load_spec(SCENARIOS / "paper-3-quad.toml").follower_quadrotor
+    memos = (controller._design_cached, controller._l1_gain_cached, controller._step_bound_cached)
+    direct = (controller.compute_controller_design(p), controller.compute_l1_gain_force_to_position(p),
+              controller.compute_step_response_bound_s(p))
+    for m in memos:
+        m.cache_clear()
+    got = (controller.design_controller(p), controller.l1_gain_force_to_position(p),
+           controller.step_response_bound_s(p))  # misses: computed and stored
+    for m in memos:
+        m.cache_clear()
+
+    def forbidden(*a):
+        raise AssertionError("recomputed although cached")
+
+    for name in ("compute_controller_design", "compute_l1_gain_force_to_position",
+                 "compute_step_response_bound_s"):
+        monkeypatch.setattr(controller, name, forbidden)
+    read = (controller.design_controller(p), controller.l1_gain_force_to_position(p),
+            controller.step_response_bound_s(p))
+    for m in memos:
+        m.cache_clear()
+    for d in (got[0], read[0]):
+        assert all(_same_array(getattr(d, n), getattr(direct[0], n)) for n in controller._DESIGN_ARRAYS)
+        assert d.margins == direct[0].margins and d.report() == direct[0].report()
+        assert (d.controller_rate_hz, d.integration_rate_hz) == (direct[0].controller_rate_hz,
+                                                                 direct[0].integration_rate_hz)
+    assert direct[0].poles.dtype.kind == "c"
+    assert all(_bits(x) == _bits(y) for x, y in zip(direct[1:], read[1:], strict=True))
+    assert all(_bits(x) == _bits(y) for x, y in zip(direct[1:], got[1:], strict=True))
+    code = ("import sys; from ebca.model import controller; from ebca.model.spec import load_spec; "
+            "from ebca.spec import SCENARIOS; "
+            "p = load_spec(SCENARIOS / 'paper-3-quad.toml').follower_quadrotor; "
+            "controller.design_controller(p); controller.l1_gain_force_to_position(p); "
+            "controller.step_response_bound_s(p); print('control' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                         check=True)
+    assert out.stdout.strip() == "False"
