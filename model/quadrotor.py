@@ -258,13 +258,27 @@ def gust_forces_n(ts_s: np.ndarray, f_bar_n: float, seed: int, time_constant_s: 
     x = np.empty((len(ts), 3))
     if len(ts) == 0:
         return x
-    x[0] = rng.standard_normal(3)
-    for k in range(1, len(ts)):
-        phi = math.exp(-max(ts[k] - ts[k - 1], 0.0) / time_constant_s)
-        x[k] = phi * x[k - 1] + math.sqrt(1.0 - phi * phi) * rng.standard_normal(3)
+    # the draws at once (the generator's stream is the same as one 3-vector per tick), the factors
+    # by math.exp / math.sqrt per tick, the recursion in a compiled loop on the same float operations:
+    # bit for bit the per-tick loop it replaced (tests/test_quadrotor.py), 10x faster (an e2 own-flight
+    # check draws three gusts of a thousand ticks)
+    z = rng.standard_normal((len(ts), 3))
+    phi = np.array([0.0] + [math.exp(-max(d, 0.0) / time_constant_s) for d in np.diff(ts).tolist()])
+    c = np.array([0.0] + [math.sqrt(1.0 - v * v) for v in phi[1:].tolist()])
+    _gauss_markov(z, phi, c, x)
     f = (np.zeros(3) if mean_n is None else np.asarray(mean_n, dtype=float)) + 0.5 * f_bar_n * x
     norm = np.linalg.norm(f, axis=1, keepdims=True)
     return f * np.minimum(1.0, f_bar_n / np.maximum(norm, 1e-300))
+
+
+@njit
+def _gauss_markov(z, phi, c, out):
+    """out[0] = z[0]; out[k] = phi[k] out[k - 1] + c[k] z[k] (per axis, no fused multiply-add)."""
+    for j in range(3):
+        out[0, j] = z[0, j]
+    for k in range(1, z.shape[0]):
+        for j in range(3):
+            out[k, j] = phi[k] * out[k - 1, j] + c[k] * z[k, j]
 
 
 class GustProcess:

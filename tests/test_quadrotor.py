@@ -20,6 +20,7 @@ from ebca.model.quadrotor import (
     QuadrotorParams,
     constants,
     derivative,
+    gust_forces_n,
     hover_speed_rps,
     hover_state,
     mixer_matrix,
@@ -696,3 +697,36 @@ def test_cut_in_escapes_under_random_gusts_stay_within_the_bound(pre_dir, pre_si
     # the error-aligned gusts of the tables, on this flight: within the bound too
     for _, e_a in gusty_flights(p, flight, ts[:-1], e[:n], seed)[-2:]:
         assert float(np.max(np.linalg.norm(e_a, axis=1))) <= bound.bound_at_state(a0, j0)
+
+
+def _gust_forces_per_tick(ts_s, f_bar_n, seed, time_constant_s, mean_n=None) -> np.ndarray:
+    """gust_forces_n as it was written before session 9 (one draw and one row per tick, in Python)."""
+    import math
+
+    ts = np.asarray(ts_s, dtype=float)
+    rng = np.random.default_rng(seed)
+    x = np.empty((len(ts), 3))
+    if len(ts) == 0:
+        return x
+    x[0] = rng.standard_normal(3)
+    for k in range(1, len(ts)):
+        phi = math.exp(-max(ts[k] - ts[k - 1], 0.0) / time_constant_s)
+        x[k] = phi * x[k - 1] + math.sqrt(1.0 - phi * phi) * rng.standard_normal(3)
+    f = (np.zeros(3) if mean_n is None else np.asarray(mean_n, dtype=float)) + 0.5 * f_bar_n * x
+    norm = np.linalg.norm(f, axis=1, keepdims=True)
+    return f * np.minimum(1.0, f_bar_n / np.maximum(norm, 1e-300))
+
+
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(0, 600), t0=st.floats(0.0, 50.0), dt=st.sampled_from([0.002, 0.001, 1 / 300, 0.01]),
+       shuffle=st.booleans(), seed=st.integers(0, 2**31), tc=st.floats(0.01, 3.0), f_bar=st.floats(0.0, 2.0),
+       mean=st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3) | st.none())
+def test_gust_forces_equal_the_per_tick_loop_bit_for_bit(n, t0, dt, shuffle, seed, tc, f_bar, mean) -> None:
+    """The gust drawn at once with the compiled recursion is the per-tick loop's, bit for bit (on the
+    tick grid, and on unordered times, where the step clips at zero)."""
+    ts = t0 + dt * np.arange(n)
+    if shuffle:
+        ts = np.random.default_rng(seed).permutation(ts)
+    got = gust_forces_n(ts, f_bar, seed, tc, None if mean is None else np.array(mean))
+    want = _gust_forces_per_tick(ts, f_bar, seed, tc, None if mean is None else np.array(mean))
+    assert got.shape == want.shape and got.tobytes() == want.tobytes()
