@@ -725,13 +725,30 @@ GUST_ALIGNED_PASSES = 2
 
 
 def gust_set_n(p: QuadrotorParams, ts_s: np.ndarray, seed: int) -> list[np.ndarray]:
-    """The random gusts (one force per controller period at ts_s, |f| <= f_bar) of one flight."""
+    """The random gusts (one force per controller period at ts_s, |f| <= f_bar) of one flight.
+
+    The e2 own-flight checks of one event fly every candidate escape over the same ticks with the
+    same seed, so the last few sets are kept (read-only arrays: nobody can change a kept set)."""
     from .quadrotor import gust_forces_n
 
     if p.disturbance_bound_n <= 0.0:
         return []
-    return [gust_forces_n(ts_s, p.disturbance_bound_n, seed * 31 + k, tc)
-            for k, tc in enumerate(GUST_TIME_CONSTANTS_S)]
+    ts = np.asarray(ts_s, dtype=float)
+    key = (p.key(), int(seed), ts.shape, ts.tobytes())
+    hit = _GUST_SETS.get(key)
+    if hit is None:
+        hit = [gust_forces_n(ts, p.disturbance_bound_n, seed * 31 + k, tc)
+               for k, tc in enumerate(GUST_TIME_CONSTANTS_S)]
+        for a in hit:
+            a.flags.writeable = False
+        if len(_GUST_SETS) >= _GUST_SETS_KEPT:
+            _GUST_SETS.pop(next(iter(_GUST_SETS)))
+        _GUST_SETS[key] = hit
+    return list(hit)
+
+
+_GUST_SETS: dict[tuple, list[np.ndarray]] = {}
+_GUST_SETS_KEPT = 8  # a run's event checks one tick grid at a time; a sweep worker runs one spec at a time
 
 
 def error_aligned_gust_n(p: QuadrotorParams, error_m: np.ndarray) -> np.ndarray:
