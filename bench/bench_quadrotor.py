@@ -20,7 +20,8 @@
   empty numba and table caches (NUMBA_CACHE_DIR, EBCA_CACHE_DIR new folders) and again on the
   filled caches, wall and CPU seconds of each.
 Run: python bench/bench_quadrotor.py [--repeats N] [--profile] [--first-use] [--only-new]
-(--only-new prints only the breakdown, the real plans' flatness cost and, with --first-use, that.)
+(--only-new prints only the breakdown, the real plans' flatness cost and, with --first-use or --profile,
+those.)
 Before/after side by side: `--baseline DIR [--rounds N]`, DIR a source tree to compare with (e.g.
 `mkdir /tmp/base && git archive main | tar -x -C /tmp/base`): each tree in its own process,
 alternating, the least figure of each kept: simulated s per CPU s of paper-1-quad and paper-3-quad
@@ -82,6 +83,12 @@ _PARTS = (("planner (plan_evasive, incl. its flyable checks)", "planner.py", "pl
           ("  of which flatness checks of candidates (_flyable)", "planner.py", "_flyable"),
           ("feasibility checks, all (plan_feasible)", "flatness.py", "plan_feasible"),
           ("follower integration (QuadrotorVehicle.advance)", "vehicle.py", "advance"),
+          ("e2 own-flight checks (escape_error_m)", "vehicle.py", "escape_error_m"),
+          ("  of which the closed-loop kernel (fly_kernel, all callers)", "controller.py", "fly_kernel"),
+          ("  of which random gusts drawn (gust_forces_n)", "quadrotor.py", "gust_forces_n"),
+          ("  of which L1 force gain (computed, not cached)", "controller.py",
+           "compute_l1_gain_force_to_position"),
+          ("controller design (computed, not cached)", "controller.py", "compute_controller_design"),
           ("leader integration after the run (fly_leader)", "vehicle.py", "fly_leader"),
           ("event search (next_event_time)", "events.py", "next_event_time"))
 
@@ -90,6 +97,7 @@ def _profile(spec) -> None:
     import cProfile
     import pstats
 
+    simulate(spec)  # warm: per-process caches, numba's cache loaded
     prof = cProfile.Profile()
     prof.enable()
     simulate(spec)
@@ -202,6 +210,8 @@ def main() -> None:
 
 
 def _new_figures(args) -> None:
+    if args.only_new and args.profile:
+        _profile(load_spec(SCENARIOS / "paper-3-quad.toml"))
     for name in ("paper-1-quad", "paper-3-quad"):
         plans = _cpu_breakdown(load_spec(SCENARIOS / f"{name}.toml"), args.repeats)
         if name == "paper-3-quad":
