@@ -84,7 +84,7 @@ _PARTS = (("planner (plan_evasive, incl. its flyable checks)", "planner.py", "pl
           ("feasibility checks, all (plan_feasible)", "flatness.py", "plan_feasible"),
           ("follower integration (QuadrotorVehicle.advance)", "vehicle.py", "advance"),
           ("e2 own-flight checks (escape_error_m)", "vehicle.py", "escape_error_m"),
-          ("  of which the closed-loop kernel (fly_kernel, all callers)", "controller.py", "fly_kernel"),
+          ("  of which fly_kernel (closed loop; all its callers)", "controller.py", "fly_kernel"),
           ("  of which random gusts drawn (gust_forces_n)", "quadrotor.py", "gust_forces_n"),
           ("  of which L1 force gain (computed, not cached)", "controller.py",
            "compute_l1_gain_force_to_position"),
