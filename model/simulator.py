@@ -408,4 +408,6 @@ def network_for(spec: Spec, overrides: dict[str, float] | None = None) -> Networ
 
 
 def simulate(spec: Spec, channel: Channel | None = None) -> SimulationRun:
-    return Simulator(spec, channel).run()
+    # the network from network_for (immutable, shared like a sweep's runs share it): building its
+    # sympy expressions again was about 12 ms of a 0.2 s warm paper-3-quad run
+    return Simulator(spec, channel, network=network_for(spec)).run()
