@@ -34,15 +34,15 @@ __all__ = ["njit", "njit_typed", "signature", "HAVE_NUMBA"]
 
 
 def signature(ret: str, *args: str):
-    """A numba signature from short names: "f8", "i8", "b1", "f8[::1]" (a float64 vector) and
-    "f8[::1]ro" (readonly: a frozen global array, to which a writable vector converts); None without
-    numba (njit_typed then ignores it)."""
+    """A numba signature from short names: "f8", "i8", "b1", "none" (no result), "f8[::1]" (a float64
+    vector) and "f8[::1]ro" (readonly: a frozen global array, to which a writable vector converts);
+    None without numba (njit_typed then ignores it)."""
     if not HAVE_NUMBA:
         return None
     from numba import types
 
     def one(name: str):
-        scalars = {"f8": types.float64, "i8": types.int64, "b1": types.boolean}
+        scalars = {"f8": types.float64, "i8": types.int64, "b1": types.boolean, "none": types.none}
         if name in scalars:
             return scalars[name]
         if name in ("f8[::1]", "f8[::1]ro"):

@@ -211,8 +211,14 @@ def _ramp0(t, start, accel, cruise):
 
 
 @njit
-def _position(ints, kids, par, aux, t, tim, pos):
-    """Position of node 0 at time t into pos[0]; tim/pos are scratch (one row per node)."""
+def _f(prog, ps, thr, shift, t, tim, pos):
+    """(dist(w_F(t), P_L(t)) - thr) - shift, as the numpy event functions compute it; the plan's
+    position at t is left in pos[0] (tim, pos: scratch, one row per node).
+
+    The node formulas are written here, not in a kernel of their own: numba re-optimises a callee's
+    code inside every caller's module, so each compiled layer between the formulas and _crossing
+    cost its own copy on a first use."""
+    ints, kids, par, aux = prog
     n = ints.shape[0]
     tim[0] = t
     for i in range(n):  # times, top down (a time warp re-times its subtree)
@@ -305,11 +311,6 @@ def _position(ints, kids, par, aux, t, tim, pos):
                         pos[i, c] = aux[o + 3 * j + c] + aux[do + 3 * j + c] * step
 
 
-@njit
-def _f(prog, ps, thr, shift, t, tim, pos):
-    """(dist(w_F(t), P_L(t)) - thr) - shift, as the numpy event functions compute it."""
-    ints, kids, par, aux = prog
-    _position(ints, kids, par, aux, t, tim, pos)
     dx, dy, dz = pos[0, 0] - ps[1], pos[0, 1] - ps[2], pos[0, 2] - ps[3]
     tau = t - ps[4]
     if tau < 0.0:
@@ -328,10 +329,19 @@ def _f(prog, ps, thr, shift, t, tim, pos):
 
 
 @njit
-def _crossing(ints, kids, par, aux, ps, thr, shift, lip, t0, t1, grid, resolution):
-    """model/events.first_crossing on the compiled f; nan for "no crossing"."""
+def _crossing(ints, kids, par, aux, ps, thr, shift, lip, t0, t1, grid, resolution, pts):
+    """model/events.first_crossing on the compiled f; nan for "no crossing".
+
+    With rows in pts (m, 4) it only evaluates: the plan's position at pts[i, 0] into pts[i, 1:4]
+    (for `positions`; one kernel instead of a second caller of the node formulas, see _f)."""
     prog = (ints, kids, par, aux)
     tim, pos = np.empty(ints.shape[0]), np.empty((ints.shape[0], 3))
+    if pts.shape[0] > 0:
+        for i in range(pts.shape[0]):
+            _f(prog, ps, thr, shift, pts[i, 0], tim, pos)
+            for c in range(3):
+                pts[i, 1 + c] = pos[0, c]
+        return np.nan
     if t1 < t0:
         return np.nan
     v0 = _f(prog, ps, thr, shift, t0, tim, pos)
@@ -346,6 +356,8 @@ def _crossing(ints, kids, par, aux, ps, thr, shift, lip, t0, t1, grid, resolutio
     cap = 64 * (grid + 16)
     slo, sflo, shi, sfhi = np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap)
     sub, fsub = np.empty(17), np.empty(17)
+    found = False
+    lo = hi = 0.0
     while a < t1:
         b = min(a + span, t1)
         step = (b - a) / grid
@@ -411,15 +423,13 @@ def _crossing(ints, kids, par, aux, ps, thr, shift, lip, t0, t1, grid, resolutio
                 if j < 0:
                     return lo
                 lo, hi = (hi if j == 1 else hi + resolution * (j - 1)), hi + resolution * j
-            return _refine(prog, ps, thr, shift, lo, hi, tim, pos)
+            break
         a, fa = b, fs[grid]
         span = min(max(span * 4.0, fa / L * 4.0), 60.0)
-    return np.nan
-
-
-@njit
-def _refine(prog, ps, thr, shift, lo, hi, tim, pos):
-    """model/events._refine_root: 64-way bracketing, then linear interpolation."""
+    if not found:
+        return np.nan
+    # model/events._refine_root on [lo, hi]: 64-way bracketing, then linear interpolation (here, not
+    # in a kernel of its own: one copy of _f's code fewer to compile, see _f)
     for _ in range(6):
         if hi - lo <= 1e-7:
             break
@@ -448,27 +458,23 @@ def _refine(prog, ps, thr, shift, lo, hi, tim, pos):
     return min(max(lo + (hi - lo) * flo / (flo - fhi), lo), hi)
 
 
-@njit
-def _positions(ints, kids, par, aux, ts, out):
-    n = ints.shape[0]
-    tim, pos = np.empty(n), np.empty((n, 3))
-    for i in range(ts.size):
-        _position(ints, kids, par, aux, ts[i], tim, pos)
-        for c in range(3):
-            out[i, c] = pos[0, c]
+_NO_SET = np.zeros(11)  # a SpeedBall at the origin: positions ignore the set's distance
+_NO_PTS = np.zeros((0, 4))  # no rows: _crossing searches
 
 
 def positions(prog: Program, ts: np.ndarray) -> np.ndarray:
     """The compiled positions at ts (for tests against Trajectory.position)."""
     ts = np.ascontiguousarray(ts, dtype=float).reshape(-1)
-    out = np.empty((len(ts), 3))
-    _positions(prog.ints, prog.kids, prog.par, prog.aux, ts, out)
-    return out
+    pts = np.zeros((len(ts), 4))
+    pts[:, 0] = ts
+    if len(ts):
+        _crossing(prog.ints, prog.kids, prog.par, prog.aux, _NO_SET, 0.0, 0.0, 1.0, 0.0, 0.0, 1, 1e-9, pts)
+    return np.ascontiguousarray(pts[:, 1:])
 
 
 def crossing(prog: Program, pset: np.ndarray, threshold_m: float, shift_m: float, lipschitz: float,
              t0_s: float, t1_s: float, *, grid: int = 64, resolution_s: float = 1e-9) -> float | None:
     """First t in [t0, t1] with (dist(w_F(t), P_L(t)) - threshold) - shift <= 0, or None."""
     res = _crossing(prog.ints, prog.kids, prog.par, prog.aux, pset, float(threshold_m), float(shift_m),
-                    float(lipschitz), float(t0_s), float(t1_s), int(grid), float(resolution_s))
+                    float(lipschitz), float(t0_s), float(t1_s), int(grid), float(resolution_s), _NO_PTS)
     return None if math.isnan(res) else float(res)

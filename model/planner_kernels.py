@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 
-from ._jit import HAVE_NUMBA, njit
+from ._jit import HAVE_NUMBA, njit, njit_typed, signature
 from .smooth_kernels import _integral, _step
 
 __all__ = ["HAVE_NUMBA", "enabled", "active", "score_bumps", "score_targets", "score_offset_targets",
@@ -74,7 +74,9 @@ def active() -> bool:
     return HAVE_NUMBA and enabled
 
 
-@njit
+# one explicit signature: a call site whose `inside` stays True passed a Literal[bool] and compiled a
+# second specialisation of its own on first use (the literal converts to b1 here, the same code)
+@njit_typed(signature("none", "i8", "f8", "f8", "f8", "b1", "f8", "f8", "f8[::1]", "b1[::1]", "f8[::1]"))
 def _finish(k: int, d2min: float, v2max: float, a2max: float, inside: bool, v_lim: float, a_lim: float,
             clear: np.ndarray, ok: np.ndarray, amax: np.ndarray) -> None:
     vmax = math.sqrt(v2max)

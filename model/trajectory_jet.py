@@ -134,7 +134,10 @@ def _powers(x: float, kmax: int) -> np.ndarray:
 def _flee_kernel(t, t0, ramp, p0, v0, dv, pw, K, coef, first):
     n = t.shape[0]
     out = np.empty((K, n, 3))
-    S = _smoothstep_jet_kernel((t - t0) / ramp, coef, first)
+    s = np.empty(n)  # element loops, not array expressions (those compile numba's broadcasting)
+    for i in range(n):
+        s[i] = (t[i] - t0) / ramp
+    S = _smoothstep_jet_kernel(s, coef, first)
     for i in range(n):
         dt = t[i] - t0
         for c in range(3):
@@ -150,7 +153,9 @@ def _flee_kernel(t, t0, ramp, p0, v0, dv, pw, K, coef, first):
 def _straight_kernel(t, t0, tb, T, v, dist, direction, start, pw, K, coef, first):
     n = t.shape[0]
     out = np.empty((K, n, 3))
-    s = (t - tb) / T
+    s = np.empty(n)
+    for i in range(n):
+        s[i] = (t[i] - tb) / T
     S = _smoothstep_jet_kernel(s, coef, first)
     vt = v * T
     v_tb = v * (tb - t0)
@@ -176,12 +181,16 @@ def _straight_kernel(t, t0, tb, T, v, dist, direction, start, pw, K, coef, first
 @njit
 def _ramp_rows(t, start, accel, cruise, pw, K, coef, first):
     """smooth_ramp(t, start, accel, cruise, k) for k < K: (K, n)."""
-    s1 = (t - start) / accel
-    s2 = s1 - cruise / accel
+    n = t.shape[0]
+    s1 = np.empty(n)
+    s2 = np.empty(n)
+    shift = cruise / accel
+    for i in range(n):
+        s1[i] = (t[i] - start) / accel
+        s2[i] = s1[i] - shift
     kk = accel / cruise
     a = _smoothstep_jet_kernel(s1, coef, first)
     b = _smoothstep_jet_kernel(s2, coef, first)
-    n = t.shape[0]
     out = np.empty((K, n))
     for i in range(n):
         out[0, i] = kk * (a[5, i] - b[5, i])

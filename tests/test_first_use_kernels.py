@@ -1,0 +1,401 @@
+"""The kernels rewritten for a cheaper first use compute what they computed before, bit for bit.
+
+Session 9 (issue 11 item 7) cut numba's first-use compile time: model/compiled_crossing.py's node
+formulas moved from `_position` into `_f`, `_refine` and `_positions` into `_crossing` (numba
+re-optimises a callee's code in every caller, so fewer layers compile fewer copies), and
+model/trajectory_jet.py's leaf kernels form their smoothstep arguments in element loops instead of
+array expressions. Below are the previous kernels, verbatim, run as plain Python (the same IEEE
+operations in the same order; they call the same compiled smoothstep helpers), except that the
+AccelBall radius's `tau ** 2` is written `tau * tau`: numba lowers a float to a literal integer power
+by multiplication, where Python would call pow(). The new compiled kernels must agree exactly.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from ebca.model import compiled_crossing as cc
+from ebca.model import trajectory_jet as tj
+from ebca.model.compiled_crossing import (
+    _HERM,
+    _IC,
+    _SC,
+    BLEND,
+    BUMP,
+    FLEE,
+    HOLD,
+    POLYLINE,
+    RAMPBLEND,
+    REJOIN,
+    SWS,
+    WARP,
+)
+from ebca.model.prediction import AccelBall, SpeedBall
+from ebca.model.smooth_kernels import _integral, _step
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from .test_engine_caches import _plans, _vec
+
+pytestmark = pytest.mark.skipif(not cc.HAVE_NUMBA, reason="numba not installed: nothing compiled to compare")
+
+
+# ------------------------------------------------------------ the previous event-search kernels
+def _ramp0(t, start, accel, cruise):
+    """smooth_ramp(t, start, accel, cruise, 0) on floats (the same operations)."""
+    s1 = (t - start) / accel
+    s2 = s1 - cruise / accel
+    k = accel / cruise
+    return k * (_integral(s1, _IC) - _integral(s2, _IC))
+
+
+def _position(ints, kids, par, aux, t, tim, pos):
+    """Position of node 0 at time t into pos[0]; tim/pos are scratch (one row per node)."""
+    n = ints.shape[0]
+    tim[0] = t
+    for i in range(n):  # times, top down (a time warp re-times its subtree)
+        ti = tim[i]
+        if ints[i, 0] == WARP:
+            ti = (ti - par[i, 0]) - par[i, 1] * _ramp0(ti, par[i, 2], par[i, 3], par[i, 4])
+        for q in range(ints[i, 2]):
+            tim[kids[ints[i, 1] + q]] = ti
+    for i in range(n - 1, -1, -1):  # positions, bottom up (children have larger indices)
+        k = ints[i, 0]
+        ti = tim[i]
+        if k == HOLD:
+            for c in range(3):
+                pos[i, c] = par[i, c]
+        elif k == SWS:
+            v, t0, tb, T, dist = par[i, 6], par[i, 7], par[i, 8], par[i, 9], par[i, 10]
+            s = (ti - tb) / T
+            if ti < tb:
+                arc = v * (ti - t0)
+            else:
+                arc = v * (tb - t0) + v * T * (s - _integral(s, _IC))
+            if arc > dist:
+                arc = dist
+            for c in range(3):
+                pos[i, c] = arc * par[i, 3 + c] + par[i, c]
+        elif k == BUMP:
+            b = kids[ints[i, 1]]
+            beta = _ramp0(ti, par[i, 3], par[i, 5], par[i, 6]) - _ramp0(ti, par[i, 4], par[i, 5], par[i, 6])
+            for c in range(3):
+                pos[i, c] = pos[b, c] + beta * par[i, c]
+        elif k == BLEND or k == RAMPBLEND:
+            old, new = kids[ints[i, 1]], kids[ints[i, 1] + 1]
+            dur = par[i, 1] if k == BLEND else par[i, 3]
+            s = (ti - par[i, 0]) / dur
+            if s >= 1.0:
+                for c in range(3):
+                    pos[i, c] = pos[new, c]
+            elif s <= 0.0:
+                for c in range(3):
+                    pos[i, c] = pos[old, c]
+            else:
+                w = _step(s, _SC, 0) if k == BLEND else _ramp0(ti, par[i, 0], par[i, 1], par[i, 2])
+                for c in range(3):
+                    pos[i, c] = pos[old, c] + w * (pos[new, c] - pos[old, c])
+        elif k == FLEE:
+            dt = ti - par[i, 9]
+            g = par[i, 10] * _integral(dt / par[i, 10], _IC)
+            for c in range(3):
+                pos[i, c] = (par[i, c] + dt * par[i, 3 + c]) + g * par[i, 6 + c]
+        elif k == WARP:  # base(sigma(t)): the child was evaluated at sigma(t)
+            b = kids[ints[i, 1]]
+            for c in range(3):
+                pos[i, c] = pos[b, c]
+        elif k == REJOIN:
+            tau = (ti - par[i, 0]) / par[i, 1]
+            if tau >= 1.0:
+                tg = kids[ints[i, 1]]
+                for c in range(3):
+                    pos[i, c] = pos[tg, c]
+            else:
+                x = tau if tau > 0.0 else 0.0
+                o = ints[i, 3]
+                for c in range(3):
+                    pos[i, c] = 0.0
+                for j in range(10):
+                    acc = _HERM[j, 9]
+                    for m in range(8, -1, -1):
+                        acc = _HERM[j, m] + acc * x
+                    for c in range(3):
+                        pos[i, c] += acc * aux[o + 3 * j + c]
+        elif k == POLYLINE:
+            o, m, nd = ints[i, 3], int(par[i, 1]), int(par[i, 2])
+            if nd == 0:
+                for c in range(3):
+                    pos[i, c] = aux[o + c]
+            else:
+                to = o + 3 * m
+                do = to + m
+                j = 0  # searchsorted(times, t, "right") - 1, clipped to [0, nd - 1]
+                while j + 1 < m and aux[to + j + 1] <= ti:
+                    j += 1
+                if j > nd - 1:
+                    j = nd - 1
+                if ti >= aux[to + m - 1]:
+                    for c in range(3):
+                        pos[i, c] = aux[o + 3 * (m - 1) + c]
+                else:
+                    step = par[i, 0] * (ti - aux[to + j])
+                    for c in range(3):
+                        pos[i, c] = aux[o + 3 * j + c] + aux[do + 3 * j + c] * step
+
+
+def _f(prog, ps, thr, shift, t, tim, pos):
+    """(dist(w_F(t), P_L(t)) - thr) - shift, as the numpy event functions compute it."""
+    ints, kids, par, aux = prog
+    _position(ints, kids, par, aux, t, tim, pos)
+    dx, dy, dz = pos[0, 0] - ps[1], pos[0, 1] - ps[2], pos[0, 2] - ps[3]
+    tau = t - ps[4]
+    if tau < 0.0:
+        tau = 0.0
+    d = math.sqrt(dx * dx + dy * dy + dz * dz) - (ps[6] + ps[5] * tau)
+    if ps[0] == 1.0:  # AccelBall: the larger of the two balls' distances
+        ex = pos[0, 0] - (ps[1] + tau * ps[7])
+        ey = pos[0, 1] - (ps[2] + tau * ps[8])
+        ez = pos[0, 2] - (ps[3] + tau * ps[9])
+        d2 = math.sqrt(ex * ex + ey * ey + ez * ez) - (ps[6] + 0.5 * ps[10] * tau * tau)
+        if d2 > d:
+            d = d2
+    if d < 0.0:
+        d = 0.0
+    return (d - thr) - shift
+
+
+def _crossing(ints, kids, par, aux, ps, thr, shift, lip, t0, t1, grid, resolution):
+    """model/events.first_crossing on the compiled f; nan for "no crossing"."""
+    prog = (ints, kids, par, aux)
+    tim, pos = np.empty(ints.shape[0]), np.empty((ints.shape[0], 3))
+    if t1 < t0:
+        return np.nan
+    v0 = _f(prog, ps, thr, shift, t0, tim, pos)
+    if v0 <= 0.0:
+        return t0
+    L = lip if lip > 1e-12 else 1e-12
+    a = t0
+    fa = v0
+    span = min(max(fa / L * 4.0, 2.0), t1 - t0)
+    ts = np.empty(grid + 1)
+    fs = np.empty(grid + 1)
+    cap = 64 * (grid + 16)
+    slo, sflo, shi, sfhi = np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap)
+    sub, fsub = np.empty(17), np.empty(17)
+    while a < t1:
+        b = min(a + span, t1)
+        step = (b - a) / grid
+        for i in range(grid + 1):
+            ts[i] = i * step + a
+        ts[grid] = b
+        fs[0] = fa
+        for i in range(1, grid + 1):
+            fs[i] = _f(prog, ps, thr, shift, ts[i], tim, pos)
+        # _first_in_cells: the first cell that is not certified free, then the stack
+        found = False
+        lo = flo = hi = fhi = 0.0
+        i0 = grid
+        for i in range(grid):
+            if not (fs[i] > 0.0 and fs[i + 1] > 0.0 and fs[i] + fs[i + 1] > L * (ts[i + 1] - ts[i])):
+                i0 = i
+                break
+        top = 0
+        for i in range(grid - 1, i0 - 1, -1):  # pushed in reverse: the earliest cell on top
+            slo[top], sflo[top], shi[top], sfhi[top] = ts[i], fs[i], ts[i + 1], fs[i + 1]
+            top += 1
+        while top > 0:
+            top -= 1
+            clo, cflo, chi, cfhi = slo[top], sflo[top], shi[top], sfhi[top]
+            if cflo <= 0.0:
+                lo, flo, hi, fhi = clo, cflo, clo, cflo
+                found = True
+                break
+            if cfhi <= 0.0:
+                lo, flo, hi, fhi = clo, cflo, chi, cfhi
+                found = True
+                break
+            if cflo + cfhi > L * (chi - clo):
+                continue
+            if chi - clo <= resolution:
+                lo, flo, hi, fhi = clo, cflo, chi, cfhi
+                found = True
+                break
+            if top + 16 > cap:  # cannot happen for resolution >= 1e-12 s; stay conservative
+                lo, flo, hi, fhi = clo, cflo, chi, cfhi
+                found = True
+                break
+            st = (chi - clo) / 16
+            for q in range(17):
+                sub[q] = q * st + clo
+            sub[16] = chi
+            fsub[0], fsub[16] = cflo, cfhi
+            for q in range(1, 16):
+                fsub[q] = _f(prog, ps, thr, shift, sub[q], tim, pos)
+            for q in range(15, -1, -1):
+                slo[top], sflo[top], shi[top], sfhi[top] = sub[q], fsub[q], sub[q + 1], fsub[q + 1]
+                top += 1
+        if found:
+            if flo <= 0.0:
+                return lo
+            if fhi > 0.0:
+                j = -1
+                for q in range(1, 9):
+                    pq = hi + resolution * q
+                    if _f(prog, ps, thr, shift, pq, tim, pos) <= 0.0:
+                        j = q
+                        break
+                if j < 0:
+                    return lo
+                lo, hi = (hi if j == 1 else hi + resolution * (j - 1)), hi + resolution * j
+            return _refine(prog, ps, thr, shift, lo, hi, tim, pos)
+        a, fa = b, fs[grid]
+        span = min(max(span * 4.0, fa / L * 4.0), 60.0)
+    return np.nan
+
+
+def _refine(prog, ps, thr, shift, lo, hi, tim, pos):
+    """model/events._refine_root: 64-way bracketing, then linear interpolation."""
+    for _ in range(6):
+        if hi - lo <= 1e-7:
+            break
+        st = (hi - lo) / 64
+        prev = lo
+        first = -1
+        for q in range(65):
+            tq = hi if q == 64 else q * st + lo
+            if _f(prog, ps, thr, shift, tq, tim, pos) <= 0.0:
+                first = q
+                break
+            prev = tq
+        if first <= 0:
+            return lo
+        lo, hi = prev, (hi if first == 64 else first * st + lo)
+    while hi - lo > 1e-7:  # bisection where events.py falls back to brentq (never in practice)
+        mid = 0.5 * (lo + hi)
+        if _f(prog, ps, thr, shift, mid, tim, pos) <= 0.0:
+            hi = mid
+        else:
+            lo = mid
+    flo = _f(prog, ps, thr, shift, lo, tim, pos)
+    fhi = _f(prog, ps, thr, shift, hi, tim, pos)
+    if flo <= 0.0:
+        return lo
+    return min(max(lo + (hi - lo) * flo / (flo - fhi), lo), hi)
+
+
+
+
+def _old_positions(prog, ts):
+    n = prog.ints.shape[0]
+    tim, pos = np.empty(n), np.empty((n, 3))
+    out = np.empty((len(ts), 3))
+    for i, t in enumerate(ts):
+        _position(prog.ints, prog.kids, prog.par, prog.aux, float(t), tim, pos)
+        out[i] = pos[0]
+    return out
+
+
+def _same(a, b) -> bool:
+    return bool(np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True))
+
+
+@settings(max_examples=40, deadline=None)
+@given(_plans(), st.lists(st.floats(-1.0, 12.0), min_size=1, max_size=30))
+def test_compiled_positions_equal_the_previous_kernel_bit_for_bit(plan, ts):
+    prog = cc.program(plan)
+    assert prog is not None
+    t = np.array(ts)
+    assert _same(cc.positions(prog, t), _old_positions(prog, t))
+
+
+@settings(max_examples=30, deadline=None)
+@given(_plans(), _vec, st.floats(0.0, 3.0), st.floats(0.2, 2.0), st.floats(0.3, 3.0), st.booleans(),
+       st.floats(-0.5, 0.5), st.sampled_from([1e-9, 1e-6]))
+def test_compiled_search_equals_the_previous_kernel_bit_for_bit(plan, centre, t_from, v_l, threshold, accel,
+                                                                shift, resolution):
+    pset = (AccelBall(centre, t_from, v_l, centre * 0.3, 2.0) if accel else SpeedBall(centre, t_from, v_l))
+    prog, ps = cc.program(plan), cc.pset_params(pset)
+    lip = 6.0 + pset.growth_rate_bound(10.0)
+    got = cc.crossing(prog, ps, threshold, shift, lip, t_from, 10.0, resolution_s=resolution)
+    want = _crossing(prog.ints, prog.kids, prog.par, prog.aux, ps, threshold, shift, lip, t_from, 10.0, 64,
+                     resolution)
+    assert (got is None) == math.isnan(want)
+    if got is not None:
+        assert got == want, (got, want)
+
+
+# ------------------------------------------------------------ the previous trajectory_jet leaves
+def _old_flee(t, t0, ramp, p0, v0, dv, pw, K, coef, first):
+    n = t.shape[0]
+    out = np.empty((K, n, 3))
+    S = tj._smoothstep_jet_kernel((t - t0) / ramp, coef, first)
+    for i in range(n):
+        dt = t[i] - t0
+        for c in range(3):
+            out[0, i, c] = p0[c] + dt * v0[c] + (ramp * S[5, i]) * dv[c]
+            if K > 1:
+                out[1, i, c] = v0[c] + S[0, i] * dv[c]
+            for o in range(2, K):
+                out[o, i, c] = (S[o - 1, i] / pw[o - 1]) * dv[c]
+    return out
+
+
+def _old_straight(t, t0, tb, T, v, dist, direction, start, pw, K, coef, first):
+    n = t.shape[0]
+    out = np.empty((K, n, 3))
+    s = (t - tb) / T
+    S = tj._smoothstep_jet_kernel(s, coef, first)
+    vt = v * T
+    v_tb = v * (tb - t0)
+    for i in range(n):
+        if t[i] < tb:
+            arc = v * (t[i] - t0)
+        else:
+            arc = v_tb + vt * (s[i] - S[5, i])
+        arc = min(arc, dist)
+        for c in range(3):
+            out[0, i, c] = arc * direction[c] + start[c]
+        if K > 1:
+            a1 = v * (1.0 - S[0, i])
+            for c in range(3):
+                out[1, i, c] = a1 * direction[c]
+        for o in range(2, K):
+            ao = -v * S[o - 1, i] / pw[o - 1]
+            for c in range(3):
+                out[o, i, c] = ao * direction[c]
+    return out
+
+
+def _old_ramp_rows(t, start, accel, cruise, pw, K, coef, first):
+    s1 = (t - start) / accel
+    s2 = s1 - cruise / accel
+    kk = accel / cruise
+    a = tj._smoothstep_jet_kernel(s1, coef, first)
+    b = tj._smoothstep_jet_kernel(s2, coef, first)
+    n = t.shape[0]
+    out = np.empty((K, n))
+    for i in range(n):
+        out[0, i] = kk * (a[5, i] - b[5, i])
+        for o in range(1, K):
+            out[o, i] = kk * (a[o - 1, i] - b[o - 1, i]) / pw[o]
+    return out
+
+
+_t = st.floats(-2.0, 10.0) | st.sampled_from([0.0, 1.0, 2.5, 1e-300, -1e-300])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(_t, min_size=1, max_size=30), st.floats(-1.0, 4.0), st.floats(0.01, 2.0),
+       st.floats(0.05, 3.0), st.floats(0.0, 20.0), _vec, _vec, _vec, st.integers(1, 5))
+def test_jet_leaves_equal_the_previous_kernels_bit_for_bit(ts, t0, T, cruise, dist, a, b, c, K):
+    t = np.array(ts)
+    pw = np.array([T**k for k in range(K)])
+    co, fi = tj._COEF, tj._FIRST
+    args = (t, t0, T, a, b, c, pw, K, co, fi)
+    assert _same(tj._flee_kernel(*args), _old_flee(*args))
+    args = (t, t0, t0 + cruise, T, 1.3, dist, a, b, pw, K, co, fi)
+    assert _same(tj._straight_kernel(*args), _old_straight(*args))
+    args = (t, t0, T, cruise, pw, K, co, fi)
+    assert _same(tj._ramp_rows(*args), _old_ramp_rows(*args))
