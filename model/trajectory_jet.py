@@ -130,15 +130,14 @@ def _powers(x: float, kmax: int) -> np.ndarray:
 # Each kernel is the class's _derivative for orders 0..K-1 on floats, same operations, same
 # order (numba does not contract a * b + c into a fused multiply-add unless told to).
 
-# The smoothstep rows are made by the wrappers (one call of _smoothstep_jet_kernel each), not inside
-# the compiled leaves: numba re-optimises a callee's code inside every caller, so a leaf calling it
-# compiled one more copy of it on a first use. The arguments s are numpy's elementwise (t - t0) / T,
-# the same IEEE operations as the loops had.
-
 @njit
-def _flee_body(t, t0, ramp, p0, v0, dv, pw, K, S):
+def _flee_kernel(t, t0, ramp, p0, v0, dv, pw, K, coef, first):
     n = t.shape[0]
     out = np.empty((K, n, 3))
+    s = np.empty(n)  # element loops, not array expressions (those compile numba's broadcasting)
+    for i in range(n):
+        s[i] = (t[i] - t0) / ramp
+    S = _smoothstep_jet_kernel(s, coef, first)
     for i in range(n):
         dt = t[i] - t0
         for c in range(3):
@@ -150,14 +149,14 @@ def _flee_body(t, t0, ramp, p0, v0, dv, pw, K, S):
     return out
 
 
-def _flee_kernel(t, t0, ramp, p0, v0, dv, pw, K, coef, first):
-    return _flee_body(t, t0, ramp, p0, v0, dv, pw, K, _smoothstep_jet_kernel((t - t0) / ramp, coef, first))
-
-
 @njit
-def _straight_body(t, t0, tb, T, v, dist, direction, start, pw, K, s, S):
+def _straight_kernel(t, t0, tb, T, v, dist, direction, start, pw, K, coef, first):
     n = t.shape[0]
     out = np.empty((K, n, 3))
+    s = np.empty(n)
+    for i in range(n):
+        s[i] = (t[i] - tb) / T
+    S = _smoothstep_jet_kernel(s, coef, first)
     vt = v * T
     v_tb = v * (tb - t0)
     for i in range(n):
@@ -179,15 +178,19 @@ def _straight_body(t, t0, tb, T, v, dist, direction, start, pw, K, s, S):
     return out
 
 
-def _straight_kernel(t, t0, tb, T, v, dist, direction, start, pw, K, coef, first):
-    s = (t - tb) / T
-    return _straight_body(t, t0, tb, T, v, dist, direction, start, pw, K, s,
-                          _smoothstep_jet_kernel(s, coef, first))
-
-
 @njit
-def _ramp_body(kk, pw, K, a, b):
-    n = a.shape[1]
+def _ramp_rows(t, start, accel, cruise, pw, K, coef, first):
+    """smooth_ramp(t, start, accel, cruise, k) for k < K: (K, n)."""
+    n = t.shape[0]
+    s1 = np.empty(n)
+    s2 = np.empty(n)
+    shift = cruise / accel
+    for i in range(n):
+        s1[i] = (t[i] - start) / accel
+        s2[i] = s1[i] - shift
+    kk = accel / cruise
+    a = _smoothstep_jet_kernel(s1, coef, first)
+    b = _smoothstep_jet_kernel(s2, coef, first)
     out = np.empty((K, n))
     for i in range(n):
         out[0, i] = kk * (a[5, i] - b[5, i])
@@ -196,18 +199,11 @@ def _ramp_body(kk, pw, K, a, b):
     return out
 
 
-def _ramp_rows(t, start, accel, cruise, pw, K, coef, first):
-    """smooth_ramp(t, start, accel, cruise, k) for k < K: (K, n)."""
-    s1 = (t - start) / accel
-    s2 = s1 - cruise / accel
-    kk = accel / cruise
-    return _ramp_body(kk, pw, K, _smoothstep_jet_kernel(s1, coef, first),
-                      _smoothstep_jet_kernel(s2, coef, first))
-
-
 @njit
-def _bump_body(base, offset, up, down):
+def _bump_kernel(base, t, rise, fall, accel, cruise, offset, pw, coef, first):
     K, n = base.shape[0], base.shape[1]
+    up = _ramp_rows(t, rise, accel, cruise, pw, K, coef, first)
+    down = _ramp_rows(t, fall, accel, cruise, pw, K, coef, first)
     out = np.empty((K, n, 3))
     for o in range(K):
         for i in range(n):
@@ -215,12 +211,6 @@ def _bump_body(base, offset, up, down):
             for c in range(3):
                 out[o, i, c] = base[o, i, c] + beta * offset[c]
     return out
-
-
-def _bump_kernel(base, t, rise, fall, accel, cruise, offset, pw, coef, first):
-    K = base.shape[0]
-    return _bump_body(base, offset, _ramp_rows(t, rise, accel, cruise, pw, K, coef, first),
-                      _ramp_rows(t, fall, accel, cruise, pw, K, coef, first))
 
 
 @njit
