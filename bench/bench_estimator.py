@@ -12,6 +12,11 @@ run-length quantile; then the cost per update and per bound query. Prints figure
     python bench/bench_estimator.py delta [CHANNELS] [MESSAGES] [delay|rtt|nosnr] [FIRST_SEED ...]
     python bench/bench_estimator.py tau [CHANNELS] [MESSAGES] [FIRST_SEED ...]
     python bench/bench_estimator.py decompose [SEED ...]
+    python bench/bench_estimator.py calib [mix|sweep] [CHANNELS] [MESSAGES] [FIRST_SEED] [compare]
+
+The calib mode scores tau and delta coverage at confidences 0.9, 0.95, 0.99 and 0.999 on each
+channel (mix: the bench's random channels; sweep: Rayleigh sweeps out with bursts), with compare
+before (the SNR floor at the confidence's own alpha) and after (at min(alpha, 0.001)).
 
 The decompose mode replaces one part of the estimator at a time by the generator's truth (the
 SNR floor, the line, its margin only, the delay map, the look-ahead distance, all of them) and
@@ -71,7 +76,7 @@ import time
 from dataclasses import replace
 
 import numpy as np
-from ebca.model.channel_synth import _distance, draw_truth, generate, oracle_tau, score
+from ebca.model.channel_synth import _distance, draw_truth, generate, loss_runs, oracle_tau, score
 from ebca.model.estimator import EstimatorSettings, NetworkEstimator
 from scipy import stats
 
@@ -636,7 +641,92 @@ def decompose(seeds: list[int], n: int = 5000) -> None:
         sys.stdout.flush()
 
 
+CALIB_CONFIDENCES = (0.9, 0.95, 0.99, 0.999)
+
+
+def _calib_channel(kind: str, seed: int):
+    """A bench channel ("mix": draw_truth's random kind) or a Rayleigh sweep out with bursts
+    (p_good_to_bad = 0.01, the test's case where h5 found 0.929-0.939 at 0.95)."""
+    if kind == "sweep":
+        return replace(draw_truth(np.random.default_rng(seed), fading="rayleigh", distance="sweep_out"),
+                       p_good_to_bad=0.01)
+    return draw_truth(np.random.default_rng(seed))
+
+
+def _calib_score(truth, m, conf: float) -> tuple[float, float | None, float, int]:
+    """(tau coverage over the delivered messages, delta coverage over the completed loss runs,
+    median tau_max / true delay, completed runs), every bound issued before its message (as score() does)."""
+    est = NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=conf),
+                           bits_request=truth.bits_request)
+    n = len(m)
+    tau, delta = np.full(n, np.nan), np.full(n, np.nan)
+    prev_d, prev_t = float(m.distance_m[0]), float(m.t_s[0])
+    for i in range(n):
+        t, d = float(m.t_s[i]), float(m.distance_m[i])
+        b = est.bounds(prev_d, lookahead_s=max(t - prev_t, 0.0))
+        tau[i], delta[i] = b.tau_max_s, b.delta_max
+        _feed(est, m, i)
+        prev_d, prev_t = d, t
+    ok = m.delivered
+    cov = float(np.mean(m.delay_s[ok] <= tau[ok]))
+    runs = loss_runs(ok)
+    done = [(s, r) for s, r in runs if s + r < n]
+    dcov = float(np.mean([r <= delta[s] for s, r in done])) if done else None
+    return cov, dcov, float(np.median(tau[ok] / m.delay_s[ok])), len(done)
+
+
+def calib(kind: str, channels: int, n: int, first: int, compare: bool) -> None:
+    """tau and delta coverage at every confidence of CALIB_CONFIDENCES, per channel; with
+    compare, before (FLOOR_ALPHA_MAX off: the SNR floor at the confidence's own alpha / 2) |
+    after, in one run. The binomial allowance: a coverage below 1 - alpha - 2 sd (sd of a
+    share over the channel's delivered messages, treated as independent) is marked '!'; delta's
+    allowance is over the channel's completed loss runs."""
+    from ebca.model import estimator as est_mod
+    labels = ("before", "after") if compare else ("after",)
+    print(f"calibration, {kind} channels, {n} messages, one-way delays + SNR, no spec, seeds {first}.."
+          f"{first + channels - 1}; per confidence: tau cov / delta cov / median tau_max/true"
+          + (" (before | after: the SNR floor at alpha_floor = min(alpha, 0.001))" if compare else ""))
+    short = {lab: {c: [0, 0, 0, 0, 1.0, 1.0] for c in CALIB_CONFIDENCES} for lab in labels}
+    for seed in range(first, first + channels):
+        truth = _calib_channel(kind, seed)
+        m = generate(truth, n, seed)
+        row = []
+        for conf in CALIB_CONFIDENCES:
+            cells = []
+            for lab in labels:
+                est_mod.FLOOR_ALPHA_MAX = lab == "after"
+                cov, dcov, tight, n_runs = _calib_score(truth, m, conf)
+                n_ok = int(m.delivered.sum())
+                allow = 2.0 * math.sqrt(conf * (1.0 - conf) / max(n_ok, 1))
+                allow_d = 2.0 * math.sqrt(conf * (1.0 - conf) / max(n_runs, 1))
+                s = short[lab][conf]
+                s[0] += int(cov < conf - allow)
+                s[1] += int(dcov is not None and dcov < conf - allow_d)
+                s[2] += 1
+                s[3] += tight
+                s[4] = min(s[4], cov)
+                s[5] = min(s[5], dcov if dcov is not None else 1.0)
+                mark = "!" if cov < conf - allow else " "
+                dc = "  -   " if dcov is None else f"{dcov:6.4f}"
+                cells.append(f"{cov:6.4f}{mark}{dc} {tight:5.3f}")
+            est_mod.FLOOR_ALPHA_MAX = True
+            row.append(" | ".join(cells))
+        print(f"{seed:4d}  " + "  ||  ".join(row) + f"  {truth.describe()}")
+        sys.stdout.flush()
+    for lab in labels:
+        for conf in CALIB_CONFIDENCES:
+            s = short[lab][conf]
+            print(f"  {lab} {conf}: min tau cov {s[4]:.4f}, min delta cov {s[5]:.4f}; tau cov below "
+                  f"conf - 2 sd on {s[0]}/{s[2]}, delta cov below it on {s[1]}/{s[2]}; mean median "
+                  f"tau_max/true {s[3] / s[2]:.3f}")
+
+
 def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "calib":  # coverage at 0.9, 0.95, 0.99, 0.999
+        a = sys.argv[2:]
+        calib(a[0] if a else "mix", int(a[1]) if len(a) > 1 else 24, int(a[2]) if len(a) > 2 else 2000,
+              int(a[3]) if len(a) > 3 else 0, len(a) > 4 and a[4] == "compare")
+        return
     if len(sys.argv) > 1 and sys.argv[1] == "decompose":  # which part separates tau_max from the oracle
         decompose([int(x) for x in sys.argv[2:]] or [222, 223])
         return

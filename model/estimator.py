@@ -115,6 +115,9 @@ GOLDEN = 0.6180339887498949  # the dither's low-discrepancy sequence: frac(epoch
 # than the query, those a message at the query's line could not decode dropped, not clamped
 TAU_DECODED = True
 DECODED_NEAR_SHARE = 0.9  # ... where at least this share of the window's pairs is from no farther
+# the SNR floor (the lowest SNR a decoded message may have) taken at min(alpha, 0.001) / 2 of the
+# decoded SNRs, not at alpha / 2: the same at 0.999, lower at 0.9-0.99 (False: the old floor, bench)
+FLOOR_ALPHA_MAX = True
 # the fade-state pool holds the runs that ran into a predicted outage too (the deepest starts, the
 # longest runs: leaving them out can only shorten the pool at a low margin; proofs/README.md section 7)
 SHADOW_OUTAGE_RUNS = True
@@ -716,7 +719,12 @@ class NetworkEstimator:
         the next decoded SNR (_update_snr clears it: a query reads it up to three times)."""
         if self._floor_cache is not None:
             return self._floor_cache
-        lo = self.snr_seen.lower(self.alpha / 2.0)
+        # the floor estimates the decoding threshold, which does not depend on the confidence:
+        # taken at alpha / 2 of the decoded SNRs it rose with alpha (at 0.95 the 2.5 % quantile, dB
+        # above the threshold) and the clamp then undervalued every pair whose fade fell below it
+        # (FLOOR_ALPHA_MAX: at most 0.001 / 2, as at 0.999; proofs/README section 7)
+        a_floor = min(self.alpha, 0.001) if FLOOR_ALPHA_MAX else self.alpha
+        lo = self.snr_seen.lower(a_floor / 2.0)
         cands = [v for v in (self.snr_floor_prior, lo) if v is not None]
         self._floor_cache = min(cands) if cands else -10.0
         return self._floor_cache
