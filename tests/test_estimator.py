@@ -1566,7 +1566,9 @@ def test_decoded_tail_is_tighter_and_covers_as_the_clamped_one_on_a_sweep_out(se
     _, c0, t0 = _sweep_run(seed, 1200, 0.95, TAU_DECODED=False)
     assert e1.decoded_answered > 400, e1.decoded_answered
     fin = np.isfinite(t0) & np.isfinite(t1)
-    assert np.median(t1[fin]) < np.median(t0[fin])
+    # not higher (was: lower): with the SNR floor at the threshold (FLOOR_ALPHA_MAX, session 9) the
+    # two medians are equal on seed 0 (the rank falls on pairs clamped to the floor in both)
+    assert np.median(t1[fin]) <= np.median(t0[fin])
     assert c1 >= c0 - 0.005, (c0, c1)
 
 
@@ -1594,3 +1596,43 @@ def test_decoded_tail_reads_only_the_pairs_from_no_farther():
     est._pair_cache[1].clear()
     est._pair_decoded = (f, np.where(far, j, j + 10.0), h)  # the near pairs' residuals raised
     assert est._decoded_tail(line, d, line + 1.0) > q0 + 9.0
+
+
+def _binomial_allowance(conf: float, n: int, sds: float = 2.5) -> float:
+    """sds standard deviations of a coverage share over n messages taken as independent draws."""
+    return sds * math.sqrt(conf * (1.0 - conf) / n)
+
+
+@settings(max_examples=2, deadline=None)
+@given(seed=st.integers(0, 10_000))
+@example(seed=0).via("h5's case: 0.9286 with the floor at alpha / 2")
+@example(seed=1).via("h5's case: 0.9301 with the floor at alpha / 2")
+def test_stated_confidence_is_met_at_095_on_a_rayleigh_sweep(seed):
+    """At confidence 0.95 on a 1,200-message Rayleigh sweep out with bursts, the tau_max coverage is
+    at least 0.95 minus 2.5 binomial standard deviations over the delivered messages (about 0.016;
+    the messages treated as independent). With the SNR floor at the alpha / 2 quantile of the decoded
+    SNRs (FLOOR_ALPHA_MAX off) it covered 0.929-0.937 on seeds 0-2: the floor sat dB above the
+    decoding threshold and the clamp valued every deeper fade at too small a delay."""
+    est, cov, _ = _sweep_run(seed, 1200, 0.95)
+    n_ok = est.tau_checked
+    assert n_ok > 500, n_ok
+    assert cov >= 0.95 - _binomial_allowance(0.95, n_ok), (cov, n_ok)
+
+
+def test_snr_floor_is_the_same_at_0999_and_not_higher_below():
+    """The floor's quantile no longer moves with alpha: at 0.999 it is the session-8 floor exactly
+    (the 0.999 figures unchanged), at 0.9 it is not above the 0.999 one on the same data."""
+    rng = np.random.default_rng(5)
+    snrs = rng.uniform(2.0, 30.0, 3000)
+    floors = {}
+    for conf in (0.9, 0.999):
+        est = NetworkEstimator(None, 0.0, 1000, None, EstimatorSettings(confidence=conf))
+        for v in snrs:
+            est.snr_seen.add(float(v))
+        for flag in (False, True):
+            est._floor_cache = None
+            with pytest.MonkeyPatch.context() as mp:
+                mp.setattr(estimator_mod, "FLOOR_ALPHA_MAX", flag)
+                floors[conf, flag] = est._snr_floor()
+    assert floors[0.999, True] == floors[0.999, False]
+    assert floors[0.9, True] == floors[0.999, True] < floors[0.9, False] - 1.0
