@@ -95,6 +95,8 @@ _HURRY = ("tests/test_liveness.py::test_the_chosen_plan_is_never_later_than_a_fu
           "tests/test_liveness.py::test_every_offered_hurry_keeps_the_full_clearance_up_to_its_own_arrival")
 _QUAD_EPS = ("tests/test_quadrotor_sim.py::test_e2_certificate_and_monitor_use_the_computed_bound",)
 INVARIANT_EXAMPLES = "10"  # generated specs per run of test_proposed_method_invariants (default 30)
+_RESUME = ("tests/test_liveness.py::test_a_return_onto_the_interrupted_plan_keeps_the_limits_and_arrives_"
+           "when_it_says",)
 MUTANTS: tuple[Mutant, ...] = (
     # ---- the eight kinds of issue 14
     Mutant("event_lipschitz", "model/events.py",
@@ -328,6 +330,59 @@ MUTANTS: tuple[Mutant, ...] = (
            "compiled event kernel: the acceleration ball's radius a_L tau^2 / 4 (the Python set's is / 2)",
            "safety", tests=("tests/test_engine_caches.py::test_compiled_event_search_equals_first_crossing",),
            sweep_spec="accel-ball"),
+    # ---- session 9: the relax's on-time tier, its pre-filter, the return onto the interrupted plan
+    Mutant("relax_on_time_floor", "model/protocol.py",
+           "    return sp.And(d_best > s_bar + e_bar,\n",
+           "    return sp.And(sp.Or(d_best > s_bar + e_bar, on_time),\n",
+           "relax on-time tier without the floor d_best > s_bar + e_bar (an on-time candidate installed "
+           "whatever its clearance)", "safety",
+           tests=(_KILLS + "test_plan_installed_reads_every_action_that_installs_a_plan_and_the_relax_"
+                  "certificate",)),
+    Mutant("relax_on_time_flipped", "model/protocol.py",
+           "    on_time = sp.And(a_best <= t_due, a_plan > t_due)\n",
+           "    on_time = sp.And(a_best >= t_due, a_plan > t_due)\n",
+           "relax on-time tier: a candidate arriving after the deadline counts as on time", "liveness",
+           tests=("tests/test_liveness.py::test_a_relax_to_an_on_time_plan_may_replace_a_late_one_with_the_rules_clearance",)),
+    Mutant("relax_on_time_plan_late", "model/protocol.py",
+           "    on_time = sp.And(a_best <= t_due, a_plan > t_due)\n",
+           "    on_time = a_best <= t_due\n",
+           "relax on-time tier without 'the plan flown is late' (an on-time plan traded for a less clear "
+           "on-time one)", "liveness",
+           tests=("tests/test_liveness.py::test_a_relax_to_an_on_time_plan_may_replace_a_late_one_with_the_rules_clearance",)),
+    Mutant("relax_prefilter_permissive", "model/rules.py",
+           "    vals[\"gain\"] = _late_by_s(f, t)\n    return bool(fn(*(vals[n] for n in names)))\n",
+           "    vals[\"gain\"] = _late_by_s(f, t)\n    return True\n",
+           "relax pre-filter passes every receipt its first (gain-free) test passes (more planner calls "
+           "and back-offs)", "liveness",
+           tests=("tests/test_liveness.py::test_the_relax_pre_filter_is_the_automatons_guard",)),
+    Mutant("relax_prefilter_strict", "model/rules.py",
+           '_PERMISSIVE_CANDIDATE = {"d_best": INF, "t_free": INF, "a_best": -INF}\n',
+           '_PERMISSIVE_CANDIDATE = {"d_best": INF, "t_free": INF, "a_best": INF}\n',
+           "relax pre-filter assumes the candidate arrives never (the on-time tier never reached)",
+           "liveness", tests=("tests/test_liveness.py::test_the_relax_pre_filter_is_the_automatons_guard",)),
+    Mutant("resume_claims_clearance", "model/planner_moves.py",
+           "rejoin, float(clear[i]),\n",
+           "rejoin, float(\"inf\"),\n",
+           "return onto the interrupted plan reports unbounded clearance (the return guard's d_best > "
+           "s_bar + e_bar bypassed)", "safety",
+           tests=_RESUME),
+    Mutant("resume_unscored", "model/planner_moves.py",
+           "            for i in np.nonzero(ok)[0][:_RESUME_TRIES]:\n",
+           "            for i in range(len(ok))[:_RESUME_TRIES]:\n",
+           "return onto the interrupted plan offered without the grid's scoring (clearance, limits, "
+           "geofence) - only _flyable and the guard left", "safety",
+           tests=_RESUME),
+    Mutant("resume_not_flyable", "model/planner.py",
+           "        p = _flyable(p, limits, t_now_s)  # candidates the rotors cannot fly lose to the next\n",
+           "        p = p if interrupted is not None else _flyable(p, limits, t_now_s)\n",
+           "returns from an escape with an interrupted plan skip _flyable (certified v_F,max / a_F,max "
+           "between grid samples)", "safety",
+           tests=_RESUME),
+    Mutant("interrupted_kept", "model/rules.py",
+           "plan.kind == \"emergency\" \\\n        else None\n",
+           "plan.kind == \"emergency\" \\\n        else f.interrupted\n",
+           "an interrupted plan outlives its escape (a later escape may hand back onto a stale plan)",
+           "liveness"),
     # ---- declared equivalent (run only without --quick, to confirm)
     Mutant("imminent_e2_flag", "model/events.py",
            "    return d <= s_bar_m + e_bar_m, d\n",
