@@ -365,7 +365,8 @@ MUTANTS: tuple[Mutant, ...] = (
            "rejoin, float(\"inf\"),\n",
            "return onto the interrupted plan reports unbounded clearance (the return guard's d_best > "
            "s_bar + e_bar bypassed)", "safety",
-           tests=_RESUME),
+           tests=(_KILLS + "test_a_return_onto_the_interrupted_plan_reports_the_clearance_it_keeps",)
+           + _RESUME),
     Mutant("resume_unscored", "model/planner_moves.py",
            "            for i in np.nonzero(ok)[0][:_RESUME_TRIES]:\n",
            "            for i in range(len(ok))[:_RESUME_TRIES]:\n",

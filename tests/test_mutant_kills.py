@@ -335,3 +335,38 @@ def test_the_spec_channel_never_loses_more_than_delta_max_in_a_row(p, delta, see
     assert worst <= delta
     if p >= 0.8:
         assert worst == delta  # (200 draws at p >= 0.8: the cap is met, so the test can fail)
+
+
+@settings(max_examples=8, deadline=None)
+@given(t_esc=st.floats(1.0, 3.5), angle=st.floats(0.0, 2 * np.pi), lx=st.floats(2.0, 6.0),
+       ly=st.floats(1.5, 4.0), dur=st.floats(0.0, 0.3), lspeed=st.floats(0.1, 0.6))
+def test_a_return_onto_the_interrupted_plan_reports_the_clearance_it_keeps(t_esc, angle, lx, ly, dur,
+                                                                             lspeed):
+    """Every hand-over back onto the interrupted plan (planner_moves.resume_from_escape) reports as
+    its min_clearance_m the least distance it keeps from the leader plan over the planner's
+    look-ahead (to the grid's resolution): the return guard's d_best > s_bar + e_bar reads that
+    number, so one reported too high installs a return without e1's certificate. The
+    resume_claims_clearance mutant (unbounded clearance reported) survived the obligations (they
+    read the automaton, not the planner's moves)."""
+    from ebca.model.planner import Plan, lookahead_end_s
+    from ebca.model.planner_moves import resume_from_escape
+    from ebca.model.trajectory import SMOOTHSTEP_MAX_D1, Flee, Polyline, StraightWithStop
+
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([6.0, 0.0, 1.0]), 0.5, 2.0)
+    lim = PlannerLimits(v_max_mps=1.2, a_max_mps2=12.0, a_evasive_mps2=12.0, clearance_required_m=1.0,
+                        margin_m=0.05, grid_dt_s=0.05, max_offset_m=4.0)
+    before = Plan(nominal, "nominal", 0.0, np.nan, (0.0, 0.0, 0.0), 0.0, True)
+    p0, v0 = nominal.position(t_esc), nominal.velocity(t_esc)
+    d = np.array([np.sin(angle), np.cos(angle), 0.0])
+    ramp = float(np.linalg.norm(lim.v_max_mps * d - v0)) * SMOOTHSTEP_MAX_D1 / lim.a_max_mps2
+    flee = Flee(p0, v0, lim.v_max_mps * d, t_esc, ramp)
+    t_now = t_esc + ramp + dur
+    leader = Polyline(np.array([[lx, ly, 1.0], [lx, -ly, 1.0]]), lspeed)
+    plans = resume_from_escape(t_now, flee, before, nominal, leader, lim)
+    assert plans  # a short escape: hand-overs onto the interrupted plan are offered
+    t_end = max(lookahead_end_s(t_now, nominal, lim), t_now + 1.0)
+    ts = np.linspace(t_now, t_end, 4001)
+    slack = (lim.v_max_mps + lspeed) * lim.grid_dt_s  # a grid minimum vs the continuous one
+    for p in plans:
+        dist = np.linalg.norm(p.trajectory.position(ts) - leader.position(ts), axis=1)
+        assert p.min_clearance_m <= dist.min() + slack, (p.min_clearance_m, dist.min())
