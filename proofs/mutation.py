@@ -378,7 +378,8 @@ MUTANTS: tuple[Mutant, ...] = (
            "        p = p if interrupted is not None else _flyable(p, limits, t_now_s)\n",
            "returns from an escape with an interrupted plan skip _flyable (certified v_F,max / a_F,max "
            "between grid samples)", "safety",
-           tests=_RESUME),
+           tests=(_KILLS + "test_the_plan_chosen_from_an_escape_with_an_interrupted_plan_keeps_the_limits",)
+           + _RESUME),
     Mutant("interrupted_kept", "model/rules.py",
            "plan.kind == \"emergency\" \\\n        else None\n",
            "plan.kind == \"emergency\" \\\n        else f.interrupted\n",

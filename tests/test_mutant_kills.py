@@ -19,7 +19,7 @@ from unittest import mock
 
 import numpy as np
 from ebca.model import rules
-from ebca.model.planner import PlannerLimits, plan_emergency
+from ebca.model.planner import PlannerLimits, plan_emergency, plan_evasive
 from ebca.model.prediction import SpeedBall
 from ebca.model.simulator import simulate
 from ebca.model.spec import parse_spec
@@ -370,3 +370,36 @@ def test_a_return_onto_the_interrupted_plan_reports_the_clearance_it_keeps(t_esc
     for p in plans:
         dist = np.linalg.norm(p.trajectory.position(ts) - leader.position(ts), axis=1)
         assert p.min_clearance_m <= dist.min() + slack, (p.min_clearance_m, dist.min())
+
+
+@settings(max_examples=10, deadline=None)
+@given(t_esc=st.floats(1.0, 4.0), angle=st.floats(0.0, 2 * np.pi), frac=st.floats(0.0, 1.2))
+@example(t_esc=2.53546487410077, angle=5.971939531762716, frac=0.17299153526356048)  # mutant: 12.54 m/s^2
+@example(t_esc=1.8412262739581198, angle=3.048544801724996, frac=1.1768846397614863)  # mutant: 12.14
+def test_the_plan_chosen_from_an_escape_with_an_interrupted_plan_keeps_the_limits(t_esc, angle, frac):
+    """From an escape (at any point of its ramp or after it) with the plan the e2 interrupted at
+    hand, the plan plan_evasive chooses, when feasible, keeps v_F,max and a_F,max on a fine grid:
+    many hand-overs back onto the interrupted plan exceed a_F,max between the planner's samples
+    and only _flyable marks them. The resume_not_flyable mutant (no _flyable while an interrupted
+    plan is at hand) survived the obligations, paper-3's quick sweep and the return test (which
+    calls _flyable itself)."""
+    from ebca.model.planner import Plan
+    from ebca.model.trajectory import SMOOTHSTEP_MAX_D1, Flee, Polyline, StraightWithStop
+
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([6.0, 0.0, 1.0]), 0.5, 2.0)
+    lim = PlannerLimits(v_max_mps=1.2, a_max_mps2=12.0, a_evasive_mps2=6.0, clearance_required_m=1.0,
+                        margin_m=0.05, grid_dt_s=0.05, max_offset_m=4.0)
+    before = Plan(nominal, "nominal", 0.0, np.nan, (0.0, 0.0, 0.0), 0.0, True)
+    far = Polyline(np.array([[30.0, 30.0, 1.0], [31.0, 30.0, 1.0]]), 0.1)
+    p0, v0 = nominal.position(t_esc), nominal.velocity(t_esc)
+    d = np.array([np.sin(angle), np.cos(angle), 0.0])
+    ramp = float(np.linalg.norm(lim.v_max_mps * d - v0)) * SMOOTHSTEP_MAX_D1 / lim.a_max_mps2
+    t_now = t_esc + frac * ramp
+    chosen = plan_evasive(t_now, Flee(p0, v0, lim.v_max_mps * d, t_esc, ramp), nominal, far, lim,
+                          interrupted=before)
+    if not chosen.feasible:  # (the escape goes on; nothing is installed from it)
+        return
+    ts = np.linspace(t_now, t_now + 20.0, 8001)
+    tr = chosen.trajectory
+    assert np.max(np.linalg.norm(tr.velocity(ts), axis=1)) <= lim.v_max_mps * (1 + 1e-6)
+    assert np.max(np.linalg.norm(tr.acceleration(ts), axis=1)) <= lim.a_max_mps2 * (1 + 1e-6)
