@@ -359,7 +359,10 @@ MUTANTS: tuple[Mutant, ...] = (
            '_PERMISSIVE_CANDIDATE = {"d_best": INF, "t_free": INF, "a_best": -INF}\n',
            '_PERMISSIVE_CANDIDATE = {"d_best": INF, "t_free": INF, "a_best": INF}\n',
            "relax pre-filter assumes the candidate arrives never (the on-time tier never reached)",
-           "liveness", tests=("tests/test_liveness.py::test_the_relax_pre_filter_is_the_automatons_guard",)),
+           "liveness", tests=("tests/test_liveness.py::test_the_relax_pre_filter_is_the_automatons_guard",),
+           equivalent="the pre-filter's d_best = inf already satisfies the relax clearance's first "
+                      "disjunct (d_best > s_bar + 2 e_bar), so a_best never decides it (survived "
+                      "test_the_relax_pre_filter_is_the_automatons_guard, 200 examples)"),
     Mutant("resume_claims_clearance", "model/planner_moves.py",
            "rejoin, float(clear[i]),\n",
            "rejoin, float(\"inf\"),\n",
@@ -384,7 +387,8 @@ MUTANTS: tuple[Mutant, ...] = (
            "plan.kind == \"emergency\" \\\n        else None\n",
            "plan.kind == \"emergency\" \\\n        else f.interrupted\n",
            "an interrupted plan outlives its escape (a later escape may hand back onto a stale plan)",
-           "liveness"),
+           "liveness",
+           tests=(_KILLS + "test_the_interrupted_plan_is_the_one_the_running_escape_interrupted",)),
     # ---- declared equivalent (run only without --quick, to confirm)
     Mutant("imminent_e2_flag", "model/events.py",
            "    return d <= s_bar_m + e_bar_m, d\n",

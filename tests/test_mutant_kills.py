@@ -403,3 +403,32 @@ def test_the_plan_chosen_from_an_escape_with_an_interrupted_plan_keeps_the_limit
     tr = chosen.trajectory
     assert np.max(np.linalg.norm(tr.velocity(ts), axis=1)) <= lim.v_max_mps * (1 + 1e-6)
     assert np.max(np.linalg.norm(tr.acceleration(ts), axis=1)) <= lim.a_max_mps2 * (1 + 1e-6)
+
+
+@settings(max_examples=20, deadline=None)
+@given(kinds=st.lists(st.sampled_from(["emergency", "evasive", "nominal"]), min_size=1, max_size=12))
+def test_the_interrupted_plan_is_the_one_the_running_escape_interrupted(kinds):
+    """FollowerState.interrupted over any sequence of installs: while an escape runs (re-aimed
+    or not) it is the last plan installed before the escape began, else None, so a return hands
+    back only onto the plan its own e2 interrupted (planner_moves.resume_from_escape). The
+    interrupted_kept mutant (the plan outlives its escape) survived the obligations, paper-3's
+    quick sweep and the tests."""
+    from ebca.model.planner import Plan
+    from ebca.model.simulator import Simulator
+    from ebca.model.spec import load_spec
+    from ebca.spec import SCENARIOS
+
+    w = Simulator(load_spec(SCENARIOS / "paper-3.toml")).world
+    f = w.follower
+    assert f.plan.kind != "emergency"
+    history = [f.plan]  # every plan flown, the initial one first
+    for i, kind in enumerate(kinds):
+        rules._install(w, 0.1 * (i + 1), Plan(f.nominal, kind, np.inf, 2.0, (0.0, 0.0, 0.0), 1.0, True))
+        history.append(f.plan)
+        if kind != "emergency":
+            assert f.interrupted is None
+            continue
+        start = len(history) - 1  # the first plan of the escape now running
+        while history[start - 1].kind == "emergency":
+            start -= 1
+        assert f.interrupted is history[start - 1]
