@@ -19,7 +19,7 @@ from unittest import mock
 
 import numpy as np
 from ebca.model import rules
-from ebca.model.planner import PlannerLimits, plan_emergency
+from ebca.model.planner import PlannerLimits, plan_emergency, plan_evasive
 from ebca.model.prediction import SpeedBall
 from ebca.model.simulator import simulate
 from ebca.model.spec import parse_spec
@@ -335,3 +335,100 @@ def test_the_spec_channel_never_loses_more_than_delta_max_in_a_row(p, delta, see
     assert worst <= delta
     if p >= 0.8:
         assert worst == delta  # (200 draws at p >= 0.8: the cap is met, so the test can fail)
+
+
+@settings(max_examples=8, deadline=None)
+@given(t_esc=st.floats(1.0, 3.5), angle=st.floats(0.0, 2 * np.pi), lx=st.floats(2.0, 6.0),
+       ly=st.floats(1.5, 4.0), dur=st.floats(0.0, 0.3), lspeed=st.floats(0.1, 0.6))
+def test_a_return_onto_the_interrupted_plan_reports_the_clearance_it_keeps(t_esc, angle, lx, ly, dur,
+                                                                             lspeed):
+    """Every hand-over back onto the interrupted plan (planner_moves.resume_from_escape) reports as
+    its min_clearance_m the least distance it keeps from the leader plan over the planner's
+    look-ahead (to the grid's resolution): the return guard's d_best > s_bar + e_bar reads that
+    number, so one reported too high installs a return without e1's certificate. The
+    resume_claims_clearance mutant (unbounded clearance reported) survived the obligations (they
+    read the automaton, not the planner's moves)."""
+    from ebca.model.planner import Plan, lookahead_end_s
+    from ebca.model.planner_moves import resume_from_escape
+    from ebca.model.trajectory import SMOOTHSTEP_MAX_D1, Flee, Polyline, StraightWithStop
+
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([6.0, 0.0, 1.0]), 0.5, 2.0)
+    lim = PlannerLimits(v_max_mps=1.2, a_max_mps2=12.0, a_evasive_mps2=12.0, clearance_required_m=1.0,
+                        margin_m=0.05, grid_dt_s=0.05, max_offset_m=4.0)
+    before = Plan(nominal, "nominal", 0.0, np.nan, (0.0, 0.0, 0.0), 0.0, True)
+    p0, v0 = nominal.position(t_esc), nominal.velocity(t_esc)
+    d = np.array([np.sin(angle), np.cos(angle), 0.0])
+    ramp = float(np.linalg.norm(lim.v_max_mps * d - v0)) * SMOOTHSTEP_MAX_D1 / lim.a_max_mps2
+    flee = Flee(p0, v0, lim.v_max_mps * d, t_esc, ramp)
+    t_now = t_esc + ramp + dur
+    leader = Polyline(np.array([[lx, ly, 1.0], [lx, -ly, 1.0]]), lspeed)
+    plans = resume_from_escape(t_now, flee, before, nominal, leader, lim)
+    assert plans  # a short escape: hand-overs onto the interrupted plan are offered
+    t_end = max(lookahead_end_s(t_now, nominal, lim), t_now + 1.0)
+    ts = np.linspace(t_now, t_end, 4001)
+    slack = (lim.v_max_mps + lspeed) * lim.grid_dt_s  # a grid minimum vs the continuous one
+    for p in plans:
+        dist = np.linalg.norm(p.trajectory.position(ts) - leader.position(ts), axis=1)
+        assert p.min_clearance_m <= dist.min() + slack, (p.min_clearance_m, dist.min())
+
+
+@settings(max_examples=10, deadline=None)
+@given(t_esc=st.floats(1.0, 4.0), angle=st.floats(0.0, 2 * np.pi), frac=st.floats(0.0, 1.2))
+@example(t_esc=2.53546487410077, angle=5.971939531762716, frac=0.17299153526356048)  # mutant: 12.54 m/s^2
+@example(t_esc=1.8412262739581198, angle=3.048544801724996, frac=1.1768846397614863)  # mutant: 12.14
+def test_the_plan_chosen_from_an_escape_with_an_interrupted_plan_keeps_the_limits(t_esc, angle, frac):
+    """From an escape (at any point of its ramp or after it) with the plan the e2 interrupted at
+    hand, the plan plan_evasive chooses, when feasible, keeps v_F,max and a_F,max on a fine grid:
+    many hand-overs back onto the interrupted plan exceed a_F,max between the planner's samples
+    and only _flyable marks them. The resume_not_flyable mutant (no _flyable while an interrupted
+    plan is at hand) survived the obligations, paper-3's quick sweep and the return test (which
+    calls _flyable itself)."""
+    from ebca.model.planner import Plan
+    from ebca.model.trajectory import SMOOTHSTEP_MAX_D1, Flee, Polyline, StraightWithStop
+
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([6.0, 0.0, 1.0]), 0.5, 2.0)
+    lim = PlannerLimits(v_max_mps=1.2, a_max_mps2=12.0, a_evasive_mps2=6.0, clearance_required_m=1.0,
+                        margin_m=0.05, grid_dt_s=0.05, max_offset_m=4.0)
+    before = Plan(nominal, "nominal", 0.0, np.nan, (0.0, 0.0, 0.0), 0.0, True)
+    far = Polyline(np.array([[30.0, 30.0, 1.0], [31.0, 30.0, 1.0]]), 0.1)
+    p0, v0 = nominal.position(t_esc), nominal.velocity(t_esc)
+    d = np.array([np.sin(angle), np.cos(angle), 0.0])
+    ramp = float(np.linalg.norm(lim.v_max_mps * d - v0)) * SMOOTHSTEP_MAX_D1 / lim.a_max_mps2
+    t_now = t_esc + frac * ramp
+    chosen = plan_evasive(t_now, Flee(p0, v0, lim.v_max_mps * d, t_esc, ramp), nominal, far, lim,
+                          interrupted=before)
+    if not chosen.feasible:  # (the escape goes on; nothing is installed from it)
+        return
+    ts = np.linspace(t_now, t_now + 20.0, 8001)
+    tr = chosen.trajectory
+    assert np.max(np.linalg.norm(tr.velocity(ts), axis=1)) <= lim.v_max_mps * (1 + 1e-6)
+    assert np.max(np.linalg.norm(tr.acceleration(ts), axis=1)) <= lim.a_max_mps2 * (1 + 1e-6)
+
+
+@settings(max_examples=20, deadline=None)
+@given(kinds=st.lists(st.sampled_from(["emergency", "evasive", "nominal"]), min_size=1, max_size=12))
+def test_the_interrupted_plan_is_the_one_the_running_escape_interrupted(kinds):
+    """FollowerState.interrupted over any sequence of installs: while an escape runs (re-aimed
+    or not) it is the last plan installed before the escape began, else None, so a return hands
+    back only onto the plan its own e2 interrupted (planner_moves.resume_from_escape). The
+    interrupted_kept mutant (the plan outlives its escape) survived the obligations, paper-3's
+    quick sweep and the tests."""
+    from ebca.model.planner import Plan
+    from ebca.model.simulator import Simulator
+    from ebca.model.spec import load_spec
+    from ebca.spec import SCENARIOS
+
+    w = Simulator(load_spec(SCENARIOS / "paper-3.toml")).world
+    f = w.follower
+    assert f.plan.kind != "emergency"
+    history = [f.plan]  # every plan flown, the initial one first
+    for i, kind in enumerate(kinds):
+        rules._install(w, 0.1 * (i + 1), Plan(f.nominal, kind, np.inf, 2.0, (0.0, 0.0, 0.0), 1.0, True))
+        history.append(f.plan)
+        if kind != "emergency":
+            assert f.interrupted is None
+            continue
+        start = len(history) - 1  # the first plan of the escape now running
+        while history[start - 1].kind == "emergency":
+            start -= 1
+        assert f.interrupted is history[start - 1]
