@@ -815,7 +815,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("check", help="discharge the proof obligations and run the adversarial sweep")
     p.add_argument("spec", nargs="?", default=None,
                    help="spec file or shipped scenario name (default: paper-3; its default sweep of 648 "
-                        "runs takes ~90 s on 2 cores)")
+                        "runs takes ~110 s on 2 cores)")
     p.add_argument("--method", choices=("earlier", "proposed"))
     size = p.add_mutually_exclusive_group()
     size.add_argument("--grid", choices=("quick", "full"), default=None,
