@@ -1011,3 +1011,36 @@ def test_a_retimed_plan_is_reported_to_arrive_when_it_gets_there(delay, start, a
         assert np.isfinite(t_arr)
         assert np.linalg.norm(tr.position(t_arr) - nominal.destination_m) <= 1e-6
         assert np.linalg.norm(tr.position(t_arr - 0.2) - nominal.destination_m) > 1e-9  # (a smooth stop)
+
+
+@settings(max_examples=30, deadline=None)
+@given(cross=st.floats(0.2, 0.9), t_cross_frac=st.floats(0.1, 1.2), lspeed=st.floats(0.2, 0.8),
+       side=st.sampled_from([-1.0, 1.0]), frac=st.floats(0.0, 0.5))
+@example(cross=0.6, t_cross_frac=0.55, lspeed=0.5, side=1.0, frac=0.1)
+def test_every_minimum_time_run_offered_keeps_the_clearance_up_to_its_own_arrival(
+        cross, t_cross_frac, lspeed, side, frac):
+    """A leader plan that crosses the nominal's segment: every minimum-time run offered
+    (planner_moves.min_time_runs) stays at least the required clearance (s_bar + 2 e_bar + the
+    margin) from the leader's plan from its hand-over to its own arrival, up to what the
+    planner's coarse grid can see between its samples (both speeds times half its step)."""
+    from ebca.model.planner import arrival_s
+    from ebca.model.planner_moves import min_time_runs
+
+    start, length, cruise = np.array([0.0, 0.0, 1.0]), 6.0, 0.5
+    nominal = StraightWithStop(start, start + np.array([length, 0.0, 0.0]), cruise, 0.5)
+    lim = _limits()
+    t_now = frac * nominal.arrival_time_s
+    x = cross * length
+    t_cross = t_now + t_cross_frac * (nominal.arrival_time_s - t_now)
+    reach = lspeed * 40.0  # the leader crosses the segment at x at t_cross, perpendicular to it
+    p0 = np.array([x, -side * lspeed * t_cross, 1.0])
+    leader = Polyline(np.array([p0, p0 + np.array([0.0, side * reach, 0.0])]), lspeed)
+    plans = min_time_runs(t_now, nominal, nominal, leader, lim, nominal.arrival_time_s)
+    req = lim.clearance_required_m + lim.margin_m
+    slack = (lim.v_max_mps + lspeed) * 0.5 * max(lim.grid_dt_s, 0.1) + 1e-3
+    for plan in plans:
+        tr = plan.trajectory
+        t_arr = arrival_s(tr, np.inf)
+        ts = np.linspace(t_now + plan.blend_s, t_arr, 800)
+        gap = np.linalg.norm(tr.position(ts) - leader.position(ts), axis=1)
+        assert gap.min() >= req - slack, (gap.min(), req, plan)
