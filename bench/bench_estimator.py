@@ -22,9 +22,9 @@ The decompose mode replaces one part of the estimator at a time by the generator
 SNR floor, the line, its margin only, the delay map, the look-ahead distance, all of them) and
 prints the median tau_max / true delay of each beside the oracle's, overall and by phase.
 
-The tau mode scores tau_max only (one-way delays + SNR), before (TAU_DITHER, TAU_DECODED off:
-the plain conformal rank over the clamped pairs) and after (the dithered rank, and the tail
-conditioned on decoding) in one run, on every seed range given.
+The tau mode scores tau_max only (one-way delays + SNR), before (TAU_FLAGS off: session 9's code)
+and after (session 10: the SNR floor at least the extrapolation from the lowest decoded SNRs) in
+one run, on every seed range given, the oracle beside.
 
 The delta mode scores delta_max only (the tau side stubbed out: delta_max does not depend on
 it), on every seed range given, before (session 8: the session-9 rules S9_FLAGS off) and after
@@ -514,16 +514,22 @@ def _tau_score(truth, m, est) -> tuple[float, float, float]:
     return cov, float(np.median(tau[ok] / true)), float(np.median(const / true))
 
 
+# the tau mode's "before" has these off (session 9's shipped code), "after" on: the SNR floor at
+# least the extrapolation from the lowest decoded SNRs before the floor's rank exists (session 10)
+TAU_FLAGS = ("FLOOR_TAIL",)
+
+
 def tau_table(channels: int, n: int, firsts: list[int]) -> None:
-    """tau_max before (TAU_DITHER and TAU_DECODED off: the plain conformal rank over the clamped
-    pairs) and after (the dithered rank; the tail conditioned on decoding where nearly every pair
-    is from no farther) in one run, one-way delays + SNR, no spec; per seed range the counts of
-    the aims. dec = the share of the queries the decoded tail answered."""
+    """tau_max before (TAU_FLAGS off: session 9's code, the floor extrapolated from the median
+    only) and after (TAU_FLAGS on: the floor at least the lowest SNRs' extrapolation) in one run,
+    one-way delays + SNR, no spec; per seed range the counts of the aims, the oracle beside.
+    dec = the share of the queries the decoded tail answered."""
     from ebca.model import estimator as est_mod
     total = {"before": [0, 0, 0, 1.0], "after": [0, 0, 0, 1.0]}  # <= 1.6, beats const, moving, min cov
+    orac_total = [0, 0]  # moving channels whose oracle is <= 1.6, below the constant
     for first in firsts:
         print(f"tau_max, confidence {CONFIDENCE}, {n} messages, one-way delays + SNR, seeds {first}.."
-              f"{first + channels - 1}: before (plain rank, clamped) | after (dithered rank, decoded)")
+              f"{first + channels - 1}: before ({', '.join(TAU_FLAGS)} off) | after (on)")
         print(f"{'seed':>4} {'cov':>7} {'tight':>5} {'const':>5} | {'cov':>7} {'tight':>5} {'const':>5} "
               f"{'dec':>4} | {'orac':>5}  channel")
         counts = {"before": [0, 0, 0, 1.0], "after": [0, 0, 0, 1.0]}
@@ -532,7 +538,8 @@ def tau_table(channels: int, n: int, firsts: list[int]) -> None:
             m = generate(truth, n, seed)
             cols = []
             for label, on in (("before", False), ("after", True)):
-                est_mod.TAU_DITHER = est_mod.TAU_DECODED = on
+                for flag in TAU_FLAGS:
+                    setattr(est_mod, flag, on)
                 est = _estimator(truth)
                 cov, tight, const = _tau_score(truth, m, est)
                 c = counts[label]
@@ -542,11 +549,15 @@ def tau_table(channels: int, n: int, firsts: list[int]) -> None:
                     c[1] += int(tight < const)
                     c[2] += 1
                 cols.append(f"{cov:7.4f} {tight:5.3f} {const:5.3f}")
-            est_mod.TAU_DITHER = est_mod.TAU_DECODED = True
+            for flag in TAU_FLAGS:
+                setattr(est_mod, flag, True)
             cols[1] += f" {est.decoded_answered / n:4.2f}"
             ok = m.delivered
             q = oracle_tau(truth, m.mean_snr_db[ok], CONFIDENCE, seed=seed)
             orac = float(np.median(q / m.delay_s[ok]))
+            if truth.distance_varying:
+                orac_total[0] += int(orac <= 1.6)
+                orac_total[1] += int(orac < const)
             print(f"{seed:4d} {cols[0]} | {cols[1]} | {orac:5.3f}  {truth.describe()}")
             sys.stdout.flush()
         for label, c in counts.items():
@@ -557,6 +568,8 @@ def tau_table(channels: int, n: int, firsts: list[int]) -> None:
     for label, c in total.items():
         print(f"all ranges, {label}: min coverage {c[3]:.4f}; moving <= 1.6 in {c[0]}/{c[2]}, "
               f"better than the constant in {c[1]}/{c[2]}")
+    print(f"all ranges, the oracle (the truth's own quantile): moving <= 1.6 in {orac_total[0]}, better than "
+          f"the constant in {orac_total[1]}")
 
 
 class _Truthful(_Recording):

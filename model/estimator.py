@@ -124,6 +124,12 @@ SHADOW_OUTAGE_RUNS = True
 # the fade-state bound follows the distance trend over the run (_shadow_along_trend)
 SHADOW_TREND = True
 SHADOW_TREND_BELOW_DB = 3.0  # ... down to at most this far below the deepest run start seen
+# before the decoded SNRs are enough for the floor's rank (n < 2 / alpha_floor), the floor is at
+# least the extrapolation from the FLOOR_TAIL_M lowest decoded SNRs (an exponential lower tail, the
+# exact predictive of its scale: _lower_tail_floor), not only the median's: a decoding threshold is
+# a hard cutoff at the lowest SNRs, of which the median's spread says nothing (session 10)
+FLOOR_TAIL = True
+FLOOR_TAIL_M = 20
 
 
 @dataclass(frozen=True)
@@ -725,6 +731,11 @@ class NetworkEstimator:
         # (FLOOR_ALPHA_MAX: at most 0.001 / 2, as at 0.999; proofs/README section 7)
         a_floor = min(self.alpha, 0.001) if FLOOR_ALPHA_MAX else self.alpha
         lo = self.snr_seen.lower(a_floor / 2.0)
+        if FLOOR_TAIL and lo is not None:
+            # before the rank reaches the lowest decoded SNRs: the higher of the median's and the
+            # lowest SNRs' extrapolations (_lower_tail_floor; proofs/README.md section 7, session 10)
+            tail = _lower_tail_floor(self.snr_seen.sorted, a_floor / 2.0)
+            lo = lo if tail is None else max(lo, tail)
         cands = [v for v in (self.snr_floor_prior, lo) if v is not None]
         self._floor_cache = min(cands) if cands else -10.0
         return self._floor_cache
@@ -1350,6 +1361,27 @@ def _median_and_max(v: np.ndarray) -> tuple[float, float]:
         return float(p[hi]), float(p[-1])
     p = np.partition(v, (hi - 1, hi, n - 1))
     return float((p[hi - 1] + p[hi]) / 2.0), float(p[-1])
+
+
+def _lower_tail_floor(sorted_vals: list[float], a: float, m: int = FLOOR_TAIL_M) -> float | None:
+    """A value a new exchangeable draw falls below with probability about a, from the m lowest of
+    the n sorted values, where the rank floor((n + 1) a) does not exist yet (None where it does, or
+    n < 2 m): a new draw is below the m-th lowest with probability m / (n + 1); below it the tail
+    is taken exponential, its scale known only through the m - 1 excesses (sum S) under the m-th
+    lowest, whose exact predictive is P(excess > y) = (1 + y / S)^-(m - 1); so
+    y = S ((m / ((n + 1) a))^(1 / (m - 1)) - 1) under the m-th lowest, never above the lowest.
+    Why exponential: the dB of a faded power gain has an exponential lower tail (Rayleigh: scale
+    10 / ln 10 dB), and a decoding threshold cuts it off, which is lighter (the excesses of a
+    locally uniform density), so the cutoff's floor lands below the threshold."""
+    n = len(sorted_vals)
+    if n < 2 * m or math.floor((n + 1) * a) >= 1:
+        return None
+    top = sorted_vals[m - 1]
+    s = sum(top - v for v in sorted_vals[:m - 1])
+    if s <= 0.0:
+        return float(sorted_vals[0])
+    y = s * ((m / ((n + 1) * a)) ** (1.0 / (m - 1)) - 1.0)
+    return float(min(top - y, sorted_vals[0]))
 
 
 def _rank_upper(v: np.ndarray, n: int, alpha: float) -> float:

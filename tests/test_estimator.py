@@ -1638,3 +1638,144 @@ def test_snr_floor_is_the_same_at_0999_and_not_higher_below():
                 floors[conf, flag] = est._snr_floor()
     assert floors[0.999, True] == floors[0.999, False]
     assert floors[0.9, True] == floors[0.999, True] < floors[0.9, False] - 1.0
+
+
+# ---------------------------------------------------------------- session 10: robustness (item 7), the floor
+def test_robust_absurd_values_in_a_csv_are_counted_by_reason_and_never_used(tmp_path, capsys):
+    """Every kind of absurd value a hand-edited or corrupted file holds gives a counted rejection
+    by reason, the row kept in the output (used = 0), and the bounds of the good rows around them
+    are those of the good rows alone: no traceback, nothing half-used."""
+    good = [f"{0.1 * i:.1f},{3.0 + 0.01 * i:.2f},{0.05 + 0.0001 * i:.6f},1,{25.0 - 0.01 * i:.2f}"
+            for i in range(60)]
+    bad = {"1e400,3,0.3,1,25": "t missing, not a number or negative",
+           "-1,3,0.3,1,25": "t missing, not a number or negative",
+           "9.1,inf,0.3,1,25": "distance_m missing or impossible",
+           "9.2,1e8,0.3,1,25": "distance_m missing or impossible",
+           "9.3,3,0.3,yes,25": "delivered not 0 or 1",
+           "9.4,3": "delivered not 0 or 1",
+           "9.5,3,0.3,1,nan": "snr_db impossible",
+           "9.6,3,1e5,1,25": "rtt_s impossible",
+           "9.7,3,-0.0001,1,25": "rtt_s impossible",
+           "9.8,3,,1,": "delivered without rtt_s, delay_s or snr_db"}
+    src, ref = tmp_path / "m.csv", tmp_path / "ref.csv"
+    header = "t,distance_m,rtt_s,delivered,snr_db\n"
+    src.write_text(header + "\n".join(good[:30] + list(bad) + good[30:]) + "\n")
+    ref.write_text(header + "\n".join(good) + "\n")
+    out, out_ref = tmp_path / "o.csv", tmp_path / "r.csv"
+    assert main(["estimate", str(src), "--out", str(out), "--confidence", "0.99"]) == 0
+    text = capsys.readouterr().out
+    want: dict[str, int] = {}
+    for reason in bad.values():
+        want[reason] = want.get(reason, 0) + 1
+    for reason, k in want.items():
+        assert f"  {k} {reason}\n" in text, (reason, text)
+    assert f"{len(bad)} rejected" in text
+    rows = [r.split(",") for r in out.read_text().splitlines()[1:]]
+    assert len(rows) == len(good) + len(bad)
+    assert sum(r[9] == "0" for r in rows) == len(bad)
+    assert main(["estimate", str(ref), "--out", str(out_ref), "--confidence", "0.99"]) == 0
+    used = [r for r in rows if r[9] == "1"]
+    clean = [r.split(",") for r in out_ref.read_text().splitlines()[1:]]
+    # the good rows after the bad block get the same bounds as without it (the bad rows moved nothing)
+    assert [r[6] for r in used[31:]] == [r[6] for r in clean[31:]]
+
+
+@pytest.mark.parametrize("content", ["t,distance_m,rtt_s,delivered\n0,1,0.1,1\n".encode("utf-16"),
+                                     "t,distance_m,rtt_s,delivered,d\u00e9lai\n0,1,0.1,1,2\n".encode("latin-1"),
+                                     b"t,distance_m,rtt_s,delivered\r\n" + bytes(range(256)) * 4],
+                         ids=["utf16", "latin1-header", "binary-after-header"])
+def test_robust_non_utf8_csv_files_are_refused_naming_the_file(tmp_path, capsys, content):
+    """A UTF-16 export, a Latin-1 header and binary junk after a header: exit 2 naming the file and
+    what was expected, no output written."""
+    src = tmp_path / "meas.csv"
+    src.write_bytes(content)
+    assert main(["estimate", str(src), "--out", str(tmp_path / "o.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "meas.csv" in err and "UTF-8" in err and not (tmp_path / "o.csv").exists()
+
+
+def test_robust_empty_and_foreign_tlogs_are_refused(tmp_path, capsys):
+    """An empty .tlog and one with no vehicle packets (the stamps of a log, random payload): exit 2."""
+    empty = tmp_path / "empty.tlog"
+    empty.write_bytes(b"")
+    assert main(["estimate", str(empty), "--out", str(tmp_path / "o.csv")]) == 2
+    assert "empty" in capsys.readouterr().err
+    junk = tmp_path / "junk.tlog"
+    rng = np.random.default_rng(3)
+    junk.write_bytes(b"".join(int(1_700_000_000_000_000 + 1000 * i).to_bytes(8, "big")
+                              + rng.bytes(20) for i in range(200)))
+    assert main(["estimate", str(junk), "--out", str(tmp_path / "o.csv")]) == 2
+    assert "junk.tlog" in capsys.readouterr().err and not (tmp_path / "o.csv").exists()
+
+
+@pytest.mark.parametrize("kind", ["far", "jump"])
+def test_robust_distance_glitches_never_make_the_bound_optimistic(kind):
+    """5 % of the rows with a wrong distance (three times the true one, or 50 m more: a GPS glitch,
+    plausible values, not rejected), their SNR and delay true: the true delays stay covered at the
+    confidence (within 2 binomial sd) and the bound is not much lower than without the glitches. A
+    far glitch with a good SNR pulls the line's slope shallow (optimistic farther out); the gate,
+    the look-ahead's rate spike and the slope's margin must absorb it."""
+    truth = replace(draw_truth(np.random.default_rng(11), distance="out_and_back"), jitter="uniform")
+    m = generate(truth, 1600, 11)
+    clean = NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=0.99))
+    dirty = NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=0.99))
+    rng = np.random.default_rng(1)
+    tc, td = [], []
+    for i in range(len(m)):
+        d, t = float(m.distance_m[i]), float(m.t_s[i])
+        tc.append(clean.bounds(d, lookahead_s=0.0).tau_max_s)
+        td.append(dirty.bounds(d, lookahead_s=0.0).tau_max_s)
+        dd = (3.0 * d if kind == "far" else d + 50.0) if rng.random() < 0.05 else d
+        if not m.delivered[i]:
+            clean.lost(t, d)
+            dirty.lost(t, dd)
+            continue
+        clean.delivered(t, d, float(m.snr_db[i]), delay_s=float(m.delay_s[i]))
+        dirty.delivered(t, dd, float(m.snr_db[i]), delay_s=float(m.delay_s[i]))
+    ok = m.delivered
+    tc, td, true = np.array(tc)[ok], np.array(td)[ok], m.delay_s[ok]
+    assert np.mean(true <= td) >= 0.99 - 2.0 * math.sqrt(0.99 * 0.01 / ok.sum())
+    both = np.isfinite(tc) & np.isfinite(td)
+    assert both.mean() > 0.9 and np.median(td[both] / tc[both]) >= 0.95
+
+
+def _cut_rayleigh_db(rng, n: int, line_db: float, thr_db: float | None) -> np.ndarray:
+    """n decoded SNRs (dB): a Rayleigh fade on the line, those below the threshold not decoded."""
+    out = np.empty(0)
+    while len(out) < n:
+        x = line_db + 10.0 * np.log10(rng.exponential(1.0, 4 * n))
+        out = np.concatenate((out, x if thr_db is None else x[x >= thr_db]))
+    return out[:n]
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(40, 1900), line=st.floats(3.0, 30.0),
+       thr=st.floats(0.0, 6.0))
+def test_lower_tail_floor_is_below_a_hard_threshold_and_the_lowest_value(seed, n, line, thr):
+    """Decoded SNRs cut off at a threshold (the case the tail floor is for): the floor extrapolated
+    from the lowest SNRs is never above the lowest one, and lies under the threshold itself (the
+    clamp then values every deeper fade at a delay no smaller than a decoded message's); from
+    2 / a values on the rank answers (None)."""
+    from ebca.model.estimator import _lower_tail_floor
+
+    rng = np.random.default_rng(seed)
+    thr = min(thr, line - 1.0)
+    v = sorted(_cut_rayleigh_db(rng, n, line, thr).tolist())
+    f = _lower_tail_floor(v, 0.0005)
+    assert f is not None and f <= v[0]
+    assert f <= thr + 1e-9 or v[19] - v[0] > 3.0  # a cutoff visible in the lowest 20: below it
+    assert _lower_tail_floor(sorted(_cut_rayleigh_db(rng, 2000, line, thr).tolist()), 0.0005) is None
+
+
+def test_lower_tail_floor_misses_about_its_level_on_an_uncut_fading_tail():
+    """Without a threshold in reach (the lowest SNRs are the fading's own tail), the share of new
+    draws below the floor is about its level a on average over samples (the exponential
+    predictive; a wrong sign or scale would put it far off), at several sample sizes."""
+    from ebca.model.estimator import _lower_tail_floor
+
+    rng = np.random.default_rng(0)
+    ref = np.sort(_cut_rayleigh_db(rng, 400_000, 20.0, None))
+    for n in (100, 400, 1500):
+        miss = [np.searchsorted(ref, _lower_tail_floor(sorted(_cut_rayleigh_db(rng, n, 20.0, None).tolist()),
+                                                       0.0005)) / len(ref) for _ in range(150)]
+        assert 0.0001 < float(np.mean(miss)) < 0.0008, (n, float(np.mean(miss)))
