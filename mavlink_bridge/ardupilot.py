@@ -6,17 +6,34 @@
   BODY_OFFSET_NED are accepted.
 * No proof of life for position targets (GUID_TIMEOUT, 3 s, applies to velocity and
   acceleration targets only): a companion that stalls leaves the copter on the last
-  target, so the bridge's own hold is what stops it.
+  target, so the bridge's own hold is what stops it. A position + velocity + acceleration
+  target (what the bridge sends) keeps its position after GUID_TIMEOUT and loses its velocity
+  and acceleration (ModeGuided::posvelaccel_control_run zeroes them): the copter flies to the
+  last position sent and hovers there.
+* Type masks (GCS_Mavlink.cpp): a group is ignored when any of its bits is set; a frame or a
+  combination GUIDED does not take stops the copter (mode_guided.init: brake to hover) instead
+  of being dropped (setpoint.ardupilot_rejection_reason).
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
 from .dynamics import Target
 from .mav import mavlink
-from .px4 import _result, _target_of
-from .setpoint import ARDUPILOT_FRAMES, POS_BITS, Setpoint, from_message, rejection_reason
+from .px4 import _result, _target_of, refused
+from .setpoint import (
+    ACC_BITS,
+    ARDUPILOT_FRAMES,
+    MASK_VEL,
+    POS_BITS,
+    VEL_BITS,
+    Setpoint,
+    ardupilot_rejection_reason,
+    from_message,
+)
 
 __all__ = ["ARDUPILOT", "ArduPilotBehaviour", "COPTER_MODES"]
 
@@ -32,6 +49,10 @@ class _ArduPilotBridge:
     frames = ARDUPILOT_FRAMES
     stream_before_entry = False  # setpoints before GUIDED and the takeoff are ignored anyway
     offboard_timeout_s = GUID_TIMEOUT_S  # the bridge's reports go stale after this (realtime.StaleReport)
+    # what the vehicle does once the bridge falls silent (autopilot-facts.md, GUID_TIMEOUT)
+    after_silence = ("ArduCopter stays in GUIDED on the last target, the braked rest point (position "
+                     f"targets have no proof-of-life timeout; GUID_TIMEOUT = {GUID_TIMEOUT_S:g} s ends only "
+                     "its velocity and acceleration)")
 
     @staticmethod
     def default_url(instance: int = 0) -> str:
@@ -51,10 +72,12 @@ class _ArduPilotBridge:
 
         res = link.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED)
         say(f"DO_SET_MODE GUIDED: {_result(res)}")
+        refused(res, "GUIDED")
         link.wait(lambda v: self.in_control(v.custom_mode), 3.0, "HEARTBEAT reporting GUIDED")
         if not link.view.armed:
             res = link.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
             say(f"ARM: {_result(res)}")
+            refused(res, "arming")
             link.wait(lambda v: v.armed, 3.0, "HEARTBEAT reporting armed")
         res = link.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, takeoff_alt_m)
         say(f"TAKEOFF to {takeoff_alt_m:.2f} m: {_result(res)}")
@@ -111,12 +134,17 @@ class ArduPilotBehaviour:
 
     def on_setpoint(self, now: float, msg, state=None) -> None:
         sp = from_message(msg)
-        if rejection_reason(sp, self.frames) is not None:
-            self.dropped += 1
-            return
         if self.mode_num != GUIDED or not self.airborne:
             self.ignored += 1  # outside GUIDED, or before the takeoff: ignored
             return
+        if ardupilot_rejection_reason(sp) is not None:  # GUIDED stops: zero velocity, a brake to hover
+            self.dropped += 1
+            self.setpoint, self.last_sp_s = Setpoint((0.0, 0.0, 0.0), type_mask=MASK_VEL), now
+            return
+        mask = sp.type_mask  # any bit of a group set ignores the whole group (GCS_Mavlink.cpp)
+        for bits in (POS_BITS, VEL_BITS, ACC_BITS):
+            mask |= bits if mask & bits else 0
+        sp = dataclasses.replace(sp, type_mask=mask)
         if sp.frame != mavlink.MAV_FRAME_LOCAL_NED and state is not None:  # offsets from here, yaw 0
             base = state.position_ned_m if sp.type_mask & POS_BITS != POS_BITS else np.zeros(3)
             sp = Setpoint(tuple(np.asarray(sp.position_ned_m) + base), sp.velocity_ned_mps,
@@ -173,8 +201,10 @@ class ArduPilotBehaviour:
                 return Target(p.copy())
             if self.setpoint is not None:
                 t = _target_of(self.setpoint)
-                if t.position_ned_m is None and now - self.last_sp_s > GUID_TIMEOUT_S:
-                    return Target(None, np.zeros(3))  # velocity/accel targets time out
+                timed_out = now - self.last_sp_s > GUID_TIMEOUT_S
+                if timed_out and (t.velocity_ned_mps is not None or t.accel_ned_mps2 is not None):
+                    # velocity and acceleration time out, a position is kept (posvelaccel_control_run)
+                    return Target(t.position_ned_m, np.zeros(3) if t.position_ned_m is None else None)
                 return t
             if self.takeoff_alt_m is not None:
                 return Target(np.array([hold[0], hold[1], -self.takeoff_alt_m]))

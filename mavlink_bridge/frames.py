@@ -3,15 +3,18 @@
 ENU (x east, y north, z up) and NED (x north, y east, z down) differ by the involution
 (a, b, c) -> (b, a, -c), applied alike to positions, velocities and accelerations.
 A vehicle's local frame is placed in the model frame by an offset (ENU, metres).
+Headings: ENU yaw is counted from east, counter-clockwise; NED yaw (MAVLink's ``yaw``) from
+north, clockwise; each is pi/2 minus the other (the same involution), wrapped to [-pi, pi).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["enu_to_ned", "ned_to_enu", "LocalFrame"]
+__all__ = ["enu_to_ned", "ned_to_enu", "enu_yaw_to_ned", "ned_yaw_to_enu", "LocalFrame"]
 
 _SWAP = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
@@ -24,6 +27,16 @@ def enu_to_ned(v) -> np.ndarray:
 def ned_to_enu(v) -> np.ndarray:
     """A vector (or an (n, 3) array) from NED to ENU (the same involution)."""
     return np.asarray(v, dtype=float) @ _SWAP.T
+
+
+def enu_yaw_to_ned(yaw_enu_rad: float) -> float:
+    """A heading from ENU (from east, counter-clockwise) to NED (from north, clockwise), rad."""
+    return (math.pi / 2 - float(yaw_enu_rad) + math.pi) % (2 * math.pi) - math.pi
+
+
+def ned_yaw_to_enu(yaw_ned_rad: float) -> float:
+    """A heading from NED to ENU (the same involution), rad in [-pi, pi)."""
+    return enu_yaw_to_ned(yaw_ned_rad)
 
 
 @dataclass(frozen=True)

@@ -381,6 +381,10 @@ def _watch(cfg: MissionConfig, link: Link, rules, stream: SetpointStream, planne
                 if stale is not None:
                     stream.hold(stale)
                     stale_at = now if stale_at is None else stale_at
+            dead = [s for s in (stream, leader[3] if leader else None) if s is not None and not s.is_alive()]
+            if dead:  # nothing streams any more: the autopilot's own failsafe acts (px4.py, ardupilot.py)
+                return MissionResult("link", f"the setpoint stream stopped ({dead[0].stats.error}): mission "
+                                     "stopped", EXIT_CODES["link"])
             if planner.error is not None:
                 stream.hold(f"the planner failed: {planner.error!r}")
                 if isinstance(planner.error, StaleReport) and stale_at is None:
@@ -451,8 +455,9 @@ def _leave(cfg: MissionConfig, link: Link, rules, stream: SetpointStream, result
     while stream.held and not stream.hold_settled() and clock() < deadline:
         time.sleep(0.02)
     cfg.say(result.message)
-    if result.reason == "vehicle lost":
-        return  # nobody to command; the autopilot's own failsafe acts
+    if result.reason == "vehicle lost":  # nobody to command; the autopilot's own failsafe acts
+        cfg.say(f"streaming stops after the brake: {rules.after_silence}")
+        return
     try:
         mode = rules.leave(link, cfg.on_exit)
         cfg.say(f"left for {mode}")

@@ -50,6 +50,10 @@ class _Px4Bridge:
     frames = PX4_FRAMES
     stream_before_entry = True  # PX4 needs the stream running before OFFBOARD
     offboard_timeout_s = COM_OF_LOSS_T_S  # the bridge's reports go stale after this (realtime.StaleReport)
+    # what the vehicle does once the bridge falls silent (autopilot-facts.md, PX4 offboard loss)
+    after_silence = (f"PX4 leaves OFFBOARD COM_OF_LOSS_T = {COM_OF_LOSS_T_S:g} s after the last setpoint "
+                     "(the braked rest point) for its offboard-loss failsafe (COM_OBL_RC_ACT; AUTO.RTL in "
+                     "the default SIH setup)")
 
     @staticmethod
     def default_url(instance: int = 0) -> str:
@@ -75,10 +79,12 @@ class _Px4Bridge:
         res = link.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                            MAIN_OFFBOARD)
         say(f"DO_SET_MODE OFFBOARD: {_result(res)}")
+        refused(res, "OFFBOARD")
         link.wait(lambda v: self.in_control(v.custom_mode), 3.0, "HEARTBEAT reporting OFFBOARD")
         if not link.view.armed:
             res = link.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
             say(f"ARM: {_result(res)}")
+            refused(res, "arming")
             link.wait(lambda v: v.armed, 3.0, "HEARTBEAT reporting armed")
 
     def leave(self, link, how: str) -> str:
@@ -97,6 +103,19 @@ def _result(code: int) -> str:
     from .mav import COMMAND_RESULT_NAMES
 
     return COMMAND_RESULT_NAMES.get(code, str(code))
+
+
+REFUSALS = frozenset({mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_UNSUPPORTED, mavlink.MAV_RESULT_FAILED})
+
+
+def refused(result: int, what: str) -> None:
+    """Stop at a COMMAND_ACK that refuses (DENIED, UNSUPPORTED, FAILED): the mode or the arming
+    will not come, so waiting for the HEARTBEAT to show it only hides why. Any other result
+    (ACCEPTED, IN_PROGRESS, TEMPORARILY_REJECTED) is not proof either way: the HEARTBEAT decides."""
+    from .link import LinkError
+
+    if result in REFUSALS:
+        raise LinkError(f"{what} refused by the autopilot (COMMAND_ACK {_result(result)})")
 
 
 class Px4Behaviour:

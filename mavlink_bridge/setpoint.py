@@ -18,7 +18,8 @@ import numpy as np
 from .mav import mavlink
 
 __all__ = ["Setpoint", "MASK_POS", "MASK_VEL", "MASK_POS_VEL", "MASK_POS_VEL_ACC",
-           "rejection_reason", "send_setpoint", "from_message", "PX4_FRAMES", "ARDUPILOT_FRAMES"]
+           "rejection_reason", "ardupilot_rejection_reason", "send_setpoint", "from_message", "PX4_FRAMES",
+           "ARDUPILOT_FRAMES"]
 
 _X, _Y, _Z = 1, 2, 4
 _VX, _VY, _VZ = 8, 16, 32
@@ -46,6 +47,7 @@ class Setpoint:
     accel_ned_mps2: tuple[float, float, float] = (0.0, 0.0, 0.0)
     type_mask: int = MASK_POS_VEL_ACC
     frame: int = mavlink.MAV_FRAME_LOCAL_NED
+    yaw_ned_rad: float = 0.0  # used only where the mask clears YAW (the bridge's 3072 ignores it)
 
     @staticmethod
     def full(p, v, a) -> Setpoint:
@@ -70,6 +72,28 @@ def rejection_reason(sp: Setpoint, frames: frozenset[int] = PX4_FRAMES) -> str |
     for k, x in enumerate(values):  # bits 0..8 in the order x y z vx vy vz ax ay az
         if not sp.type_mask & (1 << k) and not math.isfinite(x):
             return "a used field is not a finite number"
+    if not sp.type_mask & YAW and not math.isfinite(sp.yaw_ned_rad):
+        return "a used field is not a finite number"
+    return None
+
+
+def ardupilot_rejection_reason(sp: Setpoint) -> str | None:
+    """Why ArduCopter's GUIDED mode would not take this setpoint (None: it does).
+
+    ArduCopter 4.1+ (GCS_Mavlink.cpp, SET_POSITION_TARGET_LOCAL_NED) ignores a whole group when
+    *any* of its bits is set, takes position + velocity (+ acceleration), velocity (+ acceleration),
+    acceleration alone or position alone, and answers every other input (another frame, position
+    with acceleration but no velocity, every group ignored) by stopping: mode_guided.init(), a brake
+    to hover. It does not read the FORCE bit. A used field that is not finite is refused here too."""
+    if sp.frame not in ARDUPILOT_FRAMES:
+        return f"frame {sp.frame} not supported"
+    pos, vel, acc = (not sp.type_mask & bits for bits in (POS_BITS, VEL_BITS, ACC_BITS))
+    if not (vel or (acc and not pos) or (pos and not acc)):
+        return "no position/velocity/acceleration combination ArduCopter takes"
+    used = [v for flag, v in ((pos, sp.position_ned_m), (vel, sp.velocity_ned_mps), (acc, sp.accel_ned_mps2))
+            if flag]
+    if not all(math.isfinite(x) for v in used for x in v):
+        return "a used field is not a finite number"
     return None
 
 
@@ -77,13 +101,13 @@ def send_setpoint(mav, target_system: int, target_component: int, sp: Setpoint, 
     (x, y, z), (vx, vy, vz), (ax, ay, az) = sp.position_ned_m, sp.velocity_ned_mps, sp.accel_ned_mps2
     mav.set_position_target_local_ned_send(time_boot_ms & 0xFFFFFFFF, target_system, target_component,
                                            sp.frame, sp.type_mask, x, y, z, vx, vy, vz, ax, ay, az,
-                                           0.0, 0.0)
+                                           sp.yaw_ned_rad, 0.0)
 
 
 def from_message(msg) -> Setpoint:
     """A SET_POSITION_TARGET_LOCAL_NED or POSITION_TARGET_LOCAL_NED message as a Setpoint."""
     return Setpoint((msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz), (msg.afx, msg.afy, msg.afz),
-                    int(msg.type_mask), int(msg.coordinate_frame))
+                    int(msg.type_mask), int(msg.coordinate_frame), float(msg.yaw))
 
 
 def as_arrays(sp: Setpoint) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -5,7 +5,7 @@ It speaks to the bridge exactly where the real autopilot would (PX4: UDP, sends 
 runs the autopilot's mode and command rules (px4.py / ardupilot.py), flies its dynamics
 (dynamics.py: a position-controlled point mass until the quadrotor model lands) and
 publishes HEARTBEAT (1 Hz), LOCAL_POSITION_NED, ATTITUDE, POSITION_TARGET_LOCAL_NED
-(what it tracks) and COMMAND_ACK. Faults on its link: delay, drop, duplicate,
+(what it tracks), COMMAND_ACK and TIMESYNC answers. Faults on its link: delay, drop, duplicate,
 reorder, freeze.
 """
 
@@ -107,6 +107,7 @@ class SitlVehicle:
         self.intervals_s = {"LOCAL_POSITION_NED": 1.0 / cfg.position_rate_hz, "ATTITUDE": 0.1,
                             "POSITION_TARGET_LOCAL_NED": 1.0 / cfg.position_rate_hz,
                             "HEARTBEAT": 1.0 / cfg.heartbeat_hz}
+        self._default_intervals_s = dict(self.intervals_s)
         self._next = dict.fromkeys(self.intervals_s, self.t0)
         self.frozen = False
         self.foreign = 0
@@ -177,14 +178,19 @@ class SitlVehicle:
             self.mav.command_ack_send(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
         elif kind == "SET_MODE" and isinstance(r, ArduPilotBehaviour):
             r.on_set_mode(now, msg.custom_mode, s)
+        elif kind == "TIMESYNC" and msg.tc1 == 0:  # a request: PX4 and ArduPilot answer with their clock
+            self.mav.timesync_send(int((now - self.t0) * 1e9), msg.ts1)
 
     def _set_interval(self, msg_id: int, interval_us: float) -> int:
         names = {mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "LOCAL_POSITION_NED",
                  mavlink.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE",
                  mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: "POSITION_TARGET_LOCAL_NED"}
-        if msg_id not in names or interval_us == 0:
-            return mavlink.MAV_RESULT_UNSUPPORTED if msg_id not in names else mavlink.MAV_RESULT_ACCEPTED
-        self.intervals_s[names[msg_id]] = 1e9 if interval_us < 0 else max(interval_us * 1e-6, 0.005)
+        if msg_id not in names:
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        name = names[msg_id]  # MAVLink: -1 stops the message, 0 restores its default rate
+        default = self._default_intervals_s[name]
+        self.intervals_s[name] = 1e9 if interval_us < 0 else default if interval_us == 0 else \
+            max(interval_us * 1e-6, 0.005)
         return mavlink.MAV_RESULT_ACCEPTED
 
     # ------------------------------------------------------------------ outputs
@@ -209,7 +215,8 @@ class SitlVehicle:
             elif name == "POSITION_TARGET_LOCAL_NED" and r.setpoint is not None:
                 sp = r.setpoint
                 self.mav.position_target_local_ned_send(boot_ms, sp.frame, sp.type_mask, *sp.position_ned_m,
-                                                        *sp.velocity_ned_mps, *sp.accel_ned_mps2, 0.0, 0.0)
+                                                        *sp.velocity_ned_mps, *sp.accel_ned_mps2,
+                                                        sp.yaw_ned_rad, 0.0)
 
     # ------------------------------------------------------------------ the loop
     def step(self, now: float) -> None:

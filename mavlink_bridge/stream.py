@@ -6,9 +6,13 @@ more than a period late is skipped, not replayed in a burst. Each tick samples t
 setpoint source (the follower's C^4 plan at the present time), passes it through the
 runtime monitor and sends it in the vehicle's frame. If the planner has missed 2
 periods (the source says it is not current at two consecutive ticks), or the monitor
-rejects a setpoint, or the mission asks, the stream latches a hold: from the last
-setpoint sent it brakes to rest within a_F,max (model.trajectory.Flee.braking's
-profile) and keeps sending that point, so the vehicle never flies a stale target.
+rejects a setpoint, or the setpoint source or the monitor raises (a planner that fails
+mid-plan), or the mission asks, the stream latches a hold: from the last setpoint sent
+it brakes to rest within a_F,max (model.trajectory.Flee.braking's profile) and keeps
+sending that point, so the vehicle never flies a stale target. A failing send (the
+socket gone) is counted and the loop goes on; nothing the loop calls can end the thread
+silently: an error it cannot hold on is kept in ``StreamStats.error`` and the mission's
+watch stops on a dead stream.
 The thread asks for SCHED_FIFO (as on a companion computer) and runs without it where
 the OS refuses; the stats say which.
 """
@@ -25,7 +29,7 @@ from ebca.model.trajectory import SMOOTHSTEP_MAX_D1, Flee
 
 from .frames import LocalFrame, enu_to_ned
 from .mav import send_heartbeat
-from .setpoint import Setpoint, rejection_reason, send_setpoint
+from .setpoint import ARDUPILOT_FRAMES, Setpoint, ardupilot_rejection_reason, rejection_reason, send_setpoint
 
 __all__ = ["SetpointStream", "StreamStats", "sleep_until", "HOLD_AFTER_MISSED"]
 
@@ -59,6 +63,8 @@ class StreamStats:
     not_sent_invalid: int = 0
     monitor_fallbacks: int = 0
     hold: dict | None = None
+    send_errors: int = 0                                      # sends that raised OSError (counted, not fatal)
+    error: str | None = None                                  # what ended the loop, if anything did
     log: list[dict] = field(default_factory=list)             # model t, p, v, a, held (ENU)
 
 
@@ -127,9 +133,13 @@ class SetpointStream(threading.Thread):
             if self._misses >= HOLD_AFTER_MISSED:
                 self.hold(f"the planner missed {self._misses} periods", now)
         if self._held is None and self.source is not None:
-            sample = self.source(now)
-            if self.monitor is not None:
-                verdict = self.monitor.check(self.model_time(now), *sample)
+            try:
+                sample = self.source(now)
+                verdict = None if self.monitor is None else self.monitor.check(self.model_time(now), *sample)
+            except Exception as exc:  # noqa: BLE001 - a planner failing mid-plan: hold, say why
+                self.hold(f"the setpoint source failed: {exc!r}", now)
+                verdict = None
+            if verdict is not None:
                 if not verdict.ok:
                     self.stats.monitor_fallbacks += 1
                     self.stats.log.append({"monitor": list(verdict.reasons), "t": self.model_time(now),
@@ -155,6 +165,22 @@ class SetpointStream(threading.Thread):
             pass  # not permitted: the ordinary scheduler, said so in the stats
 
     def run(self) -> None:
+        try:
+            self._loop()
+        except BaseException as exc:  # noqa: BLE001 - kept for the mission's watch, which stops on it
+            self.stats.error = repr(exc)
+            self.say(f"setpoint stream stopped by an error: {exc!r}")
+
+    def _send(self, fn, *args) -> bool:
+        """One packet out; False (counted) when the socket refuses it: the next tick tries again."""
+        try:
+            self.link.send(fn, *args)
+            return True
+        except OSError:
+            self.stats.send_errors += 1
+            return False
+
+    def _loop(self) -> None:
         self._go_realtime()
         t_start = self.clock()
         k, next_hb = 0, t_start
@@ -170,8 +196,8 @@ class SetpointStream(threading.Thread):
                 self.stats.skipped_ticks += missed
                 k += missed
             if now >= next_hb:
-                self.link.send(send_heartbeat, self.link.mav)
-                self.stats.heartbeat_s.append(self.clock())
+                if self._send(send_heartbeat, self.link.mav):
+                    self.stats.heartbeat_s.append(self.clock())
                 next_hb += HEARTBEAT_PERIOD_S
             if not self.sending.is_set():
                 continue
@@ -182,12 +208,14 @@ class SetpointStream(threading.Thread):
         (p, v, a), held = self._choose(now)  # the decision: the plan sampled, the monitor passed
         t_decide = self.clock()
         sp = Setpoint.full(self.frame.to_local(p), enu_to_ned(v), enu_to_ned(a))
-        if rejection_reason(sp, self.frames) is not None:  # never send what the autopilot drops
+        ardupilot = self.frames == ARDUPILOT_FRAMES  # never send what the autopilot drops or stops on
+        if rejection_reason(sp, self.frames) is not None or (ardupilot and ardupilot_rejection_reason(sp)):
             self.stats.not_sent_invalid += 1
             return
         view = self.link.view
-        self.link.send(send_setpoint, self.link.mav, view.system_id or 1, view.component_id, sp,
-                       int((now - self._t_boot) * 1000))
+        if not self._send(send_setpoint, self.link.mav, view.system_id or 1, view.component_id, sp,
+                          int((now - self._t_boot) * 1000)):
+            return
         t_wire = self.clock()
         if self._first_sent_s is None:
             self._first_sent_s = t_wire

@@ -242,19 +242,26 @@ def test_frozen_vehicle_stops_the_mission_cleanly():
     v, url = px4_vehicle()
     try:
         msgs: list[str] = []
+        frozen: list[float] = []
+
+        def freeze() -> None:
+            frozen.append(time.monotonic())
+            v.freeze()
 
         def say(m: str) -> None:
             msgs.append(m)
             if m.startswith("mission:"):
-                threading.Timer(0.2, v.freeze).start()
+                threading.Timer(0.2, freeze).start()
 
         cfg = mission(url, 12.0)
         cfg.say = say
-        t0 = time.monotonic()
         res = run_mission(cfg)
         assert res.reason == "vehicle lost" and res.exit_code == 3, res.message
         assert "no HEARTBEAT" in res.message
-        assert time.monotonic() - t0 < 12.0
+        # stopped by the lost HEARTBEAT (3 s) and the brake (<= 3 s), long before the 12-s horizon (timed
+        # from the freeze: the bring-up before it took 13 s in all on a loaded machine)
+        assert time.monotonic() - frozen[0] < 9.0
+        assert any("streaming stops after the brake: PX4 leaves OFFBOARD" in m for m in msgs), msgs[-3:]
     finally:
         v.stop()
 

@@ -1,0 +1,624 @@
+"""The bridge against the documented autopilot rules and independent MAVLink peers.
+
+Three kinds of test: the built-in vehicle's PX4 and ArduPilot rules on a synthetic clock
+(no sockets: every claim of autopilot-facts.md checked over many generated cases), the
+bridge's own fail-safes with injected faults, and MAVSDK's C++ MAVLink stack (libmav) as
+an independent peer on loopback UDP, every wait bounded.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+from ebca.mavlink_bridge.ardupilot import ARDUPILOT, GUID_TIMEOUT_S, GUIDED, ArduPilotBehaviour
+from ebca.mavlink_bridge.frames import LocalFrame, enu_to_ned, enu_yaw_to_ned, ned_to_enu, ned_yaw_to_enu
+from ebca.mavlink_bridge.link import LinkError, VehicleView
+from ebca.mavlink_bridge.mav import mavlink
+from ebca.mavlink_bridge.px4 import (
+    COM_OF_LOSS_T_S,
+    MAIN_AUTO,
+    MAIN_OFFBOARD,
+    PX4,
+    SUB_LOITER,
+    Px4Behaviour,
+    px4_custom_mode,
+    px4_mode_name,
+)
+from ebca.mavlink_bridge.setpoint import (
+    ACC_BITS,
+    MASK_POS_VEL_ACC,
+    POS_BITS,
+    PX4_FRAMES,
+    VEL_BITS,
+    YAW,
+    Setpoint,
+    from_message,
+    send_setpoint,
+)
+from ebca.mavlink_bridge.stream import SetpointStream
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+finite = st.floats(-1e4, 1e4, allow_nan=False)
+vec = st.tuples(finite, finite, finite)
+ACCEPTED, DENIED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED
+
+
+class _Buf:
+    def __init__(self) -> None:
+        self.data = b""
+
+    def write(self, b: bytes) -> None:
+        self.data += b
+
+
+class _State:
+    """What the autopilot rules read of the vehicle's state."""
+
+    def __init__(self, p=(0.0, 0.0, -2.0), on_ground=False) -> None:
+        self.position_ned_m, self.on_ground = np.asarray(p, float), on_ground
+
+
+def _sp_msg(mask=MASK_POS_VEL_ACC, frame=1, p=(1.0, 2.0, -3.0), v=(0.5, -0.5, 0.1), a=(0.2, 0.1, 0.0)):
+    return mavlink.MAVLink_set_position_target_local_ned_message(0, 1, 1, frame, mask, *p, *v, *a, 0.0, 0.0)
+
+
+# --------------------------------------------------------------------------- ports and identities
+
+@given(st.integers(0, 50))
+def test_documented_ports_and_urls(i):
+    from ebca.mavlink_bridge.sitl import ardupilot_port, px4_ports
+
+    assert px4_ports(i) == (14540 + i, 14580 + i)  # sends to 14540 + i, listens on 14580 + i
+    assert PX4.default_url(i) == f"udpin:127.0.0.1:{14540 + i}"
+    assert ardupilot_port(i) == 5760 + 10 * i and ARDUPILOT.default_url(i) == f"tcp:127.0.0.1:{5760 + 10 * i}"
+
+
+@given(st.integers(0, 255), st.integers(0, 255), st.integers(0, 0xFFFF))
+def test_px4_custom_mode_bits(main, sub, low):
+    """Main mode in bits 16-23, sub mode in 24-31; only the main mode says OFFBOARD."""
+    mode = px4_custom_mode(main, sub) | low  # the low 16 bits are reserved: never read
+    assert (mode >> 16) & 0xFF == main and (mode >> 24) & 0xFF == sub
+    assert PX4.in_control(mode) == (main == MAIN_OFFBOARD)
+    if main == MAIN_AUTO and sub in (3, 5, 6):
+        assert px4_mode_name(mode) == {3: "AUTO.LOITER", 5: "AUTO.RTL", 6: "AUTO.LAND"}[sub]
+
+
+# --------------------------------------------------------------------------- PX4's offboard rules
+
+def _stream(rules: Px4Behaviour, t_from: float, t_to: float, period_s: float) -> float:
+    """Setpoints from t_from every period_s up to t_to; the time of the last one."""
+    t = t_from
+    last = t
+    while t <= t_to + 1e-12:
+        rules.on_setpoint(t, _sp_msg())
+        last, t = t, t + period_s
+    return last
+
+
+@given(st.floats(0.5, 40.0), st.floats(0.0, 3.0), st.floats(0.0, 0.2))
+def test_px4_offboard_needs_a_2hz_stream_for_1s_before_the_switch(rate_hz, duration_s, after_s):
+    """DO_SET_MODE(OFFBOARD) is accepted only after >= 1 s of setpoints at >= 2 Hz (no gap > 0.5 s)
+    and while they still come; arming in OFFBOARD needs the stream live too."""
+    period = 1.0 / rate_hz
+    assume(abs(period - 0.5) > 1e-6)
+    r, s = Px4Behaviour(), _State(on_ground=True)
+    last = _stream(r, 0.0, duration_s, period)
+    t_cmd = last + min(after_s, 0.45 * period)  # before the next setpoint is due
+    assume(abs(t_cmd - 1.0) > 1e-6)
+    res = r.on_command(t_cmd, mavlink.MAV_CMD_DO_SET_MODE, [1, MAIN_OFFBOARD, 0, 0, 0, 0, 0], s)
+    assert (res == ACCEPTED) == (period < 0.5 and t_cmd >= 1.0), (period, t_cmd)
+    assert (r.mode == "OFFBOARD") == (res == ACCEPTED)
+    if res == ACCEPTED:
+        arm = [1, 0, 0, 0, 0, 0, 0]
+        assert r.on_command(last + 0.6, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, arm, s) == DENIED  # stream gone
+        assert not r.armed
+        last = _stream(r, last + 0.7, last + 0.8, 0.05)
+        assert r.on_command(last, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, arm, s) == ACCEPTED and r.armed
+
+
+@given(st.floats(0.0, 2.0), st.floats(0.01, 0.3))
+def test_px4_offboard_loss_after_com_of_loss_t_and_return(gap_s, resume_after_s):
+    """OFFBOARD holds while the gap is <= COM_OF_LOSS_T (1 s); beyond it PX4 goes to its failsafe
+    (AUTO.RTL in the SIH default); a resumed stream brings OFFBOARD back."""
+    r, s = Px4Behaviour(), _State((5.0, 5.0, -2.0))
+    last = _stream(r, 0.0, 1.2, 0.02)
+    assert r.on_command(last, mavlink.MAV_CMD_DO_SET_MODE, [1, MAIN_OFFBOARD, 0, 0, 0, 0, 0], s) == ACCEPTED
+    assert r.on_command(last, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0], s) == ACCEPTED
+    assume(abs(gap_s - COM_OF_LOSS_T_S) > 1e-6)
+    r.tick(last + gap_s, s)
+    lost = gap_s > COM_OF_LOSS_T_S
+    assert r.mode == ("AUTO.RTL" if lost else "OFFBOARD")
+    if lost:
+        home = r.target(last + gap_s, s).position_ned_m  # RTL flies home at its height, not to the setpoint
+        assert np.allclose(home, [0.0, 0.0, -2.0])
+        t = last + gap_s + resume_after_s
+        r.on_setpoint(t, _sp_msg())
+        r.tick(t + 0.01, s)
+        assert r.mode == "OFFBOARD"
+
+
+@given(st.integers(0, 4095), st.sampled_from([0, 1, 7, 8, 9, 11, 21]))
+def test_px4_drops_what_px4_drops(mask, frame):
+    r = Px4Behaviour()
+    r.on_setpoint(0.0, _sp_msg(mask, frame))
+    ok = frame in (1, 8) and (mask & 0x1FF) != 0x1FF and not mask & 512
+    assert (r.accepted, r.dropped) == ((1, 0) if ok else (0, 1))
+    assert (r.setpoint is not None) == ok
+
+
+# --------------------------------------------------------------------------- ArduPilot's guided rules
+
+# (position used, velocity used, acceleration used) combinations ArduCopter 4.1+ takes
+# (GCS_Mavlink.cpp: posvelaccel, velaccel, accel, position; a group is ignored if any of its bits is set)
+_ARDUCOPTER_TAKES = {(1, 1, 1), (1, 1, 0), (0, 1, 1), (0, 1, 0), (0, 0, 1), (1, 0, 0)}
+
+
+def _guided(home=(0.0, 0.0, -2.0)) -> tuple[ArduPilotBehaviour, _State]:
+    r, s = ArduPilotBehaviour(), _State(home, on_ground=False)
+    r.mode_num, r.armed, r.airborne = GUIDED, True, True
+    return r, s
+
+
+@given(st.integers(0, 4095), st.sampled_from([0, 1, 7, 8, 9, 11, 21]))
+def test_ardupilot_type_masks_and_frames_as_arducopter(mask, frame):
+    """A target GUIDED takes is tracked; anything else stops the copter (zero velocity), as
+    mode_guided.init() does, instead of being silently dropped."""
+    r, s = _guided()
+    r.on_setpoint(0.0, _sp_msg(mask, frame), s)
+    used = tuple(int(not mask & bits) for bits in (POS_BITS, VEL_BITS, ACC_BITS))
+    ok = frame in (1, 7, 8, 9) and used in _ARDUCOPTER_TAKES
+    assert (r.accepted, r.dropped) == ((1, 0) if ok else (0, 1)), (used, frame)
+    t = r.target(0.01, s)
+    if ok:
+        assert (t.position_ned_m is not None) == bool(used[0])
+        assert (t.velocity_ned_mps is not None) == bool(used[1])
+    else:
+        assert t.position_ned_m is None and np.allclose(t.velocity_ned_mps, 0.0)  # stop
+
+
+@given(st.sampled_from(sorted(_ARDUCOPTER_TAKES)), st.floats(0.0, 100.0))
+def test_ardupilot_guid_timeout_ends_velocity_and_acceleration_not_position(used, after_s):
+    """GUID_TIMEOUT (3 s) zeroes velocity and acceleration targets; a position is kept for ever
+    (posvelaccel_control_run): a stalled companion leaves the copter at the last position sent."""
+    assume(abs(after_s - GUID_TIMEOUT_S) > 1e-6)
+    mask = MASK_POS_VEL_ACC | sum(bits for u, bits in zip(used, (POS_BITS, VEL_BITS, ACC_BITS), strict=True)
+                                  if not u)
+    r, s = _guided()
+    p, v, a = (1.0, 2.0, -3.0), (0.5, -0.5, 0.1), (0.2, 0.1, 0.0)
+    r.on_setpoint(5.0, _sp_msg(mask, 1, p, v, a), s)
+    t = r.target(5.0 + after_s, s)
+    if used[0]:
+        assert np.allclose(t.position_ned_m, p)
+    else:
+        assert t.position_ned_m is None
+    if after_s < GUID_TIMEOUT_S:
+        assert (t.velocity_ned_mps is not None) == bool(used[1])
+        assert (t.accel_ned_mps2 is not None) == bool(used[2])
+    else:
+        assert t.accel_ned_mps2 is None
+        assert (t.velocity_ned_mps is None) if used[0] else np.allclose(t.velocity_ned_mps, 0.0)
+
+
+def test_ardupilot_ignores_targets_outside_guided_and_before_takeoff():
+    r, s = ArduPilotBehaviour(), _State((0, 0, 0), on_ground=True)
+    r.on_setpoint(0.0, _sp_msg(), s)
+    assert r.ignored == 1 and r.setpoint is None
+    takeoff, failed = [0, 0, 0, 0, 0, 0, 1.0], mavlink.MAV_RESULT_FAILED
+    assert r.on_command(0.1, mavlink.MAV_CMD_NAV_TAKEOFF, takeoff, s) == failed  # not GUIDED
+    assert r.on_command(0.2, mavlink.MAV_CMD_DO_SET_MODE, [1, GUIDED, 0, 0, 0, 0, 0], s) == ACCEPTED
+    assert r.on_command(0.3, mavlink.MAV_CMD_NAV_TAKEOFF, takeoff, s) == failed  # disarmed
+    assert r.on_command(0.4, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0], s) == ACCEPTED
+    r.on_setpoint(0.5, _sp_msg(), s)
+    assert r.ignored == 2  # armed in GUIDED, but before the takeoff
+    assert r.on_command(0.6, mavlink.MAV_CMD_NAV_TAKEOFF, takeoff, s) == ACCEPTED
+    r.on_setpoint(0.7, _sp_msg(), s)
+    assert r.accepted == 1 and r.custom_mode == 4
+
+
+# --------------------------------------------------------------------------- ENU model, NED wire
+
+@given(vec, vec, vec, vec, st.floats(-math.pi, math.pi, exclude_max=True))
+def test_enu_ned_round_trip_through_pymavlinks_encoder(p, v, a, offset, yaw_enu):
+    """Model ENU -> the bridge's local NED packet -> bytes -> decoded -> model ENU: equal up to the
+    wire's float32; the heading's NED yaw points the same way (north = ENU y, east = ENU x)."""
+    frame = LocalFrame(offset)
+    sp = Setpoint(tuple(frame.to_local(p)), tuple(enu_to_ned(v)), tuple(enu_to_ned(a)),
+                  MASK_POS_VEL_ACC & ~YAW, mavlink.MAV_FRAME_LOCAL_NED, enu_yaw_to_ned(yaw_enu))
+    buf = _Buf()
+    send_setpoint(mavlink.MAVLink(buf, srcSystem=1, srcComponent=191), 1, 1, sp, 0)
+    (msg,) = mavlink.MAVLink(None).parse_buffer(buf.data)
+    back = from_message(msg)
+    f32 = np.float32
+    assert back.position_ned_m == tuple(float(f32(x)) for x in sp.position_ned_m)  # exactly the float32
+    eps = float(np.finfo(np.float32).eps)
+    scale = np.abs(np.asarray(p)) + np.abs(np.asarray(offset)) + 1e-30
+    assert np.all(np.abs(frame.to_model(back.position_ned_m) - np.asarray(p)) <= 2 * eps * scale)
+    assert np.allclose(ned_to_enu(back.velocity_ned_mps), v, rtol=2 * eps, atol=1e-37)
+    assert np.allclose(ned_to_enu(back.accel_ned_mps2), a, rtol=2 * eps, atol=1e-37)
+    d = (ned_yaw_to_enu(back.yaw_ned_rad) - yaw_enu + math.pi) % (2 * math.pi) - math.pi
+    assert abs(d) < 1e-6
+    heading_ned = enu_to_ned([math.cos(yaw_enu), math.sin(yaw_enu), 0.0])
+    assert np.allclose(heading_ned[:2], [math.cos(sp.yaw_ned_rad), math.sin(sp.yaw_ned_rad)], atol=1e-9)
+
+
+@given(vec, vec, vec)
+def test_vehicle_reports_decode_to_the_model_frame(p_ned, v_ned, offset):
+    """LOCAL_POSITION_NED as a vehicle encodes it -> the model's ENU (LocalFrame.to_model, as the
+    link and the planner read it)."""
+    buf = _Buf()
+    mavlink.MAVLink(buf, srcSystem=1, srcComponent=1).local_position_ned_send(123, *p_ned, *v_ned)
+    (msg,) = mavlink.MAVLink(None).parse_buffer(buf.data)
+    frame = LocalFrame(offset)
+    got = frame.to_model([msg.x, msg.y, msg.z])
+    want = np.array([p_ned[1], p_ned[0], -p_ned[2]]) + np.asarray(offset)
+    eps = float(np.finfo(np.float32).eps)
+    assert np.all(np.abs(got - want) <= 2 * eps * (np.abs(p_ned)[[1, 0, 2]] + np.abs(offset)) + 1e-30)
+    assert np.allclose(ned_to_enu([msg.vx, msg.vy, msg.vz]), np.array(v_ned)[[1, 0, 2]] * [1, 1, -1],
+                       rtol=2 * eps, atol=1e-37)
+
+
+# --------------------------------------------------------------------------- COMMAND_ACK handling
+
+class _AckLink:
+    """The part of Link that enter() uses: command -> the given COMMAND_ACK result, wait -> the view."""
+
+    def __init__(self, results: dict[int, int], view: VehicleView) -> None:
+        self.results, self.view, self.sent = results, view, []
+
+    def command(self, cmd, *p, timeout_s=2.0, retries=3):
+        self.sent.append(cmd)
+        return self.results[cmd]
+
+    def wait(self, predicate, timeout_s, what):
+        if not predicate(self.view):
+            raise LinkError(f"timed out after {timeout_s:.1f} s waiting for {what}")
+
+
+class _Streaming:
+    def streaming_for_s(self) -> float:
+        return 5.0
+
+
+@pytest.mark.parametrize("rules,mode_result,arm_result,shown,expect", [
+    (PX4, DENIED, ACCEPTED, None, "OFFBOARD refused by the autopilot (COMMAND_ACK DENIED)"),
+    (PX4, mavlink.MAV_RESULT_UNSUPPORTED, ACCEPTED, None, "COMMAND_ACK UNSUPPORTED"),
+    (PX4, ACCEPTED, ACCEPTED, px4_custom_mode(MAIN_AUTO, SUB_LOITER), "HEARTBEAT reporting OFFBOARD"),
+    (PX4, ACCEPTED, DENIED, px4_custom_mode(MAIN_OFFBOARD), "arming refused"),
+    (ARDUPILOT, ACCEPTED, ACCEPTED, 5, "HEARTBEAT reporting GUIDED"),
+    (ARDUPILOT, ACCEPTED, mavlink.MAV_RESULT_FAILED, GUIDED, "arming refused"),
+])
+def test_entry_stops_at_a_refusal_and_trusts_only_the_heartbeat(rules, mode_result, arm_result, shown,
+                                                                 expect):
+    """A refusing COMMAND_ACK ends the entry at once, naming the result; an ACCEPTED one is not
+    proof: the HEARTBEAT must show the mode (autopilot-facts.md)."""
+    view = VehicleView(system_id=1, custom_mode=shown if shown is not None else 0, base_mode=0)
+    link = _AckLink({mavlink.MAV_CMD_DO_SET_MODE: mode_result,
+                     mavlink.MAV_CMD_COMPONENT_ARM_DISARM: arm_result, mavlink.MAV_CMD_NAV_TAKEOFF: ACCEPTED},
+                    view)
+    said: list[str] = []
+    with pytest.raises(LinkError, match=expect.replace("(", r"\(").replace(")", r"\)")):
+        rules.enter(link, _Streaming(), said.append, 1.0)
+    if mode_result != ACCEPTED:
+        assert link.sent == [mavlink.MAV_CMD_DO_SET_MODE]  # no arming after a refused mode
+
+
+# --------------------------------------------------------------------------- the stream's fail-safes
+
+class _SinkLink:
+    """The part of Link the stream uses; what it sends is decoded back."""
+
+    def __init__(self) -> None:
+        self.view = VehicleView(system_id=1)
+        self.view.position_ned_m = np.zeros(3)
+        self.buf = _Buf()
+        self.mav = mavlink.MAVLink(self.buf, srcSystem=1, srcComponent=191)
+        self.fail: BaseException | None = None
+
+    def send(self, fn, *args) -> None:
+        if self.fail is not None:
+            raise self.fail
+        fn(*args)
+
+    def packets(self, kind: str):
+        return [m for m in mavlink.MAVLink(None).parse_buffer(self.buf.data) or [] if m.get_type() == kind]
+
+
+def _clocked_stream(a_max: float) -> tuple[SetpointStream, _SinkLink, list, list[str]]:
+    link, now, said = _SinkLink(), [0.0], []
+    stream = SetpointStream(link, PX4_FRAMES, LocalFrame((1.0, -2.0, 0.0)), 50.0, a_max, clock=lambda: now[0],
+                            say=said.append, realtime=False)
+    stream.model_time = lambda t: t
+    stream.sending.set()
+    return stream, link, now, said
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.sampled_from(["source", "monitor"]), st.integers(1, 40), vec, st.floats(0.0, 2.0),
+       st.floats(4.0, 20.0))
+def test_a_failing_planner_holds_brakes_within_a_max_and_says_so(what, fail_tick, direction, speed, a_max):
+    """The setpoint source (the planner's plan) or the monitor raises at some tick: the stream
+    latches the hold from the last setpoint sent, brakes to rest within a_F,max, keeps sending,
+    and says why; nothing raises out of the loop."""
+    u = np.asarray(direction, float)
+    u = u / max(float(np.linalg.norm(u)), 1e-9) * speed
+    stream, link, now, said = _clocked_stream(a_max)
+    calls = [0]
+
+    def source(t):
+        calls[0] += 1
+        if what == "source" and calls[0] > fail_tick:
+            raise RuntimeError("injected planner failure")
+        return np.array([0.0, 0.0, 2.0]) + u * t, u.copy(), np.zeros(3)
+
+    class _Monitor:
+        def check(self, t, p, v, a):
+            if calls[0] > fail_tick:
+                raise ValueError("injected monitor failure")
+            from ebca.mavlink_bridge.monitor import Verdict
+
+            return Verdict(True, (), None)
+
+    stream.source = source
+    stream.monitor = _Monitor() if what == "monitor" else None
+    for k in range(1, fail_tick + 61):  # the brake lasts <= 2 m/s x 1.875 / 4 m/s^2 < 1 s: 50 ticks
+        now[0] = 0.02 * k
+        stream._tick(now[0], now[0])
+    reason = stream.stats.hold["reason"]
+    assert stream.held and "failed: " in reason and "injected" in reason
+    assert any(m.startswith("HOLD: the setpoint source failed") for m in said)
+    log = [r for r in stream.stats.log if "p" in r]
+    assert len(log) == fail_tick + 60  # a setpoint every tick, before and after the failure
+    held = [r for r in log if r["held"]]
+    assert len(held) == 60 and not any(r["held"] for r in log[:fail_tick])
+    last = log[fail_tick - 1]
+    p_h, v_h = np.array([r["p"] for r in held]), np.array([r["v"] for r in held])
+    assert np.linalg.norm(p_h[0] - last["p"]) <= speed * 0.02 + 1e-9  # continuous from the last sent
+    dv = np.linalg.norm(np.diff(v_h, axis=0), axis=1) / 0.02
+    assert np.all(dv <= a_max * (1 + 1e-6) + 1e-9)  # braking within a_F,max
+    assert np.all(np.diff(np.linalg.norm(v_h, axis=1)) <= 1e-9) and np.linalg.norm(v_h[-1]) < 1e-9  # at rest
+    sent = link.packets("SET_POSITION_TARGET_LOCAL_NED")
+    assert len(sent) == len(log)
+    assert np.allclose([sent[-1].vx, sent[-1].vy, sent[-1].vz], 0.0)
+
+
+def test_a_failing_send_is_counted_and_the_stream_goes_on():
+    stream, link, now, _ = _clocked_stream(10.0)
+    stream.source = lambda t: (np.zeros(3), np.zeros(3), np.zeros(3))
+    for k in range(1, 31):
+        now[0] = 0.02 * k
+        link.fail = OSError("network is unreachable") if 10 <= k < 20 else None
+        stream._tick(now[0], now[0])
+    assert stream.stats.send_errors == 10 and len(stream.stats.sent_s) == 20
+    assert len(link.packets("SET_POSITION_TARGET_LOCAL_NED")) == 20
+
+
+def test_the_stream_thread_survives_a_failing_planner_and_reports_a_fatal_error():
+    """In its own thread: a raising source holds (heartbeats and setpoints go on); an error the
+    loop cannot hold on ends it with the error kept for the mission's watch."""
+    link, said = _SinkLink(), []
+    stream = SetpointStream(link, PX4_FRAMES, LocalFrame(), 50.0, 10.0, say=said.append, realtime=False)
+    t0 = time.monotonic()
+
+    def source(now: float):
+        if now - t0 > 0.1:
+            raise RuntimeError("boom")
+        return np.zeros(3), np.zeros(3), np.zeros(3)
+
+    stream.source = source
+    stream.sending.set()
+    stream.start()
+    try:
+        t_end = time.monotonic() + 5.0
+        while (not stream.held or len(stream.stats.sent_s) < 20) and time.monotonic() < t_end:
+            time.sleep(0.02)
+        assert stream.is_alive() and stream.held and "boom" in stream.stats.hold["reason"]
+        n = len(stream.stats.sent_s)
+        assert n >= 20 and stream.stats.heartbeat_s  # still sending after the failure
+        link.fail = RuntimeError("a bug in the send path")
+        stream.join(timeout=5.0)
+        assert not stream.is_alive() and "a bug in the send path" in stream.stats.error
+        assert any("setpoint stream stopped by an error" in m for m in said)
+    finally:
+        stream.stop()
+
+
+# --------------------------------------------------------------------------- MAVLink 2 signing
+
+def test_a_replayed_signed_packet_is_rejected():
+    """A signed packet captured and sent again (the same timestamp) is rejected by the receiver,
+    as are packets signed with another key; fresh packets from the same sender still pass."""
+    from ebca.mavlink_bridge.signing import sign_mav, signing_counts
+
+    key = bytes(range(32))
+    buf = _Buf()
+    tx = mavlink.MAVLink(buf, srcSystem=1, srcComponent=1)
+    sign_mav(tx, key)
+    packets = []
+    for _ in range(3):
+        tx.heartbeat_send(2, 12, 0, 0, 0)
+        packets.append(buf.data)
+        buf.data = b""
+    rx = mavlink.MAVLink(None)
+    rx.robust_parsing = True
+    sign_mav(rx, key)
+    kinds = [[m.get_type() for m in rx.parse_buffer(p) or []] for p in (packets[0], packets[1], packets[0],
+                                                                           packets[1], packets[2])]
+    assert kinds == [["HEARTBEAT"], ["HEARTBEAT"], ["BAD_DATA"], ["BAD_DATA"], ["HEARTBEAT"]]
+    other = mavlink.MAVLink(_Buf(), srcSystem=1, srcComponent=1)
+    sign_mav(other, bytes(32))
+    other.heartbeat_send(2, 12, 0, 0, 0)
+    assert [m.get_type() for m in rx.parse_buffer(other.file.data) or []] == ["BAD_DATA"]
+    c = signing_counts(rx)
+    assert c["good"] == 3 and c["bad"] == 3 and c["unsigned_accepted"] == 0
+
+
+# --------------------------------------------------------------------------- MAVSDK as an independent peer
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _mavsdk_peer(kind: str, system_id: int, port: int):
+    """A MAVSDK instance (its own C++ MAVLink stack) sending to the bridge's UDP port on loopback."""
+    mavsdk = pytest.importorskip("mavsdk")
+    from mavsdk.plugins.mavlink_direct_server import MavlinkDirectServer
+
+    try:
+        cfg = mavsdk.Configuration.create_with_component_type(getattr(mavsdk.ComponentType, kind))
+        cfg.system_id = system_id
+        m = mavsdk.Mavsdk(cfg)
+    except (OSError, RuntimeError) as exc:
+        pytest.skip(f"MAVSDK cannot start here: {exc}")
+    assert m.add_any_connection(f"udpout://127.0.0.1:{port}") == 0
+    return m, MavlinkDirectServer(m.server_component())
+
+
+def _wait(pred, timeout_s: float, what: str) -> None:
+    t_end = time.monotonic() + timeout_s
+    while not pred():
+        if time.monotonic() > t_end:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.01)
+
+
+def test_mavsdk_as_the_autopilot_decodes_our_stream_and_we_decode_its_reports():
+    """MAVSDK as the vehicle (system 7, component 1): the bridge identifies it from its HEARTBEAT,
+    takes its id, and streams; libmav's decoding of every SET_POSITION_TARGET_LOCAL_NED is the
+    model's ENU plan in the vehicle's local NED (frame 1, mask 3072, addressed to 7/1, from 7/191),
+    the stream has no gap PX4 would call a loss (> 0.5 s), and the companion HEARTBEAT is type 18,
+    autopilot 8. The other way: LOCAL_POSITION_NED encoded by MAVSDK reaches the link's view."""
+    from ebca.mavlink_bridge.link import Link
+    from mavsdk.plugins.mavlink_direct_server import MavlinkMessage
+
+    port = _free_udp_port()
+    link = Link(f"udpin:127.0.0.1:{port}")
+    m, direct = _mavsdk_peer("AUTOPILOT", 7, port)
+    got: list = []
+    lock = threading.Lock()
+
+    def take(msg, _ud) -> None:
+        with lock:
+            got.append((time.monotonic(), msg.message_name, msg.system_id, msg.component_id, msg.fields_json))
+
+    stream = None
+    try:
+        direct.subscribe_message("", take)
+        link.wait(lambda v: v.heartbeat_s is not None, 5.0, "MAVSDK's HEARTBEAT")
+        assert (link.view.system_id, link.view.component_id, link.mav.srcSystem) == (7, 1, 7)
+        frame = LocalFrame((3.0, -2.0, 0.5))
+        p0, u, acc = np.array([1.0, 2.0, 3.0]), np.array([0.4, -0.3, 0.2]), np.array([0.5, 0.25, -0.1])
+        stream = SetpointStream(link, PX4_FRAMES, frame, 50.0, 14.0, say=lambda s: None, realtime=False)
+        t0 = time.monotonic()
+        stream.model_time = lambda now: now - t0
+        stream.source = lambda now: (p0 + u * (now - t0) + 0.5 * acc * (now - t0) ** 2, u + acc * (now - t0),
+                                     acc)
+        stream.sending.set()
+        stream.start()
+        _wait(lambda: len(stream.stats.sent_s) >= 50, 10.0, "50 setpoints")
+        stream.stop()
+
+        def received():
+            with lock:
+                return [(t, json.loads(f)) for t, n, s, c, f in got if n == "SET_POSITION_TARGET_LOCAL_NED"
+                        and (s, c) == (7, 191)]
+
+        _wait(lambda: len(received()) >= len(stream.stats.sent_s), 5.0, "MAVSDK to decode every setpoint")
+        rx = received()
+        assert len(rx) == len(stream.stats.sent_s)  # loopback: every one arrives, once
+        for _, f in rx:
+            assert (f["coordinate_frame"], f["type_mask"], f["target_system"], f["target_component"]) == \
+                (1, MASK_POS_VEL_ACC, 7, 1)
+            t = (stream._t_boot + f["time_boot_ms"] * 1e-3) - t0  # its model time, to the ms
+            p, v = p0 + u * t + 0.5 * acc * t**2, u + acc * t
+            tol = 1.2e-3 * float(np.linalg.norm(v)) + 1e-5  # ms truncation of the stamp, float32
+            assert np.linalg.norm(np.array([f["x"], f["y"], f["z"]]) - frame.to_local(p)) < tol
+            assert np.allclose([f["vx"], f["vy"], f["vz"]], enu_to_ned(v), atol=1e-3)
+            assert np.allclose([f["afx"], f["afy"], f["afz"]], enu_to_ned(acc), atol=1e-6)
+        arrivals = np.array([t for t, _ in rx])
+        assert np.max(np.diff(arrivals)) < 0.5  # >= 2 Hz all along
+        hbs = [json.loads(f) for _, n, s, c, f in got if n == "HEARTBEAT" and (s, c) == (7, 191)]
+        assert hbs and all((h["type"], h["autopilot"]) == (18, 8) for h in hbs)
+        rng = np.random.default_rng(5)
+        for k in range(5):  # the other way: MAVSDK encodes, the link decodes
+            p_ned, v_ned = rng.uniform(-50, 50, 3).round(3), rng.uniform(-5, 5, 3).round(3)
+            fields = dict(zip(("x", "y", "z", "vx", "vy", "vz"), map(float, (*p_ned, *v_ned)), strict=True))
+            direct.send_message(MavlinkMessage("LOCAL_POSITION_NED", 7, 1, 0, 0,
+                                               json.dumps({"time_boot_ms": 1000 + k, **fields})))
+            link.wait(lambda v, k=k: v.time_boot_ms == 1000 + k, 3.0, "LOCAL_POSITION_NED from MAVSDK")
+            assert np.allclose(link.view.position_ned_m, p_ned, atol=1e-5)
+            assert np.allclose(link.view.velocity_ned_mps, v_ned, atol=1e-6)
+    finally:
+        if stream is not None and stream.is_alive():
+            stream.stop()
+        m.destroy()
+        link.close()
+
+
+class _Heard:
+    """A recorder for Link: which systems' HEARTBEATs reached the link (before its own filter)."""
+
+    def __init__(self) -> None:
+        self.rx = mavlink.MAVLink(None)
+        self.rx.robust_parsing = True
+        self.beats: set[int] = set()
+
+    def write(self, buf: bytes, _t: float) -> None:
+        for msg in self.rx.parse_buffer(bytes(buf)) or []:
+            if msg.get_type() == "HEARTBEAT":
+                self.beats.add(msg.get_srcSystem())
+
+
+@pytest.mark.parametrize("expected,chosen,other", [(None, 3, 9), (9, 9, 3)])
+def test_identity_among_several_mavsdk_systems(expected, chosen, other):
+    """A ground station beats first (not a vehicle), then two autopilots (systems 3 and 9): without
+    an expected id the link takes the first autopilot; with --system-id 9 it takes 9 although 3
+    beats first; the other system's reports are counted as foreign and never enter the view."""
+    from ebca.mavlink_bridge.link import Link
+    from mavsdk.plugins.mavlink_direct_server import MavlinkMessage
+
+    def report(direct, sysid: int, x: float) -> None:
+        direct.send_message(MavlinkMessage("LOCAL_POSITION_NED", sysid, 1, 0, 0, json.dumps(
+            {"time_boot_ms": int(x * 10), "x": x, "y": 0.0, "z": 0.0, "vx": 0.0, "vy": 0.0, "vz": 0.0})))
+
+    port = _free_udp_port()
+    heard = _Heard()
+    link = Link(f"udpin:127.0.0.1:{port}", expected, recorder=heard)
+    peers = []
+    try:
+        peers.append(_mavsdk_peer("GROUND_STATION", 245, port))
+        _wait(lambda: 245 in heard.beats, 5.0, "the ground station's HEARTBEAT")
+        time.sleep(0.05)
+        assert link.view.heartbeat_s is None  # a ground station is not the vehicle
+        a3 = _mavsdk_peer("AUTOPILOT", 3, port)
+        peers.append(a3)
+        if expected is not None:
+            _wait(lambda: 3 in heard.beats, 5.0, "system 3's HEARTBEAT")
+            time.sleep(0.05)
+            assert link.view.heartbeat_s is None  # not the expected system
+        else:
+            link.wait(lambda v: v.heartbeat_s is not None, 5.0, "the first autopilot's HEARTBEAT")
+        a9 = _mavsdk_peer("AUTOPILOT", 9, port)
+        peers.append(a9)
+        link.wait(lambda v: v.heartbeat_s is not None, 5.0, "the autopilot's HEARTBEAT")
+        _wait(lambda: 9 in heard.beats, 5.0, "system 9's HEARTBEAT")
+        assert (link.view.system_id, link.mav.srcSystem) == (chosen, chosen)
+        direct = {3: a3[1], 9: a9[1]}
+        foreign = link.foreign
+        report(direct[other], other, 66.0)
+        _wait(lambda: link.foreign > foreign, 3.0, "the other system's report counted as foreign")
+        report(direct[chosen], chosen, 11.0)
+        link.wait(lambda v: v.position_ned_m is not None, 3.0, "the chosen system's report")
+        assert link.view.position_ned_m[0] == 11.0
+    finally:
+        for m, _ in peers:
+            m.destroy()
+        link.close()
