@@ -454,6 +454,8 @@ def _leave(cfg: MissionConfig, link: Link, rules, stream: SetpointStream, result
     deadline = clock() + 3.0
     while stream.held and not stream.hold_settled() and clock() < deadline:
         time.sleep(0.02)
+    if stream.held and stream.hold_settled():
+        time.sleep(2 * stream.period_s)  # the rest point itself goes out: the last target the vehicle keeps
     cfg.say(result.message)
     if result.reason == "vehicle lost":  # nobody to command; the autopilot's own failsafe acts
         cfg.say(f"streaming stops after the brake: {rules.after_silence}")

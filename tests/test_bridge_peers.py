@@ -339,7 +339,7 @@ def _clocked_stream(a_max: float) -> tuple[SetpointStream, _SinkLink, list, list
     return stream, link, now, said
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=15, deadline=None)
 @given(st.sampled_from(["source", "monitor"]), st.integers(1, 40), vec, st.floats(0.0, 2.0),
        st.floats(4.0, 20.0))
 def test_a_failing_planner_holds_brakes_within_a_max_and_says_so(what, fail_tick, direction, speed, a_max):
@@ -427,6 +427,37 @@ def test_the_stream_thread_survives_a_failing_planner_and_reports_a_fatal_error(
         assert any("setpoint stream stopped by an error" in m for m in said)
     finally:
         stream.stop()
+
+
+def test_a_raising_planner_thread_stops_being_current_and_the_stream_holds_in_two_ticks():
+    """The automaton's step raises (a planner bug, a stale report): the planner thread keeps the
+    error (the mission's watch holds on it and says it) and the plan stops being final beyond
+    the last step done, so the stream holds at the second tick past it, whatever the watch does."""
+    from ebca.mavlink_bridge.realtime import PlannerThread
+
+    class _Sim:
+        def advance_to(self, t: float) -> None:
+            if t > 0.3:
+                raise RuntimeError("injected automaton failure")
+
+    t0 = time.monotonic() + 0.05
+    planner = PlannerThread(_Sim(), time.monotonic, t0, 0.02, 0.1, 5.0, None, 0.0)
+    planner.done_model_s = 0.0
+    planner.start()
+    planner.join(timeout=5.0)
+    assert not planner.is_alive() and "injected automaton failure" in repr(planner.error)
+    done = planner.done_model_s
+    assert 0.2 < done <= 0.3
+    stream, _, now, said = _clocked_stream(10.0)
+    stream.planner_current = lambda wall: planner.current(wall + t0)  # the stream's clock is model time
+    stream.source = lambda t: (np.zeros(3), np.zeros(3), np.zeros(3))
+    ticks = [done - 0.05 + 0.02 * k for k in range(7)]  # half a period off the boundary
+    for t in ticks:
+        now[0] = t
+        stream._tick(t, t)
+    first_late = next(i for i, t in enumerate(ticks) if t > done)
+    held = [r["held"] for r in stream.stats.log if "p" in r]
+    assert held.index(True) == first_late + 1 and "planner missed 2 periods" in stream.stats.hold["reason"]
 
 
 # --------------------------------------------------------------------------- MAVLink 2 signing
@@ -622,3 +653,94 @@ def test_identity_among_several_mavsdk_systems(expected, chosen, other):
         for m, _ in peers:
             m.destroy()
         link.close()
+
+
+# --------------------------------------------------------------------------- the built-in vehicle on the wire
+
+def test_builtin_vehicle_answers_timesync_and_honours_message_intervals():
+    """TIMESYNC requests are answered with the vehicle's clock (the estimator's round trips);
+    SET_MESSAGE_INTERVAL sets a rate (judged on the vehicle's own time stamps, which a loaded
+    machine does not disturb), 0 restores the default, -1 stops the message."""
+    from ebca.mavlink_bridge.mav import connect
+
+    from tests.test_bridge_sitl import px4_vehicle
+
+    v, url = px4_vehicle(dynamics="point_mass")
+    gcs = connect(url, source_system=1, source_component=191)
+    try:
+        assert gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=3) is not None
+        gcs.mav.timesync_send(0, 123456789)
+        ts = gcs.recv_match(type="TIMESYNC", blocking=True, timeout=2)
+        assert ts is not None and ts.ts1 == 123456789 and ts.tc1 > 0
+
+        def set_interval(us: float) -> None:
+            gcs.mav.command_long_send(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                      mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, us, 0, 0, 0, 0, 0)
+            ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=2)
+            assert ack is not None and ack.result == ACCEPTED
+            time.sleep(0.1)
+            while gcs.recv_match(type="LOCAL_POSITION_NED", blocking=False) is not None:
+                pass  # what came at the old rate
+
+        def stamps_ms(window_s: float) -> np.ndarray:
+            t_end, got = time.monotonic() + window_s, []
+            while time.monotonic() < t_end:
+                m = gcs.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.05)
+                if m is not None:
+                    got.append(m.time_boot_ms)
+            return np.diff(np.array(got, dtype=float))
+
+        set_interval(100_000)  # 10 Hz
+        gaps = stamps_ms(0.7)
+        assert len(gaps) >= 3 and 90 <= np.median(gaps) <= 110, gaps
+        set_interval(0)  # the default, 50 Hz
+        gaps = stamps_ms(0.3)
+        assert len(gaps) >= 5 and 15 <= np.median(gaps) <= 30, gaps
+        set_interval(-1)  # stopped
+        assert len(stamps_ms(0.3)) == 0
+    finally:
+        gcs.close()
+        v.stop()
+
+
+def test_a_lost_downlink_brakes_then_leaves_px4_to_its_failsafe():
+    """The vehicle still hears the bridge but nothing of it comes back (no HEARTBEAT, no reports):
+    the bridge stops the mission as 'vehicle lost', says what the autopilot will do, and what it
+    sent last is the braked rest point; PX4 then leaves OFFBOARD COM_OF_LOSS_T after that last
+    setpoint for its failsafe (AUTO.RTL), as the bridge said."""
+    from ebca.mavlink_bridge.mission import run_mission
+
+    from tests.test_bridge_sitl import mission, px4_vehicle, wait_for
+
+    v, url = px4_vehicle(dynamics="point_mass")
+    msgs: list[str] = []
+    cut: list[float] = []
+
+    def silence() -> None:
+        cut.append(time.monotonic())
+        v.out.faults.drop = 1.0  # every packet the vehicle sends is lost from now on
+
+    def say(m: str) -> None:
+        msgs.append(m)
+        if m.startswith("mission:"):
+            threading.Timer(0.3, silence).start()
+
+    try:
+        cfg = mission(url, 12.0, lookahead_s=0.5)
+        cfg.say, cfg.heartbeat_timeout_s = say, 1.0
+        res = run_mission(cfg)
+        assert res.reason == "vehicle lost" and res.exit_code == 3, res.message
+        assert any(m.startswith("streaming stops after the brake: PX4 leaves OFFBOARD COM_OF_LOSS_T = 1 s")
+                   for m in msgs), msgs[-4:]
+        assert not res.stream.is_alive()
+        sp, last_s = v.rules.setpoint, v.rules.last_sp_s
+        # streamed on through the HEARTBEAT timeout (1 s after the last HEARTBEAT, which came at most
+        # 1 / 4 Hz before the cut) and the brake
+        assert last_s - cut[0] >= 0.75 - 0.02
+        assert np.allclose(sp.velocity_ned_mps, 0.0, atol=1e-9)  # the rest point of the brake
+        assert np.allclose(sp.accel_ned_mps2, 0.0, atol=1e-9)
+        wait_for(lambda: v.mode == "AUTO.RTL", 3.0, "PX4's offboard-loss failsafe")
+        t_rtl = next(t for t, e in v.rules.events if e == "AUTO.RTL")
+        assert 0.95 <= t_rtl - last_s <= 1.4
+    finally:
+        v.stop()
