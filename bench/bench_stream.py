@@ -5,7 +5,8 @@ bridge's loop, the time from the setpoint decision (sampling the C^4 plan, the r
 monitor) to the packet leaving the socket (p50 / p99 / max). Both loops send real
 SET_POSITION_TARGET_LOCAL_NED packets over loopback UDP to a sink. The planner is not in
 this process: `ebca stream` prints the same figures for a mission with the automaton running
-beside the stream. Figures depend on the machine's load: say how loaded it was.
+beside the stream. Last, an injected planner failure: how soon the hold is on the wire.
+Figures depend on the machine's load: say how loaded it was.
 
     python bench/bench_stream.py [--seconds 60] [--rate-hz 50]
 """
@@ -115,6 +116,35 @@ def bridge(seconds: float, rate_hz: float, port: int, realtime: bool):
             np.array(st.decide_s) * 1e3, st.skipped_ticks, st.scheduler)
 
 
+def planner_failure(rate_hz: float, port: int, fail_after_s: float = 1.0) -> str:
+    """The plan source raises after fail_after_s (an injected planner failure): when the first held
+    setpoint left, how long the brake took, and whether the stream kept its period through it."""
+    link = _Link(port)
+    plan = StraightWithStop(np.array([0.0, 2.2, 1.0]), np.array([2.5, 6.53, 1.0]), 0.5, 2.0)
+    stream = SetpointStream(link, PX4_FRAMES, LocalFrame((0.0, 2.2, 0.0)), rate_hz, 14.0, say=lambda m: None,
+                            realtime=False)
+    t0 = time.monotonic()
+
+    def source(now: float):
+        if now - t0 > fail_after_s:
+            raise RuntimeError("injected planner failure")
+        return plan.position(now - t0), plan.velocity(now - t0), plan.acceleration(now - t0)
+
+    stream.source, stream.model_time = source, lambda now: now - t0
+    stream.sending.set()
+    stream.start()
+    time.sleep(fail_after_s + 1.0)
+    stream.stop()
+    st = stream.stats
+    held = [i for i, r in enumerate(r for r in st.log if "p" in r) if r["held"]]
+    first = held[0]
+    after = np.diff(np.array(st.sent_s[first - 1:])) * 1e3
+    return (f"{'planner raises at ' + format(fail_after_s, 'g') + ' s':<40} first held setpoint on the wire "
+            f"{(st.sent_s[first] - (t0 + fail_after_s)) * 1e3:.2f} ms after the failure (the next tick), "
+            f"brake {st.hold['brake_s']:.3f} s; period after it mean {after.mean():.3f} max "
+            f"{after.max():.3f} ms; stream alive until stopped: {st.error is None}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0)
@@ -129,6 +159,7 @@ def main() -> None:
     for realtime in (False, True):
         periods, lat, late, decide, skipped, sched = bridge(args.seconds, args.rate_hz, port, realtime)
         print(_row(f"bridge stream, {sched}", periods, lat, late, decide) + f"; skipped ticks {skipped}")
+    print(planner_failure(args.rate_hz, port))
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     stop.set()
 

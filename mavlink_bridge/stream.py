@@ -104,13 +104,19 @@ class SetpointStream(threading.Thread):
             return
         now = self.clock() if now is None else now
         p, v = (self._last[0], self._last[1]) if self._last is not None else (None, np.zeros(3))
-        if p is None:
+        unknown = False
+        if p is None:  # nothing sent yet: hold where the vehicle reports itself
             ned = self.link.view.position_ned_m
-            p = self.frame.to_model(ned if ned is not None else np.zeros(3))
+            unknown = ned is None  # and where it is not known: a NaN point, which is never sent
+            p = np.full(3, np.nan) if unknown else self.frame.to_model(ned)
         ramp = max(float(np.linalg.norm(v)) * SMOOTHSTEP_MAX_D1 / self.a_max, 1e-3)
         self._held = Flee(np.asarray(p, float), np.asarray(v, float), np.zeros(3), now, ramp)
         self.stats.hold = {"reason": reason, "wall_s": now, "model_t_s": self.model_time(now),
                            "brake_s": ramp, "tick": len(self.stats.sent_s)}
+        if unknown:
+            self.say(f"HOLD: {reason}; the vehicle's position is not known: nothing is sent (its "
+                     "autopilot's own failsafe acts)")
+            return
         self.say(f"HOLD: {reason}; braking to rest within a_F,max = {self.a_max:g} m/s^2 "
                  f"({ramp:.2f} s) and holding")
 

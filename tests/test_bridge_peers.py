@@ -399,6 +399,25 @@ def test_a_failing_send_is_counted_and_the_stream_goes_on():
     assert len(link.packets("SET_POSITION_TARGET_LOCAL_NED")) == 20
 
 
+def test_a_hold_before_anything_is_known_sends_nothing():
+    """A hold with no setpoint sent yet and no reported position must not invent a point (the
+    local origin is the home, on the ground): nothing is sent, and the stream says so."""
+    stream, link, now, said = _clocked_stream(10.0)
+    link.view.position_ned_m = None
+    for k in range(1, 6):
+        now[0] = 0.02 * k
+        stream._tick(now[0], now[0])  # no source: the hold
+    assert stream.held and stream.stats.hold["reason"] == "no setpoint source"
+    assert link.packets("SET_POSITION_TARGET_LOCAL_NED") == [] and stream.stats.not_sent_invalid == 5
+    assert any("position is not known: nothing is sent" in m for m in said)
+    stream2, link2, now2, _ = _clocked_stream(10.0)  # a reported position: held there
+    link2.view.position_ned_m = np.array([1.0, 2.0, -3.0])
+    now2[0] = 0.02
+    stream2._tick(0.02, 0.02)
+    (sp,) = link2.packets("SET_POSITION_TARGET_LOCAL_NED")
+    assert np.allclose([sp.x, sp.y, sp.z], [1.0, 2.0, -3.0]) and np.allclose([sp.vx, sp.vy, sp.vz], 0.0)
+
+
 def test_the_stream_thread_survives_a_failing_planner_and_reports_a_fatal_error():
     """In its own thread: a raising source holds (heartbeats and setpoints go on); an error the
     loop cannot hold on ends it with the error kept for the mission's watch."""
