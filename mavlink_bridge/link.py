@@ -62,6 +62,7 @@ class Link:
         self.changed = threading.Condition()
         self.foreign = 0
         self.received = 0
+        self.acks_for_others = 0
         self.recorder = recorder
         self._halt = threading.Event()
         if signing_key is not None:
@@ -118,7 +119,14 @@ class Link:
         elif kind == "POSITION_TARGET_LOCAL_NED":
             v.target_echo = msg
         elif kind == "COMMAND_ACK":
-            v.acks[msg.command] = (msg.result, now)
+            # an ACK addressed to another sender (a ground station's command, seen through a router)
+            # is not the answer to ours: MAVLink 2 names its target (0 = not said, MAVLink 1)
+            mine = (getattr(msg, "target_system", 0) in (0, self.mav.srcSystem)
+                    and getattr(msg, "target_component", 0) in (0, BRIDGE_COMPONENT_ID))
+            if mine:
+                v.acks[msg.command] = (msg.result, now)
+            else:
+                self.acks_for_others += 1
         elif kind == "STATUSTEXT":
             v.statustext.append(msg.text)
         with self.changed:

@@ -309,6 +309,35 @@ def test_entry_stops_at_a_refusal_and_trusts_only_the_heartbeat(rules, mode_resu
         assert link.sent == [mavlink.MAV_CMD_DO_SET_MODE]  # no arming after a refused mode
 
 
+def test_only_acks_addressed_to_the_bridge_answer_its_commands():
+    """Through a router the link also sees the vehicle's COMMAND_ACKs to a ground station: an ACK
+    whose MAVLink 2 target is another system or component is not the answer to the bridge's own
+    command; one addressed to the bridge (or to nobody, MAVLink 1) is."""
+    from ebca.mavlink_bridge.link import Link
+
+    link = Link(f"udpin:127.0.0.1:{_free_udp_port()}", 1)
+    try:
+        link.view.heartbeat_s = 0.0  # identified: system 1, component 1
+        cmd = mavlink.MAV_CMD_DO_SET_MODE
+
+        def ack(result: int, target_system: int, target_component: int):
+            buf = _Buf()
+            vehicle = mavlink.MAVLink(buf, srcSystem=1, srcComponent=1)
+            vehicle.command_ack_send(cmd, result, 0, 0, target_system, target_component)
+            (back,) = mavlink.MAVLink(None).parse_buffer(buf.data)
+            return back
+
+        link._take(ack(DENIED, 255, 190))  # to a ground station
+        link._take(ack(DENIED, 1, 100))  # to another component of this system
+        assert cmd not in link.view.acks and link.acks_for_others == 2
+        link._take(ack(ACCEPTED, 1, 191))
+        assert link.view.acks[cmd][0] == ACCEPTED
+        link._take(ack(DENIED, 0, 0))  # no target named
+        assert link.view.acks[cmd][0] == DENIED and link.acks_for_others == 2
+    finally:
+        link.close()
+
+
 # --------------------------------------------------------------------------- the stream's fail-safes
 
 class _SinkLink:
