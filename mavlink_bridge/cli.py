@@ -52,6 +52,8 @@ def register(sub) -> None:
     p.add_argument("--sysid", type=int, help="default: instance + 1")
     p.add_argument("--api-port", type=int, help="PX4: the port it sends to; ArduPilot: the TCP port")
     p.add_argument("--listen-port", type=int, help="PX4: the port it listens on")
+    p.add_argument("--gcs-port", type=int, help="also a ground station's link, as PX4's: telemetry to "
+                   "this UDP port (PX4 SITL: 14550), listening on 18570 + instance")
     p.add_argument("--delay-s", type=float, default=0.0)
     p.add_argument("--drop", type=float, default=0.0, help="probability an outgoing packet is lost")
     p.add_argument("--duplicate", type=float, default=0.0)
@@ -195,7 +197,7 @@ def cmd_sitl(args: argparse.Namespace) -> int:
     for name in ("drop", "duplicate", "reorder"):
         _check_probability(name, getattr(args, name))
     cfg = SitlConfig(args.autopilot, args.instance, args.sysid, api_port=args.api_port,
-                     listen_port=args.listen_port,
+                     listen_port=args.listen_port, gcs_port=args.gcs_port,
                      faults=Faults(args.delay_s, args.drop, args.duplicate, args.reorder, args.freeze_after_s,
                                    args.seed),
                      signing_key=load_key(Path(args.signing_key)) if args.signing_key else None,
@@ -203,6 +205,9 @@ def cmd_sitl(args: argparse.Namespace) -> int:
     vehicle = SitlVehicle(cfg)
     where = (f"UDP 127.0.0.1:{vehicle.link.sock.getsockname()[1]} -> :{vehicle.link.remote[1]}"
              if args.autopilot == "px4" else f"TCP 127.0.0.1:{vehicle.link.server.getsockname()[1]}")
+    if vehicle.gcs_link is not None:
+        gcs_here = vehicle.gcs_link.sock.getsockname()[1]
+        where += f"; ground station: UDP 127.0.0.1:{gcs_here} -> :{args.gcs_port}"
     print(f"ebca sitl: {args.autopilot} vehicle, system id {vehicle.system_id}, {where} (Ctrl-C stops)",
           flush=True)
     vehicle.start()

@@ -5,8 +5,9 @@ It speaks to the bridge exactly where the real autopilot would (PX4: UDP, sends 
 runs the autopilot's mode and command rules (px4.py / ardupilot.py), flies its dynamics
 (dynamics.py: a position-controlled point mass until the quadrotor model lands) and
 publishes HEARTBEAT (1 Hz), LOCAL_POSITION_NED, ATTITUDE, POSITION_TARGET_LOCAL_NED
-(what it tracks), COMMAND_ACK and TIMESYNC answers. Faults on its link: delay, drop, duplicate,
-reorder, freeze.
+(what it tracks), COMMAND_ACK and TIMESYNC answers; optionally on a second UDP link too, as
+PX4's GCS link (`gcs_port`: a ground station watching while the bridge flies). Faults on its
+(API) link: delay, drop, duplicate, reorder, freeze.
 """
 
 from __future__ import annotations
@@ -55,6 +56,10 @@ class SitlConfig:
     # position settles off the setpoint by about f / (m k_p)), a speed cap on the point mass
     wind_force_ned_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
     v_max_mps: float = 12.0
+    # a second link as PX4's GCS link (PX4 SITL: listens on 18570 + N, sends to 14550): the same
+    # telemetry, commands answered there, no faults; None: no such link
+    gcs_port: int | None = None
+    gcs_listen_port: int | None = None
 
 
 def make_dynamics(cfg: SitlConfig):
@@ -72,6 +77,16 @@ def make_dynamics(cfg: SitlConfig):
         params = QuadrotorParams(wind_force_n=tuple(float(x) for x in wind),
                                  disturbance_bound_n=float(np.linalg.norm(wind)))
     return QuadrotorDynamics(cfg.home_ned_m, params)
+
+
+class _Direct:
+    """pymavlink's file object for the GCS link: straight out, no faults."""
+
+    def __init__(self, link) -> None:
+        self.link = link
+
+    def write(self, buf: bytes) -> None:
+        self.link.send(buf)
 
 
 class SitlVehicle:
@@ -98,6 +113,11 @@ class SitlVehicle:
         self.out = FaultyOutbox(self.link, cfg.faults)
         self.mav = mavlink.MAVLink(self, srcSystem=self.system_id, srcComponent=1)
         self.mav.robust_parsing = True
+        self.gcs_link = self.gcs = None
+        if cfg.gcs_port is not None:
+            self.gcs_link = UdpLink(cfg.host, cfg.gcs_listen_port or 18570 + n, cfg.gcs_port)
+            self.gcs = mavlink.MAVLink(_Direct(self.gcs_link), srcSystem=self.system_id, srcComponent=1)
+            self.gcs.robust_parsing = True
         if cfg.signing_key is not None:
             from .signing import sign_mav
 
@@ -109,6 +129,8 @@ class SitlVehicle:
                             "HEARTBEAT": 1.0 / cfg.heartbeat_hz}
         self._default_intervals_s = dict(self.intervals_s)
         self._next = dict.fromkeys(self.intervals_s, self.t0)
+        self.gcs_intervals_s = dict(self.intervals_s)  # rates are per link, as in PX4
+        self._gcs_next = dict(self._next)
         self.frozen = False
         self.foreign = 0
         self.received = 0
@@ -151,7 +173,9 @@ class SitlVehicle:
         self.frozen = True
 
     # ------------------------------------------------------------------ inputs
-    def _handle(self, msg, now: float) -> None:
+    def _handle(self, msg, now: float, reply=None) -> None:
+        """One message from a link; commands are answered on the link they came by (reply)."""
+        reply = self.mav if reply is None else reply
         kind = msg.get_type()
         if kind == "BAD_DATA":
             return
@@ -172,16 +196,17 @@ class SitlVehicle:
         elif kind == "COMMAND_LONG":
             params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
             if msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-                result = self._set_interval(int(msg.param1), msg.param2)
+                rates = self.gcs_intervals_s if reply is self.gcs else self.intervals_s
+                result = self._set_interval(int(msg.param1), msg.param2, rates)
             else:
                 result = r.on_command(now, msg.command, params, s)
-            self.mav.command_ack_send(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+            reply.command_ack_send(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
         elif kind == "SET_MODE" and isinstance(r, ArduPilotBehaviour):
             r.on_set_mode(now, msg.custom_mode, s)
         elif kind == "TIMESYNC" and msg.tc1 == 0:  # a request: PX4 and ArduPilot answer with their clock
-            self.mav.timesync_send(int((now - self.t0) * 1e9), msg.ts1)
+            reply.timesync_send(int((now - self.t0) * 1e9), msg.ts1)
 
-    def _set_interval(self, msg_id: int, interval_us: float) -> int:
+    def _set_interval(self, msg_id: int, interval_us: float, rates: dict[str, float]) -> int:
         names = {mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "LOCAL_POSITION_NED",
                  mavlink.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE",
                  mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: "POSITION_TARGET_LOCAL_NED"}
@@ -189,34 +214,41 @@ class SitlVehicle:
             return mavlink.MAV_RESULT_UNSUPPORTED
         name = names[msg_id]  # MAVLink: -1 stops the message, 0 restores its default rate
         default = self._default_intervals_s[name]
-        self.intervals_s[name] = 1e9 if interval_us < 0 else default if interval_us == 0 else \
+        rates[name] = 1e9 if interval_us < 0 else default if interval_us == 0 else \
             max(interval_us * 1e-6, 0.005)
         return mavlink.MAV_RESULT_ACCEPTED
 
     # ------------------------------------------------------------------ outputs
     def _telemetry(self, now: float) -> None:
         boot_ms = int((now - self.t0) * 1000) & 0xFFFFFFFF
+        links = [(self.mav, self.intervals_s, self._next)]
+        if self.gcs is not None:
+            links.append((self.gcs, self.gcs_intervals_s, self._gcs_next))
+        for out, rates, due in links:
+            for name, interval in rates.items():
+                if now < due[name]:
+                    continue
+                due[name] = max(due[name] + interval, now - interval)
+                self._emit(out, name, boot_ms)
+
+    def _emit(self, out, name: str, boot_ms: int) -> None:
+        """One telemetry message on one link."""
         s, r = self.state, self.rules
-        for name, interval in self.intervals_s.items():
-            if now < self._next[name]:
-                continue
-            self._next[name] = max(self._next[name] + interval, now - interval)
-            if name == "HEARTBEAT":
-                base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
-                    mavlink.MAV_MODE_FLAG_SAFETY_ARMED if r.armed else 0)
-                status = mavlink.MAV_STATE_ACTIVE if r.armed else mavlink.MAV_STATE_STANDBY
-                self.mav.heartbeat_send(self.mav_type, r.autopilot, base, r.custom_mode, status)
-            elif name == "LOCAL_POSITION_NED":
-                p, v = s.position_ned_m, s.velocity_ned_mps
-                self.mav.local_position_ned_send(boot_ms, *map(float, p), *map(float, v))
-            elif name == "ATTITUDE":
-                roll, pitch = s.attitude_rad()
-                self.mav.attitude_send(boot_ms, roll, pitch, 0.0, 0.0, 0.0, 0.0)
-            elif name == "POSITION_TARGET_LOCAL_NED" and r.setpoint is not None:
-                sp = r.setpoint
-                self.mav.position_target_local_ned_send(boot_ms, sp.frame, sp.type_mask, *sp.position_ned_m,
-                                                        *sp.velocity_ned_mps, *sp.accel_ned_mps2,
-                                                        sp.yaw_ned_rad, 0.0)
+        if name == "HEARTBEAT":
+            base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
+                mavlink.MAV_MODE_FLAG_SAFETY_ARMED if r.armed else 0)
+            status = mavlink.MAV_STATE_ACTIVE if r.armed else mavlink.MAV_STATE_STANDBY
+            out.heartbeat_send(self.mav_type, r.autopilot, base, r.custom_mode, status)
+        elif name == "LOCAL_POSITION_NED":
+            p, v = s.position_ned_m, s.velocity_ned_mps
+            out.local_position_ned_send(boot_ms, *map(float, p), *map(float, v))
+        elif name == "ATTITUDE":
+            roll, pitch = s.attitude_rad()
+            out.attitude_send(boot_ms, roll, pitch, 0.0, 0.0, 0.0, 0.0)
+        elif name == "POSITION_TARGET_LOCAL_NED" and r.setpoint is not None:
+            sp = r.setpoint
+            out.position_target_local_ned_send(boot_ms, sp.frame, sp.type_mask, *sp.position_ned_m,
+                                           *sp.velocity_ned_mps, *sp.accel_ned_mps2, sp.yaw_ned_rad, 0.0)
 
     # ------------------------------------------------------------------ the loop
     def step(self, now: float) -> None:
@@ -234,6 +266,13 @@ class SitlVehicle:
                 msgs = []
             for msg in msgs:
                 self._handle(msg, now)
+        if self.gcs_link is not None and (data := self.gcs_link.recv()):
+            try:
+                msgs = self.gcs.parse_buffer(data) or []
+            except mavlink.MAVError:
+                msgs = []
+            for msg in msgs:
+                self._handle(msg, now, reply=self.gcs)
         self.rules.tick(now, self.state)
         self.last_target = self.rules.target(now, self.state)
         dt = min(max(now - self._last_step, 1e-4), 0.05)  # real elapsed time, bounded
@@ -253,6 +292,8 @@ class SitlVehicle:
                 deadline = time.monotonic()
             self.step(time.monotonic())
         self.link.close()
+        if self.gcs_link is not None:
+            self.gcs_link.close()
 
     def start(self) -> SitlVehicle:
         self._thread = threading.Thread(target=self.run_forever, name=f"sitl-{self.cfg.autopilot}",

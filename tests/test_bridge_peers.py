@@ -752,29 +752,49 @@ def test_builtin_vehicle_answers_timesync_and_honours_message_intervals():
 
 
 def test_a_lost_downlink_brakes_then_leaves_px4_to_its_failsafe():
-    """The vehicle still hears the bridge but nothing of it comes back (no HEARTBEAT, no reports):
-    the bridge stops the mission as 'vehicle lost', says what the autopilot will do, and what it
-    sent last is the braked rest point; PX4 then leaves OFFBOARD COM_OF_LOSS_T after that last
-    setpoint for its failsafe (AUTO.RTL), as the bridge said."""
+    """The vehicle still hears the bridge but nothing of it comes back to the bridge (no HEARTBEAT,
+    no reports): the bridge stops the mission as 'vehicle lost', says what the autopilot will do,
+    and what it sent last is the braked rest point; PX4 then leaves OFFBOARD COM_OF_LOSS_T after
+    that last setpoint for its failsafe (AUTO.RTL), as the bridge said. A MAVSDK ground station
+    on the vehicle's second (GCS) link, untouched by the fault, watches it all with its own
+    decoding of PX4's modes: HOLD (AUTO.LOITER), OFFBOARD and armed, RETURN_TO_LAUNCH."""
+    mavsdk = pytest.importorskip("mavsdk")
     from ebca.mavlink_bridge.mission import run_mission
+    from ebca.mavlink_bridge.sitl import SitlConfig, SitlVehicle
+    from mavsdk.plugins.telemetry import FlightMode, Telemetry
 
-    from tests.test_bridge_sitl import mission, px4_vehicle, wait_for
+    from tests.test_bridge_sitl import FAST_HEARTBEAT_HZ, mission, wait_for
 
-    v, url = px4_vehicle(dynamics="point_mass")
+    api, gcs_port = _free_udp_port(), _free_udp_port()
+    v = SitlVehicle(SitlConfig("px4", api_port=api, listen_port=_free_udp_port(), gcs_port=gcs_port,
+                               gcs_listen_port=_free_udp_port(), heartbeat_hz=FAST_HEARTBEAT_HZ,
+                               dynamics="point_mass")).start()
     msgs: list[str] = []
     cut: list[float] = []
 
     def silence() -> None:
         cut.append(time.monotonic())
-        v.out.faults.drop = 1.0  # every packet the vehicle sends is lost from now on
+        v.out.faults.drop = 1.0  # every packet the vehicle sends the bridge is lost from now on
 
     def say(m: str) -> None:
         msgs.append(m)
         if m.startswith("mission:"):
             threading.Timer(0.3, silence).start()
 
+    gcs = None
     try:
-        cfg = mission(url, 12.0, lookahead_s=0.5)
+        try:
+            config = mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION)
+            gcs = mavsdk.Mavsdk(config)
+        except (OSError, RuntimeError) as exc:
+            pytest.skip(f"MAVSDK cannot start here: {exc}")
+        assert gcs.add_any_connection(f"udpin://127.0.0.1:{gcs_port}") == 0
+        _wait(lambda: gcs.system_count() > 0, 5.0, "MAVSDK to discover the vehicle")
+        tel = Telemetry(gcs.get_systems()[0])
+        seen: list[tuple[FlightMode, bool]] = []
+        tel.subscribe_flight_mode(lambda mode, _ud: seen.append((mode, v.armed)))
+        _wait(lambda: seen, 5.0, "MAVSDK's first flight mode")
+        cfg = mission(f"udpin:127.0.0.1:{api}", 12.0, lookahead_s=0.5)
         cfg.say, cfg.heartbeat_timeout_s = say, 1.0
         res = run_mission(cfg)
         assert res.reason == "vehicle lost" and res.exit_code == 3, res.message
@@ -790,5 +810,18 @@ def test_a_lost_downlink_brakes_then_leaves_px4_to_its_failsafe():
         wait_for(lambda: v.mode == "AUTO.RTL", 3.0, "PX4's offboard-loss failsafe")
         t_rtl = next(t for t, e in v.rules.events if e == "AUTO.RTL")
         assert 0.95 <= t_rtl - last_s <= 1.4
+        _wait(lambda: seen[-1][0] == FlightMode.RETURN_TO_LAUNCH, 3.0, "MAVSDK to see the failsafe")
+        modes = [mode for k, (mode, _) in enumerate(seen) if k == 0 or seen[k - 1][0] != mode]
+        assert modes == [FlightMode.HOLD, FlightMode.OFFBOARD, FlightMode.RETURN_TO_LAUNCH], modes
+        assert any(mode == FlightMode.OFFBOARD and armed for mode, armed in seen)
+
+        def gap_m() -> float:  # MAVSDK's reading of LOCAL_POSITION_NED vs the vehicle (it lands: at rest)
+            pv = tel.position_velocity_ned().position
+            seen_m = np.array([pv.north_m, pv.east_m, pv.down_m])
+            return float(np.linalg.norm(seen_m - v.state.position_ned_m))
+
+        _wait(lambda: gap_m() < 0.05, 5.0, "MAVSDK's position to be the vehicle's")
     finally:
+        if gcs is not None:
+            gcs.destroy()
         v.stop()
