@@ -515,8 +515,9 @@ def _tau_score(truth, m, est) -> tuple[float, float, float]:
 
 
 # the tau mode's "before" has these off (session 9's shipped code), "after" on: the SNR floor at
-# least the extrapolation from the lowest decoded SNRs before the floor's rank exists (session 10)
-TAU_FLAGS = ("FLOOR_TAIL",)
+# least the extrapolation from the lowest decoded SNRs before the floor's rank exists (session 10),
+# the delay-only fallback where it was the tighter over the past scored messages (session 11)
+TAU_FLAGS = ("FLOOR_TAIL", "CONST_USE")
 
 
 def tau_table(channels: int, n: int, firsts: list[int]) -> None:
@@ -531,7 +532,7 @@ def tau_table(channels: int, n: int, firsts: list[int]) -> None:
         print(f"tau_max, confidence {CONFIDENCE}, {n} messages, one-way delays + SNR, seeds {first}.."
               f"{first + channels - 1}: before ({', '.join(TAU_FLAGS)} off) | after (on)")
         print(f"{'seed':>4} {'cov':>7} {'tight':>5} {'const':>5} | {'cov':>7} {'tight':>5} {'const':>5} "
-              f"{'dec':>4} | {'orac':>5}  channel")
+              f"{'dec':>4} {'fall':>4} | {'orac':>5}  channel")
         counts = {"before": [0, 0, 0, 1.0], "after": [0, 0, 0, 1.0]}
         for seed in range(first, first + channels):
             truth = draw_truth(np.random.default_rng(seed))
@@ -551,7 +552,7 @@ def tau_table(channels: int, n: int, firsts: list[int]) -> None:
                 cols.append(f"{cov:7.4f} {tight:5.3f} {const:5.3f}")
             for flag in TAU_FLAGS:
                 setattr(est_mod, flag, True)
-            cols[1] += f" {est.decoded_answered / n:4.2f}"
+            cols[1] += f" {est.decoded_answered / n:4.2f} {est.const_answered / n:4.2f}"
             ok = m.delivered
             q = oracle_tau(truth, m.mean_snr_db[ok], CONFIDENCE, seed=seed)
             orac = float(np.median(q / m.delay_s[ok]))

@@ -72,7 +72,7 @@ from .radio import RadioSpec
 from .shadow_runs import ShadowRuns
 
 __all__ = ["EstimatorSettings", "NetworkEstimator", "Bounds", "SortedWindow", "Kalman2", "top_layers",
-           "x_of_snr", "run_tail_bound", "correlated_continuation"]
+           "x_of_snr", "run_tail_bound", "correlated_continuation", "const_bound"]
 
 SNR_ABSURD_DB = 200.0
 DELAY_ABSURD_S = 3600.0
@@ -130,6 +130,21 @@ SHADOW_TREND_BELOW_DB = 3.0  # ... down to at most this far below the deepest ru
 # a hard cutoff at the lowest SNRs, of which the median's spread says nothing (session 10)
 FLOOR_TAIL = True
 FLOOR_TAIL_M = 20
+# the delay-only fallback (_const_choice): where the SNR and the distance explain nothing of the
+# delay (i.i.d. or slowly varying channels), the model's bound loses to a constant by its margins;
+# then tau_max is the dithered conformal (1 - alpha) quantile of the window's one-way delays
+# themselves. Chosen, per refresh, where over the latest CONST_TRACK scored messages its median
+# bound / delay was below the model's and it missed no more often (both bounds issued before each
+# message, past data only), and not beyond the farthest distance the window holds. Session 11.
+CONST_USE = True
+CONST_TRACK = 1000  # the latest scored messages the choice is made on
+CONST_MIN = 200  # ... at least this many before the fallback may be chosen
+# never beyond the farthest distance the window holds (a sweep out's frontier: its delays are not
+# exchangeable with the window's; off, bench seeds 5, 14, 17, 21: coverage 0.9954 -> 0.9946,
+# 0.9994 -> 0.9983, 0.9998 -> 0.9980, 0.9998 -> 0.9975, for tightness 1.199 -> 1.174 on seed 9)
+CONST_FRONTIER = True
+CONST_LOW_REL = 0.2  # delays under this share of the window's CONST_CUT_TOP-th largest are not counted
+CONST_CUT_TOP = 10  # ... (not the largest: one absurdly slow row would cut every delay)
 
 
 @dataclass(frozen=True)
@@ -334,6 +349,14 @@ class NetworkEstimator:
         self._iso_fit: tuple[int, IsotonicDelayMap | None] | None = None
         self.iso_chosen = 0  # bound queries answered by the isotonic map (the smaller of the two)
         self.decoded_answered = 0  # bound queries answered by the tail conditioned on decoding
+        # the delay-only fallback (_const_choice): its bound of the refresh, the (model, delay-only)
+        # bounds of the last query, and per scored message their ratios to the delay that came
+        self._const_q: float | None = None
+        self._tau_pending: tuple[float, float] | None = None
+        self._tau_track = np.full((CONST_TRACK, 2), np.nan)
+        self._tau_track_n = 0
+        self._const_chosen = False
+        self.const_answered = 0  # bound queries answered by the delay-only fallback
         self.snr_min_seen = math.inf
         self.snr_measured = False
         self.delay_mode: str | None = None  # "snr", or "distance" (delay-only: no SNR measured)
@@ -443,6 +466,7 @@ class NetworkEstimator:
         delay_s: its one-way delay (a shared clock); rtt_s: the round trip of the request it
         answers. Either, both or neither may be known."""
         self._score_delivery(delay_s)
+        pending, self._tau_pending = self._tau_pending, None  # the last query's (model, fallback) bounds
         after_loss = self.prev_lost
         self._outcome(False)
         if not self._see_distance(t, distance_m):
@@ -458,6 +482,7 @@ class NetworkEstimator:
         if snr_db is not None and not self._update_snr(t, float(snr_db)):
             snr_db = None  # an implausibly good SNR: its delay is not placed on the map with it
         if delay_s is not None:
+            self._track_ratio(float(delay_s), pending)
             self._update_delay(float(delay_s), 1, self.bits_max, snr_db)
         elif rtt_s is not None:
             self._update_delay(float(rtt_s), 2, self.bits_max + self.bits_request, snr_db)
@@ -602,7 +627,16 @@ class NetworkEstimator:
             # between refreshes the predictor's state follows the new fades (the current line)
             self._fade_pred.see(self._last_snr - (self.kf.x0 + self.kf.x1 * h), t)
 
+    def _track_ratio(self, y: float, p: tuple[float, float] | None) -> None:
+        """The last query's model and delay-only bounds p over this accepted one-way delay (the
+        fallback's choice is made on these: _choose_const)."""
+        if p is None or y <= 0.0:
+            return
+        self._tau_track[self._tau_track_n % CONST_TRACK] = (p[0] / y, p[1] / y)
+        self._tau_track_n += 1
+
     def lost(self, t: float, distance_m: float | None = None) -> None:
+        self._tau_pending = None
         self._lag_prev = None  # only consecutive deliveries pair their fades
         if distance_m is not None and self._see_distance(t, distance_m):
             self._count_bin(True, self.prev_lost)
@@ -764,6 +798,7 @@ class NetworkEstimator:
     def bounds(self, distance_m: float | None = None, lookahead_s: float | None = None) -> Bounds:
         """The bounds for the next message (also remembered to score coverage)."""
         d = self.lookahead_distance(distance_m, lookahead_s)
+        self._tau_pending = None
         a2 = self.alpha / 2.0
         mean, sd = self._line(d)
         thr = self._snr_threshold()
@@ -984,6 +1019,8 @@ class NetworkEstimator:
                 ciso = _prune(e[ow_c], raw[c_from:][ow_c, 2] - m(raw[c_from:][ow_c, 0]), nc_o,
                               nc_o - rank_co + 1 if rank_co <= nc_o else None) if nc_o else None
         self._pair_cache = (epoch, {}, param, iso, k, n, cparam, ciso)
+        y_ow = raw[one_way, 2]
+        self._choose_const(y_ow, (epoch * GOLDEN) % 1.0)
         # the whole window's fades, residuals and -10 log10 d, for the decoded tail (_decoded_tail)
         self._pair_decoded = (f, j, raw[:, 1].copy()) if TAU_DECODED and k >= 0.0 else None
 
@@ -1039,6 +1076,35 @@ class NetworkEstimator:
         self.iso_chosen += int(q < p)
         return max(min(p, q), 0.0)
 
+    def _const_choice(self, model_s: float, d: float) -> float:
+        """The model's bound, or the delay-only fallback's where it was chosen (CONST_USE): both
+        remembered for scoring against the delay that comes (_track_ratio)."""
+        c = self._const_q
+        if not CONST_USE or c is None:
+            return model_s
+        self._tau_pending = (model_s, c)
+        if not self._const_chosen or (CONST_FRONTIER and -10.0 * math.log10(max(d, 1.0)) < self._pair_h_min):
+            return model_s
+        self.const_answered += 1
+        return c
+
+    def _choose_const(self, y: np.ndarray, u: float) -> None:
+        """The fallback's bound over the window's one-way delays y (const_bound), and whether it
+        is in use: its median bound / delay below the model's over the latest scored messages."""
+        self._const_q = const_bound(y, self.alpha, u) if CONST_USE else None
+        k = min(self._tau_track_n, CONST_TRACK)
+        if self._const_q is None or k < CONST_MIN:
+            self._const_chosen = False
+            return
+        tr = self._tau_track[:k]
+        med = np.median(tr, axis=0)
+        # and where it missed no more often than the model there (a trend the window's delays lag
+        # behind, e.g. a sweep out, shows as misses): its misses at most the model's plus 1 plus 2
+        # binomial spreads of alpha k
+        miss = np.count_nonzero(tr < 1.0, axis=0)
+        allow = 1.0 + 2.0 * math.sqrt(self.alpha * k)
+        self._const_chosen = bool(med[1] < med[0] and miss[1] <= miss[0] + allow)
+
     def _iso_q(self, snr_line: float, alpha: float | None = None, cond: bool = False) -> float | None:
         a = alpha if alpha is not None else self.alpha / 2.0
         return self._joint_tail(snr_line, a, iso=True, cond=cond)
@@ -1052,7 +1118,8 @@ class NetworkEstimator:
             snr = max(snr_low, r.snr_min_db)
             return self.tau_c_s + self.bits_max * x_of_snr(snr) / (r.efficiency * r.bandwidth_hz) + r.jitter_s
         if self.delay_mode == "snr" and min(self.pair_n, self.pair_size) >= 20:
-            return self._tau_snr(snr_line, lookahead_s, d, line_sd)  # the hot path: nothing below is needed
+            # the hot path: nothing below is needed
+            return self._const_choice(self._tau_snr(snr_line, lookahead_s, d, line_sd), d)
         if self.delay_mode == "distance":
             h1 = self._distance_feature(d)
         else:
@@ -1442,6 +1509,20 @@ def _prune(f: np.ndarray, j: np.ndarray, n: int, top: int | None) -> tuple:
         keep = top_layers(f, j, top)
         f, j = f[keep], j[keep]
     return f, j, n
+
+
+def const_bound(y: np.ndarray, alpha: float, u: float) -> float | None:
+    """The delay-only bound: the dithered conformal (1 - alpha) rank (_dithered_upper) over the
+    delays y, those under CONST_LOW_REL of the CONST_CUT_TOP-th largest not counted (None below
+    1/alpha - 1 counted delays: no extrapolated tail). Why the cut: low garbage (delay 0, a clock
+    glitch) counted in n would lower the order statistic taken; the cut depends on the largest
+    values only, so adding values under it never changes the bound, and adding values at or above
+    the bound can only raise it or leave no bound (tests: hypothesis)."""
+    if len(y) == 0:
+        return None
+    k = min(CONST_CUT_TOP, len(y))
+    y = y[y >= CONST_LOW_REL * float(np.partition(y, len(y) - k)[len(y) - k])]
+    return _dithered_upper(y, len(y), alpha, u)
 
 
 def conformal_upper(v: np.ndarray, alpha: float) -> float:

@@ -1779,3 +1779,139 @@ def test_lower_tail_floor_misses_about_its_level_on_an_uncut_fading_tail():
         miss = [np.searchsorted(ref, _lower_tail_floor(sorted(_cut_rayleigh_db(rng, n, 20.0, None).tolist()),
                                                        0.0005)) / len(ref) for _ in range(150)]
         assert 0.0001 < float(np.mean(miss)) < 0.0008, (n, float(np.mean(miss)))
+
+
+# ------------------------------------------------- session 11: the delay-only fallback (issue 12 items 1, 7)
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(1000, 3000), alpha=st.sampled_from([0.001, 0.01]),
+       u=st.floats(0.0, 0.999), low=st.integers(0, 1500), high=st.integers(0, 20),
+       scale=st.floats(0.0, 0.199))
+def test_const_bound_never_falls_when_outlier_rows_are_added(seed, n, alpha, u, low, high, scale):
+    """The fallback's bound over delays y, with rows added that are low garbage (under CONST_LOW_REL
+    of the CONST_CUT_TOP-th largest: delay 0, a clock glitch) or slow (at or above the bound), is
+    never lower than over y alone: the low rows are not counted in its rank, the slow ones only push
+    it up (or, many and far above, cut the rank below 1/alpha - 1 delays: None, the model answers)."""
+    from ebca.model.estimator import CONST_LOW_REL, const_bound
+
+    rng = np.random.default_rng(seed)
+    y = 0.05 + rng.gamma(2.0, 0.01, n)  # all above CONST_LOW_REL of the largest: all counted
+    b = const_bound(y, alpha, u)
+    assert b is not None and b <= y.max()
+    assert np.mean(y > b) <= alpha + 1.0 / n  # the (e + 1)-th largest, e <= alpha (n + 1) - 1 + 1
+    top10 = np.sort(y)[-10]
+    dirty = np.concatenate((y, scale * CONST_LOW_REL * top10 * rng.random(low),
+                            b + rng.exponential(0.05, high)))
+    got = const_bound(rng.permutation(dirty), alpha, u)
+    assert got is None or got >= b
+    if high == 0:
+        assert got == b  # low garbage alone changes nothing
+
+
+def _fallback_run(truth, seed: int, n: int, conf: float, **flags):
+    """tau_max issued before each message (as channel_synth.score), one-way delays + SNR, no spec."""
+    est = NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=conf),
+                           bits_request=truth.bits_request)
+    with pytest.MonkeyPatch.context() as mp:
+        for k, v in flags.items():
+            mp.setattr(estimator_mod, k, v)
+        m = generate(truth, n, seed)
+        tau = np.full(n, np.nan)
+        prev_d, prev_t = float(m.distance_m[0]), float(m.t_s[0])
+        for i in range(n):
+            t, d = float(m.t_s[i]), float(m.distance_m[i])
+            tau[i] = est.bounds(prev_d, lookahead_s=max(t - prev_t, 0.0)).tau_max_s
+            if m.delivered[i]:
+                est.delivered(t, d, float(m.snr_db[i]), delay_s=float(m.delay_s[i]))
+            else:
+                est.lost(t, d)
+            prev_d, prev_t = d, t
+    ok = m.delivered
+    return est, m, tau[ok], m.delay_s[ok]
+
+
+def test_fallback_answers_where_the_distance_explains_nothing_and_covers():
+    """A static channel (the delay i.i.d.): the delay-only fallback answers most queries once it has
+    1/alpha - 1 delays and scored CONST_MIN of them, the coverage meets the confidence (2.5 binomial
+    sd) and the median tau_max / true delay is no worse than without it; on a sweep out (the delay
+    grows with the distance: past delays are not exchangeable with the next) it never answers."""
+    truth = replace(draw_truth(np.random.default_rng(3), distance="static"), jitter="gamma")
+    est, m, tau, true = _fallback_run(truth, 3, 2500, 0.99)
+    _, _, tau0, _ = _fallback_run(truth, 3, 2500, 0.99, CONST_USE=False)
+    assert est.const_answered > 0.5 * len(m), est.const_answered
+    cov = float(np.mean(true <= tau))
+    assert cov >= 0.99 - _binomial_allowance(0.99, len(true)), cov
+    assert np.median(tau / true) <= np.median(tau0 / true) * 1.005
+    sweep = draw_truth(np.random.default_rng(4), distance="sweep_out")
+    est, _, tau, true = _fallback_run(sweep, 4, 2500, 0.99)
+    assert est.const_answered == 0 and np.mean(true <= tau) >= 0.99 - _binomial_allowance(0.99, len(true))
+
+
+def test_fallback_is_chosen_only_on_past_scores():
+    """The choice rests on the ratios of bounds issued before messages already scored: the ratio
+    ring holds the model's and the fallback's bound over each accepted one-way delay, nothing for a
+    loss, a rejected row, or a delay of 0 (no ratio)."""
+    est = NetworkEstimator(None, 0.0, 2400, None, EstimatorSettings(confidence=0.9))
+    est._tau_pending = (0.3, 0.2)
+    est.delivered(0.0, 5.0, 20.0, delay_s=0.1)
+    assert est._tau_track_n == 1 and tuple(est._tau_track[0]) == pytest.approx((3.0, 2.0))
+    for call in (lambda: est.lost(0.1, 5.0), lambda: est.delivered(0.2, 5.0, 20.0, delay_s=-1.0),
+                 lambda: est.delivered(0.3, 5.0, 20.0, delay_s=0.0)):
+        est._tau_pending = (0.3, 0.2)
+        call()
+        assert est._tau_track_n == 1 and est._tau_pending is None
+    assert est.rejected == 1
+    est.delivered(0.4, 5.0, 20.0, delay_s=0.1)  # no query since: nothing to score
+    assert est._tau_track_n == 1
+    # a query in SNR mode remembers both bounds once the fallback has one
+    for i in range(40):
+        est.delivered(0.5 + 0.1 * i, 5.0, 20.0 + 0.1 * (i % 3), delay_s=0.1 + 0.001 * (i % 5))
+    b = est.bounds(5.0, lookahead_s=0.0)
+    assert est._const_q is not None and est._tau_pending == (b.tau_max_s, est._const_q)
+
+
+@settings(max_examples=5, deadline=None)
+@given(seed=st.integers(0, 10_000), rate=st.floats(0.0, 0.15),
+       kind=st.sampled_from(["delay_zero", "delay_tiny", "snr_high", "absurd", "duplicate"]),
+       distance=st.sampled_from(["static", "out_and_back", "random_walk"]))
+def test_robust_injected_outlier_rows_never_make_the_bound_optimistic(seed, rate, kind, distance):
+    """Outlier rows added to a generated channel (a delay of 0 or a twentieth of the true one, an
+    SNR 60 dB too good, absurd values that must be rejected, a repeated row): the true delays stay
+    covered at the confidence (2.5 binomial sd) and the bound issued before each message falls by
+    under 10 % at the median against the clean run (the model's map fit pulled by low delays it
+    cannot gate: 0.95 at 10 % zeros; the fallback's rank ignores them: const_bound)."""
+    truth = draw_truth(np.random.default_rng(seed), distance=distance)
+    m = generate(truth, 2000, seed)
+    mk = lambda: NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=0.99),  # noqa: E731
+                                  bits_request=truth.bits_request)
+    clean, dirty = mk(), mk()
+    rng = np.random.default_rng(seed + 1)
+    tc, td = [], []
+    for i in range(len(m)):
+        d, t = float(m.distance_m[i]), float(m.t_s[i])
+        tc.append(clean.bounds(d, lookahead_s=0.0).tau_max_s)
+        td.append(dirty.bounds(d, lookahead_s=0.0).tau_max_s)
+        if not m.delivered[i]:
+            clean.lost(t, d)
+            dirty.lost(t, d)
+            continue
+        snr, delay = float(m.snr_db[i]), float(m.delay_s[i])
+        clean.delivered(t, d, snr, delay_s=delay)
+        dirty.delivered(t, d, snr, delay_s=delay)
+        if rng.random() < rate:  # an added row after the true one
+            if kind == "delay_zero":
+                dirty.delivered(t, d, snr, delay_s=0.0)
+            elif kind == "delay_tiny":
+                dirty.delivered(t, d, snr, delay_s=delay * 0.05)
+            elif kind == "snr_high":
+                dirty.delivered(t, d, snr + 60.0, delay_s=delay)
+            elif kind == "absurd":
+                assert not dirty.delivered(t, d, math.nan, delay_s=delay)
+                assert not dirty.delivered(t, d, snr, delay_s=-delay)
+                assert not dirty.delivered(t, 1e9, snr, delay_s=delay)
+            else:
+                dirty.delivered(t, d, snr, delay_s=delay)
+    ok = m.delivered
+    tc, td, true = np.array(tc)[ok], np.array(td)[ok], m.delay_s[ok]
+    assert np.mean(true <= td) >= 0.99 - _binomial_allowance(0.99, len(true)), (truth.describe(), kind)
+    both = np.isfinite(tc) & np.isfinite(td)
+    assert both.mean() > 0.9 and np.median(td[both] / tc[both]) >= 0.9, (truth.describe(), kind)
