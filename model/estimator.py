@@ -26,6 +26,8 @@ the prior (and the fallback before there are data). Parts (proofs/README.md sect
    From there the rank is dithered between the two order statistics around (n + 1)(1 - alpha)
    (exact level alpha on average, _dithered_upper), and where nearly every pair is from no
    farther than the query, the pairs it could not decode are dropped, not clamped (_decoded_tail).
+   Where the SNR and the distance explain nothing of the delay, the dithered rank of the one-way
+   delays themselves answers instead (const_bound), chosen on the past scored queries (_choose_const).
 4. Outages: where under 10 % of the messages are expected to be decoded at the look-ahead
    distance (the fades seen against the decoding threshold, or the share lost near that
    distance), there is no finite delay bound: tau_max = delta_max = inf, `Bounds.reason` says why.
@@ -139,6 +141,7 @@ FLOOR_TAIL_M = 20
 CONST_USE = True
 CONST_TRACK = 1000  # the latest scored messages the choice is made on
 CONST_MIN = 200  # ... at least this many before the fallback may be chosen
+CONST_MARGIN = 1.0  # chosen where its median bound / delay is under this times the model's
 # never beyond the farthest distance the window holds (a sweep out's frontier: its delays are not
 # exchangeable with the window's; off, bench seeds 5, 14, 17, 21: coverage 0.9954 -> 0.9946,
 # 0.9994 -> 0.9983, 0.9998 -> 0.9980, 0.9998 -> 0.9975, for tightness 1.199 -> 1.174 on seed 9)
@@ -1103,7 +1106,7 @@ class NetworkEstimator:
         # binomial spreads of alpha k
         miss = np.count_nonzero(tr < 1.0, axis=0)
         allow = 1.0 + 2.0 * math.sqrt(self.alpha * k)
-        self._const_chosen = bool(med[1] < med[0] and miss[1] <= miss[0] + allow)
+        self._const_chosen = bool(med[1] < CONST_MARGIN * med[0] and miss[1] <= miss[0] + allow)
 
     def _iso_q(self, snr_line: float, alpha: float | None = None, cond: bool = False) -> float | None:
         a = alpha if alpha is not None else self.alpha / 2.0
