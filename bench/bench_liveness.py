@@ -11,7 +11,14 @@ miss is classified by cause (proofs/README, "Liveness: which cases count"):
   within the destination tolerance over the whole arrival window [earliest possible arrival
   (from cruise speed, straight at a_F,max up to v_F,max), deadline]: a follower there would
   be closer than s_bar, which no safe run is (the bench checks s >= s_bar on every case);
-* e1-blocked: the same with s_bar + e_bar: every plan that arrives in the window keeps at
+* infeasible for any follower (column no-flw, beside unreachable, which it contains): no
+  follower within v_F,max and a_F,max that keeps s >= s_bar at every instant (what the safety
+  theorem guarantees of every run, whatever its mode) can be at the destination by the deadline:
+  any_follower_blocked, a sound reachability test in the plane (at some instant before each
+  possible arrival every point the follower could be at, and still arrive, is within s_bar of
+  the leader's motion). Such cases are reported in their own column, never dropped, and both the
+  raw share and the share of the rest are printed;
+* e1-blocked: the same as unreachable with s_bar + e_bar: every plan that arrives in the window keeps at
   most s_bar + e_bar from the leader's plan, and the rules install a plan only with more
   (e1 and the return: d_best > s_bar + e_bar; relax: > s_bar + 2 e_bar), so no plan the rules
   install arrives (for a switch: no plan made with the new leader plan);
@@ -47,7 +54,7 @@ from ebca.model.leader import leader_from_spec
 from ebca.model.outputs import DESTINATION_TOL_M, summarize
 from ebca.model.planner import arrival_s, escape_closure_m
 from ebca.model.simulator import SimulationRun, simulate
-from ebca.model.spec import Spec, parse_spec
+from ebca.model.spec import Spec, is_planar, parse_spec
 
 POLICIES = ("plan", "switch", "pursuit")
 ARRIVAL_SLACK_S = 3.0  # the deadline: length / cruise + this
@@ -163,6 +170,103 @@ def leader_keeps_destination(spec: Spec, radius_m: float, n: int = 801) -> bool 
     return bool(np.all(near < radius_m - DESTINATION_TOL_M - between))
 
 
+def lens_max_distance_m(c1: np.ndarray, r1: np.ndarray, c2: np.ndarray, r2: np.ndarray,
+                        p: np.ndarray) -> np.ndarray:
+    """The largest distance from p to a point of the disk intersection B(c1, r1) ∩ B(c2, r2) in
+    the plane (vectorised over rows; -inf where the intersection is empty). The farthest point of
+    a convex set from p lies on its boundary, which is an arc of each circle inside the other disk;
+    along a circle the distance from p rises monotonically from the nearest to the farthest point,
+    so on an arc it is largest at the circle's farthest point if that lies on the arc, else at an
+    end of the arc (a crossing point of the two circles)."""
+    c1, c2, p = (np.atleast_2d(np.asarray(x, float)) for x in (c1, c2, p))
+    r1, r2 = np.broadcast_to(np.asarray(r1, float), c1.shape[:1]), np.broadcast_to(np.asarray(r2, float),
+                                                                                     c1.shape[:1])
+    gap = np.linalg.norm(c2 - c1, axis=1)
+    tol = 1e-12 * (1.0 + r1 + r2)
+
+    def farthest(c: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        d = c - p
+        n = np.linalg.norm(d, axis=1)
+        u = np.where(n[:, None] > 0, d / np.where(n > 0, n, 1.0)[:, None], np.array([1.0, 0.0]))
+        return c + r[:, None] * u, n + r
+
+    q1, m1 = farthest(c1, r1)
+    q2, m2 = farthest(c2, r2)
+    best = np.full(len(c1), -np.inf)
+    best = np.where(np.linalg.norm(q1 - c2, axis=1) <= r2 + tol, np.maximum(best, m1), best)
+    best = np.where(np.linalg.norm(q2 - c1, axis=1) <= r1 + tol, np.maximum(best, m2), best)
+    # the crossing points of the two circles (where they cross)
+    cross = (gap > 0) & (gap <= r1 + r2) & (gap >= np.abs(r1 - r2))
+    g = np.where(gap > 0, gap, 1.0)
+    along = (g**2 + r1**2 - r2**2) / (2.0 * g)
+    h = np.sqrt(np.maximum(r1**2 - along**2, 0.0))
+    e = (c2 - c1) / g[:, None]
+    mid = c1 + along[:, None] * e
+    perp = np.stack([-e[:, 1], e[:, 0]], axis=1)
+    for sign in (1.0, -1.0):
+        x = mid + sign * h[:, None] * perp
+        best = np.where(cross, np.maximum(best, np.linalg.norm(x - p, axis=1)), best)
+    # one disk inside the other: the intersection is the smaller disk (its farthest point was
+    # taken above, since it lies in the larger); disjoint disks: empty
+    empty = gap > r1 + r2 + tol
+    return np.where(empty, -np.inf, best)
+
+
+def any_follower_blocked(spec: Spec, n_arrive: int = 60, n_t: int = 300,
+                         max_halvings: int = 12) -> bool | None:
+    """Is the case infeasible for ANY follower that is safe (s >= s_bar, the safety theorem, at
+    every instant) and within v_F,max, a_F,max, from the case data alone? A follower arriving
+    (within the destination tolerance) at t_a is at every t <= t_a in
+    F(t) = B(start, v_F t) ∩ B(start + v_0 t, a_F t²/2) ∩ B(dest, tol + v_F (t_a - t)), v_0 the
+    cruise velocity towards the destination (the nominal's start); if at one such t every point
+    of F(t) is within s_bar of the leader, no safe follower arrives at t_a. F(t) grows with t_a,
+    so a t_a-grid cell [a, b] is blocked if F(t) for t_a = b is, at some sampled t <= a (a cell
+    that is not is halved, up to max_halvings times); a case is blocked if every cell of
+    [earliest arrival, deadline] is. Sound (one blocking instant is a
+    real one; every bound on F is an outer bound, the three-disk set taken within each pairwise
+    intersection), not tight. None: a pursuit (the leader depends on the follower) or a 3-D case
+    (the follower may pass over or under)."""
+    if spec.leader_motion.policy == "pursuit":
+        return None
+    start, dest = np.asarray(spec.follower_start_m, float), np.asarray(spec.follower_destination_m, float)
+    if not is_planar(spec):
+        return None
+    t0, t1 = arrival_window_s(spec)
+    vf, af = spec.follower_v_max_mps, spec.follower_a_max_mps2
+    gap = dest - start
+    v0 = (min(spec.follower_cruise_mps, vf) * gap / np.linalg.norm(gap))[:2]
+    leader = leader_from_spec(spec)
+    ts = np.linspace(0.0, t1, n_t + 1)
+    if np.any(np.abs(leader.positions(ts)[:, 2] - start[2]) > 1e-9):
+        return None  # the leader flies at another height: the planar test does not apply
+    limit = spec.s_bar_m * (1.0 - 1e-9)
+
+    def reach_m(tt: np.ndarray, arrive_s: float) -> np.ndarray:
+        """The farthest point of F(tt) for an arrival at arrive_s from the leader at tt."""
+        lead = leader.positions(tt)[:, :2]
+        a_c, b_c = np.repeat(start[None, :2], len(tt), axis=0), start[:2] + tt[:, None] * v0
+        d_c = np.repeat(dest[None, :2], len(tt), axis=0)
+        ra, rb = vf * tt, 0.5 * af * tt**2
+        rd = DESTINATION_TOL_M + vf * np.maximum(arrive_s - tt, 0.0)
+        return np.minimum(np.minimum(lens_max_distance_m(a_c, ra, b_c, rb, lead),
+                                     lens_max_distance_m(a_c, ra, d_c, rd, lead)),
+                          lens_max_distance_m(b_c, rb, d_c, rd, lead))
+
+    def cell_blocked(a: float, b: float, depth: int) -> bool:
+        """No arrival in [a, b]: some sampled t <= a (a itself included) blocks F for arrive_s = b;
+        a cell that is not is halved (a finer cell has smaller sets) down to `depth` times."""
+        tt = np.append(ts[ts < a], a)
+        if np.any(reach_m(tt, b) < limit):
+            return True
+        if depth == 0:
+            return False
+        m = 0.5 * (a + b)
+        return cell_blocked(a, m, depth - 1) and cell_blocked(m, b, depth - 1)
+
+    edges = np.linspace(t0, t1, n_arrive + 1)
+    return all(cell_blocked(a, b, max_halvings) for a, b in zip(edges[:-1], edges[1:], strict=True))
+
+
 def clear_slack_s(spec: Spec, n: int = 801, e_bars: float = 2.0) -> float | None:
     """How long after the earliest possible arrival the destination is last clear of the
     leader's motion (from the case data; farther than s_bar + 2 e_bar from every point within the
@@ -239,6 +343,7 @@ def run_case(task: tuple[str, int, int]) -> dict:
         "unreachable": leader_keeps_destination(spec, spec.s_bar_m),
         "e1_blocked": leader_keeps_destination(spec, spec.s_bar_m + spec.e_bar_m),
         "clearance_blocked": leader_keeps_destination(spec, spec.s_bar_m + 2 * spec.e_bar_m),
+        "any_blocked": any_follower_blocked(spec),
         "digest": _events_digest(run),
     }
     f = run.world.follower
@@ -266,6 +371,8 @@ def miss_cause(rec: dict, run: SimulationRun) -> str:
     what the run shows."""
     if rec["unreachable"]:
         return "unreachable"
+    if rec.get("any_blocked"):
+        return "infeasible for any follower"
     if rec["e1_blocked"]:
         return "e1-blocked"
     if rec["final_mode"] == "emergency":
@@ -290,7 +397,8 @@ def _load(path: Path | None) -> dict[tuple[str, int, int], dict]:
 
 def table(records: list[dict], policies: list[str]) -> list[str]:
     """The table lines: per policy the shares, the delay, the causes of the misses."""
-    out = [f"{'policy':8} {'cases':>5} {'arrived':>7} {'share':>6} {'unreach.':>8} {'e1-blk':>6} "
+    out = [f"{'policy':8} {'cases':>5} {'arrived':>7} {'share':>6} {'unreach.':>8} {'no-flw':>6} "
+           f"{'e1-blk':>6} "
            f"{'admissible':>10} {'arr. adm.':>9} {'share adm.':>10} {'clr-blk':>7} {'mean delay s':>12} "
            f"{'violations':>10} {'e1':>5} {'e2':>5} {'planner':>7} {'cpu s/case':>10}"]
     classes = []
@@ -301,15 +409,20 @@ def table(records: list[dict], policies: list[str]) -> list[str]:
         n = len(rs)
         arrived = [r for r in rs if r["arrived"]]
         unreach = sum(1 for r in rs if r["unreachable"])
-        blocked = sum(1 for r in rs if r["e1_blocked"] and not r["unreachable"])
-        adm = [r for r in rs if not (r["unreachable"] or r["e1_blocked"])]
+        for r in rs:  # a record of before this column: decided from the case data now
+            if "any_blocked" not in r:
+                r["any_blocked"] = any_follower_blocked(case_spec(r["policy"], r["seed"], r["index"]))
+        nofol = sum(1 for r in rs if r["any_blocked"] and not r["unreachable"])
+        blocked = sum(1 for r in rs if r["e1_blocked"] and not (r["unreachable"] or r["any_blocked"]))
+        adm = [r for r in rs if not (r["unreachable"] or r["e1_blocked"] or r["any_blocked"])]
         adm_arr = sum(1 for r in adm if r["arrived"])
         clr = sum(1 for r in adm if r.get("clearance_blocked"))
         misses = [r for r in adm if not r["arrived"]]
         cpu = float(np.mean([r["cpu_s"] for r in rs]))
         delay = float(np.mean([r["delay_s"] for r in arrived])) if arrived else math.nan
         share_adm = 100 * adm_arr / len(adm) if adm else math.nan
-        out.append(f"{p:8} {n:5d} {len(arrived):7d} {100 * len(arrived) / n:5.1f}% {unreach:8d} {blocked:6d} "
+        out.append(f"{p:8} {n:5d} {len(arrived):7d} {100 * len(arrived) / n:5.1f}% {unreach:8d} {nofol:6d} "
+                   f"{blocked:6d} "
                    f"{len(adm):10d} {adm_arr:9d} {share_adm:9.1f}% {clr:7d} {delay:12.2f} "
                    f"{sum(not r['collision_free'] for r in rs):10d} {sum(r['e1'] for r in rs):5d} "
                    f"{sum(r['e2'] for r in rs):5d} {len(misses):7d} {cpu:10.1f}")
@@ -324,7 +437,9 @@ def table(records: list[dict], policies: list[str]) -> list[str]:
                        f"destination never clear (s_bar + 2 e_bar) in the window or last clear less than 1 s "
                        f"after the earliest possible arrival (clear slack), {tight1} at s_bar + e_bar; "
                        f"arrived among "
-                       f"unreachable / e1-blocked: {sum(r['arrived'] for r in rs if r['unreachable'])} / "
+                       f"unreachable / infeasible for any follower / e1-blocked: "
+                       f"{sum(r['arrived'] for r in rs if r['unreachable'])} / "
+                       f"{sum(r['arrived'] for r in rs if r['any_blocked'] and not r['unreachable'])} / "
                        f"{sum(r['arrived'] for r in rs if r['e1_blocked'] and not r['unreachable'])}")
     return out + classes
 
@@ -419,7 +534,8 @@ def main(argv: list[str] | None = None) -> None:
                       f"min s {r['min_separation_m']:.3f} m, clear slack "
                       f"{_slack_text(r)}")
     print(f"(arrived: first within {DESTINATION_TOL_M} m of the destination by length/cruise + "
-          f"{ARRIVAL_SLACK_S:g} s; share adm.: among the cases neither unreachable nor e1-blocked, both "
+          f"{ARRIVAL_SLACK_S:g} s; share adm.: among the cases neither unreachable, nor infeasible "
+          f"for any follower (no-flw), nor e1-blocked, all "
           f"decided from the case data alone (see the module docstring); delay: that arrival minus "
           f"length/cruise; cpu s/case: process time of a case, its simulation and classification; "
           f"wall time {time.perf_counter() - t_all:.0f} s with {args.jobs} job(s))")

@@ -60,6 +60,10 @@ _SYMBOL_DOCS: dict[str, str] = {
     "a_best": "arrival at the destination of the candidate plan, s (inf: none planned)",
     "a_plan": "arrival at the destination of the plan flown, s",
     "t_due": "the arrival deadline (nominal arrival + the planner's on-time allowance), s",
+    "t_resume": "next time-triggered return try while escaping (between receipts), s",
+    "dt_resume": "period of those tries, s",
+    "t_resume_end": "last time of those tries (dt_resume_window after the e2 or the last receipt), s",
+    "dt_resume_window": "how long after the e2 or the last receipt while escaping the tries go on, s",
 }
 SYMBOLS: dict[str, sp.Symbol] = {name: sp.Symbol(name, real=True) for name in _SYMBOL_DOCS}
 

@@ -40,6 +40,8 @@ t_e1, dt_replan = sym("t_e1"), sym("dt_replan")
 gain, dt_gain, t_check, dt_check = sym("gain"), sym("dt_gain"), sym("t_check"), sym("dt_check")
 t_relax, dt_relax, tried = sym("t_relax"), sym("dt_relax"), sym("tried")
 a_best, a_plan, t_due = sym("a_best"), sym("a_plan"), sym("t_due")
+t_resume, dt_resume, t_resume_end = sym("t_resume"), sym("dt_resume"), sym("t_resume_end")
+dt_resume_window = sym("dt_resume_window")
 # A receipt that planned a relax candidate and installed none (the data edge) waits dt_relax
 # before the next attempt; written as arithmetic on the 0/1 signal `tried` so that the reset is
 # one polynomial term the provers read like any other (proofs/README 5, "Relax").
@@ -120,6 +122,7 @@ def _data_edges(sources: tuple[str, ...], proposed: bool, acks: bool = True,
                   sp.Or(d_now <= s_bar + e_bar, sp.And(conflict, d_best <= s_bar + e_bar, may_replan)),
                   "?data", fx=fx,
                   actions=(take, "plan_emergency") + extra, priority=1,
+                  resets=_resume_arm(proposed),
                   paper="eqn (7): collision threatens immediately (or no evasive plan keeps "
                         "s_bar + e_bar)"),
             _edge(src, "evasive", "e1",
@@ -140,6 +143,39 @@ def _check_reset(proposed: bool) -> tuple[tuple[str, sp.Basic], ...]:
     """An evasive plan installed (proposed method): the follower asks for fresh data every
     dt_check while it flies it (_relax_edges), so it learns when the conflict is gone."""
     return (("t_check", t + dt_check),) if proposed else ()
+
+
+def _resume_arm(proposed: bool) -> tuple[tuple[str, sp.Basic], ...]:
+    """An escape entered (or data taken while escaping, which tried a return): the timed return
+    (_resume_edges) tries again dt_resume later, and on until dt_resume_window from now (proposed
+    method)."""
+    return (("t_resume", t + dt_resume), ("t_resume_end", t + dt_resume_window)) if proposed else ()
+
+
+def _resume_edges(fx: Factors, need: sp.Basic) -> list[Edge]:
+    """Liveness (issue 13; not in the paper): a time-triggered return while escaping.
+
+    The rules plan a return only at a receipt, so an escape whose receipt came while every
+    hand-over was beyond a_F,max (the velocity ramp) waited for the next receipt, by when the plan
+    it had interrupted was out of reach (proofs/README 5, "Liveness VI"). Every dt_resume, up to
+    dt_resume_window after the e2 or the last receipt while escaping, the follower evaluates the
+    return's own signals on the data it holds, the set grown to now (it only grows, so it still
+    holds the leader): the return's guard, unchanged, installs the candidate exactly as at a
+    receipt (e1 of 5.3, with the schedule of (2)-(5)); otherwise the escape goes on and the timer
+    is re-armed. The two guards split the same timer window on the return's condition, so one of
+    them fires (the simulator evaluates such signal-reading timed edges as a group)."""
+    window = sp.And(t >= t_resume, t <= t_resume_end)
+    ok = sp.And(d_now > s_bar + e_bar, t_free >= need, d_best > s_bar + e_bar)
+    return [
+        _edge("emergency", "evasive", "e1", sp.And(window, ok), None, fx=fx,
+              actions=("plan_return", "schedule"), priority=1,
+              resets=(("t_e1", t),) + _check_reset(True),
+              paper="liveness (not in the paper): time-triggered return, the return's guard (5.3) on "
+                    "the data at hand"),
+        Edge("emergency", "emergency", "resume_wait", sp.And(window, sp.Not(ok)), None,
+             priority=2, resets=(("t_resume", t + dt_resume),),
+             paper="liveness (not in the paper): no return yet, try again dt_resume later"),
+    ]
 
 
 # the relax compares two clearances of different origin (the planner's grid, the conflict test's
@@ -235,12 +271,12 @@ def _return_edges(proposed: bool, acks: bool = True, fx: Factors | None = None,
               paper="5.3: data after the loss, an evasive plan with a timely next event"),
         Edge("emergency", "emergency", "data",
              sp.Or(d_now <= s_bar + e_bar, t_free < need, d_best <= s_bar + e_bar), "?data",
-             actions=(take, "replan_emergency") + ack, priority=2,
+             actions=(take, "replan_emergency") + ack, priority=2, resets=_resume_arm(proposed),
              paper="5.3: keep escaping (re-aimed with the new data where provably safe)"),
         Edge("emergency", "emergency", "poll", t >= t_poll, None, actions=("poll",),
              sends=("request",), priority=5, resets=poll_resets,
              paper="5.3: ask again while no plan is accepted"),
-    ]
+    ] + (_resume_edges(fx, need) if proposed and fx is not None else [])
 
 
 def _follower_proposed(acks: bool, fx: Factors, escape: bool = True, take: str = "take_data"
@@ -260,12 +296,12 @@ def _follower_proposed(acks: bool, fx: Factors, escape: bool = True, take: str =
     edges += [] if not escape else [
         _edge(src, "emergency", "e2", sp.And(t >= t_k, t_sample < t_ck), None, fx=fx,
               actions=("advance_event", "plan_emergency", "nack"), sends=("nack",), priority=1,
-              paper="5.3 / Alg. 1 (5): data for t_k missing at t_k")
+              resets=_resume_arm(True), paper="5.3 / Alg. 1 (5): data for t_k missing at t_k")
         for src in ("nominal", "evasive")
     ]
     edges += [] if not escape else [
         Edge(src, "emergency", "e2", f_k <= 0, None, actions=("plan_emergency", "nack"), sends=("nack",),
-             priority=2, paper="eqn (3) crossing with stale data (safety net)")
+             priority=2, resets=_resume_arm(True), paper="eqn (3) crossing with stale data (safety net)")
         for src in TRACKING
     ]
     edges += [
@@ -282,7 +318,7 @@ def _follower_proposed(acks: bool, fx: Factors, escape: bool = True, take: str =
     return Automaton(
         FOLLOWER, _follower_locations(), tuple(edges), "init",
         variables=("t_k", "t_ck", "t_req", "t_sample", "t_retry", "t_poll", "t_rejoin", "awaiting",
-                   "has_plan", "t_check"),
+                   "has_plan", "t_check", "t_resume", "t_resume_end"),
         description="event-based collision avoidance unit A_F (proposed method)",
     )
 

@@ -52,6 +52,11 @@ SCHEDULE_MAX_EVENTS = 25
 RELAX_CHECK_PERIOD_S = 1.0
 RELAX_MIN_GAIN_S = 0.25
 RELAX_RETRY_S = 0.5  # least spacing of relax attempts (protocol.RELAX_BACKOFF)
+# Liveness (protocol._resume_edges, proofs/README 5 "Liveness VI"): while escaping, a return is
+# tried this often between receipts, up to RESUME_WINDOW_S after the e2 or the last receipt (later
+# the grown set leaves no first event far enough away, and each try is a planner call).
+RESUME_RETRY_S = 0.1
+RESUME_WINDOW_S = 1.0
 
 
 @dataclass
@@ -266,6 +271,9 @@ def build_world(spec: Spec, channel: Channel, leader_motion_factory: Callable[..
         # relax attempts at most every dt_relax (one at each receipt cost a planner call at every
         # event of a long chain near a crawling leader: 176 calls in one 12-s run)
         "t_relax": 0.0, "dt_relax": RELAX_RETRY_S,
+        # a time-triggered return while escaping (armed by every e2, re-armed by every try)
+        "t_resume": INF, "t_resume_end": -INF, "dt_resume": RESUME_RETRY_S,
+        "dt_resume_window": RESUME_WINDOW_S,
         # the deadline the planner's on-time tier uses (the relax guard's on-time alternative)
         "t_due": on_time_deadline_s(nominal, limits),
         "s_bar": spec.s_bar_m, "e_bar": spec.e_bar_m,

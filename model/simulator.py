@@ -40,6 +40,10 @@ __all__ = ["Simulator", "SimulationRun", "simulate", "SimulationError"]
 
 INF = float("inf")
 _T, _F = sym("t"), sym("f_k")
+# The signals rules.receipt_signals computes (at a receipt, or when a timed edge that reads them is
+# due: protocol._resume_edges); a timed guard's atoms over them are evaluated only then.
+RECEIPT_SIGNALS = frozenset({"d_now", "d_plan", "changed", "t_free", "d_best", "gain", "a_best", "a_plan",
+                             "tried"})
 _MAX_FIRINGS_AT_ONE_INSTANT = 500
 
 
@@ -89,9 +93,13 @@ class _Guard:
         self.lower: list[tuple[Callable[..., Any], tuple[str, ...]]] = []
         self.upper: list[tuple[Callable[..., Any], tuple[str, ...]]] = []
         self.signal: tuple[Callable[..., Any], tuple[str, ...]] | None = None
+        self.deferred = False  # atoms over receipt signals: decided when the timers are due
         self.timed_ok = True
         for atom in sp.And.make_args(expr) if expr != sp.true else ():
             free = atom.free_symbols
+            if {x.name for x in free} & RECEIPT_SIGNALS and _T not in free and _F not in free:
+                self.deferred = True
+                continue
             if _F in free:
                 if not isinstance(atom, sp.core.relational.LessThan) or (atom.lhs != _F) or \
                         (_T in atom.rhs.free_symbols) or (_F in atom.rhs.free_symbols):
@@ -306,8 +314,7 @@ class Simulator:
             ACTIONS[name](w, t)
         extra: dict[str, float] = {}
         if any(self._guards[id(e)].full_names and set(self._guards[id(e)].full_names)
-               & {"d_now", "d_plan", "changed", "t_free", "d_best", "gain", "a_best",
-                                                          "a_plan"} for e in edges):
+               & RECEIPT_SIGNALS for e in edges):
             extra = receipt_signals(w, t, loc)
         vals = self._values(t, extra)
         if extra:
@@ -353,8 +360,30 @@ class Simulator:
             e, a = best[3], best[4]
             if a.name == channel_name and e.label == "deliver":
                 self._deliver(t)
+            elif self._guards[id(e)].deferred:
+                self._timed_receipt(a, t)
             else:
                 self._fire(a, e, t)
+
+    def _timed_receipt(self, a: Automaton, t: float) -> None:
+        """Timed edges whose guards read receipt signals (protocol._resume_edges) are due: the
+        signals are computed on the data at hand, as at a receipt, and the first of the due edges
+        (by priority) whose whole guard holds fires. The automaton's guards of such a group cover
+        their timer window; if none holds, that is a modelling error, never a silent skip."""
+        w = self.world
+        loc = self.loc[a.name]
+        due = sorted((x for x in a.edges_from(loc) if x.trigger is None and self._guards[id(x)].deferred
+                      and self._earliest(x, t) <= t), key=lambda x: x.priority)
+        extra = receipt_signals(w, t, loc)
+        vals = self._values(t, extra)
+        w.log(t, "check", location=loc, timed=True, **{k: (None if abs(v) == INF else v)
+                                                       for k, v in extra.items()})
+        for x in due:
+            if self._guards[id(x)].holds(vals):
+                self._fire(a, x, t, vals=vals)
+                return
+        raise SimulationError(f"{a.name}.{loc}: timed edges {[x.label for x in due]} are due at "
+                              f"t = {t:.9f} s but none of their guards holds on the signals")
 
     def fork(self, memo: dict[int, Any] | None = None) -> Simulator:
         """An independent copy of this run's state (proofs/tree.py explores the adversary's

@@ -1044,3 +1044,125 @@ def test_every_minimum_time_run_offered_keeps_the_clearance_up_to_its_own_arriva
         ts = np.linspace(t_now + plan.blend_s, t_arr, 800)
         gap = np.linalg.norm(tr.position(ts) - leader.position(ts), axis=1)
         assert gap.min() >= req - slack, (gap.min(), req, plan)
+
+
+# --------------------------------------------------------------------------- liveness VI
+
+@settings(max_examples=60, deadline=None)
+@given(c1=st.tuples(st.floats(-3, 3), st.floats(-3, 3)), r1=st.floats(0.05, 3.0),
+       c2=st.tuples(st.floats(-3, 3), st.floats(-3, 3)), r2=st.floats(0.05, 3.0),
+       p=st.tuples(st.floats(-5, 5), st.floats(-5, 5)), seed=st.integers(0, 2**31))
+def test_the_lens_bound_is_the_farthest_point_of_the_disk_intersection(c1, r1, c2, r2, p, seed):
+    """bench_liveness.lens_max_distance_m, which any_follower_blocked's soundness rests on: no point
+    of B(c1, r1) ∩ B(c2, r2) is farther from p than it says (so a case is never marked blocked
+    while a point of the reachable set lies outside s_bar), it is attained up to the sampling
+    (a dense sampling of the intersection comes within 2 % of the larger radius), and it is
+    -inf exactly where the intersection is empty."""
+    b = _bench()
+    c1, c2, p = np.array(c1), np.array(c2), np.array(p)
+    got = float(b.lens_max_distance_m(c1, r1, c2, r2, p)[0])
+    rng = np.random.default_rng(seed)
+    small_c, small_r = (c1, r1) if r1 <= r2 else (c2, r2)
+    ang = rng.uniform(0, 2 * np.pi, 20000)
+    rad = small_r * np.sqrt(rng.uniform(0, 1, 20000))
+    pts = small_c + np.stack([rad * np.cos(ang), rad * np.sin(ang)], axis=1)
+    ring = small_c + small_r * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    pts = np.vstack([pts, ring])
+    inside = pts[(np.linalg.norm(pts - c1, axis=1) <= r1 + 1e-12)
+                 & (np.linalg.norm(pts - c2, axis=1) <= r2 + 1e-12)]
+    if got == -np.inf:
+        assert len(inside) == 0
+        return
+    if len(inside) == 0:
+        return  # a sliver too thin to sample: only the upper bound can be checked, and it holds
+    far = float(np.max(np.linalg.norm(inside - p, axis=1)))
+    assert far <= got + 1e-9
+    assert got <= far + 0.02 * max(r1, r2) + 1e-9 or len(inside) < 50
+
+
+@settings(max_examples=25, deadline=None)
+@given(dx=st.floats(-1.5, 1.5), dy=st.floats(-1.5, 1.5), heading=st.floats(0.0, 360.0),
+       speed=st.floats(0.005, 0.12), switch=st.one_of(st.none(), st.floats(0.0, 10.0)))
+def test_infeasible_for_any_follower_contains_unreachable_and_spares_a_free_nominal(dx, dy, heading, speed,
+                                                                                   switch):
+    """The bench's column no-flw (any_follower_blocked): every case marked unreachable is marked
+    (a destination within s_bar of the leader all window blocks every arrival), and a case whose
+    nominal run keeps more than s_bar from the leader at every instant (a follower that is safe
+    and arrives exists) is never marked."""
+    from ebca.model.leader import leader_from_spec
+
+    b = _bench()
+    spec = _near_case(b, dx, dy, heading, speed, switch)
+    blocked = b.any_follower_blocked(spec)
+    if b.leader_keeps_destination(spec, spec.s_bar_m):
+        assert blocked
+    nominal = StraightWithStop(np.array(spec.follower_start_m), np.array(spec.follower_destination_m),
+                               spec.follower_cruise_mps, spec.follower_brake_mps2)
+    ts = np.linspace(0.0, b.arrival_window_s(spec)[1], 4001)
+    sep = np.linalg.norm(nominal.position(ts) - leader_from_spec(spec).positions(ts), axis=1)
+    if np.min(sep) > spec.s_bar_m + 0.01:
+        assert not blocked
+
+
+def test_a_leader_parked_on_the_way_blocks_every_follower_and_one_beside_it_does_not():
+    """any_follower_blocked is not vacuous: a leader resting 1 m before the destination with
+    s_bar = 2 m walls it off (every point the follower could be at while still arriving in time
+    is within s_bar, at the deadline already); moved 3.5 m aside it leaves the nominal free."""
+    from ebca.model.spec import parse_spec
+
+    b = _bench()
+
+    def case(side_m: float):
+        return parse_spec({
+            "scenario": {"name": "t", "method": "proposed", "horizon_s": 20.0},
+            "safety": {"s_bar_m": 2.0, "e_bar_m": 0.5},
+            "follower": {"start_m": [0.0, 0.0, 1.0], "destination_m": [4.0, 0.0, 1.0],
+                         "cruise_speed_mps": 0.5, "v_max_mps": 1.2, "a_max_mps2": 10.0},
+            "leader": {"start_m": [3.0, side_m, 1.0], "v_max_mps": 0.5,
+                       "plan": {"heading_deg": 90, "speed_mps": 0.0001}}}, "t")
+
+    assert b.any_follower_blocked(case(0.0)) is True
+    assert b.any_follower_blocked(case(3.5)) is False
+
+
+def test_an_escape_returns_between_receipts_through_the_return_guard():
+    """The time-triggered return (protocol._resume_edges): bench case plan #274 of seed 13 lost the
+    data for an event at 3.36 s; before, the follower escaped until the next receipt (3.58 s) and
+    returned there. Now it returns at a timed try dt_resume after the e2, with no receipt at that
+    instant, and every timed try's signals decide as the return's guard does (d_now, d_best >
+    s_bar + e_bar and t_free >= the request lead + spacing <=> it returned). The run stays
+    collision-free, and tries come dt_resume apart, only within dt_resume_window of the e2 or a
+    receipt while escaping."""
+    from ebca.model.rules import RESUME_RETRY_S, RESUME_WINDOW_S
+
+    b = _bench()
+    spec = b.case_spec("plan", 13, 274)
+    run = simulate(spec)
+    ev = run.events
+    thr = spec.s_bar_m + spec.e_bar_m
+    timed = [i for i, e in enumerate(ev) if e["kind"] == "check" and e.get("timed")]
+    assert timed
+    returns = 0
+    for i in timed:
+        e, t = ev[i], ev[i]["t"]
+        nxt = [x for x in ev[i + 1:] if x["t"] == t and x["kind"] in ("e1", "receive")]
+        returned = any(x["kind"] == "e1" for x in nxt)
+        assert not any(x["kind"] == "receive" and x["t"] == t for x in ev)
+        tau = run.world.vars["tau_max"]
+        ok = (e["d_now"] is not None and e["d_now"] > thr and e["d_best"] is not None and e["d_best"] > thr
+              and e["t_free"] is not None and e["t_free"] >= 2 * tau + spec.min_event_spacing_s - 1e-9)
+        assert returned == ok
+        returns += returned
+        # the try is dt_resume after the e2, a receipt or the previous try, within the window
+        arm = [x["t"] for x in ev[:i]
+               if x["kind"] == "e2" or (x["kind"] == "receive" and x["direction"] == "LF")]
+        tried = [x["t"] for x in ev[:i] if x["kind"] == "check" and x.get("timed")]
+        assert abs(t - max(arm + tried) - RESUME_RETRY_S) < 1e-6
+        assert t - arm[-1] <= RESUME_WINDOW_S + 1e-9
+    assert returns >= 1
+    first_e2 = next(e["t"] for e in ev if e["kind"] == "e2")
+    back = next(e["t"] for e in ev if e["kind"] == "e1" and e.get("source") == "emergency")
+    assert abs(back - first_e2 - RESUME_RETRY_S) < 1e-6
+    from ebca.model.outputs import summarize
+
+    assert summarize(run)["collision_free"]
