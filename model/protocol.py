@@ -145,11 +145,16 @@ def _check_reset(proposed: bool) -> tuple[tuple[str, sp.Basic], ...]:
     return (("t_check", t + dt_check),) if proposed else ()
 
 
-def _resume_arm(proposed: bool) -> tuple[tuple[str, sp.Basic], ...]:
+def _resume_arm(proposed: bool, fx: Factors | None = None) -> tuple[tuple[str, sp.Basic], ...]:
     """An escape entered (or data taken while escaping, which tried a return): the timed return
     (_resume_edges) tries again dt_resume later, and on until dt_resume_window from now (proposed
-    method)."""
-    return (("t_resume", t + dt_resume), ("t_resume_end", t + dt_resume_window)) if proposed else ()
+    method). An e2 that sends a NACK (fx given) waits at least the retry period first: the reply is
+    due by then, and a return on its fresh data has the smaller set (a try before it planned on the
+    grown set, with first events sooner: more events, more e2s on a lossy channel)."""
+    if not proposed:
+        return ()
+    first = dt_resume if fx is None else sp.Max(dt_resume, fx.retry)
+    return (("t_resume", t + first), ("t_resume_end", t + first + dt_resume_window))
 
 
 def _resume_edges(fx: Factors, need: sp.Basic) -> list[Edge]:
@@ -296,12 +301,13 @@ def _follower_proposed(acks: bool, fx: Factors, escape: bool = True, take: str =
     edges += [] if not escape else [
         _edge(src, "emergency", "e2", sp.And(t >= t_k, t_sample < t_ck), None, fx=fx,
               actions=("advance_event", "plan_emergency", "nack"), sends=("nack",), priority=1,
-              resets=_resume_arm(True), paper="5.3 / Alg. 1 (5): data for t_k missing at t_k")
+              resets=_resume_arm(True, fx), paper="5.3 / Alg. 1 (5): data for t_k missing at t_k")
         for src in ("nominal", "evasive")
     ]
     edges += [] if not escape else [
         Edge(src, "emergency", "e2", f_k <= 0, None, actions=("plan_emergency", "nack"), sends=("nack",),
-             priority=2, resets=_resume_arm(True), paper="eqn (3) crossing with stale data (safety net)")
+             priority=2, resets=_resume_arm(True, fx),
+             paper="eqn (3) crossing with stale data (safety net)")
         for src in TRACKING
     ]
     edges += [

@@ -1126,17 +1126,18 @@ def test_a_leader_parked_on_the_way_blocks_every_follower_and_one_beside_it_does
 
 
 def test_an_escape_returns_between_receipts_through_the_return_guard():
-    """The time-triggered return (protocol._resume_edges): bench case plan #274 of seed 13 lost the
-    data for an event at 3.36 s; before, the follower escaped until the next receipt (3.58 s) and
-    returned there. Now it returns at a timed try dt_resume after the e2, with no receipt at that
+    """The time-triggered return (protocol._resume_edges): bench case plan #284 of seed 13 missed
+    the data for an event at 5.77 s and the reply to its NACK was lost too; before, the follower
+    escaped until the next receipt and returned 0.44 s after the e2, when no hand-over onto the
+    interrupted plan was feasible any more. Now a timed try returns it with no receipt at that
     instant, and every timed try's signals decide as the return's guard does (d_now, d_best >
     s_bar + e_bar and t_free >= the request lead + spacing <=> it returned). The run stays
-    collision-free, and tries come dt_resume apart, only within dt_resume_window of the e2 or a
-    receipt while escaping."""
+    collision-free; tries come dt_resume after a receipt or the previous try, the retry period
+    after an e2 that sent a NACK (its reply may still come), within dt_resume_window."""
     from ebca.model.rules import RESUME_RETRY_S, RESUME_WINDOW_S
 
     b = _bench()
-    spec = b.case_spec("plan", 13, 274)
+    spec = b.case_spec("plan", 13, 284)
     run = simulate(spec)
     ev = run.events
     thr = spec.s_bar_m + spec.e_bar_m
@@ -1153,16 +1154,17 @@ def test_an_escape_returns_between_receipts_through_the_return_guard():
               and e["t_free"] is not None and e["t_free"] >= 2 * tau + spec.min_event_spacing_s - 1e-9)
         assert returned == ok
         returns += returned
-        # the try is dt_resume after the e2, a receipt or the previous try, within the window
-        arm = [x["t"] for x in ev[:i]
-               if x["kind"] == "e2" or (x["kind"] == "receive" and x["direction"] == "LF")]
-        tried = [x["t"] for x in ev[:i] if x["kind"] == "check" and x.get("timed")]
-        assert abs(t - max(arm + tried) - RESUME_RETRY_S) < 1e-6
-        assert t - arm[-1] <= RESUME_WINDOW_S + 1e-9
+        # the try is dt_resume after a receipt or the previous try, and after an e2 on missing
+        # data (it sends a NACK) the retry period at least, so that the reply can come first
+        arm = [x for x in ev[:i] if x["kind"] == "e2" or (x["kind"] == "receive" and x["direction"] == "LF")]
+        tried = [x for x in ev[:i] if x["kind"] == "check" and x.get("timed")]
+        last = max(arm + tried, key=lambda x: x["t"])
+        nack = last["kind"] == "e2" and any(x["kind"] == "send" and x.get("message") == "nack"
+                                            and x["t"] == last["t"] for x in ev)
+        gap = max(RESUME_RETRY_S, run.world.retry_period_s()) if nack else RESUME_RETRY_S
+        assert abs(t - last["t"] - gap) < 1e-6
+        assert t - arm[-1]["t"] <= gap + RESUME_WINDOW_S + 1e-9
     assert returns >= 1
-    first_e2 = next(e["t"] for e in ev if e["kind"] == "e2")
-    back = next(e["t"] for e in ev if e["kind"] == "e1" and e.get("source") == "emergency")
-    assert abs(back - first_e2 - RESUME_RETRY_S) < 1e-6
     from ebca.model.outputs import summarize
 
     assert summarize(run)["collision_free"]
