@@ -1125,37 +1125,30 @@ def test_a_leader_parked_on_the_way_blocks_every_follower_and_one_beside_it_does
     assert b.any_follower_blocked(case(3.5)) is False
 
 
-def test_an_escape_returns_between_receipts_through_the_return_guard():
-    """The time-triggered return (protocol._resume_edges): bench case plan #284 of seed 13 missed
-    the data for an event at 5.77 s and the reply to its NACK was lost too; before, the follower
-    escaped until the next receipt and returned 0.44 s after the e2, when no hand-over onto the
-    interrupted plan was feasible any more. Now a timed try returns it with no receipt at that
-    instant, and every timed try's signals decide as the return's guard does (d_now, d_best >
-    s_bar + e_bar and t_free >= the request lead + spacing <=> it returned). The run stays
-    collision-free; tries come dt_resume after a receipt or the previous try, the retry period
-    after an e2 that sent a NACK (its reply may still come), within dt_resume_window."""
+def _timed_tries_decide_as_the_return_guard(run) -> int:
+    """Every timed try (a `check` logged with timed=True, protocol._resume_edges) happens while
+    escaping with no receipt at that instant, returns (an e1 at that instant) exactly when the
+    return's guard holds on its logged signals (d_now, d_best > s_bar + e_bar and t_free >= the
+    request lead + spacing), and comes dt_resume after a receipt or the previous try, the retry
+    period after an e2 (it sent a NACK: its reply may still come), within dt_resume_window.
+    Returns how many tries returned."""
     from ebca.model.rules import RESUME_RETRY_S, RESUME_WINDOW_S
 
-    b = _bench()
-    spec = b.case_spec("plan", 13, 284)
-    run = simulate(spec)
-    ev = run.events
+    spec, ev = run.spec, run.events
     thr = spec.s_bar_m + spec.e_bar_m
-    timed = [i for i, e in enumerate(ev) if e["kind"] == "check" and e.get("timed")]
-    assert timed
+    tau = run.world.vars["tau_max"]
     returns = 0
-    for i in timed:
-        e, t = ev[i], ev[i]["t"]
-        nxt = [x for x in ev[i + 1:] if x["t"] == t and x["kind"] in ("e1", "receive")]
-        returned = any(x["kind"] == "e1" for x in nxt)
+    for i, e in enumerate(ev):
+        if not (e["kind"] == "check" and e.get("timed")):
+            continue
+        t = e["t"]
+        assert e["location"] == "emergency"
         assert not any(x["kind"] == "receive" and x["t"] == t for x in ev)
-        tau = run.world.vars["tau_max"]
+        returned = any(x["kind"] == "e1" and x["t"] == t for x in ev[i + 1:])
         ok = (e["d_now"] is not None and e["d_now"] > thr and e["d_best"] is not None and e["d_best"] > thr
               and e["t_free"] is not None and e["t_free"] >= 2 * tau + spec.min_event_spacing_s - 1e-9)
         assert returned == ok
         returns += returned
-        # the try is dt_resume after a receipt or the previous try, and after an e2 on missing
-        # data (it sends a NACK) the retry period at least, so that the reply can come first
         arm = [x for x in ev[:i] if x["kind"] == "e2" or (x["kind"] == "receive" and x["direction"] == "LF")]
         tried = [x for x in ev[:i] if x["kind"] == "check" and x.get("timed")]
         last = max(arm + tried, key=lambda x: x["t"])
@@ -1164,7 +1157,44 @@ def test_an_escape_returns_between_receipts_through_the_return_guard():
         gap = max(RESUME_RETRY_S, run.world.retry_period_s()) if nack else RESUME_RETRY_S
         assert abs(t - last["t"] - gap) < 1e-6
         assert t - arm[-1]["t"] <= gap + RESUME_WINDOW_S + 1e-9
-    assert returns >= 1
+    return returns
+
+
+def test_an_escape_returns_between_receipts_through_the_return_guard():
+    """The time-triggered return (protocol._resume_edges): bench case plan #284 of seed 13 missed
+    the data for an event at 5.77 s and the reply to its NACK was lost too; before, the follower
+    escaped until the next receipt and returned 0.44 s after the e2, when no hand-over onto the
+    interrupted plan was feasible any more. Now a timed try returns it with no receipt at that
+    instant, every timed try decides as the return's guard and is spaced as armed
+    (_timed_tries_decide_as_the_return_guard), and the run stays collision-free. Plan #294 has a
+    timed try at 4.06 s whose d_now and d_best pass and whose first event is too near (t_free
+    0.19 s < 2 tau_max + spacing 0.37 s): it waits (a return guard without t_free fails here)."""
     from ebca.model.outputs import summarize
 
+    b = _bench()
+    run = simulate(b.case_spec("plan", 13, 284))
+    assert any(e["kind"] == "check" and e.get("timed") for e in run.events)
+    assert _timed_tries_decide_as_the_return_guard(run) >= 1
     assert summarize(run)["collision_free"]
+    run = simulate(b.case_spec("plan", 13, 294))
+    _timed_tries_decide_as_the_return_guard(run)
+    thr = run.spec.s_bar_m + run.spec.e_bar_m
+    need = 2 * run.world.vars["tau_max"] + run.spec.min_event_spacing_s
+    assert any(e["kind"] == "check" and e.get("timed") and e["d_now"] > thr and (e["d_best"] or 0) > thr
+               and e["t_free"] is not None and e["t_free"] < need for e in run.events)
+    assert summarize(run)["collision_free"]
+
+
+@settings(max_examples=6, deadline=None)
+@given(index=st.integers(0, 100_000), policy=st.sampled_from(["plan", "switch", "pursuit"]))
+def test_timed_returns_of_generated_cases_decide_as_the_return_guard(index, policy):
+    """Over generated bench cases (lossy channel, so most have an e2): every timed return try
+    decides as the return's guard on its signals, only while escaping and within its window, and
+    the run keeps s >= s_bar."""
+    from ebca.model.outputs import summarize
+
+    spec = _bench().case_spec(policy, 13, index)
+    run = simulate(spec)
+    _timed_tries_decide_as_the_return_guard(run)
+    s = summarize(run)
+    assert s["collision_free"] and s["min_separation_m"] >= spec.s_bar_m
