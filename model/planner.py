@@ -1549,8 +1549,16 @@ def plan_evasive(
                 from .planner_moves import hurry_from_escape
 
                 plans += hurry_from_escape(t_now_s, [plans[-1], warp], leader_plan, full, arrival0)
-    best = None
     tier = (limits.clearance_least_m, _on_time_s(nominal, limits))
+    return _best_plan(plans, limits, t_now_s, arrival0, req, tier)
+
+
+def _best_plan_sequential(plans: list[Plan | None], limits: PlannerLimits, t_now_s: float, arrival0: float,
+                          req: float, tier: tuple[float, float]) -> Plan:
+    """plan_evasive's choice, the reference: every candidate through _flyable (a plan the vehicle
+    cannot fly is marked infeasible and loses to the next), its arrival delay filled in, and the
+    first with the greatest _plan_key wins."""
+    best = None
     for p in plans:
         if p is None:
             continue
@@ -1561,6 +1569,37 @@ def plan_evasive(
             best = p
     assert best is not None
     return best
+
+
+def _best_plan(plans: list[Plan | None], limits: PlannerLimits, t_now_s: float, arrival0: float,
+               req: float, tier: tuple[float, float]) -> Plan:
+    """_best_plan_sequential's plan, checking _flyable only where it can decide (proofs/README 14,
+    "Lazy flyability"): _flyable only ever turns feasible into infeasible and changes no other field,
+    so the candidates are visited in the order of their _plan_key as offered (greatest first, ties by
+    their index: a stable sort), and the first feasible one _flyable passes is the reference's
+    choice (every candidate before it has a greater key, or an equal one and a smaller index, and
+    failed; every passing one after it has at most its key and a larger index). If none passes, all
+    were checked and the reference runs on the checked plans. A key holding a NaN (no total order)
+    takes the reference loop. _flyable (plan_limits.within_limits, the flatness hook) has no side
+    effect, so skipping a call changes nothing else."""
+    cands = []
+    for p in plans:
+        if p is None:
+            continue
+        if p.delay_s == 0.0:  # (the arrival depends on the trajectory only, not on feasibility)
+            p = replace(p, delay_s=_arrival_s(p.trajectory, arrival0) - arrival0)
+        cands.append(p)
+    keys = [_plan_key(p, req, *tier) for p in cands]
+    if any(x != x for k in keys for x in k):
+        return _best_plan_sequential(cands, limits, t_now_s, arrival0, req, tier)
+    for i in sorted(range(len(cands)), key=keys.__getitem__, reverse=True):
+        if not cands[i].feasible:
+            break  # (every feasible candidate, all sorted before this one, failed _flyable)
+        q = _flyable(cands[i], limits, t_now_s)
+        if q.feasible:
+            return q
+        cands[i] = q
+    return _best_plan_sequential(cands, limits, t_now_s, arrival0, req, tier)
 
 
 def _flyable(plan: Plan, limits: PlannerLimits, t_now_s: float) -> Plan:

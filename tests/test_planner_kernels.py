@@ -616,3 +616,91 @@ def test_smoothstep_jet_short_cut_outside_the_step_is_exact(s):
         want = [_smoothstep_numpy(x, j) for j in range(5)] + [_smoothstep_integral_numpy(x)]
     for j in range(6):
         assert got[j].tobytes() == np.asarray(want[j], dtype=float).tobytes(), (j, got[j], want[j])
+
+
+# --- lazy flyability (plan_evasive's choice, planner._best_plan; proofs/README 14) -------------------
+
+class _Curve:
+    """A stand-in trajectory: its id decides whether _flyable passes it and its arrival."""
+
+    def __init__(self, ident: int, flies: bool, arrival_s: float) -> None:
+        self.ident, self.flies, self.arrival_s = ident, flies, arrival_s
+
+
+@st.composite
+def offered_plans(draw):
+    """Candidate lists as plan_evasive offers them: None entries, ties of every key field (the capped
+    clearance, the tiers, equal delays and blends), candidates _flyable rejects, unknown delays (0.0:
+    filled in from the arrival), and now and then a NaN clearance."""
+    req = 1.25
+    clears = [req, req + 0.3, req - 5e-4, req - 0.2, 0.9, 0.9, 0.4, math.nan]
+    n = draw(st.integers(1, 14))
+    out = []
+    for i in range(n):
+        if draw(st.integers(0, 9)) == 0:
+            out.append(None)
+            continue
+        clear = draw(st.sampled_from(clears if draw(st.integers(0, 19)) == 0 else clears[:-1]))
+        curve = _Curve(i, draw(st.booleans()), 10.0 + draw(st.sampled_from([0.0, 0.5, 2.0, 2.9, 4.0])))
+        delay = draw(st.sampled_from([0.0, 0.0, -0.5, 0.5, 2.0, 3.5]))
+        out.append(pl.Plan(curve, "evasive", 12.0, clear, (0.0, 0.0, 0.0),  # type: ignore[arg-type]
+                           draw(st.sampled_from([0.5, 1.0, 2.0])), draw(st.booleans()), delay))
+    least = draw(st.sampled_from([math.nan, 0.9, 1.0]))
+    return out, req, (least, draw(st.sampled_from([2.45, math.inf])))
+
+
+@settings(max_examples=400, **SETTINGS)
+@given(case=offered_plans())
+def test_lazy_flyability_chooses_the_reference_plan(case):
+    plans, req, tier = case
+    calls = {"lazy": 0, "ref": 0}
+    which = ["ref"]
+
+    def flyable(plan, limits, t_now_s):  # counts the checks that cost (an infeasible plan is returned)
+        calls[which[0]] += plan.feasible
+        return plan if not plan.feasible or plan.trajectory.flies else pl.replace(plan, feasible=False)
+
+    old = pl._flyable, pl._arrival_s
+    pl._flyable = flyable
+    pl._arrival_s = lambda traj, fallback, after_s=-math.inf: traj.arrival_s
+    try:
+        if all(p is None for p in plans):
+            return
+        want = pl._best_plan_sequential(plans, None, 0.0, 10.0, req, tier)  # type: ignore[arg-type]
+        which[0] = "lazy"
+        got = pl._best_plan(plans, None, 0.0, 10.0, req, tier)  # type: ignore[arg-type]
+    finally:
+        pl._flyable, pl._arrival_s = old
+    assert got.trajectory is want.trajectory
+    assert (got.feasible, got.delay_s, got.blend_s) == (want.feasible, want.delay_s, want.blend_s)
+    assert repr(got.min_clearance_m) == repr(want.min_clearance_m)
+    assert calls["lazy"] <= calls["ref"]
+    # the pruning is real: where the best feasible candidate flies, it is the only one checked
+    offered = [p for p in plans if p is not None]
+    keys = [pl._plan_key(pl.replace(p, delay_s=p.delay_s or p.trajectory.arrival_s - 10.0), req, *tier)
+            for p in offered]
+    if not any(x != x for k in keys for x in k):
+        feas = [i for i, p in enumerate(offered) if p.feasible]
+        if feas:
+            top = max(feas, key=lambda i: (keys[i], -i))
+            if offered[top].trajectory.flies:
+                assert calls["lazy"] == 1
+
+
+@settings(max_examples=6, **SETTINGS)
+@given(geo=geometries(escaping=False), escaping=st.booleans())
+def test_plan_evasive_lazy_flyability_is_the_reference(geo, escaping):
+    """On real candidates (generated geometries, from a plan and from an escape), plan_evasive with
+    the lazy choice returns the reference loop's plan, bit for bit."""
+    if escaping:
+        t_now, current, nominal, leader, limits = geo
+        p0, v0 = nominal.position(t_now), nominal.velocity(t_now)
+        geo = (t_now, Flee(p0, v0, 1.2 * np.array([0.0, 1.0, 0.0]), t_now, 0.3), nominal, leader, limits)
+    lazy = _plan_fields(pl.plan_evasive(*geo), geo[0])
+    old = pl._best_plan
+    pl._best_plan = pl._best_plan_sequential
+    try:
+        ref = _plan_fields(pl.plan_evasive(*geo), geo[0])
+    finally:
+        pl._best_plan = old
+    assert lazy == ref
