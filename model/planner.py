@@ -30,6 +30,7 @@ documented in proofs/README.md ("Planner"):
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
@@ -1047,7 +1048,27 @@ _RAMP_ACCEL_S = 1.0
 _RAMP_HANDOVERS_S = np.array([2.5, 3.5, 5.0, 7.0, 9.0])
 
 
+_ARRIVALS: dict[tuple, tuple] = {}  # (curve id, fallback, after, their zeros' signs) -> (curve, arrival)
+_ARRIVALS_SIZE = 1024
+
+
 def _arrival_s(traj: Trajectory, fallback: float, after_s: float = -np.inf) -> float:
+    """_arrival_s_of's number, remembered per immutable curve (held with it, so an id is never
+    reused) and arguments: plan_evasive asks it of the same candidates many times (their delays,
+    the on-time tests of every family, the choice), and each re-timing's costs a bisection."""
+    key = (id(traj), fallback, after_s, math.copysign(1.0, fallback), math.copysign(1.0, after_s))
+    hit = _ARRIVALS.get(key)
+    if hit is not None and hit[0] is traj:
+        return hit[1]
+    out = _arrival_s_of(traj, fallback, after_s)
+    if _ARRIVALS_SIZE and _immutable(traj):  # (size 0: no memo, the tests' reference)
+        if len(_ARRIVALS) >= _ARRIVALS_SIZE:
+            _ARRIVALS.pop(next(iter(_ARRIVALS)))
+        _ARRIVALS[key] = (traj, out)
+    return out
+
+
+def _arrival_s_of(traj: Trajectory, fallback: float, after_s: float = -np.inf) -> float:
     """When a plan (bump, warp, blend or hand-over of them) first is at the destination at or
     after after_s (a blend or hand-over: after it has ended; the base curves stay there once
     arrived).
@@ -1080,6 +1101,11 @@ def _arrival_s(traj: Trajectory, fallback: float, after_s: float = -np.inf) -> f
 
 def _warp_inverse_s(warp: TimeWarp, tau_s: float) -> float:
     """The first t with warp.sigma(t) >= tau_s (sigma non-decreasing, t - shift - delay R(t))."""
+    kern = _planner_kernels()
+    if kern is not None and type(warp) is TimeWarp:  # the loop below in one compiled call, the same numbers
+        return float(kern.warp_inverse_bisect(float(tau_s), float(warp.shift_s), float(warp.delay_s),
+                                              float(warp.ramp_start_s), float(warp.accel_s),
+                                              float(warp.cruise_s), _S_INT_COEF))
     end = warp.ramp_start_s + warp.accel_s + warp.cruise_s
     if float(warp.sigma(np.array([end]))[0]) <= tau_s:
         return tau_s + warp.shift_s + warp.delay_s  # the ramp is over: sigma = t - shift - delay

@@ -34,7 +34,7 @@ from .smooth_kernels import _integral, _step
 
 __all__ = ["HAVE_NUMBA", "enabled", "active", "score_bumps", "score_targets", "score_offset_targets",
            "score_rejoin", "straight_warp_into", "straight_warp_rows_into", "interval_bounds_into",
-           "hermite_basis_into"]
+           "hermite_basis_into", "warp_sigma", "warp_inverse_bisect"]
 
 enabled = True  # False: model/planner.py takes its numpy reference path
 
@@ -518,3 +518,38 @@ def hermite_basis_into(tau: np.ndarray, coef: np.ndarray, lens: np.ndarray, out:
             for q in range(2, m + 1):
                 c0 = coef[j, m - q] + c0 * x
             out[i, j] = c0
+
+
+@njit
+def warp_sigma(t: float, shift: float, delay: float, start: float, accel: float, cruise: float,
+               int_coef: np.ndarray) -> float:
+    """TimeWarp.sigma(np.array([t]))[0] by its operations: smooth_ramp's s1 = (t - start) / accel,
+    s2 = s1 - cruise / accel, the ramp k (I(s1) - I(s2)) with k = accel / cruise
+    (smooth_kernels.integral_diff_into, the loop smooth_ramp calls), then (t - shift) - delay ramp."""
+    s1 = (t - start) / accel
+    s2 = s1 - cruise / accel
+    k = accel / cruise
+    ramp = k * (_integral(s1, int_coef) - _integral(s2, int_coef))
+    return (t - shift) - delay * ramp
+
+
+@njit
+def warp_inverse_bisect(tau: float, shift: float, delay: float, start: float, accel: float, cruise: float,
+                        int_coef: np.ndarray) -> float:
+    """planner._warp_inverse_s's number (the first t with sigma(t) >= tau): its two short cuts,
+    then its 60 halvings of [start, start + accel + cruise] with warp_sigma, one compiled call
+    instead of 62 numpy ones (proofs/README 14, "The arrival of a re-timing")."""
+    end = start + accel + cruise
+    if warp_sigma(end, shift, delay, start, accel, cruise, int_coef) <= tau:
+        return tau + shift + delay
+    if warp_sigma(start, shift, delay, start, accel, cruise, int_coef) >= tau:
+        return tau + shift
+    lo = start
+    hi = end
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if warp_sigma(mid, shift, delay, start, accel, cruise, int_coef) >= tau:
+            hi = mid
+        else:
+            lo = mid
+    return hi

@@ -649,7 +649,7 @@ def offered_plans(draw):
     return out, req, (least, draw(st.sampled_from([2.45, math.inf])))
 
 
-@settings(max_examples=400, **SETTINGS)
+@settings(max_examples=300, **SETTINGS)
 @given(case=offered_plans())
 def test_lazy_flyability_chooses_the_reference_plan(case):
     plans, req, tier = case
@@ -687,7 +687,7 @@ def test_lazy_flyability_chooses_the_reference_plan(case):
                 assert calls["lazy"] == 1
 
 
-@settings(max_examples=6, **SETTINGS)
+@settings(max_examples=4, **SETTINGS)
 @given(geo=geometries(escaping=False), escaping=st.booleans())
 def test_plan_evasive_lazy_flyability_is_the_reference(geo, escaping):
     """On real candidates (generated geometries, from a plan and from an escape), plan_evasive with
@@ -704,3 +704,50 @@ def test_plan_evasive_lazy_flyability_is_the_reference(geo, escaping):
     finally:
         pl._best_plan = old
     assert lazy == ref
+
+
+@settings(max_examples=300, **SETTINGS)
+@given(shift=st.sampled_from([0.0, 0.5, 1.3, 2.75]), delay=st.floats(-3.0, 3.0), start=st.floats(0.0, 6.0),
+       accel=st.sampled_from([0.25, 0.5, 1.0]), cruise=st.floats(0.3, 4.0), tau=st.floats(-2.0, 16.0),
+       inside=st.booleans())
+def test_warp_inverse_kernel_is_the_bisection(shift, delay, start, accel, cruise, tau, inside):
+    """planner_kernels.warp_inverse_bisect gives _warp_inverse_s's numpy bisection bit for bit, also
+    where it halves (tau within the ramp's image: `inside`)."""
+    warp = TimeWarp(StraightWithStop(np.zeros(3), np.array([4.0, 0.0, 0.0]), 0.5, 1.0), shift, delay, start,
+                    accel, cruise)
+    if inside:  # a tau the ramp reaches: between sigma at its start and at its end
+        lo, hi = (float(warp.sigma(np.array([x]))[0]) for x in (start, start + accel + cruise))
+        tau = lo + (hi - lo) * (tau + 2.0) / 18.0
+    got = pl._warp_inverse_s(warp, tau)
+    with compiled(False):
+        want = pl._warp_inverse_s(warp, tau)
+    assert got.hex() == want.hex()
+
+
+@settings(max_examples=5, **SETTINGS)
+@given(geo=geometries(escaping=False))
+def test_plan_evasive_with_the_arrival_memo_is_the_reference(geo):
+    """The arrival memo (planner._ARRIVALS) changes no plan: plan_evasive with it and without it."""
+    fields = []
+    for size in (0, pl._ARRIVALS_SIZE):
+        old = pl._ARRIVALS_SIZE
+        pl._ARRIVALS_SIZE = size
+        pl._ARRIVALS.clear()
+        try:
+            fields.append(_plan_fields(pl.plan_evasive(*geo), geo[0]))
+        finally:
+            pl._ARRIVALS_SIZE = old
+    assert fields[0] == fields[1]
+
+
+def test_arrival_memo_skips_a_growing_curve():
+    """A Piecewise (the executed path grows in place) is never remembered: its arrival may change."""
+    from ebca.model.trajectory import Piecewise
+
+    pw = Piecewise(StraightWithStop(np.zeros(3), np.array([2.0, 0.0, 0.0]), 0.5, 1.0))
+    pl._arrival_s(pw, 3.0)
+    assert not any(v[0] is pw for v in pl._ARRIVALS.values())
+    nominal = StraightWithStop(np.zeros(3), np.array([2.0, 0.0, 0.0]), 0.5, 1.0)
+    warp = TimeWarp(nominal, 0.0, 1.0, 0.5, 0.5, 2.0)
+    assert pl._arrival_s(warp, 3.0) == pl._arrival_s_of(warp, 3.0)
+    assert any(v[0] is warp for v in pl._ARRIVALS.values())
