@@ -676,10 +676,12 @@ class _Family:
         return np.clip(accel + cruise, 0.5, 2.0)
 
     def evaluate(self, offsets: np.ndarray, accel: np.ndarray, cruise: np.ndarray,
-                 blends: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(min clearance, feasible, peak accel) for K candidates."""
+                 blends: np.ndarray | None = None, pick_req: float | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(min clearance, feasible, peak accel) for K candidates. pick_req: only _pick(.., pick_req)'s
+        choice is used, so the compiled path may drop candidates that cannot be it (_pruned)."""
         if self._kern is not None:
-            return self._evaluate_compiled(offsets, accel, cruise, blends, self._kern)
+            return self._evaluate_compiled(offsets, accel, cruise, blends, self._kern, pick_req)
         ts = self.ts[None, :]
         # beta depends only on the timing and the blend only on its duration: evaluate
         # them once per distinct value and index, not once per candidate.
@@ -699,7 +701,8 @@ class _Family:
         return self._score(sb, g)
 
     def _evaluate_compiled(self, offsets: np.ndarray, accel: np.ndarray, cruise: np.ndarray,
-                           blends: np.ndarray | None, kern) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                           blends: np.ndarray | None, kern, pick_req: float | None = None
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """evaluate's numbers by model/planner_kernels.score_bumps: beta per distinct timing
         and the blend weight per distinct blend go in as factors, no (K, n, 3) array is made."""
         ts = self.ts[None, :]
@@ -715,8 +718,13 @@ class _Family:
         sb = np.stack([smoothstep((ts - self.t_now) / B, k) / B**k for k in range(3)])
         offs = np.ascontiguousarray(offsets, dtype=float).reshape(-1, 3)
         out = self._outputs(len(offs))
-        kern.score_bumps(self._cur_arr, self._delta_arr, self.lead, beta, t_inv.ravel().astype(np.int64),
-                         sb, b_inv.ravel().astype(np.int64), offs, *self._bounds(), *out)
+        t_inv, b_inv = t_inv.ravel().astype(np.int64), b_inv.ravel().astype(np.int64)
+        if pick_req is not None:
+            return _pruned(lambda perm, res: kern.score_bumps(
+                self._cur_arr, self._delta_arr, self.lead, beta, t_inv[perm], sb, b_inv[perm],
+                np.ascontiguousarray(offs[perm]), *self._bounds(), *res, float(pick_req)), _score_order(offs))
+        kern.score_bumps(self._cur_arr, self._delta_arr, self.lead, beta, t_inv, sb, b_inv, offs,
+                         *self._bounds(), *out)
         return out
 
     def _score(self, sb: list[np.ndarray], g: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -781,10 +789,11 @@ class _Family:
         return _WarpTargets(out, inv.ravel().astype(np.int64))  # type: ignore[return-value]
 
     def evaluate_targets(self, tgt: list[np.ndarray], blends: np.ndarray,
-                         ramp: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                         ramp: np.ndarray | None = None, pick_req: float | None = None
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(min clearance, feasible, peak accel) of Blend(current, target_k, now, blend_k), or
         of RampBlend(current, target_k, now, _RAMP_ACCEL_S, blend_k - _RAMP_ACCEL_S) where
-        ramp_k is true."""
+        ramp_k is true. pick_req: as evaluate's (used for offset targets, _plan_arrive_aside)."""
         ts = self.ts[None, :]
         kind = np.zeros(len(blends)) if ramp is None else ramp.astype(float)
         pairs = np.stack([blends, kind], axis=1)
@@ -797,8 +806,14 @@ class _Family:
         if self._kern is not None:  # the same numbers without the (K, n, 3) gaps and sums
             out = self._outputs(len(blends))
             if isinstance(tgt, _OffsetTargets):  # base + beta o from its factors
+                b_inv = b_inv.astype(np.int64)
+                if pick_req is not None:
+                    return _pruned(lambda perm, res: self._kern.score_offset_targets(
+                        self._cur_arr, self.lead, tgt.base, tgt.beta, tgt.inv[perm],
+                        np.ascontiguousarray(tgt.offs[perm]), sbu, b_inv[perm], *self._bounds(), *res,
+                        float(pick_req)), _score_order(tgt.offs))
                 self._kern.score_offset_targets(self._cur_arr, self.lead, tgt.base, tgt.beta, tgt.inv,
-                                                tgt.offs, sbu, b_inv.astype(np.int64), *self._bounds(), *out)
+                                                tgt.offs, sbu, b_inv, *self._bounds(), *out)
                 return out
             if isinstance(tgt, _WarpTargets):  # the distinct re-timings, each row's index
                 tg, rows = tgt.unique, tgt.inv
@@ -811,6 +826,27 @@ class _Family:
         sb = [sbu[k][b_inv][:, :, None] for k in range(3)]
         g = [tgt[k] - self.cur[k][None] for k in range(3)]
         return self._score(sb, g)
+
+
+def _score_order(offs: np.ndarray) -> np.ndarray:
+    """The order _pruned scores candidates in: the largest offset first (a wide step aside is the
+    likeliest to keep the full clearance, whose cap then drops every candidate that dips below it)."""
+    return np.argsort(-np.linalg.norm(offs, axis=1), kind="stable")
+
+
+def _pruned(score: Callable[[np.ndarray, tuple], None], perm: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(clear, ok, amax) of a kernel run with pruning (planner_kernels.score_bumps's pick_req) on the
+    candidates in the order perm, handed back in their own order: a dropped candidate has ok False,
+    clear -inf (it was provably not _pick's choice, and with a feasible candidate kept _pick's mask
+    is the feasible ones, so its choice is the unpruned one's: proofs/README 14, "Pruned scoring")."""
+    k = len(perm)
+    res = (np.empty(k), np.empty(k, dtype=bool), np.empty(k))
+    score(perm, res)
+    out = (np.empty(k), np.empty(k, dtype=bool), np.empty(k))
+    for a, b in zip(out, res, strict=True):
+        a[perm] = b
+    return out
 
 
 def _blend_weights(ts: np.ndarray, t_now: float, A: np.ndarray, B: np.ndarray, R: np.ndarray,
@@ -890,7 +926,7 @@ def _plan_evasive_from(
                                                     np.arange(n_blends), indexing="ij"))
     acc, cru = _TIMINGS[T, 0], _TIMINGS[T, 1]
     bl = blends[Bi] if t_blend_min > 0.0 else coarse.blend_time(acc, cru)
-    clear, ok, amax = coarse.evaluate(M[:, None] * _unit(Aa), acc, cru, bl)
+    clear, ok, amax = coarse.evaluate(M[:, None] * _unit(Aa), acc, cru, bl, pick_req=coarse.req)
     arrival = _arrival_s(nominal, t_now_s)
     i = _pick(clear, ok, M + 0.02 * amax + 0.05 * bl + _bump_delay_s(coarse, acc, cru, arrival), coarse.req)
     fine = _Family(t_now_s, current, nominal, leader_plan, limits, limits.grid_dt_s)
@@ -901,7 +937,7 @@ def _plan_evasive_from(
     acc2, cru2 = acc[i] * S2, cru[i] * S2
     bl2 = np.full(len(M2), bl[i])
     offs2 = M2[:, None] * _unit(A2)
-    c2, ok2, am2 = fine.evaluate(offs2, acc2, cru2, bl2)
+    c2, ok2, am2 = fine.evaluate(offs2, acc2, cru2, bl2, pick_req=fine.req)
     j = _pick(c2, ok2, M2 + 0.02 * am2 + _bump_delay_s(fine, acc2, cru2, arrival), fine.req)
     return _make_plan(t_now_s, current, nominal, fine, offs2[j], float(acc2[j]), float(cru2[j]),
                       float(bl2[j]), c2[j], ok2[j])
@@ -1001,10 +1037,12 @@ def _plan_rejoin(t_now_s: float, current: Trajectory, nominal: Trajectory,
             bases = [_hermite_basis_fast(tau, d) for d in range(3)]
             h0 = np.stack([b[:, :5] @ (start * scale) for b in bases])
             bb = np.ascontiguousarray(np.stack([b[:, 5:] for b in bases]))
-            clear, ok, amax = (np.empty(len(M)), np.empty(len(M), dtype=bool), np.empty(len(M)))
-            kern.score_rejoin(h0, bb, np.ascontiguousarray(coeff_end), np.array([T**d for d in range(3)]),
-                              nom_arr, beta_u, Ti.astype(np.int64), np.ascontiguousarray(offs), fam.lead,
-                              *bounds, clear, ok, amax)
+            td, ce = np.array([T**d for d in range(3)]), coeff_end
+            clear, ok, amax = _pruned(  # pruned to _pick's choice below (its only reader, with i)
+                lambda perm, res, h0=h0, bb=bb, td=td, ce=ce: kern.score_rejoin(
+                    h0, bb, np.ascontiguousarray(ce[perm]), td, nom_arr, beta_u, Ti[perm].astype(np.int64),
+                    np.ascontiguousarray(offs[perm]), fam.lead, *bounds, *res, float(fam.req)),
+                _score_order(offs))
         else:
             out = []
             for d in range(3):
@@ -1404,7 +1442,7 @@ def _plan_arrive_aside(t_now_s: float, current: Trajectory, base: Trajectory,
     for bl in blend_set:
         if t_now_s + bl > arrival:  # a hand-over still running at the arrival would delay it
             continue
-        clear, ok, amax = coarse.evaluate_targets(tgt, np.full(len(offs), bl))
+        clear, ok, amax = coarse.evaluate_targets(tgt, np.full(len(offs), bl), pick_req=coarse.req)
         i = _pick(clear, ok, mags[Mi] + 0.02 * amax + 0.05 * bl, coarse.req)
         key = (bool(ok[i]), min(float(clear[i]), coarse.req), -float(mags[Mi[i]]))
         if best is None or key > best[0]:

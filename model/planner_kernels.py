@@ -87,10 +87,49 @@ def _finish(k: int, d2min: float, v2max: float, a2max: float, inside: bool, v_li
 
 
 @njit
+def _below_sq(thr: float) -> float:
+    """A y with sqrt(d2) < thr for every d2 < y (-1.0: none, thr <= 0): thr^2 stepped down until its
+    square root is below thr (sqrt is correctly rounded and monotone)."""
+    if not thr > 0.0:
+        return -1.0
+    y = thr * thr
+    while y > 0.0 and math.sqrt(y) >= thr:
+        y = np.nextafter(y, 0.0)
+    return y
+
+
+@njit
+def _above_sq(lim: float) -> float:
+    """A y with sqrt(x2) > lim for every x2 > y (inf: lim is inf or NaN, never exceeded)."""
+    if not lim < np.inf:
+        return np.inf
+    y = lim * lim if lim > 0.0 else 0.0
+    while math.sqrt(y) <= lim:
+        y = np.nextafter(y, np.inf)
+    return y
+
+
+@njit
+def _cut(k: int, clear: np.ndarray, ok: np.ndarray, amax: np.ndarray) -> None:
+    """A candidate the pruning dropped (it cannot be _pick's choice): marked infeasible, clearance -inf."""
+    clear[k] = -np.inf
+    ok[k] = False
+    amax[k] = np.nan
+
+
+@njit
 def score_bumps(cur: np.ndarray, delta: np.ndarray, lead: np.ndarray, beta: np.ndarray, t_inv: np.ndarray,
                 sb: np.ndarray, b_inv: np.ndarray, offs: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                v_lim: float, a_lim: float, clear: np.ndarray, ok: np.ndarray, amax: np.ndarray) -> None:
+                v_lim: float, a_lim: float, clear: np.ndarray, ok: np.ndarray, amax: np.ndarray,
+                pick_req: float = np.nan) -> None:
     """Blend(cur, nominal + o_k beta_u(k)) over blend b(k): _Family.evaluate's numbers.
+
+    pick_req (not NaN): only _pick(clear, ok, effort, pick_req)'s choice is wanted, so a candidate
+    is dropped (_cut) once it provably is not chosen: a candidate scored before it is feasible, and
+    its running clearance is below that candidate's capped clearance - 1e-3 or it is already over a
+    limit or outside the geofence (proofs/README 14, "Pruned scoring"). The rest are exact. Only
+    with a finite a_lim: a feasible candidate's peak acceleration, and so _pick's effort, is finite,
+    so _pick's argmin is one of its chosen candidates (an all-infinite effort would return index 0).
 
     cur, delta (3, n, 3): the current plan's and the gap's position, velocity, acceleration;
     lead (n, 3); beta (3, U, n) per distinct timing, sb (3, B, n) per distinct blend (its
@@ -130,6 +169,9 @@ def score_bumps(cur: np.ndarray, delta: np.ndarray, lead: np.ndarray, beta: np.n
             rv[b, u] = -np.inf
             ra[b, u] = -np.inf
             ri[b, u] = True
+    pr = pick_req == pick_req and a_lim < np.inf  # (a feasible candidate's effort is then finite)
+    have, best, thr2 = False, -np.inf, -1.0
+    v2lim, a2lim = _above_sq(v_lim), _above_sq(a_lim)
     # jobs 0..B-1 score each blend's samples with the gap delta (beta 0.0) into rd.. ; then the
     # candidates (one copy of the sample's code: a second one doubled the kernel's compile time)
     for j in range(B + offs.shape[0]):
@@ -148,6 +190,9 @@ def score_bumps(cur: np.ndarray, delta: np.ndarray, lead: np.ndarray, beta: np.n
             if not (math.isfinite(o0) and math.isfinite(o1) and math.isfinite(o2)):
                 t0, t1 = 0, n
                 d2min, v2max, a2max, inside = np.inf, -np.inf, -np.inf, True
+        cut = pr and have and not static and (d2min < thr2 or v2max > v2lim or a2max > a2lim or not inside)
+        if cut:
+            t1 = t0
         for t in range(t0, t1):
             s0 = sb[0, b, t]
             s1 = sb[1, b, t]
@@ -185,9 +230,21 @@ def score_bumps(cur: np.ndarray, delta: np.ndarray, lead: np.ndarray, beta: np.n
                 v2max = max(v2max, v2)
                 a2max = max(a2max, a2)
                 inside = inside and here
+                if pr and have and (d2min < thr2 or v2max > v2lim or a2max > a2lim or not inside):
+                    cut = True
+                    break
         if static:
             continue
+        if cut:
+            _cut(k, clear, ok, amax)
+            continue
         _finish(k, d2min, v2max, a2max, inside, v_lim, a_lim, clear, ok, amax)
+        if pr and ok[k]:  # _pick's primary min(clear, req) of a feasible candidate: a floor for the max
+            prim = clear[k] if clear[k] < pick_req else pick_req
+            if not have or prim > best:
+                best = prim
+                thr2 = _below_sq(best - 1e-3)
+            have = True
 
 
 @njit
@@ -237,15 +294,18 @@ def score_targets(cur: np.ndarray, lead: np.ndarray, tgt0: np.ndarray, tgt1: np.
 def score_offset_targets(cur: np.ndarray, lead: np.ndarray, base: np.ndarray, beta: np.ndarray,
                          t_inv: np.ndarray, offs: np.ndarray, sb: np.ndarray, b_inv: np.ndarray,
                          lo: np.ndarray, hi: np.ndarray, v_lim: float, a_lim: float, clear: np.ndarray,
-                         ok: np.ndarray, amax: np.ndarray) -> None:
+                         ok: np.ndarray, amax: np.ndarray, pick_req: float = np.nan) -> None:
     """Blend(cur, base + o_k beta_u(k)) over blend b(k), the target formed first and the gap
     to it second, g = (base + beta o) - cur: _plan_arrive_aside's targets scored by
     _Family.evaluate_targets (score_bumps forms (base - cur) + beta o, which rounds differently).
 
     base (3, n, 3): the base's position, velocity, acceleration; beta (3, U, n) per distinct
-    timing; offs (K, 3); sb (3, B, n) per distinct blend.
+    timing; offs (K, 3); sb (3, B, n) per distinct blend. pick_req: as score_bumps's.
     """
     n = lead.shape[0]
+    pr = pick_req == pick_req and a_lim < np.inf  # (a feasible candidate's effort is then finite)
+    have, best, thr2 = False, -np.inf, -1.0
+    v2lim, a2lim = _above_sq(v_lim), _above_sq(a_lim)
     for k in range(offs.shape[0]):
         u = t_inv[k]
         b = b_inv[k]
@@ -253,6 +313,7 @@ def score_offset_targets(cur: np.ndarray, lead: np.ndarray, base: np.ndarray, be
         v2max = -np.inf
         a2max = -np.inf
         inside = True
+        cut = False
         for t in range(n):
             s0 = sb[0, b, t]
             s1 = sb[1, b, t]
@@ -280,29 +341,45 @@ def score_offset_targets(cur: np.ndarray, lead: np.ndarray, base: np.ndarray, be
             d2min = min(d2min, d2)
             v2max = max(v2max, v2)
             a2max = max(a2max, a2)
+            if pr and have and (d2min < thr2 or v2max > v2lim or a2max > a2lim or not inside):
+                cut = True
+                break
+        if cut:
+            _cut(k, clear, ok, amax)
+            continue
         _finish(k, d2min, v2max, a2max, inside, v_lim, a_lim, clear, ok, amax)
+        if pr and ok[k]:
+            prim = clear[k] if clear[k] < pick_req else pick_req
+            if not have or prim > best:
+                best = prim
+                thr2 = _below_sq(best - 1e-3)
+            have = True
 
 
 @njit
 def score_rejoin(h0: np.ndarray, bb: np.ndarray, ce: np.ndarray, td: np.ndarray, nom: np.ndarray,
                  beta: np.ndarray, t_inv: np.ndarray, offs: np.ndarray, lead: np.ndarray, lo: np.ndarray,
                  hi: np.ndarray, v_lim: float, a_lim: float, clear: np.ndarray, ok: np.ndarray,
-                 amax: np.ndarray) -> None:
+                 amax: np.ndarray, pick_req: float = np.nan) -> None:
     """A Hermite hand-over of duration T, then nominal + o_k beta_u(k): _plan_rejoin's numbers.
 
     On the first n_in samples (h0.shape[1]) the d-th derivative is (h0[d] + sum_j bb[d, :, j]
     ce[k, j]) / td[d]: the start's part h0 (3, n_in, 3) is the same for every candidate, the
     end's coefficients ce (K, 5, 3) are summed over j in order as numpy's einsum does; td the
-    T^d. After them nom (3, n, 3) + beta (3, U, n) o_k.
+    T^d. After them nom (3, n, 3) + beta (3, U, n) o_k. pick_req: as score_bumps's.
     """
     n = lead.shape[0]
     n_in = h0.shape[1]
+    pr = pick_req == pick_req and a_lim < np.inf  # (a feasible candidate's effort is then finite)
+    have, best, thr2 = False, -np.inf, -1.0
+    v2lim, a2lim = _above_sq(v_lim), _above_sq(a_lim)
     for k in range(offs.shape[0]):
         u = t_inv[k]
         d2min = np.inf
         v2max = -np.inf
         a2max = -np.inf
         inside = True
+        cut = False
         for t in range(n):
             d2 = 0.0
             v2 = 0.0
@@ -334,7 +411,19 @@ def score_rejoin(h0: np.ndarray, bb: np.ndarray, ce: np.ndarray, td: np.ndarray,
             d2min = min(d2min, d2)
             v2max = max(v2max, v2)
             a2max = max(a2max, a2)
+            if pr and have and (d2min < thr2 or v2max > v2lim or a2max > a2lim or not inside):
+                cut = True
+                break
+        if cut:
+            _cut(k, clear, ok, amax)
+            continue
         _finish(k, d2min, v2max, a2max, inside, v_lim, a_lim, clear, ok, amax)
+        if pr and ok[k]:
+            prim = clear[k] if clear[k] < pick_req else pick_req
+            if not have or prim > best:
+                best = prim
+                thr2 = _below_sq(best - 1e-3)
+            have = True
 
 
 @njit

@@ -210,13 +210,19 @@ def resume_from_escape(t_now_s: float, escape: Trajectory, interrupted: Plan, no
 
     if not isinstance(escape, Flee):
         return []
+    from .trajectory_jet import jet
+
     target = prune(interrupted.trajectory, t_now_s)
     out = []
+    rows: dict[tuple, list[np.ndarray]] = {}  # the target's samples per grid and shift (both brakes')
     for frac in _RESUME_BRAKES:
         esc = escape.braking(t_now_s, frac * limits.a_max_mps2, smooth=True)
         fam = _Family(t_now_s, esc, nominal, leader_plan, limits, limits.grid_dt_s)
         for shift in _RESUME_SHIFTS_S:
-            row = [target.derivative(fam.ts - shift, k)[None] for k in range(3)]
+            key = (fam.ts.tobytes(), float(shift))
+            if key not in rows:  # p, v, a in one pass (jet: derivative's numbers, bit for bit)
+                rows[key] = [x[None] for x in jet(target, fam.ts - shift, 2)]
+            row = rows[key]
             tgt = [np.repeat(x, len(_RESUME_BLENDS_S), axis=0) for x in row]
             clear, ok, _ = fam.evaluate_targets(tgt, _RESUME_BLENDS_S)
             shifted = TimeWarp(target, float(shift), 0.0, t_now_s, 1.0, 1.0) if shift > 0 else target

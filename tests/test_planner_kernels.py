@@ -751,3 +751,107 @@ def test_arrival_memo_skips_a_growing_curve():
     warp = TimeWarp(nominal, 0.0, 1.0, 0.5, 0.5, 2.0)
     assert pl._arrival_s(warp, 3.0) == pl._arrival_s_of(warp, 3.0)
     assert any(v[0] is warp for v in pl._ARRIVALS.values())
+
+
+# --- pruned scoring (planner_kernels pick_req; proofs/README 14) ------------------------------------
+
+@settings(max_examples=80, **SETTINGS)
+@given(data=st.data())
+def test_pruned_bump_scoring_gives_picks_choice(data):
+    """score_bumps with pick_req drops only candidates _pick cannot choose: the index _pick returns
+    and the chosen candidate's clearance, feasibility and peak acceleration are the unpruned ones,
+    with the planner's effort and with the capped clearance tying many candidates; every candidate
+    kept is scored exactly."""
+    geo = data.draw(geometries(escaping=data.draw(st.booleans())))
+    fam = pl._Family(*geo, data.draw(st.sampled_from([0.05, 0.1])))
+    offs, acc, cru, bl = data.draw(candidates(geo[4].max_offset_m))
+    for req in (fam.req, float(data.draw(st.floats(0.2, 3.0)))):
+        full = fam.evaluate(offs, acc, cru, bl)
+        cut = fam.evaluate(offs, acc, cru, bl, pick_req=req)
+        kept = cut[0] > -np.inf
+        for x, y in zip(full, cut, strict=True):
+            assert np.array_equal(x[kept], y[kept])
+        assert not cut[1][~kept].any()
+        for effort in (np.linalg.norm(offs, axis=1) + 0.02 * full[2] + 0.05 * bl,
+                       np.zeros(len(offs)), bl.astype(float)):
+            eff_cut = np.where(kept, effort, np.nan)  # (a dropped candidate's amax is NaN)
+            i = pl._pick(full[0], full[1], effort, req)
+            assert pl._pick(cut[0], cut[1], eff_cut, req) == i
+            assert kept[i]
+
+
+def test_pruned_scoring_drops_candidates():
+    """The pruning is real: on a crossing with many wide offsets that keep the full clearance,
+    most candidates are dropped."""
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([6.0, 0.0, 1.0]), 0.5, 1.0)
+    leader = Polyline(np.array([[3.0, 3.0, 1.0], [3.0, -3.0, 1.0]]), 0.5, 0.0)
+    limits = pl.PlannerLimits(1.2, 10.0, 5.0, 1.2, 0.05, 0.1, 3.0)
+    fam = pl._Family(0.0, nominal, nominal, leader, limits, 0.1)
+    mags, angs, T = (x.ravel() for x in np.meshgrid(np.arange(0.3, 3.01, 0.3), np.arange(12) * np.pi / 6,
+                                                   np.arange(len(pl._TIMINGS)), indexing="ij"))
+    offs = mags[:, None] * pl._unit(angs)
+    acc, cru = pl._TIMINGS[T, 0], pl._TIMINGS[T, 1]
+    cut = fam.evaluate(offs, acc, cru, fam.blend_time(acc, cru), pick_req=fam.req)
+    assert np.mean(cut[0] == -np.inf) > 0.3
+
+
+def _pruned_matches(full, cut, req, rng):
+    """The pruned run's kept candidates are the full run's bit for bit, a dropped one is infeasible
+    with clearance -inf, and _pick chooses the same candidate for efforts with ties and with amax."""
+    kept = cut[0] != -np.inf
+    for x, y in zip(full, cut, strict=True):
+        assert np.array_equal(x[kept], y[kept], equal_nan=True)
+    assert not cut[1][~kept].any()
+    if not kept.all():
+        assert cut[1].any()  # a candidate is dropped only once a feasible one is kept
+    K = len(full[0])
+    with np.errstate(all="ignore"):
+        for effort in (np.zeros(K), rng.integers(0, 3, K).astype(float), 0.02 * full[2] + rng.random(K)):
+            i = pl._pick(full[0], full[1], effort, req)
+            assert pl._pick(cut[0], cut[1], np.where(kept, effort, np.nan), req) == i
+            assert kept[i]
+
+
+_REQ = st.sampled_from([0.5, 3.0, 10.0, 25.0, math.inf])
+
+
+@settings(max_examples=200, **SETTINGS)
+@given(**_RAW_CASE, B=st.integers(1, 3), req=_REQ, pfeas=st.booleans())
+def test_pruned_kernels_keep_picks_choice(seed, p_special, n, K, U, B, req, pfeas):
+    """score_bumps, score_offset_targets and score_rejoin with pick_req, on raw inputs (zeros of both
+    signs, NaN, infinities, non-finite offsets) in a random order (planner._pruned), against their
+    full runs. pfeas: loose limits, so that many candidates are feasible and the pruning bites."""
+    rng = np.random.default_rng(seed)
+    lims = _raw_bounds(rng)
+    if pfeas:
+        lims = (np.full(3, -math.inf), np.full(3, math.inf), 1e300, 1e300)
+    if not lims[3] < math.inf:  # (no pruning without a finite a_lim: see score_bumps)
+        lims = (*lims[:3], 30.0)
+    K2 = 2 * K  # (duplicates: exact ties)
+    cur, delta, lead = (_arr(rng, shape, p_special) for shape in ((3, n, 3), (3, n, 3), (n, 3)))
+    beta, sb = _windowed(rng, (3, U, n), p_special), _settling(rng, B, n, p_special)
+    t_inv, b_inv = np.tile(rng.integers(0, U, K), 2), np.tile(rng.integers(0, B, K), 2)
+    offs = np.tile(_arr(rng, (K, 3), p_special), (2, 1))
+    perm = rng.permutation(K2)
+    with np.errstate(all="ignore"):
+        full = _outs(K2)
+        pk.score_bumps(cur, delta, lead, beta, t_inv, sb, b_inv, offs, *lims, *full)
+        cut = pl._pruned(lambda p, res: pk.score_bumps(cur, delta, lead, beta, t_inv[p], sb, b_inv[p],
+                                                       np.ascontiguousarray(offs[p]), *lims, *res, req), perm)
+        _pruned_matches(full, cut, req, rng)
+        full = _outs(K2)
+        pk.score_offset_targets(cur, lead, delta, beta, t_inv, offs, sb, b_inv, *lims, *full)
+        cut = pl._pruned(lambda p, res: pk.score_offset_targets(
+            cur, lead, delta, beta, t_inv[p], np.ascontiguousarray(offs[p]), sb, b_inv[p], *lims, *res, req),
+            perm)
+        _pruned_matches(full, cut, req, rng)
+        n_in = int(rng.integers(0, n + 1))
+        h0, bb = _arr(rng, (3, n_in, 3), p_special), _arr(rng, (3, n_in, 5), p_special)
+        ce = np.tile(_arr(rng, (K, 5, 3), p_special), (2, 1, 1))
+        td = rng.choice([1.0, 2.5, 6.25, 0.5], size=3)
+        full = _outs(K2)
+        pk.score_rejoin(h0, bb, ce, td, delta, beta, t_inv, offs, lead, *lims, *full)
+        cut = pl._pruned(lambda p, res: pk.score_rejoin(
+            h0, bb, np.ascontiguousarray(ce[p]), td, delta, beta, t_inv[p], np.ascontiguousarray(offs[p]),
+            lead, *lims, *res, req), perm)
+        _pruned_matches(full, cut, req, rng)
