@@ -28,6 +28,11 @@ Run: python bench/bench_engine.py [--baseline REV] [--runs N] [--rounds R] [--bu
      [--part loop|engines|growth|side|all]
 `--part side` prints the issue's item-7 table in one run: the baseline commit's plain loop, today's
 plain loop on 1 and 2 workers and the tree engine on 1 and 2 workers, on the same `--runs` cases.
+`--part versus --baseline main [--versus-budget N] [--rows plain1,plain2,tree1,tree2]` runs `ebca check
+--budget N`'s cases on the baseline and on this checkout, each engine and worker count in fresh interpreters.
+`--part profile [--stride K]` profiles the tree engine (cProfile on CPU time, one process) over every
+K-th case of the spec's default budgeted grid and prints where the CPU goes, by function group
+(nested calls inside their callers; the profiler's own overhead inflates the Python-heavy rows).
 """
 
 from __future__ import annotations
@@ -270,6 +275,60 @@ print(json.dumps({'runs': len(res), 'wall_s': time.perf_counter() - t0, 'cpu_s':
 """
 
 
+_VERSUS_CHILD = """
+import json, os, resource, time
+from ebca.model.spec import load_spec
+from ebca.proofs.coverage import budget_grid
+from ebca.proofs.exhaustive import run_one, sweep
+from ebca.spec import SCENARIOS
+def cpu():
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + ch.ru_utime + ch.ru_stime
+spec = load_spec(SCENARIOS / (os.environ['EBCA_BENCH_SPEC'] + '.toml'))
+g = budget_grid(spec, runs=int(os.environ['EBCA_BENCH_RUNS']))
+engine, workers = os.environ['EBCA_BENCH_ENGINE'], int(os.environ['EBCA_BENCH_WORKERS'])
+run_one((0, spec, g.adversaries[-1], {}))
+t0, c0 = time.perf_counter(), cpu()
+res = sweep(spec, g, workers=workers, advs=g.adversaries, engine=engine)
+print(json.dumps({'cases': len(g.adversaries), 'wall_s': time.perf_counter() - t0, 'cpu_s': cpu() - c0,
+                  'violating': len(res.violations), 'min_s': res.min_separation_m}))
+"""
+
+
+def _versus(args: argparse.Namespace) -> None:
+    """The baseline commit (default main) against this checkout on the same budgeted grid (`ebca check
+    --budget RUNS`'s cases, `--versus-budget`): the plain loop and the tree engine on 1 and 2 workers,
+    each row in a fresh interpreter of each tree (one warm-up run first: guards, JIT caches), the two
+    trees alternated row by row so that a change of the machine's load hits both alike."""
+    rows = [r for r in args.rows.split(",") if r]
+    print(f"\n{args.spec} --budget {args.versus_budget}: baseline {args.baseline} against this checkout "
+          f"(load average {' '.join(f'{x:.1f}' for x in os.getloadavg())} on {os.cpu_count()} cores; CPU s "
+          "include the worker processes; wall excludes imports and the warm-up, includes the workers' start)")
+    print(f"{'row':>8} {'tree':>14} {'cases':>6} {'wall s':>8} {'cases/s':>8} {'CPU s':>8} "
+          f"{'cases/CPU s':>11} {'x CPU':>6}  verdicts")
+    with tempfile.TemporaryDirectory() as d:
+        trees = {args.baseline: _baseline_tree(args.baseline, Path(d)),
+                 "this checkout": _current_tree(Path(d))}
+        for row in rows:
+            engine, workers = row[:-1], row[-1]
+            got = {}
+            for name, tree in trees.items():
+                env = dict(os.environ, PYTHONPATH=str(tree), EBCA_BENCH_RUNS=str(args.versus_budget),
+                           EBCA_BENCH_SPEC=args.spec, EBCA_BENCH_ENGINE=engine, EBCA_BENCH_WORKERS=workers)
+                out = subprocess.run([sys.executable, "-c", _PRELUDE + _VERSUS_CHILD], cwd=tree, env=env,
+                                     check=True, capture_output=True, text=True).stdout
+                got[name] = json.loads(out.strip().splitlines()[-1])
+            base = got[args.baseline]
+            for name, r in got.items():
+                verdict = (r["violating"], r["min_s"])
+                same = "reference" if name == args.baseline else (
+                    "same" if verdict == (base["violating"], base["min_s"]) else "ERROR: differ")
+                print(f"{row:>8} {name:>14} {r['cases']:>6} {r['wall_s']:>8.1f} "
+                      f"{r['cases'] / r['wall_s']:>8.2f} {r['cpu_s']:>8.1f} {r['cases'] / r['cpu_s']:>11.2f} "
+                      f"{base['cpu_s'] / r['cpu_s']:>6.2f}  {same}: {r['violating']} violating, "
+                      f"min s {r['min_s']!r} m", flush=True)
+
+
 def _side(args: argparse.Namespace) -> None:
     """Issue 11 item 7 in one run, on the same cases: the plain loop of the baseline commit (every
     case alone, before the per-run optimisations), today's plain loop (the optimised one-at-a-time
@@ -336,10 +395,19 @@ def main() -> None:
     ap.add_argument("--orders", default="new,old",
                     help="the budget's refinement orders to compare: new (pursuits last), old (in turn)")
     ap.add_argument("--sizes", default="2,4,8", help="the growth part's dimension sizes")
-    ap.add_argument("--part", choices=("loop", "engines", "growth", "side", "all"), default="all",
+    ap.add_argument("--stride", type=int, default=6, help="the profile part's every K-th case")
+    ap.add_argument("--versus-budget", type=int, default=120, help="the versus part's budget (distinct runs)")
+    ap.add_argument("--part", choices=("loop", "engines", "growth", "side", "versus", "profile", "all"),
+                    default="all",
                     help="loop: this tree against the baseline; engines: plain against tree; side: the "
                          "baseline's plain loop, today's and the tree on 1 and 2 workers in one table")
     args = ap.parse_args()
+    if args.part == "profile":
+        _profile(args.spec, args.stride)
+        return
+    if args.part == "versus":  # (not in "all": its baseline is main, the others' the pre-issue commit)
+        _versus(args)
+        return
     if args.part in ("side", "all"):
         _side(args)
     if args.part in ("loop", "all"):
@@ -390,6 +458,63 @@ def _loop(args: argparse.Namespace) -> None:
     ea, eb = (rows[n]["event_cpu_us"] for n in names)
     print(f"speed-up of the one-at-a-time loop: {b / a:.2f}x wall, {cb / ca:.2f}x CPU; "
           f"event search {ea / max(eb, 1e-9):.1f}x faster (CPU)")
+
+
+# (label, function name, file part or None, cumulative (True) or own time): the profile part's rows
+_PROFILE_ROWS = (
+    ("plan_evasive (every e1 / relax candidate search)", "plan_evasive", "planner.py", True),
+    ("  _flyable (certified v/a limits, flatness hook)", "_flyable", None, True),
+    ("  bump family _plan_evasive_from", "_plan_evasive_from", None, True),
+    ("  warp family _plan_warp_from", "_plan_warp_from", None, True),
+    ("  arrive, then step aside _plan_arrive_aside", "_plan_arrive_aside", None, True),
+    ("  resume_from_escape", "resume_from_escape", None, True),
+    ("  rejoin _plan_rejoin", "_plan_rejoin", None, True),
+    ("  hurry warps, minimum-time runs", ("_hurry_warps", "min_time_runs", "hurry_from_escape"), None, True),
+    ("  arrivals _arrival_s (delays, on-time tests)", "_arrival_s", "planner.py", True),
+    ("  family set-up _Family.__init__ (grid samples)", "__init__", "planner.py", True),
+    ("  scoring kernels (own time)", ("score_bumps", "score_targets", "score_offset_targets", "score_rejoin"),
+     "planner_kernels", False),
+    ("plan_emergency (e2 escape)", "plan_emergency", None, True),
+    ("  escape_closure_m (the certificate's closure)", "escape_closure_m", None, True),
+    ("conflict test conflict_e1", "conflict_e1", None, True),
+    ("event-time search (next_event_time, event_crossing)", ("next_event_time", "event_crossing"), None,
+     True),
+    ("firing edges Simulator._fire (escapes included)", "_fire", "simulator", True),
+    ("forks (copy.deepcopy)", "deepcopy", "copy.py", True),
+    ("verdict result_of", "result_of", None, True),
+)
+
+
+def _profile(spec_name: str, stride: int) -> None:
+    """Where the CPU of the tree engine goes on a sample of the default check's grid (one process)."""
+    import cProfile
+    import pstats
+    import time
+
+    from ebca.model.spec import load_spec
+    from ebca.proofs.coverage import DEFAULT_BUDGET_RUNS, budget_grid
+    from ebca.proofs.tree import run_tree
+    from ebca.spec import SCENARIOS
+
+    spec = load_spec(SCENARIOS / f"{spec_name}.toml")
+    jobs = list(enumerate(budget_grid(spec, runs=DEFAULT_BUDGET_RUNS).adversaries))[::max(stride, 1)]
+    run_tree(spec, jobs[:3])  # compiles and caches outside the profile
+    prof = cProfile.Profile(time.process_time)
+    c0 = time.process_time()
+    prof.enable()
+    _, stats = run_tree(spec, jobs)
+    prof.disable()
+    cpu = time.process_time() - c0
+    st = pstats.Stats(prof).stats  # type: ignore[attr-defined]
+    total = max(v[3] for v in st.values())
+    print(f"{spec_name}: {len(jobs)} cases (every {stride}th of the default grid), {stats.leaves} distinct "
+          f"runs, {cpu:.1f} CPU-s with the profiler on, sharing {stats.sharing_factor:.2f} (bound "
+          f"{stats.sharing_bound:.2f}), {stats.nodes} segments")
+    for label, names, part, cumulative in _PROFILE_ROWS:
+        names = (names,) if isinstance(names, str) else names
+        v = sum(x[3] if cumulative else x[2] for k, x in st.items()
+                if k[2] in names and (part is None or part in k[0]))
+        print(f"{label:56s} {v:7.2f} CPU-s {100 * v / total:5.1f} %")
 
 
 if __name__ == "__main__":
