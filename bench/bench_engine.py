@@ -30,9 +30,10 @@ Run: python bench/bench_engine.py [--baseline REV] [--runs N] [--rounds R] [--bu
 plain loop on 1 and 2 workers and the tree engine on 1 and 2 workers, on the same `--runs` cases.
 `--part versus --baseline main [--versus-budget N] [--rows plain1,plain2,tree1,tree2]` runs `ebca check
 --budget N`'s cases on the baseline and on this checkout, each engine and worker count in fresh interpreters.
-`--part profile [--stride K]` profiles the tree engine (cProfile on CPU time, one process) over every
-K-th case of the spec's default budgeted grid and prints where the CPU goes, by function group
-(nested calls inside their callers; the profiler's own overhead inflates the Python-heavy rows).
+`--part profile [--stride K] [--profile-out FILE]` profiles the tree engine (cProfile on CPU time, one
+process) over every K-th case of the spec's default budgeted grid and prints where the CPU goes, by
+function group (nested calls inside their callers; the profiler's own overhead inflates the Python-heavy
+rows); FILE gets the pstats of every function.
 """
 
 from __future__ import annotations
@@ -396,6 +397,7 @@ def main() -> None:
                     help="the budget's refinement orders to compare: new (pursuits last), old (in turn)")
     ap.add_argument("--sizes", default="2,4,8", help="the growth part's dimension sizes")
     ap.add_argument("--stride", type=int, default=6, help="the profile part's every K-th case")
+    ap.add_argument("--profile-out", help="the profile part also writes its pstats file here")
     ap.add_argument("--versus-budget", type=int, default=120, help="the versus part's budget (distinct runs)")
     ap.add_argument("--part", choices=("loop", "engines", "growth", "side", "versus", "profile", "all"),
                     default="all",
@@ -403,7 +405,7 @@ def main() -> None:
                          "baseline's plain loop, today's and the tree on 1 and 2 workers in one table")
     args = ap.parse_args()
     if args.part == "profile":
-        _profile(args.spec, args.stride)
+        _profile(args.spec, args.stride, args.profile_out)
         return
     if args.part == "versus":  # (not in "all": its baseline is main, the others' the pre-issue commit)
         _versus(args)
@@ -485,7 +487,7 @@ _PROFILE_ROWS = (
 )
 
 
-def _profile(spec_name: str, stride: int) -> None:
+def _profile(spec_name: str, stride: int, save: str | None = None) -> None:
     """Where the CPU of the tree engine goes on a sample of the default check's grid (one process)."""
     import cProfile
     import pstats
@@ -505,6 +507,8 @@ def _profile(spec_name: str, stride: int) -> None:
     _, stats = run_tree(spec, jobs)
     prof.disable()
     cpu = time.process_time() - c0
+    if save:  # (for pstats / snakeviz: every function, not only the groups below)
+        prof.dump_stats(save)
     st = pstats.Stats(prof).stats  # type: ignore[attr-defined]
     total = max(v[3] for v in st.values())
     print(f"{spec_name}: {len(jobs)} cases (every {stride}th of the default grid), {stats.leaves} distinct "

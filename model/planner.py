@@ -724,7 +724,7 @@ class _Family:
                 self._cur_arr, self._delta_arr, self.lead, beta, t_inv[perm], sb, b_inv[perm],
                 np.ascontiguousarray(offs[perm]), *self._bounds(), *res, float(pick_req)), _score_order(offs))
         kern.score_bumps(self._cur_arr, self._delta_arr, self.lead, beta, t_inv, sb, b_inv, offs,
-                         *self._bounds(), *out)
+                         *self._bounds(), *out, np.nan)  # (pick_req always passed: one compile)
         return out
 
     def _score(self, sb: list[np.ndarray], g: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -813,7 +813,7 @@ class _Family:
                         np.ascontiguousarray(tgt.offs[perm]), sbu, b_inv[perm], *self._bounds(), *res,
                         float(pick_req)), _score_order(tgt.offs))
                 self._kern.score_offset_targets(self._cur_arr, self.lead, tgt.base, tgt.beta, tgt.inv,
-                                                tgt.offs, sbu, b_inv, *self._bounds(), *out)
+                                                tgt.offs, sbu, b_inv, *self._bounds(), *out, np.nan)
                 return out
             if isinstance(tgt, _WarpTargets):  # the distinct re-timings, each row's index
                 tg, rows = tgt.unique, tgt.inv
