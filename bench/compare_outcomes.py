@@ -4,7 +4,7 @@ Issue 11 item 1: no optimisation may change an outcome. tests/test_reference_out
 fixed selection of cases; this compares every case of `ebca check SPEC --budget N`'s grid
 (proofs/coverage.budget_grid, the same cases the check sweeps): for each case the logged events
 (kind and time), every message fate (delivered, delay), the verdict, the first violation and the
-minimum separation, recorded unrounded in fresh interpreters of the two source trees (the baseline
+minimum separation, recorded unrounded in fresh interpreters of the two source trees, at once (the baseline
 extracted with `git archive`, as bench/bench_engine.py does) and compared for exact equality
 (floats by their bits, no tolerance).
 
@@ -79,12 +79,19 @@ def _child(spec_name: str, budget: int, engine: str) -> None:
                       "cases": cases}))
 
 
-def _record(tree: Path, args: argparse.Namespace) -> dict:
+def _start(tree: Path, args: argparse.Namespace) -> subprocess.Popen:
+    """The recording of one tree, in a fresh interpreter (the two trees' recordings run at once)."""
     code = _CHILD.format(bench=str(Path(__file__).resolve().parent), spec=args.spec, budget=args.budget,
                          engine=args.engine)
     env = dict(os.environ, PYTHONPATH=str(tree))
-    out = subprocess.run([sys.executable, "-c", _PRELUDE + code], cwd=tree, env=env, check=True,
-                         capture_output=True, text=True).stdout
+    return subprocess.Popen([sys.executable, "-c", _PRELUDE + code], cwd=tree, env=env,
+                            stdout=subprocess.PIPE, text=True)
+
+
+def _result(proc: subprocess.Popen) -> dict:
+    out, _ = proc.communicate()
+    if proc.returncode:
+        raise SystemExit(f"a recording failed (exit {proc.returncode})")
     return json.loads(out.strip().splitlines()[-1])
 
 
@@ -113,8 +120,9 @@ def main() -> None:
     ap.add_argument("--save", help="write the two recordings to this folder")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        base = _record(_baseline_tree(args.baseline, Path(tmp)), args)
-        cur = _record(_current_tree(Path(tmp)), args)
+        procs = [_start(_baseline_tree(args.baseline, Path(tmp)), args),
+                 _start(_current_tree(Path(tmp)), args)]
+        base, cur = (_result(p) for p in procs)
     if args.save:
         d = Path(args.save)
         d.mkdir(parents=True, exist_ok=True)
