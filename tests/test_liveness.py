@@ -1044,3 +1044,157 @@ def test_every_minimum_time_run_offered_keeps_the_clearance_up_to_its_own_arriva
         ts = np.linspace(t_now + plan.blend_s, t_arr, 800)
         gap = np.linalg.norm(tr.position(ts) - leader.position(ts), axis=1)
         assert gap.min() >= req - slack, (gap.min(), req, plan)
+
+
+# --------------------------------------------------------------------------- liveness VI
+
+@settings(max_examples=60, deadline=None)
+@given(c1=st.tuples(st.floats(-3, 3), st.floats(-3, 3)), r1=st.floats(0.05, 3.0),
+       c2=st.tuples(st.floats(-3, 3), st.floats(-3, 3)), r2=st.floats(0.05, 3.0),
+       p=st.tuples(st.floats(-5, 5), st.floats(-5, 5)), seed=st.integers(0, 2**31))
+def test_the_lens_bound_is_the_farthest_point_of_the_disk_intersection(c1, r1, c2, r2, p, seed):
+    """bench_liveness.lens_max_distance_m, which any_follower_blocked's soundness rests on: no point
+    of B(c1, r1) ∩ B(c2, r2) is farther from p than it says (so a case is never marked blocked
+    while a point of the reachable set lies outside s_bar), it is attained up to the sampling
+    (a dense sampling of the intersection comes within 2 % of the larger radius), and it is
+    -inf exactly where the intersection is empty."""
+    b = _bench()
+    c1, c2, p = np.array(c1), np.array(c2), np.array(p)
+    got = float(b.lens_max_distance_m(c1, r1, c2, r2, p)[0])
+    rng = np.random.default_rng(seed)
+    small_c, small_r = (c1, r1) if r1 <= r2 else (c2, r2)
+    ang = rng.uniform(0, 2 * np.pi, 20000)
+    rad = small_r * np.sqrt(rng.uniform(0, 1, 20000))
+    pts = small_c + np.stack([rad * np.cos(ang), rad * np.sin(ang)], axis=1)
+    ring = small_c + small_r * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    pts = np.vstack([pts, ring])
+    inside = pts[(np.linalg.norm(pts - c1, axis=1) <= r1 + 1e-12)
+                 & (np.linalg.norm(pts - c2, axis=1) <= r2 + 1e-12)]
+    if got == -np.inf:
+        assert len(inside) == 0
+        return
+    if len(inside) == 0:
+        return  # a sliver too thin to sample: only the upper bound can be checked, and it holds
+    far = float(np.max(np.linalg.norm(inside - p, axis=1)))
+    assert far <= got + 1e-9
+    assert got <= far + 0.02 * max(r1, r2) + 1e-9 or len(inside) < 50
+
+
+@settings(max_examples=25, deadline=None)
+@given(dx=st.floats(-1.5, 1.5), dy=st.floats(-1.5, 1.5), heading=st.floats(0.0, 360.0),
+       speed=st.floats(0.005, 0.12), switch=st.one_of(st.none(), st.floats(0.0, 10.0)))
+def test_infeasible_for_any_follower_contains_unreachable_and_spares_a_free_nominal(dx, dy, heading, speed,
+                                                                                   switch):
+    """The bench's column no-flw (any_follower_blocked): every case marked unreachable is marked
+    (a destination within s_bar of the leader all window blocks every arrival), and a case whose
+    nominal run keeps more than s_bar from the leader at every instant (a follower that is safe
+    and arrives exists) is never marked."""
+    from ebca.model.leader import leader_from_spec
+
+    b = _bench()
+    spec = _near_case(b, dx, dy, heading, speed, switch)
+    blocked = b.any_follower_blocked(spec)
+    if b.leader_keeps_destination(spec, spec.s_bar_m):
+        assert blocked
+    nominal = StraightWithStop(np.array(spec.follower_start_m), np.array(spec.follower_destination_m),
+                               spec.follower_cruise_mps, spec.follower_brake_mps2)
+    ts = np.linspace(0.0, b.arrival_window_s(spec)[1], 4001)
+    sep = np.linalg.norm(nominal.position(ts) - leader_from_spec(spec).positions(ts), axis=1)
+    if np.min(sep) > spec.s_bar_m + 0.01:
+        assert not blocked
+
+
+def test_a_leader_parked_on_the_way_blocks_every_follower_and_one_beside_it_does_not():
+    """any_follower_blocked is not vacuous: a leader resting 1 m before the destination with
+    s_bar = 2 m walls it off (every point the follower could be at while still arriving in time
+    is within s_bar, at the deadline already); moved 3.5 m aside it leaves the nominal free."""
+    from ebca.model.spec import parse_spec
+
+    b = _bench()
+
+    def case(side_m: float):
+        return parse_spec({
+            "scenario": {"name": "t", "method": "proposed", "horizon_s": 20.0},
+            "safety": {"s_bar_m": 2.0, "e_bar_m": 0.5},
+            "follower": {"start_m": [0.0, 0.0, 1.0], "destination_m": [4.0, 0.0, 1.0],
+                         "cruise_speed_mps": 0.5, "v_max_mps": 1.2, "a_max_mps2": 10.0},
+            "leader": {"start_m": [3.0, side_m, 1.0], "v_max_mps": 0.5,
+                       "plan": {"heading_deg": 90, "speed_mps": 0.0001}}}, "t")
+
+    assert b.any_follower_blocked(case(0.0)) is True
+    assert b.any_follower_blocked(case(3.5)) is False
+
+
+def _timed_tries_decide_as_the_return_guard(run) -> int:
+    """Every timed try (a `check` logged with timed=True, protocol._resume_edges) happens while
+    escaping with no receipt at that instant, returns (an e1 at that instant) exactly when the
+    return's guard holds on its logged signals (d_now, d_best > s_bar + e_bar and t_free >= the
+    request lead + spacing), and comes dt_resume after a receipt or the previous try, the retry
+    period after an e2 (it sent a NACK: its reply may still come), within dt_resume_window.
+    Returns how many tries returned."""
+    from ebca.model.rules import RESUME_RETRY_S, RESUME_WINDOW_S
+
+    spec, ev = run.spec, run.events
+    thr = spec.s_bar_m + spec.e_bar_m
+    tau = run.world.vars["tau_max"]
+    returns = 0
+    for i, e in enumerate(ev):
+        if not (e["kind"] == "check" and e.get("timed")):
+            continue
+        t = e["t"]
+        assert e["location"] == "emergency"
+        assert not any(x["kind"] == "receive" and x["t"] == t for x in ev)
+        returned = any(x["kind"] == "e1" and x["t"] == t for x in ev[i + 1:])
+        ok = (e["d_now"] is not None and e["d_now"] > thr and e["d_best"] is not None and e["d_best"] > thr
+              and e["t_free"] is not None and e["t_free"] >= 2 * tau + spec.min_event_spacing_s - 1e-9)
+        assert returned == ok
+        returns += returned
+        arm = [x for x in ev[:i] if x["kind"] == "e2" or (x["kind"] == "receive" and x["direction"] == "LF")]
+        tried = [x for x in ev[:i] if x["kind"] == "check" and x.get("timed")]
+        last = max(arm + tried, key=lambda x: x["t"])
+        nack = last["kind"] == "e2" and any(x["kind"] == "send" and x.get("message") == "nack"
+                                            and x["t"] == last["t"] for x in ev)
+        gap = max(RESUME_RETRY_S, run.world.retry_period_s()) if nack else RESUME_RETRY_S
+        assert abs(t - last["t"] - gap) < 1e-6
+        assert t - arm[-1]["t"] <= gap + RESUME_WINDOW_S + 1e-9
+    return returns
+
+
+def test_an_escape_returns_between_receipts_through_the_return_guard():
+    """The time-triggered return (protocol._resume_edges): bench case plan #284 of seed 13 missed
+    the data for an event at 5.77 s and the reply to its NACK was lost too; before, the follower
+    escaped until the next receipt and returned 0.44 s after the e2, when no hand-over onto the
+    interrupted plan was feasible any more. Now a timed try returns it with no receipt at that
+    instant, every timed try decides as the return's guard and is spaced as armed
+    (_timed_tries_decide_as_the_return_guard), and the run stays collision-free. Plan #294 has a
+    timed try at 4.06 s whose d_now and d_best pass and whose first event is too near (t_free
+    0.19 s < 2 tau_max + spacing 0.37 s): it waits (a return guard without t_free fails here)."""
+    from ebca.model.outputs import summarize
+
+    b = _bench()
+    run = simulate(b.case_spec("plan", 13, 284))
+    assert any(e["kind"] == "check" and e.get("timed") for e in run.events)
+    assert _timed_tries_decide_as_the_return_guard(run) >= 1
+    assert summarize(run)["collision_free"]
+    run = simulate(b.case_spec("plan", 13, 294))
+    _timed_tries_decide_as_the_return_guard(run)
+    thr = run.spec.s_bar_m + run.spec.e_bar_m
+    need = 2 * run.world.vars["tau_max"] + run.spec.min_event_spacing_s
+    assert any(e["kind"] == "check" and e.get("timed") and e["d_now"] > thr and (e["d_best"] or 0) > thr
+               and e["t_free"] is not None and e["t_free"] < need for e in run.events)
+    assert summarize(run)["collision_free"]
+
+
+@settings(max_examples=6, deadline=None)
+@given(index=st.integers(0, 100_000), policy=st.sampled_from(["plan", "switch", "pursuit"]))
+def test_timed_returns_of_generated_cases_decide_as_the_return_guard(index, policy):
+    """Over generated bench cases (lossy channel, so most have an e2): every timed return try
+    decides as the return's guard on its signals, only while escaping and within its window, and
+    the run keeps s >= s_bar."""
+    from ebca.model.outputs import summarize
+
+    spec = _bench().case_spec(policy, 13, index)
+    run = simulate(spec)
+    _timed_tries_decide_as_the_return_guard(run)
+    s = summarize(run)
+    assert s["collision_free"] and s["min_separation_m"] >= spec.s_bar_m

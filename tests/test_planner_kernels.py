@@ -616,3 +616,242 @@ def test_smoothstep_jet_short_cut_outside_the_step_is_exact(s):
         want = [_smoothstep_numpy(x, j) for j in range(5)] + [_smoothstep_integral_numpy(x)]
     for j in range(6):
         assert got[j].tobytes() == np.asarray(want[j], dtype=float).tobytes(), (j, got[j], want[j])
+
+
+# --- lazy flyability (plan_evasive's choice, planner._best_plan; proofs/README 14) -------------------
+
+class _Curve:
+    """A stand-in trajectory: its id decides whether _flyable passes it and its arrival."""
+
+    def __init__(self, ident: int, flies: bool, arrival_s: float) -> None:
+        self.ident, self.flies, self.arrival_s = ident, flies, arrival_s
+
+
+@st.composite
+def offered_plans(draw):
+    """Candidate lists as plan_evasive offers them: None entries, ties of every key field (the capped
+    clearance, the tiers, equal delays and blends), candidates _flyable rejects, unknown delays (0.0:
+    filled in from the arrival), and now and then a NaN clearance."""
+    req = 1.25
+    clears = [req, req + 0.3, req - 5e-4, req - 0.2, 0.9, 0.9, 0.4, math.nan]
+    n = draw(st.integers(1, 14))
+    out = []
+    for i in range(n):
+        if draw(st.integers(0, 9)) == 0:
+            out.append(None)
+            continue
+        clear = draw(st.sampled_from(clears if draw(st.integers(0, 19)) == 0 else clears[:-1]))
+        curve = _Curve(i, draw(st.booleans()), 10.0 + draw(st.sampled_from([0.0, 0.5, 2.0, 2.9, 4.0])))
+        delay = draw(st.sampled_from([0.0, 0.0, -0.5, 0.5, 2.0, 3.5]))
+        out.append(pl.Plan(curve, "evasive", 12.0, clear, (0.0, 0.0, 0.0),  # type: ignore[arg-type]
+                           draw(st.sampled_from([0.5, 1.0, 2.0])), draw(st.booleans()), delay))
+    least = draw(st.sampled_from([math.nan, 0.9, 1.0]))
+    return out, req, (least, draw(st.sampled_from([2.45, math.inf])))
+
+
+@settings(max_examples=300, **SETTINGS)
+@given(case=offered_plans())
+def test_lazy_flyability_chooses_the_reference_plan(case):
+    plans, req, tier = case
+    calls = {"lazy": 0, "ref": 0}
+    which = ["ref"]
+
+    def flyable(plan, limits, t_now_s):  # counts the checks that cost (an infeasible plan is returned)
+        calls[which[0]] += plan.feasible
+        return plan if not plan.feasible or plan.trajectory.flies else pl.replace(plan, feasible=False)
+
+    old = pl._flyable, pl._arrival_s
+    pl._flyable = flyable
+    pl._arrival_s = lambda traj, fallback, after_s=-math.inf: traj.arrival_s
+    try:
+        if all(p is None for p in plans):
+            return
+        want = pl._best_plan_sequential(plans, None, 0.0, 10.0, req, tier)  # type: ignore[arg-type]
+        which[0] = "lazy"
+        got = pl._best_plan(plans, None, 0.0, 10.0, req, tier)  # type: ignore[arg-type]
+    finally:
+        pl._flyable, pl._arrival_s = old
+    assert got.trajectory is want.trajectory
+    assert (got.feasible, got.delay_s, got.blend_s) == (want.feasible, want.delay_s, want.blend_s)
+    assert repr(got.min_clearance_m) == repr(want.min_clearance_m)
+    assert calls["lazy"] <= calls["ref"]
+    # the pruning is real: where the best feasible candidate flies, it is the only one checked
+    offered = [p for p in plans if p is not None]
+    keys = [pl._plan_key(pl.replace(p, delay_s=p.delay_s or p.trajectory.arrival_s - 10.0), req, *tier)
+            for p in offered]
+    if not any(x != x for k in keys for x in k):
+        feas = [i for i, p in enumerate(offered) if p.feasible]
+        if feas:
+            top = max(feas, key=lambda i: (keys[i], -i))
+            if offered[top].trajectory.flies:
+                assert calls["lazy"] == 1
+
+
+@settings(max_examples=4, **SETTINGS)
+@given(geo=geometries(escaping=False), escaping=st.booleans())
+def test_plan_evasive_lazy_flyability_is_the_reference(geo, escaping):
+    """On real candidates (generated geometries, from a plan and from an escape), plan_evasive with
+    the lazy choice returns the reference loop's plan, bit for bit."""
+    if escaping:
+        t_now, current, nominal, leader, limits = geo
+        p0, v0 = nominal.position(t_now), nominal.velocity(t_now)
+        geo = (t_now, Flee(p0, v0, 1.2 * np.array([0.0, 1.0, 0.0]), t_now, 0.3), nominal, leader, limits)
+    lazy = _plan_fields(pl.plan_evasive(*geo), geo[0])
+    old = pl._best_plan
+    pl._best_plan = pl._best_plan_sequential
+    try:
+        ref = _plan_fields(pl.plan_evasive(*geo), geo[0])
+    finally:
+        pl._best_plan = old
+    assert lazy == ref
+
+
+@settings(max_examples=300, **SETTINGS)
+@given(shift=st.sampled_from([0.0, 0.5, 1.3, 2.75]), delay=st.floats(-3.0, 3.0), start=st.floats(0.0, 6.0),
+       accel=st.sampled_from([0.25, 0.5, 1.0]), cruise=st.floats(0.3, 4.0), tau=st.floats(-2.0, 16.0),
+       inside=st.booleans())
+def test_warp_inverse_kernel_is_the_bisection(shift, delay, start, accel, cruise, tau, inside):
+    """planner_kernels.warp_inverse_bisect gives _warp_inverse_s's numpy bisection bit for bit, also
+    where it halves (tau within the ramp's image: `inside`)."""
+    warp = TimeWarp(StraightWithStop(np.zeros(3), np.array([4.0, 0.0, 0.0]), 0.5, 1.0), shift, delay, start,
+                    accel, cruise)
+    if inside:  # a tau the ramp reaches: between sigma at its start and at its end
+        lo, hi = (float(warp.sigma(np.array([x]))[0]) for x in (start, start + accel + cruise))
+        tau = lo + (hi - lo) * (tau + 2.0) / 18.0
+    got = pl._warp_inverse_s(warp, tau)
+    with compiled(False):
+        want = pl._warp_inverse_s(warp, tau)
+    assert got.hex() == want.hex()
+
+
+@settings(max_examples=5, **SETTINGS)
+@given(geo=geometries(escaping=False))
+def test_plan_evasive_with_the_arrival_memo_is_the_reference(geo):
+    """The arrival memo (planner._ARRIVALS) changes no plan: plan_evasive with it and without it."""
+    fields = []
+    for size in (0, pl._ARRIVALS_SIZE):
+        old = pl._ARRIVALS_SIZE
+        pl._ARRIVALS_SIZE = size
+        pl._ARRIVALS.clear()
+        try:
+            fields.append(_plan_fields(pl.plan_evasive(*geo), geo[0]))
+        finally:
+            pl._ARRIVALS_SIZE = old
+    assert fields[0] == fields[1]
+
+
+def test_arrival_memo_skips_a_growing_curve():
+    """A Piecewise (the executed path grows in place) is never remembered: its arrival may change."""
+    from ebca.model.trajectory import Piecewise
+
+    pw = Piecewise(StraightWithStop(np.zeros(3), np.array([2.0, 0.0, 0.0]), 0.5, 1.0))
+    pl._arrival_s(pw, 3.0)
+    assert not any(v[0] is pw for v in pl._ARRIVALS.values())
+    nominal = StraightWithStop(np.zeros(3), np.array([2.0, 0.0, 0.0]), 0.5, 1.0)
+    warp = TimeWarp(nominal, 0.0, 1.0, 0.5, 0.5, 2.0)
+    assert pl._arrival_s(warp, 3.0) == pl._arrival_s_of(warp, 3.0)
+    assert any(v[0] is warp for v in pl._ARRIVALS.values())
+
+
+# --- pruned scoring (planner_kernels pick_req; proofs/README 14) ------------------------------------
+
+@settings(max_examples=80, **SETTINGS)
+@given(data=st.data())
+def test_pruned_bump_scoring_gives_picks_choice(data):
+    """score_bumps with pick_req drops only candidates _pick cannot choose: the index _pick returns
+    and the chosen candidate's clearance, feasibility and peak acceleration are the unpruned ones,
+    with the planner's effort and with the capped clearance tying many candidates; every candidate
+    kept is scored exactly."""
+    geo = data.draw(geometries(escaping=data.draw(st.booleans())))
+    fam = pl._Family(*geo, data.draw(st.sampled_from([0.05, 0.1])))
+    offs, acc, cru, bl = data.draw(candidates(geo[4].max_offset_m))
+    for req in (fam.req, float(data.draw(st.floats(0.2, 3.0)))):
+        full = fam.evaluate(offs, acc, cru, bl)
+        cut = fam.evaluate(offs, acc, cru, bl, pick_req=req)
+        kept = cut[0] > -np.inf
+        for x, y in zip(full, cut, strict=True):
+            assert np.array_equal(x[kept], y[kept])
+        assert not cut[1][~kept].any()
+        for effort in (np.linalg.norm(offs, axis=1) + 0.02 * full[2] + 0.05 * bl,
+                       np.zeros(len(offs)), bl.astype(float)):
+            eff_cut = np.where(kept, effort, np.nan)  # (a dropped candidate's amax is NaN)
+            i = pl._pick(full[0], full[1], effort, req)
+            assert pl._pick(cut[0], cut[1], eff_cut, req) == i
+            assert kept[i]
+
+
+def test_pruned_scoring_drops_candidates():
+    """The pruning is real: on a crossing with many wide offsets that keep the full clearance,
+    most candidates are dropped."""
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([6.0, 0.0, 1.0]), 0.5, 1.0)
+    leader = Polyline(np.array([[3.0, 3.0, 1.0], [3.0, -3.0, 1.0]]), 0.5, 0.0)
+    limits = pl.PlannerLimits(1.2, 10.0, 5.0, 1.2, 0.05, 0.1, 3.0)
+    fam = pl._Family(0.0, nominal, nominal, leader, limits, 0.1)
+    mags, angs, T = (x.ravel() for x in np.meshgrid(np.arange(0.3, 3.01, 0.3), np.arange(12) * np.pi / 6,
+                                                   np.arange(len(pl._TIMINGS)), indexing="ij"))
+    offs = mags[:, None] * pl._unit(angs)
+    acc, cru = pl._TIMINGS[T, 0], pl._TIMINGS[T, 1]
+    cut = fam.evaluate(offs, acc, cru, fam.blend_time(acc, cru), pick_req=fam.req)
+    assert np.mean(cut[0] == -np.inf) > 0.3
+
+
+def _pruned_matches(full, cut, req, rng):
+    """The pruned run's kept candidates are the full run's bit for bit, a dropped one is infeasible
+    with clearance -inf, and _pick chooses the same candidate for efforts with ties and with amax."""
+    kept = cut[0] != -np.inf
+    for x, y in zip(full, cut, strict=True):
+        assert np.array_equal(x[kept], y[kept], equal_nan=True)
+    assert not cut[1][~kept].any()
+    if not kept.all():
+        assert cut[1].any()  # a candidate is dropped only once a feasible one is kept
+    K = len(full[0])
+    with np.errstate(all="ignore"):
+        for effort in (np.zeros(K), rng.integers(0, 3, K).astype(float), 0.02 * full[2] + rng.random(K)):
+            i = pl._pick(full[0], full[1], effort, req)
+            assert pl._pick(cut[0], cut[1], np.where(kept, effort, np.nan), req) == i
+            assert kept[i]
+
+
+_REQ = st.sampled_from([0.5, 3.0, 10.0, 25.0, math.inf])
+
+
+@settings(max_examples=200, **SETTINGS)
+@given(**_RAW_CASE, B=st.integers(1, 3), req=_REQ, pfeas=st.booleans())
+def test_pruned_kernels_keep_picks_choice(seed, p_special, n, K, U, B, req, pfeas):
+    """score_bumps, score_offset_targets and score_rejoin with pick_req, on raw inputs (zeros of both
+    signs, NaN, infinities, non-finite offsets) in a random order (planner._pruned), against their
+    full runs. pfeas: loose limits, so that many candidates are feasible and the pruning bites."""
+    rng = np.random.default_rng(seed)
+    lims = _raw_bounds(rng)
+    if pfeas:
+        lims = (np.full(3, -math.inf), np.full(3, math.inf), 1e300, 1e300)
+    if not lims[3] < math.inf:  # (no pruning without a finite a_lim: see score_bumps)
+        lims = (*lims[:3], 30.0)
+    K2 = 2 * K  # (duplicates: exact ties)
+    cur, delta, lead = (_arr(rng, shape, p_special) for shape in ((3, n, 3), (3, n, 3), (n, 3)))
+    beta, sb = _windowed(rng, (3, U, n), p_special), _settling(rng, B, n, p_special)
+    t_inv, b_inv = np.tile(rng.integers(0, U, K), 2), np.tile(rng.integers(0, B, K), 2)
+    offs = np.tile(_arr(rng, (K, 3), p_special), (2, 1))
+    perm = rng.permutation(K2)
+    with np.errstate(all="ignore"):
+        full = _outs(K2)
+        pk.score_bumps(cur, delta, lead, beta, t_inv, sb, b_inv, offs, *lims, *full)
+        cut = pl._pruned(lambda p, res: pk.score_bumps(cur, delta, lead, beta, t_inv[p], sb, b_inv[p],
+                                                       np.ascontiguousarray(offs[p]), *lims, *res, req), perm)
+        _pruned_matches(full, cut, req, rng)
+        full = _outs(K2)
+        pk.score_offset_targets(cur, lead, delta, beta, t_inv, offs, sb, b_inv, *lims, *full)
+        cut = pl._pruned(lambda p, res: pk.score_offset_targets(
+            cur, lead, delta, beta, t_inv[p], np.ascontiguousarray(offs[p]), sb, b_inv[p], *lims, *res, req),
+            perm)
+        _pruned_matches(full, cut, req, rng)
+        n_in = int(rng.integers(0, n + 1))
+        h0, bb = _arr(rng, (3, n_in, 3), p_special), _arr(rng, (3, n_in, 5), p_special)
+        ce = np.tile(_arr(rng, (K, 5, 3), p_special), (2, 1, 1))
+        td = rng.choice([1.0, 2.5, 6.25, 0.5], size=3)
+        full = _outs(K2)
+        pk.score_rejoin(h0, bb, ce, td, delta, beta, t_inv, offs, lead, *lims, *full)
+        cut = pl._pruned(lambda p, res: pk.score_rejoin(
+            h0, bb, np.ascontiguousarray(ce[p]), td, delta, beta, t_inv[p], np.ascontiguousarray(offs[p]),
+            lead, *lims, *res, req), perm)
+        _pruned_matches(full, cut, req, rng)
