@@ -705,6 +705,14 @@ def cmd_replay(args: argparse.Namespace) -> int:
         recorded is not None and now is not None and abs(recorded - now) <= 1e-9)
     print(f"recorded first violation {recorded}, replayed {now}: "
           + ("identical" if same else "DIFFERENT"))
+    found = run.world.contract_findings  # the plan contract (proofs/call_contracts.py), as the sweep ran it
+    for line in found[:5]:
+        print(f"plan contract violated: {line}")
+    recorded_contract = str(doc.get("error") or "").startswith("plan contract")
+    if recorded_contract != bool(found):
+        print(f"recorded plan contract {'violation' if recorded_contract else 'none'}, replayed "
+              f"{'a violation' if found else 'none'}: DIFFERENT")
+        return 1
     return 0 if same else 1
 
 

@@ -132,6 +132,10 @@ class World:
             raise KeyError(f"the automaton states no {name!r} (no edge resets it)") from None
         return float(fn(*(self.vars[n] for n in names)))
     quadrotor: Any = None  # the follower's QuadrotorParams: every installed plan is checked
+    # (world, t, plan) called by _install before a plan is put in force: the sweep's call contract
+    # on an installed plan's claims (proofs/call_contracts.check_installed_plan); None: not checked
+    plan_contract: Callable[..., None] | None = None
+    contract_findings: list[str] = field(default_factory=list)  # what plan_contract found false
 
     def param(self, name: str, default: float) -> float:
         return float(self.params.get(name, default))
@@ -368,6 +372,8 @@ def pop_delivery(w: World, t: float) -> Message:
 # --------------------------------------------------------------------------- follower
 
 def _install(w: World, t: float, plan: Plan) -> None:
+    if w.plan_contract is not None:
+        w.plan_contract(w, t, plan)
     f = w.follower
     # an escape keeps the plan it interrupted (a re-aimed escape keeps the first one's): a return
     # may hand back onto it (planner_moves.resume_from_escape); any other plan ends the escape

@@ -15,6 +15,16 @@ event search's compiled kernel (model/compiled_crossing.py) re-implements the se
 each watched search also compares it with the Python set's distance at a few times.
 Used by tests/test_mutant_kills.py over generated specs and by the mutation harness's sweep
 detector (proofs/mutation.py), so a caller mutant is killed by the harness, not only by a test.
+
+The plan contract (`check_installed_plan`, `plan_claim_problems`) checks what an installed plan
+*says* about itself: the clearance an e1/return/relax plan reports against the leader plan it was
+made for (the guards' d_best reads it), the limits `_flyable` certified (v_F,max, a_F,max, the
+geofence, a quadrotor's rotor and tilt limits), and an e2 escape's certificate (the set's own
+distance >= s_bar + eps while it flies). Every figure is recomputed from the plan's own trajectory
+sampled densely, never from the planner's grid or kernels, and no candidate is compared or chosen:
+it checks claims, it does not re-plan. The sweep (proofs/exhaustive.run_one, proofs/tree.py)
+turns it on in every run (`watch_plans`); a false claim fails the run like a separation violation,
+with its case and a replay command (proofs/README.md section 15, "The plan contract").
 """
 
 from __future__ import annotations
@@ -28,7 +38,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Contract", "CONTRACTS", "watched_run", "Watch"]
+__all__ = ["Contract", "CONTRACTS", "watched_run", "Watch", "check_installed_plan", "plan_claim_problems",
+           "watch_plans", "PLAN_STEP_S"]
 
 REL = 1e-9  # floats equal to this relative tolerance
 
@@ -235,13 +246,164 @@ def _wrapped(watch: Watch):
 
 
 def watched_run(spec, run: Callable[[Any], Any] | None = None) -> Watch:
-    """One simulation of the spec (or `run(spec)`) with the contracts watched."""
+    """One simulation of the spec (or `run(spec)`) with the contracts watched, the plan contract
+    on every installed plan included (its findings are mismatches too)."""
     from ebca.model import planner, rules, simulator  # noqa: F401  (loaded: their references are wrapped)
     from ebca.model.protocol import build_network
 
     from .obligations import _dating
 
     watch = Watch(spec, _dating(build_network(spec))[0])
+
+    def contracted(s):
+        sim = simulator.Simulator(s, network=simulator.network_for(s))
+        watch_plans(sim)
+        out = sim.run()
+        watch.calls["installed plan"] += sum(1 for e in sim.world.events if e["kind"] == "plan")
+        watch.mismatches.extend(f"plan contract: {x}" for x in sim.world.contract_findings[:10])
+        return out
+
     with _wrapped(watch):
-        (run or simulator.simulate)(spec)
+        (run or contracted)(spec)
     return watch
+
+
+# --------------------------------------------------------------------------- the plan contract
+# The installed plan is sampled every PLAN_STEP_S on its own trajectory (Trajectory.derivative, not the
+# planner's grid, jet or compiled kernels), at most PLAN_MAX_SAMPLES times per window (a longer window
+# is sampled more coarsely: the checks below stay sound, only less sharp).
+PLAN_STEP_S = 0.01
+PLAN_MAX_SAMPLES = 4000
+_ESCAPE_AFTER_RAMP_S = 2.0  # an escape's certificate is checked over its ramp and this long after
+_FLOAT_TOL_M = 1e-9  # rounding of the certificate's sums (metres of order 1e2, a few dozen operations)
+
+
+def _times(t0: float, t1: float) -> np.ndarray:
+    n = min(max(int(np.ceil((t1 - t0) / PLAN_STEP_S)), 1), PLAN_MAX_SAMPLES) + 1
+    return np.linspace(t0, t1, n)
+
+
+def _planner_grid_step_s(limits) -> float:
+    """The widest grid a reported clearance can come from: the planner's coarse families score on
+    max(grid_dt, 0.1) s (planner._Family, spacing <= dt), the fine ones on grid_dt."""
+    return max(float(limits.grid_dt_s), 0.1)
+
+
+def _limits_end_s(plan, t_s: float) -> float:
+    """Up to where `_flyable` certified the limits: the plan's last join plus 0.5 s (past it every
+    piece flies a steady state), as planner._limits_check_end_s states its claim."""
+    from ebca.model.plan_limits import breakpoints
+
+    joins = [b for b in breakpoints(plan.trajectory) if np.isfinite(b)]
+    if np.isfinite(plan.rejoin_time_s):
+        joins.append(plan.rejoin_time_s)
+    return min(max([t_s, *joins]) + 0.5, t_s + 120.0)
+
+
+def plan_claim_problems(t_s: float, plan, *, spec, limits, leader_plan, pset,
+                        quadrotor: Any = None) -> list[str]:
+    """What the plan installed at t_s claims and is not true (empty: every claim holds).
+
+    * limits (every plan `_flyable` passed, and every escape: plan_emergency's ramp is within
+      a_F,max by its ramp time): the sampled |v| <= v_F,max and |a| <= a_F,max (relative 1e-9, the
+      planner's own); a sample above is a true violation, so no tolerance is due. Feasible e1
+      plans also inside the geofence up to v_F,max * dt_grid / 2 (the planner checks it on its grid
+      only, and between two samples a plan within v_F,max moves at most that far), and, with a
+      quadrotor, within its rotor and tilt limits (vehicle.check_plan, the check `limits.flyable` ran).
+    * clearance (feasible e1 plans, which the guards' d_best reads): the reported min_clearance_m is
+      a minimum over the planner's grid (spacing <= dt_grid) of |p_F - p_L| against `leader_plan`,
+      over a window starting now that always covers [t_s, t_s + lookahead_s]. |p_F - p_L| is
+      Lipschitz with L = v_F,max + v_L (v_L the leader plan's speed, at least v_L,max), so the grid
+      minimum exceeds the true minimum by at most L dt_grid / 2, and the true minimum over the whole
+      window is at most the sampled minimum over [t_s, t_s + lookahead_s]: a report above the sampled
+      minimum + L dt_grid / 2 is false whatever the window and the grid were.
+    * escape certificate (a certified e2): the escape lemma's conclusion, pset.distance(p_F(t), t) >=
+      s_bar + eps over its ramp and 2 s after (eps the least tracking error any certificate adds,
+      vehicle.monitor_tracking_error_m), from the set's own distance function: sampled, so a sample
+      below is a true violation.
+    """
+    from ebca.model.vehicle import monitor_tracking_error_m
+
+    out: list[str] = []
+    traj, v_max, a_max = plan.trajectory, float(limits.v_max_mps), float(limits.a_max_mps2)
+    name = f"{plan.kind} plan ({type(traj).__name__})"
+    escape = plan.kind == "emergency"
+    if escape or plan.feasible:
+        t1 = t_s + float(getattr(traj, "ramp_s", 0.0)) + 0.5 if escape else _limits_end_s(plan, t_s)
+        ts = _times(t_s, max(t1, t_s + PLAN_STEP_S))
+        v = np.linalg.norm(traj.derivative(ts, 1), axis=-1)
+        a = np.linalg.norm(traj.derivative(ts, 2), axis=-1)
+        for what, x, lim, unit in (("speed", v, v_max, "m/s"), ("acceleration", a, a_max, "m/s^2")):
+            i = int(np.argmax(x))
+            if not x[i] <= lim * (1 + 1e-9):
+                out.append(f"{name}: {what} {x[i]:.4f} {unit} at t = {ts[i]:.3f} s > the limit {lim:g} "
+                           f"(claimed within it by {'plan_emergency' if escape else '_flyable'})")
+    if escape:
+        if plan.feasible:
+            ts = _times(t_s, t_s + float(getattr(traj, "ramp_s", 0.0)) + _ESCAPE_AFTER_RAMP_S)
+            d = np.asarray(pset.distance(traj.position(ts), ts), dtype=float)
+            need = float(spec.s_bar_m) + monitor_tracking_error_m(spec)
+            i = int(np.argmin(d))
+            if not d[i] >= need - _FLOAT_TOL_M:
+                out.append(f"{name}: certified, but at t = {ts[i]:.3f} s it is {d[i]:.4f} m from the "
+                           f"prediction set it was certified on (< s_bar + eps = {need:.4f} m)")
+        return out
+    if not plan.feasible or plan.kind != "evasive" or leader_plan is None:
+        return out
+    dt = _planner_grid_step_s(limits)
+    ts = _times(t_s, t_s + float(limits.lookahead_s))
+    pos = traj.position(ts)
+    lead_v = float(np.max(np.linalg.norm(leader_plan.derivative(ts, 1), axis=-1)))
+    lip = v_max + max(float(spec.leader_v_max_mps), lead_v)
+    gap = np.linalg.norm(pos - leader_plan.position(ts), axis=-1)
+    i = int(np.argmin(gap))
+    tol = lip * dt / 2 + _FLOAT_TOL_M
+    r = float(plan.min_clearance_m)
+    if not r <= float(gap[i]) + tol:
+        out.append(f"{name}: reports clearance {r:.4f} m from the leader plan, but is {gap[i]:.4f} m from "
+                   f"it at t = {ts[i]:.3f} s (tolerance (v_F,max + v_L) x {dt:g} s / 2 = {tol:.4f} m)")
+    fence = v_max * dt / 2 + _FLOAT_TOL_M
+    low = float(np.min(pos[:, 2]))
+    if low < limits.z_min_m - fence:
+        out.append(f"{name}: feasible, but at z = {low:.4f} m below the planner's floor "
+                   f"{limits.z_min_m:.4f} m (tolerance v_F,max x {dt:g} s / 2 = {fence:.4f} m)")
+    for bound, sign, side in ((limits.box_min_m, -1.0, "below"), (limits.box_max_m, 1.0, "above")):
+        if bound is not None:
+            excess = float(np.max(sign * (pos - np.asarray(bound, dtype=float))))
+            if excess > fence:
+                out.append(f"{name}: feasible, but {excess:.4f} m {side} the geofence box "
+                           f"(tolerance {fence:.4f} m)")
+    if quadrotor is not None and limits.flyable is not None:
+        from ebca.model.vehicle import check_plan
+
+        rep = check_plan(quadrotor, plan, t_s, spec.horizon_s)
+        if not rep.feasible:
+            out.append(f"{name}: feasible, but beyond the quadrotor's rotor or tilt limits "
+                       f"(vehicle.check_plan: {rep.as_dict()})")
+    return out
+
+
+def _installer() -> str:
+    """The action that installs the plan (rules.a_plan_*), for the finding's text."""
+    f = sys._getframe(2)
+    while f is not None and not f.f_code.co_name.startswith("a_"):
+        f = f.f_back
+    return f.f_code.co_name if f is not None else "?"
+
+
+def check_installed_plan(w, t_s: float, plan) -> None:
+    """rules.World.plan_contract: the plan about to be installed at t_s, checked against the leader
+    plan and the set in force (what it was made and certified for); findings go to
+    w.contract_findings (the sweep's result_of fails the run on any)."""
+    f = w.follower
+    bad = plan_claim_problems(t_s, plan, spec=w.spec, limits=w.limits, leader_plan=f.leader_plan,
+                              pset=f.pset, quadrotor=w.quadrotor)
+    if bad and len(w.contract_findings) < 20:
+        who = _installer()
+        w.contract_findings.extend(f"t = {t_s:.3f} s, {who}: {b}" for b in bad)
+
+
+def watch_plans(sim):
+    """Turn the plan contract on in a Simulator (before it runs); returns it."""
+    sim.world.plan_contract = check_installed_plan
+    return sim

@@ -33,6 +33,8 @@ from ebca.model.protocol import build_network
 from ebca.model.simulator import SimulationRun, Simulator, network_for
 from ebca.model.spec import LeaderMotionSpec, PathSpec, Spec, parse_spec
 
+from .call_contracts import watch_plans
+
 __all__ = ["Grid", "Adversary", "adversaries", "max_adversary_delay_s", "run_one", "sweep", "SweepResult",
            "save_counterexample", "load_counterexample", "spec_with_adversary"]
 
@@ -219,7 +221,7 @@ def run_one(args: tuple[int, Spec, Adversary, dict[str, float]]) -> RunResult:
     index, spec, adv, overrides = args
     s = spec_with_adversary(spec, adv)
     try:
-        run = Simulator(s, AdversaryChannel(adv), network=network_for(s, overrides)).run()
+        run = watch_plans(Simulator(s, AdversaryChannel(adv), network=network_for(s, overrides))).run()
         return result_of(index, run)
     except Exception as exc:  # a crash is a finding too, never a pass
         return RunResult(index, False, None, float("nan"), [], f"{type(exc).__name__}: {exc}")
@@ -230,8 +232,12 @@ def result_of(index: int, run: SimulationRun) -> RunResult:
     first violation and collision_free by the same code, `separation_verdict`); the rest of the
     summary (deviation, arrival, set excess: ~80 % of its cost) no verdict reads."""
     s_min, _, first_violation, _, _ = separation_verdict(run)
-    ok = first_violation is None
-    return RunResult(index, ok, first_violation, float(s_min), [] if ok else list(run.world.fates))
+    # a false claim of an installed plan (the plan contract, proofs/call_contracts.py) fails the run too
+    found = run.world.contract_findings
+    ok = first_violation is None and not found
+    error = f"plan contract: {found[0]}" + (f" (+{len(found) - 1} more)" if len(found) > 1 else "") \
+        if found else None
+    return RunResult(index, ok, first_violation, float(s_min), [] if ok else list(run.world.fates), error)
 
 
 @dataclass
@@ -473,5 +479,5 @@ def load_counterexample(path: Path) -> tuple[Spec, Adversary, list[Fate], dict[s
 def replay_simulator(spec: Spec, adv: Adversary, fates: list[Fate],
                      overrides: dict[str, float]) -> Simulator:
     s = spec_with_adversary(spec, adv)
-    return Simulator(s, ScriptedChannel(fates, SpecChannel(s.network)),
-                     network=build_network(s, overrides))
+    return watch_plans(Simulator(s, ScriptedChannel(fates, SpecChannel(s.network)),
+                                 network=build_network(s, overrides)))

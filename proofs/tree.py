@@ -55,6 +55,7 @@ from .exhaustive import (
     result_of,
     run_one,
     spec_with_adversary,
+    watch_plans,
 )
 
 __all__ = ["TreeStats", "run_tree", "top_level_groups", "case_cost", "PURSUIT_COST", "GROUP_COST"]
@@ -256,7 +257,7 @@ class _Engine:
     def root(self, cases: list[_Case]) -> None:
         s = spec_with_adversary(self.spec, Adversary("none"))
         channel = _GroupChannel(self, cases)
-        sim = Simulator(s, channel, network=network_for(s, self.overrides))
+        sim = watch_plans(Simulator(s, channel, network=network_for(s, self.overrides)))  # (forks inherit it)
         channel.sim = sim
         self.stack.append(_Node(sim, channel, _PLAN, False, 0.0))
 
