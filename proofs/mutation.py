@@ -73,6 +73,9 @@ class Mutant:
     tests: tuple[str, ...] = FAST_TESTS  # pytest node ids run for (c)
     sweep_spec: str = "paper-3"
     equivalent: str | None = None  # the reason no behaviour can change, if none can
+    # at least this many quick-grid runs for (b) (the case that shows the mutant comes later in
+    # _sweep_order than a budgeted sweep's first runs); None: the settings' number
+    sweep_runs: int | None = None
 
     @property
     def safety(self) -> bool:
@@ -383,7 +386,7 @@ MUTANTS: tuple[Mutant, ...] = (
            "returns from an escape with an interrupted plan skip _flyable (certified v_F,max / a_F,max "
            "between grid samples)", "safety",
            tests=(_KILLS + "test_the_plan_chosen_from_an_escape_with_an_interrupted_plan_keeps_the_limits",)
-           + _RESUME),
+           + _RESUME, sweep_runs=16),  # (the 13th quick run flies a return at 14.24 > a_F,max 14)
     Mutant("interrupted_kept", "model/rules.py",
            "plan.kind == \"emergency\" \\\n        else None\n",
            "plan.kind == \"emergency\" \\\n        else f.interrupted\n",
@@ -763,7 +766,8 @@ def _obligations(copy: Path, s: Settings, baseline: dict[str, Any] | None,
 
 def _sweep(copy: Path, m: Mutant, s: Settings) -> Detection:
     t0 = time.perf_counter()
-    got, err = _call_worker(copy, s.timeout_s, "sweep", [m.sweep_spec], s.sweep_runs,
+    runs = s.sweep_runs if s.sweep_runs is None or m.sweep_runs is None else max(s.sweep_runs, m.sweep_runs)
+    got, err = _call_worker(copy, s.timeout_s, "sweep", [m.sweep_spec], runs,
                             s.falsify_iterations, s.falsify_population)
     dt = time.perf_counter() - t0
     if got is None:
@@ -837,8 +841,10 @@ def run_mutants(mutants: tuple[Mutant, ...], settings: Settings, *, jobs: int = 
     base_m = Mutant("(unmutated)", "", "", "-", "none", "safety",
                     tests=tuple(sorted({t for m in mutants for t in m.tests})))
     with source_copy(with_tests=settings.tests) as copy:
-        def baseline_sweep(spec: str) -> Detection:
-            return _sweep(copy, replace(base_m, sweep_spec=spec), settings)
+        def baseline_sweep(spec: str) -> Detection:  # (as many runs as the mutants on it get)
+            runs = [m.sweep_runs for m in mutants if m.sweep_spec == spec and m.sweep_runs is not None]
+            most = max(runs, default=None)
+            return _sweep(copy, replace(base_m, sweep_spec=spec, sweep_runs=most), settings)
 
         with ThreadPoolExecutor(max_workers=max(jobs, 1)) as pool:
             f_ob = pool.submit(_obligations, copy, settings, None, _specs_for(settings, mutants))
