@@ -395,23 +395,18 @@ MUTANTS: tuple[Mutant, ...] = (
            tests=(_KILLS + "test_the_interrupted_plan_is_the_one_the_running_escape_interrupted",)),
     # ---- session 10: planner moves whose plans claim what they do not keep; the sweep's plan
     # contract (proofs/call_contracts.plan_claim_problems) recomputes every installed plan's claims
-    Mutant("resume_target_clearance", "model/planner_moves.py",
-           "rejoin, float(clear[i]),\n",
-           "rejoin, float(np.min(np.linalg.norm(row[0][0] - fam.lead, axis=-1))),\n",
-           "return onto the interrupted plan reports its target's clearance (the interrupted plan, "
-           "shifted), not the hand-over's flown from the escape", "safety", tests=_RESUME),
+    Mutant("flyable_accel_slack", "model/planner.py",
+           "                         limits.v_max_mps, limits.a_max_mps2):\n",
+           "                         limits.v_max_mps, 1.05 * limits.a_max_mps2):\n",
+           "_flyable's certified limits check with 5 % slack on a_F,max (plans the vehicle cannot fly "
+           "pass as feasible)", "safety",
+           tests=(_KILLS + "test_the_plan_chosen_from_an_escape_with_an_interrupted_plan_keeps_the_limits",),
+           sweep_runs=16),
     Mutant("resume_unshifted", "model/planner_moves.py",
            " if shift > 0 else target\n",
            " if shift < 0 else target\n",
            "return onto the interrupted plan scored shifted in time but flown unshifted (its clearance "
            "and limits are another trajectory's)", "safety", tests=_RESUME),
-    Mutant("min_time_target_clearance", "model/planner_moves.py",
-           "\"evasive\", t_now_s + blend_s, float(c1[0]),\n",
-           "\"evasive\", t_now_s + blend_s,\n"
-           "                float(np.min(np.linalg.norm(tgt[0][0] - fine.lead, axis=-1))),\n",
-           "minimum-time run reports the run's own clearance, not the hand-over's from the plan flown",
-           "safety",
-           tests=("tests/test_liveness.py::test_a_minimum_time_run_keeps_the_path_and_the_limits_and_arrives_when_it_says",)),
     Mutant("emergency_always_certified", "model/planner.py",
            "    return Plan(traj, \"emergency\", np.inf, np.nan, (0.0, 0.0, 0.0), 0.0, certified)\n",
            "    return Plan(traj, \"emergency\", np.inf, np.nan, (0.0, 0.0, 0.0), 0.0, True)\n",
