@@ -378,8 +378,13 @@ MUTANTS: tuple[Mutant, ...] = (
            "            for i in np.nonzero(ok)[0][:_RESUME_TRIES]:\n",
            "            for i in range(len(ok))[:_RESUME_TRIES]:\n",
            "return onto the interrupted plan offered without the grid's scoring (clearance, limits, "
-           "geofence) - only _flyable and the guard left", "safety",
-           tests=_RESUME),
+           "geofence) - only _flyable and the guard left: the two shortest hand-overs are offered "
+           "whatever their score, _flyable refuses most, fewer returns (liveness). No safety rule: "
+           "_flyable certifies v_F,max / a_F,max on the flown plan, the clearance reported is the "
+           "grid's own (true), the guard's t_free is the event search on the candidate, and a "
+           "Blend is a convex combination of the braked escape (a prefix of the escape's trace) "
+           "and the interrupted plan's trace, so it stays in any convex geofence both stay in",
+           "liveness", tests=_RESUME),
     Mutant("resume_not_flyable", "model/planner.py",
            "        p = _flyable(p, limits, t_now_s)  # candidates the rotors cannot fly lose to the next\n",
            "        p = p if interrupted is not None else _flyable(p, limits, t_now_s)\n",
@@ -406,7 +411,12 @@ MUTANTS: tuple[Mutant, ...] = (
            " if shift > 0 else target\n",
            " if shift < 0 else target\n",
            "return onto the interrupted plan scored shifted in time but flown unshifted (its clearance "
-           "and limits are another trajectory's)", "safety", tests=_RESUME),
+           "and limits are another trajectory's): _flyable refuses most (fewer returns); one it passes "
+           "is within v_F,max / a_F,max (certified on the flown plan) and in the geofence (a convex "
+           "combination of the braked escape and the interrupted plan) but may claim a clearance it "
+           "does not keep, which the guard's t_free (the event search on the flown plan) and e2 "
+           "cover (the plan contract refuses an overstatement above (v_F + v_L) dt / 2)",
+           "timing", tests=_RESUME),
     Mutant("emergency_always_certified", "model/planner.py",
            "    return Plan(traj, \"emergency\", np.inf, np.nan, (0.0, 0.0, 0.0), 0.0, certified)\n",
            "    return Plan(traj, \"emergency\", np.inf, np.nan, (0.0, 0.0, 0.0), 0.0, True)\n",
