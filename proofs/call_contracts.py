@@ -318,7 +318,8 @@ def plan_claim_problems(t_s: float, plan, *, spec, limits, leader_plan, pset,
       window is at most the sampled minimum over [t_s, t_s + lookahead_s]: a report above the sampled
       minimum + L dt_grid / 2 is false whatever the window and the grid were.
     * escape certificate (a certified e2): the escape lemma's conclusion, pset.distance(p_F(t), t) >=
-      s_bar + eps over its ramp and 2 s after (eps the least tracking error any certificate adds,
+      s_bar + eps over its ramp and, where v_F,max >= v_L,max, 2 s after (eps the least tracking
+      error any certificate adds,
       vehicle.monitor_tracking_error_m), from the set's own distance function: sampled, so a sample
       below is a true violation.
     """
@@ -340,7 +341,10 @@ def plan_claim_problems(t_s: float, plan, *, spec, limits, leader_plan, pset,
                            f"(claimed within it by {'plan_emergency' if escape else '_flyable'})")
     if escape:
         if plan.feasible:
-            ts = _times(t_s, t_s + float(getattr(traj, "ramp_s", 0.0)) + _ESCAPE_AFTER_RAMP_S)
+            # past the ramp the lemma holds only while the flight at v_F,max outruns the set's
+            # growth (v_F,max >= v_L,max); with a faster leader it claims the ramp alone
+            after = _ESCAPE_AFTER_RAMP_S if spec.follower_v_max_mps >= spec.leader_v_max_mps else 0.0
+            ts = _times(t_s, t_s + float(getattr(traj, "ramp_s", 0.0)) + after)
             d = np.asarray(pset.distance(traj.position(ts), ts), dtype=float)
             need = float(spec.s_bar_m) + monitor_tracking_error_m(spec)
             i = int(np.argmin(d))

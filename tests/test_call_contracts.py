@@ -26,10 +26,11 @@ from hypothesis import strategies as st
 from .strategies import admissible_specs
 
 
-def _installed(spec):
-    """Run the spec with the contract on; also return every installation's inputs."""
+def _installed(spec, channel=None):
+    """Run the spec (on `channel`, default its own) with the contract on; also return every
+    installation's inputs."""
     rec = []
-    sim = watch_plans(Simulator(spec, network=network_for(spec)))
+    sim = watch_plans(Simulator(spec, channel, network=network_for(spec)))
     real = sim.world.plan_contract
 
     def recording(w, t, plan):
@@ -160,6 +161,40 @@ def test_an_escape_certified_on_another_set_is_refused(grow_s):
         assert bad, closest
     if closest >= need:
         assert not bad, (closest, bad)
+
+
+def test_with_a_faster_leader_the_escape_is_held_to_its_ramp_only():
+    """v_L,max > v_F,max: past its ramp an escape loses ground at up to v_L - v_F, which the lemma
+    does not claim. The red team's r4-leader-faster-than-vf (v_L 1.4 > v_F 1.2 m/s), a switch at
+    0 s with 0.11-s delays and data no. 2 lost, installs a certified e2 that comes within s_bar +
+    eps of its set 2.4 s later and stays safe: checked over ramp + 2 s that was a false alarm
+    (session 11); over the ramp alone it passes, and the run passes the sweep."""
+    import importlib.util
+    from pathlib import Path
+
+    from ebca.model.spec import parse_spec
+    from ebca.proofs.exhaustive import Adversary, AdversaryChannel, run_one, spec_with_adversary
+
+    path = Path(__file__).resolve().parents[1] / "bench" / "redteam.py"
+    mod_spec = importlib.util.spec_from_file_location("redteam", path)
+    rt = importlib.util.module_from_spec(mod_spec)
+    mod_spec.loader.exec_module(rt)
+    spec = parse_spec(dict(rt.red4_specs())["r4-leader-faster-than-vf"], "r4-leader-faster-than-vf")
+    assert spec.leader_v_max_mps > spec.follower_v_max_mps
+    adv = Adversary("switch", t_dev_s=0.0, heading_deg=0.0, delay_s=0.11, lost_data=(2,))
+    r = run_one((0, spec, adv, {}))
+    assert r.collision_free and r.error is None, r.error
+    s = spec_with_adversary(spec, adv)
+    w, rec = _installed(s, AdversaryChannel(adv))
+    assert not w.contract_findings
+    esc = [(t, p, ps) for t, p, _, ps in rec if p.kind == "emergency" and p.feasible]
+    assert esc
+    t, plan, ps = esc[0]
+    need = spec.s_bar_m + spec.tracking_error_bound_m
+    after = np.linspace(t, t + plan.trajectory.ramp_s + 2.0, 4001)
+    assert np.min(ps.distance(plan.trajectory.position(after), after)) < need  # (what ramp + 2 s saw)
+    as_if_slower = replace(spec, leader_v_max_mps=spec.follower_v_max_mps)  # the lemma claims past it
+    assert any("certified" in b for b in _problems(as_if_slower, w, t, plan, None, ps))
 
 
 def test_a_false_claim_fails_the_sweep_run_and_the_replay_shows_it(tmp_path):
