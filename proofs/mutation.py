@@ -386,10 +386,12 @@ MUTANTS: tuple[Mutant, ...] = (
            "and the interrupted plan's trace, so it stays in any convex geofence both stay in",
            "liveness", tests=_RESUME),
     Mutant("resume_not_flyable", "model/planner.py",
-           "        p = _flyable(p, limits, t_now_s)  # candidates the rotors cannot fly lose to the next\n",
-           "        p = p if interrupted is not None else _flyable(p, limits, t_now_s)\n",
-           "returns from an escape with an interrupted plan skip _flyable (certified v_F,max / a_F,max "
-           "between grid samples)", "safety",
+           "        q = _flyable(cands[i], limits, t_now_s)\n",
+           "        q = cands[i]\n",
+           "plan_evasive's choice (_best_plan, lazy flyability) skips _flyable: the chosen plan, the "
+           "returns from an escape included, uncertified for v_F,max / a_F,max between grid samples "
+           "(session 11: main moved the call the session-9 mutant removed into the reference loop "
+           "_best_plan_sequential, which only NaN keys reach)", "safety",
            tests=(_KILLS + "test_the_plan_chosen_from_an_escape_with_an_interrupted_plan_keeps_the_limits",)
            + _RESUME, sweep_runs=16),  # (the 13th quick run flies a return at 14.24 > a_F,max 14)
     Mutant("interrupted_kept", "model/rules.py",
