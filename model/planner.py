@@ -311,8 +311,7 @@ def plan_emergency(
         if speed > limits.v_max_mps:
             v0 *= limits.v_max_mps / speed
     c = np.asarray(pset.centre_m, dtype=float)
-    radius = max(float(np.linalg.norm(p0 - c)) - float(pset.distance(p0[None], np.array([t_now_s]))[0]),
-                 0.0)
+    radius = pset.certificate_radius_m(p0, t_now_s)  # a ball about c growing at v_L,max holds the set
     offset = p0 - c  # the certificate projects this, never the fallback heading below
     d = offset
     dist = float(np.linalg.norm(d))

@@ -37,6 +37,14 @@ class PredictionSet:
         """Upper bound on |d/dt dist(p, P_L(t))| for a fixed point p, up to t_end."""
         raise NotImplementedError
 
+    def certificate_radius_m(self, point_m: np.ndarray, t_s: float) -> float:
+        """Radius r of the ball B(centre_m, r + v_L,max (t - t_s)) the e2 escape certificate
+        assumes holds the set at every t >= t_s (planner.plan_emergency). For a ball that
+        grows at v_L,max about centre_m this is |p - c| - dist(p, set) for p outside it."""
+        p = np.asarray(point_m, dtype=float)
+        d = float(self.distance(p[None], np.array([t_s]))[0])
+        return max(float(np.linalg.norm(p - np.asarray(self.centre_m, dtype=float))) - d, 0.0)
+
 
 @dataclass(frozen=True)
 class SpeedBall(PredictionSet):
@@ -87,6 +95,14 @@ class AccelBall(PredictionSet):
         centre = self.centre_m + self.acc_centre_offset(tau)
         d_acc = np.linalg.norm(pts - centre, axis=-1) - self.acc_radius(tau)
         return np.maximum(np.maximum(d_speed, d_acc), 0.0)
+
+    def certificate_radius_m(self, point_m: np.ndarray, t_s: float) -> float:
+        """The speed ball's radius, not |p - c| - dist(p, set): where the acceleration ball
+        binds, the intersection's near side moves at |v_s| + a_L tau, faster than the
+        v_L,max the escape certificate grows its ball at (red team: r3-accel-ball-head-on, a
+        certified escape came 0.135 m from the set 0.44 s later, s_bar + eps 0.6 m). The
+        speed ball holds the intersection and grows at exactly v_L,max about centre_m."""
+        return float(self.speed_radius(max(float(t_s) - self.sample_time_s, 0.0)))
 
     def growth_rate_bound(self, t_end_s: float) -> float:
         """max(v_L,max, |v_s| + a_L tau_end): the speed ball's radius grows at v_L,max; the
