@@ -204,7 +204,7 @@ def specs() -> list[tuple[str, dict]]:
                                                  "snr_min_db": 6.0, "p_good_to_bad": 0.0,
                                                  "seed": 1}},
                                    scenario__allow_assumption_violations=True)))
-    return out + new_specs() + red3_specs() + red4_specs() + red5_specs()
+    return out + new_specs() + red3_specs() + red4_specs() + red5_specs() + red6_specs()
 
 
 def new_specs() -> list[tuple[str, dict]]:
@@ -583,6 +583,141 @@ def red5_specs() -> list[tuple[str, dict]]:
     return out
 
 
+def red6_specs() -> list[tuple[str, dict]]:
+    """Session 10's outsider specs (red team VI, written from spec/README.md's key table alone):
+    overtaking through the follower's own lane, a same-direction leader converging at 1-15 degrees,
+    a leader faster than the follower's cruise passing it (flat and above it), a leader descending
+    vertically onto the path and parking there, a steeply climbing follower, very short (0.8 m) and
+    very long (40 m) paths, tau_max of seconds (4 s, slow drones), delta_max 5-6 with scripted runs
+    of lost requests and a Gilbert-Elliott radio of long bursts, the estimator on channels unlike
+    its prior (steep path loss, Rayleigh-like fading, no shared clock, NACK), e_bar / s_bar of 60 and
+    of 1/400, a large min_event_spacing, tiny planner offsets, a tight 3-D geofence, big messages."""
+    out = []
+    add = out.append
+    net = {"tau_c_s": 0.05, "rate_bps": 40000.0, "tau_max_s": 0.11, "delta_max": 1}
+    add(("r6-overtake-in-lane", _base("r6-overtake-in-lane", fs=(0, 0, 1), fd=(10, 0, 1), ls=(2.5, 0, 1),
+                                      heading=0.0, lspeed=0.25, vl=0.5, cruise=1.0, horizon=14.0)))
+    add(("r6-same-way-converge-15", _base("r6-same-way-converge-15", fs=(0, 0, 1), fd=(8, 0, 1),
+                                          ls=(0.5, -1.6, 1), heading=15.0, lspeed=0.55, horizon=14.0)))
+    add(("r6-same-way-converge-1", _base("r6-same-way-converge-1", fs=(0, 0, 1), fd=(9, 0, 1),
+                                         ls=(-1.0, -1.3, 1), heading=8.0, lspeed=0.5, e_margin=0.01,
+                                         horizon=16.0)))
+    add(("r6-leader-passes-follower", _base("r6-leader-passes-follower", fs=(0, 0, 1), fd=(8, 0, 1),
+                                            ls=(-3.0, 0.9, 1), heading=0.0, lspeed=1.0, vl=1.05, vf=1.2,
+                                            cruise=0.35, e_margin=0.02, horizon=16.0)))
+    add(("r6-leader-passes-above", _base("r6-leader-passes-above", fs=(0, 0, 1), fd=(8, 0, 1),
+                                         ls=(-3.0, 0.0, 2.3), heading=0.0, lspeed=1.0, vl=1.05, vf=1.2,
+                                         cruise=0.35, e_margin=0.02, horizon=16.0)))
+    add(("r6-3d-vertical-drop-park", _base("r6-3d-vertical-drop-park", fs=(0, 0, 1.5), fd=(6, 0, 1.5),
+                                           ls=(3.0, 0.0, 6.0), waypoints=[(3.0, 0.0, 1.5)], lspeed=0.7,
+                                           horizon=14.0)))
+    add(("r6-3d-steep-climb", _base("r6-3d-steep-climb", fs=(0, 0, 1), fd=(1.5, 0, 6), ls=(-2.0, 0.2, 3.5),
+                                    heading=0.0, lspeed=0.5, horizon=13.0)))
+    add(("r6-short-path", _base("r6-short-path", fs=(0, 0, 1), fd=(0.8, 0, 1), ls=(0.4, 2.5, 1),
+                                heading=-90.0, lspeed=0.5, horizon=4.0)))
+    add(("r6-long-path-40m", _base("r6-long-path-40m", fs=(0, 0, 1), fd=(40, 0, 1), ls=(30, 12, 1),
+                                   heading=-90.0, lspeed=0.4, cruise=1.0, vl=0.8, vf=1.2, horizon=44.0)))
+    add(("r6-tau-4s-slow", _base("r6-tau-4s-slow", fs=(0, 0, 1), fd=(6, 0, 1), ls=(3, 6, 1),
+                                 heading=-90.0, lspeed=0.15, vl=0.2, vf=0.4, cruise=0.15, af=2.0,
+                                 e_margin=0.02, horizon=45.0, planner__emergency_poll_s=8.5,
+                                 network={"tau_c_s": 3.8, "rate_bps": 20000.0, "tau_max_s": 4.0,
+                                          "delta_max": 1})))
+    add(("r6-delta-5-requests", _cross("r6-delta-5-requests", 70.0, network={
+        **net, "delta_max": 5, "losses": [{"kind": "request", "nth": n} for n in (2, 3, 4, 5, 6)]})))
+    add(("r6-delta-6-random", _cross("r6-delta-6-random", 110.0, network={
+        **net, "delta_max": 6, "loss_probability": 0.55, "seed": 41})))
+    add(("r6-ge-long-bursts", _cross("r6-ge-long-bursts", 80.0, e_bar=0.6, network={
+        "tau_c_s": 0.02, "tau_max_s": 0.25, "delta_max": 6,
+        "radio": {"tx_power_dbm": 0.0, "bandwidth_hz": 40000.0, "p_good_to_bad": 0.35,
+                  "p_bad_to_good": 0.2, "seed": 43}})))
+    add(("r6-estimator-steep-rayleigh", _cross("r6-estimator-steep-rayleigh", 95.0, e_bar=0.6, network={
+        "tau_c_s": 0.02, "tau_max_s": 0.3, "delta_max": 3, "clock": "unsynchronised",
+        "radio": {"tx_power_dbm": 5.0, "path_loss_exponent": 4.5, "rician_k": 0.0, "bandwidth_hz": 30000.0,
+                  "p_good_to_bad": 0.2, "p_bad_to_good": 0.3, "jitter_s": 0.03, "seed": 47},
+        "estimator": {"confidence": 0.9, "lookahead_s": 0.3}})))
+    add(("r6-estimator-nack-bursty", _cross("r6-estimator-nack-bursty", 130.0, e_bar=0.6, network={
+        "tau_c_s": 0.02, "tau_max_s": 0.3, "delta_max": 2, "recovery": "nack",
+        "radio": {"tx_power_dbm": -15.0, "bandwidth_hz": 15000.0, "p_good_to_bad": 0.3,
+                  "p_bad_to_good": 0.5, "snr_min_db": 8.0, "seed": 53},
+        "estimator": {"confidence": 0.999, "delta_max_cap": 4}})))
+    add(("r6-ebar-over-sbar-60", _cross("r6-ebar-over-sbar-60", 90.0, s_bar=0.05, e_bar=3.0,
+                                        horizon=12.0, planner__max_offset_m=8.0)))
+    add(("r6-ebar-over-sbar-tiny", _base("r6-ebar-over-sbar-tiny", fs=(0, 0, 5), fd=(60, 0, 5),
+                                         ls=(30, 25, 5), heading=-90.0, s_bar=8.0, vl=3.0, vf=4.0, af=25.0,
+                                         cruise=3.0, lspeed=2.5, e_margin=0.003, horizon=22.0,
+                                         planner__max_offset_m=8.0)))
+    add(("r6-event-spacing-0.5", _cross("r6-event-spacing-0.5", 100.0,
+                                        safety__min_event_spacing_s=0.5)))
+    add(("r6-planner-tiny-offsets", _cross("r6-planner-tiny-offsets", 85.0, planner__max_offset_m=0.3,
+                                           planner__grid_dt_s=0.02, planner__evasive_accel_fraction=0.1)))
+    add(("r6-geofence-tight-3d", _base("r6-geofence-tight-3d", fs=(0, 0, 1.2), fd=(5, 0, 1.2),
+                                       ls=(2.5, 2.5, 1.2), heading=-90.0, lspeed=0.6, safety__z_min_m=0.0,
+                                       safety__geofence_min_m=[-0.5, -0.9, 0.2],
+                                       safety__geofence_max_m=[5.5, 0.9, 2.4], horizon=11.0)))
+    add(("r6-big-messages", _cross("r6-big-messages", 60.0, e_bar=0.6, network={
+        "tau_c_s": 0.01, "rate_bps": 100000.0, "tau_max_s": 0.3, "jitter_s": 0.0, "delta_max": 2,
+        "bits": {"request": 20000, "data": 29000, "ack": 20000, "nack": 100}})))
+    add(("r6-fast-follower-slow-leader", _base("r6-fast-follower-slow-leader", fs=(0, 0, 3), fd=(60, 0, 3),
+                                               ls=(30, 2.5, 3), heading=-90.0, vl=0.5, vf=8.0, af=30.0,
+                                               cruise=6.0, lspeed=0.4, s_bar=1.5, horizon=12.0,
+                                               planner__max_offset_m=8.0,
+                                               network={"tau_c_s": 0.01, "rate_bps": 200000.0,
+                                                        "tau_max_s": 0.03, "delta_max": 1})))
+    add(("r6-accel-ball-same-way", _base("r6-accel-ball-same-way", fs=(0, 0, 1), fd=(9, 0, 1),
+                                         ls=(1.5, 0.6, 1), heading=0.0, lspeed=0.3, cruise=0.7,
+                                         e_margin=0.01, horizon=14.0, scenario__prediction_set="accel_ball",
+                                         leader__a_max_mps2=0.5)))
+    add(("r6-unsync-jitter-delta3", _cross("r6-unsync-jitter-delta3", 65.0, e_bar=0.55, network={
+        "tau_c_s": 0.05, "rate_bps": 40000.0, "tau_max_s": 0.35, "jitter_s": 0.24, "delta_max": 3,
+        "loss_probability": 0.35, "seed": 59, "clock": "unsynchronised"})))
+    add(("r6-earlier-3d-perfect", _base("r6-earlier-3d-perfect", fs=(0, 0, 1), fd=(5, 0, 2),
+                                        ls=(2.5, 2.6, 1.5), heading=-90.0, method="earlier", network={})))
+    add(("r6-loop-leader", _base("r6-loop-leader", fs=(0, 0, 1), fd=(8, 0, 1), ls=(4, 2.5, 1),
+                                 waypoints=[(2.5, 0.0, 1), (4.0, -2.5, 1), (5.5, 0.0, 1), (4.0, 2.5, 1),
+                                            (2.5, 0.0, 1), (4.0, -6.0, 1)],
+                                 lspeed=0.6, horizon=18.0)))
+    add(("r6-tracking-tolerance-big", _cross("r6-tracking-tolerance-big", 120.0, e_margin=0.35,
+                                             safety__tracking_error_bound_m=0.3,
+                                             safety__deviation_tolerance_m=0.2,
+                                             planner__clearance_margin_m=0.0)))
+    # the refuted ones above again with what their refutation named changed (no ground for the
+    # 3-D ones, e_bar >= (v_L + v_F) tau_max + tol for the estimator's, a farther start)
+    add(("r6-passes-above-no-ground", _base("r6-passes-above-no-ground", fs=(0, 0, 1), fd=(8, 0, 1),
+                                            ls=(-3.0, 0.0, 2.3), heading=0.0, lspeed=1.0, vl=1.05, vf=1.2,
+                                            cruise=0.35, e_margin=0.02, horizon=16.0,
+                                            safety__z_min_m=-10000.0)))
+    add(("r6-vertical-drop-no-ground", _base("r6-vertical-drop-no-ground", fs=(0, 0, 1.5), fd=(6, 0, 1.5),
+                                             ls=(3.0, 0.0, 6.0), waypoints=[(3.0, 0.0, 1.5)], lspeed=0.7,
+                                             horizon=14.0, safety__z_min_m=-10000.0)))
+    add(("r6-steep-climb-no-ground", _base("r6-steep-climb-no-ground", fs=(0, 0, 1), fd=(1.5, 0, 6),
+                                           ls=(-2.0, 0.2, 3.5), heading=0.0, lspeed=0.5, horizon=13.0,
+                                           safety__z_min_m=-10000.0)))
+    add(("r6-estimator-rayleigh-e08", _cross("r6-estimator-rayleigh-e08", 95.0, e_bar=0.8, network={
+        "tau_c_s": 0.02, "tau_max_s": 0.3, "delta_max": 3, "clock": "unsynchronised",
+        "radio": {"tx_power_dbm": 5.0, "path_loss_exponent": 4.5, "rician_k": 0.0, "bandwidth_hz": 30000.0,
+                  "p_good_to_bad": 0.2, "p_bad_to_good": 0.3, "jitter_s": 0.03, "seed": 47},
+        "estimator": {"confidence": 0.9, "lookahead_s": 0.3}})))
+    add(("r6-estimator-nack-e08", _cross("r6-estimator-nack-e08", 130.0, e_bar=0.8, network={
+        "tau_c_s": 0.02, "tau_max_s": 0.3, "delta_max": 2, "recovery": "nack",
+        "radio": {"tx_power_dbm": -15.0, "bandwidth_hz": 15000.0, "p_good_to_bad": 0.3,
+                  "p_bad_to_good": 0.5, "snr_min_db": 8.0, "seed": 53},
+        "estimator": {"confidence": 0.999, "delta_max_cap": 4}})))
+    add(("r6-converge-8-far", _base("r6-converge-8-far", fs=(0, 0, 1), fd=(9, 0, 1), ls=(-2.0, -2.2, 1),
+                                    heading=8.0, lspeed=0.5, e_margin=0.01, horizon=18.0)))
+    add(("r6-tau-4s-wide", _base("r6-tau-4s-wide", fs=(0, 0, 1), fd=(6, 0, 1), ls=(3, 9, 1),
+                                 heading=-90.0, lspeed=0.2, vl=0.2, vf=0.4, cruise=0.15, af=2.0,
+                                 e_bar=2.6, horizon=45.0, planner__emergency_poll_s=8.5,
+                                 planner__max_offset_m=8.0,
+                                 network={"tau_c_s": 3.8, "rate_bps": 20000.0, "tau_max_s": 4.0,
+                                          "delta_max": 1})))
+    # 3-D that the ground lemma can hold: a descending follower over a slow leader low above the
+    # ground (h_reach = z_L(0) + V_L H - floor within what e_bar leaves, proofs/geofence.py)
+    add(("r6-3d-descend-over-crawler", _base("r6-3d-descend-over-crawler", fs=(0, 0, 3), fd=(5, 0, 0.8),
+                                             ls=(2.5, -1.0, 0.35), heading=90.0, lspeed=0.1, vl=0.12,
+                                             cruise=0.6, e_bar=0.9, horizon=10.0, safety__z_min_m=0.0)))
+    return out
+
+
 def paper_specs() -> list[tuple[str, dict]]:
     """The shipped paper-3 (the a_L-respecting leader's reference target)."""
     return [("paper-3", tomllib.loads((SCENARIOS / "paper-3.toml").read_text()))]
@@ -596,6 +731,7 @@ def _older_accel_ball() -> list[tuple[str, dict]]:
 
 
 SETS = {"all": lambda: specs(), "red3": lambda: red3_specs(), "red5": lambda: red5_specs(),
+        "red6": lambda: red6_specs(),
         "red4": lambda: red4_specs() + paper_specs() + _older_accel_ball()}
 
 

@@ -690,12 +690,19 @@ def _parse_overrides(items: list[str] | None) -> dict[str, float]:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     from ebca.model.outputs import write_outputs
+    from ebca.model.spec import SpecError
     from ebca.proofs.exhaustive import load_counterexample, replay_simulator
 
-    spec, adv, fates, overrides, doc = load_counterexample(Path(args.file))
-    out = _prepare_run_folder(args.out)
+    spec, adv, fates, overrides, doc = _checked_counterexample(args.file, load_counterexample)
+    try:
+        simulator = replay_simulator(spec, adv, fates, overrides)  # (unknown overrides: exit 2 here)
+    except SpecError as exc:  # (named as the file's field, not as a --set the user never typed)
+        if exc.source != "--set":
+            raise
+        raise SpecError(args.file, f"method_overrides.{exc.key}", exc.expected, exc.found) from None
+    out = _prepare_run_folder(args.out)  # (after the file is known good: nothing cleared for a bad one)
     t0 = time.perf_counter()
-    run = replay_simulator(spec, adv, fates, overrides).run()
+    run = simulator.run()
     elapsed = time.perf_counter() - t0
     origin = counterexample_origin(spec, adv, overrides)
     summary = write_outputs(run, out, plots=not args.no_plots, title_note=f"COUNTEREXAMPLE of {origin}")
@@ -706,6 +713,59 @@ def cmd_replay(args: argparse.Namespace) -> int:
     print(f"recorded first violation {recorded}, replayed {now}: "
           + ("identical" if same else "DIFFERENT"))
     return 0 if same else 1
+
+
+def _checked_counterexample(arg: str, load):
+    """A counterexample file as load_counterexample reads it, then its hand-editable numbers
+    checked (a replay of a NaN delay, an unknown leader kind or a negative message number ran
+    without a word, a non-numeric t_dev_s ended in a traceback after clearing --out). An error in
+    the embedded spec names this file and its spec_toml field (the spec's own path may not exist)."""
+    import math
+
+    from ebca.model.leader_smooth import SWEEP_MANOEUVRES
+    from ebca.model.spec import SpecError
+
+    try:
+        spec, adv, fates, overrides, doc = load(Path(arg))
+    except SpecError as exc:
+        if exc.source == str(Path(arg)):
+            raise
+        raise SpecError(arg, f"spec_toml (the embedded spec of {exc.source}) {exc.key}", exc.expected,
+                        exc.found) from None
+
+    def bad(key: str, expected: str, found) -> SpecError:
+        return SpecError(arg, key, expected, found)
+
+    def number(x) -> bool:
+        return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+    kinds = ("none", "spec", "switch", "pursuit", "smooth")
+    if adv.deviation not in kinds:
+        raise bad("adversary.deviation", "one of " + ", ".join(kinds), adv.deviation)
+    if not (isinstance(adv.t_dev_s, int | float) and not isinstance(adv.t_dev_s, bool)
+            and (adv.t_dev_s == math.inf or number(adv.t_dev_s)) and adv.t_dev_s >= 0):
+        raise bad("adversary.t_dev_s", "a time >= 0 s or null (never)", adv.t_dev_s)
+    if not number(adv.heading_deg):
+        raise bad("adversary.heading_deg", "a finite number (deg)", adv.heading_deg)
+    for key, x in [("adversary.delay_s", adv.delay_s)] + [
+            (f"adversary.delays_s[{i}]", x) for i, x in enumerate(adv.delays_s)]:
+        if not number(x) or x < 0:
+            raise bad(key, "a delay >= 0 s", x)
+    for field in ("lost_data", "lost_requests"):
+        for i, n in enumerate(getattr(adv, field)):
+            if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+                raise bad(f"adversary.{field}[{i}]", "a message number >= 1 (1: the first)", n)
+    if adv.speed_mps is not None and (not number(adv.speed_mps) or adv.speed_mps <= 0):
+        raise bad("adversary.speed_mps", "a speed > 0 m/s or no key (v_L,max)", adv.speed_mps)
+    if adv.deviation == "smooth" and adv.manoeuvre not in SWEEP_MANOEUVRES:
+        raise bad("adversary.manoeuvre", "one of " + ", ".join(SWEEP_MANOEUVRES), adv.manoeuvre)
+    for i, f in enumerate(fates):
+        if not number(f.delay_s) or f.delay_s < 0:
+            raise bad(f"fates[{i}][1]", "a delay >= 0 s", f.delay_s)
+    recorded = doc.get("first_violation_s")
+    if recorded is not None and not number(recorded):
+        raise bad("first_violation_s", "a time (s) or null (no violation)", recorded)
+    return spec, adv, fates, overrides, doc
 
 
 def describe_adversary(adv) -> str:
