@@ -759,9 +759,9 @@ def _checked_counterexample(arg: str, load):
         raise bad("adversary.speed_mps", "a speed > 0 m/s or no key (v_L,max)", adv.speed_mps)
     if adv.deviation == "smooth" and adv.manoeuvre not in SWEEP_MANOEUVRES:
         raise bad("adversary.manoeuvre", "one of " + ", ".join(SWEEP_MANOEUVRES), adv.manoeuvre)
-    for i, f in enumerate(fates):
-        if not number(f.delay_s) or f.delay_s < 0:
-            raise bad(f"fates[{i}][1]", "a delay >= 0 s", f.delay_s)
+    for i, f in enumerate(fates):  # (a lost message's delay is never used: any number >= 0)
+        if not (number(f.delay_s) or (not f.delivered and f.delay_s == math.inf)) or f.delay_s < 0:
+            raise bad(f"fates[{i}][1]", "a delay >= 0 s (finite for a delivered message)", f.delay_s)
     recorded = doc.get("first_violation_s")
     if recorded is not None and not number(recorded):
         raise bad("first_violation_s", "a time (s) or null (no violation)", recorded)

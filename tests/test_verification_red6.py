@@ -1,0 +1,223 @@
+"""Red team VI (session 10): outsider specs written from spec/README.md's key table (bench/redteam.py
+red6_specs) and hostile input a new user produces.
+
+* tests/data/red6/*.toml: the outsider specs `ebca check --budget 48` holds and that survived the red
+  team's attacks (random leaders within v_L,max and a_L, delays in [0, tau_max], losses within
+  delta_max, adaptive attacks; 0 runs below s_bar): their obligations still hold, two of them with a
+  small budgeted sweep too;
+* tests/data/red6/refuted/*.toml: outsider specs check refutes, each for the reason it named then
+  (a leader too close for the first data, a ground that a leader above can press the follower into,
+  a Gilbert-Elliott radio with unbounded bursts, e_bar too small for tau_max);
+* malformed specs, counterexample files and measurement files not in test_verification_red5.py or
+  test_spec_fuzz.py: exit 2 naming the file, the field and the expected form, no traceback, and
+  for `ebca replay` nothing of an earlier run in --out removed."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from ebca.cli import main
+
+from .tomlwrite import dumps
+
+DATA = Path(__file__).resolve().parent / "data" / "red6"
+HOLD = sorted(DATA.glob("*.toml"))
+# the obligations `ebca check` named when it refuted each (session 10, --budget 48 and in-process)
+REFUTED = {"r6-same-way-converge-15": {"initial_timeliness"}, "r6-leader-passes-above": {"geofence"},
+           "r6-ge-long-bursts": {"channel"}, "r6-estimator-steep-rayleigh": {"feasibility"},
+           "r6-tau-4s-slow": {"initial_timeliness", "feasibility"}}
+
+
+def _failing(report: dict) -> set[str]:
+    return {c["obligation"] for c in report["obligations"] if c["verdict"] not in ("proved", "statistical")
+            and c["kind"] != "liveness" and c["obligation"] != "separation"}
+
+
+def test_the_red6_set_is_the_holding_specs_and_at_least_15():
+    assert len(HOLD) >= 15
+    assert {p.stem for p in (DATA / "refuted").glob("*.toml")} == set(REFUTED)
+
+
+@pytest.mark.parametrize("path", HOLD, ids=[p.stem for p in HOLD])
+def test_a_red6_spec_that_survived_the_attacks_still_holds_on_its_obligations(tmp_path, path):
+    js = tmp_path / "r.json"
+    assert main(["check", str(path), "--no-sweep", "--json", str(js)]) == 0
+    rep = json.loads(js.read_text())
+    # (with the estimator the separation may rest on its stated confidence: "statistical")
+    estimator = "estimator" in tomllib.loads(path.read_text()).get("network", {})
+    assert rep["holds"] and rep["separation"] in (("proved", "statistical") if estimator else ("proved",))
+    assert not _failing(rep)
+
+
+@pytest.mark.parametrize("name", ["r6-short-path", "r6-event-spacing-0.5"])
+def test_a_red6_spec_holds_with_a_small_budgeted_sweep(tmp_path, name):
+    js = tmp_path / "r.json"
+    assert main(["check", str(DATA / f"{name}.toml"), "--budget", "8", "--workers", "1", "--json", str(js),
+                 "--out", str(tmp_path / "cx")]) == 0
+    rep = json.loads(js.read_text())
+    s_bar = tomllib.loads((DATA / f"{name}.toml").read_text())["safety"]["s_bar_m"]
+    assert rep["sweep"]["violations"] == 0 and rep["sweep"]["min_separation_m"] >= s_bar
+
+
+@pytest.mark.parametrize("name", sorted(REFUTED))
+def test_a_red6_spec_check_refutes_is_refuted_for_the_reason_it_named(tmp_path, name):
+    js = tmp_path / "r.json"
+    assert main(["check", str(DATA / "refuted" / f"{name}.toml"), "--no-sweep", "--json", str(js)]) == 1
+    assert _failing(json.loads(js.read_text())) == REFUTED[name]
+
+
+# ------------------------------------------------------------------ malformed specs
+_BASE = tomllib.loads((DATA / "r6-short-path.toml").read_text())
+
+# (field set, value or None: deleted, the field the error must name)
+_SPECS = [
+    ("leader.plan", {"speed_mps": 0.5, "heading_deg": 0.0, "waypoints_m": [[1, 1, 1]]}, "leader.plan"),
+    ("leader.actual", {"policy": "plan", "heading_deg": 10.0}, "leader.actual.heading_deg"),
+    ("leader.actual", {"policy": "pursuit", "waypoints_m": [[1, 1, 1]]}, "leader.actual.waypoints_m"),
+    ("leader.actual", {"policy": "switch", "switch_time_s": 1.0, "speed_mps": 0.5, "heading_deg": 10.0,
+                       "waypoints_m": [[1, 1, 1]]}, "leader.actual"),
+    ("network.losses", [{"kind": "data", "direction": "XY"}], "network.losses[0].direction"),
+    ("network.losses", [{"kind": "data", "sent_after_s": 2.0, "sent_before_s": 1.0}],
+     "network.losses[0].sent_before_s"),
+    ("network.losses", [{"kind": "data"}] * 1001, "network.losses"),
+    ("network.losses", [{"kind": "data", "nth": 0}], "network.losses[0].nth"),
+    ("network.losses", [{"knd": "data"}], "network.losses[0].knd"),
+    ("network.bits.data", 0, "network.bits.data"),
+    ("network.bits.request", 2.5, "network.bits.request"),
+    ("network.bits.ack", 10**8, "network.bits.ack"),
+    ("network.estimator", {"confidence": 0.99}, "network.estimator"),
+    ("network.radio", {"efficiency": 0.0}, "network.radio.efficiency"),
+    ("network.radio", {"p_bad_to_good": 0.0}, "network.radio.p_bad_to_good"),
+    ("network.radio", {"txpower_dbm": 0.0}, "network.radio.txpower_dbm"),
+    ("safety.geofence_max_m", [5, "5", 5], "safety.geofence_max_m[1]"),
+    ("follower.destination_m", [0.01, 0, 1], "follower.destination_m"),
+    ("follower.brake_accel_mps2", 20.0, "follower.brake_accel_mps2"),
+    ("follower.vehicle", "helicopter", "follower.vehicle"),
+    ("follower.quadrotor", {"mass_kg": 1.0}, "follower.quadrotor"),
+    ("scenario.name", "a\x07b", "scenario.name"),
+    ("scenario.name", "x" * 81, "scenario.name"),
+    ("scenario.description", "y" * 2001, "scenario.description"),
+    ("planner.grid_dt_s", 0.0001, "planner.grid_dt_s"),
+    ("planner.max_offset_m", 0.1, "planner.max_offset_m"),
+    ("network.seed", 2**32, "network.seed"),
+    ("leader.plan.waypoints_m", [[0.4, 2.5 - 0.001 * i, 1] for i in range(1001)], "leader.plan.waypoints_m"),
+    ("scenario.horizon_s", 121.0, "scenario.horizon_s"),
+    ("network.loss_probability", 1.0, "network.loss_probability"),
+    ("network.rate_bps", "inf", "network.rate_bps"),
+    ("leader.start_m", [0, 0, 10001], "leader.start_m[2]"),
+    ("extra", {"x": 1}, "extra"),
+    ("safety.min_event_spacing_s", 0.0005, "safety.min_event_spacing_s"),
+    ("leader.start_m", [0.3, 0.2, 1], "leader.start_m"),
+    ("leader.plan.speed_mps", 0.9, "leader.plan.speed_mps"),
+    ("scenario.allow_assumption_violations", "yes", "scenario.allow_assumption_violations"),
+]
+
+
+def _set(d: dict, key: str, value) -> None:
+    *tables, leaf = key.split(".")
+    node = d
+    for k in tables:
+        node = node.setdefault(k, {})
+    if value is None:
+        node.pop(leaf, None)
+    else:
+        node[leaf] = value
+
+
+@pytest.mark.parametrize(("key", "value", "named"), _SPECS,
+                         ids=[f"{k}-{i}" for i, (k, _, _) in enumerate(_SPECS)])
+def test_a_malformed_outsider_spec_is_exit_2_naming_file_field_and_form(tmp_path, capsys, key, value, named):
+    d = copy.deepcopy(_BASE)
+    _set(d, key, value)
+    p = tmp_path / "hostile.toml"
+    p.write_text(dumps(d), encoding="utf-8")
+    assert main(["check", str(p), "--no-sweep"]) == 2
+    err = capsys.readouterr().err
+    assert f"{p}: {named}: expected" in err and "Traceback" not in err
+
+
+# ------------------------------------------------------------------ malformed counterexample files
+def _counterexample() -> dict:
+    from ebca.proofs.exhaustive import Adversary
+
+    return {"format": "ebca-counterexample/1", "spec_source": str(DATA / "r6-short-path.toml"),
+            "spec_toml": (DATA / "r6-short-path.toml").read_text(encoding="utf-8"), "method": "proposed",
+            "method_overrides": {}, "adversary": Adversary("switch", 1.0, -90.0, 0.05, (), ()).to_json(),
+            "fates": [[True, 0.05]] * 5, "first_violation_s": None, "min_separation_m": 1.0, "error": None}
+
+
+# (the field made malformed as a path into the JSON, its value, the field the error must name)
+_CEX = [
+    (("adversary", "deviation"), "teleport", "adversary.deviation"),
+    (("adversary", "delay_s"), -1.0, "adversary.delay_s"),
+    (("adversary", "delay_s"), math.nan, "adversary.delay_s"),
+    (("adversary", "t_dev_s"), "soon", "adversary.t_dev_s"),
+    (("adversary", "t_dev_s"), -2.0, "adversary.t_dev_s"),
+    (("adversary", "heading_deg"), math.inf, "adversary.heading_deg"),
+    (("adversary", "lost_data"), [0, -1], "adversary.lost_data[0]"),
+    (("adversary", "lost_requests"), [1.5], "adversary.lost_requests[0]"),
+    (("adversary", "speed_mps"), -0.3, "adversary.speed_mps"),
+    (("adversary", "delays_s"), [0.1, math.nan], "adversary.delays_s[1]"),
+    (("fates",), [[True, -5.0]], "fates[0][1]"),
+    (("fates",), [[False, math.inf], [True, math.inf]], "fates[1][1]"),
+    (("first_violation_s",), "late", "first_violation_s"),
+    (("method_overrides",), {"no_such_param": 1.0}, "method_overrides.no_such_param"),
+    (("spec_toml",), "[scenario]\nname = 3\n", "spec_toml (the embedded spec of"),
+]
+
+
+@pytest.mark.parametrize(("path", "value", "named"), _CEX, ids=[".".join(p) + f"-{i}" for i, (p, _, _)
+                                                                in enumerate(_CEX)])
+def test_a_hand_edited_counterexample_is_exit_2_before_out_is_touched(tmp_path, capsys, path, value, named):
+    doc = _counterexample()
+    node = doc
+    for k in path[:-1]:
+        node = node[k]
+    node[path[-1]] = value
+    f = tmp_path / "cx.json"
+    f.write_text(json.dumps(doc), encoding="utf-8")  # (NaN / Infinity as Python's json writes them)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "summary.json").write_text("{}")  # an earlier run's file: must stay for a bad input
+    assert main(["replay", str(f), "--out", str(out), "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert f"{f}: {named}" in err and "expected" in err and "Traceback" not in err
+    assert (out / "summary.json").read_text() == "{}"
+
+
+def test_the_counterexample_of_the_malformed_cases_replays_when_left_intact(tmp_path, capsys):
+    f = tmp_path / "cx.json"
+    f.write_text(json.dumps(_counterexample()), encoding="utf-8")
+    assert main(["replay", str(f), "--out", str(tmp_path / "out"), "--no-plots"]) == 0
+    assert "identical" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------ malformed measurement files
+_MEAS = [
+    ("semi.csv", b"t;distance_m;rtt_s;delivered\n0;1;0.1;1\n", "column t: expected"),
+    ("u16.csv", "t,distance_m,rtt_s,delivered\n0,1,0.1,1\n".encode("utf-16"), "(byte 0): expected"),
+    ("empty.tlog", b"", "(file): expected"),
+    ("nocols.csv", b"t,distance_m,delivered\n0,1,1\n", "column rtt_s: expected"),
+]
+
+
+@pytest.mark.parametrize(("name", "content", "named"), _MEAS, ids=[m[0] for m in _MEAS])
+def test_a_malformed_measurement_file_is_exit_2_naming_it(tmp_path, capsys, name, content, named):
+    src = tmp_path / name
+    src.write_bytes(content)
+    assert main(["estimate", str(src), "--out", str(tmp_path / "o.csv")]) == 2
+    err = capsys.readouterr().err
+    assert f"{src}: {named}" in err and "Traceback" not in err and not (tmp_path / "o.csv").exists()
+
+
+def test_a_measurement_folder_is_exit_2_naming_it(tmp_path, capsys):
+    src = tmp_path / "m.csv"
+    src.mkdir()
+    assert main(["estimate", str(src), "--out", str(tmp_path / "o.csv")]) == 2
+    assert f"{src}: (file): expected a CSV or .tlog file" in capsys.readouterr().err
