@@ -49,6 +49,14 @@ closest and thinnest of them in the same folder):
         --spec-cap-s 75 --timeout-s 80 --in-process --jobs 2 --keep DIR
     python bench/redteam.py --set red5 --only SPEC ... --attacks 8 --smooth 8 --adaptive 3 \
         --spec-cap-s 260 --timeout-s 150 --in-process --jobs 1 --keep DIR --reuse-checks
+
+Red team VI (session 10, proofs/README.md 16; `ebca check --budget 48` per spec, then the attacks on
+the specs that hold, then a second pass with new seeds on the closest and the one with no finished run):
+    python bench/redteam.py --set red6 --checks-only --budget 48 --keep DIR
+    python bench/redteam.py --set red6 --only SPEC ... --attacks 5 --smooth 2 --adaptive 2 \
+        --spec-cap-s 120 --timeout-s 120 --no-check --jobs 2 --keep DIR2
+    python bench/redteam.py --set red6 --only SPEC ... --seed 1 --attacks 6 --smooth 3 --adaptive 2 \
+        --spec-cap-s 300 --timeout-s 240 --no-check --jobs 2 --keep DIR3
 """
 
 from __future__ import annotations
@@ -1291,7 +1299,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", nargs="*")
     ap.add_argument("--set", dest="which", choices=sorted(SETS), default="all",
                     help="which specs: all, red3 (session 7's only), red4 (session 8's, paper-3 and "
-                         "the earlier accel_ball specs) or red5 (session 9's)")
+                         "the earlier accel_ball specs), red5 (session 9's) or red6 (session 10's)")
     ap.add_argument("--falsify", type=int, default=0, metavar="ITERATIONS",
                     help="ebca check --falsify ITERATIONS too (with the sweep)")
     ap.add_argument("--spec-cap-s", type=float, default=0.0,
