@@ -97,13 +97,28 @@ def output_folder(arg: str, option: str = "--out") -> Path:
     return p
 
 
-def output_file(arg: str, option: str) -> Path:
-    """A file to write: not a folder, inside an existing writable folder."""
+def _same_path(a: Path, b: Path) -> bool:
+    """Whether two paths name one file (also through links, or before either exists)."""
+    try:
+        if a.exists() and b.exists():
+            return a.samefile(b)
+        return a.resolve() == b.resolve()
+    except OSError:
+        return False
+
+
+def output_file(arg: str, option: str, inputs: tuple[tuple[str, Path], ...] = ()) -> Path:
+    """A file to write: not a folder, inside an existing writable folder, and none of the run's
+    inputs (`check SPEC --json SPEC` overwrote the spec with the report); inputs are (what, path)."""
     import os
 
     p = Path(arg)
     if p.is_dir() or arg.endswith(("/", os.sep)):
         raise _path_error(option, arg, "is a folder; expected a file name")
+    for what, q in inputs:
+        if _same_path(p, Path(q)):
+            raise _path_error(option, arg, f"is the {what} ({q}) of this run: ebca would overwrite it; "
+                              "expected another file name")
     parent = p.absolute().parent
     if not parent.exists():
         raise _path_error(option, arg, f"folder {p.parent} does not exist (create it first)")
@@ -205,7 +220,7 @@ def cmd_automaton(args: argparse.Namespace) -> int:
     from ebca.model.protocol import build_network
 
     spec = _load(args.spec, args.method)
-    dot = output_file(args.dot, "--dot") if args.dot else None
+    dot = output_file(args.dot, "--dot", (("spec file", Path(spec.source)),)) if args.dot else None
     net = build_network(spec)
     print(net.describe())
     if dot is not None:
@@ -517,7 +532,8 @@ def _falsify(args: argparse.Namespace, spec, overrides, result):
 def _check_outputs(args: argparse.Namespace) -> Path | None:
     """check's --json and --out, checked before the work; old counterexample files of the
     --out folder are removed (and named) so none of an earlier check is taken for this one's."""
-    json_path = output_file(args.json, "--json") if args.json else None
+    json_path = output_file(args.json, "--json", (("spec file", resolve_spec_path(args.spec)),)) \
+        if args.json else None
     if not args.no_sweep:
         out = output_folder(args.out)
         old = sorted([*out.glob("counterexample-*.json"), *out.glob("falsified-*.json")]) \
@@ -672,19 +688,37 @@ def _check_counts(args: argparse.Namespace) -> None:
 
 
 def _parse_overrides(items: list[str] | None) -> dict[str, float]:
+    """--set NAME=NUMBER items, each name a known method parameter (with the closest one named
+    for a typo), none given twice with two values; checked here, before check touches --out (a
+    misspelt name was refused only when the network was built, after the old counterexample
+    files of --out had been removed)."""
+    import difflib
     import math
 
+    from ebca.model.protocol import METHOD_KNOBS
     from ebca.model.spec import SpecError
 
     out: dict[str, float] = {}
     for item in items or []:
-        key, _, value = item.partition("=")
+        key, eq, value = item.partition("=")
+        key = key.strip()
+        if not key or not eq:
+            raise SpecError("--set", key or item, "NAME=NUMBER", item)
+        if key not in METHOD_KNOBS:
+            close = difflib.get_close_matches(key, METHOD_KNOBS, n=1)
+            raise SpecError("--set", key, ("a known method parameter" + (f" (did you mean {close[0]}?)"
+                                                                        if close else "")
+                                           + f"; known: {', '.join(METHOD_KNOBS)}; the spec's own numbers "
+                                           "are changed in the spec"), key)
         try:
-            out[key.strip()] = float(value)
+            number = float(value)
         except ValueError:
-            raise SpecError("--set", key.strip() or item, "NAME=NUMBER", item) from None
-        if not math.isfinite(out[key.strip()]):  # (nan / inf crashed the automaton's exact factors)
-            raise SpecError("--set", key.strip(), "NAME=NUMBER with a finite number", item)
+            raise SpecError("--set", key, "NAME=NUMBER", item) from None
+        if not math.isfinite(number):  # (nan / inf crashed the automaton's exact factors)
+            raise SpecError("--set", key, "NAME=NUMBER with a finite number", item)
+        if key in out and out[key] != number:  # (the last one silently won)
+            raise SpecError("--set", key, "each parameter set once", f"{key}={out[key]:g} and {item}")
+        out[key] = number
     return out
 
 
@@ -725,9 +759,14 @@ def _checked_counterexample(arg: str, load):
     from ebca.model.leader_smooth import SWEEP_MANOEUVRES
     from ebca.model.spec import SpecError
 
+    _check_counterexample_fields(arg)
     try:
         spec, adv, fates, overrides, doc = load(Path(arg))
     except SpecError as exc:
+        if exc.key == "format":  # (a file of another version: say so, and what to do)
+            raise SpecError(arg, "format", f"{exc.expected}, the only counterexample format this ebca "
+                            "replays (a file of another ebca version: run the check that wrote it again "
+                            "with this one)", exc.found) from None
         if exc.source == str(Path(arg)):
             raise
         raise SpecError(arg, f"spec_toml (the embedded spec of {exc.source}) {exc.key}", exc.expected,
@@ -766,6 +805,66 @@ def _checked_counterexample(arg: str, load):
     if recorded is not None and not number(recorded):
         raise bad("first_violation_s", "a time (s) or null (no violation)", recorded)
     return spec, adv, fates, overrides, doc
+
+
+# what `ebca check` writes at the top of a counterexample file, and the adversary's keys it always
+# writes (Adversary.to_json; the others are Adversary's optional fields)
+_CEX_FIELDS = ("format", "spec_source", "spec_toml", "method", "method_overrides", "adversary", "fates",
+               "first_violation_s", "min_separation_m", "error")
+_ADV_REQUIRED = ("deviation", "t_dev_s", "heading_deg", "delay_s", "lost_data", "lost_requests")
+
+
+def _check_counterexample_fields(arg: str) -> None:
+    """A counterexample file's shape, field by field, before it is read as one: an adversary key
+    this version does not know (a file of another version, or a typo) was ignored and the run
+    replayed without it; a missing key, a fate that is not [delivered, delay_s] or a bad `method`
+    were named only as the whole table (or as the embedded spec's scenario.method). Files that do
+    not parse, or are not of the format, are left to load_counterexample (which names them)."""
+    import dataclasses
+    import json
+
+    from ebca.model.spec import SpecError
+    from ebca.proofs.exhaustive import Adversary
+
+    try:
+        doc = json.loads(Path(arg).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return
+    if not isinstance(doc, dict) or doc.get("format") != "ebca-counterexample/1":
+        return
+    extra = [k for k in doc if k not in _CEX_FIELDS]
+    if extra:  # (no effect on the run: said, not refused)
+        print(f"ebca: {arg}: ignored field(s) {', '.join(map(repr, extra))}: not written by this ebca "
+              f"(it writes {', '.join(_CEX_FIELDS)})", file=sys.stderr)
+    if doc.get("method") not in ("earlier", "proposed"):
+        raise SpecError(arg, "method", "'earlier' or 'proposed' (the method the check ran)",
+                        doc.get("method", "no such key"))
+    if "method_overrides" in doc and not isinstance(doc["method_overrides"], dict):
+        raise SpecError(arg, "method_overrides", "a table NAME = NUMBER ({} for none)",
+                        doc["method_overrides"])
+    adv = doc.get("adversary")
+    if not isinstance(adv, dict):
+        raise SpecError(arg, "adversary", "a table of the adversary's fields (" + ", ".join(_ADV_REQUIRED)
+                        + ")", "no such key" if adv is None else adv)
+    known = [f.name for f in dataclasses.fields(Adversary)]
+    for key in adv:
+        if key not in known:
+            raise SpecError(arg, f"adversary.{key}", "only the adversary fields this ebca replays ("
+                            + ", ".join(known) + "; a file of another version or a typo)", key)
+    for key in _ADV_REQUIRED:
+        if key not in adv:
+            raise SpecError(arg, f"adversary.{key}", "the key (as `ebca check` writes it)", "no such key")
+    for key in ("lost_data", "lost_requests", "delays_s"):
+        if key in adv and not isinstance(adv[key], list):
+            raise SpecError(arg, f"adversary.{key}", "a list (of message numbers or delays)", adv[key])
+    fates = doc.get("fates")
+    if not isinstance(fates, list):
+        raise SpecError(arg, "fates", "a list of [delivered, delay_s] per message sent",
+                        "no such key" if fates is None else fates)
+    for i, f in enumerate(fates):
+        if not (isinstance(f, list) and len(f) == 2 and isinstance(f[0], bool)
+                and isinstance(f[1], int | float) and not isinstance(f[1], bool)):
+            raise SpecError(arg, f"fates[{i}]", "[delivered (true or false), delay_s (a number)]", f)
 
 
 def describe_adversary(adv) -> str:
@@ -810,6 +909,20 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+def _plot_file(arg: str, inputs: tuple[tuple[str, Path], ...]) -> Path:
+    """estimate's --plot: a writable file whose suffix names an image format matplotlib writes
+    (`--plot x.csv` was a traceback after the --out CSV was written)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    p = output_file(arg, "--plot", inputs)
+    kinds = sorted(FigureCanvasBase.get_supported_filetypes())
+    if p.suffix.lower().lstrip(".") not in kinds:
+        raise _path_error("--plot", arg, f"expected an image file name ending in one of "
+                          f"{', '.join('.' + k for k in kinds)} (e.g. tau.png), found suffix "
+                          f"{p.suffix or '(none)'!r}")
+    return p
+
+
 def cmd_estimate(args: argparse.Namespace) -> int:
     from ebca.model.estimate_offline import estimate_file
     from ebca.model.outputs import atomic_write
@@ -829,8 +942,11 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     confidence = 0.999 if confidence is None else confidence
     if not 0.5 < confidence < 1.0:
         raise SpecError("--confidence", "confidence", "a number in (0.5, 1)", confidence)
-    out = output_file(args.out, "--out")
-    plot = output_file(args.plot, "--plot") if args.plot else None
+    inputs = (("measurement file", Path(args.csv)),)
+    if args.spec:
+        inputs += (("spec file", Path(spec.source)),)
+    out = output_file(args.out, "--out", inputs)
+    plot = _plot_file(args.plot, inputs + (("--out file", out),)) if args.plot else None
     res = estimate_file(Path(args.csv), radio, tau_c, bits, vrel, confidence)
     atomic_write(out, res.text)
     c = res.counts

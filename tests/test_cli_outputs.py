@@ -439,8 +439,9 @@ def test_a_damaged_counterexample_file_is_exit_2_naming_the_field(tmp_path, caps
     out = tmp_path / "replay"
     assert main(["replay", str(p), "--out", str(out), "--no-plots"]) == 2
     err = capsys.readouterr().err
-    assert f"ebca: error: {p}: {field}: expected" in err and "Traceback" not in err
-    assert not out.exists()
+    # (the field, or since session 11 the key or the item of it: adversary.t_dev_s, fates[0])
+    assert re.search(rf"ebca: error: {re.escape(str(p))}: {field}(\.\w+|\[\d+\])?: expected", err)
+    assert "Traceback" not in err and not out.exists()
 
 
 def test_check_out_folder_loses_an_earlier_falsified_counterexample_too(tmp_path, capsys):
