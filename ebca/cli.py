@@ -536,6 +536,9 @@ def _check_outputs(args: argparse.Namespace) -> Path | None:
         if args.json else None
     if not args.no_sweep:
         out = output_folder(args.out)
+        if json_path is not None and _same_path(json_path, out):  # (the report would be a folder's name)
+            raise _path_error("--json", args.json, f"is the --out folder {args.out}; expected a file name "
+                              "beside or inside it")
         old = sorted([*out.glob("counterexample-*.json"), *out.glob("falsified-*.json")]) \
             if out.is_dir() else []
         for f in old:

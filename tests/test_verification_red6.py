@@ -259,6 +259,8 @@ _OVERWRITES = [
     (["estimate", "{csv}", "--out", "{csv}"], "--out", "measurement file"),
     (["estimate", "{csv}", "--out", "{dir}/o.csv", "--plot", "{dir}/o.csv"], "--plot", "--out file"),
     (["estimate", "{csv}", "--spec", "{spec}", "--out", "{spec}"], "--out", "spec file"),
+    (["check", "{spec}", "--budget", "6", "--json", "{dir}/same", "--out", "{dir}/same"], "--json",
+     "--out folder"),
 ]
 
 
