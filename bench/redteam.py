@@ -57,6 +57,14 @@ the specs that hold, then a second pass with new seeds on the closest and the on
         --spec-cap-s 120 --timeout-s 120 --no-check --jobs 2 --keep DIR2
     python bench/redteam.py --set red6 --only SPEC ... --seed 1 --attacks 6 --smooth 3 --adaptive 2 \
         --spec-cap-s 300 --timeout-s 240 --no-check --jobs 2 --keep DIR3
+
+Red team VI, second pass (session 11; the 16 specs of tests/data/red6/, new seeds 2 and 3; then
+`ebca check SPEC --budget 24 --falsify 6 --workers 1` on the closest, and a pursuit grid from t = 0):
+    python bench/redteam.py --set red6 --only SPEC ... --seed 2 --attacks 4 --smooth 2 --adaptive 2 \
+        --spec-cap-s 200 --timeout-s 120 --no-check --jobs 2 --keep DIR4
+    python bench/redteam.py --set red6 --only SPEC ... --seed 3 --attacks 8 --smooth 4 --adaptive 4 \
+        --spec-cap-s 400 --timeout-s 150 --no-check --jobs 2 --keep DIR5
+    python bench/redteam.py --pursuit-grid tests/data/red6/r6-delta-5-requests.toml 0,0.1,0.3,0.6 0,0.3,0.7
 """
 
 from __future__ import annotations
