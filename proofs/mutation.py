@@ -73,6 +73,9 @@ class Mutant:
     tests: tuple[str, ...] = FAST_TESTS  # pytest node ids run for (c)
     sweep_spec: str = "paper-3"
     equivalent: str | None = None  # the reason no behaviour can change, if none can
+    # at least this many quick-grid runs for (b) (the case that shows the mutant comes later in
+    # _sweep_order than a budgeted sweep's first runs); None: the settings' number
+    sweep_runs: int | None = None
 
     @property
     def safety(self) -> bool:
@@ -375,21 +378,52 @@ MUTANTS: tuple[Mutant, ...] = (
            "            for i in np.nonzero(ok)[0][:_RESUME_TRIES]:\n",
            "            for i in range(len(ok))[:_RESUME_TRIES]:\n",
            "return onto the interrupted plan offered without the grid's scoring (clearance, limits, "
-           "geofence) - only _flyable and the guard left", "safety",
-           tests=_RESUME),
+           "geofence) - only _flyable and the guard left: the two shortest hand-overs are offered "
+           "whatever their score, _flyable refuses most, fewer returns (liveness). No safety rule: "
+           "_flyable certifies v_F,max / a_F,max on the flown plan, the clearance reported is the "
+           "grid's own (true), the guard's t_free is the event search on the candidate, and a "
+           "Blend is a convex combination of the braked escape (a prefix of the escape's trace) "
+           "and the interrupted plan's trace, so it stays in any convex geofence both stay in",
+           "liveness", tests=_RESUME),
     Mutant("resume_not_flyable", "model/planner.py",
-           "        p = _flyable(p, limits, t_now_s)  # candidates the rotors cannot fly lose to the next\n",
-           "        p = p if interrupted is not None else _flyable(p, limits, t_now_s)\n",
-           "returns from an escape with an interrupted plan skip _flyable (certified v_F,max / a_F,max "
-           "between grid samples)", "safety",
+           "        q = _flyable(cands[i], limits, t_now_s)\n",
+           "        q = cands[i]\n",
+           "plan_evasive's choice (_best_plan, lazy flyability) skips _flyable: the chosen plan, the "
+           "returns from an escape included, uncertified for v_F,max / a_F,max between grid samples "
+           "(session 11: main moved the call the session-9 mutant removed into the reference loop "
+           "_best_plan_sequential, which only NaN keys reach)", "safety",
            tests=(_KILLS + "test_the_plan_chosen_from_an_escape_with_an_interrupted_plan_keeps_the_limits",)
-           + _RESUME),
+           + _RESUME, sweep_runs=16),  # (the 13th quick run flies a return at 14.24 > a_F,max 14)
     Mutant("interrupted_kept", "model/rules.py",
            "plan.kind == \"emergency\" \\\n        else None\n",
            "plan.kind == \"emergency\" \\\n        else f.interrupted\n",
            "an interrupted plan outlives its escape (a later escape may hand back onto a stale plan)",
            "liveness",
            tests=(_KILLS + "test_the_interrupted_plan_is_the_one_the_running_escape_interrupted",)),
+    # ---- session 10: planner moves whose plans claim what they do not keep; the sweep's plan
+    # contract (proofs/call_contracts.plan_claim_problems) recomputes every installed plan's claims
+    Mutant("flyable_accel_slack", "model/planner.py",
+           "                         limits.v_max_mps, limits.a_max_mps2):\n",
+           "                         limits.v_max_mps, 1.05 * limits.a_max_mps2):\n",
+           "_flyable's certified limits check with 5 % slack on a_F,max (plans the vehicle cannot fly "
+           "pass as feasible)", "safety",
+           tests=(_KILLS + "test_the_plan_chosen_from_an_escape_with_an_interrupted_plan_keeps_the_limits",),
+           sweep_runs=16),
+    Mutant("resume_unshifted", "model/planner_moves.py",
+           " if shift > 0 else target\n",
+           " if shift < 0 else target\n",
+           "return onto the interrupted plan scored shifted in time but flown unshifted (its clearance "
+           "and limits are another trajectory's): _flyable refuses most (fewer returns); one it passes "
+           "is within v_F,max / a_F,max (certified on the flown plan) and in the geofence (a convex "
+           "combination of the braked escape and the interrupted plan) but may claim a clearance it "
+           "does not keep, which the guard's t_free (the event search on the flown plan) and e2 "
+           "cover (the plan contract refuses an overstatement above (v_F + v_L) dt / 2)",
+           "timing", tests=_RESUME),
+    Mutant("emergency_always_certified", "model/planner.py",
+           "    return Plan(traj, \"emergency\", np.inf, np.nan, (0.0, 0.0, 0.0), 0.0, certified)\n",
+           "    return Plan(traj, \"emergency\", np.inf, np.nan, (0.0, 0.0, 0.0), 0.0, True)\n",
+           "e2 escape reported certified when no flee direction is (a re-aim is installed uncertified)",
+           "safety", tests=_INV),
     # ---- declared equivalent (run only without --quick, to confirm)
     Mutant("imminent_e2_flag", "model/events.py",
            "    return d <= s_bar_m + e_bar_m, d\n",
@@ -739,7 +773,8 @@ def _obligations(copy: Path, s: Settings, baseline: dict[str, Any] | None,
 
 def _sweep(copy: Path, m: Mutant, s: Settings) -> Detection:
     t0 = time.perf_counter()
-    got, err = _call_worker(copy, s.timeout_s, "sweep", [m.sweep_spec], s.sweep_runs,
+    runs = s.sweep_runs if s.sweep_runs is None or m.sweep_runs is None else max(s.sweep_runs, m.sweep_runs)
+    got, err = _call_worker(copy, s.timeout_s, "sweep", [m.sweep_spec], runs,
                             s.falsify_iterations, s.falsify_population)
     dt = time.perf_counter() - t0
     if got is None:
@@ -813,8 +848,10 @@ def run_mutants(mutants: tuple[Mutant, ...], settings: Settings, *, jobs: int = 
     base_m = Mutant("(unmutated)", "", "", "-", "none", "safety",
                     tests=tuple(sorted({t for m in mutants for t in m.tests})))
     with source_copy(with_tests=settings.tests) as copy:
-        def baseline_sweep(spec: str) -> Detection:
-            return _sweep(copy, replace(base_m, sweep_spec=spec), settings)
+        def baseline_sweep(spec: str) -> Detection:  # (as many runs as the mutants on it get)
+            runs = [m.sweep_runs for m in mutants if m.sweep_spec == spec and m.sweep_runs is not None]
+            most = max(runs, default=None)
+            return _sweep(copy, replace(base_m, sweep_spec=spec, sweep_runs=most), settings)
 
         with ThreadPoolExecutor(max_workers=max(jobs, 1)) as pool:
             f_ob = pool.submit(_obligations, copy, settings, None, _specs_for(settings, mutants))

@@ -1638,3 +1638,280 @@ def test_snr_floor_is_the_same_at_0999_and_not_higher_below():
                 floors[conf, flag] = est._snr_floor()
     assert floors[0.999, True] == floors[0.999, False]
     assert floors[0.9, True] == floors[0.999, True] < floors[0.9, False] - 1.0
+
+
+# ---------------------------------------------------------------- session 10: robustness (item 7), the floor
+def test_robust_absurd_values_in_a_csv_are_counted_by_reason_and_never_used(tmp_path, capsys):
+    """Every kind of absurd value a hand-edited or corrupted file holds gives a counted rejection
+    by reason, the row kept in the output (used = 0), and the bounds of the good rows around them
+    are those of the good rows alone: no traceback, nothing half-used."""
+    good = [f"{0.1 * i:.1f},{3.0 + 0.01 * i:.2f},{0.05 + 0.0001 * i:.6f},1,{25.0 - 0.01 * i:.2f}"
+            for i in range(60)]
+    bad = {"1e400,3,0.3,1,25": "t missing, not a number or negative",
+           "-1,3,0.3,1,25": "t missing, not a number or negative",
+           "9.1,inf,0.3,1,25": "distance_m missing or impossible",
+           "9.2,1e8,0.3,1,25": "distance_m missing or impossible",
+           "9.3,3,0.3,yes,25": "delivered not 0 or 1",
+           "9.4,3": "delivered not 0 or 1",
+           "9.5,3,0.3,1,nan": "snr_db impossible",
+           "9.6,3,1e5,1,25": "rtt_s impossible",
+           "9.7,3,-0.0001,1,25": "rtt_s impossible",
+           "9.8,3,,1,": "delivered without rtt_s, delay_s or snr_db"}
+    src, ref = tmp_path / "m.csv", tmp_path / "ref.csv"
+    header = "t,distance_m,rtt_s,delivered,snr_db\n"
+    src.write_text(header + "\n".join(good[:30] + list(bad) + good[30:]) + "\n")
+    ref.write_text(header + "\n".join(good) + "\n")
+    out, out_ref = tmp_path / "o.csv", tmp_path / "r.csv"
+    assert main(["estimate", str(src), "--out", str(out), "--confidence", "0.99"]) == 0
+    text = capsys.readouterr().out
+    want: dict[str, int] = {}
+    for reason in bad.values():
+        want[reason] = want.get(reason, 0) + 1
+    for reason, k in want.items():
+        assert f"  {k} {reason}\n" in text, (reason, text)
+    assert f"{len(bad)} rejected" in text
+    rows = [r.split(",") for r in out.read_text().splitlines()[1:]]
+    assert len(rows) == len(good) + len(bad)
+    assert sum(r[9] == "0" for r in rows) == len(bad)
+    assert main(["estimate", str(ref), "--out", str(out_ref), "--confidence", "0.99"]) == 0
+    used = [r for r in rows if r[9] == "1"]
+    clean = [r.split(",") for r in out_ref.read_text().splitlines()[1:]]
+    # the good rows after the bad block get the same bounds as without it (the bad rows moved nothing)
+    assert [r[6] for r in used[31:]] == [r[6] for r in clean[31:]]
+
+
+@pytest.mark.parametrize("content", ["t,distance_m,rtt_s,delivered\n0,1,0.1,1\n".encode("utf-16"),
+                                     "t,distance_m,rtt_s,delivered,d\u00e9lai\n0,1,0.1,1,2\n".encode("latin-1"),
+                                     b"t,distance_m,rtt_s,delivered\r\n" + bytes(range(256)) * 4],
+                         ids=["utf16", "latin1-header", "binary-after-header"])
+def test_robust_non_utf8_csv_files_are_refused_naming_the_file(tmp_path, capsys, content):
+    """A UTF-16 export, a Latin-1 header and binary junk after a header: exit 2 naming the file and
+    what was expected, no output written."""
+    src = tmp_path / "meas.csv"
+    src.write_bytes(content)
+    assert main(["estimate", str(src), "--out", str(tmp_path / "o.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "meas.csv" in err and "UTF-8" in err and not (tmp_path / "o.csv").exists()
+
+
+def test_robust_empty_and_foreign_tlogs_are_refused(tmp_path, capsys):
+    """An empty .tlog and one with no vehicle packets (the stamps of a log, random payload): exit 2."""
+    empty = tmp_path / "empty.tlog"
+    empty.write_bytes(b"")
+    assert main(["estimate", str(empty), "--out", str(tmp_path / "o.csv")]) == 2
+    assert "empty" in capsys.readouterr().err
+    junk = tmp_path / "junk.tlog"
+    rng = np.random.default_rng(3)
+    junk.write_bytes(b"".join(int(1_700_000_000_000_000 + 1000 * i).to_bytes(8, "big")
+                              + rng.bytes(20) for i in range(200)))
+    assert main(["estimate", str(junk), "--out", str(tmp_path / "o.csv")]) == 2
+    assert "junk.tlog" in capsys.readouterr().err and not (tmp_path / "o.csv").exists()
+
+
+@pytest.mark.parametrize("kind", ["far", "jump"])
+def test_robust_distance_glitches_never_make_the_bound_optimistic(kind):
+    """5 % of the rows with a wrong distance (three times the true one, or 50 m more: a GPS glitch,
+    plausible values, not rejected), their SNR and delay true: the true delays stay covered at the
+    confidence (within 2 binomial sd) and the bound is not much lower than without the glitches. A
+    far glitch with a good SNR pulls the line's slope shallow (optimistic farther out); the gate,
+    the look-ahead's rate spike and the slope's margin must absorb it."""
+    truth = replace(draw_truth(np.random.default_rng(11), distance="out_and_back"), jitter="uniform")
+    m = generate(truth, 1600, 11)
+    clean = NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=0.99))
+    dirty = NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=0.99))
+    rng = np.random.default_rng(1)
+    tc, td = [], []
+    for i in range(len(m)):
+        d, t = float(m.distance_m[i]), float(m.t_s[i])
+        tc.append(clean.bounds(d, lookahead_s=0.0).tau_max_s)
+        td.append(dirty.bounds(d, lookahead_s=0.0).tau_max_s)
+        dd = (3.0 * d if kind == "far" else d + 50.0) if rng.random() < 0.05 else d
+        if not m.delivered[i]:
+            clean.lost(t, d)
+            dirty.lost(t, dd)
+            continue
+        clean.delivered(t, d, float(m.snr_db[i]), delay_s=float(m.delay_s[i]))
+        dirty.delivered(t, dd, float(m.snr_db[i]), delay_s=float(m.delay_s[i]))
+    ok = m.delivered
+    tc, td, true = np.array(tc)[ok], np.array(td)[ok], m.delay_s[ok]
+    assert np.mean(true <= td) >= 0.99 - 2.0 * math.sqrt(0.99 * 0.01 / ok.sum())
+    both = np.isfinite(tc) & np.isfinite(td)
+    assert both.mean() > 0.9 and np.median(td[both] / tc[both]) >= 0.95
+
+
+def _cut_rayleigh_db(rng, n: int, line_db: float, thr_db: float | None) -> np.ndarray:
+    """n decoded SNRs (dB): a Rayleigh fade on the line, those below the threshold not decoded."""
+    out = np.empty(0)
+    while len(out) < n:
+        x = line_db + 10.0 * np.log10(rng.exponential(1.0, 4 * n))
+        out = np.concatenate((out, x if thr_db is None else x[x >= thr_db]))
+    return out[:n]
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(40, 1900), line=st.floats(3.0, 30.0),
+       thr=st.floats(0.0, 6.0))
+def test_lower_tail_floor_is_below_a_hard_threshold_and_the_lowest_value(seed, n, line, thr):
+    """Decoded SNRs cut off at a threshold (the case the tail floor is for): the floor extrapolated
+    from the lowest SNRs is never above the lowest one, and lies under the threshold itself (the
+    clamp then values every deeper fade at a delay no smaller than a decoded message's); from
+    2 / a values on the rank answers (None)."""
+    from ebca.model.estimator import _lower_tail_floor
+
+    rng = np.random.default_rng(seed)
+    thr = min(thr, line - 1.0)
+    v = sorted(_cut_rayleigh_db(rng, n, line, thr).tolist())
+    f = _lower_tail_floor(v, 0.0005)
+    assert f is not None and f <= v[0]
+    assert f <= thr + 1e-9 or v[19] - v[0] > 3.0  # a cutoff visible in the lowest 20: below it
+    assert _lower_tail_floor(sorted(_cut_rayleigh_db(rng, 2000, line, thr).tolist()), 0.0005) is None
+
+
+def test_lower_tail_floor_misses_about_its_level_on_an_uncut_fading_tail():
+    """Without a threshold in reach (the lowest SNRs are the fading's own tail), the share of new
+    draws below the floor is about its level a on average over samples (the exponential
+    predictive; a wrong sign or scale would put it far off), at several sample sizes."""
+    from ebca.model.estimator import _lower_tail_floor
+
+    rng = np.random.default_rng(0)
+    ref = np.sort(_cut_rayleigh_db(rng, 400_000, 20.0, None))
+    for n in (100, 400, 1500):
+        miss = [np.searchsorted(ref, _lower_tail_floor(sorted(_cut_rayleigh_db(rng, n, 20.0, None).tolist()),
+                                                       0.0005)) / len(ref) for _ in range(150)]
+        assert 0.0001 < float(np.mean(miss)) < 0.0008, (n, float(np.mean(miss)))
+
+
+# ------------------------------------------------- session 11: the delay-only fallback (issue 12 items 1, 7)
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(1000, 3000), alpha=st.sampled_from([0.001, 0.01]),
+       u=st.floats(0.0, 0.999), low=st.integers(0, 1500), high=st.integers(0, 20),
+       scale=st.floats(0.0, 0.199))
+def test_const_bound_never_falls_when_outlier_rows_are_added(seed, n, alpha, u, low, high, scale):
+    """The fallback's bound over delays y, with rows added that are low garbage (under CONST_LOW_REL
+    of the CONST_CUT_TOP-th largest: delay 0, a clock glitch) or slow (at or above the bound), is
+    never lower than over y alone: the low rows are not counted in its rank, the slow ones only push
+    it up (or, many and far above, cut the rank below 1/alpha - 1 delays: None, the model answers)."""
+    from ebca.model.estimator import CONST_LOW_REL, const_bound
+
+    rng = np.random.default_rng(seed)
+    y = 0.05 + rng.gamma(2.0, 0.01, n)  # all above CONST_LOW_REL of the largest: all counted
+    b = const_bound(y, alpha, u)
+    assert b is not None and b <= y.max()
+    assert np.mean(y > b) <= alpha + 1.0 / n  # the (e + 1)-th largest, e <= alpha (n + 1) - 1 + 1
+    top10 = np.sort(y)[-10]
+    dirty = np.concatenate((y, scale * CONST_LOW_REL * top10 * rng.random(low),
+                            b + rng.exponential(0.05, high)))
+    got = const_bound(rng.permutation(dirty), alpha, u)
+    assert got is None or got >= b
+    if high == 0:
+        assert got == b  # low garbage alone changes nothing
+
+
+def _fallback_run(truth, seed: int, n: int, conf: float, **flags):
+    """tau_max issued before each message (as channel_synth.score), one-way delays + SNR, no spec."""
+    est = NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=conf),
+                           bits_request=truth.bits_request)
+    with pytest.MonkeyPatch.context() as mp:
+        for k, v in flags.items():
+            mp.setattr(estimator_mod, k, v)
+        m = generate(truth, n, seed)
+        tau = np.full(n, np.nan)
+        prev_d, prev_t = float(m.distance_m[0]), float(m.t_s[0])
+        for i in range(n):
+            t, d = float(m.t_s[i]), float(m.distance_m[i])
+            tau[i] = est.bounds(prev_d, lookahead_s=max(t - prev_t, 0.0)).tau_max_s
+            if m.delivered[i]:
+                est.delivered(t, d, float(m.snr_db[i]), delay_s=float(m.delay_s[i]))
+            else:
+                est.lost(t, d)
+            prev_d, prev_t = d, t
+    ok = m.delivered
+    return est, m, tau[ok], m.delay_s[ok]
+
+
+def test_fallback_answers_where_the_distance_explains_nothing_and_covers():
+    """A static channel (the delay i.i.d.): the delay-only fallback answers most queries once it has
+    1/alpha - 1 delays and scored CONST_MIN of them, the coverage meets the confidence (2.5 binomial
+    sd) and the median tau_max / true delay is no worse than without it; on a sweep out (the delay
+    grows with the distance: past delays are not exchangeable with the next) it never answers."""
+    truth = replace(draw_truth(np.random.default_rng(3), distance="static"), jitter="gamma")
+    est, m, tau, true = _fallback_run(truth, 3, 2500, 0.99)
+    _, _, tau0, _ = _fallback_run(truth, 3, 2500, 0.99, CONST_USE=False)
+    assert est.const_answered > 0.5 * len(m), est.const_answered
+    cov = float(np.mean(true <= tau))
+    assert cov >= 0.99 - _binomial_allowance(0.99, len(true)), cov
+    assert np.median(tau / true) <= np.median(tau0 / true) * 1.005
+    sweep = draw_truth(np.random.default_rng(4), distance="sweep_out")
+    est, _, tau, true = _fallback_run(sweep, 4, 2500, 0.99)
+    assert est.const_answered == 0 and np.mean(true <= tau) >= 0.99 - _binomial_allowance(0.99, len(true))
+
+
+def test_fallback_is_chosen_only_on_past_scores():
+    """The choice rests on the ratios of bounds issued before messages already scored: the ratio
+    ring holds the model's and the fallback's bound over each accepted one-way delay, nothing for a
+    loss, a rejected row, or a delay of 0 (no ratio)."""
+    est = NetworkEstimator(None, 0.0, 2400, None, EstimatorSettings(confidence=0.9))
+    est._tau_pending = (0.3, 0.2)
+    est.delivered(0.0, 5.0, 20.0, delay_s=0.1)
+    assert est._tau_track_n == 1 and tuple(est._tau_track[0]) == pytest.approx((3.0, 2.0))
+    for call in (lambda: est.lost(0.1, 5.0), lambda: est.delivered(0.2, 5.0, 20.0, delay_s=-1.0),
+                 lambda: est.delivered(0.3, 5.0, 20.0, delay_s=0.0)):
+        est._tau_pending = (0.3, 0.2)
+        call()
+        assert est._tau_track_n == 1 and est._tau_pending is None
+    assert est.rejected == 1
+    est.delivered(0.4, 5.0, 20.0, delay_s=0.1)  # no query since: nothing to score
+    assert est._tau_track_n == 1
+    # a query in SNR mode remembers both bounds once the fallback has one
+    for i in range(40):
+        est.delivered(0.5 + 0.1 * i, 5.0, 20.0 + 0.1 * (i % 3), delay_s=0.1 + 0.001 * (i % 5))
+    b = est.bounds(5.0, lookahead_s=0.0)
+    assert est._const_q is not None and est._tau_pending == (b.tau_max_s, est._const_q)
+
+
+@settings(max_examples=5, deadline=None)
+@given(seed=st.integers(0, 10_000), rate=st.floats(0.0, 0.15),
+       kind=st.sampled_from(["delay_zero", "delay_tiny", "snr_high", "absurd", "duplicate"]),
+       distance=st.sampled_from(["static", "out_and_back", "random_walk"]))
+def test_robust_injected_outlier_rows_never_make_the_bound_optimistic(seed, rate, kind, distance):
+    """Outlier rows added to a generated channel (a delay of 0 or a twentieth of the true one, an
+    SNR 60 dB too good, absurd values that must be rejected, a repeated row): the true delays stay
+    covered at the confidence (2.5 binomial sd) and the bound issued before each message falls by
+    under 10 % at the median against the clean run (the model's map fit pulled by low delays it
+    cannot gate: 0.95 at 10 % zeros; the fallback's rank ignores them: const_bound)."""
+    truth = draw_truth(np.random.default_rng(seed), distance=distance)
+    m = generate(truth, 2000, seed)
+    mk = lambda: NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=0.99),  # noqa: E731
+                                  bits_request=truth.bits_request)
+    clean, dirty = mk(), mk()
+    rng = np.random.default_rng(seed + 1)
+    tc, td = [], []
+    for i in range(len(m)):
+        d, t = float(m.distance_m[i]), float(m.t_s[i])
+        tc.append(clean.bounds(d, lookahead_s=0.0).tau_max_s)
+        td.append(dirty.bounds(d, lookahead_s=0.0).tau_max_s)
+        if not m.delivered[i]:
+            clean.lost(t, d)
+            dirty.lost(t, d)
+            continue
+        snr, delay = float(m.snr_db[i]), float(m.delay_s[i])
+        clean.delivered(t, d, snr, delay_s=delay)
+        dirty.delivered(t, d, snr, delay_s=delay)
+        if rng.random() < rate:  # an added row after the true one
+            if kind == "delay_zero":
+                dirty.delivered(t, d, snr, delay_s=0.0)
+            elif kind == "delay_tiny":
+                dirty.delivered(t, d, snr, delay_s=delay * 0.05)
+            elif kind == "snr_high":
+                dirty.delivered(t, d, snr + 60.0, delay_s=delay)
+            elif kind == "absurd":
+                assert not dirty.delivered(t, d, math.nan, delay_s=delay)
+                assert not dirty.delivered(t, d, snr, delay_s=-delay)
+                assert not dirty.delivered(t, 1e9, snr, delay_s=delay)
+            else:
+                dirty.delivered(t, d, snr, delay_s=delay)
+    ok = m.delivered
+    tc, td, true = np.array(tc)[ok], np.array(td)[ok], m.delay_s[ok]
+    assert np.mean(true <= td) >= 0.99 - _binomial_allowance(0.99, len(true)), (truth.describe(), kind)
+    both = np.isfinite(tc) & np.isfinite(td)
+    assert both.mean() > 0.9 and np.median(td[both] / tc[both]) >= 0.9, (truth.describe(), kind)
