@@ -259,6 +259,16 @@ def _certificate_rows(certs):
         yield c.obligation, c.verdict, margin, f"{c.time_s * 1e3:.1f} ms", c.counterexample
 
 
+def _sweep_refutation(result) -> str:
+    """The sweep's part of a refutation: runs below s_bar and runs that failed otherwise (a plan
+    contract, a crash) counted apart, so a contract failure does not read as a collision."""
+    below = sum(1 for _, r in result.violations if r.first_violation_s is not None)
+    failed = len(result.violations) - below
+    parts = ([f"{below} of {result.runs} runs below s_bar"] if below else []) + (
+        [f"{failed} of {result.runs} runs failed (plan contract or error)"] if failed else [])
+    return "sweep: " + ", ".join(parts)
+
+
 def _print_tracking_error(console, certs) -> None:
     """A quadrotor's eps in the threshold: the bound and the family's worst case, and which is used."""
     thr = next((c for c in certs if c.obligation == "threshold"), None)
@@ -384,8 +394,7 @@ def cmd_check(args: argparse.Namespace) -> int:
             [f"{c.obligation}: " + "; ".join(c.details.get("broken") or c.details.get("failing_rules")
                                              or [c.claim]) for c in certs
              if not c.holds and c.kind != "liveness" and c.obligation != "separation"]
-            + ([f"sweep: {len(result.violations)} of {result.runs} runs below s_bar"]
-               if result is not None and not result.holds else [])
+            + ([_sweep_refutation(result)] if result is not None and not result.holds else [])
             + ([f"falsifier: margin {falsified.best_margin_m:.3f} m"]
                if falsified is not None and falsified.violated else [])
             + ([f"box: {boxed.summary()}"] if boxed is not None and not boxed.holds else []))))

@@ -545,3 +545,19 @@ def test_a_bare_check_says_which_spec_it_checks_and_liveness_lines_show_a_verdic
     flat = " ".join(capsys.readouterr().out.split())  # (the console wraps long lines)
     said = flat[flat.index("liveness not guaranteed: loss_recovery"):].split("safety does not rest")[0]
     assert "(refuted)" in said and "(margin )" not in flat
+
+
+def test_a_failed_run_contract_is_not_reported_as_a_collision():
+    """check's refutation line counts runs below s_bar apart from runs that failed otherwise
+    (a plan contract, a crash): a contract failure once read '1 of 24 runs below s_bar'."""
+    from types import SimpleNamespace
+
+    from ebca.cli import _sweep_refutation
+
+    below = SimpleNamespace(first_violation_s=2.5, error=None)
+    failed = SimpleNamespace(first_violation_s=None, error="plan contract: ...")
+    line = _sweep_refutation(SimpleNamespace(runs=24, violations=[(None, failed)]))
+    assert line == "sweep: 1 of 24 runs failed (plan contract or error)"
+    runs = [(None, below), (None, failed), (None, below)]
+    line = _sweep_refutation(SimpleNamespace(runs=24, violations=runs))
+    assert line == "sweep: 2 of 24 runs below s_bar, 1 of 24 runs failed (plan contract or error)"
