@@ -102,7 +102,8 @@ class AccelBall(PredictionSet):
         v_L,max the escape certificate grows its ball at (red team: r3-accel-ball-head-on, a
         certified escape came 0.135 m from the set 0.44 s later, s_bar + eps 0.6 m). The
         speed ball holds the intersection and grows at exactly v_L,max about centre_m."""
-        return float(self.speed_radius(max(float(t_s) - self.sample_time_s, 0.0)))
+        # (on symbols too: proofs/accel_ball.py reads it)
+        return self.speed_radius(_max(t_s - self.sample_time_s, 0.0))
 
     def growth_rate_bound(self, t_end_s: float) -> float:
         """max(v_L,max, |v_s| + a_L tau_end): the speed ball's radius grows at v_L,max; the

@@ -127,18 +127,43 @@ def _search_bound() -> Finding:
                     f" (L = {lip}, centre speed = {centre_speed}, dr_acc/dt = {growth})")
 
 
+def _certificate_ball() -> Finding:
+    """The e2 escape certificate (planner.plan_emergency) projects the set onto a ball about the
+    sample's position c of radius r = AccelBall.certificate_radius_m(p0, t0), grown at v_L,max
+    from t0 on; the escape lemma needs that ball to hold the set at every t >= t0. The set lies
+    in the speed ball B(c, r_0 + v_L (t - t_s)), so it suffices (and, for the set's far side in
+    the speed ball's direction, is needed) that r + v_L (t - t0) >= r_0 + v_L (t - t_s) for all
+    t >= t0 >= t_s: read on symbols from the model's own method."""
+    from ebca.model.prediction import AccelBall
+
+    from .induction import _for_all
+
+    V, A, w, r0 = sp.symbols("V A w r_0", nonnegative=True)
+    ts, x, y = sp.symbols("t_s x y")
+    age0, later = sp.Symbol("age0", nonnegative=True), sp.Symbol("later", nonnegative=True)
+    ball = AccelBall(centre_m=None, sample_time_s=ts, v_max_mps=V, velocity_mps=[w, 0, 0],
+                     a_max_mps2=A, radius0_m=r0)
+    r = _exact(ball.certificate_radius_m([x, y, 0], ts + age0))
+    grown = r + V * later
+    need = _exact(ball.speed_radius(age0 + later))
+    return _for_all("escape certificate's ball B(c, r + v_L (t - t0)) holds the set for t >= t0 "
+                    "(r = certificate_radius_m)", [], sp.Ge(grown, need),
+                    f" (r = {r}, speed ball radius = {need})")
+
+
 def accel_ball_sound(spec: Spec, net: Network) -> Certificate:
     """The acceleration ball contains the leader for the dating used, and the event search's
     Lipschitz bound covers its growth (module docstring)."""
     t0 = time.perf_counter()
     lo, hi, stamps = dating_range_s(spec, net)
-    findings = [_containment(spec, lo, hi), _search_bound()]
+    findings = [_containment(spec, lo, hi), _search_bound(), _certificate_ball()]
     cert = _from_findings(
         "the accel_ball set contains the leader and its growth is searched", "accel_ball",
         [f"|v_L| <= v_L,max = {spec.leader_v_max_mps:g} m/s, |a_L| <= a_L = {spec.leader_a_max_mps2:g} m/s^2 "
          "(leader.a_max_mps2), position and velocity sampled exactly at the send time",
          f"stamp - send time in [{lo:.4g}, {hi:.4g}] s ({stamps}; clock {spec.network.clock})",
-         "the ball's centre, radius and growth from model/prediction.AccelBall on symbols"],
+         "the ball's centre, radius and growth from model/prediction.AccelBall on symbols",
+         "the e2 certificate's ball from AccelBall.certificate_radius_m on symbols"],
         "leader in B(p_s + v_s max(t - t_s, 0), acc_radius) for t >= t_0; L >= V_F + the set's growth",
         findings, t0, details={"dating_range_s": [lo, hi]})
     return cert
