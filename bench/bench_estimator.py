@@ -76,7 +76,15 @@ import time
 from dataclasses import replace
 
 import numpy as np
-from ebca.model.channel_synth import _distance, draw_truth, generate, loss_runs, oracle_tau, score
+from ebca.model.channel_synth import (
+    _distance,
+    draw_truth,
+    generate,
+    loss_runs,
+    oracle_tau,
+    score,
+    true_run_quantile,
+)
 from ebca.model.estimator import EstimatorSettings, NetworkEstimator
 from scipy import stats
 
@@ -403,53 +411,60 @@ def _delta_estimator(truth) -> NetworkEstimator:
     return est
 
 
-# the session-9 rules of the fade-state bound (module, flag); "before" is all of them off (session 8)
-S9_FLAGS = (("estimator", "SHADOW_OUTAGE_RUNS"), ("estimator", "SHADOW_TREND"),
-            ("shadow_runs", "EXTRAPOLATE"), ("shadow_runs", "HELD_OUT"))
+# the columns of the delta table: (label, (module, flag, value) ...); "s9" is session 9's shipped
+# delta side (the hidden-leg bound off), "hidden" the shipped one (model/hidden_leg.py), "mirror" the
+# hidden leg with its mirror prior (the unobserved leg no better than the measured one; off by default)
+DELTA_CONFIGS = (("s9", (("estimator", "HIDDEN_USE", False),)),
+                 ("hidden", ()),
+                 ("mirror", (("hidden_leg", "MIRROR", True),)))
 
 
-def _s9(on: bool) -> None:
-    """The session-9 rules on (the shipped code) or off (session 8's fade-state bound)."""
-    from ebca.model import estimator, shadow_runs
-    mods = {"estimator": estimator, "shadow_runs": shadow_runs}
-    for mod, flag in S9_FLAGS:
-        setattr(mods[mod], flag, on)
+def _set_flags(flags) -> list:
+    """Set (module, name, value) flags of the delta side; returns the old values (to restore)."""
+    from ebca.model import burst_model, estimator, hidden_leg, shadow_runs
+    mods = {"estimator": estimator, "shadow_runs": shadow_runs, "burst_model": burst_model,
+            "hidden_leg": hidden_leg}
+    old = [(mod, name, getattr(mods[mod], name)) for mod, name, _ in flags]
+    for mod, name, val in flags:
+        setattr(mods[mod], name, val)
+    return old
 
 
 def delta_table(channels: int, n: int, use: str, first_seed: int) -> dict:
-    """delta_max before (session 8: the session-9 rules off) and after, per channel, and the
-    counts of the aims."""
+    """delta_max under each configuration of DELTA_CONFIGS, per channel, and the counts of the aims."""
     print(f"delta_max, confidence {CONFIDENCE}, {n} messages, measurements: {use}, seeds {first_seed}.."
-          f"{first_seed + channels - 1}; before (session 8) | after (session 9: extrapolated below the "
-          f"deepest run starts, along the distance trend)")
-    print(f"{'seed':>4} {'runs':>5} {'true q':>6} {'ex q':>5} | {'d cov':>6} {'d med':>5} {'d-ex':>5} "
-          f"{'d inf':>5} | {'d cov':>6} {'d med':>5} {'d-ex':>5} {'d inf':>5} {'sh':>4}  channel")
-    counts = {"before": [0, 0, 0, 0], "after": [0, 0, 0, 0]}  # cov >= 0.99, channels, d-ex <= 2, exact
+          f"{first_seed + channels - 1}; columns " + " | ".join(lab for lab, _ in DELTA_CONFIGS))
+    print(f"{'seed':>4} {'runs':>5} {'true q':>6} {'ex q':>5} | "
+          + " | ".join(f"{'d cov':>6} {'d med':>5} {'d-ex':>5} {'d inf':>5}" for _ in DELTA_CONFIGS)
+          + f" {'hid':>4}  channel")
+    counts = {lab: [0, 0, 0, 0] for lab, _ in DELTA_CONFIGS}  # cov >= 0.99, channels, d-ex <= 2, exact
     for seed in range(first_seed, first_seed + channels):
         truth = draw_truth(np.random.default_rng(seed))
         m = generate(truth, n, seed)
         cols = []
-        for label, on in (("before", False), ("after", True)):
-            _s9(on)
+        true_q = true_run_quantile(truth, m, CONFIDENCE, seed)
+        for label, flags in DELTA_CONFIGS:
+            old = _set_flags(flags)
             est = _delta_estimator(truth)
-            s = score(truth, m, est, use=use, confidence=CONFIDENCE, seed=seed)
+            dcov_v, n_runs, med = _delta_only_score(est, m, use)
+            _set_flags(old)
             ex = _exact_columns(truth, m, est)
             c = counts[label]
-            c[0] += int((s.delta_coverage or 1.0) >= 0.99)
+            c[0] += int((dcov_v or 1.0) >= 0.99)
             c[1] += 1
             if ex is not None and math.isfinite(ex[0]):
                 c[3] += 1
                 c[2] += int(abs(ex[3]) <= 2)
             dinf = float(np.mean(~np.isfinite(np.asarray(est.deltas, dtype=float))))
-            dcov = "-" if s.delta_coverage is None else f"{s.delta_coverage:.4f}"
+            dcov = "-" if dcov_v is None else f"{dcov_v:.4f}"
             dex = "    -" if ex is None or not math.isfinite(ex[3]) else f"{ex[3]:5.0f}"
-            cols.append((s, ex, f"{dcov:>6} {s.delta_median:5.0f} {dex} {dinf:5.2f}",
-                         est.shadow_raised / max(len(est.deltas), 1)))
-        _s9(True)
-        (s, ex, a, _), (_, _, b, sh) = cols
+            cols.append((n_runs, ex, f"{dcov:>6} {med:5.0f} {dex} {dinf:5.2f}",
+                         est.hidden.raised / max(len(est.deltas), 1)))
+        n_runs, ex = cols[0][0], cols[0][1]
         exq = "    -" if ex is None or not math.isfinite(ex[0]) else f"{ex[0]:5.0f}"
-        print(f"{seed:4d} {s.runs:5d} {s.true_run_quantile:6.0f} {exq} | {a} | {b} {sh:4.2f}  "
-              f"{truth.describe()}")
+        print(f"{seed:4d} {n_runs:5d} {true_q:6.0f} {exq} | " + " | ".join(c[2] for c in cols)
+              + f" {cols[1][3]:4.2f}  {truth.describe()}")
+        sys.stdout.flush()
     for label, c in counts.items():
         print(f"  {label}: delta coverage >= 0.99 in {c[0]}/{c[1]}; unshadowed, paired median "
               f"delta_max - exact q within 2 in {c[2]}/{c[3]}")
@@ -478,12 +493,75 @@ def delta_cost(n: int = 5000) -> None:
               f"(fade predictor on the delta side: {est.shadow.pred})")
 
 
+def _delta_calib_estimator(truth, conf: float) -> NetworkEstimator:
+    """The recording estimator at confidence conf with the tau side stubbed out."""
+    est = _Recording(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=conf),
+                     bits_request=truth.bits_request)
+    est._tau_bound = lambda *a, **k: 1.0
+    est._update_delay = lambda *a, **k: None
+    return est
+
+
+def _delta_only_score(est: NetworkEstimator, m, use: str = "delay") -> tuple[float | None, int, float]:
+    """(delta coverage over the completed loss runs, their number, median finite delta_max), each
+    bound issued before its message at the previous distance (as score() does, without its truth
+    columns: the replicas and the delay oracle cost more than the estimator)."""
+    n = len(m)
+    delta = np.full(n, np.nan)
+    prev_d, prev_t = float(m.distance_m[0]), float(m.t_s[0])
+    for i in range(n):
+        t, d = float(m.t_s[i]), float(m.distance_m[i])
+        delta[i] = est.bounds(prev_d, lookahead_s=max(t - prev_t, 0.0)).delta_max
+        if use == "nosnr" and m.delivered[i]:
+            est.delivered(t, d, None, delay_s=float(m.delay_s[i]))
+        elif use == "rtt" and m.delivered[i]:
+            est.delivered(t, d, float(m.snr_db[i]), rtt_s=float(m.rtt_s[i]))
+        else:
+            _feed(est, m, i)
+        prev_d, prev_t = d, t
+    done = [(s, r) for s, r in loss_runs(m.delivered) if s + r < n]
+    dcov = float(np.mean([r <= delta[s] for s, r in done])) if done else None
+    fin = delta[np.isfinite(delta)]
+    return dcov, len(done), float(np.median(fin)) if len(fin) else math.inf
+
+
+def delta_calib(kind: str, channels: int, n: int, first: int, flags: tuple = ()) -> dict:
+    """delta coverage at every confidence of CALIB_CONFIDENCES (the tau side stubbed), per channel;
+    a coverage below conf - 2 sd (sd of a share over the channel's completed runs) is marked '!'.
+    flags: (module, name, value) set for this table only (a before/after in one process)."""
+    old = _set_flags(flags)
+    short = {c: [0, 0, 1.0] for c in CALIB_CONFIDENCES}
+    print(f"delta calibration, {kind} channels, {n} messages, seeds {first}..{first + channels - 1}, "
+          f"flags {flags or 'shipped'}; per confidence: delta cov (runs) median delta_max")
+    for seed in range(first, first + channels):
+        truth = _calib_channel(kind, seed)
+        m = generate(truth, n, seed)
+        cells = []
+        for conf in CALIB_CONFIDENCES:
+            est = _delta_calib_estimator(truth, conf)
+            dcov, n_runs, med = _delta_only_score(est, m)
+            allow = 2.0 * math.sqrt(conf * (1.0 - conf) / max(n_runs, 1))
+            bad = dcov is not None and dcov < conf - allow
+            short[conf][0] += int(bad)
+            short[conf][1] += 1
+            short[conf][2] = min(short[conf][2], 1.0 if dcov is None else dcov)
+            dc = "  -   " if dcov is None else f"{dcov:6.4f}"
+            cells.append(f"{dc}{'!' if bad else ' '}{med:4.0f}")
+        print(f"{seed:4d} {n_runs:4d}  " + " | ".join(cells) + f"  {truth.describe()}")
+        sys.stdout.flush()
+    for conf in CALIB_CONFIDENCES:
+        c = short[conf]
+        print(f"  {conf}: delta cov below conf - 2 sd on {c[0]}/{c[1]}, min {c[2]:.4f}")
+    _set_flags(old)
+    return short
+
+
 def delta_main(argv: list[str]) -> None:
     channels = int(argv[0]) if argv else 24
     n = int(argv[1]) if len(argv) > 1 else 5000
     use = argv[2] if len(argv) > 2 else "delay"
     firsts = [int(a) for a in argv[3:]] or [0]
-    total = {"before": [0, 0, 0, 0], "after": [0, 0, 0, 0]}
+    total = {lab: [0, 0, 0, 0] for lab, _ in DELTA_CONFIGS}
     for first in firsts:
         c = delta_table(channels, n, use, first)
         for k in total:
@@ -737,6 +815,11 @@ def main() -> None:
     if len(sys.argv) > 1 and sys.argv[1] == "cost":  # the cost figures only
         cost()
         tau_cost()
+        return
+    if len(sys.argv) > 1 and sys.argv[1] == "delta-calib":  # delta coverage at 0.9 .. 0.999
+        a = sys.argv[2:]
+        delta_calib(a[0] if a else "mix", int(a[1]) if len(a) > 1 else 24, int(a[2]) if len(a) > 2 else 2000,
+                    int(a[3]) if len(a) > 3 else 0)
         return
     if len(sys.argv) > 1 and sys.argv[1] == "delta":
         delta_main(sys.argv[2:])

@@ -67,6 +67,7 @@ from scipy import special, stats
 from .burst_model import BurstModel
 from .delay_map import IsotonicDelayMap
 from .fade_predictor import FADE_MIN_PAIRS, FadePredictor
+from .hidden_leg import HiddenLeg
 from .loss_runs import run_tail_bound
 from .radio import RadioSpec
 from .shadow_runs import ShadowRuns
@@ -124,6 +125,15 @@ SHADOW_OUTAGE_RUNS = True
 # the fade-state bound follows the distance trend over the run (_shadow_along_trend)
 SHADOW_TREND = True
 SHADOW_TREND_BELOW_DB = 3.0  # ... down to at most this far below the deepest run start seen
+# delta_max at least the bound of the loss runs the measured SNR cannot explain (an unobserved leg
+# or a burst: runs started at a clear data margin; model/hidden_leg.py, proofs/README.md section 7)
+HIDDEN_USE = True
+# the model-free loss chance at the look-ahead distance counts the unobserved leg: 1 - (1 - p)^nu, p
+# the measured leg's fade-loss chance, nu fitted from the loss shares by distance (_fit_legs), and
+# taken again at the run's far end along the distance trend (_legs_along_trend)
+LEGS_USE = True
+LEGS_NU_RANGE = (1.0, 4.0)  # nu: the exchange needs at least the measured leg's decode
+LEGS_MIN_TOTAL = 20  # a loss bin enters the fit of nu with at least this many messages
 
 
 @dataclass(frozen=True)
@@ -353,6 +363,9 @@ class NetworkEstimator:
         self.shadow = ShadowRuns(self.alpha, settings.delta_max_cap)
         self._run_margin: float | None = None  # the margin at the run in progress's start
         self.shadow_raised = 0  # delta_max queries the fade-state bound raised
+        # the runs the data leg's SNR does not predict (the unobserved leg's and bursts)
+        self.hidden = HiddenLeg(self.alpha, settings.delta_max_cap)
+        self._legs_cache: tuple[int, float | None] | None = None  # (epoch, nu) of _fit_legs
         self.runs = SortedWindow(w)  # lengths of the completed loss runs
         self.run_bins: dict[int, SortedWindow] = {}  # the same, by the distance bin of their start
         self.run_start_bin = 0
@@ -457,6 +470,8 @@ class NetworkEstimator:
             self._update_delay(float(rtt_s), 2, self.bits_max + self.bits_request, snr_db)
         self._count_bin(False, after_loss)
         self.samples += 1
+        if not after_loss:
+            self._hidden_trial(False)
         if self._last_fade is not None:
             self.shadow.see_fade(t, self._last_fade)
         return True
@@ -605,6 +620,7 @@ class NetworkEstimator:
             self._run_margin = self._shadow_margin(self.distance_m)
             if self._run_margin is not None:
                 self.shadow.run_started(self._run_margin)
+            self._hidden_trial(True)
         if not self.run_outage and self._outage_here(self.distance_m):
             self.run_outage = True
 
@@ -678,6 +694,7 @@ class NetworkEstimator:
             if self._run_margin is not None and (SHADOW_OUTAGE_RUNS or not self.run_outage):
                 self.shadow.run_done(self._run_margin, self.run_len)
             self._run_margin = None
+            self.hidden.run_done(self.run_len)
             if self.run_outage:
                 self.outage_run_bins[self.run_start_bin] = self.outage_run_bins.get(self.run_start_bin, 0) + 1
             else:
@@ -1199,6 +1216,30 @@ class NetworkEstimator:
         g = self.shadow.predicted_fade(t_next)
         return None if g is None else self._line(d)[0] + g - thr
 
+    def _hidden_trial(self, lost: bool) -> None:
+        """A message after a delivery into the hidden-leg model: its data margin and line margin
+        at the current distance (the fade predicted before its own fade is seen); lost: a run
+        starts (model/hidden_leg.py)."""
+        if not HIDDEN_USE:
+            return
+        self.hidden.set_residuals(self.shadow.residuals, self.shadow.fits)
+        x = self._shadow_margin(self.distance_m)
+        if x is None:
+            return
+        self.hidden.trial(x, self._line(self.distance_m)[0] - self._snr_threshold(), lost)
+
+    def _hidden_raise(self, q: float, x: float, d: float) -> float:
+        """q, raised to the bound of the runs the data leg's margin does not predict
+        (model/hidden_leg.py: an unobserved leg or a burst at a clear data margin)."""
+        if not HIDDEN_USE:
+            return q
+        self.hidden.set_residuals(self.shadow.residuals, self.shadow.fits)
+        h = self.hidden.bound(x, self._line(d)[0] - self._snr_threshold())
+        if h is None or h <= q:
+            return q
+        self.hidden.raised += 1
+        return h
+
     def _shadow_raise(self, val: float, d: float) -> float:
         """val, raised to the run bound over the runs that started at a fade margin no higher
         than the next message's at d (model/shadow_runs.py; correlated shadowing only)."""
@@ -1207,9 +1248,13 @@ class NetworkEstimator:
             return val
         q = self.shadow.bound(x)
         if q is None:
-            return val
+            q = self._hidden_raise(0.0, x, d)
+            if q <= 0.0:
+                return val
         if SHADOW_TREND and math.isfinite(q):
             q = self._shadow_along_trend(x, d, q)
+        if math.isfinite(q):
+            q = self._hidden_raise(q, x, d)
         q = math.inf if math.isinf(q) or q > self.s.delta_max_cap else float(max(math.ceil(q - 1e-9), 1))
         if q > val:
             self.shadow_raised += 1
@@ -1252,6 +1297,8 @@ class NetworkEstimator:
         independent per-message loss chance p at the look-ahead distance gives (p^n <= alpha)."""
         d = d if d is not None else self.distance_m
         self._delta_reason = ""
+        if LEGS_USE:
+            p = max(p, self._legs_loss(d))
         k_out, n_near = self._outage_runs_near(d)
         if k_out and k_out > self.alpha * n_near:
             # more than alpha of the runs that started near d lasted until an outage ended:
@@ -1293,6 +1340,8 @@ class NetworkEstimator:
             self._delta_reason = f"every message near {d:.1f} m is expected to be lost: the link is down"
             return math.inf
         out = math.ceil(math.log(self.alpha) / math.log(p)) if p > 0.0 else 1
+        if LEGS_USE and 0.0 < p < 1.0:
+            out = self._legs_along_trend(d, p, out)
         c = max(self.continuation(d) or 0.0, correlated_continuation(
             p, self.fade_correlation() or 0.0))
         if 0.0 < c < 1.0:
@@ -1303,6 +1352,61 @@ class NetworkEstimator:
                                   f"{self.s.delta_max_cap} (runs or a continuation chance near 1)")
             return math.inf
         return val
+
+    def _fit_legs(self) -> float | None:
+        """nu in 1 - (lost share) = (1 - p)^nu, p the measured leg's fade-loss chance at a loss
+        bin's centre (_p_fade): the ratio of the summed log-survivals, weighted by the messages,
+        over the bins with LEGS_MIN_TOTAL messages and p in (0.01, 0.99); clipped to
+        LEGS_NU_RANGE (None: no SNR, or no such bins). The lost share holds the bursts too, so nu
+        is if anything high: conservative. Cached until the next refit of the loss counts'
+        epoch (every 100 messages)."""
+        key = self.samples // 100
+        if self._legs_cache is not None and self._legs_cache[0] == key:
+            return self._legs_cache[1]
+        nu = None
+        thr = self._snr_threshold()
+        if self.snr_measured and thr is not None and len(self.fade) >= 20 and self.bin_max >= 0:
+            tot = np.asarray(self.bin_total[:self.bin_max + 1], dtype=float)
+            lost = np.asarray(self.bin_lost[:self.bin_max + 1], dtype=float)
+            b = np.nonzero(tot >= LEGS_MIN_TOTAL)[0]
+            if len(b):
+                h1 = -10.0 * (b + 0.5) * 0.05  # -10 log10 of the bins' centre distances
+                mean = self.kf.x0 + self.kf.x1 * h1
+                pf = np.searchsorted(np.asarray(self.fade.sorted), thr - mean) / len(self.fade)
+                use = (pf > 0.01) & (pf < 0.99)
+                if use.any():
+                    share = np.minimum(lost[b][use] / tot[b][use], 1.0 - 1e-9)
+                    w = tot[b][use]
+                    den = float(np.sum(w * -np.log1p(-pf[use])))
+                    if den > 0.0:
+                        nu = min(max(float(np.sum(w * -np.log1p(-share))) / den, LEGS_NU_RANGE[0]),
+                                 LEGS_NU_RANGE[1])
+        self._legs_cache = (key, nu)
+        return nu
+
+    def _legs_loss(self, d: float) -> float:
+        """The exchange's loss chance at d from the fades: 1 - (1 - p(d))^nu (0: not fitted)."""
+        nu = self._fit_legs()
+        p = self._p_fade(d) if nu is not None else None
+        return 0.0 if p is None else 1.0 - (1.0 - p) ** nu
+
+    def _legs_along_trend(self, d: float, p: float, out: int) -> int:
+        """The i.i.d. run bound ceil(ln alpha / ln p) taken again with the loss chance at the
+        run's far end (d + v out dt, the distance's drift, as _shadow_along_trend), up to three
+        times, never lowered: a run at a frontier moving out meets higher loss chances."""
+        v = self.v_rel if self.v_rel is not None else (self._rate_last or 0.0)
+        step = max(v, 0.0) * (self._dt_msg or 0.0)
+        if step <= 0.0:
+            return out
+        for _ in range(3):
+            p2 = max(p, self._legs_loss(d + step * out))
+            if p2 >= 1.0:
+                return out
+            o2 = math.ceil(math.log(self.alpha) / math.log(p2)) if p2 > 0.0 else 1
+            if o2 <= out:
+                break
+            out = o2
+        return out
 
     def _delta_max(self, p_out: float) -> float:
         key = (self.beta_a, self.beta_b, math.ceil(p_out * 200.0) / 200.0)  # rounded up: conservative

@@ -93,6 +93,10 @@ class ShadowRuns:
         self._started: tuple[int, float] | None = None  # the run in progress: (fades seen, base)
         self._cache: dict[int, float | None] = {}
         self._fit: MarginRunFit | None | bool = False  # False: not fitted since the last run
+        # the predictor's one-step residuals over its window (sorted, dB; None: no predictor) and
+        # a count of its fits: the hidden-leg model reads the data leg's failure chance from them
+        self.residuals: np.ndarray | None = None
+        self.fits = 0
 
     # -------------------------------------------------------------- data
     def see_fade(self, t: float, fade_db: float) -> None:
@@ -111,7 +115,9 @@ class ShadowRuns:
             if HELD_OUT:
                 self._refit_held_out(self._fade[idx], self._fade_t[idx])
             else:
-                self.pred, _ = FadePredictor.fit(self._fade[idx], self._fade_t[idx])
+                self.pred, g = FadePredictor.fit(self._fade[idx], self._fade_t[idx])
+                self.residuals = None if self.pred is None else np.sort(self._fade[idx][1:] - g[1:])
+            self.fits += 1
             self._cache.clear()
             self._fit = False
 
@@ -128,10 +134,13 @@ class ShadowRuns:
         pred, _ = FadePredictor.fit(fade[:n - hold], t[:n - hold])
         self.pred = pred
         if pred is None:
+            self.residuals = None
             return
         # the filter's state after each fade (from the centre at the window's start): the fade it
         # predicts for the next message, as predicted_fade(None) gives it then
         s = lfilter([1.0 - pred.lam], [1.0, -pred.lam], fade, zi=[pred.lam * pred.center])[0]
+        # the one-step residuals (each fade minus the prediction from the fades before it)
+        self.residuals = np.sort(fade[1:] - pred.beta * (s[:-1] - pred.center))
         pred.state, pred.t_last = float(s[-1]), float(t[-1])
         first = self._fade_n - hold  # the fade count where the held-out fades begin
         changed = False

@@ -1638,3 +1638,100 @@ def test_snr_floor_is_the_same_at_0999_and_not_higher_below():
                 floors[conf, flag] = est._snr_floor()
     assert floors[0.999, True] == floors[0.999, False]
     assert floors[0.9, True] == floors[0.999, True] < floors[0.9, False] - 1.0
+
+
+# ---------------------------------------------------------------- losses the SNR cannot explain (s10)
+def _hidden_leg(alpha, x_clear_db=2.0):
+    """A HiddenLeg whose residuals put the clear margin at x_clear_db (P_CLEAR of them below it)."""
+    from ebca.model.hidden_leg import HiddenLeg
+    h = HiddenLeg(alpha, 10_000)
+    res = np.sort(np.concatenate([np.full(2, -x_clear_db - 5.0), np.linspace(-x_clear_db, 6.0, 998)]))
+    h.set_residuals(res, 1)
+    return h
+
+
+@settings(max_examples=30, deadline=None)
+@given(runs=st.lists(st.tuples(st.floats(-3.0, 20.0), st.floats(0.0, 25.0), st.integers(1, 80)),
+                     min_size=0, max_size=80),
+       x=st.floats(-3.0, 20.0), ell=st.floats(0.0, 25.0), alpha=st.sampled_from([0.05, 0.001]))
+def test_hidden_leg_bound_is_the_run_tail_bound_of_the_clear_runs_at_alpha_over_w(runs, x, ell, alpha):
+    """Only runs started at a clear data margin enter the hidden sample; the bound is
+    run_tail_bound over those at a line margin <= l (rounded down; the HIDDEN_NEAR nearest, at
+    least HIDDEN_MIN_RUNS) at level alpha / w(x), and None under HIDDEN_MIN_RUNS such runs."""
+    from ebca.model import hidden_leg as hl
+    from ebca.model.loss_runs import run_tail_bound
+    h = _hidden_leg(alpha)
+    for xm, lm, k in runs:
+        for _ in range(5):
+            h.trial(xm, lm, False)
+        h.trial(xm, lm, True)
+        h.run_done(k)
+    clear = sorted((lm, k) for xm, lm, k in runs if xm >= h.x_clear)
+    got = h.bound(x, ell)
+    if len(clear) < hl.HIDDEN_MIN_RUNS:
+        assert got is None
+        return
+    el = hl.LINE_LO_DB + hl._line_bin(ell) * hl.LINE_STEP_DB
+    below = sum(lm <= el for lm, _ in clear)
+    hi = max(below, hl.HIDDEN_MIN_RUNS)
+    pool = sorted(float(k) for _, k in clear[max(hi - hl.HIDDEN_NEAR, 0):hi])
+    w = h.hidden_share(math.floor(x / hl.MARGIN_STEP_DB) * hl.MARGIN_STEP_DB, el)
+    assert 0.0 < w <= 1.0
+    assert got == run_tail_bound(pool, min(alpha / w, 1.0), 10_000)
+
+
+def test_hidden_share_is_one_at_a_clear_margin_and_falls_where_the_data_leg_fails():
+    """w(x) = 1 where no residual reaches -x (the data leg cannot fail: every run is the hidden
+    part's), and it falls as the data leg's failure chance p_d(x) grows."""
+    h = _hidden_leg(0.001)
+    for i in range(2000):
+        h.trial(10.0, 10.0, i % 100 == 0)  # a clear start rate of 1 %
+        if i % 100 == 0:
+            h.run_done(3)
+    assert h.hidden_share(12.0, 10.0) == 1.0
+    ws = [h.hidden_share(x, 10.0) for x in (4.0, 2.0, 0.0, -2.0)]
+    assert all(a >= b for a, b in zip(ws, ws[1:], strict=False)) and ws[-1] < 0.2
+
+
+@settings(max_examples=3, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 10_000))
+def test_hidden_leg_bound_covers_unobserved_runs_a_data_margin_pool_misses(seed):
+    """A two-leg loss process: the data leg's runs start only at low margins and are short, the
+    unobserved leg's start at any margin (1 % per message) and are geometric with continuation
+    0.8. At a clear data margin a pool of the runs that started near it (as model/shadow_runs.py
+    takes: the 30 nearest below) holds few hidden runs; the hidden-leg bound from 300 past runs
+    covers fresh unobserved runs at 0.95 within their sampling error."""
+    rng = np.random.default_rng(seed)
+    alpha = 0.05
+    h = _hidden_leg(alpha)
+    for _ in range(300 * 100):
+        x = float(rng.uniform(-3.0, 15.0))
+        started = rng.random() < 0.01
+        h.trial(x, 8.0, bool(started))
+        if started:
+            h.run_done(int(rng.geometric(0.2)))
+    b = h.bound(12.0, 8.0)
+    assert b is not None
+    fresh = rng.geometric(0.2, 4000)
+    miss = float(np.mean(fresh > b))
+    assert miss <= alpha + 0.01, (miss, b)
+    assert b >= 10  # the 0.95 quantile of a geometric(0.2) run is 14 (a tight bound: not 1 + a few)
+
+
+@settings(max_examples=2, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 10_000))
+def test_hidden_leg_bound_only_raises_and_leaves_iid_channels_unchanged(seed):
+    """On a shadowed channel with an independent request leg the hidden-leg bound never lowers
+    delta_max (message by message) and has learned from the clear runs (bursts and the request
+    leg's); on a Rician one (i.i.d. fades: no fade predictor, no margin) delta_max is identical
+    with and without it."""
+    truth = replace(draw_truth(np.random.default_rng(seed), fading="lognormal", distance="random_walk"),
+                    shadow_sd_db=4.0, shadow_corr_s=3.0, dt_s=0.1, p_good_to_bad=0.01)
+    est1, d1, _, _ = _delta_run(truth, seed, HIDDEN_USE=True)
+    _, d0, _, _ = _delta_run(truth, seed, HIDDEN_USE=False)
+    assert np.all(d1 >= d0)
+    assert len(est1.hidden) >= 10 and est1.hidden.bound(10.0, 10.0) is not None
+    iid = replace(draw_truth(np.random.default_rng(seed), fading="rician"), p_good_to_bad=0.02)
+    e2, i1, _, _ = _delta_run(iid, seed, n=2000, HIDDEN_USE=True)
+    _, i0, _, _ = _delta_run(iid, seed, n=2000, HIDDEN_USE=False)
+    assert e2.hidden.raised == 0 and np.array_equal(i0, i1)

@@ -1,0 +1,221 @@
+"""Loss runs the measured SNR cannot explain: an unobserved leg (or a burst) beside the data leg.
+
+An exchange is lost when the data message is lost *or* the request it answers is (or the link
+is in a burst). The estimator measures only the data leg's SNR, and only when the exchange was
+delivered; the request leg's fade is never seen. Where the request leg has its own correlated
+shadow (an AR(1) shadow independent of the data leg's: model/channel_synth.py), a loss run can
+start while the data leg's fade is far above the decoding threshold and last as long as the
+request's shadow stays deep. The fade-state bound (model/shadow_runs.py) pools runs by the
+*data* leg's margin under the premise that a run starting at a lower margin is no shorter; a
+hidden-leg run breaks it (its length does not depend on the data margin at all), so at a high
+data margin the pool holds few such runs and its bound was short of them: bench channels 8, 17
+and 517, every uncovered loss the request's (session-9 diagnosis, proofs/README.md section 7).
+
+Model (choice): the exchange's loss is (the data leg's, predicted from the measured fades) OR
+(a hidden part: the unobserved leg and bursts, independent of the data leg's fade). The hidden
+part is learned from the runs the SNR does not predict: a run that started at a *clear* data
+margin x >= x_clear, where the data leg fails with chance at most P_CLEAR (x_clear from the
+fade predictor's residuals: -x_clear is their P_CLEAR quantile), was started by the hidden part
+with probability near 1. From those runs:
+- its run lengths, by the line margin l = line(d) - threshold at their start (a lower mean SNR
+  makes the unobserved leg fail longer too: the pool is the runs that started at l_j <= l, the
+  HIDDEN_NEAR nearest, at least HIDDEN_MIN_RUNS, under the same stochastic-monotonicity premise as
+  the fade-state pool but in l, which the hidden leg shares), bounded by run_tail_bound
+  (model/loss_runs.py: the scale-invariant posterior predictive, exact for geometric runs);
+- its start rate h per message after a delivery, over the clear messages at l_i <= l (a lower
+  line: no lower rate), with the posterior Beta(k + 1/2, n - k + 1/2) (Jeffreys).
+A run that starts now at data margin x was started by the hidden part with probability
+w(x) = E_h[h / (h + (1 - h) p_d(x))], p_d(x) the share of the residuals below -x (the data leg's
+failure chance there; read from delivered messages it is if anything low, so w is if anything
+high: conservative). The hidden component's share of P(L > k | x) is w P_H(L > k); the bound is
+the least k with w P_H(L > k) <= alpha, i.e. run_tail_bound over the pool at level alpha / w,
+and delta_max is at least it (model/estimator.py `_shadow_raise`). With the data-leg pool at alpha
+too, the combination's tail is at most alpha where one part dominates and 2 alpha in the worst
+case (both parts equally likely and equally long), the price of bounding the two by separate
+samples; proofs/README.md section 7, "Losses the measured SNR cannot explain".
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+
+import numpy as np
+from scipy import special
+
+from .loss_runs import run_tail_bound
+
+__all__ = ["HiddenLeg", "P_CLEAR", "HIDDEN_MIN_RUNS", "HIDDEN_NEAR", "LINE_STEP_DB"]
+
+P_CLEAR = 0.002  # a data margin where the data leg fails with at most this chance is clear
+HIDDEN_MIN_RUNS = 10  # hidden runs before the bound answers (and the pool's least size)
+HIDDEN_NEAR = 60  # the pool: at most this many runs at the highest line margins at or below l
+HIDDEN_MIN_TRIALS = 200  # the start rate over at least this many clear messages (the lowest l first)
+LINE_STEP_DB = 0.5  # line margins are binned (rounded down: a lower line, conservative)
+MARGIN_STEP_DB = 0.25  # the query's data margin rounded down (cache key; a lower x: higher p_d, lower w)
+LINE_BINS = 400  # line margins -50 .. 150 dB
+LINE_LO_DB = -50.0
+RUN_WINDOW = 4000  # hidden runs kept (the oldest dropped)
+# the mirror prior (off): the unobserved leg is taken to be no better than the measured one, so a
+# run at any data margin is also, with the data leg's average start rate, one of the data leg's
+# runs from an unconditioned margin (the runs started at unclear margins, by line margin); see the
+# module docstring and proofs/README.md section 7 for why it is not on by default
+MIRROR = False
+MIRROR_MIN_RUNS = 3  # the data leg's runs before the mirror prior answers
+_H_NODES = np.array([0.05, 0.15, 0.25, 0.35, 0.45, 0.55, 0.65, 0.75, 0.85, 0.95])  # posterior quantiles of h
+
+
+def _line_bin(line_margin_db: float) -> int:
+    return min(max(int(math.floor((line_margin_db - LINE_LO_DB) / LINE_STEP_DB)), 0), LINE_BINS - 1)
+
+
+class HiddenLeg:
+    """The runs started at a clear data margin (the hidden part's), its start rate, and the bound."""
+
+    def __init__(self, alpha: float, cap: float) -> None:
+        self.alpha, self.cap = alpha, cap
+        self.trials = np.zeros(LINE_BINS)  # clear messages after a delivery, by line-margin bin
+        self.starts = np.zeros(LINE_BINS)  # ... of which a loss (a hidden run started)
+        self._lines: list[float] = []  # sorted line margins of the hidden runs' starts ...
+        self._lens: list[float] = []  # ... their lengths in the same order
+        self._order: list[float] = []  # the line margins in arrival order (the window's oldest first)
+        self._open: float | None = None  # the line margin of the hidden run in progress
+        # every message after a delivery with a margin, and the runs started at an unclear margin
+        # (the data leg's: the mirror prior's sample), by line margin
+        self.all_trials = np.zeros(LINE_BINS)
+        self.data_starts = np.zeros(LINE_BINS)
+        self._d_lines: list[float] = []
+        self._d_lens: list[float] = []
+        self._d_open: float | None = None
+        self._res: np.ndarray | None = None  # the fade predictor's residuals, sorted
+        self._res_key: object = None
+        self.x_clear = math.inf  # no residuals yet: no margin is clear
+        self._cache: dict[tuple[int, int], float | None] = {}
+        self.raised = 0  # queries the hidden bound answered above the rest
+
+    # -------------------------------------------------------------- data
+    def set_residuals(self, residuals_sorted: np.ndarray | None, key: object) -> None:
+        """The fade predictor's residuals (sorted, dB) of its latest fit; key changes with the fit."""
+        if key == self._res_key:
+            return
+        self._res_key = key
+        self._res = residuals_sorted
+        self._cache.clear()
+        if residuals_sorted is None or len(residuals_sorted) == 0:
+            self.x_clear = math.inf
+            return
+        i = max(int(math.floor(P_CLEAR * len(residuals_sorted))) - 1, 0)
+        self.x_clear = -float(residuals_sorted[i])
+
+    def trial(self, margin_db: float, line_margin_db: float, lost: bool) -> None:
+        """A message after a delivery at data margin x and line margin l; lost: a run starts."""
+        if lost:
+            self._open = self._d_open = None
+        b = _line_bin(line_margin_db)
+        self.all_trials[b] += 1.0
+        if margin_db < self.x_clear:
+            if lost:
+                self.data_starts[b] += 1.0
+                self._d_open = line_margin_db
+            return
+        self.trials[b] += 1.0
+        if lost:
+            self.starts[b] += 1.0
+            self._open = line_margin_db
+
+    def run_done(self, length: int) -> None:
+        """The run in progress ended after `length` losses (kept only if it started clear)."""
+        ell, self._open = self._open, None
+        d_ell, self._d_open = self._d_open, None
+        if d_ell is not None and len(self._d_lines) < RUN_WINDOW:
+            j = bisect.bisect_right(self._d_lines, d_ell)
+            self._d_lines.insert(j, d_ell)
+            self._d_lens.insert(j, float(length))
+            self._cache.clear()
+        if ell is None:
+            return
+        j = bisect.bisect_right(self._lines, ell)
+        self._lines.insert(j, ell)
+        self._lens.insert(j, float(length))
+        self._order.append(ell)
+        if len(self._order) > RUN_WINDOW:
+            old = self._order.pop(0)
+            k = bisect.bisect_left(self._lines, old)
+            del self._lines[k]
+            del self._lens[k]
+        self._cache.clear()
+
+    def __len__(self) -> int:
+        return len(self._lines)
+
+    # -------------------------------------------------------------- bound
+    def p_data(self, margin_db: float) -> float:
+        """The data leg's failure chance at margin x: the share of the residuals below -x."""
+        r = self._res
+        if r is None or len(r) == 0:
+            return 1.0
+        return bisect.bisect_left(r, -margin_db) / len(r)
+
+    def hidden_share(self, margin_db: float, line_margin_db: float) -> float:
+        """w(x): the posterior mean chance that a run starting now was started by the hidden part."""
+        b = _line_bin(line_margin_db)
+        n = float(self.trials[:b + 1].sum())
+        k = float(self.starts[:b + 1].sum())
+        if n < HIDDEN_MIN_TRIALS:  # too few at or below l: the lowest HIDDEN_MIN_TRIALS upwards
+            c = np.cumsum(self.trials)
+            top = int(np.searchsorted(c, HIDDEN_MIN_TRIALS))
+            n, k = float(c[min(top, LINE_BINS - 1)]), float(self.starts[:top + 1].sum())
+        if n <= 0.0:
+            return 1.0
+        pd = self.p_data(margin_db)
+        if pd <= 0.0:
+            return 1.0
+        h = special.betaincinv(k + 0.5, max(n - k, 0.0) + 0.5, _H_NODES)
+        return float(np.mean(h / (h + (1.0 - h) * pd)))
+
+    def bound(self, margin_db: float, line_margin_db: float) -> float | None:
+        """The least k with w(x) P_H(L > k) <= alpha over the hidden runs that started at a line
+        margin <= l (the HIDDEN_NEAR nearest, at least HIDDEN_MIN_RUNS); None: too few hidden runs."""
+        if len(self._lines) < HIDDEN_MIN_RUNS:
+            return None
+        kx = math.floor(margin_db / MARGIN_STEP_DB)
+        kl = _line_bin(line_margin_db)
+        key = (kx, kl)
+        if key in self._cache:
+            return self._cache[key]
+        ell = LINE_LO_DB + kl * LINE_STEP_DB  # rounded down
+        below = bisect.bisect_right(self._lines, ell)
+        hi = max(below, HIDDEN_MIN_RUNS)
+        lo = max(hi - HIDDEN_NEAR, 0)
+        w = self.hidden_share(kx * MARGIN_STEP_DB, ell)
+        q = run_tail_bound(sorted(self._lens[lo:hi]), min(self.alpha / max(w, 1e-12), 1.0), self.cap)
+        if MIRROR:
+            m = self._mirror_bound(kx * MARGIN_STEP_DB, ell)
+            if m is not None:
+                q = m if q is None else max(q, m)
+        self._cache[key] = q
+        return q
+
+    def _mirror_bound(self, margin_db: float, ell: float) -> float | None:
+        """The mirror prior's bound: the data leg's runs (started at an unclear margin, line margin
+        <= l, the HIDDEN_NEAR nearest, at least HIDDEN_MIN_RUNS) at level alpha / w_m, w_m the
+        share of runs a second leg like the data leg would start: rho / (rho + p_d(x) + h), rho the
+        data leg's start rate over all messages at line margins <= l (posterior mean)."""
+        if len(self._d_lines) < MIRROR_MIN_RUNS:
+            return None
+        below = bisect.bisect_right(self._d_lines, ell)
+        hi = max(below, MIRROR_MIN_RUNS)
+        lo = max(hi - HIDDEN_NEAR, 0)
+        b = _line_bin(ell)
+        n = float(self.all_trials[:b + 1].sum())
+        if n < HIDDEN_MIN_TRIALS:
+            n = float(self.all_trials.sum())
+            k = float(self.data_starts.sum())
+        else:
+            k = float(self.data_starts[:b + 1].sum())
+        nc = float(self.trials[:b + 1].sum())
+        kc = float(self.starts[:b + 1].sum())
+        rho = (k + 0.5) / (n + 1.0)
+        h = (kc + 0.5) / (nc + 1.0)
+        w = rho / (rho + self.p_data(margin_db) + h)
+        return run_tail_bound(sorted(self._d_lens[lo:hi]), min(self.alpha / w, 1.0), self.cap)
