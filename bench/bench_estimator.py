@@ -27,10 +27,13 @@ the plain conformal rank over the clamped pairs) and after (the dithered rank, a
 conditioned on decoding) in one run, on every seed range given.
 
 The delta mode scores delta_max only (the tau side stubbed out: delta_max does not depend on
-it), on every seed range given, before (session 8: the session-9 rules S9_FLAGS off) and after
-(the fade-state bound extrapolated below the deepest run starts, model/margin_runs.py,
-followed along the distance trend, its fade predictor fitted out of sample) in one run, and
-then the delta side's cost per update and per query.
+it), on every seed range given, under each configuration of DELTA_CONFIGS in one run (s9: session
+9's delta side; s10: with the hidden-leg bound, model/hidden_leg.py, and the model-free loss chance
+counting the unobserved leg), and then the delta side's cost per update and per query; hid = the
+share of the s10 queries the hidden-leg bound raised. The delta-calib mode scores delta coverage
+only (tau stubbed) at every confidence of CALIB_CONFIDENCES:
+
+    python bench/bench_estimator.py delta-calib [mix|sweep] [CHANNELS] [MESSAGES] [FIRST_SEED]
 
 With one-way delays + SNR ("delay") a second table runs the first 8 channels again with a
 stepped-rate radio (the parametric map misfits it): parametric map alone beside parametric +
@@ -412,11 +415,10 @@ def _delta_estimator(truth) -> NetworkEstimator:
 
 
 # the columns of the delta table: (label, (module, flag, value) ...); "s9" is session 9's shipped
-# delta side (the hidden-leg bound off), "hidden" the shipped one (model/hidden_leg.py), "mirror" the
-# hidden leg with its mirror prior (the unobserved leg no better than the measured one; off by default)
-DELTA_CONFIGS = (("s9", (("estimator", "HIDDEN_USE", False),)),
-                 ("hidden", ()),
-                 ("mirror", (("hidden_leg", "MIRROR", True),)))
+# delta side (the hidden-leg bound and the two-leg loss chance off), "s10" the shipped one (the
+# hidden leg, model/hidden_leg.py, with its mirror prior; the loss chance 1 - (1 - p)^nu)
+DELTA_CONFIGS = (("s9", (("estimator", "HIDDEN_USE", False), ("estimator", "LEGS_USE", False))),
+                 ("s10", ()))
 
 
 def _set_flags(flags) -> list:

@@ -56,11 +56,10 @@ MARGIN_STEP_DB = 0.25  # the query's data margin rounded down (cache key; a lowe
 LINE_BINS = 400  # line margins -50 .. 150 dB
 LINE_LO_DB = -50.0
 RUN_WINDOW = 4000  # hidden runs kept (the oldest dropped)
-# the mirror prior (off): the unobserved leg is taken to be no better than the measured one, so a
-# run at any data margin is also, with the data leg's average start rate, one of the data leg's
-# runs from an unconditioned margin (the runs started at unclear margins, by line margin); see the
-# module docstring and proofs/README.md section 7 for why it is not on by default
-MIRROR = False
+# the mirror prior: the unobserved leg is taken to be no better than the measured one, so a run at
+# any data margin is also, at the data leg's average start rate, one of the data leg's runs from an
+# unconditioned margin (the runs started at unclear margins, by line margin; module docstring)
+MIRROR = True
 MIRROR_MIN_RUNS = 3  # the data leg's runs before the mirror prior answers
 _H_NODES = np.array([0.05, 0.15, 0.25, 0.35, 0.45, 0.55, 0.65, 0.75, 0.85, 0.95])  # posterior quantiles of h
 

@@ -1655,9 +1655,11 @@ def _hidden_leg(alpha, x_clear_db=2.0):
                      min_size=0, max_size=80),
        x=st.floats(-3.0, 20.0), ell=st.floats(0.0, 25.0), alpha=st.sampled_from([0.05, 0.001]))
 def test_hidden_leg_bound_is_the_run_tail_bound_of_the_clear_runs_at_alpha_over_w(runs, x, ell, alpha):
-    """Only runs started at a clear data margin enter the hidden sample; the bound is
+    """Only runs started at a clear data margin enter the hidden sample; its bound is
     run_tail_bound over those at a line margin <= l (rounded down; the HIDDEN_NEAR nearest, at
-    least HIDDEN_MIN_RUNS) at level alpha / w(x), and None under HIDDEN_MIN_RUNS such runs."""
+    least HIDDEN_MIN_RUNS) at level alpha / w(x), and None under HIDDEN_MIN_RUNS such runs; the
+    mirror prior's is the same over the runs started at an unclear margin at alpha / w_m, and the
+    answer (MIRROR on) is the larger of the two."""
     from ebca.model import hidden_leg as hl
     from ebca.model.loss_runs import run_tail_bound
     h = _hidden_leg(alpha)
@@ -1667,15 +1669,40 @@ def test_hidden_leg_bound_is_the_run_tail_bound_of_the_clear_runs_at_alpha_over_
         h.trial(xm, lm, True)
         h.run_done(k)
     clear = sorted((lm, k) for xm, lm, k in runs if xm >= h.x_clear)
-    got = h.bound(x, ell)
+    el = hl.LINE_LO_DB + hl._line_bin(ell) * hl.LINE_STEP_DB
+    xr = math.floor(x / hl.MARGIN_STEP_DB) * hl.MARGIN_STEP_DB
+    # the mirror prior's part: run_tail_bound over the unclear (data-leg) runs at alpha / w_m
+    unclear = sorted((lm, k) for xm, lm, k in runs if xm < h.x_clear)
+    mirror = h._mirror_bound(xr, el)
+    if len(unclear) < hl.MIRROR_MIN_RUNS:
+        assert mirror is None
+    else:
+        hi = max(sum(lm <= el for lm, _ in unclear), hl.MIRROR_MIN_RUNS)
+        lens = sorted(float(k) for _, k in unclear[max(hi - hl.HIDDEN_NEAR, 0):hi])
+        nb = hl._line_bin(el)
+        n_all, k_all = float(h.all_trials[:nb + 1].sum()), float(h.data_starts[:nb + 1].sum())
+        if n_all < hl.HIDDEN_MIN_TRIALS:
+            n_all, k_all = float(h.all_trials.sum()), float(h.data_starts.sum())
+        rho = (k_all + 0.5) / (n_all + 1.0)
+        hc = (float(h.starts[:nb + 1].sum()) + 0.5) / (float(h.trials[:nb + 1].sum()) + 1.0)
+        w_m = rho / (rho + h.p_data(xr) + hc)
+        assert mirror == run_tail_bound(lens, min(alpha / w_m, 1.0), 10_000)
+    old, hl.MIRROR = hl.MIRROR, False
+    try:
+        h._cache.clear()
+        got = h.bound(x, ell)
+    finally:
+        hl.MIRROR = old
+        h._cache.clear()
+    both = h.bound(x, ell)
     if len(clear) < hl.HIDDEN_MIN_RUNS:
         assert got is None
         return
-    el = hl.LINE_LO_DB + hl._line_bin(ell) * hl.LINE_STEP_DB
+    assert both == (got if mirror is None or not hl.MIRROR else max(got, mirror))
     below = sum(lm <= el for lm, _ in clear)
     hi = max(below, hl.HIDDEN_MIN_RUNS)
     pool = sorted(float(k) for _, k in clear[max(hi - hl.HIDDEN_NEAR, 0):hi])
-    w = h.hidden_share(math.floor(x / hl.MARGIN_STEP_DB) * hl.MARGIN_STEP_DB, el)
+    w = h.hidden_share(xr, el)
     assert 0.0 < w <= 1.0
     assert got == run_tail_bound(pool, min(alpha / w, 1.0), 10_000)
 
