@@ -51,6 +51,13 @@ the prior (and the fallback before there are data). Parts (proofs/README.md sect
    fade - threshold) just below the next message's: long in a deep shadow, tight outside one.
    Below the deepest run starts it extrapolates (model/margin_runs.py), and it follows the
    distance's drift over the run (_shadow_along_trend); runs into a predicted outage join its pool.
+8. Losses the measured SNR cannot explain (model/hidden_leg.py): the exchange is lost when the
+   data leg or an unobserved one (the request; or a burst) fails. Where the fades are correlated,
+   delta_max is at least the bound of the runs that started at a clear data margin (the hidden
+   part's runs, their start rate with a posterior) at alpha / w(x), w the chance that a run now is
+   the hidden part's, and of the data leg's runs mirrored onto the unobserved leg (_hidden_raise).
+   In (5) the loss chance from the fades is 1 - (1 - p)^nu, nu the legs fitted from the loss
+   shares by distance (_fit_legs), taken again at the run's far end along the trend.
 """
 
 from __future__ import annotations
@@ -694,7 +701,7 @@ class NetworkEstimator:
             if self._run_margin is not None and (SHADOW_OUTAGE_RUNS or not self.run_outage):
                 self.shadow.run_done(self._run_margin, self.run_len)
             self._run_margin = None
-            self.hidden.run_done(self.run_len)
+            self.hidden.run_done(self.run_len, self.run_outage)
             if self.run_outage:
                 self.outage_run_bins[self.run_start_bin] = self.outage_run_bins.get(self.run_start_bin, 0) + 1
             else:

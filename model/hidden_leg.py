@@ -49,7 +49,10 @@ __all__ = ["HiddenLeg", "P_CLEAR", "HIDDEN_MIN_RUNS", "HIDDEN_NEAR", "LINE_STEP_
 
 P_CLEAR = 0.002  # a data margin where the data leg fails with at most this chance is clear
 HIDDEN_MIN_RUNS = 10  # hidden runs before the bound answers (and the pool's least size)
-HIDDEN_NEAR = 60  # the pool: at most this many runs at the highest line margins at or below l
+HIDDEN_NEAR = 60  # the pool: at most this many runs at the highest line margins at or below l ...
+LINE_WINDOW_DB = 3.0  # ... and within this much below l (at least the least size nearest below): the
+# farthest-out runs do not set the bound close in (a mirror pool of all the runs below l put the
+# outage edge's runs into it: bench channel 16's median delta_max 71 -> 1107)
 HIDDEN_MIN_TRIALS = 200  # the start rate over at least this many clear messages (the lowest l first)
 LINE_STEP_DB = 0.5  # line margins are binned (rounded down: a lower line, conservative)
 MARGIN_STEP_DB = 0.25  # the query's data margin rounded down (cache key; a lower x: higher p_d, lower w)
@@ -66,6 +69,14 @@ _H_NODES = np.array([0.05, 0.15, 0.25, 0.35, 0.45, 0.55, 0.65, 0.75, 0.85, 0.95]
 
 def _line_bin(line_margin_db: float) -> int:
     return min(max(int(math.floor((line_margin_db - LINE_LO_DB) / LINE_STEP_DB)), 0), LINE_BINS - 1)
+
+
+def _pool(lines: list[float], ell: float, least: int) -> tuple[int, int]:
+    """The pool [lo, hi) of sorted line margins for a query at l: those within LINE_WINDOW_DB
+    below l, at most HIDDEN_NEAR, at least the `least` nearest below (or the lowest)."""
+    hi = max(bisect.bisect_right(lines, ell), least)
+    lo = max(min(bisect.bisect_left(lines, ell - LINE_WINDOW_DB), hi - least), hi - HIDDEN_NEAR, 0)
+    return lo, hi
 
 
 class HiddenLeg:
@@ -122,11 +133,13 @@ class HiddenLeg:
             self.starts[b] += 1.0
             self._open = line_margin_db
 
-    def run_done(self, length: int) -> None:
-        """The run in progress ended after `length` losses (kept only if it started clear)."""
+    def run_done(self, length: int, outage: bool = False) -> None:
+        """The run in progress ended after `length` losses (kept only if it started clear; the
+        data leg's, for the mirror prior, only if it did not run into a predicted outage: its
+        length is the outage's, which the estimator's outage rule answers, not a leg's fade)."""
         ell, self._open = self._open, None
         d_ell, self._d_open = self._d_open, None
-        if d_ell is not None and len(self._d_lines) < RUN_WINDOW:
+        if d_ell is not None and not outage and len(self._d_lines) < RUN_WINDOW:
             j = bisect.bisect_right(self._d_lines, d_ell)
             self._d_lines.insert(j, d_ell)
             self._d_lens.insert(j, float(length))
@@ -183,9 +196,7 @@ class HiddenLeg:
         if key in self._cache:
             return self._cache[key]
         ell = LINE_LO_DB + kl * LINE_STEP_DB  # rounded down
-        below = bisect.bisect_right(self._lines, ell)
-        hi = max(below, HIDDEN_MIN_RUNS)
-        lo = max(hi - HIDDEN_NEAR, 0)
+        lo, hi = _pool(self._lines, ell, HIDDEN_MIN_RUNS)
         w = self.hidden_share(kx * MARGIN_STEP_DB, ell)
         q = run_tail_bound(sorted(self._lens[lo:hi]), min(self.alpha / max(w, 1e-12), 1.0), self.cap)
         if MIRROR:
@@ -202,9 +213,7 @@ class HiddenLeg:
         data leg's start rate over all messages at line margins <= l (posterior mean)."""
         if len(self._d_lines) < MIRROR_MIN_RUNS:
             return None
-        below = bisect.bisect_right(self._d_lines, ell)
-        hi = max(below, MIRROR_MIN_RUNS)
-        lo = max(hi - HIDDEN_NEAR, 0)
+        lo, hi = _pool(self._d_lines, ell, MIRROR_MIN_RUNS)
         b = _line_bin(ell)
         n = float(self.all_trials[:b + 1].sum())
         if n < HIDDEN_MIN_TRIALS:

@@ -1650,9 +1650,21 @@ def _hidden_leg(alpha, x_clear_db=2.0):
     return h
 
 
+def _line_pool(runs, ell, least):
+    """The lengths of the runs (line margin, length; sorted) that started within LINE_WINDOW_DB
+    below ell, at most HIDDEN_NEAR of the highest, at least the `least` nearest below (or lowest)."""
+    from ebca.model import hidden_leg as hl
+    below = [r for r in runs if r[0] <= ell]
+    rest = [r for r in runs if r[0] > ell]
+    near = [r for r in below if r[0] >= ell - hl.LINE_WINDOW_DB][-hl.HIDDEN_NEAR:]
+    if len(near) < least:
+        near = (below + rest)[:max(len(below), least)][-least:]
+    return sorted(float(k) for _, k in near)
+
+
 @settings(max_examples=30, deadline=None)
 @given(runs=st.lists(st.tuples(st.floats(-3.0, 20.0), st.floats(0.0, 25.0), st.integers(1, 80)),
-                     min_size=0, max_size=80),
+                     min_size=0, max_size=80, unique_by=lambda r: r[1]),
        x=st.floats(-3.0, 20.0), ell=st.floats(0.0, 25.0), alpha=st.sampled_from([0.05, 0.001]))
 def test_hidden_leg_bound_is_the_run_tail_bound_of_the_clear_runs_at_alpha_over_w(runs, x, ell, alpha):
     """Only runs started at a clear data margin enter the hidden sample; its bound is
@@ -1677,8 +1689,7 @@ def test_hidden_leg_bound_is_the_run_tail_bound_of_the_clear_runs_at_alpha_over_
     if len(unclear) < hl.MIRROR_MIN_RUNS:
         assert mirror is None
     else:
-        hi = max(sum(lm <= el for lm, _ in unclear), hl.MIRROR_MIN_RUNS)
-        lens = sorted(float(k) for _, k in unclear[max(hi - hl.HIDDEN_NEAR, 0):hi])
+        lens = _line_pool(unclear, el, hl.MIRROR_MIN_RUNS)
         nb = hl._line_bin(el)
         n_all, k_all = float(h.all_trials[:nb + 1].sum()), float(h.data_starts[:nb + 1].sum())
         if n_all < hl.HIDDEN_MIN_TRIALS:
@@ -1699,9 +1710,7 @@ def test_hidden_leg_bound_is_the_run_tail_bound_of_the_clear_runs_at_alpha_over_
         assert got is None
         return
     assert both == (got if mirror is None or not hl.MIRROR else max(got, mirror))
-    below = sum(lm <= el for lm, _ in clear)
-    hi = max(below, hl.HIDDEN_MIN_RUNS)
-    pool = sorted(float(k) for _, k in clear[max(hi - hl.HIDDEN_NEAR, 0):hi])
+    pool = _line_pool(clear, el, hl.HIDDEN_MIN_RUNS)
     w = h.hidden_share(xr, el)
     assert 0.0 < w <= 1.0
     assert got == run_tail_bound(pool, min(alpha / w, 1.0), 10_000)
