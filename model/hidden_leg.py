@@ -55,6 +55,7 @@ LINE_WINDOW_DB = 3.0  # ... and within this much below l (at least the least siz
 # outage edge's runs into it: bench channel 16's median delta_max 71 -> 1107)
 HIDDEN_MIN_TRIALS = 200  # the start rate over at least this many clear messages (the lowest l first)
 LINE_STEP_DB = 0.5  # line margins are binned (rounded down: a lower line, conservative)
+W_PER_OCTAVE = 4  # the shares w are rounded up to 2^(-j / W_PER_OCTAVE) (the bound's cache key)
 MARGIN_STEP_DB = 0.25  # the query's data margin rounded down (cache key; a lower x: higher p_d, lower w)
 LINE_BINS = 400  # line margins -50 .. 150 dB
 LINE_LO_DB = -50.0
@@ -69,6 +70,16 @@ _H_NODES = np.array([0.05, 0.15, 0.25, 0.35, 0.45, 0.55, 0.65, 0.75, 0.85, 0.95]
 
 def _line_bin(line_margin_db: float) -> int:
     return min(max(int(math.floor((line_margin_db - LINE_LO_DB) / LINE_STEP_DB)), 0), LINE_BINS - 1)
+
+
+def w_key(w: float) -> int:
+    """j with 2^(-j / W_PER_OCTAVE) the least grid value >= w (w in (0, 1])."""
+    return max(int(math.floor(-math.log2(min(max(w, 1e-12), 1.0)) * W_PER_OCTAVE)), 0)
+
+
+def w_level(alpha: float, j: int) -> float:
+    """The bound's level alpha / w for the share rounded up to grid value j (at most 1)."""
+    return min(alpha * 2.0 ** (j / W_PER_OCTAVE), 1.0)
 
 
 def _pool(lines: list[float], ell: float, least: int) -> tuple[int, int]:
@@ -100,7 +111,8 @@ class HiddenLeg:
         self._res: np.ndarray | None = None  # the fade predictor's residuals, sorted
         self._res_key: object = None
         self.x_clear = math.inf  # no residuals yet: no margin is clear
-        self._cache: dict[tuple[int, int], float | None] = {}
+        self._cache: dict[tuple[str, int, int], float | None] = {}
+        self._h_nodes: dict[int, tuple[float, float, np.ndarray]] = {}  # (k, n, h's posterior nodes) by bin
         self.raised = 0  # queries the hidden bound answered above the rest
 
     # -------------------------------------------------------------- data
@@ -182,35 +194,44 @@ class HiddenLeg:
         pd = self.p_data(margin_db)
         if pd <= 0.0:
             return 1.0
-        h = special.betaincinv(k + 0.5, max(n - k, 0.0) + 0.5, _H_NODES)
+        # the posterior's nodes, kept until a new start or 5 % more trials (cost: the kept ones are
+        # from fewer trials with the same starts, so h is if anything high and w too: conservative)
+        hit = self._h_nodes.get(b)
+        if hit is None or hit[0] != k or n > 1.05 * hit[1]:
+            hit = (k, n, special.betaincinv(k + 0.5, max(n - k, 0.0) + 0.5, _H_NODES))
+            self._h_nodes[b] = hit
+        h = hit[2]
         return float(np.mean(h / (h + (1.0 - h) * pd)))
 
     def bound(self, margin_db: float, line_margin_db: float) -> float | None:
-        """The least k with w(x) P_H(L > k) <= alpha over the hidden runs that started at a line
-        margin <= l (the HIDDEN_NEAR nearest, at least HIDDEN_MIN_RUNS); None: too few hidden runs."""
+        """The least k with w(x) P_H(L > k) <= alpha (w rounded up to the W_PER_OCTAVE grid) over the hidden
+        runs of _pool at l (at least HIDDEN_MIN_RUNS), and (MIRROR) at least the mirror prior's
+        bound; None: fewer than HIDDEN_MIN_RUNS hidden runs."""
         if len(self._lines) < HIDDEN_MIN_RUNS:
             return None
         kx = math.floor(margin_db / MARGIN_STEP_DB)
         kl = _line_bin(line_margin_db)
-        key = (kx, kl)
-        if key in self._cache:
-            return self._cache[key]
         ell = LINE_LO_DB + kl * LINE_STEP_DB  # rounded down
-        lo, hi = _pool(self._lines, ell, HIDDEN_MIN_RUNS)
-        w = self.hidden_share(kx * MARGIN_STEP_DB, ell)
-        q = run_tail_bound(sorted(self._lens[lo:hi]), min(self.alpha / max(w, 1e-12), 1.0), self.cap)
+        # cached per pool and share, the share rounded up to the grid (a lower level: conservative)
+        wk = w_key(self.hidden_share(kx * MARGIN_STEP_DB, ell))
+        key = ("h", kl, wk)
+        if key in self._cache:
+            q = self._cache[key]
+        else:
+            lo, hi = _pool(self._lines, ell, HIDDEN_MIN_RUNS)
+            q = run_tail_bound(sorted(self._lens[lo:hi]), w_level(self.alpha, wk), self.cap)
+            self._cache[key] = q
         if MIRROR:
-            m = self._mirror_bound(kx * MARGIN_STEP_DB, ell)
+            m = self._mirror_bound(kx * MARGIN_STEP_DB, ell, kl)
             if m is not None:
                 q = m if q is None else max(q, m)
-        self._cache[key] = q
         return q
 
-    def _mirror_bound(self, margin_db: float, ell: float) -> float | None:
-        """The mirror prior's bound: the data leg's runs (started at an unclear margin, line margin
-        <= l, the HIDDEN_NEAR nearest, at least HIDDEN_MIN_RUNS) at level alpha / w_m, w_m the
-        share of runs a second leg like the data leg would start: rho / (rho + p_d(x) + h), rho the
-        data leg's start rate over all messages at line margins <= l (posterior mean)."""
+    def _mirror_bound(self, margin_db: float, ell: float, kl: int) -> float | None:
+        """The mirror prior's bound: the data leg's runs (started at an unclear margin; the pool of
+        _pool at l, at least MIRROR_MIN_RUNS) at level alpha / w_m, w_m (rounded up to the W_PER_OCTAVE grid)
+        the share of runs a second leg like the data leg would start: rho / (rho + p_d(x) + h),
+        rho the data leg's start rate over all messages at line margins <= l (posterior mean)."""
         if len(self._d_lines) < MIRROR_MIN_RUNS:
             return None
         lo, hi = _pool(self._d_lines, ell, MIRROR_MIN_RUNS)
@@ -225,5 +246,8 @@ class HiddenLeg:
         kc = float(self.starts[:b + 1].sum())
         rho = (k + 0.5) / (n + 1.0)
         h = (kc + 0.5) / (nc + 1.0)
-        w = rho / (rho + self.p_data(margin_db) + h)
-        return run_tail_bound(sorted(self._d_lens[lo:hi]), min(self.alpha / w, 1.0), self.cap)
+        wk = w_key(rho / (rho + self.p_data(margin_db) + h))
+        key = ("m", kl, wk)
+        if key not in self._cache:
+            self._cache[key] = run_tail_bound(sorted(self._d_lens[lo:hi]), w_level(self.alpha, wk), self.cap)
+        return self._cache[key]

@@ -1650,6 +1650,16 @@ def _hidden_leg(alpha, x_clear_db=2.0):
     return h
 
 
+def _rounded_level(alpha, w):
+    """alpha / w', w' the least value 2^(-j / W_PER_OCTAVE) >= w (the bound's cache grid), at most 1."""
+    from ebca.model import hidden_leg as hl
+    j = 0
+    while 2.0 ** (-(j + 1) / hl.W_PER_OCTAVE) >= w:
+        j += 1
+    assert 2.0 ** (-j / hl.W_PER_OCTAVE) >= w
+    return min(alpha / 2.0 ** (-j / hl.W_PER_OCTAVE), 1.0)
+
+
 def _line_pool(runs, ell, least):
     """The lengths of the runs (line margin, length; sorted) that started within LINE_WINDOW_DB
     below ell, at most HIDDEN_NEAR of the highest, at least the `least` nearest below (or lowest)."""
@@ -1669,9 +1679,9 @@ def _line_pool(runs, ell, least):
 def test_hidden_leg_bound_is_the_run_tail_bound_of_the_clear_runs_at_alpha_over_w(runs, x, ell, alpha):
     """Only runs started at a clear data margin enter the hidden sample; its bound is
     run_tail_bound over those at a line margin <= l (rounded down; the HIDDEN_NEAR nearest, at
-    least HIDDEN_MIN_RUNS) at level alpha / w(x), and None under HIDDEN_MIN_RUNS such runs; the
-    mirror prior's is the same over the runs started at an unclear margin at alpha / w_m, and the
-    answer (MIRROR on) is the larger of the two."""
+    least HIDDEN_MIN_RUNS) at level alpha / w(x) (w rounded up to the W_PER_OCTAVE grid), and None under
+    HIDDEN_MIN_RUNS such runs; the mirror prior's is the same over the runs started at an unclear
+    margin at alpha / w_m, and the answer (MIRROR on) is the larger of the two."""
     from ebca.model import hidden_leg as hl
     from ebca.model.loss_runs import run_tail_bound
     h = _hidden_leg(alpha)
@@ -1685,7 +1695,7 @@ def test_hidden_leg_bound_is_the_run_tail_bound_of_the_clear_runs_at_alpha_over_
     xr = math.floor(x / hl.MARGIN_STEP_DB) * hl.MARGIN_STEP_DB
     # the mirror prior's part: run_tail_bound over the unclear (data-leg) runs at alpha / w_m
     unclear = sorted((lm, k) for xm, lm, k in runs if xm < h.x_clear)
-    mirror = h._mirror_bound(xr, el)
+    mirror = h._mirror_bound(xr, el, hl._line_bin(el))
     if len(unclear) < hl.MIRROR_MIN_RUNS:
         assert mirror is None
     else:
@@ -1697,7 +1707,7 @@ def test_hidden_leg_bound_is_the_run_tail_bound_of_the_clear_runs_at_alpha_over_
         rho = (k_all + 0.5) / (n_all + 1.0)
         hc = (float(h.starts[:nb + 1].sum()) + 0.5) / (float(h.trials[:nb + 1].sum()) + 1.0)
         w_m = rho / (rho + h.p_data(xr) + hc)
-        assert mirror == run_tail_bound(lens, min(alpha / w_m, 1.0), 10_000)
+        assert mirror == run_tail_bound(lens, _rounded_level(alpha, w_m), 10_000)
     old, hl.MIRROR = hl.MIRROR, False
     try:
         h._cache.clear()
@@ -1713,7 +1723,7 @@ def test_hidden_leg_bound_is_the_run_tail_bound_of_the_clear_runs_at_alpha_over_
     pool = _line_pool(clear, el, hl.HIDDEN_MIN_RUNS)
     w = h.hidden_share(xr, el)
     assert 0.0 < w <= 1.0
-    assert got == run_tail_bound(pool, min(alpha / w, 1.0), 10_000)
+    assert got == run_tail_bound(pool, _rounded_level(alpha, w), 10_000)
 
 
 def test_hidden_share_is_one_at_a_clear_margin_and_falls_where_the_data_leg_fails():
