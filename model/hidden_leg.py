@@ -65,6 +65,13 @@ RUN_WINDOW = 4000  # hidden runs kept (the oldest dropped)
 # unconditioned margin (the runs started at unclear margins, by line margin; module docstring)
 MIRROR = True
 MIRROR_MIN_RUNS = 3  # the data leg's runs before the mirror prior answers
+# the mirror's share capped where the clear runs contradict it (_mirror_share_cap): where the
+# unobserved leg is better than the measured one, the clear runs hold fewer runs as long as the data
+# leg's than the mirror's share would put there. Each of the two bounds of each order statistic
+# tried fails with chance MIRROR_CHECK_Q / len(MIRROR_CHECK_AT): the cap holds with >= 1 - 2 Q
+MIRROR_CHECK = True
+MIRROR_CHECK_Q = 0.05
+MIRROR_CHECK_AT = (0.5, 0.75, 0.9)  # the mirror pool's quantiles M is taken at
 _H_NODES = np.array([0.05, 0.15, 0.25, 0.35, 0.45, 0.55, 0.65, 0.75, 0.85, 0.95])  # posterior quantiles of h
 
 
@@ -246,8 +253,43 @@ class HiddenLeg:
         kc = float(self.starts[:b + 1].sum())
         rho = (k + 0.5) / (n + 1.0)
         h = (kc + 0.5) / (nc + 1.0)
-        wk = w_key(rho / (rho + self.p_data(margin_db) + h))
+        w_m = rho / (rho + self.p_data(margin_db) + h)
+        if MIRROR_CHECK:
+            w_m = min(w_m, self._mirror_share_cap(ell, kl, lo, hi))
+        wk = w_key(w_m)
         key = ("m", kl, wk)
         if key not in self._cache:
             self._cache[key] = run_tail_bound(sorted(self._d_lens[lo:hi]), w_level(self.alpha, wk), self.cap)
         return self._cache[key]
+
+    def _mirror_share_cap(self, ell: float, kl: int, lo: int, hi: int) -> float:
+        """An upper bound on pi, the share of the runs starting at a clear margin that are the
+        mirror prior's (the unobserved leg's, like the data leg's), from the clear runs themselves.
+        M the k-th shortest of the mirror pool's n runs [lo, hi): a run of that component is at
+        least M with a chance s ~ Beta(n - k + 1, k) (stochastically more for discrete lengths and
+        for a leg no better than the data leg), s_lo its lower quantile; pi s <= P(a clear run >=
+        M) <= u, the Jeffreys upper quantile from the j of the hidden pool's m runs (at l) that
+        long (bursts that long count too: u if anything high). So pi <= u / s_lo, the least over
+        k at the MIRROR_CHECK_AT quantiles (both quantiles at MIRROR_CHECK_Q / their number), at
+        most 1. At a margin x the mirror's share w_m is at most pi (the data leg adds runs there,
+        never mirror ones). Few mirror runs give a low s_lo and few clear runs a high u: no cap.
+        Cached per line bin until a run ends or the residuals change."""
+        key = ("c", kl, 0)
+        if key in self._cache:
+            return self._cache[key]
+        mirror = sorted(self._d_lens[lo:hi])
+        n = len(mirror)
+        hlo, hhi = _pool(self._lines, ell, HIDDEN_MIN_RUNS)
+        hid = sorted(self._lens[hlo:hhi])
+        m = len(hid)
+        q = MIRROR_CHECK_Q / len(MIRROR_CHECK_AT)  # Bonferroni over the order statistics tried
+        cap = 1.0
+        for at in MIRROR_CHECK_AT:
+            k = min(max(math.ceil(at * n), 1), n)  # M: the k-th shortest mirror run
+            j = m - bisect.bisect_left(hid, mirror[k - 1])  # the clear runs at least M long
+            s_lo = float(special.betaincinv(n - k + 1.0, float(k), q))
+            u = 1.0 if j >= m else float(special.betaincinv(j + 0.5, m - j + 0.5, 1.0 - q))
+            if s_lo > 0.0:
+                cap = min(cap, u / s_lo)
+        self._cache[key] = cap
+        return cap

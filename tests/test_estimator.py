@@ -1707,6 +1707,8 @@ def test_hidden_leg_bound_is_the_run_tail_bound_of_the_clear_runs_at_alpha_over_
         rho = (k_all + 0.5) / (n_all + 1.0)
         hc = (float(h.starts[:nb + 1].sum()) + 0.5) / (float(h.trials[:nb + 1].sum()) + 1.0)
         w_m = rho / (rho + h.p_data(xr) + hc)
+        if hl.MIRROR_CHECK:
+            w_m = min(w_m, _mirror_cap(lens, _line_pool(clear, el, hl.HIDDEN_MIN_RUNS)))
         assert mirror == run_tail_bound(lens, _rounded_level(alpha, w_m), 10_000)
     old, hl.MIRROR = hl.MIRROR, False
     try:
@@ -1724,6 +1726,82 @@ def test_hidden_leg_bound_is_the_run_tail_bound_of_the_clear_runs_at_alpha_over_
     w = h.hidden_share(xr, el)
     assert 0.0 < w <= 1.0
     assert got == run_tail_bound(pool, _rounded_level(alpha, w), 10_000)
+
+
+def _mirror_cap(mirror, hidden):
+    """The mirror share's cap, from its definition: min over the MIRROR_CHECK_AT order statistics
+    M of the mirror runs of u / s_lo (u: the Jeffreys upper quantile of the share of the clear runs
+    >= M, s_lo: the lower quantile of Beta(n - k + 1, k)), at most 1."""
+    from ebca.model import hidden_leg as hl
+    from scipy import stats as st_
+    n, m, q = len(mirror), len(hidden), hl.MIRROR_CHECK_Q / len(hl.MIRROR_CHECK_AT)
+    cap = 1.0
+    for at in hl.MIRROR_CHECK_AT:
+        k = min(max(math.ceil(at * n), 1), n)
+        big = sorted(mirror)[k - 1]
+        j = sum(v >= big for v in hidden)
+        u = 1.0 if j >= m else st_.beta.ppf(1.0 - q, j + 0.5, m - j + 0.5)
+        cap = min(cap, u / st_.beta.ppf(q, n - k + 1, k))
+    return cap
+
+
+def _two_leg_runs(h, rng, clear_len, n=20_000):
+    """Feed h: messages at a clear margin (12 dB; a 2 % start rate, lengths clear_len()) and at
+    an unclear one (0 dB; a 5 % start rate, geometric(0.1) lengths: the data leg's long runs)."""
+    for _ in range(n):
+        if rng.random() < 0.5:
+            lost = rng.random() < 0.02
+            h.trial(12.0, 8.0, bool(lost))
+            if lost:
+                h.run_done(int(clear_len()))
+        else:
+            lost = rng.random() < 0.05
+            h.trial(0.0, 8.0, bool(lost))
+            if lost:
+                h.run_done(int(rng.geometric(0.1)))
+
+
+@settings(max_examples=3, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 10_000))
+def test_mirror_share_is_capped_where_the_clear_runs_are_short_and_the_bound_still_covers(seed):
+    """Where the unobserved leg is better than the measured one (the clear runs are short bursts,
+    geometric(0.6), the data leg's runs long), the clear runs contradict the mirror's share: it is
+    capped, the bound is lower than without the check, and it still covers fresh clear runs at
+    alpha = 0.05 within their sampling error."""
+    from ebca.model import hidden_leg as hl
+    rng = np.random.default_rng(seed)
+    h = _hidden_leg(0.05)
+    _two_leg_runs(h, rng, lambda: rng.geometric(0.6))
+    kl = hl._line_bin(8.0)
+    lo, hi = hl._pool(h._d_lines, hl.LINE_LO_DB + kl * hl.LINE_STEP_DB, hl.MIRROR_MIN_RUNS)
+    cap = h._mirror_share_cap(hl.LINE_LO_DB + kl * hl.LINE_STEP_DB, kl, lo, hi)
+    assert cap < 0.5
+    with_check = h.bound(12.0, 8.0)
+    old, hl.MIRROR_CHECK = hl.MIRROR_CHECK, False
+    try:
+        h._cache.clear()
+        without = h.bound(12.0, 8.0)
+    finally:
+        hl.MIRROR_CHECK = old
+        h._cache.clear()
+    assert with_check < without
+    miss = float(np.mean(rng.geometric(0.6, 4000) > with_check))
+    assert miss <= 0.05 + 0.01, (miss, with_check)
+
+
+@settings(max_examples=3, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 10_000))
+def test_mirror_share_cap_does_not_bind_where_the_unobserved_leg_is_like_the_data_leg(seed):
+    """Where half the clear runs are the unobserved leg's, drawn like the data leg's (geometric(0.1)),
+    the cap stays above that share: the check keeps the mirror where the data say it matters."""
+    from ebca.model import hidden_leg as hl
+    rng = np.random.default_rng(seed)
+    h = _hidden_leg(0.05)
+    _two_leg_runs(h, rng, lambda: rng.geometric(0.1) if rng.random() < 0.5 else rng.geometric(0.6))
+    kl = hl._line_bin(8.0)
+    ell = hl.LINE_LO_DB + kl * hl.LINE_STEP_DB
+    lo, hi = hl._pool(h._d_lines, ell, hl.MIRROR_MIN_RUNS)
+    assert h._mirror_share_cap(ell, kl, lo, hi) >= 0.5
 
 
 def test_hidden_share_is_one_at_a_clear_margin_and_falls_where_the_data_leg_fails():
