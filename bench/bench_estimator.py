@@ -416,8 +416,10 @@ def _delta_estimator(truth) -> NetworkEstimator:
 
 # the columns of the delta table: (label, (module, flag, value) ...); "s9" is session 9's shipped
 # delta side (the hidden-leg bound and the two-leg loss chance off), "s10" the shipped one (the
-# hidden leg, model/hidden_leg.py, with its mirror prior; the loss chance 1 - (1 - p)^nu)
+# hidden leg, model/hidden_leg.py, with its mirror prior; the loss chance 1 - (1 - p)^nu), "s10a"
+# s10 as the session-10 helper left it (the mirror's share not checked, its pool at least 3 runs)
 DELTA_CONFIGS = (("s9", (("estimator", "HIDDEN_USE", False), ("estimator", "LEGS_USE", False))),
+                 ("s10a", (("hidden_leg", "MIRROR_CHECK", False), ("hidden_leg", "MIRROR_POOL_LEAST", 3))),
                  ("s10", ()))
 
 
@@ -439,7 +441,8 @@ def delta_table(channels: int, n: int, use: str, first_seed: int) -> dict:
     print(f"{'seed':>4} {'runs':>5} {'true q':>6} {'ex q':>5} | "
           + " | ".join(f"{'d cov':>6} {'d med':>5} {'d-ex':>5} {'d inf':>5}" for _ in DELTA_CONFIGS)
           + f" {'hid':>4}  channel")
-    counts = {lab: [0, 0, 0, 0] for lab, _ in DELTA_CONFIGS}  # cov >= 0.99, channels, d-ex <= 2, exact
+    # cov >= 0.99, channels, d-ex <= 2, exact, |d med - true q| <= 2
+    counts = {lab: [0, 0, 0, 0, 0] for lab, _ in DELTA_CONFIGS}
     for seed in range(first_seed, first_seed + channels):
         truth = draw_truth(np.random.default_rng(seed))
         m = generate(truth, n, seed)
@@ -454,6 +457,7 @@ def delta_table(channels: int, n: int, use: str, first_seed: int) -> dict:
             c = counts[label]
             c[0] += int((dcov_v or 1.0) >= 0.99)
             c[1] += 1
+            c[4] += int(abs(med - true_q) <= 2)
             if ex is not None and math.isfinite(ex[0]):
                 c[3] += 1
                 c[2] += int(abs(ex[3]) <= 2)
@@ -465,11 +469,12 @@ def delta_table(channels: int, n: int, use: str, first_seed: int) -> dict:
         n_runs, ex = cols[0][0], cols[0][1]
         exq = "    -" if ex is None or not math.isfinite(ex[0]) else f"{ex[0]:5.0f}"
         print(f"{seed:4d} {n_runs:5d} {true_q:6.0f} {exq} | " + " | ".join(c[2] for c in cols)
-              + f" {cols[1][3]:4.2f}  {truth.describe()}")
+              + f" {cols[-1][3]:4.2f}  {truth.describe()}")
         sys.stdout.flush()
     for label, c in counts.items():
         print(f"  {label}: delta coverage >= 0.99 in {c[0]}/{c[1]}; unshadowed, paired median "
-              f"delta_max - exact q within 2 in {c[2]}/{c[3]}")
+              f"delta_max - exact q within 2 in {c[2]}/{c[3]}; median delta_max within 2 of true q in "
+              f"{c[4]}/{c[1]}")
     return counts
 
 
@@ -563,14 +568,14 @@ def delta_main(argv: list[str]) -> None:
     n = int(argv[1]) if len(argv) > 1 else 5000
     use = argv[2] if len(argv) > 2 else "delay"
     firsts = [int(a) for a in argv[3:]] or [0]
-    total = {lab: [0, 0, 0, 0] for lab, _ in DELTA_CONFIGS}
+    total = {lab: [0, 0, 0, 0, 0] for lab, _ in DELTA_CONFIGS}
     for first in firsts:
         c = delta_table(channels, n, use, first)
         for k in total:
             total[k] = [x + y for x, y in zip(total[k], c[k], strict=True)]
     for label, c in total.items():
         print(f"all ranges, {label}: delta coverage >= 0.99 in {c[0]}/{c[1]}; unshadowed paired "
-              f"within 2 in {c[2]}/{c[3]}")
+              f"within 2 in {c[2]}/{c[3]}; median within 2 of true q in {c[4]}/{c[1]}")
     delta_cost()
 
 

@@ -33,6 +33,13 @@ and delta_max is at least it (model/estimator.py `_shadow_raise`). With the data
 too, the combination's tail is at most alpha where one part dominates and 2 alpha in the worst
 case (both parts equally likely and equally long), the price of bounding the two by separate
 samples; proofs/README.md section 7, "Losses the measured SNR cannot explain".
+
+The mirror prior (MIRROR, on): the unobserved leg is taken to be no better than the measured one,
+so a run may also be one of the data leg's runs (those started at an unclear margin, pooled by line
+margin as above, at least MIRROR_POOL_LEAST of those below l) at the share w_m the data leg's start
+rate gives. It is limited to where the data do not contradict it: the clear runs are a sample of
+the hidden part, which holds the mirror's component, so too few clear runs as long as the data
+leg's cap w_m (_mirror_share_cap; where the unobserved leg is better than the measured one).
 """
 
 from __future__ import annotations
@@ -65,6 +72,10 @@ RUN_WINDOW = 4000  # hidden runs kept (the oldest dropped)
 # unconditioned margin (the runs started at unclear margins, by line margin; module docstring)
 MIRROR = True
 MIRROR_MIN_RUNS = 3  # the data leg's runs before the mirror prior answers
+# ... and the least size of its pool at l, of the runs below l where there are that many (else those
+# below, at least the MIRROR_MIN_RUNS lowest): as the hidden and the fade-state pools' (the 3 nearest
+# below, s10's first version, gave a 3-run predictive where 32 runs lay below: bench channel 513)
+MIRROR_POOL_LEAST = HIDDEN_MIN_RUNS
 # the mirror's share capped where the clear runs contradict it (_mirror_share_cap): where the
 # unobserved leg is better than the measured one, the clear runs hold fewer runs as long as the data
 # leg's than the mirror's share would put there. Each of the two bounds of each order statistic
@@ -241,7 +252,7 @@ class HiddenLeg:
         rho the data leg's start rate over all messages at line margins <= l (posterior mean)."""
         if len(self._d_lines) < MIRROR_MIN_RUNS:
             return None
-        lo, hi = _pool(self._d_lines, ell, MIRROR_MIN_RUNS)
+        lo, hi = self.mirror_pool(ell)
         b = _line_bin(ell)
         n = float(self.all_trials[:b + 1].sum())
         if n < HIDDEN_MIN_TRIALS:
@@ -261,6 +272,14 @@ class HiddenLeg:
         if key not in self._cache:
             self._cache[key] = run_tail_bound(sorted(self._d_lens[lo:hi]), w_level(self.alpha, wk), self.cap)
         return self._cache[key]
+
+    def mirror_pool(self, ell: float) -> tuple[int, int]:
+        """The mirror prior's pool [lo, hi) of the data leg's runs at line margin l: _pool with at
+        least MIRROR_POOL_LEAST of the runs below l where there are that many, and never more runs
+        from above l than MIRROR_MIN_RUNS needs (under the premise a run above l is if anything
+        shorter)."""
+        below = bisect.bisect_right(self._d_lines, ell)
+        return _pool(self._d_lines, ell, max(MIRROR_MIN_RUNS, min(MIRROR_POOL_LEAST, below)))
 
     def _mirror_share_cap(self, ell: float, kl: int, lo: int, hi: int) -> float:
         """An upper bound on pi, the share of the runs starting at a clear margin that are the

@@ -1699,7 +1699,8 @@ def test_hidden_leg_bound_is_the_run_tail_bound_of_the_clear_runs_at_alpha_over_
     if len(unclear) < hl.MIRROR_MIN_RUNS:
         assert mirror is None
     else:
-        lens = _line_pool(unclear, el, hl.MIRROR_MIN_RUNS)
+        n_below = sum(lm <= el for lm, _ in unclear)
+        lens = _line_pool(unclear, el, max(hl.MIRROR_MIN_RUNS, min(hl.MIRROR_POOL_LEAST, n_below)))
         nb = hl._line_bin(el)
         n_all, k_all = float(h.all_trials[:nb + 1].sum()), float(h.data_starts[:nb + 1].sum())
         if n_all < hl.HIDDEN_MIN_TRIALS:
@@ -1773,7 +1774,7 @@ def test_mirror_share_is_capped_where_the_clear_runs_are_short_and_the_bound_sti
     h = _hidden_leg(0.05)
     _two_leg_runs(h, rng, lambda: rng.geometric(0.6))
     kl = hl._line_bin(8.0)
-    lo, hi = hl._pool(h._d_lines, hl.LINE_LO_DB + kl * hl.LINE_STEP_DB, hl.MIRROR_MIN_RUNS)
+    lo, hi = h.mirror_pool(hl.LINE_LO_DB + kl * hl.LINE_STEP_DB)
     cap = h._mirror_share_cap(hl.LINE_LO_DB + kl * hl.LINE_STEP_DB, kl, lo, hi)
     assert cap < 0.5
     with_check = h.bound(12.0, 8.0)
@@ -1800,7 +1801,7 @@ def test_mirror_share_cap_does_not_bind_where_the_unobserved_leg_is_like_the_dat
     _two_leg_runs(h, rng, lambda: rng.geometric(0.1) if rng.random() < 0.5 else rng.geometric(0.6))
     kl = hl._line_bin(8.0)
     ell = hl.LINE_LO_DB + kl * hl.LINE_STEP_DB
-    lo, hi = hl._pool(h._d_lines, ell, hl.MIRROR_MIN_RUNS)
+    lo, hi = h.mirror_pool(ell)
     assert h._mirror_share_cap(ell, kl, lo, hi) >= 0.5
 
 
