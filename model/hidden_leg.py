@@ -38,8 +38,8 @@ The mirror prior (MIRROR, on): the unobserved leg is taken to be no better than 
 so a run may also be one of the data leg's runs (those started at an unclear margin, pooled by line
 margin as above, at least MIRROR_POOL_LEAST of those below l) at the share w_m the data leg's start
 rate gives. It is limited to where the data do not contradict it: the clear runs are a sample of
-the hidden part, which holds the mirror's component, so too few clear runs as long as the data
-leg's cap w_m (_mirror_share_cap; where the unobserved leg is better than the measured one).
+the hidden part, which holds the mirror's component, so where too few of them are as long as the
+data leg's runs, w_m is capped (_mirror_share_cap: an unobserved leg better than the measured one).
 """
 
 from __future__ import annotations
