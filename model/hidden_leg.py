@@ -129,7 +129,7 @@ class HiddenLeg:
         self._res: np.ndarray | None = None  # the fade predictor's residuals, sorted
         self._res_key: object = None
         self.x_clear = math.inf  # no residuals yet: no margin is clear
-        self._cache: dict[tuple[str, int, int], float | None] = {}
+        self._cache: dict[tuple, float | None] = {}  # keyed by kind (h, m, c), pools' index ranges, share
         self._h_nodes: dict[int, tuple[float, float, np.ndarray]] = {}  # (k, n, h's posterior nodes) by bin
         self.raised = 0  # queries the hidden bound answered above the rest
 
@@ -139,8 +139,7 @@ class HiddenLeg:
         if key == self._res_key:
             return
         self._res_key = key
-        self._res = residuals_sorted
-        self._cache.clear()
+        self._res = residuals_sorted  # (the cached bounds hold no residuals: w is in their key)
         if residuals_sorted is None or len(residuals_sorted) == 0:
             self.x_clear = math.inf
             return
@@ -173,7 +172,7 @@ class HiddenLeg:
             j = bisect.bisect_right(self._d_lines, d_ell)
             self._d_lines.insert(j, d_ell)
             self._d_lens.insert(j, float(length))
-            self._cache.clear()
+            self._drop("mc")
         if ell is None:
             return
         j = bisect.bisect_right(self._lines, ell)
@@ -185,7 +184,13 @@ class HiddenLeg:
             k = bisect.bisect_left(self._lines, old)
             del self._lines[k]
             del self._lens[k]
-        self._cache.clear()
+        self._drop("hc")
+
+    def _drop(self, kinds: str) -> None:
+        """Forget the cached bounds of these kinds (h: the hidden pool's, m: the mirror's, c: the
+        mirror share's cap, which reads both pools): a run enters only its own pool."""
+        for k in [k for k in self._cache if k[0] in kinds]:
+            del self._cache[k]
 
     def __len__(self) -> int:
         return len(self._lines)
@@ -232,11 +237,11 @@ class HiddenLeg:
         ell = LINE_LO_DB + kl * LINE_STEP_DB  # rounded down
         # cached per pool and share, the share rounded up to the grid (a lower level: conservative)
         wk = w_key(self.hidden_share(kx * MARGIN_STEP_DB, ell))
-        key = ("h", kl, wk)
+        lo, hi = _pool(self._lines, ell, HIDDEN_MIN_RUNS)
+        key = ("h", lo, hi, wk)  # by the pool's index range: many line bins share one pool
         if key in self._cache:
             q = self._cache[key]
         else:
-            lo, hi = _pool(self._lines, ell, HIDDEN_MIN_RUNS)
             q = run_tail_bound(sorted(self._lens[lo:hi]), w_level(self.alpha, wk), self.cap)
             self._cache[key] = q
         if MIRROR:
@@ -268,7 +273,7 @@ class HiddenLeg:
         if MIRROR_CHECK:
             w_m = min(w_m, self._mirror_share_cap(ell, kl, lo, hi))
         wk = w_key(w_m)
-        key = ("m", kl, wk)
+        key = ("m", lo, hi, wk)
         if key not in self._cache:
             self._cache[key] = run_tail_bound(sorted(self._d_lens[lo:hi]), w_level(self.alpha, wk), self.cap)
         return self._cache[key]
@@ -292,13 +297,13 @@ class HiddenLeg:
         k at the MIRROR_CHECK_AT quantiles (both quantiles at MIRROR_CHECK_Q / their number), at
         most 1. At a margin x the mirror's share w_m is at most pi (the data leg adds runs there,
         never mirror ones). Few mirror runs give a low s_lo and few clear runs a high u: no cap.
-        Cached per line bin until a run ends or the residuals change."""
-        key = ("c", kl, 0)
+        Cached per pair of pools until a run ends."""
+        hlo, hhi = _pool(self._lines, ell, HIDDEN_MIN_RUNS)
+        key = ("c", lo, hi, hlo, hhi)
         if key in self._cache:
             return self._cache[key]
         mirror = sorted(self._d_lens[lo:hi])
         n = len(mirror)
-        hlo, hhi = _pool(self._lines, ell, HIDDEN_MIN_RUNS)
         hid = sorted(self._lens[hlo:hhi])
         m = len(hid)
         q = MIRROR_CHECK_Q / len(MIRROR_CHECK_AT)  # Bonferroni over the order statistics tried

@@ -92,6 +92,8 @@ class ShadowRuns:
         self._base: list[float] = []  # ... the margin without the predicted fade (line - threshold)
         self._started: tuple[int, float] | None = None  # the run in progress: (fades seen, base)
         self._cache: dict[int, float | None] = {}
+        # run_tail_bound by the pool's index range (many margins share one pool); cleared with _cache
+        self._pool_cache: dict[tuple[int, int], float | None] = {}
         self._fit: MarginRunFit | None | bool = False  # False: not fitted since the last run
         # the predictor's one-step residuals over its window (sorted, dB; None: no predictor) and
         # a count of its fits: the hidden-leg model reads the data leg's failure chance from them
@@ -119,6 +121,7 @@ class ShadowRuns:
                 self.residuals = None if self.pred is None else np.sort(self._fade[idx][1:] - g[1:])
             self.fits += 1
             self._cache.clear()
+            self._pool_cache.clear()
             self._fit = False
 
     def _refit_held_out(self, fade: np.ndarray, t: np.ndarray) -> None:
@@ -192,6 +195,7 @@ class ShadowRuns:
             del self._margins[k]
             del self._lens[k]
         self._cache.clear()
+        self._pool_cache.clear()
         self._fit = False
 
     def lowest_margin(self) -> float:
@@ -221,7 +225,11 @@ class ShadowRuns:
             k = max(below, POOL_MIN)
             lo = max(min(bisect.bisect_left(self._margins, x - POOL_WINDOW_DB), k - POOL_MIN),
                      k - POOL_NEAR, 0)
-            q = run_tail_bound(sorted(self._lens[lo:k]), self.alpha, self.cap)
+            if (lo, k) in self._pool_cache:
+                q = self._pool_cache[lo, k]
+            else:
+                q = run_tail_bound(sorted(self._lens[lo:k]), self.alpha, self.cap)
+                self._pool_cache[lo, k] = q
         if EXTRAPOLATE and below < POOL_MIN:
             fit = self.margin_fit()
             if fit is not None:
