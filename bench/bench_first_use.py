@@ -1,28 +1,121 @@
-"""Where a first use's time goes: numba's compile time per kernel (its event API), per module.
+"""A first use's time: cold runs (empty numba and table caches) beside warm ones, and the compiles.
 
-Runs one `ebca` command in this process on an empty numba cache and an empty table cache
-(NUMBA_CACHE_DIR and EBCA_CACHE_DIR new folders, set before numba is imported), listening to
-numba's "numba:compile" events: each dispatcher's compile time *exclusive* of the kernels it
-compiled on the way (a kernel's callees are compiled inside its type inference), as thread CPU
-seconds, with the number of specialisations (a count above 1 is a kernel compiled once per
-argument-type combination its callers used). Prints nothing it did not measure; asserts nothing.
+Default: `ebca simulate paper-3 --quiet --out DIR` run REPEAT times (3) on empty caches with the
+parallel warm-up (model/jit_warm.py) and as many times without it (EBCA_JIT_WARM=0), alternating, then
+REPEAT times warm; each run in a fresh process (this script with --one), printing its wall time, the
+CPU of the main process and of the warm-up child (user + sys), the load average at its start and
+the wall time the same CPU would take on two otherwise idle cores: max(main's CPU up to its wait for
+the child, main's CPU when it spawned the child + the child's CPU) + main's CPU after the wait.
+On a loaded machine the measured wall is longer by about the load; that estimate is not.
 
-Run: python bench/bench_first_use.py [ARGS...]   (default: simulate paper-3 --out a new folder)
-e.g. python bench/bench_first_use.py simulate paper-3-quad --out /tmp/q
+--compiles [ARGS...]: one cold run in this process without the warm-up, listening to numba's
+"numba:compile" events: each dispatcher's compile time *exclusive* of the kernels it compiled on
+the way (a kernel's callees compile inside its type inference), as thread CPU seconds, with the
+number of specialisations. Prints nothing it did not measure; asserts nothing.
+
+Run: python bench/bench_first_use.py [--repeat N]
+     python bench/bench_first_use.py --compiles [simulate paper-3-quad --out /tmp/q]
 """
 
 from __future__ import annotations
 
+import json
 import os
+import resource
+import subprocess
 import sys
 import tempfile
 import time
 from collections import Counter, defaultdict
 
 
-def main(argv: list[str]) -> None:
-    os.environ["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="ebca-numba-")
-    os.environ["EBCA_CACHE_DIR"] = tempfile.mkdtemp(prefix="ebca-tables-")
+def _cold_env(serial: bool) -> None:
+    os.environ["NUMBA_CACHE_DIR"] = os.environ.get("BENCH_NUMBA_CACHE_DIR") or tempfile.mkdtemp(
+        prefix="ebca-numba-")
+    os.environ["EBCA_CACHE_DIR"] = os.environ.get("BENCH_EBCA_CACHE_DIR") or tempfile.mkdtemp(
+        prefix="ebca-tables-")
+    if serial:
+        os.environ["EBCA_JIT_WARM"] = "0"
+
+
+def _cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def _child_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def one(serial: bool) -> None:
+    """One `ebca simulate paper-3` in this process; prints a JSON line of its times."""
+    _cold_env(serial)
+    load = os.getloadavg()[0]
+    w0 = time.perf_counter()
+    marks: dict[str, float] = {}
+    from ebca.model import jit_warm
+
+    start, finish = jit_warm.start, jit_warm.finish
+
+    def timed_start(*a, **k):
+        warm = start(*a, **k)
+        marks["spawned"] = _cpu()
+        return warm
+
+    def timed_finish(warm):
+        marks["finish"] = _cpu()
+        if warm is not None:
+            jit_warm._work(warm.folder, warm.todo)
+        marks["waits"] = _cpu()
+        finish(warm)
+        marks["waited"] = _cpu()
+
+    mine: list[int] = []
+    compile_group = jit_warm.compile_group
+
+    def timed_compile_group(i):
+        mine.append(i)
+        compile_group(i)
+
+    jit_warm.start, jit_warm.finish, jit_warm.compile_group = timed_start, timed_finish, timed_compile_group
+    import ebca.cli
+
+    ebca.cli.main(["simulate", "paper-3", "--quiet", "--out", tempfile.mkdtemp(prefix="ebca-out-")])
+    wall, cpu, child = time.perf_counter() - w0, _cpu(), _child_cpu()
+    idle = max(marks["waits"], marks["spawned"] + child) + (cpu - marks["waited"]) if child else cpu
+    print(json.dumps({"wall_s": wall, "main_cpu_s": cpu, "child_cpu_s": child, "load": load,
+                      "idle_2core_s": idle,
+                      "main_groups": mine,
+                      **{f"main_cpu_{k}_s": v for k, v in marks.items()}}))
+
+
+def bench(repeat: int) -> None:
+    rows = []
+    env = dict(os.environ)
+    for i in range(2 * repeat):
+        serial = i % 2 == 1
+        env = dict(os.environ, BENCH_NUMBA_CACHE_DIR=tempfile.mkdtemp(prefix="ebca-numba-"),
+                   BENCH_EBCA_CACHE_DIR=tempfile.mkdtemp(prefix="ebca-tables-"))
+        rows.append(("cold, serial" if serial else "cold, parallel", _run(serial, env)))
+    for _ in range(repeat):  # on the caches the last cold run filled
+        rows.append(("warm", _run(False, env)))
+    print("ebca simulate paper-3 --quiet --out DIR, each in a fresh process "
+          "(CPU = user + sys; idle = the same CPU on 2 idle cores):")
+    for kind, r in rows:
+        print(f"  {kind:15s} {r['wall_s']:6.1f} s wall at load {r['load']:4.1f}; "
+              f"CPU main {r['main_cpu_s']:5.1f} + child {r['child_cpu_s']:4.1f} s; "
+              f"idle {r['idle_2core_s']:5.1f} s")
+
+
+def _run(serial: bool, env: dict) -> dict:
+    argv = [sys.executable, __file__, "--one"] + (["--serial"] if serial else [])
+    out = subprocess.run(argv, env=env, capture_output=True, text=True, check=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def compiles(argv: list[str]) -> None:
+    _cold_env(serial=True)
     args = argv or ["simulate", "paper-3", "--out", tempfile.mkdtemp(prefix="ebca-out-")]
     c0, w0 = time.process_time(), time.perf_counter()
     from numba.core import event
@@ -57,9 +150,9 @@ def main(argv: list[str]) -> None:
         pass
     cpu, wall = time.process_time() - c0, time.perf_counter() - w0
     total = sum(excl.values())
-    print(f"ebca {' '.join(args)} on empty caches: {wall:.1f} s wall, {cpu:.1f} s CPU; importing ebca.cli "
-          f"{c_imp:.2f} s CPU; numba compiling {total:.1f} s thread CPU ({sum(count.values())} compiles of "
-          f"{len(count)} functions); the rest {cpu - total:.1f} s")
+    print(f"ebca {' '.join(args)} on empty caches, serial: {wall:.1f} s wall, {cpu:.1f} s CPU; importing "
+          f"ebca.cli {c_imp:.2f} s CPU; numba compiling {total:.1f} s thread CPU ({sum(count.values())} "
+          f"compiles of {len(count)} functions); the rest {cpu - total:.1f} s")
     by_mod: dict[str, float] = defaultdict(float)
     for name, t in excl.items():
         by_mod[name.rsplit(".", 1)[0]] += t
@@ -70,6 +163,16 @@ def main(argv: list[str]) -> None:
     for name, t in sorted(excl.items(), key=lambda kv: -kv[1]):
         if t >= 0.02:
             print(f"  {t:6.2f}  x{count[name]:<3d} {name}")
+
+
+def main(argv: list[str]) -> None:
+    if argv[:1] == ["--one"]:
+        one(serial="--serial" in argv)
+    elif argv[:1] == ["--compiles"]:
+        compiles(argv[1:])
+    else:
+        repeat = int(argv[argv.index("--repeat") + 1]) if "--repeat" in argv else 3
+        bench(repeat)
 
 
 if __name__ == "__main__":

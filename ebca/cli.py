@@ -184,11 +184,19 @@ def _print_summary(summary, elapsed_s: float, out_dir: Path | None,
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from ebca.model.outputs import summarize, write_outputs
-    from ebca.model.simulator import simulate
+    from ebca.model import jit_warm
 
-    spec = _load(args.spec, args.method)
-    out = _prepare_run_folder(args.out) if args.out else None
+    warm = jit_warm.start()  # a cold numba cache: a child compiles half the kernels meanwhile
+    try:
+        from ebca.model.outputs import summarize, write_outputs
+        from ebca.model.simulator import simulate
+
+        spec = _load(args.spec, args.method)
+        out = _prepare_run_folder(args.out) if args.out else None
+    except BaseException:
+        jit_warm.cancel(warm)
+        raise
+    jit_warm.finish(warm)
     t0 = time.perf_counter()
     run = simulate(spec)
     elapsed = time.perf_counter() - t0

@@ -12,7 +12,9 @@ by multiplication, where Python would call pow(). The new compiled kernels must 
 
 from __future__ import annotations
 
+import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -399,3 +401,110 @@ def test_jet_leaves_equal_the_previous_kernels_bit_for_bit(ts, t0, T, cruise, di
     assert _same(tj._straight_kernel(*args), _old_straight(*args))
     args = (t, t0, T, cruise, pw, K, co, fi)
     assert _same(tj._ramp_rows(*args), _old_ramp_rows(*args))
+
+
+# ------------------------------------------------ the parallel warm-up of a cold cache (jit_warm)
+def _python(code: str, env: dict | None = None) -> str:
+    import os
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600,
+                          env=dict(os.environ, **(env or {})))
+    assert done.returncode == 0, done.stderr
+    return done.stdout.strip().splitlines()[-1]
+
+
+_RUN_PAPER_3 = """
+import json
+from ebca.model import jit_warm
+from ebca.model.simulator import simulate
+from ebca.model.spec import load_spec
+from ebca.spec import SCENARIOS
+from numba.core.dispatcher import Dispatcher
+jit_warm._dispatchers_ok(), jit_warm.cold_groups()  # imports every kernel module
+import importlib
+mods = ("compiled_crossing", "trajectory_jet", "planner_kernels", "smooth_kernels", "plan_limits", "planner")
+disp = {f"{m}.{n}": d for m in mods for n, d in vars(importlib.import_module("ebca.model." + m)).items()
+        if isinstance(d, Dispatcher)}
+def snapshot():
+    return {k: sorted(map(str, d.overloads)) for k, d in disp.items()}
+"""
+
+
+def test_the_warm_list_is_what_a_paper_3_run_dispatches():
+    """Every listed (kernel, types) is dispatched by `simulate paper-3` (a fresh process that
+    compiles lazily then holds it), and after compiling the list a run dispatches nothing new: a
+    kernel whose call types changed, or a new kernel, fails here, not silently on a first use."""
+    lazy = _python(_RUN_PAPER_3 + """
+simulate(load_spec(SCENARIOS / "paper-3.toml"))
+print(json.dumps([f"{m}.{n}" for g in jit_warm.GROUPS for m, n, t in g
+                  if jit_warm.argtypes(t) not in jit_warm._dispatcher(m, n).overloads]))
+""")
+    assert json.loads(lazy) == [], "listed but not dispatched by paper-3 with these types"
+    listed = _python(_RUN_PAPER_3 + """
+for i in range(len(jit_warm.GROUPS)):
+    jit_warm.compile_group(i)
+before = snapshot()
+simulate(load_spec(SCENARIOS / "paper-3.toml"))
+after = snapshot()
+print(json.dumps({"new": {k: v for k, v in after.items() if v != before[k]},
+                  "cold": jit_warm.cold_groups(), "start": repr(jit_warm.start())}))
+""")
+    got = json.loads(listed)
+    assert got["new"] == {}, "dispatched by paper-3 but missing from jit_warm.GROUPS"
+    assert got["cold"] == [] and got["start"] == "None"  # warm: no child
+
+
+def test_parallel_warm_up_fills_an_empty_cache_and_leaves_no_process(tmp_path):
+    """On an empty NUMBA_CACHE_DIR: every group is cold; the child, run alone, caches the group it
+    is given; start/finish cache the others (whoever claims them) and the child has exited; cancel
+    stops a child in the middle of a compile; claims are removed."""
+    got = json.loads(_python("""
+import json, os, subprocess, sys, tempfile
+from ebca.model import jit_warm
+n = len(jit_warm.GROUPS)
+cold0 = jit_warm.cold_groups()
+herm = next(i for i, g in enumerate(jit_warm.GROUPS) if g[0][1] == "hermite_basis_into")
+smooth = next(i for i, g in enumerate(jit_warm.GROUPS) if g[0][0] == "smooth_kernels")
+folder = tempfile.mkdtemp()
+rc = subprocess.run([sys.executable, "-m", "ebca.model.jit_warm", folder, str(os.getpid()),
+                     jit_warm.__file__, str(herm)]).returncode
+child_cached = herm not in jit_warm.cold_groups()
+warm = jit_warm.start(only=[smooth, herm])
+todo = warm.todo
+jit_warm.finish(warm)
+stopped = jit_warm.start(only=[0])
+jit_warm.cancel(stopped)
+print(json.dumps({"cold0": cold0, "n": n, "rc": rc, "child_cached": child_cached, "todo": todo,
+                  "smooth": smooth, "rc2": warm.child.returncode, "gone": not os.path.exists(warm.folder),
+                  "cold": jit_warm.cold_groups(), "killed": stopped.child.returncode is not None,
+                  "gone2": not os.path.exists(stopped.folder)}))
+""", env={"NUMBA_CACHE_DIR": str(tmp_path)}))
+    assert got["cold0"] == list(range(got["n"]))
+    assert got["rc"] == 0 and got["child_cached"]
+    assert got["todo"] == [got["smooth"]] and got["rc2"] == 0 and got["gone"]
+    assert got["smooth"] not in got["cold"] and got["cold"] and 0 in got["cold"]
+    assert got["killed"] and got["gone2"]
+
+
+def test_warm_up_stands_aside(monkeypatch, tmp_path):
+    """No child when disabled, on an unwritable cache, or with nothing cold; a child whose parent
+    is gone, or that finds another copy of ebca, claims nothing."""
+    from ebca.model import jit_warm
+
+    assert not jit_warm._writable(str(tmp_path / "missing")) and jit_warm._writable(str(tmp_path))
+    monkeypatch.setenv("EBCA_JIT_WARM", "0")
+    assert jit_warm.start() is None
+    monkeypatch.setenv("EBCA_JIT_WARM", "1")
+    monkeypatch.setattr(jit_warm, "cold_groups", lambda: [0])
+    monkeypatch.setattr(jit_warm, "_writable", lambda path: False)
+    assert jit_warm.start() is None
+    monkeypatch.setattr(jit_warm, "cold_groups", lambda: [])
+    monkeypatch.setattr(jit_warm, "_writable", lambda path: True)
+    assert jit_warm.start() is None
+    assert jit_warm._child([str(tmp_path), "1", jit_warm.__file__, "0"]) == 0  # pid 1 is not our parent
+    assert jit_warm._child([str(tmp_path), str(os.getppid()), str(tmp_path / "x.py"), "0"]) == 3
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(ValueError, match="unknown argument type"):
+        jit_warm.argtypes(("f8[:,:]",))

@@ -1,0 +1,222 @@
+"""A cold numba cache compiled on both cores: a child process takes half of the kernels.
+
+numba compiles one function at a time, holding the GIL and its compiler lock, so a first use
+(about 13 s of compiling for `ebca simulate paper-3`) runs on one core. When the cache lacks any of
+the kernels listed in `GROUPS`, `start()` spawns a child (`python -m ebca.model.jit_warm`) and
+`finish()` makes both processes take groups from one list, largest first, by creating a claim file
+each (O_EXCL, so a group is compiled by one process only); every compile goes into numba's own
+`cache=True` cache, and the main process then loads the child's kernels from it at their first call.
+
+Why this cannot change a number: each kernel is compiled with the argument types its lazy
+dispatch would give it (`tuple` of types, the same cache key), by the same numba, from the same
+source; which process compiled it only decides who writes the cache file. Why the cache stays whole:
+each function has its own index and data files, numba writes each by a temporary file and
+os.replace, and a group's kernels (with the callees only they use) are compiled by one process.
+
+When it does nothing: numba missing or its JIT disabled, `EBCA_JIT_WARM=0`, a cache folder that
+cannot be written, or every listed kernel already cached (the check reads numba's index files:
+a few milliseconds). The child exits when its parent is gone, and the parent kills it if it is
+still running when the parent stops waiting (an error, or `_CHILD_TIMEOUT_S`). A kernel the child
+did not compile is compiled lazily by the main process as before, so a failed child costs time only.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+
+__all__ = ["GROUPS", "Warm", "cold_groups", "compile_group", "start", "finish", "cancel", "argtypes"]
+
+_CHILD_TIMEOUT_S = 300.0
+
+# The simulate path's kernels, as their callers in Python dispatch them (for paper-3; the eager,
+# explicitly typed helpers `_step`, `_integral`, `_finish` are compiled at import and not listed).
+# A group is compiled by one process. Ordered about largest first (thread CPU of compiling,
+# `python bench/bench_first_use.py --compiles`), except that a shared callee comes before its callers
+# and a large group between them, so that its callers usually find it compiled (in this process or
+# in the cache: a callee's compile tries numba's cache first) rather than compile it a second time.
+# Type names: f8 i8 b1 scalars; "f8[:,::1]" a C-contiguous 2-d float64 array; a trailing "ro"
+# marks a readonly array (a frozen module constant). tests/test_first_use_kernels.py checks that
+# a paper-3 run dispatches nothing outside this list and everything in it.
+_A1, _A2, _A3 = "f8[::1]", "f8[:,::1]", "f8[:,:,::1]"
+_I1, _B1 = "i8[::1]", "b1[::1]"
+GROUPS: tuple[tuple[tuple[str, str, tuple[str, ...]], ...], ...] = (
+    (("compiled_crossing", "_crossing",
+      ("i8[:,::1]", _I1, _A2, _A1, _A1, "f8", "f8", "f8", "f8", "f8", "i8", "f8", _A2)),),
+    (("trajectory_jet", "_smoothstep_jet_kernel", (_A1, _A2, _I1)),),  # a callee of the next three
+    (("planner_kernels", "score_bumps",
+      (_A3, _A3, "f8[:,::1]ro", _A3, _I1, _A3, _I1, _A2, _A1, _A1, "f8", "f8", _A1, _B1, _A1)),),
+    (("trajectory_jet", "_ramp_rows", (_A1, "f8", "f8", "f8", _A1, "i8", _A2, _I1)),),
+    (("trajectory_jet", "_straight_kernel",
+      (_A1, "f8", "f8", "f8", "f8", "f8", _A1, _A1, _A1, "i8", _A2, _I1)),
+     ("trajectory_jet", "_flee_kernel", (_A1, "f8", "f8", _A1, _A1, _A1, _A1, "i8", _A2, _I1))),
+    (("trajectory_jet", "_bump_kernel", (_A3, _A1, "f8", "f8", "f8", "f8", _A1, _A1, _A2, _I1)),
+     ("trajectory_jet", "_leibniz_kernel", (_A3, _A3, _A2, _A1, _A2))),
+    (("planner_kernels", "interval_bounds_into", (_A1, _A2, _A2, _A2, _A2, _A1, _A1)),),
+    (("planner_kernels", "score_targets",
+      (_A3, "f8[:,::1]ro", _A3, _A3, _A3, _I1, _A3, _I1, _A1, _A1, "f8", "f8", _A1, _B1, _A1)),),
+    (("planner_kernels", "score_rejoin",
+      (_A3, _A3, _A3, _A1, _A3, _A3, _I1, _A2, "f8[:,::1]ro", _A1, _A1, "f8", "f8", _A1, _B1, _A1)),),
+    (("planner_kernels", "straight_warp_rows_into",
+      ("f8[::1]ro", _A1, _A1, _A3, _I1, _A1, _A1, "f8", "f8", "f8", "f8", "f8", _A1, _A1, _A1, _A3,
+       _A3, _A3)),),
+    (("smooth_kernels", "integral_into", (_A1, _A1, _A1)),
+     ("smooth_kernels", "integral_diff_into", (_A1, _A1, _A1, _A1)),
+     ("smooth_kernels", "ramp_diff_into", (_A1, _A1, _A1, "i8", _A1)),
+     ("smooth_kernels", "smoothstep_into", (_A1, _A1, "i8", _A1))),
+    (("planner_kernels", "hermite_basis_into", (_A1, _A2, _I1, _A2)),),
+)
+
+
+def argtypes(names: tuple[str, ...]) -> tuple:
+    """numba types of the short names, as a tuple: the key lazy dispatch caches a kernel under."""
+    from numba import types
+
+    scalars = {"f8": types.float64, "i8": types.int64, "b1": types.boolean}
+
+    def one(name: str):
+        if name in scalars:
+            return scalars[name]
+        base, _, dims = name.partition("[")
+        readonly = dims.endswith("ro")
+        ndim = dims.count(",") + 1
+        if base not in scalars or dims.removesuffix("ro") != ":," * (ndim - 1) + "::1]":
+            raise ValueError(f"unknown argument type name {name!r}")
+        return types.Array(scalars[base], ndim, "C", readonly=readonly)
+
+    return tuple(one(n) for n in names)
+
+
+def _dispatcher(module: str, name: str):
+    return getattr(importlib.import_module(f"{__package__}.{module}"), name)
+
+
+def _dispatchers_ok() -> bool:
+    from ._jit import HAVE_NUMBA
+
+    if not HAVE_NUMBA:
+        return False
+    from numba.core.dispatcher import Dispatcher
+
+    return isinstance(_dispatcher(*GROUPS[0][0][:2]), Dispatcher)
+
+
+def _cached(module: str, name: str, names: tuple[str, ...]) -> bool:
+    """numba's own cache lookup without loading: the index holds this signature's key, fresh."""
+    d = _dispatcher(module, name)
+    cache = d._cache
+    key = cache._index_key(argtypes(names), d.targetctx.codegen())
+    return key in cache._cache_file._load_index()
+
+
+def cold_groups() -> list[int]:
+    """Indices of the groups with a kernel missing from numba's cache (all of them if in doubt)."""
+    return [i for i, group in enumerate(GROUPS) if not all(_cached(*k) for k in group)]
+
+
+def compile_group(i: int) -> None:
+    """Compile (or load) group i's kernels for their listed signatures, into numba's cache."""
+    for module, name, names in GROUPS[i]:
+        _dispatcher(module, name).compile(argtypes(names))
+
+
+def _claim(folder: str, i: int) -> bool:
+    try:
+        os.close(os.open(os.path.join(folder, f"group-{i}"), os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+    except FileExistsError:
+        return False
+    return True
+
+
+def _work(folder: str, todo: list[int], parent_alive=lambda: True) -> None:
+    for i in todo:
+        if not parent_alive():
+            return
+        if _claim(folder, i):
+            try:
+                compile_group(i)
+            except Exception:  # noqa: BLE001 - e.g. a kernel whose types changed: its first call
+                pass  # compiles it lazily and reports any real error there
+
+
+@dataclass
+class Warm:
+    """A running warm-up: the claims folder, the groups to compile and the child compiling too."""
+
+    folder: str
+    todo: list[int]
+    child: subprocess.Popen
+
+
+def _writable(path: str) -> bool:
+    """numba's own test of a cache folder (its locators write a temporary file there)."""
+    try:
+        tempfile.TemporaryFile(dir=path).close()
+    except OSError:
+        return False
+    return True
+
+
+def start(only: list[int] | None = None) -> Warm | None:
+    """Spawn the child if the cache is cold (else None, having cost a few ms of index reads);
+    `only` restricts the warm-up to those groups (for tests)."""
+    if os.environ.get("EBCA_JIT_WARM", "1") == "0":
+        return None
+    try:
+        if not _dispatchers_ok():
+            return None
+        todo = [i for i in cold_groups() if only is None or i in only]
+        if not todo or not _writable(_dispatcher(*GROUPS[0][0][:2])._cache.cache_path):
+            return None
+        folder = tempfile.mkdtemp(prefix="ebca-jit-warm-")
+        env = dict(os.environ, EBCA_JIT_WARM="0", PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
+        child = subprocess.Popen(
+            [sys.executable, "-m", f"{__package__}.jit_warm", folder, str(os.getpid()), __file__,
+             ",".join(map(str, todo))],
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    except Exception:  # noqa: BLE001 - a warm-up that cannot start leaves the lazy compile to work
+        return None
+    return Warm(folder, todo, child)
+
+
+def finish(warm: Warm | None) -> None:
+    """Compile the groups the child has not claimed, then wait for the child (killed if it hangs)."""
+    if warm is None:
+        return
+    try:
+        _work(warm.folder, warm.todo)
+        warm.child.wait(timeout=_CHILD_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        pass
+    finally:
+        cancel(warm)
+
+
+def cancel(warm: Warm | None) -> None:
+    """Stop the child (if still running) and remove the claims: for a command that fails early."""
+    if warm is None:
+        return
+    try:
+        if warm.child.poll() is None:
+            warm.child.kill()
+            warm.child.wait()
+    finally:
+        for name in os.listdir(warm.folder):
+            os.unlink(os.path.join(warm.folder, name))
+        os.rmdir(warm.folder)
+
+
+def _child(argv: list[str]) -> int:
+    folder, parent, expected_file, todo = argv
+    if os.path.realpath(expected_file) != os.path.realpath(__file__):
+        return 3  # another copy of ebca on this interpreter's path: its cache would not be ours
+    _work(folder, [int(i) for i in todo.split(",")], lambda: os.getppid() == int(parent))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_child(sys.argv[1:]))
