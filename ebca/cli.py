@@ -193,6 +193,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
         spec = _load(args.spec, args.method)
         out = _prepare_run_folder(args.out) if args.out else None
+        jit_warm.preload_outputs(warm, plots=out is not None and not args.no_plots)
     except BaseException:
         jit_warm.cancel(warm)
         raise

@@ -29,7 +29,8 @@ import sys
 import tempfile
 from dataclasses import dataclass
 
-__all__ = ["GROUPS", "Warm", "cold_groups", "compile_group", "start", "finish", "cancel", "argtypes"]
+__all__ = ["GROUPS", "Warm", "cold_groups", "compile_group", "start", "preload_outputs", "finish", "cancel",
+           "argtypes"]
 
 _CHILD_TIMEOUT_S = 300.0
 
@@ -181,6 +182,17 @@ def start(only: list[int] | None = None) -> Warm | None:
     except Exception:  # noqa: BLE001 - a warm-up that cannot start leaves the lazy compile to work
         return None
     return Warm(folder, todo, child)
+
+
+def preload_outputs(warm: Warm | None, *, plots: bool) -> None:
+    """On a cold cache, import what the run's outputs import later (matplotlib: ~1 s of CPU, and
+    scipy.optimize) before compiling: the child then claims more kernels, so about half of this
+    time comes off the first use. Nothing when warm (the imports stay where they were)."""
+    if warm is None:
+        return
+    importlib.import_module("scipy.optimize")
+    if plots:
+        importlib.import_module(f"{__package__}.plots")
 
 
 def finish(warm: Warm | None) -> None:
