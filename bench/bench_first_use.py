@@ -66,7 +66,7 @@ def one(serial: bool) -> None:
     def timed_finish(warm):
         marks["finish"] = _cpu()
         if warm is not None:
-            jit_warm._work(warm.folder, warm.todo)
+            jit_warm._work(warm.folder, warm.todo, warm.quad)
         marks["waits"] = _cpu()
         finish(warm)
         marks["waited"] = _cpu()
@@ -74,9 +74,9 @@ def one(serial: bool) -> None:
     mine: list[int] = []
     compile_group = jit_warm.compile_group
 
-    def timed_compile_group(i):
+    def timed_compile_group(i, quad=False):
         mine.append(i)
-        compile_group(i)
+        compile_group(i, quad)
 
     jit_warm.start, jit_warm.finish, jit_warm.compile_group = timed_start, timed_finish, timed_compile_group
     import ebca.cli

@@ -186,8 +186,10 @@ def _print_summary(summary, elapsed_s: float, out_dir: Path | None,
 def cmd_simulate(args: argparse.Namespace) -> int:
     from ebca.model import jit_warm
 
-    warm = jit_warm.start()  # a cold numba cache: a child compiles half the kernels meanwhile
+    warm = None
     try:
+        # a cold numba cache: a child process compiles half of the kernels meanwhile
+        warm = jit_warm.start(quad=jit_warm.uses_quadrotor(resolve_spec_path(args.spec)))
         from ebca.model.outputs import summarize, write_outputs
         from ebca.model.simulator import simulate
 

@@ -29,8 +29,8 @@ import sys
 import tempfile
 from dataclasses import dataclass
 
-__all__ = ["GROUPS", "Warm", "cold_groups", "compile_group", "start", "preload_outputs", "finish", "cancel",
-           "argtypes"]
+__all__ = ["GROUPS", "QUAD_GROUPS", "groups", "uses_quadrotor", "Warm", "cold_groups", "compile_group",
+           "start", "preload_outputs", "finish", "cancel", "argtypes"]
 
 _CHILD_TIMEOUT_S = 300.0
 
@@ -71,6 +71,19 @@ GROUPS: tuple[tuple[tuple[str, str, tuple[str, ...]], ...], ...] = (
      ("smooth_kernels", "smoothstep_into", (_A1, _A1, "i8", _A1))),
     (("planner_kernels", "hermite_basis_into", (_A1, _A2, _I1, _A2)),),
 )
+# A quadrotor spec (paper-3-quad) dispatches all of the above with the same types, and these.
+QUAD_GROUPS: tuple[tuple[tuple[str, str, tuple[str, ...]], ...], ...] = (
+    (("controller", "fly_kernel", (_A1, "f8", "i8", _A2, _A1, _A1, _A2, "f8", "f8", "f8")),),
+    (("flatness", "flat_kernel", (_A2, _A2, _A2, "f8[::1]ro", "f8", "f8[:,::1]ro")),),
+    (("reference_filter", "_window_sums", (_A1, _A1, _A2, _A2, _A2, _I1, "i8", "f8", "f8", "i8", _A2)),),
+    (("quadrotor", "_gauss_markov", (_A2, _A1, _A1, _A2)),),
+)
+
+
+def groups(quad: bool = False) -> tuple:
+    """The groups a spec's run dispatches: the point-mass path's, with a quadrotor's after the
+    largest three (so that the claims stay about largest first)."""
+    return GROUPS[:3] + QUAD_GROUPS + GROUPS[3:] if quad else GROUPS
 
 
 def argtypes(names: tuple[str, ...]) -> tuple:
@@ -114,15 +127,29 @@ def _cached(module: str, name: str, names: tuple[str, ...]) -> bool:
     return key in cache._cache_file._load_index()
 
 
-def cold_groups() -> list[int]:
-    """Indices of the groups with a kernel missing from numba's cache (all of them if in doubt)."""
-    return [i for i, group in enumerate(GROUPS) if not all(_cached(*k) for k in group)]
+def cold_groups(quad: bool = False) -> list[int]:
+    """Indices (into `groups(quad)`) of the groups with a kernel missing from numba's cache."""
+    return [i for i, group in enumerate(groups(quad)) if not all(_cached(*k) for k in group)]
 
 
-def compile_group(i: int) -> None:
+def compile_group(i: int, quad: bool = False) -> None:
     """Compile (or load) group i's kernels for their listed signatures, into numba's cache."""
-    for module, name, names in GROUPS[i]:
+    for module, name, names in groups(quad)[i]:
         _dispatcher(module, name).compile(argtypes(names))
+
+
+def uses_quadrotor(spec_path) -> bool:
+    """Whether a spec file names a quadrotor vehicle (read as TOML; False if it cannot be read:
+    the spec's own loading reports any error)."""
+    import tomllib
+
+    try:
+        with open(spec_path, "rb") as f:
+            doc = tomllib.load(f)
+    except (OSError, tomllib.TOMLDecodeError):
+        return False
+    return any(isinstance(doc.get(side), dict) and doc[side].get("vehicle") == "quadrotor"
+               for side in ("follower", "leader"))
 
 
 def _claim(folder: str, i: int) -> bool:
@@ -133,13 +160,13 @@ def _claim(folder: str, i: int) -> bool:
     return True
 
 
-def _work(folder: str, todo: list[int], parent_alive=lambda: True) -> None:
+def _work(folder: str, todo: list[int], quad: bool, parent_alive=lambda: True) -> None:
     for i in todo:
         if not parent_alive():
             return
         if _claim(folder, i):
             try:
-                compile_group(i)
+                compile_group(i, quad)
             except Exception:  # noqa: BLE001 - e.g. a kernel whose types changed: its first call
                 pass  # compiles it lazily and reports any real error there
 
@@ -150,6 +177,7 @@ class Warm:
 
     folder: str
     todo: list[int]
+    quad: bool
     child: subprocess.Popen
 
 
@@ -162,26 +190,26 @@ def _writable(path: str) -> bool:
     return True
 
 
-def start(only: list[int] | None = None) -> Warm | None:
+def start(quad: bool = False, only: list[int] | None = None) -> Warm | None:
     """Spawn the child if the cache is cold (else None, having cost a few ms of index reads);
-    `only` restricts the warm-up to those groups (for tests)."""
+    `quad` adds a quadrotor's kernels, `only` restricts the warm-up to those groups (for tests)."""
     if os.environ.get("EBCA_JIT_WARM", "1") == "0":
         return None
     try:
         if not _dispatchers_ok():
             return None
-        todo = [i for i in cold_groups() if only is None or i in only]
+        todo = [i for i in cold_groups(quad) if only is None or i in only]
         if not todo or not _writable(_dispatcher(*GROUPS[0][0][:2])._cache.cache_path):
             return None
         folder = tempfile.mkdtemp(prefix="ebca-jit-warm-")
         env = dict(os.environ, EBCA_JIT_WARM="0", PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
         child = subprocess.Popen(
             [sys.executable, "-m", f"{__package__}.jit_warm", folder, str(os.getpid()), __file__,
-             ",".join(map(str, todo))],
+             ",".join(map(str, todo)), "quad" if quad else "point"],
             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     except Exception:  # noqa: BLE001 - a warm-up that cannot start leaves the lazy compile to work
         return None
-    return Warm(folder, todo, child)
+    return Warm(folder, todo, quad, child)
 
 
 def preload_outputs(warm: Warm | None, *, plots: bool) -> None:
@@ -200,7 +228,7 @@ def finish(warm: Warm | None) -> None:
     if warm is None:
         return
     try:
-        _work(warm.folder, warm.todo)
+        _work(warm.folder, warm.todo, warm.quad)
         warm.child.wait(timeout=_CHILD_TIMEOUT_S)
     except subprocess.TimeoutExpired:
         pass
@@ -223,10 +251,10 @@ def cancel(warm: Warm | None) -> None:
 
 
 def _child(argv: list[str]) -> int:
-    folder, parent, expected_file, todo = argv
+    folder, parent, expected_file, todo, kind = argv
     if os.path.realpath(expected_file) != os.path.realpath(__file__):
         return 3  # another copy of ebca on this interpreter's path: its cache would not be ours
-    _work(folder, [int(i) for i in todo.split(",")], lambda: os.getppid() == int(parent))
+    _work(folder, [int(i) for i in todo.split(",")], kind == "quad", lambda: os.getppid() == int(parent))
     return 0
 
 

@@ -424,7 +424,8 @@ from ebca.spec import SCENARIOS
 from numba.core.dispatcher import Dispatcher
 jit_warm._dispatchers_ok(), jit_warm.cold_groups()  # imports every kernel module
 import importlib
-mods = ("compiled_crossing", "trajectory_jet", "planner_kernels", "smooth_kernels", "plan_limits", "planner")
+mods = ("compiled_crossing", "trajectory_jet", "planner_kernels", "smooth_kernels", "controller", "flatness",
+        "quadrotor", "reference_filter")
 disp = {f"{m}.{n}": d for m in mods for n, d in vars(importlib.import_module("ebca.model." + m)).items()
         if isinstance(d, Dispatcher)}
 def snapshot():
@@ -432,28 +433,38 @@ def snapshot():
 """
 
 
-def test_the_warm_list_is_what_a_paper_3_run_dispatches():
-    """Every listed (kernel, types) is dispatched by `simulate paper-3` (a fresh process that
+@pytest.mark.parametrize("name", ["paper-3", "paper-3-quad"])
+def test_the_warm_list_is_what_a_run_dispatches(name):
+    """Every listed (kernel, types) is dispatched by `simulate NAME` (a fresh process that
     compiles lazily then holds it), and after compiling the list a run dispatches nothing new: a
     kernel whose call types changed, or a new kernel, fails here, not silently on a first use."""
-    lazy = _python(_RUN_PAPER_3 + """
-simulate(load_spec(SCENARIOS / "paper-3.toml"))
-print(json.dumps([f"{m}.{n}" for g in jit_warm.GROUPS for m, n, t in g
+    quad = name.endswith("quad")
+    lazy = _python(_RUN_PAPER_3 + f"""
+simulate(load_spec(SCENARIOS / "{name}.toml"))
+print(json.dumps([f"{{m}}.{{n}}" for g in jit_warm.groups({quad}) for m, n, t in g
                   if jit_warm.argtypes(t) not in jit_warm._dispatcher(m, n).overloads]))
 """)
-    assert json.loads(lazy) == [], "listed but not dispatched by paper-3 with these types"
-    listed = _python(_RUN_PAPER_3 + """
-for i in range(len(jit_warm.GROUPS)):
-    jit_warm.compile_group(i)
+    assert json.loads(lazy) == [], "listed but not dispatched by the run with these types"
+    listed = _python(_RUN_PAPER_3 + f"""
+for i in range(len(jit_warm.groups({quad}))):
+    jit_warm.compile_group(i, {quad})
 before = snapshot()
-simulate(load_spec(SCENARIOS / "paper-3.toml"))
+simulate(load_spec(SCENARIOS / "{name}.toml"))
 after = snapshot()
-print(json.dumps({"new": {k: v for k, v in after.items() if v != before[k]},
-                  "cold": jit_warm.cold_groups(), "start": repr(jit_warm.start())}))
+print(json.dumps({{"new": {{k: v for k, v in after.items() if v != before[k]}},
+                  "cold": jit_warm.cold_groups({quad}), "start": repr(jit_warm.start({quad}))}}))
 """)
     got = json.loads(listed)
-    assert got["new"] == {}, "dispatched by paper-3 but missing from jit_warm.GROUPS"
+    assert got["new"] == {}, "dispatched by the run but missing from jit_warm's groups"
     assert got["cold"] == [] and got["start"] == "None"  # warm: no child
+    assert jit_warm_uses_quadrotor(name) == quad
+
+
+def jit_warm_uses_quadrotor(name: str) -> bool:
+    from ebca.model import jit_warm
+    from ebca.spec import SCENARIOS
+
+    return jit_warm.uses_quadrotor(SCENARIOS / f"{name}.toml")
 
 
 def test_parallel_warm_up_fills_an_empty_cache_and_leaves_no_process(tmp_path):
@@ -469,7 +480,7 @@ herm = next(i for i, g in enumerate(jit_warm.GROUPS) if g[0][1] == "hermite_basi
 smooth = next(i for i, g in enumerate(jit_warm.GROUPS) if g[0][0] == "smooth_kernels")
 folder = tempfile.mkdtemp()
 rc = subprocess.run([sys.executable, "-m", "ebca.model.jit_warm", folder, str(os.getpid()),
-                     jit_warm.__file__, str(herm)]).returncode
+                     jit_warm.__file__, str(herm), "point"]).returncode
 child_cached = herm not in jit_warm.cold_groups()
 warm = jit_warm.start(only=[smooth, herm])
 todo = warm.todo
@@ -503,8 +514,8 @@ def test_warm_up_stands_aside(monkeypatch, tmp_path):
     monkeypatch.setattr(jit_warm, "cold_groups", lambda: [])
     monkeypatch.setattr(jit_warm, "_writable", lambda path: True)
     assert jit_warm.start() is None
-    assert jit_warm._child([str(tmp_path), "1", jit_warm.__file__, "0"]) == 0  # pid 1 is not our parent
-    assert jit_warm._child([str(tmp_path), str(os.getppid()), str(tmp_path / "x.py"), "0"]) == 3
+    assert jit_warm._child([str(tmp_path), "1", jit_warm.__file__, "0", "point"]) == 0  # not our parent
+    assert jit_warm._child([str(tmp_path), str(os.getppid()), str(tmp_path / "x.py"), "0", "quad"]) == 3
     assert list(tmp_path.iterdir()) == []
     with pytest.raises(ValueError, match="unknown argument type"):
         jit_warm.argtypes(("f8[:,:]",))
