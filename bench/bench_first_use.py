@@ -1,11 +1,12 @@
 """A first use's time: cold runs (empty numba and table caches) beside warm ones, and the compiles.
 
-Default: `ebca simulate paper-3 --quiet --out DIR` run REPEAT times (3) on empty caches with the
-parallel warm-up (model/jit_warm.py) and as many times without it (EBCA_JIT_WARM=0), alternating, then
-REPEAT times warm; each run in a fresh process (this script with --one), printing its wall time, the
-CPU of the main process and of the warm-up child (user + sys), the load average at its start and
-the wall time the same CPU would take on two otherwise idle cores: max(main's CPU up to its wait for
-the child, main's CPU when it spawned the child + the child's CPU) + main's CPU after the wait.
+Default: `ebca simulate paper-3 --quiet --out DIR` (or --spec NAME) run REPEAT times (3) on empty
+caches with the parallel warm-up (model/jit_warm.py) and as many times without it
+(EBCA_JIT_WARM=0), alternating, then REPEAT times warm; each run in a fresh process (this script
+with --one), printing its wall time, the CPU of the main process and of the warm-up child (user +
+sys), the load average at its start and the wall time the same CPU would take on two otherwise idle
+cores: max(main's CPU up to its wait for the child, main's CPU when it spawned the child + the
+child's CPU) + main's CPU after the wait.
 On a loaded machine the measured wall is longer by about the load; that estimate is not.
 
 --compiles [ARGS...]: one cold run in this process without the warm-up, listening to numba's
@@ -13,7 +14,7 @@ On a loaded machine the measured wall is longer by about the load; that estimate
 the way (a kernel's callees compile inside its type inference), as thread CPU seconds, with the
 number of specialisations. Prints nothing it did not measure; asserts nothing.
 
-Run: python bench/bench_first_use.py [--repeat N]
+Run: python bench/bench_first_use.py [--repeat N] [--spec paper-3-quad]
      python bench/bench_first_use.py --compiles [simulate paper-3-quad --out /tmp/q]
 """
 
@@ -48,8 +49,8 @@ def _child_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def one(serial: bool) -> None:
-    """One `ebca simulate paper-3` in this process; prints a JSON line of its times."""
+def one(serial: bool, name: str) -> None:
+    """One `ebca simulate NAME` in this process; prints a JSON line of its times."""
     _cold_env(serial)
     load = os.getloadavg()[0]
     w0 = time.perf_counter()
@@ -81,7 +82,7 @@ def one(serial: bool) -> None:
     jit_warm.start, jit_warm.finish, jit_warm.compile_group = timed_start, timed_finish, timed_compile_group
     import ebca.cli
 
-    ebca.cli.main(["simulate", "paper-3", "--quiet", "--out", tempfile.mkdtemp(prefix="ebca-out-")])
+    ebca.cli.main(["simulate", name, "--quiet", "--out", tempfile.mkdtemp(prefix="ebca-out-")])
     wall, cpu, child = time.perf_counter() - w0, _cpu(), _child_cpu()
     idle = max(marks["waits"], marks["spawned"] + child) + (cpu - marks["waited"]) if child else cpu
     print(json.dumps({"wall_s": wall, "main_cpu_s": cpu, "child_cpu_s": child, "load": load,
@@ -90,17 +91,17 @@ def one(serial: bool) -> None:
                       **{f"main_cpu_{k}_s": v for k, v in marks.items()}}))
 
 
-def bench(repeat: int) -> None:
+def bench(repeat: int, name: str) -> None:
     rows = []
     env = dict(os.environ)
     for i in range(2 * repeat):
         serial = i % 2 == 1
         env = dict(os.environ, BENCH_NUMBA_CACHE_DIR=tempfile.mkdtemp(prefix="ebca-numba-"),
                    BENCH_EBCA_CACHE_DIR=tempfile.mkdtemp(prefix="ebca-tables-"))
-        rows.append(("cold, serial" if serial else "cold, parallel", _run(serial, env)))
+        rows.append(("cold, serial" if serial else "cold, parallel", _run(serial, env, name)))
     for _ in range(repeat):  # on the caches the last cold run filled
-        rows.append(("warm", _run(False, env)))
-    print("ebca simulate paper-3 --quiet --out DIR, each in a fresh process "
+        rows.append(("warm", _run(False, env, name)))
+    print(f"ebca simulate {name} --quiet --out DIR, each in a fresh process "
           "(CPU = user + sys; idle = the same CPU on 2 idle cores):")
     for kind, r in rows:
         print(f"  {kind:15s} {r['wall_s']:6.1f} s wall at load {r['load']:4.1f}; "
@@ -108,8 +109,8 @@ def bench(repeat: int) -> None:
               f"idle {r['idle_2core_s']:5.1f} s")
 
 
-def _run(serial: bool, env: dict) -> dict:
-    argv = [sys.executable, __file__, "--one"] + (["--serial"] if serial else [])
+def _run(serial: bool, env: dict, name: str) -> dict:
+    argv = [sys.executable, __file__, "--one", "--spec", name] + (["--serial"] if serial else [])
     out = subprocess.run(argv, env=env, capture_output=True, text=True, check=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
@@ -166,13 +167,13 @@ def compiles(argv: list[str]) -> None:
 
 
 def main(argv: list[str]) -> None:
+    name = argv[argv.index("--spec") + 1] if "--spec" in argv else "paper-3"
     if argv[:1] == ["--one"]:
-        one(serial="--serial" in argv)
+        one("--serial" in argv, name)
     elif argv[:1] == ["--compiles"]:
         compiles(argv[1:])
     else:
-        repeat = int(argv[argv.index("--repeat") + 1]) if "--repeat" in argv else 3
-        bench(repeat)
+        bench(int(argv[argv.index("--repeat") + 1]) if "--repeat" in argv else 3, name)
 
 
 if __name__ == "__main__":

@@ -11,13 +11,16 @@ Why this cannot change a number: each kernel is compiled with the argument types
 dispatch would give it (`tuple` of types, the same cache key), by the same numba, from the same
 source; which process compiled it only decides who writes the cache file. Why the cache stays whole:
 each function has its own index and data files, numba writes each by a temporary file and
-os.replace, and a group's kernels (with the callees only they use) are compiled by one process.
+os.replace, and a group is compiled by one process (a callee that two groups share may be compiled by
+both, which writes the same key twice). A quadrotor spec adds `QUAD_GROUPS`.
 
 When it does nothing: numba missing or its JIT disabled, `EBCA_JIT_WARM=0`, a cache folder that
 cannot be written, or every listed kernel already cached (the check reads numba's index files:
-a few milliseconds). The child exits when its parent is gone, and the parent kills it if it is
-still running when the parent stops waiting (an error, or `_CHILD_TIMEOUT_S`). A kernel the child
-did not compile is compiled lazily by the main process as before, so a failed child costs time only.
+a few milliseconds, through numba's private cache objects: if a numba version changes them, the
+check raises and `start` returns None). The child exits when its parent is gone, and the parent
+kills it if it is still running when the parent stops waiting (an error, or `_CHILD_TIMEOUT_S`). A
+kernel the child did not compile is compiled lazily by the main process as before, so a failed
+child costs time only.
 """
 
 from __future__ import annotations
