@@ -272,6 +272,20 @@ def _print_tracking_error(console, certs) -> None:
                   highlight=False, soft_wrap=True)
 
 
+def _jit_warm():
+    from ebca.model import jit_warm
+
+    return jit_warm
+
+
+def _start_check_warm_up(args: argparse.Namespace):
+    """On a cold numba cache, a child compiles the kernels while the obligations are discharged, so
+    the local sweep workers do not each compile them all (none for --no-sweep or a remote cluster)."""
+    if args.no_sweep or args.scheduler:
+        return None
+    return _jit_warm().start(quad=_jit_warm().uses_quadrotor(resolve_spec_path(args.spec)))
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     import json
 
@@ -295,10 +309,16 @@ def cmd_check(args: argparse.Namespace) -> int:
     budgeted = None if args.grid or args.no_sweep else _budget_grid(args, spec, overrides)
     json_path = _check_outputs(args)
     console = Console()
-    net = build_network(spec, overrides)
-    certs = discharge_all(spec, net)
-    grid = Grid.quick() if args.grid == "quick" else Grid.full()
-    n_runs = budgeted.runs if budgeted else len(adversaries(spec, grid))
+    warm = _start_check_warm_up(args)
+    try:
+        net = build_network(spec, overrides)
+        certs = discharge_all(spec, net)
+        grid = Grid.quick() if args.grid == "quick" else Grid.full()
+        n_runs = budgeted.runs if budgeted else len(adversaries(spec, grid))
+    except BaseException:
+        _jit_warm().cancel(warm)
+        raise
+    _jit_warm().finish(warm)  # the sweep's workers then load every kernel from numba's cache
     result = None
     if not args.no_sweep:
         if args.grid == "full":
