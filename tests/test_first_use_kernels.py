@@ -519,3 +519,14 @@ def test_warm_up_stands_aside(monkeypatch, tmp_path):
     assert list(tmp_path.iterdir()) == []
     with pytest.raises(ValueError, match="unknown argument type"):
         jit_warm.argtypes(("f8[:,:]",))
+    import argparse
+
+    from ebca import cli
+
+    monkeypatch.setattr(jit_warm, "start", lambda **kw: pytest.fail("no warm-up without a local sweep"))
+    for no_sweep, scheduler in ((True, None), (False, "tcp://127.0.0.1:1")):
+        args = argparse.Namespace(no_sweep=no_sweep, scheduler=scheduler, spec="paper-3")
+        assert cli._start_check_warm_up(args) is None
+    assert jit_warm.uses_quadrotor(tmp_path / "missing.toml") is False
+    (tmp_path / "bad.toml").write_text("[follower\n")
+    assert jit_warm.uses_quadrotor(tmp_path / "bad.toml") is False
