@@ -4,6 +4,10 @@
 holds them): for the small helpers that every caller reaches with its own literal or readonly
 argument types, which numba would otherwise compile once per caller's types (first use pays each).
 
+Where numba finds no folder it can write a cache to (NUMBA_CACHE_DIR, the source's __pycache__ and
+the user's cache folder all unwritable), numba would refuse `cache=True` at import; the kernels are
+then compiled without a cache (the same code: every process compiles them again), with one warning.
+
 The quadrotor's inner loops (integration, controller, flatness per sample) are written
 on plain floats so that both paths compute the same numbers; numba only makes them fast.
 """
@@ -13,11 +17,27 @@ from __future__ import annotations
 try:  # pragma: no cover - the import path depends on the installation
     from numba import njit as _njit
 
+    _uncached: list[str] = []  # the kernels numba could not cache (warned about once)
+
+    def _cached_or_not(fn, *sigs):
+        try:
+            return _njit(*sigs, cache=True, nogil=True)(fn)
+        except RuntimeError as e:  # numba: "cannot cache function ...: no locator available ..."
+            if "no locator available" not in str(e):
+                raise
+            if not _uncached:
+                import warnings
+
+                warnings.warn(f"ebca: numba can write no cache ({e}); its kernels compile in every process",
+                              RuntimeWarning, stacklevel=3)
+            _uncached.append(fn.__qualname__)
+            return _njit(*sigs, nogil=True)(fn)
+
     def njit(fn):
-        return _njit(cache=True, nogil=True)(fn)
+        return _cached_or_not(fn)
 
     def njit_typed(*signatures):
-        return _njit(list(signatures), cache=True, nogil=True)
+        return lambda fn: _cached_or_not(fn, list(signatures))
 
     HAVE_NUMBA = True
 except ImportError:  # pragma: no cover

@@ -14,19 +14,28 @@ each function has its own index and data files, numba writes each by a temporary
 os.replace, and a group is compiled by one process (a callee that two groups share may be compiled by
 both, which writes the same key twice). A quadrotor spec adds `QUAD_GROUPS`.
 
-When it does nothing: numba missing or its JIT disabled, `EBCA_JIT_WARM=0`, a cache folder that
-cannot be written, or every listed kernel already cached (the check reads numba's index files:
-a few milliseconds, through numba's private cache objects: if a numba version changes them, the
-check raises and `start` returns None). The child exits when its parent is gone, and the parent
-kills it if it is still running when the parent stops waiting (an error, or `_CHILD_TIMEOUT_S`). A
-kernel the child did not compile is compiled lazily by the main process as before, so a failed
-child costs time only.
+When it does nothing: numba missing, its JIT disabled (`NUMBA_DISABLE_JIT=1`) or its cache
+disabled (no locator could write one: model/_jit.py then compiles without a cache), `EBCA_JIT_WARM=0`,
+a cache folder that cannot be written, or every listed kernel already cached (the check reads numba's
+index files: a few milliseconds, through numba's private cache objects: if a numba version changes
+them, the check raises and `start` returns None). Then the kernels compile lazily in the one process,
+as without this module, and nothing is printed.
+
+No process or claim is left behind: the claims live in a new temporary folder per run, so a claim
+of a killed child (or of a killed run) cannot block a later run; the group it held is compiled
+lazily by the main process. The child dies with its parent (Linux PR_SET_PDEATHSIG, and a check of
+its parent between groups elsewhere) and then removes the claims folder; the parent kills the child
+and removes the folder on any error or Ctrl-C before or while waiting (`cancel`), or after
+`_CHILD_TIMEOUT_S`. A kernel the child did not compile is compiled lazily by the main process as
+before, so a failed child costs time only.
 """
 
 from __future__ import annotations
 
 import importlib
 import os
+import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -113,19 +122,24 @@ def _dispatcher(module: str, name: str):
 
 
 def _dispatchers_ok() -> bool:
+    """numba compiles these kernels and caches them (not NUMBA_DISABLE_JIT, not a cache-less njit)."""
     from ._jit import HAVE_NUMBA
 
     if not HAVE_NUMBA:
         return False
+    from numba.core.caching import NullCache
     from numba.core.dispatcher import Dispatcher
 
-    return isinstance(_dispatcher(*GROUPS[0][0][:2]), Dispatcher)
+    d = _dispatcher(*GROUPS[0][0][:2])
+    return isinstance(d, Dispatcher) and not isinstance(d._cache, NullCache)
 
 
 def _cached(module: str, name: str, names: tuple[str, ...]) -> bool:
     """numba's own cache lookup without loading: the index holds this signature's key, fresh."""
     d = _dispatcher(module, name)
     cache = d._cache
+    if not hasattr(cache, "_cache_file"):  # numba's NullCache: compiled without a cache
+        return False
     key = cache._index_key(argtypes(names), d.targetctx.codegen())
     return key in cache._cache_file._load_index()
 
@@ -156,9 +170,10 @@ def uses_quadrotor(spec_path) -> bool:
 
 
 def _claim(folder: str, i: int) -> bool:
+    """Whether this process took group i (False if the other did, or the folder is gone)."""
     try:
         os.close(os.open(os.path.join(folder, f"group-{i}"), os.O_CREAT | os.O_EXCL | os.O_WRONLY))
-    except FileExistsError:
+    except OSError:  # FileExistsError: claimed; FileNotFoundError: the run was cancelled
         return False
     return True
 
@@ -204,14 +219,20 @@ def start(quad: bool = False, only: list[int] | None = None) -> Warm | None:
         todo = [i for i in cold_groups(quad) if only is None or i in only]
         if not todo or not _writable(_dispatcher(*GROUPS[0][0][:2])._cache.cache_path):
             return None
-        folder = tempfile.mkdtemp(prefix="ebca-jit-warm-")
+    except Exception:  # noqa: BLE001 - a warm-up that cannot start leaves the lazy compile to work
+        return None
+    folder = tempfile.mkdtemp(prefix="ebca-jit-warm-")
+    try:
         env = dict(os.environ, EBCA_JIT_WARM="0", PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
         child = subprocess.Popen(
             [sys.executable, "-m", f"{__package__}.jit_warm", folder, str(os.getpid()), __file__,
              ",".join(map(str, todo)), "quad" if quad else "point"],
             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
-    except Exception:  # noqa: BLE001 - a warm-up that cannot start leaves the lazy compile to work
-        return None
+    except BaseException as e:
+        shutil.rmtree(folder, ignore_errors=True)
+        if isinstance(e, Exception):
+            return None
+        raise
     return Warm(folder, todo, quad, child)
 
 
@@ -248,18 +269,49 @@ def cancel(warm: Warm | None) -> None:
             warm.child.kill()
             warm.child.wait()
     finally:
-        for name in os.listdir(warm.folder):
-            os.unlink(os.path.join(warm.folder, name))
-        os.rmdir(warm.folder)
+        shutil.rmtree(warm.folder, ignore_errors=True)  # the child may have removed it already
+
+
+_TERMINATED: list[int] = []  # the signal that stopped the child, if one did
+
+
+def _die_with_parent() -> None:
+    """Linux: SIGTERM when the parent dies, even in the middle of a compile; SIGTERM exits through
+    the `finally` clauses (numba writes each cache file by a temporary file and a rename). (The
+    signal comes when the thread that spawned the child ends: `start` is called from the CLI's
+    main thread; anywhere else a child stopped early costs time only.)"""
+
+    def stop(signum, frame):
+        _TERMINATED.append(signum)
+        raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGTERM, stop)
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass  # not Linux: the check between groups remains
 
 
 def _child(argv: list[str]) -> int:
     folder, parent, expected_file, todo, kind = argv
     if os.path.realpath(expected_file) != os.path.realpath(__file__):
         return 3  # another copy of ebca on this interpreter's path: its cache would not be ours
-    _work(folder, [int(i) for i in todo.split(",")], kind == "quad", lambda: os.getppid() == int(parent))
+
+    def parent_alive() -> bool:
+        return os.getppid() == int(parent)
+
+    try:
+        _work(folder, [int(i) for i in todo.split(",")], kind == "quad", parent_alive)
+    finally:
+        # No one else will remove the claims once the parent is gone. After SIGTERM, getppid() may
+        # still name the parent: a dying parent's last threads adopt its children for a moment.
+        if _TERMINATED or not parent_alive():
+            shutil.rmtree(folder, ignore_errors=True)
     return 0
 
 
 if __name__ == "__main__":
+    _die_with_parent()
     sys.exit(_child(sys.argv[1:]))

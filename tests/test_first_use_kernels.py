@@ -501,7 +501,7 @@ print(json.dumps({"cold0": cold0, "n": n, "rc": rc, "child_cached": child_cached
 
 def test_warm_up_stands_aside(monkeypatch, tmp_path):
     """No child when disabled, on an unwritable cache, or with nothing cold; a child whose parent
-    is gone, or that finds another copy of ebca, claims nothing."""
+    is gone, or that finds another copy of ebca, claims nothing (the former removes the claims)."""
     from ebca.model import jit_warm
 
     assert not jit_warm._writable(str(tmp_path / "missing")) and jit_warm._writable(str(tmp_path))
@@ -514,9 +514,13 @@ def test_warm_up_stands_aside(monkeypatch, tmp_path):
     monkeypatch.setattr(jit_warm, "cold_groups", lambda: [])
     monkeypatch.setattr(jit_warm, "_writable", lambda path: True)
     assert jit_warm.start() is None
-    assert jit_warm._child([str(tmp_path), "1", jit_warm.__file__, "0", "point"]) == 0  # not our parent
-    assert jit_warm._child([str(tmp_path), str(os.getppid()), str(tmp_path / "x.py"), "0", "quad"]) == 3
-    assert list(tmp_path.iterdir()) == []
+    claims = tmp_path / "claims"
+    claims.mkdir()
+    assert jit_warm._child([str(claims), "1", jit_warm.__file__, "0", "point"]) == 0  # not our parent:
+    assert not claims.exists()  # it claims nothing and removes the orphaned claims folder
+    claims.mkdir()
+    assert jit_warm._child([str(claims), str(os.getppid()), str(tmp_path / "x.py"), "0", "quad"]) == 3
+    assert list(claims.iterdir()) == []
     with pytest.raises(ValueError, match="unknown argument type"):
         jit_warm.argtypes(("f8[:,:]",))
     import argparse
@@ -530,3 +534,205 @@ def test_warm_up_stands_aside(monkeypatch, tmp_path):
     assert jit_warm.uses_quadrotor(tmp_path / "missing.toml") is False
     (tmp_path / "bad.toml").write_text("[follower\n")
     assert jit_warm.uses_quadrotor(tmp_path / "bad.toml") is False
+
+
+# ------------------------------------ the warm-up's robustness: kills, Ctrl-C, no cache, same numbers
+def _gone(pid: int) -> bool:
+    """No such process, or a zombie (reaped by whoever adopted it)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] == "Z"
+    except FileNotFoundError:
+        return True
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(entry))
+            except (FileNotFoundError, ProcessLookupError):
+                pass
+    return out
+
+
+def _wait_for(cond, timeout_s: float = 120.0) -> bool:
+    import time
+
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.05)
+    return cond()
+
+
+_linux = pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="reads /proc")
+
+
+@_linux
+def test_a_killed_child_claims_nothing_later_and_a_killed_run_leaves_nothing(tmp_path):
+    """A child killed in the middle of its group: the run finishes without it, the folder is removed,
+    and the next run (a new folder) takes the group again and caches it. A run killed by SIGKILL
+    while its child compiles: the child dies too (PR_SET_PDEATHSIG) and removes the claims."""
+    import signal
+    import subprocess
+    import sys
+
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / "numba"), "TMPDIR": str(tmp)}
+    got = json.loads(_python("""
+import json, os, signal, time
+from ebca.model import jit_warm
+herm = next(i for i, g in enumerate(jit_warm.GROUPS) if g[0][1] == "hermite_basis_into")
+warm = jit_warm.start(only=[herm])
+while not os.path.exists(os.path.join(warm.folder, f"group-{herm}")):
+    time.sleep(0.001)
+os.kill(warm.child.pid, signal.SIGKILL)
+jit_warm.finish(warm)  # main skips the claimed group; the dead child is waited for at once
+again = jit_warm.start(only=[herm])
+todo_again = again.todo if again else None
+jit_warm.finish(again)
+print(json.dumps({"rc": warm.child.returncode, "gone": not os.path.exists(warm.folder),
+                  "new_folder": again is not None and again.folder != warm.folder,
+                  "todo_again": todo_again, "herm": herm, "cold": jit_warm.cold_groups(),
+                  "left": os.listdir(os.environ["TMPDIR"])}))
+""", env=env))
+    assert got["rc"] == -signal.SIGKILL and got["gone"] and got["left"] == []
+    if got["todo_again"] is not None:  # (None: the killed child had cached the group already)
+        assert got["new_folder"] and got["todo_again"] == [got["herm"]]
+    assert got["herm"] not in got["cold"]
+
+    # the run killed: its child (compiling the largest group, the event search) goes too
+    code = """
+import os, sys, time
+from ebca.model import jit_warm
+warm = jit_warm.start(only=[0])
+print(warm.child.pid, warm.folder, flush=True)
+time.sleep(600)
+"""
+    parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True,
+                              env=dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba2"), TMPDIR=str(tmp)))
+    try:
+        pid_s, folder = parent.stdout.readline().split()
+        child = int(pid_s)
+        assert _wait_for(lambda: os.path.exists(os.path.join(folder, "group-0")))  # compiling
+        parent.kill()
+        parent.wait()
+        assert _wait_for(lambda: _gone(child)), "the child outlived its parent"
+        assert _wait_for(lambda: not os.path.exists(folder)), "the claims were left behind"
+    finally:
+        parent.kill()
+        parent.wait()
+
+
+@_linux
+def test_ctrl_c_during_a_cold_simulate_stops_the_child_and_removes_the_claims(tmp_path):
+    """SIGINT to the foreground process group (what a terminal's Ctrl-C sends) while both processes
+    compile: `ebca simulate` exits, its child is gone, no claims folder is left."""
+    import signal
+    import subprocess
+    import sys
+
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"), EBCA_CACHE_DIR=str(tmp_path / "tables"),
+               TMPDIR=str(tmp))
+    run = subprocess.Popen([sys.executable, "-m", "ebca", "simulate", "paper-3", "--quiet", "--out",
+                            str(tmp_path / "out")], env=env, start_new_session=True,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        assert _wait_for(lambda: any(os.listdir(tmp / d) for d in os.listdir(tmp)), 300), "no claim made"
+        kids = _children(run.pid)
+        assert kids, "no warm-up child"
+        os.killpg(run.pid, signal.SIGINT)
+        _, err = run.communicate(timeout=300)
+        assert run.returncode != 0 and "KeyboardInterrupt" in err
+        assert all(_wait_for(lambda k=k: _gone(k), 60) for k in kids)
+        assert _wait_for(lambda: os.listdir(tmp) == [], 60), os.listdir(tmp)
+    finally:
+        if run.poll() is None:
+            os.killpg(run.pid, signal.SIGKILL)
+            run.wait()
+
+
+def test_no_writable_cache_or_no_jit_means_no_child_and_one_warning(tmp_path):
+    """numba with no folder it can cache into (here: only the NUMBA_CACHE_DIR locator, which is a
+    file's child) compiles without a cache after one warning, and the warm-up stands aside; so it
+    does under NUMBA_DISABLE_JIT."""
+    import subprocess
+    import sys
+
+    (tmp_path / "file").write_text("")
+    code = """
+import json, warnings
+warnings.simplefilter("always")
+with warnings.catch_warnings(record=True) as caught:
+    from ebca.model import jit_warm, _jit
+    ok = jit_warm._dispatchers_ok(), jit_warm.cold_groups()  # imports every kernel module
+    import numpy as np
+    from ebca.model.smooth_kernels import smoothstep_into
+    out = np.empty(3)
+    smoothstep_into(np.array([0.0, 0.5, 1.0]), np.zeros(8) + 1.0, 0, out)
+print(json.dumps({"start": repr(jit_warm.start()), "uncached": len(getattr(_jit, "_uncached", [])),
+                  "warnings": [str(w.message) for w in caught if "no cache" in str(w.message)]}))
+"""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "file" / "sub"),
+               NUMBA_CACHE_LOCATOR_CLASSES="UserProvidedCacheLocator")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600)
+    assert done.returncode == 0, done.stderr
+    got = json.loads(done.stdout.strip().splitlines()[-1])
+    assert got["start"] == "None" and got["uncached"] > 10 and len(got["warnings"]) == 1
+    assert "compile in every process" in got["warnings"][0]
+    nojit = _python("from ebca.model import jit_warm; print(repr(jit_warm.start()))",
+                    env={"NUMBA_DISABLE_JIT": "1", "NUMBA_CACHE_DIR": str(tmp_path / "n")})
+    assert nojit == "None" and not (tmp_path / "n").exists()
+
+
+_COLD_RUN = """
+import json, sys
+from ebca.model import jit_warm
+import ebca.cli
+seen, mine = [], []
+start, compile_group = jit_warm.start, jit_warm.compile_group
+def spy_start(*a, **k):
+    warm = start(*a, **k)
+    seen.append(None if warm is None else len(warm.todo))
+    return warm
+def spy_compile(i, quad=False):
+    mine.append(i)
+    compile_group(i, quad)
+jit_warm.start, jit_warm.compile_group = spy_start, spy_compile
+rc = ebca.cli.main(["simulate", sys.argv[1], "--quiet", "--out", sys.argv[2]])
+print(json.dumps({"rc": rc, "todo": seen[0], "main_groups": mine}))
+"""
+
+
+@pytest.mark.parametrize("name", ["paper-3"])
+def test_outputs_are_byte_identical_with_and_without_the_child(tmp_path, name):
+    """A cold `simulate` compiled by both processes, the same compiled by one, and a warm run: every
+    output file (trace, events, summary, figures) byte for byte the same."""
+    import subprocess
+    import sys
+
+    def run(tag: str, cache: str, serial: bool) -> dict:
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / f"numba-{cache}"),
+                   EBCA_CACHE_DIR=str(tmp_path / f"tables-{cache}"), EBCA_JIT_WARM="0" if serial else "1")
+        done = subprocess.run([sys.executable, "-c", _COLD_RUN, name, str(tmp_path / tag)], env=env,
+                              capture_output=True, text=True, timeout=900)
+        assert done.returncode == 0, done.stderr
+        return json.loads(done.stdout.strip().splitlines()[-1])
+
+    par, ser, warm = run("parallel", "a", False), run("serial", "b", True), run("warm", "a", False)
+    assert par["rc"] == ser["rc"] == warm["rc"] == 0
+    assert par["todo"] and len(par["main_groups"]) < par["todo"], "the child compiled nothing"
+    assert ser["todo"] is None and warm["todo"] is None
+    files = sorted(p.name for p in (tmp_path / "parallel").iterdir())
+    assert files and files == sorted(p.name for p in (tmp_path / "serial").iterdir())
+    for tag in ("serial", "warm"):
+        for f in files:
+            assert (tmp_path / "parallel" / f).read_bytes() == (tmp_path / tag / f).read_bytes(), (tag, f)
