@@ -4,17 +4,21 @@ Default: `ebca simulate paper-3 --quiet --out DIR` (or --spec NAME) run REPEAT t
 caches with the parallel warm-up (model/jit_warm.py) and as many times without it
 (EBCA_JIT_WARM=0), alternating, then REPEAT times warm; each run in a fresh process (this script
 with --one), printing its wall time, the CPU of the main process and of the warm-up child (user +
-sys), the load average at its start and the wall time the same CPU would take on two otherwise idle
-cores: max(main's CPU up to its wait for the child, main's CPU when it spawned the child + the
-child's CPU) + main's CPU after the wait.
-On a loaded machine the measured wall is longer by about the load; that estimate is not.
+sys), the 1-minute load average at its start and end, and (labelled "est.") the wall time the same
+CPU would take on two otherwise idle cores: max(main's CPU up to its wait for the child, main's CPU
+when it spawned the child + the child's CPU) + main's CPU after the wait. The wall time is the
+measurement; the estimate is only a reading of the CPU times, never a substitute for it.
+On a shared machine the measured wall is longer, and the child barely shortens it: Linux shares
+the cores per session (autogroup), not per process. `--idle-below L` waits (up to --idle-wait-s,
+default 600 s) before each run until the 1-minute load average is below L, to measure at a quiet
+moment; the load is printed either way.
 
 --compiles [ARGS...]: one cold run in this process without the warm-up, listening to numba's
 "numba:compile" events: each dispatcher's compile time *exclusive* of the kernels it compiled on
 the way (a kernel's callees compile inside its type inference), as thread CPU seconds, with the
 number of specialisations. Prints nothing it did not measure; asserts nothing.
 
-Run: python bench/bench_first_use.py [--repeat N] [--spec paper-3-quad]
+Run: python bench/bench_first_use.py [--repeat N] [--spec paper-3-quad] [--idle-below 0.5]
      python bench/bench_first_use.py --compiles [simulate paper-3-quad --out /tmp/q]
 """
 
@@ -86,27 +90,38 @@ def one(serial: bool, name: str) -> None:
     wall, cpu, child = time.perf_counter() - w0, _cpu(), _child_cpu()
     idle = max(marks["waits"], marks["spawned"] + child) + (cpu - marks["waited"]) if child else cpu
     print(json.dumps({"wall_s": wall, "main_cpu_s": cpu, "child_cpu_s": child, "load": load,
+                      "load_end": os.getloadavg()[0],
                       "idle_2core_s": idle,
                       "main_groups": mine,
                       **{f"main_cpu_{k}_s": v for k, v in marks.items()}}))
 
 
-def bench(repeat: int, name: str) -> None:
+def _quiet_moment(below: float | None, wait_s: float) -> None:
+    """Wait until the 1-minute load average is below `below` (or `wait_s` has passed)."""
+    end = time.monotonic() + wait_s
+    while below is not None and os.getloadavg()[0] >= below and time.monotonic() < end:
+        time.sleep(5.0)
+
+
+def bench(repeat: int, name: str, below: float | None = None, wait_s: float = 600.0) -> None:
     rows = []
     env = dict(os.environ)
     for i in range(2 * repeat):
         serial = i % 2 == 1
         env = dict(os.environ, BENCH_NUMBA_CACHE_DIR=tempfile.mkdtemp(prefix="ebca-numba-"),
                    BENCH_EBCA_CACHE_DIR=tempfile.mkdtemp(prefix="ebca-tables-"))
+        _quiet_moment(below, wait_s)
         rows.append(("cold, serial" if serial else "cold, parallel", _run(serial, env, name)))
     for _ in range(repeat):  # on the caches the last cold run filled
+        _quiet_moment(below, wait_s)
         rows.append(("warm", _run(False, env, name)))
-    print(f"ebca simulate {name} --quiet --out DIR, each in a fresh process "
-          "(CPU = user + sys; idle = the same CPU on 2 idle cores):")
+    print(f"ebca simulate {name} --quiet --out DIR, each in a fresh process (CPU = user + sys; "
+          "load = 1-min load average at start -> end; est. = the same CPU laid on 2 idle cores, "
+          "not a measurement):")
     for kind, r in rows:
-        print(f"  {kind:15s} {r['wall_s']:6.1f} s wall at load {r['load']:4.1f}; "
+        print(f"  {kind:15s} {r['wall_s']:6.1f} s wall at load {r['load']:4.1f} -> {r['load_end']:4.1f}; "
               f"CPU main {r['main_cpu_s']:5.1f} + child {r['child_cpu_s']:4.1f} s; "
-              f"idle {r['idle_2core_s']:5.1f} s")
+              f"est. {r['idle_2core_s']:5.1f} s")
 
 
 def _run(serial: bool, env: dict, name: str) -> dict:
@@ -173,7 +188,9 @@ def main(argv: list[str]) -> None:
     elif argv[:1] == ["--compiles"]:
         compiles(argv[1:])
     else:
-        bench(int(argv[argv.index("--repeat") + 1]) if "--repeat" in argv else 3, name)
+        below = float(argv[argv.index("--idle-below") + 1]) if "--idle-below" in argv else None
+        wait_s = float(argv[argv.index("--idle-wait-s") + 1]) if "--idle-wait-s" in argv else 600.0
+        bench(int(argv[argv.index("--repeat") + 1]) if "--repeat" in argv else 3, name, below, wait_s)
 
 
 if __name__ == "__main__":
