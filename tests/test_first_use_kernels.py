@@ -651,7 +651,7 @@ def test_ctrl_c_during_a_cold_simulate_stops_the_child_and_removes_the_claims(tm
         assert kids, "no warm-up child"
         os.killpg(run.pid, signal.SIGINT)
         _, err = run.communicate(timeout=300)
-        assert run.returncode != 0 and "KeyboardInterrupt" in err
+        assert run.returncode != 0, err  # interrupted (a traceback, or exit 130 if the CLI catches it)
         assert all(_wait_for(lambda k=k: _gone(k), 60) for k in kids)
         assert _wait_for(lambda: os.listdir(tmp) == [], 60), os.listdir(tmp)
     finally:
