@@ -1,11 +1,12 @@
 """A cold numba cache compiled on both cores: a child process takes half of the kernels.
 
-numba compiles one function at a time, holding the GIL and its compiler lock, so a first use
-(about 13 s of compiling for `ebca simulate paper-3`) runs on one core. When the cache lacks any of
-the kernels listed in `GROUPS`, `start()` spawns a child (`python -m ebca.model.jit_warm`) and
-`finish()` makes both processes take groups from one list, largest first, by creating a claim file
-each (O_EXCL, so a group is compiled by one process only); every compile goes into numba's own
-`cache=True` cache, and the main process then loads the child's kernels from it at their first call.
+numba compiles one function at a time, holding the GIL and its compiler lock, so a first use (about
+9 s of compiling in 13.5 s of CPU for `ebca simulate paper-3`) runs on one core. When the cache
+lacks any of the kernels listed in `GROUPS`, `start()` spawns a child (`python -m
+ebca.model.jit_warm`) and `finish()` makes both processes take groups from one list, largest first,
+by creating a claim file each (O_EXCL, so a group is compiled by one process only); every compile
+goes into numba's own `cache=True` cache, and the main process then loads the child's kernels from
+it at their first call.
 
 Why this cannot change a number: each kernel is compiled with the argument types its lazy
 dispatch would give it (`tuple` of types, the same cache key), by the same numba, from the same
@@ -23,8 +24,8 @@ as without this module, and nothing is printed.
 
 No process or claim is left behind: the claims live in a new temporary folder per run, so a claim
 of a killed child (or of a killed run) cannot block a later run; the group it held is compiled
-lazily by the main process. The child dies with its parent (Linux PR_SET_PDEATHSIG, and a check of
-its parent between groups elsewhere) and then removes the claims folder; the parent kills the child
+lazily by the main process. The child dies with its parent (Linux PR_SET_PDEATHSIG; elsewhere a check
+of its parent between groups) and then removes the claims folder; the parent kills the child
 and removes the folder on any error or Ctrl-C before or while waiting (`cancel`), or after
 `_CHILD_TIMEOUT_S`. A kernel the child did not compile is compiled lazily by the main process as
 before, so a failed child costs time only.
