@@ -1,13 +1,14 @@
 """A first use's time: cold runs (empty numba and table caches) beside warm ones, and the compiles.
 
 Default: `ebca simulate paper-3 --quiet --out DIR` (or --spec NAME) run REPEAT times (3) on empty
-caches with the parallel warm-up (model/jit_warm.py) and as many times without it
-(EBCA_JIT_WARM=0), alternating, then REPEAT times warm; each run in a fresh process (this script
-with --one), printing its wall time, the CPU of the main process and of the warm-up child (user +
-sys), the 1-minute load average at its start and end, and (labelled "est.") the wall time the same
-CPU would take on two otherwise idle cores: max(main's CPU up to its wait for the child, main's CPU
-when it spawned the child + the child's CPU) + main's CPU after the wait. The wall time is the
-measurement; the estimate is only a reading of the CPU times, never a substitute for it.
+caches with the parallel warm-up (model/jit_warm.py, EBCA_JIT_WARM=always: also when no core is
+spare) and as many times without it (EBCA_JIT_WARM=0), alternating, then REPEAT times warm; each run
+in a fresh process (this script with --one), printing its wall time, the CPU of the main process and
+of the warm-up child (user + sys), the 1-minute load average at its start and end, and (labelled
+"est.") the wall time the same CPU would take on two otherwise idle cores: max(main's CPU up to its
+wait for the child, main's CPU when it spawned the child + the child's CPU) + main's CPU after the
+wait. The wall time is the measurement; the estimate is only a reading of the CPU times, never a
+substitute for it.
 On a shared machine the measured wall is longer, and the child barely shortens it: Linux shares
 the cores per session (autogroup), not per process. `--idle-below L` waits (up to --idle-wait-s,
 default 600 s) before each run until the 1-minute load average is below L, to measure at a quiet
@@ -39,8 +40,7 @@ def _cold_env(serial: bool) -> None:
         prefix="ebca-numba-")
     os.environ["EBCA_CACHE_DIR"] = os.environ.get("BENCH_EBCA_CACHE_DIR") or tempfile.mkdtemp(
         prefix="ebca-tables-")
-    if serial:
-        os.environ["EBCA_JIT_WARM"] = "0"
+    os.environ["EBCA_JIT_WARM"] = "0" if serial else "always"  # the child even without a spare core
 
 
 def _cpu() -> float:

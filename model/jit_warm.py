@@ -15,12 +15,13 @@ each function has its own index and data files, numba writes each by a temporary
 os.replace, and a group is compiled by one process (a callee that two groups share may be compiled by
 both, which writes the same key twice). A quadrotor spec adds `QUAD_GROUPS`.
 
-When it does nothing: numba missing, its JIT disabled (`NUMBA_DISABLE_JIT=1`) or its cache
-disabled (no locator could write one: model/_jit.py then compiles without a cache), `EBCA_JIT_WARM=0`,
-a cache folder that cannot be written, or every listed kernel already cached (the check reads numba's
-index files: a few milliseconds, through numba's private cache objects: if a numba version changes
-them, the check raises and `start` returns None). Then the kernels compile lazily in the one process,
-as without this module, and nothing is printed.
+When it does nothing: no spare core (`spare_cores`; `EBCA_JIT_WARM=always` spawns anyway), numba
+missing, its JIT disabled (`NUMBA_DISABLE_JIT=1`) or its cache disabled (no locator could write one:
+model/_jit.py then compiles without a cache), `EBCA_JIT_WARM=0`, a cache folder that cannot be
+written, or every listed kernel already cached (the check reads numba's index files: a few
+milliseconds, through numba's private cache objects: if a numba version changes them, the check
+raises and `start` returns None). Then the kernels compile lazily in the one process, as without
+this module, and nothing is printed.
 
 No process or claim is left behind: the claims live in a new temporary folder per run, so a claim
 of a killed child (or of a killed run) cannot block a later run; the group it held is compiled
@@ -43,7 +44,7 @@ import tempfile
 from dataclasses import dataclass
 
 __all__ = ["GROUPS", "QUAD_GROUPS", "groups", "uses_quadrotor", "Warm", "cold_groups", "compile_group",
-           "start", "preload_outputs", "finish", "cancel", "argtypes"]
+           "spare_cores", "start", "preload_outputs", "finish", "cancel", "argtypes"]
 
 _CHILD_TIMEOUT_S = 300.0
 
@@ -209,10 +210,33 @@ def _writable(path: str) -> bool:
     return True
 
 
+def spare_cores() -> float:
+    """Cores idle besides the one this process runs on: the CPUs it may use less the other tasks
+    running now (/proc/loadavg's runnable count, which includes this process: the median of 5 reads
+    2 ms apart), or less the 1-minute load average where that file is missing."""
+    import time
+
+    n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    try:
+        counts = []
+        for _ in range(5):
+            with open("/proc/loadavg") as f:
+                counts.append(int(f.read().split()[3].split("/")[0]))
+            time.sleep(0.002)
+        others = sorted(counts)[2] - 1
+    except (OSError, ValueError, IndexError):
+        others = os.getloadavg()[0]
+    return n - 1 - others
+
+
 def start(quad: bool = False, only: list[int] | None = None) -> Warm | None:
-    """Spawn the child if the cache is cold (else None, having cost a few ms of index reads);
-    `quad` adds a quadrotor's kernels, `only` restricts the warm-up to those groups (for tests)."""
-    if os.environ.get("EBCA_JIT_WARM", "1") == "0":
+    """Spawn the child if the cache is cold and a core is spare (else None, having cost a few ms
+    of index reads); `quad` adds a quadrotor's kernels, `only` restricts the warm-up to those groups
+    (for tests). EBCA_JIT_WARM=0: never; =always: even without a spare core. Measured (README, first
+    use): with the other core busy, main and child share one core and the child's imports make the
+    first use 1.5 s slower than serial."""
+    mode = os.environ.get("EBCA_JIT_WARM", "1")
+    if mode == "0" or (mode != "always" and spare_cores() < 1):
         return None
     try:
         if not _dispatchers_ok():

@@ -453,7 +453,7 @@ simulate(load_spec(SCENARIOS / "{name}.toml"))
 after = snapshot()
 print(json.dumps({{"new": {{k: v for k, v in after.items() if v != before[k]}},
                   "cold": jit_warm.cold_groups({quad}), "start": repr(jit_warm.start({quad}))}}))
-""")
+""", env={"EBCA_JIT_WARM": "always"})
     got = json.loads(listed)
     assert got["new"] == {}, "dispatched by the run but missing from jit_warm's groups"
     assert got["cold"] == [] and got["start"] == "None"  # warm: no child
@@ -491,7 +491,7 @@ print(json.dumps({"cold0": cold0, "n": n, "rc": rc, "child_cached": child_cached
                   "smooth": smooth, "rc2": warm.child.returncode, "gone": not os.path.exists(warm.folder),
                   "cold": jit_warm.cold_groups(), "killed": stopped.child.returncode is not None,
                   "gone2": not os.path.exists(stopped.folder)}))
-""", env={"NUMBA_CACHE_DIR": str(tmp_path)}))
+""", env={"NUMBA_CACHE_DIR": str(tmp_path), "EBCA_JIT_WARM": "always"}))
     assert got["cold0"] == list(range(got["n"]))
     assert got["rc"] == 0 and got["child_cached"]
     assert got["todo"] == [got["smooth"]] and got["rc2"] == 0 and got["gone"]
@@ -508,6 +508,10 @@ def test_warm_up_stands_aside(monkeypatch, tmp_path):
     monkeypatch.setenv("EBCA_JIT_WARM", "0")
     assert jit_warm.start() is None
     monkeypatch.setenv("EBCA_JIT_WARM", "1")
+    monkeypatch.setattr(jit_warm, "cold_groups", lambda: pytest.fail("no spare core: not even a cache read"))
+    monkeypatch.setattr(jit_warm, "spare_cores", lambda: 0.0)
+    assert jit_warm.start() is None
+    monkeypatch.setenv("EBCA_JIT_WARM", "always")
     monkeypatch.setattr(jit_warm, "cold_groups", lambda: [0])
     monkeypatch.setattr(jit_warm, "_writable", lambda path: False)
     assert jit_warm.start() is None
@@ -584,7 +588,7 @@ def test_a_killed_child_claims_nothing_later_and_a_killed_run_leaves_nothing(tmp
 
     tmp = tmp_path / "tmp"
     tmp.mkdir()
-    env = {"NUMBA_CACHE_DIR": str(tmp_path / "numba"), "TMPDIR": str(tmp)}
+    env = {"NUMBA_CACHE_DIR": str(tmp_path / "numba"), "TMPDIR": str(tmp), "EBCA_JIT_WARM": "always"}
     got = json.loads(_python("""
 import json, os, signal, time
 from ebca.model import jit_warm
@@ -616,7 +620,8 @@ print(warm.child.pid, warm.folder, flush=True)
 time.sleep(600)
 """
     parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True,
-                              env=dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba2"), TMPDIR=str(tmp)))
+                              env=dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba2"), TMPDIR=str(tmp),
+                                       EBCA_JIT_WARM="always"))
     try:
         pid_s, folder = parent.stdout.readline().split()
         child = int(pid_s)
@@ -641,7 +646,7 @@ def test_ctrl_c_during_a_cold_simulate_stops_the_child_and_removes_the_claims(tm
     tmp = tmp_path / "tmp"
     tmp.mkdir()
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"), EBCA_CACHE_DIR=str(tmp_path / "tables"),
-               TMPDIR=str(tmp))
+               TMPDIR=str(tmp), EBCA_JIT_WARM="always")
     run = subprocess.Popen([sys.executable, "-m", "ebca", "simulate", "paper-3", "--quiet", "--out",
                             str(tmp_path / "out")], env=env, start_new_session=True,
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -682,14 +687,15 @@ print(json.dumps({"start": repr(jit_warm.start()), "uncached": len(getattr(_jit,
                   "warnings": [str(w.message) for w in caught if "no cache" in str(w.message)]}))
 """
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "file" / "sub"),
-               NUMBA_CACHE_LOCATOR_CLASSES="UserProvidedCacheLocator")
+               NUMBA_CACHE_LOCATOR_CLASSES="UserProvidedCacheLocator", EBCA_JIT_WARM="always")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600)
     assert done.returncode == 0, done.stderr
     got = json.loads(done.stdout.strip().splitlines()[-1])
     assert got["start"] == "None" and got["uncached"] > 10 and len(got["warnings"]) == 1
     assert "compile in every process" in got["warnings"][0]
     nojit = _python("from ebca.model import jit_warm; print(repr(jit_warm.start()))",
-                    env={"NUMBA_DISABLE_JIT": "1", "NUMBA_CACHE_DIR": str(tmp_path / "n")})
+                    env={"NUMBA_DISABLE_JIT": "1", "NUMBA_CACHE_DIR": str(tmp_path / "n"),
+                         "EBCA_JIT_WARM": "always"})
     assert nojit == "None" and not (tmp_path / "n").exists()
 
 
@@ -721,7 +727,8 @@ def test_outputs_are_byte_identical_with_and_without_the_child(tmp_path, name):
 
     def run(tag: str, cache: str, serial: bool) -> dict:
         env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / f"numba-{cache}"),
-                   EBCA_CACHE_DIR=str(tmp_path / f"tables-{cache}"), EBCA_JIT_WARM="0" if serial else "1")
+                   EBCA_CACHE_DIR=str(tmp_path / f"tables-{cache}"),
+                   EBCA_JIT_WARM="0" if serial else "always")
         done = subprocess.run([sys.executable, "-c", _COLD_RUN, name, str(tmp_path / tag)], env=env,
                               capture_output=True, text=True, timeout=900)
         assert done.returncode == 0, done.stderr
