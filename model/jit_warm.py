@@ -229,14 +229,15 @@ def spare_cores() -> float:
     return n - 1 - others
 
 
-def start(quad: bool = False, only: list[int] | None = None) -> Warm | None:
-    """Spawn the child if the cache is cold and a core is spare (else None, having cost a few ms
-    of index reads); `quad` adds a quadrotor's kernels, `only` restricts the warm-up to those groups
-    (for tests). EBCA_JIT_WARM=0: never; =always: even without a spare core. Measured (README, first
-    use): with the other core busy, main and child share one core and the child's imports make the
-    first use 1.5 s slower than serial."""
+def start(quad: bool = False, only: list[int] | None = None, spare_only: bool = True) -> Warm | None:
+    """Spawn the child if the cache is cold and (`spare_only`) a core is spare (else None, having
+    cost a few ms of index reads); `quad` adds a quadrotor's kernels, `only` restricts the warm-up to
+    those groups (for tests). EBCA_JIT_WARM=0: never; =always: even without a spare core. Measured
+    (README, first use): with the other core busy, main and child share one core and the child's
+    imports make a first `simulate` 1.5 s slower than serial. `check` passes spare_only=False: its
+    child compiles while the obligations are discharged, and saves every sweep worker the compile."""
     mode = os.environ.get("EBCA_JIT_WARM", "1")
-    if mode == "0" or (mode != "always" and spare_cores() < 1):
+    if mode == "0" or (spare_only and mode != "always" and spare_cores() < 1):
         return None
     try:
         if not _dispatchers_ok():

@@ -535,6 +535,9 @@ def test_warm_up_stands_aside(monkeypatch, tmp_path):
     for no_sweep, scheduler in ((True, None), (False, "tcp://127.0.0.1:1")):
         args = argparse.Namespace(no_sweep=no_sweep, scheduler=scheduler, spec="paper-3")
         assert cli._start_check_warm_up(args) is None
+    monkeypatch.setattr(jit_warm, "start", lambda **kw: kw)  # a local sweep: spare core or not
+    assert cli._start_check_warm_up(argparse.Namespace(no_sweep=False, scheduler=None, spec="paper-3")) == {
+        "quad": False, "spare_only": False}
     assert jit_warm.uses_quadrotor(tmp_path / "missing.toml") is False
     (tmp_path / "bad.toml").write_text("[follower\n")
     assert jit_warm.uses_quadrotor(tmp_path / "bad.toml") is False
