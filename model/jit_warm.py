@@ -54,7 +54,8 @@ _CHILD_TIMEOUT_S = 300.0
 # `python bench/bench_first_use.py --compiles`), except that a shared callee comes before its callers
 # and a large group between them, so that its callers usually find it compiled (in this process or
 # in the cache: a callee's compile tries numba's cache first) rather than compile it a second time.
-# Type names: f8 i8 b1 scalars; "f8[:,::1]" a C-contiguous 2-d float64 array; a trailing "ro"
+# Type names: f8 i8 b1 scalars; "f8[:,::1]" a C-contiguous 2-d float64 array, "f8[:,:]" one of any
+# layout; a trailing "ro"
 # marks a readonly array (a frozen module constant). tests/test_first_use_kernels.py checks that
 # a paper-3 run dispatches nothing outside this list and everything in it.
 _A1, _A2, _A3 = "f8[::1]", "f8[:,::1]", "f8[:,:,::1]"
@@ -64,18 +65,19 @@ GROUPS: tuple[tuple[tuple[str, str, tuple[str, ...]], ...], ...] = (
       ("i8[:,::1]", _I1, _A2, _A1, _A1, "f8", "f8", "f8", "f8", "f8", "i8", "f8", _A2)),),
     (("trajectory_jet", "_smoothstep_jet_kernel", (_A1, _A2, _I1)),),  # a callee of the next three
     (("planner_kernels", "score_bumps",
-      (_A3, _A3, "f8[:,::1]ro", _A3, _I1, _A3, _I1, _A2, _A1, _A1, "f8", "f8", _A1, _B1, _A1)),),
+      (_A3, _A3, "f8[:,::1]ro", _A3, _I1, _A3, _I1, _A2, _A1, _A1, "f8", "f8", _A1, _B1, _A1, "f8")),),
     (("trajectory_jet", "_ramp_rows", (_A1, "f8", "f8", "f8", _A1, "i8", _A2, _I1)),),
     (("trajectory_jet", "_straight_kernel",
       (_A1, "f8", "f8", "f8", "f8", "f8", _A1, _A1, _A1, "i8", _A2, _I1)),
      ("trajectory_jet", "_flee_kernel", (_A1, "f8", "f8", _A1, _A1, _A1, _A1, "i8", _A2, _I1))),
     (("trajectory_jet", "_bump_kernel", (_A3, _A1, "f8", "f8", "f8", "f8", _A1, _A1, _A2, _I1)),
-     ("trajectory_jet", "_leibniz_kernel", (_A3, _A3, _A2, _A1, _A2))),
+     ("trajectory_jet", "_leibniz_kernel", (_A3, _A3, _A2, _A1, _A2)),
+     ("trajectory_jet", "_leibniz_kernel", (_A3, _A3, _A2, _A1, "f8[:,:]"))),  # main's s10-speed: a view
     (("planner_kernels", "interval_bounds_into", (_A1, _A2, _A2, _A2, _A2, _A1, _A1)),),
     (("planner_kernels", "score_targets",
       (_A3, "f8[:,::1]ro", _A3, _A3, _A3, _I1, _A3, _I1, _A1, _A1, "f8", "f8", _A1, _B1, _A1)),),
     (("planner_kernels", "score_rejoin",
-      (_A3, _A3, _A3, _A1, _A3, _A3, _I1, _A2, "f8[:,::1]ro", _A1, _A1, "f8", "f8", _A1, _B1, _A1)),),
+      (_A3, _A3, _A3, _A1, _A3, _A3, _I1, _A2, "f8[:,::1]ro", _A1, _A1, "f8", "f8", _A1, _B1, _A1, "f8")),),
     (("planner_kernels", "straight_warp_rows_into",
       ("f8[::1]ro", _A1, _A1, _A3, _I1, _A1, _A1, "f8", "f8", "f8", "f8", "f8", _A1, _A1, _A1, _A3,
        _A3, _A3)),),
@@ -84,6 +86,7 @@ GROUPS: tuple[tuple[tuple[str, str, tuple[str, ...]], ...], ...] = (
      ("smooth_kernels", "ramp_diff_into", (_A1, _A1, _A1, "i8", _A1)),
      ("smooth_kernels", "smoothstep_into", (_A1, _A1, "i8", _A1))),
     (("planner_kernels", "hermite_basis_into", (_A1, _A2, _I1, _A2)),),
+    (("planner_kernels", "warp_inverse_bisect", ("f8", "f8", "f8", "f8", "f8", "f8", _A1)),),
 )
 # A quadrotor spec (paper-3-quad) dispatches all of the above with the same types, and these.
 QUAD_GROUPS: tuple[tuple[tuple[str, str, tuple[str, ...]], ...], ...] = (
@@ -111,10 +114,13 @@ def argtypes(names: tuple[str, ...]) -> tuple:
             return scalars[name]
         base, _, dims = name.partition("[")
         readonly = dims.endswith("ro")
+        dims = dims.removesuffix("ro")
         ndim = dims.count(",") + 1
-        if base not in scalars or dims.removesuffix("ro") != ":," * (ndim - 1) + "::1]":
-            raise ValueError(f"unknown argument type name {name!r}")
-        return types.Array(scalars[base], ndim, "C", readonly=readonly)
+        if base in scalars and dims == ":," * (ndim - 1) + "::1]":
+            return types.Array(scalars[base], ndim, "C", readonly=readonly)
+        if base in scalars and dims == ":," * (ndim - 1) + ":]":  # any layout (a strided view)
+            return types.Array(scalars[base], ndim, "A", readonly=readonly)
+        raise ValueError(f"unknown argument type name {name!r}")
 
     return tuple(one(n) for n in names)
 

@@ -526,7 +526,7 @@ def test_warm_up_stands_aside(monkeypatch, tmp_path):
     assert jit_warm._child([str(claims), str(os.getppid()), str(tmp_path / "x.py"), "0", "quad"]) == 3
     assert list(claims.iterdir()) == []
     with pytest.raises(ValueError, match="unknown argument type"):
-        jit_warm.argtypes(("f8[:,:]",))
+        jit_warm.argtypes(("f8[:,::2]",))
     import argparse
 
     from ebca import cli
