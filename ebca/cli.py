@@ -199,11 +199,22 @@ def _print_summary(summary, elapsed_s: float, out_dir: Path | None,
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from ebca.model.outputs import summarize, write_outputs
-    from ebca.model.simulator import simulate
+    from ebca.model import jit_warm
 
-    spec = _load(args.spec, args.method)
-    out = _prepare_run_folder(args.out) if args.out else None
+    warm = None
+    try:
+        # a cold numba cache: a child process compiles half of the kernels meanwhile
+        warm = jit_warm.start(quad=jit_warm.uses_quadrotor(resolve_spec_path(args.spec)))
+        from ebca.model.outputs import summarize, write_outputs
+        from ebca.model.simulator import simulate
+
+        spec = _load(args.spec, args.method)
+        out = _prepare_run_folder(args.out) if args.out else None
+        jit_warm.preload_outputs(warm, plots=out is not None and not args.no_plots)
+    except BaseException:
+        jit_warm.cancel(warm)
+        raise
+    jit_warm.finish(warm)
     t0 = time.perf_counter()
     run = simulate(spec)
     elapsed = time.perf_counter() - t0
@@ -286,6 +297,20 @@ def _print_tracking_error(console, certs) -> None:
                   highlight=False, soft_wrap=True)
 
 
+def _jit_warm():
+    from ebca.model import jit_warm
+
+    return jit_warm
+
+
+def _start_check_warm_up(args: argparse.Namespace):
+    """On a cold numba cache, a child compiles the kernels while the obligations are discharged, so
+    the local sweep workers do not each compile them all (none for --no-sweep or a remote cluster)."""
+    if args.no_sweep or args.scheduler:
+        return None
+    return _jit_warm().start(quad=_jit_warm().uses_quadrotor(resolve_spec_path(args.spec)), spare_only=False)
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     import json
 
@@ -309,10 +334,16 @@ def cmd_check(args: argparse.Namespace) -> int:
     budgeted = None if args.grid or args.no_sweep else _budget_grid(args, spec, overrides)
     json_path = _check_outputs(args)
     console = Console()
-    net = build_network(spec, overrides)
-    certs = discharge_all(spec, net)
-    grid = Grid.quick() if args.grid == "quick" else Grid.full()
-    n_runs = budgeted.runs if budgeted else len(adversaries(spec, grid))
+    warm = _start_check_warm_up(args)
+    try:
+        net = build_network(spec, overrides)
+        certs = discharge_all(spec, net)
+        grid = Grid.quick() if args.grid == "quick" else Grid.full()
+        n_runs = budgeted.runs if budgeted else len(adversaries(spec, grid))
+    except BaseException:
+        _jit_warm().cancel(warm)
+        raise
+    _jit_warm().finish(warm)  # the sweep's workers then load every kernel from numba's cache
     result = None
     if not args.no_sweep:
         if args.grid == "full":

@@ -1,0 +1,349 @@
+"""A cold numba cache compiled on both cores: a child process takes half of the kernels.
+
+numba compiles one function at a time, holding the GIL and its compiler lock, so a first use (about
+9 s of compiling in 13.5 s of CPU for `ebca simulate paper-3`) runs on one core. When the cache
+lacks any of the kernels listed in `GROUPS`, `start()` spawns a child (`python -m
+ebca.model.jit_warm`) and `finish()` makes both processes take groups from one list, largest first,
+by creating a claim file each (O_EXCL, so a group is compiled by one process only); every compile
+goes into numba's own `cache=True` cache, and the main process then loads the child's kernels from
+it at their first call.
+
+Why this cannot change a number: each kernel is compiled with the argument types its lazy
+dispatch would give it (`tuple` of types, the same cache key), by the same numba, from the same
+source; which process compiled it only decides who writes the cache file. Why the cache stays whole:
+each function has its own index and data files, numba writes each by a temporary file and
+os.replace, and a group is compiled by one process (a callee that two groups share may be compiled by
+both, which writes the same key twice). A quadrotor spec adds `QUAD_GROUPS`.
+
+When it does nothing: no spare core (`spare_cores`; `EBCA_JIT_WARM=always` spawns anyway), numba
+missing, its JIT disabled (`NUMBA_DISABLE_JIT=1`) or its cache disabled (no locator could write one:
+model/_jit.py then compiles without a cache), `EBCA_JIT_WARM=0`, a cache folder that cannot be
+written, or every listed kernel already cached (the check reads numba's index files: a few
+milliseconds, through numba's private cache objects: if a numba version changes them, the check
+raises and `start` returns None). Then the kernels compile lazily in the one process, as without
+this module, and nothing is printed.
+
+No process or claim is left behind: the claims live in a new temporary folder per run, so a claim
+of a killed child (or of a killed run) cannot block a later run; the group it held is compiled
+lazily by the main process. The child dies with its parent (Linux PR_SET_PDEATHSIG; elsewhere a check
+of its parent between groups) and then removes the claims folder; the parent kills the child
+and removes the folder on any error or Ctrl-C before or while waiting (`cancel`), or after
+`_CHILD_TIMEOUT_S`. A kernel the child did not compile is compiled lazily by the main process as
+before, so a failed child costs time only.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+
+__all__ = ["GROUPS", "QUAD_GROUPS", "groups", "uses_quadrotor", "Warm", "cold_groups", "compile_group",
+           "spare_cores", "start", "preload_outputs", "finish", "cancel", "argtypes"]
+
+_CHILD_TIMEOUT_S = 300.0
+
+# The simulate path's kernels, as their callers in Python dispatch them (for paper-3; the eager,
+# explicitly typed helpers `_step`, `_integral`, `_finish` are compiled at import and not listed).
+# A group is compiled by one process. Ordered about largest first (thread CPU of compiling,
+# `python bench/bench_first_use.py --compiles`), except that a shared callee comes before its callers
+# and a large group between them, so that its callers usually find it compiled (in this process or
+# in the cache: a callee's compile tries numba's cache first) rather than compile it a second time.
+# Type names: f8 i8 b1 scalars; "f8[:,::1]" a C-contiguous 2-d float64 array, "f8[:,:]" one of any
+# layout; a trailing "ro"
+# marks a readonly array (a frozen module constant). tests/test_first_use_kernels.py checks that
+# a paper-3 run dispatches nothing outside this list and everything in it.
+_A1, _A2, _A3 = "f8[::1]", "f8[:,::1]", "f8[:,:,::1]"
+_I1, _B1 = "i8[::1]", "b1[::1]"
+GROUPS: tuple[tuple[tuple[str, str, tuple[str, ...]], ...], ...] = (
+    (("compiled_crossing", "_crossing",
+      ("i8[:,::1]", _I1, _A2, _A1, _A1, "f8", "f8", "f8", "f8", "f8", "i8", "f8", _A2)),),
+    (("trajectory_jet", "_smoothstep_jet_kernel", (_A1, _A2, _I1)),),  # a callee of the next three
+    (("planner_kernels", "score_bumps",
+      (_A3, _A3, "f8[:,::1]ro", _A3, _I1, _A3, _I1, _A2, _A1, _A1, "f8", "f8", _A1, _B1, _A1, "f8")),),
+    (("trajectory_jet", "_ramp_rows", (_A1, "f8", "f8", "f8", _A1, "i8", _A2, _I1)),),
+    (("trajectory_jet", "_straight_kernel",
+      (_A1, "f8", "f8", "f8", "f8", "f8", _A1, _A1, _A1, "i8", _A2, _I1)),
+     ("trajectory_jet", "_flee_kernel", (_A1, "f8", "f8", _A1, _A1, _A1, _A1, "i8", _A2, _I1))),
+    (("trajectory_jet", "_bump_kernel", (_A3, _A1, "f8", "f8", "f8", "f8", _A1, _A1, _A2, _I1)),
+     ("trajectory_jet", "_leibniz_kernel", (_A3, _A3, _A2, _A1, _A2)),
+     ("trajectory_jet", "_leibniz_kernel", (_A3, _A3, _A2, _A1, "f8[:,:]"))),  # main's s10-speed: a view
+    (("planner_kernels", "interval_bounds_into", (_A1, _A2, _A2, _A2, _A2, _A1, _A1)),),
+    (("planner_kernels", "score_targets",
+      (_A3, "f8[:,::1]ro", _A3, _A3, _A3, _I1, _A3, _I1, _A1, _A1, "f8", "f8", _A1, _B1, _A1)),),
+    (("planner_kernels", "score_rejoin",
+      (_A3, _A3, _A3, _A1, _A3, _A3, _I1, _A2, "f8[:,::1]ro", _A1, _A1, "f8", "f8", _A1, _B1, _A1, "f8")),),
+    (("planner_kernels", "straight_warp_rows_into",
+      ("f8[::1]ro", _A1, _A1, _A3, _I1, _A1, _A1, "f8", "f8", "f8", "f8", "f8", _A1, _A1, _A1, _A3,
+       _A3, _A3)),),
+    (("smooth_kernels", "integral_into", (_A1, _A1, _A1)),
+     ("smooth_kernels", "integral_diff_into", (_A1, _A1, _A1, _A1)),
+     ("smooth_kernels", "ramp_diff_into", (_A1, _A1, _A1, "i8", _A1)),
+     ("smooth_kernels", "smoothstep_into", (_A1, _A1, "i8", _A1))),
+    (("planner_kernels", "hermite_basis_into", (_A1, _A2, _I1, _A2)),),
+    (("planner_kernels", "warp_inverse_bisect", ("f8", "f8", "f8", "f8", "f8", "f8", _A1)),),
+)
+# A quadrotor spec (paper-3-quad) dispatches all of the above with the same types, and these.
+QUAD_GROUPS: tuple[tuple[tuple[str, str, tuple[str, ...]], ...], ...] = (
+    (("controller", "fly_kernel", (_A1, "f8", "i8", _A2, _A1, _A1, _A2, "f8", "f8", "f8")),),
+    (("flatness", "flat_kernel", (_A2, _A2, _A2, "f8[::1]ro", "f8", "f8[:,::1]ro")),),
+    (("reference_filter", "_window_sums", (_A1, _A1, _A2, _A2, _A2, _I1, "i8", "f8", "f8", "i8", _A2)),),
+    (("quadrotor", "_gauss_markov", (_A2, _A1, _A1, _A2)),),
+)
+
+
+def groups(quad: bool = False) -> tuple:
+    """The groups a spec's run dispatches: the point-mass path's, with a quadrotor's after the
+    largest three (so that the claims stay about largest first)."""
+    return GROUPS[:3] + QUAD_GROUPS + GROUPS[3:] if quad else GROUPS
+
+
+def argtypes(names: tuple[str, ...]) -> tuple:
+    """numba types of the short names, as a tuple: the key lazy dispatch caches a kernel under."""
+    from numba import types
+
+    scalars = {"f8": types.float64, "i8": types.int64, "b1": types.boolean}
+
+    def one(name: str):
+        if name in scalars:
+            return scalars[name]
+        base, _, dims = name.partition("[")
+        readonly = dims.endswith("ro")
+        dims = dims.removesuffix("ro")
+        ndim = dims.count(",") + 1
+        if base in scalars and dims == ":," * (ndim - 1) + "::1]":
+            return types.Array(scalars[base], ndim, "C", readonly=readonly)
+        if base in scalars and dims == ":," * (ndim - 1) + ":]":  # any layout (a strided view)
+            return types.Array(scalars[base], ndim, "A", readonly=readonly)
+        raise ValueError(f"unknown argument type name {name!r}")
+
+    return tuple(one(n) for n in names)
+
+
+def _dispatcher(module: str, name: str):
+    return getattr(importlib.import_module(f"{__package__}.{module}"), name)
+
+
+def _dispatchers_ok() -> bool:
+    """numba compiles these kernels and caches them (not NUMBA_DISABLE_JIT, not a cache-less njit)."""
+    from ._jit import HAVE_NUMBA
+
+    if not HAVE_NUMBA:
+        return False
+    from numba.core.caching import NullCache
+    from numba.core.dispatcher import Dispatcher
+
+    d = _dispatcher(*GROUPS[0][0][:2])
+    return isinstance(d, Dispatcher) and not isinstance(d._cache, NullCache)
+
+
+def _cached(module: str, name: str, names: tuple[str, ...]) -> bool:
+    """numba's own cache lookup without loading: the index holds this signature's key, fresh."""
+    d = _dispatcher(module, name)
+    cache = d._cache
+    if not hasattr(cache, "_cache_file"):  # numba's NullCache: compiled without a cache
+        return False
+    key = cache._index_key(argtypes(names), d.targetctx.codegen())
+    return key in cache._cache_file._load_index()
+
+
+def cold_groups(quad: bool = False) -> list[int]:
+    """Indices (into `groups(quad)`) of the groups with a kernel missing from numba's cache."""
+    return [i for i, group in enumerate(groups(quad)) if not all(_cached(*k) for k in group)]
+
+
+def compile_group(i: int, quad: bool = False) -> None:
+    """Compile (or load) group i's kernels for their listed signatures, into numba's cache."""
+    for module, name, names in groups(quad)[i]:
+        _dispatcher(module, name).compile(argtypes(names))
+
+
+def uses_quadrotor(spec_path) -> bool:
+    """Whether a spec file names a quadrotor vehicle (read as TOML; False if it cannot be read:
+    the spec's own loading reports any error)."""
+    import tomllib
+
+    try:
+        with open(spec_path, "rb") as f:
+            doc = tomllib.load(f)
+    except (OSError, tomllib.TOMLDecodeError):
+        return False
+    return any(isinstance(doc.get(side), dict) and doc[side].get("vehicle") == "quadrotor"
+               for side in ("follower", "leader"))
+
+
+def _claim(folder: str, i: int) -> bool:
+    """Whether this process took group i (False if the other did, or the folder is gone)."""
+    try:
+        os.close(os.open(os.path.join(folder, f"group-{i}"), os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+    except OSError:  # FileExistsError: claimed; FileNotFoundError: the run was cancelled
+        return False
+    return True
+
+
+def _work(folder: str, todo: list[int], quad: bool, parent_alive=lambda: True) -> None:
+    for i in todo:
+        if not parent_alive():
+            return
+        if _claim(folder, i):
+            try:
+                compile_group(i, quad)
+            except Exception:  # noqa: BLE001 - e.g. a kernel whose types changed: its first call
+                pass  # compiles it lazily and reports any real error there
+
+
+@dataclass
+class Warm:
+    """A running warm-up: the claims folder, the groups to compile and the child compiling too."""
+
+    folder: str
+    todo: list[int]
+    quad: bool
+    child: subprocess.Popen
+
+
+def _writable(path: str) -> bool:
+    """numba's own test of a cache folder (its locators write a temporary file there)."""
+    try:
+        tempfile.TemporaryFile(dir=path).close()
+    except OSError:
+        return False
+    return True
+
+
+def spare_cores() -> float:
+    """Cores idle besides the one this process runs on: the CPUs it may use less the other tasks
+    running now (/proc/loadavg's runnable count, which includes this process: the median of 5 reads
+    2 ms apart), or less the 1-minute load average where that file is missing."""
+    import time
+
+    n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    try:
+        counts = []
+        for _ in range(5):
+            with open("/proc/loadavg") as f:
+                counts.append(int(f.read().split()[3].split("/")[0]))
+            time.sleep(0.002)
+        others = sorted(counts)[2] - 1
+    except (OSError, ValueError, IndexError):
+        others = os.getloadavg()[0]
+    return n - 1 - others
+
+
+def start(quad: bool = False, only: list[int] | None = None, spare_only: bool = True) -> Warm | None:
+    """Spawn the child if the cache is cold and (`spare_only`) a core is spare (else None, having
+    cost a few ms of index reads); `quad` adds a quadrotor's kernels, `only` restricts the warm-up to
+    those groups (for tests). EBCA_JIT_WARM=0: never; =always: even without a spare core. Measured
+    (README, first use): with the other core busy, main and child share one core and the child's
+    imports make a first `simulate` 1.5 s slower than serial. `check` passes spare_only=False: its
+    child compiles while the obligations are discharged, and saves every sweep worker the compile."""
+    mode = os.environ.get("EBCA_JIT_WARM", "1")
+    if mode == "0" or (spare_only and mode != "always" and spare_cores() < 1):
+        return None
+    try:
+        if not _dispatchers_ok():
+            return None
+        todo = [i for i in cold_groups(quad) if only is None or i in only]
+        if not todo or not _writable(_dispatcher(*GROUPS[0][0][:2])._cache.cache_path):
+            return None
+    except Exception:  # noqa: BLE001 - a warm-up that cannot start leaves the lazy compile to work
+        return None
+    folder = tempfile.mkdtemp(prefix="ebca-jit-warm-")
+    try:
+        env = dict(os.environ, EBCA_JIT_WARM="0", PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
+        child = subprocess.Popen(
+            [sys.executable, "-m", f"{__package__}.jit_warm", folder, str(os.getpid()), __file__,
+             ",".join(map(str, todo)), "quad" if quad else "point"],
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    except BaseException as e:
+        shutil.rmtree(folder, ignore_errors=True)
+        if isinstance(e, Exception):
+            return None
+        raise
+    return Warm(folder, todo, quad, child)
+
+
+def preload_outputs(warm: Warm | None, *, plots: bool) -> None:
+    """On a cold cache, import what the run's outputs import later (matplotlib: ~1 s of CPU, and
+    scipy.optimize) before compiling: the child then claims more kernels, so about half of this
+    time comes off the first use. Nothing when warm (the imports stay where they were)."""
+    if warm is None:
+        return
+    importlib.import_module("scipy.optimize")
+    if plots:
+        importlib.import_module(f"{__package__}.plots")
+
+
+def finish(warm: Warm | None) -> None:
+    """Compile the groups the child has not claimed, then wait for the child (killed if it hangs)."""
+    if warm is None:
+        return
+    try:
+        _work(warm.folder, warm.todo, warm.quad)
+        warm.child.wait(timeout=_CHILD_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        pass
+    finally:
+        cancel(warm)
+
+
+def cancel(warm: Warm | None) -> None:
+    """Stop the child (if still running) and remove the claims: for a command that fails early."""
+    if warm is None:
+        return
+    try:
+        if warm.child.poll() is None:
+            warm.child.kill()
+            warm.child.wait()
+    finally:
+        shutil.rmtree(warm.folder, ignore_errors=True)  # the child may have removed it already
+
+
+_TERMINATED: list[int] = []  # the signal that stopped the child, if one did
+
+
+def _die_with_parent() -> None:
+    """Linux: SIGTERM when the parent dies, even in the middle of a compile; SIGTERM exits through
+    the `finally` clauses (numba writes each cache file by a temporary file and a rename). (The
+    signal comes when the thread that spawned the child ends: `start` is called from the CLI's
+    main thread; anywhere else a child stopped early costs time only.)"""
+
+    def stop(signum, frame):
+        _TERMINATED.append(signum)
+        raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGTERM, stop)
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass  # not Linux: the check between groups remains
+
+
+def _child(argv: list[str]) -> int:
+    folder, parent, expected_file, todo, kind = argv
+    if os.path.realpath(expected_file) != os.path.realpath(__file__):
+        return 3  # another copy of ebca on this interpreter's path: its cache would not be ours
+
+    def parent_alive() -> bool:
+        return os.getppid() == int(parent)
+
+    try:
+        _work(folder, [int(i) for i in todo.split(",")], kind == "quad", parent_alive)
+    finally:
+        # No one else will remove the claims once the parent is gone. After SIGTERM, getppid() may
+        # still name the parent: a dying parent's last threads adopt its children for a moment.
+        if _TERMINATED or not parent_alive():
+            shutil.rmtree(folder, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    _die_with_parent()
+    sys.exit(_child(sys.argv[1:]))
