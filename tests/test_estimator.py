@@ -1640,6 +1640,228 @@ def test_snr_floor_is_the_same_at_0999_and_not_higher_below():
     assert floors[0.9, True] == floors[0.999, True] < floors[0.9, False] - 1.0
 
 
+# ---------------------------------------------------------------- losses the SNR cannot explain (s10)
+def _hidden_leg(alpha, x_clear_db=2.0):
+    """A HiddenLeg whose residuals put the clear margin at x_clear_db (P_CLEAR of them below it)."""
+    from ebca.model.hidden_leg import HiddenLeg
+    h = HiddenLeg(alpha, 10_000)
+    res = np.sort(np.concatenate([np.full(2, -x_clear_db - 5.0), np.linspace(-x_clear_db, 6.0, 998)]))
+    h.set_residuals(res, 1)
+    return h
+
+
+def _rounded_level(alpha, w):
+    """alpha / w', w' the least value 2^(-j / W_PER_OCTAVE) >= w (the bound's cache grid), at most 1."""
+    from ebca.model import hidden_leg as hl
+    j = 0
+    while 2.0 ** (-(j + 1) / hl.W_PER_OCTAVE) >= w:
+        j += 1
+    assert 2.0 ** (-j / hl.W_PER_OCTAVE) >= w
+    return min(alpha / 2.0 ** (-j / hl.W_PER_OCTAVE), 1.0)
+
+
+def _line_pool(runs, ell, least):
+    """The lengths of the runs (line margin, length; sorted) that started within LINE_WINDOW_DB
+    below ell, at most HIDDEN_NEAR of the highest, at least the `least` nearest below (or lowest)."""
+    from ebca.model import hidden_leg as hl
+    below = [r for r in runs if r[0] <= ell]
+    rest = [r for r in runs if r[0] > ell]
+    near = [r for r in below if r[0] >= ell - hl.LINE_WINDOW_DB][-hl.HIDDEN_NEAR:]
+    if len(near) < least:
+        near = (below + rest)[:max(len(below), least)][-least:]
+    return sorted(float(k) for _, k in near)
+
+
+@settings(max_examples=30, deadline=None)
+@given(runs=st.lists(st.tuples(st.floats(-3.0, 20.0), st.floats(0.0, 25.0), st.integers(1, 80)),
+                     min_size=0, max_size=80, unique_by=lambda r: r[1]),
+       x=st.floats(-3.0, 20.0), ell=st.floats(0.0, 25.0), alpha=st.sampled_from([0.05, 0.001]))
+def test_hidden_leg_bound_is_the_run_tail_bound_of_the_clear_runs_at_alpha_over_w(runs, x, ell, alpha):
+    """Only runs started at a clear data margin enter the hidden sample; its bound is
+    run_tail_bound over those at a line margin <= l (rounded down; the HIDDEN_NEAR nearest, at
+    least HIDDEN_MIN_RUNS) at level alpha / w(x) (w rounded up to the W_PER_OCTAVE grid), and None under
+    HIDDEN_MIN_RUNS such runs; the mirror prior's is the same over the runs started at an unclear
+    margin at alpha / w_m, and the answer (MIRROR on) is the larger of the two."""
+    from ebca.model import hidden_leg as hl
+    from ebca.model.loss_runs import run_tail_bound
+    h = _hidden_leg(alpha)
+    for xm, lm, k in runs:
+        for _ in range(5):
+            h.trial(xm, lm, False)
+        h.trial(xm, lm, True)
+        h.run_done(k)
+    clear = sorted((lm, k) for xm, lm, k in runs if xm >= h.x_clear)
+    el = hl.LINE_LO_DB + hl._line_bin(ell) * hl.LINE_STEP_DB
+    xr = math.floor(x / hl.MARGIN_STEP_DB) * hl.MARGIN_STEP_DB
+    # the mirror prior's part: run_tail_bound over the unclear (data-leg) runs at alpha / w_m
+    unclear = sorted((lm, k) for xm, lm, k in runs if xm < h.x_clear)
+    mirror = h._mirror_bound(xr, el, hl._line_bin(el))
+    if len(unclear) < hl.MIRROR_MIN_RUNS:
+        assert mirror is None
+    else:
+        n_below = sum(lm <= el for lm, _ in unclear)
+        lens = _line_pool(unclear, el, max(hl.MIRROR_MIN_RUNS, min(hl.MIRROR_POOL_LEAST, n_below)))
+        nb = hl._line_bin(el)
+        n_all, k_all = float(h.all_trials[:nb + 1].sum()), float(h.data_starts[:nb + 1].sum())
+        if n_all < hl.HIDDEN_MIN_TRIALS:
+            n_all, k_all = float(h.all_trials.sum()), float(h.data_starts.sum())
+        rho = (k_all + 0.5) / (n_all + 1.0)
+        hc = (float(h.starts[:nb + 1].sum()) + 0.5) / (float(h.trials[:nb + 1].sum()) + 1.0)
+        w_m = rho / (rho + h.p_data(xr) + hc)
+        if hl.MIRROR_CHECK:
+            w_m = min(w_m, _mirror_cap(lens, _line_pool(clear, el, hl.HIDDEN_MIN_RUNS)))
+        assert mirror == run_tail_bound(lens, _rounded_level(alpha, w_m), 10_000)
+    old, hl.MIRROR = hl.MIRROR, False
+    try:
+        h._cache.clear()
+        got = h.bound(x, ell)
+    finally:
+        hl.MIRROR = old
+        h._cache.clear()
+    both = h.bound(x, ell)
+    if len(clear) < hl.HIDDEN_MIN_RUNS:
+        assert got is None
+        return
+    assert both == (got if mirror is None or not hl.MIRROR else max(got, mirror))
+    pool = _line_pool(clear, el, hl.HIDDEN_MIN_RUNS)
+    w = h.hidden_share(xr, el)
+    assert 0.0 < w <= 1.0
+    assert got == run_tail_bound(pool, _rounded_level(alpha, w), 10_000)
+
+
+def _mirror_cap(mirror, hidden):
+    """The mirror share's cap, from its definition: min over the MIRROR_CHECK_AT order statistics
+    M of the mirror runs of u / s_lo (u: the Jeffreys upper quantile of the share of the clear runs
+    >= M, s_lo: the lower quantile of Beta(n - k + 1, k)), at most 1."""
+    from ebca.model import hidden_leg as hl
+    from scipy import stats as st_
+    n, m, q = len(mirror), len(hidden), hl.MIRROR_CHECK_Q / len(hl.MIRROR_CHECK_AT)
+    cap = 1.0
+    for at in hl.MIRROR_CHECK_AT:
+        k = min(max(math.ceil(at * n), 1), n)
+        big = sorted(mirror)[k - 1]
+        j = sum(v >= big for v in hidden)
+        u = 1.0 if j >= m else st_.beta.ppf(1.0 - q, j + 0.5, m - j + 0.5)
+        cap = min(cap, u / st_.beta.ppf(q, n - k + 1, k))
+    return cap
+
+
+def _two_leg_runs(h, rng, clear_len, n=20_000):
+    """Feed h: messages at a clear margin (12 dB; a 2 % start rate, lengths clear_len()) and at
+    an unclear one (0 dB; a 5 % start rate, geometric(0.1) lengths: the data leg's long runs)."""
+    for _ in range(n):
+        if rng.random() < 0.5:
+            lost = rng.random() < 0.02
+            h.trial(12.0, 8.0, bool(lost))
+            if lost:
+                h.run_done(int(clear_len()))
+        else:
+            lost = rng.random() < 0.05
+            h.trial(0.0, 8.0, bool(lost))
+            if lost:
+                h.run_done(int(rng.geometric(0.1)))
+
+
+@settings(max_examples=3, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 10_000))
+def test_mirror_share_is_capped_where_the_clear_runs_are_short_and_the_bound_still_covers(seed):
+    """Where the unobserved leg is better than the measured one (the clear runs are short bursts,
+    geometric(0.6), the data leg's runs long), the clear runs contradict the mirror's share: it is
+    capped, the bound is lower than without the check, and it still covers fresh clear runs at
+    alpha = 0.05 within their sampling error."""
+    from ebca.model import hidden_leg as hl
+    rng = np.random.default_rng(seed)
+    h = _hidden_leg(0.05)
+    _two_leg_runs(h, rng, lambda: rng.geometric(0.6))
+    kl = hl._line_bin(8.0)
+    lo, hi = h.mirror_pool(hl.LINE_LO_DB + kl * hl.LINE_STEP_DB)
+    cap = h._mirror_share_cap(hl.LINE_LO_DB + kl * hl.LINE_STEP_DB, kl, lo, hi)
+    assert cap < 0.5
+    with_check = h.bound(12.0, 8.0)
+    old, hl.MIRROR_CHECK = hl.MIRROR_CHECK, False
+    try:
+        h._cache.clear()
+        without = h.bound(12.0, 8.0)
+    finally:
+        hl.MIRROR_CHECK = old
+        h._cache.clear()
+    assert with_check < without
+    miss = float(np.mean(rng.geometric(0.6, 4000) > with_check))
+    assert miss <= 0.05 + 0.01, (miss, with_check)
+
+
+@settings(max_examples=3, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 10_000))
+def test_mirror_share_cap_does_not_bind_where_the_unobserved_leg_is_like_the_data_leg(seed):
+    """Where half the clear runs are the unobserved leg's, drawn like the data leg's (geometric(0.1)),
+    the cap stays above that share: the check keeps the mirror where the data say it matters."""
+    from ebca.model import hidden_leg as hl
+    rng = np.random.default_rng(seed)
+    h = _hidden_leg(0.05)
+    _two_leg_runs(h, rng, lambda: rng.geometric(0.1) if rng.random() < 0.5 else rng.geometric(0.6))
+    kl = hl._line_bin(8.0)
+    ell = hl.LINE_LO_DB + kl * hl.LINE_STEP_DB
+    lo, hi = h.mirror_pool(ell)
+    assert h._mirror_share_cap(ell, kl, lo, hi) >= 0.5
+
+
+def test_hidden_share_is_one_at_a_clear_margin_and_falls_where_the_data_leg_fails():
+    """w(x) = 1 where no residual reaches -x (the data leg cannot fail: every run is the hidden
+    part's), and it falls as the data leg's failure chance p_d(x) grows."""
+    h = _hidden_leg(0.001)
+    for i in range(2000):
+        h.trial(10.0, 10.0, i % 100 == 0)  # a clear start rate of 1 %
+        if i % 100 == 0:
+            h.run_done(3)
+    assert h.hidden_share(12.0, 10.0) == 1.0
+    ws = [h.hidden_share(x, 10.0) for x in (4.0, 2.0, 0.0, -2.0)]
+    assert all(a >= b for a, b in zip(ws, ws[1:], strict=False)) and ws[-1] < 0.2
+
+
+@settings(max_examples=3, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 10_000))
+def test_hidden_leg_bound_covers_unobserved_runs_a_data_margin_pool_misses(seed):
+    """A two-leg loss process: the data leg's runs start only at low margins and are short, the
+    unobserved leg's start at any margin (1 % per message) and are geometric with continuation
+    0.8. At a clear data margin a pool of the runs that started near it (as model/shadow_runs.py
+    takes: the 30 nearest below) holds few hidden runs; the hidden-leg bound from 300 past runs
+    covers fresh unobserved runs at 0.95 within their sampling error."""
+    rng = np.random.default_rng(seed)
+    alpha = 0.05
+    h = _hidden_leg(alpha)
+    for _ in range(300 * 100):
+        x = float(rng.uniform(-3.0, 15.0))
+        started = rng.random() < 0.01
+        h.trial(x, 8.0, bool(started))
+        if started:
+            h.run_done(int(rng.geometric(0.2)))
+    b = h.bound(12.0, 8.0)
+    assert b is not None
+    fresh = rng.geometric(0.2, 4000)
+    miss = float(np.mean(fresh > b))
+    assert miss <= alpha + 0.01, (miss, b)
+    assert b >= 10  # the 0.95 quantile of a geometric(0.2) run is 14 (a tight bound: not 1 + a few)
+
+
+@settings(max_examples=2, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 10_000))
+def test_hidden_leg_bound_only_raises_and_leaves_iid_channels_unchanged(seed):
+    """On a shadowed channel with an independent request leg the hidden-leg bound never lowers
+    delta_max (message by message) and has learned from the clear runs (bursts and the request
+    leg's); on a Rician one (i.i.d. fades: no fade predictor, no margin) delta_max is identical
+    with and without it."""
+    truth = replace(draw_truth(np.random.default_rng(seed), fading="lognormal", distance="random_walk"),
+                    shadow_sd_db=4.0, shadow_corr_s=3.0, dt_s=0.1, p_good_to_bad=0.01)
+    est1, d1, _, _ = _delta_run(truth, seed, HIDDEN_USE=True)
+    _, d0, _, _ = _delta_run(truth, seed, HIDDEN_USE=False)
+    assert np.all(d1 >= d0)
+    assert len(est1.hidden) >= 10 and est1.hidden.bound(10.0, 10.0) is not None
+    iid = replace(draw_truth(np.random.default_rng(seed), fading="rician"), p_good_to_bad=0.02)
+    e2, i1, _, _ = _delta_run(iid, seed, n=2000, HIDDEN_USE=True)
+    _, i0, _, _ = _delta_run(iid, seed, n=2000, HIDDEN_USE=False)
+    assert e2.hidden.raised == 0 and np.array_equal(i0, i1)
+
+
 # ---------------------------------------------------------------- session 10: robustness (item 7), the floor
 def test_robust_absurd_values_in_a_csv_are_counted_by_reason_and_never_used(tmp_path, capsys):
     """Every kind of absurd value a hand-edited or corrupted file holds gives a counted rejection
