@@ -278,12 +278,27 @@ def schedule_set(leader_plan: Trajectory, t_send_s: float, t_event_s: float, v_l
 def min_separation(
     a: Trajectory, b: Trajectory, t0_s: float, t1_s: float, dt_s: float = 1e-3
 ) -> tuple[float, float]:
-    """(min_t |a(t) - b(t)|, argmin) on a grid of step dt over [t0, t1]."""
+    """(min_t |a(t) - b(t)|, argmin) on a grid of step dt over [t0, t1]. A window of more than
+    _CHUNK samples (a path flown at micrometres per second) is scanned in pieces of the same
+    grid, so memory stays bounded (a fuzzed spec once asked for 23 GB here)."""
     n = max(int(np.ceil((t1_s - t0_s) / dt_s)) + 1, 2)
-    ts = np.linspace(t0_s, t1_s, n)
-    d = np.linalg.norm(a.position(ts) - b.position(ts), axis=1)
-    i = int(np.argmin(d))
-    return float(d[i]), float(ts[i])
+    if n <= _CHUNK:
+        ts = np.linspace(t0_s, t1_s, n)
+        d = np.linalg.norm(a.position(ts) - b.position(ts), axis=1)
+        i = int(np.argmin(d))
+        return float(d[i]), float(ts[i])
+    step = (t1_s - t0_s) / (n - 1)
+    best, at = np.inf, t0_s
+    for lo in range(0, n, _CHUNK):
+        ts = t0_s + np.arange(lo, min(lo + _CHUNK, n)) * step
+        d = np.linalg.norm(a.position(ts) - b.position(ts), axis=1)
+        i = int(np.argmin(d))
+        if d[i] < best:
+            best, at = float(d[i]), float(ts[i])
+    return best, at
+
+
+_CHUNK = 1 << 20  # samples of min_separation's grid per piece (~25 MB of positions)
 
 
 def conflict_e1(

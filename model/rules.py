@@ -531,6 +531,12 @@ def receipt_signals(w: World, t: float, location: str) -> dict[str, float]:
     """
     f, spec = w.follower, w.spec
     _, d_now = imminent_e2(w.follower_position(t), f.pset, t, spec.s_bar_m, spec.e_bar_m)
+    if f.leader_plan is None:
+        # a timed try (protocol._resume_edges) before any data came: no plan to test or plan
+        # against, so every guard that needs one reads "not clear" (the group's wait fires)
+        f.candidate = None
+        return {"d_now": d_now, "d_plan": -INF, "changed": 0.0, "t_free": -INF, "d_best": -INF,
+                "gain": -INF, "tried": 0.0, "a_best": INF, "a_plan": -INF}
     # the look-ahead, not the horizon, bounds the conflict test (horizon independence)
     ahead = lookahead_end_s(t, f.nominal, w.limits)
     _, d_plan = conflict_e1(f.plan.trajectory, f.leader_plan, spec.s_bar_m, spec.e_bar_m, t, ahead)
