@@ -311,9 +311,9 @@ def plan_emergency(
         if speed > limits.v_max_mps:
             v0 *= limits.v_max_mps / speed
     c = np.asarray(pset.centre_m, dtype=float)
-    radius = pset.certificate_radius_m(p0, t_now_s)  # a ball about c growing at v_L,max holds the set
+    radius = pset.certificate_radius_m(p0, t_now_s)  # the set's support about c, any direction
     offset = p0 - c  # the certificate projects this, never the fallback heading below
-    d = offset
+    d = p0 - pset.nearest_centre_m(p0, t_now_s)  # the cone's axis (c itself for a ball)
     dist = float(np.linalg.norm(d))
     if dist < 1e-9:  # on top of the centre: keep the current heading, else +x
         d = v0 if np.linalg.norm(v0) > 1e-9 else np.array([1.0, 0.0, 0.0])
@@ -332,6 +332,8 @@ def plan_emergency(
     for th, cand in _escape_directions(radial, v0, limits):
         ramp_loss = escape_closure_m(v_leader_max_mps, limits.v_max_mps, limits.a_max_mps2, float(v0 @ cand))
         proj = float(offset @ cand)
+        if pset.directional_support:  # the set's support along cand (a ball: the same r)
+            radius = pset.certificate_radius_m(p0, t_now_s, cand)
         eps_used, own = tracking_error_m, np.nan
         ok = escape_certified(proj, s_bar_m, radius, ramp_loss + tracking_error_m)
         if not ok and tracking_error_of is not None and escape_certified(proj, s_bar_m, radius,

@@ -24,6 +24,9 @@ __all__ = ["PredictionSet", "SpeedBall", "AccelBall"]
 class PredictionSet:
     """Interface: distance from points to the set, and a Lipschitz bound in time."""
 
+    # does certificate_radius_m depend on the escape's direction (else plan_emergency asks once)
+    directional_support = False
+
     centre_m: np.ndarray
     sample_time_s: float
 
@@ -37,13 +40,19 @@ class PredictionSet:
         """Upper bound on |d/dt dist(p, P_L(t))| for a fixed point p, up to t_end."""
         raise NotImplementedError
 
-    def certificate_radius_m(self, point_m: np.ndarray, t_s: float) -> float:
-        """Radius r of the ball B(centre_m, r + v_L,max (t - t_s)) the e2 escape certificate
-        assumes holds the set at every t >= t_s (planner.plan_emergency). For a ball that
-        grows at v_L,max about centre_m this is |p - c| - dist(p, set) for p outside it."""
+    def certificate_radius_m(self, point_m: np.ndarray, t_s: float, direction=None) -> float:
+        """r with (q - centre_m) . d <= r for every q in the set at t_s (d the escape's unit
+        direction; None: any direction): the e2 certificate (planner.plan_emergency) bounds the
+        leader's progress along d by r + v_L,max (t - t_s), the leader being in the set at t_s
+        and no faster than v_L,max after. For a ball about centre_m this is its radius,
+        |p - c| - dist(p, set) for p outside it, whatever d."""
         p = np.asarray(point_m, dtype=float)
         d = float(self.distance(p[None], np.array([t_s]))[0])
         return max(float(np.linalg.norm(p - np.asarray(self.centre_m, dtype=float))) - d, 0.0)
+
+    def nearest_centre_m(self, point_m: np.ndarray, t_s: float) -> np.ndarray:
+        """The centre whose radial the escape cone is aimed along: the ball's own centre."""
+        return np.asarray(self.centre_m, dtype=float)
 
 
 @dataclass(frozen=True)
@@ -66,6 +75,7 @@ class SpeedBall(PredictionSet):
 
 @dataclass(frozen=True)
 class AccelBall(PredictionSet):
+    directional_support = True
     centre_m: np.ndarray
     sample_time_s: float
     v_max_mps: float
@@ -96,14 +106,31 @@ class AccelBall(PredictionSet):
         d_acc = np.linalg.norm(pts - centre, axis=-1) - self.acc_radius(tau)
         return np.maximum(np.maximum(d_speed, d_acc), 0.0)
 
-    def certificate_radius_m(self, point_m: np.ndarray, t_s: float) -> float:
-        """The speed ball's radius, not |p - c| - dist(p, set): where the acceleration ball
-        binds, the intersection's near side moves at |v_s| + a_L tau, faster than the
-        v_L,max the escape certificate grows its ball at (red team: r3-accel-ball-head-on, a
-        certified escape came 0.135 m from the set 0.44 s later, s_bar + eps 0.6 m). The
-        speed ball holds the intersection and grows at exactly v_L,max about centre_m."""
+    def certificate_radius_m(self, point_m: np.ndarray, t_s: float, direction=None) -> float:
+        """The intersection's support along d about c: min(speed radius, tau v_s . d + acc radius)
+        (each ball bounds (q - c) . d for q in it, so the smaller bounds the intersection), and
+        the speed ball's radius for any direction. Not |p - c| - dist(p, set): where the
+        acceleration ball binds, that is smaller than the set's support away from p (red team:
+        r3-accel-ball-head-on, a certified escape came 0.135 m from the set 0.44 s later,
+        s_bar + eps 0.6 m). With the support, a first e2 fired at s_bar + e_bar from the
+        acceleration ball certifies along that ball's radial exactly as from a speed ball."""
         # (on symbols too: proofs/accel_ball.py reads it)
-        return self.speed_radius(_max(t_s - self.sample_time_s, 0.0))
+        tau = _max(t_s - self.sample_time_s, 0.0)
+        r_speed = self.speed_radius(tau)
+        if direction is None:
+            return r_speed
+        along = sum(v * u for v, u in zip(self.velocity_mps, direction, strict=True))
+        return _min(r_speed, tau * along + self.acc_radius(tau))
+
+    def nearest_centre_m(self, point_m: np.ndarray, t_s: float) -> np.ndarray:
+        """The centre of the ball that binds at p (the one whose distance the set reports):
+        the escape cone is aimed along its radial, where the support certifies at a first e2."""
+        p = np.asarray(point_m, dtype=float)
+        tau = max(float(t_s) - self.sample_time_s, 0.0)
+        d_speed = float(np.linalg.norm(p - self.centre_m)) - self.speed_radius(tau)
+        centre = self.centre_m + self.acc_centre_offset(np.array([tau]))[0]
+        d_acc = float(np.linalg.norm(p - centre)) - self.acc_radius(tau)
+        return centre if d_acc > d_speed else np.asarray(self.centre_m, dtype=float)
 
     def growth_rate_bound(self, t_end_s: float) -> float:
         """max(v_L,max, |v_s| + a_L tau_end): the speed ball's radius grows at v_L,max; the
@@ -124,6 +151,15 @@ def _max(a, b):
 
         return sp.Max(a, b)
     return max(a, b)
+
+
+def _min(a, b):
+    """min() for floats, sympy.Min for the prover's symbols."""
+    if _is_symbolic(a, b):
+        import sympy as sp
+
+        return sp.Min(a, b)
+    return min(a, b)
 
 
 def _norm(v):

@@ -128,27 +128,35 @@ def _search_bound() -> Finding:
 
 
 def _certificate_ball() -> Finding:
-    """The e2 escape certificate (planner.plan_emergency) projects the set onto a ball about the
-    sample's position c of radius r = AccelBall.certificate_radius_m(p0, t0), grown at v_L,max
-    from t0 on; the escape lemma needs that ball to hold the set at every t >= t0. The set lies
-    in the speed ball B(c, r_0 + v_L (t - t_s)), so it suffices (and, for the set's far side in
-    the speed ball's direction, is needed) that r + v_L (t - t0) >= r_0 + v_L (t - t_s) for all
-    t >= t0 >= t_s: read on symbols from the model's own method."""
+    """The e2 escape certificate (planner.plan_emergency) bounds the leader's progress along its
+    unit direction d by r(d) + v_L,max (t - t0), r(d) = AccelBall.certificate_radius_m(p0, t0, d):
+    sound if (q - c) . d <= r(d) for every q of the set at t0 (the leader is in it then and no
+    faster than v_L,max after), and r(None), the direction-free value, bounds every r(d). Read on
+    symbols from the model's own method and decided by z3 over the reals (2-D: the balls are
+    symmetric about v_s, and d, q - c in the plane of v_s and d suffice)."""
     from ebca.model.prediction import AccelBall
 
     from .induction import _for_all
 
-    V, A, w, r0 = sp.symbols("V A w r_0", nonnegative=True)
-    ts, x, y = sp.symbols("t_s x y")
-    age0, later = sp.Symbol("age0", nonnegative=True), sp.Symbol("later", nonnegative=True)
+    V, A, w, r0, tau = sp.symbols("V A w r_0 tau", nonnegative=True)
+    ts, qx, qy, dx, dy = sp.symbols("t_s q_x q_y d_x d_y")
     ball = AccelBall(centre_m=None, sample_time_s=ts, v_max_mps=V, velocity_mps=[w, 0, 0],
                      a_max_mps2=A, radius0_m=r0)
-    r = _exact(ball.certificate_radius_m([x, y, 0], ts + age0))
-    grown = r + V * later
-    need = _exact(ball.speed_radius(age0 + later))
-    return _for_all("escape certificate's ball B(c, r + v_L (t - t0)) holds the set for t >= t0 "
-                    "(r = certificate_radius_m)", [], sp.Ge(grown, need),
-                    f" (r = {r}, speed ball radius = {need})")
+    along = _exact(ball.certificate_radius_m([0, 0, 0], ts + tau, [dx, dy, 0]))
+    anyway = _exact(ball.certificate_radius_m([0, 0, 0], ts + tau))
+    r_s, r_a = _exact(ball.speed_radius(tau)), _exact(ball.acc_radius(tau))
+    off = [sp.sympify(x) for x in ball.acc_centre_offset([tau]).ravel()]
+    ax, ay = qx - off[0], qy - off[1]
+    in_set = [qx**2 + qy**2 <= r_s**2, ax**2 + ay**2 <= r_a**2, sp.Eq(dx**2 + dy**2, 1),
+              # Cauchy-Schwarz for both offsets (true for all reals: Lagrange's identity), so that
+              # nlsat need not find it; without it the query was "unknown" in some z3 states
+              (qx * dx + qy * dy) ** 2 <= (qx**2 + qy**2) * (dx**2 + dy**2),
+              (ax * dx + ay * dy) ** 2 <= (ax**2 + ay**2) * (dx**2 + dy**2)]
+    proj = qx * dx + qy * dy
+    return _for_all("escape certificate: (q - c) . d <= certificate_radius_m(d) <= "
+                    "certificate_radius_m() for every q of the set and unit d", in_set,
+                    sp.And(proj <= along, along <= anyway), f" (r(d) = {along}, r = {anyway})",
+                    nonlinear=True)
 
 
 def accel_ball_sound(spec: Spec, net: Network) -> Certificate:

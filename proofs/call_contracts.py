@@ -317,8 +317,9 @@ def plan_claim_problems(t_s: float, plan, *, spec, limits, leader_plan, pset,
       minimum exceeds the true minimum by at most L dt_grid / 2, and the true minimum over the whole
       window is at most the sampled minimum over [t_s, t_s + lookahead_s]: a report above the sampled
       minimum + L dt_grid / 2 is false whatever the window and the grid were.
-    * escape certificate (a certified e2): the escape lemma's conclusion, pset.distance(p_F(t), t) >=
-      s_bar + eps over its ramp and, where v_F,max >= v_L,max, 2 s after (eps the least tracking
+    * escape certificate (a certified e2): the escape lemma's conclusion, max(pset.distance(p_F(t),
+      t), pset.distance(p_F(t), t_s) - v_L,max (t - t_s)) >= s_bar + eps (both bound the distance to
+      the leader from below) over its ramp and, where v_F,max >= v_L,max, 2 s after (eps the least tracking
       error any certificate adds,
       vehicle.monitor_tracking_error_m), from the set's own distance function: sampled, so a sample
       below is a true violation.
@@ -345,7 +346,13 @@ def plan_claim_problems(t_s: float, plan, *, spec, limits, leader_plan, pset,
             # growth (v_F,max >= v_L,max); with a faster leader it claims the ramp alone
             after = _ESCAPE_AFTER_RAMP_S if spec.follower_v_max_mps >= spec.leader_v_max_mps else 0.0
             ts = _times(t_s, t_s + float(getattr(traj, "ramp_s", 0.0)) + after)
-            d = np.asarray(pset.distance(traj.position(ts), ts), dtype=float)
+            pos = traj.position(ts)
+            # the leader is in the set at t_s and no faster than v_L,max after, and in the set at
+            # t: either distance bounds its distance from below (an AccelBall's set at t grows
+            # sideways faster than v_L, so the first alone would flag a sound escape)
+            d = np.maximum(np.asarray(pset.distance(pos, ts), dtype=float),
+                           np.asarray(pset.distance(pos, np.full_like(ts, t_s)), dtype=float)
+                           - float(getattr(pset, "v_max_mps", spec.leader_v_max_mps)) * (ts - t_s))
             need = float(spec.s_bar_m) + monitor_tracking_error_m(spec)
             i = int(np.argmin(d))
             if not d[i] >= need - _FLOAT_TOL_M:

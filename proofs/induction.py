@@ -54,11 +54,12 @@ def _implies(what: str, premise, claim, env, cex: dict) -> Finding:
     return Finding(res, what + ("" if res else " fails"), None if res else cex)
 
 
-def _for_all(what: str, premises: list, claim, note: str = "") -> Finding:
+def _for_all(what: str, premises: list, claim, note: str = "", nonlinear: bool = False) -> Finding:
     """A Finding for: for all reals (>= 0 or > 0 where a symbol says so), premises => claim
     (sympy relations, decided by z3): holds,
     refuted with the z3 model as the counterexample, vacuous premises or unknown reported as
-    unknown."""
+    unknown. nonlinear: decide by nlsat alone (complete for polynomial real arithmetic; z3's
+    default solver answered "unknown" on some such queries depending on its state)."""
     import z3
 
     from .z3expr import to_z3
@@ -70,7 +71,7 @@ def _for_all(what: str, premises: list, claim, note: str = "") -> Finding:
     for x in sorted(names, key=str):  # the symbols' own assumptions (sympy folds `x >= 0` to True)
         if x.is_nonnegative and x.name in env:
             prem.append(env[x.name] > 0 if x.is_positive else env[x.name] >= 0)
-    s = z3.Solver()
+    s = z3.Then("simplify", "elim-term-ite", "qfnra-nlsat").solver() if nonlinear else z3.Solver()
     s.set("timeout", 10_000)
     s.add(*prem)
     alone = s.check()

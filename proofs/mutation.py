@@ -222,12 +222,11 @@ MUTANTS: tuple[Mutant, ...] = (
            "safety", tests=(_KILLS + "test_the_accel_ball_certificate_reads_the_balls_radius_and_growth",),
            sweep_spec="accel-ball"),
     Mutant("accel_certificate_radius", "model/prediction.py",
-           "        return self.speed_radius(_max(t_s - self.sample_time_s, 0.0))\n",
-           "        return self.acc_radius(_max(t_s - self.sample_time_s, 0.0))\n",
-           "accel_ball: the e2 certificate's ball from the acceleration ball's radius, grown at v_L "
-           "(the set's near side outruns it: red team r3-accel-ball-head-on)",
-           "safety", tests=("tests/test_prediction.py::test_certificate_ball_holds_the_set_from_then_on",),
-           sweep_spec="accel-ball"),
+           "        return _min(r_speed, tau * along + self.acc_radius(tau))\n",
+           "        return _min(r_speed, self.acc_radius(tau))\n",
+           "accel_ball: the e2 certificate's support without the acceleration ball's shift tau v_s . d "
+           "(the set reaches past it along v_s: red team r3-accel-ball-head-on's kind)",
+           "safety", tests=("tests/test_accel_certificate.py",), sweep_spec="accel-ball"),
     Mutant("accel_ball_growth", "model/prediction.py",
            "        return _max(self.v_max_mps, _norm(self.velocity_mps) + self.a_max_mps2 * tau)\n",
            "        return _max(self.v_max_mps, _norm(self.velocity_mps))\n",

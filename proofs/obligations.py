@@ -311,10 +311,11 @@ def _from_findings(title: str, oid: str, premises: list[str], claim: str, findin
     bad = [f for f in findings if not f.ok]
     if not findings and missing_if_empty:
         verdict, cex, why = "refuted", None, [missing_if_empty]
-    elif any(f.unknown for f in bad):
-        verdict, cex, why = "unknown", None, [f.what for f in bad]
+    elif any(not f.unknown for f in bad):  # one false conjunct refutes, whatever else is unknown
+        first = next(f for f in bad if not f.unknown)
+        verdict, cex, why = "refuted", first.counterexample, [f.what for f in bad]
     elif bad:
-        verdict, cex, why = "refuted", bad[0].counterexample, [f.what for f in bad]
+        verdict, cex, why = "unknown", None, [f.what for f in bad]
     else:
         verdict, cex, why = "proved", None, []
     details = dict(kw.pop("details", {}))

@@ -1,14 +1,14 @@
 """The e2 escape certificate on an AccelBall (issue 14, red team of commit 114c9c4).
 
-Since 114c9c4 plan_emergency certifies against the speed ball's radius for an AccelBall: sound
-(the set lies in the speed ball, which grows at v_L,max about its centre), but it is then
-exactly the speed ball's certificate. The e2 threshold (eqn 3 / 7) still reads the distance to
-the intersection, which is larger where the acceleration ball binds: at a first e2 the
-follower can be s_bar + e_bar from the set yet nearer the speed ball than s_bar + C, and no
-direction certifies. The escape lemma's premise |p_F - c| >= s_bar + e_bar + r at a first e2
-(proofs/README section 3) then fails; the red team met it in simulation
-(r5-accel-ball-cross-60, smooth attack seed 1000000505: an e2 at t = 3.6357 s with
-dist(set) = 0.9938 m, dist(speed ball) = 0.6776 m, flown uncertified).
+114c9c4 made plan_emergency certify against the speed ball's radius for an AccelBall: sound (the
+set lies in the speed ball, which grows at v_L,max about its centre), but the e2 threshold (eqn
+3 / 7) reads the distance to the intersection, larger where the acceleration ball binds: at a
+first e2 the follower could be s_bar + e_bar from the set yet nearer the speed ball than
+s_bar + C, and no direction certified (the red team met it: r5-accel-ball-cross-60, smooth attack
+seed 1000000505, an e2 at t = 3.6357 s with dist(set) = 0.9938 m, dist(speed ball) = 0.6776 m,
+flown uncertified). Now the certificate reads the intersection's support along each direction,
+min(speed radius, tau v_s . d + acc radius), and aims the cone along the binding ball's radial,
+so the escape lemma's premise at a first e2 holds for an AccelBall as for a ball.
 """
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ def _first_e2_certified(pset, bearing: np.ndarray, age_s: float) -> tuple[bool, 
     plan = plan_emergency(age_s, Hold(p0), pset, _limits(), s_bar_m=S_BAR, v_leader_max_mps=V_L,
                           start_state=(p0, np.zeros(3)))
     d_set = float(pset.distance(p0[None], np.array([age_s]))[0])
-    d_speed = float(np.linalg.norm(p0 - pset.centre_m)) - pset.certificate_radius_m(p0, age_s)
+    d_speed = float(np.linalg.norm(p0 - pset.centre_m)) - pset.certificate_radius_m(p0, age_s)  # any d
     return bool(plan.feasible), d_set, d_speed
 
 
@@ -81,10 +81,6 @@ def test_a_first_e2_on_a_speed_ball_is_certified(hp, age):
     assert ok, (d_set, d_speed)
 
 
-@pytest.mark.xfail(strict=True, reason="finding of the red team (issue 14): with the speed ball's "
-                   "certificate radius, an AccelBall e2 fired at s_bar + e_bar from the intersection "
-                   "is not certified where the acceleration ball binds (e2 threshold and certificate "
-                   "read different sets)")
 @pytest.mark.parametrize("age_s", [0.5, 1.23])
 def test_a_first_e2_on_an_accel_ball_is_certified(age_s):
     """The same premise for an AccelBall (v_L = 0.8 m/s, a_L = 1 m/s^2, the leader sampled at
@@ -96,3 +92,35 @@ def test_a_first_e2_on_an_accel_ball_is_certified(age_s):
     ok, d_set, d_speed = _first_e2_certified(ball, np.array([0.0, 1.0, 0.0]), age_s)
     assert d_set - d_speed > 0.3  # (the acceleration ball binds: the case is the one meant)
     assert ok, f"uncertified first e2: dist(set) = {d_set:.4f} m, dist(speed ball) = {d_speed:.4f} m"
+
+
+@settings(max_examples=40, deadline=None)
+@given(hp=st.floats(0, 2 * np.pi), age=st.floats(0.05, 3.0), v_frac=st.floats(0.0, 1.0),
+       h0=st.floats(0, 2 * np.pi), a=st.floats(0.2, 3.0))
+def test_a_first_e2_on_any_accel_ball_is_certified(hp, age, v_frac, h0, a):
+    """The escape lemma's premise for an AccelBall, on generated samples and bearings: at the e2
+    threshold (s_bar + e_bar from the intersection) some direction certifies, whichever ball
+    binds: the certificate reads the intersection's support along each direction."""
+    vel = v_frac * V_L * np.array([np.cos(h0), np.sin(h0), 0.0])
+    ball = AccelBall(np.zeros(3), 0.0, V_L, vel, a)
+    ok, d_set, d_speed = _first_e2_certified(ball, np.array([np.cos(hp), np.sin(hp), 0.0]), age)
+    assert ok, (d_set, d_speed)
+
+
+@settings(max_examples=60, deadline=None)
+@given(vl=st.floats(0.2, 2.0), a=st.floats(0.05, 3.0), v_frac=st.floats(0.0, 1.0),
+       h0=st.floats(0, 2 * np.pi), hd=st.floats(0, 2 * np.pi), age=st.floats(0.0, 4.0),
+       r0=st.floats(0.0, 0.5), u=st.tuples(st.floats(-1, 1), st.floats(-1, 1)))
+def test_the_support_along_a_direction_bounds_every_point_of_the_set(vl, a, v_frac, h0, hd, age, r0, u):
+    """certificate_radius_m(p, t, d) >= (q - c) . d for q in the intersection (here: a point of
+    the acceleration ball pulled into the speed ball), and <= the direction-free value."""
+    vel = v_frac * vl * np.array([np.cos(h0), np.sin(h0), 0.0])
+    ball = AccelBall(np.zeros(3), 0.0, vl, vel, a, radius0_m=r0)
+    d = np.array([np.cos(hd), np.sin(hd), 0.0])
+    q = ball.acc_centre_offset(np.array([age]))[0] + ball.acc_radius(age) * np.array([*u, 0.0]) / max(
+        1.0, float(np.hypot(*u)))
+    if np.linalg.norm(q) > ball.speed_radius(age):
+        return  # outside the speed ball: not a point of the set
+    r_d = ball.certificate_radius_m(np.zeros(3), age, d)
+    assert float(q @ d) <= r_d + 1e-9
+    assert r_d <= ball.certificate_radius_m(np.zeros(3), age) + 1e-12

@@ -248,7 +248,7 @@ def test_the_accel_ball_set_holds_the_leader_only_with_synchronised_clocks(clock
         assert outside > 0.05 and certs["accel_ball"].verdict == "refuted"
         assert certs["separation"].verdict == "refuted"
     else:
-        assert outside <= 1e-9 and certs["accel_ball"].verdict == "proved"
+        assert outside <= 1e-9 and certs["accel_ball"].verdict == "proved", certs["accel_ball"].details
 
 
 @given(kind=st.sampled_from(["a-turn", "a-brake", "a-speed-up", "a-intercept", "a-pursuit", "a-lead-pursuit",
