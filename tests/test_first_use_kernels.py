@@ -652,22 +652,16 @@ def test_ctrl_c_during_a_cold_simulate_stops_the_child_and_removes_the_claims(tm
                TMPDIR=str(tmp), EBCA_JIT_WARM="always")
     run = subprocess.Popen([sys.executable, "-m", "ebca", "simulate", "paper-3", "--quiet", "--out",
                             str(tmp_path / "out")], env=env, start_new_session=True,
-                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                           # as from a terminal: a suite started in the background by a
+                           # non-interactive shell inherits SIGINT ignored, and Python keeps it so
+                           preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         assert _wait_for(lambda: any(os.listdir(tmp / d) for d in os.listdir(tmp)), 300), "no claim made"
         kids = _children(run.pid)
         assert kids, "no warm-up child"
-        # Ctrl-C again while it runs (a user would): a library's bare `except:` (an import, a font
-        # cache) can swallow one KeyboardInterrupt; CI once saw the run go on to exit 0
-        for _ in range(60):
-            os.killpg(run.pid, signal.SIGINT)
-            try:
-                _, err = run.communicate(timeout=1.0)
-                break
-            except subprocess.TimeoutExpired:
-                continue
-        else:
-            _, err = run.communicate(timeout=300)
+        os.killpg(run.pid, signal.SIGINT)
+        _, err = run.communicate(timeout=300)
         assert run.returncode != 0, err  # interrupted (a traceback, or exit 130 if the CLI catches it)
         assert all(_wait_for(lambda k=k: _gone(k), 60) for k in kids)
         assert _wait_for(lambda: os.listdir(tmp) == [], 60), os.listdir(tmp)
