@@ -171,7 +171,7 @@ def uses_quadrotor(spec_path) -> bool:
     try:
         with open(spec_path, "rb") as f:
             doc = tomllib.load(f)
-    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError, ValueError):
+    except (OSError, ValueError):  # (TOMLDecodeError and UnicodeDecodeError are ValueErrors)
         return False  # (not UTF-8, binary, NUL bytes: the loader names the file and the form)
     return any(isinstance(doc.get(side), dict) and doc[side].get("vehicle") == "quadrotor"
                for side in ("follower", "leader"))

@@ -99,12 +99,17 @@ class AccelBall(PredictionSet):
     def distance(self, points_m: np.ndarray, t_s: np.ndarray) -> np.ndarray:
         # dist(p, A ∩ B) >= max(dist(p, A), dist(p, B)): the max is a lower bound of
         # the true distance, so events fire no later than they would with the exact set.
+        d_speed, d_acc, _ = self._ball_distances(points_m, t_s)
+        return np.maximum(np.maximum(d_speed, d_acc), 0.0)
+
+    def _ball_distances(self, points_m, t_s):
+        """(signed distance to the speed ball, to the acceleration ball, that ball's centre)."""
         pts = np.atleast_2d(points_m)
         tau = np.maximum(np.asarray(t_s, dtype=float) - self.sample_time_s, 0.0)
         d_speed = np.linalg.norm(pts - self.centre_m, axis=-1) - self.speed_radius(tau)
         centre = self.centre_m + self.acc_centre_offset(tau)
         d_acc = np.linalg.norm(pts - centre, axis=-1) - self.acc_radius(tau)
-        return np.maximum(np.maximum(d_speed, d_acc), 0.0)
+        return d_speed, d_acc, centre
 
     def certificate_radius_m(self, point_m: np.ndarray, t_s: float, direction=None) -> float:
         """The intersection's support along d about c: min(speed radius, tau v_s . d + acc radius)
@@ -125,12 +130,9 @@ class AccelBall(PredictionSet):
     def nearest_centre_m(self, point_m: np.ndarray, t_s: float) -> np.ndarray:
         """The centre of the ball that binds at p (the one whose distance the set reports):
         the escape cone is aimed along its radial, where the support certifies at a first e2."""
-        p = np.asarray(point_m, dtype=float)
-        tau = max(float(t_s) - self.sample_time_s, 0.0)
-        d_speed = float(np.linalg.norm(p - self.centre_m)) - self.speed_radius(tau)
-        centre = self.centre_m + self.acc_centre_offset(np.array([tau]))[0]
-        d_acc = float(np.linalg.norm(p - centre)) - self.acc_radius(tau)
-        return centre if d_acc > d_speed else np.asarray(self.centre_m, dtype=float)
+        d_speed, d_acc, centre = self._ball_distances(np.asarray(point_m, dtype=float)[None],
+                                                      np.array([float(t_s)]))
+        return centre[0] if d_acc[0] > d_speed[0] else np.asarray(self.centre_m, dtype=float)
 
     def growth_rate_bound(self, t_end_s: float) -> float:
         """max(v_L,max, |v_s| + a_L tau_end): the speed ball's radius grows at v_L,max; the

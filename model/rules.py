@@ -531,18 +531,18 @@ def receipt_signals(w: World, t: float, location: str) -> dict[str, float]:
     """
     f, spec = w.follower, w.spec
     _, d_now = imminent_e2(w.follower_position(t), f.pset, t, spec.s_bar_m, spec.e_bar_m)
-    if f.leader_plan is None:
-        # a timed try (protocol._resume_edges) before any data came: no plan to test or plan
-        # against, so every guard that needs one reads "not clear" (the group's wait fires)
-        f.candidate = None
-        return {"d_now": d_now, "d_plan": -INF, "changed": 0.0, "t_free": -INF, "d_best": -INF,
-                "gain": -INF, "tried": 0.0, "a_best": INF, "a_plan": -INF}
     # the look-ahead, not the horizon, bounds the conflict test (horizon independence)
     ahead = lookahead_end_s(t, f.nominal, w.limits)
-    _, d_plan = conflict_e1(f.plan.trajectory, f.leader_plan, spec.s_bar_m, spec.e_bar_m, t, ahead)
-    sig = {"d_now": d_now, "d_plan": d_plan, "changed": 1.0 if f.last_changed else 0.0,
+    known = f.leader_plan is not None
+    d_plan = conflict_e1(f.plan.trajectory, f.leader_plan, spec.s_bar_m, spec.e_bar_m, t, ahead)[1] \
+        if known else -INF
+    sig = {"d_now": d_now, "d_plan": d_plan, "changed": 1.0 if known and f.last_changed else 0.0,
            "t_free": -INF, "d_best": -INF, "gain": -INF, "tried": 0.0, "a_best": INF, "a_plan": -INF}
     f.candidate = None
+    if not known:
+        # a timed try (protocol._resume_edges) before any data came: no plan to test or plan
+        # against, so every guard that needs one reads "not clear" (the group's wait fires)
+        return sig
     conflict = f.last_changed and d_plan <= spec.s_bar_m + 2 * spec.e_bar_m
     may_replan = t >= w.vars["t_e1"] + w.vars["dt_replan"]
     relax = _relax_may_hold(w, t, location, sig)
