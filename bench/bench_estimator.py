@@ -11,6 +11,7 @@ run-length quantile; then the cost per update and per bound query. Prints figure
     python bench/bench_estimator.py cost    (the cost per update and per query only, in us)
     python bench/bench_estimator.py delta [CHANNELS] [MESSAGES] [delay|rtt|nosnr] [FIRST_SEED ...]
     python bench/bench_estimator.py tau [CHANNELS] [MESSAGES] [FIRST_SEED ...]
+    python bench/bench_estimator.py phase [CHANNELS] [MESSAGES] [FIRST_SEED ...]
     python bench/bench_estimator.py decompose [SEED ...]
     python bench/bench_estimator.py calib [mix|sweep] [CHANNELS] [MESSAGES] [FIRST_SEED] [compare]
 
@@ -21,6 +22,10 @@ before (the SNR floor at the confidence's own alpha) and after (at min(alpha, 0.
 The decompose mode replaces one part of the estimator at a time by the generator's truth (the
 SNR floor, the line, its margin only, the delay map, the look-ahead distance, all of them) and
 prints the median tau_max / true delay of each beside the oracle's, overall and by phase.
+
+The phase mode prints, per moving channel where tau_max loses to the hindsight constant (or is
+over 1.6), its median ratio in the warm-up (before 999 deliveries) and after, beside the
+constant's, and whether the warm-up or the steady state explains the loss.
 
 The tau mode scores tau_max only (one-way delays + SNR), before (TAU_FLAGS off: session 9's code)
 and after (session 10: the SNR floor at least the extrapolation from the lowest decoded SNRs) in
@@ -579,10 +584,9 @@ def delta_main(argv: list[str]) -> None:
     delta_cost()
 
 
-def _tau_score(truth, m, est) -> tuple[float, float, float]:
-    """tau_max only, as channel_synth.score issues it (before each message, at the previous
-    distance and the look-ahead to this message): (coverage, median tau_max / true delay, the
-    best constant's median ratio at the same coverage)."""
+def _tau_series(m, est) -> np.ndarray:
+    """tau_max issued before each message of m (at the previous distance and the look-ahead to
+    this message, as channel_synth.score issues it), the estimator fed as it goes."""
     n = len(m)
     tau = np.full(n, np.nan)
     prev_d, prev_t = float(m.distance_m[0]), float(m.t_s[0])
@@ -591,6 +595,14 @@ def _tau_score(truth, m, est) -> tuple[float, float, float]:
         tau[i] = est.bounds(prev_d, lookahead_s=max(t - prev_t, 0.0)).tau_max_s
         _feed(est, m, i)
         prev_d, prev_t = d, t
+    return tau
+
+
+def _tau_score(truth, m, est) -> tuple[float, float, float]:
+    """tau_max only, as channel_synth.score issues it (before each message, at the previous
+    distance and the look-ahead to this message): (coverage, median tau_max / true delay, the
+    best constant's median ratio at the same coverage)."""
+    tau = _tau_series(m, est)
     ok = m.delivered
     true = m.delay_s[ok]
     cov = float(np.mean(true <= tau[ok]))
@@ -602,7 +614,7 @@ def _tau_score(truth, m, est) -> tuple[float, float, float]:
 # the tau mode's "before" has these off (session 9's shipped code), "after" on: the SNR floor at
 # least the extrapolation from the lowest decoded SNRs before the floor's rank exists (session 10),
 # the delay-only fallback where it was the tighter over the past scored messages (session 11)
-TAU_FLAGS = ("FLOOR_TAIL", "CONST_USE")
+TAU_FLAGS = ("FLOOR_MIN",)  # session 12: the floor before its rank exists is the lowest decoded SNR
 
 
 def tau_table(channels: int, n: int, firsts: list[int]) -> None:
@@ -656,6 +668,61 @@ def tau_table(channels: int, n: int, firsts: list[int]) -> None:
               f"better than the constant in {c[1]}/{c[2]}")
     print(f"all ranges, the oracle (the truth's own quantile): moving <= 1.6 in {orac_total[0]}, better than "
           f"the constant in {orac_total[1]}")
+
+
+WARMUP_PAIRS = 999  # the warm-up: before this many delivered messages (1/alpha - 1 at 0.999)
+
+
+def _hindsight_const(true: np.ndarray, cov: float) -> float:
+    """The best constant bound in hindsight at coverage cov over the delays true."""
+    srt = np.sort(true)
+    return float(srt[min(len(srt) - 1, max(math.ceil(cov * len(srt)) - 1, 0))])
+
+
+def phase_table(channels: int, n: int, firsts: list[int]) -> None:
+    """Where in time tau_max loses to the hindsight constant: per moving channel on which it
+    loses (or is over 1.6), the median tau_max / true delay in the warm-up (before WARMUP_PAIRS
+    delivered messages: the conformal rank at 0.999 does not exist yet) and after it, beside the
+    constant's over the same messages, the misses in each phase, and the whole run's median had
+    the warm-up's ratios been the constant's (w=c) or the steady state's (s=c): which phase the
+    loss comes from."""
+    print(f"tau_max by phase, confidence {CONFIDENCE}, {n} messages, one-way delays + SNR; warm-up = "
+          f"before {WARMUP_PAIRS} deliveries; rows: moving channels losing to the constant or over 1.6")
+    print(f"{'seed':>4} {'cov':>7} {'tight':>5} {'const':>5} | {'warm':>5} {'c':>5} {'miss':>4} | "
+          f"{'stdy':>5} {'c':>5} {'miss':>4} | {'w=c':>5} {'s=c':>5}  channel")
+    tot = [0, 0, 0, 0, 0, 1.0]  # moving, <= 1.6, beats, warm-up explains, steady explains, min cov
+    for first in firsts:
+        for seed in range(first, first + channels):
+            truth = draw_truth(np.random.default_rng(seed))
+            m = generate(truth, n, seed)
+            tau = _tau_series(m, _estimator(truth))
+            ok = m.delivered
+            true = m.delay_s[ok]
+            r = tau[ok] / true
+            cov = float(np.mean(true <= tau[ok]))
+            tot[5] = min(tot[5], cov)
+            c = _hindsight_const(true, cov) / true
+            tight, const = float(np.median(r)), float(np.median(c))
+            if not truth.distance_varying:
+                continue
+            tot[0] += 1
+            tot[1] += int(tight <= 1.6)
+            tot[2] += int(tight < const)
+            if tight < const and tight <= 1.6:
+                continue
+            w = np.arange(len(true)) < WARMUP_PAIRS
+            rw, rs = np.where(w, c, r), np.where(w, r, c)
+            mw, ms = float(np.median(rw)), float(np.median(rs))
+            tot[3] += int(mw < const)
+            tot[4] += int(ms < const)
+            print(f"{seed:4d} {cov:7.4f} {tight:5.3f} {const:5.3f} | "
+                  f"{np.median(r[w]):5.3f} {np.median(c[w]):5.3f} "
+                  f"{int(np.sum(r[w] < 1.0)):4d} | {np.median(r[~w]):5.3f} {np.median(c[~w]):5.3f} "
+                  f"{int(np.sum(r[~w] < 1.0)):4d} | {mw:5.3f} {ms:5.3f}  {truth.describe()}")
+            sys.stdout.flush()
+    print(f"moving channels {tot[0]}: <= 1.6 in {tot[1]}, better than the constant in {tot[2]}; of the "
+          f"losing ones the warm-up as the constant would win in {tot[3]}, the steady state as the constant "
+          f"in {tot[4]}; min coverage {tot[5]:.4f}")
 
 
 class _Truthful(_Recording):
@@ -832,6 +899,10 @@ def main() -> None:
     if len(sys.argv) > 1 and sys.argv[1] == "tau":  # tau_max before/after only
         a = sys.argv[2:]
         tau_table(int(a[0]) if a else 24, int(a[1]) if len(a) > 1 else 5000, [int(x) for x in a[2:]] or [0])
+        return
+    if len(sys.argv) > 1 and sys.argv[1] == "phase":  # where in time tau_max loses to the constant
+        a = sys.argv[2:]
+        phase_table(int(a[0]) if a else 24, int(a[1]) if len(a) > 1 else 5000, [int(x) for x in a[2:]] or [0])
         return
     if len(sys.argv) > 1 and sys.argv[1] == "cost":  # the cost figures only
         cost()

@@ -149,6 +149,20 @@ LEGS_MIN_TOTAL = 20  # a loss bin enters the fit of nu with at least this many m
 # a hard cutoff at the lowest SNRs, of which the median's spread says nothing (session 10)
 FLOOR_TAIL = True
 FLOOR_TAIL_M = 20
+# ... and from 2 FLOOR_TAIL_M decoded SNRs on, the floor before its rank exists is the lowest decoded
+# SNR itself (session 12): a new decoded SNR falls below the lowest of n with probability at most
+# 1 / (n + 1) whatever the law (distribution-free), and even then it costs a miss only by the air
+# time between the two SNRs; the exponential extrapolation put the floor dB under a hard decoding
+# threshold, and the pairs clamped to it (a Rayleigh fade at a line near the threshold) set the
+# warm-up's bound (bench phase mode: seed 608 warm-up median 4.51 -> 3.09 x the delay, 616 2.70 -> 1.82)
+FLOOR_MIN = True
+# ... where at least this many decoded SNRs came from no nearer than the query's distance (their
+# lines no higher: each is stochastically below a decoded SNR at the query, so a new one falls below
+# their lowest with probability at most 1 / (FLOOR_MIN_FAR + 1)); elsewhere (a sweep out's frontier,
+# an out-and-back's first way out) the extrapolation as before: unguarded, bench seed 103's coverage
+# fell 0.9998 -> 0.9980 and a way out (test seed 15) missed 5 times in 1,000 messages, all beyond
+# the farthest distance decoded before
+FLOOR_MIN_FAR = 2 * FLOOR_TAIL_M
 # the delay-only fallback (_const_choice): where the SNR and the distance explain nothing of the
 # delay (i.i.d. or slowly varying channels), the model's bound loses to a constant by its margins;
 # then tau_max is the dithered conformal (1 - alpha) quantile of the window's one-way delays
@@ -342,6 +356,8 @@ class NetworkEstimator:
         self.jit = SortedWindow(w)  # delay residuals, s
         self.snr_seen = SortedWindow(w)  # decoded SNRs (the decoding floor)
         self._floor_cache: float | None = None  # _snr_floor until the next decoded SNR
+        self._floor_min: float | None = None  # ... the floor raised to the lowest decoded SNR (_floor_at)
+        self.snr_seen_d = SortedWindow(w)  # the distances of the decoded SNRs in snr_seen (_floor_at)
         # paired (fade, jitter) of the same messages: the joint tail, no union bound needed
         self.pair_size = max(PAIR_WINDOW_MIN, math.ceil(2.0 / self.alpha))
         # raw (snr, -10 log10 d, y, legs, bits) per message; the residuals are taken against
@@ -526,6 +542,7 @@ class NetworkEstimator:
         innov, hph = snr - mean, sd * sd
         s2 = hph + self.snr_var
         self.snr_seen.add(snr)
+        self.snr_seen_d.add(self.distance_m)
         self._floor_cache = None
         self.snr_min_seen = min(self.snr_min_seen, snr)
         gated = abs(innov) > self.s.outlier_sigma * math.sqrt(s2) and self.samples >= 3
@@ -786,6 +803,7 @@ class NetworkEstimator:
         the next decoded SNR (_update_snr clears it: a query reads it up to three times)."""
         if self._floor_cache is not None:
             return self._floor_cache
+        self._floor_min = None
         # the floor estimates the decoding threshold, which does not depend on the confidence:
         # taken at alpha / 2 of the decoded SNRs it rose with alpha (at 0.95 the 2.5 % quantile, dB
         # above the threshold) and the clamp then undervalued every pair whose fade fell below it
@@ -797,9 +815,25 @@ class NetworkEstimator:
             # lowest SNRs' extrapolations (_lower_tail_floor; proofs/README.md section 7, session 10)
             tail = _lower_tail_floor(self.snr_seen.sorted, a_floor / 2.0)
             lo = lo if tail is None else max(lo, tail)
+            if FLOOR_MIN and tail is not None:
+                # the lowest decoded SNR, where a query may use it (_floor_at; session 12)
+                low = max(lo, float(self.snr_seen.sorted[0]))
+                self._floor_min = low if self.snr_floor_prior is None else min(self.snr_floor_prior, low)
         cands = [v for v in (self.snr_floor_prior, lo) if v is not None]
         self._floor_cache = min(cands) if cands else -10.0
         return self._floor_cache
+
+    def _floor_at(self, d: float | None) -> float:
+        """The SNR floor for a query at the distance d (None: _snr_floor's): before the floor's
+        rank exists, the lowest decoded SNR where at least FLOOR_MIN_FAR decoded SNRs came from no
+        nearer than d (FLOOR_MIN; proofs/README.md section 7, session 12), else _snr_floor."""
+        base = self._snr_floor()
+        if not FLOOR_MIN or d is None or self._floor_min is None:
+            return base
+        far = self.snr_seen_d.sorted
+        if len(far) < FLOOR_MIN_FAR or d > far[-FLOOR_MIN_FAR]:
+            return base
+        return max(base, self._floor_min)
 
     def _p_out(self, d: float) -> float:
         thr = self._snr_threshold()
@@ -877,20 +911,22 @@ class NetworkEstimator:
                 self._refresh_pairs(epoch)
 
     def _joint_tail(self, snr_line_db: float, alpha: float | None = None, iso: bool = False,
-                    cond: bool = False) -> float | None:
+                    cond: bool = False, floor: float | None = None) -> float | None:
         """Upper conformal quantile at level alpha (default: the estimator's) of
         bits k x(SNR_line + f_i) + j_i over the paired past messages: the fading and the jitter
         of one message taken together (no union bound). iso: the same with the isotonic map,
         m(SNR_line + f_i) + r_i, r_i = y_i - m(SNR_i), the whole delay (None: no such map).
         cond: f_i are the residuals of the fade predictor (model/fade_predictor.py) and
         SNR_line holds the predicted fade already. The parametric sets' rank is dithered
-        (TAU_DITHER, _dithered_upper) once there are 1/alpha - 1 pairs."""
+        (TAU_DITHER, _dithered_upper) once there are 1/alpha - 1 pairs. floor: the SNR floor the
+        fades are clamped to (None: _snr_floor; the query's is _floor_at)."""
         # Cached on a 0.25 dB grid of the line, rounded down (a lower SNR: a larger bound), and
         # refreshed every PAIR_REFRESH new messages or when the fit moved (only past data either way).
         alpha = self.alpha if alpha is None else alpha
         grid = math.floor(snr_line_db * 4.0) / 4.0
         self._ensure_pairs()
-        key = (grid, alpha, iso, cond)
+        floor = self._snr_floor() if floor is None else floor
+        key = (grid, alpha, iso, cond, floor)
         cache = self._pair_cache[1]
         if key in cache:
             return cache[key]
@@ -903,7 +939,6 @@ class NetworkEstimator:
         # floor (its largest delay), not dropped: conditioning on decoding (dropping) was tried and
         # under-covered on a sweep out into Rayleigh fading (0.978 at 0.99, round trips), where
         # the clamp's margin was hiding the extrapolated line's error.
-        floor = self._snr_floor()
         snr = np.minimum(np.maximum(grid + f, floor), 60.0)
         if iso:
             up, low = self._iso_map.upper(snr)
@@ -935,12 +970,12 @@ class NetworkEstimator:
         grid = math.floor(snr_line_db * 4.0) / 4.0
         d_q = 10.0 ** (math.floor(math.log10(max(d, 1.0)) * 100.0) / 100.0)  # rounded down: fewer pairs
         up = math.ceil(snr_up_db * 4.0) / 4.0  # rounded up: fewer dropped
-        key = ("decoded", grid, d_q, up)
+        key = ("decoded", grid, d_q, up, self._floor_at(d))
         cache = self._pair_cache[1]
         if key in cache:
             return cache[key]
         f, j, h = full
-        floor = self._snr_floor()
+        floor = self._floor_at(d)
         near = h >= -10.0 * math.log10(d_q) - 1e-9
         keep = near & (up + f >= floor)
         n = int(np.count_nonzero(keep))
@@ -1069,8 +1104,9 @@ class NetworkEstimator:
         off = -10.0 * math.log10(max(d, 1.0)) - self._pair_means[0]
         return min(math.sqrt(max(self.kf.p11, 0.0)) * abs(off), sd_full)
 
-    def _map_sd_relative(self, snr_line: float) -> float:
-        off = self.bits_max * x_of_snr(max(snr_line, self._snr_floor())) - self._pair_means[1]
+    def _map_sd_relative(self, snr_line: float, floor: float | None = None) -> float:
+        floor = self._snr_floor() if floor is None else floor
+        off = self.bits_max * x_of_snr(max(snr_line, floor)) - self._pair_means[1]
         return math.sqrt(max(self.kd.p11, 0.0)) * abs(off)
 
     def _tau_snr(self, snr_line: float, lookahead_s: float | None = None, d: float | None = None,
@@ -1085,7 +1121,8 @@ class NetworkEstimator:
         cond = pred is not None and pred.next_message(lookahead_s) and self._d_time is not None
         if cond:
             snr_line += pred.predict(self._d_time[0] + lookahead_s)
-        margin = self.z * self._map_sd_relative(snr_line)
+        fl = self._floor_at(d)
+        margin = self.z * self._map_sd_relative(snr_line, fl)
         mode = ISO_MODE
         if TAU_DECODED and not cond and d is not None and line_sd is not None and (
                 mode == "param" or self._iso_map is None):
@@ -1093,13 +1130,14 @@ class NetworkEstimator:
             if q is not None:
                 self.decoded_answered += 1
                 return max(self.kd.x0 + q + margin, 0.0)
-        if mode == "param" or self._iso_map is None or self._iso_q(snr_line, self.alpha / 2.0, cond) is None:
-            return max(self.kd.x0 + self._joint_tail(snr_line, cond=cond) + margin, 0.0)
+        if (mode == "param" or self._iso_map is None
+                or self._iso_q(snr_line, self.alpha / 2.0, cond, fl) is None):
+            return max(self.kd.x0 + self._joint_tail(snr_line, cond=cond, floor=fl) + margin, 0.0)
         if mode == "iso":
-            return max(self._iso_q(snr_line, self.alpha, cond), 0.0)
+            return max(self._iso_q(snr_line, self.alpha, cond, fl), 0.0)
         half = self.alpha / 2.0
-        p = self.kd.x0 + self._joint_tail(snr_line, half, cond=cond) + margin
-        q = self._iso_q(snr_line, half, cond)
+        p = self.kd.x0 + self._joint_tail(snr_line, half, cond=cond, floor=fl) + margin
+        q = self._iso_q(snr_line, half, cond, fl)
         self.iso_chosen += int(q < p)
         return max(min(p, q), 0.0)
 
@@ -1132,9 +1170,10 @@ class NetworkEstimator:
         allow = 1.0 + 2.0 * math.sqrt(self.alpha * k)
         self._const_chosen = bool(med[1] < CONST_MARGIN * med[0] and miss[1] <= miss[0] + allow)
 
-    def _iso_q(self, snr_line: float, alpha: float | None = None, cond: bool = False) -> float | None:
+    def _iso_q(self, snr_line: float, alpha: float | None = None, cond: bool = False,
+               floor: float | None = None) -> float | None:
         a = alpha if alpha is not None else self.alpha / 2.0
-        return self._joint_tail(snr_line, a, iso=True, cond=cond)
+        return self._joint_tail(snr_line, a, iso=True, cond=cond, floor=floor)
 
     def _tau_bound(self, snr_low: float, d: float, snr_line: float,
                    lookahead_s: float | None = None, line_sd: float | None = None) -> float:

@@ -2137,3 +2137,72 @@ def test_robust_injected_outlier_rows_never_make_the_bound_optimistic(seed, rate
     assert np.mean(true <= td) >= 0.99 - _binomial_allowance(0.99, len(true)), (truth.describe(), kind)
     both = np.isfinite(tc) & np.isfinite(td)
     assert both.mean() > 0.9 and np.median(td[both] / tc[both]) >= 0.9, (truth.describe(), kind)
+
+
+# ------------------------------------------------- session 12: the warm-up's SNR floor (issue 12 items 1, 4)
+def _warmup_pair(truth, n: int, seed: int, conf: float = 0.999):
+    """tau_max issued before each of n messages (at the previous distance, as score() does) by two
+    estimators fed the same one-way delays + SNR, FLOOR_MIN on and off (the module flag is read
+    at call time), the on-estimator, and the delivered mask."""
+    from ebca.model import estimator as est_mod
+
+    m = generate(truth, n, seed)
+    mk = lambda: NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=conf),  # noqa: E731
+                                  bits_request=truth.bits_request)
+    on, off = mk(), mk()
+    t_on, t_off = np.full(n, np.nan), np.full(n, np.nan)
+    prev_d, prev_t = float(m.distance_m[0]), float(m.t_s[0])
+    try:
+        for i in range(n):
+            t, d = float(m.t_s[i]), float(m.distance_m[i])
+            for flag, est, out in ((True, on, t_on), (False, off, t_off)):
+                est_mod.FLOOR_MIN = flag
+                out[i] = est.bounds(prev_d, lookahead_s=max(t - prev_t, 0.0)).tau_max_s
+                if m.delivered[i]:
+                    est.delivered(t, d, float(m.snr_db[i]), delay_s=float(m.delay_s[i]))
+                else:
+                    est.lost(t, d)
+            prev_d, prev_t = d, t
+    finally:
+        est_mod.FLOOR_MIN = True
+    return m, on, t_on, t_off
+
+
+@settings(max_examples=8, deadline=None)
+@example(seed=15, distance="out_and_back", fading="rician")
+@given(seed=st.integers(0, 10_000), distance=st.sampled_from(["out_and_back", "random_walk", "sweep_out"]),
+       fading=st.sampled_from(["rayleigh", "rician", "rician+shadowing"]))
+def test_warmup_floor_is_the_lowest_decoded_snr_and_never_raises_the_bound(seed, distance, fading):
+    """Before the SNR floor's rank exists (under 2 / 0.0005 decoded SNRs) the floor of a query is
+    the lowest decoded SNR where FLOOR_MIN_FAR decoded SNRs came from no nearer (FLOOR_MIN), the
+    extrapolation below it elsewhere; in the warm-up (1,000 messages) the misses it adds stay few
+    (a new decoded SNR falls below the lowest of k from no nearer with probability at most
+    1 / (k + 1), and then misses only by the air time between the two). Unguarded, seed 15 (an
+    out-and-back's way out) missed 5 times against 0, all beyond the farthest distance decoded."""
+    from ebca.model.estimator import FLOOR_MIN_FAR
+
+    truth = draw_truth(np.random.default_rng(seed), distance=distance, fading=fading)
+    m, on, t_on, t_off = _warmup_pair(truth, 1000, seed)
+    assert on.snr_measured and 2 * 20 <= len(on.snr_seen) < 2000
+    near = on.snr_seen_d.sorted[-FLOOR_MIN_FAR]  # FLOOR_MIN_FAR decoded SNRs from here or farther
+    assert on._floor_at(near) == pytest.approx(max(on._snr_floor(), on.snr_seen.sorted[0]))
+    assert on._floor_at(on.snr_seen_d.sorted[-1] + 1.0) == on._snr_floor()  # beyond: extrapolated
+    assert on._snr_floor() <= on.snr_seen.sorted[0]
+    ok = m.delivered
+    miss_on = int(np.sum(m.delay_s[ok] > t_on[ok]))
+    miss_off = int(np.sum(m.delay_s[ok] > t_off[ok]))
+    assert miss_on <= miss_off + 3, (truth.describe(), miss_on, miss_off)
+
+
+def test_warmup_floor_tightens_a_rayleigh_channel_near_its_threshold():
+    """Bench channels 608 and 616 (Rayleigh, out-and-back / random walk: the look-ahead line near
+    the decoding threshold, many pairs clamped to the floor): the lowest decoded SNR as the floor
+    (where FLOOR_MIN_FAR decoded SNRs came from no nearer) lowers the first 1,000 messages' median
+    bound by over 10 % (4.42 -> 3.33 and 2.69 -> 2.23 times the delay), missing no more often."""
+    for seed in (608, 616):
+        truth = draw_truth(np.random.default_rng(seed))
+        m, _, t_on, t_off = _warmup_pair(truth, 1000, seed)
+        ok = m.delivered
+        true = m.delay_s[ok]
+        assert np.median(t_on[ok] / true) < 0.9 * np.median(t_off[ok] / true), seed
+        assert np.sum(true > t_on[ok]) <= np.sum(true > t_off[ok]) + 1, seed
