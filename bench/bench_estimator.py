@@ -27,9 +27,9 @@ The phase mode prints, per moving channel where tau_max loses to the hindsight c
 over 1.6), its median ratio in the warm-up (before 999 deliveries) and after, beside the
 constant's, and whether the warm-up or the steady state explains the loss.
 
-The tau mode scores tau_max only (one-way delays + SNR), before (TAU_FLAGS off: session 9's code)
-and after (session 10: the SNR floor at least the extrapolation from the lowest decoded SNRs) in
-one run, on every seed range given, the oracle beside.
+The tau mode scores tau_max only (one-way delays + SNR), before (TAU_FLAGS off: session 11's code)
+and after (session 12: the SNR floor before its rank exists is the lowest decoded SNR where 40
+decoded SNRs came from no nearer, FLOOR_MIN) in one run, on every seed range given, the oracle beside.
 
 The delta mode scores delta_max only (the tau side stubbed out: delta_max does not depend on
 it), on every seed range given, under each configuration of DELTA_CONFIGS in one run (s9: session
@@ -618,8 +618,8 @@ TAU_FLAGS = ("FLOOR_MIN",)  # session 12: the floor before its rank exists is th
 
 
 def tau_table(channels: int, n: int, firsts: list[int]) -> None:
-    """tau_max before (TAU_FLAGS off: session 9's code, the floor extrapolated from the median
-    only) and after (TAU_FLAGS on: the floor at least the lowest SNRs' extrapolation) in one run,
+    """tau_max before (TAU_FLAGS off: session 11's code, the floor extrapolated below the lowest
+    decoded SNRs) and after (TAU_FLAGS on: the lowest decoded SNR where it may be used) in one run,
     one-way delays + SNR, no spec; per seed range the counts of the aims, the oracle beside.
     dec = the share of the queries the decoded tail answered."""
     from ebca.model import estimator as est_mod
@@ -690,7 +690,7 @@ def phase_table(channels: int, n: int, firsts: list[int]) -> None:
           f"before {WARMUP_PAIRS} deliveries; rows: moving channels losing to the constant or over 1.6")
     print(f"{'seed':>4} {'cov':>7} {'tight':>5} {'const':>5} | {'warm':>5} {'c':>5} {'miss':>4} | "
           f"{'stdy':>5} {'c':>5} {'miss':>4} | {'w=c':>5} {'s=c':>5}  channel")
-    tot = [0, 0, 0, 0, 0, 1.0]  # moving, <= 1.6, beats, warm-up explains, steady explains, min cov
+    tot = [0, 0, 0, 0, 0, 1.0, 0]  # moving, <= 1.6, beats, warm-up explains, steady explains, min cov, losing
     for first in firsts:
         for seed in range(first, first + channels):
             truth = draw_truth(np.random.default_rng(seed))
@@ -713,16 +713,18 @@ def phase_table(channels: int, n: int, firsts: list[int]) -> None:
             w = np.arange(len(true)) < WARMUP_PAIRS
             rw, rs = np.where(w, c, r), np.where(w, r, c)
             mw, ms = float(np.median(rw)), float(np.median(rs))
-            tot[3] += int(mw < const)
-            tot[4] += int(ms < const)
+            if tight >= const:  # of the channels losing to the constant: which phase alone explains it
+                tot[3] += int(mw < const)
+                tot[4] += int(ms < const)
+                tot[6] += 1
             print(f"{seed:4d} {cov:7.4f} {tight:5.3f} {const:5.3f} | "
                   f"{np.median(r[w]):5.3f} {np.median(c[w]):5.3f} "
                   f"{int(np.sum(r[w] < 1.0)):4d} | {np.median(r[~w]):5.3f} {np.median(c[~w]):5.3f} "
                   f"{int(np.sum(r[~w] < 1.0)):4d} | {mw:5.3f} {ms:5.3f}  {truth.describe()}")
             sys.stdout.flush()
     print(f"moving channels {tot[0]}: <= 1.6 in {tot[1]}, better than the constant in {tot[2]}; of the "
-          f"losing ones the warm-up as the constant would win in {tot[3]}, the steady state as the constant "
-          f"in {tot[4]}; min coverage {tot[5]:.4f}")
+          f"{tot[6]} losing to it, the warm-up as the constant would win in {tot[3]}, the steady state as "
+          f"the constant in {tot[4]}; min coverage {tot[5]:.4f}")
 
 
 class _Truthful(_Recording):
