@@ -36,7 +36,7 @@ from .link import Link, LinkError
 from .mav import mavlink
 from .mission_outputs import flown_run, mission_stats, write_mission_outputs
 from .monitor import Geofence, RuntimeMonitor, set_in_force
-from .realtime import PlannerThread, ReportedCurve, ReportedState, VehicleLeader
+from .realtime import PREDICTION_MARGIN_S, PlannerThread, ReportedCurve, ReportedState, VehicleLeader
 from .stream import SetpointStream
 
 __all__ = ["MissionConfig", "MissionResult", "run_mission", "EXIT_CODES", "autopilot_rules",
@@ -207,6 +207,9 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
 
         leader_factory = None
         leader_measured: list[ReportedCurve] = []
+        # every prediction beyond the reports reads the offset this long before its model time,
+        # whatever the planner's progress (realtime.ReportedCurve: the events do not follow the load)
+        horizon = cfg.lookahead_s + PREDICTION_MARGIN_S
         if leader is not None:
             from ebca.model.leader import leader_from_spec
 
@@ -215,9 +218,9 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
             def leader_factory(fpos):
                 motion = leader_from_spec(spec, fpos)
                 pos = ReportedCurve(leader[0], leader[2], motion.position, clock() + 1e6,
-                                    stale_after_s=stale_l)
+                                    stale_after_s=stale_l, horizon_s=horizon)
                 vel = ReportedCurve(leader[0], leader[2], motion.velocity, clock() + 1e6, velocity=True,
-                                    stale_after_s=stale_l)
+                                    stale_after_s=stale_l, horizon_s=horizon)
                 leader_measured.extend([pos, vel])
                 return VehicleLeader(motion, pos, vel)
         sim = Simulator(spec, leader_factory=leader_factory)
@@ -230,7 +233,8 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
             effective_tracking_error_m(spec)
         # warm-up: the first lookahead is planned while the vehicle hovers at the start (the
         # first plans cost the most), with the hover's offset from the start as the prediction
-        measured = ReportedState(link, frame, executed, clock() + 1e6, stale_after_s=rules.offboard_timeout_s)
+        measured = ReportedState(link, frame, executed, clock() + 1e6, stale_after_s=rules.offboard_timeout_s,
+                                 horizon_s=horizon)
         # the vehicle's reports replace the simulator's own quadrotor model (a quadrotor spec)
         sim.world.follower_measured = measured.position
         sim.world.follower_measured_state = measured
@@ -242,6 +246,9 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
                 f"{time.monotonic() - warm:.2f} s")
         t0 = clock() + PLANNER_HEAD_START_S
         measured.t0 = t0
+        curves = {"follower": measured.position, "leader": leader_measured[0] if leader_measured else None}
+        for m in (measured.position, measured.velocity, *leader_measured):
+            m.predictions = m.fell_back = 0  # the warm-up's (t0 unknown: at the newest) not counted
         for m in leader_measured:
             m.t0 = t0
         stream.model_time = lambda now: now - t0
@@ -290,6 +297,13 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
         result.stats = mission_stats(stream, planner, link, monitor, frame, t0, rules)
         result.stats["measured_state"] = {"stale_after_s": rules.offboard_timeout_s,
                                           "queries": list(measured.queries)}
+        # how each prediction beyond the reports was made (the same instant of the reports whatever
+        # the planner's progress, unless that report had not arrived), and how far ahead of the wall
+        # clock each event was decided: the flight's own timing, beside its tracking error
+        result.stats["prediction"] = {role: c.stats() for role, c in curves.items() if c is not None}
+        leads = [x for x in planner.event_leads if x[0] in ("e1", "e2")]
+        result.stats["event_lead_s"] = {"min": min((x[2] for x in leads), default=None),
+                                        "events": [{"kind": k, "t": t, "lead_s": d} for k, t, d in leads]}
         if leader is not None:
             result.stats["leader"] = {"system_id": leader[0].view.system_id,
                                       "frame_offset_enu_m": list(leader[2].offset_enu_m),

@@ -23,9 +23,13 @@ from .frames import LocalFrame, ned_to_enu
 from .link import Link
 
 __all__ = ["PlannerThread", "ReportedCurve", "ReportedState", "StaleReport", "VehicleLeader",
-           "MAX_MODEL_STEP_S", "ACCEL_WINDOW_S"]
+           "MAX_MODEL_STEP_S", "ACCEL_WINDOW_S", "PREDICTION_MARGIN_S"]
 
 MAX_MODEL_STEP_S = 0.1  # the planner advances at most this much model time a step
+# a prediction beyond the reports reads the offset lookahead_s + this before the model time
+# (ReportedCurve.horizon_s): 5 report periods at 50 Hz, so the report at that instant has been
+# received whatever the planner's progress (receipt delays p99 ~10-40 ms under load here)
+PREDICTION_MARGIN_S = 0.1
 ACCEL_WINDOW_S = 0.06  # the reported velocities whose slope is the measured acceleration (~3 at 50 Hz)
 
 
@@ -47,6 +51,10 @@ class PlannerThread(threading.Thread):
         self.error: BaseException | None = None
         self.stall_started_wall: float | None = None
         self.stall_done_model_s: float | None = None  # how far the plan was final when it hung
+        # each event the thread fired (e0, e1, e2, rejoin): (kind, model t, lead), the lead being how
+        # far ahead of the wall clock it was decided (model t - (wall - t0); < 0: decided late)
+        self.event_leads: list[tuple[str, float, float]] = []
+        self._seen = len(sim.world.events)  # the warm-up's events were decided before t = 0
         self._halt = threading.Event()
 
     def current(self, wall_now: float) -> bool:
@@ -71,10 +79,19 @@ class PlannerThread(threading.Thread):
                     time.sleep(self.stall_for)  # injected fault: the planner hangs
                 w0 = self.clock()
                 self.sim.advance_to(target)
-                self.step_s.append(self.clock() - w0)
+                w1 = self.clock()
+                self.step_s.append(w1 - w0)
                 self.done_model_s = max(self.done_model_s, target)
+                self._note_events(w1)
         except BaseException as exc:  # noqa: BLE001 - reported by the mission, the stream holds
             self.error = exc
+
+    def _note_events(self, wall: float) -> None:
+        events = self.sim.world.events
+        for e in events[self._seen:]:
+            if e["kind"] in ("e0", "e1", "e2", "rejoin"):
+                self.event_leads.append((e["kind"], float(e["t"]), float(e["t"] - (wall - self.t0))))
+        self._seen = len(events)
 
     def stop(self) -> None:
         self._halt.set()
@@ -83,17 +100,32 @@ class PlannerThread(threading.Thread):
 
 class ReportedCurve:
     """A vehicle's reported position (or velocity) at model time t; beyond the last report
-    the model's own curve there plus the last measured offset from it (a prediction).
+    the model's own curve there plus a measured offset from it (a prediction).
+
+    The offset is the one measured horizon_s before t (interpolated between the two reports
+    received around wall time t0 + t - horizon_s; the newest report's where that is later).
+    Why a fixed horizon and not simply the newest report: the planner runs up to lookahead_s
+    ahead, but how far ahead it is when it reaches a model time depends on the CPU it got, so
+    "the newest report" made each prediction (the leader's data, the follower's d_now) depend on
+    the machine's load; during a transient of the vehicle's lag (the leader's start and its
+    heading switch on paper-3: ~0.5 m/s of offset change) that moved the data by centimetres,
+    across the on-track tolerance, and changed the flight's events. With horizon_s >= the
+    lookahead plus a report's delivery, every prediction reads the same instant of the reports
+    whatever the planner's progress (PREDICTION_MARGIN_S). None: the newest report (as before).
 
     Used as World.follower_measured and for a leader vehicle. t0_wall (the wall time of
     model t = 0) may be set after the planner's warm-up."""
 
     def __init__(self, link: Link, frame: LocalFrame, model_curve: Callable[[float], np.ndarray],
-                 t0_wall: float, velocity: bool = False, stale_after_s: float | None = None) -> None:
+                 t0_wall: float, velocity: bool = False, stale_after_s: float | None = None,
+                 horizon_s: float | None = None) -> None:
         self.hist, self.frame, self.plan, self.t0 = link.view.history, frame, model_curve, t0_wall
         self.cols = slice(3, 6) if velocity else slice(0, 3)
         self.convert = ned_to_enu if velocity else frame.to_model
         self.clock, self.stale_after_s = link.clock, stale_after_s
+        self.horizon_s = horizon_s
+        self.predictions = 0  # queries beyond the newest report
+        self.fell_back = 0    # of them, read at the newest report: the reference not yet received
 
     def check_fresh(self) -> None:
         """Raise StaleReport when the newest report is older than stale_after_s (wall clock now)."""
@@ -104,6 +136,17 @@ class ReportedCurve:
             raise StaleReport(f"no LOCAL_POSITION_NED for {age:.2f} s (> {self.stale_after_s:g} s, the "
                               "autopilot's offboard timeout): the measured state is stale")
 
+    def reference_wall_s(self, t: float, n: int | None = None) -> float:
+        """The wall time whose measured offset predicts model time t beyond the reports."""
+        n = len(self.hist) if n is None else n
+        w_last = self.hist[n - 1][0]
+        return w_last if self.horizon_s is None else min(self.t0 + t - self.horizon_s, w_last)
+
+    def stats(self) -> dict:
+        """How the predictions were made (for the mission's summary)."""
+        return {"horizon_s": self.horizon_s, "predictions": self.predictions,
+                "at_newest_report": self.fell_back}
+
     def __call__(self, t: float) -> np.ndarray:
         hist, n = self.hist, len(self.hist)
         if n == 0:
@@ -112,9 +155,20 @@ class ReportedCurve:
         wall = self.t0 + t
         i = bisect.bisect_right(hist, wall, 0, n, key=lambda h: h[0])
         if i >= n:
-            w_last, last = hist[n - 1]
-            offset = self.convert(last[self.cols]) - self.plan(max(w_last - self.t0, 0.0))
+            w_ref = self.reference_wall_s(t, n)
+            self.predictions += 1
+            self.fell_back += self.horizon_s is not None and w_ref < wall - self.horizon_s
+            offset = self._reported(w_ref, n) - self.plan(max(w_ref - self.t0, 0.0))
             return self.plan(t) + offset
+        return self._reported(wall, n, i)
+
+    def _reported(self, wall: float, n: int, i: int | None = None) -> np.ndarray:
+        """The reports interpolated at a wall time (the first report before it, the last after)."""
+        hist = self.hist
+        if i is None:
+            i = bisect.bisect_right(hist, wall, 0, n, key=lambda h: h[0])
+        if i >= n:
+            return self.convert(hist[n - 1][1][self.cols])
         if i == 0:
             return self.convert(hist[0][1][self.cols])
         (wa, a), (wb, b) = hist[i - 1], hist[i]
@@ -141,11 +195,12 @@ class ReportedState:
     it the state is predicted) for the mission's statistics."""
 
     def __init__(self, link: Link, frame: LocalFrame, plan, t0_wall: float,
-                 stale_after_s: float | None = None) -> None:
+                 stale_after_s: float | None = None, horizon_s: float | None = None) -> None:
         self.view, self.plan = link.view, plan
-        self.position = ReportedCurve(link, frame, plan.position, t0_wall, stale_after_s=stale_after_s)
+        self.position = ReportedCurve(link, frame, plan.position, t0_wall, stale_after_s=stale_after_s,
+                                      horizon_s=horizon_s)
         self.velocity = ReportedCurve(link, frame, plan.velocity, t0_wall, velocity=True,
-                                      stale_after_s=stale_after_s)
+                                      stale_after_s=stale_after_s, horizon_s=horizon_s)
         self.queries: list[dict] = []
 
     @property
@@ -161,8 +216,11 @@ class ReportedState:
         a = self.acceleration(t)
         hist = self.view.history
         last = hist[-1][0] - self.t0 if hist else -np.inf
+        beyond = bool(hist) and self.t0 + t >= hist[-1][0]
+        ref = self.position.reference_wall_s(t) - self.t0 if beyond else t
         self.queries.append({"t": float(t), "report_age_s": float(self.position.clock() - hist[-1][0])
                              if hist else None, "predicted_ahead_s": float(max(t - last, 0.0)),
+                             "offset_age_s": float(t - ref),
                              "position_m": p.tolist(), "velocity_mps": v.tolist(),
                              "accel_mps2": a.tolist()})
         return p, v, a
@@ -177,13 +235,18 @@ class ReportedState:
         i = bisect.bisect_right(hist, wall, 0, n, key=lambda h: h[0])
         if i == 0:
             return plan_a
-        est = _velocity_slope(hist, boot, i, ACCEL_WINDOW_S)
+        if i < n:
+            est = _velocity_slope(hist, boot, i, ACCEL_WINDOW_S)
+            return plan_a if est is None else est
+        # beyond the newest report: the offset measured at the prediction's reference instant (the
+        # slope of the reports up to it), as for position and velocity (ReportedCurve)
+        w_ref = self.position.reference_wall_s(t, n)
+        i_ref = max(bisect.bisect_right(hist, w_ref, 0, n, key=lambda h: h[0]), 1)
+        est = _velocity_slope(hist, boot, i_ref, ACCEL_WINDOW_S)
         if est is None:
             return plan_a
-        if i < n:
-            return est
-        w_last = hist[n - 1][0]
-        return plan_a + est - np.asarray(self.plan.acceleration(max(w_last - self.t0, 0.0)), dtype=float)
+        w_est = hist[i_ref - 1][0]
+        return plan_a + est - np.asarray(self.plan.acceleration(max(w_est - self.t0, 0.0)), dtype=float)
 
 
 def _velocity_slope(hist, boot, i: int, window_s: float) -> np.ndarray | None:

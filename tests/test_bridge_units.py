@@ -365,6 +365,68 @@ def test_reported_state_is_the_vehicles_and_predicts_with_the_last_offset(accel,
         state(1.6)
 
 
+@given(st.floats(0.4, 2.5), st.floats(0.05, 2.0), st.floats(0.1, 3.0), st.floats(0.0, 0.004),
+       st.integers(0, 2**16))
+def test_a_prediction_reads_the_reports_at_its_horizon_whatever_the_planners_progress(
+        t_ref, ahead_s, horizon_s, jitter_s, seed):
+    """A vehicle whose offset from its plan keeps changing (a lag transient) reports at 50 Hz. A
+    prediction for a model time beyond the reports is the plan there plus the offset measured
+    horizon_s before it (interpolated), the same however many newer reports the link has
+    received by the time the planner asks (its progress depends on the machine's load); where
+    that instant has not been reported yet, the newest report's offset (counted); without a
+    horizon, the newest report's offset (the rule before)."""
+    from ebca.mavlink_bridge.realtime import ReportedState
+    from ebca.model.trajectory import Flee
+
+    rng = np.random.default_rng(seed)
+    frame, t0 = LocalFrame((0.3, 1.0, 0.0)), 200.0
+    plan = Flee(np.zeros(3), np.array([0.5, 0.0, 0.0]), np.zeros(3), 0.0, 1.0)
+
+    def truth(t):  # the plan plus an offset that turns and grows (0.1-0.3 m/s of change)
+        return plan.position(t) + np.array([0.1 * np.sin(2.0 * t), 0.3 * t, 0.0])
+
+    reports = []
+    for k in range(300):  # model times 0 .. 6 s
+        t = 0.02 * k
+        vel = plan.velocity(t) + np.array([0.2 * np.cos(2.0 * t), 0.3, 0.0])
+        row = (*frame.to_local(truth(t)), *enu_to_ned(vel))
+        reports.append((t0 + t + float(rng.uniform(0.0, jitter_s)), row, int(round(1000 * (3.0 + t)))))
+    t_query = t_ref + horizon_s  # its reference instant: model t_ref
+
+    def predict(received_until_s, horizon):
+        link = _FakeLink(t0 + received_until_s)
+        for w, row, boot in reports:
+            if w - t0 <= received_until_s:
+                link.view.history.append((w, row))
+                link.view.boot_ms.append(boot)
+        state = ReportedState(link, frame, plan, t0, horizon_s=horizon)
+        return state(t_query), state
+
+    last = min(t_query, t_ref + ahead_s)  # the planner asks when reports up to here have come
+    (p1, v1, a1), s1 = predict(t_ref + 0.05, horizon_s)
+    (p2, v2, a2), s2 = predict(last, horizon_s)
+    for x, y in ((p1, p2), (v1, v2), (a1, a2)):
+        assert np.allclose(x, y, atol=1e-12)
+    assert s1.position.fell_back == s2.position.fell_back == 0
+    assert s2.queries[-1]["offset_age_s"] == pytest.approx(horizon_s)
+    # the offset is the one at the reference instant: the prediction is off the truth by the
+    # offset's change over the horizon, not by the (jittered) report the planner happened to see
+    off_ref = truth(t_ref) - plan.position(t_ref)
+    # (within a report step of it, and the jitter)
+    assert np.linalg.norm(p1 - (plan.position(t_query) + off_ref)) <= (0.02 + jitter_s) * 0.35 + 1e-9
+    # the reference instant not yet reported: the newest report, counted
+    (p3, _, _), s3 = predict(max(t_ref - 0.3, 0.0), horizon_s)
+    assert s3.position.fell_back == 1
+    newest = s3.view.history[-1]
+    off_new = frame.to_model(newest[1][:3]) - plan.position(newest[0] - t0)
+    assert np.allclose(p3, plan.position(t_query) + off_new, atol=1e-12)
+    # no horizon: the newest report's offset, as before
+    (p4, _, _), s4 = predict(last, None)
+    newest = s4.view.history[-1]
+    off_new = frame.to_model(newest[1][:3]) - plan.position(newest[0] - t0)
+    assert np.allclose(p4, plan.position(t_query) + off_new, atol=1e-12)
+
+
 @given(st.floats(0.1, 1.5), st.floats(0.0, 0.25), st.floats(0.0, 0.003), st.integers(0, 2**16))
 def test_vehicle_clock_track_takes_the_receipt_latency_out(speed, stall_s, base_s, seed):
     """A vehicle flying at constant speed reports at 50 Hz; the bridge receives each report after a
