@@ -12,8 +12,10 @@ World.follower_measured_state its position, velocity and estimated acceleration,
 the e2 escape starts (realtime.ReportedState). The planner runs lookahead_s ahead of the
 wall clock, so a slow planning step (an e1 plan takes tens to hundreds of ms) does not
 stall the stream; for a model time the vehicle has not reached yet the follower's state
-is predicted as the plan there plus the last measured offset from the plan (with
-lookahead 0 every query is a report). The stream holds when the planner has not reached
+is predicted as the plan there plus the offset from the plan measured lookahead_s + 0.1 s
+before (realtime.ReportedCurve.horizon_s: the same instant of the reports whatever the
+planner's progress, so the events do not follow the machine's load; with lookahead 0 a
+prediction reaches 0.1 s past a report). The stream holds when the planner has not reached
 the present at two consecutive ticks, and when a vehicle's last LOCAL_POSITION_NED is
 older than its autopilot's offboard timeout (stale data: the planner's queries raise
 StaleReport, and the watch loop holds even when nothing queries).

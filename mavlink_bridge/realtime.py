@@ -54,7 +54,7 @@ class PlannerThread(threading.Thread):
         # each event the thread fired (e0, e1, e2, rejoin): (kind, model t, lead), the lead being how
         # far ahead of the wall clock it was decided (model t - (wall - t0); < 0: decided late)
         self.event_leads: list[tuple[str, float, float]] = []
-        self._seen = len(sim.world.events)  # the warm-up's events were decided before t = 0
+        self._seen = len(self._events())  # the warm-up's events were decided before t = 0
         self._halt = threading.Event()
 
     def current(self, wall_now: float) -> bool:
@@ -86,8 +86,12 @@ class PlannerThread(threading.Thread):
         except BaseException as exc:  # noqa: BLE001 - reported by the mission, the stream holds
             self.error = exc
 
+    def _events(self) -> list[dict]:
+        world = getattr(self.sim, "world", None)  # (a stand-in simulator may have none)
+        return [] if world is None else world.events
+
     def _note_events(self, wall: float) -> None:
-        events = self.sim.world.events
+        events = self._events()
         for e in events[self._seen:]:
             if e["kind"] in ("e0", "e1", "e2", "rejoin"):
                 self.event_leads.append((e["kind"], float(e["t"]), float(e["t"] - (wall - self.t0))))

@@ -27,6 +27,8 @@ from .transport import Faults, FaultyOutbox, TcpServerLink, UdpLink
 __all__ = ["SitlConfig", "SitlVehicle", "make_dynamics", "px4_ports", "ardupilot_port"]
 
 PHYSICS_DT_S = 0.005
+MAX_DYN_STEP_S = 0.05  # the longest single integration step of the dynamics
+MAX_CATCH_UP_S = 0.25  # a longer gap between steps (a suspended process) is not flown
 
 
 def px4_ports(instance: int) -> tuple[int, int]:
@@ -132,6 +134,7 @@ class SitlVehicle:
         self.gcs_intervals_s = dict(self.intervals_s)  # rates are per link, as in PX4
         self._gcs_next = dict(self._next)
         self.frozen = False
+        self.lost_s = 0.0  # flight time not integrated (gaps between steps beyond MAX_CATCH_UP_S)
         self.foreign = 0
         self.received = 0
         self._halt = threading.Event()
@@ -275,9 +278,19 @@ class SitlVehicle:
                 self._handle(msg, now, reply=self.gcs)
         self.rules.tick(now, self.state)
         self.last_target = self.rules.target(now, self.state)
-        dt = min(max(now - self._last_step, 1e-4), 0.05)  # real elapsed time, bounded
+        # the real elapsed time, in steps of at most MAX_DYN_STEP_S: a starved thread (a loaded
+        # machine) must not slow the vehicle down against the wall clock its reports are stamped
+        # on (a real vehicle's physics never waits; before, a 113 ms gap lost 63 ms of flight and read
+        # as 4 cm of tracking error); beyond MAX_CATCH_UP_S (a suspended process) the rest is dropped
+        elapsed = max(now - self._last_step, 1e-4)
         self._last_step = now
-        self.state = self.dyn.step(dt, self.last_target)
+        if elapsed > MAX_CATCH_UP_S:
+            self.lost_s += elapsed - MAX_CATCH_UP_S
+            elapsed = MAX_CATCH_UP_S
+        while elapsed > 1e-12:
+            dt = min(elapsed, MAX_DYN_STEP_S)
+            self.state = self.dyn.step(dt, self.last_target)
+            elapsed -= dt
         self._telemetry(now)
         self.out.flush(now)
 

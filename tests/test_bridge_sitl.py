@@ -493,11 +493,22 @@ def test_paper3_flown_closed_loop_is_collision_free(paper3_flown):
     vc, rx = s["bridge"]["tracking_error_vehicle_clock_m"], s["bridge"]["tracking_error_m"]
     print("tracking error max: vehicle clock", vc["max"], "receipt clock", rx["max"],
           "receipt delay ms", s["bridge"]["report_receipt_delay_ms"])
-    # (0.18-0.22 m measured at low load; with one core busy 0.33-0.34 m in 3 of 6 flights of
-    # session 11's main, whose e1 at ~4.77 s then came ~45 ms later and the return after it with
-    # it, against 0.19-0.21 m in 5 flights of the code before: a latency the flight adds, which
-    # the safety argument does not read; the monitor's check above is the safety-relevant one)
-    assert vc["max"] < 0.4
+    # The error is the vehicle's controller on this plan, plus what the bridge's delivery adds: the
+    # same plan flown offline by the same vehicle model with every setpoint on time is the first
+    # part; the flight may exceed it by little (late setpoints, a starved vehicle thread). Session
+    # 11's 0.33 m was neither: the predictions beyond the reports took the newest report's offset,
+    # so the events (and the plan) followed the planner's progress under load (realtime.py
+    # ReportedCurve.horizon_s); measured since, with one core busy at load 12-17: 0.07-0.10 m,
+    # within 0.01 m of the offline flight, the largest at t = 0 (the start tolerance, 0.1 m).
+    ideal = _flown_offline(run.world.follower.executed, np.array(res.stats["frame_offset_enu_m"]),
+                           run.vehicle.track_vehicle_clock.position(0.0), PAPER3.horizon_s)
+    print("offline (setpoints on time):", ideal, "prediction:", s["bridge"]["prediction"],
+          "least event lead s:", s["bridge"]["event_lead_s"]["min"])
+    assert vc["max"] <= ideal + 0.05
+    assert vc["max"] < 0.15
+    assert s["bridge"]["event_lead_s"]["min"] > 0  # every e1 and e2 decided ahead of its time
+    pred = s["bridge"]["prediction"]["follower"]
+    assert pred["horizon_s"] == pytest.approx(3.1) and pred["at_newest_report"] <= pred["predictions"] // 10
     lag_s = s["bridge"]["report_receipt_delay_ms"]["max"] * 1e-3 + 0.02  # + one report period
     assert rx["max"] <= vc["max"] + PAPER3.follower_v_max_mps * lag_s + 1e-6
     # the separation is the vehicle's: the trace's follower is the reported track, not the plan
@@ -508,6 +519,30 @@ def test_paper3_flown_closed_loop_is_collision_free(paper3_flown):
     assert np.allclose(fol, run.follower_actual.position(ts), atol=1e-5)
     plan = run.world.follower.executed.position(ts)
     assert np.max(np.linalg.norm(fol - plan, axis=1)) > 1e-3  # it is not the plan
+
+
+def _flown_offline(plan, frame_offset_enu_m: np.ndarray, start_enu_m: np.ndarray, horizon_s: float) -> float:
+    """The largest distance (m) from the plan of the built-in vehicle's model (sitl.make_dynamics)
+    flying it from start_enu_m with every setpoint on time: a 50 Hz stream sampled at its tick,
+    physics steps of PHYSICS_DT_S; the plan's own tracking error, with no delivery in it."""
+    from ebca.mavlink_bridge.dynamics import Target
+    from ebca.mavlink_bridge.frames import enu_to_ned, ned_to_enu
+    from ebca.mavlink_bridge.sitl import PHYSICS_DT_S, make_dynamics
+
+    home = enu_to_ned(np.asarray(start_enu_m) - frame_offset_enu_m)
+    dyn = make_dynamics(SitlConfig(home_ned_m=tuple(float(x) for x in home)))
+    n_steps = int(round(horizon_s / PHYSICS_DT_S))
+    per_tick = int(round(0.02 / PHYSICS_DT_S))
+    worst, target = 0.0, None
+    for k in range(n_steps):
+        t = k * PHYSICS_DT_S
+        if k % per_tick == 0:
+            target = Target(enu_to_ned(plan.position(t) - frame_offset_enu_m), enu_to_ned(plan.velocity(t)),
+                            enu_to_ned(plan.acceleration(t)))
+        state = dyn.step(PHYSICS_DT_S, target)
+        p = ned_to_enu(state.position_ned_m) + frame_offset_enu_m
+        worst = max(worst, float(np.linalg.norm(p - plan.position(t + PHYSICS_DT_S))))
+    return worst
 
 
 def test_tlog_replay_reproduces_the_flown_trace(paper3_flown, tmp_path):

@@ -175,6 +175,39 @@ def test_point_mass_reaches_a_target_and_respects_limits():
     assert s.position_ned_m[2] == 0.0 and s.on_ground
 
 
+@given(st.lists(st.floats(0.0, 0.6), min_size=1, max_size=8))
+def test_the_builtin_vehicle_flies_the_real_elapsed_time(gaps_s):
+    """The built-in vehicle's thread may be starved (a loaded machine): a step after a gap
+    integrates the whole gap, in steps of at most MAX_DYN_STEP_S, so the vehicle does not fall
+    behind the wall clock its reports are stamped on; a gap beyond MAX_CATCH_UP_S (a suspended
+    process) is flown up to that and the rest counted as lost."""
+    import socket
+
+    from ebca.mavlink_bridge.sitl import MAX_CATCH_UP_S, MAX_DYN_STEP_S, SitlConfig, SitlVehicle
+
+    def port() -> int:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sk:
+            sk.bind(("127.0.0.1", 0))
+            return sk.getsockname()[1]
+
+    v = SitlVehicle(SitlConfig("px4", api_port=port(), listen_port=port(), dynamics="point_mass"))
+    flown: list[float] = []
+    real_step = v.dyn.step
+    v.dyn.step = lambda dt, target: (flown.append(dt), real_step(dt, target))[1]
+    try:
+        now, lost = v._last_step, 0.0
+        for gap in gaps_s:
+            flown.clear()
+            now += gap
+            v.step(now)
+            assert all(0.0 < dt <= MAX_DYN_STEP_S + 1e-12 for dt in flown)
+            assert sum(flown) == pytest.approx(min(max(gap, 1e-4), MAX_CATCH_UP_S), abs=1e-9)
+            lost += max(gap - MAX_CATCH_UP_S, 0.0)
+            assert v.lost_s == pytest.approx(lost, abs=1e-9)
+    finally:
+        v.link.close()
+
+
 def test_bad_bridge_input_exits_2_and_writes_nothing(tmp_path, capsys):
     from ebca.cli import main
 
