@@ -160,6 +160,11 @@ def cmd_stream(args: argparse.Namespace) -> int:
         print(f"tracking error flown: max {b['tracking_error_m']['max']:.3f} m, rms "
               f"{b['tracking_error_m']['rms']:.3f} m; period sd {b['period_ms']['sd']:.3f} ms, p99 "
               f"{b['period_ms']['p99']:.2f} ms; decision->wire p99 {b['decision_to_wire_ms']['p99']:.3f} ms")
+        pred, lead = b.get("prediction", {}).get("follower"), b.get("event_lead_s", {}).get("min")
+        if pred is not None:  # the flight's own timing: what its decisions read, how early they came
+            print(f"predictions: the reports {pred['horizon_s']:g} s before their model time "
+                  f"({pred['at_newest_report']} of {pred['predictions']} at the newest report instead)"
+                  + ("" if lead is None else f"; least e1/e2 lead over the wall clock {lead:+.2f} s"))
         if result.exit_code == 0 and args.fail_on_violation and not summary["collision_free"]:
             return 1
     return result.exit_code

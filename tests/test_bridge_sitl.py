@@ -214,6 +214,9 @@ def test_ebca_stream_command_against_builtin_ardupilot(tmp_path, capsys):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["bridge"]["autopilot"] == "ardupilot" and summary["bridge"]["exit_reason"] == "done"
     assert summary["horizon_s"] == 1.5
+    # the predictions' horizon (lookahead + 0.1 s), said and recorded
+    assert "predictions: the reports 3.1 s before their model time" in text
+    assert summary["bridge"]["prediction"]["follower"]["horizon_s"] == pytest.approx(3.1)
 
 
 def test_planner_stall_holds_within_two_periods():
