@@ -2172,7 +2172,7 @@ def _warmup_pair(truth, n: int, seed: int, conf: float = 0.999):
 @example(seed=15, distance="out_and_back", fading="rician")
 @given(seed=st.integers(0, 10_000), distance=st.sampled_from(["out_and_back", "random_walk", "sweep_out"]),
        fading=st.sampled_from(["rayleigh", "rician", "rician+shadowing"]))
-def test_warmup_floor_is_the_lowest_decoded_snr_and_never_raises_the_bound(seed, distance, fading):
+def test_warmup_floor_is_the_lowest_decoded_snr_where_guarded_and_adds_few_misses(seed, distance, fading):
     """Before the SNR floor's rank exists (under 2 / 0.0005 decoded SNRs) the floor of a query is
     the lowest decoded SNR where FLOOR_MIN_FAR decoded SNRs came from no nearer (FLOOR_MIN), the
     extrapolation below it elsewhere; in the warm-up (1,000 messages) the misses it adds stay few
