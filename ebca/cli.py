@@ -2,7 +2,7 @@
 
 Exit codes: 0 done (for `simulate`, also with a violation unless --fail-on-violation;
 for `check`, everything holds), 1 a safety violation or a refuted obligation (or a
-replay that differs), 2 bad input (nothing written).
+replay that differs), 2 bad input (nothing written), 141 stdout's reader closed the pipe.
 """
 
 from __future__ import annotations
@@ -1115,13 +1115,33 @@ def _refuse_empty_paths(args: argparse.Namespace) -> None:
             raise SpecError(option, "(path)", "a file or folder name", "an empty string")
 
 
+EXIT_READER_GONE = 141  # 128 + SIGPIPE: what a process the closed pipe's signal ends returns
+
+
+def _reader_gone() -> int:
+    """stdout's reader went away (`ebca scenarios | head -2`): not bad input, nothing to say.
+    stdout points at /dev/null from here on, so the interpreter's last flush does not fail too."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass  # (stdout replaced by something without a descriptor: nothing to redirect)
+    return EXIT_READER_GONE
+
+
 def main(argv: list[str] | None = None) -> int:
     from ebca.model.spec import SpecError
 
     args = build_parser().parse_args(argv)
     try:
         _refuse_empty_paths(args)
-        return int(args.func(args))
+        code = int(args.func(args))
+        sys.stdout.flush()  # (here, not at exit: a closed pipe is then caught below)
+        return code
+    except BrokenPipeError:
+        return _reader_gone()
     except SpecError as exc:
         print(f"ebca: error: {exc}", file=sys.stderr)
         return 2

@@ -193,6 +193,22 @@ def test_python_dash_m_ebca_runs_the_cli():
     assert res.returncode == 0 and "paper-3" in res.stdout
 
 
+@pytest.mark.parametrize("argv", [["scenarios"], ["automaton", "paper-1"]])
+def test_a_reader_that_stops_early_is_not_an_error(argv):
+    """`ebca scenarios | head -2` printed `ebca: error: : Broken pipe` and exited 2 (bad input):
+    a closed pipe is the reader's choice. Quiet, exit 141 as a process SIGPIPE ends (128 + 13)."""
+    import os
+
+    r, w = os.pipe()
+    os.close(r)  # the reader is gone before the first line: every write meets EPIPE
+    try:
+        res = subprocess.run([sys.executable, "-m", "ebca", *argv], stdout=w, stderr=subprocess.PIPE,
+                             text=True, timeout=120, check=False)
+    finally:
+        os.close(w)
+    assert res.returncode == 141 and res.stderr == "", (res.returncode, res.stderr)
+
+
 def test_every_shipped_scenario_is_in_the_readme():
     readme = (ROOT / "README.md").read_text()
     for f in SCENARIOS.glob("*.toml"):
