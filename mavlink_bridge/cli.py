@@ -232,15 +232,20 @@ def cmd_sitl(args: argparse.Namespace) -> int:
 
 
 def cmd_replay_tlog(args: argparse.Namespace) -> int:
+    import time
+
     from ebca.model.outputs import write_outputs
 
-    from ebca.cli import _print_summary
+    from ebca.cli import _prepare_run_folder, _print_summary, output_folder
 
     from .replay import replay_tlog
 
+    output_folder(args.out)  # (--out naming a file: exit 2 naming the option, before the replay)
+    t0 = time.perf_counter()
     run, rec = replay_tlog(Path(args.file), args.spec)
-    out = Path(args.out)
+    elapsed = time.perf_counter() - t0
+    out = _prepare_run_folder(args.out)  # (after the recording is known good: says what it clears)
     summary = write_outputs(run, out, plots=not args.no_plots)
-    _print_summary(summary, 0.0, out)
+    _print_summary(summary, elapsed, out)
     print(f"{len(rec.reports)} position reports, {len(rec.setpoints)} setpoints in {args.file}")
     return 0

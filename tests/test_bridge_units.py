@@ -491,3 +491,55 @@ def test_vehicle_clock_track_takes_the_receipt_latency_out(speed, stall_s, base_
     rd = _receipt_delay_ms(link)
     assert rd["max"] == pytest.approx((delays.max() - delays.min()) * 1e3, abs=1.0)
     assert err_rx <= err_vc + speed * rd["max"] * 1e-3 + speed * 1e-3 + 1e-9
+
+
+def _recorded_hover(path, spec: str = "paper-1", horizon_s: float = 1.0) -> None:
+    """A .tlog as the bridge writes it (annotations, then LOCAL_POSITION_NED at 50 Hz) of a
+    vehicle holding the spec's follower start: enough for replay-tlog, no flight needed."""
+    from ebca.mavlink_bridge.tlog import TlogWriter
+    from ebca.model.spec import load_spec
+    from ebca.spec import SCENARIOS
+
+    start = np.asarray(load_spec(SCENARIOS / f"{spec}.toml").follower_start_m, float)
+    rec = TlogWriter(path)
+    veh = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    t0 = 1.7e9
+    for note in (f"spec={spec}", "ofs=" + ",".join(f"{x:.6f}" for x in start), "method=earlier",
+                 f"horizon={horizon_s!r}", "t0=1"):
+        rec.annotate(note, 1, t0)
+    for k in range(int(horizon_s * 50) + 5):
+        msg = mavlink.MAVLink_local_position_ned_message(k * 20, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        rec.write(msg.pack(veh), t0 + k * 0.02)
+    rec.close()
+
+
+def _wall_time_row(text: str) -> float:
+    import re
+
+    m = re.search(r"wall time\s*\S\s*([0-9.]+) s", text)
+    assert m, text
+    return float(m.group(1))
+
+
+def test_replay_tlog_checks_out_first_clears_a_reused_folder_and_times_itself(tmp_path, capsys):
+    """replay-tlog wrote into --out without the simulate rules: a file as --out gave
+    `out/afile: File exists` after the replay, a reused folder was cleared silently, and the
+    table said `wall time 0.000 s` (a constant)."""
+    from ebca.cli import main
+
+    tlog = tmp_path / "hover.tlog"
+    _recorded_hover(tlog)
+    afile = tmp_path / "afile"
+    afile.write_text("mine")
+    assert main(["replay-tlog", str(tlog), "--out", str(afile), "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert f"--out {afile}: is a file; expected a folder" in err and afile.read_text() == "mine"
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "channel.png").write_bytes(b"old")
+    (out / "notes.txt").write_text("kept")
+    assert main(["replay-tlog", str(tlog), "--out", str(out), "--no-plots"]) == 0
+    cap = capsys.readouterr()
+    assert "removed channel.png" in cap.err and not (out / "channel.png").exists()
+    assert (out / "notes.txt").read_text() == "kept" and (out / "summary.json").is_file()
+    assert _wall_time_row(cap.out) > 0.0
