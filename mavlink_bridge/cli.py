@@ -105,8 +105,25 @@ def check_mavlink_url(option: str, url: str | None) -> None:
                     "port in 1..65535 (e.g. udpin:127.0.0.1:14540), or a serial device path", url)
 
 
+def _check_tlog_path(tlog: str | None, out: str) -> None:
+    """--tlog names a file to create before the flight: in an existing folder, or directly in
+    --out (created for the run, as in `--out out/stream --tlog out/stream/run.tlog`); a missing
+    folder was found only after the handshake, the stream's recording then lost."""
+    if tlog is None:
+        return
+    from ebca.cli import _path_error, _same_path, output_file
+
+    p = Path(tlog)
+    if not Path(out).exists() and _same_path(p.absolute().parent, Path(out).absolute()):
+        if p.name in ("", ".", ".."):
+            raise _path_error("--tlog", tlog, "is a folder; expected a file name")
+        return
+    output_file(tlog, "--tlog")
+
+
 def cmd_stream(args: argparse.Namespace) -> int:
     import dataclasses
+    import time
 
     from ebca.model.spec import SpecError
 
@@ -122,6 +139,7 @@ def cmd_stream(args: argparse.Namespace) -> int:
     from ebca.cli import output_folder
 
     output_folder(args.out)  # (a file or an unwritable folder: exit 2 before connecting)
+    _check_tlog_path(args.tlog, args.out)
     if args.horizon_s is not None:
         if not args.horizon_s > 0:
             raise SpecError("--horizon-s", "horizon_s", "a positive number", args.horizon_s)
@@ -140,8 +158,12 @@ def cmd_stream(args: argparse.Namespace) -> int:
         stall_at_s=args.inject_stall_at_s, system_id=args.target_system, leader_url=args.leader_connect,
         leader_autopilot=args.leader_autopilot, leader_system_id=args.leader_target_system,
         realtime=not args.no_realtime, live=None if args.quiet else print)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    from ebca.cli import _prepare_run_folder
+
+    # an earlier run's files cleared and named now, before the flight (a link that fails
+    # leaves no folder behind: write_mission_outputs creates it, TlogWriter the tlog's)
+    out = _prepare_run_folder(args.out)
+    t_start = time.perf_counter()
     try:
         with _sigterm_as_interrupt():
             result = run_mission(cfg)
@@ -155,7 +177,7 @@ def cmd_stream(args: argparse.Namespace) -> int:
     if result.run is not None:
         from ebca.model.outputs import Summary
 
-        _print_summary(Summary(summary), 0.0, out)
+        _print_summary(Summary(summary), time.perf_counter() - t_start, out)  # (handshake to landing)
         b = summary["bridge"]
         print(f"tracking error flown: max {b['tracking_error_m']['max']:.3f} m, rms "
               f"{b['tracking_error_m']['rms']:.3f} m; period sd {b['period_ms']['sd']:.3f} ms, p99 "

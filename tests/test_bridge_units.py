@@ -208,6 +208,14 @@ def test_the_builtin_vehicle_flies_the_real_elapsed_time(gaps_s):
         v.link.close()
 
 
+def _free_udp_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def test_bad_bridge_input_exits_2_and_writes_nothing(tmp_path, capsys):
     from ebca.cli import main
 
@@ -219,6 +227,10 @@ def test_bad_bridge_input_exits_2_and_writes_nothing(tmp_path, capsys):
         ["stream", "paper-3", "--out", str(out), "--horizon-s", "-1"],
         ["stream", str(tmp_path / "nope.toml"), "--out", str(out)],
         ["sitl", "--drop", "1.5"],
+        # a recording into a missing folder: found only after the handshake (exit 6 here, a lost
+        # recording against a live vehicle); now exit 2 before connecting
+        ["stream", "paper-3", "--out", str(out), "--connect", f"udpin:127.0.0.1:{_free_udp_port()}",
+         "--tlog", str(tmp_path / "missing" / "run.tlog")],
     ]
     for argv in cases:
         assert main(argv) == 2, argv
@@ -543,3 +555,32 @@ def test_replay_tlog_checks_out_first_clears_a_reused_folder_and_times_itself(tm
     assert "removed channel.png" in cap.err and not (out / "channel.png").exists()
     assert (out / "notes.txt").read_text() == "kept" and (out / "summary.json").is_file()
     assert _wall_time_row(cap.out) > 0.0
+
+
+def test_stream_says_what_it_clears_before_the_flight_and_times_the_mission(tmp_path, capsys):
+    """`ebca stream` printed `wall time 0.000 s` (a constant) under a flight of many seconds, and
+    cleared a reused --out silently after it; the recording may go into the --out it creates."""
+    from ebca.mavlink_bridge.sitl import SitlConfig, SitlVehicle
+
+    from ebca.cli import main
+
+    api = _free_udp_port()
+    v = SitlVehicle(SitlConfig("px4", api_port=api, listen_port=_free_udp_port(), heartbeat_hz=4.0,
+                               dynamics="point_mass")).start()
+    out = tmp_path / "out"
+    try:
+        assert main(["stream", "paper-1", "--connect", f"udpin:127.0.0.1:{api}", "--out", str(out),
+                     "--tlog", str(out / "run.tlog"), "--horizon-s", "0.5", "--no-plots", "--quiet",
+                     "--no-realtime"]) == 0
+        first = capsys.readouterr()
+        assert (out / "run.tlog").stat().st_size > 0 and "removed" not in first.err
+        wall = _wall_time_row(first.out)
+        assert wall >= 0.5  # (the mission alone flies 0.5 s of wall clock)
+        (out / "channel.png").write_bytes(b"an earlier run's")
+        assert main(["stream", "paper-1", "--connect", f"udpin:127.0.0.1:{api}", "--out", str(out),
+                     "--horizon-s", "0.5", "--no-plots", "--quiet", "--no-realtime"]) == 0
+        again = capsys.readouterr()
+        assert "removed" in again.err and "channel.png" in again.err and not (out / "channel.png").exists()
+        assert (out / "run.tlog").is_file()  # (not a file ebca owns: kept)
+    finally:
+        v.stop()
