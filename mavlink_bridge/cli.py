@@ -121,6 +121,40 @@ def _check_tlog_path(tlog: str | None, out: str) -> None:
     output_file(tlog, "--tlog")
 
 
+# PX4 takes OFFBOARD only from a setpoint stream of >= 2 Hz (autopilot-facts.md; the built-in
+# vehicle counts a gap over 0.5 s as no stream), ArduPilot's position targets have no rate
+PX4_MIN_RATE_HZ = 2.0
+MAX_HEARTBEAT_TIMEOUT_S = 60.0
+MAX_LOOKAHEAD_S = 60.0
+
+
+def _check_stream_numbers(args: argparse.Namespace) -> None:
+    """The stream's numbers, before connecting. A NaN passed every `x < bound` check: a NaN
+    --heartbeat-timeout-s turned the lost-vehicle fail-safe off, a NaN --lookahead-s hung the
+    planner; a system id outside MAVLink's 1..255 was waited for in vain; PX4 refused a 1 Hz
+    stream's OFFBOARD only after the handshake."""
+    import math
+
+    from ebca.model.spec import SpecError
+
+    px4 = "px4" in (args.autopilot, args.leader_autopilot if args.leader_connect else None)
+    lo = PX4_MIN_RATE_HZ if px4 else 1.0
+    if not (math.isfinite(args.rate_hz) and lo <= args.rate_hz <= 500.0):
+        why = " (PX4 takes OFFBOARD only from a stream of >= 2 Hz)" if px4 else ""
+        raise SpecError("--rate-hz", "rate_hz", f"a rate in [{lo:g}, 500] Hz{why}", args.rate_hz)
+    if not (math.isfinite(args.lookahead_s) and 0.0 <= args.lookahead_s <= MAX_LOOKAHEAD_S):
+        raise SpecError("--lookahead-s", "lookahead_s", f"a number of seconds in [0, {MAX_LOOKAHEAD_S:g}]",
+                        args.lookahead_s)
+    hb = args.heartbeat_timeout_s
+    if not (math.isfinite(hb) and 1.0 < hb <= MAX_HEARTBEAT_TIMEOUT_S):
+        raise SpecError("--heartbeat-timeout-s", "heartbeat_timeout_s", "a number of seconds in (1, "
+                        f"{MAX_HEARTBEAT_TIMEOUT_S:g}] (autopilots send HEARTBEAT at 1 Hz)", hb)
+    for option in ("target_system", "leader_target_system"):
+        sysid = getattr(args, option)
+        if sysid is not None and not 1 <= sysid <= 255:
+            raise SpecError("--" + option.replace("_", "-"), option, "a MAVLink system id in 1..255", sysid)
+
+
 def cmd_stream(args: argparse.Namespace) -> int:
     import dataclasses
     import time
@@ -144,10 +178,7 @@ def cmd_stream(args: argparse.Namespace) -> int:
         if not args.horizon_s > 0:
             raise SpecError("--horizon-s", "horizon_s", "a positive number", args.horizon_s)
         spec = dataclasses.replace(spec, horizon_s=min(args.horizon_s, spec.horizon_s))
-    if not 1.0 <= args.rate_hz <= 500.0:
-        raise SpecError("--rate-hz", "rate_hz", "a rate in [1, 500] Hz (PX4 needs >= 2 Hz)", args.rate_hz)
-    if args.lookahead_s < 0:
-        raise SpecError("--lookahead-s", "lookahead_s", "a number >= 0", args.lookahead_s)
+    _check_stream_numbers(args)
     cfg = MissionConfig(
         spec=spec, url=args.connect or autopilot_rules(args.autopilot).default_url(0),
         autopilot=args.autopilot, rate_hz=args.rate_hz, lookahead_s=args.lookahead_s, on_exit=args.on_exit,

@@ -245,6 +245,43 @@ def test_bad_bridge_input_exits_2_and_writes_nothing(tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.parametrize("extra, option", [
+    (["--heartbeat-timeout-s", "nan"], "--heartbeat-timeout-s"),  # was: the lost-vehicle fail-safe off
+    (["--heartbeat-timeout-s", "0.5"], "--heartbeat-timeout-s"),  # shorter than a 1 Hz HEARTBEAT's period
+    (["--lookahead-s", "nan"], "--lookahead-s"),  # was: a planner that never caught up (hung)
+    (["--lookahead-s", "inf"], "--lookahead-s"),
+    (["--target-system", "0"], "--target-system"),  # MAVLink ids are 1..255
+    (["--target-system", "256"], "--target-system"),
+    (["--leader-connect", "udpin:127.0.0.1:9", "--leader-target-system", "300"], "--leader-target-system"),
+    (["--rate-hz", "1"], "--rate-hz"),  # PX4: OFFBOARD only from >= 2 Hz (was refused after the handshake)
+    (["--autopilot", "ardupilot", "--leader-connect", "udpin:127.0.0.1:9", "--rate-hz", "1.5"], "--rate-hz"),
+])
+def test_stream_numbers_are_checked_before_connecting(tmp_path, capsys, extra, option):
+    from ebca.cli import main
+
+    out = tmp_path / "out"
+    url = f"udpin:127.0.0.1:{_free_udp_port()}"
+    argv = ["stream", "paper-3", "--out", str(out), "--connect", url, *extra]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"ebca: error: {option}:") and "expected" in err, err
+    assert not out.exists()
+
+
+def test_stream_rate_floor_is_px4s_only():
+    """ArduPilot's position targets have no rate rule: 1 Hz passes the check there."""
+    import argparse
+
+    from ebca.mavlink_bridge.cli import _check_stream_numbers
+
+    ns = argparse.Namespace(autopilot="ardupilot", leader_autopilot="px4", leader_connect=None, rate_hz=1.0,
+                            lookahead_s=2.0, heartbeat_timeout_s=3.0, target_system=None,
+                            leader_target_system=None)
+    _check_stream_numbers(ns)  # no error
+    with pytest.raises(SpecError):
+        _check_stream_numbers(argparse.Namespace(**{**vars(ns), "autopilot": "px4"}))
+
+
 def test_signing_key_file_forms(tmp_path):
     import hashlib
 
