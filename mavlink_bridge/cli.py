@@ -245,6 +245,34 @@ def _sigterm_as_interrupt():
         signal.signal(signal.SIGTERM, previous)
 
 
+MAX_INSTANCE = 254  # system id instance + 1 <= 255
+
+
+def _check_sitl_numbers(args: argparse.Namespace) -> None:
+    """The built-in vehicle's numbers, before it binds a port. `--sysid 300` and `--api-port 70000`
+    ended in a thread's traceback with exit 0, `--sysid 0` silently became 1, `--instance -1` gave
+    system id 0 (MAVLink's broadcast), NaN or negative times ran anyway (a NaN --duration-s
+    stopped at once with exit 0)."""
+    import math
+
+    from ebca.model.spec import SpecError
+
+    if not 0 <= args.instance <= MAX_INSTANCE:
+        raise SpecError("--instance", "instance", f"an instance number in 0..{MAX_INSTANCE} (system id "
+                        "instance + 1 <= 255)", args.instance)
+    if args.sysid is not None and not 1 <= args.sysid <= 255:
+        raise SpecError("--sysid", "sysid", "a MAVLink system id in 1..255", args.sysid)
+    for name in ("api_port", "listen_port", "gcs_port"):
+        port = getattr(args, name)
+        if port is not None and not 1 <= port <= 65535:
+            raise SpecError("--" + name.replace("_", "-"), name, "a port in 1..65535", port)
+    for name, positive in (("delay_s", False), ("freeze_after_s", False), ("duration_s", True)):
+        x = getattr(args, name)
+        if x is not None and not (math.isfinite(x) and (x > 0 if positive else x >= 0)):
+            raise SpecError("--" + name.replace("_", "-"), name, "a finite number of seconds "
+                            + ("> 0" if positive else ">= 0"), x)
+
+
 def cmd_sitl(args: argparse.Namespace) -> int:
     import time
 
@@ -254,6 +282,7 @@ def cmd_sitl(args: argparse.Namespace) -> int:
 
     for name in ("drop", "duplicate", "reorder"):
         _check_probability(name, getattr(args, name))
+    _check_sitl_numbers(args)
     cfg = SitlConfig(args.autopilot, args.instance, args.sysid, api_port=args.api_port,
                      listen_port=args.listen_port, gcs_port=args.gcs_port,
                      faults=Faults(args.delay_s, args.drop, args.duplicate, args.reorder, args.freeze_after_s,

@@ -282,6 +282,37 @@ def test_stream_rate_floor_is_px4s_only():
         _check_stream_numbers(argparse.Namespace(**{**vars(ns), "autopilot": "px4"}))
 
 
+@pytest.mark.parametrize("extra, option", [
+    (["--sysid", "300"], "--sysid"),  # was: struct.error in the telemetry thread, exit 0
+    (["--sysid", "0"], "--sysid"),  # was: silently system id 1
+    (["--instance", "-1"], "--instance"),  # was: system id 0, MAVLink's broadcast
+    (["--instance", "255"], "--instance"),
+    (["--gcs-port", "70000"], "--gcs-port"),
+    (["--delay-s", "-1"], "--delay-s"),
+    (["--delay-s", "nan"], "--delay-s"),
+    (["--freeze-after-s", "nan"], "--freeze-after-s"),
+    (["--duration-s", "nan"], "--duration-s"),  # was: stopped at once, exit 0
+    (["--duration-s", "0"], "--duration-s"),
+])
+def test_sitl_numbers_are_checked_before_binding(capsys, extra, option):
+    from ebca.cli import main
+
+    argv = ["sitl", "--quiet", "--api-port", str(_free_udp_port()), "--listen-port", str(_free_udp_port()),
+            "--duration-s", "0.2", *extra]
+    assert main(argv) == 2
+    cap = capsys.readouterr()
+    assert cap.err.startswith(f"ebca: error: {option}:") and "expected" in cap.err, cap.err
+    assert "vehicle" not in cap.out  # (nothing started)
+
+
+def test_sitl_port_out_of_range_is_exit_2():
+    """`--api-port 70000` ended in OverflowError in the send thread (exit 0)."""
+    from ebca.cli import main
+
+    assert main(["sitl", "--quiet", "--api-port", "70000", "--listen-port", str(_free_udp_port()),
+                 "--duration-s", "0.2"]) == 2
+
+
 def test_signing_key_file_forms(tmp_path):
     import hashlib
 
