@@ -1003,6 +1003,10 @@ def cmd_estimate(args: argparse.Namespace) -> int:
     c = res.counts
     print(f"{c['rows']} rows ({c['delivered']} delivered, {c['lost']} lost), {c['used']} used, "
           f"{c['rejected']} rejected; confidence {confidence}; delay model: {c['delay_model']}; wrote {out}")
+    if args.spec and radio is None:  # (the help reads "spec whose [network.radio] describes the channel")
+        print(f"  --spec {args.spec} has no [network.radio]: no radio prior, the channel is learnt from the "
+              f"data alone; its tau_c_s = {tau_c:g} s, data message = {bits['data']} bits and v_L,max + "
+              f"v_F,max = {vrel:g} m/s are used")
     for reason, n in {**c["rejected_by"], **c["notes"]}.items():
         print(f"  {n} {reason}")
     if c["tau_coverage"] is not None:
@@ -1011,7 +1015,7 @@ def cmd_estimate(args: argparse.Namespace) -> int:
         print(f"  coverage of delta_max over loss runs: {c['delta_coverage']:.4f}")
     if c["tau_inf_rows"]:
         print(f"  {c['tau_inf_rows']} rows with no finite tau_max (column bound_note: an outage predicted "
-              "at the look-ahead distance, or too few delays yet without a --spec prior)")
+              "at the look-ahead distance, or too few delays yet without a radio prior)")
     if plot is not None:
         from ebca.model.estimate_plot import estimate_plot
 

@@ -209,6 +209,18 @@ def test_a_reader_that_stops_early_is_not_an_error(argv):
     assert res.returncode == 141 and res.stderr == "", (res.returncode, res.stderr)
 
 
+def test_estimate_says_when_its_spec_gives_no_radio_prior(tmp_path, capsys):
+    """`ebca estimate --spec paper-3` ran as if the spec's radio were the prior, but paper-3 has no
+    [network.radio]: the output now says no prior was used and which of the spec's numbers were."""
+    src = tmp_path / "m.csv"
+    src.write_text("t,distance_m,rtt_s,delivered\n" + "".join(f"{i * 0.1:.1f},3,0.2,1\n" for i in range(30)))
+    assert main(["estimate", str(src), "--out", str(tmp_path / "o.csv"), "--spec", "paper-3"]) == 0
+    out = capsys.readouterr().out
+    assert "--spec paper-3 has no [network.radio]: no radio prior" in out and "tau_c_s = 0.09 s" in out
+    assert main(["estimate", str(src), "--out", str(tmp_path / "o.csv"), "--spec", "channel-degrading"]) == 0
+    assert "no radio prior" not in capsys.readouterr().out
+
+
 def test_every_shipped_scenario_is_in_the_readme():
     readme = (ROOT / "README.md").read_text()
     for f in SCENARIOS.glob("*.toml"):
