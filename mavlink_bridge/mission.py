@@ -446,17 +446,23 @@ def _stale_reports(role: str, v, rules, now: float) -> str | None:
 
 
 def _live_line(spec, link: Link, rules, stream: SetpointStream, planner: PlannerThread, t: float) -> str:
+    """The flight now (model time t): the follower's location and last event in force at t, not
+    the planner's, which runs --lookahead-s ahead (the line read `follower=emergency event=e2@1.98`
+    at t = -0.27 s while the vehicle flew its nominal path); how far the plan is final is shown."""
     v = link.view
     w = planner.sim.world
-    mode = planner.sim.loc.get("follower", "?")
-    last = [e for e in w.events if e["kind"] in ("e0", "e1", "e2", "rejoin")]
+    history = list(w.follower.mode_history)  # (a copy: the planner thread appends)
+    now_modes = [m for tm, m in history if tm <= t]
+    mode = now_modes[-1] if now_modes else (history[0][1] if history else "?")
+    last = [e for e in list(w.events) if e["kind"] in ("e0", "e1", "e2", "rejoin") and e["t"] <= t]
     sp = stream._last[0] if stream._last is not None else np.full(3, np.nan)
     pos = stream.frame.to_model(v.position_ned_m) if v.position_ned_m is not None else np.full(3, np.nan)
     sep = float(np.linalg.norm(pos - w.leader.motion.position(max(t, 0.0))))
     ev = f"{last[-1]['kind']}@{last[-1]['t']:.2f}" if last else "-"
     return (f"t={t:6.2f}s {rules.mode_name(v.custom_mode):>11} {'ARMED' if v.armed else 'disarmed'} "
             f"follower={mode:<9} event={ev:<9} sp={np.round(sp, 2).tolist()} "
-            f"at={np.round(pos, 2).tolist()} err={float(np.linalg.norm(sp - pos)):.3f}m sep={sep:.2f}m")
+            f"at={np.round(pos, 2).tolist()} err={float(np.linalg.norm(sp - pos)):.3f}m sep={sep:.2f}m "
+            f"planned to {planner.done_model_s:.2f}s")
 
 
 def _leave(cfg: MissionConfig, link: Link, rules, stream: SetpointStream, result: MissionResult,

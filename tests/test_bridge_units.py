@@ -652,3 +652,33 @@ def test_stream_says_what_it_clears_before_the_flight_and_times_the_mission(tmp_
         assert (out / "run.tlog").is_file()  # (not a file ebca owns: kept)
     finally:
         v.stop()
+
+
+@given(modes=st.lists(st.tuples(st.floats(0.0, 10.0), st.sampled_from(["nominal", "evasive", "emergency"])),
+                      min_size=1, max_size=6),
+       events=st.lists(st.tuples(st.floats(0.0, 10.0), st.sampled_from(["e0", "e1", "e2", "rejoin"])),
+                       max_size=6),
+       t=st.floats(-1.0, 10.0), ahead_s=st.floats(0.0, 3.0))
+def test_the_live_line_shows_the_flight_now_not_the_planners_lookahead(modes, events, t, ahead_s):
+    """The live line's follower location and event are those in force at the wall clock's model
+    time t; the planner's progress (up to --lookahead-s ahead) is shown as `planned to`."""
+    from types import SimpleNamespace
+
+    from ebca.mavlink_bridge.mission import _live_line
+    from ebca.mavlink_bridge.px4 import MAIN_OFFBOARD, PX4, px4_custom_mode
+
+    history = [(0.0, "nominal")] + sorted(modes)
+    evs = [{"t": te, "kind": k} for te, k in sorted(events)]
+    world = SimpleNamespace(follower=SimpleNamespace(mode_history=history), events=evs,
+                            leader=SimpleNamespace(motion=SimpleNamespace(position=lambda _t: np.zeros(3))))
+    planner = SimpleNamespace(sim=SimpleNamespace(world=world, loc={"follower": history[-1][1]}),
+                              done_model_s=max(t, 0.0) + ahead_s)
+    view = SimpleNamespace(custom_mode=px4_custom_mode(MAIN_OFFBOARD), armed=True,
+                           position_ned_m=np.zeros(3))
+    stream = SimpleNamespace(_last=(np.zeros(3),), frame=LocalFrame((0.0, 0.0, 0.0)))
+    line = _live_line(None, SimpleNamespace(view=view), PX4, stream, planner, t)
+    in_force = [m for tm, m in history if tm <= t] or [history[0][1]]
+    assert f"follower={in_force[-1]} " in line
+    shown = [e for e in evs if e["t"] <= t]
+    assert (f"event={shown[-1]['kind']}@{shown[-1]['t']:.2f}" if shown else "event=- ") in line
+    assert f"planned to {max(t, 0.0) + ahead_s:.2f}s" in line
