@@ -513,6 +513,9 @@ def _print_tree_engine(console, result) -> None:
                   f"{t.leaf_tail_s / max(t.leaves, 1):.1f} s from its last fork on average)", highlight=False)
 
 
+DEFAULT_BOX_DEPTH = 4
+
+
 def _parse_box(args: argparse.Namespace):
     """--box NAME=LO:HI items (proofs/boxes.py), checked before any work."""
     if not getattr(args, "box", None):
@@ -520,6 +523,8 @@ def _parse_box(args: argparse.Namespace):
     from ebca.model.spec import SpecError
     from ebca.proofs.boxes import parse_box
 
+    if args.box_depth is None:
+        args.box_depth = DEFAULT_BOX_DEPTH
     if not 0 <= args.box_depth <= 12:
         raise SpecError("--box-depth", "N", "an integer in [0, 12]", str(args.box_depth))
     return parse_box(args.box)
@@ -710,6 +715,23 @@ def _print_violations(console, result, cex_paths: list[Path]) -> None:
             break
 
 
+_SCHEDULER_SCHEMES = ("tcp", "tls", "ucx", "ws", "wss")
+
+
+def _check_scheduler_address(address: str) -> None:
+    """A dask scheduler address, [SCHEME://]HOST:PORT, before any work: `--scheduler bogus` ended in
+    dask's ValueError traceback (exit 1) after the obligations had been discharged."""
+    import re
+
+    from ebca.model.spec import SpecError
+
+    m = re.fullmatch(r"(?:([a-z]+)://)?(\[[0-9A-Fa-f:.]+\]|[^:/\s\[\]]+):(\d+)", address.strip())
+    if m is None or (m.group(1) or "tcp") not in _SCHEDULER_SCHEMES or not 1 <= int(m.group(3)) <= 65535:
+        raise SpecError("--scheduler", "ADDRESS", f"[SCHEME://]HOST:PORT with SCHEME one of "
+                        f"{', '.join(_SCHEDULER_SCHEMES)} and a port in 1..65535 (e.g. tcp://host:8786)",
+                        address)
+
+
 def _check_counts(args: argparse.Namespace) -> None:
     """check's integer options, before any work: a negative --keep would save all but the
     last counterexamples, --workers <= 0 crashed the process pool, --falsify < 0 the search."""
@@ -720,6 +742,10 @@ def _check_counts(args: argparse.Namespace) -> None:
                                        ("--falsify", args.falsify, 0, "a number of iterations >= 0")):
         if value is not None and value < least:
             raise SpecError(option, option.lstrip("-").upper(), what, value)
+    if args.scheduler is not None:
+        _check_scheduler_address(args.scheduler)
+    if args.box_depth is not None and not args.box:  # (ignored without a word: a full check ran instead)
+        raise SpecError("--box-depth", "N", "--box-depth only with --box NAME=LO:HI", args.box_depth)
     if args.no_sweep:  # a sweep option beside --no-sweep did nothing, silently (a new user's trial)
         given = [o for o, v in (("--falsify", args.falsify), ("--budget", args.budget),
                                 ("--budget-s", args.budget_s), ("--grid", args.grid),
@@ -1075,8 +1101,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="decide the obligations for every value in [LO, HI] of a spec number "
                         "(repeatable; proofs/boxes.py): tau_max_s, delta_max, e_bar_m, s_bar_m, "
                         "deviation_tolerance_m, leader_v_max_mps, follower_v_max_mps, follower_a_max_mps2")
-    p.add_argument("--box-depth", type=int, default=4, metavar="N",
-                   help="halvings of each box side at most (resolution (HI - LO) / 2^N; default 4)")
+    p.add_argument("--box-depth", type=int, default=None, metavar="N",
+                   help="with --box: halvings of each box side at most (resolution (HI - LO) / 2^N; "
+                        f"default {DEFAULT_BOX_DEPTH})")
     p.set_defaults(func=cmd_check)
     p = sub.add_parser("estimate", help="run the network estimator on recorded measurements")
     p.add_argument("csv", help="CSV (columns t, distance_m, rtt_s, delivered[, snr_db, delay_s]) "

@@ -430,6 +430,26 @@ def test_bad_check_options_are_exit_2_before_the_work(monkeypatch, capsys, argv,
     assert err.startswith(f"ebca: error: {option}") and "expected" in err and "Traceback" not in err
 
 
+@pytest.mark.parametrize("argv, option", [
+    (["--scheduler", "bogus"], "--scheduler"),  # was: dask's ValueError traceback after the obligations
+    (["--scheduler", "tcp://host"], "--scheduler"), (["--scheduler", "tcp://host:99999"], "--scheduler"),
+    (["--scheduler", "http://host:8786"], "--scheduler"),
+    (["--box-depth", "-1"], "--box-depth"),  # was: ignored without --box, the default sweep ran
+    (["--box-depth", "3"], "--box-depth"),
+])
+def test_bad_sweep_options_are_exit_2_before_the_work(monkeypatch, capsys, argv, option):
+    _forbid(monkeypatch, "ebca.proofs.obligations", "discharge_all")
+    assert main(["check", "paper-3", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"ebca: error: {option}") and "expected" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("address", ["tcp://127.0.0.1:8786", "localhost:8786", "tls://sched.example:8786",
+                                     "tcp://[::1]:8786"])
+def test_scheduler_addresses_dask_takes_pass_the_check(address):
+    cli._check_scheduler_address(address)  # no error
+
+
 @pytest.mark.parametrize("argv", [["--falsify", "1"], ["--budget", "5"], ["--grid", "quick"],
                                   ["--engine", "tree"], ["--budget-s", "30"]])
 def test_a_sweep_option_beside_no_sweep_is_exit_2_not_silently_dropped(monkeypatch, capsys, argv):
