@@ -210,6 +210,9 @@ def cmd_stream(args: argparse.Namespace) -> int:
 
         _print_summary(Summary(summary), time.perf_counter() - t_start, out)  # (handshake to landing)
         b = summary["bridge"]
+        if b.get("judged_to_s") is not None and b["judged_to_s"] < b.get("horizon_s", b["judged_to_s"]):
+            print(f"judged over the flown 0-{b['judged_to_s']:.2f} s of the {b['horizon_s']:g} s horizon: "
+                  "the mission or the vehicle's reports ended there, nothing is known of the vehicle after")
         print(f"tracking error flown: max {b['tracking_error_m']['max']:.3f} m, rms "
               f"{b['tracking_error_m']['rms']:.3f} m; period sd {b['period_ms']['sd']:.3f} ms, p99 "
               f"{b['period_ms']['p99']:.2f} ms; decision->wire p99 {b['decision_to_wire_ms']['p99']:.3f} ms")
@@ -330,4 +333,8 @@ def cmd_replay_tlog(args: argparse.Namespace) -> int:
     summary = write_outputs(run, out, plots=not args.no_plots)
     _print_summary(summary, elapsed, out)
     print(f"{len(rec.reports)} position reports, {len(rec.setpoints)} setpoints in {args.file}")
+    recorded = rec.notes.get("horizon")
+    if recorded is not None and run.spec.horizon_s < float(recorded):
+        print(f"judged over the recorded 0-{run.spec.horizon_s:.2f} s of the {float(recorded):g} s horizon: "
+              "the vehicle's reports end there")
     return 0

@@ -14,7 +14,7 @@ import numpy as np
 from ebca.model.trajectory import Trajectory
 from ebca.model.vehicle import BoundReport, Vehicle
 
-__all__ = ["FlownTrack", "FlownVehicle"]
+__all__ = ["FlownTrack", "FlownVehicle", "cut_at_last_report"]
 
 
 class FlownTrack(Trajectory):
@@ -56,3 +56,20 @@ class FlownVehicle(Vehicle):
 
     def check(self, motion: Trajectory, t0_s: float, t1_s: float) -> BoundReport:
         raise NotImplementedError("a flown track is measured, not checked")
+
+
+def cut_at_last_report(run, last_s: float):
+    """The flown run judged only where the vehicle was seen: over [0, last_s] when the reports (or
+    the mission) end before the horizon. Beyond the last report the track only holds its last
+    point, so a vehicle lost at 3 s read as `s(t) < s_bar from 4.4 s` and a 4.7 m tracking
+    error against a leader flying on; the planner's events past last_s (decided up to the
+    lookahead ahead) never flew and are dropped with it."""
+    import dataclasses
+
+    from ebca.model.outputs import TRACE_DT_S
+
+    if not last_s < run.spec.horizon_s:
+        return run
+    end = max(float(last_s), TRACE_DT_S)
+    run.world.events[:] = [e for e in run.world.events if e["t"] <= end]
+    return dataclasses.replace(run, spec=dataclasses.replace(run.spec, horizon_s=end))

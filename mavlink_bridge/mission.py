@@ -291,12 +291,15 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
         planner.start()
         cfg.say(f"mission: {spec.name} ({spec.method}), {spec.horizon_s:g} s at {cfg.rate_hz:g} Hz")
         result = _watch(cfg, link, rules, stream, planner, t0, clock, leader)
+        ended_s = clock() - t0  # (model time: past it the automaton no longer drove the vehicle)
         _leave(cfg, link, rules, stream, result, clock)
         if leader is not None:
             _leave(cfg, leader[0], leader[1], leader[3], dataclasses.replace(result, reason="done"), clock)
-        run = flown_run(sim, link, frame, t0, planner, leader)
+        run = flown_run(sim, link, frame, t0, planner, leader, end_s=ended_s)
         result.run = run
         result.stats = mission_stats(stream, planner, link, monitor, frame, t0, rules)
+        result.stats["judged_to_s"] = run.spec.horizon_s  # (< horizon_s: the mission or reports ended early)
+        result.stats["horizon_s"] = spec.horizon_s
         result.stats["measured_state"] = {"stale_after_s": rules.offboard_timeout_s,
                                           "queries": list(measured.queries)}
         # how each prediction beyond the reports was made (the same instant of the reports whatever

@@ -68,8 +68,11 @@ def _receipt_delay_ms(link: Link) -> dict | None:
     return {"p50": float(np.percentile(d, 50)), "p99": float(np.percentile(d, 99)), "max": float(d.max())}
 
 
-def flown_run(sim: Simulator, link: Link, frame: LocalFrame, t0: float, planner: PlannerThread, leader=None):
-    from .flown import FlownVehicle
+def flown_run(sim: Simulator, link: Link, frame: LocalFrame, t0: float, planner: PlannerThread, leader=None,
+              end_s: float | None = None):
+    """The run with the vehicles' reports as its tracks; end_s (model time the mission stopped,
+    None: the horizon) and the last report bound the span it is judged over (cut_at_last_report)."""
+    from .flown import FlownVehicle, cut_at_last_report
 
     planner.stop()
     run = sim.finish()
@@ -85,9 +88,10 @@ def flown_run(sim: Simulator, link: Link, frame: LocalFrame, t0: float, planner:
         return run
     # a quadrotor spec's own model of the follower (and its rotor summary) is not the vehicle:
     # the outputs are the reports
-    return dataclasses.replace(run, vehicle=FlownVehicle(track, run.spec.tracking_error_bound_m,
-                                                         vehicle_clock_track(link, frame, t0)),
-                               quadrotor=None)
+    run = dataclasses.replace(run, vehicle=FlownVehicle(track, run.spec.tracking_error_bound_m,
+                                                        vehicle_clock_track(link, frame, t0)),
+                              quadrotor=None)
+    return cut_at_last_report(run, min(float(track.t[-1]), np.inf if end_s is None else end_s))
 
 
 def mission_stats(stream: SetpointStream, planner: PlannerThread, link: Link, monitor: RuntimeMonitor,

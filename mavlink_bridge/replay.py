@@ -14,7 +14,7 @@ from pathlib import Path
 
 from ebca.model.simulator import Simulator
 
-from .flown import FlownTrack, FlownVehicle
+from .flown import FlownTrack, FlownVehicle, cut_at_last_report
 from .tlog import read_tlog
 
 __all__ = ["replay_tlog"]
@@ -67,4 +67,5 @@ def replay_tlog(path: Path, spec_arg: str | None = None):
     sim.world.follower_measured_state = lambda t: (track.position(t), track.velocity(t),
                                                    track.acceleration(t))
     run = sim.run()
-    return dataclasses.replace(run, vehicle=FlownVehicle(track, spec.tracking_error_bound_m)), rec
+    run = dataclasses.replace(run, vehicle=FlownVehicle(track, spec.tracking_error_bound_m))
+    return cut_at_last_report(run, float(track.t[-1])), rec  # (judged only where the vehicle was seen)

@@ -573,7 +573,8 @@ def test_vehicle_clock_track_takes_the_receipt_latency_out(speed, stall_s, base_
     assert err_rx <= err_vc + speed * rd["max"] * 1e-3 + speed * 1e-3 + 1e-9
 
 
-def _recorded_hover(path, spec: str = "paper-1", horizon_s: float = 1.0) -> None:
+def _recorded_hover(path, spec: str = "paper-1", horizon_s: float = 1.0,
+                    reports_s: float | None = None) -> None:
     """A .tlog as the bridge writes it (annotations, then LOCAL_POSITION_NED at 50 Hz) of a
     vehicle holding the spec's follower start: enough for replay-tlog, no flight needed."""
     from ebca.mavlink_bridge.tlog import TlogWriter
@@ -587,7 +588,7 @@ def _recorded_hover(path, spec: str = "paper-1", horizon_s: float = 1.0) -> None
     for note in (f"spec={spec}", "ofs=" + ",".join(f"{x:.6f}" for x in start), "method=earlier",
                  f"horizon={horizon_s!r}", "t0=1"):
         rec.annotate(note, 1, t0)
-    for k in range(int(horizon_s * 50) + 5):
+    for k in range(int((horizon_s if reports_s is None else reports_s) * 50) + 5):
         msg = mavlink.MAVLink_local_position_ned_message(k * 20, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         rec.write(msg.pack(veh), t0 + k * 0.02)
     rec.close()
@@ -682,3 +683,30 @@ def test_the_live_line_shows_the_flight_now_not_the_planners_lookahead(modes, ev
     shown = [e for e in evs if e["t"] <= t]
     assert (f"event={shown[-1]['kind']}@{shown[-1]['t']:.2f}" if shown else "event=- ") in line
     assert f"planned to {max(t, 0.0) + ahead_s:.2f}s" in line
+
+
+def test_a_recording_that_ends_early_is_judged_only_where_the_vehicle_was_seen(tmp_path, capsys):
+    """A vehicle lost at 3 s of a 10 s mission was judged over all 10 s with its last report held:
+    `s(t) < s_bar from 4.414 s`, min s 0.096 m, a 4.7 m tracking error, all past the last report.
+    The flown run (stream and replay-tlog alike) is judged over [0, last report] only."""
+    import json
+
+    from ebca.cli import main
+
+    tlog = tmp_path / "lost.tlog"
+    _recorded_hover(tlog, horizon_s=6.0, reports_s=1.0)  # reports for 1.08 s of a 6 s mission
+    out = tmp_path / "out"
+    assert main(["replay-tlog", str(tlog), "--out", str(out), "--no-plots"]) == 0
+    text = capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["horizon_s"] == pytest.approx(1.08, abs=1e-6)
+    assert all(ev["t"] <= 1.08 + 1e-9 for ev in json.loads((out / "events.json").read_text()))
+    last_t = float((out / "trace.csv").read_text().splitlines()[-1].split(",")[0])
+    assert last_t <= 1.08 + 1e-9
+    assert "judged over the recorded 0-1.08 s of the 6 s horizon" in text
+    # a recording that covers its horizon is judged over all of it
+    full = tmp_path / "full.tlog"
+    _recorded_hover(full, horizon_s=1.0)
+    assert main(["replay-tlog", str(full), "--out", str(tmp_path / "o2"), "--no-plots"]) == 0
+    assert "judged over" not in capsys.readouterr().out
+    assert json.loads((tmp_path / "o2" / "summary.json").read_text())["horizon_s"] == 1.0
