@@ -150,6 +150,11 @@ def _load(arg: str, method: str | None):
     return spec.with_method(method) if method else spec
 
 
+def _count(n: int, noun: str) -> str:
+    """'1 event', '2 events' (the tables read '1 events without data', 'on 1 workers')."""
+    return f"{n} {noun}" + ("" if n == 1 else "s")
+
+
 def _back_on_path(d: dict) -> str:
     """'never left' for a follower that kept its path, not 'back at 0.00 s'."""
     if d.get("left_path_s") is None and d["returned_to_path_s"] is not None:
@@ -183,7 +188,7 @@ def _print_summary(summary, elapsed_s: float, out_dir: Path | None,
          f"[red]leader left the prediction set by {d['leader_outside_set_m']:.3f} m[/]"),
         ("channel vs tau_max", f"max delay {d['max_delay_s']:.3f} s; "
                                f"{d['deliveries_later_than_tau_max']} deliveries later than "
-                               f"tau_max; {d['events_without_data']} events without data"),
+                               f"tau_max; {_count(d['events_without_data'], 'event')} without data"),
         ("back on path at", _back_on_path(d)),
         ("reached destination", "yes" if d["reached_destination"] else "no"),
         ("follower peak speed / accel", f"{d['follower_max_speed_mps']:.2f} m/s / "
@@ -499,7 +504,7 @@ def _print_coverage(console, budgeted, result) -> None:
     dup = "; ".join(f"{n} removed: {why}" for why, n in budgeted.deduplicated.items())
     console.print(f"{budgeted.generated} combinations, {result.runs} distinct runs"
                   + (f" ({dup})" if dup else "") + " on "
-                  + ("the dask cluster" if result.workers < 0 else f"{result.workers} workers")
+                  + ("the dask cluster" if result.workers < 0 else _count(result.workers, "worker"))
                   + f", {result.runs / max(result.elapsed_s, 1e-9):.3g} runs/s", highlight=False)
 def _print_tree_engine(console, result) -> None:
     """What the tree engine shared (proofs/tree.py): the cases, the runs they turned out to be."""

@@ -221,6 +221,20 @@ def test_estimate_says_when_its_spec_gives_no_radio_prior(tmp_path, capsys):
     assert "no radio prior" not in capsys.readouterr().out
 
 
+@given(n=st.integers(0, 10_000))
+def test_counts_agree_with_their_number(n):
+    """The summary read '1 events without data' and the sweep 'on 1 workers'."""
+    text = cli._count(n, "event")
+    assert text == (f"{n} event" if n == 1 else f"{n} events")
+
+
+def test_the_summary_table_says_one_event_without_data(capsys):
+    run = simulate(load_spec(SCENARIOS / "paper-3.toml"))
+    cli._print_summary(summarize(run), 0.1, None)
+    out = capsys.readouterr().out
+    assert "1 event without data" in out and "1 events" not in out
+
+
 def test_every_shipped_scenario_is_in_the_readme():
     readme = (ROOT / "README.md").read_text()
     for f in SCENARIOS.glob("*.toml"):
