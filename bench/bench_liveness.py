@@ -34,8 +34,12 @@ cases are run in --jobs processes and each result is appended as one JSON line t
 as it ends; a second run with the same --out skips the cases it holds (resumable), and
 the table is computed from the file. Prints a table; asserts nothing.
 
+--set NAME=VALUE (repeatable) runs every case with a method knob changed (protocol.METHOD_KNOBS,
+as `ebca simulate --set`), e.g. request_lead_tau=4 for a comparison figure; records carry the
+knobs, and an --out file's records of other knobs are run again.
+
 Run: python bench/bench_liveness.py [--cases N] [--seed S] [--policies plan,switch,pursuit]
-     [--jobs J] [--out cases.jsonl] [--show-misses] [--index I ...] [--repeat]
+     [--jobs J] [--out cases.jsonl] [--show-misses] [--index I ...] [--repeat] [--set K=V ...]
 """
 
 from __future__ import annotations
@@ -53,7 +57,7 @@ import numpy as np
 from ebca.model.leader import leader_from_spec
 from ebca.model.outputs import DESTINATION_TOL_M, summarize
 from ebca.model.planner import arrival_s, escape_closure_m
-from ebca.model.simulator import SimulationRun, simulate
+from ebca.model.simulator import SimulationRun, Simulator, network_for
 from ebca.model.spec import Spec, is_planar, parse_spec
 
 POLICIES = ("plan", "switch", "pursuit")
@@ -113,12 +117,20 @@ def generated_case(rng: np.random.Generator, policy: str, lossy: bool = True,
 
 
 VERTICAL = False  # --vertical: every case drawn 3-D (the same horizontal draws)
+KNOBS: dict[str, float] = {}  # --set: method knobs changed for every case (none: the method as shipped)
 
 
-def _set_vertical(on: bool) -> None:
-    """Worker initialiser: the workers draw the same kind of cases as the parent."""
+def _set_vertical(on: bool, knobs: dict[str, float] | None = None) -> None:
+    """Worker initialiser: the workers draw the same kind of cases, with the same knobs, as the parent."""
     global VERTICAL
     VERTICAL = on
+    KNOBS.clear()
+    KNOBS.update(knobs or {})
+
+
+def simulate(spec: Spec) -> SimulationRun:
+    """One run of the spec's method, with the --set knobs (KNOBS) if any."""
+    return Simulator(spec, network=network_for(spec, KNOBS or None)).run()
 
 
 def case_spec(policy: str, seed: int, index: int, vertical: bool | None = None) -> Spec:
@@ -333,6 +345,7 @@ def run_case(task: tuple[str, int, int]) -> dict:
     arrived = t_arr is not None and t_arr <= deadline + 1e-9
     rec = {
         "policy": policy, "seed": seed, "index": index, "criteria": CRITERIA, "vertical": VERTICAL,
+        "knobs": dict(sorted(KNOBS.items())),
         "nominal_arrival_s": nominal, "deadline_s": deadline, "first_arrival_s": t_arr,
         "arrived": arrived, "delay_s": (t_arr - nominal) if arrived else None,
         "there_at_end": bool(s["reached_destination"]),
@@ -389,7 +402,8 @@ def _load(path: Path | None) -> dict[tuple[str, int, int], dict]:
     for line in path.read_text().splitlines():
         if line.strip():
             r = json.loads(line)
-            if r.get("criteria") == CRITERIA and bool(r.get("vertical")) == VERTICAL:
+            if (r.get("criteria") == CRITERIA and bool(r.get("vertical")) == VERTICAL
+                    and r.get("knobs", {}) == dict(sorted(KNOBS.items()))):
                 # a record of other admissibility criteria (or the other dimension) is run again
                 done[(r["policy"], r["seed"], r["index"])] = r
     return done
@@ -481,9 +495,19 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--progress", action="store_true", help="a line per case (flushed)")
     ap.add_argument("--vertical", action="store_true",
                     help="3-D cases (destination and leader heights drawn apart; the ground at 0 m)")
+    ap.add_argument("--set", dest="knobs", action="append", default=[], metavar="NAME=VALUE",
+                    help="a method knob for every case (protocol.METHOD_KNOBS), e.g. request_lead_tau=4")
     args = ap.parse_args(argv)
     global VERTICAL
     VERTICAL = bool(args.vertical)
+    from ebca.model.protocol import METHOD_KNOBS
+
+    KNOBS.clear()
+    for kv in args.knobs:
+        name, _, value = kv.partition("=")
+        if name not in METHOD_KNOBS or not value:
+            ap.error(f"--set {kv!r}: expected NAME=VALUE with NAME one of {', '.join(METHOD_KNOBS)}")
+        KNOBS[name] = float(value)
     policies = args.policies.split(",")
     for p in policies:
         if p not in POLICIES:
@@ -495,7 +519,8 @@ def main(argv: list[str] | None = None) -> None:
     t_all = time.perf_counter()
     fresh: dict[tuple[str, int, int], dict] = {}
     sink = args.out.open("a") if args.out is not None else None
-    pool = mp.Pool(args.jobs, _set_vertical, (VERTICAL,)) if args.jobs > 1 and len(todo) > 1 else None
+    pool = mp.Pool(args.jobs, _set_vertical, (VERTICAL, dict(KNOBS))) if args.jobs > 1 and len(todo) > 1 \
+        else None
     try:
         results = pool.imap_unordered(run_case, todo) if pool else map(run_case, todo)
         for r in results:
@@ -520,7 +545,8 @@ def main(argv: list[str] | None = None) -> None:
               + (f": {sorted(differ)}" if differ else ""))
     records = [{**done, **fresh}[k] for k in wanted]
     print(f"{'3-D' if VERTICAL else 'planar'} cases, "
-          f"seed {args.seed}, cases {len(indices)} per policy (case i of policy k: numpy "
+          + (f"method knobs {dict(sorted(KNOBS.items()))}, " if KNOBS else "")
+          + f"seed {args.seed}, cases {len(indices)} per policy (case i of policy k: numpy "
           f"default_rng([seed, k, i]), k the index in {POLICIES}); {len(todo)} run now, "
           f"{len(wanted) - len(todo)} read from {args.out}")
     print("\n".join(table(records, policies)))
