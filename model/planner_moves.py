@@ -187,6 +187,28 @@ _RESUME_BRAKES = (0.5, 1.0)
 _RESUME_SHIFTS_S = np.array([0.0, 0.25, 0.5, 1.0, 1.5])
 _RESUME_BLENDS_S = np.array([0.75, 1.0, 1.5, 2.0, 3.0])
 _RESUME_TRIES = 2
+_SOFT_STOPS_S = (0.4, 0.8)  # blends from the escape into a stop that starts now (point mass only)
+
+
+def _escapes_braked(escape: Trajectory, t_now_s: float, a_mps2: float,
+                    limits: PlannerLimits) -> list[Trajectory]:
+    """The escape brought to rest within a_mps2, as the hand-overs back onto the interrupted plan
+    start from it: where the escape's ramp ends (Flee.braking(smooth=True), C^4: a quadrotor cannot
+    follow a step in acceleration, limits.smooth_handovers), and for a vehicle that can (a point
+    mass) also from now, the escape blended over each of _SOFT_STOPS_S into the stop that starts
+    now (Flee.braking(smooth=False)). Stopping now matters after a short escape: the ramp still
+    runs ~0.4 s at up to a_F,max away from the path, and every hand-over back onto the interrupted
+    plan then needed its largest shift (bench seed 13 switch 194: a 0.09-s escape cost 1.5 s of
+    arrival). The short blend suits an escape caught early in its ramp, the longer one an escape
+    further in (its acceleration is larger, and a short blend into the stop then exceeds a_F,max:
+    seed 13 plan 274, 0.23 s into the ramp, has only the 0.8-s one flyable). Each is only a start:
+    every hand-over from it is scored and checked like any other candidate (_flyable refuses one
+    beyond v_F,max or a_F,max anywhere)."""
+    out = [escape.braking(t_now_s, a_mps2, smooth=True)]  # type: ignore[attr-defined]
+    if not limits.smooth_handovers:
+        stop = escape.braking(t_now_s, a_mps2)  # type: ignore[attr-defined]
+        out += [Blend(escape, stop, t_now_s, tb) for tb in _SOFT_STOPS_S]
+    return out
 
 
 def resume_from_escape(t_now_s: float, escape: Trajectory, interrupted: Plan, nominal: Trajectory,
@@ -199,13 +221,13 @@ def resume_from_escape(t_now_s: float, escape: Trajectory, interrupted: Plan, no
     has taken the follower only a little way off it. Handing over onto it again, delayed by the
     time the escape cost, costs the arrival only that delay, where a return onto the nominal
     (re-timed to where the follower is) loses seconds per escape (bench seed 13 plan 98: five e2s,
-    each return later than the last). The escape is braked smoothly (Flee.braking(smooth=True):
-    the stop starts where its ramp ends, C^4): a blend out of an escape still at v_F,max adds the
-    growing gap's rate to its speed. Every candidate is scored on the planner grid against the
-    *present* leader plan like every family (clearance, v_F,max, a_F,max, the geofence), so a plan
-    made for a leader plan that no longer holds loses; the caller's _flyable (certified limits
-    between samples) and the return guard (d_best > s_bar + e_bar, t_free) decide as for any
-    candidate, and _plan_key chooses (on time first)."""
+    each return later than the last). The escape is braked first (_escapes_braked: smoothly where
+    its ramp ends, C^4, and for a point mass also from now through a short blend): a blend out of
+    an escape still at v_F,max adds the growing gap's rate to its speed. Every candidate is scored
+    on the planner grid against the *present* leader plan like every family (clearance, v_F,max,
+    a_F,max, the geofence), so a plan made for a leader plan that no longer holds loses; the
+    caller's _flyable (certified limits between samples) and the return guard (d_best > s_bar +
+    e_bar, t_free) decide as for any candidate, and _plan_key chooses (on time first)."""
     from .trajectory import Flee
 
     if not isinstance(escape, Flee):
@@ -215,8 +237,8 @@ def resume_from_escape(t_now_s: float, escape: Trajectory, interrupted: Plan, no
     target = prune(interrupted.trajectory, t_now_s)
     out = []
     rows: dict[tuple, list[np.ndarray]] = {}  # the target's samples per grid and shift (both brakes')
-    for frac in _RESUME_BRAKES:
-        esc = escape.braking(t_now_s, frac * limits.a_max_mps2, smooth=True)
+    for esc in (e for frac in _RESUME_BRAKES
+                for e in _escapes_braked(escape, t_now_s, frac * limits.a_max_mps2, limits)):
         fam = _Family(t_now_s, esc, nominal, leader_plan, limits, limits.grid_dt_s)
         for shift in _RESUME_SHIFTS_S:
             key = (fam.ts.tobytes(), float(shift))

@@ -1198,3 +1198,44 @@ def test_timed_returns_of_generated_cases_decide_as_the_return_guard(index, poli
     _timed_tries_decide_as_the_return_guard(run)
     s = summarize(run)
     assert s["collision_free"] and s["min_separation_m"] >= spec.s_bar_m
+
+
+@settings(max_examples=8, deadline=None)
+@given(t_esc=st.floats(1.0, 4.0), age=st.floats(0.02, 0.04), angle=st.floats(0.0, 2 * np.pi),
+       cruise=st.floats(0.5, 1.0), kind=st.sampled_from(["nominal", "detour"]))
+def test_an_escape_caught_early_in_its_ramp_returns_with_a_small_shift(t_esc, age, angle, cruise, kind):
+    """An e2 on lost data whose return comes early in the escape's ramp (age s after the e2; seed
+    13 switch 194: 0.09 s): for a point mass the escape may stop now (_escapes_braked: a short blend
+    into the stop), so a hand-over back onto the interrupted plan delayed by at most 0.5 s is
+    flyable, where waiting for the ramp's end (the only start before) often left none (an escape
+    against the direction of flight, or a fast plan: cruise 1 m/s). Every offered hand-over that
+    _flyable passes keeps v_F,max and a_F,max on a fine grid and starts at the escape's state; a
+    vehicle that cannot follow a step in acceleration (smooth_handovers) is offered only hand-overs
+    from the escape stopped where its ramp ends (C^4)."""
+    from ebca.model.planner import _flyable
+    from ebca.model.planner_moves import resume_from_escape
+    from ebca.model.trajectory import SMOOTHSTEP_MAX_D1, Blend, Flee
+
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([6.0, 0.0, 1.0]), cruise, 2.0)
+    lim = replace(_limits(a_max_mps2=12.0), clearance_least_m=1.0)
+    full = replace(lim, a_evasive_mps2=lim.a_max_mps2)
+    before = _interrupted(kind, nominal)
+    p0, v0 = before.trajectory.position(t_esc), before.trajectory.velocity(t_esc)
+    d = np.array([np.sin(angle), np.cos(angle), 0.0])
+    ramp = float(np.linalg.norm(lim.v_max_mps * d - v0)) * SMOOTHSTEP_MAX_D1 / 12.0
+    flee = Flee(p0, v0, lim.v_max_mps * d, t_esc, ramp)
+    t_now = t_esc + min(age, 0.5 * ramp)
+    far = Polyline(np.array([[30.0, 30.0, 1.0], [31.0, 30.0, 1.0]]), 0.1)
+    plans = [_flyable(p, full, t_now) for p in resume_from_escape(t_now, flee, before, nominal, far, full)]
+    ok = [p for p in plans if p.feasible]
+    assert ok and min(getattr(p.trajectory.new, "shift_s", 0.0) for p in ok) <= 0.5
+    ts = np.linspace(t_now, 40.0, 8001)
+    for p in ok:
+        tr = p.trajectory
+        assert np.max(np.linalg.norm(tr.velocity(ts), axis=1)) <= lim.v_max_mps * (1 + 1e-6)
+        assert np.max(np.linalg.norm(tr.acceleration(ts), axis=1)) <= lim.a_max_mps2 * (1 + 1e-6)
+        for k in range(3):
+            np.testing.assert_allclose(tr.derivative(t_now, k), flee.derivative(t_now, k), atol=1e-9)
+    smooth = replace(full, smooth_handovers=True)
+    for p in resume_from_escape(t_now, flee, before, nominal, far, smooth):
+        assert isinstance(p.trajectory, Blend) and isinstance(p.trajectory.old, Flee)
