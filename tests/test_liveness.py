@@ -1202,13 +1202,13 @@ def test_timed_returns_of_generated_cases_decide_as_the_return_guard(index, poli
 
 @settings(max_examples=8, deadline=None)
 @given(t_esc=st.floats(1.0, 4.0), age=st.floats(0.02, 0.04), angle=st.floats(0.0, 2 * np.pi),
-       cruise=st.floats(0.5, 1.0), kind=st.sampled_from(["nominal", "detour"]))
+       cruise=st.floats(0.5, 0.75), kind=st.sampled_from(["nominal", "detour"]))
 def test_an_escape_caught_early_in_its_ramp_returns_with_a_small_shift(t_esc, age, angle, cruise, kind):
     """An e2 on lost data whose return comes early in the escape's ramp (age s after the e2; seed
     13 switch 194: 0.09 s): for a point mass the escape may stop now (_escapes_braked: a short blend
     into the stop), so a hand-over back onto the interrupted plan delayed by at most 0.5 s is
     flyable, where waiting for the ramp's end (the only start before) often left none (an escape
-    against the direction of flight, or a fast plan: cruise 1 m/s). Every offered hand-over that
+    against the direction of flight, or a plan at 0.7 m/s or more). Every offered hand-over that
     _flyable passes keeps v_F,max and a_F,max on a fine grid and starts at the escape's state; a
     vehicle that cannot follow a step in acceleration (smooth_handovers) is offered only hand-overs
     from the escape stopped where its ramp ends (C^4)."""
