@@ -1,6 +1,7 @@
 """Estimator versus a fixed optimistic tau_max on the degrading radio channel, over seeds.
 
-For each variant (estimator / fixed tau_max = 0.12 s; clocks unsynchronised as shipped,
+For each variant (estimator / fixed tau_max as shipped: 0.10 s, 0.12 s before session 12;
+clocks unsynchronised as shipped,
 and synchronised), prints: runs collision-free, runs whose true leader left the
 prediction set (the safety argument's premise) and by how much, deliveries later than
 the tau_max in force, events without data, e2 escapes, messages, runs that reached the
