@@ -65,6 +65,11 @@ Red team VI, second pass (session 11; the 16 specs of tests/data/red6/, new seed
     python bench/redteam.py --set red6 --only SPEC ... --seed 3 --attacks 8 --smooth 4 --adaptive 4 \
         --spec-cap-s 400 --timeout-s 150 --no-check --jobs 2 --keep DIR5
     python bench/redteam.py --pursuit-grid tests/data/red6/r6-delta-5-requests.toml 0,0.1,0.3,0.6 0,0.3,0.7
+
+Red team VII (session 12, proofs/README.md 16; hand-written outsider specs in tests/data/red7/, given
+as files; the checks are `ebca check F --budget 24` run apart, so --no-check here):
+    python bench/redteam.py --files tests/data/red7/*.toml --only SPEC ... --attacks 4 --smooth 2 \
+        --adaptive 2 --spec-cap-s 150 --timeout-s 120 --no-check --jobs 1 --keep DIR
 """
 
 from __future__ import annotations
@@ -751,9 +756,33 @@ SETS = {"all": lambda: specs(), "red3": lambda: red3_specs(), "red5": lambda: re
         "red4": lambda: red4_specs() + paper_specs() + _older_accel_ball()}
 
 
-def write_specs(folder: Path, only: list[str] | None = None, which: str = "all") -> list[tuple[str, Path]]:
+def spec_files(files: list[Path]) -> list[tuple[str, str]]:
+    """Given spec files (a user's own, or tests/data/red7/): (stem, TOML text) each, the text
+    copied verbatim so the attacks run on exactly what the user wrote (comments kept)."""
+    out = []
+    for f in files:
+        f = Path(f)
+        if not f.is_file():
+            raise SystemExit(f"redteam: {f}: expected a spec file (TOML)")
+        out.append((f.stem, f.read_text(encoding="utf-8")))
+    if len({n for n, _ in out}) != len(out):
+        raise SystemExit("redteam: --files: expected file names with distinct stems")
+    return out
+
+
+def write_specs(folder: Path, only: list[str] | None = None, which: str = "all",
+                files: list[Path] | None = None) -> list[tuple[str, Path]]:
+    """The specs of a set (or the given files) written to folder, filtered by --only."""
     folder.mkdir(parents=True, exist_ok=True)
     paths = []
+    if files:
+        for name, text in spec_files(files):
+            if only and name not in only:
+                continue
+            p = folder / f"{name}.toml"
+            p.write_text(text, encoding="utf-8")
+            paths.append((name, p))
+        return paths
     for name, d in SETS[which]():
         if only and name not in only:
             continue
@@ -1305,6 +1334,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--in-process", action="store_true", help="decide the obligations in this process "
                     "(what `ebca check --no-sweep` exits with) instead of running `ebca check`")
     ap.add_argument("--only", nargs="*")
+    ap.add_argument("--files", nargs="+", type=Path, metavar="SPEC",
+                    help="attack these spec files instead of a --set (e.g. tests/data/red7/*.toml); "
+                         "--only filters them by file stem")
     ap.add_argument("--set", dest="which", choices=sorted(SETS), default="all",
                     help="which specs: all, red3 (session 7's only), red4 (session 8's, paper-3 and "
                          "the earlier accel_ball specs), red5 (session 9's) or red6 (session 10's)")
@@ -1331,7 +1363,7 @@ def main(argv: list[str] | None = None) -> int:
         rows = pursuit_grid(spec_path, [float(x) for x in tds.split(",")], [float(x) for x in lds.split(",")])
         return 1 if any(r["violation"] for r in rows) else 0
     folder = a.keep or Path(tempfile.mkdtemp(prefix="redteam-"))
-    paths = write_specs(folder / "specs", a.only, a.which)
+    paths = write_specs(folder / "specs", a.only, a.which, a.files)
     print(f"{len(paths)} specs in {folder / 'specs'}", flush=True)
     # round robin: every spec's first adversary before any spec's second
     # (seed % 5 picks the leader's kind: i * 101 + j varies it over the specs j of a round i)
