@@ -279,6 +279,8 @@ def geofence(spec: Spec, net: Network) -> Certificate:
         cex = {k: numbers[k] for k in keys if k in numbers}
         if margin is None and box and dict(parts).get("reach") not in (None, "proved"):
             margin, unit = -numbers["escape_leaves_box_by_s"], "s (an escape may reach the box's wall within)"
+    if verdict != "proved":
+        details["broken"] = _broken_parts(spec, dict(parts), numbers, why)
     derivation = ("; ".join(f"{n}: {v}" for n, v in parts) + ". The box claim is for the scenario's horizon "
                   f"H = {spec.horizon_s:g} s (an escape lasts as long as a pursuer keeps it going)."
                   + (" Failing: " + "; ".join(why) if why else ""))
@@ -286,6 +288,30 @@ def geofence(spec: Spec, net: Network) -> Certificate:
                        "z3 (closed forms, smoothstep, planner on symbols)", time.perf_counter() - t0,
                        margin=margin, margin_unit=unit, counterexample=cex, derivation=derivation,
                        details=details)
+
+
+def _broken_parts(spec: Spec, parts: dict[str, str], numbers: dict[str, float], why: list[str]) -> list[str]:
+    """What `ebca check` prints for a geofence that does not hold: each failing part with its
+    numbers and the spec keys that would fix it (red team VII: the bare claim named neither)."""
+    out = []
+    if parts.get("floor kept") not in (None, "proved"):
+        out += [w for w in why if not w.startswith(("reach", "ground lemma"))]
+    if parts.get("reach") not in (None, "proved"):
+        eps = _eps(spec)
+        h_ok = max(numbers["nearest_wall_m"] - eps, 0.0) / spec.follower_v_max_mps
+        out.append(f"reach ({parts['reach']}): an escape can carry the follower V_F H + eps = "
+                   f"{numbers['reach_m']:.4g} m within the horizon, but the nearest wall is "
+                   f"{numbers['nearest_wall_m']:.4g} m from follower.start_m; widen "
+                   f"safety.geofence_min_m / geofence_max_m to the start +- {numbers['reach_m']:.4g} m, or "
+                   f"shorten scenario.horizon_s to <= {h_ok:.4g} s (or lower follower.v_max_mps)")
+    if parts.get("ground lemma") not in (None, "proved"):
+        out.append(f"ground lemma ({parts['ground lemma']}): the leader may be h_reach = "
+                   f"{numbers['h_reach_m']:.4g} m above the follower's lowest escape height within the "
+                   f"horizon (leader.start_m z + V_L H - ground - margin - dip), the escape above a ground "
+                   f"covers {numbers['h_allowed_m']:.4g} m; raise safety.e_bar_m, shorten "
+                   f"scenario.horizon_s, start the leader lower, or lower safety.z_min_m where flying "
+                   f"lower is allowed")
+    return out or list(why)
 
 
 def fence_case(spec: Spec) -> tuple[str, float]:
