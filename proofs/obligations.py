@@ -430,7 +430,22 @@ def initial_timeliness(spec: Spec, net: Network) -> Certificate:
                      f"{spec.network.estimator.confidence:g}")
         if proposed and spec.network.estimator is not None else None,
         margin=t_first - lead - 2 * real, margin_unit="s", kind="timing",
-        details={"t_1_lower_bound_s": t_first})
+        details={"t_1_lower_bound_s": t_first, **_initial_fix(spec, d0, lead, real)})
+
+
+def _initial_fix(spec: Spec, d0: float, lead: float, real: float) -> dict:
+    """What check prints when the first event can come before the first round trip: the
+    numbers and the keys that fix it (red team VII: the claim alone named neither)."""
+    vsum = spec.leader_v_max_mps + spec.follower_v_max_mps
+    t_first = (d0 - spec.s_bar_m - spec.e_bar_m) / vsum
+    if t_first - lead - 2 * real >= 0:
+        return {}
+    need = spec.s_bar_m + spec.e_bar_m + vsum * (lead + 2 * real)
+    return {"broken": [
+        f"the first event may come at t_1 = {t_first:.4g} s (d_0 = {d0:.4g} m closing at v_L,max + v_F,max "
+        f"= {vsum:g} m/s from s_bar + e_bar), before lead_request {lead:.4g} s + a round trip "
+        f"2 x {real:.4g} s; start the leader >= {need:.4g} m from follower.start_m, or shorten "
+        "network.tau_max_s (the channel's delays with it)"]}
 
 
 def _escape_on_missing_data(spec: Spec, net: Network) -> list:
