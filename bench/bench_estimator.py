@@ -27,13 +27,19 @@ and after (session 10: the SNR floor at least the extrapolation from the lowest 
 one run, on every seed range given, the oracle beside.
 
 The delta mode scores delta_max only (the tau side stubbed out: delta_max does not depend on
-it), on every seed range given, under each configuration of DELTA_CONFIGS in one run (s9: session
-9's delta side; s10: with the hidden-leg bound, model/hidden_leg.py, and the model-free loss chance
-counting the unobserved leg), and then the delta side's cost per update and per query; hid = the
-share of the s10 queries the hidden-leg bound raised. The delta-calib mode scores delta coverage
+it), on every seed range given, under each configuration of DELTA_CONFIGS in one run (s11: session
+11's delta side; s12: the Gaussian-copula continuation only where the fade-state run bound has no
+answer), and then the delta side's cost per update and per query; hid = the share of the last
+configuration's queries the hidden-leg bound raised. After the ranges, a table per channel kind
+(shadowed or not x distance profile) per configuration: min delta coverage, median of (median
+delta_max - true q), the counts within 2, too high, too low, and why each channel off by more
+than 2 is off (delta_why: the pooled true q set by outage runs, few runs, the exact conditional
+quantile met, or loose). The delta-calib mode scores delta coverage
 only (tau stubbed) at every confidence of CALIB_CONFIDENCES:
 
-    python bench/bench_estimator.py delta-calib [mix|sweep] [CHANNELS] [MESSAGES] [FIRST_SEED]
+    python bench/bench_estimator.py delta-calib [mix|sweep] [CHANNELS] [MESSAGES] [FIRST_SEED] [compare]
+
+(compare: the table first under the first configuration of DELTA_CONFIGS, session 11's, then shipped.)
 
 With one-way delays + SNR ("delay") a second table runs the first 8 channels again with a
 stepped-rate radio (the parametric map misfits it): parametric map alone beside parametric +
@@ -86,7 +92,9 @@ from ebca.model.channel_synth import (
     loss_runs,
     oracle_tau,
     score,
+    true_run_conditional,
     true_run_quantile,
+    true_runs,
 )
 from ebca.model.estimator import EstimatorSettings, NetworkEstimator
 from scipy import stats
@@ -414,13 +422,12 @@ def _delta_estimator(truth) -> NetworkEstimator:
     return est
 
 
-# the columns of the delta table: (label, (module, flag, value) ...); "s9" is session 9's shipped
-# delta side (the hidden-leg bound and the two-leg loss chance off), "s10" the shipped one (the
-# hidden leg, model/hidden_leg.py, with its mirror prior; the loss chance 1 - (1 - p)^nu), "s10a"
-# s10 as the session-10 helper left it (the mirror's share not checked, its pool at least 3 runs)
-DELTA_CONFIGS = (("s9", (("estimator", "HIDDEN_USE", False), ("estimator", "LEGS_USE", False))),
-                 ("s10a", (("hidden_leg", "MIRROR_CHECK", False), ("hidden_leg", "MIRROR_POOL_LEAST", 3))),
-                 ("s10", ()))
+# the columns of the delta table: (label, (module, flag, value) ...); "s11" is session 11's shipped
+# delta side (the Gaussian-copula continuation everywhere), "s12" the shipped one (the copula only
+# where the fade-state run bound has no answer: estimator.CORR_CONT_THIN). Session 9's and 10's
+# columns (HIDDEN_USE, LEGS_USE, hidden_leg.MIRROR_CHECK off) can be put back here the same way.
+DELTA_CONFIGS = (("s11", (("estimator", "CORR_CONT_THIN", False),)),
+                 ("s12", ()))
 
 
 def _set_flags(flags) -> list:
@@ -434,8 +441,53 @@ def _set_flags(flags) -> list:
     return old
 
 
-def delta_table(channels: int, n: int, use: str, first_seed: int) -> dict:
-    """delta_max under each configuration of DELTA_CONFIGS, per channel, and the counts of the aims."""
+FEW_RUNS = 60  # a channel with fewer complete loss runs: the finite-sample bound's price is large at 0.999
+
+
+def delta_why(rec: dict) -> str:
+    """Why a channel's median delta_max is off its true q by more than 2 ("" if within 2):
+    low/outage - the pooled true q is set by long runs far out or into outages (it is more than 2
+    above the distance-conditional q, cond q), which delta_max at the messages' own distance need
+    not cover (it says inf where a run is expected to run into an outage: d inf); low/other;
+    high/exact - unshadowed, and the paired median delta_max - exact conditional q is within 2
+    (true q, the sample maximum of a few hundred runs, is biased low); high/few - fewer than
+    FEW_RUNS complete runs (a 0.999 bound from so few runs must extrapolate: model/loss_runs.py);
+    high/loose - none of these."""
+    off = rec["med"] - rec["true_q"]
+    if abs(off) <= 2:
+        return ""
+    if off < 0:
+        return "low/outage" if rec["cond_q"] + 2 < rec["true_q"] else "low/other"
+    ex = rec["ex"]
+    if ex is not None and math.isfinite(ex[3]) and abs(ex[3]) <= 2:
+        return "high/exact"
+    return "high/few" if rec["runs"] < FEW_RUNS else "high/loose"
+
+
+WHY_KINDS = ("low/outage", "low/other", "high/exact", "high/few", "high/loose")
+
+
+def delta_kind_table(recs: dict) -> None:
+    """Per channel kind (shadowed or not x distance profile), per configuration: channels, min
+    delta coverage, median of (median delta_max - true q), within 2 / too high / too low, and the
+    delta_why counts of the channels off by more than 2."""
+    print(f"{'kind':<24} {'cfg':>4} {'n':>3} {'min cov':>7} {'med off':>7} {'in 2':>4} {'high':>4} "
+          f"{'low':>4}  " + " ".join(f"{w:>10}" for w in WHY_KINDS))
+    kinds = sorted({r["kind"] for rs in recs.values() for r in rs})
+    for kind in kinds + ["all"]:
+        for label, rs in recs.items():
+            rs = [r for r in rs if kind in ("all", r["kind"])]
+            off = [r["med"] - r["true_q"] for r in rs]
+            why = [delta_why(r) for r in rs]
+            print(f"{kind:<24} {label:>4} {len(rs):3d} {min(r['cov'] for r in rs):7.4f} "
+                  f"{float(np.median(off)):7.1f} {sum(abs(o) <= 2 for o in off):4d} "
+                  f"{sum(o > 2 for o in off):4d} {sum(o < -2 for o in off):4d}  "
+                  + " ".join(f"{why.count(w):10d}" for w in WHY_KINDS))
+
+
+def delta_table(channels: int, n: int, use: str, first_seed: int, recs: dict | None = None) -> dict:
+    """delta_max under each configuration of DELTA_CONFIGS, per channel, and the counts of the aims;
+    recs (label -> list) gets one record per channel and configuration for delta_kind_table."""
     print(f"delta_max, confidence {CONFIDENCE}, {n} messages, measurements: {use}, seeds {first_seed}.."
           f"{first_seed + channels - 1}; columns " + " | ".join(lab for lab, _ in DELTA_CONFIGS))
     print(f"{'seed':>4} {'runs':>5} {'true q':>6} {'ex q':>5} | "
@@ -447,7 +499,10 @@ def delta_table(channels: int, n: int, use: str, first_seed: int) -> dict:
         truth = draw_truth(np.random.default_rng(seed))
         m = generate(truth, n, seed)
         cols = []
-        true_q = true_run_quantile(truth, m, CONFIDENCE, seed)
+        runs = true_runs(truth, m, seed)
+        true_q = true_run_quantile(truth, m, CONFIDENCE, seed, runs)
+        cond_q = float(np.median(true_run_conditional(truth, m, CONFIDENCE, seed, runs)))
+        kind = f"{'shadow' if truth.shadow_sd_db > 0 else 'iid'}/{truth.distance}"
         for label, flags in DELTA_CONFIGS:
             old = _set_flags(flags)
             est = _delta_estimator(truth)
@@ -462,6 +517,10 @@ def delta_table(channels: int, n: int, use: str, first_seed: int) -> dict:
                 c[3] += 1
                 c[2] += int(abs(ex[3]) <= 2)
             dinf = float(np.mean(~np.isfinite(np.asarray(est.deltas, dtype=float))))
+            if recs is not None:
+                recs.setdefault(label, []).append(dict(kind=kind, cov=1.0 if dcov_v is None else dcov_v,
+                                                       med=med, true_q=true_q, cond_q=cond_q,
+                                                       runs=n_runs, ex=ex))
             dcov = "-" if dcov_v is None else f"{dcov_v:.4f}"
             dex = "    -" if ex is None or not math.isfinite(ex[3]) else f"{ex[3]:5.0f}"
             cols.append((n_runs, ex, f"{dcov:>6} {med:5.0f} {dex} {dinf:5.2f}",
@@ -537,7 +596,7 @@ def delta_calib(kind: str, channels: int, n: int, first: int, flags: tuple = ())
     a coverage below conf - 2 sd (sd of a share over the channel's completed runs) is marked '!'.
     flags: (module, name, value) set for this table only (a before/after in one process)."""
     old = _set_flags(flags)
-    short = {c: [0, 0, 1.0] for c in CALIB_CONFIDENCES}
+    short = {c: [0, 0, 1.0, 0.0] for c in CALIB_CONFIDENCES}
     print(f"delta calibration, {kind} channels, {n} messages, seeds {first}..{first + channels - 1}, "
           f"flags {flags or 'shipped'}; per confidence: delta cov (runs) median delta_max")
     for seed in range(first, first + channels):
@@ -552,13 +611,15 @@ def delta_calib(kind: str, channels: int, n: int, first: int, flags: tuple = ())
             short[conf][0] += int(bad)
             short[conf][1] += 1
             short[conf][2] = min(short[conf][2], 1.0 if dcov is None else dcov)
+            short[conf][3] += 0.0 if dcov is None else 1.0 - dcov
             dc = "  -   " if dcov is None else f"{dcov:6.4f}"
             cells.append(f"{dc}{'!' if bad else ' '}{med:4.0f}")
         print(f"{seed:4d} {n_runs:4d}  " + " | ".join(cells) + f"  {truth.describe()}")
         sys.stdout.flush()
     for conf in CALIB_CONFIDENCES:
         c = short[conf]
-        print(f"  {conf}: delta cov below conf - 2 sd on {c[0]}/{c[1]}, min {c[2]:.4f}")
+        print(f"  {conf}: delta cov below conf - 2 sd on {c[0]}/{c[1]}, min {c[2]:.4f}, mean miss rate "
+              f"{c[3] / max(c[1], 1):.4f}")
     _set_flags(old)
     return short
 
@@ -569,13 +630,15 @@ def delta_main(argv: list[str]) -> None:
     use = argv[2] if len(argv) > 2 else "delay"
     firsts = [int(a) for a in argv[3:]] or [0]
     total = {lab: [0, 0, 0, 0, 0] for lab, _ in DELTA_CONFIGS}
+    recs: dict = {}
     for first in firsts:
-        c = delta_table(channels, n, use, first)
+        c = delta_table(channels, n, use, first, recs)
         for k in total:
             total[k] = [x + y for x, y in zip(total[k], c[k], strict=True)]
     for label, c in total.items():
         print(f"all ranges, {label}: delta coverage >= 0.99 in {c[0]}/{c[1]}; unshadowed paired "
               f"within 2 in {c[2]}/{c[3]}; median within 2 of true q in {c[4]}/{c[1]}")
+    delta_kind_table(recs)
     delta_cost()
 
 
@@ -839,8 +902,11 @@ def main() -> None:
         return
     if len(sys.argv) > 1 and sys.argv[1] == "delta-calib":  # delta coverage at 0.9 .. 0.999
         a = sys.argv[2:]
-        delta_calib(a[0] if a else "mix", int(a[1]) if len(a) > 1 else 24, int(a[2]) if len(a) > 2 else 2000,
-                    int(a[3]) if len(a) > 3 else 0)
+        args = (a[0] if a else "mix", int(a[1]) if len(a) > 1 else 24, int(a[2]) if len(a) > 2 else 2000,
+                int(a[3]) if len(a) > 3 else 0)
+        if len(a) > 4 and a[4] == "compare":
+            delta_calib(*args, flags=DELTA_CONFIGS[0][1])
+        delta_calib(*args)
         return
     if len(sys.argv) > 1 and sys.argv[1] == "delta":
         delta_main(sys.argv[2:])

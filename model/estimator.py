@@ -79,6 +79,7 @@ from .fade_predictor import FADE_MIN_PAIRS, FadePredictor
 from .hidden_leg import HiddenLeg
 from .loss_runs import run_tail_bound
 from .radio import RadioSpec
+from .shadow_runs import POOL_MIN as SHADOW_POOL_MIN
 from .shadow_runs import ShadowRuns
 
 __all__ = ["EstimatorSettings", "NetworkEstimator", "Bounds", "SortedWindow", "Kalman2", "top_layers",
@@ -143,6 +144,10 @@ HIDDEN_USE = True
 LEGS_USE = True
 LEGS_NU_RANGE = (1.0, 4.0)  # nu: the exchange needs at least the measured leg's decode
 LEGS_MIN_TOTAL = 20  # a loss bin enters the fit of nu with at least this many messages
+# session 12 (issue 12 item 3, tightness): the Gaussian-copula continuation only where the fade-state
+# run bound (model/shadow_runs.py) has no answer at the margin or at a frontier (_shadow_answers);
+# off: everywhere (session 11)
+CORR_CONT_THIN = True
 # before the decoded SNRs are enough for the floor's rank (n < 2 / alpha_floor), the floor is at
 # least the extrapolation from the FLOOR_TAIL_M lowest decoded SNRs (an exponential lower tail, the
 # exact predictive of its scale: _lower_tail_floor), not only the median's: a decoding threshold is
@@ -537,6 +542,10 @@ class NetworkEstimator:
                 self._last_fade = innov
                 self._last_snr = snr
                 return True
+            # the fade of this message is unknown: the next one's is not paired across it (as
+            # after a loss), or the lag-1 correlation reads rho^2 where garbage rows are many
+            # (delta_max's copula and burst-model terms read it; session 12)
+            self._lag_prev = None
             return False
         self.gated_snr = 0
         self.fade.add(innov)
@@ -1294,6 +1303,23 @@ class NetworkEstimator:
         from the leader (bench channel 109, no SNR)."""
         return not GE_NOSNR_THIN or self._near_runs_thin(d)
 
+    def _shadow_answers(self, d: float) -> bool:
+        """Does the fade-state run bound (model/shadow_runs.py) answer at d from runs that
+        started at a fade margin as low as the next message's (at least POOL_MIN of them), away
+        from a frontier? There it bounds the run from data, and the Gaussian-copula continuation
+        (a geometric run at the first step's continuation, which overstates a Gaussian
+        excursion's tail) is a second, looser model of the same runs. At a frontier (d in the
+        farthest distance bin seen, the distance growing) the SNR line is lower than at every
+        pooled run's start, and from the same fade margin a shadow takes longer to climb back
+        over the threshold when the line is lower: the margin-pooled runs are short of the new
+        ones (a sweep out into shadowing: bench channel 5's run of 9 near its end, where the
+        fade-state bound said 7 and the copula 14), so there the copula term stays."""
+        x = self._shadow_margin(d)
+        if x is None or self.shadow.bound(x) is None or self.shadow.pool_size(x) < SHADOW_POOL_MIN:
+            return False
+        v = self.v_rel if self.v_rel is not None else (self._rate_last or 0.0)
+        return not (v > 0.0 and self._bin(d) >= self.bin_max)
+
     def _shadow_margin(self, d: float, t_next: float | None = None) -> float | None:
         """The fade margin (dB) of a message at distance d: the SNR line there plus the fade the
         recent fades predict, minus the decoding threshold (model/shadow_runs.py); None where
@@ -1430,8 +1456,9 @@ class NetworkEstimator:
         out = math.ceil(math.log(self.alpha) / math.log(p)) if p > 0.0 else 1
         if LEGS_USE and 0.0 < p < 1.0:
             out = self._legs_along_trend(d, p, out)
-        c = max(self.continuation(d) or 0.0, correlated_continuation(
-            p, self.fade_correlation() or 0.0))
+        c = self.continuation(d) or 0.0
+        if not CORR_CONT_THIN or not self._shadow_answers(d):
+            c = max(c, correlated_continuation(p, self.fade_correlation() or 0.0))
         if 0.0 < c < 1.0:
             out = max(out, math.ceil(math.log(self.alpha) / math.log(c)))
         val = self._shadow_raise(float(max(base, out, 1, ge_floor)), d)

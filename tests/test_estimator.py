@@ -1315,11 +1315,13 @@ def test_fade_state_bound_leaves_iid_fading_channels_unchanged(seed):
 def test_fade_state_bound_rises_in_a_deep_shadow_and_only_raises():
     """Log-normal shadowing correlated over seconds (a fresh seed, not a bench one): the bound
     with the fade state is never below the one without and above it at some queries, and runs
-    started in a deep shadow (margin under 3 dB) were recorded."""
+    started in a deep shadow (margin under 3 dB) were recorded. (With the copula continuation
+    kept everywhere, CORR_CONT_THIN off: on, the fade-state bound also replaces that term where
+    it answers, which may lower delta_max; test_copula_only_where_... covers that.)"""
     truth = replace(draw_truth(np.random.default_rng(4711), fading="lognormal", distance="random_walk"),
                     shadow_sd_db=4.0, shadow_corr_s=3.0, dt_s=0.1, p_good_to_bad=0.01)
-    est1, d1, _, m = _delta_run(truth, 4711, SHADOW_USE=True)
-    _, d0, _, _ = _delta_run(truth, 4711, SHADOW_USE=False)
+    est1, d1, _, m = _delta_run(truth, 4711, SHADOW_USE=True, CORR_CONT_THIN=False)
+    _, d0, _, _ = _delta_run(truth, 4711, SHADOW_USE=False, CORR_CONT_THIN=False)
     assert est1.shadow.pred is not None and est1.shadow_raised > 0
     assert np.all(d1 >= d0) and np.any(d1 > d0)
     margins = np.asarray(est1.shadow._order)
@@ -2137,3 +2139,125 @@ def test_robust_injected_outlier_rows_never_make_the_bound_optimistic(seed, rate
     assert np.mean(true <= td) >= 0.99 - _binomial_allowance(0.99, len(true)), (truth.describe(), kind)
     both = np.isfinite(tc) & np.isfinite(td)
     assert both.mean() > 0.9 and np.median(td[both] / tc[both]) >= 0.9, (truth.describe(), kind)
+
+
+# --- delta_max tightness on shadowed channels (session 12) ---
+
+
+def _delta_series(truth, m, conf: float, inject: str | None = None, rate: float = 0.0, seed: int = 0,
+               inject_from: int = 200):
+    """delta_max issued before each message of m (at the previous distance, the look-ahead to this
+    message, as channel_synth.score), the tau side stubbed (delta_max never reads it); inject:
+    from message inject_from on, with chance rate, a delivered message's row is garbage
+    ("snr_high": its SNR 60 dB too good; "absurd": a NaN SNR or a distance of 1e9 m, which must
+    be rejected, the message still counted as delivered) or ("snr_high_added") a garbage row is
+    added after it (an extra delivery online: the loss shares fall a little whatever its values)."""
+    est = NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=conf),
+                           bits_request=truth.bits_request)
+    est._tau_bound = lambda *a, **k: 1.0
+    est._update_delay = lambda *a, **k: None
+    rng = np.random.default_rng(seed + 1)
+    delta = np.full(len(m), np.nan)
+    prev_d, prev_t = float(m.distance_m[0]), float(m.t_s[0])
+    for i in range(len(m)):
+        t, d = float(m.t_s[i]), float(m.distance_m[i])
+        delta[i] = est.bounds(prev_d, lookahead_s=max(t - prev_t, 0.0)).delta_max
+        if m.delivered[i]:
+            snr, delay = float(m.snr_db[i]), float(m.delay_s[i])
+            garbage = bool(inject) and i >= inject_from and rng.random() < rate
+            if not garbage or inject == "snr_high_added":
+                est.delivered(t, d, snr, delay_s=delay)
+            if garbage and inject in ("snr_high", "snr_high_added"):
+                est.delivered(t, d, snr + 60.0, delay_s=delay)
+            elif garbage:
+                bad = (t, d, math.nan) if rng.random() < 0.5 else (t, 1e9, snr)
+                assert not est.delivered(*bad, delay_s=delay)
+        else:
+            est.lost(t, d)
+        prev_d, prev_t = d, t
+    done = [(s, r) for s, r in loss_runs(m.delivered) if s + r < len(m)]
+    cov = float(np.mean([r <= delta[s] for s, r in done])) if done else 1.0
+    return delta, cov, len(done)
+
+
+def _with_corr_everywhere(fn):
+    """fn() with the Gaussian-copula continuation applied everywhere (session 11's delta side)."""
+    old = estimator_mod.CORR_CONT_THIN
+    estimator_mod.CORR_CONT_THIN = False
+    try:
+        return fn()
+    finally:
+        estimator_mod.CORR_CONT_THIN = old
+
+
+@settings(max_examples=4, deadline=None)
+@given(seed=st.integers(0, 10_000), fading=st.sampled_from(["lognormal", "rician+shadowing"]),
+       distance=st.sampled_from(["static", "random_walk", "out_and_back", "sweep_out"]))
+def test_copula_only_where_the_fade_state_bound_is_silent_covers_and_only_lowers(seed, fading, distance):
+    """Generated shadowed channels: with the Gaussian-copula continuation kept to where the
+    fade-state run bound (model/shadow_runs.py) has no answer, delta_max is never above session
+    11's (the change drops one term of a maximum) and still covers the loss runs at 0.99 (2.5
+    binomial sd over the channel's complete runs)."""
+    truth = draw_truth(np.random.default_rng(seed), fading=fading, distance=distance)
+    m = generate(truth, 2500, seed)
+    d12, cov12, runs = _delta_series(truth, m, 0.99)
+    d11, _, _ = _with_corr_everywhere(lambda: _delta_series(truth, m, 0.99))
+    fin = np.isfinite(d11)
+    assert np.all(~fin | (d12 <= d11)), truth.describe()
+    assert cov12 >= 0.99 - _binomial_allowance(0.99, max(runs, 1)), (truth.describe(), cov12, runs)
+
+
+def test_copula_term_no_longer_doubles_delta_max_on_log_normal_channels():
+    """Bench channels 500 and 506 (log-normal shadowing, 3.7 and 4.2 dB): session 11's median
+    delta_max was 24 and 29 beside a true 0.999 run quantile of 13 and 9, set by the copula's
+    geometric run at the first step's continuation; where the fade-state bound answers it is left
+    out: the median falls by at least a quarter and the runs stay covered at 0.99."""
+    for seed in (500, 506):
+        truth = draw_truth(np.random.default_rng(seed))
+        m = generate(truth, 5000, seed)
+        d12, cov12, runs = _delta_series(truth, m, 0.999)
+        d11, cov11, _ = _with_corr_everywhere(lambda truth=truth, m=m: _delta_series(truth, m, 0.999))
+        med12, med11 = np.median(d12[np.isfinite(d12)]), np.median(d11[np.isfinite(d11)])
+        assert med12 <= 0.75 * med11, (seed, med12, med11)
+        assert runs >= 70 and cov12 >= 0.99, (seed, cov12, cov11)
+
+
+@settings(max_examples=4, deadline=None)
+@given(seed=st.integers(0, 10_000), rate=st.floats(0.02, 0.15),
+       kind=st.sampled_from(["snr_high", "absurd"]),
+       fading=st.sampled_from(["lognormal", "rician+shadowing", "rician", "rayleigh"]))
+def test_injected_outlier_rows_never_make_delta_max_optimistic(seed, rate, kind, fading):
+    """Delivered messages' rows made garbage from the 200th on (an SNR 60 dB too good, absurd
+    values that must be rejected): delta_max still covers the true loss runs at 0.99 (2.5
+    binomial sd over the complete runs) or as well as on the clean rows, and its median over the
+    messages where both are finite falls by under 10 % against the clean run's. (Garbage among
+    the first 3 SNRs is the next test's known failure; rows *added* online count as deliveries,
+    whatever their values.)"""
+    truth = draw_truth(np.random.default_rng(seed), fading=fading)
+    m = generate(truth, 2500, seed)
+    clean, cov0, _ = _delta_series(truth, m, 0.99)
+    dirty, cov, runs = _delta_series(truth, m, 0.99, inject=kind, rate=rate, seed=seed)
+    want = min(cov0, 0.99 - _binomial_allowance(0.99, max(runs, 1)))  # seed 80: the clean run's 0.958
+    assert cov >= want, (truth.describe(), kind, cov, cov0, runs)
+    both = np.isfinite(clean) & np.isfinite(dirty)
+    if both.mean() > 0.5:
+        assert np.median(dirty[both]) >= 0.9 * np.median(clean[both]), (truth.describe(), kind)
+
+
+@pytest.mark.xfail(strict=True, reason="known (session 12): an SNR 60 dB too good among the first 3 "
+                   "rows, before the SNR gate exists, inflates the filter's variance so the gate never "
+                   "closes; the fades' lag-1 correlation then reads 0 and the i.i.d. burst chain answers")
+def test_garbage_snr_rows_before_the_gate_exists_do_not_make_delta_max_optimistic():
+    """Log-normal channel (2.7 dB, static): 15 % added rows with the SNR 60 dB too good from the
+    first message on. The clean median delta_max at 0.99 is 5 (session 11: 15); the dirty one must
+    not fall below it. It falls to 4: the garbage accepted before the gate (samples < 3) makes the
+    SNR variance ~700 dB^2, every later +60 dB row passes the 6-sigma gate, the fade correlation
+    collapses, and the burst model's i.i.d.-fade answer is taken (model/estimator.py _update_snr,
+    fade_correlation, _ge_bound)."""
+    truth = draw_truth(np.random.default_rng(9126), fading="lognormal")
+    m = generate(truth, 2500, 9126)
+    clean, _, _ = _delta_series(truth, m, 0.99)
+    dirty, _, _ = _delta_series(truth, m, 0.99, inject="snr_high_added", rate=0.15, seed=9126,
+                                inject_from=0)
+    both = np.isfinite(clean) & np.isfinite(dirty)
+    assert np.median(dirty[both]) >= np.median(clean[both])
