@@ -1,4 +1,4 @@
-"""The `ebca` command line: simulate, automaton, check, replay, estimate.
+"""The `ebca` command line: check a spec's safety argument, simulate it, fly it over MAVLink.
 
 Exit codes: 0 done (for `simulate`, also with a violation unless --fail-on-violation;
 for `check`, everything holds), 1 a safety violation or a refuted obligation (or a
