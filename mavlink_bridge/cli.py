@@ -111,9 +111,14 @@ def _check_tlog_path(tlog: str | None, out: str) -> None:
     folder was found only after the handshake, the stream's recording then lost."""
     if tlog is None:
         return
+    from ebca.model.outputs import OWNED_FILES
+
     from ebca.cli import _path_error, _same_path, output_file
 
     p = Path(tlog)
+    if _same_path(p.absolute().parent, Path(out).absolute()) and p.name in OWNED_FILES:
+        raise _path_error("--tlog", tlog, f"names a file the run writes into --out ({p.name}); expected "
+                          "another name, e.g. run.tlog")
     if not Path(out).exists() and _same_path(p.absolute().parent, Path(out).absolute()):
         if p.name in ("", ".", ".."):
             raise _path_error("--tlog", tlog, "is a folder; expected a file name")

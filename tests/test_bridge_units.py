@@ -231,6 +231,9 @@ def test_bad_bridge_input_exits_2_and_writes_nothing(tmp_path, capsys):
         # recording against a live vehicle); now exit 2 before connecting
         ["stream", "paper-3", "--out", str(out), "--connect", f"udpin:127.0.0.1:{_free_udp_port()}",
          "--tlog", str(tmp_path / "missing" / "run.tlog")],
+        # a recording named as one of the run's own outputs would be overwritten by them
+        ["stream", "paper-3", "--out", str(out), "--connect", f"udpin:127.0.0.1:{_free_udp_port()}",
+         "--tlog", str(out / "summary.json")],
     ]
     for argv in cases:
         assert main(argv) == 2, argv
