@@ -42,7 +42,7 @@ enabled = True  # False: model/planner.py takes its numpy reference path
 # sha256 (16 hex digits) of that code when the loop was written. If it changes, the loop is not
 # used (the numpy evaluation of the warps is, still right) and tests/test_planner_kernels.py
 # says so: re-check straight_warp_into against the new code, then record the new hash.
-STRAIGHT_WARP_SOURCE = "6ea5885475c78b4c"
+STRAIGHT_WARP_SOURCE = "871bdd138d8f81f8"
 
 
 def straight_warp_digest() -> str:
@@ -248,6 +248,16 @@ def score_bumps(cur: np.ndarray, delta: np.ndarray, lead: np.ndarray, beta: np.n
 
 
 @njit
+def _finished_from(sb: np.ndarray, b: int) -> int:
+    """The first sample from which blend b's weight is done to the end of the grid: S = 1.0, S' = S''
+    = 0.0 exactly (a zero of either sign) at it and at every later sample (n: not done on the grid)."""
+    t = sb.shape[2]
+    while t > 0 and sb[0, b, t - 1] == 1.0 and sb[1, b, t - 1] == 0.0 and sb[2, b, t - 1] == 0.0:
+        t -= 1
+    return t
+
+
+@njit
 def score_targets(cur: np.ndarray, lead: np.ndarray, tgt0: np.ndarray, tgt1: np.ndarray, tgt2: np.ndarray,
                   rows: np.ndarray, sb: np.ndarray, b_inv: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                   v_lim: float, a_lim: float, clear: np.ndarray, ok: np.ndarray, amax: np.ndarray) -> None:
@@ -255,16 +265,70 @@ def score_targets(cur: np.ndarray, lead: np.ndarray, tgt0: np.ndarray, tgt1: np.
 
     tgt0..2 (R, n, 3): the targets' position, velocity, acceleration; g = tgt - cur; rows (K,):
     candidate k's target.
+
+    Once a blend is done (S = 1.0, S' = S'' = 0.0 exactly, from sample e_b on: _finished_from) a
+    sample is cur + 1.0 g, its velocity and acceleration the same operations on zeros of either
+    sign, so its squared norms and geofence test are the same numbers for every blend that is done
+    there (a zero's sign changes no square and no comparison; 0.0 * inf is NaN whatever the sign).
+    Candidates that differ only in their blend (the re-timings under 2-3 blends) share one target:
+    its done samples are reduced once per target, from the end (suffix minima and maxima), and a
+    candidate loops over its blend's first e_b samples only, then takes the suffix at e_b. A min /
+    max over the same samples in another grouping is the same number (numba's min and max keep the
+    first argument unless the second is smaller / larger: a NaN sample is never taken, as in the
+    full loop), and the geofence test is an and: every output is the full loop's bit for bit.
     """
     n = lead.shape[0]
+    B = sb.shape[1]
+    ends = np.empty(B, dtype=np.int64)
+    e_lo = n
+    for b in range(B):
+        ends[b] = _finished_from(sb, b)
+        e_lo = min(e_lo, ends[b])
+    m = n - e_lo
+    R = tgt0.shape[0]
+    # per target (filled on first use): suffix reductions of the done samples e_lo + i .. n - 1
+    sd = np.empty((R, m + 1))
+    sv = np.empty((R, m + 1))
+    sa = np.empty((R, m + 1))
+    si = np.empty((R, m + 1), dtype=np.bool_)
+    have = np.zeros(R, dtype=np.bool_)
     for k in range(b_inv.shape[0]):
         r = rows[k]
         b = b_inv[k]
+        if m > 0 and not have[r]:
+            have[r] = True
+            sd[r, m] = np.inf
+            sv[r, m] = -np.inf
+            sa[r, m] = -np.inf
+            si[r, m] = True
+            for i in range(m - 1, -1, -1):
+                t = e_lo + i
+                d2 = 0.0
+                v2 = 0.0
+                a2 = 0.0
+                here = True
+                for c in range(3):
+                    g0 = tgt0[r, t, c] - cur[0, t, c]
+                    g1 = tgt1[r, t, c] - cur[1, t, c]
+                    g2 = tgt2[r, t, c] - cur[2, t, c]
+                    p = cur[0, t, c] + 1.0 * g0
+                    x = p - lead[t, c]
+                    v = (cur[1, t, c] + 0.0 * g0) + 1.0 * g1
+                    a = ((cur[2, t, c] + 0.0 * g0) + (2.0 * 0.0) * g1) + 1.0 * g2
+                    d2 += x * x
+                    v2 += v * v
+                    a2 += a * a
+                    if not (p >= lo[c] and p <= hi[c]):
+                        here = False
+                sd[r, i] = min(sd[r, i + 1], d2)
+                sv[r, i] = max(sv[r, i + 1], v2)
+                sa[r, i] = max(sa[r, i + 1], a2)
+                si[r, i] = si[r, i + 1] and here
         d2min = np.inf
         v2max = -np.inf
         a2max = -np.inf
         inside = True
-        for t in range(n):
+        for t in range(ends[b]):
             s0 = sb[0, b, t]
             s1 = sb[1, b, t]
             s2 = sb[2, b, t]
@@ -287,6 +351,12 @@ def score_targets(cur: np.ndarray, lead: np.ndarray, tgt0: np.ndarray, tgt1: np.
             d2min = min(d2min, d2)
             v2max = max(v2max, v2)
             a2max = max(a2max, a2)
+        if ends[b] < n:
+            i = ends[b] - e_lo
+            d2min = min(d2min, sd[r, i])
+            v2max = max(v2max, sv[r, i])
+            a2max = max(a2max, sa[r, i])
+            inside = inside and si[r, i]
         _finish(k, d2min, v2max, a2max, inside, v_lim, a_lim, clear, ok, amax)
 
 
@@ -301,31 +371,76 @@ def score_offset_targets(cur: np.ndarray, lead: np.ndarray, base: np.ndarray, be
 
     base (3, n, 3): the base's position, velocity, acceleration; beta (3, U, n) per distinct
     timing; offs (K, 3); sb (3, B, n) per distinct blend. pick_req: as score_bumps's.
+
+    Where beta and its derivatives are 0.0 (outside the timing's window: about 60 % of the
+    samples), base + 0 o is base up to the sign of a zero for every finite offset, and so is the
+    gap and every later operation: the sample's squared norms and geofence test are those of
+    o = 0. They are reduced once per (blend, timing) over the samples outside the window, and a
+    candidate loops over the window only, as score_bumps does (its docstring: the same numbers;
+    a non-finite offset takes the full loop). The pruning is unchanged: its running minima and
+    maxima are monotone, so a candidate is cut if and only if its reductions over all samples
+    cross the threshold, whatever order the samples come in, and the threshold moves only between
+    candidates.
     """
     n = lead.shape[0]
+    B = sb.shape[1]
+    U = beta.shape[1]
+    win = np.empty((U, 2), dtype=np.int64)  # per timing, [first, last + 1) of its nonzero samples
+    for u in range(U):
+        win[u, 0] = n
+        win[u, 1] = n
+        for t in range(n):
+            if beta[0, u, t] != 0.0 or beta[1, u, t] != 0.0 or beta[2, u, t] != 0.0:
+                if win[u, 1] == n and win[u, 0] == n:
+                    win[u, 0] = t
+                win[u, 1] = t + 1
+    rd = np.empty((B, U))  # per blend and timing: the samples outside the timing's window
+    rv = np.empty((B, U))
+    ra = np.empty((B, U))
+    ri = np.empty((B, U), dtype=np.bool_)
+    for b in range(B):
+        for u in range(U):
+            rd[b, u] = np.inf
+            rv[b, u] = -np.inf
+            ra[b, u] = -np.inf
+            ri[b, u] = True
     pr = pick_req == pick_req and a_lim < np.inf  # (a feasible candidate's effort is then finite)
     have, best, thr2 = False, -np.inf, -1.0
     v2lim, a2lim = _above_sq(v_lim), _above_sq(a_lim)
-    for k in range(offs.shape[0]):
-        u = t_inv[k]
-        b = b_inv[k]
-        d2min = np.inf
-        v2max = -np.inf
-        a2max = -np.inf
-        inside = True
-        cut = False
-        for t in range(n):
+    # jobs 0..B-1 score each blend's samples with o = 0 into rd.. ; then the candidates (one copy
+    # of the sample's code, as in score_bumps)
+    for j in range(B + offs.shape[0]):
+        static = j < B
+        k = j - B
+        if static:
+            b, u, t0, t1 = j, 0, 0, n
+            o0, o1, o2 = 0.0, 0.0, 0.0
+            d2min, v2max, a2max, inside = np.inf, -np.inf, -np.inf, True
+        else:
+            u = t_inv[k]
+            b = b_inv[k]
+            o0, o1, o2 = offs[k, 0], offs[k, 1], offs[k, 2]
+            t0, t1 = win[u, 0], win[u, 1]
+            d2min, v2max, a2max, inside = rd[b, u], rv[b, u], ra[b, u], ri[b, u]
+            if not (math.isfinite(o0) and math.isfinite(o1) and math.isfinite(o2)):
+                t0, t1 = 0, n
+                d2min, v2max, a2max, inside = np.inf, -np.inf, -np.inf, True
+        cut = pr and have and not static and (d2min < thr2 or v2max > v2lim or a2max > a2lim or not inside)
+        if cut:
+            t1 = t0
+        for t in range(t0, t1):
             s0 = sb[0, b, t]
             s1 = sb[1, b, t]
             s2 = sb[2, b, t]
-            b0 = beta[0, u, t]
-            b1 = beta[1, u, t]
-            b2 = beta[2, u, t]
+            b0 = 0.0 if static else beta[0, u, t]
+            b1 = 0.0 if static else beta[1, u, t]
+            b2 = 0.0 if static else beta[2, u, t]
             d2 = 0.0
             v2 = 0.0
             a2 = 0.0
+            here = True
             for c in range(3):
-                o = offs[k, c]
+                o = o0 if c == 0 else (o1 if c == 1 else o2)
                 g0 = (base[0, t, c] + b0 * o) - cur[0, t, c]
                 g1 = (base[1, t, c] + b1 * o) - cur[1, t, c]
                 g2 = (base[2, t, c] + b2 * o) - cur[2, t, c]
@@ -337,13 +452,24 @@ def score_offset_targets(cur: np.ndarray, lead: np.ndarray, base: np.ndarray, be
                 v2 += v * v
                 a2 += a * a
                 if not (p >= lo[c] and p <= hi[c]):
-                    inside = False
-            d2min = min(d2min, d2)
-            v2max = max(v2max, v2)
-            a2max = max(a2max, a2)
-            if pr and have and (d2min < thr2 or v2max > v2lim or a2max > a2lim or not inside):
-                cut = True
-                break
+                    here = False
+            if static:
+                for w in range(U):
+                    if t < win[w, 0] or t >= win[w, 1]:
+                        rd[b, w] = min(rd[b, w], d2)
+                        rv[b, w] = max(rv[b, w], v2)
+                        ra[b, w] = max(ra[b, w], a2)
+                        ri[b, w] = ri[b, w] and here
+            else:
+                d2min = min(d2min, d2)
+                v2max = max(v2max, v2)
+                a2max = max(a2max, a2)
+                inside = inside and here
+                if pr and have and (d2min < thr2 or v2max > v2lim or a2max > a2lim or not inside):
+                    cut = True
+                    break
+        if static:
+            continue
         if cut:
             _cut(k, clear, ok, amax)
             continue

@@ -84,12 +84,18 @@ def _kernels():
     return _KERNELS[0]
 
 
+def _outer(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.outer(a, b) without its dispatch: the same multiply on the same raveled operands (its
+    own body), so the same numbers bit for bit; ~3 us less a call on the planner's short grids."""
+    return np.multiply(np.asarray(a).ravel()[:, None], np.asarray(b).ravel()[None, :])
+
+
 def smoothstep(s: np.ndarray, order: int = 0) -> np.ndarray:
     """C^4 step from 0 to 1 on s in [0, 1] (clamped outside), or its derivative."""
     s = np.asarray(s, dtype=float)
     if order >= len(_S_DERIVS):
         return np.zeros_like(s)
-    k = _kernels()
+    k = _KERNELS[0] if _KERNELS else _kernels()
     if k.HAVE_NUMBA:  # the same numbers as the numpy path below, without its overhead
         out = np.empty(s.size)
         k.smoothstep_into(_flat(s), _S_COEF[order], order, out)
@@ -117,7 +123,7 @@ def _smoothstep_numpy(s: np.ndarray, order: int = 0) -> np.ndarray:
 def smoothstep_integral(s: np.ndarray) -> np.ndarray:
     """Integral of the clamped smoothstep from 0 to s (s - 1/2 beyond 1)."""
     s = np.asarray(s, dtype=float)
-    k = _kernels()
+    k = _KERNELS[0] if _KERNELS else _kernels()
     if k.HAVE_NUMBA:
         out = np.empty(s.size)
         k.integral_into(_flat(s), _S_INT_COEF, out)
@@ -139,6 +145,8 @@ class Trajectory(ABC):
         """t is a 1-D array; return shape (len(t), 3)."""
 
     def derivative(self, t: float | np.ndarray, order: int = 0) -> np.ndarray:
+        if type(t) is float:  # (the common single instant: the same array as below, built directly)
+            return self._derivative(np.array([t]), order)[0]
         arr = np.atleast_1d(np.asarray(t, dtype=float))
         out = self._derivative(arr, order)
         return out[0] if np.ndim(t) == 0 else out
@@ -192,7 +200,7 @@ class Polyline(Trajectory):
         dirs = self._dirs  # type: ignore[attr-defined]
         if len(dirs) == 0:
             return Hold(self.points[0])._derivative(t, order)
-        idx = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(dirs) - 1)
+        idx = np.minimum(np.maximum(np.searchsorted(times, t, side="right") - 1, 0), len(dirs) - 1)
         done = t >= times[-1]
         if order == 0:
             pos = self.points[idx] + dirs[idx] * (self.speed_mps * (t - times[idx]))[:, None]
@@ -257,7 +265,7 @@ class StraightWithStop(Trajectory):
 
     def _derivative(self, t: np.ndarray, order: int) -> np.ndarray:
         arc = self._arc(t, order)
-        out = np.outer(arc, self._dir)  # type: ignore[attr-defined]
+        out = _outer(arc, self._dir)  # type: ignore[attr-defined]
         if order == 0:
             out += self.start_m
         return out
@@ -275,15 +283,16 @@ def smooth_ramp(t: np.ndarray, start: np.ndarray, accel_s: np.ndarray, cruise_s:
     s1 = (t - start) / accel_s
     s2 = s1 - cruise_s / accel_s
     k = accel_s / cruise_s
-    kern = _kernels()
+    kern = _KERNELS[0] if _KERNELS else _kernels()
     if kern.HAVE_NUMBA and order <= len(_S_DERIVS):
-        s1, s2 = np.broadcast_arrays(s1, s2)
-        diff = np.empty(s1.size)
+        if np.shape(s1) != np.shape(s2):  # (equal shapes, the usual case: no broadcast views needed)
+            s1, s2 = np.broadcast_arrays(s1, s2)
+        diff = np.empty(np.size(s1))
         if order == 0:
             kern.integral_diff_into(_flat(s1), _flat(s2), _S_INT_COEF, diff)
-            return k * diff.reshape(s1.shape)
+            return k * diff.reshape(np.shape(s1))
         kern.ramp_diff_into(_flat(s1), _flat(s2), _S_COEF[order - 1], order - 1, diff)
-        return k * diff.reshape(s1.shape) / accel_s**order
+        return k * diff.reshape(np.shape(s1)) / accel_s**order
     return _smooth_ramp_numpy(s1, s2, k, accel_s, order)
 
 
@@ -324,7 +333,7 @@ class OffsetBump(Trajectory):
         return up - down
 
     def _derivative(self, t: np.ndarray, order: int) -> np.ndarray:
-        return self.base._derivative(t, order) + np.outer(self.beta(t, order), self.offset_m)
+        return self.base._derivative(t, order) + _outer(self.beta(t, order), self.offset_m)
 
 
 @dataclass(frozen=True, eq=False)
@@ -571,21 +580,21 @@ class Flee(Trajectory):
         if order == 0:
             out = (
                 self.p0_m
-                + np.outer(dt, self.v0_mps)
-                + np.outer(self.ramp_s * smoothstep_integral(s), dv)
+                + _outer(dt, self.v0_mps)
+                + _outer(self.ramp_s * smoothstep_integral(s), dv)
             )
         elif order == 1:
-            out = np.asarray(self.v0_mps) + np.outer(smoothstep(s, 0), dv)
+            out = np.asarray(self.v0_mps) + _outer(smoothstep(s, 0), dv)
         else:
-            out = np.outer(smoothstep(s, order - 1) / self.ramp_s ** (order - 1), dv)
+            out = _outer(smoothstep(s, order - 1) / self.ramp_s ** (order - 1), dv)
         if np.isfinite(self.stop_s):
             R = self.stop_ramp_s
             q = (t - self.stop_s) / R
             v1 = np.asarray(self.v1_mps)
             if order == 0:
-                out = out - np.outer(R * smoothstep_integral(q), v1)
+                out = out - _outer(R * smoothstep_integral(q), v1)
             else:
-                out = out - np.outer(smoothstep(q, order - 1) / R ** (order - 1), v1)
+                out = out - _outer(smoothstep(q, order - 1) / R ** (order - 1), v1)
         return out
 
     def braking(self, t_s: float, a_max_mps2: float, smooth: bool = False) -> Flee:
@@ -624,7 +633,10 @@ class Piecewise(Trajectory):
             self.pieces.append(piece)
 
     def _derivative(self, t: np.ndarray, order: int) -> np.ndarray:
-        idx = np.clip(np.searchsorted(self.starts, t, side="right") - 1, 0, len(self.pieces) - 1)
+        idx = np.searchsorted(self.starts, t, side="right") - 1
+        idx = np.minimum(np.maximum(idx, 0), len(self.pieces) - 1)
+        if len(idx) and idx.min() == idx.max():  # one piece (a single instant, mostly): its numbers, copied
+            return np.array(self.pieces[int(idx[0])]._derivative(t, order), dtype=float)
         out = np.empty((len(t), 3))
         for i in np.unique(idx):
             mask = idx == i

@@ -389,16 +389,16 @@ _FAST = {Flee: _jet_flee, StraightWithStop: _jet_straight, OffsetBump: _jet_bump
 
 # sha256 (first 16 hex digits) of the mirrored code, recorded when the fast paths were written
 FAST_PATH_SOURCES = {
-    "shared": "022d4c9e1679f985",
-    "Flee": "304f708536be2387",
-    "StraightWithStop": "f3fab6edded5fa78",
-    "OffsetBump": "a987c403bda8f04b",
+    "shared": "f4f6d0596055a20c",
+    "Flee": "ad43a28d4639bf82",
+    "StraightWithStop": "920f935144d12f75",
+    "OffsetBump": "0c59a3fde2c5850e",
     "Blend": "041805457c099d8f",
     "RampBlend": "d8dfe8557863f370",
     "TimeWarp": "a5f1aee18fb034be",
     "Rejoin": "1590d0d1113e8ccf",
     "Hold": "38d2befbbd0d0330",
-    "Piecewise": "d5fc0d6548ba94ac",
+    "Piecewise": "6eb2fa535892d6a7",
 }
 
 

@@ -572,6 +572,27 @@ def test_score_targets_short_cut_is_the_full_loop(seed, p_special, n, K, U, B):
 
 
 @settings(max_examples=200, **SETTINGS)
+@given(**_RAW_CASE, B=st.integers(1, 3))
+def test_score_offset_targets_short_cut_is_the_full_loop(seed, p_special, n, K, U, B):
+    """score_offset_targets scores the samples outside a timing's beta window once per (blend,
+    timing), as score_bumps does; its reference forms the target first, (base + beta o) - cur."""
+    rng = np.random.default_rng(seed)
+    cur, base, lead = (_arr(rng, shape, p_special) for shape in ((3, n, 3), (3, n, 3), (n, 3)))
+    beta, sb = _windowed(rng, (3, U, n), p_special), _settling(rng, B, n, p_special)
+    t_inv, b_inv = rng.integers(0, U, K), rng.integers(0, B, K)
+    offs = _arr(rng, (K, 3), p_special)
+    lims = _raw_bounds(rng)
+    out = _outs(K)
+    pk.score_offset_targets(cur, lead, base, beta, t_inv, offs, sb, b_inv, *lims, *out)
+    want = []
+    with np.errstate(all="ignore"):
+        for k in range(K):
+            g = [(base[d] + beta[d, t_inv[k]][:, None] * offs[k][None, :]) - cur[d] for d in range(3)]
+            want.append(_full_loop(*_blend(cur, g, sb[:, b_inv[k]]), lead, *lims))
+    _check(out, want)
+
+
+@settings(max_examples=200, **SETTINGS)
 @given(**_RAW_CASE, cut=st.floats(0.0, 1.0))
 def test_score_rejoin_short_cut_is_the_full_loop(seed, p_special, n, K, U, cut):
     rng = np.random.default_rng(seed)
