@@ -493,20 +493,70 @@ def score_rejoin(h0: np.ndarray, bb: np.ndarray, ce: np.ndarray, td: np.ndarray,
     ce[k, j]) / td[d]: the start's part h0 (3, n_in, 3) is the same for every candidate, the
     end's coefficients ce (K, 5, 3) are summed over j in order as numpy's einsum does; td the
     T^d. After them nom (3, n, 3) + beta (3, U, n) o_k. pick_req: as score_bumps's.
+
+    After the hand-over, where beta and its derivatives are 0.0 (outside the timing's window),
+    nom + 0 o is nom up to the sign of a zero for every finite offset: those samples' squared
+    norms and geofence test are reduced once per timing, and a candidate loops over the hand-over
+    and the window only, starting from them (score_bumps's short cut: the same numbers; a
+    non-finite offset takes the full loop; the pruning's cut is the full loop's, as in
+    score_offset_targets).
     """
     n = lead.shape[0]
     n_in = h0.shape[1]
+    U = beta.shape[1]
+    win = np.empty((U, 2), dtype=np.int64)  # per timing, [first, last + 1) of its nonzero samples after n_in
+    rd = np.empty(U)  # per timing: the samples after the hand-over outside its window
+    rv = np.empty(U)
+    ra = np.empty(U)
+    ri = np.empty(U, dtype=np.bool_)
+    for u in range(U):
+        win[u, 0] = n
+        win[u, 1] = n
+        for t in range(n_in, n):
+            if beta[0, u, t] != 0.0 or beta[1, u, t] != 0.0 or beta[2, u, t] != 0.0:
+                if win[u, 1] == n and win[u, 0] == n:
+                    win[u, 0] = t
+                win[u, 1] = t + 1
+        rd[u] = np.inf
+        rv[u] = -np.inf
+        ra[u] = -np.inf
+        ri[u] = True
+        for t in range(n_in, n):
+            if t >= win[u, 0] and t < win[u, 1]:
+                continue
+            d2 = 0.0
+            v2 = 0.0
+            a2 = 0.0
+            for c in range(3):
+                p = nom[0, t, c]
+                v = nom[1, t, c]
+                a = nom[2, t, c]
+                x = p - lead[t, c]
+                d2 += x * x
+                v2 += v * v
+                a2 += a * a
+                if not (p >= lo[c] and p <= hi[c]):
+                    ri[u] = False
+            rd[u] = min(rd[u], d2)
+            rv[u] = max(rv[u], v2)
+            ra[u] = max(ra[u], a2)
     pr = pick_req == pick_req and a_lim < np.inf  # (a feasible candidate's effort is then finite)
     have, best, thr2 = False, -np.inf, -1.0
     v2lim, a2lim = _above_sq(v_lim), _above_sq(a_lim)
     for k in range(offs.shape[0]):
         u = t_inv[k]
-        d2min = np.inf
-        v2max = -np.inf
-        a2max = -np.inf
-        inside = True
-        cut = False
-        for t in range(n):
+        o0, o1, o2 = offs[k, 0], offs[k, 1], offs[k, 2]
+        if math.isfinite(o0) and math.isfinite(o1) and math.isfinite(o2):
+            w0, w1 = win[u, 0], win[u, 1]
+            d2min, v2max, a2max, inside = rd[u], rv[u], ra[u], ri[u]
+        else:
+            w0, w1 = n_in, n
+            d2min, v2max, a2max, inside = np.inf, -np.inf, -np.inf, True
+        cut = pr and have and (d2min < thr2 or v2max > v2lim or a2max > a2lim or not inside)
+        # the hand-over's samples, then the window's
+        m = 0 if cut else n_in + (w1 - w0)
+        for i in range(m):
+            t = i if i < n_in else w0 + (i - n_in)
             d2 = 0.0
             v2 = 0.0
             a2 = 0.0
@@ -524,7 +574,7 @@ def score_rejoin(h0: np.ndarray, bb: np.ndarray, ce: np.ndarray, td: np.ndarray,
                     v = (h0[1, t, c] + e1) / td[1]
                     a = (h0[2, t, c] + e2) / td[2]
                 else:
-                    o = offs[k, c]
+                    o = o0 if c == 0 else (o1 if c == 1 else o2)
                     p = nom[0, t, c] + beta[0, u, t] * o
                     v = nom[1, t, c] + beta[1, u, t] * o
                     a = nom[2, t, c] + beta[2, u, t] * o
