@@ -84,7 +84,8 @@ GROUPS: tuple[tuple[tuple[str, str, tuple[str, ...]], ...], ...] = (
     (("smooth_kernels", "integral_into", (_A1, _A1, _A1)),
      ("smooth_kernels", "integral_diff_into", (_A1, _A1, _A1, _A1)),
      ("smooth_kernels", "ramp_diff_into", (_A1, _A1, _A1, "i8", _A1)),
-     ("smooth_kernels", "smoothstep_into", (_A1, _A1, "i8", _A1))),
+     ("smooth_kernels", "smoothstep_into", (_A1, _A1, "i8", _A1)),
+     ("smooth_kernels", "ramp_into", (_A1, "f8", "f8", "f8", "f8", "f8", "i8", _A1, _A1, _A1))),
     (("planner_kernels", "hermite_basis_into", (_A1, _A2, _I1, _A2)),),
     (("planner_kernels", "warp_inverse_bisect", ("f8", "f8", "f8", "f8", "f8", "f8", _A1)),),
 )

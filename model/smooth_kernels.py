@@ -15,7 +15,8 @@ import numpy as np
 
 from ._jit import HAVE_NUMBA, njit, njit_typed, signature
 
-__all__ = ["HAVE_NUMBA", "smoothstep_into", "integral_into", "ramp_diff_into", "integral_diff_into"]
+__all__ = ["HAVE_NUMBA", "smoothstep_into", "integral_into", "ramp_diff_into", "integral_diff_into",
+           "ramp_into"]
 
 
 # one signature each (a writable coefficient vector converts to the readonly one, a literal order
@@ -87,3 +88,21 @@ def integral_diff_into(s1: np.ndarray, s2: np.ndarray, coef: np.ndarray, out: np
     """out = I(s1) - I(s2), I the clamped smoothstep's integral (a smooth_ramp's value)."""
     for i in range(s1.size):
         out[i] = _integral(s1[i], coef) - _integral(s2[i], coef)
+
+
+@njit
+def ramp_into(t: np.ndarray, start: float, accel: float, q: float, k: float, p: float, order: int,
+              int_coef: np.ndarray, step_coef: np.ndarray, out: np.ndarray) -> None:
+    """smooth_ramp(t, start, accel, cruise, order) for float start, accel, cruise (a curve's own
+    ramp: OffsetBump.beta, TimeWarp.sigma, RampBlend.weight), in one loop: s1 = (t - start) /
+    accel, s2 = s1 - q (q = cruise / accel), then k (I(s1) - I(s2)) for order 0, else
+    (k (S^(order-1)(s1) - S^(order-1)(s2))) / p (k = accel / cruise, p = accel**order, both
+    computed by the caller as smooth_ramp's numpy expressions compute them): the same operations
+    in the same order as smooth_ramp's array path, per element, so the same numbers."""
+    for i in range(t.size):
+        s1 = (t[i] - start) / accel
+        s2 = s1 - q
+        if order == 0:
+            out[i] = k * (_integral(s1, int_coef) - _integral(s2, int_coef))
+        else:
+            out[i] = (k * (_step(s1, step_coef, order - 1) - _step(s2, step_coef, order - 1))) / p

@@ -280,10 +280,20 @@ def smooth_ramp(t: np.ndarray, start: np.ndarray, accel_s: np.ndarray, cruise_s:
     close to its peak 1/cruise (a bare smoothstep averages only 41 % of its peak).
     Peak rate 1/cruise; peak second derivative S'_max / (accel * cruise).
     """
+    kern = _KERNELS[0] if _KERNELS else _kernels()
+    if (kern.HAVE_NUMBA and order <= len(_S_DERIVS) and isinstance(start, float)
+            and isinstance(accel_s, float) and isinstance(cruise_s, float) and type(t) is np.ndarray
+            and t.ndim == 1 and t.dtype == np.float64 and t.flags.c_contiguous):
+        # a curve's own ramp (float parameters, a vector of instants): one compiled loop, the same
+        # operations as the lines below (smooth_kernels.ramp_into)
+        out = np.empty(t.size)
+        p = accel_s**order if order else 1.0
+        kern.ramp_into(t, start, accel_s, cruise_s / accel_s, accel_s / cruise_s, p, order, _S_INT_COEF,
+                       _S_COEF[order - 1 if order else 0], out)
+        return out
     s1 = (t - start) / accel_s
     s2 = s1 - cruise_s / accel_s
     k = accel_s / cruise_s
-    kern = _KERNELS[0] if _KERNELS else _kernels()
     if kern.HAVE_NUMBA and order <= len(_S_DERIVS):
         if np.shape(s1) != np.shape(s2):  # (equal shapes, the usual case: no broadcast views needed)
             s1, s2 = np.broadcast_arrays(s1, s2)

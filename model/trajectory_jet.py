@@ -389,7 +389,7 @@ _FAST = {Flee: _jet_flee, StraightWithStop: _jet_straight, OffsetBump: _jet_bump
 
 # sha256 (first 16 hex digits) of the mirrored code, recorded when the fast paths were written
 FAST_PATH_SOURCES = {
-    "shared": "f4f6d0596055a20c",
+    "shared": "6aec3e17f39dd511",
     "Flee": "ad43a28d4639bf82",
     "StraightWithStop": "920f935144d12f75",
     "OffsetBump": "0c59a3fde2c5850e",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -61,6 +62,24 @@ def test_compiled_smooth_ramp_equals_numpy_bit_for_bit(ts, start, accel, cruise,
     s1 = (t - st_) / a
     want = tr._smooth_ramp_numpy(s1, s1 - c / a, a / c, a, order)
     assert np.array_equal(tr.smooth_ramp(t, st_, a, c, order), want)
+
+
+@needs_numba
+@given(st.lists(st.floats(-2.0, 8.0) | st.sampled_from([0.0, -0.0, math.inf, -math.inf, math.nan]),
+                min_size=1, max_size=30), st.floats(-1.0, 4.0), st.floats(0.05, 2.0),
+       st.floats(0.05, 3.0) | st.sampled_from([1e-3, 1e300]), st.integers(0, 7), st.booleans())
+def test_smooth_ramp_of_float_parameters_equals_numpy_bit_for_bit(ts, start, accel, cruise, order,
+                                                                   np_scalars):
+    """A curve's own ramp (float start, accel, cruise; a vector of instants) takes one compiled loop
+    (smooth_kernels.ramp_into): the numpy path's numbers, accel**order the same scalar power."""
+    t = np.array(ts)
+    if np_scalars:
+        start, accel, cruise = np.float64(start), np.float64(accel), np.float64(cruise)
+    s1 = (t - start) / accel
+    with np.errstate(all="ignore"):
+        want = tr._smooth_ramp_numpy(s1, s1 - cruise / accel, accel / cruise, accel, order)
+        got = tr.smooth_ramp(t, start, accel, cruise, order)
+    assert got.shape == want.shape and np.array_equal(got.view(np.int64), want.view(np.int64))
 
 
 _v = st.floats(-3.0, 3.0)
