@@ -168,6 +168,11 @@ FLOOR_MIN = True
 # fell 0.9998 -> 0.9980 and a way out (test seed 15) missed 5 times in 1,000 messages, all beyond
 # the farthest distance decoded before
 FLOOR_MIN_FAR = 2 * FLOOR_TAIL_M
+# a too-good SNR innovation enters the learned measurement variance clipped at this many of its
+# standard deviations (a one-sided Huber update; fades count in full): garbage rows before the
+# outlier gate exists (the first 3) must not widen the gate for good (session 12, issue 12 item 7)
+SNR_VAR_CLIP = 3.0
+SNR_GATE_WARM = 30  # ... and the gate reads at most the prior variance for this many accepted SNRs
 # the delay-only fallback (_const_choice): where the SNR and the distance explain nothing of the
 # delay (i.i.d. or slowly varying channels), the model's bound loses to a constant by its margins;
 # then tau_max is the dithered conformal (1 - alpha) quantile of the window's one-way delays
@@ -341,6 +346,7 @@ class NetworkEstimator:
         self.kf = Kalman2((c0, c1), (sd0, sd1))
         self.snr_var = 16.0 if radio is None else _rician_db_var(radio.rician_k)
         self.snr_var_n = 0
+        self.snr_var_prior = self.snr_var
         # delay map prior: tau_0 = tau_c, k = 1 / (eta B) (the spec), or wide generic values
         if radio is not None:
             k0 = 1.0 / (radio.efficiency * radio.bandwidth_hz)
@@ -545,7 +551,11 @@ class NetworkEstimator:
         h1 = -10.0 * math.log10(max(self.distance_m, 1.0))
         mean, sd = self.kf.mean_sd(1.0, h1)
         innov, hph = snr - mean, sd * sd
-        s2 = hph + self.snr_var
+        # the gate's variance: in the warm-up no more than the prior's, so rows taken before the gate
+        # existed cannot widen it (SNR_VAR_CLIP); a wider true spread only gates more too-good rows
+        # then (pessimistic: fades pass in any case)
+        var_gate = self.snr_var if self.snr_var_n >= SNR_GATE_WARM else min(self.snr_var, self.snr_var_prior)
+        s2 = hph + var_gate
         self.snr_seen.add(snr)
         self.snr_seen_d.add(self.distance_m)
         self._floor_cache = None
@@ -572,7 +582,14 @@ class NetworkEstimator:
         # learned measurement variance (Welford on the innovations, the filter's share removed)
         self.snr_var_n += 1
         w = 1.0 / min(self.snr_var_n + 4, 500)
-        self.snr_var = max((1 - w) * self.snr_var + w * max(innov * innov - hph, 0.01), 0.01)
+        # a too-good innovation adds at most (SNR_VAR_CLIP sd)^2: unclipped, one garbage row of
+        # +60 dB among the first three (before the gate exists) made the variance ~700 dB^2, the
+        # 6-sigma gate then let every later one through and delta_max turned optimistic (session
+        # 12); fades (innov < 0) are real until shown otherwise and count in full (pessimistic)
+        add = innov * innov - hph
+        if innov > 0:
+            add = min(add, SNR_VAR_CLIP * SNR_VAR_CLIP * self.snr_var)
+        self.snr_var = max((1 - w) * self.snr_var + w * max(add, 0.01), 0.01)
         self.kf.update(snr, 1.0, h1, self.snr_var)
         return True
 

@@ -2244,16 +2244,15 @@ def test_injected_outlier_rows_never_make_delta_max_optimistic(seed, rate, kind,
         assert np.median(dirty[both]) >= 0.9 * np.median(clean[both]), (truth.describe(), kind)
 
 
-@pytest.mark.xfail(strict=True, reason="known (session 12): an SNR 60 dB too good among the first 3 "
-                   "rows, before the SNR gate exists, inflates the filter's variance so the gate never "
-                   "closes; the fades' lag-1 correlation then reads 0 and the i.i.d. burst chain answers")
 def test_garbage_snr_rows_before_the_gate_exists_do_not_make_delta_max_optimistic():
     """Log-normal channel (2.7 dB, static): 15 % added rows with the SNR 60 dB too good from the
     first message on. The clean median delta_max at 0.99 is 5 (session 11: 15); the dirty one must
-    not fall below it. It falls to 4: the garbage accepted before the gate (samples < 3) makes the
+    not fall below it. It fell to 4 (session 12, before the fix): the garbage accepted before the
+    gate (samples < 3) made the
     SNR variance ~700 dB^2, every later +60 dB row passes the 6-sigma gate, the fade correlation
     collapses, and the burst model's i.i.d.-fade answer is taken (model/estimator.py _update_snr,
-    fade_correlation, _ge_bound)."""
+    fade_correlation, _ge_bound). Fixed: the gate reads at most the prior variance for the first
+    SNR_GATE_WARM accepted SNRs, and a too-good innovation adds at most SNR_VAR_CLIP^2 variances."""
     truth = draw_truth(np.random.default_rng(9126), fading="lognormal")
     m = generate(truth, 2500, 9126)
     clean, _, _ = _delta_series(truth, m, 0.99)
