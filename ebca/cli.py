@@ -1120,9 +1120,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spec", help="spec whose [network.radio] describes the channel")
     p.set_defaults(func=cmd_estimate)
     p = sub.add_parser("replay", help="re-run a saved counterexample with the simulate outputs")
-    p.add_argument("file")
-    p.add_argument("--out", required=True)
-    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("file", help="a counterexample-N.json written by `ebca check`")
+    p.add_argument("--out", required=True, help="output directory (a fresh run's files)")
+    p.add_argument("--no-plots", action="store_true", help="write no PNGs")
     p.set_defaults(func=cmd_replay)
     _add_general_commands(parser, sub)
     from ebca.mavlink_bridge.cli import register as register_bridge  # stream, sitl, replay-tlog

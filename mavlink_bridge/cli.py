@@ -18,32 +18,38 @@ __all__ = ["register"]
 
 def register(sub) -> None:
     p = sub.add_parser("stream", help="fly the follower's plan on PX4 (offboard) or ArduPilot (guided)")
-    p.add_argument("spec", nargs="?", default="paper-3")
+    p.add_argument("spec", nargs="?", default="paper-3", help="a shipped scenario name or a spec .toml "
+                   "(default: paper-3)")
     p.add_argument("--connect", help="pymavlink URL (default: PX4 udpin:127.0.0.1:14540, "
                                      "ArduPilot tcp:127.0.0.1:5760)")
     p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
-    p.add_argument("--rate-hz", type=float, default=50.0)
+    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
+                   help="PX4: OFFBOARD with SET_POSITION_TARGET_LOCAL_NED; ArduPilot: GUIDED (default: px4)")
+    p.add_argument("--rate-hz", type=float, default=50.0,
+                   help="setpoint rate, Hz (default 50; PX4 leaves OFFBOARD below 2 Hz)")
     p.add_argument("--tlog", help="record both directions to this .tlog")
     p.add_argument("--signing-key", help="MAVLink 2 signing key file (64 hex digits or a passphrase)")
     p.add_argument("--target-system", type=int, help="the vehicle's system id (default: the first autopilot "
                                                      "HEARTBEAT on the link)")
     p.add_argument("--leader-connect", metavar="URL",
                    help="a second vehicle as the leader, flown along the spec's leader path")
-    p.add_argument("--leader-autopilot", choices=("px4", "ardupilot"), default="px4")
-    p.add_argument("--leader-target-system", type=int)
-    p.add_argument("--method", choices=("earlier", "proposed"))
+    p.add_argument("--leader-autopilot", choices=("px4", "ardupilot"), default="px4",
+                   help="the leader vehicle's autopilot (default: px4)")
+    p.add_argument("--leader-target-system", type=int, help="the leader vehicle's system id")
+    p.add_argument("--method", choices=("earlier", "proposed"), help="override the spec's method")
     p.add_argument("--horizon-s", type=float, help="fly only this long (default: the spec's horizon)")
     p.add_argument("--lookahead-s", type=float, default=2.0,
                    help="how far the planner runs ahead of the wall clock (0: every position a report)")
-    p.add_argument("--on-exit", choices=("loiter", "land"), default="loiter")
+    p.add_argument("--on-exit", choices=("loiter", "land"), default="loiter",
+                   help="what the vehicle is told when the stream ends (default: loiter)")
     p.add_argument("--geofence-m", help="XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX in the model frame (ENU m)")
-    p.add_argument("--heartbeat-timeout-s", type=float, default=3.0)
+    p.add_argument("--heartbeat-timeout-s", type=float, default=3.0,
+                   help="no vehicle HEARTBEAT for this long, s: the stream fails safe, exit 6 (default 3)")
     p.add_argument("--inject-stall-at-s", type=float, help="fault injection: the planner hangs at this time")
     p.add_argument("--no-realtime", action="store_true", help="do not ask for SCHED_FIFO for the stream")
-    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--no-plots", action="store_true", help="write no PNGs")
     p.add_argument("--quiet", action="store_true", help="no live line")
-    p.add_argument("--fail-on-violation", action="store_true")
+    p.add_argument("--fail-on-violation", action="store_true", help="exit 1 if s(t) < s_bar was flown")
     p.set_defaults(func=cmd_stream)
 
     p = sub.add_parser("sitl", help="the built-in SITL-style vehicle (PX4 or ArduPilot rules)")
@@ -68,10 +74,10 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_sitl)
 
     p = sub.add_parser("replay-tlog", help="rebuild the flown trace and summary from a .tlog")
-    p.add_argument("file")
-    p.add_argument("--out", required=True)
+    p.add_argument("file", help="a .tlog written by `ebca stream --tlog`")
+    p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--spec", help="the spec, if the recording does not name it")
-    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--no-plots", action="store_true", help="write no PNGs")
     p.set_defaults(func=cmd_replay_tlog)
 
 
