@@ -118,6 +118,29 @@ def _cut(k: int, clear: np.ndarray, ok: np.ndarray, amax: np.ndarray) -> None:
 
 
 @njit
+def _timing_windows(beta: np.ndarray, n: int, B: int):
+    """Per timing u, [first, last + 1) of the samples where beta or a derivative is nonzero (n, n:
+    none), and per (blend, timing) the empty reductions of the samples outside that window
+    (min distance^2 +inf, max speed^2 and accel^2 -inf, inside the geofence), which score_bumps
+    and score_offset_targets fill once per blend."""
+    U = beta.shape[1]
+    win = np.empty((U, 2), dtype=np.int64)
+    for u in range(U):
+        win[u, 0] = n
+        win[u, 1] = n
+        for t in range(n):
+            if beta[0, u, t] != 0.0 or beta[1, u, t] != 0.0 or beta[2, u, t] != 0.0:
+                if win[u, 1] == n and win[u, 0] == n:
+                    win[u, 0] = t
+                win[u, 1] = t + 1
+    rd = np.full((B, U), np.inf)
+    rv = np.full((B, U), -np.inf)
+    ra = np.full((B, U), -np.inf)
+    ri = np.ones((B, U), dtype=np.bool_)
+    return win, rd, rv, ra, ri
+
+
+@njit
 def score_bumps(cur: np.ndarray, delta: np.ndarray, lead: np.ndarray, beta: np.ndarray, t_inv: np.ndarray,
                 sb: np.ndarray, b_inv: np.ndarray, offs: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                 v_lim: float, a_lim: float, clear: np.ndarray, ok: np.ndarray, amax: np.ndarray,
@@ -150,25 +173,7 @@ def score_bumps(cur: np.ndarray, delta: np.ndarray, lead: np.ndarray, beta: np.n
     n = lead.shape[0]
     B = sb.shape[1]
     U = beta.shape[1]
-    win = np.empty((U, 2), dtype=np.int64)  # per timing, [first, last + 1) of its nonzero samples
-    for u in range(U):
-        win[u, 0] = n
-        win[u, 1] = n
-        for t in range(n):
-            if beta[0, u, t] != 0.0 or beta[1, u, t] != 0.0 or beta[2, u, t] != 0.0:
-                if win[u, 1] == n and win[u, 0] == n:
-                    win[u, 0] = t
-                win[u, 1] = t + 1
-    rd = np.empty((B, U))  # per blend and timing: the samples outside the timing's window
-    rv = np.empty((B, U))
-    ra = np.empty((B, U))
-    ri = np.empty((B, U), dtype=np.bool_)
-    for b in range(B):
-        for u in range(U):
-            rd[b, u] = np.inf
-            rv[b, u] = -np.inf
-            ra[b, u] = -np.inf
-            ri[b, u] = True
+    win, rd, rv, ra, ri = _timing_windows(beta, n, B)
     pr = pick_req == pick_req and a_lim < np.inf  # (a feasible candidate's effort is then finite)
     have, best, thr2 = False, -np.inf, -1.0
     v2lim, a2lim = _above_sq(v_lim), _above_sq(a_lim)
@@ -385,25 +390,7 @@ def score_offset_targets(cur: np.ndarray, lead: np.ndarray, base: np.ndarray, be
     n = lead.shape[0]
     B = sb.shape[1]
     U = beta.shape[1]
-    win = np.empty((U, 2), dtype=np.int64)  # per timing, [first, last + 1) of its nonzero samples
-    for u in range(U):
-        win[u, 0] = n
-        win[u, 1] = n
-        for t in range(n):
-            if beta[0, u, t] != 0.0 or beta[1, u, t] != 0.0 or beta[2, u, t] != 0.0:
-                if win[u, 1] == n and win[u, 0] == n:
-                    win[u, 0] = t
-                win[u, 1] = t + 1
-    rd = np.empty((B, U))  # per blend and timing: the samples outside the timing's window
-    rv = np.empty((B, U))
-    ra = np.empty((B, U))
-    ri = np.empty((B, U), dtype=np.bool_)
-    for b in range(B):
-        for u in range(U):
-            rd[b, u] = np.inf
-            rv[b, u] = -np.inf
-            ra[b, u] = -np.inf
-            ri[b, u] = True
+    win, rd, rv, ra, ri = _timing_windows(beta, n, B)
     pr = pick_req == pick_req and a_lim < np.inf  # (a feasible candidate's effort is then finite)
     have, best, thr2 = False, -np.inf, -1.0
     v2lim, a2lim = _above_sq(v_lim), _above_sq(a_lim)
