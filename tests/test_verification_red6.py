@@ -27,6 +27,7 @@ from hypothesis import strategies as st
 
 from ebca.cli import main
 
+from .red_checks import assert_holds_with_sweep, assert_refuted_for, failing
 from .tomlwrite import dumps
 
 DATA = Path(__file__).resolve().parent / "data" / "red6"
@@ -36,10 +37,6 @@ REFUTED = {"r6-same-way-converge-15": {"initial_timeliness"}, "r6-leader-passes-
            "r6-ge-long-bursts": {"channel"}, "r6-estimator-steep-rayleigh": {"feasibility"},
            "r6-tau-4s-slow": {"initial_timeliness", "feasibility"}}
 
-
-def _failing(report: dict) -> set[str]:
-    return {c["obligation"] for c in report["obligations"] if c["verdict"] not in ("proved", "statistical")
-            and c["kind"] != "liveness" and c["obligation"] != "separation"}
 
 
 def test_the_red6_set_is_the_holding_specs_and_at_least_15():
@@ -55,24 +52,17 @@ def test_a_red6_spec_that_survived_the_attacks_still_holds_on_its_obligations(tm
     # (with the estimator the separation may rest on its stated confidence: "statistical")
     estimator = "estimator" in tomllib.loads(path.read_text()).get("network", {})
     assert rep["holds"] and rep["separation"] in (("proved", "statistical") if estimator else ("proved",))
-    assert not _failing(rep)
+    assert not failing(rep)
 
 
 @pytest.mark.parametrize("name", ["r6-short-path", "r6-event-spacing-0.5"])
 def test_a_red6_spec_holds_with_a_small_budgeted_sweep(tmp_path, name):
-    js = tmp_path / "r.json"
-    assert main(["check", str(DATA / f"{name}.toml"), "--budget", "8", "--workers", "1", "--json", str(js),
-                 "--out", str(tmp_path / "cx")]) == 0
-    rep = json.loads(js.read_text())
-    s_bar = tomllib.loads((DATA / f"{name}.toml").read_text())["safety"]["s_bar_m"]
-    assert rep["sweep"]["violations"] == 0 and rep["sweep"]["min_separation_m"] >= s_bar
+    assert_holds_with_sweep(DATA / f"{name}.toml", 8, tmp_path)
 
 
 @pytest.mark.parametrize("name", sorted(REFUTED))
 def test_a_red6_spec_check_refutes_is_refuted_for_the_reason_it_named(tmp_path, name):
-    js = tmp_path / "r.json"
-    assert main(["check", str(DATA / "refuted" / f"{name}.toml"), "--no-sweep", "--json", str(js)]) == 1
-    assert _failing(json.loads(js.read_text())) == REFUTED[name]
+    assert_refuted_for(DATA / "refuted" / f"{name}.toml", REFUTED[name], tmp_path)
 
 
 # ------------------------------------------------------------------ malformed specs

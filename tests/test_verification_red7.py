@@ -22,6 +22,8 @@ import pytest
 
 from ebca.cli import main
 
+from .red_checks import assert_holds_with_sweep, assert_refuted_for, failing
+
 DATA = Path(__file__).resolve().parent / "data" / "red7"
 HOLD = sorted(DATA.glob("*.toml"))
 # the obligations `ebca check` named when it refuted each (session 12, --budget 24)
@@ -29,10 +31,6 @@ REFUTED = {"r7-3d-floor-ceiling": {"geofence"}, "r7-horizon-1s": {"initial_timel
            "r7-parallel-offset-1.12": {"initial_timeliness"},
            "r7-earlier-lossy": {"set_soundness", "timeliness", "event_rule"}}
 
-
-def _failing(report: dict) -> set[str]:
-    return {c["obligation"] for c in report["obligations"] if c["verdict"] not in ("proved", "statistical")
-            and c["kind"] != "liveness" and c["obligation"] != "separation"}
 
 
 def test_the_red7_set_is_at_least_12_specs_with_the_refuted_ones():
@@ -48,7 +46,7 @@ def test_a_red7_spec_that_survived_the_attacks_still_holds_on_its_obligations(tm
     # (with the estimator the separation may rest on its stated confidence: "statistical")
     estimator = "estimator" in tomllib.loads(path.read_text()).get("network", {})
     assert rep["holds"] and rep["separation"] in (("proved", "statistical") if estimator else ("proved",))
-    assert not _failing(rep)
+    assert not failing(rep)
 
 
 # the closest of the attacked specs whose runs are short (the 90-s and the 40-m ones take minutes)
@@ -57,19 +55,12 @@ SWEPT = ["r7-sbar-1cm", "r7-rear-same-line-lossy", "r7-tau-at-feasibility-limit"
 
 @pytest.mark.parametrize("name", SWEPT)
 def test_a_red7_spec_holds_with_the_smallest_budgeted_sweep(tmp_path, name):
-    js = tmp_path / "r.json"
-    assert main(["check", str(DATA / f"{name}.toml"), "--budget", "6", "--workers", "1", "--json", str(js),
-                 "--out", str(tmp_path / "cx")]) == 0
-    rep = json.loads(js.read_text())
-    s_bar = tomllib.loads((DATA / f"{name}.toml").read_text())["safety"]["s_bar_m"]
-    assert rep["sweep"]["violations"] == 0 and rep["sweep"]["min_separation_m"] >= s_bar
+    assert_holds_with_sweep(DATA / f"{name}.toml", 6, tmp_path)
 
 
 @pytest.mark.parametrize("name", sorted(REFUTED))
 def test_a_red7_spec_check_refutes_is_refuted_for_the_reason_it_named(tmp_path, name):
-    js = tmp_path / "r.json"
-    assert main(["check", str(DATA / "refuted" / f"{name}.toml"), "--no-sweep", "--json", str(js)]) == 1
-    assert _failing(json.loads(js.read_text())) == REFUTED[name]
+    assert_refuted_for(DATA / "refuted" / f"{name}.toml", REFUTED[name], tmp_path)
 
 
 def test_a_refuted_geofence_names_the_failing_parts_their_numbers_and_the_keys_to_change(capsys):

@@ -1,0 +1,31 @@
+"""What the red-team test files assert of a spec: `ebca check` holds with a small budgeted sweep
+that keeps s >= s_bar, or refutes it for exactly the obligations it named when it was written."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+
+from ebca.cli import main
+
+
+def failing(report: dict) -> set[str]:
+    """The safety obligations a check report did not prove (liveness and the sweep's separation aside)."""
+    return {c["obligation"] for c in report["obligations"] if c["verdict"] not in ("proved", "statistical")
+            and c["kind"] != "liveness" and c["obligation"] != "separation"}
+
+
+def assert_holds_with_sweep(spec: Path, budget: int, tmp_path: Path) -> None:
+    js = tmp_path / "r.json"
+    assert main(["check", str(spec), "--budget", str(budget), "--workers", "1", "--json", str(js),
+                 "--out", str(tmp_path / "cx")]) == 0
+    rep = json.loads(js.read_text())
+    s_bar = tomllib.loads(spec.read_text())["safety"]["s_bar_m"]
+    assert rep["sweep"]["violations"] == 0 and rep["sweep"]["min_separation_m"] >= s_bar
+
+
+def assert_refuted_for(spec: Path, obligations: set[str], tmp_path: Path) -> None:
+    js = tmp_path / "r.json"
+    assert main(["check", str(spec), "--no-sweep", "--json", str(js)]) == 1
+    assert failing(json.loads(js.read_text())) == obligations
