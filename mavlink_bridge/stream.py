@@ -13,6 +13,10 @@ sending that point, so the vehicle never flies a stale target. A failing send (t
 socket gone) is counted and the loop goes on; nothing the loop calls can end the thread
 silently: an error it cannot hold on is kept in ``StreamStats.error`` and the mission's
 watch stops on a dead stream.
+Once a second (TIMESYNC_PERIOD_S) it sends a TIMESYNC request (tc1 = 0, ts1 = the link's
+clock as epoch nanoseconds, the stamp its recording writes), as MAVROS/MAVSDK companions do;
+PX4 and ArduPilot answer with tc1 = their clock and ts1 echoed, so a --tlog of the stream
+holds round trips for `ebca estimate` (an unanswered request: a loss).
 The thread asks for SCHED_FIFO (as on a companion computer) and runs without it where
 the OS refuses; the stats say which.
 """
@@ -35,6 +39,7 @@ __all__ = ["SetpointStream", "StreamStats", "sleep_until", "HOLD_AFTER_MISSED"]
 
 HOLD_AFTER_MISSED = 2
 HEARTBEAT_PERIOD_S = 1.0
+TIMESYNC_PERIOD_S = 1.0  # a round-trip probe a second: the estimator's delays, at a negligible load
 DEFAULT_SPIN_S = 0.0012
 REALTIME_PRIORITY = 10  # SCHED_FIFO, low among real-time threads: above every ordinary one
 
@@ -55,6 +60,7 @@ def sleep_until(deadline_s: float, clock: Callable[[], float] = time.monotonic,
 class StreamStats:
     sent_s: list[float] = field(default_factory=list)         # wall time of each setpoint sent
     heartbeat_s: list[float] = field(default_factory=list)    # wall time of each heartbeat sent
+    timesync_s: list[float] = field(default_factory=list)     # wall time of each TIMESYNC request sent
     latency_s: list[float] = field(default_factory=list)      # decision -> after sendto
     decide_s: list[float] = field(default_factory=list)       # sampling the plan + the monitor
     lateness_s: list[float] = field(default_factory=list)     # after sendto minus the tick's deadline
@@ -71,12 +77,14 @@ class StreamStats:
 class SetpointStream(threading.Thread):
     def __init__(self, link, frames: frozenset[int], frame: LocalFrame, rate_hz: float, a_max_mps2: float,
                  *, clock: Callable[[], float] = time.monotonic, say: Callable[[str], None] = print,
-                 spin_s: float = DEFAULT_SPIN_S, realtime: bool = True) -> None:
+                 spin_s: float = DEFAULT_SPIN_S, realtime: bool = True,
+                 timesync_period_s: float | None = TIMESYNC_PERIOD_S) -> None:
         super().__init__(name="setpoint-stream", daemon=True)
         self.link, self.frames, self.frame = link, frames, frame
         self.period_s = 1.0 / rate_hz
         self.a_max = a_max_mps2
         self.clock, self.say, self.spin_s, self.realtime = clock, say, spin_s, realtime
+        self.timesync_period_s = timesync_period_s  # None: no TIMESYNC requests
         self.source: Callable[[float], Sample] | None = None  # wall time -> setpoint (ENU)
         self.planner_current: Callable[[float], bool] | None = None
         self.monitor = None
@@ -189,7 +197,7 @@ class SetpointStream(threading.Thread):
     def _loop(self) -> None:
         self._go_realtime()
         t_start = self.clock()
-        k, next_hb = 0, t_start
+        k, next_hb, next_ts = 0, t_start, t_start
         while not self._halt.is_set():
             k += 1
             deadline = t_start + k * self.period_s
@@ -205,9 +213,19 @@ class SetpointStream(threading.Thread):
                 if self._send(send_heartbeat, self.link.mav):
                     self.stats.heartbeat_s.append(self.clock())
                 next_hb += HEARTBEAT_PERIOD_S
+            if self.timesync_period_s is not None and now >= next_ts:
+                self._timesync()
+                next_ts = max(next_ts + self.timesync_period_s, now)
             if not self.sending.is_set():
                 continue
             self._tick(now, deadline)
+
+    def _timesync(self) -> None:
+        """A TIMESYNC request: ts1 = now as epoch ns on the link's clock (the recording's stamps)."""
+        t = self.clock()
+        ts1_ns = int((t + getattr(self.link, "epoch_offset_s", 0.0)) * 1e9)
+        if self._send(self.link.mav.timesync_send, 0, ts1_ns):
+            self.stats.timesync_s.append(t)
 
     def _tick(self, now: float, deadline: float) -> None:
         t_sample = self.clock()

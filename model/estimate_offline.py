@@ -35,6 +35,11 @@ __all__ = ["estimate_csv", "estimate_file", "read_measurements", "read_tlog", "R
 
 NO_POSITION = "no position to give the distance"
 TIMESYNC_WINDOW_S = 60.0  # a TIMESYNC reply's ts1 within this of its record's stamp: our request's time
+TIMESYNC_REPLY_WAIT_S = 1.0  # a request unanswered by the log's end is lost if sent this long before it
+ONBOARD_COMPUTER = 191  # MAV_COMP_ID_ONBOARD_COMPUTER: a companion (the bridge) logging its side
+POSITION_TYPES = "GLOBAL_POSITION_INT or LOCAL_POSITION_NED"
+TLOG_NEEDS = ("from the vehicle, RADIO_STATUS (SNR) or TIMESYNC replies to the logging side's TIMESYNC "
+              f"requests (round trips); for the distance, {POSITION_TYPES} (else a delay-only model)")
 REQUIRED_COLUMNS = ("t", "distance_m", "rtt_s", "delivered")
 OUT_COLUMNS = ["t", "distance_m", "delivered", "delay_s", "rtt_s", "snr_db", "tau_max_s", "delta_max",
                "snr_low_db", "used", "rejected_reason", "bound_note"]
@@ -145,9 +150,27 @@ def _flat_distance_m(a: tuple[float, float, float], b: tuple[float, float, float
     return math.sqrt(dn * dn + de * de + (b[2] - a[2]) ** 2)
 
 
+def _local(src_id: tuple[int, int]) -> bool:
+    """A packet of the logging side: a ground station (system 255, or 0) or a companion
+    (component 191, MAV_COMP_ID_ONBOARD_COMPUTER, the bridge's: it takes its vehicle's
+    system id). These are sent, not received over the link."""
+    return src_id[0] in (255, 0) or src_id[1] == ONBOARD_COMPUTER
+
+
+def _no_rows_error(src: Path, counts: dict[str, int]) -> SpecError:
+    found = ", ".join(f"{k} x{v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1])) or \
+        "no MAVLink packets"
+    return SpecError(str(src), "(packets)", TLOG_NEEDS, f"message types {found}")
+
+
 def read_tlog(src: Path) -> tuple[list[Row], dict[str, int]]:
-    """Rows from a telemetry log: one per vehicle packet (delivered) or per sequence gap
-    entry (lost), with a round trip where a TIMESYNC response arrived."""
+    """Rows from a telemetry log.
+
+    With RADIO_STATUS (an SNR), one row per vehicle packet (delivered) or per sequence gap
+    entry (lost), with a round trip where a TIMESYNC response arrived. Without it, the rows
+    are the TIMESYNC round trips themselves (the only packets whose delay is measured): a
+    request answered is delivered with its round trip, one unanswered is lost; sequence
+    gaps are then counted in the notes, not rows (they sample another stream)."""
     try:
         from pymavlink import mavutil
     except ImportError:  # pragma: no cover - pymavlink is a dependency
@@ -156,71 +179,114 @@ def read_tlog(src: Path) -> tuple[list[Row], dict[str, int]]:
         conn = mavutil.mavlink_connection(str(src), notimestamps=False, robust_parsing=True)
     except Exception as exc:  # noqa: BLE001 - any failure to open is a bad input file
         raise SpecError(str(src), "(file)", "a MAVLink .tlog", str(exc)) from None
-    rows: list[Row] = []
+    rows: list[Row] = []    # per vehicle packet (with RADIO_STATUS)
+    trips: list[Row] = []   # per TIMESYNC round trip (without)
     notes: dict[str, int] = {}
-    home = pos = None
+    counts: dict[str, int] = {}
+    home = pos = local_pos = None
     snr = None
     last_seq: dict[tuple[int, int], int] = {}
-    pending: dict[int, float] = {}  # TIMESYNC ts1 -> log time of the request
+    pending: dict[int, tuple[float, float | None]] = {}  # TIMESYNC ts1 -> (log time, distance) of the request
     vehicle = None
     t0 = None
+    t = 0.0
+    gaps = 0
+
+    def note(key: str, n: int = 1) -> None:
+        notes[key] = notes.get(key, 0) + n
+
     while True:
         try:
             msg = conn.recv_match(blocking=False)
         except Exception:  # noqa: BLE001 - a corrupt packet: counted, reading goes on
-            notes["corrupt packets"] = notes.get("corrupt packets", 0) + 1
+            note("corrupt packets")
             continue
         if msg is None:
             break
         kind = msg.get_type()
         if kind == "BAD_DATA":
-            notes["corrupt packets"] = notes.get("corrupt packets", 0) + 1
+            note("corrupt packets")
             continue
+        counts[kind] = counts.get(kind, 0) + 1
         t_abs = getattr(msg, "_timestamp", None)
         if t_abs is None:
             continue
         t0 = t_abs if t0 is None else t0
         t = t_abs - t0
         src_id = (msg.get_srcSystem(), msg.get_srcComponent())
+        ours = _local(src_id)
         if kind == "HOME_POSITION":
             home = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1e3)
-        elif kind == "GLOBAL_POSITION_INT" and msg.get_srcSystem() != 255:
+        elif kind == "GLOBAL_POSITION_INT" and not ours:
             pos = (msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1e3)
             home = home or pos
+        elif kind == "LOCAL_POSITION_NED" and not ours and (vehicle is None or src_id == vehicle):
+            local_pos = math.sqrt(msg.x * msg.x + msg.y * msg.y + msg.z * msg.z)
         elif kind == "RADIO_STATUS":
             local = (msg.rssi - msg.noise) / 1.9
             remote = (msg.remrssi - msg.remnoise) / 1.9
             snr = min(local, remote)
-        d = _flat_distance_m(home, pos) if home and pos else None
-        if kind == "TIMESYNC" and msg.tc1 == 0 and src_id[0] in (255, 0):
-            pending[msg.ts1] = t  # the ground station's request, answered with its ts1
+        # the distance: GPS fixes (ground station at HOME_POSITION, else the first fix); where
+        # there are none, LOCAL_POSITION_NED's range from its origin (the ground station
+        # taken at the local frame's origin, as at home)
+        d = _flat_distance_m(home, pos) if home and pos else local_pos
+        if kind == "TIMESYNC" and msg.tc1 == 0 and ours:
+            pending[msg.ts1] = (t, d)  # our request, answered with its ts1
             continue
-        if src_id[0] in (255, 0):
-            continue  # the ground station's own packets are not received over the link
+        if ours:
+            continue  # the logging side's own packets are not received over the link
         vehicle = vehicle or src_id
         if src_id != vehicle:
             continue
         seq = msg.get_seq()
         if src_id in last_seq:
             gap = (seq - last_seq[src_id] - 1) % 256
+            gaps += gap
             for _ in range(gap):
                 rows.append(Row(t, d, False, reject="" if d is not None else NO_POSITION))
         last_seq[src_id] = seq
         sent_ns = msg.ts1 * 1e-9 if kind == "TIMESYNC" and msg.tc1 != 0 else None
-        if kind == "TIMESYNC" and msg.ts1 in pending:
-            rows.append(Row(t, d, True, rtt_s=t - pending.pop(msg.ts1), snr_db=snr,
+        if kind == "TIMESYNC" and msg.tc1 != 0 and msg.ts1 in pending:
+            t_req, d_req = pending.pop(msg.ts1)
+            rows.append(Row(t, d, True, rtt_s=t - t_req, snr_db=snr,
                             reject="" if d is not None else NO_POSITION))
+            trips.append(Row(t_req, d_req, True, rtt_s=t - t_req,
+                             reject="" if d_req is not None else NO_POSITION))
         elif sent_ns is not None and 0.0 <= t_abs - sent_ns < TIMESYNC_WINDOW_S:
             # the request is not in the log (a log of received packets only, as pymavlink's
             # setup_logfile writes): its ts1 is the ground station's send time in ns, the
             # clock that stamped this record
             rows.append(Row(t, d, True, rtt_s=t_abs - sent_ns, snr_db=snr,
                             reject="" if d is not None else NO_POSITION))
+            t_req = max(sent_ns - t0, 0.0)
+            trips.append(Row(t_req, d, True, rtt_s=t_abs - sent_ns,
+                             reject="" if d is not None else NO_POSITION))
         elif kind == "RADIO_STATUS" or snr is not None:
             rows.append(Row(t, d, True, snr_db=snr, reject="" if d is not None else NO_POSITION))
+    for t_req, d_req in pending.values():  # never answered: lost, unless the log ended too soon after
+        if t - t_req >= TIMESYNC_REPLY_WAIT_S:
+            trips.append(Row(t_req, d_req, False, reject="" if d_req is not None else NO_POSITION))
+            note("TIMESYNC requests unanswered (lost)")
+        else:
+            note(f"TIMESYNC requests within {TIMESYNC_REPLY_WAIT_S:g} s of the log's end (not judged)")
+    if snr is None:
+        if trips:
+            rows = sorted(trips, key=lambda r: r.t)
+            note("rows: TIMESYNC round trips (no RADIO_STATUS)", len(rows))
+            if gaps:
+                note("vehicle packets missing by sequence gaps (not rows: no RADIO_STATUS)", gaps)
+        else:
+            rows = []
     if not rows:
-        raise SpecError(str(src), "(packets)", "MAVLink packets of a vehicle (RADIO_STATUS, TIMESYNC, "
-                        "GLOBAL_POSITION_INT)", "none found")
+        raise _no_rows_error(src, counts)
+    if all(r.distance_m is None for r in rows):
+        # no position at all: the distance is unknown, a constant; the estimator's delay-only
+        # model then tracks the quantiles of the delay itself
+        for r in rows:
+            r.distance_m = 0.0
+            r.reject = "" if r.reject == NO_POSITION else r.reject
+        note(f"rows without a distance (no {POSITION_TYPES} in the log): taken as 0 m, delay-only model",
+             len(rows))
     return rows, notes
 
 

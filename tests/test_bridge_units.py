@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import math
 
 import numpy as np
@@ -713,3 +714,33 @@ def test_a_recording_that_ends_early_is_judged_only_where_the_vehicle_was_seen(t
     assert main(["replay-tlog", str(full), "--out", str(tmp_path / "o2"), "--no-plots"]) == 0
     assert "judged over" not in capsys.readouterr().out
     assert json.loads((tmp_path / "o2" / "summary.json").read_text())["horizon_s"] == 1.0
+
+
+def test_a_streams_own_tlog_feeds_estimate(tmp_path, capsys):
+    """`ebca stream --tlog` against the built-in PX4 vehicle, then `ebca estimate` on that
+    recording (h9's walkthrough: it exited 2, "found 'none found'"): the stream's TIMESYNC
+    requests and the vehicle's answers are round trips; the distance is LOCAL_POSITION_NED's."""
+    from ebca.mavlink_bridge.sitl import SitlConfig, SitlVehicle
+
+    from ebca.cli import main
+
+    api = _free_udp_port()
+    v = SitlVehicle(SitlConfig("px4", api_port=api, listen_port=_free_udp_port(), heartbeat_hz=4.0,
+                               dynamics="point_mass")).start()
+    out, tlog = tmp_path / "out", tmp_path / "run.tlog"
+    try:
+        assert main(["stream", "paper-1", "--connect", f"udpin:127.0.0.1:{api}", "--out", str(out),
+                     "--tlog", str(tlog), "--horizon-s", "2", "--no-plots", "--quiet", "--no-realtime"]) == 0
+    finally:
+        v.stop()
+    capsys.readouterr()
+    est = tmp_path / "est.csv"
+    assert main(["estimate", str(tlog), "--out", str(est)]) == 0
+    said = capsys.readouterr().out
+    assert "TIMESYNC round trips" in said and "delay model: distance" in said
+    rows = list(csv.DictReader(est.open()))
+    assert len(rows) >= 4 and all(r["delivered"] == "1" and r["rejected_reason"] == "" for r in rows)
+    assert all(0.0 < float(r["rtt_s"]) < 0.5 for r in rows)  # loopback: milliseconds
+    assert all(r["distance_m"] != "" for r in rows)
+    tau = [float(r["tau_max_s"]) for r in rows]
+    assert math.isfinite(tau[-1]) and tau[-1] > 0.0

@@ -2330,3 +2330,86 @@ def test_warmup_floor_tightens_a_rayleigh_channel_near_its_threshold():
         true = m.delay_s[ok]
         assert np.median(t_on[ok] / true) < 0.9 * np.median(t_off[ok] / true), seed
         assert np.sum(true > t_on[ok]) <= np.sum(true > t_off[ok]) + 1, seed
+
+
+# ----------------------------------------------------- a companion's own .tlog (TIMESYNC round trips)
+
+def _companion_tlog(path, events) -> None:
+    """A .tlog as the bridge writes it: its own packets from (1, 191), the vehicle's from (1, 1),
+    each record an 8-byte big-endian microsecond stamp and one packet; events (t_s, side, name,
+    args) are written in time order."""
+    import struct
+
+    from pymavlink.dialects.v20 import common as mavlink
+
+    mavs = {"bridge": mavlink.MAVLink(None, srcSystem=1, srcComponent=191),
+            "vehicle": mavlink.MAVLink(None, srcSystem=1, srcComponent=1)}
+    log = bytearray()
+    for t_s, side, name, args, skip in sorted(events, key=lambda e: e[0]):
+        mav = mavs[side]
+        mav.seq = (mav.seq + skip) % 256
+        log.extend(struct.pack(">Q", int(1.7e15 + round(t_s * 1e6))))
+        log.extend(getattr(mav, f"{name}_encode")(*args).pack(mav))
+        mav.seq = (mav.seq + 1) % 256
+    path.write_bytes(bytes(log))
+
+
+@settings(max_examples=12, deadline=None)
+@given(trips=st.lists(st.tuples(st.booleans(), st.floats(0.0005, 0.8)), min_size=6, max_size=40),
+       with_position=st.booleans(), gap_every=st.integers(3, 50))
+def test_estimate_from_a_companions_tlog_uses_its_timesync_round_trips(tmp_path_factory, trips, with_position,
+                                                                      gap_every):
+    """No RADIO_STATUS, no GLOBAL_POSITION_INT (the bridge's own recording): the rows are the
+    TIMESYNC round trips, answered (delivered, with the round trip) or not (lost, once the log
+    goes on TIMESYNC_REPLY_WAIT_S after the request); the distance is LOCAL_POSITION_NED's
+    range from its origin, or, with no position at all, a constant (delay-only model, said)."""
+    from ebca.model.estimate_offline import TIMESYNC_REPLY_WAIT_S, estimate_file
+
+    tmp = tmp_path_factory.mktemp("trips")
+    events, period = [], 0.5
+    n = len(trips)
+    for i, (answered, rtt) in enumerate(trips):
+        t = 1.0 + i * period
+        ts1 = int((1.7e9 + t) * 1e9)
+        events.append((t, "bridge", "timesync", (0, ts1), 0))
+        if answered:
+            events.append((t + rtt, "vehicle", "timesync", (123456, ts1), 0))
+    for k in range(int((n * period + 2.0) / 0.1)):  # the vehicle's 10 Hz reports; some lost (gaps)
+        t = 0.95 + 0.1 * k
+        name, args = ("local_position_ned", (k, 3.0 + 0.1 * k, 4.0, -2.0, 0.0, 0.0, 0.0)) if with_position \
+            else ("attitude", (k, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+        events.append((t, "vehicle", name, args, int(k % gap_every == gap_every - 1)))
+    path = tmp / "run.tlog"
+    _companion_tlog(path, events)
+    res = estimate_file(path, None, 0.0, {"data": 2400, "request": 800}, None, 0.999)
+    t_end = max(e[0] for e in events)
+    judged = [(i, a, r) for i, (a, r) in enumerate(trips)
+              if a or t_end - (1.0 + i * period) >= TIMESYNC_REPLY_WAIT_S]
+    assert len(res.rows) == len(judged)
+    assert [r.delivered for r in res.rows] == [a for _, a, _ in judged]
+    assert np.allclose([r.t for r in res.rows], [0.05 + i * period for i, _, _ in judged], atol=2e-6)
+    got = [r.rtt_s for r in res.rows if r.delivered]
+    assert np.allclose(got, [rtt for _, a, rtt in judged if a], atol=2e-6)
+    assert res.counts["rejected"] == 0 and res.counts["lost"] == sum(not a for _, a, _ in judged)
+    notes = res.counts["notes"]
+    if with_position:  # the last report before each request (k = 5 i: x = 3 + 0.5 i), from the local origin
+        want = [math.sqrt((3.0 + 0.5 * i) ** 2 + 16.0 + 4.0) for i, _, _ in judged]
+        assert np.allclose([r.distance_m for r in res.rows], want, atol=1e-3)
+    else:
+        assert all(r.distance_m == 0.0 for r in res.rows) and any("delay-only" in k for k in notes)
+    skipped = sum(e[4] for e in events)  # gaps in the vehicle's stream: counted, not rows
+    assert notes.get("vehicle packets missing by sequence gaps (not rows: no RADIO_STATUS)", 0) == skipped
+
+
+def test_estimate_on_a_tlog_it_cannot_use_names_what_it_has_and_what_it_needs(tmp_path, capsys):
+    """The bridge's recording before it sent TIMESYNC: exit 2, the message types found listed
+    beside the ones needed (no traceback, no 'none found')."""
+    events = [(0.02 * k, "vehicle", "local_position_ned", (k, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0), 0)
+              for k in range(50)]
+    events += [(0.5 * k, "vehicle", "heartbeat", (2, 12, 0, 0, 3), 0) for k in range(3)]
+    path = tmp_path / "old.tlog"
+    _companion_tlog(path, events)
+    assert main(["estimate", str(path), "--out", str(tmp_path / "o.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "LOCAL_POSITION_NED x50" in err and "HEARTBEAT x3" in err
+    assert "RADIO_STATUS" in err and "TIMESYNC" in err and "none found" not in err
