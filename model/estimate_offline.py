@@ -9,7 +9,9 @@ Sources:
   ts1: the ground station's send time in ns, echoed), the SNR from RADIO_STATUS
   (SiK-style units: (rssi - noise) / 1.9 dB; the worse of the local and remote ends), the
   distance between the ground station (HOME_POSITION, else the first fix) and the vehicle
-  from GLOBAL_POSITION_INT.
+  from GLOBAL_POSITION_INT, else LOCAL_POSITION_NED's range from its origin. Without
+  RADIO_STATUS (a companion's own recording, as `ebca stream --tlog` writes) the rows are
+  the TIMESYNC round trips: answered delivered, unanswered lost.
 
 Each output row is the bound in force *before* that row's message (issued after the
 previous row, at the previous distance plus the look-ahead to this row's time). Rows
