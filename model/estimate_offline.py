@@ -189,6 +189,7 @@ def read_tlog(src: Path) -> tuple[list[Row], dict[str, int]]:
     snr = None
     last_seq: dict[tuple[int, int], int] = {}
     pending: dict[int, tuple[float, float | None]] = {}  # TIMESYNC ts1 -> (log time, distance) of the request
+    answered: set[int] = set()  # the ts1 of requests answered: a second reply is not a second trip
     vehicle = None
     t0 = None
     t = 0.0
@@ -241,6 +242,9 @@ def read_tlog(src: Path) -> tuple[list[Row], dict[str, int]]:
         if src_id != vehicle:
             continue
         seq = msg.get_seq()
+        if last_seq.get(src_id) == seq:  # the same packet twice (a duplicating link): not a gap of 255
+            note("duplicate vehicle packets (same sequence number: skipped)")
+            continue
         if src_id in last_seq:
             gap = (seq - last_seq[src_id] - 1) % 256
             gaps += gap
@@ -248,7 +252,10 @@ def read_tlog(src: Path) -> tuple[list[Row], dict[str, int]]:
                 rows.append(Row(t, d, False, reject="" if d is not None else NO_POSITION))
         last_seq[src_id] = seq
         sent_ns = msg.ts1 * 1e-9 if kind == "TIMESYNC" and msg.tc1 != 0 else None
-        if kind == "TIMESYNC" and msg.tc1 != 0 and msg.ts1 in pending:
+        if sent_ns is not None and msg.ts1 in answered:
+            note("TIMESYNC replies to a request already answered (skipped)")
+        elif kind == "TIMESYNC" and msg.tc1 != 0 and msg.ts1 in pending:
+            answered.add(msg.ts1)
             t_req, d_req = pending.pop(msg.ts1)
             rows.append(Row(t, d, True, rtt_s=t - t_req, snr_db=snr,
                             reject="" if d is not None else NO_POSITION))
@@ -258,6 +265,7 @@ def read_tlog(src: Path) -> tuple[list[Row], dict[str, int]]:
             # the request is not in the log (a log of received packets only, as pymavlink's
             # setup_logfile writes): its ts1 is the ground station's send time in ns, the
             # clock that stamped this record
+            answered.add(msg.ts1)
             rows.append(Row(t, d, True, rtt_s=t_abs - sent_ns, snr_db=snr,
                             reject="" if d is not None else NO_POSITION))
             t_req = max(sent_ns - t0, 0.0)

@@ -2344,17 +2344,20 @@ def _companion_tlog(path, events) -> None:
     mavs = {"bridge": mavlink.MAVLink(None, srcSystem=1, srcComponent=191),
             "vehicle": mavlink.MAVLink(None, srcSystem=1, srcComponent=1)}
     log = bytearray()
-    for t_s, side, name, args, skip in sorted(events, key=lambda e: e[0]):
+    for t_s, side, name, args, skip, *dup in sorted(events, key=lambda e: e[0]):
         mav = mavs[side]
         mav.seq = (mav.seq + skip) % 256
-        log.extend(struct.pack(">Q", int(1.7e15 + round(t_s * 1e6))))
-        log.extend(getattr(mav, f"{name}_encode")(*args).pack(mav))
+        packet = getattr(mav, f"{name}_encode")(*args).pack(mav)
+        for k in range(2 if dup and dup[0] else 1):  # a duplicating link: the same packet again
+            log.extend(struct.pack(">Q", int(1.7e15 + round(t_s * 1e6) + k)))
+            log.extend(packet)
         mav.seq = (mav.seq + 1) % 256
     path.write_bytes(bytes(log))
 
 
 @settings(max_examples=12, deadline=None)
-@given(trips=st.lists(st.tuples(st.booleans(), st.floats(0.0005, 0.8)), min_size=6, max_size=40),
+@given(trips=st.lists(st.tuples(st.booleans(), st.floats(0.0005, 0.8), st.booleans()), min_size=6,
+                      max_size=40),
        with_position=st.booleans(), gap_every=st.integers(3, 50))
 def test_estimate_from_a_companions_tlog_uses_its_timesync_round_trips(tmp_path_factory, trips, with_position,
                                                                       gap_every):
@@ -2367,12 +2370,12 @@ def test_estimate_from_a_companions_tlog_uses_its_timesync_round_trips(tmp_path_
     tmp = tmp_path_factory.mktemp("trips")
     events, period = [], 0.5
     n = len(trips)
-    for i, (answered, rtt) in enumerate(trips):
+    for i, (answered, rtt, dup) in enumerate(trips):
         t = 1.0 + i * period
         ts1 = int((1.7e9 + t) * 1e9)
         events.append((t, "bridge", "timesync", (0, ts1), 0))
-        if answered:
-            events.append((t + rtt, "vehicle", "timesync", (123456, ts1), 0))
+        if answered:  # (some replies duplicated on the way: one round trip, no gap)
+            events.append((t + rtt, "vehicle", "timesync", (123456, ts1), 0, dup))
     for k in range(int((n * period + 2.0) / 0.1)):  # the vehicle's 10 Hz reports; some lost (gaps)
         t = 0.95 + 0.1 * k
         name, args = ("local_position_ned", (k, 3.0 + 0.1 * k, 4.0, -2.0, 0.0, 0.0, 0.0)) if with_position \
@@ -2382,7 +2385,7 @@ def test_estimate_from_a_companions_tlog_uses_its_timesync_round_trips(tmp_path_
     _companion_tlog(path, events)
     res = estimate_file(path, None, 0.0, {"data": 2400, "request": 800}, None, 0.999)
     t_end = max(e[0] for e in events)
-    judged = [(i, a, r) for i, (a, r) in enumerate(trips)
+    judged = [(i, a, r) for i, (a, r, _) in enumerate(trips)
               if a or t_end - (1.0 + i * period) >= TIMESYNC_REPLY_WAIT_S]
     assert len(res.rows) == len(judged)
     assert [r.delivered for r in res.rows] == [a for _, a, _ in judged]
@@ -2397,6 +2400,8 @@ def test_estimate_from_a_companions_tlog_uses_its_timesync_round_trips(tmp_path_
     else:
         assert all(r.distance_m == 0.0 for r in res.rows) and any("delay-only" in k for k in notes)
     skipped = sum(e[4] for e in events)  # gaps in the vehicle's stream: counted, not rows
+    dups = sum(1 for a, _, dup in trips if a and dup)
+    assert notes.get("duplicate vehicle packets (same sequence number: skipped)", 0) == dups
     assert notes.get("vehicle packets missing by sequence gaps (not rows: no RADIO_STATUS)", 0) == skipped
 
 
