@@ -719,14 +719,16 @@ def test_a_recording_that_ends_early_is_judged_only_where_the_vehicle_was_seen(t
 def test_a_streams_own_tlog_feeds_estimate(tmp_path, capsys):
     """`ebca stream --tlog` against the built-in PX4 vehicle, then `ebca estimate` on that
     recording (h9's walkthrough: it exited 2, "found 'none found'"): the stream's TIMESYNC
-    requests and the vehicle's answers are round trips; the distance is LOCAL_POSITION_NED's."""
+    requests and the vehicle's answers are round trips (its link delays what it sends by
+    20 ms: every round trip at least that); the distance is LOCAL_POSITION_NED's."""
     from ebca.mavlink_bridge.sitl import SitlConfig, SitlVehicle
+    from ebca.mavlink_bridge.transport import Faults
 
     from ebca.cli import main
 
     api = _free_udp_port()
     v = SitlVehicle(SitlConfig("px4", api_port=api, listen_port=_free_udp_port(), heartbeat_hz=4.0,
-                               dynamics="point_mass")).start()
+                               dynamics="point_mass", faults=Faults(delay_s=0.02))).start()
     out, tlog = tmp_path / "out", tmp_path / "run.tlog"
     try:
         assert main(["stream", "paper-1", "--connect", f"udpin:127.0.0.1:{api}", "--out", str(out),
@@ -740,7 +742,7 @@ def test_a_streams_own_tlog_feeds_estimate(tmp_path, capsys):
     assert "TIMESYNC round trips" in said and "delay model: distance" in said
     rows = list(csv.DictReader(est.open()))
     assert len(rows) >= 4 and all(r["delivered"] == "1" and r["rejected_reason"] == "" for r in rows)
-    assert all(0.0 < float(r["rtt_s"]) < 0.5 for r in rows)  # loopback: milliseconds
+    assert all(0.02 <= float(r["rtt_s"]) < 0.5 for r in rows)  # loopback plus the 20 ms
     assert all(r["distance_m"] != "" for r in rows)
     tau = [float(r["tau_max_s"]) for r in rows]
     assert math.isfinite(tau[-1]) and tau[-1] > 0.0
