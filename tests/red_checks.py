@@ -29,3 +29,14 @@ def assert_refuted_for(spec: Path, obligations: set[str], tmp_path: Path) -> Non
     js = tmp_path / "r.json"
     assert main(["check", str(spec), "--no-sweep", "--json", str(js)]) == 1
     assert failing(json.loads(js.read_text())) == obligations
+
+
+def assert_holds_on_obligations(spec: Path, tmp_path: Path) -> None:
+    """`ebca check --no-sweep` holds; with the estimator the separation may rest on its stated
+    confidence ("statistical")."""
+    js = tmp_path / "r.json"
+    assert main(["check", str(spec), "--no-sweep", "--json", str(js)]) == 0
+    rep = json.loads(js.read_text())
+    estimator = "estimator" in tomllib.loads(spec.read_text()).get("network", {})
+    assert rep["holds"] and rep["separation"] in (("proved", "statistical") if estimator else ("proved",))
+    assert not failing(rep)

@@ -27,7 +27,7 @@ from hypothesis import strategies as st
 
 from ebca.cli import main
 
-from .red_checks import assert_holds_with_sweep, assert_refuted_for, failing
+from .red_checks import assert_holds_on_obligations, assert_holds_with_sweep, assert_refuted_for
 from .tomlwrite import dumps
 
 DATA = Path(__file__).resolve().parent / "data" / "red6"
@@ -46,13 +46,7 @@ def test_the_red6_set_is_the_holding_specs_and_at_least_15():
 
 @pytest.mark.parametrize("path", HOLD, ids=[p.stem for p in HOLD])
 def test_a_red6_spec_that_survived_the_attacks_still_holds_on_its_obligations(tmp_path, path):
-    js = tmp_path / "r.json"
-    assert main(["check", str(path), "--no-sweep", "--json", str(js)]) == 0
-    rep = json.loads(js.read_text())
-    # (with the estimator the separation may rest on its stated confidence: "statistical")
-    estimator = "estimator" in tomllib.loads(path.read_text()).get("network", {})
-    assert rep["holds"] and rep["separation"] in (("proved", "statistical") if estimator else ("proved",))
-    assert not failing(rep)
+    assert_holds_on_obligations(path, tmp_path)
 
 
 @pytest.mark.parametrize("name", ["r6-short-path", "r6-event-spacing-0.5"])

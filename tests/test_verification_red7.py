@@ -14,15 +14,13 @@ networks the project was never tuned on, and hostile edits of such a file.
 
 from __future__ import annotations
 
-import json
-import tomllib
 from pathlib import Path
 
 import pytest
 
 from ebca.cli import main
 
-from .red_checks import assert_holds_with_sweep, assert_refuted_for, failing
+from .red_checks import assert_holds_on_obligations, assert_holds_with_sweep, assert_refuted_for
 
 DATA = Path(__file__).resolve().parent / "data" / "red7"
 HOLD = sorted(DATA.glob("*.toml"))
@@ -40,13 +38,7 @@ def test_the_red7_set_is_at_least_12_specs_with_the_refuted_ones():
 
 @pytest.mark.parametrize("path", HOLD, ids=[p.stem for p in HOLD])
 def test_a_red7_spec_that_survived_the_attacks_still_holds_on_its_obligations(tmp_path, path):
-    js = tmp_path / "r.json"
-    assert main(["check", str(path), "--no-sweep", "--json", str(js)]) == 0
-    rep = json.loads(js.read_text())
-    # (with the estimator the separation may rest on its stated confidence: "statistical")
-    estimator = "estimator" in tomllib.loads(path.read_text()).get("network", {})
-    assert rep["holds"] and rep["separation"] in (("proved", "statistical") if estimator else ("proved",))
-    assert not failing(rep)
+    assert_holds_on_obligations(path, tmp_path)
 
 
 # the closest of the attacked specs whose runs are short (the 90-s and the 40-m ones take minutes)
