@@ -1,5 +1,6 @@
-"""What the red-team test files assert of a spec: `ebca check` holds with a small budgeted sweep
-that keeps s >= s_bar, or refutes it for exactly the obligations it named when it was written."""
+"""What the red-team test files assert of a spec (and how they hand-edit one): `ebca check`
+holds with a small budgeted sweep that keeps s >= s_bar, or refutes it for exactly the
+obligations it named when it was written."""
 
 from __future__ import annotations
 
@@ -8,6 +9,18 @@ import tomllib
 from pathlib import Path
 
 from ebca.cli import main
+
+
+def set_key(d: dict, key: str, value) -> None:
+    """Set a dotted key ("network.tau_max_s") in a spec document, creating its tables; None removes it."""
+    *tables, leaf = key.split(".")
+    node = d
+    for k in tables:
+        node = node.setdefault(k, {})
+    if value is None:
+        node.pop(leaf, None)
+    else:
+        node[leaf] = value
 
 
 def failing(report: dict) -> set[str]:

@@ -14,6 +14,7 @@ import pytest
 
 from ebca.cli import main
 
+from .red_checks import set_key
 from .tomlwrite import dumps
 
 
@@ -75,17 +76,6 @@ _CASES = [
 ]
 
 
-def _set(d: dict, key: str, value) -> None:
-    *tables, leaf = key.split(".")
-    node = d
-    for k in tables:
-        node = node.setdefault(k, {})
-    if value is None:
-        node.pop(leaf, None)
-    else:
-        node[leaf] = value
-
-
 # where the field the loader names is not the one made malformed (what it is checked against)
 _NAMED = {("safety.z_min_m", 0.7): "follower.start_m", ("leader.actual", "switch"): "leader.actual.speed_mps"}
 
@@ -93,7 +83,7 @@ _NAMED = {("safety.z_min_m", 0.7): "follower.start_m", ("leader.actual", "switch
 @pytest.mark.parametrize(("name", "key", "value"), _CASES)
 def test_a_malformed_red_team_spec_is_exit_2_naming_file_field_and_form(tmp_path, capsys, name, key, value):
     d = copy.deepcopy(RED5[name])
-    _set(d, key, value)
+    set_key(d, key, value)
     p = tmp_path / "hostile.toml"
     p.write_text(dumps(d), encoding="utf-8")
     assert main(["check", str(p), "--no-sweep"]) == 2

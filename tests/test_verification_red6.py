@@ -27,7 +27,7 @@ from hypothesis import strategies as st
 
 from ebca.cli import main
 
-from .red_checks import assert_holds_on_obligations, assert_holds_with_sweep, assert_refuted_for
+from .red_checks import assert_holds_on_obligations, assert_holds_with_sweep, assert_refuted_for, set_key
 from .tomlwrite import dumps
 
 DATA = Path(__file__).resolve().parent / "data" / "red6"
@@ -106,22 +106,11 @@ _SPECS = [
 ]
 
 
-def _set(d: dict, key: str, value) -> None:
-    *tables, leaf = key.split(".")
-    node = d
-    for k in tables:
-        node = node.setdefault(k, {})
-    if value is None:
-        node.pop(leaf, None)
-    else:
-        node[leaf] = value
-
-
 @pytest.mark.parametrize(("key", "value", "named"), _SPECS,
                          ids=[f"{k}-{i}" for i, (k, _, _) in enumerate(_SPECS)])
 def test_a_malformed_outsider_spec_is_exit_2_naming_file_field_and_form(tmp_path, capsys, key, value, named):
     d = copy.deepcopy(_BASE)
-    _set(d, key, value)
+    set_key(d, key, value)
     p = tmp_path / "hostile.toml"
     p.write_text(dumps(d), encoding="utf-8")
     assert main(["check", str(p), "--no-sweep"]) == 2
