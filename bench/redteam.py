@@ -604,6 +604,23 @@ def red5_specs() -> list[tuple[str, dict]]:
     return out
 
 
+def _steep_rayleigh_estimator() -> dict:
+    """The red6 estimator specs' steep Rayleigh radio (each call a fresh table)."""
+    return {"tau_c_s": 0.02, "tau_max_s": 0.3, "delta_max": 3, "clock": "unsynchronised",
+            "radio": {"tx_power_dbm": 5.0, "path_loss_exponent": 4.5, "rician_k": 0.0,
+                      "bandwidth_hz": 30000.0, "p_good_to_bad": 0.2, "p_bad_to_good": 0.3, "jitter_s": 0.03,
+                      "seed": 47},
+            "estimator": {"confidence": 0.9, "lookahead_s": 0.3}}
+
+
+def _bursty_nack_estimator() -> dict:
+    """The red6 estimator specs' bursty radio with NACK recovery (each call a fresh table)."""
+    return {"tau_c_s": 0.02, "tau_max_s": 0.3, "delta_max": 2, "recovery": "nack",
+            "radio": {"tx_power_dbm": -15.0, "bandwidth_hz": 15000.0, "p_good_to_bad": 0.3,
+                      "p_bad_to_good": 0.5, "snr_min_db": 8.0, "seed": 53},
+            "estimator": {"confidence": 0.999, "delta_max_cap": 4}}
+
+
 def red6_specs() -> list[tuple[str, dict]]:
     """Session 10's outsider specs (red team VI, written from spec/README.md's key table alone):
     overtaking through the follower's own lane, a same-direction leader converging at 1-15 degrees,
@@ -651,16 +668,10 @@ def red6_specs() -> list[tuple[str, dict]]:
         "tau_c_s": 0.02, "tau_max_s": 0.25, "delta_max": 6,
         "radio": {"tx_power_dbm": 0.0, "bandwidth_hz": 40000.0, "p_good_to_bad": 0.35,
                   "p_bad_to_good": 0.2, "seed": 43}})))
-    add(("r6-estimator-steep-rayleigh", _cross("r6-estimator-steep-rayleigh", 95.0, e_bar=0.6, network={
-        "tau_c_s": 0.02, "tau_max_s": 0.3, "delta_max": 3, "clock": "unsynchronised",
-        "radio": {"tx_power_dbm": 5.0, "path_loss_exponent": 4.5, "rician_k": 0.0, "bandwidth_hz": 30000.0,
-                  "p_good_to_bad": 0.2, "p_bad_to_good": 0.3, "jitter_s": 0.03, "seed": 47},
-        "estimator": {"confidence": 0.9, "lookahead_s": 0.3}})))
-    add(("r6-estimator-nack-bursty", _cross("r6-estimator-nack-bursty", 130.0, e_bar=0.6, network={
-        "tau_c_s": 0.02, "tau_max_s": 0.3, "delta_max": 2, "recovery": "nack",
-        "radio": {"tx_power_dbm": -15.0, "bandwidth_hz": 15000.0, "p_good_to_bad": 0.3,
-                  "p_bad_to_good": 0.5, "snr_min_db": 8.0, "seed": 53},
-        "estimator": {"confidence": 0.999, "delta_max_cap": 4}})))
+    add(("r6-estimator-steep-rayleigh", _cross("r6-estimator-steep-rayleigh", 95.0, e_bar=0.6,
+                                                network=_steep_rayleigh_estimator())))
+    add(("r6-estimator-nack-bursty", _cross("r6-estimator-nack-bursty", 130.0, e_bar=0.6,
+                                                network=_bursty_nack_estimator())))
     add(("r6-ebar-over-sbar-60", _cross("r6-ebar-over-sbar-60", 90.0, s_bar=0.05, e_bar=3.0,
                                         horizon=12.0, planner__max_offset_m=8.0)))
     add(("r6-ebar-over-sbar-tiny", _base("r6-ebar-over-sbar-tiny", fs=(0, 0, 5), fd=(60, 0, 5),
@@ -713,16 +724,10 @@ def red6_specs() -> list[tuple[str, dict]]:
     add(("r6-steep-climb-no-ground", _base("r6-steep-climb-no-ground", fs=(0, 0, 1), fd=(1.5, 0, 6),
                                            ls=(-2.0, 0.2, 3.5), heading=0.0, lspeed=0.5, horizon=13.0,
                                            safety__z_min_m=-10000.0)))
-    add(("r6-estimator-rayleigh-e08", _cross("r6-estimator-rayleigh-e08", 95.0, e_bar=0.8, network={
-        "tau_c_s": 0.02, "tau_max_s": 0.3, "delta_max": 3, "clock": "unsynchronised",
-        "radio": {"tx_power_dbm": 5.0, "path_loss_exponent": 4.5, "rician_k": 0.0, "bandwidth_hz": 30000.0,
-                  "p_good_to_bad": 0.2, "p_bad_to_good": 0.3, "jitter_s": 0.03, "seed": 47},
-        "estimator": {"confidence": 0.9, "lookahead_s": 0.3}})))
-    add(("r6-estimator-nack-e08", _cross("r6-estimator-nack-e08", 130.0, e_bar=0.8, network={
-        "tau_c_s": 0.02, "tau_max_s": 0.3, "delta_max": 2, "recovery": "nack",
-        "radio": {"tx_power_dbm": -15.0, "bandwidth_hz": 15000.0, "p_good_to_bad": 0.3,
-                  "p_bad_to_good": 0.5, "snr_min_db": 8.0, "seed": 53},
-        "estimator": {"confidence": 0.999, "delta_max_cap": 4}})))
+    add(("r6-estimator-rayleigh-e08", _cross("r6-estimator-rayleigh-e08", 95.0, e_bar=0.8,
+                                                network=_steep_rayleigh_estimator())))
+    add(("r6-estimator-nack-e08", _cross("r6-estimator-nack-e08", 130.0, e_bar=0.8,
+                                                network=_bursty_nack_estimator())))
     add(("r6-converge-8-far", _base("r6-converge-8-far", fs=(0, 0, 1), fd=(9, 0, 1), ls=(-2.0, -2.2, 1),
                                     heading=8.0, lspeed=0.5, e_margin=0.01, horizon=18.0)))
     add(("r6-tau-4s-wide", _base("r6-tau-4s-wide", fs=(0, 0, 1), fd=(6, 0, 1), ls=(3, 9, 1),
