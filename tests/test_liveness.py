@@ -935,6 +935,24 @@ def _interrupted(kind: str, nominal):
     return Plan(Blend(nominal, bump, 0.5, 1.0), "evasive", bump.end_s, 2.0, (0.0, 0.8, 0.0), 1.0, True)
 
 
+def _escape_from_interrupted(kind: str, cruise_mps: float, t_esc_s: float, angle: float):
+    """An e2 at t_esc_s on a 6-m nominal (or a detour on it): full-speed escape along angle, the
+    leader far away. Returns (nominal, limits, the limits at full evasive acceleration, interrupted
+    plan, escape, its ramp time s, leader)."""
+    from ebca.model.trajectory import SMOOTHSTEP_MAX_D1, Flee
+
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([6.0, 0.0, 1.0]), cruise_mps, 2.0)
+    lim = replace(_limits(a_max_mps2=12.0), clearance_least_m=1.0)
+    full = replace(lim, a_evasive_mps2=lim.a_max_mps2)
+    before = _interrupted(kind, nominal)
+    p0, v0 = before.trajectory.position(t_esc_s), before.trajectory.velocity(t_esc_s)
+    d = np.array([np.sin(angle), np.cos(angle), 0.0])
+    ramp = float(np.linalg.norm(lim.v_max_mps * d - v0)) * SMOOTHSTEP_MAX_D1 / 12.0
+    flee = Flee(p0, v0, lim.v_max_mps * d, t_esc_s, ramp)
+    far = Polyline(np.array([[30.0, 30.0, 1.0], [31.0, 30.0, 1.0]]), 0.1)
+    return nominal, lim, full, before, flee, ramp, far
+
+
 @settings(max_examples=5, deadline=None)
 @given(t_esc=st.floats(1.0, 4.0), dur=st.floats(0.0, 0.2), angle=st.floats(0.0, 2 * np.pi),
        kind=st.sampled_from(["nominal", "detour"]))
@@ -948,18 +966,10 @@ def test_a_return_onto_the_interrupted_plan_keeps_the_limits_and_arrives_when_it
     its reported arrival; the chosen return arrives no later than the earliest of them."""
     from ebca.model.planner import _flyable, arrival_s
     from ebca.model.planner_moves import resume_from_escape
-    from ebca.model.trajectory import SMOOTHSTEP_MAX_D1, Blend, Flee
+    from ebca.model.trajectory import Blend
 
-    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([6.0, 0.0, 1.0]), 0.5, 2.0)
-    lim = replace(_limits(a_max_mps2=12.0), clearance_least_m=1.0)
-    full = replace(lim, a_evasive_mps2=lim.a_max_mps2)
-    before = _interrupted(kind, nominal)
-    p0, v0 = before.trajectory.position(t_esc), before.trajectory.velocity(t_esc)
-    d = np.array([np.sin(angle), np.cos(angle), 0.0])
-    ramp = float(np.linalg.norm(lim.v_max_mps * d - v0)) * SMOOTHSTEP_MAX_D1 / 12.0
-    flee = Flee(p0, v0, lim.v_max_mps * d, t_esc, ramp)
+    nominal, lim, full, before, flee, ramp, far = _escape_from_interrupted(kind, 0.5, t_esc, angle)
     t_now = t_esc + ramp + dur  # (within the ramp a hand-over adds to a_F,max: none may be feasible)
-    far = Polyline(np.array([[30.0, 30.0, 1.0], [31.0, 30.0, 1.0]]), 0.1)
     plans = [_flyable(p, full, t_now) for p in resume_from_escape(t_now, flee, before, nominal, far, full)]
     ok = [p for p in plans if p.feasible]
     assert ok  # a short escape, the leader far: the interrupted plan can be met again
@@ -1214,18 +1224,10 @@ def test_an_escape_caught_early_in_its_ramp_returns_with_a_small_shift(t_esc, ag
     from the escape stopped where its ramp ends (C^4)."""
     from ebca.model.planner import _flyable
     from ebca.model.planner_moves import resume_from_escape
-    from ebca.model.trajectory import SMOOTHSTEP_MAX_D1, Blend, Flee
+    from ebca.model.trajectory import Blend, Flee
 
-    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([6.0, 0.0, 1.0]), cruise, 2.0)
-    lim = replace(_limits(a_max_mps2=12.0), clearance_least_m=1.0)
-    full = replace(lim, a_evasive_mps2=lim.a_max_mps2)
-    before = _interrupted(kind, nominal)
-    p0, v0 = before.trajectory.position(t_esc), before.trajectory.velocity(t_esc)
-    d = np.array([np.sin(angle), np.cos(angle), 0.0])
-    ramp = float(np.linalg.norm(lim.v_max_mps * d - v0)) * SMOOTHSTEP_MAX_D1 / 12.0
-    flee = Flee(p0, v0, lim.v_max_mps * d, t_esc, ramp)
+    nominal, lim, full, before, flee, ramp, far = _escape_from_interrupted(kind, cruise, t_esc, angle)
     t_now = t_esc + min(age, 0.5 * ramp)
-    far = Polyline(np.array([[30.0, 30.0, 1.0], [31.0, 30.0, 1.0]]), 0.1)
     plans = [_flyable(p, full, t_now) for p in resume_from_escape(t_now, flee, before, nominal, far, full)]
     ok = [p for p in plans if p.feasible]
     assert ok and min(getattr(p.trajectory.new, "shift_s", 0.0) for p in ok) <= 0.5
