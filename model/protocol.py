@@ -64,6 +64,10 @@ class Factors:
     send_lead: sp.Expr  # eqn (5): t_c,k = t_k - send_lead
     retry: sp.Expr  # 5.3: an unanswered request is sent again after this
     ack_timeout: sp.Expr  # 5.3: unacknowledged data are sent again after this
+    # liveness (not in the paper): the request lead of a return from the escape, one retry
+    # period more than (4)'s, so that one lost request or reply is retried before t_1
+    # (proofs/README 5, "Liveness VIII"); equal to request_lead when retry_room_tau = 0
+    return_lead: sp.Expr = sp.Integer(0)
 
     @classmethod
     def from_parameters(cls, p: dict[str, float]) -> Factors:
@@ -75,21 +79,42 @@ class Factors:
         return cls(request_lead=exact(p["request_lead_tau"]) * tau_max,
                    send_lead=exact(p["send_lead_tau"]) * tau_max,
                    retry=sp.Max(exact(p["retry_timeout_tau"]) * tau_max, dt_min),
+                   return_lead=(exact(p["request_lead_tau"]) + exact(p["retry_room_tau"])) * tau_max,
                    ack_timeout=exact(p["ack_timeout_tau"]) * tau_max)
 
+    @property
+    def roomy(self) -> bool:
+        """Whether returns from the escape get the longer request lead (retry_room_tau > 0)."""
+        return bool(self.return_lead != self.request_lead)
 
-def _leads(fx: Factors | None, actions: tuple[str, ...]) -> tuple[tuple[str, sp.Basic], ...]:
+
+def _leads(fx: Factors | None, actions: tuple[str, ...], lead: sp.Basic | None = None
+           ) -> tuple[tuple[str, sp.Basic], ...]:
     if fx is None or not any(a in SCHEDULING_ACTIONS for a in actions):
         return ()
-    return (("lead_request", fx.request_lead), ("lead_send", fx.send_lead))
+    return (("lead_request", fx.request_lead if lead is None else lead), ("lead_send", fx.send_lead))
 
 
 def _edge(src: str, dst: str, label: str, guard: sp.Basic, trigger: str | None, *,
           fx: Factors | None = None, actions: tuple[str, ...] = (),
-          resets: tuple[tuple[str, sp.Basic], ...] = (), **kw) -> Edge:
-    """An edge; one that schedules events also carries the leads of (4), (5)."""
+          resets: tuple[tuple[str, sp.Basic], ...] = (), lead: sp.Basic | None = None, **kw) -> Edge:
+    """An edge; one that schedules events also carries the leads of (4), (5): its own request
+    lead `lead` if given (a return from the escape: Factors.return_lead), else (4)'s. The
+    schedule action reads the lead of the edge that fires (rules.a_schedule)."""
     return Edge(src, dst, label, guard, trigger, actions=actions,
-                resets=resets + _leads(fx, actions), **kw)
+                resets=resets + _leads(fx, actions, lead), **kw)
+
+
+def _return_split(fx: Factors | None, need: sp.Basic) -> tuple[tuple[sp.Basic, sp.Basic | None], ...]:
+    """The t_free conditions of a return from the escape and the request lead each schedules
+    with: with room for a retry (t_free >= return_lead + dt_min: lead return_lead) and, where the
+    first event is nearer, (4)'s lead (need <= t_free < return_lead + dt_min). Together the
+    same condition t_free >= need as a single return (liveness, proofs/README 5, "Liveness
+    VIII"; one return with (4)'s lead if fx gives no room)."""
+    if fx is None or not fx.roomy:
+        return ((t_free >= need, None),)
+    room = fx.return_lead + dt_min
+    return ((t_free >= room, fx.return_lead), (sp.And(t_free >= need, t_free < room), None))
 
 
 def _follower_locations() -> tuple[Location, ...]:
@@ -172,11 +197,14 @@ def _resume_edges(fx: Factors, need: sp.Basic) -> list[Edge]:
     window = sp.And(t >= t_resume, t <= t_resume_end)
     ok = sp.And(d_now > s_bar + e_bar, t_free >= need, d_best > s_bar + e_bar)
     return [
-        _edge("emergency", "evasive", "e1", sp.And(window, ok), None, fx=fx,
-              actions=("plan_return", "schedule"), priority=1,
+        _edge("emergency", "evasive", "e1",
+              sp.And(window, d_now > s_bar + e_bar, free, d_best > s_bar + e_bar), None, fx=fx,
+              actions=("plan_return", "schedule"), priority=1, lead=lead,
               resets=(("t_e1", t),) + _check_reset(True),
               paper="liveness (not in the paper): time-triggered return, the return's guard (5.3) on "
-                    "the data at hand"),
+                    "the data at hand" + _ROOM_NOTE * (lead is not None))
+        for free, lead in _return_split(fx, need)
+    ] + [
         Edge("emergency", "emergency", "resume_wait", sp.And(window, sp.Not(ok)), None,
              priority=2, resets=(("t_resume", t + dt_resume),),
              paper="liveness (not in the paper): no return yet, try again dt_resume later"),
@@ -232,21 +260,25 @@ def _relax_edges(fx: Factors, acks: bool, take: str) -> list[Edge]:
                  actions=("send_check",), sends=("request",), resets=(("t_check", t + dt_check),),
                  priority=7, paper=f"liveness (not in the paper): ask for fresh data while {flown} "
                                    "(not within (4)'s lead of a scheduled request)"),
-            _edge(src, "evasive", "relax", _relax_guard(need), "?data", fx=fx,
-                  actions=(take, "plan_relax", "schedule") + ack, priority=2,
+        ] + [
+            _edge(src, "evasive", "relax", _relax_guard(free), "?data", fx=fx,
+                  actions=(take, "plan_relax", "schedule") + ack, priority=2, lead=lead,
                   resets=(("t_e1", t), ("t_check", t + dt_check)),
-                  paper=f"liveness (not in the paper): {gone}, a faster certified plan"),
+                  paper=f"liveness (not in the paper): {gone}, a faster certified plan"
+                        + _ROOM_NOTE * (lead is not None))
+            for free, lead in _return_split(fx, need)
         ]
     return edges
 
 
-def _relax_guard(t_free_least: sp.Basic) -> sp.Basic:
+def _relax_guard(free: sp.Basic) -> sp.Basic:
     """A relax's guard: data with no conflict (the e1 and e2 guards fail), a candidate that keeps
-    the relax clearance, arrives dt_gain earlier, leaves t_free_least before its first event, no
-    sooner than dt_replan after the last replanning and dt_relax after the last attempt."""
+    the relax clearance, arrives dt_gain earlier, whose first event satisfies `free` (t_free at
+    least (4)'s lead + dt_min; split by _return_split on the room for a retry), no sooner than
+    dt_replan after the last replanning and dt_relax after the last attempt."""
     no_conflict = sp.Or(changed <= 0, d_plan > s_bar + 2 * e_bar)
     return sp.And(d_now > s_bar + e_bar, no_conflict, _relax_clear(), gain >= dt_gain, t >= t_relax,
-                  t_free >= t_free_least, t >= t_e1 + dt_replan)
+                  free, t >= t_e1 + dt_replan)
 
 
 def _relax_edges_earlier(take: str) -> list[Edge]:
@@ -255,10 +287,13 @@ def _relax_edges_earlier(take: str) -> list[Edge]:
     conflict and a candidate with the full e1 clearance that arrives dt_gain earlier than the
     late plan flown (on a detour or back on the path) install the candidate, as its e1 does
     (no schedule: the earlier method has none; t_free >= spacing as its return asks)."""
-    return [Edge(src, "evasive", "relax", _relax_guard(dt_min), "?data", actions=(take, "plan_relax"),
-                 priority=2, resets=(("t_e1", t),),
+    return [Edge(src, "evasive", "relax", _relax_guard(t_free >= dt_min), "?data",
+                 actions=(take, "plan_relax"), priority=2, resets=(("t_e1", t),),
                  paper="liveness (not in the paper): a late plan, a faster certified plan")
             for src in ("evasive", "nominal")]
+
+
+_ROOM_NOTE = "; liveness (not in the paper): request lead with room for one retry"
 
 
 def _return_edges(proposed: bool, acks: bool = True, fx: Factors | None = None,
@@ -270,10 +305,13 @@ def _return_edges(proposed: bool, acks: bool = True, fx: Factors | None = None,
     poll_resets = (("t_retry", t + retry),) if retry is not None else ()
     return [
         _edge("emergency", "evasive", "e1",
-              sp.And(d_now > s_bar + e_bar, t_free >= need, d_best > s_bar + e_bar), "?data", fx=fx,
-              actions=(take, "plan_return") + sched + ack, priority=1,
+              sp.And(d_now > s_bar + e_bar, free, d_best > s_bar + e_bar), "?data", fx=fx,
+              actions=(take, "plan_return") + sched + ack, priority=1, lead=lead,
               resets=(("t_e1", t),) + _check_reset(proposed),
-              paper="5.3: data after the loss, an evasive plan with a timely next event"),
+              paper="5.3: data after the loss, an evasive plan with a timely next event"
+                    + _ROOM_NOTE * (lead is not None))
+        for free, lead in _return_split(fx if proposed else None, need)
+    ] + [
         Edge("emergency", "emergency", "data",
              sp.Or(d_now <= s_bar + e_bar, t_free < need, d_best <= s_bar + e_bar), "?data",
              actions=(take, "replan_emergency") + ack, priority=2, resets=_resume_arm(proposed),
@@ -419,7 +457,7 @@ def _channel() -> Automaton:
 
 # The knobs `--set NAME=VALUE` may change (each becomes edges, guards or resets).
 METHOD_KNOBS = ("request_lead_tau", "send_lead_tau", "stamp_at_send", "ack_timeout_tau",
-                "retry_timeout_tau", "escape_on_missing_data")
+                "retry_timeout_tau", "escape_on_missing_data", "retry_room_tau")
 
 
 def method_parameters(spec: Spec) -> dict[str, float]:
@@ -440,6 +478,11 @@ def method_parameters(spec: Spec) -> dict[str, float]:
         "ack_timeout_tau": 2.0,  # 5.3: resend after 2 tau_max without ACK
         "retry_timeout_tau": 2.0,  # 5.3: request sent again after 2 tau_max without reply
         "escape_on_missing_data": 1.0 if spec.method == "proposed" else 0.0,
+        # liveness (not in the paper): a return from the escape (or a relax) whose first event
+        # leaves room requests its data this much earlier than (4); 2 = one retry of 5.3's
+        # 2 tau_max. 0 (the default): (4)'s lead on every edge, the automaton as before. Measured
+        # on 1,200 bench cases: e2 -16 %, arrivals unchanged (proofs/README 5, "Liveness VIII")
+        "retry_room_tau": 0.0,
     }
 
 

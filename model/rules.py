@@ -124,10 +124,15 @@ class World:
     # The method's timing factors, read from the automaton's resets (lead_request,
     # lead_send, t_retry - t), compiled once: the single source is the automaton.
     factors: dict[str, tuple[Callable[..., Any], tuple[str, ...]]] = field(default_factory=dict)
-    # The follower's relax guards by source location, compiled once (relax_guards): the
+    # The follower's relax guards by source location (the disjunction of the location's relax
+    # edges, split on the room for a retry), compiled once (relax_guards): the
     # receipt's pre-filter is the guard itself, evaluated with the candidate's signals at their
     # most permissive, so that the automaton stays the single source of its atoms.
     relax_guards: dict[str, tuple[Callable[..., Any], tuple[str, ...]]] = field(default_factory=dict)
+    # The resets of the edge whose actions run now, evaluated (the simulator sets them before the
+    # actions and clears them after): a_schedule takes the request and send leads of the edge
+    # that fires (a return from the escape states a longer one, protocol._return_split).
+    edge_resets: dict[str, float] = field(default_factory=dict)
 
     def factor_s(self, name: str) -> float:
         """A timing factor of the automaton (s), evaluated with the values in force now."""
@@ -218,19 +223,24 @@ _RELAX_CACHE: dict[Any, tuple[Callable[..., Any], tuple[str, ...]]] = {}
 
 
 def relax_guards(network: Network) -> dict[str, tuple[Callable[..., Any], tuple[str, ...]]]:
-    """The follower's relax guards (the ?data edges labelled "relax"), compiled, by source."""
+    """The follower's relax guards (the ?data edges labelled "relax"), compiled, by source: one
+    source's edges (protocol._return_split's pair) as their disjunction."""
     import sympy as sp
 
     from .automaton import sym
     from .protocol import FOLLOWER
 
-    out = {}
+    by_source: dict[str, list[Any]] = {}
     for e in network.automaton(FOLLOWER).edges:
         if e.label == "relax" and e.trigger == "?data":
-            if e.guard not in _RELAX_CACHE:
-                names = tuple(sorted(x.name for x in e.guard.free_symbols))
-                _RELAX_CACHE[e.guard] = (sp.lambdify([sym(n) for n in names], e.guard, modules="math"), names)
-            out[e.source] = _RELAX_CACHE[e.guard]
+            by_source.setdefault(e.source, []).append(e.guard)
+    out = {}
+    for src, guards in by_source.items():
+        g = sp.Or(*guards)
+        if g not in _RELAX_CACHE:
+            names = tuple(sorted(x.name for x in g.free_symbols))
+            _RELAX_CACHE[g] = (sp.lambdify([sym(n) for n in names], g, modules="math"), names)
+        out[src] = _RELAX_CACHE[g]
     return out
 
 
@@ -693,11 +703,15 @@ def a_nack(w: World, t: float) -> None:
 def a_schedule(w: World, t: float) -> None:
     """Predict all future event times (2), (4), (5) and arm the request timer.
 
-    The leads are the automaton's (resets lead_request, lead_send), passed as multiples of
-    tau_max (predict_schedule's form); with tau_max = 0 as seconds over a unit tau."""
+    The leads are the automaton's: the resets lead_request, lead_send of the edge that fires
+    (w.edge_resets; a call outside an edge, e.g. a test's, reads the first scheduling edge's),
+    passed as multiples of tau_max (predict_schedule's form); with tau_max = 0 as seconds over a
+    unit tau."""
     f, spec = w.follower, w.spec
     tau = w.tau_max_s()
-    lead_req, lead_send = w.factor_s("request_lead"), w.factor_s("send_lead")
+    own = w.edge_resets
+    lead_req = own["lead_request"] if "lead_request" in own else w.factor_s("request_lead")
+    lead_send = own["lead_send"] if "lead_send" in own else w.factor_s("send_lead")
     if tau > 0:
         lead_req, lead_send = lead_req / tau, lead_send / tau
     else:
@@ -718,7 +732,8 @@ def a_schedule(w: World, t: float) -> None:
     else:
         w.vars.update(t_k=INF, t_ck=-INF, t_req=INF)
     w.log(t, "schedule", event_times_s=list(sched.event_times_s),
-          send_times_s=list(sched.send_times_s), infeasible=list(sched.infeasible))
+          send_times_s=list(sched.send_times_s), infeasible=list(sched.infeasible),
+          lead_request_s=lead_req * tau)
 
 
 def _next_request_allowed_s(w: World) -> float:

@@ -287,10 +287,12 @@ class Simulator:
         # a receipt's resets read its signals too (the relax back-off reads `tried`)
         vals = self._values(t) if vals is None else vals
         new_vals = {var: _reset_value(expr, vals) for var, expr in e.resets}
+        w.edge_resets = new_vals  # the firing edge's own values (a_schedule reads its leads)
         for name in e.actions:
             if pre_done and name in PRE_GUARD_ACTIONS:
                 continue
             ACTIONS[name](w, t)
+        w.edge_resets = {}
         w.vars.update(new_vals)
         if e.label in ("e1", "e2", "rejoin"):
             w.log(t, e.label, automaton=a.name, source=src, target=e.target, rule=e.paper)

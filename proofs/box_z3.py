@@ -81,10 +81,10 @@ class Formula:
 
 
 # --------------------------------------------------------------------------- formulas
-def _leads(spec, net, var: str) -> list[sp.Basic]:
+def _leads(spec, net, var: str, initial: bool = False) -> list[sp.Basic]:
     from .obligations import _lead_terms
 
-    req, snd = _lead_terms(spec, net)
+    req, snd = _lead_terms(spec, net, initial)
     return [sp.sympify(x) for _, x in (req if var == "lead_request" else snd)]
 
 
@@ -215,7 +215,7 @@ def _timeliness(spec, net) -> Formula | str:
 def _initial_timeliness(spec, net) -> Formula | str:
     real = _worst_delay(spec)
     d0 = exact_real_fraction(math.dist(spec.follower_start_m, spec.leader_start_m))
-    req = _leads(spec, net, "lead_request") if spec.method == "proposed" else []
+    req = _leads(spec, net, "lead_request", initial=True) if spec.method == "proposed" else []
     d1, d2, t1 = sp.symbols("d_request d_reply t_1")
     vl, vf = P("V_L"), P("V_F")
     prem = (vl + vf > 0, d1 >= 0, d2 >= 0, d1 <= real, d2 <= real,

@@ -96,6 +96,8 @@ _ISO = ("tests/test_estimator.py::test_isotonic_upper_envelope_is_above_a_monoto
 _HURRY = ("tests/test_liveness.py::test_the_chosen_plan_is_never_later_than_a_fully_clear_hurry",
           "tests/test_liveness.py::test_a_leader_onto_the_destination_before_the_arrival_is_beaten_there",
           "tests/test_liveness.py::test_every_offered_hurry_keeps_the_full_clearance_up_to_its_own_arrival")
+_ROOM = ("tests/test_liveness.py::test_a_return_requests_with_the_lead_its_edge_states_and_one_loss_is_"
+         "retried_in_time")
 _QUAD_EPS = ("tests/test_quadrotor_sim.py::test_e2_certificate_and_monitor_use_the_computed_bound",)
 INVARIANT_EXAMPLES = "10"  # generated specs per run of test_proposed_method_invariants (default 30)
 _RESUME = ("tests/test_liveness.py::test_a_return_onto_the_interrupted_plan_keeps_the_limits_and_arrives_"
@@ -430,6 +432,24 @@ MUTANTS: tuple[Mutant, ...] = (
            "    return Plan(traj, \"emergency\", np.inf, np.nan, (0.0, 0.0, 0.0), 0.0, True)\n",
            "e2 escape reported certified when no flee direction is (a re-aim is installed uncertified)",
            "safety", tests=_INV),
+    # ---- session 13: a return's (and a relax's) request lead with room for one retry
+    Mutant("return_lead_room_guard", "model/protocol.py",
+           "    return ((t_free >= room, fx.return_lead), (sp.And(t_free >= need, t_free < room), None))\n",
+           "    return ((t_free >= need, fx.return_lead), (sp.And(t_free >= need, t_free < room), None))\n",
+           "a return (or relax) with the longer request lead accepted when its first event leaves only "
+           "(4)'s lead + spacing (t_free < return lead + dt_min: the request would be due in the past)",
+           "timing", tests=_SOUND + (_ROOM,)),
+    Mutant("return_lead_short", "model/protocol.py",
+           'return_lead=(exact(p["request_lead_tau"]) + exact(p["retry_room_tau"])) * tau_max,',
+           'return_lead=(exact(p["request_lead_tau"]) - exact(p["retry_room_tau"])) * tau_max,',
+           "the return lead below (4)'s 2 tau_max (0 tau_max: the data for t_1 cannot arrive in time); "
+           "timeliness reads every scheduling edge's own lead", "timing", tests=_SOUND + (_ROOM,)),
+    Mutant("schedule_ignores_edge_lead", "model/rules.py",
+           '    lead_req = own["lead_request"] if "lead_request" in own else w.factor_s("request_lead")\n',
+           '    lead_req = w.factor_s("request_lead")\n',
+           "rules.a_schedule takes (4)'s lead whatever edge fires: the automaton states a longer lead on "
+           "a return than the simulator uses (the proofs read one lead, the run flies another)",
+           "liveness", tests=(_ROOM,)),
     # ---- declared equivalent (run only without --quick, to confirm)
     Mutant("imminent_e2_flag", "model/events.py",
            "    return d <= s_bar_m + e_bar_m, d\n",

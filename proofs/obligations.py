@@ -28,6 +28,7 @@ from .rules_read import (
     first_enabled,
     follower_and_leader,
     implied,
+    initial_scheduling_edges,
     period_terms,
     reset_terms,
     scheduling_edges,
@@ -326,9 +327,11 @@ def _from_findings(title: str, oid: str, premises: list[str], claim: str, findin
 
 
 # --------------------------------------------------------------------------- O2
-def _lead_terms(spec: Spec, net: Network) -> tuple[list, list]:
+def _lead_terms(spec: Spec, net: Network, initial: bool = False) -> tuple[list, list]:
+    """(edge, lead) of (4) and (5) on every scheduling edge, or (initial) on those that can
+    compute a run's first schedule (rules_read.initial_scheduling_edges)."""
     follower, _ = follower_and_leader(net)
-    edges = scheduling_edges(follower)
+    edges = initial_scheduling_edges(follower) if initial else scheduling_edges(follower)
     return (reset_terms(follower, "lead_request", edges), reset_terms(follower, "lead_send", edges))
 
 
@@ -414,7 +417,7 @@ def initial_timeliness(spec: Spec, net: Network) -> Certificate:
     real = spec.network.tau_max_s if (proposed and spec.network.estimator is not None) \
         else spec.network.worst_delay_s()
     env = spec_env(spec)
-    req, _ = _lead_terms(spec, net) if proposed else ([], [])
+    req, _ = _lead_terms(spec, net, initial=True) if proposed else ([], [])
     lead = max((_value(x, env) for _, x in req), default=0.0)
     d1, d2, t1 = z3.Reals("d_request d_reply t_1")
     s = z3.Solver()

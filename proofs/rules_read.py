@@ -197,3 +197,11 @@ def follower_and_leader(net) -> tuple[Automaton, Automaton]:
 
 def scheduling_edges(follower: Automaton) -> list[Edge]:
     return [e for e in follower.edges if any(a in SCHEDULING_ACTIONS for a in e.actions)]
+
+
+def initial_scheduling_edges(follower: Automaton) -> list[Edge]:
+    """The scheduling edges that can compute the first schedule of a run: those leaving the
+    initial location (the first data are taken there). A later schedule's lead (a return from
+    the escape states a longer one) is bounded by its own guard's t_free (return_plan), not by
+    the initial distance (initial_timeliness)."""
+    return [e for e in scheduling_edges(follower) if e.source == follower.initial]

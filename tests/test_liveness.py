@@ -1241,3 +1241,101 @@ def test_an_escape_caught_early_in_its_ramp_returns_with_a_small_shift(t_esc, ag
     smooth = replace(full, smooth_handovers=True)
     for p in resume_from_escape(t_now, flee, before, nominal, far, smooth):
         assert isinstance(p.trajectory, Blend) and isinstance(p.trajectory.old, Flee)
+
+
+# --- a return's request lead with room for one retry (proofs/README 5, "Liveness VIII") ---
+
+ROOM_FOR_A_RETRY = {"retry_room_tau": 2.0}  # the knob on (off by default: (4)'s lead everywhere)
+
+def _schedules_with_their_edges_lead(run, knobs: dict[str, float]) -> list[tuple[dict, float | None, float]]:
+    """Per schedule logged: (the schedule event, the request lead its edge states, the return
+    lead). A return from the escape (an e1 from `emergency` at that instant) or a relax (a relax
+    plan logged at that instant) states the return lead (4)'s 2 tau_max + one retry period where
+    its candidate's first event leaves room for it (t_free >= return lead + spacing, from the
+    check logged before it), else (4)'s; every other scheduling edge (4)'s. None: t_free on the
+    boundary (either edge may fire)."""
+    from ebca.model.protocol import method_parameters
+
+    spec, ev = run.spec, run.events
+    p = {**method_parameters(spec), **knobs}
+    tau, dt_min = run.world.vars["tau_max"], spec.min_event_spacing_s
+    paper, room = p["request_lead_tau"] * tau, (p["request_lead_tau"] + p["retry_room_tau"]) * tau
+    out = []
+    for i, e in enumerate(ev):
+        if e["kind"] != "schedule":
+            continue
+        t = e["t"]
+        back = [x for x in ev[:i] if x["t"] == t]
+        ret = any(x["kind"] == "e1" and x.get("source") == "emergency" for x in ev[i:] if x["t"] == t)
+        relax = any(x["kind"] == "plan" and x.get("relax") for x in back)
+        checks = [x for x in back if x["kind"] == "check"]
+        expected: float | None = paper
+        if (ret or relax) and checks:
+            t_free = checks[-1]["t_free"]
+            t_free = np.inf if t_free is None else t_free
+            if abs(t_free - (room + dt_min)) < 1e-9:
+                expected = None
+            elif t_free > room + dt_min:
+                expected = room
+        out.append((e, expected, room))
+    return out
+
+
+def _losses_before(run, t0: float, t1: float) -> int:
+    """Requests (not the unretried checks) and data lost among those sent in [t0, t1)."""
+    ev = run.events
+    checks = {x["seq"] for x in ev if x["kind"] == "send" and x.get("purpose") == "check"}
+    return sum(1 for x in ev if x["kind"] == "loss" and t0 <= x["t"] < t1 and x["seq"] not in checks
+               and x["message"] in ("request", "data"))
+
+
+def _check_room_for_a_retry(run, knobs: dict[str, float]) -> tuple[int, int]:
+    """Every schedule uses the request lead its edge states (the first request time t_1 - lead
+    unless that is past), and a schedule with the return lead that stays in force until its first
+    event has the data there unless two or more of its requests and replies were lost (one loss is
+    retried before t_1). Returns (schedules with the return lead, of them first events reached)."""
+    roomy = reached = 0
+    sched = _schedules_with_their_edges_lead(run, knobs)
+    starts = [e["t"] for e, _, _ in sched]
+    for j, (e, lead, room) in enumerate(sched):
+        if lead is None:
+            continue
+        assert e["lead_request_s"] == pytest.approx(lead, abs=1e-12), (e["t"], e["lead_request_s"], lead)
+        if not e["event_times_s"]:
+            continue
+        t1, tc1 = e["event_times_s"][0], e["send_times_s"][0]
+        if 0 not in e["infeasible"]:
+            assert tc1 == pytest.approx(t1 - lead, abs=1e-9)
+        if lead != room:
+            continue
+        roomy += 1
+        nxt = starts[j + 1] if j + 1 < len(starts) else np.inf
+        at_t1 = [x for x in run.events if x["kind"] == "e0" and x["t"] == t1 and x["t_k"] == t1]
+        if nxt <= t1 or not at_t1 or 0 in e["infeasible"]:
+            continue  # replaced before its first event (or reached in a later mode; or no room)
+        reached += 1
+        if not at_t1[0]["data_available"]:
+            assert _losses_before(run, e["t"], t1) >= 2, (e["t"], t1)
+    return roomy, reached
+
+
+@settings(max_examples=8, deadline=None)
+@given(index=st.integers(0, 100_000), policy=st.sampled_from(["plan", "switch"]))
+def test_a_return_requests_with_the_lead_its_edge_states_and_one_loss_is_retried_in_time(index, policy):
+    """Over generated bench cases (lossy channel): every schedule the follower computes uses the
+    request lead of the edge that fired (rules.a_schedule reads the edge's own reset: the return
+    lead 2 tau_max + one retry period on a return from the escape or a relax whose first event
+    leaves room, (4)'s 2 tau_max on every other edge); after one with the return lead a single
+    lost request or reply never leaves the first event without data (its retry comes in time);
+    and the run keeps s >= s_bar (with retry_room_tau = 2; off, every lead is (4)'s)."""
+    from ebca.model.outputs import summarize
+    from ebca.model.simulator import Simulator, network_for
+
+    spec = _bench().case_spec(policy, 13, index)
+    run = Simulator(spec, network=network_for(spec, ROOM_FOR_A_RETRY)).run()
+    _check_room_for_a_retry(run, ROOM_FOR_A_RETRY)
+    s = summarize(run)
+    assert s["collision_free"] and s["min_separation_m"] >= spec.s_bar_m
+    # off (the default), every schedule has (4)'s lead
+    assert all(e["lead_request_s"] == pytest.approx(2 * spec.network.tau_max_s, abs=1e-12)
+               for e in simulate(spec).events if e["kind"] == "schedule")

@@ -432,3 +432,63 @@ def test_the_interrupted_plan_is_the_one_the_running_escape_interrupted(kinds):
         while history[start - 1].kind == "emergency":
             start -= 1
         assert f.interrupted is history[start - 1]
+
+
+def test_the_return_lead_is_read_by_timeliness_and_return_plan():
+    """A return from the escape (and a relax) whose first event leaves room schedules with a
+    longer request lead, (4)'s 2 tau_max + one retry period (protocol._return_split; proofs/README
+    5, "Liveness VIII"). The provers read it from the edges' own resets: timeliness takes every
+    scheduling edge's lead, return_plan asks each edge leaving the escape for t_free >= its own
+    lead + dt_min, initial_timeliness only the leads of the edges leaving `init` (the longer lead
+    is never the first request's). The mutants return_lead_room_guard (the longer lead with only
+    (4)'s room) and return_lead_short (a lead below 2 tau_max) refute them; so do the same edits
+    made on the automaton's edges."""
+    from dataclasses import replace
+
+    import sympy as sp
+    from ebca.model import protocol as P
+    from ebca.model.automaton import Network, sym
+    from ebca.model.spec import load_spec
+    from ebca.proofs.induction import return_plan
+    from ebca.proofs.obligations import initial_timeliness, timeliness, universal_rules
+    from ebca.spec import SCENARIOS
+
+    spec = load_spec(SCENARIOS / "paper-3.toml")
+    room_on = {"retry_room_tau": 2.0}  # (off by default: (4)'s lead everywhere)
+    net = P.build_network(spec, room_on)
+    follower = net.automaton(P.FOLLOWER)
+    tau = sym("tau_max")
+    leads = [(e.source, e.label, dict(e.resets)["lead_request"]) for e in follower.edges
+             if "lead_request" in dict(e.resets)]
+    longer = [(src, label) for src, label, x in leads if x == 4 * tau]
+    assert sorted(longer) == [("emergency", "e1")] * 2 + [("evasive", "relax"), ("nominal", "relax")], leads
+    assert {x for src, _, x in leads if src == "init"} == {2 * tau}
+    assert {x for _, _, x in leads} == {2 * tau, 4 * tau}
+    for ob in (timeliness, initial_timeliness, return_plan, universal_rules):
+        assert ob(spec, net).verdict == "proved", ob.__name__
+    # the paper's lead everywhere with retry_room_tau = 0 (the default): one edge per return
+    flat = P.build_network(spec).automaton(P.FOLLOWER)
+    assert {x for e in flat.edges for v, x in e.resets if v == "lead_request"} == {2 * tau}
+    assert len(follower.edges) - len(flat.edges) == 4  # a receipt's and a timed return, two relaxes
+
+    def edited(edit) -> Network:
+        autos = tuple(replace(a, edges=tuple(edit(e) for e in a.edges)) if a.name == P.FOLLOWER else a
+                      for a in net.automata)
+        return Network(net.method, autos, net.parameters)
+
+    room = 4 * tau + sym("dt_min")
+
+    def no_room(e):  # the longer lead with only (4)'s room before the first event
+        if dict(e.resets).get("lead_request") == 4 * tau:
+            return replace(e, guard=e.guard.xreplace({sym("t_free") >= room:
+                                                      sym("t_free") >= 2 * tau + sym("dt_min")}))
+        return e
+
+    def short(e):  # the longer lead replaced by tau_max
+        return replace(e, resets=tuple((v, tau if x == 4 * tau else x) if v == "lead_request" else (v, x)
+                                       for v, x in e.resets))
+
+    assert return_plan(spec, edited(no_room)).verdict == "refuted"
+    assert timeliness(spec, edited(short)).verdict == "refuted"
+    assert sp.simplify(room - (P.Factors.from_parameters({**P.method_parameters(spec), **room_on}).return_lead
+                               + sym("dt_min"))) == 0
