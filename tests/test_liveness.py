@@ -1320,18 +1320,21 @@ def _check_room_for_a_retry(run, knobs: dict[str, float]) -> tuple[int, int]:
 
 
 @settings(max_examples=8, deadline=None)
-@given(index=st.integers(0, 100_000), policy=st.sampled_from(["plan", "switch"]))
-def test_a_return_requests_with_the_lead_its_edge_states_and_one_loss_is_retried_in_time(index, policy):
-    """Over generated bench cases (lossy channel): every schedule the follower computes uses the
-    request lead of the edge that fired (rules.a_schedule reads the edge's own reset: the return
-    lead 2 tau_max + one retry period on a return from the escape or a relax whose first event
-    leaves room, (4)'s 2 tau_max on every other edge); after one with the return lead a single
-    lost request or reply never leaves the first event without data (its retry comes in time);
-    and the run keeps s >= s_bar (with retry_room_tau = 2; off, every lead is (4)'s)."""
+@given(data=st.data())
+def test_a_return_requests_with_the_lead_its_edge_states_and_one_loss_is_retried_in_time(data):
+    """Over generated admissible cases (tests/strategies: lossy, the bench's distributions; not
+    the bench's module, which a mutant's copy of the sources lacks), with retry_room_tau = 2:
+    every schedule uses the request lead of the edge that fired (rules.a_schedule reads the
+    edge's own reset: 2 tau_max + one retry period on a return from the escape or a relax whose
+    first event leaves room, (4)'s 2 tau_max on every other edge); after one with the longer lead
+    a single lost request or reply never leaves the first event without data (its retry comes in
+    time); the run keeps s >= s_bar. Off (the default) every lead is (4)'s."""
     from ebca.model.outputs import summarize
     from ebca.model.simulator import Simulator, network_for
 
-    spec = _bench().case_spec(policy, 13, index)
+    from .strategies import admissible_specs
+
+    spec = data.draw(admissible_specs())
     run = Simulator(spec, network=network_for(spec, ROOM_FOR_A_RETRY)).run()
     _check_room_for_a_retry(run, ROOM_FOR_A_RETRY)
     s = summarize(run)
