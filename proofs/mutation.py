@@ -98,6 +98,7 @@ _HURRY = ("tests/test_liveness.py::test_the_chosen_plan_is_never_later_than_a_fu
           "tests/test_liveness.py::test_every_offered_hurry_keeps_the_full_clearance_up_to_its_own_arrival")
 _ROOM = ("tests/test_liveness.py::test_a_return_requests_with_the_lead_its_edge_states_and_one_loss_is_"
          "retried_in_time")
+_ROOM_KILL = "test_the_return_lead_is_read_by_timeliness_and_return_plan"  # (in _KILLS)
 _QUAD_EPS = ("tests/test_quadrotor_sim.py::test_e2_certificate_and_monitor_use_the_computed_bound",)
 INVARIANT_EXAMPLES = "10"  # generated specs per run of test_proposed_method_invariants (default 30)
 _RESUME = ("tests/test_liveness.py::test_a_return_onto_the_interrupted_plan_keeps_the_limits_and_arrives_"
@@ -438,12 +439,12 @@ MUTANTS: tuple[Mutant, ...] = (
            "    return ((t_free >= need, fx.return_lead), (sp.And(t_free >= need, t_free < room), None))\n",
            "a return (or relax) with the longer request lead accepted when its first event leaves only "
            "(4)'s lead + spacing (t_free < return lead + dt_min: the request would be due in the past)",
-           "timing", tests=_SOUND + (_ROOM,)),
+           "timing", tests=(_KILLS + _ROOM_KILL, _ROOM)),
     Mutant("return_lead_short", "model/protocol.py",
            'return_lead=(exact(p["request_lead_tau"]) + exact(p["retry_room_tau"])) * tau_max,',
            'return_lead=(exact(p["request_lead_tau"]) - exact(p["retry_room_tau"])) * tau_max,',
            "the return lead below (4)'s 2 tau_max (0 tau_max: the data for t_1 cannot arrive in time); "
-           "timeliness reads every scheduling edge's own lead", "timing", tests=_SOUND + (_ROOM,)),
+           "timeliness reads every scheduling edge's own lead", "timing", tests=(_KILLS + _ROOM_KILL, _ROOM)),
     Mutant("schedule_ignores_edge_lead", "model/rules.py",
            '    lead_req = own["lead_request"] if "lead_request" in own else w.factor_s("request_lead")\n',
            '    lead_req = w.factor_s("request_lead")\n',
