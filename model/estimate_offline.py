@@ -7,11 +7,15 @@ Sources:
   from the header's sequence gaps of the vehicle's stream, round trips from TIMESYNC
   request/response pairs (or, where the log holds received packets only, from the reply's
   ts1: the ground station's send time in ns, echoed), the SNR from RADIO_STATUS
-  (SiK-style units: (rssi - noise) / 1.9 dB; the worse of the local and remote ends), the
-  distance between the ground station (HOME_POSITION, else the first fix) and the vehicle
-  from GLOBAL_POSITION_INT, else LOCAL_POSITION_NED's range from its origin. Without
-  RADIO_STATUS (a companion's own recording, as `ebca stream --tlog` writes) the rows are
-  the TIMESYNC round trips: answered delivered, unanswered lost.
+  (SiK-style units: (rssi - noise) / 1.9 dB; the worse of the local and remote ends). The
+  distance is between the link's two ends: a log holds the vehicle's positions but says where
+  the logging end is only if that end reports its own GLOBAL_POSITION_INT; else it is taken
+  at the vehicle's home (HOME_POSITION), else at the local frame's origin (GPS_GLOBAL_ORIGIN,
+  LOCAL_POSITION_NED's zero), else at the first fix, each an assumption the notes print as a
+  WARNING with its row count (RANGE_FROM). An onboard computer's own log (component 191 on the
+  vehicle's system, as `ebca stream --tlog` writes) measures the link to its own autopilot,
+  whose ends fly together: the distance is 0 m there and the model delay-only, said. Without
+  RADIO_STATUS the rows are the TIMESYNC round trips: answered delivered, unanswered lost.
 
 Each output row is the bound in force *before* that row's message (issued after the
 previous row, at the previous distance plus the look-ahead to this row's time). Rows
@@ -36,6 +40,20 @@ __all__ = ["estimate_csv", "estimate_file", "read_measurements", "read_tlog", "R
            "EstimateResult"]
 
 NO_POSITION = "no position to give the distance"
+# what a .tlog row's distance_m is measured from. A log holds the vehicle's positions, its home
+# (HOME_POSITION) and its local frame's origin (GPS_GLOBAL_ORIGIN, LOCAL_POSITION_NED's zero), but
+# not where the logging end (a ground station's antenna) is unless that end reports itself: every
+# other reference is an assumption, said as a warning. None: no assumption needed.
+RANGE_FROM = {
+    "logger": None,  # the logging side's own GLOBAL_POSITION_INT (a ground station that reports itself)
+    "home": "at the vehicle's home (HOME_POSITION)",
+    "origin": "at the local frame's origin (GPS_GLOBAL_ORIGIN, or LOCAL_POSITION_NED's zero)",
+    "first fix": "at the vehicle's first GPS fix (no HOME_POSITION in the log)",
+}
+COMPANION_RANGE_NOTE = ("WARNING the log is an onboard computer's (component 191, the vehicle's system id): "
+                        "the link measured runs from it to its own autopilot, both ends fly together and "
+                        "the vehicle's positions are not the link's range: distance_m taken as 0 m, "
+                        "delay-only model")
 TIMESYNC_WINDOW_S = 60.0  # a TIMESYNC reply's ts1 within this of its record's stamp: our request's time
 TIMESYNC_REPLY_WAIT_S = 1.0  # a request unanswered by the log's end is lost if sent this long before it
 ONBOARD_COMPUTER = 191  # MAV_COMP_ID_ONBOARD_COMPUTER: a companion (the bridge) logging its side
@@ -56,6 +74,7 @@ class Row:
     snr_db: float | None = None
     delay_s: float | None = None
     reject: str = ""  # a reason: the row is kept in the output, never used
+    distance_from: str = ""  # a .tlog row: the reference its distance_m is taken from (RANGE_FROM)
 
 
 @dataclass
@@ -152,6 +171,25 @@ def _flat_distance_m(a: tuple[float, float, float], b: tuple[float, float, float
     return math.sqrt(dn * dn + de * de + (b[2] - a[2]) ** 2)
 
 
+def _range(logger, home, home_local, origin, first_fix, pos, local) -> tuple[float | None, str]:
+    """The distance between the link's two ends as the log tells it, and its reference (RANGE_FROM):
+    the logging end's own fix, else the vehicle's home, else its local frame's origin, else its first
+    fix (GPS fixes before local positions at each step); (None, "") where no position is known yet."""
+    if logger and pos:
+        return _flat_distance_m(logger, pos), "logger"
+    if home and pos:
+        return _flat_distance_m(home, pos), "home"
+    if home_local and local:
+        return math.dist(home_local, local), "home"
+    if origin and pos:
+        return _flat_distance_m(origin, pos), "origin"
+    if local:
+        return math.sqrt(local[0] ** 2 + local[1] ** 2 + local[2] ** 2), "origin"
+    if first_fix and pos:
+        return _flat_distance_m(first_fix, pos), "first fix"
+    return None, ""
+
+
 def _local(src_id: tuple[int, int]) -> bool:
     """A packet of the logging side: a ground station (system 255, or 0) or a companion
     (component 191, MAV_COMP_ID_ONBOARD_COMPUTER, the bridge's: it takes its vehicle's
@@ -185,10 +223,11 @@ def read_tlog(src: Path) -> tuple[list[Row], dict[str, int]]:
     trips: list[Row] = []   # per TIMESYNC round trip (without)
     notes: dict[str, int] = {}
     counts: dict[str, int] = {}
-    home = pos = local_pos = None
+    home = pos = local = home_local = origin = first_fix = logger_pos = None
+    requesters: set[tuple[int, int]] = set()  # who sent the logging side's TIMESYNC requests
     snr = None
     last_seq: dict[tuple[int, int], int] = {}
-    pending: dict[int, tuple[float, float | None]] = {}  # TIMESYNC ts1 -> (log time, distance) of the request
+    pending: dict[int, tuple[float, float | None, str]] = {}  # TIMESYNC ts1 -> (log time, distance, from)
     answered: set[int] = set()  # the ts1 of requests answered: a second reply is not a second trip
     vehicle = None
     t0 = None
@@ -220,21 +259,22 @@ def read_tlog(src: Path) -> tuple[list[Row], dict[str, int]]:
         ours = _local(src_id)
         if kind == "HOME_POSITION":
             home = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1e3)
-        elif kind == "GLOBAL_POSITION_INT" and not ours:
+            home_local = (msg.x, msg.y, msg.z)
+        elif kind == "GPS_GLOBAL_ORIGIN":
+            origin = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1e3)
+        elif kind == "GLOBAL_POSITION_INT" and ours:
+            logger_pos = (msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1e3)
+        elif kind == "GLOBAL_POSITION_INT" and (vehicle is None or src_id == vehicle):
             pos = (msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1e3)
-            home = home or pos
+            first_fix = first_fix or pos
         elif kind == "LOCAL_POSITION_NED" and not ours and (vehicle is None or src_id == vehicle):
-            local_pos = math.sqrt(msg.x * msg.x + msg.y * msg.y + msg.z * msg.z)
+            local = (msg.x, msg.y, msg.z)
         elif kind == "RADIO_STATUS":
-            local = (msg.rssi - msg.noise) / 1.9
-            remote = (msg.remrssi - msg.remnoise) / 1.9
-            snr = min(local, remote)
-        # the distance: GPS fixes (ground station at HOME_POSITION, else the first fix); where
-        # there are none, LOCAL_POSITION_NED's range from its origin (the ground station
-        # taken at the local frame's origin, as at home)
-        d = _flat_distance_m(home, pos) if home and pos else local_pos
+            snr = min((msg.rssi - msg.noise) / 1.9, (msg.remrssi - msg.remnoise) / 1.9)
+        d, d_from = _range(logger_pos, home, home_local, origin, first_fix, pos, local)
         if kind == "TIMESYNC" and msg.tc1 == 0 and ours:
-            pending[msg.ts1] = (t, d)  # our request, answered with its ts1
+            pending[msg.ts1] = (t, d, d_from)  # our request, answered with its ts1
+            requesters.add(src_id)
             continue
         if ours:
             continue  # the logging side's own packets are not received over the link
@@ -249,33 +289,36 @@ def read_tlog(src: Path) -> tuple[list[Row], dict[str, int]]:
             gap = (seq - last_seq[src_id] - 1) % 256
             gaps += gap
             for _ in range(gap):
-                rows.append(Row(t, d, False, reject="" if d is not None else NO_POSITION))
+                rows.append(Row(t, d, False, reject="" if d is not None else NO_POSITION,
+                                distance_from=d_from))
         last_seq[src_id] = seq
         sent_ns = msg.ts1 * 1e-9 if kind == "TIMESYNC" and msg.tc1 != 0 else None
         if sent_ns is not None and msg.ts1 in answered:
             note("TIMESYNC replies to a request already answered (skipped)")
         elif kind == "TIMESYNC" and msg.tc1 != 0 and msg.ts1 in pending:
             answered.add(msg.ts1)
-            t_req, d_req = pending.pop(msg.ts1)
+            t_req, d_req, f_req = pending.pop(msg.ts1)
             rows.append(Row(t, d, True, rtt_s=t - t_req, snr_db=snr,
-                            reject="" if d is not None else NO_POSITION))
+                            reject="" if d is not None else NO_POSITION, distance_from=d_from))
             trips.append(Row(t_req, d_req, True, rtt_s=t - t_req,
-                             reject="" if d_req is not None else NO_POSITION))
+                             reject="" if d_req is not None else NO_POSITION, distance_from=f_req))
         elif sent_ns is not None and 0.0 <= t_abs - sent_ns < TIMESYNC_WINDOW_S:
             # the request is not in the log (a log of received packets only, as pymavlink's
             # setup_logfile writes): its ts1 is the ground station's send time in ns, the
             # clock that stamped this record
             answered.add(msg.ts1)
             rows.append(Row(t, d, True, rtt_s=t_abs - sent_ns, snr_db=snr,
-                            reject="" if d is not None else NO_POSITION))
+                            reject="" if d is not None else NO_POSITION, distance_from=d_from))
             t_req = max(sent_ns - t0, 0.0)
             trips.append(Row(t_req, d, True, rtt_s=t_abs - sent_ns,
-                             reject="" if d is not None else NO_POSITION))
+                             reject="" if d is not None else NO_POSITION, distance_from=d_from))
         elif kind == "RADIO_STATUS" or snr is not None:
-            rows.append(Row(t, d, True, snr_db=snr, reject="" if d is not None else NO_POSITION))
-    for t_req, d_req in pending.values():  # never answered: lost, unless the log ended too soon after
+            rows.append(Row(t, d, True, snr_db=snr, reject="" if d is not None else NO_POSITION,
+                            distance_from=d_from))
+    for t_req, d_req, f_req in pending.values():  # never answered: lost, unless the log ended too soon after
         if t - t_req >= TIMESYNC_REPLY_WAIT_S:
-            trips.append(Row(t_req, d_req, False, reject="" if d_req is not None else NO_POSITION))
+            trips.append(Row(t_req, d_req, False, reject="" if d_req is not None else NO_POSITION,
+                             distance_from=f_req))
             note("TIMESYNC requests unanswered (lost)")
         else:
             note(f"TIMESYNC requests within {TIMESYNC_REPLY_WAIT_S:g} s of the log's end (not judged)")
@@ -289,6 +332,22 @@ def read_tlog(src: Path) -> tuple[list[Row], dict[str, int]]:
             rows = []
     if not rows:
         raise _no_rows_error(src, counts)
+    if snr is None and requesters and all(c == ONBOARD_COMPUTER and s not in (255, 0) for s, c in requesters):
+        # the rows are the round trips of an onboard computer's requests to its own autopilot (no
+        # RADIO_STATUS: no radio link in the log): the link's two ends fly together, no range to
+        # learn from whatever positions the log holds; the delay-only model on a constant distance
+        for r in rows:
+            r.distance_m, r.distance_from = 0.0, ""
+            r.reject = "" if r.reject == NO_POSITION else r.reject
+        note(COMPANION_RANGE_NOTE, len(rows))
+        return rows, notes
+    for key, where in RANGE_FROM.items():
+        n = sum(1 for r in rows if r.distance_from == key)
+        if n and where is None:
+            note("rows with distance_m from the logging end's own reported position to the vehicle's", n)
+        elif n:
+            note(f"WARNING rows whose distance_m assumes the logging end (the ground station) {where}: "
+                 "the log does not say where it is", n)
     if all(r.distance_m is None for r in rows):
         # no position at all: the distance is unknown, a constant; the estimator's delay-only
         # model then tracks the quantiles of the delay itself
@@ -328,7 +387,7 @@ def estimate_file(src: Path, radio: RadioSpec | None, tau_c_s: float, bits: dict
     w.writerow(OUT_COLUMNS)
     res = EstimateResult("", rows=rows)
     rejected: dict[str, int] = {}
-    used = 0
+    used = delivered = 0
     prev_t: float | None = None
     prev_d: float | None = None
     for r in rows:
@@ -346,10 +405,12 @@ def estimate_file(src: Path, radio: RadioSpec | None, tau_c_s: float, bits: dict
             else:
                 est.lost(r.t, r.distance_m)
                 took = True
-            prev_t, prev_d = r.t, r.distance_m
+            if took:  # a row the estimator rejected is not where the next bound is issued from
+                prev_t, prev_d = r.t, r.distance_m
         if reason:
             rejected[reason] = rejected.get(reason, 0) + 1
         used += int(took)
+        delivered += int(took and r.delivered)
         res.tau_max_s.append(b.tau_max_s)
         res.delta_max.append(b.delta_max)
         w.writerow([_fmt(r.t), _fmt(r.distance_m, 3), int(r.delivered), _fmt(r.delay_s), _fmt(r.rtt_s),
@@ -360,7 +421,8 @@ def estimate_file(src: Path, radio: RadioSpec | None, tau_c_s: float, bits: dict
     res.text = out.getvalue()
     res.counts = {"rows": len(rows), "used": used, "rejected": sum(rejected.values()),
                   "rejected_by": rejected, "notes": notes,
-                  "delivered": sum(1 for r in rows if r.delivered and not r.reject),
+                  # delivered rows used: a rejected one is no delivery (its message may not exist)
+                  "delivered": delivered,
                   "lost": sum(1 for r in rows if not r.delivered and not r.reject),
                   "tau_coverage": cov["tau_coverage"], "delta_coverage": cov["delta_coverage"],
                   "tau_inf_rows": sum(1 for v in res.tau_max_s if math.isinf(v)),

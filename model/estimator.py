@@ -86,6 +86,7 @@ __all__ = ["EstimatorSettings", "NetworkEstimator", "Bounds", "SortedWindow", "K
            "x_of_snr", "run_tail_bound", "correlated_continuation", "const_bound"]
 
 SNR_ABSURD_DB = 200.0
+SNR_GATED = "snr_db implausibly good (outlier gate)"  # a rejection's reason (delivered)
 DELAY_ABSURD_S = 3600.0
 DISTANCE_ABSURD_M = 1e7
 LOSS_BINS = 160  # 1 m .. 10^8 m in 0.05-decade bins
@@ -514,23 +515,25 @@ class NetworkEstimator:
         """A message arrived; False when its measurement was rejected (counted by reason).
 
         delay_s: its one-way delay (a shared clock); rtt_s: the round trip of the request it
-        answers. Either, both or neither may be known."""
+        answers. Either, both or neither may be known. A rejected row (an impossible value, or
+        an SNR the outlier gate finds implausibly good) leaves no trace but its count: it is not
+        a delivery in the loss runs, the loss shares or the burst model (a garbage row inside a
+        loss run must not cut it short), not a delay sample, not scored for coverage; only the
+        fades' lag-1 pairing does not cross it, as across a loss, and the last query's bounds are
+        not paired with a later delay (_track_ratio) (issue 12 items 1, 7)."""
+        reason = self._rejection(t, distance_m, snr_db, delay_s, rtt_s)
+        if reason:
+            self._lag_prev = None
+            self._tau_pending = None  # the last query's bounds get no ratio (_track_ratio) from it
+            return self._reject(reason)
         self._score_delivery(delay_s)
         pending, self._tau_pending = self._tau_pending, None  # the last query's (model, fallback) bounds
         after_loss = self.prev_lost
         self._outcome(False)
-        if not self._see_distance(t, distance_m):
-            return self._reject("distance missing or impossible")
-        if snr_db is not None and (not math.isfinite(snr_db) or abs(snr_db) > SNR_ABSURD_DB):
-            return self._reject("snr_db impossible")
-        for name, v in (("delay_s", delay_s), ("rtt_s", rtt_s)):
-            if v is not None and (not math.isfinite(v) or v < 0 or v > DELAY_ABSURD_S):
-                return self._reject(f"{name} impossible")
-        if snr_db is None and delay_s is None and rtt_s is None:
-            return self._reject("no snr_db, delay_s or rtt_s to learn from")
+        self._see_distance(t, distance_m)
         self._last_fade = None
-        if snr_db is not None and not self._update_snr(t, float(snr_db)):
-            snr_db = None  # an implausibly good SNR: its delay is not placed on the map with it
+        if snr_db is not None:
+            self._update_snr(t, float(snr_db))
         if delay_s is not None:
             self._track_ratio(float(delay_s), pending)
             self._update_delay(float(delay_s), 1, self.bits_max, snr_db)
@@ -544,36 +547,63 @@ class NetworkEstimator:
             self.shadow.see_fade(t, self._last_fade)
         return True
 
-    def _update_snr(self, t: float, snr: float) -> bool:
-        """Filter one SNR; False when it was gated as implausibly good (not used)."""
+    def _rejection(self, t: float, distance_m: float | None, snr_db: float | None,
+                   delay_s: float | None, rtt_s: float | None) -> str:
+        """Why this delivered row is garbage ("" if it is not); reads the state, changes nothing."""
+        if distance_m is None or not math.isfinite(distance_m) or not 0 <= distance_m <= DISTANCE_ABSURD_M:
+            return "distance missing or impossible"
+        if snr_db is not None and (not math.isfinite(snr_db) or abs(snr_db) > SNR_ABSURD_DB):
+            return "snr_db impossible"
+        for name, v in (("delay_s", delay_s), ("rtt_s", rtt_s)):
+            if v is not None and (not math.isfinite(v) or v < 0 or v > DELAY_ABSURD_S):
+                return f"{name} impossible"
+        if snr_db is None and delay_s is None and rtt_s is None:
+            return "no snr_db, delay_s or rtt_s to learn from"
+        if snr_db is not None and self._snr_too_good(t, float(distance_m), float(snr_db)):
+            return SNR_GATED
+        return ""
+
+    def _snr_innovation(self, t: float, d: float, snr: float) -> tuple[float, float, float]:
+        """The SNR's innovation against the line at distance d (predicted to time t without
+        changing the filter), the line's variance there and the gate's variance (in the warm-up at
+        most the prior's, so rows taken before the gate existed cannot widen it: SNR_VAR_CLIP)."""
+        p00, p01, p11 = self.kf.p00, self.kf.p01, self.kf.p11
+        if self.t_last is not None and t > self.t_last:
+            q = self.s.drift_c0_db_per_sqrt_s ** 2 * (t - self.t_last)
+            p00, p11 = p00 + q, p11 + q * 1e-3
+        h1 = -10.0 * math.log10(max(d, 1.0))
+        sd = math.sqrt(max(p00 + 2.0 * h1 * p01 + h1 * h1 * p11, 0.0))  # as Kalman2.mean_sd after predict
+        hph = sd * sd
+        var_gate = self.snr_var if self.snr_var_n >= SNR_GATE_WARM else min(self.snr_var, self.snr_var_prior)
+        return snr - (self.kf.x0 + self.kf.x1 * h1), hph, hph + var_gate
+
+    def _snr_too_good(self, t: float, d: float, snr: float) -> bool:
+        """The outlier gate's optimistic side: an SNR more than outlier_sigma above the line (from
+        the 4th SNR on). Such a row is rejected whole; a fade as far below is real until shown
+        otherwise (_update_snr keeps it)."""
+        if self.samples < 3:
+            return False
+        innov, _, s2 = self._snr_innovation(t, d, snr)
+        return innov > self.s.outlier_sigma * math.sqrt(max(s2, 0.0))
+
+    def _update_snr(self, t: float, snr: float) -> None:
+        """Filter one SNR (delivered() has rejected the implausibly good ones: _snr_too_good)."""
         self.snr_measured = True
+        innov, hph, s2 = self._snr_innovation(t, self.distance_m, snr)  # the same numbers as the gate's
         self._predict_to(t)
         h1 = -10.0 * math.log10(max(self.distance_m, 1.0))
-        mean, sd = self.kf.mean_sd(1.0, h1)
-        innov, hph = snr - mean, sd * sd
-        # the gate's variance: in the warm-up no more than the prior's, so rows taken before the gate
-        # existed cannot widen it (SNR_VAR_CLIP); a wider true spread only gates more too-good rows
-        # then (pessimistic: fades pass in any case)
-        var_gate = self.snr_var if self.snr_var_n >= SNR_GATE_WARM else min(self.snr_var, self.snr_var_prior)
-        s2 = hph + var_gate
         self.snr_seen.add(snr)
         self.snr_seen_d.add(self.distance_m)
         self._floor_cache = None
         self.snr_min_seen = min(self.snr_min_seen, snr)
         gated = abs(innov) > self.s.outlier_sigma * math.sqrt(s2) and self.samples >= 3
         # a persistent change is accepted only in the pessimistic direction (lower SNR)
-        if gated and (innov > 0 or self.gated_snr < GATE_RESET):
+        if gated and innov < 0 and self.gated_snr < GATE_RESET:
             self.gated_snr += 1
-            if innov < 0:
-                self.fade.add(innov)  # a deep fade is real until shown otherwise: keep it (conservative)
-                self._last_fade = innov
-                self._last_snr = snr
-                return True
-            # the fade of this message is unknown: the next one's is not paired across it (as
-            # after a loss), or the lag-1 correlation reads rho^2 where garbage rows are many
-            # (delta_max's copula and burst-model terms read it; session 12)
-            self._lag_prev = None
-            return False
+            self.fade.add(innov)  # a deep fade is real until shown otherwise: keep it (conservative)
+            self._last_fade = innov
+            self._last_snr = snr
+            return
         self.gated_snr = 0
         self.fade.add(innov)
         self._see_lag(innov)
@@ -591,7 +621,6 @@ class NetworkEstimator:
             add = min(add, SNR_VAR_CLIP * SNR_VAR_CLIP * self.snr_var)
         self.snr_var = max((1 - w) * self.snr_var + w * max(add, 0.01), 0.01)
         self.kf.update(snr, 1.0, h1, self.snr_var)
-        return True
 
     def _see_lag(self, f: float) -> None:
         if self._lag_prev is not None:

@@ -111,6 +111,8 @@ def _estimator_summary(run: SimulationRun) -> dict[str, Any] | None:
         "tau_coverage": (1.0 - run.world.late_deliveries / delivered) if delivered else None,
         "loss_runs": runs, "delta_coverage": covered / runs if runs else None,
         "estimates": len(est),
+        # measurements the estimator rejected (not deliveries, not delay samples), by reason
+        "rejected_by": dict(run.world.estimator.rejected_by),
     }
 
 

@@ -381,6 +381,7 @@ def test_simulation_uses_the_estimators_bounds():
     delivered = sum(1 for ok, _ in run.world.fates if ok)
     assert block["tau_coverage"] == pytest.approx(1 - s["deliveries_later_than_tau_max"] / delivered)
     assert block["loss_runs"] >= 1 and 0.0 <= block["delta_coverage"] <= 1.0
+    assert block["rejected_by"] == run.world.estimator.rejected_by  # counted by reason (none here)
 
 
 def _constant_delay_run(spec, delay_s, clock):
@@ -2150,8 +2151,9 @@ def _delta_series(truth, m, conf: float, inject: str | None = None, rate: float 
     message, as channel_synth.score), the tau side stubbed (delta_max never reads it); inject:
     from message inject_from on, with chance rate, a delivered message's row is garbage
     ("snr_high": its SNR 60 dB too good; "absurd": a NaN SNR or a distance of 1e9 m, which must
-    be rejected, the message still counted as delivered) or ("snr_high_added") a garbage row is
-    added after it (an extra delivery online: the loss shares fall a little whatever its values)."""
+    be rejected; since session 13 a rejected row is no delivery, so the run around it is read
+    longer than the channel's: pessimistic) or ("snr_high_added") a garbage row is added after it
+    (an extra delivery online where the gate does not reject it)."""
     est = NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=conf),
                            bits_request=truth.bits_request)
     est._tau_bound = lambda *a, **k: 1.0
@@ -2231,8 +2233,8 @@ def test_injected_outlier_rows_never_make_delta_max_optimistic(seed, rate, kind,
     values that must be rejected): delta_max still covers the true loss runs at 0.99 (2.5
     binomial sd over the complete runs) or as well as on the clean rows, and its median over the
     messages where both are finite falls by under 10 % against the clean run's. (Garbage among
-    the first 3 SNRs is the next test's known failure; rows *added* online count as deliveries,
-    whatever their values.)"""
+    the first 3 SNRs is the next test's known failure; rows *added* online count as deliveries
+    unless rejected, since session 13.)"""
     truth = draw_truth(np.random.default_rng(seed), fading=fading)
     m = generate(truth, 2500, seed)
     clean, cov0, _ = _delta_series(truth, m, 0.99)
@@ -2364,8 +2366,12 @@ def test_estimate_from_a_companions_tlog_uses_its_timesync_round_trips(tmp_path_
     """No RADIO_STATUS, no GLOBAL_POSITION_INT (the bridge's own recording): the rows are the
     TIMESYNC round trips, answered (delivered, with the round trip) or not (lost, once the log
     goes on TIMESYNC_REPLY_WAIT_S after the request); the distance is LOCAL_POSITION_NED's
-    range from its origin, or, with no position at all, a constant (delay-only model, said)."""
-    from ebca.model.estimate_offline import TIMESYNC_REPLY_WAIT_S, estimate_file
+    range from its origin, or, with no position at all, a constant (delay-only model, said).
+    Session 13: the log is an onboard computer's (component 191 on the vehicle's system), its
+    round trips run to its own autopilot, whose ends fly together: the vehicle's LOCAL_POSITION_NED
+    is not the link's range (before, its range from the local origin was taken): 0 m, delay-only,
+    said as a WARNING note."""
+    from ebca.model.estimate_offline import COMPANION_RANGE_NOTE, TIMESYNC_REPLY_WAIT_S, estimate_file
 
     tmp = tmp_path_factory.mktemp("trips")
     events, period = [], 0.5
@@ -2394,11 +2400,8 @@ def test_estimate_from_a_companions_tlog_uses_its_timesync_round_trips(tmp_path_
     assert np.allclose(got, [rtt for _, a, rtt in judged if a], atol=2e-6)
     assert res.counts["rejected"] == 0 and res.counts["lost"] == sum(not a for _, a, _ in judged)
     notes = res.counts["notes"]
-    if with_position:  # the last report before each request (k = 5 i: x = 3 + 0.5 i), from the local origin
-        want = [math.sqrt((3.0 + 0.5 * i) ** 2 + 16.0 + 4.0) for i, _, _ in judged]
-        assert np.allclose([r.distance_m for r in res.rows], want, atol=1e-3)
-    else:
-        assert all(r.distance_m == 0.0 for r in res.rows) and any("delay-only" in k for k in notes)
+    assert all(r.distance_m == 0.0 for r in res.rows) and any("delay-only" in k for k in notes)
+    assert notes[COMPANION_RANGE_NOTE] == len(res.rows)  # with or without positions in the log
     skipped = sum(e[4] for e in events)  # gaps in the vehicle's stream: counted, not rows
     dups = sum(1 for a, _, dup in trips if a and dup)
     assert notes.get("duplicate vehicle packets (same sequence number: skipped)", 0) == dups
@@ -2417,3 +2420,182 @@ def test_estimate_on_a_tlog_it_cannot_use_names_what_it_has_and_what_it_needs(tm
     err = capsys.readouterr().err
     assert "LOCAL_POSITION_NED x50" in err and "HEARTBEAT x3" in err
     assert "RADIO_STATUS" in err and "TIMESYNC" in err and "none found" not in err
+
+
+# ------------------------------------- session 13: rejected rows are not deliveries (issue 12 items 1, 7)
+GARBAGE_KINDS = ("snr_nan", "snr_high", "delay_negative", "delay_absurd", "distance", "nothing")
+
+
+def _garbage(est: NetworkEstimator, kind: str, t: float, d: float, delay: float) -> tuple:
+    """A garbage delivered row at (t, d) of the given kind: (args, kwargs) of delivered()."""
+    if kind == "snr_nan":
+        return (t, d, math.nan), {"delay_s": delay}
+    if kind == "snr_high":  # 80 dB above the learned line (under the 200 dB absurd mark): the gate's
+        return (t, d, min(est._line(d)[0] + 80.0, 199.0)), {"delay_s": delay}
+    if kind == "delay_negative":
+        return (t, d, 20.0), {"delay_s": -delay}
+    if kind == "delay_absurd":
+        return (t, d, None), {"rtt_s": 1e5}
+    if kind == "distance":
+        return (t, 1e9, 20.0), {"delay_s": delay}
+    return (t, d, None), {}
+
+
+@settings(max_examples=6, deadline=None)
+@given(seed=st.integers(0, 10_000), rate=st.floats(0.05, 0.4),
+       kinds=st.lists(st.sampled_from(GARBAGE_KINDS), min_size=1, max_size=4, unique=True),
+       fading=st.sampled_from(["lognormal", "rician+shadowing", "rician", "rayleigh"]))
+def test_rejected_rows_inside_loss_runs_leave_runs_and_bounds_unchanged(seed, rate, kinds, fading):
+    """Garbage delivered rows (impossible values, or an SNR the outlier gate finds implausibly good)
+    injected inside and at the end of loss runs, at the lost message's time and distance: they are
+    rejected and counted by reason, and nothing else changes: the completed loss runs, the loss
+    shares, the coverage counts and tau_max, delta_max issued before every real message are those of
+    the clean run (so never optimistic). Before session 13 a rejected row still counted as a
+    delivery (_outcome ran before the checks): it cut the run in progress short, and the runs the
+    delta_max bound is learnt from came out shorter than the channel's."""
+    truth = draw_truth(np.random.default_rng(seed), fading=fading)
+    m = generate(truth, 1500, seed)
+    mk = lambda: NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=0.99),  # noqa: E731
+                                  bits_request=truth.bits_request)
+    clean, dirty = mk(), mk()
+    rng = np.random.default_rng(seed + 7)
+    bc, bd, injected = [], [], {}
+    prev_d, prev_t = float(m.distance_m[0]), float(m.t_s[0])
+    for i in range(len(m)):
+        t, d = float(m.t_s[i]), float(m.distance_m[i])
+        for est, out in ((clean, bc), (dirty, bd)):
+            b = est.bounds(prev_d, lookahead_s=max(t - prev_t, 0.0))
+            out.append((b.tau_max_s, b.delta_max))
+        if m.delivered[i]:
+            for est in (clean, dirty):
+                assert est.delivered(t, d, float(m.snr_db[i]), delay_s=float(m.delay_s[i]))
+        else:
+            clean.lost(t, d)
+            dirty.lost(t, d)
+            if i >= 200 and rng.random() < rate:
+                kind = kinds[int(rng.integers(len(kinds)))]
+                args, kw = _garbage(dirty, kind, t, d, 0.05)
+                assert not dirty.delivered(*args, **kw), kind
+                injected[kind] = injected.get(kind, 0) + 1
+        prev_d, prev_t = d, t
+    assert bd == bc
+    assert dirty.runs.sorted == clean.runs.sorted and list(dirty.runs.fifo) == list(clean.runs.fifo)
+    assert dirty.coverage() == clean.coverage() and dirty.samples == clean.samples
+    assert dirty.bin_total == clean.bin_total and dirty.bin_lost == clean.bin_lost
+    assert dirty.rejected == sum(injected.values()) == sum(dirty.rejected_by.values())
+
+
+def test_a_rejected_row_does_not_end_a_loss_run():
+    """Three losses, a garbage row (a NaN SNR), two losses, a delivery: one run of 5, not 3 and 2;
+    the garbage row is counted by reason and is no sample."""
+    est = NetworkEstimator(None, 0.0, 2400, None)
+    for k in range(5):
+        est.delivered(0.1 * k, 10.0, 20.0, delay_s=0.05)
+    est.lost(0.5, 10.0)
+    est.lost(0.6, 10.0)
+    est.lost(0.7, 10.0)
+    assert not est.delivered(0.8, 10.0, math.nan, delay_s=0.05)
+    est.lost(0.9, 10.0)
+    est.lost(1.0, 10.0)
+    assert est.delivered(1.1, 10.0, 20.0, delay_s=0.05)
+    assert est.runs.sorted == [5.0]
+    assert est.samples == 6 and est.rejected_by == {"snr_db impossible": 1}
+
+
+def test_estimate_cli_counts_a_gated_snr_row_inside_a_loss_run_as_no_delivery(tmp_path, capsys):
+    """`ebca estimate`: a row whose SNR the outlier gate finds implausibly good (150 dB on a link
+    at 20 dB) is reported by reason, not used, not counted as delivered, and the loss run around it
+    is one run of 6 (its delta_max coverage is judged on that run), not two of 3."""
+    rng = np.random.default_rng(3)
+    lines = ["t,distance_m,rtt_s,delivered,snr_db"]
+    t = 0.0
+    for _ in range(60):
+        t += 0.1
+        lines.append(f"{t:.1f},10,{0.1 + 0.01 * rng.random():.4f},1,{20 + rng.normal():.2f}")
+    for k in range(7):
+        t += 0.1
+        lines.append(f"{t:.1f},10,0.1,1,150" if k == 3 else f"{t:.1f},10,,0,")
+    for _ in range(5):
+        t += 0.1
+        lines.append(f"{t:.1f},10,0.1,1,{20 + rng.normal():.2f}")
+    src, out = tmp_path / "m.csv", tmp_path / "o.csv"
+    src.write_text("\n".join(lines) + "\n")
+    assert main(["estimate", str(src), "--out", str(out), "--confidence", "0.99"]) == 0
+    text = capsys.readouterr().out
+    assert "72 rows (65 delivered, 6 lost), 71 used, 1 rejected" in text, text
+    assert "1 snr_db implausibly good (outlier gate)" in text
+    (gated,) = [r for r in out.read_text().splitlines() if ",150.00," in r]
+    assert ",0,snr_db implausibly good (outlier gate)," in gated
+
+
+def _gcs_tlog(path, events) -> None:
+    """A ground station's .tlog: events (t_s, side, message name, args), side "gcs" (system 255)
+    or "vehicle" (system 1, component 1), written in time order."""
+    import struct
+
+    from pymavlink.dialects.v20 import common as mavlink
+
+    mavs = {"gcs": mavlink.MAVLink(None, srcSystem=255, srcComponent=190),
+            "vehicle": mavlink.MAVLink(None, srcSystem=1, srcComponent=1)}
+    log = bytearray()
+    for t_s, side, name, args in sorted(events, key=lambda e: e[0]):
+        mav = mavs[side]
+        log.extend(struct.pack(">Q", int(1.7e15 + round(t_s * 1e6))))
+        log.extend(getattr(mav, f"{name}_encode")(*args).pack(mav))
+        mav.seq = (mav.seq + 1) % 256
+    path.write_bytes(bytes(log))
+
+
+@pytest.mark.parametrize("where", ["logger", "home_gps", "home_local", "origin_gps", "local_only",
+                                   "first_fix"])
+def test_tlog_distance_is_between_the_links_ends_or_its_assumption_is_warned(tmp_path, where):
+    """A ground station's log (RADIO_STATUS rows): the distance is from the ground station's own
+    GLOBAL_POSITION_INT where it reports one (no warning); else from the vehicle's home
+    (HOME_POSITION, by GPS or by its local x y z), its local frame's origin (GPS_GLOBAL_ORIGIN, or
+    LOCAL_POSITION_NED's zero) or its first fix, each counted in a WARNING note naming the
+    assumption. Before session 13 a log with HOME_POSITION and LOCAL_POSITION_NED only took the
+    range from the local origin, silently."""
+    from ebca.model.estimate_offline import RANGE_FROM, estimate_file
+
+    lat0, lon0 = 47.0, 8.0
+    m_per_deg = 6371000.0 * math.pi / 180.0
+    gcs_n, home_n, origin_n = 30.0, 10.0, -5.0  # north of (lat0, lon0), metres
+
+    def geo(north_m):
+        return int((lat0 + north_m / m_per_deg) * 1e7), int(lon0 * 1e7), 400000
+
+    events = []
+    if where == "logger":
+        events.append((0.0, "gcs", "global_position_int", (0, *geo(gcs_n), 0, 0, 0, 0, 0)))
+    if where.startswith("home"):
+        events.append((0.0, "vehicle", "home_position", (*geo(home_n), home_n - origin_n, 0.0, 0.0,
+                                                         [1, 0, 0, 0], 0, 0, 0)))
+    if where == "origin_gps":
+        events.append((0.0, "vehicle", "gps_global_origin", geo(origin_n)))
+    gps = where in ("logger", "home_gps", "origin_gps", "first_fix")
+    for k in range(60):
+        t, north = 0.1 + 0.1 * k, 50.0 + 2.0 * k  # the vehicle's north from (lat0, lon0)
+        if gps:
+            events.append((t, "vehicle", "global_position_int", (k, *geo(north), 0, 0, 0, 0, 0)))
+        else:
+            events.append((t, "vehicle", "local_position_ned", (k, north - origin_n, 0, 0, 0, 0, 0)))
+        events.append((t + 0.01, "vehicle", "radio_status", (180, 170, 90, 40, 40, 0, 0)))
+    path = tmp_path / "gcs.tlog"
+    _gcs_tlog(path, events)
+    res = estimate_file(path, None, 0.0, {"data": 2400, "request": 64}, None, 0.99)
+    ref = {"logger": gcs_n, "home_gps": home_n, "home_local": home_n, "origin_gps": origin_n,
+           "local_only": origin_n, "first_fix": 50.0}[where]
+    rows = [r for r in res.rows if r.delivered]
+    assert len(rows) >= 60
+    got = np.array([r.distance_m for r in rows])  # (a row per vehicle packet: each at the latest fix)
+    want = np.abs(50.0 + 2.0 * np.arange(60) - ref)
+    assert np.all(np.min(np.abs(got[:, None] - want[None, :]), axis=1) < 0.05), where
+    assert abs(got.min() - want.min()) < 0.05 and abs(got.max() - want.max()) < 0.05, where
+    key = {"logger": "logger", "home_gps": "home", "home_local": "home", "origin_gps": "origin",
+           "local_only": "origin", "first_fix": "first fix"}[where]
+    warnings = [k for k in res.counts["notes"] if k.startswith("WARNING")]
+    if RANGE_FROM[key] is None:
+        assert not warnings
+    else:
+        assert len(warnings) == 1 and RANGE_FROM[key] in warnings[0]
+        assert res.counts["notes"][warnings[0]] == len(res.rows)
