@@ -4,6 +4,16 @@ commands with COMMAND_ACK, and a lock so the stream and the handshake can both s
 Only packets from the expected system id (once known) and its autopilot component are
 used; the others are counted as foreign. With signing on, pymavlink rejects unsigned
 and wrongly signed packets before they get here (counted in ``signing_counts``).
+
+TIMESYNC (MAVLink's time synchronisation protocol v2) goes both ways on this link, and
+the two are kept apart by tc1: a TIMESYNC with tc1 == 0 is a *request*; the vehicle's
+(PX4 sends them and filters its clock offset to the companion from the answers) is
+answered at once with tc1 = the link's clock as epoch nanoseconds (the clock of the
+bridge's own requests and of its recording) and ts1 = the request's ts1. A TIMESYNC with
+tc1 != 0 is an *answer*: a round trip only where its ts1 is one of the bridge's own
+pending requests (``timesync_request``); any other answer (to a ground station's request
+seen through a router, or a second answer to the same request) is counted, never taken
+as a round trip, and a request is never taken as an answer.
 """
 
 from __future__ import annotations
@@ -17,7 +27,9 @@ import numpy as np
 
 from .mav import BRIDGE_COMPONENT_ID, connect, mavlink
 
-__all__ = ["Link", "VehicleView", "LinkError"]
+__all__ = ["Link", "VehicleView", "LinkError", "TIMESYNC_PENDING_MAX"]
+
+TIMESYNC_PENDING_MAX = 64  # the bridge's own unanswered requests kept (1 Hz: the last minute or so)
 
 
 class LinkError(RuntimeError):
@@ -63,6 +75,13 @@ class Link:
         self.foreign = 0
         self.received = 0
         self.acks_for_others = 0
+        # TIMESYNC: the vehicle's requests answered (and answers that failed to send), the round
+        # trips of the bridge's own requests (wall time sent, seconds), answers not to them
+        self.timesync_answered = 0
+        self.timesync_answer_errors = 0
+        self.timesync_rtt: list[tuple[float, float]] = []
+        self.timesync_unmatched = 0
+        self._timesync_pending: dict[int, float] = {}  # ts1 (epoch ns) -> wall time sent
         self.recorder = recorder
         self._halt = threading.Event()
         if signing_key is not None:
@@ -129,8 +148,47 @@ class Link:
                 self.acks_for_others += 1
         elif kind == "STATUSTEXT":
             v.statustext.append(msg.text)
+        elif kind == "TIMESYNC":
+            self._timesync_in(msg, now)
         with self.changed:
             self.changed.notify_all()
+
+    def _timesync_in(self, msg, now: float) -> None:
+        """The vehicle's TIMESYNC: a request (tc1 == 0) answered, or an answer matched to ours."""
+        if msg.tc1 == 0:
+            try:
+                self.send(self.mav.timesync_send, self.timesync_now_ns(now), msg.ts1)
+                self.timesync_answered += 1
+            except OSError:
+                self.timesync_answer_errors += 1
+            return
+        with self.lock:
+            sent = self._timesync_pending.pop(msg.ts1, None)
+        if sent is None:
+            self.timesync_unmatched += 1  # not an answer to a request of ours (or answered already)
+        else:
+            self.timesync_rtt.append((sent, now - sent))
+
+    def timesync_now_ns(self, now: float | None = None) -> int:
+        """The link's clock as epoch nanoseconds: TIMESYNC's timestamps and the recording's."""
+        return int(((self.clock() if now is None else now) + self.epoch_offset_s) * 1e9)
+
+    def timesync_request(self) -> float:
+        """Send a TIMESYNC request (tc1 = 0, ts1 = now as epoch ns) and keep it pending until
+        its answer; the wall time it was sent. OSError (the socket gone) as ``send``."""
+        t = self.clock()
+        ts1 = self.timesync_now_ns(t)
+        with self.lock:
+            # registered before it leaves: the answer may come before this thread runs again
+            self._timesync_pending[ts1] = t
+            while len(self._timesync_pending) > TIMESYNC_PENDING_MAX:
+                self._timesync_pending.pop(next(iter(self._timesync_pending)))
+            try:
+                self.mav.timesync_send(0, ts1)
+            except OSError:
+                self._timesync_pending.pop(ts1, None)
+                raise
+        return t
 
     def wait(self, predicate: Callable[[VehicleView], bool], timeout_s: float, what: str) -> None:
         deadline = self.clock() + timeout_s

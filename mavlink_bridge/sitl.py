@@ -5,7 +5,10 @@ It speaks to the bridge exactly where the real autopilot would (PX4: UDP, sends 
 runs the autopilot's mode and command rules (px4.py / ardupilot.py), flies its dynamics
 (dynamics.py: a position-controlled point mass until the quadrotor model lands) and
 publishes HEARTBEAT (1 Hz), LOCAL_POSITION_NED, ATTITUDE, POSITION_TARGET_LOCAL_NED
-(what it tracks), COMMAND_ACK and TIMESYNC answers; optionally on a second UDP link too, as
+(what it tracks), COMMAND_ACK and TIMESYNC answers, and (PX4) its own TIMESYNC requests
+(tc1 = 0, ts1 = its boot time in ns, 1 Hz: the rate is this model's, not measured on
+PX4), whose answers it matches by ts1 for a round trip and a clock offset, as PX4's
+timesync does (an answer it did not ask for is counted, not used); optionally on a second UDP link too, as
 PX4's GCS link (`gcs_port`: a ground station watching while the bridge flies). Faults on its
 (API) link: delay, drop, duplicate, reorder, freeze.
 """
@@ -62,6 +65,8 @@ class SitlConfig:
     # telemetry, commands answered there, no faults; None: no such link
     gcs_port: int | None = None
     gcs_listen_port: int | None = None
+    # its own TIMESYNC requests on every link, this often; None: PX4 1 s, ArduPilot none (0: none)
+    timesync_period_s: float | None = None
 
 
 def make_dynamics(cfg: SitlConfig):
@@ -142,6 +147,13 @@ class SitlVehicle:
         self.last_target = None
         self.companion_heartbeats: list[tuple[float, int, int]] = []
         self.setpoint_times: list[float] = []
+        period = cfg.timesync_period_s
+        self.timesync_period_s = (1.0 if cfg.autopilot == "px4" else 0.0) if period is None else period
+        self._ts_next = self.t0
+        self._ts_pending: dict[int, float] = {}  # ts1 (boot ns) of its requests -> the time sent
+        self.timesync_rtt_s: list[float] = []  # round trips of its requests, answered
+        self.timesync_offset_ns: int | None = None  # the answerer's clock minus this one's (last)
+        self.timesync_unmatched = 0  # answers to no request of its own
 
     # pymavlink writes packed messages through its file object: this vehicle
     def write(self, buf: bytes) -> None:
@@ -208,6 +220,14 @@ class SitlVehicle:
             r.on_set_mode(now, msg.custom_mode, s)
         elif kind == "TIMESYNC" and msg.tc1 == 0:  # a request: PX4 and ArduPilot answer with their clock
             reply.timesync_send(int((now - self.t0) * 1e9), msg.ts1)
+        elif kind == "TIMESYNC":  # an answer: a round trip where it answers one of its own requests
+            sent = self._ts_pending.pop(msg.ts1, None)
+            if sent is None:
+                self.timesync_unmatched += 1
+            else:
+                self.timesync_rtt_s.append(now - sent)
+                # PX4's estimate: the answerer's time at the midpoint of the round trip
+                self.timesync_offset_ns = int(msg.tc1 - (msg.ts1 + (now - self.t0) * 1e9) / 2)
 
     def _set_interval(self, msg_id: int, interval_us: float, rates: dict[str, float]) -> int:
         names = {mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "LOCAL_POSITION_NED",
@@ -233,6 +253,14 @@ class SitlVehicle:
                     continue
                 due[name] = max(due[name] + interval, now - interval)
                 self._emit(out, name, boot_ms)
+        if self.timesync_period_s > 0 and now >= self._ts_next:
+            self._ts_next = max(self._ts_next + self.timesync_period_s, now)
+            ts1 = int((now - self.t0) * 1e9)
+            self._ts_pending[ts1] = now
+            while len(self._ts_pending) > 64:
+                self._ts_pending.pop(next(iter(self._ts_pending)))
+            for out, _, _ in links:
+                out.timesync_send(0, ts1)
 
     def _emit(self, out, name: str, boot_ms: int) -> None:
         """One telemetry message on one link."""

@@ -16,7 +16,8 @@ watch stops on a dead stream.
 Once a second (TIMESYNC_PERIOD_S) it sends a TIMESYNC request (tc1 = 0, ts1 = the link's
 clock as epoch nanoseconds, the stamp its recording writes), as MAVROS/MAVSDK companions do;
 PX4 and ArduPilot answer with tc1 = their clock and ts1 echoed, so a --tlog of the stream
-holds round trips for `ebca estimate` (an unanswered request: a loss).
+holds round trips for `ebca estimate` (an unanswered request: a loss); the link matches the
+answers to its pending requests live (``link.timesync_rtt``) and answers PX4's own requests.
 The thread asks for SCHED_FIFO (as on a companion computer) and runs without it where
 the OS refuses; the stats say which.
 """
@@ -221,8 +222,17 @@ class SetpointStream(threading.Thread):
             self._tick(now, deadline)
 
     def _timesync(self) -> None:
-        """A TIMESYNC request: ts1 = now as epoch ns on the link's clock (the recording's stamps)."""
-        t = self.clock()
+        """A TIMESYNC request: ts1 = now as epoch ns on the link's clock (the recording's stamps);
+        the link keeps it pending and matches its answer (link.py: a request of the vehicle's
+        is answered there, never taken for an answer to ours)."""
+        request = getattr(self.link, "timesync_request", None)
+        if request is not None:
+            try:
+                self.stats.timesync_s.append(request())
+            except OSError:
+                self.stats.send_errors += 1
+            return
+        t = self.clock()  # a link without the pending bookkeeping (a test's stand-in)
         ts1_ns = int((t + getattr(self.link, "epoch_offset_s", 0.0)) * 1e9)
         if self._send(self.link.mav.timesync_send, 0, ts1_ns):
             self.stats.timesync_s.append(t)

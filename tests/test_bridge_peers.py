@@ -718,7 +718,10 @@ def test_builtin_vehicle_answers_timesync_and_honours_message_intervals():
     try:
         assert gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=3) is not None
         gcs.mav.timesync_send(0, 123456789)
-        ts = gcs.recv_match(type="TIMESYNC", blocking=True, timeout=2)
+        ts, t_end = None, time.monotonic() + 2
+        while ts is None and time.monotonic() < t_end:  # (the vehicle's own requests: tc1 = 0)
+            ts = gcs.recv_match(type="TIMESYNC", blocking=True, timeout=0.1)
+            ts = ts if ts is not None and ts.tc1 != 0 else None
         assert ts is not None and ts.ts1 == 123456789 and ts.tc1 > 0
 
         def set_interval(us: float) -> None:
@@ -824,4 +827,95 @@ def test_a_lost_downlink_brakes_then_leaves_px4_to_its_failsafe():
     finally:
         if gcs is not None:
             gcs.destroy()
+        v.stop()
+
+
+# --------------------------------------------------------------------------- TIMESYNC both ways (session 13)
+
+def test_link_answers_a_pymavlink_vehicles_timesync_requests_and_keeps_its_own_round_trips_apart():
+    """A pymavlink peer as the vehicle on loopback UDP. Its request (tc1 = 0) is answered with
+    tc1 = the link's clock as epoch ns and ts1 echoed, from the companion's component; a request
+    whose ts1 equals one of the bridge's own pending requests is answered, not taken for the answer
+    to it; an answer to nobody's request is counted, not a round trip; the answer to the bridge's
+    own request is its round trip."""
+    from ebca.mavlink_bridge.link import Link
+    from ebca.mavlink_bridge.mav import connect
+
+    port = _free_udp_port()
+    link = Link(f"udpin:127.0.0.1:{port}", None)
+    peer = connect(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+
+    def next_timesync(timeout_s: float = 2.0):
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            m = peer.recv_match(type="TIMESYNC", blocking=True, timeout=0.1)
+            if m is not None:
+                return m
+        return None
+
+    try:
+        t_end = time.monotonic() + 3.0
+        while link.view.heartbeat_s is None and time.monotonic() < t_end:
+            peer.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 0)
+            time.sleep(0.05)
+        assert link.view.system_id == 1
+        before_ns = link.timesync_now_ns()
+        peer.mav.timesync_send(0, 4242)
+        ans = next_timesync()
+        assert ans is not None and ans.tc1 != 0 and ans.ts1 == 4242
+        assert ans.get_srcComponent() == 191 and before_ns <= ans.tc1 <= link.timesync_now_ns()
+        assert link.timesync_answered == 1 and not link.timesync_rtt
+        # the bridge's own request; the peer first sends a *request* carrying the same ts1
+        link.timesync_request()
+        req = next_timesync()
+        assert req is not None and req.tc1 == 0
+        peer.mav.timesync_send(0, req.ts1)  # a request, not an answer
+        echoed = next_timesync()
+        assert echoed is not None and echoed.ts1 == req.ts1 and echoed.tc1 != 0
+        assert not link.timesync_rtt and link.timesync_answered == 2
+        peer.mav.timesync_send(777, req.ts1 + 1)  # an answer to a request nobody here sent
+        peer.mav.timesync_send(777, req.ts1)  # the answer to the bridge's request
+        t_end = time.monotonic() + 2.0
+        while not link.timesync_rtt and time.monotonic() < t_end:
+            time.sleep(0.01)
+        assert len(link.timesync_rtt) == 1 and 0.0 <= link.timesync_rtt[0][1] < 2.0
+        peer.mav.timesync_send(777, req.ts1)  # a second answer to it: counted, no second trip
+        t_end = time.monotonic() + 2.0
+        while link.timesync_unmatched < 2 and time.monotonic() < t_end:
+            time.sleep(0.01)
+        assert link.timesync_unmatched == 2 and len(link.timesync_rtt) == 1
+    finally:
+        peer.close()
+        link.close()
+
+
+def test_builtin_px4_vehicles_timesync_requests_are_answered_and_both_round_trips_measured():
+    """The built-in PX4 vehicle sends its own TIMESYNC requests (here every 0.1 s), as PX4 does:
+    the link answers each, the vehicle matches the answers to its requests (a round trip and the
+    clock offset PX4 filters: the bridge's epoch clock minus the vehicle's boot clock), and the
+    bridge's own requests, answered by the vehicle, are its round trips, never confused with them."""
+    from ebca.mavlink_bridge.link import Link
+
+    from tests.test_bridge_sitl import px4_vehicle
+
+    v, url = px4_vehicle(dynamics="point_mass", timesync_period_s=0.1)
+    link = Link(url, 1)
+    try:
+        link.wait(lambda view: view.heartbeat_s is not None, 5.0, "HEARTBEAT")
+        sent = []
+        for _ in range(5):
+            sent.append(link.timesync_request())
+            time.sleep(0.1)
+        t_end = time.monotonic() + 3.0
+        while (len(v.timesync_rtt_s) < 5 or len(link.timesync_rtt) < 5) and time.monotonic() < t_end:
+            time.sleep(0.05)
+        assert link.timesync_answered >= 5 and len(v.timesync_rtt_s) >= 5
+        assert v.timesync_unmatched == 0 and link.timesync_unmatched == 0
+        assert len(link.timesync_rtt) == 5 and [s for s, _ in link.timesync_rtt] == sent
+        assert max(r for _, r in link.timesync_rtt) < 1.0 and max(v.timesync_rtt_s) < 1.0
+        # PX4's offset: the answerer's time at the round trip's midpoint minus its own
+        want_s = v.t0 + link.epoch_offset_s  # epoch = monotonic + offset; boot = monotonic - t0
+        assert abs(v.timesync_offset_ns * 1e-9 - want_s) < 0.5
+    finally:
+        link.close()
         v.stop()
