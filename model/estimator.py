@@ -411,6 +411,7 @@ class NetworkEstimator:
         self.delay_unplaced = 0
         self.t_last: float | None = None
         self.gated_snr = self.gated_delay = 0
+        self._snr_inn = (0.0, 0.0, 0.0)  # the last SNR's (innovation, line variance, gate variance)
         # loss runs: Beta counts of loss->loss (not explained by an outage) and loss->ok
         if radio is not None:
             q0 = 1.0 - radio.p_bad_to_good
@@ -559,8 +560,11 @@ class NetworkEstimator:
                 return f"{name} impossible"
         if snr_db is None and delay_s is None and rtt_s is None:
             return "no snr_db, delay_s or rtt_s to learn from"
-        if snr_db is not None and self._snr_too_good(t, float(distance_m), float(snr_db)):
-            return SNR_GATED
+        if snr_db is not None:
+            # the gate's numbers, kept for _update_snr (the same state: nothing changes in between)
+            self._snr_inn = self._snr_innovation(t, float(distance_m), float(snr_db))
+            if self._snr_too_good(*self._snr_inn):
+                return SNR_GATED
         return ""
 
     def _snr_innovation(self, t: float, d: float, snr: float) -> tuple[float, float, float]:
@@ -577,19 +581,16 @@ class NetworkEstimator:
         var_gate = self.snr_var if self.snr_var_n >= SNR_GATE_WARM else min(self.snr_var, self.snr_var_prior)
         return snr - (self.kf.x0 + self.kf.x1 * h1), hph, hph + var_gate
 
-    def _snr_too_good(self, t: float, d: float, snr: float) -> bool:
-        """The outlier gate's optimistic side: an SNR more than outlier_sigma above the line (from
-        the 4th SNR on). Such a row is rejected whole; a fade as far below is real until shown
-        otherwise (_update_snr keeps it)."""
-        if self.samples < 3:
-            return False
-        innov, _, s2 = self._snr_innovation(t, d, snr)
-        return innov > self.s.outlier_sigma * math.sqrt(max(s2, 0.0))
+    def _snr_too_good(self, innov: float, hph: float, s2: float) -> bool:
+        """The outlier gate's optimistic side (_snr_innovation's numbers): an SNR more than
+        outlier_sigma above the line (from the 4th SNR on). Such a row is rejected whole; a fade
+        as far below is real until shown otherwise (_update_snr keeps it)."""
+        return self.samples >= 3 and innov > self.s.outlier_sigma * math.sqrt(max(s2, 0.0))
 
     def _update_snr(self, t: float, snr: float) -> None:
         """Filter one SNR (delivered() has rejected the implausibly good ones: _snr_too_good)."""
         self.snr_measured = True
-        innov, hph, s2 = self._snr_innovation(t, self.distance_m, snr)  # the same numbers as the gate's
+        innov, hph, s2 = self._snr_inn  # the gate's numbers (_rejection), before the predict
         self._predict_to(t)
         h1 = -10.0 * math.log10(max(self.distance_m, 1.0))
         self.snr_seen.add(snr)
