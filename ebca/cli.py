@@ -1039,7 +1039,10 @@ def cmd_estimate(args: argparse.Namespace) -> int:
               f"data alone; its tau_c_s = {tau_c:g} s, data message = {bits['data']} bits and v_L,max + "
               f"v_F,max = {vrel:g} m/s are used")
     for reason, n in {**c["rejected_by"], **c["notes"]}.items():
-        print(f"  {n} {reason}")
+        if reason.startswith("WARNING "):  # an assumption the result rests on (e.g. where the GCS is)
+            print(f"  warning ({n} rows): {reason[len('WARNING '):]}")
+        else:
+            print(f"  {n} {reason}")
     if c["tau_coverage"] is not None:
         print(f"  coverage of tau_max over measured one-way delays: {c['tau_coverage']:.4f}")
     if c["delta_coverage"] is not None:

@@ -62,7 +62,7 @@ TLOG_NEEDS = ("from the vehicle, RADIO_STATUS (SNR) or TIMESYNC replies to the l
               f"requests (round trips); for the distance, {POSITION_TYPES} (else a delay-only model)")
 REQUIRED_COLUMNS = ("t", "distance_m", "rtt_s", "delivered")
 OUT_COLUMNS = ["t", "distance_m", "delivered", "delay_s", "rtt_s", "snr_db", "tau_max_s", "delta_max",
-               "snr_low_db", "used", "rejected_reason", "bound_note"]
+               "snr_low_db", "used", "rejected_reason", "bound_note", "distance_from"]
 
 
 @dataclass
@@ -416,7 +416,7 @@ def estimate_file(src: Path, radio: RadioSpec | None, tau_c_s: float, bits: dict
         w.writerow([_fmt(r.t), _fmt(r.distance_m, 3), int(r.delivered), _fmt(r.delay_s), _fmt(r.rtt_s),
                     _fmt(r.snr_db, 2), _fmt(b.tau_max_s),
                     "inf" if math.isinf(b.delta_max) else int(b.delta_max),
-                    _fmt(b.snr_low_db, 3), int(took), reason, b.reason])
+                    _fmt(b.snr_low_db, 3), int(took), reason, b.reason, r.distance_from])
     cov = est.coverage()
     res.text = out.getvalue()
     res.counts = {"rows": len(rows), "used": used, "rejected": sum(rejected.values()),

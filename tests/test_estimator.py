@@ -2599,3 +2599,19 @@ def test_tlog_distance_is_between_the_links_ends_or_its_assumption_is_warned(tmp
     else:
         assert len(warnings) == 1 and RANGE_FROM[key] in warnings[0]
         assert res.counts["notes"][warnings[0]] == len(res.rows)
+    assert {line.split(",")[-1] for line in res.text.splitlines()[1:]} == {key}  # column distance_from
+
+
+def test_estimate_cli_prints_the_tlogs_range_assumption_as_a_warning(tmp_path, capsys):
+    """`ebca estimate` on a ground station's log with HOME_POSITION and LOCAL_POSITION_NED: the user
+    sees the assumption (the ground station at the vehicle's home) as a warning line."""
+    events = [(0.0, "vehicle", "home_position", (int(47e7), int(8e7), 400000, 1.0, 2.0, 0.0,
+                                                 [1, 0, 0, 0], 0, 0, 0))]
+    for k in range(40):
+        events.append((0.1 + 0.1 * k, "vehicle", "local_position_ned", (k, 5.0 + k, 2.0, 0, 0, 0, 0)))
+        events.append((0.11 + 0.1 * k, "vehicle", "radio_status", (180, 170, 90, 40, 40, 0, 0)))
+    path = tmp_path / "gcs.tlog"
+    _gcs_tlog(path, events)
+    assert main(["estimate", str(path), "--out", str(tmp_path / "o.csv")]) == 0
+    out = capsys.readouterr().out
+    assert "warning (" in out and "at the vehicle's home (HOME_POSITION)" in out, out
