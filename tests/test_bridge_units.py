@@ -720,7 +720,10 @@ def test_a_streams_own_tlog_feeds_estimate(tmp_path, capsys):
     """`ebca stream --tlog` against the built-in PX4 vehicle, then `ebca estimate` on that
     recording (h9's walkthrough: it exited 2, "found 'none found'"): the stream's TIMESYNC
     requests and the vehicle's answers are round trips (its link delays what it sends by
-    20 ms: every round trip at least that); the distance is LOCAL_POSITION_NED's."""
+    20 ms: every round trip at least that). Session 13: the vehicle's own TIMESYNC requests
+    (PX4's, 1 Hz) are answered by the bridge (in the recording: tc1 != 0 from component 191, ts1
+    the vehicle's) and make no rows; the link measured runs from the onboard computer to its own
+    autopilot, so the distance is 0 m (delay-only), said as a warning, not LOCAL_POSITION_NED's."""
     from ebca.mavlink_bridge.sitl import SitlConfig, SitlVehicle
     from ebca.mavlink_bridge.transport import Faults
 
@@ -740,9 +743,20 @@ def test_a_streams_own_tlog_feeds_estimate(tmp_path, capsys):
     assert main(["estimate", str(tlog), "--out", str(est)]) == 0
     said = capsys.readouterr().out
     assert "TIMESYNC round trips" in said and "delay model: distance" in said
+    assert "warning (" in said and "onboard computer" in said
+    from ebca.mavlink_bridge.mav import mavutil
+
+    log, asked, answers = mavutil.mavlink_connection(str(tlog)), set(), []
+    while (m := log.recv_match(type="TIMESYNC")) is not None:
+        if m.get_srcComponent() == 1 and m.tc1 == 0:
+            asked.add(m.ts1)  # the vehicle's request
+        elif m.get_srcComponent() == 191 and m.tc1 != 0:
+            answers.append(m.ts1)  # the bridge's answer
+    log.close()
+    assert len(asked) >= 1 and answers and set(answers) <= asked
     rows = list(csv.DictReader(est.open()))
     assert len(rows) >= 4 and all(r["delivered"] == "1" and r["rejected_reason"] == "" for r in rows)
     assert all(0.02 <= float(r["rtt_s"]) < 0.5 for r in rows)  # loopback plus the 20 ms
-    assert all(r["distance_m"] != "" for r in rows)
+    assert all(float(r["distance_m"]) == 0.0 for r in rows)
     tau = [float(r["tau_max_s"]) for r in rows]
     assert math.isfinite(tau[-1]) and tau[-1] > 0.0
