@@ -86,6 +86,7 @@ def _estimator_summary(run: SimulationRun) -> dict[str, Any] | None:
     delta_now, runs, covered = deltas[0], 0, 0
     run_len: dict[str, int] = {}
     bound_at: dict[str, float] = {}
+    by_dir: dict[str, list[int]] = {}  # direction -> [complete runs, covered]
     for e in run.events:
         if e["kind"] == "estimate":
             delta_now = e["delta_max"]
@@ -97,7 +98,11 @@ def _estimator_summary(run: SimulationRun) -> dict[str, Any] | None:
                 run_len[k] = run_len.get(k, 0) + 1
             elif run_len.get(k, 0):
                 runs += 1
-                covered += int(run_len[k] <= bound_at[k])
+                ok = int(run_len[k] <= bound_at[k])
+                covered += ok
+                tally = by_dir.setdefault(k, [0, 0])
+                tally[0] += 1
+                tally[1] += ok
                 run_len[k] = 0
     delivered = sum(1 for ok, _ in run.world.fates if ok)
     return {
@@ -107,9 +112,15 @@ def _estimator_summary(run: SimulationRun) -> dict[str, Any] | None:
                                           if not math.isfinite(e.get("tau_max_estimated_s", 0.0))),
         "delta_max_start": _finite_or_none(deltas[0]), "delta_max_min": min(fin_d) if fin_d else None,
         "delta_max_max": max(fin_d) if fin_d else None, "delta_max_final": _finite_or_none(deltas[-1]),
+        # null above is "no finite bound" (an outage predicted), said here, not "not known"
+        "delta_max_final_infinite": not math.isfinite(deltas[-1]),
         "delta_max_infinite_estimates": len(deltas) - len(fin_d),
         "tau_coverage": (1.0 - run.world.late_deliveries / delivered) if delivered else None,
         "loss_runs": runs, "delta_coverage": covered / runs if runs else None,
+        # per direction (LF: the data the estimator learns from, its e0 misses; FL: requests, acks,
+        # checks, which it never sees): runs and coverage
+        "delta_coverage_by_direction": {k: {"loss_runs": n, "delta_coverage": c / n}
+                                        for k, (n, c) in sorted(by_dir.items())},
         "estimates": len(est),
         # measurements the estimator rejected (not deliveries, not delay samples), by reason
         "rejected_by": dict(run.world.estimator.rejected_by),

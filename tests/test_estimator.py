@@ -382,6 +382,11 @@ def test_simulation_uses_the_estimators_bounds():
     assert block["tau_coverage"] == pytest.approx(1 - s["deliveries_later_than_tau_max"] / delivered)
     assert block["loss_runs"] >= 1 and 0.0 <= block["delta_coverage"] <= 1.0
     assert block["rejected_by"] == run.world.estimator.rejected_by  # counted by reason (none here)
+    per = block["delta_coverage_by_direction"]  # the two directions add up to the whole
+    assert sum(v["loss_runs"] for v in per.values()) == block["loss_runs"]
+    assert sum(v["loss_runs"] * v["delta_coverage"] for v in per.values()) == pytest.approx(
+        block["delta_coverage"] * block["loss_runs"])
+    assert block["delta_max_final_infinite"] == (block["delta_max_final"] is None)
 
 
 def _constant_delay_run(spec, delay_s, clock):
