@@ -224,7 +224,8 @@ def cmd_stream(args: argparse.Namespace) -> int:
         if b.get("judged_to_s") is not None and b["judged_to_s"] < b.get("horizon_s", b["judged_to_s"]):
             print(f"judged over the flown 0-{b['judged_to_s']:.2f} s of the {b['horizon_s']:g} s horizon: "
                   "the mission or the vehicle's reports ended there, nothing is known of the vehicle after")
-        print(f"tracking error flown: max {b['tracking_error_m']['max']:.3f} m, rms "
+        print(f"tracking error flown (beside the plan's departures above, not one): max "
+              f"{b['tracking_error_m']['max']:.3f} m, p95 {b['tracking_error_m']['p95']:.3f} m, rms "
               f"{b['tracking_error_m']['rms']:.3f} m; period sd {b['period_ms']['sd']:.3f} ms, p99 "
               f"{b['period_ms']['p99']:.2f} ms; decision->wire p99 {b['decision_to_wire_ms']['p99']:.3f} ms")
         pred, lead = b.get("prediction", {}).get("follower"), b.get("event_lead_s", {}).get("min")

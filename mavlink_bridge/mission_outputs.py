@@ -128,6 +128,15 @@ def mission_stats(stream: SetpointStream, planner: PlannerThread, link: Link, mo
     }
 
 
+def _error_stats(err: np.ndarray, ts: np.ndarray) -> dict:
+    """The flown tracking error (m) over the judged span: max (and when), p95, rms, mean. It is
+    reported beside the path judgement (left_path_s: the commanded plan's departures), never
+    read as one (model/outputs.path_judgement)."""
+    return {"max": float(err.max()), "p95": float(np.percentile(err, 95)),
+            "rms": float(np.sqrt(np.mean(err ** 2))), "mean": float(err.mean()),
+            "t_max_s": float(ts[int(np.argmax(err))])}
+
+
 def write_mission_outputs(result, out: Path, plots: bool = True) -> dict:
     """The simulate outputs with the flown follower, plus bridge.json and setpoints.csv."""
     from ebca.model.outputs import atomic_write, to_jsonable, write_outputs
@@ -141,14 +150,11 @@ def write_mission_outputs(result, out: Path, plots: bool = True) -> dict:
         ts = np.linspace(0.0, run.spec.horizon_s, int(run.spec.horizon_s / 0.01) + 1)
         flown, plan = run.follower_actual.position(ts), run.world.follower.executed.position(ts)
         err = np.linalg.norm(flown - plan, axis=1)
-        extra["tracking_error_m"] = {"max": float(err.max()), "rms": float(np.sqrt(np.mean(err ** 2))),
-                                     "mean": float(err.mean()), "t_max_s": float(ts[int(np.argmax(err))])}
+        extra["tracking_error_m"] = _error_stats(err, ts)
         vc = getattr(run.vehicle, "track_vehicle_clock", None)
         if vc is not None:  # the same on the vehicle's clock: the link's receipt latency taken out
             err_vc = np.linalg.norm(vc.position(ts) - plan, axis=1)
-            extra["tracking_error_vehicle_clock_m"] = {
-                "max": float(err_vc.max()), "rms": float(np.sqrt(np.mean(err_vc ** 2))),
-                "mean": float(err_vc.mean()), "t_max_s": float(ts[int(np.argmax(err_vc))])}
+            extra["tracking_error_vehicle_clock_m"] = _error_stats(err_vc, ts)
         summary = {**s.data, "bridge": extra}
         atomic_write(out / "summary.json", json.dumps(to_jsonable(summary), indent=2) + "\n")
     log = result.stream.stats.log if result.stream is not None else []

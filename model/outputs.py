@@ -21,8 +21,8 @@ import numpy as np
 from .simulator import SimulationRun
 from .trajectory import Trajectory
 
-__all__ = ["Summary", "summarize", "trace_rows", "write_outputs", "to_jsonable", "atomic_write",
-           "OWNED_FILES", "clear_owned_files"]
+__all__ = ["Summary", "summarize", "path_judgement", "trace_rows", "write_outputs", "to_jsonable",
+           "atomic_write", "OWNED_FILES", "clear_owned_files"]
 
 # Every file a run writes into its --out folder. A reused folder is cleared of exactly
 # these before a run, so no file of an earlier run (a channel.png of another scenario,
@@ -143,17 +143,36 @@ def separation_verdict(run: SimulationRun) -> tuple[float, float, float | None, 
     return s_min, t_min, first_violation, ts, s
 
 
+def path_judgement(run: SimulationRun, ts: np.ndarray,
+                   flown_m: np.ndarray) -> tuple[float | None, float | None, dict[str, float]]:
+    """(left_path_s, returned_to_path_s, tracking_error_m): when the *commanded* follower
+    trajectory (the executed plan) first left the nominal by more than ON_PATH_TOL_M and when it
+    was back for good (None: never left / never back), and, separately, how far the vehicle
+    flew from that command (max and p95 over the judged span, metres).
+
+    Judged on the plan, not on the vehicle, because the departures are the automaton's
+    decisions (its e1/e2 plans); a vehicle's tracking error is another quantity: a flown
+    vehicle (mavlink_bridge) or a simulated quadrotor is centimetres off its setpoints from the
+    start, which the vehicle-based rule read as "left its path at 0.00 s" and "never back"
+    (proofs/README section 11). For the point mass the two are the same (it tracks exactly)."""
+    plan = run.world.follower.executed
+    commanded = flown_m if run.follower_actual is plan else plan.position(ts)
+    dev = np.linalg.norm(commanded - run.world.follower.nominal.position(ts), axis=1)
+    off = np.nonzero(dev > ON_PATH_TOL_M)[0]
+    returned = None if off.size and off[-1] == len(ts) - 1 else (float(ts[off[-1] + 1]) if off.size else 0.0)
+    left = float(ts[off[0]]) if off.size else None  # None: the plan never left the nominal
+    err = np.linalg.norm(flown_m - commanded, axis=1)
+    tracking = {"max": float(err.max()), "p95": float(np.percentile(err, 95))}
+    return left, returned, tracking
+
+
 def summarize(run: SimulationRun) -> Summary:
     spec = run.spec
     H = spec.horizon_s
     s_min, t_min, first_violation, ts, s = separation_verdict(run)
     follower = run.follower_actual
-    nominal = run.world.follower.nominal
     pos = follower.position(ts)
-    dev = np.linalg.norm(pos - nominal.position(ts), axis=1)
-    off = np.nonzero(dev > ON_PATH_TOL_M)[0]
-    returned = None if off.size and off[-1] == len(ts) - 1 else (float(ts[off[-1] + 1]) if off.size else 0.0)
-    left = float(ts[off[0]]) if off.size else None  # None: the follower never left its path
+    left, returned, tracking = path_judgement(run, ts, pos)
     dest = np.asarray(spec.follower_destination_m)
     at_dest = np.linalg.norm(pos - dest, axis=1) <= DESTINATION_TOL_M
     arrival = None
@@ -195,6 +214,7 @@ def summarize(run: SimulationRun) -> Summary:
         "arrival_time_s": arrival,
         "returned_to_path_s": returned,
         "left_path_s": left,
+        "tracking_error_m": tracking,
         "event_counts": {k: counts.get(k, 0) for k in ("e0", "e1", "e2")},
         "e1_times_s": [ev["t"] for ev in run.events if ev["kind"] == "e1"],
         "e2_times_s": [ev["t"] for ev in run.events if ev["kind"] == "e2"],

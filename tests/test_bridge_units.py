@@ -746,3 +746,64 @@ def test_a_streams_own_tlog_feeds_estimate(tmp_path, capsys):
     assert all(r["distance_m"] != "" for r in rows)
     tau = [float(r["tau_max_s"]) for r in rows]
     assert math.isfinite(tau[-1]) and tau[-1] > 0.0
+
+
+# ------------------------------------------------------------------ the flown run's path judgement
+
+_PATH_RUNS: dict[str, object] = {}
+
+
+def _simulated(name: str):
+    """paper-3 over 4 s (its e1 detour leaves the nominal at ~1.2 s) and the same with the leader
+    far away (the plan never leaves the nominal), each simulated once."""
+    if name not in _PATH_RUNS:
+        import tomllib
+
+        from ebca.model.simulator import simulate
+        from ebca.model.spec import parse_spec
+        from ebca.spec import SCENARIOS
+
+        data = tomllib.loads((SCENARIOS / "paper-3.toml").read_text())
+        data["scenario"]["horizon_s"] = 4.0
+        if name == "far":
+            data["leader"]["start_m"] = [40.0, -40.0, 1.0]
+            data["leader"].pop("actual")
+            data["network"].pop("losses")
+        spec = parse_spec(data, name)
+        _PATH_RUNS[name] = simulate(spec)
+    return _PATH_RUNS[name]
+
+
+@pytest.mark.parametrize("name", ["paper-3", "far"])
+@given(offset=st.tuples(*[st.floats(-0.2, 0.2)] * 3).filter(lambda c: 0.06 <= np.linalg.norm(c) <= 0.3),
+       lag_s=st.floats(0.0, 0.1))
+def test_a_flown_tracking_error_is_not_read_as_leaving_the_path(name, offset, lag_s):
+    """A vehicle that flies its commanded plan some centimetres off (a constant offset above the
+    0.05 m on-path tolerance, and a lag) leaves and rejoins its path exactly when the plan does;
+    the error is reported beside it, as tracking_error_m. Before, a flown run read "left its
+    path at 0.00 s" (the vehicle's own deviation from the nominal)."""
+    import dataclasses
+
+    from ebca.mavlink_bridge.flown import FlownVehicle
+    from ebca.model.outputs import summarize
+
+    from ebca.cli import _back_on_path
+
+    run = _simulated(name)
+    plan = run.world.follower.executed
+    ts = np.arange(-0.2, run.spec.horizon_s + 0.2, 0.02)  # reports at 50 Hz
+    track = FlownTrack(ts, plan.position(np.maximum(ts - lag_s, 0.0)) + np.asarray(offset),
+                       plan.velocity(np.maximum(ts - lag_s, 0.0)))
+    flown = dataclasses.replace(run, vehicle=FlownVehicle(track))
+    simulated, s = summarize(run), summarize(flown)
+    # the vehicle is off its nominal from t = 0: the old rule read "left at 0.00 s"
+    assert np.linalg.norm(track.position(0.0) - run.world.follower.nominal.position(0.0)) > 0.05
+    assert (s["left_path_s"], s["returned_to_path_s"]) == (simulated["left_path_s"],
+                                                           simulated["returned_to_path_s"])
+    if name == "far":
+        assert s["left_path_s"] is None and _back_on_path(s.data) == "never left"
+    else:  # the e1 detour (its plan decided at 0.24 s) leaves the nominal, not t = 0
+        assert s["e1_times_s"][0] < s["left_path_s"] < 2.0
+    assert simulated["tracking_error_m"] == {"max": 0.0, "p95": 0.0}  # the point mass: exact
+    assert np.linalg.norm(offset) - 1e-9 <= s["tracking_error_m"]["max"]
+    assert s["tracking_error_m"]["p95"] <= s["tracking_error_m"]["max"]
