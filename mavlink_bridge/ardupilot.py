@@ -13,6 +13,15 @@
 * Type masks (GCS_Mavlink.cpp): a group is ignored when any of its bits is set; a frame or a
   combination GUIDED does not take stops the copter (mode_guided.init: brake to hover) instead
   of being dropped (setpoint.ardupilot_rejection_reason).
+* The EKF origin (ardupilot.org/dev "Setting Home and/or EKF origin"; GCS_Common.cpp): without
+  one ArduPilot sends no LOCAL_POSITION_NED (send_local_position needs the position relative to
+  the origin), refuses the modes that need a position (GUIDED, LOITER, RTL, BRAKE: "requires
+  position"), arming in them, and the takeoff. It sets the origin itself at its first good GPS
+  fix; without a GPS (indoor, a SITL without one) a ground station or companion sends
+  SET_GPS_GLOBAL_ORIGIN (lat/lon degE7, altitude MSL mm): a valid location sets it once (it
+  cannot be moved after), an invalid one is dropped silently, and on setting it the vehicle
+  sends GPS_GLOBAL_ORIGIN on every link; MAV_CMD_REQUEST_MESSAGE(49) asks for it again (accepted,
+  and nothing sent while there is none).
 """
 
 from __future__ import annotations
@@ -35,13 +44,44 @@ from .setpoint import (
     from_message,
 )
 
-__all__ = ["ARDUPILOT", "ArduPilotBehaviour", "COPTER_MODES"]
+__all__ = ["ARDUPILOT", "ArduPilotBehaviour", "COPTER_MODES", "SITL_HOME", "DEFAULT_ORIGIN_TIMEOUT_S",
+           "parse_origin", "valid_origin"]
 
 COPTER_MODES = {0: "STABILIZE", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL", 9: "LAND",
                 17: "BRAKE"}
 GUIDED, LOITER, RTL, LAND, BRAKE, STABILIZE = 4, 5, 6, 9, 17, 0
 GUID_TIMEOUT_S = 3.0
 TAKEOFF_CLIMB_MPS = 2.5
+NEEDS_POSITION = (GUIDED, LOITER, RTL, BRAKE)  # ArduCopter modes whose requires_GPS() is true
+SITL_HOME = (-35.363261, 149.165230, 584.0)  # ArduPilot SITL's default home (CMAC): lat, lon deg, alt MSL m
+# how long the bridge waits for ArduPilot's EKF origin (a GPS fix after boot takes seconds to
+# tens of seconds): our bound, long enough for a SITL's or an outdoor vehicle's first fix
+DEFAULT_ORIGIN_TIMEOUT_S = 30.0
+ORIGIN_RESEND_S = 1.0  # SET_GPS_GLOBAL_ORIGIN is a message, not a command: resent until confirmed
+NO_ORIGIN_FIX = ("give it one with --ekf-origin LAT,LON,ALT_M (the bridge sends SET_GPS_GLOBAL_ORIGIN), "
+                 "or let it get a GPS fix first (--origin-timeout-s to wait longer)")
+
+
+def valid_origin(lat_deg: float, lon_deg: float, alt_m: float) -> bool:
+    """ArduPilot's check_latlng (|lat| <= 90, |lon| <= 180), and an altitude MAVLink's int32 mm holds."""
+    import math
+
+    return (all(math.isfinite(x) for x in (lat_deg, lon_deg, alt_m)) and abs(lat_deg) <= 90.0
+            and abs(lon_deg) <= 180.0 and abs(alt_m) <= 2.0e6)
+
+
+def parse_origin(text: str) -> tuple[float, float, float]:
+    """`LAT,LON,ALT_M` (degrees WGS84, metres above mean sea level) -> a valid origin, else SpecError."""
+    from ebca.model.spec import SpecError
+
+    try:
+        lat, lon, alt = (float(x) for x in text.split(","))
+    except ValueError:
+        lat = lon = alt = float("nan")
+    if not valid_origin(lat, lon, alt):
+        raise SpecError("--ekf-origin", "ekf_origin", "LAT,LON,ALT_M: latitude in [-90, 90] and longitude in "
+                        "[-180, 180] degrees, altitude above mean sea level in metres", text)
+    return lat, lon, alt
 
 
 class _ArduPilotBridge:
@@ -86,6 +126,57 @@ class _ArduPilotBridge:
         link.wait(lambda v: v.position_ned_m is not None and -v.position_ned_m[2] >= takeoff_alt_m - 0.1,
                   4.0 + takeoff_alt_m / TAKEOFF_CLIMB_MPS, f"the climb to {takeoff_alt_m:.2f} m")
 
+    def ensure_origin(self, link, origin: tuple[float, float, float] | None, timeout_s: float, say) -> None:
+        """Make sure the EKF has an origin before anything needs a position (ArduPilot sends no
+        LOCAL_POSITION_NED and refuses GUIDED without one): ask for GPS_GLOBAL_ORIGIN; if there is
+        none, send SET_GPS_GLOBAL_ORIGIN when `origin` is given (resent each second until the
+        vehicle confirms it), else wait for the vehicle's own (its first GPS fix); both bounded by
+        timeout_s, then a LinkError that names the fix."""
+        from .link import LinkError
+
+        def known(v) -> bool:  # GPS_GLOBAL_ORIGIN, or positions (they need an origin)
+            return v.origin is not None or v.position_ned_m is not None
+
+        if not known(link.view):
+            try:
+                link.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
+                             timeout_s=1.5)
+                link.wait(known, 0.5, "GPS_GLOBAL_ORIGIN")
+            except LinkError:
+                pass  # none yet (or an ArduPilot without REQUEST_MESSAGE): the wait below decides
+        if not known(link.view) and origin is None:
+            say(f"ArduPilot reports no EKF origin: waiting up to {timeout_s:g} s for one (it sets it at its "
+                f"first good GPS fix); without a GPS, {NO_ORIGIN_FIX}")
+            try:
+                link.wait(known, timeout_s, "the EKF origin")
+            except LinkError:
+                raise LinkError(f"ArduPilot has no EKF origin after {timeout_s:g} s (no GPS fix: indoor, "
+                                "or a vehicle or SITL without a GPS); without one it sends no "
+                                f"LOCAL_POSITION_NED and refuses GUIDED: {NO_ORIGIN_FIX}") from None
+        elif not known(link.view):
+            lat, lon, alt = origin
+            say(f"ArduPilot reports no EKF origin: SET_GPS_GLOBAL_ORIGIN {lat:.7f}, {lon:.7f}, {alt:.2f} m")
+            deadline = link.clock() + timeout_s
+            while not known(link.view):
+                with link.lock:
+                    link.mav.set_gps_global_origin_send(link.view.system_id or 1, int(round(lat * 1e7)),
+                                                        int(round(lon * 1e7)), int(round(alt * 1e3)))
+                try:
+                    link.wait(known, max(min(ORIGIN_RESEND_S, deadline - link.clock()), 0.0),
+                              "GPS_GLOBAL_ORIGIN")
+                except LinkError:
+                    if link.clock() >= deadline:
+                        raise LinkError("ArduPilot did not confirm the EKF origin sent (no "
+                                        f"GPS_GLOBAL_ORIGIN within {timeout_s:g} s): it takes "
+                                        "SET_GPS_GLOBAL_ORIGIN only from a ground station's system id "
+                                        "when SYSID_ENFORCE is set") from None
+        o = link.view.origin
+        if o is not None:
+            mine = origin is not None and np.allclose(o, origin, atol=1e-6)
+            say(f"EKF origin {o[0]:.7f}, {o[1]:.7f}, {o[2]:.2f} m (GPS_GLOBAL_ORIGIN)"
+                + ("" if origin is None or mine else "; the vehicle already had it, --ekf-origin was not "
+                   "used (ArduPilot sets its origin once)"))
+
     def leave(self, link, how: str) -> str:
         mode = LAND if how == "land" else LOITER
         link.command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode,
@@ -103,7 +194,11 @@ class ArduPilotBehaviour:
     autopilot = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
     frames = ARDUPILOT_FRAMES
 
-    def __init__(self, home_ned_m=(0.0, 0.0, 0.0)) -> None:
+    def __init__(self, home_ned_m=(0.0, 0.0, 0.0),
+                 origin: tuple[float, float, float] | None = SITL_HOME) -> None:
+        # the EKF origin (lat, lon deg, alt MSL m); None: none yet (no GPS fix, no SET_GPS_GLOBAL_ORIGIN)
+        self.origin = None if origin is None else tuple(float(x) for x in origin)
+        self.origins_dropped = 0  # invalid or repeated SET_GPS_GLOBAL_ORIGIN
         self.mode_num = STABILIZE
         self.armed = False
         self.home = np.asarray(home_ned_m, float)
@@ -132,6 +227,20 @@ class ArduPilotBehaviour:
             self.setpoint = None
             self.events.append((now, self.mode))
 
+    def set_origin(self, now: float, lat_deg: float, lon_deg: float, alt_m: float) -> bool:
+        """The EKF origin, once (GCS_MAVLINK::set_ekf_origin): True if it was set now (the vehicle
+        then sends GPS_GLOBAL_ORIGIN); an invalid location or a second origin is dropped."""
+        if self.origin is not None or not valid_origin(lat_deg, lon_deg, alt_m):
+            self.origins_dropped += 1
+            return False
+        self.origin = (lat_deg, lon_deg, alt_m)
+        self.events.append((now, "EKF origin set"))
+        return True
+
+    def on_set_origin(self, now: float, msg) -> bool:
+        """SET_GPS_GLOBAL_ORIGIN (degE7, degE7, mm)."""
+        return self.set_origin(now, msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+
     def on_setpoint(self, now: float, msg, state=None) -> None:
         sp = from_message(msg)
         if self.mode_num != GUIDED or not self.airborne:
@@ -155,6 +264,8 @@ class ArduPilotBehaviour:
     def on_set_mode(self, now: float, mode: int, state) -> int:
         if mode not in COPTER_MODES:
             return mavlink.MAV_RESULT_UNSUPPORTED
+        if mode in NEEDS_POSITION and self.origin is None:
+            return mavlink.MAV_RESULT_FAILED  # "Mode change failed: requires position"
         self._set_mode(now, mode, state)
         return mavlink.MAV_RESULT_ACCEPTED
 
@@ -166,6 +277,8 @@ class ArduPilotBehaviour:
             if p[0] >= 0.5:
                 if self.mode_num not in (GUIDED, LOITER, STABILIZE, 2):
                     return m.MAV_RESULT_DENIED
+                if self.mode_num in NEEDS_POSITION and self.origin is None:
+                    return m.MAV_RESULT_FAILED  # PreArm: need a position estimate
                 self.armed = True
                 self.events.append((now, "armed"))
                 return m.MAV_RESULT_ACCEPTED
@@ -175,8 +288,8 @@ class ArduPilotBehaviour:
                 return m.MAV_RESULT_ACCEPTED
             return m.MAV_RESULT_DENIED
         if cmd == m.MAV_CMD_NAV_TAKEOFF:
-            if self.mode_num != GUIDED or not self.armed or not state.on_ground:
-                return m.MAV_RESULT_FAILED
+            if self.mode_num != GUIDED or not self.armed or not state.on_ground or self.origin is None:
+                return m.MAV_RESULT_FAILED  # (without an origin: get_alt_cm(ABOVE_ORIGIN) fails)
             self.takeoff_alt_m = float(p[6])
             self.airborne = True
             self.events.append((now, f"takeoff {self.takeoff_alt_m:.2f} m"))

@@ -13,6 +13,8 @@ import contextlib
 import sys
 from pathlib import Path
 
+from .ardupilot import DEFAULT_ORIGIN_TIMEOUT_S
+
 __all__ = ["register"]
 
 
@@ -36,6 +38,13 @@ def register(sub) -> None:
     p.add_argument("--leader-autopilot", choices=("px4", "ardupilot"), default="px4",
                    help="the leader vehicle's autopilot (default: px4)")
     p.add_argument("--leader-target-system", type=int, help="the leader vehicle's system id")
+    p.add_argument("--ekf-origin", metavar="LAT,LON,ALT_M",
+                   help="ArduPilot without an EKF origin (no GPS: indoor, a SITL without one): send it this "
+                        "origin (SET_GPS_GLOBAL_ORIGIN; degrees WGS84, metres above mean sea level) and wait "
+                        "for GPS_GLOBAL_ORIGIN; it is used only if the vehicle has none")
+    p.add_argument("--origin-timeout-s", type=float, default=DEFAULT_ORIGIN_TIMEOUT_S,
+                   help="ArduPilot: how long to wait for its EKF origin (its GPS fix, or the confirmation of "
+                        f"--ekf-origin) before exit 6 (default {DEFAULT_ORIGIN_TIMEOUT_S:g})")
     p.add_argument("--method", choices=("earlier", "proposed"), help="override the spec's method")
     p.add_argument("--horizon-s", type=float, help="fly only this long (default: the spec's horizon)")
     p.add_argument("--lookahead-s", type=float, default=2.0,
@@ -67,6 +76,12 @@ def register(sub) -> None:
     p.add_argument("--freeze-after-s", type=float, help="stop answering after this long")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--signing-key")
+    p.add_argument("--no-ekf-origin", action="store_true",
+                   help="ArduPilot: start without an EKF origin, as a vehicle without a GPS (no "
+                        "LOCAL_POSITION_NED, no GUIDED until a SET_GPS_GLOBAL_ORIGIN)")
+    p.add_argument("--gps-fix-after-s", type=float,
+                   help="ArduPilot: its EKF origin sets itself this long after the start (a GPS fix; "
+                        "default 0)")
     p.add_argument("--dynamics", choices=("quadrotor", "point_mass"), default="quadrotor",
                    help="the vehicle's motion model (default: the 6-DOF quadrotor of model/vehicle.py)")
     p.add_argument("--duration-s", type=float, help="stop after this long (default: until Ctrl-C)")
@@ -137,6 +152,7 @@ def _check_tlog_path(tlog: str | None, out: str) -> None:
 PX4_MIN_RATE_HZ = 2.0
 MAX_HEARTBEAT_TIMEOUT_S = 60.0
 MAX_LOOKAHEAD_S = 60.0
+MAX_ORIGIN_TIMEOUT_S = 600.0
 
 
 def _check_stream_numbers(args: argparse.Namespace) -> None:
@@ -160,6 +176,18 @@ def _check_stream_numbers(args: argparse.Namespace) -> None:
     if not (math.isfinite(hb) and 1.0 < hb <= MAX_HEARTBEAT_TIMEOUT_S):
         raise SpecError("--heartbeat-timeout-s", "heartbeat_timeout_s", "a number of seconds in (1, "
                         f"{MAX_HEARTBEAT_TIMEOUT_S:g}] (autopilots send HEARTBEAT at 1 Hz)", hb)
+    ot = args.origin_timeout_s
+    if not (math.isfinite(ot) and 0.0 < ot <= MAX_ORIGIN_TIMEOUT_S):
+        raise SpecError("--origin-timeout-s", "origin_timeout_s", f"a number of seconds in (0, "
+                        f"{MAX_ORIGIN_TIMEOUT_S:g}]", ot)
+    if args.ekf_origin is not None and "ardupilot" not in (
+            args.autopilot, args.leader_autopilot if args.leader_connect else None):
+        raise SpecError("--ekf-origin", "ekf_origin", "used with --autopilot ardupilot (PX4 flies OFFBOARD "
+                        "on its local position without a global origin)", args.ekf_origin)
+    if args.ekf_origin is not None:
+        from .ardupilot import parse_origin
+
+        parse_origin(args.ekf_origin)  # (exit 2 on a bad one, before connecting)
     for option in ("target_system", "leader_target_system"):
         sysid = getattr(args, option)
         if sysid is not None and not 1 <= sysid <= 255:
@@ -174,6 +202,7 @@ def cmd_stream(args: argparse.Namespace) -> int:
 
     from ebca.cli import _load, _print_summary
 
+    from .ardupilot import parse_origin
     from .mission import MissionConfig, autopilot_rules, run_mission, write_mission_outputs
     from .monitor import parse_geofence
     from .signing import load_key
@@ -199,7 +228,9 @@ def cmd_stream(args: argparse.Namespace) -> int:
         signing_key=load_key(Path(args.signing_key)) if args.signing_key else None,
         stall_at_s=args.inject_stall_at_s, system_id=args.target_system, leader_url=args.leader_connect,
         leader_autopilot=args.leader_autopilot, leader_system_id=args.leader_target_system,
-        realtime=not args.no_realtime, live=None if args.quiet else print)
+        realtime=not args.no_realtime, live=None if args.quiet else print,
+        ekf_origin=parse_origin(args.ekf_origin) if args.ekf_origin else None,
+        origin_timeout_s=args.origin_timeout_s)
     from ebca.cli import _prepare_run_folder
 
     # an earlier run's files cleared and named now, before the flight (a link that fails
@@ -281,7 +312,15 @@ def _check_sitl_numbers(args: argparse.Namespace) -> None:
         port = getattr(args, name)
         if port is not None and not 1 <= port <= 65535:
             raise SpecError("--" + name.replace("_", "-"), name, "a port in 1..65535", port)
-    for name, positive in (("delay_s", False), ("freeze_after_s", False), ("duration_s", True)):
+    if (args.no_ekf_origin or args.gps_fix_after_s is not None) and args.autopilot != "ardupilot":
+        raise SpecError("--no-ekf-origin" if args.no_ekf_origin else "--gps-fix-after-s", "autopilot",
+                        "used with --autopilot ardupilot (the built-in PX4 needs no global origin)",
+                        args.autopilot)
+    if args.no_ekf_origin and args.gps_fix_after_s is not None:
+        raise SpecError("--gps-fix-after-s", "gps_fix_after_s", "not with --no-ekf-origin (no GPS, no fix)",
+                        args.gps_fix_after_s)
+    for name, positive in (("delay_s", False), ("freeze_after_s", False), ("duration_s", True),
+                           ("gps_fix_after_s", False)):
         x = getattr(args, name)
         if x is not None and not (math.isfinite(x) and (x > 0 if positive else x >= 0)):
             raise SpecError("--" + name.replace("_", "-"), name, "a finite number of seconds "
@@ -303,13 +342,18 @@ def cmd_sitl(args: argparse.Namespace) -> int:
                      faults=Faults(args.delay_s, args.drop, args.duplicate, args.reorder, args.freeze_after_s,
                                    args.seed),
                      signing_key=load_key(Path(args.signing_key)) if args.signing_key else None,
-                     dynamics=args.dynamics)
+                     dynamics=args.dynamics,
+                     gps_fix_after_s=None if args.no_ekf_origin else (args.gps_fix_after_s or 0.0))
     vehicle = SitlVehicle(cfg)
     where = (f"UDP 127.0.0.1:{vehicle.link.sock.getsockname()[1]} -> :{vehicle.link.remote[1]}"
              if args.autopilot == "px4" else f"TCP 127.0.0.1:{vehicle.link.server.getsockname()[1]}")
     if vehicle.gcs_link is not None:
         gcs_here = vehicle.gcs_link.sock.getsockname()[1]
         where += f"; ground station: UDP 127.0.0.1:{gcs_here} -> :{args.gcs_port}"
+    if args.no_ekf_origin:
+        where += "; no EKF origin (no GPS): a SET_GPS_GLOBAL_ORIGIN sets it"
+    elif args.gps_fix_after_s:
+        where += f"; EKF origin at its GPS fix, {args.gps_fix_after_s:g} s after the start"
     print(f"ebca sitl: {args.autopilot} vehicle, system id {vehicle.system_id}, {where} (Ctrl-C stops)",
           flush=True)
     vehicle.start()

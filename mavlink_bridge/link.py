@@ -43,6 +43,7 @@ class VehicleView:
     boot_ms: list[int] = field(default_factory=list)  # each history entry's time_boot_ms (vehicle clock)
     acks: dict[int, tuple[int, float]] = field(default_factory=dict)
     statustext: list[str] = field(default_factory=list)
+    origin: tuple[float, float, float] | None = None  # GPS_GLOBAL_ORIGIN: lat, lon deg, alt MSL m
 
     @property
     def armed(self) -> bool:
@@ -129,6 +130,8 @@ class Link:
                 self.acks_for_others += 1
         elif kind == "STATUSTEXT":
             v.statustext.append(msg.text)
+        elif kind == "GPS_GLOBAL_ORIGIN":
+            v.origin = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
         with self.changed:
             self.changed.notify_all()
 

@@ -33,6 +33,7 @@ import numpy as np
 from ebca.model.simulator import Simulator
 from ebca.model.trajectory import SMOOTHSTEP_MAX_D1, StraightWithStop
 
+from .ardupilot import DEFAULT_ORIGIN_TIMEOUT_S
 from .frames import LocalFrame
 from .link import Link, LinkError
 from .mav import mavlink
@@ -90,6 +91,11 @@ class MissionConfig:
     leader_url: str | None = None       # a second vehicle flown along the spec's leader path
     leader_autopilot: str = "px4"
     leader_system_id: int | None = None
+    # ArduPilot's EKF origin (lat, lon deg, alt MSL m) sent with SET_GPS_GLOBAL_ORIGIN when a vehicle
+    # has none (no GPS); the wait for the origin (a GPS fix, or the confirmation) is bounded by
+    # origin_timeout_s (ardupilot.py ensure_origin)
+    ekf_origin: tuple[float, float, float] | None = None
+    origin_timeout_s: float = DEFAULT_ORIGIN_TIMEOUT_S
     live: Callable[[str], None] | None = print
     say: Callable[[str], None] = print
 
@@ -148,6 +154,8 @@ def _bring_up(url: str, autopilot: str, system_id: int | None, start_enu, a_max_
             f"{rules.mode_name(v.custom_mode)}, {'armed' if v.armed else 'disarmed'}")
     link.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
                  1e6 / max(cfg.rate_hz, 10.0))
+    # ArduPilot sends no position and takes no GUIDED before its EKF has an origin
+    rules.ensure_origin(link, cfg.ekf_origin, cfg.origin_timeout_s, cfg.say)
     link.wait(lambda v: v.position_ned_m is not None, 3.0, "LOCAL_POSITION_NED")
     frame = LocalFrame.placing(start_enu, v.position_ned_m)
     cfg.say(f"{role} frame: model ENU = ned_to_enu(local NED) + ("

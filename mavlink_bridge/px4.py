@@ -60,6 +60,11 @@ class _Px4Bridge:
         return f"udpin:127.0.0.1:{14540 + instance}"
 
     @staticmethod
+    def ensure_origin(link, origin, timeout_s: float, say) -> None:
+        """Nothing to do: PX4 publishes LOCAL_POSITION_NED and takes OFFBOARD position targets with a
+        valid local position, without a global origin (ardupilot.py: ArduPilot needs one)."""
+
+    @staticmethod
     def mode_name(custom_mode: int) -> str:
         return px4_mode_name(custom_mode)
 

@@ -5,9 +5,10 @@ It speaks to the bridge exactly where the real autopilot would (PX4: UDP, sends 
 runs the autopilot's mode and command rules (px4.py / ardupilot.py), flies its dynamics
 (dynamics.py: a position-controlled point mass until the quadrotor model lands) and
 publishes HEARTBEAT (1 Hz), LOCAL_POSITION_NED, ATTITUDE, POSITION_TARGET_LOCAL_NED
-(what it tracks), COMMAND_ACK and TIMESYNC answers; optionally on a second UDP link too, as
-PX4's GCS link (`gcs_port`: a ground station watching while the bridge flies). Faults on its
-(API) link: delay, drop, duplicate, reorder, freeze.
+(what it tracks), COMMAND_ACK and TIMESYNC answers (ArduPilot: GPS_GLOBAL_ORIGIN, and no
+LOCAL_POSITION_NED until its EKF has an origin: `gps_fix_after_s`, SET_GPS_GLOBAL_ORIGIN);
+optionally on a second UDP link too, as PX4's GCS link (`gcs_port`: a ground station watching
+while the bridge flies). Faults on its (API) link: delay, drop, duplicate, reorder, freeze.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .ardupilot import ArduPilotBehaviour
+from .ardupilot import SITL_HOME, ArduPilotBehaviour
 from .dynamics import PointMassDynamics, QuadrotorDynamics, VehicleState
 from .mav import mavlink
 from .px4 import Px4Behaviour
@@ -62,6 +63,9 @@ class SitlConfig:
     # telemetry, commands answered there, no faults; None: no such link
     gcs_port: int | None = None
     gcs_listen_port: int | None = None
+    # ArduPilot: when its EKF origin sets itself (its first good GPS fix, at SITL_HOME), seconds after
+    # start; None: never (no GPS: only a SET_GPS_GLOBAL_ORIGIN gives it one)
+    gps_fix_after_s: float | None = 0.0
 
 
 def make_dynamics(cfg: SitlConfig):
@@ -105,7 +109,7 @@ class SitlVehicle:
             self.mav_type = mavlink.MAV_TYPE_QUADROTOR
         elif cfg.autopilot == "ardupilot":
             self.link = TcpServerLink(cfg.host, cfg.api_port or ardupilot_port(n))
-            self.rules = ArduPilotBehaviour(cfg.home_ned_m)
+            self.rules = ArduPilotBehaviour(cfg.home_ned_m, SITL_HOME if cfg.gps_fix_after_s == 0.0 else None)
             self.system_id = cfg.system_id or n + 1
             self.mav_type = mavlink.MAV_TYPE_QUADROTOR
         else:
@@ -198,16 +202,32 @@ class SitlVehicle:
                 r.on_setpoint(now, msg)
         elif kind == "COMMAND_LONG":
             params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
+            origin_asked = False
             if msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
                 rates = self.gcs_intervals_s if reply is self.gcs else self.intervals_s
                 result = self._set_interval(int(msg.param1), msg.param2, rates)
+            elif msg.command == mavlink.MAV_CMD_REQUEST_MESSAGE and isinstance(r, ArduPilotBehaviour):
+                origin_asked = int(msg.param1) == mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN
+                result = mavlink.MAV_RESULT_ACCEPTED if origin_asked else mavlink.MAV_RESULT_UNSUPPORTED
             else:
                 result = r.on_command(now, msg.command, params, s)
             reply.command_ack_send(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+            if origin_asked and r.origin is not None:  # (nothing while there is none, as ArduPilot)
+                self._send_origin([reply])
+        elif kind == "SET_GPS_GLOBAL_ORIGIN" and isinstance(r, ArduPilotBehaviour):
+            if r.on_set_origin(now, msg):
+                self._send_origin()
         elif kind == "SET_MODE" and isinstance(r, ArduPilotBehaviour):
             r.on_set_mode(now, msg.custom_mode, s)
         elif kind == "TIMESYNC" and msg.tc1 == 0:  # a request: PX4 and ArduPilot answer with their clock
             reply.timesync_send(int((now - self.t0) * 1e9), msg.ts1)
+
+    def _send_origin(self, links=None) -> None:
+        """GPS_GLOBAL_ORIGIN (degE7, degE7, mm) on the given links (default: every link, as ArduPilot
+        does when its origin is set)."""
+        lat, lon, alt = self.rules.origin
+        for out in links or [m for m in (self.mav, self.gcs) if m is not None]:
+            out.gps_global_origin_send(int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1e3)))
 
     def _set_interval(self, msg_id: int, interval_us: float, rates: dict[str, float]) -> int:
         names = {mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "LOCAL_POSITION_NED",
@@ -243,6 +263,8 @@ class SitlVehicle:
             status = mavlink.MAV_STATE_ACTIVE if r.armed else mavlink.MAV_STATE_STANDBY
             out.heartbeat_send(self.mav_type, r.autopilot, base, r.custom_mode, status)
         elif name == "LOCAL_POSITION_NED":
+            if getattr(r, "origin", True) is None:
+                return  # ArduPilot without an EKF origin knows no position relative to it: none sent
             p, v = s.position_ned_m, s.velocity_ned_mps
             out.local_position_ned_send(boot_ms, *map(float, p), *map(float, v))
         elif name == "ATTITUDE":
@@ -276,6 +298,10 @@ class SitlVehicle:
                 msgs = []
             for msg in msgs:
                 self._handle(msg, now, reply=self.gcs)
+        fix = self.cfg.gps_fix_after_s
+        if fix is not None and getattr(self.rules, "origin", True) is None and now - self.t0 >= fix:
+            if self.rules.set_origin(now, *SITL_HOME):  # the first good GPS fix sets the EKF origin
+                self._send_origin()
         self.rules.tick(now, self.state)
         self.last_target = self.rules.target(now, self.state)
         # the real elapsed time, in steps of at most MAX_DYN_STEP_S: a starved thread (a loaded

@@ -222,6 +222,45 @@ def test_ardupilot_ignores_targets_outside_guided_and_before_takeoff():
     assert r.accepted == 1 and r.custom_mode == 4
 
 
+class _OriginMsg:
+    """What SET_GPS_GLOBAL_ORIGIN carries (degE7, degE7, mm)."""
+
+    def __init__(self, lat_deg: float, lon_deg: float, alt_m: float) -> None:
+        self.latitude, self.longitude = int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7))
+        self.altitude = int(round(alt_m * 1e3))
+
+
+_lat, _lon = st.floats(-100.0, 100.0), st.floats(-200.0, 200.0)
+
+
+@given(st.lists(st.tuples(_lat, _lon, st.floats(-500.0, 9000.0)), min_size=1, max_size=4))
+def test_ardupilot_without_an_ekf_origin_needs_one_set_once(origins):
+    """Without an EKF origin ArduCopter refuses what needs a position (GUIDED, LOITER, arming in
+    them, the takeoff); a SET_GPS_GLOBAL_ORIGIN with a valid location (|lat| <= 90, |lon| <= 180)
+    sets it, once: invalid ones are dropped silently and a later one does not move it."""
+    r, s = ArduPilotBehaviour(origin=None), _State((0, 0, 0), on_ground=True)
+    failed, guided = mavlink.MAV_RESULT_FAILED, [1, GUIDED, 0, 0, 0, 0, 0]
+    for mode in (GUIDED, 5, 6, 17):  # GUIDED, LOITER, RTL, BRAKE
+        assert r.on_command(0.0, mavlink.MAV_CMD_DO_SET_MODE, [1, mode, 0, 0, 0, 0, 0], s) == failed
+    assert r.on_command(0.0, mavlink.MAV_CMD_DO_SET_MODE, [1, 0, 0, 0, 0, 0, 0], s) == ACCEPTED  # STABILIZE
+    first = None
+    for k, (lat, lon, alt) in enumerate(origins):
+        msg = _OriginMsg(lat, lon, alt)
+        valid = abs(msg.latitude) <= 900_000_000 and abs(msg.longitude) <= 1_800_000_000  # (on the wire)
+        was = r.origin
+        assert r.on_set_origin(float(k), msg) == (valid and was is None)
+        if valid and first is None:
+            first = (lat, lon, alt)
+        if first is None:
+            assert r.origin is None and r.on_command(0.0, mavlink.MAV_CMD_DO_SET_MODE, guided, s) == failed
+    if first is None:
+        return
+    assert np.allclose(r.origin[:2], first[:2], atol=1e-7) and abs(r.origin[2] - first[2]) <= 5e-4  # E7, mm
+    assert r.on_command(1.0, mavlink.MAV_CMD_DO_SET_MODE, guided, s) == ACCEPTED
+    assert r.on_command(1.1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0], s) == ACCEPTED
+    assert r.on_command(1.2, mavlink.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, 0, 0, 0, 1.0], s) == ACCEPTED
+
+
 # --------------------------------------------------------------------------- ENU model, NED wire
 
 @given(vec, vec, vec, vec, st.floats(-math.pi, math.pi, exclude_max=True))
@@ -746,6 +785,51 @@ def test_builtin_vehicle_answers_timesync_and_honours_message_intervals():
         assert len(gaps) >= 5 and 15 <= np.median(gaps) <= 30, gaps
         set_interval(-1)  # stopped
         assert len(stamps_ms(0.3)) == 0
+    finally:
+        gcs.close()
+        v.stop()
+
+
+def test_builtin_ardupilot_without_a_gps_answers_for_its_ekf_origin_as_arducopter():
+    """A pymavlink ground station against the built-in ArduPilot started without an EKF origin:
+    no LOCAL_POSITION_NED, GUIDED refused, MAV_CMD_REQUEST_MESSAGE(GPS_GLOBAL_ORIGIN) accepted with
+    nothing sent; an invalid SET_GPS_GLOBAL_ORIGIN dropped; a valid one answered by GPS_GLOBAL_ORIGIN
+    (the same degE7 and mm) and the positions start; a second one does not move it, as a request
+    of the message shows."""
+    from ebca.mavlink_bridge.mav import connect
+
+    from tests.test_bridge_sitl import ardupilot_vehicle
+
+    v, url = ardupilot_vehicle(dynamics="point_mass", gps_fix_after_s=None)
+    gcs = connect(url, source_system=1, source_component=191)
+
+    def command(cmd, *p):
+        gcs.mav.command_long_send(1, 1, cmd, 0, *(list(p) + [0.0] * (7 - len(p))))
+        ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=2)
+        assert ack is not None and ack.command == cmd
+        return ack.result
+
+    def origin_within(timeout_s: float):
+        return gcs.recv_match(type="GPS_GLOBAL_ORIGIN", blocking=True, timeout=timeout_s)
+
+    try:
+        assert gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=3) is not None
+        assert gcs.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.5) is None
+        assert command(mavlink.MAV_CMD_DO_SET_MODE, 1, GUIDED) == mavlink.MAV_RESULT_FAILED
+        assert command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN) == ACCEPTED
+        assert origin_within(0.5) is None
+        gcs.mav.set_gps_global_origin_send(1, 910_000_000, 80_000_000, 400_000)  # lat 91 deg: dropped
+        assert origin_within(0.5) is None and v.rules.origins_dropped == 1
+        gcs.mav.set_gps_global_origin_send(1, 473_977_420, 85_455_940, 488_000)
+        o = origin_within(2.0)
+        assert o is not None and (o.latitude, o.longitude, o.altitude) == (473_977_420, 85_455_940, 488_000)
+        assert gcs.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=1.0) is not None
+        gcs.mav.set_gps_global_origin_send(1, 100_000_000, 100_000_000, 0)  # once set it is not moved
+        assert origin_within(0.5) is None
+        assert command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN) == ACCEPTED
+        o = origin_within(2.0)
+        assert o is not None and o.latitude == 473_977_420 and v.rules.origins_dropped == 2
+        assert command(mavlink.MAV_CMD_DO_SET_MODE, 1, GUIDED) == ACCEPTED
     finally:
         gcs.close()
         v.stop()

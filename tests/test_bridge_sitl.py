@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 import pytest
+from ebca.mavlink_bridge.ardupilot import SITL_HOME
 from ebca.mavlink_bridge.mav import connect, mavlink
 from ebca.mavlink_bridge.mission import MissionConfig, run_mission, write_mission_outputs
 from ebca.mavlink_bridge.px4 import MAIN_OFFBOARD, px4_mode_name
@@ -217,6 +218,63 @@ def test_ebca_stream_command_against_builtin_ardupilot(tmp_path, capsys):
     # the predictions' horizon (lookahead + 0.1 s), said and recorded
     assert "predictions: the reports 3.1 s before their model time" in text
     assert summary["bridge"]["prediction"]["follower"]["horizon_s"] == pytest.approx(3.1)
+
+
+def test_ardupilot_without_an_ekf_origin_stops_naming_the_fix_then_flies_with_one(tmp_path, capsys):
+    """A vehicle without a GPS: ArduPilot sends no LOCAL_POSITION_NED and refuses GUIDED before its
+    EKF has an origin. The bridge waits for one (bounded), then stops with exit 6 naming
+    --ekf-origin, without touching the vehicle; with --ekf-origin it sends SET_GPS_GLOBAL_ORIGIN,
+    the vehicle confirms it (GPS_GLOBAL_ORIGIN) and the mission flies."""
+    import json
+
+    from ebca.cli import main
+
+    v, url = ardupilot_vehicle(dynamics="point_mass", gps_fix_after_s=None)
+    try:
+        msgs: list[str] = []
+        t0 = time.monotonic()
+        res = run_mission(mission(url, 1.0, messages=msgs, autopilot="ardupilot", origin_timeout_s=1.0))
+        waited = time.monotonic() - t0
+        assert res.reason == "link" and res.exit_code == 6, res.message
+        assert "no EKF origin" in res.message and "--ekf-origin LAT,LON,ALT_M" in res.message, res.message
+        assert any("waiting up to 1 s" in m for m in msgs), msgs
+        assert waited < 30.0  # (the model's warm-up, the connection, 1.5 s asking and the 1 s bound)
+        assert v.rules.origin is None and not v.armed and v.mode == "STABILIZE"
+        code = main(["stream", "paper-3", "--autopilot", "ardupilot", "--connect", url, "--out",
+                     str(tmp_path), "--horizon-s", "1.0", "--lookahead-s", "3", "--no-plots", "--quiet",
+                     "--ekf-origin", "47.397742,8.545594,488"])
+        text = capsys.readouterr().out
+        assert code == 0, text
+        assert "SET_GPS_GLOBAL_ORIGIN 47.3977420, 8.5455940, 488.00 m" in text
+        assert "EKF origin 47.3977420, 8.5455940, 488.00 m (GPS_GLOBAL_ORIGIN)" in text
+        assert np.allclose(v.rules.origin, (47.397742, 8.545594, 488.0), atol=1e-6)
+        assert json.loads((tmp_path / "summary.json").read_text())["bridge"]["exit_reason"] == "done"
+    finally:
+        v.stop()
+
+
+def test_ardupilot_waits_for_its_own_ekf_origin_at_its_gps_fix():
+    """An ArduPilot whose GPS fix comes 2 s after the bridge connects: the bridge says it waits,
+    and flies once the origin (and with it the positions) arrive."""
+    v, url = ardupilot_vehicle(dynamics="point_mass", gps_fix_after_s=None)
+
+    def fix_later() -> None:  # 2 s after the bridge's first packet, the fix (SITL_HOME)
+        wait_for(lambda: v.received > 0, 60.0, "the bridge to connect")
+        time.sleep(2.0)
+        v.cfg.gps_fix_after_s = time.monotonic() - v.t0
+
+    th = threading.Thread(target=fix_later, daemon=True)
+    th.start()
+    msgs: list[str] = []
+    try:
+        res = run_mission(mission(url, 1.0, messages=msgs, autopilot="ardupilot", origin_timeout_s=20.0))
+        assert res.exit_code == 0, (res.message, msgs)
+        assert any("waiting up to 20 s" in m for m in msgs), msgs
+        assert any(m.startswith("EKF origin -35.3632610, 149.1652300, 584.00 m") for m in msgs), msgs
+        assert v.rules.origin == pytest.approx(SITL_HOME)
+    finally:
+        th.join(1.0)
+        v.stop()
 
 
 def test_planner_stall_holds_within_two_periods():

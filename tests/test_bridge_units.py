@@ -259,6 +259,12 @@ def test_bad_bridge_input_exits_2_and_writes_nothing(tmp_path, capsys):
     (["--leader-connect", "udpin:127.0.0.1:9", "--leader-target-system", "300"], "--leader-target-system"),
     (["--rate-hz", "1"], "--rate-hz"),  # PX4: OFFBOARD only from >= 2 Hz (was refused after the handshake)
     (["--autopilot", "ardupilot", "--leader-connect", "udpin:127.0.0.1:9", "--rate-hz", "1.5"], "--rate-hz"),
+    (["--autopilot", "ardupilot", "--ekf-origin", "91,8,400"], "--ekf-origin"),  # ArduPilot drops it silently
+    (["--autopilot", "ardupilot", "--ekf-origin", "47.4,8.5"], "--ekf-origin"),
+    (["--autopilot", "ardupilot", "--ekf-origin", "47.4,nan,400"], "--ekf-origin"),
+    (["--ekf-origin", "47.4,8.5,400"], "--ekf-origin"),  # PX4 needs none
+    (["--autopilot", "ardupilot", "--origin-timeout-s", "nan"], "--origin-timeout-s"),
+    (["--autopilot", "ardupilot", "--origin-timeout-s", "0"], "--origin-timeout-s"),
 ])
 def test_stream_numbers_are_checked_before_connecting(tmp_path, capsys, extra, option):
     from ebca.cli import main
@@ -280,7 +286,7 @@ def test_stream_rate_floor_is_px4s_only():
 
     ns = argparse.Namespace(autopilot="ardupilot", leader_autopilot="px4", leader_connect=None, rate_hz=1.0,
                             lookahead_s=2.0, heartbeat_timeout_s=3.0, target_system=None,
-                            leader_target_system=None)
+                            leader_target_system=None, origin_timeout_s=30.0, ekf_origin=None)
     _check_stream_numbers(ns)  # no error
     with pytest.raises(SpecError):
         _check_stream_numbers(argparse.Namespace(**{**vars(ns), "autopilot": "px4"}))
@@ -297,6 +303,9 @@ def test_stream_rate_floor_is_px4s_only():
     (["--freeze-after-s", "nan"], "--freeze-after-s"),
     (["--duration-s", "nan"], "--duration-s"),  # was: stopped at once, exit 0
     (["--duration-s", "0"], "--duration-s"),
+    (["--no-ekf-origin"], "--no-ekf-origin"),  # the built-in PX4 has no EKF origin to lack
+    (["--autopilot", "ardupilot", "--gps-fix-after-s", "-1"], "--gps-fix-after-s"),
+    (["--autopilot", "ardupilot", "--no-ekf-origin", "--gps-fix-after-s", "2"], "--gps-fix-after-s"),
 ])
 def test_sitl_numbers_are_checked_before_binding(capsys, extra, option):
     from ebca.cli import main
