@@ -533,8 +533,22 @@ def test_paper3_flown_closed_loop_is_collision_free(paper3_flown):
     res, s, out, truth = paper3_flown
     assert res.exit_code == 0, res.message
     assert s["collision_free"] and s["min_separation_m"] > PAPER3.s_bar_m + 0.5
+    # The sequence after the paper's e2 is not pinned: it turns on whether the leader vehicle's data
+    # are within the 0.05 m on-track tolerance of its plan, and a flight read 0.037-0.039 m at its
+    # 3.711 s receipt (session 12). Offline (test_bridge_units: a leader lagging its path) the
+    # sequence flips exactly where the deviation crosses 0.05 m, from e1 e2 e1 to more e1s (and an
+    # e2 at ~4.9 s from 0.09 m), with the same safety and the same offline tracking error
+    # (0.056 m). What holds either way: the paper's e2 (the data for the 2.0 s event lost; 1.98 s,
+    # 2.04-2.05 s past the flip), the e1 before it and the return e1 after it, every e1/e2
+    # decided ahead of its time (event_lead_s below), the separation.
     assert s["event_counts"]["e2"] >= 1 and s["event_counts"]["e1"] >= 2  # the paper's e2, resend, e1
     assert 1.9 < s["e2_times_s"][0] < 2.1
+    assert s["e1_times_s"][0] < s["e2_times_s"][0] < s["e1_times_s"][1]
+    # the path judgement is the commanded plan's: it leaves the nominal for the e1 detour, decided
+    # at the first e1 (before: "left its path at 0.00 s", the vehicle's tracking error read as a
+    # departure); the tracking error is reported beside it
+    assert s["e1_times_s"][0] < s["left_path_s"] < s["e2_times_s"][0]
+    assert 0.0 < s["tracking_error_m"]["p95"] <= s["tracking_error_m"]["max"]
     # the separation is between the two vehicles: their own states, sampled beside the bridge,
     # placed by the frame offsets the bridge chose, give the same minimum
     fo, lo = np.array(res.stats["frame_offset_enu_m"]), np.array(res.stats["leader"]["frame_offset_enu_m"])
@@ -580,6 +594,34 @@ def test_paper3_flown_closed_loop_is_collision_free(paper3_flown):
     assert np.allclose(fol, run.follower_actual.position(ts), atol=1e-5)
     plan = run.world.follower.executed.position(ts)
     assert np.max(np.linalg.norm(fol - plan, axis=1)) > 1e-3  # it is not the plan
+
+
+def test_a_flown_paper1_run_reads_its_plans_departure_not_its_tracking_error(tmp_path):
+    """Paper 1 flown on the built-in quadrotor: the vehicle tracks its plan some centimetres off
+    from the first report; the outputs say when the plan left the nominal (the e1 detour planned
+    at 0 s leaves it at ~0.97 s), never "left at 0.00 s", and give the tracking error beside it."""
+    from ebca.model.outputs import ON_PATH_TOL_M
+
+    from ebca.cli import _back_on_path
+
+    paper1 = load_spec(SCENARIOS / "paper-1.toml")
+    v, url = px4_vehicle()
+    try:
+        res = run_mission(mission(url, 2.5, spec=paper1))
+    finally:
+        v.stop()
+    assert res.exit_code == 0, res.message
+    s = write_mission_outputs(res, tmp_path, plots=False)
+    run = res.run
+    ts = np.linspace(0.0, run.spec.horizon_s, int(round(run.spec.horizon_s / 1e-3)) + 1)
+    plan_off = np.linalg.norm(run.world.follower.executed.position(ts)
+                              - run.world.follower.nominal.position(ts), axis=1) > ON_PATH_TOL_M
+    assert s["e1_times_s"][0] == 0.0 and plan_off.any()
+    assert s["left_path_s"] == pytest.approx(ts[np.argmax(plan_off)]) and 0.5 < s["left_path_s"] < 1.5
+    assert "left at 0.00" not in _back_on_path(s)
+    tracking = s["tracking_error_m"]
+    assert 0.0 < tracking["p95"] <= tracking["max"] < 0.25
+    assert tracking["max"] == pytest.approx(s["bridge"]["tracking_error_m"]["max"], abs=0.02)  # 1/10 ms
 
 
 def _flown_offline(plan, frame_offset_enu_m: np.ndarray, start_enu_m: np.ndarray, horizon_s: float) -> float:
