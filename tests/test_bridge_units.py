@@ -26,7 +26,7 @@ from ebca.mavlink_bridge.setpoint import (
 )
 from ebca.model.prediction import SpeedBall
 from ebca.model.spec import SpecError
-from hypothesis import given
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 finite = st.floats(-1e4, 1e4, allow_nan=False)
@@ -816,3 +816,59 @@ def test_a_flown_tracking_error_is_not_read_as_leaving_the_path(name, offset, la
     assert simulated["tracking_error_m"] == {"max": 0.0, "p95": 0.0}  # the point mass: exact
     assert np.linalg.norm(offset) - 1e-9 <= s["tracking_error_m"]["max"]
     assert s["tracking_error_m"]["p95"] <= s["tracking_error_m"]["max"]
+
+
+def _lagging_leader_run(lag_s: float):
+    """Paper 3 with the leader as a vehicle (realtime.VehicleLeader) that flies the spec's leader
+    lag_s behind (50 Hz reports), and the largest deviation |p_s - w_L(t_s)| its data showed."""
+    from ebca.mavlink_bridge.realtime import VehicleLeader
+    from ebca.model import rules
+    from ebca.model.leader import leader_from_spec
+    from ebca.model.outputs import summarize
+    from ebca.model.simulator import Simulator
+    from ebca.model.spec import load_spec
+    from ebca.spec import SCENARIOS
+
+    spec = load_spec(SCENARIOS / "paper-3.toml")
+    motion = leader_from_spec(spec)
+    ts = np.arange(-0.2, spec.horizon_s + 0.2, 0.02)
+    tl = np.maximum(ts - lag_s, 0.0)
+    vel = (motion.positions(tl + 1e-4) - motion.positions(tl)) / 1e-4
+    track = FlownTrack(ts, motion.positions(tl), vel)
+    devs: list[float] = []
+    on_track = rules.on_track
+    rules.on_track = lambda d, tol: devs.append(d) or on_track(d, tol)
+    try:
+        leader = VehicleLeader(motion, track.position, track.velocity, vectorized=True)
+        run = Simulator(spec, leader_factory=lambda fpos: leader).run()
+    finally:
+        rules.on_track = on_track
+    return spec, summarize(run), max(devs)
+
+
+@settings(max_examples=6, deadline=None)
+@given(st.floats(0.0, 0.25))
+@example(0.06).via("the flown margin: 0.036 m")
+@example(0.083).via("0.0498 m")
+@example(0.084).via("0.0504 m")
+def test_the_flown_sequence_turns_on_the_on_track_tolerance_and_stays_safe_either_side(lag_s):
+    """The knife edge of a flown paper-3 run (its 3.711 s receipt read 0.037-0.039 m against the
+    0.05 m tolerance): with the leader vehicle lagging its path, the event sequence is the
+    simulated one while its data stay within the tolerance and changes where they leave it
+    (more e1s, an e2 at ~4.9 s at 0.09 m): so the flown tests assert what holds either side,
+    which is checked here: safety, the leader inside the set, the paper's e2 between two e1s."""
+    spec, s, dev = _lagging_leader_run(lag_s)
+    if "ref" not in _PATH_RUNS:
+        _PATH_RUNS["ref"] = _lagging_leader_run(0.0)[1]
+    ref = _PATH_RUNS["ref"]
+    assert s["collision_free"] and s["min_separation_m"] > spec.s_bar_m + 0.5
+    assert s["leader_outside_set_m"] <= 1e-9
+    assert 1.9 < s["e2_times_s"][0] < 2.1 and s["e1_times_s"][0] < s["e2_times_s"][0] < s["e1_times_s"][1]
+    assert s["reached_destination"] and s["returned_to_path_s"] is not None
+    assert dev == pytest.approx(0.6 * lag_s, abs=2e-3)  # (the leader flies at 0.6 m/s)
+    if dev <= spec.deviation_tolerance_m:
+        assert s["event_counts"] == ref["event_counts"]
+        times = s["e1_times_s"] + s["e2_times_s"]
+        assert np.allclose(times, ref["e1_times_s"] + ref["e2_times_s"], atol=0.02)
+    else:
+        assert s["event_counts"]["e1"] > ref["event_counts"]["e1"]
