@@ -253,6 +253,24 @@ def test_ardupilot_without_an_ekf_origin_stops_naming_the_fix_then_flies_with_on
         v.stop()
 
 
+def test_an_ekf_origin_the_vehicle_never_confirms_is_resent_then_stops_the_bringup():
+    """An ArduPilot that drops the SET_GPS_GLOBAL_ORIGIN (SYSID_ENFORCE against the companion's id):
+    the bridge resends it each second, then stops within its bound with exit 6 saying why, and the
+    vehicle is left as it was (no GUIDED, disarmed)."""
+    v, url = ardupilot_vehicle(dynamics="point_mass", gps_fix_after_s=None)
+    got: list[float] = []
+    v.rules.on_set_origin = lambda now, msg: got.append(now) and False  # dropped, as with SYSID_ENFORCE
+    try:
+        res = run_mission(mission(url, 1.0, autopilot="ardupilot", ekf_origin=(47.4, 8.5, 400.0),
+                                  origin_timeout_s=2.5))
+        assert res.exit_code == 6 and "did not confirm the EKF origin" in res.message, res.message
+        assert "SYSID_ENFORCE" in res.message
+        assert 2 <= len(got) <= 4  # resent each second over the 2.5 s bound, not flooded
+        assert v.rules.origin is None and not v.armed and v.mode == "STABILIZE"
+    finally:
+        v.stop()
+
+
 def test_ardupilot_waits_for_its_own_ekf_origin_at_its_gps_fix():
     """An ArduPilot whose GPS fix comes 2 s after the bridge connects: the bridge says it waits,
     and flies once the origin (and with it the positions) arrive."""
