@@ -49,6 +49,11 @@ EXIT_CODES = {"done": 0, "violation": 1, "bad input": 2, "vehicle lost": 3, "tak
               "held": 5, "link": 6, "interrupted": 130}
 APPROACH_SPEED_MPS = 1.5  # climb and approach to the start (PX4 MPC_Z_VEL_MAX_UP is 3 m/s)
 START_TOL_M = 0.1
+# A leader vehicle's data during the warm-up carry its hover offset from the start, read against
+# the 0.05 m on-track tolerance (rules.on_track): it settles to half that where it can, waiting at
+# most this much longer (proofs/README section 11, the knife edge)
+LEADER_SETTLE_FRACTION = 0.5
+SETTLE_CLOSER_S = 3.0
 GIL_SWITCH_S = 0.0005  # the stream thread waits at most this long for a busy planner
 PLANNER_HEAD_START_S = 0.3  # the planner's first steps (an e1 plan) run before t = 0
 
@@ -111,8 +116,9 @@ class MissionResult:
 
 
 def _approach(stream: SetpointStream, link: Link, frame: LocalFrame, start_enu: np.ndarray, clock,
-              say) -> Callable[[], None]:
-    """Fly from where the vehicle is to its start; returns the wait for it to settle there."""
+              say, settle_m: float | None = None, role: str = "vehicle") -> Callable[[], None]:
+    """Fly from where the vehicle is to its start; returns the wait for it to settle there (within
+    START_TOL_M, then, for up to SETTLE_CLOSER_S more, within settle_m where given)."""
     here = frame.to_model(link.view.position_ned_m)
     dist = float(np.linalg.norm(start_enu - here))
     if dist > 1e-3:
@@ -125,14 +131,25 @@ def _approach(stream: SetpointStream, link: Link, frame: LocalFrame, start_enu: 
     else:
         stream.source = lambda now: (start_enu, np.zeros(3), np.zeros(3))
 
-    def settled(v) -> bool:
+    def settled(v, tol_m: float = START_TOL_M) -> bool:
         if v.position_ned_m is None:
             return False
         p = frame.to_model(v.position_ned_m)
-        return float(np.linalg.norm(p - start_enu)) <= START_TOL_M and \
+        return float(np.linalg.norm(p - start_enu)) <= tol_m and \
             float(np.linalg.norm(v.velocity_ned_mps)) <= 0.1
 
-    return lambda: link.wait(settled, 10.0 + dist / APPROACH_SPEED_MPS, "the vehicle to settle at the start")
+    def wait() -> None:
+        link.wait(settled, 10.0 + dist / APPROACH_SPEED_MPS, "the vehicle to settle at the start")
+        if settle_m is None or settle_m >= START_TOL_M:
+            return
+        try:  # closer, where the vehicle can (a leader's data read its offset from the start)
+            link.wait(lambda v: settled(v, settle_m), SETTLE_CLOSER_S, "")
+        except LinkError:
+            off = float(np.linalg.norm(frame.to_model(link.view.position_ned_m) - start_enu))
+            say(f"{role}: settled {off:.3f} m from its start (not within {settle_m:g} m after "
+                f"{SETTLE_CLOSER_S:g} s more); its first data may read off its plan")
+
+    return wait
 
 
 def _bring_up(url: str, autopilot: str, system_id: int | None, start_enu, a_max_mps2: float,
@@ -211,7 +228,8 @@ def run_mission(cfg: MissionConfig) -> MissionResult:
         waits = [_approach(stream, link, frame, start, clock, cfg.say)]
         if leader is not None:
             waits.append(_approach(leader[3], leader[0], leader[2], np.asarray(spec.leader_start_m, float),
-                                   clock, cfg.say))
+                                   clock, cfg.say, LEADER_SETTLE_FRACTION * spec.deviation_tolerance_m,
+                                   "leader"))
         for wait in waits:
             wait()
 
