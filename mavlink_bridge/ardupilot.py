@@ -137,11 +137,11 @@ class _ArduPilotBridge:
         def known(v) -> bool:  # GPS_GLOBAL_ORIGIN, or positions (they need an origin)
             return v.origin is not None or v.position_ned_m is not None
 
-        if not known(link.view):
+        if link.view.origin is None:  # (asked also when positions flow: the origin is said)
             try:
                 link.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
                              timeout_s=1.5)
-                link.wait(known, 0.5, "GPS_GLOBAL_ORIGIN")
+                link.wait(lambda v: v.origin is not None, 0.5, "GPS_GLOBAL_ORIGIN")
             except LinkError:
                 pass  # none yet (or an ArduPilot without REQUEST_MESSAGE): the wait below decides
         if not known(link.view) and origin is None:

@@ -202,12 +202,17 @@ def test_ebca_stream_command_against_builtin_ardupilot(tmp_path, capsys):
     v, url = ardupilot_vehicle()
     try:
         code = main(["stream", "paper-3", "--autopilot", "ardupilot", "--connect", url, "--out",
-                     str(tmp_path), "--horizon-s", "1.5", "--lookahead-s", "3", "--no-plots"])
+                     str(tmp_path), "--horizon-s", "1.5", "--lookahead-s", "3", "--no-plots",
+                     "--ekf-origin", "47.4,8.5,400"])
     finally:
         v.stop()
     text = capsys.readouterr().out
     assert code == 0, text
     assert "DO_SET_MODE GUIDED: ACCEPTED" in text and "TAKEOFF to 1.00 m: ACCEPTED" in text
+    # its EKF origin (SITL's home) said; an --ekf-origin it does not need is not sent (set once)
+    assert ("EKF origin -35.3632610, 149.1652300, 584.00 m (GPS_GLOBAL_ORIGIN); the vehicle already had "
+            "it") in text
+    assert "SET_GPS_GLOBAL_ORIGIN" not in text
     assert "GUIDED ARMED" in text  # the live line
     assert "left for LOITER" in text and v.mode == "LOITER"
     for name in ("trace.csv", "events.json", "summary.json", "bridge.json", "setpoints.csv"):
