@@ -11,7 +11,7 @@ from ebca.model.channel import Message
 from ebca.model.channel_synth import draw_truth, generate, loss_runs, score
 from ebca.model.estimator import EstimatorSettings, NetworkEstimator
 from ebca.model.radio import RadioChannel, RadioSpec, rate_bps
-from hypothesis import example, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from ebca.cli import main
@@ -1461,7 +1461,10 @@ def test_dithered_rank_covers_at_exactly_the_level(n, alpha, seed):
     """Over 30,000 fresh samples of n + 1 exchangeable values (the last one the new message), each
     with its own dither u ~ U[0, 1): the miss share of the dithered bound is alpha within sampling
     error, both ways (a wrong side of the dither fails one of them), and it is never above the
-    plain rank's bound, which misses (floor(A) + 1) / (n + 1) <= alpha (A = alpha (n + 1) - 1)."""
+    plain rank's bound, which misses (floor(A) + 1) / (n + 1) <= alpha (A = alpha (n + 1) - 1).
+    Only where the rank exists, n >= 1/alpha - 1 (below it the next test: None); the generator drew
+    n = 19 at alpha = 0.02 in session 13 and the test's own indexing failed (IndexError)."""
+    assume(alpha * (n + 1) >= 1.0)
     rng = np.random.default_rng(seed)
     m = 30_000
     x = rng.standard_exponential((m, n + 1)) * rng.uniform(0.5, 2.0)
