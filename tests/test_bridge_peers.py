@@ -929,6 +929,13 @@ def test_link_answers_a_pymavlink_vehicles_timesync_requests_and_keeps_its_own_r
     link = Link(f"udpin:127.0.0.1:{port}", None)
     peer = connect(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
 
+    def until(pred, timeout_s: float = 2.0) -> bool:
+        """pred() within timeout_s (the link's thread counts after the packet has left)."""
+        t_end = time.monotonic() + timeout_s
+        while not pred() and time.monotonic() < t_end:
+            time.sleep(0.01)
+        return pred()
+
     def next_timesync(timeout_s: float = 2.0):
         t_end = time.monotonic() + timeout_s
         while time.monotonic() < t_end:
@@ -948,7 +955,7 @@ def test_link_answers_a_pymavlink_vehicles_timesync_requests_and_keeps_its_own_r
         ans = next_timesync()
         assert ans is not None and ans.tc1 != 0 and ans.ts1 == 4242
         assert ans.get_srcComponent() == 191 and before_ns <= ans.tc1 <= link.timesync_now_ns()
-        assert link.timesync_answered == 1 and not link.timesync_rtt
+        assert until(lambda: link.timesync_answered == 1) and not link.timesync_rtt
         # the bridge's own request; the peer first sends a *request* carrying the same ts1
         link.timesync_request()
         req = next_timesync()
@@ -956,18 +963,13 @@ def test_link_answers_a_pymavlink_vehicles_timesync_requests_and_keeps_its_own_r
         peer.mav.timesync_send(0, req.ts1)  # a request, not an answer
         echoed = next_timesync()
         assert echoed is not None and echoed.ts1 == req.ts1 and echoed.tc1 != 0
-        assert not link.timesync_rtt and link.timesync_answered == 2
+        assert until(lambda: link.timesync_answered == 2) and not link.timesync_rtt
         peer.mav.timesync_send(777, req.ts1 + 1)  # an answer to a request nobody here sent
         peer.mav.timesync_send(777, req.ts1)  # the answer to the bridge's request
-        t_end = time.monotonic() + 2.0
-        while not link.timesync_rtt and time.monotonic() < t_end:
-            time.sleep(0.01)
+        assert until(lambda: link.timesync_rtt and link.timesync_unmatched == 1)
         assert len(link.timesync_rtt) == 1 and 0.0 <= link.timesync_rtt[0][1] < 2.0
         peer.mav.timesync_send(777, req.ts1)  # a second answer to it: counted, no second trip
-        t_end = time.monotonic() + 2.0
-        while link.timesync_unmatched < 2 and time.monotonic() < t_end:
-            time.sleep(0.01)
-        assert link.timesync_unmatched == 2 and len(link.timesync_rtt) == 1
+        assert until(lambda: link.timesync_unmatched == 2) and len(link.timesync_rtt) == 1
     finally:
         peer.close()
         link.close()
