@@ -2623,3 +2623,37 @@ def test_estimate_cli_prints_the_tlogs_range_assumption_as_a_warning(tmp_path, c
     assert main(["estimate", str(path), "--out", str(tmp_path / "o.csv")]) == 0
     out = capsys.readouterr().out
     assert "warning (" in out and "at the vehicle's home (HOME_POSITION)" in out, out
+
+
+def test_garbage_snr_in_a_simulation_is_counted_in_summary_json_and_is_no_delivery(monkeypatch):
+    """Online (channel-degrading, 12 s): every 5th data message's SNR arrives as NaN. The estimator
+    rejects each (summary.json's estimator block: rejected_by), and none is a sample or a delivery."""
+    from ebca.model.outputs import summarize
+    from ebca.model.radio import RadioChannel
+    from ebca.model.simulator import simulate
+    from ebca.model.spec import load_spec
+    from ebca.spec import SCENARIOS
+
+    real_fate, real_delivered = RadioChannel.fate, NetworkEstimator.delivered
+    seen = {"data": 0, "nan": 0, "calls": 0}
+
+    def fate(self, msg):
+        f = real_fate(self, msg)
+        if msg.kind == "data":
+            seen["data"] += 1
+            if seen["data"] % 5 == 0:
+                msg.payload["snr_db"] = math.nan
+        return f
+
+    def delivered(self, t, distance_m, snr_db, **kw):
+        seen["calls"] += 1
+        seen["nan"] += int(snr_db is not None and math.isnan(snr_db))
+        return real_delivered(self, t, distance_m, snr_db, **kw)
+
+    monkeypatch.setattr(RadioChannel, "fate", fate)
+    monkeypatch.setattr(NetworkEstimator, "delivered", delivered)
+    run = simulate(replace(load_spec(SCENARIOS / "channel-degrading.toml"), horizon_s=12.0))
+    block = summarize(run)["estimator"]
+    assert seen["nan"] >= 3
+    assert block["rejected_by"] == {"snr_db impossible": seen["nan"]}
+    assert run.world.estimator.samples == seen["calls"] - seen["nan"]
