@@ -263,7 +263,8 @@ def read_tlog(src: Path) -> tuple[list[Row], dict[str, int]]:
         elif kind == "GPS_GLOBAL_ORIGIN":
             origin = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1e3)
         elif kind == "GLOBAL_POSITION_INT" and ours:
-            logger_pos = (msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1e3)
+            if src_id[0] in (255, 0):  # a ground station's own fix (an onboard computer's is the vehicle's)
+                logger_pos = (msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1e3)
         elif kind == "GLOBAL_POSITION_INT" and (vehicle is None or src_id == vehicle):
             pos = (msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1e3)
             first_fix = first_fix or pos
