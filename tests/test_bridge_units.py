@@ -26,7 +26,7 @@ from ebca.mavlink_bridge.setpoint import (
 )
 from ebca.model.prediction import SpeedBall
 from ebca.model.spec import SpecError
-from hypothesis import given
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 finite = st.floats(-1e4, 1e4, allow_nan=False)
@@ -259,6 +259,12 @@ def test_bad_bridge_input_exits_2_and_writes_nothing(tmp_path, capsys):
     (["--leader-connect", "udpin:127.0.0.1:9", "--leader-target-system", "300"], "--leader-target-system"),
     (["--rate-hz", "1"], "--rate-hz"),  # PX4: OFFBOARD only from >= 2 Hz (was refused after the handshake)
     (["--autopilot", "ardupilot", "--leader-connect", "udpin:127.0.0.1:9", "--rate-hz", "1.5"], "--rate-hz"),
+    (["--autopilot", "ardupilot", "--ekf-origin", "91,8,400"], "--ekf-origin"),  # ArduPilot drops it silently
+    (["--autopilot", "ardupilot", "--ekf-origin", "47.4,8.5"], "--ekf-origin"),
+    (["--autopilot", "ardupilot", "--ekf-origin", "47.4,nan,400"], "--ekf-origin"),
+    (["--ekf-origin", "47.4,8.5,400"], "--ekf-origin"),  # PX4 needs none
+    (["--autopilot", "ardupilot", "--origin-timeout-s", "nan"], "--origin-timeout-s"),
+    (["--autopilot", "ardupilot", "--origin-timeout-s", "0"], "--origin-timeout-s"),
 ])
 def test_stream_numbers_are_checked_before_connecting(tmp_path, capsys, extra, option):
     from ebca.cli import main
@@ -280,7 +286,7 @@ def test_stream_rate_floor_is_px4s_only():
 
     ns = argparse.Namespace(autopilot="ardupilot", leader_autopilot="px4", leader_connect=None, rate_hz=1.0,
                             lookahead_s=2.0, heartbeat_timeout_s=3.0, target_system=None,
-                            leader_target_system=None)
+                            leader_target_system=None, origin_timeout_s=30.0, ekf_origin=None)
     _check_stream_numbers(ns)  # no error
     with pytest.raises(SpecError):
         _check_stream_numbers(argparse.Namespace(**{**vars(ns), "autopilot": "px4"}))
@@ -297,6 +303,9 @@ def test_stream_rate_floor_is_px4s_only():
     (["--freeze-after-s", "nan"], "--freeze-after-s"),
     (["--duration-s", "nan"], "--duration-s"),  # was: stopped at once, exit 0
     (["--duration-s", "0"], "--duration-s"),
+    (["--no-ekf-origin"], "--no-ekf-origin"),  # the built-in PX4 has no EKF origin to lack
+    (["--autopilot", "ardupilot", "--gps-fix-after-s", "-1"], "--gps-fix-after-s"),
+    (["--autopilot", "ardupilot", "--no-ekf-origin", "--gps-fix-after-s", "2"], "--gps-fix-after-s"),
 ])
 def test_sitl_numbers_are_checked_before_binding(capsys, extra, option):
     from ebca.cli import main
@@ -720,7 +729,10 @@ def test_a_streams_own_tlog_feeds_estimate(tmp_path, capsys):
     """`ebca stream --tlog` against the built-in PX4 vehicle, then `ebca estimate` on that
     recording (h9's walkthrough: it exited 2, "found 'none found'"): the stream's TIMESYNC
     requests and the vehicle's answers are round trips (its link delays what it sends by
-    20 ms: every round trip at least that); the distance is LOCAL_POSITION_NED's."""
+    20 ms: every round trip at least that). Session 13: the vehicle's own TIMESYNC requests
+    (PX4's, 1 Hz) are answered by the bridge (in the recording: tc1 != 0 from component 191, ts1
+    the vehicle's) and make no rows; the link measured runs from the onboard computer to its own
+    autopilot, so the distance is 0 m (delay-only), said as a warning, not LOCAL_POSITION_NED's."""
     from ebca.mavlink_bridge.sitl import SitlConfig, SitlVehicle
     from ebca.mavlink_bridge.transport import Faults
 
@@ -740,9 +752,137 @@ def test_a_streams_own_tlog_feeds_estimate(tmp_path, capsys):
     assert main(["estimate", str(tlog), "--out", str(est)]) == 0
     said = capsys.readouterr().out
     assert "TIMESYNC round trips" in said and "delay model: distance" in said
+    assert "warning (" in said and "onboard computer" in said
+    from ebca.mavlink_bridge.mav import mavutil
+
+    log, asked, answers = mavutil.mavlink_connection(str(tlog)), set(), []
+    while (m := log.recv_match(type="TIMESYNC")) is not None:
+        if m.get_srcComponent() == 1 and m.tc1 == 0:
+            asked.add(m.ts1)  # the vehicle's request
+        elif m.get_srcComponent() == 191 and m.tc1 != 0:
+            answers.append(m.ts1)  # the bridge's answer
+    log.close()
+    assert len(asked) >= 1 and answers and set(answers) <= asked
     rows = list(csv.DictReader(est.open()))
     assert len(rows) >= 4 and all(r["delivered"] == "1" and r["rejected_reason"] == "" for r in rows)
     assert all(0.02 <= float(r["rtt_s"]) < 0.5 for r in rows)  # loopback plus the 20 ms
-    assert all(r["distance_m"] != "" for r in rows)
+    assert all(float(r["distance_m"]) == 0.0 for r in rows)
     tau = [float(r["tau_max_s"]) for r in rows]
     assert math.isfinite(tau[-1]) and tau[-1] > 0.0
+
+
+# ------------------------------------------------------------------ the flown run's path judgement
+
+_PATH_RUNS: dict[str, object] = {}
+
+
+def _simulated(name: str):
+    """paper-3 over 4 s (its e1 detour leaves the nominal at ~1.2 s) and the same with the leader
+    far away (the plan never leaves the nominal), each simulated once."""
+    if name not in _PATH_RUNS:
+        import tomllib
+
+        from ebca.model.simulator import simulate
+        from ebca.model.spec import parse_spec
+        from ebca.spec import SCENARIOS
+
+        data = tomllib.loads((SCENARIOS / "paper-3.toml").read_text())
+        data["scenario"]["horizon_s"] = 4.0
+        if name == "far":
+            data["leader"]["start_m"] = [40.0, -40.0, 1.0]
+            data["leader"].pop("actual")
+            data["network"].pop("losses")
+        spec = parse_spec(data, name)
+        _PATH_RUNS[name] = simulate(spec)
+    return _PATH_RUNS[name]
+
+
+@pytest.mark.parametrize("name", ["paper-3", "far"])
+@given(offset=st.tuples(*[st.floats(-0.2, 0.2)] * 3).filter(lambda c: 0.06 <= np.linalg.norm(c) <= 0.3),
+       lag_s=st.floats(0.0, 0.1))
+def test_a_flown_tracking_error_is_not_read_as_leaving_the_path(name, offset, lag_s):
+    """A vehicle that flies its commanded plan some centimetres off (a constant offset above the
+    0.05 m on-path tolerance, and a lag) leaves and rejoins its path exactly when the plan does;
+    the error is reported beside it, as tracking_error_m. Before, a flown run read "left its
+    path at 0.00 s" (the vehicle's own deviation from the nominal)."""
+    import dataclasses
+
+    from ebca.mavlink_bridge.flown import FlownVehicle
+    from ebca.model.outputs import summarize
+
+    from ebca.cli import _back_on_path
+
+    run = _simulated(name)
+    plan = run.world.follower.executed
+    ts = np.arange(-0.2, run.spec.horizon_s + 0.2, 0.02)  # reports at 50 Hz
+    track = FlownTrack(ts, plan.position(np.maximum(ts - lag_s, 0.0)) + np.asarray(offset),
+                       plan.velocity(np.maximum(ts - lag_s, 0.0)))
+    flown = dataclasses.replace(run, vehicle=FlownVehicle(track))
+    simulated, s = summarize(run), summarize(flown)
+    # the vehicle is off its nominal from t = 0: the old rule read "left at 0.00 s"
+    assert np.linalg.norm(track.position(0.0) - run.world.follower.nominal.position(0.0)) > 0.05
+    assert (s["left_path_s"], s["returned_to_path_s"]) == (simulated["left_path_s"],
+                                                           simulated["returned_to_path_s"])
+    if name == "far":
+        assert s["left_path_s"] is None and _back_on_path(s.data) == "never left"
+    else:  # the e1 detour (its plan decided at 0.24 s) leaves the nominal, not t = 0
+        assert s["e1_times_s"][0] < s["left_path_s"] < 2.0
+    assert simulated["tracking_error_m"] == {"max": 0.0, "p95": 0.0}  # the point mass: exact
+    assert np.linalg.norm(offset) - 1e-9 <= s["tracking_error_m"]["max"]
+    assert s["tracking_error_m"]["p95"] <= s["tracking_error_m"]["max"]
+
+
+def _lagging_leader_run(lag_s: float):
+    """Paper 3 with the leader as a vehicle (realtime.VehicleLeader) that flies the spec's leader
+    lag_s behind (50 Hz reports), and the largest deviation |p_s - w_L(t_s)| its data showed."""
+    from ebca.mavlink_bridge.realtime import VehicleLeader
+    from ebca.model import rules
+    from ebca.model.leader import leader_from_spec
+    from ebca.model.outputs import summarize
+    from ebca.model.simulator import Simulator
+    from ebca.model.spec import load_spec
+    from ebca.spec import SCENARIOS
+
+    spec = load_spec(SCENARIOS / "paper-3.toml")
+    motion = leader_from_spec(spec)
+    ts = np.arange(-0.2, spec.horizon_s + 0.2, 0.02)
+    tl = np.maximum(ts - lag_s, 0.0)
+    vel = (motion.positions(tl + 1e-4) - motion.positions(tl)) / 1e-4
+    track = FlownTrack(ts, motion.positions(tl), vel)
+    devs: list[float] = []
+    on_track = rules.on_track
+    rules.on_track = lambda d, tol: devs.append(d) or on_track(d, tol)
+    try:
+        leader = VehicleLeader(motion, track.position, track.velocity, vectorized=True)
+        run = Simulator(spec, leader_factory=lambda fpos: leader).run()
+    finally:
+        rules.on_track = on_track
+    return spec, summarize(run), max(devs)
+
+
+@settings(max_examples=6, deadline=None)
+@given(st.floats(0.0, 0.25))
+@example(0.06).via("the flown margin: 0.036 m")
+@example(0.083).via("0.0498 m")
+@example(0.084).via("0.0504 m")
+def test_the_flown_sequence_turns_on_the_on_track_tolerance_and_stays_safe_either_side(lag_s):
+    """The knife edge of a flown paper-3 run (its 3.711 s receipt read 0.037-0.039 m against the
+    0.05 m tolerance): with the leader vehicle lagging its path, the event sequence is the
+    simulated one while its data stay within the tolerance and changes where they leave it
+    (more e1s, an e2 at ~4.9 s at 0.09 m): so the flown tests assert what holds either side,
+    which is checked here: safety, the leader inside the set, the paper's e2 between two e1s."""
+    spec, s, dev = _lagging_leader_run(lag_s)
+    if "ref" not in _PATH_RUNS:
+        _PATH_RUNS["ref"] = _lagging_leader_run(0.0)[1]
+    ref = _PATH_RUNS["ref"]
+    assert s["collision_free"] and s["min_separation_m"] > spec.s_bar_m + 0.5
+    assert s["leader_outside_set_m"] <= 1e-9
+    assert 1.9 < s["e2_times_s"][0] < 2.1 and s["e1_times_s"][0] < s["e2_times_s"][0] < s["e1_times_s"][1]
+    assert s["reached_destination"] and s["returned_to_path_s"] is not None
+    assert dev == pytest.approx(0.6 * lag_s, abs=2e-3)  # (the leader flies at 0.6 m/s)
+    if dev <= spec.deviation_tolerance_m:
+        assert s["event_counts"] == ref["event_counts"]
+        times = s["e1_times_s"] + s["e2_times_s"]
+        assert np.allclose(times, ref["e1_times_s"] + ref["e2_times_s"], atol=0.02)
+    else:
+        assert s["event_counts"]["e1"] > ref["event_counts"]["e1"]
