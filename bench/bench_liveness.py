@@ -225,7 +225,8 @@ def lens_max_distance_m(c1: np.ndarray, r1: np.ndarray, c2: np.ndarray, r2: np.n
 
 
 def any_follower_blocked(spec: Spec, n_arrive: int = 60, n_t: int = 300,
-                         max_halvings: int = 12) -> bool | None:
+                         max_halvings: int = 12, radius_m: float | None = None,
+                         witness: list[tuple[float, float, float, float]] | None = None) -> bool | None:
     """Is the case infeasible for ANY follower that is safe (s >= s_bar, the safety theorem, at
     every instant) and within v_F,max, a_F,max, from the case data alone? A follower arriving
     (within the destination tolerance) at t_a is at every t <= t_a in
@@ -237,7 +238,10 @@ def any_follower_blocked(spec: Spec, n_arrive: int = 60, n_t: int = 300,
     [earliest arrival, deadline] is. Sound (one blocking instant is a
     real one; every bound on F is an outer bound, the three-disk set taken within each pairwise
     intersection), not tight. None: a pursuit (the leader depends on the follower) or a 3-D case
-    (the follower may pass over or under)."""
+    (the follower may pass over or under). radius_m: the radius instead of s_bar (a diagnostic,
+    e.g. s_bar + e_bar). witness: if a list, each blocked cell of arrival times is appended as
+    (a, b, the blocking instant t, the farthest point of F(t) from the leader, m) — the argument,
+    meaningful where the answer is True (then it lists exactly the cells that cover the window)."""
     if spec.leader_motion.policy == "pursuit":
         return None
     start, dest = np.asarray(spec.follower_start_m, float), np.asarray(spec.follower_destination_m, float)
@@ -251,7 +255,7 @@ def any_follower_blocked(spec: Spec, n_arrive: int = 60, n_t: int = 300,
     ts = np.linspace(0.0, t1, n_t + 1)
     if np.any(np.abs(leader.positions(ts)[:, 2] - start[2]) > 1e-9):
         return None  # the leader flies at another height: the planar test does not apply
-    limit = spec.s_bar_m * (1.0 - 1e-9)
+    limit = (spec.s_bar_m if radius_m is None else radius_m) * (1.0 - 1e-9)
 
     def reach_m(tt: np.ndarray, arrive_s: float) -> np.ndarray:
         """The farthest point of F(tt) for an arrival at arrive_s from the leader at tt."""
@@ -268,7 +272,12 @@ def any_follower_blocked(spec: Spec, n_arrive: int = 60, n_t: int = 300,
         """No arrival in [a, b]: some sampled t <= a (a itself included) blocks F for arrive_s = b;
         a cell that is not is halved (a finer cell has smaller sets) down to `depth` times."""
         tt = np.append(ts[ts < a], a)
-        if np.any(reach_m(tt, b) < limit):
+        reach = reach_m(tt, b)
+        hit = np.nonzero(reach < limit)[0]
+        if hit.size:
+            if witness is not None:
+                j = int(hit[np.argmin(reach[hit])])
+                witness.append((float(a), float(b), float(tt[j]), float(reach[j])))
             return True
         if depth == 0:
             return False
@@ -277,6 +286,91 @@ def any_follower_blocked(spec: Spec, n_arrive: int = 60, n_t: int = 300,
 
     edges = np.linspace(t0, t1, n_arrive + 1)
     return all(cell_blocked(a, b, max_halvings) for a, b in zip(edges[:-1], edges[1:], strict=True))
+
+
+def blocking_argument(spec: Spec, radius_m: float | None = None) -> str | None:
+    """The argument any_follower_blocked found, printable: None if the case is not blocked (or
+    the test does not apply: a pursuit, a 3-D case)."""
+    cells: list[tuple[float, float, float, float]] = []
+    if not any_follower_blocked(spec, radius_m=radius_m, witness=cells):
+        return None
+    r = spec.s_bar_m if radius_m is None else radius_m
+    a, b, t, far = max(cells, key=lambda c: c[3])  # the tightest cell
+    t0, t1 = arrival_window_s(spec)
+    return (f"blocked by the leader at {r:.3f} m: the arrivals in [{t0:.2f}, {t1:.2f}] s fall in "
+            f"{len(cells)} cells, each with an instant at which every point a follower within v_F,max "
+            f"and a_F,max could be at (and still arrive in the cell) is within {r:.3f} m of the leader; the "
+            f"tightest: arrivals in [{a:.2f}, {b:.2f}] s, at t = {t:.2f} s the farthest such point is "
+            f"{far:.3f} m from the leader")
+
+
+def straight_run_witness(spec: Spec, radius_m: float, dt_s: float = 0.01, n_speeds: int = 24,
+                         a_mps2: float | None = None) -> tuple[float, float, float] | None:
+    """A follower that does arrive by the deadline keeping more than radius_m from the leader's
+    motion up to its arrival, if one of a simple family does: straight to the destination from
+    cruise speed, at a_F,max to a speed v (faster or slower than cruise; slow: let the leader pass
+    first), on at v, braking at a_F,max to stop on it; v over n_speeds values in
+    (0, v_F,max]. Sampled every dt_s with the margin (v_F,max + v_L,max) dt_s / 2 the two can close
+    between samples, so the clearance holds between them too. Returns (v, arrival, least distance)
+    of the earliest such run, None if none of the family does (which proves nothing: sound the
+    other way round to any_follower_blocked, a constructive reachability test for the miss list).
+    a_mps2: accelerate and brake at this instead of a_F,max (e.g. the e1 plans' budget)."""
+    if spec.leader_motion.policy == "pursuit" or not is_planar(spec):
+        return None
+    start, dest = np.asarray(spec.follower_start_m, float), np.asarray(spec.follower_destination_m, float)
+    gap = dest - start
+    length = float(np.linalg.norm(gap))
+    u = gap / length
+    v0, vf = min(spec.follower_cruise_mps, spec.follower_v_max_mps), spec.follower_v_max_mps
+    af = spec.follower_a_max_mps2 if a_mps2 is None else a_mps2
+    _, deadline = arrival_window_s(spec)
+    ts = np.arange(0.0, deadline + dt_s / 2, dt_s)
+    lead = leader_from_spec(spec).positions(ts)
+    margin = (vf + spec.leader_v_max_mps) * dt_s / 2.0
+    best = None
+    for v in np.linspace(vf, vf / n_speeds, n_speeds):
+        t_v = abs(v - v0) / af  # reach v (up or down) at a_F,max
+        d_v = (v + v0) / 2.0 * t_v
+        d_brake = v * v / (2.0 * af)
+        if d_v + d_brake > length:
+            continue  # too short a segment for this speed
+        t_brake = t_v + (length - d_v - d_brake) / v
+        acc = np.where(ts < t_v, np.sign(v - v0) * af, 0.0)
+        s = np.where(ts < t_v, v0 * ts + 0.5 * acc * ts**2,
+                     np.where(ts < t_brake, d_v + v * (ts - t_v),
+                              length - 0.5 * np.maximum(v - af * (ts - t_brake), 0.0) ** 2 / af))
+        pos = start[None, :] + s[:, None] * u[None, :]
+        there = np.nonzero(np.linalg.norm(pos - dest, axis=1) <= DESTINATION_TOL_M)[0]
+        if not there.size:
+            continue
+        k = int(there[0])
+        least = float(np.min(np.linalg.norm(pos[:k + 1] - lead[:k + 1], axis=1)))
+        if least > radius_m + margin and (best is None or ts[k] < best[1]):
+            best = (float(v), float(ts[k]), least)
+    return best
+
+
+def reachability_text(spec: Spec) -> str:
+    """For the miss list: is the destination reachable in time by a follower that keeps s_bar
+    (the safety theorem's radius) or s_bar + e_bar (what the rules install plans with) up to its
+    arrival? A proof of the contrary where any_follower_blocked finds one (its argument), a
+    witness run where straight_run_witness finds one, else undecided; at s_bar + e_bar also
+    whether such a run exists within the e1 plans' acceleration budget (planner
+    evasive_accel_fraction x a_F,max; the escape alone may use all of a_F,max)."""
+    out = []
+    budget = spec.planner.evasive_accel_fraction * spec.follower_a_max_mps2
+    r1 = spec.s_bar_m + spec.e_bar_m
+    for name, r, a in (("s_bar", spec.s_bar_m, None), ("s_bar + e_bar", r1, None),
+                       (f"s_bar + e_bar within the e1 budget {budget:.2f} m/s^2", r1, budget)):
+        why = blocking_argument(spec, r) if a is None else None
+        if why is not None:
+            out.append(f"at {name}: {why}")
+            continue
+        w = straight_run_witness(spec, r, a_mps2=a)
+        out.append(f"at {name}: reachable (a straight run at {w[0]:.2f} m/s arrives {w[1]:.2f} s keeping "
+                   f"{w[2]:.3f} m > {r:.3f} m up to its arrival)" if w is not None
+                   else f"at {name}: undecided (not blocked; no straight-run witness)")
+    return "; ".join(out)
 
 
 def clear_slack_s(spec: Spec, n: int = 801, e_bars: float = 2.0) -> float | None:
@@ -559,6 +653,9 @@ def main(argv: list[str] | None = None) -> None:
                       f"{r['deadline_s']:.2f} s, last plan arrives {r['last_plan_arrival_s']:.2f} s, "
                       f"min s {r['min_separation_m']:.3f} m, clear slack "
                       f"{_slack_text(r)}")
+                if r["policy"] != "pursuit":
+                    spec = case_spec(r["policy"], r["seed"], r["index"])
+                    print(f"    reachability: {reachability_text(spec)}")
     print(f"(arrived: first within {DESTINATION_TOL_M} m of the destination by length/cruise + "
           f"{ARRIVAL_SLACK_S:g} s; share adm.: among the cases neither unreachable, nor infeasible "
           f"for any follower (no-flw), nor e1-blocked, all "

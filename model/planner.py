@@ -1595,6 +1595,14 @@ def plan_evasive(
                 plans.append(cand)
                 if _on_time_near(cand, arrival0, nominal, limits):
                     break
+        if not escaping and not any(p is not None and _on_time_near(p, arrival0, nominal, limits)
+                                    for p in plans):
+            # the hurry keeps the nominal's gentle braking: the minimum-time run (then step
+            # aside) with only the rules' clearance up to its arrival, by the deadline
+            from .planner_moves import min_time_runs
+
+            plans += min_time_runs(t_now_s, current, nominal, leader_plan, full,
+                                   on_time_deadline_s(nominal, limits), least_m=limits.clearance_least_m)
     if escaping:
         # brake at half the bound: the hand-over needs the rest of the acceleration budget
         braked = (current.braking(t_now_s, 0.5 * limits.a_max_mps2, smooth=True) if limits.smooth_handovers

@@ -34,6 +34,11 @@ _RUN_SPEEDS = np.array([0.85, 0.93, 0.985])
 _RUN_BRAKES = np.array([0.5, 0.75, 0.95])
 _RUN_TRIES = 3
 _RUN_HANDOVER_S = 0.5  # the run starts where the follower is, at its speed: a short hand-over
+# Quicker hand-overs (catch-up): a follower flying steadily on the path (no acceleration to absorb)
+# can start its speed-up almost at once; the 0.5-s plateau at the present speed cost ~0.2 s of
+# arrival (seed 13 plan 184: the run kept 1.386 m < s_bar + e_bar + margin before its arrival with
+# 0.5 s, 1.455 m with 0.1 s). A hand-over that would need more than a_F,max loses in _flyable.
+_RUN_QUICK_HANDOVERS_S = (0.1, 0.25)
 _ON_PATH_M = 0.05  # the follower must be this close to the nominal's line (else: the other families)
 
 
@@ -66,7 +71,7 @@ def _run_target(nominal: StraightWithStop, arc_m: float, v_now_mps: float, t_now
 
 
 def min_time_runs(t_now_s: float, current: Trajectory, nominal: Trajectory, leader_plan: Trajectory,
-                  limits: PlannerLimits, beat_s: float) -> list[Plan]:
+                  limits: PlannerLimits, beat_s: float, least_m: float | None = None) -> list[Plan]:
     """Fly the rest of the nominal segment as fast as the limits allow: Blend(current, run), run =
     _run_target: the speed ramped from the follower's to just under v_F,max, braking at up to the
     evasive budget (the nominal's own braking is gentle: the hurry, a re-timing of it, keeps it
@@ -79,7 +84,10 @@ def min_time_runs(t_now_s: float, current: Trajectory, nominal: Trajectory, lead
     the earliest first (at most _RUN_TRIES), each as the plain run, and where the leader's plan
     crosses the destination after the arrival, also with the step aside laid on it
     (_plan_arrive_aside). Offered only on the nominal's line (a detour or an escape: the other
-    families hand over)."""
+    families hand over).
+    least_m: instead, the runs whose target keeps more than least_m (+ 2 cm) but not the capped
+    clearance up to its arrival (_plan_key's on-time tier: race in closer to the leader than the
+    full e1 clearance, no closer than the rules install a plan with), as _hurry_warps's least_m."""
     if not isinstance(nominal, StraightWithStop):
         return []
     direction = np.asarray(nominal._dir, dtype=float)  # type: ignore[attr-defined]
@@ -90,13 +98,14 @@ def min_time_runs(t_now_s: float, current: Trajectory, nominal: Trajectory, lead
         return []
     v_along = float(np.clip(current.velocity(t_now_s) @ direction, 0.0, limits.v_max_mps))
     runs: list[tuple[TimeWarp, float]] = []
-    for f in _RUN_SPEEDS:
-        v_run = float(f * limits.v_max_mps)
-        for b in _RUN_BRAKES:
-            run = _run_target(nominal, arc0, v_along, t_now_s, v_run, float(b * limits.a_evasive_mps2),
-                              limits.a_evasive_mps2, _RUN_HANDOVER_S)
-            if run is not None and run.arrival_time_s < beat_s:
-                runs.append((run, _RUN_HANDOVER_S))
+    for T in (_RUN_HANDOVER_S, *_RUN_QUICK_HANDOVERS_S):
+        for f in _RUN_SPEEDS:
+            v_run = float(f * limits.v_max_mps)
+            for b in _RUN_BRAKES:
+                run = _run_target(nominal, arc0, v_along, t_now_s, v_run, float(b * limits.a_evasive_mps2),
+                                  limits.a_evasive_mps2, T)
+                if run is not None and run.arrival_time_s < beat_s:
+                    runs.append((run, T))
     if not runs:
         return []
     coarse = _Family(t_now_s, current, nominal, leader_plan, limits, max(limits.grid_dt_s, 0.1))
@@ -108,6 +117,8 @@ def min_time_runs(t_now_s: float, current: Trajectory, nominal: Trajectory, lead
     gap = np.linalg.norm(tgt[0] - coarse.lead[None], axis=-1)
     pre_clear = np.min(np.where(before, gap, np.inf), axis=1)
     keep = np.nonzero(ok & (pre_clear >= coarse.req - 1e-3))[0]
+    if least_m is not None:
+        keep = np.nonzero(ok & (pre_clear > least_m + 0.02) & (pre_clear < coarse.req - 1e-3))[0]
     keep = keep[np.argsort(arrival[keep], kind="stable")][:_RUN_TRIES]
     arrival0 = float(getattr(nominal, "arrival_time_s", np.nan))
     plans = []
@@ -253,4 +264,45 @@ def resume_from_escape(t_now_s: float, escape: Trajectory, interrupted: Plan, no
                 rejoin = max(t_now_s + T, interrupted.rejoin_time_s + float(shift))
                 out.append(Plan(Blend(esc, shifted, t_now_s, T), "evasive", rejoin, float(clear[i]),
                                 interrupted.offset_m, T, True))
+                if shift > 0:
+                    out += _catch_ups(t_now_s, esc, target, float(shift), T, row, fam, interrupted, limits)
+    return out
+
+
+# Catch-up after the return (issue 13: make up the time the escape cost): the share of the
+# return's shift won back, and the time the speed-up ramps in (s).
+_CATCH_UP_FRACTIONS = (1.0, 0.5)
+_CATCH_UP_ACCEL_S = 0.5
+_CATCH_UP_SPEED = 0.97  # the fastest point of the speed-up, as a fraction of v_F,max
+
+
+def _catch_ups(t_now_s: float, esc: Trajectory, target: Trajectory, shift_s: float, blend_s: float,
+               row: list[np.ndarray], fam: _Family, interrupted: Plan, limits: PlannerLimits) -> list[Plan]:
+    """Back onto the interrupted plan delayed by shift_s, then faster than it until some of the
+    delay is won back: Blend(esc, TimeWarp(target, shift, -d, now + blend, a, c)), d a share of the
+    shift (_CATCH_UP_FRACTIONS). The ramp starts once the hand-over is over (the follower meets
+    the shifted plan as resume_from_escape's plain return does) and its plateau, the speed factor
+    1 + d / c, keeps the plan's fastest point (row: its samples on fam's grid) at
+    _CATCH_UP_SPEED v_F,max: c = d / (k - 1), k = that speed / the plan's. The path is the
+    interrupted plan's; only its timing changes (sigma' >= 1, never backing up). Each is scored on
+    the planner grid like every family (clearance against the present leader plan, v_F,max, the
+    evasive budget, the geofence); _flyable and the return guard decide as for any candidate."""
+    v_peak = float(np.max(np.linalg.norm(row[1][0], axis=-1)))
+    k = _CATCH_UP_SPEED * limits.v_max_mps / max(v_peak, 1e-9)
+    if k <= 1.0 + 1e-3:
+        return []
+    warps = []
+    for f in _CATCH_UP_FRACTIONS:
+        d = f * shift_s
+        c = max(d / (k - 1.0), _CATCH_UP_ACCEL_S)
+        warps.append(TimeWarp(target, shift_s, -d, t_now_s + blend_s, _CATCH_UP_ACCEL_S, float(c)))
+    tgt = [np.stack([w.derivative(fam.ts, j) for w in warps]) for j in range(3)]
+    clear, ok, _ = fam.evaluate_targets(tgt, np.full(len(warps), blend_s))
+    out = []
+    for w, c1, ok1 in zip(warps, clear, ok, strict=True):
+        if ok1:
+            end = w.ramp_start_s + w.accel_s + w.cruise_s
+            rejoin = max(end, interrupted.rejoin_time_s + w.total_delay_s)
+            out.append(Plan(Blend(esc, w, t_now_s, blend_s), "evasive", rejoin, float(c1),
+                            interrupted.offset_m, blend_s, True))
     return out

@@ -981,9 +981,10 @@ def test_a_return_onto_the_interrupted_plan_keeps_the_limits_and_arrives_when_it
         assert np.max(np.linalg.norm(tr.acceleration(ts), axis=1)) <= lim.a_max_mps2 * (1 + 1e-6)
         for k in range(3):
             np.testing.assert_allclose(tr.derivative(t_now, k), flee.derivative(t_now, k), atol=1e-9)
-        shift = getattr(tr.new, "shift_s", 0.0)
         after = ts[ts >= tr.t0_s + tr.duration_s]
-        np.testing.assert_allclose(tr.position(after), before.trajectory.position(after - shift), atol=1e-9)
+        # the interrupted plan re-timed: delayed by a shift, or (a catch-up) also faster after it
+        sig = tr.new.sigma(after) if isinstance(tr.new, TimeWarp) else after
+        np.testing.assert_allclose(tr.position(after), before.trajectory.position(sig), atol=1e-9)
         t_arr = arrival_s(tr, np.inf)
         np.testing.assert_allclose(tr.position(t_arr), nominal.destination_m, atol=1e-6)
     chosen = plan_evasive(t_now, flee, nominal, far, lim, interrupted=before)
@@ -1241,3 +1242,162 @@ def test_an_escape_caught_early_in_its_ramp_returns_with_a_small_shift(t_esc, ag
     smooth = replace(full, smooth_handovers=True)
     for p in resume_from_escape(t_now, flee, before, nominal, far, smooth):
         assert isinstance(p.trajectory, Blend) and isinstance(p.trajectory.old, Flee)
+
+
+# --------------------------------------------------------------------------- liveness VIII (session 13)
+
+@settings(max_examples=5, deadline=None)
+@given(t_esc=st.floats(1.0, 4.0), dur=st.floats(0.0, 0.2), angle=st.floats(0.0, 2 * np.pi),
+       kind=st.sampled_from(["nominal", "detour"]), cruise=st.floats(0.35, 0.6))
+def test_a_catch_up_after_a_return_wins_back_time_on_the_interrupted_path(t_esc, dur, angle, kind, cruise):
+    """After an e2 on lost data the return onto the interrupted plan is delayed by the time the
+    escape cost; the catch-ups (planner_moves._catch_ups) fly that plan's own path faster once the
+    hand-over is over (sigma' >= 1, never backing up) and so arrive earlier than the plain return
+    with the same shift and hand-over, by at most that shift; every one _flyable passes keeps
+    v_F,max and a_F,max on a fine grid; and with the leader far away the planner's choice arrives no
+    later than every catch-up (a faster return onto the same plan is never refused for a slower one)."""
+    from ebca.model.planner import _flyable, arrival_s
+    from ebca.model.planner_moves import resume_from_escape
+    from ebca.model.trajectory import Blend
+
+    nominal, lim, full, before, flee, ramp, far = _escape_from_interrupted(kind, cruise, t_esc, angle)
+    t_now = t_esc + ramp + dur
+    offered = resume_from_escape(t_now, flee, before, nominal, far, full)
+    plain = {(p.trajectory.new.shift_s, p.blend_s): arrival_s(p.trajectory, np.inf) for p in offered
+             if isinstance(p.trajectory.new, TimeWarp) and p.trajectory.new.delay_s == 0.0}
+    ups = [p for p in offered if isinstance(p.trajectory.new, TimeWarp) and p.trajectory.new.delay_s < 0.0]
+    assert ups  # v_F,max = 1.2 m/s > the plan's speed: a faster replay of it is always offered
+    ts = np.linspace(t_now, 40.0, 8001)
+    for p in ups:
+        tr, w = p.trajectory, p.trajectory.new
+        assert isinstance(tr, Blend) and w.ramp_start_s >= t_now + p.blend_s - 1e-12
+        after = ts[ts >= tr.t0_s + tr.duration_s]
+        assert np.min(w.sigma(after, 1)) >= 1.0 - 1e-12
+        np.testing.assert_allclose(tr.position(after), before.trajectory.position(w.sigma(after)), atol=1e-9)
+        gain = plain[(w.shift_s, p.blend_s)] - arrival_s(tr, np.inf)
+        assert -1e-6 <= gain <= w.shift_s + 1e-6
+        np.testing.assert_allclose(tr.position(arrival_s(tr, np.inf)), nominal.destination_m, atol=1e-6)
+        q = _flyable(p, full, t_now)
+        if q.feasible:
+            assert np.max(np.linalg.norm(tr.velocity(ts), axis=1)) <= lim.v_max_mps * (1 + 1e-6)
+            assert np.max(np.linalg.norm(tr.acceleration(ts), axis=1)) <= lim.a_max_mps2 * (1 + 1e-6)
+    flown = [p for p in (_flyable(p, full, t_now) for p in ups) if p.feasible]
+    if flown:
+        chosen = plan_evasive(t_now, flee, nominal, far, lim, interrupted=before)
+        earliest = min(arrival_s(p.trajectory, np.inf) for p in flown)
+        assert arrival_s(chosen.trajectory, np.inf) <= earliest + 1e-6
+
+
+@settings(max_examples=20, deadline=None)
+@given(cross=st.floats(0.3, 0.9), t_cross_frac=st.floats(0.3, 1.2), lspeed=st.floats(0.2, 0.8),
+       side=st.sampled_from([-1.0, 1.0]), frac=st.floats(0.0, 0.4), least=st.floats(0.9, 1.5))
+@example(cross=0.8, t_cross_frac=0.6, lspeed=0.5, side=1.0, frac=0.05, least=1.2)
+def test_a_minimum_time_run_with_the_rules_clearance_keeps_it_up_to_its_arrival(
+        cross, t_cross_frac, lspeed, side, frac, least):
+    """The on-time tier of the minimum-time run (min_time_runs with least_m, the quick hand-overs
+    included): every run offered keeps more than least_m (+ 2 cm) from the leader's plan from its
+    hand-over to its own arrival, up to what the coarse grid can see between samples; each plain
+    run flies the nominal's segment within v_F,max and the evasive budget where it is feasible;
+    every one arrives before the plan to beat."""
+    from ebca.model.planner import arrival_s
+    from ebca.model.planner_moves import min_time_runs
+
+    start, length, cruise = np.array([0.0, 0.0, 1.0]), 6.0, 0.5
+    nominal = StraightWithStop(start, start + np.array([length, 0.0, 0.0]), cruise, 0.5)
+    lim = replace(_limits(), clearance_least_m=least)
+    t_now = frac * nominal.arrival_time_s
+    t_cross = t_now + t_cross_frac * (nominal.arrival_time_s - t_now)
+    p0 = np.array([cross * length, -side * lspeed * t_cross, 1.0])
+    leader = Polyline(np.array([p0, p0 + np.array([0.0, side * lspeed * 40.0, 0.0])]), lspeed)
+    beat = nominal.arrival_time_s + 2.0
+    plans = min_time_runs(t_now, nominal, nominal, leader, lim, beat, least_m=least)
+    slack = (lim.v_max_mps + lspeed) * 0.5 * max(lim.grid_dt_s, 0.1) + 1e-3
+    ts_all = np.linspace(t_now, beat + 2.0, 4001)
+    for plan in plans:
+        tr = plan.trajectory
+        t_arr = arrival_s(tr, np.inf)
+        assert t_arr < beat
+        ts = np.linspace(t_now + plan.blend_s, t_arr, 800)
+        gap = np.linalg.norm(tr.position(ts) - leader.position(ts), axis=1)
+        assert gap.min() > least + 0.02 - slack, (gap.min(), least, plan)
+        if plan.feasible and plan.offset_m == (0.0, 0.0, 0.0):  # the plain run (not a step aside)
+            p = tr.position(ts_all) - start
+            assert np.max(np.abs(p[:, 1:])) < 1e-6  # on the segment
+            assert np.min(tr.velocity(ts_all)[:, 0]) >= -1e-9
+            assert np.max(np.linalg.norm(tr.velocity(ts_all), axis=1)) <= lim.v_max_mps * (1 + 1e-6)
+            assert np.max(np.linalg.norm(tr.acceleration(ts_all), axis=1)) <= lim.a_evasive_mps2 * (1 + 1e-3)
+
+
+def _case_with(b, dx: float, dy: float, heading: float, speed: float, s_bar: float):
+    """_near_case with another s_bar (a wide one walls the destination off more often)."""
+    spec = _near_case(b, dx, dy, heading, speed, None)
+    return replace(spec, s_bar_m=s_bar)
+
+
+def _run_positions(b, spec, v: float, ts: np.ndarray) -> np.ndarray:
+    """The straight run straight_run_witness flies at speed v (a_F,max to v, on, a_F,max to rest)."""
+    start, dest = np.asarray(spec.follower_start_m), np.asarray(spec.follower_destination_m)
+    length = float(np.linalg.norm(dest - start))
+    u = (dest - start) / length
+    v0, af = spec.follower_cruise_mps, spec.follower_a_max_mps2
+    t_v = abs(v - v0) / af
+    d_v = (v + v0) / 2.0 * t_v
+    t_b = t_v + (length - d_v - v * v / (2 * af)) / v
+    s = np.where(ts < t_v, v0 * ts + 0.5 * np.sign(v - v0) * af * ts**2,
+                 np.where(ts < t_b, d_v + v * (ts - t_v),
+                          length - 0.5 * np.maximum(v - af * (ts - t_b), 0.0) ** 2 / af))
+    return start + s[:, None] * u
+
+
+@settings(max_examples=40, deadline=None)
+@given(dx=st.floats(-1.5, 1.5), dy=st.floats(-1.5, 1.5), heading=st.floats(0.0, 360.0),
+       speed=st.floats(0.005, 0.3), s_bar=st.floats(0.4, 2.5))
+@example(dx=0.0, dy=0.0, heading=90.0, speed=0.01, s_bar=2.0)
+def test_a_case_blocked_by_the_leader_has_no_safe_arrival_and_a_witness_run_is_one(dx, dy, heading, speed,
+                                                                                  s_bar):
+    """The miss list's reachability (bench_liveness.reachability_text): a case any_follower_blocked
+    marks (blocked by the leader at s_bar) has no safe arrival among 200 straight runs within
+    v_F,max and a_F,max (from cruise speed to a speed v, on, to rest on the destination; slow ones let
+    the leader pass first) — every one comes within s_bar of the leader before it arrives, or arrives
+    after the deadline; a witness run straight_run_witness reports is one: on a grid 10x finer it
+    keeps more than s_bar up to its arrival, at its reported time, by the deadline (so a witnessed
+    case is never marked blocked); and a blocked case's printed argument names cells that cover the
+    whole arrival window, each blocked at an instant no later than the cell's start."""
+    from ebca.model.leader import leader_from_spec
+    from ebca.model.outputs import DESTINATION_TOL_M
+
+    b = _bench()
+    spec = _case_with(b, dx, dy, heading, speed, s_bar)
+    cells: list = []
+    blocked = b.any_follower_blocked(spec, witness=cells)
+    t0, t1 = b.arrival_window_s(spec)
+    ts = np.arange(0.0, t1 + 5e-4, 1e-3)
+    lead = leader_from_spec(spec).positions(ts)
+    dest = np.asarray(spec.follower_destination_m)
+
+    def safe_arrival(v: float) -> tuple[bool, float]:
+        pos = _run_positions(b, spec, v, ts)
+        there = np.nonzero(np.linalg.norm(pos - dest, axis=1) <= DESTINATION_TOL_M)[0]
+        if not there.size:
+            return False, np.inf
+        k = int(there[0])
+        return bool(np.min(np.linalg.norm(pos[:k + 1] - lead[:k + 1], axis=1)) > s_bar), float(ts[k])
+
+    length = float(np.linalg.norm(dest - np.asarray(spec.follower_start_m)))
+    af = spec.follower_a_max_mps2
+    if blocked:
+        for v in np.linspace(spec.follower_v_max_mps, 0.02, 200):
+            if (abs(v - spec.follower_cruise_mps) / af * (v + spec.follower_cruise_mps) / 2
+                    + v * v / (2 * af) > length):
+                continue
+            assert not safe_arrival(float(v))[0], v
+        edges = sorted((a, bb) for a, bb, _, _ in cells)
+        assert edges[0][0] == pytest.approx(t0) and edges[-1][1] == pytest.approx(t1)
+        assert all(abs(x[1] - y[0]) < 1e-9 for x, y in zip(edges[:-1], edges[1:], strict=True))
+        assert all(t <= a + 1e-12 and far < s_bar for a, _, t, far in cells)
+        assert "blocked by the leader" in b.blocking_argument(spec)
+    w = b.straight_run_witness(spec, s_bar)
+    if w is not None:
+        assert not blocked
+        ok, t_arr = safe_arrival(w[0])
+        assert ok and t_arr <= t1 + 1e-9 and abs(t_arr - w[1]) <= 0.011
