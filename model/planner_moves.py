@@ -283,19 +283,25 @@ def _catch_ups(t_now_s: float, esc: Trajectory, target: Trajectory, shift_s: flo
     shift (_CATCH_UP_FRACTIONS). The ramp starts once the hand-over is over (the follower meets
     the shifted plan as resume_from_escape's plain return does) and its plateau, the speed factor
     1 + d / c, keeps the plan's fastest point (row: its samples on fam's grid) at
-    _CATCH_UP_SPEED v_F,max: c = d / (k - 1), k = that speed / the plan's. The path is the
+    _CATCH_UP_SPEED v_F,max: c = d / (k - 1), k = that speed / the plan's; only catch-ups whose
+    ramp is over by their arrival are offered (a plan already near v_F,max would win back a
+    fraction of a second over a minute: seed 13 plan 142, c = 51 s). The path is the
     interrupted plan's; only its timing changes (sigma' >= 1, never backing up). Each is scored on
     the planner grid like every family (clearance against the present leader plan, v_F,max, the
     evasive budget, the geofence); _flyable and the return guard decide as for any candidate."""
     v_peak = float(np.max(np.linalg.norm(row[1][0], axis=-1)))
     k = _CATCH_UP_SPEED * limits.v_max_mps / max(v_peak, 1e-9)
-    if k <= 1.0 + 1e-3:
+    arrival = _arrival_s(target, np.inf) + shift_s  # the plain return's (the ramp must be over by then)
+    if k <= 1.0 + 1e-3 or not np.isfinite(arrival):
         return []
     warps = []
     for f in _CATCH_UP_FRACTIONS:
         d = f * shift_s
         c = max(d / (k - 1.0), _CATCH_UP_ACCEL_S)
-        warps.append(TimeWarp(target, shift_s, -d, t_now_s + blend_s, _CATCH_UP_ACCEL_S, float(c)))
+        if t_now_s + blend_s + _CATCH_UP_ACCEL_S + c <= arrival - d:
+            warps.append(TimeWarp(target, shift_s, -d, t_now_s + blend_s, _CATCH_UP_ACCEL_S, float(c)))
+    if not warps:
+        return []
     tgt = [np.stack([w.derivative(fam.ts, j) for w in warps]) for j in range(3)]
     clear, ok, _ = fam.evaluate_targets(tgt, np.full(len(warps), blend_s))
     out = []

@@ -1253,7 +1253,8 @@ def test_a_catch_up_after_a_return_wins_back_time_on_the_interrupted_path(t_esc,
     """After an e2 on lost data the return onto the interrupted plan is delayed by the time the
     escape cost; the catch-ups (planner_moves._catch_ups) fly that plan's own path faster once the
     hand-over is over (sigma' >= 1, never backing up) and so arrive earlier than the plain return
-    with the same shift and hand-over, by at most that shift; every one _flyable passes keeps
+    with the same shift and hand-over, by exactly the share won back (the speed-up is over by the
+    arrival, so at most that shift); every one _flyable passes keeps
     v_F,max and a_F,max on a fine grid; and with the leader far away the planner's choice arrives no
     later than every catch-up (a faster return onto the same plan is never refused for a slower one)."""
     from ebca.model.planner import _flyable, arrival_s
@@ -1276,6 +1277,9 @@ def test_a_catch_up_after_a_return_wins_back_time_on_the_interrupted_path(t_esc,
         np.testing.assert_allclose(tr.position(after), before.trajectory.position(w.sigma(after)), atol=1e-9)
         gain = plain[(w.shift_s, p.blend_s)] - arrival_s(tr, np.inf)
         assert -1e-6 <= gain <= w.shift_s + 1e-6
+        # offered only where the speed-up is over by the arrival: it wins back its whole d
+        assert w.ramp_start_s + w.accel_s + w.cruise_s <= arrival_s(tr, np.inf) + 1e-9
+        assert gain == pytest.approx(-w.delay_s, abs=1e-6)
         np.testing.assert_allclose(tr.position(arrival_s(tr, np.inf)), nominal.destination_m, atol=1e-6)
         q = _flyable(p, full, t_now)
         if q.feasible:
