@@ -222,6 +222,45 @@ def test_ardupilot_ignores_targets_outside_guided_and_before_takeoff():
     assert r.accepted == 1 and r.custom_mode == 4
 
 
+class _OriginMsg:
+    """What SET_GPS_GLOBAL_ORIGIN carries (degE7, degE7, mm)."""
+
+    def __init__(self, lat_deg: float, lon_deg: float, alt_m: float) -> None:
+        self.latitude, self.longitude = int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7))
+        self.altitude = int(round(alt_m * 1e3))
+
+
+_lat, _lon = st.floats(-100.0, 100.0), st.floats(-200.0, 200.0)
+
+
+@given(st.lists(st.tuples(_lat, _lon, st.floats(-500.0, 9000.0)), min_size=1, max_size=4))
+def test_ardupilot_without_an_ekf_origin_needs_one_set_once(origins):
+    """Without an EKF origin ArduCopter refuses what needs a position (GUIDED, LOITER, arming in
+    them, the takeoff); a SET_GPS_GLOBAL_ORIGIN with a valid location (|lat| <= 90, |lon| <= 180)
+    sets it, once: invalid ones are dropped silently and a later one does not move it."""
+    r, s = ArduPilotBehaviour(origin=None), _State((0, 0, 0), on_ground=True)
+    failed, guided = mavlink.MAV_RESULT_FAILED, [1, GUIDED, 0, 0, 0, 0, 0]
+    for mode in (GUIDED, 5, 6, 17):  # GUIDED, LOITER, RTL, BRAKE
+        assert r.on_command(0.0, mavlink.MAV_CMD_DO_SET_MODE, [1, mode, 0, 0, 0, 0, 0], s) == failed
+    assert r.on_command(0.0, mavlink.MAV_CMD_DO_SET_MODE, [1, 0, 0, 0, 0, 0, 0], s) == ACCEPTED  # STABILIZE
+    first = None
+    for k, (lat, lon, alt) in enumerate(origins):
+        msg = _OriginMsg(lat, lon, alt)
+        valid = abs(msg.latitude) <= 900_000_000 and abs(msg.longitude) <= 1_800_000_000  # (on the wire)
+        was = r.origin
+        assert r.on_set_origin(float(k), msg) == (valid and was is None)
+        if valid and first is None:
+            first = (lat, lon, alt)
+        if first is None:
+            assert r.origin is None and r.on_command(0.0, mavlink.MAV_CMD_DO_SET_MODE, guided, s) == failed
+    if first is None:
+        return
+    assert np.allclose(r.origin[:2], first[:2], atol=1e-7) and abs(r.origin[2] - first[2]) <= 5e-4  # E7, mm
+    assert r.on_command(1.0, mavlink.MAV_CMD_DO_SET_MODE, guided, s) == ACCEPTED
+    assert r.on_command(1.1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0], s) == ACCEPTED
+    assert r.on_command(1.2, mavlink.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, 0, 0, 0, 1.0], s) == ACCEPTED
+
+
 # --------------------------------------------------------------------------- ENU model, NED wire
 
 @given(vec, vec, vec, vec, st.floats(-math.pi, math.pi, exclude_max=True))
@@ -718,7 +757,10 @@ def test_builtin_vehicle_answers_timesync_and_honours_message_intervals():
     try:
         assert gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=3) is not None
         gcs.mav.timesync_send(0, 123456789)
-        ts = gcs.recv_match(type="TIMESYNC", blocking=True, timeout=2)
+        ts, t_end = None, time.monotonic() + 2
+        while ts is None and time.monotonic() < t_end:  # (the vehicle's own requests: tc1 = 0)
+            ts = gcs.recv_match(type="TIMESYNC", blocking=True, timeout=0.1)
+            ts = ts if ts is not None and ts.tc1 != 0 else None
         assert ts is not None and ts.ts1 == 123456789 and ts.tc1 > 0
 
         def set_interval(us: float) -> None:
@@ -746,6 +788,51 @@ def test_builtin_vehicle_answers_timesync_and_honours_message_intervals():
         assert len(gaps) >= 5 and 15 <= np.median(gaps) <= 30, gaps
         set_interval(-1)  # stopped
         assert len(stamps_ms(0.3)) == 0
+    finally:
+        gcs.close()
+        v.stop()
+
+
+def test_builtin_ardupilot_without_a_gps_answers_for_its_ekf_origin_as_arducopter():
+    """A pymavlink ground station against the built-in ArduPilot started without an EKF origin:
+    no LOCAL_POSITION_NED, GUIDED refused, MAV_CMD_REQUEST_MESSAGE(GPS_GLOBAL_ORIGIN) accepted with
+    nothing sent; an invalid SET_GPS_GLOBAL_ORIGIN dropped; a valid one answered by GPS_GLOBAL_ORIGIN
+    (the same degE7 and mm) and the positions start; a second one does not move it, as a request
+    of the message shows."""
+    from ebca.mavlink_bridge.mav import connect
+
+    from tests.test_bridge_sitl import ardupilot_vehicle
+
+    v, url = ardupilot_vehicle(dynamics="point_mass", gps_fix_after_s=None)
+    gcs = connect(url, source_system=1, source_component=191)
+
+    def command(cmd, *p):
+        gcs.mav.command_long_send(1, 1, cmd, 0, *(list(p) + [0.0] * (7 - len(p))))
+        ack = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=2)
+        assert ack is not None and ack.command == cmd
+        return ack.result
+
+    def origin_within(timeout_s: float):
+        return gcs.recv_match(type="GPS_GLOBAL_ORIGIN", blocking=True, timeout=timeout_s)
+
+    try:
+        assert gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=3) is not None
+        assert gcs.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.5) is None
+        assert command(mavlink.MAV_CMD_DO_SET_MODE, 1, GUIDED) == mavlink.MAV_RESULT_FAILED
+        assert command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN) == ACCEPTED
+        assert origin_within(0.5) is None
+        gcs.mav.set_gps_global_origin_send(1, 910_000_000, 80_000_000, 400_000)  # lat 91 deg: dropped
+        assert origin_within(0.5) is None and v.rules.origins_dropped == 1
+        gcs.mav.set_gps_global_origin_send(1, 473_977_420, 85_455_940, 488_000)
+        o = origin_within(2.0)
+        assert o is not None and (o.latitude, o.longitude, o.altitude) == (473_977_420, 85_455_940, 488_000)
+        assert gcs.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=1.0) is not None
+        gcs.mav.set_gps_global_origin_send(1, 100_000_000, 100_000_000, 0)  # once set it is not moved
+        assert origin_within(0.5) is None
+        assert command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN) == ACCEPTED
+        o = origin_within(2.0)
+        assert o is not None and o.latitude == 473_977_420 and v.rules.origins_dropped == 2
+        assert command(mavlink.MAV_CMD_DO_SET_MODE, 1, GUIDED) == ACCEPTED
     finally:
         gcs.close()
         v.stop()
@@ -824,4 +911,97 @@ def test_a_lost_downlink_brakes_then_leaves_px4_to_its_failsafe():
     finally:
         if gcs is not None:
             gcs.destroy()
+        v.stop()
+
+
+# --------------------------------------------------------------------------- TIMESYNC both ways (session 13)
+
+def test_link_answers_a_pymavlink_vehicles_timesync_requests_and_keeps_its_own_round_trips_apart():
+    """A pymavlink peer as the vehicle on loopback UDP. Its request (tc1 = 0) is answered with
+    tc1 = the link's clock as epoch ns and ts1 echoed, from the companion's component; a request
+    whose ts1 equals one of the bridge's own pending requests is answered, not taken for the answer
+    to it; an answer to nobody's request is counted, not a round trip; the answer to the bridge's
+    own request is its round trip."""
+    from ebca.mavlink_bridge.link import Link
+    from ebca.mavlink_bridge.mav import connect
+
+    port = _free_udp_port()
+    link = Link(f"udpin:127.0.0.1:{port}", None)
+    peer = connect(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
+
+    def until(pred, timeout_s: float = 2.0) -> bool:
+        """pred() within timeout_s (the link's thread counts after the packet has left)."""
+        t_end = time.monotonic() + timeout_s
+        while not pred() and time.monotonic() < t_end:
+            time.sleep(0.01)
+        return pred()
+
+    def next_timesync(timeout_s: float = 2.0):
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            m = peer.recv_match(type="TIMESYNC", blocking=True, timeout=0.1)
+            if m is not None:
+                return m
+        return None
+
+    try:
+        t_end = time.monotonic() + 3.0
+        while link.view.heartbeat_s is None and time.monotonic() < t_end:
+            peer.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 0)
+            time.sleep(0.05)
+        assert link.view.system_id == 1
+        before_ns = link.timesync_now_ns()
+        peer.mav.timesync_send(0, 4242)
+        ans = next_timesync()
+        assert ans is not None and ans.tc1 != 0 and ans.ts1 == 4242
+        assert ans.get_srcComponent() == 191 and before_ns <= ans.tc1 <= link.timesync_now_ns()
+        assert until(lambda: link.timesync_answered == 1) and not link.timesync_rtt
+        # the bridge's own request; the peer first sends a *request* carrying the same ts1
+        link.timesync_request()
+        req = next_timesync()
+        assert req is not None and req.tc1 == 0
+        peer.mav.timesync_send(0, req.ts1)  # a request, not an answer
+        echoed = next_timesync()
+        assert echoed is not None and echoed.ts1 == req.ts1 and echoed.tc1 != 0
+        assert until(lambda: link.timesync_answered == 2) and not link.timesync_rtt
+        peer.mav.timesync_send(777, req.ts1 + 1)  # an answer to a request nobody here sent
+        peer.mav.timesync_send(777, req.ts1)  # the answer to the bridge's request
+        assert until(lambda: link.timesync_rtt and link.timesync_unmatched == 1)
+        assert len(link.timesync_rtt) == 1 and 0.0 <= link.timesync_rtt[0][1] < 2.0
+        peer.mav.timesync_send(777, req.ts1)  # a second answer to it: counted, no second trip
+        assert until(lambda: link.timesync_unmatched == 2) and len(link.timesync_rtt) == 1
+    finally:
+        peer.close()
+        link.close()
+
+
+def test_builtin_px4_vehicles_timesync_requests_are_answered_and_both_round_trips_measured():
+    """The built-in PX4 vehicle sends its own TIMESYNC requests (here every 0.1 s), as PX4 does:
+    the link answers each, the vehicle matches the answers to its requests (a round trip and the
+    clock offset PX4 filters: the bridge's epoch clock minus the vehicle's boot clock), and the
+    bridge's own requests, answered by the vehicle, are its round trips, never confused with them."""
+    from ebca.mavlink_bridge.link import Link
+
+    from tests.test_bridge_sitl import px4_vehicle
+
+    v, url = px4_vehicle(dynamics="point_mass", timesync_period_s=0.1)
+    link = Link(url, 1)
+    try:
+        link.wait(lambda view: view.heartbeat_s is not None, 5.0, "HEARTBEAT")
+        sent = []
+        for _ in range(5):
+            sent.append(link.timesync_request())
+            time.sleep(0.1)
+        t_end = time.monotonic() + 3.0
+        while (len(v.timesync_rtt_s) < 5 or len(link.timesync_rtt) < 5) and time.monotonic() < t_end:
+            time.sleep(0.05)
+        assert link.timesync_answered >= 5 and len(v.timesync_rtt_s) >= 5
+        assert v.timesync_unmatched == 0 and link.timesync_unmatched == 0
+        assert len(link.timesync_rtt) == 5 and [s for s, _ in link.timesync_rtt] == sent
+        assert max(r for _, r in link.timesync_rtt) < 1.0 and max(v.timesync_rtt_s) < 1.0
+        # PX4's offset: the answerer's time at the round trip's midpoint minus its own
+        want_s = v.t0 + link.epoch_offset_s  # epoch = monotonic + offset; boot = monotonic - t0
+        assert abs(v.timesync_offset_ns * 1e-9 - want_s) < 0.5
+    finally:
+        link.close()
         v.stop()

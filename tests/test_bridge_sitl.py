@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 import pytest
+from ebca.mavlink_bridge.ardupilot import SITL_HOME
 from ebca.mavlink_bridge.mav import connect, mavlink
 from ebca.mavlink_bridge.mission import MissionConfig, run_mission, write_mission_outputs
 from ebca.mavlink_bridge.px4 import MAIN_OFFBOARD, px4_mode_name
@@ -201,12 +202,17 @@ def test_ebca_stream_command_against_builtin_ardupilot(tmp_path, capsys):
     v, url = ardupilot_vehicle()
     try:
         code = main(["stream", "paper-3", "--autopilot", "ardupilot", "--connect", url, "--out",
-                     str(tmp_path), "--horizon-s", "1.5", "--lookahead-s", "3", "--no-plots"])
+                     str(tmp_path), "--horizon-s", "1.5", "--lookahead-s", "3", "--no-plots",
+                     "--ekf-origin", "47.4,8.5,400"])
     finally:
         v.stop()
     text = capsys.readouterr().out
     assert code == 0, text
     assert "DO_SET_MODE GUIDED: ACCEPTED" in text and "TAKEOFF to 1.00 m: ACCEPTED" in text
+    # its EKF origin (SITL's home) said; an --ekf-origin it does not need is not sent (set once)
+    assert ("EKF origin -35.3632610, 149.1652300, 584.00 m (GPS_GLOBAL_ORIGIN); the vehicle already had "
+            "it") in text
+    assert "SET_GPS_GLOBAL_ORIGIN" not in text
     assert "GUIDED ARMED" in text  # the live line
     assert "left for LOITER" in text and v.mode == "LOITER"
     for name in ("trace.csv", "events.json", "summary.json", "bridge.json", "setpoints.csv"):
@@ -217,6 +223,81 @@ def test_ebca_stream_command_against_builtin_ardupilot(tmp_path, capsys):
     # the predictions' horizon (lookahead + 0.1 s), said and recorded
     assert "predictions: the reports 3.1 s before their model time" in text
     assert summary["bridge"]["prediction"]["follower"]["horizon_s"] == pytest.approx(3.1)
+
+
+def test_ardupilot_without_an_ekf_origin_stops_naming_the_fix_then_flies_with_one(tmp_path, capsys):
+    """A vehicle without a GPS: ArduPilot sends no LOCAL_POSITION_NED and refuses GUIDED before its
+    EKF has an origin. The bridge waits for one (bounded), then stops with exit 6 naming
+    --ekf-origin, without touching the vehicle; with --ekf-origin it sends SET_GPS_GLOBAL_ORIGIN,
+    the vehicle confirms it (GPS_GLOBAL_ORIGIN) and the mission flies."""
+    import json
+
+    from ebca.cli import main
+
+    v, url = ardupilot_vehicle(dynamics="point_mass", gps_fix_after_s=None)
+    try:
+        msgs: list[str] = []
+        t0 = time.monotonic()
+        res = run_mission(mission(url, 1.0, messages=msgs, autopilot="ardupilot", origin_timeout_s=1.0))
+        waited = time.monotonic() - t0
+        assert res.reason == "link" and res.exit_code == 6, res.message
+        assert "no EKF origin" in res.message and "--ekf-origin LAT,LON,ALT_M" in res.message, res.message
+        assert any("waiting up to 1 s" in m for m in msgs), msgs
+        assert waited < 30.0  # (the model's warm-up, the connection, 1.5 s asking and the 1 s bound)
+        assert v.rules.origin is None and not v.armed and v.mode == "STABILIZE"
+        code = main(["stream", "paper-3", "--autopilot", "ardupilot", "--connect", url, "--out",
+                     str(tmp_path), "--horizon-s", "1.0", "--lookahead-s", "3", "--no-plots", "--quiet",
+                     "--ekf-origin", "47.397742,8.545594,488"])
+        text = capsys.readouterr().out
+        assert code == 0, text
+        assert "SET_GPS_GLOBAL_ORIGIN 47.3977420, 8.5455940, 488.00 m" in text
+        assert "EKF origin 47.3977420, 8.5455940, 488.00 m (GPS_GLOBAL_ORIGIN)" in text
+        assert np.allclose(v.rules.origin, (47.397742, 8.545594, 488.0), atol=1e-6)
+        assert json.loads((tmp_path / "summary.json").read_text())["bridge"]["exit_reason"] == "done"
+    finally:
+        v.stop()
+
+
+def test_an_ekf_origin_the_vehicle_never_confirms_is_resent_then_stops_the_bringup():
+    """An ArduPilot that drops the SET_GPS_GLOBAL_ORIGIN (SYSID_ENFORCE against the companion's id):
+    the bridge resends it each second, then stops within its bound with exit 6 saying why, and the
+    vehicle is left as it was (no GUIDED, disarmed)."""
+    v, url = ardupilot_vehicle(dynamics="point_mass", gps_fix_after_s=None)
+    got: list[float] = []
+    v.rules.on_set_origin = lambda now, msg: got.append(now) and False  # dropped, as with SYSID_ENFORCE
+    try:
+        res = run_mission(mission(url, 1.0, autopilot="ardupilot", ekf_origin=(47.4, 8.5, 400.0),
+                                  origin_timeout_s=2.5))
+        assert res.exit_code == 6 and "did not confirm the EKF origin" in res.message, res.message
+        assert "SYSID_ENFORCE" in res.message
+        assert 2 <= len(got) <= 4  # resent each second over the 2.5 s bound, not flooded
+        assert v.rules.origin is None and not v.armed and v.mode == "STABILIZE"
+    finally:
+        v.stop()
+
+
+def test_ardupilot_waits_for_its_own_ekf_origin_at_its_gps_fix():
+    """An ArduPilot whose GPS fix comes 2 s after the bridge connects: the bridge says it waits,
+    and flies once the origin (and with it the positions) arrive."""
+    v, url = ardupilot_vehicle(dynamics="point_mass", gps_fix_after_s=None)
+
+    def fix_later() -> None:  # 2 s after the bridge's first packet, the fix (SITL_HOME)
+        wait_for(lambda: v.received > 0, 60.0, "the bridge to connect")
+        time.sleep(2.0)
+        v.cfg.gps_fix_after_s = time.monotonic() - v.t0
+
+    th = threading.Thread(target=fix_later, daemon=True)
+    th.start()
+    msgs: list[str] = []
+    try:
+        res = run_mission(mission(url, 1.0, messages=msgs, autopilot="ardupilot", origin_timeout_s=20.0))
+        assert res.exit_code == 0, (res.message, msgs)
+        assert any("waiting up to 20 s" in m for m in msgs), msgs
+        assert any(m.startswith("EKF origin -35.3632610, 149.1652300, 584.00 m") for m in msgs), msgs
+        assert v.rules.origin == pytest.approx(SITL_HOME)
+    finally:
+        th.join(1.0)
+        v.stop()
 
 
 def test_planner_stall_holds_within_two_periods():
@@ -475,8 +556,22 @@ def test_paper3_flown_closed_loop_is_collision_free(paper3_flown):
     res, s, out, truth = paper3_flown
     assert res.exit_code == 0, res.message
     assert s["collision_free"] and s["min_separation_m"] > PAPER3.s_bar_m + 0.5
+    # The sequence after the paper's e2 is not pinned: it turns on whether the leader vehicle's data
+    # are within the 0.05 m on-track tolerance of its plan, and a flight read 0.037-0.039 m at its
+    # 3.711 s receipt (session 12). Offline (test_bridge_units: a leader lagging its path) the
+    # sequence flips exactly where the deviation crosses 0.05 m, from e1 e2 e1 to more e1s (and an
+    # e2 at ~4.9 s from 0.09 m), with the same safety and the same offline tracking error
+    # (0.056 m). What holds either way: the paper's e2 (the data for the 2.0 s event lost; 1.98 s,
+    # 2.04-2.05 s past the flip), the e1 before it and the return e1 after it, every e1/e2
+    # decided ahead of its time (event_lead_s below), the separation.
     assert s["event_counts"]["e2"] >= 1 and s["event_counts"]["e1"] >= 2  # the paper's e2, resend, e1
     assert 1.9 < s["e2_times_s"][0] < 2.1
+    assert s["e1_times_s"][0] < s["e2_times_s"][0] < s["e1_times_s"][1]
+    # the path judgement is the commanded plan's: it leaves the nominal for the e1 detour, decided
+    # at the first e1 (before: "left its path at 0.00 s", the vehicle's tracking error read as a
+    # departure); the tracking error is reported beside it
+    assert s["e1_times_s"][0] < s["left_path_s"] < s["e2_times_s"][0]
+    assert 0.0 < s["tracking_error_m"]["p95"] <= s["tracking_error_m"]["max"]
     # the separation is between the two vehicles: their own states, sampled beside the bridge,
     # placed by the frame offsets the bridge chose, give the same minimum
     fo, lo = np.array(res.stats["frame_offset_enu_m"]), np.array(res.stats["leader"]["frame_offset_enu_m"])
@@ -522,6 +617,34 @@ def test_paper3_flown_closed_loop_is_collision_free(paper3_flown):
     assert np.allclose(fol, run.follower_actual.position(ts), atol=1e-5)
     plan = run.world.follower.executed.position(ts)
     assert np.max(np.linalg.norm(fol - plan, axis=1)) > 1e-3  # it is not the plan
+
+
+def test_a_flown_paper1_run_reads_its_plans_departure_not_its_tracking_error(tmp_path):
+    """Paper 1 flown on the built-in quadrotor: the vehicle tracks its plan some centimetres off
+    from the first report; the outputs say when the plan left the nominal (the e1 detour planned
+    at 0 s leaves it at ~0.97 s), never "left at 0.00 s", and give the tracking error beside it."""
+    from ebca.model.outputs import ON_PATH_TOL_M
+
+    from ebca.cli import _back_on_path
+
+    paper1 = load_spec(SCENARIOS / "paper-1.toml")
+    v, url = px4_vehicle()
+    try:
+        res = run_mission(mission(url, 2.5, spec=paper1))
+    finally:
+        v.stop()
+    assert res.exit_code == 0, res.message
+    s = write_mission_outputs(res, tmp_path, plots=False)
+    run = res.run
+    ts = np.linspace(0.0, run.spec.horizon_s, int(round(run.spec.horizon_s / 1e-3)) + 1)
+    plan_off = np.linalg.norm(run.world.follower.executed.position(ts)
+                              - run.world.follower.nominal.position(ts), axis=1) > ON_PATH_TOL_M
+    assert s["e1_times_s"][0] == 0.0 and plan_off.any()
+    assert s["left_path_s"] == pytest.approx(ts[np.argmax(plan_off)]) and 0.5 < s["left_path_s"] < 1.5
+    assert "left at 0.00" not in _back_on_path(s)
+    tracking = s["tracking_error_m"]
+    assert 0.0 < tracking["p95"] <= tracking["max"] < 0.25
+    assert tracking["max"] == pytest.approx(s["bridge"]["tracking_error_m"]["max"], abs=0.02)  # 1/10 ms
 
 
 def _flown_offline(plan, frame_offset_enu_m: np.ndarray, start_enu_m: np.ndarray, horizon_s: float) -> float:
