@@ -66,7 +66,7 @@ class Factors:
     ack_timeout: sp.Expr  # 5.3: unacknowledged data are sent again after this
     # liveness (not in the paper): the request lead of a return from the escape, one retry
     # period more than (4)'s, so that one lost request or reply is retried before t_1
-    # (proofs/README 5, "Liveness VIII"); equal to request_lead when retry_room_tau = 0
+    # (proofs/README 5, "Liveness IX"); equal to request_lead when retry_room_tau = 0
     return_lead: sp.Expr = sp.Integer(0)
 
     @classmethod
@@ -481,7 +481,7 @@ def method_parameters(spec: Spec) -> dict[str, float]:
         # liveness (not in the paper): a return from the escape (or a relax) whose first event
         # leaves room requests its data this much earlier than (4); 2 = one retry of 5.3's
         # 2 tau_max. 0 (the default): (4)'s lead on every edge, the automaton as before. Measured
-        # on 1,200 bench cases: e2 -16 %, arrivals unchanged (proofs/README 5, "Liveness VIII")
+        # on 1,200 bench cases: e2 -16 %, arrivals unchanged (proofs/README 5, "Liveness IX")
         "retry_room_tau": 0.0,
     }
 

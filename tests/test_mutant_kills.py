@@ -437,7 +437,7 @@ def test_the_interrupted_plan_is_the_one_the_running_escape_interrupted(kinds):
 def test_the_return_lead_is_read_by_timeliness_and_return_plan():
     """A return from the escape (and a relax) whose first event leaves room schedules with a
     longer request lead, (4)'s 2 tau_max + one retry period (protocol._return_split; proofs/README
-    5, "Liveness VIII"). The provers read it from the edges' own resets: timeliness takes every
+    5, "Liveness IX"). The provers read it from the edges' own resets: timeliness takes every
     scheduling edge's lead, return_plan asks each edge leaving the escape for t_free >= its own
     lead + dt_min, initial_timeliness only the leads of the edges leaving `init` (the longer lead
     is never the first request's). The mutants return_lead_room_guard (the longer lead with only
