@@ -99,7 +99,7 @@ from ebca.model.outputs import summarize  # noqa: E402
 from ebca.model.planner import escape_closure_m  # noqa: E402
 from ebca.model.simulator import Simulator, default_channel, network_for  # noqa: E402
 from ebca.model.spec import Spec, SpecError, load_spec  # noqa: E402
-from ebca.model.trajectory import Polyline  # noqa: E402
+from ebca.model.trajectory import Polyline, Trajectory  # noqa: E402
 from ebca.spec import SCENARIOS  # noqa: E402
 
 from tests.tomlwrite import dumps  # noqa: E402
@@ -1287,6 +1287,132 @@ def climb(path: str, seed: int, steps_s: tuple[float, ...] = (0.4, 0.2, 0.1, 0.0
     return out
 
 
+# ----------------------------------------------------------------------------- a leader on its tolerance
+class _ShadowPlan(Trajectory):
+    """The communicated plan moved by `shift` (|shift| < deviation_tolerance_m), the move ramped
+    in linearly over ramp_s from t = 0 (so the leader starts where the spec says and its speed
+    stays <= v_L,max): what a leader that keeps "on track" by the tolerance flies."""
+
+    def __init__(self, plan: Trajectory, shift: np.ndarray, ramp_s: float) -> None:
+        self.plan, self.shift, self.ramp_s = plan, np.asarray(shift, float), float(ramp_s)
+
+    def _derivative(self, t: np.ndarray, order: int) -> np.ndarray:
+        out = np.array(self.plan._derivative(t, order), dtype=float)
+        if order == 0:
+            out += np.clip(t / self.ramp_s, 0.0, 1.0)[:, None] * self.shift
+        elif order == 1:
+            out += ((t > 0.0) & (t < self.ramp_s)).astype(float)[:, None] * (self.shift / self.ramp_s)
+        return out
+
+
+class ShadowLeader(LeaderMotion):
+    """A leader that flies its plan displaced towards the follower by just under the deviation
+    tolerance (every sample counts as on track, the schedule is kept) and sends the undisplaced
+    plan; from t_dev (inf: never) it deviates as LeaderMotion does, from where it really is."""
+
+    def __init__(self, sent: Trajectory, flown: _ShadowPlan, t_dev: float = np.inf, **kw) -> None:
+        super().__init__(flown, t_dev, **kw)
+        self.sent = sent
+
+    def communicated(self, t: float) -> tuple[int, Trajectory]:
+        if t <= self.switch_time_s:
+            return 0, self.sent
+        return super().communicated(t)
+
+
+SHADOW_KINDS = ("shadow", "shadow-pursuit", "shadow-lead-pursuit", "shadow-intercept")
+SHADOW_SEED0 = 2_000_000_000  # a random-attack seed at or above this flies SHADOW_KINDS[seed % 4]
+
+
+def _shadow_leader(spec: Spec, rng: np.random.Generator, kind: str):
+    """A factory of a ShadowLeader (shift 0.999 x tolerance towards the follower's nominal path
+    at the plan's closest approach to it) and its description. With no speed left above the
+    plan's (v_L,max = plan speed) or no tolerance the shift is 0 and the attack a plain one."""
+    H, vl = spec.horizon_s, spec.leader_v_max_mps
+    sent = path_trajectory(spec.leader_plan, np.asarray(spec.leader_start_m, float), 0.0)
+    fs, fd = np.asarray(spec.follower_start_m, float), np.asarray(spec.follower_destination_m, float)
+    flat = len({fs[2], fd[2], float(spec.leader_start_m[2])}) == 1
+    n = np.linalg.norm(fd - fs)
+    ts = np.linspace(0.0, H, 2001)
+    nom = fs + (fd - fs) / n * np.minimum(spec.follower_cruise_mps * ts, n)[:, None]
+    gap = nom - sent.position(ts)
+    k = int(np.argmin(np.linalg.norm(gap, axis=1)))
+    u = gap[k] * (np.array([1.0, 1.0, 0.0]) if flat else 1.0)
+    u = u / max(float(np.linalg.norm(u)), 1e-12)
+    spare = vl - float(spec.leader_plan.speed_mps)
+    tol = 0.999 * spec.deviation_tolerance_m
+    shift = u * tol if spare > 1e-6 and tol > 0 else np.zeros(3)
+    ramp = max(tol / spare, 1e-3) * 1.01 if spare > 1e-6 else 1.0
+    flown = _ShadowPlan(sent, shift, ramp)
+    t_dev = np.inf if kind == "shadow" else float(rng.uniform(0.0, 0.8 * H))
+    speed = vl * float(rng.uniform(0.6, 1.0)) if rng.random() < 0.5 else vl
+    desc = {"kind": kind, "shift_m": [round(float(x), 5) for x in shift], "ramp_s": round(ramp, 4),
+            "t_closest_s": round(float(ts[k]), 3), "t_dev_s": None if kind == "shadow" else round(t_dev, 4),
+            "speed_mps": round(speed, 4)}
+    if kind == "shadow":
+        return (lambda fpos: ShadowLeader(sent, flown)), desc
+    if kind == "shadow-intercept":
+        p0 = flown.position(t_dev)
+        t_hit = t_dev + float(rng.uniform(0.5, 4.0))
+        aim = fs + (fd - fs) / n * min(spec.follower_cruise_mps * t_hit, n)
+        d = (aim - p0) / max(float(np.linalg.norm(aim - p0)), 1e-9)
+        new = Polyline(np.array([p0, p0 + d * speed * 2 * H]), speed, t_dev)
+        desc["t_hit_s"] = round(t_hit, 3)
+        return (lambda fpos: ShadowLeader(sent, flown, t_dev, new_plan=new)), desc
+    lead_s = float(rng.uniform(0.2, 1.5)) if kind == "shadow-lead-pursuit" else 0.0
+    desc["lead_s"] = round(lead_s, 3)
+
+    def factory(fpos):
+        target = fpos
+        if lead_s > 0:
+            def target(t, f=fpos):
+                back = max(t - 0.05, 0.0)
+                p, q = np.asarray(f(t)), np.asarray(f(back))
+                return p + (p - q) / max(t - back, 1e-9) * lead_s
+        return ShadowLeader(sent, flown, t_dev, pursuit_speed_mps=speed, follower_position=target)
+    return factory, desc
+
+
+def shadow_one(job: tuple[str, int], timeout_s: float = 0.0) -> dict:
+    """One shadow attack (a leader on its tolerance, SHADOW_KINDS[seed % 4]) against one spec
+    file, its channel as a random attack's (RedChannel, or the spec's radio with a new seed)."""
+    import signal
+
+    path, seed = job
+    if timeout_s > 0:
+        signal.signal(signal.SIGALRM, _alarm)
+        signal.alarm(int(math.ceil(timeout_s)))
+    t0 = time.perf_counter()
+    desc: dict = {"seed": seed, "kind": SHADOW_KINDS[seed % len(SHADOW_KINDS)]}
+    try:
+        spec = load_spec(path)
+        rng = np.random.default_rng(seed)
+        factory, desc = _shadow_leader(spec, rng, desc["kind"])
+        if spec.network.radio is not None:
+            net = replace(spec.network, radio=replace(spec.network.radio, seed=int(rng.integers(0, 2**31))))
+            spec = replace(spec, network=net)
+            channel, law, p = default_channel(spec), "radio", 0.0
+        else:
+            law = LAWS[int(rng.integers(0, len(LAWS)))]
+            p = float(rng.choice([0.0, 0.3, 0.6]))
+            channel = RedChannel(rng, _adversary_delay_s(spec), _lossy(spec), law, p)
+        desc.update({"law": law, "p_loss": p, "seed": seed})
+        r = _run(spec, channel, factory)
+        return {"spec": path, "adversary": desc, "error": None, **r, "time_s": time.perf_counter() - t0}
+    except SpecError as exc:
+        return {"spec": path, "adversary": {**desc, "kind": "refused"}, "error": f"refused: {exc}",
+                "min_s_m": float("nan"), "violation": None, "time_s": 0.0}
+    except _Timeout:
+        return {"spec": path, "adversary": desc, "error": "timeout", "min_s_m": float("nan"),
+                "violation": None, "time_s": timeout_s}
+    except Exception as exc:  # a crash is a finding
+        return {"spec": path, "adversary": desc, "error": f"{type(exc).__name__}: {exc}",
+                "min_s_m": float("nan"), "violation": True, "time_s": time.perf_counter() - t0}
+    finally:
+        if timeout_s > 0:
+            signal.alarm(0)
+
+
 def leader_from_desc(spec: Spec, seed: int):
     """The same leader factory again (for replaying a finding)."""
     rng = np.random.default_rng(seed)
@@ -1333,6 +1459,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--smooth", type=int, default=0, help="attacks per spec by a leader within a_L "
                     "(SmoothLeader: turns, brakes, speed-ups, pursuits at |a| <= a_L; the spec's a_L "
                     f"where it states one, else one of {SMOOTH_A_MPS2} m/s^2)")
+    ap.add_argument("--shadow", type=int, default=0, help="attacks per spec by a leader that flies its plan "
+                    "moved towards the follower by just under safety.deviation_tolerance_m (on track), "
+                    "then keeps it or deviates (ShadowLeader, SHADOW_KINDS)")
     ap.add_argument("--budget", type=int, default=24, help="ebca check --budget")
     ap.add_argument("--no-sweep", action="store_true", help="ebca check --no-sweep (obligations only)")
     ap.add_argument("--no-check", action="store_true")
@@ -1373,7 +1502,7 @@ def main(argv: list[str] | None = None) -> int:
     # round robin: every spec's first adversary before any spec's second
     # (seed % 5 picks the leader's kind: i * 101 + j varies it over the specs j of a round i)
     if a.checks_only:
-        a.attacks, a.adaptive, a.smooth = 0, 0, 0
+        a.attacks, a.adaptive, a.smooth, a.shadow = 0, 0, 0, 0
     jobs = [(str(p), a.seed * 100_000 + i * 101 + j) for i in range(a.attacks)
             for j, (_, p) in enumerate(paths)]
     smooth = [(str(p), SMOOTH_SEED0 + a.seed * 100_000 + i * 101 + j) for i in range(a.smooth)
@@ -1386,6 +1515,8 @@ def main(argv: list[str] | None = None) -> int:
     for k in range(max(len(jobs), len(ada))):
         mixed += jobs[k:k + 1] + ada[k:k + 1]
     jobs = mixed
+    jobs += [(str(p), SHADOW_SEED0 + a.seed * 100_000 + i * 101 + j) for i in range(a.shadow)
+             for j, (_, p) in enumerate(paths)]
     log = folder / "attacks.jsonl"
     results: list[dict] = [json.loads(x) for x in log.read_text().splitlines()] if log.exists() else []
     for r in results:  # (an earlier version reported a timeout as a crash)
@@ -1396,6 +1527,8 @@ def main(argv: list[str] | None = None) -> int:
     def submit(pool, j):
         if j[1] < 0:  # an adaptive seed
             return pool.submit(adaptive_one, (j[0], -j[1]), a.timeout_s)
+        if j[1] >= SHADOW_SEED0:  # a shadow attack (--shadow)
+            return pool.submit(shadow_one, j, a.timeout_s)
         return pool.submit(attack_one, j, a.timeout_s)
 
     spent: dict[str, float] = {}  # attack seconds per spec (the --spec-cap-s budget)
