@@ -70,6 +70,13 @@ Red team VII (session 12, proofs/README.md 16; hand-written outsider specs in te
 as files; the checks are `ebca check F --budget 24` run apart, so --no-check here):
     python bench/redteam.py --files tests/data/red7/*.toml --only SPEC ... --attacks 4 --smooth 2 \
         --adaptive 2 --spec-cap-s 150 --timeout-s 120 --no-check --jobs 1 --keep DIR
+
+Red team VIII (session 13, proofs/README.md 16; tests/data/red8/, checks `--budget 24 --falsify 2` apart,
+and the shadow leader: --shadow N flies the plan moved by just under deviation_tolerance_m towards the
+follower, then keeps it or pursues / intercepts):
+    python bench/redteam.py --files tests/data/red8/*.toml --checks-only --budget 24 --falsify 2 --keep DIR
+    python bench/redteam.py --files tests/data/red8/*.toml --attacks 3 --smooth 1 --adaptive 1 --shadow 2 \
+        --spec-cap-s 150 --timeout-s 120 --no-check --jobs 1 --keep DIR2
 """
 
 from __future__ import annotations
