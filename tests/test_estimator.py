@@ -2102,6 +2102,14 @@ def test_fallback_is_chosen_only_on_past_scores():
     assert est._const_q is not None and est._tau_pending == (b.tau_max_s, est._const_q)
 
 
+def _clean_and_dirty_estimators(truth) -> tuple[NetworkEstimator, NetworkEstimator]:
+    """Two estimators told nothing of the radio: one fed the clean rows, one with garbage added."""
+    def mk() -> NetworkEstimator:
+        return NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=0.99),
+                                bits_request=truth.bits_request)
+    return mk(), mk()
+
+
 @settings(max_examples=5, deadline=None)
 @given(seed=st.integers(0, 10_000), rate=st.floats(0.0, 0.15),
        kind=st.sampled_from(["delay_zero", "delay_tiny", "snr_high", "absurd", "duplicate"]),
@@ -2114,9 +2122,7 @@ def test_robust_injected_outlier_rows_never_make_the_bound_optimistic(seed, rate
     cannot gate: 0.95 at 10 % zeros; the fallback's rank ignores them: const_bound)."""
     truth = draw_truth(np.random.default_rng(seed), distance=distance)
     m = generate(truth, 2000, seed)
-    mk = lambda: NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=0.99),  # noqa: E731
-                                  bits_request=truth.bits_request)
-    clean, dirty = mk(), mk()
+    clean, dirty = _clean_and_dirty_estimators(truth)
     rng = np.random.default_rng(seed + 1)
     tc, td = [], []
     for i in range(len(m)):
@@ -2463,9 +2469,7 @@ def test_rejected_rows_inside_loss_runs_leave_runs_and_bounds_unchanged(seed, ra
     delta_max bound is learnt from came out shorter than the channel's."""
     truth = draw_truth(np.random.default_rng(seed), fading=fading)
     m = generate(truth, 1500, seed)
-    mk = lambda: NetworkEstimator(None, 0.0, truth.bits_data, None, EstimatorSettings(confidence=0.99),  # noqa: E731
-                                  bits_request=truth.bits_request)
-    clean, dirty = mk(), mk()
+    clean, dirty = _clean_and_dirty_estimators(truth)
     rng = np.random.default_rng(seed + 7)
     bc, bd, injected = [], [], {}
     prev_d, prev_t = float(m.distance_m[0]), float(m.t_s[0])
