@@ -607,9 +607,6 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
             delta_max_cap=es.get("delta_max_cap", "int", 10, rng=(1, DELTA_MAX[1])),
         )
         es.finish()
-        if radio is None:
-            raise SpecError(source, "network.estimator", "a [network.radio] table to measure",
-                            "no radio model")
         estimator = settings if enabled else None
     network = NetworkSpec(
         radio=radio,
@@ -626,7 +623,10 @@ def parse_spec(data: dict[str, Any], source: str = "<spec>") -> Spec:
         recovery=ne.get("recovery", "str", "ack", choices=("ack", "nack")),
         clock=ne.get("clock", "str", "synchronised", choices=("synchronised", "unsynchronised")),
     )
-    ne.finish()
+    ne.finish()  # unknown keys first: a misspelt [network.radio] is named as what was written
+    if es is not None and radio is None:
+        raise SpecError(source, "network.estimator", "a [network.radio] table to measure",
+                        "no radio model")
 
     pl = root.table("planner", required=False)
     planner = PlannerSpec()
@@ -940,7 +940,7 @@ def load_spec(path: str | Path) -> Spec:
         raise SpecError(source, "(file)", f"a TOML spec of at most {MAX_FILE_BYTES} bytes",
                         f"more than {MAX_FILE_BYTES} bytes")
     try:
-        text = raw.decode("utf-8")
+        text = raw.removeprefix(b"\xef\xbb\xbf").decode("utf-8")  # a BOM (Notepad) carries nothing
     except UnicodeDecodeError as exc:
         raise SpecError(source, "(file)", "a UTF-8 text file (a TOML spec)",
                         f"byte {raw[exc.start]:#04x} at offset {exc.start} is not UTF-8") from None

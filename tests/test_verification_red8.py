@@ -194,13 +194,11 @@ def test_a_hand_edited_red8_spec_is_exit_2_naming_file_field_and_form(tmp_path, 
 # Found by red team VIII: a [network.radio] header misspelt or left out is reported as a missing radio
 # ("network.estimator: expected a [network.radio] table"), not as the unknown key of [network] the user
 # wrote, against spec/README.md ("unknown keys ... are reported before a missing key of the same
-# table"): model/spec.py raises the estimator's "needs a radio" before ne.finish() names [network]'s
-# unknown keys. (strict: passes once the order is fixed, then drop the mark)
-@pytest.mark.xfail(strict=True, reason="model/spec.py: the estimator's radio check runs before [network]'s "
-                   "unknown keys are named")
+# table"): model/spec.py raised the estimator's "needs a radio" before ne.finish() named [network]'s
+# unknown keys (fixed: the radio check now runs after it).
 @pytest.mark.parametrize(("old", "new", "named"), [
     ("[network.radio]", "[network.radios]", "network.radios: expected a known key of [network]"),
-    ("[network.radio]\n", "", "network.tx_power_dbm: expected a known key of [network]"),
+    ("[network.radio]\n", "", "network.bandwidth_hz: expected a known key of [network]"),
 ], ids=["radios", "no-header"])
 def test_a_misspelt_or_missing_radio_header_is_named_as_the_unknown_key(tmp_path, capsys, old, new, named):
     p = tmp_path / "edited.toml"
@@ -216,11 +214,10 @@ _BASE = (DATA / "r8-geofence-planar-box.toml").read_bytes()
     (_BASE.replace(b"# A planar", "# Düsseldorf: a planar".encode("latin-1")),
      "(file): expected a UTF-8 text file (a TOML spec), found 'byte 0xfc at offset 3 is not UTF-8'"),
     (_BASE.decode().encode("utf-16"), "(file): expected a UTF-8 text file (a TOML spec)"),
-    (b"\xef\xbb\xbf" + _BASE, "(syntax): expected valid TOML"),  # a UTF-8 byte-order mark
     (_BASE.replace(b"[leader]", b"[leader]\x00"), "(syntax): expected valid TOML"),
     (_BASE[: len(_BASE) // 2], "(syntax): expected valid TOML"),
-], ids=["latin-1", "utf-16", "bom", "nul", "truncated"])
-def test_a_non_utf8_bom_or_cut_red8_file_is_exit_2_naming_it(tmp_path, capsys, content, named):
+], ids=["latin-1", "utf-16", "nul", "truncated"])
+def test_a_non_utf8_or_cut_red8_file_is_exit_2_naming_it(tmp_path, capsys, content, named):
     p = tmp_path / "x.toml"
     p.write_bytes(content)
     assert main(["check", str(p), "--no-sweep"]) == 2
@@ -233,3 +230,14 @@ def test_crlf_line_ends_load_as_the_same_spec(tmp_path):
     p.write_bytes(_BASE.replace(b"\n", b"\r\n"))
     a, b = load_spec(p), load_spec(DATA / "r8-geofence-planar-box.toml")
     assert repr(replace(a, source="")) == repr(replace(b, source=""))
+
+
+def test_a_utf8_byte_order_mark_is_read_as_the_same_spec(tmp_path):
+    """Found by red team VIII: a BOM (as Windows Notepad writes) read as 'Invalid statement (line 1,
+    col 1)'. It carries no content, so the spec is the same as without it."""
+    from ebca.model.spec import load_spec
+    p, q = tmp_path / "bom.toml", tmp_path / "plain.toml"
+    p.write_bytes(b"\xef\xbb\xbf" + _BASE)
+    q.write_bytes(_BASE)
+    a, b = load_spec(p), load_spec(q)
+    assert repr(a).replace(str(p), "X") == repr(b).replace(str(q), "X")
