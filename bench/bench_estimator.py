@@ -85,6 +85,7 @@ estimator can beat the hindsight constant by much.
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from dataclasses import replace
@@ -92,6 +93,7 @@ from dataclasses import replace
 import numpy as np
 from ebca.model.channel_synth import (
     _distance,
+    conditional_run_quantiles,
     draw_truth,
     generate,
     loss_runs,
@@ -102,7 +104,6 @@ from ebca.model.channel_synth import (
     true_runs,
 )
 from ebca.model.estimator import EstimatorSettings, NetworkEstimator
-from scipy import stats
 
 CONFIDENCE = 0.999
 EXACT_EVERY = 5  # the exact conditional run quantile is computed at every this many messages
@@ -111,47 +112,42 @@ EXACT_STEPS = 4000  # ... following a run at most this many messages (longer: "u
 
 def exact_run_quantiles(truth, m, confidence: float) -> np.ndarray | None:
     """Per message i (every EXACT_EVERY-th), the exact (1 - alpha) quantile of the length of a
-    loss run that starts at i (message i - 1 delivered, i lost), given the distance profile:
-    the truth delta_max(t) aims at. Exact for channels without shadowing: a message is lost
-    when the Gilbert-Elliott chain is bad or its data or its request fades below the threshold
-    (i.i.d. Rician / Rayleigh fades, both legs), so P(L >= k | start i) is a forward
-    recursion over the chain's two states. None for shadowed channels (their correlated fade
-    has no finite state to recurse on; the replica quantile there is near the sample's
-    maximum: see the module docstring). inf: the run has not ended with probability > alpha
-    after EXACT_STEPS messages (an outage: its length is set by when the distance comes
-    back, not by a loss count); nan where the data end first."""
+    loss run that starts at i, given the distance profile (channel_synth.conditional_run_quantiles,
+    exact on channels without shadowing: a forward recursion over the Gilbert-Elliott states with
+    the fading's own loss chance, both legs). None for shadowed channels (there the conditional
+    truth also conditions on the shadowing state: cond_truth). inf: still open with probability
+    > alpha after EXACT_STEPS messages (an outage); nan where the data end first."""
     if truth.shadow_sd_db > 0:
         return None
-    alpha = 1.0 - confidence
-    k = truth.rician_k
-    dist = stats.ncx2(df=2, nc=2 * k, scale=1.0 / (2 * (k + 1))) if k > 0 else stats.expon()
-    p = dist.cdf(10.0 ** ((truth.snr_min_db - m.mean_snr_db) / 10.0))
-    f = 1.0 - (1.0 - p) ** 2  # data or request faded: lost in the good state
-    n = len(m)
-    g2b, b2g = truth.p_good_to_bad, truth.p_bad_to_good
-    starts = np.arange(1, n, EXACT_EVERY)
-    # after a delivery the chain is good; the first loss: good and faded, or turned bad
-    vg, vb = (1.0 - g2b) * f[starts], np.full(len(starts), g2b)
-    z = vg + vb
-    vg, vb = vg / z, vb / z
-    q = np.full(len(starts), np.inf)
-    open_ = np.ones(len(starts), dtype=bool)
-    for step in range(1, EXACT_STEPS):
-        idx = starts + step
-        inside = idx < n
-        fi = np.where(inside, f[np.minimum(idx, n - 1)], 1.0)
-        vg, vb = (vg * (1.0 - g2b) + vb * b2g) * fi, vg * g2b + vb * (1.0 - b2g)
-        tail = vg + vb  # P(L >= step + 1)
-        done = open_ & inside & (tail <= alpha)
-        q[done] = step
-        open_ &= ~done
-        q[open_ & ~inside] = np.nan  # the data ended first: unknown, not counted
-        open_ &= inside
-        if not open_.any():
-            break
-    out = np.full(n, np.nan)
-    out[starts] = q
-    return out
+    return conditional_run_quantiles(truth, m, confidence, every=EXACT_EVERY, max_steps=EXACT_STEPS)
+
+
+TRUTH_EVERY_SHADOW = 25  # the shadowed channels' conditional truth at every this many messages (grid)
+
+
+def cond_truth(truth, m, confidence: float = CONFIDENCE) -> np.ndarray:
+    """The run-length truth delta_max(t) claims, per message: the (1 - alpha) quantile of a run
+    starting there given the distance profile and (shadowed channels) the data leg's shadowing
+    state before it (channel_synth.conditional_run_quantiles, given="shadow"); exact on
+    unshadowed channels (every EXACT_EVERY-th message), a grid recursion on shadowed ones (every
+    TRUTH_EVERY_SHADOW-th); inf beyond RUN_TRUTH_MAX_STEPS (an outage), nan elsewhere."""
+    if truth.shadow_sd_db <= 0:
+        return conditional_run_quantiles(truth, m, confidence, every=EXACT_EVERY, max_steps=EXACT_STEPS)
+    return conditional_run_quantiles(truth, m, confidence, every=TRUTH_EVERY_SHADOW)
+
+
+def truth_columns(q: np.ndarray, deltas) -> tuple[float, float, float, float]:
+    """(median truth q over the messages where it and delta_max are finite, median delta_max
+    there, the share of the messages whose truth has no finite quantile where delta_max was inf
+    too, the median paired difference delta_max - q there)."""
+    d = np.asarray(deltas[:len(q)], dtype=float)
+    at = np.isfinite(q)
+    fin = at & np.isfinite(d)
+    inf_q = ~np.isnan(q) & ~at
+    said = float(np.mean(~np.isfinite(d[inf_q]))) if inf_q.any() else math.nan
+    if not fin.any():
+        return math.nan, math.nan, said, math.nan
+    return float(np.median(q[fin])), float(np.median(d[fin])), said, float(np.median(d[fin] - q[fin]))
 
 
 class _Recording(NetworkEstimator):
@@ -428,11 +424,19 @@ def _delta_estimator(truth) -> NetworkEstimator:
 
 
 # the columns of the delta table: (label, (module, flag, value) ...); "s11" is session 11's shipped
-# delta side (the Gaussian-copula continuation everywhere), "s12" the shipped one (the copula only
-# where the fade-state run bound has no answer: estimator.CORR_CONT_THIN). Session 9's and 10's
-# columns (HIDDEN_USE, LEGS_USE, hidden_leg.MIRROR_CHECK off) can be put back here the same way.
-DELTA_CONFIGS = (("s11", (("estimator", "CORR_CONT_THIN", False),)),
-                 ("s12", ()))
+# delta side (the Gaussian-copula continuation everywhere), "s12" session 12's (the copula only
+# where the fade-state run bound has no answer: estimator.CORR_CONT_THIN), "s13" the shipped one
+# (the copula on the fades' own loss chance, not the loss share with the bursts: CORR_CONT_FADE).
+# Session 9's and 10's columns (HIDDEN_USE, LEGS_USE, hidden_leg.MIRROR_CHECK off) can be put back
+# here the same way.
+DELTA_CONFIGS = (("s11", (("estimator", "CORR_CONT_THIN", False),
+                          ("estimator", "CORR_CONT_FADE", False))),
+                 ("s12", (("estimator", "CORR_CONT_FADE", False),)),
+                 ("s13", ()))
+
+
+if os.environ.get("EBCA_DELTA_CONFIGS"):  # a subset of the columns, by label (comma-separated)
+    DELTA_CONFIGS = tuple(c for c in DELTA_CONFIGS if c[0] in os.environ["EBCA_DELTA_CONFIGS"].split(","))
 
 
 def _set_flags(flags) -> list:
@@ -472,33 +476,66 @@ def delta_why(rec: dict) -> str:
 WHY_KINDS = ("low/outage", "low/other", "high/exact", "high/few", "high/loose")
 
 
+def truth_off(rec: dict) -> str:
+    """Against the conditional truth (cond_truth): "" within 2 (paired median delta_max - truth),
+    "high/few" (fewer than FEW_RUNS complete runs), "high/loose", "low", or "none" (no message
+    where both are finite)."""
+    off = rec["ct"][3]
+    if not math.isfinite(off):
+        return "none"
+    if abs(off) <= 2:
+        return ""
+    if off < 0:
+        return "low"
+    return "high/few" if rec["runs"] < FEW_RUNS else "high/loose"
+
+
 def delta_kind_table(recs: dict) -> None:
     """Per channel kind (shadowed or not x distance profile), per configuration: channels, min
-    delta coverage, median of (median delta_max - true q), within 2 / too high / too low, and the
-    delta_why counts of the channels off by more than 2."""
+    delta coverage; against the pooled true q (the old target): median of (median delta_max - true
+    q), within 2 / too high / too low, and the delta_why counts of the channels off by more than 2;
+    against the conditional truth (cond_truth, the target delta_max claims): the median paired
+    difference, within 2 (paired; and unpaired: the two medians at the same messages), too high
+    (few runs / loose), too low."""
+    print("vs the POOLED true q (old target)" + " " * 33 + "| vs the CONDITIONAL truth (cond_truth)")
     print(f"{'kind':<24} {'cfg':>4} {'n':>3} {'min cov':>7} {'med off':>7} {'in 2':>4} {'high':>4} "
-          f"{'low':>4}  " + " ".join(f"{w:>10}" for w in WHY_KINDS))
+          f"{'low':>4}  " + " ".join(f"{w:>10}" for w in WHY_KINDS)
+          + f" | {'med off':>7} {'in 2':>4} {'in2u':>4} {'h/few':>5} {'h/loose':>7} {'low':>4}")
     kinds = sorted({r["kind"] for rs in recs.values() for r in rs})
     for kind in kinds + ["all"]:
         for label, rs in recs.items():
             rs = [r for r in rs if kind in ("all", r["kind"])]
             off = [r["med"] - r["true_q"] for r in rs]
             why = [delta_why(r) for r in rs]
+            toff = [truth_off(r) for r in rs]
+            coff = [r["ct"][3] for r in rs if math.isfinite(r["ct"][3])]
+            unp = sum(math.isfinite(r["ct"][0]) and abs(r["ct"][1] - r["ct"][0]) <= 2 for r in rs)
             print(f"{kind:<24} {label:>4} {len(rs):3d} {min(r['cov'] for r in rs):7.4f} "
                   f"{float(np.median(off)):7.1f} {sum(abs(o) <= 2 for o in off):4d} "
                   f"{sum(o > 2 for o in off):4d} {sum(o < -2 for o in off):4d}  "
-                  + " ".join(f"{why.count(w):10d}" for w in WHY_KINDS))
+                  + " ".join(f"{why.count(w):10d}" for w in WHY_KINDS)
+                  + f" | {float(np.median(coff)) if coff else math.nan:7.1f} {toff.count(''):4d} {unp:4d} "
+                  f"{toff.count('high/few'):5d} {toff.count('high/loose'):7d} {toff.count('low'):4d}")
 
 
 def delta_table(channels: int, n: int, use: str, first_seed: int, recs: dict | None = None) -> dict:
     """delta_max under each configuration of DELTA_CONFIGS, per channel, and the counts of the aims;
-    recs (label -> list) gets one record per channel and configuration for delta_kind_table."""
+    recs (label -> list) gets one record per channel and configuration for delta_kind_table.
+
+    Two targets side by side: true q, the old pooled one (the 0.999 quantile of all complete runs
+    of 4 replicas: runs far out and into outages mixed with runs near the leader), and ct q, the
+    conditional truth delta_max claims (cond_truth: per message, the quantile of a run starting
+    there given the distance and the data leg's shadowing state; exact or a grid recursion from the
+    generator's law, not from observed runs); d-ct is the paired median of delta_max - that truth."""
     print(f"delta_max, confidence {CONFIDENCE}, {n} messages, measurements: {use}, seeds {first_seed}.."
           f"{first_seed + channels - 1}; columns " + " | ".join(lab for lab, _ in DELTA_CONFIGS))
-    print(f"{'seed':>4} {'runs':>5} {'true q':>6} {'ex q':>5} | "
-          + " | ".join(f"{'d cov':>6} {'d med':>5} {'d-ex':>5} {'d inf':>5}" for _ in DELTA_CONFIGS)
+    print("  true q = POOLED run quantile of 4 replicas (old target); ct q = CONDITIONAL truth (median"
+          " over the messages where it and the first column's delta_max are finite); d-ct = paired"
+          " median delta_max - conditional truth")
+    print(f"{'seed':>4} {'runs':>5} {'true q':>6} {'ct q':>5} | "
+          + " | ".join(f"{'d cov':>6} {'d med':>5} {'d-ct':>5} {'d inf':>5}" for _ in DELTA_CONFIGS)
           + f" {'hid':>4}  channel")
-    # cov >= 0.99, channels, d-ex <= 2, exact, |d med - true q| <= 2
+    # cov >= 0.99, channels, |d-ct| <= 2, ct finite somewhere, |d med - true q| <= 2
     counts = {lab: [0, 0, 0, 0, 0] for lab, _ in DELTA_CONFIGS}
     for seed in range(first_seed, first_seed + channels):
         truth = draw_truth(np.random.default_rng(seed))
@@ -507,6 +544,7 @@ def delta_table(channels: int, n: int, use: str, first_seed: int, recs: dict | N
         runs = true_runs(truth, m, seed)
         true_q = true_run_quantile(truth, m, CONFIDENCE, seed, runs)
         cond_q = float(np.median(true_run_conditional(truth, m, CONFIDENCE, seed, runs)))
+        ctq = cond_truth(truth, m)
         kind = f"{'shadow' if truth.shadow_sd_db > 0 else 'iid'}/{truth.distance}"
         for label, flags in DELTA_CONFIGS:
             old = _set_flags(flags)
@@ -514,30 +552,31 @@ def delta_table(channels: int, n: int, use: str, first_seed: int, recs: dict | N
             dcov_v, n_runs, med = _delta_only_score(est, m, use)
             _set_flags(old)
             ex = _exact_columns(truth, m, est)
+            ct = truth_columns(ctq, est.deltas)
             c = counts[label]
             c[0] += int((dcov_v or 1.0) >= 0.99)
             c[1] += 1
             c[4] += int(abs(med - true_q) <= 2)
-            if ex is not None and math.isfinite(ex[0]):
+            if math.isfinite(ct[0]):
                 c[3] += 1
-                c[2] += int(abs(ex[3]) <= 2)
+                c[2] += int(abs(ct[3]) <= 2)
             dinf = float(np.mean(~np.isfinite(np.asarray(est.deltas, dtype=float))))
             if recs is not None:
                 recs.setdefault(label, []).append(dict(kind=kind, cov=1.0 if dcov_v is None else dcov_v,
                                                        med=med, true_q=true_q, cond_q=cond_q,
-                                                       runs=n_runs, ex=ex))
+                                                       runs=n_runs, ex=ex, ct=ct, seed=seed))
             dcov = "-" if dcov_v is None else f"{dcov_v:.4f}"
-            dex = "    -" if ex is None or not math.isfinite(ex[3]) else f"{ex[3]:5.0f}"
-            cols.append((n_runs, ex, f"{dcov:>6} {med:5.0f} {dex} {dinf:5.2f}",
+            dct = "    -" if not math.isfinite(ct[3]) else f"{ct[3]:5.0f}"
+            cols.append((n_runs, ct, f"{dcov:>6} {med:5.0f} {dct} {dinf:5.2f}",
                          est.hidden.raised / max(len(est.deltas), 1)))
-        n_runs, ex = cols[0][0], cols[0][1]
-        exq = "    -" if ex is None or not math.isfinite(ex[0]) else f"{ex[0]:5.0f}"
-        print(f"{seed:4d} {n_runs:5d} {true_q:6.0f} {exq} | " + " | ".join(c[2] for c in cols)
+        n_runs, ct = cols[0][0], cols[0][1]
+        ctq_s = "    -" if not math.isfinite(ct[0]) else f"{ct[0]:5.0f}"
+        print(f"{seed:4d} {n_runs:5d} {true_q:6.0f} {ctq_s} | " + " | ".join(c[2] for c in cols)
               + f" {cols[-1][3]:4.2f}  {truth.describe()}")
         sys.stdout.flush()
     for label, c in counts.items():
-        print(f"  {label}: delta coverage >= 0.99 in {c[0]}/{c[1]}; unshadowed, paired median "
-              f"delta_max - exact q within 2 in {c[2]}/{c[3]}; median delta_max within 2 of true q in "
+        print(f"  {label}: delta coverage >= 0.99 in {c[0]}/{c[1]}; paired median delta_max - CONDITIONAL "
+              f"truth within 2 in {c[2]}/{c[3]}; median delta_max within 2 of the POOLED true q in "
               f"{c[4]}/{c[1]}")
     return counts
 
@@ -641,10 +680,18 @@ def delta_main(argv: list[str]) -> None:
         for k in total:
             total[k] = [x + y for x, y in zip(total[k], c[k], strict=True)]
     for label, c in total.items():
-        print(f"all ranges, {label}: delta coverage >= 0.99 in {c[0]}/{c[1]}; unshadowed paired "
-              f"within 2 in {c[2]}/{c[3]}; median within 2 of true q in {c[4]}/{c[1]}")
+        print(f"all ranges, {label}: delta coverage >= 0.99 in {c[0]}/{c[1]}; paired median within 2 of "
+              f"the CONDITIONAL truth in {c[2]}/{c[3]}; median within 2 of the POOLED true q in "
+              f"{c[4]}/{c[1]}")
     delta_kind_table(recs)
-    delta_cost()
+    for label, rs in recs.items():
+        print(f"  {label}: coverage < 0.99 on " + (", ".join(f"{r['seed']} ({r['cov']:.4f})" for r in rs
+                                                       if r["cov"] < 0.99) or "none")
+              + "; off the conditional truth by > 2: " + (", ".join(
+                  f"{r['seed']} ({r['ct'][3]:+.0f}{'' if truth_off(r) != 'high/few' else ' few'})"
+                  for r in rs if truth_off(r) not in ("", "none")) or "none"))
+    if os.environ.get("EBCA_DELTA_NOCOST") != "1":
+        delta_cost()
 
 
 def _tau_series(m, est) -> np.ndarray:

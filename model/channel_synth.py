@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 __all__ = ["ChannelTruth", "Measurements", "draw_truth", "generate", "loss_runs", "FADING_KINDS",
-           "JITTER_KINDS", "DISTANCE_KINDS"]
+           "JITTER_KINDS", "DISTANCE_KINDS", "conditional_run_quantiles"]
 
 FADING_KINDS = ("rician", "rayleigh", "lognormal", "rician+shadowing")
 JITTER_KINDS = ("none", "uniform", "exponential", "gamma")
@@ -71,6 +71,8 @@ class Measurements:
     rtt_s: np.ndarray  # request + data round trip; nan where the data were lost
     mean_snr_db: np.ndarray  # truth, not for the estimator
     bad_state: np.ndarray  # truth: Gilbert-Elliott bad state
+    shadow_db: np.ndarray | None = None  # truth: the data leg's shadowing (dB; None: no shadowing)
+    shadow_req_db: np.ndarray | None = None  # truth: the request leg's own shadowing
 
     def __len__(self) -> int:
         return len(self.t_s)
@@ -128,24 +130,32 @@ def _distance(truth: ChannelTruth, t: np.ndarray, rng: np.random.Generator) -> n
     return d
 
 
-def _fading_db(truth: ChannelTruth, n: int, rng: np.random.Generator) -> np.ndarray:
-    out = np.zeros(n)
+def _fading_parts(truth: ChannelTruth, n: int,
+                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray | None]:
+    """(small-scale fade, shadowing or None), dB: the parts of _fading_db, the same draws in the
+    same order (the conditional run truth needs the shadowing state alone)."""
+    small = np.zeros(n)
     if truth.fading in ("rician", "rayleigh", "rician+shadowing"):
         k = truth.rician_k
         los, sc = math.sqrt(k / (k + 1)), math.sqrt(1 / (2 * (k + 1)))
         h = (los + sc * rng.standard_normal(n)) + 1j * sc * rng.standard_normal(n)
-        out += 10 * np.log10(np.maximum(np.abs(h) ** 2, 1e-12))
-    if truth.shadow_sd_db > 0:
-        # AR(1) shadowing with the correlation time shadow_corr_s
-        a = math.exp(-truth.dt_s / truth.shadow_corr_s)
-        e = rng.standard_normal(n) * truth.shadow_sd_db * math.sqrt(1 - a * a)
-        s = np.empty(n)
-        x = rng.standard_normal() * truth.shadow_sd_db
-        for i in range(n):
-            x = a * x + e[i]
-            s[i] = x
-        out += s
-    return out
+        small = small + 10 * np.log10(np.maximum(np.abs(h) ** 2, 1e-12))
+    if truth.shadow_sd_db <= 0:
+        return small, None
+    # AR(1) shadowing with the correlation time shadow_corr_s
+    a = math.exp(-truth.dt_s / truth.shadow_corr_s)
+    e = rng.standard_normal(n) * truth.shadow_sd_db * math.sqrt(1 - a * a)
+    s = np.empty(n)
+    x = rng.standard_normal() * truth.shadow_sd_db
+    for i in range(n):
+        x = a * x + e[i]
+        s[i] = x
+    return small, s
+
+
+def _fading_db(truth: ChannelTruth, n: int, rng: np.random.Generator) -> np.ndarray:
+    small, s = _fading_parts(truth, n, rng)
+    return small if s is None else small + s
 
 
 def _jitter(truth: ChannelTruth, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -173,7 +183,8 @@ def generate(truth: ChannelTruth, n: int, seed: int, distance_m: np.ndarray | No
     if distance_m is not None:
         d = np.asarray(distance_m, dtype=float)
     mean = truth.c0_db - 10 * truth.path_loss_exponent * np.log10(np.maximum(d, 1.0))
-    snr = mean + _fading_db(truth, n, rng)
+    small, shadow = _fading_parts(truth, n, rng)
+    snr = mean + (small if shadow is None else small + shadow)
     bad = np.zeros(n, dtype=bool)
     state = False
     u = rng.random(n)
@@ -185,12 +196,13 @@ def generate(truth: ChannelTruth, n: int, seed: int, distance_m: np.ndarray | No
     delivered = (~bad) & (snr >= truth.snr_min_db)
     delay = _delay(truth, snr, truth.bits_data, _jitter(truth, n, rng))
     # the request sees the same mean channel, its own small-scale fade and jitter
-    snr_req = mean + _fading_db(truth, n, rng)
+    small_req, shadow_req = _fading_parts(truth, n, rng)
+    snr_req = mean + (small_req if shadow_req is None else small_req + shadow_req)
     req = _delay(truth, snr_req, truth.bits_request, _jitter(truth, n, rng))
     req_ok = snr_req >= truth.snr_min_db
     ok = delivered & req_ok
     return Measurements(t, d, ok, np.where(ok, snr, np.nan), np.where(ok, delay, np.nan),
-                        np.where(ok, req + delay, np.nan), mean, bad)
+                        np.where(ok, req + delay, np.nan), mean, bad, shadow, shadow_req)
 
 
 def loss_runs(delivered: np.ndarray) -> list[tuple[int, int]]:
@@ -333,3 +345,188 @@ def score(truth: ChannelTruth, m: Measurements, estimator, *, use: str = "delay"
                  float(np.mean(~np.isfinite(tau))), dcov, float(np.median(fin)) if len(fin) else math.inf,
                  true_run_quantile(truth, m, confidence, seed, truth_runs), len(done), span,
                  float(np.median(orc)) if len(orc) else math.nan, float(np.median(cond)))
+
+
+# ---------------------------------------------------------------- the conditional run truth
+# delta_max(t) bounds the length of a loss run that would start at the next message, given what
+# is known when it is issued: the distance profile and, on a shadowed channel, the fade state the
+# delivered messages' SNRs show. Its truth is that run's (1 - alpha) quantile under the channel's
+# own law, per message, not the quantile of all runs pooled (true_run_quantile), which mixes runs
+# far out or into outages with runs near the leader (session 12: channel 16 pooled 1229 against
+# a distance-conditional 30).
+RUN_TRUTH_MAX_STEPS = 500  # a run still open with probability > alpha after this many: inf (an outage)
+RUN_TRUTH_GRID_DB = 0.01  # the one-leg fade-loss chance is tabulated on this grid of margins
+
+
+def _leg_loss_fn(truth: ChannelTruth):
+    """The chance that one leg's small-scale fade takes a message below the decoding threshold,
+    as a function of its margin x = mean SNR + shadowing - threshold (dB): exact where there is
+    no shadowing to average over, tabulated on RUN_TRUTH_GRID_DB otherwise."""
+    from scipy import stats
+    if truth.fading == "lognormal":
+        return lambda x: (np.asarray(x) < 0.0).astype(float)
+    k = truth.rician_k
+    dist = stats.ncx2(df=2, nc=2 * k, scale=1.0 / (2 * (k + 1))) if k > 0 else stats.expon()
+    if truth.shadow_sd_db <= 0:
+        return lambda x: dist.cdf(10.0 ** (-np.asarray(x) / 10.0))
+    grid = np.arange(-80.0, 100.0 + RUN_TRUTH_GRID_DB, RUN_TRUTH_GRID_DB)
+    table = dist.cdf(10.0 ** (-grid / 10.0))
+    return lambda x: np.interp(x, grid, table)
+
+
+def _iid_run_quantiles(truth: ChannelTruth, m: Measurements, confidence: float, every: int,
+                       max_steps: int, at: np.ndarray | None = None) -> np.ndarray:
+    """Without shadowing, exact: a message is lost when the Gilbert-Elliott chain is bad or its
+    data or its request fades below the threshold (i.i.d. fades, both legs), so P(L >= k | a run
+    starts at i) is a forward recursion over the chain's two states."""
+    alpha = 1.0 - confidence
+    p = _leg_loss_fn(truth)(m.mean_snr_db - truth.snr_min_db)
+    f = 1.0 - (1.0 - p) ** 2  # data or request faded: lost in the good state
+    n = len(m)
+    g2b, b2g = truth.p_good_to_bad, truth.p_bad_to_good
+    starts = np.arange(1, n, every) if at is None else np.asarray(at, dtype=np.int64)
+    # after a delivery the chain is good; the first loss: good and faded, or turned bad
+    vg, vb = (1.0 - g2b) * f[starts], np.full(len(starts), g2b)
+    z = vg + vb
+    vg, vb = vg / z, vb / z
+    q = np.full(len(starts), np.inf)
+    open_ = np.ones(len(starts), dtype=bool)
+    for step in range(1, max_steps):
+        idx = starts + step
+        inside = idx < n
+        fi = np.where(inside, f[np.minimum(idx, n - 1)], 1.0)
+        vg, vb = (vg * (1.0 - g2b) + vb * b2g) * fi, vg * g2b + vb * (1.0 - b2g)
+        tail = vg + vb  # P(L >= step + 1)
+        done = open_ & inside & (tail <= alpha)
+        q[done] = step
+        open_ &= ~done
+        q[open_ & ~inside] = np.nan  # the data ended first: unknown, not counted
+        open_ &= inside
+        if not open_.any():
+            break
+    out = np.full(n, np.nan)
+    out[starts] = q
+    return out
+
+
+RUN_TRUTH_HALF_SD = 4.5  # the shadow grid spans this many standard deviations either side of 0
+RUN_TRUTH_CELLS_PER_STEP = 1.0  # grid cells per standard deviation of the shadow's one-step innovation
+# (2.5 per sd and 5 sd either side: the same quantiles within 1-6 %, 3-40x the CPU time)
+
+
+def _shadow_grid(a: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(cell edges, cell centres, transition matrix K[j, l] = P(z' in cell l | z = centre j)) of
+    the standardised AR(1) shadow z' = a z + sqrt(1 - a^2) e on a grid of RUN_TRUTH_HALF_SD
+    either side, cells RUN_TRUTH_CELLS_PER_STEP per innovation sd (at most 0.25 wide); the
+    mass beyond the grid goes to its end cells."""
+    from scipy.special import ndtr
+    sig = math.sqrt(1.0 - a * a)
+    h = min(sig / RUN_TRUTH_CELLS_PER_STEP, 0.25)
+    cells = int(math.ceil(2 * RUN_TRUTH_HALF_SD / h))
+    edges = np.linspace(-RUN_TRUTH_HALF_SD, RUN_TRUTH_HALF_SD, cells + 1)
+    mid = 0.5 * (edges[1:] + edges[:-1])
+    e = edges.copy()
+    e[0], e[-1] = -np.inf, np.inf
+    cdf = ndtr((e[None, :] - a * mid[:, None]) / sig)
+    return edges, mid, np.diff(cdf, axis=1)
+
+
+def _cell_masses(edges: np.ndarray, mean: np.ndarray, sd: float) -> np.ndarray:
+    """P(z in each cell) for z ~ N(mean, sd^2) per row (the end cells take the tails)."""
+    from scipy.special import ndtr
+    e = edges.copy()
+    e[0], e[-1] = -np.inf, np.inf
+    return np.diff(ndtr((e[None, :] - np.asarray(mean)[:, None]) / sd), axis=1)
+
+
+def _cell_loss(truth: ChannelTruth, leg, edges: np.ndarray, mid: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Per row of margins x (line - threshold, dB) and per shadow cell, one leg's loss chance:
+    log-normal, the share of the cell whose shadow is below -x (uniform within the cell);
+    with small-scale fading, its loss chance at the cell's centre."""
+    sd = truth.shadow_sd_db
+    if truth.fading == "lognormal":
+        lo, hi = edges[:-1], edges[1:]
+        return np.clip((-np.asarray(x)[:, None] / sd - lo[None, :]) / (hi - lo)[None, :], 0.0, 1.0)
+    return leg(np.asarray(x)[:, None] + sd * mid[None, :])
+
+
+def conditional_run_quantiles(truth: ChannelTruth, m: Measurements, confidence: float, *,
+                              given: str = "shadow", every: int = 5,
+                              max_steps: int = RUN_TRUTH_MAX_STEPS, chunk: int = 64,
+                              at: np.ndarray | None = None) -> np.ndarray:
+    """Per message i (every `every`-th from 1, or the indices `at` (>= 1); nan elsewhere), the
+    (1 - alpha) quantile of the length of a loss run that starts at i (message i - 1 delivered,
+    i lost), given the distance profile m.distance_m and, with given="shadow", the data leg's
+    exact shadowing state at i - 1 (what the delivered SNRs show; more exactly than an estimator
+    sees it). The request leg's
+    shadowing is never seen by the estimator and is averaged over; given="distance" averages over
+    the data leg's too. inf: the run is still open with probability > alpha after max_steps (an
+    outage: its length is set by when the distance comes back); nan: the data end first.
+
+    Without shadowing exact (the Gilbert-Elliott forward recursion with the fades' loss chance).
+    With it, the same forward recursion over the joint state (chain state, data shadow, request
+    shadow), the two shadows on a grid (_shadow_grid; a Monte Carlo over shadow paths was tried
+    first and was biased low by 25 % at 64000 paths on a log-normal channel: the 0.999 tail of a
+    run in a deep shadow is a rare path): P(L >= k + 1 | start at i) = P(lost i..i+k | delivered
+    at i - 1, state) / P(lost i | ...), the previous delivery weighing the unseen states."""
+    if m.shadow_db is None or truth.shadow_sd_db <= 0:
+        return _iid_run_quantiles(truth, m, confidence, every, max_steps, at)
+    if given not in ("shadow", "distance"):
+        raise ValueError(f"given must be 'shadow' or 'distance', not {given!r}")
+    alpha = 1.0 - confidence
+    leg = _leg_loss_fn(truth)
+    n = len(m)
+    a = math.exp(-truth.dt_s / truth.shadow_corr_s)
+    sd = truth.shadow_sd_db
+    sig = math.sqrt(1.0 - a * a)
+    edges, mid, kern = _shadow_grid(a)
+    stat = _cell_masses(edges, np.zeros(1), 1.0)[0]  # the stationary N(0, 1)
+    g2b, b2g = truth.p_good_to_bad, truth.p_bad_to_good
+    x_mean = m.mean_snr_db - truth.snr_min_db  # the line's margin per message
+    starts_all = np.arange(1, n, every) if at is None else np.asarray(at, dtype=np.int64)
+    out = np.full(n, np.nan)
+    for c0 in range(0, len(starts_all), chunk):
+        st = starts_all[c0:c0 + chunk]
+        c = len(st)
+        # the unseen request shadow at i - 1: stationary, weighed by its decoding then; at i
+        lp = _cell_loss(truth, leg, edges, mid, x_mean[st - 1])
+        req = (stat[None, :] * (1.0 - lp)) @ kern
+        if given == "shadow":  # the data shadow at i - 1 known: its transition from the value
+            dat = _cell_masses(edges, a * m.shadow_db[st - 1] / sd, sig)
+        else:
+            dat = req.copy()
+        loss = _cell_loss(truth, leg, edges, mid, x_mean[st])
+        # f[l, m] = the good state's loss chance, data shadow in cell l, request in m
+        f = 1.0 - (1.0 - loss)[:, :, None] * (1.0 - loss)[:, None, :]
+        mass = dat[:, :, None] * req[:, None, :]
+        vg, vb = (1.0 - g2b) * mass * f, g2b * mass
+        den = (vg + vb).sum(axis=(1, 2))
+        q = np.full(c, np.inf)
+        q[den <= 0.0] = np.nan
+        rows = np.nonzero(den > 0.0)[0]
+        vg, vb = vg[rows], vb[rows]
+        cells = len(mid)
+        for step in range(1, max_steps):
+            if not len(rows):
+                break
+            idx = st[rows] + step
+            inside = idx < n
+            # the transition of both shadows (the grid's states are symmetric in the two legs,
+            # and f is too: the transposed product K' X K, one right multiply at a time)
+            tg = np.swapaxes((vg.reshape(-1, cells) @ kern).reshape(vg.shape), 1, 2)
+            tg = (np.ascontiguousarray(tg).reshape(-1, cells) @ kern).reshape(vg.shape)
+            tb = np.swapaxes((vb.reshape(-1, cells) @ kern).reshape(vb.shape), 1, 2)
+            tb = (np.ascontiguousarray(tb).reshape(-1, cells) @ kern).reshape(vb.shape)
+            loss = _cell_loss(truth, leg, edges, mid, x_mean[np.minimum(idx, n - 1)])
+            f = 1.0 - (1.0 - loss)[:, :, None] * (1.0 - loss)[:, None, :]
+            vg = (tg * (1.0 - g2b) + tb * b2g) * f
+            vb = tg * g2b + tb * (1.0 - b2g)
+            tail = (vg + vb).sum(axis=(1, 2)) / den[rows]  # P(L >= step + 1)
+            done = inside & (tail <= alpha)
+            q[rows[done]] = step
+            q[rows[~inside]] = np.nan
+            keep = inside & ~done
+            if not keep.all():
+                rows, vg, vb = rows[keep], vg[keep], vb[keep]
+        out[st] = q
+    return out

@@ -2417,3 +2417,81 @@ def test_estimate_on_a_tlog_it_cannot_use_names_what_it_has_and_what_it_needs(tm
     err = capsys.readouterr().err
     assert "LOCAL_POSITION_NED x50" in err and "HEARTBEAT x3" in err
     assert "RADIO_STATUS" in err and "TIMESYNC" in err and "none found" not in err
+
+
+# --- the conditional run truth delta_max claims (session 13, issue 12 items 3/4) ---
+from ebca.model.channel_synth import conditional_run_quantiles  # noqa: E402
+
+
+def _static_channel(fading: str, margin_db: float, seed: int, shadow_db: float = 4.0):
+    """A static channel whose mean SNR is margin_db above the threshold, with bursts."""
+    base = draw_truth(np.random.default_rng(seed))
+    k = {"lognormal": 0.0, "rayleigh": 0.0}.get(fading, 5.0)
+    return replace(base, fading=fading, rician_k=k, distance="static", d_near_m=10.0, d_far_m=10.0,
+                   c0_db=base.snr_min_db + 10 * base.path_loss_exponent + margin_db,
+                   shadow_sd_db=0.0 if fading in ("rician", "rayleigh") else shadow_db,
+                   shadow_corr_s=1.0, dt_s=0.1, p_good_to_bad=0.01, p_bad_to_good=0.6)
+
+
+@settings(max_examples=4, deadline=None)
+@given(fading=st.sampled_from(["lognormal", "rician+shadowing", "rayleigh"]),
+       margin=st.floats(4.0, 10.0), seed=st.integers(0, 1000))
+def test_conditional_run_truth_is_calibrated_on_the_generators_runs(fading, margin, seed):
+    """The truth the bench scores delta_max against (channel_synth.conditional_run_quantiles), on
+    a static channel's own runs: the share of runs longer than the quantile issued at their start
+    (given the data leg's shadow before it) is at most alpha (+ 3 sd of a share), and not far
+    below it at a level the lengths can resolve; given the distance only, on a static channel the
+    quantile of every run pooled, within 1 (it is the stationary law of a run)."""
+    conf = 0.9
+    truth = _static_channel(fading, margin if fading != "rayleigh" else margin + 10.0, seed)
+    m = generate(truth, 12_000, seed)
+    runs = [(s, k) for s, k in loss_runs(m.delivered) if 0 < s and s + k < len(m)]
+    assert len(runs) > 100
+    q = conditional_run_quantiles(truth, m, conf, at=np.array([s for s, _ in runs]))
+    exceed = np.mean([k > q[s] for s, k in runs])
+    sd = math.sqrt(0.1 * 0.9 / len(runs))
+    assert exceed <= 0.1 + 3 * sd, (exceed, len(runs))
+    assert exceed >= 0.02, exceed  # a quantile, not a cap
+    qd = conditional_run_quantiles(truth, m, conf, given="distance", at=np.array([1]))[1]
+    emp = np.quantile([k for _, k in runs], conf, method="inverted_cdf")
+    assert abs(qd - emp) <= 1, (qd, emp)
+
+
+def test_generator_keeps_its_draws_and_shows_its_shadowing():
+    """The fading split into its parts (_fading_parts) leaves every measurement as it was (the
+    reference outcomes depend on it) and gives the shadowing truth: on a log-normal channel the
+    delivered messages' SNR minus the mean SNR is the data leg's shadowing (to rounding)."""
+    truth = replace(draw_truth(np.random.default_rng(4)), fading="lognormal", rician_k=0.0,
+                    shadow_sd_db=4.0)
+    m = generate(truth, 3000, 4)
+    ok = m.delivered
+    assert np.allclose((m.snr_db - m.mean_snr_db)[ok], m.shadow_db[ok], rtol=0.0, atol=1e-9)
+    assert m.shadow_req_db is not None and not np.array_equal(m.shadow_db, m.shadow_req_db)
+    iid = generate(replace(truth, fading="rayleigh", shadow_sd_db=0.0), 100, 4)
+    assert iid.shadow_db is None and iid.shadow_req_db is None
+
+
+def test_copula_on_the_fades_own_loss_chance_is_never_higher_and_still_covers():
+    """CORR_CONT_FADE (session 13): the Gaussian-copula continuation takes the fades' own loss
+    chance (the SNR model, both legs) instead of the share lost near d, which holds the bursts
+    too. Message by message delta_max is never above session 12's (a term of a maximum on a
+    smaller loss chance: the continuation grows with it), lower on bench channel 217 (a
+    log-normal sweep out, bursts at 4 %: the frontier keeps the copula all along the sweep), and
+    still covers >= 0.99 of the runs there."""
+    import ebca.model.estimator as est_mod
+
+    seed = 217
+    old = est_mod.CORR_CONT_FADE
+    try:
+        est_mod.CORR_CONT_FADE = False
+        _, _, before = _issue_bounds(seed)
+    finally:
+        est_mod.CORR_CONT_FADE = old
+    m, _, after = _issue_bounds(seed)
+    b = np.array([x.delta_max for x in before])
+    a = np.array([x.delta_max for x in after])
+    assert np.all(a <= b)
+    fin = np.isfinite(a) & np.isfinite(b)
+    assert np.median(a[fin]) < np.median(b[fin])
+    done = [(s, r) for s, r in loss_runs(m.delivered) if s + r < len(m)]
+    assert np.mean([r <= a[s] for s, r in done]) >= 0.99
