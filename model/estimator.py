@@ -148,6 +148,10 @@ LEGS_MIN_TOTAL = 20  # a loss bin enters the fit of nu with at least this many m
 # run bound (model/shadow_runs.py) has no answer at the margin or at a frontier (_shadow_answers);
 # off: everywhere (session 11)
 CORR_CONT_THIN = True
+# session 13 (issue 12 item 3): the copula's loss chance is the fades' own (the SNR model's, both legs),
+# not the share lost near d, which holds the bursts too: a burst is not a fade and does not continue
+# with the fades' correlation (its continuation is the measured one, continuation(d)); off: session 12
+CORR_CONT_FADE = True
 # before the decoded SNRs are enough for the floor's rank (n < 2 / alpha_floor), the floor is at
 # least the extrapolation from the FLOOR_TAIL_M lowest decoded SNRs (an exponential lower tail, the
 # exact predictive of its scale: _lower_tail_floor), not only the median's: a decoding threshold is
@@ -1514,7 +1518,11 @@ class NetworkEstimator:
             out = self._legs_along_trend(d, p, out)
         c = self.continuation(d) or 0.0
         if not CORR_CONT_THIN or not self._shadow_answers(d):
-            c = max(c, correlated_continuation(p, self.fade_correlation() or 0.0))
+            rho = self.fade_correlation()
+            pc = p
+            if CORR_CONT_FADE and rho is not None:
+                pc = max(self._p_out(d), self._legs_loss(d) if LEGS_USE else 0.0)
+            c = max(c, correlated_continuation(pc, rho or 0.0))
         if 0.0 < c < 1.0:
             out = max(out, math.ceil(math.log(self.alpha) / math.log(c)))
         val = self._shadow_raise(float(max(base, out, 1, ge_floor)), d)
