@@ -39,7 +39,12 @@ configuration's queries the hidden-leg bound raised. After the ranges, a table p
 (shadowed or not x distance profile) per configuration: min delta coverage, median of (median
 delta_max - true q), the counts within 2, too high, too low, and why each channel off by more
 than 2 is off (delta_why: the pooled true q set by outage runs, few runs, the exact conditional
-quantile met, or loose). The delta-calib mode scores delta coverage
+quantile met, or loose). Session 13: beside that POOLED true q (the old target) each channel gets
+its CONDITIONAL truth (cond_truth: per message, the 0.999 quantile of a run starting there given
+the distance and the data leg's shadowing state, from the generator's law:
+channel_synth.conditional_run_quantiles), "ct q" its median and "d-ct" the paired median
+delta_max - truth; the kind table counts within 2 against both (EBCA_DELTA_CONFIGS=s13 runs one
+column, EBCA_DELTA_NOCOST=1 skips the cost lines). The delta-calib mode scores delta coverage
 only (tau stubbed) at every confidence of CALIB_CONFIDENCES:
 
     python bench/bench_estimator.py delta-calib [mix|sweep] [CHANNELS] [MESSAGES] [FIRST_SEED] [compare]

@@ -2181,13 +2181,14 @@ def _delta_series(truth, m, conf: float, inject: str | None = None, rate: float 
 
 
 def _with_corr_everywhere(fn):
-    """fn() with the Gaussian-copula continuation applied everywhere (session 11's delta side)."""
-    old = estimator_mod.CORR_CONT_THIN
-    estimator_mod.CORR_CONT_THIN = False
+    """fn() with the Gaussian-copula continuation applied everywhere on the share lost near d
+    (session 11's delta side: CORR_CONT_THIN and session 13's CORR_CONT_FADE off)."""
+    old = estimator_mod.CORR_CONT_THIN, estimator_mod.CORR_CONT_FADE
+    estimator_mod.CORR_CONT_THIN = estimator_mod.CORR_CONT_FADE = False
     try:
         return fn()
     finally:
-        estimator_mod.CORR_CONT_THIN = old
+        estimator_mod.CORR_CONT_THIN, estimator_mod.CORR_CONT_FADE = old
 
 
 @settings(max_examples=4, deadline=None)
