@@ -309,8 +309,8 @@ def _broken_parts(spec: Spec, parts: dict[str, str], numbers: dict[str, float], 
                    f"{numbers['h_reach_m']:.4g} m above the follower's lowest escape height within the "
                    f"horizon (leader.start_m z + V_L H - ground - margin - dip), the escape above a ground "
                    f"covers {numbers['h_allowed_m']:.4g} m; raise safety.e_bar_m, shorten "
-                   f"scenario.horizon_s, start the leader lower, or lower safety.z_min_m where flying "
-                   f"lower is allowed")
+                   f"scenario.horizon_s, start the leader lower or lower leader.v_max_mps (a lower "
+                   f"safety.z_min_m makes h_reach larger, not smaller)")
     return out or list(why)
 
 

@@ -235,9 +235,23 @@ def test_crlf_line_ends_load_as_the_same_spec(tmp_path):
 def test_a_utf8_byte_order_mark_is_read_as_the_same_spec(tmp_path):
     """Found by red team VIII: a BOM (as Windows Notepad writes) read as 'Invalid statement (line 1,
     col 1)'. It carries no content, so the spec is the same as without it."""
-    from ebca.model.spec import load_spec
-    p, q = tmp_path / "bom.toml", tmp_path / "plain.toml"
+    p = tmp_path / "bom.toml"
     p.write_bytes(b"\xef\xbb\xbf" + _BASE)
-    q.write_bytes(_BASE)
-    a, b = load_spec(p), load_spec(q)
-    assert repr(a).replace(str(p), "X") == repr(b).replace(str(q), "X")
+    a, b = load_spec(p), load_spec(DATA / "r8-geofence-planar-box.toml")
+    assert repr(replace(a, source="")) == repr(replace(b, source=""))
+
+
+def test_the_ground_lemma_advice_does_not_send_the_user_to_a_lower_ground(tmp_path, capsys):
+    """Found by red team VIII: the advice said "lower safety.z_min_m", but a lower ground makes
+    h_reach (leader z + V_L H - ground - ...) larger: the underpass with its ground 100 m lower is
+    still refuted by the ground lemma."""
+    src = (DATA / "refuted" / "r8-3d-underpass.toml").read_text(encoding="utf-8")
+    assert main(["check", str(DATA / "refuted" / "r8-3d-underpass.toml"), "--no-sweep"]) == 1
+    said = " ".join(capsys.readouterr().out.split())
+    assert "lower safety.z_min_m where" not in said and "makes h_reach larger" in said
+    assert "z_min_m" not in src  # its ground is the default z_min_m = 0 m
+    p = tmp_path / "lower-ground.toml"
+    p.write_text(src.replace("[safety]\n", "[safety]\nz_min_m = -100.0\n", 1), encoding="utf-8")
+    js = tmp_path / "r.json"
+    assert main(["check", str(p), "--no-sweep", "--json", str(js)]) == 1
+    assert "geofence" in failing(json.loads(js.read_text()))
