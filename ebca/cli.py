@@ -349,6 +349,7 @@ def cmd_check(args: argparse.Namespace) -> int:
         _jit_warm().cancel(warm)
         raise
     _jit_warm().finish(warm)  # the sweep's workers then load every kernel from numba's cache
+    _note_previewing_leader(spec)  # a premise of ε_L and of every simulated deviation
     result = None
     if not args.no_sweep:
         if args.grid == "full":
@@ -674,6 +675,18 @@ class _sweep_progress:
             self.stop.set()
         if self.bar is not None:
             self.bar.__exit__(*exc)
+
+
+def _note_previewing_leader(spec) -> None:
+    """A quadrotor leader with the centred reference previews 1.5 T of its own motion, and so do
+    the sweep's deviating and pursuing leaders: a premise a leader deciding online cannot meet
+    (spec/README.md; red team VIII found the holds rest on it unannounced)."""
+    quad = spec.leader_quadrotor if spec.leader_vehicle == "quadrotor" else None
+    if quad is not None and quad.reference_smoothing == "centred":
+        print("ebca check: note: the leader is a quadrotor with [leader.quadrotor] reference = \"centred\": "
+              "ε_L and the sweep's deviating and pursuing leaders preview 1.5 T of their own motion; a "
+              "leader that decides online (a pursuer, a pilot) must say reference = \"causal\"",
+              file=sys.stderr)
 
 
 def _warn_expected_time(spec, n_runs: int, workers: int | None, scheduler: str | None,

@@ -255,3 +255,14 @@ def test_the_ground_lemma_advice_does_not_send_the_user_to_a_lower_ground(tmp_pa
     js = tmp_path / "r.json"
     assert main(["check", str(p), "--no-sweep", "--json", str(js)]) == 1
     assert "geofence" in failing(json.loads(js.read_text()))
+
+
+@pytest.mark.parametrize(("name", "noted"), [("r8-quad-leader-centred-pursuit", True),
+                                            ("r8-quad-leader-causal-pursuit", False),
+                                            ("r8-ebar-hair-above-tau-bound", False)])
+def test_check_notes_a_quadrotor_leader_whose_holds_rests_on_previewing_its_motion(capsys, name, noted):
+    """Found by red team VIII: a pursuing quadrotor leader with the default centred reference held
+    with eps_L = 0.182 m, a premise (the leader previews 1.5 T of its own motion) that spec/README.md
+    says an online pursuer cannot meet. check now says so; a causal or point-mass leader gets no note."""
+    main(["check", str(DATA / f"{name}.toml"), "--no-sweep"])
+    assert ("reference = \"centred\"" in capsys.readouterr().err) is noted
