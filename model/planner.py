@@ -585,6 +585,16 @@ def _distinct_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return r[order[new]], inv
 
 
+# The last few warp_targets results (compiled path) by their grid, base curve (immutable, held with
+# them, so an id is never reused) and candidate rows' bits: from an escape plan_evasive scores the
+# same re-timings of the same base on the same grid twice (from the escape as it runs and from the
+# escape brought to rest, _plan_warp_from: the shifts depend on the follower's position now, the
+# same for both), and the targets depend on nothing else. The arrays are shared, never written
+# (score_targets and _WarpTargets only read them); they stay writable so the kernels see one type.
+_WARP_CACHE: dict[tuple, tuple] = {}
+_WARP_CACHE_SIZE = 4
+
+
 class _WarpTargets(Sequence):
     """What warp_targets returns on the compiled path: a sequence of the three (K, n, 3) arrays
     (position, velocity, acceleration; made on first indexing), held as the distinct
@@ -639,6 +649,7 @@ class _Family:
         self.nominal = nominal
         n = max(int(np.ceil((t_end - t_now) / dt_s)) + 1, 3)
         self.t_now, self.limits = t_now, limits
+        self._grid = (t_now, t_end, n)  # ts = linspace(*_grid): what the memos key the samples by
         self.ts, self.cur, nom, self.delta, self.lead = _grid_samples(t_now, t_end, n, current, nominal,
                                                                       leader_plan)
         self.nom = nom  # the nominal's p, v, a on the grid (read-only where cached)
@@ -761,6 +772,11 @@ class _Family:
         ramp once per distinct (start, accel, cruise); a straight nominal (most re-timings) is
         evaluated and composed by a compiled loop (planner_kernels.straight_warp_rows_into)."""
         rows = np.stack([shift, delay, start, accel, cruise], axis=1).astype(float)
+        key = (*self._grid, id(self.nominal), rows.shape, rows.tobytes())
+        hit = _WARP_CACHE.get(key)
+        if hit is not None and hit[0] is self.nominal:
+            _WARP_CACHE[key] = _WARP_CACHE.pop(key)  # (the most recent last: evicted last)
+            return _WarpTargets(hit[1], hit[2])  # type: ignore[return-value]
         uniq, inv = _distinct_rows(rows)
         timing, t_inv = _distinct_rows(uniq[:, 2:])
         sh, dl = uniq[:, 0], uniq[:, 1]
@@ -787,7 +803,29 @@ class _Family:
             flat = sig[0].ravel()
             base = [x.reshape(*sig[0].shape, 3) for x in jet(self.nominal, flat, 2)]
             out = [warp_compose(base, sig, k) for k in range(3)]
-        return _WarpTargets(out, inv.ravel().astype(np.int64))  # type: ignore[return-value]
+        inv = inv.ravel().astype(np.int64)
+        if _immutable(self.nominal):
+            if len(_WARP_CACHE) >= _WARP_CACHE_SIZE:
+                _WARP_CACHE.pop(next(iter(_WARP_CACHE)))
+            _WARP_CACHE[key] = (self.nominal, out, inv)
+        return _WarpTargets(out, inv)  # type: ignore[return-value]
+
+    def _blend_weights_cached(self, ub: np.ndarray, A: np.ndarray, B: np.ndarray, R: np.ndarray
+                              ) -> np.ndarray:
+        """evaluate_targets's hand-over weights (3, B, n) of the distinct (blend, kind) rows ub: they
+        depend only on the grid (ts = linspace(*_grid), t_now its start) and those rows, so the
+        families on one grid (resume_from_escape's six escapes, 30 calls a plan_evasive) share
+        them. Never written by a reader (score_targets, score_offset_targets only read)."""
+        key = (*self._grid, ub.shape, ub.tobytes())
+        hit = _SB_CACHE.get(key)
+        if hit is not None:
+            return hit
+        ts = self.ts[None, :]
+        sbu = np.stack([_blend_weights(ts, self.t_now, A, B, R, k) for k in range(3)])
+        if len(_SB_CACHE) >= _SB_CACHE_SIZE:
+            _SB_CACHE.pop(next(iter(_SB_CACHE)))
+        _SB_CACHE[key] = sbu
+        return sbu
 
     def evaluate_targets(self, tgt: list[np.ndarray], blends: np.ndarray,
                          ramp: np.ndarray | None = None, pick_req: float | None = None
@@ -803,7 +841,10 @@ class _Family:
         b_inv = b_inv.ravel()
         B, R = ub[:, :1], ub[:, 1:] > 0
         A = np.full_like(B, _RAMP_ACCEL_S)
-        sbu = np.stack([_blend_weights(ts, self.t_now, A, B, R, k) for k in range(3)])
+        if self._kern is not None:
+            sbu = self._blend_weights_cached(ub, A, B, R)
+        else:
+            sbu = np.stack([_blend_weights(ts, self.t_now, A, B, R, k) for k in range(3)])
         if self._kern is not None:  # the same numbers without the (K, n, 3) gaps and sums
             out = self._outputs(len(blends))
             if isinstance(tgt, _OffsetTargets):  # base + beta o from its factors
@@ -821,12 +862,22 @@ class _Family:
             else:
                 tg = [np.ascontiguousarray(x, dtype=float) for x in tgt]
                 rows = np.arange(len(blends), dtype=np.int64)
+                if len(tg[0]) > 1 and all(np.array_equal(x.view(np.int64), np.broadcast_to(
+                        x[:1].view(np.int64), x.shape)) for x in tg):
+                    # one target under several blends (planner_moves.resume_from_escape repeats it):
+                    # the same bits, so scored as one target (its done samples reduced once)
+                    tg = [x[:1] for x in tg]
+                    rows = np.zeros(len(blends), dtype=np.int64)
             self._kern.score_targets(self._cur_arr, self.lead, *tg, rows, sbu, b_inv.astype(np.int64),
                                      *self._bounds(), *out)
             return out
         sb = [sbu[k][b_inv][:, :, None] for k in range(3)]
         g = [tgt[k] - self.cur[k][None] for k in range(3)]
         return self._score(sb, g)
+
+
+_SB_CACHE: dict[tuple, np.ndarray] = {}  # (grid, distinct hand-overs' bits) -> their weights (3, B, n)
+_SB_CACHE_SIZE = 16
 
 
 def _score_order(offs: np.ndarray) -> np.ndarray:
@@ -839,9 +890,13 @@ def _pruned(score: Callable[[np.ndarray, tuple], None], perm: np.ndarray
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(clear, ok, amax) of a kernel run with pruning (planner_kernels.score_bumps's pick_req) on the
     candidates in the order perm, handed back in their own order: a dropped candidate has ok False,
-    clear -inf (it was provably not _pick's choice, and with a feasible candidate kept _pick's mask
-    is the feasible ones, so its choice is the unpruned one's: proofs/README 14, "Pruned scoring")."""
+    clear -inf (it was provably not _pick's choice: with a feasible candidate kept _pick's mask is
+    the feasible ones, without one it is all of them and a dropped one is below the window of one
+    kept; so its choice is the unpruned one's: proofs/README 14, "Pruned scoring")."""
     k = len(perm)
+    # candidate 0 first, so never dropped: where every candidate in _pick's window has an infinite
+    # effort (no feasible one, and infinite accelerations) np.argmin returns index 0 whatever it is
+    perm = np.concatenate([perm[perm == 0], perm[perm != 0]]).astype(np.int64)
     res = (np.empty(k), np.empty(k, dtype=bool), np.empty(k))
     score(perm, res)
     out = (np.empty(k), np.empty(k, dtype=bool), np.empty(k))

@@ -150,7 +150,12 @@ def score_bumps(cur: np.ndarray, delta: np.ndarray, lead: np.ndarray, beta: np.n
     pick_req (not NaN): only _pick(clear, ok, effort, pick_req)'s choice is wanted, so a candidate
     is dropped (_cut) once it provably is not chosen: a candidate scored before it is feasible, and
     its running clearance is below that candidate's capped clearance - 1e-3 or it is already over a
-    limit or outside the geofence (proofs/README 14, "Pruned scoring"). The rest are exact. Only
+    limit or outside the geofence (proofs/README 14, "Pruned scoring"); or once it is over a limit
+    or outside the geofence (so infeasible) and its running clearance is below the capped clearance
+    - 1e-3 of a candidate scored before it, feasible or not (where a feasible candidate exists,
+    _pick masks this one out; where none does, its mask is every candidate and this one is below
+    its window; planner._pruned scores candidate 0 first, np.argmin's answer where every effort in
+    the window is infinite). The rest are exact. Only
     with a finite a_lim: a feasible candidate's peak acceleration, and so _pick's effort, is finite,
     so _pick's argmin is one of its chosen candidates (an all-infinite effort would return index 0).
 
@@ -176,6 +181,7 @@ def score_bumps(cur: np.ndarray, delta: np.ndarray, lead: np.ndarray, beta: np.n
     win, rd, rv, ra, ri = _timing_windows(beta, n, B)
     pr = pick_req == pick_req and a_lim < np.inf  # (a feasible candidate's effort is then finite)
     have, best, thr2 = False, -np.inf, -1.0
+    have_any, best_any, thr2_any = False, -np.inf, -1.0  # the same over every kept candidate, feasible or not
     v2lim, a2lim = _above_sq(v_lim), _above_sq(a_lim)
     # jobs 0..B-1 score each blend's samples with the gap delta (beta 0.0) into rd.. ; then the
     # candidates (one copy of the sample's code: a second one doubled the kernel's compile time)
@@ -195,7 +201,9 @@ def score_bumps(cur: np.ndarray, delta: np.ndarray, lead: np.ndarray, beta: np.n
             if not (math.isfinite(o0) and math.isfinite(o1) and math.isfinite(o2)):
                 t0, t1 = 0, n
                 d2min, v2max, a2max, inside = np.inf, -np.inf, -np.inf, True
-        cut = pr and have and not static and (d2min < thr2 or v2max > v2lim or a2max > a2lim or not inside)
+        over = v2max > v2lim or a2max > a2lim or not inside
+        cut = pr and not static and ((have and (d2min < thr2 or over))
+                                     or (have_any and over and d2min < thr2_any))
         if cut:
             t1 = t0
         for t in range(t0, t1):
@@ -235,7 +243,8 @@ def score_bumps(cur: np.ndarray, delta: np.ndarray, lead: np.ndarray, beta: np.n
                 v2max = max(v2max, v2)
                 a2max = max(a2max, a2)
                 inside = inside and here
-                if pr and have and (d2min < thr2 or v2max > v2lim or a2max > a2lim or not inside):
+                over = v2max > v2lim or a2max > a2lim or not inside
+                if pr and ((have and (d2min < thr2 or over)) or (have_any and over and d2min < thr2_any)):
                     cut = True
                     break
         if static:
@@ -250,6 +259,12 @@ def score_bumps(cur: np.ndarray, delta: np.ndarray, lead: np.ndarray, beta: np.n
                 best = prim
                 thr2 = _below_sq(best - 1e-3)
             have = True
+        if pr:  # any kept candidate's primary: a floor for the max where none is feasible
+            prim = clear[k] if clear[k] < pick_req else pick_req
+            if not have_any or prim > best_any:
+                best_any = prim
+                thr2_any = _below_sq(best_any - 1e-3)
+            have_any = True
 
 
 @njit
@@ -393,6 +408,7 @@ def score_offset_targets(cur: np.ndarray, lead: np.ndarray, base: np.ndarray, be
     win, rd, rv, ra, ri = _timing_windows(beta, n, B)
     pr = pick_req == pick_req and a_lim < np.inf  # (a feasible candidate's effort is then finite)
     have, best, thr2 = False, -np.inf, -1.0
+    have_any, best_any, thr2_any = False, -np.inf, -1.0  # the same over every kept candidate, feasible or not
     v2lim, a2lim = _above_sq(v_lim), _above_sq(a_lim)
     # jobs 0..B-1 score each blend's samples with o = 0 into rd.. ; then the candidates (one copy
     # of the sample's code, as in score_bumps)
@@ -412,7 +428,9 @@ def score_offset_targets(cur: np.ndarray, lead: np.ndarray, base: np.ndarray, be
             if not (math.isfinite(o0) and math.isfinite(o1) and math.isfinite(o2)):
                 t0, t1 = 0, n
                 d2min, v2max, a2max, inside = np.inf, -np.inf, -np.inf, True
-        cut = pr and have and not static and (d2min < thr2 or v2max > v2lim or a2max > a2lim or not inside)
+        over = v2max > v2lim or a2max > a2lim or not inside
+        cut = pr and not static and ((have and (d2min < thr2 or over))
+                                     or (have_any and over and d2min < thr2_any))
         if cut:
             t1 = t0
         for t in range(t0, t1):
@@ -452,7 +470,8 @@ def score_offset_targets(cur: np.ndarray, lead: np.ndarray, base: np.ndarray, be
                 v2max = max(v2max, v2)
                 a2max = max(a2max, a2)
                 inside = inside and here
-                if pr and have and (d2min < thr2 or v2max > v2lim or a2max > a2lim or not inside):
+                over = v2max > v2lim or a2max > a2lim or not inside
+                if pr and ((have and (d2min < thr2 or over)) or (have_any and over and d2min < thr2_any)):
                     cut = True
                     break
         if static:
@@ -467,6 +486,12 @@ def score_offset_targets(cur: np.ndarray, lead: np.ndarray, base: np.ndarray, be
                 best = prim
                 thr2 = _below_sq(best - 1e-3)
             have = True
+        if pr:  # any kept candidate's primary: a floor for the max where none is feasible
+            prim = clear[k] if clear[k] < pick_req else pick_req
+            if not have_any or prim > best_any:
+                best_any = prim
+                thr2_any = _below_sq(best_any - 1e-3)
+            have_any = True
 
 
 @njit
@@ -529,6 +554,7 @@ def score_rejoin(h0: np.ndarray, bb: np.ndarray, ce: np.ndarray, td: np.ndarray,
             ra[u] = max(ra[u], a2)
     pr = pick_req == pick_req and a_lim < np.inf  # (a feasible candidate's effort is then finite)
     have, best, thr2 = False, -np.inf, -1.0
+    have_any, best_any, thr2_any = False, -np.inf, -1.0  # the same over every kept candidate, feasible or not
     v2lim, a2lim = _above_sq(v_lim), _above_sq(a_lim)
     for k in range(offs.shape[0]):
         u = t_inv[k]
@@ -539,7 +565,8 @@ def score_rejoin(h0: np.ndarray, bb: np.ndarray, ce: np.ndarray, td: np.ndarray,
         else:
             w0, w1 = n_in, n
             d2min, v2max, a2max, inside = np.inf, -np.inf, -np.inf, True
-        cut = pr and have and (d2min < thr2 or v2max > v2lim or a2max > a2lim or not inside)
+        over = v2max > v2lim or a2max > a2lim or not inside
+        cut = pr and ((have and (d2min < thr2 or over)) or (have_any and over and d2min < thr2_any))
         # the hand-over's samples, then the window's
         m = 0 if cut else n_in + (w1 - w0)
         for i in range(m):
@@ -574,7 +601,8 @@ def score_rejoin(h0: np.ndarray, bb: np.ndarray, ce: np.ndarray, td: np.ndarray,
             d2min = min(d2min, d2)
             v2max = max(v2max, v2)
             a2max = max(a2max, a2)
-            if pr and have and (d2min < thr2 or v2max > v2lim or a2max > a2lim or not inside):
+            over = v2max > v2lim or a2max > a2lim or not inside
+            if pr and ((have and (d2min < thr2 or over)) or (have_any and over and d2min < thr2_any)):
                 cut = True
                 break
         if cut:
@@ -587,6 +615,12 @@ def score_rejoin(h0: np.ndarray, bb: np.ndarray, ce: np.ndarray, td: np.ndarray,
                 best = prim
                 thr2 = _below_sq(best - 1e-3)
             have = True
+        if pr:  # any kept candidate's primary: a floor for the max where none is feasible
+            prim = clear[k] if clear[k] < pick_req else pick_req
+            if not have_any or prim > best_any:
+                best_any = prim
+                thr2_any = _below_sq(best_any - 1e-3)
+            have_any = True
 
 
 @njit

@@ -816,6 +816,29 @@ def test_pruned_scoring_drops_candidates():
     assert np.mean(cut[0] == -np.inf) > 0.3
 
 
+def test_pruned_scoring_drops_candidates_where_none_is_feasible():
+    """The pruning bites where every candidate is over a limit too (an escape's long encounters,
+    tests/data/red7/r7-sbar-40m-fast.toml): an infeasible candidate below an earlier one's window
+    is dropped, and _pick's choice (over all candidates then) is the full run's."""
+    nominal = StraightWithStop(np.array([0.0, 0.0, 1.0]), np.array([6.0, 0.0, 1.0]), 0.5, 1.0)
+    leader = Polyline(np.array([[3.0, 3.0, 1.0], [3.0, -3.0, 1.0]]), 0.5, 0.0)
+    limits = pl.PlannerLimits(0.45, 10.0, 5.0, 1.2, 0.05, 0.1, 3.0)  # v_max below the nominal speed
+    fam = pl._Family(0.0, nominal, nominal, leader, limits, 0.1)
+    mags, angs, T = (x.ravel() for x in np.meshgrid(np.arange(0.3, 3.01, 0.3), np.arange(12) * np.pi / 6,
+                                                   np.arange(len(pl._TIMINGS)), indexing="ij"))
+    offs = mags[:, None] * pl._unit(angs)
+    acc, cru = pl._TIMINGS[T, 0], pl._TIMINGS[T, 1]
+    bl = fam.blend_time(acc, cru)
+    full = fam.evaluate(offs, acc, cru, bl)
+    cut = fam.evaluate(offs, acc, cru, bl, pick_req=fam.req)
+    assert not full[1].any() and np.mean(cut[0] == -np.inf) > 0.3
+    kept = cut[0] > -np.inf
+    for x, y in zip(full, cut, strict=True):
+        assert np.array_equal(x[kept], y[kept])
+    i = pl._pick(full[0], full[1], mags + 0.02 * full[2] + 0.05 * bl, fam.req)
+    assert kept[i] and pl._pick(cut[0], cut[1], mags + 0.02 * cut[2] + 0.05 * bl, fam.req) == i
+
+
 def _pruned_matches(full, cut, req, rng):
     """The pruned run's kept candidates are the full run's bit for bit, a dropped one is infeasible
     with clearance -inf, and _pick chooses the same candidate for efforts with ties and with amax."""
@@ -823,8 +846,10 @@ def _pruned_matches(full, cut, req, rng):
     for x, y in zip(full, cut, strict=True):
         assert np.array_equal(x[kept], y[kept], equal_nan=True)
     assert not cut[1][~kept].any()
-    if not kept.all():
-        assert cut[1].any()  # a candidate is dropped only once a feasible one is kept
+    if not kept.all() and not cut[1].any():
+        # with no feasible candidate kept, only infeasible ones were dropped (below the best kept
+        # one's window): _pick's mask is all candidates in both runs
+        assert kept.any() and not full[1][~kept].any()
     K = len(full[0])
     with np.errstate(all="ignore"):
         for effort in (np.zeros(K), rng.integers(0, 3, K).astype(float), 0.02 * full[2] + rng.random(K)):
