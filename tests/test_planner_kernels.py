@@ -178,6 +178,39 @@ def test_plan_evasive_from_an_escape_chooses_the_same_plan(geo):
     assert plans[0] == plans[1]
 
 
+def test_an_escape_without_a_return_plans_the_same_on_both_paths(monkeypatch):
+    """tests/data/red7/r7-sbar-40m-fast.toml (s_bar 40 m, an 8 m max offset: the escape finds no
+    return): its first plan_evasive calls, the e2's and the first timed return try from the escape,
+    where the bump family from the escape brought to rest has no feasible candidate (the pruning
+    with infeasible witnesses, the shared re-timings and hand-over weights all run), give the numpy
+    path's plans field for field."""
+    import dataclasses
+    from pathlib import Path
+
+    from ebca.model import rules
+    from ebca.model.simulator import simulate
+    from ebca.model.spec import load_spec
+
+    spec = load_spec(Path(__file__).resolve().parent / "data" / "red7" / "r7-sbar-40m-fast.toml")
+    calls = []
+    real = rules.plan_evasive
+
+    def record(*a, **k):
+        calls.append((a, k))
+        return real(*a, **k)
+
+    monkeypatch.setattr(rules, "plan_evasive", record)
+    with compiled(True):
+        simulate(dataclasses.replace(spec, horizon_s=0.3))
+    assert len(calls) >= 2 and calls[1][1].get("interrupted") is not None  # (a try from the escape)
+    for a, k in calls[:2]:
+        plans = []
+        for on in (False, True):
+            with compiled(on):
+                plans.append(_plan_fields(pl.plan_evasive(*a, **k), a[0]))
+        assert plans[0] == plans[1]
+
+
 def test_kernels_see_the_geofence_and_limits():
     """The compiled path's verdicts move with the limits (a check that the test above compares
     paths that can differ): a ground above the path makes every candidate infeasible."""
