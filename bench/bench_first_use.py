@@ -56,10 +56,14 @@ def _child_cpu() -> float:
 def one(serial: bool, name: str) -> None:
     """One `ebca simulate NAME` in this process; prints a JSON line of its times."""
     _cold_env(serial)
+    log = tempfile.mktemp(prefix="ebca-warm-log-")
+    os.environ["EBCA_JIT_WARM_LOG"] = log
     load = os.getloadavg()[0]
     w0 = time.perf_counter()
     marks: dict[str, float] = {}
     from ebca.model import jit_warm
+
+    jit_warm.log_compiles()
 
     start, finish = jit_warm.start, jit_warm.finish
 
@@ -71,19 +75,24 @@ def one(serial: bool, name: str) -> None:
     def timed_finish(warm):
         marks["finish"] = _cpu()
         if warm is not None:
-            jit_warm._work(warm.folder, warm.todo, warm.quad)
+            jit_warm._work(warm.folder, warm.todo, warm.quad, spec_path=warm.spec_path)
         marks["waits"] = _cpu()
         finish(warm)
         marks["waited"] = _cpu()
 
-    mine: list[int] = []
-    compile_group = jit_warm.compile_group
+    mine: list = []
+    compile_group, warm_tables = jit_warm.compile_group, jit_warm.warm_tables
 
     def timed_compile_group(i, quad=False):
         mine.append(i)
         compile_group(i, quad)
 
-    jit_warm.start, jit_warm.finish, jit_warm.compile_group = timed_start, timed_finish, timed_compile_group
+    def timed_warm_tables(path):
+        mine.append(jit_warm.TABLES)
+        warm_tables(path)
+
+    jit_warm.start, jit_warm.finish = timed_start, timed_finish
+    jit_warm.compile_group, jit_warm.warm_tables = timed_compile_group, timed_warm_tables
     import ebca.cli
 
     ebca.cli.main(["simulate", name, "--quiet", "--out", tempfile.mkdtemp(prefix="ebca-out-")])
@@ -93,7 +102,33 @@ def one(serial: bool, name: str) -> None:
                       "load_end": os.getloadavg()[0],
                       "idle_2core_s": idle,
                       "main_groups": mine,
-                      **{f"main_cpu_{k}_s": v for k, v in marks.items()}}))
+                      **{f"main_cpu_{k}_s": v for k, v in marks.items()},
+                      **_read_log(log, w0)}))
+
+
+def _read_log(path: str, w0: float) -> dict:
+    """The warm-up log (model/jit_warm.py EBCA_JIT_WARM_LOG): each process's tasks with their thread
+    CPU, its numba compiling, and the functions both processes compiled (work done twice)."""
+    if not os.path.exists(path):
+        return {}
+    rows = [json.loads(line) for line in open(path)]
+    os.unlink(path)
+    me = os.getpid()
+    out: dict = {}
+    compiled: dict[str, dict[str, float]] = {"main": defaultdict(float), "child": defaultdict(float)}
+    for r in rows:
+        who = "main" if r["pid"] == me else "child"
+        if "task" in r:
+            out.setdefault(f"{who}_tasks", []).append([r["task"], round(r["cpu_s"], 2)])
+        elif "compile" in r and not r["nested"]:
+            compiled[who][r["compile"]] += r["cpu_s"]
+        elif "child_started" in r:
+            out["child_started_s"] = round(r["child_started"] - (time.time() - (time.perf_counter() - w0)), 2)
+    for who, d in compiled.items():
+        out[f"{who}_compile_cpu_s"] = round(sum(d.values()), 2)
+    out["twice"] = {k: round(min(compiled["main"][k], compiled["child"][k]), 2)
+                    for k in compiled["main"] if k in compiled["child"]}
+    return out
 
 
 def _quiet_moment(below: float | None, wait_s: float) -> None:

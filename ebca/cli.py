@@ -209,7 +209,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     warm = None
     try:
         # a cold numba cache: a child process compiles half of the kernels meanwhile
-        warm = jit_warm.start(quad=jit_warm.uses_quadrotor(resolve_spec_path(args.spec)))
+        path = resolve_spec_path(args.spec)  # (and a quadrotor's tables, when not on disk)
+        warm = jit_warm.start(quad=jit_warm.uses_quadrotor(path), spec_path=path)
         from ebca.model.outputs import summarize, write_outputs
         from ebca.model.simulator import simulate
 

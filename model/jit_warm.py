@@ -13,7 +13,11 @@ dispatch would give it (`tuple` of types, the same cache key), by the same numba
 source; which process compiled it only decides who writes the cache file. Why the cache stays whole:
 each function has its own index and data files, numba writes each by a temporary file and
 os.replace, and a group is compiled by one process (a callee that two groups share may be compiled by
-both, which writes the same key twice). A quadrotor spec adds `QUAD_GROUPS`.
+both, which writes the same key twice). A quadrotor spec adds `QUAD_GROUPS`, and, when its tables are
+not in the disk cache, the task `TABLES`: the child computes them (`warm_tables`, the run's own
+calls, written atomically to model/disk_cache.py's folder) while the main process compiles, and the
+run reads them; a table is the same number whichever process computed it (the same code and
+kernels; stored by repr, exact).
 
 When it does nothing: no spare core (`spare_cores`; `EBCA_JIT_WARM=always` spawns anyway), numba
 missing, its JIT disabled (`NUMBA_DISABLE_JIT=1`) or its cache disabled (no locator could write one:
@@ -43,8 +47,9 @@ import sys
 import tempfile
 from dataclasses import dataclass
 
-__all__ = ["GROUPS", "QUAD_GROUPS", "groups", "uses_quadrotor", "Warm", "cold_groups", "compile_group",
-           "spare_cores", "start", "preload_outputs", "finish", "cancel", "argtypes"]
+__all__ = ["GROUPS", "QUAD_GROUPS", "TABLES", "groups", "child_order", "tables_wanted", "warm_tables",
+           "uses_quadrotor", "Warm", "cold_groups", "compile_group", "spare_cores", "start",
+           "preload_outputs", "finish", "cancel", "argtypes"]
 
 _CHILD_TIMEOUT_S = 300.0
 
@@ -98,10 +103,63 @@ QUAD_GROUPS: tuple[tuple[tuple[str, str, tuple[str, ...]], ...], ...] = (
 )
 
 
+# A quadrotor spec's first use also computes its tables (model/disk_cache.py: the controller design,
+# the tracking-error bounds, ...: about 4 s of CPU with python-control's import, on the main
+# process's path before this task existed). TABLES is that task's name in a work list: the child
+# takes it (and the kernels it flies, _TABLE_KERNELS) first, while the main process compiles the
+# point-mass kernels; the run then reads the tables from the disk cache.
+TABLES = "tables"
+_TABLE_KERNELS = ("fly_kernel", "_window_sums", "_gauss_markov")  # flat_kernel: the spec's load
+
+
 def groups(quad: bool = False) -> tuple:
-    """The groups a spec's run dispatches: the point-mass path's, with a quadrotor's after the
-    largest three (so that the claims stay about largest first)."""
-    return GROUPS[:3] + QUAD_GROUPS + GROUPS[3:] if quad else GROUPS
+    """The groups a spec's run dispatches: the point-mass path's, then a quadrotor's (which the child
+    takes first, for the tables; the main process reaches them last)."""
+    return GROUPS + QUAD_GROUPS if quad else GROUPS
+
+
+def child_order(todo: list, quad: bool) -> list:
+    """The child's work list: for a quadrotor with TABLES to do, the kernels the tables fly, then the
+    tables, then the rest as the main process takes them (largest first); else the main's list."""
+    if TABLES not in todo:
+        return list(todo)
+    first = [i for i in todo if i != TABLES and groups(quad)[i][0][1] in _TABLE_KERNELS]
+    return first + [TABLES] + [i for i in todo if i != TABLES and i not in first]
+
+
+def tables_wanted(spec_path) -> bool:
+    """Whether a spec's tables are worth computing in the child: a quadrotor spec whose tables the
+    disk cache (model/disk_cache.py) would keep and does not yet hold. Which tables a run reads
+    is known only by computing them, so this answers yes whenever the cache folder lacks a file of
+    each kind `warm_tables` writes; a wrong yes costs the child the reads of a cached table."""
+    from .disk_cache import cache_dir
+
+    if spec_path is None or not uses_quadrotor(spec_path):
+        return False
+    folder = cache_dir()
+    if folder is None:
+        return False  # EBCA_CACHE_DIR=off: the child's tables would not reach the main process
+    try:
+        names = {f.name.split("-", 1)[0] for f in folder.glob("*-*.json")}
+    except OSError:
+        return True
+    return not {"controller_design", "tracking_bound", "step_response_bound"} <= names
+
+
+def warm_tables(spec_path) -> None:
+    """Compute (or read) the disk-cached tables a run of the spec reads: the same calls, with the
+    same arguments, as the run makes (so the same keys; tests/test_first_use_kernels.py checks that
+    a run after this writes no new table)."""
+    from .controller import design_controller, step_response_bound_s
+    from .spec import load_spec
+    from .vehicle import effective_tracking_error_m
+
+    spec = load_spec(spec_path)
+    effective_tracking_error_m(spec)  # the follower's tracking bound, the leader's bound, the L1 gain
+    for p in (spec.follower_quadrotor, spec.leader_quadrotor):
+        if p is not None:
+            design_controller(p)
+            step_response_bound_s(p)
 
 
 def argtypes(names: tuple[str, ...]) -> tuple:
@@ -178,7 +236,7 @@ def uses_quadrotor(spec_path) -> bool:
                for side in ("follower", "leader"))
 
 
-def _claim(folder: str, i: int) -> bool:
+def _claim(folder: str, i: int | str) -> bool:
     """Whether this process took group i (False if the other did, or the folder is gone)."""
     try:
         os.close(os.open(os.path.join(folder, f"group-{i}"), os.O_CREAT | os.O_EXCL | os.O_WRONLY))
@@ -187,15 +245,57 @@ def _claim(folder: str, i: int) -> bool:
     return True
 
 
-def _work(folder: str, todo: list[int], quad: bool, parent_alive=lambda: True) -> None:
+_LOG_ENV = "EBCA_JIT_WARM_LOG"  # a file: each process appends a JSON line per task and per numba compile
+
+
+def _log(**row) -> None:
+    """For bench/bench_first_use.py: who did what, when, at what thread CPU (nothing if unset)."""
+    path = os.environ.get(_LOG_ENV)
+    if path:
+        import json
+
+        with open(path, "a") as f:
+            f.write(json.dumps({"pid": os.getpid(), **row}) + "\n")
+
+
+def log_compiles() -> None:
+    """With EBCA_JIT_WARM_LOG set, log every numba compile of this process (name, thread CPU s)."""
+    if not os.environ.get(_LOG_ENV):
+        return
+    import time
+
+    from numba.core import event
+
+    stack: list[float] = []
+
+    class Listener(event.Listener):
+        def on_start(self, ev) -> None:
+            stack.append(time.thread_time())
+
+        def on_end(self, ev) -> None:
+            fn = ev.data["dispatcher"].py_func
+            _log(compile=f"{fn.__module__}.{fn.__qualname__}", cpu_s=time.thread_time() - stack.pop(),
+                 nested=len(stack))
+
+    event.register("numba:compile", Listener())
+
+
+def _work(folder: str, todo: list, quad: bool, parent_alive=lambda: True, spec_path=None) -> None:
+    import time
+
     for i in todo:
         if not parent_alive():
             return
         if _claim(folder, i):
+            t0, c0 = time.time(), time.thread_time()
             try:
-                compile_group(i, quad)
-            except Exception:  # noqa: BLE001 - e.g. a kernel whose types changed: its first call
-                pass  # compiles it lazily and reports any real error there
+                if i == TABLES:
+                    warm_tables(spec_path)
+                else:
+                    compile_group(i, quad)
+            except Exception:  # noqa: BLE001 - e.g. a kernel whose types changed, a bad spec: the
+                pass  # run computes it lazily and reports any real error there
+            _log(task=i, start=t0, end=time.time(), cpu_s=time.thread_time() - c0)
 
 
 @dataclass
@@ -203,9 +303,10 @@ class Warm:
     """A running warm-up: the claims folder, the groups to compile and the child compiling too."""
 
     folder: str
-    todo: list[int]
+    todo: list  # group indices, and TABLES
     quad: bool
     child: subprocess.Popen
+    spec_path: str | None = None
 
 
 def _writable(path: str) -> bool:
@@ -236,37 +337,43 @@ def spare_cores() -> float:
     return n - 1 - others
 
 
-def start(quad: bool = False, only: list[int] | None = None, spare_only: bool = True) -> Warm | None:
+def start(quad: bool = False, only: list[int] | None = None, spare_only: bool = True,
+          spec_path=None) -> Warm | None:
     """Spawn the child if the cache is cold and (`spare_only`) a core is spare (else None, having
-    cost a few ms of index reads); `quad` adds a quadrotor's kernels, `only` restricts the warm-up to
-    those groups (for tests). EBCA_JIT_WARM=0: never; =always: even without a spare core. Measured
+    cost a few ms of index reads); `quad` adds a quadrotor's kernels, `spec_path` (a quadrotor spec
+    whose tables are not on disk: `tables_wanted`) adds TABLES, `only` restricts the warm-up to those
+    groups (for tests). EBCA_JIT_WARM=0: never; =always: even without a spare core. Measured
     (README, first use): with the other core busy, main and child share one core and the child's
     imports make a first `simulate` 1.5 s slower than serial. `check` passes spare_only=False: its
-    child compiles while the obligations are discharged, and saves every sweep worker the compile."""
+    child compiles while the obligations are discharged, and saves every sweep worker the compile
+    (and no spec_path: its obligations compute the tables in the main process meanwhile)."""
     mode = os.environ.get("EBCA_JIT_WARM", "1")
     if mode == "0" or (spare_only and mode != "always" and spare_cores() < 1):
         return None
     try:
         if not _dispatchers_ok():
             return None
-        todo = [i for i in cold_groups(quad) if only is None or i in only]
+        todo: list = [i for i in cold_groups(quad) if only is None or i in only]
         if not todo or not _writable(_dispatcher(*GROUPS[0][0][:2])._cache.cache_path):
             return None
+        if only is None and quad and tables_wanted(spec_path):
+            todo.append(TABLES)  # the main process takes it last, the child early (child_order)
     except Exception:  # noqa: BLE001 - a warm-up that cannot start leaves the lazy compile to work
         return None
     folder = tempfile.mkdtemp(prefix="ebca-jit-warm-")
+    spec_arg = [os.path.abspath(str(spec_path))] if TABLES in todo else []
     try:
         env = dict(os.environ, EBCA_JIT_WARM="0", PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
         child = subprocess.Popen(
             [sys.executable, "-m", f"{__package__}.jit_warm", folder, str(os.getpid()), __file__,
-             ",".join(map(str, todo)), "quad" if quad else "point"],
+             ",".join(map(str, child_order(todo, quad))), "quad" if quad else "point", *spec_arg],
             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     except BaseException as e:
         shutil.rmtree(folder, ignore_errors=True)
         if isinstance(e, Exception):
             return None
         raise
-    return Warm(folder, todo, quad, child)
+    return Warm(folder, todo, quad, child, spec_arg[0] if spec_arg else None)
 
 
 def preload_outputs(warm: Warm | None, *, plots: bool) -> None:
@@ -285,7 +392,7 @@ def finish(warm: Warm | None) -> None:
     if warm is None:
         return
     try:
-        _work(warm.folder, warm.todo, warm.quad)
+        _work(warm.folder, warm.todo, warm.quad, spec_path=warm.spec_path)
         warm.child.wait(timeout=_CHILD_TIMEOUT_S)
     except subprocess.TimeoutExpired:
         pass
@@ -328,7 +435,7 @@ def _die_with_parent() -> None:
 
 
 def _child(argv: list[str]) -> int:
-    folder, parent, expected_file, todo, kind = argv
+    folder, parent, expected_file, todo, kind, *spec = argv
     if os.path.realpath(expected_file) != os.path.realpath(__file__):
         return 3  # another copy of ebca on this interpreter's path: its cache would not be ours
 
@@ -336,7 +443,8 @@ def _child(argv: list[str]) -> int:
         return os.getppid() == int(parent)
 
     try:
-        _work(folder, [int(i) for i in todo.split(",")], kind == "quad", parent_alive)
+        _work(folder, [i if i == TABLES else int(i) for i in todo.split(",")], kind == "quad", parent_alive,
+              spec[0] if spec else None)
     finally:
         # No one else will remove the claims once the parent is gone. After SIGTERM, getppid() may
         # still name the parent: a dying parent's last threads adopt its children for a moment.
@@ -347,4 +455,7 @@ def _child(argv: list[str]) -> int:
 
 if __name__ == "__main__":
     _die_with_parent()
+    if os.environ.get(_LOG_ENV):
+        _log(child_started=__import__("time").time())
+        log_compiles()
     sys.exit(_child(sys.argv[1:]))

@@ -467,6 +467,50 @@ def jit_warm_uses_quadrotor(name: str) -> bool:
     return jit_warm.uses_quadrotor(SCENARIOS / f"{name}.toml")
 
 
+def test_child_order_puts_the_tables_and_their_kernels_first():
+    """With TABLES to do, the child takes the kernels the tables fly, then the tables, then the rest
+    in the main process's order (each once); without, the main's order unchanged."""
+    from ebca.model import jit_warm
+
+    n = len(jit_warm.groups(True))
+    todo = list(range(n)) + [jit_warm.TABLES]
+    order = jit_warm.child_order(todo, True)
+    assert sorted(map(str, order)) == sorted(map(str, todo))
+    k = order.index(jit_warm.TABLES)
+    assert {jit_warm.groups(True)[i][0][1] for i in order[:k]} == set(jit_warm._TABLE_KERNELS)
+    assert order[k + 1:] == [i for i in todo if i not in order[:k + 1]]
+    assert jit_warm.child_order(list(range(n)), True) == list(range(n))
+    assert jit_warm.groups(True)[: len(jit_warm.GROUPS)] == jit_warm.GROUPS  # the main's order: quad last
+
+
+def test_warm_tables_compute_every_table_a_quadrotor_run_reads(tmp_path):
+    """warm_tables on an empty disk cache writes the tables; a run after it (the same process)
+    writes no new one, and tables_wanted then says no (yes before; never for a point mass or
+    without a disk cache)."""
+    got = json.loads(_python("""
+import json, os
+from ebca.model import jit_warm
+from ebca.model.simulator import simulate
+from ebca.model.spec import load_spec
+from ebca.spec import SCENARIOS
+quad, point = SCENARIOS / "paper-3-quad.toml", SCENARIOS / "paper-3.toml"
+folder = os.environ["EBCA_CACHE_DIR"]
+before = jit_warm.tables_wanted(quad), jit_warm.tables_wanted(point)
+jit_warm.warm_tables(quad)
+warmed = sorted(os.listdir(folder))
+after = jit_warm.tables_wanted(quad)
+simulate(load_spec(quad))
+print(json.dumps({"before": before, "warmed": warmed, "after": after, "ran": sorted(os.listdir(folder))}))
+""", env={"EBCA_CACHE_DIR": str(tmp_path / "tables")}))
+    assert got["before"] == [True, False] and got["after"] is False
+    assert {n.split("-")[0] for n in got["warmed"]} >= {"controller_design", "tracking_bound", "leader_bound"}
+    assert got["ran"] == got["warmed"], "the run read a table warm_tables did not compute"
+    off = _python("from ebca.model import jit_warm; from ebca.spec import SCENARIOS; "
+                  "print(jit_warm.tables_wanted(SCENARIOS / 'paper-3-quad.toml'))",
+                  env={"EBCA_CACHE_DIR": "off"})
+    assert off == "False"
+
+
 def test_parallel_warm_up_fills_an_empty_cache_and_leaves_no_process(tmp_path):
     """On an empty NUMBA_CACHE_DIR: every group is cold; the child, run alone, caches the group it
     is given; start/finish cache the others (whoever claims them) and the child has exited; cancel
@@ -724,10 +768,11 @@ print(json.dumps({"rc": rc, "todo": seen[0], "main_groups": mine}))
 """
 
 
-@pytest.mark.parametrize("name", ["paper-3"])
+@pytest.mark.parametrize("name", ["paper-3", "paper-3-quad"])
 def test_outputs_are_byte_identical_with_and_without_the_child(tmp_path, name):
     """A cold `simulate` compiled by both processes, the same compiled by one, and a warm run: every
-    output file (trace, events, summary, figures) byte for byte the same."""
+    output file (trace, events, summary, figures) byte for byte the same. For paper-3-quad the child
+    also computes the tables (model/jit_warm.py TABLES) that the serial run computes itself."""
     import subprocess
     import sys
 
