@@ -19,7 +19,11 @@ moment; the load is printed either way.
 the way (a kernel's callees compile inside its type inference), as thread CPU seconds, with the
 number of specialisations. Prints nothing it did not measure; asserts nothing.
 
+--cmd "check paper-3 --budget 24": any ebca command instead (DIR: a new folder). --one prints, besides,
+each process's tasks with their thread CPU and the functions both compiled (EBCA_JIT_WARM_LOG).
+
 Run: python bench/bench_first_use.py [--repeat N] [--spec paper-3-quad] [--idle-below 0.5]
+     python bench/bench_first_use.py --repeat 1 --cmd "check paper-3 --budget 24"
      python bench/bench_first_use.py --compiles [simulate paper-3-quad --out /tmp/q]
 """
 
@@ -28,6 +32,7 @@ from __future__ import annotations
 import json
 import os
 import resource
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -53,8 +58,8 @@ def _child_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def one(serial: bool, name: str) -> None:
-    """One `ebca simulate NAME` in this process; prints a JSON line of its times."""
+def one(serial: bool, cmd: str) -> None:
+    """One `ebca CMD` in this process (DIR: a new folder); prints a JSON line of its times."""
     _cold_env(serial)
     log = tempfile.mktemp(prefix="ebca-warm-log-")
     os.environ["EBCA_JIT_WARM_LOG"] = log
@@ -75,7 +80,7 @@ def one(serial: bool, name: str) -> None:
     def timed_finish(warm):
         marks["finish"] = _cpu()
         if warm is not None:
-            jit_warm._work(warm.folder, warm.todo, warm.quad, spec_path=warm.spec_path)
+            jit_warm._work(warm.folder, warm.todo, warm.quad, spec_path=warm.spec_path, sweep=warm.sweep)
         marks["waits"] = _cpu()
         finish(warm)
         marks["waited"] = _cpu()
@@ -83,9 +88,9 @@ def one(serial: bool, name: str) -> None:
     mine: list = []
     compile_group, warm_tables = jit_warm.compile_group, jit_warm.warm_tables
 
-    def timed_compile_group(i, quad=False):
+    def timed_compile_group(i, quad=False, sweep=False):
         mine.append(i)
-        compile_group(i, quad)
+        compile_group(i, quad, sweep)
 
     def timed_warm_tables(path):
         mine.append(jit_warm.TABLES)
@@ -95,7 +100,11 @@ def one(serial: bool, name: str) -> None:
     jit_warm.compile_group, jit_warm.warm_tables = timed_compile_group, timed_warm_tables
     import ebca.cli
 
-    ebca.cli.main(["simulate", name, "--quiet", "--out", tempfile.mkdtemp(prefix="ebca-out-")])
+    argv = [tempfile.mkdtemp(prefix="ebca-out-") if a == "DIR" else a for a in shlex.split(cmd)]
+    try:
+        ebca.cli.main(argv)
+    except SystemExit:
+        pass
     wall, cpu, child = time.perf_counter() - w0, _cpu(), _child_cpu()
     idle = max(marks["waits"], marks["spawned"] + child) + (cpu - marks["waited"]) if child else cpu
     print(json.dumps({"wall_s": wall, "main_cpu_s": cpu, "child_cpu_s": child, "load": load,
@@ -138,7 +147,7 @@ def _quiet_moment(below: float | None, wait_s: float) -> None:
         time.sleep(5.0)
 
 
-def bench(repeat: int, name: str, below: float | None = None, wait_s: float = 600.0) -> None:
+def bench(repeat: int, cmd: str, below: float | None = None, wait_s: float = 600.0) -> None:
     rows = []
     env = dict(os.environ)
     for i in range(2 * repeat):
@@ -146,21 +155,23 @@ def bench(repeat: int, name: str, below: float | None = None, wait_s: float = 60
         env = dict(os.environ, BENCH_NUMBA_CACHE_DIR=tempfile.mkdtemp(prefix="ebca-numba-"),
                    BENCH_EBCA_CACHE_DIR=tempfile.mkdtemp(prefix="ebca-tables-"))
         _quiet_moment(below, wait_s)
-        rows.append(("cold, serial" if serial else "cold, parallel", _run(serial, env, name)))
+        rows.append(("cold, serial" if serial else "cold, parallel", _run(serial, env, cmd)))
     for _ in range(repeat):  # on the caches the last cold run filled
         _quiet_moment(below, wait_s)
-        rows.append(("warm", _run(False, env, name)))
-    print(f"ebca simulate {name} --quiet --out DIR, each in a fresh process (CPU = user + sys; "
+        rows.append(("warm", _run(False, env, cmd)))
+    print(f"ebca {cmd}, each in a fresh process (CPU = user + sys, child = the warm-up child and any "
+          "sweep workers; "
           "load = 1-min load average at start -> end; est. = the same CPU laid on 2 idle cores, "
           "not a measurement):")
     for kind, r in rows:
         print(f"  {kind:15s} {r['wall_s']:6.1f} s wall at load {r['load']:4.1f} -> {r['load_end']:4.1f}; "
               f"CPU main {r['main_cpu_s']:5.1f} + child {r['child_cpu_s']:4.1f} s; "
-              f"est. {r['idle_2core_s']:5.1f} s")
+              f"est. {r['idle_2core_s']:5.1f} s"
+              + (f"; compiled twice: {r['twice']}" if r.get("twice") else ""))
 
 
-def _run(serial: bool, env: dict, name: str) -> dict:
-    argv = [sys.executable, __file__, "--one", "--spec", name] + (["--serial"] if serial else [])
+def _run(serial: bool, env: dict, cmd: str) -> dict:
+    argv = [sys.executable, __file__, "--one", "--cmd", cmd] + (["--serial"] if serial else [])
     out = subprocess.run(argv, env=env, capture_output=True, text=True, check=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
@@ -218,14 +229,15 @@ def compiles(argv: list[str]) -> None:
 
 def main(argv: list[str]) -> None:
     name = argv[argv.index("--spec") + 1] if "--spec" in argv else "paper-3"
+    cmd = argv[argv.index("--cmd") + 1] if "--cmd" in argv else f"simulate {name} --quiet --out DIR"
     if argv[:1] == ["--one"]:
-        one("--serial" in argv, name)
+        one("--serial" in argv, cmd)
     elif argv[:1] == ["--compiles"]:
         compiles(argv[1:])
     else:
         below = float(argv[argv.index("--idle-below") + 1]) if "--idle-below" in argv else None
         wait_s = float(argv[argv.index("--idle-wait-s") + 1]) if "--idle-wait-s" in argv else 600.0
-        bench(int(argv[argv.index("--repeat") + 1]) if "--repeat" in argv else 3, name, below, wait_s)
+        bench(int(argv[argv.index("--repeat") + 1]) if "--repeat" in argv else 3, cmd, below, wait_s)
 
 
 if __name__ == "__main__":

@@ -314,7 +314,8 @@ def _start_check_warm_up(args: argparse.Namespace):
     the local sweep workers do not each compile them all (none for --no-sweep or a remote cluster)."""
     if args.no_sweep or args.scheduler:
         return None
-    return _jit_warm().start(quad=_jit_warm().uses_quadrotor(resolve_spec_path(args.spec)), spare_only=False)
+    return _jit_warm().start(quad=_jit_warm().uses_quadrotor(resolve_spec_path(args.spec)), spare_only=False,
+                             sweep=True)
 
 
 def cmd_check(args: argparse.Namespace) -> int:

@@ -47,8 +47,8 @@ import sys
 import tempfile
 from dataclasses import dataclass
 
-__all__ = ["GROUPS", "QUAD_GROUPS", "TABLES", "groups", "child_order", "tables_wanted", "warm_tables",
-           "uses_quadrotor", "Warm", "cold_groups", "compile_group", "spare_cores", "start",
+__all__ = ["GROUPS", "QUAD_GROUPS", "SWEEP_GROUPS", "TABLES", "groups", "child_order", "tables_wanted",
+           "warm_tables", "uses_quadrotor", "Warm", "cold_groups", "compile_group", "spare_cores", "start",
            "preload_outputs", "finish", "cancel", "argtypes"]
 
 _CHILD_TIMEOUT_S = 300.0
@@ -112,18 +112,29 @@ TABLES = "tables"
 _TABLE_KERNELS = ("fly_kernel", "_window_sums", "_gauss_markov")  # flat_kernel: the spec's load
 
 
-def groups(quad: bool = False) -> tuple:
-    """The groups a spec's run dispatches: the point-mass path's, then a quadrotor's (which the child
-    takes first, for the tables; the main process reaches them last)."""
-    return GROUPS + QUAD_GROUPS if quad else GROUPS
+# `ebca check`'s sweep (its adversary cases, tests/test_first_use_kernels.py) dispatches these too
+# (a planner path paper-3's own run does not take); compiled by check's warm-up, not by simulate's.
+SWEEP_GROUPS: tuple[tuple[tuple[str, str, tuple[str, ...]], ...], ...] = (
+    (("planner_kernels", "score_offset_targets",
+      (_A3, "f8[:,::1]ro", _A3, _A3, _I1, _A2, _A3, _I1, _A1, _A1, "f8", "f8", _A1, _B1, _A1, "f8")),
+     ("smooth_kernels", "ramp_into", ("f8[::1]ro", "f8", "f8", "f8", "f8", "f8", "i8", _A1, _A1, _A1))),
+)
 
 
-def child_order(todo: list, quad: bool) -> list:
+def groups(quad: bool = False, sweep: bool = False) -> tuple:
+    """The groups a spec's run dispatches: the point-mass path's (with `sweep`, a check's sweep's
+    after the largest three), then a quadrotor's (which the child takes first, for the tables; the
+    main process reaches them last)."""
+    base = GROUPS[:3] + SWEEP_GROUPS + GROUPS[3:] if sweep else GROUPS
+    return base + QUAD_GROUPS if quad else base
+
+
+def child_order(todo: list, quad: bool, sweep: bool = False) -> list:
     """The child's work list: for a quadrotor with TABLES to do, the kernels the tables fly, then the
     tables, then the rest as the main process takes them (largest first); else the main's list."""
     if TABLES not in todo:
         return list(todo)
-    first = [i for i in todo if i != TABLES and groups(quad)[i][0][1] in _TABLE_KERNELS]
+    first = [i for i in todo if i != TABLES and groups(quad, sweep)[i][0][1] in _TABLE_KERNELS]
     return first + [TABLES] + [i for i in todo if i != TABLES and i not in first]
 
 
@@ -211,14 +222,14 @@ def _cached(module: str, name: str, names: tuple[str, ...]) -> bool:
     return key in cache._cache_file._load_index()
 
 
-def cold_groups(quad: bool = False) -> list[int]:
-    """Indices (into `groups(quad)`) of the groups with a kernel missing from numba's cache."""
-    return [i for i, group in enumerate(groups(quad)) if not all(_cached(*k) for k in group)]
+def cold_groups(quad: bool = False, sweep: bool = False) -> list[int]:
+    """Indices (into `groups(quad, sweep)`) of the groups with a kernel missing from numba's cache."""
+    return [i for i, group in enumerate(groups(quad, sweep)) if not all(_cached(*k) for k in group)]
 
 
-def compile_group(i: int, quad: bool = False) -> None:
+def compile_group(i: int, quad: bool = False, sweep: bool = False) -> None:
     """Compile (or load) group i's kernels for their listed signatures, into numba's cache."""
-    for module, name, names in groups(quad)[i]:
+    for module, name, names in groups(quad, sweep)[i]:
         _dispatcher(module, name).compile(argtypes(names))
 
 
@@ -280,7 +291,8 @@ def log_compiles() -> None:
     event.register("numba:compile", Listener())
 
 
-def _work(folder: str, todo: list, quad: bool, parent_alive=lambda: True, spec_path=None) -> None:
+def _work(folder: str, todo: list, quad: bool, parent_alive=lambda: True, spec_path=None,
+          sweep: bool = False) -> None:
     import time
 
     for i in todo:
@@ -292,7 +304,7 @@ def _work(folder: str, todo: list, quad: bool, parent_alive=lambda: True, spec_p
                 if i == TABLES:
                     warm_tables(spec_path)
                 else:
-                    compile_group(i, quad)
+                    compile_group(i, quad, sweep)
             except Exception:  # noqa: BLE001 - e.g. a kernel whose types changed, a bad spec: the
                 pass  # run computes it lazily and reports any real error there
             _log(task=i, start=t0, end=time.time(), cpu_s=time.thread_time() - c0)
@@ -307,6 +319,7 @@ class Warm:
     quad: bool
     child: subprocess.Popen
     spec_path: str | None = None
+    sweep: bool = False
 
 
 def _writable(path: str) -> bool:
@@ -338,22 +351,23 @@ def spare_cores() -> float:
 
 
 def start(quad: bool = False, only: list[int] | None = None, spare_only: bool = True,
-          spec_path=None) -> Warm | None:
+          spec_path=None, sweep: bool = False) -> Warm | None:
     """Spawn the child if the cache is cold and (`spare_only`) a core is spare (else None, having
     cost a few ms of index reads); `quad` adds a quadrotor's kernels, `spec_path` (a quadrotor spec
     whose tables are not on disk: `tables_wanted`) adds TABLES, `only` restricts the warm-up to those
-    groups (for tests). EBCA_JIT_WARM=0: never; =always: even without a spare core. Measured
-    (README, first use): with the other core busy, main and child share one core and the child's
-    imports make a first `simulate` 1.5 s slower than serial. `check` passes spare_only=False: its
-    child compiles while the obligations are discharged, and saves every sweep worker the compile
-    (and no spec_path: its obligations compute the tables in the main process meanwhile)."""
+    groups (for tests), `sweep` adds SWEEP_GROUPS. EBCA_JIT_WARM=0: never; =always: even without a
+    spare core. Measured (README, first use): with the other core busy, main and child share one core
+    and the child's imports make a first `simulate` 1.5 s slower than serial. `check` passes
+    spare_only=False and sweep=True: its child compiles while the obligations are discharged, and
+    saves every sweep worker the compile (and no spec_path: its obligations compute the tables in
+    the main process meanwhile)."""
     mode = os.environ.get("EBCA_JIT_WARM", "1")
     if mode == "0" or (spare_only and mode != "always" and spare_cores() < 1):
         return None
     try:
         if not _dispatchers_ok():
             return None
-        todo: list = [i for i in cold_groups(quad) if only is None or i in only]
+        todo: list = [i for i in cold_groups(quad, sweep) if only is None or i in only]
         if not todo or not _writable(_dispatcher(*GROUPS[0][0][:2])._cache.cache_path):
             return None
         if only is None and quad and tables_wanted(spec_path):
@@ -366,14 +380,15 @@ def start(quad: bool = False, only: list[int] | None = None, spare_only: bool = 
         env = dict(os.environ, EBCA_JIT_WARM="0", PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
         child = subprocess.Popen(
             [sys.executable, "-m", f"{__package__}.jit_warm", folder, str(os.getpid()), __file__,
-             ",".join(map(str, child_order(todo, quad))), "quad" if quad else "point", *spec_arg],
+             ",".join(map(str, child_order(todo, quad, sweep))),
+             ("quad" if quad else "point") + ("+sweep" if sweep else ""), *spec_arg],
             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     except BaseException as e:
         shutil.rmtree(folder, ignore_errors=True)
         if isinstance(e, Exception):
             return None
         raise
-    return Warm(folder, todo, quad, child, spec_arg[0] if spec_arg else None)
+    return Warm(folder, todo, quad, child, spec_arg[0] if spec_arg else None, sweep)
 
 
 def preload_outputs(warm: Warm | None, *, plots: bool) -> None:
@@ -392,7 +407,7 @@ def finish(warm: Warm | None) -> None:
     if warm is None:
         return
     try:
-        _work(warm.folder, warm.todo, warm.quad, spec_path=warm.spec_path)
+        _work(warm.folder, warm.todo, warm.quad, spec_path=warm.spec_path, sweep=warm.sweep)
         warm.child.wait(timeout=_CHILD_TIMEOUT_S)
     except subprocess.TimeoutExpired:
         pass
@@ -443,8 +458,8 @@ def _child(argv: list[str]) -> int:
         return os.getppid() == int(parent)
 
     try:
-        _work(folder, [i if i == TABLES else int(i) for i in todo.split(",")], kind == "quad", parent_alive,
-              spec[0] if spec else None)
+        _work(folder, [i if i == TABLES else int(i) for i in todo.split(",")], kind.startswith("quad"),
+              parent_alive, spec[0] if spec else None, kind.endswith("+sweep"))
     finally:
         # No one else will remove the claims once the parent is gone. After SIGTERM, getppid() may
         # still name the parent: a dying parent's last threads adopt its children for a moment.

@@ -460,6 +460,37 @@ print(json.dumps({{"new": {{k: v for k, v in after.items() if v != before[k]}},
     assert jit_warm_uses_quadrotor(name) == quad
 
 
+_SWEEP_24 = """
+from ebca.proofs.coverage import budget_grid
+from ebca.proofs.exhaustive import sweep
+spec = load_spec(SCENARIOS / "paper-3.toml")
+b = budget_grid(spec, runs=24)
+def run_sweep():
+    sweep(spec, b, workers=1, advs=b.adversaries)  # `ebca check paper-3 --budget 24`'s cases, in-process
+"""
+
+
+def test_the_sweep_list_is_what_a_check_sweep_dispatches():
+    """`ebca check`'s warm-up (groups(sweep=True)) covers its sweep: SWEEP_GROUPS's kernels are
+    dispatched by the cases of `check paper-3 --budget 24` with the listed types (lazily, in a fresh
+    process), and after compiling the list the same sweep dispatches nothing new."""
+    lazy = _python(_RUN_PAPER_3 + _SWEEP_24 + """
+run_sweep()
+print(json.dumps([f"{m}.{n}" for g in jit_warm.SWEEP_GROUPS for m, n, t in g
+                  if jit_warm.argtypes(t) not in jit_warm._dispatcher(m, n).overloads]))
+""")
+    assert json.loads(lazy) == [], "listed for the sweep but not dispatched by it with these types"
+    listed = _python(_RUN_PAPER_3 + _SWEEP_24 + """
+for i in range(len(jit_warm.groups(False, True))):
+    jit_warm.compile_group(i, False, True)
+before = snapshot()
+run_sweep()
+after = snapshot()
+print(json.dumps({k: v for k, v in after.items() if v != before[k]}))
+""")
+    assert json.loads(listed) == {}, "dispatched by the sweep but missing from jit_warm's groups"
+
+
 def jit_warm_uses_quadrotor(name: str) -> bool:
     from ebca.model import jit_warm
     from ebca.spec import SCENARIOS
@@ -581,7 +612,7 @@ def test_warm_up_stands_aside(monkeypatch, tmp_path):
         assert cli._start_check_warm_up(args) is None
     monkeypatch.setattr(jit_warm, "start", lambda **kw: kw)  # a local sweep: spare core or not
     assert cli._start_check_warm_up(argparse.Namespace(no_sweep=False, scheduler=None, spec="paper-3")) == {
-        "quad": False, "spare_only": False}
+        "quad": False, "spare_only": False, "sweep": True}
     assert jit_warm.uses_quadrotor(tmp_path / "missing.toml") is False
     (tmp_path / "bad.toml").write_text("[follower\n")
     assert jit_warm.uses_quadrotor(tmp_path / "bad.toml") is False
@@ -759,9 +790,9 @@ def spy_start(*a, **k):
     warm = start(*a, **k)
     seen.append(None if warm is None else len(warm.todo))
     return warm
-def spy_compile(i, quad=False):
+def spy_compile(i, quad=False, sweep=False):
     mine.append(i)
-    compile_group(i, quad)
+    compile_group(i, quad, sweep)
 jit_warm.start, jit_warm.compile_group = spy_start, spy_compile
 rc = ebca.cli.main(["simulate", sys.argv[1], "--quiet", "--out", sys.argv[2]])
 print(json.dumps({"rc": rc, "todo": seen[0], "main_groups": mine}))
