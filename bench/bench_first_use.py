@@ -117,7 +117,8 @@ def one(serial: bool, cmd: str) -> None:
 
 def _read_log(path: str, w0: float) -> dict:
     """The warm-up log (model/jit_warm.py EBCA_JIT_WARM_LOG): each process's tasks with their thread
-    CPU, its numba compiling, and the functions both processes compiled (work done twice)."""
+    CPU, its numba compiling, and the functions both processes compiled (work done twice, or two
+    specialisations of one function: the log names functions, not signatures)."""
     if not os.path.exists(path):
         return {}
     rows = [json.loads(line) for line in open(path)]

@@ -400,6 +400,8 @@ def preload_outputs(warm: Warm | None, *, plots: bool) -> None:
     importlib.import_module("scipy.optimize")
     if plots:
         importlib.import_module(f"{__package__}.plots")
+        if warm.quad:  # rotors.png, path3d.png (pyplot: ~0.2 s of CPU)
+            importlib.import_module(f"{__package__}.plots_quadrotor")
 
 
 def finish(warm: Warm | None) -> None:
