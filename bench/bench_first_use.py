@@ -72,9 +72,15 @@ def one(serial: bool, cmd: str) -> None:
 
     start, finish = jit_warm.start, jit_warm.finish
 
+    spawn = jit_warm._spawn
+
+    def timed_spawn(*a, **k):  # (before numba's import on a first use: jit_warm._probably_cold)
+        marks.setdefault("spawned", _cpu())
+        return spawn(*a, **k)
+
     def timed_start(*a, **k):
         warm = start(*a, **k)
-        marks["spawned"] = _cpu()
+        marks.setdefault("spawned", _cpu())
         return warm
 
     def timed_finish(warm):
@@ -96,7 +102,7 @@ def one(serial: bool, cmd: str) -> None:
         mine.append(jit_warm.TABLES)
         warm_tables(path)
 
-    jit_warm.start, jit_warm.finish = timed_start, timed_finish
+    jit_warm.start, jit_warm.finish, jit_warm._spawn = timed_start, timed_finish, timed_spawn
     jit_warm.compile_group, jit_warm.warm_tables = timed_compile_group, timed_warm_tables
     import ebca.cli
 

@@ -350,6 +350,69 @@ def spare_cores() -> float:
     return n - 1 - others
 
 
+_STAMPS_KEPT = 32  # stamps of other sources (every edit of the model is a new key) beyond these go
+
+
+def _stamp(quad: bool, sweep: bool):
+    """A file in the disk cache folder (model/disk_cache.py) saying that every group of this kind was
+    found in numba's cache for this source of the model, this Python and this NUMBA_CACHE_DIR; None
+    without a disk cache. A hint only: it decides whether the child is spawned before numba's import
+    (missing: a first use, likely cold) or after the exact check of numba's index (present)."""
+    import hashlib
+
+    from .disk_cache import cache_dir, code_digest
+
+    folder = cache_dir()
+    if folder is None:
+        return None
+    kind = f"{'quad' if quad else 'point'}{'+sweep' if sweep else ''}"
+    parts = (code_digest(), sys.version, sys.executable, os.environ.get("NUMBA_CACHE_DIR", ""), kind)
+    return folder / f"jit-warm-{hashlib.sha256(chr(0).join(parts).encode()).hexdigest()[:32]}.stamp"
+
+
+def _mark_warm(quad: bool, sweep: bool) -> None:
+    """Write this kind's stamp (and remove the oldest beyond _STAMPS_KEPT); errors are ignored."""
+    try:
+        path = _stamp(quad, sweep)
+        if path is None or path.exists():
+            return
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.touch()
+        old = sorted(path.parent.glob("jit-warm-*.stamp"), key=lambda f: f.stat().st_mtime)
+        for f in old[: max(0, len(old) - _STAMPS_KEPT)]:
+            f.unlink(missing_ok=True)
+    except OSError:
+        pass
+
+
+def _probably_cold(quad: bool, sweep: bool) -> bool:
+    """No stamp for this kind (and numba's JIT not disabled): spawn the child at once."""
+    if os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"):
+        return False
+    try:
+        path = _stamp(quad, sweep)
+    except OSError:
+        return False
+    return path is not None and not path.exists()
+
+
+def _spawn(order: str, quad: bool, sweep: bool, spec_arg: list[str]) -> Warm | None:
+    """Start the child on a new claims folder with its work list `order` ("auto": its own check)."""
+    folder = tempfile.mkdtemp(prefix="ebca-jit-warm-")
+    try:
+        env = dict(os.environ, EBCA_JIT_WARM="0", PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
+        child = subprocess.Popen(
+            [sys.executable, "-m", f"{__package__}.jit_warm", folder, str(os.getpid()), __file__, order,
+             ("quad" if quad else "point") + ("+sweep" if sweep else ""), *spec_arg],
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    except BaseException as e:
+        shutil.rmtree(folder, ignore_errors=True)
+        if isinstance(e, Exception):
+            return None
+        raise
+    return Warm(folder, [], quad, child, spec_arg[0] if spec_arg else None, sweep)
+
+
 def start(quad: bool = False, only: list[int] | None = None, spare_only: bool = True,
           spec_path=None, sweep: bool = False) -> Warm | None:
     """Spawn the child if the cache is cold and (`spare_only`) a core is spare (else None, having
@@ -360,35 +423,41 @@ def start(quad: bool = False, only: list[int] | None = None, spare_only: bool = 
     and the child's imports make a first `simulate` 1.5 s slower than serial. `check` passes
     spare_only=False and sweep=True: its child compiles while the obligations are discharged, and
     saves every sweep worker the compile (and no spec_path: its obligations compute the tables in
-    the main process meanwhile)."""
+    the main process meanwhile). Without this kind's stamp (`_stamp`: a first use) the child is
+    spawned before numba's import (~0.9 s of CPU on a cold cache, which both processes need) and
+    checks the cache itself; the main process's exact check follows, and stops the child if nothing
+    is cold (then writes the stamp)."""
     mode = os.environ.get("EBCA_JIT_WARM", "1")
     if mode == "0" or (spare_only and mode != "always" and spare_cores() < 1):
         return None
     try:
-        if not _dispatchers_ok():
-            return None
-        todo: list = [i for i in cold_groups(quad, sweep) if only is None or i in only]
-        if not todo or not _writable(_dispatcher(*GROUPS[0][0][:2])._cache.cache_path):
-            return None
-        if only is None and quad and tables_wanted(spec_path):
-            todo.append(TABLES)  # the main process takes it last, the child early (child_order)
-    except Exception:  # noqa: BLE001 - a warm-up that cannot start leaves the lazy compile to work
-        return None
-    folder = tempfile.mkdtemp(prefix="ebca-jit-warm-")
-    spec_arg = [os.path.abspath(str(spec_path))] if TABLES in todo else []
+        tables = bool(only is None and quad and tables_wanted(spec_path))
+    except Exception:  # noqa: BLE001 - an unreadable cache folder: no tables task
+        tables = False
+    spec_arg = [os.path.abspath(str(spec_path))] if tables else []
+    warm = _spawn("auto", quad, sweep, spec_arg) if only is None and _probably_cold(quad, sweep) else None
     try:
-        env = dict(os.environ, EBCA_JIT_WARM="0", PYTHONPATH=os.pathsep.join(p for p in sys.path if p))
-        child = subprocess.Popen(
-            [sys.executable, "-m", f"{__package__}.jit_warm", folder, str(os.getpid()), __file__,
-             ",".join(map(str, child_order(todo, quad, sweep))),
-             ("quad" if quad else "point") + ("+sweep" if sweep else ""), *spec_arg],
-            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
-    except BaseException as e:
-        shutil.rmtree(folder, ignore_errors=True)
-        if isinstance(e, Exception):
+        ok = _dispatchers_ok()
+        todo: list = [i for i in cold_groups(quad, sweep) if only is None or i in only] if ok else []
+        if ok and not todo and only is None:
+            _mark_warm(quad, sweep)
+        if not todo or not _writable(_dispatcher(*GROUPS[0][0][:2])._cache.cache_path):
+            cancel(warm)
             return None
+    except Exception:  # noqa: BLE001 - a warm-up that cannot start leaves the lazy compile to work
+        cancel(warm)
+        return None
+    except BaseException:
+        cancel(warm)
         raise
-    return Warm(folder, todo, quad, child, spec_arg[0] if spec_arg else None, sweep)
+    if tables:
+        todo.append(TABLES)  # the main process takes it last, the child early (child_order)
+    if warm is None:
+        warm = _spawn(",".join(map(str, child_order(todo, quad, sweep))), quad, sweep, spec_arg)
+        if warm is None:
+            return None
+    warm.todo = todo
+    return warm
 
 
 def preload_outputs(warm: Warm | None, *, plots: bool) -> None:
@@ -411,6 +480,8 @@ def finish(warm: Warm | None) -> None:
     try:
         _work(warm.folder, warm.todo, warm.quad, spec_path=warm.spec_path, sweep=warm.sweep)
         warm.child.wait(timeout=_CHILD_TIMEOUT_S)
+        if not cold_groups(warm.quad, warm.sweep):
+            _mark_warm(warm.quad, warm.sweep)
     except subprocess.TimeoutExpired:
         pass
     finally:
@@ -459,9 +530,15 @@ def _child(argv: list[str]) -> int:
     def parent_alive() -> bool:
         return os.getppid() == int(parent)
 
+    quad, sweep = kind.startswith("quad"), kind.endswith("+sweep")
     try:
-        _work(folder, [i if i == TABLES else int(i) for i in todo.split(",")], kind.startswith("quad"),
-              parent_alive, spec[0] if spec else None, kind.endswith("+sweep"))
+        if todo == "auto":  # spawned before the parent's check: this process checks the cache itself
+            if not _dispatchers_ok() or not _writable(_dispatcher(*GROUPS[0][0][:2])._cache.cache_path):
+                return 0
+            order = child_order(cold_groups(quad, sweep) + ([TABLES] if spec else []), quad, sweep)
+        else:
+            order = [i if i == TABLES else int(i) for i in todo.split(",")]
+        _work(folder, order, quad, parent_alive, spec[0] if spec else None, sweep)
     finally:
         # No one else will remove the claims once the parent is gone. After SIGTERM, getppid() may
         # still name the parent: a dying parent's last threads adopt its children for a moment.

@@ -574,6 +574,43 @@ print(json.dumps({"cold0": cold0, "n": n, "rc": rc, "child_cached": child_cached
     assert got["killed"] and got["gone2"]
 
 
+def test_a_first_use_spawns_the_child_before_the_check_and_a_stamp_stops_that(tmp_path):
+    """No stamp (a first use): the child is spawned before the main process's check, with "auto"
+    (it checks the cache itself), and the warm-up fills the cache; finish writes the stamp, after
+    which a start checks first and spawns nothing. Stamp removed on a warm cache: the early child is
+    stopped and its claims removed, start returns None and writes the stamp again."""
+    got = json.loads(_python("""
+import json, os
+from ebca.model import jit_warm
+spawned = []
+spawn = jit_warm._spawn
+def spy(order, *a):
+    w = spawn(order, *a)
+    spawned.append((order, w))
+    return w
+jit_warm._spawn = spy
+cold = jit_warm._probably_cold(False, False)
+warm = jit_warm.start()
+first = spawned[0][0] if spawned else None
+jit_warm.finish(warm)
+stamped = not jit_warm._probably_cold(False, False)
+again = jit_warm.start()
+n_after = len(spawned)
+jit_warm._stamp(False, False).unlink()
+lost = jit_warm.start()
+early = spawned[-1][1] if len(spawned) > n_after else None
+print(json.dumps({"cold": cold, "first": first, "rc": warm.child.returncode, "left": jit_warm.cold_groups(),
+                  "stamped": stamped, "again": repr(again), "n_after": n_after, "lost": repr(lost),
+                  "early_stopped": early is not None and early.child.poll() is not None,
+                  "early_gone": early is not None and not os.path.exists(early.folder),
+                  "restamped": not jit_warm._probably_cold(False, False)}))
+""", env={"NUMBA_CACHE_DIR": str(tmp_path / "numba"), "EBCA_CACHE_DIR": str(tmp_path / "tables"),
+          "EBCA_JIT_WARM": "always"}))
+    assert got["cold"] and got["first"] == "auto" and got["rc"] == 0 and got["left"] == []
+    assert got["stamped"] and got["again"] == "None" and got["n_after"] == 1
+    assert got["lost"] == "None" and got["early_stopped"] and got["early_gone"] and got["restamped"]
+
+
 def test_warm_up_stands_aside(monkeypatch, tmp_path):
     """No child when disabled, on an unwritable cache, or with nothing cold; a child whose parent
     is gone, or that finds another copy of ebca, claims nothing (the former removes the claims)."""
@@ -583,14 +620,14 @@ def test_warm_up_stands_aside(monkeypatch, tmp_path):
     monkeypatch.setenv("EBCA_JIT_WARM", "0")
     assert jit_warm.start() is None
     monkeypatch.setenv("EBCA_JIT_WARM", "1")
-    monkeypatch.setattr(jit_warm, "cold_groups", lambda: pytest.fail("no spare core: not even a cache read"))
+    monkeypatch.setattr(jit_warm, "cold_groups", lambda *a: pytest.fail("no spare core: no cache read"))
     monkeypatch.setattr(jit_warm, "spare_cores", lambda: 0.0)
     assert jit_warm.start() is None
     monkeypatch.setenv("EBCA_JIT_WARM", "always")
-    monkeypatch.setattr(jit_warm, "cold_groups", lambda: [0])
+    monkeypatch.setattr(jit_warm, "cold_groups", lambda *a: [0])
     monkeypatch.setattr(jit_warm, "_writable", lambda path: False)
     assert jit_warm.start() is None
-    monkeypatch.setattr(jit_warm, "cold_groups", lambda: [])
+    monkeypatch.setattr(jit_warm, "cold_groups", lambda *a: [])
     monkeypatch.setattr(jit_warm, "_writable", lambda path: True)
     assert jit_warm.start() is None
     claims = tmp_path / "claims"
