@@ -90,7 +90,9 @@ GROUPS: tuple[tuple[tuple[str, str, tuple[str, ...]], ...], ...] = (
      ("smooth_kernels", "integral_diff_into", (_A1, _A1, _A1, _A1)),
      ("smooth_kernels", "ramp_diff_into", (_A1, _A1, _A1, "i8", _A1)),
      ("smooth_kernels", "smoothstep_into", (_A1, _A1, "i8", _A1)),
-     ("smooth_kernels", "ramp_into", (_A1, "f8", "f8", "f8", "f8", "f8", "i8", _A1, _A1, _A1))),
+     ("smooth_kernels", "ramp_into", (_A1, "f8", "f8", "f8", "f8", "f8", "i8", _A1, _A1, _A1)),
+     # a readonly first argument: main's catch-up (planner_moves) passes a frozen time grid
+     ("smooth_kernels", "ramp_into", ("f8[::1]ro", "f8", "f8", "f8", "f8", "f8", "i8", _A1, _A1, _A1))),
     (("planner_kernels", "hermite_basis_into", (_A1, _A2, _I1, _A2)),),
     (("planner_kernels", "warp_inverse_bisect", ("f8", "f8", "f8", "f8", "f8", "f8", _A1)),),
 )
@@ -116,8 +118,7 @@ _TABLE_KERNELS = ("fly_kernel", "_window_sums", "_gauss_markov")  # flat_kernel:
 # (a planner path paper-3's own run does not take); compiled by check's warm-up, not by simulate's.
 SWEEP_GROUPS: tuple[tuple[tuple[str, str, tuple[str, ...]], ...], ...] = (
     (("planner_kernels", "score_offset_targets",
-      (_A3, "f8[:,::1]ro", _A3, _A3, _I1, _A2, _A3, _I1, _A1, _A1, "f8", "f8", _A1, _B1, _A1, "f8")),
-     ("smooth_kernels", "ramp_into", ("f8[::1]ro", "f8", "f8", "f8", "f8", "f8", "i8", _A1, _A1, _A1))),
+      (_A3, "f8[:,::1]ro", _A3, _A3, _I1, _A2, _A3, _I1, _A1, _A1, "f8", "f8", _A1, _B1, _A1, "f8")),),
 )
 
 
