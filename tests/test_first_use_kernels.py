@@ -460,11 +460,86 @@ print(json.dumps({{"new": {{k: v for k, v in after.items() if v != before[k]}},
     assert jit_warm_uses_quadrotor(name) == quad
 
 
+_SWEEP_24 = """
+from ebca.proofs.coverage import budget_grid
+from ebca.proofs.exhaustive import sweep
+spec = load_spec(SCENARIOS / "paper-3.toml")
+b = budget_grid(spec, runs=24)
+def run_sweep():
+    sweep(spec, b, workers=1, advs=b.adversaries)  # `ebca check paper-3 --budget 24`'s cases, in-process
+"""
+
+
+def test_the_sweep_list_is_what_a_check_sweep_dispatches():
+    """`ebca check`'s warm-up (groups(sweep=True)) covers its sweep: SWEEP_GROUPS's kernels are
+    dispatched by the cases of `check paper-3 --budget 24` with the listed types (lazily, in a fresh
+    process), and after compiling the list the same sweep dispatches nothing new."""
+    lazy = _python(_RUN_PAPER_3 + _SWEEP_24 + """
+run_sweep()
+print(json.dumps([f"{m}.{n}" for g in jit_warm.SWEEP_GROUPS for m, n, t in g
+                  if jit_warm.argtypes(t) not in jit_warm._dispatcher(m, n).overloads]))
+""")
+    assert json.loads(lazy) == [], "listed for the sweep but not dispatched by it with these types"
+    listed = _python(_RUN_PAPER_3 + _SWEEP_24 + """
+for i in range(len(jit_warm.groups(False, True))):
+    jit_warm.compile_group(i, False, True)
+before = snapshot()
+run_sweep()
+after = snapshot()
+print(json.dumps({k: v for k, v in after.items() if v != before[k]}))
+""")
+    assert json.loads(listed) == {}, "dispatched by the sweep but missing from jit_warm's groups"
+
+
 def jit_warm_uses_quadrotor(name: str) -> bool:
     from ebca.model import jit_warm
     from ebca.spec import SCENARIOS
 
     return jit_warm.uses_quadrotor(SCENARIOS / f"{name}.toml")
+
+
+def test_child_order_puts_the_tables_and_their_kernels_first():
+    """With TABLES to do, the child takes the kernels the tables fly, then the tables, then the rest
+    in the main process's order (each once); without, the main's order unchanged."""
+    from ebca.model import jit_warm
+
+    n = len(jit_warm.groups(True))
+    todo = list(range(n)) + [jit_warm.TABLES]
+    order = jit_warm.child_order(todo, True)
+    assert sorted(map(str, order)) == sorted(map(str, todo))
+    k = order.index(jit_warm.TABLES)
+    assert {jit_warm.groups(True)[i][0][1] for i in order[:k]} == set(jit_warm._TABLE_KERNELS)
+    assert order[k + 1:] == [i for i in todo if i not in order[:k + 1]]
+    assert jit_warm.child_order(list(range(n)), True) == list(range(n))
+    assert jit_warm.groups(True)[: len(jit_warm.GROUPS)] == jit_warm.GROUPS  # the main's order: quad last
+
+
+def test_warm_tables_compute_every_table_a_quadrotor_run_reads(tmp_path):
+    """warm_tables on an empty disk cache writes the tables; a run after it (the same process)
+    writes no new one, and tables_wanted then says no (yes before; never for a point mass or
+    without a disk cache)."""
+    got = json.loads(_python("""
+import json, os
+from ebca.model import jit_warm
+from ebca.model.simulator import simulate
+from ebca.model.spec import load_spec
+from ebca.spec import SCENARIOS
+quad, point = SCENARIOS / "paper-3-quad.toml", SCENARIOS / "paper-3.toml"
+folder = os.environ["EBCA_CACHE_DIR"]
+before = jit_warm.tables_wanted(quad), jit_warm.tables_wanted(point)
+jit_warm.warm_tables(quad)
+warmed = sorted(os.listdir(folder))
+after = jit_warm.tables_wanted(quad)
+simulate(load_spec(quad))
+print(json.dumps({"before": before, "warmed": warmed, "after": after, "ran": sorted(os.listdir(folder))}))
+""", env={"EBCA_CACHE_DIR": str(tmp_path / "tables")}))
+    assert got["before"] == [True, False] and got["after"] is False
+    assert {n.split("-")[0] for n in got["warmed"]} >= {"controller_design", "tracking_bound", "leader_bound"}
+    assert got["ran"] == got["warmed"], "the run read a table warm_tables did not compute"
+    off = _python("from ebca.model import jit_warm; from ebca.spec import SCENARIOS; "
+                  "print(jit_warm.tables_wanted(SCENARIOS / 'paper-3-quad.toml'))",
+                  env={"EBCA_CACHE_DIR": "off"})
+    assert off == "False"
 
 
 def test_parallel_warm_up_fills_an_empty_cache_and_leaves_no_process(tmp_path):
@@ -499,6 +574,43 @@ print(json.dumps({"cold0": cold0, "n": n, "rc": rc, "child_cached": child_cached
     assert got["killed"] and got["gone2"]
 
 
+def test_a_first_use_spawns_the_child_before_the_check_and_a_stamp_stops_that(tmp_path):
+    """No stamp (a first use): the child is spawned before the main process's check, with "auto"
+    (it checks the cache itself), and the warm-up fills the cache; finish writes the stamp, after
+    which a start checks first and spawns nothing. Stamp removed on a warm cache: the early child is
+    stopped and its claims removed, start returns None and writes the stamp again."""
+    got = json.loads(_python("""
+import json, os
+from ebca.model import jit_warm
+spawned = []
+spawn = jit_warm._spawn
+def spy(order, *a):
+    w = spawn(order, *a)
+    spawned.append((order, w))
+    return w
+jit_warm._spawn = spy
+cold = jit_warm._probably_cold(False, False)
+warm = jit_warm.start()
+first = spawned[0][0] if spawned else None
+jit_warm.finish(warm)
+stamped = not jit_warm._probably_cold(False, False)
+again = jit_warm.start()
+n_after = len(spawned)
+jit_warm._stamp(False, False).unlink()
+lost = jit_warm.start()
+early = spawned[-1][1] if len(spawned) > n_after else None
+print(json.dumps({"cold": cold, "first": first, "rc": warm.child.returncode, "left": jit_warm.cold_groups(),
+                  "stamped": stamped, "again": repr(again), "n_after": n_after, "lost": repr(lost),
+                  "early_stopped": early is not None and early.child.poll() is not None,
+                  "early_gone": early is not None and not os.path.exists(early.folder),
+                  "restamped": not jit_warm._probably_cold(False, False)}))
+""", env={"NUMBA_CACHE_DIR": str(tmp_path / "numba"), "EBCA_CACHE_DIR": str(tmp_path / "tables"),
+          "EBCA_JIT_WARM": "always"}))
+    assert got["cold"] and got["first"] == "auto" and got["rc"] == 0 and got["left"] == []
+    assert got["stamped"] and got["again"] == "None" and got["n_after"] == 1
+    assert got["lost"] == "None" and got["early_stopped"] and got["early_gone"] and got["restamped"]
+
+
 def test_warm_up_stands_aside(monkeypatch, tmp_path):
     """No child when disabled, on an unwritable cache, or with nothing cold; a child whose parent
     is gone, or that finds another copy of ebca, claims nothing (the former removes the claims)."""
@@ -508,14 +620,14 @@ def test_warm_up_stands_aside(monkeypatch, tmp_path):
     monkeypatch.setenv("EBCA_JIT_WARM", "0")
     assert jit_warm.start() is None
     monkeypatch.setenv("EBCA_JIT_WARM", "1")
-    monkeypatch.setattr(jit_warm, "cold_groups", lambda: pytest.fail("no spare core: not even a cache read"))
+    monkeypatch.setattr(jit_warm, "cold_groups", lambda *a: pytest.fail("no spare core: no cache read"))
     monkeypatch.setattr(jit_warm, "spare_cores", lambda: 0.0)
     assert jit_warm.start() is None
     monkeypatch.setenv("EBCA_JIT_WARM", "always")
-    monkeypatch.setattr(jit_warm, "cold_groups", lambda: [0])
+    monkeypatch.setattr(jit_warm, "cold_groups", lambda *a: [0])
     monkeypatch.setattr(jit_warm, "_writable", lambda path: False)
     assert jit_warm.start() is None
-    monkeypatch.setattr(jit_warm, "cold_groups", lambda: [])
+    monkeypatch.setattr(jit_warm, "cold_groups", lambda *a: [])
     monkeypatch.setattr(jit_warm, "_writable", lambda path: True)
     assert jit_warm.start() is None
     claims = tmp_path / "claims"
@@ -537,7 +649,7 @@ def test_warm_up_stands_aside(monkeypatch, tmp_path):
         assert cli._start_check_warm_up(args) is None
     monkeypatch.setattr(jit_warm, "start", lambda **kw: kw)  # a local sweep: spare core or not
     assert cli._start_check_warm_up(argparse.Namespace(no_sweep=False, scheduler=None, spec="paper-3")) == {
-        "quad": False, "spare_only": False}
+        "quad": False, "spare_only": False, "sweep": True}
     assert jit_warm.uses_quadrotor(tmp_path / "missing.toml") is False
     (tmp_path / "bad.toml").write_text("[follower\n")
     assert jit_warm.uses_quadrotor(tmp_path / "bad.toml") is False
@@ -715,19 +827,20 @@ def spy_start(*a, **k):
     warm = start(*a, **k)
     seen.append(None if warm is None else len(warm.todo))
     return warm
-def spy_compile(i, quad=False):
+def spy_compile(i, quad=False, sweep=False):
     mine.append(i)
-    compile_group(i, quad)
+    compile_group(i, quad, sweep)
 jit_warm.start, jit_warm.compile_group = spy_start, spy_compile
 rc = ebca.cli.main(["simulate", sys.argv[1], "--quiet", "--out", sys.argv[2]])
 print(json.dumps({"rc": rc, "todo": seen[0], "main_groups": mine}))
 """
 
 
-@pytest.mark.parametrize("name", ["paper-3"])
+@pytest.mark.parametrize("name", ["paper-3", "paper-3-quad"])
 def test_outputs_are_byte_identical_with_and_without_the_child(tmp_path, name):
     """A cold `simulate` compiled by both processes, the same compiled by one, and a warm run: every
-    output file (trace, events, summary, figures) byte for byte the same."""
+    output file (trace, events, summary, figures) byte for byte the same. For paper-3-quad the child
+    also computes the tables (model/jit_warm.py TABLES) that the serial run computes itself."""
     import subprocess
     import sys
 
