@@ -950,6 +950,19 @@ def _smooth_leader(spec: Spec, rng: np.random.Generator, kind: str, t_dev: float
     return factory, desc
 
 
+
+def _led_target(fpos, lead_s: float):
+    """What a pursuer aims at: the follower itself, or (lead_s > 0) where the follower's velocity
+    over the last 50 ms carries it lead_s seconds on."""
+    if lead_s <= 0:
+        return fpos
+
+    def target(t, f=fpos):
+        back = max(t - 0.05, 0.0)
+        p, q = np.asarray(f(t)), np.asarray(f(back))
+        return p + (p - q) / max(t - back, 1e-9) * lead_s
+    return target
+
 def _leader(spec: Spec, rng: np.random.Generator, kind: str, t_dev: float | None = None,
             t_shift_s: float = 0.0):
     """A leader factory for Simulator: the spec's plan until t_dev (random unless given; a
@@ -979,13 +992,8 @@ def _leader(spec: Spec, rng: np.random.Generator, kind: str, t_dev: float | None
         desc["lead_s"] = round(lead_s, 3)
 
         def factory(fpos):
-            target = fpos
-            if lead_s > 0:
-                def target(t, f=fpos):
-                    back = max(t - 0.05, 0.0)
-                    p, q = np.asarray(f(t)), np.asarray(f(back))
-                    return p + (p - q) / max(t - back, 1e-9) * lead_s
-            return LeaderMotion(plan, t_dev, pursuit_speed_mps=speed, follower_position=target)
+            return LeaderMotion(plan, t_dev, pursuit_speed_mps=speed,
+                                follower_position=_led_target(fpos, lead_s))
         return factory, desc
     pts = [p0]
     if kind == "switch":
@@ -1370,13 +1378,8 @@ def _shadow_leader(spec: Spec, rng: np.random.Generator, kind: str):
     desc["lead_s"] = round(lead_s, 3)
 
     def factory(fpos):
-        target = fpos
-        if lead_s > 0:
-            def target(t, f=fpos):
-                back = max(t - 0.05, 0.0)
-                p, q = np.asarray(f(t)), np.asarray(f(back))
-                return p + (p - q) / max(t - back, 1e-9) * lead_s
-        return ShadowLeader(sent, flown, t_dev, pursuit_speed_mps=speed, follower_position=target)
+        return ShadowLeader(sent, flown, t_dev, pursuit_speed_mps=speed,
+                            follower_position=_led_target(fpos, lead_s))
     return factory, desc
 
 
