@@ -180,14 +180,7 @@ def _exact_columns(truth, m, est) -> tuple[float, float, float, float] | None:
     q = exact_run_quantiles(truth, m, CONFIDENCE)
     if q is None:
         return None
-    d = np.asarray(est.deltas[:len(m)], dtype=float)
-    at = np.isfinite(q)
-    fin = at & np.isfinite(d)
-    inf_q = ~np.isnan(q) & ~at
-    said = float(np.mean(~np.isfinite(d[inf_q]))) if inf_q.any() else math.nan
-    if not fin.any():
-        return math.nan, math.nan, said, math.nan
-    return float(np.median(q[fin])), float(np.median(d[fin])), said, float(np.median(d[fin] - q[fin]))
+    return truth_columns(q, est.deltas[:len(m)])
 
 
 def table(channels: int, n: int, use: str, first_seed: int = 0) -> list:

@@ -4,11 +4,22 @@ obligations it named when it was written."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import tomllib
 from pathlib import Path
 
 from ebca.cli import main
+
+
+def load_redteam():
+    """bench/redteam.py as a module (bench/ is no package): the tests check its attacks stay
+    inside the assumptions they claim."""
+    path = Path(__file__).resolve().parent.parent / "bench" / "redteam.py"
+    mod_spec = importlib.util.spec_from_file_location("redteam", path)
+    mod = importlib.util.module_from_spec(mod_spec)
+    mod_spec.loader.exec_module(mod)
+    return mod
 
 
 def set_key(d: dict, key: str, value) -> None:

@@ -125,14 +125,8 @@ def test_a_3d_spec_is_not_separation_proved_while_its_geofence_is_refuted():
 
 
 def _redteam():
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parent.parent / "bench" / "redteam.py"
-    mod_spec = importlib.util.spec_from_file_location("redteam", path)
-    mod = importlib.util.module_from_spec(mod_spec)
-    mod_spec.loader.exec_module(mod)
-    return mod
+    from .red_checks import load_redteam
+    return load_redteam()
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

@@ -20,7 +20,6 @@ of what earlier rounds left out, and hostile edits of such a file.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 from dataclasses import replace
@@ -34,7 +33,7 @@ from hypothesis import strategies as st
 
 from ebca.cli import main
 
-from .red_checks import assert_holds_with_sweep, failing
+from .red_checks import assert_holds_with_sweep, failing, load_redteam
 
 DATA = Path(__file__).resolve().parent / "data" / "red8"
 HOLD = sorted(DATA.glob("*.toml"))
@@ -87,15 +86,7 @@ def test_a_red8_spec_check_refutes_is_refuted_for_the_reason_it_named(tmp_path, 
 
 
 # ------------------------------------------------------------------ the shadow leader (bench)
-def _redteam():
-    path = Path(__file__).resolve().parent.parent / "bench" / "redteam.py"
-    mod_spec = importlib.util.spec_from_file_location("redteam", path)
-    mod = importlib.util.module_from_spec(mod_spec)
-    mod_spec.loader.exec_module(mod)
-    return mod
-
-
-_RT = _redteam()
+_RT = load_redteam()
 _SHADOWED = [p for p in HOLD if "quad" not in p.stem]
 
 
