@@ -1068,12 +1068,10 @@ def attack_kind(spec: Spec, seed: int) -> str:
     return SMOOTH_OF[kind] if leader_accel_mps2(spec) is not None else kind
 
 
-def _attack(path: str, seed: int, t_shift_s: float = 0.0) -> dict:
-    spec = load_spec(path)
-    rng = np.random.default_rng(seed)
-    kind = attack_kind(spec, seed)
-    factory, desc = _leader(spec, rng, kind, t_shift_s=t_shift_s)
-    if spec.network.radio is not None:  # the radio decides delays and losses (its own seed)
+def _attack_channel(spec: Spec, rng: np.random.Generator, desc: dict, seed: int):
+    """(spec, channel) of one attack run, the channel's law written into desc: a spec's radio
+    decides delays and losses itself (with its seed drawn here), else a RedChannel's drawn law."""
+    if spec.network.radio is not None:
         net = replace(spec.network, radio=replace(spec.network.radio, seed=int(rng.integers(0, 2**31))))
         spec = replace(spec, network=net)
         channel, law, p = default_channel(spec), "radio", 0.0
@@ -1082,6 +1080,15 @@ def _attack(path: str, seed: int, t_shift_s: float = 0.0) -> dict:
         p = float(rng.choice([0.0, 0.3, 0.6]))
         channel = RedChannel(rng, _adversary_delay_s(spec), _lossy(spec), law, p)
     desc.update({"law": law, "p_loss": p, "seed": seed})
+    return spec, channel
+
+
+def _attack(path: str, seed: int, t_shift_s: float = 0.0) -> dict:
+    spec = load_spec(path)
+    rng = np.random.default_rng(seed)
+    kind = attack_kind(spec, seed)
+    factory, desc = _leader(spec, rng, kind, t_shift_s=t_shift_s)
+    spec, channel = _attack_channel(spec, rng, desc, seed)
     t0 = time.perf_counter()
     try:
         run = Simulator(spec, channel, leader_factory=factory, network=network_for(spec)).run()
@@ -1398,15 +1405,7 @@ def shadow_one(job: tuple[str, int], timeout_s: float = 0.0) -> dict:
         spec = load_spec(path)
         rng = np.random.default_rng(seed)
         factory, desc = _shadow_leader(spec, rng, desc["kind"])
-        if spec.network.radio is not None:
-            net = replace(spec.network, radio=replace(spec.network.radio, seed=int(rng.integers(0, 2**31))))
-            spec = replace(spec, network=net)
-            channel, law, p = default_channel(spec), "radio", 0.0
-        else:
-            law = LAWS[int(rng.integers(0, len(LAWS)))]
-            p = float(rng.choice([0.0, 0.3, 0.6]))
-            channel = RedChannel(rng, _adversary_delay_s(spec), _lossy(spec), law, p)
-        desc.update({"law": law, "p_loss": p, "seed": seed})
+        spec, channel = _attack_channel(spec, rng, desc, seed)
         r = _run(spec, channel, factory)
         return {"spec": path, "adversary": desc, "error": None, **r, "time_s": time.perf_counter() - t0}
     except SpecError as exc:
